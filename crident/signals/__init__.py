@@ -1,0 +1,1 @@
+"""Signals: grids, layouts, synthesis, PRBS, guidelines and metrics."""

@@ -1,0 +1,360 @@
+"""Spectrum layouts: which harmonic lines each channel carries, with which role and coefficient.
+
+A multisine of ``m`` channels over one period of ``Ns`` samples at sampling time ``T`` (minutes) is
+
+.. math::
+
+    u_c(k) = \\sum_{l} a_l \\, A_{lc} \\cos(\\omega_{i_l} k T + \\phi_l + \\theta_{lc}),
+    \\qquad \\omega_i = 2\\pi i / (N_s T),
+
+where every *line* ``l`` sits on harmonic ``i_l`` of the grid, carries a fixed cosine amplitude
+``A_lc`` and a fixed phase offset ``theta_lc`` on each channel ``c`` it drives, and has one phase
+``phi_l`` that is shared by all its channels.  ``a_l`` is a scale that is 1 for lines of fixed power
+and a decision variable in ``bounds`` for free "snow" lines.
+
+This single representation covers every layout of the thesis:
+
+* standard zippered lines (2.16)-(2.18): one channel per line;
+* correlated lines of the modified zippered spectrum (2.63), (2.72)-(2.77): all channels, amplitudes
+  ``gamma |v_c| A`` and offsets ``arg(v_c) - arg(v_1)`` from a direction ``v``;
+* phase-shifted multisines (2.92)-(2.93): all channels, offsets ``-omega_i D_c T`` so that channel
+  ``c`` is the base channel delayed by ``D_c`` samples;
+* snow lines: one channel, free amplitude.
+
+The *amplitude* stored here is the cosine amplitude of the time signal.  In the thesis' notation
+(2.8), a relative Fourier coefficient ``alpha_i`` with scale ``lambda`` gives the cosine amplitude
+``lambda * sqrt(2 * alpha_i)``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+ROLES = ("primary", "secondary", "lowfreq", "snow", "correlated")
+"""Roles a line may have: primary band, secondary (high-frequency, ``hf``) band, low-frequency notch
+band (``lf``, the ``delta`` lines), free snow line, correlated (shared) line."""
+
+
+def frequency_grid(Ns: int, T: float) -> np.ndarray:
+    """Frequency grid ``w_i = 2 pi i / (Ns T)`` for ``i = 0 .. Ns//2``.
+
+    Parameters
+    ----------
+    Ns : int
+        Number of samples in one period (>= 2).
+    T : float
+        Sampling time in minutes (> 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(Ns // 2 + 1,)``, frequencies in rad/min.
+    """
+    Ns = _check_Ns(Ns)
+    T = _check_T(T)
+    return 2.0 * np.pi * np.arange(Ns // 2 + 1) / (Ns * T)
+
+
+def _check_Ns(Ns: Any) -> int:
+    if isinstance(Ns, bool) or int(Ns) != Ns:
+        raise ValueError(f"Ns must be an integer number of samples, got {Ns!r}")
+    Ns = int(Ns)
+    if Ns < 2:
+        raise ValueError(f"Ns must be >= 2 samples, got {Ns}")
+    return Ns
+
+
+def _check_T(T: Any) -> float:
+    T = float(T)
+    if not (T > 0.0 and math.isfinite(T)):
+        raise ValueError(f"T (sampling time, minutes) must be finite and > 0, got {T!r}")
+    return T
+
+
+@dataclass(frozen=True)
+class Line:
+    """One harmonic line of a layout.
+
+    Parameters
+    ----------
+    index : int
+        Harmonic number ``i`` (1 <= i < Ns/2; the Nyquist line ``Ns/2`` is allowed for even ``Ns``),
+        frequency ``2 pi i / (Ns T)``.
+    role : str
+        One of :data:`ROLES`.
+    channels : tuple of int
+        Zero-based channels the line drives.
+    amplitude : tuple of float
+        Cosine amplitude on each channel in ``channels`` (same units as the signal).  For a snow line
+        the amplitude on channel ``c`` is ``scale * amplitude[c]``.
+    offset : tuple of float
+        Fixed phase offset (rad) on each channel; the line's own phase is added to it.
+    bounds : tuple of float or None
+        ``(low, high)`` bounds of the free scale of a snow line; ``None`` for a line of fixed power.
+    """
+
+    index: int
+    role: str
+    channels: tuple[int, ...]
+    amplitude: tuple[float, ...]
+    offset: tuple[float, ...]
+    bounds: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ValueError(f"Line.role must be one of {ROLES}, got {self.role!r}")
+        if not (len(self.channels) == len(self.amplitude) == len(self.offset)) or not self.channels:
+            raise ValueError(
+                "Line.channels, Line.amplitude and Line.offset must be non-empty and of equal length, got "
+                f"{len(self.channels)}, {len(self.amplitude)}, {len(self.offset)}"
+            )
+        if any(a < 0 for a in self.amplitude):
+            raise ValueError(f"Line.amplitude must be >= 0, got {self.amplitude}")
+        if self.bounds is not None:
+            lo, hi = self.bounds
+            if not (0.0 <= lo <= hi):
+                raise ValueError(f"Line.bounds must satisfy 0 <= low <= high, got {self.bounds}")
+
+    @property
+    def free(self) -> bool:
+        """True for a snow line whose amplitude scale is a decision variable."""
+        return self.bounds is not None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (JSON-ready)."""
+        d: dict[str, Any] = {
+            "index": int(self.index),
+            "role": self.role,
+            "channels": [int(c) for c in self.channels],
+            "amplitude": [float(a) for a in self.amplitude],
+            "offset": [float(o) for o in self.offset],
+        }
+        if self.bounds is not None:
+            d["bounds"] = [float(b) for b in self.bounds]
+        return d
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A spectrum layout: the lines of an ``m``-channel multisine on the grid of ``Ns`` samples at ``T``.
+
+    Parameters
+    ----------
+    Ns : int
+        Samples per period.
+    T : float
+        Sampling time, minutes.
+    channels : int
+        Number of channels ``m``.
+    lines : tuple of Line
+        The lines; harmonic indices need not be unique (a zippered layout has one line per index, a
+        shifted layout one line per index driving every channel).
+    kind : str
+        Name of the constructor that made it (``"zippered"``, ``"shifted"``, ...).
+    meta : dict
+        Design parameters (``ns``, ``delta``, ``gamma``, ``direction``, ...), JSON-ready.
+    """
+
+    Ns: int
+    T: float
+    channels: int
+    lines: tuple[Line, ...]
+    kind: str = "custom"
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _check_Ns(self.Ns)
+        _check_T(self.T)
+        if int(self.channels) != self.channels or self.channels < 1:
+            raise ValueError(f"channels (m) must be an integer >= 1, got {self.channels!r}")
+        nyq = self.Ns // 2
+        for ln in self.lines:
+            if not (1 <= ln.index <= nyq):
+                raise ValueError(
+                    f"line index {ln.index} is outside 1..Ns//2 = {nyq}: a line must lie on the grid "
+                    f"above zero frequency and at or below Nyquist (pi/T)"
+                )
+            if ln.index * 2 == self.Ns and any(abs(math.sin(o)) > 1e-12 for o in ln.offset):
+                raise ValueError("a Nyquist line (index Ns/2) can carry only offsets 0 or pi")
+            for c in ln.channels:
+                if not (0 <= c < self.channels):
+                    raise ValueError(f"line {ln.index} names channel {c}, outside 0..{self.channels - 1}")
+
+    # ------------------------------------------------------------------ views
+    @property
+    def n_lines(self) -> int:
+        """Number of lines (= number of phase variables)."""
+        return len(self.lines)
+
+    @property
+    def indices(self) -> np.ndarray:
+        """Harmonic index of every line, shape ``(n_lines,)``."""
+        return np.array([ln.index for ln in self.lines], dtype=int)
+
+    @property
+    def frequencies(self) -> np.ndarray:
+        """Frequency of every line in rad/min, shape ``(n_lines,)``."""
+        return 2.0 * np.pi * self.indices / (self.Ns * self.T)
+
+    @property
+    def free_mask(self) -> np.ndarray:
+        """Boolean mask of the snow lines (free amplitude), shape ``(n_lines,)``."""
+        return np.array([ln.free for ln in self.lines], dtype=bool)
+
+    def amplitude_matrix(self) -> np.ndarray:
+        """Cosine amplitudes ``A[l, c]`` (0 where line ``l`` does not drive channel ``c``)."""
+        A = np.zeros((self.n_lines, self.channels))
+        for l, ln in enumerate(self.lines):
+            for c, a in zip(ln.channels, ln.amplitude, strict=True):
+                A[l, c] += a
+        return A
+
+    def offset_matrix(self) -> np.ndarray:
+        """Phase offsets ``theta[l, c]`` in rad (0 where the line does not drive the channel)."""
+        th = np.zeros((self.n_lines, self.channels))
+        for l, ln in enumerate(self.lines):
+            for c, o in zip(ln.channels, ln.offset, strict=True):
+                th[l, c] = o
+        return th
+
+    def coefficient_matrix(self, scales: np.ndarray | None = None) -> np.ndarray:
+        """Complex per-line, per-channel coefficients ``a_l A_lc exp(j theta_lc)``, shape ``(n_lines, m)``."""
+        s = self._scales(scales)
+        return s[:, None] * self.amplitude_matrix() * np.exp(1j * self.offset_matrix())
+
+    def lines_of(self, channel: int) -> list[Line]:
+        """The lines that drive ``channel`` (zero-based)."""
+        return [ln for ln in self.lines if channel in ln.channels]
+
+    def excited_indices(self, channel: int) -> np.ndarray:
+        """Sorted harmonic indices with nonzero amplitude on ``channel``."""
+        idx = [
+            ln.index
+            for ln in self.lines
+            for c, a in zip(ln.channels, ln.amplitude, strict=True)
+            if c == channel and (a > 0 or ln.free)
+        ]
+        return np.array(sorted(set(idx)), dtype=int)
+
+    def initial_scales(self) -> np.ndarray:
+        """Scale of every line: 1 for fixed lines, the upper bound for snow lines."""
+        return np.array([ln.bounds[1] if ln.bounds is not None else 1.0 for ln in self.lines])
+
+    def _scales(self, scales: np.ndarray | None) -> np.ndarray:
+        if scales is None:
+            return self.initial_scales()
+        s = np.asarray(scales, dtype=float).reshape(-1)
+        if s.shape != (self.n_lines,):
+            raise ValueError(f"scales must have shape ({self.n_lines},), got {s.shape}")
+        return s
+
+    def _phases(self, phases: np.ndarray | None) -> np.ndarray:
+        if phases is None:
+            return np.zeros(self.n_lines)
+        p = np.asarray(phases, dtype=float).reshape(-1)
+        if p.shape != (self.n_lines,):
+            raise ValueError(f"phases must have shape ({self.n_lines},) (one per line), got {p.shape}")
+        return p
+
+    # -------------------------------------------------------------- synthesis
+    def spectrum(self, phases: np.ndarray | None = None, scales: np.ndarray | None = None) -> np.ndarray:
+        """One-sided DFT of one period, shape ``(Ns//2 + 1, m)``, with ``numpy.fft.rfft`` conventions.
+
+        A cosine ``A cos(w_i k T + p)`` has ``rfft`` coefficient ``Ns A e^{jp} / 2`` on bin ``i``
+        (``Ns A cos p`` on the Nyquist bin).
+        """
+        p = self._phases(phases)
+        C = self.coefficient_matrix(scales) * np.exp(1j * p)[:, None]
+        X = np.zeros((self.Ns // 2 + 1, self.channels), dtype=complex)
+        half = np.where(2 * self.indices == self.Ns, 1.0, 0.5)
+        np.add.at(X, self.indices, self.Ns * half[:, None] * C)
+        nyq_rows = 2 * self.indices == self.Ns
+        if np.any(nyq_rows):
+            X[self.Ns // 2] = X[self.Ns // 2].real
+        return X
+
+    def synthesize(self, phases: np.ndarray | None = None, scales: np.ndarray | None = None) -> np.ndarray:
+        """One period of the time signals, exact, shape ``(Ns, m)``.
+
+        Parameters
+        ----------
+        phases : array_like, shape (n_lines,), optional
+            Phase of every line in rad (default zeros).
+        scales : array_like, shape (n_lines,), optional
+            Amplitude scale of every line (default: 1, and the upper bound for snow lines).
+        """
+        return np.fft.irfft(self.spectrum(phases, scales), n=self.Ns, axis=0)
+
+    def time(self) -> np.ndarray:
+        """Sample times ``k T`` in minutes, ``k = 0 .. Ns-1``."""
+        return np.arange(self.Ns) * self.T
+
+    # ------------------------------------------------------------- transforms
+    def scaled(self, factor: float | Sequence[float]) -> Layout:
+        """A copy with every amplitude multiplied by ``factor`` (scalar, or one factor per channel)."""
+        f = np.broadcast_to(np.asarray(factor, dtype=float), (self.channels,))
+        if np.any(f < 0):
+            raise ValueError(f"factor must be >= 0, got {factor}")
+        lines = tuple(
+            replace(ln, amplitude=tuple(float(a * f[c]) for c, a in zip(ln.channels, ln.amplitude, strict=True)))
+            for ln in self.lines
+        )
+        return replace(self, lines=lines)
+
+    def without(self, indices: Iterable[int]) -> Layout:
+        """A copy without the lines on the given harmonic indices."""
+        drop = set(int(i) for i in indices)
+        return replace(self, lines=tuple(ln for ln in self.lines if ln.index not in drop))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form: grid, design parameters and every line (JSON-ready)."""
+        return {
+            "kind": self.kind,
+            "Ns": int(self.Ns),
+            "T": float(self.T),
+            "channels": int(self.channels),
+            "meta": _jsonable(self.meta),
+            "lines": [ln.to_dict() for ln in self.lines],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Layout:
+        """Inverse of :meth:`to_dict`."""
+        lines = tuple(
+            Line(
+                index=int(x["index"]),
+                role=str(x["role"]),
+                channels=tuple(int(c) for c in x["channels"]),
+                amplitude=tuple(float(a) for a in x["amplitude"]),
+                offset=tuple(float(o) for o in x["offset"]),
+                bounds=None if x.get("bounds") is None else (float(x["bounds"][0]), float(x["bounds"][1])),
+            )
+            for x in d["lines"]
+        )
+        return cls(
+            Ns=int(d["Ns"]),
+            T=float(d["T"]),
+            channels=int(d["channels"]),
+            lines=lines,
+            kind=str(d.get("kind", "custom")),
+            meta=dict(d.get("meta", {})),
+        )
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    return x
