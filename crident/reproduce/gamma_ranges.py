@@ -1,0 +1,146 @@
+"""Reproduce the five gamma ranges of the thesis (2.78), (2.79), (2.134), (4.119), (4.122).
+
+The gain matrices and directions are design inputs copied from the thesis; the ranges are computed
+with :func:`crident.signals.gamma.gamma_range`.  The thesis ranges are listed beside them for
+comparison, together with the spread that rounding of the printed gain matrix can cause.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crident.signals.gamma import gamma_range, gamma_range_envelope, low_gain_direction
+
+# Design inputs and printed results, transcribed from the thesis text.
+CASES: tuple[dict[str, Any], ...] = (
+    {
+        "equation": "(2.78)",
+        "plant": "Model0 (2.46)-(2.47)",
+        "K": [[87.8, -86.4], [108.2, -109.6]],  # (2.47), exact model coefficients
+        "direction": None,  # exact low-gain direction, 2nd column of V in (2.48)
+        "direction_label": "v_low (2.48)",
+        "thesis": [56.68, 88.60],  # (2.78)
+        "K_decimals": None,  # K is the exact model, no rounding
+        "note": "",
+    },
+    {
+        "equation": "(2.79)",
+        "plant": "Model0 (2.46)-(2.47)",
+        "K": [[87.8, -86.4], [108.2, -109.6]],  # (2.47)
+        "direction": [1.0, 1.0],
+        "direction_label": "[1 1]",
+        "thesis": [62.21, 77.78],  # (2.79)
+        "K_decimals": None,
+        "note": "",
+    },
+    {
+        "equation": "(2.134)",
+        "plant": "Weischedel-McAvoy ARX gain estimate (2.133)",
+        "K": [[-35.18, 37.60], [-26.09, 28.55]],  # (2.133)
+        "direction": [1.0, 1.0],
+        "direction_label": "[1 1]",
+        "thesis": [11.08, 15.03],  # (2.134)
+        "K_decimals": 2,
+        "note": "text names v = [0.7331 0.6801] ~ [1 1]; only [1 1] reproduces the range",
+    },
+    {
+        "equation": "(4.119)",
+        "plant": "Jacobsen-Skogestad stage 2 gain estimate (4.117)",
+        "K": [[1.4636, -1.4625], [0.9832, -1.0328]],  # (4.117)
+        "direction": None,  # v_2 = [-0.7125 -0.7017] of (4.118)
+        "direction_label": "v_low of (4.117)",
+        "thesis": [29.9906, 63.1574],  # (4.119)
+        "K_decimals": 4,
+        "note": "not reproduced: ours is 1.6 % low at both ends, beyond the rounding of (4.117)",
+    },
+    {
+        "equation": "(4.122)",
+        "plant": "Jacobsen-Skogestad stage 3a gain estimate (4.120)",
+        "K": [[0.785, -0.771], [0.966, -0.978]],  # (4.120)
+        "direction": None,  # v_2 = [-0.7070 -0.7072] of (4.121)
+        "direction_label": "v_low of (4.120)",
+        "thesis": [54.25, 84.65],  # (4.122)
+        "K_decimals": 3,
+        "note": "",
+    },
+)
+
+
+def reproduce(out_dir: str | Path | None = None) -> list[dict[str, Any]]:
+    """Compute the five gamma ranges with the thesis values beside them.
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path, optional
+        If given, ``gamma_ranges.json`` and ``gamma_ranges.md`` are written there (created if
+        missing).
+
+    Returns
+    -------
+    list of dict
+        One row per range with keys ``equation``, ``plant``, ``K``, ``direction`` (the direction
+        used, as numbers), ``direction_label``, ``ours`` ``[lo, hi]``, ``thesis`` ``[lo, hi]``,
+        ``abs_diff`` ``[|dlo|, |dhi|]``, ``rounding_envelope`` (``[[lo_min, lo_max], [hi_min,
+        hi_max]]`` over the rounding of the printed K, or ``None`` for an exact K),
+        ``within_envelope`` (bool or ``None``) and ``note``.  All gamma values dimensionless.
+    """
+    rows: list[dict[str, Any]] = []
+    for case in CASES:
+        K = np.array(case["K"], dtype=float)
+        d = low_gain_direction(K) if case["direction"] is None else np.array(case["direction"], float)
+        lo, hi = gamma_range(K, d)
+        th = case["thesis"]
+        env = None
+        inside = None
+        if case["K_decimals"] is not None:
+            (l0, l1), (h0, h1) = gamma_range_envelope(
+                K, case["direction"], half_width=0.5 * 10.0 ** -case["K_decimals"]
+            )
+            env = [[l0, l1], [h0, h1]]
+            inside = bool(l0 <= th[0] <= l1 and h0 <= th[1] <= h1)
+        rows.append(
+            {
+                "equation": case["equation"],
+                "plant": case["plant"],
+                "K": case["K"],
+                "direction": [float(x) for x in d],
+                "direction_label": case["direction_label"],
+                "ours": [lo, hi],
+                "thesis": list(th),
+                "abs_diff": [abs(lo - th[0]), abs(hi - th[1])],
+                "rounding_envelope": env,
+                "within_envelope": inside,
+                "note": case["note"],
+            }
+        )
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "gamma_ranges.json").write_text(json.dumps(rows, indent=2) + "\n")
+        (out / "gamma_ranges.md").write_text(_markdown(rows))
+    return rows
+
+
+def _markdown(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "# Gamma ranges of the modified zippered spectrum (2.76)",
+        "",
+        "| eq. | plant / gain | direction | ours [lo, hi] | thesis [lo, hi] | abs diff | note |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        o, t, a = r["ours"], r["thesis"], r["abs_diff"]
+        lines.append(
+            f"| {r['equation']} | {r['plant']} | {r['direction_label']} | [{o[0]:.4f}, {o[1]:.4f}] | "
+            f"[{t[0]:g}, {t[1]:g}] | [{a[0]:.4f}, {a[1]:.4f}] | {r['note']} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for row in reproduce():
+        print(row["equation"], row["ours"], row["thesis"], row["abs_diff"], row["within_envelope"])
