@@ -1,1 +1,32 @@
-"""crident.plants"""
+"""crident.plants: linear MIMO plants (sums of first-order-plus-dead-time terms) and named case studies.
+
+Main entry points: :class:`LinearPlant` (exact ZOH discretisation with fractional delays, sampled
+and DFT-bin frequency responses, simulation, periodic steady state, gain analysis, python-control
+conversion) and the named plants of the thesis with the registry :data:`PLANTS` / :func:`get_plant`.
+"""
+
+from .linear import LinearPlant, Term, zoh_term_coefficients
+from .named import (
+    PLANTS,
+    get_plant,
+    jacobsen_skogestad,
+    model0,
+    shell_ch3,
+    shell_ch3_modified,
+    shell_fractionator,
+    siso_table10,
+)
+
+__all__ = [
+    "PLANTS",
+    "LinearPlant",
+    "Term",
+    "get_plant",
+    "jacobsen_skogestad",
+    "model0",
+    "shell_ch3",
+    "shell_ch3_modified",
+    "shell_fractionator",
+    "siso_table10",
+    "zoh_term_coefficients",
+]
