@@ -23,6 +23,10 @@ Keys (each layout accepts only the keys that apply to it; any other key is an er
 ``shift`` (``D`` in samples for ``shifted`` and ``prbs``), ``nr`` and ``switch`` (registers and switching
 time in samples, for ``prbs``), ``amplitude``.
 
+Defaults: ``phases = "schroeder"`` (2.112), ``seed = 0``, ``channels = 1``; the other defaults are those of
+the constructors in :mod:`crident.signals.layouts`.  ``T`` is required by every layout (also ``prbs``,
+whose period is ``(2**nr - 1) * switch`` samples).
+
 Outputs: ``DIR/signals.csv`` (header ``k,t_min,u1..um``, exactly one period) and ``DIR/signal.json``
 (the spec, the layout with its lines, the excited lines of each channel with their coefficients, the
 phases and the metrics of every channel).
