@@ -1,1 +1,46 @@
-"""crident.formulations"""
+"""Declarative optimization models assembled from blocks.
+
+A :class:`Formulation` is an ordered set of blocks: a signal block that holds the decision variables
+(:class:`Multisine`), predictor blocks that publish further signals (:class:`LinearSteadyState`,
+:class:`Recursion`), one objective block (:class:`CrestFactor`, :class:`PeakAmplitude`,
+:class:`LpCrestFactor`) and limit blocks (:class:`AmplitudeLimit`, :class:`MoveLimit`).  Every block
+is written once against the small algebra of :mod:`crident.formulations.algebra`, so the same model
+builds into numpy (evaluation, verification), CasADi (Ipopt) and Pyomo.
+"""
+
+from crident.formulations.algebra import CasadiOps, Context, NumpyOps, PyomoOps, SignalInfo
+from crident.formulations.blocks import (
+    AmplitudeLimit,
+    Block,
+    CrestFactor,
+    LinearSteadyState,
+    LpCrestFactor,
+    MoveLimit,
+    Multisine,
+    PeakAmplitude,
+    Recursion,
+)
+from crident.formulations.core import Evaluation, Formulation
+from crident.formulations.named import min_cf_u, min_cf_y, min_max_cf
+
+__all__ = [
+    "AmplitudeLimit",
+    "Block",
+    "CasadiOps",
+    "Context",
+    "CrestFactor",
+    "Evaluation",
+    "Formulation",
+    "LinearSteadyState",
+    "LpCrestFactor",
+    "MoveLimit",
+    "Multisine",
+    "NumpyOps",
+    "PeakAmplitude",
+    "PyomoOps",
+    "Recursion",
+    "SignalInfo",
+    "min_cf_u",
+    "min_cf_y",
+    "min_max_cf",
+]

@@ -1,1 +1,69 @@
-"""crident.solvers"""
+"""The solver registry.
+
+``solve(formulation, solver="auto"|name, starts=..., seed=..., options=...)`` dispatches a
+:class:`crident.formulations.Formulation` to a registered backend and returns a verified
+:class:`Result`.  Registered backends:
+
+``ipopt``
+    CasADi ``nlpsol("ipopt")`` on the model's expression graph, exact derivatives.
+``pyomo``
+    The same model as a Pyomo ``ConcreteModel`` (one ``Block`` per constraint block), solved by Ipopt
+    through the ``.nl`` file read by ``casadi.NlpBuilder().import_nl``; ``backend("pyomo").build(model)``
+    hands the Pyomo model to the user.
+``polya``
+    Guillaume et al. (1991) lp continuation with Levenberg-Marquardt steps and FFT evaluations, for
+    unconstrained min CF(u).
+``polya-ipopt``
+    The constrained variant: p continuation with Ipopt subproblems (Section 8.2 of Chapter 2).
+``clarabel``
+    Convex (linear/quadratic) models, with the structure read off the CasADi graph.
+"""
+
+from crident.solvers.base import (
+    STATUSES,
+    Backend,
+    RawSolution,
+    Result,
+    SolverError,
+    available,
+    backend,
+    choose,
+    register,
+    solve,
+)
+from crident.solvers.ipopt import IpoptBackend
+
+register("ipopt", IpoptBackend)
+
+try:  # optional backends register themselves when their modules import
+    from crident.solvers.pyomo_backend import PyomoBackend
+
+    register("pyomo", PyomoBackend)
+except ModuleNotFoundError:  # pragma: no cover
+    pass
+try:
+    from crident.solvers.clarabel_backend import ClarabelBackend
+
+    register("clarabel", ClarabelBackend)
+except ModuleNotFoundError:  # pragma: no cover
+    pass
+try:
+    from crident.solvers.polya_backend import PolyaBackend, PolyaIpoptBackend
+
+    register("polya", PolyaBackend)
+    register("polya-ipopt", PolyaIpoptBackend)
+except ModuleNotFoundError:  # pragma: no cover
+    pass
+
+__all__ = [
+    "STATUSES",
+    "Backend",
+    "RawSolution",
+    "Result",
+    "SolverError",
+    "available",
+    "backend",
+    "choose",
+    "register",
+    "solve",
+]

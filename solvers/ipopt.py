@@ -1,0 +1,129 @@
+"""The ``ipopt`` backend: CasADi ``nlpsol("ipopt")`` on the model's expression graph.
+
+Derivatives are exact (CasADi's algorithmic differentiation).  The compiled solver is cached on the
+formulation, so a multistart builds the graph once.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from crident.formulations.algebra import CasadiOps, Context
+from crident.formulations.core import Formulation
+from crident.solvers.base import Backend, RawSolution
+
+IPOPT_STATUS = {
+    "Solve_Succeeded": "optimal",
+    "Solved_To_Acceptable_Level": "acceptable",
+    "Infeasible_Problem_Detected": "infeasible",
+    "Maximum_Iterations_Exceeded": "max_iter",
+    "Maximum_CpuTime_Exceeded": "max_iter",
+    "Maximum_WallTime_Exceeded": "max_iter",
+}
+
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "ipopt.print_level": 0,
+    "print_time": False,
+    "ipopt.sb": "yes",
+    "ipopt.tol": 1e-8,
+    "ipopt.constr_viol_tol": 1e-8,
+    "ipopt.max_iter": 3000,
+}
+
+
+def ipopt_status(return_status: str, success: bool) -> str:
+    """Normalised status of an Ipopt return status (see :data:`crident.solvers.base.STATUSES`)."""
+    if return_status in IPOPT_STATUS:
+        return IPOPT_STATUS[return_status]
+    return "optimal" if success else "failed"
+
+
+@dataclass
+class CompiledNLP:
+    """A CasADi NLP with its bounds and the map between the flat vector and named variables."""
+
+    solver: Any
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    layout: list[tuple[str, int, int]]  # (name, start, size)
+    ctx: Context
+    build_seconds: float
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        x = np.zeros(int(self.lbx.size))
+        for name, a, n in self.layout:
+            x[a : a + n] = np.asarray(values[name], dtype=float).reshape(-1)
+        return x
+
+    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        return {name: x[a : a + n].copy() for name, a, n in self.layout}
+
+
+def compile_casadi(formulation: Formulation, options: dict[str, Any] | None = None,
+                   plugin: str = "ipopt") -> CompiledNLP:
+    """Build the formulation into CasADi and create the ``nlpsol`` (cached per option set)."""
+    import casadi as ca
+
+    opts = {**DEFAULT_OPTIONS, **(options or {})}
+    key = ("casadi", plugin, repr(sorted(opts.items())))
+    cache = formulation._cache
+    if key in cache:
+        return cache[key]
+    t0 = time.perf_counter()
+    ctx = formulation.build(CasadiOps("MX"))
+    layout, lbx, ubx, xs = [], [], [], []
+    pos = 0
+    for name, spec in ctx.variables.items():
+        layout.append((name, pos, spec.size))
+        pos += spec.size
+        lbx.append(spec.lb)
+        ubx.append(spec.ub)
+        xs.append(ctx.var_expr[name])
+    g = ca.vertcat(*[c.lhs for c in ctx.constraints]) if ctx.constraints else ca.MX(0, 1)
+    lbg = np.concatenate([np.full(c.size, -np.inf) if c.kind == "le" else c.bound for c in ctx.constraints]
+                         ) if ctx.constraints else np.zeros(0)
+    ubg = np.concatenate([c.bound for c in ctx.constraints]) if ctx.constraints else np.zeros(0)
+    nlp = {"x": ca.vertcat(*xs), "f": ctx.objective, "g": g}
+    solver = ca.nlpsol("crident_nlp", plugin, nlp, opts)
+    comp = CompiledNLP(solver, np.concatenate(lbx), np.concatenate(ubx), lbg, ubg, layout, ctx,
+                       time.perf_counter() - t0)
+    cache[key] = comp
+    return comp
+
+
+class IpoptBackend(Backend):
+    """Ipopt through CasADi ``nlpsol`` with exact derivatives.
+
+    Options are passed to ``nlpsol`` as given (``"ipopt.max_iter"``, ``"ipopt.tol"``, ``"expand"``...);
+    defaults: :data:`DEFAULT_OPTIONS`.
+    """
+
+    name = "ipopt"
+    accepts_text = "any smooth formulation (every block of crident.formulations)"
+
+    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        return True, ""
+
+    def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
+                   options: dict[str, Any]) -> RawSolution:
+        comp = compile_casadi(formulation, options)
+        t0 = time.perf_counter()
+        sol = comp.solver(x0=comp.pack(x0), lbx=comp.lbx, ubx=comp.ubx, lbg=comp.lbg, ubg=comp.ubg)
+        secs = time.perf_counter() - t0
+        st = comp.solver.stats()
+        rs = str(st.get("return_status", ""))
+        return RawSolution(
+            values=comp.unpack(np.asarray(sol["x"]).reshape(-1)),
+            status=ipopt_status(rs, bool(st.get("success", False))),
+            iterations=int(st.get("iter_count", 0)),
+            seconds=secs,
+            message=rs,
+            stats={"build_seconds": comp.build_seconds},
+        )
