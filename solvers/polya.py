@@ -64,6 +64,11 @@ from crident.signals.layout import Layout
 __all__ = ["PolyaResult", "polya_min_cf", "p_schedule", "schroeder_phases", "channel_components"]
 
 SCHEDULES = ("guillaume", "braun")
+SOLVES = ("auto", "dense", "cg")
+CG_MIN_LINES = 250
+"""``solve="auto"`` uses conjugate gradients for a component of ``n > CG_MIN_LINES`` variable lines
+when also ``n^2 > 10 Ns`` (forming and factorising the dense ``n x n`` system then costs more than the
+FFT matvecs); measured crossover near ``n = 300`` at ``Ns = 8192``."""
 
 
 @dataclass
@@ -355,6 +360,9 @@ class _Component:
         self.flat_pos = np.concatenate(flat_pos)
         self.flat_line = np.concatenate(flat_line)
         self.flat_coef = np.concatenate(flat_coef)
+        self.flat_ch = np.concatenate([np.full(pc[0].size, c, dtype=int) for c, pc in enumerate(self.per_ch)])
+        self.flat_i = np.concatenate([pc[1] for pc in self.per_ch])
+        self.flat_z = np.concatenate([pc[2] for pc in self.per_ch])
         self.fixed_flat = (fixed_spec / rms[None, :]).reshape(-1)
 
     def signals(self, phi: np.ndarray) -> np.ndarray:
@@ -363,6 +371,44 @@ class _Component:
         X[self.flat_pos] += self.flat_coef * np.exp(1j * phi[self.flat_line])
         u = np.fft.irfft(X.reshape(self.nf, self.nch), n=self.Ns, axis=0)
         return u
+
+    def grad_op(
+        self, phi: np.ndarray, v: np.ndarray, p: float, M: float
+    ) -> tuple[np.ndarray, np.ndarray, Any]:
+        """Gradient, diagonal of the Gauss-Newton matrix, and its matvec ``x -> H x`` (two FFTs/channel).
+
+        Same ``H`` as :meth:`grad_hess`, never formed: ``H x = p(p-1)/M^2 J^T (w2 * (J x))`` where
+        ``J x`` is one ``irfft`` and ``J^T r`` one ``rfft`` per channel.
+        """
+        Ns, nf, nch = self.Ns, self.nf, self.nch
+        w2 = np.abs(v) ** (p - 2.0)
+        W1 = np.fft.rfft(w2 * v, axis=0).reshape(-1)
+        W2 = np.fft.fft(w2, axis=0)
+        e = np.exp(1j * phi[self.flat_line])
+        zq = self.flat_z * e  # per (line, channel) pair: a e^{j(phi + theta)} / r
+        g = -np.bincount(self.flat_line, np.imag(zq * np.conj(W1[self.flat_pos])), minlength=self.n)
+        g *= p / M
+        # diag: 1/2 sum |z|^2 W2[0] - Re(z^2 W2c[2i])
+        W2q0 = W2[0, self.flat_ch].real
+        W2q2 = np.conj(W2[np.mod(2 * self.flat_i, Ns), self.flat_ch])
+        dq = 0.5 * (np.abs(zq) ** 2 * W2q0 - np.real(zq * zq * W2q2))
+        fac = p * (p - 1.0) / (M * M)
+        diag = fac * np.bincount(self.flat_line, dq, minlength=self.n)
+        xcoef = 1j * self.flat_coef * e
+        pos, line = self.flat_pos, self.flat_line
+        zconj = np.conj(zq)
+
+        def matvec(x: np.ndarray) -> np.ndarray:
+            X = np.zeros(nf * nch, dtype=complex)
+            X[pos] = xcoef * x[line]
+            r = np.fft.irfft(X.reshape(nf, nch), n=Ns, axis=0)
+            r *= w2
+            R = np.fft.rfft(r, axis=0).reshape(-1)[pos]
+            out = np.bincount(line, np.imag(zconj * R), minlength=self.n)
+            out *= fac
+            return out
+
+        return g, diag, matvec
 
     def grad_hess(self, phi: np.ndarray, v: np.ndarray, p: float, M: float) -> tuple[np.ndarray, np.ndarray]:
         """Gradient and Gauss-Newton matrix of ``sum_c sum_k |v_c(k)|^p`` in the phases.
@@ -413,6 +459,36 @@ def _lp_objective(v: np.ndarray, p: float, guard: bool = False) -> float:
     return float(np.sum(a**p))
 
 
+def _pcg(
+    matvec: Any, b: np.ndarray, shift: np.ndarray, precond: np.ndarray, rtol: float, maxit: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobi-preconditioned CG for ``(H + diag(shift)) x = b``; returns ``x`` and ``H x``."""
+    x = np.zeros_like(b)
+    Ax = np.zeros_like(b)
+    r = b.copy()
+    z = r / precond
+    d = z.copy()
+    rz = r @ z
+    bnorm = math.sqrt(b @ b)
+    for _ in range(maxit):
+        Ad = matvec(d) + shift * d
+        dAd = d @ Ad
+        if not dAd > 0:
+            break
+        alpha = rz / dAd
+        x += alpha * d
+        Ax += alpha * Ad
+        r -= alpha * Ad
+        if math.sqrt(r @ r) <= rtol * bnorm:
+            break
+        z = r / precond
+        rz_new = r @ z
+        d *= rz_new / rz
+        d += z
+        rz = rz_new
+    return x, Ax - shift * x
+
+
 def _solve_component(
     comp: _Component,
     phi0: np.ndarray,
@@ -420,6 +496,7 @@ def _solve_component(
     max_iter: int,
     tol: float,
     patience: int | None,
+    use_cg: bool = False,
 ) -> tuple[np.ndarray, float, list[float], int, float, float]:
     """Run the continuation on one component.
 
@@ -438,31 +515,42 @@ def _solve_component(
     lam = 1e-3
     if comp.n == 0:
         return best_phi, best_cf, [best_cf] * len(ps), 0, p_last, cf0
+
+    def model(phi: np.ndarray, v: np.ndarray, p: float, M: float) -> tuple[np.ndarray, Any, np.ndarray]:
+        if use_cg:
+            g, d, mv = comp.grad_op(phi, v, p, M)
+            return g, mv, d
+        g, H = comp.grad_hess(phi, v, p, M)
+        return g, H, H.diagonal().copy()
+
     for p in ps:
         p = float(p)
         p_last = p
         cf_before = best_cf
         v = y / M
         F = _lp_objective(v, p)
-        g, H = comp.grad_hess(phi, v, p, M)
+        g, H, d = model(phi, v, p, M)
         nu = 2.0
         lam = max(lam, 1e-6)
         for _ in range(max_iter):
             steps += 1
-            d = H.diagonal().copy()
             dmax = float(d.max())
             if not dmax > 0:
                 break
-            np.maximum(d, 1e-8 * dmax, out=d)
-            A = H.copy()
-            A.flat[:: comp.n + 1] += lam * d
-            _, delta, info = _dposv(A, g, lower=0, overwrite_a=1, overwrite_b=0)
-            if info != 0:
-                lam *= nu
-                nu *= 2.0
-                continue
-            delta = -delta
-            pred = -(g @ delta + 0.5 * delta @ (H @ delta))
+            dd = np.maximum(d, 1e-8 * dmax)
+            if use_cg:
+                delta, Hdelta = _pcg(H, -g, lam * dd, (1.0 + lam) * dd, rtol=0.05, maxit=60)
+            else:
+                A = H.copy()
+                A.flat[:: comp.n + 1] += lam * dd
+                _, delta, info = _dposv(A, g, lower=0, overwrite_a=1, overwrite_b=0)
+                if info != 0:
+                    lam *= nu
+                    nu *= 2.0
+                    continue
+                delta = -delta
+                Hdelta = H @ delta
+            pred = -(g @ delta + 0.5 * delta @ Hdelta)
             phi_t = phi + delta
             y_t = comp.signals(phi_t)
             F_t = _lp_objective(y_t / M, p, guard=True)
@@ -479,7 +567,7 @@ def _solve_component(
                     break
                 v = y / M
                 F = _lp_objective(v, p)
-                g, H = comp.grad_hess(phi, v, p, M)
+                g, H, d = model(phi, v, p, M)
             else:
                 lam *= nu
                 nu *= 2.0
@@ -509,6 +597,7 @@ def polya_min_cf(
     patience: int | None = 3,
     workers: int | None = None,
     blas_threads: int | None = 1,
+    solve: str = "auto",
 ) -> PolyaResult:
     """Minimise the crest factor of a layout's signals over the phases of its lines (Pólya / LM).
 
@@ -546,6 +635,11 @@ def polya_min_cf(
         Threads over which independent components are spread (>= 1).  ``None``: one per core when
         at least two components have >= 100 lines, else 1 (threads cost more than they save on
         small problems).
+    solve : {"auto", "dense", "cg"}
+        How the damped system ``(H + lambda D) delta = -g`` is solved: ``"dense"`` forms ``H`` by the
+        product-to-sum FFT formula and factorises it (Cholesky); ``"cg"`` never forms it and runs
+        Jacobi-preconditioned conjugate gradients (relative residual 0.05, at most 60 iterations)
+        with FFT matvecs; ``"auto"`` picks ``"cg"`` for large components (see :data:`CG_MIN_LINES`).
     blas_threads : int or None
         OpenBLAS threads while solving (default 1, the fastest for these small dense systems;
         ``None`` leaves the setting alone).
@@ -563,6 +657,8 @@ def polya_min_cf(
         (their combined power, hence ``rms``, would depend on the phases).
     """
     t_start = time.perf_counter()
+    if solve not in SOLVES:
+        raise ValueError(f"solve must be one of {SOLVES}, got {solve!r}")
     if blas_threads is not None and (
         isinstance(blas_threads, bool) or int(blas_threads) != blas_threads or blas_threads < 1
     ):
@@ -623,7 +719,8 @@ def polya_min_cf(
 
     def run(job: tuple[tuple[int, ...], _Component]) -> tuple[Any, ...]:
         comp = job[1]
-        return _solve_component(comp, phi_start[comp.var_lines], ps, max_iter, tol, patience)
+        use_cg = solve == "cg" or (solve == "auto" and comp.n > CG_MIN_LINES and comp.n**2 > 10 * comp.Ns)
+        return _solve_component(comp, phi_start[comp.var_lines], ps, max_iter, tol, patience, use_cg)
 
     if workers is None:
         big = sum(1 for j in jobs if j[1].n >= 100)

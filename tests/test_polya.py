@@ -194,6 +194,35 @@ def test_gradient_and_gauss_newton_matrix_match_direct_formulas():
     np.testing.assert_allclose(H, H_direct, rtol=1e-6, atol=1e-6 * np.abs(H).max())
 
 
+@pytest.mark.parametrize("solve", ["dense", "cg"])
+def test_dense_and_cg_solves_both_improve(solve):
+    lay = zippered(256, 2, 20, 20)
+    phi0 = schroeder_phases(lay)
+    cf0 = exact_cf(lay, phi0)
+    res = polya_min_cf(lay, phases0=phi0, solve=solve)
+    np.testing.assert_allclose(res.cf, exact_cf(lay, res.phases), rtol=1e-12)
+    assert np.all(res.cf < cf0 - 0.2)
+    assert res.cf_max < 1.45
+
+
+def test_cg_matvec_matches_dense_matrix():
+    rng = np.random.default_rng(3)
+    lay = correlated(64, 9, seed=5)
+    phi = rng.uniform(0, 2 * np.pi, 9)
+    u = lay.synthesize(phi)
+    rms = np.sqrt(np.mean(u**2, axis=0))
+    comp = _Component(64, (0, 1), np.arange(9), lay.indices, lay.coefficient_matrix(),
+                      np.zeros((33, 2), complex), rms)
+    y = comp.signals(phi)
+    M = float(np.max(np.abs(y)))
+    g, H = comp.grad_hess(phi, y / M, 10.0, M)
+    g2, d, mv = comp.grad_op(phi, y / M, 10.0, M)
+    x = rng.standard_normal(9)
+    np.testing.assert_allclose(g2, g, rtol=1e-10, atol=1e-12 * np.abs(g).max())
+    np.testing.assert_allclose(d, np.diag(H), rtol=1e-10)
+    np.testing.assert_allclose(mv(x), H @ x, rtol=1e-10, atol=1e-12 * np.abs(H).max())
+
+
 def test_nyquist_line_phase_kept_and_scales_used():
     lines = tuple(Line(k, "primary", (0,), (1.0,), (0.0,)) for k in range(1, 8)) + (
         Line(8, "snow", (0,), (1.0,), (0.0,), bounds=(0.0, 2.0)),
@@ -266,6 +295,7 @@ def test_crest_factors_helper():
         ({"patience": 0}, "patience"),
         ({"workers": 0}, "workers"),
         ({"blas_threads": 0}, "blas_threads"),
+        ({"solve": "lu"}, "solve"),
     ],
 )
 def test_input_validation(kwargs, match):
