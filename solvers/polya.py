@@ -39,8 +39,11 @@ Numerics
   Levenberg-Marquardt damping absorbs.
 * To avoid overflow the signals are normalised, ``v_c = u_c / (r_c M)`` with ``M`` the current worst
   crest factor of the component, so that ``max |v| = 1`` and ``1 <= F_p <= m Ns``.
-* The damped system ``(H + lambda D) delta = -g`` (``D`` = diagonal of ``H``, floored) is solved by a
-  dense Cholesky factorisation per component; the damping follows Nielsen's gain-ratio rule.
+* The damped system ``(H + lambda D) delta = -g`` (``D`` = diagonal of ``H``, floored) is solved per
+  component, by a dense Cholesky factorisation (small components) or by Jacobi-preconditioned
+  conjugate gradients whose matvecs ``H x = p(p-1)/M^2 J^T (w2 * J x)`` cost one ``irfft`` and one
+  ``rfft`` per channel (large components, ``n`` beyond a few hundred lines at ``Ns = 8192``); the
+  damping follows Nielsen's gain-ratio rule.  OpenBLAS is held to one thread while solving.
 * The exact crest factor of every accepted iterate is tracked and the best one returned.
 """
 
