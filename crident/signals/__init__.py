@@ -1,1 +1,76 @@
-"""Signals: grids, layouts, synthesis, PRBS, guidelines and metrics."""
+"""Signals: frequency grids, spectrum layouts, synthesis, PRBS, design guidelines and metrics.
+
+Layouts (:mod:`~crident.signals.layouts`) are plain data (:class:`Layout` of :class:`Line`) listing per
+channel the lines, their role and coefficients; :func:`synthesize` turns a layout with phases into one
+exact period of the time signals.  Guidelines (:mod:`~crident.signals.guidelines`) turn prior knowledge
+(time constants, alpha, beta) into a design (ns, T, Ns, ...) with a report of every inequality.
+"""
+
+from crident.signals.gamma import gamma_range, low_gain_direction, output_gammas, scaled_direction
+from crident.signals.guidelines import (
+    Design,
+    Inequality,
+    InfeasibleDesignError,
+    bandwidth,
+    design,
+    prbs_design,
+    shifted_design,
+    zippered_design,
+)
+from crident.signals.layout import ROLES, Layout, Line, frequency_grid
+from crident.signals.layouts import LAYOUTS, flat, modified_zippered, notch, shifted, zippered
+from crident.signals.metrics import (
+    autocorrelation,
+    crest_factor,
+    cross_power_spectrum,
+    crosscorrelation,
+    friendliness_index,
+    max_move,
+    pips,
+    power_spectrum,
+    signal_metrics,
+    snr_db,
+)
+from crident.signals.prbs import prbs_sequence, prbs_signal
+from crident.signals.synthesis import random_phases, schroeder_phases, synthesize, zero_phases
+
+__all__ = [
+    "LAYOUTS",
+    "ROLES",
+    "Design",
+    "Inequality",
+    "InfeasibleDesignError",
+    "Layout",
+    "Line",
+    "autocorrelation",
+    "bandwidth",
+    "crest_factor",
+    "cross_power_spectrum",
+    "crosscorrelation",
+    "design",
+    "flat",
+    "frequency_grid",
+    "friendliness_index",
+    "gamma_range",
+    "low_gain_direction",
+    "max_move",
+    "modified_zippered",
+    "notch",
+    "output_gammas",
+    "pips",
+    "power_spectrum",
+    "prbs_design",
+    "prbs_sequence",
+    "prbs_signal",
+    "random_phases",
+    "scaled_direction",
+    "schroeder_phases",
+    "shifted",
+    "shifted_design",
+    "signal_metrics",
+    "snr_db",
+    "synthesize",
+    "zero_phases",
+    "zippered",
+    "zippered_design",
+]

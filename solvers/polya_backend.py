@@ -1,0 +1,162 @@
+"""The Pólya backends.
+
+``polya``
+    Guillaume et al. (1991): lp-norm continuation with Levenberg-Marquardt steps and FFT evaluations
+    (:func:`crident.solvers.polya.polya_min_cf`), for *unconstrained* min CF(u) over the phases of a
+    multisine of fixed power.
+``polya-ipopt``
+    The constrained variant of Section 8.2: the same continuation in ``p``, each lp problem (with every
+    limit block of the model) solved by Ipopt warm-started from the previous one, then a last Ipopt
+    solve of the exact epigraph crest-factor model from the lp solution.  It accepts any formulation
+    whose objective is a :class:`~crident.formulations.CrestFactor` with ``aggregate="max"``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from crident.formulations.blocks import CrestFactor, LinearSteadyState, LpCrestFactor, Multisine
+from crident.formulations.core import Formulation
+from crident.solvers.base import Backend, RawSolution
+from crident.solvers.ipopt import IpoptBackend
+
+
+def _cf_targets(formulation: Formulation, signals: dict[str, np.ndarray]) -> np.ndarray:
+    obj = formulation.objective
+    assert isinstance(obj, CrestFactor)
+    cfs = []
+    for s in obj.signals:
+        x = signals[s]
+        sel = range(x.shape[1]) if obj.channels is None or s not in obj.channels else obj.channels[s]
+        for c in sel:
+            col = x[:, c]
+            cfs.append(float(np.max(np.abs(col)) / np.sqrt(np.mean(col * col))))
+    return np.asarray(cfs)
+
+
+class PolyaBackend(Backend):
+    """Unconstrained min CF(u) by lp continuation (Guillaume et al., 1991).
+
+    Options are passed to :func:`~crident.solvers.polya.polya_min_cf` (``schedule``, ``p_max``,
+    ``max_iter``, ``tol``, ...); ``start="x0"`` (default) starts from the registry's start point (random
+    phases from the seed), ``start="schroeder"`` from Schroeder phases.
+    """
+
+    name = "polya"
+    accepts_text = ("unconstrained min CF(u): a Multisine with free phases (fixed power), a CrestFactor "
+                    "objective on that signal only, no limit blocks, at most linear predictor blocks")
+
+    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        sig = formulation.signal
+        if not isinstance(sig, Multisine) or sig.free != "phases":
+            return False, "its signal block is not a Multisine with free='phases'"
+        obj = formulation.objective
+        if not isinstance(obj, CrestFactor) or tuple(obj.signals) != (sig.name,):
+            return False, f"its objective is not a CrestFactor on the multisine signal {sig.name!r} alone"
+        if obj.channels is not None:
+            return False, "its crest-factor objective selects channels"
+        if formulation.limits or formulation.extra:
+            return False, "it has limit blocks (use 'ipopt', 'pyomo' or 'polya-ipopt')"
+        if any(not isinstance(b, LinearSteadyState) for b in formulation.outputs):
+            return False, "it has predictor blocks other than LinearSteadyState"
+        if not sig.fixed_power:
+            return False, "two lines share a harmonic on one channel (the channel power is not phase-invariant)"
+        return True, ""
+
+    def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
+                   options: dict[str, Any]) -> RawSolution:
+        from crident.solvers.polya import polya_min_cf
+
+        sig = formulation.signal
+        assert isinstance(sig, Multisine)
+        opts = dict(options)
+        start = opts.pop("start", "x0")
+        if start not in ("x0", "schroeder"):
+            raise ValueError(f"polya option start must be 'x0' or 'schroeder', got {start!r}")
+        phase_name = f"{sig.name}.phase"
+        phases0 = "schroeder" if start == "schroeder" else np.asarray(x0[phase_name], dtype=float)
+        res = polya_min_cf(sig.layout, phases0=phases0, **opts)
+        values = {k: np.asarray(v, dtype=float).copy() for k, v in x0.items()}
+        values[phase_name] = np.asarray(res.phases, dtype=float)
+        cfs = _cf_targets(formulation, {sig.name: res.signals})
+        obj = formulation.objective
+        assert isinstance(obj, CrestFactor)
+        values[f"{obj.name}.t"] = np.array([cfs.max()]) if obj.aggregate == "max" else cfs
+        return RawSolution(values=values, status="optimal", iterations=int(res.iterations),
+                           seconds=float(res.seconds), message=f"p_final={res.p_final:g}",
+                           stats={"history": res.history, "cf_start": res.cf_start})
+
+
+class PolyaIpoptBackend(Backend):
+    """Constrained Pólya continuation: lp problems with every limit, each solved by Ipopt.
+
+    Options: ``schedule`` (sequence of even ``p``, default ``(4, 8, 16, 32, 64)``), ``reference``
+    (scale of the lp surrogate, default: the start's worst crest factor, fixed for the formulation),
+    and any ``ipopt`` backend option (prefixed as for ``nlpsol``, e.g. ``"ipopt.max_iter"``).
+    """
+
+    name = "polya-ipopt"
+    accepts_text = "formulations whose objective is a CrestFactor with aggregate='max' (any limits, any predictor)"
+
+    def __init__(self) -> None:
+        self._ipopt = IpoptBackend()
+
+    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        obj = formulation.objective
+        if not isinstance(obj, CrestFactor) or obj.aggregate != "max":
+            return False, "its objective is not a CrestFactor with aggregate='max'"
+        if obj.channels is not None:
+            return False, "its crest-factor objective selects channels"
+        return True, ""
+
+    def _lp_formulation(self, formulation: Formulation, p: int, reference: float) -> Formulation:
+        key = ("polya-lp", p, reference)
+        if key not in formulation._cache:
+            obj = formulation.objective
+            assert isinstance(obj, CrestFactor)
+            formulation._cache[key] = Formulation(
+                formulation.signal, formulation.outputs,
+                LpCrestFactor(obj.signals, p=p, reference=reference, name=obj.name + "_lp"),
+                formulation.limits, formulation.extra, name=f"{formulation.name} [l{p}]")
+        return formulation._cache[key]
+
+    def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
+                   options: dict[str, Any]) -> RawSolution:
+        opts = dict(options)
+        schedule: Sequence[int] = tuple(int(p) for p in opts.pop("schedule", (4, 8, 16, 32, 64)))
+        for p in schedule:
+            if p < 2 or p % 2:
+                raise ValueError(f"polya-ipopt schedule entries must be even integers >= 2, got {p}")
+        ref = opts.pop("reference", None)
+        if ref is None:
+            ref = formulation._cache.get("polya-reference")
+            if ref is None:
+                ev = formulation.evaluate(x0)
+                ref = float(np.round(max(1.0, _cf_targets(formulation, ev.signals).max()), 1))
+                formulation._cache["polya-reference"] = ref
+        t0 = time.perf_counter()
+        values = {k: np.asarray(v, dtype=float).copy() for k, v in x0.items()}
+        iters = 0
+        history = []
+        for p in schedule:
+            fp = self._lp_formulation(formulation, p, float(ref))
+            start = {k: v for k, v in values.items() if k in fp.variable_specs()}
+            raw = self._ipopt.solve_once(fp, start, opts)
+            iters += raw.iterations
+            values.update(raw.values)
+            ev = fp.evaluate(raw.values)
+            history.append((p, float(_cf_targets(formulation, ev.signals).max()), raw.status))
+        # the exact epigraph model from the lp solution
+        ev = formulation.evaluate({**x0, **values})
+        obj = formulation.objective
+        assert isinstance(obj, CrestFactor)
+        values[f"{obj.name}.t"] = np.array([_cf_targets(formulation, ev.signals).max()])
+        final = self._ipopt.solve_once(formulation, {**x0, **values}, opts)
+        iters += final.iterations
+        return RawSolution(values=final.values, status=final.status, iterations=iters,
+                           seconds=time.perf_counter() - t0, message=final.message,
+                           stats={"history": history})
