@@ -347,8 +347,9 @@ class Context:
         self.constraints: list[ConstraintSpec] = []
         self.objective: Any = None
         self.objective_block: str | None = None
-        self.data: dict[str, Any] = {}
+        self.data: dict[Any, Any] = {}
         self.block = ""
+        self.lift_signals = False
 
     @property
     def numeric(self) -> bool:
@@ -417,12 +418,37 @@ class Context:
         self.objective = expr
         self.objective_block = self.block
 
-    def set_signal(self, name: str, expr: Any, info: SignalInfo) -> None:
-        """Publish a signal (array ``(N, channels)``) under ``name`` for later blocks."""
+    def set_signal(self, name: str, expr: Any, info: SignalInfo, liftable: bool = True) -> None:
+        """Publish a signal (array ``(N, channels)``) under ``name`` for later blocks.
+
+        When the context lifts signals (``lift_signals``; see :class:`Formulation`), a liftable
+        signal becomes a variable tied to its expression by equality constraints (:meth:`lift`).
+        """
         if name in self.signals:
             raise ValueError(f"signal {name!r} is defined twice")
+        if liftable and self.lift_signals:
+            expr = self.lift(f"{name}_samples", expr)
         self.signals[name] = expr
         self.signal_info[name] = info
+
+    def lift(self, name: str, expr: Any) -> Any:
+        """Replace a 2-D expression by a new variable ``V`` of the same shape and the equality
+        ``V == expr``; returns ``V``.
+
+        Lifting trades dense nonlinear constraint rows for sparse ones: limits and crest-factor rows on
+        a lifted signal touch one or two variables each, and only the defining equalities are dense.
+        For Ipopt this keeps the KKT factorisation cheap on long signals with many limits.
+        """
+        nr, nc = self.ops.nrows(expr), self.ops.ncols(expr)
+        value = expr
+
+        def init(_rng: np.random.Generator, _ctx: Context) -> np.ndarray:
+            return np.asarray(value, dtype=float).reshape(-1, order="F")
+
+        v = self.variable(name, nr * nc, init=init)
+        V = self.ops.hstack([v[c * nr : (c + 1) * nr, :] for c in range(nc)])
+        self.add_eq(f"{name}_definition", V - expr, 0.0)
+        return V
 
     def signal(self, name: str) -> Any:
         """A published signal; a clear error names the known ones."""

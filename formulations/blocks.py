@@ -104,9 +104,12 @@ class Multisine(Block):
 
     @property
     def fixed_power(self) -> bool:
-        """True when no amplitude is a decision variable and no two lines share a bin on a channel
-        (the power of every channel is then independent of the phases)."""
-        return "snow" not in self.features and _bins_unique(self.layout)
+        """True when no amplitude is a decision variable, no two lines share a bin on a channel and no
+        line with a free phase sits on the Nyquist bin (whose power ``A^2 cos^2(phi)`` depends on its
+        phase): the power of every channel is then independent of the phases."""
+        L = self.layout
+        nyquist_free = "phases" in self.features and bool(np.any(2 * L.indices == L.Ns))
+        return "snow" not in self.features and not nyquist_free and _bins_unique(L)
 
     def build(self, ctx: Context) -> None:
         L = self.layout
@@ -293,7 +296,8 @@ class Recursion(Block):
         u_past = [ctx.ops.roll(u, j) for j in range(self.nb)]
         rhs = self.f(ctx.ops, y_past, u_past)
         ctx.add_eq("dynamics", y - rhs, 0.0)
-        ctx.set_signal(self.name, y, SignalInfo([f"{self.name}{j + 1}" for j in range(self.outputs)]))
+        ctx.set_signal(self.name, y, SignalInfo([f"{self.name}{j + 1}" for j in range(self.outputs)]),
+                       liftable=False)
 
 
 # -------------------------------------------------------------------------------------- objectives
@@ -522,10 +526,15 @@ class AmplitudeLimit(Block):
     def build(self, ctx: Context) -> None:
         x = ctx.signal(self.signal)
         lo, hi = self.bounds(ctx.ops.ncols(x))
-        if np.all(np.isfinite(hi)):
-            ctx.add_le("upper", x, hi[None, :])
-        if np.all(np.isfinite(lo)):
-            ctx.add_ge("lower", x, lo[None, :])
+        for side, bound in (("upper", hi), ("lower", lo)):
+            sel = np.flatnonzero(np.isfinite(bound))
+            if sel.size == 0:
+                continue
+            xs = x if sel.size == bound.size else ctx.ops.hstack([ctx.ops.column(x, int(c)) for c in sel])
+            if side == "upper":
+                ctx.add_le(side, xs, bound[sel][None, :])
+            else:
+                ctx.add_ge(side, xs, bound[sel][None, :])
 
     def describe(self) -> dict[str, Any]:
         return {"block": "AmplitudeLimit", "signal": self.signal, "max_abs": _j(self.max_abs),

@@ -62,6 +62,9 @@ class Formulation:
         Any further user blocks, built last.
     name : str
         A label for exports.
+    lift : bool
+        Lift published signals to variables with defining equalities (see
+        :meth:`~crident.formulations.algebra.Context.lift`): the same optimum, a sparser model.
 
     Notes
     -----
@@ -77,6 +80,7 @@ class Formulation:
         limits: Sequence[Block] = (),
         blocks: Sequence[Block] = (),
         name: str = "formulation",
+        lift: bool = False,
     ) -> None:
         if isinstance(outputs, Block):
             outputs = [outputs]
@@ -86,13 +90,14 @@ class Formulation:
         self.limits = list(limits)
         self.extra = list(blocks)
         self.name = name
+        self.lift = bool(lift)
+        for b in self.blocks:
+            if not isinstance(b, Block):
+                raise ValueError(f"every part of a Formulation must be a Block, got {type(b).__name__}")
         names = [b.name for b in self.blocks]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"block names must be unique; repeated: {dup} (give the blocks distinct name=...)")
-        for b in self.blocks:
-            if not isinstance(b, Block):
-                raise ValueError(f"every part of a Formulation must be a Block, got {type(b).__name__}")
         self._cache: dict[str, Any] = {}
 
     @property
@@ -114,6 +119,7 @@ class Formulation:
               rng: np.random.Generator | None = None, backend: dict[str, Any] | None = None) -> Context:
         """Build every block into a context of the given realisation."""
         ctx = Context(ops, values=values, rng=rng, backend=backend)
+        ctx.lift_signals = self.lift
         for b in self.blocks:
             ctx.begin_block(b.name)
             b.build(ctx)

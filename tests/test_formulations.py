@@ -198,8 +198,6 @@ def test_crest_factor_constraints_with_phase_dependent_power() -> None:
     assert viol == pytest.approx(eps * rms[j], rel=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: a Nyquist line with a free phase is treated as fixed power "
-                   "(rms assumes cos(phase)=+-1), so the CF epigraph accepts t below the true crest factor")
 def test_nyquist_line_free_phase_crest_factor_is_true_cf() -> None:
     L = Layout(16, 1.0, 1, (Line(1, "primary", (0,), (1.0,), (0.0,)),
                             Line(3, "primary", (0,), (1.0,), (0.0,)),
@@ -447,8 +445,6 @@ def test_amplitude_limit_asymmetric_and_per_channel() -> None:
     assert ev.residuals["diff.lower"] == pytest.approx(max(np.max(-d) - 2.5, 0), abs=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: AmplitudeLimit with an infinite per-channel bound "
-                   "(upper=[0.5, inf]) silently drops the whole family, so channel 1's limit is lost")
 def test_amplitude_limit_with_one_unlimited_channel() -> None:
     L = zippered(2, 32, 1.0, 4)
     f = Formulation(Multisine(L), objective=CrestFactor(("u",)),
@@ -530,8 +526,6 @@ def test_bad_inputs_raise_clear_errors() -> None:
         min_cf_u(L, max_abs_y=1.0)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: Formulation reads b.name before its isinstance(b, Block) check, "
-                   "so a non-block part raises AttributeError instead of the intended ValueError")
 def test_non_block_part_raises_value_error() -> None:
     L = zippered(2, 32, 1.0, 4)
     with pytest.raises(ValueError, match="must be a Block"):

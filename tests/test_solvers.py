@@ -462,8 +462,6 @@ def test_user_block_composes_with_others(f_cfu: Formulation) -> None:
 
 
 # ------------------------------------------------------------------------------------ known bugs
-@pytest.mark.xfail(strict=True, reason="bug: a Nyquist line with a free phase is treated as fixed power, "
-                   "so Ipopt zeroes it and reports a crest factor below the design's true one")
 def test_nyquist_line_objective_is_true_crest_factor() -> None:
     L = Layout(16, 1.0, 1, (Line(1, "primary", (0,), (1.0,), (0.0,)),
                             Line(3, "primary", (0,), (1.0,), (0.0,)),
