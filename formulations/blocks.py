@@ -227,8 +227,11 @@ class LinearSteadyState(Block):
             )
         mats, rms = _response_matrices(L, G)
         y = ctx.ops.hstack([ctx.ops.matmul(M, info["w"]) for M in mats])
+        # Every output mixes all channels: its power is phase-invariant only when each harmonic
+        # carries a single line (one phase), whatever channels that line drives.
+        fixed = info["fixed_power"] and np.unique(L.indices).size == L.n_lines
         ctx.set_signal(self.name, y, SignalInfo([f"{self.name}{j + 1}" for j in range(G.shape[1])],
-                                                rms if info["fixed_power"] else None))
+                                                rms if fixed else None))
 
     def describe(self) -> dict[str, Any]:
         return {"block": "LinearSteadyState", "name": self.name, "input": self.input,

@@ -1,0 +1,164 @@
+"""Shared output code of the reproductions and the ``design`` command.
+
+Conventions (see the package README): ``signals.csv`` has the header ``k,t_min,u1..um,y1..yp[,r1..rm]``
+and exactly one period; JSON rows carry the case, design parameters, constraints, solver, status,
+solve_seconds, metrics per signal {CF, PIPS, max_dx, max, min}, the paper's values and the signals
+file's path.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SIGNAL_ORDER = ("u", "y", "r")
+METRIC_COLUMNS = ("CF", "PIPS", "max_dx", "max", "min")
+
+
+def ordered_signals(signals: Mapping[str, np.ndarray]) -> list[str]:
+    """Signal names in the conventional column order (u, y, r, then any others alphabetically)."""
+    first = [s for s in SIGNAL_ORDER if s in signals]
+    return first + sorted(s for s in signals if s not in SIGNAL_ORDER)
+
+
+def write_signals_csv(path: str | Path, T: float, signals: Mapping[str, np.ndarray]) -> Path:
+    """Write one period of every signal as ``k,t_min,u1..um,y1..yp[,r1..]``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file (parent folders are created).
+    T : float
+        Sampling time in minutes (``t_min = k T``).
+    signals : mapping of str to array
+        Arrays of shape ``(Ns, channels)``, all with the same ``Ns``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    names = ordered_signals(signals)
+    cols = [np.asarray(signals[s], dtype=float).reshape(len(signals[s]), -1) for s in names]
+    Ns = cols[0].shape[0]
+    for s, c in zip(names, cols, strict=True):
+        if c.shape[0] != Ns:
+            raise ValueError(f"signal {s!r} has {c.shape[0]} samples, expected {Ns}")
+    header = ["k", "t_min"] + [f"{s}{j + 1}" for s, c in zip(names, cols, strict=True) for j in range(c.shape[1])]
+    k = np.arange(Ns)
+    data = np.column_stack([k, k * float(T), *cols])
+    fmt = ["%d", "%.10g"] + ["%.17g"] * (data.shape[1] - 2)
+    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=fmt)
+    return path
+
+
+def read_signals_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
+    """Read a ``signals.csv``: the header names and the data array."""
+    path = Path(path)
+    with path.open() as fh:
+        header = fh.readline().strip().split(",")
+    return header, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+def write_json(path: str | Path, obj: Any) -> Path:
+    """Write JSON with NaN/inf turned into null."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_clean(obj), indent=2))
+    return path
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub Markdown table."""
+    def fmt(v: Any) -> str:
+        if v is None:
+            return ""
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        return str(v)
+
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_case(path: str | Path, T: float, signals: Mapping[str, np.ndarray], title: str = "") -> Path:
+    """One figure per case: one cycle in time (left) and the power spectra (right) of every signal."""
+    plt = _plt()
+    names = ordered_signals(signals)
+    fig, axes = plt.subplots(len(names), 2, figsize=(11, 2.6 * len(names)), squeeze=False)
+    for row, s in enumerate(names):
+        x = np.asarray(signals[s], dtype=float)
+        Ns = x.shape[0]
+        t = np.arange(Ns) * T
+        w = 2 * np.pi * np.arange(Ns // 2 + 1) / (Ns * T)
+        X = np.abs(np.fft.rfft(x, axis=0)) ** 2 / Ns
+        for j in range(x.shape[1]):
+            axes[row, 0].step(t, x[:, j], where="post", label=f"{s}{j + 1}", lw=0.9)
+            nz = X[:, j] > 1e-12 * max(X.max(), 1e-300)
+            axes[row, 1].semilogy(w[nz], X[nz, j], ".", ms=4, label=f"{s}{j + 1}")
+        axes[row, 0].set_ylabel(s)
+        axes[row, 0].legend(loc="upper right", fontsize=7)
+        axes[row, 1].legend(loc="upper right", fontsize=7)
+    axes[-1, 0].set_xlabel("time (min)")
+    axes[-1, 1].set_xlabel("frequency (rad/min)")
+    axes[0, 0].set_title("one cycle")
+    axes[0, 1].set_title("power spectrum |X|^2/Ns")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def plot_state_space(path: str | Path, outputs: Mapping[str, np.ndarray], title: str = "") -> Path:
+    """Output state-space plot (y2 against y1) of several cases in one figure (Figure 29)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    markers = ("o", "+", "*", "x", "s", "^")
+    for i, (label, y) in enumerate(outputs.items()):
+        y = np.asarray(y)
+        ax.plot(y[:, 0], y[:, 1], markers[i % len(markers)], ms=4, label=label, alpha=0.8)
+    ax.set_xlabel("y1")
+    ax.set_ylabel("y2")
+    ax.axhline(0, color="0.7", lw=0.5)
+    ax.axvline(0, color="0.7", lw=0.5)
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

@@ -1,0 +1,232 @@
+"""Table 2 of the thesis: open-loop plant-friendly designs for Model0 (Section 8.4 of Chapter 2).
+
+Model0 (2.46), ``P(s) = [[87.8, -86.4], [108.2, -109.6]] / (75 s + 1)``, T = 15 min, Ns = 210,
+``ns = na = 26`` (guideline (2.42)-(2.45) with tau = 75, alpha = 7.5, beta = 3.33), four cases:
+
+1. min CF(u), standard zippered spectrum;
+2. min CF(u), modified zippered spectrum;
+3. min CF(y), modified zippered, ``|du|, |y|, |dy| <= 0.5``;
+4. min max(CF(u), CF(y)), modified zippered, same limits.
+
+Design choices, each a reading of the thesis text:
+
+* Secondary band: "all harmonics in the secondary band possess Fourier coefficient values that are
+  10% of those of the primary".  The Fourier coefficient is ``alpha_i`` of (2.8), so the secondary
+  *amplitude* ratio is ``sqrt(0.1)`` (``coefficient="power"``).  With the amplitude reading (ratio 0.1)
+  the best min CF(u) of case 1 is 1.20 against the table's 1.13; with the power reading it is 1.11.
+* Modified zippered: correlated lines every third grid line (m = 2), ``gamma = 64.5`` with direction
+  [1 1] (2.79), the (m+1)-groups continued through the secondary band (the secondary correlated lines
+  gamma-adjusted too).  This reproduces case 2's input span and move size (0.372 and 0.745 in the
+  table; 0.371 and 0.742 here) where uncorrelated-only secondary lines make case 3 infeasible.
+* Power: the uncorrelated lines have the same amplitude in all four cases (Figure 28: "the levels of
+  power densities for uncorrelated harmonics in both standard and modified zippered spectra are
+  scaled to be identical"), chosen so that the modified zippered input has the rms of case 3 in the
+  table (``max|u1| / CF(u1) = 0.985599 / 3.018388 = 0.3265``).  The thesis does not state its scale;
+  this is the one design input read off the table.  It gives case 1 an input rms of 0.00626 (table:
+  0.00625).
+* y is the exact periodic steady state of the sampled plant (the table's y, for the same u, comes out
+  about 6% smaller in rms: the thesis likely simulated from rest).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crident import formulations as F
+from crident import solvers
+from crident.plants import model0
+from crident.reproduce.common import markdown_table, plot_case, plot_state_space, write_json, write_signals_csv
+from crident.reproduce.paper import table
+from crident.signals import layouts
+from crident.signals.layout import Layout
+
+T = 15.0
+NS = 210
+NS_LINES = 26
+NA_LINES = 26
+GAMMA = 64.5
+SECONDARY = 0.1
+LIMIT = 0.5
+RMS_U_MODIFIED = 0.985599 / 3.018388  # Table 2, case 3: max|u1| / CF(u1)
+
+CASES = ("case1", "case2", "case3", "case4")
+TITLES = {
+    "case1": "min CF(u), standard zippered",
+    "case2": "min CF(u), modified zippered",
+    "case3": "min CF(y), modified zippered",
+    "case4": "min max(CF(u), CF(y)), modified zippered",
+}
+
+
+def _layouts() -> tuple[Layout, Layout]:
+    mod = layouts.modified_zippered(2, NS, T, NS_LINES, na=NA_LINES, gamma=GAMMA, direction=[1.0, 1.0],
+                                    hf=SECONDARY, coefficient="power", secondary="modified")
+    std = layouts.zippered(2, NS, T, NS_LINES, na=NA_LINES, hf=SECONDARY, coefficient="power")
+    u = mod.synthesize(np.zeros(mod.n_lines))
+    scale = RMS_U_MODIFIED / float(np.sqrt(np.mean(u[:, 0] ** 2)))
+    return std.scaled(scale), mod.scaled(scale)
+
+
+def formulation(case: str) -> F.Formulation:
+    """The formulation of one case (``"case1"`` .. ``"case4"``)."""
+    if case not in CASES:
+        raise ValueError(f"case must be one of {CASES}, got {case!r}")
+    std, mod = _layouts()
+    P = model0()
+    lim = {"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT}
+    if case == "case1":
+        return F.Formulation(F.Multisine(std), [F.LinearSteadyState(P)], F.CrestFactor(("u",), aggregate="sum"),
+                             name="min CF(u)", lift=True)
+    if case == "case2":
+        return F.Formulation(F.Multisine(mod), [F.LinearSteadyState(P)], F.CrestFactor(("u",)), name="min CF(u)",
+                             lift=True)
+    if case == "case3":
+        return F.min_cf_y(mod, P, lift=True, **lim)
+    return F.min_max_cf(mod, P, lift=True, **lim)
+
+
+@dataclass
+class Settings:
+    """How hard to search.
+
+    Attributes
+    ----------
+    polya_starts : int
+        Seeded random starts of the Pólya driver for the unconstrained cases 1 and 2 (the best is
+        then polished by Ipopt).
+    ipopt_starts : int
+        Seeded random Ipopt starts for the constrained cases 3 and 4.
+    seed : int
+        Seed of all starts.
+    cases : tuple of str
+        Which cases to run.
+    ipopt_options : dict
+        Options of the Ipopt backend.
+    """
+
+    polya_starts: int = 30
+    ipopt_starts: int = 30
+    seed: int = 0
+    cases: tuple[str, ...] = CASES
+    ipopt_options: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def quick(cls) -> Settings:
+        """A mode for tests and a first look: a few starts."""
+        return cls(polya_starts=4, ipopt_starts=1)
+
+    def set_starts(self, n: int) -> None:
+        """Use ``n`` starts for every case."""
+        self.polya_starts = self.ipopt_starts = int(n)
+
+
+def _best_per_channel_polya(f: F.Formulation, starts: int, seed: int) -> dict[str, np.ndarray]:
+    """Pólya from seeded starts; for channels that share no line, keep each channel's best phases."""
+    from crident.solvers.polya import channel_components, polya_min_cf
+
+    sig = f.signal
+    assert isinstance(sig, F.Multisine)
+    L = sig.layout
+    comps = channel_components(L)
+    best_cf = {c: np.inf for c in comps}
+    phases = np.zeros(L.n_lines)
+    A = L.amplitude_matrix()
+    for i, ss in enumerate(np.random.SeedSequence(seed).spawn(starts)):
+        x0 = f.initial_point(np.random.default_rng(ss))
+        r = polya_min_cf(L, phases0=x0[f"{sig.name}.phase"])
+        for comp in comps:
+            cf = float(np.max(r.cf[list(comp)]))
+            if cf < best_cf[comp]:
+                best_cf[comp] = cf
+                on = np.flatnonzero(np.any(A[:, list(comp)] != 0, axis=1))
+                phases[on] = r.phases[on]
+        del i
+    return {f"{sig.name}.phase": phases}
+
+
+def solve_case(case: str, settings: Settings | None = None) -> solvers.Result:
+    """Solve one case: Pólya multistart + Ipopt polish (cases 1, 2) or Ipopt multistart (3, 4)."""
+    s = settings or Settings()
+    f = formulation(case)
+    if case in ("case1", "case2"):
+        x0 = _best_per_channel_polya(f, s.polya_starts, s.seed)
+        return solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=x0, options=s.ipopt_options)
+    return solvers.solve(f, "ipopt", starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options)
+
+
+def paper_rows() -> dict[str, dict[str, dict[str, float]]]:
+    """Table 2 of the thesis by case and signal."""
+    rows = table("table2_model0_open_loop")["rows"]
+    return {c: {k: v for k, v in r.items() if k in ("u1", "u2", "y1", "y2")} for c, r in zip(CASES, rows, strict=True)}
+
+
+def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
+    """Run the cases and write ``table2.json``, ``table2.md``, ``table2/<case>/signals.csv`` and figures.
+
+    Returns the JSON rows (one per case).
+    """
+    s = settings or Settings()
+    out = Path(out_dir)
+    paper = paper_rows()
+    rows: list[dict[str, Any]] = []
+    ys: dict[str, np.ndarray] = {}
+    it: Sequence[str] = s.cases
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(list(s.cases), desc="table2", unit="case")
+    for case in it:
+        t0 = time.perf_counter()
+        res = solve_case(case, s)
+        secs = time.perf_counter() - t0
+        csv = write_signals_csv(out / "table2" / case / "signals.csv", T, res.signals)
+        plot_case(out / "table2" / case / "signals.png", T, res.signals, title=f"Table 2 {case}: {TITLES[case]}")
+        ys[f"{case}: {TITLES[case]}"] = res.signals["y"]
+        f = res.formulation
+        assert f is not None
+        rows.append({
+            "case": case,
+            "title": TITLES[case],
+            "design": {"plant": "model0 (2.46)", "T": T, "Ns": NS, "ns": NS_LINES, "na": NA_LINES,
+                       "gamma": GAMMA if case != "case1" else None, "secondary_coefficient": SECONDARY,
+                       "layout": f.signal.layout.kind, "n_lines": f.signal.layout.n_lines},  # type: ignore[attr-defined]
+            "constraints": {"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT} if case in ("case3", "case4") else None,
+            "solver": res.solver,
+            "status": res.status,
+            "feasible": res.feasible,
+            "max_residual": res.max_residual,
+            "objective": res.objective,
+            "solve_seconds": secs,
+            "starts": res.starts,
+            "metrics": {k: {m: v[m] for m in ("CF", "PIPS", "max_dx", "max", "min")} for k, v in res.metrics.items()},
+            "paper": paper[case],
+            "signals": str(csv.relative_to(out)),
+        })
+    plot_state_space(out / "table2" / "state_space.png", ys, title="Output state space (Figure 29)")
+    write_json(out / "table2.json", rows)
+    (out / "table2.md").write_text(report_markdown(rows))
+    return rows
+
+
+def report_markdown(rows: list[dict[str, Any]]) -> str:
+    """Markdown table of our metrics beside the paper's, per case and signal."""
+    header = ["case", "signal", "CF", "CF paper", "CF/paper", "PIPS", "PIPS paper", "max_dx", "max_dx paper",
+              "max", "max paper", "min", "min paper"]
+    body = []
+    for r in rows:
+        for sgl in ("u1", "u2", "y1", "y2"):
+            m, p = r["metrics"][sgl], r["paper"][sgl]
+            body.append([r["case"], sgl, m["CF"], p["CF"], m["CF"] / p["CF"], m["PIPS"], p["PIPS"], m["max_dx"],
+                         p["max_dx"], m["max"], p["max"], m["min"], p["min"]])
+    lines = ["# Table 2: Model0 open-loop designs (ours beside the thesis)", "",
+             markdown_table(header, body), "",
+             "Status per case: " + ", ".join(f"{r['case']} {r['status']} (feasible={r['feasible']}, "
+                                            f"max residual {r['max_residual']:.2e}, {r['solve_seconds']:.1f} s)"
+                                            for r in rows), ""]
+    return "\n".join(lines)
