@@ -8,8 +8,9 @@ periodic move and amplitude limits) reads::
     # min max_z CF(y_z) subject to |du| <= 0.5, |y| <= 0.5, |dy| <= 0.5 (Table 2, case 3)
     [plant]
     name = "model0"                  # a registry name (crident.plants.PLANTS) ...
+    # ... or elements[output][input] = [[K, tau, theta], ...]:
     # elements = [[[[87.8, 75.0, 0.0]], [[-86.4, 75.0, 0.0]]],
-    #             [[[108.2, 75.0, 0.0]], [[-109.6, 75.0, 0.0]]]]   # ... or elements[i][j] = [[K, tau, theta], ...]
+    #             [[[108.2, 75.0, 0.0]], [[-109.6, 75.0, 0.0]]]]
 
     [signal]                         # exactly the [signal] table of `crident signal` (no prbs)
     layout = "modified-zippered"
@@ -195,7 +196,8 @@ def _channel_values(v: Any, key: str, n: int, nonneg: bool = False) -> float | l
     if isinstance(v, list):
         vals = [_number(x, f"{key}[{i}]") for i, x in enumerate(v)]
         if len(vals) != n:
-            raise ValueError(f"{key}: must be a scalar or one value per channel ({n}), got {len(vals)} values")
+            raise ValueError(f"{key}: must be a scalar or one value per channel ({n}), "
+                             f"got {len(vals)} values")
         out: float | list[float] = vals
     elif _is_number(v):
         out = _number(v, key)
@@ -263,8 +265,8 @@ def _plant_section(doc: dict[str, Any]) -> Any:
             raise ValueError(f"plant.name: {exc}") from exc
     el = pl["elements"]
     if not isinstance(el, list):
-        raise ValueError(f"plant.elements: must be an array elements[output][input] of [K, tau, theta] terms, "
-                         f"got {_type_name(el)} {el!r}")
+        raise ValueError("plant.elements: must be an array elements[output][input] of [K, tau, theta] "
+                         f"terms, got {_type_name(el)} {el!r}")
     try:
         return LinearPlant(el, name="spec")
     except (ValueError, TypeError) as exc:
@@ -316,10 +318,11 @@ def _limits_section(doc: dict[str, Any], channels: dict[str, int]) -> list[Block
             raise ValueError(f"{key}.signal: missing; allowed: {', '.join(SIGNAL_NAMES)}")
         sig = _string(lim["signal"], f"{key}.signal", SIGNAL_NAMES)
         if sig not in channels:
-            raise ValueError(f"{key}.signal: a limit on 'y' needs a [plant] table (y is the plant's response to u)")
+            raise ValueError(f"{key}.signal: a limit on 'y' needs a [plant] table "
+                             "(y is the plant's response to u)")
         if (kind, sig) in seen:
-            raise ValueError(f"{key}: a second {kind} limit on {sig!r} (limits[{seen[kind, sig]}] already sets one); "
-                             "merge them into one table")
+            raise ValueError(f"{key}: a second {kind} limit on {sig!r} "
+                             f"(limits[{seen[kind, sig]}] already sets one); merge them into one table")
         seen[kind, sig] = i
         n = channels[sig]
         if kind == "move":
@@ -390,8 +393,8 @@ def formulation_from_spec(spec: dict[str, Any]) -> tuple[Formulation, dict[str, 
     if plant is not None:
         p, m = plant.shape
         if m != layout.channels:
-            raise ValueError(f"plant: the plant has {m} input(s) but [signal] has {layout.channels} channel(s) "
-                             "(signal.channels); they must be equal")
+            raise ValueError(f"plant: the plant has {m} input(s) but [signal] has {layout.channels} "
+                             "channel(s) (signal.channels); they must be equal")
         channels["y"] = p
     objective, label = _objective_section(doc, plant is not None)
     limits = _limits_section(doc, channels)
