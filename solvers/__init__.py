@@ -54,6 +54,12 @@ try:
     register("polya-ipopt", PolyaIpoptBackend)
 except ModuleNotFoundError:  # pragma: no cover
     pass
+try:
+    from crident.solvers.slsqp import SlsqpBackend
+
+    register("slsqp", SlsqpBackend)
+except ModuleNotFoundError:  # pragma: no cover
+    pass
 
 __all__ = [
     "STATUSES",
