@@ -350,6 +350,7 @@ class Context:
         self.data: dict[Any, Any] = {}
         self.block = ""
         self.lift_signals = False
+        self.lifted: set[str] = set()
 
     @property
     def numeric(self) -> bool:
@@ -446,6 +447,7 @@ class Context:
             return np.asarray(value, dtype=float).reshape(-1, order="F")
 
         v = self.variable(name, nr * nc, init=init)
+        self.lifted.add(f"{self.block}.{name}" if self.block else name)
         V = self.ops.hstack([v[c * nr : (c + 1) * nr, :] for c in range(nc)])
         self.add_eq(f"{name}_definition", V - expr, 0.0)
         return V

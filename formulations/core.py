@@ -133,11 +133,24 @@ class Formulation:
         self.build(NumpyOps(), values=values, rng=rng)
         return values
 
+    def complete(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """``values`` with every lifted variable recomputed from the others (its defining expression).
+
+        A backend that changes only the independent variables (the Pólya driver changes phases) calls
+        this so that the lifted signal samples agree with them.
+        """
+        self.variable_specs()
+        keep = {k: v for k, v in values.items() if k not in self._cache["lifted"]}
+        out = dict(keep)
+        self.build(NumpyOps(), values=out, rng=np.random.default_rng(0))
+        return out
+
     def variable_specs(self) -> dict[str, Any]:
         """Name, size and bounds of every variable, in declaration order."""
         if "specs" not in self._cache:
             ctx = self.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
             self._cache["specs"] = ctx.variables
+            self._cache["lifted"] = set(ctx.lifted)
         return self._cache["specs"]
 
     def evaluate(self, values: dict[str, np.ndarray]) -> Evaluation:

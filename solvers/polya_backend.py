@@ -86,6 +86,7 @@ class PolyaBackend(Backend):
         obj = formulation.objective
         assert isinstance(obj, CrestFactor)
         values[f"{obj.name}.t"] = np.array([cfs.max()]) if obj.aggregate == "max" else cfs
+        values = formulation.complete(values)
         return RawSolution(values=values, status="optimal", iterations=int(res.iterations),
                            seconds=float(res.seconds), message=f"p_final={res.p_final:g}",
                            stats={"history": res.history, "cf_start": res.cf_start})

@@ -30,11 +30,10 @@ from typing import Any
 import numpy as np
 
 from crident import formulations as F
-from crident import solvers
 from crident.plants import shell_fractionator
 from crident.reproduce.common import markdown_table, plot_case, write_json, write_signals_csv
 from crident.reproduce.paper import table
-from crident.reproduce.table2 import _best_per_channel_polya
+from crident.reproduce.table2 import polya_then_polish
 from crident.signals import guidelines, layouts
 from crident.signals.metrics import signal_metrics
 from crident.signals.prbs import prbs_signal
@@ -53,10 +52,11 @@ class Settings:
     seed: int = 0
     cases: tuple[str, ...] = CASES
     ipopt_options: dict[str, Any] = field(default_factory=dict)
+    polish: bool = True
 
     @classmethod
     def quick(cls) -> Settings:
-        return cls(polya_starts=4)
+        return cls(polya_starts=4, polish=False)
 
     def set_starts(self, n: int) -> None:
         self.polya_starts = int(n)
@@ -91,8 +91,7 @@ def solve_case(kind: str, settings: Settings | None = None) -> dict[str, Any]:
             L = layouts.zippered(PRIOR["m"], d.Ns, T, d.ns, na=0, hf=0.0)
         f = F.Formulation(F.Multisine(L), objective=F.CrestFactor(("u",), aggregate="sum" if kind == "zippered" else "max"),
                           name=f"min CF(u), {kind}", lift=True)
-        x0 = _best_per_channel_polya(f, s.polya_starts, s.seed)
-        res = solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=x0, options=s.ipopt_options)
+        res = polya_then_polish(f, s)
         u = res.signals["u"]
         fr = L.frequencies
         prim = np.array([ln.role == "primary" for ln in L.lines])

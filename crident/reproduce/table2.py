@@ -115,11 +115,12 @@ class Settings:
     seed: int = 0
     cases: tuple[str, ...] = CASES
     ipopt_options: dict[str, Any] = field(default_factory=dict)
+    polish: bool = True
 
     @classmethod
     def quick(cls) -> Settings:
-        """A mode for tests and a first look: a few starts."""
-        return cls(polya_starts=4, ipopt_starts=1)
+        """A mode for tests and a first look: a few starts, no Ipopt polish of the Pólya designs."""
+        return cls(polya_starts=4, ipopt_starts=1, polish=False)
 
     def set_starts(self, n: int) -> None:
         """Use ``n`` starts for every case."""
@@ -155,9 +156,22 @@ def solve_case(case: str, settings: Settings | None = None) -> solvers.Result:
     s = settings or Settings()
     f = formulation(case)
     if case in ("case1", "case2"):
-        x0 = _best_per_channel_polya(f, s.polya_starts, s.seed)
-        return solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=x0, options=s.ipopt_options)
+        return polya_then_polish(f, s)
     return solvers.solve(f, "ipopt", starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options)
+
+
+def polya_then_polish(f: F.Formulation, s: Settings) -> solvers.Result:
+    """Best Pólya phases over the seeded starts (per independent channel group), verified through the
+    registry; then, with ``s.polish``, an Ipopt solve of the exact epigraph model from there, kept only
+    if it is feasible and better."""
+    x0 = _best_per_channel_polya(f, s.polya_starts, s.seed)
+    best = solvers.solve(f, "polya", starts=1, seed=s.seed, x0=x0, options={"schedule": (1024,), "max_iter": 1})
+    if s.polish:
+        pol = solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=best.values,
+                            options={"ipopt.mu_init": 1e-6, **s.ipopt_options})
+        if pol.feasible and pol.objective < best.objective:
+            return pol
+    return best
 
 
 def paper_rows() -> dict[str, dict[str, dict[str, float]]]:
