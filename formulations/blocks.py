@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-
 from crident.formulations.algebra import Context, SignalInfo
+
 from crident.signals.layout import Layout
 
 

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
 from crident.formulations.algebra import Context, NumpyOps, Ops
 from crident.formulations.blocks import Block, CrestFactor, Multisine
 

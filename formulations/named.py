@@ -7,6 +7,7 @@ from typing import Any
 
 from crident.formulations.blocks import AmplitudeLimit, Block, CrestFactor, LinearSteadyState, MoveLimit, Multisine
 from crident.formulations.core import Formulation
+
 from crident.signals.layout import Layout
 
 

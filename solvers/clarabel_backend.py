@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-
 from crident.formulations.algebra import CasadiOps
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-
 from crident.formulations.algebra import CasadiOps, Context
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution

@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
 from crident.formulations.blocks import CrestFactor, LinearSteadyState, LpCrestFactor, Multisine
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution

@@ -6,9 +6,9 @@ import json
 
 import numpy as np
 import pytest
+from crident.plants import model0, shell_fractionator
 
 from crident.cli import main
-from crident.plants import model0, shell_fractionator
 from crident.reproduce import table1, table2
 from crident.reproduce.common import read_signals_csv
 
@@ -40,7 +40,8 @@ def test_table2_exports_follow_conventions(t2):
     js = json.loads((out / "table2.json").read_text())
     assert [r["case"] for r in js] == ["case1", "case2", "case3"]
     for r in js:
-        for key in ("case", "design", "constraints", "solver", "status", "solve_seconds", "metrics", "paper", "signals"):
+        keys = ("case", "design", "constraints", "solver", "status", "solve_seconds", "metrics", "paper", "signals")
+        for key in keys:
             assert key in r
         assert set(r["metrics"]) == {"u1", "u2", "y1", "y2"}
         assert set(r["metrics"]["u1"]) == {"CF", "PIPS", "max_dx", "max", "min"}

@@ -69,8 +69,10 @@ def design(kind: str) -> guidelines.Design:
 
 def _bandwidth_check(freqs_first: float, freqs_last: float, d: guidelines.Design) -> list[dict[str, Any]]:
     return [
-        {"name": "first excited line <= w_low", "lhs": freqs_first, "rhs": d.w_low, "holds": freqs_first <= d.w_low * (1 + 1e-12)},
-        {"name": "last primary line >= w_high", "lhs": freqs_last, "rhs": d.w_high, "holds": freqs_last >= d.w_high * (1 - 1e-12)},
+        {"name": "first excited line <= w_low", "lhs": freqs_first, "rhs": d.w_low,
+         "holds": freqs_first <= d.w_low * (1 + 1e-12)},
+        {"name": "last primary line >= w_high", "lhs": freqs_last, "rhs": d.w_high,
+         "holds": freqs_last >= d.w_high * (1 - 1e-12)},
     ]
 
 
@@ -89,7 +91,8 @@ def solve_case(kind: str, settings: Settings | None = None) -> dict[str, Any]:
             L = layouts.shifted(PRIOR["m"], d.Ns, T, d.ns, D=d.D, na=0, hf=0.0)
         else:
             L = layouts.zippered(PRIOR["m"], d.Ns, T, d.ns, na=0, hf=0.0)
-        f = F.Formulation(F.Multisine(L), objective=F.CrestFactor(("u",), aggregate="sum" if kind == "zippered" else "max"),
+        agg = "sum" if kind == "zippered" else "max"
+        f = F.Formulation(F.Multisine(L), objective=F.CrestFactor(("u",), aggregate=agg),
                           name=f"min CF(u), {kind}", lift=True)
         res = polya_then_polish(f, s)
         u = res.signals["u"]

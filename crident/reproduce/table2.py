@@ -210,7 +210,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             "design": {"plant": "model0 (2.46)", "T": T, "Ns": NS, "ns": NS_LINES, "na": NA_LINES,
                        "gamma": GAMMA if case != "case1" else None, "secondary_coefficient": SECONDARY,
                        "layout": f.signal.layout.kind, "n_lines": f.signal.layout.n_lines},  # type: ignore[attr-defined]
-            "constraints": {"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT} if case in ("case3", "case4") else None,
+            "constraints": ({"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT}
+                            if case in ("case3", "case4") else None),
             "solver": res.solver,
             "status": res.status,
             "feasible": res.feasible,
