@@ -3,7 +3,8 @@
 ``polya``
     Guillaume et al. (1991): lp-norm continuation with Levenberg-Marquardt steps and FFT evaluations
     (:func:`crident.solvers.polya.polya_min_cf`), for *unconstrained* min CF(u) over the phases of a
-    multisine of fixed power.
+    multisine of fixed power, and for min CF(y) / min max(CF(u), CF(y)) when y is a linear periodic
+    steady state (the outputs are multisines on the same lines: :func:`stacked_layout`).
 ``polya-ipopt``
     The constrained variant of Section 8.2: the same continuation in ``p``, each lp problem (with every
     limit block of the model) solved by Ipopt warm-started from the previous one, then a last Ipopt
@@ -23,6 +24,8 @@ from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.ipopt import IpoptBackend
 
+from crident.signals.layout import Layout
+
 
 def _cf_targets(formulation: Formulation, signals: dict[str, np.ndarray]) -> np.ndarray:
     obj = formulation.objective
@@ -37,25 +40,62 @@ def _cf_targets(formulation: Formulation, signals: dict[str, np.ndarray]) -> np.
     return np.asarray(cfs)
 
 
-class PolyaBackend(Backend):
-    """Unconstrained min CF(u) by lp continuation (Guillaume et al., 1991).
+def stacked_layout(formulation: Formulation) -> Layout:
+    """The layout whose channels are every channel the crest-factor objective targets.
 
-    Options are passed to :func:`~crident.solvers.polya.polya_min_cf` (``schedule``, ``p_max``,
-    ``max_iter``, ``tol``, ...); ``start="x0"`` (default) starts from the registry's start point (random
-    phases from the seed), ``start="schroeder"`` from Schroeder phases.
+    A :class:`LinearSteadyState` output of a multisine is itself a multisine on the same lines (each
+    output ``p`` carries on line ``l`` the complex coefficient ``H_lp = sum_c G_pc A_lc e^{j theta_lc}``),
+    sharing the input's phases.  Stacking the targeted signals (``u``, ``y`` or both) as channels of one
+    layout turns min CF(y) and min max(CF(u), CF(y)) without limits into the problem the Pólya driver
+    solves; its phases are the input layout's phases.
+    """
+    from crident.signals.layout import Line
+
+    sig = formulation.signal
+    obj = formulation.objective
+    assert isinstance(sig, Multisine) and isinstance(obj, CrestFactor)
+    L = sig.layout
+    blocks: list[np.ndarray] = []
+    for s in obj.signals:
+        if s == sig.name:
+            blocks.append(L.amplitude_matrix() * np.exp(1j * L.offset_matrix()))
+            continue
+        pred = next(b for b in formulation.outputs if isinstance(b, LinearSteadyState) and b.name == s)
+        G = np.asarray(pred.plant.line_response(L.indices, L.Ns, L.T))
+        C = L.amplitude_matrix() * np.exp(1j * L.offset_matrix())
+        blocks.append(np.einsum("lpc,lc->lp", G, C))
+    H = np.hstack(blocks)
+    lines = []
+    for l, ln in enumerate(L.lines):
+        on = np.flatnonzero(np.abs(H[l]) > 0)
+        lines.append(Line(ln.index, ln.role, tuple(int(c) for c in on), tuple(float(a) for a in np.abs(H[l, on])),
+                          tuple(float(o) for o in np.angle(H[l, on]))))
+    return Layout(L.Ns, L.T, H.shape[1], tuple(lines), kind=f"stacked {'+'.join(obj.signals)}")
+
+
+class PolyaBackend(Backend):
+    """Unconstrained min CF by lp continuation (Guillaume et al., 1991).
+
+    Takes min CF(u), and also min CF(y) and min max(CF(u), CF(y)) when ``y`` is the linear periodic
+    steady state of the multisine (see :func:`stacked_layout`).  Options are passed to
+    :func:`~crident.solvers.polya.polya_min_cf` (``schedule``, ``p_max``, ``max_iter``, ``tol``, ...);
+    ``start="x0"`` (default) starts from the registry's start point (random phases from the seed),
+    ``start="schroeder"`` from Schroeder phases.
     """
 
     name = "polya"
-    accepts_text = ("unconstrained min CF(u): a Multisine with free phases (fixed power), a CrestFactor "
-                    "objective on that signal only, no limit blocks, at most linear predictor blocks")
+    accepts_text = ("unconstrained min CF: a Multisine with free phases (fixed power), a CrestFactor objective on "
+                    "the multisine and/or LinearSteadyState outputs of it, no limit blocks")
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         sig = formulation.signal
         if not isinstance(sig, Multisine) or sig.free != "phases":
             return False, "its signal block is not a Multisine with free='phases'"
         obj = formulation.objective
-        if not isinstance(obj, CrestFactor) or tuple(obj.signals) != (sig.name,):
-            return False, f"its objective is not a CrestFactor on the multisine signal {sig.name!r} alone"
+        linear = {b.name for b in formulation.outputs if isinstance(b, LinearSteadyState) and b.input == sig.name}
+        if not isinstance(obj, CrestFactor) or not set(obj.signals) <= {sig.name} | linear:
+            return False, (f"its objective is not a CrestFactor on the multisine {sig.name!r} and/or linear "
+                           "steady-state outputs of it")
         if obj.channels is not None:
             return False, "its crest-factor objective selects channels"
         if formulation.limits or formulation.extra:
@@ -63,7 +103,10 @@ class PolyaBackend(Backend):
         if any(not isinstance(b, LinearSteadyState) for b in formulation.outputs):
             return False, "it has predictor blocks other than LinearSteadyState"
         if not sig.fixed_power:
-            return False, "two lines share a harmonic on one channel (the channel power is not phase-invariant)"
+            return False, ("its power depends on the phases (snow scales, a Nyquist line, or two lines on one "
+                           "harmonic of a channel)")
+        if set(obj.signals) - {sig.name} and np.unique(sig.layout.indices).size != sig.layout.n_lines:
+            return False, "two lines share a harmonic, so the output power depends on the phases"
         return True, ""
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
@@ -76,12 +119,16 @@ class PolyaBackend(Backend):
         start = opts.pop("start", "x0")
         if start not in ("x0", "schroeder"):
             raise ValueError(f"polya option start must be 'x0' or 'schroeder', got {start!r}")
+        key = ("polya-stacked",)
+        if key not in formulation._cache:
+            formulation._cache[key] = stacked_layout(formulation)
+        Ls: Layout = formulation._cache[key]
         phase_name = f"{sig.name}.phase"
         phases0 = "schroeder" if start == "schroeder" else np.asarray(x0[phase_name], dtype=float)
-        res = polya_min_cf(sig.layout, phases0=phases0, **opts)
+        res = polya_min_cf(Ls, phases0=phases0, **opts)
         values = {k: np.asarray(v, dtype=float).copy() for k, v in x0.items()}
         values[phase_name] = np.asarray(res.phases, dtype=float)
-        cfs = _cf_targets(formulation, {sig.name: res.signals})
+        cfs = np.asarray(res.cf, dtype=float)
         obj = formulation.objective
         assert isinstance(obj, CrestFactor)
         values[f"{obj.name}.t"] = np.array([cfs.max()]) if obj.aggregate == "max" else cfs

@@ -18,6 +18,7 @@ from crident.formulations import (
     Context,
     CrestFactor,
     Formulation,
+    LinearSteadyState,
     MoveLimit,
     Multisine,
     NumpyOps,
@@ -313,6 +314,8 @@ def test_backend_refusals_raise_solver_error(f_cfy: Formulation, f_cfu: Formulat
     with pytest.raises(SolverError, match=r"'polya' does not accept.*limit blocks"):
         solve(min_cf_u(layout(), max_du=1.0), "polya")
     with pytest.raises(SolverError, match=r"'polya' does not accept.*not a CrestFactor on the multisine"):
+        solve(Formulation(Multisine(layout()), objective=PeakAmplitude(("u",))), "polya")
+    with pytest.raises(SolverError, match=r"'polya' does not accept.*limit blocks"):
         solve(f_cfy, "polya")
     with pytest.raises(SolverError, match=r"'clarabel' does not accept.*phases are decision variables"):
         solve(f_cfu, "clarabel")
@@ -470,3 +473,19 @@ def test_nyquist_line_objective_is_true_crest_factor() -> None:
     r = solve(f, "ipopt", seed=0)
     assert r.feasible
     assert r.objective == pytest.approx(r.metrics["u1"]["CF"], rel=1e-6)
+
+
+def test_polya_min_cf_y_through_the_stacked_output_layout() -> None:
+    """min CF(y) without limits: the Pólya driver works on the outputs as multisines on the input's lines;
+    its design, verified with the model's own numbers, is within 1% of Ipopt polishing it."""
+    L = zippered(2, 64, 15.0, 6, na=0, hf=0.0)
+    f = Formulation(Multisine(L), [LinearSteadyState(model0())], CrestFactor(("y",)), name="cfy")
+    assert choose(f) == "polya"
+    rp = solve(f, "polya", starts=3, seed=1)
+    assert rp.feasible
+    y = rp.signals["y"]
+    cf = np.max(np.abs(y), axis=0) / np.sqrt(np.mean(y**2, axis=0))
+    assert rp.objective == pytest.approx(cf.max(), rel=1e-9)
+    np.testing.assert_allclose(y, model0().periodic_steady_state(rp.signals["u"], 15.0), atol=1e-9)
+    ri = solve(f, "ipopt", starts=1, x0=rp.values)
+    assert ri.objective >= 0.99 * rp.objective
