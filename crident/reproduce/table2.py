@@ -101,7 +101,10 @@ class Settings:
         Seeded random starts of the Pólya driver for the unconstrained cases 1 and 2 (the best is
         then polished by Ipopt).
     ipopt_starts : int
-        Seeded random Ipopt starts for the constrained cases 3 and 4.
+        Seeded random Ipopt starts for the constrained cases 3 and 4 (besides the relaxed ones).
+    relaxed_starts, relaxed_keep : int
+        Cases 3 and 4: Pólya starts on the model without its limits (min CF(y) or min max CF of the
+        stacked outputs, cheap), of which the ``relaxed_keep`` best start Ipopt on the full model.
     seed : int
         Seed of all starts.
     cases : tuple of str
@@ -111,7 +114,9 @@ class Settings:
     """
 
     polya_starts: int = 30
-    ipopt_starts: int = 30
+    ipopt_starts: int = 10
+    relaxed_starts: int = 60
+    relaxed_keep: int = 5
     seed: int = 0
     cases: tuple[str, ...] = CASES
     ipopt_options: dict[str, Any] = field(default_factory=dict)
@@ -120,11 +125,11 @@ class Settings:
     @classmethod
     def quick(cls) -> Settings:
         """A mode for tests and a first look: a few starts, no Ipopt polish of the Pólya designs."""
-        return cls(polya_starts=4, ipopt_starts=1, polish=False)
+        return cls(polya_starts=4, ipopt_starts=0, relaxed_starts=8, relaxed_keep=1, polish=False)
 
     def set_starts(self, n: int) -> None:
-        """Use ``n`` starts for every case."""
-        self.polya_starts = self.ipopt_starts = int(n)
+        """Use ``n`` starts for every case (Pólya, relaxed Pólya and random Ipopt starts alike)."""
+        self.polya_starts = self.ipopt_starts = self.relaxed_starts = int(n)
 
 
 def _best_per_channel_polya(f: F.Formulation, starts: int, seed: int) -> dict[str, np.ndarray]:
@@ -152,12 +157,30 @@ def _best_per_channel_polya(f: F.Formulation, starts: int, seed: int) -> dict[st
 
 
 def solve_case(case: str, settings: Settings | None = None) -> solvers.Result:
-    """Solve one case: Pólya multistart + Ipopt polish (cases 1, 2) or Ipopt multistart (3, 4)."""
+    """Solve one case: Pólya multistart + Ipopt polish (cases 1, 2); relaxed Pólya starts + Ipopt (3, 4)."""
     s = settings or Settings()
     f = formulation(case)
     if case in ("case1", "case2"):
         return polya_then_polish(f, s)
-    return solvers.solve(f, "ipopt", starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options)
+    return relaxed_then_constrained(f, s)
+
+
+def relaxed_then_constrained(f: F.Formulation, s: Settings) -> solvers.Result:
+    """Constrained cases: Pólya on the model without limits from ``relaxed_starts`` seeds, Ipopt on the
+    full model from the ``relaxed_keep`` best of them and from ``ipopt_starts`` random points; the
+    feasible design of lowest objective wins (the least infeasible one if none is feasible)."""
+    relaxed = F.Formulation(f.signal, f.outputs, f.objective, name=f"{f.name} without limits")
+    cands = []
+    for ss in np.random.SeedSequence(s.seed).spawn(s.relaxed_starts):
+        r = solvers.solve(relaxed, "polya", starts=1, seed=int(ss.generate_state(1)[0]))
+        cands.append((r.objective, r.values[f"{f.signal.name}.phase"]))
+    cands.sort(key=lambda c: c[0])
+    results = [solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0={f"{f.signal.name}.phase": ph},
+                             options=s.ipopt_options) for _, ph in cands[: s.relaxed_keep]]
+    if s.ipopt_starts > 0:
+        results.append(solvers.solve(f, "ipopt", starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options))
+    feas = [r for r in results if r.feasible]
+    return min(feas, key=lambda r: r.objective) if feas else min(results, key=lambda r: r.max_residual)
 
 
 def polya_then_polish(f: F.Formulation, s: Settings) -> solvers.Result:
