@@ -61,9 +61,11 @@ class Formulation:
         Any further user blocks, built last.
     name : str
         A label for exports.
-    lift : bool
+    lift : bool or None
         Lift published signals to variables with defining equalities (see
         :meth:`~crident.formulations.algebra.Context.lift`): the same optimum, a sparser model.
+        ``None`` (default) lifts when the model has limit blocks, where it pays: each limit or
+        crest-factor row then touches one or two variables instead of every phase.
 
     Notes
     -----
@@ -79,7 +81,7 @@ class Formulation:
         limits: Sequence[Block] = (),
         blocks: Sequence[Block] = (),
         name: str = "formulation",
-        lift: bool = False,
+        lift: bool | None = None,
     ) -> None:
         if isinstance(outputs, Block):
             outputs = [outputs]
@@ -89,7 +91,7 @@ class Formulation:
         self.limits = list(limits)
         self.extra = list(blocks)
         self.name = name
-        self.lift = bool(lift)
+        self.lift = bool(limits) if lift is None else bool(lift)
         for b in self.blocks:
             if not isinstance(b, Block):
                 raise ValueError(f"every part of a Formulation must be a Block, got {type(b).__name__}")
@@ -155,6 +157,9 @@ class Formulation:
     def evaluate(self, values: dict[str, np.ndarray]) -> Evaluation:
         """Evaluate signals, objective and constraint residuals at ``values`` (numpy realisation)."""
         vals = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in values.items()}
+        self.variable_specs()
+        if self._cache["lifted"] - vals.keys():  # lifted samples not given: their definitions
+            vals = self.complete(vals)
         ctx = self.build(NumpyOps(), values=dict(vals), rng=None)
         res: dict[str, float] = {}
         for c in ctx.constraints:

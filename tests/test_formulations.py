@@ -413,6 +413,10 @@ def test_constraint_families_named_and_complete() -> None:
     expected |= {f"limit_{k}_{x}.{s}" for k in ("move", "abs") for x in ("u", "y")
                  for s in ("upper", "lower")}
     expected |= {"u.phase.bounds", "objective.t.bounds"}
+    # with limits the signals are lifted (the default): their samples are variables with definitions
+    assert f.lift
+    expected |= {f"{b}.{s}_samples{x}" for b, s in (("u", "u"), ("y", "y"))
+                 for x in ("_definition", ".bounds")}
     assert set(ev.residuals) == expected
     # residuals are the largest violations, recomputed here from the signals
     u, y, t = ev.signals["u"], ev.signals["y"], ev.values["objective.t"][0]

@@ -57,8 +57,9 @@ def f_cfu() -> Formulation:
 @pytest.fixture(scope="module")
 def f_cfy() -> Formulation:
     """Constrained min CF(y) of Model0: moves and amplitudes of u limited (both active at the optimum
-    reached from the seed-0 start), amplitudes of y too (not active)."""
-    return min_cf_y(layout(), model0(), max_du=2.0, max_abs_u=2.4, max_abs_y=9.0)
+    reached from the seed-0 start), amplitudes of y too (not active).  Not lifted: these checks were
+    tuned on the dense model; the lifted one is checked against it below."""
+    return min_cf_y(layout(), model0(), max_du=2.0, max_abs_u=2.4, max_abs_y=9.0, lift=False)
 
 
 @pytest.fixture(scope="module")
@@ -489,3 +490,18 @@ def test_polya_min_cf_y_through_the_stacked_output_layout() -> None:
     np.testing.assert_allclose(y, model0().periodic_steady_state(rp.signals["u"], 15.0), atol=1e-9)
     ri = solve(f, "ipopt", starts=1, x0=rp.values)
     assert ri.objective >= 0.99 * rp.objective
+
+
+def test_lifted_model_keeps_the_dense_optimum(f_cfy: Formulation) -> None:
+    """Lifting (the default with limits) changes the model's shape, not its feasible set: started at
+    the dense model's optimum with tight bound pushes, Ipopt on the lifted model stays feasible and
+    does not get worse (here it even improves on the dense run slightly)."""
+    lifted = min_cf_y(layout(), model0(), max_du=2.0, max_abs_u=2.4, max_abs_y=9.0)
+    assert lifted.lift and not f_cfy.lift
+    ri = solve(f_cfy, "ipopt", x0=x0_of(f_cfy, 0))
+    warm = {"ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8, "ipopt.mu_init": 1e-8}
+    rl = solve(lifted, "ipopt", x0={"u.phase": ri.values["u.phase"]}, options=warm)
+    assert rl.feasible and rl.status == "optimal"
+    check_result(rl, lifted)
+    assert rl.objective <= ri.objective * (1 + 1e-6)
+    assert rl.objective >= 0.98 * ri.objective
