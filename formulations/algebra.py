@@ -313,6 +313,56 @@ def _declare_pyomo(ctx: Context, spec: VariableSpec) -> Any:
 PyomoOps.declare_variable = staticmethod(_declare_pyomo)  # type: ignore[attr-defined]
 
 
+@dataclass
+class VariableVector:
+    """The flat decision vector of a built model: where each named variable sits, and its bounds.
+
+    Backends that hand a single vector to a solver (Ipopt, Clarabel, SLSQP) use :meth:`pack` and
+    :meth:`unpack` to move between it and the values by name.
+    """
+
+    layout: list[tuple[str, int, int]]  # (name, start, size) in declaration order
+    lbx: np.ndarray
+    ubx: np.ndarray
+    exprs: list[Any]
+
+    @classmethod
+    def of(cls, ctx: Context) -> VariableVector:
+        layout, lbx, ubx, exprs = [], [], [], []
+        pos = 0
+        for name, spec in ctx.variables.items():
+            layout.append((name, pos, spec.size))
+            pos += spec.size
+            lbx.append(spec.lb)
+            ubx.append(spec.ub)
+            exprs.append(ctx.var_expr[name])
+        return cls(layout, np.concatenate(lbx) if lbx else np.zeros(0),
+                   np.concatenate(ubx) if ubx else np.zeros(0), exprs)
+
+    @property
+    def size(self) -> int:
+        return int(self.lbx.size)
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        x = np.zeros(self.size)
+        for name, a, n in self.layout:
+            x[a : a + n] = np.asarray(values[name], dtype=float).reshape(-1)
+        return x
+
+    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        return {name: x[a : a + n].copy() for name, a, n in self.layout}
+
+
+def constraint_bounds(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
+    """``(lbg, ubg)`` of the stacked constraint families: ``-inf <= lhs <= ub`` or ``lhs == value``."""
+    if not ctx.constraints:
+        return np.zeros(0), np.zeros(0)
+    lbg = np.concatenate([np.full(c.size, -np.inf) if c.kind == "le" else c.bound for c in ctx.constraints])
+    ubg = np.concatenate([c.bound for c in ctx.constraints])
+    return lbg, ubg
+
+
 class Context:
     """What a block sees while it builds: variables, signals, constraints and the objective.
 

@@ -61,7 +61,8 @@ def min_cf_y(layout: Layout, plant: Any, free: str = "phases", aggregate: str = 
                        lift=lift)
 
 
-def min_max_cf(layout: Layout, plant: Any, free: str = "phases", lift: bool | None = None, **limits: Any) -> Formulation:
+def min_max_cf(layout: Layout, plant: Any, free: str = "phases", lift: bool | None = None,
+               **limits: Any) -> Formulation:
     """min max_{j,z} {CF(u_j), CF(y_z)} (2.129) subject to (2.124)-(2.125), (2.127)-(2.128)."""
     return Formulation(Multisine(layout, free=free), [LinearSteadyState(plant)],
                        CrestFactor(("u", "y"), aggregate="max"), _limits(**limits),

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from crident.formulations.algebra import CasadiOps
+from crident.formulations.algebra import CasadiOps, VariableVector, constraint_bounds
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 
@@ -58,15 +58,8 @@ def convex_structure(formulation: Formulation) -> tuple[ConvexData | None, str]:
     if key in formulation._cache:
         return formulation._cache[key]
     ctx = formulation.build(CasadiOps("SX"))
-    xs, layout, lbx, ubx = [], [], [], []
-    pos = 0
-    for name, spec in ctx.variables.items():
-        layout.append((name, pos, spec.size))
-        pos += spec.size
-        xs.append(ctx.var_expr[name])
-        lbx.append(spec.lb)
-        ubx.append(spec.ub)
-    x = ca.vertcat(*xs)
+    vec = VariableVector.of(ctx)
+    x = ca.vertcat(*vec.exprs)
     g = ca.vertcat(*[c.lhs for c in ctx.constraints]) if ctx.constraints else ca.SX(0, 1)
     f = ctx.objective
     out: tuple[ConvexData | None, str]
@@ -94,11 +87,8 @@ def convex_structure(formulation: Formulation) -> tuple[ConvexData | None, str]:
         else:
             A = sp.csc_matrix((0, x.numel()))
             g0 = np.zeros(0)
-        lbg = np.concatenate([np.full(c.size, -np.inf) if c.kind == "le" else c.bound
-                              for c in ctx.constraints]) if ctx.constraints else np.zeros(0)
-        ubg = np.concatenate([c.bound for c in ctx.constraints]) if ctx.constraints else np.zeros(0)
-        out = (ConvexData(sp.triu(P, format="csc"), q, A, g0, lbg, ubg, np.concatenate(lbx),
-                          np.concatenate(ubx), layout), "")
+        lbg, ubg = constraint_bounds(ctx)
+        out = (ConvexData(sp.triu(P, format="csc"), q, A, g0, lbg, ubg, vec.lbx, vec.ubx, vec.layout), "")
     formulation._cache[key] = out
     return out
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from crident.formulations.algebra import CasadiOps, Context
+from crident.formulations.algebra import CasadiOps, Context, VariableVector, constraint_bounds
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 
@@ -46,23 +46,25 @@ class CompiledNLP:
     """A CasADi NLP with its bounds and the map between the flat vector and named variables."""
 
     solver: Any
-    lbx: np.ndarray
-    ubx: np.ndarray
+    vector: VariableVector
     lbg: np.ndarray
     ubg: np.ndarray
-    layout: list[tuple[str, int, int]]  # (name, start, size)
     ctx: Context
     build_seconds: float
 
+    @property
+    def lbx(self) -> np.ndarray:
+        return self.vector.lbx
+
+    @property
+    def ubx(self) -> np.ndarray:
+        return self.vector.ubx
+
     def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        x = np.zeros(int(self.lbx.size))
-        for name, a, n in self.layout:
-            x[a : a + n] = np.asarray(values[name], dtype=float).reshape(-1)
-        return x
+        return self.vector.pack(values)
 
     def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        x = np.asarray(x, dtype=float).reshape(-1)
-        return {name: x[a : a + n].copy() for name, a, n in self.layout}
+        return self.vector.unpack(x)
 
 
 def compile_casadi(formulation: Formulation, options: dict[str, Any] | None = None,
@@ -77,22 +79,12 @@ def compile_casadi(formulation: Formulation, options: dict[str, Any] | None = No
         return cache[key]
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
-    layout, lbx, ubx, xs = [], [], [], []
-    pos = 0
-    for name, spec in ctx.variables.items():
-        layout.append((name, pos, spec.size))
-        pos += spec.size
-        lbx.append(spec.lb)
-        ubx.append(spec.ub)
-        xs.append(ctx.var_expr[name])
+    vec = VariableVector.of(ctx)
     g = ca.vertcat(*[c.lhs for c in ctx.constraints]) if ctx.constraints else ca.MX(0, 1)
-    lbg = np.concatenate([np.full(c.size, -np.inf) if c.kind == "le" else c.bound for c in ctx.constraints]
-                         ) if ctx.constraints else np.zeros(0)
-    ubg = np.concatenate([c.bound for c in ctx.constraints]) if ctx.constraints else np.zeros(0)
-    nlp = {"x": ca.vertcat(*xs), "f": ctx.objective, "g": g}
+    lbg, ubg = constraint_bounds(ctx)
+    nlp = {"x": ca.vertcat(*vec.exprs), "f": ctx.objective, "g": g}
     solver = ca.nlpsol("crident_nlp", plugin, nlp, opts)
-    comp = CompiledNLP(solver, np.concatenate(lbx), np.concatenate(ubx), lbg, ubg, layout, ctx,
-                       time.perf_counter() - t0)
+    comp = CompiledNLP(solver, vec, lbg, ubg, ctx, time.perf_counter() - t0)
     cache[key] = comp
     return comp
 
