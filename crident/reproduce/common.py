@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from crident.signals.layout import to_jsonable
+
 SIGNAL_ORDER = ("u", "y", "r")
 METRIC_COLUMNS = ("CF", "PIPS", "max_dx", "max", "min")
 
@@ -65,25 +67,8 @@ def write_json(path: str | Path, obj: Any) -> Path:
     """Write JSON with NaN/inf turned into null."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_clean(obj), indent=2))
+    path.write_text(json.dumps(to_jsonable(obj), indent=2))
     return path
-
-
-def _clean(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

@@ -318,7 +318,7 @@ class Layout:
             "Ns": int(self.Ns),
             "T": float(self.T),
             "channels": int(self.channels),
-            "meta": _jsonable(self.meta),
+            "meta": to_jsonable(self.meta),
             "lines": [ln.to_dict() for ln in self.lines],
         }
 
@@ -346,15 +346,19 @@ class Layout:
         )
 
 
-def _jsonable(x: Any) -> Any:
+def to_jsonable(x: Any) -> Any:
+    """Plain JSON data from nested dicts, sequences, numpy arrays and scalars (NaN and inf -> None)."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): to_jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [to_jsonable(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.integer,)):
+        return to_jsonable(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, np.integer):
         return int(x)
-    if isinstance(x, (np.floating,)):
-        return float(x)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return v if math.isfinite(v) else None
     return x
