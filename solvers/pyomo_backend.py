@@ -83,7 +83,12 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
     opts = {**DEFAULT_OPTIONS, **options}
     x = ca.vertcat(*nl.x)
     g = ca.vertcat(*nl.g) if len(nl.g) else ca.MX(0, 1)
-    solver = ca.nlpsol("crident_pyomo", "ipopt", {"x": x, "f": nl.f, "g": g}, opts)
+    # The .nl reader gives scalar MX expressions; expanded to SX their derivatives are generated
+    # about 3x faster (24 s -> 7 s for Table 2 case 3) and evaluate faster too.
+    fg = ca.Function("crident_nl_fg", [x], [nl.f, g]).expand()
+    xs = ca.SX.sym("x", x.numel())
+    f_sx, g_sx = fg(xs)
+    solver = ca.nlpsol("crident_pyomo", "ipopt", {"x": xs, "f": f_sx, "g": g_sx}, opts)
     t2 = time.perf_counter()
     return _NLModel(model, ctx, solver, np.asarray(nl.x_lb, float), np.asarray(nl.x_ub, float),
                     np.asarray(nl.g_lb, float), np.asarray(nl.g_ub, float), order, t1 - t0, t2 - t1)
