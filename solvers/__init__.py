@@ -17,6 +17,9 @@
     The constrained variant: p continuation with Ipopt subproblems (Section 8.2 of Chapter 2).
 ``clarabel``
     Convex (linear/quadratic) models, with the structure read off the CasADi graph.
+``slsqp``
+    SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
+    first, kept for benchmarks.
 """
 
 from crident.solvers.base import (

@@ -93,7 +93,7 @@ def solve_case(kind: str, settings: Settings | None = None) -> dict[str, Any]:
             L = layouts.zippered(PRIOR["m"], d.Ns, T, d.ns, na=0, hf=0.0)
         agg = "sum" if kind == "zippered" else "max"
         f = F.Formulation(F.Multisine(L), objective=F.CrestFactor(("u",), aggregate=agg),
-                          name=f"min CF(u), {kind}", lift=True)
+                          name=f"min CF(u), {kind}")
         res = polya_then_polish(f, s)
         u = res.signals["u"]
         fr = L.frequencies

@@ -82,10 +82,9 @@ def formulation(case: str) -> F.Formulation:
     lim = {"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT}
     if case == "case1":
         return F.Formulation(F.Multisine(std), [F.LinearSteadyState(P)], F.CrestFactor(("u",), aggregate="sum"),
-                             name="min CF(u)", lift=True)
+                             name="min CF(u)")
     if case == "case2":
-        return F.Formulation(F.Multisine(mod), [F.LinearSteadyState(P)], F.CrestFactor(("u",)), name="min CF(u)",
-                             lift=True)
+        return F.Formulation(F.Multisine(mod), [F.LinearSteadyState(P)], F.CrestFactor(("u",)), name="min CF(u)")
     if case == "case3":
         return F.min_cf_y(mod, P, lift=True, **lim)
     return F.min_max_cf(mod, P, lift=True, **lim)
