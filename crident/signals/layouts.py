@@ -136,6 +136,21 @@ def _one(index: int, role: str, channel: int, amp: float, bounds: tuple[float, f
 
 
 # ------------------------------------------------------------------------------------ SISO
+def _multichannel_params(channels: Any, Ns: Any, T: Any, ns: Any, delta: Any, na: Any, hf: Any, lf: Any,
+                         amplitude: Any, coefficient: Any, suppress: Any) -> tuple[Any, ...]:
+    """The validated parameters shared by the multichannel constructors (each error names its parameter)."""
+    m = _int_param("channels", channels, 1)
+    Ns_, T_ = _check_Ns(Ns), _check_T(T)
+    ns_ = _int_param("ns", ns, 1)
+    delta_ = _int_param("delta", delta, 0)
+    na_ = _int_param("na", na, 0)
+    hf_, lf_ = _nonneg("hf", hf), _nonneg("lf", lf)
+    A = _positive("amplitude", amplitude)
+    mode = _coef_mode(coefficient)
+    sup = _check_suppress(suppress)
+    return m, Ns_, T_, ns_, delta_, na_, hf_, lf_, A, mode, sup
+
+
 def flat(Ns: int, T: float, ns: int, hf: float = 0.0, *, suppress: Sequence[int] | None = None,
          amplitude: float = 1.0, coefficient: str = "amplitude") -> Layout:
     """Single-channel flat (low-pass) spectrum, Eq. (2.12).
@@ -273,16 +288,9 @@ def zippered(channels: int, Ns: int, T: float, ns: int, delta: int = 0, na: int 
     Layout
         ``kind="zippered"``.
     """
-    m = _int_param("channels", channels, 1)
-    Ns, T = _check_Ns(Ns), _check_T(T)
-    ns = _int_param("ns", ns, 1)
-    delta = _int_param("delta", delta, 0)
-    na = _int_param("na", na, 0)
-    hf, lf = _nonneg("hf", hf), _nonneg("lf", lf)
-    A = _positive("amplitude", amplitude)
-    mode = _coef_mode(coefficient)
+    m, Ns, T, ns, delta, na, hf, lf, A, mode, sup = _multichannel_params(
+        channels, Ns, T, ns, delta, na, hf, lf, amplitude, coefficient, suppress)
     bounds = _check_snow(snow)
-    sup = _check_suppress(suppress)
     _check_top(m * (delta + ns + na), Ns, "m*(delta+ns+na)")
     lines: list[Line] = []
     for c in range(m):
@@ -394,18 +402,11 @@ def modified_zippered(channels: int, Ns: int, T: float, ns: int, delta: int = 0,
         ``kind="modified-zippered"``; ``meta`` holds ``ns_prime``, ``na_prime``, the unit direction
         (``direction_re``, ``direction_im``) and the bands.
     """
-    m = _int_param("channels", channels, 1)
-    Ns, T = _check_Ns(Ns), _check_T(T)
-    ns = _int_param("ns", ns, 1)
-    delta = _int_param("delta", delta, 0)
-    na = _int_param("na", na, 0)
+    m, Ns, T, ns, delta, na, hf, lf, A, mode, sup = _multichannel_params(
+        channels, Ns, T, ns, delta, na, hf, lf, amplitude, coefficient, suppress)
     gamma = _nonneg("gamma", gamma)
-    hf, lf = _nonneg("hf", hf), _nonneg("lf", lf)
-    A = _positive("amplitude", amplitude)
-    mode = _coef_mode(coefficient)
     if secondary not in SECONDARY_PATTERNS:
         raise ValueError(f"secondary must be one of {SECONDARY_PATTERNS}, got {secondary!r}")
-    sup = _check_suppress(suppress)
     v = _unit_direction(direction, m)
     g = m + 1
     ns_p = (m * ns) // g
@@ -500,15 +501,8 @@ def shifted(channels: int, Ns: int, T: float, ns: int, delta: int = 0, D: int | 
     Layout
         ``kind="shifted"``; ``meta["D"]`` is the shift in samples.
     """
-    m = _int_param("channels", channels, 1)
-    Ns, T = _check_Ns(Ns), _check_T(T)
-    ns = _int_param("ns", ns, 1)
-    delta = _int_param("delta", delta, 0)
-    na = _int_param("na", na, 0)
-    hf, lf = _nonneg("hf", hf), _nonneg("lf", lf)
-    A = _positive("amplitude", amplitude)
-    mode = _coef_mode(coefficient)
-    sup = _check_suppress(suppress)
+    m, Ns, T, ns, delta, na, hf, lf, A, mode, sup = _multichannel_params(
+        channels, Ns, T, ns, delta, na, hf, lf, amplitude, coefficient, suppress)
     if D is None:
         if Ns % m != 0:
             raise ValueError(f"D (shift, samples) defaults to Ns/m per (2.93), which must be an integer: "
