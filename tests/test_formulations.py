@@ -32,6 +32,7 @@ from crident.formulations import (
     min_max_cf,
 )
 from crident.plants import LinearPlant, model0, shell_fractionator
+from userblocks import DiffLimit
 
 from crident.signals.layout import Layout, Line
 from crident.signals.layouts import modified_zippered, shifted, zippered
@@ -278,21 +279,6 @@ def test_recursion_residual_zero_at_exact_zoh_response() -> None:
 
 
 # ------------------------------------------------------------------ realisations: CasADi and Pyomo
-class DiffLimit(Block):
-    """User block: |x_i - x_j| <= bound for two channels of a signal."""
-
-    def __init__(self, signal: str, i: int, j: int, bound: float, name: str = "diff") -> None:
-        self.signal, self.i, self.j, self.bound, self.name = signal, i, j, bound, name
-
-    @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"limits"})
-
-    def build(self, ctx: Context) -> None:
-        x = ctx.signal(self.signal)
-        d = ctx.ops.column(x, self.i) - ctx.ops.column(x, self.j)
-        ctx.add_le("upper", d, self.bound)
-        ctx.add_ge("lower", d, -self.bound)
 
 
 def _formulations() -> dict[str, Formulation]:

@@ -14,8 +14,6 @@ import pytest
 import scipy.optimize
 from crident.formulations import (
     AmplitudeLimit,
-    Block,
-    Context,
     CrestFactor,
     Formulation,
     LinearSteadyState,
@@ -29,6 +27,7 @@ from crident.formulations import (
 )
 from crident.plants import LinearPlant, model0
 from crident.solvers import STATUSES, Result, SolverError, available, backend, choose, solve
+from userblocks import DiffLimit
 
 from crident.signals.layout import Layout, Line
 from crident.signals.layouts import zippered
@@ -422,21 +421,6 @@ def test_recursion_arx_equals_exact_zoh_first_order() -> None:
 
 
 # --------------------------------------------------------------------------------- user blocks
-class DiffLimit(Block):
-    """User block: |x_i(k) - x_j(k)| <= bound."""
-
-    def __init__(self, signal: str, i: int, j: int, bound: float, name: str = "diff") -> None:
-        self.signal, self.i, self.j, self.bound, self.name = signal, i, j, bound, name
-
-    @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"limits"})
-
-    def build(self, ctx: Context) -> None:
-        x = ctx.signal(self.signal)
-        d = ctx.ops.column(x, self.i) - ctx.ops.column(x, self.j)
-        ctx.add_le("upper", d, self.bound)
-        ctx.add_ge("lower", d, -self.bound)
 
 
 def test_user_block_composes_with_others(f_cfu: Formulation) -> None:
