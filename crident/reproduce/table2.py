@@ -109,16 +109,17 @@ class Settings:
     cases : tuple of str
         Which cases to run.
     ipopt_options : dict
-        Options of the Ipopt backend.
+        Options of the Ipopt backend.  Default: the adaptive barrier update, which on cases 3 and 4
+        was both faster (10 s against 26 s for five starts) and better (1.365 against 1.391).
     """
 
     polya_starts: int = 30
     ipopt_starts: int = 10
     relaxed_starts: int = 60
-    relaxed_keep: int = 5
+    relaxed_keep: int = 10
     seed: int = 0
     cases: tuple[str, ...] = CASES
-    ipopt_options: dict[str, Any] = field(default_factory=dict)
+    ipopt_options: dict[str, Any] = field(default_factory=lambda: {"ipopt.mu_strategy": "adaptive"})
     polish: bool = True
 
     @classmethod
