@@ -34,7 +34,8 @@ from crident.solvers.base import (
     register,
     solve,
 )
-from crident.solvers.ipopt import IpoptBackend
+from crident.solvers.ipopt import DEFAULT_OPTIONS as IPOPT_DEFAULT_OPTIONS
+from crident.solvers.ipopt import WARM_START_OPTIONS, IpoptBackend
 
 register("ipopt", IpoptBackend)
 
@@ -65,7 +66,9 @@ except ModuleNotFoundError:  # pragma: no cover
     pass
 
 __all__ = [
+    "IPOPT_DEFAULT_OPTIONS",
     "STATUSES",
+    "WARM_START_OPTIONS",
     "Backend",
     "RawSolution",
     "Result",

@@ -31,7 +31,22 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "ipopt.tol": 1e-8,
     "ipopt.constr_viol_tol": 1e-8,
     "ipopt.max_iter": 3000,
+    "ipopt.mu_strategy": "adaptive",
 }
+"""Options the ``ipopt`` backend starts from (a user's ``options`` override them).  The adaptive
+barrier update is the default: on Table 2 case 3 it takes 1.8 s and 138 iterations per start where
+Ipopt's own monotone default takes 5-8 s and 390-620 iterations, and over relaxed Pólya starts it
+also ended at lower crest factors (``benchmarks/results_solvers.md``)."""
+
+WARM_START_OPTIONS: dict[str, Any] = {
+    "ipopt.mu_strategy": "monotone",
+    "ipopt.mu_init": 1e-8,
+    "ipopt.bound_push": 1e-8,
+    "ipopt.bound_frac": 1e-8,
+}
+"""Options for a warm start from a point that is already (nearly) optimal, e.g. polishing a Pólya
+design: a small fixed barrier parameter and bound pushes keep Ipopt near the start.  (The adaptive
+update ignores ``mu_init`` in effect and may wander off to another local optimum.)"""
 
 
 def ipopt_status(return_status: str, success: bool) -> str:

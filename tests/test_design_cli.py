@@ -11,9 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from crident.formulations import Formulation
 from crident.formulations import spec as S
 from crident.formulations.spec import formulation_from_spec, load_spec
 from crident.plants import LinearPlant
+from crident.solvers import solve
 
 from crident.cli import main
 from crident.signals.metrics import crest_factor
@@ -161,8 +163,12 @@ def test_constrained_min_cf_y_with_plant(tmp_path: Path) -> None:
             m = info["metrics"][f"{name}{c + 1}"]
             assert m["max_dx"] == pytest.approx(periodic_move(x)[c], rel=1e-9, abs=1e-12)
             assert m["CF"] == pytest.approx(crest_factor(x[:, c]), rel=1e-9)
-    # the constraints bind: the unconstrained design moves u2 and y1 further
-    assert du.max() == pytest.approx(3.5, abs=1e-6) or dy.max() == pytest.approx(0.9, abs=1e-6)
+    # the limits matter: the same model without them, from the same starts, breaks a limit
+    f = formulation_from_spec(tomllib.loads(PLANT_Y))[0]
+    free = solve(Formulation(f.signal, f.outputs, f.objective), "ipopt", starts=2, seed=0)
+    mu, my = free.signals["u"], free.signals["y"]
+    assert periodic_move(mu).max() > 3.5 + 1e-3 or periodic_move(my).max() > 0.9 + 1e-3 \
+        or np.any(np.abs(my).max(axis=0) > np.array([1.3, 0.75]) + 1e-3)
     assert info["objective"] == pytest.approx(crest_factor(y).max(), rel=1e-6)
 
 

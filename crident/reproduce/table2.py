@@ -98,28 +98,33 @@ class Settings:
     ----------
     polya_starts : int
         Seeded random starts of the Pólya driver for the unconstrained cases 1 and 2 (the best is
-        then polished by Ipopt).
+        then polished by Ipopt).  A start costs about 30 ms; 300 starts beat the table's CFs in
+        both cases, 30 did not.
     ipopt_starts : int
         Seeded random Ipopt starts for the constrained cases 3 and 4 (besides the relaxed ones).
     relaxed_starts, relaxed_keep : int
         Cases 3 and 4: Pólya starts on the model without its limits (min CF(y) or min max CF of the
         stacked outputs, cheap), of which the ``relaxed_keep`` best start Ipopt on the full model.
+        The lowest relaxed objective is reported too: no design with the limits can go below it
+        (up to the search being heuristic).
     seed : int
         Seed of all starts.
     cases : tuple of str
         Which cases to run.
     ipopt_options : dict
-        Options of the Ipopt backend.  Default: the adaptive barrier update, which on cases 3 and 4
-        was both faster (10 s against 26 s for five starts) and better (1.365 against 1.391).
+        Extra options of the Ipopt backend for cases 3 and 4 (its defaults use the adaptive barrier
+        update, which there was both faster, 10 s against 26 s for five starts, and better, 1.365
+        against 1.391, than the monotone one).  The polish of cases 1 and 2 uses
+        :data:`crident.solvers.WARM_START_OPTIONS`.
     """
 
-    polya_starts: int = 30
+    polya_starts: int = 300
     ipopt_starts: int = 10
-    relaxed_starts: int = 60
+    relaxed_starts: int = 200
     relaxed_keep: int = 10
     seed: int = 0
     cases: tuple[str, ...] = CASES
-    ipopt_options: dict[str, Any] = field(default_factory=lambda: {"ipopt.mu_strategy": "adaptive"})
+    ipopt_options: dict[str, Any] = field(default_factory=dict)
     polish: bool = True
 
     @classmethod
@@ -158,23 +163,39 @@ def _best_per_channel_polya(f: F.Formulation, starts: int, seed: int) -> dict[st
 
 def solve_case(case: str, settings: Settings | None = None) -> solvers.Result:
     """Solve one case: Pólya multistart + Ipopt polish (cases 1, 2); relaxed Pólya starts + Ipopt (3, 4)."""
-    s = settings or Settings()
+    return _solve_case(case, settings or Settings())[0]
+
+
+def _solve_case(case: str, s: Settings) -> tuple[solvers.Result, float | None]:
+    """The case's result and, for the constrained cases, the lowest objective found without limits."""
     f = formulation(case)
     if case in ("case1", "case2"):
-        return polya_then_polish(f, s)
-    return relaxed_then_constrained(f, s)
+        return polya_then_polish(f, s), None
+    cands = relaxed_candidates(f, s)
+    return relaxed_then_constrained(f, s, cands), (cands[0][0] if cands else None)
 
 
-def relaxed_then_constrained(f: F.Formulation, s: Settings) -> solvers.Result:
-    """Constrained cases: Pólya on the model without limits from ``relaxed_starts`` seeds, Ipopt on the
-    full model from the ``relaxed_keep`` best of them and from ``ipopt_starts`` random points; the
-    feasible design of lowest objective wins (the least infeasible one if none is feasible)."""
+def relaxed_candidates(f: F.Formulation, s: Settings) -> list[tuple[float, np.ndarray]]:
+    """Pólya on ``f`` without its limits from ``s.relaxed_starts`` seeds: ``(objective, phases)`` sorted by
+    objective.  The lowest objective is what the design reaches with no limit at all (a heuristic lower
+    bound of the constrained problem: limits can only raise the optimum)."""
     relaxed = F.Formulation(f.signal, f.outputs, f.objective, name=f"{f.name} without limits")
     cands = []
     for ss in np.random.SeedSequence(s.seed).spawn(s.relaxed_starts):
         r = solvers.solve(relaxed, "polya", starts=1, seed=int(ss.generate_state(1)[0]))
         cands.append((r.objective, r.values[f"{f.signal.name}.phase"]))
     cands.sort(key=lambda c: c[0])
+    return cands
+
+
+def relaxed_then_constrained(f: F.Formulation, s: Settings,
+                             cands: list[tuple[float, np.ndarray]] | None = None) -> solvers.Result:
+    """Constrained cases: Ipopt on the full model from the ``relaxed_keep`` best of the relaxed Pólya
+    starts (:func:`relaxed_candidates`, computed when ``cands`` is not given) and from ``ipopt_starts``
+    random points; the feasible design of lowest objective wins (the least infeasible one if none is
+    feasible)."""
+    if cands is None:
+        cands = relaxed_candidates(f, s)
     results = [solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0={f"{f.signal.name}.phase": ph},
                              options=s.ipopt_options) for _, ph in cands[: s.relaxed_keep]]
     if s.ipopt_starts > 0:
@@ -190,8 +211,7 @@ def polya_then_polish(f: F.Formulation, s: Settings) -> solvers.Result:
     x0 = _best_per_channel_polya(f, s.polya_starts, s.seed)
     best = solvers.solve(f, "polya", starts=1, seed=s.seed, x0=x0, options={"schedule": (1024,), "max_iter": 1})
     if s.polish:
-        pol = solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=best.values,
-                            options={"ipopt.mu_init": 1e-6, **s.ipopt_options})
+        pol = solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=best.values, options=solvers.WARM_START_OPTIONS)
         if pol.feasible and pol.objective < best.objective:
             return pol
     return best
@@ -220,7 +240,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         it = tqdm(list(s.cases), desc="table2", unit="case")
     for case in it:
         t0 = time.perf_counter()
-        res = solve_case(case, s)
+        res, unconstrained = _solve_case(case, s)
         secs = time.perf_counter() - t0
         csv = write_signals_csv(out / "table2" / case / "signals.csv", T, res.signals)
         plot_case(out / "table2" / case / "signals.png", T, res.signals, title=f"Table 2 {case}: {TITLES[case]}")
@@ -240,6 +260,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             "feasible": res.feasible,
             "max_residual": res.max_residual,
             "objective": res.objective,
+            "objective_without_limits": unconstrained,
+            "relaxed_starts": s.relaxed_starts if unconstrained is not None else None,
             "solve_seconds": secs,
             "starts": res.starts,
             "metrics": {k: {m: v[m] for m in ("CF", "PIPS", "max_dx", "max", "min")} for k, v in res.metrics.items()},
@@ -250,6 +272,27 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     write_json(out / "table2.json", rows)
     (out / "table2.md").write_text(report_markdown(rows))
     return rows
+
+
+def _paper_objective(row: dict[str, Any]) -> float:
+    """The thesis' value of the case's objective (max CF over the objective's signals)."""
+    keys = {"case1": ("u1", "u2"), "case2": ("u1", "u2"), "case3": ("y1", "y2")}.get(row["case"],
+                                                                                   ("u1", "u2", "y1", "y2"))
+    return max(row["paper"][k]["CF"] for k in keys)
+
+
+def _bound_lines(rows: list[dict[str, Any]]) -> list[str]:
+    out = []
+    for r in rows:
+        b = r.get("objective_without_limits")
+        if b is None:
+            continue
+        p = _paper_objective(r)
+        verdict = ("the thesis' value lies below what this design reaches with no limit at all"
+                   if p < b else "the thesis' value is above it")
+        out.append(f"- {r['case']}: objective {r['objective']:.4f} with the limits; lowest without any limit over "
+                   f"{r['relaxed_starts']} Pólya starts {b:.4f}; thesis {p:.4f} ({verdict}).")
+    return [*out, ""] if out else []
 
 
 def report_markdown(rows: list[dict[str, Any]]) -> str:
@@ -264,6 +307,7 @@ def report_markdown(rows: list[dict[str, Any]]) -> str:
                          p["max_dx"], m["max"], p["max"], m["min"], p["min"]])
     lines = ["# Table 2: Model0 open-loop designs (ours beside the thesis)", "",
              markdown_table(header, body), "",
+             *_bound_lines(rows),
              "Status per case: " + ", ".join(f"{r['case']} {r['status']} (feasible={r['feasible']}, "
                                             f"max residual {r['max_residual']:.2e}, {r['solve_seconds']:.1f} s)"
                                             for r in rows), ""]
