@@ -91,7 +91,15 @@ class Multisine(Block):
             raise ValueError("Multisine.phases is required when free='snow' (the phases are then fixed)")
         if self.free == "snow" and not self.layout.free_mask.any():
             raise ValueError("Multisine.free='snow' needs a layout with snow lines (lines with bounds)")
-        self._matrices = _multisine_matrices(self.layout)
+        self._mats: list[sp.csr_matrix] | None = None
+
+    @property
+    def _matrices(self) -> list[sp.csr_matrix]:
+        """Synthesis matrices of the symbolic realisations, built on first use (the numpy realisation
+        synthesises by FFT and never needs them: at ``Ns = 8192`` they take gigabytes)."""
+        if self._mats is None:
+            self._mats = _multisine_matrices(self.layout)
+        return self._mats
 
     @property
     def features(self) -> frozenset[str]:
@@ -140,8 +148,12 @@ class Multisine(Block):
             a0 = ctx.const(scales0.reshape(-1, 1))
             wc, ws = a0 * c, a0 * s
         w = ctx.ops.vstack([wc, ws])
-        cols = [ctx.ops.matmul(M, w) for M in self._matrices]
-        u = ctx.ops.hstack(cols)
+        if ctx.numeric:  # exact synthesis by FFT, O(Ns log Ns) time and O(Ns m) memory
+            z = np.asarray(wc, dtype=float).reshape(-1) + 1j * np.asarray(ws, dtype=float).reshape(-1)
+            u = synthesize_lines(L.indices, L.Ns, (L.amplitude_matrix() * np.exp(1j * L.offset_matrix()))
+                                 * z[:, None])
+        else:
+            u = ctx.ops.hstack([ctx.ops.matmul(M, w) for M in self._matrices])
         rms = None
         if self.fixed_power:
             rms = np.sqrt(0.5 * np.sum((L.amplitude_matrix() * scales0[:, None]) ** 2
@@ -164,6 +176,32 @@ def _bins_unique(L: Layout) -> bool:
                 return False
             seen.add(key)
     return True
+
+
+def synthesize_lines(indices: np.ndarray, Ns: int, coef: np.ndarray) -> np.ndarray:
+    """``x_c(k) = Re sum_l coef_lc exp(j 2 pi i_l k / Ns)`` for ``k = 0 .. Ns-1``, by one inverse FFT.
+
+    Parameters
+    ----------
+    indices : numpy.ndarray
+        Harmonic index of every line, shape ``(n,)``, ``1 <= i_l <= Ns/2`` (lines may share an index).
+    Ns : int
+        Samples per period.
+    coef : numpy.ndarray
+        Complex coefficient of every line on every channel, shape ``(n, m)`` (signal units).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(Ns, m)``.  Equal (to rounding) to the sum of cosines, the Nyquist line included.
+    """
+    coef = np.asarray(coef, dtype=complex)
+    X = np.zeros((Ns // 2 + 1, coef.shape[1]), dtype=complex)
+    nyq = 2 * np.asarray(indices) == Ns
+    np.add.at(X, indices, np.where(nyq, 1.0, 0.5)[:, None] * Ns * coef)
+    if np.any(nyq):
+        X[Ns // 2] = X[Ns // 2].real
+    return np.fft.irfft(X, n=Ns, axis=0)
 
 
 def _multisine_matrices(L: Layout) -> list[sp.csr_matrix]:
@@ -225,8 +263,13 @@ class LinearSteadyState(Block):
                 f"plant response has shape {G.shape}; expected (n_lines={L.n_lines}, p, m={L.channels}): "
                 "the plant's number of inputs must equal the layout's channels"
             )
-        mats, rms = _response_matrices(L, G)
-        y = ctx.ops.hstack([ctx.ops.matmul(M, info["w"]) for M in mats])
+        H, rms = _line_response(L, G)
+        if ctx.numeric:  # by FFT, like the Multisine block
+            w = np.asarray(info["w"], dtype=float).reshape(-1)
+            n = L.n_lines
+            y = synthesize_lines(L.indices, L.Ns, H * (w[:n] + 1j * w[n:])[:, None])
+        else:
+            y = ctx.ops.hstack([ctx.ops.matmul(M, info["w"]) for M in _response_matrices(L, H)])
         # Every output mixes all channels: its power is phase-invariant only when each harmonic
         # carries a single line (one phase), whatever channels that line drives.
         fixed = info["fixed_power"] and np.unique(L.indices).size == L.n_lines
@@ -238,19 +281,26 @@ class LinearSteadyState(Block):
                 "plant": getattr(self.plant, "name", type(self.plant).__name__)}
 
 
-def _response_matrices(L: Layout, G: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-    k = np.arange(L.Ns)
-    E = np.exp(1j * 2.0 * np.pi * np.outer(k, L.indices) / L.Ns)  # (Ns, n)
+def _line_response(L: Layout, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per line and output the complex coefficient ``H_lp = sum_c G_lpc A_lc e^{j theta_lc}`` (before the
+    line's own scale and phase) and the outputs' rms at the initial scales."""
     C = L.amplitude_matrix() * np.exp(1j * L.offset_matrix())  # (n, m)
     H = np.einsum("lpc,lc->lp", G, C)  # (n, p)
     scales0 = L.initial_scales()
     nyq = np.where(2 * L.indices == L.Ns, 2.0, 1.0)
-    mats = []
     rms = np.sqrt(0.5 * np.sum(np.abs(H * scales0[:, None]) ** 2 * nyq[:, None], axis=0))
-    for p in range(G.shape[1]):
+    return H, rms
+
+
+def _response_matrices(L: Layout, H: np.ndarray) -> list[np.ndarray]:
+    """Per output the matrix (Ns x 2 n_lines) with ``y_p = M_p [a cos(phi); a sin(phi)]``."""
+    k = np.arange(L.Ns)
+    E = np.exp(1j * 2.0 * np.pi * np.outer(k, L.indices) / L.Ns)  # (Ns, n)
+    mats = []
+    for p in range(H.shape[1]):
         Z = E * H[:, p][None, :]
         mats.append(np.hstack([Z.real, -Z.imag]))
-    return mats, rms
+    return mats
 
 
 @dataclass

@@ -537,3 +537,32 @@ def test_block_describe_and_features() -> None:
     assert {"phases", "limits", "linear_predictor", "objective:cf", "cf:y"} <= set(d["features"])
     assert _Named().features == frozenset()
     assert _Named().describe() == {"block": "_Named", "name": "plain"}
+
+
+def test_synthesize_lines_equals_the_sum_of_cosines() -> None:
+    """The FFT synthesis of the numpy realisation against the direct cosine sum, with two lines on one
+    bin and a line on the Nyquist bin."""
+    from crident.formulations.blocks import synthesize_lines
+
+    rng = np.random.default_rng(3)
+    Ns = 16
+    idx = np.array([1, 3, 3, 5, 8])
+    coef = rng.normal(size=(5, 2)) + 1j * rng.normal(size=(5, 2))
+    k = np.arange(Ns)
+    direct = np.real(np.exp(1j * 2 * np.pi * np.outer(k, idx) / Ns) @ coef)
+    np.testing.assert_allclose(synthesize_lines(idx, Ns, coef), direct, rtol=0, atol=1e-13)
+
+
+def test_numpy_evaluation_builds_no_synthesis_matrix() -> None:
+    """Evaluating (and verifying) a large design never builds the dense synthesis matrices, which at
+    Ns = 8192 with ~2000 lines would take 8192 x 4000 doubles per channel; the symbolic build does."""
+    L = zippered(2, 8192, 1.0, 1000, na=1000)
+    f = min_cf_y(L, model0(), max_du=1.0)
+    ev = f.evaluate(f.initial_point(np.random.default_rng(0)))
+    assert f.signal._mats is None
+    np.testing.assert_allclose(ev.signals["u"], L.synthesize(ev.values["u.phase"]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ev.signals["y"], model0().periodic_steady_state(ev.signals["u"], 1.0),
+                               rtol=0, atol=1e-9)
+    small = min_cf_u(zippered(2, 64, 1.0, 8))
+    small.build(CasadiOps("SX"))
+    assert small.signal._mats is not None
