@@ -4,7 +4,8 @@ The crest factor of a channel is ``CF(u) = max_k |u(k)| / rms(u)``.  Because ``m
 Guillaume et al. (1991) minimise the lp norm ``||u||_p`` for ``p = 4, 8, 16, ...`` instead: by Pólya's
 theorem the lp minimisers tend to the Chebyshev (min-max) solution as ``p -> inf``.  Each lp problem
 is solved by damped Gauss-Newton (Levenberg-Marquardt) steps on the phases, warm-started from the
-previous ``p``; the first one from Schroeder phases (thesis (2.112)-(2.118)).  Braun et al. (2002)
+previous ``p``; by default the first one from chirp phases (:func:`chirp_phases`, Schroeder's rule
+written for coupled channels), or from the thesis' Schroeder phases (2.112) on request.  Braun et al. (2002)
 increase ``p`` more slowly (small additive steps), which lets the iterate descend more gradually.
 
 Multivariable layouts
@@ -64,7 +65,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from crident.signals.layout import Layout
 
-__all__ = ["PolyaResult", "polya_min_cf", "p_schedule", "schroeder_phases", "channel_components"]
+__all__ = ["PolyaResult", "polya_min_cf", "p_schedule", "chirp_phases", "channel_components"]
 
 SCHEDULES = ("guillaume", "braun")
 SOLVES = ("auto", "dense", "cg")
@@ -228,8 +229,13 @@ def channel_components(layout: Layout, scales: np.ndarray | None = None) -> list
     return sorted((tuple(g) for g in groups.values()), key=lambda g: g[0])
 
 
-def schroeder_phases(layout: Layout, scales: np.ndarray | None = None) -> np.ndarray:
-    """Schroeder (1970) phases for every line, computed per connected component of channels.
+def chirp_phases(layout: Layout, scales: np.ndarray | None = None) -> np.ndarray:
+    """Chirp phases in the manner of Schroeder (1970), per connected component of channels: the start
+    of the Pólya driver.
+
+    Not the thesis' formula (2.112), which is :func:`crident.signals.schroeder_phases` (per channel,
+    ``phi_i = 2 pi sum_{j<=i} j alpha_j``): this form works on the lines of a whole component of
+    channels coupled by shared lines, in order of their harmonic, with the spacing of the harmonics.
 
     Within a component the lines are ordered by harmonic index ``i_k`` and given the chirp phases
     ``phi_k = phi_{k-1} - 2 pi (i_k - i_{k-1}) sum_{l<k} alpha_l`` with ``alpha_l`` the relative
@@ -612,9 +618,10 @@ def polya_min_cf(
     ----------
     layout : Layout
         The spectrum layout (``Ns`` samples, ``m`` channels, ``n_lines`` lines).
-    phases0 : array_like of shape (n_lines,), or {"schroeder", "random"}, optional
-        Starting phases in rad.  ``None`` or ``"schroeder"``: :func:`schroeder_phases`; ``"random"``:
-        uniform in ``[0, 2 pi)`` drawn from ``seed``.
+    phases0 : array_like of shape (n_lines,), or {"chirp", "schroeder", "random"}, optional
+        Starting phases in rad.  ``None`` or ``"chirp"``: :func:`chirp_phases`; ``"schroeder"``: the
+        thesis' (2.112), :func:`crident.signals.schroeder_phases`; ``"random"``: uniform in
+        ``[0, 2 pi)`` drawn from ``seed``.
     scales : array_like of shape (n_lines,), optional
         Fixed amplitude scale of every line (>= 0); default ``layout.initial_scales()``.  Scales are
         not optimised.
@@ -783,13 +790,17 @@ def _start_phases(
     layout: Layout, phases0: Any, scales: np.ndarray, seed: int | np.random.Generator | None
 ) -> np.ndarray:
     n = layout.n_lines
-    if phases0 is None or (isinstance(phases0, str) and phases0 == "schroeder"):
-        return schroeder_phases(layout, scales)
+    if phases0 is None or (isinstance(phases0, str) and phases0 == "chirp"):
+        return chirp_phases(layout, scales)
     if isinstance(phases0, str):
+        if phases0 == "schroeder":
+            from crident.signals.synthesis import schroeder_phases
+
+            return schroeder_phases(layout)
         if phases0 == "random":
             rng = np.random.default_rng(seed)
             return rng.uniform(0.0, 2.0 * np.pi, n)
-        raise ValueError(f"phases0 must be an array, 'schroeder', 'random' or None, got {phases0!r}")
+        raise ValueError(f"phases0 must be an array, 'chirp', 'schroeder', 'random' or None, got {phases0!r}")
     p = np.asarray(phases0, dtype=float).reshape(-1)
     if p.shape != (n,):
         raise ValueError(f"phases0 must have shape ({n},) (one phase per line), got {p.shape}")

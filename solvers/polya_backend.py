@@ -117,14 +117,14 @@ class PolyaBackend(Backend):
         assert isinstance(sig, Multisine)
         opts = dict(options)
         start = opts.pop("start", "x0")
-        if start not in ("x0", "schroeder"):
-            raise ValueError(f"polya option start must be 'x0' or 'schroeder', got {start!r}")
+        if start not in ("x0", "chirp", "schroeder"):
+            raise ValueError(f"polya option start must be 'x0', 'chirp' or 'schroeder', got {start!r}")
         key = ("polya-stacked",)
         if key not in formulation._cache:
             formulation._cache[key] = stacked_layout(formulation)
         Ls: Layout = formulation._cache[key]
         phase_name = f"{sig.name}.phase"
-        phases0 = "schroeder" if start == "schroeder" else np.asarray(x0[phase_name], dtype=float)
+        phases0 = start if start != "x0" else np.asarray(x0[phase_name], dtype=float)
         res = polya_min_cf(Ls, phases0=phases0, **opts)
         values = {k: np.asarray(v, dtype=float).copy() for k, v in x0.items()}
         values[phase_name] = np.asarray(res.phases, dtype=float)

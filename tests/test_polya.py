@@ -8,10 +8,10 @@ from crident.solvers.polya import (
     PolyaResult,
     _Component,
     channel_components,
+    chirp_phases,
     crest_factors,
     p_schedule,
     polya_min_cf,
-    schroeder_phases,
 )
 from scipy.optimize import minimize
 
@@ -72,7 +72,7 @@ def test_result_cf_is_exact_crest_factor_of_returned_phases():
 
 def test_improves_on_schroeder_start():
     lay = zippered(210, 2, 26, 26)
-    phi0 = schroeder_phases(lay)
+    phi0 = chirp_phases(lay)
     cf0 = exact_cf(lay, phi0)
     res = polya_min_cf(lay, phases0=phi0)
     assert res.cf_start == pytest.approx(float(cf0.max()), rel=1e-9)
@@ -89,13 +89,13 @@ def test_flat_spectrum_reaches_low_crest_factor(n):
     lay = flat(256, n)
     res = polya_min_cf(lay)
     assert res.cf_max < 1.5
-    assert res.cf_max < exact_cf(lay, schroeder_phases(lay))[0]
+    assert res.cf_max < exact_cf(lay, chirp_phases(lay))[0]
 
 
-def test_schroeder_phases_flat_formula_and_low_cf():
+def test_chirp_phases_flat_formula_and_low_cf():
     n = 16
     lay = flat(128, n)
-    phi = schroeder_phases(lay)
+    phi = chirp_phases(lay)
     k = np.arange(n)
     expected = np.mod(-np.pi * k * (k + 1) / n, 2 * np.pi)
     d = np.angle(np.exp(1j * (phi - expected)))
@@ -106,7 +106,7 @@ def test_schroeder_phases_flat_formula_and_low_cf():
 def test_coupled_channels_are_optimised_jointly():
     lay = correlated(128, 20, seed=1)
     assert channel_components(lay) == [(0, 1)]
-    phi0 = schroeder_phases(lay)
+    phi0 = chirp_phases(lay)
     cf0 = exact_cf(lay, phi0)
     res = polya_min_cf(lay, phases0=phi0)
     assert res.components == [(0, 1)]
@@ -163,7 +163,7 @@ def test_schedules():
     assert [h[0] for h in res.history] == [4, 10, 30, 90]
     assert res.p_final == 90
     res_b = polya_min_cf(lay, schedule="braun", p_max=256)
-    assert res_b.cf_max < exact_cf(lay, schroeder_phases(lay))[0]
+    assert res_b.cf_max < exact_cf(lay, chirp_phases(lay))[0]
 
 
 def test_gradient_and_gauss_newton_matrix_match_direct_formulas():
@@ -197,7 +197,7 @@ def test_gradient_and_gauss_newton_matrix_match_direct_formulas():
 @pytest.mark.parametrize("solve", ["dense", "cg"])
 def test_dense_and_cg_solves_both_improve(solve):
     lay = zippered(256, 2, 20, 20)
-    phi0 = schroeder_phases(lay)
+    phi0 = chirp_phases(lay)
     cf0 = exact_cf(lay, phi0)
     res = polya_min_cf(lay, phases0=phi0, solve=solve)
     np.testing.assert_allclose(res.cf, exact_cf(lay, res.phases), rtol=1e-12)
@@ -244,7 +244,7 @@ def test_not_worse_than_slsqp_on_epigraph_form():
     amps = rng.uniform(0.5, 1.5, n)
     lay = Layout(Ns=Ns, T=1.0, channels=1,
                  lines=tuple(Line(k + 1, "primary", (0,), (float(amps[k]),), (0.0,)) for k in range(n)))
-    phi0 = schroeder_phases(lay)
+    phi0 = chirp_phases(lay)
     res = polya_min_cf(lay, phases0=phi0)
 
     k = np.arange(Ns)[:, None]
@@ -313,3 +313,15 @@ def test_layout_validation():
     silent = Layout(Ns=32, T=1.0, channels=1, lines=(Line(3, "primary", (0,), (0.0,), (0.0,)),))
     with pytest.raises(ValueError, match="no line of nonzero amplitude"):
         polya_min_cf(silent)
+
+
+def test_named_starts_are_distinct_formulas():
+    """``"chirp"`` (the default) is :func:`chirp_phases`; ``"schroeder"`` is the thesis' (2.112)."""
+    from crident.signals.synthesis import schroeder_phases
+
+    lay = zippered(64, 2, 6)
+    for name, phases in (("chirp", chirp_phases(lay)), ("schroeder", schroeder_phases(lay))):
+        u = lay.synthesize(phases)
+        cf = np.max(np.abs(u), axis=0) / np.sqrt(np.mean(u**2, axis=0))
+        assert polya_min_cf(lay, phases0=name, max_iter=1).cf_start == pytest.approx(cf.max(), rel=1e-12)
+    assert not np.allclose(chirp_phases(lay), schroeder_phases(lay))
