@@ -15,8 +15,8 @@ Cases (layouts are built directly from :class:`~crident.signals.layout.Line` obj
 * ``shifted``: ``Ns = 8192``, ``m = 6``, 340 lines each driving all channels with delay offsets (one
   joint problem of 6 channels).
 
-The first start of every case uses Schroeder phases, the others random phases from seeded
-generators.  Prints a Markdown table and writes it to ``--out``.
+The first start of every case uses chirp phases (``chirp_phases``, Schroeder's rule for coupled
+channels), the others random phases from seeded generators.  Prints a Markdown table and writes it to ``--out``.
 """
 
 from __future__ import annotations
@@ -68,15 +68,15 @@ def shifted(Ns: int, m: int, n: int) -> Layout:
 
 
 def run_case(name: str, layout: Layout, starts: int, target: str, seed: int = 2024) -> dict[str, object]:
-    """Run ``starts`` starts (Schroeder first, then random) and summarise."""
+    """Run ``starts`` starts (chirp phases first, then random) and summarise."""
     rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(max(starts - 1, 0))]
     cfs, secs, its = [], [], []
-    cf_schroeder = float("nan")
+    cf_chirp = float("nan")
     for s in range(starts):
         t0 = time.perf_counter()
         if s == 0:
             res = polya_min_cf(layout)
-            cf_schroeder = res.cf_start
+            cf_chirp = res.cf_start
         else:
             res = polya_min_cf(layout, phases0="random", seed=rngs[s - 1])
         secs.append(time.perf_counter() - t0)
@@ -88,7 +88,7 @@ def run_case(name: str, layout: Layout, starts: int, target: str, seed: int = 20
         "m": layout.channels,
         "n_lines": layout.n_lines,
         "starts": starts,
-        "cf_schroeder": cf_schroeder,
+        "cf_chirp": cf_chirp,
         "cf_first": cfs[0],
         "cf_best": min(cfs),
         "cf_median": float(np.median(cfs)),
@@ -101,12 +101,12 @@ def run_case(name: str, layout: Layout, starts: int, target: str, seed: int = 20
 
 def table(rows: list[dict[str, object]]) -> str:
     head = (
-        "| case | Ns | m | n_lines | starts | CF Schroeder start | CF (from Schroeder) | CF best | CF median "
+        "| case | Ns | m | n_lines | starts | CF chirp start | CF (from chirp) | CF best | CF median "
         "| s/start (median) | s/start (max) | iterations (median) | target |\n"
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     )
     body = "".join(
-        f"| {r['case']} | {r['Ns']} | {r['m']} | {r['n_lines']} | {r['starts']} | {r['cf_schroeder']:.4f} "
+        f"| {r['case']} | {r['Ns']} | {r['m']} | {r['n_lines']} | {r['starts']} | {r['cf_chirp']:.4f} "
         f"| {r['cf_first']:.4f} | {r['cf_best']:.4f} | {r['cf_median']:.4f} | {r['sec']:.4f} "
         f"| {r['sec_max']:.4f} | {r['iters']} | {r['target']} |\n"
         for r in rows
