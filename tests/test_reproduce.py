@@ -86,6 +86,26 @@ def test_table2_unconstrained_cases_meet_thesis_within_two_percent(t2):
             assert r["metrics"][sgl]["CF"] <= 1.02 * r["paper"][sgl]["CF"], (r["case"], sgl)
 
 
+def test_table2_reports_the_objective_without_limits(t2):
+    """Case 3 reports the best relaxed (limit-free) objective of its Pólya starts: it is the objective
+    of the case without limits at those phases, and no higher than the constrained design's; cases
+    1 and 2 have no limits and report none."""
+    out, rows = t2
+    js = {r["case"]: r for r in json.loads((out / "table2.json").read_text())}
+    assert js["case1"]["objective_without_limits"] is None and js["case2"]["relaxed_starts"] is None
+    r3 = js["case3"]
+    assert r3["relaxed_starts"] == table2.Settings.quick().relaxed_starts
+    assert r3["objective_without_limits"] <= r3["objective"]
+    f = table2.formulation("case3")
+    relaxed = table2.relaxed_candidates(f, table2.Settings.quick())
+    assert relaxed[0][0] == pytest.approx(r3["objective_without_limits"], rel=1e-12)
+    free = table2.F.Formulation(f.signal, f.outputs, f.objective)
+    y = free.evaluate(free.complete({"u.phase": relaxed[0][1], "objective.t": np.array([2.0])})).signals["y"]
+    cf = np.max(np.abs(y), axis=0) / np.sqrt(np.mean(y**2, axis=0))
+    assert cf.max() == pytest.approx(r3["objective_without_limits"], rel=1e-9)
+    assert "lowest without any limit" in (out / "table2.md").read_text()
+
+
 def test_table2_case_definitions():
     std, mod = table2._layouts()
     # Figure 28: identical uncorrelated line amplitudes in both layouts
