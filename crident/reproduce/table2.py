@@ -26,6 +26,25 @@ Design choices, each a reading of the thesis text:
   0.00625).
 * y is the exact periodic steady state of the sampled plant (the table's y, for the same u, comes out
   about 6% smaller in rms: the thesis likely simulated from rest).
+
+Cases 3 and 4 stay above the table (about 1.35 against 1.2218, 1.49-1.50 against 1.4237).  What was
+tried, each computed, none reaching the table (`benchmarks/table2_readings.py` recomputes the
+limit-free ones):
+
+* min CF(y) without any limit, Pólya on the stacked outputs: 600 seeded starts give 1.3314 at best
+  (median 1.359); a single output alone reaches 1.136, so the two outputs' coupling (the correlated
+  lines drive y1 and y2 with opposite signs) is what bounds the joint problem;
+* secondary amplitudes free in [0, nominal] (correlated secondary lines kept): 1.342; secondary lines
+  split into free per-channel lines (2.121): 1.255, but with a y rms 3.7 times the table's;
+* y simulated from rest over one period instead of the periodic steady state: 1.362;
+* a spectrum fitted to the table's own u and y powers (correlated ratio 60.5, secondary amplitude
+  ratio 0.51): 1.327; gamma from 1 to 120: 1.29-1.37 (1.19 only at gamma = 300);
+* case 4 with the y limits relaxed by the 1.2 % that the table's y rms is below ours: 1.487; the Pólya
+  lp continuation with Ipopt subproblems (``polya-ipopt``) from the best relaxed starts: 1.493-1.497;
+  a homotopy on the limits (x1.3, 1.15, 1.05, 1): 1.49-1.61.
+
+The reproduction reports the lowest limit-free objective of its relaxed starts beside each
+constrained case, so the gap is measured on every run.
 """
 
 from __future__ import annotations
