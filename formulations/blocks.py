@@ -483,12 +483,28 @@ class LpCrestFactor(Block):
     """Objective block: the smooth surrogate ``(mean_k,c (x_c(k) / (rms_c s))^p)^(1/p) s`` of the
     maximum crest factor (Pólya's algorithm, (2.113)-(2.114)); ``s`` is a reference level (about the
     current crest factor) that keeps the powers in range.  Used by the constrained Pólya continuation.
+
+    Parameters
+    ----------
+    signals : sequence of str
+        The signals whose channels enter the norm.
+    p : int
+        Even exponent >= 2.
+    reference : float
+        The level ``s``.
+    root : bool
+        ``True`` (default): the objective is the surrogate above, a crest-factor-like number.
+        ``False``: its ``p``-th power over ``s^p``, ``mean (x / (rms s))^p``, the ``L_p`` of (2.114).
+        Same minimisers; but without the outer root the Hessian is diagonal in the samples, where the
+        root couples every sample with every other one (a dense block of ``(Ns * channels)^2``
+        entries: 150 s to compile Table 2 case 4 instead of under 1 s).
     """
 
     signals: Sequence[str] = ("u",)
     p: float = 4.0
     reference: float = 1.0
     name: str = "objective"
+    root: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.signals, str):
@@ -517,7 +533,8 @@ class LpCrestFactor(Block):
                     zp = zp * z2
                 total = total + ctx.ops.sum_rows(zp)[0, 0]
                 count += ctx.ops.nrows(x)
-        ctx.minimize(((total / count) ** (1.0 / p)) * self.reference)
+        mean = total / count
+        ctx.minimize((mean ** (1.0 / p)) * self.reference if self.root else mean)
 
 
 # ------------------------------------------------------------------------------------------ limits

@@ -143,7 +143,9 @@ class PolyaIpoptBackend(Backend):
 
     Options: ``schedule`` (sequence of even ``p``, default ``(4, 8, 16, 32, 64)``), ``reference``
     (scale of the lp surrogate, default: the start's worst crest factor, fixed for the formulation),
-    and any ``ipopt`` backend option (prefixed as for ``nlpsol``, e.g. ``"ipopt.max_iter"``).
+    ``lp_max_iter`` (Ipopt iterations per lp problem, default 300: each lp problem only has to bring
+    the iterate near the next one, and the last, exact solve polishes), and any ``ipopt`` backend
+    option (prefixed as for ``nlpsol``, e.g. ``"ipopt.max_iter"``, which then applies to the last solve).
     """
 
     name = "polya-ipopt"
@@ -167,7 +169,7 @@ class PolyaIpoptBackend(Backend):
             assert isinstance(obj, CrestFactor)
             formulation._cache[key] = Formulation(
                 formulation.signal, formulation.outputs,
-                LpCrestFactor(obj.signals, p=p, reference=reference, name=obj.name + "_lp"),
+                LpCrestFactor(obj.signals, p=p, reference=reference, name=obj.name + "_lp", root=False),
                 formulation.limits, formulation.extra, name=f"{formulation.name} [l{p}]")
         return formulation._cache[key]
 
@@ -179,6 +181,10 @@ class PolyaIpoptBackend(Backend):
             if p < 2 or p % 2:
                 raise ValueError(f"polya-ipopt schedule entries must be even integers >= 2, got {p}")
         ref = opts.pop("reference", None)
+        lp_iter = opts.pop("lp_max_iter", 300)
+        if isinstance(lp_iter, bool) or int(lp_iter) != lp_iter or lp_iter < 1:
+            raise ValueError(f"polya-ipopt option lp_max_iter must be an integer >= 1, got {lp_iter!r}")
+        lp_opts = {**opts, "ipopt.max_iter": int(lp_iter)}
         if ref is None:
             ref = formulation._cache.get("polya-reference")
             if ref is None:
@@ -192,7 +198,7 @@ class PolyaIpoptBackend(Backend):
         for p in schedule:
             fp = self._lp_formulation(formulation, p, float(ref))
             start = {k: v for k, v in values.items() if k in fp.variable_specs()}
-            raw = self._ipopt.solve_once(fp, start, opts)
+            raw = self._ipopt.solve_once(fp, start, lp_opts)
             iters += raw.iterations
             values.update(raw.values)
             ev = fp.evaluate(raw.values)

@@ -566,3 +566,26 @@ def test_numpy_evaluation_builds_no_synthesis_matrix() -> None:
     small = min_cf_u(zippered(2, 64, 1.0, 8))
     small.build(CasadiOps("SX"))
     assert small.signal._mats is not None
+
+
+def test_lp_crest_factor_without_root_is_the_power_and_keeps_the_hessian_sparse() -> None:
+    """``root=False`` gives ``(objective_root / s)^p`` at every point, and its Lagrangian Hessian on a
+    lifted model has no dense sample-by-sample block (the root's rank-one term would fill it)."""
+    import casadi as ca
+
+    L = zippered(2, 64, 1.0, 8)
+    lim = [MoveLimit("u", 2.0)]
+    with_root = Formulation(Multisine(L), objective=LpCrestFactor(("u",), p=8, reference=1.5), limits=lim,
+                            lift=True)
+    power = Formulation(Multisine(L), objective=LpCrestFactor(("u",), p=8, reference=1.5, root=False),
+                        limits=lim, lift=True)
+    x = with_root.complete(with_root.initial_point(np.random.default_rng(4)))
+    assert power.evaluate(x).objective == pytest.approx((with_root.evaluate(x).objective / 1.5) ** 8, rel=1e-12)
+    nnz = {}
+    for key, f in (("root", with_root), ("power", power)):
+        ctx = f.build(CasadiOps("SX"))
+        xs = ca.vertcat(*[ctx.var_expr[n] for n in ctx.variables])
+        nnz[key] = ca.hessian(ctx.objective, xs)[0].nnz()
+    samples = 64 * 2
+    assert nnz["root"] >= samples**2  # the dense block of the root
+    assert nnz["power"] <= 2 * samples + L.n_lines**2  # the samples' diagonal (and the phases' block)

@@ -126,6 +126,10 @@ class Settings:
         stacked outputs, cheap), of which the ``relaxed_keep`` best start Ipopt on the full model.
         The lowest relaxed objective is reported too: no design with the limits can go below it
         (up to the search being heuristic).
+    polya_ipopt_keep : int
+        Cases 3 and 4: of those best relaxed starts, how many also start the constrained Pólya
+        continuation (``polya-ipopt``, about 5 s each), which from the same start often ends lower
+        than Ipopt alone (case 3: 1.3465 against 1.3531).
     seed : int
         Seed of all starts.
     cases : tuple of str
@@ -141,6 +145,7 @@ class Settings:
     ipopt_starts: int = 10
     relaxed_starts: int = 200
     relaxed_keep: int = 10
+    polya_ipopt_keep: int = 10
     seed: int = 0
     cases: tuple[str, ...] = CASES
     ipopt_options: dict[str, Any] = field(default_factory=dict)
@@ -149,7 +154,7 @@ class Settings:
     @classmethod
     def quick(cls) -> Settings:
         """A mode for tests and a first look: a few starts, no Ipopt polish of the Pólya designs."""
-        return cls(polya_starts=4, ipopt_starts=0, relaxed_starts=8, relaxed_keep=1, polish=False)
+        return cls(polya_starts=4, ipopt_starts=0, relaxed_starts=8, relaxed_keep=1, polya_ipopt_keep=1, polish=False)
 
     def set_starts(self, n: int) -> None:
         """Use ``n`` starts for every case (Pólya, relaxed Pólya and random Ipopt starts alike)."""
@@ -211,12 +216,14 @@ def relaxed_then_constrained(f: F.Formulation, s: Settings,
                              cands: list[tuple[float, np.ndarray]] | None = None) -> solvers.Result:
     """Constrained cases: Ipopt on the full model from the ``relaxed_keep`` best of the relaxed Pólya
     starts (:func:`relaxed_candidates`, computed when ``cands`` is not given) and from ``ipopt_starts``
-    random points; the feasible design of lowest objective wins (the least infeasible one if none is
-    feasible)."""
+    random points, and ``polya-ipopt`` from the ``polya_ipopt_keep`` best relaxed starts; the feasible
+    design of lowest objective wins (the least infeasible one if none is feasible)."""
     if cands is None:
         cands = relaxed_candidates(f, s)
-    results = [solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0={f"{f.signal.name}.phase": ph},
-                             options=s.ipopt_options) for _, ph in cands[: s.relaxed_keep]]
+    x0s = [{f"{f.signal.name}.phase": ph} for _, ph in cands[: s.relaxed_keep]]
+    results = [solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=x0, options=s.ipopt_options) for x0 in x0s]
+    results += [solvers.solve(f, "polya-ipopt", starts=1, seed=s.seed, x0=x0, options=s.ipopt_options)
+                for x0 in x0s[: s.polya_ipopt_keep]]
     if s.ipopt_starts > 0:
         results.append(solvers.solve(f, "ipopt", starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options))
     feas = [r for r in results if r.feasible]
