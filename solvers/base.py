@@ -210,7 +210,9 @@ def solve(
     options : dict, optional
         Backend options (for Ipopt, ``{"ipopt.max_iter": 500, ...}``; see each backend).
     x0 : dict, optional
-        An explicit first start (variable values by name); further starts are random.
+        An explicit first start (variable values by name); further starts are random.  Variables it
+        does not name start from their initialisers, except lifted signal samples, which are
+        recomputed from the other values so that the start is consistent (phases alone are enough).
     tol : float
         Feasibility tolerance of the verification (default 1e-6).
     progress : bool
@@ -245,7 +247,9 @@ def solve(
     for i in it:
         if i == 0 and x0 is not None:
             start = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in x0.items()}
-            start = {**formulation.initial_point(np.random.default_rng(seqs[0])), **start}
+            # variables x0 does not give start from their initialisers, and lifted signal samples are
+            # recomputed from the rest, so that they agree with x0 (not with the random draw)
+            start = formulation.complete({**formulation.initial_point(np.random.default_rng(seqs[0])), **start})
         else:
             start = formulation.initial_point(np.random.default_rng(seqs[i]))
         raw = be.solve_once(formulation, start, opts)

@@ -480,10 +480,7 @@ def test_polya_min_cf_y_through_the_stacked_output_layout() -> None:
 def test_lifted_model_keeps_the_dense_optimum(f_cfy: Formulation) -> None:
     """Lifting (the default with limits) changes the model's shape, not its feasible set: at the dense
     model's optimum the lifted model has the same objective and residuals, and Ipopt started there on
-    the lifted model ends at a feasible KKT point.
-
-    (It does not stay at that point: without the dense model's multipliers the lifted warm start
-    wanders, here from 1.2803 to a local optimum near 1.35.  This is recorded, not asserted.)"""
+    the lifted model (phases and t given; the lifted samples are completed from them) stays there."""
     lifted = min_cf_y(layout(), model0(), max_du=2.0, max_abs_u=2.4, max_abs_y=9.0)
     assert lifted.lift and not f_cfy.lift
     ri = solve(f_cfy, "ipopt", x0=x0_of(f_cfy, 0))
@@ -496,4 +493,8 @@ def test_lifted_model_keeps_the_dense_optimum(f_cfy: Formulation) -> None:
     rl = solve(lifted, "ipopt", x0=x0, options=WARM_START_OPTIONS)
     assert rl.feasible and rl.status == "optimal"
     check_result(rl, lifted)
-    assert rl.objective <= 1.1 * ri.objective
+    assert rl.objective == pytest.approx(ri.objective, rel=1e-6)
+    assert rl.iterations <= 10
+    # the lifted samples of the start were completed from x0's phases, not drawn at random
+    start = lifted.complete({**lifted.initial_point(np.random.default_rng(0)), **x0})
+    np.testing.assert_allclose(lifted.evaluate(start).signals["u"], ev.signals["u"], rtol=0, atol=1e-12)
