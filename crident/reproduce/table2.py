@@ -27,7 +27,7 @@ Design choices, each a reading of the thesis text:
 * y is the exact periodic steady state of the sampled plant (the table's y, for the same u, comes out
   about 6% smaller in rms: the thesis likely simulated from rest).
 
-Cases 3 and 4 stay above the table (about 1.35 against 1.2218, 1.49-1.50 against 1.4237).  What was
+Cases 3 and 4 stay above the table (1.346 against 1.2218, 1.478 against 1.4237).  What was
 tried, each computed, none reaching the table (`benchmarks/table2_readings.py` recomputes the
 limit-free ones):
 
@@ -41,7 +41,9 @@ limit-free ones):
   ratio 0.51): 1.327; gamma from 1 to 120: 1.29-1.37 (1.19 only at gamma = 300);
 * case 4 with the y limits relaxed by the 1.2 % that the table's y rms is below ours: 1.487; the Pólya
   lp continuation with Ipopt subproblems (``polya-ipopt``) from the best relaxed starts: 1.493-1.497;
-  a homotopy on the limits (x1.3, 1.15, 1.05, 1): 1.49-1.61.
+  a homotopy on the limits (x1.3, 1.15, 1.05, 1): 1.49-1.61 (these three were measured before
+  ``solve(x0=...)`` completed the lifted samples from the given phases; that fix alone took the
+  reproduction from 1.4897 to 1.4784).
 
 The reproduction reports the lowest limit-free objective of its relaxed starts beside each
 constrained case, so the gap is measured on every run.
@@ -129,7 +131,7 @@ class Settings:
     polya_ipopt_keep : int
         Cases 3 and 4: of those best relaxed starts, how many also start the constrained Pólya
         continuation (``polya-ipopt``, about 5 s each), which from the same start often ends lower
-        than Ipopt alone (case 3: 1.3465 against 1.3531).
+        than Ipopt alone (the full run's best designs of cases 3 and 4 both come from it).
     seed : int
         Seed of all starts.
     cases : tuple of str
