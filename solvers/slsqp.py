@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from crident.formulations.algebra import CasadiOps, Context
+from crident.formulations.algebra import CasadiOps, Context, VariableVector
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 
@@ -86,23 +86,25 @@ class CompiledFunctions:
     jac_eq: Any
     g_in: Any  # x -> ub - lhs (>= 0)
     jac_in: Any
-    lbx: np.ndarray
-    ubx: np.ndarray
     n_eq: int
     n_in: int
-    layout: list[tuple[str, int, int]]
+    vector: VariableVector
     ctx: Context
     build_seconds: float
 
+    @property
+    def lbx(self) -> np.ndarray:
+        return self.vector.lbx
+
+    @property
+    def ubx(self) -> np.ndarray:
+        return self.vector.ubx
+
     def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        x = np.zeros(int(self.lbx.size))
-        for name, a, n in self.layout:
-            x[a : a + n] = np.asarray(values[name], dtype=float).reshape(-1)
-        return x
+        return self.vector.pack(values)
 
     def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        x = np.asarray(x, dtype=float).reshape(-1)
-        return {name: x[a : a + n].copy() for name, a, n in self.layout}
+        return self.vector.unpack(x)
 
 
 def compile_functions(formulation: Formulation) -> CompiledFunctions:
@@ -116,15 +118,8 @@ def compile_functions(formulation: Formulation) -> CompiledFunctions:
         return cache[key]
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
-    layout, lbx, ubx, xs = [], [], [], []
-    pos = 0
-    for name, spec in ctx.variables.items():
-        layout.append((name, pos, spec.size))
-        pos += spec.size
-        lbx.append(np.asarray(spec.lb, dtype=float).reshape(-1))
-        ubx.append(np.asarray(spec.ub, dtype=float).reshape(-1))
-        xs.append(ctx.var_expr[name])
-    x = ca.vertcat(*xs)
+    vec = VariableVector.of(ctx)
+    x = ca.vertcat(*vec.exprs)
     f = ctx.objective
     eq, ineq = [], []
     for c in ctx.constraints:
@@ -145,11 +140,9 @@ def compile_functions(formulation: Formulation) -> CompiledFunctions:
         jac_eq=ca.Function("crident_jeq", [x], [ca.jacobian(g_eq, x)]),
         g_in=ca.Function("crident_gin", [x], [g_in]),
         jac_in=ca.Function("crident_jin", [x], [ca.jacobian(g_in, x)]),
-        lbx=np.concatenate(lbx),
-        ubx=np.concatenate(ubx),
         n_eq=int(g_eq.numel()),
         n_in=int(g_in.numel()),
-        layout=layout,
+        vector=vec,
         ctx=ctx,
         build_seconds=time.perf_counter() - t0,
     )
