@@ -41,8 +41,11 @@ class VariableSpec:
 
 @dataclass
 class ConstraintSpec:
-    """A named constraint family ``lhs <= ub`` (``kind='le'``) or ``lhs == value`` (``kind='eq'``).
+    """A named constraint family.
 
+    ``kind='le'``: ``lhs <= bound``; ``kind='eq'``: ``lhs == bound``; ``kind='soc'``: the second-order
+    cone ``||lhs[1:]||_2 <= lhs[0]`` (``bound`` zeros); ``kind='psd'``: ``lhs`` is ``vec(M)`` of a
+    symmetric ``dim x dim`` matrix (column-major) and ``M`` is positive semidefinite (``bound`` zeros).
     ``lhs`` is the backend's expression, flattened to a vector of ``size`` entries; ``bound`` is the
     numeric right-hand side (same size).
     """
@@ -53,6 +56,12 @@ class ConstraintSpec:
     lhs: Any
     bound: np.ndarray
     size: int
+    dim: int = 0
+
+    @property
+    def conic(self) -> bool:
+        """True for second-order cone and PSD families (which NLP backends cannot take)."""
+        return self.kind in ("soc", "psd")
 
 
 @dataclass
@@ -358,6 +367,10 @@ def constraint_bounds(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
     """``(lbg, ubg)`` of the stacked constraint families: ``-inf <= lhs <= ub`` or ``lhs == value``."""
     if not ctx.constraints:
         return np.zeros(0), np.zeros(0)
+    conic = [c.name for c in ctx.constraints if c.conic]
+    if conic:
+        raise ValueError(f"constraint families {conic} are cones (soc/psd): they have no NLP bounds; use a conic "
+                         "backend (clarabel, cvxpy)")
     lbg = np.concatenate([np.full(c.size, -np.inf) if c.kind == "le" else c.bound for c in ctx.constraints])
     ubg = np.concatenate([c.bound for c in ctx.constraints])
     return lbg, ubg
@@ -436,13 +449,13 @@ class Context:
         self.var_expr[full] = expr
         return expr
 
-    def _constraint(self, name: str, kind: str, lhs: Any, bound: Any) -> None:
+    def _constraint(self, name: str, kind: str, lhs: Any, bound: Any, dim: int = 0) -> None:
         shape = (self.ops.nrows(lhs), self.ops.ncols(lhs))
         flat = self.ops.flatten(lhs)
         bfull = np.broadcast_to(np.asarray(bound, dtype=float), shape)
         bvec = np.asarray(bfull).reshape(-1, order=self.ops.order)
         full = f"{self.block}.{name}" if self.block else name
-        spec = ConstraintSpec(full, self.block, kind, flat, bvec.copy(), int(bvec.size))
+        spec = ConstraintSpec(full, self.block, kind, flat, bvec.copy(), int(bvec.size), int(dim))
         self.constraints.append(spec)
         hook = getattr(self.ops, "declare_constraint", None)
         if hook is not None:
@@ -459,6 +472,21 @@ class Context:
     def add_eq(self, name: str, lhs: Any, value: Any) -> None:
         """Constraint family ``lhs == value``."""
         self._constraint(name, "eq", lhs, value)
+
+    def add_soc(self, name: str, t: Any, x: Any) -> None:
+        """Second-order cone ``||x||_2 <= t``: ``t`` a ``(1, 1)`` expression, ``x`` a column ``(n, 1)``."""
+        if self.ops.ncols(x) != 1 or self.ops.nrows(t) != 1 or self.ops.ncols(t) != 1:
+            raise ValueError(f"add_soc({name!r}): t must be (1, 1) and x a column (n, 1)")
+        self._constraint(name, "soc", self.ops.vstack([t, x]), 0.0)
+
+    def add_psd(self, name: str, M: Any) -> None:
+        """``M`` (a symmetric ``(n, n)`` expression) is positive semidefinite.  Stored as ``vec(M)``
+        column-major; only the symmetric part of ``M`` counts."""
+        n = self.ops.nrows(M)
+        if self.ops.ncols(M) != n:
+            raise ValueError(f"add_psd({name!r}): M must be square, got {n} x {self.ops.ncols(M)}")
+        cols = self.ops.vstack([self.ops.column(M, j) for j in range(n)])  # vec(M), column-major
+        self._constraint(name, "psd", cols, 0.0, dim=n)
 
     def minimize(self, expr: Any) -> None:
         """Set the objective (a scalar expression) of the model."""

@@ -35,6 +35,12 @@ class Block:
     def features(self) -> frozenset[str]:
         return frozenset()
 
+    @property
+    def structure(self) -> frozenset[str]:
+        """What the block adds to the model, in the terms of :mod:`crident.formulations.structure`
+        (default: smooth, nothing else claimed)."""
+        return frozenset({"smooth"})
+
     def build(self, ctx: Context) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 

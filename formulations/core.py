@@ -109,6 +109,36 @@ class Formulation:
         return out + self.limits + self.extra
 
     @property
+    def structure(self) -> frozenset[str]:
+        """The combined structure of the blocks (terms of :mod:`crident.formulations.structure`).
+
+        The union of every block's terms, with ``SMOOTH`` and ``LINEAR`` kept only when every block
+        declares them, and the derived ``CONVEX`` when every block is ``LINEAR`` or a
+        ``QUADRATIC_OBJECTIVE``."""
+        from crident.formulations import structure as S
+
+        per = [b.structure for b in self.blocks]
+        out: set[str] = set().union(*per) if per else set()
+        for term in (S.SMOOTH, S.LINEAR):
+            if not all(term in s for s in per):
+                out.discard(term)
+        if all(S.LINEAR in s or S.QUADRATIC_OBJECTIVE in s for s in per):
+            out.add(S.CONVEX)
+        return frozenset(out)
+
+    def fingerprint(self) -> str:
+        """A key that changes when the model changes: the identity, class and description of every
+        block, in order, and the lifting flag.  Solvers cache compiled problems on it."""
+        import hashlib
+        import json
+
+        parts = [bool(self.lift)] + [
+            [id(b), type(b).__qualname__, json.dumps(b.describe(), sort_keys=True, default=repr)]
+            for b in self.blocks
+        ]
+        return hashlib.sha1(json.dumps(parts, default=repr).encode()).hexdigest()
+
+    @property
     def features(self) -> frozenset[str]:
         """Union of the blocks' features (read by the solver registry)."""
         f: set[str] = set()
@@ -164,7 +194,12 @@ class Formulation:
         res: dict[str, float] = {}
         for c in ctx.constraints:
             lhs = np.asarray(c.lhs, dtype=float).reshape(-1)
-            if c.kind == "le":
+            if c.kind == "soc":
+                res[c.name] = max(float(np.linalg.norm(lhs[1:]) - lhs[0]), 0.0)
+            elif c.kind == "psd":
+                M = lhs.reshape(c.dim, c.dim, order="F")
+                res[c.name] = max(float(-np.linalg.eigvalsh(0.5 * (M + M.T))[0]), 0.0)
+            elif c.kind == "le":
                 r = float(np.max(lhs - c.bound, initial=0.0))
                 res[c.name] = max(r, 0.0)
             else:

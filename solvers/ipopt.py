@@ -56,6 +56,18 @@ def ipopt_status(return_status: str, success: bool) -> str:
     return "optimal" if success else "failed"
 
 
+def smooth_reason(formulation: Formulation) -> tuple[bool, str]:
+    """``(True, "")`` when every block of ``formulation`` declares the ``smooth`` structure term (an NLP
+    backend can take it), else ``(False, reason)`` naming the blocks that do not."""
+    from crident.formulations import structure as S
+
+    rough = [b.name for b in formulation.blocks if S.SMOOTH not in b.structure]
+    if rough:
+        return False, (f"blocks {rough} are not '{S.SMOOTH}' ({S.describe(S.SMOOTH)}), e.g. they add "
+                       "second-order or PSD cones: use a conic backend (clarabel, cvxpy)")
+    return True, ""
+
+
 @dataclass
 class CompiledNLP:
     """A CasADi NLP with its bounds and the map between the flat vector and named variables."""
@@ -115,7 +127,7 @@ class IpoptBackend(Backend):
     accepts_text = "any smooth formulation (every block of crident.formulations)"
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        return True, ""
+        return smooth_reason(formulation)
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:

@@ -21,7 +21,7 @@ import numpy as np
 from crident.formulations.algebra import Context, PyomoOps
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
-from crident.solvers.ipopt import DEFAULT_OPTIONS, ipopt_status
+from crident.solvers.ipopt import DEFAULT_OPTIONS, ipopt_status, smooth_reason
 
 
 def build_pyomo(formulation: Formulation) -> tuple[Any, Context]:
@@ -105,7 +105,7 @@ class PyomoBackend(Backend):
     accepts_text = "any smooth formulation (every block of crident.formulations)"
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        return True, ""
+        return smooth_reason(formulation)
 
     def build(self, formulation: Formulation) -> Any:
         """The formulation as a Pyomo ``ConcreteModel`` (a fresh model each call)."""

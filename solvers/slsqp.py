@@ -33,6 +33,7 @@ import numpy as np
 from crident.formulations.algebra import CasadiOps, Context, VariableVector
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
+from crident.solvers.ipopt import smooth_reason
 
 DEFAULT_OPTIONS: dict[str, Any] = {"maxiter": 500, "ftol": 1e-9, "max_seconds": None}
 
@@ -161,7 +162,7 @@ class SlsqpBackend(Backend):
     accepts_text = "any smooth formulation (every block of crident.formulations; dense, so small models)"
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        return True, ""
+        return smooth_reason(formulation)
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
