@@ -22,8 +22,10 @@ from typing import Any
 import numpy as np
 from crident.formulations.core import Evaluation, Formulation
 
+from crident.errors import InputError
 
-class SolverError(ValueError):
+
+class SolverError(InputError):
     """A backend was asked for a model it does not accept, or an unknown backend was named."""
 
 
