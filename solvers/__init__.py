@@ -16,7 +16,10 @@
 ``polya-ipopt``
     The constrained variant: p continuation with Ipopt subproblems (Section 8.2 of Chapter 2).
 ``clarabel``
-    Convex (linear/quadratic) models, with the structure read off the CasADi graph.
+    Convex models (LP, QP, SOCP, SDP): the sparse conic reduction of :mod:`crident.solvers.conic`, read
+    once off the CasADi graph, solved by Clarabel's own API.
+``cvxpy``
+    The same conic reduction as a cvxpy problem (solver option ``solver=``, default CLARABEL).
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.
@@ -49,6 +52,12 @@ try:
     from crident.solvers.clarabel_backend import ClarabelBackend
 
     register("clarabel", ClarabelBackend)
+except ModuleNotFoundError:  # pragma: no cover
+    pass
+try:
+    from crident.solvers.cvxpy_backend import CvxpyBackend
+
+    register("cvxpy", CvxpyBackend)
 except ModuleNotFoundError:  # pragma: no cover
     pass
 try:

@@ -1,26 +1,28 @@
-"""The ``clarabel`` backend: convex (linear or quadratic) formulations solved by Clarabel.
+"""The ``clarabel`` backend: convex formulations (LP, QP, SOCP, SDP) solved by Clarabel's own API.
 
-The model is not written a fourth time: it is built into CasADi ``SX`` and its structure is read off
-the graph.  A formulation is accepted when its constraints are linear in the variables and its
-objective linear or convex quadratic (for example the peak minimisation over the free snow lines with
-every phase fixed, an LP, or a least-squares objective).  Then
+The model is not written again: :func:`crident.solvers.conic.conic_reduction` reads it once off the
+CasADi graph into ``min q'x + x'Px/2 s.t. A x + s = b, s in K`` (sparse), and this backend hands that to
+``clarabel.DefaultSolver`` with the cones as ``ZeroConeT``, ``NonnegativeConeT``, ``SecondOrderConeT``
+and ``PSDTriangleConeT`` (the reduction's PSD rows are already Clarabel's scaled upper triangle).
 
-``min 1/2 x' P x + q' x  s.t.  lbg <= A x + g0 <= ubg,  lbx <= x <= ubx``
-
-is handed to Clarabel's own API with the constraints as zero and nonnegative cones.
+A solve that does not reach ``Solved``/``AlmostSolved`` reports Clarabel's status (``"infeasible"`` for
+a primal infeasibility certificate, ``"max_iter"`` for iteration/time limits, ``"failed"`` otherwise,
+with Clarabel's status text in ``message``) and returns Clarabel's last iterate, or NaN values when that
+is not finite; never the start point.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from crident.formulations.algebra import CasadiOps, VariableVector, constraint_bounds
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
+from crident.solvers.conic import ConicData, conic_reduction, convex_accepts
+
+from crident.errors import InputError
 
 CLARABEL_STATUS = {
     "Solved": "optimal",
@@ -32,134 +34,119 @@ CLARABEL_STATUS = {
     "MaxIterations": "max_iter",
     "MaxTime": "max_iter",
 }
+"""Clarabel status text to the normalised status (anything else, e.g. ``NumericalError``, is
+``"failed"``)."""
+
+DEFAULT_OPTIONS: dict[str, Any] = {"verbose": False, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+"""Settings applied before the user's options: quiet, and tolerances tighter than Clarabel's own
+(``1e-8``), so that on a smooth optimum (a norm objective, where the error in ``x`` goes with the square
+root of the gap) ``x`` is right to about ``1e-7``; a solve that reaches only Clarabel's reduced
+tolerances reports ``AlmostSolved`` (status ``"acceptable"``)."""
 
 
-@dataclass
-class ConvexData:
-    """The standard-form data read off a formulation."""
-
-    P: sp.csc_matrix
-    q: np.ndarray
-    A: sp.csc_matrix
-    g0: np.ndarray
-    lbg: np.ndarray
-    ubg: np.ndarray
-    lbx: np.ndarray
-    ubx: np.ndarray
-    layout: list[tuple[str, int, int]]
+def _setting_names(settings: Any) -> dict[str, Any]:
+    return {k: getattr(settings, k) for k in dir(settings)
+            if not k.startswith("_") and not callable(getattr(settings, k))}
 
 
-def convex_structure(formulation: Formulation) -> tuple[ConvexData | None, str]:
-    """Read ``(P, q, A, g0)`` off the CasADi graph; ``None`` with the reason if the model is not
-    linear in its constraints and linear/quadratic in its objective."""
-    import casadi as ca
+def clarabel_settings(options: dict[str, Any]) -> Any:
+    """``clarabel.DefaultSettings`` with :data:`DEFAULT_OPTIONS` and then ``options`` applied.
 
-    key = ("convex",)
-    if key in formulation._cache:
-        return formulation._cache[key]
-    ctx = formulation.build(CasadiOps("SX"))
-    vec = VariableVector.of(ctx)
-    x = ca.vertcat(*vec.exprs)
-    g = ca.vertcat(*[c.lhs for c in ctx.constraints]) if ctx.constraints else ca.SX(0, 1)
-    f = ctx.objective
-    out: tuple[ConvexData | None, str]
-    if g.numel() and not ca.is_linear(g, x):
-        out = (None, "its constraints are nonlinear in the decision variables (for example free phases)")
-    elif not (ca.is_linear(f, x) or ca.is_quadratic(f, x)):
-        out = (None, "its objective is neither linear nor quadratic (for example a crest factor with free power)")
-    else:
-        H, grad = ca.hessian(f, x)
-        z = np.zeros(x.numel())
-        Pf = ca.Function("P", [x], [H])
-        qf = ca.Function("q", [x], [grad])
-        P = sp.csc_matrix(np.asarray(ca.DM(Pf(z)).full()))
-        q = np.asarray(ca.DM(qf(z)).full()).reshape(-1)
-        if P.nnz:
-            eig = np.linalg.eigvalsh(P.toarray())
-            if eig.min() < -1e-9 * max(1.0, abs(eig).max()):
-                formulation._cache[key] = (None, "its quadratic objective is not convex")
-                return formulation._cache[key]
-        if g.numel():
-            J = ca.Function("J", [x], [ca.jacobian(g, x), g])
-            Jz, g0 = J(z)
-            A = sp.csc_matrix(np.asarray(ca.DM(Jz).full()))
-            g0 = np.asarray(ca.DM(g0).full()).reshape(-1)
+    Parameters
+    ----------
+    options : dict
+        Clarabel settings by name (``{"max_iter": 200, "tol_gap_abs": 1e-9, "verbose": True}``).
+
+    Raises
+    ------
+    InputError
+        When a name is not a Clarabel setting (all unknown names are listed), or a value has the wrong
+        type (an ``int`` setting takes an integer, a ``float`` one a real number, a ``bool`` one
+        ``True``/``False``, a ``str`` one a string).
+    """
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    known = _setting_names(settings)
+    merged = {**DEFAULT_OPTIONS, **dict(options)}
+    unknown = sorted(k for k in merged if k not in known)
+    if unknown:
+        raise InputError(f"unknown Clarabel settings {unknown}; Clarabel's settings are {sorted(known)}")
+    for k, v in merged.items():
+        default = known[k]
+        ok: bool
+        if isinstance(default, bool):
+            ok = isinstance(v, (bool, np.bool_))
+            v = bool(v) if ok else v
+        elif isinstance(default, int):
+            ok = isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+            v = int(v) if ok else v
+        elif isinstance(default, float):
+            ok = isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+            v = float(v) if ok else v
+        elif isinstance(default, str):
+            ok = isinstance(v, str)
         else:
-            A = sp.csc_matrix((0, x.numel()))
-            g0 = np.zeros(0)
-        lbg, ubg = constraint_bounds(ctx)
-        out = (ConvexData(sp.triu(P, format="csc"), q, A, g0, lbg, ubg, vec.lbx, vec.ubx, vec.layout), "")
-    formulation._cache[key] = out
-    return out
+            ok = True
+        if not ok:
+            raise InputError(f"Clarabel setting {k!r} must be of type {type(default).__name__}, "
+                             f"got {type(v).__name__} {v!r}")
+        try:
+            setattr(settings, k, v)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise InputError(f"Clarabel setting {k!r} refused the value {v!r}: {exc}") from exc
+    return settings
+
+
+def clarabel_cones(data: ConicData) -> list[Any]:
+    """The reduction's cones as Clarabel cone objects, in row order."""
+    import clarabel
+
+    make = {"zero": clarabel.ZeroConeT, "nonnegative": clarabel.NonnegativeConeT,
+            "soc": clarabel.SecondOrderConeT, "psd": clarabel.PSDTriangleConeT}
+    return [make[c.kind](c.dim) for c in data.cones]
 
 
 class ClarabelBackend(Backend):
-    """Clarabel (interior point for conic programs) on linear/quadratic formulations.
+    """Clarabel (interior point for conic programs) on the conic reduction of a convex formulation.
 
-    Options are Clarabel ``DefaultSettings`` attributes (``{"max_iter": 200, "tol_gap_abs": 1e-9}``).
+    Options are Clarabel ``DefaultSettings`` attributes (``{"max_iter": 200, "tol_gap_abs": 1e-9}``);
+    unknown names and wrong types raise :class:`~crident.errors.InputError`.
     """
 
     name = "clarabel"
-    accepts_text = ("convex formulations: constraints linear and objective linear or convex quadratic in the "
-                    "variables (e.g. peak minimisation over snow-line amplitudes with fixed phases)")
+    accepts_text = ("convex formulations (structure term 'convex', checked on the graph): affine constraints, "
+                    "second-order and PSD cones, a linear or convex quadratic objective (e.g. peak minimisation "
+                    "over snow-line amplitudes with fixed phases)")
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        if "phases" in formulation.features:
-            return False, "its phases are decision variables (the model is nonconvex)"
-        data, why = convex_structure(formulation)
-        return data is not None, why
+        return convex_accepts(formulation)
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
         import clarabel
 
-        data, why = convex_structure(formulation)
-        if data is None:
-            raise ValueError(f"clarabel cannot take this formulation: {why}")
+        settings = clarabel_settings(options)
+        data = conic_reduction(formulation)
         t0 = time.perf_counter()
-        n = data.q.size
-        rows_eq, b_eq, rows_le, b_le = [], [], [], []
-        I = sp.identity(n, format="csr")
-        A = data.A.tocsr()
-        for i in range(A.shape[0]):
-            lo, hi = data.lbg[i], data.ubg[i]
-            if np.isfinite(lo) and lo == hi:
-                rows_eq.append(A[i])
-                b_eq.append(hi - data.g0[i])
-                continue
-            if np.isfinite(hi):
-                rows_le.append(A[i])
-                b_le.append(hi - data.g0[i])
-            if np.isfinite(lo):
-                rows_le.append(-A[i])
-                b_le.append(-(lo - data.g0[i]))
-        for j in range(n):
-            if np.isfinite(data.ubx[j]):
-                rows_le.append(I[j])
-                b_le.append(data.ubx[j])
-            if np.isfinite(data.lbx[j]):
-                rows_le.append(-I[j])
-                b_le.append(-data.lbx[j])
-        blocks = rows_eq + rows_le
-        Aall = sp.vstack(blocks, format="csc") if blocks else sp.csc_matrix((0, n))
-        ball = np.array(b_eq + b_le, dtype=float)
-        cones = []
-        if rows_eq:
-            cones.append(clarabel.ZeroConeT(len(rows_eq)))
-        if rows_le:
-            cones.append(clarabel.NonnegativeConeT(len(rows_le)))
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        for k, v in options.items():
-            if not hasattr(settings, k):
-                raise ValueError(f"unknown Clarabel option {k!r}")
-            setattr(settings, k, v)
-        solver = clarabel.DefaultSolver(data.P, data.q, Aall, ball, cones, settings)
+        P = sp.triu(data.P, format="csc")
+        solver = clarabel.DefaultSolver(P, data.q, data.A.tocsc(), data.b, clarabel_cones(data), settings)
         sol = solver.solve()
         st = str(sol.status)
-        x = np.asarray(sol.x, dtype=float)
-        if x.size != n or not np.all(np.isfinite(x)):
-            x = np.concatenate([np.asarray(x0[name], dtype=float).reshape(-1) for name, _, _ in data.layout])
-        values = {name: x[a : a + k].copy() for name, a, k in data.layout}
-        return RawSolution(values=values, status=CLARABEL_STATUS.get(st, "failed"), iterations=int(sol.iterations),
-                           seconds=time.perf_counter() - t0, message=st)
+        status = CLARABEL_STATUS.get(st, "failed")
+        x = np.asarray(sol.x, dtype=float).reshape(-1)
+        if x.size != data.n or not np.all(np.isfinite(x)):
+            x = np.full(data.n, np.nan)
+        message = f"Clarabel status {st}"
+        if status not in ("optimal", "acceptable"):
+            message += f" (primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g}; values: Clarabel's " \
+                       "last iterate)"
+        return RawSolution(
+            values=data.unpack(x),
+            status=status,
+            iterations=int(sol.iterations),
+            seconds=time.perf_counter() - t0,
+            message=message,
+            stats={"clarabel_status": st, "objective": float(sol.obj_val) + data.offset,
+                   "solve_time": float(sol.solve_time), "cones": len(data.cones), "rows": data.m},
+        )

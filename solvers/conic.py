@@ -1,0 +1,454 @@
+"""The conic reduction shared by every convex backend (Clarabel, cvxpy).
+
+A convex formulation is read ONCE off its CasADi ``SX`` graph into the standard conic form
+
+``min  q'x + x'Px/2 + offset   s.t.   A x + s = b,   s in K = K_1 x K_2 x ... x K_p``
+
+with each ``K_i`` a zero cone (equalities), a nonnegative cone (inequalities and finite variable
+bounds), a second-order cone ``{(t, z): ||z||_2 <= t}`` or a cone of positive semidefinite matrices.
+The data stay sparse from end to end: the Jacobian of the constraints and the Hessian of the objective
+are taken symbolically (``casadi.jacobian``; the Hessian as the symmetric Jacobian of the gradient),
+checked to be constants, evaluated once (``casadi.evalf``; the offsets at ``x = 0``) and their
+compressed-column storage is handed straight to :mod:`scipy.sparse`; rows are split by kind with
+vectorised masks.  No dense matrix of the model's size is ever formed.
+
+Conventions
+-----------
+Cone order
+    All zero cones first, then the nonnegative cones, then second-order cones, then PSD cones (each
+    group in declaration order; :attr:`ConicData.cones` lists them with the family they come from).
+Rows of each kind (``s = b - A x``)
+    ``eq``  ``lhs == bound``: ``s = bound - lhs = 0``.
+    ``le``  ``lhs <= bound``: ``s = bound - lhs >= 0`` (rows with ``bound = +inf`` are dropped).
+    bounds  ``x_j <= ub_j``: ``s = ub_j - x_j >= 0``; ``x_j >= lb_j``: ``s = x_j - lb_j >= 0``; a fixed
+            variable (``lb_j == ub_j``) gives a zero-cone row ``s = lb_j - x_j = 0``.
+    ``soc`` ``lhs = (t, z)`` with ``||z|| <= t``: ``s = lhs`` (so ``A = -J``, ``b = g0``).
+    ``psd`` ``lhs = vec(M)`` (column-major, ``d x d``): ``s = svec(M)``, the *scaled upper triangle*
+            that Clarabel's ``PSDTriangleConeT(d)`` uses: the entries ``(i, j)``, ``i <= j``, column by
+            column (``(0,0), (0,1), (1,1), (0,2), (1,2), (2,2), ...``), off-diagonal entries multiplied
+            by ``sqrt(2)`` and taken from the symmetric part ``(M_ij + M_ji) / 2``.  Then
+            ``svec(X)'svec(Y) = trace(X Y)`` for symmetric ``X, Y``.  :func:`svec_matrix` is the map.
+Objective
+    ``P`` is the full symmetric Hessian (a backend that wants the upper triangle takes
+    ``scipy.sparse.triu(P)``); ``offset`` is the objective at ``x = 0``.
+
+Convexity
+---------
+The reduction refuses (with a reason naming the structure term of
+:mod:`crident.formulations.structure`) constraints that are not affine in the variables (not
+``'linear'``: a nonlinearity outside a declared cone), an objective that is not linear or quadratic, and
+a Hessian that is not positive semidefinite (not ``'quadratic-objective'``).  The Hessian test is on the
+rows and columns of ``P`` that have entries: first Gershgorin (a nonnegative diagonal that dominates
+its row certifies it without any factorisation: the case of every sum of squares of lifted variables),
+else a dense ``eigvalsh`` when that part has at most :data:`DENSE_EIG_MAX` rows, else the inertia of
+``P + tol I`` from a sparse symmetric ``LDL'`` factorisation (SuperLU restricted to diagonal pivots: by
+Sylvester's law the number of negative pivots is the number of eigenvalues below ``-tol``), and only
+when that factorisation is not symmetric or hits an exactly zero pivot, the smallest eigenvalue by
+``scipy.sparse.linalg.eigsh`` (Lanczos; when it does not converge, convexity is reported as not
+certified).
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from crident.formulations import structure as S
+from crident.formulations.algebra import CasadiOps
+from crident.formulations.core import Formulation
+
+from crident.errors import InputError
+
+CONE_KINDS = ("zero", "nonnegative", "soc", "psd")
+"""The cone kinds of :class:`Cone`, in the order they appear in :attr:`ConicData.cones`."""
+
+DENSE_EIG_MAX = 1500
+"""Largest part of the Hessian (rows with entries) whose convexity is checked by a dense ``eigvalsh``."""
+
+PSD_TOL = 1e-9
+"""Relative tolerance of the Hessian test: eigenvalues above ``-PSD_TOL * max(1, max |P_ij|)`` count
+as nonnegative."""
+
+
+class NotConvex(InputError):
+    """The formulation is not convex in the sense of the conic reduction; ``term`` is the structure term
+    (:mod:`crident.formulations.structure`) it misses."""
+
+    def __init__(self, message: str, term: str) -> None:
+        super().__init__(message)
+        self.term = term
+
+
+@dataclass(frozen=True)
+class Cone:
+    """One cone of the product ``K``.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`CONE_KINDS`.
+    dim : int
+        Number of rows for ``zero``, ``nonnegative`` and ``soc``; the matrix order ``d`` for ``psd``
+        (which takes ``d (d + 1) / 2`` rows).
+    name : str
+        The constraint family it comes from (``"variable bounds"`` for the bound rows).
+    """
+
+    kind: str
+    dim: int
+    name: str
+
+    @property
+    def rows(self) -> int:
+        """Rows of ``A`` this cone takes."""
+        return self.dim * (self.dim + 1) // 2 if self.kind == "psd" else self.dim
+
+
+@dataclass
+class ConicData:
+    """``min q'x + x'Px/2 + offset  s.t.  A x + s = b, s in cones`` (see the module notes).
+
+    Attributes
+    ----------
+    P : scipy.sparse.csc_matrix, shape (n, n)
+        Symmetric positive semidefinite Hessian of the objective.
+    q : numpy.ndarray, shape (n,)
+        Gradient of the objective at ``x = 0``.
+    offset : float
+        Objective at ``x = 0``.
+    A : scipy.sparse.csc_matrix, shape (m, n)
+        Constraint matrix, rows in the order of ``cones``.
+    b : numpy.ndarray, shape (m,)
+        Right-hand side.
+    cones : list of Cone
+        The cones, in row order.
+    layout : list of (str, int, int)
+        ``(variable name, start, size)`` of every named variable in ``x``.
+    lbx, ubx : numpy.ndarray, shape (n,)
+        The variable bounds (already rows of ``A``; kept for backends and reports).
+    """
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    offset: float
+    A: sp.csc_matrix
+    b: np.ndarray
+    cones: list[Cone]
+    layout: list[tuple[str, int, int]]
+    lbx: np.ndarray
+    ubx: np.ndarray
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """Number of variables."""
+        return int(self.q.size)
+
+    @property
+    def m(self) -> int:
+        """Number of rows of ``A``."""
+        return int(self.b.size)
+
+    def cone_slices(self) -> list[tuple[Cone, slice]]:
+        """Every cone with its rows of ``A`` and ``b``."""
+        out, pos = [], 0
+        for c in self.cones:
+            out.append((c, slice(pos, pos + c.rows)))
+            pos += c.rows
+        return out
+
+    def objective(self, x: np.ndarray) -> float:
+        """``q'x + x'Px/2 + offset`` at ``x`` (shape ``(n,)``)."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        return float(self.q @ x + 0.5 * x @ (self.P @ x) + self.offset)
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """The flat vector ``x`` of values by name."""
+        x = np.zeros(self.n)
+        for name, a, k in self.layout:
+            x[a : a + k] = np.asarray(values[name], dtype=float).reshape(-1)
+        return x
+
+    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """Values by variable name of the flat vector ``x`` (shape ``(n,)``)."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.size != self.n:
+            raise InputError(f"x must have {self.n} entries (the variables of the model), got {x.size}")
+        return {name: x[a : a + k].copy() for name, a, k in self.layout}
+
+
+def svec_matrix(d: int) -> sp.csr_matrix:
+    """The sparse map ``T`` with ``T @ vec(M) = svec(M)`` for a ``d x d`` matrix ``M`` (``vec``
+    column-major; ``svec`` Clarabel's scaled upper triangle of the symmetric part, see the module notes).
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (d (d + 1) / 2, d * d)
+    """
+    r, c = np.tril_indices(d)  # row-major lower triangle = column-major upper triangle with (i, j) = (c, r)
+    i, j = c, r
+    k = np.arange(i.size)
+    off = i != j
+    w = np.where(off, 1.0 / np.sqrt(2.0), 1.0)
+    rows = np.concatenate([k, k[off]])
+    cols = np.concatenate([i + j * d, (j + i * d)[off]])
+    vals = np.concatenate([w, w[off]])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(i.size, d * d))
+
+
+def _dm_to_csc(dm: Any) -> sp.csc_matrix:
+    """A CasADi ``DM`` as a scipy CSC matrix, straight from its compressed-column storage."""
+    spars = dm.sparsity()
+    colind, row = spars.get_ccs()
+    data = np.asarray(dm.nonzeros(), dtype=float)
+    out = sp.csc_matrix((data, np.asarray(row, dtype=np.int64), np.asarray(colind, dtype=np.int64)),
+                        shape=(spars.size1(), spars.size2()))
+    out.eliminate_zeros()
+    return out
+
+
+def _dm_vector(dm: Any, size: int) -> np.ndarray:
+    """A CasADi column ``DM`` (possibly structurally sparse) as a dense vector of ``size`` entries."""
+    out = np.zeros(size)
+    spars = dm.sparsity()
+    _, row = spars.get_ccs()
+    out[np.asarray(row, dtype=np.int64)] = np.asarray(dm.nonzeros(), dtype=float)
+    return out
+
+
+def _selection(idx: np.ndarray, n: int, sign: float = 1.0) -> sp.csr_matrix:
+    """Rows ``e_idx'`` (times ``sign``) of the ``n x n`` identity."""
+    k = idx.size
+    return sp.csr_matrix((np.full(k, sign), (np.arange(k), idx)), shape=(k, n))
+
+
+def _hessian_psd(P: sp.csc_matrix, tol: float) -> tuple[bool, str, str]:
+    """``(psd, detail, how)``: whether ``P`` has no eigenvalue below ``-tol``, tested on its rows and
+    columns with entries (see the module notes for the order of the tests)."""
+    used = np.unique(P.indices)
+    if used.size == 0:
+        return True, "", "empty"
+    Ps = P[used][:, used].tocsc()
+    d = Ps.diagonal()
+    off = np.asarray(abs(Ps).sum(axis=1)).reshape(-1) - np.abs(d)
+    if np.all(d >= off):
+        return True, "", "gershgorin"
+    if used.size <= DENSE_EIG_MAX:
+        lam = float(np.linalg.eigvalsh(Ps.toarray()).min())
+        return lam >= -tol, f"its Hessian has eigenvalue {lam:.3g}", "dense eigvalsh"
+    from scipy.sparse.linalg import ArpackNoConvergence, eigsh, splu
+
+    try:  # inertia of Ps + tol I from a symmetric LDL' (SuperLU with diagonal pivots only)
+        lu = splu((Ps + tol * sp.identity(used.size, format="csc")).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                   diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        if np.array_equal(lu.perm_r, lu.perm_c):
+            neg = int(np.sum(lu.U.diagonal() < 0))
+            return neg == 0, f"its Hessian has {neg} negative eigenvalue(s) below {-tol:.3g}", "sparse LDL inertia"
+    except RuntimeError:  # an exactly singular pivot: decide by eigsh
+        pass
+    try:
+        lam = float(eigsh(Ps, k=1, which="SA", tol=1e-8, maxiter=20 * used.size, return_eigenvectors=False)[0])
+    except ArpackNoConvergence:
+        return False, "convexity could not be certified", "eigsh (not converged)"
+    return lam >= -tol, f"its Hessian has eigenvalue {lam:.3g}", "eigsh"
+
+
+def _reduce(formulation: Formulation) -> ConicData:
+    import casadi as ca
+
+    ctx = formulation.build(CasadiOps("SX"))
+    names = list(ctx.variables)
+    specs = [ctx.variables[k] for k in names]
+    sizes = [s.size for s in specs]
+    starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    layout = [(k, int(a), int(s)) for k, a, s in zip(names, starts[:-1], sizes, strict=True)]
+    n = int(starts[-1])
+    lbx = np.concatenate([s.lb for s in specs]) if specs else np.zeros(0)
+    ubx = np.concatenate([s.ub for s in specs]) if specs else np.zeros(0)
+    x = ca.vertcat(*[ctx.var_expr[k] for k in names]) if names else ca.SX(0, 1)
+    fams = list(ctx.constraints)
+    g = ca.vertcat(*[c.lhs for c in fams]) if fams else ca.SX(0, 1)
+    f = ctx.objective
+    if f.numel() != 1:
+        raise InputError(f"the objective of block {ctx.objective_block!r} must be a scalar, got shape {f.shape}")
+    J = ca.jacobian(g, x)
+    if ca.depends_on(J, x):
+        bad = [c for c in fams if not ca.is_linear(c.lhs, x)]
+        blocks = sorted({c.block for c in bad})
+        raise NotConvex(
+            f"not '{S.CONVEX}': constraint families {[c.name for c in bad]} (blocks {blocks}) are nonlinear "
+            f"in the decision variables outside a cone, so the model is not '{S.LINEAR}' ({S.describe(S.LINEAR)})",
+            S.LINEAR,
+        )
+    grad = ca.gradient(f, x)
+    H = ca.jacobian(grad, x, {"symmetric": True})
+    if ca.depends_on(H, x):
+        raise NotConvex(
+            f"not '{S.CONVEX}': the objective of block {ctx.objective_block!r} is neither linear nor quadratic in "
+            f"the decision variables (not '{S.QUADRATIC_OBJECTIVE}': {S.describe(S.QUADRATIC_OBJECTIVE)})",
+            S.QUADRATIC_OBJECTIVE,
+        )
+    # J and H are constants (checked above): evaluated without a function; g, grad and f at x = 0
+    Jd, Hd = ca.evalf(J), ca.evalf(H)
+    g0d, gradd, f0 = ca.Function("conic_data", [x], [g, grad, f])(np.zeros(n))
+    A_g = _dm_to_csc(Jd).tocsr()
+    mg = A_g.shape[0]
+    g0 = _dm_vector(g0d, mg)
+    P = _dm_to_csc(Hd)
+    P = ((P + P.T) * 0.5).tocsc()
+    q = _dm_vector(gradd, n)
+    offset = float(np.asarray(f0.nonzeros(), dtype=float).sum()) if f0.nnz() else 0.0
+    for what, arr in (("constraint constants", g0), ("objective gradient", q), ("Hessian", P.data)):
+        if not np.all(np.isfinite(arr)):
+            raise InputError(f"the model's {what} at x = 0 are not finite: the conic reduction needs finite data")
+    scale = max(1.0, float(np.max(np.abs(P.data), initial=0.0)))
+    psd, detail, how = _hessian_psd(P, PSD_TOL * scale)
+    if not psd:
+        raise NotConvex(
+            f"not '{S.CONVEX}': the quadratic objective of block {ctx.objective_block!r} is not convex ({detail}, "
+            f"{how}), so it is not '{S.QUADRATIC_OBJECTIVE}' ({S.describe(S.QUADRATIC_OBJECTIVE)})",
+            S.QUADRATIC_OBJECTIVE,
+        )
+
+    # rows by kind, vectorised over the rows of every family
+    unknown = sorted({c.kind for c in fams} - {"eq", "le", "soc", "psd"})
+    if unknown:
+        raise InputError(f"constraint kinds {unknown} are not known to the conic reduction (eq, le, soc, psd)")
+    bound = np.concatenate([np.asarray(c.bound, dtype=float).reshape(-1) for c in fams]) if fams else np.zeros(0)
+    rhs = bound - g0
+    code = np.repeat(np.array([CONE_KINDS.index({"eq": "zero", "le": "nonnegative"}.get(c.kind, c.kind))
+                               for c in fams], dtype=int), [c.size for c in fams]) if fams else np.zeros(0, int)
+    fam_of_row = np.repeat(np.arange(len(fams)), [c.size for c in fams]) if fams else np.zeros(0, int)
+    le = code == 1
+    bad_le = le & (np.isnan(bound) | (bound == -np.inf))
+    bad_eq = (code == 0) & ~np.isfinite(bound)
+    if bad_le.any() or bad_eq.any():
+        which = sorted({fams[i].name for i in fam_of_row[bad_le | bad_eq]})
+        raise InputError(f"constraint families {which} have bounds that are NaN, -inf (for <=) or not finite "
+                         "(for ==): every bound must be a number, +inf only as an upper bound")
+    le_keep = le & (bound < np.inf)
+
+    blocks_A: list[sp.spmatrix] = []
+    blocks_b: list[np.ndarray] = []
+    cones: list[Cone] = []
+
+    def add(kind: str, rows_mask: np.ndarray) -> None:
+        idx = np.flatnonzero(rows_mask)
+        if idx.size == 0:
+            return
+        blocks_A.append(A_g[idx])
+        blocks_b.append(rhs[idx])
+        fam_ids, counts = np.unique(fam_of_row[idx], return_counts=True)
+        cones.extend(Cone(kind, int(k), fams[i].name) for i, k in zip(fam_ids, counts, strict=True))
+
+    fixed = np.isfinite(lbx) & (lbx == ubx)
+    has_ub = np.isfinite(ubx) & ~fixed
+    has_lb = np.isfinite(lbx) & ~fixed
+    add("zero", code == 0)
+    if fixed.any():
+        idx = np.flatnonzero(fixed)
+        blocks_A.append(_selection(idx, n))
+        blocks_b.append(lbx[idx])
+        cones.append(Cone("zero", int(idx.size), "variable bounds"))
+    add("nonnegative", le_keep)
+    if has_ub.any() or has_lb.any():
+        iu, il = np.flatnonzero(has_ub), np.flatnonzero(has_lb)
+        blocks_A += [_selection(iu, n), _selection(il, n, -1.0)]
+        blocks_b += [ubx[iu], -lbx[il]]
+        cones.append(Cone("nonnegative", int(iu.size + il.size), "variable bounds"))
+    row0 = np.concatenate([[0], np.cumsum([c.size for c in fams])]).astype(int)
+    for i, c in enumerate(fams):  # one cone per family (a loop over families, not rows)
+        if c.kind != "soc":
+            continue
+        if c.size < 1:
+            raise InputError(f"second-order cone {c.name!r} must have at least one entry (t)")
+        sl = slice(row0[i], row0[i + 1])
+        blocks_A.append(-A_g[sl])
+        blocks_b.append(-rhs[sl])
+        cones.append(Cone("soc", int(c.size), c.name))
+    for i, c in enumerate(fams):
+        if c.kind != "psd":
+            continue
+        d = int(c.dim)
+        if d < 1 or c.size != d * d:
+            raise InputError(f"PSD family {c.name!r} must hold vec(M) of a d x d matrix, got {c.size} entries "
+                             f"for d = {d}")
+        T = svec_matrix(d)
+        sl = slice(row0[i], row0[i + 1])
+        blocks_A.append(-(T @ A_g[sl]))
+        blocks_b.append(-(T @ rhs[sl]))
+        cones.append(Cone("psd", d, c.name))
+    A = sp.vstack(blocks_A, format="csc") if blocks_A else sp.csc_matrix((0, n))
+    A.eliminate_zeros()
+    b = np.concatenate(blocks_b) if blocks_b else np.zeros(0)
+    return ConicData(P=P, q=q, offset=offset, A=A, b=b, cones=cones, layout=layout, lbx=lbx, ubx=ubx,
+                     stats={"hessian_check": how, "constraint_rows": mg})
+
+
+_CACHE: weakref.WeakKeyDictionary[Formulation, tuple[str, ConicData | None, str, str]] = weakref.WeakKeyDictionary()
+
+
+def conic_reduction(formulation: Formulation) -> ConicData:
+    """The conic data of a convex formulation (built once per model, cached on its fingerprint).
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The model.
+
+    Returns
+    -------
+    ConicData
+
+    Raises
+    ------
+    NotConvex
+        When the model is not convex: nonlinear constraints outside a cone (term ``'linear'``), or an
+        objective that is not linear or convex quadratic (``'quadratic-objective'``).  The message says
+        which families or block.
+    """
+    key = formulation.fingerprint()
+    hit = _CACHE.get(formulation)
+    if hit is None or hit[0] != key:
+        try:
+            hit = (key, _reduce(formulation), "", "")
+        except NotConvex as exc:
+            hit = (key, None, str(exc), exc.term)
+        _CACHE[formulation] = hit
+    if hit[1] is None:
+        raise NotConvex(hit[2], hit[3])
+    return hit[1]
+
+
+def reduction_or_reason(formulation: Formulation) -> tuple[ConicData | None, str]:
+    """``(data, "")`` for a convex formulation, ``(None, reason)`` otherwise (see :func:`conic_reduction`)."""
+    try:
+        return conic_reduction(formulation), ""
+    except NotConvex as exc:
+        return None, str(exc)
+
+
+def convex_accepts(formulation: Formulation) -> tuple[bool, str]:
+    """The ``accepts`` test of the convex backends: the structure's derived ``'convex'`` term, double
+    checked by the reduction.
+
+    A formulation whose blocks do not declare ``'linear'`` (or ``'quadratic-objective'``) has no
+    ``'convex'`` term; it is then refused at once when its phases are decision variables, and otherwise
+    accepted when the graph test of the reduction finds it convex (blocks written before the structure
+    vocabulary declare only ``'smooth'``).
+    """
+    if S.CONVEX not in formulation.structure:
+        undeclared = [b.name for b in formulation.blocks
+                      if S.LINEAR not in b.structure and S.QUADRATIC_OBJECTIVE not in b.structure]
+        if "phases" in formulation.features:
+            return False, (f"not '{S.CONVEX}': its phases are decision variables (the signal is nonlinear in "
+                           f"them); blocks {undeclared} declare neither '{S.LINEAR}' nor '{S.QUADRATIC_OBJECTIVE}'")
+        data, why = reduction_or_reason(formulation)
+        if data is None:
+            return False, f"{why}; blocks {undeclared} declare neither '{S.LINEAR}' nor '{S.QUADRATIC_OBJECTIVE}'"
+        return True, ""
+    data, why = reduction_or_reason(formulation)
+    return data is not None, why
