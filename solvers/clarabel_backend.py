@@ -130,7 +130,12 @@ class ClarabelBackend(Backend):
         data = conic_reduction(formulation)
         t0 = time.perf_counter()
         P = sp.triu(data.P, format="csc")
-        solver = clarabel.DefaultSolver(P, data.q, data.A.tocsc(), data.b, clarabel_cones(data), settings)
+        try:
+            solver = clarabel.DefaultSolver(P, data.q, data.A.tocsc(), data.b, clarabel_cones(data), settings)
+        except Exception as exc:  # Clarabel checks the values of its settings here ("Bad settings: ...")
+            if "settings" in str(exc).lower():
+                raise InputError(f"Clarabel refused the settings {sorted(options)}: {exc}") from exc
+            raise
         sol = solver.solve()
         st = str(sol.status)
         status = CLARABEL_STATUS.get(st, "failed")

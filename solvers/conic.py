@@ -65,7 +65,7 @@ from crident.errors import InputError
 CONE_KINDS = ("zero", "nonnegative", "soc", "psd")
 """The cone kinds of :class:`Cone`, in the order they appear in :attr:`ConicData.cones`."""
 
-DENSE_EIG_MAX = 1500
+DENSE_EIG_MAX = 1000
 """Largest part of the Hessian (rows with entries) whose convexity is checked by a dense ``eigvalsh``."""
 
 PSD_TOL = 1e-9

@@ -132,7 +132,13 @@ class CvxpyBackend(Backend):
             st = str(prob.status)
             detail = ""
         except cp.error.SolverError as exc:
-            st, detail = "solver_error", f": {exc}"
+            text = str(exc)
+            if "cannot solve this problem" in text:
+                raise InputError(f"cvxpy option 'solver': {solver} cannot take this problem's cones "
+                                 f"{sorted({c.kind for c in data.cones})}: {text}") from exc
+            if "unrecognized settings" in text.lower():
+                raise InputError(f"cvxpy solver {solver} refused the options {sorted(settings)}: {text}") from exc
+            st, detail = "solver_error", f": {text}"
         except TypeError as exc:  # cvxpy's report of a setting the solver does not know
             raise InputError(f"cvxpy solver {solver} refused the options {sorted(settings)}: {exc}") from exc
         status = CVXPY_STATUS.get(st, "failed")

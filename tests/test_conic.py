@@ -242,6 +242,8 @@ def test_lambda_max_sdp_matches_closed_form() -> None:
     ref = scipy.optimize.minimize_scalar(lambda s: np.linalg.eigvalsh(M0 + s * M1)[-1], bounds=(-2.0, 2.0),
                                          method="bounded", options={"xatol": 1e-10})
     assert rc.objective == pytest.approx(ref.fun, abs=1e-8)
+    rs = solve(f, "cvxpy", options={"solver": "SCS"})  # a first-order method on the same PSD rows
+    assert rs.objective == pytest.approx((a + b) / 2, abs=1e-5)
 
 
 # ------------------------------------------------------------------------------- the reduction
@@ -426,7 +428,7 @@ def test_hessian_convexity_test_dense_and_sparse(n: int, how: str) -> None:
     # w = 2 pi k / n, that is 2 (2 cos w - 1)^2 + shift
     w = 2 * np.pi * np.arange(n) / n
     sym = 2 * (2 * np.cos(w) - 1) ** 2 - 4.0
-    detail = f"eigenvalue {sym.min():.3g}" if n <= 1500 else f"{np.sum(sym < -1e-9)} negative eigenvalue"
+    detail = f"eigenvalue {sym.min():.3g}" if n <= 1000 else f"{np.sum(sym < -1e-9)} negative eigenvalue"
     with pytest.raises(NotConvex, match=rf"{detail}.*{how}"):
         conic_reduction(_banded_objective(n, -4.0))
 
@@ -495,6 +497,25 @@ def test_clarabel_options_are_checked() -> None:
         solve(f, "cvxpy", options={"solver": "NO_SUCH"})
     with pytest.raises(InputError, match="unknown Clarabel settings"):
         solve(f, "cvxpy", options={"nonsense": 1})
+    with pytest.raises(InputError, match="Clarabel refused the settings.*direct_solve_method"):
+        solve(f, "clarabel", options={"direct_solve_method": "no-such-method"})
+    with pytest.raises(InputError, match="refused the value -1"):
+        solve(f, "clarabel", options={"max_iter": -1})
+    with pytest.raises(InputError, match="'solver': OSQP cannot take this problem's cones.*psd"):
+        solve(F.Formulation(Vars(1, lb=2.0, ub=5.0), objective=Arrow()), "cvxpy", options={"solver": "OSQP"})
+    with pytest.raises(InputError, match="SCS refused the options.*nonsense"):
+        solve(f, "cvxpy", options={"solver": "SCS", "nonsense": 1})
     r = solve(f, "cvxpy", options={"solver": "SCS"})
     assert r.status in ("optimal", "acceptable")
     np.testing.assert_allclose(r.values["x.v"], [1.0, 1.0], atol=1e-6)
+
+
+def test_bad_bounds_and_vectors_are_input_errors() -> None:
+    f = F.Formulation(Vars(2), objective=LeastSquares(np.eye(2), np.ones(2)),
+                      blocks=[Rows(np.ones((1, 2)), np.array([np.nan]), "le", "nanrow")])
+    with pytest.raises(InputError, match=r"constraint families \['nanrow.rows'\] have bounds that are NaN"):
+        conic_reduction(f)
+    data = conic_reduction(F.Formulation(Vars(2), objective=LeastSquares(np.eye(2), np.ones(2))))
+    with pytest.raises(InputError, match="x must have 2 entries"):
+        data.unpack(np.zeros(3))
+    np.testing.assert_array_equal(data.pack(data.unpack(np.array([1.0, 2.0]))), [1.0, 2.0])
