@@ -3,6 +3,10 @@
 Every subcommand lives in its own module under :mod:`crident.commands`; each module exposes
 ``register(subparsers)`` which adds its parser and sets ``func`` to the handler.  The handler takes the
 parsed arguments and returns the process exit code.
+
+Errors: a :class:`crident.errors.InputError` (a bad spec, argument or path; the commands convert a
+missing or unreadable user file into one, naming the path) is printed as one line on stderr with exit
+code 2.  Any other exception is a bug in crident and propagates as such (a traceback, exit code 1).
 """
 
 from __future__ import annotations
@@ -11,6 +15,8 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+
+from crident.errors import InputError
 
 COMMANDS = ("guideline", "signal", "design", "reproduce")
 
@@ -46,8 +52,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, KeyError, FileNotFoundError) as exc:
-        print(f"crident {args.command}: error: {exc}", file=sys.stderr)
+    except InputError as exc:
+        msg = " ".join(str(exc).split())  # one line
+        print(f"crident {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 

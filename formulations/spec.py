@@ -46,7 +46,7 @@ periodic move and amplitude limits) reads::
     max = 0.5
 
     [solver]
-    name = "ipopt"                   # auto | ipopt | pyomo | polya | polya-ipopt | clarabel
+    name = "ipopt"                   # auto or a registered backend (crident.solvers.available())
     starts = 8
     seed = 0
     tol = 1e-6                       # feasibility tolerance of the verification
@@ -55,37 +55,63 @@ periodic move and amplitude limits) reads::
 
 Tables and keys
 ---------------
+Every table is checked against a schema (:class:`crident.signals.spec.Schema`: its keys with their types,
+defaults and allowed values) held in one registry, :data:`SCHEMAS`; ``[objective]`` and ``[[limits]]``
+tables are dispatched on their ``kind`` to the schema and factory registered for it
+(:func:`register_objective`, :func:`register_limit`), so a block kind a user registers is usable from TOML
+like the built-in ones.  :func:`schema_text` lists them all.
+
 ``[plant]`` (optional; needed for any objective or limit on ``y``)
     ``name`` (registry name) or ``elements`` (nested ``[output][input]`` lists of ``[K, tau, theta]``
     terms, as :class:`crident.plants.LinearPlant`), not both.  The plant's number of inputs must equal
     the signal's ``channels``.  With a plant, ``y`` (its periodic steady state) is always part of the
     model and of the outputs.
 ``[signal]`` (required)
-    The keys of ``crident signal`` (see :mod:`crident.commands.signal`; validated by its
-    :func:`~crident.commands.signal.validate_spec`, built by its
-    :func:`~crident.commands.signal.build_layout`) plus ``free`` (default ``"phases"``).  ``prbs`` is
-    refused: it has no phases to optimise.  ``phases`` (``zero`` | ``schroeder`` | ``random``, with
-    ``seed``) sets the fixed phases when ``free = "snow"`` (default Schroeder); with free phases, an
-    explicit ``phases`` key makes those phases the first start (``x0``), the other starts being random.
+    The keys of ``crident signal`` (see :mod:`crident.signals.spec`, which validates and builds it) plus
+    ``free`` (default ``"phases"``).  ``prbs`` is refused: it has no phases to optimise.  ``phases``
+    (``zero`` | ``schroeder`` | ``random``, with ``seed`` | ``schroeder-weighted``) sets the fixed phases
+    when ``free = "snow"`` (default: the power-weighted Schroeder phases,
+    :func:`crident.signals.synthesis.schroeder_phases_weighted`); with free phases, an explicit
+    ``phases`` key makes those phases the first start (``x0``), the other starts being random.
 ``[objective]`` (optional; default ``kind = "crest-factor"``, ``signals = ["u"]``, ``aggregate = "max"``)
     ``kind``, ``signals``, ``aggregate``.
 ``[[limits]]`` (optional, any number; at most one per ``kind`` and ``signal``)
     ``kind = "move"`` with ``signal`` and ``max``; ``kind = "amplitude"`` with ``signal`` and
     ``max_abs`` and/or ``lower`` / ``upper``.  Values are scalars or one per channel of the signal.
 ``[solver]`` (optional)
-    ``name`` (default ``"auto"``), ``starts`` (default 1), ``seed`` (default 0), ``tol`` (default
-    1e-6) and the table ``[solver.options]``.
+    ``name`` (default ``"auto"``; any string here: the name is checked against the solver registry,
+    :func:`crident.solvers.available`, when the design is solved), ``starts`` (default 1), ``seed``
+    (default 0), ``tol`` (default 1e-6) and the table ``[solver.options]``.
 
 Any other table or key, a value of the wrong type, a ``y`` objective or limit without a plant, or a
-plant whose inputs differ from the signal's channels is a :class:`ValueError` whose message starts with
-the offending key, for example ``limits[1].kind: unknown kind 'moves'; allowed: move, amplitude``
-(``limits[i]`` counts the ``[[limits]]`` tables from 0, in file order).
+plant whose inputs differ from the signal's channels is a :class:`crident.errors.InputError` (a
+``ValueError``) whose message starts with the offending key, for example
+``limits[1].kind: unknown kind 'moves'; allowed: move, amplitude`` (``limits[i]`` counts the
+``[[limits]]`` tables from 0, in file order).
+
+Registering a block kind
+------------------------
+::
+
+    from crident.formulations.spec import register_limit
+    from crident.signals.spec import Key
+
+    def rate_factory(table, ctx):          # table: checked, defaults filled; ctx: SpecContext
+        n = ctx.channels_of(table["signal"], ctx.where)
+        return MyRateLimit(table["signal"], ctx.channel_values(table["max"], "max", n))
+
+    register_limit("rate", {"signal": Key("string", REQUIRED, choices=("u", "y")),
+                            "max": Key("number-or-numbers", REQUIRED, minimum=0.0)}, rate_factory)
+
+after which ``[[limits]] kind = "rate"`` is accepted (and ``kind`` is listed among the allowed ones).
 """
+
 
 from __future__ import annotations
 
-import math
 import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -100,26 +126,254 @@ from crident.formulations.blocks import (
 )
 from crident.formulations.core import Formulation
 
-__all__ = ["OBJECTIVE_KINDS", "LIMIT_KINDS", "SOLVER_NAMES", "TABLES", "formulation_from_spec", "load_spec"]
+from crident.errors import InputError
+from crident.signals.spec import (
+    OPTIONAL,
+    REQUIRED,
+    SIGNAL_KEYS,
+    Key,
+    Schema,
+    build_layout,
+    check_signal_table,
+    type_name,
+)
+from crident.signals.synthesis import DEFAULT_START_PHASES, phases_by_name
+
+__all__ = [
+    "LIMITS",
+    "LIMIT_KINDS",
+    "OBJECTIVES",
+    "OBJECTIVE_KINDS",
+    "SCHEMAS",
+    "TABLES",
+    "BlockKind",
+    "SpecContext",
+    "formulation_from_spec",
+    "load_spec",
+    "register_limit",
+    "register_objective",
+    "schema_text",
+]
 
 TABLES = ("plant", "signal", "objective", "limits", "solver")
 """The top-level tables of a spec."""
-PLANT_KEYS = ("name", "elements")
-OBJECTIVE_KEYS = ("kind", "signals", "aggregate")
-OBJECTIVE_KINDS = ("crest-factor", "peak")
-AGGREGATES = ("max", "sum")
 SIGNAL_NAMES = ("u", "y")
-LIMIT_KINDS = ("move", "amplitude")
-LIMIT_KEYS = {"move": ("kind", "signal", "max"), "amplitude": ("kind", "signal", "max_abs", "lower", "upper")}
-SOLVER_KEYS = ("name", "starts", "seed", "tol", "options")
-SOLVER_NAMES = ("auto", "ipopt", "pyomo", "polya", "polya-ipopt", "clarabel")
+"""Signals an objective or a limit may name (``y`` needs a plant)."""
 FREE = ("phases", "phases+snow", "snow")
+"""Values of ``signal.free``: the decision variables of the multisine."""
+AGGREGATES = ("max", "sum")
 
-_SIGNAL_INTS = ("channels", "Ns", "ns", "delta", "na", "seed", "shift", "nr", "switch")
-_SIGNAL_NUMBERS = ("T", "hf", "lf", "gamma", "amplitude")
-_SIGNAL_STRINGS = ("layout", "secondary", "coefficient", "phases", "free")
-_SIGNAL_NUMBER_LISTS = ("direction", "snow")
-_SIGNAL_INT_LISTS = ("suppress",)
+
+# ------------------------------------------------------------------------------------ registries
+@dataclass
+class SpecContext:
+    """What a block factory may know about the spec being built.
+
+    Parameters
+    ----------
+    where : str
+        The name of the table in the messages (``"objective"``, ``"limits[2]"``).
+    channels : dict of str to int
+        The published signals (``u``, and ``y`` with a plant) and their numbers of channels.
+    """
+
+    where: str
+    channels: dict[str, int] = field(default_factory=dict)
+
+    def channels_of(self, signal: str, key: str, what: str = "") -> int:
+        """Number of channels of ``signal``; an :class:`InputError` at ``key`` when it is not published
+        (``y`` without a plant)."""
+        if signal not in self.channels:
+            raise InputError(f"{key}: {what}{signal!r} needs a [plant] table (y is the plant's response to u)")
+        return self.channels[signal]
+
+    def channel_values(self, value: float | list[float], name: str, n: int) -> float | list[float]:
+        """A checked ``number-or-numbers`` value that is a scalar or exactly one value per channel (``n``)."""
+        if isinstance(value, list) and len(value) != n:
+            raise InputError(f"{self.where}.{name}: must be a scalar or one value per channel ({n}), "
+                             f"got {len(value)} values")
+        return value
+
+
+Factory = Callable[[dict[str, Any], SpecContext], Any]
+"""``factory(table, ctx)``: the checked table (defaults filled in) and the context -> a :class:`Block`
+(an objective factory may return ``(block, label)``, the label naming the formulation)."""
+
+
+@dataclass(frozen=True)
+class BlockKind:
+    """A registered ``kind`` of ``[objective]`` or ``[[limits]]``: its schema and its factory."""
+
+    name: str
+    schema: Schema
+    factory: Factory
+
+
+OBJECTIVES: dict[str, BlockKind] = {}
+"""Objective kinds, in registration order."""
+LIMITS: dict[str, BlockKind] = {}
+"""Limit kinds, in registration order."""
+OBJECTIVE_KINDS = OBJECTIVES.keys()
+"""The registered objective kinds (a live view of :data:`OBJECTIVES`)."""
+LIMIT_KINDS = LIMITS.keys()
+"""The registered limit kinds (a live view of :data:`LIMITS`)."""
+
+_KIND_KEY = Key("string", REQUIRED, doc="the registered kind")
+
+
+def _kind_schema(schema: Mapping[str, Key] | Schema, refuse: Mapping[str, str] | None) -> Schema:
+    if isinstance(schema, Schema):
+        keys, ref, doc = dict(schema.keys), dict(schema.refuse), schema.doc
+    else:
+        keys, ref, doc = dict(schema), {}, ""
+    for k, v in keys.items():
+        if not isinstance(v, Key):
+            raise InputError(f"schema[{k!r}]: must be a crident.signals.spec.Key, got {type(v).__name__}")
+    keys.pop("kind", None)
+    ref.update(refuse or {})
+    return Schema({"kind": _KIND_KEY, **keys}, ref, doc)
+
+
+def _register(registry: dict[str, BlockKind], what: str, kind: str, schema: Mapping[str, Key] | Schema,
+              factory: Factory, refuse: Mapping[str, str] | None) -> None:
+    if not isinstance(kind, str) or not kind:
+        raise InputError(f"kind: must be a non-empty string, got {kind!r}")
+    if not callable(factory):
+        raise InputError(f"factory: must be callable (table, ctx) -> Block, got {factory!r}")
+    registry[kind] = BlockKind(kind, _kind_schema(schema, refuse), factory)
+
+
+def register_objective(kind: str, schema: Mapping[str, Key] | Schema, factory: Factory, *,
+                       refuse: Mapping[str, str] | None = None) -> None:
+    """Make ``[objective] kind = <kind>`` available.
+
+    Parameters
+    ----------
+    kind : str
+        The name used in TOML (replaces an earlier registration of the same name).
+    schema : mapping of str to Key, or Schema
+        The keys of the table besides ``kind`` (added automatically).
+    factory : callable
+        ``factory(table, ctx)`` -> ``Block`` or ``(Block, label)``; ``table`` is checked against
+        ``schema`` with the defaults filled in, ``ctx`` a :class:`SpecContext`.
+    refuse : mapping of str to str, optional
+        Keys refused with a specific reason (e.g. a key of another kind).
+    """
+    _register(OBJECTIVES, "objective", kind, schema, factory, refuse)
+
+
+def register_limit(kind: str, schema: Mapping[str, Key] | Schema, factory: Factory, *,
+                   refuse: Mapping[str, str] | None = None) -> None:
+    """Make ``[[limits]] kind = <kind>`` available (parameters as :func:`register_objective`; the factory
+    returns the limit :class:`Block`).  A limit whose schema has a ``signal`` key is checked generically:
+    the signal must be published (``y`` needs a plant) and a spec holds at most one limit per ``kind``
+    and ``signal``."""
+    _register(LIMITS, "limit", kind, schema, factory, refuse)
+
+
+_SIGNALS_KEY = Key("strings", ["u"], choices=SIGNAL_NAMES, doc="the signals of the objective (u, y)")
+
+
+def _objective_signals(table: dict[str, Any], ctx: SpecContext) -> list[str]:
+    sigs = table["signals"]
+    if len(set(sigs)) != len(sigs):
+        raise InputError(f"{ctx.where}.signals: repeated signal name in {sigs!r}")
+    for s in sigs:
+        ctx.channels_of(s, f"{ctx.where}.signals")
+    return [s for s in SIGNAL_NAMES if s in sigs]  # canonical order u, y
+
+
+def _crest_factor(table: dict[str, Any], ctx: SpecContext) -> tuple[Block, str]:
+    sigs, agg = _objective_signals(table, ctx), table["aggregate"]
+    cfs = ", ".join(f"CF({s})" for s in sigs)
+    label = f"min {cfs}" if len(sigs) == 1 and agg == "max" else f"min {agg}({cfs})"
+    return CrestFactor(tuple(sigs), aggregate=agg), label
+
+
+def _peak(table: dict[str, Any], ctx: SpecContext) -> tuple[Block, str]:
+    sigs = _objective_signals(table, ctx)
+    return PeakAmplitude(tuple(sigs)), f"min peak({', '.join(sigs)})"
+
+
+_LIMIT_SIGNAL = Key("string", REQUIRED, choices=SIGNAL_NAMES, doc="the limited signal")
+
+
+def _move(table: dict[str, Any], ctx: SpecContext) -> Block:
+    n = ctx.channels[table["signal"]]
+    return MoveLimit(table["signal"], ctx.channel_values(table["max"], "max", n))
+
+
+def _amplitude(table: dict[str, Any], ctx: SpecContext) -> Block:
+    sig = table["signal"]
+    n = ctx.channels[sig]
+    kw = {k: ctx.channel_values(table[k], k, n) for k in ("max_abs", "lower", "upper") if k in table}
+    if not kw:
+        raise InputError(f"{ctx.where}.max_abs: missing (give max_abs, or lower and/or upper)")
+    block = AmplitudeLimit(sig, **kw)
+    try:
+        block.bounds(n)
+    except ValueError as exc:
+        raise InputError(f"{ctx.where}: {exc}") from exc
+    return block
+
+
+register_objective("crest-factor", {
+    "signals": _SIGNALS_KEY,
+    "aggregate": Key("string", "max", choices=AGGREGATES, doc="max | sum of the crest factors"),
+}, _crest_factor)
+register_objective("peak", {"signals": _SIGNALS_KEY}, _peak,
+                   refuse={"aggregate": "applies only to kind 'crest-factor'"})
+register_limit("move", {
+    "signal": _LIMIT_SIGNAL,
+    "max": Key("number-or-numbers", REQUIRED, minimum=0.0,
+               doc="the largest periodic move |x(k) - x(k-1)|, a scalar or one per channel"),
+}, _move)
+register_limit("amplitude", {
+    "signal": _LIMIT_SIGNAL,
+    "max_abs": Key("number-or-numbers", minimum=0.0, doc="bound on |x|, a scalar or one per channel"),
+    "lower": Key("number-or-numbers", doc="lower bound on x"),
+    "upper": Key("number-or-numbers", doc="upper bound on x"),
+}, _amplitude)
+
+PLANT_SCHEMA = Schema({
+    "name": Key("string", doc="a registry name (crident.plants.PLANTS)"),
+    "elements": Key("array", doc="elements[output][input] = [[K, tau, theta], ...]"),
+}, doc="the plant (optional; needed for y)")
+SOLVER_SCHEMA = Schema({
+    "name": Key("string", "auto", doc="auto or a registered backend (crident.solvers.available())"),
+    "starts": Key("int", 1, minimum=1, doc="number of starts"),
+    "seed": Key("int", 0, minimum=0, doc="seed of the random starts"),
+    "tol": Key("number", 1e-6, minimum=0.0, exclusive=True, doc="feasibility tolerance of the verification"),
+    "options": Key("table", {}, doc="backend options, passed unchanged"),
+}, doc="the solver")
+SIGNAL_EXTRA = {"free": Key("string", "phases", choices=FREE, doc="decision variables: " + " | ".join(FREE))}
+SCHEMAS: dict[str, Any] = {"plant": PLANT_SCHEMA, "signal": Schema({**SIGNAL_KEYS, **SIGNAL_EXTRA}),
+                           "objective": OBJECTIVES, "limits": LIMITS, "solver": SOLVER_SCHEMA}
+"""The schema of every table (``objective`` and ``limits``: the registries of kinds)."""
+
+
+def schema_text() -> str:
+    """Every table, kind and key with its type, default and allowed values (plain text)."""
+    def keys(schema: Schema, indent: str) -> list[str]:
+        out = []
+        for k, key in schema.keys.items():
+            d = "required" if key.default is REQUIRED else ("optional" if key.default is OPTIONAL
+                                                            else f"default {key.default!r}")
+            ch = f", one of {', '.join(key.choices)}" if key.choices else ""
+            out.append(f"{indent}{k} ({key.type}, {d}{ch}){': ' + key.doc if key.doc else ''}")
+        return out
+
+    lines: list[str] = []
+    for t in TABLES:
+        s = SCHEMAS[t]
+        lines.append(f"[{t}]" if t != "limits" else "[[limits]]")
+        if isinstance(s, Schema):
+            lines += keys(s, "  ")
+        else:
+            for kind, bk in s.items():
+                lines.append(f"  kind = {kind!r}")
+                lines += keys(Schema({k: v for k, v in bk.schema.keys.items() if k != "kind"}), "    ")
+    return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------------------------------ reading
@@ -128,124 +382,35 @@ def load_spec(path: str | Path) -> dict[str, Any]:
 
     Raises
     ------
-    ValueError
-        When the file is not valid TOML (the message names the file and carries tomllib's message).
-    FileNotFoundError
-        When ``path`` does not exist.
+    InputError
+        When the file does not exist, is a folder or cannot be read, or is not valid TOML (the message
+        names the file and carries tomllib's message).
     """
     path = Path(path)
-    with open(path, "rb") as fh:
-        try:
+    try:
+        with open(path, "rb") as fh:
             return tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not a valid TOML file: {exc}") from exc
-
-
-# --------------------------------------------------------------------------------------- type checks
-def _type_name(v: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array",
-            dict: "table"}.get(type(v), type(v).__name__)
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _table(v: Any, key: str) -> dict[str, Any]:
-    if not isinstance(v, dict):
-        raise ValueError(f"{key}: must be a table, got {_type_name(v)} {v!r}")
-    return v
-
-
-def _keys(table: dict[str, Any], key: str, allowed: tuple[str, ...]) -> None:
-    for k in table:
-        if k not in allowed:
-            raise ValueError(f"{key}.{k}: unknown key; allowed: {', '.join(allowed)}")
-
-
-def _string(v: Any, key: str, choices: tuple[str, ...] | None = None) -> str:
-    if not isinstance(v, str):
-        raise ValueError(f"{key}: must be a string, got {_type_name(v)} {v!r}")
-    if choices is not None and v not in choices:
-        raise ValueError(f"{key}: unknown value {v!r}; allowed: {', '.join(choices)}")
-    return v
-
-
-def _int(v: Any, key: str, minimum: int | None = None) -> int:
-    if not _is_int(v):
-        raise ValueError(f"{key}: must be an integer, got {_type_name(v)} {v!r}")
-    if minimum is not None and v < minimum:
-        raise ValueError(f"{key}: must be >= {minimum}, got {v}")
-    return v
-
-
-def _number(v: Any, key: str) -> float:
-    if not _is_number(v):
-        raise ValueError(f"{key}: must be a number, got {_type_name(v)} {v!r}")
-    if not math.isfinite(v):
-        raise ValueError(f"{key}: must be finite, got {v!r}")
-    return float(v)
-
-
-def _channel_values(v: Any, key: str, n: int, nonneg: bool = False) -> float | list[float]:
-    """A scalar or one number per channel (``n`` channels)."""
-    if isinstance(v, list):
-        vals = [_number(x, f"{key}[{i}]") for i, x in enumerate(v)]
-        if len(vals) != n:
-            raise ValueError(f"{key}: must be a scalar or one value per channel ({n}), "
-                             f"got {len(vals)} values")
-        out: float | list[float] = vals
-    elif _is_number(v):
-        out = _number(v, key)
-        vals = [out]
-    else:
-        raise ValueError(f"{key}: must be a number or an array of numbers, got {_type_name(v)} {v!r}")
-    if nonneg and any(x < 0 for x in vals):
-        raise ValueError(f"{key}: must be >= 0, got {v!r}")
-    return out
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not a valid TOML file: {exc}") from exc
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such spec file") from exc
+    except IsADirectoryError as exc:
+        raise InputError(f"{path}: is a folder, not a spec file") from exc
+    except (PermissionError, NotADirectoryError) as exc:
+        raise InputError(f"{path}: cannot read the spec file: {exc.strerror}") from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a valid TOML file: {exc}") from exc
 
 
 # ---------------------------------------------------------------------------------------- sections
 def _signal_section(doc: dict[str, Any]) -> tuple[Any, str, dict[str, Any]]:
-    from crident.commands.signal import ALLOWED_KEYS, build_layout, validate_spec
-
     if "signal" not in doc:
-        raise ValueError("signal: the spec needs a [signal] table")
-    sig = dict(_table(doc["signal"], "signal"))
-    for k in sig:
-        if k not in (*ALLOWED_KEYS, "free"):
-            raise ValueError(f"signal.{k}: unknown key; allowed: {', '.join((*ALLOWED_KEYS, 'free'))}")
-    for k, v in sig.items():
-        key = f"signal.{k}"
-        if k in _SIGNAL_INTS:
-            _int(v, key)
-        elif k in _SIGNAL_NUMBERS:
-            _number(v, key)
-        elif k in _SIGNAL_STRINGS:
-            _string(v, key)
-        elif k in _SIGNAL_NUMBER_LISTS or k in _SIGNAL_INT_LISTS:
-            if not isinstance(v, list):
-                raise ValueError(f"{key}: must be an array, got {_type_name(v)} {v!r}")
-            check = _int if k in _SIGNAL_INT_LISTS else _number
-            for i, x in enumerate(v):
-                check(x, f"{key}[{i}]")
-    free = _string(sig.pop("free", "phases"), "signal.free", FREE)
-    if sig.get("layout") == "prbs":
-        raise ValueError("signal.layout: 'prbs' has no phases to optimise; use `crident signal` for a PRBS, "
-                         "or a multisine layout (flat, notch, zippered, modified-zippered, shifted)")
-    try:
-        validate_spec(sig)
-    except ValueError as exc:
-        raise ValueError(f"signal: {exc}") from exc
-    try:
-        layout = build_layout(sig)
-    except (ValueError, TypeError) as exc:
-        raise ValueError(f"signal: {exc}") from exc
-    return layout, free, sig
+        raise InputError("signal: the spec needs a [signal] table")
+    refuse = {"prbs": "'prbs' has no phases to optimise; use `crident signal` for a PRBS, or a multisine "
+              "layout (flat, notch, zippered, modified-zippered, shifted, custom)"}
+    sig = check_signal_table(doc["signal"], "signal", extra=SIGNAL_EXTRA, refuse_layouts=refuse)
+    free = sig.pop("free")
+    return build_layout(sig, "signal"), free, sig
 
 
 def _plant_section(doc: dict[str, Any]) -> Any:
@@ -253,109 +418,71 @@ def _plant_section(doc: dict[str, Any]) -> Any:
         return None
     from crident.plants import LinearPlant, get_plant
 
-    pl = _table(doc["plant"], "plant")
-    _keys(pl, "plant", PLANT_KEYS)
+    pl = PLANT_SCHEMA.check(doc["plant"], "plant")
     if ("name" in pl) == ("elements" in pl):
-        raise ValueError("plant: give exactly one of plant.name (a registry name) and plant.elements")
+        raise InputError("plant: give exactly one of plant.name (a registry name) and plant.elements")
     if "name" in pl:
-        name = _string(pl["name"], "plant.name")
         try:
-            return get_plant(name)
-        except ValueError as exc:
-            raise ValueError(f"plant.name: {exc}") from exc
-    el = pl["elements"]
-    if not isinstance(el, list):
-        raise ValueError("plant.elements: must be an array elements[output][input] of [K, tau, theta] "
-                         f"terms, got {_type_name(el)} {el!r}")
+            return get_plant(pl["name"])
+        except (ValueError, KeyError) as exc:
+            raise InputError(f"plant.name: {exc.args[0] if exc.args else exc}") from exc
     try:
-        return LinearPlant(el, name="spec")
+        return LinearPlant(pl["elements"], name="spec")
     except (ValueError, TypeError) as exc:
-        raise ValueError(f"plant.elements: {exc}") from exc
+        raise InputError(f"plant.elements: {exc}") from exc
 
 
-def _objective_section(doc: dict[str, Any], has_plant: bool) -> tuple[Block, str]:
-    ob = _table(doc.get("objective", {}), "objective")
-    _keys(ob, "objective", OBJECTIVE_KEYS)
-    kind = _string(ob.get("kind", "crest-factor"), "objective.kind", OBJECTIVE_KINDS)
-    sigs = ob.get("signals", ["u"])
-    if isinstance(sigs, str):
-        sigs = [sigs]
-    if not isinstance(sigs, list) or not sigs:
-        raise ValueError(f"objective.signals: must be a non-empty array of signal names (u, y), got {sigs!r}")
-    for i, s in enumerate(sigs):
-        _string(s, f"objective.signals[{i}]", SIGNAL_NAMES)
-    if len(set(sigs)) != len(sigs):
-        raise ValueError(f"objective.signals: repeated signal name in {sigs!r}")
-    if "y" in sigs and not has_plant:
-        raise ValueError("objective.signals: 'y' needs a [plant] table (y is the plant's response to u)")
-    sigs = [s for s in SIGNAL_NAMES if s in sigs]  # canonical order u, y
-    if kind == "peak":
-        if "aggregate" in ob:
-            raise ValueError("objective.aggregate: applies only to kind 'crest-factor'")
-        return PeakAmplitude(tuple(sigs)), f"min peak({', '.join(sigs)})"
-    agg = _string(ob.get("aggregate", "max"), "objective.aggregate", AGGREGATES)
-    cfs = ", ".join(f"CF({s})" for s in sigs)
-    label = f"min {cfs}" if len(sigs) == 1 and agg == "max" else f"min {agg}({cfs})"
-    return CrestFactor(tuple(sigs), aggregate=agg), label
+def _objective_section(doc: dict[str, Any], channels: dict[str, int]) -> tuple[Block, str]:
+    raw = doc.get("objective", {})
+    if not isinstance(raw, dict):
+        Key("table").check(raw, "objective")
+    kind = Key("string", "crest-factor", choices=tuple(OBJECTIVES)).check(raw.get("kind", "crest-factor"),
+                                                                         "objective.kind")
+    bk = OBJECTIVES[kind]
+    table = bk.schema.check({"kind": kind, **raw}, "objective")
+    made = bk.factory(table, SpecContext("objective", dict(channels)))
+    block, label = made if isinstance(made, tuple) else (made, f"min {kind}")
+    if not isinstance(block, Block):
+        raise TypeError(f"the factory of objective kind {kind!r} returned {type(block).__name__}, not a Block")
+    return block, label
 
 
 def _limits_section(doc: dict[str, Any], channels: dict[str, int]) -> list[Block]:
     raw = doc.get("limits", [])
     if not isinstance(raw, list):
-        raise ValueError(f"limits: must be an array of tables ([[limits]]), got {_type_name(raw)}")
+        raise InputError(f"limits: must be an array of tables ([[limits]]), got {type_name(raw)}")
+    allowed = ", ".join(LIMITS)
     out: list[Block] = []
     seen: dict[tuple[str, str], int] = {}
     for i, lim in enumerate(raw):
         key = f"limits[{i}]"
-        lim = _table(lim, key)
+        Key("table").check(lim, key)
         if "kind" not in lim:
-            raise ValueError(f"{key}.kind: missing; allowed: {', '.join(LIMIT_KINDS)}")
+            raise InputError(f"{key}.kind: missing; allowed: {allowed}")
         kind = lim["kind"]
-        if not isinstance(kind, str) or kind not in LIMIT_KINDS:
-            raise ValueError(f"{key}.kind: unknown kind {kind!r}; allowed: {', '.join(LIMIT_KINDS)}")
-        _keys(lim, key, LIMIT_KEYS[kind])
-        if "signal" not in lim:
-            raise ValueError(f"{key}.signal: missing; allowed: {', '.join(SIGNAL_NAMES)}")
-        sig = _string(lim["signal"], f"{key}.signal", SIGNAL_NAMES)
-        if sig not in channels:
-            raise ValueError(f"{key}.signal: a limit on 'y' needs a [plant] table "
-                             "(y is the plant's response to u)")
-        if (kind, sig) in seen:
-            raise ValueError(f"{key}: a second {kind} limit on {sig!r} "
-                             f"(limits[{seen[kind, sig]}] already sets one); merge them into one table")
-        seen[kind, sig] = i
-        n = channels[sig]
-        if kind == "move":
-            if "max" not in lim:
-                raise ValueError(f"{key}.max: missing (the largest periodic move |{sig}(k) - {sig}(k-1)|)")
-            out.append(MoveLimit(sig, _channel_values(lim["max"], f"{key}.max", n, nonneg=True)))
-        else:
-            if not any(k in lim for k in ("max_abs", "lower", "upper")):
-                raise ValueError(f"{key}.max_abs: missing (give max_abs, or lower and/or upper)")
-            kw = {k: _channel_values(lim[k], f"{key}.{k}", n, nonneg=(k == "max_abs"))
-                  for k in ("max_abs", "lower", "upper") if k in lim}
-            block = AmplitudeLimit(sig, **kw)
-            try:
-                block.bounds(n)
-            except ValueError as exc:
-                raise ValueError(f"{key}: {exc}") from exc
-            out.append(block)
+        if not isinstance(kind, str) or kind not in LIMITS:
+            raise InputError(f"{key}.kind: unknown kind {kind!r}; allowed: {allowed}")
+        bk = LIMITS[kind]
+        table = bk.schema.check(lim, key)
+        if "signal" in table:
+            sig = table["signal"]
+            ctx_n = SpecContext(key, channels)
+            ctx_n.channels_of(sig, f"{key}.signal", "a limit on ")
+            if (kind, sig) in seen:
+                raise InputError(f"{key}: a second {kind} limit on {sig!r} "
+                                 f"(limits[{seen[kind, sig]}] already sets one); merge them into one table")
+            seen[kind, sig] = i
+        block = bk.factory(table, SpecContext(key, dict(channels)))
+        if not isinstance(block, Block):
+            raise TypeError(f"the factory of limit kind {kind!r} returned {type(block).__name__}, not a Block")
+        out.append(block)
     return out
 
 
 def _solver_section(doc: dict[str, Any]) -> dict[str, Any]:
-    so = _table(doc.get("solver", {}), "solver")
-    _keys(so, "solver", SOLVER_KEYS)
-    kw: dict[str, Any] = {
-        "solver": _string(so.get("name", "auto"), "solver.name", SOLVER_NAMES),
-        "starts": _int(so.get("starts", 1), "solver.starts", minimum=1),
-        "seed": _int(so.get("seed", 0), "solver.seed", minimum=0),
-        "options": dict(_table(so.get("options", {}), "solver.options")),
-        "tol": _number(so.get("tol", 1e-6), "solver.tol"),
-    }
-    if kw["tol"] <= 0:
-        raise ValueError(f"solver.tol: must be > 0, got {kw['tol']}")
-    return kw
+    so = SOLVER_SCHEMA.check(doc.get("solver", {}), "solver")
+    return {"solver": so["name"], "starts": so["starts"], "seed": so["seed"], "options": dict(so["options"]),
+            "tol": so["tol"]}
 
 
 # ------------------------------------------------------------------------------------------ building
@@ -373,42 +500,41 @@ def formulation_from_spec(spec: dict[str, Any]) -> tuple[Formulation, dict[str, 
         Multisine signal block ``u``, the plant's steady state ``y`` when a plant is given, the
         objective and the limit blocks.
     solve_kwargs : dict
-        Keyword arguments for :func:`crident.solvers.solve`: ``solver``, ``starts``, ``seed``,
-        ``options``, ``tol`` and, when ``[signal]`` names ``phases`` for a design with free phases,
-        ``x0`` (those phases as the first start).
+        Keyword arguments for :func:`crident.solvers.solve`: ``solver`` (a string, not yet checked
+        against the solver registry), ``starts``, ``seed``, ``options``, ``tol`` and, when ``[signal]``
+        names ``phases`` for a design with free phases, ``x0`` (those phases as the first start).
 
     Raises
     ------
-    ValueError
+    InputError
         Unknown table or key, wrong type or value, ``y`` without a plant, plant inputs that differ from
         the signal's channels; the message starts with the offending key.
     """
-    doc = _table(spec, "spec")
-    for k in doc:
+    if not isinstance(spec, dict):
+        raise InputError(f"spec: must be a table, got {type_name(spec)}")
+    for k in spec:
         if k not in TABLES:
-            raise ValueError(f"{k}: unknown table; allowed tables: {', '.join(TABLES)}")
-    layout, free, sig = _signal_section(doc)
-    plant = _plant_section(doc)
+            raise InputError(f"{k}: unknown table; allowed tables: {', '.join(TABLES)}")
+    layout, free, sig = _signal_section(spec)
+    plant = _plant_section(spec)
     channels = {"u": layout.channels}
     if plant is not None:
         p, m = plant.shape
         if m != layout.channels:
-            raise ValueError(f"plant: the plant has {m} input(s) but [signal] has {layout.channels} "
+            raise InputError(f"plant: the plant has {m} input(s) but [signal] has {layout.channels} "
                              "channel(s) (signal.channels); they must be equal")
         channels["y"] = p
-    objective, label = _objective_section(doc, plant is not None)
-    limits = _limits_section(doc, channels)
-    kw = _solver_section(doc)
-
-    from crident.signals.synthesis import phases_by_name
+    objective, label = _objective_section(spec, channels)
+    limits = _limits_section(spec, channels)
+    kw = _solver_section(spec)
 
     phases = None
     if free == "snow" or "phases" in sig:
-        phases = phases_by_name(layout, sig.get("phases", "schroeder"), sig.get("seed", 0))
+        phases = phases_by_name(layout, sig.get("phases", DEFAULT_START_PHASES), sig.get("seed", 0))
     try:
         signal = Multisine(layout, free=free, phases=phases if free == "snow" else None)
     except ValueError as exc:
-        raise ValueError(f"signal.free: {exc}") from exc
+        raise InputError(f"signal.free: {exc}") from exc
     if free != "snow" and phases is not None:
         kw["x0"] = {f"{signal.name}.phase": phases}
     outputs = [LinearSteadyState(plant)] if plant is not None else []

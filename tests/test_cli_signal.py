@@ -143,7 +143,7 @@ amplitude = 0.5
     "body,needle",
     [
         ("[signal]\nlayout = 'flat'\nNs = 64\nT = 1.0\nns = 5\ncolour = 'red'\n",
-         "unknown key 'colour' in [signal]; allowed keys: layout, channels, ns, Ns, T, delta"),
+         "signal.colour: unknown key; allowed: layout, channels, ns, Ns, T, delta"),  # key first, as design
         ("[signal]\nlayout = 'chirp'\nNs = 64\nT = 1.0\nns = 5\n",
          "unknown layout 'chirp' for key 'layout'; allowed layouts: flat, notch, zippered, "
          "modified-zippered, shifted, prbs"),

@@ -286,7 +286,8 @@ BAD_SPECS = [
     (dict(objective__signals=[]), r"^objective\.signals: must be a non-empty array"),
     (dict(objective__aggregate="mean"), r"^objective\.aggregate: unknown value 'mean'; allowed: max, sum"),
     (dict(objective__kind="peak"), r"^objective\.aggregate: applies only to kind 'crest-factor'"),
-    (dict(solver__name="cplex"), r"^solver\.name: unknown value 'cplex'; allowed: auto, ipopt, pyomo, polya"),
+    # the spec layer checks only that solver.name is a string; the registry is checked at run time (CLI)
+    (dict(solver__name=7), r"^solver\.name: must be a string, got integer 7"),
     (dict(signal__free="amplitudes"),
       r"^signal\.free: unknown value 'amplitudes'; allowed: phases, phases\+snow"),
     (dict(signal__free="snow"), r"^signal\.free: .*snow lines"),

@@ -2,12 +2,16 @@
 
 The spec (format: :mod:`crident.formulations.spec`) holds a ``[plant]`` (optional), a ``[signal]``
 table as for ``crident signal`` plus ``free``, an ``[objective]``, any number of ``[[limits]]`` and a
-``[solver]`` table.  ``--solver``, ``--starts`` and ``--seed`` override the spec's ``[solver]``.
+``[solver]`` table.  ``--solver``, ``--starts`` and ``--seed`` override the spec's ``[solver]``.  The
+solver name (from the spec or ``--solver``) is checked against the solver registry,
+:func:`crident.solvers.available`, so a backend registered with :func:`crident.solvers.register` is
+reachable by name.
 
 Outputs
 -------
 ``DIR/signals.csv``
-    Header ``k,t_min,u1..um,y1..yp`` (``y`` only with a plant), exactly one period, ``t_min = k T``.
+    Header ``k,t_min,u1..um,y1..yp`` (``y`` only with a plant; every published signal, in the order u, y,
+    r, then the others), exactly one period, ``t_min = k T``, written by :mod:`crident.io`.
 ``DIR/design.json``
     ``spec`` (the file as read), ``formulation`` (its ``describe()``), ``solve`` (the solve arguments
     used), every key of :meth:`crident.solvers.Result.to_dict` (``status``, ``feasible``, ``tol``,
@@ -23,14 +27,12 @@ spec or command line (nothing is written).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from crident.commands.signal import _finite
-from crident.formulations.spec import SOLVER_NAMES, formulation_from_spec, load_spec
+from crident.errors import InputError
+from crident.formulations.spec import formulation_from_spec, load_spec
+from crident.io import ensure_dir, write_json, write_signals_csv
 
 OK_STATUSES = ("optimal", "acceptable")
 
@@ -48,8 +50,9 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("spec", type=Path, help="TOML design spec")
     p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
-    p.add_argument("--solver", choices=SOLVER_NAMES, default=None,
-                   help="solver backend (overrides [solver] name)")
+    p.add_argument("--solver", default=None,
+                   help="solver backend: auto or a registered name (crident.solvers.available()); "
+                   "overrides [solver] name")
     p.add_argument("--starts", type=int, default=None,
                    help="number of random starts (overrides [solver] starts)")
     p.add_argument("--seed", type=int, default=None,
@@ -58,16 +61,15 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=handler)
 
 
-def write_signals(path: Path, signals: dict[str, np.ndarray], T: float) -> list[str]:
-    """Write one period of ``u`` (and ``y``) as CSV with header ``k,t_min,u1..um,y1..yp``."""
-    cols = [np.asarray(signals[s], dtype=float) for s in ("u", "y") if s in signals]
-    names = [f"{s}{j + 1}" for s in ("u", "y") if s in signals for j in range(signals[s].shape[1])]
-    N = cols[0].shape[0]
-    table = np.column_stack([np.arange(N), np.arange(N) * T, *cols])
-    header = ["k", "t_min", *names]
-    np.savetxt(path, table, delimiter=",", header=",".join(header), comments="",
-               fmt=["%d", "%.17g"] + ["%.17g"] * len(names))
-    return header
+def check_solver_name(name: str, key: str = "solver.name") -> str:
+    """``name`` when it is ``"auto"`` or a backend of the solver registry (:func:`crident.solvers.available`,
+    which includes backends a user registered); an :class:`InputError` at ``key`` otherwise."""
+    from crident.solvers import available
+
+    allowed = ("auto", *available())
+    if name not in allowed:
+        raise InputError(f"{key}: unknown value {name!r}; allowed: {', '.join(allowed)}")
+    return name
 
 
 def handler(args: argparse.Namespace) -> int:
@@ -77,20 +79,22 @@ def handler(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     formulation, kw = formulation_from_spec(spec)
     if args.solver is not None:
-        kw["solver"] = args.solver
+        kw["solver"] = check_solver_name(args.solver, "--solver")
+    else:
+        check_solver_name(kw["solver"])
     if args.starts is not None:
         if args.starts < 1:
-            raise ValueError(f"--starts must be >= 1, got {args.starts}")
+            raise InputError(f"--starts: must be >= 1, got {args.starts}")
         kw["starts"] = args.starts
     if args.seed is not None:
+        if args.seed < 0:
+            raise InputError(f"--seed: must be >= 0, got {args.seed}")
         kw["seed"] = args.seed
     result = solve(formulation, progress=bool(args.progress), **kw)
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_dir(args.out)
     T = float(formulation.signal.layout.T)
-    csv = out / "signals.csv"
-    write_signals(csv, result.signals, T)
+    csv = write_signals_csv(out / "signals.csv", T, result.signals)
     doc = {
         "spec": spec,
         "formulation": formulation.describe(),
@@ -98,8 +102,7 @@ def handler(args: argparse.Namespace) -> int:
         **result.to_dict(),
         "signals_file": csv.name,
     }
-    js = out / "design.json"
-    js.write_text(json.dumps(_finite(doc), indent=2, allow_nan=False, default=str) + "\n")
+    js = write_json(out / "design.json", doc)
 
     ok = result.feasible and result.status in OK_STATUSES
     print(f"{formulation.name}: solver {result.solver}, status {result.status}, "

@@ -6,8 +6,9 @@ Example::
 
 prints the design (``w_low``, ``w_high``, ``ns``, ``T``, ``Ns`` and ``D``, ``T_sw``, ``nr`` where they
 apply) and ``inequalities``, a list of ``{name, lhs, rhs, holds}``.  Without ``--json`` a readable table
-is printed.  An infeasible request raises :class:`~crident.signals.guidelines.InfeasibleDesignError`
-(a ``ValueError``), which :func:`crident.cli.main` prints to stderr with exit code 2.
+is printed.  An infeasible request (:class:`~crident.signals.guidelines.InfeasibleDesignError`) or a bad
+argument is raised as a :class:`crident.errors.InputError`, which :func:`crident.cli.main` prints to
+stderr with exit code 2.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import argparse
 import json
 from typing import Any
 
+from crident.errors import InputError
 from crident.signals.guidelines import KINDS, Design, design
 
 
@@ -92,11 +94,17 @@ def run(args: argparse.Namespace) -> int:
 
     Raises
     ------
-    ValueError
-        Bad input or an infeasible request (reported by :func:`crident.cli.main`, exit code 2).
+    InputError
+        Bad input or an infeasible request (the guidelines' ``ValueError``, converted; reported by
+        :func:`crident.cli.main`, exit code 2).
     """
-    d = design(args.kind, args.tau_low, args.tau_high, args.alpha, args.beta, args.channels, args.delta,
-               T=args.T, Ns=args.Ns)
+    try:
+        d = design(args.kind, args.tau_low, args.tau_high, args.alpha, args.beta, args.channels, args.delta,
+                   T=args.T, Ns=args.Ns)
+    except InputError:
+        raise
+    except ValueError as exc:  # every argument is the user's: a refused one is an input error
+        raise InputError(str(exc)) from exc
     if args.json:
         print(json.dumps(d.to_dict(), indent=2, allow_nan=False))
     else:

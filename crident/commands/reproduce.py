@@ -14,11 +14,15 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+from crident.errors import InputError
+from crident.io import ensure_dir
+
 TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.table2",
           "gamma-ranges": "crident.reproduce.gamma_ranges"}
 
 
 def register(subparsers: Any) -> None:
+    """Add the ``reproduce`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
     p = subparsers.add_parser("reproduce", help="reproduce a table of the thesis (table1, table2, gamma-ranges)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("table", choices=sorted(TABLES), help="which table")
@@ -31,9 +35,9 @@ def register(subparsers: Any) -> None:
 
 
 def handler(args: argparse.Namespace) -> int:
+    """Run ``crident reproduce``; returns 0, or 1 when a design of the table is infeasible."""
     mod = importlib.import_module(TABLES[args.table])
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_dir(args.out)
     if args.table == "gamma-ranges":
         rows = mod.reproduce(out)
         for r in rows:
@@ -43,7 +47,7 @@ def handler(args: argparse.Namespace) -> int:
     settings.seed = args.seed
     if args.starts is not None:
         if args.starts < 1:
-            raise ValueError(f"--starts must be >= 1, got {args.starts}")
+            raise InputError(f"--starts: must be >= 1, got {args.starts}")
         settings.set_starts(args.starts)
     rows = mod.reproduce(out, settings, progress=not args.no_progress)
     print((out / f"{args.table}.md").read_text())

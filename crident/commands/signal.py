@@ -3,7 +3,7 @@
 The spec file holds a ``[signal]`` table, for example::
 
     [signal]
-    layout = "modified-zippered"   # flat | notch | zippered | modified-zippered | shifted | prbs
+    layout = "modified-zippered"   # flat | notch | zippered | modified-zippered | shifted | prbs | custom
     channels = 2
     Ns = 210
     T = 15.0                       # minutes
@@ -12,7 +12,7 @@ The spec file holds a ``[signal]`` table, for example::
     gamma = 64.5
     direction = [1.0, 1.0]
     hf = 0.1
-    phases = "schroeder"           # zero | schroeder | random (with seed)
+    phases = "schroeder"           # zero | schroeder | random (with seed) | schroeder-weighted
     seed = 0
 
 Keys (each layout accepts only the keys that apply to it; any other key is an error):
@@ -21,62 +21,44 @@ Keys (each layout accepts only the keys that apply to it; any other key is an er
 ``direction``, ``secondary`` (``"modified"`` | ``"zippered"``), ``snow`` (``[low, high]``),
 ``coefficient`` (``"amplitude"`` | ``"power"``), ``suppress`` (list of ints), ``phases``, ``seed``,
 ``shift`` (``D`` in samples for ``shifted`` and ``prbs``), ``nr`` and ``switch`` (registers and switching
-time in samples, for ``prbs``), ``amplitude``.
+time in samples, for ``prbs``), ``amplitude``, ``lines`` (for ``custom``: ``[[k, a], ...]`` or
+``[[signal.lines]]`` tables).  The table is validated and built by :mod:`crident.signals.spec`.
 
 Defaults: ``phases = "schroeder"`` (2.112), ``seed = 0``, ``channels = 1``; the other defaults are those of
 the constructors in :mod:`crident.signals.layouts`.  ``T`` is required by every layout (also ``prbs``,
 whose period is ``(2**nr - 1) * switch`` samples).
 
-Outputs: ``DIR/signals.csv`` (header ``k,t_min,u1..um``, exactly one period) and ``DIR/signal.json``
-(the spec, the layout with its lines, the excited lines of each channel with their coefficients, the
-phases and the metrics of every channel).
+Outputs (written by :mod:`crident.io`, atomically): ``DIR/signals.csv`` (header ``k,t_min,u1..um``,
+exactly one period, repr-exact numbers) and ``DIR/signal.json`` (the spec, the layout with its lines,
+the excited lines of each channel with their coefficients, the phases and the metrics of every
+channel).  A bad spec is an :class:`crident.errors.InputError` (exit code 2, nothing written).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from crident.errors import InputError
+from crident.io import ensure_dir, write_json, write_signals_csv
 from crident.signals.layout import Layout
-from crident.signals.layouts import LAYOUTS
 from crident.signals.metrics import signal_metrics
-from crident.signals.synthesis import phases_by_name
-
-LAYOUT_NAMES = (*LAYOUTS.keys(), "prbs")
-PHASE_NAMES = ("zero", "schroeder", "random")
-
-_COMMON = ("layout", "T", "amplitude")
-_MULTISINE = ("Ns", "ns", "phases", "seed", "suppress", "coefficient")
-KEYS_BY_LAYOUT: dict[str, tuple[str, ...]] = {
-    "flat": (*_COMMON, *_MULTISINE, "channels", "hf"),
-    "notch": (*_COMMON, *_MULTISINE, "channels", "delta", "lf", "hf"),
-    "zippered": (*_COMMON, *_MULTISINE, "channels", "delta", "na", "hf", "lf", "snow"),
-    "modified-zippered": (*_COMMON, *_MULTISINE, "channels", "delta", "na", "hf", "lf", "gamma",
-                          "direction", "secondary"),
-    "shifted": (*_COMMON, *_MULTISINE, "channels", "delta", "na", "hf", "lf", "shift"),
-    "prbs": (*_COMMON, "channels", "nr", "switch", "shift"),
-}
-"""Keys each layout accepts in the ``[signal]`` table."""
-
-ALLOWED_KEYS: tuple[str, ...] = (
-    "layout", "channels", "ns", "Ns", "T", "delta", "na", "hf", "lf", "gamma", "direction", "secondary",
-    "snow", "coefficient", "suppress", "phases", "seed", "shift", "nr", "switch", "amplitude",
+from crident.signals.spec import (
+    ALLOWED_KEYS,
+    KEYS_BY_LAYOUT,
+    LAYOUT_NAMES,
+    build_layout,
+    check_signal_table,
 )
-"""Every key a ``[signal]`` table may hold (the union of :data:`KEYS_BY_LAYOUT`)."""
-REQUIRED: dict[str, tuple[str, ...]] = {
-    "flat": ("T", "Ns", "ns"),
-    "notch": ("T", "Ns", "ns", "delta", "lf"),
-    "zippered": ("T", "Ns", "ns"),
-    "modified-zippered": ("T", "Ns", "ns"),
-    "shifted": ("T", "Ns", "ns"),
-    "prbs": ("T", "nr", "switch"),
-}
+from crident.signals.spec import REQUIRED_KEYS as REQUIRED
+from crident.signals.synthesis import PHASE_NAMES, phases_by_name
+
+__all__ = ["ALLOWED_KEYS", "KEYS_BY_LAYOUT", "LAYOUT_NAMES", "PHASE_NAMES", "REQUIRED", "build_layout", "handler",
+           "make_signal", "read_spec", "register", "validate_spec", "write_outputs"]
 
 
 def register(subparsers: Any) -> None:
@@ -94,80 +76,39 @@ def register(subparsers: Any) -> None:
 
 
 def read_spec(path: Path) -> dict[str, Any]:
-    """Read and validate the ``[signal]`` table of a TOML file.
+    """Read and validate the ``[signal]`` table of a TOML file (see :func:`validate_spec`).
 
     Raises
     ------
-    ValueError
-        Missing table, unknown key, key that does not apply to the layout, missing required key,
-        unknown layout or phasing name.
-    FileNotFoundError
-        When ``path`` does not exist.
+    InputError
+        Unreadable or malformed file (the message names the path), missing ``[signal]`` table, or any
+        rule of :func:`crident.signals.spec.check_signal_table`.
     """
-    with open(path, "rb") as fh:
-        doc = tomllib.load(fh)
-    if "signal" not in doc or not isinstance(doc["signal"], dict):
-        raise ValueError(f"{path}: the spec must contain a [signal] table")
-    spec = dict(doc["signal"])
-    return validate_spec(spec)
+    from crident.formulations.spec import load_spec
+
+    doc = load_spec(path)
+    if "signal" not in doc:
+        raise InputError(f"signal: the spec {path} must contain a [signal] table")
+    return validate_spec(doc["signal"])
 
 
 def validate_spec(spec: dict[str, Any]) -> dict[str, Any]:
-    """Check the keys of a ``[signal]`` table (see :data:`KEYS_BY_LAYOUT`); returns it unchanged."""
-    unknown = sorted(k for k in spec if k not in ALLOWED_KEYS)
-    if unknown:
-        raise ValueError(f"unknown key {unknown[0]!r} in [signal]; allowed keys: {', '.join(ALLOWED_KEYS)}")
-    if "layout" not in spec:
-        raise ValueError(f"[signal] needs the key 'layout' (one of {', '.join(LAYOUT_NAMES)})")
-    name = spec["layout"]
-    if name not in KEYS_BY_LAYOUT:
-        raise ValueError(f"unknown layout {name!r} for key 'layout'; allowed layouts: "
-                         f"{', '.join(LAYOUT_NAMES)}")
-    allowed = KEYS_BY_LAYOUT[name]
-    extra = sorted(k for k in spec if k not in allowed)
-    if extra:
-        raise ValueError(f"key {extra[0]!r} does not apply to layout {name!r}; keys for {name!r}: "
-                         f"{', '.join(allowed)}")
-    missing = [k for k in REQUIRED[name] if k not in spec]
-    if missing:
-        raise ValueError(f"layout {name!r} needs the key {missing[0]!r} in [signal]")
-    if "phases" in spec and spec["phases"] not in PHASE_NAMES:
-        raise ValueError(f"key 'phases' must be one of {', '.join(PHASE_NAMES)}, got {spec['phases']!r}")
-    if name in ("flat", "notch") and spec.get("channels", 1) != 1:
-        raise ValueError(f"key 'channels' must be 1 for the single-channel layout {name!r}, "
-                         f"got {spec['channels']!r}")
-    return spec
-
-
-def build_layout(spec: dict[str, Any]) -> Layout:
-    """The :class:`Layout` of a validated multisine spec."""
-    name = spec["layout"]
-    kw: dict[str, Any] = {k: spec[k] for k in ("Ns", "T", "ns", "delta", "na", "hf", "lf", "gamma",
-                                               "direction", "secondary", "snow", "suppress",
-                                               "amplitude", "coefficient") if k in spec}
-    if name in ("zippered", "modified-zippered", "shifted"):
-        kw["channels"] = spec.get("channels", 1)
-    if name == "shifted" and "shift" in spec:
-        kw["D"] = spec["shift"]
-    return LAYOUTS[name](**kw)
+    """The checked ``[signal]`` table (:func:`crident.signals.spec.check_signal_table`)."""
+    return check_signal_table(spec, "signal")
 
 
 def _prbs(spec: dict[str, Any]) -> np.ndarray:
     from crident.signals.prbs import prbs_signal  # lazy: maintained in its own module
 
     ch = spec.get("channels", 1)
-    return np.asarray(prbs_signal(spec["nr"], spec["switch"], channels=ch, D=spec.get("shift"),
-                                  amplitude=float(spec.get("amplitude", 1.0))), dtype=float)
-
-
-def _finite(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_finite(v) for v in x]
-    return x
+    try:
+        x = prbs_signal(spec["nr"], spec["switch"], channels=ch, D=spec.get("shift"),
+                        amplitude=float(spec.get("amplitude", 1.0)))
+    except InputError as exc:
+        raise InputError(f"signal: {exc}") from exc
+    except ValueError as exc:  # the PRBS constructor refuses a parameter of the spec
+        raise InputError(f"signal: {exc}") from exc
+    return np.asarray(x, dtype=float)
 
 
 def _excited_from_layout(layout: Layout, phases: np.ndarray) -> list[dict[str, Any]]:
@@ -238,16 +179,10 @@ def make_signal(spec: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
 
 
 def write_outputs(out: Path, x: np.ndarray, T: float, info: dict[str, Any]) -> tuple[Path, Path]:
-    """Write ``signals.csv`` and ``signal.json`` into ``out``; returns their paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    N, m = x.shape
-    csv = out / "signals.csv"
-    table = np.column_stack([np.arange(N), np.arange(N) * T, x])
-    header = ",".join(["k", "t_min", *[f"u{c + 1}" for c in range(m)]])
-    fmt = ["%d", "%.17g"] + ["%.17g"] * m
-    np.savetxt(csv, table, delimiter=",", header=header, comments="", fmt=fmt)
-    js = out / "signal.json"
-    js.write_text(json.dumps(_finite(info), indent=2, allow_nan=False) + "\n")
+    """Write ``signals.csv`` and ``signal.json`` into ``out`` (created if missing); returns their paths."""
+    out = ensure_dir(out)
+    csv = write_signals_csv(out / "signals.csv", T, {"u": x})
+    js = write_json(out / "signal.json", info)
     return csv, js
 
 

@@ -1,74 +1,27 @@
-"""Shared output code of the reproductions and the ``design`` command.
+"""Shared output code of the reproductions.
 
 Conventions (see the package README): ``signals.csv`` has the header ``k,t_min,u1..um,y1..yp[,r1..rm]``
 and exactly one period; JSON rows carry the case, design parameters, constraints, solver, status,
 solve_seconds, metrics per signal {CF, PIPS, max_dx, max, min}, the paper's values and the signals
-file's path.
+file's path.  The files are written by :mod:`crident.io` (one writer for every command: repr-exact
+numbers, atomic writes); :func:`write_signals_csv`, :func:`read_signals_csv`, :func:`write_json` and
+:func:`ordered_signals` are its functions, re-exported here.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from crident.signals.layout import to_jsonable
+from crident.io import SIGNAL_ORDER, atomic_write_text, ordered_signals, read_signals_csv, write_json, write_signals_csv
 
-SIGNAL_ORDER = ("u", "y", "r")
+__all__ = ["METRIC_COLUMNS", "SIGNAL_ORDER", "atomic_write_text", "markdown_table", "ordered_signals", "plot_case",
+           "plot_state_space", "read_signals_csv", "write_json", "write_signals_csv"]
+
 METRIC_COLUMNS = ("CF", "PIPS", "max_dx", "max", "min")
-
-
-def ordered_signals(signals: Mapping[str, np.ndarray]) -> list[str]:
-    """Signal names in the conventional column order (u, y, r, then any others alphabetically)."""
-    first = [s for s in SIGNAL_ORDER if s in signals]
-    return first + sorted(s for s in signals if s not in SIGNAL_ORDER)
-
-
-def write_signals_csv(path: str | Path, T: float, signals: Mapping[str, np.ndarray]) -> Path:
-    """Write one period of every signal as ``k,t_min,u1..um,y1..yp[,r1..]``.
-
-    Parameters
-    ----------
-    path : str or Path
-        Output file (parent folders are created).
-    T : float
-        Sampling time in minutes (``t_min = k T``).
-    signals : mapping of str to array
-        Arrays of shape ``(Ns, channels)``, all with the same ``Ns``.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    names = ordered_signals(signals)
-    cols = [np.asarray(signals[s], dtype=float).reshape(len(signals[s]), -1) for s in names]
-    Ns = cols[0].shape[0]
-    for s, c in zip(names, cols, strict=True):
-        if c.shape[0] != Ns:
-            raise ValueError(f"signal {s!r} has {c.shape[0]} samples, expected {Ns}")
-    header = ["k", "t_min"] + [f"{s}{j + 1}" for s, c in zip(names, cols, strict=True) for j in range(c.shape[1])]
-    k = np.arange(Ns)
-    data = np.column_stack([k, k * float(T), *cols])
-    fmt = ["%d", "%.10g"] + ["%.17g"] * (data.shape[1] - 2)
-    np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt=fmt)
-    return path
-
-
-def read_signals_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
-    """Read a ``signals.csv``: the header names and the data array."""
-    path = Path(path)
-    with path.open() as fh:
-        header = fh.readline().strip().split(",")
-    return header, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-
-
-def write_json(path: str | Path, obj: Any) -> Path:
-    """Write JSON with NaN/inf turned into null."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_jsonable(obj), indent=2))
-    return path
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

@@ -7,12 +7,12 @@ comparison, together with the spread that rounding of the printed gain matrix ca
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from crident.io import atomic_write_text, write_json
 from crident.signals.gamma import gamma_range, gamma_range_envelope, low_gain_direction
 
 # Design inputs and printed results, transcribed from the thesis text.
@@ -119,9 +119,8 @@ def reproduce(out_dir: str | Path | None = None) -> list[dict[str, Any]]:
         )
     if out_dir is not None:
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "gamma_ranges.json").write_text(json.dumps(rows, indent=2) + "\n")
-        (out / "gamma_ranges.md").write_text(_markdown(rows))
+        write_json(out / "gamma_ranges.json", rows)
+        atomic_write_text(out / "gamma_ranges.md", _markdown(rows))
     return rows
 
 

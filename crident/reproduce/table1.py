@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from crident import formulations as F
+from crident.errors import InputError
 from crident.plants import shell_fractionator
-from crident.reproduce.common import markdown_table, plot_case, write_json, write_signals_csv
+from crident.reproduce.common import atomic_write_text, markdown_table, plot_case, write_json, write_signals_csv
 from crident.reproduce.paper import table
 from crident.reproduce.table2 import polya_then_polish
 from crident.signals import guidelines, layouts
@@ -56,9 +57,13 @@ class Settings:
 
     @classmethod
     def quick(cls) -> Settings:
+        """A few Pólya starts and no polish (a first look; the mode the tests use)."""
         return cls(polya_starts=4, polish=False)
 
     def set_starts(self, n: int) -> None:
+        """Use ``n`` (an integer >= 1) Pólya starts per multisine."""
+        if isinstance(n, bool) or int(n) != n or int(n) < 1:
+            raise InputError(f"starts: must be an integer >= 1, got {n!r}")
         self.polya_starts = int(n)
 
 
@@ -140,11 +145,12 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             "signals": str(csv.relative_to(out)),
         })
     write_json(out / "table1.json", rows)
-    (out / "table1.md").write_text(report_markdown(rows))
+    atomic_write_text(out / "table1.md", report_markdown(rows))
     return rows
 
 
 def report_markdown(rows: list[dict[str, Any]]) -> str:
+    """The Markdown report of :func:`reproduce`'s rows (ours beside the thesis, and the note on the gap)."""
     header = ["signal", "Ns", "Ns paper", "D", "D paper", "cycle (min)", "paper", "CF u1", "CF u2", "CF paper",
               "bandwidth met"]
     body = [[r["case"], r["design"]["Ns"], r["paper"]["Ns"], r["design"]["D"] or 0, r["paper"]["D"],

@@ -18,7 +18,7 @@ from crident.signals.guidelines import (
     zippered_design,
 )
 from crident.signals.layout import ROLES, Layout, Line, frequency_grid
-from crident.signals.layouts import LAYOUTS, flat, modified_zippered, notch, shifted, zippered
+from crident.signals.layouts import LAYOUTS, custom, flat, from_lines, modified_zippered, notch, shifted, zippered
 from crident.signals.metrics import (
     autocorrelation,
     crest_factor,
@@ -32,10 +32,19 @@ from crident.signals.metrics import (
     snr_db,
 )
 from crident.signals.prbs import prbs_sequence, prbs_signal
-from crident.signals.synthesis import random_phases, schroeder_phases, synthesize, zero_phases
+from crident.signals.synthesis import (
+    PHASE_NAMES,
+    phases_by_name,
+    random_phases,
+    schroeder_phases,
+    schroeder_phases_weighted,
+    synthesize,
+    zero_phases,
+)
 
 __all__ = [
     "LAYOUTS",
+    "PHASE_NAMES",
     "ROLES",
     "Design",
     "Inequality",
@@ -47,8 +56,10 @@ __all__ = [
     "crest_factor",
     "cross_power_spectrum",
     "crosscorrelation",
+    "custom",
     "design",
     "flat",
+    "from_lines",
     "frequency_grid",
     "friendliness_index",
     "gamma_range",
@@ -57,6 +68,7 @@ __all__ = [
     "modified_zippered",
     "notch",
     "output_gammas",
+    "phases_by_name",
     "pips",
     "power_spectrum",
     "prbs_design",
@@ -65,6 +77,7 @@ __all__ = [
     "random_phases",
     "scaled_direction",
     "schroeder_phases",
+    "schroeder_phases_weighted",
     "shifted",
     "shifted_design",
     "signal_metrics",

@@ -539,3 +539,182 @@ LAYOUTS: dict[str, Callable[..., Layout]] = {
     "shifted": shifted,
 }
 """Layout name -> constructor (PRBS is a time-domain signal, handled by the ``signal`` command)."""
+
+
+# ------------------------------------------------------------------------------------ custom
+def _custom_error(msg: str) -> Exception:
+    from crident.errors import InputError
+
+    return InputError(msg)
+
+
+def _finite_number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise _custom_error(f"{name}: must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise _custom_error(f"{name}: must be finite, got {value!r}")
+    return v
+
+
+def _per_channel(name: str, value: Any, n: int) -> list[float]:
+    """A scalar (the same on every channel of the line) or one number per channel (``n``)."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        vals = [_finite_number(f"{name}[{j}]", v) for j, v in enumerate(value)]
+        if len(vals) != n:
+            raise _custom_error(f"{name}: must be a scalar or one value per channel of the line ({n}), "
+                                f"got {len(vals)} values")
+        return vals
+    return [_finite_number(name, value)] * n
+
+
+def custom(Ns: int, T: float, lines: Sequence[dict[str, Any]], channels: int | None = None) -> Layout:
+    """A layout with arbitrary lines and amplitudes.
+
+    Parameters
+    ----------
+    Ns : int
+        Samples per period (>= 4).
+    T : float
+        Sampling time, minutes.
+    lines : sequence of dict
+        One dict per line with the keys ``index`` (harmonic number, ``1 <= index < Ns/2``; required),
+        ``amplitude`` (cosine amplitude, finite and >= 0: a scalar, or one value per channel of the line;
+        required), ``channels`` (zero-based channels the line drives; default every channel),
+        ``offset`` (phase offset in rad per channel, scalar or one per channel; default 0), ``role``
+        (one of :data:`crident.signals.layout.ROLES`, default ``"primary"``) and ``bounds``
+        (``[low, high]`` for a snow line of free amplitude scale, which makes the role ``"snow"``).
+    channels : int, optional
+        Number of channels ``m`` (default: one more than the highest channel a line names, at least 1).
+
+    Returns
+    -------
+    Layout
+        ``kind="custom"``; ``meta["lines"]`` lists the lines as given (index, amplitude, channels).
+
+    Raises
+    ------
+    InputError
+        A line whose index lies outside ``1 .. Ns/2 - 1``, whose amplitude is negative or not finite,
+        whose channels lie outside ``0 .. m-1`` or repeat, two lines on the same harmonic and channel, an
+        unknown key, or no line at all; the message names the line (``lines[i].key``).
+    """
+    from crident.errors import InputError
+    from crident.signals.layout import ROLES
+
+    try:
+        Ns_, T_ = _check_Ns(Ns), _check_T(T)
+    except InputError:
+        raise
+    except ValueError as exc:
+        raise InputError(str(exc)) from exc
+    if isinstance(lines, dict) or not isinstance(lines, (list, tuple)):
+        raise InputError(f"lines: must be a sequence of line tables, got {type(lines).__name__}")
+    if not lines:
+        raise InputError("lines: a custom layout needs at least one line")
+    keys = ("index", "amplitude", "channels", "offset", "role", "bounds")
+    named = []
+    for ln in lines:
+        cs = ln.get("channels", []) if isinstance(ln, dict) else []
+        cs = cs if isinstance(cs, (list, tuple)) else [cs]
+        named += [int(c) for c in cs if isinstance(c, (int, np.integer)) and not isinstance(c, bool)]
+    if channels is None:
+        m = max([*named, 0]) + 1
+    else:
+        m = _int_param("channels", channels, 1)
+    out: list[Line] = []
+    seen: dict[tuple[int, int], int] = {}
+    for i, ln in enumerate(lines):
+        key = f"lines[{i}]"
+        if not isinstance(ln, dict):
+            raise InputError(f"{key}: must be a table with index and amplitude, got {ln!r}")
+        for k in ln:
+            if k not in keys:
+                raise InputError(f"{key}.{k}: unknown key; allowed: {', '.join(keys)}")
+        for k in ("index", "amplitude"):
+            if k not in ln:
+                raise InputError(f"{key}.{k}: missing")
+        idx = ln["index"]
+        if isinstance(idx, bool) or not isinstance(idx, (int, np.integer)):
+            raise InputError(f"{key}.index: must be an integer harmonic number, got {idx!r}")
+        idx = int(idx)
+        if not (1 <= idx and 2 * idx < Ns_):
+            raise InputError(f"{key}.index: must lie in 1..Ns/2-1 (above zero frequency, below Nyquist) for "
+                             f"Ns = {Ns_}, got {idx}")
+        chans = ln.get("channels", list(range(m)))
+        if isinstance(chans, (int, np.integer)) and not isinstance(chans, bool):
+            chans = [chans]
+        if not isinstance(chans, (list, tuple)) or not chans:
+            raise InputError(f"{key}.channels: must be a non-empty array of channel numbers, got {chans!r}")
+        for c in chans:
+            if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or not 0 <= int(c) < m:
+                raise InputError(f"{key}.channels: channel {c!r} is outside 0..{m - 1} (zero-based, "
+                                 f"{m} channel(s))")
+        chans = [int(c) for c in chans]
+        if len(set(chans)) != len(chans):
+            raise InputError(f"{key}.channels: repeated channel in {chans}")
+        for c in chans:
+            if (idx, c) in seen:
+                raise InputError(f"{key}: harmonic {idx} on channel {c} is already set by lines[{seen[idx, c]}]")
+            seen[idx, c] = i
+        amp = _per_channel(f"{key}.amplitude", ln["amplitude"], len(chans))
+        if any(a < 0 for a in amp):
+            raise InputError(f"{key}.amplitude: must be >= 0, got {ln['amplitude']!r}")
+        off = _per_channel(f"{key}.offset", ln.get("offset", 0.0), len(chans))
+        bounds = None
+        role = ln.get("role", "primary")
+        if "bounds" in ln:
+            b = ln["bounds"]
+            if not isinstance(b, (list, tuple)) or len(b) != 2:
+                raise InputError(f"{key}.bounds: must be a pair [low, high], got {b!r}")
+            lo, hi = (_finite_number(f"{key}.bounds[{j}]", v) for j, v in enumerate(b))
+            if not 0.0 <= lo <= hi:
+                raise InputError(f"{key}.bounds: must satisfy 0 <= low <= high, got {b!r}")
+            bounds = (lo, hi)
+            role = ln.get("role", "snow")
+        if role not in ROLES:
+            raise InputError(f"{key}.role: unknown value {role!r}; allowed: {', '.join(ROLES)}")
+        out.append(Line(index=idx, role=role, channels=tuple(chans), amplitude=tuple(amp), offset=tuple(off),
+                        bounds=bounds))
+    meta = {"lines": [{"index": ln.index, "amplitude": list(ln.amplitude), "channels": list(ln.channels)}
+                      for ln in out]}
+    return Layout(Ns=Ns_, T=T_, channels=m, lines=tuple(out), kind="custom", meta=meta)
+
+
+def from_lines(Ns: int, T: float, indices: Sequence[int], amplitudes: Sequence[Any],
+               channels: Sequence[Any] | None = None, offsets: Sequence[Any] | None = None) -> Layout:
+    """A custom layout from parallel sequences (see :func:`custom`).
+
+    Parameters
+    ----------
+    Ns, T : int, float
+        Samples per period; sampling time in minutes.
+    indices : sequence of int
+        Harmonic number of each line (``1 <= index < Ns/2``).
+    amplitudes : sequence
+        Cosine amplitude of each line (>= 0): a number, or one number per channel of the line.
+    channels : sequence, optional
+        Channel(s) of each line: an int or a sequence of ints (zero-based).  Default: every line on
+        channel 0 (a single-channel layout).
+    offsets : sequence, optional
+        Phase offset of each line in rad (a number or one per channel of the line); default 0.
+
+    Returns
+    -------
+    Layout
+        ``kind="custom"`` with ``max(channel) + 1`` channels.
+    """
+    from crident.errors import InputError
+
+    n = len(indices)
+    for name, seq in (("amplitudes", amplitudes), ("channels", channels), ("offsets", offsets)):
+        if seq is not None and len(seq) != n:
+            raise InputError(f"{name}: must have one entry per line ({n} indices), got {len(seq)}")
+    lines: list[dict[str, Any]] = []
+    for i in range(n):
+        ln: dict[str, Any] = {"index": indices[i], "amplitude": amplitudes[i],
+                              "channels": [0] if channels is None else channels[i]}
+        if offsets is not None:
+            ln["offset"] = offsets[i]
+        lines.append(ln)
+    return custom(Ns, T, lines)

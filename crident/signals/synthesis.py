@@ -27,8 +27,11 @@ The continuous-time values are 1.9162 (cos) and 1.8877 (sin).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from crident.errors import InputError
 from crident.signals.layout import Layout
 
 TRIG_FORMS = ("cos", "sin")
@@ -53,8 +56,42 @@ def random_phases(layout: Layout, seed: int | np.random.Generator | None = 0) ->
     return rng.uniform(0.0, 2.0 * np.pi, size=layout.n_lines)
 
 
+def _per_channel_phases(layout: Layout, rule: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+    """Phase every channel over its own harmonics with ``rule(harmonics, powers) -> phases``.
+
+    ``powers`` are the normalised powers of the channel's harmonics (several lines on one harmonic add
+    their amplitudes; snow lines at their upper bound).  A line that drives several channels takes the
+    phase computed on the lowest channel it drives.
+    """
+    C = np.abs(layout.coefficient_matrix())  # (n_lines, m), snow lines at their upper bound
+    idx = layout.indices
+    phases = np.zeros(layout.n_lines)
+    assigned = np.zeros(layout.n_lines, dtype=bool)
+    for c in range(layout.channels):
+        rows = np.flatnonzero(C[:, c] > 0)
+        if rows.size == 0:
+            continue
+        harm, inv = np.unique(idx[rows], return_inverse=True)
+        amp = np.zeros(harm.size)
+        np.add.at(amp, inv, C[rows, c])
+        alpha = amp**2 / np.sum(amp**2)
+        phi = rule(harm, alpha)[inv]
+        take = ~assigned[rows]
+        phases[rows[take]] = phi[take]
+        assigned[rows[take]] = True
+    return phases
+
+
+def _check_trig(trig: str) -> None:
+    if trig not in TRIG_FORMS:
+        raise InputError(f"trig: must be one of {', '.join(TRIG_FORMS)}, got {trig!r}")
+
+
 def schroeder_phases(layout: Layout, trig: str = "cos") -> np.ndarray:
     """Schroeder phases (2.112) for every line, shape ``(n_lines,)``, in rad, wrapped to ``[0, 2 pi)``.
+
+    (2.112) is Schroeder's rule for a **flat** spectrum; for unequal powers see
+    :func:`schroeder_phases_weighted`.
 
     Parameters
     ----------
@@ -69,40 +106,101 @@ def schroeder_phases(layout: Layout, trig: str = "cos") -> np.ndarray:
     numpy.ndarray
         One phase per line; a shared line gets the phase computed on its lowest channel.
     """
-    if trig not in TRIG_FORMS:
-        raise ValueError(f"trig must be one of {TRIG_FORMS}, got {trig!r}")
-    C = np.abs(layout.coefficient_matrix())  # (n_lines, m), snow lines at their upper bound
-    idx = layout.indices
-    phases = np.zeros(layout.n_lines)
-    assigned = np.zeros(layout.n_lines, dtype=bool)
-    for c in range(layout.channels):
-        rows = np.flatnonzero(C[:, c] > 0)
-        if rows.size == 0:
-            continue
-        # power per harmonic of this channel (several lines on one harmonic add their amplitudes)
-        harm, inv = np.unique(idx[rows], return_inverse=True)
-        amp = np.zeros(harm.size)
-        np.add.at(amp, inv, C[rows, c])
-        alpha = amp**2 / np.sum(amp**2)
-        cum = np.cumsum(harm * alpha)
-        phi = 2.0 * np.pi * cum[inv]
-        take = ~assigned[rows]
-        phases[rows[take]] = phi[take]
-        assigned[rows[take]] = True
+    _check_trig(trig)
+    phases = _per_channel_phases(layout, lambda harm, alpha: 2.0 * np.pi * np.cumsum(harm * alpha))
     if trig == "sin":
         phases = phases - np.pi / 2.0
     return np.mod(phases, 2.0 * np.pi)
 
 
+def weighted_schroeder_rule(harmonics: np.ndarray, powers: np.ndarray) -> np.ndarray:
+    """Schroeder's (1970) phases for arbitrary powers: ``phi_k = -2 pi sum_{l<k} (k - l) p_l``.
+
+    Parameters
+    ----------
+    harmonics : numpy.ndarray of int, shape (n,)
+        Sorted harmonic indices ``k`` of the excited lines.
+    powers : numpy.ndarray, shape (n,)
+        Their normalised powers ``p`` (summing to 1); unexcited harmonics have ``p = 0``, so the sum runs
+        over the excited ones only.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The phases in rad (not wrapped), ``phi_1 = 0`` on the first line.
+    """
+    k = np.asarray(harmonics, dtype=float)
+    p = np.asarray(powers, dtype=float)
+    # sum_{l<k} (k - l) p_l = k P(<k) - Q(<k) with the cumulative sums P = sum p_l, Q = sum l p_l
+    P = np.concatenate(([0.0], np.cumsum(p)[:-1]))
+    Q = np.concatenate(([0.0], np.cumsum(k * p)[:-1]))
+    return -2.0 * np.pi * (k * P - Q)
+
+
+def schroeder_phases_weighted(layout: Layout, trig: str = "cos") -> np.ndarray:
+    """Power-weighted Schroeder phases (Schroeder 1970), shape ``(n_lines,)``, rad, wrapped to ``[0, 2 pi)``.
+
+    ``phi_k = phi_1 - 2 pi sum_{l<k} (k - l) p_l`` over the harmonic indices ``k`` of each channel, with
+    ``p_l`` the channel's normalised powers (see :func:`weighted_schroeder_rule`); each channel is phased
+    over its own lines, a shared line takes the phase of its lowest channel, as in
+    :func:`schroeder_phases`.
+
+    On a flat spectrum (equal powers on harmonics ``1..N``) this is (2.112) reflected in time and
+    shifted: ``phi_k = -pi k (k - 1) / N = -phi_k^{(2.112)} + 2 pi k / N``, so the signal is the (2.112)
+    signal run backwards and delayed by ``Ns / N`` samples and has the same crest factor (exactly when
+    ``N`` divides ``Ns``).  On a two-level spectrum (a primary band and a secondary band at lower
+    power) it keeps the energy spread over the period where (2.112) does not: with the standard zippered
+    layout of Table 2 (2 channels, Ns = 210, ns = na = 26, hf = 0.1 read as power) the larger crest
+    factor is 2.14 against 2.52 for (2.112) (3.23 against 2.14 at Ns = 420); on a flat band of 26 lines
+    with a power-0.1 secondary band up to Nyquist (Ns = 210) 1.94 against 2.83.  The modified zippered
+    layout of Table 2 (gamma = 64.5) gives 2.46 against 2.68.
+
+    Parameters
+    ----------
+    layout : Layout
+        The layout.
+    trig : {"cos", "sin"}, optional
+        As in :func:`schroeder_phases`.
+    """
+    _check_trig(trig)
+    phases = _per_channel_phases(layout, weighted_schroeder_rule)
+    if trig == "sin":
+        phases = phases - np.pi / 2.0
+    return np.mod(phases, 2.0 * np.pi)
+
+
+PHASE_RULES: dict[str, str] = {
+    "zero": "all phases zero",
+    "schroeder": "Schroeder phases (2.112), for flat spectra",
+    "random": "independent uniform phases on [0, 2 pi) (with seed)",
+    "schroeder-weighted": "power-weighted Schroeder phases (Schroeder 1970), for any spectrum",
+}
+"""The phasing rules of :func:`phases_by_name`, with a one-line description each."""
+
+PHASE_NAMES: tuple[str, ...] = tuple(PHASE_RULES)
+"""The names :func:`phases_by_name` accepts."""
+
+DEFAULT_START_PHASES = "schroeder-weighted"
+"""The rule used where a start (or fixed phases) is needed and none is named."""
+
+
 def phases_by_name(layout: Layout, name: str, seed: int | None = 0) -> np.ndarray:
-    """Phases ``"zero"``, ``"schroeder"`` or ``"random"`` (with ``seed``) for ``layout``."""
+    """Phases of rule ``name`` (one of :data:`PHASE_NAMES`, ``"random"`` with ``seed``) for ``layout``.
+
+    Raises
+    ------
+    InputError
+        For an unknown name.
+    """
     if name == "zero":
         return zero_phases(layout)
     if name == "schroeder":
         return schroeder_phases(layout)
+    if name == "schroeder-weighted":
+        return schroeder_phases_weighted(layout)
     if name == "random":
         return random_phases(layout, seed)
-    raise ValueError(f"phases must be one of ('zero', 'schroeder', 'random'), got {name!r}")
+    raise InputError(f"phases: unknown value {name!r}; allowed: {', '.join(PHASE_NAMES)}")
 
 
 def synthesize(layout: Layout, phases: np.ndarray | str | None = None, scales: np.ndarray | None = None,
@@ -114,8 +212,8 @@ def synthesize(layout: Layout, phases: np.ndarray | str | None = None, scales: n
     ----------
     layout : Layout
         The layout.
-    phases : array_like of shape (n_lines,) or {"zero", "schroeder", "random"}, optional
-        Line phases in rad (default zeros), or the name of a phasing rule.
+    phases : array_like of shape (n_lines,) or str, optional
+        Line phases in rad (default zeros), or the name of a phasing rule (:data:`PHASE_NAMES`).
     scales : array_like of shape (n_lines,), optional
         Amplitude scales (default 1, upper bound for snow lines).
     seed : int, optional
