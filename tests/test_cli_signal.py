@@ -160,6 +160,12 @@ amplitude = 0.5
          "direction must have one entry per channel"),
         ("[signal]\nlayout = 'notch'\nchannels = 2\nNs = 60\nT = 1.0\nns = 6\ndelta = 1\nlf = 0.1\n",
          "key 'channels' must be 1"),
+        # the types are checked by the same schema as in design specs (key first)
+        ("[signal]\nlayout = 'flat'\nNs = 64.0\nT = 1.0\nns = 5\n", "signal.Ns: must be an integer, got float 64.0"),
+        ("[signal]\nlayout = 'prbs'\nT = 0.0\nnr = 5\nswitch = 2\n", "signal.T: must be > 0, got 0.0"),
+        ("[signal]\nlayout = 'flat'\nNs = 64\nT = 1.0\nns = 5\nphases = 'schroeder-weighted'\nseed = 'a'\n",
+         "signal.seed: must be an integer, got string 'a'"),
+        ("[signal]\nlayout = \n", "not a valid TOML file"),
     ],
 )
 def test_bad_specs_are_refused(tmp_path: Path, capsys, body: str, needle: str) -> None:

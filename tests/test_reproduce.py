@@ -145,3 +145,25 @@ def test_reproduce_cli_help_and_bad_table(capsys):
     assert "table2" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["reproduce", "table9", "--out", "x"])
+
+
+def test_gamma_ranges_cli_writes_through_crident_io(tmp_path, capsys):
+    from crident.reproduce import gamma_ranges
+
+    assert main(["reproduce", "gamma-ranges", "--out", str(tmp_path)]) == 0
+    rows = gamma_ranges.reproduce()
+    js = json.loads((tmp_path / "gamma_ranges.json").read_text())
+    assert [r["ours"] for r in js] == [list(r["ours"]) for r in rows]  # floats round-trip exactly
+    assert (tmp_path / "gamma_ranges.md").read_text().startswith("# Gamma ranges")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gamma_ranges.json", "gamma_ranges.md"]  # no temporaries
+    capsys.readouterr()
+    blocker = tmp_path / "gamma_ranges.md"
+    assert main(["reproduce", "gamma-ranges", "--out", str(blocker)]) == 2
+    assert "--out:" in capsys.readouterr().err
+
+
+def test_table1_signals_csv_is_repr_exact(t1):
+    out, rows = t1
+    for r in rows:
+        _, data = _csv(out, r)
+        np.testing.assert_array_equal(data[:, 1], data[:, 0] * table1.T)  # t_min = k T exactly
