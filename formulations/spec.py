@@ -234,7 +234,7 @@ def _kind_schema(schema: Mapping[str, Key] | Schema, refuse: Mapping[str, str] |
     return Schema({"kind": _KIND_KEY, **keys}, ref, doc)
 
 
-def _register(registry: dict[str, BlockKind], what: str, kind: str, schema: Mapping[str, Key] | Schema,
+def _register(registry: dict[str, BlockKind], kind: str, schema: Mapping[str, Key] | Schema,
               factory: Factory, refuse: Mapping[str, str] | None) -> None:
     if not isinstance(kind, str) or not kind:
         raise InputError(f"kind: must be a non-empty string, got {kind!r}")
@@ -258,8 +258,14 @@ def register_objective(kind: str, schema: Mapping[str, Key] | Schema, factory: F
         ``schema`` with the defaults filled in, ``ctx`` a :class:`SpecContext`.
     refuse : mapping of str to str, optional
         Keys refused with a specific reason (e.g. a key of another kind).
+
+    Notes
+    -----
+    A ``ValueError`` raised by the factory (a block refusing a value of the spec) is reported as an
+    :class:`InputError` at the table (``objective: ...``, ``limits[i]: ...``); any other exception
+    propagates as the bug it is.
     """
-    _register(OBJECTIVES, "objective", kind, schema, factory, refuse)
+    _register(OBJECTIVES, kind, schema, factory, refuse)
 
 
 def register_limit(kind: str, schema: Mapping[str, Key] | Schema, factory: Factory, *,
@@ -268,7 +274,7 @@ def register_limit(kind: str, schema: Mapping[str, Key] | Schema, factory: Facto
     returns the limit :class:`Block`).  A limit whose schema has a ``signal`` key is checked generically:
     the signal must be published (``y`` needs a plant) and a spec holds at most one limit per ``kind``
     and ``signal``."""
-    _register(LIMITS, "limit", kind, schema, factory, refuse)
+    _register(LIMITS, kind, schema, factory, refuse)
 
 
 _SIGNALS_KEY = Key("strings", ["u"], choices=SIGNAL_NAMES, doc="the signals of the objective (u, y)")
@@ -432,6 +438,17 @@ def _plant_section(doc: dict[str, Any]) -> Any:
         raise InputError(f"plant.elements: {exc}") from exc
 
 
+def _call(bk: BlockKind, table: dict[str, Any], ctx: SpecContext) -> Any:
+    """Run a factory; a ``ValueError`` of the block it builds (a value of the spec it refuses) becomes an
+    :class:`InputError` at the table."""
+    try:
+        return bk.factory(table, ctx)
+    except InputError:
+        raise
+    except ValueError as exc:
+        raise InputError(f"{ctx.where}: {exc}") from exc
+
+
 def _objective_section(doc: dict[str, Any], channels: dict[str, int]) -> tuple[Block, str]:
     raw = doc.get("objective", {})
     if not isinstance(raw, dict):
@@ -440,7 +457,7 @@ def _objective_section(doc: dict[str, Any], channels: dict[str, int]) -> tuple[B
                                                                          "objective.kind")
     bk = OBJECTIVES[kind]
     table = bk.schema.check({"kind": kind, **raw}, "objective")
-    made = bk.factory(table, SpecContext("objective", dict(channels)))
+    made = _call(bk, table, SpecContext("objective", dict(channels)))
     block, label = made if isinstance(made, tuple) else (made, f"min {kind}")
     if not isinstance(block, Block):
         raise TypeError(f"the factory of objective kind {kind!r} returned {type(block).__name__}, not a Block")
@@ -472,7 +489,7 @@ def _limits_section(doc: dict[str, Any], channels: dict[str, int]) -> list[Block
                 raise InputError(f"{key}: a second {kind} limit on {sig!r} "
                                  f"(limits[{seen[kind, sig]}] already sets one); merge them into one table")
             seen[kind, sig] = i
-        block = bk.factory(table, SpecContext(key, dict(channels)))
+        block = _call(bk, table, SpecContext(key, dict(channels)))
         if not isinstance(block, Block):
             raise TypeError(f"the factory of limit kind {kind!r} returned {type(block).__name__}, not a Block")
         out.append(block)

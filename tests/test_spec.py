@@ -264,3 +264,17 @@ def test_signal_cli_accepts_the_weighted_rule(tmp_path: Path) -> None:
     data = np.loadtxt(tmp_path / "o" / "signals.csv", delimiter=",", skiprows=1)
     L = layouts.flat(210, 1.0, 26, hf=0.1, coefficient="power")
     np.testing.assert_array_equal(data[:, 2:], L.synthesize(schroeder_phases_weighted(L)))
+
+
+def test_a_block_refusing_a_spec_value_is_an_input_error(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from crident.formulations.blocks import MoveLimit
+
+    register_limit("signed-move", {"max": Key("number", REQUIRED)}, lambda t, ctx: MoveLimit("u", t["max"]))
+    try:
+        spec = tmp_path / "s.toml"
+        spec.write_text(U_ONLY + '\n[[limits]]\nkind = "signed-move"\nmax = -1.0\n')
+        assert main(["design", str(spec), "--out", str(tmp_path / "o")]) == 2
+        assert "limits[0]: MoveLimit.max_move must be >= 0" in capsys.readouterr().err
+    finally:
+        S.LIMITS.pop("signed-move")
