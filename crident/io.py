@@ -62,8 +62,8 @@ def ensure_dir(path: str | Path, what: str = "--out") -> Path:
     Raises
     ------
     InputError
-        When ``path`` exists and is not a folder, or cannot be created (the message names ``what`` and the
-        path).
+        When ``path`` exists and is not a folder, cannot be created or is not writable (the message names
+        ``what`` and the path).
     """
     p = Path(path)
     try:
@@ -72,6 +72,8 @@ def ensure_dir(path: str | Path, what: str = "--out") -> Path:
         raise InputError(f"{what}: {p} is not a folder (a file is in the way: {exc.filename})") from exc
     except PermissionError as exc:
         raise InputError(f"{what}: cannot create the folder {p}: permission denied") from exc
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise InputError(f"{what}: the folder {p} is not writable")
     return p
 
 

@@ -65,7 +65,7 @@ def register(subparsers: Any) -> None:
     """Add the ``signal`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
     p = subparsers.add_parser(
         "signal",
-        help="synthesise one period of a multisine (flat, notch, zippered, modified zippered, shifted) "
+        help="synthesise one period of a multisine (flat, notch, zippered, modified zippered, shifted, custom) "
         "or PRBS input from a TOML spec",
         description="Read the [signal] table of SPEC.toml, synthesise one period and write "
         "DIR/signals.csv and DIR/signal.json.",
