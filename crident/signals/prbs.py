@@ -14,6 +14,15 @@ A PRBS *signal* holds each sequence value for ``switch_samples`` samples (the sw
 The feedback tap table :data:`PRIMITIVE_TAPS` covers ``nr = 2 .. 32``; :func:`is_primitive` verifies
 each entry algebraically (the tests run it for all of them and check the period directly up to
 ``nr = 16``).
+
+Size limits.  A generated signal must fit the shared limits of :mod:`crident.signals.limits`: the period
+``Ns = (2**nr - 1) * switch_samples`` at most :data:`~crident.signals.limits.NS_MAX` ``= 2**31`` samples
+(so ``nr = 32``, period ``2**32 - 1``, is in the tap table but cannot be generated), and the estimated
+memory :func:`estimate_bytes` at most the memory budget (default 2 GiB, ``budget=`` or
+``$CRIDENT_MEMORY_BUDGET``).  Both are checked before anything is allocated.  The sequence itself is
+generated vectorised: a short prefix by the register, the rest by the recurrence
+``s[k] = XOR_t s[k - 2**j t]`` of the squared feedback polynomial ``p(x)**(2**j) = p(x**(2**j))``, in
+blocks that double in length (about ``log2(N)`` numpy operations).
 """
 
 from __future__ import annotations
@@ -23,6 +32,9 @@ from numbers import Integral
 from typing import Any
 
 import numpy as np
+
+from crident.errors import InputError, require_finite
+from crident.signals.limits import NS_MAX, check_budget, check_Ns_limit
 
 PRIMITIVE_TAPS: dict[int, tuple[int, ...]] = {
     2: (2, 1),
@@ -62,24 +74,105 @@ PRIMITIVE_TAPS: dict[int, tuple[int, ...]] = {
 
 NR_MIN = min(PRIMITIVE_TAPS)
 NR_MAX = max(PRIMITIVE_TAPS)
+"""Largest register in the tap table (32).  The longest *generatable* register is :data:`NR_GEN_MAX`."""
+
+NR_GEN_MAX = max(nr for nr in PRIMITIVE_TAPS if 2**nr - 1 <= NS_MAX)
+"""Longest register whose period fits :data:`~crident.signals.limits.NS_MAX` (31); shared with the
+PRBS guideline (:func:`crident.signals.guidelines.prbs_design`)."""
+
+
+def _is_int(value: Any) -> bool:
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral | float):
+        return False
+    return isinstance(value, Integral) or (math.isfinite(value) and value == math.floor(value))
 
 
 def _check_nr(nr: Any) -> int:
-    if isinstance(nr, bool) or not isinstance(nr, Integral | float) or int(nr) != nr:
-        raise ValueError(f"nr (number of shift-register cells) must be an integer, got {nr!r}")
+    if not _is_int(nr):
+        raise InputError(f"nr (number of shift-register cells) must be an integer, got {nr!r}")
     nr = int(nr)
     if not NR_MIN <= nr <= NR_MAX:
-        raise ValueError(f"nr (number of shift-register cells) must be in {NR_MIN}..{NR_MAX}, got {nr}")
+        raise InputError(f"nr (number of shift-register cells) must be in {NR_MIN}..{NR_MAX}, got {nr}")
     return nr
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral | float) or int(value) != value:
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if not _is_int(value):
+        raise InputError(f"{name} must be an integer, got {value!r}")
     value = int(value)
     if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+        raise InputError(f"{name} must be >= {minimum}, got {value}")
     return value
+
+
+def estimate_bytes(nr: int, switch_samples: int = 1, channels: int = 1) -> int:
+    """Estimated peak memory of :func:`prbs_signal` (and, with the defaults, :func:`prbs_sequence`), bytes.
+
+    The generator holds the bit sequence (1 byte per switching interval), the +/-1 sequence and the held
+    base channel (8 bytes per value) and the output (8 bytes per sample and channel).
+
+    Parameters
+    ----------
+    nr : int
+        Number of shift-register cells.
+    switch_samples : int, optional
+        Samples per switching interval.
+    channels : int, optional
+        Number of channels.
+
+    Returns
+    -------
+    int
+        ``N (1 + 8) + Ns 8 (channels + 1)`` bytes with ``N = 2**nr - 1``, ``Ns = N switch_samples``.
+    """
+    period = 2 ** int(nr) - 1
+    Ns = period * int(switch_samples)
+    return period * 9 + Ns * 8 * (int(channels) + 1)
+
+
+def _check_size(nr: int, switch_samples: int, channels: int, budget: Any, sequence_only: bool = False) -> None:
+    period = 2**nr - 1
+    Ns = period * switch_samples
+    check_Ns_limit("nr, switch_samples", Ns, f"(2**{nr} - 1) x {switch_samples} samples")
+    nbytes = 9 * period if sequence_only else estimate_bytes(nr, switch_samples, channels)
+    check_budget(f"a PRBS of nr = {nr}, switch_samples = {switch_samples}, channels = {channels} "
+                 f"(Ns = {Ns} samples)", nbytes, budget)
+
+
+def _register_bits(nr: int, state: int, count: int) -> np.ndarray:
+    """The first ``count`` output bits of the Galois register from ``state`` (a Python loop)."""
+    mask = 0
+    for t in PRIMITIVE_TAPS[nr]:
+        mask |= 1 << (t - 1)
+    bits = np.empty(count, dtype=np.int8)
+    for k in range(count):
+        bit = state & 1
+        bits[k] = bit
+        state >>= 1
+        if bit:
+            state ^= mask
+    return bits
+
+
+def _sequence_bits(nr: int, state: int) -> np.ndarray:
+    """One period of output bits: a register prefix, then the squared-polynomial recurrence in doubling
+    blocks (the output satisfies ``s[k] = XOR_{t in taps} s[k - t]``, hence ``s[k] = XOR_t s[k - q t]``
+    for every ``q = 2**j``)."""
+    period = 2**nr - 1
+    taps = PRIMITIVE_TAPS[nr]
+    prefix = min(period, 64 * nr)
+    bits = np.empty(period, dtype=np.int8)
+    bits[:prefix] = _register_bits(nr, state, prefix)
+    n = prefix
+    while n < period:
+        q = 1 << max(0, (n // nr).bit_length() - 1)  # largest power of two with q * nr <= n
+        block = min(q * min(taps), period - n)
+        acc = bits[n - q * taps[0]: n - q * taps[0] + block].copy()
+        for t in taps[1:]:
+            np.bitwise_xor(acc, bits[n - q * t: n - q * t + block], out=acc)
+        bits[n: n + block] = acc
+        n += block
+    return bits
 
 
 def prbs_period(nr: int) -> int:
@@ -157,7 +250,7 @@ def is_primitive(nr: int, taps: tuple[int, ...] | None = None) -> bool:
     nr = _check_int("nr", nr, 2)
     taps = PRIMITIVE_TAPS[_check_nr(nr)] if taps is None else tuple(int(t) for t in taps)
     if max(taps) != nr or min(taps) < 1:
-        raise ValueError(f"taps must lie in 1..nr and include nr = {nr}, got {taps}")
+        raise InputError(f"taps must lie in 1..nr and include nr = {nr}, got {taps}")
     p = 1
     for t in taps:
         p ^= 1 << t
@@ -167,7 +260,7 @@ def is_primitive(nr: int, taps: tuple[int, ...] | None = None) -> bool:
     return all(_x_power_mod(order // q, p, nr) != 1 for q in _prime_factors(order))
 
 
-def prbs_sequence(nr: int, seed_state: int | None = None) -> np.ndarray:
+def prbs_sequence(nr: int, seed_state: int | None = None, *, budget: int | None = None) -> np.ndarray:
     """One period of the maximum-length +/-1 sequence of an ``nr``-cell register.
 
     A Galois LFSR with the taps of :data:`PRIMITIVE_TAPS` is clocked ``2**nr - 1`` times; the output
@@ -181,6 +274,8 @@ def prbs_sequence(nr: int, seed_state: int | None = None) -> np.ndarray:
         Initial register contents as an integer in ``1 .. 2**nr - 1`` (the all-zero state is the
         one state that does not generate an m-sequence).  Default all ones, ``2**nr - 1``.
         Different seeds give cyclic shifts of the same sequence.
+    budget : int, optional
+        Memory budget in bytes (default :func:`crident.signals.limits.memory_budget`, 2 GiB).
 
     Returns
     -------
@@ -195,19 +290,14 @@ def prbs_sequence(nr: int, seed_state: int | None = None) -> np.ndarray:
     else:
         state = _check_int("seed_state", seed_state, 1)
         if state > period:
-            raise ValueError(f"seed_state must be in 1..2**nr - 1 = {period} (non-zero register), "
+            raise InputError(f"seed_state must be in 1..2**nr - 1 = {period} (non-zero register), "
                              f"got {state}")
-    mask = 0
-    for t in PRIMITIVE_TAPS[nr]:
-        mask |= 1 << (t - 1)
-    bits = np.empty(period, dtype=np.int8)
-    for k in range(period):
-        bit = state & 1
-        bits[k] = bit
-        state >>= 1
-        if bit:
-            state ^= mask
-    return 2.0 * bits.astype(float) - 1.0
+    _check_size(nr, 1, 1, budget, sequence_only=True)
+    bits = _sequence_bits(nr, state)
+    out = bits.astype(float)
+    out *= 2.0
+    out -= 1.0
+    return out
 
 
 def prbs_signal(
@@ -217,6 +307,8 @@ def prbs_signal(
     D: int | None = None,
     amplitude: float = 1.0,
     seed_state: int | None = None,
+    *,
+    budget: int | None = None,
 ) -> np.ndarray:
     """Multi-channel PRBS signal: held m-sequence with periodically delayed channels.
 
@@ -240,22 +332,25 @@ def prbs_signal(
         Signal level, ``> 0``: the signal takes the values ``+amplitude`` and ``-amplitude``.
     seed_state : int, optional
         Initial register contents, see :func:`prbs_sequence`.
+    budget : int, optional
+        Memory budget in bytes; the size ``Ns <= 2**31`` and the estimate :func:`estimate_bytes` are
+        checked before anything is allocated.
 
     Returns
     -------
     numpy.ndarray
         Shape ``(Ns, channels)``, one period of the signal (dimensionless, scaled by ``amplitude``).
     """
+    nr = _check_nr(nr)
     switch_samples = _check_int("switch_samples", switch_samples, 1)
     channels = _check_int("channels", channels, 1)
-    amplitude = float(amplitude)
-    if not (amplitude > 0.0 and math.isfinite(amplitude)):
-        raise ValueError(f"amplitude must be finite and > 0, got {amplitude!r}")
-    base = np.repeat(prbs_sequence(nr, seed_state), switch_samples)
-    Ns = base.size
+    amplitude = require_finite("amplitude", amplitude, positive=True)
+    Ns = (2**nr - 1) * switch_samples
     if channels > Ns:
-        raise ValueError(f"channels must not exceed the period Ns = {Ns} samples, got {channels}")
+        raise InputError(f"channels must not exceed the period Ns = {Ns} samples, got {channels}")
     D = Ns // channels if D is None else _check_int("D", D, 0)
+    _check_size(nr, switch_samples, channels, budget)
+    base = np.repeat(prbs_sequence(nr, seed_state, budget=budget), switch_samples)
     out = np.empty((Ns, channels))
     for j in range(channels):
         out[:, j] = np.roll(base, (j * D) % Ns)
