@@ -40,8 +40,9 @@ from crident.signals.layouts import modified_zippered, shifted, zippered
 
 # ------------------------------------------------------------------------------------------ helpers
 def custom_layout() -> Layout:
-    """Two lines sharing bin 3 on channel 0, a line driving both channels with offsets, a Nyquist line."""
-    Ns = 16
+    """Two lines sharing bin 3 on channel 0, a line driving both channels with offsets, a line next to
+    Nyquist (a Nyquist line itself is refused by Layout)."""
+    Ns = 18
     lines = (
         Line(1, "primary", (0,), (1.0,), (0.0,)),
         Line(3, "primary", (0,), (0.7,), (0.4,)),
@@ -200,11 +201,13 @@ def test_crest_factor_constraints_with_phase_dependent_power() -> None:
 
 
 def test_nyquist_line_free_phase_crest_factor_is_true_cf() -> None:
-    L = Layout(16, 1.0, 1, (Line(1, "primary", (0,), (1.0,), (0.0,)),
+    with pytest.raises(ValueError, match="Nyquist line"):  # refused by Layout (crident.signals.layout)
+        Layout(16, 1.0, 1, (Line(8, "primary", (0,), (1.0,), (0.0,)),))
+    L = Layout(17, 1.0, 1, (Line(1, "primary", (0,), (1.0,), (0.0,)),
                             Line(3, "primary", (0,), (1.0,), (0.0,)),
                             Line(8, "primary", (0,), (1.0,), (0.0,))))
     f = min_cf_u(L)
-    p = np.array([0.3, 1.0, np.pi / 2])  # the Nyquist line contributes nothing at this phase
+    p = np.array([0.3, 1.0, np.pi / 2])  # at Ns = 17, line 8 is a full line (no Nyquist bin)
     u = L.synthesize(p)
     true_cf = crest(u).max()
     ev = f.evaluate({"u.phase": p, "objective.t": [0.99 * true_cf]})

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from crident.signals.layout import Layout
+from crident.signals.layout import Layout, Line
 from crident.signals.layouts import LAYOUTS, flat, modified_zippered, notch, shifted, zippered
 from crident.signals.metrics import crest_factor
 from crident.signals.synthesis import random_phases, schroeder_phases, synthesize, zero_phases
@@ -30,17 +30,17 @@ def direct_cosines(layout: Layout, phases: np.ndarray) -> np.ndarray:
 def all_layouts() -> list[Layout]:
     return [
         flat(64, 2.0, 10, hf=0.2),
-        flat(64, 2.0, 32),  # primary line on Nyquist
+        flat(64, 2.0, 32),  # primary line on Nyquist: dropped
         notch(80, 1.0, 12, delta=3, lf=0.3, hf=0.1),
         zippered(3, 120, 1.0, 6, delta=2, na=4, hf=0.1, lf=0.2),
-        zippered(2, 48, 1.0, 8, delta=1, na=3),  # last line on Nyquist (2*(1+8+3) = 24)
+        zippered(2, 48, 1.0, 8, delta=1, na=3),  # last line on Nyquist (2*(1+8+3) = 24): dropped
         zippered(2, 80, 1.0, 5, na=5, snow=(0.0, 0.3)),
         modified_zippered(2, 210, 15.0, 26, na=26, gamma=64.5),
         modified_zippered(3, 200, 1.0, 8, delta=1, na=4, gamma=3.0, direction=[1, -2, 0.5],
                           secondary="zippered"),
         modified_zippered(2, 60, 1.0, 6, gamma=2.0, direction=[1, 1j]),
         shifted(3, 90, 1.0, 10, delta=2, na=5),
-        shifted(2, 40, 1.0, 5, na=15),  # line on Nyquist (20)
+        shifted(2, 40, 1.0, 5, na=15),  # line on Nyquist (20): dropped
     ]
 
 
@@ -77,11 +77,13 @@ def test_parseval_every_layout(layout: Layout) -> None:
 def test_flat_pattern_and_hf_readings() -> None:
     L = flat(100, 1.0, 8, hf=0.04, amplitude=2.0)
     assert [ln.index for ln in L.lines if ln.role == "primary"] == list(range(1, 9))
-    assert [ln.index for ln in L.lines if ln.role == "secondary"] == list(range(9, 51))
+    # (2.12) runs the band to Ns/2 = 50; the Nyquist line is excluded and recorded
+    assert [ln.index for ln in L.lines if ln.role == "secondary"] == list(range(9, 50))
+    assert L.meta["nyquist"]["dropped"] == [50] and "Nyquist" in L.meta["nyquist"]["reason"]
     X = np.fft.rfft(synthesize(L)[:, 0])
     np.testing.assert_allclose(np.abs(X[1:9]), 100 * 2.0 / 2)
     np.testing.assert_allclose(np.abs(X[9:50]), 100 * 2.0 * 0.04 / 2)  # amplitude ratio (default)
-    assert abs(X[50]) == pytest.approx(100 * 2.0 * 0.04)  # Nyquist bin: Ns * A
+    assert abs(X[50]) < 1e-9  # Nyquist bin carries nothing
     P = flat(100, 1.0, 8, hf=0.04, coefficient="power")
     assert P.lines[-2].amplitude[0] == pytest.approx(math.sqrt(0.04))  # power ratio -> sqrt
     assert flat(100, 1.0, 8).n_lines == 8  # hf = 0 omits the band
@@ -218,9 +220,57 @@ def test_shifted_channels_are_delayed_copies(m: int, Ns: int, D) -> None:
 
 
 def test_shifted_nyquist_line_delay() -> None:
-    L = shifted(2, 40, 1.0, 5, na=15, D=3)  # line 20 is the Nyquist line, odd delay flips its sign
+    L = shifted(2, 40, 1.0, 5, na=15, D=3)  # line 20 would be the Nyquist line: dropped
+    assert max(L.indices) == 19 and L.meta["nyquist"]["dropped"] == [20]
     x = synthesize(L, random_phases(L, seed=4))
     np.testing.assert_allclose(x[:, 1], np.roll(x[:, 0], 3), atol=1e-12 * np.max(np.abs(x)))
+
+
+NYQUIST_TOP = {
+    # every constructor at an Ns where its top line is Ns/2
+    "flat-primary": (lambda: flat(20, 1.0, 10), "primary"),
+    "flat-secondary": (lambda: flat(20, 1.0, 4, hf=0.1), "secondary"),
+    "notch": (lambda: notch(20, 1.0, 6, delta=2, lf=0.1, hf=0.1), "secondary"),
+    "notch-primary": (lambda: notch(20, 1.0, 10, delta=2, lf=0.1), "primary"),
+    "zippered": (lambda: zippered(2, 48, 1.0, 8, delta=1, na=3), "secondary"),
+    "zippered-primary": (lambda: zippered(2, 40, 1.0, 10), "primary"),
+    "zippered-snow": (lambda: zippered(2, 40, 1.0, 5, na=5, snow=(0.0, 0.3)), "snow"),
+    "modified-zippered": (lambda: modified_zippered(2, 36, 1.0, 9), "correlated"),
+    "modified-zippered-sec": (lambda: modified_zippered(2, 24, 1.0, 3, na=3, secondary="zippered"),
+                              "secondary"),
+    "shifted": (lambda: shifted(2, 40, 1.0, 5, na=15), "secondary"),
+    "shifted-primary": (lambda: shifted(2, 40, 1.0, 20), "primary"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(NYQUIST_TOP))
+def test_every_constructor_drops_the_nyquist_line(name: str) -> None:
+    """At an Ns where the pattern's top line is Ns/2, the line is dropped with the reason in meta; the
+    samples then carry exactly the stated amplitudes (Parseval over the kept lines)."""
+    make, role = NYQUIST_TOP[name]
+    L = make()
+    assert 2 * max(L.indices) < L.Ns
+    assert L.meta["nyquist"]["dropped"] == [L.Ns // 2] and role in L.meta["nyquist"]["role"]
+    x = synthesize(L, random_phases(L, seed=5))
+    X = np.fft.rfft(x, axis=0)
+    np.testing.assert_allclose(X[L.Ns // 2], 0.0, atol=1e-9)
+    expected = 0.5 * L.Ns * np.sum(np.abs(L.coefficient_matrix()) ** 2, axis=0)
+    if not any(len(ln.channels) > 1 for ln in L.lines) and len(set(L.indices)) == L.n_lines:
+        np.testing.assert_allclose(np.sum(x**2, axis=0), expected, rtol=1e-10)
+
+
+def test_no_nyquist_note_when_no_line_falls_on_it() -> None:
+    assert flat(21, 1.0, 10, hf=0.1).meta["nyquist"] is None  # odd Ns has no Nyquist line
+    assert zippered(2, 60, 1.0, 6).meta["nyquist"] is None
+
+
+def test_user_built_layout_refuses_the_nyquist_line() -> None:
+    from crident.errors import InputError
+
+    with pytest.raises(InputError, match=r"line 8 \(primary\) is the Nyquist line Ns/2 = 8"):
+        Layout(16, 1.0, 1, (Line(1, "primary", (0,), (1.0,), (0.0,)), Line(8, "primary", (0,), (1.0,), (0.0,))))
+    ok = Layout(17, 1.0, 1, (Line(8, "primary", (0,), (1.0,), (0.0,)),))  # odd Ns: 8 < 8.5 is a full line
+    assert ok.n_lines == 1
 
 
 # ------------------------------------------------------------------------------ suppression

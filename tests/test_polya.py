@@ -227,11 +227,12 @@ def test_nyquist_line_phase_kept_and_scales_used():
     lines = tuple(Line(k, "primary", (0,), (1.0,), (0.0,)) for k in range(1, 8)) + (
         Line(8, "snow", (0,), (1.0,), (0.0,), bounds=(0.0, 2.0)),
     )
-    lay = Layout(Ns=16, T=1.0, channels=1, lines=lines)
+    with pytest.raises(ValueError, match="Nyquist line"):  # refused by Layout (crident.signals.layout)
+        Layout(Ns=16, T=1.0, channels=1, lines=lines)
+    lay = Layout(Ns=17, T=1.0, channels=1, lines=lines)  # line 8 just below Nyquist
     phi0 = np.full(8, 0.3)
     scales = np.array([1, 1, 1, 1, 1, 1, 1, 0.5])
     res = polya_min_cf(lay, phases0=phi0, scales=scales)
-    assert res.phases[-1] == 0.3
     np.testing.assert_array_equal(res.scales, scales)
     np.testing.assert_allclose(res.cf, exact_cf(lay, res.phases, scales), rtol=1e-12)
     assert res.cf_max < exact_cf(lay, phi0, scales)[0]

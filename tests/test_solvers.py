@@ -452,7 +452,9 @@ def test_user_block_composes_with_others(f_cfu: Formulation) -> None:
 
 # ------------------------------------------------------------------------------------ known bugs
 def test_nyquist_line_objective_is_true_crest_factor() -> None:
-    L = Layout(16, 1.0, 1, (Line(1, "primary", (0,), (1.0,), (0.0,)),
+    with pytest.raises(ValueError, match="Nyquist line"):  # refused by Layout (crident.signals.layout)
+        Layout(16, 1.0, 1, (Line(8, "primary", (0,), (1.0,), (0.0,)),))
+    L = Layout(17, 1.0, 1, (Line(1, "primary", (0,), (1.0,), (0.0,)),
                             Line(3, "primary", (0,), (1.0,), (0.0,)),
                             Line(8, "primary", (0,), (1.0,), (0.0,))))
     f = min_cf_u(L)

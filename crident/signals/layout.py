@@ -24,6 +24,13 @@ This single representation covers every layout of the thesis:
 The *amplitude* stored here is the cosine amplitude of the time signal.  In the thesis' notation
 (2.8), a relative Fourier coefficient ``alpha_i`` with scale ``lambda`` gives the cosine amplitude
 ``lambda * sqrt(2 * alpha_i)``.
+
+The Nyquist line is excluded.  For even ``Ns`` the harmonic ``i = Ns/2`` can only carry a cosine,
+``A cos(phi) cos(pi k)``: its amplitude in the samples is ``A |cos(phi)|``, not the ``A`` the layout
+states, and an optimiser that moves ``phi`` changes the line's power.  So a :class:`Layout` refuses a
+line on ``Ns/2`` (an :class:`~crident.errors.InputError` naming the line and this rule), and every
+constructor of :mod:`crident.signals.layouts` leaves it out, recording the dropped index and the
+reason in ``meta["nyquist"]``.  Lines lie on ``1 <= i < Ns/2``.
 """
 
 from __future__ import annotations
@@ -34,6 +41,9 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+
+from crident.errors import InputError, require_finite
+from crident.signals.limits import NS_MAX, check_Ns_limit, finite_array, require_int
 
 ROLES = ("primary", "secondary", "lowfreq", "snow", "correlated")
 """Roles a line may have: primary band, secondary (high-frequency, ``hf``) band, low-frequency notch
@@ -61,18 +71,15 @@ def frequency_grid(Ns: int, T: float) -> np.ndarray:
 
 
 def _check_Ns(Ns: Any) -> int:
-    if isinstance(Ns, bool) or int(Ns) != Ns:
-        raise ValueError(f"Ns must be an integer number of samples, got {Ns!r}")
-    Ns = int(Ns)
-    if Ns < 2:
-        raise ValueError(f"Ns must be >= 2 samples, got {Ns}")
+    Ns = require_int("Ns", Ns, 2, what="samples per period")
+    check_Ns_limit("Ns", Ns)
     return Ns
 
 
 def _check_T(T: Any) -> float:
-    T = float(T)
-    if not (T > 0.0 and math.isfinite(T)):
-        raise ValueError(f"T (sampling time, minutes) must be finite and > 0, got {T!r}")
+    T = require_finite("T (sampling time, minutes)", T, positive=True)
+    if not math.isfinite(T * NS_MAX) or not math.isfinite(2.0 * math.pi / T):
+        raise InputError(f"T (sampling time, minutes) must lie where Ns*T and 2 pi/T stay finite, got {T!r}")
     return T
 
 
@@ -83,8 +90,8 @@ class Line:
     Parameters
     ----------
     index : int
-        Harmonic number ``i`` (1 <= i < Ns/2; the Nyquist line ``Ns/2`` is allowed for even ``Ns``),
-        frequency ``2 pi i / (Ns T)``.
+        Harmonic number ``i``, ``1 <= i < Ns/2`` (the Nyquist line ``Ns/2`` is refused by
+        :class:`Layout`, see the module docstring), frequency ``2 pi i / (Ns T)``.
     role : str
         One of :data:`ROLES`.
     channels : tuple of int
@@ -106,19 +113,33 @@ class Line:
     bounds: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        require_int("Line.index", self.index, 1, what="harmonic number")
         if self.role not in ROLES:
-            raise ValueError(f"Line.role must be one of {ROLES}, got {self.role!r}")
-        if not (len(self.channels) == len(self.amplitude) == len(self.offset)) or not self.channels:
-            raise ValueError(
+            raise InputError(f"Line.role must be one of {ROLES}, got {self.role!r}")
+        try:
+            sizes = (len(self.channels), len(self.amplitude), len(self.offset))
+        except TypeError as exc:
+            raise InputError("Line.channels, Line.amplitude and Line.offset must be sequences") from exc
+        if not (sizes[0] == sizes[1] == sizes[2]) or not self.channels:
+            raise InputError(
                 "Line.channels, Line.amplitude and Line.offset must be non-empty and of equal length, got "
-                f"{len(self.channels)}, {len(self.amplitude)}, {len(self.offset)}"
+                f"{sizes[0]}, {sizes[1]}, {sizes[2]}"
             )
-        if any(a < 0 for a in self.amplitude):
-            raise ValueError(f"Line.amplitude must be >= 0, got {self.amplitude}")
+        for c in self.channels:
+            require_int(f"Line.channels (line {self.index})", c, 0)
+        amp = finite_array(f"Line.amplitude (line {self.index})", self.amplitude)
+        if np.any(amp < 0):
+            raise InputError(f"Line.amplitude must be >= 0, got {self.amplitude}")
+        finite_array(f"Line.offset (line {self.index}, rad)", self.offset)
         if self.bounds is not None:
-            lo, hi = self.bounds
+            try:
+                lo, hi = self.bounds
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"Line.bounds must be a pair (low, high), got {self.bounds!r}") from exc
+            lo = require_finite(f"Line.bounds low (line {self.index})", lo)
+            hi = require_finite(f"Line.bounds high (line {self.index})", hi)
             if not (0.0 <= lo <= hi):
-                raise ValueError(f"Line.bounds must satisfy 0 <= low <= high, got {self.bounds}")
+                raise InputError(f"Line.bounds must satisfy 0 <= low <= high, got {self.bounds}")
 
     @property
     def free(self) -> bool:
@@ -170,20 +191,25 @@ class Layout:
     def __post_init__(self) -> None:
         _check_Ns(self.Ns)
         _check_T(self.T)
-        if int(self.channels) != self.channels or self.channels < 1:
-            raise ValueError(f"channels (m) must be an integer >= 1, got {self.channels!r}")
+        require_int("channels (m)", self.channels, 1)
         nyq = self.Ns // 2
         for ln in self.lines:
-            if not (1 <= ln.index <= nyq):
-                raise ValueError(
-                    f"line index {ln.index} is outside 1..Ns//2 = {nyq}: a line must lie on the grid "
-                    f"above zero frequency and at or below Nyquist (pi/T)"
+            if not isinstance(ln, Line):
+                raise InputError(f"Layout.lines must hold Line objects, got {ln!r}")
+            if ln.index * 2 == self.Ns:
+                raise InputError(
+                    f"line {ln.index} ({ln.role}) is the Nyquist line Ns/2 = {nyq}: it can carry only a cosine "
+                    f"A cos(phi) cos(pi k), whose amplitude A|cos(phi)| depends on the phase, so layouts "
+                    f"exclude it (lines must satisfy 1 <= index < Ns/2)"
                 )
-            if ln.index * 2 == self.Ns and any(abs(math.sin(o)) > 1e-12 for o in ln.offset):
-                raise ValueError("a Nyquist line (index Ns/2) can carry only offsets 0 or pi")
+            if not (1 <= ln.index <= nyq):
+                raise InputError(
+                    f"line index {ln.index} is outside 1..Ns/2: a line must lie on the grid "
+                    f"above zero frequency and below Nyquist (pi/T), 1 <= index < Ns/2 = {self.Ns / 2:g}"
+                )
             for c in ln.channels:
                 if not (0 <= c < self.channels):
-                    raise ValueError(f"line {ln.index} names channel {c}, outside 0..{self.channels - 1}")
+                    raise InputError(f"line {ln.index} names channel {c}, outside 0..{self.channels - 1}")
 
     # ------------------------------------------------------------------ views
     @property
@@ -248,17 +274,17 @@ class Layout:
     def _scales(self, scales: np.ndarray | None) -> np.ndarray:
         if scales is None:
             return self.initial_scales()
-        s = np.asarray(scales, dtype=float).reshape(-1)
+        s = finite_array("scales", scales).reshape(-1)
         if s.shape != (self.n_lines,):
-            raise ValueError(f"scales must have shape ({self.n_lines},), got {s.shape}")
+            raise InputError(f"scales must have shape ({self.n_lines},) (one per line), got {s.shape}")
         return s
 
     def _phases(self, phases: np.ndarray | None) -> np.ndarray:
         if phases is None:
             return np.zeros(self.n_lines)
-        p = np.asarray(phases, dtype=float).reshape(-1)
+        p = finite_array("phases (rad)", phases).reshape(-1)
         if p.shape != (self.n_lines,):
-            raise ValueError(f"phases must have shape ({self.n_lines},) (one per line), got {p.shape}")
+            raise InputError(f"phases must have shape ({self.n_lines},) (one per line), got {p.shape}")
         return p
 
     # -------------------------------------------------------------- synthesis
@@ -297,9 +323,14 @@ class Layout:
     # ------------------------------------------------------------- transforms
     def scaled(self, factor: float | Sequence[float]) -> Layout:
         """A copy with every amplitude multiplied by ``factor`` (scalar, or one factor per channel)."""
-        f = np.broadcast_to(np.asarray(factor, dtype=float), (self.channels,))
+        f = finite_array("factor", factor)
+        try:
+            f = np.broadcast_to(f, (self.channels,))
+        except ValueError as exc:
+            raise InputError(f"factor must be a scalar or one factor per channel ({self.channels}), "
+                             f"got shape {f.shape}") from exc
         if np.any(f < 0):
-            raise ValueError(f"factor must be >= 0, got {factor}")
+            raise InputError(f"factor must be >= 0, got {factor}")
         lines = tuple(
             replace(ln, amplitude=tuple(float(a * f[c]) for c, a in zip(ln.channels, ln.amplitude, strict=True)))
             for ln in self.lines

@@ -16,6 +16,10 @@ parameters.  All of them share these conventions:
   (harmonic suppression, Section 7).  Suppression is applied after the pattern is laid out, so the
   bands keep their positions and only lose lines.
 * Channels are zero-based in the code; the thesis' channel ``j`` (1-based) is channel ``j - 1``.
+* The Nyquist line ``Ns/2`` (even ``Ns``) is never laid out: a pattern line that falls on it is dropped
+  (it can carry only ``A cos(phi) cos(pi k)``, see :mod:`crident.signals.layout`), and
+  ``meta["nyquist"]`` records ``{"dropped": [index], "role": ..., "reason": ...}`` (``None`` when no
+  line fell on it).
 
 Layouts
 -------
@@ -35,7 +39,9 @@ from typing import Any
 
 import numpy as np
 
+from crident.errors import InputError, require_finite
 from crident.signals.layout import Layout, Line, _check_Ns, _check_T
+from crident.signals.limits import require_int
 
 COEFFICIENT_MODES = ("amplitude", "power")
 """How ``hf`` / ``lf`` are read: as an amplitude ratio (default) or as a ratio of the relative power
@@ -47,32 +53,27 @@ SECONDARY_PATTERNS = ("modified", "zippered")
 
 # ----------------------------------------------------------------------------------- validation
 def _int_param(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)) or int(value) != value:
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    value = int(value)
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return value
+    return require_int(name, value, minimum)
 
 
 def _nonneg(name: str, value: Any) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0.0:
-        raise ValueError(f"{name} must be a finite coefficient >= 0 (negative coefficients are not allowed), "
+    v = require_finite(name, value)
+    if v < 0.0:
+        raise InputError(f"{name} must be a finite coefficient >= 0 (negative coefficients are not allowed), "
                          f"got {value!r}")
     return v
 
 
 def _positive(name: str, value: Any) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    v = require_finite(name, value)
+    if v <= 0.0:
+        raise InputError(f"{name} must be finite and > 0, got {value!r}")
     return v
 
 
 def _coef_mode(coefficient: str) -> str:
-    if coefficient not in COEFFICIENT_MODES:
-        raise ValueError(f"coefficient must be one of {COEFFICIENT_MODES}, got {coefficient!r}")
+    if not isinstance(coefficient, str) or coefficient not in COEFFICIENT_MODES:
+        raise InputError(f"coefficient must be one of {COEFFICIENT_MODES}, got {coefficient!r}")
     return coefficient
 
 
@@ -84,12 +85,16 @@ def _ratio(coef: float, mode: str) -> float:
 def _check_suppress(suppress: Sequence[int] | None) -> tuple[int, ...]:
     if suppress is None:
         return ()
-    if isinstance(suppress, (int, np.integer)):
-        suppress = (int(suppress),)
+    if isinstance(suppress, (int, np.integer, float)):
+        suppress = (suppress,)
+    if isinstance(suppress, (str, bytes)) or not isinstance(suppress, Sequence | np.ndarray):
+        raise InputError(f"suppress must be a sequence of integers >= 2, got {suppress!r}")
     out = []
     for h in suppress:
-        if isinstance(h, bool) or int(h) != h or int(h) < 2:
-            raise ValueError(f"suppress must hold integers >= 2 (harmonic multiples to drop), got {h!r}")
+        ok = not isinstance(h, bool | np.bool_) and isinstance(h, int | np.integer | float) \
+            and math.isfinite(h) and int(h) == h and int(h) >= 2
+        if not ok:
+            raise InputError(f"suppress must hold integers >= 2 (harmonic multiples to drop), got {h!r}")
         out.append(int(h))
     return tuple(sorted(set(out)))
 
@@ -97,18 +102,18 @@ def _check_suppress(suppress: Sequence[int] | None) -> tuple[int, ...]:
 def _check_snow(snow: Sequence[float] | None) -> tuple[float, float] | None:
     if snow is None:
         return None
-    if len(snow) != 2:
-        raise ValueError(f"snow must be a pair (low, high) of amplitude-scale bounds, got {snow!r}")
-    lo, hi = float(snow[0]), float(snow[1])
-    if not (0.0 <= lo <= hi) or not math.isfinite(hi):
-        raise ValueError(f"snow bounds must satisfy 0 <= low <= high < inf, got {snow!r}")
+    if isinstance(snow, (str, bytes)) or not isinstance(snow, Sequence | np.ndarray) or len(snow) != 2:
+        raise InputError(f"snow must be a pair (low, high) of amplitude-scale bounds, got {snow!r}")
+    lo, hi = require_finite("snow low bound", snow[0]), require_finite("snow high bound", snow[1])
+    if not (0.0 <= lo <= hi):
+        raise InputError(f"snow bounds must satisfy 0 <= low <= high < inf, got {snow!r}")
     return (lo, hi)
 
 
 def _check_top(top: int, Ns: int, rule: str) -> None:
     """Refuse a pattern whose highest harmonic ``top`` lies above Nyquist ``Ns/2``."""
     if 2 * top > Ns:
-        raise ValueError(
+        raise InputError(
             f"Ns = {Ns} is too short for the requested lines: the rule {rule} <= Ns/2 gives "
             f"{top} > {Ns / 2:g} (the highest line would lie above the Nyquist frequency pi/T); "
             f"increase Ns to at least {2 * top} or request fewer lines"
@@ -121,12 +126,21 @@ def _apply_suppress(lines: list[Line], suppress: tuple[int, ...]) -> tuple[Line,
 
 def _finish(Ns: int, T: float, m: int, lines: list[Line], kind: str, meta: dict[str, Any],
             suppress: tuple[int, ...]) -> Layout:
+    nyq = [ln for ln in lines if 2 * ln.index == Ns]
+    lines = [ln for ln in lines if 2 * ln.index != Ns]
     kept = _apply_suppress(lines, suppress)
     if not kept:
-        raise ValueError(f"the {kind} layout has no line left (suppress={suppress} removed all of them)")
+        raise InputError(f"the {kind} layout has no line left (suppress={suppress} removed all of them"
+                         + (", and the Nyquist line is excluded)" if nyq else ")"))
     meta = dict(meta)
     meta["suppress"] = list(suppress)
     meta["suppressed_indices"] = sorted({ln.index for ln in lines} - {ln.index for ln in kept})
+    meta["nyquist"] = None if not nyq else {
+        "dropped": sorted({ln.index for ln in nyq}),
+        "role": sorted({ln.role for ln in nyq}),
+        "reason": "the Nyquist line Ns/2 carries only A cos(phi) cos(pi k): its amplitude A|cos(phi)| "
+                  "depends on the phase, so layouts exclude it",
+    }
     return Layout(Ns=Ns, T=T, channels=m, lines=kept, kind=kind, meta=meta)
 
 
@@ -156,8 +170,8 @@ def flat(Ns: int, T: float, ns: int, hf: float = 0.0, *, suppress: Sequence[int]
     """Single-channel flat (low-pass) spectrum, Eq. (2.12).
 
     Lines ``1 .. ns`` are primary with cosine amplitude ``amplitude``; lines ``ns+1 .. Ns//2`` are
-    secondary with relative coefficient ``hf`` (omitted when ``hf == 0``).  The secondary band runs up
-    to and including the Nyquist line ``Ns/2`` for even ``Ns``, as in (2.12).
+    secondary with relative coefficient ``hf`` (omitted when ``hf == 0``).  (2.12) runs the secondary
+    band up to and including ``Ns/2``; for even ``Ns`` the Nyquist line is dropped (``meta["nyquist"]``).
 
     Parameters
     ----------
@@ -227,7 +241,7 @@ def notch(Ns: int, T: float, ns: int, delta: int, lf: float, hf: float = 0.0, *,
     ns = _int_param("ns", ns, 1)
     delta = _int_param("delta", delta, 0)
     if delta >= ns:
-        raise ValueError(f"delta must be < ns (the primary lines are delta+1 .. ns per (2.13)), "
+        raise InputError(f"delta must be < ns (the primary lines are delta+1 .. ns per (2.13)), "
                          f"got delta={delta}, ns={ns}")
     lf, hf = _nonneg("lf", lf), _nonneg("hf", hf)
     A = _positive("amplitude", amplitude)
@@ -320,14 +334,19 @@ def _unit_direction(direction: Sequence[complex] | None, m: int) -> np.ndarray:
     if direction is None:
         v = np.ones(m, dtype=complex)
     else:
-        v = np.asarray(direction, dtype=complex).reshape(-1)
+        try:
+            v = np.asarray(direction, dtype=complex).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"direction must be a vector of m = {m} numbers, got {direction!r}") from exc
         if v.shape != (m,):
-            raise ValueError(f"direction must have one entry per channel (size {m}), got size {v.size}")
+            raise InputError(f"direction must have one entry per channel (size {m}), got size {v.size}")
     if not np.all(np.isfinite(v)):
-        raise ValueError(f"direction must be finite, got {direction!r}")
+        raise InputError(f"direction must be finite, got {direction!r}")
     nrm = float(np.linalg.norm(v))
     if nrm == 0.0:
-        raise ValueError("direction must not be the zero vector")
+        raise InputError("direction must not be the zero vector")
+    if not math.isfinite(nrm):
+        raise InputError(f"direction must have a finite norm, got {direction!r}")
     return v / nrm
 
 
@@ -405,13 +424,13 @@ def modified_zippered(channels: int, Ns: int, T: float, ns: int, delta: int = 0,
     m, Ns, T, ns, delta, na, hf, lf, A, mode, sup = _multichannel_params(
         channels, Ns, T, ns, delta, na, hf, lf, amplitude, coefficient, suppress)
     gamma = _nonneg("gamma", gamma)
-    if secondary not in SECONDARY_PATTERNS:
-        raise ValueError(f"secondary must be one of {SECONDARY_PATTERNS}, got {secondary!r}")
+    if not isinstance(secondary, str) or secondary not in SECONDARY_PATTERNS:
+        raise InputError(f"secondary must be one of {SECONDARY_PATTERNS}, got {secondary!r}")
     v = _unit_direction(direction, m)
     g = m + 1
     ns_p = (m * ns) // g
     if ns_p < 1:
-        raise ValueError(f"ns = {ns} is too small for a modified zippered layout of {m} channels: "
+        raise InputError(f"ns = {ns} is too small for a modified zippered layout of {m} channels: "
                          f"ns' = floor(m*ns/(m+1)) = {ns_p} must be >= 1 (2.60)")
     na_p = (m * (ns + na)) // g - ns_p if na > 0 else 0
     if secondary == "modified":
@@ -505,7 +524,7 @@ def shifted(channels: int, Ns: int, T: float, ns: int, delta: int = 0, D: int | 
         channels, Ns, T, ns, delta, na, hf, lf, amplitude, coefficient, suppress)
     if D is None:
         if Ns % m != 0:
-            raise ValueError(f"D (shift, samples) defaults to Ns/m per (2.93), which must be an integer: "
+            raise InputError(f"D (shift, samples) defaults to Ns/m per (2.93), which must be an integer: "
                              f"Ns = {Ns}, m = {m}; give D explicitly")
         D = Ns // m
     D = _int_param("D", D, 0)
@@ -515,8 +534,6 @@ def shifted(channels: int, Ns: int, T: float, ns: int, delta: int = 0, D: int | 
     def line(i: int, role: str, amp: float) -> Line:
         # offset -2 pi i c D / Ns, reduced exactly with integer arithmetic
         off = tuple(-2.0 * math.pi * ((i * c * D) % Ns) / Ns for c in chans)
-        if 2 * i == Ns:  # Nyquist: e^{-j pi cD} = +-1 exactly
-            off = tuple(math.pi * ((c * D) % 2) for c in chans)
         return Line(index=i, role=role, channels=chans, amplitude=(amp,) * m, offset=off)
 
     lines: list[Line] = []
