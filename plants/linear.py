@@ -43,6 +43,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
+from crident.errors import InputError
+
 __all__ = ["LinearPlant", "Term", "zoh_term_coefficients"]
 
 #: Relative tolerance used to decide that ``theta / T`` is an integer (so ``f = 0``).
@@ -115,12 +117,13 @@ def zoh_term_coefficients(K: float, tau: float, theta: float, T: float) -> tuple
     _check_positive(T, "T")
     _check_positive(tau, "tau")
     if not (math.isfinite(theta) and theta >= 0):
-        raise ValueError(f"theta must be finite and >= 0, got {theta!r}")
+        raise InputError(f"theta must be finite and >= 0, got {theta!r}")
     d, f = _split_delay(theta, T)
     a = math.exp(-T / tau)
     e = math.exp(-(T - f) / tau)
-    b1 = K * (1.0 - e)
-    b2 = K * (e - a)
+    # 1 - e and e - a by expm1, exact to rounding also when T/tau is tiny (tau = 1e300 min)
+    b1 = -K * math.expm1(-(T - f) / tau)
+    b2 = K * e * -math.expm1(-f / tau)
     return a, b1, b2, d
 
 
@@ -128,9 +131,9 @@ def _check_positive(value: float, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number > 0, got {value!r}") from None
+        raise InputError(f"{name} must be a real number > 0, got {value!r}") from None
     if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        raise InputError(f"{name} must be finite and > 0, got {value!r}")
     return v
 
 
@@ -191,17 +194,17 @@ class LinearPlant:
         name: str = "",
     ) -> None:
         if isinstance(elements, (str, bytes)) or not isinstance(elements, Sequence) or len(elements) == 0:
-            raise ValueError("elements must be a non-empty nested list elements[p][m] of term lists")
+            raise InputError("elements must be a non-empty nested list elements[p][m] of term lists")
         p = len(elements)
         m: int | None = None
         parsed: list[list[tuple[tuple[float, float, float], ...]]] = []
         for i, row in enumerate(elements):
             if isinstance(row, (str, bytes)) or not isinstance(row, Sequence) or len(row) == 0:
-                raise ValueError(f"elements[{i}] must be a non-empty list of elements (one per input)")
+                raise InputError(f"elements[{i}] must be a non-empty list of elements (one per input)")
             if m is None:
                 m = len(row)
             elif len(row) != m:
-                raise ValueError(
+                raise InputError(
                     f"elements is ragged: row 0 has {m} inputs but row {i} has {len(row)}; "
                     "every row must have the same number of inputs m"
                 )
@@ -220,9 +223,9 @@ class LinearPlant:
         self.output_names = self._parse_names(output_names, p, "y", "output_names")
         if disturbance is not None:
             if not isinstance(disturbance, LinearPlant):
-                raise ValueError("disturbance must be a LinearPlant or None")
+                raise InputError("disturbance must be a LinearPlant or None")
             if disturbance.shape[0] != p:
-                raise ValueError(
+                raise InputError(
                     f"disturbance must have p={p} outputs like the plant, got {disturbance.shape[0]}"
                 )
         self.disturbance = disturbance
@@ -235,16 +238,16 @@ class LinearPlant:
     def _parse_term(term: Any, i: int, j: int) -> tuple[float, float, float]:
         where = f"elements[{i}][{j}]"
         if isinstance(term, (str, bytes)) or not isinstance(term, Sequence) or len(term) != 3:
-            raise ValueError(f"each term in {where} must be a (K, tau, theta) tuple, got {term!r}")
+            raise InputError(f"each term in {where} must be a (K, tau, theta) tuple, got {term!r}")
         if not all(_is_number(v) for v in term):
-            raise ValueError(f"each term in {where} must contain real numbers (K, tau, theta), got {term!r}")
+            raise InputError(f"each term in {where} must contain real numbers (K, tau, theta), got {term!r}")
         K, tau, theta = (float(v) for v in term)
         if not math.isfinite(K):
-            raise ValueError(f"K in {where} must be finite, got {K!r}")
+            raise InputError(f"K in {where} must be finite, got {K!r}")
         if not (math.isfinite(tau) and tau > 0):
-            raise ValueError(f"tau in {where} must be finite and > 0, got {tau!r}")
+            raise InputError(f"tau in {where} must be finite and > 0, got {tau!r}")
         if not (math.isfinite(theta) and theta >= 0):
-            raise ValueError(f"theta in {where} must be finite and >= 0, got {theta!r}")
+            raise InputError(f"theta in {where} must be finite and >= 0, got {theta!r}")
         return K, tau, theta
 
     @classmethod
@@ -252,11 +255,11 @@ class LinearPlant:
         if el is None or (_is_number(el) and el == 0):
             return ()
         if _is_number(el):
-            raise ValueError(
+            raise InputError(
                 f"elements[{i}][{j}] is the number {el!r}; only 0 is allowed as a number (zero element)"
             )
         if isinstance(el, (str, bytes)) or not isinstance(el, Sequence):
-            raise ValueError(f"elements[{i}][{j}] must be 0, a (K, tau, theta) tuple or a list of them")
+            raise InputError(f"elements[{i}][{j}] must be 0, a (K, tau, theta) tuple or a list of them")
         if len(el) == 3 and all(_is_number(v) for v in el):
             return (cls._parse_term(el, i, j),)
         return tuple(cls._parse_term(t, i, j) for t in el)
@@ -269,7 +272,7 @@ class LinearPlant:
             names = [names]
         names = tuple(str(s) for s in names)
         if len(names) != n:
-            raise ValueError(f"{label} must have {n} entries, got {len(names)}")
+            raise InputError(f"{label} must have {n} entries, got {len(names)}")
         return names
 
     # ------------------------------------------------------------------ basic properties
@@ -316,10 +319,10 @@ class LinearPlant:
     def _as_frequencies(w: ArrayLike, name: str = "w") -> NDArray[np.float64]:
         w_arr = np.asarray(w, dtype=float)
         if w_arr.ndim > 1:
-            raise ValueError(f"{name} must be a scalar or 1-D array of frequencies (rad/min)")
+            raise InputError(f"{name} must be a scalar or 1-D array of frequencies (rad/min)")
         w_arr = np.atleast_1d(w_arr)
         if not np.all(np.isfinite(w_arr)):
-            raise ValueError(f"{name} must contain only finite frequencies")
+            raise InputError(f"{name} must contain only finite frequencies")
         return w_arr
 
     def frequency_response(self, w: ArrayLike) -> NDArray[np.complex128]:
@@ -395,14 +398,14 @@ class LinearPlant:
         T = _check_positive(T, "T")
         idx = np.atleast_1d(np.asarray(indices))
         if idx.ndim != 1 or not (np.issubdtype(idx.dtype, np.integer) or idx.size == 0):
-            raise ValueError("indices must be a 1-D array of integer DFT bin indices")
+            raise InputError("indices must be a 1-D array of integer DFT bin indices")
         full = self._line_table(Ns, T)
         return full[np.mod(idx.astype(np.int64), Ns)].copy()
 
     @staticmethod
     def _check_Ns(Ns: Any) -> int:
         if not (isinstance(Ns, numbers.Integral) and not isinstance(Ns, bool)) or Ns < 1:
-            raise ValueError(f"Ns must be an integer >= 1, got {Ns!r}")
+            raise InputError(f"Ns must be an integer >= 1, got {Ns!r}")
         return int(Ns)
 
     def _line_table(self, Ns: int, T: float) -> NDArray[np.complex128]:
@@ -511,11 +514,11 @@ class LinearPlant:
         if u_arr.ndim == 1 and self._m == 1:
             u_arr = u_arr[:, None]
         if u_arr.ndim != 2 or u_arr.shape[1] != self._m:
-            raise ValueError(f"{name} must have shape (N, m={self._m}), got {u_arr.shape}")
+            raise InputError(f"{name} must have shape (N, m={self._m}), got {u_arr.shape}")
         if u_arr.shape[0] < 1:
-            raise ValueError(f"{name} must have at least one sample (N >= 1)")
+            raise InputError(f"{name} must have at least one sample (N >= 1)")
         if not np.all(np.isfinite(u_arr)):
-            raise ValueError(f"{name} must contain only finite values")
+            raise InputError(f"{name} must contain only finite values")
         return u_arr
 
     def steady_state(self, u_const: ArrayLike, T: float) -> NDArray[np.float64]:
@@ -536,7 +539,7 @@ class LinearPlant:
         T = _check_positive(T, "T")
         u_c = np.asarray(u_const, dtype=float).reshape(-1)
         if u_c.shape != (self._m,) or not np.all(np.isfinite(u_c)):
-            raise ValueError(f"u_const must be a finite vector of length m={self._m}")
+            raise InputError(f"u_const must be a finite vector of length m={self._m}")
         lay = self._layout(T)
         x = np.zeros(lay["n"])
         for r, (t, *_rest) in enumerate(lay["zoh"]):
@@ -583,9 +586,9 @@ class LinearPlant:
         else:
             x = np.asarray(x0, dtype=float).reshape(-1)
             if x.shape != (n,):
-                raise ValueError(f"x0 must have shape (n={n},) for T={T}, got {np.shape(x0)}")
+                raise InputError(f"x0 must have shape (n={n},) for T={T}, got {np.shape(x0)}")
             if not np.all(np.isfinite(x)):
-                raise ValueError("x0 must contain only finite values")
+                raise InputError("x0 must contain only finite values")
         Lmax = max(lay["L"]) if lay["L"] else 0
         # extended inputs: ue[Lmax + k, j] = u_j[k] for k >= -Lmax (past inputs from the delay line)
         ue = np.zeros((Lmax + N, self._m))
@@ -638,6 +641,50 @@ class LinearPlant:
         H = self._rfft_lines(Ns, T)
         Y = np.einsum("kpm,km->kp", H, U)
         return np.fft.irfft(Y, n=Ns, axis=0)
+
+    def check_excitation(self, indices: ArrayLike, Ns: int, T: float, *, rtol: float = 1e-12) -> NDArray[np.float64]:
+        """Refuse a plant whose outputs carry no power on the excited lines.
+
+        A plant with a zero gain row (legal), or a time constant so long that ``T/tau`` underflows the
+        sampled response, has an output with zero power on the lines: its crest factor ``max|y|/rms(y)``
+        is undefined.  This check names the output before a formulation divides by that rms.
+
+        Parameters
+        ----------
+        indices : array_like of int, shape (nk,)
+            Excited DFT bins (the layout's line indices), ``1 <= k < Ns/2``.
+        Ns : int
+            Period in samples.
+        T : float
+            Sampling time in minutes, ``> 0``.
+        rtol : float, optional
+            An output is refused when its response power on the lines is ``<= rtol**2`` times the largest
+            output's (or exactly zero, or not finite); default ``1e-12``.
+
+        Returns
+        -------
+        ndarray, shape (p,)
+            Response power per output, ``sum_k sum_j |H[k, i, j]|^2`` (output units squared per input unit
+            squared), all positive.
+
+        Raises
+        ------
+        InputError
+            An output has zero or underflowing response power on the lines (the message names it).
+        """
+        rtol = float(rtol)
+        if not (math.isfinite(rtol) and rtol >= 0):
+            raise InputError(f"rtol must be finite and >= 0, got {rtol!r}")
+        H = self.line_response(indices, Ns, T)
+        power = np.sum(np.abs(H) ** 2, axis=(0, 2)) if H.size else np.zeros(self._p)
+        top = float(np.max(power)) if power.size else 0.0
+        for i, pw in enumerate(power):
+            if not (math.isfinite(pw) and pw > 0.0 and pw > rtol**2 * top):
+                raise InputError(
+                    f"output {self.output_names[i]} of plant {self.name or 'LinearPlant'} has zero response "
+                    f"power {pw:.3g} on the {H.shape[0]} excited lines at T = {T:g} min (a zero gain row, or "
+                    f"T/tau underflowing): its crest factor 1/rms(y) is undefined")
+        return power
 
     # ------------------------------------------------------------------ gain analysis
     def svd(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -703,7 +750,7 @@ class LinearPlant:
         if self._p == self._m:
             S = np.linalg.svd(G, compute_uv=False)
             if S[-1] <= S[0] * 1e3 * np.finfo(float).eps:
-                raise ValueError("rga requires a nonsingular steady-state gain matrix")
+                raise InputError("rga requires a nonsingular steady-state gain matrix")
             return G * np.linalg.inv(G).T
         return G * np.linalg.pinv(G).T
 
@@ -741,9 +788,9 @@ class LinearPlant:
         if pade_order is not None and (
             not isinstance(pade_order, numbers.Integral) or isinstance(pade_order, bool) or pade_order < 0
         ):
-            raise ValueError(f"pade_order must be an integer >= 0, got {pade_order!r}")
+            raise InputError(f"pade_order must be an integer >= 0, got {pade_order!r}")
         if self.has_delay and pade_order is None:
-            raise ValueError(
+            raise InputError(
                 "python-control has no pure delays: pass T for an exact discrete model or pade_order "
                 "for a Pade approximation of the delays"
             )
@@ -824,14 +871,14 @@ class LinearPlant:
         """
         control = _require_control()
         if not isinstance(sys, control.LTI):
-            raise ValueError("sys must be a python-control TransferFunction or StateSpace")
+            raise InputError("sys must be a python-control TransferFunction or StateSpace")
         if sys.dt not in (0, None):
-            raise ValueError(f"sys must be continuous-time (dt=0), got dt={sys.dt!r}")
+            raise InputError(f"sys must be continuous-time (dt=0), got dt={sys.dt!r}")
         if isinstance(sys, control.StateSpace):
             elements = cls._terms_from_state_space(sys, rtol)
             return cls(elements, **kwargs)
         if not isinstance(sys, control.TransferFunction):
-            raise ValueError("sys must be a python-control TransferFunction or StateSpace")
+            raise InputError("sys must be a python-control TransferFunction or StateSpace")
         p, m = sys.noutputs, sys.ninputs
         elements = []
         for i in range(p):
@@ -856,20 +903,20 @@ class LinearPlant:
         p, m = D.shape
         scale = max(np.max(np.abs(D), initial=0.0), 1.0)
         if np.any(np.abs(D) > rtol * scale):
-            raise ValueError("sys has nonzero feedthrough D: elements must be strictly proper sums of lags")
+            raise InputError("sys has nonzero feedthrough D: elements must be strictly proper sums of lags")
         elements: list[list[list[tuple[float, float, float]]]] = [[[] for _ in range(m)] for _ in range(p)]
         if A.size == 0:
             return elements
         lam, V = np.linalg.eig(A)
         if np.any(np.abs(lam.imag) > rtol * np.maximum(np.abs(lam), 1.0)):
-            raise ValueError("sys has complex poles; only sums of K/(tau s + 1) are supported")
+            raise InputError("sys has complex poles; only sums of K/(tau s + 1) are supported")
         if np.linalg.cond(V) > 1.0 / (rtol * 1e-4):
-            raise ValueError(
+            raise InputError(
                 "sys has a defective (repeated, non-diagonalisable) A; only sums of lags are supported"
             )
         lam = lam.real
         if np.any(lam >= 0):
-            raise ValueError("sys has a pole at s >= 0; tau > 0 requires poles in the open left half-plane")
+            raise InputError("sys has a pole at s >= 0; tau > 0 requires poles in the open left half-plane")
         V = V.real
         W = np.linalg.inv(V)
         CV = C @ V  # (p, n)
@@ -901,20 +948,20 @@ class LinearPlant:
         num = num[lead:]
         den = np.trim_zeros(den, "f")
         if den.size == 0:
-            raise ValueError(f"{where} has a zero denominator")
+            raise InputError(f"{where} has a zero denominator")
         if num.size >= den.size:
-            raise ValueError(f"{where} is not strictly proper; only sums of K/(tau s + 1) are supported")
+            raise InputError(f"{where} is not strictly proper; only sums of K/(tau s + 1) are supported")
         poles = np.roots(den)
         if np.any(np.abs(poles.imag) > rtol * np.maximum(np.abs(poles), 1.0)):
-            raise ValueError(f"{where} has complex poles; only sums of K/(tau s + 1) are supported")
+            raise InputError(f"{where} has complex poles; only sums of K/(tau s + 1) are supported")
         poles = poles.real
         if np.any(poles >= 0):
-            raise ValueError(
+            raise InputError(
                 f"{where} has a pole at s >= 0; tau > 0 requires poles in the open left half-plane"
             )
         ps = np.sort(poles)
         if ps.size > 1 and np.any(np.diff(ps) <= rtol * 1e2 * np.abs(ps[1:])):
-            raise ValueError(
+            raise InputError(
                 f"{where} has repeated poles; only sums of distinct first-order lags are supported"
             )
         dden = np.polyder(den)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from crident.errors import InputError
+
 from .linear import LinearPlant
 
 __all__ = [
@@ -181,5 +183,5 @@ def get_plant(name: str) -> LinearPlant:
     """
     key = str(name).strip().lower().replace("-", "_")
     if key not in PLANTS:
-        raise ValueError(f"unknown plant name {name!r}; known names: {', '.join(sorted(PLANTS))}")
+        raise InputError(f"unknown plant name {name!r}; known names: {', '.join(sorted(PLANTS))}")
     return PLANTS[key]()

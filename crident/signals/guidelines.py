@@ -54,6 +54,17 @@ Figure 22 (``D = 166 = ceil(496/3)`` for ``m = 3``); (2.85) is checked for it.
 
 Every design carries the list of its inequalities, each as ``lhs <= rhs`` with both sides evaluated.
 
+Limits (shared with the generators, :mod:`crident.signals.limits`): every design also reports
+``(limit) Ns <= 2**31`` (:data:`~crident.signals.limits.NS_MAX`) and a PRBS design
+``(limit) nr <= 31`` (:data:`~crident.signals.prbs.NR_GEN_MAX`, the longest register whose period fits
+``NS_MAX``), so a design this module returns is one the layouts and :func:`~crident.signals.prbs.prbs_signal`
+accept.  A request that needs more is refused before any large integer loop: an
+:class:`InfeasibleDesignError` (an :class:`~crident.errors.InputError`) that names the inequality, or the
+parameters, and the estimate (e.g. ``Ns >= 3.2e+305 ... exceeds the largest supported period 2**31
+samples``).  The band itself must lie in ``1e-290 <= w_low <= w_high <= 1e300`` rad/min so that ``T``,
+``Ns T`` and every inequality stay finite floats (time constants near ``1e308`` minutes are refused
+with the parameters named; ``tau = 1e-300`` still gives a correct design).
+
 Thesis slips (see the tests): the bandwidth quoted for Model0 in Section 4.1 (0.0167, 0.40) is the
 Weischedel-McAvoy one -- ``tau = 75``, ``alpha = 7.5``, ``beta = 3.33`` give 0.0040 and 0.10 -- and
 Table 11 lists ``beta = 2`` for Jacobsen-Skogestad stage 2 while its ``w_low = 0.0031`` (and its
@@ -67,7 +78,9 @@ from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any
 
-from crident.signals.prbs import NR_MAX
+from crident.errors import InputError
+from crident.signals.limits import NS_MAX
+from crident.signals.prbs import NR_GEN_MAX
 
 KINDS = ("zippered", "shifted", "prbs")
 """Signal families with a design guideline."""
@@ -83,8 +96,17 @@ PRBS_SHIFT_FACTOR = 5.0
 """``D >= 5 tau_H / T_sw`` (2.85): five dominant time constants of settling between channels."""
 
 
-class InfeasibleDesignError(ValueError):
-    """No design satisfies the guideline inequalities; the message names the violated inequality."""
+W_MIN = 1e-290
+"""Smallest supported band edge ``w_low``, rad/min (keeps ``T <= pi/w_high`` and ``Ns T`` finite)."""
+
+W_MAX = 1e300
+"""Largest supported band edge ``w_high``, rad/min."""
+
+
+class InfeasibleDesignError(InputError):
+    """No design satisfies the guideline inequalities; the message names the violated inequality.
+
+    An :class:`~crident.errors.InputError` (hence a ``ValueError``): the request cannot be met."""
 
 
 @dataclass(frozen=True)
@@ -251,9 +273,9 @@ def round_down_to_grid(x: float, lower: float = 0.0) -> float:
     """
     x = float(x)
     if not (x > 0.0 and math.isfinite(x)):
-        raise ValueError(f"x must be finite and > 0, got {x!r}")
+        raise InputError(f"x must be finite and > 0, got {x!r}")
     if lower > x * (1 + _RTOL):
-        raise ValueError(f"lower must not exceed x: {lower!r} > {x!r}")
+        raise InputError(f"lower must not exceed x: {lower!r} > {x!r}")
     top = math.floor(math.log10(x))
     for digits in range(1, 16):
         k = top - digits + 1
@@ -267,21 +289,29 @@ def round_down_to_grid(x: float, lower: float = 0.0) -> float:
 
 def _number(name: str, value: Any, rule: str = "> 0") -> float:
     if isinstance(value, bool) or not isinstance(value, Real):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
+        raise InputError(f"{name} must be a real number, got {value!r}")
     value = float(value)
     if not math.isfinite(value) or not value > 0.0:
-        raise ValueError(f"{name} must be finite and {rule}, got {value!r}")
+        raise InputError(f"{name} must be finite and {rule}, got {value!r}")
     return value
 
 
 def _integer(name: str, value: Any, minimum: int, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) \
             or int(value) != value:
-        raise ValueError(f"{name} ({what}) must be an integer >= {minimum}, got {value!r}")
+        raise InputError(f"{name} ({what}) must be an integer >= {minimum}, got {value!r}")
     value = int(value)
     if value < minimum:
-        raise ValueError(f"{name} ({what}) must be an integer >= {minimum}, got {value}")
+        raise InputError(f"{name} ({what}) must be an integer >= {minimum}, got {value}")
     return value
+
+
+def _limit(what: str, Ns_needed: float, params: str) -> None:
+    """Refuse a design that needs ``Ns_needed > NS_MAX`` samples, naming the parameters and the rule."""
+    if not Ns_needed <= NS_MAX:
+        raise InfeasibleDesignError(
+            f"{params}: {what} needs Ns >= {Ns_needed:.6g} samples, which exceeds the largest supported "
+            f"period 2**31 = {NS_MAX} samples (crident.signals.limits.NS_MAX)")
 
 
 def bandwidth(tau_L: float, tau_H: float, alpha: float, beta: float) -> tuple[float, float]:
@@ -306,11 +336,18 @@ def bandwidth(tau_L: float, tau_H: float, alpha: float, beta: float) -> tuple[fl
     alpha = _number("alpha", alpha)
     beta = _number("beta", beta)
     if tau_L > tau_H:
-        raise ValueError(f"tau_L must not exceed tau_H (2.21: tau_L = min, tau_H = max), got "
+        raise InputError(f"tau_L must not exceed tau_H (2.21: tau_L = min, tau_H = max), got "
                          f"tau_L = {tau_L} > tau_H = {tau_H}")
     w_low, w_high = 1.0 / (beta * tau_H), alpha / tau_L
+    if not w_low >= W_MIN:
+        raise InputError(f"tau_H, beta: w_low = 1/(beta tau_H) = {w_low:.6g} rad/min is below the smallest "
+                         f"supported band edge {W_MIN:g} rad/min (beta tau_H = {beta * tau_H:.6g} min must be "
+                         f"<= {1 / W_MIN:g} min)")
+    if not w_high <= W_MAX:
+        raise InputError(f"alpha, tau_L: w_high = alpha/tau_L = {w_high:.6g} rad/min is above the largest "
+                         f"supported band edge {W_MAX:g} rad/min")
     if w_low > w_high:
-        raise ValueError(f"alpha, beta: the band (2.7) needs w_low = 1/(beta tau_H) = {w_low:.6g} <= "
+        raise InputError(f"alpha, beta: the band (2.7) needs w_low = 1/(beta tau_H) = {w_low:.6g} <= "
                          f"w_high = alpha/tau_L = {w_high:.6g}")
     return w_low, w_high
 
@@ -328,6 +365,11 @@ def _validate(tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any, delta: Any,
         "T": None if T is None else _number("T", T, "> 0 (sampling time, minutes)"),
         "Ns": None if Ns is None else _integer("Ns", Ns, 2, "samples per period"),
     }
+    if inputs["Ns"] is not None and inputs["Ns"] > NS_MAX:
+        raise InputError(f"Ns = {inputs['Ns']} exceeds the largest supported period 2**31 = {NS_MAX} samples "
+                         f"(crident.signals.limits.NS_MAX)")
+    if inputs["T"] is not None and not math.isfinite(inputs["T"] * NS_MAX):
+        raise InputError(f"T = {inputs['T']:.6g} min is too large: Ns*T must stay finite")
     return inputs, w_low, w_high
 
 
@@ -379,6 +421,7 @@ def _multisine_inequalities(kind: str, m: int, delta: int, w_low: float, w_high:
             _le("(2.38) w_high <= 2 pi m (ns+delta)/(Ns T)", w_high, 2 * math.pi * m * (ns + d) / (Ns * T)),
             _le("(2.38) 2 pi m (ns+delta)/(Ns T) <= pi/T", 2 * math.pi * m * (ns + d) / (Ns * T),
                 math.pi / T),
+            _ns_limit(Ns),
         ]
     out = [
         _le("(2.7) w_low <= w_high", w_low, w_high),
@@ -395,7 +438,12 @@ def _multisine_inequalities(kind: str, m: int, delta: int, w_low: float, w_high:
     ]
     if m > 1:
         out.append(_le("(2.94) 1/(w_low T) <= D = Ns/m", 1.0 / (w_low * T), Ns / m))
+    out.append(_ns_limit(Ns))
     return out
+
+
+def _ns_limit(Ns: float) -> Inequality:
+    return _le("(limit) Ns <= 2**31 samples (crident.signals.limits.NS_MAX)", Ns, NS_MAX)
 
 
 def _multisine(kind: str, tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any, delta: Any,
@@ -404,7 +452,7 @@ def _multisine(kind: str, tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any,
     m, d = inputs["m"], inputs["delta"]
     T, Ns = inputs["T"], inputs["Ns"]
     if kind == "shifted" and Ns is not None and Ns % m != 0:
-        raise ValueError(f"Ns must be a multiple of m = {m} so that D = Ns/m (2.93) is an integer, "
+        raise InputError(f"Ns must be a multiple of m = {m} so that D = Ns/m (2.93) is an integer, "
                          f"got Ns = {Ns}")
     ratio = w_high / w_low
     dw = w_high - w_low
@@ -421,6 +469,9 @@ def _multisine(kind: str, tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any,
     if kind == "shifted":
         ns_band = max(ns_band, _ceil(m / (2 * math.pi) * ratio) - d)
     ns_band = max(ns_band, 2 if dw > 0 else 1)  # ns = 1 would need T <= 0 in (2.43) when dw > 0
+    _limit(f"the band w_high/w_low = alpha beta tau_H/tau_L = {ratio:.6g} ({eq_ns}: ns+delta >= "
+           f"{(1 + d) * ratio:.6g} lines per channel, {eq_n}: Ns >= {2 * c}(ns+delta))",
+           2 * c * (1 + d) * ratio, "alpha, beta, tau_L, tau_H, m, delta")
 
     def ns_lower_bound(Tv: float) -> float:  # lower bounds on Ns independent of ns
         lo = 2 * math.pi * c * (1 + d) / (w_low * Tv)
@@ -432,6 +483,9 @@ def _multisine(kind: str, tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any,
         raise InfeasibleDesignError(
             f"T = {T:.6g} puts the lines above the Nyquist frequency: {eq_t} T <= pi/w_high fails: "
             f"{T:.6g} > {math.pi / w_high:.6g}")
+    if T is not None:
+        _limit(f"{eq_n} 2 pi {'m ' if c > 1 else ''}(1+delta)/(w_low T) <= Ns at T = {T:.6g} min",
+               ns_lower_bound(T) if w_low * T > 0 else math.inf, "T")
 
     if T is None and Ns is None:
         T = round_down_to_grid(_t_bound(ns_band, w_low, w_high, d))
@@ -444,6 +498,8 @@ def _multisine(kind: str, tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any,
         cap = max(ns, _ceil(lo / (2 * c)) - d) + quantum + 2
         while True:
             Ns_c = _ceil_multiple(max(2 * c * (ns + d), lo), quantum)
+            _limit(f"the Figure-12 iteration at ns = {ns} ({eq_n}, T = {T:.6g} min)", Ns_c,
+                   "alpha, beta, tau_L, tau_H, m, delta, T")
             iterations.append((ns, Ns_c))
             if Ns_c <= 2 * math.pi * c * (ns + d) / (w_high * T) * (1 + _RTOL):
                 Ns = Ns_c
@@ -473,7 +529,14 @@ def _multisine(kind: str, tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any,
                                    f"required by {eq_ns}")
         T_lo = ns_lower_bound(1.0) / Ns  # the Ns lower bounds scale as 1/T
         chosen = None
-        for ns in range(ns_band, ns_max + 1):
+        # (2.43) is monotone in ns: start at its smallest admissible ns for T_lo (and skip the scan when
+        # even pi/w_high < T_lo, where no ns can succeed) so that a long Ns does not scan ~Ns/2 values
+        c43 = T_lo * dw / math.pi
+        ns_from = ns_band if c43 <= 0.0 else (max(ns_band, _t_bound_ns(T_lo, w_low, w_high, d) - 1)
+                                              if c43 < 1.0 else ns_max + 1)
+        if math.pi / w_high < T_lo * (1 - _RTOL):
+            ns_from = ns_max + 1
+        for ns in range(min(ns_from, ns_max + 1), ns_max + 1):
             T_hi = min(_t_bound(ns, w_low, w_high, d), 2 * math.pi * c * (ns + d) / (w_high * Ns))
             if T_lo <= T_hi * (1 + _RTOL):
                 chosen = ns, round_down_to_grid(T_hi, min(T_lo, T_hi))
@@ -570,7 +633,14 @@ def _prbs_inequalities(inputs: dict[str, Any], w_low: float, w_high: float, T: f
         out.append(_le("(2.87) m ceil(5 tau_H/T_sw) <= 2^nr - 1", m * d_min, period))
         out.append(_le("(2.85) 5 tau_H/T_sw <= D T/T_sw (D in switching intervals)",
                        PRBS_SHIFT_FACTOR * tau_H / T_sw, D * T / T_sw))
+    out.append(_nr_limit(nr))
+    out.append(_ns_limit(period * int(round(T_sw / T))))
     return out
+
+
+def _nr_limit(nr: float) -> Inequality:
+    return _le(f"(limit) nr <= {NR_GEN_MAX} (the longest register whose period 2^nr - 1 fits Ns <= 2**31)",
+               nr, NR_GEN_MAX)
 
 
 def prbs_design(tau_L: float, tau_H: float, alpha: float, beta: float, m: int, delta: int = 0, *,
@@ -615,8 +685,14 @@ def prbs_design(tau_L: float, tau_H: float, alpha: float, beta: float, m: int, d
         return need
 
     def smallest_nr(T_sw: float) -> int:
-        nr = max(2, math.ceil(math.log2(needed(T_sw) + 1) - _RTOL))
-        while 2**nr - 1 < needed(T_sw) * (1 - _RTOL):
+        need = needed(T_sw)
+        if not need < 2.0 ** (NR_GEN_MAX + 1):  # beyond every supported register (also inf)
+            q = _nr_limit(math.log2(need + 1) if math.isfinite(need) else math.inf)
+            raise InfeasibleDesignError(
+                f"infeasible design: (2.88) needs 2^nr - 1 >= {need:.6g} at T_sw = {T_sw:.6g} min, i.e. "
+                f"nr >= {q.lhs:.6g}: {q.name} fails (alpha, beta, tau_L, tau_H, m)")
+        nr = max(2, math.ceil(math.log2(need + 1) - _RTOL))
+        while 2**nr - 1 < need * (1 - _RTOL):
             nr += 1
         return nr
 
@@ -624,24 +700,27 @@ def prbs_design(tau_L: float, tau_H: float, alpha: float, beta: float, m: int, d
         if T is None:
             T = T_sw = round_down_to_grid(tsw_max)
         else:
-            T_sw = _floor(tsw_max / T) * T
+            k = _floor(tsw_max / T)
+            _limit(f"(2.84) T_sw = k T with k = {float(k):.6g} samples per switch at T = {T:.6g} min", 3 * k, "T")
+            T_sw = k * T
         nr = smallest_nr(T_sw)
-        if nr > NR_MAX:
-            raise InfeasibleDesignError(f"(2.88) needs 2^nr - 1 >= {needed(T_sw):.6g}, beyond the "
-                                        f"supported nr <= {NR_MAX}")
+        if nr > NR_GEN_MAX:
+            _raise_first_violation([_nr_limit(nr)], f"(2.88) needs 2^nr - 1 >= {needed(T_sw):.6g}")
         Ns = (2**nr - 1) * int(round(T_sw / T))
     else:
         found = None
         if T is None:
             nr = round(math.log2(Ns + 1))
             if 2**nr - 1 != Ns:
-                raise ValueError(f"Ns must be 2**nr - 1 when T is not given (T = T_sw), got Ns = {Ns}")
+                raise InputError(f"Ns must be 2**nr - 1 when T is not given (T = T_sw), got Ns = {Ns}")
             T_sw = round_down_to_grid(tsw_max, min(tsw_max, 2 * math.pi * beta * tau_H / Ns))
             found = (T_sw, T_sw, nr)
         else:
             # T_sw = k T with k | Ns and Ns/k = 2^nr - 1; the largest admissible k (longest T_sw) wins
-            shapes = [(k, (Ns // k + 1).bit_length() - 1) for k in range(_floor(tsw_max / T), 0, -1)
-                      if Ns % k == 0 and Ns // k >= 3 and (Ns // k + 1) & (Ns // k) == 0]
+            # (enumerated over the registers nr = 2..NR_GEN_MAX, not over k: k can be ~Ns)
+            k_max = _floor(tsw_max / T)
+            shapes = [(Ns // (2**r - 1), r) for r in range(2, NR_GEN_MAX + 1)
+                      if Ns % (2**r - 1) == 0 and Ns // (2**r - 1) <= k_max]
             if not shapes:
                 raise InfeasibleDesignError(
                     f"Ns = {Ns} is not (2^nr - 1) x T_sw/T for any T_sw = k T <= 2.8 tau_L/alpha = "
@@ -681,5 +760,5 @@ def design(kind: str, tau_L: float, tau_H: float, alpha: float, beta: float, m: 
     """
     funcs = {"zippered": zippered_design, "shifted": shifted_design, "prbs": prbs_design}
     if kind not in funcs:
-        raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        raise InputError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
     return funcs[kind](tau_L, tau_H, alpha, beta, m, delta, T=T, Ns=Ns)

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from crident.errors import InputError, require_finite
-from crident.signals.limits import NS_MAX, check_Ns_limit, finite_array, require_int
+from crident.signals.limits import NS_MAX, check_budget, check_Ns_limit, estimate_bytes, finite_array, require_int
 
 ROLES = ("primary", "secondary", "lowfreq", "snow", "correlated")
 """Roles a line may have: primary band, secondary (high-frequency, ``hf``) band, low-frequency notch
@@ -310,10 +310,16 @@ class Layout:
         Parameters
         ----------
         phases : array_like, shape (n_lines,), optional
-            Phase of every line in rad (default zeros).
+            Phase of every line in rad (default zeros), finite.
         scales : array_like, shape (n_lines,), optional
-            Amplitude scale of every line (default: 1, and the upper bound for snow lines).
+            Amplitude scale of every line (default: 1, and the upper bound for snow lines), finite.
+
+        The samples, the half spectrum and the FFT work space (about ``40 Ns m`` bytes, see
+        :func:`crident.signals.limits.estimate_bytes`) are checked against the memory budget before
+        anything is allocated.
         """
+        check_budget(f"synthesizing a layout of Ns = {self.Ns} samples x {self.channels} channels",
+                     estimate_bytes(self.Ns, self.channels, work_rows=4 * self.channels))
         return np.fft.irfft(self.spectrum(phases, scales), n=self.Ns, axis=0)
 
     def time(self) -> np.ndarray:

@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from crident.signals.layout import Layout
+from crident.signals.limits import check_seed
 
 TRIG_FORMS = ("cos", "sin")
 
@@ -49,7 +50,7 @@ def random_phases(layout: Layout, seed: int | np.random.Generator | None = 0) ->
     seed : int or numpy.random.Generator, optional
         Seed of :func:`numpy.random.default_rng` (or a generator), default 0.
     """
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(check_seed(seed))
     return rng.uniform(0.0, 2.0 * np.pi, size=layout.n_lines)
 
 
