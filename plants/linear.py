@@ -414,7 +414,8 @@ class LinearPlant:
         H = self._line_cache.get(key)
         if H is None:
             k = np.arange(Ns)
-            H = self._sampled_response_z(np.exp(-2j * np.pi * k / Ns), T)
+            with np.errstate(divide="ignore", invalid="ignore"):  # a = 1 (tau >> T) at z = 1: replaced below
+                H = self._sampled_response_z(np.exp(-2j * np.pi * k / Ns), T)
             H[0] = self.gain()  # z = 1: (b1 + b2)/(1 - a) = K exactly
             if Ns % 2 == 0:
                 H[Ns // 2] = H[Ns // 2].real  # z = -1: real coefficients give a real response

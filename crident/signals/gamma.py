@@ -76,6 +76,8 @@ from typing import Literal
 
 import numpy as np
 
+from crident.errors import InputError
+
 Center = Literal["geometric", "arithmetic", "harmonic"]
 _CENTERS = ("geometric", "arithmetic", "harmonic")
 
@@ -85,11 +87,11 @@ def _check_gain(K: object) -> np.ndarray:
         Ka = np.asarray(K)
         Ka = Ka.astype(complex if np.iscomplexobj(Ka) else float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"K must be a numeric 2-D array (n outputs x m inputs), got {K!r}") from exc
+        raise InputError(f"K must be a numeric 2-D array (n outputs x m inputs), got {K!r}") from exc
     if Ka.ndim != 2 or Ka.shape[0] < 1 or Ka.shape[1] < 1:
-        raise ValueError(f"K must be a non-empty 2-D array (n outputs x m inputs), got shape {Ka.shape}")
+        raise InputError(f"K must be a non-empty 2-D array (n outputs x m inputs), got shape {Ka.shape}")
     if not np.all(np.isfinite(Ka)):
-        raise ValueError("K must contain only finite values")
+        raise InputError("K must contain only finite values")
     return Ka
 
 
@@ -98,13 +100,13 @@ def _check_direction(direction: object, m: int) -> np.ndarray:
         d = np.asarray(direction)
         d = d.astype(complex if np.iscomplexobj(d) else float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"direction must be a numeric vector of length m, got {direction!r}") from exc
+        raise InputError(f"direction must be a numeric vector of length m, got {direction!r}") from exc
     if d.shape != (m,):
-        raise ValueError(f"direction must have length m = K.shape[1] = {m}, got shape {d.shape}")
+        raise InputError(f"direction must have length m = K.shape[1] = {m}, got shape {d.shape}")
     if not np.all(np.isfinite(d)):
-        raise ValueError("direction must contain only finite values")
+        raise InputError("direction must contain only finite values")
     if not np.any(d != 0):
-        raise ValueError("direction must be nonzero (it defines the correlated input direction)")
+        raise InputError("direction must be nonzero (it defines the correlated input direction)")
     return d
 
 
@@ -199,13 +201,13 @@ def output_gammas(
     try:
         A = np.broadcast_to(np.asarray(uncorrelated_amplitude, dtype=float), (m,))
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             f"uncorrelated_amplitude must be a scalar or have length m = {m}, got {uncorrelated_amplitude!r}"
         ) from exc
     if not np.all(np.isfinite(A)) or np.any(A <= 0):
-        raise ValueError(f"uncorrelated_amplitude must be finite and > 0, got {A.tolist()}")
+        raise InputError(f"uncorrelated_amplitude must be finite and > 0, got {A.tolist()}")
     if center not in _CENTERS:
-        raise ValueError(f"center must be one of {_CENTERS}, got {center!r}")
+        raise InputError(f"center must be one of {_CENTERS}, got {center!r}")
     amp = np.abs(Ka) * A[None, :]  # uncorrelated output amplitudes |K_jc| A_c, shape (n, m)
     if center == "geometric":
         num = np.prod(amp, axis=1) ** (1.0 / m)
@@ -218,7 +220,7 @@ def output_gammas(
     tiny = 1e-14 * max(float(np.abs(Ka).max()), np.finfo(float).tiny)
     if np.any(y <= tiny):
         j = int(np.flatnonzero(y <= tiny)[0])
-        raise ValueError(
+        raise InputError(
             f"direction gives (K @ direction)[{j}] = 0: output {j} is not excited by the correlated "
             "line, so no finite gamma satisfies (2.76)"
         )
@@ -301,12 +303,12 @@ def gamma_range_envelope(
     """
     Ka = _check_gain(K)
     if np.iscomplexobj(Ka):
-        raise ValueError("K must be real for gamma_range_envelope")
+        raise InputError("K must be real for gamma_range_envelope")
     if Ka.size > 9:
-        raise ValueError(f"K must have at most 9 entries for gamma_range_envelope, got {Ka.size}")
+        raise InputError(f"K must have at most 9 entries for gamma_range_envelope, got {Ka.size}")
     h = float(half_width)
     if not (h >= 0.0 and np.isfinite(h)):
-        raise ValueError(f"half_width must be finite and >= 0, got {half_width!r}")
+        raise InputError(f"half_width must be finite and >= 0, got {half_width!r}")
     los: list[float] = []
     his: list[float] = []
     for s in itertools.product((-1.0, 0.0, 1.0), repeat=Ka.size):

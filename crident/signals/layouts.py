@@ -342,7 +342,8 @@ def _unit_direction(direction: Sequence[complex] | None, m: int) -> np.ndarray:
             raise InputError(f"direction must have one entry per channel (size {m}), got size {v.size}")
     if not np.all(np.isfinite(v)):
         raise InputError(f"direction must be finite, got {direction!r}")
-    nrm = float(np.linalg.norm(v))
+    with np.errstate(over="ignore", invalid="ignore"):
+        nrm = float(np.linalg.norm(v))
     if nrm == 0.0:
         raise InputError("direction must not be the zero vector")
     if not math.isfinite(nrm):

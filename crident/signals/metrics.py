@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from crident.errors import InputError
+
 METRIC_KEYS = ("CF", "PIPS", "max_dx", "max", "min", "f")
 
 
@@ -37,13 +39,13 @@ def _as2d(x: Any, name: str = "x") -> tuple[np.ndarray, bool]:
     elif a.ndim == 2:
         a2, one = a, False
     else:
-        raise ValueError(f"{name} must have shape (N,) or (N, channels), got {a.shape}")
+        raise InputError(f"{name} must have shape (N,) or (N, channels), got {a.shape}")
     if a2.shape[0] < 2:
-        raise ValueError(f"{name} must hold at least 2 samples (one period), got {a2.shape[0]}")
+        raise InputError(f"{name} must hold at least 2 samples (one period), got {a2.shape[0]}")
     if a2.shape[1] < 1:
-        raise ValueError(f"{name} must have at least one channel, got shape {a.shape}")
+        raise InputError(f"{name} must have at least one channel, got shape {a.shape}")
     if not np.all(np.isfinite(a2)):
-        raise ValueError(f"{name} must be finite")
+        raise InputError(f"{name} must be finite")
     return a2, one
 
 
@@ -121,7 +123,7 @@ def friendliness_index(x: Any, tol: float = 0.0, periodic: bool = False) -> floa
         Percent, 100 for a constant sequence, 0 when the value changes at every sample.
     """
     if not (tol >= 0):
-        raise ValueError(f"tol must be >= 0, got {tol!r}")
+        raise InputError(f"tol must be >= 0, got {tol!r}")
     a, one = _as2d(x)
     d = a - np.roll(a, 1, axis=0) if periodic else np.diff(a, axis=0)
     nT = np.sum(np.abs(d) > tol, axis=0)
@@ -158,12 +160,12 @@ def _lags(lags: Any, N: int) -> np.ndarray:
     if np.isscalar(lags):
         L = int(lags)
         if L != lags or L < 0:
-            raise ValueError(f"lags must be an integer >= 0 (lags 0..L) or an array of integers, "
+            raise InputError(f"lags must be an integer >= 0 (lags 0..L) or an array of integers, "
                              f"got {lags!r}")
         return np.arange(L + 1)
     arr = np.asarray(lags)
     if arr.ndim != 1 or arr.size == 0 or not np.all(np.mod(arr, 1) == 0):
-        raise ValueError(f"lags must be a 1-D array of integers, got {lags!r}")
+        raise InputError(f"lags must be a 1-D array of integers, got {lags!r}")
     return arr.astype(int)
 
 
@@ -194,7 +196,7 @@ def autocorrelation(x: Any, lags: Any = 20, demean: bool = True) -> np.ndarray:
     b = a - a.mean(axis=0) if demean else a
     den = np.sum(b**2, axis=0)
     if np.any(den == 0):
-        raise ValueError("x must not have a zero (or, with demean, constant) channel: r_xx is undefined")
+        raise InputError("x must not have a zero (or, with demean, constant) channel: r_xx is undefined")
     r = np.array([np.sum(b * np.roll(b, int(t), axis=0), axis=0) for t in lg]) / den
     return r[:, 0] if one else r
 
@@ -222,9 +224,9 @@ def crosscorrelation(x: Any, y: Any, lags: Any = 20, demean: bool = True) -> np.
     a = np.asarray(x, dtype=float)
     b = np.asarray(y, dtype=float)
     if a.ndim != 1 or b.ndim != 1:
-        raise ValueError(f"x and y must be 1-D (one channel each), got shapes {a.shape} and {b.shape}")
+        raise InputError(f"x and y must be 1-D (one channel each), got shapes {a.shape} and {b.shape}")
     if a.shape != b.shape:
-        raise ValueError(f"x and y must have the same length, got {a.size} and {b.size}")
+        raise InputError(f"x and y must have the same length, got {a.size} and {b.size}")
     _as2d(a, "x")
     _as2d(b, "y")
     lg = _lags(lags, a.size)
@@ -232,16 +234,16 @@ def crosscorrelation(x: Any, y: Any, lags: Any = 20, demean: bool = True) -> np.
         a, b = a - a.mean(), b - b.mean()
     den = math.sqrt(float(np.sum(a**2)) * float(np.sum(b**2)))
     if den == 0:
-        raise ValueError("x and y must not be zero (or, with demean, constant): r_xy is undefined")
+        raise InputError("x and y must not be zero (or, with demean, constant): r_xy is undefined")
     return np.array([np.sum(a * np.roll(b, int(t))) for t in lg]) / den
 
 
 def _check_N_k(N: Any, k: Any) -> tuple[int, np.ndarray]:
     if isinstance(N, bool) or int(N) != N or int(N) < 2:
-        raise ValueError(f"N (number of samples) must be an integer >= 2, got {N!r}")
+        raise InputError(f"N (number of samples) must be an integer >= 2, got {N!r}")
     ka = np.asarray(k, dtype=float)
     if np.any(ka < 1) or np.any(ka >= int(N)) or np.any(np.mod(ka, 1) != 0):
-        raise ValueError(f"k (lag) must be an integer with 0 < k < N = {int(N)} (the bounds hold for k > 0), "
+        raise InputError(f"k (lag) must be an integer with 0 < k < N = {int(N)} (the bounds hold for k > 0), "
                          f"got {k!r}")
     return int(N), ka
 
@@ -276,7 +278,7 @@ def ccf_se_bound(N: int, k: Any) -> float | np.ndarray:
 def _check_T(T: Any) -> float:
     T = float(T)
     if not (T > 0 and math.isfinite(T)):
-        raise ValueError(f"T (sampling time, minutes) must be finite and > 0, got {T!r}")
+        raise InputError(f"T (sampling time, minutes) must be finite and > 0, got {T!r}")
     return T
 
 
@@ -326,7 +328,7 @@ def cross_power_spectrum(x: Any, y: Any, T: float) -> tuple[np.ndarray, np.ndarr
     a, one = _as2d(x, "x")
     b, _ = _as2d(y, "y")
     if a.shape != b.shape:
-        raise ValueError(f"x and y must have the same shape, got {a.shape} and {b.shape}")
+        raise InputError(f"x and y must have the same shape, got {a.shape} and {b.shape}")
     N = a.shape[0]
     P = np.fft.rfft(a, axis=0) * np.conj(np.fft.rfft(b, axis=0)) / N
     w = 2.0 * np.pi * np.arange(N // 2 + 1) / (N * T)
@@ -347,8 +349,8 @@ def snr_db(signal: Any, noise: Any) -> float | np.ndarray:
     a, one = _as2d(signal, "signal")
     b, _ = _as2d(noise, "noise")
     if a.shape != b.shape:
-        raise ValueError(f"signal and noise must have the same shape, got {a.shape} and {b.shape}")
+        raise InputError(f"signal and noise must have the same shape, got {a.shape} and {b.shape}")
     vn = np.var(b, axis=0)
     if np.any(vn == 0):
-        raise ValueError("noise must have nonzero variance in every channel")
+        raise InputError("noise must have nonzero variance in every channel")
     return _out(10.0 * np.log10(np.var(a, axis=0) / vn), one)
