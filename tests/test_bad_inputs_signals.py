@@ -40,7 +40,9 @@ from crident.signals import (
     zippered,
     zippered_design,
 )
+from crident.signals.gamma import gamma_range_envelope
 from crident.signals.limits import NS_MAX, check_seed, estimate_bytes, memory_budget
+from crident.signals.metrics import autocorrelation, ccf_se_bound, crest_factor, friendliness_index, power_spectrum
 from crident.signals.prbs import NR_GEN_MAX
 from crident.signals.prbs import estimate_bytes as prbs_estimate_bytes
 
@@ -147,6 +149,14 @@ CASES: list[tuple[str, Callable[[], Any], str]] = [
     # --- gamma
     ("gamma-K-nan", lambda: gamma_range([[1.0, NAN], [1.0, 2.0]]), r"\bK\b"),
     ("gamma-direction-inf", lambda: gamma_range([[1.0, 0.5], [1.0, 2.0]], direction=[INF, 1.0]), r"direction"),
+    ("gamma-half-width-str", lambda: gamma_range_envelope([[1.0, 0.5], [1.0, 2.0]], half_width="x"),
+     r"half_width"),
+    # --- metrics
+    ("metrics-lags-inf", lambda: autocorrelation(np.arange(10.0), lags=INF), r"lags"),
+    ("metrics-tol-str", lambda: friendliness_index([1.0, 2.0, 3.0], tol="a"), r"\btol\b"),
+    ("metrics-T-nan", lambda: power_spectrum(np.ones(8), NAN), r"\bT\b"),
+    ("metrics-x-nan", lambda: crest_factor([1.0, NAN, 2.0]), r"\bx\b"),
+    ("metrics-N-inf", lambda: ccf_se_bound(INF, 1), r"\bN\b"),
     # --- plants
     ("plant-K-nan", lambda: LinearPlant([[(NAN, 1.0, 0.0)]]), r"\bK\b"),
     ("plant-tau-zero", lambda: LinearPlant([[(1.0, 0.0, 0.0)]]), r"tau"),
@@ -315,6 +325,21 @@ def test_long_time_constant_plant_response_is_exact() -> None:
     z = np.exp(-2j * np.pi * np.array([1, 2]) / 64)
     np.testing.assert_allclose(H, 1e-100 * z / (1 - z), rtol=1e-9)
     assert power[0] == pytest.approx(np.sum(np.abs(H) ** 2), rel=1e-12)
+
+
+def test_gamma_range_is_scale_invariant_at_the_ends_of_the_float_range() -> None:
+    """gamma_j does not change under K -> c K: Model0 scaled by 1e306 or 1e-300 gives (2.78)."""
+    K = np.array([[87.8, -86.4], [108.2, -109.6]])
+    ref = gamma_range(K)
+    for c in (1e306, 1e-300):
+        np.testing.assert_allclose(gamma_range(c * K), ref, rtol=1e-12)
+    assert ref == pytest.approx((56.68, 88.60), abs=0.005)
+
+
+def test_modified_zippered_bands_omit_the_dropped_nyquist_line() -> None:
+    L = modified_zippered(2, 36, 1.0, 9)  # correlated line 3*6 = 18 = Ns/2
+    assert L.meta["nyquist"]["dropped"] == [18]
+    assert 18 not in L.meta["bands"]["primary"] and max(L.meta["bands"]["primary"]) == 17
 
 
 def test_zero_gain_plant_is_legal_but_check_excitation_names_the_dead_output() -> None:

@@ -76,7 +76,7 @@ from typing import Literal
 
 import numpy as np
 
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
 
 Center = Literal["geometric", "arithmetic", "harmonic"]
 _CENTERS = ("geometric", "arithmetic", "harmonic")
@@ -93,6 +93,19 @@ def _check_gain(K: object) -> np.ndarray:
     if not np.all(np.isfinite(Ka)):
         raise InputError("K must contain only finite values")
     return Ka
+
+
+def _unit_scale(Ka: np.ndarray) -> np.ndarray:
+    """``Ka`` times the power of two (an exact scaling) that puts ``max |K|`` in ``[0.5, 1)``, so that
+    ``K @ d``, the SVD and the products of the gamma rule neither overflow nor underflow for gains near
+    the ends of the float range (every quantity of this module is invariant under ``K -> c K``)."""
+    top = float(np.abs(Ka).max())
+    if top == 0.0:
+        return Ka
+    e = -int(np.frexp(top)[1])
+    if np.iscomplexobj(Ka):
+        return np.ldexp(Ka.real, e) + 1j * np.ldexp(Ka.imag, e)
+    return np.ldexp(Ka, e)
 
 
 def _check_direction(direction: object, m: int) -> np.ndarray:
@@ -151,7 +164,7 @@ def low_gain_direction(K: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
     numpy.ndarray
         Shape ``(m,)``, unit 2-norm.
     """
-    Ka = _check_gain(K)
+    Ka = _unit_scale(_check_gain(K))
     _, _, Vh = np.linalg.svd(Ka)
     v = np.conj(Vh[min(Ka.shape) - 1])
     first = v[np.flatnonzero(np.abs(v) > 1e-14 * np.abs(v).max())[0]]
@@ -197,6 +210,7 @@ def output_gammas(
     """
     Ka = _check_gain(K)
     n, m = Ka.shape
+    Ka = _unit_scale(Ka)  # gamma_j is invariant under K -> c K
     d = scaled_direction(_check_direction(direction, m))
     try:
         A = np.broadcast_to(np.asarray(uncorrelated_amplitude, dtype=float), (m,))
@@ -306,8 +320,8 @@ def gamma_range_envelope(
         raise InputError("K must be real for gamma_range_envelope")
     if Ka.size > 9:
         raise InputError(f"K must have at most 9 entries for gamma_range_envelope, got {Ka.size}")
-    h = float(half_width)
-    if not (h >= 0.0 and np.isfinite(h)):
+    h = require_finite("half_width", half_width)
+    if not h >= 0.0:
         raise InputError(f"half_width must be finite and >= 0, got {half_width!r}")
     los: list[float] = []
     his: list[float] = []

@@ -480,7 +480,7 @@ def modified_zippered(channels: int, Ns: int, T: float, ns: int, delta: int = 0,
     meta = {"ns": ns, "ns_prime": ns_p, "na": na, "na_prime": na_p if secondary == "modified" else na,
             "delta": delta, "gamma": gamma, "direction_re": v.real.tolist(), "direction_im": v.imag.tolist(),
             "hf": hf, "lf": lf, "secondary": secondary, "amplitude": A, "coefficient": mode,
-            "bands": {k: sorted(b) for k, b in bands.items()},
+            "bands": {k: sorted(i for i in b if 2 * i != Ns) for k, b in bands.items()},  # Nyquist: dropped
             "equation": "(2.60)-(2.63), (2.72)-(2.77)"}
     return _finish(Ns, T, m, lines, "modified-zippered", meta, sup)
 

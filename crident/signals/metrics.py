@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
+from crident.signals.limits import require_int
 
 METRIC_KEYS = ("CF", "PIPS", "max_dx", "max", "min", "f")
 
@@ -122,8 +123,7 @@ def friendliness_index(x: Any, tol: float = 0.0, periodic: bool = False) -> floa
     float or numpy.ndarray of shape (m,)
         Percent, 100 for a constant sequence, 0 when the value changes at every sample.
     """
-    if not (tol >= 0):
-        raise InputError(f"tol must be >= 0, got {tol!r}")
+    tol = require_finite("tol", tol, nonnegative=True)
     a, one = _as2d(x)
     d = a - np.roll(a, 1, axis=0) if periodic else np.diff(a, axis=0)
     nT = np.sum(np.abs(d) > tol, axis=0)
@@ -158,13 +158,17 @@ def signal_metrics(x: Any) -> list[dict[str, float]]:
 # --------------------------------------------------------------------------------- correlation
 def _lags(lags: Any, N: int) -> np.ndarray:
     if np.isscalar(lags):
-        L = int(lags)
-        if L != lags or L < 0:
+        try:
+            L = require_int("lags", lags, 0)
+        except InputError as exc:
             raise InputError(f"lags must be an integer >= 0 (lags 0..L) or an array of integers, "
-                             f"got {lags!r}")
+                             f"got {lags!r}") from exc
         return np.arange(L + 1)
-    arr = np.asarray(lags)
-    if arr.ndim != 1 or arr.size == 0 or not np.all(np.mod(arr, 1) == 0):
+    try:
+        arr = np.asarray(lags, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"lags must be a 1-D array of integers, got {lags!r}") from exc
+    if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)) or not np.all(np.mod(arr, 1) == 0):
         raise InputError(f"lags must be a 1-D array of integers, got {lags!r}")
     return arr.astype(int)
 
@@ -239,10 +243,12 @@ def crosscorrelation(x: Any, y: Any, lags: Any = 20, demean: bool = True) -> np.
 
 
 def _check_N_k(N: Any, k: Any) -> tuple[int, np.ndarray]:
-    if isinstance(N, bool) or int(N) != N or int(N) < 2:
-        raise InputError(f"N (number of samples) must be an integer >= 2, got {N!r}")
-    ka = np.asarray(k, dtype=float)
-    if np.any(ka < 1) or np.any(ka >= int(N)) or np.any(np.mod(ka, 1) != 0):
+    N = require_int("N (number of samples)", N, 2)
+    try:
+        ka = np.asarray(k, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"k (lag) must be an integer with 0 < k < N = {N}, got {k!r}") from exc
+    if not np.all(np.isfinite(ka)) or np.any(ka < 1) or np.any(ka >= int(N)) or np.any(np.mod(ka, 1) != 0):
         raise InputError(f"k (lag) must be an integer with 0 < k < N = {int(N)} (the bounds hold for k > 0), "
                          f"got {k!r}")
     return int(N), ka
@@ -276,8 +282,8 @@ def ccf_se_bound(N: int, k: Any) -> float | np.ndarray:
 
 # ------------------------------------------------------------------------------------ spectra
 def _check_T(T: Any) -> float:
-    T = float(T)
-    if not (T > 0 and math.isfinite(T)):
+    T = require_finite("T (sampling time, minutes)", T)
+    if not T > 0:
         raise InputError(f"T (sampling time, minutes) must be finite and > 0, got {T!r}")
     return T
 
