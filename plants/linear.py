@@ -93,6 +93,10 @@ def _split_delay(theta: float, T: float) -> tuple[int, float]:
     return int(d), float(f)
 
 
+_EXPM1_BELOW = 1e-3
+"""``T/tau`` below which the ZOH coefficients are computed by ``expm1`` (see :func:`zoh_term_coefficients`)."""
+
+
 def zoh_term_coefficients(K: float, tau: float, theta: float, T: float) -> tuple[float, float, float, int]:
     """Exact zero-order-hold coefficients of ``K exp(-theta s)/(tau s + 1)``.
 
@@ -121,9 +125,12 @@ def zoh_term_coefficients(K: float, tau: float, theta: float, T: float) -> tuple
     d, f = _split_delay(theta, T)
     a = math.exp(-T / tau)
     e = math.exp(-(T - f) / tau)
-    # 1 - e and e - a by expm1, exact to rounding also when T/tau is tiny (tau = 1e300 min)
-    b1 = -K * math.expm1(-(T - f) / tau)
-    b2 = K * e * -math.expm1(-f / tau)
+    # 1 - e and e - a lose digits (to 0 at tau = 1e300 min) when T/tau is tiny: there use expm1, which is
+    # exact to rounding; elsewhere keep the plain differences (accurate to 1e-13 above 1e-3, and
+    # bit-identical to earlier releases for the thesis plants)
+    x1, x2 = (T - f) / tau, f / tau
+    b1 = -K * math.expm1(-x1) if x1 < _EXPM1_BELOW else K * (1.0 - e)
+    b2 = 0.0 if f == 0.0 else (K * e * -math.expm1(-x2) if x2 < _EXPM1_BELOW else K * (e - a))
     return a, b1, b2, d
 
 
