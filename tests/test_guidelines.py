@@ -372,3 +372,24 @@ def test_shifted_fixed_Ns_must_be_multiple_of_m():
 
 def test_infeasible_error_is_value_error():
     assert issubclass(InfeasibleDesignError, ValueError)
+
+
+@pytest.mark.parametrize("tau_H", [74.0, 1e3, 1e5, 1e7, 1e9])
+@pytest.mark.parametrize("m", [1, 3])
+def test_prbs_guideline_and_generator_share_the_limit(tau_H, m):
+    """Every PRBS design fits the generator's size limit (nr <= NR_GEN_MAX, Ns <= NS_MAX) and reports
+    it; a request beyond it is refused with the limit inequality named, never with nr > 31."""
+    from crident.errors import InputError
+    from crident.signals.limits import NS_MAX
+    from crident.signals.prbs import NR_GEN_MAX, _check_size
+
+    try:
+        d = prbs_design(1.0, tau_H, 1.0, 3.0, m)
+    except InputError as exc:
+        assert "(limit) nr <= 31" in str(exc)
+        assert 2 * math.pi * 3.0 * tau_H / 2.8 > 2**NR_GEN_MAX - 1 or m * 5 * tau_H / 2.8 > 2**NR_GEN_MAX - 1
+        return
+    assert d.nr <= NR_GEN_MAX and d.Ns == (2**d.nr - 1) * d.switch_samples <= NS_MAX
+    names = {q.name.split(" (")[0]: q for q in d.inequalities}
+    assert names["(limit) nr <= 31"].holds and names["(limit) Ns <= 2**31 samples"].holds
+    _check_size(d.nr, d.switch_samples, m, budget=2**62)  # the generator accepts the size

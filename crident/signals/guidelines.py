@@ -484,8 +484,9 @@ def _multisine(kind: str, tau_L: Any, tau_H: Any, alpha: Any, beta: Any, m: Any,
             f"T = {T:.6g} puts the lines above the Nyquist frequency: {eq_t} T <= pi/w_high fails: "
             f"{T:.6g} > {math.pi / w_high:.6g}")
     if T is not None:
-        _limit(f"{eq_n} 2 pi {'m ' if c > 1 else ''}(1+delta)/(w_low T) <= Ns at T = {T:.6g} min",
-               ns_lower_bound(T) if w_low * T > 0 else math.inf, "T")
+        _limit(f"{eq_n} 2 pi {'m ' if c > 1 else ''}(1+delta)/(w_low T) <= Ns"
+               + (" and (2.95) m/(w_low T) <= Ns" if kind == "shifted" else "") + f" at T = {T:.6g} min",
+               ns_lower_bound(T) if w_low * T > 0 else math.inf, "T, m, delta")
 
     if T is None and Ns is None:
         T = round_down_to_grid(_t_bound(ns_band, w_low, w_high, d))

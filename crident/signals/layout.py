@@ -179,6 +179,19 @@ class Layout:
         Name of the constructor that made it (``"zippered"``, ``"shifted"``, ...).
     meta : dict
         Design parameters (``ns``, ``delta``, ``gamma``, ``direction``, ...), JSON-ready.
+
+    Notes
+    -----
+    **No Nyquist line.**  Every line lies on ``1 <= index < Ns/2``.  For even ``Ns`` the harmonic
+    ``Ns/2`` can carry only ``A cos(phi) cos(pi k)``: the samples would hold ``A |cos(phi)|`` while the
+    layout (and ``signal.json``) states ``A``, and an optimiser moving ``phi`` would change the line's
+    power.  A layout holding such a line is refused with an :class:`~crident.errors.InputError` that
+    names the line and this rule; the constructors of :mod:`crident.signals.layouts` drop it and record
+    ``meta["nyquist"] = {"dropped": [Ns/2], "role": [...], "reason": ...}``.
+
+    Every number is validated: ``Ns`` an integer in ``2 .. 2**31``
+    (:data:`~crident.signals.limits.NS_MAX`), ``T`` finite and ``> 0``, amplitudes, offsets, bounds,
+    phases, scales and factors finite (an :class:`~crident.errors.InputError` naming the parameter).
     """
 
     Ns: int
