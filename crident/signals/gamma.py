@@ -76,6 +76,8 @@ from typing import Literal
 
 import numpy as np
 
+from crident.errors import InputError, require_finite
+
 Center = Literal["geometric", "arithmetic", "harmonic"]
 _CENTERS = ("geometric", "arithmetic", "harmonic")
 
@@ -85,12 +87,25 @@ def _check_gain(K: object) -> np.ndarray:
         Ka = np.asarray(K)
         Ka = Ka.astype(complex if np.iscomplexobj(Ka) else float)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"K must be a numeric 2-D array (n outputs x m inputs), got {K!r}") from exc
+        raise InputError(f"K must be a numeric 2-D array (n outputs x m inputs), got {K!r}") from exc
     if Ka.ndim != 2 or Ka.shape[0] < 1 or Ka.shape[1] < 1:
-        raise ValueError(f"K must be a non-empty 2-D array (n outputs x m inputs), got shape {Ka.shape}")
+        raise InputError(f"K must be a non-empty 2-D array (n outputs x m inputs), got shape {Ka.shape}")
     if not np.all(np.isfinite(Ka)):
-        raise ValueError("K must contain only finite values")
+        raise InputError("K must contain only finite values")
     return Ka
+
+
+def _unit_scale(Ka: np.ndarray) -> np.ndarray:
+    """``Ka`` times the power of two (an exact scaling) that puts ``max |K|`` in ``[0.5, 1)``, so that
+    ``K @ d``, the SVD and the products of the gamma rule neither overflow nor underflow for gains near
+    the ends of the float range (every quantity of this module is invariant under ``K -> c K``)."""
+    top = float(np.abs(Ka).max())
+    if top == 0.0:
+        return Ka
+    e = -int(np.frexp(top)[1])
+    if np.iscomplexobj(Ka):
+        return np.ldexp(Ka.real, e) + 1j * np.ldexp(Ka.imag, e)
+    return np.ldexp(Ka, e)
 
 
 def _check_direction(direction: object, m: int) -> np.ndarray:
@@ -98,13 +113,13 @@ def _check_direction(direction: object, m: int) -> np.ndarray:
         d = np.asarray(direction)
         d = d.astype(complex if np.iscomplexobj(d) else float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"direction must be a numeric vector of length m, got {direction!r}") from exc
+        raise InputError(f"direction must be a numeric vector of length m, got {direction!r}") from exc
     if d.shape != (m,):
-        raise ValueError(f"direction must have length m = K.shape[1] = {m}, got shape {d.shape}")
+        raise InputError(f"direction must have length m = K.shape[1] = {m}, got shape {d.shape}")
     if not np.all(np.isfinite(d)):
-        raise ValueError("direction must contain only finite values")
+        raise InputError("direction must contain only finite values")
     if not np.any(d != 0):
-        raise ValueError("direction must be nonzero (it defines the correlated input direction)")
+        raise InputError("direction must be nonzero (it defines the correlated input direction)")
     return d
 
 
@@ -149,7 +164,7 @@ def low_gain_direction(K: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
     numpy.ndarray
         Shape ``(m,)``, unit 2-norm.
     """
-    Ka = _check_gain(K)
+    Ka = _unit_scale(_check_gain(K))
     _, _, Vh = np.linalg.svd(Ka)
     v = np.conj(Vh[min(Ka.shape) - 1])
     first = v[np.flatnonzero(np.abs(v) > 1e-14 * np.abs(v).max())[0]]
@@ -195,17 +210,18 @@ def output_gammas(
     """
     Ka = _check_gain(K)
     n, m = Ka.shape
+    Ka = _unit_scale(Ka)  # gamma_j is invariant under K -> c K
     d = scaled_direction(_check_direction(direction, m))
     try:
         A = np.broadcast_to(np.asarray(uncorrelated_amplitude, dtype=float), (m,))
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             f"uncorrelated_amplitude must be a scalar or have length m = {m}, got {uncorrelated_amplitude!r}"
         ) from exc
     if not np.all(np.isfinite(A)) or np.any(A <= 0):
-        raise ValueError(f"uncorrelated_amplitude must be finite and > 0, got {A.tolist()}")
+        raise InputError(f"uncorrelated_amplitude must be finite and > 0, got {A.tolist()}")
     if center not in _CENTERS:
-        raise ValueError(f"center must be one of {_CENTERS}, got {center!r}")
+        raise InputError(f"center must be one of {_CENTERS}, got {center!r}")
     amp = np.abs(Ka) * A[None, :]  # uncorrelated output amplitudes |K_jc| A_c, shape (n, m)
     if center == "geometric":
         num = np.prod(amp, axis=1) ** (1.0 / m)
@@ -218,7 +234,7 @@ def output_gammas(
     tiny = 1e-14 * max(float(np.abs(Ka).max()), np.finfo(float).tiny)
     if np.any(y <= tiny):
         j = int(np.flatnonzero(y <= tiny)[0])
-        raise ValueError(
+        raise InputError(
             f"direction gives (K @ direction)[{j}] = 0: output {j} is not excited by the correlated "
             "line, so no finite gamma satisfies (2.76)"
         )
@@ -301,12 +317,12 @@ def gamma_range_envelope(
     """
     Ka = _check_gain(K)
     if np.iscomplexobj(Ka):
-        raise ValueError("K must be real for gamma_range_envelope")
+        raise InputError("K must be real for gamma_range_envelope")
     if Ka.size > 9:
-        raise ValueError(f"K must have at most 9 entries for gamma_range_envelope, got {Ka.size}")
-    h = float(half_width)
-    if not (h >= 0.0 and np.isfinite(h)):
-        raise ValueError(f"half_width must be finite and >= 0, got {half_width!r}")
+        raise InputError(f"K must have at most 9 entries for gamma_range_envelope, got {Ka.size}")
+    h = require_finite("half_width", half_width)
+    if not h >= 0.0:
+        raise InputError(f"half_width must be finite and >= 0, got {half_width!r}")
     los: list[float] = []
     his: list[float] = []
     for s in itertools.product((-1.0, 0.0, 1.0), repeat=Ka.size):
