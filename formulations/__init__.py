@@ -1,18 +1,31 @@
 """Declarative optimization models assembled from blocks.
 
-A :class:`Formulation` is an ordered set of blocks: a signal block that holds the decision variables
-(:class:`Multisine`), predictor blocks that publish further signals (:class:`LinearSteadyState`,
-:class:`Recursion`), one objective block (:class:`CrestFactor`, :class:`PeakAmplitude`,
-:class:`LpCrestFactor`) and limit blocks (:class:`AmplitudeLimit`, :class:`MoveLimit`).  Every block
-is written once against the small algebra of :mod:`crident.formulations.algebra`, so the same model
-builds into numpy (evaluation, verification), CasADi (Ipopt) and Pyomo.
+A :class:`Formulation` is a set of blocks connected by signal names (each block ``reads`` and
+``publishes`` signals; the set is built in dependency order): a signal block that holds the decision
+variables (:class:`Multisine`), predictor blocks that publish further signals
+(:class:`LinearSteadyState`, :class:`Gain`, :class:`Recursion`, the composite :class:`ClosedLoop`),
+one objective block (:class:`CrestFactor`, :class:`PeakAmplitude`, :class:`LpCrestFactor`) and limit
+blocks (:class:`AmplitudeLimit`, :class:`MoveLimit`).  Every block is written once against the small
+algebra of :mod:`crident.formulations.algebra`, so the same model builds into numpy (evaluation,
+verification), CasADi (Ipopt) and Pyomo.
 """
 
-from crident.formulations.algebra import CasadiOps, Context, NumpyOps, PyomoOps, SignalInfo
+from crident.formulations.algebra import (
+    CasadiOps,
+    Context,
+    LineForm,
+    NumpyOps,
+    Ops,
+    PyomoOps,
+    SignalInfo,
+)
 from crident.formulations.blocks import (
     AmplitudeLimit,
     Block,
+    ClosedLoop,
+    Composite,
     CrestFactor,
+    Gain,
     LinearSteadyState,
     LpCrestFactor,
     MoveLimit,
@@ -27,15 +40,20 @@ __all__ = [
     "AmplitudeLimit",
     "Block",
     "CasadiOps",
+    "ClosedLoop",
+    "Composite",
     "Context",
     "CrestFactor",
     "Evaluation",
     "Formulation",
+    "Gain",
+    "LineForm",
     "LinearSteadyState",
     "LpCrestFactor",
     "MoveLimit",
     "Multisine",
     "NumpyOps",
+    "Ops",
     "PeakAmplitude",
     "PyomoOps",
     "Recursion",

@@ -2,29 +2,45 @@
 
 A block builds its part of a model through a :class:`Context`, which hands out decision variables,
 keeps named signals (arrays of shape ``(N, channels)``) and collects constraints and the objective.
-The context delegates the few operations blocks need to an *ops* realisation:
+Every operation that depends on the backend is a method of an :class:`Ops` realisation:
 
 ``NumpyOps``
     plain ``numpy`` arrays: evaluation at a point, initial points and the verification of a solution
     against the model's own constraints;
 ``CasadiOps``
-    CasADi ``MX`` expressions: the expression graph handed to Ipopt (exact derivatives), and the
-    source of the linear structure read off for Clarabel;
+    CasADi ``MX`` (or ``SX``) expressions: the expression graph handed to Ipopt (exact derivatives), and
+    the source of the linear structure read off for Clarabel;
 ``PyomoOps``
-    ``numpy`` object arrays of Pyomo expressions inside one Pyomo ``Block`` per constraint block.
+    ``numpy`` object arrays of Pyomo expressions inside one (nested) Pyomo ``Block`` per block.
 
-Operations on signals use ordinary arithmetic (``+ - *`` and ``@`` with constant matrices), which all
-three realisations support; the functions below (``cos``, ``sqrt``, ``roll``, ``hstack`` ...) cover the
-rest.  A block that sticks to these works with every backend.
+The contract: the backend hooks (:meth:`Ops.declare_variable`, :meth:`Ops.begin_block`,
+:meth:`Ops.declare_constraint`, :meth:`Ops.const`) and every function a block may use beyond ``+ - *``
+(``cos``, ``exp``, ``matmul``, ``rmatmul``, ``mul``, ``synthesize`` ...) are methods of :class:`Ops`,
+implemented by every realisation.  Where the numpy realisation takes a fast path (the FFT synthesis of
+per-line signals) it is the numpy implementation of the same method, tested to agree with the symbolic
+one (``tests/test_algebra.py``).  A block that sticks to these works with every backend.
+
+Per-line coefficient form
+-------------------------
+Signals that are multisines on known lines carry a :class:`LineForm` in their :class:`SignalInfo`:
+channel ``c`` is ``Re sum_l coef[l, c] (w_cos[l] + j w_sin[l]) exp(j 2 pi i_l k / Ns)``, with ``w =
+[w_cos; w_sin]`` (``2 n`` entries, an expression of the realisation) shared by every signal derived from
+the same multisine and ``coef`` a constant complex ``(n, channels)`` array.  A linear block maps the
+form to its output by multiplying ``coef`` (:class:`~crident.formulations.blocks.LinearSteadyState`,
+:class:`~crident.formulations.blocks.Gain`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
+
+from crident.errors import InputError
 
 
 @dataclass
@@ -64,22 +80,174 @@ class ConstraintSpec:
         return self.kind in ("soc", "psd")
 
 
+def synthesize_lines(indices: np.ndarray, Ns: int, coef: np.ndarray) -> np.ndarray:
+    """``x_c(k) = Re sum_l coef_lc exp(j 2 pi i_l k / Ns)`` for ``k = 0 .. Ns-1``, by one inverse FFT.
+
+    Parameters
+    ----------
+    indices : numpy.ndarray
+        Harmonic index of every line, shape ``(n,)``, ``1 <= i_l <= Ns/2`` (lines may share an index).
+    Ns : int
+        Samples per period.
+    coef : numpy.ndarray
+        Complex coefficient of every line on every channel, shape ``(n, m)`` (signal units).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(Ns, m)``.  Equal (to rounding) to the sum of cosines, the Nyquist line included.
+    """
+    coef = np.asarray(coef, dtype=complex)
+    indices = np.asarray(indices, dtype=int)
+    X = np.zeros((Ns // 2 + 1, coef.shape[1]), dtype=complex)
+    nyq = 2 * indices == Ns
+    np.add.at(X, indices, np.where(nyq, 1.0, 0.5)[:, None] * Ns * coef)
+    if np.any(nyq):
+        X[Ns // 2] = X[Ns // 2].real
+    return np.fft.irfft(X, n=Ns, axis=0)
+
+
+def line_basis(indices: np.ndarray, Ns: int) -> np.ndarray:
+    """``E[k, l] = exp(j 2 pi i_l k / Ns)``, shape ``(Ns, n)`` (the synthesis basis of the lines)."""
+    k = np.arange(Ns)
+    return np.exp(1j * 2.0 * np.pi * np.outer(k, np.asarray(indices, dtype=float)) / Ns)
+
+
+@dataclass
+class LineForm:
+    """Per-line coefficient form of a signal (see the module notes).
+
+    Attributes
+    ----------
+    indices : numpy.ndarray
+        Harmonic index of every line, shape ``(n,)`` (lines may share an index).
+    Ns : int
+        Samples per period.
+    T : float
+        Sampling time (time units of the plant).
+    w : Any
+        The shared vector ``[w_cos; w_sin]`` of the realisation, shape ``(2 n, 1)``; for a multisine
+        ``[a cos(phi); a sin(phi)]`` (scales ``a``, phases ``phi``).
+    coef : numpy.ndarray
+        Complex ``(n, channels)``: channel ``c`` carries ``coef[l, c] (w_cos[l] + j w_sin[l])`` on line
+        ``l``.
+    roles : tuple of str, optional
+        The role of every line (``"primary"``, ...) when known (kept for layouts built from the form).
+    scales : numpy.ndarray, optional
+        ``|w_l|`` (shape ``(n,)``) when the amplitudes are constants of the model (no free scale), so
+        that the power of a channel is fixed when no two lines share a harmonic.
+    """
+
+    indices: np.ndarray
+    Ns: int
+    T: float
+    w: Any
+    coef: np.ndarray
+    roles: tuple[str, ...] | None = None
+    scales: np.ndarray | None = None
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_lines(self) -> int:
+        return int(np.asarray(self.indices).size)
+
+    @property
+    def channels(self) -> int:
+        return int(self.coef.shape[1])
+
+    def mapped(self, K: np.ndarray) -> LineForm:
+        """The form of the output of a per-line linear map: ``K`` of shape ``(n, p, channels)``
+        (``out_l = K_l x_l``), or a constant ``(p, channels)`` matrix for every line."""
+        K = np.asarray(K)
+        if K.ndim == 2:
+            coef = self.coef @ K.T
+        else:
+            coef = np.einsum("lpc,lc->lp", K, self.coef)
+        return LineForm(self.indices, self.Ns, self.T, self.w, coef, self.roles, self.scales)
+
+    def with_w(self, w: Any) -> LineForm:
+        """The same lines and coefficients on another shared vector ``w`` (the synthesis matrices,
+        which depend only on the lines and ``coef``, are shared)."""
+        return LineForm(self.indices, self.Ns, self.T, w, self.coef, self.roles, self.scales, self._cache)
+
+    @property
+    def unique_harmonics(self) -> bool:
+        """True when no two lines share a harmonic index."""
+        return int(np.unique(np.asarray(self.indices)).size) == self.n_lines
+
+    def fixed_rms(self) -> np.ndarray | None:
+        """The rms per channel when it is a constant of the model (fixed scales, one line per harmonic),
+        else ``None``."""
+        if self.scales is None or not self.unique_harmonics:
+            return None
+        return self.power(self.scales)
+
+    def matrices(self) -> list[sp.csr_matrix]:
+        """Per channel the sparse ``(Ns, 2 n)`` matrix ``M_c`` with ``x_c = M_c w`` (built once per form
+        and shared by :meth:`with_w`)."""
+        if "matrices" not in self._cache:
+            E = line_basis(self.indices, self.Ns)
+            mats = []
+            for c in range(self.channels):
+                Z = E * self.coef[:, c][None, :]
+                mats.append(sp.csr_matrix(np.hstack([Z.real, -Z.imag])))
+            self._cache["matrices"] = mats
+        return self._cache["matrices"]
+
+    def power(self, scales: np.ndarray) -> np.ndarray:
+        """rms per channel when the line ``l`` has amplitude ``scales[l]`` (phases do not matter when no
+        two lines share a harmonic)."""
+        nyq = np.where(2 * np.asarray(self.indices) == self.Ns, 2.0, 1.0)
+        return np.sqrt(0.5 * np.sum(np.abs(self.coef * np.asarray(scales)[:, None]) ** 2 * nyq[:, None], axis=0))
+
+
 @dataclass
 class SignalInfo:
-    """What is known of a signal without solving: channel names and, for signals of fixed power, the
-    rms per channel (a constant of the model)."""
+    """What is known of a signal without solving.
+
+    Attributes
+    ----------
+    channels : list of str
+        Channel names.
+    rms : numpy.ndarray, optional
+        For signals of fixed power, the rms per channel (a constant of the model).
+    lines : LineForm, optional
+        The per-line coefficient form, for signals that are multisines on known lines.
+    """
 
     channels: list[str]
     rms: np.ndarray | None = None
-    meta: dict[str, Any] = field(default_factory=dict)
+    lines: LineForm | None = None
 
 
 class Ops:
-    """Operations a block may use beyond arithmetic; realised per backend."""
+    """Operations a block may use beyond arithmetic, and the backend hooks; realised per backend.
+
+    Every public method is implemented (or inherited from a generic implementation written on the
+    others) by every realisation; ``tests/test_algebra.py`` enumerates them and compares the
+    realisations at random points.
+    """
 
     name = "abstract"
     order = "C"  # entry order of flatten(): "C" row-major, "F" column-major
 
+    # ---- backend hooks
+    def declare_variable(self, ctx: Context, spec: VariableSpec) -> Any:  # pragma: no cover - interface
+        """Create the variable ``spec`` in the backend; returns its column expression ``(size, 1)``."""
+        raise NotImplementedError
+
+    def begin_block(self, ctx: Context, name: str) -> None:
+        """Start the part of the model of block ``name`` (a dotted path for nested blocks)."""
+
+    def declare_constraint(self, ctx: Context, spec: ConstraintSpec) -> None:
+        """Hand the constraint family ``spec`` to the backend (nothing to do for numpy and CasADi, whose
+        families are read off the context)."""
+
+    def const(self, a: Any) -> Any:
+        """A constant in the realisation's own type (CasADi ``DM``; float arrays otherwise)."""
+        return np.asarray(a, dtype=float)
+
+    # ---- elementwise functions
     def cos(self, x: Any) -> Any:  # pragma: no cover - interface
         raise NotImplementedError
 
@@ -89,6 +257,17 @@ class Ops:
     def sqrt(self, x: Any) -> Any:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def exp(self, x: Any) -> Any:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def tanh(self, x: Any) -> Any:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def mul(self, x: Any, y: Any) -> Any:
+        """Elementwise product of two expressions of the same shape (e.g. two signals)."""
+        return x * y
+
+    # ---- shapes
     def hstack(self, cols: Sequence[Any]) -> Any:  # pragma: no cover - interface
         raise NotImplementedError
 
@@ -110,9 +289,11 @@ class Ops:
         return self.rows(x, idx)
 
     def nrows(self, x: Any) -> int:
+        """Number of rows of a 2-D expression."""
         return int(x.shape[0])
 
     def ncols(self, x: Any) -> int:
+        """Number of columns of a 2-D expression."""
         return int(x.shape[1])
 
     def sum_rows(self, x: Any) -> Any:  # pragma: no cover - interface
@@ -124,15 +305,96 @@ class Ops:
         used for constraint families, whose entry order is the backend's own."""
         raise NotImplementedError
 
-    def matmul(self, M: np.ndarray, x: Any) -> Any:
-        """Constant matrix times expression."""
+    # ---- linear maps
+    def matmul(self, M: np.ndarray | sp.spmatrix, x: Any) -> Any:
+        """Constant matrix (dense or sparse) times expression: ``M @ x``."""
         return M @ x
+
+    def rmatmul(self, x: Any, M: np.ndarray) -> Any:
+        """Expression times constant matrix: ``x @ M`` (e.g. a static gain on every sample)."""
+        return np.asarray(x) @ np.asarray(M, dtype=float)
+
+    # ---- per-line forms
+    def split_lines(self, form: LineForm) -> tuple[Any, Any]:
+        """Real and imaginary parts of the per-line complex amplitudes ``X[l, c] = coef[l, c] (w_cos[l]
+        + j w_sin[l])`` of a line form: two ``(n, channels)`` expressions."""
+        n = form.n_lines
+        wc, ws = form.w[0:n, :], form.w[n : 2 * n, :]
+        re, im = [], []
+        for c in range(form.channels):
+            a = self.const(form.coef[:, c].real.reshape(-1, 1))
+            b = self.const(form.coef[:, c].imag.reshape(-1, 1))
+            re.append(a * wc - b * ws)
+            im.append(a * ws + b * wc)
+        return self.hstack(re), self.hstack(im)
+
+    def line_product(self, K: np.ndarray, re: Any, im: Any) -> tuple[Any, Any]:
+        """Per-line complex matrix product ``out_l = K_l x_l`` on split amplitudes.
+
+        ``K`` is complex ``(n, p, q)``, ``re`` and ``im`` are ``(n, q)`` expressions (the real and
+        imaginary parts of ``x``); returns the parts of ``out`` (``(n, p)`` each)."""
+        K = np.asarray(K, dtype=complex)
+        n, p, q = K.shape
+        ore, oim = [], []
+        for i in range(p):
+            sr: Any = 0.0
+            si: Any = 0.0
+            for j in range(q):
+                a = self.const(K[:, i, j].real.reshape(-1, 1))
+                b = self.const(K[:, i, j].imag.reshape(-1, 1))
+                xr, xi = self.column(re, j), self.column(im, j)
+                sr = sr + (a * xr - b * xi)
+                si = si + (a * xi + b * xr)
+            ore.append(sr)
+            oim.append(si)
+        return self.hstack(ore), self.hstack(oim)
+
+    def synthesize(self, form: LineForm) -> Any:
+        """The samples ``(Ns, channels)`` of a signal in line form (symbolic: ``M_c w`` per channel)."""
+        return self.hstack([self.matmul(M, form.w) for M in form.matrices()])
+
+    def synthesize_split(self, indices: np.ndarray, Ns: int, re: Any, im: Any) -> Any:
+        """The samples ``(Ns, m)`` of ``x_c(k) = Re sum_l (re[l, c] + j im[l, c]) exp(j 2 pi i_l k / Ns)``
+        for split per-line amplitudes ``re``, ``im`` (``(n, m)`` expressions)."""
+        E = line_basis(indices, Ns)
+        Er, Ei = E.real, -E.imag
+        cols = [self.matmul(Er, self.column(re, c)) + self.matmul(Ei, self.column(im, c))
+                for c in range(self.ncols(re))]
+        return self.hstack(cols)
+
+
+def _dense_or_sparse(M: Any) -> Any:
+    return M.toarray() if sp.issparse(M) else np.asarray(M, dtype=float)
 
 
 class NumpyOps(Ops):
     """Realisation on ``numpy`` arrays (evaluation and verification)."""
 
     name = "numpy"
+
+    def declare_variable(self, ctx: Context, spec: VariableSpec) -> Any:
+        """Value of the variable from ``ctx.values``, else from its initialiser (stored back)."""
+        if ctx.values is not None and spec.name in ctx.values:
+            v = np.asarray(ctx.values[spec.name], dtype=float).reshape(-1)
+            if v.shape != (spec.size,):
+                raise InputError(f"value of variable {spec.name!r} must have {spec.size} entries, got {v.shape}")
+        else:
+            if ctx.rng is None:
+                raise InputError(f"no value given for variable {spec.name!r}")
+            init = spec.init
+            if callable(init):
+                v = np.asarray(init(ctx.rng, ctx), dtype=float).reshape(-1)
+            elif init is None:
+                lo = np.where(np.isfinite(spec.lb), spec.lb, np.nan)
+                hi = np.where(np.isfinite(spec.ub), spec.ub, np.nan)
+                v = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.where(np.isfinite(lo), lo, 0))
+                v = np.where(np.isnan(v), np.where(np.isfinite(hi), hi, 0.0), v)
+            else:
+                v = np.broadcast_to(np.asarray(init, dtype=float), (spec.size,)).copy()
+            v = np.clip(v, spec.lb, spec.ub)
+            if ctx.values is not None:
+                ctx.values[spec.name] = v
+        return v.reshape(-1, 1)
 
     def cos(self, x: Any) -> Any:
         return np.cos(x)
@@ -143,17 +405,33 @@ class NumpyOps(Ops):
     def sqrt(self, x: Any) -> Any:
         return np.sqrt(x)
 
+    def exp(self, x: Any) -> Any:
+        return np.exp(x)
+
+    def tanh(self, x: Any) -> Any:
+        return np.tanh(x)
+
     def hstack(self, cols: Sequence[Any]) -> Any:
-        return np.hstack([np.asarray(c).reshape(np.shape(c)[0], -1) for c in cols])
+        return np.hstack([np.asarray(c, dtype=float).reshape(np.shape(c)[0], -1) for c in cols])
 
     def vstack(self, rows: Sequence[Any]) -> Any:
-        return np.vstack(rows)
+        return np.vstack([np.asarray(r, dtype=float) for r in rows])
 
     def sum_rows(self, x: Any) -> Any:
         return np.sum(x, axis=0, keepdims=True)
 
     def flatten(self, x: Any) -> Any:
         return np.asarray(x, dtype=float).reshape(-1)
+
+    def synthesize(self, form: LineForm) -> Any:
+        """By one inverse FFT: ``O(Ns log Ns)`` time and ``O(Ns m)`` memory (no synthesis matrix)."""
+        w = np.asarray(form.w, dtype=float).reshape(-1)
+        n = form.n_lines
+        return synthesize_lines(form.indices, form.Ns, form.coef * (w[:n] + 1j * w[n:])[:, None])
+
+    def synthesize_split(self, indices: np.ndarray, Ns: int, re: Any, im: Any) -> Any:
+        """By one inverse FFT."""
+        return synthesize_lines(indices, Ns, np.asarray(re, dtype=float) + 1j * np.asarray(im, dtype=float))
 
 
 class CasadiOps(Ops):
@@ -165,8 +443,17 @@ class CasadiOps(Ops):
     def __init__(self, symbolic: str = "MX") -> None:
         import casadi as ca
 
+        if symbolic not in ("MX", "SX"):
+            raise InputError(f"CasadiOps symbolic must be 'MX' or 'SX', got {symbolic!r}")
         self.ca = ca
         self.sym = getattr(ca, symbolic)
+
+    def declare_variable(self, ctx: Context, spec: VariableSpec) -> Any:
+        """A symbol named after the variable's full (dotted) name."""
+        return self.sym.sym(spec.name, spec.size, 1)
+
+    def const(self, a: Any) -> Any:
+        return self.ca.DM(np.asarray(a, dtype=float))
 
     def cos(self, x: Any) -> Any:
         return self.ca.cos(x)
@@ -176,6 +463,12 @@ class CasadiOps(Ops):
 
     def sqrt(self, x: Any) -> Any:
         return self.ca.sqrt(x)
+
+    def exp(self, x: Any) -> Any:
+        return self.ca.exp(x)
+
+    def tanh(self, x: Any) -> Any:
+        return self.ca.tanh(x)
 
     def hstack(self, cols: Sequence[Any]) -> Any:
         return self.ca.horzcat(*cols)
@@ -194,31 +487,31 @@ class CasadiOps(Ops):
             return x
         return self.ca.vertcat(x[n - s :, :], x[: n - s, :])
 
-    def nrows(self, x: Any) -> int:
-        return int(x.shape[0])
-
-    def ncols(self, x: Any) -> int:
-        return int(x.shape[1])
-
     def sum_rows(self, x: Any) -> Any:
         return self.ca.sum1(x)
 
     def flatten(self, x: Any) -> Any:
         return self.ca.vec(x)
 
-    def matmul(self, M: np.ndarray, x: Any) -> Any:
-        import scipy.sparse as sp
-
+    def _dm(self, M: Any) -> Any:
         if sp.issparse(M):
-            M = M.tocsc()
-            Mc = self.ca.DM(self.ca.Sparsity(M.shape[0], M.shape[1], M.indptr, M.indices), M.data)
-        else:
-            Mc = self.ca.DM(np.asarray(M, dtype=float))
-        return self.ca.mtimes(Mc, x)
+            M = sp.csc_matrix(M)
+            return self.ca.DM(self.ca.Sparsity(M.shape[0], M.shape[1], M.indptr, M.indices), M.data)
+        return self.ca.DM(np.asarray(M, dtype=float))
+
+    def matmul(self, M: np.ndarray | sp.spmatrix, x: Any) -> Any:
+        return self.ca.mtimes(self._dm(M), x)
+
+    def rmatmul(self, x: Any, M: np.ndarray) -> Any:
+        return self.ca.mtimes(x, self._dm(M))
 
 
 class PyomoOps(Ops):
-    """Realisation on ``numpy`` object arrays of Pyomo expressions."""
+    """Realisation on ``numpy`` object arrays of Pyomo expressions, one nested Pyomo ``Block`` per block.
+
+    The build's ``backend`` dict holds the ``ConcreteModel`` under ``"model"``; the blocks created are
+    kept under ``"blocks"`` by their dotted names.
+    """
 
     name = "pyomo"
 
@@ -229,6 +522,51 @@ class PyomoOps(Ops):
         self._cos = np.frompyfunc(pyo.cos, 1, 1)
         self._sin = np.frompyfunc(pyo.sin, 1, 1)
         self._sqrt = np.frompyfunc(pyo.sqrt, 1, 1)
+        self._exp = np.frompyfunc(pyo.exp, 1, 1)
+        self._tanh = np.frompyfunc(pyo.tanh, 1, 1)
+
+    def begin_block(self, ctx: Context, name: str) -> None:
+        """Create the Pyomo ``Block`` of ``name``; ``a.b`` is the sub-``Block`` ``b`` of block ``a``."""
+        model = ctx.backend["model"]
+        blocks = ctx.backend.setdefault("blocks", {})
+        parent, path = model, ""
+        for part in name.split("."):
+            path = f"{path}.{part}" if path else part
+            if path not in blocks:
+                blk = self.pyo.Block(concrete=True)
+                parent.add_component(part, blk)
+                blocks[path] = blk
+            parent = blocks[path]
+
+    @staticmethod
+    def _local(full: str, block: str) -> str:
+        return full[len(block) + 1 :] if block else full
+
+    def declare_variable(self, ctx: Context, spec: VariableSpec) -> Any:
+        """A Pyomo ``Var`` indexed ``0 .. size-1`` in the block's Pyomo ``Block``."""
+        pyo = self.pyo
+        owner = ctx.backend["blocks"][spec.block] if spec.block else ctx.backend["model"]
+        lb = [None if not np.isfinite(b) else float(b) for b in spec.lb]
+        ub = [None if not np.isfinite(b) else float(b) for b in spec.ub]
+        start = np.clip(0.0, spec.lb, spec.ub)
+        var = pyo.Var(range(spec.size), bounds=lambda m, i: (lb[i], ub[i]), initialize=lambda m, i: float(start[i]))
+        owner.add_component(self._local(spec.name, spec.block), var)
+        return np.array([[var[i]] for i in range(spec.size)], dtype=object)
+
+    def declare_constraint(self, ctx: Context, spec: ConstraintSpec) -> None:
+        """A Pyomo ``Constraint`` indexed ``0 .. size-1`` (``<=`` or ``==``) in the block's ``Block``."""
+        if spec.conic:
+            raise InputError(f"constraint family {spec.name!r} is a cone ({spec.kind}): the Pyomo realisation "
+                             "takes only equalities and inequalities")
+        pyo = self.pyo
+        owner = ctx.backend["blocks"][spec.block] if spec.block else ctx.backend["model"]
+        lhs = spec.lhs
+        b = spec.bound
+        if spec.kind == "le":
+            con = pyo.Constraint(range(spec.size), rule=lambda m, i: lhs[i] <= float(b[i]))
+        else:
+            con = pyo.Constraint(range(spec.size), rule=lambda m, i: lhs[i] == float(b[i]))
+        owner.add_component(self._local(spec.name, spec.block), con)
 
     def cos(self, x: Any) -> Any:
         return self._cos(x)
@@ -239,11 +577,17 @@ class PyomoOps(Ops):
     def sqrt(self, x: Any) -> Any:
         return self._sqrt(x)
 
+    def exp(self, x: Any) -> Any:
+        return self._exp(x)
+
+    def tanh(self, x: Any) -> Any:
+        return self._tanh(x)
+
     def hstack(self, cols: Sequence[Any]) -> Any:
         return np.hstack([np.asarray(c, dtype=object).reshape(np.shape(c)[0], -1) for c in cols])
 
     def vstack(self, rows: Sequence[Any]) -> Any:
-        return np.vstack(rows)
+        return np.vstack([np.asarray(r, dtype=object) for r in rows])
 
     def sum_rows(self, x: Any) -> Any:
         x = np.asarray(x, dtype=object)
@@ -252,9 +596,7 @@ class PyomoOps(Ops):
     def flatten(self, x: Any) -> Any:
         return np.asarray(x, dtype=object).reshape(-1)
 
-    def matmul(self, M: np.ndarray, x: Any) -> Any:
-        import scipy.sparse as sp
-
+    def matmul(self, M: np.ndarray | sp.spmatrix, x: Any) -> Any:
         x = np.asarray(x, dtype=object)
         M = sp.csr_matrix(M)
         out = np.empty((M.shape[0], x.shape[1]), dtype=object)
@@ -266,60 +608,9 @@ class PyomoOps(Ops):
                 out[i, j] = self.pyo.quicksum(terms, linear=None) if terms else 0.0
         return out
 
-
-# --------------------------------------------------------------------------------------------------
-# Variable and constraint declaration per realisation.  Kept beside the arithmetic so that adding a
-# backend means adding one class here, not touching the blocks.
-
-
-def _declare_numpy(ctx: Context, spec: VariableSpec) -> Any:
-    if ctx.values is not None and spec.name in ctx.values:
-        v = np.asarray(ctx.values[spec.name], dtype=float).reshape(-1)
-        if v.shape != (spec.size,):
-            raise ValueError(f"value of variable {spec.name!r} must have {spec.size} entries, got {v.shape}")
-    else:
-        if ctx.rng is None:
-            raise ValueError(f"no value given for variable {spec.name!r}")
-        init = spec.init
-        if callable(init):
-            v = np.asarray(init(ctx.rng, ctx), dtype=float).reshape(-1)
-        elif init is None:
-            lo = np.where(np.isfinite(spec.lb), spec.lb, np.nan)
-            hi = np.where(np.isfinite(spec.ub), spec.ub, np.nan)
-            v = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), np.where(np.isfinite(lo), lo, 0))
-            v = np.where(np.isnan(v), np.where(np.isfinite(hi), hi, 0.0), v)
-        else:
-            v = np.broadcast_to(np.asarray(init, dtype=float), (spec.size,)).copy()
-        v = np.clip(v, spec.lb, spec.ub)
-        if ctx.values is not None:
-            ctx.values[spec.name] = v
-    return v.reshape(-1, 1)
-
-
-NumpyOps.declare_variable = staticmethod(_declare_numpy)  # type: ignore[attr-defined]
-
-
-def _declare_casadi(ctx: Context, spec: VariableSpec) -> Any:
-    ops: CasadiOps = ctx.ops  # type: ignore[assignment]
-    return ops.sym.sym(spec.name, spec.size, 1)
-
-
-CasadiOps.declare_variable = staticmethod(_declare_casadi)  # type: ignore[attr-defined]
-
-
-def _declare_pyomo(ctx: Context, spec: VariableSpec) -> Any:
-    pyo = ctx.ops.pyo  # type: ignore[attr-defined]
-    blk = ctx.backend["blocks"][spec.block]
-    local = spec.name.split(".", 1)[-1]
-    lb = [None if not np.isfinite(b) else float(b) for b in spec.lb]
-    ub = [None if not np.isfinite(b) else float(b) for b in spec.ub]
-    start = np.clip(0.0, spec.lb, spec.ub)
-    var = pyo.Var(range(spec.size), bounds=lambda m, i: (lb[i], ub[i]), initialize=lambda m, i: float(start[i]))
-    blk.add_component(local, var)
-    return np.array([[var[i]] for i in range(spec.size)], dtype=object)
-
-
-PyomoOps.declare_variable = staticmethod(_declare_pyomo)  # type: ignore[attr-defined]
+    def rmatmul(self, x: Any, M: np.ndarray) -> Any:
+        xt = np.asarray(x, dtype=object).T
+        return self.matmul(np.asarray(M, dtype=float).T, xt).T
 
 
 @dataclass
@@ -369,7 +660,7 @@ def constraint_bounds(ctx: Context) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros(0), np.zeros(0)
     conic = [c.name for c in ctx.constraints if c.conic]
     if conic:
-        raise ValueError(f"constraint families {conic} are cones (soc/psd): they have no NLP bounds; use a conic "
+        raise InputError(f"constraint families {conic} are cones (soc/psd): they have no NLP bounds; use a conic "
                          "backend (clarabel, cvxpy)")
     lbg = np.concatenate([np.full(c.size, -np.inf) if c.kind == "le" else c.bound for c in ctx.constraints])
     ubg = np.concatenate([c.bound for c in ctx.constraints])
@@ -389,7 +680,7 @@ class Context:
     rng : numpy.random.Generator, optional
         Random source for initialisers.
     backend : dict, optional
-        Backend-specific state (the Pyomo model and its blocks, ...).
+        Backend-specific state (the Pyomo model and its blocks, ...), read by the ``ops`` hooks.
     """
 
     def __init__(
@@ -410,22 +701,31 @@ class Context:
         self.constraints: list[ConstraintSpec] = []
         self.objective: Any = None
         self.objective_block: str | None = None
-        self.data: dict[Any, Any] = {}
         self.block = ""
         self.lift_signals = False
         self.lifted: set[str] = set()
 
-    @property
-    def numeric(self) -> bool:
-        """True when expressions are plain numbers (numpy realisation)."""
-        return isinstance(self.ops, NumpyOps)
-
     def begin_block(self, name: str) -> None:
-        """Start the part of the model that belongs to block ``name``."""
+        """Start the part of the model that belongs to (top-level) block ``name``."""
         self.block = name
-        hook = getattr(self.ops, "begin_block", None)
-        if hook is not None:
-            hook(self, name)
+        self.ops.begin_block(self, name)
+
+    @contextlib.contextmanager
+    def scope(self, name: str) -> Iterator[str]:
+        """Build a sub-block: inside, the current block is ``<block>.<name>`` (hierarchical variable and
+        constraint names, a nested Pyomo ``Block``); the outer block is restored afterwards."""
+        if not name or "." in name:
+            raise InputError(f"sub-block name must be non-empty without '.', got {name!r}")
+        outer = self.block
+        self.block = f"{outer}.{name}" if outer else name
+        self.ops.begin_block(self, self.block)
+        try:
+            yield self.block
+        finally:
+            self.block = outer
+
+    def _full(self, name: str) -> str:
+        return f"{self.block}.{name}" if self.block else name
 
     def variable(
         self,
@@ -434,19 +734,25 @@ class Context:
         lb: float | np.ndarray = -np.inf,
         ub: float | np.ndarray = np.inf,
         init: Callable[[np.random.Generator, Context], np.ndarray] | np.ndarray | float | None = None,
+        lifted: bool = False,
     ) -> Any:
-        """Declare a decision-variable vector of the current block; returns a column ``(size, 1)``."""
-        full = f"{self.block}.{name}" if self.block else name
+        """Declare a decision-variable vector of the current block; returns a column ``(size, 1)``.
+
+        ``lifted=True`` marks a variable whose value is a function of the others, computed by its
+        ``init`` (a callable of the numpy build): :meth:`Formulation.complete` recomputes it."""
+        full = self._full(name)
         if full in self.variables:
-            raise ValueError(f"variable {full!r} declared twice: block names must be unique")
+            raise InputError(f"variable {full!r} declared twice: block names must be unique")
         lbv = np.broadcast_to(np.asarray(lb, dtype=float), (size,)).copy()
         ubv = np.broadcast_to(np.asarray(ub, dtype=float), (size,)).copy()
         if np.any(lbv > ubv):
-            raise ValueError(f"variable {full!r} has a lower bound above its upper bound")
+            raise InputError(f"variable {full!r} has a lower bound above its upper bound")
         spec = VariableSpec(full, int(size), lbv, ubv, init, self.block)
         self.variables[full] = spec
-        expr = self.ops.declare_variable(self, spec)  # type: ignore[attr-defined]
+        expr = self.ops.declare_variable(self, spec)
         self.var_expr[full] = expr
+        if lifted:
+            self.lifted.add(full)
         return expr
 
     def _constraint(self, name: str, kind: str, lhs: Any, bound: Any, dim: int = 0) -> None:
@@ -454,12 +760,10 @@ class Context:
         flat = self.ops.flatten(lhs)
         bfull = np.broadcast_to(np.asarray(bound, dtype=float), shape)
         bvec = np.asarray(bfull).reshape(-1, order=self.ops.order)
-        full = f"{self.block}.{name}" if self.block else name
+        full = self._full(name)
         spec = ConstraintSpec(full, self.block, kind, flat, bvec.copy(), int(bvec.size), int(dim))
         self.constraints.append(spec)
-        hook = getattr(self.ops, "declare_constraint", None)
-        if hook is not None:
-            hook(self, spec)
+        self.ops.declare_constraint(self, spec)
 
     def add_le(self, name: str, lhs: Any, ub: Any) -> None:
         """Constraint family ``lhs <= ub`` (elementwise; ``ub`` broadcasts to ``lhs``)."""
@@ -476,7 +780,7 @@ class Context:
     def add_soc(self, name: str, t: Any, x: Any) -> None:
         """Second-order cone ``||x||_2 <= t``: ``t`` a ``(1, 1)`` expression, ``x`` a column ``(n, 1)``."""
         if self.ops.ncols(x) != 1 or self.ops.nrows(t) != 1 or self.ops.ncols(t) != 1:
-            raise ValueError(f"add_soc({name!r}): t must be (1, 1) and x a column (n, 1)")
+            raise InputError(f"add_soc({name!r}): t must be (1, 1) and x a column (n, 1)")
         self._constraint(name, "soc", self.ops.vstack([t, x]), 0.0)
 
     def add_psd(self, name: str, M: Any) -> None:
@@ -484,14 +788,45 @@ class Context:
         column-major; only the symmetric part of ``M`` counts."""
         n = self.ops.nrows(M)
         if self.ops.ncols(M) != n:
-            raise ValueError(f"add_psd({name!r}): M must be square, got {n} x {self.ops.ncols(M)}")
+            raise InputError(f"add_psd({name!r}): M must be square, got {n} x {self.ops.ncols(M)}")
         cols = self.ops.vstack([self.ops.column(M, j) for j in range(n)])  # vec(M), column-major
         self._constraint(name, "psd", cols, 0.0, dim=n)
+
+    def epigraph_abs(self, name: str, x: Any) -> Any:
+        """Elementwise epigraph of ``|x|``: a new variable ``s`` of the shape of ``x`` (``>= 0``) with
+        ``-s <= x <= s`` (families ``<name>_upper`` and ``<name>_lower``); returns ``s``.
+
+        Minimising (a sum of) ``s`` gives ``s = |x|`` at the optimum; the model stays linear in ``x``."""
+        nr, nc = self.ops.nrows(x), self.ops.ncols(x)
+
+        def init(_rng: np.random.Generator, _ctx: Context) -> np.ndarray:
+            return np.abs(np.asarray(x, dtype=float)).reshape(-1, order="F")
+
+        v = self.variable(name, nr * nc, lb=0.0, init=init)
+        S = self.ops.hstack([v[c * nr : (c + 1) * nr, :] for c in range(nc)])
+        self.add_le(f"{name}_upper", x - S, 0.0)
+        self.add_le(f"{name}_lower", -x - S, 0.0)
+        return S
+
+    def epigraph_max(self, name: str, terms: Sequence[Any]) -> Any:
+        """Epigraph of a maximum: a new scalar variable ``t`` (``(1, 1)``) with ``x <= t`` for every
+        entry of every expression in ``terms`` (family ``<name>_<i>`` per term); returns ``t``."""
+        if not terms:
+            raise InputError(f"epigraph_max({name!r}): terms must hold at least one expression")
+
+        def init(_rng: np.random.Generator, _ctx: Context) -> np.ndarray:
+            return np.array([max(float(np.max(np.asarray(x, dtype=float))) for x in terms)])
+
+        t = self.variable(name, 1, init=init)
+        for i, x in enumerate(terms):
+            ones = self.ops.const(np.ones((self.ops.nrows(x), self.ops.ncols(x))))
+            self.add_le(f"{name}_{i}", x - ones * t[0, 0], 0.0)
+        return t
 
     def minimize(self, expr: Any) -> None:
         """Set the objective (a scalar expression) of the model."""
         if self.objective is not None:
-            raise ValueError(
+            raise InputError(
                 f"the objective is set twice (by blocks {self.objective_block!r} and {self.block!r})"
             )
         self.objective = expr
@@ -504,7 +839,7 @@ class Context:
         signal becomes a variable tied to its expression by equality constraints (:meth:`lift`).
         """
         if name in self.signals:
-            raise ValueError(f"signal {name!r} is defined twice")
+            raise InputError(f"signal {name!r} is defined twice")
         if liftable and self.lift_signals:
             expr = self.lift(f"{name}_samples", expr)
         self.signals[name] = expr
@@ -524,8 +859,7 @@ class Context:
         def init(_rng: np.random.Generator, _ctx: Context) -> np.ndarray:
             return np.asarray(value, dtype=float).reshape(-1, order="F")
 
-        v = self.variable(name, nr * nc, init=init)
-        self.lifted.add(f"{self.block}.{name}" if self.block else name)
+        v = self.variable(name, nr * nc, init=init, lifted=True)
         V = self.ops.hstack([v[c * nr : (c + 1) * nr, :] for c in range(nc)])
         self.add_eq(f"{name}_definition", V - expr, 0.0)
         return V
@@ -533,38 +867,9 @@ class Context:
     def signal(self, name: str) -> Any:
         """A published signal; a clear error names the known ones."""
         if name not in self.signals:
-            raise ValueError(f"signal {name!r} is not defined by any earlier block; known: {sorted(self.signals)}")
+            raise InputError(f"signal {name!r} is not defined by any earlier block; known: {sorted(self.signals)}")
         return self.signals[name]
 
     def const(self, a: Any) -> Any:
-        """A constant in the realisation's own type (CasADi ``DM``; arrays otherwise)."""
-        if self.ops.name == "casadi":
-            return self.ops.ca.DM(np.asarray(a, dtype=float))  # type: ignore[attr-defined]
-        return np.asarray(a, dtype=float)
-
-
-def _pyomo_begin_block(ctx: Context, name: str) -> None:
-    pyo = ctx.ops.pyo  # type: ignore[attr-defined]
-    model = ctx.backend["model"]
-    blocks = ctx.backend.setdefault("blocks", {})
-    if name not in blocks:
-        blk = pyo.Block(concrete=True)
-        model.add_component(name.replace(".", "_"), blk)
-        blocks[name] = blk
-
-
-def _pyomo_declare_constraint(ctx: Context, spec: ConstraintSpec) -> None:
-    pyo = ctx.ops.pyo  # type: ignore[attr-defined]
-    blk = ctx.backend["blocks"][spec.block]
-    local = spec.name.split(".", 1)[-1]
-    lhs = spec.lhs
-    b = spec.bound
-    if spec.kind == "le":
-        con = pyo.Constraint(range(spec.size), rule=lambda m, i: lhs[i] <= float(b[i]))
-    else:
-        con = pyo.Constraint(range(spec.size), rule=lambda m, i: lhs[i] == float(b[i]))
-    blk.add_component(local, con)
-
-
-PyomoOps.begin_block = staticmethod(_pyomo_begin_block)  # type: ignore[attr-defined]
-PyomoOps.declare_constraint = staticmethod(_pyomo_declare_constraint)  # type: ignore[attr-defined]
+        """A constant in the realisation's own type (see :meth:`Ops.const`)."""
+        return self.ops.const(a)

@@ -1,12 +1,16 @@
-"""Constraint blocks: signal, predictor, objective and limit blocks.
+"""Constraint blocks: signal, predictor, objective and limit blocks, composites and the closed loop.
 
 Every block is written once against :mod:`crident.formulations.algebra` and so works with every
 backend.  A block has a unique ``name`` (it becomes the Pyomo ``Block`` and the prefix of its variables
-and constraints), a set of ``features`` the solver registry reads to decide which backends may take a
-model, and a ``build(ctx)`` method.
+and constraints), declares its ports -- ``reads`` (the signal names it consumes) and ``publishes`` (the
+names it publishes; several are allowed) -- and its ``structure`` (terms of
+:mod:`crident.formulations.structure`, read by the solvers' ``accepts``), and implements
+``build(ctx)``.
 
 Signals are arrays of shape ``(Ns, channels)`` published in the context under a name (``"u"``,
-``"y"``, ``"r"`` ...); later blocks refer to them by that name.
+``"y"``, ``"r"`` ...); a :class:`~crident.formulations.core.Formulation` builds its blocks in dependency
+order of the ports.  Signals that are multisines on known lines also carry their per-line coefficient
+form (:class:`~crident.formulations.algebra.LineForm`), which linear blocks map to their outputs.
 """
 
 from __future__ import annotations
@@ -17,29 +21,44 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
-from crident.formulations.algebra import Context, SignalInfo
+from crident.formulations import structure as S
+from crident.formulations.algebra import Context, LineForm, SignalInfo, synthesize_lines
 
+from crident.errors import InputError
 from crident.signals.layout import Layout
+
+__all__ = [
+    "AmplitudeLimit", "Block", "ClosedLoop", "Composite", "CrestFactor", "Gain", "LinearSteadyState",
+    "LpCrestFactor", "MoveLimit", "Multisine", "PeakAmplitude", "Recursion", "order_blocks",
+    "synthesize_lines",
+]
 
 
 class Block:
     """Base class of all blocks.
 
-    Subclasses set ``name`` and implement :meth:`build`.  ``features`` tells the solver registry what
-    the block adds to the model (for example ``"phases"``, ``"snow"``, ``"limits"``, ``"predictor"``).
+    Subclasses set ``name``, declare ``reads`` / ``publishes`` (signal names; default none) and
+    ``structure`` (default: ``smooth`` only), and implement :meth:`build`.  A user block that declares
+    no ports is built in the position it is given.
     """
 
     name: str = "block"
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset()
+    def reads(self) -> tuple[str, ...]:
+        """Names of the signals the block consumes."""
+        return ()
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        """Names of the signals the block publishes."""
+        return ()
 
     @property
     def structure(self) -> frozenset[str]:
         """What the block adds to the model, in the terms of :mod:`crident.formulations.structure`
         (default: smooth, nothing else claimed)."""
-        return frozenset({"smooth"})
+        return frozenset({S.SMOOTH})
 
     def build(self, ctx: Context) -> None:  # pragma: no cover - interface
         raise NotImplementedError
@@ -49,20 +68,115 @@ class Block:
         return {"block": type(self).__name__, "name": self.name}
 
 
+def order_blocks(blocks: Sequence[Block], where: str = "formulation") -> list[Block]:
+    """``blocks`` in dependency order of their ports (a stable topological sort).
+
+    A block comes after every block that publishes a signal it reads; among blocks free to go, the
+    given order is kept.  Reads that no block in ``blocks`` publishes are ignored here (the build
+    reports them).  A cycle raises an :class:`~crident.errors.InputError` naming its blocks and signals
+    (feedback is declared inside a :class:`ClosedLoop`, not as a cycle of blocks).
+    """
+    producer: dict[str, int] = {}
+    for i, b in enumerate(blocks):
+        for s in b.publishes:
+            if s in producer:
+                raise InputError(f"signal {s!r} is published by two blocks of the {where}: "
+                                 f"{blocks[producer[s]].name!r} and {b.name!r}")
+            producer[s] = i
+    deps = [{producer[s] for s in b.reads if s in producer and producer[s] != i} for i, b in enumerate(blocks)]
+    for i, b in enumerate(blocks):
+        if any(producer.get(s) == i for s in b.reads):
+            own = sorted(set(b.reads) & set(b.publishes))
+            raise InputError(f"block {b.name!r} reads the signal it publishes ({own}): a cycle that is not a "
+                             "declared loop (use ClosedLoop for feedback)")
+    done: set[int] = set()
+    out: list[Block] = []
+    while len(out) < len(blocks):
+        ready = [i for i in range(len(blocks)) if i not in done and deps[i] <= done]
+        if not ready:
+            left = [i for i in range(len(blocks)) if i not in done]
+            cyc = sorted({s for i in left for s in blocks[i].reads if producer.get(s) in left})
+            raise InputError(f"the blocks {[blocks[i].name for i in left]} of the {where} read each other's signals "
+                             f"{cyc} in a cycle that is not a declared loop (use ClosedLoop for feedback)")
+        done.add(ready[0])
+        out.append(blocks[ready[0]])
+    return out
+
+
+def combine_structure(per: Sequence[frozenset[str]]) -> frozenset[str]:
+    """Structure of a set of blocks: the union of the terms, with ``smooth`` and ``linear`` kept only when
+    every block declares them and the derived ``convex`` when every block is ``linear`` or a
+    ``quadratic-objective``."""
+    out: set[str] = set().union(*per) if per else set()
+    for term in (S.SMOOTH, S.LINEAR):
+        if not all(term in s for s in per):
+            out.discard(term)
+    out.discard(S.CONVEX)
+    if all(S.LINEAR in s or S.QUADRATIC_OBJECTIVE in s for s in per):
+        out.add(S.CONVEX)
+    return frozenset(out)
+
+
+class Composite(Block):
+    """A block made of sub-blocks (``children``), built in dependency order inside its own scope.
+
+    A child ``c`` of composite ``loop`` builds as block ``loop.c``: its variables and constraints are
+    named ``loop.c.<name>``, it gets a nested Pyomo ``Block`` and CasADi symbols of that name.  Signals
+    the children publish are published under their own names.  ``reads`` are the children's reads that
+    no child publishes; ``publishes`` all the children's; ``structure`` combines the children's.
+    """
+
+    def __init__(self, children: Sequence[Block], name: str = "composite") -> None:
+        self.children = list(children)
+        self.name = name
+        names = [c.name for c in self.children]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise InputError(f"Composite {name!r}: child names must be unique; repeated: {dup}")
+        for c in self.children:
+            if not isinstance(c, Block):
+                raise InputError(f"Composite {name!r}: every child must be a Block, got {type(c).__name__}")
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        pub = set(self.publishes)
+        return tuple(dict.fromkeys(s for c in self.children for s in c.reads if s not in pub))
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        return tuple(s for c in self.children for s in c.publishes)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return combine_structure([c.structure for c in self.children])
+
+    def build(self, ctx: Context) -> None:
+        for c in order_blocks(self.children, f"composite {self.name!r}"):
+            with ctx.scope(c.name):
+                c.build(ctx)
+
+    def describe(self) -> dict[str, Any]:
+        return {"block": type(self).__name__, "name": self.name, "children": [c.describe() for c in self.children]}
+
+
 def _channel_sel(channels: Sequence[int] | None, n: int, what: str) -> list[int]:
     if channels is None:
         return list(range(n))
     sel = [int(c) for c in channels]
     for c in sel:
         if not 0 <= c < n:
-            raise ValueError(f"{what}: channel {c} is outside 0..{n - 1}")
+            raise InputError(f"{what}: channel {c} is outside 0..{n - 1}")
     return sel
+
+
+def _names(prefix: str, n: int) -> list[str]:
+    return [f"{prefix}{j + 1}" for j in range(n)]
 
 
 # ---------------------------------------------------------------------------------------- signal
 @dataclass
 class Multisine(Block):
-    """Signal block: a multisine on a spectrum layout, published as signal ``name``.
+    """Signal block: a multisine on a spectrum layout, published as signal ``name`` in line form.
 
     Parameters
     ----------
@@ -76,6 +190,11 @@ class Multisine(Block):
         Fixed phases (rad) when ``free="snow"``; the default start otherwise.
     name : str
         Signal name (default ``"u"``).
+
+    Notes
+    -----
+    The published :class:`~crident.formulations.algebra.LineForm` has ``coef[l, c] = A_lc exp(j
+    theta_lc)`` and ``w = [a cos(phi); a sin(phi)]`` (scales ``a``, phases ``phi``).
     """
 
     layout: Layout
@@ -85,36 +204,42 @@ class Multisine(Block):
 
     def __post_init__(self) -> None:
         if self.free not in ("phases", "phases+snow", "snow"):
-            raise ValueError(f"Multisine.free must be 'phases', 'phases+snow' or 'snow', got {self.free!r}")
+            raise InputError(f"Multisine.free must be 'phases', 'phases+snow' or 'snow', got {self.free!r}")
         if self.phases is not None:
             p = np.asarray(self.phases, dtype=float).reshape(-1)
             if p.shape != (self.layout.n_lines,):
-                raise ValueError(
+                raise InputError(
                     f"Multisine.phases must have one entry per line ({self.layout.n_lines}), got {p.shape}"
                 )
             self.phases = p
         elif self.free == "snow":
-            raise ValueError("Multisine.phases is required when free='snow' (the phases are then fixed)")
+            raise InputError("Multisine.phases is required when free='snow' (the phases are then fixed)")
         if self.free == "snow" and not self.layout.free_mask.any():
-            raise ValueError("Multisine.free='snow' needs a layout with snow lines (lines with bounds)")
-        self._mats: list[sp.csr_matrix] | None = None
+            raise InputError("Multisine.free='snow' needs a layout with snow lines (lines with bounds)")
+        L = self.layout
+        self._form = LineForm(np.asarray(L.indices), L.Ns, L.T, None,
+                              L.amplitude_matrix() * np.exp(1j * L.offset_matrix()),
+                              tuple(ln.role for ln in L.lines), None if self.free_scales else L.initial_scales())
 
     @property
-    def _matrices(self) -> list[sp.csr_matrix]:
-        """Synthesis matrices of the symbolic realisations, built on first use (the numpy realisation
+    def publishes(self) -> tuple[str, ...]:
+        return (self.name,)
+
+    @property
+    def free_phases(self) -> bool:
+        """True when the phases are decision variables."""
+        return self.free in ("phases", "phases+snow")
+
+    @property
+    def free_scales(self) -> bool:
+        """True when snow-line scales are decision variables."""
+        return self.free in ("phases+snow", "snow") and bool(self.layout.free_mask.any())
+
+    @property
+    def _mats(self) -> list[sp.csr_matrix] | None:
+        """The synthesis matrices of the symbolic realisations once built (the numpy realisation
         synthesises by FFT and never needs them: at ``Ns = 8192`` they take gigabytes)."""
-        if self._mats is None:
-            self._mats = _multisine_matrices(self.layout)
-        return self._mats
-
-    @property
-    def features(self) -> frozenset[str]:
-        f = {"signal"}
-        if self.free in ("phases", "phases+snow"):
-            f.add("phases")
-        if self.free in ("phases+snow", "snow") and self.layout.free_mask.any():
-            f.add("snow")
-        return frozenset(f)
+        return self._form._cache.get("matrices")
 
     @property
     def fixed_power(self) -> bool:
@@ -122,50 +247,51 @@ class Multisine(Block):
         line with a free phase sits on the Nyquist bin (whose power ``A^2 cos^2(phi)`` depends on its
         phase): the power of every channel is then independent of the phases."""
         L = self.layout
-        nyquist_free = "phases" in self.features and bool(np.any(2 * L.indices == L.Ns))
-        return "snow" not in self.features and not nyquist_free and _bins_unique(L)
+        nyquist_free = self.free_phases and bool(np.any(2 * L.indices == L.Ns))
+        return not self.free_scales and not nyquist_free and _bins_unique(L)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        out = {S.SMOOTH, S.LINE_COEFFICIENTS}
+        if self.fixed_power:
+            out.add(S.FIXED_POWER)
+        if self.free == "snow":
+            out.add(S.LINEAR)
+        return frozenset(out)
 
     def build(self, ctx: Context) -> None:
         L = self.layout
         n = L.n_lines
         free = L.free_mask
-        if "phases" in self.features:
+        ops = ctx.ops
+        if self.free_phases:
             start = self.phases
 
             def init_phase(rng: np.random.Generator, _ctx: Context) -> np.ndarray:
                 return start.copy() if start is not None else rng.uniform(0.0, 2.0 * np.pi, n)
 
             phi = ctx.variable("phase", n, init=init_phase)
-            c, s = ctx.ops.cos(phi), ctx.ops.sin(phi)
+            c, s = ops.cos(phi), ops.sin(phi)
         else:
-            assert self.phases is not None
-            c, s = ctx.const(np.cos(self.phases).reshape(-1, 1)), ctx.const(np.sin(self.phases).reshape(-1, 1))
+            ph = np.asarray(self.phases, dtype=float)
+            c, s = ctx.const(np.cos(ph).reshape(-1, 1)), ctx.const(np.sin(ph).reshape(-1, 1))
         scales0 = L.initial_scales()
-        if "snow" in self.features:
+        if self.free_scales:
             nf = int(free.sum())
             lo = np.array([ln.bounds[0] for ln in L.lines if ln.bounds is not None])
             hi = np.array([ln.bounds[1] for ln in L.lines if ln.bounds is not None])
             a_free = ctx.variable("scale", nf, lb=lo, ub=hi, init=lambda rng, _c: rng.uniform(lo, hi))
             # a = E_fixed @ scales0_fixed + E_free @ a_free  (selection matrices keep this linear)
             E = sp.csr_matrix((np.ones(nf), (np.flatnonzero(free), np.arange(nf))), shape=(n, nf))
-            a = ctx.ops.matmul(E, a_free) + ctx.const(np.where(free, 0.0, scales0).reshape(-1, 1))
+            a = ops.matmul(E, a_free) + ctx.const(np.where(free, 0.0, scales0).reshape(-1, 1))
             wc, ws = a * c, a * s
         else:
             a0 = ctx.const(scales0.reshape(-1, 1))
             wc, ws = a0 * c, a0 * s
-        w = ctx.ops.vstack([wc, ws])
-        if ctx.numeric:  # exact synthesis by FFT, O(Ns log Ns) time and O(Ns m) memory
-            z = np.asarray(wc, dtype=float).reshape(-1) + 1j * np.asarray(ws, dtype=float).reshape(-1)
-            u = synthesize_lines(L.indices, L.Ns, (L.amplitude_matrix() * np.exp(1j * L.offset_matrix()))
-                                 * z[:, None])
-        else:
-            u = ctx.ops.hstack([ctx.ops.matmul(M, w) for M in self._matrices])
-        rms = None
-        if self.fixed_power:
-            rms = np.sqrt(0.5 * np.sum((L.amplitude_matrix() * scales0[:, None]) ** 2
-                                       * np.where(2 * L.indices == L.Ns, 2.0, 1.0)[:, None], axis=0))
-        ctx.set_signal(self.name, u, SignalInfo([f"{self.name}{j + 1}" for j in range(L.channels)], rms))
-        ctx.data[("lines", self.name)] = {"layout": L, "w": w, "fixed_power": self.fixed_power}
+        form = self._form.with_w(ops.vstack([wc, ws]))
+        u = ops.synthesize(form)
+        rms = form.power(scales0) if self.fixed_power else None
+        ctx.set_signal(self.name, u, SignalInfo(_names(self.name, L.channels), rms, form))
 
     def describe(self) -> dict[str, Any]:
         return {"block": "Multisine", "name": self.name, "free": self.free, "layout": self.layout.kind,
@@ -184,57 +310,23 @@ def _bins_unique(L: Layout) -> bool:
     return True
 
 
-def synthesize_lines(indices: np.ndarray, Ns: int, coef: np.ndarray) -> np.ndarray:
-    """``x_c(k) = Re sum_l coef_lc exp(j 2 pi i_l k / Ns)`` for ``k = 0 .. Ns-1``, by one inverse FFT.
-
-    Parameters
-    ----------
-    indices : numpy.ndarray
-        Harmonic index of every line, shape ``(n,)``, ``1 <= i_l <= Ns/2`` (lines may share an index).
-    Ns : int
-        Samples per period.
-    coef : numpy.ndarray
-        Complex coefficient of every line on every channel, shape ``(n, m)`` (signal units).
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape ``(Ns, m)``.  Equal (to rounding) to the sum of cosines, the Nyquist line included.
-    """
-    coef = np.asarray(coef, dtype=complex)
-    X = np.zeros((Ns // 2 + 1, coef.shape[1]), dtype=complex)
-    nyq = 2 * np.asarray(indices) == Ns
-    np.add.at(X, indices, np.where(nyq, 1.0, 0.5)[:, None] * Ns * coef)
-    if np.any(nyq):
-        X[Ns // 2] = X[Ns // 2].real
-    return np.fft.irfft(X, n=Ns, axis=0)
-
-
-def _multisine_matrices(L: Layout) -> list[sp.csr_matrix]:
-    """Per channel ``c`` the matrix ``M_c`` (Ns x 2 n_lines) with ``u_c = M_c [a cos(phi); a sin(phi)]``."""
-    k = np.arange(L.Ns)
-    ang = 2.0 * np.pi * np.outer(k, L.indices) / L.Ns
-    A = L.amplitude_matrix()
-    th = L.offset_matrix()
-    mats = []
-    n = L.n_lines
-    for c in range(L.channels):
-        on = np.flatnonzero(A[:, c] != 0.0)
-        arg = ang[:, on] + th[on, c]
-        Mc = np.zeros((L.Ns, 2 * n))
-        Mc[:, on] = A[on, c] * np.cos(arg)
-        Mc[:, n + on] = -A[on, c] * np.sin(arg)
-        mats.append(sp.csr_matrix(Mc))
-    return mats
-
-
 # ------------------------------------------------------------------------------------- predictors
+def _line_input(ctx: Context, block: str, signal: str) -> tuple[Any, SignalInfo, LineForm]:
+    x = ctx.signal(signal)
+    info = ctx.signal_info[signal]
+    if info.lines is None:
+        raise InputError(f"{block} reads signal {signal!r}, which has no per-line coefficient form (it must come "
+                         "from a Multisine or a linear block of one)")
+    return x, info, info.lines
+
+
 @dataclass
 class LinearSteadyState(Block):
-    """Predictor block: the periodic steady-state response of a linear plant to a multisine.
+    """Predictor block: the periodic steady-state response of a linear plant to a signal in line form.
 
-    The output is linear in the multisine's Fourier coefficients through the plant's sampled
-    (zero-order-hold) frequency response on the signal's lines, so it is exact.
+    The output is linear in the input's per-line coefficients through the plant's sampled
+    (zero-order-hold) frequency response on the signal's lines, so it is exact; it is published with its
+    own line form (``coef_out[l] = G_l coef_in[l]``), so linear blocks chain (decoupler -> plant).
 
     Parameters
     ----------
@@ -242,7 +334,7 @@ class LinearSteadyState(Block):
         Anything with ``line_response(indices, Ns, T) -> (n, p, m)`` complex (for example
         :class:`crident.plants.LinearPlant`).
     input : str
-        Name of the multisine signal it responds to (default ``"u"``).
+        Name of the input signal (default ``"u"``); it must carry a line form.
     name : str
         Name of the published output signal (default ``"y"``).
     """
@@ -252,61 +344,93 @@ class LinearSteadyState(Block):
     name: str = "y"
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"predictor", "linear_predictor"})
+    def reads(self) -> tuple[str, ...]:
+        return (self.input,)
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        return (self.name,)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS})
 
     def build(self, ctx: Context) -> None:
-        key = ("lines", self.input)
-        if key not in ctx.data:
-            raise ValueError(
-                f"LinearSteadyState({self.name!r}) needs a Multisine signal named {self.input!r} built before it"
-            )
-        info = ctx.data[key]
-        L: Layout = info["layout"]
-        G = np.asarray(self.plant.line_response(L.indices, L.Ns, L.T))
-        if G.ndim != 3 or G.shape[0] != L.n_lines or G.shape[2] != L.channels:
-            raise ValueError(
-                f"plant response has shape {G.shape}; expected (n_lines={L.n_lines}, p, m={L.channels}): "
+        _x, info, form = _line_input(ctx, f"LinearSteadyState({self.name!r})", self.input)
+        G = np.asarray(self.plant.line_response(form.indices, form.Ns, form.T))
+        if G.ndim != 3 or G.shape[0] != form.n_lines or G.shape[2] != form.channels:
+            raise InputError(
+                f"plant response has shape {G.shape}; expected (n_lines={form.n_lines}, p, m={form.channels}): "
                 "the plant's number of inputs must equal the layout's channels"
             )
-        H, rms = _line_response(L, G)
-        if ctx.numeric:  # by FFT, like the Multisine block
-            w = np.asarray(info["w"], dtype=float).reshape(-1)
-            n = L.n_lines
-            y = synthesize_lines(L.indices, L.Ns, H * (w[:n] + 1j * w[n:])[:, None])
-        else:
-            y = ctx.ops.hstack([ctx.ops.matmul(M, info["w"]) for M in _response_matrices(L, H)])
+        out = form.mapped(G)
+        y = ctx.ops.synthesize(out)
         # Every output mixes all channels: its power is phase-invariant only when each harmonic
         # carries a single line (one phase), whatever channels that line drives.
-        fixed = info["fixed_power"] and np.unique(L.indices).size == L.n_lines
-        ctx.set_signal(self.name, y, SignalInfo([f"{self.name}{j + 1}" for j in range(G.shape[1])],
-                                                rms if fixed else None))
+        rms = out.fixed_rms() if info.rms is not None else None
+        ctx.set_signal(self.name, y, SignalInfo(_names(self.name, G.shape[1]), rms, out))
 
     def describe(self) -> dict[str, Any]:
         return {"block": "LinearSteadyState", "name": self.name, "input": self.input,
                 "plant": getattr(self.plant, "name", type(self.plant).__name__)}
 
 
-def _line_response(L: Layout, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per line and output the complex coefficient ``H_lp = sum_c G_lpc A_lc e^{j theta_lc}`` (before the
-    line's own scale and phase) and the outputs' rms at the initial scales."""
-    C = L.amplitude_matrix() * np.exp(1j * L.offset_matrix())  # (n, m)
-    H = np.einsum("lpc,lc->lp", G, C)  # (n, p)
-    scales0 = L.initial_scales()
-    nyq = np.where(2 * L.indices == L.Ns, 2.0, 1.0)
-    rms = np.sqrt(0.5 * np.sum(np.abs(H * scales0[:, None]) ** 2 * nyq[:, None], axis=0))
-    return H, rms
+@dataclass
+class Gain(Block):
+    """Predictor block: a static gain ``y(k) = K x(k)`` (a constant ``(p, m)`` matrix, e.g. a steady-state
+    decoupler).  Works on any signal; a signal in line form gives an output in line form
+    (``coef_out = coef_in K^T``).
 
+    Parameters
+    ----------
+    K : array_like, shape (p, m)
+        The gain matrix.
+    input : str
+        Input signal name.
+    name : str
+        Published output signal name.
+    """
 
-def _response_matrices(L: Layout, H: np.ndarray) -> list[np.ndarray]:
-    """Per output the matrix (Ns x 2 n_lines) with ``y_p = M_p [a cos(phi); a sin(phi)]``."""
-    k = np.arange(L.Ns)
-    E = np.exp(1j * 2.0 * np.pi * np.outer(k, L.indices) / L.Ns)  # (Ns, n)
-    mats = []
-    for p in range(H.shape[1]):
-        Z = E * H[:, p][None, :]
-        mats.append(np.hstack([Z.real, -Z.imag]))
-    return mats
+    K: np.ndarray
+    input: str = "u"
+    name: str = "v"
+
+    def __post_init__(self) -> None:
+        K = np.asarray(self.K, dtype=float)
+        if K.ndim != 2 or not np.all(np.isfinite(K)):
+            raise InputError(f"Gain.K must be a finite 2-D matrix (p, m), got shape {K.shape}")
+        self.K = K
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        return (self.input,)
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        return (self.name,)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS})
+
+    def line_response(self, indices: np.ndarray, Ns: int, T: float) -> np.ndarray:
+        """The gain on every line, shape ``(n, p, m)`` (real)."""
+        return np.broadcast_to(self.K, (np.asarray(indices).size, *self.K.shape)).astype(complex)
+
+    def build(self, ctx: Context) -> None:
+        x = ctx.signal(self.input)
+        info = ctx.signal_info[self.input]
+        m = ctx.ops.ncols(x)
+        if self.K.shape[1] != m:
+            raise InputError(f"Gain({self.name!r}).K has {self.K.shape[1]} columns; signal {self.input!r} has {m} "
+                             "channels")
+        y = ctx.ops.rmatmul(x, self.K.T)
+        out = info.lines.mapped(self.K) if info.lines is not None else None
+        rms = out.fixed_rms() if out is not None and info.rms is not None else None
+        ctx.set_signal(self.name, y, SignalInfo(_names(self.name, self.K.shape[0]), rms, out))
+
+    def describe(self) -> dict[str, Any]:
+        return {"block": "Gain", "name": self.name, "input": self.input, "K": self.K.tolist()}
 
 
 @dataclass
@@ -342,8 +466,16 @@ class Recursion(Block):
     init: float = 0.0
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"predictor", "recursion"})
+    def reads(self) -> tuple[str, ...]:
+        return (self.input,)
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        return (self.name,)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.PREDICTOR})
 
     def build(self, ctx: Context) -> None:
         u = ctx.signal(self.input)
@@ -355,8 +487,145 @@ class Recursion(Block):
         u_past = [ctx.ops.roll(u, j) for j in range(self.nb)]
         rhs = self.f(ctx.ops, y_past, u_past)
         ctx.add_eq("dynamics", y - rhs, 0.0)
-        ctx.set_signal(self.name, y, SignalInfo([f"{self.name}{j + 1}" for j in range(self.outputs)]),
-                       liftable=False)
+        ctx.set_signal(self.name, y, SignalInfo(_names(self.name, self.outputs)), liftable=False)
+
+
+def _response(obj: Any, what: str, indices: np.ndarray, Ns: int, T: float, shape: tuple[int | None, ...]) -> np.ndarray:
+    if not hasattr(obj, "line_response"):
+        raise InputError(f"ClosedLoop {what} must have line_response(indices, Ns, T), got {type(obj).__name__}")
+    R = np.asarray(obj.line_response(indices, Ns, T), dtype=complex)
+    ok = R.ndim == 3 and all(want is None or got == want for got, want in zip(R.shape, shape, strict=True))
+    if not ok:
+        raise InputError(f"ClosedLoop {what} response has shape {R.shape}; expected {shape} (None: any)")
+    return R
+
+
+class ClosedLoop(Composite):
+    """Composite block: a plant under feedback, ``u = D C (r - y)``, ``y = P u`` ((2.130)-(2.131)), in
+    periodic steady state.
+
+    The loop is written as linear equality constraints on lifted per-line variables: the real and
+    imaginary parts of the per-line amplitudes of ``u`` (sub-block ``<name>.controller``, variable
+    ``u_lines``) and of ``y`` (sub-block ``<name>.plant``, variable ``y_lines``), tied by
+    ``Y_l = P_l U_l`` (``<name>.plant.dynamics_re/_im``) and ``U_l = D_l C_l (R_l - Y_l)``
+    (``<name>.controller.law_re/_im``) on every line ``l`` of the reference.  The published signals are
+    synthesised from them (``u`` in the controller's scope, ``y`` in the plant's, ``e = r - y`` in the
+    loop's), so lifted samples are named ``loop.plant.y_samples`` and so on.  Each also carries the line
+    form of the closed-loop gains (``U = (I + D C P)^-1 D C R``), which the constraints reproduce.
+
+    Parameters
+    ----------
+    plant : object
+        ``line_response(indices, Ns, T) -> (n, p, m)``.
+    controller : object
+        A discrete LTI controller from the error to the control, ``line_response -> (n, m', p)`` (for
+        example :class:`crident.formulations.controllers.DiscretePI`).
+    decoupler : object, optional
+        ``line_response -> (n, m, m')`` applied after the controller (a steady-state decoupler, a
+        :class:`Gain`...); ``None`` for none.
+    reference : str
+        The reference signal (in line form, e.g. a :class:`Multisine`), ``p`` channels.
+    signals : tuple of str
+        Names of the published input, output and error signals (default ``("u", "y", "e")``).
+    name : str
+        Block name (default ``"loop"``).
+    """
+
+    def __init__(self, plant: Any, controller: Any, decoupler: Any | None = None, reference: str = "r",
+                 signals: Sequence[str] = ("u", "y", "e"), name: str = "loop") -> None:
+        super().__init__([], name=name)
+        self.plant, self.controller, self.decoupler = plant, controller, decoupler
+        self.reference = reference
+        sig = tuple(signals)
+        if len(sig) != 3 or len(set(sig)) != 3 or reference in sig:
+            raise InputError(f"ClosedLoop.signals must be three distinct names (u, y, e) other than the reference "
+                             f"{reference!r}, got {signals!r}")
+        self.signals = sig
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        return (self.reference,)
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        return self.signals
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS, S.CONIC_ZERO})
+
+    def responses(self, form: LineForm) -> tuple[np.ndarray, np.ndarray]:
+        """The plant ``P`` ``(n, p, m)`` and the loop controller ``D C`` ``(n, m, p)`` on the lines."""
+        idx, Ns, T, p = form.indices, form.Ns, form.T, form.channels
+        P = _response(self.plant, "plant", idx, Ns, T, (form.n_lines, p, None))
+        m = P.shape[2]
+        C = _response(self.controller, "controller", idx, Ns, T, (form.n_lines, None, p))
+        if self.decoupler is not None:
+            D = _response(self.decoupler, "decoupler", idx, Ns, T, (form.n_lines, m, C.shape[1]))
+            C = np.einsum("lij,ljk->lik", D, C)
+        if C.shape[1] != m:
+            raise InputError(f"ClosedLoop: the controller (with decoupler) gives {C.shape[1]} inputs, the plant "
+                             f"takes {m}")
+        return P, C
+
+    def gains(self, form: LineForm) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-loop per-line gains from the reference: ``G_u = (I + C P)^-1 C`` ``(n, m, p)`` and
+        ``G_y = P G_u`` ``(n, p, p)``."""
+        P, C = self.responses(form)
+        m = P.shape[2]
+        Gu = np.linalg.solve(np.eye(m)[None] + C @ P, C)
+        return Gu, P @ Gu
+
+    def build(self, ctx: Context) -> None:
+        ops = ctx.ops
+        r, info, form = _line_input(ctx, f"ClosedLoop({self.name!r})", self.reference)
+        P, C = self.responses(form)
+        Gu, Gy = self.gains(form)
+        n, p, m = form.n_lines, form.channels, P.shape[2]
+        R_re, R_im = ops.split_lines(form)
+
+        def lifted(width: int, G: np.ndarray) -> Callable[[np.random.Generator, Context], np.ndarray]:
+            def init(_rng: np.random.Generator, _ctx: Context) -> np.ndarray:
+                X = np.einsum("lij,lj->li", G, np.asarray(R_re, dtype=float) + 1j * np.asarray(R_im, dtype=float))
+                return np.concatenate([X.real.reshape(-1, order="F"), X.imag.reshape(-1, order="F")])
+            return init
+
+        def split(v: Any, width: int) -> tuple[Any, Any]:
+            re = ops.hstack([v[c * n : (c + 1) * n, :] for c in range(width)])
+            im = ops.hstack([v[(width + c) * n : (width + c + 1) * n, :] for c in range(width)])
+            return re, im
+
+        with ctx.scope("controller"):
+            U_re, U_im = split(ctx.variable("u_lines", 2 * n * m, init=lifted(m, Gu), lifted=True), m)
+        with ctx.scope("plant"):
+            Y_re, Y_im = split(ctx.variable("y_lines", 2 * n * p, init=lifted(p, Gy), lifted=True), p)
+            PU_re, PU_im = ops.line_product(P, U_re, U_im)
+            ctx.add_eq("dynamics_re", Y_re - PU_re, 0.0)
+            ctx.add_eq("dynamics_im", Y_im - PU_im, 0.0)
+        with ctx.scope("controller"):
+            CE_re, CE_im = ops.line_product(C, R_re - Y_re, R_im - Y_im)
+            ctx.add_eq("law_re", U_re - CE_re, 0.0)
+            ctx.add_eq("law_im", U_im - CE_im, 0.0)
+        su, sy, se = self.signals
+        fixed = info.rms is not None
+        u_form, y_form = form.mapped(Gu), form.mapped(Gy)
+        e_form = form.mapped(np.eye(p)[None] - Gy)
+        with ctx.scope("controller"):
+            u = ops.synthesize_split(form.indices, form.Ns, U_re, U_im)
+            ctx.set_signal(su, u, SignalInfo(_names(su, m), u_form.fixed_rms() if fixed else None, u_form))
+        with ctx.scope("plant"):
+            y = ops.synthesize_split(form.indices, form.Ns, Y_re, Y_im)
+            ctx.set_signal(sy, y, SignalInfo(_names(sy, p), y_form.fixed_rms() if fixed else None, y_form))
+        ctx.set_signal(se, r - ctx.signal(sy), SignalInfo(_names(se, p), e_form.fixed_rms() if fixed else None,
+                                                          e_form))
+
+    def describe(self) -> dict[str, Any]:
+        def label(o: Any) -> str | None:
+            return None if o is None else getattr(o, "name", type(o).__name__)
+
+        return {"block": "ClosedLoop", "name": self.name, "reference": self.reference, "signals": list(self.signals),
+                "plant": label(self.plant), "controller": label(self.controller),
+                "decoupler": label(self.decoupler)}
 
 
 # -------------------------------------------------------------------------------------- objectives
@@ -367,6 +636,10 @@ def _rms_expr(ctx: Context, x: Any, info: SignalInfo, c: int) -> Any:
     col = ctx.ops.column(x, c)
     n = ctx.ops.nrows(x)
     return ctx.ops.sqrt(ctx.ops.sum_rows(col * col) / n + 1e-300)
+
+
+def _strs(v: Sequence[str] | str) -> tuple[str, ...]:
+    return (v,) if isinstance(v, str) else tuple(v)
 
 
 @dataclass
@@ -393,37 +666,57 @@ class CrestFactor(Block):
     name: str = "objective"
 
     def __post_init__(self) -> None:
-        if isinstance(self.signals, str):
-            self.signals = (self.signals,)
-        self.signals = tuple(self.signals)
+        self.signals = _strs(self.signals)
         if not self.signals:
-            raise ValueError("CrestFactor.signals must name at least one signal")
+            raise InputError("CrestFactor.signals must name at least one signal")
         if self.aggregate not in ("max", "sum"):
-            raise ValueError(f"CrestFactor.aggregate must be 'max' or 'sum', got {self.aggregate!r}")
+            raise InputError(f"CrestFactor.aggregate must be 'max' or 'sum', got {self.aggregate!r}")
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"objective:cf"} | {f"cf:{s}" for s in self.signals})
+    def targets(self) -> tuple[str, ...]:
+        """The signals of the min-max (structure term ``min-max``)."""
+        return tuple(self.signals)
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        return tuple(self.signals)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.MINMAX, S.CREST_FACTOR, S.OBJECTIVE})
+
+    def _selection(self, s: str, n: int) -> list[int]:
+        return _channel_sel(None if self.channels is None else self.channels.get(s), n,
+                            f"CrestFactor channels of {s!r}")
 
     def _targets(self, ctx: Context) -> list[tuple[str, int]]:
         out = []
         for s in self.signals:
             x = ctx.signal(s)
-            sel = _channel_sel(None if self.channels is None else self.channels.get(s), ctx.ops.ncols(x),
-                               f"CrestFactor channels of {s!r}")
-            out += [(s, c) for c in sel]
+            out += [(s, c) for c in self._selection(s, ctx.ops.ncols(x))]
         return out
+
+    def crest_factors(self, signals: dict[str, np.ndarray]) -> np.ndarray:
+        """The crest factor of every targeted channel, in target order, from the samples."""
+        cfs = []
+        for s in self.signals:
+            x = np.asarray(signals[s], dtype=float)
+            for c in self._selection(s, x.shape[1]):
+                cfs.append(np.max(np.abs(x[:, c])) / max(np.sqrt(np.mean(x[:, c] ** 2)), 1e-300))
+        return np.asarray(cfs)
+
+    def objective_value(self, signals: dict[str, np.ndarray]) -> float:
+        """The objective recomputed from the signals: the largest crest factor of the targets
+        (``aggregate="max"``) or their sum (``"sum"``), whatever the epigraph variable's value."""
+        cfs = self.crest_factors(signals)
+        return float(cfs.max() if self.aggregate == "max" else cfs.sum())
 
     def build(self, ctx: Context) -> None:
         targets = self._targets(ctx)
         nt = 1 if self.aggregate == "max" else len(targets)
 
         def init_t(_rng: np.random.Generator, c: Context) -> np.ndarray:
-            cfs = []
-            for s, ch in targets:
-                x = np.asarray(c.signal(s))[:, ch]
-                cfs.append(np.max(np.abs(x)) / max(np.sqrt(np.mean(x * x)), 1e-300))
-            cfs = np.asarray(cfs)
+            cfs = self.crest_factors({s: np.asarray(c.signal(s)) for s in self.signals})
             return np.array([cfs.max()]) if nt == 1 else cfs
 
         t = ctx.variable("t", nt, lb=1.0, init=init_t)
@@ -461,19 +754,31 @@ class PeakAmplitude(Block):
 
     signals: Sequence[str] = ("u",)
     name: str = "objective"
+    channels = None  # the min-max covers every channel
 
     def __post_init__(self) -> None:
-        if isinstance(self.signals, str):
-            self.signals = (self.signals,)
-        self.signals = tuple(self.signals)
+        self.signals = _strs(self.signals)
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"objective:peak"})
+    def targets(self) -> tuple[str, ...]:
+        """The signals of the min-max (structure term ``min-max``)."""
+        return tuple(self.signals)
+
+    @property
+    def reads(self) -> tuple[str, ...]:
+        return tuple(self.signals)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.LINEAR, S.MINMAX, S.OBJECTIVE})
+
+    def objective_value(self, signals: dict[str, np.ndarray]) -> float:
+        """The peak ``max |x|`` over every channel of the targets, recomputed from the samples."""
+        return max(float(np.max(np.abs(np.asarray(signals[s], dtype=float)))) for s in self.signals)
 
     def build(self, ctx: Context) -> None:
         def init_t(_rng: np.random.Generator, c: Context) -> np.ndarray:
-            return np.array([max(float(np.max(np.abs(np.asarray(c.signal(s))))) for s in self.signals)])
+            return np.array([self.objective_value({s: np.asarray(c.signal(s)) for s in self.signals})])
 
         t = ctx.variable("t", 1, lb=0.0, init=init_t)
         for s in self.signals:
@@ -482,6 +787,9 @@ class PeakAmplitude(Block):
             ctx.add_le(f"peak_{s}_upper", x - T * t[0, 0], 0.0)
             ctx.add_le(f"peak_{s}_lower", -x - T * t[0, 0], 0.0)
         ctx.minimize(t[0, 0])
+
+    def describe(self) -> dict[str, Any]:
+        return {"block": "PeakAmplitude", "name": self.name, "signals": list(self.signals)}
 
 
 @dataclass
@@ -513,15 +821,17 @@ class LpCrestFactor(Block):
     root: bool = True
 
     def __post_init__(self) -> None:
-        if isinstance(self.signals, str):
-            self.signals = (self.signals,)
-        self.signals = tuple(self.signals)
+        self.signals = _strs(self.signals)
         if not (self.p >= 2 and int(self.p) == self.p and int(self.p) % 2 == 0):
-            raise ValueError(f"LpCrestFactor.p must be an even integer >= 2, got {self.p}")
+            raise InputError(f"LpCrestFactor.p must be an even integer >= 2, got {self.p}")
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"objective:lp"} | {f"cf:{s}" for s in self.signals})
+    def reads(self) -> tuple[str, ...]:
+        return tuple(self.signals)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.OBJECTIVE})
 
     def build(self, ctx: Context) -> None:
         total = 0.0
@@ -549,8 +859,11 @@ def _limit_array(value: float | Sequence[float], n: int, what: str) -> np.ndarra
     if a.size == 1:
         a = np.full(n, a[0])
     if a.shape != (n,):
-        raise ValueError(f"{what} must be a scalar or one value per channel ({n}), got {a.size} values")
+        raise InputError(f"{what} must be a scalar or one value per channel ({n}), got {a.size} values")
     return a
+
+
+_LIMIT = frozenset({S.SMOOTH, S.LINEAR, S.LIMITS})
 
 
 @dataclass
@@ -575,15 +888,19 @@ class AmplitudeLimit(Block):
 
     def __post_init__(self) -> None:
         if self.max_abs is None and self.lower is None and self.upper is None:
-            raise ValueError("AmplitudeLimit needs max_abs, lower or upper")
+            raise InputError("AmplitudeLimit needs max_abs, lower or upper")
         if self.max_abs is not None and np.any(np.asarray(self.max_abs, dtype=float) < 0):
-            raise ValueError(f"AmplitudeLimit.max_abs must be >= 0, got {self.max_abs}")
+            raise InputError(f"AmplitudeLimit.max_abs must be >= 0, got {self.max_abs}")
         if not self.name:
             self.name = f"limit_abs_{self.signal}"
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"limits"})
+    def reads(self) -> tuple[str, ...]:
+        return (self.signal,)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return _LIMIT
 
     def bounds(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         lo = np.full(n, -np.inf)
@@ -596,7 +913,7 @@ class AmplitudeLimit(Block):
         if self.upper is not None:
             hi = _limit_array(self.upper, n, "AmplitudeLimit.upper")
         if np.any(lo > hi):
-            raise ValueError(f"AmplitudeLimit on {self.signal!r}: lower {lo} exceeds upper {hi}")
+            raise InputError(f"AmplitudeLimit on {self.signal!r}: lower {lo} exceeds upper {hi}")
         return lo, hi
 
     def build(self, ctx: Context) -> None:
@@ -628,13 +945,17 @@ class MoveLimit(Block):
 
     def __post_init__(self) -> None:
         if np.any(np.asarray(self.max_move, dtype=float) < 0):
-            raise ValueError(f"MoveLimit.max_move must be >= 0, got {self.max_move}")
+            raise InputError(f"MoveLimit.max_move must be >= 0, got {self.max_move}")
         if not self.name:
             self.name = f"limit_move_{self.signal}"
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"limits"})
+    def reads(self) -> tuple[str, ...]:
+        return (self.signal,)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return _LIMIT
 
     def build(self, ctx: Context) -> None:
         x = ctx.signal(self.signal)

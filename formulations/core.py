@@ -1,4 +1,4 @@
-"""The declarative :class:`Formulation`: an ordered set of blocks that builds into any backend."""
+"""The declarative :class:`Formulation`: a set of blocks, built in dependency order into any backend."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from crident.formulations.algebra import Context, NumpyOps, Ops
-from crident.formulations.blocks import Block, CrestFactor, Multisine
+from crident.formulations import structure as S
+from crident.formulations.algebra import Context, NumpyOps, Ops, VariableSpec
+from crident.formulations.blocks import Block, combine_structure, order_blocks
+
+from crident.errors import InputError
 
 
 @dataclass
@@ -21,11 +24,17 @@ class Evaluation:
         Variable values by full name.
     signals : dict
         Every published signal, arrays ``(Ns, channels)``.
+    channel_names : dict
+        Channel names per signal.
     objective : float
-        Objective value.
+        The objective: for a min-max objective block (one with ``objective_value``, e.g.
+        :class:`~crident.formulations.CrestFactor`) the value recomputed from the signals (the crest
+        factor itself, not the epigraph variable ``t``); otherwise the objective expression's value.
     residuals : dict
         Per constraint family, the largest violation (``max(lhs - ub, 0)`` for inequalities,
         ``max |lhs - value|`` for equalities), and for variable bounds under ``"<variable>.bounds"``.
+    model_objective : float
+        The value of the model's objective expression (the epigraph variable ``t`` for a min-max).
     """
 
     values: dict[str, np.ndarray]
@@ -33,6 +42,7 @@ class Evaluation:
     channel_names: dict[str, list[str]]
     objective: float
     residuals: dict[str, float]
+    model_objective: float = float("nan")
 
     @property
     def max_residual(self) -> float:
@@ -44,11 +54,17 @@ class Evaluation:
 
 
 class Formulation:
-    """A design or estimation task as a declarative model.
+    """A design or estimation task as a declarative model: a set of blocks connected by signal names.
+
+    Every block declares the signals it ``reads`` and ``publishes``; :meth:`build` builds the blocks in
+    dependency order (:func:`~crident.formulations.blocks.order_blocks`), so the order they are given
+    in does not matter.  The slots ``signal``, ``outputs``, ``objective``, ``limits`` and ``blocks`` are
+    a convenience: ``Formulation(blocks=[Multisine(L, name="r"), ClosedLoop(P, C), CrestFactor(("u",
+    "y")), MoveLimit("u", 0.5)])`` is the same model as one given by slots.
 
     Parameters
     ----------
-    signal : Block
+    signal : Block, optional
         The signal block that holds the decision variables (for example :class:`Multisine`).
     outputs : Block or sequence of Block, optional
         Predictor blocks (plants, recursions, closed loops) that publish further signals.
@@ -58,7 +74,9 @@ class Formulation:
     limits : sequence of Block, optional
         Limit blocks.
     blocks : sequence of Block, optional
-        Any further user blocks, built last.
+        Further blocks.  When ``signal`` is not given, these are sorted into the views below by their
+        structure: the ``objective`` term makes the objective, ``limits`` a limit, ``predictor`` an
+        output, the first source (publishes, reads nothing) the signal; the rest stay in ``extra``.
     name : str
         A label for exports.
     lift : bool or None
@@ -67,15 +85,24 @@ class Formulation:
         ``None`` (default) lifts when the model has limit blocks, where it pays: each limit or
         crest-factor row then touches one or two variables instead of every phase.
 
+    Attributes
+    ----------
+    signal, outputs, objective, limits, extra
+        Views of the set by role (lists may be extended; the model is always their union).
+    _cache : dict
+        Owned by the solvers (compiled problems, keyed by :meth:`fingerprint`); the formulation itself
+        never reads it.
+
     Notes
     -----
-    Blocks are built in the order signal, outputs, objective, limits, blocks.  Block names must be
-    unique; they become Pyomo block names and prefix variable and constraint names.
+    Block names must be unique; they become Pyomo block names and prefix variable and constraint
+    names.  A signal read by no block's ``publishes`` is reported when the model is built; a cycle of
+    reads raises at construction (feedback is declared inside :class:`ClosedLoop`).
     """
 
     def __init__(
         self,
-        signal: Block,
+        signal: Block | None = None,
         outputs: Block | Sequence[Block] = (),
         objective: Block | None = None,
         limits: Sequence[Block] = (),
@@ -85,28 +112,50 @@ class Formulation:
     ) -> None:
         if isinstance(outputs, Block):
             outputs = [outputs]
-        self.signal = signal
-        self.outputs = list(outputs)
-        self.objective = objective
-        self.limits = list(limits)
-        self.extra = list(blocks)
-        self.name = name
-        self.lift = bool(limits) if lift is None else bool(lift)
-        for b in self.blocks:
+        parts = [p for p in [signal, *outputs, objective, *limits, *blocks] if p is not None]
+        for b in parts:
             if not isinstance(b, Block):
-                raise ValueError(f"every part of a Formulation must be a Block, got {type(b).__name__}")
-        names = [b.name for b in self.blocks]
+                raise InputError(f"every part of a Formulation must be a Block, got {type(b).__name__}")
+        self.signal = signal
+        self.outputs: list[Block] = list(outputs)
+        self.objective = objective
+        self.limits: list[Block] = list(limits)
+        self.extra: list[Block] = []
+        for b in blocks:
+            st = b.structure
+            if signal is not None:
+                self.extra.append(b)
+            elif S.OBJECTIVE in st and self.objective is None:
+                self.objective = b
+            elif S.LIMITS in st:
+                self.limits.append(b)
+            elif S.PREDICTOR in st:
+                self.outputs.append(b)
+            elif self.signal is None and b.publishes and not b.reads:
+                self.signal = b
+            else:
+                self.extra.append(b)
+        self.name = name
+        self.lift = bool(self.limits) if lift is None else bool(lift)
+        names = [b.name for b in self._parts()]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise ValueError(f"block names must be unique; repeated: {dup} (give the blocks distinct name=...)")
-        self._cache: dict[str, Any] = {}
+            raise InputError(f"block names must be unique; repeated: {dup} (give the blocks distinct name=...)")
+        self.blocks  # noqa: B018 - a cycle of reads is reported at construction
+        self._cache: dict[Any, Any] = {}
+        self._memo: tuple[str, dict[str, VariableSpec], frozenset[str]] | None = None
 
-    @property
-    def blocks(self) -> list[Block]:
-        out: list[Block] = [self.signal, *self.outputs]
+    def _parts(self) -> list[Block]:
+        out: list[Block] = [] if self.signal is None else [self.signal]
+        out += self.outputs
         if self.objective is not None:
             out.append(self.objective)
         return out + self.limits + self.extra
+
+    @property
+    def blocks(self) -> list[Block]:
+        """Every block, in dependency order of their ports (stable: the given order where free)."""
+        return order_blocks(self._parts())
 
     @property
     def structure(self) -> frozenset[str]:
@@ -115,16 +164,11 @@ class Formulation:
         The union of every block's terms, with ``SMOOTH`` and ``LINEAR`` kept only when every block
         declares them, and the derived ``CONVEX`` when every block is ``LINEAR`` or a
         ``QUADRATIC_OBJECTIVE``."""
-        from crident.formulations import structure as S
+        return combine_structure([b.structure for b in self.blocks])
 
-        per = [b.structure for b in self.blocks]
-        out: set[str] = set().union(*per) if per else set()
-        for term in (S.SMOOTH, S.LINEAR):
-            if not all(term in s for s in per):
-                out.discard(term)
-        if all(S.LINEAR in s or S.QUADRATIC_OBJECTIVE in s for s in per):
-            out.add(S.CONVEX)
-        return frozenset(out)
+    def publisher(self, signal: str) -> Block | None:
+        """The block that publishes ``signal`` (``None`` when none does)."""
+        return next((b for b in self.blocks if signal in b.publishes), None)
 
     def fingerprint(self) -> str:
         """A key that changes when the model changes: the identity, class and description of every
@@ -138,24 +182,23 @@ class Formulation:
         ]
         return hashlib.sha1(json.dumps(parts, default=repr).encode()).hexdigest()
 
-    @property
-    def features(self) -> frozenset[str]:
-        """Union of the blocks' features (read by the solver registry)."""
-        f: set[str] = set()
-        for b in self.blocks:
-            f |= b.features
-        return frozenset(f)
-
     def build(self, ops: Ops, values: dict[str, np.ndarray] | None = None,
               rng: np.random.Generator | None = None, backend: dict[str, Any] | None = None) -> Context:
-        """Build every block into a context of the given realisation."""
+        """Build every block, in dependency order, into a context of the given realisation."""
+        blocks = self.blocks
+        known = {s for b in blocks for s in b.publishes}
+        for b in blocks:
+            for s in b.reads:
+                if s not in known:
+                    raise InputError(f"signal {s!r} is not defined by any block (read by block {b.name!r}); "
+                                     f"known: {sorted(known)}")
         ctx = Context(ops, values=values, rng=rng, backend=backend)
         ctx.lift_signals = self.lift
-        for b in self.blocks:
+        for b in blocks:
             ctx.begin_block(b.name)
             b.build(ctx)
         if ctx.objective is None:
-            raise ValueError("the formulation has no objective: add an objective block (e.g. CrestFactor)")
+            raise InputError("the formulation has no objective: add an objective block (e.g. CrestFactor)")
         return ctx
 
     def initial_point(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -164,31 +207,42 @@ class Formulation:
         self.build(NumpyOps(), values=values, rng=rng)
         return values
 
+    def _specs(self) -> tuple[dict[str, VariableSpec], frozenset[str]]:
+        fp = self.fingerprint()
+        if self._memo is None or self._memo[0] != fp:
+            ctx = self.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
+            self._memo = (fp, ctx.variables, frozenset(ctx.lifted))
+        return self._memo[1], self._memo[2]
+
+    def lifted(self) -> frozenset[str]:
+        """Names of the lifted variables (functions of the others, recomputed by :meth:`complete`)."""
+        return self._specs()[1]
+
     def complete(self, values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """``values`` with every lifted variable recomputed from the others (its defining expression).
 
         A backend that changes only the independent variables (the Pólya driver changes phases) calls
         this so that the lifted signal samples agree with them.
         """
-        self.variable_specs()
-        keep = {k: v for k, v in values.items() if k not in self._cache["lifted"]}
-        out = dict(keep)
+        lifted = self.lifted()
+        out = {k: v for k, v in values.items() if k not in lifted}
         self.build(NumpyOps(), values=out, rng=np.random.default_rng(0))
         return out
 
-    def variable_specs(self) -> dict[str, Any]:
-        """Name, size and bounds of every variable, in declaration order."""
-        if "specs" not in self._cache:
-            ctx = self.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
-            self._cache["specs"] = ctx.variables
-            self._cache["lifted"] = set(ctx.lifted)
-        return self._cache["specs"]
+    def variable_specs(self) -> dict[str, VariableSpec]:
+        """Name, size and bounds of every variable, in declaration order (memoised on
+        :meth:`fingerprint`, so never stale)."""
+        return self._specs()[0]
 
     def evaluate(self, values: dict[str, np.ndarray]) -> Evaluation:
-        """Evaluate signals, objective and constraint residuals at ``values`` (numpy realisation)."""
+        """Evaluate signals, objective and constraint residuals at ``values`` (numpy realisation).
+
+        ``objective`` is the min-max objective block's ``objective_value`` recomputed from the signals
+        (the crest factor, not the epigraph variable) when the block has one; ``model_objective`` is the
+        value of the objective expression.
+        """
         vals = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in values.items()}
-        self.variable_specs()
-        if self._cache["lifted"] - vals.keys():  # lifted samples not given: their definitions
+        if self.lifted() - vals.keys():  # lifted samples not given: their definitions
             vals = self.complete(vals)
         ctx = self.build(NumpyOps(), values=dict(vals), rng=None)
         res: dict[str, float] = {}
@@ -210,16 +264,13 @@ class Formulation:
             res[f"{name}.bounds"] = max(r, 0.0)
         sigs = {k: np.asarray(v, dtype=float) for k, v in ctx.signals.items()}
         names = {k: ctx.signal_info[k].channels for k in ctx.signals}
-        return Evaluation(vals, sigs, names, float(np.asarray(ctx.objective, dtype=float)), res)
+        model_obj = float(np.asarray(ctx.objective, dtype=float))
+        obj_block = next((b for b in self.blocks if b.name == ctx.objective_block), None)
+        recompute = getattr(obj_block, "objective_value", None)
+        obj = float(recompute(sigs)) if callable(recompute) else model_obj
+        return Evaluation(vals, sigs, names, obj, res, model_obj)
 
     def describe(self) -> dict[str, Any]:
-        """JSON-ready description of every block."""
+        """JSON-ready description of every block and the model's structure."""
         return {"name": self.name, "blocks": [b.describe() for b in self.blocks],
-                "features": sorted(self.features)}
-
-    # convenience for the Pólya driver and reports
-    def multisine(self) -> Multisine | None:
-        return self.signal if isinstance(self.signal, Multisine) else None
-
-    def crest_factor_objective(self) -> CrestFactor | None:
-        return self.objective if isinstance(self.objective, CrestFactor) else None
+                "structure": sorted(self.structure)}

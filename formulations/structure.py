@@ -22,6 +22,10 @@ Terms a block declares about itself
     The block's objective is a min-max over a target set: ``min t`` with ``|x_c(k)| <= t * scale_c`` over
     named (signal, channel) targets (the crest-factor epigraph (2.119)-(2.120)).  Such a block has a
     ``targets`` attribute (signal names) and ``channels`` (``None`` for all channels).
+``CREST_FACTOR``
+    The min-max scales are the rms of each target: the objective is the crest factor (not the peak).
+``OBJECTIVE``
+    The block sets the model's objective (every formulation has exactly one such block).
 ``FIXED_POWER``
     The block publishes signals whose power (rms per channel) does not depend on the decision variables.
 ``LINE_COEFFICIENTS``
@@ -46,6 +50,8 @@ CONIC_NONNEGATIVE = "cone:nonnegative"
 CONIC_SOC = "cone:soc"
 CONIC_PSD = "cone:psd"
 MINMAX = "min-max"
+CREST_FACTOR = "crest-factor"
+OBJECTIVE = "objective"
 FIXED_POWER = "fixed-power"
 LINE_COEFFICIENTS = "line-coefficients"
 LIMITS = "limits"
@@ -61,6 +67,8 @@ VOCABULARY: dict[str, str] = {
     CONIC_SOC: "second-order cone constraints ||x|| <= t",
     CONIC_PSD: "positive semidefinite matrix constraints",
     MINMAX: "a min-max objective over a target set of (signal, channel)",
+    CREST_FACTOR: "the min-max is scaled by the rms of each target (a crest factor)",
+    OBJECTIVE: "the block sets the objective of the model",
     FIXED_POWER: "signals whose power does not depend on the decision variables",
     LINE_COEFFICIENTS: "signals in per-line coefficient form",
     LIMITS: "inequality limits on signals",

@@ -3,8 +3,8 @@
 A backend is a class with a ``name``, a short ``accepts_text`` and two methods:
 
 ``accepts(formulation) -> (bool, reason)``
-    whether it can take the model (read from the blocks' ``features`` and, where needed, the model's
-    structure);
+    whether it can take the model (read from the formulation's ``structure`` and, where needed, a
+    numpy build of it);
 ``solve_once(formulation, x0, options) -> RawSolution``
     one solve from the start point ``x0`` (variable values by name).
 

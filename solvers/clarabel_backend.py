@@ -104,8 +104,12 @@ class ClarabelBackend(Backend):
                     "variables (e.g. peak minimisation over snow-line amplitudes with fixed phases)")
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        if "phases" in formulation.features:
-            return False, "its phases are decision variables (the model is nonconvex)"
+        from crident.formulations import structure as S
+
+        if S.CONVEX not in formulation.structure:
+            rough = [b.name for b in formulation.blocks if not {S.LINEAR, S.QUADRATIC_OBJECTIVE} & b.structure]
+            return False, (f"it is not '{S.CONVEX}' (blocks {rough} are not '{S.LINEAR}'), e.g. its phases are "
+                           "decision variables (the model is nonconvex)")
         data, why = convex_structure(formulation)
         return data is not None, why
 

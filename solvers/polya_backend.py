@@ -19,7 +19,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from crident.formulations.blocks import CrestFactor, LinearSteadyState, LpCrestFactor, Multisine
+from crident.formulations.algebra import NumpyOps
+from crident.formulations.blocks import CrestFactor, LpCrestFactor, Multisine
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.ipopt import IpoptBackend
@@ -40,37 +41,57 @@ def _cf_targets(formulation: Formulation, signals: dict[str, np.ndarray]) -> np.
     return np.asarray(cfs)
 
 
+def _minmax_objective(formulation: Formulation) -> Any:
+    """The formulation's objective block when it declares a min-max (``None`` otherwise)."""
+    from crident.formulations import structure as S
+
+    obj = formulation.objective
+    return obj if obj is not None and S.MINMAX in obj.structure else None
+
+
 def stacked_layout(formulation: Formulation) -> Layout:
     """The layout whose channels are every channel the crest-factor objective targets.
 
-    A :class:`LinearSteadyState` output of a multisine is itself a multisine on the same lines (each
-    output ``p`` carries on line ``l`` the complex coefficient ``H_lp = sum_c G_pc A_lc e^{j theta_lc}``),
-    sharing the input's phases.  Stacking the targeted signals (``u``, ``y`` or both) as channels of one
-    layout turns min CF(y) and min max(CF(u), CF(y)) without limits into the problem the Pólya driver
-    solves; its phases are the input layout's phases.
+    Built from the targets' per-line coefficient forms (``SignalInfo.lines``) of a numpy build: a
+    signal in line form is a multisine on its lines whose line ``l`` carries ``coef[l, c] (w_cos[l] + j
+    w_sin[l])`` on channel ``c``, with ``w = [a cos(phi); a sin(phi)]`` shared by every signal derived from
+    the same multisine (a linear steady state, a gain, a closed loop).  Stacking the targets' ``coef``
+    as channels of one layout turns min CF(y) and min max(CF(u), CF(y)) without limits into the problem
+    the Pólya driver solves; its phases are the source multisine's phases.
+
+    Raises
+    ------
+    InputError
+        When a target has no line form, or the targets do not share one source (``w``).
     """
+    from crident.formulations.algebra import NumpyOps
+
+    from crident.errors import InputError
     from crident.signals.layout import Line
 
-    sig = formulation.signal
-    obj = formulation.objective
-    assert isinstance(sig, Multisine) and isinstance(obj, CrestFactor)
-    L = sig.layout
-    blocks: list[np.ndarray] = []
-    for s in obj.signals:
-        if s == sig.name:
-            blocks.append(L.amplitude_matrix() * np.exp(1j * L.offset_matrix()))
-            continue
-        pred = next(b for b in formulation.outputs if isinstance(b, LinearSteadyState) and b.name == s)
-        G = np.asarray(pred.plant.line_response(L.indices, L.Ns, L.T))
-        C = L.amplitude_matrix() * np.exp(1j * L.offset_matrix())
-        blocks.append(np.einsum("lpc,lc->lp", G, C))
-    H = np.hstack(blocks)
+    obj = _minmax_objective(formulation)
+    if obj is None:
+        raise InputError("stacked_layout needs a formulation with a min-max objective")
+    ctx = formulation.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
+    forms = []
+    for s in obj.targets:
+        form = ctx.signal_info[s].lines
+        if form is None:
+            raise InputError(f"stacked_layout: target signal {s!r} has no per-line coefficient form")
+        forms.append(form)
+    first = forms[0]
+    for s, form in zip(obj.targets, forms, strict=True):
+        if form.w is not first.w or form.Ns != first.Ns or not np.array_equal(form.indices, first.indices):
+            raise InputError(f"stacked_layout: target {s!r} is not derived from the same multisine as "
+                             f"{obj.targets[0]!r}")
+    H = np.hstack([f.coef for f in forms])
+    roles = first.roles or ("primary",) * first.n_lines
     lines = []
-    for l, ln in enumerate(L.lines):
+    for l in range(first.n_lines):
         on = np.flatnonzero(np.abs(H[l]) > 0)
-        lines.append(Line(ln.index, ln.role, tuple(int(c) for c in on), tuple(float(a) for a in np.abs(H[l, on])),
-                          tuple(float(o) for o in np.angle(H[l, on]))))
-    return Layout(L.Ns, L.T, H.shape[1], tuple(lines), kind=f"stacked {'+'.join(obj.signals)}")
+        lines.append(Line(int(first.indices[l]), roles[l], tuple(int(c) for c in on),
+                          tuple(float(a) for a in np.abs(H[l, on])), tuple(float(o) for o in np.angle(H[l, on]))))
+    return Layout(first.Ns, first.T, H.shape[1], tuple(lines), kind=f"stacked {'+'.join(obj.targets)}")
 
 
 class PolyaBackend(Backend):
@@ -88,25 +109,39 @@ class PolyaBackend(Backend):
                     "the multisine and/or LinearSteadyState outputs of it, no limit blocks")
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        sig = formulation.signal
-        if not isinstance(sig, Multisine) or sig.free != "phases":
-            return False, "its signal block is not a Multisine with free='phases'"
-        obj = formulation.objective
-        linear = {b.name for b in formulation.outputs if isinstance(b, LinearSteadyState) and b.input == sig.name}
-        if not isinstance(obj, CrestFactor) or not set(obj.signals) <= {sig.name} | linear:
-            return False, (f"its objective is not a CrestFactor on the multisine {sig.name!r} and/or linear "
-                           "steady-state outputs of it")
-        if obj.channels is not None:
+        """Checks the structure: a ``min-max`` ``crest-factor`` objective over its ``targets`` (every
+        channel), no ``limits``, a ``fixed-power`` source whose phases are the only free variables, and
+        ``line-coefficients`` (and a constant rms) for every target in a numpy build."""
+        from crident.formulations import structure as S
+
+        st = formulation.structure
+        obj = _minmax_objective(formulation)
+        if obj is None or S.CREST_FACTOR not in obj.structure:
+            return False, (f"its objective is not a '{S.MINMAX}' '{S.CREST_FACTOR}' objective (not a CrestFactor "
+                           "on the multisine and/or linear steady-state outputs of it)")
+        if getattr(obj, "channels", None) is not None:
             return False, "its crest-factor objective selects channels"
-        if formulation.limits or formulation.extra:
-            return False, "it has limit blocks (use 'ipopt', 'pyomo' or 'polya-ipopt')"
-        if any(not isinstance(b, LinearSteadyState) for b in formulation.outputs):
-            return False, "it has predictor blocks other than LinearSteadyState"
-        if not sig.fixed_power:
-            return False, ("its power depends on the phases (snow scales, a Nyquist line, or two lines on one "
-                           "harmonic of a channel)")
-        if set(obj.signals) - {sig.name} and np.unique(sig.layout.indices).size != sig.layout.n_lines:
-            return False, "two lines share a harmonic, so the output power depends on the phases"
+        if S.LIMITS in st:
+            return False, f"it has limit blocks (structure '{S.LIMITS}'; use 'ipopt', 'pyomo' or 'polya-ipopt')"
+        for b in formulation.blocks:
+            if b is not obj and not ({S.LINE_COEFFICIENTS, S.LINEAR} & b.structure):
+                return False, (f"block {b.name!r} publishes no '{S.LINE_COEFFICIENTS}' signals (e.g. a recursion): "
+                               "every block but the objective must be in line form")
+        if S.FIXED_POWER not in st:
+            return False, (f"no block is '{S.FIXED_POWER}': its power depends on the phases (snow scales, a Nyquist "
+                           "line, or two lines on one harmonic of a channel)")
+        ctx = formulation.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
+        for s in obj.targets:
+            info = ctx.signal_info[s]
+            if info.lines is None:
+                return False, f"target {s!r} has no '{S.LINE_COEFFICIENTS}' form"
+            if info.rms is None:
+                return False, (f"target {s!r} is not '{S.FIXED_POWER}': two lines share a harmonic, so its power "
+                               "depends on the phases")
+        sig = formulation.signal
+        free = set(ctx.variables) - set(ctx.lifted) - {f"{obj.name}.t"}
+        if sig is None or free != {f"{sig.name}.phase"}:
+            return False, f"its free variables {sorted(free)} are not only the phases of its source multisine"
         return True, ""
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],

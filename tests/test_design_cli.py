@@ -218,7 +218,7 @@ def test_plant_elements_and_defaults() -> None:
     F, kw = formulation_from_spec(doc)
     assert kw == {"solver": "auto", "starts": 1, "seed": 0, "options": {}, "tol": 1e-6}
     assert F.name == "min CF(u)" and F.signal.free == "phases"
-    assert "linear_predictor" in F.features  # y is published when a plant is given
+    assert "predictor" in F.structure and F.publisher("y") is not None  # y is published when a plant is given
     doc["objective"] = {"kind": "peak", "signals": ["y", "u"]}
     F, _ = formulation_from_spec(doc)
     assert F.name == "min peak(u, y)"

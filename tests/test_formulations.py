@@ -128,19 +128,20 @@ def test_multisine_snow_scales_equal_synthesize(free: str) -> None:
     if free == "snow":
         sig = Multisine(L, free="snow", phases=p)
         vals = {"u.scale": s, "objective.t": [3.0]}
-        assert "phases" not in sig.features and "snow" in sig.features
+        assert not sig.free_phases and sig.free_scales and "linear" in sig.structure
     else:
         sig = Multisine(L, free="phases+snow")
         vals = {"u.phase": p, "u.scale": s, "objective.t": [3.0]}
-        assert {"phases", "snow"} <= sig.features
+        assert sig.free_phases and sig.free_scales and "linear" not in sig.structure
     f = Formulation(sig, objective=PeakAmplitude(("u",)))
     ev = f.evaluate(vals)
     np.testing.assert_allclose(ev.signals["u"], L.synthesize(p, full_scales(L, s)), atol=1e-12)
     # snow lines really are scaled: the default scales (upper bounds) give another signal
     assert np.abs(ev.signals["u"] - L.synthesize(p)).max() > 1e-3
-    # the objective is the peak variable; its residuals are the peak violation
+    # the objective is the peak recomputed from the signal (the variable t is the model objective);
+    # its residuals are the peak violation
     peak = np.abs(ev.signals["u"]).max()
-    assert ev.objective == 3.0
+    assert ev.model_objective == 3.0 and ev.objective == peak
     ev2 = f.evaluate({**vals, "objective.t": [peak - 0.1]})
     assert ev2.residuals["objective.peak_u_upper"] + 1e-12 >= 0.0
     assert max(ev2.residuals["objective.peak_u_upper"], ev2.residuals["objective.peak_u_lower"]) == \
@@ -251,7 +252,7 @@ def test_linear_steady_state_checks_plant_size_and_input() -> None:
         min_cf_y(L, model0()).evaluate({"u.phase": np.zeros(L.n_lines), "objective.t": [2.0]})
     L2 = zippered(2, 32, 1.0, 4)
     f = Formulation(Multisine(L2), [LinearSteadyState(model0(), input="v")], CrestFactor(("y",)))
-    with pytest.raises(ValueError, match="needs a Multisine signal named 'v'"):
+    with pytest.raises(ValueError, match=r"signal 'v' is not defined by any block \(read by block 'y'\)"):
         f.initial_point(np.random.default_rng(0))
 
 
@@ -420,7 +421,8 @@ def test_constraint_families_named_and_complete() -> None:
     for j in range(2):
         assert ev.residuals[f"objective.cf_y{j + 1}_upper"] == pytest.approx(
             max(np.max(y[:, j] / rms[j] - t), 0.0), abs=1e-12)
-    assert ev.objective == t
+    assert ev.model_objective == t
+    assert ev.objective == pytest.approx(crest(y).max(), rel=1e-12)  # the CF recomputed, not t
 
 
 def test_amplitude_limit_asymmetric_and_per_channel() -> None:
@@ -527,15 +529,16 @@ class _Named(Block):
     name: str = "plain"
 
 
-def test_block_describe_and_features() -> None:
+def test_block_describe_and_structure() -> None:
     f = _formulations()["min_cf_y_limits"]
     d = f.describe()
     assert [b.name for b in f.blocks] == ["u", "y", "objective", "limit_move_u", "limit_abs_u",
                                           "limit_move_y", "limit_abs_y"]
     assert [b["block"] for b in d["blocks"]] == ["Multisine", "LinearSteadyState", "CrestFactor", "MoveLimit",
                                                  "AmplitudeLimit", "MoveLimit", "AmplitudeLimit"]
-    assert {"phases", "limits", "linear_predictor", "objective:cf", "cf:y"} <= set(d["features"])
-    assert _Named().features == frozenset()
+    assert {"smooth", "limits", "predictor", "min-max", "line-coefficients", "fixed-power"} <= set(d["structure"])
+    assert "linear" not in d["structure"]  # the phases enter through cos/sin
+    assert _Named().structure == frozenset({"smooth"}) and _Named().reads == _Named().publishes == ()
     assert _Named().describe() == {"block": "_Named", "name": "plain"}
 
 
