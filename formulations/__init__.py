@@ -34,7 +34,7 @@ from crident.formulations.blocks import (
     Recursion,
 )
 from crident.formulations.core import Evaluation, Formulation
-from crident.formulations.named import min_cf_u, min_cf_y, min_max_cf
+from crident.formulations.named import closed_loop_min_max_cf, min_cf_u, min_cf_y, min_max_cf
 
 __all__ = [
     "AmplitudeLimit",
@@ -58,6 +58,7 @@ __all__ = [
     "PyomoOps",
     "Recursion",
     "SignalInfo",
+    "closed_loop_min_max_cf",
     "min_cf_u",
     "min_cf_y",
     "min_max_cf",

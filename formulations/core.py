@@ -74,9 +74,9 @@ class Formulation:
     limits : sequence of Block, optional
         Limit blocks.
     blocks : sequence of Block, optional
-        Further blocks.  When ``signal`` is not given, these are sorted into the views below by their
-        structure: the ``objective`` term makes the objective, ``limits`` a limit, ``predictor`` an
-        output, the first source (publishes, reads nothing) the signal; the rest stay in ``extra``.
+        Further blocks, sorted into the views below by their structure: the ``objective`` term makes
+        the objective (when none is given), ``limits`` a limit, ``predictor`` an output, the first
+        source (publishes, reads nothing) the signal (when none is given); the rest stay in ``extra``.
     name : str
         A label for exports.
     lift : bool or None
@@ -123,9 +123,7 @@ class Formulation:
         self.extra: list[Block] = []
         for b in blocks:
             st = b.structure
-            if signal is not None:
-                self.extra.append(b)
-            elif S.OBJECTIVE in st and self.objective is None:
+            if S.OBJECTIVE in st and self.objective is None:
                 self.objective = b
             elif S.LIMITS in st:
                 self.limits.append(b)

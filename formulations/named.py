@@ -5,7 +5,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from crident.formulations.blocks import AmplitudeLimit, Block, CrestFactor, LinearSteadyState, MoveLimit, Multisine
+from crident.formulations.blocks import (
+    AmplitudeLimit,
+    Block,
+    ClosedLoop,
+    CrestFactor,
+    LinearSteadyState,
+    MoveLimit,
+    Multisine,
+)
 from crident.formulations.core import Formulation
 
 from crident.signals.layout import Layout
@@ -67,3 +75,24 @@ def min_max_cf(layout: Layout, plant: Any, free: str = "phases", lift: bool | No
     return Formulation(Multisine(layout, free=free), [LinearSteadyState(plant)],
                        CrestFactor(("u", "y"), aggregate="max"), _limits(**limits),
                        name="min max(CF(u), CF(y))", lift=lift)
+
+
+def closed_loop_min_max_cf(layout: Layout, plant: Any, controller: Any, decoupler: Any | None = None,
+                           lift: bool | None = None, **limits: Any) -> Formulation:
+    """min max_{j,z} {CF(u_j), CF(y_z)} of a closed loop ((2.130)-(2.131)): the multisine is the reference
+    ``r`` and ``u``, ``y`` are the loop's periodic steady state under ``controller`` (and ``decoupler``).
+
+    Parameters
+    ----------
+    layout : Layout
+        The reference's spectrum layout (``p`` channels, one per plant output).
+    plant, controller, decoupler
+        See :class:`~crident.formulations.blocks.ClosedLoop`.
+    lift : bool or None
+        See :class:`Formulation`.
+    **limits
+        ``max_du``, ``max_abs_u``, ``max_dy``, ``max_abs_y`` (scalars or one per channel).
+    """
+    return Formulation(blocks=[Multisine(layout, name="r"), ClosedLoop(plant, controller, decoupler),
+                               CrestFactor(("u", "y")), *_limits(**limits)],
+                       name="closed-loop min max(CF(u), CF(y))", lift=lift)

@@ -159,6 +159,19 @@ def test_polya_takes_the_unconstrained_loop_by_structure() -> None:
     assert r.objective < f.evaluate(f.initial_point(np.random.default_rng(0))).objective
 
 
+def test_named_closed_loop_constructor_is_the_same_model() -> None:
+    from crident.formulations import closed_loop_min_max_cf
+
+    P = model0()
+    C, D = pi_with_decoupler(P)
+    f = closed_loop_min_max_cf(layout(), P, C, D, max_du=0.58, max_abs_y=0.72)
+    g = loop_formulation(MoveLimit("u", 0.58), AmplitudeLimit("y", max_abs=0.72))
+    assert [b.name for b in f.blocks] == [b.name for b in g.blocks]
+    x = g.initial_point(np.random.default_rng(4))
+    a, b = f.evaluate(x), g.evaluate(x)
+    assert a.residuals == b.residuals and a.objective == b.objective
+
+
 def test_closed_loop_bad_inputs() -> None:
     P = model0()
     C, D = pi_with_decoupler(P)

@@ -592,3 +592,29 @@ def test_lp_crest_factor_without_root_is_the_power_and_keeps_the_hessian_sparse(
     samples = 64 * 2
     assert nnz["root"] >= samples**2  # the dense block of the root
     assert nnz["power"] <= 2 * samples + L.n_lines**2  # the samples' diagonal (and the phases' block)
+
+
+def test_every_block_declares_its_structure_and_ports() -> None:
+    from crident.formulations import structure as S
+
+    L = zippered(2, 32, 1.0, 4)
+    snow = zippered(2, 32, 1.0, 3, delta=1, na=1, snow=(0.2, 1.0))
+    ms = Multisine(L)
+    assert ms.structure == {S.SMOOTH, S.LINE_COEFFICIENTS, S.FIXED_POWER} and ms.publishes == ("u",)
+    assert S.FIXED_POWER not in Multisine(custom_layout()).structure  # two lines on one bin
+    assert Multisine(snow, free="snow", phases=np.zeros(snow.n_lines)).structure == {
+        S.SMOOTH, S.LINE_COEFFICIENTS, S.LINEAR}
+    assert Multisine(snow, free="phases+snow").structure == {S.SMOOTH, S.LINE_COEFFICIENTS}
+    lss = LinearSteadyState(model0(), input="v", name="z")
+    assert lss.structure == {S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS}
+    assert (lss.reads, lss.publishes) == (("v",), ("z",))
+    cf = CrestFactor(("u", "y"))
+    assert cf.structure == {S.SMOOTH, S.MINMAX, S.CREST_FACTOR, S.OBJECTIVE} and cf.targets == ("u", "y")
+    pk = PeakAmplitude(("y",))
+    assert {S.LINEAR, S.MINMAX, S.OBJECTIVE} <= pk.structure and S.CREST_FACTOR not in pk.structure
+    for lim in (MoveLimit("y", 1.0), AmplitudeLimit("u", max_abs=1.0)):
+        assert lim.structure == {S.SMOOTH, S.LINEAR, S.LIMITS}
+    assert Recursion(arx_f(0.5, 1.0), outputs=1).structure == {S.SMOOTH, S.PREDICTOR}
+    assert LpCrestFactor(("u",)).structure == {S.SMOOTH, S.OBJECTIVE}
+    f = min_cf_y(L, model0(), max_du=1.0)
+    assert S.LIMITS in f.structure and S.LINEAR not in f.structure and S.CONVEX not in f.structure

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from crident.formulations import Block, Context
+from crident.formulations import structure as S
 
 
 class DiffLimit(Block):
@@ -12,8 +13,12 @@ class DiffLimit(Block):
         self.signal, self.i, self.j, self.bound, self.name = signal, i, j, bound, name
 
     @property
-    def features(self) -> frozenset[str]:
-        return frozenset({"limits"})
+    def reads(self) -> tuple[str, ...]:
+        return (self.signal,)
+
+    @property
+    def structure(self) -> frozenset[str]:
+        return frozenset({S.SMOOTH, S.LINEAR, S.LIMITS})
 
     def build(self, ctx: Context) -> None:
         x = ctx.signal(self.signal)
