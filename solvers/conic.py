@@ -443,9 +443,11 @@ def convex_accepts(formulation: Formulation) -> tuple[bool, str]:
     if S.CONVEX not in formulation.structure:
         undeclared = [b.name for b in formulation.blocks
                       if S.LINEAR not in b.structure and S.QUADRATIC_OBJECTIVE not in b.structure]
-        if "phases" in formulation.features:
-            return False, (f"not '{S.CONVEX}': its phases are decision variables (the signal is nonlinear in "
-                           f"them); blocks {undeclared} declare neither '{S.LINEAR}' nor '{S.QUADRATIC_OBJECTIVE}'")
+        declared = [b.name for b in formulation.blocks if b.name in undeclared and b.structure != {S.SMOOTH}]
+        if declared:
+            return False, (f"not '{S.CONVEX}': blocks {declared} declare neither '{S.LINEAR}' nor "
+                           f"'{S.QUADRATIC_OBJECTIVE}' (e.g. its phases are decision variables, so the model is "
+                           "nonconvex)")
         data, why = reduction_or_reason(formulation)
         if data is None:
             return False, f"{why}; blocks {undeclared} declare neither '{S.LINEAR}' nor '{S.QUADRATIC_OBJECTIVE}'"

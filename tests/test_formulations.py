@@ -129,19 +129,20 @@ def test_multisine_snow_scales_equal_synthesize(free: str) -> None:
     if free == "snow":
         sig = Multisine(L, free="snow", phases=p)
         vals = {"u.scale": s, "objective.t": [3.0]}
-        assert "phases" not in sig.features and "snow" in sig.features
+        assert not sig.free_phases and sig.free_scales and "linear" in sig.structure
     else:
         sig = Multisine(L, free="phases+snow")
         vals = {"u.phase": p, "u.scale": s, "objective.t": [3.0]}
-        assert {"phases", "snow"} <= sig.features
+        assert sig.free_phases and sig.free_scales and "linear" not in sig.structure
     f = Formulation(sig, objective=PeakAmplitude(("u",)))
     ev = f.evaluate(vals)
     np.testing.assert_allclose(ev.signals["u"], L.synthesize(p, full_scales(L, s)), atol=1e-12)
     # snow lines really are scaled: the default scales (upper bounds) give another signal
     assert np.abs(ev.signals["u"] - L.synthesize(p)).max() > 1e-3
-    # the objective is the peak variable; its residuals are the peak violation
+    # the objective is the peak recomputed from the signal (the variable t is the model objective);
+    # its residuals are the peak violation
     peak = np.abs(ev.signals["u"]).max()
-    assert ev.objective == 3.0
+    assert ev.model_objective == 3.0 and ev.objective == peak
     ev2 = f.evaluate({**vals, "objective.t": [peak - 0.1]})
     assert ev2.residuals["objective.peak_u_upper"] + 1e-12 >= 0.0
     assert max(ev2.residuals["objective.peak_u_upper"], ev2.residuals["objective.peak_u_lower"]) == \
@@ -254,7 +255,7 @@ def test_linear_steady_state_checks_plant_size_and_input() -> None:
         min_cf_y(L, model0()).evaluate({"u.phase": np.zeros(L.n_lines), "objective.t": [2.0]})
     L2 = zippered(2, 32, 1.0, 4)
     f = Formulation(Multisine(L2), [LinearSteadyState(model0(), input="v")], CrestFactor(("y",)))
-    with pytest.raises(ValueError, match="needs a Multisine signal named 'v'"):
+    with pytest.raises(ValueError, match=r"signal 'v' is not defined by any block \(read by block 'y'\)"):
         f.initial_point(np.random.default_rng(0))
 
 
@@ -423,7 +424,8 @@ def test_constraint_families_named_and_complete() -> None:
     for j in range(2):
         assert ev.residuals[f"objective.cf_y{j + 1}_upper"] == pytest.approx(
             max(np.max(y[:, j] / rms[j] - t), 0.0), abs=1e-12)
-    assert ev.objective == t
+    assert ev.model_objective == t
+    assert ev.objective == pytest.approx(crest(y).max(), rel=1e-12)  # the CF recomputed, not t
 
 
 def test_amplitude_limit_asymmetric_and_per_channel() -> None:
@@ -530,15 +532,16 @@ class _Named(Block):
     name: str = "plain"
 
 
-def test_block_describe_and_features() -> None:
+def test_block_describe_and_structure() -> None:
     f = _formulations()["min_cf_y_limits"]
     d = f.describe()
     assert [b.name for b in f.blocks] == ["u", "y", "objective", "limit_move_u", "limit_abs_u",
                                           "limit_move_y", "limit_abs_y"]
     assert [b["block"] for b in d["blocks"]] == ["Multisine", "LinearSteadyState", "CrestFactor", "MoveLimit",
                                                  "AmplitudeLimit", "MoveLimit", "AmplitudeLimit"]
-    assert {"phases", "limits", "linear_predictor", "objective:cf", "cf:y"} <= set(d["features"])
-    assert _Named().features == frozenset()
+    assert {"smooth", "limits", "predictor", "min-max", "line-coefficients", "fixed-power"} <= set(d["structure"])
+    assert "linear" not in d["structure"]  # the phases enter through cos/sin
+    assert _Named().structure == frozenset({"smooth"}) and _Named().reads == _Named().publishes == ()
     assert _Named().describe() == {"block": "_Named", "name": "plain"}
 
 
@@ -592,3 +595,29 @@ def test_lp_crest_factor_without_root_is_the_power_and_keeps_the_hessian_sparse(
     samples = 64 * 2
     assert nnz["root"] >= samples**2  # the dense block of the root
     assert nnz["power"] <= 2 * samples + L.n_lines**2  # the samples' diagonal (and the phases' block)
+
+
+def test_every_block_declares_its_structure_and_ports() -> None:
+    from crident.formulations import structure as S
+
+    L = zippered(2, 32, 1.0, 4)
+    snow = zippered(2, 32, 1.0, 3, delta=1, na=1, snow=(0.2, 1.0))
+    ms = Multisine(L)
+    assert ms.structure == {S.SMOOTH, S.LINE_COEFFICIENTS, S.FIXED_POWER} and ms.publishes == ("u",)
+    assert S.FIXED_POWER not in Multisine(custom_layout()).structure  # two lines on one bin
+    assert Multisine(snow, free="snow", phases=np.zeros(snow.n_lines)).structure == {
+        S.SMOOTH, S.LINE_COEFFICIENTS, S.LINEAR}
+    assert Multisine(snow, free="phases+snow").structure == {S.SMOOTH, S.LINE_COEFFICIENTS}
+    lss = LinearSteadyState(model0(), input="v", name="z")
+    assert lss.structure == {S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS}
+    assert (lss.reads, lss.publishes) == (("v",), ("z",))
+    cf = CrestFactor(("u", "y"))
+    assert cf.structure == {S.SMOOTH, S.MINMAX, S.CREST_FACTOR, S.OBJECTIVE} and cf.targets == ("u", "y")
+    pk = PeakAmplitude(("y",))
+    assert {S.LINEAR, S.MINMAX, S.OBJECTIVE} <= pk.structure and S.CREST_FACTOR not in pk.structure
+    for lim in (MoveLimit("y", 1.0), AmplitudeLimit("u", max_abs=1.0)):
+        assert lim.structure == {S.SMOOTH, S.LINEAR, S.LIMITS}
+    assert Recursion(arx_f(0.5, 1.0), outputs=1).structure == {S.SMOOTH, S.PREDICTOR}
+    assert LpCrestFactor(("u",)).structure == {S.SMOOTH, S.OBJECTIVE}
+    f = min_cf_y(L, model0(), max_du=1.0)
+    assert S.LIMITS in f.structure and S.LINEAR not in f.structure and S.CONVEX not in f.structure
