@@ -443,9 +443,9 @@ def _call(bk: BlockKind, table: dict[str, Any], ctx: SpecContext) -> Any:
     :class:`InputError` at the table."""
     try:
         return bk.factory(table, ctx)
-    except InputError:
-        raise
-    except ValueError as exc:
+    except ValueError as exc:  # InputError included: prefix the table unless the message already names it
+        if str(exc).startswith(ctx.where):
+            raise
         raise InputError(f"{ctx.where}: {exc}") from exc
 
 
