@@ -156,7 +156,7 @@ _LOCK = threading.RLock()
 
 
 def interrupted() -> bool:
-    """True once an interrupt was recorded in the current (or last) :func:`guard`."""
+    """True once an interrupt was recorded in the current :func:`guard`."""
     return _STATE.flag
 
 
@@ -343,8 +343,9 @@ def guard(*, watchdog: bool = True, quiet_casadi: bool = True) -> Iterator[None]
     quiet_casadi : bool
         Drop CasADi's ``KeyboardInterruptException`` warning from ``sys.stderr`` while guarded.
 
-    The previous handler, wakeup fd and ``sys.stderr`` are restored on exit.  Entering the outermost
-    guard clears the flag; :func:`interrupted` keeps its value after the exit.
+    The previous handler, wakeup fd and ``sys.stderr`` are restored on exit, and the flag is cleared
+    (entering and leaving the outermost guard), so code run later without a guard never sees a stale
+    interrupt.
     """
     with _LOCK:
         outer = _STATE.depth == 0
@@ -394,6 +395,9 @@ def guard(*, watchdog: bool = True, quiet_casadi: bool = True) -> Iterator[None]
                 _STATE.watchdog = None
             signal.signal(signal.SIGINT, previous)
             _STATE.installed = False
+            # no stale interrupt outside the guard: check() in later, unguarded code must not raise
+            _STATE.flag = _STATE.raised = False
+            _STATE.handler_count = _STATE.watchdog_count = 0
         _STATE.depth -= 1
 
 
@@ -407,7 +411,14 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     os.close(fd)
     _STATE.temp_paths.add(tmp)
+    try:  # mkstemp makes the file 0600: give it the mode the target has, or the umask's default
+        mode = target.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        mask = os.umask(0)
+        os.umask(mask)
+        mode = 0o666 & ~mask
     try:
+        os.chmod(tmp, mode)
         yield Path(tmp)
         with deferred():
             os.replace(tmp, target)

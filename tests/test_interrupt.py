@@ -288,6 +288,8 @@ def test_after_solve_and_check_without_an_interrupt_return_normally() -> None:
         assert interrupt.interrupted()
         with pytest.raises(interrupt.Interrupted):
             interrupt.check("the next start")
+    assert not interrupt.interrupted()
+    interrupt.check("code after the guard")  # no stale interrupt once the guard is left
     with pytest.raises(InputError, match="what"):
         with interrupt.activity(""):
             pass
@@ -344,3 +346,17 @@ def test_clarabel_termination_callback_stops_within_an_iteration() -> None:
                 status = str(sol.status)
                 interrupt.after_solve(status, "clarabel")
     assert status == "CallbackTerminated" and len(calls) == 2
+
+
+def test_atomic_path_replaces_completely_or_not_at_all(tmp_path: Path) -> None:
+    target = tmp_path / "a" / "out.json"
+    interrupt.atomic_write_text(target, "first")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert target.read_text() == "first" and target.stat().st_mode & 0o777 == 0o666 & ~mask
+    with pytest.raises(interrupt.Interrupted):
+        with interrupt.atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise interrupt.Interrupted("writing")
+    assert target.read_text() == "first"  # the old content, not half of the new
+    assert [q.name for q in target.parent.iterdir()] == ["out.json"]
