@@ -347,10 +347,13 @@ def guard(*, watchdog: bool = True, quiet_casadi: bool = True) -> Iterator[None]
     (entering and leaving the outermost guard), so code run later without a guard never sees a stale
     interrupt.
     """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers belong to the main thread; check() still reads the shared flag
+        return
     with _LOCK:
         outer = _STATE.depth == 0
         _STATE.depth += 1
-    if not outer or threading.current_thread() is not threading.main_thread():
+    if not outer:
         try:
             yield
         finally:

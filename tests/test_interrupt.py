@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
@@ -303,6 +304,18 @@ def test_guard_restores_the_previous_handler_and_stderr() -> None:
             pass
         assert signal.getsignal(signal.SIGINT) is not before
     assert signal.getsignal(signal.SIGINT) is before and sys.stderr is err_before
+    seen = []
+
+    def other_thread() -> None:
+        with interrupt.guard():  # outside the main thread: installs nothing
+            seen.append(signal.getsignal(signal.SIGINT))
+
+    t = threading.Thread(target=other_thread)
+    t.start()
+    t.join()
+    assert seen == [before]
+    with interrupt.guard():  # and the main thread's next guard is still the outermost one
+        assert signal.getsignal(signal.SIGINT) is not before
 
 
 def test_deferred_records_and_raises_at_the_end() -> None:
