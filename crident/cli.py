@@ -7,18 +7,24 @@ parsed arguments and returns the process exit code.
 Errors: a :class:`crident.errors.InputError` (a bad spec, argument or path; the commands convert a
 missing or unreadable user file into one, naming the path) is printed as one line on stderr with exit
 code 2.  Any other exception is a bug in crident and propagates as such (a traceback, exit code 1).
+A closed standard output (``crident guideline ... | head -1``) ends the command quietly with exit code 141
+(128 + SIGPIPE, as a shell reports a command killed by a broken pipe).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import shlex
 import sys
 from collections.abc import Sequence
 
 from crident.errors import InputError
 
 COMMANDS = ("guideline", "signal", "design", "reproduce")
+EXIT_BROKEN_PIPE = 141
+"""Exit code when standard output is closed by the reader (128 + SIGPIPE)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,17 +51,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``crident`` command; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
+    args.command_line = "crident " + shlex.join(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
     except InputError as exc:
         msg = " ".join(str(exc).split())  # one line
         print(f"crident {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+def _silence_stdout() -> None:
+    """Point standard output at the null device, so the interpreter's final flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # not a real file (e.g. captured by a test)
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

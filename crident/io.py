@@ -16,16 +16,30 @@ JSON
 Every writer is atomic: it writes a temporary file in the destination folder and moves it into place
 with :func:`os.replace`, so an interrupted run leaves either the old file or the complete new one,
 never a half-written file.
+
+Run folders
+-----------
+A command's files are written together by :func:`run_output` (a :class:`RunDir`): the output place is
+checked first (:func:`check_out_dir`, nothing is created), every file of the run is written into a
+temporary folder beside ``--out`` and moved into place at the end, with ``manifest.json`` (the run's
+files with their sizes and SHA-256, the command, the time and ``complete``).  The files an earlier run
+listed in its manifest and this run does not write are removed; files no manifest lists (the user's) are
+left alone.  An exception (``KeyboardInterrupt`` included) inside the context removes the temporary
+folder and leaves the old output folder as it was.
 """
 
 from __future__ import annotations
 
+import datetime as _dt
+import hashlib
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -34,12 +48,17 @@ from crident.errors import InputError
 from crident.signals.layout import to_jsonable
 
 __all__ = [
+    "MANIFEST",
     "SIGNAL_ORDER",
+    "RunDir",
     "atomic_write_text",
+    "check_out_dir",
     "ensure_dir",
     "format_number",
     "ordered_signals",
+    "read_manifest",
     "read_signals_csv",
+    "run_output",
     "signals_csv_text",
     "to_json_text",
     "to_jsonable",
@@ -77,6 +96,17 @@ def ensure_dir(path: str | Path, what: str = "--out") -> Path:
     return p
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _default_mode(path: str | Path, folder: bool = False) -> None:
+    """Give a file (folder) made by :mod:`tempfile` (modes 0600 / 0700) the mode of a plainly created one."""
+    os.chmod(path, (0o777 if folder else 0o666) & ~_umask())
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (temporary file in the same folder, then :func:`os.replace`).
 
@@ -91,6 +121,7 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        _default_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -193,3 +224,223 @@ def to_json_text(obj: Any) -> str:
 def write_json(path: str | Path, obj: Any) -> Path:
     """Write ``obj`` as JSON to ``path`` atomically (see :func:`to_json_text`); returns the path."""
     return atomic_write_text(path, to_json_text(obj))
+
+
+# ------------------------------------------------------------------------------------- run folders
+MANIFEST = "manifest.json"
+"""The name of a run's manifest inside its output folder."""
+
+
+def _existing_ancestor(p: Path) -> Path:
+    """The nearest of ``p`` and its parents that exists (a path under a file stops at that file)."""
+    anc = p
+    while not (os.path.lexists(anc) or anc == anc.parent):
+        anc = anc.parent
+    return anc
+
+
+def check_out_dir(path: str | Path, what: str = "--out") -> Path:
+    """Check, creating nothing, that ``path`` can be the output folder of a run; returns it as a Path.
+
+    The folder may exist (then it must be a writable folder) or not (then its nearest existing parent must
+    be a writable folder, so the folder and its missing parents can be created).  Writability is probed by
+    creating and removing an empty folder, so a read-only file system is refused for every user.
+
+    Raises
+    ------
+    InputError
+        ``path`` is a file, lies under a file, or its folder is not writable; the message names ``what``
+        and the path.
+    """
+    p = Path(path)
+    try:
+        if p.exists() and not p.is_dir():
+            raise InputError(f"{what}: {p} is a file, not a folder")
+        anc = _existing_ancestor(p)
+        if not anc.is_dir():
+            raise InputError(f"{what}: {p} lies under {anc}, which is a file, not a folder")
+    except OSError as exc:
+        raise InputError(f"{what}: cannot inspect {p}: {exc.strerror}") from exc
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise InputError(f"{what}: the folder {anc} is not writable")
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=anc, prefix=".crident-probe-"))
+    except OSError as exc:
+        raise InputError(f"{what}: the folder {anc} is not writable ({exc.strerror})") from exc
+    return p
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(folder: str | Path) -> dict[str, Any] | None:
+    """The ``manifest.json`` of a run folder, or ``None`` when there is none or it is not a manifest."""
+    try:
+        doc = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get("files"), list):
+        return None
+    return doc
+
+
+def _listed(doc: dict[str, Any] | None) -> list[str]:
+    """The file names a manifest lists (only relative names inside the folder are trusted)."""
+    names = []
+    for f in (doc or {}).get("files", []):
+        name = f.get("name") if isinstance(f, dict) else None
+        if isinstance(name, str) and name and not Path(name).is_absolute() and ".." not in Path(name).parts:
+            names.append(name)
+    return names
+
+
+class RunDir:
+    """The output folder of one run, written together (use :func:`run_output`).
+
+    Parameters
+    ----------
+    out : str or Path
+        The final output folder (``--out``); checked with :func:`check_out_dir`.
+    command : str, optional
+        The command line recorded in the manifest.
+    what : str, optional
+        The name of ``out`` in the messages (default ``"--out"``).
+
+    Attributes
+    ----------
+    out : Path
+        The final folder.
+    path : Path
+        The temporary folder the run writes into (beside ``out``), valid inside the context.
+    files : list of dict
+        After :meth:`commit`: the manifest's entries ``{name, bytes, sha256}``.
+    summary : str or None
+        After :meth:`commit`: one line saying what of an earlier run was replaced, or ``None``.
+    """
+
+    def __init__(self, out: str | Path, command: str = "crident", what: str = "--out") -> None:
+        self.out = check_out_dir(out, what)
+        self.command = command
+        self.what = what
+        self.path: Path = Path()
+        self.files: list[dict[str, Any]] = []
+        self.summary: str | None = None
+        self._open = False
+
+    def __truediv__(self, name: str) -> Path:
+        """``rd / "signals.csv"``: a path inside the temporary folder."""
+        return self.path / name
+
+    def __enter__(self) -> RunDir:
+        full = Path(os.path.abspath(self.out))
+        prefix = f".{full.name or 'out'}.crident-tmp-"
+        try:
+            self.path = Path(tempfile.mkdtemp(dir=_existing_ancestor(full.parent), prefix=prefix))
+        except OSError:  # the parent is not writable but the existing output folder is: work inside it
+            if not self.out.is_dir():
+                raise
+            self.path = Path(tempfile.mkdtemp(dir=self.out, prefix=prefix))
+        _default_mode(self.path, folder=True)
+        self._open = True
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if not self._open:
+            return
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+    def discard(self) -> None:
+        """Remove the temporary folder; the output folder is left as it was."""
+        shutil.rmtree(self.path, ignore_errors=True)
+        self._open = False
+
+    def _written(self) -> list[str]:
+        names = sorted(p.relative_to(self.path).as_posix() for p in self.path.rglob("*") if p.is_file())
+        if MANIFEST in names:
+            raise ValueError(f"{MANIFEST}: a run may not write its own {MANIFEST}")
+        return names
+
+    def commit(self, partial: bool = False) -> str | None:
+        """Move the run's files into ``out`` with a manifest; returns :attr:`summary`.
+
+        Parameters
+        ----------
+        partial : bool, optional
+            ``True`` for a run stopped early: the files written so far are kept and the manifest says
+            ``complete: false``.
+        """
+        if not self._open:
+            raise ValueError("commit: the run folder is not open (already committed or discarded)")
+        try:
+            names = self._written()
+            self.files = [{"name": n, "bytes": (self.path / n).stat().st_size, "sha256": _sha256(self.path / n)}
+                          for n in names]
+            from crident import __version__
+
+            manifest = {"command": self.command, "crident": __version__,
+                        "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                        "complete": not partial, "files": self.files}
+            (self.path / MANIFEST).write_text(to_json_text(manifest), encoding="utf-8")
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            if not os.path.lexists(self.out):
+                os.rename(self.path, self.out)
+                self.summary = None
+            else:
+                self.summary = self._merge(names)
+        except BaseException:
+            self.discard()
+            raise
+        self.discard()
+        return self.summary
+
+    def _merge(self, names: list[str]) -> str | None:
+        """Move the files into the existing ``out``, remove the earlier run's stale files, manifest last."""
+        old = _listed(read_manifest(self.out))
+        overwritten = []
+        for n in names:
+            dest = self.out / n
+            if dest.exists():
+                overwritten.append(n)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(self.path / n, dest)
+        stale = []
+        for n in old:
+            dest = self.out / n
+            if n not in names and dest.is_file():
+                dest.unlink()
+                stale.append(n)
+                parent = dest.parent
+                while parent != self.out and not any(parent.iterdir()):
+                    parent.rmdir()
+                    parent = parent.parent
+        os.replace(self.path / MANIFEST, self.out / MANIFEST)
+        if not overwritten and not stale:
+            return None
+
+        def few(xs: list[str]) -> str:
+            return ", ".join(xs[:4]) + (f" and {len(xs) - 4} more" if len(xs) > 4 else "")
+
+        parts = ([f"overwrote {few(overwritten)}"] if overwritten else []) + (
+            [f"removed the earlier run's {few(stale)}"] if stale else [])
+        return f"replaced an earlier run in {self.out}: " + "; ".join(parts)
+
+
+def run_output(out: str | Path, command: str = "crident", what: str = "--out") -> RunDir:
+    """Write one run's files together: ``with run_output(out) as rd: write_json(rd / "x.json", ...)``.
+
+    ``out`` is checked on the call (:func:`check_out_dir`: an :class:`InputError` naming the path before
+    anything is created).  On a normal exit the files are moved into ``out`` with ``manifest.json``
+    (:meth:`RunDir.commit`); on an exception, ``KeyboardInterrupt`` included, the temporary folder is removed
+    and ``out`` is left untouched.  Call ``rd.commit(partial=True)`` inside the context to keep the files
+    written so far with ``complete: false``.
+    """
+    return RunDir(out, command, what)

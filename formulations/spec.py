@@ -12,8 +12,8 @@ periodic move and amplitude limits) reads::
     # elements = [[[[87.8, 75.0, 0.0]], [[-86.4, 75.0, 0.0]]],
     #             [[[108.2, 75.0, 0.0]], [[-109.6, 75.0, 0.0]]]]
 
-    [signal]                         # exactly the [signal] table of `crident signal` (no prbs)
-    layout = "modified-zippered"
+    [signal]                         # the [signal] table of `crident signal` (no prbs), plus free
+    layout = "modified-zippered"     # flat | notch | zippered | modified-zippered | shifted | custom
     channels = 2
     Ns = 210
     T = 15.0                         # minutes
@@ -81,7 +81,9 @@ like the built-in ones.  :func:`schema_text` lists them all.
 ``[solver]`` (optional)
     ``name`` (default ``"auto"``; any string here: the name is checked against the solver registry,
     :func:`crident.solvers.available`, when the design is solved), ``starts`` (default 1), ``seed``
-    (default 0), ``tol`` (default 1e-6) and the table ``[solver.options]``.
+    (default 0, an integer >= 0), ``tol`` (default 1e-6, finite and > 0) and the table ``[solver.options]``
+    (values: strings, numbers, booleans or arrays of them, passed to the backend unchanged).  Limit values
+    must be finite, and ``lower <= upper``.
 
 Any other table or key, a value of the wrong type, a ``y`` objective or limit without a plant, or a
 plant whose inputs differ from the signal's channels is a :class:`crident.errors.InputError` (a
@@ -496,8 +498,20 @@ def _limits_section(doc: dict[str, Any], channels: dict[str, int]) -> list[Block
     return out
 
 
+def _option_value(v: Any, key: str) -> Any:
+    """A ``[solver.options]`` value: a string, number or boolean, or an array of them (a TOML date, time or
+    table has no meaning to a backend)."""
+    if isinstance(v, list):
+        return [_option_value(x, f"{key}[{i}]") for i, x in enumerate(v)]
+    if not isinstance(v, (str, int, float, bool)):
+        raise InputError(f"{key}: must be a string, number or boolean (or an array of them), "
+                         f"got {type_name(v)} {v!r}")
+    return v
+
+
 def _solver_section(doc: dict[str, Any]) -> dict[str, Any]:
     so = SOLVER_SCHEMA.check(doc.get("solver", {}), "solver")
+    so["options"] = {k: _option_value(v, f"solver.options.{k}") for k, v in so["options"].items()}
     return {"solver": so["name"], "starts": so["starts"], "seed": so["seed"], "options": dict(so["options"]),
             "tol": so["tol"]}
 

@@ -155,7 +155,8 @@ def test_gamma_ranges_cli_writes_through_crident_io(tmp_path, capsys):
     js = json.loads((tmp_path / "gamma_ranges.json").read_text())
     assert [r["ours"] for r in js] == [list(r["ours"]) for r in rows]  # floats round-trip exactly
     assert (tmp_path / "gamma_ranges.md").read_text().startswith("# Gamma ranges")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["gamma_ranges.json", "gamma_ranges.md"]  # no temporaries
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gamma_ranges.json", "gamma_ranges.md",
+                                                       "manifest.json"]  # no temporaries
     capsys.readouterr()
     blocker = tmp_path / "gamma_ranges.md"
     assert main(["reproduce", "gamma-ranges", "--out", str(blocker)]) == 2

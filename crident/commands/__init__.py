@@ -1,1 +1,40 @@
-"""Subcommands of the ``crident`` console command, one module each (see :mod:`crident.cli`)."""
+"""Subcommands of the ``crident`` console command, one module each (see :mod:`crident.cli`).
+
+The helpers here are shared by the commands that read a TOML spec and write a run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from crident.io import RunDir
+
+
+def add_spec_and_out(p: argparse.ArgumentParser, spec_help: str) -> None:
+    """Add the positional ``spec`` (a TOML file) and the required ``--out`` folder to the parser ``p``."""
+    p.add_argument("spec", type=Path, help=spec_help)
+    p.add_argument("--out", type=Path, required=True,
+                   help="output directory (created if missing; the run's files are moved in together, "
+                   "with manifest.json)")
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The command line of the run, for its manifest (set by :func:`crident.cli.main`)."""
+    return str(getattr(args, "command_line", f"crident {getattr(args, 'command', '')}".strip()))
+
+
+def report_replaced(rd: RunDir) -> None:
+    """Print the one line saying what of an earlier run in the output folder was replaced (if anything)."""
+    if rd.summary:
+        print(rd.summary)
+
+
+def check_count(value: Any, name: str, minimum: int) -> int:
+    """``value`` when it is an integer >= ``minimum`` (a command-line override such as ``--starts``)."""
+    from crident.errors import InputError
+
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise InputError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+    return value

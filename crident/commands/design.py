@@ -18,21 +18,24 @@ Outputs
     ``max_residual``, ``residuals``, ``metrics`` per channel ``{CF, PIPS, max_dx, max, min, f}``,
     ``solver``, ``objective``, ``solve_seconds``, ``seconds``, ``starts``, ``values`` ...) and
     ``signals_file`` (``signals.csv``, relative to the directory of ``design.json``).
+``DIR/manifest.json``
+    The run's files (name, bytes, sha256), the command, the time and ``complete`` (:func:`crident.io.run_output`:
+    the files are written together; an earlier run's files this run does not write are removed).
 
 Exit codes: 0 for a feasible design with status ``optimal`` or ``acceptable``; 1 when the solve finished
 but the design is infeasible or the solver did not converge (both files are still written); 2 for a bad
-spec or command line (nothing is written).
+spec, command line or ``--out`` (checked before the solve; nothing is written).
 """
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
+from crident.commands import add_spec_and_out, check_count, command_line, report_replaced
 from crident.errors import InputError
 from crident.formulations.spec import formulation_from_spec, load_spec
-from crident.io import ensure_dir, write_json, write_signals_csv
+from crident.io import run_output, write_json, write_signals_csv
 
 OK_STATUSES = ("optimal", "acceptable")
 
@@ -48,8 +51,7 @@ def register(subparsers: Any) -> None:
         "(one period, header k,t_min,u1..um,y1..yp).  Exit code 0: feasible optimal design; 1: solved "
         "but infeasible or not converged (files written); 2: bad input.",
     )
-    p.add_argument("spec", type=Path, help="TOML design spec")
-    p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    add_spec_and_out(p, "TOML design spec")
     p.add_argument("--solver", default=None,
                    help="solver backend: auto or a registered name (crident.solvers.available()); "
                    "overrides [solver] name")
@@ -76,6 +78,7 @@ def handler(args: argparse.Namespace) -> int:
     """Run ``crident design``; returns the exit code."""
     from crident.solvers import solve
 
+    rd = run_output(args.out, command_line(args))  # the output place is checked before the spec and the solve
     spec = load_spec(args.spec)
     formulation, kw = formulation_from_spec(spec)
     if args.solver is not None:
@@ -83,26 +86,21 @@ def handler(args: argparse.Namespace) -> int:
     else:
         check_solver_name(kw["solver"])
     if args.starts is not None:
-        if args.starts < 1:
-            raise InputError(f"--starts: must be >= 1, got {args.starts}")
-        kw["starts"] = args.starts
+        kw["starts"] = check_count(args.starts, "--starts", 1)
     if args.seed is not None:
-        if args.seed < 0:
-            raise InputError(f"--seed: must be >= 0, got {args.seed}")
-        kw["seed"] = args.seed
-    result = solve(formulation, progress=bool(args.progress), **kw)
-
-    out = ensure_dir(args.out)
-    T = float(formulation.signal.layout.T)
-    csv = write_signals_csv(out / "signals.csv", T, result.signals)
-    doc = {
-        "spec": spec,
-        "formulation": formulation.describe(),
-        "solve": {k: v for k, v in kw.items() if k != "x0"} | {"x0": "x0" in kw},
-        **result.to_dict(),
-        "signals_file": csv.name,
-    }
-    js = write_json(out / "design.json", doc)
+        kw["seed"] = check_count(args.seed, "--seed", 0)
+    with rd:
+        result = solve(formulation, progress=bool(args.progress), **kw)
+        T = float(formulation.signal.layout.T)
+        csv = write_signals_csv(rd / "signals.csv", T, result.signals)
+        doc = {
+            "spec": spec,
+            "formulation": formulation.describe(),
+            "solve": {k: v for k, v in kw.items() if k != "x0"} | {"x0": "x0" in kw},
+            **result.to_dict(),
+            "signals_file": csv.name,
+        }
+        js = write_json(rd / "design.json", doc)
 
     ok = result.feasible and result.status in OK_STATUSES
     print(f"{formulation.name}: solver {result.solver}, status {result.status}, "
@@ -110,5 +108,6 @@ def handler(args: argparse.Namespace) -> int:
           f"tol {result.tol:g}), objective {result.objective:.6g}, {len(result.starts)} start(s), "
           f"{result.seconds:.2f} s")
     print("  " + ", ".join(f"{ch}: CF={m['CF']:.4f}" for ch, m in result.metrics.items()))
-    print(f"  wrote {csv} and {js}")
+    print(f"  wrote {rd.out / csv.name} and {rd.out / js.name}")
+    report_replaced(rd)
     return 0 if ok else 1

@@ -4,7 +4,8 @@ Tables: ``table1`` (Shell fractionator: shifted PRBS, shifted and zippered multi
 (Model0 open-loop designs), ``gamma-ranges`` (the gamma intervals (2.78), (2.79), (2.134), (4.119),
 (4.122)).  ``--quick`` runs a few starts (a first look, and the mode the tests use); the default is the
 full search.  Writes ``DIR/TABLE.json``, ``DIR/TABLE.md`` and, per case, ``DIR/TABLE/<case>/signals.csv``
-and PNG figures.
+and PNG figures, all moved into ``DIR`` together with ``DIR/manifest.json`` at the end
+(:func:`crident.io.run_output`).  ``--out``, ``--seed`` and ``--starts`` are checked before any work.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ import importlib
 from pathlib import Path
 from typing import Any
 
-from crident.errors import InputError
-from crident.io import ensure_dir
+from crident.commands import check_count, command_line, report_replaced
+from crident.io import RunDir, run_output
 
 TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.table2",
           "gamma-ranges": "crident.reproduce.gamma_ranges"}
@@ -36,23 +37,32 @@ def register(subparsers: Any) -> None:
 
 def handler(args: argparse.Namespace) -> int:
     """Run ``crident reproduce``; returns 0, or 1 when a design of the table is infeasible."""
+    rd = run_output(args.out, command_line(args))
+    seed = check_count(args.seed, "--seed", 0)
+    starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
     mod = importlib.import_module(TABLES[args.table])
-    out = ensure_dir(args.out)
     if args.table == "gamma-ranges":
-        rows = mod.reproduce(out)
+        with rd:
+            rows = mod.reproduce(rd.path)
         for r in rows:
             print(r)
+        report_replaced(rd)
         return 0
     settings = mod.Settings.quick() if args.quick else mod.Settings()
-    settings.seed = args.seed
-    if args.starts is not None:
-        if args.starts < 1:
-            raise InputError(f"--starts: must be >= 1, got {args.starts}")
-        settings.set_starts(args.starts)
-    rows = mod.reproduce(out, settings, progress=not args.no_progress)
-    print((out / f"{args.table}.md").read_text())
+    settings.seed = seed
+    if starts is not None:
+        settings.set_starts(starts)
+    with rd:
+        rows = mod.reproduce(rd.path, settings, progress=not args.no_progress)
+    print(_read_report(rd, args.table))
+    report_replaced(rd)
     bad = [r["case"] for r in rows if not r.get("feasible", True)]
     if bad:
         print(f"infeasible designs: {bad}")
         return 1
     return 0
+
+
+def _read_report(rd: RunDir, table: str) -> str:
+    """The Markdown report of ``table`` from the committed output folder."""
+    return (rd.out / f"{table}.md").read_text(encoding="utf-8")

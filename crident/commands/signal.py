@@ -1,19 +1,8 @@
 """``crident signal SPEC.toml --out DIR``: synthesise one period of an identification input signal.
 
-The spec file holds a ``[signal]`` table, for example::
-
-    [signal]
-    layout = "modified-zippered"   # flat | notch | zippered | modified-zippered | shifted | prbs | custom
-    channels = 2
-    Ns = 210
-    T = 15.0                       # minutes
-    ns = 26
-    na = 26
-    gamma = 64.5
-    direction = [1.0, 1.0]
-    hf = 0.1
-    phases = "schroeder"           # zero | schroeder | random (with seed) | schroeder-weighted
-    seed = 0
+The spec file holds a ``[signal]`` table; the example is that of :mod:`crident.signals.spec` (which
+validates and builds the table), e.g. the ``[signal]`` table of the Table 2 design example in
+:mod:`crident.formulations.spec` without its ``free`` key.
 
 Keys (each layout accepts only the keys that apply to it; any other key is an error):
 
@@ -28,10 +17,11 @@ Defaults: ``phases = "schroeder"`` (2.112), ``seed = 0``, ``channels = 1``; the 
 the constructors in :mod:`crident.signals.layouts`.  ``T`` is required by every layout (also ``prbs``,
 whose period is ``(2**nr - 1) * switch`` samples).
 
-Outputs (written by :mod:`crident.io`, atomically): ``DIR/signals.csv`` (header ``k,t_min,u1..um``,
-exactly one period, repr-exact numbers) and ``DIR/signal.json`` (the spec, the layout with its lines,
-the excited lines of each channel with their coefficients, the phases and the metrics of every
-channel).  A bad spec is an :class:`crident.errors.InputError` (exit code 2, nothing written).
+Outputs (written by :mod:`crident.io`, together: :func:`crident.io.run_output`): ``DIR/signals.csv``
+(header ``k,t_min,u1..um``, exactly one period, repr-exact numbers), ``DIR/signal.json`` (the spec, the
+layout with its lines, the excited lines of each channel with their coefficients, the phases and the
+metrics of every channel) and ``DIR/manifest.json``.  A bad spec or ``--out`` is an
+:class:`crident.errors.InputError` (exit code 2, nothing written).
 """
 
 from __future__ import annotations
@@ -43,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from crident.commands import add_spec_and_out, command_line, report_replaced
 from crident.errors import InputError
-from crident.io import ensure_dir, write_json, write_signals_csv
+from crident.io import ensure_dir, run_output, write_json, write_signals_csv
 from crident.signals.layout import Layout
 from crident.signals.metrics import signal_metrics
 from crident.signals.spec import (
@@ -70,8 +61,7 @@ def register(subparsers: Any) -> None:
         description="Read the [signal] table of SPEC.toml, synthesise one period and write "
         "DIR/signals.csv and DIR/signal.json.",
     )
-    p.add_argument("spec", type=Path, help="TOML file with a [signal] table")
-    p.add_argument("--out", type=Path, required=True, help="output directory (created if missing)")
+    add_spec_and_out(p, "TOML file with a [signal] table")
     p.set_defaults(func=handler)
 
 
@@ -187,10 +177,16 @@ def write_outputs(out: Path, x: np.ndarray, T: float, info: dict[str, Any]) -> t
 
 
 def handler(args: argparse.Namespace) -> int:
-    """Run ``crident signal``; returns the exit code (0 on success)."""
+    """Run ``crident signal``; returns the exit code (0 on success).
+
+    ``--out`` is checked first, then the spec; the files are written together (:func:`crident.io.run_output`).
+    """
+    rd = run_output(args.out, command_line(args))
     spec = read_spec(args.spec)
-    x, info = make_signal(spec)
-    csv, js = write_outputs(args.out, x, float(spec["T"]), info)
+    with rd:
+        x, info = make_signal(spec)
+        csv, js = write_outputs(rd.path, x, float(spec["T"]), info)
     cfs = ", ".join(f"{k}: CF={v['CF']:.4f}" for k, v in info["metrics"].items())
-    print(f"wrote {csv} and {js} ({x.shape[0]} samples x {x.shape[1]} channels; {cfs})")
+    print(f"wrote {rd.out / csv.name} and {rd.out / js.name} ({x.shape[0]} samples x {x.shape[1]} channels; {cfs})")
+    report_replaced(rd)
     return 0

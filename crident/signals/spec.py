@@ -1,19 +1,9 @@
 """The ``[signal]`` table of the TOML specs, and the schema vocabulary every spec table is checked with.
 
-A ``[signal]`` table (read by ``crident signal`` and, plus ``free``, by ``crident design``) looks like::
-
-    [signal]
-    layout = "modified-zippered"   # flat | notch | zippered | modified-zippered | shifted | prbs | custom
-    channels = 2
-    Ns = 210
-    T = 15.0                       # minutes
-    ns = 26
-    na = 26
-    gamma = 64.5
-    direction = [1.0, 1.0]
-    hf = 0.1
-    phases = "schroeder"           # zero | schroeder | random (with seed) | schroeder-weighted
-    seed = 0
+A ``[signal]`` table is read by ``crident signal`` and, plus ``free``, by ``crident design``; the design
+example of :mod:`crident.formulations.spec` (Table 2, case 3) shows one, a two-channel modified zippered
+multisine (``layout`` is one of :data:`LAYOUT_NAMES`, ``phases`` one of
+:data:`crident.signals.synthesis.PHASE_NAMES`; every key is listed in :data:`SIGNAL_KEYS`).
 
 A ``custom`` layout lists its lines, either as ``lines = [[k, a], [k, a, c], ...]`` (harmonic ``k``,
 cosine amplitude ``a``, optional zero-based channel ``c`` or list of channels; default every channel) or
@@ -305,7 +295,7 @@ SIGNAL_KEYS: dict[str, Key] = {
     "coefficient": Key("string", doc=f"reading of hf/lf, {' | '.join(COEFFICIENT_MODES)}"),
     "suppress": Key("ints", doc="harmonic multiples to drop"),
     "phases": Key("string", doc=f"phasing rule, {' | '.join(PHASE_NAMES)}"),
-    "seed": Key("int", doc="seed of random phases"),
+    "seed": Key("int", minimum=0, doc="seed of random phases, an integer >= 0"),
     "shift": Key("int", doc="shift D in samples (shifted, prbs)"),
     "nr": Key("int", doc="PRBS register length"),
     "switch": Key("int", doc="PRBS switching time, samples"),
