@@ -255,10 +255,10 @@ def check_out_dir(path: str | Path, what: str = "--out") -> Path:
     p = Path(path)
     try:
         if p.exists() and not p.is_dir():
-            raise InputError(f"{what}: {p} is a file, not a folder")
+            raise InputError(f"{what}: {p} is not a folder (it is a file)")
         anc = _existing_ancestor(p)
         if not anc.is_dir():
-            raise InputError(f"{what}: {p} lies under {anc}, which is a file, not a folder")
+            raise InputError(f"{what}: {p} is not a folder (a file is in its path: {anc})")
     except OSError as exc:
         raise InputError(f"{what}: cannot inspect {p}: {exc.strerror}") from exc
     if not os.access(anc, os.W_OK | os.X_OK):

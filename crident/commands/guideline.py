@@ -89,6 +89,17 @@ def format_design(d: Design) -> str:
     return "\n".join(lines)
 
 
+OPTION_OF = {"tau_L": "--tau-low", "tau_H": "--tau-high", "alpha": "--alpha", "beta": "--beta", "m": "--channels",
+             "delta": "--delta", "T": "--T", "Ns": "--Ns"}
+"""The command-line option of each parameter of :func:`crident.signals.guidelines.design`."""
+
+
+def _name_option(msg: str) -> str:
+    """``msg`` prefixed with the option of the parameter it starts with (``--tau-low: tau_L must ...``)."""
+    first = msg.split(" ", 1)[0]
+    return f"{OPTION_OF[first]}: {msg}" if first in OPTION_OF else msg
+
+
 def run(args: argparse.Namespace) -> int:
     """Handler of ``crident guideline``: print the design; returns the exit code 0.
 
@@ -101,10 +112,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         d = design(args.kind, args.tau_low, args.tau_high, args.alpha, args.beta, args.channels, args.delta,
                    T=args.T, Ns=args.Ns)
-    except InputError:
-        raise
-    except ValueError as exc:  # every argument is the user's: a refused one is an input error
-        raise InputError(str(exc)) from exc
+    except ValueError as exc:  # every argument is the user's: a refused one (InputError too) is an input error
+        raise InputError(_name_option(str(exc))) from exc
     if args.json:
         print(json.dumps(d.to_dict(), indent=2, allow_nan=False))
     else:
