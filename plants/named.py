@@ -12,16 +12,12 @@ from crident.errors import InputError
 
 from .linear import LinearPlant
 
-__all__ = [
-    "PLANTS",
-    "get_plant",
-    "jacobsen_skogestad",
-    "model0",
-    "shell_ch3",
-    "shell_ch3_modified",
-    "shell_fractionator",
-    "siso_table10",
+SHELL_CH3_ELEMENTS = [  # (3.79): (K, tau, theta), [output][input]
+    [(4.05, 50.0, 27.0), (1.77, 60.0, 28.0)],
+    [(5.39, 50.0, 18.0), (5.72, 60.0, 14.0)],
 ]
+SHELL_CH3_MODIFIED_DELAYS = (50.0, 60.0)
+"""The plant delays of (3.81), per input column (min)."""
 
 
 def model0() -> LinearPlant:
@@ -74,6 +70,18 @@ def _shell_ch3_disturbance() -> LinearPlant:
     )
 
 
+def _shell_ch3_plant(elements: list[list[tuple[float, float, float]]], name: str) -> LinearPlant:
+    """The Chapter 3 fractionator with the plant ``elements`` (``[output][input] = (K, tau, theta)``): the
+    names of (3.80) and the disturbance channel shared by (3.79) and (3.81)."""
+    return LinearPlant(
+        elements,
+        input_names=["Top Draw", "Side Draw"],
+        output_names=["Top End Point", "Side End Point"],
+        disturbance=_shell_ch3_disturbance(),
+        name=name,
+    )
+
+
 def shell_ch3() -> LinearPlant:
     """Shell heavy-oil fractionator of Chapter 3, thesis Eq. (3.79), names per (3.80).
 
@@ -87,17 +95,7 @@ def shell_ch3() -> LinearPlant:
     LinearPlant
         2 outputs, 2 inputs, with a 1-input ``disturbance`` channel.
     """
-    elements = [  # (3.79): (K, tau, theta)
-        [(4.05, 50.0, 27.0), (1.77, 60.0, 28.0)],
-        [(5.39, 50.0, 18.0), (5.72, 60.0, 14.0)],
-    ]
-    return LinearPlant(
-        elements,
-        input_names=["Top Draw", "Side Draw"],
-        output_names=["Top End Point", "Side End Point"],
-        disturbance=_shell_ch3_disturbance(),
-        name="shell_ch3",
-    )
+    return _shell_ch3_plant(SHELL_CH3_ELEMENTS, "shell_ch3")
 
 
 def shell_ch3_modified() -> LinearPlant:
@@ -112,17 +110,9 @@ def shell_ch3_modified() -> LinearPlant:
     LinearPlant
         2 outputs, 2 inputs, with a 1-input ``disturbance`` channel.
     """
-    elements = [  # (3.81): (K, tau, theta)
-        [(4.05, 50.0, 50.0), (1.77, 60.0, 60.0)],
-        [(5.39, 50.0, 50.0), (5.72, 60.0, 60.0)],
-    ]
-    return LinearPlant(
-        elements,
-        input_names=["Top Draw", "Side Draw"],
-        output_names=["Top End Point", "Side End Point"],
-        disturbance=_shell_ch3_disturbance(),
-        name="shell_ch3_modified",
-    )
+    elements = [[(K, tau, theta) for (K, tau, _), theta in zip(row, SHELL_CH3_MODIFIED_DELAYS, strict=True)]
+                for row in SHELL_CH3_ELEMENTS]  # (3.81)
+    return _shell_ch3_plant(elements, "shell_ch3_modified")
 
 
 def jacobsen_skogestad() -> LinearPlant:
@@ -166,6 +156,8 @@ PLANTS: dict[str, Callable[[], LinearPlant]] = {
     "jacobsen_skogestad": jacobsen_skogestad,
     "siso_table10": siso_table10,
 }
+
+__all__ = ["PLANTS", "get_plant", *sorted(f.__name__ for f in PLANTS.values())]
 
 
 def get_plant(name: str) -> LinearPlant:

@@ -6,18 +6,24 @@ The helpers here are shared by the commands that read a TOML spec and write a ru
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from crident.io import RunDir
 
 
-def add_spec_and_out(p: argparse.ArgumentParser, spec_help: str) -> None:
-    """Add the positional ``spec`` (a TOML file) and the required ``--out`` folder to the parser ``p``."""
+def add_spec_command(subparsers: Any, name: str, help: str, description: str, spec_help: str,
+                     handler: Callable[[argparse.Namespace], int]) -> argparse.ArgumentParser:
+    """Add the subcommand ``name`` that reads a TOML spec (positional ``spec``) and writes the folder ``--out``;
+    returns its parser (for further options)."""
+    p = subparsers.add_parser(name, help=help, description=description)
     p.add_argument("spec", type=Path, help=spec_help)
     p.add_argument("--out", type=Path, required=True,
                    help="output directory (created if missing; the run's files are moved in together, "
                    "with manifest.json)")
+    p.set_defaults(func=handler)
+    return p
 
 
 def command_line(args: argparse.Namespace) -> str:

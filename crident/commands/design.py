@@ -32,7 +32,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from crident.commands import add_spec_and_out, check_count, command_line, report_replaced
+from crident.commands import add_spec_command, check_count, command_line, report_replaced
 from crident.errors import InputError
 from crident.formulations.spec import formulation_from_spec, load_spec
 from crident.io import run_output, write_json, write_signals_csv
@@ -42,16 +42,15 @@ OK_STATUSES = ("optimal", "acceptable")
 
 def register(subparsers: Any) -> None:
     """Add the ``design`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
-    p = subparsers.add_parser(
-        "design",
+    p = add_spec_command(
+        subparsers, "design",
         help="optimise a multisine (phases, snow amplitudes) for minimum crest factor or peak under "
         "move-size and amplitude limits on u and y, from a TOML spec",
         description="Read SPEC.toml ([plant], [signal], [objective], [[limits]], [solver]; see "
         "crident.formulations.spec), solve the design and write DIR/design.json and DIR/signals.csv "
         "(one period, header k,t_min,u1..um,y1..yp).  Exit code 0: feasible optimal design; 1: solved "
         "but infeasible or not converged (files written); 2: bad input.",
-    )
-    add_spec_and_out(p, "TOML design spec")
+        spec_help="TOML design spec", handler=handler)
     p.add_argument("--solver", default=None,
                    help="solver backend: auto or a registered name (crident.solvers.available()); "
                    "overrides [solver] name")
@@ -60,7 +59,6 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the start points (overrides [solver] seed)")
     p.add_argument("--progress", action="store_true", help="show a progress bar over the starts")
-    p.set_defaults(func=handler)
 
 
 def check_solver_name(name: str, key: str = "solver.name") -> str:

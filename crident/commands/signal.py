@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.commands import add_spec_and_out, command_line, report_replaced
+from crident.commands import add_spec_command, command_line, report_replaced
 from crident.errors import InputError
 from crident.io import ensure_dir, run_output, write_json, write_signals_csv
 from crident.signals.layout import Layout
@@ -54,15 +54,13 @@ __all__ = ["ALLOWED_KEYS", "KEYS_BY_LAYOUT", "LAYOUT_NAMES", "PHASE_NAMES", "REQ
 
 def register(subparsers: Any) -> None:
     """Add the ``signal`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
-    p = subparsers.add_parser(
-        "signal",
+    add_spec_command(
+        subparsers, "signal",
         help="synthesise one period of a multisine (flat, notch, zippered, modified zippered, shifted, custom) "
         "or PRBS input from a TOML spec",
         description="Read the [signal] table of SPEC.toml, synthesise one period and write "
         "DIR/signals.csv and DIR/signal.json.",
-    )
-    add_spec_and_out(p, "TOML file with a [signal] table")
-    p.set_defaults(func=handler)
+        spec_help="TOML file with a [signal] table", handler=handler)
 
 
 def read_spec(path: Path) -> dict[str, Any]:

@@ -47,6 +47,16 @@ def _plt() -> Any:
     return plt
 
 
+def _save(plt: Any, fig: Any, path: str | Path) -> Path:
+    """Lay out ``fig``, write it to ``path`` as PNG (90 dpi; parent folders created), close it."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def plot_case(path: str | Path, T: float, signals: Mapping[str, np.ndarray], title: str = "") -> Path:
     """One figure per case: one cycle in time (left) and the power spectra (right) of every signal."""
     plt = _plt()
@@ -71,12 +81,7 @@ def plot_case(path: str | Path, T: float, signals: Mapping[str, np.ndarray], tit
     axes[0, 1].set_title("power spectrum |X|^2/Ns")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_state_space(path: str | Path, outputs: Mapping[str, np.ndarray], title: str = "") -> Path:
@@ -94,9 +99,4 @@ def plot_state_space(path: str | Path, outputs: Mapping[str, np.ndarray], title:
     ax.legend(fontsize=7)
     if title:
         ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)

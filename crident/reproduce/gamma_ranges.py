@@ -16,58 +16,23 @@ from crident.io import atomic_write_text, write_json
 from crident.signals.gamma import gamma_range, gamma_range_envelope, low_gain_direction
 
 # Design inputs and printed results, transcribed from the thesis text.
-CASES: tuple[dict[str, Any], ...] = (
-    {
-        "equation": "(2.78)",
-        "plant": "Model0 (2.46)-(2.47)",
-        "K": [[87.8, -86.4], [108.2, -109.6]],  # (2.47), exact model coefficients
-        "direction": None,  # exact low-gain direction, 2nd column of V in (2.48)
-        "direction_label": "v_low (2.48)",
-        "thesis": [56.68, 88.60],  # (2.78)
-        "K_decimals": None,  # K is the exact model, no rounding
-        "note": "",
-    },
-    {
-        "equation": "(2.79)",
-        "plant": "Model0 (2.46)-(2.47)",
-        "K": [[87.8, -86.4], [108.2, -109.6]],  # (2.47)
-        "direction": [1.0, 1.0],
-        "direction_label": "[1 1]",
-        "thesis": [62.21, 77.78],  # (2.79)
-        "K_decimals": None,
-        "note": "",
-    },
-    {
-        "equation": "(2.134)",
-        "plant": "Weischedel-McAvoy ARX gain estimate (2.133)",
-        "K": [[-35.18, 37.60], [-26.09, 28.55]],  # (2.133)
-        "direction": [1.0, 1.0],
-        "direction_label": "[1 1]",
-        "thesis": [11.08, 15.03],  # (2.134)
-        "K_decimals": 2,
-        "note": "text names v = [0.7331 0.6801] ~ [1 1]; only [1 1] reproduces the range",
-    },
-    {
-        "equation": "(4.119)",
-        "plant": "Jacobsen-Skogestad stage 2 gain estimate (4.117)",
-        "K": [[1.4636, -1.4625], [0.9832, -1.0328]],  # (4.117)
-        "direction": None,  # v_2 = [-0.7125 -0.7017] of (4.118)
-        "direction_label": "v_low of (4.117)",
-        "thesis": [29.9906, 63.1574],  # (4.119)
-        "K_decimals": 4,
-        "note": "not reproduced: ours is 1.6 % low at both ends, beyond the rounding of (4.117)",
-    },
-    {
-        "equation": "(4.122)",
-        "plant": "Jacobsen-Skogestad stage 3a gain estimate (4.120)",
-        "K": [[0.785, -0.771], [0.966, -0.978]],  # (4.120)
-        "direction": None,  # v_2 = [-0.7070 -0.7072] of (4.121)
-        "direction_label": "v_low of (4.120)",
-        "thesis": [54.25, 84.65],  # (4.122)
-        "K_decimals": 3,
-        "note": "",
-    },
-)
+_CASE_KEYS = ("equation", "plant", "K", "direction", "direction_label", "thesis", "K_decimals", "note")
+"""The fields of a case: ``direction`` None = the exact low-gain direction of ``K``; ``K_decimals`` None = an
+exact model (no rounding envelope), else the decimals ``K`` is printed with."""
+MODEL0_K = [[87.8, -86.4], [108.2, -109.6]]  # (2.47), exact model coefficients
+CASES: tuple[dict[str, Any], ...] = tuple(dict(zip(_CASE_KEYS, row, strict=True)) for row in (
+    ("(2.78)", "Model0 (2.46)-(2.47)", MODEL0_K, None, "v_low (2.48)",  # 2nd column of V in (2.48)
+     [56.68, 88.60], None, ""),
+    ("(2.79)", "Model0 (2.46)-(2.47)", MODEL0_K, [1.0, 1.0], "[1 1]", [62.21, 77.78], None, ""),
+    ("(2.134)", "Weischedel-McAvoy ARX gain estimate (2.133)", [[-35.18, 37.60], [-26.09, 28.55]],
+     [1.0, 1.0], "[1 1]", [11.08, 15.03], 2,
+     "text names v = [0.7331 0.6801] ~ [1 1]; only [1 1] reproduces the range"),
+    ("(4.119)", "Jacobsen-Skogestad stage 2 gain estimate (4.117)", [[1.4636, -1.4625], [0.9832, -1.0328]],
+     None, "v_low of (4.117)", [29.9906, 63.1574], 4,  # v_2 = [-0.7125 -0.7017] of (4.118)
+     "not reproduced: ours is 1.6 % low at both ends, beyond the rounding of (4.117)"),
+    ("(4.122)", "Jacobsen-Skogestad stage 3a gain estimate (4.120)", [[0.785, -0.771], [0.966, -0.978]],
+     None, "v_low of (4.120)", [54.25, 84.65], 3, ""),  # v_2 = [-0.7070 -0.7072] of (4.121)
+))
 
 
 def reproduce(out_dir: str | Path | None = None) -> list[dict[str, Any]]:

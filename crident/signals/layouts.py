@@ -152,7 +152,8 @@ def _one(index: int, role: str, channel: int, amp: float, bounds: tuple[float, f
 # ------------------------------------------------------------------------------------ SISO
 def _multichannel_params(channels: Any, Ns: Any, T: Any, ns: Any, delta: Any, na: Any, hf: Any, lf: Any,
                          amplitude: Any, coefficient: Any, suppress: Any) -> tuple[Any, ...]:
-    """The validated parameters shared by the multichannel constructors (each error names its parameter)."""
+    """The validated parameters shared by the constructors (``channels = 1`` for the single-channel ones; each
+    error names its parameter)."""
     m = _int_param("channels", channels, 1)
     Ns_, T_ = _check_Ns(Ns), _check_T(T)
     ns_ = _int_param("ns", ns, 1)
@@ -175,10 +176,8 @@ def flat(Ns: int, T: float, ns: int, hf: float = 0.0, *, suppress: Sequence[int]
 
     Parameters
     ----------
-    Ns : int
-        Samples per period.
-    T : float
-        Sampling time, minutes.
+    Ns, T : int, float
+        Samples per period; sampling time in minutes.
     ns : int
         Number of primary lines (>= 1), with ``ns <= Ns/2``.
     hf : float, optional
@@ -195,12 +194,8 @@ def flat(Ns: int, T: float, ns: int, hf: float = 0.0, *, suppress: Sequence[int]
     Layout
         ``kind="flat"``, one channel.
     """
-    Ns, T = _check_Ns(Ns), _check_T(T)
-    ns = _int_param("ns", ns, 1)
-    hf = _nonneg("hf", hf)
-    A = _positive("amplitude", amplitude)
-    mode = _coef_mode(coefficient)
-    sup = _check_suppress(suppress)
+    _, Ns, T, ns, _, _, hf, _, A, mode, sup = _multichannel_params(1, Ns, T, ns, 0, 0, hf, 0.0, amplitude,
+                                                                   coefficient, suppress)
     _check_top(ns, Ns, "ns")
     lines = [_one(i, "primary", 0, A) for i in range(1, ns + 1)]
     if hf > 0:
@@ -237,16 +232,11 @@ def notch(Ns: int, T: float, ns: int, delta: int, lf: float, hf: float = 0.0, *,
     Layout
         ``kind="notch"``, one channel.
     """
-    Ns, T = _check_Ns(Ns), _check_T(T)
-    ns = _int_param("ns", ns, 1)
-    delta = _int_param("delta", delta, 0)
+    _, Ns, T, ns, delta, _, hf, lf, A, mode, sup = _multichannel_params(1, Ns, T, ns, delta, 0, hf, lf, amplitude,
+                                                                       coefficient, suppress)
     if delta >= ns:
         raise InputError(f"delta must be < ns (the primary lines are delta+1 .. ns per (2.13)), "
                          f"got delta={delta}, ns={ns}")
-    lf, hf = _nonneg("lf", lf), _nonneg("hf", hf)
-    A = _positive("amplitude", amplitude)
-    mode = _coef_mode(coefficient)
-    sup = _check_suppress(suppress)
     _check_top(ns, Ns, "ns")
     lines: list[Line] = []
     if lf > 0:
@@ -395,10 +385,8 @@ def modified_zippered(channels: int, Ns: int, T: float, ns: int, delta: int = 0,
 
     Parameters
     ----------
-    channels : int
-        Number of inputs ``m`` (>= 1).
-    Ns, T : int, float
-        Samples per period; sampling time in minutes.
+    channels, Ns, T
+        As in :func:`zippered` (inputs ``m >= 1``, samples per period, sampling time in minutes).
     ns : int
         Standard zippered number of primary lines per channel (``floor(m ns/(m+1)) >= 1``).
     delta : int, optional
@@ -409,12 +397,10 @@ def modified_zippered(channels: int, Ns: int, T: float, ns: int, delta: int = 0,
         Correlated-to-uncorrelated coefficient ratio (>= 0) of (2.76)-(2.79).
     direction : sequence of float or complex, optional
         Input direction of size ``m`` (default ``[1]*m``), normalised to unit norm.
-    hf, lf : float, optional
-        Relative coefficients of the secondary and low-frequency lines (default 0.1).
     secondary : {"modified", "zippered"}, optional
         Pattern of the secondary band.
-    suppress, amplitude, coefficient
-        As in :func:`flat`.
+    hf, lf, suppress, amplitude, coefficient
+        As in :func:`zippered` (``hf``, ``lf``: default 0.1) and :func:`flat`.
 
     Returns
     -------
@@ -501,20 +487,16 @@ def shifted(channels: int, Ns: int, T: float, ns: int, delta: int = 0, D: int | 
 
     Parameters
     ----------
-    channels : int
-        Number of inputs ``m`` (>= 1).
-    Ns, T : int, float
-        Samples per period; sampling time in minutes.
+    channels, Ns, T
+        As in :func:`zippered` (inputs ``m >= 1``, samples per period, sampling time in minutes).
     ns : int
         Number of primary lines (>= 1).
     delta, na : int, optional
         Low-frequency and secondary lines (>= 0); ``delta + ns + na <= Ns/2``.
     D : int, optional
         Shift in samples (>= 0); default ``Ns / m`` (2.93), which must then be an integer.
-    hf, lf : float, optional
-        Relative coefficients of the secondary and low-frequency lines (default 0.1).
-    suppress, amplitude, coefficient
-        As in :func:`flat`.
+    hf, lf, suppress, amplitude, coefficient
+        As in :func:`zippered` (``hf``, ``lf``: default 0.1) and :func:`flat`.
 
     Returns
     -------
