@@ -185,3 +185,23 @@ def test_allowed_keys_are_the_union_of_layout_keys() -> None:
 def test_missing_spec_file(tmp_path: Path, capsys) -> None:
     assert main(["signal", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
     assert "nope.toml" in capsys.readouterr().err
+
+
+def test_the_signal_example_of_the_design_spec_runs_as_crident_signal(tmp_path: Path) -> None:
+    # crident.signals.spec and crident signal refer to this one example (Table 2, case 3) for [signal]
+    import textwrap
+    import tomllib
+
+    from crident.formulations import spec as S
+
+    block = S.__doc__.split("reads::\n", 1)[1].split("\nTables and keys", 1)[0]
+    sig = tomllib.loads(textwrap.dedent(block))["signal"]
+    assert sig.pop("free") == "phases"
+    body = "[signal]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in sig.items())
+    code, out = run(tmp_path, body)
+    assert code == 0
+    layout = modified_zippered(2, 210, 15.0, 26, na=26, gamma=64.5, direction=[1.0, 1.0], hf=0.1,
+                               coefficient="power")
+    header, data = read_csv(out)
+    assert header == ["k", "t_min", "u1", "u2"] and data.shape == (210, 4)
+    np.testing.assert_allclose(data[:, 2:], layout.synthesize(schroeder_phases(layout)), rtol=0, atol=1e-12)
