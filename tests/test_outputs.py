@@ -191,3 +191,23 @@ def test_broken_pipe_exits_quietly() -> None:
                        capture_output=True, text=True, timeout=60)
     assert r.stdout.splitlines()[0].split() == ["kind", "zippered"]
     assert r.stdout.splitlines()[-1] in ("rc=0", "rc=141") and r.stderr == ""
+
+
+def test_ctrl_c_during_a_design_leaves_the_old_folder_and_no_temporary(tmp_path: Path) -> None:
+    import signal
+
+    spec, out = tmp_path / "d.toml", tmp_path / "out"
+    spec.write_text(DESIGN.replace("starts = 1", "starts = 100000"))  # runs until interrupted
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    p = subprocess.Popen([sys.executable, "-m", "crident.cli", "design", str(spec), "--out", str(out)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.perf_counter()
+    while not list(tmp_path.glob(".out.crident-tmp-*")) and time.perf_counter() - t0 < 60:
+        time.sleep(0.02)  # the run folder exists: the solve has started
+    assert list(tmp_path.glob(".out.crident-tmp-*")), "the run never started"
+    time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    p.wait(timeout=60)
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["d.toml", "out"]
+    assert _snapshot(out) == {"old.txt": b"old"}
