@@ -299,8 +299,24 @@ def _listed(doc: dict[str, Any] | None) -> list[str]:
     return names
 
 
+def _runs(doc: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """The runs a manifest records (a manifest without ``runs`` is one run)."""
+    if doc is None:
+        return []
+    runs = doc.get("runs")
+    if isinstance(runs, list):
+        return [r for r in runs if isinstance(r, dict)]
+    return [doc]
+
+
 class RunDir:
     """The output folder of one run, written together (use :func:`run_output`).
+
+    Several runs may share a folder when they write different files (``reproduce table1`` and
+    ``reproduce table2`` into one ``results``): the manifest lists every run (``runs``) with its files.
+    A run that writes any file of an earlier run replaces that run whole: the earlier run's other files
+    are removed, so no file of a half-replaced run is left beside the new one (a ``signal.json`` next to
+    the ``signals.csv`` of a later ``design``).
 
     Parameters
     ----------
@@ -386,25 +402,31 @@ class RunDir:
                           for n in names]
             from crident import __version__
 
-            manifest = {"command": self.command, "crident": __version__,
-                        "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-                        "complete": not partial, "files": self.files}
-            (self.path / MANIFEST).write_text(to_json_text(manifest), encoding="utf-8")
+            run = {"command": self.command, "crident": __version__,
+                   "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                   "complete": not partial, "files": self.files}
             self.out.parent.mkdir(parents=True, exist_ok=True)
             if not os.path.lexists(self.out):
+                (self.path / MANIFEST).write_text(to_json_text({**run, "runs": [run]}), encoding="utf-8")
                 os.rename(self.path, self.out)
                 self.summary = None
             else:
-                self.summary = self._merge(names)
+                self.summary = self._merge(names, run)
         except BaseException:
             self.discard()
             raise
         self.discard()
         return self.summary
 
-    def _merge(self, names: list[str]) -> str | None:
-        """Move the files into the existing ``out``, remove the earlier run's stale files, manifest last."""
-        old = _listed(read_manifest(self.out))
+    def _merge(self, names: list[str], run: dict[str, Any]) -> str | None:
+        """Move the files into the existing ``out``, remove the files of the earlier runs this run
+        replaces (those it shares a file with), manifest last."""
+        earlier = _runs(read_manifest(self.out))
+        mine = set(names)
+        kept = [r for r in earlier if not set(_listed(r)) & mine]
+        still = {n for r in kept for n in _listed(r)}
+        old = [n for r in earlier if set(_listed(r)) & mine for n in _listed(r)]
+        (self.path / MANIFEST).write_text(to_json_text({**run, "runs": [*kept, run]}), encoding="utf-8")
         overwritten = []
         for n in names:
             dest = self.out / n
@@ -413,9 +435,9 @@ class RunDir:
             dest.parent.mkdir(parents=True, exist_ok=True)
             os.replace(self.path / n, dest)
         stale = []
-        for n in old:
+        for n in dict.fromkeys(old):
             dest = self.out / n
-            if n not in names and dest.is_file():
+            if n not in mine and n not in still and dest.is_file():
                 dest.unlink()
                 stale.append(n)
                 parent = dest.parent
