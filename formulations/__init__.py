@@ -33,7 +33,7 @@ from crident.formulations.blocks import (
     PeakAmplitude,
     Recursion,
 )
-from crident.formulations.core import Evaluation, Formulation
+from crident.formulations.core import Evaluation, Formulation, check_build_memory
 from crident.formulations.named import closed_loop_min_max_cf, min_cf_u, min_cf_y, min_max_cf
 
 __all__ = [
@@ -58,6 +58,7 @@ __all__ = [
     "PyomoOps",
     "Recursion",
     "SignalInfo",
+    "check_build_memory",
     "closed_loop_min_max_cf",
     "min_cf_u",
     "min_cf_y",

@@ -196,9 +196,10 @@ class LineForm:
 
     def power(self, scales: np.ndarray) -> np.ndarray:
         """rms per channel when the line ``l`` has amplitude ``scales[l]`` (phases do not matter when no
-        two lines share a harmonic)."""
-        nyq = np.where(2 * np.asarray(self.indices) == self.Ns, 2.0, 1.0)
-        return np.sqrt(0.5 * np.sum(np.abs(self.coef * np.asarray(scales)[:, None]) ** 2 * nyq[:, None], axis=0))
+        two lines share a harmonic): ``sqrt(sum_l |coef_lc scales_l|^2 / 2)``.  Lines lie below the
+        Nyquist bin (a :class:`~crident.signals.layout.Layout` refuses a line on ``Ns/2``, whose power
+        would depend on its phase)."""
+        return np.sqrt(0.5 * np.sum(np.abs(self.coef * np.asarray(scales)[:, None]) ** 2, axis=0))
 
 
 @dataclass

@@ -15,6 +15,8 @@ form (:class:`~crident.formulations.algebra.LineForm`), which linear blocks map 
 
 from __future__ import annotations
 
+import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,14 +26,59 @@ import scipy.sparse as sp
 from crident.formulations import structure as S
 from crident.formulations.algebra import Context, LineForm, SignalInfo, synthesize_lines
 
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
 from crident.signals.layout import Layout
+from crident.signals.limits import require_int
 
 __all__ = [
     "AmplitudeLimit", "Block", "ClosedLoop", "Composite", "CrestFactor", "Gain", "LinearSteadyState",
-    "LpCrestFactor", "MoveLimit", "Multisine", "PeakAmplitude", "Recursion", "order_blocks",
+    "LpCrestFactor", "MoveLimit", "Multisine", "PeakAmplitude", "Recursion", "check_name", "order_blocks",
     "synthesize_lines",
 ]
+
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def check_name(value: Any, what: str) -> str:
+    """``value`` if it is a usable block or signal name, else an :class:`~crident.errors.InputError`.
+
+    A name becomes a Pyomo component name, a CasADi symbol and the prefix of dotted variable and
+    constraint names, so it must be a non-empty ASCII identifier: a letter or ``_`` followed by
+    letters, digits or ``_`` (no ``.``, spaces, brackets or other punctuation).
+
+    Parameters
+    ----------
+    value : Any
+        The proposed name.
+    what : str
+        The parameter, for the message (``"Multisine.name"``).
+    """
+    if not isinstance(value, str) or not _NAME.fullmatch(value):
+        raise InputError(f"{what} must be a non-empty name of letters, digits and '_' not starting with a digit "
+                         f"(it becomes a Pyomo/CasADi name; no '.', spaces or brackets), got {value!r}")
+    return value
+
+
+def _check_names(names: Sequence[str], what: str) -> tuple[str, ...]:
+    return tuple(check_name(n, f"{what}[{i}]") for i, n in enumerate(names))
+
+
+def _finite_values(value: Any, what: str, nonnegative: bool = False, unlimited: float = 0.0) -> None:
+    """Refuse a scalar or per-channel limit that is not numeric, NaN, infinite (except ``unlimited``,
+    ``+inf`` or ``-inf``: no limit on that channel) or (``nonnegative``) negative."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what} must be a number or one number per channel, got {value!r}") from exc
+    if a.size == 0 or a.ndim > 1:
+        raise InputError(f"{what} must be a scalar or a 1-D sequence of numbers, got {value!r}")
+    if np.any(np.isnan(a)):
+        raise InputError(f"{what} must be a number, not NaN (NaN is no limit), got {value!r}")
+    if not np.all(np.isfinite(a) | (a == unlimited)):
+        side = "" if unlimited == 0.0 else f" (or {unlimited} for an unlimited channel)"
+        raise InputError(f"{what} must be finite{side}, got {value!r}")
+    if nonnegative and np.any(a < 0):
+        raise InputError(f"{what} must be >= 0, got {value!r}")
 
 
 class Block:
@@ -128,7 +175,7 @@ class Composite(Block):
 
     def __init__(self, children: Sequence[Block], name: str = "composite") -> None:
         self.children = list(children)
-        self.name = name
+        self.name = check_name(name, f"{type(self).__name__}.name")
         names = [c.name for c in self.children]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
@@ -203,14 +250,23 @@ class Multisine(Block):
     name: str = "u"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.layout, Layout):
+            raise InputError(f"Multisine.layout must be a Layout, got {type(self.layout).__name__}")
+        check_name(self.name, "Multisine.name")
         if self.free not in ("phases", "phases+snow", "snow"):
             raise InputError(f"Multisine.free must be 'phases', 'phases+snow' or 'snow', got {self.free!r}")
         if self.phases is not None:
-            p = np.asarray(self.phases, dtype=float).reshape(-1)
+            try:
+                p = np.asarray(self.phases, dtype=float).reshape(-1)
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"Multisine.phases must be numbers (rad), got {self.phases!r}") from exc
             if p.shape != (self.layout.n_lines,):
                 raise InputError(
                     f"Multisine.phases must have one entry per line ({self.layout.n_lines}), got {p.shape}"
                 )
+            if not np.all(np.isfinite(p)):
+                i = int(np.flatnonzero(~np.isfinite(p))[0])
+                raise InputError(f"Multisine.phases must be finite (rad); entry {i} is {p[i]}")
             self.phases = p
         elif self.free == "snow":
             raise InputError("Multisine.phases is required when free='snow' (the phases are then fixed)")
@@ -243,12 +299,11 @@ class Multisine(Block):
 
     @property
     def fixed_power(self) -> bool:
-        """True when no amplitude is a decision variable, no two lines share a bin on a channel and no
-        line with a free phase sits on the Nyquist bin (whose power ``A^2 cos^2(phi)`` depends on its
-        phase): the power of every channel is then independent of the phases."""
-        L = self.layout
-        nyquist_free = self.free_phases and bool(np.any(2 * L.indices == L.Ns))
-        return not self.free_scales and not nyquist_free and _bins_unique(L)
+        """True when no amplitude is a decision variable and no two lines share a bin on a channel: the
+        power of every channel is then independent of the phases.  (A layout has no Nyquist line, whose
+        power ``A^2 cos^2(phi)`` would depend on its phase: :class:`~crident.signals.layout.Layout`
+        refuses it.)"""
+        return not self.free_scales and _bins_unique(self.layout)
 
     @property
     def structure(self) -> frozenset[str]:
@@ -343,6 +398,13 @@ class LinearSteadyState(Block):
     input: str = "u"
     name: str = "y"
 
+    def __post_init__(self) -> None:
+        if not callable(getattr(self.plant, "line_response", None)):
+            raise InputError(f"LinearSteadyState.plant must have line_response(indices, Ns, T), got "
+                             f"{type(self.plant).__name__}")
+        check_name(self.input, "LinearSteadyState.input")
+        check_name(self.name, "LinearSteadyState.name")
+
     @property
     def reads(self) -> tuple[str, ...]:
         return (self.input,)
@@ -363,6 +425,7 @@ class LinearSteadyState(Block):
                 f"plant response has shape {G.shape}; expected (n_lines={form.n_lines}, p, m={form.channels}): "
                 "the plant's number of inputs must equal the layout's channels"
             )
+        _check_excitation(self.plant, form, G, self.name)
         out = form.mapped(G)
         y = ctx.ops.synthesize(out)
         # Every output mixes all channels: its power is phase-invariant only when each harmonic
@@ -373,6 +436,29 @@ class LinearSteadyState(Block):
     def describe(self) -> dict[str, Any]:
         return {"block": "LinearSteadyState", "name": self.name, "input": self.input,
                 "plant": getattr(self.plant, "name", type(self.plant).__name__)}
+
+
+def _check_excitation(plant: Any, form: LineForm, G: np.ndarray, signal: str) -> None:
+    """Refuse a plant output with no power on the signal's lines (a zero gain row, a time constant so long
+    that ``T/tau`` underflows): ``plant.check_excitation`` where the plant has one, else the sampled
+    response ``G`` (``(n, p, m)``) itself; the message names the signal and the channel."""
+    power = np.sum(np.abs(G) ** 2, axis=(0, 2)) if G.size else np.zeros(G.shape[1])
+    top = float(np.max(power)) if power.size else 0.0
+    bad = [i for i, pw in enumerate(power) if not (math.isfinite(pw) and pw > 0.0 and pw > 1e-24 * top)]
+    reason = ""
+    check = getattr(plant, "check_excitation", None)
+    if callable(check):
+        try:
+            check(form.indices, form.Ns, form.T)
+        except InputError as exc:
+            reason = str(exc)
+            if not bad:
+                bad = [int(np.argmin(power))]
+    if bad:
+        names = _names(signal, G.shape[1])
+        why = reason or (f"response power {power[bad[0]]:.3g} on the {form.n_lines} lines (a zero gain row, or "
+                         "T/tau underflowing): its crest factor max|y|/rms(y) is undefined")
+        raise InputError(f"signal {signal!r} channel {names[bad[0]]} has zero power on the layout's lines: {why}")
 
 
 @dataclass
@@ -396,10 +482,16 @@ class Gain(Block):
     name: str = "v"
 
     def __post_init__(self) -> None:
-        K = np.asarray(self.K, dtype=float)
-        if K.ndim != 2 or not np.all(np.isfinite(K)):
-            raise InputError(f"Gain.K must be a finite 2-D matrix (p, m), got shape {K.shape}")
+        try:
+            K = np.asarray(self.K, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"Gain.K must be a 2-D matrix of numbers (p, m), got {self.K!r}") from exc
+        if K.ndim != 2 or K.size == 0 or not np.all(np.isfinite(K)):
+            raise InputError(f"Gain.K must be a finite non-empty 2-D matrix (p, m), got shape {K.shape}"
+                             + ("" if K.ndim != 2 or np.all(np.isfinite(K)) else " with a NaN or inf entry"))
         self.K = K
+        check_name(self.input, "Gain.input")
+        check_name(self.name, "Gain.name")
 
     @property
     def reads(self) -> tuple[str, ...]:
@@ -464,6 +556,16 @@ class Recursion(Block):
     input: str = "u"
     name: str = "y"
     init: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not callable(self.f):
+            raise InputError(f"Recursion.f must be callable f(ops, y_past, u_past), got {type(self.f).__name__}")
+        self.outputs = require_int("Recursion.outputs", self.outputs, 1, what="number of outputs p")
+        self.na = require_int("Recursion.na", self.na, 0, what="number of past outputs")
+        self.nb = require_int("Recursion.nb", self.nb, 0, what="number of input samples")
+        self.init = require_finite("Recursion.init", self.init)
+        check_name(self.input, "Recursion.input")
+        check_name(self.name, "Recursion.name")
 
     @property
     def reads(self) -> tuple[str, ...]:
@@ -535,8 +637,10 @@ class ClosedLoop(Composite):
                  signals: Sequence[str] = ("u", "y", "e"), name: str = "loop") -> None:
         super().__init__([], name=name)
         self.plant, self.controller, self.decoupler = plant, controller, decoupler
-        self.reference = reference
-        sig = tuple(signals)
+        self.reference = check_name(reference, "ClosedLoop.reference")
+        if isinstance(signals, str):
+            raise InputError(f"ClosedLoop.signals must be three names (u, y, e), got the string {signals!r}")
+        sig = _check_names(tuple(signals), "ClosedLoop.signals")
         if len(sig) != 3 or len(set(sig)) != 3 or reference in sig:
             raise InputError(f"ClosedLoop.signals must be three distinct names (u, y, e) other than the reference "
                              f"{reference!r}, got {signals!r}")
@@ -629,10 +733,19 @@ class ClosedLoop(Composite):
 
 
 # -------------------------------------------------------------------------------------- objectives
-def _rms_expr(ctx: Context, x: Any, info: SignalInfo, c: int) -> Any:
-    """rms of channel ``c``: a constant for fixed-power signals, an expression otherwise."""
+def _rms_expr(ctx: Context, x: Any, info: SignalInfo, c: int, signal: str = "") -> Any:
+    """rms of channel ``c``: a constant for fixed-power signals, an expression otherwise.
+
+    A fixed rms that is zero, not finite, or so small that its inverse overflows is refused with an
+    :class:`~crident.errors.InputError` naming the signal and channel (the crest factor divides by it)."""
     if info.rms is not None:
-        return float(info.rms[c])
+        r = float(info.rms[c])
+        if not (math.isfinite(r) and r > 0.0 and math.isfinite(1.0 / r)):
+            ch = info.channels[c] if c < len(info.channels) else str(c + 1)
+            raise InputError(f"signal {signal!r} channel {ch} has zero power on the layout's lines (rms {r:.3g}): "
+                             "its crest factor max|x|/rms(x) is undefined (a zero gain, or a response that "
+                             "underflows on the lines)")
+        return r
     col = ctx.ops.column(x, c)
     n = ctx.ops.nrows(x)
     return ctx.ops.sqrt(ctx.ops.sum_rows(col * col) / n + 1e-300)
@@ -666,11 +779,20 @@ class CrestFactor(Block):
     name: str = "objective"
 
     def __post_init__(self) -> None:
-        self.signals = _strs(self.signals)
+        self.signals = _check_names(_strs(self.signals), "CrestFactor.signals")
         if not self.signals:
             raise InputError("CrestFactor.signals must name at least one signal")
         if self.aggregate not in ("max", "sum"):
             raise InputError(f"CrestFactor.aggregate must be 'max' or 'sum', got {self.aggregate!r}")
+        check_name(self.name, "CrestFactor.name")
+        if self.channels is not None:
+            if not isinstance(self.channels, dict):
+                raise InputError(f"CrestFactor.channels must be a dict signal -> channels, got {self.channels!r}")
+            for k, v in self.channels.items():
+                if k not in self.signals:
+                    raise InputError(f"CrestFactor.channels names signal {k!r}, not one of signals {self.signals}")
+                for c in v:
+                    require_int(f"CrestFactor.channels[{k!r}]", c, 0, what="zero-based channel")
 
     @property
     def targets(self) -> tuple[str, ...]:
@@ -723,7 +845,7 @@ class CrestFactor(Block):
         for i, (s, c) in enumerate(targets):
             x = ctx.ops.column(ctx.signal(s), c)
             ti = t[0:1, :] if nt == 1 else t[i : i + 1, :]
-            rms = _rms_expr(ctx, ctx.signal(s), ctx.signal_info[s], c)
+            rms = _rms_expr(ctx, ctx.signal(s), ctx.signal_info[s], c, s)
             if isinstance(rms, float):
                 xs = x * (1.0 / rms)
                 ctx.add_le(f"cf_{s}{c + 1}_upper", xs - _ones_like(ctx, x) * ti, 0.0)
@@ -757,7 +879,10 @@ class PeakAmplitude(Block):
     channels = None  # the min-max covers every channel
 
     def __post_init__(self) -> None:
-        self.signals = _strs(self.signals)
+        self.signals = _check_names(_strs(self.signals), "PeakAmplitude.signals")
+        if not self.signals:
+            raise InputError("PeakAmplitude.signals must name at least one signal")
+        check_name(self.name, "PeakAmplitude.name")
 
     @property
     def targets(self) -> tuple[str, ...]:
@@ -821,9 +946,17 @@ class LpCrestFactor(Block):
     root: bool = True
 
     def __post_init__(self) -> None:
-        self.signals = _strs(self.signals)
-        if not (self.p >= 2 and int(self.p) == self.p and int(self.p) % 2 == 0):
+        self.signals = _check_names(_strs(self.signals), "LpCrestFactor.signals")
+        if not self.signals:
+            raise InputError("LpCrestFactor.signals must name at least one signal")
+        p = require_finite("LpCrestFactor.p", self.p)
+        if not (p >= 2 and int(p) == p and int(p) % 2 == 0):
             raise InputError(f"LpCrestFactor.p must be an even integer >= 2, got {self.p}")
+        self.p = p
+        self.reference = require_finite("LpCrestFactor.reference", self.reference, positive=True)
+        if not isinstance(self.root, bool):
+            raise InputError(f"LpCrestFactor.root must be True or False, got {self.root!r}")
+        check_name(self.name, "LpCrestFactor.name")
 
     @property
     def reads(self) -> tuple[str, ...]:
@@ -841,7 +974,7 @@ class LpCrestFactor(Block):
             x = ctx.signal(s)
             info = ctx.signal_info[s]
             for c in range(ctx.ops.ncols(x)):
-                rms = _rms_expr(ctx, x, info, c)
+                rms = _rms_expr(ctx, x, info, c, s)
                 z = ctx.ops.column(x, c) * (1.0 / (rms * self.reference))
                 z2 = z * z
                 zp = z2
@@ -887,12 +1020,18 @@ class AmplitudeLimit(Block):
     name: str = ""
 
     def __post_init__(self) -> None:
+        check_name(self.signal, "AmplitudeLimit.signal")
         if self.max_abs is None and self.lower is None and self.upper is None:
             raise InputError("AmplitudeLimit needs max_abs, lower or upper")
-        if self.max_abs is not None and np.any(np.asarray(self.max_abs, dtype=float) < 0):
-            raise InputError(f"AmplitudeLimit.max_abs must be >= 0, got {self.max_abs}")
+        if self.max_abs is not None:
+            _finite_values(self.max_abs, "AmplitudeLimit.max_abs", nonnegative=True, unlimited=np.inf)
+        if self.lower is not None:
+            _finite_values(self.lower, "AmplitudeLimit.lower", unlimited=-np.inf)
+        if self.upper is not None:
+            _finite_values(self.upper, "AmplitudeLimit.upper", unlimited=np.inf)
         if not self.name:
             self.name = f"limit_abs_{self.signal}"
+        check_name(self.name, "AmplitudeLimit.name")
 
     @property
     def reads(self) -> tuple[str, ...]:
@@ -944,10 +1083,11 @@ class MoveLimit(Block):
     name: str = ""
 
     def __post_init__(self) -> None:
-        if np.any(np.asarray(self.max_move, dtype=float) < 0):
-            raise InputError(f"MoveLimit.max_move must be >= 0, got {self.max_move}")
+        check_name(self.signal, "MoveLimit.signal")
+        _finite_values(self.max_move, "MoveLimit.max_move", nonnegative=True)
         if not self.name:
             self.name = f"limit_move_{self.signal}"
+        check_name(self.name, "MoveLimit.name")
 
     @property
     def reads(self) -> tuple[str, ...]:

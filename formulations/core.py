@@ -8,10 +8,14 @@ from typing import Any
 
 import numpy as np
 from crident.formulations import structure as S
-from crident.formulations.algebra import Context, NumpyOps, Ops, VariableSpec
-from crident.formulations.blocks import Block, combine_structure, order_blocks
+from crident.formulations.algebra import Context, LineForm, NumpyOps, Ops, VariableSpec
+from crident.formulations.blocks import Block, Composite, check_name, combine_structure, order_blocks
 
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
+from crident.signals.limits import memory_budget
+
+REALISATIONS = ("numpy", "casadi", "pyomo")
+"""The realisations :meth:`Formulation.estimate_bytes` knows."""
 
 
 @dataclass
@@ -35,6 +39,14 @@ class Evaluation:
         ``max |lhs - value|`` for equalities), and for variable bounds under ``"<variable>.bounds"``.
     model_objective : float
         The value of the model's objective expression (the epigraph variable ``t`` for a min-max).
+    solver_residuals : dict, optional
+        Set by :meth:`Formulation.recompute`: the residuals of the values as the solver returned them
+        (lifted samples included), beside ``residuals`` of the recomputed point.
+
+    Notes
+    -----
+    A residual that is NaN (a NaN value, a NaN signal) counts as a violation: :attr:`max_residual` is
+    then NaN and :meth:`feasible` is ``False``.
     """
 
     values: dict[str, np.ndarray]
@@ -43,14 +55,49 @@ class Evaluation:
     objective: float
     residuals: dict[str, float]
     model_objective: float = float("nan")
+    solver_residuals: dict[str, float] | None = None
 
     @property
     def max_residual(self) -> float:
-        return max(self.residuals.values(), default=0.0)
+        """The largest residual (``0.0`` for none); NaN when any residual is NaN (NaN-safe, unlike
+        Python's ``max``, which skips a NaN that is not first)."""
+        return _nan_max(self.residuals.values())
+
+    @property
+    def solver_max_residual(self) -> float | None:
+        """The largest of :attr:`solver_residuals` (NaN-safe), ``None`` when not set."""
+        return None if self.solver_residuals is None else _nan_max(self.solver_residuals.values())
 
     def feasible(self, tol: float = 1e-6) -> bool:
-        """True when every constraint family and bound holds to ``tol``."""
-        return self.max_residual <= tol
+        """True when every constraint family and bound holds to ``tol`` (finite, ``>= 0``); a NaN
+        residual is infeasible."""
+        tol = require_finite("tol", tol, nonnegative=True)
+        r = self.max_residual
+        return bool(r == r and r <= tol)
+
+
+def _nan_max(values: Any) -> float:
+    out = 0.0
+    for v in values:
+        v = float(v)
+        if v != v:
+            return float("nan")
+        out = max(out, v)
+    return out
+
+
+def _worst(*xs: float) -> float:
+    """NaN-safe ``max(0, *xs)``."""
+    return _nan_max(xs)
+
+
+def _all_blocks(blocks: Sequence[Block]) -> list[Block]:
+    out: list[Block] = []
+    for b in blocks:
+        out.append(b)
+        if isinstance(b, Composite):
+            out += _all_blocks(b.children)
+    return out
 
 
 class Formulation:
@@ -116,6 +163,12 @@ class Formulation:
         for b in parts:
             if not isinstance(b, Block):
                 raise InputError(f"every part of a Formulation must be a Block, got {type(b).__name__}")
+        for b in _all_blocks(parts):
+            check_name(getattr(b, "name", None), f"block name of {type(b).__name__}")
+        if not isinstance(name, str):
+            raise InputError(f"Formulation.name must be a string, got {name!r}")
+        if lift is not None and not isinstance(lift, bool | np.bool_):
+            raise InputError(f"Formulation.lift must be True, False or None, got {lift!r}")
         self.signal = signal
         self.outputs: list[Block] = list(outputs)
         self.objective = objective
@@ -246,20 +299,24 @@ class Formulation:
         res: dict[str, float] = {}
         for c in ctx.constraints:
             lhs = np.asarray(c.lhs, dtype=float).reshape(-1)
-            if c.kind == "soc":
-                res[c.name] = max(float(np.linalg.norm(lhs[1:]) - lhs[0]), 0.0)
+            if not np.all(np.isfinite(lhs)):
+                res[c.name] = float("nan")  # a NaN or inf row is a violation, whatever its kind
+            elif c.kind == "soc":
+                res[c.name] = _worst(float(np.linalg.norm(lhs[1:]) - lhs[0]))
             elif c.kind == "psd":
                 M = lhs.reshape(c.dim, c.dim, order="F")
-                res[c.name] = max(float(-np.linalg.eigvalsh(0.5 * (M + M.T))[0]), 0.0)
+                res[c.name] = _worst(float(-np.linalg.eigvalsh(0.5 * (M + M.T))[0]))
             elif c.kind == "le":
-                r = float(np.max(lhs - c.bound, initial=0.0))
-                res[c.name] = max(r, 0.0)
+                res[c.name] = _worst(float(np.max(lhs - c.bound, initial=0.0)))
             else:
-                res[c.name] = float(np.max(np.abs(lhs - c.bound), initial=0.0))
+                res[c.name] = _worst(float(np.max(np.abs(lhs - c.bound), initial=0.0)))
         for name, spec in ctx.variables.items():
             v = vals[name]
-            r = float(max(np.max(spec.lb - v, initial=0.0), np.max(v - spec.ub, initial=0.0)))
-            res[f"{name}.bounds"] = max(r, 0.0)
+            if np.any(np.isnan(v)):
+                res[f"{name}.bounds"] = float("nan")
+                continue
+            res[f"{name}.bounds"] = _worst(float(np.max(spec.lb - v, initial=0.0)),
+                                           float(np.max(v - spec.ub, initial=0.0)))
         sigs = {k: np.asarray(v, dtype=float) for k, v in ctx.signals.items()}
         names = {k: ctx.signal_info[k].channels for k in ctx.signals}
         model_obj = float(np.asarray(ctx.objective, dtype=float))
@@ -268,7 +325,157 @@ class Formulation:
         obj = float(recompute(sigs)) if callable(recompute) else model_obj
         return Evaluation(vals, sigs, names, obj, res, model_obj)
 
+    def recompute(self, values: dict[str, np.ndarray]) -> Evaluation:
+        """Evaluate at the independent variables of ``values`` with every lifted variable recomputed.
+
+        Every lifted variable (the samples of a lifted signal, a closed loop's per-line amplitudes) is
+        dropped and recomputed from its definition (:meth:`complete`), so the signals of the result are
+        always the model's response to the exported decision variables (for a plant, its periodic
+        steady state under the exported ``u``), even when the solver stopped at an infeasible iterate
+        whose lifted samples disagree with them.  The residuals of ``values`` as given are kept in
+        ``solver_residuals``.
+
+        Parameters
+        ----------
+        values : dict
+            Variable values by full name (as a solver returns them).
+
+        Returns
+        -------
+        Evaluation
+            The evaluation at the recomputed point, with ``solver_residuals`` set.
+        """
+        raw = self.evaluate(values)
+        lifted = self.lifted()
+        ev = self.evaluate({k: v for k, v in values.items() if k not in lifted})
+        ev.solver_residuals = raw.residuals
+        return ev
+
+    def memory_breakdown(self, realisation: str = "casadi") -> dict[str, int]:
+        """Estimated bytes of building the model in ``realisation``, by part (see :meth:`estimate_bytes`).
+
+        Returns
+        -------
+        dict
+            ``"synthesis_matrices"`` (sparse ``(Ns, 2 n)`` matrices kept per channel of every line form),
+            ``"synthesis_work"`` (the dense temporaries of the largest one), ``"backend_copies"`` (the
+            backend's copy of the matrices: CasADi ``DM``, Pyomo expression terms), ``"variables"``,
+            ``"constraints"`` and ``"samples"``; bytes each.
+        """
+        if realisation not in REALISATIONS:
+            raise InputError(f"realisation must be one of {REALISATIONS}, got {realisation!r}")
+        ops = _SizeOps()
+        ctx = self.build(ops, values={}, rng=np.random.default_rng(0))
+        n_var = sum(v.size for v in ctx.variables.values())
+        n_rows = sum(c.size for c in ctx.constraints)
+        per_var, per_row, per_term, per_dm = {"numpy": (8, 24, 0, 0), "casadi": (64, 64, 0, 16),
+                                              "pyomo": (400, 400, 200, 0)}[realisation]
+        out = {"synthesis_matrices": 0, "synthesis_work": 0, "backend_copies": 0,
+               "variables": per_var * n_var, "constraints": per_row * n_rows,
+               "samples": 8 * 3 * ops.samples}
+        if realisation == "numpy":  # FFT synthesis: O(Ns m) per signal, no matrix
+            out["synthesis_work"] = max((16 * (Ns // 2 + 1) * m for Ns, _n, m in ops.ffts), default=0)
+            return out
+        work = 0
+        for Ns, nnz_cols, n in ops.forms.values():  # LineForm.matrices: E, Z, [Re, -Im] dense; csr kept
+            work = max(work, 16 * Ns * n * 3)
+            for cols in nnz_cols:
+                nnz = Ns * cols
+                out["synthesis_matrices"] += 12 * nnz + 4 * (Ns + 1)
+                out["backend_copies"] += (per_dm + per_term) * nnz
+        for Ns, n, m in ops.splits:  # synthesize_split: dense line basis and its two real parts
+            work = max(work, 32 * Ns * n)
+            out["backend_copies"] += m * 2 * Ns * n * (8 if realisation == "casadi" else 12 + per_term)
+        out["synthesis_work"] = work
+        return out
+
+    def estimate_bytes(self, realisation: str = "casadi") -> int:
+        """An estimate (not a measurement) of the peak bytes of building the model in ``realisation``.
+
+        Computed before building, by one build of the numpy realisation (FFT synthesis, ``O(Ns)`` memory
+        per signal) that records the size of every line form: the symbolic realisations ("casadi",
+        "pyomo") build per channel of every line form a sparse ``(Ns, 2 n)`` synthesis matrix (12 bytes
+        per nonzero; ``n`` lines, zero coefficients dropped) from dense temporaries (the complex line
+        basis and products, 48 ``Ns n`` bytes), and copy it into the backend (CasADi ``DM``: 16 bytes per
+        nonzero; Pyomo: an expression term, about 200 bytes each); the variables and constraint rows
+        add a per-entry cost (numpy 8 / 24, CasADi 64 / 64, Pyomo 400 / 400 bytes).  The solver's own
+        memory (Jacobian, factorisation) comes on top.
+
+        Parameters
+        ----------
+        realisation : {"numpy", "casadi", "pyomo"}
+
+        Returns
+        -------
+        int
+            Estimated bytes (the sum of :meth:`memory_breakdown`).
+        """
+        return int(sum(self.memory_breakdown(realisation).values()))
+
     def describe(self) -> dict[str, Any]:
         """JSON-ready description of every block and the model's structure."""
         return {"name": self.name, "blocks": [b.describe() for b in self.blocks],
                 "structure": sorted(self.structure)}
+
+
+class _SizeOps(NumpyOps):
+    """The numpy realisation, recording the size of every synthesis a symbolic build would make."""
+
+    def __init__(self) -> None:
+        self.forms: dict[int, tuple[int, list[int], int]] = {}  # per shared cache: (Ns, nnz columns/ch, n)
+        self.splits: list[tuple[int, int, int]] = []
+        self.ffts: list[tuple[int, int, int]] = []
+        self.samples = 0
+
+    def synthesize(self, form: LineForm) -> Any:
+        key = id(form._cache)
+        if key not in self.forms:
+            nz = [2 * int(np.count_nonzero(form.coef[:, c])) for c in range(form.channels)]
+            self.forms[key] = (int(form.Ns), nz, form.n_lines)
+        self.ffts.append((int(form.Ns), form.n_lines, form.channels))
+        self.samples += int(form.Ns) * form.channels
+        return super().synthesize(form)
+
+    def synthesize_split(self, indices: np.ndarray, Ns: int, re: Any, im: Any) -> Any:
+        m = self.ncols(re)
+        self.splits.append((int(Ns), int(np.asarray(indices).size), m))
+        self.ffts.append((int(Ns), int(np.asarray(indices).size), m))
+        self.samples += int(Ns) * m
+        return super().synthesize_split(indices, Ns, re, im)
+
+
+def check_build_memory(formulation: Formulation, realisation: str, budget: Any = None) -> int:
+    """Refuse a build whose estimated memory exceeds the budget, before building.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The model.
+    realisation : {"numpy", "casadi", "pyomo"}
+        The realisation about to be built.
+    budget : int, optional
+        Bytes; default :func:`crident.signals.limits.memory_budget` (2 GiB, or
+        ``$CRIDENT_MEMORY_BUDGET``).
+
+    Returns
+    -------
+    int
+        The estimate (:meth:`Formulation.estimate_bytes`), bytes, when within the budget.
+
+    Raises
+    ------
+    InputError
+        The estimate exceeds the budget; the message gives it in GiB and the advice.
+    """
+    if not isinstance(formulation, Formulation):
+        raise InputError(f"formulation must be a Formulation, got {type(formulation).__name__}")
+    limit = memory_budget(budget)
+    est = formulation.estimate_bytes(realisation)
+    if est > limit:
+        raise InputError(
+            f"building {formulation.name!r} in the {realisation} realisation needs an estimated "
+            f"{est / 1024**3:.3g} GiB ({est} bytes; its dense synthesis matrices grow as Ns x 2n per "
+            f"channel), more than the memory budget of {limit / 1024**3:.3g} GiB: use solver='polya', which "
+            f"synthesises by FFT, or fewer lines / a shorter period, or raise the budget (budget=..., or "
+            f"CRIDENT_MEMORY_BUDGET in bytes)")
+    return est
