@@ -16,6 +16,7 @@ from crident.formulations.blocks import (
 )
 from crident.formulations.core import Formulation
 
+from crident.errors import InputError
 from crident.signals.layout import Layout
 
 
@@ -56,7 +57,7 @@ def min_cf_u(layout: Layout, plant: Any | None = None, free: str = "phases", agg
     """
     outputs = [LinearSteadyState(plant)] if plant is not None else []
     if plant is None and (limits.get("max_dy") is not None or limits.get("max_abs_y") is not None):
-        raise ValueError("limits on y (max_dy, max_abs_y) need a plant")
+        raise InputError("limits on y (max_dy, max_abs_y) need a plant (plant=...)")
     return Formulation(Multisine(layout, free=free), outputs, CrestFactor(("u",), aggregate=aggregate),
                        _limits(**limits), name="min CF(u)")
 
