@@ -234,9 +234,9 @@ class Multisine(Block):
         scales of the snow lines (``"phases+snow"``); only the snow scales with every phase fixed
         (``"snow"``: the signal is then linear in the variables, an LP/QP for Clarabel).
     phases : array_like, shape (n_lines,), optional
-        Fixed phases (rad) when ``free="snow"``; the default start otherwise.
+        Fixed phases (rad, finite) when ``free="snow"``; the default start otherwise.
     name : str
-        Signal name (default ``"u"``).
+        Signal name (default ``"u"``): letters, digits and ``_`` (see :func:`check_name`).
 
     Notes
     -----
@@ -684,6 +684,7 @@ class ClosedLoop(Composite):
         ops = ctx.ops
         r, info, form = _line_input(ctx, f"ClosedLoop({self.name!r})", self.reference)
         P, C = self.responses(form)
+        _check_excitation(self.plant, form, P, self.signals[1])
         Gu, Gy = self.gains(form)
         n, p, m = form.n_lines, form.channels, P.shape[2]
         R_re, R_im = ops.split_lines(form)
@@ -1008,9 +1009,11 @@ class AmplitudeLimit(Block):
     signal : str
         Signal name.
     max_abs : float or sequence, optional
-        Symmetric limit ``|x_c(k)| <= max_abs_c`` (scalar or one per channel).
+        Symmetric limit ``|x_c(k)| <= max_abs_c`` (scalar or one per channel), ``>= 0``; ``inf`` leaves
+        a channel unlimited.
     lower, upper : float or sequence, optional
-        Asymmetric limits (override ``max_abs`` on their side).
+        Asymmetric limits (override ``max_abs`` on their side); finite, or ``-inf`` / ``+inf`` for an
+        unlimited channel.  NaN is refused everywhere (it would silently be no limit).
     """
 
     signal: str
@@ -1076,7 +1079,8 @@ class AmplitudeLimit(Block):
 @dataclass
 class MoveLimit(Block):
     """Limit block: periodic move size ``|x_c(k) - x_c(k-1)| <= max_move_c`` for every ``k``, the step
-    from the last sample back to the first included (2.124), (2.127)."""
+    from the last sample back to the first included (2.124), (2.127).  ``max_move`` is finite and
+    ``>= 0`` (scalar or one per channel)."""
 
     signal: str
     max_move: float | Sequence[float] = field(default=1.0)

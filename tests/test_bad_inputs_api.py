@@ -233,3 +233,10 @@ def test_table2_cases_are_far_below_the_budget() -> None:
         f = table2.formulation(case)
         for realisation in ("casadi", "pyomo"):
             assert f.estimate_bytes(realisation) < 0.1 * 2 * 1024**3
+
+
+def test_a_closed_loop_plant_with_a_zero_output_is_refused() -> None:
+    P = LinearPlant([[(1.0, 5.0, 0.0), 0], [0, 0]])
+    loop = F.closed_loop_min_max_cf(zippered(2, 64, 1.0, 6), P, StaticGain(np.eye(2)))
+    with pytest.raises(InputError, match=r"signal 'y' channel y2 has zero power on the layout's lines"):
+        loop.initial_point(np.random.default_rng(0))
