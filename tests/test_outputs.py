@@ -211,3 +211,22 @@ def test_ctrl_c_during_a_design_leaves_the_old_folder_and_no_temporary(tmp_path:
     p.wait(timeout=60)
     assert sorted(q.name for q in tmp_path.iterdir()) == ["d.toml", "out"]
     assert _snapshot(out) == {"old.txt": b"old"}
+
+
+def test_runs_that_share_no_file_coexist_in_one_folder(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    with io.run_output(out, "crident reproduce table1") as rd:
+        io.write_json(rd / "table1.json", [1])
+        (rd / "table1").mkdir()
+        io.atomic_write_text(rd / "table1" / "a.md", "a")
+    with io.run_output(out, "crident reproduce table2") as rd:
+        io.write_json(rd / "table2.json", [2])
+    assert (out / "table1.json").is_file() and (out / "table1" / "a.md").is_file() and (out / "table2.json").is_file()
+    doc = json.loads((out / io.MANIFEST).read_text())
+    assert [r["command"] for r in doc["runs"]] == ["crident reproduce table1", "crident reproduce table2"]
+    # a later table1 run replaces only the earlier table1 run; its stale file goes, table2 stays
+    with io.run_output(out, "crident reproduce table1") as rd:
+        io.write_json(rd / "table1.json", [3])
+    assert not (out / "table1" / "a.md").exists() and (out / "table2.json").is_file()
+    doc = json.loads((out / io.MANIFEST).read_text())
+    assert [r["command"] for r in doc["runs"]] == ["crident reproduce table2", "crident reproduce table1"]
