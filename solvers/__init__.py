@@ -20,6 +20,11 @@
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.
+
+``available()`` lists the registered backends whose packages are installed (``available(details=True)``
+maps every backend to ``""`` or the reason it is unavailable).  Search strategies (multistart,
+relaxed-then-constrained, continuation on the limits, reweighting) are in
+:mod:`crident.solvers.strategies`.
 """
 
 from crident.solvers.base import (
@@ -32,6 +37,7 @@ from crident.solvers.base import (
     backend,
     choose,
     register,
+    register_unavailable,
     solve,
 )
 from crident.solvers.ipopt import DEFAULT_OPTIONS as IPOPT_DEFAULT_OPTIONS
@@ -43,27 +49,30 @@ try:  # optional backends register themselves when their modules import
     from crident.solvers.pyomo_backend import PyomoBackend
 
     register("pyomo", PyomoBackend)
-except ModuleNotFoundError:  # pragma: no cover
-    pass
+except ModuleNotFoundError as exc:  # pragma: no cover
+    register_unavailable("pyomo", f"cannot import: {exc}")
 try:
     from crident.solvers.clarabel_backend import ClarabelBackend
 
     register("clarabel", ClarabelBackend)
-except ModuleNotFoundError:  # pragma: no cover
-    pass
+except ModuleNotFoundError as exc:  # pragma: no cover
+    register_unavailable("clarabel", f"cannot import: {exc}")
 try:
     from crident.solvers.polya_backend import PolyaBackend, PolyaIpoptBackend
 
     register("polya", PolyaBackend)
     register("polya-ipopt", PolyaIpoptBackend)
-except ModuleNotFoundError:  # pragma: no cover
-    pass
+except ModuleNotFoundError as exc:  # pragma: no cover
+    register_unavailable("polya", f"cannot import: {exc}")
+    register_unavailable("polya-ipopt", f"cannot import: {exc}")
 try:
     from crident.solvers.slsqp import SlsqpBackend
 
     register("slsqp", SlsqpBackend)
-except ModuleNotFoundError:  # pragma: no cover
-    pass
+except ModuleNotFoundError as exc:  # pragma: no cover
+    register_unavailable("slsqp", f"cannot import: {exc}")
+
+from crident.solvers import strategies  # noqa: E402
 
 __all__ = [
     "IPOPT_DEFAULT_OPTIONS",
@@ -77,5 +86,7 @@ __all__ = [
     "backend",
     "choose",
     "register",
+    "register_unavailable",
     "solve",
+    "strategies",
 ]

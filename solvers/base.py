@@ -6,16 +6,22 @@ A backend is a class with a ``name``, a short ``accepts_text`` and two methods:
     whether it can take the model (read from the blocks' ``features`` and, where needed, the model's
     structure);
 ``solve_once(formulation, x0, options) -> RawSolution``
-    one solve from the start point ``x0`` (variable values by name).
+    one solve from the start point ``x0`` (variable values by name).  A backend that compiles the
+    model keeps the compiled problem in :mod:`crident.solvers.cache` (keyed on the formulation's
+    fingerprint) and reports the time it spent compiling apart (``RawSolution.compile_seconds``)
+    from the time of the solve itself (``RawSolution.seconds``).
 
-:func:`solve` does everything else once for all backends: start points from seeds, multistart, the
-verification of every solution against the model's own constraints with numpy, metrics and timing.
+:func:`solve` does everything else once for all backends: start points from seeds, multistart
+(:func:`crident.solvers.strategies.multistart`, optionally on a process pool), the verification of
+every solution against the model's own constraints with numpy, metrics and timing.  Other search
+strategies (relaxed-then-constrained, continuation on the limits, reweighting) are in
+:mod:`crident.solvers.strategies`.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
+import importlib.util
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,7 +37,25 @@ class SolverError(InputError):
 
 @dataclass
 class RawSolution:
-    """What a backend returns from one solve."""
+    """What a backend returns from one solve.
+
+    Attributes
+    ----------
+    values : dict of str to numpy.ndarray
+        The variables by name.
+    status : str
+        One of :data:`STATUSES`.
+    iterations : int
+        The backend's iteration count.
+    seconds : float
+        Wall time of the solve alone (s), without any compilation.
+    message : str
+        The backend's own status text.
+    stats : dict
+        The backend's own statistics (Ipopt's ``stats()``, SLSQP's counters, Pólya's history...).
+    compile_seconds : float
+        Wall time spent compiling the model during this call (s; 0.0 when it came from the cache).
+    """
 
     values: dict[str, np.ndarray]
     status: str
@@ -39,6 +63,36 @@ class RawSolution:
     seconds: float
     message: str = ""
     stats: dict[str, Any] = field(default_factory=dict)
+    compile_seconds: float = 0.0
+
+
+def json_safe(obj: Any) -> Any:
+    """The JSON-representable part of ``obj``: numbers, strings, booleans and None kept, numpy
+    scalars converted, lists/tuples and string-keyed dicts recursed into, anything else dropped
+    (returned as ``None`` at the top level).  Non-finite floats are kept as they are."""
+    if obj is None or isinstance(obj, (bool, str, int, float)):
+        return obj
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray) and obj.size <= 10_000:
+        return obj.tolist()
+    if isinstance(obj, (list, tuple)):
+        out = []
+        for v in obj:
+            j = json_safe(v)
+            if j is not None or v is None:
+                out.append(j)
+        return out
+    if isinstance(obj, dict):
+        d = {}
+        for k, v in obj.items():
+            if not isinstance(k, str):
+                continue
+            j = json_safe(v)
+            if j is not None or v is None:
+                d[k] = j
+        return d
+    return None
 
 
 STATUSES = ("optimal", "acceptable", "infeasible", "max_iter", "failed")
@@ -75,13 +129,26 @@ class Result:
     iterations : int
         Iterations of the best start.
     solve_seconds : float
-        Wall time of the best start's solve.
+        Wall time of the best start's solve alone (s; compilation excluded).
     seconds : float
         Wall time of the whole call (all starts, building and verification included).
     message : str
         The backend's own status text.
     starts : list of dict
-        Per start: index, seed entropy, status, objective, feasible, max residual, iterations, seconds.
+        Per start: index, status, objective, feasible, max residual, iterations, ``seconds`` (the solve
+        alone) and ``compile_seconds`` (compilation done during that start, 0.0 from the cache).
+    formulation : Formulation or None
+        The model solved.
+    compile_seconds : float
+        Total compilation time of the call (s), over all starts (and all worker processes).
+    stats : dict
+        The backend's own statistics of the best start (:meth:`to_dict` keeps the JSON-safe part).
+    history : list of dict
+        What a search strategy did, stage by stage (:mod:`crident.solvers.strategies`); empty for a
+        plain multistart.
+    alternatives : list of tuple (float, dict)
+        ``(objective, values)`` of the best starts in rank order (feasible first, by objective), when
+        the multistart was asked to keep them (``keep > 0``), else empty.
     """
 
     status: str
@@ -100,6 +167,10 @@ class Result:
     message: str
     starts: list[dict[str, Any]]
     formulation: Formulation | None = None
+    compile_seconds: float = 0.0
+    stats: dict[str, Any] = field(default_factory=dict)
+    history: list[dict[str, Any]] = field(default_factory=list)
+    alternatives: list[tuple[float, dict[str, np.ndarray]]] = field(default_factory=list)
 
     @property
     def max_residual(self) -> float:
@@ -118,18 +189,25 @@ class Result:
             "metrics": self.metrics,
             "iterations": self.iterations,
             "solve_seconds": self.solve_seconds,
+            "compile_seconds": self.compile_seconds,
             "seconds": self.seconds,
             "message": self.message,
-            "starts": self.starts,
+            "stats": json_safe(self.stats),
+            "history": json_safe(self.history),
+            "starts": json_safe(self.starts),
             "values": {k: np.asarray(v).tolist() for k, v in self.values.items()},
         }
 
 
 class Backend:
-    """Base class of the solver backends."""
+    """Base class of the solver backends.
+
+    ``requires`` names the Python packages the backend imports (checked by :func:`available`).
+    """
 
     name = "backend"
     accepts_text = ""
+    requires: tuple[str, ...] = ()
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:  # pragma: no cover - interface
         raise NotImplementedError
@@ -141,23 +219,79 @@ class Backend:
 
 _REGISTRY: dict[str, Callable[[], Backend]] = {}
 _INSTANCES: dict[str, Backend] = {}
+_REQUIRES: dict[str, tuple[str, ...]] = {}
+_UNAVAILABLE: dict[str, str] = {}
+
+KNOWN_REQUIREMENTS: dict[str, tuple[str, ...]] = {
+    "ipopt": ("casadi",),
+    "pyomo": ("pyomo", "casadi"),
+    "polya": (),
+    "polya-ipopt": ("casadi",),
+    "clarabel": ("clarabel", "casadi", "scipy"),
+    "slsqp": ("scipy", "casadi"),
+}
+"""Packages of the built-in backends (used when a factory does not declare ``requires``)."""
 
 
-def register(name: str, factory: Callable[[], Backend]) -> None:
-    """Register a backend factory under ``name`` (users may add their own)."""
+def register(name: str, factory: Callable[[], Backend], requires: Sequence[str] | None = None) -> None:
+    """Register a backend factory under ``name`` (users may add their own).
+
+    Parameters
+    ----------
+    name : str
+        The name ``solve(solver=...)`` takes.
+    factory : callable
+        ``factory() -> Backend`` (a backend class works).
+    requires : sequence of str, optional
+        Python packages the backend needs; default: the factory's ``requires`` attribute, else
+        :data:`KNOWN_REQUIREMENTS`.  :func:`available` lists the backend only when they are installed.
+    """
     _REGISTRY[name] = factory
     _INSTANCES.pop(name, None)
+    _UNAVAILABLE.pop(name, None)
+    req = requires if requires is not None else getattr(factory, "requires", None)
+    _REQUIRES[name] = tuple(req) if req else KNOWN_REQUIREMENTS.get(name, ())
 
 
-def available() -> list[str]:
-    """Names of the registered backends."""
-    return sorted(_REGISTRY)
+def register_unavailable(name: str, reason: str) -> None:
+    """Record that backend ``name`` could not be registered (its module failed to import), with the
+    reason, so that :func:`available` can say so."""
+    if name not in _REGISTRY:
+        _UNAVAILABLE[name] = reason
+
+
+def _missing_reason(name: str) -> str:
+    if name in _UNAVAILABLE:
+        return _UNAVAILABLE[name]
+    missing = [p for p in _REQUIRES.get(name, ()) if importlib.util.find_spec(p) is None]
+    return f"package(s) {missing} not installed" if missing else ""
+
+
+def available(details: bool = False) -> list[str] | dict[str, str]:
+    """The backends that are registered and whose packages are installed.
+
+    Parameters
+    ----------
+    details : bool
+        ``False`` (default): the sorted names of the usable backends.  ``True``: every registered or
+        attempted backend mapped to ``""`` when usable, else the reason it is not (a missing package).
+    """
+    names = sorted(set(_REGISTRY) | set(_UNAVAILABLE))
+    reasons = {n: _missing_reason(n) for n in names}
+    if details:
+        return reasons
+    return [n for n in names if not reasons[n]]
 
 
 def backend(name: str) -> Backend:
     """The backend instance registered under ``name``."""
     if name not in _REGISTRY:
-        raise SolverError(f"unknown solver {name!r}; registered: {available()}")
+        if name in _UNAVAILABLE:
+            raise SolverError(f"solver {name!r} is not available: {_UNAVAILABLE[name]}")
+        raise SolverError(f"unknown solver {name!r}; registered: {sorted(_REGISTRY)}")
+    why = _missing_reason(name)
+    if why:
+        raise SolverError(f"solver {name!r} is not available: {why}")
     if name not in _INSTANCES:
         _INSTANCES[name] = _REGISTRY[name]()
     return _INSTANCES[name]
@@ -170,7 +304,7 @@ def choose(formulation: Formulation) -> str:
     """The backend ``solver="auto"`` picks: Clarabel for convex models, Pólya for unconstrained
     min CF(u), Ipopt otherwise."""
     for name in AUTO_ORDER:
-        if name in _REGISTRY and backend(name).accepts(formulation)[0]:
+        if name in _REGISTRY and not _missing_reason(name) and backend(name).accepts(formulation)[0]:
             return name
     raise SolverError("no registered backend accepts this formulation")
 
@@ -186,17 +320,89 @@ def signal_metrics_table(signals: dict[str, np.ndarray], names: dict[str, list[s
     return out
 
 
+def resolve(formulation: Formulation, solver: str = "auto") -> tuple[str, Backend]:
+    """The backend name and instance for ``solver`` (``"auto"``: :func:`choose`), checked to accept the
+    model (a :class:`SolverError` saying why not otherwise)."""
+    name = choose(formulation) if solver == "auto" else solver
+    be = backend(name)
+    ok, why = be.accepts(formulation)
+    if not ok:
+        raise SolverError(f"solver {name!r} does not accept this formulation: {why}. It accepts {be.accepts_text}")
+    return name, be
+
+
+def start_record(index: int, raw: RawSolution, ev: Evaluation, tol: float) -> dict[str, Any]:
+    """The per-start summary kept in :attr:`Result.starts`."""
+    return {
+        "start": index,
+        "status": raw.status,
+        "objective": ev.objective,
+        "feasible": ev.feasible(tol),
+        "max_residual": ev.max_residual,
+        "iterations": raw.iterations,
+        "seconds": raw.seconds,
+        "compile_seconds": raw.compile_seconds,
+    }
+
+
+def usable(raw: RawSolution, ev: Evaluation, tol: float) -> bool:
+    """A start counts as a design when it verifies feasible and the backend did not fail."""
+    return ev.feasible(tol) and raw.status in ("optimal", "acceptable", "max_iter")
+
+
+def rank(records: Sequence[tuple[RawSolution, Evaluation]], tol: float) -> list[int]:
+    """Indices of ``records`` best first: usable ones by objective, then the rest by violation."""
+    good = [i for i, (r, e) in enumerate(records) if usable(r, e, tol)]
+    bad = [i for i in range(len(records)) if i not in set(good)]
+    good.sort(key=lambda i: records[i][1].objective)
+    bad.sort(key=lambda i: (records[i][1].max_residual, records[i][1].objective))
+    return good + bad
+
+
+def make_result(formulation: Formulation, name: str, raw: RawSolution, ev: Evaluation, tol: float,
+                starts: list[dict[str, Any]], seconds: float, compile_seconds: float = 0.0,
+                history: list[dict[str, Any]] | None = None,
+                alternatives: list[tuple[float, dict[str, np.ndarray]]] | None = None) -> Result:
+    """A verified :class:`Result` from a backend's solution ``raw`` and its numpy evaluation ``ev``."""
+    return Result(
+        status=raw.status,
+        solver=name,
+        objective=ev.objective,
+        signals=ev.signals,
+        channel_names=ev.channel_names,
+        metrics=signal_metrics_table(ev.signals, ev.channel_names),
+        residuals=ev.residuals,
+        feasible=ev.feasible(tol),
+        tol=tol,
+        values=ev.values,
+        iterations=raw.iterations,
+        solve_seconds=raw.seconds,
+        seconds=seconds,
+        message=raw.message,
+        starts=starts,
+        formulation=formulation,
+        compile_seconds=compile_seconds,
+        stats=dict(raw.stats),
+        history=list(history or []),
+        alternatives=list(alternatives or []),
+    )
+
+
 def solve(
     formulation: Formulation,
     solver: str = "auto",
     starts: int = 1,
     seed: int | None = 0,
     options: dict[str, Any] | None = None,
-    x0: dict[str, np.ndarray] | None = None,
+    x0: dict[str, np.ndarray] | Sequence[dict[str, np.ndarray]] | None = None,
     tol: float = 1e-6,
     progress: bool = False,
+    workers: int = 1,
+    keep: int = 0,
 ) -> Result:
     """Solve a formulation with a registered backend, from several seeded starts.
+
+    This is :func:`crident.solvers.strategies.multistart`, the default search strategy.
 
     Parameters
     ----------
@@ -211,14 +417,20 @@ def solve(
         Seed of the start points.
     options : dict, optional
         Backend options (for Ipopt, ``{"ipopt.max_iter": 500, ...}``; see each backend).
-    x0 : dict, optional
-        An explicit first start (variable values by name); further starts are random.  Variables it
-        does not name start from their initialisers, except lifted signal samples, which are
+    x0 : dict or sequence of dict, optional
+        Explicit first start(s) (variable values by name); further starts are random.  Variables a
+        start does not name start from their initialisers, except lifted signal samples, which are
         recomputed from the other values so that the start is consistent (phases alone are enough).
+        With a sequence of ``n`` dicts, ``starts`` is raised to at least ``n``.
     tol : float
         Feasibility tolerance of the verification (default 1e-6).
     progress : bool
         Show a tqdm progress bar over the starts.
+    workers : int
+        Run the starts on a local process pool of this many processes (default 1: in this process).
+        The Result (objective, values) is the same for every number of workers.
+    keep : int
+        Keep the values of the ``keep`` best starts in :attr:`Result.alternatives` (default 0).
 
     Returns
     -------
@@ -228,65 +440,12 @@ def solve(
     Raises
     ------
     SolverError
-        For an unknown backend, or one that does not accept the model (the message says why).
+        For an unknown or unavailable backend, or one that does not accept the model (the message
+        says why).
+    InputError
+        For ``starts``, ``workers`` or ``keep`` out of range.
     """
-    t_all = time.perf_counter()
-    if int(starts) != starts or starts < 1:
-        raise ValueError(f"starts must be an integer >= 1, got {starts!r}")
-    name = choose(formulation) if solver == "auto" else solver
-    be = backend(name)
-    ok, why = be.accepts(formulation)
-    if not ok:
-        raise SolverError(f"solver {name!r} does not accept this formulation: {why}. It accepts {be.accepts_text}")
-    opts = dict(options or {})
-    seqs = np.random.SeedSequence(seed).spawn(int(starts))
-    records: list[tuple[RawSolution, Evaluation, dict[str, Any]]] = []
-    it: Any = range(int(starts))
-    if progress:
-        from tqdm import tqdm
+    from crident.solvers.strategies import multistart
 
-        it = tqdm(it, desc=f"{name} starts", unit="start")
-    for i in it:
-        if i == 0 and x0 is not None:
-            start = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in x0.items()}
-            # variables x0 does not give start from their initialisers, and lifted signal samples are
-            # recomputed from the rest, so that they agree with x0 (not with the random draw)
-            start = formulation.complete({**formulation.initial_point(np.random.default_rng(seqs[0])), **start})
-        else:
-            start = formulation.initial_point(np.random.default_rng(seqs[i]))
-        raw = be.solve_once(formulation, start, opts)
-        ev = formulation.evaluate(raw.values)
-        rec = {
-            "start": i,
-            "status": raw.status,
-            "objective": ev.objective,
-            "feasible": ev.feasible(tol),
-            "max_residual": ev.max_residual,
-            "iterations": raw.iterations,
-            "seconds": raw.seconds,
-        }
-        records.append((raw, ev, rec))
-    feas = [r for r in records if r[2]["feasible"] and r[0].status in ("optimal", "acceptable", "max_iter")]
-    if feas:
-        raw, ev, _ = min(feas, key=lambda r: r[1].objective)
-    else:
-        raw, ev, _ = min(records, key=lambda r: (r[1].max_residual, r[1].objective))
-    metrics = signal_metrics_table(ev.signals, ev.channel_names)
-    return Result(
-        status=raw.status,
-        solver=name,
-        objective=ev.objective,
-        signals=ev.signals,
-        channel_names=ev.channel_names,
-        metrics=metrics,
-        residuals=ev.residuals,
-        feasible=ev.feasible(tol),
-        tol=tol,
-        values=ev.values,
-        iterations=raw.iterations,
-        solve_seconds=raw.seconds,
-        seconds=time.perf_counter() - t_all,
-        message=raw.message,
-        starts=[r[2] for r in records],
-        formulation=formulation,
-    )
+    return multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
+                      progress=progress, workers=workers, keep=keep)

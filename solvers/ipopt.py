@@ -1,7 +1,8 @@
 """The ``ipopt`` backend: CasADi ``nlpsol("ipopt")`` on the model's expression graph.
 
-Derivatives are exact (CasADi's algorithmic differentiation).  The compiled solver is cached on the
-formulation, so a multistart builds the graph once.
+Derivatives are exact (CasADi's algorithmic differentiation).  The compiled solver is kept in the
+solver-side cache (:mod:`crident.solvers.cache`, keyed on the formulation's fingerprint and the
+options), so a multistart builds the graph once and a model changed after a solve is built again.
 """
 
 from __future__ import annotations
@@ -96,14 +97,24 @@ class CompiledNLP:
 
 def compile_casadi(formulation: Formulation, options: dict[str, Any] | None = None,
                    plugin: str = "ipopt") -> CompiledNLP:
-    """Build the formulation into CasADi and create the ``nlpsol`` (cached per option set)."""
-    import casadi as ca
+    """Build the formulation into CasADi and create the ``nlpsol`` (cached per fingerprint and option
+    set, see :func:`compiled_nlp`)."""
+    return compiled_nlp(formulation, options, plugin)[0]
+
+
+def compiled_nlp(formulation: Formulation, options: dict[str, Any] | None = None,
+                 plugin: str = "ipopt") -> tuple[CompiledNLP, float]:
+    """The cached CasADi NLP of ``formulation`` and the seconds spent compiling it in this call (0.0
+    when it came from the cache of :mod:`crident.solvers.cache`)."""
+    from crident.solvers.cache import compiled
 
     opts = {**DEFAULT_OPTIONS, **(options or {})}
-    key = ("casadi", plugin, repr(sorted(opts.items())))
-    cache = formulation._cache
-    if key in cache:
-        return cache[key]
+    return compiled(formulation, f"casadi-{plugin}", opts, lambda: _build_casadi(formulation, opts, plugin))
+
+
+def _build_casadi(formulation: Formulation, opts: dict[str, Any], plugin: str) -> CompiledNLP:
+    import casadi as ca
+
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
     vec = VariableVector.of(ctx)
@@ -111,9 +122,18 @@ def compile_casadi(formulation: Formulation, options: dict[str, Any] | None = No
     lbg, ubg = constraint_bounds(ctx)
     nlp = {"x": ca.vertcat(*vec.exprs), "f": ctx.objective, "g": g}
     solver = ca.nlpsol("crident_nlp", plugin, nlp, opts)
-    comp = CompiledNLP(solver, vec, lbg, ubg, ctx, time.perf_counter() - t0)
-    cache[key] = comp
-    return comp
+    return CompiledNLP(solver, vec, lbg, ubg, ctx, time.perf_counter() - t0)
+
+
+def json_stats(stats: dict[str, Any]) -> dict[str, Any]:
+    """The scalar entries (numbers, strings, booleans) of a backend's stats dictionary."""
+    out: dict[str, Any] = {}
+    for k, v in stats.items():
+        if isinstance(v, (bool, str)):
+            out[str(k)] = v
+        elif isinstance(v, (int, float, np.integer, np.floating)):
+            out[str(k)] = v.item() if isinstance(v, np.generic) else v
+    return out
 
 
 class IpoptBackend(Backend):
@@ -131,7 +151,7 @@ class IpoptBackend(Backend):
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
-        comp = compile_casadi(formulation, options)
+        comp, csecs = compiled_nlp(formulation, options)
         t0 = time.perf_counter()
         sol = comp.solver(x0=comp.pack(x0), lbx=comp.lbx, ubx=comp.ubx, lbg=comp.lbg, ubg=comp.ubg)
         secs = time.perf_counter() - t0
@@ -143,5 +163,6 @@ class IpoptBackend(Backend):
             iterations=int(st.get("iter_count", 0)),
             seconds=secs,
             message=rs,
-            stats={"build_seconds": comp.build_seconds},
+            stats=json_stats(st),
+            compile_seconds=csecs,
         )

@@ -22,8 +22,10 @@ import numpy as np
 from crident.formulations.blocks import CrestFactor, LinearSteadyState, LpCrestFactor, Multisine
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
+from crident.solvers.cache import compiled
 from crident.solvers.ipopt import IpoptBackend
 
+from crident.errors import InputError
 from crident.signals.layout import Layout
 
 
@@ -119,10 +121,7 @@ class PolyaBackend(Backend):
         start = opts.pop("start", "x0")
         if start not in ("x0", "chirp", "schroeder"):
             raise ValueError(f"polya option start must be 'x0', 'chirp' or 'schroeder', got {start!r}")
-        key = ("polya-stacked",)
-        if key not in formulation._cache:
-            formulation._cache[key] = stacked_layout(formulation)
-        Ls: Layout = formulation._cache[key]
+        Ls, csecs = compiled(formulation, "polya-stacked", None, lambda: stacked_layout(formulation))
         phase_name = f"{sig.name}.phase"
         phases0 = start if start != "x0" else np.asarray(x0[phase_name], dtype=float)
         res = polya_min_cf(Ls, phases0=phases0, **opts)
@@ -135,17 +134,21 @@ class PolyaBackend(Backend):
         values = formulation.complete(values)
         return RawSolution(values=values, status="optimal", iterations=int(res.iterations),
                            seconds=float(res.seconds), message=f"p_final={res.p_final:g}",
-                           stats={"history": res.history, "cf_start": res.cf_start})
+                           stats={"history": res.history, "cf_start": res.cf_start}, compile_seconds=csecs)
 
 
 class PolyaIpoptBackend(Backend):
     """Constrained Pólya continuation: lp problems with every limit, each solved by Ipopt.
 
     Options: ``schedule`` (sequence of even ``p``, default ``(4, 8, 16, 32, 64)``), ``reference``
-    (scale of the lp surrogate, default: the start's worst crest factor, fixed for the formulation),
-    ``lp_max_iter`` (Ipopt iterations per lp problem, default 300: each lp problem only has to bring
-    the iterate near the next one, and the last, exact solve polishes), and any ``ipopt`` backend
-    option (prefixed as for ``nlpsol``, e.g. ``"ipopt.max_iter"``, which then applies to the last solve).
+    (scale of the lp surrogate, default: the start's own worst crest factor rounded to 0.1, so the
+    same start gives the same solve whatever ran before), ``lp_max_iter`` (Ipopt iterations per lp
+    problem, default 300: each lp problem only has to bring the iterate near the next one, and the
+    last, exact solve polishes), and any ``ipopt`` backend option (prefixed as for ``nlpsol``, e.g.
+    ``"ipopt.max_iter"``, which then applies to the last solve).
+
+    The lp formulations and their compiled NLPs are kept in :mod:`crident.solvers.cache` under the
+    model's fingerprint and ``(p, reference)``.
     """
 
     name = "polya-ipopt"
@@ -162,16 +165,25 @@ class PolyaIpoptBackend(Backend):
             return False, "its crest-factor objective selects channels"
         return True, ""
 
-    def _lp_formulation(self, formulation: Formulation, p: int, reference: float) -> Formulation:
-        key = ("polya-lp", p, reference)
-        if key not in formulation._cache:
-            obj = formulation.objective
-            assert isinstance(obj, CrestFactor)
-            formulation._cache[key] = Formulation(
-                formulation.signal, formulation.outputs,
-                LpCrestFactor(obj.signals, p=p, reference=reference, name=obj.name + "_lp", root=False),
-                formulation.limits, formulation.extra, name=f"{formulation.name} [l{p}]")
-        return formulation._cache[key]
+    def lp_formulation(self, formulation: Formulation, p: int, reference: float) -> Formulation:
+        """The lp surrogate of ``formulation``: the same blocks with the crest-factor objective replaced by
+        :class:`LpCrestFactor` of order ``p`` scaled by ``reference`` (cached with the model)."""
+        obj = formulation.objective
+        assert isinstance(obj, CrestFactor)
+
+        def build() -> Formulation:
+            return Formulation(formulation.signal, formulation.outputs,
+                               LpCrestFactor(obj.signals, p=p, reference=reference, name=obj.name + "_lp", root=False),
+                               formulation.limits, formulation.extra, name=f"{formulation.name} [l{p}]",
+                               lift=formulation.lift)
+
+        return compiled(formulation, "polya-lp", None, build, extra=(int(p), float(reference)))[0]
+
+    @staticmethod
+    def reference_of(formulation: Formulation, x0: dict[str, np.ndarray]) -> float:
+        """The default lp scale of a start: its worst targeted crest factor, at least 1, rounded to 0.1."""
+        ev = formulation.evaluate(x0)
+        return float(np.round(max(1.0, _cf_targets(formulation, ev.signals).max()), 1))
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
@@ -186,20 +198,20 @@ class PolyaIpoptBackend(Backend):
             raise ValueError(f"polya-ipopt option lp_max_iter must be an integer >= 1, got {lp_iter!r}")
         lp_opts = {**opts, "ipopt.max_iter": int(lp_iter)}
         if ref is None:
-            ref = formulation._cache.get("polya-reference")
-            if ref is None:
-                ev = formulation.evaluate(x0)
-                ref = float(np.round(max(1.0, _cf_targets(formulation, ev.signals).max()), 1))
-                formulation._cache["polya-reference"] = ref
+            ref = self.reference_of(formulation, x0)
+        elif isinstance(ref, bool) or not isinstance(ref, (int, float, np.integer, np.floating)) or not ref > 0:
+            raise InputError(f"polya-ipopt option reference must be a number > 0, got {ref!r}")
         t0 = time.perf_counter()
         values = {k: np.asarray(v, dtype=float).copy() for k, v in x0.items()}
         iters = 0
+        csecs = 0.0
         history = []
         for p in schedule:
-            fp = self._lp_formulation(formulation, p, float(ref))
+            fp = self.lp_formulation(formulation, p, float(ref))
             start = {k: v for k, v in values.items() if k in fp.variable_specs()}
             raw = self._ipopt.solve_once(fp, start, lp_opts)
             iters += raw.iterations
+            csecs += raw.compile_seconds
             values.update(raw.values)
             ev = fp.evaluate(raw.values)
             history.append((p, float(_cf_targets(formulation, ev.signals).max()), raw.status))
@@ -210,6 +222,7 @@ class PolyaIpoptBackend(Backend):
         values[f"{obj.name}.t"] = np.array([_cf_targets(formulation, ev.signals).max()])
         final = self._ipopt.solve_once(formulation, {**x0, **values}, opts)
         iters += final.iterations
+        csecs += final.compile_seconds
         return RawSolution(values=final.values, status=final.status, iterations=iters,
-                           seconds=time.perf_counter() - t0, message=final.message,
-                           stats={"history": history})
+                           seconds=time.perf_counter() - t0 - csecs, message=final.message,
+                           stats={"history": history, "reference": float(ref)}, compile_seconds=csecs)

@@ -6,7 +6,8 @@ Ipopt (from the casadi wheel) solves it.  The variable order of the ``.nl`` file
 symbol map Pyomo returns with it (``v0, v1, ...``), so solutions map back by name.
 
 ``PyomoBackend().build(formulation)`` returns the ``ConcreteModel`` for users to inspect, extend or
-export; ``solve_once`` works on the same model.
+export; ``solve_once`` works on its own cached copy (``PyomoBackend().compiled(formulation,
+options)[0].model`` is the model the solves write their solutions into).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from crident.formulations.algebra import Context, PyomoOps
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
-from crident.solvers.ipopt import DEFAULT_OPTIONS, ipopt_status, smooth_reason
+from crident.solvers.ipopt import DEFAULT_OPTIONS, ipopt_status, json_stats, smooth_reason
 
 
 def build_pyomo(formulation: Formulation) -> tuple[Any, Context]:
@@ -111,17 +112,17 @@ class PyomoBackend(Backend):
         """The formulation as a Pyomo ``ConcreteModel`` (a fresh model each call)."""
         return build_pyomo(formulation)[0]
 
-    def _compiled(self, formulation: Formulation, options: dict[str, Any]) -> tuple[_NLModel, bool]:
-        key = ("pyomo", repr(sorted(options.items())))
-        fresh = key not in formulation._cache
-        if fresh:
-            formulation._cache[key] = _nl_round_trip(formulation, options)
-        return formulation._cache[key], fresh
+    def compiled(self, formulation: Formulation, options: dict[str, Any]) -> tuple[_NLModel, float]:
+        """The ``.nl`` round trip of ``formulation`` (cached in :mod:`crident.solvers.cache` on the
+        fingerprint and the options) and the seconds spent building it in this call."""
+        from crident.solvers.cache import compiled
+
+        return compiled(formulation, "pyomo-nl", options, lambda: _nl_round_trip(formulation, options))
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
+        nlm, csecs = self.compiled(formulation, options)
         t0 = time.perf_counter()
-        nlm, fresh = self._compiled(formulation, options)
         x_init = np.array([float(np.asarray(x0[n]).reshape(-1)[i]) for n, i in nlm.order])
         sol = nlm.solver(x0=x_init, lbx=nlm.lbx, ubx=nlm.ubx, lbg=nlm.lbg, ubg=nlm.ubg)
         xs = np.asarray(sol["x"]).reshape(-1)
@@ -134,17 +135,21 @@ class PyomoBackend(Backend):
             for i in range(spec.size):
                 if (n, i) not in seen:
                     values[n][i] = float(np.asarray(x0[n]).reshape(-1)[i])
+        secs = time.perf_counter() - t0
         for n, arr in values.items():  # hand the solution to the Pyomo model, for the user
             for i, vd in enumerate(np.asarray(nlm.ctx.var_expr[n], dtype=object).reshape(-1)):
                 vd.set_value(float(arr[i]), skip_validation=True)
         st = nlm.solver.stats()
         rs = str(st.get("return_status", ""))
+        stats = json_stats(st)
+        stats.update({"build_seconds": nlm.build_seconds if csecs else 0.0,
+                      "nl_seconds": nlm.write_seconds if csecs else 0.0, "model": nlm.model})
         return RawSolution(
             values=values,
             status=ipopt_status(rs, bool(st.get("success", False))),
             iterations=int(st.get("iter_count", 0)),
-            seconds=time.perf_counter() - t0,
+            seconds=secs,
             message=rs,
-            stats={"build_seconds": nlm.build_seconds if fresh else 0.0,
-                   "nl_seconds": nlm.write_seconds if fresh else 0.0, "model": nlm.model},
+            stats=stats,
+            compile_seconds=csecs,
         )

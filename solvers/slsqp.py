@@ -3,8 +3,9 @@
 This is the baseline a user might try first: the *same* model as the ``ipopt`` backend (same
 variables, bounds, constraint families and objective, built by :meth:`Formulation.build` into CasADi
 ``MX`` exactly as :func:`crident.solvers.ipopt.compile_casadi` does), handed to SciPy's SLSQP with exact
-first derivatives.  Four CasADi functions are built once per formulation and cached in
-``formulation._cache``: ``f`` with ``grad f`` (one reverse sweep), ``g`` and ``jac g``.
+first derivatives.  Four CasADi functions are built once per formulation and kept in the solver-side
+cache (:mod:`crident.solvers.cache`, keyed on the formulation's fingerprint): ``f`` with ``grad f``
+(one reverse sweep), ``g`` and ``jac g``.
 
 Constraints map to SciPy's convention: an inequality family ``lhs <= ub`` becomes ``ub - lhs >= 0``,
 an equality family ``lhs == value`` becomes ``lhs - value = 0``; variable bounds go to ``bounds``
@@ -111,12 +112,20 @@ class CompiledFunctions:
 def compile_functions(formulation: Formulation) -> CompiledFunctions:
     """Build the formulation into CasADi ``MX`` (as :func:`~crident.solvers.ipopt.compile_casadi`)
     and create the objective/constraint functions with their exact derivatives (cached)."""
+    return compiled_functions(formulation)[0]
+
+
+def compiled_functions(formulation: Formulation) -> tuple[CompiledFunctions, float]:
+    """The cached :class:`CompiledFunctions` of ``formulation`` and the seconds spent building them in
+    this call (0.0 on a cache hit of :mod:`crident.solvers.cache`)."""
+    from crident.solvers.cache import compiled
+
+    return compiled(formulation, "slsqp-functions", None, lambda: _build_functions(formulation))
+
+
+def _build_functions(formulation: Formulation) -> CompiledFunctions:
     import casadi as ca
 
-    key = ("slsqp-functions",)
-    cache = formulation._cache
-    if key in cache:
-        return cache[key]
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
     vec = VariableVector.of(ctx)
@@ -147,7 +156,6 @@ def compile_functions(formulation: Formulation) -> CompiledFunctions:
         ctx=ctx,
         build_seconds=time.perf_counter() - t0,
     )
-    cache[key] = comp
     return comp
 
 
@@ -169,7 +177,7 @@ class SlsqpBackend(Backend):
         import scipy.optimize
 
         opts = check_options(dict(options))
-        comp = compile_functions(formulation)
+        comp, csecs = compiled_functions(formulation)
         memo: dict[str, Any] = {"x": None}
 
         def fg(x: np.ndarray) -> tuple[float, np.ndarray]:
@@ -217,6 +225,7 @@ class SlsqpBackend(Backend):
             iterations=int(getattr(res, "nit", timed_out["iter"]) or timed_out["iter"]),
             seconds=secs,
             message=message,
+            compile_seconds=csecs,
             stats={"build_seconds": comp.build_seconds, "mode": mode, "nfev": int(getattr(res, "nfev", 0)),
                    "njev": int(getattr(res, "njev", 0))},
         )

@@ -1,0 +1,449 @@
+"""Search strategies: how starts and models are sequenced around the backends' single solves.
+
+Every strategy works with any registered backend (through :func:`crident.solvers.base.resolve` and
+``Backend.solve_once``), verifies what it returns against the model with numpy and returns a
+:class:`~crident.solvers.base.Result` whose ``history`` records its stages.
+
+:func:`multistart`
+    Seeded starts, the best verified one wins; optionally on a local process pool (``workers``).
+    The default strategy of :func:`crident.solvers.solve`.
+:func:`relaxed_then_constrained`
+    The limit-free model from many starts with a fast backend (Pólya), then the constrained model
+    from the best relaxed designs with one or more constrained backends.
+:func:`continuation`
+    A homotopy on the limits: the model with every limit scaled by ``s_1 > s_2 > ... > 1``, each solve
+    warm-started from the previous one.
+:func:`reweighted`
+    An iterative reweighting loop: a callback updates a weight parameter of the model between
+    solves until the change is below a tolerance (Sanathanan-Koerner fits, IRLS).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import pickle
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from crident.formulations.blocks import AmplitudeLimit, Block, MoveLimit
+from crident.formulations.core import Evaluation, Formulation
+from crident.solvers.base import RawSolution, Result, make_result, rank, resolve, start_record
+
+from crident.errors import InputError
+
+Values = dict[str, np.ndarray]
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise InputError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def start_points(formulation: Formulation, starts: int, seed: int | None,
+                 x0: Values | Sequence[Values] | None = None) -> list[Values]:
+    """The start points of a multistart.
+
+    Start ``i`` draws its random values from ``numpy.random.SeedSequence(seed).spawn(n)[i]``; the
+    explicit starts ``x0`` (one dict or a sequence) replace the first ones, completed by the random
+    draw for the variables they do not name and with lifted signal samples recomputed from the rest.
+    ``n = max(starts, len(x0))``.
+    """
+    given: list[Values] = [] if x0 is None else ([x0] if isinstance(x0, dict) else list(x0))
+    n = max(int(starts), len(given))
+    seqs = np.random.SeedSequence(seed).spawn(n)
+    out = []
+    for i in range(n):
+        if i < len(given):
+            start = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in given[i].items()}
+            # variables a start does not give come from the initialisers, and lifted signal samples
+            # are recomputed from the rest, so that they agree with it (not with the random draw)
+            out.append(formulation.complete({**formulation.initial_point(np.random.default_rng(seqs[i])), **start}))
+        else:
+            out.append(formulation.initial_point(np.random.default_rng(seqs[i])))
+    return out
+
+
+# ------------------------------------------------------------------------------ process pool
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(payload: bytes) -> None:
+    _WORKER["formulation"], _WORKER["name"], _WORKER["options"] = pickle.loads(payload)
+
+
+def _run_start(job: tuple[int, Values]) -> tuple[int, RawSolution]:
+    from crident.solvers.base import backend
+
+    i, start = job
+    raw = backend(_WORKER["name"]).solve_once(_WORKER["formulation"], start, dict(_WORKER["options"]))
+    raw.stats = {k: v for k, v in raw.stats.items() if k != "model"}  # a Pyomo model stays in its worker
+    return i, raw
+
+
+def _pool_context() -> Any:
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+
+
+def check_picklable(formulation: Formulation) -> None:
+    """Raise an :class:`InputError` naming the block that does not pickle (a parallel multistart
+    sends the formulation to its worker processes)."""
+    try:
+        pickle.dumps(formulation)
+    except Exception as exc:  # noqa: BLE001 - any pickling failure is reported the same way
+        for b in formulation.blocks:
+            try:
+                pickle.dumps(b)
+            except Exception as exc_b:  # noqa: BLE001
+                raise InputError(f"workers > 1 needs a picklable formulation: block {b.name!r} "
+                                 f"({type(b).__name__}) does not pickle ({exc_b})") from exc_b
+        raise InputError(f"workers > 1 needs a picklable formulation ({exc})") from exc
+
+
+# ------------------------------------------------------------------------------ multistart
+def multistart(
+    formulation: Formulation,
+    solver: str = "auto",
+    starts: int = 1,
+    seed: int | None = 0,
+    options: dict[str, Any] | None = None,
+    x0: Values | Sequence[Values] | None = None,
+    tol: float = 1e-6,
+    progress: bool = False,
+    workers: int = 1,
+    keep: int = 0,
+) -> Result:
+    """Solve from several seeded starts and return the best verified design.
+
+    Parameters are those of :func:`crident.solvers.solve` (which calls this).  The start points are
+    drawn in this process (:func:`start_points`); with ``workers > 1`` the single solves run on a
+    local process pool (each worker compiles the model once), and every solution is verified here
+    in start order, so the Result is the same whatever the number of workers.
+
+    Returns
+    -------
+    Result
+        The feasible start of lowest objective, else the one of smallest violation; ``starts`` has
+        one record per start, ``alternatives`` the ``keep`` best starts' values.
+    """
+    t_all = time.perf_counter()
+    starts = _check_int("starts", starts, 1)
+    workers = _check_int("workers", workers, 1)
+    keep = _check_int("keep", keep, 0)
+    name, be = resolve(formulation, solver)
+    opts = dict(options or {})
+    points = start_points(formulation, starts, seed, x0)
+    raws: list[RawSolution | None] = [None] * len(points)
+    if workers == 1 or len(points) == 1:
+        it: Any = range(len(points))
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(it, desc=f"{name} starts", unit="start")
+        for i in it:
+            raws[i] = be.solve_once(formulation, points[i], opts)
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        check_picklable(formulation)
+        payload = pickle.dumps((formulation, name, opts))
+        with ProcessPoolExecutor(max_workers=min(workers, len(points)), mp_context=_pool_context(),
+                                 initializer=_init_worker, initargs=(payload,)) as pool:
+            done: Any = pool.map(_run_start, list(enumerate(points)))
+            if progress:
+                from tqdm import tqdm
+
+                done = tqdm(done, total=len(points), desc=f"{name} starts ({workers} workers)", unit="start")
+            for i, raw in done:
+                raws[i] = raw
+    records: list[tuple[RawSolution, Evaluation]] = []
+    for raw in raws:
+        assert raw is not None  # every start ran
+        records.append((raw, formulation.evaluate(raw.values)))
+    order = rank(records, tol)
+    raw, ev = records[order[0]]
+    return make_result(
+        formulation, name, raw, ev, tol,
+        starts=[start_record(i, r, e, tol) for i, (r, e) in enumerate(records)],
+        seconds=time.perf_counter() - t_all,
+        compile_seconds=float(sum(r.compile_seconds for r, _ in records)),
+        alternatives=[(records[i][1].objective, records[i][1].values) for i in order[:keep]],
+    )
+
+
+def best_of(results: Sequence[Result]) -> Result:
+    """The feasible result of lowest objective, else the one of smallest violation."""
+    if not results:
+        raise InputError("best_of needs at least one result")
+    feas = [r for r in results if r.feasible]
+    return min(feas, key=lambda r: r.objective) if feas else min(results, key=lambda r: (r.max_residual, r.objective))
+
+
+def _stage(stage: str, r: Result, **extra: Any) -> dict[str, Any]:
+    return {"stage": stage, "solver": r.solver, "objective": r.objective, "feasible": r.feasible,
+            "max_residual": r.max_residual, "starts": len(r.starts), "seconds": r.seconds,
+            "compile_seconds": r.compile_seconds, **extra}
+
+
+def _finish(best: Result, history: list[dict[str, Any]], t0: float) -> Result:
+    return dataclasses.replace(best, history=history, seconds=time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------------------ relaxed, then constrained
+def without_limits(formulation: Formulation) -> Formulation:
+    """The same model without its limit blocks (and without lifting, as a limit-free model is built
+    by default): its optimum is a lower bound of the constrained one (up to the search)."""
+    return Formulation(formulation.signal, formulation.outputs, formulation.objective,
+                       name=f"{formulation.name} without limits")
+
+
+def relaxed_then_constrained(
+    formulation: Formulation,
+    relaxed_solver: str = "auto",
+    relaxed_starts: int = 200,
+    keep: int = 10,
+    solvers: Sequence[tuple[str, int]] = (("ipopt", 10),),
+    random_starts: int = 0,
+    seed: int | None = 0,
+    options: dict[str, Any] | None = None,
+    relaxed_options: dict[str, Any] | None = None,
+    relaxed_x0: Sequence[Values] | None = None,
+    carry: Sequence[str] | None = None,
+    tol: float = 1e-6,
+    workers: int = 1,
+) -> Result:
+    """Solve the limit-free model from many starts, then the full model from its best designs.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The constrained model.
+    relaxed_solver : str
+        Backend of the limit-free model (:func:`without_limits`); ``"auto"`` picks Pólya for min CF.
+    relaxed_starts : int
+        Seeded starts of the relaxed stage (``seed``).
+    keep : int
+        How many of the best relaxed designs are kept as constrained starts.
+    solvers : sequence of (str, int)
+        Constrained backends and, for each, from how many of the kept designs it starts (best first),
+        e.g. ``(("ipopt", 10), ("polya-ipopt", 10))``.
+    random_starts : int
+        Further seeded random starts of the first constrained backend (0: none).
+    seed : int or None
+        Seed of every stage.
+    options, relaxed_options : dict, optional
+        Backend options of the constrained and relaxed stages.
+    relaxed_x0 : sequence of dict, optional
+        Explicit start points of the relaxed stage (instead of the first seeded ones).
+    carry : sequence of str, optional
+        The variables a relaxed design hands to a constrained start (default: the signal block's
+        variables, e.g. ``u.phase``; the others start from their initialisers, lifted samples are
+        recomputed).
+    tol : float
+        Feasibility tolerance.
+    workers : int
+        Process-pool size of every multistart.
+
+    Returns
+    -------
+    Result
+        The best verified constrained design; ``history[0]`` is the relaxed stage (its ``objective`` is
+        the lowest limit-free objective found), then one entry per constrained stage.
+    """
+    t0 = time.perf_counter()
+    keep = _check_int("keep", keep, 1)
+    random_starts = _check_int("random_starts", random_starts, 0)
+    if not solvers:
+        raise InputError("solvers must name at least one (backend, starts) pair")
+    relaxed = without_limits(formulation)
+    rr = multistart(relaxed, relaxed_solver, starts=relaxed_starts, seed=seed, options=relaxed_options,
+                    x0=relaxed_x0, tol=tol, workers=workers, keep=keep)
+    history = [_stage("relaxed", rr, relaxed_objectives=[o for o, _ in rr.alternatives])]
+    prefix = f"{formulation.signal.name}."
+    names = set(carry) if carry is not None else {k for k in formulation.variable_specs() if k.startswith(prefix)}
+    x0s = [{k: v for k, v in vals.items() if k in names} for _, vals in rr.alternatives]
+    results = []
+    for name, n in solvers:
+        n = _check_int(f"solvers[{name!r}] count", n, 0)
+        if n == 0 or not x0s:
+            continue
+        r = multistart(formulation, name, starts=1, seed=seed, options=options, x0=x0s[:n], tol=tol,
+                       workers=workers)
+        results.append(r)
+        history.append(_stage("constrained", r, from_relaxed=min(n, len(x0s))))
+    if random_starts:
+        r = multistart(formulation, solvers[0][0], starts=random_starts, seed=seed, options=options, tol=tol,
+                       workers=workers)
+        results.append(r)
+        history.append(_stage("random", r))
+    if not results:
+        raise InputError("no constrained solve was asked for (every count in solvers is 0 and random_starts=0)")
+    return _finish(best_of(results), history, t0)
+
+
+# ------------------------------------------------------------------------------ continuation on the limits
+def scale_limit(block: Block, factor: float) -> Block:
+    """A copy of a limit block with every bound multiplied by ``factor`` (which widens limits that
+    contain zero: move limits, symmetric amplitude limits).  A block type other than
+    :class:`AmplitudeLimit` and :class:`MoveLimit` must provide ``scaled(factor)``."""
+    if hasattr(block, "scaled"):
+        return block.scaled(factor)  # type: ignore[no-any-return, attr-defined]
+
+    def mul(v: Any) -> Any:
+        return None if v is None else (np.asarray(v, dtype=float) * factor).tolist()
+
+    if isinstance(block, AmplitudeLimit):
+        return dataclasses.replace(block, max_abs=mul(block.max_abs), lower=mul(block.lower), upper=mul(block.upper))
+    if isinstance(block, MoveLimit):
+        return dataclasses.replace(block, max_move=mul(block.max_move))
+    raise InputError(f"continuation cannot scale limit block {block.name!r} ({type(block).__name__}): give it a "
+                     "scaled(factor) method")
+
+
+def scaled_limits(formulation: Formulation, factor: float) -> Formulation:
+    """``formulation`` with every limit block scaled by ``factor`` (:func:`scale_limit`); the same
+    signal, predictor, objective and extra blocks."""
+    return Formulation(formulation.signal, formulation.outputs, formulation.objective,
+                       [scale_limit(b, factor) for b in formulation.limits], formulation.extra,
+                       name=f"{formulation.name} [limits x{factor:g}]", lift=formulation.lift)
+
+
+def continuation(
+    formulation: Formulation,
+    factors: Sequence[float] = (1.3, 1.15, 1.05, 1.0),
+    solver: str = "ipopt",
+    starts: int = 1,
+    seed: int | None = 0,
+    options: dict[str, Any] | None = None,
+    warm_options: dict[str, Any] | None = None,
+    x0: Values | Sequence[Values] | None = None,
+    tol: float = 1e-6,
+    workers: int = 1,
+) -> Result:
+    """A homotopy on the limits: solve with the limits scaled by ``s_1 > ... > s_k = 1``, each stage
+    warm-started from the previous stage's design.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The model (its limit blocks are scaled; see :func:`scale_limit`).
+    factors : sequence of float
+        Strictly decreasing factors >= 1; a last factor 1 is appended when missing.
+    solver : str
+        Backend of every stage.
+    starts, seed, x0 : see :func:`multistart`
+        The starts of the first stage.
+    options : dict, optional
+        Backend options of the first stage.
+    warm_options : dict, optional
+        Backend options of the later (warm-started) stages (default: ``options``).
+    tol, workers : see :func:`multistart`
+
+    Returns
+    -------
+    Result
+        The verified design of the last stage (the original model); ``history`` has one entry per
+        factor.
+    """
+    t0 = time.perf_counter()
+    fs = [float(f) for f in factors]
+    decreasing = all(b < a for a, b in zip(fs, fs[1:], strict=False))
+    if not fs or any(not np.isfinite(f) or f < 1.0 for f in fs) or not decreasing:
+        raise InputError(f"factors must be a strictly decreasing sequence of numbers >= 1, got {list(factors)!r}")
+    if fs[-1] != 1.0:
+        fs.append(1.0)
+    history: list[dict[str, Any]] = []
+    r: Result | None = None
+    for k, s in enumerate(fs):
+        fk = formulation if s == 1.0 else scaled_limits(formulation, s)
+        if r is None:
+            r = multistart(fk, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol, workers=workers)
+        else:
+            r = multistart(fk, solver, starts=1, seed=seed, x0=r.values, tol=tol,
+                           options=options if warm_options is None else warm_options)
+        history.append(_stage("limits", r, factor=s, index=k))
+    assert r is not None
+    return _finish(r, history, t0)
+
+
+# ------------------------------------------------------------------------------ iterative reweighting
+def reweighted(
+    formulation: Formulation,
+    update: Callable[[Formulation, Result], float],
+    solver: str = "auto",
+    tol: float = 1e-8,
+    max_iter: int = 50,
+    starts: int = 1,
+    seed: int | None = 0,
+    options: dict[str, Any] | None = None,
+    x0: Values | None = None,
+    feasibility_tol: float = 1e-6,
+) -> Result:
+    """Iterative reweighting: solve, let ``update`` change the model's weights, solve again from the
+    last design, until ``update`` reports a change of at most ``tol``.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The model; ``update`` mutates one of its blocks (a weight parameter).  The block's
+        ``describe()`` must show the weights, so that the formulation's fingerprint changes and the
+        backend compiles the new model (:mod:`crident.solvers.cache`).
+    update : callable
+        ``update(formulation, result) -> change``: sets the new weights from the design just found
+        and returns the size of the change (for example the largest relative change of a weight).
+    solver : str
+        Backend of every solve.
+    tol : float
+        Stop when the change is at most ``tol``.
+    max_iter : int
+        At most this many solves.
+    starts, seed, x0, options : see :func:`multistart`
+        The first solve's starts; later solves start from the previous design.
+    feasibility_tol : float
+        Feasibility tolerance of the verification.
+
+    Returns
+    -------
+    Result
+        The last solve's verified design (for the weights it was solved with); ``history`` has one
+        entry per solve with the change the update reported and ``converged`` on the last.
+    """
+    t0 = time.perf_counter()
+    max_iter = _check_int("max_iter", max_iter, 1)
+    if not (np.isfinite(tol) and tol >= 0):
+        raise InputError(f"tol must be a finite number >= 0, got {tol!r}")
+    history: list[dict[str, Any]] = []
+    r: Result | None = None
+    for k in range(max_iter):
+        if r is None:
+            r = multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=feasibility_tol)
+        else:
+            r = multistart(formulation, solver, starts=1, seed=seed, options=options, x0=r.values,
+                           tol=feasibility_tol)
+        change = float(update(formulation, r))
+        if not np.isfinite(change):
+            raise InputError(f"the reweighting update returned a change of {change!r} (it must be finite)")
+        done = change <= tol
+        history.append(_stage("reweight", r, iteration=k, change=change, converged=done))
+        if done:
+            break
+    assert r is not None
+    return _finish(r, history, t0)
+
+
+__all__ = [
+    "best_of",
+    "check_picklable",
+    "continuation",
+    "multistart",
+    "relaxed_then_constrained",
+    "reweighted",
+    "scale_limit",
+    "scaled_limits",
+    "start_points",
+    "without_limits",
+]
