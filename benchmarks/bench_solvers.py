@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/bench_solvers.py [--quick] [--out benchmarks/results_solvers.md] [--cap SECONDS]
+        [--repeats 3] [--cases case1,case3] [--solvers polya,ipopt] [--no-scaling]
 
 Parts:
 
@@ -19,11 +20,15 @@ Parts:
   limit per run, a-priori size limits, and a size is skipped once a smaller one of the same ``m``
   exceeded the cap.  Every run is a subprocess (fresh caches, its own peak RSS from ``ru_maxrss``).
 
-Per case and solver: seconds per start (mean of the per-start solve times over the ``K`` starts;
-for pyomo the first start includes the Pyomo build and the ``.nl`` round trip, shown separately too),
-wall time per start (the whole ``solve`` call -- model build, all starts, verification -- over ``K``),
-best objective, feasibility (of the best start, and how many starts are feasible), mean iterations,
-statuses and peak memory.  The targets are then checked and the results written as Markdown.
+Per case and solver: seconds per start (mean over the ``K`` starts of the solve time alone,
+``Result.starts[i]["seconds"]``: the same meaning for every backend), the compilation time in its own
+column (``Result.compile_seconds``: CasADi graph and ``nlpsol``, Pyomo build and ``.nl`` round trip,
+Pólya's stacked layout, the lp models of ``polya-ipopt``), wall time per start (the whole ``solve``
+call -- compilation, all starts, verification -- over ``K``), best objective, feasibility (of the
+best start, and how many starts are feasible), mean iterations, statuses and peak memory.  Every run
+is repeated (``--repeats``, at least 3, each in a fresh subprocess) and each timing cell is the median
+of the repeats with the spread ``[min-max]``; the targets are checked on the medians and the results
+written as Markdown.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ import json
 import os
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -106,10 +112,12 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         return {**out, "accepted": False, "reason": why}
     out.update(_model_size(f))
     out["formulation_seconds"] = time.perf_counter() - t0
+    from crident.solvers import cache
+
     r = solve(f, job["solver"], starts=job["K"], seed=job.get("seed", 0),
               options=_cap_options(job["solver"], job.get("cap")))
     build = nl = 0.0
-    for v in f._cache.values():  # pyomo: the build and .nl round trip of the cached model
+    for v in cache.entries(f).values():  # pyomo: the build and .nl round trip of the cached model
         if hasattr(v, "write_seconds") and hasattr(v, "model"):
             build += float(v.build_seconds)
             nl += float(v.write_seconds)
@@ -127,6 +135,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         "sec_min": float(np.min([s["seconds"] for s in st])),
         "wall_per_start": float(r.seconds) / len(st),
         "wall_total": float(r.seconds),
+        "compile_seconds": float(r.compile_seconds),
         "iterations": float(np.mean([s["iterations"] for s in st])),
         "build_seconds": build,
         "nl_seconds": nl,
@@ -162,19 +171,52 @@ def run_subprocess(job: dict[str, Any], timeout: float) -> dict[str, Any]:
     return {"job": job, "skipped": f"error: {tail[:200]}"}
 
 
+TIMINGS = ("sec_per_start", "sec_min", "wall_per_start", "wall_total", "compile_seconds", "build_seconds",
+           "nl_seconds", "peak_rss")
+
+
+def run_repeated(job: dict[str, Any], timeout: float, repeats: int) -> dict[str, Any]:
+    """:func:`run_subprocess` ``repeats`` times; the first run's row with every timing of
+    :data:`TIMINGS` replaced by the median of the runs and ``spread[field] = (min, max)``.  A run that
+    was skipped (timeout, memory, error) or not accepted stops the repetition and is returned as is."""
+    runs = []
+    for _ in range(repeats):
+        r = run_subprocess(job, timeout)
+        if "skipped" in r or not r.get("accepted"):
+            return r if not runs else {**runs[0], "repeats": len(runs)}
+        runs.append(r)
+    out = dict(runs[0])
+    out["repeats"] = len(runs)
+    out["spread"] = {}
+    for k in TIMINGS:
+        vals = [float(x[k]) for x in runs if k in x]
+        if vals:
+            out[k] = statistics.median(vals)
+            out["spread"][k] = (min(vals), max(vals))
+    out["objectives"] = [x["objective"] for x in runs]
+    return out
+
+
+def _cell(r: dict[str, Any], key: str, spec: str = ".3f") -> str:
+    """``median [min-max]`` of a repeated timing."""
+    lo, hi = r.get("spread", {}).get(key, (r[key], r[key]))
+    return f"{format(r[key], spec)} [{format(lo, spec)}-{format(hi, spec)}]"
+
+
 # ---------------------------------------------------------------------------------------- planning
-def table2_jobs(K: int, cap: float, quick: bool) -> list[dict[str, Any]]:
+def table2_jobs(K: int, cap: float, quick: bool, cases: tuple[str, ...] = CASES,
+                solvers: tuple[str, ...] = SOLVERS) -> list[dict[str, Any]]:
     from crident.solvers import available
 
     jobs = []
-    for case in CASES:
-        for s in SOLVERS:
+    for case in cases:
+        for s in solvers:
             if s not in available():
                 continue
             k = 1 if s == "slsqp" else K  # one capped start on the lifted model: ~20-35 s per iteration
             jobs.append({"kind": "table2", "case": case, "solver": s, "label": s, "lift": True, "K": k,
                          "cap": min(cap, 45.0) if s == "slsqp" else cap})
-        if "slsqp" in available():
+        if "slsqp" in available() and "slsqp" in solvers:
             jobs.append({"kind": "table2", "case": case, "solver": "slsqp", "label": "slsqp (unlifted)",
                          "lift": False, "K": K, "cap": cap})
     return jobs
@@ -236,22 +278,23 @@ def _statuses(r: dict[str, Any]) -> str:
 
 
 def table2_markdown(rows: list[dict[str, Any]]) -> str:
-    head = ("| case | solver | K | s/start (mean) | wall/start | best objective | feasible (best; starts) "
-            "| iterations (mean) | statuses | pyomo build + .nl (s) | peak RSS (MiB) "
+    head = ("| case | solver | K | solve s/start | compile s | wall/start | best objective "
+            "| feasible (best; starts) | iterations (mean) | statuses | pyomo build + .nl (s) | peak RSS (MiB) "
             "| model (vars x cons) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     body = []
     for r in rows:
         j = r["job"]
         lab = j["label"]
         if "skipped" in r:
-            body.append(f"| {j['case']} | {lab} | {j['K']} | skipped ({r['skipped']}) |||||||||\n")
+            body.append(f"| {j['case']} | {lab} | {j['K']} | skipped ({r['skipped']}) ||||||||||\n")
         elif not r["accepted"]:
-            body.append(f"| {j['case']} | {lab} | - | not accepted: {r['reason']} |||||||||\n")
+            body.append(f"| {j['case']} | {lab} | - | not accepted: {r['reason']} ||||||||||\n")
         else:
             pb = (f"{r['build_seconds']:.2f} + {r['nl_seconds']:.2f}" if j["solver"] == "pyomo" else "-")
             body.append(
-                f"| {j['case']} | {lab} | {r['K']} | {r['sec_per_start']:.3f} | {r['wall_per_start']:.3f} "
+                f"| {j['case']} | {lab} | {r['K']} | {_cell(r, 'sec_per_start')} | {_cell(r, 'compile_seconds')} "
+                f"| {_cell(r, 'wall_per_start')} "
                 f"| {r['objective']:.4f} | {'yes' if r['feasible'] else 'NO'}; {r['n_feasible']}/{r['K']} "
                 f"| {r['iterations']:.0f} | {_statuses(r)} | {pb} | {r['peak_rss'] / 2**20:.0f} "
                 f"| {r['n_variables']} x {r['n_constraints']} |\n")
@@ -259,22 +302,23 @@ def table2_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def scaling_markdown(rows: list[dict[str, Any]]) -> str:
-    head = ("| Ns | m | lines | solver (model) | K | s/start (mean) | wall/start | best CF | feasible "
+    head = ("| Ns | m | lines | solver (model) | K | solve s/start | compile s | wall/start | best CF | feasible "
             "| iterations (mean) | statuses | peak RSS (MiB) | model (vars x cons) |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")
     body = []
     for r in rows:
         j = r["job"]
         lab = f"{j['solver']} ({'lifted' if j['lift'] else 'unlifted'})"
         pre = f"| {j['Ns']} | {j['m']} | {j.get('n_lines', '-')} | {lab} "
         if "skipped" in r:
-            body.append(pre + f"| {j['K']} | skipped ({r['skipped']}) ||||||||\n")
+            body.append(pre + f"| {j['K']} | skipped ({r['skipped']}) |||||||||\n")
         elif not r["accepted"]:
-            body.append(pre + f"| - | not accepted: {r['reason']} ||||||||\n")
+            body.append(pre + f"| - | not accepted: {r['reason']} |||||||||\n")
         else:
             extra = (f" (build {r['build_seconds']:.1f} + .nl {r['nl_seconds']:.1f})"
                      if j["solver"] == "pyomo" else "")
-            body.append(pre + f"| {r['K']} | {r['sec_per_start']:.3f}{extra} | {r['wall_per_start']:.3f} "
+            body.append(pre + f"| {r['K']} | {_cell(r, 'sec_per_start')} | {_cell(r, 'compile_seconds')}{extra} "
+                        f"| {_cell(r, 'wall_per_start')} "
                         f"| {r['objective']:.4f} | {'yes' if r['feasible'] else 'NO'} "
                         f"| {r['iterations']:.0f} "
                         f"| {_statuses(r)} | {r['peak_rss'] / 2**20:.0f} "
@@ -383,12 +427,24 @@ def main(argv: list[str] | None = None) -> None:
                     help="per-start time cap in s of the Table 2 runs (default 120, quick 30); the lifted "
                          "SLSQP runs and the scaling runs use min(cap, 45)")
     ap.add_argument("--json", default=None, help="also write the raw rows as JSON")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per cell (>= 3): median and [min-max]")
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated Table 2 cases to run")
+    ap.add_argument("--solvers", default=",".join(SOLVERS), help="comma-separated backends to run")
+    ap.add_argument("--no-scaling", action="store_true", help="skip the scaling part")
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker is not None:
         print("RESULT " + json.dumps(run_job(json.loads(args.worker))), flush=True)
         return
     quick = args.quick
+    if args.repeats < 3:
+        ap.error("--repeats must be >= 3 (each cell is a median with its spread)")
+    cases = tuple(c for c in args.cases.split(",") if c)
+    solvers = tuple(c for c in args.solvers.split(",") if c)
+    bad = sorted(set(cases) - set(CASES)) + sorted(set(solvers) - set(SOLVERS))
+    if bad:
+        ap.error(f"unknown case(s) or solver(s) {bad}; cases {CASES}, solvers {SOLVERS}")
+    R = args.repeats
     K = 1 if quick else 3
     cap = args.cap if args.cap is not None else (30.0 if quick else 120.0)
     scap = min(cap, 45.0)
@@ -398,8 +454,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"machine: {info}; load {load0}", flush=True)
 
     t2: list[dict[str, Any]] = []
-    for job in table2_jobs(K, cap, quick):
-        r = run_subprocess(job, timeout=job["K"] * (cap + 30) + 120)
+    for job in table2_jobs(K, cap, quick, cases, solvers):
+        r = run_repeated(job, timeout=job["K"] * (cap + 30) + 120, repeats=R)
         t2.append(r)
         msg = r.get("skipped") or (f"not accepted: {r['reason']}" if not r["accepted"] else
                                    f"{r['sec_per_start']:.3f} s/start, obj {r['objective']:.4f}, "
@@ -408,10 +464,12 @@ def main(argv: list[str] | None = None) -> None:
 
     sc: list[dict[str, Any]] = []
     too_slow: dict[tuple[str, int], int] = {}
-    for m in SCALING_M:
+    for m in () if args.no_scaling else SCALING_M:
         for Ns in SCALING_NS:
             n_lines = scaling_layout(Ns, m).n_lines
             for solver, lift in (("polya", False), ("ipopt", True), ("pyomo", True), ("slsqp", False)):
+                if solver not in solvers:
+                    continue
                 k = K if solver == "polya" else 1
                 job = {"kind": "scaling", "Ns": Ns, "m": m, "solver": solver, "lift": lift, "K": k,
                        "cap": scap, "n_lines": n_lines}
@@ -427,7 +485,7 @@ def main(argv: list[str] | None = None) -> None:
                 if reason:
                     r = {"job": job, "skipped": reason}
                 else:
-                    r = run_subprocess(job, timeout=k * (cap + 60) + 180)
+                    r = run_repeated(job, timeout=k * (cap + 60) + 180, repeats=R)
                 if solver != "polya" and (("skipped" in r and not r["skipped"].startswith("not run")) or
                                           (r.get("accepted") and r["status"] == "max_iter")):
                     too_slow.setdefault((solver, m), Ns)
@@ -460,7 +518,8 @@ def main(argv: list[str] | None = None) -> None:
         f"every backend; 1 start for SLSQP on the lifted Table 2 models and for the non-Pólya "
         f"scaling runs), per-start cap {cap:.0f} s on Table 2 and {scap:.0f} s for the lifted SLSQP "
         f"and scaling runs (`ipopt.max_wall_time`, SLSQP `max_seconds`, checked after each iteration), "
-        f"{MEMORY_LIMIT / GiB:.0f} GiB address-space limit per run; every run in a fresh subprocess.",
+        f"{MEMORY_LIMIT / GiB:.0f} GiB address-space limit per run; every run in a fresh subprocess, "
+        f"repeated {R} times: timings are the median [min-max] of the repeats.",
         "",
         "## Targets",
         "",
@@ -470,10 +529,12 @@ def main(argv: list[str] | None = None) -> None:
         "",
         "## Table 2 cases (Model0, Ns = 210)",
         "",
-        "s/start: mean solve time of one start (`RawSolution.seconds`; pyomo's first start includes its "
-        "build and .nl round trip). wall/start: the whole `solve` call (model build, all starts, "
-        "verification) over K. Best objective: verified (recomputed with numpy) objective of the best "
-        "start. Case 1 minimises the *sum* of the two input crest factors; cases 2-4 the maximum.",
+        "solve s/start: mean solve time of one start, compilation excluded (`Result.starts[i][\"seconds\"]`, "
+        "the same meaning for every backend). compile s: `Result.compile_seconds` (CasADi graph and "
+        "nlpsol, Pyomo build and .nl round trip, stacked layout, lp models). wall/start: the whole `solve` "
+        "call (compilation, all starts, verification) over K. Each timing: median [min-max] of the "
+        "repeats. Best objective: verified (recomputed with numpy) objective of the best start. Case 1 "
+        "minimises the *sum* of the two input crest factors; cases 2-4 the maximum.",
         "",
         table2_markdown(t2),
         "## Scaling: unconstrained min CF(u), standard zippered layouts",

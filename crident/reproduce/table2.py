@@ -66,6 +66,7 @@ from crident.reproduce.common import markdown_table, plot_case, plot_state_space
 from crident.reproduce.paper import table
 from crident.signals import layouts
 from crident.signals.layout import Layout
+from crident.solvers import strategies
 
 T = 15.0
 NS = 210
@@ -141,6 +142,10 @@ class Settings:
         update, which there was both faster, 10 s against 26 s for five starts, and better, 1.365
         against 1.391, than the monotone one).  The polish of cases 1 and 2 uses
         :data:`crident.solvers.WARM_START_OPTIONS`.
+    polish : bool
+        Cases 1 and 2: polish the best Pólya design with Ipopt.
+    workers : int
+        Process-pool size of the multistarts (1: in this process; the result does not depend on it).
     """
 
     polya_starts: int = 300
@@ -152,6 +157,7 @@ class Settings:
     cases: tuple[str, ...] = CASES
     ipopt_options: dict[str, Any] = field(default_factory=dict)
     polish: bool = True
+    workers: int = 1
 
     @classmethod
     def quick(cls) -> Settings:
@@ -197,39 +203,46 @@ def _solve_case(case: str, s: Settings) -> tuple[solvers.Result, float | None]:
     f = formulation(case)
     if case in ("case1", "case2"):
         return polya_then_polish(f, s), None
-    cands = relaxed_candidates(f, s)
-    return relaxed_then_constrained(f, s, cands), (cands[0][0] if cands else None)
+    res = relaxed_then_constrained(f, s)
+    relaxed = res.history[0] if res.history and res.history[0].get("stage") == "relaxed" else None
+    return res, (float(relaxed["objective"]) if relaxed is not None else None)
+
+
+def relaxed_starts(f: F.Formulation, s: Settings) -> list[dict[str, np.ndarray]]:
+    """The start points of the relaxed stage: start ``i`` is the one-start point of the seed
+    ``SeedSequence(s.seed).spawn(s.relaxed_starts)[i].generate_state(1)[0]`` (the reproduction's own
+    seeding, kept so that its published numbers reproduce)."""
+    relaxed = strategies.without_limits(f)
+    out = []
+    for ss in np.random.SeedSequence(s.seed).spawn(s.relaxed_starts):
+        seed = int(ss.generate_state(1)[0])
+        out.append(relaxed.initial_point(np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])))
+    return out
 
 
 def relaxed_candidates(f: F.Formulation, s: Settings) -> list[tuple[float, np.ndarray]]:
-    """Pólya on ``f`` without its limits from ``s.relaxed_starts`` seeds: ``(objective, phases)`` sorted by
-    objective.  The lowest objective is what the design reaches with no limit at all (a heuristic lower
-    bound of the constrained problem: limits can only raise the optimum)."""
-    relaxed = F.Formulation(f.signal, f.outputs, f.objective, name=f"{f.name} without limits")
-    cands = []
-    for ss in np.random.SeedSequence(s.seed).spawn(s.relaxed_starts):
-        r = solvers.solve(relaxed, "polya", starts=1, seed=int(ss.generate_state(1)[0]))
-        cands.append((r.objective, r.values[f"{f.signal.name}.phase"]))
-    cands.sort(key=lambda c: c[0])
-    return cands
+    """Pólya on ``f`` without its limits from the ``s.relaxed_starts`` points of :func:`relaxed_starts`:
+    ``(objective, phases)`` sorted by objective.  The lowest objective is what the design reaches with
+    no limit at all (a heuristic lower bound of the constrained problem: limits can only raise the
+    optimum)."""
+    starts = relaxed_starts(f, s)
+    r = strategies.multistart(strategies.without_limits(f), "polya", starts=len(starts), seed=s.seed, x0=starts,
+                              keep=len(starts), workers=s.workers)
+    return [(obj, vals[f"{f.signal.name}.phase"]) for obj, vals in r.alternatives]
 
 
-def relaxed_then_constrained(f: F.Formulation, s: Settings,
-                             cands: list[tuple[float, np.ndarray]] | None = None) -> solvers.Result:
-    """Constrained cases: Ipopt on the full model from the ``relaxed_keep`` best of the relaxed Pólya
-    starts (:func:`relaxed_candidates`, computed when ``cands`` is not given) and from ``ipopt_starts``
-    random points, and ``polya-ipopt`` from the ``polya_ipopt_keep`` best relaxed starts; the feasible
-    design of lowest objective wins (the least infeasible one if none is feasible)."""
-    if cands is None:
-        cands = relaxed_candidates(f, s)
-    x0s = [{f"{f.signal.name}.phase": ph} for _, ph in cands[: s.relaxed_keep]]
-    results = [solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=x0, options=s.ipopt_options) for x0 in x0s]
-    results += [solvers.solve(f, "polya-ipopt", starts=1, seed=s.seed, x0=x0, options=s.ipopt_options)
-                for x0 in x0s[: s.polya_ipopt_keep]]
-    if s.ipopt_starts > 0:
-        results.append(solvers.solve(f, "ipopt", starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options))
-    feas = [r for r in results if r.feasible]
-    return min(feas, key=lambda r: r.objective) if feas else min(results, key=lambda r: r.max_residual)
+def relaxed_then_constrained(f: F.Formulation, s: Settings) -> solvers.Result:
+    """Constrained cases, through :func:`crident.solvers.strategies.relaxed_then_constrained`: Pólya on
+    the model without its limits from the points of :func:`relaxed_starts`; Ipopt on the full model from
+    the ``relaxed_keep`` best relaxed designs and ``polya-ipopt`` from the ``polya_ipopt_keep`` best, and
+    ``ipopt_starts`` random Ipopt starts; the feasible design of lowest objective wins (the least
+    infeasible one if none is feasible).  ``history[0]`` of the result is the relaxed stage."""
+    keep = max(s.relaxed_keep, s.polya_ipopt_keep, 1)
+    return strategies.relaxed_then_constrained(
+        f, relaxed_solver="polya", relaxed_starts=s.relaxed_starts, keep=keep,
+        solvers=(("ipopt", s.relaxed_keep), ("polya-ipopt", s.polya_ipopt_keep)),
+        random_starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options, relaxed_x0=relaxed_starts(f, s),
+        workers=s.workers)
 
 
 def polya_then_polish(f: F.Formulation, s: Settings) -> solvers.Result:
