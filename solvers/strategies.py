@@ -122,7 +122,10 @@ def multistart(
     Parameters are those of :func:`crident.solvers.solve` (which calls this).  The start points are
     drawn in this process (:func:`start_points`); with ``workers > 1`` the single solves run on a
     local process pool (each worker compiles the model once), and every solution is verified here
-    in start order, so the Result is the same whatever the number of workers.
+    in start order, so the Result is the same whatever the number of workers.  Where processes
+    fork (Linux) the workers inherit the formulation; elsewhere it is pickled to them, so every block
+    must pickle (:func:`check_picklable`; a :class:`~crident.formulations.Recursion` whose ``f`` is a
+    closure or lambda does not).
 
     Returns
     -------
@@ -149,10 +152,16 @@ def multistart(
     else:
         from concurrent.futures import ProcessPoolExecutor
 
-        check_picklable(formulation)
-        payload = pickle.dumps((formulation, name, opts))
-        with ProcessPoolExecutor(max_workers=min(workers, len(points)), mp_context=_pool_context(),
-                                 initializer=_init_worker, initargs=(payload,)) as pool:
+        ctx = _pool_context()
+        if ctx.get_start_method() == "fork":  # the workers inherit the model: nothing to pickle
+            _WORKER.update(formulation=formulation, name=name, options=opts)
+            init: Any = None
+            initargs: tuple[Any, ...] = ()
+        else:
+            check_picklable(formulation)
+            init, initargs = _init_worker, (pickle.dumps((formulation, name, opts)),)
+        with ProcessPoolExecutor(max_workers=min(workers, len(points)), mp_context=ctx,
+                                 initializer=init, initargs=initargs) as pool:
             done: Any = pool.map(_run_start, list(enumerate(points)))
             if progress:
                 from tqdm import tqdm
@@ -160,6 +169,7 @@ def multistart(
                 done = tqdm(done, total=len(points), desc=f"{name} starts ({workers} workers)", unit="start")
             for i, raw in done:
                 raws[i] = raw
+        _WORKER.clear()
     records: list[tuple[RawSolution, Evaluation]] = []
     for raw in raws:
         assert raw is not None  # every start ran

@@ -119,6 +119,25 @@ def test_workers_give_the_same_result_bit_for_bit() -> None:
     assert r2.compile_seconds > 0.0  # the workers compiled their own copies
 
 
+def test_workers_take_an_unpicklable_model_where_processes_fork() -> None:
+    from crident.formulations import CrestFactor, Multisine, Recursion
+
+    a, b = 0.8, 0.4
+
+    def arx(ops: Any, y_past: Any, u_past: Any) -> Any:  # a closure: does not pickle
+        return a * y_past[0] + b * u_past[1]
+
+    f = Formulation(Multisine(zippered(1, 32, 1.0, 5)), [Recursion(arx, outputs=1, na=1, nb=2)], CrestFactor(("y",)))
+    with pytest.raises(InputError, match="block 'y' \\(Recursion\\) does not pickle"):
+        strategies.check_picklable(f)
+    if strategies._pool_context().get_start_method() != "fork":
+        pytest.skip("no fork start method: the formulation must pickle")
+    r1 = solve(f, "ipopt", starts=3, seed=4)
+    r2 = solve(f, "ipopt", starts=3, seed=4, workers=2)
+    assert r2.objective == r1.objective
+    np.testing.assert_array_equal(r2.values["u.phase"], r1.values["u.phase"])
+
+
 def test_workers_validated() -> None:
     f = small_cfy()
     for bad in (0, -1, 1.5, True):
