@@ -43,7 +43,16 @@ limit-free ones):
   lp continuation with Ipopt subproblems (``polya-ipopt``) from the best relaxed starts: 1.493-1.497;
   a homotopy on the limits (x1.3, 1.15, 1.05, 1): 1.49-1.61 (these three were measured before
   ``solve(x0=...)`` completed the lifted samples from the given phases; that fix alone took the
-  reproduction from 1.4897 to 1.4784).
+  reproduction from 1.4897 to 1.4784);
+* case 4, measured again through :mod:`crident.solvers.strategies` after that fix: the homotopy on the
+  limits (``strategies.continuation``, factors 1.3, 1.15, 1.05, 1, Ipopt) from each of the 5 best of the
+  200 relaxed designs (limit-free 1.4004-1.4042): 1.4881, 1.4967, 1.4999, 1.5142, 1.5471 (about 50 s
+  each on a loaded 2-core machine), none below the reproduction's 1.4784.
+
+The constrained cases run through :func:`crident.solvers.strategies.relaxed_then_constrained`
+(relaxed Pólya starts, then Ipopt and ``polya-ipopt`` from the best relaxed designs, then random
+Ipopt starts); since ``polya-ipopt`` takes its lp reference level from each start (not from the first
+start it saw on the formulation), case 3 still gives 1.3457 (from ``polya-ipopt``; Ipopt alone 1.3465).
 
 The reproduction reports the lowest limit-free objective of its relaxed starts beside each
 constrained case, so the gap is measured on every run.
