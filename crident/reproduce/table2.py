@@ -52,7 +52,8 @@ limit-free ones):
 The constrained cases run through :func:`crident.solvers.strategies.relaxed_then_constrained`
 (relaxed Pólya starts, then Ipopt and ``polya-ipopt`` from the best relaxed designs, then random
 Ipopt starts); since ``polya-ipopt`` takes its lp reference level from each start (not from the first
-start it saw on the formulation), case 3 still gives 1.3457 (from ``polya-ipopt``; Ipopt alone 1.3465).
+start it saw on the formulation), case 3 still gives 1.3457 (from ``polya-ipopt``; Ipopt alone 1.3465)
+and case 4 1.4784 (from ``polya-ipopt``; Ipopt from the relaxed designs 1.5025, random Ipopt starts 1.4996).
 
 The reproduction reports the lowest limit-free objective of its relaxed starts beside each
 constrained case, so the gap is measured on every run.
