@@ -41,6 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from crident.errors import InputError
+from crident.signals.layout import line_basis, synthesize_lines
 
 
 @dataclass
@@ -78,39 +79,6 @@ class ConstraintSpec:
     def conic(self) -> bool:
         """True for second-order cone and PSD families (which NLP backends cannot take)."""
         return self.kind in ("soc", "psd")
-
-
-def synthesize_lines(indices: np.ndarray, Ns: int, coef: np.ndarray) -> np.ndarray:
-    """``x_c(k) = Re sum_l coef_lc exp(j 2 pi i_l k / Ns)`` for ``k = 0 .. Ns-1``, by one inverse FFT.
-
-    Parameters
-    ----------
-    indices : numpy.ndarray
-        Harmonic index of every line, shape ``(n,)``, ``1 <= i_l <= Ns/2`` (lines may share an index).
-    Ns : int
-        Samples per period.
-    coef : numpy.ndarray
-        Complex coefficient of every line on every channel, shape ``(n, m)`` (signal units).
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape ``(Ns, m)``.  Equal (to rounding) to the sum of cosines, the Nyquist line included.
-    """
-    coef = np.asarray(coef, dtype=complex)
-    indices = np.asarray(indices, dtype=int)
-    X = np.zeros((Ns // 2 + 1, coef.shape[1]), dtype=complex)
-    nyq = 2 * indices == Ns
-    np.add.at(X, indices, np.where(nyq, 1.0, 0.5)[:, None] * Ns * coef)
-    if np.any(nyq):
-        X[Ns // 2] = X[Ns // 2].real
-    return np.fft.irfft(X, n=Ns, axis=0)
-
-
-def line_basis(indices: np.ndarray, Ns: int) -> np.ndarray:
-    """``E[k, l] = exp(j 2 pi i_l k / Ns)``, shape ``(Ns, n)`` (the synthesis basis of the lines)."""
-    k = np.arange(Ns)
-    return np.exp(1j * 2.0 * np.pi * np.outer(k, np.asarray(indices, dtype=float)) / Ns)
 
 
 @dataclass

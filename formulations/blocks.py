@@ -19,7 +19,7 @@ import math
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -29,6 +29,7 @@ from crident.formulations.algebra import Context, LineForm, SignalInfo, synthesi
 from crident.errors import InputError, require_finite
 from crident.signals.layout import Layout
 from crident.signals.limits import require_int
+from crident.signals.metrics import crest_factors
 
 __all__ = [
     "AmplitudeLimit", "Block", "ClosedLoop", "Composite", "CrestFactor", "Gain", "LinearSteadyState",
@@ -87,25 +88,38 @@ class Block:
     Subclasses set ``name``, declare ``reads`` / ``publishes`` (signal names; default none) and
     ``structure`` (default: ``smooth`` only), and implement :meth:`build`.  A user block that declares
     no ports is built in the position it is given.
+
+    A block whose ports are attributes may declare them as class attributes instead of properties:
+    ``_reads`` / ``_publishes`` name the attribute that holds the signal name (a string) or names (a
+    sequence), and ``_structure`` is the constant structure.
     """
 
     name: str = "block"
+    _reads: ClassVar[str] = ""
+    _publishes: ClassVar[str] = ""
+    _structure: ClassVar[frozenset[str]] = frozenset({S.SMOOTH})
+
+    def _port(self, attr: str) -> tuple[str, ...]:
+        if not attr:
+            return ()
+        v = getattr(self, attr)
+        return (v,) if isinstance(v, str) else tuple(v)
 
     @property
     def reads(self) -> tuple[str, ...]:
         """Names of the signals the block consumes."""
-        return ()
+        return self._port(self._reads)
 
     @property
     def publishes(self) -> tuple[str, ...]:
         """Names of the signals the block publishes."""
-        return ()
+        return self._port(self._publishes)
 
     @property
     def structure(self) -> frozenset[str]:
         """What the block adds to the model, in the terms of :mod:`crident.formulations.structure`
         (default: smooth, nothing else claimed)."""
-        return frozenset({S.SMOOTH})
+        return self._structure
 
     def build(self, ctx: Context) -> None:  # pragma: no cover - interface
         raise NotImplementedError
@@ -249,6 +263,8 @@ class Multisine(Block):
     phases: np.ndarray | None = None
     name: str = "u"
 
+    _publishes = "name"
+
     def __post_init__(self) -> None:
         if not isinstance(self.layout, Layout):
             raise InputError(f"Multisine.layout must be a Layout, got {type(self.layout).__name__}")
@@ -276,10 +292,6 @@ class Multisine(Block):
         self._form = LineForm(np.asarray(L.indices), L.Ns, L.T, None,
                               L.amplitude_matrix() * np.exp(1j * L.offset_matrix()),
                               tuple(ln.role for ln in L.lines), None if self.free_scales else L.initial_scales())
-
-    @property
-    def publishes(self) -> tuple[str, ...]:
-        return (self.name,)
 
     @property
     def free_phases(self) -> bool:
@@ -366,6 +378,9 @@ def _bins_unique(L: Layout) -> bool:
 
 
 # ------------------------------------------------------------------------------------- predictors
+_LINEAR_PREDICTOR = frozenset({S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS})
+
+
 def _line_input(ctx: Context, block: str, signal: str) -> tuple[Any, SignalInfo, LineForm]:
     x = ctx.signal(signal)
     info = ctx.signal_info[signal]
@@ -398,24 +413,14 @@ class LinearSteadyState(Block):
     input: str = "u"
     name: str = "y"
 
+    _reads, _publishes, _structure = "input", "name", _LINEAR_PREDICTOR
+
     def __post_init__(self) -> None:
         if not callable(getattr(self.plant, "line_response", None)):
             raise InputError(f"LinearSteadyState.plant must have line_response(indices, Ns, T), got "
                              f"{type(self.plant).__name__}")
         check_name(self.input, "LinearSteadyState.input")
         check_name(self.name, "LinearSteadyState.name")
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return (self.input,)
-
-    @property
-    def publishes(self) -> tuple[str, ...]:
-        return (self.name,)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return frozenset({S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS})
 
     def build(self, ctx: Context) -> None:
         _x, info, form = _line_input(ctx, f"LinearSteadyState({self.name!r})", self.input)
@@ -481,6 +486,8 @@ class Gain(Block):
     input: str = "u"
     name: str = "v"
 
+    _reads, _publishes, _structure = "input", "name", _LINEAR_PREDICTOR
+
     def __post_init__(self) -> None:
         try:
             K = np.asarray(self.K, dtype=float)
@@ -492,18 +499,6 @@ class Gain(Block):
         self.K = K
         check_name(self.input, "Gain.input")
         check_name(self.name, "Gain.name")
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return (self.input,)
-
-    @property
-    def publishes(self) -> tuple[str, ...]:
-        return (self.name,)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return frozenset({S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS})
 
     def line_response(self, indices: np.ndarray, Ns: int, T: float) -> np.ndarray:
         """The gain on every line, shape ``(n, p, m)`` (real)."""
@@ -557,6 +552,8 @@ class Recursion(Block):
     name: str = "y"
     init: float = 0.0
 
+    _reads, _publishes, _structure = "input", "name", frozenset({S.SMOOTH, S.PREDICTOR})
+
     def __post_init__(self) -> None:
         if not callable(self.f):
             raise InputError(f"Recursion.f must be callable f(ops, y_past, u_past), got {type(self.f).__name__}")
@@ -566,18 +563,6 @@ class Recursion(Block):
         self.init = require_finite("Recursion.init", self.init)
         check_name(self.input, "Recursion.input")
         check_name(self.name, "Recursion.name")
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return (self.input,)
-
-    @property
-    def publishes(self) -> tuple[str, ...]:
-        return (self.name,)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return frozenset({S.SMOOTH, S.PREDICTOR})
 
     def build(self, ctx: Context) -> None:
         u = ctx.signal(self.input)
@@ -779,6 +764,8 @@ class CrestFactor(Block):
     aggregate: str = "max"
     name: str = "objective"
 
+    _reads, _structure = "signals", frozenset({S.SMOOTH, S.MINMAX, S.CREST_FACTOR, S.OBJECTIVE})
+
     def __post_init__(self) -> None:
         self.signals = _check_names(_strs(self.signals), "CrestFactor.signals")
         if not self.signals:
@@ -800,14 +787,6 @@ class CrestFactor(Block):
         """The signals of the min-max (structure term ``min-max``)."""
         return tuple(self.signals)
 
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return tuple(self.signals)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return frozenset({S.SMOOTH, S.MINMAX, S.CREST_FACTOR, S.OBJECTIVE})
-
     def _selection(self, s: str, n: int) -> list[int]:
         return _channel_sel(None if self.channels is None else self.channels.get(s), n,
                             f"CrestFactor channels of {s!r}")
@@ -820,13 +799,13 @@ class CrestFactor(Block):
         return out
 
     def crest_factors(self, signals: dict[str, np.ndarray]) -> np.ndarray:
-        """The crest factor of every targeted channel, in target order, from the samples."""
+        """The crest factor of every targeted channel, in target order, from the samples
+        (:func:`crident.signals.metrics.crest_factors`: ``nan`` for a channel without power)."""
         cfs = []
         for s in self.signals:
             x = np.asarray(signals[s], dtype=float)
-            for c in self._selection(s, x.shape[1]):
-                cfs.append(np.max(np.abs(x[:, c])) / max(np.sqrt(np.mean(x[:, c] ** 2)), 1e-300))
-        return np.asarray(cfs)
+            cfs.append(crest_factors(x[:, self._selection(s, x.shape[1])]))
+        return np.concatenate(cfs)
 
     def objective_value(self, signals: dict[str, np.ndarray]) -> float:
         """The objective recomputed from the signals: the largest crest factor of the targets
@@ -839,7 +818,8 @@ class CrestFactor(Block):
         nt = 1 if self.aggregate == "max" else len(targets)
 
         def init_t(_rng: np.random.Generator, c: Context) -> np.ndarray:
-            cfs = self.crest_factors({s: np.asarray(c.signal(s)) for s in self.signals})
+            # t starts at the crest factors, at least its bound 1 (where a channel has no power, no CF)
+            cfs = np.fmax(self.crest_factors({s: np.asarray(c.signal(s)) for s in self.signals}), 1.0)
             return np.array([cfs.max()]) if nt == 1 else cfs
 
         t = ctx.variable("t", nt, lb=1.0, init=init_t)
@@ -879,6 +859,8 @@ class PeakAmplitude(Block):
     name: str = "objective"
     channels = None  # the min-max covers every channel
 
+    _reads, _structure = "signals", frozenset({S.SMOOTH, S.LINEAR, S.MINMAX, S.OBJECTIVE})
+
     def __post_init__(self) -> None:
         self.signals = _check_names(_strs(self.signals), "PeakAmplitude.signals")
         if not self.signals:
@@ -889,14 +871,6 @@ class PeakAmplitude(Block):
     def targets(self) -> tuple[str, ...]:
         """The signals of the min-max (structure term ``min-max``)."""
         return tuple(self.signals)
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return tuple(self.signals)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return frozenset({S.SMOOTH, S.LINEAR, S.MINMAX, S.OBJECTIVE})
 
     def objective_value(self, signals: dict[str, np.ndarray]) -> float:
         """The peak ``max |x|`` over every channel of the targets, recomputed from the samples."""
@@ -946,6 +920,8 @@ class LpCrestFactor(Block):
     name: str = "objective"
     root: bool = True
 
+    _reads, _structure = "signals", frozenset({S.SMOOTH, S.OBJECTIVE})
+
     def __post_init__(self) -> None:
         self.signals = _check_names(_strs(self.signals), "LpCrestFactor.signals")
         if not self.signals:
@@ -958,14 +934,6 @@ class LpCrestFactor(Block):
         if not isinstance(self.root, bool):
             raise InputError(f"LpCrestFactor.root must be True or False, got {self.root!r}")
         check_name(self.name, "LpCrestFactor.name")
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return tuple(self.signals)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return frozenset({S.SMOOTH, S.OBJECTIVE})
 
     def build(self, ctx: Context) -> None:
         total = 0.0
@@ -1022,6 +990,8 @@ class AmplitudeLimit(Block):
     upper: float | Sequence[float] | None = None
     name: str = ""
 
+    _reads, _structure = "signal", _LIMIT
+
     def __post_init__(self) -> None:
         check_name(self.signal, "AmplitudeLimit.signal")
         if self.max_abs is None and self.lower is None and self.upper is None:
@@ -1035,14 +1005,6 @@ class AmplitudeLimit(Block):
         if not self.name:
             self.name = f"limit_abs_{self.signal}"
         check_name(self.name, "AmplitudeLimit.name")
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return (self.signal,)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return _LIMIT
 
     def bounds(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         lo = np.full(n, -np.inf)
@@ -1086,20 +1048,14 @@ class MoveLimit(Block):
     max_move: float | Sequence[float] = field(default=1.0)
     name: str = ""
 
+    _reads, _structure = "signal", _LIMIT
+
     def __post_init__(self) -> None:
         check_name(self.signal, "MoveLimit.signal")
         _finite_values(self.max_move, "MoveLimit.max_move", nonnegative=True)
         if not self.name:
             self.name = f"limit_move_{self.signal}"
         check_name(self.name, "MoveLimit.name")
-
-    @property
-    def reads(self) -> tuple[str, ...]:
-        return (self.signal,)
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return _LIMIT
 
     def build(self, ctx: Context) -> None:
         x = ctx.signal(self.signal)

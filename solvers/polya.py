@@ -64,6 +64,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from crident.signals.layout import Layout
+from crident.signals.metrics import crest_factors  # the one crest factor (nan without power)
 
 __all__ = ["PolyaResult", "polya_min_cf", "p_schedule", "chirp_phases", "channel_components"]
 
@@ -120,20 +121,6 @@ class PolyaResult:
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def crest_factors(signals: np.ndarray) -> np.ndarray:
-    """Exact crest factor ``max|u_c| / rms(u_c)`` of every column of ``signals`` (shape ``(N, m)``).
-
-    Columns without power give ``nan``.
-    """
-    u = np.asarray(signals, dtype=float)
-    if u.ndim == 1:
-        u = u[:, None]
-    rms = np.sqrt(np.mean(u * u, axis=0))
-    peak = np.max(np.abs(u), axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(rms > 0, peak / np.where(rms > 0, rms, 1.0), np.nan)
-
-
 def p_schedule(
     schedule: str | Sequence[float] = "guillaume", p0: float = 4.0, p_max: float = 1024.0
 ) -> np.ndarray:

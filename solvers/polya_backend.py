@@ -31,16 +31,11 @@ from crident.signals.layout import Layout
 
 
 def _cf_targets(formulation: Formulation, signals: dict[str, np.ndarray]) -> np.ndarray:
+    """The crest factor of every channel the objective targets (the block's own recomputation)."""
     obj = formulation.objective
-    assert isinstance(obj, CrestFactor)
-    cfs = []
-    for s in obj.signals:
-        x = signals[s]
-        sel = range(x.shape[1]) if obj.channels is None or s not in obj.channels else obj.channels[s]
-        for c in sel:
-            col = x[:, c]
-            cfs.append(float(np.max(np.abs(col)) / np.sqrt(np.mean(col * col))))
-    return np.asarray(cfs)
+    if not isinstance(obj, CrestFactor):
+        raise InputError(f"the polya backends need a CrestFactor objective, got {type(obj).__name__}")
+    return obj.crest_factors(signals)
 
 
 def _minmax_objective(formulation: Formulation) -> Any:

@@ -17,11 +17,12 @@ from crident.signals.guidelines import (
     shifted_design,
     zippered_design,
 )
-from crident.signals.layout import ROLES, Layout, Line, frequency_grid
+from crident.signals.layout import ROLES, Layout, Line, frequency_grid, line_spectrum, synthesize_lines
 from crident.signals.layouts import LAYOUTS, custom, flat, from_lines, modified_zippered, notch, shifted, zippered
 from crident.signals.metrics import (
     autocorrelation,
     crest_factor,
+    crest_factors,
     cross_power_spectrum,
     crosscorrelation,
     friendliness_index,
@@ -54,6 +55,7 @@ __all__ = [
     "autocorrelation",
     "bandwidth",
     "crest_factor",
+    "crest_factors",
     "cross_power_spectrum",
     "crosscorrelation",
     "custom",
@@ -63,6 +65,7 @@ __all__ = [
     "frequency_grid",
     "friendliness_index",
     "gamma_range",
+    "line_spectrum",
     "low_gain_direction",
     "max_move",
     "modified_zippered",
@@ -83,6 +86,7 @@ __all__ = [
     "signal_metrics",
     "snr_db",
     "synthesize",
+    "synthesize_lines",
     "zero_phases",
     "zippered",
     "zippered_design",

@@ -70,6 +70,81 @@ def frequency_grid(Ns: int, T: float) -> np.ndarray:
     return 2.0 * np.pi * np.arange(Ns // 2 + 1) / (Ns * T)
 
 
+def _line_args(indices: Any, Ns: Any, coef: Any) -> tuple[np.ndarray, int, np.ndarray]:
+    """Checked ``(indices, Ns, coef)`` of :func:`line_spectrum` (an :class:`~crident.errors.InputError` names
+    the argument and the rule)."""
+    Ns = require_int("Ns", Ns, 1, what="samples per period")
+    try:
+        raw = np.asarray(indices, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"indices must be a 1-D array of integer harmonic numbers, got {indices!r}") from exc
+    if raw.ndim != 1 or not np.all(np.isfinite(raw)) or np.any(np.mod(raw, 1) != 0):
+        raise InputError(f"indices must be a 1-D array of integer harmonic numbers, got {indices!r}")
+    idx = raw.astype(int)
+    if np.any((idx < 1) | (2 * idx > Ns)):
+        raise InputError(f"indices must lie on 1 <= i <= Ns/2 = {Ns / 2:g} (above zero frequency, at most "
+                         f"Nyquist), got {idx[(idx < 1) | (2 * idx > Ns)][:5].tolist()}")
+    c = np.asarray(coef, dtype=complex)
+    if c.ndim != 2 or c.shape[0] != idx.size:
+        raise InputError(f"coef must have shape (n_lines={idx.size}, channels), got {c.shape}")
+    return idx, Ns, c
+
+
+def line_spectrum(indices: Any, Ns: int, coef: Any) -> np.ndarray:
+    """One-sided DFT (``numpy.fft.rfft`` conventions) of ``x_c(k) = Re sum_l coef_lc exp(j 2 pi i_l k / Ns)``.
+
+    The single implementation of the line synthesis: :meth:`Layout.spectrum`, :func:`synthesize_lines` and
+    the numpy realisation of :mod:`crident.formulations.algebra` all come here.
+
+    Parameters
+    ----------
+    indices : array_like of int, shape (n,)
+        Harmonic index of every line, ``1 <= i_l <= Ns/2`` (lines may share an index; a line on the
+        Nyquist bin ``Ns/2`` contributes ``Re coef cos(pi k)``).
+    Ns : int
+        Samples per period.
+    coef : array_like of complex, shape (n, m)
+        Complex amplitude of every line on every channel (signal units): a cosine ``A cos(w_i k T + p)``
+        has ``coef = A e^{jp}``.
+
+    Returns
+    -------
+    numpy.ndarray of complex, shape (Ns//2 + 1, m)
+        ``Ns coef / 2`` summed on bin ``i_l`` (``Ns Re coef`` on the Nyquist bin).
+    """
+    idx, Ns, c = _line_args(indices, Ns, coef)
+    X = np.zeros((Ns // 2 + 1, c.shape[1]), dtype=complex)
+    nyq = 2 * idx == Ns
+    np.add.at(X, idx, Ns * np.where(nyq, 1.0, 0.5)[:, None] * c)
+    if np.any(nyq):
+        X[Ns // 2] = X[Ns // 2].real
+    return X
+
+
+def synthesize_lines(indices: Any, Ns: int, coef: Any) -> np.ndarray:
+    """``x_c(k) = Re sum_l coef_lc exp(j 2 pi i_l k / Ns)`` for ``k = 0 .. Ns-1``, by one inverse FFT.
+
+    Parameters
+    ----------
+    indices, Ns, coef
+        As in :func:`line_spectrum`.
+
+    Returns
+    -------
+    numpy.ndarray, shape (Ns, m)
+        Equal (to rounding) to the direct sum of cosines, a Nyquist line included; ``O(Ns log Ns)`` time,
+        no synthesis matrix.
+    """
+    return np.fft.irfft(line_spectrum(indices, Ns, coef), n=int(Ns), axis=0)
+
+
+def line_basis(indices: Any, Ns: int) -> np.ndarray:
+    """``E[k, l] = exp(j 2 pi i_l k / Ns)``, shape ``(Ns, n)``: the synthesis basis of the lines, so that
+    :func:`synthesize_lines` is ``Re(E @ coef)`` (the matrix form the symbolic realisations use)."""
+    k = np.arange(Ns)
+    return np.exp(1j * 2.0 * np.pi * np.outer(k, np.asarray(indices, dtype=float)) / Ns)
+
+
 def _check_Ns(Ns: Any) -> int:
     Ns = require_int("Ns", Ns, 2, what="samples per period")
     check_Ns_limit("Ns", Ns)
@@ -307,15 +382,7 @@ class Layout:
         A cosine ``A cos(w_i k T + p)`` has ``rfft`` coefficient ``Ns A e^{jp} / 2`` on bin ``i``
         (``Ns A cos p`` on the Nyquist bin).
         """
-        p = self._phases(phases)
-        C = self.coefficient_matrix(scales) * np.exp(1j * p)[:, None]
-        X = np.zeros((self.Ns // 2 + 1, self.channels), dtype=complex)
-        half = np.where(2 * self.indices == self.Ns, 1.0, 0.5)
-        np.add.at(X, self.indices, self.Ns * half[:, None] * C)
-        nyq_rows = 2 * self.indices == self.Ns
-        if np.any(nyq_rows):
-            X[self.Ns // 2] = X[self.Ns // 2].real
-        return X
+        return line_spectrum(self.indices, self.Ns, self._line_coef(phases, scales))
 
     def synthesize(self, phases: np.ndarray | None = None, scales: np.ndarray | None = None) -> np.ndarray:
         """One period of the time signals, exact, shape ``(Ns, m)``.
@@ -333,7 +400,13 @@ class Layout:
         """
         check_budget(f"synthesizing a layout of Ns = {self.Ns} samples x {self.channels} channels",
                      estimate_bytes(self.Ns, self.channels, work_rows=4 * self.channels))
-        return np.fft.irfft(self.spectrum(phases, scales), n=self.Ns, axis=0)
+        return synthesize_lines(self.indices, self.Ns, self._line_coef(phases, scales))
+
+    def _line_coef(self, phases: np.ndarray | None, scales: np.ndarray | None) -> np.ndarray:
+        """``a_l A_lc exp(j (theta_lc + phi_l))``, shape ``(n_lines, m)``: the coefficients of
+        :func:`line_spectrum`."""
+        p = self._phases(phases)
+        return self.coefficient_matrix(scales) * np.exp(1j * p)[:, None]
 
     def time(self) -> np.ndarray:
         """Sample times ``k T`` in minutes, ``k = 0 .. Ns-1``."""

@@ -54,13 +54,41 @@ def _out(v: np.ndarray, one: bool) -> float | np.ndarray:
     return float(v[0]) if one else v
 
 
-def crest_factor(x: Any) -> float | np.ndarray:
-    """Crest factor ``max|x| / rms(x)`` per channel (2.110).
+def crest_factors(x: Any) -> np.ndarray:
+    """Crest factor ``max|x_c| / rms(x_c)`` of every column (2.110): the one crest-factor computation.
+
+    Every crest factor of the package is this function: :func:`crest_factor` (checked input), the
+    :class:`~crident.formulations.blocks.CrestFactor` objective recomputed from samples, the Pólya
+    driver and backend.  The zero-power rule: a column with ``rms = 0`` (all zeros) has no crest factor
+    and gives ``nan``; a column holding a NaN gives ``nan`` too.  No other check is made, so that it
+    can be applied to any iterate of a solver.
 
     Parameters
     ----------
     x : array_like, shape (N,) or (N, m)
-        One period.
+        One period (signal units; the result is dimensionless).
+
+    Returns
+    -------
+    numpy.ndarray of shape (m,)
+        ``>= 1`` where defined (shape ``(1,)`` for a 1-D input).
+    """
+    u = np.asarray(x, dtype=float)
+    if u.ndim == 1:
+        u = u[:, None]
+    rms = np.sqrt(np.mean(u * u, axis=0))
+    peak = np.max(np.abs(u), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(rms > 0, peak / np.where(rms > 0, rms, 1.0), np.nan)
+
+
+def crest_factor(x: Any) -> float | np.ndarray:
+    """Crest factor ``max|x| / rms(x)`` per channel (2.110), of a checked signal (:func:`crest_factors`).
+
+    Parameters
+    ----------
+    x : array_like, shape (N,) or (N, m)
+        One period, finite, at least 2 samples.
 
     Returns
     -------
@@ -68,10 +96,7 @@ def crest_factor(x: Any) -> float | np.ndarray:
         Dimensionless, >= 1; ``nan`` for an all-zero channel.
     """
     a, one = _as2d(x)
-    rms = np.sqrt(np.mean(a**2, axis=0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cf = np.where(rms > 0, np.max(np.abs(a), axis=0) / np.where(rms > 0, rms, 1.0), np.nan)
-    return _out(cf, one)
+    return _out(crest_factors(a), one)
 
 
 def pips(x: Any) -> float | np.ndarray:
