@@ -17,8 +17,9 @@ The contract: the backend hooks (:meth:`Ops.declare_variable`, :meth:`Ops.begin_
 :meth:`Ops.declare_constraint`, :meth:`Ops.const`) and every function a block may use beyond ``+ - *``
 (``cos``, ``exp``, ``matmul``, ``rmatmul``, ``mul``, ``synthesize`` ...) are methods of :class:`Ops`,
 implemented by every realisation.  Where the numpy realisation takes a fast path (the FFT synthesis of
-per-line signals) it is the numpy implementation of the same method, tested to agree with the symbolic
-one (``tests/test_algebra.py``).  A block that sticks to these works with every backend.
+per-line signals, :func:`crident.signals.layout.synthesize_lines`, the signal layer's one line synthesis)
+it is the numpy implementation of the same method, tested to agree with the symbolic one
+(``tests/test_algebra.py``).  A block that sticks to these works with every backend.
 
 Per-line coefficient form
 -------------------------
@@ -189,6 +190,26 @@ class SignalInfo:
     lines: LineForm | None = None
 
 
+ELEMENTWISE = ("cos", "sin", "sqrt", "exp", "tanh")
+"""The elementwise functions of :class:`Ops`; a realisation maps each name to its function in ``_functions``."""
+
+
+def _elementwise(fname: str) -> Callable[[Ops, Any], Any]:
+    """The :class:`Ops` method ``fname``: the realisation's function of that name applied to ``x``."""
+
+    def op(self: Ops, x: Any) -> Any:
+        try:
+            f = self._functions[fname]
+        except KeyError:  # pragma: no cover - interface
+            raise NotImplementedError(f"{type(self).__name__} does not realise {fname}") from None
+        return f(x)
+
+    op.__name__ = fname
+    op.__qualname__ = f"Ops.{fname}"
+    op.__doc__ = f"Elementwise ``{fname}`` of an expression (same shape)."
+    return op
+
+
 class Ops:
     """Operations a block may use beyond arithmetic, and the backend hooks; realised per backend.
 
@@ -216,21 +237,13 @@ class Ops:
         """A constant in the realisation's own type (CasADi ``DM``; float arrays otherwise)."""
         return np.asarray(a, dtype=float)
 
-    # ---- elementwise functions
-    def cos(self, x: Any) -> Any:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def sin(self, x: Any) -> Any:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def sqrt(self, x: Any) -> Any:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def exp(self, x: Any) -> Any:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def tanh(self, x: Any) -> Any:  # pragma: no cover - interface
-        raise NotImplementedError
+    # ---- elementwise functions (:data:`ELEMENTWISE`, from the realisation's ``_functions``)
+    _functions: dict[str, Callable[[Any], Any]] = {}
+    cos = _elementwise("cos")
+    sin = _elementwise("sin")
+    sqrt = _elementwise("sqrt")
+    exp = _elementwise("exp")
+    tanh = _elementwise("tanh")
 
     def mul(self, x: Any, y: Any) -> Any:
         """Elementwise product of two expressions of the same shape (e.g. two signals)."""
@@ -336,10 +349,27 @@ def _dense_or_sparse(M: Any) -> Any:
     return M.toarray() if sp.issparse(M) else np.asarray(M, dtype=float)
 
 
-class NumpyOps(Ops):
+class _ArrayOps(Ops):
+    """Shapes of the realisations on ``numpy`` arrays of entries of type ``dtype`` (numbers or Pyomo
+    expressions)."""
+
+    dtype: type = float
+
+    def hstack(self, cols: Sequence[Any]) -> Any:
+        return np.hstack([np.asarray(c, dtype=self.dtype).reshape(np.shape(c)[0], -1) for c in cols])
+
+    def vstack(self, rows: Sequence[Any]) -> Any:
+        return np.vstack([np.asarray(r, dtype=self.dtype) for r in rows])
+
+    def flatten(self, x: Any) -> Any:
+        return np.asarray(x, dtype=self.dtype).reshape(-1)
+
+
+class NumpyOps(_ArrayOps):
     """Realisation on ``numpy`` arrays (evaluation and verification)."""
 
     name = "numpy"
+    _functions = {f: getattr(np, f) for f in ELEMENTWISE}
 
     def declare_variable(self, ctx: Context, spec: VariableSpec) -> Any:
         """Value of the variable from ``ctx.values``, else from its initialiser (stored back)."""
@@ -365,32 +395,8 @@ class NumpyOps(Ops):
                 ctx.values[spec.name] = v
         return v.reshape(-1, 1)
 
-    def cos(self, x: Any) -> Any:
-        return np.cos(x)
-
-    def sin(self, x: Any) -> Any:
-        return np.sin(x)
-
-    def sqrt(self, x: Any) -> Any:
-        return np.sqrt(x)
-
-    def exp(self, x: Any) -> Any:
-        return np.exp(x)
-
-    def tanh(self, x: Any) -> Any:
-        return np.tanh(x)
-
-    def hstack(self, cols: Sequence[Any]) -> Any:
-        return np.hstack([np.asarray(c, dtype=float).reshape(np.shape(c)[0], -1) for c in cols])
-
-    def vstack(self, rows: Sequence[Any]) -> Any:
-        return np.vstack([np.asarray(r, dtype=float) for r in rows])
-
     def sum_rows(self, x: Any) -> Any:
         return np.sum(x, axis=0, keepdims=True)
-
-    def flatten(self, x: Any) -> Any:
-        return np.asarray(x, dtype=float).reshape(-1)
 
     def synthesize(self, form: LineForm) -> Any:
         """By one inverse FFT: ``O(Ns log Ns)`` time and ``O(Ns m)`` memory (no synthesis matrix)."""
@@ -416,6 +422,7 @@ class CasadiOps(Ops):
             raise InputError(f"CasadiOps symbolic must be 'MX' or 'SX', got {symbolic!r}")
         self.ca = ca
         self.sym = getattr(ca, symbolic)
+        self._functions = {f: getattr(ca, f) for f in ELEMENTWISE}
 
     def declare_variable(self, ctx: Context, spec: VariableSpec) -> Any:
         """A symbol named after the variable's full (dotted) name."""
@@ -423,21 +430,6 @@ class CasadiOps(Ops):
 
     def const(self, a: Any) -> Any:
         return self.ca.DM(np.asarray(a, dtype=float))
-
-    def cos(self, x: Any) -> Any:
-        return self.ca.cos(x)
-
-    def sin(self, x: Any) -> Any:
-        return self.ca.sin(x)
-
-    def sqrt(self, x: Any) -> Any:
-        return self.ca.sqrt(x)
-
-    def exp(self, x: Any) -> Any:
-        return self.ca.exp(x)
-
-    def tanh(self, x: Any) -> Any:
-        return self.ca.tanh(x)
 
     def hstack(self, cols: Sequence[Any]) -> Any:
         return self.ca.horzcat(*cols)
@@ -475,7 +467,7 @@ class CasadiOps(Ops):
         return self.ca.mtimes(x, self._dm(M))
 
 
-class PyomoOps(Ops):
+class PyomoOps(_ArrayOps):
     """Realisation on ``numpy`` object arrays of Pyomo expressions, one nested Pyomo ``Block`` per block.
 
     The build's ``backend`` dict holds the ``ConcreteModel`` under ``"model"``; the blocks created are
@@ -483,16 +475,13 @@ class PyomoOps(Ops):
     """
 
     name = "pyomo"
+    dtype = object
 
     def __init__(self) -> None:
         import pyomo.environ as pyo
 
         self.pyo = pyo
-        self._cos = np.frompyfunc(pyo.cos, 1, 1)
-        self._sin = np.frompyfunc(pyo.sin, 1, 1)
-        self._sqrt = np.frompyfunc(pyo.sqrt, 1, 1)
-        self._exp = np.frompyfunc(pyo.exp, 1, 1)
-        self._tanh = np.frompyfunc(pyo.tanh, 1, 1)
+        self._functions = {f: np.frompyfunc(getattr(pyo, f), 1, 1) for f in ELEMENTWISE}
 
     def begin_block(self, ctx: Context, name: str) -> None:
         """Create the Pyomo ``Block`` of ``name``; ``a.b`` is the sub-``Block`` ``b`` of block ``a``."""
@@ -537,33 +526,9 @@ class PyomoOps(Ops):
             con = pyo.Constraint(range(spec.size), rule=lambda m, i: lhs[i] == float(b[i]))
         owner.add_component(self._local(spec.name, spec.block), con)
 
-    def cos(self, x: Any) -> Any:
-        return self._cos(x)
-
-    def sin(self, x: Any) -> Any:
-        return self._sin(x)
-
-    def sqrt(self, x: Any) -> Any:
-        return self._sqrt(x)
-
-    def exp(self, x: Any) -> Any:
-        return self._exp(x)
-
-    def tanh(self, x: Any) -> Any:
-        return self._tanh(x)
-
-    def hstack(self, cols: Sequence[Any]) -> Any:
-        return np.hstack([np.asarray(c, dtype=object).reshape(np.shape(c)[0], -1) for c in cols])
-
-    def vstack(self, rows: Sequence[Any]) -> Any:
-        return np.vstack([np.asarray(r, dtype=object) for r in rows])
-
     def sum_rows(self, x: Any) -> Any:
         x = np.asarray(x, dtype=object)
         return np.array([[self.pyo.quicksum(x[:, j].tolist()) for j in range(x.shape[1])]], dtype=object)
-
-    def flatten(self, x: Any) -> Any:
-        return np.asarray(x, dtype=object).reshape(-1)
 
     def matmul(self, M: np.ndarray | sp.spmatrix, x: Any) -> Any:
         x = np.asarray(x, dtype=object)
@@ -613,14 +578,30 @@ class VariableVector:
         return int(self.lbx.size)
 
     def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        x = np.zeros(self.size)
-        for name, a, n in self.layout:
-            x[a : a + n] = np.asarray(values[name], dtype=float).reshape(-1)
-        return x
+        """The flat vector of values by name (:func:`pack_values`)."""
+        return pack_values(self.layout, self.size, values)
 
     def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        x = np.asarray(x, dtype=float).reshape(-1)
-        return {name: x[a : a + n].copy() for name, a, n in self.layout}
+        """Values by name of the flat vector ``x`` (:func:`unpack_values`)."""
+        return unpack_values(self.layout, x)
+
+
+def pack_values(layout: Sequence[tuple[str, int, int]], size: int, values: dict[str, np.ndarray]) -> np.ndarray:
+    """The flat decision vector of ``size`` entries holding ``values[name]`` at ``layout``'s ``(name,
+    start, length)`` places (zeros elsewhere); shared by :class:`VariableVector` and the conic data."""
+    x = np.zeros(size)
+    for name, a, n in layout:
+        x[a : a + n] = np.asarray(values[name], dtype=float).reshape(-1)
+    return x
+
+
+def unpack_values(layout: Sequence[tuple[str, int, int]], x: Any, size: int | None = None) -> dict[str, np.ndarray]:
+    """Inverse of :func:`pack_values`: copies of the slices of the flat vector ``x`` by name.  With ``size``
+    given, an ``x`` of another length is refused (an :class:`~crident.errors.InputError`)."""
+    x = np.asarray(x, dtype=float).reshape(-1)
+    if size is not None and x.size != size:
+        raise InputError(f"x must have {size} entries (the variables of the model), got {x.size}")
+    return {name: x[a : a + n].copy() for name, a, n in layout}
 
 
 def constraint_bounds(ctx: Context) -> tuple[np.ndarray, np.ndarray]:

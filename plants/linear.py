@@ -393,7 +393,8 @@ class LinearPlant:
         Ns : int
             Period length in samples, ``>= 1``.
         T : float
-            Sampling time in minutes, ``> 0``.
+            Sampling time in minutes, ``> 0``; with ``Ns`` it places bin ``k`` at ``w_k = 2 pi k / (Ns T)``
+            (the hold of the input over each sample is part of the response).
 
         Returns
         -------

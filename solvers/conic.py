@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from crident.formulations import structure as S
-from crident.formulations.algebra import CasadiOps
+from crident.formulations.algebra import CasadiOps, pack_values, unpack_values
 from crident.formulations.core import Formulation
 
 from crident.errors import InputError
@@ -167,17 +167,11 @@ class ConicData:
 
     def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
         """The flat vector ``x`` of values by name."""
-        x = np.zeros(self.n)
-        for name, a, k in self.layout:
-            x[a : a + k] = np.asarray(values[name], dtype=float).reshape(-1)
-        return x
+        return pack_values(self.layout, self.n, values)
 
     def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        """Values by variable name of the flat vector ``x`` (shape ``(n,)``)."""
-        x = np.asarray(x, dtype=float).reshape(-1)
-        if x.size != self.n:
-            raise InputError(f"x must have {self.n} entries (the variables of the model), got {x.size}")
-        return {name: x[a : a + k].copy() for name, a, k in self.layout}
+        """Values by variable name of the flat vector ``x`` (shape ``(n,)``, refused otherwise)."""
+        return unpack_values(self.layout, x, self.n)
 
 
 def svec_matrix(d: int) -> sp.csr_matrix:

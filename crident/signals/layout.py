@@ -162,6 +162,9 @@ def _check_T(T: Any) -> float:
 class Line:
     """One harmonic line of a layout.
 
+    A line sits on one harmonic of the grid and has one phase, shared by every channel it drives; its
+    per-channel part (``amplitude``, ``offset``) is fixed (see the module docstring).
+
     Parameters
     ----------
     index : int

@@ -102,6 +102,9 @@ def _is_number(v: Any) -> bool:
 class Key:
     """The schema of one key of a spec table.
 
+    :meth:`check` returns the value of the key checked against its type, ``choices`` and ``minimum``
+    (an :class:`~crident.errors.InputError` that names the key otherwise).
+
     Parameters
     ----------
     type : str
