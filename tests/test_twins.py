@@ -13,19 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from crident.formulations import algebra, blocks
+from crident.formulations import algebra
+from crident.formulations import blocks as B
 from crident.formulations.algebra import NumpyOps, VariableVector, pack_values, unpack_values
-from crident.formulations.blocks import (
-    AmplitudeLimit,
-    CrestFactor,
-    Gain,
-    LinearSteadyState,
-    LpCrestFactor,
-    MoveLimit,
-    Multisine,
-    PeakAmplitude,
-    Recursion,
-)
 from crident.formulations.core import Formulation
 from crident.plants import model0
 from crident.solvers import polya, polya_backend
@@ -86,11 +76,11 @@ def test_layout_synthesis_is_the_direct_sum_of_its_lines() -> None:
 def test_formulations_synthesise_through_the_signal_layer() -> None:
     # one implementation: the formulations' names are the signal layer's functions
     assert algebra.synthesize_lines is synthesize_lines
-    assert blocks.synthesize_lines is synthesize_lines
+    assert B.synthesize_lines is synthesize_lines
     # and a Multisine evaluated by the numpy realisation is the layout's own synthesis
     L = custom_layout()
     phases = np.random.default_rng(2).uniform(0, 2 * np.pi, L.n_lines)
-    f = Formulation(signal=Multisine(L, phases=phases), objective=CrestFactor(("u",)))
+    f = Formulation(signal=B.Multisine(L, phases=phases), objective=B.CrestFactor(("u",)))
     ev = f.evaluate({"u.phase": phases, "objective.t": np.array([3.0])})
     np.testing.assert_allclose(ev.signals["u"], L.synthesize(phases), rtol=0, atol=1e-13)
     np.testing.assert_allclose(NumpyOps().synthesize(f.signal._form.with_w(np.concatenate(
@@ -142,27 +132,27 @@ def test_every_crest_factor_is_the_one_function() -> None:
     assert polya.crest_factors is metrics.crest_factors
     np.testing.assert_allclose(polya.crest_factors(X), want, rtol=1e-14)
     # the block: targets in signal order, a channel selection, the same nan for the zero channel
-    obj = CrestFactor(("u", "y"), channels={"y": [4, 0]})
+    obj = B.CrestFactor(("u", "y"), channels={"y": [4, 0]})
     sig = {"u": X[:, :3], "y": X}
     np.testing.assert_allclose(obj.crest_factors(sig), [*want[:3], want[4], want[0]], rtol=1e-14)
     assert np.isnan(obj.objective_value(sig))  # an undefined crest factor is not hidden
-    both = CrestFactor(("u", "y"))
+    both = B.CrestFactor(("u", "y"))
     assert both.objective_value({"u": X[:, :3], "y": X[:, [3, 1]]}) == pytest.approx(np.sqrt(64.0), rel=1e-14)
-    assert CrestFactor(("u", "y"), aggregate="sum").objective_value({"u": X[:, :2], "y": X[:, [3]]}) == (
+    assert B.CrestFactor(("u", "y"), aggregate="sum").objective_value({"u": X[:, :2], "y": X[:, [3]]}) == (
         pytest.approx(np.sqrt(2.0) + 1.0 + 1.5 / np.sqrt(0.75), rel=1e-14))
     # the Pólya backend reads the formulation's objective block
     L = Layout(Ns=64, T=1.0, channels=1, lines=(Line(3, "primary", (0,), (2.5,), (0.0,)),))
-    f = Formulation(signal=Multisine(L), objective=obj)
+    f = Formulation(signal=B.Multisine(L), objective=obj)
     np.testing.assert_allclose(polya_backend._cf_targets(f, sig), obj.crest_factors(sig), rtol=0, atol=0)
     with pytest.raises(InputError, match="CrestFactor objective"):
-        polya_backend._cf_targets(Formulation(signal=Multisine(L), objective=PeakAmplitude(("u",))), sig)
+        polya_backend._cf_targets(Formulation(signal=B.Multisine(L), objective=B.PeakAmplitude(("u",))), sig)
 
 
 def test_crest_factor_start_of_a_zero_channel_is_the_bound() -> None:
     """With a target channel of zero power the epigraph variable starts at its bound 1 (not nan)."""
     L = Layout(Ns=32, T=1.0, channels=2, lines=(Line(1, "primary", (0,), (1.0,), (0.0,)),
                                                  Line(2, "snow", (1,), (1.0,), (0.0,), bounds=(0.0, 1.0))))
-    f = Formulation(signal=Multisine(L, free="phases+snow"), objective=CrestFactor(("u",), aggregate="sum"))
+    f = Formulation(signal=B.Multisine(L, free="phases+snow"), objective=B.CrestFactor(("u",), aggregate="sum"))
     ctx = f.build(NumpyOps(), values={"u.phase": np.zeros(2), "u.scale": np.zeros(1)}, rng=np.random.default_rng(0))
     t0 = np.asarray(ctx.var_expr["objective.t"]).reshape(-1)
     np.testing.assert_allclose(t0, [np.sqrt(2.0), 1.0], rtol=1e-14)
@@ -171,21 +161,21 @@ def test_crest_factor_start_of_a_zero_channel_is_the_bound() -> None:
 # ------------------------------------------------------------------------------------- ports
 def test_ports_declared_as_class_attributes() -> None:
     P = model0()
-    lss = LinearSteadyState(P, input="v", name="z")
+    lss = B.LinearSteadyState(P, input="v", name="z")
     assert (lss.reads, lss.publishes) == (("v",), ("z",))
     assert lss.structure == frozenset({"smooth", "linear", "predictor", "line-coefficients"})
-    g = Gain(np.eye(2), input="a", name="b")
+    g = B.Gain(np.eye(2), input="a", name="b")
     assert (g.reads, g.publishes, g.structure) == (("a",), ("b",), lss.structure)
-    r = Recursion(lambda ops, y, u: u[0], outputs=1, input="q", name="w")
+    r = B.Recursion(lambda ops, y, u: u[0], outputs=1, input="q", name="w")
     assert (r.reads, r.publishes, r.structure) == (("q",), ("w",), frozenset({"smooth", "predictor"}))
-    cf = CrestFactor(("u", "y"))
+    cf = B.CrestFactor(("u", "y"))
     assert (cf.reads, cf.publishes) == (("u", "y"), ())
     assert cf.structure == frozenset({"smooth", "min-max", "crest-factor", "objective"})
-    assert PeakAmplitude(("y",)).reads == ("y",) and "linear" in PeakAmplitude().structure
-    assert LpCrestFactor(("u", "e")).reads == ("u", "e")
-    for lim in (AmplitudeLimit("x", max_abs=1.0), MoveLimit("x", 0.5)):
+    assert B.PeakAmplitude(("y",)).reads == ("y",) and "linear" in B.PeakAmplitude().structure
+    assert B.LpCrestFactor(("u", "e")).reads == ("u", "e")
+    for lim in (B.AmplitudeLimit("x", max_abs=1.0), B.MoveLimit("x", 0.5)):
         assert (lim.reads, lim.publishes, lim.structure) == (("x",), (), frozenset({"smooth", "linear", "limits"}))
-    ms = Multisine(custom_layout(), name="r")
+    ms = B.Multisine(custom_layout(), name="r")
     assert (ms.reads, ms.publishes) == ((), ("r",))
 
 
