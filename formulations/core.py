@@ -136,9 +136,6 @@ class Formulation:
     ----------
     signal, outputs, objective, limits, extra
         Views of the set by role (lists may be extended; the model is always their union).
-    _cache : dict
-        Owned by the solvers (compiled problems, keyed by :meth:`fingerprint`); the formulation itself
-        never reads it.
 
     Notes
     -----
@@ -193,7 +190,6 @@ class Formulation:
         if dup:
             raise InputError(f"block names must be unique; repeated: {dup} (give the blocks distinct name=...)")
         self.blocks  # noqa: B018 - a cycle of reads is reported at construction
-        self._cache: dict[Any, Any] = {}
         self._memo: tuple[str, dict[str, VariableSpec], frozenset[str]] | None = None
 
     def _parts(self) -> list[Block]:

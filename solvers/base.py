@@ -21,6 +21,7 @@ strategies (relaxed-then-constrained, continuation on the limits, reweighting) a
 from __future__ import annotations
 
 import importlib.util
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,11 +29,16 @@ from typing import Any
 import numpy as np
 from crident.formulations.core import Evaluation, Formulation
 
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
 
 
 class SolverError(InputError):
     """A backend was asked for a model it does not accept, or an unknown backend was named."""
+
+
+class SolveWarning(UserWarning):
+    """:func:`solve` returned a :class:`Result` that is not :attr:`~Result.ok` (the backend did not
+    converge, or the design does not verify); the message names the status and the largest residual."""
 
 
 @dataclass
@@ -99,6 +105,19 @@ STATUSES = ("optimal", "acceptable", "infeasible", "max_iter", "failed")
 """Normalised statuses: solved to tolerance; solved to a looser 'acceptable' level; the backend proved
 or detected infeasibility; iteration/time limit; any other failure."""
 
+OK_STATUSES = ("optimal", "acceptable")
+"""The statuses of a converged solve (see :attr:`Result.ok`)."""
+
+
+def _nan_max(values: Any) -> float:
+    out = 0.0
+    for v in values:
+        v = float(v)
+        if v != v:
+            return float("nan")
+        out = max(out, v)
+    return out
+
 
 @dataclass
 class Result:
@@ -113,19 +132,25 @@ class Result:
     objective : float
         Objective of the best start, recomputed with numpy from the returned variables.
     signals : dict of str to numpy.ndarray
-        One period of every signal of the model, arrays ``(Ns, channels)`` (``"u"``, ``"y"``, ...).
+        One period of every signal of the model, arrays ``(Ns, channels)`` (``"u"``, ``"y"``, ...),
+        recomputed from the independent variables (for a plant: its periodic response to the exported
+        ``u``, even when the solver stopped at an iterate whose lifted samples disagree with it).
     channel_names : dict of str to list of str
         Channel names per signal (``u1``, ``u2``, ...).
     metrics : dict of str to dict
         Per channel (``"u1"``, ``"y2"``...): CF, PIPS, max_dx (periodic), max, min.
     residuals : dict of str to float
-        Largest violation of every constraint family and variable bound (0 when it holds).
+        Largest violation of every constraint family and variable bound (0 when it holds), at the
+        exported point: the independent variables as the solver returned them, every lifted variable
+        (lifted signal samples) recomputed from its definition (:meth:`Formulation.recompute`).
     feasible : bool
-        True when every residual is at most ``tol``.
+        True when every residual is at most ``tol``: the constraints hold at the exported design,
+        whatever the backend said about convergence.  See :attr:`ok`, which also asks for a converged
+        status; ``feasible`` alone is also True for a start the backend left unchanged.
     tol : float
         Feasibility tolerance used for ``feasible``.
     values : dict of str to numpy.ndarray
-        The decision variables by name (``"u.phase"``, ``"objective.t"`` ...).
+        The decision variables by name (``"u.phase"``, ``"objective.t"`` ...), lifted ones recomputed.
     iterations : int
         Iterations of the best start.
     solve_seconds : float
@@ -149,6 +174,15 @@ class Result:
     alternatives : list of tuple (float, dict)
         ``(objective, values)`` of the best starts in rank order (feasible first, by objective), when
         the multistart was asked to keep them (``keep > 0``), else empty.
+    solver_residuals : dict of str to float
+        The residuals of the values exactly as the backend returned them (lifted samples included);
+        equal to ``residuals`` up to rounding for a converged solve, larger for an infeasible iterate.
+
+    Notes
+    -----
+    :attr:`ok` is the one flag to check: True only when the status is ``"optimal"`` or
+    ``"acceptable"`` *and* the design verifies (:attr:`feasible`).  :func:`solve` warns
+    (:class:`SolveWarning`) when it returns a Result that is not ok.
     """
 
     status: str
@@ -172,9 +206,23 @@ class Result:
     history: list[dict[str, Any]] = field(default_factory=list)
     alternatives: list[tuple[float, dict[str, np.ndarray]]] = field(default_factory=list)
 
+    solver_residuals: dict[str, float] = field(default_factory=dict)
+
     @property
     def max_residual(self) -> float:
-        return max(self.residuals.values(), default=0.0)
+        """The largest of :attr:`residuals` (``0.0`` for none; NaN when any is NaN)."""
+        return _nan_max(self.residuals.values())
+
+    @property
+    def solver_max_residual(self) -> float:
+        """The largest of :attr:`solver_residuals` (``0.0`` for none; NaN when any is NaN)."""
+        return _nan_max(self.solver_residuals.values())
+
+    @property
+    def ok(self) -> bool:
+        """True only when the backend converged (status ``"optimal"`` or ``"acceptable"``) and the
+        design verifies (:attr:`feasible`: every residual at most ``tol``)."""
+        return bool(self.status in OK_STATUSES and self.feasible)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (no arrays of samples: those go to ``signals.csv``)."""
@@ -183,9 +231,12 @@ class Result:
             "solver": self.solver,
             "objective": self.objective,
             "feasible": self.feasible,
+            "ok": self.ok,
             "tol": self.tol,
             "max_residual": self.max_residual,
             "residuals": dict(self.residuals),
+            "solver_max_residual": self.solver_max_residual,
+            "solver_residuals": dict(self.solver_residuals),
             "metrics": self.metrics,
             "iterations": self.iterations,
             "solve_seconds": self.solve_seconds,
@@ -215,6 +266,11 @@ class Backend:
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:  # pragma: no cover - interface
         raise NotImplementedError
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        """Refuse options this backend does not take, with an :class:`~crident.errors.InputError`
+        naming the option and the rule (an unknown name, a wrong type); :func:`solve` calls it before
+        any start.  The default accepts everything (the backend checks in ``solve_once``)."""
 
 
 _REGISTRY: dict[str, Callable[[], Backend]] = {}
@@ -359,22 +415,45 @@ def rank(records: Sequence[tuple[RawSolution, Evaluation]], tol: float) -> list[
     return good + bad
 
 
+def exported(formulation: Formulation, ev: Evaluation) -> Evaluation:
+    """The evaluation a :class:`Result` exports, from the evaluation ``ev`` of a backend's values.
+
+    Every lifted variable is dropped and recomputed from its definition (as
+    :meth:`Formulation.recompute` does; ``ev`` itself is not evaluated again), so the signals are the
+    model's response to the independent variables; ``solver_residuals`` holds ``ev.residuals``.  A
+    model without lifted variables exports ``ev`` as it is.
+    """
+    lifted = formulation.lifted()
+    if lifted & ev.values.keys():
+        out = formulation.evaluate({k: v for k, v in ev.values.items() if k not in lifted})
+    else:
+        out = Evaluation(ev.values, ev.signals, ev.channel_names, ev.objective, ev.residuals, ev.model_objective)
+    out.solver_residuals = dict(ev.residuals)
+    return out
+
+
 def make_result(formulation: Formulation, name: str, raw: RawSolution, ev: Evaluation, tol: float,
                 starts: list[dict[str, Any]], seconds: float, compile_seconds: float = 0.0,
                 history: list[dict[str, Any]] | None = None,
                 alternatives: list[tuple[float, dict[str, np.ndarray]]] | None = None) -> Result:
-    """A verified :class:`Result` from a backend's solution ``raw`` and its numpy evaluation ``ev``."""
+    """A verified :class:`Result` from a backend's solution ``raw`` and its numpy evaluation ``ev``.
+
+    Signals, metrics, objective, values and residuals are those of :func:`exported` (lifted variables
+    recomputed); ``ev.residuals`` (the values as the backend returned them) go to
+    :attr:`Result.solver_residuals`.
+    """
+    ex = exported(formulation, ev)
     return Result(
         status=raw.status,
         solver=name,
-        objective=ev.objective,
-        signals=ev.signals,
-        channel_names=ev.channel_names,
-        metrics=signal_metrics_table(ev.signals, ev.channel_names),
-        residuals=ev.residuals,
-        feasible=ev.feasible(tol),
+        objective=ex.objective,
+        signals=ex.signals,
+        channel_names=ex.channel_names,
+        metrics=signal_metrics_table(ex.signals, ex.channel_names),
+        residuals=ex.residuals,
+        feasible=ex.feasible(tol),
         tol=tol,
-        values=ev.values,
+        values=ex.values,
         iterations=raw.iterations,
         solve_seconds=raw.seconds,
         seconds=seconds,
@@ -385,6 +464,7 @@ def make_result(formulation: Formulation, name: str, raw: RawSolution, ev: Evalu
         stats=dict(raw.stats),
         history=list(history or []),
         alternatives=list(alternatives or []),
+        solver_residuals=dict(ev.residuals),
     )
 
 
@@ -443,9 +523,83 @@ def solve(
         For an unknown or unavailable backend, or one that does not accept the model (the message
         says why).
     InputError
-        For ``starts``, ``workers`` or ``keep`` out of range.
+        For an argument out of range (:func:`check_solve_arguments`: ``tol``, ``starts``, ``seed``,
+        ``workers``, ``keep``, ``options``), a backend option the backend does not take (an unknown name
+        or a wrong type, :meth:`Backend.check_options`), or a model whose estimated build memory exceeds
+        the budget (the ``ipopt``, ``pyomo`` and ``slsqp`` backends; option ``memory_budget`` or
+        ``$CRIDENT_MEMORY_BUDGET``).
+
+    Warns
+    -----
+    SolveWarning
+        When the returned Result is not :attr:`~Result.ok` (the message names the status and the
+        largest residual).
     """
     from crident.solvers.strategies import multistart
 
-    return multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
-                      progress=progress, workers=workers, keep=keep)
+    opts = check_solve_arguments(solver=solver, starts=starts, seed=seed, options=options, tol=tol,
+                                 workers=workers, keep=keep, x0=x0)
+    _name, be = resolve(formulation, solver)
+    be.check_options(dict(opts))
+    result = multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
+                        progress=progress, workers=workers, keep=keep)
+    warn_if_not_ok(result)
+    return result
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low:
+        raise InputError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def check_solve_arguments(solver: Any = "auto", starts: Any = 1, seed: Any = 0, options: Any = None,
+                          tol: Any = 1e-6, workers: Any = 1, keep: Any = 0, x0: Any = None) -> dict[str, Any]:
+    """Check the arguments of :func:`solve`; the options as a new dict.
+
+    Rules: ``solver`` a string; ``starts`` and ``workers`` integers >= 1, ``keep`` an integer >= 0;
+    ``seed`` ``None`` or an integer >= 0; ``tol`` a finite number >= 0 (a NaN or negative ``tol`` would
+    make every design infeasible); ``options`` ``None`` or a dict whose keys are strings; ``x0`` ``None``,
+    a dict or a sequence of dicts.
+
+    Raises
+    ------
+    InputError
+        Naming the argument and the rule it breaks.
+    """
+    if not isinstance(solver, str):
+        raise InputError(f"solver must be a string ('auto' or a registered backend name), got {solver!r}")
+    _check_int("starts", starts, 1)
+    _check_int("workers", workers, 1)
+    _check_int("keep", keep, 0)
+    if seed is not None:
+        _check_int("seed", seed, 0)
+    if isinstance(tol, (bool, np.bool_)):
+        raise InputError(f"tol must be a finite number >= 0, got {tol!r}")
+    require_finite("tol", tol, nonnegative=True)
+    if options is None:
+        options = {}
+    if not isinstance(options, dict):
+        raise InputError(f"options must be a dict of option name to value, got {type(options).__name__}")
+    bad = [k for k in options if not isinstance(k, str)]
+    if bad:
+        raise InputError(f"options keys must be strings (option names), got {bad!r}")
+    if x0 is not None and not isinstance(x0, dict):
+        if isinstance(x0, (str, bytes)) or not isinstance(x0, Sequence) or not all(isinstance(d, dict) for d in x0):
+            raise InputError(f"x0 must be a dict of variable values by name or a sequence of such dicts, "
+                             f"got {type(x0).__name__}")
+    return dict(options)
+
+
+def warn_if_not_ok(result: Result, stacklevel: int = 3) -> None:
+    """Issue a :class:`SolveWarning` naming the status and the largest residual when ``result`` is not
+    :attr:`~Result.ok` (no warning for an ok result)."""
+    if result.ok:
+        return
+    worst = max(result.residuals.items(), key=lambda kv: (kv[1] != kv[1], kv[1]), default=("none", 0.0))
+    why = "did not converge" if result.status not in OK_STATUSES else "converged, but the design does not verify"
+    warnings.warn(
+        f"solver {result.solver!r} {why}: status {result.status!r} ({result.message}), "
+        f"{'feasible' if result.feasible else 'INFEASIBLE'}: largest residual {worst[1]:.3g} in {worst[0]!r} "
+        f"(tol {result.tol:g}); check Result.ok before using the design",
+        SolveWarning, stacklevel=stacklevel)

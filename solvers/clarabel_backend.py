@@ -122,6 +122,9 @@ class ClarabelBackend(Backend):
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         return convex_accepts(formulation)
 
+    def check_options(self, options: dict[str, Any]) -> None:
+        clarabel_settings(options)
+
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
         import clarabel

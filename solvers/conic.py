@@ -50,7 +50,6 @@ certified).
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -388,9 +387,6 @@ def _reduce(formulation: Formulation) -> ConicData:
                      stats={"hessian_check": how, "constraint_rows": mg})
 
 
-_CACHE: weakref.WeakKeyDictionary[Formulation, tuple[str, ConicData | None, str, str]] = weakref.WeakKeyDictionary()
-
-
 def conic_reduction(formulation: Formulation) -> ConicData:
     """The conic data of a convex formulation (built once per model, cached on its fingerprint).
 
@@ -410,17 +406,18 @@ def conic_reduction(formulation: Formulation) -> ConicData:
         objective that is not linear or convex quadratic (``'quadratic-objective'``).  The message says
         which families or block.
     """
-    key = formulation.fingerprint()
-    hit = _CACHE.get(formulation)
-    if hit is None or hit[0] != key:
+    from crident.solvers.cache import compiled
+
+    def build() -> tuple[ConicData | None, str, str]:
         try:
-            hit = (key, _reduce(formulation), "", "")
+            return _reduce(formulation), "", ""
         except NotConvex as exc:
-            hit = (key, None, str(exc), exc.term)
-        _CACHE[formulation] = hit
-    if hit[1] is None:
-        raise NotConvex(hit[2], hit[3])
-    return hit[1]
+            return None, str(exc), exc.term
+
+    data, why, term = compiled(formulation, "conic-reduction", None, build)[0]
+    if data is None:
+        raise NotConvex(why, term)
+    return data
 
 
 def reduction_or_reason(formulation: Formulation) -> tuple[ConicData | None, str]:

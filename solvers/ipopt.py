@@ -3,18 +3,47 @@
 Derivatives are exact (CasADi's algorithmic differentiation).  The compiled solver is kept in the
 solver-side cache (:mod:`crident.solvers.cache`, keyed on the formulation's fingerprint and the
 options), so a multistart builds the graph once and a model changed after a solve is built again.
+
+Reliability
+-----------
+Options
+    :func:`check_nlpsol_options` refuses, before any build, an option CasADi's ``nlpsol`` or Ipopt does
+    not know and a value of the wrong type (:class:`~crident.errors.InputError` naming the option); the
+    types of Ipopt's options are read from Ipopt itself (:func:`ipopt_option_kind`), the values (ranges,
+    valid settings) are checked by constructing the solver of a one-variable problem.
+Memory
+    Before building, :func:`~crident.formulations.core.check_build_memory` refuses a model whose
+    estimated build memory exceeds the budget (the crident option ``memory_budget`` in bytes, not passed
+    to ``nlpsol``; default ``$CRIDENT_MEMORY_BUDGET`` or 2 GiB), advising ``solver="polya"``.
+Threads
+    MUMPS calls the OpenBLAS bundled with CasADi (``libcasadi-tp-openblas``), which starts a thread per
+    core; under MUMPS those threads spin (sys time half the user time, ``benchmarks/results_large.md``:
+    7.5 s -> 5.5 s wall at Ns = 316 with one thread, the same iterations).  The first compilation of the
+    ``ipopt`` or ``pyomo`` backend in a process sets that library's thread count to 1
+    (:func:`limit_casadi_blas_threads`), unless ``OPENBLAS_NUM_THREADS`` is set in the environment (then
+    the user's choice stands).  numpy's own BLAS is a different library and is not touched.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import glob
+import io
+import os
+import re
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from crident.formulations.algebra import CasadiOps, Context, VariableVector, constraint_bounds
-from crident.formulations.core import Formulation
+from crident.formulations.core import Formulation, check_build_memory
 from crident.solvers.base import Backend, RawSolution
+
+from crident.errors import InputError
+from crident.signals.limits import memory_budget
 
 IPOPT_STATUS = {
     "Solve_Succeeded": "optimal",
@@ -50,6 +79,227 @@ design: a small fixed barrier parameter and bound pushes keep Ipopt near the sta
 update ignores ``mu_init`` in effect and may wander off to another local optimum.)"""
 
 
+CRIDENT_OPTIONS = ("memory_budget",)
+"""Options the ``ipopt`` and ``pyomo`` backends take themselves (never passed to ``nlpsol``):
+``memory_budget`` (bytes, > 0) of :func:`~crident.formulations.core.check_build_memory`."""
+
+
+# ------------------------------------------------------------------------------ OpenBLAS threads
+_BLAS: dict[str, Any] = {}
+_BLAS_LOCK = threading.Lock()
+
+
+def casadi_openblas() -> str | None:
+    """Path of the OpenBLAS library bundled with CasADi (``libcasadi-tp-openblas.so*``), or None."""
+    import casadi
+
+    folder = os.path.dirname(casadi.__file__)
+    names = sorted(glob.glob(os.path.join(folder, "libcasadi-tp-openblas*")), key=len)
+    return names[0] if names else None
+
+
+def limit_casadi_blas_threads(threads: int = 1, force: bool = False) -> dict[str, Any]:
+    """Set the thread count of CasADi's bundled OpenBLAS (the BLAS of its MUMPS) once per process.
+
+    Called by the ``ipopt`` and ``pyomo`` backends when they first compile.  The setting is
+    process-global and applies to CasADi's own OpenBLAS only (numpy's BLAS is another library).
+
+    Parameters
+    ----------
+    threads : int
+        Thread count to set (>= 1; default 1: the threads spin under MUMPS).
+    force : bool
+        Set it again even when done before in this process (the first call's report is otherwise
+        returned unchanged).
+
+    Returns
+    -------
+    dict
+        What was done: ``"threads"`` (the count set, or ``None`` when nothing was set), ``"previous"``
+        (``openblas_get_num_threads()`` before, or ``None``), ``"library"`` (the path or ``None``) and
+        ``"reason"`` (``"set"``, ``"OPENBLAS_NUM_THREADS is set"`` when the environment variable is set:
+        the user's choice is kept, or why the library could not be used).
+    """
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+    with _BLAS_LOCK:
+        if _BLAS and not force:
+            return dict(_BLAS)
+        report: dict[str, Any] = {"threads": None, "previous": None, "library": None, "reason": ""}
+        env = os.environ.get("OPENBLAS_NUM_THREADS")
+        if env is not None:
+            report["reason"] = f"OPENBLAS_NUM_THREADS is set ({env!r}): left to the environment"
+        else:
+            path = casadi_openblas()
+            report["library"] = path
+            try:
+                if path is None:
+                    raise OSError("no libcasadi-tp-openblas next to casadi")
+                lib = ctypes.CDLL(path)
+                lib.openblas_get_num_threads.restype = ctypes.c_int
+                report["previous"] = int(lib.openblas_get_num_threads())
+                lib.openblas_set_num_threads(ctypes.c_int(int(threads)))
+                report["threads"] = int(lib.openblas_get_num_threads())
+                report["reason"] = "set"
+            except (OSError, AttributeError) as exc:  # another CasADi build: nothing to do
+                report["reason"] = f"not set: {exc}"
+        _BLAS.clear()
+        _BLAS.update(report)
+        return dict(report)
+
+
+# ------------------------------------------------------------------------------ option checks
+_KINDS: dict[str, str | None] = {}
+_CHECKED: dict[str, None] = {}
+_OPT_LOCK = threading.RLock()
+
+
+def _probe(opts: dict[str, Any], plugin: str = "ipopt") -> str:
+    """Construct ``nlpsol(plugin)`` of a one-variable problem with ``opts``; ``""`` when it constructs,
+    else CasADi's error and what Ipopt printed, cleaned of source paths."""
+    import casadi as ca
+
+    x = ca.MX.sym("x")
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            ca.nlpsol("crident_option_probe", plugin, {"x": x, "f": x * x}, opts)
+    except RuntimeError as exc:
+        lines = [re.sub(r"^\.*/?[\w/.-]*\.(cpp|hpp):\d+:\s*", "", ln).strip()
+                 for ln in (str(exc) + "\n" + out.getvalue()).splitlines()]
+        keep = [ln for ln in lines if ln and not ln.startswith(("Error calling", "###", "Category:"))]
+        return "; ".join(dict.fromkeys(keep))[:600] or "refused"
+    return ""
+
+
+def ipopt_option_kind(name: str) -> str | None:
+    """The type of Ipopt's option ``name``: ``"integer"``, ``"real"`` or ``"string"``, or ``None`` when
+    Ipopt has no such option.
+
+    Read from Ipopt itself (cached): CasADi converts each ``ipopt.*`` value to the type Ipopt registered
+    for it, so a probe with a value of no Ipopt type (a dict) fails with the option's type named.
+    """
+    with _OPT_LOCK:
+        if name not in _KINDS:
+            err = _probe({"ipopt": {name: {"crident": 1}}, "print_time": False})
+            kind = None
+            for key, k in (("is_int()", "integer"), ("is_double()", "real"), ("is_string()", "string")):
+                if key in err:
+                    kind = k
+            _KINDS[name] = kind
+        return _KINDS[name]
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def _is_real(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) and v == v
+
+
+_CASADI_TYPES = {
+    "OT_BOOL": ("True or False", lambda v: isinstance(v, (bool, np.bool_)) or (_is_int(v) and v in (0, 1))),
+    "OT_INT": ("an integer", _is_int),
+    "OT_DOUBLE": ("a real number", _is_real),
+    "OT_STRING": ("a string", lambda v: isinstance(v, str)),
+    "OT_DICT": ("a dict", lambda v: isinstance(v, dict)),
+}
+_IPOPT_TYPES = {"integer": ("an integer", _is_int), "real": ("a real number (not NaN)", _is_real),
+                "string": ("a string", lambda v: isinstance(v, str))}
+
+
+def split_options(options: dict[str, Any] | None) -> tuple[dict[str, Any], Any]:
+    """``(nlpsol options, memory budget)``: the options without :data:`CRIDENT_OPTIONS`, and the
+    ``memory_budget`` (``None`` when not given).
+
+    An ``"ipopt"`` dict (``{"ipopt": {"max_iter": 5}}``, as a TOML dotted key ``ipopt.max_iter = 5``
+    reads) is flattened to ``"ipopt.max_iter"`` keys: CasADi lets a flat key (a default of
+    :data:`DEFAULT_OPTIONS`) override the same option given in the dict.
+    """
+    opts: dict[str, Any] = {}
+    for k, v in dict(options or {}).items():
+        if k == "ipopt" and isinstance(v, dict):
+            opts.update({f"ipopt.{sub}": vv for sub, vv in v.items()})
+        else:
+            opts[k] = v
+    return opts, opts.pop("memory_budget", None)
+
+
+def check_budget_option(budget: Any) -> int | None:
+    """The ``memory_budget`` option in bytes (``None`` when not given: the default budget applies).
+
+    Raises
+    ------
+    InputError
+        When it is not a finite number > 0.
+    """
+    if budget is None:
+        return None
+    if isinstance(budget, (bool, np.bool_)) or not _is_real(budget) or not np.isfinite(budget) or not budget > 0:
+        raise InputError(f"options['memory_budget'] must be a number of bytes > 0, got {budget!r}")
+    return memory_budget(budget)
+
+
+def check_nlpsol_options(options: dict[str, Any], backend: str = "ipopt", plugin: str = "ipopt") -> None:
+    """Refuse options ``nlpsol(plugin)`` or Ipopt would refuse or misread, naming the option.
+
+    Checks, in order: the keys are strings; ``memory_budget`` (:data:`CRIDENT_OPTIONS`) is a number
+    > 0; every ``"ipopt.<name>"`` key (and every key of an ``"ipopt"`` dict) is an option of Ipopt
+    (:func:`ipopt_option_kind`) with a value of its type (an integer for an integer option: ``1.5`` would
+    be truncated; a real number, not NaN; a string); every other key is an ``nlpsol`` option of CasADi
+    (``casadi.nlpsol_option_type``) with a value of its type; finally, the whole set (over
+    :data:`DEFAULT_OPTIONS`) constructs the solver of a one-variable problem (Ipopt's ranges and valid
+    settings).  Sets that passed are remembered.
+
+    Raises
+    ------
+    InputError
+        ``options[<name>]: ...`` with the rule and, for Ipopt's own refusals, Ipopt's explanation.
+    """
+    import casadi as ca
+    from crident.solvers.cache import options_key
+
+    if not isinstance(options, dict):
+        raise InputError(f"options must be a dict, got {type(options).__name__}")
+    bad = [k for k in options if not isinstance(k, str)]
+    if bad:
+        raise InputError(f"options keys must be strings (option names), got {bad!r}")
+    opts, budget = split_options(options)
+    check_budget_option(budget)
+    with _OPT_LOCK:
+        key = f"{plugin}:{options_key(opts)}"
+        if key in _CHECKED:
+            return
+    flat = [(k, k[len("ipopt."):] if k.startswith("ipopt.") else "", v) for k, v in opts.items()]
+    for shown, ip, v in flat:  # (option as named, Ipopt's name or "", value)
+        if ip:
+            kind = ipopt_option_kind(ip)
+            if kind is None:
+                raise InputError(f"options[{shown!r}]: Ipopt has no option {ip!r} (the {backend} backend passes "
+                                 "'ipopt.<name>' options to Ipopt; see Ipopt's options reference)")
+            what, ok = _IPOPT_TYPES[kind]
+        else:
+            try:
+                t = ca.nlpsol_option_type(plugin, shown)
+            except RuntimeError:
+                raise InputError(f"options[{shown!r}]: not an option of CasADi's nlpsol('{plugin}') nor of the "
+                                 f"{backend} backend (its own: {list(CRIDENT_OPTIONS)}; Ipopt's options are "
+                                 "named 'ipopt.<name>')") from None
+            what, ok = _CASADI_TYPES.get(t, ("", lambda v: True))
+        if what and not ok(v):
+            raise InputError(f"options[{shown!r}] must be {what}, got {type(v).__name__} {v!r}")
+    merged = {**DEFAULT_OPTIONS, **opts}
+    err = _probe(merged, plugin)
+    if err:
+        culprits = [(k, e) for k in opts if (e := _probe({**DEFAULT_OPTIONS, k: opts[k]}, plugin))]
+        if culprits:
+            raise InputError("; ".join(f"options[{k!r}] = {opts[k]!r} refused: {e}" for k, e in culprits))
+        raise InputError(f"options {sorted(opts)} refused together by CasADi/Ipopt: {err}")
+    with _OPT_LOCK:
+        _CHECKED[key] = None
+
+
 def ipopt_status(return_status: str, success: bool) -> str:
     """Normalised status of an Ipopt return status (see :data:`crident.solvers.base.STATUSES`)."""
     if return_status in IPOPT_STATUS:
@@ -69,8 +319,36 @@ def smooth_reason(formulation: Formulation) -> tuple[bool, str]:
     return True, ""
 
 
+class FlatVector:
+    """The map between the flat vector of a compiled problem and the named variables (shared by the
+    compiled problems of the CasADi backends): ``lbx``/``ubx`` bounds, ``pack``/``unpack``.
+
+    A subclass has a ``vector`` attribute, a :class:`~crident.formulations.algebra.VariableVector`.
+    """
+
+    vector: VariableVector
+
+    @property
+    def lbx(self) -> np.ndarray:
+        """Lower bounds of the flat vector, shape ``(n,)``."""
+        return self.vector.lbx
+
+    @property
+    def ubx(self) -> np.ndarray:
+        """Upper bounds of the flat vector, shape ``(n,)``."""
+        return self.vector.ubx
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """The flat vector ``(n,)`` of named values."""
+        return self.vector.pack(values)
+
+    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        """The named values of a flat vector ``(n,)``."""
+        return self.vector.unpack(x)
+
+
 @dataclass
-class CompiledNLP:
+class CompiledNLP(FlatVector):
     """A CasADi NLP with its bounds and the map between the flat vector and named variables."""
 
     solver: Any
@@ -79,20 +357,6 @@ class CompiledNLP:
     ubg: np.ndarray
     ctx: Context
     build_seconds: float
-
-    @property
-    def lbx(self) -> np.ndarray:
-        return self.vector.lbx
-
-    @property
-    def ubx(self) -> np.ndarray:
-        return self.vector.ubx
-
-    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        return self.vector.pack(values)
-
-    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        return self.vector.unpack(x)
 
 
 def compile_casadi(formulation: Formulation, options: dict[str, Any] | None = None,
@@ -108,20 +372,38 @@ def compiled_nlp(formulation: Formulation, options: dict[str, Any] | None = None
     when it came from the cache of :mod:`crident.solvers.cache`)."""
     from crident.solvers.cache import compiled
 
-    opts = {**DEFAULT_OPTIONS, **(options or {})}
-    return compiled(formulation, f"casadi-{plugin}", opts, lambda: _build_casadi(formulation, opts, plugin))
+    user, budget = split_options(options)
+    opts = {**DEFAULT_OPTIONS, **user}
+    key = opts if budget is None else {**opts, "memory_budget": budget}
+    return compiled(formulation, f"casadi-{plugin}", key, lambda: _build_casadi(formulation, opts, plugin, budget))
 
 
-def _build_casadi(formulation: Formulation, opts: dict[str, Any], plugin: str) -> CompiledNLP:
+def nlpsol(name: str, plugin: str, nlp: dict[str, Any], opts: dict[str, Any], backend: str = "ipopt") -> Any:
+    """``casadi.nlpsol(name, plugin, nlp, opts)``, with CasADi's option errors raised as an
+    :class:`~crident.errors.InputError` naming the option (:func:`check_nlpsol_options`), and CasADi's
+    OpenBLAS limited to one thread on first use (:func:`limit_casadi_blas_threads`)."""
     import casadi as ca
 
+    limit_casadi_blas_threads()
+    try:
+        return ca.nlpsol(name, plugin, nlp, opts)
+    except RuntimeError:
+        user = {k: v for k, v in opts.items() if k not in DEFAULT_OPTIONS or DEFAULT_OPTIONS[k] != v}
+        check_nlpsol_options(user, backend, plugin)  # raises an InputError when an option is to blame
+        raise
+
+
+def _build_casadi(formulation: Formulation, opts: dict[str, Any], plugin: str, budget: Any = None) -> CompiledNLP:
+    import casadi as ca
+
+    check_build_memory(formulation, "casadi", check_budget_option(budget))
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
     vec = VariableVector.of(ctx)
     g = ca.vertcat(*[c.lhs for c in ctx.constraints]) if ctx.constraints else ca.MX(0, 1)
     lbg, ubg = constraint_bounds(ctx)
     nlp = {"x": ca.vertcat(*vec.exprs), "f": ctx.objective, "g": g}
-    solver = ca.nlpsol("crident_nlp", plugin, nlp, opts)
+    solver = nlpsol("crident_nlp", plugin, nlp, opts)
     return CompiledNLP(solver, vec, lbg, ubg, ctx, time.perf_counter() - t0)
 
 
@@ -140,7 +422,8 @@ class IpoptBackend(Backend):
     """Ipopt through CasADi ``nlpsol`` with exact derivatives.
 
     Options are passed to ``nlpsol`` as given (``"ipopt.max_iter"``, ``"ipopt.tol"``, ``"expand"``...);
-    defaults: :data:`DEFAULT_OPTIONS`.
+    defaults: :data:`DEFAULT_OPTIONS`.  Unknown names and wrong types are refused
+    (:func:`check_nlpsol_options`); ``memory_budget`` (bytes) sets the build memory budget.
     """
 
     name = "ipopt"
@@ -148,6 +431,9 @@ class IpoptBackend(Backend):
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         return smooth_reason(formulation)
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        check_nlpsol_options(options, self.name)
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:

@@ -146,10 +146,22 @@ class PolyaBackend(Backend):
             return False, f"its free variables {sorted(free)} are not only the phases of its source multisine"
         return True, ""
 
+    def check_options(self, options: dict[str, Any]) -> None:
+        """Refuse a name that is neither ``start`` nor a keyword of ``polya_min_cf`` (listing them)."""
+        import inspect
+
+        from crident.solvers.polya import polya_min_cf
+
+        allowed = ["start", *[k for k in inspect.signature(polya_min_cf).parameters if k not in ("layout", "phases0")]]
+        unknown = [k for k in options if k not in allowed]
+        if unknown:
+            raise InputError(f"unknown polya option(s) {unknown}; the polya backend takes {allowed}")
+
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
         from crident.solvers.polya import polya_min_cf
 
+        self.check_options(options)
         sig = formulation.signal
         assert isinstance(sig, Multisine)
         opts = dict(options)
@@ -191,6 +203,13 @@ class PolyaIpoptBackend(Backend):
 
     def __init__(self) -> None:
         self._ipopt = IpoptBackend()
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        """``schedule``, ``reference``, ``lp_max_iter``; the rest as the ``ipopt`` backend checks them."""
+        from crident.solvers.ipopt import check_nlpsol_options
+
+        own = ("schedule", "reference", "lp_max_iter")
+        check_nlpsol_options({k: v for k, v in options.items() if k not in own}, self.name)
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         obj = formulation.objective

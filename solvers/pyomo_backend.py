@@ -20,9 +20,19 @@ from typing import Any
 
 import numpy as np
 from crident.formulations.algebra import Context, PyomoOps
-from crident.formulations.core import Formulation
+from crident.formulations.core import Formulation, check_build_memory
 from crident.solvers.base import Backend, RawSolution
-from crident.solvers.ipopt import DEFAULT_OPTIONS, ipopt_status, json_stats, smooth_reason
+from crident.solvers.ipopt import (
+    DEFAULT_OPTIONS,
+    check_budget_option,
+    check_nlpsol_options,
+    ipopt_status,
+    json_stats,
+    limit_casadi_blas_threads,
+    nlpsol,
+    smooth_reason,
+    split_options,
+)
 
 
 def build_pyomo(formulation: Formulation) -> tuple[Any, Context]:
@@ -60,6 +70,9 @@ class _NLModel:
 def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLModel:
     import casadi as ca
 
+    user, budget = split_options(options)
+    check_build_memory(formulation, "pyomo", check_budget_option(budget))
+    limit_casadi_blas_threads()
     t0 = time.perf_counter()
     model, ctx = build_pyomo(formulation)
     t1 = time.perf_counter()
@@ -81,7 +94,7 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
             raise RuntimeError(f"the .nl column v{j} maps to no variable of the formulation")
         order.append(labels[id(vd)])
     model.solutions.delete_symbol_map(smap_id)
-    opts = {**DEFAULT_OPTIONS, **options}
+    opts = {**DEFAULT_OPTIONS, **user}
     x = ca.vertcat(*nl.x)
     g = ca.vertcat(*nl.g) if len(nl.g) else ca.MX(0, 1)
     # The .nl reader gives scalar MX expressions; expanded to SX their derivatives are generated
@@ -89,7 +102,7 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
     fg = ca.Function("crident_nl_fg", [x], [nl.f, g]).expand()
     xs = ca.SX.sym("x", x.numel())
     f_sx, g_sx = fg(xs)
-    solver = ca.nlpsol("crident_pyomo", "ipopt", {"x": xs, "f": f_sx, "g": g_sx}, opts)
+    solver = nlpsol("crident_pyomo", "ipopt", {"x": xs, "f": f_sx, "g": g_sx}, opts, backend="pyomo")
     t2 = time.perf_counter()
     return _NLModel(model, ctx, solver, np.asarray(nl.x_lb, float), np.asarray(nl.x_ub, float),
                     np.asarray(nl.g_lb, float), np.asarray(nl.g_ub, float), order, t1 - t0, t2 - t1)
@@ -98,8 +111,9 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
 class PyomoBackend(Backend):
     """Pyomo model, ``.nl`` file, ``casadi.NlpBuilder().import_nl``, Ipopt.
 
-    Options are Ipopt/``nlpsol`` options as for the ``ipopt`` backend.  The ``.nl`` round trip is done
-    once per formulation and option set; later starts reuse it.
+    Options are Ipopt/``nlpsol`` options as for the ``ipopt`` backend (checked the same way, with
+    ``memory_budget`` in bytes for the build memory check of the Pyomo realisation).  The ``.nl`` round
+    trip is done once per formulation and option set; later starts reuse it.
     """
 
     name = "pyomo"
@@ -107,6 +121,9 @@ class PyomoBackend(Backend):
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         return smooth_reason(formulation)
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        check_nlpsol_options(options, self.name)
 
     def build(self, formulation: Formulation) -> Any:
         """The formulation as a Pyomo ``ConcreteModel`` (a fresh model each call)."""

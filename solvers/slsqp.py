@@ -22,6 +22,11 @@ ftol : float
 max_seconds : float or None
     Wall-time limit of one solve (default ``None``: none), checked after every major iteration
     (SciPy's callback); a solve stopped by it returns status ``"max_iter"``.
+memory_budget : float, optional
+    Bytes (> 0) allowed for building the CasADi model (default ``$CRIDENT_MEMORY_BUDGET`` or 2 GiB;
+    :func:`~crident.formulations.core.check_build_memory` refuses a larger estimate before building).
+
+Any other name, and a value of the wrong type, is an :class:`~crident.errors.InputError`.
 """
 
 from __future__ import annotations
@@ -32,9 +37,11 @@ from typing import Any
 
 import numpy as np
 from crident.formulations.algebra import CasadiOps, Context, VariableVector
-from crident.formulations.core import Formulation
+from crident.formulations.core import Formulation, check_build_memory
 from crident.solvers.base import Backend, RawSolution
-from crident.solvers.ipopt import smooth_reason
+from crident.solvers.ipopt import FlatVector, check_budget_option, smooth_reason
+
+from crident.errors import InputError
 
 DEFAULT_OPTIONS: dict[str, Any] = {"maxiter": 500, "ftol": 1e-9, "max_seconds": None}
 
@@ -58,29 +65,45 @@ def slsqp_status(mode: int, success: bool) -> str:
     return "failed"
 
 
+OPTION_NAMES = (*DEFAULT_OPTIONS, "memory_budget")
+"""Every option the ``slsqp`` backend takes."""
+
+
 def check_options(options: dict[str, Any]) -> dict[str, Any]:
-    """Validated SLSQP options merged with :data:`DEFAULT_OPTIONS` (a clear ``ValueError`` otherwise)."""
-    unknown = sorted(set(options) - set(DEFAULT_OPTIONS))
+    """Validated SLSQP options merged with :data:`DEFAULT_OPTIONS` (``memory_budget`` kept only when
+    given).
+
+    Raises
+    ------
+    InputError
+        For an unknown name (the message lists :data:`OPTION_NAMES`) or a value out of its rule.
+    """
+    if not isinstance(options, dict):
+        raise InputError(f"slsqp options must be a dict, got {type(options).__name__}")
+    unknown = sorted(map(repr, set(options) - set(OPTION_NAMES)))
     if unknown:
-        raise ValueError(f"unknown slsqp option(s) {unknown}; the slsqp backend takes "
-                         f"{sorted(DEFAULT_OPTIONS)}")
+        raise InputError(f"unknown slsqp option(s) [{', '.join(unknown)}]; the slsqp backend takes "
+                         f"{sorted(OPTION_NAMES)}")
     opts = {**DEFAULT_OPTIONS, **options}
     mi = opts["maxiter"]
-    if isinstance(mi, bool) or not isinstance(mi, (int, np.integer)) or mi < 1:
-        raise ValueError(f"slsqp option maxiter must be an integer >= 1, got {mi!r}")
+    if isinstance(mi, (bool, np.bool_)) or not isinstance(mi, (int, np.integer)) or mi < 1:
+        raise InputError(f"slsqp option maxiter must be an integer >= 1, got {mi!r}")
     ft = opts["ftol"]
-    numeric = not isinstance(ft, bool) and isinstance(ft, (int, float, np.floating))
+    numeric = not isinstance(ft, (bool, np.bool_)) and isinstance(ft, (int, float, np.integer, np.floating))
     if not numeric or not (np.isfinite(ft) and ft > 0):
-        raise ValueError(f"slsqp option ftol must be a finite number > 0, got {ft!r}")
+        raise InputError(f"slsqp option ftol must be a finite number > 0, got {ft!r}")
     ms = opts["max_seconds"]
-    if ms is not None and (isinstance(ms, bool) or not isinstance(ms, (int, float, np.integer, np.floating))
-                           or not ms > 0):
-        raise ValueError(f"slsqp option max_seconds must be None or a number > 0, got {ms!r}")
-    return {"maxiter": int(mi), "ftol": float(ft), "max_seconds": None if ms is None else float(ms)}
+    if ms is not None and (isinstance(ms, (bool, np.bool_))
+                           or not isinstance(ms, (int, float, np.integer, np.floating)) or not ms > 0):
+        raise InputError(f"slsqp option max_seconds must be None or a number > 0, got {ms!r}")
+    out = {"maxiter": int(mi), "ftol": float(ft), "max_seconds": None if ms is None else float(ms)}
+    if "memory_budget" in options:
+        out["memory_budget"] = check_budget_option(options["memory_budget"])
+    return out
 
 
 @dataclass
-class CompiledFunctions:
+class CompiledFunctions(FlatVector):
     """CasADi functions of a formulation and the map between the flat vector and named variables."""
 
     fg: Any  # x -> (f, grad f)
@@ -94,38 +117,29 @@ class CompiledFunctions:
     ctx: Context
     build_seconds: float
 
-    @property
-    def lbx(self) -> np.ndarray:
-        return self.vector.lbx
 
-    @property
-    def ubx(self) -> np.ndarray:
-        return self.vector.ubx
-
-    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
-        return self.vector.pack(values)
-
-    def unpack(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        return self.vector.unpack(x)
-
-
-def compile_functions(formulation: Formulation) -> CompiledFunctions:
+def compile_functions(formulation: Formulation, budget: Any = None) -> CompiledFunctions:
     """Build the formulation into CasADi ``MX`` (as :func:`~crident.solvers.ipopt.compile_casadi`)
     and create the objective/constraint functions with their exact derivatives (cached)."""
-    return compiled_functions(formulation)[0]
+    return compiled_functions(formulation, budget)[0]
 
 
-def compiled_functions(formulation: Formulation) -> tuple[CompiledFunctions, float]:
+def compiled_functions(formulation: Formulation, budget: Any = None) -> tuple[CompiledFunctions, float]:
     """The cached :class:`CompiledFunctions` of ``formulation`` and the seconds spent building them in
-    this call (0.0 on a cache hit of :mod:`crident.solvers.cache`)."""
+    this call (0.0 on a cache hit of :mod:`crident.solvers.cache`).
+
+    Before building, :func:`~crident.formulations.core.check_build_memory` refuses a model whose
+    estimated CasADi build exceeds ``budget`` bytes (default ``$CRIDENT_MEMORY_BUDGET`` or 2 GiB).
+    """
     from crident.solvers.cache import compiled
 
-    return compiled(formulation, "slsqp-functions", None, lambda: _build_functions(formulation))
+    return compiled(formulation, "slsqp-functions", None, lambda: _build_functions(formulation, budget))
 
 
-def _build_functions(formulation: Formulation) -> CompiledFunctions:
+def _build_functions(formulation: Formulation, budget: Any = None) -> CompiledFunctions:
     import casadi as ca
 
+    check_build_memory(formulation, "casadi", budget)
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
     vec = VariableVector.of(ctx)
@@ -162,8 +176,8 @@ def _build_functions(formulation: Formulation) -> CompiledFunctions:
 class SlsqpBackend(Backend):
     """SciPy SLSQP with exact first derivatives from the CasADi graph (a baseline).
 
-    Options: ``maxiter`` (default 500), ``ftol`` (default ``1e-9``) and ``max_seconds`` (default
-    ``None``); any other key is a ``ValueError``.
+    Options: ``maxiter`` (default 500), ``ftol`` (default ``1e-9``), ``max_seconds`` (default
+    ``None``) and ``memory_budget``; any other key is an :class:`~crident.errors.InputError`.
     """
 
     name = "slsqp"
@@ -172,12 +186,15 @@ class SlsqpBackend(Backend):
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         return smooth_reason(formulation)
 
+    def check_options(self, options: dict[str, Any]) -> None:
+        check_options(options)
+
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
         import scipy.optimize
 
         opts = check_options(dict(options))
-        comp, csecs = compiled_functions(formulation)
+        comp, csecs = compiled_functions(formulation, opts.get("memory_budget"))
         memo: dict[str, Any] = {"x": None}
 
         def fg(x: np.ndarray) -> tuple[float, np.ndarray]:

@@ -207,4 +207,4 @@ def test_variable_specs_follow_the_model() -> None:
     assert set(f.variable_specs()) == {"u.phase", "objective.t"}
     f.outputs.append(Recursion(lambda ops, yp, up: 0.5 * yp[0] + up[1], outputs=1))
     assert set(f.variable_specs()) == {"u.phase", "objective.t", "y.y"}
-    assert f._cache == {}  # owned by the solvers; the formulation keeps nothing there
+    assert not hasattr(f, "_cache")  # compiled problems live in crident.solvers.cache, not on the model
