@@ -24,6 +24,12 @@
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.
 
+``solve()`` checks its arguments and the backend's options first (an
+:class:`~crident.errors.InputError` naming the bad one) and returns a :class:`Result` whose ``ok`` is True
+only for a converged, verified design; it warns (:class:`SolveWarning`) otherwise.  ``Result.signals``
+are recomputed from the independent variables, the backend's own residuals kept in
+``Result.solver_residuals``.
+
 ``available()`` lists the registered backends whose packages are installed (``available(details=True)``
 maps every backend to ``""`` or the reason it is unavailable).  Search strategies (multistart,
 relaxed-then-constrained, continuation on the limits, reweighting) are in
@@ -31,13 +37,16 @@ relaxed-then-constrained, continuation on the limits, reweighting) are in
 """
 
 from crident.solvers.base import (
+    OK_STATUSES,
     STATUSES,
     Backend,
     RawSolution,
     Result,
     SolverError,
+    SolveWarning,
     available,
     backend,
+    check_solve_arguments,
     choose,
     register,
     register_unavailable,
@@ -85,14 +94,17 @@ from crident.solvers import strategies  # noqa: E402
 
 __all__ = [
     "IPOPT_DEFAULT_OPTIONS",
+    "OK_STATUSES",
     "STATUSES",
     "WARM_START_OPTIONS",
     "Backend",
     "RawSolution",
     "Result",
+    "SolveWarning",
     "SolverError",
     "available",
     "backend",
+    "check_solve_arguments",
     "choose",
     "register",
     "register_unavailable",

@@ -421,8 +421,11 @@ def exported(formulation: Formulation, ev: Evaluation) -> Evaluation:
     Every lifted variable is dropped and recomputed from its definition (as
     :meth:`Formulation.recompute` does; ``ev`` itself is not evaluated again), so the signals are the
     model's response to the independent variables; ``solver_residuals`` holds ``ev.residuals``.  A
-    model without lifted variables exports ``ev`` as it is.
+    model without lifted variables exports ``ev`` as it is, and an ``ev`` that already comes from
+    :meth:`Formulation.recompute` (``solver_residuals`` set) is returned unchanged.
     """
+    if ev.solver_residuals is not None:
+        return ev
     lifted = formulation.lifted()
     if lifted & ev.values.keys():
         out = formulation.evaluate({k: v for k, v in ev.values.items() if k not in lifted})
@@ -439,8 +442,10 @@ def make_result(formulation: Formulation, name: str, raw: RawSolution, ev: Evalu
     """A verified :class:`Result` from a backend's solution ``raw`` and its numpy evaluation ``ev``.
 
     Signals, metrics, objective, values and residuals are those of :func:`exported` (lifted variables
-    recomputed); ``ev.residuals`` (the values as the backend returned them) go to
-    :attr:`Result.solver_residuals`.
+    recomputed); the residuals of the values as the backend returned them go to
+    :attr:`Result.solver_residuals`.  ``ev`` is either ``formulation.evaluate(raw.values)`` or, as
+    the multistart makes it (so that the start records and the ranking see the exported designs too),
+    ``formulation.recompute(raw.values)``.
     """
     ex = exported(formulation, ev)
     return Result(
@@ -464,7 +469,7 @@ def make_result(formulation: Formulation, name: str, raw: RawSolution, ev: Evalu
         stats=dict(raw.stats),
         history=list(history or []),
         alternatives=list(alternatives or []),
-        solver_residuals=dict(ev.residuals),
+        solver_residuals=dict(ex.solver_residuals or {}),
     )
 
 
@@ -574,7 +579,7 @@ def check_solve_arguments(solver: Any = "auto", starts: Any = 1, seed: Any = 0, 
     _check_int("keep", keep, 0)
     if seed is not None:
         _check_int("seed", seed, 0)
-    if isinstance(tol, (bool, np.bool_)):
+    if isinstance(tol, (bool, np.bool_)) or not isinstance(tol, (int, float, np.integer, np.floating)):
         raise InputError(f"tol must be a finite number >= 0, got {tol!r}")
     require_finite("tol", tol, nonnegative=True)
     if options is None:

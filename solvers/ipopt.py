@@ -241,6 +241,35 @@ def check_budget_option(budget: Any) -> int | None:
     return memory_budget(budget)
 
 
+def check_memory(formulation: Formulation, realisation: str, budget: Any = None) -> int:
+    """:func:`~crident.formulations.core.check_build_memory` before a backend builds ``formulation``
+    in ``realisation`` (``"casadi"`` or ``"pyomo"``), with the solver option to raise the budget named in
+    the refusal.
+
+    Parameters
+    ----------
+    budget : float, optional
+        The ``memory_budget`` option (bytes, > 0); default ``$CRIDENT_MEMORY_BUDGET`` or 2 GiB.
+
+    Returns
+    -------
+    int
+        The estimated bytes, when within the budget.
+
+    Raises
+    ------
+    InputError
+        The estimate exceeds the budget (the message gives both, and advises ``solver="polya"``).
+    """
+    try:
+        return check_build_memory(formulation, realisation, check_budget_option(budget))
+    except InputError as exc:
+        if "memory budget" not in str(exc):
+            raise
+        raise InputError(f"{exc}; through solve(), the budget is the backend option "
+                         "options={'memory_budget': bytes}") from None
+
+
 def check_nlpsol_options(options: dict[str, Any], backend: str = "ipopt", plugin: str = "ipopt") -> None:
     """Refuse options ``nlpsol(plugin)`` or Ipopt would refuse or misread, naming the option.
 
@@ -396,7 +425,7 @@ def nlpsol(name: str, plugin: str, nlp: dict[str, Any], opts: dict[str, Any], ba
 def _build_casadi(formulation: Formulation, opts: dict[str, Any], plugin: str, budget: Any = None) -> CompiledNLP:
     import casadi as ca
 
-    check_build_memory(formulation, "casadi", check_budget_option(budget))
+    check_memory(formulation, "casadi", budget)
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
     vec = VariableVector.of(ctx)

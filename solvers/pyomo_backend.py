@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 from crident.formulations.algebra import Context, PyomoOps
-from crident.formulations.core import Formulation, check_build_memory
+from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.ipopt import (
     DEFAULT_OPTIONS,
-    check_budget_option,
+    check_memory,
     check_nlpsol_options,
     ipopt_status,
     json_stats,
@@ -71,7 +71,7 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
     import casadi as ca
 
     user, budget = split_options(options)
-    check_build_memory(formulation, "pyomo", check_budget_option(budget))
+    check_memory(formulation, "pyomo", budget)
     limit_casadi_blas_threads()
     t0 = time.perf_counter()
     model, ctx = build_pyomo(formulation)

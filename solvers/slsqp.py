@@ -37,9 +37,9 @@ from typing import Any
 
 import numpy as np
 from crident.formulations.algebra import CasadiOps, Context, VariableVector
-from crident.formulations.core import Formulation, check_build_memory
+from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
-from crident.solvers.ipopt import FlatVector, check_budget_option, smooth_reason
+from crident.solvers.ipopt import FlatVector, check_budget_option, check_memory, smooth_reason
 
 from crident.errors import InputError
 
@@ -139,7 +139,7 @@ def compiled_functions(formulation: Formulation, budget: Any = None) -> tuple[Co
 def _build_functions(formulation: Formulation, budget: Any = None) -> CompiledFunctions:
     import casadi as ca
 
-    check_build_memory(formulation, "casadi", budget)
+    check_memory(formulation, "casadi", budget)
     t0 = time.perf_counter()
     ctx = formulation.build(CasadiOps("MX"))
     vec = VariableVector.of(ctx)

@@ -173,7 +173,7 @@ def multistart(
     records: list[tuple[RawSolution, Evaluation]] = []
     for raw in raws:
         assert raw is not None  # every start ran
-        records.append((raw, formulation.evaluate(raw.values)))
+        records.append((raw, formulation.recompute(raw.values)))  # verified as exported (lifted samples recomputed)
     order = rank(records, tol)
     raw, ev = records[order[0]]
     return make_result(
