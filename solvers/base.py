@@ -16,6 +16,12 @@ A backend is a class with a ``name``, a short ``accepts_text`` and two methods:
 every solution against the model's own constraints with numpy, metrics and timing.  Other search
 strategies (relaxed-then-constrained, continuation on the limits, reweighting) are in
 :mod:`crident.solvers.strategies`.
+
+Reliability: :func:`solve` checks its own arguments (:func:`check_solve_arguments`) and the backend's
+options (:meth:`Backend.check_options`) before any start; a returned :class:`Result` exports the model
+recomputed from the independent variables (lifted samples from their definitions, the backend's own
+residuals in :attr:`Result.solver_residuals`); :attr:`Result.ok` is True only for a converged, verified
+design, and :func:`solve` warns (:class:`SolveWarning`) when it returns one that is not ok.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from crident.formulations.core import Evaluation, Formulation
+from crident.formulations.core import Evaluation, Formulation, _nan_max  # the NaN-safe max of Evaluation
 
 from crident.errors import InputError, require_finite
 
@@ -107,16 +113,6 @@ or detected infeasibility; iteration/time limit; any other failure."""
 
 OK_STATUSES = ("optimal", "acceptable")
 """The statuses of a converged solve (see :attr:`Result.ok`)."""
-
-
-def _nan_max(values: Any) -> float:
-    out = 0.0
-    for v in values:
-        v = float(v)
-        if v != v:
-            return float("nan")
-        out = max(out, v)
-    return out
 
 
 @dataclass

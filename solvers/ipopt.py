@@ -21,7 +21,10 @@ Threads
     7.5 s -> 5.5 s wall at Ns = 316 with one thread, the same iterations).  The first compilation of the
     ``ipopt`` or ``pyomo`` backend in a process sets that library's thread count to 1
     (:func:`limit_casadi_blas_threads`), unless ``OPENBLAS_NUM_THREADS`` is set in the environment (then
-    the user's choice stands).  numpy's own BLAS is a different library and is not touched.
+    the user's choice stands).  numpy's own BLAS is a different library and is not touched.  Measured
+    on ``benchmarks/bench_large.py``'s problem at Ns = 316 (one start, 117 iterations either way, load
+    4.5 on 2 cores): the solve took user 8.3 s + sys 3.4 s with the default threads, user 6.8 s + sys
+    0.5 s with the limit (``OPENBLAS_NUM_THREADS=1``: user 6.4 s + sys 0.7 s).
 """
 
 from __future__ import annotations
