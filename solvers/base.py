@@ -109,10 +109,9 @@ def json_safe(obj: Any) -> Any:
 
 STATUSES = ("optimal", "acceptable", "infeasible", "max_iter", "failed")
 """Normalised statuses: solved to tolerance; solved to a looser 'acceptable' level; the backend proved
-or detected infeasibility; iteration/time limit; any other failure."""
-
-OK_STATUSES = ("optimal", "acceptable")
-"""The statuses of a converged solve (see :attr:`Result.ok`)."""
+or detected infeasibility; iteration/time limit; any other failure.  The first two are
+:data:`OK_STATUSES`, the statuses of a converged solve (see :attr:`Result.ok`)."""
+OK_STATUSES = STATUSES[:2]
 
 
 @dataclass

@@ -450,7 +450,21 @@ def json_stats(stats: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-class IpoptBackend(Backend):
+class SmoothBackend(Backend):
+    """Base of the backends on the smooth NLP (``ipopt``, ``pyomo``, ``slsqp``): they accept any
+    formulation whose blocks are all smooth (:func:`smooth_reason`) and check ``nlpsol``/Ipopt options
+    (:func:`check_nlpsol_options`; a subclass with other options overrides :meth:`check_options`)."""
+
+    accepts_text = "any smooth formulation (every block of crident.formulations)"
+
+    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        return smooth_reason(formulation)
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        check_nlpsol_options(options, self.name)
+
+
+class IpoptBackend(SmoothBackend):
     """Ipopt through CasADi ``nlpsol`` with exact derivatives.
 
     Options are passed to ``nlpsol`` as given (``"ipopt.max_iter"``, ``"ipopt.tol"``, ``"expand"``...);
@@ -459,13 +473,6 @@ class IpoptBackend(Backend):
     """
 
     name = "ipopt"
-    accepts_text = "any smooth formulation (every block of crident.formulations)"
-
-    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        return smooth_reason(formulation)
-
-    def check_options(self, options: dict[str, Any]) -> None:
-        check_nlpsol_options(options, self.name)
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:

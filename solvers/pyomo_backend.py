@@ -21,16 +21,15 @@ from typing import Any
 import numpy as np
 from crident.formulations.algebra import Context, PyomoOps
 from crident.formulations.core import Formulation
-from crident.solvers.base import Backend, RawSolution
+from crident.solvers.base import RawSolution
 from crident.solvers.ipopt import (
     DEFAULT_OPTIONS,
+    SmoothBackend,
     check_memory,
-    check_nlpsol_options,
     ipopt_status,
     json_stats,
     limit_casadi_blas_threads,
     nlpsol,
-    smooth_reason,
     split_options,
 )
 
@@ -108,7 +107,7 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
                     np.asarray(nl.g_lb, float), np.asarray(nl.g_ub, float), order, t1 - t0, t2 - t1)
 
 
-class PyomoBackend(Backend):
+class PyomoBackend(SmoothBackend):
     """Pyomo model, ``.nl`` file, ``casadi.NlpBuilder().import_nl``, Ipopt.
 
     Options are Ipopt/``nlpsol`` options as for the ``ipopt`` backend (checked the same way, with
@@ -117,13 +116,6 @@ class PyomoBackend(Backend):
     """
 
     name = "pyomo"
-    accepts_text = "any smooth formulation (every block of crident.formulations)"
-
-    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        return smooth_reason(formulation)
-
-    def check_options(self, options: dict[str, Any]) -> None:
-        check_nlpsol_options(options, self.name)
 
     def build(self, formulation: Formulation) -> Any:
         """The formulation as a Pyomo ``ConcreteModel`` (a fresh model each call)."""

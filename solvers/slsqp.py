@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 from crident.formulations.algebra import CasadiOps, Context, VariableVector
 from crident.formulations.core import Formulation
-from crident.solvers.base import Backend, RawSolution
-from crident.solvers.ipopt import FlatVector, check_budget_option, check_memory, smooth_reason
+from crident.solvers.base import RawSolution
+from crident.solvers.ipopt import FlatVector, SmoothBackend, check_budget_option, check_memory
 
 from crident.errors import InputError
 
@@ -173,7 +173,7 @@ def _build_functions(formulation: Formulation, budget: Any = None) -> CompiledFu
     return comp
 
 
-class SlsqpBackend(Backend):
+class SlsqpBackend(SmoothBackend):
     """SciPy SLSQP with exact first derivatives from the CasADi graph (a baseline).
 
     Options: ``maxiter`` (default 500), ``ftol`` (default ``1e-9``), ``max_seconds`` (default
@@ -182,9 +182,6 @@ class SlsqpBackend(Backend):
 
     name = "slsqp"
     accepts_text = "any smooth formulation (every block of crident.formulations; dense, so small models)"
-
-    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        return smooth_reason(formulation)
 
     def check_options(self, options: dict[str, Any]) -> None:
         check_options(options)

@@ -215,38 +215,33 @@ def test_memory_budget_option_and_environment(small: Formulation, solver: str, r
 
 
 # ------------------------------------------------------------------------------ exports recomputed
-ELEMENTS = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
+ELEMENTS = [[[[2.0, 15.0, 1.0], [0.5, 3.0, 0.0]]]]  # one input, one output: two first-order terms
 INFEASIBLE = textwrap.dedent("""
     [plant]
-    elements = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
+    elements = [[[[2.0, 15.0, 1.0], [0.5, 3.0, 0.0]]]]
 
     [signal]
     layout = "zippered"
-    channels = 2
-    Ns = 48
+    channels = 1
+    Ns = 40
     T = 2.0
-    ns = 6
-    na = 4
-    hf = 0.1
+    ns = 8
+    na = 3
     free = "phases"
 
     [objective]
     kind = "crest-factor"
-    signals = ["y"]
-    aggregate = "max"
+    signals = ["u", "y"]
 
     [[limits]]
     kind = "amplitude"
     signal = "y"
-    max_abs = [0.05, 0.05]
+    max_abs = 0.05
 
     [solver]
     name = "ipopt"
-    starts = 1
     seed = 2
-
-    [solver.options]
-    "ipopt.max_iter" = 4
+    options = { "ipopt.max_iter" = 4 }
     """)
 
 
@@ -271,6 +266,7 @@ def test_infeasible_design_exports_the_plant_response_through_solve() -> None:
     # the metrics are those of the exported signals
     y = r.signals["y"]
     assert r.metrics["y1"]["max"] == pytest.approx(float(y[:, 0].max()), rel=1e-12)
+    assert r.metrics["y1"]["CF"] == pytest.approx(float(np.max(np.abs(y)) / np.sqrt(np.mean(y * y))), rel=1e-12)
 
 
 def test_infeasible_design_exports_the_plant_response_through_the_cli(tmp_path: Path) -> None:
@@ -281,7 +277,7 @@ def test_infeasible_design_exports_the_plant_response_through_the_cli(tmp_path: 
         code = main(["design", str(spec), "--out", str(out)])
     assert code == 1
     data = np.loadtxt(out / "signals.csv", delimiter=",", skiprows=1, ndmin=2)
-    _check_exported(data[:, 2:4], data[:, 4:6])
+    _check_exported(data[:, 2:3], data[:, 3:4])
     info = json.loads((out / "design.json").read_text())
     assert info["ok"] is False and info["feasible"] is False
     assert set(info["solver_residuals"]) == set(info["residuals"])
