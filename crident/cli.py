@@ -8,7 +8,10 @@ Errors: a :class:`crident.errors.InputError` (a bad spec, argument or path; the 
 missing or unreadable user file into one, naming the path) is printed as one line on stderr with exit
 code 2.  Any other exception is a bug in crident and propagates as such (a traceback, exit code 1).
 A closed standard output (``crident guideline ... | head -1``) ends the command quietly with exit code 141
-(128 + SIGPIPE, as a shell reports a command killed by a broken pipe).
+(128 + SIGPIPE, as a shell reports a command killed by a broken pipe).  Ctrl-C (SIGINT) stops the run at
+once (:mod:`crident.interrupt`): what was complete is written marked partial (the commands say what), one
+line on stderr names what was interrupted, and the exit code is 130 (128 + SIGINT); a second Ctrl-C exits
+at once.
 """
 
 from __future__ import annotations
@@ -58,8 +61,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     args.command_line = "crident " + shlex.join(argv)
+    from crident import interrupt
+
     try:
-        code = int(args.func(args) or 0)
+        with interrupt.guard():
+            code = int(args.func(args) or 0)
         sys.stdout.flush()
         return code
     except InputError as exc:
@@ -69,6 +75,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         _silence_stdout()
         return EXIT_BROKEN_PIPE
+    except KeyboardInterrupt as exc:  # crident.interrupt.Interrupted, or one raised before the guard
+        what = str(exc) if isinstance(exc, interrupt.Interrupted) else "interrupted"
+        print(f"crident {args.command}: {what}", file=sys.stderr)
+        return interrupt.EXIT_CODE
 
 
 def _silence_stdout() -> None:

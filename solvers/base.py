@@ -149,6 +149,11 @@ class Result:
     alternatives : list of tuple (float, dict)
         ``(objective, values)`` of the best starts in rank order (feasible first, by objective), when
         the multistart was asked to keep them (``keep > 0``), else empty.
+    partial : bool
+        True for the best of the starts completed before an interrupt (attached as ``partial`` to the
+        :class:`crident.interrupt.Interrupted` that :func:`solve` raises; never returned by it).
+    interrupted : str
+        What the interrupt stopped (``"ipopt start 3 of 10"``); empty otherwise.
     """
 
     status: str
@@ -171,6 +176,8 @@ class Result:
     stats: dict[str, Any] = field(default_factory=dict)
     history: list[dict[str, Any]] = field(default_factory=list)
     alternatives: list[tuple[float, dict[str, np.ndarray]]] = field(default_factory=list)
+    partial: bool = False
+    interrupted: str = ""
 
     @property
     def max_residual(self) -> float:
@@ -196,6 +203,8 @@ class Result:
             "history": json_safe(self.history),
             "starts": json_safe(self.starts),
             "values": {k: np.asarray(v).tolist() for k, v in self.values.items()},
+            "partial": self.partial,
+            "interrupted": self.interrupted,
         }
 
 

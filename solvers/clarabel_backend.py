@@ -22,6 +22,7 @@ from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.conic import ConicData, conic_reduction, convex_accepts
 
+from crident import interrupt
 from crident.errors import InputError
 
 CLARABEL_STATUS = {
@@ -130,14 +131,17 @@ class ClarabelBackend(Backend):
         data = conic_reduction(formulation)
         t0 = time.perf_counter()
         P = sp.triu(data.P, format="csc")
-        try:
-            solver = clarabel.DefaultSolver(P, data.q, data.A.tocsc(), data.b, clarabel_cones(data), settings)
-        except Exception as exc:  # Clarabel checks the values of its settings here ("Bad settings: ...")
-            if "settings" in str(exc).lower():
-                raise InputError(f"Clarabel refused the settings {sorted(options)}: {exc}") from exc
-            raise
-        sol = solver.solve()
+        with interrupt.deferred("clarabel solve"):  # the callback polls the flag once per iteration
+            try:
+                solver = clarabel.DefaultSolver(P, data.q, data.A.tocsc(), data.b, clarabel_cones(data), settings)
+            except Exception as exc:  # Clarabel checks the values of its settings here ("Bad settings: ...")
+                if "settings" in str(exc).lower():
+                    raise InputError(f"Clarabel refused the settings {sorted(options)}: {exc}") from exc
+                raise
+            solver.set_termination_callback(interrupt.stop_requested)
+            sol = solver.solve()
         st = str(sol.status)
+        interrupt.after_solve(st, "clarabel solve")  # CallbackTerminated: a user stop (also outside a guard)
         status = CLARABEL_STATUS.get(st, "failed")
         x = np.asarray(sol.x, dtype=float).reshape(-1)
         if x.size != data.n or not np.all(np.isfinite(x)):

@@ -24,6 +24,7 @@ from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.conic import ConicData, conic_reduction, convex_accepts, svec_matrix
 
+from crident import interrupt
 from crident.errors import InputError
 
 if importlib.util.find_spec("cvxpy") is None:  # the registry then leaves the backend out
@@ -85,6 +86,45 @@ def cvxpy_problem(data: ConicData) -> tuple[Any, Any]:
     return cp.Problem(cp.Minimize(obj), cons), x
 
 
+def _raw_status(raw: Any) -> str:
+    """The solver's own status text in cvxpy's raw solver output (Clarabel's solution, SCS's dict, OSQP's
+    results), ``""`` when there is none."""
+    if isinstance(raw, dict):
+        info = raw.get("info")
+        return str(info.get("status", "")) if isinstance(info, dict) else str(raw.get("status", ""))
+    info = getattr(raw, "info", None)
+    if info is not None and hasattr(info, "status"):
+        return str(info.status)
+    return str(getattr(raw, "status", ""))
+
+
+def _solve_interruptibly(prob: Any, solver: str, verbose: bool, settings: dict[str, Any]) -> None:
+    """``prob.solve(solver=solver, verbose=verbose, **settings)``, in its three steps (problem data, solver
+    call, unpacking), so that an interrupt stops the solve and is never unpacked as a result: CLARABEL is
+    called here with a termination callback polling :func:`crident.interrupt.stop_requested` (cvxpy sets
+    none: the solve would block to its end); SCS and OSQP stop on SIGINT by their own listener and report
+    it only in their raw status, which :func:`crident.interrupt.after_solve` reads."""
+    data, chain, inverse = prob.get_problem_data(solver, verbose=verbose, solver_opts=dict(settings))
+    if solver == "CLARABEL":
+        import clarabel
+        import scipy.sparse as sp
+        from cvxpy.reductions.solvers.conic_solvers.clarabel_conif import dims_to_solver_cones
+        from cvxpy.reductions.solvers.conic_solvers.conic_solver import ConicSolver
+
+        q = data["c"]
+        P = data["P"] if "P" in data else sp.csc_array((q.size, q.size))
+        cones = dims_to_solver_cones(data[ConicSolver.DIMS])
+        with interrupt.deferred("cvxpy CLARABEL solve"):
+            s = clarabel.DefaultSolver(sp.triu(P).tocsc(), q, data["A"], data["b"], cones,
+                                       chain.solver.parse_solver_opts(verbose, settings))
+            s.set_termination_callback(interrupt.stop_requested)
+            raw = s.solve()
+    else:
+        raw = chain.solver.solve_via_data(data, False, verbose, settings)
+    interrupt.after_solve(_raw_status(raw), f"cvxpy {solver} solve")
+    prob.unpack_results(raw, chain, inverse)
+
+
 class CvxpyBackend(Backend):
     """cvxpy on the conic reduction of a convex formulation.
 
@@ -128,7 +168,7 @@ class CvxpyBackend(Backend):
         t0 = time.perf_counter()
         prob, x = cvxpy_problem(data)
         try:
-            prob.solve(solver=solver, verbose=verbose, **settings)
+            _solve_interruptibly(prob, solver, verbose, settings)
             st = str(prob.status)
             detail = ""
         except cp.error.SolverError as exc:

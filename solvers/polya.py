@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
+from crident import interrupt
 from crident.signals.layout import Layout
 
 __all__ = ["PolyaResult", "polya_min_cf", "p_schedule", "chirp_phases", "channel_components"]
@@ -542,6 +543,7 @@ def _solve_component(
         nu = 2.0
         lam = max(lam, 1e-6)
         for _ in range(max_iter):
+            interrupt.check()  # worker threads never see SIGINT: the flag stops them
             steps += 1
             dmax = float(d.max())
             if not dmax > 0:

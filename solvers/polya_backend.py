@@ -26,6 +26,7 @@ from crident.solvers.base import Backend, RawSolution
 from crident.solvers.cache import compiled
 from crident.solvers.ipopt import IpoptBackend
 
+from crident import interrupt
 from crident.errors import InputError
 from crident.signals.layout import Layout
 
@@ -245,6 +246,7 @@ class PolyaIpoptBackend(Backend):
             fp = self.lp_formulation(formulation, p, float(ref))
             start = {k: v for k, v in values.items() if k in fp.variable_specs()}
             raw = self._ipopt.solve_once(fp, start, lp_opts)
+            interrupt.after_solve(raw.message, f"polya-ipopt l{p} subproblem")  # else the next one runs on
             iters += raw.iterations
             csecs += raw.compile_seconds
             values.update(raw.values)

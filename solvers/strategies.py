@@ -32,6 +32,7 @@ from crident.formulations.blocks import AmplitudeLimit, Block, MoveLimit
 from crident.formulations.core import Evaluation, Formulation
 from crident.solvers.base import RawSolution, Result, make_result, rank, resolve, start_record
 
+from crident import interrupt
 from crident.errors import InputError
 
 Values = dict[str, np.ndarray]
@@ -141,44 +142,94 @@ def multistart(
     opts = dict(options or {})
     points = start_points(formulation, starts, seed, x0)
     raws: list[RawSolution | None] = [None] * len(points)
-    if workers == 1 or len(points) == 1:
-        it: Any = range(len(points))
-        if progress:
-            from tqdm import tqdm
+    n = len(points)
+    bar = _progress_bar(progress, n, f"{name} starts" + (f" ({workers} workers)" if workers > 1 and n > 1 else ""))
+    with interrupt.guard():  # a no-op under the CLI's guard; a library caller gets one too
+        try:
+            if workers == 1 or n == 1:
+                for i in range(n):
+                    with interrupt.activity(f"{name} start {i + 1} of {n}"):
+                        raw = be.solve_once(formulation, points[i], opts)
+                        interrupt.after_solve(raw.message)  # CasADi returns an interrupted solve as a failure
+                    raws[i] = raw  # only starts that ran undisturbed
+                    _advance(bar)
+            else:
+                _run_pool(formulation, name, opts, points, raws, min(workers, n), bar)
+        except interrupt.Interrupted as exc:
+            _close_bar(bar, interrupted=True)
+            done = [i for i, r in enumerate(raws) if r is not None]
+            if exc.partial is None and done:
+                part = _multistart_result(formulation, name, [(i, raws[i]) for i in done], tol, t_all, keep)
+                exc.partial = dataclasses.replace(part, partial=True, interrupted=exc.what)
+            raise
+        finally:
+            _WORKER.clear()
+    _close_bar(bar)
+    return _multistart_result(formulation, name, list(enumerate(raws)), tol, t_all, keep)
 
-            it = tqdm(it, desc=f"{name} starts", unit="start")
-        for i in it:
-            raws[i] = be.solve_once(formulation, points[i], opts)
+
+def _progress_bar(progress: bool, total: int, desc: str) -> Any:
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="start")
+
+
+def _advance(bar: Any) -> None:
+    if bar is not None:
+        bar.update(1)
+
+
+def _close_bar(bar: Any, interrupted: bool = False) -> None:
+    """Close a progress bar; an interrupted one is erased (the one line saying what was stopped follows)."""
+    if bar is not None:
+        if interrupted:
+            bar.leave = False
+        bar.close()
+
+
+def _run_pool(formulation: Formulation, name: str, opts: dict[str, Any], points: list[Values],
+              raws: list[RawSolution | None], workers: int, bar: Any) -> None:
+    """The starts on a process pool whose workers ignore SIGINT (:func:`crident.interrupt.process_pool`);
+    fills ``raws`` as starts complete, so that an interrupt leaves the completed ones in it."""
+    from concurrent.futures import as_completed
+
+    ctx = _pool_context()
+    if ctx.get_start_method() == "fork":  # the workers inherit the model: nothing to pickle
+        _WORKER.update(formulation=formulation, name=name, options=opts)
+        init: Any = None
+        initargs: tuple[Any, ...] = ()
     else:
-        from concurrent.futures import ProcessPoolExecutor
+        check_picklable(formulation)
+        init, initargs = _init_worker, (pickle.dumps((formulation, name, opts)),)
+    n = len(points)
+    with interrupt.activity(f"{name} starts on {workers} worker processes"), \
+            interrupt.process_pool(workers, mp_context=ctx, initializer=init, initargs=initargs) as pool:
+        futures = [pool.submit(_run_start, (i, points[i])) for i in range(n)]
+        for fut in as_completed(futures):
+            i, raw = fut.result()
+            with interrupt.activity(f"{name} start {i + 1} of {n}"):
+                interrupt.after_solve(raw.message)
+            raws[i] = raw
+            _advance(bar)
 
-        ctx = _pool_context()
-        if ctx.get_start_method() == "fork":  # the workers inherit the model: nothing to pickle
-            _WORKER.update(formulation=formulation, name=name, options=opts)
-            init: Any = None
-            initargs: tuple[Any, ...] = ()
-        else:
-            check_picklable(formulation)
-            init, initargs = _init_worker, (pickle.dumps((formulation, name, opts)),)
-        with ProcessPoolExecutor(max_workers=min(workers, len(points)), mp_context=ctx,
-                                 initializer=init, initargs=initargs) as pool:
-            done: Any = pool.map(_run_start, list(enumerate(points)))
-            if progress:
-                from tqdm import tqdm
 
-                done = tqdm(done, total=len(points), desc=f"{name} starts ({workers} workers)", unit="start")
-            for i, raw in done:
-                raws[i] = raw
-        _WORKER.clear()
+def _multistart_result(formulation: Formulation, name: str, done: list[tuple[int, RawSolution | None]],
+                       tol: float, t_all: float, keep: int) -> Result:
+    """The verified Result of the (completed) starts ``done``: ``(start index, raw solution)`` pairs."""
     records: list[tuple[RawSolution, Evaluation]] = []
-    for raw in raws:
-        assert raw is not None  # every start ran
+    index: list[int] = []
+    for i, raw in done:
+        if raw is None:
+            raise RuntimeError(f"start {i} did not run")  # internal: every start of a finished run ran
         records.append((raw, formulation.evaluate(raw.values)))
+        index.append(i)
     order = rank(records, tol)
     raw, ev = records[order[0]]
     return make_result(
         formulation, name, raw, ev, tol,
-        starts=[start_record(i, r, e, tol) for i, (r, e) in enumerate(records)],
+        starts=[start_record(i, r, e, tol) for i, (r, e) in zip(index, records, strict=True)],
         seconds=time.perf_counter() - t_all,
         compile_seconds=float(sum(r.compile_seconds for r, _ in records)),
         alternatives=[(records[i][1].objective, records[i][1].values) for i in order[:keep]],
@@ -201,6 +252,18 @@ def _stage(stage: str, r: Result, **extra: Any) -> dict[str, Any]:
 
 def _finish(best: Result, history: list[dict[str, Any]], t0: float) -> Result:
     return dataclasses.replace(best, history=history, seconds=time.perf_counter() - t0)
+
+
+def _interrupted_stages(exc: interrupt.Interrupted, results: list[Result], history: list[dict[str, Any]],
+                        t0: float) -> None:
+    """Attach to ``exc`` the best of the stages completed before it and of the interrupted stage's completed
+    starts (``exc.partial``), marked partial; ``None`` when nothing of the model itself completed."""
+    done = [*results, *([exc.partial] if isinstance(exc.partial, Result) else [])]
+    if not done:
+        exc.partial = None
+        return
+    best = _finish(best_of(done), history, t0)
+    exc.partial = dataclasses.replace(best, partial=True, interrupted=exc.what)
 
 
 # ------------------------------------------------------------------------------ relaxed, then constrained
@@ -270,26 +333,34 @@ def relaxed_then_constrained(
     if not solvers:
         raise InputError("solvers must name at least one (backend, starts) pair")
     relaxed = without_limits(formulation)
-    rr = multistart(relaxed, relaxed_solver, starts=relaxed_starts, seed=seed, options=relaxed_options,
-                    x0=relaxed_x0, tol=tol, workers=workers, keep=keep)
+    try:
+        rr = multistart(relaxed, relaxed_solver, starts=relaxed_starts, seed=seed, options=relaxed_options,
+                        x0=relaxed_x0, tol=tol, workers=workers, keep=keep)
+    except interrupt.Interrupted as exc:
+        exc.partial = None  # a design of the model without its limits is no design of this one
+        raise
     history = [_stage("relaxed", rr, relaxed_objectives=[o for o, _ in rr.alternatives])]
     prefix = f"{formulation.signal.name}."
     names = set(carry) if carry is not None else {k for k in formulation.variable_specs() if k.startswith(prefix)}
     x0s = [{k: v for k, v in vals.items() if k in names} for _, vals in rr.alternatives]
-    results = []
-    for name, n in solvers:
-        n = _check_int(f"solvers[{name!r}] count", n, 0)
-        if n == 0 or not x0s:
-            continue
-        r = multistart(formulation, name, starts=1, seed=seed, options=options, x0=x0s[:n], tol=tol,
-                       workers=workers)
-        results.append(r)
-        history.append(_stage("constrained", r, from_relaxed=min(n, len(x0s))))
-    if random_starts:
-        r = multistart(formulation, solvers[0][0], starts=random_starts, seed=seed, options=options, tol=tol,
-                       workers=workers)
-        results.append(r)
-        history.append(_stage("random", r))
+    results: list[Result] = []
+    try:
+        for name, n in solvers:
+            n = _check_int(f"solvers[{name!r}] count", n, 0)
+            if n == 0 or not x0s:
+                continue
+            r = multistart(formulation, name, starts=1, seed=seed, options=options, x0=x0s[:n], tol=tol,
+                           workers=workers)
+            results.append(r)
+            history.append(_stage("constrained", r, from_relaxed=min(n, len(x0s))))
+        if random_starts:
+            r = multistart(formulation, solvers[0][0], starts=random_starts, seed=seed, options=options, tol=tol,
+                           workers=workers)
+            results.append(r)
+            history.append(_stage("random", r))
+    except interrupt.Interrupted as exc:
+        _interrupted_stages(exc, results, history, t0)
+        raise
     if not results:
         raise InputError("no constrained solve was asked for (every count in solvers is 0 and random_starts=0)")
     return _finish(best_of(results), history, t0)
@@ -370,11 +441,17 @@ def continuation(
     r: Result | None = None
     for k, s in enumerate(fs):
         fk = formulation if s == 1.0 else scaled_limits(formulation, s)
-        if r is None:
-            r = multistart(fk, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol, workers=workers)
-        else:
-            r = multistart(fk, solver, starts=1, seed=seed, x0=r.values, tol=tol,
-                           options=options if warm_options is None else warm_options)
+        try:
+            if r is None:
+                r = multistart(fk, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
+                               workers=workers)
+            else:
+                r = multistart(fk, solver, starts=1, seed=seed, x0=r.values, tol=tol,
+                               options=options if warm_options is None else warm_options)
+        except interrupt.Interrupted as exc:
+            if fk is not formulation:  # a design of the widened limits is no design of the model
+                exc.partial = None
+            raise
         history.append(_stage("limits", r, factor=s, index=k))
     assert r is not None
     return _finish(r, history, t0)

@@ -24,18 +24,23 @@ Outputs
 
 Exit codes: 0 for a feasible design with status ``optimal`` or ``acceptable``; 1 when the solve finished
 but the design is infeasible or the solver did not converge (both files are still written); 2 for a bad
-spec, command line or ``--out`` (checked before the solve; nothing is written).
+spec, command line or ``--out`` (checked before the solve; nothing is written); 130 when interrupted
+(Ctrl-C): the starts completed before the interrupt are written, ``design.json`` saying ``"partial": true``
+and ``"interrupted"`` (what was stopped) and the manifest ``complete: false``; with no completed start
+nothing is written.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
+from crident import interrupt
 from crident.commands import add_spec_command, check_count, command_line, report_replaced
 from crident.errors import InputError
 from crident.formulations.spec import formulation_from_spec, load_spec
-from crident.io import run_output, write_json, write_signals_csv
+from crident.io import RunDir, run_output, write_json, write_signals_csv
 
 OK_STATUSES = ("optimal", "acceptable")
 
@@ -72,6 +77,23 @@ def check_solver_name(name: str, key: str = "solver.name") -> str:
     return name
 
 
+def _write_design(rd: RunDir, spec: dict[str, Any], formulation: Any, kw: dict[str, Any],
+                  result: Any) -> tuple[Path, Path]:
+    """Write ``signals.csv`` and ``design.json`` of ``result`` into the run folder ``rd``; a partial result
+    (the completed starts of an interrupted solve) has ``"partial": true`` and ``"interrupted"`` in the JSON."""
+    T = float(formulation.signal.layout.T)
+    csv = write_signals_csv(rd / "signals.csv", T, result.signals)
+    doc = {
+        "spec": spec,
+        "formulation": formulation.describe(),
+        "solve": {k: v for k, v in kw.items() if k != "x0"} | {"x0": "x0" in kw},
+        **result.to_dict(),
+        "signals_file": csv.name,
+    }
+    js = write_json(rd / "design.json", doc)
+    return csv, js
+
+
 def handler(args: argparse.Namespace) -> int:
     """Run ``crident design``; returns the exit code."""
     from crident.solvers import solve
@@ -88,17 +110,20 @@ def handler(args: argparse.Namespace) -> int:
     if args.seed is not None:
         kw["seed"] = check_count(args.seed, "--seed", 0)
     with rd:
-        result = solve(formulation, progress=bool(args.progress), **kw)
-        T = float(formulation.signal.layout.T)
-        csv = write_signals_csv(rd / "signals.csv", T, result.signals)
-        doc = {
-            "spec": spec,
-            "formulation": formulation.describe(),
-            "solve": {k: v for k, v in kw.items() if k != "x0"} | {"x0": "x0" in kw},
-            **result.to_dict(),
-            "signals_file": csv.name,
-        }
-        js = write_json(rd / "design.json", doc)
+        try:
+            result = solve(formulation, progress=bool(args.progress), **kw)
+        except interrupt.Interrupted as exc:
+            if exc.partial is None:  # no start completed: nothing is written (the run folder is discarded)
+                raise
+            with interrupt.deferred():  # a second Ctrl-C still exits at once
+                _write_design(rd, spec, formulation, kw, exc.partial)
+                rd.commit(partial=True)
+            raise interrupt.Interrupted(
+                f"{exc.what} ({len(exc.partial.starts)} completed start(s) written to {rd.out / 'design.json'}, "
+                "marked partial)") from None
+        with interrupt.deferred("writing the design"):  # every file and the manifest, or none
+            csv, js = _write_design(rd, spec, formulation, kw, result)
+            rd.commit()
 
     ok = result.feasible and result.status in OK_STATUSES
     print(f"{formulation.name}: solver {result.solver}, status {result.status}, "

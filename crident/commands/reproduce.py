@@ -6,6 +6,8 @@ Tables: ``table1`` (Shell fractionator: shifted PRBS, shifted and zippered multi
 full search.  Writes ``DIR/TABLE.json``, ``DIR/TABLE.md`` and, per case, ``DIR/TABLE/<case>/signals.csv``
 and PNG figures, all moved into ``DIR`` together with ``DIR/manifest.json`` at the end
 (:func:`crident.io.run_output`).  ``--out``, ``--seed`` and ``--starts`` are checked before any work.
+Ctrl-C stops the run at once (exit code 130): the cases completed before it are written, their rows in
+``TABLE.json`` with ``"partial": true`` and the manifest ``complete: false``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import importlib
 from pathlib import Path
 from typing import Any
 
+from crident import interrupt
 from crident.commands import check_count, command_line, report_replaced
 from crident.io import RunDir, run_output
 
@@ -53,7 +56,16 @@ def handler(args: argparse.Namespace) -> int:
     if starts is not None:
         settings.set_starts(starts)
     with rd:
-        rows = mod.reproduce(rd.path, settings, progress=not args.no_progress)
+        try:
+            rows = mod.reproduce(rd.path, settings, progress=not args.no_progress)
+        except interrupt.Interrupted as exc:
+            if not exc.partial:  # no case completed: nothing is written (the run folder is discarded)
+                raise
+            with interrupt.deferred():  # a second Ctrl-C still exits at once
+                rd.commit(partial=True)
+            raise interrupt.Interrupted(
+                f"{exc.what} ({len(exc.partial)} completed case(s) written to {rd.out / (args.table + '.json')}, "
+                "marked partial)") from None
     print(_read_report(rd, args.table))
     report_replaced(rd)
     bad = [r["case"] for r in rows if not r.get("feasible", True)]

@@ -10,7 +10,8 @@ numbers, atomic writes); :func:`write_signals_csv`, :func:`read_signals_csv`, :f
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import contextlib
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +19,8 @@ import numpy as np
 
 from crident.io import SIGNAL_ORDER, atomic_write_text, ordered_signals, read_signals_csv, write_json, write_signals_csv
 
-__all__ = ["METRIC_COLUMNS", "SIGNAL_ORDER", "atomic_write_text", "markdown_table", "ordered_signals", "plot_case",
-           "plot_state_space", "read_signals_csv", "write_json", "write_signals_csv"]
+__all__ = ["METRIC_COLUMNS", "SIGNAL_ORDER", "atomic_write_text", "markdown_table", "mark_partial", "ordered_signals",
+           "plot_case", "plot_state_space", "progress_bar", "read_signals_csv", "write_json", "write_signals_csv"]
 
 METRIC_COLUMNS = ("CF", "PIPS", "max_dx", "max", "min")
 
@@ -36,6 +37,33 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     out += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
     return "\n".join(out) + "\n"
+
+
+@contextlib.contextmanager
+def progress_bar(enabled: bool, total: int, desc: str, unit: str = "case") -> Iterator[Any]:
+    """A tqdm bar on stderr (``None`` when not ``enabled``) that is closed on leaving the block, and erased
+    when the block ends with an exception (an interrupt: the one line saying what was stopped follows)."""
+    bar = None
+    if enabled:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, desc=desc, unit=unit)
+    try:
+        yield bar
+    except BaseException:
+        if bar is not None:
+            bar.leave = False
+            bar.close()
+        raise
+    if bar is not None:
+        bar.close()
+
+
+def mark_partial(rows: list[dict[str, Any]], what: str) -> None:
+    """Mark the rows of an interrupted reproduction: each row is complete, the table is not
+    (``"partial": true`` and ``"interrupted"``, what the interrupt stopped)."""
+    for r in rows:
+        r.update(partial=True, interrupted=what)
 
 
 def _plt() -> Any:

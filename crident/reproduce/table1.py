@@ -22,7 +22,6 @@ note of ``table1.md``.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,9 +29,18 @@ from typing import Any
 import numpy as np
 
 from crident import formulations as F
+from crident import interrupt
 from crident.errors import InputError
 from crident.plants import shell_fractionator
-from crident.reproduce.common import atomic_write_text, markdown_table, plot_case, write_json, write_signals_csv
+from crident.reproduce.common import (
+    atomic_write_text,
+    mark_partial,
+    markdown_table,
+    plot_case,
+    progress_bar,
+    write_json,
+    write_signals_csv,
+)
 from crident.reproduce.paper import table
 from crident.reproduce.table2 import polya_then_polish
 from crident.signals import guidelines, layouts
@@ -115,38 +123,58 @@ def solve_case(kind: str, settings: Settings | None = None) -> dict[str, Any]:
 
 
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
-    """Run the three designs; write ``table1.json``, ``table1.md``, per-case CSV and PNG files."""
+    """Run the three designs; write ``table1.json``, ``table1.md``, per-case CSV and PNG files.
+
+    Raises
+    ------
+    crident.interrupt.Interrupted
+        On Ctrl-C: the cases completed before it are written, every row ``"partial": true``; ``partial``
+        holds their rows (``None`` if none).
+    """
     s = settings or Settings()
     out = Path(out_dir)
     paper = table("table1_shell_design_parameters")["rows"]
-    rows = []
-    it: Sequence[str] = s.cases
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(list(s.cases), desc="table1", unit="case")
-    for kind in it:
-        r = solve_case(kind, s)
-        d: guidelines.Design = r["design"]
-        sig = {"u": r["u"], "y": r["y"]}
-        csv = write_signals_csv(out / "table1" / kind / "signals.csv", T, sig)
-        plot_case(out / "table1" / kind / "signals.png", T, sig, title=f"Table 1: {kind} (Shell fractionator)")
-        p = paper[PAPER_ROW[kind]]
-        rows.append({
-            "case": kind,
-            "design": {"T": d.T, "Ns": d.Ns, "ns": d.ns, "D": d.D, "T_sw": d.T_sw, "nr": d.nr,
-                       "w_low": d.w_low, "w_high": d.w_high, "cycle_min": d.Ns * d.T},
-            "bandwidth": r["checks"],
-            "bandwidth_met": all(c["holds"] for c in r["checks"]),
-            "solver": r["solver"], "status": r["status"], "feasible": r["feasible"],
-            "solve_seconds": r["seconds"], "metrics": r["metrics"],
-            "paper": {"Ns": p["Ns"], "D": p["D"], "cycle_min": p["cycle_min"], "CF": p["CF"],
-                      "w_low": p["w_low"], "w_high": p["w_high"], **({"T_sw": p["T_sw"]} if "T_sw" in p else {})},
-            "signals": str(csv.relative_to(out)),
-        })
+    rows: list[dict[str, Any]] = []
+    with progress_bar(progress, len(s.cases), "table1") as bar:
+        try:
+            for kind in s.cases:
+                with interrupt.activity(f"table1 {kind}"):
+                    r = solve_case(kind, s)
+                    with interrupt.deferred(f"writing table1 {kind}"):  # the case's files and its row, or none
+                        rows.append(_case_row(kind, r, out, paper))
+                if bar is not None:
+                    bar.update(1)
+        except interrupt.Interrupted as exc:
+            if rows:  # the completed cases, marked partial (the command commits them with complete: false)
+                with interrupt.deferred():
+                    mark_partial(rows, exc.what)
+                    write_json(out / "table1.json", rows)
+                    atomic_write_text(out / "table1.md", report_markdown(rows))
+            raise interrupt.Interrupted(exc.what, partial=rows or None) from None
     write_json(out / "table1.json", rows)
     atomic_write_text(out / "table1.md", report_markdown(rows))
     return rows
+
+
+def _case_row(kind: str, r: dict[str, Any], out: Path, paper: list[dict[str, Any]]) -> dict[str, Any]:
+    """Write the case's ``signals.csv`` and figure; returns its JSON row."""
+    d: guidelines.Design = r["design"]
+    sig = {"u": r["u"], "y": r["y"]}
+    csv = write_signals_csv(out / "table1" / kind / "signals.csv", T, sig)
+    plot_case(out / "table1" / kind / "signals.png", T, sig, title=f"Table 1: {kind} (Shell fractionator)")
+    p = paper[PAPER_ROW[kind]]
+    return {
+        "case": kind,
+        "design": {"T": d.T, "Ns": d.Ns, "ns": d.ns, "D": d.D, "T_sw": d.T_sw, "nr": d.nr,
+                   "w_low": d.w_low, "w_high": d.w_high, "cycle_min": d.Ns * d.T},
+        "bandwidth": r["checks"],
+        "bandwidth_met": all(c["holds"] for c in r["checks"]),
+        "solver": r["solver"], "status": r["status"], "feasible": r["feasible"],
+        "solve_seconds": r["seconds"], "metrics": r["metrics"],
+        "paper": {"Ns": p["Ns"], "D": p["D"], "cycle_min": p["cycle_min"], "CF": p["CF"],
+                  "w_low": p["w_low"], "w_high": p["w_high"], **({"T_sw": p["T_sw"]} if "T_sw" in p else {})},
+        "signals": str(csv.relative_to(out)),
+    }
 
 
 def report_markdown(rows: list[dict[str, Any]]) -> str:

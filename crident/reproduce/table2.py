@@ -62,7 +62,6 @@ constrained case, so the gap is measured on every run.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -70,9 +69,18 @@ from typing import Any
 import numpy as np
 
 from crident import formulations as F
-from crident import solvers
+from crident import interrupt, solvers
 from crident.plants import model0
-from crident.reproduce.common import markdown_table, plot_case, plot_state_space, write_json, write_signals_csv
+from crident.reproduce.common import (
+    atomic_write_text,
+    mark_partial,
+    markdown_table,
+    plot_case,
+    plot_state_space,
+    progress_bar,
+    write_json,
+    write_signals_csv,
+)
 from crident.reproduce.paper import table
 from crident.signals import layouts
 from crident.signals.layout import Layout
@@ -278,51 +286,72 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     """Run the cases and write ``table2.json``, ``table2.md``, ``table2/<case>/signals.csv`` and figures.
 
     Returns the JSON rows (one per case).
+
+    Raises
+    ------
+    crident.interrupt.Interrupted
+        On Ctrl-C: the cases completed before it are written (their files, and ``table2.json`` /
+        ``table2.md`` with every row ``"partial": true``); ``partial`` holds their rows (``None`` if none).
     """
     s = settings or Settings()
     out = Path(out_dir)
     paper = paper_rows()
     rows: list[dict[str, Any]] = []
     ys: dict[str, np.ndarray] = {}
-    it: Sequence[str] = s.cases
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(list(s.cases), desc="table2", unit="case")
-    for case in it:
-        t0 = time.perf_counter()
-        res, unconstrained = _solve_case(case, s)
-        secs = time.perf_counter() - t0
-        csv = write_signals_csv(out / "table2" / case / "signals.csv", T, res.signals)
-        plot_case(out / "table2" / case / "signals.png", T, res.signals, title=f"Table 2 {case}: {TITLES[case]}")
-        ys[f"{case}: {TITLES[case]}"] = res.signals["y"]
-        f = res.formulation
-        assert f is not None
-        rows.append({
-            "case": case,
-            "title": TITLES[case],
-            "design": {"plant": "model0 (2.46)", "T": T, "Ns": NS, "ns": NS_LINES, "na": NA_LINES,
-                       "gamma": GAMMA if case != "case1" else None, "secondary_coefficient": SECONDARY,
-                       "layout": f.signal.layout.kind, "n_lines": f.signal.layout.n_lines},  # type: ignore[attr-defined]
-            "constraints": ({"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT}
-                            if case in ("case3", "case4") else None),
-            "solver": res.solver,
-            "status": res.status,
-            "feasible": res.feasible,
-            "max_residual": res.max_residual,
-            "objective": res.objective,
-            "objective_without_limits": unconstrained,
-            "relaxed_starts": s.relaxed_starts if unconstrained is not None else None,
-            "solve_seconds": secs,
-            "starts": res.starts,
-            "metrics": {k: {m: v[m] for m in ("CF", "PIPS", "max_dx", "max", "min")} for k, v in res.metrics.items()},
-            "paper": paper[case],
-            "signals": str(csv.relative_to(out)),
-        })
+    with progress_bar(progress, len(s.cases), "table2") as bar:
+        try:
+            for case in s.cases:
+                with interrupt.activity(f"table2 {case}"):
+                    t0 = time.perf_counter()
+                    res, unconstrained = _solve_case(case, s)
+                    secs = time.perf_counter() - t0
+                    with interrupt.deferred(f"writing table2 {case}"):  # the case's files and its row, or none
+                        rows.append(_case_row(case, s, out, paper, ys, res, unconstrained, secs))
+                if bar is not None:
+                    bar.update(1)
+        except interrupt.Interrupted as exc:
+            if rows:  # the completed cases, marked partial (the command commits them with complete: false)
+                with interrupt.deferred():
+                    mark_partial(rows, exc.what)
+                    write_json(out / "table2.json", rows)
+                    atomic_write_text(out / "table2.md", report_markdown(rows))
+            raise interrupt.Interrupted(exc.what, partial=rows or None) from None
     plot_state_space(out / "table2" / "state_space.png", ys, title="Output state space (Figure 29)")
     write_json(out / "table2.json", rows)
-    (out / "table2.md").write_text(report_markdown(rows))
+    atomic_write_text(out / "table2.md", report_markdown(rows))
     return rows
+
+
+def _case_row(case: str, s: Settings, out: Path, paper: dict[str, Any], ys: dict[str, np.ndarray],
+              res: solvers.Result, unconstrained: float | None, secs: float) -> dict[str, Any]:
+    """Write the case's ``signals.csv`` and figure; returns its JSON row."""
+    csv = write_signals_csv(out / "table2" / case / "signals.csv", T, res.signals)
+    plot_case(out / "table2" / case / "signals.png", T, res.signals, title=f"Table 2 {case}: {TITLES[case]}")
+    ys[f"{case}: {TITLES[case]}"] = res.signals["y"]
+    f = res.formulation
+    if f is None:
+        raise RuntimeError(f"table2 {case}: the result carries no formulation")  # internal
+    return {
+        "case": case,
+        "title": TITLES[case],
+        "design": {"plant": "model0 (2.46)", "T": T, "Ns": NS, "ns": NS_LINES, "na": NA_LINES,
+                   "gamma": GAMMA if case != "case1" else None, "secondary_coefficient": SECONDARY,
+                   "layout": f.signal.layout.kind, "n_lines": f.signal.layout.n_lines},  # type: ignore[attr-defined]
+        "constraints": ({"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT}
+                        if case in ("case3", "case4") else None),
+        "solver": res.solver,
+        "status": res.status,
+        "feasible": res.feasible,
+        "max_residual": res.max_residual,
+        "objective": res.objective,
+        "objective_without_limits": unconstrained,
+        "relaxed_starts": s.relaxed_starts if unconstrained is not None else None,
+        "solve_seconds": secs,
+        "starts": res.starts,
+        "metrics": {k: {m: v[m] for m in ("CF", "PIPS", "max_dx", "max", "min")} for k, v in res.metrics.items()},
+        "paper": paper[case],
+        "signals": str(csv.relative_to(out)),
+    }
 
 
 def _paper_objective(row: dict[str, Any]) -> float:
