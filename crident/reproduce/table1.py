@@ -135,7 +135,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     out = Path(out_dir)
     paper = table("table1_shell_design_parameters")["rows"]
     rows: list[dict[str, Any]] = []
-    with progress_bar(progress, len(s.cases), "table1") as bar:
+    with progress_bar(progress, len(s.cases), "table1") as bar, interrupt.activity("table1"):
         try:
             for kind in s.cases:
                 with interrupt.activity(f"table1 {kind}"):

@@ -298,7 +298,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     paper = paper_rows()
     rows: list[dict[str, Any]] = []
     ys: dict[str, np.ndarray] = {}
-    with progress_bar(progress, len(s.cases), "table2") as bar:
+    with progress_bar(progress, len(s.cases), "table2") as bar, interrupt.activity("table2"):
         try:
             for case in s.cases:
                 with interrupt.activity(f"table2 {case}"):
