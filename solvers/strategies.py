@@ -133,6 +133,15 @@ def multistart(
     Result
         The feasible start of lowest objective, else the one of smallest violation; ``starts`` has
         one record per start, ``alternatives`` the ``keep`` best starts' values.
+
+    Raises
+    ------
+    crident.interrupt.Interrupted
+        On Ctrl-C (SIGINT), at once (a start's solve is dropped, never returned: a backend may return an
+        interrupted solve as an ordinary failure).  Its ``partial`` is the Result of the starts completed
+        before it (``partial=True``, ``interrupted`` naming what was stopped), or ``None`` if none was.
+        With ``workers > 1`` the workers ignore SIGINT and are terminated
+        (:func:`crident.interrupt.process_pool`).
     """
     t_all = time.perf_counter()
     starts = _check_int("starts", starts, 1)
