@@ -172,6 +172,11 @@ class Result:
     solver_residuals : dict of str to float
         The residuals of the values exactly as the backend returned them (lifted samples included);
         equal to ``residuals`` up to rounding for a converged solve, larger for an infeasible iterate.
+    partial : bool
+        True for the best of the starts completed before an interrupt (attached as ``partial`` to the
+        :class:`crident.interrupt.Interrupted` that :func:`solve` raises; never returned by it).
+    interrupted : str
+        What the interrupt stopped (``"ipopt start 3 of 10"``); empty otherwise.
 
     Notes
     -----
@@ -200,6 +205,8 @@ class Result:
     stats: dict[str, Any] = field(default_factory=dict)
     history: list[dict[str, Any]] = field(default_factory=list)
     alternatives: list[tuple[float, dict[str, np.ndarray]]] = field(default_factory=list)
+    partial: bool = False
+    interrupted: str = ""
 
     solver_residuals: dict[str, float] = field(default_factory=dict)
 
@@ -242,6 +249,8 @@ class Result:
             "history": json_safe(self.history),
             "starts": json_safe(self.starts),
             "values": {k: np.asarray(v).tolist() for k, v in self.values.items()},
+            "partial": self.partial,
+            "interrupted": self.interrupted,
         }
 
 

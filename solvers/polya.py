@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
+from crident import interrupt
 from crident.signals.layout import Layout
 from crident.signals.metrics import crest_factors  # the one crest factor (nan without power)
 
@@ -529,6 +530,7 @@ def _solve_component(
         nu = 2.0
         lam = max(lam, 1e-6)
         for _ in range(max_iter):
+            interrupt.check()  # worker threads never see SIGINT: the flag stops them
             steps += 1
             dmax = float(d.max())
             if not dmax > 0:
