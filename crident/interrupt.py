@@ -227,8 +227,16 @@ def deferred(what: str | None = None) -> Iterator[None]:
         _raise(what)
 
 
+_HARD_EXIT = threading.Lock()
+
+
 def _hard_exit() -> None:
-    """Second Ctrl-C: remove our temporary files, one line on stderr, ``os._exit(130)``."""
+    """Second Ctrl-C: remove our temporary files, one line on stderr, ``os._exit(130)``.
+
+    The signal handler and the watchdog thread may both get here for the same second Ctrl-C: the lock
+    lets only the first one speak (the other blocks until the process is gone)."""
+    if not _HARD_EXIT.acquire(blocking=False):
+        _HARD_EXIT.acquire()  # never returns: the first caller ends the process
     for p in list(_STATE.temp_paths):
         with contextlib.suppress(OSError):
             os.unlink(p)
