@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 from crident.formulations.algebra import NumpyOps
-from crident.formulations.blocks import CrestFactor, LpCrestFactor, Multisine
+from crident.formulations.blocks import LpCrestFactor
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.cache import compiled
@@ -31,12 +31,20 @@ from crident.errors import InputError
 from crident.signals.layout import Layout
 
 
+def _cf_objective(formulation: Formulation) -> Any:
+    """The objective block, which must declare a min-max crest factor (structure terms, not a class)."""
+    from crident.formulations import structure as S
+
+    obj = formulation.objective
+    if obj is None or not {S.MINMAX, S.CREST_FACTOR} <= obj.structure:
+        raise InputError(f"the polya backends need an objective that declares '{S.MINMAX}' and "
+                         f"'{S.CREST_FACTOR}', got {type(obj).__name__}")
+    return obj
+
+
 def _cf_targets(formulation: Formulation, signals: dict[str, np.ndarray]) -> np.ndarray:
     """The crest factor of every channel the objective targets (the block's own recomputation)."""
-    obj = formulation.objective
-    if not isinstance(obj, CrestFactor):
-        raise InputError(f"the polya backends need a CrestFactor objective, got {type(obj).__name__}")
-    return obj.crest_factors(signals)
+    return _cf_objective(formulation).crest_factors(signals)
 
 
 def _minmax_objective(formulation: Formulation) -> Any:
@@ -159,11 +167,12 @@ class PolyaBackend(Backend):
 
         self.check_options(options)
         sig = formulation.signal
-        assert isinstance(sig, Multisine)
+        if sig is None or not getattr(sig, "free_phases", False):
+            raise InputError("the polya backend needs a signal block with free phases (see accepts)")
         opts = dict(options)
         start = opts.pop("start", "x0")
         if start not in ("x0", "chirp", "schroeder"):
-            raise ValueError(f"polya option start must be 'x0', 'chirp' or 'schroeder', got {start!r}")
+            raise InputError(f"polya option start must be 'x0', 'chirp' or 'schroeder', got {start!r}")
         Ls, csecs = compiled(formulation, "polya-stacked", None, lambda: stacked_layout(formulation))
         phase_name = f"{sig.name}.phase"
         phases0 = start if start != "x0" else np.asarray(x0[phase_name], dtype=float)
@@ -171,8 +180,7 @@ class PolyaBackend(Backend):
         values = {k: np.asarray(v, dtype=float).copy() for k, v in x0.items()}
         values[phase_name] = np.asarray(res.phases, dtype=float)
         cfs = np.asarray(res.cf, dtype=float)
-        obj = formulation.objective
-        assert isinstance(obj, CrestFactor)
+        obj = _cf_objective(formulation)
         values[f"{obj.name}.t"] = np.array([cfs.max()]) if obj.aggregate == "max" else cfs
         values = formulation.complete(values)
         return RawSolution(values=values, status="optimal", iterations=int(res.iterations),
@@ -208,9 +216,12 @@ class PolyaIpoptBackend(Backend):
         check_nlpsol_options({k: v for k, v in options.items() if k not in own}, self.name)
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        from crident.formulations import structure as S
+
         obj = formulation.objective
-        if not isinstance(obj, CrestFactor) or obj.aggregate != "max":
-            return False, "its objective is not a CrestFactor with aggregate='max'"
+        if obj is None or not {S.MINMAX, S.CREST_FACTOR} <= obj.structure or getattr(obj, "aggregate", "") != "max":
+            return False, (f"its objective does not declare '{S.MINMAX}' and '{S.CREST_FACTOR}' with one bound over "
+                           "every target (a CrestFactor with aggregate='max')")
         if obj.channels is not None:
             return False, "its crest-factor objective selects channels"
         return True, ""
@@ -218,8 +229,7 @@ class PolyaIpoptBackend(Backend):
     def lp_formulation(self, formulation: Formulation, p: int, reference: float) -> Formulation:
         """The lp surrogate of ``formulation``: the same blocks with the crest-factor objective replaced by
         :class:`LpCrestFactor` of order ``p`` scaled by ``reference`` (cached with the model)."""
-        obj = formulation.objective
-        assert isinstance(obj, CrestFactor)
+        obj = _cf_objective(formulation)
 
         def build() -> Formulation:
             return Formulation(formulation.signal, formulation.outputs,
@@ -268,8 +278,7 @@ class PolyaIpoptBackend(Backend):
             history.append((p, float(_cf_targets(formulation, ev.signals).max()), raw.status))
         # the exact epigraph model from the lp solution
         ev = formulation.evaluate({**x0, **values})
-        obj = formulation.objective
-        assert isinstance(obj, CrestFactor)
+        obj = _cf_objective(formulation)
         values[f"{obj.name}.t"] = np.array([_cf_targets(formulation, ev.signals).max()])
         final = self._ipopt.solve_once(formulation, {**x0, **values}, opts)
         iters += final.iterations

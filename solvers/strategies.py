@@ -463,7 +463,8 @@ def continuation(
                 exc.partial = None
             raise
         history.append(_stage("limits", r, factor=s, index=k))
-    assert r is not None
+    if r is None:
+        raise InputError("continuation needs at least one factor")
     return _finish(r, history, t0)
 
 
@@ -528,7 +529,8 @@ def reweighted(
         history.append(_stage("reweight", r, iteration=k, change=change, converged=done))
         if done:
             break
-    assert r is not None
+    if r is None:
+        raise InputError("reweighted needs max_iter >= 1")
     return _finish(r, history, t0)
 
 

@@ -192,7 +192,8 @@ def _best_per_channel_polya(f: F.Formulation, starts: int, seed: int) -> dict[st
     from crident.solvers.polya import channel_components, polya_min_cf
 
     sig = f.signal
-    assert isinstance(sig, F.Multisine)
+    if not isinstance(sig, F.Multisine):
+        raise TypeError(f"the Table 2 cases have a Multisine signal, got {type(sig).__name__}")
     L = sig.layout
     comps = channel_components(L)
     best_cf = {c: np.inf for c in comps}
