@@ -144,7 +144,7 @@ def test_every_crest_factor_is_the_one_function() -> None:
     L = Layout(Ns=64, T=1.0, channels=1, lines=(Line(3, "primary", (0,), (2.5,), (0.0,)),))
     f = Formulation(signal=B.Multisine(L), objective=obj)
     np.testing.assert_allclose(polya_backend._cf_targets(f, sig), obj.crest_factors(sig), rtol=0, atol=0)
-    with pytest.raises(InputError, match="CrestFactor objective"):
+    with pytest.raises(InputError, match="declares .min-max. and .crest-factor., got PeakAmplitude"):
         polya_backend._cf_targets(Formulation(signal=B.Multisine(L), objective=B.PeakAmplitude(("u",))), sig)
 
 
