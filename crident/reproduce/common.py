@@ -66,6 +66,24 @@ def mark_partial(rows: list[dict[str, Any]], what: str) -> None:
         r.update(partial=True, interrupted=what)
 
 
+def write_table(out: Path, name: str, rows: list[dict[str, Any]], report: Any) -> None:
+    """``out/<name>.json`` (the rows) and ``out/<name>.md`` (``report(rows)``), each written atomically."""
+    write_json(out / f"{name}.json", rows)
+    atomic_write_text(out / f"{name}.md", report(rows))
+
+
+def interrupted_table(exc: Any, out: Path, name: str, rows: list[dict[str, Any]], report: Any) -> Any:
+    """After an interrupt: the completed rows written marked partial (under a deferred interrupt, so both
+    files or neither), and the :class:`crident.interrupt.Interrupted` to raise, carrying the rows."""
+    from crident import interrupt
+
+    if rows:
+        with interrupt.deferred():
+            mark_partial(rows, exc.what)
+            write_table(out, name, rows, report)
+    return interrupt.Interrupted(exc.what, partial=rows or None)
+
+
 def _plt() -> Any:
     import matplotlib
 

@@ -33,13 +33,12 @@ from crident import interrupt
 from crident.errors import InputError
 from crident.plants import shell_fractionator
 from crident.reproduce.common import (
-    atomic_write_text,
-    mark_partial,
+    interrupted_table,
     markdown_table,
     plot_case,
     progress_bar,
-    write_json,
     write_signals_csv,
+    write_table,
 )
 from crident.reproduce.paper import table
 from crident.reproduce.table2 import polya_then_polish
@@ -145,14 +144,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                 if bar is not None:
                     bar.update(1)
         except interrupt.Interrupted as exc:
-            if rows:  # the completed cases, marked partial (the command commits them with complete: false)
-                with interrupt.deferred():
-                    mark_partial(rows, exc.what)
-                    write_json(out / "table1.json", rows)
-                    atomic_write_text(out / "table1.md", report_markdown(rows))
-            raise interrupt.Interrupted(exc.what, partial=rows or None) from None
-    write_json(out / "table1.json", rows)
-    atomic_write_text(out / "table1.md", report_markdown(rows))
+            raise interrupted_table(exc, out, "table1", rows, report_markdown) from None
+    write_table(out, "table1", rows, report_markdown)
     return rows
 
 

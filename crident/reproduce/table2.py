@@ -72,14 +72,13 @@ from crident import formulations as F
 from crident import interrupt, solvers
 from crident.plants import model0
 from crident.reproduce.common import (
-    atomic_write_text,
-    mark_partial,
+    interrupted_table,
     markdown_table,
     plot_case,
     plot_state_space,
     progress_bar,
-    write_json,
     write_signals_csv,
+    write_table,
 )
 from crident.reproduce.paper import table
 from crident.signals import layouts
@@ -311,15 +310,9 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                 if bar is not None:
                     bar.update(1)
         except interrupt.Interrupted as exc:
-            if rows:  # the completed cases, marked partial (the command commits them with complete: false)
-                with interrupt.deferred():
-                    mark_partial(rows, exc.what)
-                    write_json(out / "table2.json", rows)
-                    atomic_write_text(out / "table2.md", report_markdown(rows))
-            raise interrupt.Interrupted(exc.what, partial=rows or None) from None
+            raise interrupted_table(exc, out, "table2", rows, report_markdown) from None
     plot_state_space(out / "table2" / "state_space.png", ys, title="Output state space (Figure 29)")
-    write_json(out / "table2.json", rows)
-    atomic_write_text(out / "table2.md", report_markdown(rows))
+    write_table(out, "table2", rows, report_markdown)
     return rows
 
 
