@@ -16,6 +16,7 @@ from crident.formulations import spec as S
 from crident.formulations.spec import formulation_from_spec, load_spec
 from crident.plants import LinearPlant
 from crident.solvers import solve
+from specs import PLANT_Y
 
 from crident.cli import main
 from crident.signals.metrics import crest_factor
@@ -41,45 +42,7 @@ starts = 2
 seed = 3
 """
 
-PLANT_Y = """
-[plant]
-elements = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
 
-[signal]
-layout = "zippered"
-channels = 2
-Ns = 48
-T = 2.0
-ns = 6
-na = 4
-hf = 0.1
-free = "phases"
-
-[objective]
-kind = "crest-factor"
-signals = ["y"]
-aggregate = "max"
-
-[[limits]]
-kind = "move"
-signal = "u"
-max = 3.5
-
-[[limits]]
-kind = "amplitude"
-signal = "y"
-max_abs = [1.3, 0.75]
-
-[[limits]]
-kind = "move"
-signal = "y"
-max = 0.9
-
-[solver]
-name = "ipopt"
-starts = 2
-seed = 0
-"""
 
 
 def write(tmp_path: Path, body: str, name: str = "spec") -> Path:

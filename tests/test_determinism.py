@@ -6,22 +6,11 @@ import json
 from pathlib import Path
 
 import pytest
+from specs import PLANT_HEAD
 
 from crident.cli import main
 
-DESIGN = """
-[plant]
-elements = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
-
-[signal]
-layout = "zippered"
-channels = 2
-Ns = 48
-T = 2.0
-ns = 6
-na = 4
-hf = 0.1
-
+DESIGN = PLANT_HEAD + """
 [objective]
 kind = "crest-factor"
 signals = ["u", "y"]

@@ -25,6 +25,7 @@ from crident.formulations import CrestFactor, Formulation, Multisine
 from crident.solvers import Backend, RawSolution, register, solve
 from crident.solvers import base as solver_base
 from crident.solvers.strategies import start_points
+from specs import PLANT_Y
 
 from crident import interrupt
 from crident.signals import layouts
@@ -33,45 +34,7 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="SIGINT to a process 
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 
-SMALL_PLANT_Y = """
-[plant]
-elements = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
-
-[signal]
-layout = "zippered"
-channels = 2
-Ns = 48
-T = 2.0
-ns = 6
-na = 4
-hf = 0.1
-free = "phases"
-
-[objective]
-kind = "crest-factor"
-signals = ["y"]
-aggregate = "max"
-
-[[limits]]
-kind = "move"
-signal = "u"
-max = 3.5
-
-[[limits]]
-kind = "amplitude"
-signal = "y"
-max_abs = [1.3, 0.75]
-
-[[limits]]
-kind = "move"
-signal = "y"
-max = 0.9
-
-[solver]
-name = "ipopt"
-starts = 200
-seed = 0
-"""
+SMALL_PLANT_Y = PLANT_Y.replace("starts = 2\n", "starts = 200\n")
 
 POLYA_U = """
 [signal]
