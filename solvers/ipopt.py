@@ -93,12 +93,19 @@ _BLAS_LOCK = threading.Lock()
 
 
 def casadi_openblas() -> str | None:
-    """Path of the OpenBLAS library bundled with CasADi (``libcasadi-tp-openblas.so*``), or None."""
+    """Path of the OpenBLAS library bundled with CasADi that its Ipopt and MUMPS load, or None.
+
+    The wheel ships ``libcasadi-tp-openblas.so``, ``.so.0`` and ``.so.0.3`` as three separate files (no
+    symlinks); Ipopt and MUMPS need the soname ``libcasadi-tp-openblas.so.0``, so that is the copy whose
+    thread count matters (setting it on ``.so`` changes a copy nothing uses: measured, the sys time of
+    a Table 2 case 3 start stayed at 3.6 s)."""
     import casadi
 
     folder = os.path.dirname(casadi.__file__)
-    names = sorted(glob.glob(os.path.join(folder, "libcasadi-tp-openblas*")), key=len)
-    return names[0] if names else None
+    names = glob.glob(os.path.join(folder, "libcasadi-tp-openblas*"))
+    if not names:
+        return None
+    return min(names, key=lambda n: (not n.endswith(".so.0"), len(n)))
 
 
 def limit_casadi_blas_threads(threads: int = 1, force: bool = False) -> dict[str, Any]:
