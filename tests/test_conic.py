@@ -261,17 +261,10 @@ def _mixed_model() -> F.Formulation:
                                  NormObjective2(C, C @ xf + 1.0)])
 
 
-class NormObjective2(F.Block):
+class NormObjective2(NormObjective):
     """``||C x - d|| <= 5`` (a cone without an objective)."""
 
     name = "ball"
-
-    def __init__(self, C: np.ndarray, d: np.ndarray) -> None:
-        self.C, self.d = C, d
-
-    @property
-    def structure(self) -> frozenset[str]:
-        return frozenset({S.LINEAR, S.CONIC_SOC})
 
     def build(self, ctx: Context) -> None:
         ctx.add_soc("cone", ctx.const(np.array([[5.0]])), ctx.ops.matmul(self.C, xv(ctx)) - ctx.const(self.d[:, None]))
