@@ -5,7 +5,8 @@ A :class:`Formulation` is a set of blocks connected by signal names (each block 
 variables (:class:`Multisine`), predictor blocks that publish further signals
 (:class:`LinearSteadyState`, :class:`Gain`, :class:`Recursion`, the composite :class:`ClosedLoop`),
 one objective block (:class:`CrestFactor`, :class:`PeakAmplitude`, :class:`LpCrestFactor`) and limit
-blocks (:class:`AmplitudeLimit`, :class:`MoveLimit`).  Every block is written once against the small
+blocks (:class:`AmplitudeLimit`, :class:`MoveLimit`); estimation is the objective block
+:class:`LeastSquares`.  Every block is written once against the small
 algebra of :mod:`crident.formulations.algebra`, so the same model builds into numpy (evaluation,
 verification), CasADi (Ipopt) and Pyomo.
 """
@@ -34,6 +35,7 @@ from crident.formulations.blocks import (
     Recursion,
 )
 from crident.formulations.core import Evaluation, Formulation, check_build_memory
+from crident.formulations.estimation import LeastSquares
 from crident.formulations.named import closed_loop_min_max_cf, min_cf_u, min_cf_y, min_max_cf
 
 __all__ = [
@@ -47,6 +49,7 @@ __all__ = [
     "Evaluation",
     "Formulation",
     "Gain",
+    "LeastSquares",
     "LineForm",
     "LinearSteadyState",
     "LpCrestFactor",

@@ -35,6 +35,10 @@ Terms a block declares about itself
     The block adds inequality limits on signals (amplitude, move size).
 ``PREDICTOR``
     The block publishes signals computed from other signals (a plant, a recursion, a closed loop).
+``LEAST_SQUARES``
+    The block's objective is the sum of squares of the entries of a signal it publishes, affine in the
+    decision variables (a residual); the block names it in its ``residual`` attribute, so a closed-form
+    backend can factor the residual's Jacobian instead of forming the normal equations.
 
 A formulation is *convex* (``CONVEX``, derived, never declared) when every block is ``LINEAR`` except
 objective blocks that are ``QUADRATIC_OBJECTIVE`` and blocks whose only nonlinearity is a declared cone.
@@ -56,6 +60,7 @@ FIXED_POWER = "fixed-power"
 LINE_COEFFICIENTS = "line-coefficients"
 LIMITS = "limits"
 PREDICTOR = "predictor"
+LEAST_SQUARES = "least-squares"
 CONVEX = "convex"
 
 VOCABULARY: dict[str, str] = {
@@ -73,6 +78,7 @@ VOCABULARY: dict[str, str] = {
     LINE_COEFFICIENTS: "signals in per-line coefficient form",
     LIMITS: "inequality limits on signals",
     PREDICTOR: "signals computed from other signals",
+    LEAST_SQUARES: "the objective is the sum of squares of an affine residual signal the block names",
     CONVEX: "derived: affine constraints, conic cones and a linear or convex quadratic objective",
 }
 """Every term with a one-line meaning (``accepts`` reasons and the docs quote these)."""

@@ -2,9 +2,11 @@
 
 Main entry points: :class:`LinearPlant` (exact ZOH discretisation with fractional delays, sampled
 and DFT-bin frequency responses, simulation, periodic steady state, gain analysis, python-control
-conversion) and the named plants of the thesis with the registry :data:`PLANTS` / :func:`get_plant`.
+conversion), the discrete MIMO :class:`ARXModel` that the estimators fit, and the named plants of the
+thesis with the registry :data:`PLANTS` / :func:`get_plant`.
 """
 
+from .arx import ARXModel, arx_regressors
 from .linear import LinearPlant, Term, zoh_term_coefficients
 from .named import (
     PLANTS,
@@ -19,6 +21,7 @@ from .named import (
 
 __all__ = [
     "PLANTS",
+    "ARXModel",
     "LinearPlant",
     "Term",
     "get_plant",
@@ -28,5 +31,6 @@ __all__ = [
     "shell_ch3_modified",
     "shell_fractionator",
     "siso_table10",
+    "arx_regressors",
     "zoh_term_coefficients",
 ]

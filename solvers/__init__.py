@@ -20,6 +20,10 @@
     once off the CasADi graph, solved by Clarabel's own API.
 ``cvxpy``
     The same conic reduction as a cvxpy problem (solver option ``solver=``, default CLARABEL).
+``lstsq``
+    Unconstrained convex quadratic models (the :class:`~crident.formulations.LeastSquares` block of an
+    estimation) in closed form by numpy's ``lstsq`` on the residual Jacobian; Clarabel and cvxpy are the
+    cross-check.
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.
@@ -83,6 +87,9 @@ try:
 except ModuleNotFoundError as exc:  # pragma: no cover
     register_unavailable("polya", f"cannot import: {exc}")
     register_unavailable("polya-ipopt", f"cannot import: {exc}")
+from crident.solvers.lstsq_backend import LstsqBackend  # noqa: E402 - numpy and casadi, always present
+
+register("lstsq", LstsqBackend)
 try:
     from crident.solvers.slsqp import SlsqpBackend
 

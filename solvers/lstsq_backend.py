@@ -1,0 +1,159 @@
+"""The ``lstsq`` backend: unconstrained convex quadratic models in closed form (numpy QR/SVD).
+
+A model is accepted when its structure is an unconstrained quadratic objective: the terms
+``quadratic-objective`` and the derived ``convex``, none of ``limits``, ``min-max``, ``cone:soc`` or
+``cone:psd``, and, in the built model, no constraint family and no finite variable bound (a lifted
+signal's defining equalities count as constraints).  The reason of a refusal names the missing or
+offending term.
+
+Two closed forms, chosen by the structure:
+
+* the objective block declares ``least-squares`` (a residual signal ``r(x) = J x + r0`` named by its
+  ``residual`` attribute, objective ``||r||^2``): ``J`` and ``r0`` are read off the CasADi graph
+  (exact, constant) and ``min ||J x + r0||`` is solved by ``numpy.linalg.lstsq`` (an SVD of ``J``: the
+  condition number is that of ``J``, not its square);
+* otherwise the conic reduction's ``min q'x + x'Px/2`` is solved from ``P x = -q`` by ``lstsq``.
+
+A rank-deficient ``J`` (or ``P``) does not determine ``x``: the solve reports status ``"failed"`` with the
+rank in its message (the values are the minimum-norm solution), never a normal result, unless the option
+``minimum_norm=True`` asks for that minimiser (status ``"acceptable"``; e.g. an over-parameterised ARX
+model on noise-free data, whose minimisers all share one transfer function).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from crident.formulations import structure as S
+from crident.formulations.algebra import CasadiOps, NumpyOps
+from crident.formulations.core import Formulation
+from crident.solvers.base import Backend, RawSolution
+from crident.solvers.cache import compiled
+
+from crident.errors import InputError
+
+__all__ = ["LstsqBackend", "least_squares_data"]
+
+FORBIDDEN = (S.LIMITS, S.MINMAX, S.CONIC_SOC, S.CONIC_PSD)
+"""Structure terms that make a model constrained (or not a plain quadratic)."""
+
+OPTIONS = {"rcond": float, "minimum_norm": bool}
+"""Options: ``rcond`` (relative singular-value cut-off of ``lstsq``; default numpy's ``rcond=None``, machine
+precision times the larger dimension) and ``minimum_norm`` (default False: a rank-deficient problem is
+reported as ``"failed"``; True: its minimum-norm minimiser is returned with status ``"acceptable"``, a true
+minimiser of the objective, one of many, with the rank in the message)."""
+
+
+def least_squares_data(formulation: Formulation) -> dict[str, Any]:
+    """The closed-form data of an accepted model (cached on its fingerprint).
+
+    Returns
+    -------
+    dict
+        ``{"kind": "residual", "J": (M, n), "r0": (M,)}`` for a ``least-squares`` objective, else
+        ``{"kind": "quadratic", "P": (n, n), "q": (n,)}``; with ``"layout"`` (name, start, size) of the
+        flat variable vector.
+    """
+
+    def build() -> dict[str, Any]:
+        import casadi as ca
+
+        ctx = formulation.build(CasadiOps("MX"))  # MX: a constant matrix product stays one node
+        names = list(ctx.variables)
+        sizes = [ctx.variables[k].size for k in names]
+        starts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        layout = [(k, int(a), int(s)) for k, a, s in zip(names, starts[:-1], sizes, strict=True)]
+        x = ca.vertcat(*[ctx.var_expr[k] for k in names])
+        n = int(starts[-1])
+        obj = next((b for b in formulation.blocks if b.name == ctx.objective_block), None)
+        residual = getattr(obj, "residual", None) if obj is not None and S.LEAST_SQUARES in obj.structure else None
+        if residual is not None:
+            r = ca.vec(ctx.signals[residual])
+            J = ca.jacobian(r, x)
+            if ca.depends_on(J, x):
+                raise InputError(f"the residual {residual!r} of block {obj.name!r} is not affine in the decision "
+                                 f"variables, so the block is not '{S.LEAST_SQUARES}'")
+            Jd, r0 = ca.Function("residual_data", [x], [J, r])(np.zeros(n))
+            return {"kind": "residual", "J": np.asarray(Jd.full(), dtype=float),
+                    "r0": np.asarray(r0.full(), dtype=float).reshape(-1), "layout": layout, "n": n}
+        from crident.solvers.conic import conic_reduction
+
+        data = conic_reduction(formulation)
+        return {"kind": "quadratic", "P": data.P.toarray(), "q": np.asarray(data.q, dtype=float), "layout": layout,
+                "n": n}
+
+    return compiled(formulation, "lstsq", None, build)[0]
+
+
+class LstsqBackend(Backend):
+    """Closed-form solution of unconstrained convex quadratic models (see the module notes).
+
+    Options: ``rcond`` (float, ``>= 0``), the relative cut-off below which singular values count as zero.
+    """
+
+    name = "lstsq"
+    accepts_text = ("unconstrained quadratic objectives (structure 'quadratic-objective' and 'convex', no "
+                    "'limits', 'min-max' or cones, no constraint family, no finite variable bound), e.g. the "
+                    "LeastSquares block of an ARX estimation")
+    requires = ("numpy", "casadi")
+
+    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        st = formulation.structure
+        for term in (S.QUADRATIC_OBJECTIVE, S.CONVEX):
+            if term not in st:
+                return False, f"the model is not '{term}' ({S.describe(term)})"
+        bad = [t for t in FORBIDDEN if t in st]
+        if bad:
+            return False, (f"the model has the term '{bad[0]}' ({S.describe(bad[0])}): the closed form takes no "
+                           "constraints")
+        ctx = formulation.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
+        if ctx.constraints:
+            fams = [c.name for c in ctx.constraints]
+            kinds = sorted({c.kind for c in ctx.constraints})
+            term = S.CONIC_ZERO if kinds == ["eq"] else S.CONIC_NONNEGATIVE
+            return False, (f"the model has constraint families {fams[:5]} (term '{term}': {S.describe(term)}; a "
+                           "lifted signal adds equalities, build with lift=False): the closed form takes none")
+        bounded = [k for k, v in ctx.variables.items() if np.any(np.isfinite(v.lb)) or np.any(np.isfinite(v.ub))]
+        if bounded:
+            return False, (f"variables {bounded[:5]} have finite bounds ('{S.LIMITS}': {S.describe(S.LIMITS)}): the "
+                           "closed form takes none")
+        return True, ""
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        unknown = sorted(k for k in options if k not in OPTIONS)
+        if unknown:
+            raise InputError(f"unknown lstsq options {unknown}; lstsq takes {sorted(OPTIONS)}")
+        if "minimum_norm" in options and not isinstance(options["minimum_norm"], (bool, np.bool_)):
+            raise InputError(f"lstsq option 'minimum_norm' must be True or False, got {options['minimum_norm']!r}")
+        if "rcond" in options:
+            v = options["rcond"]
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not v >= 0:
+                raise InputError(f"lstsq option 'rcond' must be a number >= 0, got {v!r}")
+
+    def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray], options: dict[str, Any]) -> RawSolution:
+        t_c = time.perf_counter()
+        data = least_squares_data(formulation)
+        t0 = time.perf_counter()
+        rcond = options.get("rcond")
+        if data["kind"] == "residual":
+            J, r0 = data["J"], data["r0"]
+            x, _res, rank, sv = np.linalg.lstsq(J, -r0, rcond=rcond)
+            what = "residual Jacobian"
+        else:
+            x, _res, rank, sv = np.linalg.lstsq(data["P"], -data["q"], rcond=rcond)
+            what = "Hessian"
+        n = data["n"]
+        cond = float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else float("inf")
+        if rank < n:
+            status = "acceptable" if options.get("minimum_norm", False) else "failed"
+            message = (f"rank-deficient {what}: rank {rank} of {n} variables (the data do not determine them; "
+                       "values: the minimum-norm solution)")
+        else:
+            status = "optimal"
+            message = f"closed form ({what}, numpy lstsq), condition number {cond:.3g}"
+        values = {name: x[a:a + s].copy() for name, a, s in data["layout"]}
+        return RawSolution(values=values, status=status, iterations=1, seconds=time.perf_counter() - t0,
+                           message=message, stats={"rank": int(rank), "condition_number": cond, "kind": data["kind"]},
+                           compile_seconds=t0 - t_c)
