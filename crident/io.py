@@ -60,10 +60,12 @@ __all__ = [
     "read_signals_csv",
     "run_output",
     "signals_csv_text",
+    "table_csv_text",
     "to_json_text",
     "to_jsonable",
     "write_json",
     "write_signals_csv",
+    "write_table_csv",
 ]
 
 SIGNAL_ORDER = ("u", "y", "r")
@@ -205,6 +207,42 @@ def read_signals_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
     with path.open() as fh:
         header = fh.readline().strip().split(",")
     return header, np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+
+
+def table_csv_text(header: list[str] | tuple[str, ...], rows: Any) -> str:
+    """The text of a CSV table: ``header``, then one line per row (numbers repr-exact, NaN and inf as ``nan`` /
+    ``inf`` / ``-inf``, which :func:`numpy.loadtxt` reads back; booleans as ``1`` / ``0``; other values as text,
+    which must not hold a comma, quote or newline).
+
+    Raises
+    ------
+    ValueError
+        A row of another length than the header, or a text cell with a comma, quote or newline.
+    """
+    def cell(v: Any, where: str) -> str:
+        if isinstance(v, (bool, np.bool_)):
+            return "1" if v else "0"
+        if isinstance(v, (int, np.integer)):
+            return str(int(v))
+        if isinstance(v, (float, np.floating)):
+            return format(float(v), ".17g")
+        text = str(v)
+        if any(c in text for c in ',"\n\r'):
+            raise ValueError(f"table: {where} holds a comma, quote or newline: {text!r}")
+        return text
+
+    lines = [",".join(cell(h, "the header") for h in header)]
+    for i, r in enumerate(rows):
+        r = list(r)
+        if len(r) != len(header):
+            raise ValueError(f"table: row {i} has {len(r)} cells, the header {len(header)}")
+        lines.append(",".join(cell(v, f"row {i}") for v in r))
+    return "\n".join(lines) + "\n"
+
+
+def write_table_csv(path: str | Path, header: list[str] | tuple[str, ...], rows: Any) -> Path:
+    """Write a CSV table atomically (see :func:`table_csv_text`); returns the path."""
+    return atomic_write_text(path, table_csv_text(header, rows))
 
 
 def _default(obj: Any) -> Any:

@@ -2,7 +2,9 @@
 
 Tables: ``table1`` (Shell fractionator: shifted PRBS, shifted and zippered multisines), ``table2``
 (Model0 open-loop designs), ``gamma-ranges`` (the gamma intervals (2.78), (2.79), (2.134), (4.119),
-(4.122)).  ``--quick`` runs a few starts (a first look, and the mode the tests use); the default is the
+(4.122)), ``fig35`` (Figures 34-36: PI controllers from 2nd-order ARX models of each Table 2 / Table 3
+signal, noise-free and at SNR -10 dB over ``--seeds`` noise seeds; ``--signals DIR`` reads the signals of an
+earlier ``reproduce table2 --out DIR`` run instead of designing them).  ``--quick`` runs a few starts (a first look, and the mode the tests use); the default is the
 full search.  Writes ``DIR/TABLE.json``, ``DIR/TABLE.md`` and, per case, ``DIR/TABLE/<case>/signals.csv``
 and PNG figures, all moved into ``DIR`` together with ``DIR/manifest.json`` at the end
 (:func:`crident.io.run_output`).  ``--out``, ``--seed`` and ``--starts`` are checked before any work.
@@ -22,18 +24,21 @@ from crident.commands import check_count, command_line, report_replaced
 from crident.io import RunDir, run_output
 
 TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.table2",
-          "gamma-ranges": "crident.reproduce.gamma_ranges"}
+          "gamma-ranges": "crident.reproduce.gamma_ranges", "fig35": "crident.reproduce.fig35"}
 
 
 def register(subparsers: Any) -> None:
     """Add the ``reproduce`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
-    p = subparsers.add_parser("reproduce", help="reproduce a table of the thesis (table1, table2, gamma-ranges)",
+    p = subparsers.add_parser("reproduce", help="reproduce a table of the thesis (table1, table2, gamma-ranges, fig35)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("table", choices=sorted(TABLES), help="which table")
     p.add_argument("--out", required=True, type=Path, help="output folder")
     p.add_argument("--quick", action="store_true", help="a few starts only (fast)")
     p.add_argument("--starts", type=int, default=None, help="override the number of starts per case")
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
+    p.add_argument("--seeds", type=int, default=None, help="fig35: noise seeds per case (default 100; quick 4)")
+    p.add_argument("--signals", type=Path, default=None,
+                   help="fig35: the output folder of an earlier `reproduce table2` run to take the signals from")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
 
@@ -43,6 +48,16 @@ def handler(args: argparse.Namespace) -> int:
     rd = run_output(args.out, command_line(args))
     seed = check_count(args.seed, "--seed", 0)
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
+    for opt, value in (("--seeds", args.seeds), ("--signals", args.signals)):
+        if value is not None and args.table != "fig35":
+            from crident.errors import InputError
+
+            raise InputError(f"{opt}: only fig35 takes it, not {args.table}")
+    seeds = None if args.seeds is None else check_count(args.seeds, "--seeds", 1)
+    if args.signals is not None and not (args.signals / "table2").is_dir():
+        from crident.errors import InputError
+
+        raise InputError(f"--signals: {args.signals} has no table2/ folder (the --out of `crident reproduce table2`)")
     mod = importlib.import_module(TABLES[args.table])
     if args.table == "gamma-ranges":
         with rd:
@@ -55,6 +70,10 @@ def handler(args: argparse.Namespace) -> int:
     settings.seed = seed
     if starts is not None:
         settings.set_starts(starts)
+    if seeds is not None:
+        settings.seeds = seeds
+    if args.signals is not None:
+        settings.signals_dir = args.signals
     with rd:
         try:
             rows = mod.reproduce(rd.path, settings, progress=not args.no_progress)
