@@ -4,7 +4,9 @@ A controller here is any object with ``line_response(indices, Ns, T) -> (n, m, p
 response on the DFT lines ``i_l`` of a period of ``Ns`` samples at sampling time ``T``, evaluated at
 ``z = exp(j 2 pi i_l / Ns)`` (the convention of :meth:`crident.plants.LinearPlant.line_response`).
 This module holds the decentralized PI controller with a steady-state decoupler of Chapter 2,
-Section 8.4.2, (2.132); a controller package proper is issue #6.
+Section 8.4.2, (2.132), and :class:`LinearController`, the state-space form ``x+ = A x + B [r; y]``,
+``u = C x + D [r; y]`` that every linear controller converts to (for time simulation, poles and 2-DOF
+``loop_responses``).  The controller constructors proper live in :mod:`crident.control`.
 """
 
 from __future__ import annotations
@@ -75,6 +77,18 @@ class DiscretePI:
             out[:, i, i] = self.Kc[i] * (z - self.a[i]) / (z - 1.0)
         return out
 
+    def as_linear_controller(self, decoupler: Any | None = None) -> LinearController:
+        """The PI as a :class:`LinearController` (1-DOF, ``e = r - y``), optionally followed by ``decoupler``
+        (a :class:`StaticGain` or matrix, ``u = D_ss C(z) e``).
+
+        Realisation: one integrator per channel, ``x_i(k+1) = x_i(k) + e_i(k)``,
+        ``u_i(k) = Kc_i (1 - a_i) x_i(k) + Kc_i e_i(k)``, which is ``Kc_i (z - a_i) / (z - 1)``.
+        """
+        m = self.Kc.size
+        ctrl = LinearController.from_error(np.eye(m), np.eye(m), np.diag(self.Kc * (1.0 - self.a)), np.diag(self.Kc),
+                                           self.T, name=self.name)
+        return ctrl if decoupler is None else ctrl.series(decoupler)
+
 
 @dataclass
 class StaticGain:
@@ -93,6 +107,17 @@ class StaticGain:
         """Shape ``(n, rows, cols)``: ``K`` on every line."""
         n = np.asarray(indices).size
         return np.broadcast_to(self.K.astype(complex), (n, *self.K.shape)).copy()
+
+    def __matmul__(self, other: Any) -> Any:
+        """``gain @ controller``: a :class:`LinearController` (or :class:`DiscretePI`) followed by this gain,
+        as a :class:`LinearController`; ``gain @ gain`` is the product :class:`StaticGain`."""
+        if isinstance(other, StaticGain):
+            return StaticGain(self.K @ other.K, name=f"{self.name}*{other.name}")
+        if isinstance(other, DiscretePI):
+            return other.as_linear_controller(self)
+        if isinstance(other, LinearController):
+            return other.series(self)
+        return NotImplemented
 
 
 def steady_state_decoupler(plant: Any) -> StaticGain:
@@ -125,3 +150,196 @@ def pi_with_decoupler(plant: Any, lam: float = 25.0, tau: float = 75.0, T: float
         raise InputError("pi_with_decoupler: a diagonal steady-state gain k_ii is zero")
     Kc = (1.0 - np.exp(-T / lam)) / k
     return DiscretePI(Kc, tau, T), steady_state_decoupler(plant)
+
+
+def _matrix(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:
+    """``value`` as a finite float matrix of exactly ``shape`` (an :class:`InputError` naming ``name`` if not)."""
+    try:
+        M = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a real matrix of shape {shape}, got {value!r}") from exc
+    if M.size == 0 and 0 in shape:
+        return M.reshape(shape)
+    if M.shape != shape:
+        raise InputError(f"{name} must have shape {shape}, got {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise InputError(f"{name} must contain only finite values")
+    return M
+
+
+class LinearController:
+    """A discrete LTI controller in state space with the inputs ``[r; y]`` (a 2-DOF law):
+
+    ``x(k+1) = A x(k) + B [r(k); y(k)]``, ``u(k) = C x(k) + D [r(k); y(k)]``, sampled at ``T``.
+
+    Splitting ``B = [B_r, B_y]`` and ``D = [D_r, D_y]``, the per-line law is ``U = K_r R - K_y Y`` with
+    ``K_r(z) = C (zI - A)^-1 B_r + D_r`` and ``K_y(z) = -(C (zI - A)^-1 B_y + D_y)``.  The controller is
+    1-DOF (an error feedback ``u = K (r - y)``) exactly when ``B_y = -B_r`` and ``D_y = -D_r``; then
+    :meth:`line_response` gives ``K``.  The object also runs in time: :meth:`reset` and
+    :meth:`step` ``(r_k, y_k) -> u_k``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix (``n = 0`` for a static law).
+    B : array_like, shape (n, 2 p)
+        Input matrix; the first ``p`` columns act on ``r``, the last ``p`` on ``y``.
+    C : array_like, shape (m, n)
+        Output matrix (``m`` controls).
+    D : array_like, shape (m, 2 p)
+        Feedthrough from ``[r; y]``.
+    T : float
+        Sampling time (min), > 0.
+    name : str
+        Label for descriptions.
+    """
+
+    def __init__(self, A: Any, B: Any, C: Any, D: Any, T: float, name: str = "controller") -> None:
+        D_arr = np.atleast_2d(np.asarray(D, dtype=float))
+        if D_arr.ndim != 2 or D_arr.shape[1] % 2 or D_arr.shape[1] == 0:
+            raise InputError(f"LinearController.D must have shape (m, 2p) (inputs [r; y]), got {D_arr.shape}")
+        m, p = D_arr.shape[0], D_arr.shape[1] // 2
+        A_arr = np.asarray(A, dtype=float)
+        n = 0 if A_arr.size == 0 else (A_arr.shape[0] if A_arr.ndim == 2 else -1)
+        if n < 0:
+            raise InputError(f"LinearController.A must be a square matrix, got shape {A_arr.shape}")
+        self.A = _matrix("LinearController.A", A_arr, (n, n))
+        self.B = _matrix("LinearController.B", B, (n, 2 * p))
+        self.C = _matrix("LinearController.C", C, (m, n))
+        self.D = _matrix("LinearController.D", D_arr, (m, 2 * p))
+        self.T = require_finite("LinearController.T", T, positive=True)
+        self.name = str(name)
+        self._x = np.zeros(n)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_error(cls, A: Any, B: Any, C: Any, D: Any, T: float, name: str = "controller") -> LinearController:
+        """The 1-DOF controller ``x+ = A x + B e``, ``u = C x + D e`` with ``e = r - y`` (``B`` (n, p),
+        ``D`` (m, p)), written with the inputs ``[r; y]``."""
+        B_e = np.asarray(B, dtype=float)
+        D_e = np.atleast_2d(np.asarray(D, dtype=float))
+        if B_e.size == 0:
+            B_e = np.zeros((0, D_e.shape[1]))
+        return cls(A, np.hstack([B_e, -B_e]), C, np.hstack([D_e, -D_e]), T, name=name)
+
+    @classmethod
+    def static(cls, K: Any, T: float, name: str = "gain") -> LinearController:
+        """The static error feedback ``u = K (r - y)``, ``K`` of shape (m, p)."""
+        K_arr = np.atleast_2d(np.asarray(K, dtype=float))
+        return cls.from_error(np.zeros((0, 0)), np.zeros((0, K_arr.shape[1])), np.zeros((K_arr.shape[0], 0)),
+                              K_arr, T, name=name)
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of controls (the plant's inputs)."""
+        return self.C.shape[0]
+
+    @property
+    def p(self) -> int:
+        """Number of measured outputs (and of setpoints)."""
+        return self.D.shape[1] // 2
+
+    @property
+    def is_one_dof(self) -> bool:
+        """True when the law is an error feedback ``u = K (r - y)`` (``B_y = -B_r``, ``D_y = -D_r``)."""
+        p = self.p
+        return bool(np.array_equal(self.B[:, :p], -self.B[:, p:]) and np.array_equal(self.D[:, :p], -self.D[:, p:]))
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, D)`` with the inputs ``[r; y]`` (copies)."""
+        return self.A.copy(), self.B.copy(), self.C.copy(), self.D.copy()
+
+    def poles(self) -> np.ndarray:
+        """The controller's own poles, the eigenvalues of ``A`` (shape (n,), complex)."""
+        return np.linalg.eigvals(self.A) if self.n else np.zeros(0, dtype=complex)
+
+    def __repr__(self) -> str:
+        return f"<LinearController {self.name!r} n={self.n} m={self.m} p={self.p} T={self.T:g}>"
+
+    # ------------------------------------------------------------------ frequency domain
+    def _check_T(self, T: float) -> None:
+        if not np.isclose(float(T), self.T, rtol=1e-12, atol=0.0):
+            raise InputError(f"{self.name}: the controller is sampled at T = {self.T}, the signal at T = {T}")
+
+    def frequency_response(self, z: Any) -> np.ndarray:
+        """``C (zI - A)^-1 B + D`` at the points ``z`` (shape (nz,), complex): shape (nz, m, 2p).
+
+        Raises :class:`InputError` when a ``z`` is a pole of the controller (e.g. ``z = 1`` with an
+        integrator)."""
+        zz = np.atleast_1d(np.asarray(z, dtype=complex))
+        out = np.broadcast_to(self.D.astype(complex), (zz.size, *self.D.shape)).copy()
+        if self.n == 0:
+            return out
+        lam = self.poles()
+        gap = np.abs(zz[:, None] - lam[None, :])
+        if np.any(gap <= 1e-12 * (1.0 + np.abs(lam))[None, :]):
+            bad = zz[np.any(gap <= 1e-12 * (1.0 + np.abs(lam))[None, :], axis=1)][0]
+            raise InputError(f"{self.name}: z = {bad:.6g} is a pole of the controller (an integrator on bin 0 has "
+                             "an infinite response)")
+        M = zz[:, None, None] * np.eye(self.n)[None] - self.A[None]
+        X = np.linalg.solve(M, np.broadcast_to(self.B.astype(complex), (zz.size, *self.B.shape)))
+        return out + self.C[None] @ X
+
+    def loop_responses(self, indices: np.ndarray, Ns: int, T: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(K_r, K_y)``, each (n_lines, m, p) complex, with ``U_l = K_r,l R_l - K_y,l Y_l`` at
+        ``z = exp(j 2 pi i_l / Ns)``."""
+        self._check_T(T)
+        K = self.frequency_response(_z(indices, Ns))
+        p = self.p
+        return K[:, :, :p], -K[:, :, p:]
+
+    def line_response(self, indices: np.ndarray, Ns: int, T: float) -> np.ndarray:
+        """The error-feedback response ``K`` (n_lines, m, p) of a 1-DOF controller (``u = K (r - y)``).
+
+        Raises :class:`InputError` for a 2-DOF controller (use :meth:`loop_responses`)."""
+        if not self.is_one_dof:
+            raise InputError(f"{self.name} is a 2-DOF controller (B_y != -B_r or D_y != -D_r): it has no single "
+                             "line_response; use loop_responses")
+        return self.loop_responses(indices, Ns, T)[0]
+
+    # ------------------------------------------------------------------ composition
+    def series(self, decoupler: Any) -> LinearController:
+        """The controller followed by a static matrix: ``u' = K u`` with ``K`` (m', m) an array or a
+        :class:`StaticGain` (e.g. a steady-state decoupler)."""
+        K = decoupler.K if isinstance(decoupler, StaticGain) else np.asarray(decoupler, dtype=float)
+        if K.ndim != 2 or K.shape[1] != self.m:
+            raise InputError(f"decoupler must be a matrix with {self.m} columns (the controller's outputs), "
+                             f"got shape {np.shape(K)}")
+        K = _matrix("decoupler", K, K.shape)
+        name = f"{getattr(decoupler, 'name', 'gain')}*{self.name}"
+        return LinearController(self.A, self.B, K @ self.C, K @ self.D, self.T, name=name)
+
+    # ------------------------------------------------------------------ time domain
+    def reset(self, x0: Any = None) -> None:
+        """Set the state to ``x0`` (shape (n,); default zero, the controller at rest)."""
+        self._x = np.zeros(self.n) if x0 is None else _matrix("x0", np.reshape(x0, (1, -1)), (1, self.n))[0].copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        """The current state (a copy), shape (n,)."""
+        return self._x.copy()
+
+    def step(self, r: Any, y: Any) -> np.ndarray:
+        """One sample: ``u_k = C x_k + D [r_k; y_k]``, then ``x_{k+1} = A x_k + B [r_k; y_k]``.
+
+        Parameters
+        ----------
+        r, y : array_like, shape (p,)
+            Setpoint and measured output at sample ``k``.
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
+        w = np.concatenate([np.asarray(r, dtype=float).reshape(-1), np.asarray(y, dtype=float).reshape(-1)])
+        if w.size != 2 * self.p:
+            raise InputError(f"{self.name}.step: r and y must each have {self.p} entries, got {w.size} in all")
+        u = self.C @ self._x + self.D @ w
+        self._x = self.A @ self._x + self.B @ w
+        return u

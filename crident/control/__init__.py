@@ -1,0 +1,35 @@
+"""Controllers and closed-loop simulation (above :mod:`crident.solvers` in the layers).
+
+- :mod:`crident.control.pi`: the decentralised PI with steady-state decoupler of (2.132) from any plant's gain,
+  and the continuous PI of (2.137) discretised;
+- :mod:`crident.control.simulate`: :func:`simulate_loop` of any plant under any controller with
+  ``reset()`` / ``step(r, y)``, closed-loop poles first for linear controllers, and the :class:`LoopResult`
+  metrics.
+
+Every linear controller is a :class:`~crident.formulations.controllers.LinearController`.
+"""
+
+from crident.formulations.controllers import LinearController
+
+from .pi import THESIS_2_137, continuous_pi, pi_controller
+from .simulate import (
+    LoopResult,
+    UnstableLoop,
+    closed_loop_poles,
+    closed_loop_system,
+    plant_state_space,
+    simulate_loop,
+)
+
+__all__ = [
+    "THESIS_2_137",
+    "LinearController",
+    "LoopResult",
+    "UnstableLoop",
+    "closed_loop_poles",
+    "closed_loop_system",
+    "continuous_pi",
+    "pi_controller",
+    "plant_state_space",
+    "simulate_loop",
+]

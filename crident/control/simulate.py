@@ -1,0 +1,438 @@
+"""Closed-loop time simulation of a discrete plant under any controller with ``reset()`` and ``step(r, y)``.
+
+Loop, per sample ``k`` (plant strictly proper, ``y_k`` depends on the state only)::
+
+    y_k      = C_p x_k + d_y[k]                 true output
+    ym_k     = y_k + v[k]                        measurement (noise v)
+    u_k      = controller.step(r[k], ym_k)       control
+    x_{k+1}  = A_p x_k + B_p (u_k + d_u[k])      the plant sees the control plus the input disturbance
+
+For a :class:`~crident.formulations.controllers.LinearController` the closed-loop poles (eigenvalues of the
+interconnection :func:`closed_loop_system`) are computed first: a loop with a pole of modulus >= 1 is not
+simulated and is reported (``LoopResult.stable`` False, with the poles) or raised (:class:`UnstableLoop`).
+For any other controller (e.g. a constrained MPC) the run stops as soon as the plant state or the control
+leaves a bound, reported as unstable with the sample where it stopped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crident.errors import InputError, require_finite
+from crident.formulations.controllers import LinearController
+
+__all__ = ["LoopResult", "UnstableLoop", "closed_loop_poles", "closed_loop_system", "plant_state_space",
+           "simulate_loop"]
+
+_POLE_TOL = 1e-10
+"""A closed-loop pole with ``|pole| >= 1 - _POLE_TOL`` counts as unstable (a marginal pole does not decay)."""
+
+
+class UnstableLoop(InputError):
+    """The loop of this plant and controller is unstable; ``poles`` holds the closed-loop poles."""
+
+    def __init__(self, message: str, poles: np.ndarray) -> None:
+        super().__init__(message)
+        self.poles = np.asarray(poles)
+
+
+def plant_state_space(plant: Any, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The discrete state space ``(A, B, C, D)`` of ``plant`` at sampling time ``T``.
+
+    Accepted: an object with ``discretize(T)`` (a :class:`~crident.plants.LinearPlant`: the exact ZOH
+    realisation with its delays), an object with attributes ``A, B, C, D`` and a sampling time ``dt`` or ``T``
+    equal to ``T`` (e.g. a python-control ``StateSpace``), or a tuple ``(A, B, C, D)``.
+    """
+    T = require_finite("T", T, positive=True)
+    if callable(getattr(plant, "discretize", None)):
+        A, B, C, D = plant.discretize(T)
+    elif all(hasattr(plant, a) for a in "ABCD"):
+        dt = getattr(plant, "dt", getattr(plant, "T", None))
+        if dt is None or dt is True or not np.isclose(float(dt), T, rtol=1e-12, atol=0.0):
+            raise InputError(f"plant is sampled at {dt!r}, the loop at T = {T}: a discrete plant must have dt == T")
+        A, B, C, D = plant.A, plant.B, plant.C, plant.D
+    elif isinstance(plant, tuple) and len(plant) == 4:
+        A, B, C, D = plant
+    else:
+        raise InputError(f"plant must have discretize(T), discrete A, B, C, D and dt, or be a tuple (A, B, C, D); got "
+                         f"{type(plant).__name__}")
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, -1)
+    C = np.asarray(C, dtype=float).reshape(-1, n)
+    D = np.asarray(D, dtype=float).reshape(C.shape[0], B.shape[1])
+    if A.shape != (n, n) or not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
+        raise InputError(f"plant state space must be finite with a square A, got A of shape {A.shape}")
+    if np.any(D != 0):
+        raise InputError("plant must be strictly proper (D = 0): the measured y_k may not depend on u_k")
+    return A, B, C, D
+
+
+def _check_controller(ctrl: LinearController, T: float, p: int, m: int) -> None:
+    if not np.isclose(ctrl.T, T, rtol=1e-12, atol=0.0):
+        raise InputError(f"controller is sampled at T = {ctrl.T}, the loop at T = {T}")
+    if ctrl.p != p or ctrl.m != m:
+        raise InputError(f"controller has {ctrl.p} measured outputs and {ctrl.m} controls; the plant has p = {p} "
+                         f"outputs and m = {m} inputs")
+
+
+def closed_loop_system(plant: Any, controller: LinearController, T: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The closed loop of ``plant`` and a linear ``controller`` as one discrete state space.
+
+    State ``[x_p; x_c]``; inputs ``[r; d_u; d_y; v]`` (``p + m + p + p``); outputs ``[y; u]`` (``p + m``), in
+    the loop convention of this module (see the module docstring).
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        Shapes ``(n_p + n_c, n_p + n_c)``, ``(n_p + n_c, 3p + m)``, ``(p + m, n_p + n_c)``, ``(p + m, 3p + m)``.
+    """
+    Ap, Bp, Cp, _ = plant_state_space(plant, T)
+    p, m = Cp.shape[0], Bp.shape[1]
+    _check_controller(controller, T, p, m)
+    Ac, Bc, Cc, Dc = controller.state_space()
+    Br, By, Dr, Dy = Bc[:, :p], Bc[:, p:], Dc[:, :p], Dc[:, p:]
+    npl, nc = Ap.shape[0], Ac.shape[0]
+    A = np.block([[Ap + Bp @ Dy @ Cp, Bp @ Cc], [By @ Cp, Ac]])
+    # u = Dy Cp x_p + Cc x_c + Dr r + Dy (d_y + v)
+    Bu = np.hstack([Dr, np.zeros((m, m)), Dy, Dy])  # u's feedthrough from [r; d_u; d_y; v]
+    B = np.vstack([Bp @ Bu + np.hstack([np.zeros((npl, p)), Bp, np.zeros((npl, 2 * p))]),
+                   np.hstack([Br, np.zeros((nc, m)), By, By])])
+    C = np.block([[Cp, np.zeros((p, nc))], [Dy @ Cp, Cc]])
+    D = np.vstack([np.hstack([np.zeros((p, p + m)), np.eye(p), np.zeros((p, p))]), Bu])
+    return A, B, C, D
+
+
+def closed_loop_poles(plant: Any, controller: LinearController, T: float) -> np.ndarray:
+    """Eigenvalues of the closed-loop state matrix of :func:`closed_loop_system` (shape (n_p + n_c,))."""
+    A = closed_loop_system(plant, controller, T)[0]
+    return np.linalg.eigvals(A) if A.size else np.zeros(0, dtype=complex)
+
+
+@dataclass
+class LoopResult:
+    """A closed-loop run.
+
+    Attributes
+    ----------
+    T : float
+        Sampling time (min).
+    t : ndarray, shape (K,)
+        Sample times ``k T`` of the simulated samples (``K = N`` unless the run was stopped or not run).
+    r : ndarray, shape (N, p)
+        Setpoints (all ``N`` requested samples).
+    u : ndarray, shape (K, m)
+        Controls computed by the controller (the plant receives ``u + d_u``).
+    y : ndarray, shape (K, p)
+        True outputs (with the output disturbance, without the measurement noise).
+    y_meas : ndarray, shape (K, p)
+        Measured outputs ``y + v`` (what the controller saw).
+    stable : bool
+        False when the closed-loop poles are not all inside the unit circle (nothing simulated, ``K = 0``) or a
+        non-linear run blew past its bound (``K`` = samples up to the stop).
+    poles : ndarray or None
+        Closed-loop poles (complex), for a linear controller.
+    reason : str
+        Why the run is unstable ("" when stable).
+    band : float
+        Settling band, a fraction of the setpoint step (default 0.02, 2 %).
+    """
+
+    T: float
+    t: np.ndarray
+    r: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    y_meas: np.ndarray
+    stable: bool
+    poles: np.ndarray | None = None
+    reason: str = ""
+    band: float = 0.02
+    info: dict[str, Any] = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ metrics
+    @property
+    def complete(self) -> bool:
+        """True when every requested sample was simulated."""
+        return self.y.shape[0] == self.r.shape[0]
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error ``r - y`` (true output) on the simulated samples, shape (K, p)."""
+        return self.r[: self.y.shape[0]] - self.y
+
+    def _nan(self) -> np.ndarray:
+        return np.full(self.r.shape[1], np.nan)
+
+    @property
+    def offset(self) -> np.ndarray:
+        """Mean of ``r - y`` over the last 10 % of the samples (at least one), per output, shape (p,);
+        NaN when the run is unstable or incomplete."""
+        if not (self.stable and self.complete) or self.y.shape[0] == 0:
+            return self._nan()
+        K = self.y.shape[0]
+        tail = max(1, math.ceil(0.1 * K))
+        return self.error[K - tail:].mean(axis=0)
+
+    @property
+    def iae(self) -> np.ndarray:
+        """Integral of the absolute error ``sum_k |r_k - y_k| T`` (output units x min), per output, shape (p,)."""
+        if not (self.stable and self.complete):
+            return self._nan()
+        return np.abs(self.error).sum(axis=0) * self.T
+
+    @property
+    def step_size(self) -> np.ndarray:
+        """The setpoint step each output has to make, ``r[-1] - y[0]`` (the final setpoint less the starting
+        output), shape (p,)."""
+        if self.y.shape[0] == 0:
+            return self._nan()
+        return self.r[-1] - self.y[0]
+
+    @property
+    def overshoot(self) -> np.ndarray:
+        """Peak excursion of ``y`` beyond the final setpoint, in the direction of the step, in % of the step,
+        per output (0 when it never passes the setpoint; NaN for an output without a step, ``|step| <= 1e-12
+        max(1, |r|)``, or an unstable run)."""
+        if not (self.stable and self.complete):
+            return self._nan()
+        step = self.step_size
+        rf = self.r[-1]
+        out = self._nan()
+        for i in range(step.size):
+            if abs(step[i]) > 1e-12 * max(1.0, abs(rf[i])):
+                beyond = np.sign(step[i]) * (self.y[:, i] - rf[i])
+                out[i] = 100.0 * max(0.0, float(beyond.max())) / abs(step[i])
+        return out
+
+    @property
+    def settling_time(self) -> np.ndarray:
+        """Time (min) from which ``|y - r_final|`` stays within ``band`` times the step, per output; the band of
+        an output without a step is ``band`` times the largest step.  NaN when it has not settled by the last
+        sample (or no output steps, or the run is unstable)."""
+        if not (self.stable and self.complete):
+            return self._nan()
+        step = np.abs(self.step_size)
+        big = step.max() if step.size else 0.0
+        out = self._nan()
+        if big <= 0:
+            return out
+        for i in range(step.size):
+            tol = self.band * (step[i] if step[i] > 1e-12 * big else big)
+            inside = np.abs(self.y[:, i] - self.r[-1, i]) <= tol
+            if inside[-1]:
+                outside = np.flatnonzero(~inside)
+                out[i] = 0.0 if outside.size == 0 else float((outside[-1] + 1) * self.T)
+        return out
+
+    def metrics(self) -> dict[str, Any]:
+        """``stable``, ``offset``, ``iae``, ``overshoot_pct``, ``settling_time`` (lists per output, NaN as None in
+        JSON) and the largest pole modulus."""
+        return {"stable": bool(self.stable), "offset": self.offset.tolist(), "iae": self.iae.tolist(),
+                "overshoot_pct": self.overshoot.tolist(), "settling_time": self.settling_time.tolist(),
+                "max_pole_modulus": None if self.poles is None or self.poles.size == 0
+                else float(np.abs(self.poles).max())}
+
+    def to_dict(self, signals: bool = True) -> dict[str, Any]:
+        """A JSON-ready dict: the metrics, the poles (``{"re": [...], "im": [...]}``), the reason, ``T`` and
+        (``signals=True``) ``t``, ``r``, ``u``, ``y``, ``y_meas`` as nested lists."""
+        d: dict[str, Any] = {"T": self.T, **self.metrics(), "reason": self.reason, "samples": int(self.y.shape[0]),
+                             "requested_samples": int(self.r.shape[0])}
+        d["poles"] = None if self.poles is None else {"re": self.poles.real.tolist(), "im": self.poles.imag.tolist()}
+        if signals:
+            d.update(t=self.t.tolist(), r=self.r.tolist(), u=self.u.tolist(), y=self.y.tolist(),
+                     y_meas=self.y_meas.tolist())
+        return d
+
+    def plot(self, path: str | Path, title: str = "") -> Path:
+        """Write a PNG (matplotlib Agg): per output ``y``, ``y_meas`` and ``r`` against time, then the controls.
+        Returns the path."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        p, m = self.r.shape[1], self.u.shape[1] if self.u.ndim == 2 else 0
+        fig, axes = plt.subplots(p + 1, 1, figsize=(9, 2.4 * (p + 1)), sharex=True, squeeze=False,
+                                 layout="constrained")
+        tr = np.arange(self.r.shape[0]) * self.T
+        for i in range(p):
+            ax = axes[i, 0]
+            if self.y_meas.shape[0] and np.any(self.y_meas[:, i] != self.y[:, i]):
+                ax.plot(self.t, self.y_meas[:, i], color="0.7", lw=0.7, label=f"y{i + 1} measured")
+            ax.plot(self.t, self.y[:, i], lw=1.2, label=f"y{i + 1}")
+            ax.step(tr, self.r[:, i], where="post", color="k", ls="--", lw=0.9, label=f"r{i + 1}")
+            ax.legend(loc="best", fontsize=8)
+        for j in range(m):
+            axes[p, 0].step(self.t, self.u[:, j], where="post", lw=1.0, label=f"u{j + 1}")
+        if m:
+            axes[p, 0].legend(loc="best", fontsize=8)
+        axes[p, 0].set_xlabel("time (min)")
+        status = "" if self.stable else f" - UNSTABLE: {self.reason}"
+        fig.suptitle((title + status).strip() or "closed loop", fontsize=10)
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fig.savefig(out, dpi=90)
+        finally:
+            plt.close(fig)
+        return out
+
+
+def _signal(name: str, value: Any, N: int, width: int) -> np.ndarray:
+    """``value`` as (N, width): an (N, width) array, or a constant (width,) vector / scalar repeated."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a real array of shape ({N}, {width}) or ({width},)") from exc
+    if a.ndim <= 1 and a.size in (1, width):
+        a = np.broadcast_to(a.reshape(-1), (N, width))
+    elif a.ndim == 1 and width == 1 and a.size == N:
+        a = a[:, None]
+    if a.shape != (N, width):
+        raise InputError(f"{name} must have shape (N={N}, {width}) or ({width},), got {np.shape(value)}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} must contain only finite values")
+    return np.array(a, dtype=float)
+
+
+def _noise(noise: Any, N: int, p: int, seed: int | None) -> np.ndarray:
+    if noise is None:
+        return np.zeros((N, p))
+    a = np.asarray(noise, dtype=float)
+    if a.ndim == 2:
+        return _signal("noise", a, N, p)
+    if a.ndim > 1 or a.size not in (1, p):
+        raise InputError(f"noise must be samples of shape (N={N}, p={p}) or a std per output (a number or {p} "
+                         f"numbers), got shape {a.shape}")
+    std = np.broadcast_to(a.reshape(-1), (p,))
+    if not np.all(np.isfinite(std)) or np.any(std < 0):
+        raise InputError(f"noise std must be finite and >= 0 per output, got {std.tolist()}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise InputError(f"seed must be None or an integer >= 0, got {seed!r}")
+    rng = np.random.default_rng(0 if seed is None else int(seed))
+    return rng.standard_normal((N, p)) * std[None, :]
+
+
+def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | None = None, d_u: Any = None,
+                  d_y: Any = None, noise: Any = None, seed: int | None = None, x0: Any = None,
+                  progress: bool = False, on_unstable: str = "report", bound: float = 1e6) -> LoopResult:
+    """Simulate ``plant`` under ``controller`` for ``N`` samples (see the module docstring for the loop).
+
+    Parameters
+    ----------
+    plant : LinearPlant or discrete state space
+        Anything :func:`plant_state_space` accepts (``p`` outputs, ``m`` inputs, strictly proper).
+    controller : object
+        ``reset()`` and ``step(r_k, y_k) -> u_k`` ((p,), (p,) -> (m,)); a
+        :class:`~crident.formulations.controllers.LinearController` gets its closed-loop poles checked first.
+    r : array_like, shape (N, p) or (p,)
+        Setpoints; a (p,) vector (or a number) is held for ``N`` samples.
+    T : float
+        Sampling time (min), > 0.
+    N : int, optional
+        Number of samples when ``r`` is constant (must match ``r`` if both are given).
+    d_u : array_like, shape (N, m) or (m,), optional
+        Input disturbance added to the control at the plant's input.
+    d_y : array_like, shape (N, p) or (p,), optional
+        Output disturbance added to the plant's output.
+    noise : array_like, optional
+        Measurement noise: samples of shape (N, p), or a standard deviation per output (a number or (p,)
+        vector, >= 0) drawn as Gaussian white noise from ``numpy.random.default_rng(seed)``.
+    seed : int, optional
+        Seed of the noise draw (``None`` means 0: the same numbers on every call).
+    x0 : array_like, shape (n_p,), optional
+        Initial plant state (default zero: at rest); the controller is ``reset()``.
+    progress : bool
+        Show a tqdm bar over the samples.
+    on_unstable : {"report", "raise"}
+        For an unstable linear loop: return a ``LoopResult`` with ``stable=False`` and the poles (default), or
+        raise :class:`UnstableLoop`.
+    bound : float
+        A non-linear run stops (``stable=False``) when ``|x_p|`` or ``|u|`` exceeds ``bound`` times
+        ``max(1, largest |r|, |d_u|, |d_y|, |noise|)``.
+
+    Returns
+    -------
+    LoopResult
+    """
+    T = require_finite("T", T, positive=True)
+    if on_unstable not in ("report", "raise"):
+        raise InputError(f"on_unstable must be 'report' or 'raise', got {on_unstable!r}")
+    bound = require_finite("bound", bound, positive=True)
+    if not (callable(getattr(controller, "step", None)) and callable(getattr(controller, "reset", None))):
+        raise InputError(f"controller must have reset() and step(r, y), got {type(controller).__name__}")
+    A, B, C, _ = plant_state_space(plant, T)
+    p, m, n = C.shape[0], B.shape[1], A.shape[0]
+    r_arr = np.asarray(r, dtype=float) if not isinstance(r, str) else None
+    if r_arr is None:
+        raise InputError("r must be a real array of shape (N, p) or (p,)")
+    if N is not None:
+        if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
+            raise InputError(f"N must be an integer >= 1, got {N!r}")
+        N = int(N)
+    if r_arr.ndim == 2:
+        if N is not None and r_arr.shape[0] != N:
+            raise InputError(f"r has {r_arr.shape[0]} samples but N = {N}")
+        N = r_arr.shape[0]
+    elif N is None:
+        raise InputError(f"r of shape {r_arr.shape} is a constant setpoint: give N, the number of samples")
+    if N < 1:
+        raise InputError("r must have at least one sample (N >= 1)")
+    r_arr = _signal("r", r_arr, N, p)
+    du = np.zeros((N, m)) if d_u is None else _signal("d_u", d_u, N, m)
+    dy = np.zeros((N, p)) if d_y is None else _signal("d_y", d_y, N, p)
+    v = _noise(noise, N, p, seed)
+    x = np.zeros(n) if x0 is None else _signal("x0", np.reshape(np.asarray(x0, dtype=float), (1, -1)), 1, n)[0]
+
+    poles = None
+    if isinstance(controller, LinearController):
+        _check_controller(controller, T, p, m)
+        poles = closed_loop_poles((A, B, C, np.zeros((p, m))), controller, T)
+        rho = float(np.abs(poles).max()) if poles.size else 0.0
+        if rho >= 1.0 - _POLE_TOL:
+            reason = f"closed-loop pole of modulus {rho:.6g} >= 1 (of {poles.size} poles)"
+            if on_unstable == "raise":
+                raise UnstableLoop(f"unstable loop of {getattr(plant, 'name', 'plant') or 'plant'} and "
+                                   f"{getattr(controller, 'name', 'controller')}: {reason}", poles)
+            return LoopResult(T, np.zeros(0), r_arr, np.zeros((0, m)), np.zeros((0, p)), np.zeros((0, p)), False,
+                              poles, reason)
+
+    scale = max(1.0, *(float(np.abs(a).max(initial=0.0)) for a in (r_arr, du, dy, v)))
+    limit = bound * scale
+    check = poles is None
+    u_out, y_out = np.zeros((N, m)), np.zeros((N, p))
+    controller.reset()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=N, desc="simulate", unit="step")
+    stopped = ""
+    K = N
+    try:
+        for k in range(N):
+            y_out[k] = C @ x + dy[k]
+            u_k = np.asarray(controller.step(r_arr[k], y_out[k] + v[k]), dtype=float).reshape(-1)
+            if u_k.shape != (m,):
+                raise InputError(f"controller.step returned shape {u_k.shape}; the plant has m = {m} inputs")
+            u_out[k] = u_k
+            x = A @ x + B @ (u_k + du[k])
+            if check and not (np.all(np.isfinite(u_k)) and np.abs(u_k).max(initial=0.0) <= limit
+                              and np.abs(x).max(initial=0.0) <= limit):
+                stopped = f"stopped at sample {k}: |u| or |x| beyond {limit:.3g} (bound {bound:g} x scale {scale:.3g})"
+                K = k + 1
+                break
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return LoopResult(T, np.arange(K) * T, r_arr, u_out[:K], y_out[:K], y_out[:K] + v[:K], not stopped, poles,
+                      stopped, info={"plant_states": n})
