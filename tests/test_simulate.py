@@ -303,3 +303,61 @@ def test_discrete_plant_with_other_sampling_time_refused() -> None:
     P = named.get_plant("model0")
     with pytest.raises(InputError, match="dt == T"):
         simulate_loop(P.to_control(5.0), pi_controller(P), [1.0, 0.0], T=T, N=5)
+
+
+def test_simulated_periodic_steady_state_equals_closed_loop_block() -> None:
+    """Time domain against frequency domain: simulate_loop driven by a periodic reference for many periods ends
+    in the periodic steady state that the ClosedLoop design block ((2.130)-(2.131)) writes on the lines, with
+    the LinearController in place of the (DiscretePI, decoupler) pair."""
+    from crident.formulations import ClosedLoop, CrestFactor, Formulation, Multisine
+    from crident.formulations.controllers import pi_with_decoupler
+
+    from crident.signals.layouts import zippered
+
+    P = named.get_plant("model0")
+    C = pi_controller(P)
+    pair = pi_with_decoupler(P)
+    blocks = [Multisine(zippered(2, 60, T, 6), name="r"), CrestFactor(("u", "y"))]
+    f_lc = Formulation(blocks=[*blocks, ClosedLoop(P, C)])
+    f_pair = Formulation(blocks=[*blocks, ClosedLoop(P, *pair)])
+    x = f_lc.initial_point(np.random.default_rng(2))
+    ev, ev_pair = f_lc.evaluate(x), f_pair.evaluate(x)
+    for s in ("u", "y"):
+        np.testing.assert_allclose(ev.signals[s], ev_pair.signals[s], rtol=0, atol=1e-12)
+    r = ev.signals["r"]
+    Ns, periods = r.shape[0], 8  # slowest loop pole 0.918: 0.918^(8*60) ~ 1e-18
+    res = simulate_loop(P, C, np.tile(r, (periods, 1)), T=T)
+    np.testing.assert_allclose(res.y[-Ns:], ev.signals["y"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(res.u[-Ns:], ev.signals["u"], rtol=0, atol=1e-8)
+
+
+def test_controller_and_plant_forms_accepted() -> None:
+    """The (DiscretePI, StaticGain) pair and a DiscretePI are converted; a SISO 1-D trajectory is (N, 1); a
+    discrete model with state_space() and T is a plant."""
+    from crident.formulations.controllers import pi_with_decoupler
+
+    P = named.get_plant("model0")
+    ref = simulate_loop(P, pi_controller(P), [1.0, 0.0], T=T, N=60)
+    pair = simulate_loop(P, pi_with_decoupler(P), [1.0, 0.0], T=T, N=60)
+    np.testing.assert_array_equal(pair.y, ref.y)
+    assert pair.poles is not None and pair.stable
+    bare = simulate_loop(P, pi_with_decoupler(P)[0], [1.0, 0.0], T=T, N=60)
+    np.testing.assert_array_equal(bare.y, simulate_loop(P, pi_controller(P, decouple=False), [1.0, 0.0], T=T,
+                                                        N=60).y)
+
+    class Model:
+        """A fitted discrete model: state_space() at its own T."""
+
+        def __init__(self, Ts: float) -> None:
+            self.T = Ts
+
+        def state_space(self):
+            return P.discretize(T)
+
+    np.testing.assert_array_equal(simulate_loop(Model(T), pi_controller(P), [1.0, 0.0], T=T, N=60).y, ref.y)
+    with pytest.raises(InputError, match="dt == T"):
+        simulate_loop(Model(1.0), pi_controller(P), [1.0, 0.0], T=T, N=60)
+    S = LinearPlant([[(2.0, 10.0, 0.0)]])
+    C = pi_controller(S, lam=5.0, tau=10.0, T=1.0)
+    r = np.ones(30)
+    np.testing.assert_array_equal(simulate_loop(S, C, r, T=1.0).y, simulate_loop(S, C, r[:, None], T=1.0).y)

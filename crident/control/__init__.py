@@ -15,6 +15,7 @@ from .pi import THESIS_2_137, continuous_pi, pi_controller
 from .simulate import (
     LoopResult,
     UnstableLoop,
+    as_controller,
     closed_loop_poles,
     closed_loop_system,
     plant_state_space,
@@ -26,6 +27,7 @@ __all__ = [
     "LinearController",
     "LoopResult",
     "UnstableLoop",
+    "as_controller",
     "closed_loop_poles",
     "closed_loop_system",
     "continuous_pi",

@@ -98,7 +98,8 @@ def pi_controller(plant_or_gain: Any, lam: float = 25.0, tau: Any = 75.0, T: flo
     if tau_arr.size not in (1, K.shape[0]):
         raise InputError(f"tau must be a number or have {K.shape[0]} entries (one per loop), got {tau_arr.size}")
     pi, dss = pi_with_decoupler(_Gain(K), lam=lam, tau=tau_arr if tau_arr.size > 1 else float(tau_arr[0]), T=T)
-    pi.name = f"pi(lam={lam:g}, tau={tau!r}, T={T:g})"
+    taus = ", ".join(f"{t:g}" for t in tau_arr)
+    pi.name = f"pi(lam={lam:g}, tau={taus}, T={T:g})"
     return pi.as_linear_controller(dss if decouple else None)
 
 

@@ -26,8 +26,8 @@ import numpy as np
 from crident.errors import InputError, require_finite
 from crident.formulations.controllers import LinearController
 
-__all__ = ["LoopResult", "UnstableLoop", "closed_loop_poles", "closed_loop_system", "plant_state_space",
-           "simulate_loop"]
+__all__ = ["LoopResult", "UnstableLoop", "as_controller", "closed_loop_poles", "closed_loop_system",
+           "plant_state_space", "simulate_loop"]
 
 _POLE_TOL = 1e-10
 """A closed-loop pole with ``|pole| >= 1 - _POLE_TOL`` counts as unstable (a marginal pole does not decay)."""
@@ -44,17 +44,24 @@ class UnstableLoop(InputError):
 def plant_state_space(plant: Any, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The discrete state space ``(A, B, C, D)`` of ``plant`` at sampling time ``T``.
 
-    Accepted: an object with ``discretize(T)`` (a :class:`~crident.plants.LinearPlant`: the exact ZOH
-    realisation with its delays), an object with attributes ``A, B, C, D`` and a sampling time ``dt`` or ``T``
-    equal to ``T`` (e.g. a python-control ``StateSpace``), or a tuple ``(A, B, C, D)``.
+    Accepted, in this order: an object with ``discretize(T)`` (a :class:`~crident.plants.LinearPlant`: the exact
+    ZOH realisation with its delays); a discrete model with ``state_space() -> (A, B, C, D)`` and a sampling time
+    ``T`` (or ``dt``) equal to ``T``; an object with attributes ``A, B, C, D`` and ``dt`` (or ``T``) equal to
+    ``T`` (e.g. a python-control ``StateSpace``); a tuple ``(A, B, C, D)``.
     """
     T = require_finite("T", T, positive=True)
+
+    def check_dt(dt: Any) -> None:
+        if dt is None or isinstance(dt, bool) or not np.isclose(float(dt), T, rtol=1e-12, atol=0.0):
+            raise InputError(f"plant is sampled at {dt!r}, the loop at T = {T}: a discrete plant must have dt == T")
+
     if callable(getattr(plant, "discretize", None)):
         A, B, C, D = plant.discretize(T)
+    elif callable(getattr(plant, "state_space", None)):
+        check_dt(getattr(plant, "T", getattr(plant, "dt", None)))
+        A, B, C, D = plant.state_space()
     elif all(hasattr(plant, a) for a in "ABCD"):
-        dt = getattr(plant, "dt", getattr(plant, "T", None))
-        if dt is None or dt is True or not np.isclose(float(dt), T, rtol=1e-12, atol=0.0):
-            raise InputError(f"plant is sampled at {dt!r}, the loop at T = {T}: a discrete plant must have dt == T")
+        check_dt(getattr(plant, "dt", getattr(plant, "T", None)))
         A, B, C, D = plant.A, plant.B, plant.C, plant.D
     elif isinstance(plant, tuple) and len(plant) == 4:
         A, B, C, D = plant
@@ -320,6 +327,21 @@ def _noise(noise: Any, N: int, p: int, seed: int | None) -> np.ndarray:
     return rng.standard_normal((N, p)) * std[None, :]
 
 
+def as_controller(controller: Any) -> Any:
+    """``controller`` as an object with ``reset()`` / ``step(r, y)``: a
+    :class:`~crident.formulations.controllers.DiscretePI` (anything with ``as_linear_controller()``) or the pair
+    ``(DiscretePI, StaticGain)`` of :func:`~crident.formulations.controllers.pi_with_decoupler` becomes a
+    :class:`~crident.formulations.controllers.LinearController`; anything with ``reset`` and ``step`` is kept."""
+    if isinstance(controller, tuple) and len(controller) == 2 and hasattr(controller[0], "as_linear_controller"):
+        return controller[0].as_linear_controller(controller[1])
+    if callable(getattr(controller, "step", None)) and callable(getattr(controller, "reset", None)):
+        return controller
+    if callable(getattr(controller, "as_linear_controller", None)):
+        return controller.as_linear_controller()
+    raise InputError(f"controller must have reset() and step(r, y) (or as_linear_controller()), got "
+                     f"{type(controller).__name__}")
+
+
 def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | None = None, d_u: Any = None,
                   d_y: Any = None, noise: Any = None, seed: int | None = None, x0: Any = None,
                   progress: bool = False, on_unstable: str = "report", bound: float = 1e6) -> LoopResult:
@@ -332,8 +354,10 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     controller : object
         ``reset()`` and ``step(r_k, y_k) -> u_k`` ((p,), (p,) -> (m,)); a
         :class:`~crident.formulations.controllers.LinearController` gets its closed-loop poles checked first.
+        A ``DiscretePI`` or a ``(DiscretePI, StaticGain)`` pair is converted (:func:`as_controller`).
     r : array_like, shape (N, p) or (p,)
-        Setpoints; a (p,) vector (or a number) is held for ``N`` samples.
+        Setpoints; a (p,) vector (or a number) is held for ``N`` samples.  For a SISO plant a 1-D array
+        without ``N`` is the trajectory (N,).
     T : float
         Sampling time (min), > 0.
     N : int, optional
@@ -366,8 +390,7 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     if on_unstable not in ("report", "raise"):
         raise InputError(f"on_unstable must be 'report' or 'raise', got {on_unstable!r}")
     bound = require_finite("bound", bound, positive=True)
-    if not (callable(getattr(controller, "step", None)) and callable(getattr(controller, "reset", None))):
-        raise InputError(f"controller must have reset() and step(r, y), got {type(controller).__name__}")
+    controller = as_controller(controller)
     A, B, C, _ = plant_state_space(plant, T)
     p, m, n = C.shape[0], B.shape[1], A.shape[0]
     r_arr = np.asarray(r, dtype=float) if not isinstance(r, str) else None
@@ -377,6 +400,8 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
         if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
             raise InputError(f"N must be an integer >= 1, got {N!r}")
         N = int(N)
+    if r_arr.ndim == 1 and p == 1 and N is None:
+        r_arr = r_arr[:, None]  # a SISO setpoint trajectory
     if r_arr.ndim == 2:
         if N is not None and r_arr.shape[0] != N:
             raise InputError(f"r has {r_arr.shape[0]} samples but N = {N}")
@@ -389,7 +414,12 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     du = np.zeros((N, m)) if d_u is None else _signal("d_u", d_u, N, m)
     dy = np.zeros((N, p)) if d_y is None else _signal("d_y", d_y, N, p)
     v = _noise(noise, N, p, seed)
-    x = np.zeros(n) if x0 is None else _signal("x0", np.reshape(np.asarray(x0, dtype=float), (1, -1)), 1, n)[0]
+    x = np.zeros(n)
+    if x0 is not None:
+        x = np.asarray(x0, dtype=float).reshape(-1)
+        if x.shape != (n,) or not np.all(np.isfinite(x)):
+            raise InputError(f"x0 must have shape (n={n},) (the plant's state at T = {T}) with finite values, got "
+                             f"shape {np.shape(x0)}")
 
     poles = None
     if isinstance(controller, LinearController):
