@@ -209,6 +209,8 @@ def test_open_loop_through_simulate_is_linear_plant_simulate_with_delays() -> No
     zero = LinearController.static(np.zeros((2, 2)), Ts)
     x0 = P.steady_state([0.3, -0.2], Ts)
     res = simulate_loop(P, zero, np.zeros(2), T=Ts, N=N, d_u=du, d_y=dy, x0=x0)
+    np.testing.assert_array_equal(res.u, 0.0)
+    np.testing.assert_array_equal(res.u_plant, du)
     y_ref, _ = P.simulate(du, Ts, x0=x0)
     np.testing.assert_allclose(res.y, y_ref + dy, rtol=0, atol=1e-12)
     # the same plant given as a python-control discrete StateSpace and as a tuple

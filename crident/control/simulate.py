@@ -149,6 +149,10 @@ class LoopResult:
         Why the run is unstable ("" when stable).
     band : float
         Settling band, a fraction of the setpoint step (default 0.02, 2 %).
+    info : dict
+        Extra facts of the run (``plant_states``).
+    d_u : ndarray, shape (N, m), or None
+        The input disturbance given (see :attr:`u_plant`).
     """
 
     T: float
@@ -162,6 +166,12 @@ class LoopResult:
     reason: str = ""
     band: float = 0.02
     info: dict[str, Any] = field(default_factory=dict)
+    d_u: np.ndarray | None = None
+
+    @property
+    def u_plant(self) -> np.ndarray:
+        """What the plant received, ``u + d_u`` (shape (K, m)); ``u`` when there was no input disturbance."""
+        return self.u if self.d_u is None else self.u + self.d_u[: self.u.shape[0]]
 
     # ------------------------------------------------------------------ metrics
     @property
@@ -465,4 +475,4 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
         if bar is not None:
             bar.close()
     return LoopResult(T, np.arange(K) * T, r_arr, u_out[:K], y_out[:K], y_out[:K] + v[:K], not stopped, poles,
-                      stopped, info={"plant_states": n})
+                      stopped, info={"plant_states": n}, d_u=None if d_u is None else du)
