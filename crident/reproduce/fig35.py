@@ -24,9 +24,10 @@ Definitions (every one a choice, stated):
 * **Tracking test**: a step of the setpoints to ``r = [0.05, -0.05]`` (the low-gain direction, the test of the
   thesis' Chapter 3) at t = 0 from rest, 100 samples (1500 min = 60 lambda) on the true plant, noise-free,
   through :func:`crident.control.simulate_loop`.
-* **Metrics** per output: offset = |mean of r - y over the last 10 samples| / |r_i| (a fraction of the step);
-  IAE = sum_k |r_i - y_i(k)| T (min); overshoot = max(0, max_k (y_i(k) - r_i) / r_i) signed along the step
-  (a fraction); stable: every closed-loop pole of the true loop inside the unit circle.
+* **Metrics** per output, from :class:`crident.control.LoopResult`: offset = |mean of r - y over the last 10 %
+  of the samples (10)| / |r_i| (a fraction of the step); IAE = sum_k |r_i - y_i(k)| T (min); overshoot = the
+  peak excursion beyond the setpoint along the step as a fraction of the step; stable: every closed-loop
+  pole of the true loop inside the unit circle (an unstable loop is not simulated; its metrics are inf).
 * **Success**: the model's gain is not singular (its ``A(1)`` invertible, condition number of the gain
   below 1e9, and the decoupler design accepts it), the true loop is stable, and the offset of both outputs
   is at most 5 % of the step.
@@ -173,42 +174,22 @@ def design_controller(model: Any) -> Any:
 
 
 def tracking_test(plant: Any, controller: Any) -> dict[str, Any]:
-    """The setpoint step on the true plant: metrics and the trace (see the module notes)."""
+    """The setpoint step on the true plant (see the module notes), through :func:`crident.control.simulate_loop`:
+    stability, the largest closed-loop pole modulus, and per output the offset as a fraction of the step
+    (``|LoopResult.offset| / |r|``, the mean error over the last 10 % = 10 samples), the IAE (min) and the
+    overshoot (fraction of the step, ``LoopResult.overshoot / 100``); ``y`` is the true output."""
     from crident.control import simulate_loop
 
     r = np.asarray(SETPOINT, dtype=float)
-    try:
-        res = simulate_loop(plant, controller, r, T=T, N=HORIZON)
-    except InputError as exc:  # an unstable loop reported with its poles
-        if "unstable" not in str(exc).lower():
-            raise
-        return {"stable": False, "spectral_radius": _radius_from(exc), "offset": [math.inf] * 2,
-                "iae": [math.inf] * 2, "overshoot": [math.inf] * 2, "y": None, "note": "unstable loop"}
-    stable = bool(getattr(res, "stable", True))
-    y = np.asarray(res.y, dtype=float)
-    if not stable or not np.all(np.isfinite(y)):
-        return {"stable": False, "spectral_radius": _radius(res), "offset": [math.inf] * 2,
-                "iae": [math.inf] * 2, "overshoot": [math.inf] * 2, "y": None, "note": "unstable loop"}
-    return {"stable": True, "spectral_radius": _radius(res), **step_metrics(y, r), "y": y, "note": ""}
-
-
-def _radius(res: Any) -> float:
-    poles = getattr(res, "poles", None)
-    return float(np.max(np.abs(poles))) if poles is not None and np.size(poles) else math.nan
-
-
-def _radius_from(exc: Exception) -> float:
-    poles = getattr(exc, "poles", None)
-    return float(np.max(np.abs(poles))) if poles is not None and np.size(poles) else math.nan
-
-
-def step_metrics(y: np.ndarray, r: np.ndarray) -> dict[str, list[float]]:
-    """Offset (fraction of the step), IAE (min) and overshoot (fraction) per output of a step response."""
-    e = r[None, :] - y
-    offset = np.abs(e[-OFFSET_WINDOW:].mean(axis=0)) / np.abs(r)
-    iae = np.sum(np.abs(e), axis=0) * T
-    over = np.maximum(0.0, np.max((y - r[None, :]) * np.sign(r)[None, :], axis=0) / np.abs(r))
-    return {"offset": offset.tolist(), "iae": iae.tolist(), "overshoot": over.tolist()}
+    res = simulate_loop(plant, controller, r, T=T, N=HORIZON)  # an unstable loop: stable False, its poles
+    rho = float(np.abs(res.poles).max()) if res.poles is not None and res.poles.size else math.nan
+    if not res.stable:
+        inf = [math.inf] * r.size
+        return {"stable": False, "spectral_radius": rho, "offset": inf, "iae": inf, "overshoot": inf, "y": None,
+                "note": f"unstable loop: {res.reason}"}
+    return {"stable": True, "spectral_radius": rho, "offset": (np.abs(res.offset) / np.abs(r)).tolist(),
+            "iae": res.iae.tolist(), "overshoot": (res.overshoot / 100.0).tolist(), "y": np.asarray(res.y),
+            "note": ""}
 
 
 # ---------------------------------------------------------------------------------------------- one run
@@ -324,7 +305,10 @@ def claim(summary: dict[str, dict[str, Any]]) -> dict[str, Any]:
              f"({'fails in most' if std_fails else 'does not fail in most'})"]
     parts += [f"{c} succeeds in {mods[c]['success_fraction']:.0%} "
               f"({'tracks in most' if ok else 'does not track in most'})" for c, ok in mods_track.items()]
-    return {"holds": holds, "text": "; ".join(parts) + f". The claim {'holds' if holds else 'does not hold'}."}
+    few = min(std["n"], *(v["n"] for v in mods.values())) < 50
+    text = "; ".join(parts) + f". The claim {'holds' if holds else 'does not hold'}"
+    text += " (fewer than 50 seeds: indicative only)." if few else "."
+    return {"holds": holds, "seeds": std["n"], "text": text}
 
 
 # ---------------------------------------------------------------------------------------------- run
@@ -358,31 +342,46 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     rows: list[dict[str, Any]] = []
     traces: dict[str, dict[str, list[np.ndarray]]] = {}
     total = len(excitations) * (1 + len(seeds))
+    meta = {"sources": sources, "seeds": seeds, "quick": s.quick_designs, "notes": notes,
+            "design_seconds": design_seconds}
     with progress_bar(progress, total, "fig35", unit="fit") as bar, interrupt.activity("fig35"):
-        for case, exc in excitations.items():
-            traces[case] = {c: [] for c in CONDITIONS}
-            for cond, seed in [("noise-free", None), *[("noisy", sd) for sd in seeds]]:
-                with interrupt.activity(f"fig35 {case} {cond} seed {seed}"):
-                    row = evaluate(case, cond, exc, seed)
-                y = row.pop("y")
-                if y is not None:
-                    traces[case][cond].append(y)
-                rows.append(row)
-                if bar is not None:
-                    bar.update(1)
+        try:
+            for case, exc in excitations.items():
+                traces[case] = {c: [] for c in CONDITIONS}
+                for cond, seed in [("noise-free", None), *[("noisy", sd) for sd in seeds]]:
+                    with interrupt.activity(f"fig35 {case} {cond} seed {seed}"):
+                        row = evaluate(case, cond, exc, seed)
+                    y = row.pop("y")
+                    if y is not None:
+                        traces[case][cond].append(y)
+                    rows.append(row)
+                    if bar is not None:
+                        bar.update(1)
+        except interrupt.Interrupted as exc:  # the completed fits are written, marked partial
+            if not rows:
+                raise
+            with interrupt.deferred():
+                summary = write_outputs(out, rows, traces, meta, partial=exc.what)
+            raise interrupt.Interrupted(exc.what, partial=list(summary.values())) from None
     with interrupt.deferred("writing fig35"):
-        write_table_csv(out / "fig35" / "metrics.csv", CSV_HEADER, [[r[k] for k in CSV_HEADER] for r in rows])
-        summary = summarize(rows)
-        verdict = claim(summary)
-        figures = plot_all(out, traces)
-        doc = {"definitions": definitions(), "cases": {c: {"title": TITLES[c], "signal": sources[c]}
-                                                      for c in excitations},
-               "seeds": seeds, "quick": s.quick_designs, "summary": summary, "claim": verdict, "notes": notes,
-               "design_seconds": design_seconds, "metrics_csv": "fig35/metrics.csv",
-               "figures": [str(p.relative_to(out)) for p in figures]}
-        write_json(out / "fig35.json", doc)
-        atomic_write_text(out / "fig35.md", report_markdown(doc))
+        summary = write_outputs(out, rows, traces, meta)
     return list(summary.values())
+
+
+def write_outputs(out: Path, rows: list[dict[str, Any]], traces: dict[str, dict[str, list[np.ndarray]]],
+                  meta: dict[str, Any], partial: str = "") -> dict[str, dict[str, Any]]:
+    """``fig35/metrics.csv``, the figures, ``fig35.json`` and ``fig35.md``; returns the summary."""
+    write_table_csv(out / "fig35" / "metrics.csv", CSV_HEADER, [[r[k] for k in CSV_HEADER] for r in rows])
+    summary = summarize(rows)
+    figures = plot_all(out, {c: tr for c, tr in traces.items() if any(tr.values())})
+    doc = {"definitions": definitions(),
+           "cases": {c: {"title": TITLES[c], "signal": src} for c, src in meta["sources"].items()},
+           "seeds": meta["seeds"], "quick": meta["quick"], "summary": summary, "claim": claim(summary),
+           "notes": meta["notes"], "design_seconds": meta["design_seconds"], "metrics_csv": "fig35/metrics.csv",
+           "figures": [str(p.relative_to(out)) for p in figures], "partial": bool(partial), "interrupted": partial}
+    write_json(out / "fig35.json", doc)
+    atomic_write_text(out / "fig35.md", report_markdown(doc))
+    return summary
 
 
 def definitions() -> dict[str, Any]:
@@ -423,6 +422,8 @@ def report_markdown(doc: dict[str, Any]) -> str:
     ]
     if doc["notes"]:
         lines += ["Notes:", "", *[f"- {n}" for n in doc["notes"]], ""]
+    if doc.get("partial"):
+        lines += [f"**Partial run**: interrupted during {doc['interrupted']}; the table covers the fits completed.", ""]
     return "\n".join(lines)
 
 
@@ -431,18 +432,14 @@ COLORS = {"case1": "tab:red", "case2": "tab:blue", "case3": "tab:green", "case4"
 
 
 def plot_all(out: Path, traces: dict[str, dict[str, list[np.ndarray]]]) -> list[Path]:
-    """Figure 34 (Table 2 cases noise-free), Figure 35 (noisy, seeds overlaid per case), Figure 36 (Table 3)
-    and one figure per case (noise-free and noisy side by side)."""
+    """Figure 34 (the Table 2 cases noise-free, overlaid) and one figure per case with its noise-free and noisy
+    tracking responses side by side (``case1.png`` .. ``case4.png`` as Figure 35 shows them, ``table3.png`` as
+    Figure 36)."""
     paths = []
     t2 = [c for c in traces if c != "table3"]
     if t2:
         paths.append(_plot_overlay(out / "fig35" / "fig34_noise_free.png", {c: traces[c]["noise-free"] for c in t2},
                                    "Figure 34: controllers from models of noise-free data"))
-        paths.append(_plot_overlay(out / "fig35" / "fig35_noisy.png", {c: traces[c]["noisy"] for c in t2},
-                                   f"Figure 35: controllers from models of noisy data (SNR {SNR_DB:g} dB), stable "
-                                   "seeds"))
-    if "table3" in traces:
-        paths.append(_plot_case(out / "fig35" / "fig36_table3.png", "table3", traces["table3"]))
     for c, tr in traces.items():
         paths.append(_plot_case(out / "fig35" / f"{c}.png", c, tr))
     return paths
@@ -479,7 +476,8 @@ def _plot_case(path: Path, case: str, tr: dict[str, list[np.ndarray]]) -> Path:
                 ax.plot(_t(), y[:, i], color=COLORS[case], lw=1.2 if k == 0 else 0.4, alpha=1.0 if k == 0 else 0.4)
             ax.set_ylabel(f"y{i + 1}")
             if i == 0:
-                ax.set_title(f"{cond} ({len(tr[cond])} stable)", fontsize=9)
+                shown = f", first {min(20, len(tr[cond]))} shown" if len(tr[cond]) > 20 else ""
+                ax.set_title(f"{cond} ({len(tr[cond])} stable loops{shown})", fontsize=9)
         axes[-1, j].set_xlabel("time (min)")
     fig.suptitle(TITLES[case], fontsize=9)
     return _save(plt, fig, path)
