@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from crident.control import pi_controller, simulate_loop
 from crident.plants import model0
 
 from crident.cli import main
+from crident.control import pi_controller, simulate_loop
 from crident.reproduce import fig35
 
 SEEDS = 3
