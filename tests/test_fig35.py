@@ -95,7 +95,7 @@ def test_every_number_recomputable_from_the_csv(run: Path) -> None:
     mods = [doc["summary"][f"{c}/noisy"]["success_fraction"] for c in fig35.MODIFIED]
     assert verdict["holds"] == (std < 0.5 and all(m > 0.5 for m in mods))
     md = (run / "fig35.md").read_text()
-    for key, v in doc["summary"].items():
+    for v in doc["summary"].values():
         assert re.search(rf"\| {v['case']} \| {v['condition']} \| {v['n']} \| {v['success_fraction']:.6g} \|", md)
 
 
