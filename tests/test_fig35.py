@@ -137,3 +137,31 @@ def test_refusals(argv: list[str], pattern: str, tmp_path: Path, capsys: pytest.
     err = capsys.readouterr().err
     assert code == 2 and re.search(pattern, err), err
     assert not (tmp_path / "out").exists()
+
+
+def test_closed_loop_experiment_path() -> None:
+    """The Table 3 path (r through the PI loop of Model0 designed from Model0, noise on the measured y) on a
+    zippered reference at a seeded start point, recomputed independently through simulate_loop; the noise-free
+    model is exact and tracks."""
+    from crident.signals.layouts import zippered
+    from crident.signals.metrics import snr_db
+    from crident.signals.noise import measurement_noise
+
+    L = zippered(2, 60, fig35.T, 6)
+    r = L.synthesize(np.random.default_rng(0).uniform(0, 2 * np.pi, L.n_lines))
+    row = fig35.evaluate("table3", "noise-free", r, None)
+    assert row["success"]
+    np.testing.assert_allclose([[row["g11"], row["g12"]], [row["g21"], row["g22"]]], model0().gain(), rtol=1e-7)
+    P, C0, rr, keep = model0(), pi_controller(model0()), np.tile(r, (3, 1)), slice(60, 180)
+    clean = simulate_loop(P, C0, rr, T=fig35.T)
+    u_c, y_c = fig35.closed_loop_experiment(P, r, None, None)
+    np.testing.assert_array_equal(u_c, clean.u[keep])
+    np.testing.assert_array_equal(y_c, clean.y[keep])
+    v = measurement_noise(clean.y, fig35.SNR_DB, 5, reference=keep)
+    noisy = simulate_loop(P, C0, rr, T=fig35.T, noise=v)
+    u_n, y_n = fig35.closed_loop_experiment(P, r, fig35.SNR_DB, 5)
+    np.testing.assert_array_equal(u_n, noisy.u[keep])  # the controller saw the noise
+    np.testing.assert_array_equal(y_n, noisy.y_meas[keep])
+    np.testing.assert_allclose(noisy.y_meas - noisy.y, v, atol=1e-15)
+    assert not np.allclose(u_n, u_c)
+    assert np.all(np.abs(snr_db(clean.y[keep], v[keep]) + 10.0) <= 10 * np.log10(1 + 5 * np.sqrt(2 / 119)))
