@@ -32,6 +32,11 @@ Definitions (every one a choice, stated):
   below 1e9, and the decoupler design accepts it), the true loop is stable, and the offset of both outputs
   is at most 5 % of the step.
 
+Outputs: ``fig35.json`` (definitions, per case and condition the summary, the claim's verdict), ``fig35.md``,
+``fig35/metrics.csv`` (one row per case, condition and seed; seed -1 is the noise-free run; every summary
+number is recomputed from it by :func:`summarize`) and the figures ``fig35/fig34_noise_free.png`` and
+``fig35/<case>.png``.
+
 Quick mode designs no signal: each Table 2 case uses its formulation's layout at a seeded start point (no
 search), and few noise seeds; it is the mode of the tests.  ``--signals DIR`` reads the signals of an earlier
 ``crident reproduce table2 --out DIR`` run instead of designing them.
@@ -48,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
-from crident.errors import InputError
+from crident.errors import InputError, SolveFailed
 from crident.estimation import ARX, run_experiment
 from crident.io import write_json, write_table_csv
 from crident.plants import model0
@@ -230,9 +235,7 @@ def evaluate(case: str, condition: str, excitation: np.ndarray, seed: int | None
     row: dict[str, Any] = {"case": case, "condition": condition, "seed": -1 if seed is None else int(seed)}
     try:
         est.fit(u, y, T=T)
-    except Exception as exc:  # a fit that fails is a failed design, reported
-        if not isinstance(exc, (InputError, ArithmeticError)) and type(exc).__name__ != "SolveFailed":
-            raise
+    except (InputError, SolveFailed) as exc:  # a fit that fails is a failed design, reported
         return {**row, **_failed(f"fit failed: {exc}")}
     model = est.model_
     row["rank"] = int(est.rank_)
