@@ -284,6 +284,8 @@ def test_refuses_bad_data() -> None:
         ARX().fit(u, y, T=0.0)
     with pytest.raises(SolveFailed, match="rank-deficient residual Jacobian"):
         ARX().fit(np.zeros((50, 2)), y)  # no excitation
+    with pytest.raises(SolveFailed, match="rank 4 < 8 regressors"):
+        ARX(solver="clarabel").fit(np.zeros((50, 2)), y)
     with pytest.raises(InputError, match="not fitted"):
         ARX().predict(u, y)
 

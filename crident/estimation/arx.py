@@ -132,6 +132,11 @@ class ARX:
         """
         T = require_finite("T", T, positive=True)
         f, block = self.formulation(u, y)
+        if self.solver != "lstsq" and self.rank_deficient == "raise":  # lstsq reports the rank in its status
+            rank, n = int(np.linalg.matrix_rank(block.Phi)), block.n_regressors
+            if rank < n:
+                raise SolveFailed(f"ARX fit: the regressor matrix has rank {rank} < {n} regressors (the data do not "
+                                  f"determine the parameters; {self.solver!r} would return one of many minimisers)")
         with warnings.catch_warnings():  # a result that is not ok is raised below, with its status
             warnings.simplefilter("ignore", SolveWarning)
             res = solve(f, solver=self.solver, options=self.options or None)
