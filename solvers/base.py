@@ -276,6 +276,13 @@ class Backend:
         naming the option and the rule (an unknown name, a wrong type); :func:`solve` calls it before
         any start.  The default accepts everything (the backend checks in ``solve_once``)."""
 
+    def compile_parametric(self, problem: Any, options: dict[str, Any]) -> Any:
+        """Compile a :class:`crident.solvers.parametric.ParametricQP` once for repeated solves with new
+        ``q``/``b`` vectors (:func:`crident.solvers.parametric.compile_parametric_qp` calls it).  The default
+        refuses: only backends that can re-solve with updated data implement it."""
+        raise SolverError(f"solver {self.name!r} has no parametric (compile-once) QP solves; "
+                          "use 'clarabel' or 'cvxpy'")
+
 
 _REGISTRY: dict[str, Callable[[], Backend]] = {}
 _INSTANCES: dict[str, Backend] = {}

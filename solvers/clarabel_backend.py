@@ -126,6 +126,12 @@ class ClarabelBackend(Backend):
     def check_options(self, options: dict[str, Any]) -> None:
         clarabel_settings(options)
 
+    def compile_parametric(self, problem: Any, options: dict[str, Any]) -> Any:
+        """One ``DefaultSolver`` updated in place per solve (:class:`crident.solvers.parametric.ClarabelParametric`)."""
+        from crident.solvers.parametric import ClarabelParametric
+
+        return ClarabelParametric(problem, options)
+
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
         import clarabel

@@ -159,6 +159,13 @@ class CvxpyBackend(Backend):
             clarabel_settings(settings)  # names and types, as the clarabel backend checks them
         return solver, verbose, settings
 
+    def compile_parametric(self, problem: Any, options: dict[str, Any]) -> Any:
+        """One DPP problem with parameters for ``q`` and ``b`` (:class:`crident.solvers.parametric.CvxpyParametric`)."""
+        from crident.solvers.parametric import CvxpyParametric
+
+        solver, verbose, settings = self._options(options)
+        return CvxpyParametric(problem, options, solver, verbose, settings)
+
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
         import cvxpy as cp

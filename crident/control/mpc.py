@@ -1,0 +1,688 @@
+"""Model predictive control in the convention of the (old) MATLAB MPC Toolbox (``mpccon``/``mpcsim``).
+
+The thesis (Chapter 3, Table 9) tunes its MPC controllers by the prediction horizon ``PH`` (the
+toolbox's ``P``), the move horizon ``MH`` (``M``), the output weights ``Ywt`` and the move weights
+``Uwt``.  This module implements exactly that controller on a discrete state-space model.
+
+Convention (what :class:`MPC` computes at sample ``k``)
+--------------------------------------------------------
+Model.  ``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k)`` (strictly proper, ``D = 0``), sampling time
+``T``: for a :class:`~crident.plants.LinearPlant` the exact zero-order-hold realisation
+``plant.discretize(T)``, dead times included as delay-line states; any other object that has a discrete
+state space (attributes ``A, B, C`` (``D`` zero or absent) and ``T``, or a ``discretize(T)`` method, or an
+``(A, B, C, D)`` tuple with ``T`` given) works the same, e.g. a fitted ARX/MFD model.
+
+Timing.  At sample ``k`` the controller receives the setpoint ``r(k)`` and the measurement ``y(k)``
+(which depends on inputs up to ``u(k-1)`` only), and returns ``u(k) = u(k-1) + du(k)``, held over
+``[kT, (k+1)T)``.
+
+Disturbance estimate (DMC).  The controller runs the model open loop on the inputs it applied,
+``xm(k) = A xm(k-1) + B u(k-1)``, and estimates an output disturbance ``d(k) = y(k) - C xm(k)`` that it
+holds constant over the horizon.  This is the toolbox's default for step-response models, and it makes the
+loop offset free: in a steady state ``du = 0`` forces ``r = y`` (see :meth:`MPC.gain`).
+
+Predictions.  With the moves ``du(k), ..., du(k+MH-1)`` and ``u`` held after the last move
+(``du(k+j) = 0`` for ``j >= MH``),
+
+``yhat(k+j) = C A^j xm(k) + S_j u(k-1) + sum_{l=0}^{min(j, MH)-1} S_{j-l} du(k+l) + d(k)``,
+``j = 1, ..., PH``, with ``S_i = sum_{q=0}^{i-1} C A^q B`` the model's step-response coefficients.
+Stacked: ``Yhat = F + Theta dU`` with the free response ``F = Phi xm + Gamma u(k-1) + 1 (x) d``.
+
+Objective.  The setpoint ``r(k)`` is held constant over the horizon, and
+
+``J = sum_{j=1}^{PH} || diag(Ywt) (r(k) - yhat(k+j)) ||^2 + sum_{j=0}^{MH-1} || diag(Uwt) du(k+j) ||^2``
+
+(the weights multiply the errors *before* squaring, as in ``mpccon``: ``Ywt = [1 1], Uwt = [45 90]`` of
+Figure 49 weight the squared moves by ``45^2`` and ``90^2``).  Only ``du(k)`` is applied (receding
+horizon).
+
+Unconstrained, ``dU = (Theta' Wy^2 Theta + Wu^2)^{-1} Theta' Wy^2 E`` with ``E = 1 (x) r - F``; its first
+``m`` rows give the linear control law of :meth:`MPC.as_linear_controller`, which depends on ``r`` and
+``y`` only through ``r - y`` (a 1-DOF controller ``u = C(z) (r - y)``, ``C`` with an integrator at
+``z = 1``).  Constrained (limits on ``u``, ``du`` and the predicted ``y`` over the horizon), the same
+objective is a QP in ``dU`` built once by :func:`crident.solvers.parametric.compile_parametric_qp` and
+re-solved at each step with new vectors (:meth:`MPC.step`).
+
+Sensitivities.  Following Chapter 3 ((3.52), (3.56)-(3.57)) the sensitivity is ``S = (I + P C)^{-1}``
+(output disturbance to output) and the complementary sensitivity ``H = P C (I + P C)^{-1} = I - S``
+(setpoint to output), both ``p x p``, for the loop of the controller with the model ``P`` (the nominal
+``S~, H~``) or with another plant (:meth:`MPC.sensitivities`).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from crident.errors import InputError, require_finite
+from crident.solvers.base import OK_STATUSES
+from crident.solvers.conic import Cone
+from crident.solvers.parametric import ParametricSolver, compile_parametric_qp
+
+__all__ = ["MPC", "MPCWarning", "StateSpaceController", "discrete_state_space", "prediction_matrices"]
+
+FALLBACKS = ("hold", "clip")
+"""What :meth:`MPC.step` applies when the QP's status is not optimal: ``"hold"`` keeps ``u(k) = u(k-1)``;
+``"clip"`` applies the unconstrained move clipped to the ``du`` and then the ``u`` limits (it ignores the
+output limits)."""
+
+
+class MPCWarning(UserWarning):
+    """A constrained MPC step did not get an optimal QP solution and applied its fallback."""
+
+
+# ---------------------------------------------------------------------------------------------- models
+def discrete_state_space(model: Any, T: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(A, B, C, T)`` of a model with a discrete state space.
+
+    Parameters
+    ----------
+    model : LinearPlant, object or tuple
+        An object with ``discretize(T) -> (A, B, C, D)`` (then ``T`` is required), an object with
+        attributes ``A``, ``B``, ``C`` (optional ``D``) and ``T`` (a discrete model; ``T`` given must then
+        equal it), or a tuple ``(A, B, C)`` / ``(A, B, C, D)`` with ``T`` given.
+    T : float, optional
+        Sampling time (min).
+
+    Returns
+    -------
+    A (n, n), B (n, m), C (p, n) : numpy.ndarray
+    T : float
+
+    Raises
+    ------
+    InputError
+        When ``T`` is missing or not > 0, the shapes do not fit, a value is not finite, or ``D`` is not
+        zero (the predictions assume a strictly proper model).
+    """
+    D = None
+    if hasattr(model, "discretize") and callable(model.discretize):
+        if T is None:
+            raise InputError("T (sampling time, min) is required to discretise the model")
+        T = require_finite("T", T, positive=True)
+        A, B, C, D = model.discretize(T)
+    elif isinstance(model, tuple):
+        if len(model) not in (3, 4):
+            raise InputError(f"model as a tuple must be (A, B, C) or (A, B, C, D), got {len(model)} entries")
+        if T is None:
+            raise InputError("T (sampling time, min) is required with a state-space tuple")
+        T = require_finite("T", T, positive=True)
+        A, B, C = model[:3]
+        D = model[3] if len(model) == 4 else None
+    elif all(hasattr(model, k) for k in ("A", "B", "C")):
+        Tm = getattr(model, "T", None)
+        if Tm is None and T is None:
+            raise InputError("T (sampling time, min) is required: the model has no attribute T")
+        if Tm is not None and T is not None and not np.isclose(float(T), float(Tm), rtol=1e-12, atol=0.0):
+            raise InputError(f"T = {T} differs from the model's sampling time T = {Tm}")
+        T = require_finite("T", Tm if Tm is not None else T, positive=True)
+        A, B, C, D = model.A, model.B, model.C, getattr(model, "D", None)
+    else:
+        raise InputError("model must be a LinearPlant (discretize(T)), an object with a discrete state space "
+                         "(A, B, C, T) or an (A, B, C[, D]) tuple")
+    A, B, C = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C))
+    n = A.shape[0]
+    if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n:
+        raise InputError(f"model state space has inconsistent shapes A {A.shape}, B {B.shape}, C {C.shape}")
+    if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
+        raise InputError("model state space must contain only finite values")
+    if D is not None:
+        D = np.asarray(D, dtype=float)
+        if D.size and np.any(D != 0.0):
+            raise InputError("model D must be zero: the MPC predictions assume a strictly proper model")
+    return A, B, C, float(T)
+
+
+def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, PH: int,
+                        MH: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stacked predictions ``Yhat = Phi x + Gamma u(k-1) + Theta dU`` (without the disturbance).
+
+    Parameters
+    ----------
+    A, B, C : numpy.ndarray
+        Discrete model, shapes (n, n), (n, m), (p, n).
+    PH, MH : int
+        Prediction and move horizons (``1 <= MH <= PH``).
+
+    Returns
+    -------
+    Phi : numpy.ndarray, shape (PH p, n)
+        Block row ``j - 1`` is ``C A^j``, ``j = 1..PH``.
+    Gamma : numpy.ndarray, shape (PH p, m)
+        Block row ``j - 1`` is the step-response coefficient ``S_j = sum_{q<j} C A^q B``.
+    Theta : numpy.ndarray, shape (PH p, MH m)
+        Block ``(j - 1, l)`` is ``S_{j-l}`` for ``j > l`` and zero otherwise (the move ``du(k+l)`` is held).
+    """
+    p, n = C.shape
+    m = B.shape[1]
+    Phi = np.zeros((PH * p, n))
+    Gamma = np.zeros((PH * p, m))
+    CA = C.copy()  # C A^q
+    S = np.zeros((p, m))
+    steps = [np.zeros((p, m))]  # S_0 = 0
+    for j in range(1, PH + 1):
+        S = S + CA @ B  # S_j = S_{j-1} + C A^{j-1} B
+        CA = CA @ A  # C A^j
+        Phi[(j - 1) * p:j * p] = CA
+        Gamma[(j - 1) * p:j * p] = S
+        steps.append(S)
+    Theta = np.zeros((PH * p, MH * m))
+    for j in range(1, PH + 1):
+        for l in range(min(j, MH)):
+            Theta[(j - 1) * p:j * p, l * m:(l + 1) * m] = steps[j - l]
+    return Phi, Gamma, Theta
+
+
+# ---------------------------------------------------------------------------------------------- linear form
+def _z_lines(indices: Any, Ns: Any) -> np.ndarray:
+    idx = np.atleast_1d(np.asarray(indices))
+    if idx.ndim != 1 or not (np.issubdtype(idx.dtype, np.integer) or idx.size == 0):
+        raise InputError("indices must be a 1-D array of integer DFT bin indices")
+    if isinstance(Ns, bool) or not isinstance(Ns, (int, np.integer)) or Ns < 1:
+        raise InputError(f"Ns must be an integer >= 1, got {Ns!r}")
+    return np.exp(1j * 2.0 * np.pi * idx.astype(float) / int(Ns))
+
+
+def _frequency_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``C (zI - A)^{-1} B + D`` at every ``z``: shape ``(nz, rows C, cols B)``."""
+    n = A.shape[0]
+    if n == 0:
+        return np.broadcast_to(D.astype(complex), (z.size, *D.shape)).copy()
+    M = z[:, None, None] * np.eye(n)[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (z.size, *B.shape)))
+    return C[None] @ X + D[None]
+
+
+@dataclass
+class StateSpaceController:
+    """A discrete linear controller ``x+ = A x + B [r; y]``, ``u = C x + D [r; y]`` (protocol.md, 2).
+
+    Stand-in with the attribute names of ``crident.formulations.controllers.LinearController`` (written in
+    parallel by the control-sim helper) until the two are merged.
+
+    Attributes
+    ----------
+    A : numpy.ndarray, shape (nc, nc)
+    B : numpy.ndarray, shape (nc, 2 p)
+        Columns ``[:p]`` take ``r``, ``[p:]`` take ``y``.
+    C : numpy.ndarray, shape (m, nc)
+    D : numpy.ndarray, shape (m, 2 p)
+    T : float
+        Sampling time (min).
+    name : str
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    T: float
+    name: str = "controller"
+    _x: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        self.A, self.B, self.C, self.D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in
+                                          (self.A, self.B, self.C, self.D))
+        nc = self.A.shape[0]
+        if self.B.shape[0] != nc or self.C.shape[1] != nc or self.B.shape[1] % 2 or \
+                self.D.shape != (self.C.shape[0], self.B.shape[1]):
+            raise InputError(f"StateSpaceController has inconsistent shapes A {self.A.shape}, B {self.B.shape}, "
+                             f"C {self.C.shape}, D {self.D.shape}")
+        self.T = require_finite("T", self.T, positive=True)
+        self.reset()
+
+    @property
+    def p(self) -> int:
+        """Number of measured outputs (and setpoints)."""
+        return self.B.shape[1] // 2
+
+    @property
+    def m(self) -> int:
+        """Number of manipulated inputs."""
+        return self.C.shape[0]
+
+    @property
+    def one_dof(self) -> bool:
+        """True when ``r`` and ``y`` enter only as ``r - y`` (``B_r = -B_y`` and ``D_r = -D_y``)."""
+        p = self.p
+        return bool(np.array_equal(self.B[:, :p], -self.B[:, p:]) and np.array_equal(self.D[:, :p], -self.D[:, p:]))
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of ``A`` (the controller's poles)."""
+        return np.linalg.eigvals(self.A)
+
+    def reset(self) -> None:
+        """Zero state (every past input and output zero, in deviation variables)."""
+        self._x = np.zeros(self.A.shape[0])
+
+    def step(self, r: Any, y: Any) -> np.ndarray:
+        """One sample: ``u = C x + D [r; y]``, then ``x <- A x + B [r; y]``; arrays ``(p,) -> (m,)``."""
+        v = np.concatenate([_vec(r, self.p, "r"), _vec(y, self.p, "y")])
+        u = self.C @ self._x + self.D @ v
+        self._x = self.A @ self._x + self.B @ v
+        return u
+
+    def _check_T(self, T: float) -> None:
+        if not np.isclose(float(T), self.T, rtol=1e-12, atol=0.0):
+            raise InputError(f"the controller was designed for T = {self.T}, the signal is sampled at T = {T}")
+
+    def response_z(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Kr, Ky)`` at the points ``z`` (each ``(nz, m, p)``): ``U = Kr R - Ky Y``.
+
+        Raises
+        ------
+        InputError
+            When a ``z`` is a pole of the controller (the MPC's integrator at ``z = 1``, DFT bin 0).
+        """
+        lam = self.poles()
+        if lam.size and np.any(np.min(np.abs(z[:, None] - lam[None, :]), axis=1) < 1e-9):
+            raise InputError("the controller has a pole on a requested line (an integrator: bin 0 / DC is "
+                             "infinite)")
+        K = _frequency_response(self.A, self.B, self.C, self.D, z)
+        p = self.p
+        return K[:, :, :p], -K[:, :, p:]
+
+    def loop_responses(self, indices: Any, Ns: int, T: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(Kr, Ky)`` on the DFT lines ``z = exp(j 2 pi i_l / Ns)``, each ``(n, m, p)`` complex."""
+        self._check_T(T)
+        return self.response_z(_z_lines(indices, Ns))
+
+    def line_response(self, indices: Any, Ns: int, T: float) -> np.ndarray:
+        """``C(z)`` of ``u = C (r - y)`` on the DFT lines, ``(n, m, p)``; only for a 1-DOF controller."""
+        if not self.one_dof:
+            raise InputError("line_response needs a 1-DOF controller (u = C (r - y)); use loop_responses")
+        return self.loop_responses(indices, Ns, T)[0]
+
+
+def _vec(v: Any, size: int, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.size != size:
+        raise InputError(f"{name} must have shape ({size},), got {np.shape(v)}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{name} must contain only finite values")
+    return a
+
+
+def _weights(w: Any, size: int, name: str, what: str) -> np.ndarray:
+    a = np.asarray(w, dtype=float)
+    if a.ndim == 2 and a.shape == (size, size):
+        if np.any(a - np.diag(np.diag(a))):
+            raise InputError(f"{name} as a matrix must be diagonal (diag(weights))")
+        a = np.diag(a)
+    if a.ndim != 1 or a.size != size:
+        raise InputError(f"{name} must have one weight per {what}: length {size}, got shape {np.shape(w)}")
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise InputError(f"{name} must be finite and >= 0, got {a.tolist()}")
+    return a
+
+
+def _limit(v: Any, size: int, name: str, fill: float) -> np.ndarray:
+    if v is None:
+        return np.full(size, fill)
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        a = np.full(size, float(a))
+    if a.ndim != 1 or a.size != size:
+        raise InputError(f"{name} must be a scalar or a vector of length {size}, got shape {np.shape(v)}")
+    if np.any(np.isnan(a)):
+        raise InputError(f"{name} must not contain NaN (use +-inf for no limit)")
+    return a
+
+
+def _horizon(v: Any, name: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+        raise InputError(f"{name} must be an integer, got {v!r}")
+    return int(v)
+
+
+# ---------------------------------------------------------------------------------------------- MPC
+class MPC:
+    """MPC with prediction horizon ``PH``, move horizon ``MH`` and weights ``Ywt``, ``Uwt`` (module notes).
+
+    Parameters
+    ----------
+    model : LinearPlant or discrete state-space model
+        The prediction model (see :func:`discrete_state_space`); ``p`` outputs, ``m`` inputs.
+    T : float, optional
+        Sampling time (min); required for a ``LinearPlant``.
+    PH : int
+        Prediction horizon (samples), ``>= MH``.
+    MH : int
+        Move horizon (samples), ``1 <= MH <= PH``.
+    Ywt : array_like, shape (p,)
+        Output weights, ``>= 0`` (a diagonal ``(p, p)`` matrix is accepted).
+    Uwt : array_like, shape (m,)
+        Move weights, ``>= 0`` (a diagonal ``(m, m)`` matrix is accepted).  ``Uwt = 0`` is allowed only when
+        the Hessian ``Theta' Wy^2 Theta`` is still positive definite.
+    u_min, u_max, du_min, du_max : float or array_like (m,), optional
+        Limits on the inputs ``u(k+j)`` and the moves ``du(k+j)``, ``j < MH`` (``u`` is held afterwards);
+        ``+-inf`` or None for none.
+    y_min, y_max : float or array_like (p,), optional
+        Limits on the predicted outputs ``yhat(k+j)``, ``j = 1..PH`` (hard constraints: they can make the
+        QP infeasible, then the fallback applies).
+    solver : str
+        Registry backend of the constrained QP (``"clarabel"`` default, ``"cvxpy"``).
+    options : dict, optional
+        Backend options.
+    fallback : {"hold", "clip"}
+        What a step applies when the QP status is not ok (:data:`FALLBACKS`).
+    skip_qp_when_inactive : bool
+        When True, a step first computes the unconstrained optimum and, if it satisfies every limit, uses
+        it without calling the QP solver (it IS the QP's optimum, the QP being strictly convex); the step
+        records the status ``"unconstrained"``.  Default False: every constrained step calls the solver.
+    name : str
+
+    Attributes
+    ----------
+    log : list of dict
+        One record per :meth:`step` of a constrained MPC: ``k``, ``status``, ``iterations``, ``seconds``,
+        ``residual``, ``fallback`` (None or the fallback applied).
+    """
+
+    def __init__(self, model: Any, T: float | None = None, *, PH: int, MH: int, Ywt: Any, Uwt: Any,
+                 u_min: Any = None, u_max: Any = None, du_min: Any = None, du_max: Any = None,
+                 y_min: Any = None, y_max: Any = None, solver: str = "clarabel",
+                 options: dict[str, Any] | None = None, fallback: str = "hold",
+                 skip_qp_when_inactive: bool = False, name: str = "mpc") -> None:
+        PH, MH = _horizon(PH, "PH"), _horizon(MH, "MH")
+        if MH < 1:
+            raise InputError(f"MH (move horizon) must be >= 1, got {MH}")
+        if PH < 1:
+            raise InputError(f"PH (prediction horizon) must be >= 1, got {PH}")
+        if MH > PH:
+            raise InputError(f"MH (move horizon) must be <= PH (prediction horizon), got MH = {MH} > PH = {PH}")
+        A, B, C, T = discrete_state_space(model, T)
+        p, m = C.shape[0], B.shape[1]
+        self.model, self.T, self.PH, self.MH, self.name = model, T, PH, MH, str(name)
+        self.A, self.B, self.C = A, B, C
+        self.p, self.m, self.n = p, m, A.shape[0]
+        self.Ywt = _weights(Ywt, p, "Ywt", "output")
+        self.Uwt = _weights(Uwt, m, "Uwt", "input")
+        if fallback not in FALLBACKS:
+            raise InputError(f"fallback must be one of {FALLBACKS}, got {fallback!r}")
+        self.fallback = fallback
+        self.skip_qp_when_inactive = bool(skip_qp_when_inactive)
+        self.Phi, self.Gamma, self.Theta = prediction_matrices(A, B, C, PH, MH)
+        wy2 = np.tile(self.Ywt ** 2, PH)  # diag(Wy)^2 over the stacked outputs
+        wu2 = np.tile(self.Uwt ** 2, MH)
+        self._WTheta = self.Theta * wy2[:, None]  # Wy^2 Theta
+        self.hessian = self.Theta.T @ self._WTheta + np.diag(wu2)  # Theta' Wy^2 Theta + Wu^2
+        self.hessian = 0.5 * (self.hessian + self.hessian.T)
+        ev = np.linalg.eigvalsh(self.hessian)
+        if ev[0] <= 1e-12 * max(1.0, ev[-1]):
+            raise InputError("Uwt: the QP Hessian Theta' Wy^2 Theta + Wu^2 is singular (smallest eigenvalue "
+                             f"{ev[0]:.3g}); give positive move weights Uwt")
+        # the full unconstrained move plan dU = K_full E, E = 1 (x) r - F (module notes)
+        self.K_full = np.linalg.solve(self.hessian, self._WTheta.T)
+        self._ones = np.tile(np.eye(p), (PH, 1))  # 1 (x) I_p, shape (PH p, p)
+        # limits
+        self.u_min, self.u_max = _limit(u_min, m, "u_min", -np.inf), _limit(u_max, m, "u_max", np.inf)
+        self.du_min, self.du_max = _limit(du_min, m, "du_min", -np.inf), _limit(du_max, m, "du_max", np.inf)
+        self.y_min, self.y_max = _limit(y_min, p, "y_min", -np.inf), _limit(y_max, p, "y_max", np.inf)
+        for lo, hi, a, b_ in (("u_min", "u_max", self.u_min, self.u_max), ("du_min", "du_max", self.du_min,
+                              self.du_max), ("y_min", "y_max", self.y_min, self.y_max)):
+            if np.any(a > b_):
+                raise InputError(f"{lo} must be <= {hi} in every channel, got {a.tolist()} and {b_.tolist()}")
+        if np.any(self.du_min > 0) or np.any(self.du_max < 0):
+            raise InputError("du_min must be <= 0 <= du_max (holding the input must be allowed)")
+        self.solver_name = solver
+        self.options = dict(options or {})
+        self._qp: ParametricSolver | None = None
+        self._rows: dict[str, np.ndarray] = {}
+        if self.constrained:
+            self._qp = self._compile()
+        self.log: list[dict[str, Any]] = []
+        self._warned = False
+        self.reset()
+
+    # ------------------------------------------------------------------ design
+    @property
+    def constrained(self) -> bool:
+        """True when any limit is finite."""
+        return bool(any(np.any(np.isfinite(v)) for v in (self.u_min, self.u_max, self.du_min, self.du_max,
+                                                          self.y_min, self.y_max)))
+
+    @property
+    def qp(self) -> ParametricSolver | None:
+        """The compiled parametric QP (None without limits)."""
+        return self._qp
+
+    def gain(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The unconstrained control law ``du(k) = Ke (r - y) - Kx xm(k) - Ku u(k-1)``.
+
+        Returns
+        -------
+        Ke : numpy.ndarray, shape (m, p)
+            ``K1 (1 (x) I)``, ``K1`` the first ``m`` rows of ``K_full``.  Offset free: in a steady state
+            ``Kx xm + Ku u = 0`` and ``du = 0`` give ``Ke (r - y) = 0``, so ``r = y`` when ``Ke`` has full
+            column rank.
+        Kx : numpy.ndarray, shape (m, n)
+            ``K1 (Phi - 1 (x) C)``.
+        Ku : numpy.ndarray, shape (m, m)
+            ``K1 Gamma``.
+        """
+        K1 = self.K_full[:self.m]
+        return K1 @ self._ones, K1 @ (self.Phi - self._ones @ self.C), K1 @ self.Gamma
+
+    def as_linear_controller(self) -> StateSpaceController:
+        """The unconstrained MPC as a discrete linear controller (protocol.md, 2).
+
+        State ``[xm(k); u(k-1)]`` (``n + m``), input ``[r(k); y(k)]``:
+        ``u = (I - Ku) u(k-1) - Kx xm + Ke (r - y)``, ``xm+ = A xm + B u``.  It is 1-DOF (``u = C(z)(r - y)``)
+        with an integrator (a pole at ``z = 1``).
+        """
+        Ke, Kx, Ku = self.gain()
+        n, m = self.n, self.m
+        Cc = np.hstack([-Kx, np.eye(m) - Ku])
+        Dc = np.hstack([Ke, -Ke])
+        Ac = np.vstack([np.hstack([self.A, np.zeros((n, m))]), np.zeros((m, n + m))]) + \
+            np.vstack([self.B, np.eye(m)]) @ Cc
+        Bc = np.vstack([self.B, np.eye(m)]) @ Dc
+        return StateSpaceController(Ac, Bc, Cc, Dc, self.T, name=f"{self.name} (unconstrained)")
+
+    def _plant_ss(self, plant: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if plant is None:
+            return self.A, self.B, self.C
+        A, B, C, _ = discrete_state_space(plant, self.T)
+        if C.shape[0] != self.p or B.shape[1] != self.m:
+            raise InputError(f"plant must have p = {self.p} outputs and m = {self.m} inputs like the model, got "
+                             f"{C.shape[0]} and {B.shape[1]}")
+        return A, B, C
+
+    def _closed_loop(self, plant: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(Acl, Br, Bd, Ccl)``: the loop of the plant and the unconstrained controller with the setpoint
+        ``r`` and an output disturbance ``d`` (``y = C_p x_p + d``) as inputs, ``y`` as output."""
+        Ap, Bp, Cp = self._plant_ss(plant)
+        K = self.as_linear_controller()
+        p = self.p
+        Dr, Dy, Br_c, By_c = K.D[:, :p], K.D[:, p:], K.B[:, :p], K.B[:, p:]
+        Acl = np.block([[Ap + Bp @ Dy @ Cp, Bp @ K.C], [By_c @ Cp, K.A]])
+        Br = np.vstack([Bp @ Dr, Br_c])
+        Bd = np.vstack([Bp @ Dy, By_c])
+        Ccl = np.hstack([Cp, np.zeros((p, K.A.shape[0]))])
+        return Acl, Br, Bd, Ccl
+
+    def closed_loop_poles(self, plant: Any = None) -> np.ndarray:
+        """Poles of the unconstrained loop with ``plant`` (default: the model itself, the nominal loop)."""
+        return np.linalg.eigvals(self._closed_loop(plant)[0])
+
+    def sensitivities_z(self, z: Any, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(S, H)`` of the unconstrained loop at the points ``z``, each ``(nz, p, p)`` complex.
+
+        ``S = (I + P C)^{-1}`` is the map from an output disturbance to ``y``; ``H`` is the map from the
+        setpoint to ``y``, which for this 1-DOF controller is ``P C (I + P C)^{-1} = I - S`` (Chapter 3,
+        (3.52)).  Both come from the closed-loop state space, so they are finite at ``z = 1`` (where ``C``
+        has its integrator): ``S(1) = 0``, ``H(1) = I`` for a stable loop.
+        """
+        z = np.atleast_1d(np.asarray(z, dtype=complex))
+        Acl, Br, Bd, Ccl = self._closed_loop(plant)
+        lam = np.linalg.eigvals(Acl)
+        if np.any(np.min(np.abs(z[:, None] - lam[None, :]), axis=1) < 1e-9):
+            raise InputError("a requested z is a closed-loop pole: S and H are infinite there")
+        p = self.p
+        Gs = _frequency_response(Acl, np.hstack([Br, Bd]), Ccl, np.hstack([np.zeros((p, p)), np.eye(p)]), z)
+        return Gs[:, :, p:], Gs[:, :, :p]
+
+    def sensitivities(self, indices: Any, Ns: int, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(S, H)`` on the DFT lines ``z = exp(j 2 pi i_l / Ns)`` (convention of ``line_response``), each
+        ``(n, p, p)`` complex; see :meth:`sensitivities_z`."""
+        return self.sensitivities_z(_z_lines(indices, Ns), plant)
+
+    def sensitivities_at(self, w: Any, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(S, H)`` at the frequencies ``w`` (rad/min), ``z = exp(j w T)``; each ``(nw, p, p)``."""
+        w = np.atleast_1d(np.asarray(w, dtype=float))
+        if w.ndim != 1 or not np.all(np.isfinite(w)):
+            raise InputError("w must be a 1-D array of finite frequencies (rad/min)")
+        return self.sensitivities_z(np.exp(1j * w * self.T), plant)
+
+    # ------------------------------------------------------------------ constrained QP
+    def _compile(self) -> ParametricSolver:
+        """The QP in ``dU`` (``MH m`` variables): ``min dU' Hs dU / 2 - (Wy^2 Theta)' E dU`` with rows
+        ``A dU + s = b(u_prev, F)``, ``s >= 0``, built once; parameters ``E`` (``PH p``), ``u_prev`` (``m``)
+        and ``F`` (``PH p``, the free response)."""
+        m, MH, PH, p = self.m, self.MH, self.PH, self.p
+        nv = MH * m
+        L = np.kron(np.tril(np.ones((MH, MH))), np.eye(m))  # u(k+i) = u(k-1) + sum_{l<=i} du(k+l)
+        I_u = np.tile(np.eye(m), (MH, 1))
+        blocks_A, blocks_b0, blocks_u, blocks_F = [], [], [], []
+
+        def add(Arows: np.ndarray, b0: np.ndarray, Bu: np.ndarray | None, BF: np.ndarray | None, tag: str) -> None:
+            keep = np.isfinite(b0)
+            if not np.any(keep):
+                return
+            start = sum(a.shape[0] for a in blocks_A)
+            self._rows[tag] = np.arange(start, start + int(keep.sum()))
+            blocks_A.append(Arows[keep])
+            blocks_b0.append(b0[keep])
+            blocks_u.append((Bu if Bu is not None else np.zeros((b0.size, m)))[keep])
+            blocks_F.append((BF if BF is not None else np.zeros((b0.size, PH * p)))[keep])
+
+        eye = np.eye(nv)
+        add(eye, np.tile(self.du_max, MH), None, None, "du_max")
+        add(-eye, -np.tile(self.du_min, MH), None, None, "du_min")
+        add(L, np.tile(self.u_max, MH), -I_u, None, "u_max")  # L dU <= u_max - u_prev
+        add(-L, -np.tile(self.u_min, MH), I_u, None, "u_min")  # -L dU <= u_prev - u_min
+        eyeF = np.eye(PH * p)
+        add(self.Theta, np.tile(self.y_max, PH), None, -eyeF, "y_max")  # Theta dU <= y_max - F
+        add(-self.Theta, -np.tile(self.y_min, PH), None, eyeF, "y_min")
+        Am = np.vstack(blocks_A)
+        rows = Am.shape[0]
+        # solved in z = L' dU, Hessian = L L' (Cholesky): the QP's Hessian becomes I.  Model0's Hessian has
+        # eigenvalues from 1 to 5e6, and an interior-point method stops on the duality gap, which bounds the
+        # error of dU in the weak direction only by sqrt(gap / lambda_min); in z it is bounded uniformly.
+        # dU = L^-T z afterwards (an exact map; the limits are rows A L^-T z, the same rows).
+        Lc = np.linalg.cholesky(self.hessian)
+        self._Lt_inv = np.linalg.inv(Lc.T)  # L^-T, (nv, nv) upper triangular
+        self._Am = Am
+        return compile_parametric_qp(
+            sp.identity(nv, format="csc"), np.zeros(nv), sp.csc_matrix(Am @ self._Lt_inv), np.concatenate(blocks_b0),
+            [Cone("nonnegative", rows, "mpc limits")],
+            q_params={"E": -np.linalg.solve(Lc, self._WTheta.T)},
+            b_params={"u_prev": np.vstack(blocks_u), "F": np.vstack(blocks_F)},
+            solver=self.solver_name, options=self.options)
+
+    def _limits_hold(self, dU: np.ndarray, u_prev: np.ndarray, F: np.ndarray, tol: float = 0.0) -> bool:
+        m, MH = self.m, self.MH
+        dUm = dU.reshape(MH, m)
+        u = u_prev + np.cumsum(dUm, axis=0)
+        Y = (F + self.Theta @ dU).reshape(self.PH, self.p)
+        return bool(np.all(dUm <= self.du_max + tol) and np.all(dUm >= self.du_min - tol)
+                    and np.all(u <= self.u_max + tol) and np.all(u >= self.u_min - tol)
+                    and np.all(Y <= self.y_max + tol) and np.all(Y >= self.y_min - tol))
+
+    def free_response(self, y: Any) -> np.ndarray:
+        """``F = Phi xm + Gamma u(k-1) + 1 (x) d`` with ``d = y - C xm`` at the current state, ``(PH p,)``."""
+        d = _vec(y, self.p, "y") - self.C @ self._xm
+        return self.Phi @ self._xm + self.Gamma @ self._u + self._ones @ d
+
+    def plan(self, r: Any, y: Any, *, use_qp: bool | None = None) -> tuple[np.ndarray, str, dict[str, Any]]:
+        """The move plan ``dU`` (``(MH m,)``) at the current state, without applying it.
+
+        Parameters
+        ----------
+        r, y : array_like, shape (p,)
+            Setpoint and measurement at this sample.
+        use_qp : bool, optional
+            Force (True) or skip (False) the QP; default: the QP when the MPC has limits.
+
+        Returns
+        -------
+        dU : numpy.ndarray, shape (MH m,)
+            Moves ``du(k), ..., du(k+MH-1)`` (the backend's last iterate or NaN when the status is not ok).
+        status : str
+            ``"unconstrained"`` (closed form), or the QP status (``"optimal"``, ``"acceptable"``,
+            ``"infeasible"``, ``"max_iter"``, ``"failed"``).
+        info : dict
+            The QP's info (``iterations``, ``seconds``, ``residual``, ...), empty for the closed form.
+        """
+        r = _vec(r, self.p, "r")
+        F = self.free_response(y)
+        E = self._ones @ r - F
+        if use_qp is None:
+            use_qp = self.constrained
+        if not use_qp:
+            return self.K_full @ E, "unconstrained", {}
+        if self._qp is None:
+            raise InputError("use_qp=True needs limits: this MPC has no finite limit (no QP was built)")
+        if self.skip_qp_when_inactive:
+            dU = self.K_full @ E
+            if self._limits_hold(dU, self._u, F):
+                return dU, "unconstrained", {"iterations": 0, "seconds": 0.0, "residual": 0.0}
+        z, status, info = self._qp.solve({"E": E, "u_prev": self._u, "F": F})
+        return self._Lt_inv @ z, status, info
+
+    def reset(self, u0: Any = None) -> None:
+        """Start from rest: model state at the steady state of ``u0`` (default 0), ``u(-1) = u0``; clears
+        :attr:`log`."""
+        u0 = np.zeros(self.m) if u0 is None else _vec(u0, self.m, "u0")
+        self._u = u0.copy()
+        self._xm = np.linalg.solve(np.eye(self.n) - self.A, self.B @ u0) if np.any(u0) else np.zeros(self.n)
+        self._k = 0
+        self.log = []
+
+    def step(self, r: Any, y: Any) -> np.ndarray:
+        """One sample: plan, apply ``du(k)`` (or the fallback), advance the model; ``(p,), (p,) -> (m,)``.
+
+        A QP status that is not ok is never used: the step applies :attr:`fallback`, records it in
+        :attr:`log` and warns (:class:`MPCWarning`) the first time.
+        """
+        dU, status, info = self.plan(r, y)
+        fb = None
+        if status != "unconstrained" and status not in OK_STATUSES:
+            fb = self.fallback
+            if fb == "hold":
+                du = np.zeros(self.m)
+            else:
+                du0 = self.K_full[:self.m] @ (self._ones @ _vec(r, self.p, "r") - self.free_response(y))
+                du = np.clip(du0, self.du_min, self.du_max)
+                du = np.clip(self._u + du, self.u_min, self.u_max) - self._u
+            if not self._warned:
+                warnings.warn(f"{self.name}: QP status {status!r} at step {self._k} ({info.get('message', '')}); "
+                              f"applied the fallback {fb!r} (every step is recorded in .log)", MPCWarning,
+                              stacklevel=2)
+                self._warned = True
+        else:
+            du = dU[:self.m]
+        if self.constrained or status != "unconstrained":
+            self.log.append({"k": self._k, "status": status, "iterations": info.get("iterations", 0),
+                             "seconds": info.get("seconds", 0.0), "residual": info.get("residual", 0.0),
+                             "fallback": fb})
+        u = self._u + du
+        self._xm = self.A @ self._xm + self.B @ u
+        self._u = u
+        self._k += 1
+        return u.copy()
+
+    @property
+    def statuses(self) -> list[str]:
+        """The status of every logged step."""
+        return [rec["status"] for rec in self.log]
+
+    def __repr__(self) -> str:
+        return (f"<MPC {self.name!r} PH={self.PH} MH={self.MH} Ywt={self.Ywt.tolist()} Uwt={self.Uwt.tolist()} "
+                f"T={self.T} constrained={self.constrained}>")
+
