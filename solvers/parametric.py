@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 from crident.solvers.base import OK_STATUSES, backend
-from crident.solvers.conic import Cone
+from crident.solvers.conic import PSD_TOL, Cone, ConicData, _hessian_psd
 
 from crident.errors import InputError
 
@@ -80,53 +80,22 @@ def _vector(v: Any, size: int, name: str) -> np.ndarray:
 
 
 @dataclass
-class ParametricQP:
-    """The data of a parametric QP (see the module notes); built by :func:`compile_parametric_qp`.
+class ParametricQP(ConicData):
+    """The data of a parametric QP (see the module notes): a :class:`~crident.solvers.conic.ConicData`
+    (``q`` and ``b`` its values at zero parameters, one variable ``"x"``, no bounds, ``offset = 0``) with the
+    affine parameter maps.  Built by :func:`compile_parametric_qp`.
 
     Attributes
     ----------
-    P : scipy.sparse.csc_matrix, shape (n, n)
-        Symmetric positive semidefinite Hessian.
-    q : numpy.ndarray, shape (n,)
-        Linear term at zero parameters, ``q_0``.
-    A : scipy.sparse.csc_matrix, shape (m, n)
-        Constraint matrix, rows in the order of ``cones``.
-    b : numpy.ndarray, shape (m,)
-        Right-hand side at zero parameters, ``b_0``.
-    cones : list of Cone
-        Row blocks, kinds in :data:`PARAMETRIC_CONES`.
     q_params, b_params : dict of str to numpy.ndarray
         ``Q_k`` of shape ``(n, size_k)`` and ``B_k`` of shape ``(m, size_k)`` by parameter name.
     sizes : dict of str to int
         Length of every parameter vector.
     """
 
-    P: sp.csc_matrix
-    q: np.ndarray
-    A: sp.csc_matrix
-    b: np.ndarray
-    cones: list[Cone]
     q_params: dict[str, np.ndarray] = field(default_factory=dict)
     b_params: dict[str, np.ndarray] = field(default_factory=dict)
     sizes: dict[str, int] = field(default_factory=dict)
-
-    @property
-    def n(self) -> int:
-        """Number of variables."""
-        return int(self.q.size)
-
-    @property
-    def m(self) -> int:
-        """Number of constraint rows."""
-        return int(self.b.size)
-
-    def cone_slices(self) -> list[tuple[Cone, slice]]:
-        """Every cone with its rows."""
-        out, pos = [], 0
-        for c in self.cones:
-            out.append((c, slice(pos, pos + c.rows)))
-            pos += c.rows
-        return out
 
     def check_params(self, params: Mapping[str, Any]) -> dict[str, np.ndarray]:
         """The parameter values as float vectors, refused with an :class:`InputError` naming the parameter
@@ -170,8 +139,8 @@ class ParametricQP:
             worst = max(worst, v)
         return worst
 
-    def objective(self, x: np.ndarray, q: np.ndarray) -> float:
-        """``x'Px/2 + q'x``."""
+    def objective_at(self, x: np.ndarray, q: np.ndarray) -> float:
+        """``x'Px/2 + q'x`` for the linear term ``q = q(theta)``."""
         return float(0.5 * x @ (self.P @ x) + q @ x)
 
 
@@ -213,7 +182,7 @@ class ParametricSolver:
         x, status, info = self._solve_vectors(q, b)
         info["seconds"] = time.perf_counter() - t0
         info["residual"] = self.qp.residual(x, b)
-        info["objective"] = self.qp.objective(x, q) if np.all(np.isfinite(x)) else float("nan")
+        info["objective"] = self.qp.objective_at(x, q) if np.all(np.isfinite(x)) else float("nan")
         info.setdefault("rebuilt", False)
         info["ok"] = status in OK_STATUSES
         return x, status, info
@@ -275,8 +244,13 @@ def compile_parametric_qp(
     m = bv.size
     bv = _vector(bv, m, "b") if m else bv
     Pm = _dense_or_sparse(P, (n, n), "P")
-    if abs(Pm - Pm.T).max() > 1e-12 * max(1.0, abs(Pm).max()) if Pm.nnz else False:
-        raise InputError("P must be symmetric")
+    if Pm.nnz:
+        scale = max(1.0, float(abs(Pm).max()))
+        if abs(Pm - Pm.T).max() > 1e-12 * scale:
+            raise InputError("P must be symmetric")
+        psd, detail, _how = _hessian_psd(Pm, PSD_TOL * scale)  # the conic reduction's convexity test
+        if not psd:
+            raise InputError(f"P must be positive semidefinite (a convex QP): {detail}")
     Am = _dense_or_sparse(A, (m, n), "A") if m else sp.csc_matrix((0, n))
     cones = list(cones)
     for c in cones:
@@ -302,7 +276,8 @@ def compile_parametric_qp(
                 raise InputError(f"parameter {k!r} has {sizes[k]} columns in q_params but {arr.shape[1]} in b_params")
             sizes[k] = arr.shape[1]
             dst[k] = arr
-    problem = ParametricQP(Pm, qv, Am, bv, cones, qp_, bp_, sizes)
+    problem = ParametricQP(P=Pm, q=qv, offset=0.0, A=Am, b=bv, cones=cones, layout=[("x", 0, n)],
+                           lbx=np.full(n, -np.inf), ubx=np.full(n, np.inf), q_params=qp_, b_params=bp_, sizes=sizes)
     be = backend(solver)
     t0 = time.perf_counter()
     compiled = be.compile_parametric(problem, dict(options or {}))
@@ -328,10 +303,9 @@ class ClarabelParametric(ParametricSolver):
 
     def _build(self, q: np.ndarray, b: np.ndarray) -> Any:
         import clarabel
+        from crident.solvers.clarabel_backend import clarabel_cones
 
-        make = {"zero": clarabel.ZeroConeT, "nonnegative": clarabel.NonnegativeConeT,
-                "soc": clarabel.SecondOrderConeT}
-        cones = [make[c.kind](c.dim) for c in self.qp.cones]
+        cones = clarabel_cones(self.qp)
         try:
             return clarabel.DefaultSolver(self._P, q, self._A, b, cones, self._settings)
         except Exception as exc:  # Clarabel checks its settings' values here

@@ -300,6 +300,11 @@ def test_parametric_qp_reports_infeasible_and_refuses_bad_params():
         compile_parametric_qp(np.eye(2), np.zeros(2), np.eye(2), np.ones(2), [Cone("nonnegative", 1, "x")])
     with pytest.raises(InputError, match="kinds"):
         compile_parametric_qp(np.eye(2), np.zeros(2), np.eye(3)[:, :2], np.ones(3), [Cone("psd", 2, "x")])
+    box = [Cone("nonnegative", 2, "x")]
+    with pytest.raises(InputError, match="P must be symmetric"):
+        compile_parametric_qp([[1.0, 1.0], [0.0, 1.0]], np.zeros(2), np.eye(2), np.ones(2), box)
+    with pytest.raises(InputError, match="P must be positive semidefinite"):
+        compile_parametric_qp([[1.0, 0.0], [0.0, -1.0]], np.zeros(2), np.eye(2), np.ones(2), box)
     with pytest.raises(SolverError, match="no parametric"):
         compile_parametric_qp(np.eye(2), np.zeros(2), np.eye(2), np.ones(2), [Cone("nonnegative", 2, "x")],
                               solver="ipopt")

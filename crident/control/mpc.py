@@ -59,6 +59,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from crident.errors import InputError, require_finite
+from crident.formulations.controllers import _z  # the line convention z = exp(j 2 pi i_l / Ns)
 from crident.solvers.base import OK_STATUSES
 from crident.solvers.conic import Cone
 from crident.solvers.parametric import ParametricSolver, compile_parametric_qp
@@ -178,15 +179,6 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, PH: int,
 
 
 # ---------------------------------------------------------------------------------------------- linear form
-def _z_lines(indices: Any, Ns: Any) -> np.ndarray:
-    idx = np.atleast_1d(np.asarray(indices))
-    if idx.ndim != 1 or not (np.issubdtype(idx.dtype, np.integer) or idx.size == 0):
-        raise InputError("indices must be a 1-D array of integer DFT bin indices")
-    if isinstance(Ns, bool) or not isinstance(Ns, (int, np.integer)) or Ns < 1:
-        raise InputError(f"Ns must be an integer >= 1, got {Ns!r}")
-    return np.exp(1j * 2.0 * np.pi * idx.astype(float) / int(Ns))
-
-
 def _frequency_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, z: np.ndarray) -> np.ndarray:
     """``C (zI - A)^{-1} B + D`` at every ``z``: shape ``(nz, rows C, cols B)``."""
     n = A.shape[0]
@@ -289,7 +281,7 @@ class StateSpaceController:
     def loop_responses(self, indices: Any, Ns: int, T: float) -> tuple[np.ndarray, np.ndarray]:
         """``(Kr, Ky)`` on the DFT lines ``z = exp(j 2 pi i_l / Ns)``, each ``(n, m, p)`` complex."""
         self._check_T(T)
-        return self.response_z(_z_lines(indices, Ns))
+        return self.response_z(_z(indices, Ns))
 
     def line_response(self, indices: Any, Ns: int, T: float) -> np.ndarray:
         """``C(z)`` of ``u = C (r - y)`` on the DFT lines, ``(n, m, p)``; only for a 1-DOF controller."""
@@ -530,7 +522,7 @@ class MPC:
     def sensitivities(self, indices: Any, Ns: int, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """``(S, H)`` on the DFT lines ``z = exp(j 2 pi i_l / Ns)`` (convention of ``line_response``), each
         ``(n, p, p)`` complex; see :meth:`sensitivities_z`."""
-        return self.sensitivities_z(_z_lines(indices, Ns), plant)
+        return self.sensitivities_z(_z(indices, Ns), plant)
 
     def sensitivities_at(self, w: Any, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """``(S, H)`` at the frequencies ``w`` (rad/min), ``z = exp(j w T)``; each ``(nw, p, p)``."""
