@@ -72,6 +72,11 @@ FALLBACKS = ("hold", "clip")
 output limits)."""
 
 
+RESIDUAL_TOL = 1e-7
+"""Largest violation of the limits (checked with numpy on the QP's rows) with which an ``"optimal"`` or
+``"acceptable"`` QP solution is still applied; above it the step's status becomes ``"failed"``."""
+
+
 class MPCWarning(UserWarning):
     """A constrained MPC step did not get an optimal QP solution and applied its fallback."""
 
@@ -607,7 +612,8 @@ class MPC:
             Moves ``du(k), ..., du(k+MH-1)`` (the backend's last iterate or NaN when the status is not ok).
         status : str
             ``"unconstrained"`` (closed form), or the QP status (``"optimal"``, ``"acceptable"``,
-            ``"infeasible"``, ``"max_iter"``, ``"failed"``).
+            ``"infeasible"``, ``"max_iter"``, ``"failed"``; also ``"failed"`` when an ok solution violates a
+            limit by more than :data:`RESIDUAL_TOL`).
         info : dict
             The QP's info (``iterations``, ``seconds``, ``residual``, ...), empty for the closed form.
         """
@@ -625,6 +631,10 @@ class MPC:
             if self._limits_hold(dU, self._u, F):
                 return dU, "unconstrained", {"iterations": 0, "seconds": 0.0, "residual": 0.0}
         z, status, info = self._qp.solve({"E": E, "u_prev": self._u, "F": F})
+        if status in OK_STATUSES and not info["residual"] <= RESIDUAL_TOL:
+            info["message"] = f"{info.get('message', '')}; the limits are violated by {info['residual']:.3g} > " \
+                              f"{RESIDUAL_TOL:g} (checked with numpy): not used"
+            status = "failed"
         return self._Lt_inv @ z, status, info
 
     def reset(self, u0: Any = None) -> None:
