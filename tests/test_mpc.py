@@ -60,6 +60,39 @@ def test_prediction_matrices_match_simulation():
 
 
 # ------------------------------------------------------------------ unconstrained
+def test_plan_minimises_the_toolbox_objective_by_simulation():
+    """The closed-form plan minimises J = sum_{j=1..PH} ||Ywt (r - yhat(k+j))||^2 + sum_{j<MH} ||Uwt du||^2
+    with yhat simulated from the model (u held after MH moves, d = y - C xm held): J is stationary there
+    (central differences) and every perturbation increases it."""
+    P = shell_fractionator()
+    T, PH, MH, Ywt, Uwt = 4.0, 15, 3, np.array([1.0, 2.0]), np.array([0.5, 0.3])
+    mpc = MPC(P, T, PH=PH, MH=MH, Ywt=Ywt, Uwt=Uwt)
+    A, B, C, _ = P.discretize(T)
+    rng = np.random.default_rng(7)
+    mpc._xm, mpc._u = rng.normal(size=A.shape[0]) * 0.1, rng.normal(size=2) * 0.1  # some past
+    r, y = np.array([0.3, -0.2]), rng.normal(size=2) * 0.1
+    d = y - C @ mpc._xm
+
+    def J(dU):
+        x, u, cost = mpc._xm.copy(), mpc._u.copy(), 0.0
+        for j in range(PH):
+            if j < MH:
+                u = u + dU[2 * j:2 * j + 2]
+                cost += np.sum((Uwt * dU[2 * j:2 * j + 2]) ** 2)
+            x = A @ x + B @ u
+            cost += np.sum((Ywt * (r - (C @ x + d))) ** 2)
+        return cost
+
+    dU, status, _ = mpc.plan(r, y)
+    assert status == "unconstrained"
+    h = 1e-6
+    grad = np.array([(J(dU + h * e) - J(dU - h * e)) / (2 * h) for e in np.eye(dU.size)])
+    assert np.max(np.abs(grad)) < 1e-6
+    J0 = J(dU)
+    for _ in range(20):
+        assert J(dU + 1e-3 * rng.normal(size=dU.size)) > J0
+
+
 def test_linear_controller_equals_receding_horizon_steps():
     """as_linear_controller() reproduces MPC.step (closed form) sample by sample, and it is 1-DOF."""
     P = model0()
@@ -362,3 +395,30 @@ def test_discrete_model_object_and_tuple_agree():
         np.testing.assert_array_equal(a, c)
     with pytest.raises(InputError, match="differs"):
         MPC(Fitted(), 10.0, **TUNE)
+
+
+def test_unconstrained_mpc_plugs_into_closed_loop_block():
+    """ClosedLoop(plant, mpc.as_linear_controller()) (the design block, (2.130)-(2.131)) gives the periodic
+    y = H r with H from MPC.sensitivities, and u with y = P u in periodic steady state."""
+    from crident.formulations import ClosedLoop, CrestFactor, Formulation, LinearSteadyState, Multisine
+
+    from crident.signals.layouts import zippered
+
+    P = model0()
+    mpc = MPC(P, T0, **TUNE)
+
+    class _H:  # the setpoint -> y map of the loop, as a plant-like object
+        def line_response(self, indices, Ns, T_):
+            return mpc.sensitivities(np.asarray(indices), Ns)[1]
+
+    lay = zippered(2, 60, T0, 6)
+    f = Formulation(blocks=[Multisine(lay, name="r"), ClosedLoop(P, mpc.as_linear_controller()),
+                            CrestFactor(("u", "y"))])
+    ref = Formulation(blocks=[Multisine(lay, name="r"), LinearSteadyState(_H(), input="r", name="y"),
+                              CrestFactor(("y",))])
+    x = f.initial_point(np.random.default_rng(0))
+    ev = f.evaluate(x)
+    assert ev.feasible(1e-12)
+    er = ref.evaluate({"r.phase": x["r.phase"], "objective.t": [3.0]})
+    np.testing.assert_allclose(ev.signals["y"], er.signals["y"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ev.signals["y"], P.periodic_steady_state(ev.signals["u"], T0), rtol=0, atol=1e-9)

@@ -219,7 +219,7 @@ class StateSpaceController:
     D: np.ndarray
     T: float
     name: str = "controller"
-    _x: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    _x: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.A, self.B, self.C, self.D = (np.atleast_2d(np.asarray(M, dtype=float)) for M in
