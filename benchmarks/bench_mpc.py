@@ -65,7 +65,7 @@ def run_loop(mpc: MPC, N: int, count_active: bool = False) -> dict[str, Any]:
         r = setpoint(k)
         if count_active and mpc.constrained:  # untimed: does the unconstrained plan violate a limit?
             dU, _, _ = mpc.plan(r, y, use_qp=False)
-            active += not mpc._limits_hold(dU, mpc._u, mpc.free_response(y))
+            active += not mpc.limits_hold(dU, y)
         t0 = time.perf_counter()
         u = mpc.step(r, y)
         times.append(time.perf_counter() - t0)

@@ -33,6 +33,16 @@ values and returns ``(x, status, info)``.  What "compiled once" means per backen
     canonicalises it once and, at each solve, only maps the parameter values into the solver's data; the
     solver itself (default CLARABEL) is called afresh, again without a warm start.
 
+Scaling.  Each solve is made scale free: with ``alpha = max(max |q(theta)|, 1e-2 max |b(theta)|)`` (1 when
+that is 0) the backend solves for ``w`` with ``q / alpha`` and ``b / alpha`` and returns ``x = alpha w``
+(exact: the cones are cones, and the objective is only divided by ``alpha^2``).  An interior-point method
+stops on gaps that are absolute below an objective of 1 (Clarabel's relative gap divides by
+``max(1, |objective|)``); without this a problem whose optimal value is small (an MPC step near its setpoint:
+``|q|`` of 1e-4) stops with an ``x`` error near 1e-5, with it near 1e-12 on the tests' MPC problems.  The floor
+``1e-2 max |b|`` (:attr:`ParametricSolver.scale_floor`) keeps the right-hand sides from growing without bound
+as ``q`` goes to 0 (a ``b / alpha`` of 1e13 makes Clarabel fail).  ``info["scale"]`` is ``alpha``;
+``ParametricSolver.normalize = False`` turns the scaling off.
+
 Every solution is checked with numpy against the problem's own rows (``info["residual"]``: the largest
 violation of ``A x + s = b, s in K``), and a status that is not ``"optimal"``/``"acceptable"`` is returned
 as it is, with the backend's last iterate (or NaN); callers decide what to do with it.
@@ -159,6 +169,9 @@ class ParametricSolver:
 
     backend_name = "parametric"
 
+    normalize = True
+    scale_floor = 1e-2
+
     def __init__(self, qp: ParametricQP, options: dict[str, Any]) -> None:
         self.qp = qp
         self.options = dict(options)
@@ -175,17 +188,28 @@ class ParametricSolver:
             ``"optimal"``, ``"acceptable"``, ``"infeasible"``, ``"max_iter"`` or ``"failed"``.
         info : dict
             ``iterations``, ``seconds`` (wall time of the update and solve), ``objective``, ``residual``
-            (numpy check of the rows), ``message`` (the backend's status text), ``rebuilt``.
+            (numpy check of the rows), ``message`` (the backend's status text), ``rebuilt``, ``scale``.
         """
         q, b = self.qp.vectors(params)
         t0 = time.perf_counter()
-        x, status, info = self._solve_vectors(q, b)
+        alpha = self._scale(q, b)
+        x, status, info = self._solve_vectors(q / alpha, b / alpha)
+        x = alpha * x
         info["seconds"] = time.perf_counter() - t0
+        info["scale"] = alpha
         info["residual"] = self.qp.residual(x, b)
         info["objective"] = self.qp.objective_at(x, q) if np.all(np.isfinite(x)) else float("nan")
         info.setdefault("rebuilt", False)
         info["ok"] = status in OK_STATUSES
         return x, status, info
+
+    def _scale(self, q: np.ndarray, b: np.ndarray) -> float:
+        """The scale ``alpha`` of the solve (1 when :attr:`normalize` is off): ``max(max |q|, eps max |b|)``
+        with ``eps =`` :attr:`scale_floor`, else 1 (see the module notes)."""
+        if not self.normalize:
+            return 1.0
+        a = max(float(np.max(np.abs(q), initial=0.0)), self.scale_floor * float(np.max(np.abs(b), initial=0.0)))
+        return a if a > 0.0 and np.isfinite(a) else 1.0
 
     def _solve_vectors(self, q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, str, dict[str, Any]]:
         raise NotImplementedError  # pragma: no cover - interface

@@ -9,7 +9,6 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 import pytest
-import scipy.optimize as so
 from crident.plants import LinearPlant
 from crident.plants.named import model0, shell_fractionator
 from crident.solvers.base import SolverError
@@ -21,7 +20,9 @@ from crident.errors import InputError
 
 T0 = 15.0
 TUNE = dict(PH=35, MH=5, Ywt=[1.0, 1.0], Uwt=[1.0, 1.0])
-ACTIVE = dict(u_min=-0.02, u_max=0.02, du_min=-0.005, du_max=0.005, y_min=[-0.02, -0.02], y_max=[0.012, 0.02])
+ACTIVE = dict(u_min=-0.008, u_max=0.008, du_min=-0.004, du_max=0.004, y_min=[-0.011, -0.02], y_max=[0.0102, 0.02])
+"""Limits that are active in the first steps of the setpoint change R0 (du_max, u_max and y_max; the steady
+inputs for R0 are +-0.00714)."""
 R0 = np.array([0.01, -0.01])
 
 
@@ -69,12 +70,12 @@ def test_plan_minimises_the_toolbox_objective_by_simulation():
     mpc = MPC(P, T, PH=PH, MH=MH, Ywt=Ywt, Uwt=Uwt)
     A, B, C, _ = P.discretize(T)
     rng = np.random.default_rng(7)
-    mpc._xm, mpc._u = rng.normal(size=A.shape[0]) * 0.1, rng.normal(size=2) * 0.1  # some past
+    mpc.set_state(rng.normal(size=A.shape[0]) * 0.1, rng.normal(size=2) * 0.1)  # some past
     r, y = np.array([0.3, -0.2]), rng.normal(size=2) * 0.1
-    d = y - C @ mpc._xm
+    d = y - C @ mpc.model_state
 
     def J(dU):
-        x, u, cost = mpc._xm.copy(), mpc._u.copy(), 0.0
+        x, u, cost = mpc.model_state, mpc.u_prev, 0.0
         for j in range(PH):
             if j < MH:
                 u = u + dU[2 * j:2 * j + 2]
@@ -219,7 +220,7 @@ def _direct_cvxpy_plan(mpc, r, y):
     dU = cp.Variable(mpc.MH * mpc.m)
     wy, wu = np.tile(mpc.Ywt, mpc.PH), np.tile(mpc.Uwt, mpc.MH)
     Yhat = F + mpc.Theta @ dU
-    U = np.tile(mpc._u, mpc.MH) + np.kron(np.tril(np.ones((mpc.MH, mpc.MH))), np.eye(mpc.m)) @ dU
+    U = np.tile(mpc.u_prev, mpc.MH) + np.kron(np.tril(np.ones((mpc.MH, mpc.MH))), np.eye(mpc.m)) @ dU
     cons = [dU <= np.tile(mpc.du_max, mpc.MH), dU >= np.tile(mpc.du_min, mpc.MH),
             U <= np.tile(mpc.u_max, mpc.MH), U >= np.tile(mpc.u_min, mpc.MH),
             Yhat <= np.tile(mpc.y_max, mpc.PH), Yhat >= np.tile(mpc.y_min, mpc.PH)]
@@ -233,37 +234,35 @@ def _direct_cvxpy_plan(mpc, r, y):
 def test_active_limits_hold_and_match_cvxpy():
     """With active u, du and y limits: the Clarabel plan satisfies every limit (<= 1e-7), matches the
     registry's cvxpy backend and a directly written cvxpy QP (1e-6), and satisfies the KKT conditions
-    (nonnegative multipliers on the active rows, by NNLS)."""
+    (the equality-constrained QP of its active rows has the same minimiser, with nonnegative multipliers)."""
     P = model0()
     mc = MPC(P, T0, **TUNE, **ACTIVE)
     mv = MPC(P, T0, **TUNE, **ACTIVE, solver="cvxpy")
     A, B, C, _ = P.discretize(T0)
     x = np.zeros(A.shape[0])
-    n_active = 0
+    active: set[str] = set()
     for _k in range(12):
         y = C @ x
         d1, s1, i1 = mc.plan(R0, y)
         d2, s2, _ = mv.plan(R0, y)
         assert s1 == "optimal" and s2 in ("optimal", "acceptable")
-        F = mc.free_response(y)
-        assert mc._limits_hold(d1, mc._u, F, tol=1e-7)
+        assert mc.limits_hold(d1, y, tol=1e-7)
         assert i1["residual"] <= 1e-7
         np.testing.assert_allclose(d1, d2, rtol=0, atol=1e-6)
         np.testing.assert_allclose(d1, _direct_cvxpy_plan(mc, R0, y), rtol=0, atol=1e-6)
-        # KKT: grad + A_act' lam = 0, lam >= 0
-        E = mc._ones @ R0 - F
-        grad = mc.hessian @ d1 - mc._WTheta.T @ E
-        b = mc.qp.qp.b + mc.qp.qp.b_params["u_prev"] @ mc._u + mc.qp.qp.b_params["F"] @ F
-        act = np.flatnonzero(b - mc._Am @ d1 < 1e-7)
-        n_active += act.size
-        if act.size:
-            lam, res = so.nnls(mc._Am[act].T, -grad)
-            assert res <= 1e-6 * max(1.0, np.linalg.norm(grad))
-        else:
-            assert np.linalg.norm(grad) <= 1e-6
+        # KKT on the active set: the equality-constrained QP (rows at their bound) has the same minimiser,
+        # and its multipliers are nonnegative
+        H, g, G, h = mc.qp_data(R0, y)
+        act = np.flatnonzero(h - G @ d1 < 1e-7)
+        active |= {tag for tag, rows in mc.limit_rows.items() if np.intersect1d(rows, act).size}
+        nv, na = d1.size, act.size
+        K = np.block([[H, G[act].T], [G[act], np.zeros((na, na))]])
+        sol = np.linalg.lstsq(K, np.concatenate([-g, h[act]]), rcond=None)[0]
+        np.testing.assert_allclose(sol[:nv], d1, rtol=0, atol=1e-6)
+        assert np.all(sol[nv:] >= -1e-6 * max(1.0, np.abs(sol[nv:]).max(initial=0.0)))
         mv.step(R0, y)
         x = A @ x + B @ mc.step(R0, y)
-    assert n_active > 0  # the limits were active somewhere
+    assert {"du_max", "u_max", "y_max"} <= active  # every kind of limit was active in some step
     assert len(mc.log) == 12
 
 

@@ -375,6 +375,9 @@ class MPC:
 
     Attributes
     ----------
+    limit_rows : dict of str to numpy.ndarray
+        The rows of ``G`` in :meth:`qp_data` of each limit family (``"du_max"``, ``"du_min"``, ``"u_max"``,
+        ``"u_min"``, ``"y_max"``, ``"y_min"``; only families with a finite limit).
     log : list of dict
         One record per :meth:`step` of a constrained MPC: ``k``, ``status``, ``iterations``, ``seconds``,
         ``residual``, ``fallback`` (None or the fallback applied).
@@ -429,7 +432,7 @@ class MPC:
         self.solver_name = solver
         self.options = dict(options or {})
         self._qp: ParametricSolver | None = None
-        self._rows: dict[str, np.ndarray] = {}
+        self.limit_rows: dict[str, np.ndarray] = {}
         if self.constrained:
             self._qp = self._compile()
         self.log: list[dict[str, Any]] = []
@@ -552,7 +555,7 @@ class MPC:
             if not np.any(keep):
                 return
             start = sum(a.shape[0] for a in blocks_A)
-            self._rows[tag] = np.arange(start, start + int(keep.sum()))
+            self.limit_rows[tag] = np.arange(start, start + int(keep.sum()))
             blocks_A.append(Arows[keep])
             blocks_b0.append(b0[keep])
             blocks_u.append((Bu if Bu is not None else np.zeros((b0.size, m)))[keep])
@@ -590,6 +593,42 @@ class MPC:
         return bool(np.all(dUm <= self.du_max + tol) and np.all(dUm >= self.du_min - tol)
                     and np.all(u <= self.u_max + tol) and np.all(u >= self.u_min - tol)
                     and np.all(Y <= self.y_max + tol) and np.all(Y >= self.y_min - tol))
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """The last applied input ``u(k-1)``, ``(m,)`` (a copy)."""
+        return self._u.copy()
+
+    @property
+    def model_state(self) -> np.ndarray:
+        """The model state ``xm(k)`` run open loop on the applied inputs, ``(n,)`` (a copy)."""
+        return self._xm.copy()
+
+    def set_state(self, xm: Any, u_prev: Any) -> None:
+        """Set the model state ``xm(k)`` (``(n,)``) and the last input ``u(k-1)`` (``(m,)``)."""
+        self._xm, self._u = _vec(xm, self.n, "xm"), _vec(u_prev, self.m, "u_prev")
+
+    def limits_hold(self, dU: Any, y: Any, tol: float = 0.0) -> bool:
+        """Whether the plan ``dU`` (``(MH m,)``) meets every limit at the current state and measurement
+        ``y`` (moves, inputs and predicted outputs), within ``tol``."""
+        return self._limits_hold(_vec(dU, self.MH * self.m, "dU"), self._u, self.free_response(y), tol)
+
+    def qp_data(self, r: Any, y: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The step's QP in ``dU`` at the current state: ``min dU' H dU / 2 + g' dU`` s.t. ``G dU <= h``.
+
+        Returns
+        -------
+        H : (MH m, MH m), g : (MH m,), G : (rows, MH m), h : (rows,)
+            ``H = Theta' Wy^2 Theta + Wu^2``, ``g = -Theta' Wy^2 (1 (x) r - F)``; the rows of the finite limits
+            (none without limits).  This is the problem the backend solves (in ``z = L' dU``).
+        """
+        F = self.free_response(y)
+        E = self._ones @ _vec(r, self.p, "r") - F
+        g = -self._WTheta.T @ E
+        if self._qp is None:
+            return self.hessian.copy(), g, np.zeros((0, self.MH * self.m)), np.zeros(0)
+        _, h = self._qp.qp.vectors({"E": E, "u_prev": self._u, "F": F})
+        return self.hessian.copy(), g, self._Am.copy(), h
 
     def free_response(self, y: Any) -> np.ndarray:
         """``F = Phi xm + Gamma u(k-1) + 1 (x) d`` with ``d = y - C xm`` at the current state, ``(PH p,)``."""
