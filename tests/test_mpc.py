@@ -318,6 +318,24 @@ def test_parametric_qp_updates_match_fresh_solutions(solver):
         np.testing.assert_allclose(x, [t, s - t], atol=1e-7)
 
 
+@pytest.mark.parametrize("solver", ["clarabel", "cvxpy"])
+def test_parametric_soc_projection(solver):
+    """min ||x + q||^2 / 2 over the ball ||x - c|| <= 1 (a second-order cone with c in b): the projection of
+    -q onto the ball, for scaled and unscaled solves alike (x over 1e-4 .. 1e3)."""
+    A = np.vstack([np.zeros((1, 2)), -np.eye(2)])
+    qp = compile_parametric_qp(np.eye(2), np.zeros(2), A, np.array([1.0, 0.0, 0.0]), [Cone("soc", 3, "ball")],
+                               q_params={"q": np.eye(2)}, b_params={"c": np.vstack([np.zeros((1, 2)), -np.eye(2)])},
+                               solver=solver)
+    rng = np.random.default_rng(1)
+    for scale in (1e-4, 1.0, 1e3):
+        q, c = rng.normal(size=2) * scale, rng.normal(size=2) * scale
+        v = -q - c
+        expect = c + v / max(1.0, np.linalg.norm(v))
+        x, status, info = qp.solve({"q": q, "c": c})
+        assert status in ("optimal", "acceptable") and info["residual"] <= 1e-7 * max(1.0, scale)
+        np.testing.assert_allclose(x, expect, rtol=1e-7, atol=1e-9 * max(1.0, scale))
+
+
 def test_parametric_qp_reports_infeasible_and_refuses_bad_params():
     qp = _small_qp("clarabel")
     x, status, info = qp.solve({"c": [0.0, 0.0], "s": [3.0]})  # x1 + x2 = 3 with |x| <= 1
