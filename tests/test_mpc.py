@@ -396,6 +396,19 @@ def test_refusals_model():
         MPC(model0(), T0, **TUNE).step([1.0, 2.0, 3.0], [0.0, 0.0])
 
 
+def test_reset_at_a_steady_input():
+    """reset(u0) starts the model at the steady state of u0: with y = G u0 measured, the plan is zero."""
+    P = model0()
+    mpc = MPC(P, T0, **TUNE)
+    u0 = np.array([0.003, 0.002])
+    mpc.reset(u0)
+    np.testing.assert_allclose(mpc.model_state, P.steady_state(u0, T0), atol=1e-12)
+    u = mpc.step(P.gain() @ u0, P.gain() @ u0)
+    np.testing.assert_allclose(u, u0, rtol=0, atol=1e-12)
+    with pytest.raises(InputError, match="integrator"):
+        MPC((np.eye(1), np.ones((1, 1)), np.ones((1, 1))), 1.0, PH=3, MH=1, Ywt=[1], Uwt=[1]).reset([1.0])
+
+
 def test_discrete_model_object_and_tuple_agree():
     """A discrete model given as (A, B, C, D) or as an object with A, B, C, T gives the same controller."""
     A, B, C, D = model0().discretize(T0)

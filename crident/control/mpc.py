@@ -77,6 +77,13 @@ RESIDUAL_TOL = 1e-7
 ``"acceptable"`` QP solution is still applied; above it the step's status becomes ``"failed"``."""
 
 
+CLARABEL_DEFAULTS: dict[str, Any] = {"equilibrate_enable": False}
+"""Clarabel settings of the MPC's QP before the user's ``options`` (the backend's tight tolerances apply
+too): the QP in ``z = L' dU`` has an identity Hessian and every solve is scaled
+(:mod:`crident.solvers.parametric`), so Clarabel's equilibration only costs iterations (median 11 instead of
+13 on the benchmark's Model0 steps, with the same accuracy)."""
+
+
 class MPCWarning(UserWarning):
     """A constrained MPC step did not get an optimal QP solution and applied its fallback."""
 
@@ -364,7 +371,7 @@ class MPC:
     solver : str
         Registry backend of the constrained QP (``"clarabel"`` default, ``"cvxpy"``).
     options : dict, optional
-        Backend options.
+        Backend options (for Clarabel after :data:`CLARABEL_DEFAULTS`).
     fallback : {"hold", "clip"}
         What a step applies when the QP status is not ok (:data:`FALLBACKS`).
     skip_qp_when_inactive : bool
@@ -431,6 +438,8 @@ class MPC:
             raise InputError("du_min must be <= 0 <= du_max (holding the input must be allowed)")
         self.solver_name = solver
         self.options = dict(options or {})
+        if solver == "clarabel":  # see CLARABEL_DEFAULTS
+            self.options = {**CLARABEL_DEFAULTS, **self.options}
         self._qp: ParametricSolver | None = None
         self.limit_rows: dict[str, np.ndarray] = {}
         if self.constrained:
@@ -681,7 +690,14 @@ class MPC:
         :attr:`log`."""
         u0 = np.zeros(self.m) if u0 is None else _vec(u0, self.m, "u0")
         self._u = u0.copy()
-        self._xm = np.linalg.solve(np.eye(self.n) - self.A, self.B @ u0) if np.any(u0) else np.zeros(self.n)
+        if np.any(u0):
+            try:
+                self._xm = np.linalg.solve(np.eye(self.n) - self.A, self.B @ u0)
+            except np.linalg.LinAlgError:
+                raise InputError("u0: a nonzero start input needs a model without integrator (I - A is "
+                                 "singular: no steady state)") from None
+        else:
+            self._xm = np.zeros(self.n)
         self._k = 0
         self.log = []
 
