@@ -60,6 +60,7 @@ import scipy.sparse as sp
 from crident.solvers.base import OK_STATUSES, backend
 from crident.solvers.conic import PSD_TOL, Cone, ConicData, _hessian_psd
 
+from crident import interrupt
 from crident.errors import InputError
 
 __all__ = ["ParametricQP", "ParametricSolver", "compile_parametric_qp", "PARAMETRIC_CONES"]
@@ -331,16 +332,16 @@ class ClarabelParametric(ParametricSolver):
 
         cones = clarabel_cones(self.qp)
         try:
-            return clarabel.DefaultSolver(self._P, q, self._A, b, cones, self._settings)
+            solver = clarabel.DefaultSolver(self._P, q, self._A, b, cones, self._settings)
         except Exception as exc:  # Clarabel checks its settings' values here
             if "settings" in str(exc).lower():
                 raise InputError(f"Clarabel refused the settings {sorted(self.options)}: {exc}") from exc
             raise
+        solver.set_termination_callback(interrupt.stop_requested)  # polled once per iteration
+        return solver
 
     def _solve_vectors(self, q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, str, dict[str, Any]]:
         from crident.solvers.clarabel_backend import CLARABEL_STATUS
-
-        from crident import interrupt
 
         rebuilt = not self.update_allowed
         if rebuilt:
@@ -348,7 +349,6 @@ class ClarabelParametric(ParametricSolver):
         else:
             self._solver.update(q=q, b=b)
         with interrupt.deferred("clarabel parametric solve"):
-            self._solver.set_termination_callback(interrupt.stop_requested)
             sol = self._solver.solve()
         st = str(sol.status)
         interrupt.after_solve(st, "clarabel parametric solve")
