@@ -531,7 +531,9 @@ class MPC:
         Acl, Br, Bd, Ccl = self._closed_loop(plant)
         lam = np.linalg.eigvals(Acl)
         if np.any(np.min(np.abs(z[:, None] - lam[None, :]), axis=1) < 1e-9):
-            raise InputError("a requested z is a closed-loop pole: S and H are infinite there")
+            raise InputError("a requested z is within 1e-9 of a closed-loop eigenvalue: S and H are not computed "
+                             "there (with more inputs than outputs, m > p, the loop keeps a marginal mode at z = 1, "
+                             "DC, in the inputs' null direction; ask for lines off DC)")
         p = self.p
         Gs = _frequency_response(Acl, np.hstack([Br, Bd]), Ccl, np.hstack([np.zeros((p, p)), np.eye(p)]), z)
         return Gs[:, :, p:], Gs[:, :, :p]
