@@ -452,3 +452,22 @@ def test_unconstrained_mpc_plugs_into_closed_loop_block():
     er = ref.evaluate({"r.phase": x["r.phase"], "objective.t": [3.0]})
     np.testing.assert_allclose(ev.signals["y"], er.signals["y"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(ev.signals["y"], P.periodic_steady_state(ev.signals["u"], T0), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", [(1, 2), (2, 1)])
+def test_non_square_plants(shape):
+    """p != m: the controller, its QP and S/H have the right shapes; with m > p the loop keeps a marginal
+    mode at DC (refused there, with the reason)."""
+    el = {(1, 2): [[(1.0, 10.0, 2.0), (0.5, 5.0, 0.0)]], (2, 1): [[(1.0, 10.0, 2.0)], [(0.5, 5.0, 0.0)]]}[shape]
+    P = LinearPlant(el)
+    p, m = shape
+    mpc = MPC(P, 1.0, PH=10, MH=3, Ywt=np.ones(p), Uwt=0.1 * np.ones(m), u_min=-1, u_max=1)
+    S, H = mpc.sensitivities(np.arange(1, 5), 20)
+    assert S.shape == H.shape == (4, p, p)
+    np.testing.assert_allclose(S + H, np.broadcast_to(np.eye(p), S.shape), atol=1e-12)
+    u = mpc.step(np.ones(p), np.zeros(p))
+    assert u.shape == (m,) and mpc.statuses == ["optimal"]
+    assert mpc.as_linear_controller().loop_responses(np.arange(1, 3), 20, 1.0)[0].shape == (2, m, p)
+    if m > p:
+        with pytest.raises(InputError, match="marginal mode at z = 1"):
+            mpc.sensitivities(np.arange(0, 2), 20)
