@@ -40,8 +40,9 @@ stops on gaps that are absolute below an objective of 1 (Clarabel's relative gap
 ``max(1, |objective|)``); without this a problem whose optimal value is small (an MPC step near its setpoint:
 ``|q|`` of 1e-4) stops with an ``x`` error near 1e-5, with it near 1e-12 on the tests' MPC problems.  The floor
 ``1e-2 max |b|`` (:attr:`ParametricSolver.scale_floor`) keeps the right-hand sides from growing without bound
-as ``q`` goes to 0 (a ``b / alpha`` of 1e13 makes Clarabel fail).  ``info["scale"]`` is ``alpha``;
-``ParametricSolver.normalize = False`` turns the scaling off.
+as ``q`` goes to 0 (without it, and with a floor of 1e-6, Clarabel failed on some of the tests' MPC steps near a
+steady state, where inactive limits become huge next to the solution; floors from 1e-4 to 1 all worked).
+``info["scale"]`` is ``alpha``; ``ParametricSolver.normalize = False`` turns the scaling off.
 
 Every solution is checked with numpy against the problem's own rows (``info["residual"]``: the largest
 violation of ``A x + s = b, s in K``), and a status that is not ``"optimal"``/``"acceptable"`` is returned
