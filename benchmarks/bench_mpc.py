@@ -146,10 +146,10 @@ def main(argv: list[str] | None = None) -> None:
         md.append(f"| {r['case']} | {r['repeats']} | {r['median_s']:.3f} | {r['max_s']:.3f} | {r['statuses']} "
                   f"| {r['fallbacks']} | {r['target']} |")
     md += ["", "`solver ms` is the update plus solve inside `ParametricSolver.solve` (Clarabel's own "
-           "`solve_time` is below it); `ms/step` adds the free response, the numpy check of the 180 rows and "
-           "the bookkeeping.  Clarabel takes no warm start (interior point): every step iterates from its own "
-           "initial point; what is reused is the solver object (its KKT structure and symbolic factorisation).",
-           ""]
+           "`solve_time` is below it; 0 when more than half of the steps skip the solve); `ms/step` adds the "
+           "free response, the numpy check of the 180 rows and the bookkeeping.  Clarabel takes no warm start "
+           "(interior point): every step iterates from its own initial point; what is reused is the solver "
+           "object (its KKT structure and symbolic factorisation).", ""]
     text = "\n".join(md)
     print(text)
     cio.atomic_write_text(args.out, text)
