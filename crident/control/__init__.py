@@ -2,6 +2,9 @@
 
 - :mod:`crident.control.pi`: the decentralised PI with steady-state decoupler of (2.132) from any plant's gain,
   and the continuous PI of (2.137) discretised;
+- :mod:`crident.control.mpc`: model predictive control in the MATLAB MPC Toolbox convention (PH, MH, Ywt,
+  Uwt; DMC output-disturbance estimate), unconstrained as a linear controller with S and H, constrained as
+  a parametric QP solved through the registry at every step;
 - :mod:`crident.control.simulate`: :func:`simulate_loop` of any plant under any controller with
   ``reset()`` / ``step(r, y)``, closed-loop poles first for linear controllers, and the :class:`LoopResult`
   metrics.
@@ -11,6 +14,7 @@ Every linear controller is a :class:`~crident.formulations.controllers.LinearCon
 
 from crident.formulations.controllers import LinearController
 
+from .mpc import MPC, MPCWarning, discrete_state_space, prediction_matrices
 from .pi import THESIS_2_137, continuous_pi, pi_controller
 from .simulate import (
     LoopResult,
@@ -24,6 +28,8 @@ from .simulate import (
 
 __all__ = [
     "THESIS_2_137",
+    "MPC",
+    "MPCWarning",
     "LinearController",
     "LoopResult",
     "UnstableLoop",
@@ -31,7 +37,9 @@ __all__ = [
     "closed_loop_poles",
     "closed_loop_system",
     "continuous_pi",
+    "discrete_state_space",
     "pi_controller",
     "plant_state_space",
+    "prediction_matrices",
     "simulate_loop",
 ]
