@@ -104,6 +104,10 @@ class Settings:
         Which cases (``case1`` .. ``case4``, ``table3``).
     table2_settings : table2.Settings or None
         The search of the Table 2 designs in full mode (default: ``table2.Settings()``).
+    starts : int or None
+        ``--starts``: the starts of every Table 2 design search (full mode).
+    notes : list of str
+        Notes carried into the summary.
     """
 
     seeds: int = 100
