@@ -33,8 +33,8 @@ from crident.signals.metrics import crest_factors
 
 __all__ = [
     "AmplitudeLimit", "Block", "ClosedLoop", "Composite", "CrestFactor", "Gain", "LinearSteadyState",
-    "LpCrestFactor", "MoveLimit", "Multisine", "PeakAmplitude", "Recursion", "check_name", "order_blocks",
-    "synthesize_lines",
+    "LpCrestFactor", "MoveLimit", "Multisine", "PeakAmplitude", "Recursion", "check_name", "closed_loop_poles",
+    "order_blocks", "synthesize_lines",
 ]
 
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -581,32 +581,114 @@ def _response(obj: Any, what: str, indices: np.ndarray, Ns: int, T: float, shape
     if not hasattr(obj, "line_response"):
         raise InputError(f"ClosedLoop {what} must have line_response(indices, Ns, T), got {type(obj).__name__}")
     R = np.asarray(obj.line_response(indices, Ns, T), dtype=complex)
+    return _check_shape(R, what, shape)
+
+
+def _check_shape(R: np.ndarray, what: str, shape: tuple[int | None, ...]) -> np.ndarray:
     ok = R.ndim == 3 and all(want is None or got == want for got, want in zip(R.shape, shape, strict=True))
     if not ok:
         raise InputError(f"ClosedLoop {what} response has shape {R.shape}; expected {shape} (None: any)")
     return R
 
 
+def _two_dof(controller: Any) -> bool:
+    """True for a controller with ``loop_responses`` (the 2-DOF protocol: ``U = Kr R - Ky Y``)."""
+    return callable(getattr(controller, "loop_responses", None))
+
+
+def _controller_state_space(controller: Any, T: float) -> tuple[np.ndarray, ...] | None:
+    """The controller as ``x+ = A x + B [r; y]``, ``u = C x + D [r; y]`` (the state-space protocol of
+    :class:`crident.formulations.controllers.LinearController`), or ``None`` when it has no state-space form.
+
+    Tried in turn: the controller's own ``A, B, C, D`` (a ``LinearController``); its
+    ``as_linear_controller()``; a decentralised discrete PI (``Kc``, ``a``, ``T`` attributes, the
+    :class:`~crident.formulations.controllers.DiscretePI` of (2.132)), whose realisation is
+    ``x+ = x + e``, ``u = diag(Kc (1 - a)) x + diag(Kc) e`` with ``e = r - y``."""
+    obj = controller
+    if not all(hasattr(obj, k) for k in "ABCD") and callable(getattr(obj, "as_linear_controller", None)):
+        obj = obj.as_linear_controller()
+    if all(hasattr(obj, k) for k in "ABCD"):
+        Tc = getattr(obj, "T", None)
+        if Tc is not None and not np.isclose(float(Tc), float(T), rtol=1e-12, atol=0.0):
+            raise InputError(f"ClosedLoop controller was designed for T = {Tc}, the signal is sampled at T = {T}")
+        return tuple(np.atleast_2d(np.asarray(getattr(obj, k), dtype=float)) for k in "ABCD")
+    if all(hasattr(obj, k) for k in ("Kc", "a", "T")):
+        Kc, a = np.asarray(obj.Kc, dtype=float), np.asarray(obj.a, dtype=float)
+        m = Kc.size
+        Ipm = np.hstack([np.eye(m), -np.eye(m)])
+        return np.eye(m), Ipm, np.diag(Kc * (1.0 - a)), np.diag(Kc) @ Ipm
+    return None
+
+
+def closed_loop_poles(plant: Any, controller: Any, decoupler: Any | None, T: float) -> np.ndarray | None:
+    """Poles of the nominal loop ``u = D (Kr r - Ky y)``, ``y = P u`` at sampling time ``T``, from state
+    spaces: the plant's ``discretize(T)`` and the controller's (see :func:`_controller_state_space`);
+    a decoupler must then be a constant matrix (``K`` attribute).  ``None`` when a state-space form is
+    missing.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        Complex eigenvalues of the closed-loop state matrix, shape ``(n_plant + n_controller,)``.
+    """
+    disc = getattr(plant, "discretize", None)
+    ss = _controller_state_space(controller, T)
+    if not callable(disc) or ss is None:
+        return None
+    if decoupler is not None and not hasattr(decoupler, "K"):
+        return None
+    Ap, Bp, Cp, Dp = (np.atleast_2d(np.asarray(v, dtype=float)) for v in disc(T))
+    Ac, Bc, Cc, Dc = ss
+    p, m = Cp.shape[0], Bp.shape[1]
+    if decoupler is not None:
+        K = np.asarray(decoupler.K, dtype=float)
+        Cc, Dc = K @ Cc, K @ Dc
+    if Dc.shape != (m, 2 * p) or Bc.shape[1] != 2 * p:
+        raise InputError(f"ClosedLoop controller state space takes {Bc.shape[1]} inputs [r; y] and gives "
+                         f"{Dc.shape[0]} controls; the plant has p = {p} outputs and m = {m} inputs (needs 2p "
+                         "inputs and m controls)")
+    Dy, By = Dc[:, p:], Bc[:, p:]
+    n_p, n_c = Ap.shape[0], Ac.shape[0]
+    # u = Cc xc + Dy (Cp xp + Dp u)  ->  u = W [xp; xc]
+    W = np.linalg.solve(np.eye(m) - Dy @ Dp, np.hstack([Dy @ Cp, Cc]))
+    Yx = np.hstack([Cp, np.zeros((p, n_c))]) + Dp @ W
+    A = np.zeros((n_p + n_c, n_p + n_c))
+    A[:n_p, :n_p] = Ap
+    A[:n_p] += Bp @ W
+    A[n_p:, n_p:] = Ac
+    A[n_p:] += By @ Yx
+    return np.linalg.eigvals(A)
+
+
 class ClosedLoop(Composite):
     """Composite block: a plant under feedback, ``u = D C (r - y)``, ``y = P u`` ((2.130)-(2.131)), in
-    periodic steady state.
+    periodic steady state; or, for a 2-DOF controller, ``u = D (Kr r - Ky y)``.
 
     The loop is written as linear equality constraints on lifted per-line variables: the real and
     imaginary parts of the per-line amplitudes of ``u`` (sub-block ``<name>.controller``, variable
     ``u_lines``) and of ``y`` (sub-block ``<name>.plant``, variable ``y_lines``), tied by
     ``Y_l = P_l U_l`` (``<name>.plant.dynamics_re/_im``) and ``U_l = D_l C_l (R_l - Y_l)``
-    (``<name>.controller.law_re/_im``) on every line ``l`` of the reference.  The published signals are
-    synthesised from them (``u`` in the controller's scope, ``y`` in the plant's, ``e = r - y`` in the
-    loop's), so lifted samples are named ``loop.plant.y_samples`` and so on.  Each also carries the line
-    form of the closed-loop gains (``U = (I + D C P)^-1 D C R``), which the constraints reproduce.
+    (``<name>.controller.law_re/_im``; 2-DOF: ``U_l = D_l (Kr_l R_l - Ky_l Y_l)``) on every line ``l`` of
+    the reference.  The published signals are synthesised from them (``u`` in the controller's scope,
+    ``y`` in the plant's, ``e = r - y`` in the loop's), so lifted samples are named
+    ``loop.plant.y_samples`` and so on.  Each also carries the line form of the closed-loop gains
+    (``U = (I + D Ky P)^-1 D Kr R``, ``Kr = Ky = C`` for 1-DOF), which the constraints reproduce.
+
+    A periodic steady state exists only for a stable loop: on build the block refuses (``InputError``)
+    a loop whose ``I + D Ky P`` is singular on a line of the reference (a closed-loop pole on the unit
+    circle at that frequency, the lines named) and, when the plant (``discretize``) and the controller
+    have state-space forms, a loop with a closed-loop pole on or outside the unit circle (the poles named).
 
     Parameters
     ----------
     plant : object
         ``line_response(indices, Ns, T) -> (n, p, m)``.
     controller : object
-        A discrete LTI controller from the error to the control, ``line_response -> (n, m', p)`` (for
-        example :class:`crident.formulations.controllers.DiscretePI`).
+        A discrete LTI controller.  1-DOF: from the error to the control, ``line_response -> (n, m', p)``
+        (for example :class:`crident.formulations.controllers.DiscretePI`).  2-DOF (used when present):
+        ``loop_responses(indices, Ns, T) -> (Kr, Ky)``, each ``(n, m', p)`` complex,
+        ``U_l = Kr_l R_l - Ky_l Y_l`` (:class:`crident.formulations.controllers.LinearController`, the
+        unconstrained MPC).
     decoupler : object, optional
         ``line_response -> (n, m, m')`` applied after the controller (a steady-state decoupler, a
         :class:`Gain`...); ``None`` for none.
@@ -616,10 +698,14 @@ class ClosedLoop(Composite):
         Names of the published input, output and error signals (default ``("u", "y", "e")``).
     name : str
         Block name (default ``"loop"``).
+    check_stability : bool or None
+        ``None`` (default): check the closed-loop poles when state-space forms are available; ``True``:
+        require them (``InputError`` otherwise); ``False``: check only the per-line singularity.
     """
 
     def __init__(self, plant: Any, controller: Any, decoupler: Any | None = None, reference: str = "r",
-                 signals: Sequence[str] = ("u", "y", "e"), name: str = "loop") -> None:
+                 signals: Sequence[str] = ("u", "y", "e"), name: str = "loop",
+                 check_stability: bool | None = None) -> None:
         super().__init__([], name=name)
         self.plant, self.controller, self.decoupler = plant, controller, decoupler
         self.reference = check_name(reference, "ClosedLoop.reference")
@@ -630,6 +716,14 @@ class ClosedLoop(Composite):
             raise InputError(f"ClosedLoop.signals must be three distinct names (u, y, e) other than the reference "
                              f"{reference!r}, got {signals!r}")
         self.signals = sig
+        if check_stability not in (None, True, False):
+            raise InputError(f"ClosedLoop.check_stability must be None, True or False, got {check_stability!r}")
+        self.check_stability = check_stability
+
+    @property
+    def two_dof(self) -> bool:
+        """True when the controller follows the 2-DOF protocol (``loop_responses``)."""
+        return _two_dof(self.controller)
 
     @property
     def reads(self) -> tuple[str, ...]:
@@ -643,32 +737,76 @@ class ClosedLoop(Composite):
     def structure(self) -> frozenset[str]:
         return frozenset({S.SMOOTH, S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS, S.CONIC_ZERO})
 
-    def responses(self, form: LineForm) -> tuple[np.ndarray, np.ndarray]:
-        """The plant ``P`` ``(n, p, m)`` and the loop controller ``D C`` ``(n, m, p)`` on the lines."""
+    def responses(self, form: LineForm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plant ``P`` ``(n, p, m)`` and the loop's reference and feedback gains ``D Kr`` and ``D Ky``
+        ``(n, m, p)`` on the lines (the same array twice, ``D C``, for a 1-DOF controller)."""
         idx, Ns, T, p = form.indices, form.Ns, form.T, form.channels
-        P = _response(self.plant, "plant", idx, Ns, T, (form.n_lines, p, None))
+        n = form.n_lines
+        P = _response(self.plant, "plant", idx, Ns, T, (n, p, None))
         m = P.shape[2]
-        C = _response(self.controller, "controller", idx, Ns, T, (form.n_lines, None, p))
+        if self.two_dof:
+            pair = self.controller.loop_responses(idx, Ns, T)
+            if not isinstance(pair, tuple | list) or len(pair) != 2:
+                raise InputError("ClosedLoop controller loop_responses must return a pair (Kr, Ky)")
+            Kr = _check_shape(np.asarray(pair[0], dtype=complex), "controller (Kr)", (n, None, p))
+            Ky = _check_shape(np.asarray(pair[1], dtype=complex), "controller (Ky)", (n, Kr.shape[1], p))
+        else:
+            Kr = Ky = _response(self.controller, "controller", idx, Ns, T, (n, None, p))
         if self.decoupler is not None:
-            D = _response(self.decoupler, "decoupler", idx, Ns, T, (form.n_lines, m, C.shape[1]))
-            C = np.einsum("lij,ljk->lik", D, C)
-        if C.shape[1] != m:
-            raise InputError(f"ClosedLoop: the controller (with decoupler) gives {C.shape[1]} inputs, the plant "
+            D = _response(self.decoupler, "decoupler", idx, Ns, T, (n, m, Kr.shape[1]))
+            same = Kr is Ky
+            Kr = np.einsum("lij,ljk->lik", D, Kr)
+            Ky = Kr if same else np.einsum("lij,ljk->lik", D, Ky)
+        if Kr.shape[1] != m:
+            raise InputError(f"ClosedLoop: the controller (with decoupler) gives {Kr.shape[1]} inputs, the plant "
                              f"takes {m}")
-        return P, C
+        return P, Kr, Ky
 
     def gains(self, form: LineForm) -> tuple[np.ndarray, np.ndarray]:
-        """Closed-loop per-line gains from the reference: ``G_u = (I + C P)^-1 C`` ``(n, m, p)`` and
-        ``G_y = P G_u`` ``(n, p, p)``."""
-        P, C = self.responses(form)
+        """Closed-loop per-line gains from the reference: ``G_u = (I + Ky P)^-1 Kr`` ``(n, m, p)`` and
+        ``G_y = P G_u`` ``(n, p, p)`` (``Kr = Ky = D C`` for 1-DOF)."""
+        P, Kr, Ky = self.responses(form)
+        self._check_loop(form, P, Ky)
         m = P.shape[2]
-        Gu = np.linalg.solve(np.eye(m)[None] + C @ P, C)
+        Gu = np.linalg.solve(np.eye(m)[None] + Ky @ P, Kr)
         return Gu, P @ Gu
+
+    def poles(self, T: float) -> np.ndarray | None:
+        """The nominal closed-loop poles at sampling time ``T`` (:func:`closed_loop_poles`), or ``None``
+        when the plant or the controller has no state-space form."""
+        return closed_loop_poles(self.plant, self.controller, self.decoupler, T)
+
+    def _check_loop(self, form: LineForm, P: np.ndarray, Ky: np.ndarray) -> None:
+        """Refuse a loop with no periodic steady state (see the class notes)."""
+        m = P.shape[2]
+        det = np.abs(np.linalg.det(np.eye(m)[None] + Ky @ P))
+        scale = 1.0 + np.linalg.norm(Ky @ P, axis=(1, 2))
+        bad = np.flatnonzero(~(det > 1e-10 * scale ** m))
+        if bad.size:
+            raise InputError(
+                f"ClosedLoop({self.name!r}): I + D Ky P is singular on the reference lines (DFT bins) "
+                f"{[int(i) for i in np.asarray(form.indices)[bad]]}: the closed loop has a pole on the unit circle "
+                "at those frequencies and no periodic steady state")
+        if self.check_stability is False:
+            return
+        poles = self.poles(form.T)
+        if poles is None:
+            if self.check_stability:
+                raise InputError(f"ClosedLoop({self.name!r}).check_stability=True needs state-space forms: the "
+                                 "plant's discretize(T) and a controller with A, B, C, D (or as_linear_controller()), "
+                                 "and a constant decoupler (K)")
+            return
+        out = poles[np.abs(poles) >= 1.0 - 1e-10]
+        if out.size:
+            shown = ", ".join(f"{z.real:.6g}{z.imag:+.6g}j (|z| = {abs(z):.6g})" for z in out[:8])
+            raise InputError(
+                f"ClosedLoop({self.name!r}): the nominal closed loop is unstable, closed-loop poles on or outside "
+                f"the unit circle: {shown}; an unstable loop has no periodic steady state (retune the controller)")
 
     def build(self, ctx: Context) -> None:
         ops = ctx.ops
         r, info, form = _line_input(ctx, f"ClosedLoop({self.name!r})", self.reference)
-        P, C = self.responses(form)
+        P, Kr, Ky = self.responses(form)
         _check_excitation(self.plant, form, P, self.signals[1])
         Gu, Gy = self.gains(form)
         n, p, m = form.n_lines, form.channels, P.shape[2]
@@ -693,7 +831,12 @@ class ClosedLoop(Composite):
             ctx.add_eq("dynamics_re", Y_re - PU_re, 0.0)
             ctx.add_eq("dynamics_im", Y_im - PU_im, 0.0)
         with ctx.scope("controller"):
-            CE_re, CE_im = ops.line_product(C, R_re - Y_re, R_im - Y_im)
+            if Kr is Ky:  # 1-DOF: U = D C (R - Y)
+                CE_re, CE_im = ops.line_product(Kr, R_re - Y_re, R_im - Y_im)
+            else:  # 2-DOF: U = D Kr R - D Ky Y
+                KR_re, KR_im = ops.line_product(Kr, R_re, R_im)
+                KY_re, KY_im = ops.line_product(Ky, Y_re, Y_im)
+                CE_re, CE_im = KR_re - KY_re, KR_im - KY_im
             ctx.add_eq("law_re", U_re - CE_re, 0.0)
             ctx.add_eq("law_im", U_im - CE_im, 0.0)
         su, sy, se = self.signals
@@ -715,7 +858,8 @@ class ClosedLoop(Composite):
 
         return {"block": "ClosedLoop", "name": self.name, "reference": self.reference, "signals": list(self.signals),
                 "plant": label(self.plant), "controller": label(self.controller),
-                "decoupler": label(self.decoupler)}
+                "decoupler": label(self.decoupler), "two_dof": self.two_dof,
+                "check_stability": self.check_stability}
 
 
 # -------------------------------------------------------------------------------------- objectives
@@ -757,12 +901,19 @@ class CrestFactor(Block):
     channels : dict, optional
         Per signal, the zero-based channels to include (default all).
     aggregate : {"max", "sum"}
+    lift_rms : bool
+        For a channel whose rms is not a constant of the model (free snow amplitudes), declare it as a
+        lifted variable ``<name>.rms_<signal><channel>`` with the defining equality ``rms^2 = mean(x^2)``
+        (family ``rms_<signal><channel>_definition``), so that each epigraph row has three nonzeros instead
+        of one per sample (a sparse KKT system for Ipopt: the closed-loop snow design of Table 3 runs
+        about 20 times faster).  Default ``False``: the rms expression inside every row.
     """
 
     signals: Sequence[str] = ("u",)
     channels: dict[str, Sequence[int]] | None = None
     aggregate: str = "max"
     name: str = "objective"
+    lift_rms: bool = False
 
     _reads, _structure = "signals", frozenset({S.SMOOTH, S.MINMAX, S.CREST_FACTOR, S.OBJECTIVE})
 
@@ -832,13 +983,29 @@ class CrestFactor(Block):
                 ctx.add_le(f"cf_{s}{c + 1}_upper", xs - _ones_like(ctx, x) * ti, 0.0)
                 ctx.add_le(f"cf_{s}{c + 1}_lower", -xs - _ones_like(ctx, x) * ti, 0.0)
             else:
+                if self.lift_rms:
+                    rms = self._lifted_rms(ctx, s, c, x)
                 ctx.add_le(f"cf_{s}{c + 1}_upper", x - _ones_like(ctx, x) * (ti * rms), 0.0)
                 ctx.add_le(f"cf_{s}{c + 1}_lower", -x - _ones_like(ctx, x) * (ti * rms), 0.0)
         obj = t[0, 0] if nt == 1 else _sum_col(ctx, t)
         ctx.minimize(obj)
 
+    def _lifted_rms(self, ctx: Context, s: str, c: int, x: Any) -> Any:
+        """The rms of channel ``c`` of ``s`` as a lifted variable tied by ``rms^2 = mean(x^2)``."""
+        def init(_rng: np.random.Generator, cx: Context) -> np.ndarray:
+            col = np.asarray(cx.signal(s), dtype=float)[:, c]
+            return np.array([math.sqrt(float(np.mean(col * col)))])
+
+        v = ctx.variable(f"rms_{s}{c + 1}", 1, lb=0.0, init=init, lifted=True)
+        n = ctx.ops.nrows(x)
+        ctx.add_eq(f"rms_{s}{c + 1}_definition", v * v - ctx.ops.sum_rows(x * x) * (1.0 / n), 0.0)
+        return v[0:1, :]
+
     def describe(self) -> dict[str, Any]:
-        return {"block": "CrestFactor", "signals": list(self.signals), "aggregate": self.aggregate}
+        out = {"block": "CrestFactor", "signals": list(self.signals), "aggregate": self.aggregate}
+        if self.lift_rms:
+            out["lift_rms"] = True
+        return out
 
 
 def _ones_like(ctx: Context, x: Any) -> Any:

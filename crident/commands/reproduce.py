@@ -22,7 +22,7 @@ from crident.commands import check_count, command_line, report_replaced
 from crident.io import RunDir, run_output
 
 TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.table2",
-          "gamma-ranges": "crident.reproduce.gamma_ranges"}
+          "table3": "crident.reproduce.table3", "gamma-ranges": "crident.reproduce.gamma_ranges"}
 
 
 def register(subparsers: Any) -> None:
