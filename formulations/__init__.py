@@ -32,6 +32,7 @@ from crident.formulations.blocks import (
     Multisine,
     PeakAmplitude,
     Recursion,
+    closed_loop_poles,
 )
 from crident.formulations.core import Evaluation, Formulation, check_build_memory
 from crident.formulations.named import closed_loop_min_max_cf, min_cf_u, min_cf_y, min_max_cf
@@ -58,6 +59,7 @@ __all__ = [
     "PyomoOps",
     "Recursion",
     "SignalInfo",
+    "closed_loop_poles",
     "check_build_memory",
     "closed_loop_min_max_cf",
     "min_cf_u",
