@@ -601,23 +601,17 @@ def _controller_state_space(controller: Any, T: float) -> tuple[np.ndarray, ...]
     :class:`crident.formulations.controllers.LinearController`), or ``None`` when it has no state-space form.
 
     Tried in turn: the controller's own ``A, B, C, D`` (a ``LinearController``); its
-    ``as_linear_controller()``; a decentralised discrete PI (``Kc``, ``a``, ``T`` attributes, the
-    :class:`~crident.formulations.controllers.DiscretePI` of (2.132)), whose realisation is
-    ``x+ = x + e``, ``u = diag(Kc (1 - a)) x + diag(Kc) e`` with ``e = r - y``."""
+    ``as_linear_controller()`` (:class:`~crident.formulations.controllers.DiscretePI`, the unconstrained
+    MPC)."""
     obj = controller
     if not all(hasattr(obj, k) for k in "ABCD") and callable(getattr(obj, "as_linear_controller", None)):
         obj = obj.as_linear_controller()
-    if all(hasattr(obj, k) for k in "ABCD"):
-        Tc = getattr(obj, "T", None)
-        if Tc is not None and not np.isclose(float(Tc), float(T), rtol=1e-12, atol=0.0):
-            raise InputError(f"ClosedLoop controller was designed for T = {Tc}, the signal is sampled at T = {T}")
-        return tuple(np.atleast_2d(np.asarray(getattr(obj, k), dtype=float)) for k in "ABCD")
-    if all(hasattr(obj, k) for k in ("Kc", "a", "T")):
-        Kc, a = np.asarray(obj.Kc, dtype=float), np.asarray(obj.a, dtype=float)
-        m = Kc.size
-        Ipm = np.hstack([np.eye(m), -np.eye(m)])
-        return np.eye(m), Ipm, np.diag(Kc * (1.0 - a)), np.diag(Kc) @ Ipm
-    return None
+    if not all(hasattr(obj, k) for k in "ABCD"):
+        return None
+    Tc = getattr(obj, "T", None)
+    if Tc is not None and not np.isclose(float(Tc), float(T), rtol=1e-12, atol=0.0):
+        raise InputError(f"ClosedLoop controller was designed for T = {Tc}, the signal is sampled at T = {T}")
+    return tuple(np.atleast_2d(np.asarray(getattr(obj, k), dtype=float)) for k in "ABCD")
 
 
 def closed_loop_poles(plant: Any, controller: Any, decoupler: Any | None, T: float) -> np.ndarray | None:

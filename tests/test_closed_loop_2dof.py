@@ -19,7 +19,7 @@ from crident.formulations import (
     Multisine,
     closed_loop_poles,
 )
-from crident.formulations.controllers import DiscretePI, pi_with_decoupler
+from crident.formulations.controllers import DiscretePI, LinearController, pi_with_decoupler
 from crident.plants import model0
 from crident.solvers import solve
 
@@ -127,6 +127,31 @@ def test_kr_ne_ky_matches_python_control_on_the_bins() -> None:
     assert np.max(np.abs(one.signals["u"] - u)) > 1e-3
 
 
+def test_2dof_linear_controller_matches_time_simulation() -> None:
+    """A 2-DOF LinearController (the PI on r, another PI on y, then the decoupler): the loop's u and y
+    equal the last cycle of crident.control.simulate_loop run from rest over 20 cycles of r."""
+    from crident.control import simulate_loop
+
+    K, D = two_pi()
+    # one integrator per channel: u = Dss [(Kr (1 - a_r) r - Ky (1 - a_y) y) / (z - 1) + Kr r - Ky y]
+    (kr, ar), (ky, ay), Dss = (K.pr.Kc, K.pr.a), (K.py.Kc, K.py.a), np.asarray(D.K)
+    B = np.hstack([np.diag(kr * (1 - ar)), -np.diag(ky * (1 - ay))])
+    ctrl = LinearController(np.eye(2), B, Dss, Dss @ np.hstack([np.diag(kr), -np.diag(ky)]), T, name="two")
+    assert not ctrl.is_one_dof
+    f = loop_model(ctrl, None)
+    ev = f.evaluate(f.initial_point(np.random.default_rng(4)))
+    r, u, y = ev.signals["r"], ev.signals["u"], ev.signals["y"]
+    # the same loop given as the two PIs' line responses with the decoupler applied after
+    ev2 = loop_model(K, D).evaluate({"r.phase": f.initial_point(np.random.default_rng(4))["r.phase"],
+                                     "objective.t": [3.0]})
+    np.testing.assert_allclose(ev2.signals["u"], u, atol=1e-12)
+    cycles = 20
+    sim = simulate_loop(model0(), ctrl, np.tile(r, (cycles, 1)), T=T)
+    assert sim.stable
+    np.testing.assert_allclose(sim.u[-r.shape[0]:], u, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(sim.y[-r.shape[0]:], y, rtol=0, atol=1e-8)
+
+
 def test_closed_loop_poles_match_python_control() -> None:
     P = model0()
     C, D = pi_with_decoupler(P)
@@ -187,18 +212,9 @@ def test_lifted_rms_is_the_same_model() -> None:
 
 
 # ------------------------------------------------------------------------------------------ refusals
-class StateSpace2DOF:
-    """A static 2-DOF controller in the LinearController convention: u = Dr r + Dy y (no state)."""
-
-    def __init__(self, Dr, Dy, name="ss") -> None:
-        self.A, self.B = np.zeros((0, 0)), np.zeros((0, 4))
-        self.C, self.D = np.zeros((2, 0)), np.hstack([Dr, Dy])
-        self.T, self.name = T, name
-
-    def loop_responses(self, indices, Ns, T_):
-        n = np.asarray(indices).size
-        return (np.broadcast_to(self.D[:, :2], (n, 2, 2)).astype(complex),
-                np.broadcast_to(-self.D[:, 2:], (n, 2, 2)).astype(complex))
+def static_2dof(Dr, Dy) -> LinearController:
+    """A static 2-DOF law u = Dr r + Dy y as a LinearController (no state)."""
+    return LinearController(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((2, 0)), np.hstack([Dr, Dy]), T, name="ss")
 
 
 def build(controller, decoupler=None, **kw) -> None:
@@ -218,7 +234,7 @@ def test_unstable_nominal_loop_is_refused_naming_the_poles() -> None:
     # a static state-space 2-DOF controller u = Dss G (r - y), G = 20 / k_ii: on each decoupled loop the
     # pole is a - k_ii (1 - a) G = 0.819 - 3.63 < -1
     Dss, G = np.asarray(D.K), np.diag(20.0 / np.diag(P.gain()))
-    high = StateSpace2DOF(Dss @ G, -Dss @ G)
+    high = static_2dof(Dss @ G, -Dss @ G)
     a = np.exp(-T / 75.0)
     np.testing.assert_allclose(np.min(closed_loop_poles(P, high, None, T).real), a - 20.0 * (1 - a), atol=1e-9)
     with pytest.raises(InputError, match="unstable"):
