@@ -167,6 +167,20 @@ def _matrix(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:
     return M
 
 
+def state_space_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``C (zI - A)^-1 B + D`` at the points ``z`` (shape (nz,), complex): shape (nz, rows of C, columns of B).
+
+    No check that ``z`` avoids the eigenvalues of ``A``: callers refuse those points with their own message."""
+    zz = np.atleast_1d(np.asarray(z, dtype=complex))
+    out = np.broadcast_to(np.asarray(D, dtype=float).astype(complex), (zz.size, *np.shape(D))).copy()
+    n = A.shape[0]
+    if n == 0:
+        return out
+    M = zz[:, None, None] * np.eye(n)[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (zz.size, *B.shape)))
+    return out + C[None] @ X
+
+
 class LinearController:
     """A discrete LTI controller in state space with the inputs ``[r; y]`` (a 2-DOF law):
 
@@ -282,9 +296,7 @@ class LinearController:
             bad = zz[np.any(gap <= 1e-12 * (1.0 + np.abs(lam))[None, :], axis=1)][0]
             raise InputError(f"{self.name}: z = {bad:.6g} is a pole of the controller (an integrator on bin 0 has "
                              "an infinite response)")
-        M = zz[:, None, None] * np.eye(self.n)[None] - self.A[None]
-        X = np.linalg.solve(M, np.broadcast_to(self.B.astype(complex), (zz.size, *self.B.shape)))
-        return out + self.C[None] @ X
+        return state_space_response(self.A, self.B, self.C, self.D, zz)
 
     def loop_responses(self, indices: np.ndarray, Ns: int, T: float) -> tuple[np.ndarray, np.ndarray]:
         """``(K_r, K_y)``, each (n_lines, m, p) complex, with ``U_l = K_r,l R_l - K_y,l Y_l`` at
