@@ -313,3 +313,37 @@ def test_check_stability_options() -> None:
     build(C, D, check_stability=True)  # the PI has a state-space form
     with pytest.raises(InputError, match="check_stability must be None, True or False"):
         ClosedLoop(P, C, D, check_stability="yes")
+
+
+# ------------------------------------------------------------------------------------------ MPC
+def test_closed_loop_design_with_the_unconstrained_mpc_ipopt_and_pyomo() -> None:
+    """Model0 under the unconstrained MPC (PH = 35, MH = 5, unit weights): its LinearController form in
+    ClosedLoop; the snow design with limits solves through Ipopt and Pyomo to the same optimum, and the
+    exported u, y are the loop's: the last cycle of crident.control.simulate_loop from rest."""
+    from crident.control import simulate_loop
+    from crident.control.mpc import MPC
+
+    P = model0()
+    K = MPC(P, T, PH=35, MH=5, Ywt=[1.0, 1.0], Uwt=[1.0, 1.0]).as_linear_controller()
+    assert isinstance(K, LinearController)
+    poles = closed_loop_poles(P, K, None, T)
+    assert np.max(np.abs(poles)) < 1
+    f = Formulation(blocks=[Multisine(small_layout(snow=(0.0, 3.0)), free="phases+snow", name="r"),
+                            ClosedLoop(P, K), CrestFactor(("u", "y"), lift_rms=True),
+                            MoveLimit("u", 1.0), AmplitudeLimit("y", max_abs=1.0)], lift=True)
+    x0 = f.initial_point(np.random.default_rng(0))
+    opts = {"ipopt.mu_strategy": "monotone"}
+    ri = solve(f, "ipopt", x0=x0, options=opts)
+    rp = solve(f, "pyomo", x0=x0, options=opts)
+    for r in (ri, rp):
+        assert r.status == "optimal" and r.ok
+        u, y = r.signals["u"], r.signals["y"]
+        assert np.max(np.abs(u - np.roll(u, 1, axis=0))) <= 1.0 + 1e-6
+        assert np.max(np.abs(y)) <= 1.0 + 1e-6
+    assert rp.objective == pytest.approx(ri.objective, rel=1e-6)
+    assert ri.objective < f.evaluate(x0).objective - 0.05
+    r = ri.signals["r"]
+    sim = simulate_loop(P, K, np.tile(r, (30, 1)), T=T)
+    assert sim.stable
+    np.testing.assert_allclose(sim.u[-r.shape[0]:], ri.signals["u"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(sim.y[-r.shape[0]:], ri.signals["y"], rtol=0, atol=1e-8)
