@@ -695,11 +695,18 @@ class ClosedLoop(Composite):
     check_stability : bool or None
         ``None`` (default): check the closed-loop poles when state-space forms are available; ``True``:
         require them (``InputError`` otherwise); ``False``: check only the per-line singularity.
+    lift : bool or None
+        ``None`` (default): the published signals are lifted when the formulation lifts signals.
+        ``True``: ``u`` and ``y`` are lifted (``loop.controller.u_samples``, ``loop.plant.y_samples``)
+        whatever the formulation does, and ``e = r - y`` is not; with ``Formulation(lift=False)`` the
+        reference's samples are then not lifted either.  The limits and the crest factor on ``u`` and ``y``
+        keep their sparse rows, without the dense defining rows of ``r`` and ``e`` that no constraint reads
+        (Table 3: 840 fewer variables and rows).
     """
 
     def __init__(self, plant: Any, controller: Any, decoupler: Any | None = None, reference: str = "r",
                  signals: Sequence[str] = ("u", "y", "e"), name: str = "loop",
-                 check_stability: bool | None = None) -> None:
+                 check_stability: bool | None = None, lift: bool | None = None) -> None:
         super().__init__([], name=name)
         self.plant, self.controller, self.decoupler = plant, controller, decoupler
         self.reference = check_name(reference, "ClosedLoop.reference")
@@ -713,6 +720,9 @@ class ClosedLoop(Composite):
         if check_stability not in (None, True, False):
             raise InputError(f"ClosedLoop.check_stability must be None, True or False, got {check_stability!r}")
         self.check_stability = check_stability
+        if lift not in (None, True):
+            raise InputError(f"ClosedLoop.lift must be None or True, got {lift!r}")
+        self.lift = lift
 
     @property
     def two_dof(self) -> bool:
@@ -837,14 +847,19 @@ class ClosedLoop(Composite):
         fixed = info.rms is not None
         u_form, y_form = form.mapped(Gu), form.mapped(Gy)
         e_form = form.mapped(np.eye(p)[None] - Gy)
+        own = self.lift is True  # lift u and y here, not e (and never twice)
+
+        def publish(name: str, x: Any, width: int, lf: LineForm) -> None:
+            if own and not ctx.lift_signals:
+                x = ctx.lift(f"{name}_samples", x)
+            ctx.set_signal(name, x, SignalInfo(_names(name, width), lf.fixed_rms() if fixed else None, lf))
+
         with ctx.scope("controller"):
-            u = ops.synthesize_split(form.indices, form.Ns, U_re, U_im)
-            ctx.set_signal(su, u, SignalInfo(_names(su, m), u_form.fixed_rms() if fixed else None, u_form))
+            publish(su, ops.synthesize_split(form.indices, form.Ns, U_re, U_im), m, u_form)
         with ctx.scope("plant"):
-            y = ops.synthesize_split(form.indices, form.Ns, Y_re, Y_im)
-            ctx.set_signal(sy, y, SignalInfo(_names(sy, p), y_form.fixed_rms() if fixed else None, y_form))
+            publish(sy, ops.synthesize_split(form.indices, form.Ns, Y_re, Y_im), p, y_form)
         ctx.set_signal(se, r - ctx.signal(sy), SignalInfo(_names(se, p), e_form.fixed_rms() if fixed else None,
-                                                          e_form))
+                                                          e_form), liftable=not own)
 
     def describe(self) -> dict[str, Any]:
         def label(o: Any) -> str | None:
@@ -853,7 +868,7 @@ class ClosedLoop(Composite):
         return {"block": "ClosedLoop", "name": self.name, "reference": self.reference, "signals": list(self.signals),
                 "plant": label(self.plant), "controller": label(self.controller),
                 "decoupler": label(self.decoupler), "two_dof": self.two_dof,
-                "check_stability": self.check_stability}
+                "check_stability": self.check_stability, "lift": self.lift}
 
 
 # -------------------------------------------------------------------------------------- objectives

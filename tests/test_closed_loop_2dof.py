@@ -347,3 +347,26 @@ def test_closed_loop_design_with_the_unconstrained_mpc_ipopt_and_pyomo() -> None
     assert sim.stable
     np.testing.assert_allclose(sim.u[-r.shape[0]:], ri.signals["u"], rtol=0, atol=1e-8)
     np.testing.assert_allclose(sim.y[-r.shape[0]:], ri.signals["y"], rtol=0, atol=1e-8)
+
+
+def test_loop_lifts_u_and_y_itself() -> None:
+    """ClosedLoop(lift=True) in an unlifted formulation: u and y lifted under their usual names, r and e
+    not; the same evaluation as the fully lifted model."""
+    P = model0()
+    C, D = pi_with_decoupler(P)
+    lim = (MoveLimit("u", 0.5), AmplitudeLimit("y", max_abs=0.5))
+    full = Formulation(blocks=[Multisine(small_layout(), name="r"), ClosedLoop(P, C, D), CrestFactor(("u", "y")),
+                               *lim], lift=True)
+    own = Formulation(blocks=[Multisine(small_layout(), name="r"), ClosedLoop(P, C, D, lift=True),
+                              CrestFactor(("u", "y")), *lim], lift=False)
+    names = set(own.variable_specs())
+    assert {"loop.controller.u_samples", "loop.plant.y_samples"} <= names
+    assert not {"r.r_samples", "loop.e_samples"} & names
+    assert set(full.variable_specs()) - names == {"r.r_samples", "loop.e_samples"}
+    x = full.initial_point(np.random.default_rng(0))
+    a, b = full.evaluate(x), own.evaluate({k: v for k, v in x.items() if k in names})
+    for s in ("u", "y", "e", "r"):
+        np.testing.assert_allclose(b.signals[s], a.signals[s], atol=1e-12)
+    assert b.objective == pytest.approx(a.objective, rel=1e-12) and b.feasible(1e-12) == a.feasible(1e-12)
+    with pytest.raises(InputError, match="ClosedLoop.lift must be None or True"):
+        ClosedLoop(P, C, D, lift=False)

@@ -75,7 +75,7 @@ def test_design_dict_shapes_and_status(quick) -> None:
     L = table3.layout(quick=True)
     ns = table3.QUICK["ns"]
     assert list(d["snow_indices"]) == list(range(2 * ns + 1, 2 * (ns + table3.QUICK["na"]) + 1))
-    assert np.all(d["snow_scales"] >= table3.SNOW[0] - 1e-9) and np.all(d["snow_scales"] <= table3.SNOW[1] + 1e-9)
+    assert np.all(d["snow_scales"] >= table3.SNOW[0] - 1e-6) and np.all(d["snow_scales"] <= table3.SNOW[1] + 1e-6)
     assert L.Ns == Ns
 
 

@@ -109,9 +109,9 @@ def formulation(quick: bool = False) -> F.Formulation:
     P, C, D = loop()
     lim = [F.MoveLimit("u", LIMIT), F.AmplitudeLimit("u", max_abs=LIMIT), F.MoveLimit("y", LIMIT),
            F.AmplitudeLimit("y", max_abs=LIMIT)]
-    return F.Formulation(blocks=[F.Multisine(layout(quick), free="phases+snow", name="r"), F.ClosedLoop(P, C, D),
-                                 F.CrestFactor(("u", "y"), lift_rms=True), *lim],
-                         name="closed-loop min max(CF(u), CF(y))", lift=True)
+    return F.Formulation(blocks=[F.Multisine(layout(quick), free="phases+snow", name="r"),
+                                 F.ClosedLoop(P, C, D, lift=True), F.CrestFactor(("u", "y"), lift_rms=True), *lim],
+                         name="closed-loop min max(CF(u), CF(y))", lift=False)
 
 
 @dataclass
