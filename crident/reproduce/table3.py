@@ -17,15 +17,25 @@ Design choices, each a reading of the thesis text:
   in ``[0, SNOW_HIGH] x`` the primary amplitude (:data:`SNOW`, the zippered layout's ``snow`` bounds).
   Their phases are free too.  ``SNOW = (0, 3)``: a snow line may be up to three times as strong as a
   primary line; Ipopt starts every snow line at the upper bound.  At the optimum no snow amplitude sits
-  at that bound (the largest is 0.89 from seed 0; see ``snow_scales`` in the JSON), so the bound is not
-  what limits the design; with ``(0, 1)`` the same seed ends in another local optimum (1.410 against
-  1.361), because the start differs.
+  at that bound (from seed 0 the largest is 0.67 and two are 0; see ``snow_scales`` in the JSON), so
+  the bound is not what limits the design.  It matters through the start: on the fully lifted model
+  (before ``ClosedLoop(lift=True)``) seed 0 ended at 1.410 with ``(0, 1)`` and at 1.361 with ``(0, 3)``.
 * Scale: the primary amplitude is chosen so that the closed-loop ``y`` of the primary lines alone has the
   table's rms of ``y1`` (``max|y1| / CF(y1) = 0.499997 / 1.2878``, read from
   ``crident/data/thesis_tables.json``), the one design input read off the table, as Table 2 reads its
   input rms.  It then gives ``y2`` the table's rms too (0.3412 against 0.3412): the table's output power
   is that of the primary lines.  The crest factor does not depend on the scale, the limits do.
 * y and u are the exact periodic steady state of the sampled loop (:class:`ClosedLoop`).
+
+The model: the loop's per-line equations as equalities, ``u`` and ``y`` lifted by the loop
+(``ClosedLoop(lift=True)`` in an unlifted formulation: the reference's and the error's samples, which no
+constraint reads, are not lifted), the rms of ``u`` and ``y`` lifted by the objective
+(``CrestFactor(lift_rms=True)``: the snow amplitudes make the powers variable).  One seeded Ipopt start.
+
+Measured (seed 0, full grid): max CF(u, y) 1.3048 (thesis 1.3454, target 1.3723), CF(y1) 1.2863
+(thesis 1.2878); ``|y1|`` and ``|du|`` at their limits 0.5, ``|u|`` 0.458 (thesis 0.460); the
+reference peaks 2.90 / 3.40 (thesis 2.89 / 3.41); 269 Ipopt iterations in about 60 s on the shared
+2-core machine (``benchmarks/results_table3.md``).
 """
 
 from __future__ import annotations
