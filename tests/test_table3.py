@@ -149,3 +149,16 @@ def _primary(L):
 def test_bad_strategy_is_refused() -> None:
     with pytest.raises(InputError, match="strategy must be"):
         table3.design(quick=True, strategy="annealing")
+
+
+def test_continuation_strategy_gives_a_verified_design() -> None:
+    """The homotopy on the limits (strategies.continuation, factors 1.3, 1.1, 1): three stages, the last
+    on the model itself, feasible with every limit."""
+    d = table3.design(quick=True, strategy="continuation")
+    assert d["ok"] and d["status"] == "optimal"
+    assert [h["factor"] for h in d["result"].history] == [1.3, 1.1, 1.0]
+    assert max(d["limit_residuals"].values()) <= 1e-6
+    for s in ("u", "y"):
+        x = d[s]
+        assert np.max(np.abs(x)) <= table3.LIMIT + 1e-6
+        assert np.max(np.abs(x - np.roll(x, 1, axis=0))) <= table3.LIMIT + 1e-6

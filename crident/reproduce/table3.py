@@ -179,7 +179,7 @@ def solve(settings: Settings | None = None) -> solvers.Result:
         return solvers.solve(f, s.solver, starts=s.starts, seed=s.seed, options=s.options or None, workers=s.workers)
     best: solvers.Result | None = None
     for x0 in strategies.start_points(f, s.starts, s.seed):
-        r = strategies.continuation(f, s.solver, factors=s.continuation_factors, x0=x0, seed=s.seed,
+        r = strategies.continuation(f, factors=s.continuation_factors, solver=s.solver, x0=x0, seed=s.seed,
                                     options=s.options or None)
         if best is None or (r.feasible, -r.objective) > (best.feasible, -best.objective):
             best = r
