@@ -914,8 +914,8 @@ class CrestFactor(Block):
         For a channel whose rms is not a constant of the model (free snow amplitudes), declare it as a
         lifted variable ``<name>.rms_<signal><channel>`` with the defining equality ``rms^2 = mean(x^2)``
         (family ``rms_<signal><channel>_definition``), so that each epigraph row has three nonzeros instead
-        of one per sample (a sparse KKT system for Ipopt: the closed-loop snow design of Table 3 runs
-        about 20 times faster).  Default ``False``: the rms expression inside every row.
+        of one per sample (a sparse KKT system for Ipopt: one seeded start of an early Table 3 model took
+        34 s instead of 455 s).  Default ``False``: the rms expression inside every row.
     """
 
     signals: Sequence[str] = ("u",)
@@ -932,6 +932,8 @@ class CrestFactor(Block):
             raise InputError("CrestFactor.signals must name at least one signal")
         if self.aggregate not in ("max", "sum"):
             raise InputError(f"CrestFactor.aggregate must be 'max' or 'sum', got {self.aggregate!r}")
+        if not isinstance(self.lift_rms, bool | np.bool_):
+            raise InputError(f"CrestFactor.lift_rms must be True or False, got {self.lift_rms!r}")
         check_name(self.name, "CrestFactor.name")
         if self.channels is not None:
             if not isinstance(self.channels, dict):

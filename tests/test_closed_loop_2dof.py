@@ -209,6 +209,8 @@ def test_lifted_rms_is_the_same_model() -> None:
     assert eb.feasible(1e-10)
     vb = b.complete(x)
     np.testing.assert_allclose(vb["objective.rms_u1"], np.sqrt(np.mean(eb.signals["u"][:, 0] ** 2)), rtol=1e-12)
+    with pytest.raises(InputError, match="CrestFactor.lift_rms must be True or False"):
+        CrestFactor(("u",), lift_rms="yes")
 
 
 # ------------------------------------------------------------------------------------------ refusals
