@@ -1,7 +1,7 @@
 """``crident reproduce TABLE --out DIR``: reproduce a table of the thesis.
 
 Tables: ``table1`` (Shell fractionator: shifted PRBS, shifted and zippered multisines), ``table2``
-(Model0 open-loop designs), ``gamma-ranges`` (the gamma intervals (2.78), (2.79), (2.134), (4.119),
+(Model0 open-loop designs), ``table3`` (the Model0 closed-loop design), ``gamma-ranges`` (the gamma intervals (2.78), (2.79), (2.134), (4.119),
 (4.122)), ``fig35`` (Figures 34-36: PI controllers from 2nd-order ARX models of each Table 2 / Table 3
 signal, noise-free and at SNR -10 dB over ``--seeds`` noise seeds; ``--signals DIR`` reads the signals of an
 earlier ``reproduce table2 --out DIR`` run instead of designing them).  ``--quick`` runs a few starts (a first
@@ -25,12 +25,14 @@ from crident.commands import check_count, command_line, report_replaced
 from crident.io import RunDir, run_output
 
 TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.table2",
-          "gamma-ranges": "crident.reproduce.gamma_ranges", "fig35": "crident.reproduce.fig35"}
+          "table3": "crident.reproduce.table3", "gamma-ranges": "crident.reproduce.gamma_ranges",
+          "fig35": "crident.reproduce.fig35"}
 
 
 def register(subparsers: Any) -> None:
     """Add the ``reproduce`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
-    p = subparsers.add_parser("reproduce", help="reproduce a table of the thesis (table1, table2, gamma-ranges, fig35)",
+    p = subparsers.add_parser("reproduce",
+                              help="reproduce a table of the thesis (table1, table2, table3, gamma-ranges, fig35)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("table", choices=sorted(TABLES), help="which table")
     p.add_argument("--out", required=True, type=Path, help="output folder")
