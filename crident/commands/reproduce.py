@@ -1,11 +1,12 @@
 """``crident reproduce TABLE --out DIR``: reproduce a table of the thesis.
 
-Tables: ``table1`` (Shell fractionator: shifted PRBS, shifted and zippered multisines), ``table2``
-(Model0 open-loop designs), ``table3`` (the Model0 closed-loop design), ``gamma-ranges`` (the gamma
-intervals (2.78), (2.79), (2.134), (4.119), (4.122)), ``fig35`` (Figures 34-36: PI controllers from
-2nd-order ARX models of each Table 2 / Table 3 signal, noise-free and at SNR -10 dB over ``--seeds`` noise seeds; ``--signals DIR`` reads the signals of an
-earlier ``reproduce table2 --out DIR`` run instead of designing them).  ``--quick`` runs a few starts (a first
-look, and the mode the tests use; for fig35: no signal design and 4 seeds); the default is the full search.
+Tables: ``table1`` (Shell fractionator: shifted PRBS, shifted and zippered multisines), ``table2`` (Model0
+open-loop designs), ``table3`` (the Model0 closed-loop design), ``gamma-ranges`` (the gamma intervals (2.78),
+(2.79), (2.134), (4.119), (4.122)), ``fig35`` (Figures 34-36: PI controllers from 2nd-order ARX models of each
+Table 2 / Table 3 signal, noise-free and at SNR -10 dB over ``--seeds`` noise seeds; ``--signals DIR`` reads
+the signals of an earlier ``reproduce table2 --out DIR`` run instead of designing them). ``--quick`` runs a
+few starts (a first look, and the mode the tests use; for fig35: no signal design and 4 seeds); the default is
+the full search.
 Writes ``DIR/TABLE.json``, ``DIR/TABLE.md`` and, per case, ``DIR/TABLE/<case>/signals.csv``
 and PNG figures, all moved into ``DIR`` together with ``DIR/manifest.json`` at the end
 (:func:`crident.io.run_output`).  ``--out``, ``--seed`` and ``--starts`` are checked before any work.
