@@ -315,7 +315,15 @@ def claim(summary: dict[str, dict[str, Any]]) -> dict[str, Any]:
     few = min(std["n"], *(v["n"] for v in mods.values())) < 50
     text = "; ".join(parts) + f". The claim {'holds' if holds else 'does not hold'}"
     text += " (fewer than 50 seeds: indicative only)." if few else "."
-    return {"holds": holds, "seeds": std["n"], "text": text}
+    out: dict[str, Any] = {"holds": holds, "seeds": std["n"], "text": text}
+    t3 = summary.get("table3/noisy")
+    if t3 is not None:  # Figure 36: the closed-loop test's model performs well under noise
+        ok = t3["success_fraction"] > 0.5
+        out["figure36_holds"] = ok
+        out["figure36_text"] = (f"Figure 36 (closed-loop Table 3 signal): succeeds in {t3['success_fraction']:.0%} of "
+                                f"{t3['n']} noisy seeds; the thesis' 'good performance under noise' "
+                                f"{'holds' if ok else 'does not hold'}.")
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- run
@@ -425,6 +433,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
         "Section 8.4.4: under SNR = -10 dB the model from the standard zippered signal fails the tracking test, "
         "while the models from the modified zippered signals track without offset.", "",
         f"Measured: {verdict['text']}", "",
+        *([verdict["figure36_text"], ""] if "figure36_text" in verdict else []),
         "Signals: " + "; ".join(f"{c}: {v['signal']}" for c, v in doc["cases"].items()), "",
     ]
     if doc["notes"]:
