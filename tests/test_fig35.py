@@ -61,7 +61,10 @@ def test_files_written(run: Path) -> None:
     assert doc["definitions"]["setpoint"] == list(fig35.SETPOINT)
     md = (run / "fig35.md").read_text()
     assert "The thesis' claim" in md and "indicative only" in md  # fewer than 50 seeds
-    if "table3" not in doc["cases"]:
+    if "table3" in doc["cases"]:
+        assert (run / "fig35" / "table3.png").is_file()
+        assert "figure36_holds" in doc["claim"]
+    else:
         assert any("Table 3 case is left out" in n for n in doc["notes"])
         assert "Table 3 case is left out" in md
 
