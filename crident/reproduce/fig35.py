@@ -39,8 +39,8 @@ number is recomputed from it by :func:`summarize`) and the figures ``fig35/fig34
 
 Quick mode designs no Table 2 signal: each Table 2 case uses its formulation's layout at a seeded start point
 (no search); the Table 3 reference is ``table3.design(quick=True)`` (its reduced grid, Ns = 70, one Ipopt
-start, a few seconds); and few noise seeds; it is the mode of the tests.  ``--signals DIR`` reads the signals of an earlier
-``crident reproduce table2 --out DIR`` run instead of designing them.
+start, a few seconds); and few noise seeds; it is the mode of the tests.  ``--signals DIR`` reads the Table 2
+signals of an earlier ``crident reproduce table2 --out DIR`` run instead of designing them.
 """
 
 from __future__ import annotations
