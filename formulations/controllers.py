@@ -130,13 +130,33 @@ def steady_state_decoupler(plant: Any) -> StaticGain:
     return StaticGain(np.linalg.solve(K, np.diag(np.diag(K))), name="decoupler")
 
 
-def pi_with_decoupler(plant: Any, lam: float = 25.0, tau: float = 75.0, T: float = 15.0) -> tuple[DiscretePI,
-                                                                                                 StaticGain]:
+PI_TUNINGS = ("thesis", "pole")
+
+
+def pi_with_decoupler(plant: Any, lam: float = 25.0, tau: Any = 75.0, T: float = 15.0,
+                      tuning: str = "thesis") -> tuple[DiscretePI, StaticGain]:
     """The decentralized PI controller with steady-state decoupler of (2.132).
 
-    ``C(z) = D_ss diag(Kc_ii (z - exp(-T/tau)) / (z - 1))`` with ``Kc_ii = (1 - exp(-T/lam)) / k_ii`` and
-    ``D_ss = K^-1 diag(k_11, k_22)``, ``K = P(0)``.  The thesis uses ``lam = 25``, ``tau = 75`` and
-    ``T = 15`` for Model0 (2.46).
+    ``C(z) = D_ss diag(Kc_ii (z - exp(-T/tau)) / (z - 1))`` with ``D_ss = K^-1 diag(k_11, k_22)``,
+    ``K = P(0)``.  The thesis uses ``lam = 25``, ``tau = 75`` and ``T = 15`` for Model0 (2.46).
+
+    Parameters
+    ----------
+    plant : object with ``gain()``
+        The plant or model whose steady-state gain ``K`` designs the controller.
+    lam : float
+        Closed-loop time constant lambda (min), > 0.
+    tau : float or array_like, shape (m,)
+        Integral times (min), > 0.
+    T : float
+        Sampling time (min), > 0.
+    tuning : {"thesis", "pole"}
+        ``"thesis"`` (default): ``Kc_ii = (1 - exp(-T/lam)) / k_ii`` as (2.132) prints it.  On a decoupled
+        first-order loop ``k (1 - a)/(z - a)`` with ``a = exp(-T/tau)`` this puts the closed-loop pole at
+        ``1 - (1 - exp(-T/lam)) (1 - a)`` (0.918 for Model0: a time constant of about 176 min, not lam).
+        ``"pole"``: ``Kc_ii = (1 - exp(-T/lam)) / (k_ii (1 - exp(-T/tau_i)))``, which puts that pole at
+        ``exp(-T/lam)`` exactly when the decoupled loop is first order with time constant ``tau_i``
+        (Model0: every element has tau = 75).
 
     Returns
     -------
@@ -148,8 +168,13 @@ def pi_with_decoupler(plant: Any, lam: float = 25.0, tau: float = 75.0, T: float
     k = np.diag(K)
     if np.any(k == 0):
         raise InputError("pi_with_decoupler: a diagonal steady-state gain k_ii is zero")
+    if tuning not in PI_TUNINGS:
+        raise InputError(f"tuning must be one of {PI_TUNINGS}, got {tuning!r}")
     Kc = (1.0 - np.exp(-T / lam)) / k
-    return DiscretePI(Kc, tau, T), steady_state_decoupler(plant)
+    pi = DiscretePI(Kc, tau, T)
+    if tuning == "pole":
+        pi = DiscretePI(Kc / (1.0 - pi.a), pi.tau, pi.T)
+    return pi, steady_state_decoupler(plant)
 
 
 def _matrix(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:

@@ -207,3 +207,21 @@ def test_linear_controller_refusals() -> None:
         C.reset([1.0, 2.0, 3.0])
     with pytest.raises(TypeError):
         StaticGain(np.eye(2)) @ "pi"
+
+
+def test_pole_tuning_places_the_decoupled_loops_at_exp_minus_T_over_lambda():
+    """Model0's elements all have tau = 75, so with the decoupler the loop is diag(k (1 - a)/(z - a)): the
+    "pole" tuning gives every closed-loop pole exp(-T/lam), the printed (2.132) tuning 1 - (1 - e^{-T/lam})(1 - a)."""
+    from crident.control import closed_loop_poles
+
+    P, T, lam, tau = model0(), 15.0, 25.0, 75.0
+    a = np.exp(-T / tau)
+    fast = closed_loop_poles(P, pi_controller(P, lam, tau, T, tuning="pole"), T)
+    slow = closed_loop_poles(P, pi_controller(P, lam, tau, T), T)
+    # the PI zero cancels the plant pole a: those modes remain at a, the rest sit where the tuning puts them
+    rest_fast = np.sort_complex(fast[np.abs(fast - a) > 1e-6])
+    rest_slow = np.sort_complex(slow[np.abs(slow - a) > 1e-6])
+    np.testing.assert_allclose(rest_fast, np.exp(-T / lam), atol=1e-9)
+    np.testing.assert_allclose(rest_slow, 1 - (1 - np.exp(-T / lam)) * (1 - a), atol=1e-9)
+    with pytest.raises(InputError, match="tuning"):
+        pi_controller(P, tuning="imc")

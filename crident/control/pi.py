@@ -58,7 +58,7 @@ def _gain_matrix(plant_or_gain: Any) -> np.ndarray:
 
 
 def pi_controller(plant_or_gain: Any, lam: float = 25.0, tau: Any = 75.0, T: float = 15.0,
-                  decouple: bool = True) -> LinearController:
+                  decouple: bool = True, tuning: str = "thesis") -> LinearController:
     """The discrete decentralised PI with steady-state decoupler of (2.132), as a 1-DOF controller.
 
     ``u = D_ss diag(Kc_ii (z - exp(-T/tau_i)) / (z - 1)) (r - y)`` with ``Kc_ii = (1 - exp(-T/lam)) / k_ii``,
@@ -77,6 +77,10 @@ def pi_controller(plant_or_gain: Any, lam: float = 25.0, tau: Any = 75.0, T: flo
         Sampling time (min), > 0.
     decouple : bool
         Include the decoupler ``D_ss`` (default); ``False`` gives the plain decentralised PI.
+    tuning : {"thesis", "pole"}
+        The proportional gain as (2.132) prints it (default), or scaled by ``1 / (1 - exp(-T/tau_i))`` so that
+        a decoupled first-order loop of time constant ``tau_i`` has its pole at ``exp(-T/lam)``; see
+        :func:`crident.formulations.controllers.pi_with_decoupler`.
 
     Returns
     -------
@@ -97,7 +101,8 @@ def pi_controller(plant_or_gain: Any, lam: float = 25.0, tau: Any = 75.0, T: flo
     K = _gain_matrix(plant_or_gain)
     if tau_arr.size not in (1, K.shape[0]):
         raise InputError(f"tau must be a number or have {K.shape[0]} entries (one per loop), got {tau_arr.size}")
-    pi, dss = pi_with_decoupler(_Gain(K), lam=lam, tau=tau_arr if tau_arr.size > 1 else float(tau_arr[0]), T=T)
+    pi, dss = pi_with_decoupler(_Gain(K), lam=lam, tau=tau_arr if tau_arr.size > 1 else float(tau_arr[0]), T=T,
+                                 tuning=tuning)
     taus = ", ".join(f"{t:g}" for t in tau_arr)
     pi.name = f"pi(lam={lam:g}, tau={taus}, T={T:g})"
     return pi.as_linear_controller(dss if decouple else None)
