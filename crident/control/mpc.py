@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from crident.control.simulate import closed_loop_system
 from crident.errors import InputError, require_finite
 from crident.formulations.controllers import LinearController, _z, state_space_response
 from crident.solvers.base import OK_STATUSES
@@ -392,16 +393,13 @@ class MPC:
 
     def _closed_loop(self, plant: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(Acl, Br, Bd, Ccl)``: the loop of the plant and the unconstrained controller with the setpoint
-        ``r`` and an output disturbance ``d`` (``y = C_p x_p + d``) as inputs, ``y`` as output."""
+        ``r`` and an output disturbance ``d`` (``y = C_p x_p + d``) as inputs, ``y`` as output (the ``r`` and
+        ``d_y`` columns and the ``y`` rows of :func:`crident.control.simulate.closed_loop_system`)."""
         Ap, Bp, Cp = self._plant_ss(plant)
-        K = self.as_linear_controller()
-        p = self.p
-        Dr, Dy, Br_c, By_c = K.D[:, :p], K.D[:, p:], K.B[:, :p], K.B[:, p:]
-        Acl = np.block([[Ap + Bp @ Dy @ Cp, Bp @ K.C], [By_c @ Cp, K.A]])
-        Br = np.vstack([Bp @ Dr, Br_c])
-        Bd = np.vstack([Bp @ Dy, By_c])
-        Ccl = np.hstack([Cp, np.zeros((p, K.A.shape[0]))])
-        return Acl, Br, Bd, Ccl
+        A, B, C, _ = closed_loop_system((Ap, Bp, Cp, np.zeros((Cp.shape[0], Bp.shape[1]))),
+                                        self.as_linear_controller(), self.T)
+        p, m = self.p, self.m
+        return A, B[:, :p], B[:, p + m:2 * p + m], C[:p]
 
     def closed_loop_poles(self, plant: Any = None) -> np.ndarray:
         """Poles of the unconstrained loop with ``plant`` (default: the model itself, the nominal loop)."""
