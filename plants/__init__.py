@@ -7,7 +7,7 @@ thesis with the registry :data:`PLANTS` / :func:`get_plant`.
 """
 
 from .arx import ARXModel, arx_regressors
-from .linear import LinearPlant, Term, zoh_term_coefficients
+from .linear import DisturbedResponse, LinearPlant, Term, zoh_term_coefficients
 from .named import (
     PLANTS,
     get_plant,
@@ -22,6 +22,7 @@ from .named import (
 __all__ = [
     "PLANTS",
     "ARXModel",
+    "DisturbedResponse",
     "LinearPlant",
     "Term",
     "get_plant",

@@ -45,10 +45,21 @@ from scipy.signal import lfilter
 
 from crident.errors import InputError
 
-__all__ = ["LinearPlant", "Term", "zoh_term_coefficients"]
+__all__ = ["DisturbedResponse", "LinearPlant", "Term", "zoh_term_coefficients"]
 
 #: Relative tolerance used to decide that ``theta / T`` is an integer (so ``f = 0``).
 _DELAY_INTEGER_RTOL = 1e-12
+
+
+@dataclass(frozen=True)
+class DisturbedResponse:
+    """Result of :meth:`LinearPlant.simulate_with_disturbance`: ``y = y_u + y_d`` (all ``(N, p)``), ``d``
+    ``(N, nd)`` the seeded disturbance samples."""
+
+    y: NDArray[np.float64]
+    y_u: NDArray[np.float64]
+    y_d: NDArray[np.float64]
+    d: NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -176,7 +187,7 @@ class LinearPlant:
     disturbance : LinearPlant or None, optional
         Disturbance channel with the same ``p`` outputs and its own inputs, such that the total
         output is ``y = P u + P_d d``.  Not included in :meth:`simulate` etc.; use
-        ``plant.disturbance`` directly.
+        :meth:`simulate_with_disturbance` (seeded white ``d``) or ``plant.disturbance`` directly.
     name : str, optional
         Label used in ``repr``.
 
@@ -624,6 +635,55 @@ class LinearPlant:
             if L:
                 x_final[o:o + L] = ue[Lmax + N - L:Lmax + N, j][::-1]
         return y, x_final
+
+    def simulate_with_disturbance(
+        self, u: ArrayLike, T: float, sigma_d2: float, seed: int | None = None, *,
+        x0: ArrayLike | None = None, xd0: ArrayLike | None = None,
+    ) -> DisturbedResponse:
+        """Simulate ``y = P u + P_d d`` with a seeded white Gaussian disturbance ``d`` of variance ``sigma_d2``.
+
+        This is the disturbance channel of the Shell plants (3.79)/(3.81) (``plant.disturbance``, e.g.
+        ``1.44 e^{-27s}/(40s+1)`` and ``1.83 e^{-15s}/(20s+1)`` from the upper reflux duty): the thesis' noisy
+        experiments add ``sigma_d^2 = 2.0`` on it (Figure 46).  ``d[k]`` is drawn i.i.d. ``N(0, sigma_d2)``
+        per sample and disturbance input, and held over each sample like ``u`` (both channels use the exact
+        ZOH simulation of :meth:`simulate`).
+
+        Parameters
+        ----------
+        u : array_like, shape (N, m)
+            Plant inputs (1-D allowed when ``m == 1``).
+        T : float
+            Sampling time in minutes, ``> 0``.
+        sigma_d2 : float
+            Variance of each disturbance input (units of ``d`` squared), ``>= 0``; ``0`` gives ``d = 0``.
+        seed : int or None
+            Seed of ``numpy.random.default_rng``; the same seed gives the same ``d`` (``None``: fresh entropy).
+        x0, xd0 : array_like, optional
+            Initial states of the plant and of the disturbance channel (layouts of their :meth:`discretize`).
+
+        Returns
+        -------
+        DisturbedResponse
+            ``y`` (N, p) total output, ``y_u`` (N, p) the plant part ``P u``, ``y_d`` (N, p) the disturbance
+            part ``P_d d``, and ``d`` (N, nd) the drawn disturbance.
+
+        Raises
+        ------
+        InputError
+            The plant has no disturbance channel, ``sigma_d2`` is negative or not finite, or ``u``/``T``/the
+            states are bad (as in :meth:`simulate`).
+        """
+        if self.disturbance is None:
+            raise InputError(f"plant {self.name!r} has no disturbance channel (disturbance=None): "
+                             "simulate_with_disturbance needs one")
+        if not _is_number(sigma_d2) or not math.isfinite(float(sigma_d2)) or float(sigma_d2) < 0:
+            raise InputError(f"sigma_d2 must be a finite number >= 0 (a variance), got {sigma_d2!r}")
+        y_u, _ = self.simulate(u, T, x0)
+        N = y_u.shape[0]
+        nd = self.disturbance.shape[1]
+        d = math.sqrt(float(sigma_d2)) * np.random.default_rng(seed).standard_normal((N, nd))
+        y_d, _ = self.disturbance.simulate(d, T, xd0)
+        return DisturbedResponse(y=y_u + y_d, y_u=y_u, y_d=y_d, d=d)
 
     def periodic_steady_state(self, u: ArrayLike, T: float) -> NDArray[np.float64]:
         """Exact periodic steady-state output for a periodic input.
