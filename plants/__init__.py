@@ -2,12 +2,13 @@
 
 Main entry points: :class:`LinearPlant` (exact ZOH discretisation with fractional delays, sampled
 and DFT-bin frequency responses, simulation, periodic steady state, gain analysis, python-control
-conversion), the discrete MIMO :class:`ARXModel` that the estimators fit, and the named plants of the
-thesis with the registry :data:`PLANTS` / :func:`get_plant`.
+conversion), the discrete MIMO :class:`ARXModel` that the estimators fit, the left MFD :class:`MFD`
+(Chapter 3), and the named plants of the thesis with the registry :data:`PLANTS` / :func:`get_plant`.
 """
 
 from .arx import ARXModel, arx_regressors
 from .linear import DisturbedResponse, LinearPlant, Term, zoh_term_coefficients
+from .mfd import MFD, mfd_regressor, structural_parameters, zippered_permutation
 from .named import (
     PLANTS,
     get_plant,
@@ -24,6 +25,7 @@ __all__ = [
     "ARXModel",
     "DisturbedResponse",
     "LinearPlant",
+    "MFD",
     "Term",
     "get_plant",
     "jacobsen_skogestad",
@@ -33,5 +35,8 @@ __all__ = [
     "shell_fractionator",
     "siso_table10",
     "arx_regressors",
+    "mfd_regressor",
+    "structural_parameters",
+    "zippered_permutation",
     "zoh_term_coefficients",
 ]
