@@ -5,18 +5,23 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
+from crident.formulations import ClosedLoop, CrestFactor, Formulation, LinearSteadyState, Multisine
+from crident.formulations.controllers import pi_with_decoupler
 from crident.plants import (
     MFD,
     ARXModel,
     mfd_regressor,
+    model0,
     shell_ch3_modified,
     structural_parameters,
     zippered_permutation,
 )
 from scipy.signal import freqz, lfilter
 
+from crident.control.mpc import MPC
 from crident.errors import InputError, SolveFailed
 from crident.estimation import MFDFit, mfd_problem
+from crident.signals.layouts import zippered
 
 T = 2.0
 A_FULL = np.array([[[-0.8, 0.1], [0.05, -0.7]], [[0.1, 0.0], [-0.02, 0.06]]])  # a = 2
@@ -276,3 +281,33 @@ def test_fit_refusals() -> None:
     Grep = np.repeat(G[2:3], 12, axis=0)
     with pytest.raises(SolveFailed, match="rank"):
         MFDFit(2, 3, 1).fit(Grep, np.repeat(w[2:3], 12), T)
+
+
+def test_fitted_mfd_serves_as_plant_for_design_blocks_pi_and_mpc() -> None:
+    """Model0 sampled at T = 15 (one time constant, no delay) is exactly an MFD [a=1, b=1, d=1]: the fit from
+    its line responses reproduces it, and the fitted model replaces the plant in the design blocks, the PI
+    design and the MPC with the same results."""
+    P, Ts, Ns = model0(), 15.0, 60
+    k = np.arange(0, 12)
+    G = P.line_response(k, Ns, Ts)
+    M = MFDFit(1, 1, 1).fit(G, 2 * np.pi * k / (Ns * Ts), Ts).model_
+    np.testing.assert_allclose(M.gain(), P.gain(), rtol=1e-9)
+    np.testing.assert_allclose(M.A[0], -np.exp(-Ts / 75.0) * np.eye(2), atol=1e-9)  # the pole of 1/(75 s + 1)
+    C, D = pi_with_decoupler(M)
+    C0, D0 = pi_with_decoupler(P)
+    assert np.allclose(C.Kc, C0.Kc, rtol=1e-9) and np.allclose(D.K, D0.K, rtol=1e-9)
+    L = zippered(2, Ns, Ts, 6)
+    for make in (lambda plant: [Multisine(L, name="u"), LinearSteadyState(plant)],
+                 lambda plant: [Multisine(L, name="r"), ClosedLoop(plant, C, D)]):
+        f_model = Formulation(blocks=[*make(M), CrestFactor(("u", "y"))])
+        f_true = Formulation(blocks=[*make(P), CrestFactor(("u", "y"))])
+        x0 = f_true.initial_point(np.random.default_rng(0))
+        em, et = f_model.evaluate(x0), f_true.evaluate(x0)
+        for sig in ("u", "y"):
+            assert np.max(np.abs(em.signals[sig] - et.signals[sig])) <= 1e-8
+    kw = dict(PH=10, MH=3, Ywt=[1, 1], Uwt=[0.1, 0.1])
+    idx = np.arange(1, 8)
+    got = MPC(M, Ts, **kw).as_linear_controller().loop_responses(idx, Ns, Ts)
+    ref = MPC(P, Ts, **kw).as_linear_controller().loop_responses(idx, Ns, Ts)
+    for g, r in zip(got, ref, strict=True):
+        np.testing.assert_allclose(g, r, atol=1e-8)
