@@ -85,6 +85,12 @@ def test_diagonal_mimo_elements_match_scipy() -> None:
         for j in range(2):
             _, h = freqz([0, 0, *B3[:, i, j]], [1.0, A_DIAG[0, i, i]], worN=w * T)
             np.testing.assert_allclose(H[:, i, j], h, rtol=1e-12)
+    poles = M.poles()
+    for r in (0.9, 0.6):  # the roots of 1 + a_i q^-1; the rest are the delay line's zeros
+        assert np.min(np.abs(poles - r)) < 1e-12
+    u = np.random.default_rng(4).standard_normal((16, 2))
+    y = M.simulate(np.tile(u, (40, 1)))  # poles <= 0.9: 39 cycles of 16 samples leave ~1e-28 of transient
+    np.testing.assert_allclose(M.periodic_steady_state(u), y[-16:], atol=1e-10)
 
 
 def test_state_space_gain_lines_and_arx_agree() -> None:
