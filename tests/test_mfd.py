@@ -317,3 +317,44 @@ def test_fitted_mfd_serves_as_plant_for_design_blocks_pi_and_mpc() -> None:
     ref = MPC(P, Ts, **kw).as_linear_controller().loop_responses(idx, Ns, Ts)
     for g, r in zip(got, ref, strict=True):
         np.testing.assert_allclose(g, r, atol=1e-8)
+
+
+# ---------------------------------------------------------------------------------------------- Sanathanan-Koerner
+def test_sanathanan_koerner_exact_case_converges_to_the_true_model() -> None:
+    from crident.estimation import sanathanan_koerner
+
+    M = MFD(A_DIAG, B3, 2, T, a_structure="diagonal")
+    _, w = _lines(30)
+    ex = _zipper(30)
+    G = M.frequency_response(w)
+    G[~np.broadcast_to(ex[:, None, :], G.shape)] = np.nan
+    sk = sanathanan_koerner(G, w, T, 1, 3, 2, excited=ex, tol=1e-10)
+    assert sk.status == "converged" and sk.iterations <= 4
+    np.testing.assert_allclose(sk.fit.theta_, M.theta, rtol=0, atol=1e-8)
+    assert sk.history[-1]["output_error"] < 1e-9
+
+
+def test_sanathanan_koerner_lowers_the_output_error_on_the_shell_plant() -> None:
+    """(3.81) is not an order-1 MFD: the equation-error fit (the first SK step) over-weights high frequencies
+    by |A|; the SK iterates are judged by the output error ``G - A^-1 B`` recomputed from the model here."""
+    from crident.estimation import sanathanan_koerner
+
+    P = shell_ch3_modified()
+    Tp, Ns = 4.0, 698
+    k = np.arange(1, 21)
+    w = 2 * np.pi * k / (Ns * Tp)
+    G = P.line_response(k, Ns, Tp)
+    ex = _zipper(20)
+    sk = sanathanan_koerner(G, w, Tp, 1, 1, 12, excited=ex, max_iter=30, tol=1e-9)
+    mask = np.broadcast_to(ex[:, None, :], G.shape)
+
+    def oe(model) -> float:
+        return float(np.sqrt(np.sum(np.abs((G - model.frequency_response(w))[mask]) ** 2)))
+
+    first = MFDFit(1, 1, 12, a_structure="diagonal").fit(G, w, Tp, excited=ex)
+    assert sk.history[0]["output_error"] == pytest.approx(oe(first.model_), rel=1e-9)
+    assert oe(sk.fit.model_) == pytest.approx(min(h["output_error"] for h in sk.history), rel=1e-9)
+    assert oe(sk.fit.model_) < 0.9 * oe(first.model_)
+    assert sk.status in ("converged", "max_iter") and sk.iterations == len(sk.history)
+    with pytest.raises(InputError, match="max_iter"):
+        sanathanan_koerner(G, w, Tp, 1, 1, 12, excited=ex, max_iter=0)

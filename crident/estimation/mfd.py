@@ -18,7 +18,8 @@ With a full ``A`` every output shares the regressor rows ``Phi(w_i)[:, j]^T`` (o
 per output, ``Theta = theta^T``); with a diagonal ``A`` the outputs have their own ``A`` entries and the rows
 are block-diagonal over outputs (one column).
 
-Not here yet: the Sanathanan-Koerner iteration (dividing by the previous ``A``), Gauss-Newton (3.31)-(3.33)
+The Sanathanan-Koerner iteration for a diagonal ``A`` is :func:`sanathanan_koerner`.  Not here yet: SK for a full
+``A``, Gauss-Newton (3.31)-(3.33)
 and the matrix pre-/post-weights of the Kronecker form (3.63)-(3.68); ``weights`` are elementwise factors on
 the equation error.
 """
@@ -36,7 +37,7 @@ from crident.formulations import Formulation, LeastSquares
 from crident.plants.mfd import A_STRUCTURES, MFD, mfd_regressor
 from crident.solvers import SolveWarning, solve
 
-__all__ = ["MFDFit", "MFDProblem", "mfd_problem"]
+__all__ = ["MFDFit", "MFDProblem", "SKResult", "mfd_problem", "sanathanan_koerner"]
 
 
 @dataclass(frozen=True)
@@ -274,3 +275,95 @@ class MFDFit:
         self.result_ = res
         self.problem_ = prob
         return self
+
+
+@dataclass(frozen=True)
+class SKResult:
+    """The outcome of :func:`sanathanan_koerner`.
+
+    Attributes
+    ----------
+    fit : MFDFit
+        The fit of lowest weighted output error over the iterations (its ``model_``, ``theta_``).
+    status : str
+        ``"converged"`` (relative change of ``theta`` at most ``tol``) or ``"max_iter"``.
+    iterations : int
+        Number of least-squares solves.
+    history : list of dict
+        Per solve: ``iteration``, ``output_error`` (weighted 2-norm of ``G - A^-1 B`` over the excited
+        pairs), ``equation_error`` (weighted 2-norm of ``A G - B``), ``change`` (relative change of ``theta``).
+    """
+
+    fit: MFDFit
+    status: str
+    iterations: int
+    history: list[dict[str, float]]
+
+
+def _output_error(model: MFD, G: np.ndarray, w: np.ndarray, W: np.ndarray, ex: np.ndarray) -> float:
+    mask = np.broadcast_to(ex[:, None, :], G.shape)
+    E = np.where(mask, np.nan_to_num(G) - model.frequency_response(w), 0.0)
+    return float(np.sqrt(np.sum((W * np.abs(E)) ** 2)))
+
+
+def sanathanan_koerner(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, weights: Any = None,
+                       excited: Any = None, solver: str = "lstsq", max_iter: int = 20, tol: float = 1e-8) -> SKResult:
+    """The Sanathanan-Koerner iteration for a left MFD with a diagonal ``A``.
+
+    Each step solves the weighted equation-error problem of :func:`mfd_problem` with the weights divided by
+    the previous denominator, ``W / |a_ii^{(k-1)}(e^{-j w T})|`` on output ``i``, so that at a fixed point
+    the equation error ``A G - B`` weighted by ``A^{-1}`` is the output error ``G - A^{-1} B``.  The first
+    step is the plain equation-error fit.  With a diagonal ``A`` the division is an elementwise weight;
+    a full ``A`` needs the matrix pre-weight of the Kronecker form (3.63)-(3.68), which is not written
+    yet (see the module notes), so only ``a_structure = "diagonal"`` is offered.
+
+    Parameters
+    ----------
+    G, w, T, a, b, d, weights, excited
+        As :func:`mfd_problem`.
+    solver : str
+        Backend of every solve (``lstsq``, ``clarabel``, ``cvxpy``).
+    max_iter : int
+        At most this many solves (>= 1).
+    tol : float
+        Stop when ``||theta_k - theta_{k-1}|| <= tol ||theta_k||``.
+
+    Returns
+    -------
+    SKResult
+        The best fit by weighted output error, the status and the history.
+    """
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise InputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    tol = require_finite("tol", tol)
+    if tol < 0:
+        raise InputError(f"tol must be >= 0, got {tol!r}")
+    T = require_finite("T", T, positive=True)
+    Gv, wv, W, ex = _check_inputs(G, w, weights, excited)
+    zinv = np.exp(-1j * wv * T)
+    history: list[dict[str, float]] = []
+    best: tuple[float, MFDFit] | None = None
+    Wk, prev, status = W, None, "max_iter"
+    for k in range(int(max_iter)):
+        f = MFDFit(a, b, d, a_structure="diagonal", solver=solver).fit(G, wv, T, weights=Wk, excited=ex)
+        theta = f.theta_
+        change = float("inf") if prev is None else float(np.linalg.norm(theta - prev) /
+                                                          max(np.linalg.norm(theta), 1e-300))
+        oe = _output_error(f.model_, Gv, wv, W, ex)
+        ee = float(np.sqrt(np.sum((W * np.abs(f.equation_error_)) ** 2)))
+        history.append({"iteration": k, "output_error": oe, "equation_error": ee, "change": change})
+        if best is None or oe < best[0]:
+            best = (oe, f)
+        if change <= tol:
+            status = "converged"
+            break
+        A = f.model_.A  # (a, p, p), diagonal
+        den = np.ones((wv.size, Gv.shape[1]), dtype=complex)
+        for j in range(A.shape[0]):
+            den += np.diagonal(A[j])[None, :] * zinv[:, None] ** (j + 1)
+        if np.any(np.abs(den) < 1e-12):
+            raise SolveFailed(f"Sanathanan-Koerner step {k}: the denominator vanishes on a line; no reweighting")
+        Wk = W / np.abs(den)[:, :, None]
+        prev = theta
+    assert best is not None
+    return SKResult(best[1], status, len(history), history)
