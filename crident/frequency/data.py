@@ -1,0 +1,97 @@
+"""Checks and cycle splitting of periodic input/output records (shared by the estimators)."""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from crident.errors import InputError
+
+
+def _as_2d(name: str, x: Any) -> NDArray[np.float64]:
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric array of shape (N, channels), got {type(x).__name__}") from exc
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[1] < 1:
+        raise InputError(f"{name} must have shape (N, channels), got {a.shape}")
+    bad = ~np.isfinite(a)
+    if np.any(bad):
+        k, c = np.argwhere(bad)[0]
+        raise InputError(f"{name} must hold finite samples: sample {int(k)} of channel {int(c) + 1} is {a[k, c]!r} "
+                         f"({int(bad.sum())} non-finite samples in all)")
+    return a
+
+
+def check_period(Ns: Any) -> int:
+    """``Ns`` (the period, samples) as an int ``>= 2`` or an :class:`InputError` naming ``period``."""
+    if not (isinstance(Ns, numbers.Integral) and not isinstance(Ns, bool)) or Ns < 2:
+        raise InputError(f"period must be an integer number of samples >= 2, got {Ns!r}")
+    return int(Ns)
+
+
+def check_record(u: Any, y: Any, Ns: int, name: str = "record") -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Check one periodic record and return ``(u, y)`` as float arrays of shapes (N, m), (N, p).
+
+    Refused with an :class:`~crident.errors.InputError`: non-finite samples, ``u`` and ``y`` of different
+    lengths, a record shorter than one period, and a length that is not a whole number of periods.
+    """
+    Ns = check_period(Ns)
+    u = _as_2d(f"{name}: u", u)
+    y = _as_2d(f"{name}: y", y)
+    if u.shape[0] != y.shape[0]:
+        raise InputError(f"{name}: u and y must have the same number of samples, got {u.shape[0]} and {y.shape[0]}")
+    N = u.shape[0]
+    if N < Ns:
+        raise InputError(f"{name}: the record ({N} samples) is shorter than one period (period = {Ns} samples)")
+    if N % Ns:
+        raise InputError(f"{name}: the record length {N} is not a whole number of periods of {Ns} samples "
+                         f"({N / Ns:.4g} periods)")
+    return u, y
+
+
+def as_records(u: Any, y: Any) -> list[tuple[Any, Any]]:
+    """``[(u, y)]`` for one record or the pairs of two equal-length lists of records (experiments)."""
+    if isinstance(u, (list, tuple)) and u and all(np.ndim(x) == 2 for x in u):
+        if not isinstance(y, (list, tuple)):
+            raise InputError("y must be a list of records when u is a list of 2-D records")
+        if len(u) != len(y):
+            raise InputError(f"u and y must list the same number of records, got {len(u)} and {len(y)}")
+        return list(zip(u, y, strict=True))
+    return [(u, y)]
+
+
+def cycle_spectra(records: Sequence[tuple[Any, Any]], Ns: int, skip_cycles: int
+                  ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """Per-cycle one-sided DFTs of every kept cycle of every record.
+
+    Returns
+    -------
+    U : ndarray of complex, shape (K, Ns//2 + 1, m)
+    Y : ndarray of complex, shape (K, Ns//2 + 1, p)
+        ``numpy.fft.rfft`` of each kept cycle (``K`` kept cycles over all records).
+    """
+    if not (isinstance(skip_cycles, numbers.Integral) and not isinstance(skip_cycles, bool)) or skip_cycles < 0:
+        raise InputError(f"skip_cycles must be an integer >= 0, got {skip_cycles!r}")
+    Us, Ys = [], []
+    shape = None
+    for r, (u, y) in enumerate(records):
+        u, y = check_record(u, y, Ns, name=f"record {r + 1}" if len(records) > 1 else "record")
+        if shape is None:
+            shape = (u.shape[1], y.shape[1])
+        elif (u.shape[1], y.shape[1]) != shape:
+            raise InputError(f"record {r + 1} has {u.shape[1]} inputs and {y.shape[1]} outputs, record 1 has "
+                             f"{shape[0]} and {shape[1]}: every record must have the same channels")
+        C = u.shape[0] // Ns
+        if C <= skip_cycles:
+            raise InputError(f"skip_cycles = {skip_cycles} leaves no cycle of record {r + 1} ({C} cycles of "
+                             f"{Ns} samples): it must be below the number of cycles")
+        Us.append(np.fft.rfft(u.reshape(C, Ns, -1)[skip_cycles:], axis=1))
+        Ys.append(np.fft.rfft(y.reshape(C, Ns, -1)[skip_cycles:], axis=1))
+    return np.concatenate(Us), np.concatenate(Ys)

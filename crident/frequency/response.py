@@ -1,0 +1,193 @@
+"""The frequency-response object of :mod:`crident.frequency`: a complex array over DFT lines.
+
+A :class:`FrequencyResponse` holds ``G[l, i, j]``, the response from input ``j`` to output ``i`` on line
+``l`` (DFT bin ``indices[l]`` of a period of ``Ns`` samples at ``T`` minutes, frequency
+``w_l = 2 pi indices[l] / (Ns T)`` rad/min), with a boolean mask of which elements the data define and,
+where the data give one, the noise variance of each element.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from crident.errors import InputError
+
+
+@dataclass(frozen=True)
+class FrequencyResponse:
+    """A multivariable frequency response on DFT lines.
+
+    Parameters
+    ----------
+    response : ndarray of complex, shape (lines, p, m)
+        ``G[l, i, j]`` from input ``j`` to output ``i`` on line ``l``; ``nan`` where not defined.
+    indices : ndarray of int, shape (lines,)
+        DFT bin of every line (``1 <= index < Ns/2`` for the estimators of this package).
+    Ns : int
+        Samples per period.
+    T : float
+        Sampling time, minutes.
+    defined : ndarray of bool, shape (lines, p, m)
+        Which elements the data define.
+    noise_variance : ndarray of float, shape (lines, p, m), optional
+        Variance of each estimated element (``nan`` where the data give none), or ``None``.
+    method : str
+        The estimator that produced it (``"etfe"``, ``"spa"``, ``"arx"``, ...).
+    """
+
+    response: NDArray[np.complex128]
+    indices: NDArray[np.int64]
+    Ns: int
+    T: float
+    defined: NDArray[np.bool_]
+    noise_variance: NDArray[np.float64] | None = None
+    method: str = "etfe"
+
+    def __post_init__(self) -> None:
+        G = np.asarray(self.response, dtype=complex)
+        if G.ndim != 3:
+            raise InputError(f"response must have shape (lines, p, m), got {G.shape}")
+        idx = np.asarray(self.indices, dtype=np.int64)
+        if idx.shape != (G.shape[0],):
+            raise InputError(f"indices must have shape (lines={G.shape[0]},), got {idx.shape}")
+        d = np.asarray(self.defined, dtype=bool)
+        if d.shape != G.shape:
+            raise InputError(f"defined must have the shape of response {G.shape}, got {d.shape}")
+        G = np.where(d, G, np.nan + 0j)
+        object.__setattr__(self, "response", G)
+        object.__setattr__(self, "indices", idx)
+        object.__setattr__(self, "defined", d)
+        if self.noise_variance is not None:
+            v = np.asarray(self.noise_variance, dtype=float)
+            if v.shape != G.shape:
+                raise InputError(f"noise_variance must have the shape of response {G.shape}, got {v.shape}")
+            object.__setattr__(self, "noise_variance", np.where(d, v, np.nan))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(lines, p, m)``."""
+        return self.response.shape  # type: ignore[return-value]
+
+    @property
+    def frequencies(self) -> NDArray[np.float64]:
+        """Frequency of every line, rad/min, shape ``(lines,)``."""
+        return 2.0 * np.pi * self.indices / (self.Ns * self.T)
+
+    def relative_error(self, truth: NDArray[np.complex128]) -> float:
+        """Largest ``|G - G_true| / |G_true|`` over the defined elements (``truth`` of shape (lines, p, m);
+        an element with ``G_true = 0`` counts its absolute error)."""
+        truth = np.asarray(truth, dtype=complex)
+        if truth.shape != self.shape:
+            raise InputError(f"truth must have shape {self.shape}, got {truth.shape}")
+        err = np.abs(self.response - truth)
+        scale = np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
+        return float(np.max((err / scale)[self.defined], initial=0.0))
+
+    def singular_values(self) -> NDArray[np.float64]:
+        """Singular values of ``G`` on every line, shape ``(lines, min(p, m))``; ``nan`` on lines where
+        some element is undefined."""
+        full = self.defined.all(axis=(1, 2))
+        k = min(self.shape[1:])
+        sv = np.full((self.shape[0], k), np.nan)
+        if np.any(full):
+            sv[full] = np.linalg.svd(self.response[full], compute_uv=False)
+        return sv
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict: ``frequencies`` (rad/min), ``indices``, ``Ns``, ``T``, ``method``, ``shape``,
+        ``response: {real, imag}`` and ``defined`` as nested lists of shape (lines, p, m), with ``None``
+        (JSON null) where an element is not defined, and ``noise_variance`` likewise (or ``None``)."""
+
+        def nulls(a: NDArray[Any]) -> list[Any]:
+            out = np.asarray(a, dtype=object)
+            out[~self.defined | ~np.isfinite(np.asarray(a, dtype=float))] = None
+            return out.tolist()
+
+        return {
+            "method": self.method,
+            "Ns": int(self.Ns),
+            "T": float(self.T),
+            "shape": list(self.shape),
+            "indices": self.indices.tolist(),
+            "frequencies": self.frequencies.tolist(),
+            "response": {"real": nulls(self.response.real), "imag": nulls(self.response.imag)},
+            "defined": self.defined.tolist(),
+            "noise_variance": None if self.noise_variance is None else nulls(self.noise_variance),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> FrequencyResponse:
+        """Inverse of :meth:`to_dict`."""
+        def arr(x: Any) -> NDArray[np.float64]:
+            return np.array(np.where(np.equal(np.array(x, dtype=object), None), np.nan, x), dtype=float)
+
+        G = arr(d["response"]["real"]) + 1j * arr(d["response"]["imag"])
+        nv = None if d.get("noise_variance") is None else arr(d["noise_variance"])
+        return cls(G, np.asarray(d["indices"], dtype=np.int64), int(d["Ns"]), float(d["T"]),
+                   np.asarray(d["defined"], dtype=bool), nv, d.get("method", "etfe"))
+
+    # ------------------------------------------------------------------ plots
+    def _figure(self, kind: str, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        w = self.frequencies
+        L, p, m = self.shape
+        if kind == "singular":
+            fig, ax = plt.subplots(figsize=(6, 4))
+            sv = self.singular_values()
+            for r in range(sv.shape[1]):
+                ax.loglog(w, sv[:, r], "o", ms=3, label=f"sigma_{r + 1}")
+            if truth is not None:
+                st = np.linalg.svd(np.asarray(truth), compute_uv=False)
+                for r in range(st.shape[1]):
+                    ax.loglog(w, st[:, r], "-", lw=1, color="0.4")
+            ax.set_xlabel("frequency (rad/min)")
+            ax.set_ylabel("singular value")
+            ax.legend(fontsize=7)
+            ax.set_title(f"{self.method}: singular values")
+        else:
+            fig, axes = plt.subplots(p, m, figsize=(3.2 * m, 2.6 * p), squeeze=False)
+            for i in range(p):
+                for j in range(m):
+                    ax = axes[i, j]
+                    g = self.response[:, i, j]
+                    ok = self.defined[:, i, j]
+                    if kind == "magnitude":
+                        ax.loglog(w[ok], np.abs(g[ok]), "o", ms=3)
+                        if truth is not None:
+                            ax.loglog(w, np.abs(truth[:, i, j]), "-", lw=1, color="0.4")
+                        ax.set_ylabel("|G|")
+                    else:
+                        ax.semilogx(w[ok], np.degrees(np.angle(g[ok])), "o", ms=3)
+                        if truth is not None:
+                            ax.semilogx(w, np.degrees(np.angle(truth[:, i, j])), "-", lw=1, color="0.4")
+                        ax.set_ylabel("phase (deg)")
+                    ax.set_title(f"G{i + 1}{j + 1}", fontsize=9)
+                    ax.set_xlabel("rad/min", fontsize=8)
+            fig.suptitle(f"{self.method}: {kind}")
+        fig.tight_layout()
+        path = Path(path)
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        return path
+
+    def plot_magnitude(self, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
+        """Magnitude of every element over frequency (log-log), PNG at ``path``; ``truth`` (lines, p, m)
+        is drawn as a line when given."""
+        return self._figure("magnitude", path, truth)
+
+    def plot_phase(self, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
+        """Phase (degrees) of every element over frequency, PNG at ``path``."""
+        return self._figure("phase", path, truth)
+
+    def plot_singular_values(self, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
+        """Singular values over frequency on the lines where the whole matrix is defined, PNG at ``path``."""
+        return self._figure("singular", path, truth)
