@@ -1,0 +1,154 @@
+"""``crident estimate frf DATA.csv --period N --method etfe --out DIR``: frequency responses from data.
+
+``DATA.csv`` has a header naming the columns ``u1..um,y1..yp`` (inputs first, then outputs), optionally
+preceded by a ``t_min`` (time, minutes) or ``k`` (sample) column, and one row per sample.  The record must
+be a whole number of periods of ``--period`` samples.  ``--skip-cycles`` (default 1) cycles of transient
+are dropped.  The sampling time is ``--T`` (minutes), else the step of the ``t_min`` column, else 1.
+
+Outputs, written together (:func:`crident.io.run_output`): ``DIR/frf.json``
+(:meth:`crident.frequency.FrequencyResponse.to_dict`: ``frequencies`` in rad/min, ``response`` with ``real``
+and ``imag`` of shape (lines, p, m), null where an element is not defined), and the plots
+``DIR/frf_magnitude.png``, ``DIR/frf_phase.png``, ``DIR/frf_singular_values.png``.
+
+Refused (exit code 2, :class:`~crident.errors.InputError`): an unreadable file, a header that is not
+``[t_min|k,]u1..um,y1..yp``, a row whose column count does not match the header, declared ``--inputs`` /
+``--outputs`` that do not match the columns, non-finite samples, a record shorter than one period or not a
+whole number of periods, and a requested ``--lines`` bin on which no input has power.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crident.commands import command_line, report_replaced
+from crident.errors import InputError
+from crident.io import run_output, write_json
+
+METHODS = ("etfe",)
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``estimate`` parser (subcommand ``frf``) to the ``crident`` subcommands.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        The object returned by ``ArgumentParser.add_subparsers``.
+    """
+    p = subparsers.add_parser("estimate", help="estimate models from data (frequency responses: thesis Ch. 3)",
+                              description="Estimation from input/output data.")
+    sub = p.add_subparsers(dest="what", metavar="WHAT")
+    f = sub.add_parser("frf", help="frequency response from multi-cycle periodic data",
+                       description="Frequency response (ETFE (3.2)) from periodic data u1..um, y1..yp.")
+    f.add_argument("data", help="CSV file with columns [t_min|k,]u1..um,y1..yp")
+    f.add_argument("--period", type=int, required=True, help="period of the input, samples")
+    f.add_argument("--method", choices=METHODS, default="etfe", help="estimator (default etfe)")
+    f.add_argument("--skip-cycles", type=int, default=1, dest="skip_cycles",
+                   help="cycles of transient dropped at the start (default 1)")
+    f.add_argument("--T", type=float, default=None, dest="T",
+                   help="sampling time, minutes (default: the t_min step, else 1)")
+    f.add_argument("--lines", default=None, help="comma-separated DFT bins to estimate (default: every excited bin)")
+    f.add_argument("--inputs", type=int, default=None, help="declared number of inputs m (checked against the columns)")
+    f.add_argument("--outputs", type=int, default=None,
+                   help="declared number of outputs p (checked against the columns)")
+    f.add_argument("--out", required=True, help="output folder")
+    f.set_defaults(func=run)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def read_data(path: str | Path) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """Read ``[t_min|k,]u1..um,y1..yp`` from a CSV file.
+
+    Returns
+    -------
+    t : ndarray, shape (N,), or None
+        The leading ``t_min`` column (minutes), ``None`` without it (a ``k`` column is dropped).
+    u : ndarray, shape (N, m)
+    y : ndarray, shape (N, p)
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"DATA: cannot read {path}: {exc}") from exc
+    rows = [ln for ln in text.splitlines() if ln.strip()]
+    if not rows:
+        raise InputError(f"DATA: {path} is empty")
+    header = [h.strip() for h in rows[0].split(",")]
+    lead = header[0] if header and header[0] in ("t_min", "k") else None
+    names = header[1:] if lead else header
+    m = 0
+    while m < len(names) and names[m] == f"u{m + 1}":
+        m += 1
+    p = 0
+    while m + p < len(names) and names[m + p] == f"y{p + 1}":
+        p += 1
+    if m == 0 or p == 0 or m + p != len(names):
+        raise InputError(f"DATA: the header of {path} must be [t_min|k,]u1..um,y1..yp with m, p >= 1, got "
+                         f"{','.join(header)[:120]!r}")
+    data = np.empty((len(rows) - 1, len(header)))
+    for r, ln in enumerate(rows[1:], start=2):
+        cells = ln.split(",")
+        if len(cells) != len(header):
+            raise InputError(f"DATA: line {r} of {path} has {len(cells)} columns, the header has {len(header)}")
+        try:
+            data[r - 2] = [float(c) for c in cells]
+        except ValueError as exc:
+            raise InputError(f"DATA: line {r} of {path} holds a value that is not a number: {exc}") from exc
+    t = data[:, 0] if lead == "t_min" else None
+    body = data[:, 1:] if lead else data
+    return t, body[:, :m], body[:, m:]
+
+
+def _lines(text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        return [int(x) for x in re.split(r"[,\s]+", text.strip()) if x]
+    except ValueError as exc:
+        raise InputError(f"--lines must be comma-separated integer DFT bins, got {text!r}") from exc
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``crident estimate frf``; returns the exit code (0 on success).
+
+    ``--out`` is checked first, then the data; the files are written together.
+    """
+    from crident.frequency import etfe
+
+    rd = run_output(args.out, command_line(args))
+    t, u, y = read_data(args.data)
+    for opt, declared, have in (("--inputs", args.inputs, u.shape[1]), ("--outputs", args.outputs, y.shape[1])):
+        if declared is not None and declared != have:
+            raise InputError(f"{opt}: {declared} declared, but the columns of {args.data} hold {have}")
+    T = args.T
+    if T is None:
+        T = float(t[1] - t[0]) if t is not None and t.size > 1 else 1.0
+    if not (np.isfinite(T) and T > 0):
+        raise InputError(f"--T must be a finite sampling time > 0 (minutes), got {T!r}")
+    try:
+        frf = etfe(u, y, args.period, T, skip_cycles=args.skip_cycles, lines=_lines(args.lines))
+    except InputError as exc:
+        msg = str(exc)
+        for name, opt in (("period", "--period"), ("skip_cycles", "--skip-cycles"), ("lines", "--lines")):
+            if msg.startswith(name + ":"):
+                raise InputError(f"{opt}:{msg[len(name) + 1:]}") from exc
+            if msg.startswith(name + " "):
+                raise InputError(f"{opt}: {msg}") from exc
+        raise InputError(f"DATA: {msg}") from exc
+    with rd:
+        doc = {**frf.to_dict(), "data": str(args.data), "skip_cycles": int(args.skip_cycles),
+               "inputs": int(u.shape[1]), "outputs": int(y.shape[1]), "samples": int(u.shape[0])}
+        write_json(rd / "frf.json", doc)
+        frf.plot_magnitude(rd / "frf_magnitude.png")
+        frf.plot_phase(rd / "frf_phase.png")
+        frf.plot_singular_values(rd / "frf_singular_values.png")
+    L, p, m = frf.shape
+    print(f"wrote {rd.out / 'frf.json'} ({frf.method}: {L} lines, {p}x{m}, {int(frf.defined.sum())} defined elements)")
+    report_replaced(rd)
+    return 0

@@ -1,0 +1,125 @@
+"""``crident estimate frf DATA.csv --period N --method etfe --out DIR`` end to end, through crident.cli.main."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from crident.plants.named import shell_fractionator
+
+from crident.cli import main
+from crident.frequency import FrequencyResponse
+from crident.io import write_table_csv
+from crident.signals import layouts
+
+T = 4.0
+NS = 120
+
+
+def _data(tmp_path: Path, cycles: int = 4, lead: str | None = "t_min", name: str = "data.csv",
+          mutate=None) -> Path:
+    plant = shell_fractionator()
+    lay = layouts.zippered(2, NS, T, ns=6)
+    u = np.tile(lay.synthesize(phases=np.random.default_rng(0).uniform(0, 2 * np.pi, lay.n_lines)), (cycles, 1))
+    y, _ = plant.simulate(u, T)
+    cols = [u[:, 0], u[:, 1], y[:, 0], y[:, 1]]
+    header = ["u1", "u2", "y1", "y2"]
+    if lead == "t_min":
+        cols.insert(0, T * np.arange(u.shape[0]))
+        header.insert(0, "t_min")
+    elif lead == "k":
+        cols.insert(0, np.arange(u.shape[0]).astype(float))
+        header.insert(0, "k")
+    data = np.column_stack(cols)
+    if mutate is not None:
+        header, data = mutate(header, data)
+    path = tmp_path / name
+    write_table_csv(path, header, data.tolist())
+    return path
+
+
+@pytest.mark.parametrize("lead", ["t_min", "k", None])
+def test_etfe_command_writes_frf_json_and_plots(tmp_path: Path, lead: str | None) -> None:
+    data = _data(tmp_path, cycles=6, lead=lead)
+    out = tmp_path / "out"
+    args = ["estimate", "frf", str(data), "--period", str(NS), "--method", "etfe", "--skip-cycles", "3",
+            "--out", str(out)]
+    if lead != "t_min":
+        args += ["--T", str(T)]
+    assert main(args) == 0
+    d = json.loads((out / "frf.json").read_text())
+    f = FrequencyResponse.from_dict(d)
+    assert f.T == T and f.Ns == NS
+    re = np.array(d["response"]["real"], dtype=object)
+    assert re.shape == (12, 2, 2)
+    assert np.array_equal(np.equal(re, None), ~f.defined)
+    np.testing.assert_allclose(d["frequencies"], 2 * np.pi * np.array(d["indices"]) / (NS * T))
+    truth = shell_fractionator().line_response(f.indices, NS, T)
+    assert f.relative_error(truth) < 1e-10
+    for png in ("frf_magnitude.png", "frf_phase.png", "frf_singular_values.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG"
+    assert json.loads((out / "manifest.json").read_text())["complete"] is True
+
+
+def _refused(capsys, args: list[str], pattern: str) -> None:
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert pattern in err, err
+
+
+def _args(data: Path, tmp_path: Path, *extra: str) -> list[str]:
+    return ["estimate", "frf", str(data), "--period", str(NS), "--out", str(tmp_path / "out"), *extra]
+
+
+def test_refuses_record_shorter_than_a_period(tmp_path, capsys):
+    data = _data(tmp_path, mutate=lambda h, d: (h, d[: NS - 5]))
+    _refused(capsys, _args(data, tmp_path), "shorter than one period")
+    assert not (tmp_path / "out").exists()
+
+
+def test_refuses_length_not_whole_periods(tmp_path, capsys):
+    data = _data(tmp_path, mutate=lambda h, d: (h, d[:-3]))
+    _refused(capsys, _args(data, tmp_path), "not a whole number of periods")
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_refuses_non_finite_samples(tmp_path, capsys, bad):
+    def mutate(h, d):
+        d = d.copy()
+        d[10, 3] = bad
+        return h, d
+
+    _refused(capsys, _args(_data(tmp_path, mutate=mutate), tmp_path), "must hold finite samples: sample 10")
+
+
+def test_refuses_row_with_wrong_column_count(tmp_path, capsys):
+    data = _data(tmp_path)
+    lines = data.read_text().splitlines()
+    lines[7] = lines[7] + ",1.0"
+    data.write_text("\n".join(lines) + "\n")
+    _refused(capsys, _args(data, tmp_path), "line 8")
+
+
+def test_refuses_declared_channels_not_matching_columns(tmp_path, capsys):
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--inputs", "3"), "--inputs: 3 declared")
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--outputs", "1"), "--outputs: 1 declared")
+
+
+def test_refuses_header_that_is_not_u_then_y(tmp_path, capsys):
+    data = _data(tmp_path, mutate=lambda h, d: (["t_min", "u1", "y1", "u2", "y2"], d))
+    _refused(capsys, _args(data, tmp_path), "u1..um,y1..yp")
+
+
+def test_refuses_requested_line_without_power(tmp_path, capsys):
+    data = _data(tmp_path)
+    # zippered ns = 6 on 2 inputs excites bins 1..12; bin 30 carries no power
+    _refused(capsys, _args(data, tmp_path, "--lines", "1,2,30"), "--lines: no input has power on requested line")
+
+
+def test_refuses_bad_period(tmp_path, capsys):
+    data = _data(tmp_path)
+    args = _args(data, tmp_path)
+    args[args.index("--period") + 1] = "1"
+    _refused(capsys, args, "--period: period must be an integer")
