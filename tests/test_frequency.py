@@ -10,6 +10,9 @@ from crident.plants.named import model0, shell_fractionator
 
 from crident.errors import InputError
 from crident.frequency import FrequencyResponse, etfe
+from crident.frequency import spectral as spa_mod
+from crident.frequency.arx import arx_response
+from crident.frequency.spectral import spa
 from crident.signals import layouts
 
 T = 4.0
@@ -163,3 +166,73 @@ def test_refuses_skip_cycles_that_leave_nothing():
     _, u, y = _good()
     with pytest.raises(InputError, match="skip_cycles = 3 leaves no cycle"):
         etfe(u, y, NS, T, skip_cycles=3)
+
+
+# ---------------------------------------------------------------------- spectral analysis (3.3), ARX (3.4)
+def _white(plant, N, noise, seed):
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal((N, 2))
+    y, _ = plant.simulate(u, T)
+    return u, y + noise * rng.standard_normal(y.shape)
+
+
+def _rms_error(f, truth):
+    return float(np.sqrt(np.mean(np.abs(f.response - truth) ** 2) / np.mean(np.abs(truth) ** 2)))
+
+
+def test_hamming_window_and_covariances_against_direct_sums():
+    W = spa_mod.hamming_lag_window(4)
+    np.testing.assert_allclose(W, 0.54 + 0.46 * np.cos(np.pi * np.arange(-4, 5) / 4), rtol=0, atol=1e-15)
+    assert W[4] == 1.0 and abs(W[0] - 0.08) < 1e-15
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((50, 2)), rng.standard_normal((50, 3))
+    R = spa_mod.covariances(a, b, 5)
+    for t in range(-5, 6):
+        direct = sum(np.outer(a[s + t], b[s]) for s in range(max(0, -t), min(50, 50 - t))) / 50
+        np.testing.assert_allclose(R[t + 5], direct, rtol=0, atol=1e-12)
+
+
+def test_spa_is_exact_for_a_static_gain():
+    K = np.array([[1.5, -2.0], [0.3, 4.0]])
+    u = np.random.default_rng(1).standard_normal((3000, 2))
+    f = spa(u, u @ K.T, NS, 40, T)
+    assert f.defined.all() and f.method == "spa"
+    np.testing.assert_allclose(f.response, np.broadcast_to(K, f.shape), rtol=1e-10, atol=1e-10)
+
+
+def test_spa_approaches_the_truth_as_data_grow():
+    """Shell, white input, output noise 0.5: the rms relative error over bins 1..24 of Ns = 200 falls as
+    (N, L) grow together; measured 0.206, 0.074, 0.040 for seed 0 (tolerance: monotone, last < 0.06)."""
+    plant = shell_fractionator()
+    idx = np.arange(1, 25)
+    truth = plant.line_response(idx, NS, T)
+    errs = [_rms_error(spa(*_white(plant, N, 0.5, seed=0), NS, L, T, lines=idx), truth)
+            for N, L in ((2000, 50), (6000, 90), (18000, 150))]
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 0.06, errs
+
+
+def test_arx_response_is_exact_on_noise_free_model0():
+    """Model0 (one time constant, no delay) is exactly ARX(1, 1, 1): noise-free data give the sampled
+    response to 1e-8."""
+    plant = model0()
+    u, y = _white(plant, 400, 0.0, seed=2)
+    f = arx_response(u, y, NS, T, na=1, nb=1, nk=1, lines=np.arange(1, 30))
+    assert f.relative_error(plant.line_response(f.indices, NS, T)) < 1e-8
+
+
+def test_high_order_arx_approaches_the_truth_as_data_and_order_grow():
+    """Shell with output noise 0.5 (not an ARX noise model): the equation-error bias falls as the order
+    grows with the data (rms relative error over bins 1..24; measured 0.174, 0.070, 0.029 for seed 0;
+    tolerance: monotone, last < 0.05)."""
+    plant = shell_fractionator()
+    idx = np.arange(1, 25)
+    truth = plant.line_response(idx, NS, T)
+    errs = [_rms_error(arx_response(*_white(plant, N, 0.5, seed=0), NS, T, na=na, nb=nb, lines=idx), truth)
+            for N, na, nb in ((1000, 2, 10), (3000, 6, 14), (8000, 12, 20))]
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 0.05, errs
+
+
+def test_spa_refuses_bad_lags():
+    u, y = _white(shell_fractionator(), 100, 0.0, seed=3)
+    with pytest.raises(InputError, match="lags must be an integer window width"):
+        spa(u, y, NS, 100, T)
