@@ -123,3 +123,39 @@ def test_refuses_bad_period(tmp_path, capsys):
     args = _args(data, tmp_path)
     args[args.index("--period") + 1] = "1"
     _refused(capsys, args, "--period: period must be an integer")
+
+
+def test_spa_and_arx_methods_write_frf_json(tmp_path: Path) -> None:
+    """The spa and arx methods run on the same periodic record and its excited lines.  The ARX(2, 10, 1)
+    of noise-free Shell data has a regressor without full rank (full 2x2 A), so the record carries a
+    little output noise.  Tolerances on the rms relative error: arx < 0.2; spa < 0.4 (measured 0.32 at L = 60:
+    on a zippered multisine each bin carries one input, so the lag window smears neighbouring bins of the
+    other input into Phi_u and Phi_yu, a bias that no L removes on this short grid)."""
+    def noisy(h, d):
+        d = d.copy()
+        d[:, 3:] += 0.01 * np.random.default_rng(1).standard_normal(d[:, 3:].shape)
+        return h, d
+
+    data = _data(tmp_path, cycles=20, mutate=noisy)
+    for method, extra, tol in (("spa", ["--lags", "60"], 0.4), ("arx", ["--na", "2", "--nb", "10"], 0.2)):
+        out = tmp_path / method
+        assert main(["estimate", "frf", str(data), "--period", str(NS), "--method", method, "--out", str(out),
+                     *extra]) == 0
+        d = json.loads((out / "frf.json").read_text())
+        f = FrequencyResponse.from_dict(d)
+        assert d["method"] == method and f.indices.tolist() == list(range(1, 13))
+        truth = shell_fractionator().line_response(f.indices, NS, T)
+        assert f.defined.all()
+        rms = np.sqrt(np.mean(np.abs(f.response - truth) ** 2) / np.mean(np.abs(truth) ** 2))
+        assert rms < tol, (method, rms)
+
+
+def test_spa_needs_lags(tmp_path, capsys):
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--method", "spa"), "--lags: --method spa needs")
+
+
+def test_spa_and_arx_refuse_the_same_bad_records(tmp_path, capsys):
+    data = _data(tmp_path, mutate=lambda h, d: (h, d[:-3]))
+    _refused(capsys, _args(data, tmp_path, "--method", "spa", "--lags", "20"), "not a whole number of periods")
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--method", "arx", "--lines", "40"),
+             "--lines: no input has power on requested line")

@@ -1,9 +1,12 @@
-"""``crident estimate frf DATA.csv --period N --method etfe --out DIR``: frequency responses from data.
+"""``crident estimate frf DATA.csv --period N --method etfe|spa|arx --out DIR``: frequency responses from data.
 
 ``DATA.csv`` has a header naming the columns ``u1..um,y1..yp`` (inputs first, then outputs), optionally
 preceded by a ``t_min`` (time, minutes) or ``k`` (sample) column, and one row per sample.  The record must
 be a whole number of periods of ``--period`` samples.  ``--skip-cycles`` (default 1) cycles of transient
-are dropped.  The sampling time is ``--T`` (minutes), else the step of the ``t_min`` column, else 1.
+are dropped.  ``--method etfe`` is the ETFE (3.2); ``spa`` spectral analysis with a Hamming lag window of
+``--lags`` samples (3.3); ``arx`` the response of an ``ARX(--na, --nb, --nk)`` model (3.4).  The lines are
+``--lines`` or every bin an input excites.  The sampling time is ``--T`` (minutes), else the step of the
+``t_min`` column, else 1.
 
 Outputs, written together (:func:`crident.io.run_output`): ``DIR/frf.json``
 (:meth:`crident.frequency.FrequencyResponse.to_dict`: ``frequencies`` in rad/min, ``response`` with ``real``
@@ -29,7 +32,7 @@ from crident.commands import command_line, report_replaced
 from crident.errors import InputError
 from crident.io import run_output, write_json
 
-METHODS = ("etfe",)
+METHODS = ("etfe", "spa", "arx")
 
 
 def register(subparsers: Any) -> None:
@@ -47,7 +50,12 @@ def register(subparsers: Any) -> None:
                        description="Frequency response (ETFE (3.2)) from periodic data u1..um, y1..yp.")
     f.add_argument("data", help="CSV file with columns [t_min|k,]u1..um,y1..yp")
     f.add_argument("--period", type=int, required=True, help="period of the input, samples")
-    f.add_argument("--method", choices=METHODS, default="etfe", help="estimator (default etfe)")
+    f.add_argument("--method", choices=METHODS, default="etfe",
+                   help="etfe (3.2), spa (3.3: Hamming lag window, needs --lags) or arx (3.4; --na --nb --nk)")
+    f.add_argument("--lags", type=int, default=None, help="spa: lag-window width L (samples)")
+    f.add_argument("--na", type=int, default=2, help="arx: output lags (default 2)")
+    f.add_argument("--nb", type=int, default=10, help="arx: input coefficients (default 10)")
+    f.add_argument("--nk", type=int, default=1, help="arx: input delay, samples (default 1)")
     f.add_argument("--skip-cycles", type=int, default=1, dest="skip_cycles",
                    help="cycles of transient dropped at the start (default 1)")
     f.add_argument("--T", type=float, default=None, dest="T",
@@ -119,7 +127,9 @@ def run(args: argparse.Namespace) -> int:
 
     ``--out`` is checked first, then the data; the files are written together.
     """
-    from crident.frequency import etfe
+    from crident.frequency import arx_response, etfe, spa
+    from crident.frequency.data import cycle_spectra
+    from crident.frequency.etfe import excitation, select_lines
 
     rd = run_output(args.out, command_line(args))
     t, u, y = read_data(args.data)
@@ -131,11 +141,24 @@ def run(args: argparse.Namespace) -> int:
         T = float(t[1] - t[0]) if t is not None and t.size > 1 else 1.0
     if not (np.isfinite(T) and T > 0):
         raise InputError(f"--T must be a finite sampling time > 0 (minutes), got {T!r}")
+    if args.method == "spa" and args.lags is None:
+        raise InputError("--lags: --method spa needs the lag-window width L (samples)")
     try:
-        frf = etfe(u, y, args.period, T, skip_cycles=args.skip_cycles, lines=_lines(args.lines))
+        if args.method == "etfe":
+            frf = etfe(u, y, args.period, T, skip_cycles=args.skip_cycles, lines=_lines(args.lines))
+        else:  # the same checks of the periodic record, and the excited lines, as the ETFE
+            U, _ = cycle_spectra([(u, y)], args.period, args.skip_cycles)
+            idx = select_lines(excitation(U), args.period, _lines(args.lines))
+            skip = args.skip_cycles * args.period
+            if args.method == "spa":
+                frf = spa(u, y, args.period, args.lags, T, lines=idx, skip=skip)
+            else:
+                frf = arx_response(u, y, args.period, T, na=args.na, nb=args.nb, nk=args.nk, lines=idx, skip=skip)
     except InputError as exc:
         msg = str(exc)
-        for name, opt in (("period", "--period"), ("skip_cycles", "--skip-cycles"), ("lines", "--lines")):
+        for name, opt in (("period", "--period"), ("skip_cycles", "--skip-cycles"), ("lines", "--lines"),
+                          ("lags", "--lags"), ("ARX order", "--na/--nb/--nk"), ("na", "--na"), ("nb", "--nb"),
+                          ("nk", "--nk")):
             if msg.startswith(name + ":"):
                 raise InputError(f"{opt}:{msg[len(name) + 1:]}") from exc
             if msg.startswith(name + " "):
@@ -143,6 +166,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"DATA: {msg}") from exc
     with rd:
         doc = {**frf.to_dict(), "data": str(args.data), "skip_cycles": int(args.skip_cycles),
+               "options": {"lags": args.lags} if args.method == "spa" else
+               {"na": args.na, "nb": args.nb, "nk": args.nk} if args.method == "arx" else {},
                "inputs": int(u.shape[1]), "outputs": int(y.shape[1]), "samples": int(u.shape[0])}
         write_json(rd / "frf.json", doc)
         frf.plot_magnitude(rd / "frf_magnitude.png")

@@ -69,6 +69,27 @@ def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWE
     return E
 
 
+def select_lines(E: NDArray[np.bool_], Ns: int, lines: Sequence[int] | None = None) -> NDArray[np.int64]:
+    """The bins to estimate: ``lines`` (checked: on ``1 <= k < Ns/2`` and excited by some input) or every
+    excited bin of the excitation table ``E`` (:func:`excitation`, shape ``(Ns//2 + 1, m)``)."""
+    if lines is None:
+        idx = np.flatnonzero(E.any(axis=1))
+    else:
+        idx = np.asarray(lines)
+        if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer):
+            raise InputError(f"lines must be a non-empty 1-D list of integer DFT bins, got {lines!r}")
+        out = idx[(idx < 1) | (2 * idx >= Ns)]
+        if out.size:
+            raise InputError(f"lines must lie on 1 <= line < Ns/2 = {Ns / 2:g}, got {out[:5].tolist()}")
+        dead = idx[~E[idx].any(axis=1)]
+        if dead.size:
+            raise InputError(f"lines: no input has power on requested line(s) {dead[:8].tolist()} (an estimate "
+                             f"needs an excited input on every line)")
+    if idx.size == 0:
+        raise InputError("the inputs have no power on any line between DC and Nyquist: nothing to estimate")
+    return idx.astype(np.int64)
+
+
 def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layout: Any = None,
          lines: Sequence[int] | None = None, power_rtol: float = POWER_RTOL,
          rank_rtol: float = RANK_RTOL) -> FrequencyResponse:
@@ -115,21 +136,7 @@ def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layou
             k, j = np.argwhere(missing)[0]
             raise InputError(f"input u{j + 1} has no power on line {int(k)}, which the layout says it excites "
                              f"({int(missing.sum())} such lines in all)")
-    if lines is None:
-        idx = np.flatnonzero(E.any(axis=1))
-    else:
-        idx = np.asarray(lines)
-        if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer):
-            raise InputError(f"lines must be a non-empty 1-D list of integer DFT bins, got {lines!r}")
-        out = idx[(idx < 1) | (2 * idx >= Ns)]
-        if out.size:
-            raise InputError(f"lines must lie on 1 <= line < Ns/2 = {Ns / 2:g}, got {out[:5].tolist()}")
-        dead = idx[~E[idx].any(axis=1)]
-        if dead.size:
-            raise InputError(f"lines: no input has power on requested line(s) {dead[:8].tolist()} (an ETFE needs an "
-                             f"excited input on every line)")
-    if idx.size == 0:
-        raise InputError("the inputs have no power on any line between DC and Nyquist: nothing to estimate")
+    idx = select_lines(E, Ns, lines)
     L = idx.size
     G = np.full((L, p, m), np.nan + 0j)
     D = np.zeros((L, p, m), dtype=bool)
