@@ -10,6 +10,7 @@ import pytest
 from crident.plants.named import shell_fractionator
 
 from crident.cli import main
+from crident.commands.estimate import read_data
 from crident.frequency import FrequencyResponse
 from crident.io import write_table_csv
 from crident.signals import layouts
@@ -40,7 +41,17 @@ def _data(tmp_path: Path, cycles: int = 4, lead: str | None = "t_min", name: str
     return path
 
 
-@pytest.mark.parametrize("lead", ["t_min", "k", None])
+@pytest.mark.parametrize("lead", ["k", None])
+def test_read_data_with_and_without_a_leading_column(tmp_path: Path, lead: str | None) -> None:
+    ref_t, ref_u, ref_y = read_data(_data(tmp_path, lead="t_min", name="ref.csv"))
+    t, u, y = read_data(_data(tmp_path, lead=lead))
+    assert t is None and ref_t is not None
+    np.testing.assert_allclose(ref_t, T * np.arange(u.shape[0]))
+    np.testing.assert_array_equal(u, ref_u)
+    np.testing.assert_array_equal(y, ref_y)
+
+
+@pytest.mark.parametrize("lead", ["t_min"])
 def test_etfe_command_writes_frf_json_and_plots(tmp_path: Path, lead: str | None) -> None:
     data = _data(tmp_path, cycles=6, lead=lead)
     out = tmp_path / "out"
