@@ -236,3 +236,43 @@ def test_spa_refuses_bad_lags():
     u, y = _white(shell_fractionator(), 100, 0.0, seed=3)
     with pytest.raises(InputError, match="lags must be an integer window width"):
         spa(u, y, NS, 100, T)
+
+
+def test_etfe_is_the_averaged_dft_ratio_of_3_2_on_noisy_data():
+    """(3.2): g_hl(w_i) = (1/r sum_s Y_h^s(w_i)) / U_l(w_i), computed here directly with numpy's rfft."""
+    plant = shell_fractionator()
+    lay = layouts.zippered(2, NS, T, ns=8)
+    u, y = _record(plant, lay, 6, seed=9)
+    y = y + 0.2 * np.random.default_rng(9).standard_normal(y.shape)
+    f = etfe(u, y, NS, T, skip_cycles=2, layout=lay)
+    Ybar = np.fft.rfft(y.reshape(6, NS, 2)[2:], axis=1).mean(axis=0)
+    U = np.fft.rfft(u[:NS], axis=0)
+    for l, k in enumerate(f.indices):
+        j = int(np.flatnonzero(lay.amplitude_matrix()[lay.indices == k][0])[0])
+        np.testing.assert_allclose(f.response[l, :, j], Ybar[k] / U[k, j], rtol=1e-12)
+
+
+def test_harmonic_suppressed_grid_estimates_only_its_lines():
+    plant = model0()
+    lay = layouts.zippered(2, NS, T, ns=12, suppress=[2])
+    assert not np.any(lay.indices % 2 == 0)
+    u, y = _record(plant, lay, SKIP + 2, seed=10)
+    f = etfe(u, y, NS, T, skip_cycles=SKIP)  # lines detected from the input power
+    assert f.indices.tolist() == sorted(set(lay.indices.tolist()))
+    assert f.relative_error(plant.line_response(f.indices, NS, T)) < 1e-10
+
+
+def test_shifted_design_needs_several_experiments():
+    """A shifted multisine drives every input on every line in one direction (thesis: "not applicable for
+    ETFE"): one record leaves every element undefined; two records with different shifts resolve them."""
+    plant = shell_fractionator()
+    a = layouts.shifted(2, NS, T, ns=10, D=NS // 2)
+    b = layouts.shifted(2, NS, T, ns=10, D=NS // 4)
+    ua, ya = _record(plant, a, SKIP + 2, seed=11)
+    ub, yb = _record(plant, b, SKIP + 2, seed=12)
+    assert not etfe(ua, ya, NS, T, skip_cycles=SKIP, layout=a).defined.any()
+    both = etfe([ua, ub], [ya, yb], NS, T, skip_cycles=SKIP)
+    # directions [1, e^{-j pi k}] and [1, e^{-j pi k / 2}] coincide exactly on the bins k = 0 mod 4
+    same = both.indices % 4 == 0
+    assert same.any() and not both.defined[same].any() and both.defined[~same].all()
+    assert both.relative_error(plant.line_response(both.indices, NS, T)) < 1e-10
