@@ -170,3 +170,35 @@ def test_spa_and_arx_refuse_the_same_bad_records(tmp_path, capsys):
     _refused(capsys, _args(data, tmp_path, "--method", "spa", "--lags", "20"), "not a whole number of periods")
     _refused(capsys, _args(_data(tmp_path), tmp_path, "--method", "arx", "--lines", "40"),
              "--lines: no input has power on requested line")
+
+
+def _signal_json(tmp_path: Path) -> Path:
+    from crident.io import write_json
+
+    path = tmp_path / "signal.json"
+    write_json(path, {"layout": layouts.zippered(2, NS, T, ns=6).to_dict()})
+    return path
+
+
+def test_layout_from_signal_json(tmp_path: Path) -> None:
+    data = _data(tmp_path, cycles=5)
+    out = tmp_path / "out"
+    assert main(["estimate", "frf", str(data), "--period", str(NS), "--skip-cycles", "3", "--layout",
+                 str(_signal_json(tmp_path)), "--out", str(out)]) == 0
+    f = FrequencyResponse.from_dict(json.loads((out / "frf.json").read_text()))
+    lay = layouts.zippered(2, NS, T, ns=6)
+    for j in range(2):
+        assert np.array_equal(f.defined[:, 0, j], np.isin(f.indices, lay.excited_indices(j)))
+    assert f.relative_error(shell_fractionator().line_response(f.indices, NS, T)) < 1e-10
+
+
+def test_refuses_input_without_power_on_a_layout_line(tmp_path, capsys):
+    def zero_u2(h, d):
+        d = d.copy()
+        d[:, 2] = 0.0
+        return h, d
+
+    data = _data(tmp_path, mutate=zero_u2)
+    for method in (["--method", "etfe"], ["--method", "arx"]):
+        _refused(capsys, _args(data, tmp_path, "--layout", str(_signal_json(tmp_path)), *method),
+                 "--layout: input u2 has no power on line 2")

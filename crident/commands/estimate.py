@@ -5,7 +5,8 @@ preceded by a ``t_min`` (time, minutes) or ``k`` (sample) column, and one row pe
 be a whole number of periods of ``--period`` samples.  ``--skip-cycles`` (default 1) cycles of transient
 are dropped.  ``--method etfe`` is the ETFE (3.2); ``spa`` spectral analysis with a Hamming lag window of
 ``--lags`` samples (3.3); ``arx`` the response of an ``ARX(--na, --nb, --nk)`` model (3.4).  The lines are
-``--lines`` or every bin an input excites.  The sampling time is ``--T`` (minutes), else the step of the
+``--lines`` or every bin an input excites (by its power, or by the layout of ``--layout signal.json``,
+the file ``crident signal`` writes).  The sampling time is ``--T`` (minutes), else the step of the
 ``t_min`` column, else 1.
 
 Outputs, written together (:func:`crident.io.run_output`): ``DIR/frf.json``
@@ -16,7 +17,8 @@ and ``imag`` of shape (lines, p, m), null where an element is not defined), and 
 Refused (exit code 2, :class:`~crident.errors.InputError`): an unreadable file, a header that is not
 ``[t_min|k,]u1..um,y1..yp``, a row whose column count does not match the header, declared ``--inputs`` /
 ``--outputs`` that do not match the columns, non-finite samples, a record shorter than one period or not a
-whole number of periods, and a requested ``--lines`` bin on which no input has power.
+whole number of periods, a requested ``--lines`` bin on which no input has power, and an input without power on a line that the
+``--layout`` assigns to it.
 """
 
 from __future__ import annotations
@@ -60,6 +62,8 @@ def register(subparsers: Any) -> None:
                    help="cycles of transient dropped at the start (default 1)")
     f.add_argument("--T", type=float, default=None, dest="T",
                    help="sampling time, minutes (default: the t_min step, else 1)")
+    f.add_argument("--layout", default=None,
+                   help="signal.json of `crident signal` (its layout says which input excites which line)")
     f.add_argument("--lines", default=None, help="comma-separated DFT bins to estimate (default: every excited bin)")
     f.add_argument("--inputs", type=int, default=None, help="declared number of inputs m (checked against the columns)")
     f.add_argument("--outputs", type=int, default=None,
@@ -113,6 +117,27 @@ def read_data(path: str | Path) -> tuple[np.ndarray | None, np.ndarray, np.ndarr
     return t, body[:, :m], body[:, m:]
 
 
+def read_layout(path: str | None) -> Any:
+    """The :class:`~crident.signals.layout.Layout` of a ``signal.json`` (or of a bare layout dict), or ``None``."""
+    if path is None:
+        return None
+    import json
+
+    from crident.signals.layout import Layout
+
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"--layout: cannot read {path} as JSON: {exc}") from exc
+    d = doc.get("layout", doc) if isinstance(doc, dict) else None
+    if not isinstance(d, dict) or "lines" not in d:
+        raise InputError(f"--layout: {path} holds no layout (a signal.json of `crident signal` with a 'layout')")
+    try:
+        return Layout.from_dict(d)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"--layout: the layout in {path} is not valid: {exc}") from exc
+
+
 def _lines(text: str | None) -> list[int] | None:
     if text is None:
         return None
@@ -129,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     """
     from crident.frequency import arx_response, etfe, spa
     from crident.frequency.data import cycle_spectra
-    from crident.frequency.etfe import excitation, select_lines
+    from crident.frequency.etfe import checked_excitation, select_lines
 
     rd = run_output(args.out, command_line(args))
     t, u, y = read_data(args.data)
@@ -141,14 +166,17 @@ def run(args: argparse.Namespace) -> int:
         T = float(t[1] - t[0]) if t is not None and t.size > 1 else 1.0
     if not (np.isfinite(T) and T > 0):
         raise InputError(f"--T must be a finite sampling time > 0 (minutes), got {T!r}")
+    layout = read_layout(args.layout)
     if args.method == "spa" and args.lags is None:
         raise InputError("--lags: --method spa needs the lag-window width L (samples)")
     try:
         if args.method == "etfe":
-            frf = etfe(u, y, args.period, T, skip_cycles=args.skip_cycles, lines=_lines(args.lines))
+            frf = etfe(u, y, args.period, T, skip_cycles=args.skip_cycles, layout=layout, lines=_lines(args.lines))
         else:  # the same checks of the periodic record, and the excited lines, as the ETFE
             U, _ = cycle_spectra([(u, y)], args.period, args.skip_cycles)
-            idx = select_lines(excitation(U), args.period, _lines(args.lines))
+            if layout is not None and layout.Ns != args.period:
+                raise InputError(f"layout has Ns = {layout.Ns}, the period is {args.period}")
+            idx = select_lines(checked_excitation(U, layout), args.period, _lines(args.lines))
             skip = args.skip_cycles * args.period
             if args.method == "spa":
                 frf = spa(u, y, args.period, args.lags, T, lines=idx, skip=skip)
@@ -156,6 +184,8 @@ def run(args: argparse.Namespace) -> int:
                 frf = arx_response(u, y, args.period, T, na=args.na, nb=args.nb, nk=args.nk, lines=idx, skip=skip)
     except InputError as exc:
         msg = str(exc)
+        if msg.startswith("layout ") or msg.startswith("input u"):
+            raise InputError(f"--layout: {msg}") from exc
         for name, opt in (("period", "--period"), ("skip_cycles", "--skip-cycles"), ("lines", "--lines"),
                           ("lags", "--lags"), ("ARX order", "--na/--nb/--nk"), ("na", "--na"), ("nb", "--nb"),
                           ("nk", "--nk")):

@@ -69,6 +69,19 @@ def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWE
     return E
 
 
+def checked_excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWER_RTOL) -> NDArray[np.bool_]:
+    """:func:`excitation`, refusing a layout line that the data do not excite (an input without power on a
+    line the layout assigns to it: an :class:`InputError` naming the input and the line)."""
+    E = excitation(U, layout, rtol)
+    if layout is not None:
+        missing = E & ~excitation(U, None, rtol)
+        if np.any(missing):
+            k, j = np.argwhere(missing)[0]
+            raise InputError(f"input u{j + 1} has no power on line {int(k)}, which the layout says it excites "
+                             f"({int(missing.sum())} such lines in all)")
+    return E
+
+
 def select_lines(E: NDArray[np.bool_], Ns: int, lines: Sequence[int] | None = None) -> NDArray[np.int64]:
     """The bins to estimate: ``lines`` (checked: on ``1 <= k < Ns/2`` and excited by some input) or every
     excited bin of the excitation table ``E`` (:func:`excitation`, shape ``(Ns//2 + 1, m)``)."""
@@ -128,14 +141,7 @@ def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layou
     p = Y.shape[2]
     if layout is not None and layout.Ns != Ns:
         raise InputError(f"layout has Ns = {layout.Ns}, the period is {Ns}")
-    E = excitation(U, layout, power_rtol)
-    has_power = excitation(U, None, power_rtol)
-    if layout is not None:
-        missing = E & ~has_power
-        if np.any(missing):
-            k, j = np.argwhere(missing)[0]
-            raise InputError(f"input u{j + 1} has no power on line {int(k)}, which the layout says it excites "
-                             f"({int(missing.sum())} such lines in all)")
+    E = checked_excitation(U, layout, power_rtol)
     idx = select_lines(E, Ns, lines)
     L = idx.size
     G = np.full((L, p, m), np.nan + 0j)
