@@ -17,8 +17,8 @@ and ``imag`` of shape (lines, p, m), null where an element is not defined), and 
 Refused (exit code 2, :class:`~crident.errors.InputError`): an unreadable file, a header that is not
 ``[t_min|k,]u1..um,y1..yp``, a row whose column count does not match the header, declared ``--inputs`` /
 ``--outputs`` that do not match the columns, non-finite samples, a record shorter than one period or not a
-whole number of periods, a requested ``--lines`` bin on which no input has power, and an input without power on a line that the
-``--layout`` assigns to it.
+whole number of periods, a requested ``--lines`` bin on which no input has power, and an input without
+power on a line that the ``--layout`` assigns to it.
 """
 
 from __future__ import annotations
