@@ -202,3 +202,14 @@ def test_refuses_input_without_power_on_a_layout_line(tmp_path, capsys):
     for method in (["--method", "etfe"], ["--method", "arx"]):
         _refused(capsys, _args(data, tmp_path, "--layout", str(_signal_json(tmp_path)), *method),
                  "--layout: input u2 has no power on line 2")
+
+
+def test_failed_arx_solve_is_reported_with_its_status(tmp_path, capsys):
+    """Noise-free Shell data and ARX(2, 10, 1) with full 2x2 A matrices: the regressor lacks full rank."""
+    out = tmp_path / "out"
+    code = main(["estimate", "frf", str(_data(tmp_path)), "--period", str(NS), "--method", "arx",
+                 "--out", str(out)])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "the arx fit failed" in err and "status 'failed'" in err and "rank" in err, err
+    assert not out.exists()

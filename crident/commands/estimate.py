@@ -18,23 +18,27 @@ Refused (exit code 2, :class:`~crident.errors.InputError`): an unreadable file, 
 ``[t_min|k,]u1..um,y1..yp``, a row whose column count does not match the header, declared ``--inputs`` /
 ``--outputs`` that do not match the columns, non-finite samples, a record shorter than one period or not a
 whole number of periods, a requested ``--lines`` bin on which no input has power, and an input without
-power on a line that the ``--layout`` assigns to it.
+power on a line that the ``--layout`` assigns to it.  A failed ARX solve (a regressor without full rank,
+e.g. noise-free data and orders above the plant's) prints the solver's status and exits with code 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from crident.commands import command_line, report_replaced
-from crident.errors import InputError
+from crident.errors import InputError, SolveFailed
 from crident.io import run_output, write_json
 
 METHODS = ("etfe", "spa", "arx")
+EXIT_SOLVE_FAILED = 1
+"""Exit code when the ARX fit's solve fails (its status is printed on stderr; no file is written)."""
 
 
 def register(subparsers: Any) -> None:
@@ -182,6 +186,9 @@ def run(args: argparse.Namespace) -> int:
                 frf = spa(u, y, args.period, args.lags, T, lines=idx, skip=skip)
             else:
                 frf = arx_response(u, y, args.period, T, na=args.na, nb=args.nb, nk=args.nk, lines=idx, skip=skip)
+    except SolveFailed as exc:  # reported with its status; nothing is written
+        print(f"crident estimate: the {args.method} fit failed: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_SOLVE_FAILED
     except InputError as exc:
         msg = str(exc)
         if msg.startswith("layout ") or msg.startswith("input u"):
