@@ -35,7 +35,8 @@ class FrequencyResponse:
     defined : ndarray of bool, shape (lines, p, m)
         Which elements the data define.
     noise_variance : ndarray of float, shape (lines, p, m), optional
-        Variance of each estimated element (``nan`` where the data give none), or ``None``.
+        Variance ``E|G_hat - G|^2`` of each estimated complex element (real plus imaginary part; ``nan`` where
+        the data give none), or ``None``.
     method : str
         The estimator that produced it (``"etfe"``, ``"spa"``, ``"arx"``, ...).
     """
