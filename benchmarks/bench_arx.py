@@ -27,19 +27,10 @@ from pathlib import Path
 
 import numpy as np
 from crident.plants.arx import arx_regressors
+from timing import wall_times
 
 from crident.estimation import ARX
 from crident.reproduce import fig35
-
-
-def _times(fn, repeats: int) -> list[float]:
-    fn()  # warm up (imports, caches)
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
 
 
 def main() -> None:
@@ -53,11 +44,11 @@ def main() -> None:
     ref = np.linalg.lstsq(Phi, Y, rcond=None)[0]
     rows = []
     for solver in ("lstsq", "clarabel", "cvxpy"):
-        ts = _times(lambda s=solver: ARX(2, 2, 1, solver=s).fit(u, y, T=fig35.T), a.repeats)
+        ts = wall_times(lambda s=solver: ARX(2, 2, 1, solver=s).fit(u, y, T=fig35.T), a.repeats)
         th = ARX(2, 2, 1, solver=solver).fit(u, y, T=fig35.T).theta_
         diff = float(np.max(np.abs(th - ref)) / np.max(np.abs(ref)))
         rows.append((solver, statistics.median(ts), min(ts), max(ts), diff))
-    ev = _times(lambda: fig35.evaluate("case2", "noisy", u_cycle, 1), a.repeats)
+    ev = wall_times(lambda: fig35.evaluate("case2", "noisy", u_cycle, 1), a.repeats)
     load = os.getloadavg()
     lines = ["# ARX estimation and fig35 evaluation timings", "",
              f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "

@@ -23,18 +23,9 @@ from pathlib import Path
 
 import numpy as np
 from crident.plants import shell_ch3_modified
+from timing import wall_times
 
 from crident.estimation import MFDFit
-
-
-def _times(fn, repeats: int) -> list[float]:
-    fn()  # warm up (imports, caches)
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
 
 
 def main() -> None:
@@ -52,7 +43,7 @@ def main() -> None:
     ref = MFDFit(1, 1, 1).fit(G, w, T, weights=W, excited=ex).theta_
     rows = []
     for solver in ("lstsq", "clarabel", "cvxpy"):
-        ts = _times(lambda s=solver: MFDFit(1, 1, 1, solver=s).fit(G, w, T, weights=W, excited=ex), a.repeats)
+        ts = wall_times(lambda s=solver: MFDFit(1, 1, 1, solver=s).fit(G, w, T, weights=W, excited=ex), a.repeats)
         th = MFDFit(1, 1, 1, solver=solver).fit(G, w, T, weights=W, excited=ex).theta_
         rows.append((solver, statistics.median(ts), min(ts), max(ts), float(np.max(np.abs(th - ref)))))
     load = os.getloadavg()
