@@ -222,14 +222,16 @@ def _dense_reference(G, w, Ts, a, b, d, W, ex) -> np.ndarray:
     return np.array(theta)
 
 
-def test_shell_order1_fit_same_through_all_solvers_and_dense_reference() -> None:
-    """(3.81) is not an order-1 MFD: the residual is not zero, so agreement is a real cross-check."""
-    P = shell_ch3_modified()
+def _shell_lines() -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """The (3.81) Shell plant's response on the first 20 lines of Ns = 698 at T = 4, zippered over them."""
     Tp, Ns = 4.0, 698
     k = np.arange(1, 21)
-    w = 2 * np.pi * k / (Ns * Tp)
-    G = P.line_response(k, Ns, Tp)
-    ex = _zipper(20)
+    return shell_ch3_modified().line_response(k, Ns, Tp), 2 * np.pi * k / (Ns * Tp), Tp, _zipper(20)
+
+
+def test_shell_order1_fit_same_through_all_solvers_and_dense_reference() -> None:
+    """(3.81) is not an order-1 MFD: the residual is not zero, so agreement is a real cross-check."""
+    G, w, Tp, ex = _shell_lines()
     W = np.random.default_rng(5).uniform(0.5, 2.0, G.shape)
     thetas = {s: MFDFit(1, 1, 12, solver=s).fit(G, w, Tp, weights=W, excited=ex).theta_
               for s in ("lstsq", "clarabel", "cvxpy")}
@@ -339,12 +341,7 @@ def test_sanathanan_koerner_lowers_the_output_error_on_the_shell_plant() -> None
     by |A|; the SK iterates are judged by the output error ``G - A^-1 B`` recomputed from the model here."""
     from crident.estimation import sanathanan_koerner
 
-    P = shell_ch3_modified()
-    Tp, Ns = 4.0, 698
-    k = np.arange(1, 21)
-    w = 2 * np.pi * k / (Ns * Tp)
-    G = P.line_response(k, Ns, Tp)
-    ex = _zipper(20)
+    G, w, Tp, ex = _shell_lines()
     sk = sanathanan_koerner(G, w, Tp, 1, 1, 12, excited=ex, max_iter=30, tol=1e-9)
     mask = np.broadcast_to(ex[:, None, :], G.shape)
 
