@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -69,8 +69,10 @@ def test_bad_input_exits_2(capsys):
 
 
 def test_help_via_subprocess():
-    exe = shutil.which("crident")  # the installed console script; fall back to the module
-    cmd = [exe] if exe else [sys.executable, "-m", "crident.cli"]
+    # the console script installed beside this interpreter (not whichever ``crident`` PATH finds first);
+    # fall back to the module
+    exe = Path(sys.executable).with_name("crident")
+    cmd = [str(exe)] if exe.is_file() else [sys.executable, "-m", "crident.cli"]
     proc = subprocess.run([*cmd, "guideline", "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0
     for flag in ("--kind", "--tau-low", "--tau-high", "--alpha", "--beta", "--channels", "--delta",
