@@ -5,11 +5,22 @@ its message names the parameter and the rule it breaks.  It subclasses :class:`V
 catches ``ValueError`` keeps working.  The command line maps exactly these errors to exit code 2; any
 other exception is a bug in crident and shows as one (a traceback, exit code 1).
 
+The checks every layer shares live here too: :func:`require_finite` for a number, :func:`as_float_array` for
+an array (its rules: numeric and real, a number of dimensions, an exact shape, a number of columns, at least
+so many rows or columns, finite entries) and :func:`as_signal` for a record of samples ``(N, channels)``.
+This module imports nothing of crident, so plants, signals, formulations and frequency can all use it.
+
 :class:`SolveFailed` marks a solve that did not produce a usable result (a failed or interrupted backend
 run) where the caller asked for one.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 
 class InputError(ValueError):
@@ -36,3 +47,123 @@ def require_finite(name: str, value: float, *, positive: bool = False, nonnegati
     if nonnegative and not v >= 0:
         raise InputError(f"{name} must be >= 0, got {value!r}")
     return v
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def _render_shape(shape: Sequence[int | None]) -> str:
+    parts = ["any" if s is None else str(int(s)) for s in shape]
+    return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+
+
+def as_float_array(name: str, value: Any, *, ndim: int | None = None, shape: Sequence[int | None] | None = None,
+                   columns: int | None = None, min_rows: int = 0, min_columns: int = 0, finite: bool = True,
+                   column: bool = False, layout: str | None = None,
+                   axes: tuple[str, str] | None = None) -> NDArray[np.float64]:
+    """``value`` as a float ndarray, refused with an :class:`InputError` that names ``name`` and the rule.
+
+    The rules are checked in this order; each is skipped when its argument is left at the default.
+
+    1. numeric: ``value`` converts to a float array (a ragged list, a string or an object that is not a number
+       does not) and is real (a complex array with a nonzero imaginary part is refused);
+    2. ``column``: a 1-D array is taken as one column, ``(N,) -> (N, 1)`` (before the dimension rule);
+    3. ``ndim``: the number of dimensions;
+    4. ``shape``: the exact shape, ``None`` for any length on that axis; an empty ``value`` is reshaped to a
+       ``shape`` that has no ``None`` and a zero in it (e.g. ``(0, 0)`` for a static controller's ``A``);
+    5. ``columns``: the length of the last axis (the channels of a signal);
+    6. ``min_rows``, ``min_columns``: at least so many entries on the first / last axis;
+    7. ``finite``: no NaN or inf; the message names the first bad entry and counts all of them.
+
+    Parameters
+    ----------
+    name : str
+        The parameter, as the caller's user knows it (``"u"``, ``"LinearController.A"``).
+    value : array_like
+        What the user gave.
+    ndim, shape, columns, min_rows, min_columns, finite, column
+        The rules above.
+    layout : str, optional
+        How the expected shape reads in a message, e.g. ``"(N, channels)"``: the dimension and shape rules
+        then say ``name must have shape (N, channels)``.
+    axes : tuple of str, optional
+        Names of the two axes of a 2-D array, e.g. ``("sample", "channel")``: the finite rule then says
+        ``name must hold finite samples: sample 17 of channel 2 is nan`` (the first axis counted from 0 as
+        an index, the second from 1 as the channels ``u1, u2, ...`` are named).
+
+    Returns
+    -------
+    ndarray of float64
+        A new array when a conversion or reshape was needed, else ``value`` itself (do not write into it).
+
+    Raises
+    ------
+    InputError
+        The first rule broken, in the order above.
+    """
+    expected = layout or (_render_shape(shape) if shape is not None else "")
+    of = f" of shape {expected}" if expected else ""
+    try:
+        raw = np.asarray(value)
+        bad_complex = np.iscomplexobj(raw) and bool(np.any(raw.imag != 0))
+        a = np.asarray(raw.real if np.iscomplexobj(raw) else raw, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric array{of}, got {type(value).__name__}") from exc
+    if bad_complex:
+        raise InputError(f"{name} must be real, got complex values")
+    if column and a.ndim == 1:
+        a = a[:, None]
+    if ndim is not None and a.ndim != ndim:
+        if layout:
+            raise InputError(f"{name} must have shape {layout}, got {raw.shape}")
+        raise InputError(f"{name} must be a {ndim}-D array, got shape {raw.shape}")
+    if shape is not None:
+        want = tuple(shape)
+        if a.size == 0 and None not in want and 0 in want:
+            a = a.reshape(want)
+        if a.ndim != len(want) or any(w is not None and int(w) != s for w, s in zip(want, a.shape, strict=True)):
+            raise InputError(f"{name} must have shape {layout or _render_shape(want)}, got {a.shape}")
+    if columns is not None and (a.ndim < 1 or a.shape[-1] != columns):
+        raise InputError(f"{name} must have {_plural(int(columns), 'column')}, got shape {a.shape}")
+    like = f" (shape {layout})" if layout else ""
+    if min_rows and (a.ndim < 1 or a.shape[0] < min_rows):
+        raise InputError(f"{name} must have at least {_plural(int(min_rows), 'row')}{like}, got shape {a.shape}")
+    if min_columns and (a.ndim < 1 or a.shape[-1] < min_columns):
+        raise InputError(f"{name} must have at least {_plural(int(min_columns), 'column')}{like}, got shape {a.shape}")
+    if finite:
+        bad = ~np.isfinite(a)
+        if bad.any():
+            where = tuple(int(i) for i in np.argwhere(bad)[0])
+            n_bad = int(bad.sum())
+            v = float(a[where])
+            if axes is not None and a.ndim == 2:
+                what = axes[0] + "s"
+                raise InputError(f"{name} must hold finite {what}: {axes[0]} {where[0]} of {axes[1]} {where[1] + 1} "
+                                 f"is {v!r} ({n_bad} non-finite {what} in all)")
+            at = f"{name}[{', '.join(map(str, where))}]" if where else name
+            raise InputError(f"{name} must contain only finite values (no NaN or inf): {at} is {v!r} "
+                             f"({n_bad} of {a.size} not finite)")
+    return a
+
+
+def as_signal(name: str, value: Any, channels: int | None = None, **rules: Any) -> NDArray[np.float64]:
+    """A record of samples as a float array of shape ``(N, channels)``: :func:`as_float_array` with the
+    signal convention (a 1-D array is one channel, 2-D required, ``channels`` columns when given).
+
+    Parameters
+    ----------
+    name : str
+        The parameter (``"u"``, ``"y0"``).
+    value : array_like, shape (N,) or (N, channels)
+        The samples, one row per sampling instant.
+    channels : int, optional
+        The number of columns required.
+    **rules
+        Further rules of :func:`as_float_array` (``min_rows``, ``finite``, ``axes``, ...).
+
+    Returns
+    -------
+    ndarray, shape (N, channels)
+    """
+    return as_float_array(name, value, ndim=2, column=True, columns=channels, layout="(N, channels)", **rules)

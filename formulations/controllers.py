@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_float_array, require_finite
 
 
 def _z(indices: np.ndarray, Ns: int) -> np.ndarray:
@@ -51,7 +51,7 @@ class DiscretePI:
     name: str = "pi"
 
     def __post_init__(self) -> None:
-        self.Kc = np.atleast_1d(np.asarray(self.Kc, dtype=float))
+        self.Kc = np.atleast_1d(as_float_array("DiscretePI.Kc", self.Kc, finite=False))
         self.tau = np.broadcast_to(np.asarray(self.tau, dtype=float), self.Kc.shape).copy()
         if self.Kc.ndim != 1 or not np.all(np.isfinite(self.Kc)):
             raise InputError(f"DiscretePI.Kc must be a finite vector, got {self.Kc!r}")
@@ -98,7 +98,7 @@ class StaticGain:
     name: str = "gain"
 
     def __post_init__(self) -> None:
-        K = np.asarray(self.K, dtype=float)
+        K = as_float_array("StaticGain.K", self.K, finite=False)
         if K.ndim != 2 or not np.all(np.isfinite(K)):
             raise InputError(f"StaticGain.K must be a finite 2-D matrix, got shape {K.shape}")
         self.K = K
@@ -177,21 +177,6 @@ def pi_with_decoupler(plant: Any, lam: float = 25.0, tau: Any = 75.0, T: float =
     return pi, steady_state_decoupler(plant)
 
 
-def _matrix(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:
-    """``value`` as a finite float matrix of exactly ``shape`` (an :class:`InputError` naming ``name`` if not)."""
-    try:
-        M = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a real matrix of shape {shape}, got {value!r}") from exc
-    if M.size == 0 and 0 in shape:
-        return M.reshape(shape)
-    if M.shape != shape:
-        raise InputError(f"{name} must have shape {shape}, got {M.shape}")
-    if not np.all(np.isfinite(M)):
-        raise InputError(f"{name} must contain only finite values")
-    return M
-
-
 def state_space_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, z: np.ndarray) -> np.ndarray:
     """``C (zI - A)^-1 B + D`` at the points ``z`` (shape (nz,), complex): shape (nz, rows of C, columns of B).
 
@@ -234,18 +219,18 @@ class LinearController:
     """
 
     def __init__(self, A: Any, B: Any, C: Any, D: Any, T: float, name: str = "controller") -> None:
-        D_arr = np.atleast_2d(np.asarray(D, dtype=float))
+        D_arr = np.atleast_2d(as_float_array("LinearController.D", D, finite=False))
         if D_arr.ndim != 2 or D_arr.shape[1] % 2 or D_arr.shape[1] == 0:
             raise InputError(f"LinearController.D must have shape (m, 2p) (inputs [r; y]), got {D_arr.shape}")
         m, p = D_arr.shape[0], D_arr.shape[1] // 2
-        A_arr = np.asarray(A, dtype=float)
+        A_arr = as_float_array("LinearController.A", A, finite=False)
         n = 0 if A_arr.size == 0 else (A_arr.shape[0] if A_arr.ndim == 2 else -1)
         if n < 0:
             raise InputError(f"LinearController.A must be a square matrix, got shape {A_arr.shape}")
-        self.A = _matrix("LinearController.A", A_arr, (n, n))
-        self.B = _matrix("LinearController.B", B, (n, 2 * p))
-        self.C = _matrix("LinearController.C", C, (m, n))
-        self.D = _matrix("LinearController.D", D_arr, (m, 2 * p))
+        self.A = as_float_array("LinearController.A", A_arr, shape=(n, n))
+        self.B = as_float_array("LinearController.B", B, shape=(n, 2 * p))
+        self.C = as_float_array("LinearController.C", C, shape=(m, n))
+        self.D = as_float_array("LinearController.D", D_arr, shape=(m, 2 * p))
         self.T = require_finite("LinearController.T", T, positive=True)
         self.name = str(name)
         self._x = np.zeros(n)
@@ -348,14 +333,18 @@ class LinearController:
         if K.ndim != 2 or K.shape[1] != self.m:
             raise InputError(f"decoupler must be a matrix with {self.m} columns (the controller's outputs), "
                              f"got shape {np.shape(K)}")
-        K = _matrix("decoupler", K, K.shape)
+        K = as_float_array("decoupler", K, shape=K.shape)
         name = f"{getattr(decoupler, 'name', 'gain')}*{self.name}"
         return LinearController(self.A, self.B, K @ self.C, K @ self.D, self.T, name=name)
 
     # ------------------------------------------------------------------ time domain
     def reset(self, x0: Any = None) -> None:
         """Set the state to ``x0`` (shape (n,); default zero, the controller at rest)."""
-        self._x = np.zeros(self.n) if x0 is None else _matrix("x0", np.reshape(x0, (1, -1)), (1, self.n))[0].copy()
+        if x0 is None:
+            self._x = np.zeros(self.n)
+        else:  # any shape with n entries, as a vector
+            x = as_float_array("x0", x0, finite=False).reshape(-1)
+            self._x = as_float_array("x0", x, shape=(self.n,)).copy()
 
     @property
     def state(self) -> np.ndarray:

@@ -25,23 +25,9 @@ from crident.formulations import structure as S
 from crident.formulations.algebra import Context, SignalInfo
 from crident.formulations.blocks import Block, check_name
 
-from crident.errors import InputError
+from crident.errors import InputError, as_float_array
 
 __all__ = ["LeastSquares"]
-
-
-def _matrix(x: Any, name: str) -> np.ndarray:
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric array, got {type(x).__name__}") from exc
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise InputError(f"{name} must be a 2-D array (rows = equations), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must contain only finite values")
-    return a
 
 
 class LeastSquares(Block):
@@ -73,8 +59,8 @@ class LeastSquares(Block):
     _publishes = "residual"
 
     def __init__(self, Phi: Any, Y: Any, weights: Any = None, name: str = "ls", residual: str = "residual") -> None:
-        self.Phi = _matrix(Phi, "Phi")
-        self.Y = _matrix(Y, "Y")
+        self.Phi = as_float_array("Phi", Phi, ndim=2, column=True, layout="(rows = equations, columns)")
+        self.Y = as_float_array("Y", Y, ndim=2, column=True, layout="(rows = equations, columns)")
         if self.Phi.shape[0] != self.Y.shape[0]:
             raise InputError(f"Phi and Y must have the same number of rows (equations), got {self.Phi.shape[0]} "
                              f"and {self.Y.shape[0]}")
@@ -84,9 +70,7 @@ class LeastSquares(Block):
         if weights is None:
             W = np.ones((N, p))
         else:
-            W = np.asarray(weights, dtype=float)
-            if W.ndim == 1:
-                W = W[:, None]
+            W = as_float_array("weights", weights, column=True, finite=False)
             if W.ndim != 2 or W.shape[0] != N or W.shape[1] not in (1, p):
                 raise InputError(f"weights must have shape (N={N},) or (N={N}, p={p}), got {np.shape(weights)}")
             if not np.all(np.isfinite(W)) or np.any(W < 0):

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_float_array, as_signal, require_finite
 
 __all__ = ["ARXModel", "arx_regressors", "check_orders"]
 
@@ -47,19 +47,6 @@ def check_orders(na: Any, nb: Any, nk: Any) -> tuple[int, int, int]:
     """The orders ``(na, nb, nk)`` as ints: ``na >= 0``, ``nb >= 1``, ``nk >= 0`` (an :class:`InputError`
     names the bad one)."""
     return _order(na, "na", 0), _order(nb, "nb", 1), _order(nk, "nk", 0)
-
-
-def _as_signal(x: ArrayLike, name: str, channels: int | None = None) -> NDArray[np.float64]:
-    a = np.asarray(x, dtype=float)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise InputError(f"{name} must have shape (N, channels), got {np.shape(x)}")
-    if channels is not None and a.shape[1] != channels:
-        raise InputError(f"{name} must have {channels} columns, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must contain only finite values")
-    return a
 
 
 def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tuple[NDArray[np.float64],
@@ -84,8 +71,8 @@ def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tup
         ``y(t)`` for the same ``t``.
     """
     na, nb, nk = check_orders(na, nb, nk)
-    u = _as_signal(u, "u")
-    y = _as_signal(y, "y")
+    u = as_signal("u", u)
+    y = as_signal("y", y)
     if u.shape[0] != y.shape[0]:
         raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
     N = y.shape[0]
@@ -127,17 +114,12 @@ class ARXModel:
 
     def __init__(self, A: ArrayLike, B: ArrayLike, nk: int, T: float, *, noise_variance: ArrayLike | None = None,
                  covariance: ArrayLike | None = None, name: str = "arx") -> None:
-        Bv = np.asarray(B, dtype=float)
-        if Bv.ndim != 3 or Bv.shape[0] < 1:
-            raise InputError(f"B must have shape (nb >= 1, p, m), got {Bv.shape}")
+        Bv = as_float_array("B", B, ndim=3, min_rows=1, layout="(nb >= 1, p, m)")
         nb, p, m = Bv.shape
-        Av = np.asarray(A, dtype=float)
+        Av = as_float_array("A", A)
         if Av.size == 0:
             Av = np.zeros((0, p, p))
-        if Av.ndim != 3 or Av.shape[1:] != (p, p):
-            raise InputError(f"A must have shape (na, p={p}, p={p}) like B's p, got {Av.shape}")
-        if not (np.all(np.isfinite(Av)) and np.all(np.isfinite(Bv))):
-            raise InputError("A and B must contain only finite coefficients")
+        Av = as_float_array("A", Av, shape=(None, p, p), layout=f"(na, p={p}, p={p}) like B's p")
         self.A, self.B = Av.copy(), Bv.copy()
         self.na, self.nb = int(Av.shape[0]), int(nb)
         self.nk = _order(nk, "nk", 0)
@@ -156,7 +138,7 @@ class ARXModel:
         its column-stacked vector ``vec(Theta)`` (``n_parameters`` entries)."""
         na, nb, nk = check_orders(na, nb, nk)
         n = na * p + nb * m
-        th = np.asarray(theta, dtype=float)
+        th = as_float_array("theta", theta)
         if th.ndim == 1 and th.size == n * p:
             th = th.reshape(p, n).T
         if th.shape != (n, p):
@@ -228,8 +210,8 @@ class ARXModel:
             reaches before the record, are NaN.
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
-        y = _as_signal(y, "y", p)
+        u = as_signal("u", u, m)
+        y = as_signal("y", y, p)
         Phi, _ = arx_regressors(u, y, self.na, self.nb, self.nk)
         out = np.full((y.shape[0], p), np.nan)
         n0 = y.shape[0] - Phi.shape[0]
@@ -254,10 +236,10 @@ class ARXModel:
             ``y(0) .. y(N-1)``.
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
+        u = as_signal("u", u, m)
         L = self._lags
-        yp = np.zeros((self.na, p)) if y0 is None else _as_signal(y0, "y0", p)
-        up = np.zeros((L, m)) if u0 is None else _as_signal(u0, "u0", m)
+        yp = np.zeros((self.na, p)) if y0 is None else as_signal("y0", y0, p)
+        up = np.zeros((L, m)) if u0 is None else as_signal("u0", u0, m)
         if yp.shape[0] != self.na:
             raise InputError(f"y0 must have na={self.na} rows (past outputs), got {yp.shape[0]}")
         if up.shape[0] != L:
@@ -391,7 +373,7 @@ class ARXModel:
         """Periodic steady-state output for one period ``u`` (shape ``(Ns, m)``): ``irfft(H rfft(u))``."""
         self._check_T(T)
         p, m = self.shape
-        u = _as_signal(u, "u", m)
+        u = as_signal("u", u, m)
         Ns = u.shape[0]
         U = np.fft.rfft(u, axis=0)
         H = self.line_response(np.arange(U.shape[0]), Ns, self.T)

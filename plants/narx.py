@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_float_array, as_signal, require_finite
 from crident.signals.limits import require_int
 
 __all__ = ["NARXModel", "NARXOrders", "Term", "i_eval", "narx_regressors", "narx_terms", "table6_orders"]
@@ -159,22 +159,6 @@ def narx_terms(orders: NARXOrders) -> list[Term]:
     return terms
 
 
-def _as_signal(x: ArrayLike, name: str, channels: int | None = None) -> NDArray[np.float64]:
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric array, got {type(x).__name__}") from exc
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise InputError(f"{name} must have shape (N, channels), got {np.shape(x)}")
-    if channels is not None and a.shape[1] != channels:
-        raise InputError(f"{name} must have {channels} columns, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must contain only finite values (no NaN or inf)")
-    return a
-
-
 def _max_lags(terms: Sequence[Term]) -> tuple[int, int]:
     """Largest output lag and largest input lag over ``terms``."""
     ly = max((f[2] for t in terms for f in t if f[0] == "y"), default=0)
@@ -220,8 +204,8 @@ def narx_regressors(u: ArrayLike, y: ArrayLike, orders: NARXOrders) -> tuple[NDA
         orders need ``n0`` past samples before the first equation).
     """
     p, m = orders.shape
-    u = _as_signal(u, "u", m)
-    y = _as_signal(y, "y", p)
+    u = as_signal("u", u, m)
+    y = as_signal("y", y, p)
     if u.shape[0] != y.shape[0]:
         raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
     terms = narx_terms(orders)
@@ -257,10 +241,8 @@ def i_eval(y: ArrayLike, yhat: ArrayLike) -> NDArray[np.float64]:
     InputError
         Shapes that differ, non-finite ``y``, no row left, or an output without variation.
     """
-    yv = _as_signal(y, "y")
-    yh = np.asarray(yhat, dtype=float)
-    if yh.ndim == 1:
-        yh = yh[:, None]
+    yv = as_signal("y", y)
+    yh = as_signal("yhat", yhat, finite=False)
     if yh.shape != yv.shape:
         raise InputError(f"yhat must have the shape of y {yv.shape}, got {yh.shape}")
     keep = np.all(np.isfinite(yh), axis=1)
@@ -321,11 +303,9 @@ class NARXModel:
             raise InputError(f"theta must hold one parameter vector per output (p={p}), got {len(th)}")
         self.theta = []
         for i, (v, n) in enumerate(zip(th, counts, strict=True)):
-            a = np.asarray(v, dtype=float).reshape(-1)
+            a = as_float_array(f"theta[{i}]", v).reshape(-1)
             if a.size != n:
                 raise InputError(f"theta[{i}] must have {n} entries (the terms of output {i + 1}), got {a.size}")
-            if not np.all(np.isfinite(a)):
-                raise InputError(f"theta[{i}] must contain only finite values")
             self.theta.append(a.copy())
         self.T = require_finite("T", T, positive=True)
         self.noise_variance = None if noise_variance is None else np.asarray(noise_variance, dtype=float)
@@ -395,8 +375,8 @@ class NARXModel:
             ``yhat(k)`` from the measured past; the first rows whose terms reach before the record are NaN.
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
-        y = _as_signal(y, "y", p)
+        u = as_signal("u", u, m)
+        y = as_signal("y", y, p)
         if u.shape[0] != y.shape[0]:
             raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
         out = np.full(y.shape, np.nan)
@@ -442,10 +422,10 @@ class NARXModel:
             ``y(0) .. y(N-1)``; an unstable model's run may overflow to inf (numpy warnings suppressed).
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
+        u = as_signal("u", u, m)
         ly, lu = self.lags
-        yp = np.zeros((ly, p)) if y0 is None else _as_signal(y0, "y0", p)
-        up = np.zeros((lu, m)) if u0 is None else _as_signal(u0, "u0", m)
+        yp = np.zeros((ly, p)) if y0 is None else as_signal("y0", y0, p)
+        up = np.zeros((lu, m)) if u0 is None else as_signal("u0", u0, m)
         if yp.shape[0] != ly:
             raise InputError(f"y0 must have ly={ly} rows (past outputs y(-ly) .. y(-1)), got {yp.shape[0]}")
         if up.shape[0] != lu:
@@ -483,7 +463,7 @@ class NARXModel:
             One period ``y(0) .. y(Ns-1)`` started from the orbit's state.
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
+        u = as_signal("u", u, m)
         max_iter = require_int("max_iter", max_iter, 1)
         Ns = u.shape[0]
         ly, lu = self.lags

@@ -9,24 +9,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from crident.errors import InputError
+from crident.errors import InputError, as_signal
 
 
 def _as_2d(name: str, x: Any) -> NDArray[np.float64]:
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric array of shape (N, channels), got {type(x).__name__}") from exc
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2 or a.shape[1] < 1:
-        raise InputError(f"{name} must have shape (N, channels), got {a.shape}")
-    bad = ~np.isfinite(a)
-    if np.any(bad):
-        k, c = np.argwhere(bad)[0]
-        raise InputError(f"{name} must hold finite samples: sample {int(k)} of channel {int(c) + 1} is {a[k, c]!r} "
-                         f"({int(bad.sum())} non-finite samples in all)")
-    return a
+    """A record ``(N, channels)`` (1-D: one channel) of finite samples; the message names the first bad one."""
+    return as_signal(name, x, min_columns=1, axes=("sample", "channel"))
 
 
 def check_period(Ns: Any) -> int:
