@@ -71,7 +71,8 @@ def as_float_array(name: str, value: Any, *, ndim: int | None = None, shape: Seq
     2. ``column``: a 1-D array is taken as one column, ``(N,) -> (N, 1)`` (before the dimension rule);
     3. ``ndim``: the number of dimensions;
     4. ``shape``: the exact shape, ``None`` for any length on that axis; an empty ``value`` is reshaped to a
-       ``shape`` that has no ``None`` and a zero in it (e.g. ``(0, 0)`` for a static controller's ``A``);
+       ``shape`` that has no ``None`` and a zero in it (e.g. ``[]`` to ``(0, 0)`` for a static controller's
+       ``A``; an array without entries has nothing that could mismatch);
     5. ``columns``: the length of the last axis (the channels of a signal);
     6. ``min_rows``, ``min_columns``: at least so many entries on the first / last axis;
     7. ``finite``: no NaN or inf; the message names the first bad entry and counts all of them.
