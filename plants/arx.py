@@ -30,6 +30,7 @@ import numbers
 from typing import Any
 
 import numpy as np
+from crident.plants.narx import NARXModel
 from numpy.typing import ArrayLike, NDArray
 
 from crident.errors import InputError, as_float_array, as_signal, require_finite
@@ -234,6 +235,11 @@ class ARXModel:
         -------
         ndarray, shape (N, p)
             ``y(0) .. y(N-1)``.
+
+        Notes
+        -----
+        Runs as the equivalent linear NARX (:meth:`crident.plants.NARXModel.from_arx`), whose recursion applies
+        the input terms to all samples at once and the ``A`` polynomial as one matrix per sample.
         """
         p, m = self.shape
         u = as_signal("u", u, m)
@@ -244,19 +250,7 @@ class ARXModel:
             raise InputError(f"y0 must have na={self.na} rows (past outputs), got {yp.shape[0]}")
         if up.shape[0] != L:
             raise InputError(f"u0 must have nk + nb - 1 = {L} rows (past inputs), got {up.shape[0]}")
-        N = u.shape[0]
-        ye = np.vstack([yp, np.zeros((N, p))])
-        ue = np.vstack([up, u])
-        Bbar = self._input_lag_coefficients()
-        for t in range(N):
-            ty, tu = self.na + t, L + t
-            acc = np.zeros(p)
-            for k in range(1, self.na + 1):
-                acc -= self.A[k - 1] @ ye[ty - k]
-            for k in range(self.nk, L + 1):
-                acc += Bbar[k] @ ue[tu - k]
-            ye[ty] = acc
-        return ye[self.na:].copy()
+        return NARXModel.from_arx(self).simulate(u, yp, up)  # the one lagged recursion of the plants
 
     def discretize(self, T: float | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                           NDArray[np.float64], NDArray[np.float64]]:

@@ -386,26 +386,48 @@ class NARXModel:
             out[t, i] = _evaluate_terms(self.terms[i], u, y, t) @ self.theta[i]
         return out
 
-    def _step_plan(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
-        """Index form of the terms over one slot vector ``v = [1, y lags (c, l), u lags (j, l)]``: every
-        term is ``v[a] v[b]`` (``b = 0`` for monomials, ``a = b = 0`` for the constant)."""
+    def _recursion_plan(self) -> tuple[list[Term], NDArray[np.float64], NDArray[np.int64], NDArray[np.int64],
+                                       NDArray[np.float64]]:
+        """The terms of all outputs sorted for :meth:`simulate`'s recursion.
+
+        The slot vector at time ``k`` is ``w(k) = [1, y(k-ly), .., y(k-1), u(k-lu), .., u(k)]`` (samples in
+        time order, each with its channels: ``1 + p ly + m (lu + 1)`` entries).
+
+        Returns
+        -------
+        input_terms : list of Term
+            The terms without an output factor (constant, input lags and their products), each once.
+        C_in : ndarray, shape (len(input_terms), p)
+            Their coefficients per output.
+        a, b : ndarray of int, shape (n_y,)
+            The terms with an output factor as ``w[a] w[b]`` (``b = 0`` for a monomial), each once.
+        C_y : ndarray, shape (n_y, p)
+            Their coefficients per output.
+        """
         p, m = self.shape
         ly, lu = self.lags
-        slot = {("y", c, lag): 1 + c * ly + (lag - 1) for c in range(p) for lag in range(1, ly + 1)}
-        slot |= {("u", j, lag): 1 + p * ly + j * (lu + 1) + lag for j in range(m) for lag in range(lu + 1)}
-        a_idx, b_idx, coef = [], [], []
+
+        def slot(f: tuple[str, int, int]) -> int:
+            sig, ch, lag = f
+            return 1 + (ly - lag) * p + ch if sig == "y" else 1 + p * ly + (lu - lag) * m + ch
+
+        inputs: dict[Term, NDArray[np.float64]] = {}
+        outputs: dict[Term, NDArray[np.float64]] = {}
         for i, (terms, th) in enumerate(zip(self.terms, self.theta, strict=True)):
             for term, c in zip(terms, th, strict=True):
-                idx = [slot[f] for f in term] + [0, 0]
-                a_idx.append(idx[0])
-                b_idx.append(idx[1])
-                row = np.zeros(p)
-                row[i] = c
-                coef.append(row)
-        return np.asarray(a_idx), np.asarray(b_idx), np.asarray(coef).reshape(-1, p)
+                group = outputs if any(f[0] == "y" for f in term) else inputs
+                group.setdefault(term, np.zeros(p))[i] += c
+        slots = [[slot(f) for f in t] + [0] for t in outputs]
+        return (list(inputs), np.array(list(inputs.values())).reshape(-1, p),
+                np.array([s[0] for s in slots], dtype=np.int64), np.array([s[1] for s in slots], dtype=np.int64),
+                np.array(list(outputs.values())).reshape(-1, p))
 
     def simulate(self, u: ArrayLike, y0: ArrayLike | None = None, u0: ArrayLike | None = None) -> NDArray[np.float64]:
         """Free-run simulation: every output fed back (no noise).
+
+        The terms without an output factor are evaluated for all samples at once; the recursion then adds,
+        sample by sample, the output lags' monomials (one product with a matrix) and the products that hold
+        an output.  :meth:`crident.plants.ARXModel.simulate` runs through this recursion too.
 
         Parameters
         ----------
@@ -431,19 +453,25 @@ class NARXModel:
         if up.shape[0] != lu:
             raise InputError(f"u0 must have lu={lu} rows (past inputs u(-lu) .. u(-1)), got {up.shape[0]}")
         N = u.shape[0]
-        a_idx, b_idx, coef = self._step_plan()
-        ye = np.vstack([yp, np.zeros((N, p))])
+        input_terms, C_in, a, b, C_y = self._recursion_plan()
         ue = np.vstack([up, u])
-        v = np.ones(1 + p * ly + m * (lu + 1))
-        ylag = np.arange(1, ly + 1)
-        ulag = np.arange(lu + 1)
+        ye = np.vstack([yp, np.zeros((N, p))])
         with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(N):
-                ty, tu = ly + k, lu + k
-                if ly:
-                    v[1:1 + p * ly] = ye[ty - ylag].T.reshape(-1)
-                v[1 + p * ly:] = ue[tu - ulag].T.reshape(-1)
-                ye[ty] = (v[a_idx] * v[b_idx]) @ coef
+            # the terms of inputs only, all samples at once: y(k) starts as sum_t C_in[t] prod u_j(k - lag)
+            if input_terms:
+                ye[ly:] = _evaluate_terms(input_terms, ue, ue, np.arange(lu, lu + N)) @ C_in
+            ny = p * ly
+            if not np.any(b):  # affine in the past outputs (an ARX model): one matrix L_y on y(k-ly) .. y(k-1)
+                L_y = np.zeros((ny, p))
+                np.add.at(L_y, a - 1, C_y)
+                for k in range(N if ly else 0):
+                    ye[ly + k] += ye[k:k + ly].reshape(-1) @ L_y
+            else:
+                w = np.ones(1 + ny + m * (lu + 1))
+                for k in range(N):
+                    w[1:1 + ny] = ye[k:k + ly].reshape(-1)
+                    w[1 + ny:] = ue[k:k + lu + 1].reshape(-1)
+                    ye[ly + k] += (w[a] * w[b]) @ C_y
         return ye[ly:].copy()
 
     def periodic_response(self, u: ArrayLike, tol: float = 1e-13, max_iter: int = 50) -> NDArray[np.float64]:

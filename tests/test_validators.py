@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from crident.formulations.controllers import DiscretePI, LinearController, StaticGain
 from crident.formulations.estimation import LeastSquares
-from crident.plants import ARXModel, NARXModel
+from crident.plants import ARXModel, NARXModel, NARXOrders, narx_terms
 
 from crident.errors import InputError, as_float_array, as_signal
 from crident.frequency.data import check_record
@@ -112,3 +112,51 @@ def test_callers_name_their_parameter() -> None:
         ctrl.reset([1.0, 2.0])
     with pytest.raises(InputError, match=r"^x0 must contain only finite"):
         ctrl.reset([np.nan])
+
+
+# ----------------------------------------------------------------- the one recursion of ARX and NARX
+def _direct_narx(model: NARXModel, u: np.ndarray, y0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+    """(2.135) term by term with the given past, written without the model's plan."""
+    ly, lu = model.lags
+    y = np.vstack([y0, np.zeros((u.shape[0], model.shape[0]))])
+    ue = np.vstack([u0, u])
+    for k in range(u.shape[0]):
+        for i in range(model.shape[0]):
+            acc = 0.0
+            for term, c in zip(model.terms[i], model.theta[i], strict=True):
+                v = c
+                for sig, ch, lag in term:
+                    v *= y[ly + k - lag, ch] if sig == "y" else ue[lu + k - lag, ch]
+                acc += v
+            y[ly + k, i] = acc
+    return y[ly:]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_arx_and_narx_simulate_through_one_recursion(seed: int) -> None:
+    """ARXModel.simulate runs through NARXModel's recursion: both agree with independent loops for random
+    orders (FIR, direct feedthrough, non-square, products with outputs and inputs) and a nonzero past."""
+    rng = np.random.default_rng(seed)
+    p, m = int(rng.integers(1, 3)), int(rng.integers(1, 4))
+    na, nb, nk = int(rng.integers(0, 3)), int(rng.integers(1, 4)), int(rng.integers(0, 3))
+    arx = ARXModel(0.2 * rng.uniform(-1, 1, (na, p, p)) / p, rng.normal(size=(nb, p, m)), nk, 1.0)
+    u = rng.normal(size=(40, m))
+    y0, u0 = rng.normal(size=(na, p)), rng.normal(size=(nk + nb - 1, m))
+    y = arx.simulate(u, y0, u0)
+    # the state space of discretize, started from the same past: x = [y(-1) .. y(-na); u(-1) .. u(-L)]
+    Ad, Bd, Cd, Dd = arx.discretize()
+    x = np.concatenate([y0[::-1].reshape(-1), u0[::-1].reshape(-1)])
+    ys = []
+    for k in range(u.shape[0]):
+        ys.append(Cd @ x + Dd @ u[k])
+        x = Ad @ x + Bd @ u[k]
+    np.testing.assert_allclose(y, np.array(ys), rtol=0, atol=1e-12)
+    # NARX models: random orders (every seed has products with outputs), inputs only (no recursion), and
+    # affine in the past outputs with a constant (the matrix path)
+    drawn = NARXOrders.create(p, m, int(rng.integers(0, 3)), int(rng.integers(-1, 2)), int(rng.integers(0, 3)),
+                              int(rng.integers(-1, 2)), int(rng.integers(0, 2)))
+    for o in (drawn, NARXOrders.create(p, m, 0, 1, 0, 0, 0), NARXOrders.create(p, m, 2, 1, 0, -1, 1)):
+        model = NARXModel([0.05 * rng.uniform(-1, 1, len(narx_terms(o))) for _ in range(p)], o, 1.0)
+        ly, lu = model.lags
+        y0, u0 = 0.1 * rng.normal(size=(ly, p)), rng.normal(size=(lu, m))
+        np.testing.assert_allclose(model.simulate(u, y0, u0), _direct_narx(model, u, y0, u0), rtol=0, atol=1e-12)
