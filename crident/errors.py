@@ -7,7 +7,8 @@ other exception is a bug in crident and shows as one (a traceback, exit code 1).
 
 The checks every layer shares live here too: :func:`require_finite` for a number, :func:`as_float_array` for
 an array (its rules: numeric and real, a number of dimensions, an exact shape, a number of columns, at least
-so many rows or columns, finite entries) and :func:`as_signal` for a record of samples ``(N, channels)``.
+so many rows or columns, finite entries), :func:`as_signal` for a signal of samples ``(N, channels)`` and
+:func:`as_record` for an input/output record (two signals of the same length).
 This module imports nothing of crident, so plants, signals, formulations and frequency can all use it.
 
 :class:`SolveFailed` marks a solve that did not produce a usable result (a failed or interrupted backend
@@ -168,3 +169,34 @@ def as_signal(name: str, value: Any, channels: int | None = None, **rules: Any) 
     ndarray, shape (N, channels)
     """
     return as_float_array(name, value, ndim=2, column=True, columns=channels, layout="(N, channels)", **rules)
+
+
+def as_record(u: Any, y: Any, inputs: int | None = None, outputs: int | None = None, *, name: str = "",
+              **rules: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """An input/output record: ``u`` and ``y`` as signals (:func:`as_signal`) with the same number of samples.
+
+    Parameters
+    ----------
+    u : array_like, shape (N, m)
+        Inputs.
+    y : array_like, shape (N, p)
+        Outputs.
+    inputs, outputs : int, optional
+        ``m`` and ``p`` when required.
+    name : str, optional
+        The record's name; the messages then start with ``"name: "`` (``"record: u must ..."``).
+    **rules
+        Further rules of :func:`as_float_array` for both signals.
+
+    Returns
+    -------
+    u : ndarray, shape (N, m)
+    y : ndarray, shape (N, p)
+    """
+    pre = f"{name}: " if name else ""
+    u_arr = as_signal(f"{pre}u", u, inputs, **rules)
+    y_arr = as_signal(f"{pre}y", y, outputs, **rules)
+    if u_arr.shape[0] != y_arr.shape[0]:
+        raise InputError(f"{pre}u and y must have the same number of samples N, got {u_arr.shape[0]} and "
+                         f"{y_arr.shape[0]}")
+    return u_arr, y_arr

@@ -33,7 +33,7 @@ import numpy as np
 from crident.plants.narx import NARXModel
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, as_float_array, as_signal, require_finite
+from crident.errors import InputError, as_float_array, as_record, as_signal, require_finite
 
 __all__ = ["ARXModel", "arx_regressors", "check_orders"]
 
@@ -72,10 +72,7 @@ def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tup
         ``y(t)`` for the same ``t``.
     """
     na, nb, nk = check_orders(na, nb, nk)
-    u = as_signal("u", u)
-    y = as_signal("y", y)
-    if u.shape[0] != y.shape[0]:
-        raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
+    u, y = as_record(u, y)
     N = y.shape[0]
     n0 = max(na, nk + nb - 1)
     rows = max(N - n0, 0)
@@ -211,8 +208,7 @@ class ARXModel:
             reaches before the record, are NaN.
         """
         p, m = self.shape
-        u = as_signal("u", u, m)
-        y = as_signal("y", y, p)
+        u, y = as_record(u, y, m, p)
         Phi, _ = arx_regressors(u, y, self.na, self.nb, self.nk)
         out = np.full((y.shape[0], p), np.nan)
         n0 = y.shape[0] - Phi.shape[0]

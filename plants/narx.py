@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, as_float_array, as_signal, require_finite
+from crident.errors import InputError, as_float_array, as_record, as_signal, require_finite
 from crident.signals.limits import require_int
 
 __all__ = ["NARXModel", "NARXOrders", "Term", "i_eval", "narx_regressors", "narx_terms", "table6_orders"]
@@ -204,10 +204,7 @@ def narx_regressors(u: ArrayLike, y: ArrayLike, orders: NARXOrders) -> tuple[NDA
         orders need ``n0`` past samples before the first equation).
     """
     p, m = orders.shape
-    u = as_signal("u", u, m)
-    y = as_signal("y", y, p)
-    if u.shape[0] != y.shape[0]:
-        raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
+    u, y = as_record(u, y, m, p)
     terms = narx_terms(orders)
     n0 = max(_max_lags(terms))
     N = y.shape[0]
@@ -375,10 +372,7 @@ class NARXModel:
             ``yhat(k)`` from the measured past; the first rows whose terms reach before the record are NaN.
         """
         p, m = self.shape
-        u = as_signal("u", u, m)
-        y = as_signal("y", y, p)
-        if u.shape[0] != y.shape[0]:
-            raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
+        u, y = as_record(u, y, m, p)
         out = np.full(y.shape, np.nan)
         for i in range(p):
             n0 = max(_max_lags(self.terms[i]))

@@ -9,7 +9,7 @@ from crident.formulations.controllers import DiscretePI, LinearController, Stati
 from crident.formulations.estimation import LeastSquares
 from crident.plants import ARXModel, NARXModel, NARXOrders, narx_terms
 
-from crident.errors import InputError, as_float_array, as_signal
+from crident.errors import InputError, as_float_array, as_record, as_signal
 from crident.frequency.data import check_record
 
 
@@ -77,6 +77,19 @@ def test_as_signal_messages() -> None:
         as_signal("u", np.ones((4, 3)), 2)
     with pytest.raises(InputError, match=r"^u must have at least 3 rows"):
         as_signal("u", np.ones((2, 2)), min_rows=3)
+
+
+def test_as_record_messages() -> None:
+    u, y = as_record(np.ones(4), np.ones((4, 2)), 1, 2)
+    assert u.shape == (4, 1) and y.shape == (4, 2)
+    with pytest.raises(InputError, match=r"^u and y must have the same number of samples N, got 4 and 3$"):
+        as_record(np.ones(4), np.ones(3))
+    with pytest.raises(InputError, match=r"^exp: u and y must have the same number of samples N, got 4 and 3$"):
+        as_record(np.ones(4), np.ones(3), name="exp")
+    with pytest.raises(InputError, match=r"^exp: y must have 2 columns, got shape \(4, 1\)$"):
+        as_record(np.ones(4), np.ones(4), 1, 2, name="exp")
+    with pytest.raises(InputError, match=r"^exp: u must hold finite samples: sample 2 of channel 1 is nan"):
+        as_record([0.0, 1.0, np.nan], np.ones(3), name="exp", axes=("sample", "channel"))
 
 
 def test_callers_name_their_parameter() -> None:

@@ -9,12 +9,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from crident.errors import InputError, as_signal
+from crident.errors import InputError, as_record, as_signal
+
+_SAMPLES: dict[str, Any] = {"min_columns": 1, "axes": ("sample", "channel")}
+"""The rules of a record's signals here: at least one channel, finite samples (the first bad one is named)."""
 
 
 def _as_2d(name: str, x: Any) -> NDArray[np.float64]:
-    """A record ``(N, channels)`` (1-D: one channel) of finite samples; the message names the first bad one."""
-    return as_signal(name, x, min_columns=1, axes=("sample", "channel"))
+    """A signal ``(N, channels)`` (1-D: one channel) of finite samples; the message names the first bad one."""
+    return as_signal(name, x, **_SAMPLES)
 
 
 def check_period(Ns: Any) -> int:
@@ -31,10 +34,7 @@ def check_record(u: Any, y: Any, Ns: int, name: str = "record") -> tuple[NDArray
     lengths, a record shorter than one period, and a length that is not a whole number of periods.
     """
     Ns = check_period(Ns)
-    u = _as_2d(f"{name}: u", u)
-    y = _as_2d(f"{name}: y", y)
-    if u.shape[0] != y.shape[0]:
-        raise InputError(f"{name}: u and y must have the same number of samples, got {u.shape[0]} and {y.shape[0]}")
+    u, y = as_record(u, y, name=name, **_SAMPLES)
     N = u.shape[0]
     if N < Ns:
         raise InputError(f"{name}: the record ({N} samples) is shorter than one period (period = {Ns} samples)")
