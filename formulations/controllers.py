@@ -52,9 +52,13 @@ class DiscretePI:
 
     def __post_init__(self) -> None:
         self.Kc = np.atleast_1d(as_float_array("DiscretePI.Kc", self.Kc, finite=False))
-        self.tau = np.broadcast_to(np.asarray(self.tau, dtype=float), self.Kc.shape).copy()
         if self.Kc.ndim != 1 or not np.all(np.isfinite(self.Kc)):
             raise InputError(f"DiscretePI.Kc must be a finite vector, got {self.Kc!r}")
+        tau = as_float_array("DiscretePI.tau", self.tau, finite=False)
+        if tau.size not in (1, self.Kc.size):
+            raise InputError(f"DiscretePI.tau must have one entry or one per channel ({self.Kc.size}), "
+                             f"got shape {tau.shape}")
+        self.tau = np.broadcast_to(tau.reshape(-1) if tau.size > 1 else tau.reshape(()), self.Kc.shape).copy()
         if not np.all(self.tau > 0):
             raise InputError(f"DiscretePI.tau must be > 0, got {self.tau!r}")
         self.T = require_finite("DiscretePI.T", self.T, positive=True)
@@ -329,11 +333,10 @@ class LinearController:
     def series(self, decoupler: Any) -> LinearController:
         """The controller followed by a static matrix: ``u' = K u`` with ``K`` (m', m) an array or a
         :class:`StaticGain` (e.g. a steady-state decoupler)."""
-        K = decoupler.K if isinstance(decoupler, StaticGain) else np.asarray(decoupler, dtype=float)
+        K = as_float_array("decoupler", decoupler.K if isinstance(decoupler, StaticGain) else decoupler)
         if K.ndim != 2 or K.shape[1] != self.m:
             raise InputError(f"decoupler must be a matrix with {self.m} columns (the controller's outputs), "
                              f"got shape {np.shape(K)}")
-        K = as_float_array("decoupler", K, shape=K.shape)
         name = f"{getattr(decoupler, 'name', 'gain')}*{self.name}"
         return LinearController(self.A, self.B, K @ self.C, K @ self.D, self.T, name=name)
 

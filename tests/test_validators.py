@@ -120,6 +120,8 @@ def test_callers_name_their_parameter() -> None:
         StaticGain([["a"]])
     with pytest.raises(InputError, match=r"^DiscretePI\.Kc must be a numeric array"):
         DiscretePI(["a"], [1.0], 1.0)
+    with pytest.raises(InputError, match=r"^DiscretePI\.tau must have one entry or one per channel \(2\), got shape"):
+        DiscretePI([1.0, 2.0], [1.0, 2.0, 3.0], 1.0)
     ctrl = LinearController([[0.5]], [[1.0, -1.0]], [[1.0]], [[0.0, 0.0]], 1.0)
     with pytest.raises(InputError, match=r"^x0 must have shape \(1,\), got \(2,\)$"):
         ctrl.reset([1.0, 2.0])
