@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_float_array, as_record, as_signal, require_finite
 from crident.signals.limits import require_int
 
 __all__ = ["NARXModel", "NARXOrders", "Term", "i_eval", "narx_regressors", "narx_terms", "table6_orders"]
@@ -159,22 +159,6 @@ def narx_terms(orders: NARXOrders) -> list[Term]:
     return terms
 
 
-def _as_signal(x: ArrayLike, name: str, channels: int | None = None) -> NDArray[np.float64]:
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric array, got {type(x).__name__}") from exc
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2:
-        raise InputError(f"{name} must have shape (N, channels), got {np.shape(x)}")
-    if channels is not None and a.shape[1] != channels:
-        raise InputError(f"{name} must have {channels} columns, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must contain only finite values (no NaN or inf)")
-    return a
-
-
 def _max_lags(terms: Sequence[Term]) -> tuple[int, int]:
     """Largest output lag and largest input lag over ``terms``."""
     ly = max((f[2] for t in terms for f in t if f[0] == "y"), default=0)
@@ -220,10 +204,7 @@ def narx_regressors(u: ArrayLike, y: ArrayLike, orders: NARXOrders) -> tuple[NDA
         orders need ``n0`` past samples before the first equation).
     """
     p, m = orders.shape
-    u = _as_signal(u, "u", m)
-    y = _as_signal(y, "y", p)
-    if u.shape[0] != y.shape[0]:
-        raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
+    u, y = as_record(u, y, m, p)
     terms = narx_terms(orders)
     n0 = max(_max_lags(terms))
     N = y.shape[0]
@@ -257,10 +238,8 @@ def i_eval(y: ArrayLike, yhat: ArrayLike) -> NDArray[np.float64]:
     InputError
         Shapes that differ, non-finite ``y``, no row left, or an output without variation.
     """
-    yv = _as_signal(y, "y")
-    yh = np.asarray(yhat, dtype=float)
-    if yh.ndim == 1:
-        yh = yh[:, None]
+    yv = as_signal("y", y)
+    yh = as_signal("yhat", yhat, finite=False)
     if yh.shape != yv.shape:
         raise InputError(f"yhat must have the shape of y {yv.shape}, got {yh.shape}")
     keep = np.all(np.isfinite(yh), axis=1)
@@ -321,11 +300,9 @@ class NARXModel:
             raise InputError(f"theta must hold one parameter vector per output (p={p}), got {len(th)}")
         self.theta = []
         for i, (v, n) in enumerate(zip(th, counts, strict=True)):
-            a = np.asarray(v, dtype=float).reshape(-1)
+            a = as_float_array(f"theta[{i}]", v).reshape(-1)
             if a.size != n:
                 raise InputError(f"theta[{i}] must have {n} entries (the terms of output {i + 1}), got {a.size}")
-            if not np.all(np.isfinite(a)):
-                raise InputError(f"theta[{i}] must contain only finite values")
             self.theta.append(a.copy())
         self.T = require_finite("T", T, positive=True)
         self.noise_variance = None if noise_variance is None else np.asarray(noise_variance, dtype=float)
@@ -395,10 +372,7 @@ class NARXModel:
             ``yhat(k)`` from the measured past; the first rows whose terms reach before the record are NaN.
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
-        y = _as_signal(y, "y", p)
-        if u.shape[0] != y.shape[0]:
-            raise InputError(f"u and y must have the same number of samples N, got {u.shape[0]} and {y.shape[0]}")
+        u, y = as_record(u, y, m, p)
         out = np.full(y.shape, np.nan)
         for i in range(p):
             n0 = max(_max_lags(self.terms[i]))
@@ -406,26 +380,48 @@ class NARXModel:
             out[t, i] = _evaluate_terms(self.terms[i], u, y, t) @ self.theta[i]
         return out
 
-    def _step_plan(self) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
-        """Index form of the terms over one slot vector ``v = [1, y lags (c, l), u lags (j, l)]``: every
-        term is ``v[a] v[b]`` (``b = 0`` for monomials, ``a = b = 0`` for the constant)."""
+    def _recursion_plan(self) -> tuple[list[Term], NDArray[np.float64], NDArray[np.int64], NDArray[np.int64],
+                                       NDArray[np.float64]]:
+        """The terms of all outputs sorted for :meth:`simulate`'s recursion.
+
+        The slot vector at time ``k`` is ``w(k) = [1, y(k-ly), .., y(k-1), u(k-lu), .., u(k)]`` (samples in
+        time order, each with its channels: ``1 + p ly + m (lu + 1)`` entries).
+
+        Returns
+        -------
+        input_terms : list of Term
+            The terms without an output factor (constant, input lags and their products), each once.
+        C_in : ndarray, shape (len(input_terms), p)
+            Their coefficients per output.
+        a, b : ndarray of int, shape (n_y,)
+            The terms with an output factor as ``w[a] w[b]`` (``b = 0`` for a monomial), each once.
+        C_y : ndarray, shape (n_y, p)
+            Their coefficients per output.
+        """
         p, m = self.shape
         ly, lu = self.lags
-        slot = {("y", c, lag): 1 + c * ly + (lag - 1) for c in range(p) for lag in range(1, ly + 1)}
-        slot |= {("u", j, lag): 1 + p * ly + j * (lu + 1) + lag for j in range(m) for lag in range(lu + 1)}
-        a_idx, b_idx, coef = [], [], []
+
+        def slot(f: tuple[str, int, int]) -> int:
+            sig, ch, lag = f
+            return 1 + (ly - lag) * p + ch if sig == "y" else 1 + p * ly + (lu - lag) * m + ch
+
+        inputs: dict[Term, NDArray[np.float64]] = {}
+        outputs: dict[Term, NDArray[np.float64]] = {}
         for i, (terms, th) in enumerate(zip(self.terms, self.theta, strict=True)):
             for term, c in zip(terms, th, strict=True):
-                idx = [slot[f] for f in term] + [0, 0]
-                a_idx.append(idx[0])
-                b_idx.append(idx[1])
-                row = np.zeros(p)
-                row[i] = c
-                coef.append(row)
-        return np.asarray(a_idx), np.asarray(b_idx), np.asarray(coef).reshape(-1, p)
+                group = outputs if any(f[0] == "y" for f in term) else inputs
+                group.setdefault(term, np.zeros(p))[i] += c
+        slots = [[slot(f) for f in t] + [0] for t in outputs]
+        return (list(inputs), np.array(list(inputs.values())).reshape(-1, p),
+                np.array([s[0] for s in slots], dtype=np.int64), np.array([s[1] for s in slots], dtype=np.int64),
+                np.array(list(outputs.values())).reshape(-1, p))
 
     def simulate(self, u: ArrayLike, y0: ArrayLike | None = None, u0: ArrayLike | None = None) -> NDArray[np.float64]:
         """Free-run simulation: every output fed back (no noise).
+
+        The terms without an output factor are evaluated for all samples at once; the recursion then adds,
+        sample by sample, the output lags' monomials (one product with a matrix) and the products that hold
+        an output.  :meth:`crident.plants.ARXModel.simulate` runs through this recursion too.
 
         Parameters
         ----------
@@ -442,28 +438,34 @@ class NARXModel:
             ``y(0) .. y(N-1)``; an unstable model's run may overflow to inf (numpy warnings suppressed).
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
+        u = as_signal("u", u, m)
         ly, lu = self.lags
-        yp = np.zeros((ly, p)) if y0 is None else _as_signal(y0, "y0", p)
-        up = np.zeros((lu, m)) if u0 is None else _as_signal(u0, "u0", m)
+        yp = np.zeros((ly, p)) if y0 is None else as_signal("y0", y0, p)
+        up = np.zeros((lu, m)) if u0 is None else as_signal("u0", u0, m)
         if yp.shape[0] != ly:
             raise InputError(f"y0 must have ly={ly} rows (past outputs y(-ly) .. y(-1)), got {yp.shape[0]}")
         if up.shape[0] != lu:
             raise InputError(f"u0 must have lu={lu} rows (past inputs u(-lu) .. u(-1)), got {up.shape[0]}")
         N = u.shape[0]
-        a_idx, b_idx, coef = self._step_plan()
-        ye = np.vstack([yp, np.zeros((N, p))])
+        input_terms, C_in, a, b, C_y = self._recursion_plan()
         ue = np.vstack([up, u])
-        v = np.ones(1 + p * ly + m * (lu + 1))
-        ylag = np.arange(1, ly + 1)
-        ulag = np.arange(lu + 1)
+        ye = np.vstack([yp, np.zeros((N, p))])
         with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(N):
-                ty, tu = ly + k, lu + k
-                if ly:
-                    v[1:1 + p * ly] = ye[ty - ylag].T.reshape(-1)
-                v[1 + p * ly:] = ue[tu - ulag].T.reshape(-1)
-                ye[ty] = (v[a_idx] * v[b_idx]) @ coef
+            # the terms of inputs only, all samples at once: y(k) starts as sum_t C_in[t] prod u_j(k - lag)
+            if input_terms:
+                ye[ly:] = _evaluate_terms(input_terms, ue, ue, np.arange(lu, lu + N)) @ C_in
+            ny = p * ly
+            if not np.any(b):  # affine in the past outputs (an ARX model): one matrix L_y on y(k-ly) .. y(k-1)
+                L_y = np.zeros((ny, p))
+                np.add.at(L_y, a - 1, C_y)
+                for k in range(N if ly else 0):
+                    ye[ly + k] += ye[k:k + ly].reshape(-1) @ L_y
+            else:
+                w = np.ones(1 + ny + m * (lu + 1))
+                for k in range(N):
+                    w[1:1 + ny] = ye[k:k + ly].reshape(-1)
+                    w[1 + ny:] = ue[k:k + lu + 1].reshape(-1)
+                    ye[ly + k] += (w[a] * w[b]) @ C_y
         return ye[ly:].copy()
 
     def periodic_response(self, u: ArrayLike, tol: float = 1e-13, max_iter: int = 50) -> NDArray[np.float64]:
@@ -483,7 +485,7 @@ class NARXModel:
             One period ``y(0) .. y(Ns-1)`` started from the orbit's state.
         """
         p, m = self.shape
-        u = _as_signal(u, "u", m)
+        u = as_signal("u", u, m)
         max_iter = require_int("max_iter", max_iter, 1)
         Ns = u.shape[0]
         ly, lu = self.lags
