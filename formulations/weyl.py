@@ -59,14 +59,15 @@ from crident.formulations.blocks import (
     check_name,
 )
 from crident.formulations.core import Formulation
+from crident.formulations.predictors import NARXPredictor
 
 from crident.errors import InputError, require_finite
 from crident.signals.layout import Layout, Line
 from crident.signals.limits import require_int
 from crident.signals.uniformity import weyl_set
 
-__all__ = ["CrestFactorBound", "FromRest", "RecursionFromRest", "WeylDiscrepancy", "min_cf_y_from_rest",
-           "weyl_design", "weyl_layout", "weyl_start_points"]
+__all__ = ["CrestFactorBound", "DiscreteSystem", "FromRest", "LeadingCycleMoves", "LoopFromRest", "RecursionFromRest",
+           "WeylDiscrepancy", "min_cf_y_from_rest", "weyl_design", "weyl_layout", "weyl_start_points"]
 
 
 # ------------------------------------------------------------------------------------------ layout
@@ -154,7 +155,9 @@ def weyl_start_points(layout: Layout, starts: int, seed: int = 0, scale: tuple[f
         rng = np.random.default_rng(ss)
         x0 = {f"{signal}.phase": rng.uniform(0.0, 2.0 * np.pi, n),
               f"{signal}.scale": rng.uniform(scale[0], scale[1], n)}
-        if formulation is not None:
+        if not layout.free_mask.any():  # no free amplitude (a shifted or zippered grid): phases only
+            del x0[f"{signal}.scale"]
+        if formulation is not None and f"{signal}.scale" in x0:
             x0[f"{signal}.scale"] = x0[f"{signal}.scale"] * min(1.0, frac * _limit_ratio(formulation, x0))
         out.append(x0)
     return out
@@ -294,19 +297,21 @@ class FromRest(Block):
         yf = np.einsum("cjri,ij->rc", M, u)
         return yf[1:], np.diff(yf, axis=0)
 
-    def build(self, ctx: Context) -> None:
+    def _folded(self, ctx: Context) -> tuple[Any, int]:
+        """The expression of the ``Ns + 1`` output samples ``k = (cycles-1) Ns - 1 .. cycles Ns - 1`` (every
+        output of the model, ``(Ns + 1, q)``) and ``Ns``."""
         u = ctx.signal(self.input)
         info = ctx.signal_info[self.input]
         T = self.T if self.T is not None else (info.lines.T if info.lines is not None else None)
         if T is None:
-            raise InputError(f"FromRest({self.name!r}) needs T: its input {self.input!r} has no line form")
+            raise InputError(f"{type(self).__name__}({self.name!r}) needs T: its input {self.input!r} has no line form")
         ops = ctx.ops
         Ns = ops.nrows(u)
         M = self.matrices(Ns, T)
         p, m = M.shape[:2]
         if ops.ncols(u) != m:
-            raise InputError(f"FromRest({self.name!r}): the model takes {m} inputs, signal {self.input!r} has "
-                             f"{ops.ncols(u)} channels")
+            raise InputError(f"{type(self).__name__}({self.name!r}): the model takes {m} inputs, signal "
+                             f"{self.input!r} has {ops.ncols(u)} channels")
         form = info.lines
         cols = []
         if form is not None and form.w is not None and form.channels == m:
@@ -322,7 +327,12 @@ class FromRest(Block):
                     term = ops.matmul(M[c, j], ops.column(u, j))
                     acc = term if acc is None else acc + term
                 cols.append(acc)
-        yf = ops.hstack(cols)
+        return ops.hstack(cols), Ns
+
+    def build(self, ctx: Context) -> None:
+        ops = ctx.ops
+        yf, Ns = self._folded(ctx)
+        p = ops.ncols(yf)
         if self.unlifted is not None:
             ctx.set_signal(self.unlifted, ops.rows(yf, np.arange(1, Ns + 1)), SignalInfo(_names(self.unlifted, p)),
                            liftable=False)
@@ -337,6 +347,169 @@ class FromRest(Block):
     def describe(self) -> dict[str, Any]:
         return {"block": "FromRest", "name": self.name, "input": self.input, "moves": self.moves,
                 "cycles": self.cycles, "plant": getattr(self.plant, "name", type(self.plant).__name__)}
+
+
+@dataclass
+class DiscreteSystem:
+    """A discrete state space ``x(k+1) = A x(k) + B v(k)``, ``z(k) = C x(k) + D v(k)`` sampled at ``T`` (min),
+    with ``discretize(T)`` so that :class:`FromRest` takes it (e.g. the closed loop of
+    :func:`crident.control.closed_loop_system` restricted to the reference input).
+
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        Shapes ``(n, n)``, ``(n, q_in)``, ``(q_out, n)``, ``(q_out, q_in)``; finite.
+    T : float
+        Sampling time (min), ``> 0``; ``discretize`` refuses any other.
+    name : str
+        Label.
+    """
+
+    A: Any
+    B: Any
+    C: Any
+    D: Any
+    T: float
+    name: str = "discrete system"
+
+    def __post_init__(self) -> None:
+        self.T = require_finite("DiscreteSystem.T", self.T, positive=True)
+        A = np.atleast_2d(np.asarray(self.A, dtype=float))
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise InputError(f"DiscreteSystem.A must be square, got shape {A.shape}")
+        try:
+            B = np.asarray(self.B, dtype=float).reshape(n, -1)
+            C = np.asarray(self.C, dtype=float).reshape(-1, n)
+            D = np.asarray(self.D, dtype=float).reshape(C.shape[0], B.shape[1])
+        except ValueError as exc:
+            raise InputError(f"DiscreteSystem: B, C, D do not match A of shape {A.shape}: {exc}") from None
+        if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
+            raise InputError("DiscreteSystem: A, B, C, D must be finite")
+        self.A, self.B, self.C, self.D = A, B, C, D
+
+    def discretize(self, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, D)``; ``T`` must be the system's own sampling time."""
+        if not np.isclose(float(T), self.T, rtol=1e-12, atol=0.0):
+            raise InputError(f"DiscreteSystem {self.name!r} is sampled at T = {self.T}, asked for T = {T}")
+        return self.A, self.B, self.C, self.D
+
+
+@dataclass
+class LoopFromRest(FromRest):
+    """Predictor block: a closed loop driven from rest by ``cycles`` periods of its reference; publishes the
+    last cycle's plant output ``y`` (with its moves ``dy``) and control ``u`` (with its moves ``du``).
+
+    ``plant`` is the loop as one discrete system from the reference ``r`` (``p`` channels) to the stacked
+    outputs ``[y; u]`` (``p + m``), e.g. ``DiscreteSystem(A, B[:, :p], C, D[:, :p], T)`` of
+    :func:`crident.control.closed_loop_system` (inputs ``[r; d_u; d_y; v]``, outputs ``[y; u]``; the
+    formulations do not import the control layer, so the caller builds it).  The folded impulse response
+    of :class:`FromRest` makes the prediction exact: the second cycle of ``crident.control.simulate_loop``
+    from rest.  Unlike :class:`~crident.formulations.ClosedLoop` (the periodic steady state), the first cycle
+    carries the loop's transient, and every move of the last cycle reaches back into the cycle before,
+    ``du`` too (the control of a loop started from rest is not periodic).
+
+    Parameters
+    ----------
+    plant : object
+        ``discretize(T) -> (A, B, C, D)`` of the loop from ``r`` to ``[y; u]``.
+    outputs : int
+        ``p``: the first ``p`` outputs of the system are ``y``, the others ``u``.
+    input : str
+        The reference signal (default ``"r"``).
+    name, moves, unlifted, cycles, T
+        As :class:`FromRest` (``y``, ``dy``, the unlifted copy of ``y``).
+    control, control_moves : str, str or None
+        Names of the published ``u`` (the last cycle) and its moves (``None``: not published).
+    """
+
+    input: str = "r"
+    outputs: int = 1
+    control: str = "u"
+    control_moves: str | None = "du"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.outputs = require_int("LoopFromRest.outputs", self.outputs, 1, what="number of plant outputs p")
+        check_name(self.control, "LoopFromRest.control")
+        if self.control_moves is not None:
+            check_name(self.control_moves, "LoopFromRest.control_moves")
+        names = [n for n in (self.input, *self.publishes) if n is not None]
+        if len(set(names)) != len(names):
+            raise InputError(f"LoopFromRest: the reference and the published signals need distinct names, got {names}")
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        out = [self.name, self.moves, self.unlifted, self.control, self.control_moves]
+        return tuple(n for n in out if n is not None)
+
+    @property
+    def input_moves(self) -> str | None:
+        """The published moves of the control (what :func:`weyl_design` limits by ``max_du``)."""
+        return self.control_moves
+
+    def build(self, ctx: Context) -> None:
+        ops = ctx.ops
+        zf, Ns = self._folded(ctx)
+        q, p = ops.ncols(zf), self.outputs
+        if q <= p:
+            raise InputError(f"LoopFromRest({self.name!r}): the loop has {q} outputs, needs p = {p} plant outputs "
+                             f"and at least one control after them")
+        if self.unlifted is not None:
+            yu = ops.hstack([ops.column(zf, c) for c in range(p)])
+            ctx.set_signal(self.unlifted, ops.rows(yu, np.arange(1, Ns + 1)), SignalInfo(_names(self.unlifted, p)),
+                           liftable=False)
+        if ctx.lift_signals:
+            zf = ctx.lift(f"{self.name}_samples", zf)
+        now, before = np.arange(1, Ns + 1), np.arange(Ns)
+        for sig, mv, cols in ((self.name, self.moves, range(p)), (self.control, self.control_moves, range(p, q))):
+            x = ops.hstack([ops.column(zf, c) for c in cols])
+            cur = ops.rows(x, now)
+            ctx.set_signal(sig, cur, SignalInfo(_names(sig, len(cols))), liftable=False)
+            if mv is not None:
+                ctx.set_signal(mv, cur - ops.rows(x, before), SignalInfo(_names(mv, len(cols))), liftable=False)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "block": "LoopFromRest", "outputs": self.outputs, "control": self.control,
+                "control_moves": self.control_moves}
+
+
+@dataclass
+class LeadingCycleMoves(Block):
+    """Signal block: the exact moves of the second period of a ``transient="leading-cycle"``
+    :class:`~crident.formulations.NARXPredictor` / :class:`~crident.formulations.ARXPredictor`,
+    ``y(k) - y(k-1)`` for ``k = Ns .. 2Ns-1`` of the run from rest, the first move against the last sample of
+    the first period ((5.13)).  The predictor publishes only the second period; its recursion variable
+    ``<predictor>.y`` (``2 Ns p`` samples, output-major) holds the sample before it, which this block reads.
+
+    Parameters
+    ----------
+    predictor : str
+        Name of the predictor block (and of its published output).
+    name : str
+        Published moves, ``(Ns, p)``.
+    """
+
+    predictor: str = "y"
+    name: str = "dy"
+
+    _reads, _publishes, _structure = "predictor", "name", frozenset({S.SMOOTH, S.LINEAR})
+
+    def __post_init__(self) -> None:
+        check_name(self.predictor, "LeadingCycleMoves.predictor")
+        check_name(self.name, "LeadingCycleMoves.name")
+
+    def build(self, ctx: Context) -> None:
+        ops = ctx.ops
+        y = ctx.signal(self.predictor)
+        Ns, p = ops.nrows(y), ops.ncols(y)
+        full = ctx.var_expr.get(f"{self.predictor}.y")
+        if full is None or ops.nrows(full) != 2 * Ns * p:
+            raise InputError(f"LeadingCycleMoves({self.name!r}): block {self.predictor!r} is not a leading-cycle "
+                             f"NARX/ARX predictor (no recursion variable of 2 Ns p = {2 * Ns * p} samples)")
+        n = 2 * Ns
+        prev = ops.hstack([full[i * n + Ns - 1 : i * n + n - 1, :] for i in range(p)])
+        ctx.set_signal(self.name, y - prev, SignalInfo(_names(self.name, p)), liftable=False)
 
 
 @dataclass
@@ -587,12 +760,17 @@ class CrestFactorBound(Block):
 
 
 # ---------------------------------------------------------------------------------------- designs
-def _limit_blocks(max_abs_u: Any, max_du: Any, max_abs_y: Any, max_dy: Any, moves: str | None) -> list[Block]:
+def _limit_blocks(max_abs_u: Any, max_du: Any, max_abs_y: Any, max_dy: Any, moves: str | None,
+                  input_moves: str | None = None) -> list[Block]:
     out: list[Block] = []
     if max_abs_u is not None:
         out.append(AmplitudeLimit("u", max_abs=max_abs_u))
-    if max_du is not None:  # u is periodic: the periodic move is the second cycle's (5.13) exactly
-        out.append(MoveLimit("u", max_du))
+    if max_du is not None:
+        if input_moves is not None:  # a control from rest (LoopFromRest): its own second-cycle moves
+            _finite_values(max_du, "max_du", nonnegative=True)
+            out.append(AmplitudeLimit(input_moves, max_abs=max_du, name="limit_move_u"))
+        else:  # u is periodic: the periodic move is the second cycle's (5.13) exactly
+            out.append(MoveLimit("u", max_du))
     if max_abs_y is not None:
         out.append(AmplitudeLimit("y", max_abs=max_abs_y))
     if max_dy is not None:
@@ -604,19 +782,32 @@ def _limit_blocks(max_abs_u: Any, max_du: Any, max_abs_y: Any, max_dy: Any, move
     return out
 
 
-def _predictor(plant: Any, predictor: Block | None, unlifted: str | None = None) -> tuple[Block, str | None, str]:
-    """The predictor, the name of its published moves of ``y`` (or ``None``) and the signal the points are."""
+def _predictor(plant: Any, predictor: Block | None, unlifted: str | None = None
+               ) -> tuple[list[Block], str | None, str, str | None]:
+    """The predictor's blocks, the name of the published moves of ``y`` (or ``None``), the signal the points
+    are and the published moves of ``u`` (a control from rest, or ``None``).
+
+    A leading-cycle NARX / ARX predictor gets a :class:`LeadingCycleMoves` beside it, so that ``max_dy``
+    limits the moves of the second period from rest (the first one reaching into the first period) instead
+    of its periodic moves."""
     if predictor is not None:
         if not isinstance(predictor, Block) or "y" not in predictor.publishes:
             raise InputError("predictor must be a Block that publishes 'y' (FromRest, RecursionFromRest, "
                              "LinearSteadyState, Recursion, ClosedLoop ...)")
+        blocks: list[Block] = [predictor]
         moves = getattr(predictor, "moves", None)
+        moves = moves if moves in predictor.publishes else None
+        if (moves is None and isinstance(predictor, NARXPredictor) and predictor.transient == "leading-cycle"
+                and predictor.name == "y"):
+            blocks.append(LeadingCycleMoves("y", name="dy"))
+            moves = "dy"
         points = getattr(predictor, "unlifted", None) or "y"
-        return predictor, moves if moves in predictor.publishes else None, points
+        du = getattr(predictor, "input_moves", None)
+        return blocks, moves, points, du if du in predictor.publishes else None
     if plant is None:
         raise InputError("weyl_design needs a plant (with discretize(T)) or a predictor block")
     b = FromRest(plant, unlifted=unlifted)
-    return b, b.moves, unlifted or "y"
+    return [b], b.moves, unlifted or "y", None
 
 
 def weyl_design(layout: Layout, plant: Any | None = None, *, L: int = 6, eps: float = 1e-3,
@@ -648,10 +839,10 @@ def weyl_design(layout: Layout, plant: Any | None = None, *, L: int = 6, eps: fl
     lift : bool or None
         Of :class:`~crident.formulations.Formulation`.
     """
-    pred, moves, points = _predictor(plant, predictor, unlifted="y_points")
-    blocks: list[Block] = [Multisine(layout, free="phases+snow", name=signal), pred,
+    pred, moves, points, du = _predictor(plant, predictor, unlifted="y_points")
+    blocks: list[Block] = [Multisine(layout, free="phases+snow", name=signal), *pred,
                            WeylDiscrepancy(points, box=box, L=L, eps=eps, two_sided=two_sided, half=half, mean=mean),
-                           *_limit_blocks(max_abs_u, max_du, max_abs_y, max_dy, moves)]
+                           *_limit_blocks(max_abs_u, max_du, max_abs_y, max_dy, moves, du)]
     if max_cf_u is not None:
         blocks.append(CrestFactorBound(("u",), max_cf_u))
     if max_cf_y is not None:
@@ -664,9 +855,9 @@ def min_cf_y_from_rest(layout: Layout, plant: Any | None = None, *, predictor: B
                        lift: bool | None = None) -> Formulation:
     """The comparison design: ``min max_c CF(y_c)`` on the same multisine, predictor and limits as
     :func:`weyl_design` (crest factor of the second cycle, rms lifted since the amplitudes are free)."""
-    pred, moves, _points = _predictor(plant, predictor)
-    blocks: list[Block] = [Multisine(layout, free="phases+snow", name="u"), pred,
+    pred, moves, _points, du = _predictor(plant, predictor)
+    blocks: list[Block] = [Multisine(layout, free="phases+snow", name="u"), *pred,
                            CrestFactor(("y",), lift_rms=True),
-                           *_limit_blocks(max_abs_u, max_du, max_abs_y, max_dy, moves)]
+                           *_limit_blocks(max_abs_u, max_du, max_abs_y, max_dy, moves, du)]
     return Formulation(blocks=blocks, name="min CF(y), second cycle from rest", lift=lift)
 

@@ -10,8 +10,10 @@ thesis' one-sided form over the full symmetric ``W``).
 * Experiment 2: ``L = 3``, ``eps = 1e-2 .. 1e-6``.
 * Comparison: ``min max CF(y)`` on the same multisine, predictor and limits
   (:func:`crident.formulations.min_cf_y_from_rest`).
-* Pareto sweep: the Weyl design at ``L = 3`` under a crest-factor bound ``CF(y_c) <= c`` for several ``c``
-  (:class:`crident.formulations.CrestFactorBound`): the crest factor reached against the discrepancy.
+* Pareto sweep (:func:`pareto_sweep`): the Weyl design at ``L = 3`` under a crest-factor bound
+  ``CF(y_c) <= c`` (or on ``u``, or both; :class:`crident.formulations.CrestFactorBound`) for ``c`` from tight
+  to unbounded, each solve warm-started from the design before it: the crest factor reached against the
+  discrepancy, written to ``weyl-model0/pareto.json``, ``pareto.csv`` and ``pareto.png``.
 
 Table 12's bounds and move sizes (from Pendse, 2004) are an image in the thesis and are not transcribed.
 Our choice (every one a :class:`Settings` field, written to the JSON and the Markdown): the box
@@ -40,6 +42,7 @@ import numpy as np
 from crident import formulations as F
 from crident import interrupt, solvers
 from crident.errors import InputError
+from crident.io import write_json, write_table_csv
 from crident.plants import model0
 from crident.reproduce.common import (
     _plt,
@@ -53,6 +56,8 @@ from crident.reproduce.common import (
 from crident.signals.uniformity import largest_weyl_sum, to_unit_box, uniformity_metrics
 
 NAME = "weyl-model0"
+PARETO_SIGNALS = ("y", "u", "both")
+"""What a Pareto sweep's crest-factor bound limits."""
 
 
 @dataclass
@@ -76,8 +81,11 @@ class Settings:
         thesis' one-sided rows leave the cosine sums unbounded below.
     exp2_L, exp2_eps : int, tuple of float
         Experiment 2.
-    pareto_cf : tuple of float
-        Crest-factor bounds on ``y`` of the Pareto sweep (empty: no sweep), at ``pareto_L``, ``exp1_eps``.
+    pareto_cf : tuple of float or None
+        Crest-factor bounds of the Pareto sweep (:func:`pareto_sweep`; ``None``: unbounded; empty: no sweep), at
+        ``pareto_L``, ``exp1_eps``, solved from the tightest to the loosest, each warm-started from the last.
+    pareto_signal : {"y", "u", "both"}
+        What the sweep's bound limits: ``CF(y_c)``, ``CF(u_j)`` or both.
     metric_L, cells : int
         The ``L`` of the reported largest Weyl sum and the occupancy grid per axis.
     starts, seed, solver, workers : int, int, str, int
@@ -103,8 +111,9 @@ class Settings:
     exp1_two_sided: bool = True
     exp2_L: int = 3
     exp2_eps: tuple[float, ...] = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
-    pareto_cf: tuple[float, ...] = (1.6, 2.0, 2.5, 3.0)
+    pareto_cf: tuple[float | None, ...] = (1.3, 1.4, 1.5, 1.6, 1.8, None)
     pareto_L: int = 3
+    pareto_signal: str = "y"
     metric_L: int = 6
     cells: int = 10
     starts: int = 1
@@ -117,8 +126,8 @@ class Settings:
     @classmethod
     def quick(cls) -> Settings:
         """The quick mode (tests, a first look): ``Ns = 24``, ``ns = 2``, ``L`` 1-2, two eps, one start."""
-        return cls(Ns=24, ns=2, exp1_L=(1, 2), exp2_L=1, exp2_eps=(1e-2, 1e-4), pareto_cf=(2.0,), pareto_L=1,
-                   starts=1, reduced=True)
+        return cls(Ns=24, ns=2, exp1_L=(1, 2), exp2_L=1, exp2_eps=(1e-2, 1e-4), pareto_cf=(1.6, 2.0, None),
+                   pareto_L=2, starts=1, reduced=True)
 
     def set_starts(self, n: int) -> None:
         """Use ``n`` starts per design."""
@@ -145,6 +154,9 @@ class Settings:
                 raise InputError(f"every eps must be > 0 (5.21), got {e}")
         if not self.box > 0:
             raise InputError(f"box (C_y of (5.18)) must be > 0, got {self.box}")
+        _pareto_bounds(self.pareto_cf)
+        if self.pareto_signal not in PARETO_SIGNALS:
+            raise InputError(f"pareto_signal must be one of {PARETO_SIGNALS}, got {self.pareto_signal!r}")
 
 
 def cases(s: Settings) -> list[dict[str, Any]]:
@@ -159,18 +171,16 @@ def cases(s: Settings) -> list[dict[str, Any]]:
                 "max_cf_y": None})
     out += [{"case": f"exp2_eps{e:.0e}", "experiment": 2, "kind": "weyl", "L": s.exp2_L, "eps": e, "max_cf_y": None}
             for e in s.exp2_eps]
-    out += [{"case": f"pareto_cf{c:g}", "experiment": "pareto", "kind": "weyl", "L": s.pareto_L, "eps": s.exp1_eps,
-             "max_cf_y": c} for c in s.pareto_cf]
     return out
 
 
 def formulation(s: Settings, case: dict[str, Any]) -> F.Formulation:
-    """The model of one case."""
+    """The model of one case (``max_cf_u``, ``max_cf_y``, ``two_sided`` optional keys)."""
     lay = s.layout()
     if case["kind"] == "min_cf_y":
         return F.min_cf_y_from_rest(lay, model0(), **s.limits())
-    return F.weyl_design(lay, model0(), L=case["L"], eps=case["eps"], box=s.box, max_cf_y=case["max_cf_y"],
-                         two_sided=bool(case.get("two_sided", False)), **s.limits())
+    return F.weyl_design(lay, model0(), L=case["L"], eps=case["eps"], box=s.box, max_cf_y=case.get("max_cf_y"),
+                         max_cf_u=case.get("max_cf_u"), two_sided=bool(case.get("two_sided", False)), **s.limits())
 
 
 def solve_case(s: Settings, case: dict[str, Any]) -> solvers.Result:
@@ -255,8 +265,16 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                     bar.update(1)
         except interrupt.Interrupted as exc:
             raise interrupted_table(exc, out, NAME, rows, report_markdown) from None
+        if s.pareto_cf:
+            try:
+                front = pareto_sweep(s, progress=progress)
+            except interrupt.Interrupted as exc:
+                raise interrupted_table(exc, out, NAME, rows, report_markdown) from None
+            write_pareto(out / NAME, front, s)
+        else:
+            front = []
     _figures(out, s, rows)
-    write_table(out, NAME, rows, report_markdown)
+    write_table(out, NAME, rows, lambda r: report_markdown(r, front))
     return rows
 
 
@@ -276,20 +294,6 @@ def _figures(out: Path, s: Settings, rows: list[dict[str, Any]]) -> None:
     for name, rs in groups.items():
         if rs:
             _scatter(out / NAME / f"{name}.png", [(r, _points(out, r)) for r in rs], s.box, name)
-    par = [r for r in rows if r["experiment"] == "pareto"]
-    if par:
-        plt = _plt()
-        fig, ax = plt.subplots(figsize=(5.5, 4.2))
-        cf = [max(r["cf_y"]) for r in par]
-        ax.plot(cf, [r["uniformity"]["l2_star"] for r in par], "o-", label="L2-star discrepancy")
-        ax.plot(cf, [r["uniformity"]["largest_weyl_sum"] for r in par], "s--", label=f"max |S(l)|, L={s.metric_L}")
-        for r, c in zip(par, cf, strict=True):
-            ax.annotate(f"CF<={r['max_cf_y']:g}", (c, r["uniformity"]["l2_star"]), fontsize=7)
-        ax.set_xlabel("max CF(y) reached")
-        ax.set_ylabel("discrepancy")
-        ax.set_title(f"Pareto sweep: Weyl L={s.pareto_L} under CF(y) bounds")
-        ax.legend(fontsize=7)
-        _save(plt, fig, out / NAME / "pareto.png")
 
 
 def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], box: float, title: str) -> None:
@@ -340,8 +344,9 @@ def acceptance(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def report_markdown(rows: list[dict[str, Any]]) -> str:
-    """The Markdown report: settings, one line per design with its metrics, and the claims."""
+def report_markdown(rows: list[dict[str, Any]], front: list[dict[str, Any]] | None = None) -> str:
+    """The Markdown report: settings, one line per design with its metrics, the claims, and the Pareto sweep
+    (``front``, :func:`pareto_sweep`) when given."""
     lines = ["# Weyl-discrepancy designs on Model0 (Chapter 5, Section 3.3)", ""]
     if rows:
         d = rows[0]["design"]
@@ -376,4 +381,212 @@ def report_markdown(rows: list[dict[str, Any]]) -> str:
             lines.append(f"- Experiment 1{' (two-sided)' if key else ''}, {e['from']} -> {e['to']}: largest Weyl sum "
                          f"falls {e['largest_weyl_sum']}, L2-star falls {e['l2_star']}.")
     lines.append("")
+    if front:
+        lines += pareto_markdown(front)
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------- Pareto sweep
+def _pareto_bounds(bounds: Any) -> list[float | None]:
+    """The bounds sorted from the tightest to unbounded (``None`` last); refuses a bound below 1 or not finite."""
+    out: list[float | None] = []
+    for b in bounds:
+        if b is None:
+            continue
+        try:
+            v = float(b)
+        except (TypeError, ValueError):
+            raise InputError(f"pareto_cf: every bound must be a number >= 1 or None (unbounded), got {b!r}") from None
+        if not (np.isfinite(v) and v >= 1.0):
+            raise InputError(f"pareto_cf: every bound must be finite and >= 1 (no signal has a crest factor below 1), "
+                             f"got {b!r}")
+        out.append(v)
+    if len(set(out)) != len(out):
+        raise InputError(f"pareto_cf: the bounds must be distinct, got {list(bounds)!r}")
+    return sorted(out) + ([None] if any(b is None for b in bounds) else [])
+
+
+def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, L: int | None = None,
+                 eps: float | None = None, tol: float = 1e-6, progress: bool = False) -> list[dict[str, Any]]:
+    """The Weyl design of Model0 under a crest-factor bound, for a range of bounds: the front between crest
+    factor and discrepancy.
+
+    The bounds are solved from the tightest to the loosest (unbounded last).  The first from ``s.starts``
+    seeded starts scaled into the limits (:func:`crident.formulations.weyl_start_points`), every later one
+    warm-started from the design before it, which is feasible for the looser bound.  Ipopt is a local solver:
+    when the warm-started solve ends above the start's objective (``t`` larger by more than ``tol``) or not
+    :attr:`~crident.solvers.Result.ok`, the point keeps the start (the previous design, verified against
+    the looser model: ``kept_start`` True, the solver's status kept in ``solver_status``).  So ``t`` never
+    increases as the bound loosens (by construction, to ``tol``).
+
+    Parameters
+    ----------
+    s : Settings
+        Plant, limits, layout, search (``starts``, ``seed``, ``solver``, ``options``).
+    bounds : sequence of float or None, optional
+        Crest-factor bounds, each ``>= 1``, ``None`` for unbounded; default ``s.pareto_cf``.
+    signal : {"y", "u", "both"}, optional
+        What the bound limits (default ``s.pareto_signal``).
+    L, eps : int, float, optional
+        Of the Weyl design (default ``s.pareto_L``, ``s.exp1_eps``).
+    tol : float
+        Feasibility tolerance and the slack of the monotone front, ``> 0``.
+    progress : bool
+        A tqdm bar over the points.
+
+    Returns
+    -------
+    list of dict
+        Per point, tightest first: ``bound``, ``signal``, ``cf_u``, ``cf_y`` (per channel, of the simulated second
+        cycle), ``max_cf_u``, ``max_cf_y``, ``objective`` (``t``), ``largest_weyl_sum_own_L`` (normalised, over
+        ``W(L)``), ``uniformity`` (largest Weyl sum over ``W(metric_L)``, L2-star, occupancy), ``cf_holds``,
+        ``limits_hold``, ``limit_margin``, ``status``, ``solver_status``, ``ok``, ``feasible``, ``kept_start``,
+        ``max_residual``, ``residuals``, ``iterations``, ``seconds``, ``warm_start``, and ``u``, ``y`` (the
+        design's second cycle, ``(Ns, 2)`` lists).
+    """
+    sig = s.pareto_signal if signal is None else signal
+    if sig not in PARETO_SIGNALS:
+        raise InputError(f"signal must be one of {PARETO_SIGNALS}, got {sig!r}")
+    todo = _pareto_bounds(s.pareto_cf if bounds is None else bounds)
+    if not todo:
+        raise InputError("pareto_sweep needs at least one bound (a number >= 1 or None)")
+    if not (np.isfinite(tol) and tol > 0):
+        raise InputError(f"tol must be finite and > 0, got {tol!r}")
+    L = s.pareto_L if L is None else L
+    eps = s.exp1_eps if eps is None else eps
+    front: list[dict[str, Any]] = []
+    prev: solvers.Result | None = None
+    with progress_bar(progress, len(todo), f"{NAME} pareto", unit="design") as bar:
+        for b in todo:
+            case = {"kind": "weyl", "L": L, "eps": eps,
+                    "max_cf_y": b if sig in ("y", "both") else None, "max_cf_u": b if sig in ("u", "both") else None}
+            f = formulation(s, case)
+            t0 = time.perf_counter()
+            if prev is None:
+                lay = next(blk.layout for blk in f.blocks if isinstance(blk, F.Multisine))
+                x0: Any = F.weyl_start_points(lay, s.starts, seed=s.seed, formulation=f)
+                res = solvers.solve(f, s.solver, starts=s.starts, seed=s.seed, x0=x0, options=s.options or None,
+                                    tol=tol)
+            else:
+                x0 = {k: np.asarray(v, dtype=float) for k, v in prev.values.items()}
+                res = solvers.solve(f, s.solver, x0=x0, options=s.options or None, tol=tol)
+            kept = False
+            solver_status = res.status
+            if prev is not None and (not res.ok or res.objective > prev.objective + tol):
+                start = _verified_start(f, prev, res, tol)
+                if start.ok and start.objective <= prev.objective + tol:
+                    res, kept = start, True
+            secs = time.perf_counter() - t0
+            front.append(_pareto_row(s, b, sig, L, res, kept, solver_status, prev is not None, secs))
+            if res.feasible:
+                prev = res
+            if bar is not None:
+                bar.update(1)
+    return front
+
+
+def _verified_start(f: F.Formulation, prev: solvers.Result, res: solvers.Result, tol: float) -> solvers.Result:
+    """The previous design ``prev`` as a verified result of the model ``f`` (lifted signals recomputed, every
+    residual of ``f`` checked to ``tol``); its status is ``prev``'s (the design's own convergence)."""
+    from crident.solvers.base import RawSolution, make_result
+
+    lifted = f.lifted()
+    ev = f.evaluate({k: np.asarray(v, dtype=float) for k, v in prev.values.items() if k not in lifted})
+    raw = RawSolution(values=ev.values, status=prev.status, iterations=0, seconds=0.0,
+                      message=f"kept the warm start: the warm-started solve ended {res.status} at "
+                              f"t = {res.objective:.6g}")
+    return make_result(f, res.solver, raw, ev, tol, starts=[], seconds=0.0)
+
+
+def _pareto_row(s: Settings, bound: float | None, sig: str, L: int, res: solvers.Result, kept: bool,
+                solver_status: str, warm: bool, secs: float) -> dict[str, Any]:
+    u, y = second_cycle(res, s)
+    yfull, _ = model0().simulate(np.vstack([u, u]), s.T)
+    du = np.diff(np.vstack([u[-1:], u]), axis=0)
+    dy = np.diff(yfull[s.Ns - 1 :], axis=0)
+    lim = s.limits()
+    viol = {"max_abs_u": float(np.abs(u).max() - lim["max_abs_u"]), "max_du": float(np.abs(du).max() - lim["max_du"]),
+            "max_abs_y": float(np.abs(y).max() - lim["max_abs_y"]), "max_dy": float(np.abs(dy).max() - lim["max_dy"])}
+    cf_u, cf_y = _cf(u), _cf(y)
+    bounded = ([*cf_u] if sig in ("u", "both") else []) + ([*cf_y] if sig in ("y", "both") else [])
+    x = np.clip(to_unit_box(y, s.box), 0.0, 1.0)
+    return {"bound": bound, "signal": sig, "L": L, "cf_u": cf_u, "cf_y": cf_y, "max_cf_u": max(cf_u),
+            "max_cf_y": max(cf_y), "objective": float(res.objective),
+            "largest_weyl_sum_own_L": largest_weyl_sum(x, L), "uniformity": metrics(y, s),
+            "cf_holds": bool(bound is None or max(bounded) <= bound + 1e-6),
+            "limits_hold": bool(max(viol.values()) <= 1e-6), "limit_margin": viol,
+            "status": "kept start" if kept else res.status, "solver_status": solver_status, "ok": bool(res.ok),
+            "feasible": bool(res.feasible), "kept_start": kept, "max_residual": float(res.max_residual),
+            "residuals": {k: float(v) for k, v in res.residuals.items()}, "iterations": int(res.iterations),
+            "seconds": secs, "warm_start": warm, "u": u.tolist(), "y": y.tolist()}
+
+
+PARETO_COLUMNS = ("bound", "max_cf_u", "max_cf_y", "objective", "largest_weyl_sum_own_L", "largest_weyl_sum",
+                  "l2_star", "occupancy", "cf_holds", "limits_hold", "status", "kept_start", "max_residual",
+                  "iterations", "seconds")
+"""Columns of ``pareto.csv`` (``bound`` ``inf`` for unbounded; ``largest_weyl_sum`` over ``W(metric_L)``)."""
+
+
+def _pareto_cells(r: dict[str, Any]) -> list[Any]:
+    u = r["uniformity"]
+    return [np.inf if r["bound"] is None else r["bound"], r["max_cf_u"], r["max_cf_y"], r["objective"],
+            r["largest_weyl_sum_own_L"], u["largest_weyl_sum"], u["l2_star"], u["occupancy"], r["cf_holds"],
+            r["limits_hold"], r["status"].replace(",", ";"), r["kept_start"], r["max_residual"], r["iterations"],
+            r["seconds"]]
+
+
+def write_pareto(folder: Path, front: list[dict[str, Any]], s: Settings) -> dict[str, Path]:
+    """``pareto.json`` (every field of :func:`pareto_sweep`, with the settings), ``pareto.csv``
+    (:data:`PARETO_COLUMNS`) and ``pareto.png`` (the front) in ``folder``, through :mod:`crident.io`."""
+    folder = Path(folder)
+    paths = {"json": write_json(folder / "pareto.json", {"design": _design_info(s), "points": front}),
+             "csv": write_table_csv(folder / "pareto.csv", list(PARETO_COLUMNS), [_pareto_cells(r) for r in front])}
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.0))
+    key = "max_cf_y" if front and front[0]["signal"] == "y" else "max_cf_u"
+    if front and front[0]["signal"] == "both":
+        cf = [max(r["max_cf_u"], r["max_cf_y"]) for r in front]
+        xlabel = "max CF(u, y) reached"
+    else:
+        cf = [r[key] for r in front]
+        xlabel = f"max CF({key[-1]}) reached"
+    L = front[0]["L"] if front else ""
+    ax = axes[0]
+    ax.plot(cf, [r["largest_weyl_sum_own_L"] for r in front], "o-", label=f"max |S(l)|, W({L}) (objective's L)")
+    ax.plot(cf, [r["uniformity"]["largest_weyl_sum"] for r in front], "s--", label=f"max |S(l)|, W({s.metric_L})")
+    for r, c in zip(front, cf, strict=True):
+        ax.annotate("none" if r["bound"] is None else f"<={r['bound']:g}", (c, r["largest_weyl_sum_own_L"]),
+                    fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("largest normalised Weyl sum")
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    ax.plot(cf, [r["uniformity"]["l2_star"] for r in front], "o-", color="C2", label="L2-star (Warnock)")
+    ax2 = ax.twinx()
+    ax2.plot(cf, [r["uniformity"]["occupancy"] for r in front], "^:", color="C3", label="occupancy")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("L2-star discrepancy")
+    ax2.set_ylabel(f"occupied share of {s.cells}x{s.cells} cells")
+    ax.legend(loc="upper left", fontsize=7)
+    ax2.legend(loc="upper right", fontsize=7)
+    fig.suptitle(f"Pareto front: Weyl L={L} on Model0 under a crest-factor bound (tight to unbounded, warm starts)",
+                 fontsize=9)
+    paths["png"] = _save(plt, fig, folder / "pareto.png")
+    return paths
+
+
+def pareto_markdown(front: list[dict[str, Any]]) -> list[str]:
+    """The Markdown lines of a Pareto sweep."""
+    if not front:
+        return []
+    r0 = front[0]
+    lines = [f"## Pareto sweep: crest factor of {r0['signal']} against discrepancy (Weyl L = {r0['L']})", "",
+             "Solved from the tightest bound to unbounded, each warm-started from the design before it; a point "
+             "whose solve ended above its start keeps the start (`kept start`).", ""]
+    header = ["CF bound", "max CF(u)", "max CF(y)", "objective t", f"max abs S, L={r0['L']}", "max abs S, metric L",
+              "L2-star", "occupancy", "CF holds", "limits hold", "status", "iterations", "seconds"]
+    body = [["none" if r["bound"] is None else r["bound"], r["max_cf_u"], r["max_cf_y"], r["objective"],
+             r["largest_weyl_sum_own_L"], r["uniformity"]["largest_weyl_sum"], r["uniformity"]["l2_star"],
+             r["uniformity"]["occupancy"], r["cf_holds"], r["limits_hold"], r["status"], r["iterations"],
+             r["seconds"]] for r in front]
+    return [*lines, markdown_table(header, body), ""]
