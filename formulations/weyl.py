@@ -715,8 +715,9 @@ class WeylDiscrepancy(Block):
 
 @dataclass
 class CrestFactorBound(Block):
-    """Limit block: ``CF(x_c) <= max_cf`` for every channel of the signals, as ``x_c(k)^2 <= max_cf^2
-    mean(x_c^2)`` (smooth, no square root; valid whatever the amplitudes).
+    """Limit block: ``CF(x_c) <= max_cf`` for every channel of the signals, as ``x_c(k)^2 / mean(x_c^2) <=
+    max_cf^2`` (smooth, no square root; rows in units of ``CF^2`` whatever the amplitudes, so a residual of
+    ``1e-8`` is one of ``CF^2``; undefined for a channel that is zero throughout, whose crest factor is too).
 
     Parameters
     ----------
@@ -752,8 +753,12 @@ class CrestFactorBound(Block):
             n = ops.nrows(x)
             for c in range(ops.ncols(x)):
                 col = ops.column(x, c)
-                ms = ops.sum_rows(col * col) * (self.max_cf**2 / n)
-                ctx.add_le(f"{s}{c + 1}", col * col - ctx.const(np.ones((n, 1))) * ms[0, 0], 0.0)
+                sq = col * col
+                ms = ops.sum_rows(sq) * (1.0 / n)
+                # x^2 / mean(x^2) <= c_max^2: in units of CF^2 whatever the amplitude, so the solver's
+                # tolerance (1e-8) is one on CF^2 (x^2 - c^2 mean(x^2) <= 0 let a signal of amplitude 0.01
+                # exceed the bound by 7e-4 within that tolerance)
+                ctx.add_le(f"{s}{c + 1}", sq * (1.0 / ms[0, 0]) - ctx.const(np.full((n, 1), self.max_cf**2)), 0.0)
 
     def describe(self) -> dict[str, Any]:
         return {"block": "CrestFactorBound", "name": self.name, "signals": list(self.signals), "max_cf": self.max_cf}
