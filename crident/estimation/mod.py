@@ -519,6 +519,10 @@ class MoDModel:
                  criterion: str = "gcv", n_candidates: int = 12) -> None:
         self.na, self.nb, self.nk = check_orders(na, nb, nk)
         self.n0 = max(self.na, self.nk + self.nb - 1)
+        k_lo = None if k_min is None else _int(k_min, "k_min", 1)
+        k_hi = None if k_max is None else _int(k_max, "k_max", 1)
+        if k_lo is not None and k_hi is not None and k_lo > k_hi:  # refused before any data are read
+            raise InputError(f"k_min must be <= k_max, got k_min = {k_lo} > k_max = {k_hi}")
         self.options = dict(order=order, kernel=kernel, k_min=k_min, k_max=k_max, scaling=scaling,
                             criterion=criterion, n_candidates=n_candidates)
         self.estimator_: LocalPolynomial | None = None
@@ -546,6 +550,10 @@ class MoDModel:
         rows = Phi.shape[0]
         if k_max is not None and isinstance(k_max, numbers.Integral) and k_max > rows:
             raise InputError(f"k_max = {k_max} is above the {rows} regressor rows that NARX order na={self.na}, "
+                             f"nb={self.nb}, nk={self.nk} fills from {N} samples")
+        k_min = self.options["k_min"]
+        if k_min is not None and isinstance(k_min, numbers.Integral) and k_min > rows:
+            raise InputError(f"k_min = {k_min} is above the {rows} regressor rows that NARX order na={self.na}, "
                              f"nb={self.nb}, nk={self.nk} fills from {N} samples")
         self.m, self.p, self.T = u2.reshape(N, -1).shape[1], Y.shape[1], float(T)
         self.estimator_ = LocalPolynomial(Phi, Y, **self.options)
