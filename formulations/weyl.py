@@ -16,13 +16,32 @@ Blocks (each written once against the algebra, so every smooth backend takes the
   state space, ``discretize(T)``: :class:`crident.plants.LinearPlant`, an ARX or MFD model) driven from rest
   by ``cycles`` periods of ``u``; it publishes the last cycle ``y`` and its moves ``dy`` (``y(k) - y(k-1)``,
   the first one reaching back into the previous cycle, (5.13)).  Exact: the folded impulse response.
+* :class:`LoopFromRest`: the same for a closed loop, the multisine its reference ``r``: a
+  :class:`DiscreteSystem` from ``r`` to ``[y; u]`` (e.g. :func:`crident.control.closed_loop_system` restricted
+  to ``r``, built by the caller since the formulations do not import the control layer); publishes the last
+  cycle's ``y``, ``dy``, ``u`` and ``du``, every move reaching back into the cycle before.  Exact: the second
+  cycle of ``crident.control.simulate_loop`` from rest.  (:class:`~crident.formulations.ClosedLoop` is the
+  loop's periodic steady state instead: a PI loop with the integral time 75 min at ``T = 15`` has a pole
+  0.92 per sample, and its second cycle from rest is still far from periodic.)
 * :class:`RecursionFromRest`: the same for a difference equation ``y(k) = f(y(k-1..), u(k..))`` written
   against the algebra (ARX, NARX), solved as equality constraints over all cycles with zero initial values.
+* The NARX / ARX predictors of :mod:`crident.formulations.predictors` with ``transient="leading-cycle"``
+  are the same for those models; they publish the second period only, so :func:`weyl_design` adds a
+  :class:`LeadingCycleMoves` beside them: the second period's moves from rest (the first one against the
+  last sample of the first period), which ``max_dy`` limits.
 * :class:`WeylDiscrepancy`: the objective (5.21) on any published signal, so any predictor block that
   publishes ``y`` plugs in (:class:`FromRest`, :class:`RecursionFromRest`, or the periodic steady state of
   :class:`~crident.formulations.LinearSteadyState`, :class:`~crident.formulations.Recursion` and
   :class:`~crident.formulations.ClosedLoop`: the limit of the second cycle as the transient dies out).
-* :class:`CrestFactorBound`: ``CF(x_c) <= c_max`` beside the discrepancy (``x^2 <= c_max^2 mean(x^2)``).
+* :class:`CrestFactorBound`: ``CF(x_c) <= c_max`` beside the discrepancy (``x^2 / mean(x^2) <= c_max^2``,
+  rows in units of ``CF^2`` whatever the amplitude).
+
+Limits (5.12)-(5.13) in :func:`weyl_design`: ``max_abs_u`` and ``max_abs_y`` on the published cycle; ``max_du``
+on the periodic moves of ``u`` (the input is periodic, so they are the second cycle's), or on a loop's
+published ``du`` (:class:`LoopFromRest`); ``max_dy`` on the predictor's published moves of the last cycle
+(:class:`FromRest`, :class:`LoopFromRest`, :class:`LeadingCycleMoves`) or, for a periodic predictor, on the
+periodic moves of ``y``.  A shifted or zippered layout (no free amplitude) gives a phases-only design
+(:func:`weyl_start_points` then draws phases only).
 
 The one-sided bound of the thesis and what it means.  ``S(-l)`` is the complex conjugate of ``S(l)``, so
 over the symmetric ``W`` the rows ``S_sin(l) <= t`` and ``S_sin(-l) = -S_sin(l) <= t`` bound ``|S_sin(l)|``;
