@@ -87,3 +87,12 @@ def test_cli_limits_refused(tmp_path: Path, value: str, capsys: pytest.CaptureFi
 def test_cli_limits_only_for_weyl(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["reproduce", "table3", "--out", str(tmp_path / "x"), "--quick", "--limits", "1,1,1,1"]) == 2
     assert "only weyl-model0" in capsys.readouterr().err
+
+
+def test_pareto_files_of_the_run(run: Path) -> None:
+    doc = json.loads((run / "weyl-model0" / "pareto.json").read_text())
+    s = W.Settings.quick()
+    assert [p["bound"] for p in doc["points"]] == list(s.pareto_cf)  # already tightest first, None last
+    assert all(p["ok"] and p["cf_holds"] and p["limits_hold"] for p in doc["points"])
+    assert (run / "weyl-model0" / "pareto.csv").read_text().startswith("bound,")
+    assert "Pareto sweep" in (run / "weyl-model0.md").read_text()

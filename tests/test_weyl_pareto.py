@@ -113,3 +113,15 @@ def test_refusals() -> None:
         W.Settings(pareto_cf=(1.2, "a")).check()  # type: ignore[arg-type]
     with pytest.raises(InputError, match="pareto_signal"):
         W.Settings(pareto_signal="x").check()
+
+
+def test_cli_pareto_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from crident.cli import main
+
+    assert main(["reproduce", "table3", "--out", str(tmp_path / "x"), "--quick", "--pareto", "u"]) == 2
+    assert "--pareto: only weyl-model0" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    out = tmp_path / "none"
+    assert main(["reproduce", "weyl-model0", "--out", str(out), "--quick", "--no-progress", "--pareto", "none"]) == 0
+    assert not (out / "weyl-model0" / "pareto.json").exists()
+    assert "Pareto sweep" not in (out / "weyl-model0.md").read_text()

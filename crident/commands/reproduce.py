@@ -62,6 +62,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--limits", default=None,
                    help="weyl-model0: the limits |u|,|du|,|y|,|dy| over the second cycle, four numbers > 0 "
                         "separated by commas (default 1,0.5,1,0.5; the box C_y follows |y|)")
+    p.add_argument("--pareto", choices=("y", "u", "both", "none"), default=None,
+                   help="weyl-model0: what the crest-factor bound of the Pareto sweep limits (default y; none: no "
+                        "sweep)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
 
@@ -81,6 +84,10 @@ def handler(args: argparse.Namespace) -> int:
         from crident.errors import InputError
 
         raise InputError(f"--limits: only weyl-model0 takes it, not {args.table}")
+    if getattr(args, "pareto", None) is not None and args.table != "weyl-model0":
+        from crident.errors import InputError
+
+        raise InputError(f"--pareto: only weyl-model0 takes it, not {args.table}")
     limits = None if args.limits is None else _limits(args.limits)
     seeds = None if args.seeds is None else check_count(args.seeds, "--seeds", 1)
     if args.signals is not None and not (args.signals / "table2").is_dir():
@@ -106,6 +113,10 @@ def handler(args: argparse.Namespace) -> int:
     if limits is not None:
         settings.max_abs_u, settings.max_du, settings.max_abs_y, settings.max_dy = limits
         settings.box = limits[2]
+    if getattr(args, "pareto", None) == "none":
+        settings.pareto_cf = ()
+    elif getattr(args, "pareto", None) is not None:
+        settings.pareto_signal = args.pareto
     with rd:
         try:
             rows = mod.reproduce(rd.path, settings, progress=not args.no_progress)
