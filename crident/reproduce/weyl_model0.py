@@ -552,13 +552,15 @@ def write_pareto(folder: Path, front: list[dict[str, Any]], s: Settings) -> dict
         xlabel = f"max CF({key[-1]}) reached"
     L = front[0]["L"] if front else ""
     ax = axes[0]
+    ax.plot(cf, [r["objective"] / s.Ns for r in front], "D-", color="k",
+            label=f"objective t / Ns (one-sided rows over W({L}), as solved)")
     ax.plot(cf, [r["largest_weyl_sum_own_L"] for r in front], "o-", label=f"max |S(l)|, W({L}) (objective's L)")
     ax.plot(cf, [r["uniformity"]["largest_weyl_sum"] for r in front], "s--", label=f"max |S(l)|, W({s.metric_L})")
     for r, c in zip(front, cf, strict=True):
         ax.annotate("none" if r["bound"] is None else f"<={r['bound']:g}", (c, r["largest_weyl_sum_own_L"]),
                     fontsize=7, xytext=(3, 3), textcoords="offset points")
     ax.set_xlabel(xlabel)
-    ax.set_ylabel("largest normalised Weyl sum")
+    ax.set_ylabel("normalised Weyl sums")
     ax.legend(fontsize=7)
     ax = axes[1]
     ax.plot(cf, [r["uniformity"]["l2_star"] for r in front], "o-", color="C2", label="L2-star (Warnock)")
