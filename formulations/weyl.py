@@ -852,12 +852,18 @@ def weyl_design(layout: Layout, plant: Any | None = None, *, L: int = 6, eps: fl
     L, eps, box, two_sided, half, mean
         Of :class:`WeylDiscrepancy`.  ``box`` is ``C_y``; normally ``max_abs_y`` too.
     predictor : Block, optional
-        Any block publishing ``y`` instead (:class:`RecursionFromRest`, a periodic
-        :class:`~crident.formulations.LinearSteadyState`, a :class:`~crident.formulations.ClosedLoop`...).
+        Any block publishing ``y`` instead: :class:`RecursionFromRest`, a leading-cycle
+        :class:`~crident.formulations.NARXPredictor` / :class:`~crident.formulations.ARXPredictor` (named
+        ``"y"``; a :class:`LeadingCycleMoves` is added for its second-period ``dy``), :class:`LoopFromRest` (a
+        closed loop from rest, ``signal="r"``; give it ``unlifted="y_points"`` for the cheaper Weyl rows), or
+        the periodic steady state of a :class:`~crident.formulations.LinearSteadyState`,
+        :class:`~crident.formulations.ClosedLoop`...
     signal : str
         Name of the multisine's signal: ``"u"``, or the reference (``"r"``) of a closed-loop predictor.
     max_abs_u, max_du, max_abs_y, max_dy
-        Limits (5.12)-(5.13) over the (second) cycle, scalar or per channel; ``None`` for none.
+        Limits (5.12)-(5.13) over the (second) cycle, scalar or per channel; ``None`` for none.  ``max_du``
+        limits the periodic moves of ``u``, or the published ``du`` of a :class:`LoopFromRest`; ``max_dy`` the
+        predictor's published moves (second cycle from rest), or the periodic moves of a periodic ``y``.
     max_cf_u, max_cf_y : float, optional
         :class:`CrestFactorBound` on ``u`` / ``y`` beside the discrepancy.
     lift : bool or None

@@ -219,3 +219,30 @@ def test_refusals() -> None:
                               LeadingCycleMoves("y")])
     with pytest.raises(InputError, match="not a leading-cycle"):
         f.evaluate(F.weyl_start_points(lay1, 1)[0])
+
+
+@pytest.mark.parametrize("kind", ["narx", "loop"])
+def test_ipopt_and_pyomo_same_optimum(kind: str) -> None:
+    # from the same start near an Ipopt optimum (its phases and scales perturbed) both backends reach the same
+    # optimum; the Pyomo model reads the NARX recursion variable (LeadingCycleMoves) and the loop's folded
+    # response like the CasADi one
+    if kind == "narx":
+        lay = F.weyl_layout(2, 12, 1.0, 1, amplitude=1.0)
+        f = F.weyl_design(lay, predictor=F.NARXPredictor(_narx(), transient="leading-cycle"), L=1, box=1.0,
+                          two_sided=True, **LIMITS)
+        sig = "u"
+    else:
+        lay = F.weyl_layout(2, 12, 15.0, 1, amplitude=1.0)
+        f = F.weyl_design(lay, predictor=LoopFromRest(_pi_loop()[2], outputs=2), signal="r", L=1, box=1.0,
+                          two_sided=True, **LIMITS)
+        sig = "r"
+    first = _solve(f, lay, signal=sig, seed=3)
+    rng = np.random.default_rng(0)
+    x0 = {f"{sig}.phase": first.values[f"{sig}.phase"] + rng.normal(0.0, 0.002, lay.n_lines),
+          f"{sig}.scale": np.clip(first.values[f"{sig}.scale"] * (1 + rng.normal(0.0, 0.002, lay.n_lines)), 0.0, 1.0)}
+    a = solvers.solve(f, "ipopt", x0=x0)
+    b = solvers.solve(f, "pyomo", x0=x0)
+    assert a.ok and b.ok, (a.status, b.status)
+    assert a.objective > 1e-3 + 1e-4  # a real optimum, not the bound eps
+    assert b.objective == pytest.approx(a.objective, abs=1e-6)
+    np.testing.assert_allclose(b.signals["y"], a.signals["y"], atol=1e-4)
