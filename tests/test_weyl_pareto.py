@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from crident.formulations import WeylDiscrepancy
 from crident.plants import model0
 
 from crident.errors import InputError
@@ -78,6 +79,18 @@ def test_front_on_u_and_both() -> None:
         front = W.pareto_sweep(s, bounds=(1.5, 2.5), signal=sig)
         _check_front(front, s, sig)
         assert all(r["signal"] == sig for r in front)
+
+
+def test_two_sided_front() -> None:
+    s = W.Settings.quick()
+    front = W.pareto_sweep(s, bounds=(1.4, None), two_sided=True)
+    _check_front(front, s, "y")
+    for r in front:  # t is the largest |S_cos|, |S_sin| over W(L); the modulus |S(l)| / Ns is at most sqrt(2) t / Ns
+        assert r["two_sided"]
+        y = np.asarray(r["y"])
+        blk = WeylDiscrepancy(box=s.box, L=r["L"], two_sided=True)
+        assert r["objective"] == pytest.approx(max(1e-3, blk.largest(y)), abs=1e-6)
+        assert r["largest_weyl_sum_own_L"] <= np.sqrt(2) * r["objective"] / s.Ns + 1e-9
 
 
 def test_files(front_y: list[dict], tmp_path: Path) -> None:

@@ -499,6 +499,8 @@ class MoDModel:
     order, kernel, k_min, k_max, scaling, criterion, n_candidates
         As in :class:`LocalPolynomial`.  The thesis' MoD models of the column (Table 13) use order 1,
         ``k_min = 20``, ``k_max = 756``; ``k_max`` must not exceed the regressor rows of the record.
+        ``k_min > k_max`` is refused here, before any data; ``k_min`` below the local parameter count ``d``
+        and either bound above the record's regressor rows in :meth:`fit`.
 
     Notes
     -----

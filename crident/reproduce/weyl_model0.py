@@ -86,6 +86,8 @@ class Settings:
         ``pareto_L``, ``exp1_eps``, solved from the tightest to the loosest, each warm-started from the last.
     pareto_signal : {"y", "u", "both"}
         What the sweep's bound limits: ``CF(y_c)``, ``CF(u_j)`` or both.
+    pareto_two_sided : bool
+        The sweep with the two-sided rows (default the thesis' one-sided ones).
     metric_L, cells : int
         The ``L`` of the reported largest Weyl sum and the occupancy grid per axis.
     starts, seed, solver, workers : int, int, str, int
@@ -114,6 +116,7 @@ class Settings:
     pareto_cf: tuple[float | None, ...] = (1.3, 1.4, 1.5, 1.6, 1.8, None)
     pareto_L: int = 3
     pareto_signal: str = "y"
+    pareto_two_sided: bool = False
     metric_L: int = 6
     cells: int = 10
     starts: int = 1
@@ -407,7 +410,8 @@ def _pareto_bounds(bounds: Any) -> list[float | None]:
 
 
 def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, L: int | None = None,
-                 eps: float | None = None, tol: float = 1e-6, progress: bool = False) -> list[dict[str, Any]]:
+                 eps: float | None = None, two_sided: bool | None = None, tol: float = 1e-6,
+                 progress: bool = False) -> list[dict[str, Any]]:
     """The Weyl design of Model0 under a crest-factor bound, for a range of bounds: the front between crest
     factor and discrepancy.
 
@@ -429,6 +433,9 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
         What the bound limits (default ``s.pareto_signal``).
     L, eps : int, float, optional
         Of the Weyl design (default ``s.pareto_L``, ``s.exp1_eps``).
+    two_sided : bool, optional
+        The two-sided rows ``|S_cos|, |S_sin| <= t`` (default ``s.pareto_two_sided``; the thesis' one-sided
+        rows reach ``t = eps`` on Model0 from ``CF(y) <= 1.6`` on, where the front goes flat).
     tol : float
         Feasibility tolerance and the slack of the monotone front, ``> 0``.
     progress : bool
@@ -454,11 +461,12 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
         raise InputError(f"tol must be finite and > 0, got {tol!r}")
     L = s.pareto_L if L is None else L
     eps = s.exp1_eps if eps is None else eps
+    two = bool(s.pareto_two_sided if two_sided is None else two_sided)
     front: list[dict[str, Any]] = []
     prev: solvers.Result | None = None
     with progress_bar(progress, len(todo), f"{NAME} pareto", unit="design") as bar:
         for b in todo:
-            case = {"kind": "weyl", "L": L, "eps": eps,
+            case = {"kind": "weyl", "L": L, "eps": eps, "two_sided": two,
                     "max_cf_y": b if sig in ("y", "both") else None, "max_cf_u": b if sig in ("u", "both") else None}
             f = formulation(s, case)
             t0 = time.perf_counter()
@@ -477,7 +485,8 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
                 if start.ok and start.objective <= prev.objective + tol:
                     res, kept = start, True
             secs = time.perf_counter() - t0
-            front.append(_pareto_row(s, b, sig, L, res, kept, solver_status, prev is not None, secs))
+            front.append({**_pareto_row(s, b, sig, L, res, kept, solver_status, prev is not None, secs),
+                          "two_sided": two})
             if res.feasible:
                 prev = res
             if bar is not None:
@@ -553,7 +562,7 @@ def write_pareto(folder: Path, front: list[dict[str, Any]], s: Settings) -> dict
     L = front[0]["L"] if front else ""
     ax = axes[0]
     ax.plot(cf, [r["objective"] / s.Ns for r in front], "D-", color="k",
-            label=f"objective t / Ns (one-sided rows over W({L}), as solved)")
+            label=f"objective t / Ns (rows over W({L}), as solved)")
     ax.plot(cf, [r["largest_weyl_sum_own_L"] for r in front], "o-", label=f"max |S(l)|, W({L}) (objective's L)")
     ax.plot(cf, [r["uniformity"]["largest_weyl_sum"] for r in front], "s--", label=f"max |S(l)|, W({s.metric_L})")
     for r, c in zip(front, cf, strict=True):
@@ -571,8 +580,9 @@ def write_pareto(folder: Path, front: list[dict[str, Any]], s: Settings) -> dict
     ax2.set_ylabel(f"occupied share of {s.cells}x{s.cells} cells")
     ax.legend(loc="upper left", fontsize=7)
     ax2.legend(loc="upper right", fontsize=7)
-    fig.suptitle(f"Pareto front: Weyl L={L} on Model0 under a crest-factor bound (tight to unbounded, warm starts)",
-                 fontsize=9)
+    form = "two-sided" if front and front[0].get("two_sided") else "one-sided"
+    fig.suptitle(f"Pareto front: Weyl L={L} ({form}) on Model0 under a crest-factor bound (tight to unbounded, "
+                 "warm starts)", fontsize=9)
     paths["png"] = _save(plt, fig, folder / "pareto.png")
     return paths
 
@@ -582,7 +592,8 @@ def pareto_markdown(front: list[dict[str, Any]]) -> list[str]:
     if not front:
         return []
     r0 = front[0]
-    lines = [f"## Pareto sweep: crest factor of {r0['signal']} against discrepancy (Weyl L = {r0['L']})", "",
+    form = "two-sided" if r0.get("two_sided") else "one-sided"
+    lines = [f"## Pareto sweep: crest factor of {r0['signal']} against discrepancy (Weyl L = {r0['L']}, {form})", "",
              "Solved from the tightest bound to unbounded, each warm-started from the design before it; a point "
              "whose solve ended above its start keeps the start (`kept start`).", ""]
     header = ["CF bound", "max CF(u)", "max CF(y)", "objective t", f"max abs S, L={r0['L']}", "max abs S, metric L",
