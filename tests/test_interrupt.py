@@ -7,7 +7,6 @@ exit, the single stderr line and the files left behind.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import select
@@ -18,9 +17,9 @@ import textwrap
 import threading
 import time
 from pathlib import Path
-from typing import Any
 
 import pytest
+from conftest import spawn
 
 from crident import interrupt
 from crident.errors import InputError
@@ -28,34 +27,10 @@ from crident.errors import InputError
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="SIGINT to a process group is POSIX")
 
 
-_CHILDREN: list[subprocess.Popen[str]] = []
-
-
-def _default_sigint() -> None:
-    """In the child before exec: SIGINT back to its default, so that Python installs its handler even when
-    the test run itself ignores SIGINT (a ``nohup`` or background job)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def _start(script: str, *args: str) -> subprocess.Popen[str]:
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-    p = subprocess.Popen([sys.executable, "-c", textwrap.dedent(script), *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
-                         preexec_fn=_default_sigint)
-    _CHILDREN.append(p)
-    return p
-
-
-@pytest.fixture(autouse=True)
-def _no_orphans() -> Any:
-    """Whatever a test ends with (a failure, a timeout), no child it started outlives it."""
-    yield
-    while _CHILDREN:
-        p = _CHILDREN.pop()
-        if p.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGKILL)
-            p.communicate()
+    return spawn([sys.executable, "-c", textwrap.dedent(script), *args], stdout=subprocess.PIPE,
+                 stderr=subprocess.PIPE, text=True, env=env)
 
 
 def _wait_started(p: subprocess.Popen[str], timeout: float = 60.0) -> list[str]:

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import spawn
 from crident.formulations import CrestFactor, Formulation, Multisine
 from crident.solvers import Backend, RawSolution, register, solve
 from crident.solvers import base as solver_base
@@ -83,8 +84,8 @@ verbose = true
 
 
 def _start(*args: str, cwd: Path | None = None) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([sys.executable, "-m", "crident.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=ENV, start_new_session=True, cwd=cwd)
+    return spawn([sys.executable, "-m", "crident.cli", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                 env=ENV, cwd=cwd)
 
 
 def _read_until(p: subprocess.Popen[bytes], stream: str, pattern: bytes, timeout: float = 90.0) -> bytes:
@@ -244,8 +245,8 @@ except interrupt.Interrupted as exc:
 def test_process_pool_multistart_interrupt_keeps_the_collected_starts(tmp_path: Path) -> None:
     spec = tmp_path / "spec.toml"
     spec.write_text(SMALL_PLANT_Y)
-    p = subprocess.Popen([sys.executable, "-c", textwrap.dedent(POOL_SCRIPT), str(spec)], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, env=ENV, start_new_session=True)
+    p = spawn([sys.executable, "-c", textwrap.dedent(POOL_SCRIPT), str(spec)], stdout=subprocess.PIPE,
+              stderr=subprocess.PIPE, env=ENV)
     buf = _read_until(p, "stderr", rb"\| *([3-9]|\d\d+)/200 \[")
     secs, out, err = _interrupt(p)
     assert p.returncode == 130 and secs < 5.0

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import spawn
 
 from crident import io
 from crident.cli import main
@@ -200,8 +201,8 @@ def test_ctrl_c_during_a_design_leaves_the_old_folder_and_no_temporary(tmp_path:
     spec.write_text(DESIGN.replace("starts = 1", "starts = 100000"))  # runs until interrupted
     out.mkdir()
     (out / "old.txt").write_text("old")
-    p = subprocess.Popen([sys.executable, "-m", "crident.cli", "design", str(spec), "--out", str(out)],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = spawn([sys.executable, "-m", "crident.cli", "design", str(spec), "--out", str(out)],
+              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.perf_counter()
     while not list(tmp_path.glob(".out.crident-tmp-*")) and time.perf_counter() - t0 < 60:
         time.sleep(0.02)  # the run folder exists: the solve has started

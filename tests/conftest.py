@@ -1,0 +1,40 @@
+"""Shared test plumbing: child processes that honour Ctrl-C and never outlive their test."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+CHILDREN: list[subprocess.Popen[Any]] = []
+
+
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default, so that Python installs its handler even when
+    the test run itself ignores SIGINT (a ``nohup`` or background job: the child would inherit SIG_IGN)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def spawn(cmd: list[str], **kwargs: Any) -> subprocess.Popen[Any]:
+    """``subprocess.Popen(cmd, **kwargs)`` in a new session with SIGINT at its default; the child is killed
+    (its whole process group) when the test that started it ends, however it ends."""
+    p = subprocess.Popen(cmd, start_new_session=True, preexec_fn=_default_sigint, **kwargs)
+    CHILDREN.append(p)
+    return p
+
+
+@pytest.fixture(autouse=True)
+def _no_orphans() -> Iterator[None]:
+    """Whatever a test ends with (a failure, a timeout), no child it started with :func:`spawn` outlives it."""
+    yield
+    while CHILDREN:
+        p = CHILDREN.pop()
+        if p.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.communicate()
