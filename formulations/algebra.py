@@ -65,7 +65,9 @@ class ConstraintSpec:
     cone ``||lhs[1:]||_2 <= lhs[0]`` (``bound`` zeros); ``kind='psd'``: ``lhs`` is ``vec(M)`` of a
     symmetric ``dim x dim`` matrix (column-major) and ``M`` is positive semidefinite (``bound`` zeros).
     ``lhs`` is the backend's expression, flattened to a vector of ``size`` entries; ``bound`` is the
-    numeric right-hand side (same size).
+    numeric right-hand side (same size).  ``shape`` is the ``(rows, columns)`` of the family before
+    flattening: entry ``(a, b)`` is ``lhs[a * columns + b]`` in a realisation whose ``Ops.order`` is ``"C"``
+    (numpy, Pyomo) and ``lhs[a + b * rows]`` in one whose order is ``"F"`` (CasADi).
     """
 
     name: str
@@ -75,6 +77,7 @@ class ConstraintSpec:
     bound: np.ndarray
     size: int
     dim: int = 0
+    shape: tuple[int, int] = (0, 0)
 
     @property
     def conic(self) -> bool:
@@ -712,7 +715,8 @@ class Context:
         bfull = np.broadcast_to(np.asarray(bound, dtype=float), shape)
         bvec = np.asarray(bfull).reshape(-1, order=self.ops.order)
         full = self._full(name)
-        spec = ConstraintSpec(full, self.block, kind, flat, bvec.copy(), int(bvec.size), int(dim))
+        spec = ConstraintSpec(full, self.block, kind, flat, bvec.copy(), int(bvec.size), int(dim),
+                              (int(shape[0]), int(shape[1])))
         self.constraints.append(spec)
         self.ops.declare_constraint(self, spec)
 

@@ -19,11 +19,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from crident.formulations.algebra import Context, PyomoOps
+from crident.formulations.algebra import Context, PyomoOps, VariableVector, constraint_bounds
 from crident.formulations.core import Formulation
 from crident.solvers.base import RawSolution
 from crident.solvers.ipopt import (
     DEFAULT_OPTIONS,
+    FlatVector,
     SmoothBackend,
     check_memory,
     ipopt_status,
@@ -53,21 +54,86 @@ def build_pyomo(formulation: Formulation) -> tuple[Any, Context]:
 
 
 @dataclass
-class _NLModel:
+class _NLModel(FlatVector):
+    """The ``.nl`` round trip as the NLP of the ``ipopt`` backend: the flat vector in the formulation's
+    declaration order (:class:`~crident.formulations.algebra.VariableVector`), the rows in the order of the
+    context's constraint families, with their bounds (:func:`~crident.formulations.algebra.constraint_bounds`)."""
+
     model: Any
     ctx: Context
     solver: Any
-    lbx: np.ndarray
-    ubx: np.ndarray
+    vector: VariableVector
     lbg: np.ndarray
     ubg: np.ndarray
-    order: list[tuple[str, int]]  # .nl column -> (variable name, index)
+    columns: np.ndarray  # .nl column j -> position in the flat vector (the ipopt backend's order)
+    rows: np.ndarray  # .nl row j -> row of the ipopt backend's g
     build_seconds: float
     write_seconds: float
 
+    @property
+    def order(self) -> list[tuple[str, int]]:
+        """``(variable name, index)`` of every entry of the flat vector, in order."""
+        return [(n, i) for n, _, size in self.vector.layout for i in range(size)]
+
+
+def family_rows(ctx: Context) -> np.ndarray:
+    """Row of the ``ipopt`` backend's ``g`` of every entry of the Pyomo build's stacked constraint families.
+
+    Both stack the families in the order of ``ctx.constraints``; within a family of shape ``(rows, cols)``
+    Pyomo's entries are row-major (``Ops.order == "C"``) and CasADi's column-major, so Pyomo's entry ``i =
+    a * cols + b`` is CasADi's ``a + b * rows``.  Returns an index array of the total row count.
+    """
+    out = []
+    start = 0
+    for c in ctx.constraints:
+        rr, cc = c.shape if c.shape[0] * c.shape[1] == c.size else (c.size, 1)
+        a, b = np.divmod(np.arange(c.size), cc)
+        out.append(start + a + b * rr)
+        start += c.size
+    return np.concatenate(out) if out else np.zeros(0, dtype=int)
+
+
+def _nl_layout(ctx: Context, smap: Any, n_columns: int, n_rows: int, vector: VariableVector,
+               rows_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the ``.nl`` file's columns ``v0, v1, ...`` and rows ``c0, c1, ...`` (Pyomo's symbol map) sit in
+    the ``ipopt`` backend's flat vector and ``g`` (``rows_of``: :func:`family_rows`): ``(columns, rows)``,
+    index arrays over the ``.nl`` entries."""
+    pos: dict[int, int] = {}
+    for name, start, _ in vector.layout:
+        for i, vd in enumerate(np.asarray(ctx.var_expr[name], dtype=object).reshape(-1)):
+            pos[id(vd)] = start + i
+    columns = np.empty(n_columns, dtype=int)
+    for j in range(n_columns):
+        vd = smap.bySymbol.get(f"v{j}")
+        if vd is None or id(vd) not in pos:
+            raise RuntimeError(f"the .nl column v{j} maps to no variable of the formulation")
+        columns[j] = pos[id(vd)]
+    row_of: dict[int, int] = {}
+    start = 0
+    model = ctx.backend["model"]
+    for c in ctx.constraints:
+        owner = ctx.backend["blocks"][c.block] if c.block else model
+        comp = owner.component(PyomoOps._local(c.name, c.block))
+        for i in range(c.size):
+            row_of[id(comp[i])] = int(rows_of[start + i])
+        start += c.size
+    rows = np.empty(n_rows, dtype=int)
+    for j in range(n_rows):
+        cd = smap.bySymbol.get(f"c{j}")
+        if cd is None or id(cd) not in row_of:
+            raise RuntimeError(f"the .nl row c{j} maps to no constraint of the formulation")
+        rows[j] = row_of[id(cd)]
+    return columns, rows
+
 
 def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLModel:
+    """Build the Pyomo model, write it as ``.nl``, read it back with CasADi and create Ipopt's solver on
+    exactly the ``ipopt`` backend's layout (module notes): the ``.nl`` columns permuted into the
+    formulation's variable order, its rows into the order of the constraint families, each row's constant
+    (which the ``.nl`` writer moves into the row's bounds) put back so that ``g`` and its bounds are the
+    formulation's, and a row the writer left out (no variables) kept as its constant."""
     import casadi as ca
+    import pyomo.environ as pyo
 
     user, budget = split_options(options)
     check_memory(formulation, "pyomo", budget)
@@ -75,23 +141,17 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
     t0 = time.perf_counter()
     model, ctx = build_pyomo(formulation)
     t1 = time.perf_counter()
-    labels: dict[int, tuple[str, int]] = {}
-    for name, expr in ctx.var_expr.items():
-        for i, vd in enumerate(np.asarray(expr, dtype=object).reshape(-1)):
-            labels[id(vd)] = (name, i)
+    vector = VariableVector.of(ctx)
+    rows_of = family_rows(ctx)
+    lbg, ubg = np.empty(rows_of.size), np.empty(rows_of.size)
+    lbg[rows_of], ubg[rows_of] = constraint_bounds(ctx)
     with tempfile.TemporaryDirectory(prefix="crident_nl_") as tmp:
         path = os.path.join(tmp, "model.nl")
         _, smap_id = model.write(path, format="nl")
         smap = model.solutions.symbol_map[smap_id]
         nl = ca.NlpBuilder()
         nl.import_nl(path, {"verbose": False})
-    order = []
-    nvar = len(nl.x)
-    for j in range(nvar):
-        vd = smap.bySymbol.get(f"v{j}")
-        if vd is None or id(vd) not in labels:
-            raise RuntimeError(f"the .nl column v{j} maps to no variable of the formulation")
-        order.append(labels[id(vd)])
+        columns, rows = _nl_layout(ctx, smap, len(nl.x), len(nl.g), vector, rows_of)
     model.solutions.delete_symbol_map(smap_id)
     opts = {**DEFAULT_OPTIONS, **user}
     x = ca.vertcat(*nl.x)
@@ -99,12 +159,30 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
     # The .nl reader gives scalar MX expressions; expanded to SX their derivatives are generated
     # about 3x faster (24 s -> 7 s for Table 2 case 3) and evaluate faster too.
     fg = ca.Function("crident_nl_fg", [x], [nl.f, g]).expand()
-    xs = ca.SX.sym("x", x.numel())
-    f_sx, g_sx = fg(xs)
+    xs = ca.SX.sym("x", vector.size)
+    f_sx, g_nl = fg(xs[columns.tolist()] if columns.size else ca.SX(0, 1))
+    # row r of the formulation: lhs_r = g_nl_j + (bound_r - bound_nl_j), the constant the writer moved
+    bnl = np.where(np.isfinite(np.asarray(nl.g_ub, float)), np.asarray(nl.g_ub, float), np.asarray(nl.g_lb, float))
+    shift = np.zeros(lbg.size)
+    if rows.size:
+        shift[rows] = ubg[rows] - bnl
+    present = np.zeros(lbg.size, dtype=bool)
+    present[rows] = True
+    g_rows: list[Any] = [None] * lbg.size
+    for j, r in enumerate(rows):
+        g_rows[r] = g_nl[j] + float(shift[r]) if shift[r] != 0.0 else g_nl[j]
+    if not present.all():  # rows without variables (the writer drops them): their constant values
+        start = 0
+        for c in ctx.constraints:
+            for i in range(c.size):
+                r = int(rows_of[start + i])
+                if not present[r]:
+                    g_rows[r] = ca.SX(float(pyo.value(c.lhs[i])))
+            start += c.size
+    g_sx = ca.vertcat(*g_rows) if g_rows else ca.SX(0, 1)
     solver = nlpsol("crident_pyomo", "ipopt", {"x": xs, "f": f_sx, "g": g_sx}, opts, backend="pyomo")
     t2 = time.perf_counter()
-    return _NLModel(model, ctx, solver, np.asarray(nl.x_lb, float), np.asarray(nl.x_ub, float),
-                    np.asarray(nl.g_lb, float), np.asarray(nl.g_ub, float), order, t1 - t0, t2 - t1)
+    return _NLModel(model, ctx, solver, vector, lbg, ubg, columns, rows, t1 - t0, t2 - t1)
 
 
 class PyomoBackend(SmoothBackend):
@@ -132,18 +210,8 @@ class PyomoBackend(SmoothBackend):
                    options: dict[str, Any]) -> RawSolution:
         nlm, csecs = self.compiled(formulation, options)
         t0 = time.perf_counter()
-        x_init = np.array([float(np.asarray(x0[n]).reshape(-1)[i]) for n, i in nlm.order])
-        sol = nlm.solver(x0=x_init, lbx=nlm.lbx, ubx=nlm.ubx, lbg=nlm.lbg, ubg=nlm.ubg)
-        xs = np.asarray(sol["x"]).reshape(-1)
-        values = {n: np.zeros(spec.size) for n, spec in nlm.ctx.variables.items()}
-        for (n, i), v in zip(nlm.order, xs, strict=True):
-            values[n][i] = v
-        # variables Pyomo dropped from the .nl file (appearing nowhere) keep their start values
-        seen = {(n, i) for n, i in nlm.order}
-        for n, spec in nlm.ctx.variables.items():
-            for i in range(spec.size):
-                if (n, i) not in seen:
-                    values[n][i] = float(np.asarray(x0[n]).reshape(-1)[i])
+        sol = nlm.solver(x0=nlm.pack(x0), lbx=nlm.lbx, ubx=nlm.ubx, lbg=nlm.lbg, ubg=nlm.ubg)
+        values = nlm.unpack(np.asarray(sol["x"]).reshape(-1))
         secs = time.perf_counter() - t0
         for n, arr in values.items():  # hand the solution to the Pyomo model, for the user
             for i, vd in enumerate(np.asarray(nlm.ctx.var_expr[n], dtype=object).reshape(-1)):
