@@ -24,7 +24,6 @@ from crident.formulations.core import Formulation
 from crident.solvers.base import RawSolution
 from crident.solvers.ipopt import (
     DEFAULT_OPTIONS,
-    FlatVector,
     SmoothBackend,
     check_memory,
     ipopt_status,
@@ -33,6 +32,8 @@ from crident.solvers.ipopt import (
     nlpsol,
     split_options,
 )
+
+from crident.errors import InputError
 
 
 def build_pyomo(formulation: Formulation) -> tuple[Any, Context]:
@@ -54,26 +55,50 @@ def build_pyomo(formulation: Formulation) -> tuple[Any, Context]:
 
 
 @dataclass
-class _NLModel(FlatVector):
-    """The ``.nl`` round trip as the NLP of the ``ipopt`` backend: the flat vector in the formulation's
-    declaration order (:class:`~crident.formulations.algebra.VariableVector`), the rows in the order of the
-    context's constraint families, with their bounds (:func:`~crident.formulations.algebra.constraint_bounds`)."""
+class _NLModel:
+    """The ``.nl`` round trip and its Ipopt solver.
+
+    With ``layout="ipopt"`` (the backend's) the solver's flat vector is the formulation's
+    (:class:`~crident.formulations.algebra.VariableVector`, the ``ipopt`` backend's order) and its rows are
+    the ipopt backend's (the order of the context's constraint families, column-major within a family), with
+    their bounds.  With ``layout="nl"`` (for comparisons only) they are the ``.nl`` file's own.
+    """
 
     model: Any
     ctx: Context
     solver: Any
     vector: VariableVector
+    lbx: np.ndarray
+    ubx: np.ndarray
     lbg: np.ndarray
     ubg: np.ndarray
-    columns: np.ndarray  # .nl column j -> position in the flat vector (the ipopt backend's order)
+    columns: np.ndarray  # .nl column j -> position in the formulation's flat vector
     rows: np.ndarray  # .nl row j -> row of the ipopt backend's g
+    layout: str
     build_seconds: float
     write_seconds: float
 
     @property
+    def places(self) -> np.ndarray:
+        """Position in the formulation's flat vector of each entry of the solver's ``x``."""
+        return np.arange(self.vector.size) if self.layout == "ipopt" else self.columns
+
+    @property
     def order(self) -> list[tuple[str, int]]:
-        """``(variable name, index)`` of every entry of the flat vector, in order."""
-        return [(n, i) for n, _, size in self.vector.layout for i in range(size)]
+        """``(variable name, index)`` of every entry of the solver's ``x``, in order."""
+        names = [(n, i) for n, _, size in self.vector.layout for i in range(size)]
+        return [names[k] for k in self.places]
+
+    def pack(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """The solver's ``x`` of named values."""
+        return self.vector.pack(values)[self.places]
+
+    def unpack(self, x: np.ndarray, start: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Named values of the solver's ``x``; variables it does not hold (in the ``.nl`` layout, those that
+        appear nowhere) keep their ``start`` values."""
+        flat = self.vector.pack(start)
+        flat[self.places] = np.asarray(x, dtype=float).reshape(-1)
+        return self.vector.unpack(flat)
 
 
 def family_rows(ctx: Context) -> np.ndarray:
@@ -126,12 +151,14 @@ def _nl_layout(ctx: Context, smap: Any, n_columns: int, n_rows: int, vector: Var
     return columns, rows
 
 
-def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLModel:
-    """Build the Pyomo model, write it as ``.nl``, read it back with CasADi and create Ipopt's solver on
-    exactly the ``ipopt`` backend's layout (module notes): the ``.nl`` columns permuted into the
-    formulation's variable order, its rows into the order of the constraint families, each row's constant
-    (which the ``.nl`` writer moves into the row's bounds) put back so that ``g`` and its bounds are the
-    formulation's, and a row the writer left out (no variables) kept as its constant."""
+def _nl_round_trip(formulation: Formulation, options: dict[str, Any], layout: str = "ipopt") -> _NLModel:
+    """Build the Pyomo model, write it as ``.nl``, read it back with CasADi and create Ipopt's solver.
+
+    ``layout="ipopt"``: on exactly the ``ipopt`` backend's layout (module notes): the ``.nl`` columns permuted
+    into the formulation's variable order, its rows into the order of the constraint families, each row's
+    constant (which the ``.nl`` writer moves into the row's bounds) put back so that ``g`` and its bounds are
+    the formulation's, and a row the writer left out (no variables) kept as its constant.  ``layout="nl"``:
+    the ``.nl`` file's columns, rows and bounds as they are (what this backend did before; comparisons)."""
     import casadi as ca
     import pyomo.environ as pyo
 
@@ -159,6 +186,13 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
     # The .nl reader gives scalar MX expressions; expanded to SX their derivatives are generated
     # about 3x faster (24 s -> 7 s for Table 2 case 3) and evaluate faster too.
     fg = ca.Function("crident_nl_fg", [x], [nl.f, g]).expand()
+    if layout == "nl":
+        xs = ca.SX.sym("x", columns.size)
+        f_sx, g_sx = fg(xs)
+        solver = nlpsol("crident_pyomo", "ipopt", {"x": xs, "f": f_sx, "g": g_sx}, opts, backend="pyomo")
+        return _NLModel(model, ctx, solver, vector, np.asarray(nl.x_lb, float), np.asarray(nl.x_ub, float),
+                        np.asarray(nl.g_lb, float), np.asarray(nl.g_ub, float), columns, rows, layout, t1 - t0,
+                        time.perf_counter() - t1)
     xs = ca.SX.sym("x", vector.size)
     f_sx, g_nl = fg(xs[columns.tolist()] if columns.size else ca.SX(0, 1))
     # row r of the formulation: lhs_r = g_nl_j + (bound_r - bound_nl_j), the constant the writer moved
@@ -182,7 +216,8 @@ def _nl_round_trip(formulation: Formulation, options: dict[str, Any]) -> _NLMode
     g_sx = ca.vertcat(*g_rows) if g_rows else ca.SX(0, 1)
     solver = nlpsol("crident_pyomo", "ipopt", {"x": xs, "f": f_sx, "g": g_sx}, opts, backend="pyomo")
     t2 = time.perf_counter()
-    return _NLModel(model, ctx, solver, vector, lbg, ubg, columns, rows, t1 - t0, t2 - t1)
+    return _NLModel(model, ctx, solver, vector, vector.lbx, vector.ubx, lbg, ubg, columns, rows, layout, t1 - t0,
+                    t2 - t1)
 
 
 class PyomoBackend(SmoothBackend):
@@ -195,6 +230,12 @@ class PyomoBackend(SmoothBackend):
 
     name = "pyomo"
 
+    def __init__(self, layout: str = "ipopt") -> None:
+        if layout not in ("ipopt", "nl"):
+            raise InputError(f"layout must be 'ipopt' (the ipopt backend's NLP) or 'nl' (the .nl file's own order), "
+                             f"got {layout!r}")
+        self.layout = layout
+
     def build(self, formulation: Formulation) -> Any:
         """The formulation as a Pyomo ``ConcreteModel`` (a fresh model each call)."""
         return build_pyomo(formulation)[0]
@@ -204,14 +245,15 @@ class PyomoBackend(SmoothBackend):
         fingerprint and the options) and the seconds spent building it in this call."""
         from crident.solvers.cache import compiled
 
-        return compiled(formulation, "pyomo-nl", options, lambda: _nl_round_trip(formulation, options))
+        kind = "pyomo-nl" if self.layout == "ipopt" else "pyomo-nl-own-order"
+        return compiled(formulation, kind, options, lambda: _nl_round_trip(formulation, options, self.layout))
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
         nlm, csecs = self.compiled(formulation, options)
         t0 = time.perf_counter()
         sol = nlm.solver(x0=nlm.pack(x0), lbx=nlm.lbx, ubx=nlm.ubx, lbg=nlm.lbg, ubg=nlm.ubg)
-        values = nlm.unpack(np.asarray(sol["x"]).reshape(-1))
+        values = nlm.unpack(np.asarray(sol["x"]).reshape(-1), x0)
         secs = time.perf_counter() - t0
         for n, arr in values.items():  # hand the solution to the Pyomo model, for the user
             for i, vd in enumerate(np.asarray(nlm.ctx.var_expr[n], dtype=object).reshape(-1)):

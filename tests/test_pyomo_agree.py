@@ -17,11 +17,14 @@ pyomo (7.59858 against 7.60078, 656 against 433 iterations).  The exact Hessians
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import casadi as ca
 import numpy as np
 import pytest
 from crident.formulations import AmplitudeLimit
 from crident.plants import NARXModel, model0
+from crident.solvers import base
 from crident.solvers.ipopt import compiled_nlp
 from crident.solvers.pyomo_backend import PyomoBackend, family_rows
 from test_predictors import design as narx_design
@@ -29,6 +32,7 @@ from test_predictors import small_narx
 
 from crident import formulations as F
 from crident import solvers
+from crident.errors import InputError
 
 T = 15.0
 LBFGS = {"ipopt.hessian_approximation": "limited-memory"}
@@ -111,17 +115,37 @@ def test_family_rows_is_the_column_major_place_of_each_entry() -> None:
     assert any(c.shape[1] > 1 for c in cp.ctx.constraints)  # the NARX's dynamics rows are (Ns, p)
 
 
-def test_same_path_and_optimum_from_a_random_start_weyl() -> None:
-    # seeded start of weyl_start_points (not near an optimum); with the .nl's own order this start ended in
-    # another local optimum through pyomo (7.59858 against ipopt's 7.60078)
+@pytest.fixture
+def own_order() -> Iterator[str]:
+    """The pyomo backend on the ``.nl`` file's own columns and rows (what it did before), registered for one
+    test."""
+    name = "pyomo-own-order-test"
+    solvers.register(name, lambda: PyomoBackend(layout="nl"), requires=("pyomo",))
+    try:
+        yield name
+    finally:
+        for d in (base._REGISTRY, base._INSTANCES, base._REQUIRES):
+            d.pop(name, None)
+
+
+def test_same_path_and_optimum_from_a_random_start_weyl(own_order: str) -> None:
+    # a seeded start of weyl_start_points (not near an optimum)
     f, lay = weyl_l1()
     x0 = F.weyl_start_points(lay, 1, seed=5, formulation=f)
     a = solvers.solve(f, "ipopt", x0=x0, options=LBFGS)
     b = solvers.solve(f, "pyomo", x0=x0, options=LBFGS)
-    assert a.ok and b.ok, (a.status, b.status)
+    c = solvers.solve(f, own_order, x0=x0, options=LBFGS)
+    assert a.ok and b.ok and c.ok, (a.status, b.status, c.status)
+    # on the .nl file's own order the same start ends at another local optimum
+    assert abs(c.objective - a.objective) > 1e-4 and c.iterations != a.iterations
     assert a.iterations == b.iterations > 50
     assert b.objective == pytest.approx(a.objective, abs=1e-6)
     for k in a.values:
         np.testing.assert_allclose(b.values[k], a.values[k], rtol=0, atol=1e-6)
     # the start was not already at that optimum
     assert np.abs(np.angle(np.exp(1j * (a.values["u.phase"] - x0[0]["u.phase"])))).max() > 0.5
+
+
+def test_layout_must_be_ipopt_or_nl() -> None:
+    with pytest.raises(InputError, match=r"layout must be 'ipopt'.*'nl'.*got 'casadi'"):
+        PyomoBackend(layout="casadi")
