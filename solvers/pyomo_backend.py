@@ -2,8 +2,13 @@
 
 Every block of the formulation becomes one Pyomo ``Block`` holding its variables and constraints.
 Pyomo writes the model as an AMPL ``.nl`` file; ``casadi.NlpBuilder().import_nl`` reads it and CasADi's
-Ipopt (from the casadi wheel) solves it.  The variable order of the ``.nl`` file is read from the
-symbol map Pyomo returns with it (``v0, v1, ...``), so solutions map back by name.
+Ipopt (from the casadi wheel) solves it.  The ``.nl`` file's columns and rows are read from the symbol
+map Pyomo returns with it (``v0, v1, ...``, ``c0, c1, ...``) and permuted into the ``ipopt`` backend's
+layout: the formulation's flat vector (variables in declaration order) and its constraint families in order,
+each column-major as CasADi flattens it, with the families' bounds.  Ipopt then sees the ``ipopt`` backend's
+NLP (same sizes, order, bounds, sparsity; values equal to rounding), so from the same start both take the
+same path as far as rounding allows (ARCHITECTURE.md, "The pyomo backend presents Ipopt the ipopt backend's
+NLP").  ``PyomoBackend(layout="nl")`` keeps the ``.nl`` file's own order (for comparisons).
 
 ``PyomoBackend().build(formulation)`` returns the ``ConcreteModel`` for users to inspect, extend or
 export; ``solve_once`` works on its own cached copy (``PyomoBackend().compiled(formulation,

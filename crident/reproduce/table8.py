@@ -49,7 +49,13 @@ Choices (each stated in the JSON too):
   the column, ``I_eval`` ratio ARX / NARX per output.
 * **ipopt vs pyomo**: case D's design (NARX predictor, same model and limits) is solved through ``ipopt`` and
   ``pyomo`` from the same start on a shorter period (``compare_Ns``, 126 in the full run: pyomo's model
-  build is minutes at Ns = 378); the objectives and the phases are compared (tolerance 1e-6).
+  build is minutes at Ns = 378); the objectives, phases and iterations are compared (tolerance 1e-6).  The two
+  backends hand Ipopt the same NLP (same variable and row order, bounds and sparsity; values equal to
+  rounding: the pyomo backend's expression graph is the ``.nl`` file's).  With crident's default options
+  (Ipopt's adaptive barrier update) last-bit differences can send Ipopt's path from a random start to another
+  local optimum; ``ipopt`` itself does so between its MX graph and the same graph expanded to SX (the
+  control run).  The verdict is therefore taken with Ipopt's monotone update (:data:`COMPARE_RUNS`), which
+  does not amplify them; the default run's result is reported beside it (``benchmarks/results_agree.md``).
 * **MPC setpoint test** (Figure 44, Table 9): per case a 2nd-order ARX ``[2, 2, 1]`` from the kept cycles,
   unconstrained MPC (PH 50, MH 25, Table 9's weights: open-loop cases ``Ywt = [1 1]``, ``Uwt = [0.3 0.3]``;
   F ``[1.2 1]``, ``[0.3 0.35]``), a step to ``r = [0.05, -0.05]`` at t = 0 on the nonlinear column,
@@ -595,30 +601,68 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     return rows
 
 
+COMPARE_RUNS: dict[str, dict[str, Any]] = {"default": {}, "monotone": {"ipopt.mu_strategy": "monotone"}}
+"""The option sets of the ipopt-vs-pyomo check (over ``Settings.ipopt_options``): crident's defaults (Ipopt's
+adaptive barrier update) and Ipopt's monotone update (module notes)."""
+
+
+def _phase_difference(a: solvers.Result, b: solvers.Result) -> float:
+    """Largest difference of the two designs' phases, wrapped to ``(-pi, pi]`` (rad)."""
+    ph = [k for k in a.values if k.endswith(".phase")][0]
+    return float(np.abs(np.angle(np.exp(1j * (np.asarray(a.values[ph]) - np.asarray(b.values[ph]))))).max())
+
+
 def compare_backends(s: Settings, models: dict[str, Any], gamma: float) -> dict[str, Any]:
-    """Case D through ``ipopt`` and ``pyomo`` from the same start point: objectives and phases compared."""
+    """Case D through ``ipopt`` and ``pyomo`` from the same start point: objectives, phases and iterations.
+
+    Both backends hand Ipopt the same NLP (the pyomo backend permutes the ``.nl`` file into the ipopt backend's
+    variable and row order; values equal to rounding).  Each option set of :data:`COMPARE_RUNS` is solved by
+    both.  A control solves the default set through ``ipopt`` with ``expand=True`` (the same graph as SX):
+    its difference from the MX solve is what last-bit rounding alone does to Ipopt's path.  ``same_optimum``
+    is the verdict of the monotone run (objective and phases within 1e-6); ``same_optimum_default`` that of
+    the default run.
+    """
     if s.compare_Ns is not None and s.compare_Ns != s.Ns:  # a shorter period of the same design (module notes)
         q = Settings.quick_mode()
         s = Settings(**{**s.__dict__, "Ns": s.compare_Ns, "ns": max(1, s.ns * s.compare_Ns // s.Ns),
                         "y_cf_room": q.y_cf_room})
+    tol = 1e-6
     f = formulation("D", s, models, gamma)
     x0 = f.initial_point(np.random.default_rng(s.seed))
-    out: dict[str, Any] = {"case": "D", "tolerance": 1e-6, "Ns": s.Ns, "ns": s.ns}
-    vals = {}
-    for b in ("ipopt", "pyomo"):
+    forms = {b: formulation("D", s, models, gamma) for b in ("ipopt", "pyomo")}  # each backend compiles its own
+    out: dict[str, Any] = {"case": "D", "tolerance": tol, "Ns": s.Ns, "ns": s.ns, "runs": {}}
+
+    def run(b: str, opts: dict[str, Any], form: F.Formulation) -> tuple[solvers.Result, dict[str, Any]]:
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", solvers.SolveWarning)
-            r = solvers.solve(formulation("D", s, models, gamma), b, starts=1, seed=s.seed, x0=x0)
-        out[b] = {"objective": float(r.objective), "status": r.status, "ok": bool(r.ok), "feasible": bool(r.feasible),
-                  "seconds": time.perf_counter() - t0}
-        vals[b] = r
-    d_obj = abs(vals["ipopt"].objective - vals["pyomo"].objective)
-    ph = [k for k in vals["ipopt"].values if k.endswith(".phase")][0]
-    dphi = np.angle(np.exp(1j * (np.asarray(vals["ipopt"].values[ph]) - np.asarray(vals["pyomo"].values[ph]))))
-    out.update(objective_difference=float(d_obj), max_phase_difference=float(np.abs(dphi).max()),
-               same_optimum=bool(vals["ipopt"].ok and vals["pyomo"].ok and d_obj <= 1e-6
-                                 and np.abs(dphi).max() <= 1e-6 * max(1.0, np.pi)))
+            r = solvers.solve(form, b, starts=1, seed=s.seed, x0=x0, options=opts or None)
+        return r, {"objective": float(r.objective), "status": r.status, "ok": bool(r.ok),
+                   "feasible": bool(r.feasible), "iterations": int(r.iterations),
+                   "seconds": time.perf_counter() - t0}
+
+    results: dict[str, solvers.Result] = {}
+    for label, extra in COMPARE_RUNS.items():
+        opts = {**s.ipopt_options, **extra}
+        res, row = {}, {"options": extra}
+        for b in ("ipopt", "pyomo"):
+            res[b], row[b] = run(b, opts, forms[b])
+        d_obj = abs(res["ipopt"].objective - res["pyomo"].objective)
+        dphi = _phase_difference(res["ipopt"], res["pyomo"])
+        row.update(objective_difference=float(d_obj), max_phase_difference=dphi,
+                   same_iterations=res["ipopt"].iterations == res["pyomo"].iterations,
+                   same_optimum=bool(res["ipopt"].ok and res["pyomo"].ok and d_obj <= tol and dphi <= tol))
+        out["runs"][label] = row
+        if label == "default":
+            results = res
+    sx, row = run("ipopt", {**s.ipopt_options, "expand": True}, formulation("D", s, models, gamma))
+    row.update(objective_difference=abs(sx.objective - results["ipopt"].objective),
+               max_phase_difference=_phase_difference(sx, results["ipopt"]))
+    out["ipopt_mx_vs_sx"] = row
+    mono, default = out["runs"]["monotone"], out["runs"]["default"]
+    out.update(ipopt=default["ipopt"], pyomo=default["pyomo"], objective_difference=default["objective_difference"],
+               max_phase_difference=default["max_phase_difference"], same_optimum=mono["same_optimum"],
+               same_optimum_default=default["same_optimum"])
     return out
 
 
@@ -673,9 +717,17 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
                 "Figure 44b", {c: m["noisy"]["offset"] for c, m in mpc.items()}, bool(a_bad and all(others)))
     if doc.get("backends"):
         b = doc["backends"]
-        add("NARX designs solve through ipopt and pyomo alike (1e-6)", "issue acceptance",
-            {"objective_difference": b["objective_difference"], "max_phase_difference": b["max_phase_difference"]},
-            b["same_optimum"])
+        m = b["runs"]["monotone"]
+        add("NARX designs solve through ipopt and pyomo alike (1e-6): the same NLP, the same optimum from the same "
+            "start (Ipopt's monotone barrier update)", "issue acceptance",
+            {"objective_difference": m["objective_difference"], "max_phase_difference": m["max_phase_difference"],
+             "iterations": [m["ipopt"]["iterations"], m["pyomo"]["iterations"]]}, b["same_optimum"])
+        c = b["ipopt_mx_vs_sx"]
+        add("... and with crident's default options (the adaptive barrier update, which amplifies last-bit rounding: "
+            "see ipopt MX vs SX)", "issue acceptance",
+            {"objective_difference": b["objective_difference"], "max_phase_difference": b["max_phase_difference"],
+             "iterations": [b["ipopt"]["iterations"], b["pyomo"]["iterations"]],
+             "ipopt_mx_vs_sx_objective_difference": c["objective_difference"]}, b["same_optimum_default"])
     return out
 
 
@@ -722,11 +774,18 @@ def report_markdown(doc: dict[str, Any]) -> str:
                   markdown_table(["case", "ARX y1", "ARX y2", "NARX y1", "NARX y2", "ratio y1", "ratio y2"], nb), ""]
     b = doc.get("backends")
     if b:
-        lines += ["## ipopt vs pyomo (case D, same start)", "",
-                  f"ipopt {b['ipopt']['objective']:.8f} ({b['ipopt']['status']}, {b['ipopt']['seconds']:.1f} s); "
-                  f"pyomo {b['pyomo']['objective']:.8f} ({b['pyomo']['status']}, {b['pyomo']['seconds']:.1f} s); "
-                  f"objective difference {b['objective_difference']:.2e}, largest phase difference "
-                  f"{b['max_phase_difference']:.2e} rad: {'same optimum' if b['same_optimum'] else 'DIFFERENT'}.", ""]
+        lines += ["## ipopt vs pyomo (case D, same start)", ""]
+        for label, rr in b["runs"].items():
+            i, p = rr["ipopt"], rr["pyomo"]
+            lines += [f"- {label} options {rr['options']}: ipopt {i['objective']:.8f} ({i['status']}, "
+                      f"{i['iterations']} iterations, {i['seconds']:.1f} s); pyomo {p['objective']:.8f} "
+                      f"({p['status']}, {p['iterations']} iterations, {p['seconds']:.1f} s); objective difference "
+                      f"{rr['objective_difference']:.2e}, largest phase difference {rr['max_phase_difference']:.2e} "
+                      f"rad: {'same optimum' if rr['same_optimum'] else 'DIFFERENT'}."]
+        c = b["ipopt_mx_vs_sx"]
+        lines += [f"- control, ipopt on the same graph as SX (`expand=True`, default options): {c['objective']:.8f} "
+                  f"({c['iterations']} iterations), objective difference from the MX solve "
+                  f"{c['objective_difference']:.2e}, phases {c['max_phase_difference']:.2e} rad.", ""]
     mb = []
     for r in doc["cases"]:
         m = r.get("mpc")
