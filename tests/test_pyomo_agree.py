@@ -149,3 +149,29 @@ def test_same_path_and_optimum_from_a_random_start_weyl(own_order: str) -> None:
 def test_layout_must_be_ipopt_or_nl() -> None:
     with pytest.raises(InputError, match=r"layout must be 'ipopt'.*'nl'.*got 'casadi'"):
         PyomoBackend(layout="casadi")
+
+
+def test_table8_compare_backends_reports_both_option_sets() -> None:
+    from crident.plants import ARXModel
+
+    from crident.reproduce import table8
+
+    # case D's formulation on a small ARX model as the predictor (its linear NARX), the layout scaled by it
+    arx = ARXModel(-0.7 * np.eye(2)[None], np.array([[[3.0, 1.0], [0.5, 2.5]]]), 1, table8.T)
+    narx = NARXModel.from_arx(arx)
+    s = table8.Settings(Ns=24, ns=3, compare_Ns=None, y_cf_room=2.2)
+    out = table8.compare_backends(s, {"arx": arx, "narx": narx}, 15.0)
+    assert set(out["runs"]) == set(table8.COMPARE_RUNS)
+    for label, rr in out["runs"].items():
+        i, p = rr["ipopt"], rr["pyomo"]
+        assert rr["options"] == table8.COMPARE_RUNS[label]
+        assert rr["objective_difference"] == pytest.approx(abs(i["objective"] - p["objective"]), abs=1e-15)
+        assert rr["same_iterations"] == (i["iterations"] == p["iterations"])
+        assert rr["same_optimum"] == (i["ok"] and p["ok"] and rr["objective_difference"] <= 1e-6
+                                      and rr["max_phase_difference"] <= 1e-6)
+    assert out["same_optimum"] == out["runs"]["monotone"]["same_optimum"]
+    assert out["same_optimum_default"] == out["runs"]["default"]["same_optimum"]
+    assert out["ipopt"] == out["runs"]["default"]["ipopt"]
+    assert out["ipopt_mx_vs_sx"]["ok"]
+    # this small design with a linear predictor is not chaotic: every run agrees
+    assert out["same_optimum"] and out["same_optimum_default"], out["runs"]
