@@ -166,11 +166,12 @@ ITER = re.compile(r"^\s*(\d+)r?\s+(-?\d\.\d+e[+-]\d+)\s+(\d\.\d+e[+-]\d+)")
 
 
 def first_difference(f: F.Formulation, x0: Any, options: dict[str, Any]) -> dict[str, Any]:
-    """Iteration lines of both backends; the first iteration whose printed objective or primal infeasibility
-    differs (printed to 8 digits: relative differences above about 1e-8)."""
+    """Iteration lines of ipopt, pyomo and pyomo on the ``.nl`` order: per pyomo variant the first iteration
+    whose printed objective or primal infeasibility differs from ipopt's (printed to 8 digits: relative
+    differences above about 1e-8) and the iteration counts."""
     logs = {}
     opts = {**options, "ipopt.print_level": 5}
-    for b in ("ipopt", "pyomo"):
+    for b in ("ipopt", "pyomo", OWN):
         with tempfile.NamedTemporaryFile("r", suffix=".log", delete=False) as tmp:
             name = tmp.name
         with c_stdout(name), warnings.catch_warnings():
@@ -178,11 +179,42 @@ def first_difference(f: F.Formulation, x0: Any, options: dict[str, Any]) -> dict
             solvers.solve(f, b, x0=x0, options=opts)
         logs[b] = [m.groups() for ln in Path(name).read_text().splitlines() if (m := ITER.match(ln))]
         os.unlink(name)
-    for a, b in zip(logs["ipopt"], logs["pyomo"], strict=False):
-        if a[1:] != b[1:]:
-            return {"first_differing_iteration": int(a[0]), "ipopt": a[1:], "pyomo": b[1:],
-                    "iterations": [len(logs["ipopt"]) - 1, len(logs["pyomo"]) - 1]}
-    return {"first_differing_iteration": None, "iterations": [len(logs["ipopt"]) - 1, len(logs["pyomo"]) - 1]}
+    out: dict[str, Any] = {"ipopt_iterations": len(logs["ipopt"]) - 1}
+    for b in ("pyomo", OWN):
+        k = next((int(a[0]) for a, c in zip(logs["ipopt"], logs[b], strict=False) if a[1:] != c[1:]), None)
+        out[b] = {"first_differing_iteration": k, "iterations": len(logs[b]) - 1}
+    return out
+
+
+def lift_rms_case_d(d: dict[str, Any], seeds: int) -> list[dict[str, Any]]:
+    """Case D (Ns = 126) through ipopt with ``CrestFactor(("y",))`` and with ``lift_rms=True``, from the same
+    seeded phases (``initial_point`` of the unlifted model, its ``u.*`` entries), both barrier updates."""
+    s = case_d_settings()
+
+    def form(lift: bool) -> F.Formulation:
+        f = t8.formulation("D", s, d["models"], d["gamma"])
+        if not lift:
+            return f
+        return F.Formulation(f.signal, f.outputs, F.CrestFactor(("y",), lift_rms=True), f.limits, name=f.name)
+
+    rows = []
+    for seed in range(seeds):
+        x0 = {k: v for k, v in form(False).initial_point(np.random.default_rng(seed)).items() if k.startswith("u.")}
+        for mu in ("adaptive", "monotone"):
+            r = {}
+            for lift in (False, True):
+                t0 = time.perf_counter()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    res = solvers.solve(form(lift), "ipopt", x0=[x0], options={"ipopt.mu_strategy": mu})
+                r[lift] = (res, time.perf_counter() - t0)
+            (a, ta), (b, tb) = r[False], r[True]
+            rows.append({"seed": seed, "mu": mu, "objective": [a.objective, b.objective], "ok": [a.ok, b.ok],
+                         "iterations": [a.iterations, b.iterations], "seconds": [ta, tb],
+                         "phase_difference": float(np.abs(np.angle(np.exp(1j * (a.values["u.phase"]
+                                                                                 - b.values["u.phase"])))).max())})
+            print(rows[-1], flush=True)
+    return rows
 
 
 def weyl_runs(Ls: tuple[int, ...], seeds: int) -> list[dict[str, Any]]:
@@ -235,34 +267,45 @@ def main() -> None:
     ap.add_argument("--skip-case-d", action="store_true")
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--out", default="benchmarks/results_agree.md")
+    ap.add_argument("--parts", default="layout,cased,weyl,firstdiff",
+                    help="comma-separated: layout, cased, weyl, firstdiff, lift (lift_rms on case D)")
     a = ap.parse_args()
+    parts = set(a.parts.split(","))
+    if a.skip_case_d:
+        parts -= {"cased", "lift"}
     solvers.register(OWN, lambda: PyomoBackend(layout="nl"), requires=("pyomo",))
     t_all = time.perf_counter()
     lines = ["# ipopt vs pyomo from the same start (`benchmarks/bench_agree.py`)", ""]
     f1, lay1 = weyl(1)
     x1 = F.weyl_start_points(lay1, 1, seed=0, formulation=f1)
-    layouts = {"Weyl Model0 L=1 (Ns=24)": nlp_layout(f1, full_start(f1, x1[0]))}
-    if not a.skip_case_d:
-        d = models_full(a.models)
-        s = case_d_settings()
-        fd = t8.formulation("D", s, d["models"], d["gamma"])
-        layouts["Table 8 case D (Ns=126)"] = nlp_layout(fd, fd.initial_point(np.random.default_rng(s.seed)))
+    layouts = {}
+    d = models_full(a.models) if parts & {"cased", "lift"} else None
+    if "layout" in parts:
+        layouts["Weyl Model0 L=1 (Ns=24)"] = nlp_layout(f1, full_start(f1, x1[0]))
+        if d is not None:
+            s = case_d_settings()
+            fd = t8.formulation("D", s, d["models"], d["gamma"])
+            layouts["Table 8 case D (Ns=126)"] = nlp_layout(fd, fd.initial_point(np.random.default_rng(s.seed)))
+    if "cased" in parts:
         t0 = time.perf_counter()
         cmp = t8.compare_backends(t8.Settings(), d["models"], d["gamma"])
         cmp_secs = time.perf_counter() - t0
         own = own_order_case_d(d)
-    diff = first_difference(f1, x1, {})
-    weyl_rows = weyl_runs((1, 2, 3), a.seeds)
-    lines += ["## NLP layout: pyomo backend against the ipopt backend", "",
-              "| problem | n | m | .nl order already the formulation's | same variable layout | same bounds | "
-              "Jacobian nnz (ipopt, pyomo) | Hessian nnz | same sparsity | g rows differing (max rel) | "
-              "Jacobian entries differing (max rel) | Hessian entries differing (max rel) |", "|" + "---|" * 12]
-    for name, r in layouts.items():
-        lines.append(f"| {name} | {r['n']} | {r['m']} | {r['nl_order_is_formulations']} | {r['same_layout']} | "
-                     f"{r['same_bounds']} | {r['jac_nnz']} | {r['hess_nnz']} | {r['same_sparsity']} | "
-                     f"{r['g_rows_differing']} ({r['g_rel']:.1e}) | {r.get('jac_differing')} "
-                     f"({r.get('jac_rel', 0):.1e}) | {r.get('hess_differing')} ({r.get('hess_rel', 0):.1e}) |")
-    if not a.skip_case_d:
+    diffs = {seed: first_difference(f1, F.weyl_start_points(lay1, 1, seed=seed, formulation=f1), {})
+             for seed in range(a.seeds)} if "firstdiff" in parts else {}
+    weyl_rows = weyl_runs((1, 2, 3), a.seeds) if "weyl" in parts else []
+    lift = lift_rms_case_d(d, a.seeds) if "lift" in parts else []
+    if layouts:
+        lines += ["## NLP layout: pyomo backend against the ipopt backend", "",
+                  "| problem | n | m | .nl order already the formulation's | same variable layout | same bounds | "
+                  "Jacobian nnz (ipopt, pyomo) | Hessian nnz | same sparsity | g rows differing (max rel) | "
+                  "Jacobian entries differing (max rel) | Hessian entries differing (max rel) |", "|" + "---|" * 12]
+        for name, r in layouts.items():
+            lines.append(f"| {name} | {r['n']} | {r['m']} | {r['nl_order_is_formulations']} | {r['same_layout']} | "
+                         f"{r['same_bounds']} | {r['jac_nnz']} | {r['hess_nnz']} | {r['same_sparsity']} | "
+                         f"{r['g_rows_differing']} ({r['g_rel']:.1e}) | {r.get('jac_differing')} "
+                         f"({r.get('jac_rel', 0):.1e}) | {r.get('hess_differing')} ({r.get('hess_rel', 0):.1e}) |")
+    if "cased" in parts:
         lines += ["", f"## Case D at compare_Ns = 126 (`table8.compare_backends(Settings())`, {cmp_secs:.0f} s)", ""]
         lines += ["| options | ipopt objective (iterations) | pyomo objective (iterations) | objective difference | "
                   "largest phase difference (rad) | same optimum (1e-6) |", "|---|---|---|---|---|---|"]
@@ -281,17 +324,34 @@ def main() -> None:
             lines.append(f"| {label}, pyomo on the .nl's own order (before) | {ref['objective']:.10f} "
                          f"({ref['iterations']}) | {o['objective']:.10f} ({o['iterations']}) | "
                          f"{abs(o['objective'] - ref['objective']):.2e} | | |")
-    lines += ["", "## Weyl Model0 designs (Ns = 24, 2 groups), seeded random starts", "",
-              "Counts over the seeds: same optimum (objective and every variable within 1e-6, phases wrapped), same "
-              "iteration count; `pyomo` is the backend now, `own order` the pyomo backend on the .nl file's own "
-              "columns and rows (before); `ipopt SX` is ipopt with `expand=True` (the same graph as SX).", "",
-              "| L | options | seeds | pyomo same optimum | pyomo same iterations | own order same optimum | "
-              "own order same iterations | ipopt SX same optimum | seconds |", "|---|---|---|---|---|---|---|---|---|"]
-    for r in weyl_rows:
-        lines.append(f"| {r['L']} | {r['options']} | {r['seeds']} | {r['same_pyomo']} | {r['same_iter_pyomo']} | "
-                     f"{r['same_own']} | {r['same_iter_own']} | {r['same_sx']} | {r['seconds']:.0f} |")
-    lines += ["", "## First differing iterate (Weyl L = 1, seed 0, default options, print_level 5)", "",
-              f"{diff}", "", f"Machine: {machine()}; wall {time.perf_counter() - t_all:.0f} s.", ""]
+    if weyl_rows:
+        lines += ["", "## Weyl Model0 designs (Ns = 24, 2 groups), seeded random starts", "",
+                  "Counts over the seeds: same optimum (objective and every variable within 1e-6, phases wrapped), "
+                  "same iteration count; `pyomo` is the backend now, `own order` the pyomo backend on the .nl file's "
+                  "own columns and rows (before); `ipopt SX` is ipopt with `expand=True` (the same graph as SX).", "",
+                  "| L | options | seeds | pyomo same optimum | pyomo same iterations | own order same optimum | "
+                  "own order same iterations | ipopt SX same optimum | seconds |", "|" + "---|" * 9]
+        for r in weyl_rows:
+            lines.append(f"| {r['L']} | {r['options']} | {r['seeds']} | {r['same_pyomo']} | {r['same_iter_pyomo']} | "
+                         f"{r['same_own']} | {r['same_iter_own']} | {r['same_sx']} | {r['seconds']:.0f} |")
+    if diffs:
+        lines += ["", "## First differing iterate (Weyl L = 1, default options, print_level 5)", "",
+                  "The first iteration whose printed objective or primal infeasibility differs from ipopt's.", "",
+                  "| seed | ipopt iterations | pyomo: first differing (iterations) | own order: first differing "
+                  "(iterations) |", "|---|---|---|---|"]
+        for seed, r in diffs.items():
+            lines.append(f"| {seed} | {r['ipopt_iterations']} | {r['pyomo']['first_differing_iteration']} "
+                         f"({r['pyomo']['iterations']}) | {r[OWN]['first_differing_iteration']} "
+                         f"({r[OWN]['iterations']}) |")
+    if lift:
+        lines += ["", "## Optional: `CrestFactor((\"y\",), lift_rms=True)` on case D (Ns = 126, ipopt)", "",
+                  "| seed | barrier | objective (plain, lifted) | iterations | seconds (wall, incl. compile) | "
+                  "largest phase difference (rad) |", "|---|---|---|---|---|---|"]
+        for r in lift:
+            lines.append(f"| {r['seed']} | {r['mu']} | {r['objective'][0]:.6f}, {r['objective'][1]:.6f} | "
+                         f"{r['iterations'][0]}, {r['iterations'][1]} | {r['seconds'][0]:.1f}, {r['seconds'][1]:.1f} | "
+                         f"{r['phase_difference']:.2f} |")
+    lines += ["", f"Machine: {machine()}; wall {time.perf_counter() - t_all:.0f} s.", ""]
     Path(a.out).write_text("\n".join(lines))
     print("\n".join(lines))
 
