@@ -231,6 +231,13 @@ class PyomoBackend(SmoothBackend):
     Options are Ipopt/``nlpsol`` options as for the ``ipopt`` backend (checked the same way, with
     ``memory_budget`` in bytes for the build memory check of the Pyomo realisation).  The ``.nl`` round
     trip is done once per formulation and option set; later starts reuse it.
+
+    Parameters
+    ----------
+    layout : {"ipopt", "nl"}
+        ``"ipopt"`` (default, the registered backend): Ipopt sees the ``ipopt`` backend's NLP (the ``.nl``
+        columns and rows permuted into its order).  ``"nl"``: the ``.nl`` file's own order, as this backend did
+        before (for comparisons, ``benchmarks/bench_agree.py``).
     """
 
     name = "pyomo"
