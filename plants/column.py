@@ -626,6 +626,30 @@ class DistillationColumn:
                 bar.close()
         return self.output(X), x
 
+    # --- the stepped-plant protocol of crident.control.simulate (NonlinearPlant) ------------------------------
+    def initial_state(self) -> NDArray[np.float64]:
+        """The state a closed-loop run starts from: the nominal steady state (56,), a copy."""
+        return self._x_nominal.copy()
+
+    def advance(self, x: ArrayLike, u: ArrayLike, T: float) -> NDArray[np.float64]:
+        """The state after the deviation input ``u`` (2,) held for ``T`` minutes from the state ``x`` (56,)
+        (one CVODES interval, as one sample of :meth:`simulate`).
+
+        Raises
+        ------
+        InputError
+            Bad ``u`` (shape, non-finite, flows not positive), ``T`` or ``x``.
+        SolveFailed
+            CVODES fails on the interval.
+        """
+        T = require_finite("T", T, positive=True)
+        U = self._check_du(np.reshape(np.asarray(u, dtype=float), (1, -1)))
+        xk = self._check_x(x)
+        try:
+            return np.asarray(self._integrator(T)(x0=xk, p=U[0])["xf"], dtype=float).ravel()
+        except RuntimeError as exc:
+            raise SolveFailed(f"column advance: CVODES failed over T = {T} min: {str(exc).splitlines()[-1]}") from None
+
     def step_responses(self, size: float = 0.01, T: float = 2.0, N: int = 60) -> dict[str, NDArray[np.float64]]:
         """Responses to steps ``+size`` and ``-size`` in each input from the nominal steady state.
 

@@ -7,7 +7,7 @@
   a parametric QP solved through the registry at every step;
 - :mod:`crident.control.simulate`: :func:`simulate_loop` of any plant under any controller with
   ``reset()`` / ``step(r, y)``, closed-loop poles first for linear controllers, and the :class:`LoopResult`
-  metrics;
+  metrics; nonlinear plants (the column) through the :class:`NonlinearPlant` protocol;
 - :mod:`crident.control.modmpc`: MoD-MPC, the MPC step of the local linear Model-on-Demand model at every sample.
 
 Every linear controller is a :class:`~crident.formulations.controllers.LinearController`.
@@ -20,10 +20,13 @@ from .mpc import MPC, MPCWarning, discrete_state_space, prediction_matrices
 from .pi import THESIS_2_137, continuous_pi, pi_controller
 from .simulate import (
     LoopResult,
+    NonlinearPlant,
+    StateSpaceStepper,
     UnstableLoop,
     as_controller,
     closed_loop_poles,
     closed_loop_system,
+    is_nonlinear_plant,
     plant_state_space,
     simulate_loop,
 )
@@ -34,11 +37,14 @@ __all__ = [
     "MPCWarning",
     "LinearController",
     "LoopResult",
+    "NonlinearPlant",
+    "StateSpaceStepper",
     "UnstableLoop",
     "as_controller",
     "closed_loop_poles",
     "closed_loop_system",
     "continuous_pi",
+    "is_nonlinear_plant",
     "discrete_state_space",
     "pi_controller",
     "plant_state_space",

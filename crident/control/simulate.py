@@ -12,6 +12,20 @@ interconnection :func:`closed_loop_system`) are computed first: a loop with a po
 simulated and is reported (``LoopResult.stable`` False, with the poles) or raised (:class:`UnstableLoop`).
 For any other controller (e.g. a constrained MPC) the run stops as soon as the plant state or the control
 leaves a bound, reported as unstable with the sample where it stopped.
+
+Nonlinear plants (:class:`NonlinearPlant`).  A plant that is stepped rather than realised as a state space
+(e.g. :class:`crident.plants.DistillationColumn`, integrated by CVODES under ZOH) gives ``shape -> (p, m)``,
+``initial_state() -> x0``, ``advance(x, u, T) -> x_next`` (the state after ``u`` held over one sample) and
+``output(x) -> y`` (``p`` numbers, strictly proper).  The loop is then::
+
+    y_k      = output(x_k) + d_y[k]
+    u_k      = controller.step(r[k], y_k + v[k])
+    x_{k+1}  = advance(x_k, u_k + d_u[k], T)
+
+No poles exist: the run stops at the bound on ``|u|`` and ``|y|`` (the state of a nonlinear plant is in its own
+absolute units), or when ``advance`` raises (an integrator failure, a flow driven non-positive), reported as
+unstable with the sample and the plant's message.  :class:`StateSpaceStepper` wraps any linear plant of
+:func:`plant_state_space` in this protocol (same numbers as the linear path).
 """
 
 from __future__ import annotations
@@ -19,15 +33,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, SolveFailed, require_finite
 from crident.formulations.controllers import LinearController
 
-__all__ = ["LoopResult", "UnstableLoop", "as_controller", "closed_loop_poles", "closed_loop_system",
-           "plant_state_space", "simulate_loop"]
+__all__ = ["LoopResult", "NonlinearPlant", "StateSpaceStepper", "UnstableLoop", "as_controller", "closed_loop_poles",
+           "closed_loop_system", "is_nonlinear_plant", "plant_state_space", "simulate_loop"]
 
 _POLE_TOL = 1e-10
 """A closed-loop pole with ``|pole| >= 1 - _POLE_TOL`` counts as unstable (a marginal pole does not decay)."""
@@ -39,6 +53,75 @@ class UnstableLoop(InputError):
     def __init__(self, message: str, poles: np.ndarray) -> None:
         super().__init__(message)
         self.poles = np.asarray(poles)
+
+
+@runtime_checkable
+class NonlinearPlant(Protocol):
+    """A plant stepped under zero-order hold (module notes): ``shape``, ``initial_state``, ``advance``, ``output``.
+
+    ``shape`` is ``(p, m)``; ``initial_state()`` the state the loop starts from (any array); ``advance(x, u, T)``
+    the state after the input ``u`` ``(m,)`` held for ``T`` minutes from ``x``; ``output(x)`` the ``p`` outputs of
+    the state ``x`` (any shape of ``p`` numbers, e.g. ``(1, p)``).
+    """
+
+    @property
+    def shape(self) -> tuple[int, int]: ...
+
+    def initial_state(self) -> Any: ...
+
+    def advance(self, x: Any, u: np.ndarray, T: float) -> Any: ...
+
+    def output(self, x: Any) -> Any: ...
+
+
+def is_nonlinear_plant(plant: Any) -> bool:
+    """True when ``plant`` follows :class:`NonlinearPlant` (``initial_state``, ``advance`` and ``output`` callable,
+    and a ``shape``)."""
+    return (all(callable(getattr(plant, a, None)) for a in ("initial_state", "advance", "output"))
+            and hasattr(plant, "shape"))
+
+
+class StateSpaceStepper:
+    """A linear plant (anything :func:`plant_state_space` accepts) in the :class:`NonlinearPlant` protocol,
+    sampled at ``T``: ``advance(x, u, T) = A x + B u``, ``output(x) = C x``.
+
+    Parameters
+    ----------
+    plant : object
+        A :class:`~crident.plants.LinearPlant`, a discrete model or an ``(A, B, C, D)`` tuple.
+    T : float
+        Sampling time (min), ``> 0``; ``advance`` refuses another ``T``.
+    x0 : array_like, shape (n,), optional
+        The initial state (default zero).
+    """
+
+    def __init__(self, plant: Any, T: float, x0: Any = None) -> None:
+        self.T = require_finite("T", T, positive=True)
+        self.A, self.B, self.C, _ = plant_state_space(plant, self.T)
+        n = self.A.shape[0]
+        self.x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(-1)
+        if self.x0.shape != (n,) or not np.all(np.isfinite(self.x0)):
+            raise InputError(f"x0 must be a finite state of shape ({n},), got shape {np.shape(x0)}")
+        self.name = f"{getattr(plant, 'name', 'plant') or 'plant'} (stepped)"
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(p, m)``."""
+        return self.C.shape[0], self.B.shape[1]
+
+    def initial_state(self) -> np.ndarray:
+        """The initial state (a copy), ``(n,)``."""
+        return self.x0.copy()
+
+    def advance(self, x: Any, u: Any, T: float) -> np.ndarray:
+        """``A x + B u`` (``T`` must be the wrapper's)."""
+        if not np.isclose(float(T), self.T, rtol=1e-12, atol=0.0):
+            raise InputError(f"T = {T}: this stepper is sampled at T = {self.T}")
+        return self.A @ np.asarray(x, dtype=float) + self.B @ np.asarray(u, dtype=float).reshape(-1)
+
+    def output(self, x: Any) -> np.ndarray:
+        """``C x``, ``(p,)``."""
+        return self.C @ np.asarray(x, dtype=float)
 
 
 def plant_state_space(plant: Any, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -359,8 +442,10 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
 
     Parameters
     ----------
-    plant : LinearPlant or discrete state space
-        Anything :func:`plant_state_space` accepts (``p`` outputs, ``m`` inputs, strictly proper).
+    plant : LinearPlant, discrete state space or NonlinearPlant
+        Anything :func:`plant_state_space` accepts (``p`` outputs, ``m`` inputs, strictly proper), or a plant
+        of the :class:`NonlinearPlant` protocol (``initial_state``/``advance``/``output``, e.g. the
+        :class:`~crident.plants.DistillationColumn`), stepped under ZOH (module notes; no poles then).
     controller : object
         ``reset()`` and ``step(r_k, y_k) -> u_k`` ((p,), (p,) -> (m,)); a
         :class:`~crident.formulations.controllers.LinearController` gets its closed-loop poles checked first.
@@ -382,7 +467,8 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     seed : int, optional
         Seed of the noise draw (``None`` means 0: the same numbers on every call).
     x0 : array_like, shape (n_p,), optional
-        Initial plant state (default zero: at rest); the controller is ``reset()``.
+        Initial plant state (default zero: at rest; a nonlinear plant's ``initial_state()``); the controller
+        is ``reset()``.
     progress : bool
         Show a tqdm bar over the samples.
     on_unstable : {"report", "raise"}
@@ -390,7 +476,7 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
         raise :class:`UnstableLoop`.
     bound : float
         A non-linear run stops (``stable=False``) when ``|x_p|`` or ``|u|`` exceeds ``bound`` times
-        ``max(1, largest |r|, |d_u|, |d_y|, |noise|)``.
+        ``max(1, largest |r|, |d_u|, |d_y|, |noise|)`` (for a :class:`NonlinearPlant`: ``|y|`` or ``|u|``).
 
     Returns
     -------
@@ -401,8 +487,16 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
         raise InputError(f"on_unstable must be 'report' or 'raise', got {on_unstable!r}")
     bound = require_finite("bound", bound, positive=True)
     controller = as_controller(controller)
-    A, B, C, _ = plant_state_space(plant, T)
-    p, m, n = C.shape[0], B.shape[1], A.shape[0]
+    nonlinear = is_nonlinear_plant(plant)
+    if nonlinear:
+        try:
+            p, m = (int(v) for v in plant.shape)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"plant.shape must be (p, m), got {getattr(plant, 'shape', None)!r}") from exc
+        A = B = C = None
+    else:
+        A, B, C, _ = plant_state_space(plant, T)
+        p, m, n = C.shape[0], B.shape[1], A.shape[0]
     r_arr = np.asarray(r, dtype=float) if not isinstance(r, str) else None
     if r_arr is None:
         raise InputError("r must be a real array of shape (N, p) or (p,)")
@@ -424,15 +518,21 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     du = np.zeros((N, m)) if d_u is None else _signal("d_u", d_u, N, m)
     dy = np.zeros((N, p)) if d_y is None else _signal("d_y", d_y, N, p)
     v = _noise(noise, N, p, seed)
-    x = np.zeros(n)
-    if x0 is not None:
-        x = np.asarray(x0, dtype=float).reshape(-1)
-        if x.shape != (n,) or not np.all(np.isfinite(x)):
-            raise InputError(f"x0 must have shape (n={n},) (the plant's state at T = {T}) with finite values, got "
-                             f"shape {np.shape(x0)}")
+    if nonlinear:
+        x = np.array(plant.initial_state() if x0 is None else x0, dtype=float)
+        n = int(x.size)
+        if not np.all(np.isfinite(x)):
+            raise InputError("x0 (or plant.initial_state()) must contain only finite values")
+    else:
+        x = np.zeros(n)
+        if x0 is not None:
+            x = np.asarray(x0, dtype=float).reshape(-1)
+            if x.shape != (n,) or not np.all(np.isfinite(x)):
+                raise InputError(f"x0 must have shape (n={n},) (the plant's state at T = {T}) with finite values, "
+                                 f"got shape {np.shape(x0)}")
 
     poles = None
-    if isinstance(controller, LinearController):
+    if isinstance(controller, LinearController) and not nonlinear:
         _check_controller(controller, T, p, m)
         poles = closed_loop_poles((A, B, C, np.zeros((p, m))), controller, T)
         rho = float(np.abs(poles).max()) if poles.size else 0.0
@@ -447,6 +547,16 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     scale = max(1.0, *(float(np.abs(a).max(initial=0.0)) for a in (r_arr, du, dy, v)))
     limit = bound * scale
     check = poles is None
+    if isinstance(controller, LinearController) and nonlinear:
+        _check_controller(controller, T, p, m)
+
+    def output(state: np.ndarray) -> np.ndarray:
+        if not nonlinear:
+            return C @ state
+        yk = np.asarray(plant.output(state), dtype=float).reshape(-1)
+        if yk.shape != (p,):
+            raise InputError(f"plant.output returned {yk.size} values; plant.shape says p = {p}")
+        return yk
     u_out, y_out = np.zeros((N, m)), np.zeros((N, p))
     controller.reset()
     bar = None
@@ -458,15 +568,28 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     K = N
     try:
         for k in range(N):
-            y_out[k] = C @ x + dy[k]
+            y_out[k] = output(x) + dy[k]
             u_k = np.asarray(controller.step(r_arr[k], y_out[k] + v[k]), dtype=float).reshape(-1)
             if u_k.shape != (m,):
                 raise InputError(f"controller.step returned shape {u_k.shape}; the plant has m = {m} inputs")
             u_out[k] = u_k
-            x = A @ x + B @ (u_k + du[k])
-            if check and not (np.all(np.isfinite(u_k)) and np.abs(u_k).max(initial=0.0) <= limit
-                              and np.abs(x).max(initial=0.0) <= limit):
-                stopped = f"stopped at sample {k}: |u| or |x| beyond {limit:.3g} (bound {bound:g} x scale {scale:.3g})"
+            if not nonlinear:
+                x = A @ x + B @ (u_k + du[k])
+                size = np.abs(x).max(initial=0.0)
+            elif not np.all(np.isfinite(u_k)):
+                size = np.inf
+            else:
+                try:
+                    x = np.asarray(plant.advance(x, u_k + du[k], T), dtype=float)
+                except (InputError, SolveFailed) as exc:  # the plant refuses the input or its integrator fails
+                    stopped = f"stopped at sample {k}: the plant could not advance: {exc}"
+                    K = k + 1
+                    break
+                size = np.abs(y_out[k]).max(initial=0.0)
+            if check and not (np.all(np.isfinite(u_k)) and np.abs(u_k).max(initial=0.0) <= limit and size <= limit):
+                what = "|y|" if nonlinear else "|x|"
+                stopped = (f"stopped at sample {k}: |u| or {what} beyond {limit:.3g} (bound {bound:g} x scale "
+                           f"{scale:.3g})")
                 K = k + 1
                 break
             if bar is not None:
@@ -475,4 +598,5 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
         if bar is not None:
             bar.close()
     return LoopResult(T, np.arange(K) * T, r_arr, u_out[:K], y_out[:K], y_out[:K] + v[:K], not stopped, poles,
-                      stopped, info={"plant_states": n}, d_u=None if d_u is None else du)
+                      stopped, info={"plant_states": n, "nonlinear_plant": nonlinear},
+                      d_u=None if d_u is None else du)
