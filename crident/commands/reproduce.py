@@ -12,7 +12,9 @@ parameters from the guidelines, with the column model's time constants checked a
 (Chapter 5, Section 3.3: the Weyl-discrepancy designs of Experiments 1 and 2 on Model0, the min CF(y)
 comparison and a crest-factor Pareto sweep, with state-space plots like Figures 108-109), ``table8`` (cases A-F
 of Table 5 designed with their ARX / NARX / PI-ARX predictors and run on the Weischedel-McAvoy column, with the
-MPC setpoint test). ``--quick`` runs a
+MPC setpoint test), ``table13`` (Chapter 5 Section 4: min CF(u), min CF(y) and Weyl designs with the NARX
+predictor on the column, MoD models validated on a second Weyl signal, MoD-MPC setpoint series on the column).
+``--quick`` runs a
 few starts (a first look, and the mode the tests use; for fig35: no signal design and 4 seeds; for chapter3: 3
 seeds); the default is
 the full search.
@@ -41,6 +43,7 @@ TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.tab
           "table7": "crident.reproduce.table7",
           "weyl-model0": "crident.reproduce.weyl_model0",
           "table8": "crident.reproduce.table8",
+          "table13": "crident.reproduce.table13",
           }
 
 
