@@ -99,8 +99,10 @@ class Settings:
     Ns, ns, polya_starts : int
         Period and zippered lines of cases A, B, D (Table 8's), Pólya starts of A.
     weyl_Ns, weyl_ns : int
-        Period and groups of ``m + 1`` harmonics (5.16) of the Weyl designs (``3 weyl_ns`` harmonics; 25 at
-        ``Ns = 378`` is the band of the zippered cases).
+        Period and groups of ``m + 1`` harmonics (5.16) of the Weyl designs (``3 weyl_ns`` harmonics).  Default
+        126 and 8 (harmonics up to 24, 0.60 rad/min: the band of the zippered cases' 75 harmonics at
+        ``Ns = 378``) on a third of the period: at ``Ns = 378``, ``L = 6`` one design did not finish in the
+        time this run had on the shared machine (``benchmarks/results_table13.md``).
     weyl_L, weyl_eps : int, float
         ``L`` of (5.19) and ``epsilon`` of (5.21).
     box : float
@@ -139,16 +141,16 @@ class Settings:
     Ns: int = 378
     ns: int = 25
     polya_starts: int = 50
-    weyl_Ns: int = 378
-    weyl_ns: int = 25
+    weyl_Ns: int = 126
+    weyl_ns: int = 8
     weyl_L: int = 6
     weyl_eps: float = 1e-3
     box: float = 0.0085
     weyl_dy: tuple[float, ...] = (0.08, 0.008)
     weyl_amplitude: float = 4.0
     weyl_mean: bool = True
-    val_Ns: int = 378
-    val_ns: int = 25
+    val_Ns: int = 126
+    val_ns: int = 8
     val_L: int = 3
     val_box: float = 0.006
     val_seed: int = 1
