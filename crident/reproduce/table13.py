@@ -257,13 +257,30 @@ def weyl_formulation(s: Settings, narx: Any, amplitude: float, dy: float, *, Ns:
                        box=box, max_abs_y=box, max_du=table8.LIMITS["max_du"], max_dy=dy, mean=s.weyl_mean)
 
 
+def _feasible_start(f: F.Formulation, start: dict[str, np.ndarray], shrink: float = 0.7, tries: int = 60) -> Any:
+    """The evaluation of ``start`` with its line scales shrunk by ``shrink`` until every residual is finite and
+    within 1e-9 (a NARX predictor can diverge on a large random start, where the limit scaling of
+    :func:`weyl_start_points` sees no finite peak)."""
+    x = {k: np.array(v, dtype=float) for k, v in start.items()}
+    key = next(k for k in x if k.endswith(".scale"))
+    for _ in range(tries):
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ev = f.evaluate(x)
+        res = np.array(list(ev.residuals.values()), dtype=float)
+        if np.all(np.isfinite(res)) and res.max(initial=0.0) <= 1e-9:
+            return ev
+        x[key] = x[key] * shrink
+    raise SolveFailed(f"no feasible Weyl start after {tries} shrinkings of the line scales by {shrink}")
+
+
 def solve_weyl(f: F.Formulation, s: Settings, seed: int) -> solvers.Result:
     """Seeded Weyl starts scaled into the limits (:func:`weyl_start_points`), completed (the predictor's
     lifted outputs and ``t`` at the start's own largest Weyl sum, so that Ipopt starts feasible), Ipopt, the
     best verified kept."""
     x0 = []
     for start in weyl_start_points(f.signal.layout, s.starts, seed=seed, formulation=f):
-        ev = f.evaluate(start)
+        ev = _feasible_start(f, start)
         full = dict(ev.values)
         t_name = next(k for k in f.variable_specs() if k.endswith(".t"))
         full[t_name] = np.array([ev.objective])
