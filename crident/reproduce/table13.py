@@ -641,10 +641,13 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
     for w in weyls:
         mw = rows[w].get("modmpc", {})
         if not (md.get("stable") and mw.get("stable")):
+            # a controller that could not be built or stepped (no run: "summary" missing) leaves nothing to compare
+            ran = bool(md.get("summary")) and bool(mw.get("summary"))
             add(f"{w}: MoD-MPC with Weyl data settles faster, overshoots less and interacts less than with min CF(y) "
-                "data", "Figure 116", {"weyl_stable": mw.get("stable"), "min CF(y)_stable": md.get("stable"),
-                                       "weyl_failed": mw.get("failed"), "min CF(y)_failed": md.get("failed")},
-                bool(mw.get("stable")) and not md.get("stable"))
+                "data (the thesis: both stable)", "Figure 116",
+                {"weyl_stable": mw.get("stable"), "min CF(y)_stable": md.get("stable"),
+                 "weyl_failed": mw.get("failed"), "min CF(y)_failed": md.get("failed")},
+                (bool(mw.get("stable")) and not md.get("stable")) if ran else None)
             continue
         sw, sd = mw["summary"], md["summary"]
         keys = ("mean_settling_time", "mean_overshoot_pct", "mean_interaction_pct")
@@ -652,7 +655,8 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
             "data (means over the steps)", "Figure 116", {k: {"weyl": sw[k], "min CF(y)": sd[k]} for k in keys},
             all(sw[k] < sd[k] for k in keys))
     ma = rows["A"].get("modmpc", {})
-    add("min CF(u): no stable MoD-MPC response (the thesis could not obtain one)", "not stable",
+    add("min CF(u): no stable MoD-MPC response (the thesis could not obtain one; ours counts as holding when the "
+        "run fails, blows up or leaves a step unsettled)", "not stable",
         {"stable": ma.get("stable"), "failed": ma.get("failed"),
          "settled_all_steps": None if not ma.get("summary") else ma["summary"]["unsettled"] == 0},
         not (ma.get("stable") and ma.get("summary", {}).get("unsettled", 1) == 0))
