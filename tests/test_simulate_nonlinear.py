@@ -105,3 +105,28 @@ def test_modmpc_runs_on_column(column) -> None:
     res = simulate_loop(column, ctrl, r, T=2.0)
     assert res.stable and res.complete
     assert np.all(np.abs(res.y[-5:] - r[-5:]) < 5e-4), res.y[-5:]
+
+
+def test_modmpc_on_refused_keeps_previous_local_model(column) -> None:
+    """A local model whose MPC is refused (here every rebuild is made invalid, MH > PH, after construction):
+    on_refused="raise" propagates the InputError, "previous" keeps the last accepted gradient and logs the
+    refusal; the loop on the column then completes."""
+    rng = np.random.default_rng(1)
+    u = np.repeat(rng.uniform(-0.006, 0.006, (60, 2)), 4, axis=0)
+    y, _ = column.simulate(u, 2.0)
+    mod = MoDModel(na=1, nb=1, nk=1, order=1, k_min=20, k_max=200).fit(u, y, T=2.0)
+    r = np.tile([0.002, -0.001], (8, 1))
+    with pytest.raises(InputError, match="on_refused"):
+        MoDMPC(mod, PH=10, MH=4, Ywt=[1, 1], Uwt=[2, 2], on_refused="ignore")
+    for mode in ("raise", "previous"):
+        ctrl = MoDMPC(mod, PH=10, MH=4, Ywt=[1, 1], Uwt=[2, 2], on_refused=mode)
+        G0 = ctrl._G_built.copy()
+        ctrl.mpc_options["MH"] = 11  # any rebuild is now refused by MPC (MH > PH)
+        if mode == "raise":
+            with pytest.raises(InputError, match="MH"):
+                simulate_loop(column, ctrl, r, T=2.0)
+            continue
+        res = simulate_loop(column, ctrl, r, T=2.0)
+        assert res.stable and res.complete
+        assert all(rec["refused"] and "MH" in rec["refused"] for rec in ctrl.log)
+        np.testing.assert_array_equal(ctrl._G_built, G0)  # the construction's local model throughout

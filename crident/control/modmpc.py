@@ -153,6 +153,12 @@ class MoDMPC:
     reuse_tol : float
         The compiled QP of the previous step is reused while ``max |G - G_built| <= reuse_tol max(1,
         max |G_built|)``; ``0`` rebuilds whenever the gradient changes.  Default ``1e-9``.
+    on_refused : {"raise", "previous"}
+        What a step does when the MPC of its local model is refused (an ``InputError`` of :class:`MPC`, e.g. a
+        QP Hessian of condition above 1e12 from an explosive local ARX model where the data are sparse):
+        ``"raise"`` (default) propagates it; ``"previous"`` keeps the gradient of the last accepted local model,
+        moved through the current estimate (``c = beta_0 - G_prev phi(k)``), and logs ``refused`` with the
+        message.
     skip_qp_when_inactive : bool
         When True (and the MPC has limits), a step first computes the unconstrained optimum of the local model
         (an unconstrained :class:`MPC`, no QP compile) and, if it meets every limit, applies it (it IS the QP's
@@ -185,7 +191,8 @@ class MoDMPC:
                  u_min: Any = None, u_max: Any = None, du_min: Any = None, du_max: Any = None,
                  y_min: Any = None, y_max: Any = None, solver: str = "clarabel",
                  options: dict[str, Any] | None = None, fallback: str = "hold", state: str = "measured",
-                 reuse_tol: float = 1e-9, skip_qp_when_inactive: bool = False, name: str = "modmpc") -> None:
+                 reuse_tol: float = 1e-9, skip_qp_when_inactive: bool = False, on_refused: str = "raise",
+                 name: str = "modmpc") -> None:
         est = getattr(mod_model, "estimator_", None)
         if est is None or not all(hasattr(mod_model, a) for a in ("na", "nb", "nk", "p", "m", "T")):
             raise InputError("mod_model must be a fitted MoDModel (call fit(u, y, T) first)")
@@ -205,6 +212,9 @@ class MoDMPC:
             raise InputError(f"T = {T} differs from the MoD model's sampling time T = {Tm}")
         if state not in STATES:
             raise InputError(f"state must be one of {STATES}, got {state!r}")
+        if on_refused not in ("raise", "previous"):
+            raise InputError(f"on_refused must be 'raise' or 'previous', got {on_refused!r}")
+        self.on_refused = on_refused
         self.reuse_tol = require_finite("reuse_tol", reuse_tol, nonnegative=True)
         self.model, self.T, self.state, self.name = mod_model, Tm, state, str(name)
         self.L = self.nk + self.nb - 1  # past inputs in the state
@@ -241,6 +251,7 @@ class MoDMPC:
         Aa, Ba, Ca = affine_state_space(local.arx)
         self.mpc = MPC((Aa, Ba, Ca), self.T, name=f"{self.name} step", **self.mpc_options)
         self._G_built = local.gradient
+        self._arx_built = local.arx
 
     def _reusable(self, G: np.ndarray, ref: np.ndarray | None = None) -> bool:
         ref = self._G_built if ref is None else ref
@@ -304,6 +315,16 @@ class MoDMPC:
         if self._yh is None:
             self._yh = np.tile(y, (max(self.na, 1), 1))
         local = self.linearize(self.regressor())
+        refused = None
+        if self.on_refused == "previous" and not self._reusable(local.gradient):
+            try:  # build now, so that a refused local model is replaced before the state is formed
+                self._build(local)
+                self.rebuilds += 1
+            except InputError as exc:
+                refused = str(exc)
+                G = self._G_built
+                local = LocalARX(self._arx_built, local.estimate - G @ local.regressor, local.estimate, G,
+                                 local.regressor)
         t1 = time.perf_counter()
         d = y - local.estimate
         # measured: d is an equation error, folded into the offset state (module notes); model: DMC
@@ -343,6 +364,7 @@ class MoDMPC:
         self._uh = np.vstack([u[None, :], self._uh[:-1]])
         self._u = u.copy()
         self.log.append({"k": self._k, "status": rec["status"], "fallback": rec.get("fallback"), "rebuilt": rebuilt,
+                         "refused": refused,
                          "estimate": local.estimate, "offset": local.offset, "disturbance": d,
                          "t_model": t1 - t0, "t_build": t_build,
                          "t_qp": float(rec.get("seconds", 0.0)), "t_step": time.perf_counter() - t0})

@@ -124,6 +124,9 @@ class Settings:
         MoD bandwidth bounds and local polynomial order (thesis: 20, 756, 1); ``k_max`` is capped at the
         regressor rows of a record (stated in the JSON).
     PH, MH, Ywt, Uwt : MoD-MPC tuning (thesis: 35, 15, I, 7 I).
+    on_refused : {"previous", "raise"}
+        :class:`~crident.control.MoDMPC`'s answer to a local model whose MPC is refused: keep the previous
+        local model (default; the min CF(y) model gives one at a sparse corner of its data) or fail the run.
     step_samples : int
         Samples each setpoint of :data:`SETPOINTS` is held.
     band : float
@@ -164,6 +167,7 @@ class Settings:
     MH: int = 15
     Ywt: tuple[float, float] = (1.0, 1.0)
     Uwt: tuple[float, float] = (7.0, 7.0)
+    on_refused: str = "previous"
     step_samples: int = 60
     band: float = 0.05
     metric_L: int = 6
@@ -198,6 +202,8 @@ class Settings:
                 raise InputError(f"{k} must be a finite number > 0, got {v!r}")
         if not self.weyl_dy or not all(np.isfinite(v) and v > 0 for v in self.weyl_dy):
             raise InputError(f"weyl_dy must be one or more finite |dy| limits > 0, got {self.weyl_dy!r}")
+        if self.on_refused not in ("previous", "raise"):
+            raise InputError(f"on_refused must be 'previous' or 'raise', got {self.on_refused!r}")
         if not isinstance(self.weyl_mean, bool):
             raise InputError(f"weyl_mean must be True or False, got {self.weyl_mean!r}")
         if self.val_box >= self.box:
@@ -382,13 +388,14 @@ def run_modmpc(col: Any, mod: MoDModel, s: Settings) -> tuple[LoopResult | None,
     (or None) and the controller's step statistics."""
     r = setpoint_series(s.step_samples)
     try:
-        ctrl = MoDMPC(mod, PH=s.PH, MH=s.MH, Ywt=list(s.Ywt), Uwt=list(s.Uwt))
+        ctrl = MoDMPC(mod, PH=s.PH, MH=s.MH, Ywt=list(s.Ywt), Uwt=list(s.Uwt), on_refused=s.on_refused)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             res = simulate_loop(col, ctrl, r, T=T)
     except (InputError, SolveFailed) as exc:
         return None, f"{type(exc).__name__}: {exc}", {}
     stats = {"rebuilds": int(ctrl.rebuilds), "statuses": sorted(set(ctrl.statuses)),
+             "refused_steps": int(sum(1 for x in ctrl.log if x.get("refused"))),
              "median_step_seconds": float(np.median([x["t_step"] for x in ctrl.log])) if ctrl.log else None}
     return res, None if res.stable else res.reason, stats
 
@@ -595,7 +602,8 @@ def choices(s: Settings) -> dict[str, str]:
                f"k_max = {s.k_max} (capped at the record's regressor rows), tricube kernel, GCV; training record: "
                "the last 2 Ns + n0 samples of the column run; unexplained variance on the validation record, one-step "
                "prediction and free-run simulation",
-        "modmpc": f"PH = {s.PH}, MH = {s.MH}, Ywt = {list(s.Ywt)}, Uwt = {list(s.Uwt)}, no limits, state 'measured'; "
+        "modmpc": f"PH = {s.PH}, MH = {s.MH}, Ywt = {list(s.Ywt)}, Uwt = {list(s.Uwt)}, no limits, state 'measured', "
+                  f"a refused local model -> {s.on_refused!r}; "
                   f"setpoints {list(SETPOINTS)} each held {s.step_samples} samples ({s.step_samples * T:g} min); "
                   f"settling band {100 * s.band:g} % of the step; interaction = largest |y - r| of an output "
                   "without a step, % of the largest step",
