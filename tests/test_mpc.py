@@ -392,6 +392,9 @@ def test_refusals_model():
     with pytest.raises(InputError, match="Uwt: the QP Hessian"):
         # a dead time longer than the horizon: no move reaches the outputs, Uwt = 0 leaves no curvature
         MPC(LinearPlant([[[(1.0, 10.0, 100.0)]]]), 4.0, PH=5, MH=2, Ywt=[1.0], Uwt=[0.0])
+    with pytest.raises(InputError, match=r"smallest eigenvalue 1e-14 is at most 1e-12 max\(1, largest 1e-14\)"):
+        # positive but tiny move weights where no move reaches the outputs: not exactly singular, yet no curvature
+        MPC(LinearPlant([[[(1.0, 10.0, 100.0)]]]), 4.0, PH=5, MH=2, Ywt=[1.0], Uwt=[1e-7])
     with pytest.raises(InputError, match="r must have shape"):
         MPC(model0(), T0, **TUNE).step([1.0, 2.0, 3.0], [0.0, 0.0])
 

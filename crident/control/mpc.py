@@ -310,8 +310,9 @@ class MPC:
         self.hessian = 0.5 * (self.hessian + self.hessian.T)
         ev = np.linalg.eigvalsh(self.hessian)
         if ev[0] <= 1e-12 * max(1.0, ev[-1]):
-            raise InputError("Uwt: the QP Hessian Theta' Wy^2 Theta + Wu^2 is singular (smallest eigenvalue "
-                             f"{ev[0]:.3g}); give positive move weights Uwt")
+            raise InputError("Uwt: the QP Hessian Theta' Wy^2 Theta + Wu^2 is singular to working precision: "
+                             f"its smallest eigenvalue {ev[0]:.3g} is at most 1e-12 max(1, largest {ev[-1]:.3g}); "
+                             "give positive move weights Uwt, large enough against the model's gains")
         # the full unconstrained move plan dU = K_full E, E = 1 (x) r - F (module notes)
         self.K_full = np.linalg.solve(self.hessian, self._WTheta.T)
         self._ones = np.tile(np.eye(p), (PH, 1))  # 1 (x) I_p, shape (PH p, p)
