@@ -132,12 +132,7 @@ def _nl_layout(ctx: Context, smap: Any, n_columns: int, n_rows: int, vector: Var
     for name, start, _ in vector.layout:
         for i, vd in enumerate(np.asarray(ctx.var_expr[name], dtype=object).reshape(-1)):
             pos[id(vd)] = start + i
-    columns = np.empty(n_columns, dtype=int)
-    for j in range(n_columns):
-        vd = smap.bySymbol.get(f"v{j}")
-        if vd is None or id(vd) not in pos:
-            raise RuntimeError(f"the .nl column v{j} maps to no variable of the formulation")
-        columns[j] = pos[id(vd)]
+    columns = _symbols(smap, "v", n_columns, pos, "column", "variable")
     row_of: dict[int, int] = {}
     start = 0
     model = ctx.backend["model"]
@@ -147,13 +142,18 @@ def _nl_layout(ctx: Context, smap: Any, n_columns: int, n_rows: int, vector: Var
         for i in range(c.size):
             row_of[id(comp[i])] = int(rows_of[start + i])
         start += c.size
-    rows = np.empty(n_rows, dtype=int)
-    for j in range(n_rows):
-        cd = smap.bySymbol.get(f"c{j}")
-        if cd is None or id(cd) not in row_of:
-            raise RuntimeError(f"the .nl row c{j} maps to no constraint of the formulation")
-        rows[j] = row_of[id(cd)]
-    return columns, rows
+    return columns, _symbols(smap, "c", n_rows, row_of, "row", "constraint")
+
+
+def _symbols(smap: Any, prefix: str, n: int, where: dict[int, int], entry: str, what: str) -> np.ndarray:
+    """Positions ``where[id(component)]`` of the ``.nl`` symbols ``prefix0 .. prefix{n-1}``."""
+    out = np.empty(n, dtype=int)
+    for j in range(n):
+        comp = smap.bySymbol.get(f"{prefix}{j}")
+        if comp is None or id(comp) not in where:
+            raise RuntimeError(f"the .nl {entry} {prefix}{j} maps to no {what} of the formulation")
+        out[j] = where[id(comp)]
+    return out
 
 
 def _nl_round_trip(formulation: Formulation, options: dict[str, Any], layout: str = "ipopt") -> _NLModel:
