@@ -252,6 +252,27 @@ def i_eval(y: ArrayLike, yhat: ArrayLike) -> NDArray[np.float64]:
     return 100.0 * np.sum((yv - yh) ** 2, axis=0) / den
 
 
+def per_output_orders(orders: NARXOrders | Sequence[NARXOrders]) -> list[NARXOrders]:
+    """The orders of each output: one :class:`NARXOrders` repeated for all ``p`` outputs, or a sequence of ``p``
+    of them, all of the same shape ``(p, m)``.
+
+    Raises
+    ------
+    InputError
+        Anything else, naming the count and the shapes given.
+    """
+    if isinstance(orders, NARXOrders):
+        orders = [orders] * orders.shape[0]
+    orders = list(orders)
+    if not orders or not all(isinstance(o, NARXOrders) for o in orders):
+        raise InputError("orders must be a NARXOrders or a sequence of NARXOrders (one per output)")
+    p, m = orders[0].shape
+    if len(orders) != p or any(o.shape != (p, m) for o in orders):
+        raise InputError(f"orders must be given for each of the p={p} outputs, all of shape (p={p}, m={m}); got "
+                         f"{len(orders)} of shapes {[o.shape for o in orders]}")
+    return orders
+
+
 class NARXModel:
     """A discrete MIMO polynomial NARX model (2.135) (see the module notes).
 
@@ -280,15 +301,8 @@ class NARXModel:
 
     def __init__(self, theta: Any, orders: NARXOrders | Sequence[NARXOrders], T: float = 1.0, *,
                  noise_variance: ArrayLike | None = None, name: str = "narx") -> None:
-        if isinstance(orders, NARXOrders):
-            orders = [orders] * orders.shape[0]
-        orders = list(orders)
-        if not orders or not all(isinstance(o, NARXOrders) for o in orders):
-            raise InputError("orders must be a NARXOrders or a sequence of NARXOrders (one per output)")
+        orders = per_output_orders(orders)
         p, m = orders[0].shape
-        if len(orders) != p or any(o.shape != (p, m) for o in orders):
-            raise InputError(f"orders must be given for each of the p={p} outputs, all of shape (p={p}, m={m}); got "
-                             f"{len(orders)} of shapes {[o.shape for o in orders]}")
         self.orders = orders
         self.terms = [narx_terms(o) for o in orders]
         counts = [len(t) for t in self.terms]

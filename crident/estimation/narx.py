@@ -24,7 +24,7 @@ import numpy as np
 
 from crident.errors import InputError, SolveFailed, require_finite
 from crident.formulations import Formulation, LeastSquares
-from crident.plants.narx import NARXModel, NARXOrders, narx_regressors, table6_orders
+from crident.plants.narx import NARXModel, NARXOrders, narx_regressors, per_output_orders, table6_orders
 from crident.solvers import SolveWarning, solve
 
 __all__ = ["NARX"]
@@ -63,14 +63,7 @@ class NARX:
                  options: dict[str, Any] | None = None) -> None:
         if orders is None:
             orders = table6_orders()
-        if isinstance(orders, NARXOrders):
-            orders = [orders] * orders.shape[0]
-        orders = list(orders)
-        if not orders or not all(isinstance(o, NARXOrders) for o in orders):
-            raise InputError("orders must be a NARXOrders or a sequence of NARXOrders (one per output)")
-        p, m = orders[0].shape
-        if len(orders) != p or any(o.shape != (p, m) for o in orders):
-            raise InputError(f"orders must be given for each of the p={p} outputs, all of shape (p={p}, m={m})")
+        orders = per_output_orders(orders)
         if not isinstance(solver, str):
             raise InputError(f"solver must be a backend name, got {solver!r}")
         if options is not None and not isinstance(options, dict):

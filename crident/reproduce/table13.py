@@ -236,15 +236,9 @@ def limits_of(row: str, s: Settings, dy: float | None = None) -> dict[str, float
 
 
 def violations(y: np.ndarray, u: np.ndarray, limits: dict[str, float]) -> dict[str, float]:
-    """Largest excess over each of ``limits`` over one cycle (periodic moves; 0 when it holds): ``du``, ``dy``,
-    ``abs_y``.  (Table 8's :func:`~crident.reproduce.table8.violations` with the row's own limits: the Weyl row
-    of ``|dy| <= 0.08`` and the validation row differ from Table 8's.)"""
-    if not limits:
-        return {}
-    du = np.abs(u - np.roll(u, 1, axis=0)).max()
-    dy = np.abs(y - np.roll(y, 1, axis=0)).max()
-    return {"du": max(0.0, float(du - limits["max_du"])), "dy": max(0.0, float(dy - limits["max_dy"])),
-            "abs_y": max(0.0, float(np.abs(y).max() - limits["max_abs_y"]))}
+    """Table 8's :func:`~crident.reproduce.table8.violations` with the row's own ``limits`` (the Weyl row of
+    ``|dy| <= 0.08`` and the validation row differ from Table 8's); ``{}`` for a row without limits."""
+    return table8.violations(y, u, limits) if limits else {}
 
 
 def weyl_amplitude(s: Settings, models: dict[str, Any], gamma: float) -> float:

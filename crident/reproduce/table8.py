@@ -375,12 +375,14 @@ def signal_metrics(sig: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     return out
 
 
-def violations(y: np.ndarray, u: np.ndarray) -> dict[str, float]:
-    """Largest excess over each limit of one cycle (0 when it holds): ``du``, ``dy``, ``abs_y``."""
+def violations(y: np.ndarray, u: np.ndarray, limits: dict[str, float] | None = None) -> dict[str, float]:
+    """Largest excess over each limit of one cycle (periodic moves; 0 when it holds): ``du``, ``dy``, ``abs_y``.
+    ``limits`` (keys ``max_du``, ``max_dy``, ``max_abs_y``) default to Table 8's :data:`LIMITS`."""
+    lim = LIMITS if limits is None else limits
     du = np.abs(u - np.roll(u, 1, axis=0)).max()
     dy = np.abs(y - np.roll(y, 1, axis=0)).max()
-    return {"du": max(0.0, float(du - LIMITS["max_du"])), "dy": max(0.0, float(dy - LIMITS["max_dy"])),
-            "abs_y": max(0.0, float(np.abs(y).max() - LIMITS["max_abs_y"]))}
+    return {"du": max(0.0, float(du - lim["max_du"])), "dy": max(0.0, float(dy - lim["max_dy"])),
+            "abs_y": max(0.0, float(np.abs(y).max() - lim["max_abs_y"]))}
 
 
 def predictor_response(case: str, models: dict[str, Any], cycle: dict[str, np.ndarray], which: str) -> np.ndarray:
