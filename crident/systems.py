@@ -264,9 +264,9 @@ def to_discrete(sys: Any, T: float | None = None, *, name: str | None = None) ->
     3. an object with ``discretize(T)`` (a :class:`~crident.plants.LinearPlant`: the exact ZOH realisation with
        its dead times as delay lines; an ``ARXModel``/``MFD``, whose ``T`` is its own); feedthrough is kept;
     4. a tuple ``(A, B, C)`` or ``(A, B, C, D)`` (``T`` required);
-    5. an object with attributes ``A, B, C`` (``D`` optional, zero when absent) and a sampling time ``T`` or
-       ``dt`` (a ``LinearController`` with its inputs ``[r; y]``, a python-control ``StateSpace``, a fitted
-       model); a given ``T`` must equal it;
+    5. an object with ``state_space() -> (A, B, C, D)`` or attributes ``A, B, C`` (``D`` optional, zero when
+       absent), and a sampling time ``T`` or ``dt`` (a ``LinearController`` with its inputs ``[r; y]``, a
+       python-control ``StateSpace``, a fitted model); a given ``T`` must equal it;
     6. a static gain: an object with a matrix ``K`` (a ``StaticGain``) or a 2-D array (``T`` required; no state).
 
     Parameters
@@ -303,8 +303,8 @@ def to_discrete(sys: Any, T: float | None = None, *, name: str | None = None) ->
         own = getattr(sys, "dt", None)
     own = None if own is None or isinstance(own, bool) else float(own)
     if own is not None and T is not None and not _same_T(T, own):
-        raise InputError(f"T = {T} differs from the sampling time T = {own} of {label!r} (a discrete system is "
-                         "not resampled)")
+        raise InputError(f"T = {T} differs from the sampling time {own} of {label!r}: a discrete system is not "
+                         "resampled (dt == T is required)")
     Tuse = T if T is not None else own
     if callable(getattr(sys, "discretize", None)):
         if Tuse is None:
@@ -317,6 +317,10 @@ def to_discrete(sys: Any, T: float | None = None, *, name: str | None = None) ->
         if T is None:
             raise InputError("T (sampling time, min) is required with a state-space tuple")
         return _as_ss_arrays(*sys[:3], sys[3] if len(sys) == 4 else None, T, label if name else "system")
+    if callable(getattr(sys, "state_space", None)) and not all(hasattr(sys, k) for k in "ABC"):
+        if own is None:
+            raise InputError(f"{label!r} has state_space() but no sampling time (T or dt)")
+        return _as_ss_arrays(*sys.state_space(), own, label)
     if all(hasattr(sys, k) for k in "ABC"):
         if own is None:
             raise InputError(f"{label!r} has A, B, C but no sampling time (T or dt); a continuous or unsampled "

@@ -34,7 +34,6 @@ from crident.formulations.blocks import (
     Multisine,
     PeakAmplitude,
     Recursion,
-    closed_loop_poles,
 )
 from crident.formulations.core import Evaluation, Formulation, check_build_memory
 from crident.formulations.estimation import LeastSquares
@@ -74,7 +73,6 @@ __all__ = [
     "PyomoOps",
     "Recursion",
     "SignalInfo",
-    "closed_loop_poles",
     "check_build_memory",
     "closed_loop_min_max_cf",
     "min_cf_u",

@@ -30,10 +30,11 @@ from crident.errors import InputError, require_finite
 from crident.signals.layout import Layout
 from crident.signals.limits import require_int
 from crident.signals.metrics import crest_factors
+from crident.systems import NoStateSpace, interconnect
 
 __all__ = [
     "AmplitudeLimit", "Block", "ClosedLoop", "Composite", "CrestFactor", "Gain", "LinearSteadyState",
-    "LpCrestFactor", "MoveLimit", "Multisine", "PeakAmplitude", "Recursion", "check_name", "closed_loop_poles",
+    "LpCrestFactor", "MoveLimit", "Multisine", "PeakAmplitude", "Recursion", "check_name",
     "order_blocks", "synthesize_lines",
 ]
 
@@ -596,64 +597,6 @@ def _two_dof(controller: Any) -> bool:
     return callable(getattr(controller, "loop_responses", None))
 
 
-def _controller_state_space(controller: Any, T: float) -> tuple[np.ndarray, ...] | None:
-    """The controller as ``x+ = A x + B [r; y]``, ``u = C x + D [r; y]`` (the state-space protocol of
-    :class:`crident.formulations.controllers.LinearController`), or ``None`` when it has no state-space form.
-
-    Tried in turn: the controller's own ``A, B, C, D`` (a ``LinearController``); its
-    ``as_linear_controller()`` (:class:`~crident.formulations.controllers.DiscretePI`, the unconstrained
-    MPC)."""
-    obj = controller
-    if not all(hasattr(obj, k) for k in "ABCD") and callable(getattr(obj, "as_linear_controller", None)):
-        obj = obj.as_linear_controller()
-    if not all(hasattr(obj, k) for k in "ABCD"):
-        return None
-    Tc = getattr(obj, "T", None)
-    if Tc is not None and not np.isclose(float(Tc), float(T), rtol=1e-12, atol=0.0):
-        raise InputError(f"ClosedLoop controller was designed for T = {Tc}, the signal is sampled at T = {T}")
-    return tuple(np.atleast_2d(np.asarray(getattr(obj, k), dtype=float)) for k in "ABCD")
-
-
-def closed_loop_poles(plant: Any, controller: Any, decoupler: Any | None, T: float) -> np.ndarray | None:
-    """Poles of the nominal loop ``u = D (Kr r - Ky y)``, ``y = P u`` at sampling time ``T``, from state
-    spaces: the plant's ``discretize(T)`` and the controller's (see :func:`_controller_state_space`);
-    a decoupler must then be a constant matrix (``K`` attribute).  ``None`` when a state-space form is
-    missing.
-
-    Returns
-    -------
-    numpy.ndarray or None
-        Complex eigenvalues of the closed-loop state matrix, shape ``(n_plant + n_controller,)``.
-    """
-    disc = getattr(plant, "discretize", None)
-    ss = _controller_state_space(controller, T)
-    if not callable(disc) or ss is None:
-        return None
-    if decoupler is not None and not hasattr(decoupler, "K"):
-        return None
-    Ap, Bp, Cp, Dp = (np.atleast_2d(np.asarray(v, dtype=float)) for v in disc(T))
-    Ac, Bc, Cc, Dc = ss
-    p, m = Cp.shape[0], Bp.shape[1]
-    if decoupler is not None:
-        K = np.asarray(decoupler.K, dtype=float)
-        Cc, Dc = K @ Cc, K @ Dc
-    if Dc.shape != (m, 2 * p) or Bc.shape[1] != 2 * p:
-        raise InputError(f"ClosedLoop controller state space takes {Bc.shape[1]} inputs [r; y] and gives "
-                         f"{Dc.shape[0]} controls; the plant has p = {p} outputs and m = {m} inputs (needs 2p "
-                         "inputs and m controls)")
-    Dy, By = Dc[:, p:], Bc[:, p:]
-    n_p, n_c = Ap.shape[0], Ac.shape[0]
-    # u = Cc xc + Dy (Cp xp + Dp u)  ->  u = W [xp; xc]
-    W = np.linalg.solve(np.eye(m) - Dy @ Dp, np.hstack([Dy @ Cp, Cc]))
-    Yx = np.hstack([Cp, np.zeros((p, n_c))]) + Dp @ W
-    A = np.zeros((n_p + n_c, n_p + n_c))
-    A[:n_p, :n_p] = Ap
-    A[:n_p] += Bp @ W
-    A[n_p:, n_p:] = Ac
-    A[n_p:] += By @ Yx
-    return np.linalg.eigvals(A)
-
-
 class ClosedLoop(Composite):
     """Composite block: a plant under feedback, ``u = D C (r - y)``, ``y = P u`` ((2.130)-(2.131)), in
     periodic steady state; or, for a 2-DOF controller, ``u = D (Kr r - Ky y)``.
@@ -776,9 +719,13 @@ class ClosedLoop(Composite):
         return Gu, P @ Gu
 
     def poles(self, T: float) -> np.ndarray | None:
-        """The nominal closed-loop poles at sampling time ``T`` (:func:`closed_loop_poles`), or ``None``
-        when the plant or the controller has no state-space form."""
-        return closed_loop_poles(self.plant, self.controller, self.decoupler, T)
+        """The nominal closed-loop poles at sampling time ``T`` (:func:`crident.systems.interconnect` of the
+        plant, the controller and the decoupler), or ``None`` when one of them has no state-space form."""
+        try:
+            loop = interconnect(self.plant, self.controller, self.decoupler, T)
+        except NoStateSpace:
+            return None
+        return loop.poles
 
     def _check_loop(self, form: LineForm, P: np.ndarray, Ky: np.ndarray) -> None:
         """Refuse a loop with no periodic steady state (see the class notes)."""

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from crident.errors import InputError, as_float_array, require_finite
+from crident.systems import DiscreteSS
 
 
 def _z(indices: np.ndarray, Ns: int) -> np.ndarray:
@@ -181,20 +182,6 @@ def pi_with_decoupler(plant: Any, lam: float = 25.0, tau: Any = 75.0, T: float =
     return pi, steady_state_decoupler(plant)
 
 
-def state_space_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """``C (zI - A)^-1 B + D`` at the points ``z`` (shape (nz,), complex): shape (nz, rows of C, columns of B).
-
-    No check that ``z`` avoids the eigenvalues of ``A``: callers refuse those points with their own message."""
-    zz = np.atleast_1d(np.asarray(z, dtype=complex))
-    out = np.broadcast_to(np.asarray(D, dtype=float).astype(complex), (zz.size, *np.shape(D))).copy()
-    n = A.shape[0]
-    if n == 0:
-        return out
-    M = zz[:, None, None] * np.eye(n)[None] - A[None]
-    X = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (zz.size, *B.shape)))
-    return out + C[None] @ X
-
-
 class LinearController:
     """A discrete LTI controller in state space with the inputs ``[r; y]`` (a 2-DOF law):
 
@@ -295,28 +282,36 @@ class LinearController:
         if not np.isclose(float(T), self.T, rtol=1e-12, atol=0.0):
             raise InputError(f"{self.name}: the controller is sampled at T = {self.T}, the signal at T = {T}")
 
-    def frequency_response(self, z: Any) -> np.ndarray:
-        """``C (zI - A)^-1 B + D`` at the points ``z`` (shape (nz,), complex): shape (nz, m, 2p).
+    def to_discrete(self) -> DiscreteSS:
+        """The controller as a :class:`crident.systems.DiscreteSS` (inputs ``[r; y]``, outputs ``u``)."""
+        return DiscreteSS(self.A, self.B, self.C, self.D, self.T, name=self.name)
 
-        Raises :class:`InputError` when a ``z`` is a pole of the controller (e.g. ``z = 1`` with an
+    def _response_z(self, zz: np.ndarray) -> np.ndarray:
+        """``C (zI - A)^-1 B + D`` at the points ``zz``, refusing a pole of the controller."""
+        if self.n:
+            lam = self.poles()
+            gap = np.abs(zz[:, None] - lam[None, :])
+            if np.any(gap <= 1e-12 * (1.0 + np.abs(lam))[None, :]):
+                bad = zz[np.any(gap <= 1e-12 * (1.0 + np.abs(lam))[None, :], axis=1)][0]
+                raise InputError(f"{self.name}: z = {bad:.6g} is a pole of the controller (an integrator on bin 0 "
+                                 "has an infinite response)")
+        return self.to_discrete()(zz)
+
+    def frequency_response(self, w: Any) -> np.ndarray:
+        """``C (zI - A)^-1 B + D`` at ``z = exp(j w T)`` (``w`` in rad/min, shape (nw,)): shape (nw, m, 2p).
+
+        Raises :class:`InputError` when a ``z`` is a pole of the controller (e.g. ``w = 0`` with an
         integrator)."""
-        zz = np.atleast_1d(np.asarray(z, dtype=complex))
-        out = np.broadcast_to(self.D.astype(complex), (zz.size, *self.D.shape)).copy()
-        if self.n == 0:
-            return out
-        lam = self.poles()
-        gap = np.abs(zz[:, None] - lam[None, :])
-        if np.any(gap <= 1e-12 * (1.0 + np.abs(lam))[None, :]):
-            bad = zz[np.any(gap <= 1e-12 * (1.0 + np.abs(lam))[None, :], axis=1)][0]
-            raise InputError(f"{self.name}: z = {bad:.6g} is a pole of the controller (an integrator on bin 0 has "
-                             "an infinite response)")
-        return state_space_response(self.A, self.B, self.C, self.D, zz)
+        w_arr = np.atleast_1d(np.asarray(w, dtype=float))
+        if w_arr.ndim != 1 or not np.all(np.isfinite(w_arr)):
+            raise InputError(f"{self.name}: w must be a scalar or 1-D array of finite frequencies (rad/min)")
+        return self._response_z(np.exp(1j * w_arr * self.T))
 
     def loop_responses(self, indices: np.ndarray, Ns: int, T: float) -> tuple[np.ndarray, np.ndarray]:
         """``(K_r, K_y)``, each (n_lines, m, p) complex, with ``U_l = K_r,l R_l - K_y,l Y_l`` at
         ``z = exp(j 2 pi i_l / Ns)``."""
         self._check_T(T)
-        K = self.frequency_response(_z(indices, Ns))
+        K = self._response_z(_z(indices, Ns))
         p = self.p
         return K[:, :, :p], -K[:, :, p:]
 

@@ -17,8 +17,8 @@ Blocks (each written once against the algebra, so every smooth backend takes the
   by ``cycles`` periods of ``u``; it publishes the last cycle ``y`` and its moves ``dy`` (``y(k) - y(k-1)``,
   the first one reaching back into the previous cycle, (5.13)).  Exact: the folded impulse response.
 * :class:`LoopFromRest`: the same for a closed loop, the multisine its reference ``r``: a
-  :class:`DiscreteSystem` from ``r`` to ``[y; u]`` (e.g. :func:`crident.control.closed_loop_system` restricted
-  to ``r``, built by the caller since the formulations do not import the control layer); publishes the last
+  :class:`crident.systems.DiscreteSS` from ``r`` to ``[y; u]`` (``crident.systems.interconnect(plant,
+  controller).channels("r")``); publishes the last
   cycle's ``y``, ``dy``, ``u`` and ``du``, every move reaching back into the cycle before.  Exact: the second
   cycle of ``crident.control.simulate_loop`` from rest.  (:class:`~crident.formulations.ClosedLoop` is the
   loop's periodic steady state instead: a PI loop with the integral time 75 min at ``T = 15`` has a pole
@@ -84,8 +84,9 @@ from crident.errors import InputError, require_finite
 from crident.signals.layout import Layout, Line
 from crident.signals.limits import require_int
 from crident.signals.uniformity import weyl_set
+from crident.systems import to_discrete
 
-__all__ = ["CrestFactorBound", "DiscreteSystem", "FromRest", "LeadingCycleMoves", "LoopFromRest", "RecursionFromRest",
+__all__ = ["CrestFactorBound", "FromRest", "LeadingCycleMoves", "LoopFromRest", "RecursionFromRest",
            "WeylDiscrepancy", "min_cf_y_from_rest", "weyl_design", "weyl_layout", "weyl_start_points"]
 
 
@@ -289,7 +290,8 @@ class FromRest(Block):
         key = (int(Ns), float(T))
         if key in self._cache:
             return self._cache[key]
-        A, B, C, D = (np.atleast_2d(np.asarray(v, dtype=float)) for v in self.plant.discretize(T))
+        ss = to_discrete(self.plant, T)
+        A, B, C, D = ss.A, ss.B, ss.C, ss.D
         p, m = C.shape[0], B.shape[1]
         N = self.cycles * Ns
         h = np.empty((N, p, m))
@@ -369,64 +371,17 @@ class FromRest(Block):
 
 
 @dataclass
-class DiscreteSystem:
-    """A discrete state space ``x(k+1) = A x(k) + B v(k)``, ``z(k) = C x(k) + D v(k)`` sampled at ``T`` (min),
-    with ``discretize(T)`` so that :class:`FromRest` takes it (e.g. the closed loop of
-    :func:`crident.control.closed_loop_system` restricted to the reference input).
-
-    Parameters
-    ----------
-    A, B, C, D : array_like
-        Shapes ``(n, n)``, ``(n, q_in)``, ``(q_out, n)``, ``(q_out, q_in)``; finite.
-    T : float
-        Sampling time (min), ``> 0``; ``discretize`` refuses any other.
-    name : str
-        Label.
-    """
-
-    A: Any
-    B: Any
-    C: Any
-    D: Any
-    T: float
-    name: str = "discrete system"
-
-    def __post_init__(self) -> None:
-        self.T = require_finite("DiscreteSystem.T", self.T, positive=True)
-        A = np.atleast_2d(np.asarray(self.A, dtype=float))
-        n = A.shape[0]
-        if A.shape != (n, n):
-            raise InputError(f"DiscreteSystem.A must be square, got shape {A.shape}")
-        try:
-            B = np.asarray(self.B, dtype=float).reshape(n, -1)
-            C = np.asarray(self.C, dtype=float).reshape(-1, n)
-            D = np.asarray(self.D, dtype=float).reshape(C.shape[0], B.shape[1])
-        except ValueError as exc:
-            raise InputError(f"DiscreteSystem: B, C, D do not match A of shape {A.shape}: {exc}") from None
-        if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
-            raise InputError("DiscreteSystem: A, B, C, D must be finite")
-        self.A, self.B, self.C, self.D = A, B, C, D
-
-    def discretize(self, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(A, B, C, D)``; ``T`` must be the system's own sampling time."""
-        if not np.isclose(float(T), self.T, rtol=1e-12, atol=0.0):
-            raise InputError(f"DiscreteSystem {self.name!r} is sampled at T = {self.T}, asked for T = {T}")
-        return self.A, self.B, self.C, self.D
-
-
-@dataclass
 class LoopFromRest(FromRest):
     """Predictor block: a closed loop driven from rest by ``cycles`` periods of its reference; publishes the
     last cycle's plant output ``y`` (with its moves ``dy``) and control ``u`` (with its moves ``du``).
 
     ``plant`` is the loop as one discrete system from the reference ``r`` (``p`` channels) to the stacked
-    outputs ``[y; u]`` (``p + m``), e.g. ``DiscreteSystem(A, B[:, :p], C, D[:, :p], T)`` of
-    :func:`crident.control.closed_loop_system` (inputs ``[r; d_u; d_y; v]``, outputs ``[y; u]``; the
-    formulations do not import the control layer, so the caller builds it).  The folded impulse response
-    of :class:`FromRest` makes the prediction exact: the second cycle of ``crident.control.simulate_loop``
-    from rest.  Unlike :class:`~crident.formulations.ClosedLoop` (the periodic steady state), the first cycle
-    carries the loop's transient, and every move of the last cycle reaches back into the cycle before,
-    ``du`` too (the control of a loop started from rest is not periodic).
+    outputs ``[y; u]`` (``p + m``), e.g. ``crident.systems.interconnect(plant, controller).channels("r")`` (a
+    :class:`crident.systems.DiscreteSS`; the full loop has the inputs ``[r; d_u; d_y; v]``).  The folded
+    impulse response of :class:`FromRest` makes the prediction exact: the second cycle of
+    ``crident.control.simulate_loop`` from rest.  Unlike :class:`~crident.formulations.ClosedLoop` (the periodic
+    steady state), the first cycle carries the loop's transient, and every move of the last cycle reaches back
+    into the cycle before, ``du`` too (the control of a loop started from rest is not periodic).
 
     Parameters
     ----------

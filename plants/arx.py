@@ -316,21 +316,19 @@ class ARXModel:
             Bz += zi[:, None, None] ** (self.nk + k) * self.B[k][None]
         return np.linalg.solve(Az, Bz)
 
-    def frequency_response(self, w: ArrayLike, T: float | None = None) -> NDArray[np.complex128]:
-        """Frequency response at ``z = exp(j w T)``.
+    def frequency_response(self, w: ArrayLike) -> NDArray[np.complex128]:
+        """Frequency response at ``z = exp(j w T)`` with the model's own sampling time ``T`` (a discrete system:
+        the convention of python-control and :mod:`crident.systems`).
 
         Parameters
         ----------
         w : array_like, shape (nw,)
             Frequencies (rad per time unit, rad/min for the thesis plants).
-        T : float, optional
-            Must equal the model's sampling time (default: it).
 
         Returns
         -------
         ndarray, shape (nw, p, m)
         """
-        self._check_T(T)
         w_arr = np.atleast_1d(np.asarray(w, dtype=float))
         if w_arr.ndim != 1 or not np.all(np.isfinite(w_arr)):
             raise InputError("w must be a scalar or 1-D array of finite frequencies")

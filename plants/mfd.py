@@ -237,9 +237,9 @@ class MFD:
         """The same model as an :class:`~crident.plants.ARXModel` (``na = a``, ``nb = b``, ``nk = d``)."""
         return ARXModel(self.A, self.B, self.d, self.T, name=self.name)
 
-    def frequency_response(self, w: ArrayLike, T: float | None = None) -> NDArray[np.complex128]:
-        """``A(e^{-j w T})^-1 B(e^{-j w T})`` at ``w`` (rad/min), shape (nw, p, m); ``T`` must be the model's."""
-        return self._arx.frequency_response(w, T)
+    def frequency_response(self, w: ArrayLike) -> NDArray[np.complex128]:
+        """``A(e^{-j w T})^-1 B(e^{-j w T})`` at ``w`` (rad/min) with the model's own ``T``, shape (nw, p, m)."""
+        return self._arx.frequency_response(w)
 
     def line_response(self, indices: ArrayLike, Ns: int, T: float) -> NDArray[np.complex128]:
         """Response on DFT lines ``2 pi i_l / (Ns T)`` (the :class:`~crident.plants.LinearPlant` convention)."""

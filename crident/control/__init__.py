@@ -16,7 +16,7 @@ Every linear controller is a :class:`~crident.formulations.controllers.LinearCon
 from crident.formulations.controllers import LinearController
 
 from .modmpc import LocalARX, MoDMPC, affine_state_space
-from .mpc import MPC, MPCWarning, discrete_state_space, prediction_matrices
+from .mpc import MPC, MPCWarning, prediction_matrices
 from .pi import THESIS_2_137, continuous_pi, pi_controller
 from .simulate import (
     LoopResult,
@@ -24,10 +24,7 @@ from .simulate import (
     StateSpaceStepper,
     UnstableLoop,
     as_controller,
-    closed_loop_poles,
-    closed_loop_system,
     is_nonlinear_plant,
-    plant_state_space,
     simulate_loop,
 )
 
@@ -41,13 +38,9 @@ __all__ = [
     "StateSpaceStepper",
     "UnstableLoop",
     "as_controller",
-    "closed_loop_poles",
-    "closed_loop_system",
     "continuous_pi",
     "is_nonlinear_plant",
-    "discrete_state_space",
     "pi_controller",
-    "plant_state_space",
     "prediction_matrices",
     "simulate_loop",
     "LocalARX",

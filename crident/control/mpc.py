@@ -45,8 +45,9 @@ re-solved at each step with new vectors (:meth:`MPC.step`).
 
 Sensitivities.  Following Chapter 3 ((3.52), (3.56)-(3.57)) the sensitivity is ``S = (I + P C)^{-1}``
 (output disturbance to output) and the complementary sensitivity ``H = P C (I + P C)^{-1} = I - S``
-(setpoint to output), both ``p x p``, for the loop of the controller with the model ``P`` (the nominal
-``S~, H~``) or with another plant (:meth:`MPC.sensitivities`).
+(setpoint to output), both ``p x p``: :func:`crident.systems.sensitivities` of the model (the nominal
+``S~, H~``) or another plant with :meth:`MPC.as_linear_controller`; the loop's poles are
+``crident.systems.interconnect(plant, mpc).poles``.
 """
 
 from __future__ import annotations
@@ -57,14 +58,14 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from crident.control.simulate import closed_loop_system
-from crident.errors import InputError, require_finite
-from crident.formulations.controllers import LinearController, _z, state_space_response
+from crident.errors import InputError
+from crident.formulations.controllers import LinearController
 from crident.solvers.base import OK_STATUSES
 from crident.solvers.conic import Cone
 from crident.solvers.parametric import ParametricSolver, compile_parametric_qp
+from crident.systems import to_discrete
 
-__all__ = ["MPC", "MPCWarning", "discrete_state_space", "prediction_matrices"]
+__all__ = ["MPC", "MPCWarning", "prediction_matrices"]
 
 FALLBACKS = ("hold", "clip")
 """What :meth:`MPC.step` applies when the QP's status is not optimal: ``"hold"`` keeps ``u(k) = u(k-1)``;
@@ -89,65 +90,12 @@ class MPCWarning(UserWarning):
 
 
 # ---------------------------------------------------------------------------------------------- models
-def discrete_state_space(model: Any, T: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """``(A, B, C, T)`` of a model with a discrete state space.
-
-    Parameters
-    ----------
-    model : LinearPlant, object or tuple
-        An object with ``discretize(T) -> (A, B, C, D)`` (then ``T`` is required), an object with
-        attributes ``A``, ``B``, ``C`` (optional ``D``) and ``T`` (a discrete model; ``T`` given must then
-        equal it), or a tuple ``(A, B, C)`` / ``(A, B, C, D)`` with ``T`` given.
-    T : float, optional
-        Sampling time (min).
-
-    Returns
-    -------
-    A (n, n), B (n, m), C (p, n) : numpy.ndarray
-    T : float
-
-    Raises
-    ------
-    InputError
-        When ``T`` is missing or not > 0, the shapes do not fit, a value is not finite, or ``D`` is not
-        zero (the predictions assume a strictly proper model).
-    """
-    D = None
-    if hasattr(model, "discretize") and callable(model.discretize):
-        if T is None:
-            raise InputError("T (sampling time, min) is required to discretise the model")
-        T = require_finite("T", T, positive=True)
-        A, B, C, D = model.discretize(T)
-    elif isinstance(model, tuple):
-        if len(model) not in (3, 4):
-            raise InputError(f"model as a tuple must be (A, B, C) or (A, B, C, D), got {len(model)} entries")
-        if T is None:
-            raise InputError("T (sampling time, min) is required with a state-space tuple")
-        T = require_finite("T", T, positive=True)
-        A, B, C = model[:3]
-        D = model[3] if len(model) == 4 else None
-    elif all(hasattr(model, k) for k in ("A", "B", "C")):
-        Tm = getattr(model, "T", None)
-        if Tm is None and T is None:
-            raise InputError("T (sampling time, min) is required: the model has no attribute T")
-        if Tm is not None and T is not None and not np.isclose(float(T), float(Tm), rtol=1e-12, atol=0.0):
-            raise InputError(f"T = {T} differs from the model's sampling time T = {Tm}")
-        T = require_finite("T", Tm if Tm is not None else T, positive=True)
-        A, B, C, D = model.A, model.B, model.C, getattr(model, "D", None)
-    else:
-        raise InputError("model must be a LinearPlant (discretize(T)), an object with a discrete state space "
-                         "(A, B, C, T) or an (A, B, C[, D]) tuple")
-    A, B, C = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C))
-    n = A.shape[0]
-    if A.shape != (n, n) or B.shape[0] != n or C.shape[1] != n:
-        raise InputError(f"model state space has inconsistent shapes A {A.shape}, B {B.shape}, C {C.shape}")
-    if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
-        raise InputError("model state space must contain only finite values")
-    if D is not None:
-        D = np.asarray(D, dtype=float)
-        if D.size and np.any(D != 0.0):
-            raise InputError("model D must be zero: the MPC predictions assume a strictly proper model")
-    return A, B, C, float(T)
+def _model_ss(model: Any, T: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``(A, B, C, T)`` of the prediction model through :func:`crident.systems.to_discrete`, strictly proper."""
+    ss = to_discrete(model, T)
+    if not ss.strictly_proper:
+        raise InputError("model D must be zero: the MPC predictions assume a strictly proper model")
+    return ss.A, ss.B, ss.C, ss.T
 
 
 def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, PH: int,
@@ -239,7 +187,8 @@ class MPC:
     Parameters
     ----------
     model : LinearPlant or discrete state-space model
-        The prediction model (see :func:`discrete_state_space`); ``p`` outputs, ``m`` inputs.
+        The prediction model (anything :func:`crident.systems.to_discrete` takes, strictly proper); ``p`` outputs,
+        ``m`` inputs.
     T : float, optional
         Sampling time (min); required for a ``LinearPlant``.
     PH : int
@@ -291,7 +240,7 @@ class MPC:
             raise InputError(f"PH (prediction horizon) must be >= 1, got {PH}")
         if MH > PH:
             raise InputError(f"MH (move horizon) must be <= PH (prediction horizon), got MH = {MH} > PH = {PH}")
-        A, B, C, T = discrete_state_space(model, T)
+        A, B, C, T = _model_ss(model, T)
         p, m = C.shape[0], B.shape[1]
         self.model, self.T, self.PH, self.MH, self.name = model, T, PH, MH, str(name)
         self.A, self.B, self.C = A, B, C
@@ -382,60 +331,6 @@ class MPC:
             np.vstack([self.B, np.eye(m)]) @ Cc
         Bc = np.vstack([self.B, np.eye(m)]) @ Dc
         return LinearController(Ac, Bc, Cc, Dc, self.T, name=f"{self.name} (unconstrained)")
-
-    def _plant_ss(self, plant: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if plant is None:
-            return self.A, self.B, self.C
-        A, B, C, _ = discrete_state_space(plant, self.T)
-        if C.shape[0] != self.p or B.shape[1] != self.m:
-            raise InputError(f"plant must have p = {self.p} outputs and m = {self.m} inputs like the model, got "
-                             f"{C.shape[0]} and {B.shape[1]}")
-        return A, B, C
-
-    def _closed_loop(self, plant: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(Acl, Br, Bd, Ccl)``: the loop of the plant and the unconstrained controller with the setpoint
-        ``r`` and an output disturbance ``d`` (``y = C_p x_p + d``) as inputs, ``y`` as output (the ``r`` and
-        ``d_y`` columns and the ``y`` rows of :func:`crident.control.simulate.closed_loop_system`)."""
-        Ap, Bp, Cp = self._plant_ss(plant)
-        A, B, C, _ = closed_loop_system((Ap, Bp, Cp, np.zeros((Cp.shape[0], Bp.shape[1]))),
-                                        self.as_linear_controller(), self.T)
-        p, m = self.p, self.m
-        return A, B[:, :p], B[:, p + m:2 * p + m], C[:p]
-
-    def closed_loop_poles(self, plant: Any = None) -> np.ndarray:
-        """Poles of the unconstrained loop with ``plant`` (default: the model itself, the nominal loop)."""
-        return np.linalg.eigvals(self._closed_loop(plant)[0])
-
-    def sensitivities_z(self, z: Any, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(S, H)`` of the unconstrained loop at the points ``z``, each ``(nz, p, p)`` complex.
-
-        ``S = (I + P C)^{-1}`` is the map from an output disturbance to ``y``; ``H`` is the map from the
-        setpoint to ``y``, which for this 1-DOF controller is ``P C (I + P C)^{-1} = I - S`` (Chapter 3,
-        (3.52)).  Both come from the closed-loop state space, so they are finite at ``z = 1`` (where ``C``
-        has its integrator): ``S(1) = 0``, ``H(1) = I`` for a stable loop.
-        """
-        z = np.atleast_1d(np.asarray(z, dtype=complex))
-        Acl, Br, Bd, Ccl = self._closed_loop(plant)
-        lam = np.linalg.eigvals(Acl)
-        if np.any(np.min(np.abs(z[:, None] - lam[None, :]), axis=1) < 1e-9):
-            raise InputError("a requested z is within 1e-9 of a closed-loop eigenvalue: S and H are not computed "
-                             "there (with more inputs than outputs, m > p, the loop keeps a marginal mode at z = 1, "
-                             "DC, in the inputs' null direction; ask for lines off DC)")
-        p = self.p
-        Gs = state_space_response(Acl, np.hstack([Br, Bd]), Ccl, np.hstack([np.zeros((p, p)), np.eye(p)]), z)
-        return Gs[:, :, p:], Gs[:, :, :p]
-
-    def sensitivities(self, indices: Any, Ns: int, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(S, H)`` on the DFT lines ``z = exp(j 2 pi i_l / Ns)`` (convention of ``line_response``), each
-        ``(n, p, p)`` complex; see :meth:`sensitivities_z`."""
-        return self.sensitivities_z(_z(indices, Ns), plant)
-
-    def sensitivities_at(self, w: Any, plant: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """``(S, H)`` at the frequencies ``w`` (rad/min), ``z = exp(j w T)``; each ``(nw, p, p)``."""
-        w = np.atleast_1d(np.asarray(w, dtype=float))
-        if w.ndim != 1 or not np.all(np.isfinite(w)):
-            raise InputError("w must be a 1-D array of finite frequencies (rad/min)")
-        return self.sensitivities_z(np.exp(1j * w * self.T), plant)
 
     # ------------------------------------------------------------------ constrained QP
     def _compile(self) -> ParametricSolver:

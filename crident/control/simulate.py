@@ -8,7 +8,7 @@ Loop, per sample ``k`` (plant strictly proper, ``y_k`` depends on the state only
     x_{k+1}  = A_p x_k + B_p (u_k + d_u[k])      the plant sees the control plus the input disturbance
 
 For a :class:`~crident.formulations.controllers.LinearController` the closed-loop poles (eigenvalues of the
-interconnection :func:`closed_loop_system`) are computed first: a loop with a pole of modulus >= 1 is not
+interconnection :func:`crident.systems.interconnect`) are computed first: a loop with a pole of modulus >= 1 is not
 simulated and is reported (``LoopResult.stable`` False, with the poles) or raised (:class:`UnstableLoop`).
 For any other controller (e.g. a constrained MPC) the run stops as soon as the plant state or the control
 leaves a bound, reported as unstable with the sample where it stopped.
@@ -25,7 +25,7 @@ Nonlinear plants (:class:`NonlinearPlant`).  A plant that is stepped rather than
 No poles exist: the run stops at the bound on ``|u|`` and ``|y|`` (the state of a nonlinear plant is in its own
 absolute units), or when ``advance`` raises (an integrator failure, a flow driven non-positive), reported as
 unstable with the sample and the plant's message.  :class:`StateSpaceStepper` wraps any linear plant of
-:func:`plant_state_space` in this protocol (same numbers as the linear path).
+(anything :func:`crident.systems.to_discrete` takes) in this protocol (same numbers as the linear path).
 """
 
 from __future__ import annotations
@@ -39,12 +39,13 @@ import numpy as np
 
 from crident.errors import InputError, SolveFailed, require_finite
 from crident.formulations.controllers import LinearController
+from crident.systems import POLE_TOL, interconnect, to_discrete
 
-__all__ = ["LoopResult", "NonlinearPlant", "StateSpaceStepper", "UnstableLoop", "as_controller", "closed_loop_poles",
-           "closed_loop_system", "is_nonlinear_plant", "plant_state_space", "simulate_loop"]
+__all__ = ["LoopResult", "NonlinearPlant", "StateSpaceStepper", "UnstableLoop", "as_controller", "is_nonlinear_plant",
+           "simulate_loop"]
 
-_POLE_TOL = 1e-10
-"""A closed-loop pole with ``|pole| >= 1 - _POLE_TOL`` counts as unstable (a marginal pole does not decay)."""
+_POLE_TOL = POLE_TOL
+"""A closed-loop pole with ``|pole| >= 1 - _POLE_TOL`` counts as unstable (:data:`crident.systems.POLE_TOL`)."""
 
 
 class UnstableLoop(InputError):
@@ -82,8 +83,8 @@ def is_nonlinear_plant(plant: Any) -> bool:
 
 
 class StateSpaceStepper:
-    """A linear plant (anything :func:`plant_state_space` accepts) in the :class:`NonlinearPlant` protocol,
-    sampled at ``T``: ``advance(x, u, T) = A x + B u``, ``output(x) = C x``.
+    """A linear plant (anything :func:`crident.systems.to_discrete` takes, strictly proper) in the
+    :class:`NonlinearPlant` protocol, sampled at ``T``: ``advance(x, u, T) = A x + B u``, ``output(x) = C x``.
 
     Parameters
     ----------
@@ -97,7 +98,7 @@ class StateSpaceStepper:
 
     def __init__(self, plant: Any, T: float, x0: Any = None) -> None:
         self.T = require_finite("T", T, positive=True)
-        self.A, self.B, self.C, _ = plant_state_space(plant, self.T)
+        self.A, self.B, self.C = _plant_ss(plant, self.T)
         n = self.A.shape[0]
         self.x0 = np.zeros(n) if x0 is None else np.asarray(x0, dtype=float).reshape(-1)
         if self.x0.shape != (n,) or not np.all(np.isfinite(self.x0)):
@@ -124,43 +125,14 @@ class StateSpaceStepper:
         return self.C @ np.asarray(x, dtype=float)
 
 
-def plant_state_space(plant: Any, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The discrete state space ``(A, B, C, D)`` of ``plant`` at sampling time ``T``.
-
-    Accepted, in this order: an object with ``discretize(T)`` (a :class:`~crident.plants.LinearPlant`: the exact
-    ZOH realisation with its delays); a discrete model with ``state_space() -> (A, B, C, D)`` and a sampling time
-    ``T`` (or ``dt``) equal to ``T``; an object with attributes ``A, B, C, D`` and ``dt`` (or ``T``) equal to
-    ``T`` (e.g. a python-control ``StateSpace``); a tuple ``(A, B, C, D)``.
-    """
-    T = require_finite("T", T, positive=True)
-
-    def check_dt(dt: Any) -> None:
-        if dt is None or isinstance(dt, bool) or not np.isclose(float(dt), T, rtol=1e-12, atol=0.0):
-            raise InputError(f"plant is sampled at {dt!r}, the loop at T = {T}: a discrete plant must have dt == T")
-
-    if callable(getattr(plant, "discretize", None)):
-        A, B, C, D = plant.discretize(T)
-    elif callable(getattr(plant, "state_space", None)):
-        check_dt(getattr(plant, "T", getattr(plant, "dt", None)))
-        A, B, C, D = plant.state_space()
-    elif all(hasattr(plant, a) for a in "ABCD"):
-        check_dt(getattr(plant, "dt", getattr(plant, "T", None)))
-        A, B, C, D = plant.A, plant.B, plant.C, plant.D
-    elif isinstance(plant, tuple) and len(plant) == 4:
-        A, B, C, D = plant
-    else:
-        raise InputError(f"plant must have discretize(T), discrete A, B, C, D and dt, or be a tuple (A, B, C, D); got "
-                         f"{type(plant).__name__}")
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    n = A.shape[0]
-    B = np.asarray(B, dtype=float).reshape(n, -1)
-    C = np.asarray(C, dtype=float).reshape(-1, n)
-    D = np.asarray(D, dtype=float).reshape(C.shape[0], B.shape[1])
-    if A.shape != (n, n) or not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
-        raise InputError(f"plant state space must be finite with a square A, got A of shape {A.shape}")
-    if np.any(D != 0):
+def _plant_ss(plant: Any, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, C)`` of ``plant`` at ``T`` (:func:`crident.systems.to_discrete`), strictly proper: in this loop the
+    measured ``y_k`` may not depend on ``u_k`` (the closed loop of a plant with feedthrough is
+    :func:`crident.systems.interconnect`)."""
+    ss = to_discrete(plant, require_finite("T", T, positive=True))
+    if not ss.strictly_proper:
         raise InputError("plant must be strictly proper (D = 0): the measured y_k may not depend on u_k")
-    return A, B, C, D
+    return ss.A, ss.B, ss.C
 
 
 def _check_controller(ctrl: LinearController, T: float, p: int, m: int) -> None:
@@ -169,40 +141,6 @@ def _check_controller(ctrl: LinearController, T: float, p: int, m: int) -> None:
     if ctrl.p != p or ctrl.m != m:
         raise InputError(f"controller has {ctrl.p} measured outputs and {ctrl.m} controls; the plant has p = {p} "
                          f"outputs and m = {m} inputs")
-
-
-def closed_loop_system(plant: Any, controller: LinearController, T: float
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The closed loop of ``plant`` and a linear ``controller`` as one discrete state space.
-
-    State ``[x_p; x_c]``; inputs ``[r; d_u; d_y; v]`` (``p + m + p + p``); outputs ``[y; u]`` (``p + m``), in
-    the loop convention of this module (see the module docstring).
-
-    Returns
-    -------
-    A, B, C, D : ndarray
-        Shapes ``(n_p + n_c, n_p + n_c)``, ``(n_p + n_c, 3p + m)``, ``(p + m, n_p + n_c)``, ``(p + m, 3p + m)``.
-    """
-    Ap, Bp, Cp, _ = plant_state_space(plant, T)
-    p, m = Cp.shape[0], Bp.shape[1]
-    _check_controller(controller, T, p, m)
-    Ac, Bc, Cc, Dc = controller.state_space()
-    Br, By, Dr, Dy = Bc[:, :p], Bc[:, p:], Dc[:, :p], Dc[:, p:]
-    npl, nc = Ap.shape[0], Ac.shape[0]
-    A = np.block([[Ap + Bp @ Dy @ Cp, Bp @ Cc], [By @ Cp, Ac]])
-    # u = Dy Cp x_p + Cc x_c + Dr r + Dy (d_y + v)
-    Bu = np.hstack([Dr, np.zeros((m, m)), Dy, Dy])  # u's feedthrough from [r; d_u; d_y; v]
-    B = np.vstack([Bp @ Bu + np.hstack([np.zeros((npl, p)), Bp, np.zeros((npl, 2 * p))]),
-                   np.hstack([Br, np.zeros((nc, m)), By, By])])
-    C = np.block([[Cp, np.zeros((p, nc))], [Dy @ Cp, Cc]])
-    D = np.vstack([np.hstack([np.zeros((p, p + m)), np.eye(p), np.zeros((p, p))]), Bu])
-    return A, B, C, D
-
-
-def closed_loop_poles(plant: Any, controller: LinearController, T: float) -> np.ndarray:
-    """Eigenvalues of the closed-loop state matrix of :func:`closed_loop_system` (shape (n_p + n_c,))."""
-    A = closed_loop_system(plant, controller, T)[0]
-    return np.linalg.eigvals(A) if A.size else np.zeros(0, dtype=complex)
 
 
 @dataclass
@@ -443,7 +381,7 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     Parameters
     ----------
     plant : LinearPlant, discrete state space or NonlinearPlant
-        Anything :func:`plant_state_space` accepts (``p`` outputs, ``m`` inputs, strictly proper), or a plant
+        Anything :func:`crident.systems.to_discrete` takes (``p`` outputs, ``m`` inputs, strictly proper), or a plant
         of the :class:`NonlinearPlant` protocol (``initial_state``/``advance``/``output``, e.g. the
         :class:`~crident.plants.DistillationColumn`), stepped under ZOH (module notes; no poles then).
     controller : object
@@ -495,7 +433,7 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
             raise InputError(f"plant.shape must be (p, m), got {getattr(plant, 'shape', None)!r}") from exc
         A = B = C = None
     else:
-        A, B, C, _ = plant_state_space(plant, T)
+        A, B, C = _plant_ss(plant, T)
         p, m, n = C.shape[0], B.shape[1], A.shape[0]
     r_arr = np.asarray(r, dtype=float) if not isinstance(r, str) else None
     if r_arr is None:
@@ -534,7 +472,7 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     poles = None
     if isinstance(controller, LinearController) and not nonlinear:
         _check_controller(controller, T, p, m)
-        poles = closed_loop_poles((A, B, C, np.zeros((p, m))), controller, T)
+        poles = interconnect((A, B, C, np.zeros((p, m))), controller, T=T).poles
         rho = float(np.abs(poles).max()) if poles.size else 0.0
         if rho >= 1.0 - _POLE_TOL:
             reason = f"closed-loop pole of modulus {rho:.6g} >= 1 (of {poles.size} poles)"

@@ -94,6 +94,7 @@ from crident.formulations.controllers import LinearController
 from crident.plants.mfd import A_STRUCTURES, MFD, mfd_regressor
 from crident.solvers import SolveWarning, solve
 from crident.solvers.strategies import reweighted
+from crident.systems import loop_sensitivity
 
 __all__ = ["CRPEResult", "IterationResult", "KroneckerProblem", "control_relevant_weights", "crpe_fit",
            "gauss_newton", "kronecker_problem", "output_error_jacobian", "sk_iterations", "spectral_radius",
@@ -420,13 +421,13 @@ def _loop_at(ctrl: Any, w: np.ndarray, T: float, p: int, m: int) -> tuple[np.nda
     if isinstance(ctrl, LinearController):
         if not np.isclose(ctrl.T, T, rtol=1e-12, atol=0.0):
             raise _BadController(f"controller: its sampling time {ctrl.T} differs from T = {T}")
-        z = np.exp(1j * w * T)
+        z = np.exp(1j * w * ctrl.T)
         lam = ctrl.poles()
         if lam.size and np.any(np.abs(z[:, None] - lam[None, :]) <= 1e-9):
             bad = int(np.argmax(np.any(np.abs(z[:, None] - lam[None, :]) <= 1e-9, axis=1)))
             raise _BadController(f"w: line {bad} (w = {w[bad]:.6g} rad/min) is a pole of the controller (an "
                                  "integrator at DC): its loop responses are infinite there; leave that line out")
-        K = ctrl.frequency_response(z)
+        K = ctrl.frequency_response(w)
         Kr, Ky = K[:, :, :ctrl.p], -K[:, :, ctrl.p:]
     else:
         idx, Ns = _dft_lines(w, T)
@@ -468,17 +469,6 @@ def _Wy(Wy: Any, p: int) -> np.ndarray:
     if M.shape != (p, p) or not np.all(np.isfinite(M)):
         raise InputError(f"Wy must be a finite (p,) vector or (p, p) matrix with p = {p}, got {np.shape(Wy)}")
     return M
-
-
-def _sensitivity(model: MFD, Ky: np.ndarray, w: np.ndarray) -> np.ndarray:
-    P = model.frequency_response(w)
-    p = P.shape[1]
-    L = np.eye(p)[None] + P @ Ky
-    if np.any(np.linalg.cond(L) > 1e14):
-        bad = int(np.argmax(np.linalg.cond(L)))
-        raise InputError(f"controller: I + P~ K_y is singular on line {bad} (w = {w[bad]:.6g} rad/min); the loop "
-                         "has no sensitivity there")
-    return np.linalg.inv(L)
 
 
 def control_relevant_weights(model: MFD, controller: Any, spectrum: Any, w: Any, T: float, Wy: Any = None, *,
@@ -531,7 +521,7 @@ def control_relevant_weights(model: MFD, controller: Any, spectrum: Any, w: Any,
     v = _spectrum(spectrum, wv.size, p)
     W = _Wy(Wy, p)
     _, Ky = _loop_at(_controller_of(controller, model), wv, T, p, m)
-    S = _sensitivity(model, Ky, wv)
+    S = loop_sensitivity(model.frequency_response(wv), Ky, wv)
     pre = -W[None] @ S
     if include_denominator:
         pre = pre @ np.linalg.inv(_A_of(model, wv))
@@ -559,7 +549,7 @@ def spectral_radius(E: Any, model: MFD, controller: Any, w: Any, T: float) -> ND
     p, m = model.shape
     Ev = _check_weight(E, "E", (wv.size, p, m), "(lines, p, m)")
     _, Ky = _loop_at(_controller_of(controller, model), wv, T, p, m)
-    S = _sensitivity(model, Ky, wv)
+    S = loop_sensitivity(model.frequency_response(wv), Ky, wv)
     return np.max(np.abs(np.linalg.eigvals(Ev @ Ky @ S)), axis=1)
 
 
