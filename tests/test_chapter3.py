@@ -18,6 +18,7 @@ from crident.cli import main
 from crident.control import simulate_loop
 from crident.errors import InputError
 from crident.reproduce import chapter3 as c3
+from crident.systems import sensitivities
 
 SEEDS = 3
 
@@ -144,7 +145,7 @@ def test_weighted_error_and_spectral_radius_recomputed(noise_free_fit: tuple) ->
     P_true = named.shell_ch3_modified().line_response(idx, Ns, c3.T)
     row = c3.evaluate_fit(fo, c3.UWT["noise-free"], idx, Ns, P_true, keep_traces=False)
     mpc = c3.mpc_for(fo.model, c3.UWT["noise-free"])
-    S, H = mpc.sensitivities(idx, Ns)
+    S, H, _ = sensitivities(fo.model, mpc, lines=(idx, Ns))
     Pm = fo.model.line_response(idx, Ns, c3.T)
     W1 = np.linalg.solve(Pm, H)  # P~^-1 H~
     z = np.exp(2j * np.pi * idx / Ns)

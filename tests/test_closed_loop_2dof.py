@@ -17,7 +17,6 @@ from crident.formulations import (
     Formulation,
     MoveLimit,
     Multisine,
-    closed_loop_poles,
 )
 from crident.formulations.controllers import DiscretePI, LinearController, pi_with_decoupler
 from crident.plants import model0
@@ -25,6 +24,7 @@ from crident.solvers import solve
 
 from crident.errors import InputError
 from crident.signals.layouts import zippered
+from crident.systems import interconnect
 
 T = 15.0
 
@@ -155,7 +155,7 @@ def test_2dof_linear_controller_matches_time_simulation() -> None:
 def test_closed_loop_poles_match_python_control() -> None:
     P = model0()
     C, D = pi_with_decoupler(P)
-    poles = closed_loop_poles(P, C, D, T)
+    poles = interconnect(P, C, D, T).poles
     Pd = continuous_model0_zoh()
     Cd = control.append(*(control.ss(control.tf([C.Kc[i], -C.Kc[i] * C.a[i]], [1.0, -1.0], T)) for i in range(2)))
     L = Pd * control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.asarray(D.K), T) * Cd
@@ -229,7 +229,7 @@ def test_unstable_nominal_loop_is_refused_naming_the_poles() -> None:
     P = model0()
     C, D = pi_with_decoupler(P)
     wrong_sign = DiscretePI(-C.Kc * 3.0, 75.0, T)  # positive feedback
-    poles = closed_loop_poles(P, wrong_sign, D, T)
+    poles = interconnect(P, wrong_sign, D, T).poles
     assert np.max(np.abs(poles)) > 1
     with pytest.raises(InputError, match=r"unstable, closed-loop poles on or outside the unit circle: .*\|z\| = 1\.\d"):
         build(wrong_sign, D)
@@ -238,7 +238,7 @@ def test_unstable_nominal_loop_is_refused_naming_the_poles() -> None:
     Dss, G = np.asarray(D.K), np.diag(20.0 / np.diag(P.gain()))
     high = static_2dof(Dss @ G, -Dss @ G)
     a = np.exp(-T / 75.0)
-    np.testing.assert_allclose(np.min(closed_loop_poles(P, high, None, T).real), a - 20.0 * (1 - a), atol=1e-9)
+    np.testing.assert_allclose(np.min(interconnect(P, high, None, T).poles.real), a - 20.0 * (1 - a), atol=1e-9)
     with pytest.raises(InputError, match="unstable"):
         build(high)
     # the same loop is accepted when the check is switched off (the per-line maths exists)
@@ -294,9 +294,9 @@ def test_controller_dimension_mismatches_are_refused() -> None:
 
     with pytest.raises(InputError, match="must return a pair"):
         build(NotAPair())
-    with pytest.raises(InputError, match="takes 2 inputs"):  # state space of the wrong size
-        closed_loop_poles(P, type("SS", (), {"A": np.eye(1), "B": np.ones((1, 2)), "C": np.ones((2, 1)),
-                                             "D": np.zeros((2, 2)), "T": T})(), None, T)
+    with pytest.raises(InputError, match="takes 3 inputs"):  # state space of the wrong size (neither 2p nor p)
+        interconnect(P, type("SS", (), {"A": np.eye(1), "B": np.ones((1, 3)), "C": np.ones((2, 1)),
+                                        "D": np.zeros((2, 3)), "T": T})(), None, T)
 
 
 def test_check_stability_options() -> None:
@@ -328,7 +328,7 @@ def test_closed_loop_design_with_the_unconstrained_mpc_ipopt_and_pyomo() -> None
     P = model0()
     K = MPC(P, T, PH=35, MH=5, Ywt=[1.0, 1.0], Uwt=[1.0, 1.0]).as_linear_controller()
     assert isinstance(K, LinearController)
-    poles = closed_loop_poles(P, K, None, T)
+    poles = interconnect(P, K, None, T).poles
     assert np.max(np.abs(poles)) < 1
     f = Formulation(blocks=[Multisine(small_layout(snow=(0.0, 3.0)), free="phases+snow", name="r"),
                             ClosedLoop(P, K), CrestFactor(("u", "y"), lift_rms=True),

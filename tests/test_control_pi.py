@@ -127,7 +127,7 @@ def test_continuous_pi_2_137_against_scipy_cont2discrete(method: str, scipy_meth
     C = continuous_pi(Kc, tau, Ts, method=method)
     assert C.is_one_dof
     z = np.exp(2j * np.pi * IDX / NS)
-    K = C.frequency_response(z)[:, :, :2]
+    K = C.frequency_response(2 * np.pi * IDX / (NS * Ts))[:, :, :2]
     for i in range(2):
         cont = (np.zeros((1, 1)), np.ones((1, 1)), np.full((1, 1), Kc[i] / tau[i]), np.full((1, 1), Kc[i]))
         Ad, Bd, Cd, Dd, _ = sig.cont2discrete(cont, Ts, method=scipy_method)
@@ -137,14 +137,15 @@ def test_continuous_pi_2_137_against_scipy_cont2discrete(method: str, scipy_meth
     # the integral action at low frequency: Im C(e^{jwT}) -> Kc / (tau w) as w T -> 0 (the real part of the
     # ZOH form differs by the half-sample Kc T / (2 tau), Tustin's by O((w T)^2))
     w = 1e-5
-    Kl = C.frequency_response(np.array([np.exp(1j * w * Ts)]))[0, 0, 0]
+    Kl = C.frequency_response(np.array([w]))[0, 0, 0]
     assert Kl.imag == pytest.approx(-Kc[0] / (tau[0] * w), rel=1e-8)
     want_re = Kc[0] * (1 - Ts / (2 * tau[0])) if method == "zoh" else Kc[0]
     assert Kl.real == pytest.approx(want_re, rel=1e-6)
     # a decoupler after it
     Dm = np.array([[1.0, 0.5], [0.0, 1.0]])
-    np.testing.assert_allclose(continuous_pi(Kc, tau, Ts, method=method, decoupler=Dm).frequency_response(z),
-                               Dm @ C.frequency_response(z), rtol=1e-13)
+    wl = 2 * np.pi * IDX / (NS * Ts)
+    np.testing.assert_allclose(continuous_pi(Kc, tau, Ts, method=method, decoupler=Dm).frequency_response(wl),
+                               Dm @ C.frequency_response(wl), rtol=1e-13)
 
 
 # ----------------------------------------------------------------------------- refusals
@@ -212,12 +213,12 @@ def test_linear_controller_refusals() -> None:
 def test_pole_tuning_places_the_decoupled_loops_at_exp_minus_T_over_lambda():
     """Model0's elements all have tau = 75, so with the decoupler the loop is diag(k (1 - a)/(z - a)): the
     "pole" tuning gives every closed-loop pole exp(-T/lam), the printed (2.132) tuning 1 - (1 - e^{-T/lam})(1 - a)."""
-    from crident.control import closed_loop_poles
+    from crident.systems import interconnect
 
     P, T, lam, tau = model0(), 15.0, 25.0, 75.0
     a = np.exp(-T / tau)
-    fast = closed_loop_poles(P, pi_controller(P, lam, tau, T, tuning="pole"), T)
-    slow = closed_loop_poles(P, pi_controller(P, lam, tau, T), T)
+    fast = interconnect(P, pi_controller(P, lam, tau, T, tuning="pole")).poles
+    slow = interconnect(P, pi_controller(P, lam, tau, T)).poles
     # the PI zero cancels the plant pole a: those modes remain at a, the rest sit where the tuning puts them
     rest_fast = np.sort_complex(fast[np.abs(fast - a) > 1e-6])
     rest_slow = np.sort_complex(slow[np.abs(slow - a) > 1e-6])

@@ -218,7 +218,7 @@ def test_weights_and_spectral_radius_with_a_pi_controller_by_direct_numpy() -> N
     spec = _cplx(np.random.default_rng(2), 8, 2)
     pre, post = control_relevant_weights(M, pi, spec, w, T)
     P = M.frequency_response(w)
-    Kc = pi.frequency_response(z)[:, :, :2]  # the r part of a 1-DOF controller is C
+    Kc = pi.frequency_response(w)[:, :, :2]  # the r part of a 1-DOF controller is C
     E = _cplx(np.random.default_rng(5), 8, 2, 2) * 0.1
     rho = spectral_radius(E, M, pi, w, T)
     for i in range(8):

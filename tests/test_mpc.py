@@ -17,6 +17,7 @@ from crident.solvers.parametric import compile_parametric_qp
 
 from crident.control import MPC, LinearController, MPCWarning, prediction_matrices
 from crident.errors import InputError
+from crident.systems import interconnect, sensitivities
 
 T0 = 15.0
 TUNE = dict(PH=35, MH=5, Ywt=[1.0, 1.0], Uwt=[1.0, 1.0])
@@ -136,7 +137,7 @@ def test_sensitivities_identity_and_independent():
     mpc = MPC(P, T0, **TUNE)
     Ns = 210
     idx = np.arange(Ns // 2 + 1)
-    S, H = mpc.sensitivities(idx, Ns)
+    S, H, _ = sensitivities(P, mpc, lines=(idx, Ns))
     assert S.shape == H.shape == (idx.size, 2, 2)
     np.testing.assert_allclose(S + H, np.broadcast_to(np.eye(2), S.shape), rtol=0, atol=1e-12)
     np.testing.assert_allclose(S[0], 0.0, atol=1e-10)
@@ -148,7 +149,7 @@ def test_sensitivities_identity_and_independent():
     np.testing.assert_allclose(H[1:], H_ind, rtol=0, atol=1e-9)
     # rad/min form: the same lines
     w = 2 * np.pi * idx[:5] / (Ns * T0)
-    S_w, _ = mpc.sensitivities_at(w)
+    S_w = sensitivities(P, mpc, w).S
     np.testing.assert_allclose(S_w, S[:5], rtol=0, atol=1e-12)
 
 
@@ -166,11 +167,11 @@ def test_sensitivities_with_a_mismatched_plant_and_python_control():
     Css = control.ss(K.A, K.B[:, 2:], K.C, K.D[:, 2:], T0)  # y -> u, equals -C(z)
     S_ctl = control.feedback(control.ss([], [], [], np.eye(2), T0), Pss * (-1 * Css), sign=-1)
     idx, Ns = np.arange(0, 60), 210
-    S, _ = mpc.sensitivities(idx, Ns, plant=plant)
+    S = sensitivities(plant, mpc, lines=(idx, Ns)).S
     z = np.exp(2j * np.pi * idx / Ns)
     S_ref = np.array([S_ctl(zz) for zz in z])
     np.testing.assert_allclose(S, S_ref, rtol=0, atol=1e-9)
-    assert np.max(np.abs(mpc.closed_loop_poles(plant))) < 1
+    assert interconnect(plant, mpc).stable
 
 
 @pytest.mark.parametrize("case", ["model0", "shell"])
@@ -183,7 +184,7 @@ def test_offset_free_closed_loop(case):
         P, T = shell_fractionator(), 4.0
         mpc = MPC(P, T, PH=35, MH=5, Ywt=[1, 1], Uwt=[0.3, 0.3])
         r, N = np.array([0.5, -0.3]), 1200  # open-loop poles exp(-4/60): slow input-disturbance rejection
-    assert np.max(np.abs(mpc.closed_loop_poles())) < 1
+    assert np.max(np.abs(interconnect(mpc.model, mpc).poles)) < 1
     y, u = closed_loop(P, mpc, r, N, T, d_y=lambda k: np.array([0.002, -0.001]) * (k >= N // 3),
                        d_u=lambda k: np.array([0.0005, 0.0]) * (k >= 2 * N // 3))
     np.testing.assert_allclose(y[-1], r, rtol=0, atol=1e-8)
@@ -432,7 +433,7 @@ def test_discrete_model_object_and_tuple_agree():
 
 def test_unconstrained_mpc_plugs_into_closed_loop_block():
     """ClosedLoop(plant, mpc.as_linear_controller()) (the design block, (2.130)-(2.131)) gives the periodic
-    y = H r with H from MPC.sensitivities, and u with y = P u in periodic steady state."""
+    y = H r with H from crident.systems.sensitivities, and u with y = P u in periodic steady state."""
     from crident.formulations import ClosedLoop, CrestFactor, Formulation, LinearSteadyState, Multisine
 
     from crident.signals.layouts import zippered
@@ -442,7 +443,7 @@ def test_unconstrained_mpc_plugs_into_closed_loop_block():
 
     class _H:  # the setpoint -> y map of the loop, as a plant-like object
         def line_response(self, indices, Ns, T_):
-            return mpc.sensitivities(np.asarray(indices), Ns)[1]
+            return sensitivities(P, mpc, lines=(np.asarray(indices), Ns)).H
 
     lay = zippered(2, 60, T0, 6)
     f = Formulation(blocks=[Multisine(lay, name="r"), ClosedLoop(P, mpc.as_linear_controller()),
@@ -465,7 +466,7 @@ def test_non_square_plants(shape):
     P = LinearPlant(el)
     p, m = shape
     mpc = MPC(P, 1.0, PH=10, MH=3, Ywt=np.ones(p), Uwt=0.1 * np.ones(m), u_min=-1, u_max=1)
-    S, H = mpc.sensitivities(np.arange(1, 5), 20)
+    S, H, _ = sensitivities(P, mpc, lines=(np.arange(1, 5), 20))
     assert S.shape == H.shape == (4, p, p)
     np.testing.assert_allclose(S + H, np.broadcast_to(np.eye(p), S.shape), atol=1e-12)
     u = mpc.step(np.ones(p), np.zeros(p))
@@ -473,7 +474,7 @@ def test_non_square_plants(shape):
     assert mpc.as_linear_controller().loop_responses(np.arange(1, 3), 20, 1.0)[0].shape == (2, m, p)
     if m > p:
         with pytest.raises(InputError, match="marginal mode at z = 1"):
-            mpc.sensitivities(np.arange(0, 2), 20)
+            sensitivities(P, mpc, lines=(np.arange(0, 2), 20))
 
 
 def test_simulate_loop_runs_both_forms_alike():

@@ -18,13 +18,12 @@ from crident.control import (
     LinearController,
     LoopResult,
     UnstableLoop,
-    closed_loop_poles,
-    closed_loop_system,
     pi_controller,
     simulate_loop,
 )
 from crident.errors import InputError
 from crident.io import to_json_text
+from crident.systems import interconnect
 
 control = pytest.importorskip("control")
 
@@ -77,11 +76,11 @@ def test_closed_loop_poles_match_python_control_feedback() -> None:
     Ac, Bc, Cc, Dc = C.state_space()
     ctrl = control.ss(Ac, Bc[:, :p], Cc, Dc[:, :p], Ts)  # 1-DOF: the error part
     loop = control.feedback(control.series(ctrl, plant), np.eye(p))
-    ours = closed_loop_poles(P, C, Ts)
+    ours = interconnect(P, C, T=Ts).poles
     match_poles(ours, np.asarray(control.poles(loop)), 1e-8, small=1e-3)
     # the same spectrum with multiplicities: equal characteristic polynomials det(zI - A) on the unit circle
     z = np.exp(2j * np.pi * np.arange(8) / 8 + 0.1j)
-    A_ours, A_ref = closed_loop_system(P, C, Ts)[0], np.asarray(loop.A)
+    A_ours, A_ref = interconnect(P, C, T=Ts).system.A, np.asarray(loop.A)
     for zk in z:
         assert np.linalg.det(zk * np.eye(ours.size) - A_ours) == pytest.approx(
             np.linalg.det(zk * np.eye(ours.size) - A_ref), rel=1e-9)
@@ -104,7 +103,7 @@ def test_closed_loop_of_a_2dof_controller_matches_python_control(seed: int) -> N
     Ky = control.ss(K.A, K.B[:, 2:], K.C, K.D[:, 2:], T)
     Kr = control.ss(K.A, K.B[:, :2], K.C, K.D[:, :2], T)
     inner = control.feedback(plant, Ky, sign=1)
-    Acl, Bcl, Ccl, Dcl = closed_loop_system(P, K, T)
+    Acl, Bcl, Ccl, Dcl = interconnect(P, K, T=T).system.discretize()
     match_poles(np.linalg.eigvals(Acl), np.asarray(control.poles(inner)), 1e-8, small=1e-3)
     # r -> y on a few lines (the Kr dynamics are a second copy of A: compare responses, not realisations)
     z = np.exp(2j * np.pi * np.array([1, 5, 13]) / 64)
@@ -122,7 +121,7 @@ def test_unstable_loop_reported_with_poles_no_overflow_no_warning() -> None:
         d = res.to_dict()
         assert not res.stable and "modulus" in res.reason
         assert np.abs(res.poles).max() > 1
-        match_poles(res.poles, closed_loop_poles(P, C, T), 0)
+        match_poles(res.poles, interconnect(P, C, T=T).poles, 0)
         assert res.u.shape == (0, 2) and res.y.shape == (0, 2) and res.r.shape == (10_000, 2)
         assert np.all(np.isnan(res.offset)) and np.all(np.isnan(res.iae)) and np.all(np.isnan(res.overshoot))
         doc = json.loads(to_json_text(d))
@@ -293,7 +292,7 @@ def _call(**kw):
     ({"bound": 0.0}, "bound must be > 0"),
     ({"controller": object()}, "controller must have reset"),
     ({"controller": DiscretePI([1.0], [75.0], T).as_linear_controller()}, "controller has 1 measured outputs"),
-    ({"plant": "model0"}, "plant must have discretize"),
+    ({"plant": "model0"}, "has no discrete state space"),
     ({"plant": (np.eye(1), np.ones((1, 2)), np.ones((2, 1)), np.ones((2, 2)))}, "strictly proper"),
 ])
 def test_simulate_refusals(kw: dict, match: str) -> None:

@@ -12,15 +12,16 @@ import numpy as np
 import pytest
 from crident.formulations.algebra import NumpyOps
 from crident.formulations.controllers import pi_with_decoupler
-from crident.formulations.weyl import DiscreteSystem, LeadingCycleMoves, LoopFromRest
+from crident.formulations.weyl import LeadingCycleMoves, LoopFromRest
 from crident.plants import ARXModel, NARXModel, model0
 from crident.plants.narx import NARXOrders
 
 from crident import formulations as F
 from crident import solvers
-from crident.control import closed_loop_system, simulate_loop
+from crident.control import simulate_loop
 from crident.errors import InputError
 from crident.signals import layouts
+from crident.systems import DiscreteSS, interconnect
 
 TOL = 1e-6  # limits, on the second cycle of the simulation from rest
 EXACT = 1e-9  # exported outputs against the simulation
@@ -115,12 +116,12 @@ def test_leading_cycle_moves_differ_from_periodic_moves() -> None:
     assert np.abs(ev.signals["dy"][0] - (y[8] - y[15])).max() > 1e-6
 
 
-def _pi_loop() -> tuple[object, object, DiscreteSystem]:
+def _pi_loop() -> tuple[object, object, DiscreteSS]:
     P = model0()
     pi, dec = pi_with_decoupler(P, lam=25.0, tau=75.0, T=15.0)
     ctrl = pi.as_linear_controller(dec)
-    A, B, C, D = closed_loop_system(P, ctrl, 15.0)  # inputs [r; d_u; d_y; v], outputs [y; u]
-    return P, ctrl, DiscreteSystem(A, B[:, :2], C, D[:, :2], 15.0, name="Model0 PI loop")
+    loop = interconnect(P, ctrl, T=15.0).channels("r")  # from r to [y; u]
+    return P, ctrl, DiscreteSS(loop.A, loop.B, loop.C, loop.D, 15.0, name="Model0 PI loop")
 
 
 @pytest.mark.parametrize("grid", ["weyl", "shifted"])
@@ -203,9 +204,9 @@ def test_refusals() -> None:
     with pytest.raises(InputError, match="sampled at T = 15"):
         loop.discretize(2.0)
     with pytest.raises(InputError, match="square"):
-        DiscreteSystem(np.ones((2, 3)), np.ones((2, 1)), np.ones((1, 2)), 0.0, 1.0)
+        DiscreteSS(np.ones((2, 3)), np.ones((2, 1)), np.ones((1, 2)), 0.0, 1.0)
     with pytest.raises(InputError, match="T"):
-        DiscreteSystem(np.eye(1), 1.0, 1.0, 0.0, 0.0)
+        DiscreteSS(np.eye(1), 1.0, 1.0, 0.0, 0.0)
     with pytest.raises(InputError, match="outputs"):
         LoopFromRest(loop, outputs=0)
     with pytest.raises(InputError, match="distinct"):
