@@ -254,6 +254,15 @@ def _as_ss_arrays(A: Any, B: Any, C: Any, D: Any | None, T: float, name: str) ->
     return DiscreteSS(A, B, C, D, T, name=name)
 
 
+def _static_gain(K: Any, T: float | None, name: str) -> DiscreteSS:
+    Km = np.asarray(K, dtype=float)
+    if Km.ndim != 2:
+        raise NoStateSpace(f"a static gain must be a 2-D matrix, got shape {Km.shape}")
+    if T is None:
+        raise InputError("T (sampling time, min) is required for a static gain")
+    return DiscreteSS(np.zeros((0, 0)), np.zeros((0, Km.shape[1])), np.zeros((Km.shape[0], 0)), Km, T, name=name)
+
+
 def to_discrete(sys: Any, T: float | None = None, *, name: str | None = None) -> DiscreteSS:
     """The one conversion of a plant, model or controller to a :class:`DiscreteSS` at sampling time ``T``.
 
@@ -298,10 +307,15 @@ def to_discrete(sys: Any, T: float | None = None, *, name: str | None = None) ->
         return sys if name is None else DiscreteSS(sys.A, sys.B, sys.C, sys.D, sys.T, name=name)
     if callable(getattr(sys, "as_linear_controller", None)):
         return to_discrete(sys.as_linear_controller(), T, name=name)
-    own = getattr(sys, "T", None)
-    if own is None or isinstance(own, bool):
-        own = getattr(sys, "dt", None)
-    own = None if own is None or isinstance(own, bool) else float(own)
+    if isinstance(sys, (np.ndarray, list)):
+        return _static_gain(sys, T, name or "gain")
+
+    def number(x: Any) -> float | None:
+        return float(x) if isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) else None
+
+    own = number(getattr(sys, "T", None))
+    if own is None:
+        own = number(getattr(sys, "dt", None))
     if own is not None and T is not None and not _same_T(T, own):
         raise InputError(f"T = {T} differs from the sampling time {own} of {label!r}: a discrete system is not "
                          "resampled (dt == T is required)")
@@ -328,17 +342,8 @@ def to_discrete(sys: Any, T: float | None = None, *, name: str | None = None) ->
         if own <= 0:
             raise InputError(f"{label!r} is sampled at {own}: a discrete system needs a sampling time > 0")
         return _as_ss_arrays(sys.A, sys.B, sys.C, getattr(sys, "D", None), own, label)
-    K = getattr(sys, "K", None) if not isinstance(sys, np.ndarray) else None
-    if K is None and isinstance(sys, (np.ndarray, list)):
-        K = sys
-    if K is not None:
-        Km = np.asarray(K, dtype=float)
-        if Km.ndim != 2:
-            raise NoStateSpace(f"a static gain must be a 2-D matrix, got shape {Km.shape}")
-        if Tuse is None:
-            raise InputError("T (sampling time, min) is required for a static gain")
-        return DiscreteSS(np.zeros((0, 0)), np.zeros((0, Km.shape[1])), np.zeros((Km.shape[0], 0)), Km, Tuse,
-                          name=label if name or hasattr(sys, "name") else "gain")
+    if getattr(sys, "K", None) is not None:
+        return _static_gain(sys.K, Tuse, label)
     raise NoStateSpace(f"{label!r} has no discrete state space: give an object with discretize(T), "
                        "as_linear_controller(), discrete A, B, C(, D) and T, an (A, B, C[, D]) tuple or a static "
                        "matrix")
