@@ -6,6 +6,8 @@ crident.signals
     Frequency grids, spectrum layouts, time-signal synthesis, PRBS, design guidelines and metrics.
 crident.plants
     Linear MIMO plants (sums of first-order-plus-delay terms) and the named case-study plants.
+crident.systems
+    One discrete state space for plants, models and controllers; the closed loop, sensitivities and LFT.
 crident.formulations
     Declarative optimization models assembled from signal, predictor, objective and limit blocks.
 crident.solvers
