@@ -4,6 +4,9 @@ computations (python-control's feedback and forced_response on the discretised s
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from crident.formulations import ClosedLoop
@@ -307,3 +310,11 @@ def test_the_old_constructions_are_gone() -> None:
         assert not hasattr(MPC, name)
     assert not hasattr(F, "closed_loop_poles") and not hasattr(W, "DiscreteSystem")
     assert not hasattr(crpe, "_sensitivity")
+
+
+def test_systems_sits_at_the_base_layer() -> None:
+    """Importing crident.systems loads nothing of crident but crident.errors (formulations may import it)."""
+    code = "import sys, crident.systems; print(sorted(m for m in sys.modules if m.startswith('crident.')))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "['crident.errors', 'crident.systems']"
