@@ -173,14 +173,19 @@ class DiscreteSS:
     def __call__(self, z: Any) -> np.ndarray:
         """``C (zI - A)^-1 B + D`` at the complex points ``z`` (shape (nz,)): shape (nz, p, m).
 
-        No check that ``z`` avoids the poles: callers that can meet one refuse it with their own message."""
+        A point exactly at a pole (``zI - A`` singular) is an ``InputError``; callers that can come near one refuse
+        it with their own tolerance and message."""
         zz = np.atleast_1d(np.asarray(z, dtype=complex))
         out = np.broadcast_to(self.D.astype(complex), (zz.size, *self.D.shape)).copy()
         n = self.n
         if n == 0:
             return out
         M = zz[:, None, None] * np.eye(n)[None] - self.A[None]
-        X = np.linalg.solve(M, np.broadcast_to(self.B.astype(complex), (zz.size, *self.B.shape)))
+        try:
+            X = np.linalg.solve(M, np.broadcast_to(self.B.astype(complex), (zz.size, *self.B.shape)))
+        except np.linalg.LinAlgError:
+            raise InputError(f"{self.name!r}: a requested point z is a pole of the system (zI - A is singular); "
+                             "its response is infinite there") from None
         return out + self.C[None] @ X
 
     def frequency_response(self, w: Any) -> np.ndarray:

@@ -292,6 +292,8 @@ def test_refusals() -> None:
         lft(np.eye(2), np.eye(1), "middle")
     with pytest.raises(InputError, match="does not fit N"):
         lft(np.eye(2), np.eye(3))
+    with pytest.raises(InputError, match="is a pole of the system"):
+        DiscreteSS([[1.0]], [[1.0]], [[1.0]], [[0.0]], T).frequency_response([0.0])
     assert isinstance(StaticGain(np.eye(2)), StaticGain) and to_discrete(StaticGain(np.eye(2)), T).n == 0
 
 

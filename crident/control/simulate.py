@@ -8,8 +8,8 @@ Loop, per sample ``k`` (plant strictly proper, ``y_k`` depends on the state only
     x_{k+1}  = A_p x_k + B_p (u_k + d_u[k])      the plant sees the control plus the input disturbance
 
 For a :class:`~crident.formulations.controllers.LinearController` the closed-loop poles (eigenvalues of the
-interconnection :func:`crident.systems.interconnect`) are computed first: a loop with a pole of modulus >= 1 is not
-simulated and is reported (``LoopResult.stable`` False, with the poles) or raised (:class:`UnstableLoop`).
+interconnection :func:`crident.systems.interconnect`) are computed first: a loop with a pole of modulus >= 1 is
+not simulated and is reported (``LoopResult.stable`` False, with the poles) or raised (:class:`UnstableLoop`).
 For any other controller (e.g. a constrained MPC) the run stops as soon as the plant state or the control
 leaves a bound, reported as unstable with the sample where it stopped.
 
@@ -24,8 +24,8 @@ Nonlinear plants (:class:`NonlinearPlant`).  A plant that is stepped rather than
 
 No poles exist: the run stops at the bound on ``|u|`` and ``|y|`` (the state of a nonlinear plant is in its own
 absolute units), or when ``advance`` raises (an integrator failure, a flow driven non-positive), reported as
-unstable with the sample and the plant's message.  :class:`StateSpaceStepper` wraps any linear plant of
-(anything :func:`crident.systems.to_discrete` takes) in this protocol (same numbers as the linear path).
+unstable with the sample and the plant's message.  :class:`StateSpaceStepper` wraps any linear plant (anything
+:func:`crident.systems.to_discrete` takes) in this protocol (same numbers as the linear path).
 """
 
 from __future__ import annotations
