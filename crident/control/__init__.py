@@ -3,8 +3,8 @@
 - :mod:`crident.control.pi`: the decentralised PI with steady-state decoupler of (2.132) from any plant's gain,
   and the continuous PI of (2.137) discretised;
 - :mod:`crident.control.mpc`: model predictive control in the MATLAB MPC Toolbox convention (PH, MH, Ywt,
-  Uwt; DMC output-disturbance estimate), unconstrained as a linear controller with S and H, constrained as
-  a parametric QP solved through the registry at every step;
+  Uwt; DMC output-disturbance estimate), unconstrained as a linear controller (its loop, poles, S and H through
+  :mod:`crident.systems`), constrained as a parametric QP solved through the registry at every step;
 - :mod:`crident.control.simulate`: :func:`simulate_loop` of any plant under any controller with
   ``reset()`` / ``step(r, y)``, closed-loop poles first for linear controllers, and the :class:`LoopResult`
   metrics; nonlinear plants (the column) through the :class:`NonlinearPlant` protocol;
