@@ -861,7 +861,8 @@ class ExperimentRecord:
                            lines=np.arange(len(g)) + 2, units=None, meta=meta)
             if isinstance(g.index, pd.DatetimeIndex) and time_column == "auto" and not any(
                     c.lower() in TIME_NAMES for c in cols):
-                table.index_minutes = (g.index.asi8 - g.index.asi8[0]) / 6e10 if len(g) else np.zeros(0)
+                ns = np.asarray(g.index.asi8, dtype=np.int64)
+                table.index_seconds = (ns - ns[0]) / 1e9 if len(g) else np.zeros(0)
             recs.append(_build(table, inputs=inputs, outputs=outputs, T=T, period=period, missing=missing,
                                time_column=time_column, time_unit=time_unit, input_units=input_units,
                                output_units=output_units, u_op=u_op, y_op=y_op))
@@ -928,7 +929,7 @@ class _Table:
         self.source, self.header, self.cells, self.values = source, header, cells, values
         self.lines = np.asarray(lines, dtype=int)
         self.units, self.meta = units, meta
-        self.index_minutes: NDArray[np.float64] | None = None
+        self.index_seconds: NDArray[np.float64] | None = None
 
     @property
     def n(self) -> int:
@@ -969,37 +970,44 @@ def _split_lines(text: str) -> tuple[dict[str, Any] | None, list[tuple[int, list
     return meta, rows
 
 
-def _time_seconds(table: _Table, j: int, unit: str | None) -> NDArray[np.float64]:
-    """The time column ``j`` in minutes (numbers in ``unit`` or timestamps); a cell that is no time is refused
-    naming the row."""
+def _time_values(table: _Table, j: int, unit: str) -> tuple[NDArray[np.float64], float, bool]:
+    """The time column ``j``: its values in their own unit (numbers in ``unit``; timestamps in seconds after the
+    first), the factor to minutes, and whether it holds timestamps.  A cell that is no time is refused naming
+    the row."""
     name = table.header[j]
     col = table.column(j)
     out = np.empty(len(col))
     stamps: bool | None = None
     for i, c in enumerate(col):
+        v = s = None
         if isinstance(c, str):
             v = _number(c)
             s = None if v is not None else _timestamp(c)
-        elif isinstance(c, (_dt.datetime, np.datetime64)) or hasattr(c, "timestamp"):
-            v, s = None, float(c.timestamp()) if hasattr(c, "timestamp") else None
+        elif hasattr(c, "timestamp"):
+            try:
+                s = float(c.timestamp())
+            except (TypeError, ValueError, OverflowError):
+                s = None
         else:
-            v, s = float(c), None
+            v = _cell_value(c)
         if v is not None and math.isfinite(v) and stamps is not True:
             out[i], stamps = v, False
-        elif s is not None and stamps is not False:
-            out[i], stamps = s / 60.0, True
+        elif s is not None and math.isfinite(s) and stamps is not False:
+            out[i], stamps = s, True
         else:
             raise InputError(f"{table.source}: {table.where(i)}: the time column {name!r} holds {c!r}, not a "
                              + ("timestamp" if stamps else "number" if stamps is False else "time"))
-    if stamps is False:
-        if unit not in TIME_UNITS:
-            raise InputError(f"time_unit must be one of {', '.join(TIME_UNITS)}, got {unit!r}")
-        out = out * TIME_UNITS[unit] if unit != "min" else out
-    return out
+    if stamps:
+        return out - out[0], 1.0 / 60.0, True
+    if unit not in TIME_UNITS:
+        raise InputError(f"time_unit must be one of {', '.join(TIME_UNITS)}, got {unit!r}")
+    return out, TIME_UNITS[unit], False
 
 
-def _sampling_time(t: NDArray[np.float64], name: str, table: _Table, T: float | None) -> float:
-    """``T`` from the whole time column ``t`` (min), see the module notes."""
+def _sampling_time(t: NDArray[np.float64], factor: float, name: str, table: _Table, T: float | None) -> float:
+    """``T`` (min) from the whole time column ``t`` (in its own unit, ``factor`` to minutes), see the module
+    notes: a step ``c`` for which ``t[0] + k c`` is the column exactly is preferred (tried: the first step, the
+    mean step and the mean step to 15 and 12 significant digits), else the mean step."""
     N = t.size
     if N < 2:
         if T is None:
@@ -1015,13 +1023,15 @@ def _sampling_time(t: NDArray[np.float64], name: str, table: _Table, T: float | 
     if step <= 0 or bad.size:
         i = int(bad[0]) + 1 if bad.size else 1
         raise InputError(f"{table.source}: the time column {name!r} is not uniform: {table.where(i)} is "
-                         f"{d[i - 1]!r} min after the row before, the column's mean step is {step!r} min")
+                         f"{d[i - 1] * factor!r} min after the row before, the column's mean step is "
+                         f"{step * factor!r} min")
     k = np.arange(N, dtype=float)
     found = step
     for c in (d[0], step, float(f"{step:.15g}"), float(f"{step:.12g}")):
         if c > 0 and np.array_equal(t[0] + k * c, t):
             found = c
             break
+    found = found * factor if factor != 1.0 else found
     if T is not None:
         if not math.isclose(T, found, rel_tol=1e-6):
             raise InputError(f"T = {T!r} disagrees with the time column {name!r} of {table.source}, whose step is "
@@ -1110,16 +1120,15 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
         else:
             outs = _resolve("outputs", outputs, available, set(ins), table.source)
     # the time
+    t, factor, stamps = None, 1.0, False
     if tj is not None:
-        t = _time_seconds(table, tj, time_unit if header[tj].lower() != "t_min" else "min")
-    elif table.index_minutes is not None:
-        t = table.index_minutes
-    else:
-        t = None
+        t, factor, stamps = _time_values(table, tj, time_unit if header[tj].lower() != "t_min" else "min")
+    elif table.index_seconds is not None:
+        t, factor, stamps = table.index_seconds, 1.0 / 60.0, True
     if meta is not None and T is None:
         T = float(meta["T"])
     if t is not None:
-        T = _sampling_time(t, header[tj] if tj is not None else "index", table, T)
+        T = _sampling_time(t, factor, header[tj] if tj is not None else "index", table, T)
     elif kj is not None:
         kk = np.array([float(x) for x in table.column(kj)]) if table.n else np.zeros(0)
         if kk.size > 1 and not np.all(np.diff(kk) == 1):
@@ -1166,7 +1175,7 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
         iu = [units[header.index(c)] if units else None for c in ins]
         ou = [units[header.index(c)] if units else None for c in outs]
         uo = yo = None
-        t0 = float(t[0]) if t is not None and t.size and tj is not None and not _is_stamp(table, tj) else 0.0
+        t0 = float(t[0]) * factor if t is not None and t.size and not stamps else 0.0
     iu = input_units if input_units is not None else iu
     ou = output_units if output_units is not None else ou
     if u_op is not None:
@@ -1178,11 +1187,6 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
     return ExperimentRecord(X[:, :m], X[:, m:], T, period=period, inputs=ins, outputs=outs, input_units=iu,
                             output_units=ou, u_op=uo, y_op=yo, t0=t0, mask=[mask] if mask.any() else None,
                             extra=extra)
-
-
-def _is_stamp(table: _Table, j: int) -> bool:
-    c = table.column(j)[0] if table.n else ""
-    return isinstance(c, str) and _timestamp(c) is not None
 
 
 def _column_values(table: _Table, j: int) -> NDArray[np.float64]:

@@ -224,7 +224,7 @@ def test_fitted_model_plugs_into_controllers_and_design_blocks() -> None:
     P = model0()
     rng = np.random.default_rng(8)
     u = rng.choice([-1.0, 1.0], size=(60, 2))
-    ex = run_experiment(P, u, cycles=3, discard=1, T=15.0)
+    ex = run_experiment(P, u, cycles=3, skip=1, T=15.0)
     # Model0 (one time constant) is exactly a first-order ARX model: full rank, exact
     m1 = ARX(1, 1, 1).fit(ex.u, ex.y, T=15.0).model_
     assert np.max(np.abs(m1.gain() - P.gain())) <= 1e-9

@@ -35,7 +35,7 @@ def doc(run: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def ex() -> c3.Experiment:
+def ex() -> c3.ExperimentDesign:
     return c3.experiment_design()
 
 
@@ -77,7 +77,7 @@ def test_aggregate_recomputed_from_the_seeds(doc: dict) -> None:
         assert agg[fit]["iae"][1]["mean"] == pytest.approx(float(np.mean([r["iae"][1] for r in rows])), rel=1e-12)
 
 
-def test_experiment_design(ex: c3.Experiment) -> None:
+def test_experiment_design(ex: c3.ExperimentDesign) -> None:
     """The guideline gives the thesis' Ns = 698 and ns = 10; both inputs carry harmonics 1..20 with the Hadamard
     pattern, so every line has two independent directions."""
     assert (ex.Ns, ex.ns) == (698, 10)
@@ -92,7 +92,7 @@ def test_experiment_design(ex: c3.Experiment) -> None:
     assert np.all(np.linalg.svd(U, compute_uv=False)[:, -1] > 0.5 * np.abs(S[1:21]))
 
 
-def test_noise_free_etfe_is_the_true_line_response(ex: c3.Experiment) -> None:
+def test_noise_free_etfe_is_the_true_line_response(ex: c3.ExperimentDesign) -> None:
     us, ys = c3.run_experiment(ex, 0.0, None)
     F = c3.estimate_frf(ex, us, ys)
     assert F.indices.tolist() == list(range(1, 21)) and F.defined.all()
@@ -100,7 +100,7 @@ def test_noise_free_etfe_is_the_true_line_response(ex: c3.Experiment) -> None:
     assert np.max(np.abs(F.response - truth) / np.abs(truth)) < 1e-8
 
 
-def test_noisy_experiment_is_seeded(ex: c3.Experiment) -> None:
+def test_noisy_experiment_is_seeded(ex: c3.ExperimentDesign) -> None:
     a = c3.run_experiment(ex, c3.SIGMA_D2, 5)[1]
     b = c3.run_experiment(ex, c3.SIGMA_D2, 5)[1]
     d = c3.run_experiment(ex, c3.SIGMA_D2, 6)[1]
@@ -109,7 +109,7 @@ def test_noisy_experiment_is_seeded(ex: c3.Experiment) -> None:
 
 
 @pytest.fixture(scope="module")
-def noise_free_fit(ex: c3.Experiment) -> tuple:
+def noise_free_fit(ex: c3.ExperimentDesign) -> tuple:
     us, ys = c3.run_experiment(ex, 0.0, None)
     F = c3.estimate_frf(ex, us, ys)
     fits = c3.fit_models(F, c3.UWT["noise-free"])

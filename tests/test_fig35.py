@@ -18,6 +18,7 @@ from crident.plants import model0
 
 from crident.cli import main
 from crident.control import pi_controller, simulate_loop
+from crident.estimation import run_experiment
 from crident.reproduce import fig35
 
 SEEDS = 3
@@ -157,14 +158,20 @@ def test_closed_loop_experiment_path() -> None:
     np.testing.assert_allclose([[row["g11"], row["g12"]], [row["g21"], row["g22"]]], model0().gain(), rtol=1e-7)
     P, C0, rr, keep = model0(), pi_controller(model0()), np.tile(r, (3, 1)), slice(60, 180)
     clean = simulate_loop(P, C0, rr, T=fig35.T)
-    u_c, y_c = fig35.closed_loop_experiment(P, r, None, None)
+    u_c, y_c = fig35.experiment("table3", r, None, None)
     np.testing.assert_array_equal(u_c, clean.u[keep])
     np.testing.assert_array_equal(y_c, clean.y[keep])
     v = measurement_noise(clean.y, fig35.SNR_DB, 5, reference=keep)
     noisy = simulate_loop(P, C0, rr, T=fig35.T, noise=v)
-    u_n, y_n = fig35.closed_loop_experiment(P, r, fig35.SNR_DB, 5)
+    u_n, y_n = fig35.experiment("table3", r, fig35.SNR_DB, 5)
     np.testing.assert_array_equal(u_n, noisy.u[keep])  # the controller saw the noise
     np.testing.assert_array_equal(y_n, noisy.y_meas[keep])
     np.testing.assert_allclose(noisy.y_meas - noisy.y, v, atol=1e-15)
     assert not np.allclose(u_n, u_c)
     assert np.all(np.abs(snr_db(clean.y[keep], v[keep]) + 10.0) <= 10 * np.log10(1 + 5 * np.sqrt(2 / 119)))
+    # the record of the closed-loop experiment: u, the measured y, the reference, the true output and the noise
+    rec = run_experiment(P, r, 3, 1, snr_db=fig35.SNR_DB, seed=5, T=fig35.T, controller=C0)
+    assert (rec.period, rec.samples, rec.T) == (60, (120,), fig35.T)
+    np.testing.assert_array_equal(rec.extra("r"), rr[keep])
+    np.testing.assert_array_equal(rec.extra("y_clean"), noisy.y[keep])
+    np.testing.assert_array_equal(rec.extra("noise"), v[keep])

@@ -59,22 +59,27 @@ def test_seeded_and_white() -> None:
         assert abs(a[:, c].mean()) < 5 * a[:, c].std() / np.sqrt(3000)
 
 
-def test_experiment_discards_the_first_cycle() -> None:
+def test_experiment_skips_the_first_cycle() -> None:
     P = model0()
     rng = np.random.default_rng(3)
     u = rng.choice([-1.0, 1.0], size=(60, 2))
-    ex = run_experiment(P, u, cycles=3, discard=1, T=15.0)
-    assert ex.u.shape == (120, 2) and ex.u_all.shape == (180, 2)
+    ex = run_experiment(P, u, cycles=3, skip=1, T=15.0)
+    assert ex.u.shape == (120, 2) and (ex.period, ex.n_cycles, ex.T) == (60, (2,), 15.0)
     np.testing.assert_array_equal(ex.u, np.tile(u, (2, 1)))
-    np.testing.assert_array_equal(ex.noise, 0.0)
+    np.testing.assert_array_equal(ex.extra("noise"), 0.0)
     # after one period of Model0 (tau 75 = 5 samples of T = 15, 12 time constants) the record is periodic
-    np.testing.assert_allclose(ex.y_clean[:60], P.periodic_steady_state(u, 15.0), atol=1e-4 * np.abs(ex.y).max())
+    y_clean = ex.extra("y_clean")
+    np.testing.assert_allclose(y_clean[:60], P.periodic_steady_state(u, 15.0), atol=1e-4 * np.abs(ex.y).max())
     y_sim, _ = P.simulate(np.tile(u, (3, 1)), 15.0)
-    np.testing.assert_array_equal(ex.y_clean_all, y_sim)
-    noisy = run_experiment(P, u, cycles=3, discard=1, snr_db=-10.0, seed=4, T=15.0)
-    np.testing.assert_array_equal(noisy.y_clean, ex.y_clean)
-    assert np.all(np.abs(snr_db(noisy.y_clean, noisy.noise) + 10.0) <= _tol_db(120))
-    again = run_experiment(P, u, cycles=3, discard=1, snr_db=-10.0, seed=4, T=15.0)
+    np.testing.assert_array_equal(y_clean, y_sim[60:])
+    whole = run_experiment(P, u, cycles=3, skip=0, T=15.0)  # the transient kept: the whole run
+    np.testing.assert_array_equal(whole.extra("y_clean"), y_sim)
+    assert whole.cycles(skip=1) == ex.cycles(skip=0)
+    noisy = run_experiment(P, u, cycles=3, skip=1, snr_db=-10.0, seed=4, T=15.0)
+    np.testing.assert_array_equal(noisy.extra("y_clean"), y_clean)
+    np.testing.assert_array_equal(noisy.y, noisy.extra("y_clean") + noisy.extra("noise"))
+    assert np.all(np.abs(snr_db(noisy.extra("y_clean"), noisy.extra("noise")) + 10.0) <= _tol_db(120))
+    again = run_experiment(P, u, cycles=3, skip=1, snr_db=-10.0, seed=4, T=15.0)
     np.testing.assert_array_equal(again.y, noisy.y)
 
 
@@ -90,8 +95,10 @@ def test_refusals() -> None:
         measurement_noise(y, 0.0, reference=slice(0, 1))
     P = model0()
     u = np.ones((10, 2))
-    with pytest.raises(InputError, match="discard must be < cycles"):
-        run_experiment(P, u, cycles=2, discard=2, T=15.0)
+    with pytest.raises(InputError, match="skip must be < cycles"):
+        run_experiment(P, u, cycles=2, skip=2, T=15.0)
+    with pytest.raises(InputError, match="skip must be an integer >= 0"):
+        run_experiment(P, u, cycles=2, skip=-1, T=15.0)
     with pytest.raises(InputError, match="cycles must be an integer >= 1"):
         run_experiment(P, u, cycles=0, T=15.0)
     with pytest.raises(InputError, match=r"u_cycle must have shape \(Ns, m=2\)"):

@@ -3,7 +3,8 @@
 :class:`ARX` fits a MIMO ARX model by least squares as a formulation (the
 :class:`~crident.formulations.LeastSquares` block) through any backend that accepts it (``lstsq`` by
 default; ``clarabel`` and ``cvxpy`` agree).  :func:`run_experiment` runs several cycles of a periodic
-input on a plant, discards the first and adds measurement noise at a prescribed SNR per output.  The
+input (or, with a controller, reference) on a plant, skips the first and adds measurement noise at a prescribed
+SNR per output; it returns a :class:`crident.record.ExperimentRecord`.  The
 fitted models are plain :class:`crident.plants.ARXModel` objects.  :class:`MFDFit` fits a left
 :class:`crident.plants.MFD` to a frequency response by the equation-error weighted least squares of Chapter 3;
 :func:`crpe_fit` (module :mod:`crident.estimation.crpe`) is the control-relevant fit of Sections 3-6: the
@@ -26,7 +27,7 @@ from crident.estimation.crpe import (
     spectral_radius,
     weighted_output_error,
 )
-from crident.estimation.experiment import Experiment, run_experiment
+from crident.estimation.experiment import run_experiment
 from crident.estimation.mfd import MFDFit, MFDProblem, SKResult, mfd_problem, sanathanan_koerner
 from crident.estimation.mod import (
     LocalEstimate,
@@ -37,7 +38,7 @@ from crident.estimation.mod import (
 )
 from crident.estimation.narx import NARX
 
-__all__ = ["ARX", "CRPEResult", "Experiment", "IterationResult", "KroneckerProblem", "MFDFit", "MFDProblem",
+__all__ = ["ARX", "CRPEResult", "IterationResult", "KroneckerProblem", "MFDFit", "MFDProblem",
            "SKResult", "control_relevant_weights", "crpe_fit", "gauss_newton", "kronecker_problem", "mfd_problem",
            "output_error_jacobian", "run_experiment", "sanathanan_koerner", "sk_iterations", "spectral_radius",
            "weighted_output_error",

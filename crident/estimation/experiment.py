@@ -1,57 +1,33 @@
-"""Identification experiments: several cycles of a periodic input on a plant, the first ones discarded.
+"""Identification experiments: several cycles of a periodic signal on a plant, the first ones skipped.
 
-``run_experiment(plant, u_cycle, cycles=3, discard=1, snr_db=None, seed=None, T=...)`` applies
-``cycles`` repetitions of one period ``u_cycle`` to the plant from rest (:meth:`LinearPlant.simulate`),
-drops the first ``discard`` cycles (the transient) and, when ``snr_db`` is given, adds white measurement
-noise at that SNR per output, the variances taken over the kept cycles, the record used for estimation
-(:mod:`crident.signals.noise`).  The noise is added to the whole record, seeded.
+``run_experiment(plant, u_cycle, cycles=3, skip=1, snr_db=None, seed=None, T=...)`` applies ``cycles``
+repetitions of one period ``u_cycle`` to the plant from rest (:meth:`LinearPlant.simulate`), drops the first
+``skip`` cycles (the transient) and, when ``snr_db`` is given, adds white measurement noise at that SNR per
+output, the variances taken over the kept cycles, the record used for estimation
+(:mod:`crident.signals.noise`).  The noise is added to the whole run, seeded.
+
+Closed loop: with ``controller=`` the cycle is the reference ``r``; the loop of the plant and the controller
+runs through :func:`crident.control.simulate_loop` from rest, the measurement noise enters the measured
+output the controller sees (its size set by the noise-free loop's output over the kept cycles), and the
+record holds the controller's ``u`` and the measured ``y``, with the reference as the extra signal ``r``.
+
+The result is an :class:`crident.record.ExperimentRecord` of the kept cycles (``period = Ns``) whose extra
+signals ``y_clean`` (the output without measurement noise) and ``noise`` (``y = y_clean + noise``) keep what
+the simulation knows and a real test does not.
 """
 
 from __future__ import annotations
 
 import numbers
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_signal, require_finite
+from crident.record import ExperimentRecord
 from crident.signals.noise import measurement_noise
 
-__all__ = ["Experiment", "run_experiment"]
-
-
-@dataclass
-class Experiment:
-    """The record of :func:`run_experiment`.
-
-    Attributes
-    ----------
-    u, y, y_clean, noise : ndarray, shape (N_kept, m) / (N_kept, p)
-        Input, measured output, noise-free output and noise over the kept cycles (``N_kept = (cycles -
-        discard) Ns``).
-    u_all, y_all, y_clean_all : ndarray
-        The same over every cycle (``cycles Ns`` rows).
-    T : float
-        Sampling time.
-    Ns, cycles, discard : int
-        Period in samples, cycles run, cycles discarded.
-    snr_db : ndarray or None
-        The SNR per output (``None``: noise-free).
-    """
-
-    u: np.ndarray
-    y: np.ndarray
-    y_clean: np.ndarray
-    noise: np.ndarray
-    u_all: np.ndarray
-    y_all: np.ndarray
-    y_clean_all: np.ndarray
-    T: float
-    Ns: int
-    cycles: int
-    discard: int
-    snr_db: np.ndarray | None
+__all__ = ["run_experiment"]
 
 
 def _count(value: Any, name: str, low: int) -> int:
@@ -60,54 +36,96 @@ def _count(value: Any, name: str, low: int) -> int:
     return int(value)
 
 
-def run_experiment(plant: Any, u_cycle: Any, cycles: int = 3, discard: int = 1, snr_db: Any = None,
-                   seed: Any = None, *, T: float) -> Experiment:
-    """Run ``cycles`` periods of ``u_cycle`` on ``plant`` from rest and keep the last ``cycles - discard``.
+def run_experiment(plant: Any, u_cycle: Any, cycles: int = 3, skip: int = 1, snr_db: Any = None,
+                   seed: Any = None, *, T: float, controller: Any = None) -> ExperimentRecord:
+    """Run ``cycles`` periods of ``u_cycle`` on ``plant`` from rest and keep the last ``cycles - skip``.
 
     Parameters
     ----------
     plant : LinearPlant
-        Anything with ``simulate(u, T) -> (y, x_final)`` and ``shape``.
+        Open loop: anything with ``simulate(u, T) -> (y, x_final)`` and ``shape``.  Closed loop: anything
+        :func:`crident.control.simulate_loop` takes.
     u_cycle : array_like, shape (Ns, m)
-        One period of the input.
+        One period of the input (open loop) or, with ``controller``, of the reference ``(Ns, p)``.
     cycles : int
         Periods applied, ``>= 1``.
-    discard : int
-        Leading periods dropped, ``0 <= discard < cycles``.
+    skip : int
+        Leading periods skipped (the transient), ``0 <= skip < cycles``.
     snr_db : float or array_like, shape (p,), optional
         Measurement noise SNR per output in dB (over the kept cycles); ``None`` for noise-free data.
     seed : int, optional
         Seed of the noise.
     T : float
         Sampling time (time units of the plant), ``> 0``.
+    controller : object, optional
+        A controller with ``reset()``/``step(r, y)`` (a ``LinearController``, an MPC, ...): the experiment
+        runs in closed loop with ``u_cycle`` as the reference.
 
     Returns
     -------
-    Experiment
+    ExperimentRecord
+        The kept cycles (``(cycles - skip) Ns`` samples, ``period = Ns``, ``T``, ``t0 = skip Ns T``): ``u``,
+        the measured ``y``, and the extra signals ``y_clean``, ``noise`` and, in closed loop, ``r``.
+
+    Raises
+    ------
+    InputError
+        A bad argument (named); in closed loop an unstable loop (:class:`crident.control.UnstableLoop`) or a
+        run that stopped early.
     """
     T = require_finite("T", T, positive=True)
     cycles = _count(cycles, "cycles", 1)
-    discard = _count(discard, "discard", 0)
-    if discard >= cycles:
-        raise InputError(f"discard must be < cycles (at least one cycle kept), got discard={discard}, "
-                         f"cycles={cycles}")
-    u = np.asarray(u_cycle, dtype=float)
-    if u.ndim == 1:
-        u = u[:, None]
+    skip = _count(skip, "skip", 0)
+    if skip >= cycles:
+        raise InputError(f"skip must be < cycles (at least one cycle kept), got skip={skip}, cycles={cycles}")
     p, m = plant.shape
-    if u.ndim != 2 or u.shape[1] != m or u.shape[0] < 1:
-        raise InputError(f"u_cycle must have shape (Ns, m={m}), got {np.shape(u_cycle)}")
-    Ns = u.shape[0]
-    u_all = np.tile(u, (cycles, 1))
+    width, what = (m, "m") if controller is None else (p, "p")
+    try:
+        cyc = as_signal("u_cycle", u_cycle, min_rows=1, finite=False)
+    except InputError:
+        cyc = None
+    if cyc is None or cyc.shape[1] != width:
+        raise InputError(f"u_cycle must have shape (Ns, {what}={width}), got {np.shape(u_cycle)}")
+    cyc = as_signal("u_cycle", cyc, axes=("sample", "channel"))
+    Ns = cyc.shape[0]
+    keep = slice(skip * Ns, cycles * Ns)
+    whole = np.tile(cyc, (cycles, 1))
+    if controller is None:
+        return _open_loop(plant, whole, keep, Ns, p, snr_db, seed, T)
+    return _closed_loop(plant, controller, whole, keep, Ns, snr_db, seed, T)
+
+
+def _record(u: np.ndarray, y: np.ndarray, keep: slice, Ns: int, T: float, **extra: np.ndarray) -> ExperimentRecord:
+    return ExperimentRecord(u[keep], y[keep], T, period=Ns, t0=keep.start * T,
+                            extra={k: v[keep] for k, v in extra.items()})
+
+
+def _open_loop(plant: Any, u_all: np.ndarray, keep: slice, Ns: int, p: int, snr_db: Any, seed: Any,
+               T: float) -> ExperimentRecord:
     y_clean_all, _ = plant.simulate(u_all, T)
-    keep = slice(discard * Ns, cycles * Ns)
+    y_clean_all = np.asarray(y_clean_all, dtype=float)
     if snr_db is None:
         noise_all = np.zeros_like(y_clean_all)
-        snr = None
     else:
         noise_all = measurement_noise(y_clean_all, snr_db, seed, reference=keep)
-        snr = np.broadcast_to(np.asarray(snr_db, dtype=float), (p,)).copy()
-    y_all = y_clean_all + noise_all
-    return Experiment(u=u_all[keep].copy(), y=y_all[keep].copy(), y_clean=y_clean_all[keep].copy(),
-                      noise=noise_all[keep].copy(), u_all=u_all, y_all=y_all, y_clean_all=y_clean_all, T=T, Ns=Ns,
-                      cycles=cycles, discard=discard, snr_db=snr)
+    return _record(u_all, y_clean_all + noise_all, keep, Ns, T, y_clean=y_clean_all, noise=noise_all)
+
+
+def _closed_loop(plant: Any, controller: Any, r_all: np.ndarray, keep: slice, Ns: int, snr_db: Any, seed: Any,
+                 T: float) -> ExperimentRecord:
+    from crident.control import simulate_loop
+
+    def run(noise: Any) -> Any:
+        res = simulate_loop(plant, controller, r_all, T=T, noise=noise, on_unstable="raise")
+        if not res.complete:
+            raise InputError(f"controller: the closed-loop experiment stopped at sample {res.u.shape[0]} of "
+                             f"{r_all.shape[0]}: {res.reason}")
+        return res
+
+    res = run(None)
+    v = np.zeros_like(np.asarray(res.y, dtype=float))
+    if snr_db is not None:
+        v = measurement_noise(np.asarray(res.y), snr_db, seed, reference=keep)
+        res = run(v)
+    return _record(np.asarray(res.u), np.asarray(res.y_meas), keep, Ns, T, y_clean=np.asarray(res.y), noise=v,
+                   r=r_all)

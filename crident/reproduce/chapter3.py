@@ -127,7 +127,7 @@ class Settings:
 
 # ---------------------------------------------------------------------------------------------- experiment
 @dataclass(frozen=True)
-class Experiment:
+class ExperimentDesign:
     """The design of the experiment (Figure 46).
 
     Attributes
@@ -154,7 +154,7 @@ class Experiment:
     w_band: tuple[float, float]
 
 
-def experiment_design() -> Experiment:
+def experiment_design() -> ExperimentDesign:
     """The band from the guideline code, the lines and the orthogonal multisine pair (module notes)."""
     d = zippered_design(TAU_L, TAU_H, ALPHA, BETA, M_INPUTS, T=T)
     if (d.Ns, d.ns) != (NS_THESIS, NS_LINES_THESIS):  # the thesis' design; a change of the guideline code shows
@@ -165,10 +165,11 @@ def experiment_design() -> Experiment:
     s = synthesize(layout, "schroeder")[:, 0]
     s = s / np.sqrt(np.mean(s ** 2))
     patterns = np.stack([np.column_stack([h[0] * s, h[1] * s]) for h in HADAMARD])
-    return Experiment(int(d.Ns), int(d.ns), np.arange(1, n_lines + 1), s, patterns, (d.w_low, d.w_high))
+    return ExperimentDesign(int(d.Ns), int(d.ns), np.arange(1, n_lines + 1), s, patterns, (d.w_low, d.w_high))
 
 
-def run_experiment(ex: Experiment, sigma_d2: float, seed: int | None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def run_experiment(ex: ExperimentDesign, sigma_d2: float, seed: int | None
+                   ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Records A and B, each two periods from rest: inputs ``(2 Ns, 2)`` and outputs ``(2 Ns, 2)`` (the first
     period is the transient the ETFE skips)."""
     P = named.shell_ch3_modified()
@@ -182,7 +183,7 @@ def run_experiment(ex: Experiment, sigma_d2: float, seed: int | None) -> tuple[l
     return us, ys
 
 
-def estimate_frf(ex: Experiment, us: list[np.ndarray], ys: list[np.ndarray]) -> Any:
+def estimate_frf(ex: ExperimentDesign, us: list[np.ndarray], ys: list[np.ndarray]) -> Any:
     """The ETFE of the two records (one transient period skipped in each)."""
     from crident.frequency import etfe
 
@@ -376,7 +377,7 @@ def true_steps() -> list[np.ndarray]:
     return out
 
 
-def run_condition(ex: Experiment, condition: str, seed: int | None, keep_traces: bool) -> dict[str, Any]:
+def run_condition(ex: ExperimentDesign, condition: str, seed: int | None, keep_traces: bool) -> dict[str, Any]:
     """Experiment, ETFE, both fits and their evaluation for one condition and seed."""
     sigma = 0.0 if condition == "noise-free" else SIGMA_D2
     us, ys = run_experiment(ex, sigma, seed)
@@ -617,7 +618,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     return rows
 
 
-def definitions(ex: Experiment) -> dict[str, Any]:
+def definitions(ex: ExperimentDesign) -> dict[str, Any]:
     """The settings of the reproduction, for the JSON."""
     return {"plant": "shell_ch3_modified (3.81)", "T": T, "Ns": ex.Ns, "ns": ex.ns,
             "guideline": {"tau_L": TAU_L, "tau_H": TAU_H, "alpha": ALPHA, "beta": BETA, "m": M_INPUTS,
@@ -642,7 +643,7 @@ def definitions(ex: Experiment) -> dict[str, Any]:
             "spectral_radius": "rho((P - P~) C S~) per line (3.54)"}
 
 
-def write_outputs(out: Path, ex: Experiment, nf: dict[str, Any], noisy: list[dict[str, Any]], s: Settings,
+def write_outputs(out: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: list[dict[str, Any]], s: Settings,
                   seconds: float) -> dict[str, Any]:
     """The figures, ``chapter3.json`` and ``chapter3.md``; returns the JSON document."""
     agg = aggregate(noisy)
@@ -711,7 +712,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
 STYLE = {"unweighted": {"ls": "--", "color": "tab:red"}, "weighted": {"ls": "-.", "color": "tab:blue"}}
 
 
-def plot_all(out: Path, ex: Experiment, nf: dict[str, Any], noisy: list[dict[str, Any]]) -> list[Path]:
+def plot_all(out: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: list[dict[str, Any]]) -> list[Path]:
     """Figures 46-54 (noise-free 47-50, noisy 51-54 from the first seed; Figure 53 overlays up to 20 seeds)."""
     d = out / "chapter3"
     paths = [plot_experiment(d / "fig46.png", ex, nf, noisy[0] if noisy else None)]
@@ -729,7 +730,7 @@ def plot_all(out: Path, ex: Experiment, nf: dict[str, Any], noisy: list[dict[str
     return paths
 
 
-def plot_experiment(path: Path, ex: Experiment, nf: dict[str, Any], noisy: dict[str, Any] | None) -> Path:
+def plot_experiment(path: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: dict[str, Any] | None) -> Path:
     """Figure 46: the kept cycles of records A and B in sequence: inputs, noise-free and noisy outputs."""
     plt = _plt()
     fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
@@ -753,7 +754,7 @@ def plot_experiment(path: Path, ex: Experiment, nf: dict[str, Any], noisy: dict[
     return _save(plt, fig, path)
 
 
-def plot_fit(path: Path, ex: Experiment, run: dict[str, Any], title: str) -> Path:
+def plot_fit(path: Path, ex: ExperimentDesign, run: dict[str, Any], title: str) -> Path:
     """Figures 47/51: magnitude and phase per element: true plant, ETFE points, both fits."""
     plt = _plt()
     F = run["_traces"]["F"]
@@ -843,7 +844,7 @@ def plot_tracking(path: Path, runs: list[dict[str, Any]], title: str) -> Path:
     return _save(plt, fig, path)
 
 
-def plot_weights(path: Path, ex: Experiment, run: dict[str, Any], title: str) -> Path:
+def plot_weights(path: Path, ex: ExperimentDesign, run: dict[str, Any], title: str) -> Path:
     """Figures 50/54: (a) singular values of the weights (top) and of the model errors (bottom), (b) the spectral
     radius per line."""
     plt = _plt()

@@ -7,7 +7,7 @@ setpoint-tracking test decides whether the model is good enough for control.
 
 Definitions (every one a choice, stated):
 
-* **Experiment**: three cycles of the signal, the first discarded (:func:`crident.estimation.run_experiment`);
+* **Experiment**: three cycles of the signal, the first skipped (:func:`crident.estimation.run_experiment`);
   T = 15 min.  Open loop (Table 2): the designed ``u`` drives Model0.  Closed loop (Table 3): the designed
   reference ``r`` drives the loop of Model0 with the PI/decoupler of (2.132) designed from Model0 itself (the
   a priori model of the Table 3 design), the measurement noise enters the measured ``y`` that the controller
@@ -60,13 +60,12 @@ from crident.io import write_json, write_table_csv
 from crident.plants import model0
 from crident.reproduce import table2
 from crident.reproduce.common import _plt, _save, atomic_write_text, markdown_table, progress_bar, read_signals_csv
-from crident.signals.noise import measurement_noise
 
 T = 15.0
 LAMBDA = 25.0
 TAU = 75.0
 SNR_DB = -10.0
-CYCLES, DISCARD = 3, 1
+CYCLES, SKIP = 3, 1
 ORDERS = (2, 2, 1)
 SETPOINT = (0.05, -0.05)
 HORIZON = 100
@@ -205,30 +204,13 @@ def tracking_test(plant: Any, controller: Any) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------------- one run
 def experiment(case: str, excitation: np.ndarray, snr: float | None, seed: int | None) -> tuple[np.ndarray,
                                                                                                  np.ndarray]:
-    """The estimation record ``(u, y_measured)`` over the two kept cycles."""
+    """The estimation record ``(u, y_measured)`` over the two kept cycles: open loop (Table 2) the designed ``u``
+    on Model0; closed loop (Table 3) the designed ``r`` through the PI loop of Model0 designed from Model0, the
+    noise on the measured ``y`` (:func:`crident.estimation.run_experiment` with ``controller=``)."""
     P = model0()
-    if case != "table3":
-        ex = run_experiment(P, excitation, CYCLES, DISCARD, snr_db=snr, seed=seed, T=T)
-        return ex.u, ex.y
-    return closed_loop_experiment(P, excitation, snr, seed)
-
-
-def closed_loop_experiment(P: Any, r_cycle: np.ndarray, snr: float | None, seed: int | None) -> tuple[np.ndarray,
-                                                                                                       np.ndarray]:
-    """Three cycles of ``r`` through the PI loop of Model0 (designed from Model0); the noise enters the measured
-    ``y``.  Returns ``(u, y_measured)`` over the kept cycles."""
-    from crident.control import simulate_loop
-
-    Ns = r_cycle.shape[0]
-    r = np.tile(r_cycle, (CYCLES, 1))
-    C0 = design_controller(P)
-    keep = slice(DISCARD * Ns, CYCLES * Ns)
-    clean = simulate_loop(P, C0, r, T=T)
-    if snr is None:
-        return np.asarray(clean.u)[keep], np.asarray(clean.y_meas)[keep]
-    v = measurement_noise(np.asarray(clean.y), snr, seed, reference=keep)
-    noisy = simulate_loop(P, C0, r, T=T, noise=v)
-    return np.asarray(noisy.u)[keep], np.asarray(noisy.y_meas)[keep]
+    controller = None if case != "table3" else design_controller(P)
+    ex = run_experiment(P, excitation, CYCLES, SKIP, snr_db=snr, seed=seed, T=T, controller=controller)
+    return np.array(ex.u), np.array(ex.y)
 
 
 def evaluate(case: str, condition: str, excitation: np.ndarray, seed: int | None) -> dict[str, Any]:
@@ -402,7 +384,7 @@ def write_outputs(out: Path, rows: list[dict[str, Any]], traces: dict[str, dict[
 
 def definitions() -> dict[str, Any]:
     """The settings of the test, for the JSON."""
-    return {"plant": "model0 (2.46)", "T": T, "cycles": CYCLES, "discarded": DISCARD, "snr_db": SNR_DB,
+    return {"plant": "model0 (2.46)", "T": T, "cycles": CYCLES, "discarded": SKIP, "snr_db": SNR_DB,
             "snr_definition": "10 log10(var(y_clean)/var(noise)) per output over the kept cycles",
             "arx_orders": dict(zip(("na", "nb", "nk"), ORDERS, strict=True)), "controller": {
                 "kind": "PI with steady-state decoupler (2.132)", "lambda": LAMBDA, "tau": TAU, "T": T},
