@@ -220,7 +220,7 @@ class ExperimentRecord:
                 i, j = (int(v) for v in np.argwhere(bad)[0])
                 name, col = ("u", j) if j < m else ("y", j - m)
                 raise InputError(f"{name}{tag} must hold finite samples where not masked: sample {i} of channel "
-                                 f"{col + 1} is {both[i, j]!r} ({int(bad.sum())} in all)")
+                                 f"{col + 1} is {float(both[i, j])!r} ({int(bad.sum())} in all)")
             u_list.append(_frozen(both[:, :m]))
             y_list.append(_frozen(both[:, m:]))
         assert m is not None and p is not None
@@ -537,7 +537,7 @@ class ExperimentRecord:
         ex = {k: list(v) + list(other._extra[k]) for k, v in self._extra.items()}
         return self._replace(list(self._u) + list(other._u), list(self._y) + list(other._y), masks, ex)
 
-    def append(self, u: Any, y: Any, experiment: int = -1, *, mask: Any = None,
+    def append(self, u: Any, y: Any = None, experiment: int = -1, *, mask: Any = None,
                extra: Mapping[str, Any] | None = None) -> ExperimentRecord:
         """A new record with the samples ``u`` ``(n, m)``, ``y`` ``(n, p)`` appended to ``experiment`` (default
         the last), e.g. one cycle as the data arrive during a test.  Appending is concatenation: a record
@@ -861,8 +861,8 @@ class ExperimentRecord:
                            lines=np.arange(len(g)) + 2, units=None, meta=meta)
             if isinstance(g.index, pd.DatetimeIndex) and time_column == "auto" and not any(
                     c.lower() in TIME_NAMES for c in cols):
-                ns = np.asarray(g.index.asi8, dtype=np.int64)
-                table.index_seconds = (ns - ns[0]) / 1e9 if len(g) else np.zeros(0)
+                table.index_seconds = np.asarray((g.index - g.index[0]).total_seconds(), dtype=float) \
+                    if len(g) else np.zeros(0)
             recs.append(_build(table, inputs=inputs, outputs=outputs, T=T, period=period, missing=missing,
                                time_column=time_column, time_unit=time_unit, input_units=input_units,
                                output_units=output_units, u_op=u_op, y_op=y_op))
@@ -896,6 +896,14 @@ def _cell_value(cell: Any) -> float | None:
 
 _DATE_FORMATS = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %H:%M", "%d-%b-%Y %H:%M:%S", "%d-%b-%y %H:%M:%S",
                  "%d-%b-%Y %H:%M:%S.%f", "%Y/%m/%d %H:%M:%S", "%d.%m.%Y %H:%M:%S")
+
+
+def _show(cell: Any) -> str:
+    """A cell as its message shows it: text quoted, a frame's number as a plain float."""
+    if isinstance(cell, str):
+        return repr(cell)
+    v = _cell_value(cell)
+    return repr(v) if v is not None else repr(cell)
 
 
 def _timestamp(cell: str) -> float | None:
@@ -995,7 +1003,7 @@ def _time_values(table: _Table, j: int, unit: str) -> tuple[NDArray[np.float64],
         elif s is not None and math.isfinite(s) and stamps is not False:
             out[i], stamps = s, True
         else:
-            raise InputError(f"{table.source}: {table.where(i)}: the time column {name!r} holds {c!r}, not a "
+            raise InputError(f"{table.source}: {table.where(i)}: the time column {name!r} holds {_show(c)}, not a "
                              + ("timestamp" if stamps else "number" if stamps is False else "time"))
     if stamps:
         return out - out[0], 1.0 / 60.0, True
@@ -1016,15 +1024,16 @@ def _sampling_time(t: NDArray[np.float64], factor: float, name: str, table: _Tab
         return T
     d = np.diff(t)
     if np.all(d == 0):
-        raise InputError(f"{table.source}: the time column {name!r} is constant ({t[0]!r} on every row): it gives "
-                         f"no sampling time")
+        raise InputError(f"{table.source}: the time column {name!r} is constant ({float(t[0])!r} on every row): "
+                         f"it gives no sampling time")
     step = (t[-1] - t[0]) / (N - 1)
-    bad = np.flatnonzero(~(np.abs(d - step) <= 1e-6 * abs(step)) | (d <= 0))
-    if step <= 0 or bad.size:
+    ref = float(np.median(d))
+    bad = np.flatnonzero(~(np.abs(d - ref) <= 1e-6 * abs(ref)) | (d <= 0))
+    if ref <= 0 or bad.size:
         i = int(bad[0]) + 1 if bad.size else 1
         raise InputError(f"{table.source}: the time column {name!r} is not uniform: {table.where(i)} is "
-                         f"{d[i - 1] * factor!r} min after the row before, the column's mean step is "
-                         f"{step * factor!r} min")
+                         f"{float(d[i - 1] * factor)!r} min after the row before, the column's median step is "
+                         f"{float(ref * factor)!r} min")
     k = np.arange(N, dtype=float)
     found = step
     for c in (d[0], step, float(f"{step:.15g}"), float(f"{step:.12g}")):
@@ -1148,8 +1157,8 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
             v = _cell_value(cell)
             if v is None or not math.isfinite(v):
                 if not allow_nan:
-                    raise InputError(f"{table.source}: {table.where(i)}, tag {name!r}: {cell!r} is not a finite number "
-                                     f"(a missing or BAD sample); missing='mask' keeps it masked")
+                    raise InputError(f"{table.source}: {table.where(i)}, tag {name!r}: {_show(cell)} is not a finite "
+                                     f"number (a missing or BAD sample); missing='mask' keeps it masked")
                 mask[i, c] = True
                 X[i, c] = np.nan
             else:
@@ -1195,8 +1204,8 @@ def _column_values(table: _Table, j: int) -> NDArray[np.float64]:
     for i, cell in enumerate(table.column(j)):
         v = _cell_value(cell)
         if v is None or not math.isfinite(v):
-            raise InputError(f"{table.source}: {table.where(i)}, column {table.header[j]!r}: {cell!r} is not a finite "
-                             f"number")
+            raise InputError(f"{table.source}: {table.where(i)}, column {table.header[j]!r}: {_show(cell)} is not "
+                             f"a finite number")
         out[i] = v
     return out
 
