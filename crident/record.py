@@ -208,6 +208,9 @@ class ExperimentRecord:
             if ue.shape[0] != ye.shape[0]:
                 raise InputError(f"u{tag} and y{tag} must have the same number of samples N, got {ue.shape[0]} and "
                                  f"{ye.shape[0]}")
+            if mk is None:  # the shared rule and message of crident.errors
+                as_signal(f"u{tag}", ue, axes=("sample", "channel"))
+                as_signal(f"y{tag}", ye, axes=("sample", "channel"))
             both = np.hstack([ue, ye])
             if mk is not None:
                 if mk.shape != both.shape:

@@ -93,8 +93,11 @@ def test_construction_refusals() -> None:
     refused(r"^u\[1\] must have 2 columns", ExperimentRecord, [u, u[:, :1]], [y, y], 1.0)
     bad = u.copy()
     bad[3, 1] = np.nan
-    refused(r"^u must hold finite samples where not masked: sample 3 of channel 2 is nan", ExperimentRecord, bad, y,
-            1.0)
+    refused(r"^u must hold finite samples: sample 3 of channel 2 is nan \(1 non-finite samples in all\)",
+            ExperimentRecord, bad, y, 1.0)
+    refused(r"^y\[1\] must hold finite samples where not masked: sample 2 of channel 2 is inf \(2 in all\)",
+            ExperimentRecord, [u, u], [y, np.where(np.arange(40)[:, None] == 2, np.inf, y)], 1.0,
+            mask=[None, np.eye(40, 5, dtype=bool)])
     refused(r"^inputs must name 2 channel\(s\), got 1", ExperimentRecord, u, y, 1.0, inputs=["a"])
     refused(r"channel names must be unique, 'a' is given twice", ExperimentRecord, u, y, 1.0, inputs=["a", "b"],
             outputs=["a", "c", "d"])
@@ -215,7 +218,7 @@ def test_append_cycle_by_cycle_is_bitwise_the_whole_record() -> None:
             extra={"q": r[:1]})
     refused(r"^append: the records differ in inputs", whole.append, ExperimentRecord(u, y, 0.25, period=10,
                                                                                    extra={"r": r}))
-    refused(r"^u must hold finite samples where not masked", ExperimentRecord(u, y, 1.0).append,
+    refused(r"^u must hold finite samples: sample 0 of channel 1 is nan", ExperimentRecord(u, y, 1.0).append,
             np.full((1, 2), np.nan), y[:1])
     masked_chunk = ExperimentRecord(u, y, 1.0).append(np.full((1, 2), np.nan), y[:1],
                                                       mask=np.array([[True, True, False, False, False]]))
@@ -248,7 +251,7 @@ def test_absolute_select_and_of() -> None:
     refused(r"^period = 5 disagrees with the record's period 10", ExperimentRecord.of, rec, period=5)
     refused(r"^y: give either a record or the arrays", ExperimentRecord.of, rec, y)
     refused(r"^y: the outputs are required with raw arrays", ExperimentRecord.of, u)
-    refused(r"^u must hold finite samples where not masked", ExperimentRecord.of, np.full((3, 1), np.inf),
+    refused(r"^u must hold finite samples: sample 0 of channel 1 is inf", ExperimentRecord.of, np.full((3, 1), np.inf),
             np.ones(3))
 
 
