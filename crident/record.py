@@ -901,6 +901,17 @@ _DATE_FORMATS = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %H:%M", "%d-%b-%Y %H:%M:%S", "%d
                  "%d-%b-%Y %H:%M:%S.%f", "%Y/%m/%d %H:%M:%S", "%d.%m.%Y %H:%M:%S")
 
 
+def _fast_column(col: list[Any]) -> NDArray[np.float64] | None:
+    """A column of numbers converted at once (each text cell as :func:`float` reads it), ``None`` when a cell is no
+    number (the caller then reads cell by cell, naming the first bad one)."""
+    try:
+        if col and all(isinstance(c, str) for c in col):
+            return np.array([float(c) for c in col], dtype=float)
+        return np.asarray(col, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
+
 def _show(cell: Any) -> str:
     """A cell as its message shows it: text quoted, a frame's number as a plain float."""
     if isinstance(cell, str):
@@ -1156,6 +1167,10 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
     allow_nan = missing == "mask" or bool(meta and meta.get("masked"))
     for c, name in enumerate(chosen):
         col = table.column(header.index(name))
+        fast = _fast_column(col)
+        if fast is not None and np.all(np.isfinite(fast)):
+            X[:, c] = fast
+            continue
         for i, cell in enumerate(col):
             v = _cell_value(cell)
             if v is None or not math.isfinite(v):
