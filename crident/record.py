@@ -1085,7 +1085,7 @@ def _resolve(what: str, sel: Any, available: list[str], taken: set[str], source:
     return out
 
 
-_SIGNAL_COLUMN = re.compile(r"^([A-Za-z_][A-Za-z_]*?)(\d+)$")
+_SIGNAL_COLUMN = re.compile(r"^([A-Za-z_][\w.]*?)(\d+)$")
 
 
 def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period: int | None, missing: str,
@@ -1123,12 +1123,10 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
                                  f"holds")
     elif inputs is None and outputs is None:
         groups: dict[str, list[str]] = {}
-        for h in available:
+        for h in available:  # columns that are no <signal><channel> are left out
             mt = _SIGNAL_COLUMN.match(h)
-            if mt is None:
-                groups = {}
-                break
-            groups.setdefault(mt.group(1), []).append(h)
+            if mt is not None:
+                groups.setdefault(mt.group(1), []).append(h)
         if "u" not in groups:
             raise InputError(f"inputs: {table.source} has no u1.. columns; name the input tags (or give their count) "
                              f"with inputs= (its columns are {available})")

@@ -346,6 +346,8 @@ def test_signals_csv_round_trip(tmp_path: Path) -> None:
         assert rec.inputs == ("u1", "u2") and rec.outputs == ("y1", "y2", "y3")
     u_only = read_record(write_signals_csv(tmp_path / "u.csv", 2.0, {"u": u}), period=37)
     assert u_only.p == 0 and u_only.u.tobytes() == u.tobytes() and u_only.n_cycles == (1,)
+    other = read_record(write_signals_csv(tmp_path / "o.csv", 2.0, {"u": u, "loop.e": r, "y": y[:, :1]}))
+    assert other.outputs == ("y1",) and other.extras == ("loop.e",) and other.extra("loop.e").tobytes() == r.tobytes()
     (tmp_path / "k.csv").write_text("k,u1,y1\n0,1.5,2\n1,2.5,3\n2,3.5,4\n")
     k_only = read_record(tmp_path / "k.csv", T=4.0)
     assert k_only.T == 4.0 and k_only.u[:, 0].tolist() == [1.5, 2.5, 3.5]
