@@ -420,6 +420,18 @@ class ExperimentRecord:
             return self._extra[name][0]
         return self._extra[name][self._index(experiment)]
 
+    def require_complete(self, what: str = "the record") -> ExperimentRecord:
+        """``self`` when no sample is masked; else an :class:`InputError` that names ``what``, the first masked
+        sample (experiment, sample, channel) and the count, for the users of the data that need every sample."""
+        if self._mask is None:
+            return self
+        e = next(i for i, mk in enumerate(self._mask) if mk.any())
+        i, j = (int(v) for v in np.argwhere(self._mask[e])[0])
+        chan = (self._inputs + self._outputs)[j]
+        n = int(sum(int(mk.sum()) for mk in self._mask))
+        raise InputError(f"{what} must hold no missing sample: sample {i} of {chan!r} in experiment {e} is masked "
+                         f"({n} masked in all); select other channels or cut the record around them")
+
     # ------------------------------------------------------------------------------------------ copies
     def _meta(self) -> dict[str, Any]:
         return {"T": self._T, "period": self._period, "inputs": self._inputs, "outputs": self._outputs,

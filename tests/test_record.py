@@ -120,6 +120,14 @@ def test_construction_refusals() -> None:
     refused(r"^u must hold at least one experiment", ExperimentRecord, [], [], 1.0)
 
 
+def test_require_complete() -> None:
+    rec = rich()
+    assert rec.experiment(1).require_complete() is not None
+    refused(r"^ARX\.fit: data must hold no missing sample: sample 4 of 'F2' in experiment 0 is masked \(2 masked in "
+            r"all\)", rec.require_complete, "ARX.fit: data")
+    assert rec.select(inputs=["F1"], outputs=["T1", "L1"]).require_complete().mask is None
+
+
 def test_mask_marks_nan_and_a_mask_without_true_is_dropped() -> None:
     u, y = data(6, 1, 1)
     mk = np.zeros((6, 2), dtype=bool)
