@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 import scipy.signal
 from crident.plants import model0
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from crident.errors import InputError
 from crident.estimation import run_experiment
@@ -232,6 +234,29 @@ def test_append_cycle_by_cycle_is_bitwise_the_whole_record() -> None:
                                                       mask=np.array([[True, True, False, False, False]]))
     assert masked_chunk.mask[0][:-1].sum() == 0 and masked_chunk.mask[0][-1].tolist() == [True, True, False, False,
                                                                                          False]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.integers(0, 12), min_size=1, max_size=6), st.integers(0, 2**31 - 1))
+def test_append_in_any_chunks_is_the_whole_record(cuts: list[int], seed: int) -> None:
+    """Any split of the samples into chunks (empty ones included), appended in order: bitwise the whole record,
+    masks and extra signals included; merge then experiment(i) gives each part back."""
+    rng = np.random.default_rng(seed)
+    N = sum(cuts)
+    u, y = rng.standard_normal((N, 2)), rng.standard_normal((N, 1))
+    mk = rng.random((N, 3)) < 0.1
+    ex = rng.standard_normal((N, 1))
+    whole = ExperimentRecord(u, y, 0.5, mask=[mk], extra={"r": ex})
+    rec = ExperimentRecord(u[:0], y[:0], 0.5, extra={"r": ex[:0]})
+    start = 0
+    for c in cuts:
+        sl = slice(start, start + c)
+        rec = rec.append(u[sl], y[sl], mask=mk[sl], extra={"r": ex[sl]})
+        start += c
+    assert rec == whole
+    parts = [whole, ExperimentRecord(u[:3], y[:3], 0.5, extra={"r": ex[:3]})]
+    merged = parts[0].merge(parts[1])
+    assert merged.experiment(0) == parts[0] and merged.experiment(1) == parts[1]
 
 
 def test_absolute_select_and_of() -> None:
