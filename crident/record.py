@@ -74,7 +74,7 @@ that no channel may take."""
 META_PREFIX = "# crident-record "
 """The first line of a file written by :meth:`ExperimentRecord.to_csv`, followed by its JSON metadata."""
 
-TIME_NAMES = ("t_min", "time", "timestamp", "date", "datetime", "date/time", "date time", "time stamp", "ts", "t")
+TIME_NAMES = ("t_min", "time", "timestamp", "date", "datetime", "date/time", "date time", "time stamp")
 """Header names (case-insensitive) that :func:`read_record` takes for the time column by default."""
 
 TIME_UNITS = {"min": 1.0, "s": 1.0 / 60.0, "h": 60.0, "ms": 1.0 / 60000.0}
@@ -1163,7 +1163,9 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
     if t is not None:
         T = _sampling_time(t, factor, header[tj] if tj is not None else "index", table, T)
     elif kj is not None:
-        kk = np.array([float(x) for x in table.column(kj)]) if table.n else np.zeros(0)
+        kk = _fast_column(table.column(kj)) if table.n else np.zeros(0)
+        if kk is None or not np.all(np.isfinite(kk)):
+            raise InputError(f"{table.source}: the sample column 'k' must hold numbers only")
         if kk.size > 1 and not np.all(np.diff(kk) == 1):
             i = int(np.flatnonzero(np.diff(kk) != 1)[0]) + 1
             raise InputError(f"{table.source}: the sample column 'k' must count up by 1: {table.where(i)} breaks it")

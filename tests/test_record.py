@@ -507,8 +507,12 @@ def test_historian_time_columns(tmp_path: Path) -> None:
                    "2024-01-01 00:02:00,1,2\n2024-01-01 00:03:30,1,2\n2024-01-01 00:04:30,1,2\n")
     refused(r"uneven\.csv: the time column 'Timestamp' is not uniform: row 4 \(line 5\) is 1\.5 min after the row "
             r"before", read_record, uneven, inputs=["A"])
-    back = write("back.csv", "t,A,B\n0,1,2\n1,1,2\n0.5,1,2\n1.5,1,2\n")
-    refused(r"the time column 't' is not uniform: row 3 \(line 4\)", read_record, back, inputs=["A"])
+    back = write("back.csv", "time,A,B\n0,1,2\n1,1,2\n0.5,1,2\n1.5,1,2\n")
+    refused(r"the time column 'time' is not uniform: row 3 \(line 4\)", read_record, back, inputs=["A"])
+    tag_t = write("tag_t.csv", "time,T,F\n0,350.5,2\n1,351.25,3\n")  # a tag named T is a tag, not the time
+    assert read_record(tag_t, inputs=["F"], outputs=["T"]).y[:, 0].tolist() == [350.5, 351.25]
+    kbad = write("kbad2.csv", "k,u1,y1\n0,1,2\nx,1,2\n")
+    refused(r"kbad2\.csv: the sample column 'k' must hold numbers only", read_record, kbad)
     const = write("const.csv", "t_min,A,B\n5,1,2\n5,2,3\n5,3,4\n")
     msg = refused(r"const\.csv: the time column 't_min' is constant \(5\.0 on every row\): it gives no sampling time",
                   read_record, const, inputs=["A"])
@@ -546,9 +550,9 @@ def test_historian_file_shapes(tmp_path: Path) -> None:
     trailing = write("trailing.csv", '"Timestamp","A B","C",\n2024-01-01T00:00:00,1,2,\n2024-01-01T00:01:00,3,4,\n')
     rec = read_record(trailing, inputs=["A B"], outputs=["C"])
     assert rec.u[:, 0].tolist() == [1.0, 3.0] and rec.y[:, 0].tolist() == [2.0, 4.0]
-    long_row = write("long.csv", "t,A,B\n0,1,2\n1,1,2,9\n")
+    long_row = write("long.csv", "time,A,B\n0,1,2\n1,1,2,9\n")
     refused(r"long\.csv: line 3 has 4 cells, the header 3", read_record, long_row, inputs=["A"])
-    short = write("short.csv", "t,A,B\n0,1,2\n1,1\n2,1,2\n")
+    short = write("short.csv", "time,A,B\n0,1,2\n1,1\n2,1,2\n")
     refused(r"row 2 \(line 3\), tag 'B': '' is not a finite number", read_record, short, inputs=["A"])
     assert read_record(short, inputs=["A"], missing="mask").mask[0][1].tolist() == [False, True]
     units = write("units.csv", "time,A,B\nmin,kg/h,\n0,1,2\n1,1,2\n")
