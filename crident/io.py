@@ -26,6 +26,18 @@ files with their sizes and SHA-256, the command, the time and ``complete``).  Th
 listed in its manifest and this run does not write are removed; files no manifest lists (the user's) are
 left alone.  An exception (``KeyboardInterrupt`` included) inside the context removes the temporary
 folder and leaves the old output folder as it was.
+
+Session folders
+---------------
+A session that grows stage by stage (a design, then its estimation, then a monitoring cycle ...) writes
+into a :class:`SessionDir`: ``with SessionDir(out).stage("design") as st: write_json(st / "x.json", ...)``.
+Each stage's files go into ``out/<stage>/``, written in a temporary folder inside ``out`` and moved into
+place by one rename; its entry (files with sizes and SHA-256, command, time, ``complete``) is then
+appended to ``out/manifest.json``, rewritten atomically (temporary file, fsync, rename).  Adding or
+resuming a stage never removes an earlier one; an existing stage is refused unless ``replace=True``; an
+exception inside the context leaves no file of the stage.  :func:`write_state` / :func:`read_state`
+keep a JSON state (saved after every cycle) with a checksum, so a truncated or corrupted file is
+refused naming its path.
 """
 
 from __future__ import annotations
@@ -35,6 +47,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Mapping
@@ -50,14 +63,19 @@ from crident.signals.layout import to_jsonable
 __all__ = [
     "MANIFEST",
     "SIGNAL_ORDER",
+    "STATE_FORMAT",
     "RunDir",
+    "SessionDir",
+    "StageDir",
     "atomic_write_text",
     "check_out_dir",
+    "check_stage_name",
     "ensure_dir",
     "format_number",
     "ordered_signals",
     "read_manifest",
     "read_signals_csv",
+    "read_state",
     "run_output",
     "signals_csv_text",
     "table_csv_text",
@@ -65,6 +83,7 @@ __all__ = [
     "to_jsonable",
     "write_json",
     "write_signals_csv",
+    "write_state",
     "write_table_csv",
 ]
 
@@ -504,3 +523,328 @@ def run_output(out: str | Path, command: str = "crident", what: str = "--out") -
     written so far with ``complete: false``.
     """
     return RunDir(out, command, what)
+
+
+# --------------------------------------------------------------------------------- session folders
+_STAGE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+STATE_FORMAT = "crident-state/1"
+"""The ``format`` of a state file written by :func:`write_state`."""
+_MISSING: Any = object()
+
+
+def _fsync_dir(path: Path) -> None:
+    """Flush a folder's entries (a rename inside it) to disk where the platform allows it."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. a platform without folder descriptors
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def check_stage_name(name: Any) -> str:
+    """``name`` if it can name a stage folder: letters, digits, ``_``, ``.``, ``-``, starting with a letter or
+    digit (no separator, no hidden name); else an :class:`InputError` naming ``stage``."""
+    if not isinstance(name, str) or not _STAGE_NAME.fullmatch(name) or name == MANIFEST:
+        raise InputError(f"stage must be a folder name of letters, digits, '_', '.' and '-' starting with a letter "
+                         f"or digit (not {MANIFEST!r}), got {name!r}")
+    return name
+
+
+class StageDir:
+    """One stage of a :class:`SessionDir`, written together (use :meth:`SessionDir.stage`).
+
+    Inside the context the stage writes into :attr:`path`, a temporary folder inside the session folder;
+    on a normal exit :meth:`commit` moves it to ``out/<name>`` by one rename and appends the stage's entry
+    to ``out/manifest.json``.  An exception (``KeyboardInterrupt`` included) removes the temporary folder:
+    no file of the stage is left and the manifest is not touched.
+
+    Attributes
+    ----------
+    name : str
+        The stage.
+    out : Path
+        The stage's final folder, ``session.out / name``.
+    path : Path
+        The temporary folder the stage writes into, valid inside the context.
+    files : list of dict
+        After :meth:`commit`: the entries ``{name, bytes, sha256}``, names relative to the session folder
+        (``"<stage>/<file>"``).
+    """
+
+    def __init__(self, session: SessionDir, name: str, command: str, replace: bool) -> None:
+        self.session = session
+        self.name = name
+        self.out = session.out / name
+        self.command = command
+        self.replace = replace
+        self.path: Path = Path()
+        self.files: list[dict[str, Any]] = []
+        self._open = False
+
+    def __truediv__(self, name: str) -> Path:
+        """``st / "result.json"``: a path inside the stage's temporary folder."""
+        return self.path / name
+
+    def __enter__(self) -> StageDir:
+        root = ensure_dir(self.session.out, self.session.what)
+        self.path = Path(tempfile.mkdtemp(dir=root, prefix=f".{self.name}.crident-tmp-"))
+        _default_mode(self.path, folder=True)
+        self._open = True
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if not self._open:
+            return
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+    def discard(self) -> None:
+        """Remove the temporary folder; the session folder is left as it was."""
+        shutil.rmtree(self.path, ignore_errors=True)
+        self._open = False
+
+    def commit(self, partial: bool = False) -> Path:
+        """Move the stage's files into ``out/<name>`` and append its manifest entry; returns that folder.
+
+        Parameters
+        ----------
+        partial : bool, optional
+            ``True`` for a stage stopped early: its files are kept and its entry says ``complete: false``.
+
+        Raises
+        ------
+        InputError
+            The stage exists already (written meanwhile by another process) and ``replace`` was not asked.
+        """
+        if not self._open:
+            raise ValueError(f"commit: stage {self.name!r} is not open (already committed or discarded)")
+        old: Path | None = None
+        try:
+            names = sorted(p.relative_to(self.path).as_posix() for p in self.path.rglob("*") if p.is_file())
+            self.files = [{"name": f"{self.name}/{n}", "bytes": (self.path / n).stat().st_size,
+                           "sha256": _sha256(self.path / n)} for n in names]
+            from crident import __version__
+
+            entry = {"stage": self.name, "command": self.command, "crident": __version__,
+                     "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                     "complete": not partial, "files": self.files}
+            root = self.session.out
+            if os.path.lexists(self.out):
+                if not self.replace:
+                    raise InputError(f"stage {self.name!r}: {self.out} exists already; pass replace=True to "
+                                     "write the stage again")
+                old = Path(tempfile.mkdtemp(dir=root, prefix=f".{self.name}.crident-old-"))
+                os.rename(self.out, old / self.name)
+            try:
+                os.rename(self.path, self.out)
+            except BaseException:
+                if old is not None:
+                    os.rename(old / self.name, self.out)
+                raise
+            self._open = False
+            _fsync_dir(root)
+            self.session._append(entry)
+        except BaseException:
+            if self._open:
+                self.discard()
+            raise
+        finally:
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        return self.out
+
+
+class SessionDir:
+    """A session folder that grows: stages are appended, each in its own subfolder with its manifest entry.
+
+    ``out/manifest.json`` lists every stage under ``runs`` (each entry has ``stage``, ``command``, ``time``,
+    ``complete`` and its ``files``, named relative to ``out``), and every file under ``files``, so
+    :func:`read_manifest` reads it and a :class:`RunDir` writing other files into the same folder keeps the
+    stages.  Adding a stage never removes an earlier one.
+
+    Parameters
+    ----------
+    out : str or Path
+        The session folder (created on the first stage); checked with :func:`check_out_dir`.
+    command : str, optional
+        The command recorded for the stages (a stage may give its own).
+    what : str, optional
+        The name of ``out`` in the messages (default ``"--out"``).
+
+    Examples
+    --------
+    >>> with SessionDir(out).stage("design") as st:        # doctest: +SKIP
+    ...     write_json(st / "result.json", result)
+    >>> SessionDir(out).read_stage("design")["result.json"]  # doctest: +SKIP
+    """
+
+    def __init__(self, out: str | Path, command: str = "crident", what: str = "--out") -> None:
+        self.out = check_out_dir(out, what)
+        self.command = command
+        self.what = what
+
+    def manifest(self) -> dict[str, Any] | None:
+        """The session's ``manifest.json`` (``None`` when there is none yet).
+
+        Raises
+        ------
+        InputError
+            The file exists but is not a manifest (truncated or corrupted); the message names its path.
+        """
+        path = self.out / MANIFEST
+        if not path.exists():
+            return None
+        doc = read_manifest(self.out)
+        if doc is None:
+            raise InputError(f"{path}: not a valid manifest (truncated or corrupted JSON)")
+        return doc
+
+    def stages(self) -> list[str]:
+        """The stages recorded in the manifest, in the order they were (last) written."""
+        return [str(r["stage"]) for r in _runs(self.manifest()) if isinstance(r.get("stage"), str)]
+
+    def entry(self, name: str) -> dict[str, Any]:
+        """The manifest entry of stage ``name`` (an :class:`InputError` listing the stages when absent)."""
+        check_stage_name(name)
+        for r in _runs(self.manifest()):
+            if r.get("stage") == name:
+                return r
+        raise InputError(f"stage {name!r} is not in {self.out / MANIFEST}; stages: {self.stages()}")
+
+    def stage(self, name: str, *, replace: bool = False, command: str | None = None) -> StageDir:
+        """A context writing stage ``name`` into ``out/<name>`` (see :class:`StageDir`).
+
+        Parameters
+        ----------
+        name : str
+            The stage (its folder name, :func:`check_stage_name`).
+        replace : bool, optional
+            Write an existing stage again (its old folder is replaced by the new one at commit, its
+            manifest entry moves to the end).  Default: refuse.
+        command : str, optional
+            The command recorded for this stage (default: the session's).
+
+        Raises
+        ------
+        InputError
+            A bad name, or the stage exists (in the manifest or as a folder) and ``replace`` is False.
+        """
+        check_stage_name(name)
+        if not isinstance(replace, bool):
+            raise InputError(f"replace must be True or False, got {replace!r}")
+        if not replace and (name in self.stages() or os.path.lexists(self.out / name)):
+            raise InputError(f"stage {name!r}: {self.out / name} exists already; pass replace=True to write the "
+                             "stage again")
+        return StageDir(self, name, self.command if command is None else command, replace)
+
+    def read_stage(self, name: str, verify: bool = True) -> dict[str, Path]:
+        """The files of stage ``name`` as ``{file name inside the stage: path}``.
+
+        Parameters
+        ----------
+        name : str
+            The stage.
+        verify : bool, optional
+            Check every file's size and SHA-256 against the manifest (default).
+
+        Raises
+        ------
+        InputError
+            The stage is not recorded, or (``verify``) a file is missing or differs from its entry.
+        """
+        out: dict[str, Path] = {}
+        prefix = f"{name}/"
+        for f in self.entry(name).get("files", []):
+            rel = f.get("name", "") if isinstance(f, dict) else ""
+            if not (isinstance(rel, str) and rel.startswith(prefix) and rel in _listed({"files": [f]})):
+                continue
+            path = self.out / rel
+            if verify:
+                if not path.is_file():
+                    raise InputError(f"stage {name!r}: {path} is missing")
+                if path.stat().st_size != f.get("bytes") or _sha256(path) != f.get("sha256"):
+                    raise InputError(f"stage {name!r}: {path} differs from its manifest entry (size or SHA-256)")
+            out[rel[len(prefix):]] = path
+        return out
+
+    def _append(self, entry: dict[str, Any]) -> None:
+        """Append (or move to the end) a stage's entry; the manifest is rewritten atomically."""
+        doc = self.manifest()
+        runs = [r for r in _runs(doc) if r.get("stage") != entry["stage"]] + [entry]
+        files = [f for r in runs for f in r.get("files", []) if isinstance(f, dict)]
+        from crident import __version__
+
+        top = {"session": True, "command": self.command, "crident": __version__, "time": entry["time"],
+               "complete": all(bool(r.get("complete", True)) for r in runs), "files": files, "runs": runs}
+        atomic_write_text(self.out / MANIFEST, to_json_text(top))
+        _fsync_dir(self.out)
+
+
+def _state_body(state: Any) -> str:
+    return json.dumps(state, sort_keys=True, allow_nan=False, separators=(",", ":"))
+
+
+def write_state(path: str | Path, obj: Any) -> Path:
+    """Save a JSON state atomically with a checksum (temporary file, fsync, rename); returns the path.
+
+    The file holds ``{"format": "crident-state/1", "sha256": ..., "state": obj}``, ``obj`` made plain by
+    :func:`to_jsonable` (NaN and inf as ``null``, floats repr-exact).  An interrupted write leaves the
+    previous state; :func:`read_state` refuses a file whose checksum does not match.
+
+    Parameters
+    ----------
+    path : str or Path
+        The state file (parent folders are created).
+    obj : Any
+        JSON-able data: dicts with string keys, lists, numbers, strings, numpy arrays and scalars.
+    """
+    body = json.dumps(to_jsonable(obj), sort_keys=True, allow_nan=False, default=_default, separators=(",", ":"))
+    state = json.loads(body)
+    doc = {"format": STATE_FORMAT, "sha256": hashlib.sha256(_state_body(state).encode()).hexdigest(), "state": state}
+    path = atomic_write_text(path, json.dumps(doc, sort_keys=True, allow_nan=False, indent=1) + "\n")
+    _fsync_dir(path.parent)
+    return path
+
+
+def read_state(path: str | Path, default: Any = _MISSING) -> Any:
+    """The state saved by :func:`write_state` at ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        The state file.
+    default : Any, optional
+        Returned when the file does not exist (without it, a missing file is an :class:`InputError`).
+
+    Raises
+    ------
+    InputError
+        The file is missing (and no ``default``), truncated, not a state file, or its checksum does not
+        match its content; the message names the path.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        if default is not _MISSING:
+            return default
+        raise InputError(f"state file {path}: does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"state file {path}: cannot be read ({exc})") from exc
+    try:
+        doc = json.loads(text)
+    except ValueError as exc:
+        raise InputError(f"state file {path}: truncated or corrupted (not valid JSON: {exc})") from exc
+    if not isinstance(doc, dict) or doc.get("format") != STATE_FORMAT or "state" not in doc:
+        raise InputError(f"state file {path}: not a crident state file (format {STATE_FORMAT!r} expected)")
+    if hashlib.sha256(_state_body(doc["state"]).encode()).hexdigest() != doc.get("sha256"):
+        raise InputError(f"state file {path}: corrupted (its SHA-256 does not match its content)")
+    return doc["state"]
