@@ -10,6 +10,7 @@ import numpy as np
 from crident.formulations import structure as S
 from crident.formulations.algebra import Context, LineForm, NumpyOps, Ops, VariableSpec
 from crident.formulations.blocks import Block, Composite, check_name, combine_structure, order_blocks
+from crident.formulations.digest import content_digest
 
 from crident.errors import InputError, require_finite
 from crident.signals.limits import memory_budget
@@ -218,13 +219,16 @@ class Formulation:
         return next((b for b in self.blocks if signal in b.publishes), None)
 
     def fingerprint(self) -> str:
-        """A key that changes when the model changes: the identity, class and description of every
-        block, in order, and the lifting flag.  Solvers cache compiled problems on it."""
+        """A key that changes when the model changes: the identity, class, description and content digest
+        (:func:`crident.formulations.digest.content_digest`: every array's bytes, every attribute of the
+        plants, controllers and models a block holds, its functions' code and closures) of every block, in
+        order, and the lifting flag.  Solvers cache compiled problems on it, so a gain array changed in place
+        or a function swapped on a block is compiled again."""
         import hashlib
         import json
 
         parts = [bool(self.lift)] + [
-            [id(b), type(b).__qualname__, json.dumps(b.describe(), sort_keys=True, default=repr)]
+            [id(b), type(b).__qualname__, json.dumps(b.describe(), sort_keys=True, default=repr), content_digest(b)]
             for b in self.blocks
         ]
         return hashlib.sha1(json.dumps(parts, default=repr).encode()).hexdigest()
