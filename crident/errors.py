@@ -5,10 +5,12 @@ its message names the parameter and the rule it breaks.  It subclasses :class:`V
 catches ``ValueError`` keeps working.  The command line maps exactly these errors to exit code 2; any
 other exception is a bug in crident and shows as one (a traceback, exit code 1).
 
-The checks every layer shares live here too: :func:`require_finite` for a number, :func:`as_float_array` for
-an array (its rules: numeric and real, a number of dimensions, an exact shape, a number of columns, at least
-so many rows or columns, finite entries), :func:`as_signal` for a signal of samples ``(N, channels)`` and
-:func:`as_record` for an input/output record (two signals of the same length).
+The checks every layer shares live here too: :func:`require_finite` for a number, :func:`require_int` for an
+integer (bools and non-integers refused, a range), :func:`require_choice` for one of a set of values,
+:func:`require_bool` for a flag, :func:`require_fraction` for a probability or level in ``(0, 1)``,
+:func:`as_float_array` for an array (its rules: numeric and real, a number of dimensions, an exact shape, a
+number of columns, at least so many rows or columns, finite entries), :func:`as_signal` for a signal of
+samples ``(N, channels)`` and :func:`as_record` for an input/output record (two signals of the same length).
 This module imports nothing of crident, so plants, signals, formulations and frequency can all use it.
 
 :class:`SolveFailed` marks a solve that did not produce a usable result (a failed or interrupted backend
@@ -17,7 +19,9 @@ run) where the caller asked for one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Collection, Sequence
+from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
@@ -47,6 +51,100 @@ def require_finite(name: str, value: float, *, positive: bool = False, nonnegati
         raise InputError(f"{name} must be > 0, got {value!r}")
     if nonnegative and not v >= 0:
         raise InputError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+def _int_rule(low: int | None, high: int | None) -> str:
+    if low is not None and high is not None:
+        return f" in {low}..{high}"
+    if low is not None:
+        return f" >= {low}"
+    return f" <= {high}" if high is not None else ""
+
+
+def require_int(name: str, value: Any, low: int | None = None, high: int | None = None, *, what: str = "",
+                integral_float: bool = False, optional: bool = False, short_range: bool = False) -> Any:
+    """``value`` as an ``int``, refused with an :class:`InputError` naming ``name`` unless it is an integer
+    within ``low .. high`` (both inclusive, each optional).
+
+    ``bool`` (and ``numpy.bool_``), strings, NaN, inf and fractional numbers are refused; numpy integers are
+    accepted.
+
+    Parameters
+    ----------
+    name : str
+        The parameter, as the user knows it (``"starts"``, ``"--seeds:"``).
+    value : Any
+        What the user gave.
+    low, high : int, optional
+        Inclusive bounds.
+    what : str, optional
+        What the number counts; the messages then name ``"name (what)"``.
+    integral_float : bool, optional
+        Accept an integral float such as ``4.0`` (default: only ``int`` and numpy integers).
+    optional : bool, optional
+        Accept ``None`` (returned as it is); the message then says ``must be None or an integer``.
+    short_range : bool, optional
+        Say a range failure apart from a type failure: ``name must be an integer, got 1.5`` and ``name must
+        be >= 1, got 0`` (the signal layer's wording).  Default: one message, ``name must be an integer >= 1,
+        got 0``, for both.
+
+    Returns
+    -------
+    int or None
+        The integer (``None`` only when ``optional``).
+    """
+    if optional and value is None:
+        return None
+    label = f"{name} ({what})" if what else name
+    rule = _int_rule(low, high)
+    either = "None or " if optional else ""
+    whole = f"{label} must be {either}an integer{rule}, got {value!r}"
+    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral | Real):
+        raise InputError(f"{label} must be {either}an integer, got {value!r}" if short_range else whole)
+    if not isinstance(value, Integral):
+        v = float(value)
+        if not integral_float or not math.isfinite(v) or v != math.floor(v):
+            raise InputError(f"{label} must be {either}an integer, got {value!r}" if short_range else whole)
+    iv = int(value)
+    if (low is not None and iv < low) or (high is not None and iv > high):
+        if not short_range:
+            raise InputError(whole)
+        side = f">= {low}" if low is not None and iv < low else f"<= {high}"
+        raise InputError(f"{label} must be {side}, got {iv}")
+    return iv
+
+
+def require_choice(name: str, value: Any, choices: Collection[Any], *, joined: bool = False) -> Any:
+    """``value`` when it is one of ``choices``, else an :class:`InputError`: ``name must be one of <choices>,
+    got <value>`` (``choices`` shown as given, or ``a, b, c`` with ``joined``).  A ``bool`` matches only a bool
+    (``True`` is not the choice ``1``)."""
+    try:
+        ok = any(value == c and isinstance(value, bool) == isinstance(c, bool) for c in choices)
+    except (TypeError, ValueError):  # e.g. an array compared with a string
+        ok = False
+    if not ok:
+        shown = ", ".join(map(str, choices)) if joined else choices
+        raise InputError(f"{name} must be one of {shown}, got {value!r}")
+    return value
+
+
+def require_bool(name: str, value: Any) -> bool:
+    """``value`` as a ``bool`` when it is ``True`` or ``False`` (``numpy.bool_`` too), else an
+    :class:`InputError` ``name must be True or False`` (``1``, ``"yes"`` and ``None`` are refused)."""
+    if not isinstance(value, bool | np.bool_):
+        raise InputError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def require_fraction(name: str, value: Any, *, low_open: bool = True, high_open: bool = True) -> float:
+    """``value`` as a float in ``(0, 1)`` (a probability, a confidence level, a forgetting factor), else an
+    :class:`InputError` naming ``name`` and the interval; ``low_open=False`` / ``high_open=False`` admit
+    ``0`` / ``1``."""
+    v = require_finite(name, value)
+    interval = f"{'(' if low_open else '['}0, 1{')' if high_open else ']'}"
+    if not ((v > 0.0 if low_open else v >= 0.0) and (v < 1.0 if high_open else v <= 1.0)):
+        raise InputError(f"{name} must be in {interval}, got {value!r}")
     return v
 
 

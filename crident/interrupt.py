@@ -97,7 +97,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from crident.errors import InputError
+from crident.errors import InputError, require_int
 
 EXIT_CODE = 130
 """Exit code of an interrupted command (128 + SIGINT), what a shell reports for a process killed by Ctrl-C."""
@@ -462,8 +462,7 @@ def process_pool(max_workers: int, *, mp_context: Any = None, initializer: Calla
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    if isinstance(max_workers, bool) or not isinstance(max_workers, int) or max_workers < 1:
-        raise InputError(f"max_workers must be an integer >= 1, got {max_workers!r}")
+    require_int("max_workers", max_workers, 1)
     ex = ProcessPoolExecutor(max_workers=max_workers, mp_context=mp_context, initializer=_ignore_sigint,
                              initargs=(initializer, tuple(initargs)))
     try:

@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError
+from crident.errors import InputError, require_bool
 from crident.signals.layout import to_jsonable
 
 __all__ = [
@@ -738,8 +738,7 @@ class SessionDir:
             A bad name, or the stage exists (in the manifest or as a folder) and ``replace`` is False.
         """
         check_stage_name(name)
-        if not isinstance(replace, bool):
-            raise InputError(f"replace must be True or False, got {replace!r}")
+        require_bool("replace", replace)
         if not replace and (name in self.stages() or os.path.lexists(self.out / name)):
             raise InputError(f"stage {name!r}: {self.out / name} exists already; pass replace=True to write the "
                              "stage again")

@@ -12,7 +12,7 @@ from crident.formulations.algebra import Context, LineForm, NumpyOps, Ops, Varia
 from crident.formulations.blocks import Block, Composite, check_name, combine_structure, order_blocks
 from crident.formulations.digest import content_digest
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_choice, require_finite
 from crident.signals.limits import memory_budget
 
 REALISATIONS = ("numpy", "casadi", "pyomo")
@@ -362,8 +362,7 @@ class Formulation:
             backend's copy of the matrices: CasADi ``DM``, Pyomo expression terms), ``"variables"``,
             ``"constraints"`` and ``"samples"``; bytes each.
         """
-        if realisation not in REALISATIONS:
-            raise InputError(f"realisation must be one of {REALISATIONS}, got {realisation!r}")
+        require_choice("realisation", realisation, REALISATIONS)
         ops = _SizeOps()
         ctx = self.build(ops, values={}, rng=np.random.default_rng(0))
         n_var = sum(v.size for v in ctx.variables.values())

@@ -46,7 +46,7 @@ from crident.formulations.algebra import Context, SignalInfo
 from crident.formulations.blocks import Block, check_name
 from crident.plants.narx import NARXModel
 
-from crident.errors import InputError
+from crident.errors import InputError, require_choice
 
 __all__ = ["TRANSIENTS", "ARXPredictor", "NARXPredictor"]
 
@@ -92,8 +92,7 @@ class NARXPredictor(Block):
 
     def __init__(self, model: Any, input: str = "u", name: str = "y", transient: str = "periodic") -> None:
         self.model = _as_narx(model, self.kind)
-        if transient not in TRANSIENTS:
-            raise InputError(f"{self.kind}.transient must be one of {TRANSIENTS}, got {transient!r}")
+        require_choice(f"{self.kind}.transient", transient, TRANSIENTS)
         self.transient = transient
         self.input = check_name(input, f"{self.kind}.input")
         self.name = check_name(name, f"{self.kind}.name")

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from crident.formulations.core import Evaluation, Formulation, _nan_max  # the NaN-safe max of Evaluation
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_finite, require_int
 
 
 class SolverError(InputError):
@@ -564,9 +564,7 @@ def solve(
 
 
 def _check_int(name: str, value: Any, low: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low:
-        raise InputError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
+    return require_int(name, value, low)
 
 
 def check_solve_arguments(solver: Any = "auto", starts: Any = 1, seed: Any = 0, options: Any = None,

@@ -25,7 +25,7 @@ from crident.solvers.base import Backend, RawSolution
 from crident.solvers.conic import ConicData, conic_reduction, convex_accepts, svec_matrix
 
 from crident import interrupt
-from crident.errors import InputError
+from crident.errors import InputError, require_bool
 
 if importlib.util.find_spec("cvxpy") is None:  # the registry then leaves the backend out
     raise ModuleNotFoundError("the cvxpy backend needs the cvxpy package")
@@ -150,8 +150,7 @@ class CvxpyBackend(Backend):
                              f"got {solver!r}")
         solver = solver.upper()
         verbose = opts.pop("verbose", False)
-        if not isinstance(verbose, bool):
-            raise InputError(f"cvxpy option 'verbose' must be True or False, got {verbose!r}")
+        verbose = require_bool("cvxpy option 'verbose'", verbose)
         settings = {**DEFAULT_SOLVER_OPTIONS.get(solver, {}), **opts}
         if solver == "CLARABEL":
             from crident.solvers.clarabel_backend import clarabel_settings

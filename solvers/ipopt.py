@@ -45,7 +45,7 @@ from crident.formulations.algebra import CasadiOps, Context, VariableVector, con
 from crident.formulations.core import Formulation, check_build_memory
 from crident.solvers.base import Backend, RawSolution
 
-from crident.errors import InputError
+from crident.errors import InputError, require_int
 from crident.signals.limits import memory_budget
 
 IPOPT_STATUS = {
@@ -130,8 +130,7 @@ def limit_casadi_blas_threads(threads: int = 1, force: bool = False) -> dict[str
         ``"reason"`` (``"set"``, ``"OPENBLAS_NUM_THREADS is set"`` when the environment variable is set:
         the user's choice is kept, or why the library could not be used).
     """
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+    require_int("threads", threads, 1)
     with _BLAS_LOCK:
         if _BLAS and not force:
             return dict(_BLAS)

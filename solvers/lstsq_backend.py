@@ -32,7 +32,7 @@ from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.cache import compiled
 
-from crident.errors import InputError
+from crident.errors import InputError, require_bool
 
 __all__ = ["LstsqBackend", "least_squares_data"]
 
@@ -125,8 +125,8 @@ class LstsqBackend(Backend):
         unknown = sorted(k for k in options if k not in OPTIONS)
         if unknown:
             raise InputError(f"unknown lstsq options {unknown}; lstsq takes {sorted(OPTIONS)}")
-        if "minimum_norm" in options and not isinstance(options["minimum_norm"], (bool, np.bool_)):
-            raise InputError(f"lstsq option 'minimum_norm' must be True or False, got {options['minimum_norm']!r}")
+        if "minimum_norm" in options:
+            require_bool("lstsq option 'minimum_norm'", options["minimum_norm"])
         if "rcond" in options:
             v = options["rcond"]
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not v >= 0:

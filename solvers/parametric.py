@@ -62,7 +62,7 @@ from crident.solvers.base import OK_STATUSES, backend
 from crident.solvers.conic import PSD_TOL, Cone, ConicData, _hessian_psd
 
 from crident import interrupt
-from crident.errors import InputError
+from crident.errors import InputError, as_float_array
 
 __all__ = ["ParametricQP", "ParametricSolver", "compile_parametric_qp", "PARAMETRIC_CONES"]
 
@@ -83,12 +83,10 @@ def _dense_or_sparse(M: Any, shape: tuple[int, int], name: str) -> sp.csc_matrix
 
 
 def _vector(v: Any, size: int, name: str) -> np.ndarray:
-    out = np.asarray(v, dtype=float).reshape(-1) if np.ndim(v) <= 1 else None
-    if out is None or out.size != size:
+    out = as_float_array(name, v, finite=False)
+    if out.ndim > 1 or out.size != size:
         raise InputError(f"{name} must be a vector of length {size}, got shape {np.shape(v)}")
-    if not np.all(np.isfinite(out)):
-        raise InputError(f"{name} must contain only finite values")
-    return out
+    return as_float_array(name, out.reshape(-1))
 
 
 @dataclass
@@ -291,13 +289,10 @@ def compile_parametric_qp(
         for k, M in (src or {}).items():
             if not isinstance(k, str) or not k:
                 raise InputError(f"{label} keys must be non-empty strings, got {k!r}")
-            arr = np.asarray(M, dtype=float)
-            if arr.ndim == 1:
-                arr = arr[:, None]
+            arr = as_float_array(f"{label}[{k!r}]", M, column=True, finite=False)
             if arr.ndim != 2 or arr.shape[0] != rows:
                 raise InputError(f"{label}[{k!r}] must have {rows} rows, got shape {np.shape(M)}")
-            if not np.all(np.isfinite(arr)):
-                raise InputError(f"{label}[{k!r}] must contain only finite values")
+            arr = as_float_array(f"{label}[{k!r}]", arr)
             if k in sizes and sizes[k] != arr.shape[1]:
                 raise InputError(f"parameter {k!r} has {sizes[k]} columns in q_params but {arr.shape[1]} in b_params")
             sizes[k] = arr.shape[1]

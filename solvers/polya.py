@@ -64,6 +64,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from crident import interrupt
+from crident.errors import require_choice, require_int
 from crident.signals.layout import Layout
 from crident.signals.metrics import crest_factors  # the one crest factor (nan without power)
 
@@ -656,25 +657,18 @@ def polya_min_cf(
         (their combined power, hence ``rms``, would depend on the phases).
     """
     t_start = time.perf_counter()
-    if solve not in SOLVES:
-        raise ValueError(f"solve must be one of {SOLVES}, got {solve!r}")
-    if blas_threads is not None and (
-        isinstance(blas_threads, bool) or int(blas_threads) != blas_threads or blas_threads < 1
-    ):
-        raise ValueError(f"blas_threads must be None or an integer >= 1, got {blas_threads!r}")
+    require_choice("solve", solve, SOLVES)
+    require_int("blas_threads", blas_threads, 1, integral_float=True, optional=True)
     if not isinstance(layout, Layout):
         raise ValueError(f"layout must be a crident.signals.layout.Layout, got {type(layout).__name__}")
     ps = p_schedule(schedule, p0, p_max)
-    if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 1:
-        raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
-    max_iter = int(max_iter)
+    max_iter = require_int("max_iter", max_iter, 1, integral_float=True)
     tol = float(tol)
     if not (tol > 0 and math.isfinite(tol)):
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    if patience is not None and (isinstance(patience, bool) or int(patience) != patience or patience < 1):
-        raise ValueError(f"patience must be None or an integer >= 1, got {patience!r}")
-    if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    require_int("patience", patience, 1, integral_float=True, optional=True)
+    if workers is not None:
+        require_int("workers", workers, 1, integral_float=True)
     n = layout.n_lines
     s = layout.initial_scales() if scales is None else np.asarray(scales, dtype=float).reshape(-1)
     if s.shape != (n,):

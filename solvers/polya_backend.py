@@ -27,7 +27,7 @@ from crident.solvers.cache import compiled
 from crident.solvers.ipopt import IpoptBackend
 
 from crident import interrupt
-from crident.errors import InputError
+from crident.errors import InputError, require_int
 from crident.signals.layout import Layout
 
 
@@ -254,9 +254,8 @@ class PolyaIpoptBackend(Backend):
                 raise ValueError(f"polya-ipopt schedule entries must be even integers >= 2, got {p}")
         ref = opts.pop("reference", None)
         lp_iter = opts.pop("lp_max_iter", 300)
-        if isinstance(lp_iter, bool) or int(lp_iter) != lp_iter or lp_iter < 1:
-            raise ValueError(f"polya-ipopt option lp_max_iter must be an integer >= 1, got {lp_iter!r}")
-        lp_opts = {**opts, "ipopt.max_iter": int(lp_iter)}
+        lp_iter = require_int("polya-ipopt option lp_max_iter", lp_iter, 1, integral_float=True)
+        lp_opts = {**opts, "ipopt.max_iter": lp_iter}
         if ref is None:
             ref = self.reference_of(formulation, x0)
         elif isinstance(ref, bool) or not isinstance(ref, (int, float, np.integer, np.floating)) or not ref > 0:

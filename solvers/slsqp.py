@@ -41,7 +41,7 @@ from crident.formulations.core import Formulation
 from crident.solvers.base import RawSolution
 from crident.solvers.ipopt import FlatVector, SmoothBackend, check_budget_option, check_memory
 
-from crident.errors import InputError
+from crident.errors import InputError, require_int
 
 DEFAULT_OPTIONS: dict[str, Any] = {"maxiter": 500, "ftol": 1e-9, "max_seconds": None}
 
@@ -86,8 +86,7 @@ def check_options(options: dict[str, Any]) -> dict[str, Any]:
                          f"{sorted(OPTION_NAMES)}")
     opts = {**DEFAULT_OPTIONS, **options}
     mi = opts["maxiter"]
-    if isinstance(mi, (bool, np.bool_)) or not isinstance(mi, (int, np.integer)) or mi < 1:
-        raise InputError(f"slsqp option maxiter must be an integer >= 1, got {mi!r}")
+    require_int("slsqp option maxiter", mi, 1)
     ft = opts["ftol"]
     numeric = not isinstance(ft, (bool, np.bool_)) and isinstance(ft, (int, float, np.integer, np.floating))
     if not numeric or not (np.isfinite(ft) and ft > 0):

@@ -33,15 +33,13 @@ from crident.formulations.core import Evaluation, Formulation
 from crident.solvers.base import RawSolution, Result, make_result, rank, resolve, start_record
 
 from crident import interrupt
-from crident.errors import InputError
+from crident.errors import InputError, require_int
 
 Values = dict[str, np.ndarray]
 
 
 def _check_int(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise InputError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
+    return require_int(name, value, low)
 
 
 def start_points(formulation: Formulation, starts: int, seed: int | None,

@@ -39,8 +39,6 @@ def report_replaced(rd: RunDir) -> None:
 
 def check_count(value: Any, name: str, minimum: int) -> int:
     """``value`` when it is an integer >= ``minimum`` (a command-line override such as ``--starts``)."""
-    from crident.errors import InputError
+    from crident.errors import require_int
 
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise InputError(f"{name}: must be an integer >= {minimum}, got {value!r}")
-    return value
+    return require_int(f"{name}:", value, minimum)

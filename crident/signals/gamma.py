@@ -76,7 +76,7 @@ from typing import Literal
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_choice, require_finite
 
 Center = Literal["geometric", "arithmetic", "harmonic"]
 _CENTERS = ("geometric", "arithmetic", "harmonic")
@@ -220,8 +220,7 @@ def output_gammas(
         ) from exc
     if not np.all(np.isfinite(A)) or np.any(A <= 0):
         raise InputError(f"uncorrelated_amplitude must be finite and > 0, got {A.tolist()}")
-    if center not in _CENTERS:
-        raise InputError(f"center must be one of {_CENTERS}, got {center!r}")
+    require_choice("center", center, _CENTERS)
     amp = np.abs(Ka) * A[None, :]  # uncorrelated output amplitudes |K_jc| A_c, shape (n, m)
     if center == "geometric":
         num = np.prod(amp, axis=1) ** (1.0 / m)

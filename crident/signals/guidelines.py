@@ -78,7 +78,7 @@ from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any
 
-from crident.errors import InputError
+from crident.errors import InputError, require_choice, require_int
 from crident.signals.limits import NS_MAX
 from crident.signals.prbs import NR_GEN_MAX
 
@@ -297,13 +297,7 @@ def _number(name: str, value: Any, rule: str = "> 0") -> float:
 
 
 def _integer(name: str, value: Any, minimum: int, what: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value) \
-            or int(value) != value:
-        raise InputError(f"{name} ({what}) must be an integer >= {minimum}, got {value!r}")
-    value = int(value)
-    if value < minimum:
-        raise InputError(f"{name} ({what}) must be an integer >= {minimum}, got {value}")
-    return value
+    return require_int(name, value, minimum, what=what, integral_float=True)
 
 
 def _limit(what: str, Ns_needed: float, params: str) -> None:
@@ -760,6 +754,5 @@ def design(kind: str, tau_L: float, tau_H: float, alpha: float, beta: float, m: 
     Design
     """
     funcs = {"zippered": zippered_design, "shifted": shifted_design, "prbs": prbs_design}
-    if kind not in funcs:
-        raise InputError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    require_choice("kind", kind, KINDS, joined=True)
     return funcs[kind](tau_L, tau_H, alpha, beta, m, delta, T=T, Ns=Ns)

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_choice, require_finite
 from crident.signals.limits import NS_MAX, check_budget, check_Ns_limit, estimate_bytes, finite_array, require_int
 
 ROLES = ("primary", "secondary", "lowfreq", "snow", "correlated")
@@ -192,8 +192,7 @@ class Line:
 
     def __post_init__(self) -> None:
         require_int("Line.index", self.index, 1, what="harmonic number")
-        if self.role not in ROLES:
-            raise InputError(f"Line.role must be one of {ROLES}, got {self.role!r}")
+        require_choice("Line.role", self.role, ROLES)
         try:
             sizes = (len(self.channels), len(self.amplitude), len(self.offset))
         except TypeError as exc:

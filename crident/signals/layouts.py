@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_choice, require_finite
 from crident.signals.layout import Layout, Line, _check_Ns, _check_T
 from crident.signals.limits import require_int
 
@@ -72,9 +72,7 @@ def _positive(name: str, value: Any) -> float:
 
 
 def _coef_mode(coefficient: str) -> str:
-    if not isinstance(coefficient, str) or coefficient not in COEFFICIENT_MODES:
-        raise InputError(f"coefficient must be one of {COEFFICIENT_MODES}, got {coefficient!r}")
-    return coefficient
+    return require_choice("coefficient", coefficient, COEFFICIENT_MODES)
 
 
 def _ratio(coef: float, mode: str) -> float:
@@ -411,8 +409,7 @@ def modified_zippered(channels: int, Ns: int, T: float, ns: int, delta: int = 0,
     m, Ns, T, ns, delta, na, hf, lf, A, mode, sup = _multichannel_params(
         channels, Ns, T, ns, delta, na, hf, lf, amplitude, coefficient, suppress)
     gamma = _nonneg("gamma", gamma)
-    if not isinstance(secondary, str) or secondary not in SECONDARY_PATTERNS:
-        raise InputError(f"secondary must be one of {SECONDARY_PATTERNS}, got {secondary!r}")
+    require_choice("secondary", secondary, SECONDARY_PATTERNS)
     v = _unit_direction(direction, m)
     g = m + 1
     ns_p = (m * ns) // g

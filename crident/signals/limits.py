@@ -18,12 +18,12 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import os
-from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
 
 from crident.errors import InputError, require_finite
+from crident.errors import require_int as _require_int
 
 NS_MAX = 2**31
 """Largest supported period in samples (shared by layouts, PRBS and guidelines)."""
@@ -115,20 +115,9 @@ def require_int(name: str, value: Any, minimum: int | None = None, maximum: int 
                 what: str = "") -> int:
     """``value`` as an ``int``; an :class:`InputError` naming ``name`` unless it is an integer (an
     integral float such as ``4.0`` is accepted; ``bool``, NaN, inf, ``1.5`` and strings are not)
-    within ``minimum .. maximum``."""
-    label = f"{name} ({what})" if what else name
-    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral | Real):
-        raise InputError(f"{label} must be an integer, got {value!r}")
-    if not isinstance(value, Integral):
-        v = float(value)
-        if not math.isfinite(v) or v != math.floor(v):
-            raise InputError(f"{label} must be an integer, got {value!r}")
-    iv = int(value)
-    if minimum is not None and iv < minimum:
-        raise InputError(f"{label} must be >= {minimum}, got {iv}")
-    if maximum is not None and iv > maximum:
-        raise InputError(f"{label} must be <= {maximum}, got {iv}")
-    return iv
+    within ``minimum .. maximum``: :func:`crident.errors.require_int` in the signal layer's wording
+    (``name must be an integer, got 1.5``; ``name must be >= 1, got 0``)."""
+    return _require_int(name, value, minimum, maximum, what=what, integral_float=True, short_range=True)
 
 
 def check_seed(seed: Any, name: str = "seed") -> int | None:

@@ -23,20 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError
+from crident.errors import InputError, as_float_array
 
 __all__ = ["add_noise", "measurement_noise", "noise_std"]
 
 
 def _record(y: Any) -> np.ndarray:
-    a = np.asarray(y, dtype=float)
-    if a.ndim == 1:
-        a = a[:, None]
+    a = as_float_array("y", y, column=True, finite=False)
     if a.ndim != 2 or a.shape[0] < 2:
         raise InputError(f"y must have shape (N >= 2, p), got {np.shape(y)}")
-    if not np.all(np.isfinite(a)):
-        raise InputError("y must contain only finite values")
-    return a
+    return as_float_array("y", a)
 
 
 def _snr(snr_db: Any, p: int) -> np.ndarray:

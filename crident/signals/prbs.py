@@ -27,13 +27,11 @@ blocks that double in length (about ``log2(N)`` numpy operations).
 
 from __future__ import annotations
 
-import math
-from numbers import Integral
 from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_finite, require_int
 from crident.signals.limits import NS_MAX, check_budget, check_Ns_limit
 
 PRIMITIVE_TAPS: dict[int, tuple[int, ...]] = {
@@ -55,28 +53,16 @@ NR_GEN_MAX = max(nr for nr in PRIMITIVE_TAPS if 2**nr - 1 <= NS_MAX)
 PRBS guideline (:func:`crident.signals.guidelines.prbs_design`)."""
 
 
-def _is_int(value: Any) -> bool:
-    if isinstance(value, bool | np.bool_) or not isinstance(value, Integral | float):
-        return False
-    return isinstance(value, Integral) or (math.isfinite(value) and value == math.floor(value))
-
-
 def _check_nr(nr: Any) -> int:
-    if not _is_int(nr):
-        raise InputError(f"nr (number of shift-register cells) must be an integer, got {nr!r}")
-    nr = int(nr)
+    what = "number of shift-register cells"
+    nr = require_int("nr", nr, what=what, integral_float=True, short_range=True)
     if not NR_MIN <= nr <= NR_MAX:
-        raise InputError(f"nr (number of shift-register cells) must be in {NR_MIN}..{NR_MAX}, got {nr}")
+        raise InputError(f"nr ({what}) must be in {NR_MIN}..{NR_MAX}, got {nr}")
     return nr
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
-    if not _is_int(value):
-        raise InputError(f"{name} must be an integer, got {value!r}")
-    value = int(value)
-    if value < minimum:
-        raise InputError(f"{name} must be >= {minimum}, got {value}")
-    return value
+    return require_int(name, value, minimum, integral_float=True, short_range=True)
 
 
 def estimate_bytes(nr: int, switch_samples: int = 1, channels: int = 1) -> int:

@@ -31,7 +31,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from crident.errors import InputError
+from crident.errors import InputError, require_choice
 from crident.signals.layout import Layout
 from crident.signals.limits import check_seed
 
@@ -84,8 +84,7 @@ def _per_channel_phases(layout: Layout, rule: Callable[[np.ndarray, np.ndarray],
 
 
 def _check_trig(trig: str) -> None:
-    if trig not in TRIG_FORMS:
-        raise InputError(f"trig: must be one of {', '.join(TRIG_FORMS)}, got {trig!r}")
+    require_choice("trig:", trig, TRIG_FORMS, joined=True)
 
 
 def schroeder_phases(layout: Layout, trig: str = "cos") -> np.ndarray:
