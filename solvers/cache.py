@@ -3,9 +3,10 @@
 Compiled problems (CasADi ``nlpsol`` objects, the Pyomo ``.nl`` round trip, Pólya's stacked layout,
 the lp formulations of ``polya-ipopt``) belong to the solvers, not to the formulation: they live in a
 :class:`weakref.WeakKeyDictionary` from the formulation object to ``{key: compiled}``, so they go
-away with the formulation, and the key holds ``formulation.fingerprint()``, so a model changed after a
-solve (a limit block appended, a weight parameter updated) is compiled again instead of reusing the
-old problem.
+away with the formulation, and the key holds ``formulation.fingerprint()`` (the blocks' descriptions and
+content digests), so a model changed after a solve (a limit block appended, a weight parameter updated, a
+controller's gain array changed in place, a ``Recursion``'s function swapped) is compiled again instead of
+reusing the old problem.
 
 The cache is per process: a worker of a parallel multistart (``solve(..., workers=2)``) compiles
 its own copy once.
