@@ -592,6 +592,7 @@ class StageDir:
 
     def __enter__(self) -> StageDir:
         root = ensure_dir(self.session.out, self.session.what)
+        self.session.recover(self.name)
         self.path = Path(tempfile.mkdtemp(dir=root, prefix=f".{self.name}.crident-tmp-"))
         _default_mode(self.path, folder=True)
         self._open = True
@@ -773,6 +774,30 @@ class SessionDir:
                     raise InputError(f"stage {name!r}: {path} differs from its manifest entry (size or SHA-256)")
             out[rel[len(prefix):]] = path
         return out
+
+    def recover(self, name: str) -> list[str]:
+        """Clear what a killed process left of stage ``name``: its temporary folders are removed, and a stage
+        folder moved aside by a replacement that did not finish is moved back.  Called when a stage is
+        opened (a session folder has one writer at a time); returns the names of what was cleared.
+
+        Parameters
+        ----------
+        name : str
+            The stage.
+        """
+        check_stage_name(name)
+        done = []
+        if not self.out.is_dir():
+            return done
+        for old in sorted(self.out.glob(f".{name}.crident-old-*")):
+            if (old / name).is_dir() and not os.path.lexists(self.out / name):
+                os.rename(old / name, self.out / name)
+            shutil.rmtree(old, ignore_errors=True)
+            done.append(old.name)
+        for tmp in sorted(self.out.glob(f".{name}.crident-tmp-*")):
+            shutil.rmtree(tmp, ignore_errors=True)
+            done.append(tmp.name)
+        return done
 
     def _append(self, entry: dict[str, Any]) -> None:
         """Append (or move to the end) a stage's entry; the manifest is rewritten atomically."""

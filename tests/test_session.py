@@ -145,3 +145,27 @@ def test_state_round_trip_and_corruption_is_refused(tmp_path: Path) -> None:
         io.read_state(p)
     io.write_state(p, {"cycle": 9})  # overwriting a corrupted file gives a good one
     assert io.read_state(p) == {"cycle": 9} and sorted(x.name for x in p.parent.iterdir()) == ["state.json"]
+
+
+def test_leftovers_of_a_killed_process_are_cleared_when_the_stage_is_reopened(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    s = io.SessionDir(out)
+    with s.stage("a") as st:
+        io.write_json(st / "x.json", 1)
+    with s.stage("b") as st:
+        io.write_json(st / "y.json", 2)
+    # a process killed inside stage b's replacement: b moved aside, the new b still in its temporary folder
+    aside = out / ".b.crident-old-zz"
+    aside.mkdir()
+    (out / "b").rename(aside / "b")
+    (out / ".b.crident-tmp-zz").mkdir()
+    (out / ".b.crident-tmp-zz" / "half.json").write_text("{")
+    assert s.stages() == ["a", "b"]
+    with pytest.raises(InputError, match="exists already"):  # b is in the manifest: still refused
+        s.stage("b")
+    with s.stage("c") as st:  # another stage leaves b's leftovers alone
+        io.write_json(st / "z.json", 3)
+    assert (aside / "b" / "y.json").is_file()
+    assert sorted(s.recover("b")) == [".b.crident-old-zz", ".b.crident-tmp-zz"]
+    assert s.read_stage("b")["y.json"].read_text() == "2\n"  # the old stage is back, intact
+    assert sorted(p.name for p in out.iterdir()) == ["a", "b", "c", io.MANIFEST]
