@@ -43,6 +43,8 @@ RULES = (
          ("crident.solvers", *ABOVE_SOLVERS, *TOP)),
     Rule("crident.solvers never imports estimation, frequency, control, robust, monitoring, commands, cli, "
          "reproduce", ("crident.solvers",), (*ABOVE_SOLVERS, *TOP)),
+    Rule("crident.frequency never imports formulations or solvers directly (it estimates through estimation)",
+         ("crident.frequency",), ("crident.formulations", "crident.solvers")),
     Rule("nothing outside reproduce, commands and cli imports reproduce, commands or cli", TOP, TOP, outside=True),
 )
 
