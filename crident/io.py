@@ -638,6 +638,7 @@ class StageDir:
                      "time": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                      "complete": not partial, "files": self.files}
             root = self.session.out
+            self.session.manifest()  # a corrupted manifest is refused before anything moves
             if os.path.lexists(self.out):
                 if not self.replace:
                     raise InputError(f"stage {self.name!r}: {self.out} exists already; pass replace=True to "
@@ -652,7 +653,13 @@ class StageDir:
                 raise
             self._open = False
             _fsync_dir(root)
-            self.session._append(entry)
+            try:
+                self.session._append(entry)
+            except BaseException:  # the manifest could not be written: the folder goes back as it was
+                shutil.rmtree(self.out, ignore_errors=True)
+                if old is not None:
+                    os.rename(old / self.name, self.out)
+                raise
         except BaseException:
             if self._open:
                 self.discard()

@@ -169,3 +169,24 @@ def test_leftovers_of_a_killed_process_are_cleared_when_the_stage_is_reopened(tm
     assert sorted(s.recover("b")) == [".b.crident-old-zz", ".b.crident-tmp-zz"]
     assert s.read_stage("b")["y.json"].read_text() == "2\n"  # the old stage is back, intact
     assert sorted(p.name for p in out.iterdir()) == ["a", "b", "c", io.MANIFEST]
+
+
+def test_a_failed_manifest_write_puts_the_stage_folder_back(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "s"
+    s = io.SessionDir(out)
+    with s.stage("a") as st:
+        io.write_json(st / "x.json", 1)
+    before = _snapshot(out)
+
+    def broken(path, text):  # the disk fills up while the manifest is written
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(io, "atomic_write_text", broken)
+    for name, replace in (("a", True), ("b", False)):
+        with pytest.raises(OSError, match="No space left"):
+            with s.stage(name, replace=replace) as st:
+                (st / "x.json").write_text("2\n")  # written; the failure comes at the commit
+                seen = st
+        assert not seen._open and seen.files  # it failed in the commit, after the files were listed
+        assert _snapshot(out) == before  # the old stage a is back, no stage b, the manifest as it was
+        assert sorted(p.name for p in out.iterdir()) == ["a", io.MANIFEST]
