@@ -42,7 +42,11 @@ stops on gaps that are absolute below an objective of 1 (Clarabel's relative gap
 ``1e-2 max |b|`` (:attr:`ParametricSolver.scale_floor`) keeps the right-hand sides from growing without bound
 as ``q`` goes to 0 (without it, and with a floor of 1e-6, Clarabel failed on some of the tests' MPC steps near a
 steady state, where inactive limits become huge next to the solution; floors from 1e-4 to 1 all worked).
-``info["scale"]`` is ``alpha``; ``ParametricSolver.normalize = False`` turns the scaling off.
+``info["scale"]`` is ``alpha``; ``ParametricSolver.normalize = False`` turns the scaling off.  Entries of ``q``
+named by ``scale_exclude`` (:func:`compile_parametric_qp`) are left out of ``alpha`` (they are still divided by
+it, so the scaling stays exact): an exact-penalty weight, orders of magnitude above the rest of ``q`` by design,
+would otherwise set ``alpha`` and shrink the other entries to the solver's tolerance (the MPC's soft output limits,
+:mod:`crident.control.mpc`).  :meth:`ParametricSolver.scale_of` gives ``alpha`` for parameter values.
 
 Every solution is checked with numpy against the problem's own rows (``info["residual"]``: the largest
 violation of ``A x + s = b, s in K``), and a status that is not ``"optimal"``/``"acceptable"`` is returned
@@ -178,6 +182,12 @@ class ParametricSolver:
         self.qp = qp
         self.options = dict(options)
         self.compile_seconds = 0.0
+        self.scale_mask: np.ndarray | None = None  # entries of q that set alpha (None: all; module notes)
+
+    def scale_of(self, params: Mapping[str, Any]) -> float:
+        """The scale ``alpha`` of a solve with the parameter values ``params`` (module notes; 1 when
+        :attr:`normalize` is off)."""
+        return self._scale(*self.qp.vectors(params))
 
     def solve(self, params: Mapping[str, Any]) -> tuple[np.ndarray, str, dict[str, Any]]:
         """Solve for the parameter values ``params`` (name -> vector).
@@ -210,7 +220,8 @@ class ParametricSolver:
         with ``eps =`` :attr:`scale_floor`, else 1 (see the module notes)."""
         if not self.normalize:
             return 1.0
-        a = max(float(np.max(np.abs(q), initial=0.0)), self.scale_floor * float(np.max(np.abs(b), initial=0.0)))
+        qs = q if self.scale_mask is None else q[self.scale_mask]
+        a = max(float(np.max(np.abs(qs), initial=0.0)), self.scale_floor * float(np.max(np.abs(b), initial=0.0)))
         return a if a > 0.0 and np.isfinite(a) else 1.0
 
     def _solve_vectors(self, q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, str, dict[str, Any]]:
@@ -228,6 +239,7 @@ def compile_parametric_qp(
     b_params: Mapping[str, Any] | None = None,
     solver: str = "clarabel",
     options: Mapping[str, Any] | None = None,
+    scale_exclude: Any = (),
 ) -> ParametricSolver:
     """Build a parametric QP once through the backend ``solver`` of the registry.
 
@@ -250,6 +262,8 @@ def compile_parametric_qp(
         Registry name of the backend (``"clarabel"`` default, ``"cvxpy"``).
     options : mapping, optional
         Backend options, as for :func:`crident.solvers.solve` with that backend.
+    scale_exclude : sequence of int, optional
+        Indices of ``q`` that do not set the solve's scale ``alpha`` (module notes), e.g. a penalty weight.
 
     Returns
     -------
@@ -304,10 +318,17 @@ def compile_parametric_qp(
             dst[k] = arr
     problem = ParametricQP(P=Pm, q=qv, offset=0.0, A=Am, b=bv, cones=cones, layout=[("x", 0, n)],
                            lbx=np.full(n, -np.inf), ubx=np.full(n, np.inf), q_params=qp_, b_params=bp_, sizes=sizes)
+    excl = np.asarray(scale_exclude, dtype=float).reshape(-1)
+    if excl.size and (not np.all(excl == np.round(excl)) or np.any(excl < 0) or np.any(excl >= n)):
+        raise InputError(f"scale_exclude must hold indices of q in [0, {n}), got {np.asarray(scale_exclude).tolist()}")
     be = backend(solver)
     t0 = time.perf_counter()
     compiled = be.compile_parametric(problem, dict(options or {}))
     compiled.compile_seconds = time.perf_counter() - t0
+    if excl.size:
+        mask = np.ones(n, dtype=bool)
+        mask[excl.astype(int)] = False
+        compiled.scale_mask = mask
     return compiled
 
 

@@ -58,18 +58,38 @@ import numpy as np
 import scipy.sparse as sp
 
 from crident.control.simulate import closed_loop_system
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_float_array, require_finite
 from crident.formulations.controllers import LinearController, _z, state_space_response
 from crident.solvers.base import OK_STATUSES
 from crident.solvers.conic import Cone
 from crident.solvers.parametric import ParametricSolver, compile_parametric_qp
 
-__all__ = ["MPC", "MPCWarning", "discrete_state_space", "prediction_matrices"]
+__all__ = ["MPC", "MPCWarning", "OUTPUT_LIMITS", "discrete_state_space", "prediction_matrices"]
 
 FALLBACKS = ("hold", "clip")
 """What :meth:`MPC.step` applies when the QP's status is not optimal: ``"hold"`` keeps ``u(k) = u(k-1)``;
 ``"clip"`` applies the unconstrained move clipped to the ``du`` and then the ``u`` limits (it ignores the
 output limits)."""
+
+
+OUTPUT_LIMITS = ("soft", "hard")
+"""How :class:`MPC` takes ``y_min``/``y_max``: ``"soft"`` (default) relaxes them by one slack ``eps >= 0`` at an
+exact-penalty cost (module notes, "Soft output limits"); ``"hard"`` keeps them as constraints, which a model
+error can make infeasible (then the fallback applies)."""
+
+
+SLACK_WEIGHT_FACTOR = 1e4
+"""Default exact-penalty weight of the soft output limits, relative to the step: ``rho = SLACK_WEIGHT_FACTOR
+alpha`` in the QP's units (``J / 2``), ``alpha`` the scale of the step's QP (:mod:`crident.solvers.parametric`).
+In the scaled QP (identity Hessian, ``|q| <= 1``) the slack then costs ``1e4`` per unit, against an
+equal-concern-weighted multiplier sum ``sum_i V_i lambda_i`` of the hard QP of at most 47 on the tests' cases
+(module notes)."""
+
+
+SLACK_TOL = 1e-7
+"""A slack ``eps`` above ``SLACK_TOL max(1, max |finite y limit|)`` counts as positive: the step then solves the
+hard QP too and, when that is feasible, applies its solution (the weight was below the exact-penalty threshold;
+``MPC.log`` records ``hard_status``).  Below it the slack is the solver's tolerance."""
 
 
 RESIDUAL_TOL = 1e-7
@@ -226,6 +246,31 @@ def _limit(v: Any, size: int, name: str, fill: float) -> np.ndarray:
     return a
 
 
+def _ecr(v: Any, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(V_min, V_max)``, each ``(p,)``, from ``ecr``: a scalar, a vector of ``p`` values, or a dict with the keys
+    ``"y_min"`` and/or ``"y_max"`` (a missing key: 1)."""
+    if isinstance(v, dict):
+        unknown = sorted(set(v) - {"y_min", "y_max"})
+        if unknown:
+            raise InputError(f"ecr as a dict takes the keys 'y_min' and 'y_max', got {unknown}")
+        parts = [v.get("y_min", 1.0), v.get("y_max", 1.0)]
+        names = ["ecr['y_min']", "ecr['y_max']"]
+    else:
+        parts, names = [v, v], ["ecr", "ecr"]
+    out = []
+    for part, name in zip(parts, names, strict=True):
+        a = as_float_array(name, part)
+        if a.ndim == 0:
+            a = np.full(p, float(a))
+        if a.shape != (p,):
+            raise InputError(f"{name} (equal concern for relaxation) must be a scalar or one value per output, "
+                             f"length {p}, got shape {np.shape(part)}")
+        if np.any(a < 0):
+            raise InputError(f"{name} (equal concern for relaxation) must be >= 0 (0: a hard limit), got {a.tolist()}")
+        out.append(a)
+    return out[0], out[1]
+
+
 def _horizon(v: Any, name: str) -> int:
     if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
         raise InputError(f"{name} must be an integer, got {v!r}")
@@ -255,8 +300,19 @@ class MPC:
         Limits on the inputs ``u(k+j)`` and the moves ``du(k+j)``, ``j < MH`` (``u`` is held afterwards);
         ``+-inf`` or None for none.
     y_min, y_max : float or array_like (p,), optional
-        Limits on the predicted outputs ``yhat(k+j)``, ``j = 1..PH`` (hard constraints: they can make the
-        QP infeasible, then the fallback applies).
+        Limits on the predicted outputs ``yhat(k+j)``, ``j = 1..PH``; soft or hard by ``output_limits``.
+    output_limits : {"soft", "hard"}
+        ``"soft"`` (default): ``y_min - eps V_min <= yhat <= y_max + eps V_max`` with one slack ``eps >= 0``
+        for all output-limit rows, at the cost ``slack_weight eps`` added to ``J`` (an exact penalty: ``eps = 0``
+        whenever the hard limits can be met; module notes).  ``"hard"``: the limits are constraints, which can
+        make the QP infeasible (then the fallback applies).  Input and move limits are always hard.
+    slack_weight : float, optional
+        The penalty ``rho_J`` per unit of ``eps`` in ``J``'s units (``> 0``).  Default None: per step,
+        ``2 SLACK_WEIGHT_FACTOR alpha`` (:data:`SLACK_WEIGHT_FACTOR`).
+    ecr : float, array_like (p,) or dict, optional
+        Equal concern for relaxation ``V >= 0`` (as in the MATLAB MPC Toolbox): a scalar or one value per
+        output for both limits, or ``{"y_min": V_min, "y_max": V_max}``.  ``V = 0`` keeps that limit hard.
+        Default 1.
     solver : str
         Registry backend of the constrained QP (``"clarabel"`` default, ``"cvxpy"``).
     options : dict, optional
@@ -274,16 +330,23 @@ class MPC:
     limit_rows : dict of str to numpy.ndarray
         The rows of ``G`` in :meth:`qp_data` of each limit family (``"du_max"``, ``"du_min"``, ``"u_max"``,
         ``"u_min"``, ``"y_max"``, ``"y_min"``; only families with a finite limit).
+    soft : bool
+        True when the compiled QP has the slack (soft output limits with a finite ``y`` limit and ``V > 0``).
+    fixed_output_rows : numpy.ndarray of int
+        With soft limits: the output rows of ``G`` (:meth:`qp_data`) that no move can change (zero rows of
+        ``Theta``, the first samples of a dead time), left out of the soft QP (module notes).
     log : list of dict
         One record per :meth:`step` of a constrained MPC: ``k``, ``status``, ``iterations``, ``seconds``,
-        ``residual``, ``fallback`` (None or the fallback applied).
+        ``residual``, ``fallback`` (None or the fallback applied), ``slack`` (the applied plan's ``eps``; 0
+        without soft limits), ``slack_weight`` (``rho_J`` of the step, or None), ``hard_status`` (the status of
+        the hard QP when the step solved it because ``eps > 0``, else None).
     """
 
     def __init__(self, model: Any, T: float | None = None, *, PH: int, MH: int, Ywt: Any, Uwt: Any,
                  u_min: Any = None, u_max: Any = None, du_min: Any = None, du_max: Any = None,
-                 y_min: Any = None, y_max: Any = None, solver: str = "clarabel",
-                 options: dict[str, Any] | None = None, fallback: str = "hold",
-                 skip_qp_when_inactive: bool = False, name: str = "mpc") -> None:
+                 y_min: Any = None, y_max: Any = None, output_limits: str = "soft", slack_weight: float | None = None,
+                 ecr: Any = 1.0, solver: str = "clarabel", options: dict[str, Any] | None = None,
+                 fallback: str = "hold", skip_qp_when_inactive: bool = False, name: str = "mpc") -> None:
         PH, MH = _horizon(PH, "PH"), _horizon(MH, "MH")
         if MH < 1:
             raise InputError(f"MH (move horizon) must be >= 1, got {MH}")
@@ -326,12 +389,21 @@ class MPC:
                 raise InputError(f"{lo} must be <= {hi} in every channel, got {a.tolist()} and {b_.tolist()}")
         if np.any(self.du_min > 0) or np.any(self.du_max < 0):
             raise InputError("du_min must be <= 0 <= du_max (holding the input must be allowed)")
+        if output_limits not in OUTPUT_LIMITS:
+            raise InputError(f"output_limits must be one of {OUTPUT_LIMITS}, got {output_limits!r}")
+        self.output_limits = output_limits
+        self.slack_weight = None if slack_weight is None else require_finite("slack_weight", slack_weight,
+                                                                              positive=True)
+        self.ecr_min, self.ecr_max = _ecr(ecr, p)
         self.solver_name = solver
         self.options = dict(options or {})
         if solver == "clarabel":  # see CLARABEL_DEFAULTS
             self.options = {**CLARABEL_DEFAULTS, **self.options}
         self._qp: ParametricSolver | None = None
+        self._qp_hard: ParametricSolver | None = None
         self.limit_rows: dict[str, np.ndarray] = {}
+        self.fixed_output_rows = np.zeros(0, dtype=int)
+        self.soft = False
         if self.constrained:
             self._qp = self._compile()
         self.log: list[dict[str, Any]] = []
@@ -441,14 +513,17 @@ class MPC:
     def _compile(self) -> ParametricSolver:
         """The QP in ``dU`` (``MH m`` variables): ``min dU' Hs dU / 2 - (Wy^2 Theta)' E dU`` with rows
         ``A dU + s = b(u_prev, F)``, ``s >= 0``, built once; parameters ``E`` (``PH p``), ``u_prev`` (``m``)
-        and ``F`` (``PH p``, the free response)."""
+        and ``F`` (``PH p``, the free response).  With soft output limits (:attr:`soft`) the variables are
+        ``(dU, eps)``: the output rows get ``- V eps``, a row ``-eps <= 0`` is added, and ``q`` the parameter
+        ``rho`` (the weight of ``eps``)."""
         m, MH, PH, p = self.m, self.MH, self.PH, self.p
         nv = MH * m
         L = np.kron(np.tril(np.ones((MH, MH))), np.eye(m))  # u(k+i) = u(k-1) + sum_{l<=i} du(k+l)
         I_u = np.tile(np.eye(m), (MH, 1))
-        blocks_A, blocks_b0, blocks_u, blocks_F = [], [], [], []
+        blocks_A, blocks_b0, blocks_u, blocks_F, blocks_v = [], [], [], [], []
 
-        def add(Arows: np.ndarray, b0: np.ndarray, Bu: np.ndarray | None, BF: np.ndarray | None, tag: str) -> None:
+        def add(Arows: np.ndarray, b0: np.ndarray, Bu: np.ndarray | None, BF: np.ndarray | None, tag: str,
+                v: np.ndarray | None = None) -> None:
             keep = np.isfinite(b0)
             if not np.any(keep):
                 return
@@ -458,6 +533,7 @@ class MPC:
             blocks_b0.append(b0[keep])
             blocks_u.append((Bu if Bu is not None else np.zeros((b0.size, m)))[keep])
             blocks_F.append((BF if BF is not None else np.zeros((b0.size, PH * p)))[keep])
+            blocks_v.append((v if v is not None else np.zeros(b0.size))[keep])
 
         eye = np.eye(nv)
         add(eye, np.tile(self.du_max, MH), None, None, "du_max")
@@ -465,23 +541,53 @@ class MPC:
         add(L, np.tile(self.u_max, MH), -I_u, None, "u_max")  # L dU <= u_max - u_prev
         add(-L, -np.tile(self.u_min, MH), I_u, None, "u_min")  # -L dU <= u_prev - u_min
         eyeF = np.eye(PH * p)
-        add(self.Theta, np.tile(self.y_max, PH), None, -eyeF, "y_max")  # Theta dU <= y_max - F
-        add(-self.Theta, -np.tile(self.y_min, PH), None, eyeF, "y_min")
-        Am = np.vstack(blocks_A)
-        rows = Am.shape[0]
+        add(self.Theta, np.tile(self.y_max, PH), None, -eyeF, "y_max", np.tile(self.ecr_max, PH))  # <= y_max - F
+        add(-self.Theta, -np.tile(self.y_min, PH), None, eyeF, "y_min", np.tile(self.ecr_min, PH))
+        self._Am = np.vstack(blocks_A)
+        self._b0 = np.concatenate(blocks_b0)
+        self._Bu, self._BF = np.vstack(blocks_u), np.vstack(blocks_F)
+        self._ecr_rows = np.concatenate(blocks_v)
         # solved in z = L' dU, Hessian = L L' (Cholesky): the QP's Hessian becomes I.  Model0's Hessian has
         # eigenvalues from 1 to 5e6, and an interior-point method stops on the duality gap, which bounds the
         # error of dU in the weak direction only by sqrt(gap / lambda_min); in z it is bounded uniformly.
         # dU = L^-T z afterwards (an exact map; the limits are rows A L^-T z, the same rows).
         Lc = np.linalg.cholesky(self.hessian)
         self._Lt_inv = np.linalg.inv(Lc.T)  # L^-T, (nv, nv) upper triangular
-        self._Am = Am
+        self._QE = -np.linalg.solve(Lc, self._WTheta.T)
+        self.soft = self.output_limits == "soft" and bool(np.any(self._ecr_rows > 0))
+        finite_y = np.concatenate([self.y_min[np.isfinite(self.y_min)], self.y_max[np.isfinite(self.y_max)]])
+        self._slack_tol = SLACK_TOL * max(1.0, float(np.max(np.abs(finite_y), initial=0.0)))
+        return self._compile_qp(self.soft)
+
+    def _compile_qp(self, soft: bool) -> ParametricSolver:
+        """The parametric QP of :meth:`_compile`'s rows, with the slack ``eps`` (``soft``) or without."""
+        nv = self.MH * self.m
+        A = self._Am @ self._Lt_inv
+        if not soft:
+            return compile_parametric_qp(
+                sp.identity(nv, format="csc"), np.zeros(nv), sp.csc_matrix(A), self._b0,
+                [Cone("nonnegative", A.shape[0], "mpc limits")], q_params={"E": self._QE},
+                b_params={"u_prev": self._Bu, "F": self._BF}, solver=self.solver_name, options=self.options)
+        # output rows no move can change (zero rows of Theta: the first samples of a dead time) are left out: their
+        # violation is already decided, and with the one shared slack it would license as much over the horizon
+        y_rows = np.zeros(A.shape[0], dtype=bool)
+        for tag in ("y_max", "y_min"):
+            y_rows[self.limit_rows.get(tag, [])] = True
+        fixed = y_rows & (np.max(np.abs(self._Am), axis=1) <= 1e-12 * max(1.0, float(np.max(np.abs(self._Am)))))
+        keep = ~fixed
+        self.fixed_output_rows = np.flatnonzero(fixed)
+        rows = int(keep.sum()) + 1
+        P = sp.block_diag([sp.identity(nv), sp.csc_matrix((1, 1))], format="csc")
+        As = np.block([[A[keep], -self._ecr_rows[keep, None]], [np.zeros((1, nv)), -np.ones((1, 1))]])
+        e = np.zeros((nv + 1, 1))
+        e[nv] = 1.0
         return compile_parametric_qp(
-            sp.identity(nv, format="csc"), np.zeros(nv), sp.csc_matrix(Am @ self._Lt_inv), np.concatenate(blocks_b0),
-            [Cone("nonnegative", rows, "mpc limits")],
-            q_params={"E": -np.linalg.solve(Lc, self._WTheta.T)},
-            b_params={"u_prev": np.vstack(blocks_u), "F": np.vstack(blocks_F)},
-            solver=self.solver_name, options=self.options)
+            P, np.zeros(nv + 1), sp.csc_matrix(As), np.append(self._b0[keep], 0.0),
+            [Cone("nonnegative", rows, "mpc limits (soft output limits) and eps >= 0")],
+            q_params={"E": np.vstack([self._QE, np.zeros((1, self._QE.shape[1]))]), "rho": e},
+            b_params={"u_prev": np.vstack([self._Bu[keep], np.zeros((1, self.m))]),
+                      "F": np.vstack([self._BF[keep], np.zeros((1, self._BF.shape[1]))])},
+            solver=self.solver_name, options=self.options, scale_exclude=[nv])
 
     def _limits_hold(self, dU: np.ndarray, u_prev: np.ndarray, F: np.ndarray, tol: float = 0.0) -> bool:
         m, MH = self.m, self.MH
@@ -518,14 +624,17 @@ class MPC:
         -------
         H : (MH m, MH m), g : (MH m,), G : (rows, MH m), h : (rows,)
             ``H = Theta' Wy^2 Theta + Wu^2``, ``g = -Theta' Wy^2 (1 (x) r - F)``; the rows of the finite limits
-            (none without limits).  This is the problem the backend solves (in ``z = L' dU``).
+            (none without limits), the output limits as hard rows.  This is the problem the backend solves (in
+            ``z = L' dU``) with hard output limits; with soft ones (:attr:`soft`) it solves it with the output
+            rows relaxed by ``V eps`` and ``rho eps`` added (module notes), and :attr:`limit_rows` still index
+            these rows.
         """
         F = self.free_response(y)
         E = self._ones @ _vec(r, self.p, "r") - F
         g = -self._WTheta.T @ E
         if self._qp is None:
             return self.hessian.copy(), g, np.zeros((0, self.MH * self.m)), np.zeros(0)
-        _, h = self._qp.qp.vectors({"E": E, "u_prev": self._u, "F": F})
+        h = self._b0 + self._Bu @ self._u + self._BF @ F
         return self.hessian.copy(), g, self._Am.copy(), h
 
     def free_response(self, y: Any) -> np.ndarray:
@@ -552,7 +661,10 @@ class MPC:
             ``"infeasible"``, ``"max_iter"``, ``"failed"``; also ``"failed"`` when an ok solution violates a
             limit by more than :data:`RESIDUAL_TOL`).
         info : dict
-            The QP's info (``iterations``, ``seconds``, ``residual``, ...), empty for the closed form.
+            The QP's info (``iterations``, ``seconds``, ``residual``, ...), empty for the closed form.  With soft
+            output limits also ``slack`` (``eps`` of the plan), ``slack_weight`` (``rho_J``) and ``hard_status``
+            (the hard QP's status when ``eps`` exceeded :data:`SLACK_TOL` and the hard QP was solved, else None;
+            when that status is ok, its solution is the plan and ``slack`` is 0).
         """
         r = _vec(r, self.p, "r")
         F = self.free_response(y)
@@ -566,13 +678,43 @@ class MPC:
         if self.skip_qp_when_inactive:
             dU = self.K_full @ E
             if self._limits_hold(dU, self._u, F):
-                return dU, "unconstrained", {"iterations": 0, "seconds": 0.0, "residual": 0.0}
-        z, status, info = self._qp.solve({"E": E, "u_prev": self._u, "F": F})
+                return dU, "unconstrained", {"iterations": 0, "seconds": 0.0, "residual": 0.0, "slack": 0.0}
+        params = {"E": E, "u_prev": self._u, "F": F}
+        if not self.soft:
+            z, status, info = self._solve_checked(self._qp, params)
+            return self._Lt_inv @ z, status, info
+        nv = self.MH * self.m
+        if self.slack_weight is None:  # SLACK_WEIGHT_FACTOR; the scale ignores the weight's own entry
+            rho = SLACK_WEIGHT_FACTOR * self._qp.scale_of({**params, "rho": [0.0]})
+        else:
+            rho = 0.5 * self.slack_weight  # the QP's objective is J / 2
+        x, status, info = self._solve_checked(self._qp, {**params, "rho": [rho]})
+        eps = float(x[nv])
+        info.update(slack=eps, slack_weight=2.0 * rho, hard_status=None)
+        if status in OK_STATUSES and eps > self._slack_tol:
+            # positive slack: the exact penalty is only exact above a threshold the step cannot know in advance,
+            # so the hard QP decides; if it is feasible, its solution is the soft QP's optimum at any weight
+            # above the threshold (module notes)
+            if self._qp_hard is None:
+                self._qp_hard = self._compile_qp(False)
+            zh, st_h, info_h = self._solve_checked(self._qp_hard, params)
+            info["hard_status"] = st_h
+            if st_h in OK_STATUSES:
+                info_h.update(slack=0.0, slack_weight=2.0 * rho, hard_status=st_h,
+                              message=f"{info_h.get('message', '')}; the soft QP's slack {eps:.3g} > 0 at the "
+                                      f"weight {2.0 * rho:.3g} while the hard QP is feasible: its solution used")
+                return self._Lt_inv @ zh, st_h, info_h
+        return self._Lt_inv @ x[:nv], status, info
+
+    def _solve_checked(self, qp: ParametricSolver, params: dict[str, Any]) -> tuple[np.ndarray, str, dict[str, Any]]:
+        """``qp.solve(params)``, an ok status turned into ``"failed"`` when a row is violated by more than
+        :data:`RESIDUAL_TOL`."""
+        x, status, info = qp.solve(params)
         if status in OK_STATUSES and not info["residual"] <= RESIDUAL_TOL:
             info["message"] = f"{info.get('message', '')}; the limits are violated by {info['residual']:.3g} > " \
                               f"{RESIDUAL_TOL:g} (checked with numpy): not used"
             status = "failed"
-        return self._Lt_inv @ z, status, info
+        return x, status, info
 
     def reset(self, u0: Any = None) -> None:
         """Start from rest: model state at the steady state of ``u0`` (default 0), ``u(-1) = u0``; clears
@@ -616,7 +758,8 @@ class MPC:
         if self.constrained or status != "unconstrained":
             self.log.append({"k": self._k, "status": status, "iterations": info.get("iterations", 0),
                              "seconds": info.get("seconds", 0.0), "residual": info.get("residual", 0.0),
-                             "fallback": fb})
+                             "fallback": fb, "slack": info.get("slack", 0.0) if fb is None else 0.0,
+                             "slack_weight": info.get("slack_weight"), "hard_status": info.get("hard_status")})
         u = self._u + du
         self._xm = self.A @ self._xm + self.B @ u
         self._u = u
@@ -627,6 +770,11 @@ class MPC:
     def statuses(self) -> list[str]:
         """The status of every logged step."""
         return [rec["status"] for rec in self.log]
+
+    @property
+    def slacks(self) -> np.ndarray:
+        """The slack ``eps`` of every logged step, ``(len(log),)`` (0 on hard or unconstrained steps)."""
+        return np.array([rec["slack"] for rec in self.log], dtype=float)
 
     def __repr__(self) -> str:
         return (f"<MPC {self.name!r} PH={self.PH} MH={self.MH} Ywt={self.Ywt.tolist()} Uwt={self.Uwt.tolist()} "
