@@ -279,7 +279,8 @@ def test_infeasible_steps_apply_the_fallback_and_warn_once(hammerstein_mod):
     """y >= 3 within PH is out of reach with |du| <= 0.05: every QP is infeasible, the hold fallback keeps u."""
     from crident.control import MPCWarning
 
-    ctrl = MoDMPC(hammerstein_mod, PH=5, MH=2, Ywt=[1], Uwt=[0.5], du_min=-0.05, du_max=0.05, y_min=3.0)
+    ctrl = MoDMPC(hammerstein_mod, PH=5, MH=2, Ywt=[1], Uwt=[0.5], du_min=-0.05, du_max=0.05, y_min=3.0,
+                  output_limits="hard")
     assert ctrl.mpc.solver_name == "clarabel"
     with pytest.warns(MPCWarning) as caught:
         ys, us = run_hammerstein(ctrl, np.full(5, 3.5))

@@ -281,7 +281,8 @@ def test_constrained_closed_loop_respects_input_limits_with_delays():
 def test_infeasible_qp_reports_and_falls_back(fallback):
     """Output limits that no move can reach: the status is reported, the fallback applied and logged."""
     P = model0()
-    mpc = MPC(P, T0, **TUNE, u_min=-0.001, u_max=0.001, y_min=-1.0, y_max=-0.5, fallback=fallback)
+    mpc = MPC(P, T0, **TUNE, u_min=-0.001, u_max=0.001, y_min=-1.0, y_max=-0.5, fallback=fallback,
+              output_limits="hard")
     with pytest.warns(MPCWarning, match="infeasible"):
         u = mpc.step(R0, np.zeros(2))
     assert mpc.log[-1]["status"] == "infeasible" and mpc.log[-1]["fallback"] == fallback

@@ -145,9 +145,10 @@ class MoDMPC:
         ``p`` outputs, ``m`` inputs.
     T : float, optional
         Sampling time (min); default the model's, and it must equal the model's when given.
-    PH, MH, Ywt, Uwt, u_min, u_max, du_min, du_max, y_min, y_max, solver, options, fallback
+    PH, MH, Ywt, Uwt, u_min, u_max, du_min, du_max, y_min, y_max, output_limits, slack_weight, ecr, solver, \
+    options, fallback
         As in :class:`~crident.control.mpc.MPC` (``1 <= MH <= PH``; weights per output / input, ``>= 0``;
-        limits scalars or per channel).
+        limits scalars or per channel; output limits soft by default).
     state : {"measured", "model"}
         What fills the output history of the state (:data:`STATES`, module notes).  Default ``"measured"``.
     reuse_tol : float
@@ -170,8 +171,9 @@ class MoDMPC:
     ----------
     log : list of dict
         One record per :meth:`step`: ``k``, ``status`` (the MPC step's: ``"unconstrained"`` or the QP's),
-        ``fallback``, ``rebuilt`` (bool), ``estimate`` (``beta_0``), ``offset`` (``c`` of the local model),
-        ``disturbance`` (``d = y - beta_0``), and the seconds ``t_model`` (MoD estimate and linearisation),
+        ``fallback``, ``slack`` (the MPC step's ``eps``), ``rebuilt`` (bool), ``estimate`` (``beta_0``),
+        ``offset`` (``c`` of the local model), ``disturbance`` (``d = y - beta_0``), and the seconds ``t_model`` (MoD
+        estimate and linearisation),
         ``t_build`` (MPC builds and QP compile; 0 when reused), ``t_qp`` (the QP solve as the backend reports it),
         ``t_step`` (all).
     rebuilds : int
@@ -189,7 +191,8 @@ class MoDMPC:
 
     def __init__(self, mod_model: Any, T: float | None = None, *, PH: int, MH: int, Ywt: Any, Uwt: Any,
                  u_min: Any = None, u_max: Any = None, du_min: Any = None, du_max: Any = None,
-                 y_min: Any = None, y_max: Any = None, solver: str = "clarabel",
+                 y_min: Any = None, y_max: Any = None, output_limits: str = "soft", slack_weight: float | None = None,
+                 ecr: Any = 1.0, solver: str = "clarabel",
                  options: dict[str, Any] | None = None, fallback: str = "hold", state: str = "measured",
                  reuse_tol: float = 1e-9, skip_qp_when_inactive: bool = False, on_refused: str = "raise",
                  name: str = "modmpc") -> None:
@@ -219,14 +222,16 @@ class MoDMPC:
         self.model, self.T, self.state, self.name = mod_model, Tm, state, str(name)
         self.L = self.nk + self.nb - 1  # past inputs in the state
         self.mpc_options = dict(PH=PH, MH=MH, Ywt=Ywt, Uwt=Uwt, u_min=u_min, u_max=u_max, du_min=du_min,
-                                du_max=du_max, y_min=y_min, y_max=y_max, solver=solver, options=options,
+                                du_max=du_max, y_min=y_min, y_max=y_max, output_limits=output_limits,
+                                slack_weight=slack_weight, ecr=ecr, solver=solver, options=options,
                                 fallback=fallback)
         # the MPC of the linearisation at the mean stored regressor: checks every MPC argument now
         self._build(self.linearize(est.X.mean(axis=0)))
         self.PH, self.MH = self.mpc.PH, self.mpc.MH
         self.constrained = self.mpc.constrained
         self.skip_qp_when_inactive = bool(skip_qp_when_inactive)
-        self._free_options = {k: v for k, v in self.mpc_options.items() if not k.endswith(("_min", "_max"))}
+        self._free_options = {k: v for k, v in self.mpc_options.items()
+                              if not k.endswith(("_min", "_max")) and k not in ("output_limits", "slack_weight", "ecr")}
         self._mpc_free: MPC | None = None
         self._G_free = np.zeros(0)
         self.reset()
@@ -363,7 +368,8 @@ class MoDMPC:
             self._yh = np.vstack([y_hist[None, :], self._yh[:-1]])
         self._uh = np.vstack([u[None, :], self._uh[:-1]])
         self._u = u.copy()
-        self.log.append({"k": self._k, "status": rec["status"], "fallback": rec.get("fallback"), "rebuilt": rebuilt,
+        self.log.append({"k": self._k, "status": rec["status"], "fallback": rec.get("fallback"),
+                         "slack": rec.get("slack", 0.0), "rebuilt": rebuilt,
                          "refused": refused,
                          "estimate": local.estimate, "offset": local.offset, "disturbance": d,
                          "t_model": t1 - t0, "t_build": t_build,

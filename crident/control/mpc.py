@@ -88,8 +88,8 @@ equal-concern-weighted multiplier sum ``sum_i V_i lambda_i`` of the hard QP of a
 
 SLACK_TOL = 1e-7
 """A slack ``eps`` above ``SLACK_TOL max(1, max |finite y limit|)`` counts as positive: the step then solves the
-hard QP too and, when that is feasible, applies its solution (the weight was below the exact-penalty threshold;
-``MPC.log`` records ``hard_status``).  Below it the slack is the solver's tolerance."""
+soft QP's rows as hard rows too and, when that is feasible, applies its solution (the weight was below the
+exact-penalty threshold; ``MPC.log`` records ``hard_status``).  Below it the slack is the solver's tolerance."""
 
 
 RESIDUAL_TOL = 1e-7
@@ -559,23 +559,30 @@ class MPC:
         self._slack_tol = SLACK_TOL * max(1.0, float(np.max(np.abs(finite_y), initial=0.0)))
         return self._compile_qp(self.soft)
 
-    def _compile_qp(self, soft: bool) -> ParametricSolver:
-        """The parametric QP of :meth:`_compile`'s rows, with the slack ``eps`` (``soft``) or without."""
+    def _compile_qp(self, soft: bool, keep: np.ndarray | None = None) -> ParametricSolver:
+        """The parametric QP of :meth:`_compile`'s rows ``keep`` (default all), with the slack ``eps``
+        (``soft``) or without."""
         nv = self.MH * self.m
         A = self._Am @ self._Lt_inv
+        if soft:
+            # output rows no move can change (zero rows of Theta: the first samples of a dead time) are left out:
+            # their violation is already decided, and with the one shared slack it would license as much over the
+            # horizon (module notes)
+            y_rows = np.zeros(A.shape[0], dtype=bool)
+            for tag in ("y_max", "y_min"):
+                y_rows[self.limit_rows.get(tag, [])] = True
+            zero = np.max(np.abs(self._Am), axis=1) <= 1e-12 * max(1.0, float(np.max(np.abs(self._Am))))
+            self.fixed_output_rows = np.flatnonzero(y_rows & zero)
+            keep = ~(y_rows & zero)
+        elif keep is None:
+            keep = np.ones(A.shape[0], dtype=bool)
         if not soft:
             return compile_parametric_qp(
-                sp.identity(nv, format="csc"), np.zeros(nv), sp.csc_matrix(A), self._b0,
-                [Cone("nonnegative", A.shape[0], "mpc limits")], q_params={"E": self._QE},
-                b_params={"u_prev": self._Bu, "F": self._BF}, solver=self.solver_name, options=self.options)
-        # output rows no move can change (zero rows of Theta: the first samples of a dead time) are left out: their
-        # violation is already decided, and with the one shared slack it would license as much over the horizon
-        y_rows = np.zeros(A.shape[0], dtype=bool)
-        for tag in ("y_max", "y_min"):
-            y_rows[self.limit_rows.get(tag, [])] = True
-        fixed = y_rows & (np.max(np.abs(self._Am), axis=1) <= 1e-12 * max(1.0, float(np.max(np.abs(self._Am)))))
-        keep = ~fixed
-        self.fixed_output_rows = np.flatnonzero(fixed)
+                sp.identity(nv, format="csc"), np.zeros(nv), sp.csc_matrix(A[keep]), self._b0[keep],
+                [Cone("nonnegative", int(keep.sum()), "mpc limits")], q_params={"E": self._QE},
+                b_params={"u_prev": self._Bu[keep], "F": self._BF[keep]}, solver=self.solver_name,
+                options=self.options)
+        self._soft_keep = keep
         rows = int(keep.sum()) + 1
         P = sp.block_diag([sp.identity(nv), sp.csc_matrix((1, 1))], format="csc")
         As = np.block([[A[keep], -self._ecr_rows[keep, None]], [np.zeros((1, nv)), -np.ones((1, 1))]])
@@ -695,8 +702,8 @@ class MPC:
             # positive slack: the exact penalty is only exact above a threshold the step cannot know in advance,
             # so the hard QP decides; if it is feasible, its solution is the soft QP's optimum at any weight
             # above the threshold (module notes)
-            if self._qp_hard is None:
-                self._qp_hard = self._compile_qp(False)
+            if self._qp_hard is None:  # the soft QP's rows as hard rows: is there a plan with eps = 0?
+                self._qp_hard = self._compile_qp(False, self._soft_keep)
             zh, st_h, info_h = self._solve_checked(self._qp_hard, params)
             info["hard_status"] = st_h
             if st_h in OK_STATUSES:
