@@ -43,6 +43,34 @@ Unconstrained, ``dU = (Theta' Wy^2 Theta + Wu^2)^{-1} Theta' Wy^2 E`` with ``E =
 objective is a QP in ``dU`` built once by :func:`crident.solvers.parametric.compile_parametric_qp` and
 re-solved at each step with new vectors (:meth:`MPC.step`).
 
+Soft output limits (``output_limits="soft"``, the default; the MATLAB MPC Toolbox's approach).  Input and move
+limits stay hard; the output limits are relaxed by one scalar slack ``eps >= 0`` shared by all output rows,
+``y_min - eps V_min <= yhat(k+j) <= y_max + eps V_max`` (``V``: the equal concern for relaxation ``ecr``,
+default 1; ``V = 0`` keeps a limit hard), and ``J`` gets ``+ rho_J eps``.  A model error that pushes ``y`` past
+its limit then costs a slack instead of an infeasible QP (with hard limits the fallback holds ``u``, for good
+when the error persists).
+
+Predictions no move can change (zero rows of ``Theta``: the first samples of a dead time) are left out of the
+soft QP (:attr:`MPC.fixed_output_rows`): their violation is already decided, and with one shared slack it would
+license the same violation over the whole horizon (a 1x1 loop of the tests' kind with a 1-sample dead time,
+``PH = 10``, ``MH = 2``, ``r = 1``, then settled 0.016 above its limit, with that slack at every step).
+
+The penalty is exact.  With multipliers ``lambda`` of the hard QP's output rows (units of ``J / 2``), ``eps = 0``
+is the soft optimum whenever the hard QP is feasible and ``rho_J / 2 > sum_i V_i lambda_i`` (the dual norm of
+the max-violation that ``eps`` measures); on an infeasible step a weight above a second threshold makes ``eps``
+the least slack any plan needs.  No a-priori bound on ``lambda`` exists (it grows as the active rows approach
+dependence), so the default weight is relative to the step: ``rho_J / 2 = SLACK_WEIGHT_FACTOR alpha`` with
+``alpha`` the scale of the step's QP (its ``q`` and ``b`` are divided by ``alpha``, so are its multipliers); in
+those units ``sum_i V_i lambda_i / alpha`` was at most 170 on the tests' loops (Model0, the Shell fractionator,
+the 1x1 cases), against the factor ``1e4``.  And the step checks: a slack above :data:`SLACK_TOL` makes it solve
+the soft QP's rows as hard rows, and when that QP is feasible its plan is applied (it is the soft optimum above
+the threshold) and ``hard_status`` logged; so ``eps > 0`` only where no plan meets the limits.  On such steps
+the default weight gave the least slack (an LP) to 1e-7 on the tests' cases; a user ``slack_weight`` below the
+second threshold trades a larger ``eps`` for tracking.  The weight's own entry of ``q`` does not set ``alpha``
+(``scale_exclude`` of :func:`~crident.solvers.parametric.compile_parametric_qp`): ``1e4`` times the rest of
+``q``, it would shrink the rest to the solver's tolerance.  ``output_limits="hard"`` is the QP without the slack
+(and with the fixed rows), the behaviour before the option existed.
+
 Sensitivities.  Following Chapter 3 ((3.52), (3.56)-(3.57)) the sensitivity is ``S = (I + P C)^{-1}``
 (output disturbance to output) and the complementary sensitivity ``H = P C (I + P C)^{-1} = I - S``
 (setpoint to output), both ``p x p``, for the loop of the controller with the model ``P`` (the nominal
@@ -80,10 +108,10 @@ error can make infeasible (then the fallback applies)."""
 
 SLACK_WEIGHT_FACTOR = 1e4
 """Default exact-penalty weight of the soft output limits, relative to the step: ``rho = SLACK_WEIGHT_FACTOR
-alpha`` in the QP's units (``J / 2``), ``alpha`` the scale of the step's QP (:mod:`crident.solvers.parametric`).
-In the scaled QP (identity Hessian, ``|q| <= 1``) the slack then costs ``1e4`` per unit, against an
-equal-concern-weighted multiplier sum ``sum_i V_i lambda_i`` of the hard QP of at most 47 on the tests' cases
-(module notes)."""
+alpha`` in the QP's units (``J / 2``; ``slack_weight = 2 rho``), ``alpha`` the scale of the step's QP
+(:mod:`crident.solvers.parametric`).  In the scaled QP (identity Hessian, ``|q| <= 1``) the slack then costs
+``1e4`` per unit, against an equal-concern-weighted multiplier sum ``sum_i V_i lambda_i`` of the hard QP of at
+most 170 on the tests' loops (module notes)."""
 
 
 SLACK_TOL = 1e-7
@@ -339,7 +367,7 @@ class MPC:
         One record per :meth:`step` of a constrained MPC: ``k``, ``status``, ``iterations``, ``seconds``,
         ``residual``, ``fallback`` (None or the fallback applied), ``slack`` (the applied plan's ``eps``; 0
         without soft limits), ``slack_weight`` (``rho_J`` of the step, or None), ``hard_status`` (the status of
-        the hard QP when the step solved it because ``eps > 0``, else None).
+        the soft QP's rows solved as hard rows when the step did so because ``eps > 0``, else None).
     """
 
     def __init__(self, model: Any, T: float | None = None, *, PH: int, MH: int, Ywt: Any, Uwt: Any,
