@@ -133,7 +133,8 @@ def main(argv: list[str] | None = None) -> None:
           f"Load before: `{load_before}`; after: `{load_after}` (2 cores shared with other work: a load "
           "average near or above 2 means the timings are inflated).", "",
           "Model0 at T = 15 min, PH = 35, MH = 5, Ywt = [1 1], Uwt = [1 1]; limits |u| <= 0.008, |du| <= 0.0005, "
-          "-0.02 <= y <= [0.012 0.02]; the setpoint changes every 50 samples.  QP: 10 variables, 180 rows.", "",
+          "-0.02 <= y <= [0.012 0.02] (soft, the default); the setpoint changes every 50 samples.  QP: 11 variables "
+          "(10 moves, the slack), 181 rows.", "",
           "| case | steps | median ms/step | p90 ms | max ms | solver ms (median) | iterations (median) "
           "| steps with an active limit | statuses | fallbacks | target |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
                   f"| {r['fallbacks']} | {r['target']} |")
     md += ["", "`solver ms` is the update plus solve inside `ParametricSolver.solve` (Clarabel's own "
            "`solve_time` is below it; 0 when more than half of the steps skip the solve); `ms/step` adds the "
-           "free response, the numpy check of the 180 rows and the bookkeeping.  Clarabel takes no warm start "
+           "free response, the numpy check of the 181 rows and the bookkeeping.  Clarabel takes no warm start "
            "(interior point): every step iterates from its own initial point; what is reused is the solver "
            "object (its KKT structure and symbolic factorisation).", ""]
     text = "\n".join(md)
