@@ -698,8 +698,9 @@ class MPC:
         info : dict
             The QP's info (``iterations``, ``seconds``, ``residual``, ...), empty for the closed form.  With soft
             output limits also ``slack`` (``eps`` of the plan), ``slack_weight`` (``rho_J``) and ``hard_status``
-            (the hard QP's status when ``eps`` exceeded :data:`SLACK_TOL` and the hard QP was solved, else None;
-            when that status is ok, its solution is the plan and ``slack`` is 0).
+            (when ``eps`` exceeded :data:`SLACK_TOL`: the status of the soft QP's rows solved as hard rows, else
+            None; when that status is ok, its solution is the plan, ``slack`` is 0, and ``iterations`` and
+            ``seconds`` add both solves).
         """
         r = _vec(r, self.p, "r")
         F = self.free_response(y)
@@ -734,8 +735,10 @@ class MPC:
                 self._qp_hard = self._compile_qp(False, self._soft_keep)
             zh, st_h, info_h = self._solve_checked(self._qp_hard, params)
             info["hard_status"] = st_h
-            if st_h in OK_STATUSES:
+            if st_h in OK_STATUSES:  # the step's cost is both solves
                 info_h.update(slack=0.0, slack_weight=2.0 * rho, hard_status=st_h,
+                              iterations=info.get("iterations", 0) + info_h.get("iterations", 0),
+                              seconds=info.get("seconds", 0.0) + info_h.get("seconds", 0.0),
                               message=f"{info_h.get('message', '')}; the soft QP's slack {eps:.3g} > 0 at the "
                                       f"weight {2.0 * rho:.3g} while the hard QP is feasible: its solution used")
                 return self._Lt_inv @ zh, st_h, info_h
