@@ -86,7 +86,7 @@ def main() -> None:
                         f"[{est.k_min}, {est.k_max}]", ts))
         if order == 1:
             med1 = statistics.median(ts)
-            puv = model.unexplained_variance(uv, yv)
+            puv = model.i_eval(uv, yv, kind="predict")
             t0 = time.perf_counter()
             n_sim = 200
             model.simulate(uv[:n_sim], yv[:1])

@@ -47,6 +47,8 @@ from crident.formulations.weyl import (
     WeylDiscrepancy,
     min_cf_y_from_rest,
     weyl_design,
+    weyl_feasible_start,
+    weyl_feasible_starts,
     weyl_layout,
     weyl_start_points,
 )
@@ -88,6 +90,8 @@ __all__ = [
     "WeylDiscrepancy",
     "min_cf_y_from_rest",
     "weyl_design",
+    "weyl_feasible_start",
+    "weyl_feasible_starts",
     "weyl_layout",
     "weyl_start_points",
 ]

@@ -59,6 +59,7 @@ as the thesis' ``alpha_ji``, ``phi_ji``).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -80,13 +81,14 @@ from crident.formulations.blocks import (
 from crident.formulations.core import Formulation
 from crident.formulations.predictors import NARXPredictor
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, SolveFailed, require_finite
 from crident.signals.layout import Layout, Line
 from crident.signals.limits import require_int
 from crident.signals.uniformity import weyl_set
 
 __all__ = ["CrestFactorBound", "DiscreteSystem", "FromRest", "LeadingCycleMoves", "LoopFromRest", "RecursionFromRest",
-           "WeylDiscrepancy", "min_cf_y_from_rest", "weyl_design", "weyl_layout", "weyl_start_points"]
+           "WeylDiscrepancy", "min_cf_y_from_rest", "weyl_design", "weyl_feasible_start", "weyl_feasible_starts",
+           "weyl_layout", "weyl_start_points"]
 
 
 # ------------------------------------------------------------------------------------------ layout
@@ -180,6 +182,97 @@ def weyl_start_points(layout: Layout, starts: int, seed: int = 0, scale: tuple[f
             x0[f"{signal}.scale"] = x0[f"{signal}.scale"] * min(1.0, frac * _limit_ratio(formulation, x0))
         out.append(x0)
     return out
+
+
+def weyl_feasible_start(formulation: Formulation, start: dict[str, np.ndarray], *, signal: str = "u",
+                        shrink: float = 0.7, tries: int = 60, tol: float = 1e-9) -> dict[str, np.ndarray]:
+    """A start of ``formulation`` that meets every constraint: ``start``'s line scales shrunk until it does, the
+    other variables completed.
+
+    The start (normally one of :func:`weyl_start_points`) is evaluated with numpy
+    (:meth:`~crident.formulations.Formulation.evaluate`: the predictor's lifted outputs from its own
+    recursion, unnamed variables from their initialisers); while a residual is not finite or exceeds ``tol``,
+    the scales ``<signal>.scale`` are multiplied by ``shrink`` (at most ``tries`` times).  A NARX predictor can
+    diverge on a large random start, where the limit scaling of :func:`weyl_start_points` sees no finite peak;
+    a linear one is feasible at once.  The epigraph variable ``t`` of a :class:`WeylDiscrepancy` objective is
+    set to the start's own objective (``max(eps, largest sum)``), so that Ipopt starts feasible.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The design (e.g. of :func:`weyl_design`).
+    start : dict
+        Variable values by name, with ``<signal>.scale`` (a phases-only start cannot be shrunk).
+    signal : str
+        The multisine's signal name.
+    shrink : float
+        Factor in ``(0, 1)`` of each shrinking.
+    tries : int
+        Largest number of shrinkings (``>= 1``).
+    tol : float
+        Largest residual accepted (``>= 0``), in the model's units.
+
+    Returns
+    -------
+    dict
+        Every variable of the model by name (arrays), for ``solvers.solve(x0=)``.
+
+    Raises
+    ------
+    InputError
+        A bad ``shrink``, ``tries`` or ``tol``, or a start without ``<signal>.scale``.
+    SolveFailed
+        No feasible start after ``tries`` shrinkings.
+    """
+    shrink = require_finite("shrink", shrink, positive=True)
+    if not shrink < 1.0:
+        raise InputError(f"shrink must be a factor in (0, 1), got {shrink}")
+    tries = require_int("tries", tries, 1, what="number of shrinkings")
+    tol = require_finite("tol", tol, nonnegative=True)
+    x = {k: np.array(v, dtype=float) for k, v in start.items()}
+    key = f"{signal}.scale"
+    if key not in x:
+        raise InputError(f"start has no {key!r} (the line scales to shrink); it names {sorted(x)}")
+    for _ in range(tries):
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ev = formulation.evaluate(x)
+        res = np.array(list(ev.residuals.values()), dtype=float)
+        if np.all(np.isfinite(res)) and res.max(initial=0.0) <= tol:
+            full = dict(ev.values)
+            names = formulation.variable_specs()
+            for b in formulation.blocks:
+                if isinstance(b, WeylDiscrepancy) and f"{b.name}.t" in names:
+                    full[f"{b.name}.t"] = np.array([ev.objective])
+            return full
+        x[key] = x[key] * shrink
+    raise SolveFailed(f"no feasible Weyl start after {tries} shrinkings of the line scales by {shrink}")
+
+
+def weyl_feasible_starts(formulation: Formulation, starts: int, seed: int = 0, *, signal: str = "u",
+                         shrink: float = 0.7, tries: int = 60, tol: float = 1e-9) -> list[dict[str, np.ndarray]]:
+    """Seeded feasible starts of a Weyl design: :func:`weyl_start_points` of the model's multisine (scaled into
+    its limits), each made feasible by :func:`weyl_feasible_start`.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        The design; its :class:`~crident.formulations.Multisine` named ``signal`` gives the layout.
+    starts, seed : int
+        Of :func:`weyl_start_points`.
+    signal, shrink, tries, tol
+        Of :func:`weyl_feasible_start`.
+
+    Returns
+    -------
+    list of dict
+        ``starts`` complete start points (every variable), for ``solvers.solve(x0=)``.
+    """
+    lay = next((b.layout for b in formulation.blocks if isinstance(b, Multisine) and b.name == signal), None)
+    if lay is None:
+        raise InputError(f"formulation has no Multisine named {signal!r} to draw the starts of")
+    return [weyl_feasible_start(formulation, x0, signal=signal, shrink=shrink, tries=tries, tol=tol)
+            for x0 in weyl_start_points(lay, starts, seed=seed, signal=signal, formulation=formulation)]
 
 
 def _limit_ratio(formulation: Formulation, x0: dict[str, np.ndarray]) -> float:

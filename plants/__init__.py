@@ -19,7 +19,7 @@ from .named import (
     shell_fractionator,
     siso_table10,
 )
-from .narx import NARXModel, NARXOrders, i_eval, narx_regressors, narx_terms, table6_orders
+from .narx import NARXModel, NARXOrders, narx_regressors, narx_terms, table6_orders
 
 __all__ = [
     "PLANTS",
@@ -42,7 +42,6 @@ __all__ = [
     "zoh_term_coefficients",
     "NARXModel",
     "NARXOrders",
-    "i_eval",
     "narx_regressors",
     "narx_terms",
     "table6_orders",

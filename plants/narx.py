@@ -50,8 +50,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from crident.errors import InputError, as_float_array, as_record, as_signal, require_finite
 from crident.signals.limits import require_int
+from crident.signals.metrics import i_eval
 
-__all__ = ["NARXModel", "NARXOrders", "Term", "i_eval", "narx_regressors", "narx_terms", "table6_orders"]
+__all__ = ["NARXModel", "NARXOrders", "Term", "narx_regressors", "narx_terms", "table6_orders"]
 
 Term = tuple[tuple[str, int, int], ...]
 """A regressor term: ``()`` (constant) or a tuple of ``(signal, channel, lag)`` factors."""
@@ -213,43 +214,6 @@ def narx_regressors(u: ArrayLike, y: ArrayLike, orders: NARXOrders) -> tuple[NDA
                          f"samples to give one equation, got N={N}")
     t = np.arange(n0, N)
     return _evaluate_terms(terms, u, y, t), y[t].copy(), n0
-
-
-def i_eval(y: ArrayLike, yhat: ArrayLike) -> NDArray[np.float64]:
-    """The evaluation criterion (2.136) of Sriniwas et al. (1995), per output, in percent.
-
-    ``I_eval = 100 sum_k (y(k) - yhat(k))^2 / sum_k (y(k) - mean(y))^2``.
-
-    Parameters
-    ----------
-    y : array_like, shape (N, p)
-        Measured outputs.
-    yhat : array_like, shape (N, p)
-        Model outputs (prediction or simulation); rows with NaN in ``yhat`` (a prediction's first samples)
-        are left out of both sums.
-
-    Returns
-    -------
-    ndarray, shape (p,)
-        Percent; 0 for a perfect model, 100 for the mean.
-
-    Raises
-    ------
-    InputError
-        Shapes that differ, non-finite ``y``, no row left, or an output without variation.
-    """
-    yv = as_signal("y", y)
-    yh = as_signal("yhat", yhat, finite=False)
-    if yh.shape != yv.shape:
-        raise InputError(f"yhat must have the shape of y {yv.shape}, got {yh.shape}")
-    keep = np.all(np.isfinite(yh), axis=1)
-    if not keep.any():
-        raise InputError("yhat has no finite row: I_eval needs at least one sample")
-    yv, yh = yv[keep], yh[keep]
-    den = np.sum((yv - yv.mean(axis=0)) ** 2, axis=0)
-    if np.any(den == 0):
-        raise InputError("y has an output without variation: I_eval (2.136) divides by its variance")
-    return 100.0 * np.sum((yv - yh) ** 2, axis=0) / den
 
 
 def per_output_orders(orders: NARXOrders | Sequence[NARXOrders]) -> list[NARXOrders]:
@@ -536,7 +500,8 @@ class NARXModel:
         return run(x)
 
     def i_eval(self, u: ArrayLike, y: ArrayLike, kind: str = "simulate") -> NDArray[np.float64]:
-        """(2.136) of the model on a record, per output, in percent.
+        """The fit measure (2.136) (:func:`crident.signals.metrics.i_eval`) of the model on a record, per output, in
+        percent.
 
         Parameters
         ----------

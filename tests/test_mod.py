@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from crident.errors import InputError
-from crident.estimation import LocalPolynomial, MoDModel, lagged_regressors, percent_unexplained_variance
+from crident.estimation import LocalPolynomial, MoDModel, lagged_regressors
 from crident.estimation.mod import BANDWIDTH_MARGIN, KERNELS, n_local_parameters
+from crident.signals.metrics import i_eval
 
 
 def _linear_record(N: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -153,8 +154,8 @@ def test_mod_model_is_exact_on_linear_data() -> None:
     np.testing.assert_allclose(yh[2:], yv[2:], rtol=0, atol=1e-10)
     ys = model.simulate(uv, yv[:2])
     np.testing.assert_allclose(ys, yv, rtol=0, atol=1e-9)
-    assert np.all(model.unexplained_variance(uv, yv) < 1e-16)
-    assert np.all(model.unexplained_variance(uv, yv, mode="simulate") < 1e-14)
+    assert np.all(model.i_eval(uv, yv, kind="predict") < 1e-16)
+    assert np.all(model.i_eval(uv, yv) < 1e-14)  # the default: the free run
 
 
 def _nonlinear(N: int, seed: int, noise: float = 0.02) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -185,14 +186,28 @@ def test_error_falls_as_the_data_grow_on_a_nonlinear_system() -> None:
     assert err[2] < 0.6 * err[0], err
 
 
-def test_percent_unexplained_variance() -> None:
+def test_i_eval_is_the_percent_unexplained_variance() -> None:
+    """The one fit measure (crident.signals.metrics.i_eval) is Chapter 5's percent unexplained variance, and
+    MoDModel.i_eval is it of the model's one-step prediction / free run."""
     rng = np.random.default_rng(8)
     y = rng.normal(size=(50, 2))
     yh = y + 0.1 * rng.normal(size=(50, 2))
     yh[0] = np.nan
     ref = 100 * np.sum((y[1:] - yh[1:]) ** 2, axis=0) / np.sum((y[1:] - y[1:].mean(axis=0)) ** 2, axis=0)
-    np.testing.assert_allclose(percent_unexplained_variance(y, yh), ref, rtol=1e-13)
-    np.testing.assert_allclose(percent_unexplained_variance(y, np.tile(y.mean(axis=0), (50, 1))), 100.0)
+    np.testing.assert_allclose(i_eval(y, yh), ref, rtol=1e-13)
+    np.testing.assert_allclose(i_eval(y, np.tile(y.mean(axis=0), (50, 1))), 100.0)
+    u = rng.uniform(-1, 1, (120, 1))
+    yy = np.zeros((120, 1))
+    for t in range(1, 120):
+        yy[t] = 0.6 * yy[t - 1] + np.tanh(u[t - 1]) + 0.01 * rng.normal()
+    model = MoDModel(1, 1, 1, k_min=10, k_max=60).fit(u[:80], yy[:80])
+    uv, yv = u[80:], yy[80:]
+    np.testing.assert_array_equal(model.i_eval(uv, yv, kind="predict"), i_eval(yv, model.predict(uv, yv)))
+    ys = model.simulate(uv, yv[:1])
+    ys[:1] = np.nan
+    np.testing.assert_array_equal(model.i_eval(uv, yv), i_eval(yv, ys))
+    with pytest.raises(InputError, match="kind"):
+        model.i_eval(uv, yv, kind="one-step")
 
 
 # ------------------------------------------------------------------ refusals

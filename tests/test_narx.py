@@ -8,10 +8,11 @@ import json
 
 import numpy as np
 import pytest
-from crident.plants import NARXModel, NARXOrders, i_eval, model0, narx_regressors, narx_terms, table6_orders
+from crident.plants import NARXModel, NARXOrders, model0, narx_regressors, narx_terms, table6_orders
 
 from crident.errors import InputError, SolveFailed
 from crident.estimation import ARX, NARX
+from crident.signals.metrics import i_eval
 
 
 def known_table6(seed: int = 0, dense: float = 0.004) -> NARXModel:

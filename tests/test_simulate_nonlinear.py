@@ -1,6 +1,6 @@
 """simulate_loop's nonlinear-plant hook (NonlinearPlant: initial_state / advance / output): a linear plant
-stepped through the protocol equals the linear path; the column under a PI equals table8's own loop
-(``column_loop``); MoD-MPC runs on the column; refusals and stops are reported."""
+stepped through the protocol equals the linear path; the column under a PI equals a loop stepped by hand with
+the column's own ``simulate``; MoD-MPC runs on the column; refusals and stops are reported."""
 
 from __future__ import annotations
 
@@ -59,12 +59,26 @@ def column():
     return table8.column()
 
 
-def test_column_pi_loop_equals_table8_column_loop(column) -> None:
-    """The column under table8's PI (2.137) through simulate_loop equals table8.column_loop (1e-9)."""
+def _loop_by_hand(col, controller, r, T):
+    """The reference: the column stepped sample by sample with its own ``simulate`` (one ZOH interval each),
+    the controller's ``step(r[k], y(k))`` giving ``u(k)``."""
+    controller.reset()
+    x = col.x_nominal.copy()
+    u = np.zeros((r.shape[0], 2))
+    y = np.zeros((r.shape[0], 2))
+    for k in range(r.shape[0]):
+        y[k] = col.output(x)[0]
+        u[k] = np.asarray(controller.step(r[k], y[k]), dtype=float).reshape(2)
+        _, x = col.simulate(u[k:k + 1], T, x0=x)
+    return u, y
+
+
+def test_column_pi_loop_equals_a_loop_by_hand(column) -> None:
+    """The column under table8's PI (2.137) through simulate_loop equals the column stepped by hand (1e-9)."""
     ctrl = table8.pi_2_137([0.02, -0.02])
     N = 12
     r = np.tile([0.004, -0.003], (N, 1))
-    u_ref, y_ref = table8.column_loop(column, ctrl, r)
+    u_ref, y_ref = _loop_by_hand(column, ctrl, r, table8.T)
     res = simulate_loop(column, ctrl, r, T=table8.T)
     assert res.stable and res.complete and res.poles is None
     np.testing.assert_allclose(res.u, u_ref, atol=1e-9, rtol=0)

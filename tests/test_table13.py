@@ -1,7 +1,7 @@
 """crident reproduce table13 (quick mode): the designs verified against their own predictors, their limits held
 on the predictor, the metrics and uniformity recomputed from the written signals, the column response
-re-simulated, the claims' verdicts recomputed from the JSON's numbers, the step metrics on a hand-made response,
-and the refusals."""
+re-simulated, the claims' verdicts recomputed from the JSON's numbers, and the refusals (the step metrics are
+``LoopResult.step_metrics``, tested in test_loop_step_metrics.py)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import json
 import numpy as np
 import pytest
 
-from crident.control import LoopResult
 from crident.errors import InputError
 from crident.io import read_signals_csv
 from crident.reproduce import table8, table13
@@ -158,29 +157,6 @@ def test_claims_computed_from_numbers(run) -> None:
         want = all(sw[k] < sd[k] for k in ("mean_settling_time", "mean_overshoot_pct", "mean_interaction_pct"))
         if R[w]["modmpc"]["stable"] and R["D"]["modmpc"]["stable"]:
             assert c["verdict"] == ("holds" if want else "does not hold")
-
-
-def test_step_metrics_on_a_hand_made_response() -> None:
-    """Two steps of 10 samples: y1 follows r1 with a known overshoot and settles at sample 4; y2 has no step in
-    the first step (interaction = its peak), then steps."""
-    T = 2.0
-    r = np.array([[1.0, 0.0]] * 10 + [[1.0, 2.0]] * 10)
-    y = np.zeros((20, 2))
-    y[:10, 0] = [0.0, 0.5, 1.3, 0.9, 1.01, 1.0, 1.0, 1.0, 1.0, 1.0]
-    y[:10, 1] = [0.0, 0.1, -0.25, 0.05, 0, 0, 0, 0, 0, 0]
-    y[10:, 0] = 1.0
-    y[10:, 1] = [0.0, 1.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]
-    res = LoopResult(T, np.arange(20) * T, r, np.zeros((20, 2)), y, y, True)
-    st = table13.step_metrics(res, 10, band=0.05)
-    assert st[0]["settling_time"][0] == 4 * T  # |y - 1| <= 0.05 from sample 4 on (0.9 at sample 3)
-    assert st[0]["overshoot_pct"][0] == pytest.approx(30.0)
-    assert st[0]["settling_time"][1] is None and st[0]["interaction"][1] == pytest.approx(0.25)
-    assert st[0]["interaction_pct"][1] == pytest.approx(25.0)
-    assert st[1]["settling_time"][1] == 2 * T and st[1]["overshoot_pct"][1] == 0.0
-    assert st[1]["interaction"][0] == 0.0
-    sm = table13.summarize_steps(st, 10 * T)
-    assert sm["mean_settling_time"] == pytest.approx(3 * T) and sm["unsettled"] == 0
-    assert sm["mean_overshoot_pct"] == pytest.approx(15.0)
 
 
 @pytest.mark.parametrize("field,value,match", [

@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 import pytest
-from crident.plants.narx import i_eval
 
 from crident.errors import InputError
 from crident.reproduce import table8
+from crident.signals.metrics import i_eval
 
 
 def _read(path) -> dict[str, np.ndarray]:

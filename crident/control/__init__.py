@@ -17,7 +17,7 @@ from crident.formulations.controllers import LinearController
 
 from .modmpc import LocalARX, MoDMPC, affine_state_space
 from .mpc import MPC, MPCWarning, discrete_state_space, prediction_matrices
-from .pi import THESIS_2_137, continuous_pi, pi_controller
+from .pi import THESIS_2_137, continuous_pi, imc_pi_gains, pi_controller
 from .simulate import (
     LoopResult,
     NonlinearPlant,
@@ -44,6 +44,7 @@ __all__ = [
     "closed_loop_poles",
     "closed_loop_system",
     "continuous_pi",
+    "imc_pi_gains",
     "is_nonlinear_plant",
     "discrete_state_space",
     "pi_controller",

@@ -4,6 +4,8 @@
   Prett-Garcia tuning of (2.132), from any plant's steady-state gain (a :class:`~crident.plants.LinearPlant`,
   any model with ``.gain()``, or the gain matrix itself).  It reuses
   :func:`crident.formulations.controllers.pi_with_decoupler`.
+- :func:`imc_pi_gains`: the proportional gains of the IMC (Chien-Ogunnaike) rule for a decentralised PI with
+  given integral times and closed-loop time constant, from the diagonal steady-state gains.
 - :func:`continuous_pi`: the continuous decentralised PI of (2.137),
   ``C(s) = diag(Kc_ii (1 + 1/(tau_ii s)))``, discretised at ``T`` by the zero-order hold of its state space
   (``method="zoh"``, the default) or by Tustin's rule (``method="tustin"``).
@@ -15,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_float_array, require_finite
 from crident.formulations.controllers import LinearController, StaticGain, pi_with_decoupler
 
-__all__ = ["THESIS_2_137", "continuous_pi", "pi_controller"]
+__all__ = ["THESIS_2_137", "continuous_pi", "imc_pi_gains", "pi_controller"]
 
 THESIS_2_137: dict[str, Any] = {"Kc": (-2.69, 2.26), "tau": (5.0, 5.0), "T": 2.0}
 """The tuning printed with (2.137) for the Weischedel-McAvoy column: ``Kc = (-2.69, 2.26)``, ``tau = 5`` min,
@@ -106,6 +108,55 @@ def pi_controller(plant_or_gain: Any, lam: float = 25.0, tau: Any = 75.0, T: flo
     taus = ", ".join(f"{t:g}" for t in tau_arr)
     pi.name = f"pi(lam={lam:g}, tau={taus}, T={T:g})"
     return pi.as_linear_controller(dss if decouple else None)
+
+
+def imc_pi_gains(plant_or_gain: Any, tau: Any, tau_cl: Any) -> np.ndarray:
+    """Proportional gains of a decentralised PI by the IMC rule: ``Kc_i = tau_i / (K_ii tau_cl,i)``.
+
+    For a first-order loop ``K_ii / (tau_i s + 1)`` under ``Kc_i (1 + 1 / (tau_i s))`` (the integral time equal
+    to the time constant) the loop gain is ``1 / (tau_cl,i s)``, so the closed loop is ``1 / (tau_cl,i s + 1)``:
+    a first-order response of time constant ``tau_cl,i`` (Chien and Fruehauf's IMC-PI without dead time).  The
+    sign of ``Kc_i`` is that of ``K_ii``.  With (2.137)'s ``tau = 5`` and ``tau_cl = 2.5`` min this is the PI
+    of Table 8's case F (:data:`THESIS_2_137` prints ``Kc`` in the units of the thesis' model).
+
+    Parameters
+    ----------
+    plant_or_gain : object with ``gain()``, or array_like, shape (m, m)
+        The plant or fitted model (its steady-state gain) or the gain matrix; only its diagonal is used.
+    tau : float or array_like, shape (m,)
+        Integral times ``tau_i`` (min), > 0 (the loops' time constants).
+    tau_cl : float or array_like, shape (m,)
+        Closed-loop time constants (min), > 0.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        ``Kc`` (units of u per unit of y), for :func:`continuous_pi`.
+
+    Raises
+    ------
+    InputError
+        A gain that is not a finite square matrix, a zero diagonal gain, ``tau`` or ``tau_cl`` not finite and
+        > 0 or of the wrong length.
+    """
+    obj = plant_or_gain.gain() if callable(getattr(plant_or_gain, "gain", None)) else plant_or_gain
+    K = as_float_array("plant_or_gain", obj, ndim=2)
+    m = K.shape[0]
+    if K.shape != (m, m) or m == 0:
+        raise InputError(f"plant_or_gain: the steady-state gain must be square (one loop per output), got shape "
+                         f"{K.shape}")
+    k = np.diag(K)
+    if np.any(k == 0):
+        raise InputError(f"plant_or_gain: a diagonal gain K_ii is zero (diagonal {k.tolist()}); Kc_i = tau_i / "
+                         "(K_ii tau_cl) is undefined")
+
+    def per_loop(name: str, v: Any) -> np.ndarray:
+        a = np.atleast_1d(as_float_array(name, v))
+        if a.ndim != 1 or a.size not in (1, m) or not np.all(a > 0):
+            raise InputError(f"{name} must be finite and > 0, a number or one per loop ({m}), got {v!r}")
+        return np.broadcast_to(a, (m,))
+
+    return per_loop("tau", tau) / (k * per_loop("tau_cl", tau_cl))
 
 
 def continuous_pi(Kc: Any, tau: Any, T: float, method: str = "zoh", decoupler: Any | None = None,

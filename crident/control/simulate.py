@@ -331,6 +331,95 @@ class LoopResult:
                 out[i] = 0.0 if outside.size == 0 else float((outside[-1] + 1) * self.T)
         return out
 
+    @property
+    def offset_fraction(self) -> np.ndarray:
+        """``|offset|`` as a fraction of the step, ``|offset| / |step_size|`` per output, shape (p,); NaN for an
+        output without a step (``|step| <= 1e-12 max(1, |r|)``) or an unstable or incomplete run."""
+        off, step = self.offset, self.step_size
+        out = self._nan()
+        if self.y.shape[0] == 0:
+            return out
+        for i in range(step.size):
+            if abs(step[i]) > 1e-12 * max(1.0, abs(self.r[-1, i])):
+                out[i] = abs(off[i]) / abs(step[i])
+        return out
+
+    def step_metrics(self, step_samples: int, band: float | None = None) -> list[dict[str, Any]]:
+        """Per-step metrics of a setpoint series whose setpoint may change every ``step_samples`` samples.
+
+        Step ``j`` covers samples ``[j s, (j + 1) s)`` (``s = step_samples``); its setpoint change is
+        ``delta_r = r[j s] - r[j s - 1]`` (``r[0]`` less zero for the first step: the loop starts at rest).  The
+        step's samples are read as a run of their own (a :class:`LoopResult` starting at the step, the output at
+        the step as its start), so that for each output with a change (``|delta_r| > 1e-12``):
+
+        * ``settling_time`` (min, from the step): :attr:`settling_time` of the segment with ``band``, NaN when
+          it does not settle within the step's samples;
+        * ``overshoot_pct``: :attr:`overshoot` of the segment (% of the output's move ``r - y`` at the step);
+
+        and for each output without a change the interaction: ``interaction``, its largest ``|y - r|`` during
+        the step (output units), and ``interaction_pct``, that in % of the largest ``|delta_r|`` (None when no
+        output changes).  Entries that do not apply are None.
+
+        Parameters
+        ----------
+        step_samples : int
+            Samples per step (``>= 1``); trailing samples that do not fill a step are ignored.
+        band : float, optional
+            Settling band, a fraction of the step in ``(0, 1)`` (default :attr:`band`).
+
+        Returns
+        -------
+        list of dict
+            One per step of ``r``: ``step`` (index), ``t_start`` (min), ``r`` and ``delta_r`` (lists of ``p``),
+            ``completed`` (False when the run stopped before the step's end: nothing else then), and the lists
+            of ``p`` ``settling_time``, ``overshoot_pct``, ``interaction``, ``interaction_pct``.
+        """
+        if isinstance(step_samples, bool) or not isinstance(step_samples, (int, np.integer)) or step_samples < 1:
+            raise InputError(f"step_samples must be an integer >= 1, got {step_samples!r}")
+        s = int(step_samples)
+        band = self.band if band is None else require_finite("band", band, positive=True)
+        if band >= 1.0:
+            raise InputError(f"band must be a fraction of the step in (0, 1), got {band!r}")
+        out: list[dict[str, Any]] = []
+        K = self.y.shape[0]
+        p = self.r.shape[1]
+        for j in range(self.r.shape[0] // s):
+            a, b = j * s, (j + 1) * s
+            r_prev = self.r[a - 1] if a else np.zeros(p)
+            step = self.r[a] - r_prev
+            row: dict[str, Any] = {"step": j, "t_start": a * self.T, "r": self.r[a].tolist(), "delta_r": step.tolist()}
+            if b > K:
+                row["completed"] = False
+                out.append(row)
+                continue
+            seg = LoopResult(self.T, self.t[a:b] - self.t[a], self.r[a:b], self.u[a:b], self.y[a:b],
+                             self.y_meas[a:b], True, band=band)
+            big = float(np.abs(step).max())
+            moved = np.abs(step) > 1e-12
+            st, ov = seg.settling_time, seg.overshoot
+            exc = np.abs(self.y[a:b] - self.r[a:b]).max(axis=0)
+            row.update(completed=True,
+                       settling_time=[float(st[i]) if moved[i] else None for i in range(p)],
+                       overshoot_pct=[float(ov[i]) if moved[i] else None for i in range(p)],
+                       interaction=[None if moved[i] else float(exc[i]) for i in range(p)],
+                       interaction_pct=[None if moved[i] or big == 0 else float(100 * exc[i] / big)
+                                        for i in range(p)])
+            out.append(row)
+        return out
+
+    def step_summary(self, step_samples: int, band: float | None = None) -> dict[str, float]:
+        """Means over the completed steps of :meth:`step_metrics`.
+
+        Returns
+        -------
+        dict
+            ``mean_settling_time`` (min; an output that does not settle within its step counts as the step's
+            length ``step_samples T``), ``unsettled`` (how many (step, output) moves did not settle),
+            ``mean_overshoot_pct``, ``mean_interaction_pct`` (NaN when there is none) and ``completed_share``
+            (completed steps / steps).
+        """
+        return _summarize_steps(self.step_metrics(step_samples, band), step_samples * self.T)
+
     def metrics(self) -> dict[str, Any]:
         """``stable``, ``offset``, ``iae``, ``overshoot_pct``, ``settling_time`` (lists per output, NaN as None in
         JSON) and the largest pole modulus."""
@@ -383,6 +472,29 @@ class LoopResult:
         finally:
             plt.close(fig)
         return out
+
+
+def _summarize_steps(steps: list[dict[str, Any]], horizon: float) -> dict[str, float]:
+    """Means over the completed ``steps`` of :meth:`LoopResult.step_metrics` (an unsettled move counts as
+    ``horizon``)."""
+    st, ov, it = [], [], []
+    unsettled = 0
+    for r in steps:
+        if not r.get("completed"):
+            continue
+        for v, d in zip(r["settling_time"], r["delta_r"], strict=True):
+            if abs(d) > 1e-12:
+                bad = v is None or not np.isfinite(v)
+                unsettled += int(bad)
+                st.append(horizon if bad else v)
+        ov += [v for v in r["overshoot_pct"] if v is not None]
+        it += [v for v in r["interaction_pct"] if v is not None]
+    done = sum(1 for r in steps if r.get("completed"))
+    return {"mean_settling_time": float(np.mean(st)) if st else float("nan"),
+            "unsettled": unsettled,
+            "mean_overshoot_pct": float(np.mean(ov)) if ov else float("nan"),
+            "mean_interaction_pct": float(np.mean(it)) if it else float("nan"),
+            "completed_share": done / max(1, len(steps))}
 
 
 def _signal(name: str, value: Any, N: int, width: int) -> np.ndarray:

@@ -33,7 +33,6 @@ from crident.estimation.mod import (
     LocalPolynomial,
     MoDModel,
     lagged_regressors,
-    percent_unexplained_variance,
 )
 from crident.estimation.narx import NARX
 
@@ -41,5 +40,5 @@ __all__ = ["ARX", "CRPEResult", "Experiment", "IterationResult", "KroneckerProbl
            "SKResult", "control_relevant_weights", "crpe_fit", "gauss_newton", "kronecker_problem", "mfd_problem",
            "output_error_jacobian", "run_experiment", "sanathanan_koerner", "sk_iterations", "spectral_radius",
            "weighted_output_error",
-           "LocalEstimate", "LocalPolynomial", "MoDModel", "lagged_regressors", "percent_unexplained_variance",
+           "LocalEstimate", "LocalPolynomial", "MoDModel", "lagged_regressors",
            "NARX"]

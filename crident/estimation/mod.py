@@ -73,6 +73,7 @@ from scipy.spatial import cKDTree
 
 from crident.errors import InputError
 from crident.plants.arx import arx_regressors, check_orders
+from crident.signals.metrics import i_eval
 
 BANDWIDTH_MARGIN = 1e-2
 """The bandwidth of ``k`` neighbours is ``(1 + BANDWIDTH_MARGIN)`` times the ``k``-th distance."""
@@ -434,39 +435,6 @@ class LocalPolynomial:
         return est[best, cols], var, cand[best], h[best], score[best, cols], g_out
 
 
-def percent_unexplained_variance(y: ArrayLike, y_hat: ArrayLike) -> NDArray[np.float64]:
-    """Percent unexplained variance per output, ``100 sum_t (y_t - y_hat_t)^2 / sum_t (y_t - mean(y))^2``
-    over the samples where ``y_hat`` is finite (the first ``n0`` samples of a NARX prediction are ``nan``).
-
-    Parameters
-    ----------
-    y, y_hat : array_like, shape (N,) or (N, p)
-        Measured and predicted (or simulated) outputs.
-
-    Returns
-    -------
-    ndarray, shape (p,)
-        Percent; 0 for a perfect prediction, 100 for the mean.
-    """
-    y = np.asarray(y, dtype=float)
-    yh = np.asarray(y_hat, dtype=float)
-    if y.ndim == 1:
-        y, yh = y[:, None], yh.reshape(-1, 1)
-    if yh.shape != y.shape:
-        raise InputError(f"y_hat must have the shape of y {y.shape}, got {yh.shape}")
-    rows = np.all(np.isfinite(yh), axis=1)
-    if not np.all(np.isfinite(y)):
-        raise InputError("y must hold finite samples")
-    if rows.sum() < 2:
-        raise InputError("y_hat must be finite on at least two samples")
-    e = y[rows] - yh[rows]
-    c = y[rows] - y[rows].mean(axis=0)
-    den = np.sum(c**2, axis=0)
-    if np.any(den <= 0):
-        raise InputError("y must vary over the compared samples (a constant output has no variance to explain)")
-    return 100.0 * np.sum(e**2, axis=0) / den
-
-
 def lagged_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tuple[NDArray[np.float64],
                                                                                       NDArray[np.float64]]:
     """The NARX regressors (5.2) of a record and their targets.
@@ -624,16 +592,23 @@ class MoDModel:
             y[t] = est.predict(self.regressor(u, y, t)).estimate[0]
         return y
 
-    def unexplained_variance(self, u: ArrayLike, y: ArrayLike, mode: str = "predict") -> NDArray[np.float64]:
-        """Percent unexplained variance (:func:`percent_unexplained_variance`) per output of the one-step
-        predictions (``mode="predict"``) or of the free-run simulation (``"simulate"``, started from the
-        first ``n0`` measured outputs, which are left out of the comparison) on the record ``(u, y)``."""
+    def i_eval(self, u: ArrayLike, y: ArrayLike, kind: str = "simulate") -> NDArray[np.float64]:
+        """The fit measure (2.136), the percent unexplained variance (:func:`crident.signals.metrics.i_eval`), per
+        output, of the model on the record ``(u, y)``, as :meth:`crident.plants.NARXModel.i_eval`.
+
+        Parameters
+        ----------
+        u, y : array_like, shapes (N, m) and (N, p)
+        kind : {"simulate", "predict"}
+            ``"simulate"`` (default): the free run started from the first ``n0`` measured outputs (left out of
+            the comparison); ``"predict"``: the one-step predictions.
+        """
         u2, y2 = self._signals(u, y)
-        if mode == "predict":
+        if kind == "predict":
             yh = self.predict(u2, y2)
-        elif mode == "simulate":
+        elif kind == "simulate":
             yh = self.simulate(u2, y2[:self.n0])
             yh[:self.n0] = np.nan
         else:
-            raise InputError(f"mode must be 'predict' or 'simulate', got {mode!r}")
-        return percent_unexplained_variance(y2, yh)
+            raise InputError(f"kind must be 'simulate' or 'predict', got {kind!r}")
+        return i_eval(y2, yh)

@@ -20,9 +20,21 @@ import numpy as np
 from crident.io import SIGNAL_ORDER, atomic_write_text, ordered_signals, read_signals_csv, write_json, write_signals_csv
 
 __all__ = ["METRIC_COLUMNS", "SIGNAL_ORDER", "atomic_write_text", "markdown_table", "mark_partial", "ordered_signals",
-           "plot_case", "plot_state_space", "progress_bar", "read_signals_csv", "write_json", "write_signals_csv"]
+           "plot_case", "plot_state_space", "progress_bar", "read_signals_csv", "short", "write_json",
+           "write_signals_csv"]
 
 METRIC_COLUMNS = ("CF", "PIPS", "max_dx", "max", "min")
+
+
+def short(v: Any) -> str:
+    """A claim's numbers in a Markdown line: floats to 4 significant digits, lists and dicts recursively."""
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(short(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}: {short(x)}" for k, x in v.items()) + "}"
+    return str(v)
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

@@ -5,7 +5,7 @@ Chain (no new layer; every step is an existing block, estimator or controller):
 
 1. **The column** scaled to the thesis' gain (2.133) as in Table 8 (:func:`crident.reproduce.table8.column`).
 2. **Case A** (Table 8's, imported): min CF(u), standard zippered, no model; three cycles on the column; the
-   ARX [4 4 1] and the NARX of Table 6 are estimated from its kept cycles (``table8._fit_models``).
+   ARX [4 4 1] and the NARX of Table 6 are estimated from its kept cycles (``table8.fit_models``).
    The NARX's source follows Table 8's rule (``narx_source="auto"``): A's NARX unless it has no bounded
    periodic response to a modified zippered input, else the NARX of Table 8's case B data (B, min CF(y) with
    the ARX predictor, is designed and run for that only; it is not a row of Table 13).  In the full run A's
@@ -29,7 +29,7 @@ Chain (no new layer; every step is an existing block, estimator or controller):
    through :func:`crident.control.simulate_loop` (the column is a ``NonlinearPlant``) for every MoD model (the
    thesis ran min CF(y) and Weyl; min CF(u) "could not be made stable": we run it and report what happens),
    a setpoint series (:data:`SETPOINTS`, each held ``step_samples``), with settling time, overshoot and
-   interaction per step (:func:`step_metrics`).
+   interaction per step (:meth:`crident.control.LoopResult.step_metrics`).
 
 Metrics: Table 13's (CF, PIPS, max dx, max, min per u and y; ``table8.signal_metrics``) on the column's
 third cycle, beside the thesis' (``thesis_tables.json``, ``table13_weyl_weischedel_mcavoy``); each design
@@ -60,12 +60,21 @@ from crident import interrupt, solvers
 from crident.control import LoopResult, MoDMPC, simulate_loop
 from crident.errors import InputError, SolveFailed
 from crident.estimation.mod import MoDModel
-from crident.formulations.weyl import weyl_design, weyl_layout, weyl_start_points
+from crident.formulations.weyl import weyl_design, weyl_feasible_starts, weyl_layout
 from crident.io import write_json
 from crident.reproduce import table8
-from crident.reproduce.common import _plt, _save, atomic_write_text, markdown_table, progress_bar, write_signals_csv
+from crident.reproduce.common import (
+    _plt,
+    _save,
+    atomic_write_text,
+    markdown_table,
+    progress_bar,
+    short,
+    write_signals_csv,
+)
 from crident.reproduce.paper import table
 from crident.signals.gamma import gamma_range
+from crident.signals.metrics import i_eval
 from crident.signals.uniformity import to_unit_box, uniformity_metrics
 
 NAME = "table13"
@@ -257,34 +266,11 @@ def weyl_formulation(s: Settings, narx: Any, amplitude: float, dy: float, *, Ns:
                        box=box, max_abs_y=box, max_du=table8.LIMITS["max_du"], max_dy=dy, mean=s.weyl_mean)
 
 
-def _feasible_start(f: F.Formulation, start: dict[str, np.ndarray], shrink: float = 0.7, tries: int = 60) -> Any:
-    """The evaluation of ``start`` with its line scales shrunk by ``shrink`` until every residual is finite and
-    within 1e-9 (a NARX predictor can diverge on a large random start, where the limit scaling of
-    :func:`weyl_start_points` sees no finite peak)."""
-    x = {k: np.array(v, dtype=float) for k, v in start.items()}
-    key = next(k for k in x if k.endswith(".scale"))
-    for _ in range(tries):
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            ev = f.evaluate(x)
-        res = np.array(list(ev.residuals.values()), dtype=float)
-        if np.all(np.isfinite(res)) and res.max(initial=0.0) <= 1e-9:
-            return ev
-        x[key] = x[key] * shrink
-    raise SolveFailed(f"no feasible Weyl start after {tries} shrinkings of the line scales by {shrink}")
-
-
 def solve_weyl(f: F.Formulation, s: Settings, seed: int) -> solvers.Result:
-    """Seeded Weyl starts scaled into the limits (:func:`weyl_start_points`), completed (the predictor's
-    lifted outputs and ``t`` at the start's own largest Weyl sum, so that Ipopt starts feasible), Ipopt, the
-    best verified kept."""
-    x0 = []
-    for start in weyl_start_points(f.signal.layout, s.starts, seed=seed, formulation=f):
-        ev = _feasible_start(f, start)
-        full = dict(ev.values)
-        t_name = next(k for k in f.variable_specs() if k.endswith(".t"))
-        full[t_name] = np.array([ev.objective])
-        x0.append(full)
+    """Seeded Weyl starts scaled into the limits and made feasible (:func:`crident.formulations.weyl_feasible_starts`:
+    the predictor's lifted outputs and ``t`` at the start's own largest Weyl sum, so that Ipopt starts feasible),
+    Ipopt, the best verified kept."""
+    x0 = weyl_feasible_starts(f, s.starts, seed=seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", solvers.SolveWarning)
         return solvers.solve(f, "ipopt", starts=s.starts, seed=seed, x0=x0 if s.starts > 1 else x0[0],
@@ -300,62 +286,6 @@ def uniformity(y: np.ndarray, box: float, s: Settings) -> dict[str, Any]:
     m = uniformity_metrics(np.clip(x, 0.0, 1.0), L=s.metric_L, cells=s.cells)
     m.pop("counts", None)
     return {**m, "box": float(box), "outside": outside}
-
-
-def step_metrics(res: LoopResult, step_samples: int, band: float) -> list[dict[str, Any]]:
-    """Per setpoint step of a run: for each output with a step, its settling time (min, from the step; NaN
-    when it does not settle within the step's samples) and overshoot (% of the step), from a
-    :class:`~crident.control.LoopResult` of the step's samples (the output at the step as its start); for each
-    output without a step, the interaction: its largest excursion ``max |y - r|`` during the step, absolute and
-    in % of the largest step."""
-    out = []
-    K = res.y.shape[0]
-    for j in range(res.r.shape[0] // step_samples):
-        a, b = j * step_samples, (j + 1) * step_samples
-        r_prev = res.r[a - 1] if a else np.zeros(res.r.shape[1])
-        step = res.r[a] - r_prev
-        row: dict[str, Any] = {"step": j, "t_start": a * res.T, "r": res.r[a].tolist(), "delta_r": step.tolist()}
-        if b > K:
-            row["completed"] = False
-            out.append(row)
-            continue
-        seg = LoopResult(res.T, res.t[a:b] - res.t[a], res.r[a:b], res.u[a:b], res.y[a:b], res.y_meas[a:b], True,
-                         band=band)
-        big = float(np.abs(step).max())
-        moved = np.abs(step) > 1e-12
-        st, ov = seg.settling_time, seg.overshoot
-        exc = np.abs(res.y[a:b] - res.r[a:b]).max(axis=0)
-        row.update(completed=True,
-                   settling_time=[float(st[i]) if moved[i] else None for i in range(step.size)],
-                   overshoot_pct=[float(ov[i]) if moved[i] else None for i in range(step.size)],
-                   interaction=[None if moved[i] else float(exc[i]) for i in range(step.size)],
-                   interaction_pct=[None if moved[i] or big == 0 else float(100 * exc[i] / big)
-                                    for i in range(step.size)])
-        out.append(row)
-    return out
-
-
-def summarize_steps(steps: list[dict[str, Any]], horizon: float) -> dict[str, float]:
-    """Means over the steps: settling time (an unsettled step counts as the step's length ``horizon``),
-    overshoot %, interaction %; ``completed`` the share of completed steps."""
-    st, ov, it = [], [], []
-    unsettled = 0
-    for r in steps:
-        if not r.get("completed"):
-            continue
-        for v, d in zip(r["settling_time"], r["delta_r"], strict=True):
-            if abs(d) > 1e-12:
-                bad = v is None or not np.isfinite(v)
-                unsettled += int(bad)
-                st.append(horizon if bad else v)
-        ov += [v for v in r["overshoot_pct"] if v is not None]
-        it += [v for v in r["interaction_pct"] if v is not None]
-    done = sum(1 for r in steps if r.get("completed"))
-    return {"mean_settling_time": float(np.mean(st)) if st else float("nan"),
-            "unsettled": unsettled,
-            "mean_overshoot_pct": float(np.mean(ov)) if ov else float("nan"),
-            "mean_interaction_pct": float(np.mean(it)) if it else float("nan"),
-            "completed_share": done / max(1, len(steps))}
 
 
 def setpoint_series(step_samples: int) -> np.ndarray:
@@ -443,7 +373,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         runA = table8.run_on_column("A", col, cycA)
         NsA = runA["Ns"]
         kept = slice(table8.DISCARD * NsA, table8.CYCLES * NsA)
-        models = table8._fit_models(runA["u_all"][kept], runA["y_all"][kept], "auto")
+        models = table8.fit_models(runA["u_all"][kept], runA["y_all"][kept], "auto")
         K = np.asarray(models["arx"].gain())
         gamma = float(round(gamma_range(K, [1.0, 1.0])[1]))
         rows.append(_design_row("A", "min CF(u), standard zippered (Table 8 case A)", resA, cycA, runA, {}, s.box, s,
@@ -519,12 +449,10 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             yp = mod.predict(u_val, y_val)
             ys = mod.simulate(u_val, y_val[:mod.n0])
             ys[:mod.n0] = np.nan
-            from crident.estimation.mod import percent_unexplained_variance
-
             row["mod"] = {"na": s.na, "nb": s.nb, "nk": s.nk, "order": s.mod_order, "k_min": s.k_min,
                           "k_max": k_max, "training_samples": int(u_tr.shape[0]),
-                          "unexplained_variance_predict_pct": percent_unexplained_variance(y_val, yp).tolist(),
-                          "unexplained_variance_simulate_pct": percent_unexplained_variance(y_val, ys).tolist(),
+                          "unexplained_variance_predict_pct": i_eval(y_val, yp).tolist(),
+                          "unexplained_variance_simulate_pct": i_eval(y_val, ys).tolist(),
                           "seconds": time.perf_counter() - t0}
             mods[name], preds[name] = mod, {"predict": yp, "simulate": ys}
         tick("MoD")
@@ -537,8 +465,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             entry: dict[str, Any] = {"failed": failed, "stable": bool(res is not None and res.stable),
                                      "seconds": time.perf_counter() - t0, **stats}
             if res is not None:
-                st = step_metrics(res, s.step_samples, band=s.band)
-                entry.update(steps=st, summary=summarize_steps(st, s.step_samples * T),
+                entry.update(steps=res.step_metrics(s.step_samples, band=s.band),
+                             summary=res.step_summary(s.step_samples, band=s.band),
                              samples=int(res.y.shape[0]))
                 traces[name] = res
                 write_signals_csv(out / NAME / f"mpc_{name}.csv", T,
@@ -722,7 +650,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
                                                           "interaction %"], sb), ""]
     lines += ["## Claims of Section 4", ""]
     for cl in doc["claims"]:
-        lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {table8._short(cl['ours'])} -> "
+        lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {short(cl['ours'])} -> "
                      f"**{cl['verdict']}**.")
     if "wall_seconds" in doc:
         lines += ["", f"Wall time {doc['wall_seconds']:.0f} s."]
@@ -800,5 +728,5 @@ def _plot_mpc(path: Path, traces: dict[str, LoopResult]) -> Path:
 
 
 __all__ = ["SETPOINTS", "Settings", "choices", "claims", "fit_mod", "limits_of", "paper", "paper_rows",
-           "report_markdown", "reproduce", "run_modmpc", "setpoint_series", "step_metrics", "summarize_steps",
-           "training_record", "uniformity", "violations", "weyl_formulation"]
+           "report_markdown", "reproduce", "run_modmpc", "setpoint_series", "training_record", "uniformity",
+           "violations", "weyl_formulation"]

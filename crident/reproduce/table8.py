@@ -84,18 +84,17 @@ import numpy as np
 
 from crident import formulations as F
 from crident import interrupt, solvers
-from crident.control import MPC, THESIS_2_137, continuous_pi
-from crident.control.simulate import as_controller
+from crident.control import MPC, THESIS_2_137, continuous_pi, imc_pi_gains, simulate_loop
 from crident.errors import InputError, SolveFailed
 from crident.estimation import ARX, NARX
 from crident.io import write_json
 from crident.plants import DistillationColumn
-from crident.plants.narx import NARXModel, i_eval
+from crident.plants.narx import NARXModel
 from crident.reproduce import table2
-from crident.reproduce.common import _plt, _save, markdown_table, progress_bar, write_signals_csv
+from crident.reproduce.common import _plt, _save, markdown_table, progress_bar, short, write_signals_csv
 from crident.reproduce.paper import table
 from crident.signals.gamma import gamma_range
-from crident.signals.metrics import crest_factors
+from crident.signals.metrics import crest_factors, i_eval, snr_db
 
 T = 2.0
 CASES = ("A", "B", "C", "D", "E", "F")
@@ -261,13 +260,12 @@ TAU_CL = 2.5
 
 
 def pi_gains(arx: Any) -> list[float]:
-    """Proportional gains of the PI: ``Kc_i = tau_I / (K_ii tau_cl)`` (the IMC / Chien-Ogunnaike rule with
-    (2.137)'s ``tau_I = 5`` and ``tau_cl = 2.5`` min) from the ARX's diagonal gains.  (2.137)'s own ``Kc =
-    (-2.69, 2.26)`` are in the units of the thesis' logarithmic model: on this column's (thesis-scaled) outputs
-    they give ``Kc K_ii`` about 95 and an unstable loop.  The signs come out as (2.137)'s."""
-    K = np.asarray(arx.gain(), dtype=float)
-    tau = THESIS_2_137["tau"]
-    return [float(tau[i] / (K[i, i] * TAU_CL)) for i in range(2)]
+    """Proportional gains of the PI: ``Kc_i = tau_I / (K_ii tau_cl)`` (the IMC / Chien-Ogunnaike rule,
+    :func:`crident.control.imc_pi_gains`, with (2.137)'s ``tau_I = 5`` and ``tau_cl = 2.5`` min) from the ARX's
+    diagonal gains.  (2.137)'s own ``Kc = (-2.69, 2.26)`` are in the units of the thesis' logarithmic model: on
+    this column's (thesis-scaled) outputs they give ``Kc K_ii`` about 95 and an unstable loop.  The signs come out
+    as (2.137)'s."""
+    return [float(v) for v in imc_pi_gains(arx, THESIS_2_137["tau"], TAU_CL)]
 
 
 def pi_2_137(Kc: Any) -> Any:
@@ -323,23 +321,16 @@ def verification(res: solvers.Result) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------- column experiments
-def column_loop(col: DistillationColumn, controller: Any, r: np.ndarray, noise: np.ndarray | None = None,
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """The column in a discrete feedback loop from its nominal steady state: at ``t_k`` the output is measured
-    (``y(k)`` plus ``noise[k]``), the controller's ``step(r[k], y_meas)`` gives ``u(k)``, held over ``[t_k,
-    t_k + T)``.  Returns ``(u, y)``, each ``(N, 2)``; ``y`` the true output (noise-free)."""
-    ctrl = as_controller(controller)
-    ctrl.reset()
-    N = r.shape[0]
-    x = col.x_nominal.copy()
-    u = np.zeros((N, 2))
-    y = np.zeros((N, 2))
-    for k in range(N):
-        y[k] = col.output(x)[0]
-        ym = y[k] + (noise[k] if noise is not None else 0.0)
-        u[k] = np.asarray(ctrl.step(r[k], ym), dtype=float).reshape(2)
-        _, x = col.simulate(u[k:k + 1], T, x0=x)
-    return u, y
+def closed_loop_on_column(col: DistillationColumn, controller: Any, r: np.ndarray, noise: np.ndarray | None = None,
+                          ) -> Any:
+    """The column under ``controller`` from its nominal steady state (:func:`crident.control.simulate_loop` on
+    the column, a ``NonlinearPlant``), the measurement ``noise`` samples added to what the controller sees; a
+    run the column stops (an integrator failure, a flow driven non-positive) raises :class:`SolveFailed` with
+    the reason."""
+    res = simulate_loop(col, controller, r, T=T, noise=noise)
+    if not res.stable:
+        raise SolveFailed(f"the loop on the column stopped: {res.reason}")
+    return res
 
 
 def run_on_column(case: str, col: DistillationColumn, cycle: dict[str, np.ndarray], Kc: Any = None,
@@ -348,8 +339,8 @@ def run_on_column(case: str, col: DistillationColumn, cycle: dict[str, np.ndarra
     Returns ``u_all``, ``y_all`` (3 cycles) and ``Ns``."""
     if case == "F":
         r = np.tile(cycle["r"], (CYCLES, 1))
-        u_all, y_all = column_loop(col, pi_2_137(Kc), r)
-        return {"u_all": u_all, "y_all": y_all, "r_all": r, "Ns": cycle["r"].shape[0]}
+        loop = closed_loop_on_column(col, pi_2_137(Kc), r)
+        return {"u_all": loop.u, "y_all": loop.y, "r_all": r, "Ns": cycle["r"].shape[0]}
     u_all = np.tile(cycle["u"], (CYCLES, 1))
     y_all, _ = col.simulate(u_all, T)
     return {"u_all": u_all, "y_all": y_all, "Ns": cycle["u"].shape[0]}
@@ -403,28 +394,27 @@ def mpc_controller(case: str, model: Any) -> Any:
 
 
 def mpc_test(case: str, col: DistillationColumn, u: np.ndarray, y: np.ndarray, samples: int) -> dict[str, Any]:
-    """Fit the 2nd-order ARX on ``(u, y)`` (kept cycles), step the MPC to :data:`SETPOINT` on the column."""
+    """Fit the 2nd-order ARX on ``(u, y)`` (kept cycles), step the MPC to :data:`SETPOINT` on the column; the
+    offset (a fraction of the step), IAE and overshoot (a fraction of the step) of the
+    :class:`~crident.control.LoopResult`."""
     est = ARX(*MPC_ARX_ORDERS).fit(u, y, T=T)
     r = np.tile(np.asarray(SETPOINT), (samples, 1))
-    rr = np.asarray(SETPOINT)
     try:
         ctrl = mpc_controller(case, est.model_)
-        uu, yy = column_loop(col, ctrl, r)
+        res = closed_loop_on_column(col, ctrl, r)
     except (InputError, SolveFailed) as exc:  # no MPC from this model (a singular QP Hessian), or the MPC drives
         inf = [float("inf")] * 2  # a column flow to zero or below: the test fails, reported
         return {"gain": est.model_.gain().tolist(), "offset": inf, "iae": inf, "overshoot": inf,
                 "y": np.full((samples, 2), np.nan), "u": np.full((samples, 2), np.nan),
                 "failed": f"{type(exc).__name__}: {exc}"}
-    tail = max(1, samples // 10)
-    off = np.abs((rr - yy[-tail:]).mean(axis=0)) / np.abs(rr)
-    iae = np.abs(rr - yy).sum(axis=0) * T
-    over = np.maximum(0.0, np.sign(rr) * (yy - rr)).max(axis=0) / np.abs(rr)
-    return {"gain": est.model_.gain().tolist(), "offset": off.tolist(), "iae": iae.tolist(),
-            "overshoot": over.tolist(), "y": yy, "u": uu, "failed": None}
+    return {"gain": est.model_.gain().tolist(), "offset": res.offset_fraction.tolist(), "iae": res.iae.tolist(),
+            "overshoot": (res.overshoot / 100.0).tolist(), "y": res.y, "u": res.u, "failed": None}
 
 
 # ------------------------------------------------------------------------------------------------- driver
-def _fit_models(u: np.ndarray, y: np.ndarray, narx_source: str = "A") -> dict[str, Any]:
+def fit_models(u: np.ndarray, y: np.ndarray, narx_source: str = "A") -> dict[str, Any]:
+    """The models of case A's kept column data: the ARX [4 4 1] (``"arx"``, also case F's ``"arx_F"``), the NARX
+    of Table 6 (``"narx"``), the PI gains of :func:`pi_gains` (``"Kc"``), and where they came from."""
     arx = ARX(*ARX_ORDERS).fit(u, y, T=T).model_
     narx = NARX().fit(u, y, T=T).model_
     return {"arx": arx, "narx": narx, "arx_F": arx, "Kc": pi_gains(arx), "arx_F_source": "A",
@@ -448,10 +438,6 @@ def refit_for_loop(models: dict[str, Any], u: np.ndarray, y: np.ndarray, source:
         models["narx_source"] = src
     if src == "B":  # D and E: the NARX of B's column data (module notes)
         models.update(narx_A=models["narx"], narx=NARX().fit(u, y, T=T).model_)
-
-
-def _snr_db(y_clean: np.ndarray, noise: np.ndarray) -> list[float]:
-    return (10 * np.log10(y_clean.var(axis=0) / noise.var(axis=0))).tolist()
 
 
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
@@ -494,7 +480,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                 actual["r"] = run["r_all"][last]
             col_secs = time.perf_counter() - t1
             if case == "A":
-                models = _fit_models(run["u_all"][kept], run["y_all"][kept],
+                models = fit_models(run["u_all"][kept], run["y_all"][kept],
                                      s.narx_source if "B" in cases else "A")
                 K = np.asarray(models["arx"].gain())
                 lo, hi = gamma_range(K, [1.0, 1.0])
@@ -561,13 +547,13 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                                                                    2))[:CYCLES * Ns] * sigma
                 ek = e[kept]
                 if case == "F":  # closed loop: the noise enters the measurement the PI sees
-                    u_n, y_n = column_loop(col, pi_2_137(models["Kc"]), run["r_all"], noise=e)
-                    u_noisy, y_noisy = u_n[kept], y_n[kept] + ek
+                    loop = closed_loop_on_column(col, pi_2_137(models["Kc"]), run["r_all"], noise=e)
+                    u_noisy, y_noisy = loop.u[kept], loop.y[kept] + ek
                 else:
                     u_noisy, y_noisy = u, y + ek
                 clean = mpc_test(case, col, u, y, s.mpc_samples)
                 noisy = mpc_test(case, col, u_noisy, y_noisy, s.mpc_samples)
-                snr = _snr_db(y if case != "F" else y_noisy - ek, ek)
+                snr = snr_db(y if case != "F" else y_noisy - ek, ek).tolist()
                 traces[case] = {"noise-free": clean.pop("y"), "noisy": noisy.pop("y")}
                 clean.pop("u")
                 noisy.pop("u")
@@ -805,19 +791,9 @@ def report_markdown(doc: dict[str, Any]) -> str:
                                   "overshoot y2", "SNR dB", "thesis SNR dB"], mb), ""]
     lines += ["## Claims of Section 9.2", ""]
     for cl in doc["claims"]:
-        lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {_short(cl['ours'])} -> **{cl['verdict']}**.")
+        lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {short(cl['ours'])} -> **{cl['verdict']}**.")
     lines += ["", f"Wall time {doc.get('wall_seconds', float('nan')):.0f} s." if "wall_seconds" in doc else ""]
     return "\n".join(lines) + "\n"
-
-
-def _short(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_short(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{k}: {_short(x)}" for k, x in v.items()) + "}"
-    return str(v)
 
 
 # ------------------------------------------------------------------------------------------------- figures
@@ -879,5 +855,6 @@ def _plot_mpc(path: Path, traces: dict[str, Any], samples: int) -> Path:
     return _save(plt, fig, path)
 
 
-__all__ = ["CASES", "LIMITS", "Settings", "column", "column_loop", "compare_backends", "design", "formulation",
-           "layout", "paper_rows", "report_markdown", "reproduce", "table5", "verification", "write_json"]
+__all__ = ["CASES", "LIMITS", "Settings", "closed_loop_on_column", "column", "compare_backends", "design", "fit_models",
+           "formulation", "layout", "paper_rows", "pi_gains", "report_markdown", "reproduce", "table5", "verification",
+           "write_json"]

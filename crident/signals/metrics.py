@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_signal, require_finite
 from crident.signals.limits import require_int
 
 METRIC_KEYS = ("CF", "PIPS", "max_dx", "max", "min", "f")
@@ -178,6 +178,45 @@ def signal_metrics(x: Any) -> list[dict[str, float]]:
         "f": np.atleast_1d(friendliness_index(a)),
     }
     return [{k: float(cols[k][c]) for k in METRIC_KEYS} for c in range(a.shape[1])]
+
+
+def i_eval(y: Any, yhat: Any) -> np.ndarray:
+    """The fit measure of a model's outputs, per output, in percent: the evaluation criterion (2.136) of
+    Sriniwas et al. (1995), which Chapter 5 calls the percent unexplained variance.
+
+    ``I_eval = 100 sum_k (y(k) - yhat(k))^2 / sum_k (y(k) - mean(y))^2`` over the samples where ``yhat`` is
+    finite (the first ``n0`` samples of a one-step prediction are NaN), the mean over those samples.
+
+    Parameters
+    ----------
+    y : array_like, shape (N, p) or (N,)
+        Measured outputs (finite).
+    yhat : array_like, the shape of ``y``
+        Model outputs (one-step prediction or free-run simulation); rows with a NaN are left out of both sums.
+
+    Returns
+    -------
+    ndarray, shape (p,)
+        Percent; 0 for a perfect model, 100 for the mean of ``y``.
+
+    Raises
+    ------
+    InputError
+        Shapes that differ, non-finite ``y``, no finite row of ``yhat``, or an output without variation over
+        the kept rows.
+    """
+    yv = as_signal("y", y)
+    yh = as_signal("yhat", yhat, finite=False)
+    if yh.shape != yv.shape:
+        raise InputError(f"yhat must have the shape of y {yv.shape}, got {yh.shape}")
+    keep = np.all(np.isfinite(yh), axis=1)
+    if not keep.any():
+        raise InputError("yhat has no finite row: I_eval needs at least one sample")
+    yv, yh = yv[keep], yh[keep]
+    den = np.sum((yv - yv.mean(axis=0)) ** 2, axis=0)
+    if np.any(den == 0):
+        raise InputError("y has an output without variation: I_eval (2.136) divides by its variance")
+    return 100.0 * np.sum((yv - yh) ** 2, axis=0) / den
 
 
 # --------------------------------------------------------------------------------- correlation
