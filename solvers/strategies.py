@@ -16,6 +16,10 @@ Every strategy works with any registered backend (through :func:`crident.solvers
 :func:`reweighted`
     An iterative reweighting loop: a callback updates a weight parameter of the model between
     solves until the change is below a tolerance (Sanathanan-Koerner fits, IRLS).
+:func:`monotone_sweep`
+    A sequence of ever looser models (a bound relaxed step by step), each solve warm-started from the
+    design before it; a point whose solve ends above its start keeps the verified start, so the objective
+    never increases along the sweep (a Pareto front between the bound and the objective).
 """
 
 from __future__ import annotations
@@ -24,16 +28,16 @@ import dataclasses
 import multiprocessing
 import pickle
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
 from crident.formulations.blocks import AmplitudeLimit, Block, MoveLimit
 from crident.formulations.core import Evaluation, Formulation
-from crident.solvers.base import RawSolution, Result, make_result, rank, resolve, start_record
+from crident.solvers.base import RawSolution, Result, make_result, rank, resolve, solve, start_record
 
 from crident import interrupt
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
 
 Values = dict[str, np.ndarray]
 
@@ -534,15 +538,152 @@ def reweighted(
     return _finish(r, history, t0)
 
 
+# ------------------------------------------------------------------------------ monotone sweep
+@dataclasses.dataclass
+class SweepPoint:
+    """One point of :func:`monotone_sweep`.
+
+    Attributes
+    ----------
+    result : Result
+        The point's verified design for its own model: the warm-started solve's, or the kept start's.
+    kept_start : bool
+        The solve ended above its start (or not ok) and the previous design, verified against this model, was
+        kept instead.
+    solver_status : str
+        The status of the point's own solve (kept beside ``result.status`` when the start was kept).
+    warm_start : bool
+        The solve started from the previous point's design (False for the first point, and for a point after
+        points that were all infeasible: those start from ``x0``/``starts`` again).
+    seconds : float
+        Wall time of the point (solve and verification).
+    """
+
+    result: Result
+    kept_start: bool
+    solver_status: str
+    warm_start: bool
+    seconds: float
+
+
+def verified_start(formulation: Formulation, previous: Result, solve_result: Result, tol: float = 1e-6) -> Result:
+    """The design ``previous`` (of another model) as a verified :class:`Result` of ``formulation``: its
+    independent values evaluated with numpy in this model (lifted signals recomputed, every residual checked to
+    ``tol``); its status is ``previous``'s (the design's own convergence), its message names the ``solve_result``
+    it replaces."""
+    lifted = formulation.lifted()
+    ev = formulation.evaluate({k: np.asarray(v, dtype=float) for k, v in previous.values.items() if k not in lifted})
+    raw = RawSolution(values=ev.values, status=previous.status, iterations=0, seconds=0.0,
+                      message=f"kept the warm start: the warm-started solve ended {solve_result.status} at "
+                              f"t = {solve_result.objective:.6g}")
+    return make_result(formulation, solve_result.solver, raw, ev, tol, starts=[], seconds=0.0)
+
+
+def monotone_sweep(
+    formulations: Iterable[Formulation],
+    solver: str = "ipopt",
+    *,
+    starts: int = 1,
+    seed: int | None = 0,
+    x0: Values | Sequence[Values] | Callable[[Formulation], Values | Sequence[Values]] | None = None,
+    options: dict[str, Any] | None = None,
+    warm_options: dict[str, Any] | None = None,
+    tol: float = 1e-6,
+    progress: bool = False,
+) -> list[SweepPoint]:
+    """Solve a sequence of ever looser models, each warm-started from the design before it, with an objective
+    that never increases along the sequence.
+
+    The models are normally one design under a bound that loosens step by step (a crest-factor bound from tight
+    to none: the front between the bound and the objective).  The first model is solved from ``starts`` seeded
+    starts (and ``x0``); every later one from the last feasible design, which the looser model admits.  A
+    local solver can still end above its start: when the warm-started solve is not
+    :attr:`~crident.solvers.Result.ok` or its objective exceeds the previous point's by more than ``tol``, the
+    previous design is verified against the new model (:func:`verified_start`) and, when it is ok there and
+    no worse, kept (``kept_start``).  So the objective does not increase from one point to the next (to
+    ``tol``) as long as each model admits the design before it.
+
+    Parameters
+    ----------
+    formulations : iterable of Formulation
+        The models in order, tightest first (built lazily when a generator).
+    solver : str
+        Backend of every solve.
+    starts, seed : int
+        Seeded starts of the first solve (and of a solve after only infeasible points); ``seed`` also seeds any
+        variable a warm start does not name.
+    x0 : dict, sequence of dict, or callable, optional
+        Explicit first start(s), or ``x0(formulation)`` giving them for the model to be started cold (e.g.
+        :func:`crident.formulations.weyl_start_points` of that model).
+    options : dict, optional
+        Backend options of every solve.
+    warm_options : dict, optional
+        Backend options of the warm-started solves (default: ``options``), as :func:`continuation`'s.
+    tol : float
+        Feasibility tolerance of the verification and the slack of the monotone objective, ``> 0``.
+    progress : bool
+        A tqdm bar over the points.
+
+    Returns
+    -------
+    list of SweepPoint
+        One per model, in order.
+
+    Raises
+    ------
+    InputError
+        ``tol`` not finite and > 0, or no model.
+    """
+    tol = require_finite("tol", tol, positive=True)
+    forms = list(formulations) if not isinstance(formulations, Sequence) else formulations
+    if not forms:
+        raise InputError("monotone_sweep needs at least one formulation")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(forms), desc=f"{solver} sweep", unit="point")
+    out: list[SweepPoint] = []
+    prev: Result | None = None
+    try:
+        for f in forms:
+            t0 = time.perf_counter()
+            if prev is None:
+                start = x0(f) if callable(x0) else x0
+                res = solve(f, solver, starts=starts, seed=seed, x0=start, options=options, tol=tol)
+            else:
+                warm = {k: np.asarray(v, dtype=float) for k, v in prev.values.items()}
+                res = solve(f, solver, seed=seed, x0=warm, options=options if warm_options is None else warm_options,
+                            tol=tol)
+            kept = False
+            solver_status = res.status
+            if prev is not None and (not res.ok or res.objective > prev.objective + tol):
+                start_res = verified_start(f, prev, res, tol)
+                if start_res.ok and start_res.objective <= prev.objective + tol:
+                    res, kept = start_res, True
+            out.append(SweepPoint(res, kept, solver_status, prev is not None, time.perf_counter() - t0))
+            if res.feasible:
+                prev = res
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return out
+
+
 __all__ = [
     "best_of",
     "check_picklable",
     "continuation",
+    "monotone_sweep",
     "multistart",
     "relaxed_then_constrained",
     "reweighted",
     "scale_limit",
     "scaled_limits",
     "start_points",
+    "SweepPoint",
+    "verified_start",
     "without_limits",
 ]

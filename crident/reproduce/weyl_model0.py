@@ -54,6 +54,7 @@ from crident.reproduce.common import (
     write_table,
 )
 from crident.signals.uniformity import largest_weyl_sum, to_unit_box, uniformity_metrics
+from crident.solvers.strategies import monotone_sweep
 
 NAME = "weyl-model0"
 PARETO_SIGNALS = ("y", "u", "both")
@@ -415,13 +416,14 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
     """The Weyl design of Model0 under a crest-factor bound, for a range of bounds: the front between crest
     factor and discrepancy.
 
-    The bounds are solved from the tightest to the loosest (unbounded last).  The first from ``s.starts``
-    seeded starts scaled into the limits (:func:`crident.formulations.weyl_start_points`), every later one
-    warm-started from the design before it, which is feasible for the looser bound.  Ipopt is a local solver:
-    when the warm-started solve ends above the start's objective (``t`` larger by more than ``tol``) or not
-    :attr:`~crident.solvers.Result.ok`, the point keeps the start (the previous design, verified against
-    the looser model: ``kept_start`` True, the solver's status kept in ``solver_status``).  So ``t`` never
-    increases as the bound loosens (by construction, to ``tol``).
+    The bounds are solved from the tightest to the loosest (unbounded last) by the strategy
+    :func:`crident.solvers.strategies.monotone_sweep`: the first from ``s.starts`` seeded starts scaled into the
+    limits (:func:`crident.formulations.weyl_start_points`), every later one warm-started from the design before
+    it, which is feasible for the looser bound.  Ipopt is a local solver: when the warm-started solve ends above
+    the start's objective (``t`` larger by more than ``tol``) or not :attr:`~crident.solvers.Result.ok`, the
+    point keeps the start (the previous design, verified against the looser model: ``kept_start`` True, the
+    solver's status kept in ``solver_status``).  So ``t`` never increases as the bound loosens (by
+    construction, to ``tol``).
 
     Parameters
     ----------
@@ -462,49 +464,18 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
     L = s.pareto_L if L is None else L
     eps = s.exp1_eps if eps is None else eps
     two = bool(s.pareto_two_sided if two_sided is None else two_sided)
-    front: list[dict[str, Any]] = []
-    prev: solvers.Result | None = None
-    with progress_bar(progress, len(todo), f"{NAME} pareto", unit="design") as bar:
-        for b in todo:
-            case = {"kind": "weyl", "L": L, "eps": eps, "two_sided": two,
-                    "max_cf_y": b if sig in ("y", "both") else None, "max_cf_u": b if sig in ("u", "both") else None}
-            f = formulation(s, case)
-            t0 = time.perf_counter()
-            if prev is None:
-                lay = next(blk.layout for blk in f.blocks if isinstance(blk, F.Multisine))
-                x0: Any = F.weyl_start_points(lay, s.starts, seed=s.seed, formulation=f)
-                res = solvers.solve(f, s.solver, starts=s.starts, seed=s.seed, x0=x0, options=s.options or None,
-                                    tol=tol)
-            else:
-                x0 = {k: np.asarray(v, dtype=float) for k, v in prev.values.items()}
-                res = solvers.solve(f, s.solver, x0=x0, options=s.options or None, tol=tol)
-            kept = False
-            solver_status = res.status
-            if prev is not None and (not res.ok or res.objective > prev.objective + tol):
-                start = _verified_start(f, prev, res, tol)
-                if start.ok and start.objective <= prev.objective + tol:
-                    res, kept = start, True
-            secs = time.perf_counter() - t0
-            front.append({**_pareto_row(s, b, sig, L, res, kept, solver_status, prev is not None, secs),
-                          "two_sided": two})
-            if res.feasible:
-                prev = res
-            if bar is not None:
-                bar.update(1)
-    return front
+    cases_ = [{"kind": "weyl", "L": L, "eps": eps, "two_sided": two,
+               "max_cf_y": b if sig in ("y", "both") else None, "max_cf_u": b if sig in ("u", "both") else None}
+              for b in todo]
 
+    def cold_start(f: F.Formulation) -> Any:
+        lay = next(blk.layout for blk in f.blocks if isinstance(blk, F.Multisine))
+        return F.weyl_start_points(lay, s.starts, seed=s.seed, formulation=f)
 
-def _verified_start(f: F.Formulation, prev: solvers.Result, res: solvers.Result, tol: float) -> solvers.Result:
-    """The previous design ``prev`` as a verified result of the model ``f`` (lifted signals recomputed, every
-    residual of ``f`` checked to ``tol``); its status is ``prev``'s (the design's own convergence)."""
-    from crident.solvers.base import RawSolution, make_result
-
-    lifted = f.lifted()
-    ev = f.evaluate({k: np.asarray(v, dtype=float) for k, v in prev.values.items() if k not in lifted})
-    raw = RawSolution(values=ev.values, status=prev.status, iterations=0, seconds=0.0,
-                      message=f"kept the warm start: the warm-started solve ended {res.status} at "
-                              f"t = {res.objective:.6g}")
-    return make_result(f, res.solver, raw, ev, tol, starts=[], seconds=0.0)
+    points = monotone_sweep([formulation(s, c) for c in cases_], s.solver, starts=s.starts, seed=s.seed,
+                            x0=cold_start, options=s.options or None, tol=tol, progress=progress)
+    return [{**_pareto_row(s, b, sig, L, p.result, p.kept_start, p.solver_status, p.warm_start, p.seconds),
+             "two_sided": two} for b, p in zip(todo, points, strict=True)]
 
 
 def _pareto_row(s: Settings, bound: float | None, sig: str, L: int, res: solvers.Result, kept: bool,
