@@ -323,9 +323,9 @@ def evaluate_fit(fo: FitOutcome, uwt: tuple[float, float], indices: np.ndarray, 
     rel_gain = float(np.linalg.norm(G_mod - G_true, 2) / np.linalg.norm(G_true, 2))
     line_rel = np.sqrt(absE2.sum(axis=(1, 2)) / (np.abs(P_true) ** 2).sum(axis=(1, 2)))
     res = simulate_loop(P, ctrl, np.asarray(R0, dtype=float), T=T, N=TRACK_SAMPLES)
-    off = np.abs(res.offset) / np.abs(np.asarray(R0))
+    off = res.offset_fraction
     long = simulate_loop(P, ctrl, np.asarray(R0, dtype=float), T=T, N=TRACK_LONG)
-    off_long = np.abs(long.offset) / np.abs(np.asarray(R0))
+    off_long = long.offset_fraction
     row.update({
         "ok": True,
         "theta": np.asarray(model.theta).tolist(),

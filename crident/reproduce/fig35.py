@@ -186,8 +186,9 @@ def design_controller(model: Any) -> Any:
 def tracking_test(plant: Any, controller: Any) -> dict[str, Any]:
     """The setpoint step on the true plant (see the module notes), through :func:`crident.control.simulate_loop`:
     stability, the largest closed-loop pole modulus, and per output the offset as a fraction of the step
-    (``|LoopResult.offset| / |r|``, the mean error over the last 10 % = 10 samples), the IAE (min) and the
-    overshoot (fraction of the step, ``LoopResult.overshoot / 100``); ``y`` is the true output."""
+    (``LoopResult.offset_fraction``, ``|offset| / |r|`` from rest, the mean error over the last 10 % = 10
+    samples), the IAE (min) and the overshoot (fraction of the step, ``LoopResult.overshoot / 100``); ``y`` is the
+    true output."""
     from crident.control import simulate_loop
 
     r = np.asarray(SETPOINT, dtype=float)
@@ -197,7 +198,7 @@ def tracking_test(plant: Any, controller: Any) -> dict[str, Any]:
         inf = [math.inf] * r.size
         return {"stable": False, "spectral_radius": rho, "offset": inf, "iae": inf, "overshoot": inf, "y": None,
                 "note": f"unstable loop: {res.reason}"}
-    return {"stable": True, "spectral_radius": rho, "offset": (np.abs(res.offset) / np.abs(r)).tolist(),
+    return {"stable": True, "spectral_radius": rho, "offset": res.offset_fraction.tolist(),
             "iae": res.iae.tolist(), "overshoot": (res.overshoot / 100.0).tolist(), "y": np.asarray(res.y),
             "note": ""}
 
