@@ -16,6 +16,10 @@ Every strategy works with any registered backend (through :func:`crident.solvers
 :func:`reweighted`
     An iterative reweighting loop: a callback updates a weight parameter of the model between
     solves until the change is below a tolerance (Sanathanan-Koerner fits, IRLS).
+:func:`polya_then_polish`
+    Min-CF designs on a multisine: Pólya's lp continuation from seeded starts, the best phases of every
+    independent channel group combined, verified through the registry, then an Ipopt polish of the exact
+    epigraph model kept when it is feasible and better.
 :func:`monotone_sweep`
     A sequence of ever looser models (a bound relaxed step by step), each solve warm-started from the
     design before it; a point whose solve ends above its start keeps the verified start, so the objective
@@ -32,7 +36,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
-from crident.formulations.blocks import AmplitudeLimit, Block, MoveLimit
+from crident.formulations.blocks import AmplitudeLimit, Block, MoveLimit, Multisine
 from crident.formulations.core import Evaluation, Formulation
 from crident.solvers.base import RawSolution, Result, make_result, rank, resolve, solve, start_record
 
@@ -538,6 +542,84 @@ def reweighted(
     return _finish(r, history, t0)
 
 
+# ------------------------------------------------------------------------------ Pólya, then an Ipopt polish
+def best_polya_phases(formulation: Formulation, starts: int = 50, seed: int | None = 0) -> Values:
+    """The best phases of Pólya's min-CF continuation over seeded starts, per independent channel group.
+
+    Start ``i`` is the model's initial point drawn from ``SeedSequence(seed).spawn(starts)[i]`` (its
+    ``<signal>.phase``); each start runs :func:`crident.solvers.polya.polya_min_cf` on the multisine's layout.
+    Channels that share no line (:func:`crident.solvers.polya.channel_components`) are independent: each group
+    keeps the phases of its lines from the start where the group's largest crest factor was lowest.
+
+    Returns
+    -------
+    dict
+        ``{"<signal>.phase": (n_lines,)}``, a start for :func:`crident.solvers.solve`.
+
+    Raises
+    ------
+    InputError
+        A model whose signal is not a :class:`~crident.formulations.Multisine`, or ``starts < 1``.
+    """
+    from crident.solvers.polya import channel_components, polya_min_cf
+
+    starts = _check_int("starts", starts, 1)
+    sig = formulation.signal
+    if not isinstance(sig, Multisine):
+        raise InputError(f"best_polya_phases needs a Multisine signal, got {type(sig).__name__}")
+    L = sig.layout
+    comps = channel_components(L)
+    best_cf = {c: np.inf for c in comps}
+    phases = np.zeros(L.n_lines)
+    A = L.amplitude_matrix()
+    for ss in np.random.SeedSequence(seed).spawn(starts):
+        x0 = formulation.initial_point(np.random.default_rng(ss))
+        r = polya_min_cf(L, phases0=x0[f"{sig.name}.phase"])
+        for comp in comps:
+            cf = float(np.max(r.cf[list(comp)]))
+            if cf < best_cf[comp]:
+                best_cf[comp] = cf
+                on = np.flatnonzero(np.any(A[:, list(comp)] != 0, axis=1))
+                phases[on] = r.phases[on]
+    return {f"{sig.name}.phase": phases}
+
+
+def polya_then_polish(formulation: Formulation, starts: int = 50, seed: int | None = 0, polish: bool = True,
+                      polish_options: dict[str, Any] | None = None) -> Result:
+    """A min-CF design on a multisine: Pólya from seeded starts, then an Ipopt polish.
+
+    The phases of :func:`best_polya_phases` are verified through the registry (one ``polya`` solve of a single
+    pass from them); with ``polish``, ``ipopt`` solves the model's exact epigraph form from there and its result
+    is kept only when it is feasible and lower.
+
+    Parameters
+    ----------
+    formulation : Formulation
+        A model the ``polya`` backend accepts (a min-max crest-factor objective of a multisine, no limits).
+    starts, seed : int
+        Pólya's seeded starts (:func:`best_polya_phases`).
+    polish : bool
+        Polish with Ipopt (default).
+    polish_options : dict, optional
+        Ipopt's options (default :data:`crident.solvers.WARM_START_OPTIONS`).
+
+    Returns
+    -------
+    Result
+        The verified design: Ipopt's when it polished to a feasible lower crest factor, else Pólya's.
+    """
+    from crident.solvers.ipopt import WARM_START_OPTIONS
+
+    x0 = best_polya_phases(formulation, starts, seed)
+    best = solve(formulation, "polya", starts=1, seed=seed, x0=x0, options={"schedule": (1024,), "max_iter": 1})
+    if polish:
+        pol = solve(formulation, "ipopt", starts=1, seed=seed, x0=best.values,
+                    options=WARM_START_OPTIONS if polish_options is None else polish_options)
+        if pol.feasible and pol.objective < best.objective:
+            return pol
+    return best
+
+
 # ------------------------------------------------------------------------------ monotone sweep
 @dataclasses.dataclass
 class SweepPoint:
@@ -674,10 +756,12 @@ def monotone_sweep(
 
 __all__ = [
     "best_of",
+    "best_polya_phases",
     "check_picklable",
     "continuation",
     "monotone_sweep",
     "multistart",
+    "polya_then_polish",
     "relaxed_then_constrained",
     "reweighted",
     "scale_limit",

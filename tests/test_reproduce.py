@@ -107,7 +107,7 @@ def test_table2_reports_the_objective_without_limits(t2):
 
 
 def test_table2_case_definitions():
-    std, mod = table2._layouts()
+    std, mod = table2.case_layouts()
     # Figure 28: identical uncorrelated line amplitudes in both layouts
     a_std = max(ln.amplitude[0] for ln in std.lines if ln.role == "primary")
     a_mod = max(ln.amplitude[0] for ln in mod.lines if ln.role == "primary")

@@ -103,7 +103,9 @@ TITLES = {
 }
 
 
-def _layouts() -> tuple[Layout, Layout]:
+def case_layouts() -> tuple[Layout, Layout]:
+    """The standard and the modified zippered layouts of the cases (``Ns = 210``, 26 + 26 lines, ``gamma = 64.5``,
+    secondary band 0.1), scaled together so that the modified layout's ``u1`` has Table 2's case 3 rms."""
     mod = layouts.modified_zippered(2, NS, T, NS_LINES, na=NA_LINES, gamma=GAMMA, direction=[1.0, 1.0],
                                     hf=SECONDARY, coefficient="power", secondary="modified")
     std = layouts.zippered(2, NS, T, NS_LINES, na=NA_LINES, hf=SECONDARY, coefficient="power")
@@ -116,7 +118,7 @@ def formulation(case: str) -> F.Formulation:
     """The formulation of one case (``"case1"`` .. ``"case4"``)."""
     if case not in CASES:
         raise ValueError(f"case must be one of {CASES}, got {case!r}")
-    std, mod = _layouts()
+    std, mod = case_layouts()
     P = model0()
     lim = {"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT}
     if case == "case1":
@@ -186,31 +188,6 @@ class Settings:
         self.polya_starts = self.ipopt_starts = self.relaxed_starts = int(n)
 
 
-def _best_per_channel_polya(f: F.Formulation, starts: int, seed: int) -> dict[str, np.ndarray]:
-    """Pólya from seeded starts; for channels that share no line, keep each channel's best phases."""
-    from crident.solvers.polya import channel_components, polya_min_cf
-
-    sig = f.signal
-    if not isinstance(sig, F.Multisine):
-        raise TypeError(f"the Table 2 cases have a Multisine signal, got {type(sig).__name__}")
-    L = sig.layout
-    comps = channel_components(L)
-    best_cf = {c: np.inf for c in comps}
-    phases = np.zeros(L.n_lines)
-    A = L.amplitude_matrix()
-    for i, ss in enumerate(np.random.SeedSequence(seed).spawn(starts)):
-        x0 = f.initial_point(np.random.default_rng(ss))
-        r = polya_min_cf(L, phases0=x0[f"{sig.name}.phase"])
-        for comp in comps:
-            cf = float(np.max(r.cf[list(comp)]))
-            if cf < best_cf[comp]:
-                best_cf[comp] = cf
-                on = np.flatnonzero(np.any(A[:, list(comp)] != 0, axis=1))
-                phases[on] = r.phases[on]
-        del i
-    return {f"{sig.name}.phase": phases}
-
-
 def solve_case(case: str, settings: Settings | None = None) -> solvers.Result:
     """Solve one case: Pólya multistart + Ipopt polish (cases 1, 2); relaxed Pólya starts + Ipopt (3, 4)."""
     return _solve_case(case, settings or Settings())[0]
@@ -264,16 +241,10 @@ def relaxed_then_constrained(f: F.Formulation, s: Settings) -> solvers.Result:
 
 
 def polya_then_polish(f: F.Formulation, s: Settings) -> solvers.Result:
-    """Best Pólya phases over the seeded starts (per independent channel group), verified through the
-    registry; then, with ``s.polish``, an Ipopt solve of the exact epigraph model from there, kept only
-    if it is feasible and better."""
-    x0 = _best_per_channel_polya(f, s.polya_starts, s.seed)
-    best = solvers.solve(f, "polya", starts=1, seed=s.seed, x0=x0, options={"schedule": (1024,), "max_iter": 1})
-    if s.polish:
-        pol = solvers.solve(f, "ipopt", starts=1, seed=s.seed, x0=best.values, options=solvers.WARM_START_OPTIONS)
-        if pol.feasible and pol.objective < best.objective:
-            return pol
-    return best
+    """Best Pólya phases over the ``s.polya_starts`` seeded starts (per independent channel group), verified
+    through the registry; then, with ``s.polish``, an Ipopt solve of the exact epigraph model from there, kept
+    only if it is feasible and better (:func:`crident.solvers.strategies.polya_then_polish`)."""
+    return strategies.polya_then_polish(f, starts=s.polya_starts, seed=s.seed, polish=s.polish)
 
 
 def paper_rows() -> dict[str, dict[str, dict[str, float]]]:
