@@ -75,7 +75,7 @@ from crident.reproduce.common import (
 from crident.reproduce.paper import table
 from crident.signals.gamma import gamma_range
 from crident.signals.metrics import i_eval
-from crident.signals.uniformity import to_unit_box, uniformity_metrics
+from crident.signals.uniformity import box_uniformity
 
 NAME = "table13"
 T = table8.T
@@ -280,12 +280,9 @@ def solve_weyl(f: F.Formulation, s: Settings, seed: int) -> solvers.Result:
 # ------------------------------------------------------------------------------------------------ metrics
 def uniformity(y: np.ndarray, box: float, s: Settings) -> dict[str, Any]:
     """Uniformity metrics of outputs ``y`` (N, 2) mapped to the unit box by (5.18) with ``C_y = box``; points
-    outside are clipped onto the box (their number is ``outside``)."""
-    x = to_unit_box(y, box)
-    outside = int(np.sum(np.any((x < 0) | (x > 1), axis=1)))
-    m = uniformity_metrics(np.clip(x, 0.0, 1.0), L=s.metric_L, cells=s.cells)
-    m.pop("counts", None)
-    return {**m, "box": float(box), "outside": outside}
+    outside are clipped onto the box (their number is ``outside``):
+    :func:`crident.signals.uniformity.box_uniformity`."""
+    return box_uniformity(y, box, L=s.metric_L, cells=s.cells)
 
 
 def setpoint_series(step_samples: int) -> np.ndarray:

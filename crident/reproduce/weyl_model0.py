@@ -53,7 +53,8 @@ from crident.reproduce.common import (
     write_signals_csv,
     write_table,
 )
-from crident.signals.uniformity import largest_weyl_sum, to_unit_box, uniformity_metrics
+from crident.signals.metrics import crest_factors
+from crident.signals.uniformity import box_uniformity, largest_weyl_sum, to_unit_box
 from crident.solvers.strategies import monotone_sweep
 
 NAME = "weyl-model0"
@@ -204,14 +205,14 @@ def second_cycle(res: solvers.Result, s: Settings) -> tuple[np.ndarray, np.ndarr
 
 
 def metrics(y: np.ndarray, s: Settings) -> dict[str, Any]:
-    """The uniformity metrics of second-cycle outputs (mapped by (5.18); clipped to the box, which the limits
-    hold to 1e-6)."""
-    x = np.clip(to_unit_box(y, s.box), 0.0, 1.0)
-    return uniformity_metrics(x, L=s.metric_L, cells=s.cells)
+    """The uniformity metrics of second-cycle outputs in the box ``C_y``
+    (:func:`crident.signals.uniformity.box_uniformity`: mapped by (5.18), clipped to the box, which the limits
+    hold to 1e-6; ``outside`` counts the clipped points)."""
+    return box_uniformity(y, s.box, L=s.metric_L, cells=s.cells)
 
 
 def _cf(x: np.ndarray) -> list[float]:
-    return [float(v) for v in np.abs(x).max(axis=0) / np.sqrt(np.mean(x * x, axis=0))]
+    return [float(v) for v in crest_factors(x)]
 
 
 def _row(s: Settings, out: Path, case: dict[str, Any], res: solvers.Result, secs: float) -> dict[str, Any]:

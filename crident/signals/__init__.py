@@ -44,6 +44,7 @@ from crident.signals.synthesis import (
     zero_phases,
 )
 from crident.signals.uniformity import (
+    box_uniformity,
     cell_occupancy,
     l2_star_discrepancy,
     largest_weyl_sum,
@@ -105,6 +106,7 @@ __all__ = [
     "l2_star_discrepancy",
     "largest_weyl_sum",
     "to_unit_box",
+    "box_uniformity",
     "uniformity_metrics",
     "weyl_set",
     "weyl_sums",

@@ -24,8 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 from crident.errors import InputError
 from crident.signals.limits import require_int
 
-__all__ = ["cell_occupancy", "l2_star_discrepancy", "largest_weyl_sum", "to_unit_box", "uniformity_metrics",
-           "weyl_set", "weyl_sums"]
+__all__ = ["box_uniformity", "cell_occupancy", "l2_star_discrepancy", "largest_weyl_sum", "to_unit_box",
+           "uniformity_metrics", "weyl_set", "weyl_sums"]
 
 
 def weyl_set(L: int, p: int, half: bool = False) -> NDArray[np.int64]:
@@ -218,3 +218,29 @@ def uniformity_metrics(points: ArrayLike, L: int = 6, cells: int = 10) -> dict[s
     return {"largest_weyl_sum": largest_weyl_sum(x, L), "weyl_L": int(L), "l2_star": l2_star_discrepancy(x),
             "occupancy": occ["occupied"], "cells_per_axis": int(cells), "empty_cells": occ["empty_cells"],
             "max_count": occ["max_count"], "N": int(x.shape[0])}
+
+
+def box_uniformity(y: ArrayLike, C: float | ArrayLike, L: int = 6, cells: int = 10) -> dict[str, Any]:
+    """:func:`uniformity_metrics` of outputs in the box ``[-C, C)``: ``y`` mapped to the unit box by (5.18)
+    (:func:`to_unit_box`), points outside clipped onto it.
+
+    Parameters
+    ----------
+    y : array_like, shape (N, p)
+        Samples (units of the output).
+    C : float or array_like, shape (p,)
+        Half-widths of the box ``C_z > 0``.
+    L, cells : int
+        Of :func:`uniformity_metrics`.
+
+    Returns
+    -------
+    dict
+        :func:`uniformity_metrics` of the clipped points, with ``outside`` (how many samples left the box
+        before clipping) and ``box`` (``C`` as given: a float, or a list per output).
+    """
+    x = to_unit_box(y, C)
+    outside = int(np.sum(np.any((x < 0) | (x > 1), axis=1)))
+    m = uniformity_metrics(np.clip(x, 0.0, 1.0), L=L, cells=cells)
+    c = np.asarray(C, dtype=float)
+    return {**m, "box": float(c) if c.ndim == 0 else c.tolist(), "outside": outside}
