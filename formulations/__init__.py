@@ -46,6 +46,8 @@ from crident.formulations.weyl import (
     WeylDiscrepancy,
     min_cf_y_from_rest,
     weyl_design,
+    weyl_feasible_start,
+    weyl_feasible_starts,
     weyl_layout,
     weyl_start_points,
 )
@@ -86,6 +88,8 @@ __all__ = [
     "WeylDiscrepancy",
     "min_cf_y_from_rest",
     "weyl_design",
+    "weyl_feasible_start",
+    "weyl_feasible_starts",
     "weyl_layout",
     "weyl_start_points",
 ]

@@ -17,7 +17,7 @@ from crident.formulations.controllers import LinearController
 
 from .modmpc import LocalARX, MoDMPC, affine_state_space
 from .mpc import MPC, MPCWarning, prediction_matrices
-from .pi import THESIS_2_137, continuous_pi, pi_controller
+from .pi import THESIS_2_137, continuous_pi, imc_pi_gains, pi_controller
 from .simulate import (
     LoopResult,
     NonlinearPlant,
@@ -39,6 +39,7 @@ __all__ = [
     "UnstableLoop",
     "as_controller",
     "continuous_pi",
+    "imc_pi_gains",
     "is_nonlinear_plant",
     "pi_controller",
     "prediction_matrices",

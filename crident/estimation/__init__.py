@@ -34,7 +34,6 @@ from crident.estimation.mod import (
     LocalPolynomial,
     MoDModel,
     lagged_regressors,
-    percent_unexplained_variance,
 )
 from crident.estimation.narx import NARX
 
@@ -42,5 +41,5 @@ __all__ = ["ARX", "CRPEResult", "IterationResult", "KroneckerProblem", "MFDFit",
            "SKResult", "control_relevant_weights", "crpe_fit", "gauss_newton", "kronecker_problem", "mfd_problem",
            "output_error_jacobian", "run_experiment", "sanathanan_koerner", "sk_iterations", "spectral_radius",
            "weighted_output_error",
-           "LocalEstimate", "LocalPolynomial", "MoDModel", "lagged_regressors", "percent_unexplained_variance",
+           "LocalEstimate", "LocalPolynomial", "MoDModel", "lagged_regressors",
            "NARX"]

@@ -26,6 +26,7 @@ from crident.signals.metrics import (
     cross_power_spectrum,
     crosscorrelation,
     friendliness_index,
+    i_eval,
     max_move,
     pips,
     power_spectrum,
@@ -43,6 +44,7 @@ from crident.signals.synthesis import (
     zero_phases,
 )
 from crident.signals.uniformity import (
+    box_uniformity,
     cell_occupancy,
     l2_star_discrepancy,
     largest_weyl_sum,
@@ -92,6 +94,7 @@ __all__ = [
     "schroeder_phases_weighted",
     "shifted",
     "shifted_design",
+    "i_eval",
     "signal_metrics",
     "snr_db",
     "synthesize",
@@ -103,6 +106,7 @@ __all__ = [
     "l2_star_discrepancy",
     "largest_weyl_sum",
     "to_unit_box",
+    "box_uniformity",
     "uniformity_metrics",
     "weyl_set",
     "weyl_sums",
