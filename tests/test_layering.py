@@ -158,10 +158,6 @@ def private_uses(path: Path, module: str) -> list[str]:
 
 
 ALLOWED_PRIVATE: dict[str, str] = {
-    "crident/reproduce/table13.py: crident.reproduce.table8._fit_models":
-        "table13 fits Table 8's ARX/NARX pair; found on main at the time of issue 18 (move to the library or common)",
-    "crident/reproduce/table13.py: crident.reproduce.table8._short":
-        "table13's report formats numbers as Table 8's does; found on main at the time of issue 18 (move to common)",
 }
 """Known uses of another reproduction's private names, by ``file: module.name``; removed once the code moved."""
 
