@@ -10,6 +10,9 @@ what it holds:
 * functions: their identity, code (bytecode, constants, names; the one part cached, per code object, since a
   code object cannot change), closure cells' contents, defaults and keyword defaults; bound methods by
   function and instance; :func:`functools.partial` by function, arguments and keywords;
+* an object whose class defines ``__digest_data__()``: what that method returns (an immutable, compact
+  description of the object's content, for example :class:`~crident.signals.layout.Layout`'s lines as one
+  text, 60 times faster than walking 3000 line objects);
 * other objects: class and every attribute (``__dict__`` and ``__slots__``), skipping the attributes whose
   name contains ``cache`` or ``memo`` (derived data that building fills lazily, such as
   ``LineForm._cache`` or a plant's per-``T`` discretisation); a class may list further derived attributes in
@@ -158,6 +161,9 @@ class _Walker:
             self.tag(f"sparse:{obj.shape}")
             for a in (coo.row, coo.col, coo.data):
                 self.feed(np.asarray(a), d)
+        elif callable(getattr(t, "__digest_data__", None)):
+            self.tag(f"data:{t.__module__}.{t.__qualname__}")
+            self.feed(obj.__digest_data__(), d)
         else:
             self.attributes(obj, t, d)
 

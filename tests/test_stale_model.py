@@ -170,3 +170,23 @@ def test_content_digest_sees_what_changes_and_ignores_caches() -> None:
     d = content_digest(f1)
     f1.__defaults__ = (3.0,)
     assert content_digest(f1) != d
+
+
+def test_layout_digest_sees_every_line_and_meta() -> None:
+    """A layout is digested through ``Layout.__digest_data__``: one line's amplitude, offset or bounds, and a
+    change of ``meta`` in place, each change the digest; an equal layout built anew gives the same digest."""
+    from dataclasses import replace
+
+    from crident.formulations.digest import content_digest
+    from crident.signals.layouts import zippered
+
+    L = zippered(2, 120, 1.0, 5)
+    base = content_digest(L)
+    assert content_digest(zippered(2, 120, 1.0, 5)) == base
+    ln = L.lines[3]
+    for changed in (replace(ln, amplitude=(ln.amplitude[0] * (1 + 1e-15),)), replace(ln, offset=(0.5,)),
+                    replace(ln, role="snow", bounds=(0.0, 2.0))):
+        other = replace(L, lines=L.lines[:3] + (changed,) + L.lines[4:])
+        assert content_digest(other) != base
+    L.meta["note"] = "changed in place"
+    assert content_digest(L) != base

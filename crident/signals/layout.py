@@ -278,6 +278,14 @@ class Layout:
     kind: str = "custom"
     meta: dict[str, Any] = field(default_factory=dict)
 
+    def __digest_data__(self) -> tuple[Any, ...]:
+        """The layout's content for :func:`crident.formulations.digest.content_digest`: the scalars, ``meta``
+        and every line's fields as one ``repr`` text (exact for floats), so that a compiled problem is keyed on
+        the lines without walking each :class:`Line` object."""
+        lines = repr([(ln.index, ln.role, tuple(ln.channels), tuple(ln.amplitude), tuple(ln.offset), ln.bounds)
+                      for ln in self.lines])
+        return (self.Ns, self.T, self.channels, self.kind, self.meta, lines)
+
     def __post_init__(self) -> None:
         _check_Ns(self.Ns)
         _check_T(self.T)
