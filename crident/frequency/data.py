@@ -55,9 +55,11 @@ def as_records(u: Any, y: Any) -> list[tuple[Any, Any]]:
     return [(u, y)]
 
 
-def cycle_spectra(records: Sequence[tuple[Any, Any]], Ns: int, skip_cycles: int
-                  ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+def cycle_spectra(records: Sequence[tuple[Any, Any]], Ns: int, skip_cycles: int, *, groups: bool = False
+                  ) -> Any:
     """Per-cycle one-sided DFTs of every kept cycle of every record.
+
+    With ``groups=True`` a third array is returned: the record (0-based) of every kept cycle, shape ``(K,)``.
 
     Returns
     -------
@@ -67,7 +69,7 @@ def cycle_spectra(records: Sequence[tuple[Any, Any]], Ns: int, skip_cycles: int
     """
     if not (isinstance(skip_cycles, numbers.Integral) and not isinstance(skip_cycles, bool)) or skip_cycles < 0:
         raise InputError(f"skip_cycles must be an integer >= 0, got {skip_cycles!r}")
-    Us, Ys = [], []
+    Us, Ys, G = [], [], []
     shape = None
     for r, (u, y) in enumerate(records):
         u, y = check_record(u, y, Ns, name=f"record {r + 1}" if len(records) > 1 else "record")
@@ -82,4 +84,7 @@ def cycle_spectra(records: Sequence[tuple[Any, Any]], Ns: int, skip_cycles: int
                              f"{Ns} samples): it must be below the number of cycles")
         Us.append(np.fft.rfft(u.reshape(C, Ns, -1)[skip_cycles:], axis=1))
         Ys.append(np.fft.rfft(y.reshape(C, Ns, -1)[skip_cycles:], axis=1))
+        G.append(np.full(C - skip_cycles, r, dtype=np.int64))
+    if groups:
+        return np.concatenate(Us), np.concatenate(Ys), np.concatenate(G)
     return np.concatenate(Us), np.concatenate(Ys)

@@ -26,19 +26,108 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
 from crident.frequency.data import as_records, check_period, cycle_spectra
 from crident.frequency.response import FrequencyResponse
 
 POWER_RTOL = 1e-10
-"""An input has power on a bin when its power there exceeds this fraction of its largest bin power."""
+"""The ``"power"`` rule: an input has power on a bin when its power there exceeds this fraction of its largest
+bin power.  (The ``"floor"`` rule uses it too, as a lower bound: exact data keep the old answer.)"""
+
+FLOOR_FACTOR = 100.0
+"""The ``"floor"`` rule: a bin is excited when its power exceeds this factor (20 dB) times the noise floor."""
+
+FLOOR_SPREAD = 1.5
+"""A noise floor varies from bin to bin (exponentially distributed power: upper over lower quartile about 4.8);
+a group of designed lines of equal amplitude does not.  Bins whose quartile ratio is below this are no floor."""
+
+ZERO_RTOL = 1e-24
+"""Bins whose power is below this fraction of the input's largest are numerically zero (no signal, no noise
+floor: float round-off of exact data, or the empty bins of a signal that repeats within its period)."""
+
+FLOOR_MIN_BINS = 3
+"""The noise floor is the median of at least this many bins; with fewer below the lines there is none."""
+
+EXCITATION_RULES = ("floor", "power")
+"""How the data say which input excites which bin when no layout does (:func:`excitation`)."""
 
 RANK_RTOL = 1e-8
 """Excitation directions are independent when the smallest singular value of the stacked ``U_c[k, J]``
 exceeds this fraction of the largest."""
 
 
-def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWER_RTOL) -> NDArray[np.bool_]:
+def bin_power(U: NDArray[np.complex128], groups: Any = None) -> NDArray[np.float64]:
+    """The power of the periodic part of every input on every bin, shape ``(Ns//2 + 1, m)``.
+
+    ``|mean_c U_c[k, j]|^2`` over the cycles ``c`` of each record (``groups[c]`` its record; default one record),
+    averaged over the records: noise that varies from cycle to cycle falls by the number of cycles, a line
+    keeps its power, and records of distinct directions (``[s, s]``, ``[s, -s]``) do not cancel.
+    """
+    g = np.zeros(U.shape[0], dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
+    if g.shape != (U.shape[0],):
+        raise InputError(f"groups must give the record of each of the {U.shape[0]} cycles, got shape {g.shape}")
+    labels = np.unique(g)
+    return np.mean([np.abs(U[g == r].mean(axis=0)) ** 2 for r in labels], axis=0)
+
+
+def cycle_noise(U: NDArray[np.complex128], groups: Any = None) -> NDArray[np.float64]:
+    """The cycle-to-cycle noise power of every input, shape ``(m,)``: the median over the bins above DC of
+    ``sum_c |U_c[k, j] - mean_{c' in record} U_c'[k, j]|^2 / (K - records)`` (zero for data
+    whose cycles repeat exactly, rounded or not; zero without two cycles in some record)."""
+    g = np.zeros(U.shape[0], dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
+    labels = np.unique(g)
+    dof = U.shape[0] - labels.size
+    if dof <= 0:
+        return np.zeros(U.shape[2])
+    D = U.copy()
+    for r in labels:
+        D[g == r] -= U[g == r].mean(axis=0)
+    S = np.sum(np.abs(D) ** 2, axis=0) / dof  # (bins, m)
+    return np.median(S[1:], axis=0) if S.shape[0] > 1 else np.zeros(U.shape[2])
+
+
+def noise_floor_split(P: NDArray[np.float64], factor: float = FLOOR_FACTOR) -> NDArray[np.bool_]:
+    """Which bins of one input's power ``P`` (shape ``(bins,)``, e.g. from :func:`bin_power`) stand above its
+    noise floor.
+
+    The rule (documented threshold, median-based): bins below ``ZERO_RTOL`` times the largest are numerically
+    zero and never excited.  Sort the others by power, ``p_1 >= p_2 >= ... >= p_n``.  The excited bins are the
+    ``k`` strongest for the largest ``k`` with ``p_k > factor * median(p_{k+1}, ..., p_n)`` over at least
+    ``FLOOR_MIN_BINS`` remaining bins that vary like noise (upper quartile at least ``FLOOR_SPREAD`` times the
+    lower): the median of the bins below the lines is the floor, and the weakest line stands ``factor`` (20 dB)
+    above it.  Exponentially distributed noise power exceeds 100 times its median with probability
+    ``exp(-69)``; a weaker group of designed lines of one amplitude (exact data) is flat, so it is no floor.
+    With no such ``k`` (exact data, a broadband input, or lines no higher than the noise) every non-zero bin
+    counts.
+
+    Returns
+    -------
+    ndarray of bool, shape (bins,)
+    """
+    P = np.asarray(P, dtype=float)
+    top = float(P.max(initial=0.0))
+    E = np.zeros(P.shape, dtype=bool)
+    if not top > 0:
+        return E
+    live = np.flatnonzero(P > ZERO_RTOL * top)
+    order = live[np.argsort(-P[live], kind="stable")]
+    p = P[order]
+    n = p.size
+    keep = n
+    for k in range(n - FLOOR_MIN_BINS, 0, -1):  # largest k first: the weakest line above the floor
+        r = n - k  # p is sorted: the median of p[k:] is its middle element (or the mean of the middle two)
+        med = p[k + r // 2] if r % 2 else 0.5 * (p[k + r // 2 - 1] + p[k + r // 2])
+        if p[k - 1] > factor * med:
+            q25, q75 = np.quantile(p[k:], [0.25, 0.75])
+            if q75 >= FLOOR_SPREAD * q25:
+                keep = k
+                break
+    E[order[:keep]] = True
+    return E
+
+
+def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWER_RTOL, *, rule: str = "floor",
+               floor_factor: float = FLOOR_FACTOR, groups: Any = None) -> NDArray[np.bool_]:
     """Which input excites which bin, shape ``(Ns//2 + 1, m)`` (``False`` on DC and Nyquist).
 
     Parameters
@@ -46,9 +135,22 @@ def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWE
     U : ndarray of complex, shape (K, Ns//2 + 1, m)
         Per-cycle DFTs of the inputs.
     layout : crident.signals.layout.Layout, optional
-        When given, its lines say which input excites which bin (its amplitude matrix); otherwise the input
-        power decides (``> rtol`` times the input's largest bin power, averaged over cycles).
+        When given, its lines say which input excites which bin (its amplitude matrix): the design decides.
+    rtol : float, optional
+        The ``"power"`` rule's fraction (:data:`POWER_RTOL`), also the ``"floor"`` rule's lower bound.
+    rule : {"floor", "power"}, optional
+        Without a layout: ``"floor"`` (default) counts a bin when its periodic power (:func:`bin_power`) stands
+        ``floor_factor`` above the input's noise floor (:func:`noise_floor_split`), so data rounded to a few
+        digits or with additive noise keep their designed lines and no other; ``"power"`` counts a bin when
+        its mean power exceeds ``rtol`` times the input's largest (exact data only).
+    floor_factor : float, optional
+        See :data:`FLOOR_FACTOR`.
+    groups : array_like of int, shape (K,), optional
+        The record of every cycle (:func:`crident.frequency.data.cycle_spectra` with ``groups=True``).
     """
+    if rule not in EXCITATION_RULES:
+        raise InputError(f"excitation must be one of {EXCITATION_RULES}, got {rule!r}")
+    floor_factor = require_finite("floor_factor", floor_factor, positive=True)
     nb, m = U.shape[1], U.shape[2]
     Ns = 2 * (nb - 1) if layout is None else layout.Ns
     if layout is not None:
@@ -58,23 +160,33 @@ def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWE
         A = layout.amplitude_matrix()
         for ln, row in zip(layout.lines, A, strict=True):
             E[ln.index] |= (np.abs(row) > 0) | np.isin(np.arange(m), ln.channels) & ln.free
-    else:
+    elif rule == "power":
         P = np.mean(np.abs(U) ** 2, axis=0)
         P[0] = 0.0
         top = P.max(axis=0)
         E = (P > rtol * np.where(top > 0, top, np.inf)) & (top > 0)
+    else:
+        P = bin_power(U, groups)
+        P[0] = 0.0
+        if Ns % 2 == 0:
+            P[Ns // 2] = 0.0
+        top = P.max(axis=0)
+        E = np.stack([noise_floor_split(P[:, j], floor_factor) for j in range(m)], axis=1)
+        E &= P > rtol * top
     E[0] = False
     if Ns % 2 == 0:
         E[Ns // 2] = False
     return E
 
 
-def checked_excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWER_RTOL) -> NDArray[np.bool_]:
-    """:func:`excitation`, refusing a layout line that the data do not excite (an input without power on a
-    line the layout assigns to it: an :class:`InputError` naming the input and the line)."""
-    E = excitation(U, layout, rtol)
+def checked_excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWER_RTOL, *,
+                       rule: str = "floor", floor_factor: float = FLOOR_FACTOR, groups: Any = None
+                       ) -> NDArray[np.bool_]:
+    """:func:`excitation`, refusing a layout line that the data do not excite (an input without power above its
+    noise floor on a line the layout assigns to it: an :class:`InputError` naming the input and the line)."""
+    E = excitation(U, layout, rtol, rule=rule, floor_factor=floor_factor, groups=groups)
     if layout is not None:
-        missing = E & ~excitation(U, None, rtol)
+        missing = E & ~excitation(U, None, rtol, rule=rule, floor_factor=floor_factor, groups=groups)
         if np.any(missing):
             k, j = np.argwhere(missing)[0]
             raise InputError(f"input u{j + 1} has no power on line {int(k)}, which the layout says it excites "
@@ -104,7 +216,8 @@ def select_lines(E: NDArray[np.bool_], Ns: int, lines: Sequence[int] | None = No
 
 
 def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layout: Any = None,
-         lines: Sequence[int] | None = None, power_rtol: float = POWER_RTOL,
+         lines: Sequence[int] | None = None, excitation: str = "floor", floor_factor: float = FLOOR_FACTOR,
+         power_rtol: float = POWER_RTOL,
          rank_rtol: float = RANK_RTOL) -> FrequencyResponse:
     """ETFE of a multi-cycle periodic experiment (or several), thesis (3.2).
 
@@ -136,13 +249,15 @@ def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layou
     Ns = check_period(Ns)
     if not (np.isfinite(T) and T > 0):
         raise InputError(f"T must be a finite sampling time > 0 (minutes), got {T!r}")
-    U, Y = cycle_spectra(as_records(u, y), Ns, skip_cycles)
+    U, Y, groups = cycle_spectra(as_records(u, y), Ns, skip_cycles, groups=True)
     K, nb, m = U.shape
     p = Y.shape[2]
     if layout is not None and layout.Ns != Ns:
         raise InputError(f"layout has Ns = {layout.Ns}, the period is {Ns}")
-    E = checked_excitation(U, layout, power_rtol)
+    E = checked_excitation(U, layout, power_rtol, rule=excitation, floor_factor=floor_factor, groups=groups)
     idx = select_lines(E, Ns, lines)
+    # directions must stand above the cycle-to-cycle noise: noise alone must not resolve correlated lines
+    u_noise = cycle_noise(U, groups) if excitation == "floor" else np.zeros(m)
     L = idx.size
     G = np.full((L, p, m), np.nan + 0j)
     D = np.zeros((L, p, m), dtype=bool)
@@ -152,8 +267,8 @@ def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layou
         Uk = U[:, k, J]  # (K, |J|)
         Yk = Y[:, k, :]  # (K, p)
         s = np.linalg.svd(Uk, compute_uv=False)
-        if s.size < J.size or s[-1] <= rank_rtol * s[0]:
-            continue  # fewer independent directions than inputs on this line: undefined
+        if s.size < J.size or s[-1] <= rank_rtol * s[0] or s[-1] ** 2 <= floor_factor * K * u_noise[J].max():
+            continue  # fewer independent directions than inputs on this line (above the noise): undefined
         X, *_ = np.linalg.lstsq(Uk, Yk, rcond=None)  # (|J|, p): Yk = Uk X, X = G[:, J]^T
         G[l][:, J] = X.T
         D[l][:, J] = True
