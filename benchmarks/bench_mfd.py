@@ -38,6 +38,7 @@ from timing import wall_times
 
 from crident.control.mpc import MPC
 from crident.estimation import MFDFit, crpe_fit
+from crident.frequency import FrequencyResponse
 
 PARTS = {  # (file suffix, function name) -> label; cumulative seconds from the profile
     ("solvers/strategies.py", "multistart"): "SK solves through `reweighted` (conic reduction, Clarabel, verify)",
@@ -67,11 +68,12 @@ def _crpe_rows(G: np.ndarray, w: np.ndarray, T: float, Ns: int, k: np.ndarray, r
            "| order [a, b, d] | spectrum | solver | median s | min s | max s | iterations (SK + GN) | stages | "
            "weighted error | output error | max rho (3.54) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     prof_lines = []
+    F = FrequencyResponse(G, k, Ns, T, np.ones(G.shape, dtype=bool))
     cases = [(1, "steps I/(1-z^-1)", "clarabel"), (1, "steps I/(1-z^-1)", "lstsq"),
              (12, "steps I/(1-z^-1)", "clarabel"), (1, "constant [1, 1]", "clarabel")]
     for d, spec, solver in cases:
         def fit(d=d, spec=spec, solver=solver):  # noqa: ANN001, ANN202
-            return crpe_fit(G, w, T, 1, 1, d, controller=ctrl, spectrum=spectra[spec], solver=solver)
+            return crpe_fit(F, 1, 1, d, controller=ctrl, spectrum=spectra[spec], solver=solver)
         ts = wall_times(fit, repeats)
         r = fit()
         n_sk = sum(h["stage"] == "sk" for h in r.history)
@@ -111,11 +113,12 @@ def main() -> None:
     ex = np.zeros((20, 2), dtype=bool)
     ex[np.arange(20), np.arange(20) % 2] = True
     W = np.random.default_rng(0).uniform(0.5, 2.0, G.shape)
-    ref = MFDFit(1, 1, 1).fit(G, w, T, weights=W, excited=ex).theta_
+    F = FrequencyResponse(G, k, Ns, T, np.ones(G.shape, dtype=bool))
+    ref = MFDFit(1, 1, 1).fit(F, weights=W, excited=ex).theta_
     rows = []
     for solver in ("lstsq", "clarabel", "cvxpy"):
-        ts = wall_times(lambda s=solver: MFDFit(1, 1, 1, solver=s).fit(G, w, T, weights=W, excited=ex), a.repeats)
-        th = MFDFit(1, 1, 1, solver=solver).fit(G, w, T, weights=W, excited=ex).theta_
+        ts = wall_times(lambda s=solver: MFDFit(1, 1, 1, solver=s).fit(F, weights=W, excited=ex), a.repeats)
+        th = MFDFit(1, 1, 1, solver=solver).fit(F, weights=W, excited=ex).theta_
         rows.append((solver, statistics.median(ts), min(ts), max(ts), float(np.max(np.abs(th - ref)))))
     load = os.getloadavg()
     lines = ["# Weighted MFD fit (Shell (3.81), 2x2, order 1, 20 lines) timings", "",

@@ -24,6 +24,7 @@ from crident.estimation import (
     spectral_radius,
     weighted_output_error,
 )
+from crident.frequency import FrequencyResponse
 
 T = 2.0
 A1 = np.array([[[-0.8, 0.1], [0.05, -0.7]]])  # full A, a = 1
@@ -35,6 +36,16 @@ SHELL_T, SHELL_NS = 4.0, 698
 
 def _lines(n: int = 20, Ns: int = 64) -> np.ndarray:
     return 2 * np.pi * np.arange(1, n + 1) / (Ns * T)
+
+
+def _F(G: np.ndarray, k: np.ndarray | None = None, Ns: int = 64, T_: float = T) -> FrequencyResponse:
+    """``G`` on the bins ``k`` (default ``1..lines``) of ``Ns`` at ``T_``, every element defined."""
+    k = np.arange(1, G.shape[0] + 1) if k is None else np.asarray(k)
+    return FrequencyResponse(G, k, Ns, T_, np.ones(G.shape, dtype=bool))
+
+
+def _shell_frf(n: int = 20) -> FrequencyResponse:
+    return _F(_shell(n)[0], Ns=SHELL_NS, T_=SHELL_T)
 
 
 def _zipper(n: int, m: int = 2) -> np.ndarray:
@@ -121,7 +132,7 @@ def test_kronecker_diagonal_structure_matches_dense_reference() -> None:
 def test_identity_weights_reproduce_the_elementwise_problem(a_structure: str, zippered: bool) -> None:
     G, w = _shell()
     ex = _zipper(20) if zippered else None
-    ref = MFDFit(1, 1, 12, a_structure=a_structure).fit(G, w, SHELL_T, excited=ex).theta_
+    ref = MFDFit(1, 1, 12, a_structure=a_structure).fit(_shell_frf(), excited=ex).theta_
     th = kronecker_problem(G, w, SHELL_T, 1, 1, 12, excited=ex, a_structure=a_structure).solve("lstsq")
     np.testing.assert_allclose(th, ref, rtol=0, atol=1e-10)
 
@@ -236,7 +247,7 @@ def test_a_controller_with_only_line_response_is_read_on_the_dft_lines() -> None
     """A DiscretePI (1-DOF, ``line_response(indices, Ns, T)`` only) on the Shell lines k / 698: the weights equal
     those of the same PI as a LinearController (evaluated at z = e^{j w T} directly)."""
     G, w = _shell()
-    M = MFDFit(1, 1, 12).fit(G, w, SHELL_T).model_
+    M = MFDFit(1, 1, 12).fit(_shell_frf()).model_
     pi = DiscretePI(Kc=[0.05, 0.03], tau=[50.0, 60.0], T=SHELL_T)
     pre, post = control_relevant_weights(M, pi, [1.0, -1.0], w, SHELL_T)
     pre2, post2 = control_relevant_weights(M, pi.as_linear_controller(), [1.0, -1.0], w, SHELL_T)
@@ -248,7 +259,7 @@ def test_a_controller_with_only_line_response_is_read_on_the_dft_lines() -> None
 
 def test_a_spectrum_of_several_columns_gives_a_post_weight_of_as_many_columns() -> None:
     G, w = _shell()
-    M = MFDFit(1, 1, 12).fit(G, w, SHELL_T).model_
+    M = MFDFit(1, 1, 12).fit(_shell_frf()).model_
     V = _cplx(np.random.default_rng(7), 20, 2, 2)
     pre, post = control_relevant_weights(M, _mpc(SHELL_T), V, w, SHELL_T)
     assert post.shape == (20, 2, 2)
@@ -256,14 +267,14 @@ def test_a_spectrum_of_several_columns_gives_a_post_weight_of_as_many_columns() 
         pk, qk = control_relevant_weights(M, _mpc(SHELL_T), V[:, :, k], w, SHELL_T)
         np.testing.assert_allclose(pk, pre, rtol=1e-12)
         np.testing.assert_allclose(qk[:, :, 0], post[:, :, k], rtol=1e-12)
-    r = crpe_fit(G, w, SHELL_T, 1, 1, 12, controller=_mpc(SHELL_T), spectrum=V, solver="lstsq", sk_iterations=3,
+    r = crpe_fit(_shell_frf(), 1, 1, 12, controller=_mpc(SHELL_T), spectrum=V, solver="lstsq", sk_iterations=3,
                  gn_iterations=3)
     assert r.ok, r.status
 
 
 def test_mpc_accepts_an_mfd_model_and_weights_of_the_shell_case_are_finite() -> None:
     G, w = _shell()
-    M = MFDFit(1, 1, 12).fit(G, w, SHELL_T).model_
+    M = MFDFit(1, 1, 12).fit(_shell_frf()).model_
     pre, post = control_relevant_weights(M, _mpc(SHELL_T), [1.0, 1.0], w, SHELL_T)
     assert pre.shape == (20, 2, 2) and post.shape == (20, 2, 1)
     assert np.all(np.isfinite(pre)) and np.all(np.isfinite(post))
@@ -277,7 +288,7 @@ def test_sk_lowers_the_output_error_on_the_non_representable_shell_case(a_struct
                        tol=1e-9)
     assert sk.status in ("converged", "max_iterations")
     oe = [h["output_error"] for h in sk.history]
-    first = MFDFit(1, 1, 12, a_structure=a_structure).fit(G, w, SHELL_T).model_
+    first = MFDFit(1, 1, 12, a_structure=a_structure).fit(_shell_frf()).model_
     assert oe[0] == pytest.approx(np.linalg.norm(G - first.frequency_response(w)), rel=1e-9)
     assert min(oe) < 0.9 * oe[0]
     assert sk.model is not None
@@ -313,7 +324,7 @@ def test_exactly_representable_mfd_is_recovered(weighted: bool, a_structure: str
     w = _lines(16)
     G = M.frequency_response(w)
     kw = {"controller": _mpc(T, PH=12, MH=2, Uwt=(1.0, 2.0)), "spectrum": [1.0, 0.5]} if weighted else {}
-    r = crpe_fit(G, w, T, A.shape[0], B.shape[0], 2, a_structure=a_structure, **kw)
+    r = crpe_fit(_F(G), A.shape[0], B.shape[0], 2, a_structure=a_structure, **kw)
     assert r.ok and r.status == "converged", r.status
     np.testing.assert_allclose(r.model.theta, M.theta, rtol=0, atol=1e-8)
     assert r.output_error < 1e-8 and r.weighted_error < 1e-8
@@ -326,8 +337,8 @@ def test_exactly_representable_mfd_is_recovered(weighted: bool, a_structure: str
 def test_weighted_shell_fit_lowers_its_weighted_error() -> None:
     G, w = _shell()
     ctrl = _mpc(SHELL_T)
-    plain = crpe_fit(G, w, SHELL_T, 1, 1, 12, sk_iterations=10, gn_iterations=10)
-    cr = crpe_fit(G, w, SHELL_T, 1, 1, 12, controller=ctrl, spectrum=[1.0, 1.0], sk_iterations=10,
+    plain = crpe_fit(_shell_frf(), 1, 1, 12, sk_iterations=10, gn_iterations=10)
+    cr = crpe_fit(_shell_frf(), 1, 1, 12, controller=ctrl, spectrum=[1.0, 1.0], sk_iterations=10,
                   gn_iterations=10)
     assert plain.ok and cr.ok, (plain.status, cr.status)
 
@@ -343,7 +354,7 @@ def test_weighted_shell_fit_lowers_its_weighted_error() -> None:
 def test_weighted_step_that_does_not_determine_the_parameters_fails_with_the_rank() -> None:
     M = MFD(A2, B2, 2, T)
     w = _lines(16)
-    r = crpe_fit(M.frequency_response(w), w, T, 2, 2, 2, controller=_mpc(T, PH=12, MH=2, Uwt=(1.0, 2.0)),
+    r = crpe_fit(_F(M.frequency_response(w)), 2, 2, 2, controller=_mpc(T, PH=12, MH=2, Uwt=(1.0, 2.0)),
                  spectrum=[1.0, 0.5])
     assert not r.ok and r.status.startswith("failed: ") and "rank 14 < 16 free parameters" in r.status
     assert r.model is not None and r.history[0]["stage"] == "sk"  # the last good iterate, flagged by the status
@@ -352,7 +363,7 @@ def test_weighted_step_that_does_not_determine_the_parameters_fails_with_the_ran
 def test_unweighted_sk_stage_then_weighted_gauss_newton() -> None:
     G, w = _shell()
     kw = {"controller": _mpc(SHELL_T), "spectrum": [1.0, 1.0], "solver": "lstsq"}
-    r = crpe_fit(G, w, SHELL_T, 1, 1, 12, sk_weighted=False, **kw)
+    r = crpe_fit(_shell_frf(), 1, 1, 12, sk_weighted=False, **kw)
     sk = sk_iterations(G, w, SHELL_T, 1, 1, 12, solver="lstsq", tol=1e-6)
     assert r.stages["sk"] == sk.status == "converged"
     np.testing.assert_allclose(np.array(r.history[len(sk.history) - 1]["theta"]), sk.history[-1]["theta"], atol=1e-12)
@@ -367,14 +378,14 @@ def test_a_controller_that_does_not_fit_the_model_is_refused() -> None:
         return pi_controller(np.eye(3), lam=10.0, tau=8.0, T=SHELL_T)
 
     with pytest.raises(InputError, match=r"controller: its responses must have shape \(lines=20, m=2, p=2\)"):
-        crpe_fit(G, w, SHELL_T, 1, 1, 12, controller=bad, spectrum=[1.0, 1.0])
+        crpe_fit(_shell_frf(), 1, 1, 12, controller=bad, spectrum=[1.0, 1.0])
 
 
 def test_weighted_sk_that_reaches_a_model_without_a_loop_stops_and_gn_keeps_the_radius_condition() -> None:
     """Shell (3.81) at order [1, 1, 1]: the weighted SK (3.59) is a fixed-point iteration on model-dependent
     weights; here it reaches an iterate on which the MPC cannot be designed and stops with that status."""
     G, w = _shell()
-    r = crpe_fit(G, w, SHELL_T, 1, 1, 1, controller=_mpc(SHELL_T), spectrum=[1.0, 1.0], solver="lstsq")
+    r = crpe_fit(_shell_frf(), 1, 1, 1, controller=_mpc(SHELL_T), spectrum=[1.0, 1.0], solver="lstsq")
     assert r.stages["sk"].startswith("stopped: the weights cannot be computed at SK iterate"), r.stages
     assert r.ok and "gn" in r.stages
     gn = [h for h in r.history if h["stage"] == "gn"]
@@ -395,7 +406,7 @@ def test_finite_difference_weight_derivative_is_the_jacobian_of_the_criterion_an
     def weights(model: MFD):  # noqa: ANN202
         return control_relevant_weights(model, ctrl, [1.0, 1.0], w, SHELL_T, include_denominator=False)
 
-    M = MFDFit(1, 1, 12).fit(G, w, SHELL_T).model_
+    M = MFDFit(1, 1, 12).fit(_shell_frf()).model_
     S = _selection(2, 2, 1, 1, "full")
     W2, W1 = weights(M)
     J = output_error_jacobian(M, G, w, pre=W2, post=W1) + \
@@ -410,8 +421,8 @@ def test_finite_difference_weight_derivative_is_the_jacobian_of_the_criterion_an
     fd = np.stack([(r(x0 + h * e) - r(x0 - h * e)) / (2 * h) for e in np.eye(x0.size)], axis=1)
     assert np.linalg.norm(J - fd) <= 1e-4 * np.linalg.norm(fd)
     kw = {"controller": ctrl, "spectrum": [1.0, 1.0], "solver": "lstsq", "radius_constraint": False}
-    fixed = crpe_fit(G, w, SHELL_T, 1, 1, 12, **kw)
-    full = crpe_fit(G, w, SHELL_T, 1, 1, 12, weight_derivative="finite-difference", **kw)
+    fixed = crpe_fit(_shell_frf(), 1, 1, 12, **kw)
+    full = crpe_fit(_shell_frf(), 1, 1, 12, weight_derivative="finite-difference", **kw)
     assert full.ok and full.weighted_error < fixed.weighted_error
 
 
@@ -422,8 +433,8 @@ def test_refusals_name_the_parameter() -> None:
     G = M.frequency_response(w)
     with pytest.raises(InputError, match=r"a=2, b=2, d=1 \(full A\) has 8 parameters per output \(16 in all\) "
                                          r"but the lines give only 4 real equations per output"):
-        crpe_fit(G[:1], w[:1], T, 2, 2, 1)
-    over = crpe_fit(G[:3], w[:3], T, 2, 2, 1)  # enough equations, but an order-1 plant: rank deficient
+        crpe_fit(_F(G[:1]), 2, 2, 1)
+    over = crpe_fit(_F(G[:3]), 2, 2, 1)  # enough equations, but an order-1 plant: rank deficient
     assert over.status.startswith("failed: ") and "rank 12 < 16" in over.status and over.model is None
     with pytest.raises(InputError, match="pre must have shape"):
         kronecker_problem(G, w, T, pre=np.ones((6, 2, 3)))
@@ -434,25 +445,25 @@ def test_refusals_name_the_parameter() -> None:
     Gn = G.copy()
     Gn[2, 1, 0] = np.nan
     with pytest.raises(InputError, match=r"G must be finite .* G\[2, 1, 0\]"):
-        crpe_fit(Gn, w, T)
-    with pytest.raises(InputError, match="w must have shape"):
-        crpe_fit(G, w[:4], T)
+        crpe_fit(_F(Gn))
+    with pytest.raises(InputError, match="frf must be a crident.frequency.FrequencyResponse"):
+        crpe_fit(G)
     with pytest.raises(InputError, match="excited must be a boolean"):
-        crpe_fit(G, w, T, excited=np.ones((6, 2)))
+        crpe_fit(_F(G), excited=np.ones((6, 2)))
     with pytest.raises(InputError, match="spectrum .* is required"):
-        crpe_fit(G, w, T, controller=_mpc(T, PH=5, MH=1))
+        crpe_fit(_F(G), controller=_mpc(T, PH=5, MH=1))
     with pytest.raises(InputError, match="spectrum and Wy need a controller"):
-        crpe_fit(G, w, T, spectrum=[1.0, 1.0])
+        crpe_fit(_F(G), spectrum=[1.0, 1.0])
     with pytest.raises(InputError, match="spectrum .* must have shape"):
-        crpe_fit(G, w, T, controller=_mpc(T, PH=5, MH=1), spectrum=[1.0, 1.0, 1.0])
+        crpe_fit(_F(G), controller=_mpc(T, PH=5, MH=1), spectrum=[1.0, 1.0, 1.0])
     with pytest.raises(InputError, match="Wy must be"):
-        crpe_fit(G, w, T, controller=_mpc(T, PH=5, MH=1), spectrum=[1.0, 1.0], Wy=np.ones(3))
+        crpe_fit(_F(G), controller=_mpc(T, PH=5, MH=1), spectrum=[1.0, 1.0], Wy=np.ones(3))
     with pytest.raises(InputError, match="solver must be one of"):
-        crpe_fit(G, w, T, solver="ipopt")
+        crpe_fit(_F(G), solver="ipopt")
     with pytest.raises(InputError, match="sk_iterations must be an integer"):
-        crpe_fit(G, w, T, sk_iterations=0)
+        crpe_fit(_F(G), sk_iterations=0)
     with pytest.raises(InputError, match="a_structure must be one of"):
-        crpe_fit(G, w, T, a_structure="banded")
+        crpe_fit(_F(G), a_structure="banded")
     with pytest.raises(InputError, match="line_weights must be"):
         kronecker_problem(G, w, T, line_weights=-np.ones(6))
     with pytest.raises(InputError, match="controller must have loop_responses"):
@@ -460,10 +471,10 @@ def test_refusals_name_the_parameter() -> None:
     with pytest.raises(InputError, match="differs from the model's sampling time"):
         control_relevant_weights(M, _mpc(T, PH=5, MH=1), [1.0, 1.0], w, 2 * T)
     with pytest.raises(InputError, match=r"w: line 0 \(w = 0 rad/min\) is a pole of the controller"):
-        crpe_fit(G, np.concatenate([[0.0], w[1:]]), T, controller=_mpc(T, PH=5, MH=1), spectrum=[1.0, 1.0])
+        crpe_fit(_F(G, np.r_[0, np.arange(2, 7)]), controller=_mpc(T, PH=5, MH=1), spectrum=[1.0, 1.0])
     with pytest.raises(InputError, match="E must have shape"):
         spectral_radius(np.ones((6, 2)), M, _mpc(T, PH=5, MH=1), w, T)
     with pytest.raises(InputError, match="model0 must be an MFD"):
         gauss_newton(G, w, "m")
     with pytest.raises(InputError, match="weight_derivative must be one of"):
-        crpe_fit(G, w, T, weight_derivative="exact")
+        crpe_fit(_F(G), weight_derivative="exact")

@@ -21,6 +21,7 @@ from scipy.signal import freqz, lfilter
 from crident.control.mpc import MPC
 from crident.errors import InputError, SolveFailed
 from crident.estimation import MFDFit, mfd_problem
+from crident.frequency import FrequencyResponse
 from crident.signals.layouts import zippered
 
 T = 2.0
@@ -32,6 +33,12 @@ A_DIAG = np.array([[[-0.9, 0.0], [0.0, -0.6]]])
 def _lines(n: int = 24, Ns: int = 64) -> tuple[np.ndarray, np.ndarray]:
     k = np.arange(n)
     return k, 2 * np.pi * k / (Ns * T)
+
+
+def _frf(G: np.ndarray, k: np.ndarray, Ns: int, Ts: float, ex: np.ndarray | None = None) -> FrequencyResponse:
+    """The response on bins ``k`` of ``Ns`` at ``Ts``, defined on the excited columns (default all)."""
+    d = np.ones(G.shape, dtype=bool) if ex is None else np.broadcast_to(ex[:, None, :], G.shape)
+    return FrequencyResponse(G, k, Ns, Ts, d)
 
 
 def _zipper(n: int, m: int = 2) -> np.ndarray:
@@ -165,10 +172,10 @@ def test_model_refusals() -> None:
 @pytest.mark.parametrize("weighted", [False, True])
 def test_exact_mfd_recovered_full(solver: str, weighted: bool) -> None:
     M = MFD(A_FULL, B3, 1, T)
-    _, w = _lines(24)
+    k, w = _lines(24)
     G = M.frequency_response(w)
     W = np.random.default_rng(2).uniform(0.2, 5.0, G.shape) if weighted else None
-    fit = MFDFit(2, 3, 1, solver=solver).fit(G, w, T, weights=W)
+    fit = MFDFit(2, 3, 1, solver=solver).fit(_frf(G, k, 64, T), weights=W)
     assert fit.result_.ok
     np.testing.assert_allclose(fit.theta_, M.theta, rtol=0, atol=1e-8)
     np.testing.assert_allclose(fit.model_.frequency_response(w), G, atol=1e-8)
@@ -180,12 +187,12 @@ def test_exact_mfd_recovered_full(solver: str, weighted: bool) -> None:
 def test_exact_mfd_recovered_diagonal_zippered(solver: str, weighted: bool) -> None:
     """Each element only on the lines its input excites (3.21)-(3.22); the other entries are NaN."""
     M = MFD(A_DIAG, B3, 2, T, a_structure="diagonal")
-    _, w = _lines(30)
+    k, w = _lines(30)
     ex = _zipper(30)
     G = M.frequency_response(w)
     G[~np.broadcast_to(ex[:, None, :], G.shape)] = np.nan
     W = np.linspace(0.5, 3.0, 30) if weighted else None
-    fit = MFDFit(1, 3, 2, a_structure="diagonal", solver=solver).fit(G, w, T, weights=W, excited=ex)
+    fit = MFDFit(1, 3, 2, a_structure="diagonal", solver=solver).fit(_frf(G, k, 64, T, ex), weights=W)
     np.testing.assert_allclose(fit.theta_, M.theta, rtol=0, atol=1e-8)
     assert fit.model_.a_structure == "diagonal"
 
@@ -222,63 +229,67 @@ def _dense_reference(G, w, Ts, a, b, d, W, ex) -> np.ndarray:
     return np.array(theta)
 
 
-def _shell_lines() -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+def _shell_lines() -> tuple[np.ndarray, np.ndarray, float, np.ndarray, FrequencyResponse]:
     """The (3.81) Shell plant's response on the first 20 lines of Ns = 698 at T = 4, zippered over them."""
     Tp, Ns = 4.0, 698
     k = np.arange(1, 21)
-    return shell_ch3_modified().line_response(k, Ns, Tp), 2 * np.pi * k / (Ns * Tp), Tp, _zipper(20)
+    G = shell_ch3_modified().line_response(k, Ns, Tp)
+    return G, 2 * np.pi * k / (Ns * Tp), Tp, _zipper(20), _frf(G, k, Ns, Tp, _zipper(20))
 
 
 def test_shell_order1_fit_same_through_all_solvers_and_dense_reference() -> None:
     """(3.81) is not an order-1 MFD: the residual is not zero, so agreement is a real cross-check."""
-    G, w, Tp, ex = _shell_lines()
+    G, w, Tp, ex, F = _shell_lines()
     W = np.random.default_rng(5).uniform(0.5, 2.0, G.shape)
-    thetas = {s: MFDFit(1, 1, 12, solver=s).fit(G, w, Tp, weights=W, excited=ex).theta_
+    thetas = {s: MFDFit(1, 1, 12, solver=s).fit(F, weights=W).theta_
               for s in ("lstsq", "clarabel", "cvxpy")}
     ref = _dense_reference(G, w, Tp, 1, 1, 12, W, ex)
     for s, th in thetas.items():
         np.testing.assert_allclose(th, ref, rtol=0, atol=1e-8, err_msg=s)
-    unweighted = MFDFit(1, 1, 12).fit(G, w, Tp, excited=ex)
+    unweighted = MFDFit(1, 1, 12).fit(F)
     assert np.max(np.abs(unweighted.theta_ - ref)) > 1e-4  # the weights change the fit
 
     def weighted_cost(fit: MFDFit) -> float:
         return float(np.sum((W * np.abs(fit.model_.equation_error(np.nan_to_num(G), w)))[
             np.broadcast_to(ex[:, None, :], G.shape)] ** 2))
-    weighted = MFDFit(1, 1, 12).fit(G, w, Tp, weights=W, excited=ex)
+    weighted = MFDFit(1, 1, 12).fit(F, weights=W, excited=ex)
     assert weighted_cost(weighted) < weighted_cost(unweighted)
 
 
 def test_order_the_lines_cannot_determine_is_refused_with_counts() -> None:
     M = MFD(A_FULL, B3, 1, T)
-    _, w = _lines(3)
+    k, w = _lines(3)
     G = M.frequency_response(w)
     # full a=2, b=3: 10 parameters per output; 3 lines, all inputs: DC gives 2 real rows, two lines 4 each -> 10
-    MFDFit(2, 3, 1).fit(G, w, T)
+    MFDFit(2, 3, 1).fit(_frf(G, k, 64, T))
     with pytest.raises(InputError, match=r"a=2, b=3, d=1 \(full A\) has 10 parameters per output \(20 in all\) "
                                          r"but the lines give only 5 real equations for output 1"):
-        MFDFit(2, 3, 1).fit(G, w, T, excited=_zipper(3))
+        MFDFit(2, 3, 1).fit(_frf(G, k, 64, T), excited=_zipper(3))
     with pytest.raises(InputError, match="fewer equations than parameters"):
-        MFDFit(2, 3, 1).fit(G[:2], w[:2], T)
+        MFDFit(2, 3, 1).fit(_frf(G[:2], k[:2], 64, T))
 
 
 def test_fit_refusals() -> None:
     M = MFD(A_FULL, B3, 1, T)
-    _, w = _lines(12)
+    k, w = _lines(12)
     G = M.frequency_response(w)
+    F = _frf(G, k, 64, T)
     G_nan = G.copy()
     G_nan[3, 1, 0] = np.nan
     with pytest.raises(InputError, match=r"G must be finite on every excited \(line, input\) pair; G\[3, 1, 0\]"):
-        MFDFit(2, 3, 1).fit(G_nan, w, T)
+        MFDFit(2, 3, 1).fit(_frf(G_nan, k, 64, T))
     with pytest.raises(InputError, match="weights must be finite and >= 0"):
-        MFDFit(2, 3, 1).fit(G, w, T, weights=-np.ones(12))
+        MFDFit(2, 3, 1).fit(F, weights=-np.ones(12))
     with pytest.raises(InputError, match="weights must have shape"):
-        MFDFit(2, 3, 1).fit(G, w, T, weights=np.ones((12, 2)))
-    with pytest.raises(InputError, match="w must be 12 finite frequencies"):
-        MFDFit(2, 3, 1).fit(G, w[:5], T)
+        MFDFit(2, 3, 1).fit(F, weights=np.ones((12, 2)))
+    with pytest.raises(InputError, match="frf must be a crident.frequency.FrequencyResponse"):
+        MFDFit(2, 3, 1).fit(G)
     with pytest.raises(InputError, match="excited must be a boolean array"):
-        MFDFit(2, 3, 1).fit(G, w, T, excited=np.ones((12, 2)))
-    with pytest.raises(InputError, match="G must have shape"):
-        MFDFit(2, 3, 1).fit(G[:, 0], w, T)
+        MFDFit(2, 3, 1).fit(F, excited=np.ones((12, 2)))
+    half = np.ones(G.shape, dtype=bool)
+    half[4, 0, 1] = False
+    with pytest.raises(InputError, match=r"frf: column 2 of line 4 \(bin 4\) is defined for some outputs only"):
+        MFDFit(2, 3, 1).fit(FrequencyResponse(G, k, 64, T, half))
     with pytest.raises(InputError, match="a_structure"):
         MFDFit(1, 1, 1, a_structure="tri")
     with pytest.raises(InputError, match="a must be an integer >= 0"):
@@ -288,7 +299,7 @@ def test_fit_refusals() -> None:
     # enough equations but the same line repeated: rank deficient, refused with the rank
     Grep = np.repeat(G[2:3], 12, axis=0)
     with pytest.raises(SolveFailed, match="rank"):
-        MFDFit(2, 3, 1).fit(Grep, np.repeat(w[2:3], 12), T)
+        MFDFit(2, 3, 1).fit(_frf(Grep, np.repeat(k[2:3], 12), 64, T))
 
 
 def test_fitted_mfd_serves_as_plant_for_design_blocks_pi_and_mpc() -> None:
@@ -298,7 +309,7 @@ def test_fitted_mfd_serves_as_plant_for_design_blocks_pi_and_mpc() -> None:
     P, Ts, Ns = model0(), 15.0, 60
     k = np.arange(0, 12)
     G = P.line_response(k, Ns, Ts)
-    M = MFDFit(1, 1, 1).fit(G, 2 * np.pi * k / (Ns * Ts), Ts).model_
+    M = MFDFit(1, 1, 1).fit(_frf(G, k, Ns, Ts)).model_
     np.testing.assert_allclose(M.gain(), P.gain(), rtol=1e-9)
     np.testing.assert_allclose(M.A[0], -np.exp(-Ts / 75.0) * np.eye(2), atol=1e-9)  # the pole of 1/(75 s + 1)
     C, D = pi_with_decoupler(M)
@@ -326,11 +337,11 @@ def test_sanathanan_koerner_exact_case_converges_to_the_true_model() -> None:
     from crident.estimation import sanathanan_koerner
 
     M = MFD(A_DIAG, B3, 2, T, a_structure="diagonal")
-    _, w = _lines(30)
+    k, w = _lines(30)
     ex = _zipper(30)
     G = M.frequency_response(w)
     G[~np.broadcast_to(ex[:, None, :], G.shape)] = np.nan
-    sk = sanathanan_koerner(G, w, T, 1, 3, 2, excited=ex, tol=1e-10)
+    sk = sanathanan_koerner(_frf(G, k, 64, T, ex), 1, 3, 2, tol=1e-10)
     assert sk.status == "converged" and sk.iterations <= 4
     np.testing.assert_allclose(sk.fit.theta_, M.theta, rtol=0, atol=1e-8)
     assert sk.history[-1]["output_error"] < 1e-9
@@ -341,17 +352,17 @@ def test_sanathanan_koerner_lowers_the_output_error_on_the_shell_plant() -> None
     by |A|; the SK iterates are judged by the output error ``G - A^-1 B`` recomputed from the model here."""
     from crident.estimation import sanathanan_koerner
 
-    G, w, Tp, ex = _shell_lines()
-    sk = sanathanan_koerner(G, w, Tp, 1, 1, 12, excited=ex, max_iter=30, tol=1e-9)
+    G, w, Tp, ex, F = _shell_lines()
+    sk = sanathanan_koerner(F, 1, 1, 12, excited=ex, max_iter=30, tol=1e-9)
     mask = np.broadcast_to(ex[:, None, :], G.shape)
 
     def oe(model) -> float:
         return float(np.sqrt(np.sum(np.abs((G - model.frequency_response(w))[mask]) ** 2)))
 
-    first = MFDFit(1, 1, 12, a_structure="diagonal").fit(G, w, Tp, excited=ex)
+    first = MFDFit(1, 1, 12, a_structure="diagonal").fit(F)
     assert sk.history[0]["output_error"] == pytest.approx(oe(first.model_), rel=1e-9)
     assert oe(sk.fit.model_) == pytest.approx(min(h["output_error"] for h in sk.history), rel=1e-9)
     assert oe(sk.fit.model_) < 0.9 * oe(first.model_)
     assert sk.status in ("converged", "max_iter") and sk.iterations == len(sk.history)
     with pytest.raises(InputError, match="max_iter"):
-        sanathanan_koerner(G, w, Tp, 1, 1, 12, excited=ex, max_iter=0)
+        sanathanan_koerner(F, 1, 1, 12, max_iter=0)

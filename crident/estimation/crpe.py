@@ -88,9 +88,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crident.errors import InputError, SolveFailed, require_finite
-from crident.estimation.mfd import check_frequency_data
+from crident.estimation.mfd import check_frequency_data, frequency_data
 from crident.formulations import Formulation, LeastSquares
 from crident.formulations.controllers import LinearController
+from crident.frequency.response import FrequencyResponse
 from crident.plants.mfd import A_STRUCTURES, MFD, mfd_regressor
 from crident.solvers import SolveWarning, solve
 from crident.solvers.strategies import reweighted
@@ -415,8 +416,24 @@ def _dft_lines(w: np.ndarray, T: float) -> tuple[np.ndarray, int]:
     return idx, int(Ns)
 
 
-def _loop_at(ctrl: Any, w: np.ndarray, T: float, p: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(K_r, K_y)`` of the controller at ``z = e^{j w T}``, each (lines, m, p)."""
+def _frequencies(w: Any, T: float) -> tuple[np.ndarray, tuple[np.ndarray, int] | None]:
+    """``(w, lines)``: the frequencies (rad/min) and, for a :class:`~crident.frequency.FrequencyResponse`, its
+    integer bins ``(indices, Ns)`` (used as they are by controllers that take DFT lines; its ``T`` must be
+    ``T``); ``lines`` is None for an array ``w``."""
+    if isinstance(w, FrequencyResponse):
+        if not np.isclose(w.T, T, rtol=1e-12, atol=0.0):
+            raise InputError(f"w: the frequency response's sampling time {w.T} differs from T = {T}")
+        return w.frequencies, (w.indices, int(w.Ns))
+    wv = np.asarray(w, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(wv)):
+        raise InputError("w must be finite (rad/min)")
+    return wv, None
+
+
+def _loop_at(ctrl: Any, w: np.ndarray, T: float, p: int, m: int,
+             lines: tuple[np.ndarray, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(K_r, K_y)`` of the controller at ``z = e^{j w T}``, each (lines, m, p); ``lines`` (bins, Ns) are
+    the DFT lines of ``w`` when known (else they are recovered from ``w``)."""
     if isinstance(ctrl, LinearController):
         if not np.isclose(ctrl.T, T, rtol=1e-12, atol=0.0):
             raise _BadController(f"controller: its sampling time {ctrl.T} differs from T = {T}")
@@ -429,7 +446,7 @@ def _loop_at(ctrl: Any, w: np.ndarray, T: float, p: int, m: int) -> tuple[np.nda
         K = ctrl.frequency_response(z)
         Kr, Ky = K[:, :, :ctrl.p], -K[:, :, ctrl.p:]
     else:
-        idx, Ns = _dft_lines(w, T)
+        idx, Ns = _dft_lines(w, T) if lines is None else lines
         if hasattr(ctrl, "loop_responses"):
             Kr, Ky = ctrl.loop_responses(idx, Ns, T)
         else:
@@ -496,8 +513,9 @@ def control_relevant_weights(model: MFD, controller: Any, spectrum: Any, w: Any,
     spectrum : array_like of complex, shape (lines, p), (lines, p, k) or (p,)
         ``r - d`` per line (or one vector for all lines); ``k`` columns (e.g. one setpoint step per output)
         give a post-weight of ``k`` columns.
-    w : array_like, shape (lines,)
-        Frequencies (rad/min).
+    w : array_like, shape (lines,), or FrequencyResponse
+        Frequencies (rad/min), or a frequency response whose DFT lines (``indices``, ``Ns``) are the lines
+        (controllers that take DFT lines then get them as they are).
     T : float
         Sampling time (min).
     Wy : array_like, shape (p,) or (p, p), optional
@@ -524,13 +542,11 @@ def control_relevant_weights(model: MFD, controller: Any, spectrum: Any, w: Any,
     T = require_finite("T", T, positive=True)
     if not np.isclose(model.T, T, rtol=1e-12, atol=0.0):
         raise InputError(f"T = {T} differs from the model's sampling time {model.T}")
-    wv = np.asarray(w, dtype=float).reshape(-1)
-    if not np.all(np.isfinite(wv)):
-        raise InputError("w must be finite (rad/min)")
+    wv, lines = _frequencies(w, T)
     p, m = model.shape
     v = _spectrum(spectrum, wv.size, p)
     W = _Wy(Wy, p)
-    _, Ky = _loop_at(_controller_of(controller, model), wv, T, p, m)
+    _, Ky = _loop_at(_controller_of(controller, model), wv, T, p, m, lines)
     S = _sensitivity(model, Ky, wv)
     pre = -W[None] @ S
     if include_denominator:
@@ -546,7 +562,7 @@ def spectral_radius(E: Any, model: MFD, controller: Any, w: Any, T: float) -> ND
     E : array_like of complex, shape (lines, p, m)
         The model error ``P - P~`` (e.g. ``G - model.frequency_response(w)``).
     model, controller, w, T
-        As :func:`control_relevant_weights`.
+        As :func:`control_relevant_weights` (``w`` frequencies or a FrequencyResponse).
 
     Returns
     -------
@@ -555,10 +571,10 @@ def spectral_radius(E: Any, model: MFD, controller: Any, w: Any, T: float) -> ND
     if not isinstance(model, MFD):
         raise InputError(f"model must be an MFD, got {type(model).__name__}")
     T = require_finite("T", T, positive=True)
-    wv = np.asarray(w, dtype=float).reshape(-1)
+    wv, lines = _frequencies(w, T)
     p, m = model.shape
     Ev = _check_weight(E, "E", (wv.size, p, m), "(lines, p, m)")
-    _, Ky = _loop_at(_controller_of(controller, model), wv, T, p, m)
+    _, Ky = _loop_at(_controller_of(controller, model), wv, T, p, m, lines)
     S = _sensitivity(model, Ky, wv)
     return np.max(np.abs(np.linalg.eigvals(Ev @ Ky @ S)), axis=1)
 
@@ -996,7 +1012,7 @@ class CRPEResult:
                 "spectral_radius": num(self.spectral_radius), "history": hist}
 
 
-def crpe_fit(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, excited: Any = None,
+def crpe_fit(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 1, *, excited: Any = None,
              controller: Any = None, spectrum: Any = None, Wy: Any = None, a_structure: str = "full",
              solver: str = "clarabel", sk_iterations: int = 20, gn_iterations: int = 20, eps1: float = 1e-6,
              eps2: float = 1e-8, options: dict[str, Any] | None = None, sk_weighted: bool = True,
@@ -1005,16 +1021,14 @@ def crpe_fit(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, ex
 
     Parameters
     ----------
-    G : array_like of complex, shape (lines, p, m)
-        Frequency response (entries of unexcited pairs not read).
-    w : array_like, shape (lines,)
-        Frequencies (rad/min).
-    T : float
-        Sampling time (min).
+    frf : crident.frequency.FrequencyResponse
+        Frequency response on its DFT lines (entries of unexcited pairs not read); the sampling time is
+        ``frf.T``, the frequencies ``frf.frequencies``, and a controller that takes DFT lines gets
+        ``frf.indices`` and ``frf.Ns`` as they are.
     a, b, d : int
         Structural parameters (3.8)-(3.12).
     excited : array_like of bool, shape (lines, m), optional
-        Zippered mask (3.22).
+        Zippered mask (3.22); default the columns ``frf`` defines.
     controller : LinearController or callable, optional
         None: unweighted (``W2 = I``, ``W1 = I``).  Else the controller of :func:`control_relevant_weights`
         (a callable is redesigned on every iterate); ``spectrum`` is then required.
@@ -1050,6 +1064,7 @@ def crpe_fit(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, ex
         without a spectrum.
     """
     a, b, d = _check_orders(a, b, d, a_structure)
+    G, w, T, excited = frequency_data(frf, excited)
     T = require_finite("T", T, positive=True)
     _check_solver(solver)
     sk_n = _check_count(sk_iterations, "sk_iterations")
@@ -1065,7 +1080,7 @@ def crpe_fit(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, ex
         controller = _memoised(controller)
 
         def weights(model: MFD) -> tuple[np.ndarray, np.ndarray]:
-            return control_relevant_weights(model, controller, spectrum, wv, T, Wy, include_denominator=False)
+            return control_relevant_weights(model, controller, spectrum, frf, T, Wy, include_denominator=False)
     elif spectrum is not None or Wy is not None:
         raise InputError("spectrum and Wy need a controller (controller=None is the unweighted fit)")
     if weight_derivative not in WEIGHT_DERIVATIVES:
@@ -1076,7 +1091,7 @@ def crpe_fit(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, ex
     if controller is not None and radius_constraint:
         def constraint(model: MFD) -> float:
             E = np.where(mask, G0 - model.frequency_response(wv), 0.0)
-            return float(np.max(spectral_radius(E, model, controller, wv, T)))
+            return float(np.max(spectral_radius(E, model, controller, frf, T)))
     sk = sk_iterations_(G0, wv, T, a, b, d, excited=ex, weights=weights if sk_weighted else None,
                         a_structure=a_structure, solver=solver, max_iterations=sk_n, tol=eps1, options=options)
     history = list(sk.history)
@@ -1096,7 +1111,7 @@ def crpe_fit(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, ex
         W2, W1 = _weights_of(weights, model, n_l, p, m)
         J, oe = _errors(model, G0, wv, ex, W2, W1)
         rho = None if controller is None else float(np.max(spectral_radius(
-            np.where(mask, G0 - model.frequency_response(wv), 0.0), model, controller, wv, T)))
+            np.where(mask, G0 - model.frequency_response(wv), 0.0), model, controller, frf, T)))
     except (InputError, np.linalg.LinAlgError) as exc:
         return CRPEResult(model, f"failed: {exc}", history, float("nan"), float("nan"), stages)
     return CRPEResult(model, final.status, history, J, oe, stages, rho)

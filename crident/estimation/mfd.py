@@ -33,10 +33,11 @@ import numpy as np
 
 from crident.errors import InputError, SolveFailed, require_finite
 from crident.formulations import Formulation, LeastSquares
+from crident.frequency.response import FrequencyResponse
 from crident.plants.mfd import A_STRUCTURES, MFD, mfd_regressor
 from crident.solvers import SolveWarning, solve
 
-__all__ = ["MFDFit", "MFDProblem", "SKResult", "mfd_problem", "sanathanan_koerner"]
+__all__ = ["MFDFit", "MFDProblem", "SKResult", "frequency_data", "mfd_problem", "sanathanan_koerner"]
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,27 @@ def check_frequency_data(G: Any, w: Any, excited: Any) -> tuple[np.ndarray, np.n
         raise InputError(f"G must be finite on every excited (line, input) pair; G[{bad[0]}, {bad[1]}, {bad[2]}] "
                          "is not (mark the pair not excited or give a value)")
     return Gv, wv, ex, used
+
+
+def frequency_data(frf: Any, excited: Any = None) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """``(G, w, T, excited)`` of a :class:`~crident.frequency.FrequencyResponse` for the MFD fits.
+
+    ``G`` is ``frf.response`` (NaN where undefined), ``w = frf.frequencies`` (rad/min, from the integer bins:
+    ``2 pi indices / (Ns T)``), ``T = frf.T``; ``excited`` (lines, m) defaults to the columns the response
+    defines (``frf.defined[l, :, j]`` for every output).  Refused (:class:`InputError`): anything but a
+    ``FrequencyResponse``, and, without ``excited``, a column defined for some outputs only.
+    """
+    if not isinstance(frf, FrequencyResponse):
+        raise InputError(f"frf must be a crident.frequency.FrequencyResponse (e.g. of crident.frequency.etfe), "
+                         f"got {type(frf).__name__}")
+    if excited is None:
+        full, some = frf.defined.all(axis=1), frf.defined.any(axis=1)
+        if np.any(some & ~full):
+            l, j = np.argwhere(some & ~full)[0]
+            raise InputError(f"frf: column {j + 1} of line {l} (bin {int(frf.indices[l])}) is defined for some "
+                             "outputs only; give excited= (lines, m) to say which (line, input) pairs to fit")
+        excited = full
+    return frf.response, frf.frequencies, float(frf.T), excited
 
 
 def _check_inputs(G: Any, w: Any, weights: Any, excited: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -238,8 +260,18 @@ class MFDFit:
     def __repr__(self) -> str:
         return f"MFDFit(a={self.a}, b={self.b}, d={self.d}, a_structure={self.a_structure!r}, solver={self.solver!r})"
 
-    def fit(self, G: Any, w: Any, T: float, *, weights: Any = None, excited: Any = None) -> MFDFit:
-        """Fit to a frequency response (arguments as :func:`mfd_problem`).
+    def fit(self, frf: FrequencyResponse, *, weights: Any = None, excited: Any = None) -> MFDFit:
+        """Fit to a frequency response.
+
+        Parameters
+        ----------
+        frf : crident.frequency.FrequencyResponse
+            The response on its DFT lines (e.g. an ETFE); the model's sampling time is ``frf.T`` and the
+            frequencies ``frf.frequencies`` (rad/min).
+        weights : array_like, shape (lines,) or (lines, p, m), optional
+            As :func:`mfd_problem`.
+        excited : array_like of bool, shape (lines, m), optional
+            The zippered mask (3.22); default the columns ``frf`` defines (:func:`frequency_data`).
 
         Returns
         -------
@@ -254,6 +286,7 @@ class MFDFit:
             The regressor is rank deficient (the lines do not determine the parameters) or the backend's
             status is not ok (the message carries it).
         """
+        G, w, T, excited = frequency_data(frf, excited)
         prob = mfd_problem(G, w, T, self.a, self.b, self.d, weights=weights, excited=excited,
                            a_structure=self.a_structure)
         blk = prob.block
@@ -320,7 +353,7 @@ def _output_error(model: MFD, G: np.ndarray, w: np.ndarray, W: np.ndarray, ex: n
     return float(np.sqrt(np.sum((W * np.abs(E)) ** 2)))
 
 
-def sanathanan_koerner(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int = 1, *, weights: Any = None,
+def sanathanan_koerner(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 1, *, weights: Any = None,
                        excited: Any = None, solver: str = "lstsq", max_iter: int = 20, tol: float = 1e-8) -> SKResult:
     """The Sanathanan-Koerner iteration for a left MFD with a diagonal ``A``.
 
@@ -333,7 +366,9 @@ def sanathanan_koerner(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int 
 
     Parameters
     ----------
-    G, w, T, a, b, d, weights, excited
+    frf : crident.frequency.FrequencyResponse
+        The response on its lines (``T``, frequencies and default ``excited`` from it, :func:`frequency_data`).
+    a, b, d, weights, excited
         As :func:`mfd_problem`.
     solver : str
         Backend of every solve (``lstsq``, ``clarabel``, ``cvxpy``).
@@ -352,6 +387,7 @@ def sanathanan_koerner(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int 
     tol = require_finite("tol", tol)
     if tol < 0:
         raise InputError(f"tol must be >= 0, got {tol!r}")
+    G, w, T, excited = frequency_data(frf, excited)
     T = require_finite("T", T, positive=True)
     Gv, wv, W, ex = _check_inputs(G, w, weights, excited)
     zinv = np.exp(-1j * wv * T)
@@ -359,7 +395,7 @@ def sanathanan_koerner(G: Any, w: Any, T: float, a: int = 1, b: int = 1, d: int 
     best: tuple[float, MFDFit] | None = None
     Wk, prev, status = W, None, "max_iter"
     for k in range(int(max_iter)):
-        f = MFDFit(a, b, d, a_structure="diagonal", solver=solver).fit(G, wv, T, weights=Wk, excited=ex)
+        f = MFDFit(a, b, d, a_structure="diagonal", solver=solver).fit(frf, weights=Wk, excited=ex)
         theta = f.theta_
         change = float("inf") if prev is None else float(np.linalg.norm(theta - prev) /
                                                           max(np.linalg.norm(theta), 1e-300))

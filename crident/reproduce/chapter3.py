@@ -261,15 +261,12 @@ def fit_models(F: Any, uwt: tuple[float, float]) -> dict[str, FitOutcome]:
     """
     from crident.estimation.crpe import crpe_fit
 
-    G = np.where(F.defined, F.response, 0.0)
-    w = F.frequencies
-    excited = F.defined.all(axis=1)
     out: dict[str, FitOutcome] = {}
     weighted = {"controller": mpc_controller(uwt), "spectrum": step_spectra(F.indices, F.Ns), "Wy": list(YWT)}
     for name, kw in (("unweighted", {}), ("weighted", weighted)):
         t0 = time.perf_counter()
         try:
-            res = crpe_fit(G, w, T, *ORDERS, excited=excited, sk_iterations=SK_ITERATIONS,
+            res = crpe_fit(F, *ORDERS, sk_iterations=SK_ITERATIONS,
                            gn_iterations=GN_ITERATIONS, eps1=EPS1, eps2=EPS2, **kw)
             out[name] = FitOutcome(res.model if res.ok else None, str(res.status), FIT_METHOD, res.iterations,
                                    time.perf_counter() - t0, dict(res.stages))
