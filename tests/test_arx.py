@@ -278,7 +278,7 @@ def test_refuses_bad_data() -> None:
         ARX().fit(u, y[:40])
     bad = y.copy()
     bad[3, 0] = np.nan
-    with pytest.raises(InputError, match="y must contain only finite"):
+    with pytest.raises(InputError, match="y must hold finite samples.*sample 3 of channel 1"):
         ARX().fit(u, bad)
     with pytest.raises(InputError, match="T must be > 0"):
         ARX().fit(u, y, T=0.0)

@@ -242,7 +242,7 @@ def test_refuses_a_regressor_order_the_data_cannot_fill() -> None:
         MoDModel(2, 6, 1).fit(u, y)
     with pytest.raises(InputError, match="k_max = 200 is above the 4 regressor rows"):
         MoDModel(2, 2, 1, k_min=4, k_max=200).fit(u, y)
-    with pytest.raises(InputError, match="u must contain only finite values"):
+    with pytest.raises(InputError, match="u must hold finite samples.*sample 0 of channel 1"):
         u2 = u.copy()
         u2[0, 0] = np.nan
         MoDModel(1, 1, 1, k_min=3, k_max=4).fit(u2, y)

@@ -291,11 +291,11 @@ def test_fit_refusals_name_the_counts() -> None:
         NARX().fit(u[:5], y[:5])
     bad = y.copy()
     bad[10, 1] = np.nan
-    with pytest.raises(InputError, match="y must contain only finite values"):
+    with pytest.raises(InputError, match="y must hold finite samples.*sample 10 of channel 2"):
         NARX().fit(u, bad)
     badu = u.copy()
     badu[3, 0] = np.inf
-    with pytest.raises(InputError, match="u must contain only finite values"):
+    with pytest.raises(InputError, match="u must hold finite samples.*sample 3 of channel 1"):
         NARX().fit(badu, y)
     with pytest.raises(InputError, match="same number of samples"):
         NARX().fit(u, y[:-1])

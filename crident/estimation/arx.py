@@ -29,6 +29,7 @@ import numpy as np
 from crident.errors import InputError, SolveFailed, require_finite
 from crident.formulations import Formulation, LeastSquares
 from crident.plants.arx import ARXModel, arx_regressors, check_orders
+from crident.record import ExperimentRecord
 from crident.solvers import SolveWarning, solve
 
 __all__ = ["ARX"]
@@ -90,9 +91,17 @@ class ARX:
         return f"ARX(na={self.na}, nb={self.nb}, nk={self.nk}, solver={self.solver!r})"
 
     def formulation(self, u: Any, y: Any) -> tuple[Formulation, LeastSquares]:
-        """The least-squares formulation of a record and its block (refusing orders the data cannot support)."""
-        Phi, Y = arx_regressors(u, y, self.na, self.nb, self.nk)
-        N = np.asarray(y).shape[0]
+        """The least-squares formulation of a record and its block (refusing orders the data cannot support).
+
+        ``u`` and ``y`` may be lists of arrays, one per experiment: the regressors are built per experiment
+        and stacked (no lag crosses an experiment boundary)."""
+        if isinstance(u, (list, tuple)):
+            parts = [arx_regressors(ue, ye, self.na, self.nb, self.nk) for ue, ye in zip(u, y, strict=True)]
+            Phi, Y = np.vstack([q[0] for q in parts]), np.vstack([q[1] for q in parts])
+            N = sum(np.asarray(ye).shape[0] for ye in y)
+        else:
+            Phi, Y = arx_regressors(u, y, self.na, self.nb, self.nk)
+            N = np.asarray(y).shape[0]
         n0 = max(self.na, self.nk + self.nb - 1)
         n = Phi.shape[1]
         p = Y.shape[1]
@@ -104,17 +113,24 @@ class ARX:
         block = LeastSquares(Phi, Y, name="arx")
         return Formulation(blocks=[block], name=f"arx_{self.na}_{self.nb}_{self.nk}", lift=False), block
 
-    def fit(self, u: Any, y: Any, T: float = 1.0) -> ARX:
-        """Fit to one record.
+    def fit(self, u: Any, y: Any = None, T: float | None = None, *, period: int | None = None,
+            skip: int = 0) -> ARX:
+        """Fit to a record (one or several experiments) or to raw arrays.
 
         Parameters
         ----------
-        u : array_like, shape (N, m)
-            Inputs.
+        u : ExperimentRecord or array_like, shape (N, m)
+            The record (:class:`crident.record.ExperimentRecord`; its experiments are stacked, no lag
+            crossing a boundary), or the inputs.
         y : array_like, shape (N, p)
-            Measured outputs.
-        T : float
-            Sampling time of the record (time units of the plant), ``> 0``; default 1.
+            Measured outputs (with raw ``u`` only).
+        T : float, optional
+            Sampling time (time units of the plant), ``> 0``: the record's (must match when given), default 1
+            for raw arrays.
+        period : int, optional
+            Period in samples (raw arrays; a record carries its own), needed by ``skip``.
+        skip : int, optional
+            Whole cycles dropped at the start of every experiment (``record.cycles(skip)``), default 0.
 
         Returns
         -------
@@ -130,8 +146,12 @@ class ARX:
             The solve did not give a usable result (a rank-deficient regressor: the input does not excite
             the model); the message carries the backend's status.
         """
-        T = require_finite("T", T, positive=True)
-        f, block = self.formulation(u, y)
+        rec = ExperimentRecord.of(u, y, T=T, period=period)  # the one path: a record, or the arrays as one
+        if skip:
+            rec = rec.cycles(skip)
+        T = require_finite("T", rec.T, positive=True)
+        us, ys = [e[0] for e in rec.experiments], [e[1] for e in rec.experiments]
+        f, block = self.formulation(us, ys) if len(us) > 1 else self.formulation(us[0], ys[0])
         if self.solver != "lstsq" and self.rank_deficient == "raise":  # lstsq reports the rank in its status
             rank, n = int(np.linalg.matrix_rank(block.Phi)), block.n_regressors
             if rank < n:

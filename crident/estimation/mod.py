@@ -73,6 +73,7 @@ from scipy.spatial import cKDTree
 
 from crident.errors import InputError
 from crident.plants.arx import arx_regressors, check_orders
+from crident.record import ExperimentRecord
 
 BANDWIDTH_MARGIN = 1e-2
 """The bandwidth of ``k`` neighbours is ``(1 + BANDWIDTH_MARGIN)`` times the ``k``-th distance."""
@@ -532,8 +533,14 @@ class MoDModel:
     def __repr__(self) -> str:
         return f"MoDModel(na={self.na}, nb={self.nb}, nk={self.nk}, order={self.options['order']})"
 
-    def fit(self, u: ArrayLike, y: ArrayLike, T: float = 1.0) -> MoDModel:
-        """Store the regressors (5.2) of the record ``u`` (N, m), ``y`` (N, p) at sampling time ``T`` (minutes).
+    def fit(self, u: Any, y: ArrayLike | None = None, T: float | None = None, *, period: int | None = None,
+            skip: int = 0) -> MoDModel:
+        """Store the regressors (5.2) of a record, or of ``u`` (N, m), ``y`` (N, p) at sampling time ``T``
+        (minutes; default 1 for raw arrays, the record's otherwise).
+
+        A :class:`crident.record.ExperimentRecord` of several experiments stores the regressors of each
+        (no lag crosses an experiment boundary).  ``skip`` drops whole cycles at the start of every experiment
+        (``record.cycles(skip)``; ``period`` gives raw arrays theirs).
 
         Raises
         ------
@@ -542,12 +549,21 @@ class MoDModel:
             regressor rows than ``k_min``/``k_max``: the message names the orders and the counts), or the
             estimator's refusals.
         """
-        u2 = np.asarray(u, dtype=float)
-        N = u2.shape[0] if u2.ndim >= 1 else 0
-        if N <= self.n0:
-            raise InputError(f"NARX order na={self.na}, nb={self.nb}, nk={self.nk} needs more than n0 = {self.n0} "
-                             f"samples to fill one regressor, the record has {N}")
-        Phi, Y = lagged_regressors(u, y, self.na, self.nb, self.nk)
+        rec = ExperimentRecord.of(u, y, T=T, period=period)  # the one path: a record, or the arrays as one
+        if skip:
+            rec = rec.cycles(skip)
+        T = rec.T
+        parts = []
+        for e, (ue, ye) in enumerate(rec.experiments):
+            N = ue.shape[0]
+            if N <= self.n0:
+                where = "the record" if rec.n_experiments == 1 else f"experiment {e}"
+                raise InputError(f"NARX order na={self.na}, nb={self.nb}, nk={self.nk} needs more than n0 = "
+                                 f"{self.n0} samples to fill one regressor, {where} has {N}")
+            parts.append(lagged_regressors(ue, ye, self.na, self.nb, self.nk))
+        Phi, Y = (parts[0] if len(parts) == 1 else
+                  (np.vstack([q[0] for q in parts]), np.vstack([q[1] for q in parts])))
+        N = sum(rec.samples)
         k_max = self.options["k_max"]
         rows = Phi.shape[0]
         if k_max is not None and isinstance(k_max, numbers.Integral) and k_max > rows:
@@ -557,7 +573,7 @@ class MoDModel:
         if k_min is not None and isinstance(k_min, numbers.Integral) and k_min > rows:
             raise InputError(f"k_min = {k_min} is above the {rows} regressor rows that NARX order na={self.na}, "
                              f"nb={self.nb}, nk={self.nk} fills from {N} samples")
-        self.m, self.p, self.T = u2.reshape(N, -1).shape[1], Y.shape[1], float(T)
+        self.m, self.p, self.T = rec.m, Y.shape[1], float(T)
         self.estimator_ = LocalPolynomial(Phi, Y, **self.options)
         return self
 

@@ -25,9 +25,19 @@ import numpy as np
 from crident.errors import InputError, SolveFailed, require_finite
 from crident.formulations import Formulation, LeastSquares
 from crident.plants.narx import NARXModel, NARXOrders, narx_regressors, per_output_orders, table6_orders
+from crident.record import ExperimentRecord
 from crident.solvers import SolveWarning, solve
 
 __all__ = ["NARX"]
+
+
+def _regressors(u: Any, y: Any, o: NARXOrders) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`narx_regressors` of one record, or of lists of arrays (one per experiment) built per experiment
+    and stacked (no lag crosses an experiment boundary)."""
+    if not isinstance(u, (list, tuple)):
+        return narx_regressors(u, y, o)
+    parts = [narx_regressors(ue, ye, o) for ue, ye in zip(u, y, strict=True)]
+    return np.vstack([q[0] for q in parts]), np.vstack([q[1] for q in parts]), parts[0][2]
 
 
 class NARX:
@@ -91,8 +101,9 @@ class NARX:
             parameters (the message names both counts).
         """
         p = self.orders[0].shape[0]
-        data = [narx_regressors(u, y, o) for o in self.orders]
-        N = np.asarray(y).shape[0] if np.ndim(y) else 0
+        data = [_regressors(u, y, o) for o in self.orders]
+        N = sum(np.asarray(ye).shape[0] for ye in y) if isinstance(y, (list, tuple)) else \
+            np.asarray(y).shape[0] if np.ndim(y) else 0
         for i, (Phi, _Y, n0) in enumerate(data):
             if Phi.shape[0] < Phi.shape[1]:
                 raise InputError(
@@ -115,17 +126,24 @@ class NARX:
         f = Formulation(blocks=[block], name=f"narx_{p}x{self.orders[0].shape[1]}", lift=False)
         return f, block, [d[0] for d in data]
 
-    def fit(self, u: Any, y: Any, T: float = 1.0) -> NARX:
-        """Fit to one record.
+    def fit(self, u: Any, y: Any = None, T: float | None = None, *, period: int | None = None,
+            skip: int = 0) -> NARX:
+        """Fit to a record (one or several experiments) or to raw arrays.
 
         Parameters
         ----------
-        u : array_like, shape (N, m)
-            Inputs (deviations).
+        u : ExperimentRecord or array_like, shape (N, m)
+            The record (:class:`crident.record.ExperimentRecord`; its experiments are stacked, no lag
+            crossing a boundary), or the inputs (deviations).
         y : array_like, shape (N, p)
-            Measured outputs (deviations).
-        T : float
-            Sampling time of the record (time units of the plant), ``> 0``; default 1.
+            Measured outputs (deviations; with raw ``u`` only).
+        T : float, optional
+            Sampling time (time units of the plant), ``> 0``: the record's (must match when given), default 1
+            for raw arrays.
+        period : int, optional
+            Period in samples (raw arrays; a record carries its own), needed by ``skip``.
+        skip : int, optional
+            Whole cycles dropped at the start of every experiment (``record.cycles(skip)``), default 0.
 
         Returns
         -------
@@ -141,7 +159,12 @@ class NARX:
             reports it in its status, the other backends are refused before the solve), or a solve that did
             not end ok (the message carries the backend's status).
         """
-        T = require_finite("T", T, positive=True)
+        rec = ExperimentRecord.of(u, y, T=T, period=period)  # the one path: a record, or the arrays as one
+        if skip:
+            rec = rec.cycles(skip)
+        T = require_finite("T", rec.T, positive=True)
+        us, ys = [e[0] for e in rec.experiments], [e[1] for e in rec.experiments]
+        u, y = (us, ys) if len(us) > 1 else (us[0], ys[0])
         f, block, Phis = self.formulation(u, y)
         if self.solver == "lstsq":  # the closed form factors Phi and reports a rank deficiency in its status
             ranks = [P.shape[1] for P in Phis]
@@ -164,7 +187,7 @@ class NARX:
         else:
             sizes = np.cumsum([0] + [P.shape[1] for P in Phis])
             theta = [Theta[sizes[i]:sizes[i + 1], 0].copy() for i in range(p)]
-        Ys = [narx_regressors(u, y, o)[1][:, i] for i, o in enumerate(self.orders)]
+        Ys = [_regressors(u, y, o)[1][:, i] for i, o in enumerate(self.orders)]
         E = [Ys[i] - Phis[i] @ theta[i] for i in range(p)]
         lam = np.array([float(e @ e) / (e.size - P.shape[1]) if e.size > P.shape[1] else np.nan
                         for e, P in zip(E, Phis, strict=True)])
