@@ -43,12 +43,12 @@ def _data(tmp_path: Path, cycles: int = 4, lead: str | None = "t_min", name: str
 
 @pytest.mark.parametrize("lead", ["k", None])
 def test_read_data_with_and_without_a_leading_column(tmp_path: Path, lead: str | None) -> None:
-    ref_t, ref_u, ref_y = read_data(_data(tmp_path, lead="t_min", name="ref.csv"))
-    t, u, y = read_data(_data(tmp_path, lead=lead))
-    assert t is None and ref_t is not None
-    np.testing.assert_allclose(ref_t, T * np.arange(u.shape[0]))
-    np.testing.assert_array_equal(u, ref_u)
-    np.testing.assert_array_equal(y, ref_y)
+    ref = read_data(_data(tmp_path, lead="t_min", name="ref.csv"))
+    rec = read_data(_data(tmp_path, lead=lead))
+    assert ref.T == T and rec.T == 1.0  # the whole t_min column gives T; without one, 1
+    assert ref.inputs == rec.inputs == ("u1", "u2") and ref.outputs == rec.outputs == ("y1", "y2")
+    np.testing.assert_array_equal(rec.u, ref.u)
+    np.testing.assert_array_equal(rec.y, ref.y)
 
 
 @pytest.mark.parametrize("lead", ["t_min"])
@@ -102,7 +102,7 @@ def test_refuses_non_finite_samples(tmp_path, capsys, bad):
         d[10, 3] = bad
         return h, d
 
-    _refused(capsys, _args(_data(tmp_path, mutate=mutate), tmp_path), "must hold finite samples: sample 10")
+    _refused(capsys, _args(_data(tmp_path, mutate=mutate), tmp_path), "row 11 (line 12), tag 'y1'")
 
 
 def test_refuses_row_with_wrong_column_count(tmp_path, capsys):
@@ -114,13 +114,42 @@ def test_refuses_row_with_wrong_column_count(tmp_path, capsys):
 
 
 def test_refuses_declared_channels_not_matching_columns(tmp_path, capsys):
-    _refused(capsys, _args(_data(tmp_path), tmp_path, "--inputs", "3"), "--inputs: 3 declared")
-    _refused(capsys, _args(_data(tmp_path), tmp_path, "--outputs", "1"), "--outputs: 1 declared")
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--inputs", "5"), "--inputs: inputs = 5")
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--inputs", "u1,u9"), "--inputs: inputs:")
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--inputs", "u1,", "--outputs", "y1"),
+             "--inputs must be a count or comma-separated tag names")
 
 
-def test_refuses_header_that_is_not_u_then_y(tmp_path, capsys):
-    data = _data(tmp_path, mutate=lambda h, d: (["t_min", "u1", "y1", "u2", "y2"], d))
-    _refused(capsys, _args(data, tmp_path), "u1..um,y1..yp")
+def test_tags_and_counts_select_the_channels_whatever_the_column_order(tmp_path):
+    """A header u1,y1,u2,y2 read by tag names (or by the u*/y* default) gives the estimate of the ordered file
+    bitwise; counts take the first value columns."""
+    ref = _data(tmp_path, name="ref.csv")
+    mixed = _data(tmp_path, name="mixed.csv", mutate=lambda h, d: (["t_min", "u1", "y1", "u2", "y2"], d[:, [0, 1, 3,
+                                                                                                           2, 4]]))
+    outs = {}
+    for key, data, extra in (("ref", ref, ()), ("default", mixed, ()),
+                             ("tags", mixed, ("--inputs", "u1,u2", "--outputs", "y1,y2")),
+                             ("counts", ref, ("--inputs", "2", "--outputs", "2"))):
+        assert main(["estimate", "frf", str(data), "--period", str(NS), "--out", str(tmp_path / key), *extra]) == 0
+        outs[key] = json.loads((tmp_path / key / "frf.json").read_text())
+    for key in ("default", "tags", "counts"):
+        assert outs[key]["response"] == outs["ref"]["response"], key
+    assert outs["tags"]["input_names"] == ["u1", "u2"] and outs["tags"]["output_names"] == ["y1", "y2"]
+
+
+def test_time_column_rules_name_the_column_and_the_option(tmp_path, capsys):
+    """T is the step of the whole time column: a non-uniform column is refused naming the row, a constant one
+    naming the column (not --T), and a --T that disagrees with it naming --T."""
+    def shifted(h, d):
+        d = d.copy()
+        d[7, 0] += 0.5
+        return h, d
+
+    _refused(capsys, _args(_data(tmp_path, mutate=shifted), tmp_path), "the time column 't_min' is not uniform: row 8")
+    _refused(capsys, _args(_data(tmp_path, mutate=lambda h, d: (h, np.column_stack([np.full(len(d), 3.0),
+                                                                                      d[:, 1:]]))), tmp_path),
+             "DATA: " + str(tmp_path / "data.csv") + ": the time column 't_min' is constant (3.0 on every row)")
+    _refused(capsys, _args(_data(tmp_path), tmp_path, "--T", "2.0"), "--T: T = 2.0 disagrees with the time column")
 
 
 def test_refuses_requested_line_without_power(tmp_path, capsys):

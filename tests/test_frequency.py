@@ -137,7 +137,7 @@ def test_refuses_non_finite_samples(bad):
     _, u, y = _good()
     y = y.copy()
     y[17, 1] = bad
-    with pytest.raises(InputError, match="finite samples: sample 17 of channel 2"):
+    with pytest.raises(InputError, match="finite samples.*sample 17 of channel 2"):
         etfe(u, y, NS, T)
 
 
@@ -164,7 +164,7 @@ def test_refuses_layout_line_the_data_do_not_excite():
 
 def test_refuses_skip_cycles_that_leave_nothing():
     _, u, y = _good()
-    with pytest.raises(InputError, match="skip_cycles = 3 leaves no cycle"):
+    with pytest.raises(InputError, match="skip = 3 leaves no cycle"):
         etfe(u, y, NS, T, skip_cycles=3)
 
 

@@ -144,8 +144,8 @@ def test_cli_method_mod_writes_frf_json_and_plots(tmp_path: Path) -> None:
     assert d["options"] == {"order": 1, "kernel": "tricube", "k_min": None, "k_max": None, "criterion": None,
                             "axis": "linear"}
     s = FrequencyResponse.from_dict(d)
-    _, u, y = read_data(data)
-    e = etfe(u, y, NS, T)
+    rec = read_data(data)
+    e = etfe(rec.u, rec.y, NS, T)
     truth = shell_fractionator().line_response(s.indices, NS, T)
     np.testing.assert_array_equal(s.defined, e.defined)
     assert _mse(s, truth) < 0.7 * _mse(e, truth)

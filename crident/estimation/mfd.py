@@ -119,6 +119,24 @@ def frequency_data(frf: Any, excited: Any = None) -> tuple[np.ndarray, np.ndarra
     return frf.response, frf.frequencies, float(frf.T), excited
 
 
+def _response_of(data: Any, y: Any, T: Any, period: Any, skip: Any, layout: Any) -> Any:
+    """``data`` when it is a frequency response (no data arguments allowed), else the ETFE of the record it
+    is (or of the raw arrays ``(data, y)``)."""
+    if isinstance(data, FrequencyResponse):
+        given = [n for n, v in (("y", y), ("T", T), ("period", period), ("skip", skip), ("layout", layout))
+                 if v is not None]
+        if given:
+            raise InputError(f"{given[0]}: a FrequencyResponse is fitted as it is; {', '.join(given)} belong to "
+                             "data (a record or arrays u, y)")
+        return data
+    from crident.frequency.etfe import etfe
+    from crident.record import ExperimentRecord
+
+    if not isinstance(data, ExperimentRecord) and y is None:
+        return data  # refused by frequency_data, naming frf
+    return etfe(ExperimentRecord.of(data, y, T=T, period=period), skip=skip, layout=layout)
+
+
 def _check_inputs(G: Any, w: Any, weights: Any, excited: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     Gv, wv, ex, used = check_frequency_data(G, w, excited)
     n_l, p, m = Gv.shape
@@ -260,14 +278,19 @@ class MFDFit:
     def __repr__(self) -> str:
         return f"MFDFit(a={self.a}, b={self.b}, d={self.d}, a_structure={self.a_structure!r}, solver={self.solver!r})"
 
-    def fit(self, frf: FrequencyResponse, *, weights: Any = None, excited: Any = None) -> MFDFit:
-        """Fit to a frequency response.
+    def fit(self, frf: Any, y: Any = None, *, T: float | None = None, period: int | None = None,
+            skip: int | None = None, layout: Any = None, weights: Any = None, excited: Any = None) -> MFDFit:
+        """Fit to a frequency response, or to the ETFE of a record.
 
         Parameters
         ----------
-        frf : crident.frequency.FrequencyResponse
+        frf : crident.frequency.FrequencyResponse, ExperimentRecord or array_like
             The response on its DFT lines (e.g. an ETFE); the model's sampling time is ``frf.T`` and the
-            frequencies ``frf.frequencies`` (rad/min).
+            frequencies ``frf.frequencies`` (rad/min).  A :class:`crident.record.ExperimentRecord` (or raw
+            arrays ``u`` with ``y``, through :meth:`ExperimentRecord.of`) is first turned into its ETFE
+            (:func:`crident.frequency.etfe` with ``period``, ``T``, ``skip``, ``layout``).
+        y, T, period, skip, layout : optional
+            The ETFE's arguments when ``frf`` is data (``skip`` whole cycles, default 1); not with a response.
         weights : array_like, shape (lines,) or (lines, p, m), optional
             As :func:`mfd_problem`.
         excited : array_like of bool, shape (lines, m), optional
@@ -286,6 +309,7 @@ class MFDFit:
             The regressor is rank deficient (the lines do not determine the parameters) or the backend's
             status is not ok (the message carries it).
         """
+        frf = _response_of(frf, y, T, period, skip, layout)
         G, w, T, excited = frequency_data(frf, excited)
         prob = mfd_problem(G, w, T, self.a, self.b, self.d, weights=weights, excited=excited,
                            a_structure=self.a_structure)

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crident.errors import InputError, require_finite
-from crident.frequency.data import as_records, check_period, cycle_spectra
+from crident.frequency.data import cycle_spectra, periodic_record
 from crident.frequency.response import FrequencyResponse
 
 POWER_RTOL = 1e-10
@@ -215,25 +215,35 @@ def select_lines(E: NDArray[np.bool_], Ns: int, lines: Sequence[int] | None = No
     return idx.astype(np.int64)
 
 
-def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layout: Any = None,
-         lines: Sequence[int] | None = None, excitation: str = "floor", floor_factor: float = FLOOR_FACTOR,
-         power_rtol: float = POWER_RTOL,
-         rank_rtol: float = RANK_RTOL) -> FrequencyResponse:
+def etfe(u: Any, y: Any = None, Ns: int | None = None, T: float | None = None, *, skip: int | None = None,
+         layout: Any = None, lines: Sequence[int] | None = None, excitation: str = "floor",
+         floor_factor: float = FLOOR_FACTOR, power_rtol: float = POWER_RTOL, rank_rtol: float = RANK_RTOL,
+         skip_cycles: int | None = None) -> FrequencyResponse:
     """ETFE of a multi-cycle periodic experiment (or several), thesis (3.2).
 
     Parameters
     ----------
-    u, y : array_like, shapes (N, m) and (N, p), or lists of such records
-        Input and output samples; ``N`` a whole number of periods.  Several records (experiments with the
-        same period, e.g. modified zippered designs with distinct directions) are pooled cycle by cycle.
-    Ns : int
-        Period in samples.
+    u : ExperimentRecord or array_like, shape (N, m), or list of arrays
+        A :class:`crident.record.ExperimentRecord` (its period, ``T`` and experiments), or the input samples
+        (with ``y``); ``N`` a whole number of periods.  Several experiments (the same period, e.g. modified
+        zippered designs with distinct directions) are pooled cycle by cycle.
+    y : array_like, shape (N, p), or list of arrays
+        Output samples (with raw ``u`` only).
+    Ns : int, optional
+        Period in samples: the record's (must match when given); required with raw arrays.
     T : float, optional
-        Sampling time in minutes (places the lines at ``w = 2 pi k / (Ns T)`` rad/min).
-    skip_cycles : int, optional
-        Cycles dropped at the start of every record (transient), default 1.
+        Sampling time in minutes (places the lines at ``w = 2 pi k / (Ns T)`` rad/min): the record's (must
+        match when given), default 1 for raw arrays.
+    skip : int, optional
+        Whole cycles dropped at the start of every experiment (transient), default 1 (``skip_cycles``, the
+        former name, is still accepted).
     layout : crident.signals.layout.Layout, optional
-        The design: which input excites which line.  Without it the input power decides.
+        The design: which input excites which line.  Without it the data decide (``excitation``).
+    excitation : {"floor", "power"}, optional
+        How the data decide without a layout (:func:`excitation`): the noise floor (default) or the legacy
+        relative power ``power_rtol``.
+    floor_factor : float, optional
+        See :data:`FLOOR_FACTOR`.
     lines : sequence of int, optional
         The bins to estimate (default: every bin some input excites).  A requested bin on which no input
         has power is refused, and so is a bin the layout assigns to an input without power there.
@@ -246,10 +256,9 @@ def etfe(u: Any, y: Any, Ns: int, T: float = 1.0, *, skip_cycles: int = 1, layou
         Shape ``(lines, p, m)``; ``defined[l, :, j]`` where input ``j`` excites line ``l`` and the
         directions resolve it; ``noise_variance`` when at least two cycles are kept.
     """
-    Ns = check_period(Ns)
-    if not (np.isfinite(T) and T > 0):
-        raise InputError(f"T must be a finite sampling time > 0 (minutes), got {T!r}")
-    U, Y, groups = cycle_spectra(as_records(u, y), Ns, skip_cycles, groups=True)
+    rec, Ns, skip = periodic_record(u, y, Ns, T, skip, skip_cycles, "the ETFE")
+    T = rec.T
+    U, Y, groups = cycle_spectra(list(rec.experiments), Ns, skip, groups=True)
     K, nb, m = U.shape
     p = Y.shape[2]
     if layout is not None and layout.Ns != Ns:

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crident.errors import InputError
-from crident.frequency.data import _as_2d, check_period
+from crident.frequency.data import _as_2d, grid_record
 from crident.frequency.response import FrequencyResponse
 
 RCOND = 1e-10
@@ -50,24 +50,29 @@ def covariances(a: NDArray[np.float64], b: NDArray[np.float64], L: int) -> NDArr
     return r[np.mod(lags, n)]
 
 
-def spa(u: Any, y: Any, Ns: int, lags: int, T: float = 1.0, *, lines: Sequence[int] | None = None,
-        skip: int = 0, rcond: float = RCOND) -> FrequencyResponse:
+def spa(u: Any, y: Any = None, Ns: int | None = None, lags: int | None = None, T: float | None = None, *,
+        lines: Sequence[int] | None = None, skip: int = 0, rcond: float = RCOND) -> FrequencyResponse:
     """Spectral-analysis estimate with a Hamming lag window, (3.3).
 
     Parameters
     ----------
-    u, y : array_like, shapes (N, m) and (N, p)
-        Input and output samples (any length ``N > lags``; need not be periodic).
-    Ns : int
-        The grid: lines are DFT bins of a period of ``Ns`` samples.
+    u : ExperimentRecord or array_like, shape (N, m)
+        A :class:`crident.record.ExperimentRecord` (one or several experiments: the covariances are pooled,
+        each experiment's mean removed and no lag crossing a boundary), or the input samples (with ``y``; any
+        length ``N > lags``; need not be periodic).
+    y : array_like, shape (N, p)
+        Output samples (with raw ``u`` only).
+    Ns : int, optional
+        The grid: lines are DFT bins of a period of ``Ns`` samples (default: the record's period).
     lags : int
-        Window width ``L`` (``1 <= L < N``).
+        Window width ``L`` (``1 <= L < N``), required.
     T : float, optional
-        Sampling time, minutes.
+        Sampling time, minutes: the record's (must match when given), default 1 for raw arrays.
     lines : sequence of int, optional
         Bins ``1 <= k < Ns/2`` to evaluate (default: all of them).
     skip : int, optional
-        Samples dropped at the start (transient).
+        Whole cycles of the period ``Ns`` dropped at the start of every experiment (``record.cycles(skip)``),
+        default 0.
     rcond : float, optional
         See :data:`RCOND`.
 
@@ -76,27 +81,30 @@ def spa(u: Any, y: Any, Ns: int, lags: int, T: float = 1.0, *, lines: Sequence[i
     FrequencyResponse
         Method ``"spa"``; every element defined on lines where ``Phi_u`` is invertible; no noise variance.
     """
-    Ns = check_period(Ns)
-    if not (np.isfinite(T) and T > 0):
-        raise InputError(f"T must be a finite sampling time > 0 (minutes), got {T!r}")
-    u = _as_2d("u", u)[skip:]
-    y = _as_2d("y", y)[skip:]
-    if u.shape[0] != y.shape[0]:
-        raise InputError(f"u and y must have the same number of samples, got {u.shape[0]} and {y.shape[0]}")
-    N = u.shape[0]
+    rec, Ns = grid_record(u, y, Ns, T, skip, "spectral analysis")
+    T = rec.T
+    parts = [(_as_2d("u", ue), _as_2d("y", ye)) for ue, ye in rec.experiments]
+    N = min(ue.shape[0] for ue, _ in parts)
     if not (isinstance(lags, numbers.Integral) and not isinstance(lags, bool)) or not 1 <= lags < N:
         raise InputError(f"lags must be an integer window width 1 <= L < N = {N} samples, got {lags!r}")
     idx = np.arange(1, (Ns + 1) // 2) if lines is None else np.asarray(lines)
     if idx.ndim != 1 or idx.size == 0 or not np.issubdtype(idx.dtype, np.integer) or \
             np.any((idx < 1) | (2 * idx >= Ns)):
         raise InputError(f"lines must be integer DFT bins 1 <= k < Ns/2 = {Ns / 2:g}, got {lines!r}")
-    u = u - u.mean(axis=0)
-    y = y - y.mean(axis=0)
+    parts = [(ue - ue.mean(axis=0), ye - ye.mean(axis=0)) for ue, ye in parts]
+    if len(parts) == 1:
+        u, y = parts[0]
+        Ryu, Ru = covariances(y, u, lags), covariances(u, u, lags)
+    else:  # pooled: sum_e N_e R_e / sum_e N_e, each experiment's lags inside it
+        n_all = sum(ue.shape[0] for ue, _ in parts)
+        Ryu = sum(ue.shape[0] * covariances(ye, ue, lags) for ue, ye in parts) / n_all
+        Ru = sum(ue.shape[0] * covariances(ue, ue, lags) for ue, _ in parts) / n_all
+        u, y = parts[0]
     W = hamming_lag_window(int(lags))
     tau = np.arange(-lags, lags + 1)
     E = W[None, :] * np.exp(-2j * np.pi * np.outer(idx, tau) / Ns)  # (lines, 2L+1)
-    Pyu = np.einsum("lt,tij->lij", E, covariances(y, u, lags))
-    Pu = np.einsum("lt,tij->lij", E, covariances(u, u, lags))
+    Pyu = np.einsum("lt,tij->lij", E, Ryu)
+    Pu = np.einsum("lt,tij->lij", E, Ru)
     m, p = u.shape[1], y.shape[1]
     G = np.full((idx.size, p, m), np.nan + 0j)
     ok = 1.0 / np.linalg.cond(Pu) > rcond
