@@ -92,7 +92,7 @@ def noise_floor_split(P: NDArray[np.float64], factor: float = FLOOR_FACTOR) -> N
 
     The rule (documented threshold, median-based): bins below ``ZERO_RTOL`` times the largest are numerically
     zero and never excited.  Sort the others by power, ``p_1 >= p_2 >= ... >= p_n``.  The excited bins are the
-    ``k`` strongest for the largest ``k`` with ``p_k > factor * median(p_{k+1}, ..., p_n)`` over at least
+    ``k`` strongest for the largest ``k`` with ``p_k > factor * median(p_{k+1}, ..., p_n) >= p_{k+1}`` over at least
     ``FLOOR_MIN_BINS`` remaining bins that vary like noise (upper quartile at least ``FLOOR_SPREAD`` times the
     lower): the median of the bins below the lines is the floor, and the weakest line stands ``factor`` (20 dB)
     above it.  Exponentially distributed noise power exceeds 100 times its median with probability
@@ -117,7 +117,7 @@ def noise_floor_split(P: NDArray[np.float64], factor: float = FLOOR_FACTOR) -> N
     for k in range(n - FLOOR_MIN_BINS, 0, -1):  # largest k first: the weakest line above the floor
         r = n - k  # p is sorted: the median of p[k:] is its middle element (or the mean of the middle two)
         med = p[k + r // 2] if r % 2 else 0.5 * (p[k + r // 2 - 1] + p[k + r // 2])
-        if p[k - 1] > factor * med:
+        if p[k - 1] > factor * med >= p[k]:  # the threshold splits exactly there: the rest is all floor
             q25, q75 = np.quantile(p[k:], [0.25, 0.75])
             if q75 >= FLOOR_SPREAD * q25:
                 keep = k
