@@ -187,7 +187,7 @@ def estimate_frf(ex: ExperimentDesign, us: list[np.ndarray], ys: list[np.ndarray
     """The ETFE of the two records (one transient period skipped in each)."""
     from crident.frequency import etfe
 
-    return etfe(us, ys, ex.Ns, T, skip_cycles=1)
+    return etfe(us, ys, ex.Ns, T, skip=1)
 
 
 def step_spectra(indices: np.ndarray, Ns: int) -> np.ndarray:
