@@ -74,7 +74,7 @@ that no channel may take."""
 META_PREFIX = "# crident-record "
 """The first line of a file written by :meth:`ExperimentRecord.to_csv`, followed by its JSON metadata."""
 
-TIME_NAMES = ("t_min", "time", "timestamp", "date", "datetime", "date/time", "date time", "time stamp", "ts", "t")
+TIME_NAMES = ("t_min", "time", "timestamp", "date", "datetime", "date/time", "date time", "time stamp")
 """Header names (case-insensitive) that :func:`read_record` takes for the time column by default."""
 
 TIME_UNITS = {"min": 1.0, "s": 1.0 / 60.0, "h": 60.0, "ms": 1.0 / 60000.0}
@@ -208,6 +208,9 @@ class ExperimentRecord:
             if ue.shape[0] != ye.shape[0]:
                 raise InputError(f"u{tag} and y{tag} must have the same number of samples N, got {ue.shape[0]} and "
                                  f"{ye.shape[0]}")
+            if mk is None:  # the shared rule and message of crident.errors
+                as_signal(f"u{tag}", ue, axes=("sample", "channel"))
+                as_signal(f"y{tag}", ye, axes=("sample", "channel"))
             both = np.hstack([ue, ye])
             if mk is not None:
                 if mk.shape != both.shape:
@@ -416,6 +419,18 @@ class ExperimentRecord:
             self._single(f"extra({name!r})")
             return self._extra[name][0]
         return self._extra[name][self._index(experiment)]
+
+    def require_complete(self, what: str = "the record") -> ExperimentRecord:
+        """``self`` when no sample is masked; else an :class:`InputError` that names ``what``, the first masked
+        sample (experiment, sample, channel) and the count, for the users of the data that need every sample."""
+        if self._mask is None:
+            return self
+        e = next(i for i, mk in enumerate(self._mask) if mk.any())
+        i, j = (int(v) for v in np.argwhere(self._mask[e])[0])
+        chan = (self._inputs + self._outputs)[j]
+        n = int(sum(int(mk.sum()) for mk in self._mask))
+        raise InputError(f"{what} must hold no missing sample: sample {i} of {chan!r} in experiment {e} is masked "
+                         f"({n} masked in all); select other channels or cut the record around them")
 
     # ------------------------------------------------------------------------------------------ copies
     def _meta(self) -> dict[str, Any]:
@@ -898,6 +913,17 @@ _DATE_FORMATS = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %H:%M", "%d-%b-%Y %H:%M:%S", "%d
                  "%d-%b-%Y %H:%M:%S.%f", "%Y/%m/%d %H:%M:%S", "%d.%m.%Y %H:%M:%S")
 
 
+def _fast_column(col: list[Any]) -> NDArray[np.float64] | None:
+    """A column of numbers converted at once (each text cell as :func:`float` reads it), ``None`` when a cell is no
+    number (the caller then reads cell by cell, naming the first bad one)."""
+    try:
+        if col and all(isinstance(c, str) for c in col):
+            return np.array([float(c) for c in col], dtype=float)
+        return np.asarray(col, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
+
 def _show(cell: Any) -> str:
     """A cell as its message shows it: text quoted, a frame's number as a plain float."""
     if isinstance(cell, str):
@@ -1071,7 +1097,7 @@ def _resolve(what: str, sel: Any, available: list[str], taken: set[str], source:
     return out
 
 
-_SIGNAL_COLUMN = re.compile(r"^([A-Za-z_][A-Za-z_]*?)(\d+)$")
+_SIGNAL_COLUMN = re.compile(r"^([A-Za-z_][\w.]*?)(\d+)$")
 
 
 def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period: int | None, missing: str,
@@ -1109,12 +1135,10 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
                                  f"holds")
     elif inputs is None and outputs is None:
         groups: dict[str, list[str]] = {}
-        for h in available:
+        for h in available:  # columns that are no <signal><channel> are left out
             mt = _SIGNAL_COLUMN.match(h)
-            if mt is None:
-                groups = {}
-                break
-            groups.setdefault(mt.group(1), []).append(h)
+            if mt is not None:
+                groups.setdefault(mt.group(1), []).append(h)
         if "u" not in groups:
             raise InputError(f"inputs: {table.source} has no u1.. columns; name the input tags (or give their count) "
                              f"with inputs= (its columns are {available})")
@@ -1139,7 +1163,9 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
     if t is not None:
         T = _sampling_time(t, factor, header[tj] if tj is not None else "index", table, T)
     elif kj is not None:
-        kk = np.array([float(x) for x in table.column(kj)]) if table.n else np.zeros(0)
+        kk = _fast_column(table.column(kj)) if table.n else np.zeros(0)
+        if kk is None or not np.all(np.isfinite(kk)):
+            raise InputError(f"{table.source}: the sample column 'k' must hold numbers only")
         if kk.size > 1 and not np.all(np.diff(kk) == 1):
             i = int(np.flatnonzero(np.diff(kk) != 1)[0]) + 1
             raise InputError(f"{table.source}: the sample column 'k' must count up by 1: {table.where(i)} breaks it")
@@ -1153,6 +1179,10 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
     allow_nan = missing == "mask" or bool(meta and meta.get("masked"))
     for c, name in enumerate(chosen):
         col = table.column(header.index(name))
+        fast = _fast_column(col)
+        if fast is not None and np.all(np.isfinite(fast)):
+            X[:, c] = fast
+            continue
         for i, cell in enumerate(col):
             v = _cell_value(cell)
             if v is None or not math.isfinite(v):

@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 import scipy.signal
 from crident.plants import model0
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from crident.errors import InputError
 from crident.estimation import run_experiment
@@ -93,8 +95,11 @@ def test_construction_refusals() -> None:
     refused(r"^u\[1\] must have 2 columns", ExperimentRecord, [u, u[:, :1]], [y, y], 1.0)
     bad = u.copy()
     bad[3, 1] = np.nan
-    refused(r"^u must hold finite samples where not masked: sample 3 of channel 2 is nan", ExperimentRecord, bad, y,
-            1.0)
+    refused(r"^u must hold finite samples: sample 3 of channel 2 is nan \(1 non-finite samples in all\)",
+            ExperimentRecord, bad, y, 1.0)
+    refused(r"^y\[1\] must hold finite samples where not masked: sample 2 of channel 2 is inf \(2 in all\)",
+            ExperimentRecord, [u, u], [y, np.where(np.arange(40)[:, None] == 2, np.inf, y)], 1.0,
+            mask=[None, np.eye(40, 5, dtype=bool)])
     refused(r"^inputs must name 2 channel\(s\), got 1", ExperimentRecord, u, y, 1.0, inputs=["a"])
     refused(r"channel names must be unique, 'a' is given twice", ExperimentRecord, u, y, 1.0, inputs=["a", "b"],
             outputs=["a", "c", "d"])
@@ -115,6 +120,14 @@ def test_construction_refusals() -> None:
     refused(r"^extra\['r'\] must hold finite samples: sample 0", ExperimentRecord, u, y, 1.0,
             extra={"r": np.full((40, 1), np.nan)})
     refused(r"^u must hold at least one experiment", ExperimentRecord, [], [], 1.0)
+
+
+def test_require_complete() -> None:
+    rec = rich()
+    assert rec.experiment(1).require_complete() is not None
+    refused(r"^ARX\.fit: data must hold no missing sample: sample 4 of 'F2' in experiment 0 is masked \(2 masked in "
+            r"all\)", rec.require_complete, "ARX.fit: data")
+    assert rec.select(inputs=["F1"], outputs=["T1", "L1"]).require_complete().mask is None
 
 
 def test_mask_marks_nan_and_a_mask_without_true_is_dropped() -> None:
@@ -215,12 +228,35 @@ def test_append_cycle_by_cycle_is_bitwise_the_whole_record() -> None:
             extra={"q": r[:1]})
     refused(r"^append: the records differ in inputs", whole.append, ExperimentRecord(u, y, 0.25, period=10,
                                                                                    extra={"r": r}))
-    refused(r"^u must hold finite samples where not masked", ExperimentRecord(u, y, 1.0).append,
+    refused(r"^u must hold finite samples: sample 0 of channel 1 is nan", ExperimentRecord(u, y, 1.0).append,
             np.full((1, 2), np.nan), y[:1])
     masked_chunk = ExperimentRecord(u, y, 1.0).append(np.full((1, 2), np.nan), y[:1],
                                                       mask=np.array([[True, True, False, False, False]]))
     assert masked_chunk.mask[0][:-1].sum() == 0 and masked_chunk.mask[0][-1].tolist() == [True, True, False, False,
                                                                                          False]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.integers(0, 12), min_size=1, max_size=6), st.integers(0, 2**31 - 1))
+def test_append_in_any_chunks_is_the_whole_record(cuts: list[int], seed: int) -> None:
+    """Any split of the samples into chunks (empty ones included), appended in order: bitwise the whole record,
+    masks and extra signals included; merge then experiment(i) gives each part back."""
+    rng = np.random.default_rng(seed)
+    N = sum(cuts)
+    u, y = rng.standard_normal((N, 2)), rng.standard_normal((N, 1))
+    mk = rng.random((N, 3)) < 0.1
+    ex = rng.standard_normal((N, 1))
+    whole = ExperimentRecord(u, y, 0.5, mask=[mk], extra={"r": ex})
+    rec = ExperimentRecord(u[:0], y[:0], 0.5, extra={"r": ex[:0]})
+    start = 0
+    for c in cuts:
+        sl = slice(start, start + c)
+        rec = rec.append(u[sl], y[sl], mask=mk[sl], extra={"r": ex[sl]})
+        start += c
+    assert rec == whole
+    parts = [whole, ExperimentRecord(u[:3], y[:3], 0.5, extra={"r": ex[:3]})]
+    merged = parts[0].merge(parts[1])
+    assert merged.experiment(0) == parts[0] and merged.experiment(1) == parts[1]
 
 
 def test_absolute_select_and_of() -> None:
@@ -248,7 +284,7 @@ def test_absolute_select_and_of() -> None:
     refused(r"^period = 5 disagrees with the record's period 10", ExperimentRecord.of, rec, period=5)
     refused(r"^y: give either a record or the arrays", ExperimentRecord.of, rec, y)
     refused(r"^y: the outputs are required with raw arrays", ExperimentRecord.of, u)
-    refused(r"^u must hold finite samples where not masked", ExperimentRecord.of, np.full((3, 1), np.inf),
+    refused(r"^u must hold finite samples: sample 0 of channel 1 is inf", ExperimentRecord.of, np.full((3, 1), np.inf),
             np.ones(3))
 
 
@@ -343,6 +379,8 @@ def test_signals_csv_round_trip(tmp_path: Path) -> None:
         assert rec.inputs == ("u1", "u2") and rec.outputs == ("y1", "y2", "y3")
     u_only = read_record(write_signals_csv(tmp_path / "u.csv", 2.0, {"u": u}), period=37)
     assert u_only.p == 0 and u_only.u.tobytes() == u.tobytes() and u_only.n_cycles == (1,)
+    other = read_record(write_signals_csv(tmp_path / "o.csv", 2.0, {"u": u, "loop.e": r, "y": y[:, :1]}))
+    assert other.outputs == ("y1",) and other.extras == ("loop.e",) and other.extra("loop.e").tobytes() == r.tobytes()
     (tmp_path / "k.csv").write_text("k,u1,y1\n0,1.5,2\n1,2.5,3\n2,3.5,4\n")
     k_only = read_record(tmp_path / "k.csv", T=4.0)
     assert k_only.T == 4.0 and k_only.u[:, 0].tolist() == [1.5, 2.5, 3.5]
@@ -469,8 +507,12 @@ def test_historian_time_columns(tmp_path: Path) -> None:
                    "2024-01-01 00:02:00,1,2\n2024-01-01 00:03:30,1,2\n2024-01-01 00:04:30,1,2\n")
     refused(r"uneven\.csv: the time column 'Timestamp' is not uniform: row 4 \(line 5\) is 1\.5 min after the row "
             r"before", read_record, uneven, inputs=["A"])
-    back = write("back.csv", "t,A,B\n0,1,2\n1,1,2\n0.5,1,2\n1.5,1,2\n")
-    refused(r"the time column 't' is not uniform: row 3 \(line 4\)", read_record, back, inputs=["A"])
+    back = write("back.csv", "time,A,B\n0,1,2\n1,1,2\n0.5,1,2\n1.5,1,2\n")
+    refused(r"the time column 'time' is not uniform: row 3 \(line 4\)", read_record, back, inputs=["A"])
+    tag_t = write("tag_t.csv", "time,T,F\n0,350.5,2\n1,351.25,3\n")  # a tag named T is a tag, not the time
+    assert read_record(tag_t, inputs=["F"], outputs=["T"]).y[:, 0].tolist() == [350.5, 351.25]
+    kbad = write("kbad2.csv", "k,u1,y1\n0,1,2\nx,1,2\n")
+    refused(r"kbad2\.csv: the sample column 'k' must hold numbers only", read_record, kbad)
     const = write("const.csv", "t_min,A,B\n5,1,2\n5,2,3\n5,3,4\n")
     msg = refused(r"const\.csv: the time column 't_min' is constant \(5\.0 on every row\): it gives no sampling time",
                   read_record, const, inputs=["A"])
@@ -508,9 +550,9 @@ def test_historian_file_shapes(tmp_path: Path) -> None:
     trailing = write("trailing.csv", '"Timestamp","A B","C",\n2024-01-01T00:00:00,1,2,\n2024-01-01T00:01:00,3,4,\n')
     rec = read_record(trailing, inputs=["A B"], outputs=["C"])
     assert rec.u[:, 0].tolist() == [1.0, 3.0] and rec.y[:, 0].tolist() == [2.0, 4.0]
-    long_row = write("long.csv", "t,A,B\n0,1,2\n1,1,2,9\n")
+    long_row = write("long.csv", "time,A,B\n0,1,2\n1,1,2,9\n")
     refused(r"long\.csv: line 3 has 4 cells, the header 3", read_record, long_row, inputs=["A"])
-    short = write("short.csv", "t,A,B\n0,1,2\n1,1\n2,1,2\n")
+    short = write("short.csv", "time,A,B\n0,1,2\n1,1\n2,1,2\n")
     refused(r"row 2 \(line 3\), tag 'B': '' is not a finite number", read_record, short, inputs=["A"])
     assert read_record(short, inputs=["A"], missing="mask").mask[0][1].tolist() == [False, True]
     units = write("units.csv", "time,A,B\nmin,kg/h,\n0,1,2\n1,1,2\n")
