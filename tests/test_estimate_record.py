@@ -15,7 +15,7 @@ from crident.plants.named import shell_fractionator
 
 from crident.cli import main
 from crident.errors import InputError
-from crident.estimation import ARX, NARX, MFDFit
+from crident.estimation import ARX, NARX, MFDFit, crpe_fit, sanathanan_koerner
 from crident.estimation.mod import MoDModel
 from crident.frequency import FrequencyResponse, arx_response, etfe, spa
 from crident.frequency.etfe import FLOOR_FACTOR, noise_floor_split
@@ -94,6 +94,12 @@ def test_mfd_fit_from_a_record_is_the_fit_of_its_etfe() -> None:
     assert np.array_equal(a.theta_, b.theta_) and np.array_equal(a.theta_, c.theta_)
     with pytest.raises(InputError, match="skip: a FrequencyResponse is fitted as it is"):
         MFDFit(1, 1, 1).fit(etfe(rec), skip=1)
+    F = etfe(rec, skip=1)
+    sk, sk_ref = sanathanan_koerner(rec, 1, 1, 1, skip=1, max_iter=3), sanathanan_koerner(F, 1, 1, 1, max_iter=3)
+    assert np.array_equal(sk.fit.theta_, sk_ref.fit.theta_)
+    cr, cr_ref = crpe_fit(rec, 1, 1, 1, skip=1, solver="lstsq", sk_iterations=3, gn_iterations=3), \
+        crpe_fit(F, 1, 1, 1, solver="lstsq", sk_iterations=3, gn_iterations=3)
+    assert np.array_equal(cr.model.theta, cr_ref.model.theta) and cr.status == cr_ref.status
 
 
 # ------------------------------------------------------------------------------- several experiments

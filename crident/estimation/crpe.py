@@ -88,7 +88,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from crident.errors import InputError, SolveFailed, require_finite
-from crident.estimation.mfd import check_frequency_data, frequency_data
+from crident.estimation.mfd import _response_of, check_frequency_data, frequency_data
 from crident.formulations import Formulation, LeastSquares
 from crident.formulations.controllers import LinearController
 from crident.frequency.response import FrequencyResponse
@@ -1012,11 +1012,12 @@ class CRPEResult:
                 "spectral_radius": num(self.spectral_radius), "history": hist}
 
 
-def crpe_fit(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 1, *, excited: Any = None,
+def crpe_fit(frf: Any, a: int = 1, b: int = 1, d: int = 1, *, excited: Any = None,
              controller: Any = None, spectrum: Any = None, Wy: Any = None, a_structure: str = "full",
              solver: str = "clarabel", sk_iterations: int = 20, gn_iterations: int = 20, eps1: float = 1e-6,
              eps2: float = 1e-8, options: dict[str, Any] | None = None, sk_weighted: bool = True,
-             weight_derivative: str = "fixed", radius_constraint: bool = True) -> CRPEResult:
+             weight_derivative: str = "fixed", radius_constraint: bool = True, skip: int | None = None,
+             layout: Any = None) -> CRPEResult:
     """Control-relevant MFD fit (Figure 45): SK iteration, then Gauss-Newton on the weighted output error.
 
     Parameters
@@ -1024,7 +1025,8 @@ def crpe_fit(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 1, *, exci
     frf : crident.frequency.FrequencyResponse
         Frequency response on its DFT lines (entries of unexcited pairs not read); the sampling time is
         ``frf.T``, the frequencies ``frf.frequencies``, and a controller that takes DFT lines gets
-        ``frf.indices`` and ``frf.Ns`` as they are.
+        ``frf.indices`` and ``frf.Ns`` as they are.  A :class:`crident.record.ExperimentRecord` is fitted through
+        its ETFE (:func:`crident.frequency.etfe` with ``skip`` whole cycles, default 1, and ``layout``).
     a, b, d : int
         Structural parameters (3.8)-(3.12).
     excited : array_like of bool, shape (lines, m), optional
@@ -1048,6 +1050,8 @@ def crpe_fit(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 1, *, exci
         plain output-error SK (3.31)-(3.33), the weights entering only in the Gauss-Newton stage.
     weight_derivative : {"fixed", "finite-difference"}
         Of :func:`gauss_newton` (``"fixed"``: the thesis).
+    skip, layout : optional
+        The ETFE's arguments when ``frf`` is a record (not with a response).
     radius_constraint : bool
         With a controller, Gauss-Newton accepts only steps that keep ``max_w rho(E K_y S~) < 1`` ((3.54),
         :func:`spectral_radius` with ``E = (G - P) T_m``, zero on the pairs that are not excited), the
@@ -1064,6 +1068,7 @@ def crpe_fit(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 1, *, exci
         without a spectrum.
     """
     a, b, d = _check_orders(a, b, d, a_structure)
+    frf = _response_of(frf, None, None, None, skip, layout)
     G, w, T, excited = frequency_data(frf, excited)
     T = require_finite("T", T, positive=True)
     _check_solver(solver)

@@ -377,8 +377,9 @@ def _output_error(model: MFD, G: np.ndarray, w: np.ndarray, W: np.ndarray, ex: n
     return float(np.sqrt(np.sum((W * np.abs(E)) ** 2)))
 
 
-def sanathanan_koerner(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 1, *, weights: Any = None,
-                       excited: Any = None, solver: str = "lstsq", max_iter: int = 20, tol: float = 1e-8) -> SKResult:
+def sanathanan_koerner(frf: Any, a: int = 1, b: int = 1, d: int = 1, *, weights: Any = None,
+                       excited: Any = None, solver: str = "lstsq", max_iter: int = 20, tol: float = 1e-8,
+                       skip: int | None = None, layout: Any = None) -> SKResult:
     """The Sanathanan-Koerner iteration for a left MFD with a diagonal ``A``.
 
     Each step solves the weighted equation-error problem of :func:`mfd_problem` with the weights divided by
@@ -390,8 +391,9 @@ def sanathanan_koerner(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 
 
     Parameters
     ----------
-    frf : crident.frequency.FrequencyResponse
-        The response on its lines (``T``, frequencies and default ``excited`` from it, :func:`frequency_data`).
+    frf : crident.frequency.FrequencyResponse or ExperimentRecord
+        The response on its lines (``T``, frequencies and default ``excited`` from it, :func:`frequency_data`),
+        or a record, fitted through its ETFE (``skip`` whole cycles, default 1, and ``layout``).
     a, b, d, weights, excited
         As :func:`mfd_problem`.
     solver : str
@@ -411,6 +413,7 @@ def sanathanan_koerner(frf: FrequencyResponse, a: int = 1, b: int = 1, d: int = 
     tol = require_finite("tol", tol)
     if tol < 0:
         raise InputError(f"tol must be >= 0, got {tol!r}")
+    frf = _response_of(frf, None, None, None, skip, layout)
     G, w, T, excited = frequency_data(frf, excited)
     T = require_finite("T", T, positive=True)
     Gv, wv, W, ex = _check_inputs(G, w, weights, excited)
