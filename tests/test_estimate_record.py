@@ -192,6 +192,16 @@ def test_etfe_on_logged_data_defines_every_designed_line_and_no_other(kind: str,
         assert not np.array_equal(old.indices, lines) or not old.defined.any()
 
 
+def test_an_odd_period_keeps_its_last_bin() -> None:
+    """Ns = 61: bin 30 lies below Nyquist (30.5); an input on it is estimated there."""
+    u1 = np.cos(2 * np.pi * np.outer(np.arange(61), [3, 30]) / 61).sum(axis=1)
+    plant = LinearPlant([[[(1.0, 4.0, 0.0)]]])
+    y = plant.periodic_steady_state(u1[:, None], 1.0)
+    f = etfe(np.tile(u1, 3), np.tile(y, (3, 1)), 61, 1.0)
+    assert f.indices.tolist() == [3, 30]
+    assert f.relative_error(plant.line_response(f.indices, 61, 1.0)) < 1e-10
+
+
 def test_one_direction_leaves_correlated_lines_undefined_despite_noise() -> None:
     """A shifted design in one record: every line is shared by the three inputs, one direction only; noise must
     not pass for the missing directions."""

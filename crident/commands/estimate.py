@@ -226,8 +226,8 @@ def run(args: argparse.Namespace) -> int:
             U, _, groups = cycle_spectra(list(rec.experiments), period, args.skip_cycles, groups=True)
             if layout is not None and layout.Ns != period:
                 raise InputError(f"layout has Ns = {layout.Ns}, the period is {period}")
-            idx = select_lines(checked_excitation(U, layout, rule=args.excitation, groups=groups, **floor), period,
-                               _lines(args.lines))
+            idx = select_lines(checked_excitation(U, layout, rule=args.excitation, groups=groups, Ns=period, **floor),
+                               period, _lines(args.lines))
             if args.method == "spa":
                 frf = spa(rec, lags=args.lags, lines=idx, skip=args.skip_cycles)
             else:

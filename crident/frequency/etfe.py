@@ -1,7 +1,7 @@
 """Empirical transfer-function estimate (ETFE) from multi-cycle periodic data, thesis Chapter 3, (3.2).
 
 For a periodic input the DFT of one cycle of the steady-state output is ``Y[k] = G(e^{j w_k}) U[k]`` on
-every bin ``k``.  The estimate uses the kept cycles (after ``skip_cycles`` of transient) of one or more
+every bin ``k``.  The estimate uses the kept cycles (after ``skip`` cycles of transient) of one or more
 records:
 
 * a line excited by one input ``j`` alone (zippered designs) gives the column ``G[:, j]`` as the average
@@ -127,7 +127,7 @@ def noise_floor_split(P: NDArray[np.float64], factor: float = FLOOR_FACTOR) -> N
 
 
 def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWER_RTOL, *, rule: str = "floor",
-               floor_factor: float = FLOOR_FACTOR, groups: Any = None) -> NDArray[np.bool_]:
+               floor_factor: float = FLOOR_FACTOR, groups: Any = None, Ns: int | None = None) -> NDArray[np.bool_]:
     """Which input excites which bin, shape ``(Ns//2 + 1, m)`` (``False`` on DC and Nyquist).
 
     Parameters
@@ -147,12 +147,15 @@ def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWE
         See :data:`FLOOR_FACTOR`.
     groups : array_like of int, shape (K,), optional
         The record of every cycle (:func:`crident.frequency.data.cycle_spectra` with ``groups=True``).
+    Ns : int, optional
+        The period (default the layout's, else ``2 (bins - 1)``: give it for an odd period, whose last bin
+        lies below Nyquist).
     """
     if rule not in EXCITATION_RULES:
         raise InputError(f"excitation must be one of {EXCITATION_RULES}, got {rule!r}")
     floor_factor = require_finite("floor_factor", floor_factor, positive=True)
     nb, m = U.shape[1], U.shape[2]
-    Ns = 2 * (nb - 1) if layout is None else layout.Ns
+    Ns = layout.Ns if layout is not None else 2 * (nb - 1) if Ns is None else int(Ns)
     if layout is not None:
         if layout.channels != m:
             raise InputError(f"layout has {layout.channels} channels, the data have {m} inputs")
@@ -180,13 +183,14 @@ def excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWE
 
 
 def checked_excitation(U: NDArray[np.complex128], layout: Any = None, rtol: float = POWER_RTOL, *,
-                       rule: str = "floor", floor_factor: float = FLOOR_FACTOR, groups: Any = None
-                       ) -> NDArray[np.bool_]:
+                       rule: str = "floor", floor_factor: float = FLOOR_FACTOR, groups: Any = None,
+                       Ns: int | None = None) -> NDArray[np.bool_]:
     """:func:`excitation`, refusing a layout line that the data do not excite (an input without power above its
     noise floor on a line the layout assigns to it: an :class:`InputError` naming the input and the line)."""
-    E = excitation(U, layout, rtol, rule=rule, floor_factor=floor_factor, groups=groups)
+    E = excitation(U, layout, rtol, rule=rule, floor_factor=floor_factor, groups=groups, Ns=Ns)
     if layout is not None:
-        missing = E & ~excitation(U, None, rtol, rule=rule, floor_factor=floor_factor, groups=groups)
+        missing = E & ~excitation(U, None, rtol, rule=rule, floor_factor=floor_factor, groups=groups,
+                                  Ns=layout.Ns)
         if np.any(missing):
             k, j = np.argwhere(missing)[0]
             raise InputError(f"input u{j + 1} has no power on line {int(k)}, which the layout says it excites "
@@ -263,7 +267,7 @@ def etfe(u: Any, y: Any = None, Ns: int | None = None, T: float | None = None, *
     p = Y.shape[2]
     if layout is not None and layout.Ns != Ns:
         raise InputError(f"layout has Ns = {layout.Ns}, the period is {Ns}")
-    E = checked_excitation(U, layout, power_rtol, rule=excitation, floor_factor=floor_factor, groups=groups)
+    E = checked_excitation(U, layout, power_rtol, rule=excitation, floor_factor=floor_factor, groups=groups, Ns=Ns)
     idx = select_lines(E, Ns, lines)
     # directions must stand above the cycle-to-cycle noise: noise alone must not resolve correlated lines
     u_noise = cycle_noise(U, groups) if excitation == "floor" else np.zeros(m)
