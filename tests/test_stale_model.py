@@ -178,6 +178,7 @@ def test_layout_digest_sees_every_line_and_meta() -> None:
     from dataclasses import replace
 
     from crident.formulations.digest import content_digest
+
     from crident.signals.layouts import zippered
 
     L = zippered(2, 120, 1.0, 5)
