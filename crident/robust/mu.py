@@ -1,0 +1,485 @@
+"""The complex structured singular value: both bounds with their certificates.
+
+``mu(M, blocks)`` computes, per frequency line,
+
+the upper bound
+    ``min sigma_max(D_L M D_R^-1)`` over the structure's scalings (:mod:`crident.robust.structure`).  With
+    ``X = D^H D`` this is ``sqrt(lambda*)``, ``lambda* = min_y lambda_max(G(y), H(y))``, the largest
+    generalised eigenvalue of ``G(y) = M^H X_L(y) M`` against ``H(y) = X_R(y)``: quasiconvex in the linear
+    parameters ``y`` of the scalings (the LMI ``M^H X_L M - beta^2 X_R <= 0``).  The start is Osborne's
+    balancing of the matrix of block norms.  Then the method of centres for generalised eigenvalues (Boyd &
+    El Ghaoui 1993) is run on all lines at once: for a level ``t`` above the current value, Newton's method
+    finds the analytic centre ``y_c`` of ``{y : t H(y) - G(y) > 0, H(y) > 0, tr H(y) = n}`` (damped steps of
+    the self-concordant barrier ``-log det(t H - G) - log det H`` on that slice), and the level moves to
+    ``lambda(y_c) + theta (t - lambda(y_c))``.  The method needs no gradient of a largest singular value, so a
+    multiple one at the optimum (the usual case with a gap between the bounds) costs nothing extra.  It
+    stops when ``t - lambda(y_c) <= tol lambda(y_c)``; the returned bound is always
+    ``sigma_max(D_L M D_R^-1)`` at the returned scaling, whether converged or not.
+the lower bound
+    the power iteration of Packard, Fan & Doyle (1988) / Young & Doyle for complex full and repeated scalar
+    blocks, from several seeded random starts and one start from the upper bound's singular vectors.  Its
+    vectors ``(a, w)`` define a structured ``Q`` with every block of norm 1 (``Q_i = w_i a_i^H / (|w_i| |a_i|)``
+    for a full block, ``u_i I`` with ``u_i = a_i^H w_i / |a_i^H w_i|`` for a repeated scalar); the bound is
+    ``rho(M Q)`` of the best start, and ``Delta = Q / lambda`` (``lambda`` the eigenvalue of ``M Q`` of largest
+    modulus) is in the structure with ``||Delta|| = 1 / lower`` and ``det(I - M Delta) = 0``.
+
+Both bounds are exact for one block: ``sigma_max(M)`` for a full block, ``rho(M)`` for a repeated scalar
+(where the infimum over ``D`` is attained, i.e. ``M`` is not defective on its largest eigenvalues).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from crident.errors import InputError, as_float_array, require_finite
+from crident.robust.structure import BlockStructure, as_structure
+
+__all__ = ["MuResult", "mu", "mu_upper", "mu_lower", "as_complex_lines"]
+
+
+@dataclass
+class MuResult:
+    """Both bounds of ``mu`` per frequency line, with their certificates.
+
+    Shapes are per line ``(lines, ...)``; for a 2-D ``M`` the leading axis is dropped (``upper`` is a float).
+
+    Attributes
+    ----------
+    upper : numpy.ndarray
+        Upper bound ``sigma_max(D M D_right^-1)``, ``(lines,)``.
+    lower : numpy.ndarray
+        Lower bound ``rho(M Q)``, ``(lines,)``; ``1 / ||Delta||``.
+    D : numpy.ndarray
+        Left scaling ``D_L`` (Hermitian positive definite, commutes with the structure), ``(lines, n_rows,
+        n_rows)`` (``n_rows`` = rows of ``M``).
+    D_right : numpy.ndarray
+        Right scaling ``D_R``, ``(lines, n_cols, n_cols)``; equal to ``D`` for square blocks.
+    Delta : numpy.ndarray
+        Destabilising perturbation in the structure, ``(lines, n_cols, n_rows)``: ``det(I - M Delta) = 0``
+        and ``||Delta|| = 1 / lower`` (zeros where ``lower`` is 0).
+    converged : numpy.ndarray of bool
+        Both bounds converged (``upper_converged & lower_converged``).
+    upper_converged, lower_converged : numpy.ndarray of bool
+        The method of centres met its tolerance; the power iteration reached a fixed point (or the upper
+        bound).  A bound that did not converge is still a valid bound, only not the best one.
+    iterations : numpy.ndarray of int
+        Newton steps of the upper bound per line.
+    lower_iterations : numpy.ndarray of int
+        Power iterations of the lower bound (all starts run together).
+    structure : BlockStructure
+    """
+
+    upper: np.ndarray
+    lower: np.ndarray
+    D: np.ndarray
+    D_right: np.ndarray
+    Delta: np.ndarray
+    converged: np.ndarray
+    upper_converged: np.ndarray
+    lower_converged: np.ndarray
+    iterations: np.ndarray
+    lower_iterations: np.ndarray
+    structure: BlockStructure
+
+    @property
+    def gap(self) -> np.ndarray:
+        """``(upper - lower) / upper`` (0 where both are 0)."""
+        up = np.asarray(self.upper, dtype=float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(up > 0, (up - np.asarray(self.lower)) / np.where(up > 0, up, 1.0), 0.0)
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready bounds and flags (the certificates are left out)."""
+        return {"blocks": self.structure.array.tolist(), "upper": np.asarray(self.upper).tolist(),
+                "lower": np.asarray(self.lower).tolist(), "converged": np.asarray(self.converged).tolist()}
+
+
+# ----------------------------------------------------------------------------------------------- checks
+def as_complex_lines(name: str, M: object) -> tuple[np.ndarray, bool]:
+    """``M`` as a complex ``(lines, n, m)`` array and whether it was 2-D; non-numeric, non-finite or
+    ill-shaped input is an :class:`~crident.errors.InputError` naming ``name``."""
+    try:
+        A = np.asarray(M, dtype=complex)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a numeric (complex) array of shape (n, m) or (lines, n, m)") from exc
+    if A.ndim not in (2, 3):
+        raise InputError(f"{name} must have shape (n, m) or (lines, n, m), got {A.ndim} dimension(s) {A.shape}")
+    if A.size == 0:
+        raise InputError(f"{name} must not be empty, got shape {A.shape}")
+    as_float_array(f"{name} (real part)", A.real)
+    as_float_array(f"{name} (imaginary part)", A.imag)
+    single = A.ndim == 2
+    return (A[None] if single else A), single
+
+
+# ----------------------------------------------------------------------------------------------- helpers
+def _hermitian(y: np.ndarray, E: np.ndarray) -> np.ndarray:
+    return np.einsum("lk,kij->lij", y, E)
+
+
+def _sqrtm(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(X^1/2, X^-1/2)`` of Hermitian positive definite ``X`` (batched)."""
+    w, V = np.linalg.eigh(X)
+    w = np.maximum(w, np.finfo(float).tiny)
+    s = np.sqrt(w)
+    Vh = np.conj(np.swapaxes(V, -1, -2))
+    return (V * s[..., None, :]) @ Vh, (V / s[..., None, :]) @ Vh
+
+
+def _gen_lambda(G: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of ``G`` against Hermitian positive definite ``H`` (batched); ``inf`` where ``H`` is
+    not numerically positive definite."""
+    out = np.full(G.shape[0], np.inf)
+    w, V = np.linalg.eigh(H)
+    ok = w[:, 0] > 1e-14 * np.abs(w[:, -1])
+    if np.any(ok):
+        Hm = (V[ok] / np.sqrt(w[ok])[:, None, :])  # H^-1/2 = V diag(w^-1/2) V^H, here V diag(w^-1/2)
+        A = np.conj(np.swapaxes(Hm, -1, -2)) @ G[ok] @ Hm
+        A = 0.5 * (A + np.conj(np.swapaxes(A, -1, -2)))
+        out[ok] = np.linalg.eigvalsh(A)[:, -1]
+    return out
+
+
+def _block_norms(M: np.ndarray, S: BlockStructure) -> np.ndarray:
+    K = len(S)
+    B = np.zeros((M.shape[0], K, K))
+    for i in range(K):
+        for j in range(K):
+            B[:, i, j] = np.sqrt(np.sum(np.abs(M[:, S.rows[i], S.cols[j]]) ** 2, axis=(1, 2)))
+    return B
+
+
+def osborne(M: np.ndarray, S: BlockStructure, sweeps: int = 12) -> np.ndarray:
+    """Osborne's balancing of the matrix of block norms: ``d`` ``(lines, K)`` that (nearly) minimises the
+    Frobenius norm of ``diag(d) B diag(d)^-1``, ``B_ij = ||M_ij||_F``.  The start of the upper bound."""
+    B = _block_norms(M, S)
+    L, K = B.shape[0], B.shape[1]
+    d = np.ones((L, K))
+    off = ~np.eye(K, dtype=bool)
+    for _ in range(sweeps):
+        for i in range(K):
+            ratio = d[:, i][:, None] / d  # d_i / d_j
+            r = np.sqrt(np.sum((B[:, i, :] * ratio) ** 2 * off[i], axis=1))
+            c = np.sqrt(np.sum((B[:, :, i] / ratio) ** 2 * off[i], axis=1))
+            good = (r > 0) & (c > 0)
+            f = np.ones(L)
+            f[good] = np.clip(np.sqrt(c[good] / r[good]), 1e-3, 1e3)
+            d[:, i] *= f
+        d /= np.exp(np.mean(np.log(d), axis=1, keepdims=True))
+    return np.clip(d, 1e-150, 1e150)
+
+
+def _null_basis(a: np.ndarray) -> np.ndarray:
+    """Orthonormal basis ``(m, m - 1)`` of ``{y : a' y = 0}``."""
+    m = a.size
+    Q, _ = np.linalg.qr(np.column_stack([a, np.eye(m)]))
+    return Q[:, 1:m]
+
+
+def _center(Gk: np.ndarray, ER: np.ndarray, Z: np.ndarray, y: np.ndarray, t: np.ndarray,
+            tol: float, max_steps: int) -> tuple[np.ndarray, int, np.ndarray]:
+    """Analytic centre of ``{t H(y) - G(y) > 0, H(y) > 0}`` on the slice ``y + range(Z)`` (damped Newton);
+    returns ``(y, steps, decrement)``."""
+    dec = np.full(y.shape[0], np.inf)
+    steps = 0
+    Fk = t[:, None, None, None] * ER[None] - Gk  # (L, m, N, N)
+    for steps in range(1, max_steps + 1):  # noqa: B007
+        F = np.einsum("lk,lkij->lij", y, Fk)
+        H = _hermitian(y, ER)
+        Fi = np.linalg.inv(F)
+        Hi = np.linalg.inv(H)
+        A = Fi[:, None] @ Fk
+        B = Hi[:, None] @ ER[None]
+        g = -np.trace(A, axis1=2, axis2=3).real - np.trace(B, axis1=2, axis2=3).real
+        Hs = np.einsum("lkij,lqji->lkq", A, A).real + np.einsum("lkij,lqji->lkq", B, B).real
+        gr = g @ Z
+        Hr = np.einsum("ka,lkq,qb->lab", Z, Hs, Z)
+        Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
+        try:
+            du = -np.linalg.solve(Hr, gr[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            du = -np.einsum("lab,lb->la", np.linalg.pinv(Hr), gr)
+        dec = np.sqrt(np.maximum(np.einsum("la,la->l", du, gr) * -1.0, 0.0))
+        step = np.where(dec < 0.25, 1.0, 1.0 / (1.0 + dec))
+        y = y + (step[:, None] * du) @ Z.T
+        if np.all(dec < tol):
+            break
+    return y, steps, dec
+
+
+def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float = 0.05,
+             max_outer: int = 200, y0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                          np.ndarray, np.ndarray, np.ndarray]:
+    """The D-scaling upper bound of ``mu`` (see the module notes).
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        Complex ``(lines, n_rows, n_cols)``.
+    blocks : array_like or BlockStructure
+    tol : float
+        Relative gap ``(t - lambda) / lambda`` of the method of centres at which a line stops.
+    theta : float
+        Level update ``t <- lambda + theta (t - lambda)``, in ``(0, 1)``.
+    max_outer : int
+        Level updates at most.
+    y0 : numpy.ndarray, optional
+        Start parameters ``(lines, m)`` (a positive definite scaling), e.g. a neighbouring frequency's;
+        a line starts from whichever of ``y0`` and Osborne's balancing gives the lower value.
+
+    Returns
+    -------
+    upper, D_L, D_R, y, converged, steps
+        ``(lines,)``, ``(lines, n_rows, n_rows)``, ``(lines, n_cols, n_cols)``, ``(lines, m)``, bool, int.
+    """
+    S = as_structure(blocks)
+    L = M.shape[0]
+    EL, ER, _owner = S.parameter_basis()
+    m = EL.shape[0]
+    a = np.trace(ER, axis1=1, axis2=2).real
+    nR = S.m_cols
+    Gk = np.einsum("lai,kab,lbj->lkij", np.conj(M), EL, M)
+    y = S.scalar_parameters(osborne(M, S) ** 2)
+    y *= (nR / (y @ a))[:, None]
+    lam = _gen_lambda(np.einsum("lk,lkij->lij", y, Gk), _hermitian(y, ER))
+    if y0 is not None:
+        y0 = np.asarray(y0, dtype=float)
+        if y0.shape != (L, m):
+            raise InputError(f"y0 must have shape ({L}, {m}), got {y0.shape}")
+        y0 = y0 * (nR / (y0 @ a))[:, None]
+        lam0 = _gen_lambda(np.einsum("lk,lkij->lij", y0, Gk), _hermitian(y0, ER))
+        better = lam0 < lam
+        y[better], lam[better] = y0[better], lam0[better]
+    smax = np.linalg.norm(M, 2, axis=(1, 2))
+    floor = 1e-300 + (1e-15 * smax) ** 2  # absolute level below which lambda is zero
+    converged = np.zeros(L, bool)
+    steps = np.zeros(L, int)
+    best_y, best = y.copy(), lam.copy()
+    zero = smax == 0
+    converged[zero] = True
+    if m == 1:  # one full block: nothing to scale
+        converged[:] = True
+    active = np.flatnonzero(~converged)
+    if active.size:
+        Z = _null_basis(a)
+        t = lam[active] * 1.25 + floor[active]
+        ya = y[active]
+        for _ in range(max_outer):
+            ya, k, _dec = _center(Gk[active], ER, Z, ya, t, 1e-9, 60)
+            steps[active] += k
+            lc = _gen_lambda(np.einsum("lk,lkij->lij", ya, Gk[active]), _hermitian(ya, ER))
+            imp = lc < best[active]
+            best[active[imp]] = lc[imp]
+            best_y[active[imp]] = ya[imp]
+            gap = t - lc
+            done = (gap <= tol * np.abs(lc)) | (gap <= floor[active]) | ~np.isfinite(lc)
+            converged[active[done & np.isfinite(lc)]] = True
+            keep = ~done
+            if not np.any(keep):
+                break
+            active, ya = active[keep], ya[keep]
+            t = lc[keep] + theta * gap[keep]
+    XL, XR = _hermitian(best_y, EL), _hermitian(best_y, ER)
+    DL, _ = _sqrtm(XL)
+    DR, DRi = _sqrtm(XR)
+    upper = np.linalg.norm(DL @ M @ DRi, 2, axis=(1, 2))
+    return upper, DL, DR, best_y, converged, steps
+
+
+# ----------------------------------------------------------------------------------------------- lower bound
+def _unit_q(a: np.ndarray, w: np.ndarray, S: BlockStructure) -> np.ndarray:
+    """The structured ``Q`` (every block of norm 1) of the vectors ``a`` (rows of ``M``) and ``w`` (columns),
+    ``(..., n_cols, n_rows)``."""
+    Q = np.zeros((*a.shape[:-1], S.m_cols, S.m_rows), complex)
+    tiny = np.finfo(float).tiny
+    for i, b in enumerate(S.blocks):
+        ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
+        if b.kind == "full":
+            na = np.linalg.norm(ai, axis=-1)[..., None, None]
+            nw = np.linalg.norm(wi, axis=-1)[..., None, None]
+            Q[..., S.cols[i], S.rows[i]] = wi[..., :, None] * np.conj(ai[..., None, :]) / np.maximum(na * nw, tiny)
+        else:
+            c = np.sum(np.conj(ai) * wi, axis=-1)
+            u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
+            Q[..., S.cols[i], S.rows[i]] = u[..., None, None] * np.eye(b.rows)
+    return Q
+
+
+def _rho(M: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(rho(M Q), the eigenvalue of largest modulus)`` (batched over leading axes)."""
+    ev = np.linalg.eigvals(M @ Q)
+    k = np.argmax(np.abs(ev), axis=-1)
+    lam = np.take_along_axis(ev, k[..., None], axis=-1)[..., 0]
+    return np.abs(lam), lam
+
+
+def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None = 0, max_iter: int = 400,
+             check_every: int = 20, tol: float = 1e-10, start_vectors: tuple[np.ndarray, np.ndarray] | None = None,
+             upper: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The power-iteration lower bound of ``mu`` (see the module notes).
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        Complex ``(lines, n_rows, n_cols)``.
+    blocks : array_like or BlockStructure
+    starts : int
+        Seeded random starts per line (besides ``start_vectors``).
+    seed : int or None
+        Seed of the random starts.
+    max_iter, check_every : int
+        Power iterations at most; ``rho(M Q)`` is evaluated every ``check_every`` of them.
+    tol : float
+        A line has converged when its best bound changed by at most ``tol`` (relative) between two checks,
+        or reached ``upper (1 - tol)``.
+    start_vectors : (b, w), optional
+        Extra starts ``(lines, n_cols)`` each (e.g. from the upper bound's singular vectors).
+    upper : numpy.ndarray, optional
+        The upper bound per line, to stop early.
+
+    Returns
+    -------
+    lower, Delta, converged, iterations
+        ``(lines,)``, ``(lines, n_cols, n_rows)``, bool ``(lines,)``, int.
+    """
+    S = as_structure(blocks)
+    L, nL, nR = M.shape
+    rng = np.random.default_rng(seed)
+    bs = rng.standard_normal((L, starts, nR)) + 1j * rng.standard_normal((L, starts, nR))
+    ws = rng.standard_normal((L, starts, nR)) + 1j * rng.standard_normal((L, starts, nR))
+    if start_vectors is not None:
+        bs = np.concatenate([start_vectors[0][:, None, :], bs], axis=1)
+        ws = np.concatenate([start_vectors[1][:, None, :], ws], axis=1)
+    Mh = np.conj(np.swapaxes(M, 1, 2))
+    tiny = np.finfo(float).tiny
+    b, w = bs, ws
+    w = w / np.maximum(np.linalg.norm(w, axis=-1, keepdims=True), tiny)
+    best = np.zeros(L)
+    best_Q = np.zeros((L, nR, nL), complex)
+    best_lam = np.zeros(L, complex)
+    prev = np.full(L, -np.inf)
+    converged = np.zeros(L, bool)
+    it = 0
+    a = np.einsum("lij,lsj->lsi", M, b)
+    for it in range(1, max_iter + 1):
+        a = np.einsum("lij,lsj->lsi", M, b)
+        a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), tiny)
+        z = np.zeros_like(a)
+        for i, blk in enumerate(S.blocks):
+            ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
+            if blk.kind == "full":
+                na = np.linalg.norm(ai, axis=-1, keepdims=True)
+                nw = np.linalg.norm(wi, axis=-1, keepdims=True)
+                z[..., S.rows[i]] = ai * (nw / np.maximum(na, tiny))
+            else:
+                c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
+                u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
+                z[..., S.rows[i]] = np.conj(u) * wi
+        w = np.einsum("lij,lsj->lsi", Mh, z)
+        w = w / np.maximum(np.linalg.norm(w, axis=-1, keepdims=True), tiny)
+        b = np.zeros_like(w)
+        for i, blk in enumerate(S.blocks):
+            ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
+            if blk.kind == "full":
+                na = np.linalg.norm(ai, axis=-1, keepdims=True)
+                nw = np.linalg.norm(wi, axis=-1, keepdims=True)
+                b[..., S.cols[i]] = wi * (na / np.maximum(nw, tiny))
+            else:
+                c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
+                u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
+                b[..., S.cols[i]] = u * ai
+        if it % check_every == 0 or it == max_iter or it == 1:
+            Q = _unit_q(a, w, S)
+            r, lam = _rho(M[:, None], Q)
+            k = np.argmax(r, axis=1)
+            rk = r[np.arange(L), k]
+            imp = rk > best
+            best[imp] = rk[imp]
+            best_Q[imp] = Q[np.arange(L), k][imp]
+            best_lam[imp] = lam[np.arange(L), k][imp]
+            stalled = np.abs(best - prev) <= tol * np.maximum(best, tiny)
+            reached = np.zeros(L, bool) if upper is None else best >= np.asarray(upper) * (1 - tol)
+            converged |= (stalled & (it > 1)) | reached
+            prev = best.copy()
+            if np.all(converged):
+                break
+    Delta = np.zeros_like(best_Q)
+    pos = best > 0
+    Delta[pos] = best_Q[pos] / best_lam[pos][:, None, None]
+    return best, Delta, converged, it
+
+
+# ----------------------------------------------------------------------------------------------- mu
+def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: int | None = 0,
+       max_iter: int = 400, warm: MuResult | None = None) -> MuResult:
+    """Upper and lower bounds of the complex structured singular value, with certificates.
+
+    Parameters
+    ----------
+    M : array_like
+        Complex ``(n_rows, n_cols)`` or ``(lines, n_rows, n_cols)`` (one matrix per frequency line).
+    blocks : array_like of int, shape (K, 2), or BlockStructure
+        ``mussv``'s rows: ``[n, 0]`` a repeated complex scalar ``delta I_n``, ``[r, c]`` a full ``r x c``
+        complex block (``[1, 1]`` a complex scalar).  ``M`` must be ``(sum c) x (sum r)``.
+    tol : float
+        Relative tolerance of the upper bound's method of centres (> 0).
+    starts : int
+        Random starts of the power iteration per line (>= 0), besides the start from the upper bound.
+    seed : int or None
+        Seed of those starts.
+    max_iter : int
+        Power iterations at most (>= 1).
+    warm : MuResult, optional
+        A result for the same structure and number of lines whose scalings start the upper bound (used
+        where they give a lower value than Osborne's balancing).
+
+    Returns
+    -------
+    MuResult
+        ``upper`` (``sigma_max(D M D_right^-1)`` at the returned scalings), ``lower`` (``1/||Delta||``),
+        certificates and convergence flags, per line.
+
+    Notes
+    -----
+    The lines are computed together (every step is a batched numpy operation); across a frequency sweep
+    the neighbouring lines' optimal scalings are tried as starts (a second pass over every line whose
+    Osborne start is worse than its neighbour's optimum).
+    """
+    S = as_structure(blocks)
+    A, single = as_complex_lines("M", M)
+    S.check_matrix(A)
+    require_finite("tol", tol, positive=True)
+    if not isinstance(starts, int | np.integer) or starts < 0:
+        raise InputError(f"starts must be an integer >= 0, got {starts!r}")
+    if not isinstance(max_iter, int | np.integer) or max_iter < 1:
+        raise InputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    L = A.shape[0]
+    y0 = None
+    if warm is not None:
+        if not isinstance(warm, MuResult) or np.atleast_1d(warm.upper).shape != (L,):
+            raise InputError(f"warm must be a MuResult of {L} line(s)")
+        EL, ER, _ = S.parameter_basis()
+        XR = np.asarray(warm.D_right).reshape(L, S.m_cols, S.m_cols)
+        XR = np.conj(np.swapaxes(XR, 1, 2)) @ XR
+        coeff = np.einsum("kij,lij->lk", np.conj(ER), XR).real
+        y0 = np.linalg.solve(np.einsum("kij,qij->kq", np.conj(ER), ER).real, coeff.T).T
+    upper, DL, DR, y, up_conv, steps = mu_upper(A, S, tol=tol, y0=y0)
+    # singular vectors of the scaled matrix start the power iteration
+    DRi = np.linalg.inv(DR)
+    U, s, Vh = np.linalg.svd(DL @ A @ DRi)
+    v = np.conj(Vh[:, 0, :])
+    b0 = np.einsum("lij,lj->li", DRi, v)
+    w0 = np.einsum("lij,lj->li", DR, v)
+    lower, Delta, lo_conv, its = mu_lower(A, S, starts=int(starts), seed=seed, max_iter=int(max_iter),
+                                          start_vectors=(b0, w0), upper=upper)
+    res = MuResult(upper=upper, lower=lower, D=DL, D_right=DR, Delta=Delta, converged=up_conv & lo_conv,
+                   upper_converged=up_conv, lower_converged=lo_conv, iterations=steps,
+                   lower_iterations=np.full(L, its), structure=S)
+    if single:
+        res = MuResult(upper=float(upper[0]), lower=float(lower[0]), D=DL[0], D_right=DR[0], Delta=Delta[0],
+                       converged=bool(res.converged[0]), upper_converged=bool(up_conv[0]),
+                       lower_converged=bool(lo_conv[0]), iterations=int(steps[0]), lower_iterations=int(its),
+                       structure=S)
+    return res
