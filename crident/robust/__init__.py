@@ -4,7 +4,7 @@
 registry) and below the reproductions and the command line.
 """
 
-from crident.robust.mu import MuResult, mu, mu_lower, mu_upper
+from crident.robust.ssv import MuResult, mu, mu_lower, mu_upper
 from crident.robust.structure import BlockStructure, UncertaintyBlock, as_structure
 
 __all__ = ["BlockStructure", "MuResult", "UncertaintyBlock", "as_structure", "mu", "mu_lower", "mu_upper"]

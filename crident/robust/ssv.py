@@ -116,7 +116,7 @@ def as_complex_lines(name: str, M: object) -> tuple[np.ndarray, bool]:
 
 # ----------------------------------------------------------------------------------------------- helpers
 def _hermitian(y: np.ndarray, E: np.ndarray) -> np.ndarray:
-    return np.einsum("lk,kij->lij", y, E)
+    return (y @ E.reshape(E.shape[0], -1)).reshape(y.shape[0], E.shape[1], E.shape[2])
 
 
 def _sqrtm(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -178,30 +178,111 @@ def _null_basis(a: np.ndarray) -> np.ndarray:
     return Q[:, 1:m]
 
 
-def _center(Gk: np.ndarray, ER: np.ndarray, Z: np.ndarray, y: np.ndarray, t: np.ndarray,
+def _entries(E: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The nonzeros of a basis ``E`` ``(m, N, N)``: ``(p, q, value, owner)`` with ``E[owner][p, q] = value``."""
+    k, p, q = np.nonzero(E)
+    return p, q, E[k, p, q], k
+
+
+def _pair(X: np.ndarray, Y: np.ndarray, ea: tuple, eb: tuple) -> np.ndarray:
+    """``tr(E_a X F_b Y)`` for every pair of basis nonzeros, summed per parameter pair: ``(L, m, m)``."""
+    pa, qa, va, ka = ea
+    pb, qb, vb, kb = eb
+    T = (va[:, None] * vb[None, :]) * X[:, qa[:, None], pb[None, :]] * Y[:, qb[None, :], pa[:, None]]
+    return T
+
+
+def _sandwich(X: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A' X_l B`` for every line of real ``X`` ``(L, n, p)`` (two 2-D products)."""
+    L, n, p = X.shape
+    XB = (X.reshape(L * n, p) @ B).reshape(L, n, B.shape[1])
+    return (np.swapaxes(XB, 1, 2).reshape(L * B.shape[1], n) @ A).reshape(L, B.shape[1], A.shape[1]).swapaxes(1, 2)
+
+
+class _Barrier:
+    """Gradient and Hessian of ``-log det(t H(y) - G(y)) - log det H(y)``, ``G = M^H X_L M``, ``H = X_R``,
+    from the sparse nonzeros of the scaling basis (every term is a trace ``tr(E_a X E_b Y)``).  For full
+    blocks only (diagonal scalings) the traces are block sums of ``|F^-1|^2``, ``|F^-1 M^H|^2`` and
+    ``|M F^-1 M^H|^2``."""
+
+    def __init__(self, M: np.ndarray, EL: np.ndarray, ER: np.ndarray) -> None:
+        self.M, self.Mh = M, np.conj(np.swapaxes(M, 1, 2))
+        self.m, self.nL, self.nR = EL.shape[0], EL.shape[1], ER.shape[1]
+        self.ELf, self.ERf = EL.reshape(self.m, -1), ER.reshape(self.m, -1)
+        self.eL, self.eR = _entries(EL), _entries(ER)
+        self.aggL = np.eye(self.m)[self.eL[3]]  # (nnz, m)
+        self.aggR = np.eye(self.m)[self.eR[3]]
+        self.diagonal = bool(np.all(self.eL[0] == self.eL[1]) and np.all(self.eR[0] == self.eR[1]))
+        if self.diagonal:
+            self.IL = np.zeros((self.nL, self.m))
+            self.IL[self.eL[0], self.eL[3]] = self.eL[2].real
+            self.IR = np.zeros((self.nR, self.m))
+            self.IR[self.eR[0], self.eR[3]] = self.eR[2].real
+            self.sizes = self.IR.sum(axis=0)
+
+    def subset(self, idx: np.ndarray) -> _Barrier:
+        out = object.__new__(_Barrier)
+        out.__dict__.update(self.__dict__)
+        out.M, out.Mh = self.M[idx], self.Mh[idx]
+        return out
+
+    def grad_hess(self, y: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        L = y.shape[0]
+        XL = (y @ self.ELf).reshape(L, self.nL, self.nL)
+        H = (y @ self.ERf).reshape(L, self.nR, self.nR)
+        F = t[:, None, None] * H - self.Mh @ XL @ self.M
+        Fi = np.linalg.inv(F)
+        P = Fi @ self.Mh  # (L, nR, nL)
+        Q = self.M @ P  # M F^-1 M^H
+        tt = t[:, None, None]
+        if self.diagonal:
+            IL, IR = self.IL, self.IR
+            fR = np.einsum("lii->li", Fi).real @ IR
+            qL = np.einsum("lii->li", Q).real @ IL
+            hd = 1.0 / np.maximum(np.einsum("lii->li", H).real, np.finfo(float).tiny)
+            g = -(t[:, None] * fR - qL) - hd @ IR
+            C = _sandwich(np.abs(P) ** 2, IR, IL)
+            Hs = tt * tt * _sandwich(np.abs(Fi) ** 2, IR, IR) - tt * (C + np.swapaxes(C, 1, 2)) \
+                + _sandwich(np.abs(Q) ** 2, IL, IL)
+            Hs = Hs + np.einsum("lk,kq->lkq", (hd * hd) @ IR, np.eye(self.m))
+            return g, Hs
+        Hi = np.linalg.inv(H)
+        Ph = np.conj(np.swapaxes(P, 1, 2))
+        pR, qR, vR, _ = self.eR
+        pL, qL, vL, _ = self.eL
+        # gradient: -tr(F^-1 (t E_R - M^H E_L M)) - tr(H^-1 E_R), with tr(E X) = sum v X[q, p]
+        fR = (vR * Fi[:, qR, pR]).real @ self.aggR
+        hR = (vR * Hi[:, qR, pR]).real @ self.aggR
+        qLv = (vL * Q[:, qL, pL]).real @ self.aggL
+        g = -(t[:, None] * fR - qLv) - hR
+
+        def agg(T: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+            return (A.T[None] @ T @ B[None]).real
+
+        Hs = tt * tt * agg(_pair(Fi, Fi, self.eR, self.eR), self.aggR, self.aggR)
+        C = agg(_pair(P, Ph, self.eR, self.eL), self.aggR, self.aggL)
+        Hs = Hs - tt * (C + np.swapaxes(C, 1, 2))
+        Hs = Hs + agg(_pair(Q, Q, self.eL, self.eL), self.aggL, self.aggL)
+        Hs = Hs + agg(_pair(Hi, Hi, self.eR, self.eR), self.aggR, self.aggR)
+        return g, Hs
+
+
+def _center(bar: _Barrier, Z: np.ndarray, y: np.ndarray, t: np.ndarray,
             tol: float, max_steps: int) -> tuple[np.ndarray, int, np.ndarray]:
     """Analytic centre of ``{t H(y) - G(y) > 0, H(y) > 0}`` on the slice ``y + range(Z)`` (damped Newton);
     returns ``(y, steps, decrement)``."""
     dec = np.full(y.shape[0], np.inf)
     steps = 0
-    Fk = t[:, None, None, None] * ER[None] - Gk  # (L, m, N, N)
     for steps in range(1, max_steps + 1):  # noqa: B007
-        F = np.einsum("lk,lkij->lij", y, Fk)
-        H = _hermitian(y, ER)
-        Fi = np.linalg.inv(F)
-        Hi = np.linalg.inv(H)
-        A = Fi[:, None] @ Fk
-        B = Hi[:, None] @ ER[None]
-        g = -np.trace(A, axis1=2, axis2=3).real - np.trace(B, axis1=2, axis2=3).real
-        Hs = np.einsum("lkij,lqji->lkq", A, A).real + np.einsum("lkij,lqji->lkq", B, B).real
+        g, Hs = bar.grad_hess(y, t)
         gr = g @ Z
-        Hr = np.einsum("ka,lkq,qb->lab", Z, Hs, Z)
+        Hr = Z.T[None] @ Hs @ Z[None]
         Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
         try:
             du = -np.linalg.solve(Hr, gr[..., None])[..., 0]
         except np.linalg.LinAlgError:
             du = -np.einsum("lab,lb->la", np.linalg.pinv(Hr), gr)
-        dec = np.sqrt(np.maximum(np.einsum("la,la->l", du, gr) * -1.0, 0.0))
+        dec = np.sqrt(np.maximum(-np.einsum("la,la->l", du, gr), 0.0))
         step = np.where(dec < 0.25, 1.0, 1.0 / (1.0 + dec))
         y = y + (step[:, None] * du) @ Z.T
         if np.all(dec < tol):
@@ -209,9 +290,9 @@ def _center(Gk: np.ndarray, ER: np.ndarray, Z: np.ndarray, y: np.ndarray, t: np.
     return y, steps, dec
 
 
-def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float = 0.05,
-             max_outer: int = 200, y0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                          np.ndarray, np.ndarray, np.ndarray]:
+def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float = 0.05, max_outer: int = 200,
+             y0: np.ndarray | None = None, center_tol: float = 0.3
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The D-scaling upper bound of ``mu`` (see the module notes).
 
     Parameters
@@ -225,6 +306,8 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
         Level update ``t <- lambda + theta (t - lambda)``, in ``(0, 1)``.
     max_outer : int
         Level updates at most.
+    center_tol : float
+        Newton decrement at which a centring stops (the centre only needs to be approximate).
     y0 : numpy.ndarray, optional
         Start parameters ``(lines, m)`` (a positive definite scaling), e.g. a neighbouring frequency's;
         a line starts from whichever of ``y0`` and Osborne's balancing gives the lower value.
@@ -240,16 +323,20 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     m = EL.shape[0]
     a = np.trace(ER, axis1=1, axis2=2).real
     nR = S.m_cols
-    Gk = np.einsum("lai,kab,lbj->lkij", np.conj(M), EL, M)
+    Mh = np.conj(np.swapaxes(M, 1, 2))
+
+    def lam_of(yy: np.ndarray, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
+        return _gen_lambda(Mh[idx] @ _hermitian(yy, EL) @ M[idx], _hermitian(yy, ER))
+
     y = S.scalar_parameters(osborne(M, S) ** 2)
     y *= (nR / (y @ a))[:, None]
-    lam = _gen_lambda(np.einsum("lk,lkij->lij", y, Gk), _hermitian(y, ER))
+    lam = lam_of(y)
     if y0 is not None:
         y0 = np.asarray(y0, dtype=float)
         if y0.shape != (L, m):
             raise InputError(f"y0 must have shape ({L}, {m}), got {y0.shape}")
         y0 = y0 * (nR / (y0 @ a))[:, None]
-        lam0 = _gen_lambda(np.einsum("lk,lkij->lij", y0, Gk), _hermitian(y0, ER))
+        lam0 = lam_of(y0)
         better = lam0 < lam
         y[better], lam[better] = y0[better], lam0[better]
     smax = np.linalg.norm(M, 2, axis=(1, 2))
@@ -264,12 +351,13 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     active = np.flatnonzero(~converged)
     if active.size:
         Z = _null_basis(a)
+        bar = _Barrier(M, EL, ER)
         t = lam[active] * 1.25 + floor[active]
         ya = y[active]
         for _ in range(max_outer):
-            ya, k, _dec = _center(Gk[active], ER, Z, ya, t, 1e-9, 60)
+            ya, k, _dec = _center(bar.subset(active), Z, ya, t, center_tol, 60)
             steps[active] += k
-            lc = _gen_lambda(np.einsum("lk,lkij->lij", ya, Gk[active]), _hermitian(ya, ER))
+            lc = lam_of(ya, active)
             imp = lc < best[active]
             best[active[imp]] = lc[imp]
             best_y[active[imp]] = ya[imp]
@@ -443,9 +531,8 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
 
     Notes
     -----
-    The lines are computed together (every step is a batched numpy operation); across a frequency sweep
-    the neighbouring lines' optimal scalings are tried as starts (a second pass over every line whose
-    Osborne start is worse than its neighbour's optimum).
+    The lines are computed together: every step is a batched numpy operation over the lines still
+    running.  A sweep refined or repeated on the same lines starts from an earlier result through ``warm``.
     """
     S = as_structure(blocks)
     A, single = as_complex_lines("M", M)
