@@ -331,6 +331,11 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     y = S.scalar_parameters(osborne(M, S) ** 2)
     y *= (nR / (y @ a))[:, None]
     lam = lam_of(y)
+    lift = np.full(L, 0.25)
+    yI = np.tile(S.identity_parameters() * (nR / (S.identity_parameters() @ a)), (L, 1))
+    lamI = lam_of(yI)  # D = I: the bound never exceeds sigma_max(M)
+    worse = ~(lam <= lamI)
+    y[worse], lam[worse] = yI[worse], lamI[worse]
     if y0 is not None:
         y0 = np.asarray(y0, dtype=float)
         if y0.shape != (L, m):
@@ -339,6 +344,7 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
         lam0 = lam_of(y0)
         better = lam0 < lam
         y[better], lam[better] = y0[better], lam0[better]
+        lift[better] = 1e-4  # a warm start is near the optimum: start the level just above it
     smax = np.linalg.norm(M, 2, axis=(1, 2))
     floor = 1e-300 + (1e-15 * smax) ** 2  # absolute level below which lambda is zero
     converged = np.zeros(L, bool)
@@ -352,7 +358,7 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     if active.size:
         Z = _null_basis(a)
         bar = _Barrier(M, EL, ER)
-        t = lam[active] * 1.25 + floor[active]
+        t = lam[active] * (1 + lift[active]) + floor[active]
         ya = y[active]
         for _ in range(max_outer):
             ya, k, _dec = _center(bar.subset(active), Z, ya, t, center_tol, 60)
@@ -370,8 +376,11 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
             active, ya = active[keep], ya[keep]
             t = lc[keep] + theta * gap[keep]
     XL, XR = _hermitian(best_y, EL), _hermitian(best_y, ER)
-    DL, _ = _sqrtm(XL)
-    DR, DRi = _sqrtm(XR)
+    DL, DR, DRi = np.zeros_like(XL), np.zeros_like(XR), np.zeros_like(XR)
+    for i in range(len(S)):  # block by block: the scalings keep the structure's zeros exactly
+        rs, cs = S.rows[i], S.cols[i]
+        DL[:, rs, rs] = _sqrtm(XL[:, rs, rs])[0]
+        DR[:, cs, cs], DRi[:, cs, cs] = _sqrtm(XR[:, cs, cs])
     upper = np.linalg.norm(DL @ M @ DRi, 2, axis=(1, 2))
     return upper, DL, DR, best_y, converged, steps
 
@@ -450,7 +459,9 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
     prev = np.full(L, -np.inf)
     converged = np.zeros(L, bool)
     it = 0
-    a = np.einsum("lij,lsj->lsi", M, b)
+    if S.square:  # Q = I is admissible: the bound is never below rho(M)
+        best, best_lam = _rho(M, np.broadcast_to(np.eye(nR), (L, nR, nR)))
+        best_Q[:] = np.eye(nR)
     for it in range(1, max_iter + 1):
         a = np.einsum("lij,lsj->lsi", M, b)
         a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), tiny)
@@ -501,7 +512,7 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
 
 # ----------------------------------------------------------------------------------------------- mu
 def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: int | None = 0,
-       max_iter: int = 400, warm: MuResult | None = None) -> MuResult:
+       max_iter: int = 400, max_outer: int = 200, warm: MuResult | None = None) -> MuResult:
     """Upper and lower bounds of the complex structured singular value, with certificates.
 
     Parameters
@@ -519,6 +530,8 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
         Seed of those starts.
     max_iter : int
         Power iterations at most (>= 1).
+    max_outer : int
+        Level updates of the upper bound's method of centres at most (>= 1).
     warm : MuResult, optional
         A result for the same structure and number of lines whose scalings start the upper bound (used
         where they give a lower value than Osborne's balancing).
@@ -542,6 +555,8 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
         raise InputError(f"starts must be an integer >= 0, got {starts!r}")
     if not isinstance(max_iter, int | np.integer) or max_iter < 1:
         raise InputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
+    if not isinstance(max_outer, int | np.integer) or max_outer < 1:
+        raise InputError(f"max_outer must be an integer >= 1, got {max_outer!r}")
     L = A.shape[0]
     y0 = None
     if warm is not None:
@@ -552,10 +567,10 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
         XR = np.conj(np.swapaxes(XR, 1, 2)) @ XR
         coeff = np.einsum("kij,lij->lk", np.conj(ER), XR).real
         y0 = np.linalg.solve(np.einsum("kij,qij->kq", np.conj(ER), ER).real, coeff.T).T
-    upper, DL, DR, y, up_conv, steps = mu_upper(A, S, tol=tol, y0=y0)
+    upper, DL, DR, y, up_conv, steps = mu_upper(A, S, tol=tol, y0=y0, max_outer=int(max_outer))
     # singular vectors of the scaled matrix start the power iteration
     DRi = np.linalg.inv(DR)
-    U, s, Vh = np.linalg.svd(DL @ A @ DRi)
+    _U, _s, Vh = np.linalg.svd(DL @ A @ DRi)
     v = np.conj(Vh[:, 0, :])
     b0 = np.einsum("lij,lj->li", DRi, v)
     w0 = np.einsum("lij,lj->li", DR, v)
