@@ -4,7 +4,9 @@
 registry) and below the reproductions and the command line.
 """
 
-from crident.robust.ssv import MuResult, mu, mu_lower, mu_upper
+from crident.robust.lmi import LMIResult, MuLMI, mu_lmi, real_embedding
+from crident.robust.ssv import MuResult, mu, mu_lower, mu_upper, osborne
 from crident.robust.structure import BlockStructure, UncertaintyBlock, as_structure
 
-__all__ = ["BlockStructure", "MuResult", "UncertaintyBlock", "as_structure", "mu", "mu_lower", "mu_upper"]
+__all__ = ["BlockStructure", "LMIResult", "MuLMI", "MuResult", "UncertaintyBlock", "as_structure", "mu", "mu_lmi",
+           "mu_lower", "mu_upper", "osborne", "real_embedding"]
