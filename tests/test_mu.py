@@ -254,7 +254,7 @@ def test_bad_input_is_refused():
     with pytest.raises(InputError, match="M \\(real part\\)"):
         mu(np.array([[np.nan, 0], [0, 1]]), [[1, 1], [1, 1]])
     with pytest.raises(InputError, match="M \\(imaginary part\\)"):
-        mu(np.array([[1j * np.inf, 0], [0, 1]]), [[1, 1], [1, 1]])
+        mu(np.array([[complex(0.0, np.inf), 0], [0, 1]]), [[1, 1], [1, 1]])
     with pytest.raises(InputError, match="blocks row 1 .* negative"):
         mu(M, [[1, 1], [-2, 0]])
     with pytest.raises(InputError, match="blocks row 0 .* r >= 1"):

@@ -226,6 +226,23 @@ class _Barrier:
         out.M, out.Mh = self.M[idx], self.Mh[idx]
         return out
 
+    def feasible(self, y: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """``t H(y) - G(y) > 0`` and ``H(y) > 0`` per line."""
+        L = y.shape[0]
+        XL = (y @ self.ELf).reshape(L, self.nL, self.nL)
+        H = (y @ self.ERf).reshape(L, self.nR, self.nR)
+        F = t[:, None, None] * H - self.Mh @ XL @ self.M
+        F = 0.5 * (F + np.conj(np.swapaxes(F, 1, 2)))
+        ok = np.all(np.isfinite(F), axis=(1, 2))
+        ev = np.full(L, -1.0)
+        ev[ok] = np.linalg.eigvalsh(F[ok])[:, 0]
+        if self.diagonal:
+            hmin = np.min(y, axis=1)
+        else:
+            hmin = np.full(L, -1.0)
+            hmin[ok] = np.linalg.eigvalsh(H[ok])[:, 0]
+        return ok & (ev > 0) & (hmin > 0)
+
     def grad_hess(self, y: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         L = y.shape[0]
         XL = (y @ self.ELf).reshape(L, self.nL, self.nL)
@@ -284,7 +301,16 @@ def _center(bar: _Barrier, Z: np.ndarray, y: np.ndarray, t: np.ndarray,
             du = -np.einsum("lab,lb->la", np.linalg.pinv(Hr), gr)
         dec = np.sqrt(np.maximum(-np.einsum("la,la->l", du, gr), 0.0))
         step = np.where(dec < 0.25, 1.0, 1.0 / (1.0 + dec))
-        y = y + (step[:, None] * du) @ Z.T
+        dy = du @ Z.T
+        for _ in range(40):  # the damped step stays in the domain in exact arithmetic; rounding may not
+            cand = y + step[:, None] * dy
+            bad = ~bar.feasible(cand, t)
+            if not np.any(bad):
+                break
+            step[bad] *= 0.5
+        else:
+            cand[bad] = y[bad]
+        y = cand
         if np.all(dec < tol):
             break
     return y, steps, dec
@@ -319,20 +345,32 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     """
     S = as_structure(blocks)
     L = M.shape[0]
-    EL, ER, _owner = S.parameter_basis()
+    EL, ER, owner = S.parameter_basis()
     m = EL.shape[0]
     a = np.trace(ER, axis1=1, axis2=2).real
     nR = S.m_cols
+    M0 = M
+    # work on the balanced, unit-norm matrix (mu is invariant): y = 1 is Osborne's start there
+    d = osborne(M0, S)
+    dL = np.concatenate([np.repeat(d[:, i : i + 1], b.cols, axis=1) for i, b in enumerate(S.blocks)], axis=1)
+    dR = np.concatenate([np.repeat(d[:, i : i + 1], b.rows, axis=1) for i, b in enumerate(S.blocks)], axis=1)
+    M = dL[:, :, None] * M0 / dR[:, None, :]
+    c = np.linalg.norm(M, 2, axis=(1, 2))
+    M = M / np.where(c > 0, c, 1.0)[:, None, None]
+    d2 = d[:, owner] ** 2  # y_original = y_balanced * d2 (each block's scaling times d_i^2)
     Mh = np.conj(np.swapaxes(M, 1, 2))
 
     def lam_of(yy: np.ndarray, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
         return _gen_lambda(Mh[idx] @ _hermitian(yy, EL) @ M[idx], _hermitian(yy, ER))
 
-    y = S.scalar_parameters(osborne(M, S) ** 2)
-    y *= (nR / (y @ a))[:, None]
+    def normalised(yy: np.ndarray) -> np.ndarray:
+        return yy * (nR / (yy @ a))[:, None]
+
+    ident = S.identity_parameters()
+    y = normalised(np.tile(ident, (L, 1)))
     lam = lam_of(y)
     lift = np.full(L, 0.25)
-    yI = np.tile(S.identity_parameters() * (nR / (S.identity_parameters() @ a)), (L, 1))
+    yI = normalised(ident / d2)
     lamI = lam_of(yI)  # D = I: the bound never exceeds sigma_max(M)
     worse = ~(lam <= lamI)
     y[worse], lam[worse] = yI[worse], lamI[worse]
@@ -340,12 +378,12 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
         y0 = np.asarray(y0, dtype=float)
         if y0.shape != (L, m):
             raise InputError(f"y0 must have shape ({L}, {m}), got {y0.shape}")
-        y0 = y0 * (nR / (y0 @ a))[:, None]
+        y0 = normalised(y0 / d2)
         lam0 = lam_of(y0)
         better = lam0 < lam
         y[better], lam[better] = y0[better], lam0[better]
         lift[better] = 1e-4  # a warm start is near the optimum: start the level just above it
-    smax = np.linalg.norm(M, 2, axis=(1, 2))
+    smax = np.where(c > 0, 1.0, 0.0)
     floor = 1e-300 + (1e-15 * smax) ** 2  # absolute level below which lambda is zero
     converged = np.zeros(L, bool)
     steps = np.zeros(L, int)
@@ -375,13 +413,15 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
                 break
             active, ya = active[keep], ya[keep]
             t = lc[keep] + theta * gap[keep]
+    best_y = best_y * d2
+    best_y *= (nR / (best_y @ a))[:, None]
     XL, XR = _hermitian(best_y, EL), _hermitian(best_y, ER)
     DL, DR, DRi = np.zeros_like(XL), np.zeros_like(XR), np.zeros_like(XR)
     for i in range(len(S)):  # block by block: the scalings keep the structure's zeros exactly
         rs, cs = S.rows[i], S.cols[i]
         DL[:, rs, rs] = _sqrtm(XL[:, rs, rs])[0]
         DR[:, cs, cs], DRi[:, cs, cs] = _sqrtm(XR[:, cs, cs])
-    upper = np.linalg.norm(DL @ M @ DRi, 2, axis=(1, 2))
+    upper = np.linalg.norm(DL @ M0 @ DRi, 2, axis=(1, 2))
     return upper, DL, DR, best_y, converged, steps
 
 
