@@ -67,7 +67,7 @@ class MuResult:
     iterations : numpy.ndarray of int
         Newton steps of the upper bound per line.
     lower_iterations : numpy.ndarray of int
-        Power iterations of the lower bound (all starts run together).
+        Power iterations of the lower bound per line (all its starts run together).
     structure : BlockStructure
     """
 
@@ -469,8 +469,8 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
     max_iter, check_every : int
         Power iterations at most; ``rho(M Q)`` is evaluated every ``check_every`` of them.
     tol : float
-        A line has converged when its best bound changed by at most ``tol`` (relative) between two checks,
-        or reached ``upper (1 - tol)``.
+        A line has converged when the value of its best current start changed by at most ``tol``
+        (relative) between two checks (a fixed point), or its bound reached ``upper (1 - tol)``.
     start_vectors : (b, w), optional
         Extra starts ``(lines, n_cols)`` each (e.g. from the upper bound's singular vectors).
     upper : numpy.ndarray, optional
@@ -479,7 +479,7 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
     Returns
     -------
     lower, Delta, converged, iterations
-        ``(lines,)``, ``(lines, n_cols, n_rows)``, bool ``(lines,)``, int.
+        ``(lines,)``, ``(lines, n_cols, n_rows)``, bool ``(lines,)``, int ``(lines,)``.
     """
     S = as_structure(blocks)
     L, nL, nR = M.shape
@@ -502,8 +502,12 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
     if S.square:  # Q = I is admissible: the bound is never below rho(M)
         best, best_lam = _rho(M, np.broadcast_to(np.eye(nR), (L, nR, nR)))
         best_Q[:] = np.eye(nR)
+    act = np.arange(L)  # the lines still iterating
+    its = np.zeros(L, int)
+    Ma, Mha = M, Mh
+    upper_arr = None if upper is None else np.asarray(upper, dtype=float)
     for it in range(1, max_iter + 1):
-        a = np.einsum("lij,lsj->lsi", M, b)
+        a = np.einsum("lij,lsj->lsi", Ma, b)
         a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), tiny)
         z = np.zeros_like(a)
         for i, blk in enumerate(S.blocks):
@@ -516,7 +520,7 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
                 c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
                 u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
                 z[..., S.rows[i]] = np.conj(u) * wi
-        w = np.einsum("lij,lsj->lsi", Mh, z)
+        w = np.einsum("lij,lsj->lsi", Mha, z)
         w = w / np.maximum(np.linalg.norm(w, axis=-1, keepdims=True), tiny)
         b = np.zeros_like(w)
         for i, blk in enumerate(S.blocks):
@@ -529,25 +533,30 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
                 c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
                 u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
                 b[..., S.cols[i]] = u * ai
+        its[act] = it
         if it % check_every == 0 or it == max_iter or it == 1:
             Q = _unit_q(a, w, S)
-            r, lam = _rho(M[:, None], Q)
+            r, lam = _rho(Ma[:, None], Q)
+            n_act = act.size
             k = np.argmax(r, axis=1)
-            rk = r[np.arange(L), k]
-            imp = rk > best
-            best[imp] = rk[imp]
-            best_Q[imp] = Q[np.arange(L), k][imp]
-            best_lam[imp] = lam[np.arange(L), k][imp]
-            stalled = np.abs(best - prev) <= tol * np.maximum(best, tiny)
-            reached = np.zeros(L, bool) if upper is None else best >= np.asarray(upper) * (1 - tol)
-            converged |= (stalled & (it > 1)) | reached
-            prev = best.copy()
-            if np.all(converged):
+            rk = r[np.arange(n_act), k]
+            imp = rk > best[act]
+            best[act[imp]] = rk[imp]
+            best_Q[act[imp]] = Q[np.arange(n_act), k][imp]
+            best_lam[act[imp]] = lam[np.arange(n_act), k][imp]
+            stalled = np.abs(rk - prev[act]) <= tol * np.maximum(rk, tiny)  # the iterate's value, not the best
+            reached = np.zeros(n_act, bool) if upper_arr is None else best[act] >= upper_arr[act] * (1 - tol)
+            done = (stalled & (it > 1)) | reached
+            converged[act[done]] = True
+            prev[act] = rk
+            keep = ~done
+            if not np.any(keep):
                 break
+            act, Ma, Mha, b, w = act[keep], Ma[keep], Mha[keep], b[keep], w[keep]
     Delta = np.zeros_like(best_Q)
     pos = best > 0
     Delta[pos] = best_Q[pos] / best_lam[pos][:, None, None]
-    return best, Delta, converged, it
+    return best, Delta, converged, its
 
 
 # ----------------------------------------------------------------------------------------------- mu
@@ -563,7 +572,8 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
         ``mussv``'s rows: ``[n, 0]`` a repeated complex scalar ``delta I_n``, ``[r, c]`` a full ``r x c``
         complex block (``[1, 1]`` a complex scalar).  ``M`` must be ``(sum c) x (sum r)``.
     tol : float
-        Relative tolerance of the upper bound's method of centres (> 0).
+        Relative tolerance of the upper bound's method of centres (> 0); the lower bound stops at a fixed
+        point (relative change ``max(1e-10, 10 tol)``) or when it meets the upper bound to that tolerance.
     starts : int
         Random starts of the power iteration per line (>= 0), besides the start from the upper bound.
     seed : int or None
@@ -615,13 +625,13 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
     b0 = np.einsum("lij,lj->li", DRi, v)
     w0 = np.einsum("lij,lj->li", DR, v)
     lower, Delta, lo_conv, its = mu_lower(A, S, starts=int(starts), seed=seed, max_iter=int(max_iter),
-                                          start_vectors=(b0, w0), upper=upper)
+                                          start_vectors=(b0, w0), upper=upper, tol=max(1e-10, 10 * tol))
     res = MuResult(upper=upper, lower=lower, D=DL, D_right=DR, Delta=Delta, converged=up_conv & lo_conv,
                    upper_converged=up_conv, lower_converged=lo_conv, iterations=steps,
-                   lower_iterations=np.full(L, its), structure=S)
+                   lower_iterations=its, structure=S)
     if single:
         res = MuResult(upper=float(upper[0]), lower=float(lower[0]), D=DL[0], D_right=DR[0], Delta=Delta[0],
                        converged=bool(res.converged[0]), upper_converged=bool(up_conv[0]),
-                       lower_converged=bool(lo_conv[0]), iterations=int(steps[0]), lower_iterations=int(its),
+                       lower_converged=bool(lo_conv[0]), iterations=int(steps[0]), lower_iterations=int(its[0]),
                        structure=S)
     return res
