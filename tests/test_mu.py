@@ -206,7 +206,6 @@ def test_bounds_are_invariant_under_structured_scalings():
         r1, r2 = mu(M, blocks), mu(M2, blocks)
         np.testing.assert_allclose(r2.upper, r1.upper, rtol=1e-8)
         np.testing.assert_allclose(r2.lower, r1.lower, rtol=1e-8)
-        # and under unitary rotations of full blocks (U Delta V^H stays in the structure)
         _check_certificates(M2, S, r2)
 
 

@@ -324,7 +324,7 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     Parameters
     ----------
     M : numpy.ndarray
-        Complex ``(lines, n_rows, n_cols)``.
+        Complex ``(lines, n_rows, n_cols)`` (or one ``(n_rows, n_cols)``).
     blocks : array_like or BlockStructure
     tol : float
         Relative gap ``(t - lambda) / lambda`` of the method of centres at which a line stops.
@@ -344,6 +344,8 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
         ``(lines,)``, ``(lines, n_rows, n_rows)``, ``(lines, n_cols, n_cols)``, ``(lines, m)``, bool, int.
     """
     S = as_structure(blocks)
+    M, _single = as_complex_lines("M", M)
+    S.check_matrix(M)
     L = M.shape[0]
     EL, ER, owner = S.parameter_basis()
     m = EL.shape[0]
@@ -454,7 +456,8 @@ def _rho(M: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None = 0, max_iter: int = 400,
              check_every: int = 20, tol: float = 1e-10, start_vectors: tuple[np.ndarray, np.ndarray] | None = None,
-             upper: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+             upper: np.ndarray | None = None, scaling: np.ndarray | None = None, reach: float = 1e-8
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The power-iteration lower bound of ``mu`` (see the module notes).
 
     Parameters
@@ -470,11 +473,17 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
         Power iterations at most; ``rho(M Q)`` is evaluated every ``check_every`` of them.
     tol : float
         A line has converged when the value of its best current start changed by at most ``tol``
-        (relative) between two checks (a fixed point), or its bound reached ``upper (1 - tol)``.
+        (relative) between two checks (a fixed point), or its bound reached ``upper (1 - reach)``.
     start_vectors : (b, w), optional
         Extra starts ``(lines, n_cols)`` each (e.g. from the upper bound's singular vectors).
     upper : numpy.ndarray, optional
         The upper bound per line, to stop early.
+    reach : float
+        Relative distance to ``upper`` at which the bounds count as met (converged).
+    scaling : numpy.ndarray, optional
+        A right scaling ``D_R`` per line ``(lines, n_cols, n_cols)`` (the upper bound's): the random starts
+        are drawn in its coordinates (``b = D_R^-1 b~``, ``w = D_R w~``), so that ``D M D^-1`` gets the same
+        starts as ``M`` (the iteration is equivariant under the structure's scalings).
 
     Returns
     -------
@@ -482,10 +491,16 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
         ``(lines,)``, ``(lines, n_cols, n_rows)``, bool ``(lines,)``, int ``(lines,)``.
     """
     S = as_structure(blocks)
+    M, _single = as_complex_lines("M", M)
+    S.check_matrix(M)
     L, nL, nR = M.shape
     rng = np.random.default_rng(seed)
     bs = rng.standard_normal((L, starts, nR)) + 1j * rng.standard_normal((L, starts, nR))
     ws = rng.standard_normal((L, starts, nR)) + 1j * rng.standard_normal((L, starts, nR))
+    if scaling is not None:  # random starts in the scaled coordinates: the same starts for D0 M D0^-1
+        DR = np.asarray(scaling, dtype=complex)
+        bs = np.einsum("lij,lsj->lsi", np.linalg.inv(DR), bs)
+        ws = np.einsum("lij,lsj->lsi", DR, ws)
     if start_vectors is not None:
         bs = np.concatenate([start_vectors[0][:, None, :], bs], axis=1)
         ws = np.concatenate([start_vectors[1][:, None, :], ws], axis=1)
@@ -545,7 +560,7 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
             best_Q[act[imp]] = Q[np.arange(n_act), k][imp]
             best_lam[act[imp]] = lam[np.arange(n_act), k][imp]
             stalled = np.abs(rk - prev[act]) <= tol * np.maximum(rk, tiny)  # the iterate's value, not the best
-            reached = np.zeros(n_act, bool) if upper_arr is None else best[act] >= upper_arr[act] * (1 - tol)
+            reached = np.zeros(n_act, bool) if upper_arr is None else best[act] >= upper_arr[act] * (1 - reach)
             done = (stalled & (it > 1)) | reached
             converged[act[done]] = True
             prev[act] = rk
@@ -573,9 +588,10 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
         complex block (``[1, 1]`` a complex scalar).  ``M`` must be ``(sum c) x (sum r)``.
     tol : float
         Relative tolerance of the upper bound's method of centres (> 0); the lower bound stops at a fixed
-        point (relative change ``max(1e-10, 10 tol)``) or when it meets the upper bound to that tolerance.
+        point (relative change ``max(1e-10, 10 tol)``) or when it meets the upper bound to ``max(1e-8, 10 tol)``.
     starts : int
-        Random starts of the power iteration per line (>= 0), besides the start from the upper bound.
+        Random starts of the power iteration per line (>= 0), besides the start from the upper bound; lines
+        whose bounds then differ by more than ``1e-6`` (relative) are searched again from ``4 starts + 8``.
     seed : int or None
         Seed of those starts.
     max_iter : int
@@ -624,8 +640,20 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
     v = np.conj(Vh[:, 0, :])
     b0 = np.einsum("lij,lj->li", DRi, v)
     w0 = np.einsum("lij,lj->li", DR, v)
-    lower, Delta, lo_conv, its = mu_lower(A, S, starts=int(starts), seed=seed, max_iter=int(max_iter),
-                                          start_vectors=(b0, w0), upper=upper, tol=max(1e-10, 10 * tol))
+    seeds = np.random.SeedSequence(seed).spawn(2)
+    lower, Delta, lo_conv, its = mu_lower(A, S, starts=int(starts), seed=seeds[0], max_iter=int(max_iter),
+                                          start_vectors=(b0, w0), upper=upper, tol=max(1e-10, 10 * tol),
+                                          reach=max(1e-8, 10 * tol),
+                                          scaling=DR)
+    gap = np.flatnonzero(lower < upper * (1 - 1e-6))
+    if gap.size and starts > 0:  # a gap: search again from more starts on those lines
+        lo2, De2, co2, it2 = mu_lower(A[gap], S, starts=4 * int(starts) + 8, seed=seeds[1], max_iter=int(max_iter),
+                                      upper=upper[gap], tol=max(1e-10, 10 * tol), scaling=DR[gap],
+                                      reach=max(1e-8, 10 * tol))
+        better = lo2 > lower[gap]
+        lower[gap[better]], Delta[gap[better]] = lo2[better], De2[better]
+        lo_conv[gap[better]] = co2[better]
+        its[gap] += it2
     res = MuResult(upper=upper, lower=lower, D=DL, D_right=DR, Delta=Delta, converged=up_conv & lo_conv,
                    upper_converged=up_conv, lower_converged=lo_conv, iterations=steps,
                    lower_iterations=its, structure=S)
