@@ -17,7 +17,10 @@ the upper bound
     ``sigma_max(D_L M D_R^-1)`` at the returned scaling, whether converged or not.
 the lower bound
     the power iteration of Packard, Fan & Doyle (1988) / Young & Doyle for complex full and repeated scalar
-    blocks, from several seeded random starts and one start from the upper bound's singular vectors.  Its
+    blocks, from several seeded random starts (drawn in the upper bound's scaled coordinates, so that
+    ``D M D^-1`` gets the same starts) and one start from the upper bound's singular vectors; lines where the
+    bounds still differ are searched again from more starts.  For a square structure ``Q = I`` is a candidate
+    too, so the bound is never below ``rho(M)``.  Its
     vectors ``(a, w)`` define a structured ``Q`` with every block of norm 1 (``Q_i = w_i a_i^H / (|w_i| |a_i|)``
     for a full block, ``u_i I`` with ``u_i = a_i^H w_i / |a_i^H w_i|`` for a repeated scalar); the bound is
     ``rho(M Q)`` of the best start, and ``Delta = Q / lambda`` (``lambda`` the eigenvalue of ``M Q`` of largest
