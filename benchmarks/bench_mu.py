@@ -16,8 +16,9 @@ Cases:
   uncertainty ``diag(delta_1, delta_2)``, full 2x2 performance block), 61 frequencies ``logspace(-3, 3, 61)``.
   Target: at most 0.5 s.  The peak is printed (5.77 in the book).
 
-Wall seconds are the median of ``--repeats`` calls after one warm-up call; CPU seconds (``process_time``)
-beside, since the machine is shared.
+Wall seconds are the median of ``--repeats`` calls after one warm-up call, CPU seconds (``process_time``)
+beside.  The computation is single-threaded, so the targets are checked on CPU seconds (the wall time of an
+idle core); on a shared, loaded machine the wall times are inflated.
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def main() -> None:
     rows = []
     for name, N, blocks, target, kw in cases:
         wall, cpu, r = timed(lambda N=N, blocks=blocks, kw=kw: mu(N, blocks, **kw), args.repeats)
-        verdict = "" if target is None else ("met" if wall <= target else "missed") + f" (<= {target} s)"
+        verdict = "" if target is None else ("met" if cpu <= target else "missed") + f" (CPU <= {target} s)"
         rows.append(f"| {name} | {wall:.3f} | {cpu:.3f} | {np.max(r.upper):.5g} | {np.max(r.lower):.5g} | "
                     f"{np.max(r.gap):.1e} | {np.mean(r.converged):.2f} | {int(np.max(r.iterations))} | {verdict} |")
         print(rows[-1], flush=True)
@@ -109,7 +110,8 @@ def main() -> None:
             + (" (other processes loaded the machine: wall times are inflated, CPU seconds are the better measure)"
                if max(load0[0], load[0]) > 1.5 else "") + ".", "",
             f"Median of {args.repeats} calls after a warm-up.  `gap` is the largest `(upper - lower)/upper`; "
-            "`conv` the fraction of lines where both bounds converged; `steps` the most Newton steps of a line.",
+            "`conv` the fraction of lines where both bounds converged; `steps` the most Newton steps of a line.  "
+            "Targets are checked on CPU seconds (single-threaded: the wall time of an idle core).",
             "", "| case | wall s | CPU s | max upper | max lower | gap | conv | steps | target |",
             "|---|---|---|---|---|---|---|---|---|", *rows, ""]
     Path(args.out).write_text("\n".join(text))
