@@ -349,6 +349,12 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     S = as_structure(blocks)
     M, _single = as_complex_lines("M", M)
     S.check_matrix(M)
+    require_finite("tol", tol, positive=True)
+    if not 0 < require_finite("theta", theta) < 1:
+        raise InputError(f"theta must be in (0, 1), got {theta!r}")
+    if not isinstance(max_outer, int | np.integer) or max_outer < 1:
+        raise InputError(f"max_outer must be an integer >= 1, got {max_outer!r}")
+    require_finite("center_tol", center_tol, positive=True)
     L = M.shape[0]
     EL, ER, owner = S.parameter_basis()
     m = EL.shape[0]
