@@ -1,6 +1,14 @@
-"""Robust analysis: uncertainty bounds from identification data (:mod:`crident.robust.uncertainty`) and the
-robustness conditions (:mod:`crident.robust.conditions`), thesis Chapter 4."""
+"""Robust analysis: the complex structured singular value and its certificates, uncertainty bounds from
+identification data (:mod:`crident.robust.uncertainty`) and the robustness conditions
+(:mod:`crident.robust.conditions`), thesis Chapter 4.
 
+``crident.robust`` sits above :mod:`crident.solvers` (the LMI form of the upper bound solves through the
+registry) and below the reproductions and the command line.
+"""
+
+from crident.robust.lmi import LMIResult, MuLMI, mu_lmi, real_embedding
+from crident.robust.ssv import MuResult, mu, mu_lower, mu_upper, osborne
+from crident.robust.structure import BlockStructure, UncertaintyBlock, as_structure
 from crident.robust.uncertainty import (
     UncertaintyBound,
     arx_bounds,
@@ -13,5 +21,7 @@ from crident.robust.uncertainty import (
     spa_bounds,
 )
 
-__all__ = ["UncertaintyBound", "arx_bounds", "check_level", "circle_radius", "etfe_bounds", "fisher_quantile",
+__all__ = ["BlockStructure", "LMIResult", "MuLMI", "MuResult", "UncertaintyBlock", "as_structure", "mu", "mu_lmi",
+           "mu_lower", "mu_upper", "osborne", "real_embedding",
+           "UncertaintyBound", "arx_bounds", "check_level", "circle_radius", "etfe_bounds", "fisher_quantile",
            "interpolate_bounds", "normal_quantile", "spa_bounds"]
