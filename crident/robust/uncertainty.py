@@ -57,8 +57,9 @@ of neighbouring lines:
   any common grid (with the lag-window bias, which the bound does not cover);
 * :func:`interpolate_bounds`: each element's centre and radius are interpolated linearly in frequency from
   its own two neighbouring estimated lines, and the interpolation error is added to the radius:
-  ``(w - w_a)(w_b - w) / 2 * max|P''|``, with ``max|P''| / 2`` estimated by the largest second divided difference
-  of the estimate over the neighbouring triples plus its own noise radius.  Targets outside an element's
+  ``(w - w_a)(w_b - w) / 2 * max|P''|``, with ``max|P''| / 2`` estimated by twice the largest second divided
+  difference of the estimate over the neighbouring triples plus its own noise radius (a heuristic: it assumes
+  the curvature does not more than double between neighbouring triples).  Targets outside an element's
   estimated span are not extrapolated (undefined).
 
 :meth:`UncertaintyBound.require_full` refuses a bound without full matrices and names these policies.
@@ -86,6 +87,11 @@ FORMS = ("corrected", "literal")
 
 JOINT_RULES = ("sidak", "bonferroni")
 """How the per-element level of the joint (Frobenius) radius is chosen from the joint ``level``."""
+
+CURVATURE_SAFETY = 2.0
+"""Factor on the curvature estimate of :func:`interpolate_bounds`: a divided difference is ``P''/2`` at some point of
+its triple, so it averages the curvature; the largest over the neighbouring triples, doubled, covers its variation
+across the interval."""
 
 F_LARGE_NU = 3.0
 """The thesis' "F <= 3 for 1 - kappa = .95 and nu > 120": an approximation, never used by the bounds here
@@ -527,8 +533,8 @@ def interpolate_bounds(bound: UncertaintyBound, lines: Sequence[int] | None = No
     Each element ``(i, j)`` is interpolated linearly in frequency between its two estimated lines ``a < w < b``
     around every target line ``w``: the centre ``lambda P~_a + (1 - lambda) P~_b`` and the radius
     ``lambda r_a + (1 - lambda) r_b + (w - w_a)(w_b - w) c``, where ``c`` bounds ``max|P''|/2`` on ``[w_a, w_b]`` by
-    the largest modulus of the second divided differences over the (up to two) triples of estimated lines that
-    contain ``a`` and ``b``, each plus its own noise radius
+    :data:`CURVATURE_SAFETY` times the largest modulus of the second divided differences over the triples of
+    estimated lines centred from ``a - 1`` to ``b + 1``, each plus its own noise radius
     ``sum_t r_t / prod_{s != t} |w_t - w_s|``.  An element estimated on the target line keeps its own centre
     and radius.  Targets outside an element's estimated span stay undefined (no extrapolation).
 
@@ -581,7 +587,8 @@ def interpolate_bounds(bound: UncertaintyBound, lines: Sequence[int] | None = No
                 if b == 0 or b == w.size:
                     continue  # outside the element's estimated span: no extrapolation
                 a = b - 1
-                c_ab = np.nanmax(np.array([curv[a], curv[b]]))
+                near = curv[max(a - 1, 0):b + 2]
+                c_ab = CURVATURE_SAFETY * np.nanmax(near) if np.isfinite(near).any() else np.nan
                 if not np.isfinite(c_ab):
                     continue  # fewer than three estimated lines: no curvature estimate
                 lam = (w[b] - wt) / (w[b] - w[a])
@@ -595,3 +602,33 @@ def interpolate_bounds(bound: UncertaintyBound, lines: Sequence[int] | None = No
              "error (second divided differences plus their noise) is added to the radius")
     return UncertaintyBound(new, R, joint, bound.level, bound.level, "interpolated", bound.form, bound.cycles,
                             None, notes)
+
+
+def coverage(bounds: Sequence[UncertaintyBound], truth: Any) -> dict[str, Any]:
+    """How often the truth lies in the circles and in the joint radius over several bounds (e.g. noise seeds).
+
+    Parameters
+    ----------
+    bounds : sequence of UncertaintyBound
+        Bounds on the same lines.
+    truth : array_like of complex, shape (lines, p, m)
+        The true response on those lines (e.g. ``plant.line_response(bound.estimate.indices, Ns, T)``).
+
+    Returns
+    -------
+    dict
+        ``element`` (fraction of defined elements inside their circles), ``elements`` (how many were tested),
+        ``joint`` (fraction of full lines inside the joint radius, ``nan`` without full lines), ``joints``,
+        ``level`` (the bounds' level).
+    """
+    if len(bounds) == 0:
+        raise InputError("bounds must hold at least one UncertaintyBound")
+    inside = n = j_in = j_n = 0
+    for b in bounds:
+        c = b.contains(truth)
+        inside += int(c[b.defined].sum())
+        n += int(b.defined.sum())
+        j_in += int(b.joint_contains(truth)[b.full].sum())
+        j_n += int(b.full.sum())
+    return {"element": inside / n if n else float("nan"), "elements": n,
+            "joint": j_in / j_n if j_n else float("nan"), "joints": j_n, "level": bounds[0].level}
