@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from crident.plants import jacobsen_skogestad
 
 from crident.errors import InputError
 from crident.estimation import run_experiment
@@ -30,7 +31,6 @@ from crident.robust import (
 )
 from crident.signals import guidelines, layouts
 from crident.signals.synthesis import synthesize
-from plants.named import jacobsen_skogestad
 
 RNG = np.random.default_rng(11)
 

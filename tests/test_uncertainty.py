@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+from crident.plants import jacobsen_skogestad, siso_table10
 from scipy import stats
 
 from crident.errors import InputError
@@ -26,7 +27,6 @@ from crident.robust import (
 from crident.robust.uncertainty import F_LARGE_NU, coverage
 from crident.signals import guidelines, layouts
 from crident.signals.synthesis import synthesize
-from plants.named import jacobsen_skogestad, siso_table10
 
 SEEDS = 200
 NOISE_VARIANCE = 1e-3  # Chapter 4, Section 7: white noise of variance 0.001 on each output

@@ -45,7 +45,9 @@ across lines), so this is a variance bound: its coverage is reported, not guaran
 ``kappa sqrt((n_a + n_b) / K * 1 / (K N_s) * Phi~_v / Phi_u)``, which carries an extra ``1/K`` (a radius
 ``sqrt(K)`` times smaller).  ``kappa`` is the two-sided normal quantile of ``level`` (the thesis' 1.96 at 95 %);
 ``Phi_u = |U_j|^2 / N_s`` per element on the lines its input excites and ``Phi~_v`` the mean over cycles of
-``|Y^k - P~ U^k|^2 / N_s`` (4.43).  An asymptotic approximation: reported, not guaranteed.
+``|Y^k - P~ U^k|^2 / N_s`` (4.43).  An asymptotic approximation in the order: with low orders and output (not
+equation) noise the ARX estimate is biased and the radius under-covers (measured in
+``benchmarks/results_coverage.md``); reported, not guaranteed.
 
 A full matrix per line
 ----------------------
