@@ -29,6 +29,7 @@ from crident.signals import guidelines, layouts
 from crident.signals.synthesis import synthesize
 
 SEEDS = 200
+QUICK_SEEDS = 100  # the single-record Jacobsen-Skogestad cases; benchmarks/bench_coverage.py runs 200 of each
 NOISE_VARIANCE = 1e-3  # Chapter 4, Section 7: white noise of variance 0.001 on each output
 V2 = np.array([-0.7070, -0.7072])  # Table 11, Stage 3a direction
 
@@ -82,16 +83,16 @@ def test_coverage_siso_table10_two_cycles():
 
 def test_coverage_jacobsen_skogestad_stage1_zippered():
     d, lay = _stage1()
-    bs, G = _bounds_over_seeds(jacobsen_skogestad(), [_signal(lay, 0.4)], d, 3, NOISE_VARIANCE)
+    bs, G = _bounds_over_seeds(jacobsen_skogestad(), [_signal(lay, 0.4)], d, 3, NOISE_VARIANCE, seeds=QUICK_SEEDS)
     c = coverage(bs, G)
-    assert c["elements"] == SEEDS * 2 * 2 * d.ns  # each column on its own 78 lines, two outputs
+    assert c["elements"] == QUICK_SEEDS * 2 * 2 * d.ns  # each column on its own 78 lines: 31200 elements
     assert c["joints"] == 0  # zippered: no line carries a full matrix
     assert 0.93 <= c["element"] <= 0.97, c
 
 
 def test_coverage_jacobsen_skogestad_stage3a_modified_zippered():
     d, lay = _stage3a()
-    bs, G = _bounds_over_seeds(jacobsen_skogestad(), [_signal(lay, 14.0)], d, 15, NOISE_VARIANCE)
+    bs, G = _bounds_over_seeds(jacobsen_skogestad(), [_signal(lay, 14.0)], d, 15, NOISE_VARIANCE, seeds=QUICK_SEEDS)
     c = coverage(bs, G)
     assert bs[0].cycles == 14
     # the correlated lines carry one direction: unresolved from one record, so undefined (not guessed)

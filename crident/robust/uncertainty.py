@@ -580,22 +580,24 @@ def interpolate_bounds(bound: UncertaintyBound, lines: Sequence[int] | None = No
                 dd = g[:-2] / (d01 * d02) - g[1:-1] / (d01 * d12) + g[2:] / (d02 * d12)
                 noise = r[:-2] / np.abs(d01 * d02) + r[1:-1] / np.abs(d01 * d12) + r[2:] / np.abs(d02 * d12)
                 curv[1:-1] = np.abs(dd) + noise
-            for t, wt in enumerate(w_t):
-                hit = np.flatnonzero(np.isclose(w, wt, rtol=0, atol=1e-12 * max(1.0, wt)))
-                if hit.size:
-                    C[t, i, j], R[t, i, j] = g[hit[0]], r[hit[0]]
-                    continue
-                b = int(np.searchsorted(w, wt))
-                if b == 0 or b == w.size:
-                    continue  # outside the element's estimated span: no extrapolation
-                a = b - 1
-                near = curv[max(a - 1, 0):b + 2]
-                c_ab = CURVATURE_SAFETY * np.nanmax(near) if np.isfinite(near).any() else np.nan
-                if not np.isfinite(c_ab):
-                    continue  # fewer than three estimated lines: no curvature estimate
-                lam = (w[b] - wt) / (w[b] - w[a])
-                C[t, i, j] = lam * g[a] + (1 - lam) * g[b]
-                R[t, i, j] = lam * r[a] + (1 - lam) * r[b] + (wt - w[a]) * (w[b] - wt) * c_ab
+            k = est.indices[sel][order]
+            b = np.searchsorted(k, tgt)
+            bc = np.minimum(b, k.size - 1)
+            hit = k[bc] == tgt
+            C[hit, i, j], R[hit, i, j] = g[bc[hit]], r[bc[hit]]
+            inner = ~hit & (b > 0) & (b < k.size)  # outside the element's estimated span: no extrapolation
+            if not inner.any():
+                continue
+            bi = b[inner]
+            ai = bi - 1
+            near = curv[np.clip(np.stack([ai - 1, ai, bi, bi + 1]), 0, k.size - 1)]
+            has = np.isfinite(near).any(axis=0)  # fewer than three estimated lines: no curvature estimate
+            c_ab = CURVATURE_SAFETY * np.max(np.where(np.isfinite(near), near, -np.inf), axis=0)
+            wt = w_t[inner]
+            lam = (w[bi] - wt) / (w[bi] - w[ai])
+            tt = np.flatnonzero(inner)[has]
+            C[tt, i, j] = (lam * g[ai] + (1 - lam) * g[bi])[has]
+            R[tt, i, j] = (lam * r[ai] + (1 - lam) * r[bi] + (wt - w[ai]) * (w[bi] - wt) * c_ab)[has]
     D = np.isfinite(R)
     new = FrequencyResponse(C, tgt.astype(np.int64), est.Ns, est.T, D, None, method="interpolated")
     full = D.all(axis=(1, 2))
