@@ -225,6 +225,24 @@ def test_structured_tests_on_identified_jacobsen_skogestad():
     json.dumps(robust_performance(loop, b, weight_4_116()).to_dict(), allow_nan=False)
 
 
+def test_loop_of_a_controller_object_is_the_systems_loop():
+    """``loop_lines(response, controller)`` uses the controller's ``Ky``: the same S as crident.systems."""
+    from crident.control import pi_controller
+    from crident.frequency import FrequencyResponse
+    from crident.systems import sensitivities
+
+    plant = jacobsen_skogestad()
+    K = pi_controller(plant, lam=200.0, tau=194.0, T=8.0)
+    idx, Ns = np.arange(1, 60), 316
+    G = plant.line_response(idx, Ns, 8.0)
+    loop = loop_lines(FrequencyResponse(G, idx, Ns, 8.0, np.ones(G.shape, bool)), K)
+    ref = sensitivities(plant, K, lines=(idx, Ns), T=8.0)
+    np.testing.assert_allclose(loop.S, ref.S, atol=1e-9)
+    np.testing.assert_allclose(loop.H, ref.T, atol=1e-9)
+    ic = rp_interconnection(loop, np.full(idx.size, 0.01), weight_4_116(), structure="lumped")
+    json.dumps(ic.to_dict(), allow_nan=False)
+
+
 # -------------------------------------------------------------------------------------------- refusals
 def test_refusals_name_the_parameter():
     loop = _random_loop(n=5)

@@ -182,8 +182,10 @@ def loop_lines(P: Any, C: Any, w: Any = None) -> Loop:
     ----------
     P : array_like of complex, shape (lines, p, m), or FrequencyResponse / UncertaintyBound
         The nominal response (every element defined).
-    C : array_like of complex, shape (lines, m, p)
-        The feedback controller on the same lines (``u = -C y``).
+    C : array_like of complex, shape (lines, m, p), or a controller
+        The feedback controller on the same lines (``u = -C y``).  With ``P`` a response or a bound, a controller
+        object is evaluated on its lines: ``Ky`` of ``loop_responses(indices, Ns, T)`` (the 2-DOF protocol,
+        ``u = Kr r - Ky y``) or ``line_response(indices, Ns, T)`` (1-DOF, ``u = C (r - y)``).
     w : array_like, shape (lines,), optional
         Frequencies, rad/min (taken from ``P`` when it is a response or a bound).
     """
@@ -191,6 +193,10 @@ def loop_lines(P: Any, C: Any, w: Any = None) -> Loop:
         P = P.estimate
     if hasattr(P, "response") and hasattr(P, "frequencies"):
         w = P.frequencies if w is None else w
+        if hasattr(C, "loop_responses"):
+            C = C.loop_responses(P.indices, P.Ns, P.T)[1]
+        elif hasattr(C, "line_response"):
+            C = C.line_response(P.indices, P.Ns, P.T)
         P = P.response
     Pa = _complex_stack("P", P, (None, None, None))
     n, p, m = Pa.shape
@@ -413,6 +419,12 @@ class Interconnection:
     blocks: NDArray[np.int64]
     labels: tuple[str, ...]
     w: NDArray[np.float64] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``blocks``, ``labels``, ``w`` and ``M`` as ``{real, imag}`` nested lists (lines, rows, cols)."""
+        return {"blocks": self.blocks.tolist(), "labels": list(self.labels),
+                "w": None if self.w is None else self.w.tolist(),
+                "M": {"real": self.M.real.tolist(), "imag": self.M.imag.tolist()}}
 
 
 def _structure(loop: Loop, bound: Any, structure: str) -> tuple[NDArray[Any], NDArray[Any], list[list[int]],
