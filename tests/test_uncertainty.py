@@ -282,6 +282,8 @@ def test_bad_form_joint_and_center_are_refused():
         etfe_bounds(u, y, d.Ns, d.T, joint="union")
     with pytest.raises(InputError, match="center"):
         spa_bounds(u, y, d.Ns, 20, d.T, center="median")
+    with pytest.raises(InputError, match="one contiguous record"):
+        arx_bounds([u, u], [y, y], d.Ns, d.T)
     with pytest.raises(InputError, match="input_spectrum"):
         circle_radius([1.0], [0.0], 2, 2)
 

@@ -499,11 +499,11 @@ def arx_bounds(u: Any, y: Any, Ns: int, T: float = 1.0, *, na: int = 2, nb: int 
     level = check_level(level)
     form = _check_form(form)
     Ns = check_period(Ns)
+    if len(as_records(u, y)) > 1:
+        raise InputError("u, y: arx_bounds fits one contiguous record (several records would join at a seam)")
     uc, yc = _kept_cycles(u, y, Ns, skip_cycles)
     K, _, m = uc.shape
     p = yc.shape[2]
-    if K < 1:
-        raise InputError("skip_cycles leaves no kept cycle")
     U = np.fft.rfft(uc, axis=1)
     Y = np.fft.rfft(yc, axis=1)
     E = checked_excitation(U)
