@@ -38,7 +38,8 @@ Each line's status is one of
 ``"undefined"``
     the LFT needs the inverse of a (numerically) singular ``P~`` or ``P^`` on the line (flagged, not raised);
 ``"not_converged"``
-    ``mu(N11)`` did not converge, so availability is not decided.
+    ``mu(N11)`` did not converge, so availability is not decided, or no ``c > 0`` passed with a converged
+    upper bound.
 
 For a SISO plant the closed forms (4.5) (Braatz et al. 1991) are :func:`siso_bounds`.
 """
@@ -400,8 +401,9 @@ class LoopshapingBounds:
         Lines where ``det(I - N22 T)`` can vanish within the bound: ``t_singular <= c_fail``, i.e. a ``T``
         just above ``c_T`` can make the interconnection ill-posed.
     converged : dict of str to numpy.ndarray of bool
-        Every upper bound of the line converged and the bracket closed to ``rtol``; where not, ``c_T`` is
-        still certified (unconverged steps count as failures) but may be conservative.
+        Every upper bound of the line converged (that of ``mu(N11)`` and, on an available line, every one of
+        the search) and the bracket closed to ``rtol``; where not, a reported ``c_T`` is still certified
+        (unconverged steps count as failures) but may be conservative.
     evaluations : dict of str to int
         Calls of the upper bound (each on all active lines).
     rtol : float
@@ -494,7 +496,7 @@ class LoopshapingBounds:
 
 # ----------------------------------------------------------------------------------------------- bounds
 def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rtol: float, c_max: float,
-                  mu_tol: float, max_steps: int
+                  mu_tol: float, max_steps: int, max_outer: int
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Per line of ``active``: ``(c_T, c_fail, mu_at_c, converged, evaluations)``."""
     L = active.size
@@ -521,13 +523,15 @@ def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rto
     todo = np.ones(L, bool)
     evals = 0
     unbounded = np.zeros(L, bool)
+    c_floor = 1e-12 * c  # no certified pass this far below the start: give up on the line
     for _ in range(max_steps):
         idx = np.flatnonzero(todo)
         if idx.size == 0:
             break
         Mc = full[idx].copy()
         Mc[:, q:, :] *= c[idx][:, None, None]
-        up, _DL, _DR, yy, ok, _st = mu_upper(Mc, blocks, tol=mu_tol, y0=None if y is None else y[idx])
+        up, _DL, _DR, yy, ok, _st = mu_upper(Mc, blocks, tol=mu_tol, y0=None if y is None else y[idx],
+                                             max_outer=max_outer)
         evals += 1
         if y is None:
             y = np.zeros((L, yy.shape[1]))
@@ -548,7 +552,7 @@ def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rto
         unbounded[unb] = True
         todo[unb] = False
         closed = np.isfinite(hi) & (hi <= lo * (1 + rtol))
-        todo &= ~closed
+        todo &= ~closed & ~((lo == 0) & (hi <= c_floor))
         open_top = todo & ~np.isfinite(hi)
         c[open_top] = np.minimum(np.where(lo[open_top] > 0, lo[open_top], c[open_top]) * 8.0, c_max)
         br = todo & np.isfinite(hi)
@@ -566,8 +570,8 @@ def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rto
             eps = np.log1p(rtol / 4)
             x = np.where(span > 2.5 * eps, np.clip(x, x0 + eps, x1 - eps), mid)
             c[br] = np.exp(x)
-    conv &= ~todo
-    c_out = np.where(unbounded, np.inf, lo)
+    conv &= ~todo & (lo > 0)
+    c_out = np.where(unbounded, np.inf, np.where(lo > 0, lo, np.nan))
     hi_out = np.where(unbounded, np.inf, hi)
     mu_c = np.where(unbounded | (lo > 0), mu_lo, np.nan)
     return c_out, hi_out, mu_c, conv, evals
@@ -575,7 +579,8 @@ def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rto
 
 def loopshaping_bounds(response: Any, radii: Any, W_p: Any, *, which: Sequence[str] = ("S", "H"), W_u: Any = None,
                        model: Any = None, frequencies: Any = None, rtol: float = 1e-3, mu_tol: float = 1e-6,
-                       c_max: float = 1e6, max_steps: int = 80, lower: bool = True) -> LoopshapingBounds:
+                       c_max: float = 1e6, max_steps: int = 80, mu_max_outer: int = 200,
+                       lower: bool = True) -> LoopshapingBounds:
     """Robust loopshaping bounds ``c_S``, ``c_H`` per frequency line (thesis (4.81)-(4.115)).
 
     Parameters
@@ -603,6 +608,8 @@ def loopshaping_bounds(response: Any, radii: Any, W_p: Any, *, which: Sequence[s
         A bound still passing at ``c_max`` is reported ``"unbounded"``, ``> 0``.
     max_steps : int
         Upper-bound evaluations per ``T`` at most; a bracket not closed by then is reported unconverged.
+    mu_max_outer : int
+        Level updates of each upper bound at most (:func:`crident.robust.ssv.mu_upper`'s ``max_outer``).
     lower : bool
         Also compute the lower bound of ``mu(N11)`` (for the report; the status uses the upper bound).
 
@@ -613,8 +620,9 @@ def loopshaping_bounds(response: Any, radii: Any, W_p: Any, *, which: Sequence[s
     rtol = require_finite("rtol", rtol, positive=True)
     mu_tol = require_finite("mu_tol", mu_tol, positive=True)
     c_max = require_finite("c_max", c_max, positive=True)
-    if not isinstance(max_steps, int | np.integer) or max_steps < 1:
-        raise InputError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    for name, v in (("max_steps", max_steps), ("mu_max_outer", mu_max_outer)):
+        if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < 1:
+            raise InputError(f"{name} must be an integer >= 1, got {v!r}")
     if isinstance(which, str):
         which = (which,)
     which = tuple(which)
@@ -639,20 +647,23 @@ def loopshaping_bounds(response: Any, radii: Any, W_p: Any, *, which: Sequence[s
         if d.size:
             N11r, blocks_r = _reduce(lft.N11[d], lft.blocks)
             if lower:
-                r = mu(N11r, blocks_r, tol=mu_tol)
+                r = mu(N11r, blocks_r, tol=mu_tol, max_outer=int(mu_max_outer))
                 up, lw, ok = r.upper, r.lower, r.upper_converged
             else:
-                up, _DL, _DR, _y, ok, _s = mu_upper(N11r, blocks_r, tol=mu_tol)
+                up, _DL, _DR, _y, ok, _s = mu_upper(N11r, blocks_r, tol=mu_tol, max_outer=int(mu_max_outer))
                 lw = np.full(d.size, np.nan)
             mu_up[d], mu_lo[d] = up, lw
+            conv[d] = ok
             status[d[~ok]] = "not_converged"
             status[d[ok & (up >= 1.0)]] = "unavailable"
             sel = ok & (up < 1.0)
             act = d[sel]
             if act.size:
-                ct, chi, mc, cv, evals = _bound_search(lft, act, up[sel], rtol, c_max, mu_tol, int(max_steps))
+                ct, chi, mc, cv, evals = _bound_search(lft, act, up[sel], rtol, c_max, mu_tol, int(max_steps),
+                                                       int(mu_max_outer))
                 c[act], cf[act], muc[act], conv[act] = ct, chi, mc, cv
-                status[act] = np.where(np.isinf(ct), "unbounded", "available")
+                status[act] = np.where(np.isinf(ct), "unbounded", np.where(np.isnan(ct), "not_converged",
+                                                                            "available"))
         s22 = np.linalg.norm(lft.N22, 2, axis=(1, 2))
         with np.errstate(divide="ignore"):
             ts = np.where(s22 > 0, 1.0 / np.where(s22 > 0, s22, 1.0), np.inf)
