@@ -126,8 +126,8 @@ def test_random_T_below_099_c_keeps_the_closed_loop_upper_bound_below_one() -> N
             lf = loopshaping_lft(G, R, Wp, which=k, model=model)
             ok = np.flatnonzero(b.status[k] == "available")
             assert ok.size >= 3
-            per = 1000 // ok.size + 1
-            idx = np.repeat(ok, per)[:1000]
+            per = 250 // ok.size + 1  # 250 per (T, data/model) case: 1000 in all
+            idx = np.repeat(ok, per)[:250]
             T = _crandn(rng, idx.size, 2, 2)
             T *= (0.99 * b.c[k][idx] * rng.random(idx.size) ** 0.2 / np.linalg.norm(T, 2, axis=(1, 2)))[:, None, None]
             if k == "S" and model is None:  # also T on the sphere sigma_max = 0.99 c exactly

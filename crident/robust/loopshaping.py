@@ -506,10 +506,9 @@ def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rto
     f_hi = np.full(L, np.nan)
     mu_lo = mu11.copy()
     conv = np.ones(L, bool)
-    blocks = lft.extended_blocks
     N11, N12, N21, N22 = (A[active] for A in (lft.N11, lft.N12, lft.N21, lft.N22))
     full = np.concatenate([np.concatenate([N11, N12], 2), np.concatenate([N21, N22], 2)], 1)
-    q = N11.shape[1]
+    n = N22.shape[1]
     # start: a small-gain estimate, mu11 + a c / (1 - b c) = 1 (unscaled, so only a guess)
     a = np.linalg.norm(N12, 2, axis=(1, 2)) * np.linalg.norm(N21, 2, axis=(1, 2))
     b = np.linalg.norm(N22, 2, axis=(1, 2))
@@ -522,14 +521,21 @@ def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rto
     side = np.zeros(L, int)  # Illinois: which end moved last (-1 lo, +1 hi)
     todo = np.ones(L, bool)
     evals = 0
-    unbounded = np.zeros(L, bool)
+    # T does not enter M where N12 = 0 or [N21 N22] = 0: M = N11 for every T
+    unbounded = ~np.any(N12, axis=(1, 2)) | ~np.any(np.concatenate([N21, N22], 2), axis=(1, 2))
+    todo &= ~unbounded
+    blocks = lft.extended_blocks
+    if np.any(todo):  # blocks with zero rows or columns on every searched line leave mu unchanged
+        full_t, blocks = _reduce(full[todo], blocks)
+        full = np.zeros((L,) + full_t.shape[1:], complex)
+        full[todo] = full_t
     c_floor = 1e-12 * c  # no certified pass this far below the start: give up on the line
     for _ in range(max_steps):
         idx = np.flatnonzero(todo)
         if idx.size == 0:
             break
         Mc = full[idx].copy()
-        Mc[:, q:, :] *= c[idx][:, None, None]
+        Mc[:, -n:, :] *= c[idx][:, None, None]  # the T block (last, never dropped) takes the last n rows
         up, _DL, _DR, yy, ok, _st = mu_upper(Mc, blocks, tol=mu_tol, y0=None if y is None else y[idx],
                                              max_outer=max_outer)
         evals += 1
