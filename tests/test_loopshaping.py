@@ -245,3 +245,22 @@ def test_export_plot_and_satisfied(tmp_path) -> None:
     assert out.exists() and out.stat().st_size > 1000
     b.to_json(tmp_path / "ls.json")
     assert json.loads((tmp_path / "ls.json").read_text())["which"] == ["S", "H"]
+
+
+def test_frequency_response_input_and_undefined_elements() -> None:
+    from crident.frequency.response import FrequencyResponse
+
+    plant = jacobsen_skogestad()
+    idx, Ns, T = np.array([1, 3, 9, 27]), 316, 8.0
+    G = plant.line_response(idx, Ns, T)
+    fr = FrequencyResponse(G, idx, Ns, T, np.ones(G.shape, bool), method="spa")
+    R = np.full(G.shape, 0.001)
+    Wp = 0.3 * np.ones(4)
+    b = loopshaping_bounds(fr, R, Wp, which=("S",), rtol=1e-3)
+    assert np.allclose(b.frequencies, fr.frequencies)
+    ref = loopshaping_bounds(G, R, Wp, which=("S",), rtol=1e-3)
+    assert np.array_equal(b.status["S"], ref.status["S"]) and np.allclose(b.c_S, ref.c_S, equal_nan=True)
+    defined = np.ones(G.shape, bool)
+    defined[2, 1, 0] = False  # an element the data do not define (nan in the response): refused
+    with pytest.raises(InputError, match=r"response must be finite.*lines \[2\]"):
+        loopshaping_bounds(FrequencyResponse(G, idx, Ns, T, defined), R, Wp)
