@@ -226,6 +226,7 @@ def test_unbounded_where_T_does_not_enter_and_w_p_zero_closed_forms() -> None:
     assert b.status["S"].tolist() == ["unbounded", "available"]
     assert np.isclose(b.c_S[1], (1 - 0.3) / 0.3, rtol=1e-6)
     assert not b.det_flag["S"].any() and np.all(np.isinf(b.t_singular["S"]))
+    assert b.converged["S"].all() and b.converged["H"].all()
 
 
 def test_export_plot_and_satisfied(tmp_path) -> None:
@@ -264,3 +265,18 @@ def test_frequency_response_input_and_undefined_elements() -> None:
     defined[2, 1, 0] = False  # an element the data do not define (nan in the response): refused
     with pytest.raises(InputError, match=r"response must be finite.*lines \[2\]"):
         loopshaping_bounds(FrequencyResponse(G, idx, Ns, T, defined), R, Wp)
+
+
+def test_model_bound_stays_inside_the_well_posed_set_and_ill_posed_T_is_flagged() -> None:
+    # SISO model error e = (p~ - p^)/p~: N22 = e for S^, so c_S < 1/|e| (where 1 - e S^ can vanish)
+    pt = np.ones((3, 1, 1), complex)
+    ph = np.array([[[0.5]], [[0.9]], [[0.5 + 0.5j]]])
+    b = loopshaping_bounds(pt, np.full((3, 1, 1), 1e-4), np.full(3, 1e-4), model=ph, rtol=1e-6, mu_tol=1e-10)
+    e = (pt - ph)[:, 0, 0] / pt[:, 0, 0]
+    assert np.allclose(b.t_singular["S"], 1 / np.abs(e))
+    assert np.all(b.c_S < b.t_singular["S"]) and np.all(b.c_S > 0.99 * b.t_singular["S"])
+    assert not b.det_flag["S"].any()
+    T = (1 / e)[:, None, None]  # 1 - e T = 0
+    assert b.ill_posed("S", T).all()
+    assert not b.ill_posed("S", 0.99 * b.c_S[:, None, None] * np.ones((3, 1, 1))).any()
+    assert not b.satisfied("S", T).any()

@@ -398,14 +398,17 @@ class LoopshapingBounds:
         ``1 / sigma_max(N22)``: the smallest ``sigma_max(T)`` for which ``det(I - N22 T)`` can vanish
         (``inf`` on the data, where ``N22 = 0``).
     det_flag : dict of str to numpy.ndarray of bool
-        Lines where ``det(I - N22 T)`` can vanish within the bound: ``t_singular <= c_fail``, i.e. a ``T``
-        just above ``c_T`` can make the interconnection ill-posed.
+        Lines where ``det(I - N22 T)`` can vanish within the bracket of the bound: ``t_singular <= c_fail``.
+        Below ``c_T`` it cannot (the certificate's ``T`` block holds ``c N22``, so ``c_T sigma_max(N22) < 1``);
+        for the ``T`` of an actual loop use :meth:`ill_posed`.
     converged : dict of str to numpy.ndarray of bool
         Every upper bound of the line converged (that of ``mu(N11)`` and, on an available line, every one of
         the search) and the bracket closed to ``rtol``; where not, a reported ``c_T`` is still certified
         (unconverged steps count as failures) but may be conservative.
     evaluations : dict of str to int
         Calls of the upper bound (each on all active lines).
+    N22 : dict of str to numpy.ndarray
+        ``N22`` per line ``(lines, n, n)`` (zero on the data), for :meth:`ill_posed`.
     rtol : float
     c_max : float
     """
@@ -425,6 +428,7 @@ class LoopshapingBounds:
     evaluations: dict[str, int]
     rtol: float
     c_max: float
+    N22: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
     def c_S(self) -> np.ndarray:
@@ -458,6 +462,18 @@ class LoopshapingBounds:
         ok = np.isin(self.status[which], ("available", "unbounded"))
         with np.errstate(invalid="ignore"):
             return ok & (s <= np.where(np.isnan(c), -1.0, c))
+
+    def ill_posed(self, which: str, T: Any) -> np.ndarray:
+        """Lines where ``det(I - N22 T)`` vanishes (condition above 1e12) for the given ``T`` ``(lines, n, n)``:
+        there the LFT of ``M`` in ``T`` does not exist (never on the data, where ``N22 = 0``)."""
+        N22 = self._get(self.N22, which)
+        Tv = np.asarray(T, dtype=complex)
+        if Tv.shape != N22.shape:
+            raise InputError(f"T must have shape {N22.shape}, got {Tv.shape}")
+        if not np.all(np.isfinite(Tv)):
+            raise InputError("T must be finite")
+        cond = np.linalg.cond(np.eye(N22.shape[-1])[None] - N22 @ Tv)
+        return ~np.isfinite(cond) | (cond > _COND_MAX)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (``nan`` as ``null``, infinities as ``"inf"``)."""
@@ -576,7 +592,7 @@ def _bound_search(lft: LoopshapingLFT, active: np.ndarray, mu11: np.ndarray, rto
             eps = np.log1p(rtol / 4)
             x = np.where(span > 2.5 * eps, np.clip(x, x0 + eps, x1 - eps), mid)
             c[br] = np.exp(x)
-    conv &= ~todo & (lo > 0)
+    conv &= ~todo & ((lo > 0) | unbounded)
     c_out = np.where(unbounded, np.inf, np.where(lo > 0, lo, np.nan))
     hi_out = np.where(unbounded, np.inf, hi)
     mu_c = np.where(unbounded | (lo > 0), mu_lo, np.nan)
@@ -638,7 +654,7 @@ def loopshaping_bounds(response: Any, radii: Any, W_p: Any, *, which: Sequence[s
     if freq is None and hasattr(response, "frequencies"):
         freq = response.frequencies
     out: dict[str, dict[str, Any]] = {k: {} for k in ("c", "status", "mu", "mul", "muc", "cf", "ts", "det", "conv",
-                                                       "ev")}
+                                                       "ev", "N22")}
     lines = None
     for T in which:
         lft = loopshaping_lft(response, radii, W_p, which=T, W_u=W_u, model=model)
@@ -677,7 +693,7 @@ def loopshaping_bounds(response: Any, radii: Any, W_p: Any, *, which: Sequence[s
         avail = np.isin(status, ("available", "unbounded"))
         det = avail & np.isfinite(ts) & (ts <= np.where(np.isnan(cf), np.inf, cf))
         for key, val in (("c", c), ("status", status.astype(str)), ("mu", mu_up), ("mul", mu_lo), ("muc", muc),
-                         ("cf", cf), ("ts", ts), ("det", det), ("conv", conv), ("ev", evals)):
+                         ("cf", cf), ("ts", ts), ("det", det), ("conv", conv), ("ev", evals), ("N22", lft.N22)):
             out[key][T] = val
     fr = None
     if freq is not None:
@@ -687,4 +703,4 @@ def loopshaping_bounds(response: Any, radii: Any, W_p: Any, *, which: Sequence[s
     return LoopshapingBounds(which=which, on="data" if model is None else "model", frequencies=fr, c=out["c"],
                              status=out["status"], mu_N11=out["mu"], mu_N11_lower=out["mul"], mu_at_c=out["muc"],
                              c_fail=out["cf"], t_singular=out["ts"], det_flag=out["det"], converged=out["conv"],
-                             evaluations=out["ev"], rtol=rtol, c_max=c_max)
+                             evaluations=out["ev"], rtol=rtol, c_max=c_max, N22=out["N22"])
