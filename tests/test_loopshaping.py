@@ -280,3 +280,24 @@ def test_model_bound_stays_inside_the_well_posed_set_and_ill_posed_T_is_flagged(
     assert b.ill_posed("S", T).all()
     assert not b.ill_posed("S", 0.99 * b.c_S[:, None, None] * np.ones((3, 1, 1))).any()
     assert not b.satisfied("S", T).any()
+
+
+def test_lumped_radius_identity_and_it_is_the_more_conservative_bound() -> None:
+    rng = np.random.default_rng(5)
+    w, G, Wp, R = _js_lines(6)
+    lines = G.shape[0]
+    C = _crandn(rng, lines, 2, 2)
+    lf = loopshaping_lft(G, np.full(lines, 0.01), Wp, which="S")
+    assert lf.blocks.tolist() == [[2, 2], [2, 2]]
+    S = np.linalg.inv(np.eye(2) + G @ C)
+    EII = np.concatenate([np.broadcast_to(np.eye(2), (lines, 2, 2))] * 2, axis=2)
+    M = np.concatenate([-0.01 * C @ S @ EII, Wp[:, None, None] * S @ EII], axis=1)  # L = l I, E = I
+    assert np.max(np.abs(lf.close(S) - M)) <= 1e-10 * np.max(np.abs(M))
+    # |p_ij - p~_ij| <= r_ij implies sigma_max(P - P~) <= ||R||_F: the lumped set contains the elementwise one
+    el = loopshaping_bounds(G, R, Wp, rtol=1e-4, lower=False)
+    lump = loopshaping_bounds(G, np.linalg.norm(R, axis=(1, 2)), Wp, rtol=1e-4, lower=False)
+    for k in ("S", "H"):
+        both = (el.status[k] == "available") & (lump.status[k] == "available")
+        assert both.any()
+        assert np.all(lump.c[k][both] <= el.c_fail[k][both])
+        assert np.all(el.mu_N11[k] <= lump.mu_N11[k] * (1 + 1e-4))
