@@ -27,6 +27,13 @@ from crident.robust.conditions import (
     weight_4_116,
 )
 from crident.robust.lmi import LMIResult, MuLMI, mu_lmi, real_embedding
+from crident.robust.loopshaping import (
+    LoopshapingBounds,
+    LoopshapingLFT,
+    loopshaping_bounds,
+    loopshaping_lft,
+    siso_bounds,
+)
 from crident.robust.ssv import MuResult, mu, mu_lower, mu_upper, osborne
 from crident.robust.structure import BlockStructure, UncertaintyBlock, as_structure
 from crident.robust.uncertainty import (
@@ -49,3 +56,4 @@ __all__ = ["BlockStructure", "LMIResult", "MuLMI", "MuResult", "UncertaintyBlock
            "loop_lines", "multiplicative_from_additive", "nominal_performance", "performance_weight",
            "robust_performance", "robust_stability", "rp_interconnection", "siso_rp_measure", "structured_rp",
            "structured_rs", "weight_4_116"]
+__all__ += ["LoopshapingBounds", "LoopshapingLFT", "loopshaping_bounds", "loopshaping_lft", "siso_bounds"]
