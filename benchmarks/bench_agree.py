@@ -65,7 +65,7 @@ def models_full(path: str | None) -> dict[str, Any]:
     res_a = t8.design("A", s, {}, 15.0)
     run = t8.run_on_column("A", col, {k: np.asarray(v) for k, v in res_a.signals.items()})
     kept = slice(t8.DISCARD * run["Ns"], t8.CYCLES * run["Ns"])
-    models = t8._fit_models(run["u_all"][kept], run["y_all"][kept], s.narx_source)
+    models = t8.fit_models(run["u_all"][kept], run["y_all"][kept], s.narx_source)
     gamma = float(round(gamma_range(np.asarray(models["arx"].gain()), [1.0, 1.0])[1]))
     res_b = t8.design("B", s, models, gamma)
     run_b = t8.run_on_column("B", col, {k: np.asarray(v) for k, v in res_b.signals.items()}, models.get("Kc"))

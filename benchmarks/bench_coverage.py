@@ -75,13 +75,13 @@ def run(seeds: int, level: float) -> list[dict]:
     rows = []
     for name, plant, d, signals, cycles, nv, lags, (na, nb) in cases():
         t0 = time.perf_counter()
-        runs = [run_experiment(plant, u, cycles=cycles, discard=1, T=d.T) for u in signals]
+        runs = [run_experiment(plant, u, cycles=cycles, skip=1, T=d.T) for u in signals]
         if nv is None:
-            nv = float(np.var(runs[0].y_clean)) * 10 ** (10.8 / 10)
+            nv = float(np.var(runs[0].extra("y_clean"))) * 10 ** (10.8 / 10)
         rng = np.random.default_rng(2026)
         got: dict[str, list] = {k: [] for k in ("etfe", "interp", "spa", "spa_lit", "arx", "arx_lit")}
         for _ in range(seeds):
-            ys = [r.y_clean + rng.normal(0.0, np.sqrt(nv), r.y_clean.shape) for r in runs]
+            ys = [r.extra("y_clean") + rng.normal(0.0, np.sqrt(nv), r.extra("y_clean").shape) for r in runs]
             us = [r.u for r in runs]
             b = etfe_bounds(us, ys, d.Ns, d.T, level=level, skip_cycles=0)
             got["etfe"].append(b)

@@ -208,8 +208,8 @@ def test_structured_tests_on_identified_jacobsen_skogestad():
     u = synthesize(lay, "schroeder")
     u *= 14 / np.abs(u).max(axis=0)
     plant = jacobsen_skogestad()
-    r = run_experiment(plant, u, cycles=6, discard=1, T=d.T)
-    y = r.y_clean + np.random.default_rng(0).normal(0, np.sqrt(1e-3), r.y_clean.shape)
+    r = run_experiment(plant, u, cycles=6, skip=1, T=d.T)
+    y = r.extra("y_clean") + np.random.default_rng(0).normal(0, np.sqrt(1e-3), r.extra("y_clean").shape)
     b = spa_bounds(r.u, y, d.Ns, 128, d.T, skip_cycles=0, lines=np.arange(1, 40))
     G0 = plant.gain()
     w = b.frequencies
@@ -268,8 +268,8 @@ def test_a_zippered_bound_is_refused_until_a_full_matrix_policy_is_chosen():
     d = guidelines.zippered_design(15, 194, 2, 3, 2, T=8)
     lay = layouts.zippered(2, d.Ns, d.T, d.ns, hf=0.1)
     u = synthesize(lay, "schroeder")
-    r = run_experiment(jacobsen_skogestad(), 0.4 * u / np.abs(u).max(axis=0), cycles=3, discard=1, T=d.T)
-    y = r.y_clean + np.random.default_rng(1).normal(0, 0.03, r.y_clean.shape)
+    r = run_experiment(jacobsen_skogestad(), 0.4 * u / np.abs(u).max(axis=0), cycles=3, skip=1, T=d.T)
+    y = r.extra("y_clean") + np.random.default_rng(1).normal(0, 0.03, r.extra("y_clean").shape)
     b = etfe_bounds(r.u, y, d.Ns, d.T, skip_cycles=0)
     C = np.broadcast_to(np.eye(2), (b.radius.shape[0], 2, 2))
     with pytest.raises(InputError, match="interpolate_bounds"):

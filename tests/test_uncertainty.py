@@ -58,13 +58,13 @@ def _siso_stage1():
 
 def _bounds_over_seeds(plant, signals, design, cycles, noise_variance, seeds=SEEDS, seed=7, **kw):
     """ETFE bounds for ``seeds`` noise realisations on noise-free runs of the plant (one run per signal)."""
-    runs = [run_experiment(plant, u, cycles=cycles, discard=1, T=design.T) for u in signals]
+    runs = [run_experiment(plant, u, cycles=cycles, skip=1, T=design.T) for u in signals]
     if noise_variance is None:  # Table 10, Stage 1: SNR(y) = -10.8 dB
-        noise_variance = float(np.var(runs[0].y_clean)) * 10 ** (10.8 / 10)
+        noise_variance = float(np.var(runs[0].extra("y_clean"))) * 10 ** (10.8 / 10)
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(seeds):
-        ys = [r.y_clean + rng.normal(0.0, np.sqrt(noise_variance), r.y_clean.shape) for r in runs]
+        ys = [r.extra("y_clean") + rng.normal(0.0, np.sqrt(noise_variance), r.extra("y_clean").shape) for r in runs]
         out.append(etfe_bounds([r.u for r in runs], ys, design.Ns, design.T, skip_cycles=0, **kw))
     truth = plant.line_response(out[0].estimate.indices, design.Ns, design.T)
     return out, truth
@@ -116,8 +116,8 @@ def test_coverage_joint_where_every_element_shares_the_lines():
 # ----------------------------------------------------------------------------------- formulas, exactly
 def _siso_record(seed=0, cycles=4):
     d, lay = _siso_stage1()
-    r = run_experiment(siso_table10(), _signal(lay, 0.7), cycles=cycles, discard=0, T=d.T)
-    y = r.y_clean + np.random.default_rng(seed).normal(0, 0.05, r.y_clean.shape)
+    r = run_experiment(siso_table10(), _signal(lay, 0.7), cycles=cycles, skip=0, T=d.T)
+    y = r.extra("y_clean") + np.random.default_rng(seed).normal(0, 0.05, r.extra("y_clean").shape)
     return d, r.u, y
 
 
@@ -154,8 +154,8 @@ def test_spa_literal_against_corrected_at_table11_sizes(stage, K, lags, expected
     """(4.39) as printed carries an extra 1/Ns: its radius is sqrt(K Ns / (K - 1)) times smaller."""
     d, lay = _stage1() if stage == "1" else _stage3a()
     u0 = _signal(lay, 0.4 if stage == "1" else 14.0)
-    r = run_experiment(jacobsen_skogestad(), u0, cycles=K + 1, discard=1, T=d.T)
-    y = r.y_clean + np.random.default_rng(3).normal(0, np.sqrt(NOISE_VARIANCE), r.y_clean.shape)
+    r = run_experiment(jacobsen_skogestad(), u0, cycles=K + 1, skip=1, T=d.T)
+    y = r.extra("y_clean") + np.random.default_rng(3).normal(0, np.sqrt(NOISE_VARIANCE), r.extra("y_clean").shape)
     lines = np.arange(1, 40)
     c = spa_bounds(r.u, y, d.Ns, lags, d.T, skip_cycles=0, lines=lines)
     lit = spa_bounds(r.u, y, d.Ns, lags, d.T, skip_cycles=0, lines=lines, form="literal")
