@@ -417,7 +417,7 @@ class MPC:
         return K1 @ self._ones, K1 @ (self.Phi - self._ones @ self.C), K1 @ self.Gamma
 
     def as_linear_controller(self) -> LinearController:
-        """The unconstrained MPC as a discrete linear controller (protocol.md, 2).
+        """The unconstrained MPC as a discrete linear controller (the LinearController protocol).
 
         State ``[xm(k); u(k-1)]`` (``n + m``), input ``[r(k); y(k)]``:
         ``u = (I - Ku) u(k-1) - Kx xm + Ke (r - y)``, ``xm+ = A xm + B u``.  It is 1-DOF (``u = C(z)(r - y)``)
