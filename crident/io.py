@@ -366,7 +366,33 @@ def _runs(doc: dict[str, Any] | None) -> list[dict[str, Any]]:
     return [doc]
 
 
-class RunDir:
+class _TemporaryFolder:
+    """What :class:`RunDir` and :class:`StageDir` share: files are written into ``self.path``, a temporary folder
+    that :meth:`commit` (on a normal exit of the ``with`` block) moves into place and :meth:`discard` (on any
+    exception, Ctrl-C included) removes, leaving the destination as it was."""
+
+    path: Path
+    _open: bool
+
+    def commit(self, partial: bool = False) -> Any:  # pragma: no cover - each subclass defines it
+        raise NotImplementedError
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if not self._open:
+            return
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+    def discard(self) -> None:
+        """Remove the temporary folder; the destination is left as it was."""
+        shutil.rmtree(self.path, ignore_errors=True)
+        self._open = False
+
+
+class RunDir(_TemporaryFolder):
     """The output folder of one run, written together (use :func:`run_output`).
 
     Several runs may share a folder when they write different files (``reproduce table1`` and
@@ -421,20 +447,6 @@ class RunDir:
         _default_mode(self.path, folder=True)
         self._open = True
         return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        if not self._open:
-            return
-        if exc_type is None:
-            self.commit()
-        else:
-            self.discard()
-
-    def discard(self) -> None:
-        """Remove the temporary folder; the output folder is left as it was."""
-        shutil.rmtree(self.path, ignore_errors=True)
-        self._open = False
 
     def _written(self) -> list[str]:
         names = sorted(p.relative_to(self.path).as_posix() for p in self.path.rglob("*") if p.is_file())
@@ -555,7 +567,7 @@ def check_stage_name(name: Any) -> str:
     return name
 
 
-class StageDir:
+class StageDir(_TemporaryFolder):
     """One stage of a :class:`SessionDir`, written together (use :meth:`SessionDir.stage`).
 
     Inside the context the stage writes into :attr:`path`, a temporary folder inside the session folder;
@@ -597,20 +609,6 @@ class StageDir:
         _default_mode(self.path, folder=True)
         self._open = True
         return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        if not self._open:
-            return
-        if exc_type is None:
-            self.commit()
-        else:
-            self.discard()
-
-    def discard(self) -> None:
-        """Remove the temporary folder; the session folder is left as it was."""
-        shutil.rmtree(self.path, ignore_errors=True)
-        self._open = False
 
     def commit(self, partial: bool = False) -> Path:
         """Move the stage's files into ``out/<name>`` and append its manifest entry; returns that folder.
