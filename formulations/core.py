@@ -76,6 +76,29 @@ class Evaluation:
         return bool(r == r and r <= tol)
 
 
+@dataclass(frozen=True)
+class BuildSummary:
+    """What a model declares, from one numpy build (:meth:`Formulation.summary`).
+
+    Attributes
+    ----------
+    variables : dict of str to VariableSpec
+        Every variable (name, size, bounds), in declaration order.
+    lifted : frozenset of str
+        The lifted variables (functions of the others).
+    constraint_families : tuple of (str, str, int)
+        ``(name, kind, rows)`` of every constraint family in build order (``kind``: ``eq``, ``le``, ``soc``,
+        ``psd``).
+    objective : Block or None
+        The top-level block that set the objective (``None`` when it is nested in a composite).
+    """
+
+    variables: dict[str, VariableSpec]
+    lifted: frozenset[str]
+    constraint_families: tuple[tuple[str, str, int], ...]
+    objective: Block | None
+
+
 def _nan_max(values: Any) -> float:
     out = 0.0
     for v in values:
@@ -190,7 +213,7 @@ class Formulation:
         if dup:
             raise InputError(f"block names must be unique; repeated: {dup} (give the blocks distinct name=...)")
         self.blocks  # noqa: B018 - a cycle of reads is reported at construction
-        self._memo: tuple[str, dict[str, VariableSpec], frozenset[str]] | None = None
+        self._memo: tuple[str, BuildSummary] | None = None
 
     def _parts(self) -> list[Block]:
         out: list[Block] = [] if self.signal is None else [self.signal]
@@ -219,12 +242,17 @@ class Formulation:
 
     def fingerprint(self) -> str:
         """A key that changes when the model changes: the identity, class and description of every
-        block, in order, and the lifting flag.  Solvers cache compiled problems on it."""
+        block, in order, and the lifting flag.  Solvers cache compiled problems on it.
+
+        A block with a ``fingerprint_key()`` method gives that instead of its :meth:`~Block.describe`: a
+        cheaper key that still changes whenever the block's model does (``LeastSquares`` gives a version
+        number of its read-only data, so no fingerprint hashes the regressor)."""
         import hashlib
         import json
 
         parts = [bool(self.lift)] + [
-            [id(b), type(b).__qualname__, json.dumps(b.describe(), sort_keys=True, default=repr)]
+            [id(b), type(b).__qualname__,
+             json.dumps(getattr(b, "fingerprint_key", b.describe)(), sort_keys=True, default=repr)]
             for b in self.blocks
         ]
         return hashlib.sha1(json.dumps(parts, default=repr).encode()).hexdigest()
@@ -254,12 +282,24 @@ class Formulation:
         self.build(NumpyOps(), values=values, rng=rng)
         return values
 
-    def _specs(self) -> tuple[dict[str, VariableSpec], frozenset[str]]:
+    def summary(self) -> BuildSummary:
+        """What one numpy build of the model declares (memoised on :meth:`fingerprint`, so never stale):
+        the variables, the lifted ones, the constraint families and the objective block."""
         fp = self.fingerprint()
         if self._memo is None or self._memo[0] != fp:
             ctx = self.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
-            self._memo = (fp, ctx.variables, frozenset(ctx.lifted))
-        return self._memo[1], self._memo[2]
+            fams = tuple((c.name, c.kind, int(c.size)) for c in ctx.constraints)
+            obj = next((b for b in self.blocks if b.name == ctx.objective_block), None)
+            self._memo = (fp, BuildSummary(ctx.variables, frozenset(ctx.lifted), fams, obj))
+        return self._memo[1]
+
+    def _specs(self) -> tuple[dict[str, VariableSpec], frozenset[str]]:
+        s = self.summary()
+        return s.variables, s.lifted
+
+    def constraint_families(self) -> tuple[tuple[str, str, int], ...]:
+        """``(name, kind, rows)`` of every constraint family, in build order (:meth:`summary`)."""
+        return self.summary().constraint_families
 
     def lifted(self) -> frozenset[str]:
         """Names of the lifted variables (functions of the others, recomputed by :meth:`complete`)."""
@@ -341,8 +381,12 @@ class Formulation:
         Evaluation
             The evaluation at the recomputed point, with ``solver_residuals`` set.
         """
-        raw = self.evaluate(values)
         lifted = self.lifted()
+        if not lifted & values.keys():  # nothing to recompute: the values as given are the exported point
+            ev = self.evaluate(values)
+            ev.solver_residuals = dict(ev.residuals)
+            return ev
+        raw = self.evaluate(values)
         ev = self.evaluate({k: v for k, v in values.items() if k not in lifted})
         ev.solver_residuals = raw.residuals
         return ev

@@ -39,6 +39,12 @@ Terms a block declares about itself
     The block's objective is the sum of squares of the entries of a signal it publishes, affine in the
     decision variables (a residual); the block names it in its ``residual`` attribute, so a closed-form
     backend can factor the residual's Jacobian instead of forming the normal equations.
+``LINEAR_RESIDUAL``
+    With ``LEAST_SQUARES``: the block also holds its residual as constant matrices, ``r = A x - b``, and
+    gives them by its ``linear_residual()`` method (a
+    :class:`~crident.formulations.residual.LinearResidual`), so a backend reads ``A`` and ``b`` without
+    building any symbolic graph (:func:`~crident.formulations.residual.explicit_residual` says when the
+    whole model is that residual).
 
 A formulation is *convex* (``CONVEX``, derived, never declared) when every block is ``LINEAR`` except
 objective blocks that are ``QUADRATIC_OBJECTIVE`` and blocks whose only nonlinearity is a declared cone.
@@ -61,6 +67,7 @@ LINE_COEFFICIENTS = "line-coefficients"
 LIMITS = "limits"
 PREDICTOR = "predictor"
 LEAST_SQUARES = "least-squares"
+LINEAR_RESIDUAL = "linear-residual"
 CONVEX = "convex"
 
 VOCABULARY: dict[str, str] = {
@@ -79,6 +86,7 @@ VOCABULARY: dict[str, str] = {
     LIMITS: "inequality limits on signals",
     PREDICTOR: "signals computed from other signals",
     LEAST_SQUARES: "the objective is the sum of squares of an affine residual signal the block names",
+    LINEAR_RESIDUAL: "the least-squares residual is held as constant matrices r = A x - b (linear_residual())",
     CONVEX: "derived: affine constraints, conic cones and a linear or convex quadratic objective",
 }
 """Every term with a one-line meaning (``accepts`` reasons and the docs quote these)."""

@@ -258,11 +258,16 @@ class Backend:
     """Base class of the solver backends.
 
     ``requires`` names the Python packages the backend imports (checked by :func:`available`).
+    ``native_solves`` says whether a solve may sit in one long native call (CasADi, Clarabel, Pyomo): the
+    multistart then starts the interrupt watchdog thread (:func:`crident.interrupt.guard`), which makes a
+    second Ctrl-C a hard exit even there; a backend whose solves are short numpy calls sets it False and
+    saves the thread's start.
     """
 
     name = "backend"
     accepts_text = ""
     requires: tuple[str, ...] = ()
+    native_solves: bool = True
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:  # pragma: no cover - interface
         raise NotImplementedError

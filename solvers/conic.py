@@ -60,6 +60,7 @@ import scipy.sparse as sp
 from crident.formulations import structure as S
 from crident.formulations.algebra import CasadiOps, pack_values, unpack_values
 from crident.formulations.core import Formulation
+from crident.formulations.residual import LinearResidual, explicit_residual
 
 from crident.errors import InputError
 
@@ -286,9 +287,54 @@ def _residual_jacobian(r: Any, x: Any, n: int, r0: np.ndarray) -> sp.csr_matrix 
 
 
 
+def _bound_rows(lbx: np.ndarray, ubx: np.ndarray, n: int) -> tuple[list[tuple[sp.csr_matrix, np.ndarray, Cone]],
+                                                                    list[tuple[sp.csr_matrix, np.ndarray, Cone]]]:
+    """The rows of the variable bounds: ``([zero-cone rows of fixed variables], [nonnegative rows of the
+    other finite bounds])``, each as ``(A, b, cone)`` (at most one of each; see the module notes)."""
+    fixed = np.isfinite(lbx) & (lbx == ubx)
+    has_ub = np.isfinite(ubx) & ~fixed
+    has_lb = np.isfinite(lbx) & ~fixed
+    zero, nonneg = [], []
+    if fixed.any():
+        idx = np.flatnonzero(fixed)
+        zero.append((_selection(idx, n), lbx[idx], Cone("zero", int(idx.size), "variable bounds")))
+    if has_ub.any() or has_lb.any():
+        iu, il = np.flatnonzero(has_ub), np.flatnonzero(has_lb)
+        nonneg.append((sp.vstack([_selection(iu, n), _selection(il, n, -1.0)], format="csr"),
+                       np.concatenate([ubx[iu], -lbx[il]]), Cone("nonnegative", int(iu.size + il.size),
+                                                                 "variable bounds")))
+    return zero, nonneg
+
+
+def _reduce_explicit(formulation: Formulation, data: LinearResidual) -> ConicData:
+    """The conic data of an explicit residual (:func:`crident.formulations.residual.explicit_residual`):
+    ``P = 2 A'A``, ``q = -2 A'b``, ``offset = b'b`` straight from the block's matrices (``A`` sparse, its
+    structural zeros dropped: a block-diagonal regressor gives a block-diagonal ``P``), the variable bounds as
+    rows; no graph is built."""
+    spec = formulation.variable_specs()[data.variable]
+    n = data.size
+    A_r = data.jacobian()
+    b = data.target()
+    P = (2.0 * (A_r.T @ A_r)).tocsc()
+    q = -2.0 * np.asarray(A_r.T @ b).reshape(-1)
+    offset = float(b @ b)
+    lbx, ubx = np.asarray(spec.lb, dtype=float), np.asarray(spec.ub, dtype=float)
+    rows = [r for group in _bound_rows(lbx, ubx, n) for r in group]
+    A = sp.vstack([r[0] for r in rows], format="csc") if rows else sp.csc_matrix((0, n))
+    A.eliminate_zeros()
+    bb = np.concatenate([r[1] for r in rows]) if rows else np.zeros(0)
+    return ConicData(P=P, q=q, offset=offset, A=A, b=bb, cones=[r[2] for r in rows],
+                     layout=[(data.variable, 0, n)], lbx=lbx, ubx=ubx,
+                     stats={"hessian_check": "sum of squares (Gram matrix)", "constraint_rows": 0,
+                            "objective_derivatives": "explicit residual"})
+
+
 def _reduce(formulation: Formulation) -> ConicData:
     import casadi as ca
 
+    explicit = explicit_residual(formulation)
+    if explicit is not None:  # the block holds A and b: no graph
+        return _reduce_explicit(formulation, explicit)
     ctx = formulation.build(CasadiOps("SX"))
     names = list(ctx.variables)
     specs = [ctx.variables[k] for k in names]
@@ -400,21 +446,17 @@ def _reduce(formulation: Formulation) -> ConicData:
         fam_ids, counts = np.unique(fam_of_row[idx], return_counts=True)
         cones.extend(Cone(kind, int(k), fams[i].name) for i, k in zip(fam_ids, counts, strict=True))
 
-    fixed = np.isfinite(lbx) & (lbx == ubx)
-    has_ub = np.isfinite(ubx) & ~fixed
-    has_lb = np.isfinite(lbx) & ~fixed
+    fixed_rows, bound_rows = _bound_rows(lbx, ubx, n)
     add("zero", code == 0)
-    if fixed.any():
-        idx = np.flatnonzero(fixed)
-        blocks_A.append(_selection(idx, n))
-        blocks_b.append(lbx[idx])
-        cones.append(Cone("zero", int(idx.size), "variable bounds"))
+    for A_k, b_k, cone in fixed_rows:
+        blocks_A.append(A_k)
+        blocks_b.append(b_k)
+        cones.append(cone)
     add("nonnegative", le_keep)
-    if has_ub.any() or has_lb.any():
-        iu, il = np.flatnonzero(has_ub), np.flatnonzero(has_lb)
-        blocks_A += [_selection(iu, n), _selection(il, n, -1.0)]
-        blocks_b += [ubx[iu], -lbx[il]]
-        cones.append(Cone("nonnegative", int(iu.size + il.size), "variable bounds"))
+    for A_k, b_k, cone in bound_rows:
+        blocks_A.append(A_k)
+        blocks_b.append(b_k)
+        cones.append(cone)
     row0 = np.concatenate([[0], np.cumsum([c.size for c in fams])]).astype(int)
     for i, c in enumerate(fams):  # one cone per family (a loop over families, not rows)
         if c.kind != "soc":

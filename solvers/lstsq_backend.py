@@ -6,18 +6,25 @@ A model is accepted when its structure is an unconstrained quadratic objective: 
 signal's defining equalities count as constraints).  The reason of a refusal names the missing or
 offending term.
 
-Two closed forms, chosen by the structure:
+Three closed forms, chosen by the structure:
 
-* the objective block declares ``least-squares`` (a residual signal ``r(x) = J x + r0`` named by its
+* the model is an explicit residual (:func:`crident.formulations.residual.explicit_residual`: the objective
+  block declares ``least-squares`` and ``linear-residual`` and holds ``r = A x - b`` as constant matrices):
+  no graph is built.  Every distinct diagonal block ``A_k`` of ``A`` (parts that share a matrix are solved
+  together, one column of targets each) is reduced by one Householder QR of ``[A_k | B_k]`` (numpy
+  ``qr(mode="r")``, ``Q`` never formed), and ``min ||R11 x - R12||`` by the SVD of the small ``R11``, whose
+  singular values are those of ``A_k``: the condition number is that of ``A``, not its square;
+* the objective block declares ``least-squares`` only (a residual signal ``r(x) = J x + r0`` named by its
   ``residual`` attribute, objective ``||r||^2``): ``J`` and ``r0`` are read off the CasADi graph
-  (exact, constant) and ``min ||J x + r0||`` is solved by ``numpy.linalg.lstsq`` (an SVD of ``J``: the
-  condition number is that of ``J``, not its square);
+  (exact, constant) and ``min ||J x + r0||`` is solved by ``numpy.linalg.lstsq`` (an SVD of ``J``);
 * otherwise the conic reduction's ``min q'x + x'Px/2`` is solved from ``P x = -q`` by ``lstsq``.
 
-A rank-deficient ``J`` (or ``P``) does not determine ``x``: the solve reports status ``"failed"`` with the
-rank in its message (the values are the minimum-norm solution), never a normal result, unless the option
-``minimum_norm=True`` asks for that minimiser (status ``"acceptable"``; e.g. an over-parameterised ARX
-model on noise-free data, whose minimisers all share one transfer function).
+The rank rule is numpy ``lstsq``'s on the whole matrix in every form: singular values at most ``rcond``
+times the largest one (over all blocks) count as zero, ``rcond`` by default machine precision times the
+larger dimension of ``A``.  A rank-deficient ``A``, ``J`` (or ``P``) does not determine ``x``: the solve
+reports status ``"failed"`` with the rank in its message (the values are the minimum-norm solution), never a
+normal result, unless the option ``minimum_norm=True`` asks for that minimiser (status ``"acceptable"``;
+e.g. an over-parameterised ARX model on noise-free data, whose minimisers all share one transfer function).
 """
 
 from __future__ import annotations
@@ -27,14 +34,15 @@ from typing import Any
 
 import numpy as np
 from crident.formulations import structure as S
-from crident.formulations.algebra import CasadiOps, NumpyOps
+from crident.formulations.algebra import CasadiOps
 from crident.formulations.core import Formulation
+from crident.formulations.residual import LinearResidual, explicit_residual
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.cache import compiled
 
 from crident.errors import InputError
 
-__all__ = ["LstsqBackend", "least_squares_data"]
+__all__ = ["LstsqBackend", "least_squares_data", "solve_linear_residual"]
 
 FORBIDDEN = (S.LIMITS, S.MINMAX, S.CONIC_SOC, S.CONIC_PSD)
 """Structure terms that make a model constrained (or not a plain quadratic)."""
@@ -87,6 +95,63 @@ def least_squares_data(formulation: Formulation) -> dict[str, Any]:
     return compiled(formulation, "lstsq", None, build)[0]
 
 
+def solve_linear_residual(data: LinearResidual, rcond: float | None = None) -> tuple[np.ndarray, int, np.ndarray]:
+    """``min ||A x - b||`` of an explicit residual, block by block (see the module notes).
+
+    Parameters
+    ----------
+    data : LinearResidual
+        The residual ``r = A x - b``.
+    rcond : float, optional
+        Relative cut-off of the singular values (numpy ``lstsq``'s meaning, on the whole ``A``); default
+        machine precision times ``max(rows, size)``.
+
+    Returns
+    -------
+    x : numpy.ndarray, shape (size,)
+        The minimiser (the minimum-norm one when ``A`` is rank deficient).
+    rank : int
+        Numerical rank of ``A``.
+    sv : numpy.ndarray
+        Singular values of ``A`` (of every distinct block, once per part), largest first; fewer than ``size``
+        when a block has fewer rows than columns.
+    """
+    groups: dict[int, tuple[np.ndarray, list[int]]] = {}
+    for k, part in enumerate(data.parts):
+        if part.stop > part.start:
+            groups.setdefault(id(part.A), (part.A, []))[1].append(k)
+    from scipy.linalg import lapack
+
+    factors = []
+    for A, ks in groups.values():
+        rows, ncol = A.shape
+        M = np.empty((rows, ncol + len(ks)), order="F")  # [A | B] in LAPACK's order: one copy
+        M[:, :ncol] = A
+        for j, k in enumerate(ks):
+            M[:, ncol + j] = data.parts[k].b
+        qr, _tau, _work, info = lapack.dgeqrf(M, overwrite_a=True)  # Householder QR; Q is never formed
+        if info != 0:  # pragma: no cover - LAPACK refuses only malformed arguments
+            raise RuntimeError(f"LAPACK dgeqrf failed with info {info}")
+        r = min(rows, ncol)
+        U, s, Vt = np.linalg.svd(np.triu(qr[:r, :ncol]), full_matrices=False)
+        factors.append((ks, U, s, Vt, qr[:r, ncol:]))  # R12: rows i < r <= ncol <= column j, all above the diagonal
+    sv = np.concatenate([np.repeat(s[None, :], len(ks), axis=0).reshape(-1) for ks, _, s, _, _ in factors]) \
+        if factors else np.zeros(0)
+    sv = np.sort(sv)[::-1]
+    cut = (np.finfo(float).eps * max(data.rows, data.size) if rcond is None else float(rcond)) * \
+        (float(sv[0]) if sv.size else 0.0)
+    x = np.zeros(data.size)
+    rank = 0
+    for ks, U, s, Vt, R12 in factors:
+        keep = s > cut
+        rank += int(np.count_nonzero(keep)) * len(ks)
+        X = Vt[keep].T @ ((U[:, keep].T @ R12) / s[keep][:, None])
+        for j, k in enumerate(ks):
+            part = data.parts[k]
+            x[part.start:part.stop] = X[:, j]
+    return x, rank, sv
+
+
 class LstsqBackend(Backend):
     """Closed-form solution of unconstrained convex quadratic models (see the module notes).
 
@@ -98,6 +163,7 @@ class LstsqBackend(Backend):
                     "'limits', 'min-max' or cones, no constraint family, no finite variable bound), e.g. the "
                     "LeastSquares block of an ARX estimation")
     requires = ("numpy", "casadi")
+    native_solves = False  # numpy factorisations of the model's size (the graph path builds once, cached)
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         st = formulation.structure
@@ -108,14 +174,16 @@ class LstsqBackend(Backend):
         if bad:
             return False, (f"the model has the term '{bad[0]}' ({S.describe(bad[0])}): the closed form takes no "
                            "constraints")
-        ctx = formulation.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
-        if ctx.constraints:
-            fams = [c.name for c in ctx.constraints]
-            kinds = sorted({c.kind for c in ctx.constraints})
+        summary = formulation.summary()  # the memoised numpy build
+        families = summary.constraint_families
+        if families:
+            fams = [name for name, _kind, _rows in families]
+            kinds = sorted({kind for _name, kind, _rows in families})
             term = S.CONIC_ZERO if kinds == ["eq"] else S.CONIC_NONNEGATIVE
             return False, (f"the model has constraint families {fams[:5]} (term '{term}': {S.describe(term)}; a "
                            "lifted signal adds equalities, build with lift=False): the closed form takes none")
-        bounded = [k for k, v in ctx.variables.items() if np.any(np.isfinite(v.lb)) or np.any(np.isfinite(v.ub))]
+        specs = summary.variables
+        bounded = [k for k, v in specs.items() if np.any(np.isfinite(v.lb)) or np.any(np.isfinite(v.ub))]
         if bounded:
             return False, (f"variables {bounded[:5]} have finite bounds ('{S.LIMITS}': {S.describe(S.LIMITS)}): the "
                            "closed form takes none")
@@ -133,10 +201,16 @@ class LstsqBackend(Backend):
                 raise InputError(f"lstsq option 'rcond' must be a number >= 0, got {v!r}")
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray], options: dict[str, Any]) -> RawSolution:
+        rcond = options.get("rcond")
+        explicit = explicit_residual(formulation)
+        if explicit is not None:  # the block holds A and b: no graph, no cache entry
+            t0 = time.perf_counter()
+            x, rank, sv = solve_linear_residual(explicit, rcond)
+            return self._raw(x, rank, sv, explicit.size, [(explicit.variable, 0, explicit.size)], "residual Jacobian",
+                             "explicit-residual", options, t0, 0.0)
         t_c = time.perf_counter()
         data = least_squares_data(formulation)
         t0 = time.perf_counter()
-        rcond = options.get("rcond")
         if data["kind"] == "residual":
             J, r0 = data["J"], data["r0"]
             x, _res, rank, sv = np.linalg.lstsq(J, -r0, rcond=rcond)
@@ -144,16 +218,21 @@ class LstsqBackend(Backend):
         else:
             x, _res, rank, sv = np.linalg.lstsq(data["P"], -data["q"], rcond=rcond)
             what = "Hessian"
-        n = data["n"]
-        cond = float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else float("inf")
+        return self._raw(x, rank, sv, data["n"], data["layout"], what, data["kind"], options, t0, t0 - t_c)
+
+    @staticmethod
+    def _raw(x: np.ndarray, rank: int, sv: np.ndarray, n: int, layout: list[tuple[str, int, int]], what: str,
+             kind: str, options: dict[str, Any], t0: float, compile_seconds: float) -> RawSolution:
+        cond = float(sv[0] / sv[-1]) if sv.size >= n and sv.size and sv[-1] > 0 else float("inf")
         if rank < n:
             status = "acceptable" if options.get("minimum_norm", False) else "failed"
             message = (f"rank-deficient {what}: rank {rank} of {n} variables (the data do not determine them; "
                        "values: the minimum-norm solution)")
         else:
             status = "optimal"
-            message = f"closed form ({what}, numpy lstsq), condition number {cond:.3g}"
-        values = {name: x[a:a + s].copy() for name, a, s in data["layout"]}
+            how = "the block's matrices, QR and SVD" if kind == "explicit-residual" else "numpy lstsq"
+            message = f"closed form ({what}, {how}), condition number {cond:.3g}"
+        values = {name: x[a:a + s].copy() for name, a, s in layout}
         return RawSolution(values=values, status=status, iterations=1, seconds=time.perf_counter() - t0,
-                           message=message, stats={"rank": int(rank), "condition_number": cond, "kind": data["kind"]},
-                           compile_seconds=t0 - t_c)
+                           message=message, stats={"rank": int(rank), "condition_number": cond, "kind": kind},
+                           compile_seconds=compile_seconds)

@@ -154,7 +154,8 @@ def multistart(
     n = len(points)
     bar = _progress_bar(progress, n, f"{name} starts" + (f" ({workers} workers)" if workers > 1 and n > 1 else ""))
     # the guard is a no-op under the CLI's guard; a library caller gets one too
-    with interrupt.guard(), interrupt.activity(f"{name} multistart of {n} start(s)"):
+    with interrupt.guard(watchdog=getattr(be, "native_solves", True)), \
+            interrupt.activity(f"{name} multistart of {n} start(s)"):
         try:
             if workers == 1 or n == 1:
                 for i in range(n):

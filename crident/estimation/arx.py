@@ -150,7 +150,8 @@ class ARX:
         E = Y - Phi @ theta
         dof = Np - n
         lam = E.T @ E / dof if dof > 0 else np.full((p, p), np.nan)
-        rank = int(np.linalg.matrix_rank(Phi))
+        # the lstsq backend reports the rank of Phi (its factorisation's); other backends: compute it
+        rank = int(res.stats["rank"]) // p if "rank" in res.stats else int(np.linalg.matrix_rank(Phi))
         inv = np.linalg.inv(Phi.T @ Phi) if rank == n else np.linalg.pinv(Phi.T @ Phi)
         cov = np.kron(lam, inv)
         self.rank_ = rank

@@ -76,8 +76,18 @@ def crest_factors(x: Any) -> np.ndarray:
     u = np.asarray(x, dtype=float)
     if u.ndim == 1:
         u = u[:, None]
-    rms = np.sqrt(np.mean(u * u, axis=0))
-    peak = np.max(np.abs(u), axis=0)
+    return _crest_rows(_rows(u))
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    """The channels of ``a`` (shape ``(N, m)``) as contiguous rows, shape ``(m, N)``: numpy reduces a
+    contiguous axis an order of magnitude faster than the first axis of a few-column array."""
+    return np.ascontiguousarray(a.T)
+
+
+def _crest_rows(u: np.ndarray) -> np.ndarray:
+    rms = np.sqrt(np.mean(u * u, axis=1))
+    peak = np.max(np.abs(u), axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(rms > 0, peak / np.where(rms > 0, rms, 1.0), np.nan)
 
@@ -111,11 +121,14 @@ def pips(x: Any) -> float | np.ndarray:
         One period.
     """
     a, one = _as2d(x)
-    span = np.max(a, axis=0) - np.min(a, axis=0)
-    var = np.maximum(np.mean(a**2, axis=0) - np.mean(a, axis=0) ** 2, 0.0)
+    return _out(_pips_rows(_rows(a)), one)
+
+
+def _pips_rows(r: np.ndarray) -> np.ndarray:
+    span = np.max(r, axis=1) - np.min(r, axis=1)
+    var = np.maximum(np.mean(r**2, axis=1) - np.mean(r, axis=1) ** 2, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.where(span > 0, 200.0 * np.sqrt(var) / np.where(span > 0, span, 1.0), np.nan)
-    return _out(p, one)
+        return np.where(span > 0, 200.0 * np.sqrt(var) / np.where(span > 0, span, 1.0), np.nan)
 
 
 def max_move(x: Any) -> float | np.ndarray:
@@ -127,7 +140,11 @@ def max_move(x: Any) -> float | np.ndarray:
         One period, signal units; the result has the same units (per sample).
     """
     a, one = _as2d(x)
-    return _out(np.max(np.abs(a - np.roll(a, 1, axis=0)), axis=0), one)
+    return _out(_move_rows(_rows(a)), one)
+
+
+def _move_rows(r: np.ndarray) -> np.ndarray:
+    return np.max(np.abs(r - np.roll(r, 1, axis=1)), axis=1)
 
 
 def friendliness_index(x: Any, tol: float = 0.0, periodic: bool = False) -> float | np.ndarray:
@@ -150,9 +167,13 @@ def friendliness_index(x: Any, tol: float = 0.0, periodic: bool = False) -> floa
     """
     tol = require_finite("tol", tol, nonnegative=True)
     a, one = _as2d(x)
-    d = a - np.roll(a, 1, axis=0) if periodic else np.diff(a, axis=0)
-    nT = np.sum(np.abs(d) > tol, axis=0)
-    return _out(100.0 * (1.0 - nT / d.shape[0]), one)
+    return _out(_friendliness_rows(_rows(a), tol, periodic), one)
+
+
+def _friendliness_rows(r: np.ndarray, tol: float, periodic: bool) -> np.ndarray:
+    d = r - np.roll(r, 1, axis=1) if periodic else np.diff(r, axis=1)
+    nT = np.sum(np.abs(d) > tol, axis=1)
+    return 100.0 * (1.0 - nT / d.shape[1])
 
 
 def signal_metrics(x: Any) -> list[dict[str, float]]:
@@ -169,13 +190,14 @@ def signal_metrics(x: Any) -> list[dict[str, float]]:
         ``min`` and ``f`` (friendliness index (2.109), percent).
     """
     a, _ = _as2d(x)
+    r = _rows(a)  # one contiguous copy for every metric
     cols = {
-        "CF": np.atleast_1d(crest_factor(a)),
-        "PIPS": np.atleast_1d(pips(a)),
-        "max_dx": np.atleast_1d(max_move(a)),
-        "max": np.max(a, axis=0),
-        "min": np.min(a, axis=0),
-        "f": np.atleast_1d(friendliness_index(a)),
+        "CF": _crest_rows(r),
+        "PIPS": _pips_rows(r),
+        "max_dx": _move_rows(r),
+        "max": np.max(r, axis=1),
+        "min": np.min(r, axis=1),
+        "f": _friendliness_rows(r, 0.0, False),
     }
     return [{k: float(cols[k][c]) for k in METRIC_KEYS} for c in range(a.shape[1])]
 
