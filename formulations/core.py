@@ -251,11 +251,11 @@ class Formulation:
         import json
 
         parts = [bool(self.lift)] + [
-            [id(b), type(b).__qualname__,
-             json.dumps(getattr(b, "fingerprint_key", b.describe)(), sort_keys=True, default=repr)]
+            (id(b), type(b).__qualname__,
+             json.dumps(getattr(b, "fingerprint_key", b.describe)(), sort_keys=True, default=repr))
             for b in self.blocks
         ]
-        return hashlib.sha1(json.dumps(parts, default=repr).encode()).hexdigest()
+        return hashlib.sha1(repr(parts).encode()).hexdigest()
 
     def build(self, ops: Ops, values: dict[str, np.ndarray] | None = None,
               rng: np.random.Generator | None = None, backend: dict[str, Any] | None = None) -> Context:
@@ -328,8 +328,11 @@ class Formulation:
         (the crest factor, not the epigraph variable) when the block has one; ``model_objective`` is the
         value of the objective expression.
         """
+        return self._evaluate(values, self.lifted())
+
+    def _evaluate(self, values: dict[str, np.ndarray], lifted: frozenset[str]) -> Evaluation:
         vals = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in values.items()}
-        if self.lifted() - vals.keys():  # lifted samples not given: their definitions
+        if lifted - vals.keys():  # lifted samples not given: their definitions
             vals = self.complete(vals)
         ctx = self.build(NumpyOps(), values=dict(vals), rng=None)
         res: dict[str, float] = {}
@@ -383,11 +386,11 @@ class Formulation:
         """
         lifted = self.lifted()
         if not lifted & values.keys():  # nothing to recompute: the values as given are the exported point
-            ev = self.evaluate(values)
+            ev = self._evaluate(values, lifted)
             ev.solver_residuals = dict(ev.residuals)
             return ev
-        raw = self.evaluate(values)
-        ev = self.evaluate({k: v for k, v in values.items() if k not in lifted})
+        raw = self._evaluate(values, lifted)
+        ev = self._evaluate({k: v for k, v in values.items() if k not in lifted}, lifted)
         ev.solver_residuals = raw.residuals
         return ev
 

@@ -261,13 +261,15 @@ class Backend:
     ``native_solves`` says whether a solve may sit in one long native call (CasADi, Clarabel, Pyomo): the
     multistart then starts the interrupt watchdog thread (:func:`crident.interrupt.guard`), which makes a
     second Ctrl-C a hard exit even there; a backend whose solves are short numpy calls sets it False and
-    saves the thread's start.
+    saves the thread's start.  ``takes_starts`` False says that ``solve_once`` ignores its start point (a
+    closed form): the multistart then draws none and passes the given ``x0`` (or an empty dict) as it is.
     """
 
     name = "backend"
     accepts_text = ""
     requires: tuple[str, ...] = ()
     native_solves: bool = True
+    takes_starts: bool = True
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:  # pragma: no cover - interface
         raise NotImplementedError

@@ -164,6 +164,7 @@ class LstsqBackend(Backend):
                     "LeastSquares block of an ARX estimation")
     requires = ("numpy", "casadi")
     native_solves = False  # numpy factorisations of the model's size (the graph path builds once, cached)
+    takes_starts = False  # the closed form ignores x0
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
         st = formulation.structure

@@ -86,8 +86,11 @@ def _rows(a: np.ndarray) -> np.ndarray:
 
 
 def _crest_rows(u: np.ndarray) -> np.ndarray:
-    rms = np.sqrt(np.mean(u * u, axis=1))
-    peak = np.max(np.abs(u), axis=1)
+    return _crest_from(np.sqrt(np.mean(u * u, axis=1)), np.max(np.abs(u), axis=1))
+
+
+def _crest_from(rms: np.ndarray, peak: np.ndarray) -> np.ndarray:
+    """The crest factor ``peak / rms`` of every channel, ``nan`` without power (the zero-power rule)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(rms > 0, peak / np.where(rms > 0, rms, 1.0), np.nan)
 
@@ -125,8 +128,11 @@ def pips(x: Any) -> float | np.ndarray:
 
 
 def _pips_rows(r: np.ndarray) -> np.ndarray:
-    span = np.max(r, axis=1) - np.min(r, axis=1)
-    var = np.maximum(np.mean(r**2, axis=1) - np.mean(r, axis=1) ** 2, 0.0)
+    return _pips_from(np.max(r, axis=1) - np.min(r, axis=1), np.mean(r**2, axis=1), np.mean(r, axis=1))
+
+
+def _pips_from(span: np.ndarray, mean_square: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    var = np.maximum(mean_square - mean ** 2, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(span > 0, 200.0 * np.sqrt(var) / np.where(span > 0, span, 1.0), np.nan)
 
@@ -190,14 +196,17 @@ def signal_metrics(x: Any) -> list[dict[str, float]]:
         ``min`` and ``f`` (friendliness index (2.109), percent).
     """
     a, _ = _as2d(x)
-    r = _rows(a)  # one contiguous copy for every metric
+    r = _rows(a)  # one contiguous copy; the functions above, from shared reductions (the same numbers)
+    mx, mn = np.max(r, axis=1), np.min(r, axis=1)
+    ms = np.mean(r * r, axis=1)
+    d = np.abs(np.diff(r, axis=1))  # the moves; with the wrap-around one, max_move's periodic moves
     cols = {
-        "CF": _crest_rows(r),
-        "PIPS": _pips_rows(r),
-        "max_dx": _move_rows(r),
-        "max": np.max(r, axis=1),
-        "min": np.min(r, axis=1),
-        "f": _friendliness_rows(r, 0.0, False),
+        "CF": _crest_from(np.sqrt(ms), np.maximum(mx, -mn)),
+        "PIPS": _pips_from(mx - mn, ms, np.mean(r, axis=1)),
+        "max_dx": np.maximum(np.max(d, axis=1), np.abs(r[:, 0] - r[:, -1])),
+        "max": mx,
+        "min": mn,
+        "f": 100.0 * (1.0 - np.count_nonzero(d > 0.0, axis=1) / d.shape[1]),
     }
     return [{k: float(cols[k][c]) for k in METRIC_KEYS} for c in range(a.shape[1])]
 
