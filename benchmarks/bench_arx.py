@@ -13,7 +13,8 @@ Parts:
 * **One fig35 evaluation** (``crident.reproduce.fig35.evaluate``: experiment, fit, PI design, 100-sample
   tracking test through ``crident.control.simulate_loop``): median wall time.
 
-The machine and its load average are recorded with the results.
+The machine and its load average are recorded with the results.  The section ``bench_lstsq.py`` writes (N = 3000
+against numpy's normal equations) is kept.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import statistics
 import time
 from pathlib import Path
@@ -61,7 +63,9 @@ def main() -> None:
     lines += [f"| {s} | {m:.4f} | {lo:.4f} | {hi:.4f} | {d:.2e} |" for s, m, lo, hi, d in rows]
     lines += ["", "One fig35 evaluation (experiment, fit, PI design, tracking test): median "
               f"{statistics.median(ev):.4f} s (min {min(ev):.4f}, max {max(ev):.4f}).", ""]
-    a.out.write_text("\n".join(lines))
+    old = a.out.read_text() if a.out.exists() else ""
+    keep = re.search(r"<!-- bench_lstsq -->.*?<!-- /bench_lstsq -->", old, flags=re.S)  # bench_lstsq.py's part
+    a.out.write_text("\n".join(lines) + (f"\n{keep.group(0)}\n" if keep else ""))
     print("\n".join(lines))
 
 

@@ -197,7 +197,8 @@ class LeastSquares(Block):
                 A_of = [shared if shared is not None else _frozen(W[:, i:i + 1] * Phi) for i in range(p)]
                 targets = _frozen(W * Y)
             parts = [ResidualPart(A_of[i], targets[:, i], i * n, (i + 1) * n) for i in range(p)]
-            self._cache["residual"] = LinearResidual(self.variable, n * p, parts)
+            # Phi, Y and the weights are checked finite on assignment; only weighted products could overflow
+            self._cache["residual"] = LinearResidual(self.variable, n * p, parts, check_finite=A_of[0] is not Phi)
             self._cache["targets"] = targets
         return self._cache["residual"]
 

@@ -75,6 +75,9 @@ class LinearResidual:
     parts : sequence of ResidualPart
         The diagonal blocks, in the order of their rows in ``r``; their slices must cover ``0 .. size``
         contiguously and in order.
+    check_finite : bool
+        Refuse non-finite matrices and targets (default True; a caller whose data are already checked finite
+        may skip the scan).
 
     Raises
     ------
@@ -87,7 +90,7 @@ class LinearResidual:
     size: int
     parts: tuple[ResidualPart, ...]
 
-    def __init__(self, variable: str, size: int, parts: Sequence[ResidualPart]) -> None:
+    def __init__(self, variable: str, size: int, parts: Sequence[ResidualPart], check_finite: bool = True) -> None:
         object.__setattr__(self, "variable", str(variable))
         object.__setattr__(self, "size", int(size))
         object.__setattr__(self, "parts", tuple(parts))
@@ -103,7 +106,7 @@ class LinearResidual:
                 raise InputError(f"LinearResidual part {k}: b must have shape ({p.A.shape[0]},), got {np.shape(p.b)}")
             pos = p.stop
         seen: set[int] = set()
-        for k, p in enumerate(self.parts):
+        for k, p in enumerate(self.parts if check_finite else ()):
             for what, arr in (("A", p.A), ("b", p.b)):
                 if id(arr) not in seen and not np.all(np.isfinite(arr)):
                     raise InputError(f"LinearResidual part {k}: {what} must be finite")

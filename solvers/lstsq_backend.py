@@ -29,6 +29,7 @@ e.g. an over-parameterised ARX model on noise-free data, whose minimisers all sh
 
 from __future__ import annotations
 
+import functools
 import time
 from typing import Any
 
@@ -95,6 +96,14 @@ def least_squares_data(formulation: Formulation) -> dict[str, Any]:
     return compiled(formulation, "lstsq", None, build)[0]
 
 
+@functools.lru_cache(maxsize=64)
+def _strictly_lower(rows: int, cols: int) -> np.ndarray:
+    """Boolean mask of the entries below the diagonal of a ``rows x cols`` matrix (read-only, cached)."""
+    mask = np.tri(rows, cols, -1, dtype=bool)
+    mask.setflags(write=False)
+    return mask
+
+
 def solve_linear_residual(data: LinearResidual, rcond: float | None = None) -> tuple[np.ndarray, int, np.ndarray]:
     """``min ||A x - b||`` of an explicit residual, block by block (see the module notes).
 
@@ -133,7 +142,9 @@ def solve_linear_residual(data: LinearResidual, rcond: float | None = None) -> t
         if info != 0:  # pragma: no cover - LAPACK refuses only malformed arguments
             raise RuntimeError(f"LAPACK dgeqrf failed with info {info}")
         r = min(rows, ncol)
-        U, s, Vt = np.linalg.svd(np.triu(qr[:r, :ncol]), full_matrices=False)
+        R11 = qr[:r, :ncol].copy()
+        R11[_strictly_lower(r, ncol)] = 0.0  # the Householder vectors below the diagonal
+        U, s, Vt = np.linalg.svd(R11, full_matrices=False)
         factors.append((ks, U, s, Vt, qr[:r, ncol:]))  # R12: rows i < r <= ncol <= column j, all above the diagonal
     sv = np.concatenate([np.repeat(s[None, :], len(ks), axis=0).reshape(-1) for ks, _, s, _, _ in factors]) \
         if factors else np.zeros(0)
