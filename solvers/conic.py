@@ -14,6 +14,11 @@ checked to be constants, evaluated once (``casadi.evalf``; the offsets at ``x = 
 compressed-column storage is handed straight to :mod:`scipy.sparse`; rows are split by kind with
 vectorised masks.  No dense matrix of the model's size is ever formed.
 
+A model that is an explicit residual (:func:`crident.formulations.residual.explicit_residual`: a
+``least-squares`` block that also declares ``linear-residual`` and holds ``r = A x - b`` as constant matrices,
+nothing else but variable bounds) is reduced without any graph: ``P = 2 A'A``, ``q = -2 A'b`` and
+``offset = b'b`` from the block's sparse block-diagonal ``A`` (structural zeros dropped), the bounds as rows.
+
 Conventions
 -----------
 Cone order
