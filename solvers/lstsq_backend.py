@@ -146,9 +146,11 @@ def solve_linear_residual(data: LinearResidual, rcond: float | None = None) -> t
         R11[_strictly_lower(r, ncol)] = 0.0  # the Householder vectors below the diagonal
         U, s, Vt = np.linalg.svd(R11, full_matrices=False)
         factors.append((ks, U, s, Vt, qr[:r, ncol:]))  # R12: rows i < r <= ncol <= column j, all above the diagonal
-    sv = np.concatenate([np.repeat(s[None, :], len(ks), axis=0).reshape(-1) for ks, _, s, _, _ in factors]) \
-        if factors else np.zeros(0)
-    sv = np.sort(sv)[::-1]
+    if len(factors) == 1:  # one matrix (shared by every part): its singular values, each once per part
+        sv = np.repeat(factors[0][2], len(factors[0][0]))
+    else:
+        sv = np.sort(np.concatenate([np.repeat(s, len(ks)) for ks, _, s, _, _ in factors]))[::-1] \
+            if factors else np.zeros(0)
     cut = (np.finfo(float).eps * max(data.rows, data.size) if rcond is None else float(rcond)) * \
         (float(sv[0]) if sv.size else 0.0)
     x = np.zeros(data.size)
