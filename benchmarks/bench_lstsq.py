@@ -76,6 +76,32 @@ def stats(xs: list[float]) -> tuple[float, float, float]:
     return statistics.median(xs), float(np.percentile(xs, 25)), min(xs)
 
 
+def stage_times(u: np.ndarray, y: np.ndarray, repeats: int) -> dict[str, float]:
+    """Median CPU seconds of the stages of one fit, each on a fresh formulation: regressors, the block and
+    formulation, the model's numpy summary (accepts), the closed-form solve, the verification (recompute) and
+    the Result (metrics)."""
+    from crident.solvers.base import backend, make_result
+
+    be = backend("lstsq")
+    out: dict[str, list[float]] = {}
+
+    def clock(name: str, fn):  # noqa: ANN001, ANN202
+        t0 = time.thread_time()
+        v = fn()
+        out.setdefault(name, []).append(time.thread_time() - t0)
+        return v
+
+    for _ in range(repeats):
+        Phi, Y = clock("regressors", lambda: arx_regressors(u, y, 2, 2, 1))
+        f = clock("LeastSquares and Formulation",
+                  lambda Phi=Phi, Y=Y: Formulation(blocks=[LeastSquares(Phi, Y, name="arx")], lift=False))
+        clock("summary (numpy build, accepts)", f.summary)
+        raw = clock("closed-form solve (QR + SVD)", lambda f=f: be.solve_once(f, {}, {}))
+        ev = clock("verification (recompute)", lambda f=f, raw=raw: f.recompute(raw.values))
+        clock("Result (metrics)", lambda f=f, raw=raw, ev=ev: make_result(f, "lstsq", raw, ev, 1e-6, [], 0.0))
+    return {k: statistics.median(v) for k, v in out.items()}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=201)
@@ -94,6 +120,7 @@ def main() -> None:
             wall[name].append(timed(fn, time.perf_counter))
         for name, fn in (("ref", ref), ("fit", fit)):
             cpu[name].append(timed(fn, time.thread_time))
+    stages = stage_times(u, y, max(a.repeats // 2, 11))
     Phi, Y = arx_regressors(u, y, 2, 2, 1)
     graph = []
     for _ in range(5):
@@ -140,6 +167,11 @@ def main() -> None:
         f"| graph path (lstsq on the CasADi Jacobian) | - | {d_graph:.2e} |",
     ]
     lines += [f"| ARX fit through {s} | {t * ms:.1f} | {d:.2e} |" for s, t, d in rows]
+    lines += ["", "Where the CPU time of a fit goes (median ms per stage, each on a fresh formulation; the rest of the "
+              "fit is `solve`'s argument checks, the second `accepts`, the interrupt guard and `ARX.fit`'s covariance "
+              "and model):", "",
+              "| stage | CPU median ms |", "|---|---|"]
+    lines += [f"| {k} | {v * ms:.3f} |" for k, v in stages.items()]
     lines += ["", END]
     section = "\n".join(lines)
     text = a.out.read_text() if a.out.exists() else ""
