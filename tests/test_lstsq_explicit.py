@@ -82,11 +82,26 @@ def test_no_graph_is_built_and_the_fast_path_is_reported(solver: str) -> None:
     assert _rel(block.theta_matrix(res.values), ref) < 1e-8
 
 
-def test_the_same_model_still_builds_the_graph_for_ipopt() -> None:
+@pytest.mark.parametrize("solver", ["ipopt", "pyomo"])
+def test_the_same_model_still_builds_the_graph_for_smooth_backends(solver: str) -> None:
     u, y = _arx_record(200)
     Phi, Y = arx_regressors(u, y, 2, 2, 1)
-    ref = np.linalg.lstsq(Phi, Y, rcond=None)[0]
-    assert _rel(_theta(LeastSquares(Phi, Y), "ipopt"), ref) < 1e-7
+    W = np.random.default_rng(2).uniform(0.5, 2.0, Y.shape)
+    ref = np.column_stack([np.linalg.lstsq(W[:, i:i + 1] * Phi, W[:, i] * Y[:, i], rcond=None)[0] for i in range(2)])
+    assert _rel(_theta(LeastSquares(Phi, Y, W), solver), ref) < 1e-7
+
+
+def test_the_block_pickles_read_only_and_solves_on_workers() -> None:
+    import pickle
+
+    g = np.random.default_rng(16)
+    block = LeastSquares(g.standard_normal((40, 3)), g.standard_normal((40, 2)), g.uniform(0.5, 2.0, (40, 2)))
+    copy = pickle.loads(pickle.dumps(block))
+    assert np.array_equal(copy.Phi, block.Phi) and not copy.Phi.flags.writeable and not copy.weights.flags.writeable
+    f = Formulation(blocks=[block], lift=False)
+    res = solve(f, solver="lstsq", starts=2, workers=2)
+    assert res.ok and len(res.starts) == 2
+    np.testing.assert_allclose(block.theta_matrix(res.values), _theta(copy, "lstsq"), atol=1e-13)
 
 
 def test_a_model_with_more_than_the_residual_takes_the_graph() -> None:
