@@ -134,6 +134,9 @@ def solve_linear_residual(data: LinearResidual, rcond: float | None = None) -> t
     factors = []
     for A, ks in groups.values():
         rows, ncol = A.shape
+        if rows == 0:  # no equations: nothing determined (the minimum-norm values are zeros)
+            factors.append((ks, np.zeros((0, 0)), np.zeros(0), np.zeros((0, ncol)), np.zeros((0, len(ks)))))
+            continue
         M = np.empty((rows, ncol + len(ks)), order="F")  # [A | B] in LAPACK's order: one copy
         M[:, :ncol] = A
         for j, k in enumerate(ks):
