@@ -17,13 +17,14 @@
     The constrained variant: p continuation with Ipopt subproblems (Section 8.2 of Chapter 2).
 ``clarabel``
     Convex models (LP, QP, SOCP, SDP): the sparse conic reduction of :mod:`crident.solvers.conic`, read
-    once off the CasADi graph, solved by Clarabel's own API.
+    once off the CasADi graph (or, for a block's explicit linear residual, straight from its matrices),
+    solved by Clarabel's own API.
 ``cvxpy``
     The same conic reduction as a cvxpy problem (solver option ``solver=``, default CLARABEL).
 ``lstsq``
     Unconstrained convex quadratic models (the :class:`~crident.formulations.LeastSquares` block of an
-    estimation) in closed form by numpy's ``lstsq`` on the residual Jacobian; Clarabel and cvxpy are the
-    cross-check.
+    estimation) in closed form: QR and SVD of the block's explicit residual (no graph), else numpy's
+    ``lstsq`` on the residual Jacobian of the graph; Clarabel and cvxpy are the cross-check.
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from crident.formulations import CasadiOps, Context, Formulation, LeastSquares, PyomoOps
+from crident.formulations import CasadiOps, Context, Formulation, LeastSquares, PyomoOps, SignalInfo
 from crident.formulations import structure as S
 from crident.formulations.blocks import Block
 from crident.formulations.residual import LinearResidual, ResidualPart, explicit_residual
@@ -40,6 +40,25 @@ class GraphLeastSquares(LeastSquares):
     every LeastSquares before the explicit residual)."""
 
     _structure = LeastSquares._structure - {S.LINEAR_RESIDUAL}
+
+
+class OldLeastSquares(GraphLeastSquares):
+    """The block as it was built before the explicit residual: ``W (Phi theta_i - Y_i)`` per output, through
+    the graph (the old path, word for word)."""
+
+    def build(self, ctx: Context) -> None:
+        n, p = self.n_regressors, self.n_outputs
+        theta = ctx.variable("theta", n * p, init=0.0)
+        cols = []
+        for i in range(p):
+            r = ctx.ops.matmul(self.Phi, theta[i * n:(i + 1) * n, :]) - ctx.const(self.Y[:, i:i + 1])
+            if not np.all(self.weights[:, i] == 1.0):
+                r = ctx.const(self.weights[:, i:i + 1]) * r
+            cols.append(r)
+        res = ctx.ops.hstack(cols)
+        ctx.set_signal(self.residual, res, SignalInfo([f"{self.residual}{i + 1}" for i in range(p)]),
+                       liftable=False)
+        ctx.minimize_squares(res)
 
 
 class NoGraphLeastSquares(LeastSquares):
@@ -137,8 +156,8 @@ def test_lstsq_estimates_equal_the_graph_path(weighted: bool) -> None:
     Phi, Y = arx_regressors(u, y, 2, 2, 1)
     W = np.random.default_rng(4).uniform(0.1, 3.0, Y.shape) if weighted else None
     new = _theta(LeastSquares(Phi, Y, W), "lstsq")
-    old = _theta(GraphLeastSquares(Phi, Y, W), "lstsq")
-    assert _rel(new, old) < 1e-12
+    assert _rel(new, _theta(OldLeastSquares(Phi, Y, W), "lstsq")) < 1e-12
+    assert _rel(new, _theta(GraphLeastSquares(Phi, Y, W), "lstsq")) < 1e-12
 
 
 @pytest.mark.parametrize("solver", ["clarabel", "cvxpy"])
@@ -147,7 +166,7 @@ def test_conic_data_equal_the_graph_path(solver: str) -> None:
     Phi, Y = arx_regressors(u, y, 2, 2, 1)
     W = np.random.default_rng(6).uniform(0.1, 3.0, Y.shape)
     fn = Formulation(blocks=[LeastSquares(Phi, Y, W)], lift=False)
-    fo = Formulation(blocks=[GraphLeastSquares(Phi, Y, W)], lift=False)
+    fo = Formulation(blocks=[OldLeastSquares(Phi, Y, W)], lift=False)
     dn, do = conic_reduction(fn), conic_reduction(fo)
     assert abs(dn.P - do.P).max() <= 1e-12 * abs(do.P).max()
     assert np.max(np.abs(dn.q - do.q)) <= 1e-12 * np.max(np.abs(do.q))
