@@ -184,7 +184,8 @@ class LeastSquares(Block):
         ``r_i = (w_i Phi) theta_i - w_i Y_i`` (rows ``N``, columns ``n``); all parts share one matrix object
         (``Phi`` itself when unweighted) when every output has the same weights.  Cached until the data are
         assigned anew."""
-        if "residual" not in self._cache:
+        cached = self._cache.get("residual")
+        if cached is None or cached.variable != self.variable:  # new data, or the block renamed
             self._checked()
             Phi, Y, W = self._Phi, self._Y, self._weights
             n, p = self.n_regressors, self.n_outputs
