@@ -262,7 +262,7 @@ class Backend:
     multistart then starts the interrupt watchdog thread (:func:`crident.interrupt.guard`), which makes a
     second Ctrl-C a hard exit even there; a backend whose solves are short numpy calls sets it False and
     saves the thread's start.  ``takes_starts`` False says that ``solve_once`` ignores its start point (a
-    closed form): the multistart then draws none and passes the given ``x0`` (or an empty dict) as it is.
+    closed form): the multistart then draws no random start (explicit ``x0`` are still checked and completed).
     """
 
     name = "backend"

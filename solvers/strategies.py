@@ -149,11 +149,10 @@ def multistart(
     keep = _check_int("keep", keep, 0)
     name, be = resolve(formulation, solver)
     opts = dict(options or {})
-    if getattr(be, "takes_starts", True):
+    if getattr(be, "takes_starts", True) or x0 is not None:  # given starts are checked and completed
         points = start_points(formulation, starts, seed, x0)
     else:  # a closed form ignores its start: none is drawn (the same solution from every start)
-        given = [] if x0 is None else ([x0] if isinstance(x0, dict) else list(x0))
-        points = [dict(given[i]) if i < len(given) else {} for i in range(max(starts, len(given)))]
+        points = [{} for _ in range(starts)]
     raws: list[RawSolution | None] = [None] * len(points)
     n = len(points)
     bar = _progress_bar(progress, n, f"{name} starts" + (f" ({workers} workers)" if workers > 1 and n > 1 else ""))
