@@ -155,12 +155,16 @@ def multistart(
     keep = _check_int("keep", keep, 0)
     name, be = resolve(formulation, solver)
     opts = dict(options or {})
-    points = start_points(formulation, starts, seed, x0)
+    if getattr(be, "takes_starts", True) or x0 is not None:  # given starts are checked and completed
+        points = start_points(formulation, starts, seed, x0)
+    else:  # a closed form ignores its start: none is drawn (the same solution from every start)
+        points = [{} for _ in range(starts)]
     raws: list[RawSolution | None] = [None] * len(points)
     n = len(points)
     bar = _progress_bar(progress, n, f"{name} starts" + (f" ({workers} workers)" if workers > 1 and n > 1 else ""))
     # the guard is a no-op under the CLI's guard; a library caller gets one too
-    with interrupt.guard(), interrupt.activity(f"{name} multistart of {n} start(s)"):
+    with interrupt.guard(watchdog=getattr(be, "native_solves", True)), \
+            interrupt.activity(f"{name} multistart of {n} start(s)"):
         try:
             if workers == 1 or n == 1:
                 for i in range(n):

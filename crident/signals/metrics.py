@@ -76,8 +76,21 @@ def crest_factors(x: Any) -> np.ndarray:
     u = np.asarray(x, dtype=float)
     if u.ndim == 1:
         u = u[:, None]
-    rms = np.sqrt(np.mean(u * u, axis=0))
-    peak = np.max(np.abs(u), axis=0)
+    return _crest_rows(_rows(u))
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    """The channels of ``a`` (shape ``(N, m)``) as contiguous rows, shape ``(m, N)``: numpy reduces a
+    contiguous axis an order of magnitude faster than the first axis of a few-column array."""
+    return np.ascontiguousarray(a.T)
+
+
+def _crest_rows(u: np.ndarray) -> np.ndarray:
+    return _crest_from(np.sqrt(np.mean(u * u, axis=1)), np.max(np.abs(u), axis=1))
+
+
+def _crest_from(rms: np.ndarray, peak: np.ndarray) -> np.ndarray:
+    """The crest factor ``peak / rms`` of every channel, ``nan`` without power (the zero-power rule)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(rms > 0, peak / np.where(rms > 0, rms, 1.0), np.nan)
 
@@ -111,11 +124,17 @@ def pips(x: Any) -> float | np.ndarray:
         One period.
     """
     a, one = _as2d(x)
-    span = np.max(a, axis=0) - np.min(a, axis=0)
-    var = np.maximum(np.mean(a**2, axis=0) - np.mean(a, axis=0) ** 2, 0.0)
+    return _out(_pips_rows(_rows(a)), one)
+
+
+def _pips_rows(r: np.ndarray) -> np.ndarray:
+    return _pips_from(np.max(r, axis=1) - np.min(r, axis=1), np.mean(r**2, axis=1), np.mean(r, axis=1))
+
+
+def _pips_from(span: np.ndarray, mean_square: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    var = np.maximum(mean_square - mean ** 2, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.where(span > 0, 200.0 * np.sqrt(var) / np.where(span > 0, span, 1.0), np.nan)
-    return _out(p, one)
+        return np.where(span > 0, 200.0 * np.sqrt(var) / np.where(span > 0, span, 1.0), np.nan)
 
 
 def max_move(x: Any) -> float | np.ndarray:
@@ -127,7 +146,11 @@ def max_move(x: Any) -> float | np.ndarray:
         One period, signal units; the result has the same units (per sample).
     """
     a, one = _as2d(x)
-    return _out(np.max(np.abs(a - np.roll(a, 1, axis=0)), axis=0), one)
+    return _out(_move_rows(_rows(a)), one)
+
+
+def _move_rows(r: np.ndarray) -> np.ndarray:
+    return np.max(np.abs(r - np.roll(r, 1, axis=1)), axis=1)
 
 
 def friendliness_index(x: Any, tol: float = 0.0, periodic: bool = False) -> float | np.ndarray:
@@ -150,9 +173,13 @@ def friendliness_index(x: Any, tol: float = 0.0, periodic: bool = False) -> floa
     """
     tol = require_finite("tol", tol, nonnegative=True)
     a, one = _as2d(x)
-    d = a - np.roll(a, 1, axis=0) if periodic else np.diff(a, axis=0)
-    nT = np.sum(np.abs(d) > tol, axis=0)
-    return _out(100.0 * (1.0 - nT / d.shape[0]), one)
+    return _out(_friendliness_rows(_rows(a), tol, periodic), one)
+
+
+def _friendliness_rows(r: np.ndarray, tol: float, periodic: bool) -> np.ndarray:
+    d = r - np.roll(r, 1, axis=1) if periodic else np.diff(r, axis=1)
+    nT = np.sum(np.abs(d) > tol, axis=1)
+    return 100.0 * (1.0 - nT / d.shape[1])
 
 
 def signal_metrics(x: Any) -> list[dict[str, float]]:
@@ -169,13 +196,17 @@ def signal_metrics(x: Any) -> list[dict[str, float]]:
         ``min`` and ``f`` (friendliness index (2.109), percent).
     """
     a, _ = _as2d(x)
+    r = _rows(a)  # one contiguous copy; the functions above, from shared reductions (the same numbers)
+    mx, mn = np.max(r, axis=1), np.min(r, axis=1)
+    ms = np.mean(r * r, axis=1)
+    d = np.abs(np.diff(r, axis=1))  # the moves; with the wrap-around one, max_move's periodic moves
     cols = {
-        "CF": np.atleast_1d(crest_factor(a)),
-        "PIPS": np.atleast_1d(pips(a)),
-        "max_dx": np.atleast_1d(max_move(a)),
-        "max": np.max(a, axis=0),
-        "min": np.min(a, axis=0),
-        "f": np.atleast_1d(friendliness_index(a)),
+        "CF": _crest_from(np.sqrt(ms), np.maximum(mx, -mn)),
+        "PIPS": _pips_from(mx - mn, ms, np.mean(r, axis=1)),
+        "max_dx": np.maximum(np.max(d, axis=1), np.abs(r[:, 0] - r[:, -1])),
+        "max": mx,
+        "min": mn,
+        "f": 100.0 * (1.0 - np.count_nonzero(d > 0.0, axis=1) / d.shape[1]),
     }
     return [{k: float(cols[k][c]) for k in METRIC_KEYS} for c in range(a.shape[1])]
 
