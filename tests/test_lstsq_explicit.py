@@ -18,6 +18,7 @@ from crident.solvers.lstsq_backend import solve_linear_residual
 
 from crident.errors import InputError, SolveFailed
 from crident.estimation import ARX, NARX, MFDFit
+from crident.frequency import FrequencyResponse
 
 BACKENDS = ("lstsq", "clarabel", "cvxpy")
 
@@ -213,14 +214,16 @@ def test_weighted_mfd_fit_agrees_across_backends() -> None:
     A = np.array([[[-0.8, 0.1], [0.05, -0.7]]])
     B = np.array([[[1.0, -0.5], [0.3, 0.8]], [[0.4, 0.2], [-0.6, 0.1]]])
     T = 2.0
-    w = 2 * np.pi * np.arange(20) / (64 * T)
+    k = np.arange(20)
+    w = 2 * np.pi * k / (64 * T)
     G = MFD(A, B, 1, T).frequency_response(w)
     G = G + 0.01 * np.random.default_rng(9).standard_normal(G.shape)  # not exact: the weights matter
     W = np.random.default_rng(10).uniform(0.2, 5.0, G.shape)
-    thetas = {s: MFDFit(1, 2, 1, solver=s).fit(G, w, T, weights=W).theta_ for s in BACKENDS}
+    frf = FrequencyResponse(G, k, 64, T, np.ones(G.shape, dtype=bool))
+    thetas = {s: MFDFit(1, 2, 1, solver=s).fit(frf, weights=W).theta_ for s in BACKENDS}
     for s in BACKENDS[1:]:
         assert _rel(thetas[s], thetas["lstsq"]) < 1e-8, s
-    unweighted = MFDFit(1, 2, 1).fit(G, w, T).theta_
+    unweighted = MFDFit(1, 2, 1).fit(frf).theta_
     assert _rel(unweighted, thetas["lstsq"]) > 1e-6
 
 

@@ -124,15 +124,23 @@ def test_plant_attribute_changed_recompiles() -> None:
     assert run(f, x0).compile_seconds > 0.0 and r2.compile_seconds == 0.0
 
 
-def test_least_squares_data_changed_in_place_gives_the_new_fit() -> None:
+def test_least_squares_data_cannot_go_stale() -> None:
+    """``LeastSquares`` holds read-only copies of its data: a write in place is refused (so its cheap
+    ``fingerprint_key`` cannot miss it), and data assigned anew give the new fit."""
     rng = np.random.default_rng(0)
     Phi, Y = rng.normal(size=(30, 3)), rng.normal(size=(30, 1))
     block = LeastSquares(Phi, Y)
     f = Formulation(blocks=[block])
     r1 = solve(f, "lstsq")
     np.testing.assert_allclose(r1.values["ls.theta"], np.linalg.lstsq(Phi, Y, rcond=None)[0][:, 0], rtol=1e-9)
-    block.Phi[:, 1] *= -2.0
-    block.Y[0] += 5.0
+    with pytest.raises(ValueError, match="read-only"):
+        block.Phi[:, 1] *= -2.0
+    Phi[:, 1] *= -2.0  # the caller's own array is a different one: the block does not see it
+    np.testing.assert_array_equal(solve(f, "lstsq").values["ls.theta"], r1.values["ls.theta"])
+    block.Phi = Phi
+    Y2 = Y.copy()
+    Y2[0] += 5.0
+    block.Y = Y2
     r2 = solve(f, "lstsq")
     np.testing.assert_allclose(r2.values["ls.theta"],
                                np.linalg.lstsq(block.Phi, block.Y, rcond=None)[0][:, 0], rtol=1e-9)
