@@ -64,12 +64,13 @@ def models_full(path: str | None) -> dict[str, Any]:
     col = t8.column()
     res_a = t8.design("A", s, {}, 15.0)
     run = t8.run_on_column("A", col, {k: np.asarray(v) for k, v in res_a.signals.items()})
-    kept = slice(t8.DISCARD * run["Ns"], t8.CYCLES * run["Ns"])
-    models = t8._fit_models(run["u_all"][kept], run["y_all"][kept], s.narx_source)
+    kept = run.cycles(t8.SKIP)
+    models = t8.fit_models(kept.u, kept.y, s.narx_source)
     gamma = float(round(gamma_range(np.asarray(models["arx"].gain()), [1.0, 1.0])[1]))
     res_b = t8.design("B", s, models, gamma)
     run_b = t8.run_on_column("B", col, {k: np.asarray(v) for k, v in res_b.signals.items()}, models.get("Kc"))
-    t8.refit_for_loop(models, run_b["u_all"][kept], run_b["y_all"][kept], "B", s, gamma)
+    kept_b = run_b.cycles(t8.SKIP)
+    t8.refit_for_loop(models, kept_b.u, kept_b.y, "B", s, gamma)
     out = {"models": models, "gamma": gamma}
     if path:
         with open(path, "wb") as fh:

@@ -224,8 +224,10 @@ class ExperimentRecord:
                 name, col = ("u", j) if j < m else ("y", j - m)
                 raise InputError(f"{name}{tag} must hold finite samples where not masked: sample {i} of channel "
                                  f"{col + 1} is {float(both[i, j])!r} ({int(bad.sum())} in all)")
-            u_list.append(_frozen(both[:, :m]))
-            y_list.append(_frozen(both[:, m:]))
+            # without a mask the given arrays themselves (copied in their memory order, so that a reduction
+            # over a record's channel sums as it does over the array it was built from)
+            u_list.append(_frozen(both[:, :m] if mk is not None else ue))
+            y_list.append(_frozen(both[:, m:] if mk is not None else ye))
         assert m is not None and p is not None
         self._u: tuple[NDArray[np.float64], ...] = tuple(u_list)
         self._y: tuple[NDArray[np.float64], ...] = tuple(y_list)

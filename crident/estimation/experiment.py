@@ -11,6 +11,12 @@ runs through :func:`crident.control.simulate_loop` from rest, the measurement no
 output the controller sees (its size set by the noise-free loop's output over the kept cycles), and the
 record holds the controller's ``u`` and the measured ``y``, with the reference as the extra signal ``r``.
 
+The plant may be linear (:class:`crident.plants.LinearPlant`) or non-linear, e.g. the column
+(:class:`crident.plants.DistillationColumn`): open loop it needs ``simulate(u, T) -> (y, x_final)`` from its
+initial (nominal) state, closed loop the :class:`crident.control.NonlinearPlant` protocol; a non-linear loop
+the plant stops (an integrator failure, a refused input, a run beyond its bound) raises
+:class:`crident.errors.SolveFailed` with the reason.
+
 The result is an :class:`crident.record.ExperimentRecord` of the kept cycles (``period = Ns``) whose extra
 signals ``y_clean`` (the output without measurement noise) and ``noise`` (``y = y_clean + noise``) keep what
 the simulation knows and a real test does not.
@@ -23,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, as_signal, require_finite
+from crident.errors import InputError, SolveFailed, as_signal, require_finite
 from crident.record import ExperimentRecord
 from crident.signals.noise import measurement_noise
 
@@ -42,9 +48,11 @@ def run_experiment(plant: Any, u_cycle: Any, cycles: int = 3, skip: int = 1, snr
 
     Parameters
     ----------
-    plant : LinearPlant
-        Open loop: anything with ``simulate(u, T) -> (y, x_final)`` and ``shape``.  Closed loop: anything
-        :func:`crident.control.simulate_loop` takes.
+    plant : LinearPlant or NonlinearPlant
+        Open loop: anything with ``shape`` and ``simulate(u, T) -> (y, x_final)`` (from rest, or a non-linear
+        plant's nominal state: the column's deviation outputs).  Closed loop: anything
+        :func:`crident.control.simulate_loop` takes (a linear plant, or the ``NonlinearPlant`` protocol
+        ``initial_state``/``advance``/``output``).
     u_cycle : array_like, shape (Ns, m)
         One period of the input (open loop) or, with ``controller``, of the reference ``(Ns, p)``.
     cycles : int
@@ -70,8 +78,11 @@ def run_experiment(plant: Any, u_cycle: Any, cycles: int = 3, skip: int = 1, snr
     Raises
     ------
     InputError
-        A bad argument (named); in closed loop an unstable loop (:class:`crident.control.UnstableLoop`) or a
-        run that stopped early.
+        A bad argument (named); in closed loop an unstable linear loop (:class:`crident.control.UnstableLoop`)
+        or a linear run that stopped early.
+    SolveFailed
+        A non-linear plant stopped the run: its simulation failed open loop, or closed loop it could not
+        advance or left the bound of :func:`crident.control.simulate_loop` (the sample and reason named).
     """
     T = require_finite("T", T, positive=True)
     cycles = _count(cycles, "cycles", 1)
@@ -117,7 +128,10 @@ def _closed_loop(plant: Any, controller: Any, r_all: np.ndarray, keep: slice, Ns
 
     def run(noise: Any) -> Any:
         res = simulate_loop(plant, controller, r_all, T=T, noise=noise, on_unstable="raise")
-        if not res.complete:
+        if res.info.get("nonlinear_plant") and not (res.stable and res.complete):
+            raise SolveFailed(f"plant: the closed-loop experiment on the non-linear plant stopped at sample "
+                              f"{res.u.shape[0]} of {r_all.shape[0]}: {res.reason}")
+        if not (res.stable and res.complete):
             raise InputError(f"controller: the closed-loop experiment stopped at sample {res.u.shape[0]} of "
                              f"{r_all.shape[0]}: {res.reason}")
         return res

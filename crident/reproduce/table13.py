@@ -62,6 +62,7 @@ from crident.errors import InputError, SolveFailed
 from crident.estimation.mod import MoDModel
 from crident.formulations.weyl import weyl_design, weyl_feasible_starts, weyl_layout
 from crident.io import write_json
+from crident.record import ExperimentRecord
 from crident.reproduce import table8
 from crident.reproduce.common import (
     _plt,
@@ -290,11 +291,12 @@ def setpoint_series(step_samples: int) -> np.ndarray:
     return np.repeat(np.asarray(SETPOINTS, dtype=float), step_samples, axis=0)
 
 
-def training_record(run: dict[str, Any], n0: int) -> tuple[np.ndarray, np.ndarray]:
-    """The MoD training record of a column run: the last ``2 Ns + n0`` samples (``2 Ns`` regressor rows)."""
-    Ns = run["Ns"]
+def training_record(run: ExperimentRecord, n0: int) -> tuple[np.ndarray, np.ndarray]:
+    """The MoD training record of a column run (the whole run of :func:`table8.run_on_column`): the last
+    ``2 Ns + n0`` samples (``2 Ns`` regressor rows, their ``n0`` past samples from the skipped cycle)."""
+    Ns = run.period
     a = table8.CYCLES * Ns - 2 * Ns - n0
-    return run["u_all"][a:], run["y_all"][a:]
+    return run.u[a:], run.y[a:]
 
 
 def fit_mod(u: np.ndarray, y: np.ndarray, s: Settings) -> tuple[MoDModel, int]:
@@ -322,12 +324,11 @@ def run_modmpc(col: Any, mod: MoDModel, s: Settings) -> tuple[LoopResult | None,
 
 
 # ------------------------------------------------------------------------------------------------ driver
-def _design_row(name: str, title: str, res: solvers.Result, cycle: dict[str, np.ndarray], run: dict[str, Any],
+def _design_row(name: str, title: str, res: solvers.Result, cycle: dict[str, np.ndarray], run: ExperimentRecord,
                 limits: dict[str, float], box: float, s: Settings, secs: float,
                 extra: dict[str, Any]) -> dict[str, Any]:
-    Ns = run["Ns"]
-    last = slice((table8.CYCLES - 1) * Ns, table8.CYCLES * Ns)
-    actual = {"u": run["u_all"][last], "y": run["y_all"][last]}
+    Ns = run.period
+    actual = dict(zip(("u", "y"), run.cycle(-1), strict=True))
     return {"row": name, "title": title, "Ns": Ns, "solver": res.solver, "status": res.status, "ok": bool(res.ok),
             "feasible": bool(res.feasible), "objective": float(res.objective), "solve_seconds": secs,
             "verification": table8.verification(res), "limits": limits,
@@ -352,7 +353,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     col = table8.column()
     thesis = paper_rows()
     rows: list[dict[str, Any]] = []
-    runs: dict[str, dict[str, Any]] = {}
+    runs: dict[str, ExperimentRecord] = {}
     cycles: dict[str, dict[str, np.ndarray]] = {}
     n_weyl = len(s.weyl_dy)
     steps = 4 + n_weyl + 1 + 2 + n_weyl
@@ -368,9 +369,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         secs = time.perf_counter() - t0
         cycA = {k: np.asarray(v) for k, v in resA.signals.items()}
         runA = table8.run_on_column("A", col, cycA)
-        NsA = runA["Ns"]
-        kept = slice(table8.DISCARD * NsA, table8.CYCLES * NsA)
-        models = table8.fit_models(runA["u_all"][kept], runA["y_all"][kept], "auto")
+        kept = runA.cycles(table8.SKIP)
+        models = table8.fit_models(kept.u, kept.y, "auto")
         K = np.asarray(models["arx"].gain())
         gamma = float(round(gamma_range(K, [1.0, 1.0])[1]))
         rows.append(_design_row("A", "min CF(u), standard zippered (Table 8 case A)", resA, cycA, runA, {}, s.box, s,
@@ -381,8 +381,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         resB = table8.design("B", t8, models, gamma)
         cycB = {k: np.asarray(v) for k, v in resB.signals.items()}
         runB = table8.run_on_column("B", col, cycB)
-        keptB = slice(table8.DISCARD * runB["Ns"], table8.CYCLES * runB["Ns"])
-        table8.refit_for_loop(models, runB["u_all"][keptB], runB["y_all"][keptB], "B", t8, gamma)
+        keptB = runB.cycles(table8.SKIP)
+        table8.refit_for_loop(models, keptB.u, keptB.y, "B", t8, gamma)
         narx = models["narx"]
         tick("B (NARX data)")
         # D: min CF(y), modified zippered, NARX
@@ -426,13 +426,12 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         secsV = time.perf_counter() - t0
         cycV = {k: np.asarray(v) for k, v in resV.signals.items()}
         runV = table8.run_on_column("validation", col, cycV)
-        NsV = runV["Ns"]
-        u_val = runV["u_all"][table8.DISCARD * NsV:]
-        y_val = runV["y_all"][table8.DISCARD * NsV:]
+        keptV = runV.cycles(table8.SKIP)
+        u_val, y_val = keptV.u, keptV.y
         val_row = _design_row("validation", f"validation: Weyl design with lower bounds |y| <= {s.val_box:g} "
                               f"(box {s.val_box:g}), L = {s.val_L}, seed {s.val_seed}", resV, cycV, runV,
                               limits_of("validation", s), s.box, s, secsV, {})
-        val_row["uniformity_own_box"] = uniformity(runV["y_all"][-NsV:], s.val_box, s)
+        val_row["uniformity_own_box"] = uniformity(runV.cycle(-1)[1], s.val_box, s)
         tick("validation")
         # MoD models and their validation
         mods: dict[str, MoDModel] = {}
@@ -474,11 +473,10 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         for row in [*rows, val_row]:
             name = row["row"]
             run = runs.get(name, runV)
-            Ns = run["Ns"]
             cyc = cycles.get(name, cycV)
             write_signals_csv(out / NAME / name / "signals.csv", T, {k: v for k, v in cyc.items() if k in ("u", "y")})
             write_signals_csv(out / NAME / name / "column.csv", T,
-                              {"u": run["u_all"][-Ns:], "y": run["y_all"][-Ns:]})
+                              dict(zip(("u", "y"), run.cycle(-1), strict=True)))
             row["signals"] = f"{NAME}/{name}/signals.csv"
         write_signals_csv(out / NAME / "validation.csv", T, {"u": u_val, "y": y_val})
         _plot_spectra(out / NAME / "figure110_spectra.png", cycles)
@@ -671,13 +669,13 @@ def _plot_spectra(path: Path, cycles: dict[str, dict[str, np.ndarray]]) -> Path:
     return _save(plt, fig, path)
 
 
-def _plot_state_space(path: Path, runs: dict[str, dict[str, Any]], runV: dict[str, Any], s: Settings) -> Path:
+def _plot_state_space(path: Path, runs: dict[str, ExperimentRecord], runV: ExperimentRecord, s: Settings) -> Path:
     """Figure 111 (min CF(u), min CF(y), Weyl) and Figure 112 (validation): column outputs, third cycle."""
     plt = _plt()
     panels = [*runs.items(), ("validation", runV)]
     fig, ax = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.8), squeeze=False)
     for a, (name, run) in zip(ax[0], panels, strict=True):
-        y = run["y_all"][-run["Ns"]:]
+        y = run.cycle(-1)[1]
         a.plot(y[:, 0], y[:, 1], ".", ms=3)
         c = s.box
         a.plot([-c, c, c, -c, -c], [-c, -c, c, c, -c], "k:", lw=0.8)

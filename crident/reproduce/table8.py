@@ -2,7 +2,7 @@
 (Chapter 2, Section 9; Tables 5, 6, 8, 9; Figures 38-44).
 
 Cases (Table 5), each designed and then run for three cycles on the nonlinear column
-(:class:`crident.plants.DistillationColumn`), the first cycle discarded:
+(:class:`crident.plants.DistillationColumn`), the first cycle skipped (:data:`SKIP`):
 
 * **A** min CF(u), standard zippered, no model (Pólya starts + Ipopt polish of
   :func:`crident.reproduce.table2.polya_then_polish`).  From A's column data a 4th-order ARX ``[4, 4, 1]``
@@ -38,7 +38,7 @@ Choices (each stated in the JSON too):
   the high frequency area"; this reproduction has no secondary band and optimises the phases only (the
   modified zippered layout has no snow lines yet).  This is a gap.
 * **Predictors** (:mod:`crident.formulations.predictors`): periodic boundary conditions (the predicted ``y``
-  is the model's periodic orbit, the state the column reaches after the discarded first cycle).  Every
+  is the model's periodic orbit, the state the column reaches after the skipped first cycle).  Every
   design is verified against its own predictor's constraints (the result's residuals, recomputed from the
   exported ``u``) before it runs on the column; the residuals are in the JSON.
 * **Metrics** (Table 8) on the column's actual response over the last kept cycle (the third); ``I_eval``
@@ -86,10 +86,11 @@ from crident import formulations as F
 from crident import interrupt, solvers
 from crident.control import MPC, THESIS_2_137, continuous_pi, imc_pi_gains, simulate_loop
 from crident.errors import InputError, SolveFailed
-from crident.estimation import ARX, NARX
+from crident.estimation import ARX, NARX, run_experiment
 from crident.io import write_json
 from crident.plants import DistillationColumn
 from crident.plants.narx import NARXModel
+from crident.record import ExperimentRecord
 from crident.reproduce import table2
 from crident.reproduce.common import _plt, _save, markdown_table, progress_bar, short, write_signals_csv
 from crident.reproduce.paper import table
@@ -99,7 +100,7 @@ from crident.signals.metrics import crest_factors, i_eval, snr_db
 T = 2.0
 CASES = ("A", "B", "C", "D", "E", "F")
 LIMITS = {"max_du": 0.01, "max_dy": 0.008, "max_abs_y": 0.0085}
-CYCLES, DISCARD = 3, 1
+CYCLES, SKIP = 3, 1
 SETPOINT = (0.05, -0.05)
 MPC_SAMPLES = 100
 SNR_A_DB = (0.38, -0.53)
@@ -334,16 +335,26 @@ def closed_loop_on_column(col: DistillationColumn, controller: Any, r: np.ndarra
 
 
 def run_on_column(case: str, col: DistillationColumn, cycle: dict[str, np.ndarray], Kc: Any = None,
-                  ) -> dict[str, np.ndarray]:
-    """Three cycles of the designed signal on the column (open loop: ``u``; F: ``r`` through the PI loop).
-    Returns ``u_all``, ``y_all`` (3 cycles) and ``Ns``."""
+                  ) -> ExperimentRecord:
+    """:data:`CYCLES` cycles of the designed signal on the column (:func:`crident.estimation.run_experiment`,
+    noise-free; open loop: ``u``; F: ``r`` through the PI loop of ``Kc``, ``controller=``), from the column's
+    nominal steady state.
+
+    Returns
+    -------
+    ExperimentRecord
+        The whole run, the transient cycles included (``skip=0``: the MoD training record of
+        :mod:`crident.reproduce.table13` reaches into the first cycle), ``period = Ns``; the kept cycles are
+        ``.cycles(SKIP)``, the last ``.cycle(-1)``; F's reference is the extra signal ``r``.
+
+    Raises
+    ------
+    SolveFailed
+        The column stopped the run (its integrator failed, a flow driven non-positive).
+    """
     if case == "F":
-        r = np.tile(cycle["r"], (CYCLES, 1))
-        loop = closed_loop_on_column(col, pi_2_137(Kc), r)
-        return {"u_all": loop.u, "y_all": loop.y, "r_all": r, "Ns": cycle["r"].shape[0]}
-    u_all = np.tile(cycle["u"], (CYCLES, 1))
-    y_all, _ = col.simulate(u_all, T)
-    return {"u_all": u_all, "y_all": y_all, "Ns": cycle["u"].shape[0]}
+        return run_experiment(col, cycle["r"], CYCLES, 0, T=T, controller=pi_2_137(Kc))
+    return run_experiment(col, cycle["u"], CYCLES, 0, T=T)
 
 
 def _metrics(x: np.ndarray) -> dict[str, dict[str, float]]:
@@ -472,16 +483,14 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                               stacklevel=2)
             t1 = time.perf_counter()
             run = run_on_column(case, col, cycle, models.get("Kc"))
-            Ns = run["Ns"]
-            last = slice((CYCLES - 1) * Ns, CYCLES * Ns)
-            kept = slice(DISCARD * Ns, CYCLES * Ns)
-            actual = {"u": run["u_all"][last], "y": run["y_all"][last]}
+            Ns = run.period
+            kept = run.cycles(SKIP)
+            actual = dict(zip(("u", "y"), run.cycle(-1), strict=True))
             if case == "F":
-                actual["r"] = run["r_all"][last]
+                actual["r"] = run.extra("r")[-Ns:]
             col_secs = time.perf_counter() - t1
             if case == "A":
-                models = fit_models(run["u_all"][kept], run["y_all"][kept],
-                                     s.narx_source if "B" in cases else "A")
+                models = fit_models(kept.u, kept.y, s.narx_source if "B" in cases else "A")
                 K = np.asarray(models["arx"].gain())
                 lo, hi = gamma_range(K, [1.0, 1.0])
                 gamma = float(round(hi))
@@ -490,7 +499,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                                       "end rounded (the thesis: [11.08, 15.03] -> 15)",
                               "thesis_gamma_range": table5()["gamma_range_eq_2_134"], "thesis_gamma": 15}
             if case == "B":
-                refit_for_loop(models, run["u_all"][kept], run["y_all"][kept], "B", s, gamma)
+                refit_for_loop(models, kept.u, kept.y, "B", s, gamma)
             ie = None
             if case != "A":
                 yhat = predictor_response(case, models, cycle, "narx" if case in ("D", "E") else "arx")
@@ -534,20 +543,17 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         traces: dict[str, Any] = {}
         if s.mpc:
             # the fixed noise source: one seeded standard-normal sequence, scaled for case A's SNR, used for all
-            ra = runs["A"]["run"]
-            Ns_A = ra["Ns"]
-            keepA = slice(DISCARD * Ns_A, CYCLES * Ns_A)
-            sigma = np.sqrt(ra["y_all"][keepA].var(axis=0) / 10 ** (np.asarray(SNR_A_DB) / 10))
+            sigma = np.sqrt(runs["A"]["run"].cycles(SKIP).y.var(axis=0) / 10 ** (np.asarray(SNR_A_DB) / 10))
             for case in cases:
                 run = runs[case]["run"]
-                Ns = run["Ns"]
-                kept = slice(DISCARD * Ns, CYCLES * Ns)
-                u, y = run["u_all"][kept], run["y_all"][kept]
-                e = np.random.default_rng(s.seed).standard_normal((CYCLES * max(r["run"]["Ns"] for r in runs.values()),
+                Ns = run.period
+                kept = slice(SKIP * Ns, CYCLES * Ns)
+                u, y = run.u[kept], run.y[kept]
+                e = np.random.default_rng(s.seed).standard_normal((CYCLES * max(r["run"].period for r in runs.values()),
                                                                    2))[:CYCLES * Ns] * sigma
                 ek = e[kept]
-                if case == "F":  # closed loop: the noise enters the measurement the PI sees
-                    loop = closed_loop_on_column(col, pi_2_137(models["Kc"]), run["r_all"], noise=e)
+                if case == "F":  # closed loop: the noise (this fixed sequence) enters the measurement the PI sees
+                    loop = closed_loop_on_column(col, pi_2_137(models["Kc"]), run.extra("r"), noise=e)
                     u_noisy, y_noisy = loop.u[kept], loop.y[kept] + ek
                 else:
                     u_noisy, y_noisy = u, y + ek
@@ -826,11 +832,9 @@ def _plot_state_space(path: Path, runs: dict[str, Any]) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(1, 2, figsize=(10, 4.8))
     for case, r in runs.items():
-        run = r["run"]
-        Ns = run["Ns"]
-        last = slice((CYCLES - 1) * Ns, CYCLES * Ns)
-        ax[0].plot(run["u_all"][last, 0], run["u_all"][last, 1], ".", ms=2, label=case)
-        ax[1].plot(run["y_all"][last, 0], run["y_all"][last, 1], ".", ms=2, label=case)
+        u, y = r["run"].cycle(-1)
+        ax[0].plot(u[:, 0], u[:, 1], ".", ms=2, label=case)
+        ax[1].plot(y[:, 0], y[:, 1], ".", ms=2, label=case)
     ax[0].set_title("input state space (column)")
     ax[1].set_title("output state space (column)")
     for a in ax:

@@ -42,6 +42,7 @@ import numpy as np
 from crident import formulations as F
 from crident import interrupt, solvers
 from crident.errors import InputError
+from crident.estimation import run_experiment
 from crident.io import write_json, write_table_csv
 from crident.plants import model0
 from crident.reproduce.common import (
@@ -59,6 +60,8 @@ from crident.solvers.strategies import monotone_sweep
 
 NAME = "weyl-model0"
 PARETO_SIGNALS = ("y", "u", "both")
+CYCLES = 2
+"""Cycles of each design run on model0 from rest (:func:`crident.estimation.run_experiment`); the last is scored."""
 """What a Pareto sweep's crest-factor bound limits."""
 
 
@@ -198,10 +201,10 @@ def solve_case(s: Settings, case: dict[str, Any]) -> solvers.Result:
 
 
 def second_cycle(res: solvers.Result, s: Settings) -> tuple[np.ndarray, np.ndarray]:
-    """``u`` (one period) and the plant's simulated second cycle from rest (independent of the model)."""
+    """``u`` (one period) and the plant's simulated second cycle from rest (independent of the model;
+    :func:`crident.estimation.run_experiment`, the first cycle skipped)."""
     u = np.asarray(res.signals["u"], dtype=float)
-    y, _ = model0().simulate(np.vstack([u, u]), s.T)
-    return u, y[s.Ns :]
+    return u, run_experiment(model0(), u, CYCLES, CYCLES - 1, T=s.T).y
 
 
 def metrics(y: np.ndarray, s: Settings) -> dict[str, Any]:
@@ -218,7 +221,7 @@ def _cf(x: np.ndarray) -> list[float]:
 def _row(s: Settings, out: Path, case: dict[str, Any], res: solvers.Result, secs: float) -> dict[str, Any]:
     u, y = second_cycle(res, s)
     du = np.diff(np.vstack([u[-1:], u]), axis=0)
-    yfull, _ = model0().simulate(np.vstack([u, u]), s.T)
+    yfull = run_experiment(model0(), u, CYCLES, 0, T=s.T).y  # both cycles: dy wraps into the first
     dy = np.diff(yfull[s.Ns - 1 :], axis=0)
     csv = write_signals_csv(out / NAME / case["case"] / "signals.csv", s.T, {"u": u, "y": y})
     m = metrics(y, s)
@@ -482,7 +485,7 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
 def _pareto_row(s: Settings, bound: float | None, sig: str, L: int, res: solvers.Result, kept: bool,
                 solver_status: str, warm: bool, secs: float) -> dict[str, Any]:
     u, y = second_cycle(res, s)
-    yfull, _ = model0().simulate(np.vstack([u, u]), s.T)
+    yfull = run_experiment(model0(), u, CYCLES, 0, T=s.T).y  # both cycles: dy wraps into the first
     du = np.diff(np.vstack([u[-1:], u]), axis=0)
     dy = np.diff(yfull[s.Ns - 1 :], axis=0)
     lim = s.limits()
