@@ -15,7 +15,7 @@ JSON
 
 Every writer is atomic: it writes a temporary file in the destination folder and moves it into place
 with :func:`os.replace`, so an interrupted run leaves either the old file or the complete new one,
-never a half-written file.
+never a half-written file.  Figures too: :func:`save_figure` is the one ``savefig`` of the library.
 
 Run folders
 -----------
@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, require_bool
+from crident.errors import InputError, require_bool, require_finite
 from crident.signals.layout import to_jsonable
 
 __all__ = [
@@ -77,6 +77,7 @@ __all__ = [
     "read_signals_csv",
     "read_state",
     "run_output",
+    "save_figure",
     "signals_csv_text",
     "table_csv_text",
     "to_json_text",
@@ -151,6 +152,68 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
             pass
         raise
     return path
+
+
+def save_figure(fig: Any, path: str | Path, dpi: float | None = None) -> Path:
+    """Write the matplotlib figure ``fig`` to ``path`` atomically and close it; returns the path.
+
+    The format is the suffix of ``path`` (``.png``, ``.pdf``, ``.svg``, ...: any format of the figure's
+    canvas); the figure is rendered into a temporary file in the destination folder (created with its
+    parents if missing), flushed to disk and moved into place with :func:`os.replace`.  On any error (a
+    figure that fails to draw, an interrupt) the temporary file is removed and ``path`` is left as it was.
+    The figure is closed in every case (it leaves pyplot's figure list).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or path-like
+        Destination file; its suffix names the format.
+    dpi : float, optional
+        Resolution in dots per inch, ``> 0`` (``None``: matplotlib's ``savefig.dpi``).
+
+    Raises
+    ------
+    InputError
+        ``path`` without a suffix or with a format the canvas cannot write (the supported ones are listed),
+        or a ``dpi`` that is not a finite number ``> 0``; nothing is written.
+    """
+    try:
+        path = Path(path)
+        fmt = path.suffix[1:].lower()
+        supported = fig.canvas.get_supported_filetypes()
+        if not fmt or fmt not in supported:
+            raise InputError(f"path: the figure format is the file's suffix, one of {sorted(supported)}; got "
+                             f"{path.name!r}")
+        if dpi is not None:
+            dpi = require_finite("dpi", dpi, positive=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fig.savefig(fh, format=fmt, **({} if dpi is None else {"dpi": dpi}))
+                fh.flush()
+                os.fsync(fh.fileno())
+            _default_mode(tmp)
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
+    finally:
+        _close_figure(fig)
+    return path
+
+
+def _close_figure(fig: Any) -> None:
+    """Drop ``fig`` from pyplot's figure list (when pyplot is in use; a bare ``Figure`` has nothing to close)."""
+    import sys
+
+    plt = sys.modules.get("matplotlib.pyplot")
+    if plt is not None:
+        plt.close(fig)
 
 
 def ordered_signals(signals: Mapping[str, Any]) -> list[str]:

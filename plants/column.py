@@ -704,11 +704,9 @@ class DistillationColumn:
         axes[0, 0].legend(fontsize=7)
         fig.suptitle("Weischedel-McAvoy column (this model): step responses (Figure 37)")
         fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        from crident.io import save_figure
+
+        return save_figure(fig, path, dpi=110)
 
 
 @functools.lru_cache(maxsize=8)

@@ -403,13 +403,9 @@ class LoopResult:
         axes[p, 0].set_xlabel("time (min)")
         status = "" if self.stable else f" - UNSTABLE: {self.reason}"
         fig.suptitle((title + status).strip() or "closed loop", fontsize=10)
-        out = Path(path)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            fig.savefig(out, dpi=90)
-        finally:
-            plt.close(fig)
-        return out
+        from crident.io import save_figure
+
+        return save_figure(fig, path, dpi=90)
 
 
 def _summarize_steps(steps: list[dict[str, Any]], horizon: float) -> dict[str, float]:

@@ -17,7 +17,15 @@ from typing import Any
 
 import numpy as np
 
-from crident.io import SIGNAL_ORDER, atomic_write_text, ordered_signals, read_signals_csv, write_json, write_signals_csv
+from crident.io import (
+    SIGNAL_ORDER,
+    atomic_write_text,
+    ordered_signals,
+    read_signals_csv,
+    save_figure,
+    write_json,
+    write_signals_csv,
+)
 
 __all__ = ["METRIC_COLUMNS", "SIGNAL_ORDER", "atomic_write_text", "markdown_table", "mark_partial", "ordered_signals",
            "plot_case", "plot_state_space", "progress_bar", "read_signals_csv", "short", "write_json",
@@ -106,13 +114,14 @@ def _plt() -> Any:
 
 
 def _save(plt: Any, fig: Any, path: str | Path) -> Path:
-    """Lay out ``fig``, write it to ``path`` as PNG (90 dpi; parent folders created), close it."""
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    """Lay out ``fig``, write it to ``path`` as PNG (90 dpi; parent folders created, atomic:
+    :func:`crident.io.save_figure`), close it."""
+    try:
+        fig.tight_layout()
+    except BaseException:
+        plt.close(fig)
+        raise
+    return save_figure(fig, path, dpi=90)
 
 
 def plot_case(path: str | Path, T: float, signals: Mapping[str, np.ndarray], title: str = "") -> Path:
