@@ -26,7 +26,7 @@ import scipy.sparse as sp
 from crident.formulations import structure as S
 from crident.formulations.algebra import Context, LineForm, SignalInfo, synthesize_lines
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, as_float_array, require_bool, require_finite
 from crident.signals.layout import Layout
 from crident.signals.limits import require_int
 from crident.signals.metrics import crest_factors
@@ -1056,8 +1056,7 @@ class LpCrestFactor(Block):
             raise InputError(f"LpCrestFactor.p must be an even integer >= 2, got {self.p}")
         self.p = p
         self.reference = require_finite("LpCrestFactor.reference", self.reference, positive=True)
-        if not isinstance(self.root, bool):
-            raise InputError(f"LpCrestFactor.root must be True or False, got {self.root!r}")
+        self.root = require_bool("LpCrestFactor.root", self.root)
         check_name(self.name, "LpCrestFactor.name")
 
     def build(self, ctx: Context) -> None:
@@ -1082,7 +1081,7 @@ class LpCrestFactor(Block):
 
 # ------------------------------------------------------------------------------------------ limits
 def _limit_array(value: float | Sequence[float], n: int, what: str) -> np.ndarray:
-    a = np.asarray(value, dtype=float).reshape(-1)
+    a = as_float_array(what, value, finite=False).reshape(-1)
     if a.size == 1:
         a = np.full(n, a[0])
     if a.shape != (n,):

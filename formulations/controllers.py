@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, as_float_array, require_finite
+from crident.errors import InputError, as_float_array, require_choice, require_finite
 from crident.systems import DiscreteSS
 
 
@@ -173,8 +173,7 @@ def pi_with_decoupler(plant: Any, lam: float = 25.0, tau: Any = 75.0, T: float =
     k = np.diag(K)
     if np.any(k == 0):
         raise InputError("pi_with_decoupler: a diagonal steady-state gain k_ii is zero")
-    if tuning not in PI_TUNINGS:
-        raise InputError(f"tuning must be one of {PI_TUNINGS}, got {tuning!r}")
+    require_choice("tuning", tuning, PI_TUNINGS)
     Kc = (1.0 - np.exp(-T / lam)) / k
     pi = DiscretePI(Kc, tau, T)
     if tuning == "pole":

@@ -81,7 +81,7 @@ from crident.formulations.blocks import (
 from crident.formulations.core import Formulation
 from crident.formulations.predictors import NARXPredictor
 
-from crident.errors import InputError, SolveFailed, require_finite
+from crident.errors import InputError, SolveFailed, as_float_array, require_finite
 from crident.signals.layout import Layout, Line
 from crident.signals.limits import require_int
 from crident.signals.uniformity import weyl_set
@@ -130,7 +130,7 @@ def weyl_layout(channels: int, Ns: int, T: float, ns: int, amplitude: float | Se
     top = (m + 1) * ns
     if 2 * top >= Ns:
         raise InputError(f"ns = {ns}: the highest harmonic (m+1) ns = {top} must be below Ns/2 = {Ns / 2}")
-    amp = np.asarray(amplitude, dtype=float).reshape(-1)
+    amp = as_float_array("amplitude", amplitude, finite=False).reshape(-1)
     if amp.size == 1:
         amp = np.full(m, amp[0])
     if amp.shape != (m,) or not np.all(np.isfinite(amp) & (amp > 0)):
@@ -652,7 +652,7 @@ class RecursionFromRest(Block):
 
 # ---------------------------------------------------------------------------------------- objective
 def _per_channel(value: Any, n: int, what: str) -> np.ndarray:
-    a = np.asarray(value, dtype=float).reshape(-1)
+    a = as_float_array(what, value, finite=False).reshape(-1)
     if a.size == 1:
         a = np.full(n, a[0])
     if a.shape != (n,):

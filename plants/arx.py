@@ -26,28 +26,21 @@ time ``T`` of the data it was fitted on, and its frequency responses follow the 
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Any
 
 import numpy as np
 from crident.plants.narx import NARXModel
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, as_float_array, as_record, as_signal, require_finite
+from crident.errors import InputError, as_float_array, as_record, as_signal, require_finite, require_int
 
 __all__ = ["ARXModel", "arx_regressors", "check_orders"]
-
-
-def _order(value: Any, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or int(value) < low:
-        raise InputError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 def check_orders(na: Any, nb: Any, nk: Any) -> tuple[int, int, int]:
     """The orders ``(na, nb, nk)`` as ints: ``na >= 0``, ``nb >= 1``, ``nk >= 0`` (an :class:`InputError`
     names the bad one)."""
-    return _order(na, "na", 0), _order(nb, "nb", 1), _order(nk, "nk", 0)
+    return require_int("na", na, 0), require_int("nb", nb, 1), require_int("nk", nk, 0)
 
 
 def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tuple[NDArray[np.float64],
@@ -120,7 +113,7 @@ class ARXModel:
         Av = as_float_array("A", Av, shape=(None, p, p), layout=f"(na, p={p}, p={p}) like B's p")
         self.A, self.B = Av.copy(), Bv.copy()
         self.na, self.nb = int(Av.shape[0]), int(nb)
-        self.nk = _order(nk, "nk", 0)
+        self.nk = require_int("nk", nk, 0)
         self.T = require_finite("T", T, positive=True)
         self.name = str(name)
         self.noise_variance = None if noise_variance is None else np.asarray(noise_variance, dtype=float)
@@ -350,12 +343,11 @@ class ARXModel:
         ndarray, shape (n, p, m)
         """
         self._check_T(T)
-        if isinstance(Ns, bool) or not isinstance(Ns, numbers.Integral) or Ns < 1:
-            raise InputError(f"Ns must be an integer >= 1, got {Ns!r}")
+        Ns = require_int("Ns", Ns, 1)
         idx = np.atleast_1d(np.asarray(indices))
         if idx.ndim != 1 or not (np.issubdtype(idx.dtype, np.integer) or idx.size == 0):
             raise InputError("indices must be a 1-D array of integer DFT bin indices")
-        return self.response_z(np.exp(2j * np.pi * idx.astype(float) / int(Ns)))
+        return self.response_z(np.exp(2j * np.pi * idx.astype(float) / Ns))
 
     def periodic_steady_state(self, u: ArrayLike, T: float | None = None) -> NDArray[np.float64]:
         """Periodic steady-state output for one period ``u`` (shape ``(Ns, m)``): ``irfft(H rfft(u))``."""

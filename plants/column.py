@@ -93,7 +93,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, SolveFailed, require_finite
+from crident.errors import InputError, SolveFailed, require_finite, require_int
 
 from . import column_data as C
 
@@ -661,9 +661,7 @@ class DistillationColumn:
             steps, (2, N + 1, 2) per input.
         """
         size = require_finite("size", size, positive=True)
-        if isinstance(N, bool) or int(N) != N or int(N) < 1:
-            raise InputError(f"N must be an integer >= 1, got {N!r}")
-        N = int(N)
+        N = require_int("N", N, 1, integral_float=True)
         out: dict[str, NDArray[np.float64]] = {"t": np.arange(N + 1) * T}
         lin = self.linearize()
         linear = np.empty((2, N + 1, 2))

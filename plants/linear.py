@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
-from crident.errors import InputError
+from crident.errors import InputError, require_int
 
 __all__ = ["DisturbedResponse", "LinearPlant", "Term", "zoh_term_coefficients"]
 
@@ -423,9 +423,7 @@ class LinearPlant:
 
     @staticmethod
     def _check_Ns(Ns: Any) -> int:
-        if not (isinstance(Ns, numbers.Integral) and not isinstance(Ns, bool)) or Ns < 1:
-            raise InputError(f"Ns must be an integer >= 1, got {Ns!r}")
-        return int(Ns)
+        return require_int("Ns", Ns, 1)
 
     def _line_table(self, Ns: int, T: float) -> NDArray[np.complex128]:
         """Cached response on all bins ``0..Ns-1`` (read-only array of shape (Ns, p, m))."""
@@ -854,10 +852,8 @@ class LinearPlant:
             T = _check_positive(T, "T")
             A, B, C, D = self.discretize(T)
             return control.ss(A, B, C, D, T)
-        if pade_order is not None and (
-            not isinstance(pade_order, numbers.Integral) or isinstance(pade_order, bool) or pade_order < 0
-        ):
-            raise InputError(f"pade_order must be an integer >= 0, got {pade_order!r}")
+        if pade_order is not None:
+            pade_order = require_int("pade_order", pade_order, 0)
         if self.has_delay and pade_order is None:
             raise InputError(
                 "python-control has no pure delays: pass T for an exact discrete model or pade_order "

@@ -34,25 +34,18 @@ this structure, and the frequency responses, gain and state space below are the 
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_choice, require_finite, require_int
 
 from .arx import ARXModel
 
 __all__ = ["MFD", "mfd_regressor", "structural_parameters", "zippered_permutation"]
 
 A_STRUCTURES = ("full", "diagonal")
-
-
-def _int(value: Any, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-        raise InputError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 def structural_parameters(a_ij: ArrayLike, b_ij: ArrayLike, d_ij: ArrayLike) -> tuple[int, int, int]:
@@ -124,7 +117,7 @@ def mfd_regressor(G: ArrayLike, zinv: ArrayLike, a: int, b: int, d: int) -> NDAr
     ndarray of complex, shape (lines, m b + p a, m)
         ``[I q^-d; ...; I q^-(d+b-1); -G q^-1; ...; -G q^-a]``, so that ``G - theta Phi = A G - B``.
     """
-    a, b, d = _int(a, "a", 0), _int(b, "b", 1), _int(d, "d", 0)
+    a, b, d = require_int("a", a, 0), require_int("b", b, 1), require_int("d", d, 0)
     Gv = np.asarray(G, dtype=complex)
     if Gv.ndim != 3:
         raise InputError(f"G must have shape (lines, p, m), got {Gv.shape}")
@@ -165,9 +158,8 @@ class MFD:
 
     def __init__(self, A: ArrayLike, B: ArrayLike, d: int, T: float, *, a_structure: str = "full",
                  name: str = "mfd") -> None:
-        if a_structure not in A_STRUCTURES:
-            raise InputError(f"a_structure must be one of {A_STRUCTURES}, got {a_structure!r}")
-        self.d = _int(d, "d", 0)
+        require_choice("a_structure", a_structure, A_STRUCTURES)
+        self.d = require_int("d", d, 0)
         self.T = require_finite("T", T, positive=True)
         self._arx = ARXModel(A, B, self.d, self.T, name=name)  # validates shapes and finiteness
         self.A, self.B = self._arx.A, self._arx.B
@@ -206,7 +198,7 @@ class MFD:
     def from_theta(cls, theta: ArrayLike, a: int, b: int, d: int, p: int, m: int, T: float,
                    **kwargs: Any) -> MFD:
         """The MFD of a parameter matrix ``theta`` (shape ``(p, m b + p a)``, layout (3.11))."""
-        a, b, d = _int(a, "a", 0), _int(b, "b", 1), _int(d, "d", 0)
+        a, b, d = require_int("a", a, 0), require_int("b", b, 1), require_int("d", d, 0)
         th = np.asarray(theta, dtype=float)
         n = m * b + p * a
         if th.shape != (p, n):

@@ -76,7 +76,7 @@ from typing import Any
 import numpy as np
 
 from crident.control.mpc import MPC, MPCWarning
-from crident.errors import InputError, require_finite
+from crident.errors import InputError, require_choice, require_finite
 from crident.plants.arx import ARXModel
 
 __all__ = ["LocalARX", "MoDMPC", "affine_state_space"]
@@ -213,8 +213,7 @@ class MoDMPC:
         Tm = float(mod_model.T)
         if T is not None and not math.isclose(require_finite("T", T, positive=True), Tm, rel_tol=1e-12):
             raise InputError(f"T = {T} differs from the MoD model's sampling time T = {Tm}")
-        if state not in STATES:
-            raise InputError(f"state must be one of {STATES}, got {state!r}")
+        require_choice("state", state, STATES)
         if on_refused not in ("raise", "previous"):
             raise InputError(f"on_refused must be 'raise' or 'previous', got {on_refused!r}")
         self.on_refused = on_refused

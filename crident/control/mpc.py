@@ -86,7 +86,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from crident.errors import InputError, as_float_array, require_finite
+from crident.errors import InputError, as_float_array, require_choice, require_finite, require_int
 from crident.formulations.controllers import LinearController
 from crident.solvers.base import OK_STATUSES
 from crident.solvers.conic import Cone
@@ -188,16 +188,14 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, PH: int,
 
 # ---------------------------------------------------------------------------------------------- linear form
 def _vec(v: Any, size: int, name: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float).reshape(-1)
+    a = as_float_array(name, v, finite=False).reshape(-1)
     if a.size != size:
         raise InputError(f"{name} must have shape ({size},), got {np.shape(v)}")
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"{name} must contain only finite values")
-    return a
+    return as_float_array(name, a)
 
 
 def _weights(w: Any, size: int, name: str, what: str) -> np.ndarray:
-    a = np.asarray(w, dtype=float)
+    a = as_float_array(name, w, finite=False)
     if a.ndim == 2 and a.shape == (size, size):
         if np.any(a - np.diag(np.diag(a))):
             raise InputError(f"{name} as a matrix must be diagonal (diag(weights))")
@@ -212,7 +210,7 @@ def _weights(w: Any, size: int, name: str, what: str) -> np.ndarray:
 def _limit(v: Any, size: int, name: str, fill: float) -> np.ndarray:
     if v is None:
         return np.full(size, fill)
-    a = np.asarray(v, dtype=float)
+    a = as_float_array(name, v, finite=False)
     if a.ndim == 0:
         a = np.full(size, float(a))
     if a.ndim != 1 or a.size != size:
@@ -248,9 +246,7 @@ def _ecr(v: Any, p: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _horizon(v: Any, name: str) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-        raise InputError(f"{name} must be an integer, got {v!r}")
-    return int(v)
+    return require_int(name, v)
 
 
 # ---------------------------------------------------------------------------------------------- MPC
@@ -338,9 +334,7 @@ class MPC:
         self.p, self.m, self.n = p, m, A.shape[0]
         self.Ywt = _weights(Ywt, p, "Ywt", "output")
         self.Uwt = _weights(Uwt, m, "Uwt", "input")
-        if fallback not in FALLBACKS:
-            raise InputError(f"fallback must be one of {FALLBACKS}, got {fallback!r}")
-        self.fallback = fallback
+        self.fallback = require_choice("fallback", fallback, FALLBACKS)
         self.skip_qp_when_inactive = bool(skip_qp_when_inactive)
         self.Phi, self.Gamma, self.Theta = prediction_matrices(A, B, C, PH, MH)
         wy2 = np.tile(self.Ywt ** 2, PH)  # diag(Wy)^2 over the stacked outputs
@@ -366,9 +360,7 @@ class MPC:
                 raise InputError(f"{lo} must be <= {hi} in every channel, got {a.tolist()} and {b_.tolist()}")
         if np.any(self.du_min > 0) or np.any(self.du_max < 0):
             raise InputError("du_min must be <= 0 <= du_max (holding the input must be allowed)")
-        if output_limits not in OUTPUT_LIMITS:
-            raise InputError(f"output_limits must be one of {OUTPUT_LIMITS}, got {output_limits!r}")
-        self.output_limits = output_limits
+        self.output_limits = require_choice("output_limits", output_limits, OUTPUT_LIMITS)
         self.slack_weight = None if slack_weight is None else require_finite("slack_weight", slack_weight,
                                                                               positive=True)
         self.ecr_min, self.ecr_max = _ecr(ecr, p)

@@ -37,7 +37,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from crident.errors import InputError, SolveFailed, require_finite
+from crident.errors import InputError, SolveFailed, require_finite, require_int
 from crident.formulations.controllers import LinearController
 from crident.systems import POLE_TOL, interconnect, to_discrete
 
@@ -312,9 +312,7 @@ class LoopResult:
             ``completed`` (False when the run stopped before the step's end: nothing else then), and the lists
             of ``p`` ``settling_time``, ``overshoot_pct``, ``interaction``, ``interaction_pct``.
         """
-        if isinstance(step_samples, bool) or not isinstance(step_samples, (int, np.integer)) or step_samples < 1:
-            raise InputError(f"step_samples must be an integer >= 1, got {step_samples!r}")
-        s = int(step_samples)
+        s = require_int("step_samples", step_samples, 1)
         band = self.band if band is None else require_finite("band", band, positive=True)
         if band >= 1.0:
             raise InputError(f"band must be a fraction of the step in (0, 1), got {band!r}")
@@ -460,9 +458,8 @@ def _noise(noise: Any, N: int, p: int, seed: int | None) -> np.ndarray:
     std = np.broadcast_to(a.reshape(-1), (p,))
     if not np.all(np.isfinite(std)) or np.any(std < 0):
         raise InputError(f"noise std must be finite and >= 0 per output, got {std.tolist()}")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
-        raise InputError(f"seed must be None or an integer >= 0, got {seed!r}")
-    rng = np.random.default_rng(0 if seed is None else int(seed))
+    seed = require_int("seed", seed, 0, optional=True)
+    rng = np.random.default_rng(0 if seed is None else seed)
     return rng.standard_normal((N, p)) * std[None, :]
 
 
@@ -547,9 +544,7 @@ def simulate_loop(plant: Any, controller: Any, r: Any, *, T: float, N: int | Non
     if r_arr is None:
         raise InputError("r must be a real array of shape (N, p) or (p,)")
     if N is not None:
-        if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
-            raise InputError(f"N must be an integer >= 1, got {N!r}")
-        N = int(N)
+        N = require_int("N", N, 1)
     if r_arr.ndim == 1 and p == 1 and N is None:
         r_arr = r_arr[:, None]  # a SISO setpoint trajectory
     if r_arr.ndim == 2:

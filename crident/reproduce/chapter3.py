@@ -67,7 +67,7 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
-from crident.errors import InputError, SolveFailed
+from crident.errors import InputError, SolveFailed, require_int
 from crident.io import write_json
 from crident.plants import named
 from crident.reproduce.common import _plt, _save, atomic_write_text, markdown_table, progress_bar
@@ -591,8 +591,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         One row per condition and fit (the aggregated numbers).
     """
     s = settings or Settings()
-    if isinstance(s.seeds, bool) or not isinstance(s.seeds, int) or s.seeds < 1:
-        raise InputError(f"seeds must be an integer >= 1, got {s.seeds!r}")
+    require_int("seeds", s.seeds, 1)
     out = Path(out_dir)
     t0 = time.perf_counter()
     ex = experiment_design()

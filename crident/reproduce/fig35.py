@@ -54,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
-from crident.errors import InputError, SolveFailed
+from crident.errors import InputError, SolveFailed, require_int
 from crident.estimation import ARX, run_experiment
 from crident.io import write_json, write_table_csv
 from crident.plants import model0
@@ -317,8 +317,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     Returns the summary rows (one per case and condition).
     """
     s = settings or Settings()
-    if isinstance(s.seeds, bool) or not isinstance(s.seeds, int) or s.seeds < 1:
-        raise InputError(f"seeds must be an integer >= 1, got {s.seeds!r}")
+    require_int("seeds", s.seeds, 1)
     unknown = [c for c in s.cases if c not in CASES]
     if unknown:
         raise InputError(f"cases must be among {CASES}, got {unknown}")

@@ -30,7 +30,7 @@ import numpy as np
 
 from crident import formulations as F
 from crident import interrupt
-from crident.errors import InputError
+from crident.errors import require_int
 from crident.plants import shell_fractionator
 from crident.reproduce.common import (
     interrupted_table,
@@ -69,9 +69,7 @@ class Settings:
 
     def set_starts(self, n: int) -> None:
         """Use ``n`` (an integer >= 1) Pólya starts per multisine."""
-        if isinstance(n, bool) or int(n) != n or int(n) < 1:
-            raise InputError(f"starts: must be an integer >= 1, got {n!r}")
-        self.polya_starts = int(n)
+        self.polya_starts = require_int("starts:", n, 1, integral_float=True)
 
 
 def design(kind: str) -> guidelines.Design:

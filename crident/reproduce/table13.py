@@ -58,7 +58,7 @@ import numpy as np
 from crident import formulations as F
 from crident import interrupt, solvers
 from crident.control import LoopResult, MoDMPC, simulate_loop
-from crident.errors import InputError, SolveFailed
+from crident.errors import InputError, SolveFailed, require_bool, require_int
 from crident.estimation.mod import MoDModel
 from crident.formulations.weyl import weyl_design, weyl_feasible_starts, weyl_layout
 from crident.io import write_json
@@ -201,11 +201,8 @@ class Settings:
         """Refuse bad settings (``InputError`` naming the field)."""
         for k in ("Ns", "ns", "weyl_Ns", "weyl_ns", "val_Ns", "val_ns", "weyl_L", "val_L", "step_samples", "PH",
                   "MH", "metric_L", "cells", "starts", "polya_starts", "k_min", "k_max", "nb", "nk", "mod_order"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-                raise InputError(f"{k} must be an integer >= 1, got {v!r}")
-        if isinstance(self.na, bool) or not isinstance(self.na, int | np.integer) or self.na < 0:
-            raise InputError(f"na must be an integer >= 0, got {self.na!r}")
+            require_int(k, getattr(self, k), 1)
+        require_int("na", self.na, 0)
         for k in ("weyl_eps", "box", "val_box", "weyl_amplitude", "band"):
             v = getattr(self, k)
             if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
@@ -214,8 +211,7 @@ class Settings:
             raise InputError(f"weyl_dy must be one or more finite |dy| limits > 0, got {self.weyl_dy!r}")
         if self.on_refused not in ("previous", "raise"):
             raise InputError(f"on_refused must be 'previous' or 'raise', got {self.on_refused!r}")
-        if not isinstance(self.weyl_mean, bool):
-            raise InputError(f"weyl_mean must be True or False, got {self.weyl_mean!r}")
+        require_bool("weyl_mean", self.weyl_mean)
         if self.val_box >= self.box:
             raise InputError(f"val_box must be below box ({self.box}): the validation signal has lower bounds, got "
                              f"{self.val_box}")

@@ -70,6 +70,7 @@ import numpy as np
 
 from crident import formulations as F
 from crident import interrupt, solvers
+from crident.errors import require_choice
 from crident.plants import model0
 from crident.reproduce.common import (
     interrupted_table,
@@ -116,8 +117,7 @@ def case_layouts() -> tuple[Layout, Layout]:
 
 def formulation(case: str) -> F.Formulation:
     """The formulation of one case (``"case1"`` .. ``"case4"``)."""
-    if case not in CASES:
-        raise ValueError(f"case must be one of {CASES}, got {case!r}")
+    require_choice("case", case, CASES)
     std, mod = case_layouts()
     P = model0()
     lim = {"max_du": LIMIT, "max_abs_y": LIMIT, "max_dy": LIMIT}

@@ -41,7 +41,7 @@ import numpy as np
 
 from crident import formulations as F
 from crident import interrupt, solvers
-from crident.errors import InputError
+from crident.errors import InputError, require_choice
 from crident.estimation import run_experiment
 from crident.io import write_json, write_table_csv
 from crident.plants import model0
@@ -163,8 +163,7 @@ class Settings:
         if not self.box > 0:
             raise InputError(f"box (C_y of (5.18)) must be > 0, got {self.box}")
         _pareto_bounds(self.pareto_cf)
-        if self.pareto_signal not in PARETO_SIGNALS:
-            raise InputError(f"pareto_signal must be one of {PARETO_SIGNALS}, got {self.pareto_signal!r}")
+        require_choice("pareto_signal", self.pareto_signal, PARETO_SIGNALS)
 
 
 def cases(s: Settings) -> list[dict[str, Any]]:
@@ -458,8 +457,7 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
         design's second cycle, ``(Ns, 2)`` lists).
     """
     sig = s.pareto_signal if signal is None else signal
-    if sig not in PARETO_SIGNALS:
-        raise InputError(f"signal must be one of {PARETO_SIGNALS}, got {sig!r}")
+    require_choice("signal", sig, PARETO_SIGNALS)
     todo = _pareto_bounds(s.pareto_cf if bounds is None else bounds)
     if not todo:
         raise InputError("pareto_sweep needs at least one bound (a number >= 1 or None)")
