@@ -93,7 +93,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError, SolveFailed, require_finite, require_int
+from crident.errors import InputError, SolveFailed, as_float_array, require_finite, require_int
 
 from . import column_data as C
 
@@ -456,7 +456,7 @@ class DistillationColumn:
         **kwargs
             ``rtol``, ``atol`` of the constructor.
         """
-        K = np.asarray(K_ref, dtype=float)
+        K = as_float_array("K_ref", K_ref, finite=False)
         if K.shape != (2, 2) or not np.all(np.isfinite(K)) or not np.any(K):
             raise InputError(f"K_ref must be a finite nonzero (2, 2) gain, got {np.shape(K_ref)}")
         if "output_scale" in kwargs:
@@ -477,13 +477,12 @@ class DistillationColumn:
 
     # --- checks ---------------------------------------------------------------------------------------------------
     def _check_du(self, u: ArrayLike, name: str = "u") -> NDArray[np.float64]:
-        u_arr = np.asarray(u, dtype=float)
+        u_arr = as_float_array(name, u, finite=False)
         if u_arr.ndim != 2 or u_arr.shape[1] != 2:
             raise InputError(f"{name} must have shape (N, m=2), got {np.shape(u)}")
         if u_arr.shape[0] < 1:
             raise InputError(f"{name} must have at least one sample (N >= 1)")
-        if not np.all(np.isfinite(u_arr)):
-            raise InputError(f"{name} must contain only finite values")
+        as_float_array(name, u_arr)  # finite
         absolute = u_arr + self.u_nominal
         if np.any(absolute <= 0):
             k = int(np.argwhere(absolute <= 0)[0, 0])
@@ -494,7 +493,7 @@ class DistillationColumn:
     def _check_x(self, x0: ArrayLike | None) -> NDArray[np.float64]:
         if x0 is None:
             return self._x_nominal.copy()
-        x = np.asarray(x0, dtype=float).reshape(-1) if np.ndim(x0) else np.asarray([x0], dtype=float)
+        x = as_float_array("x0", x0, finite=False).reshape(-1)
         if x.shape != (NX,):
             raise InputError(f"x0 must have shape ({NX},) (the state [M_1..M_27, m_0..m_28]), got {np.shape(x0)}")
         if not np.all(np.isfinite(x)):

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
-from crident.errors import InputError, require_int
+from crident.errors import InputError, as_float_array, require_int
 
 __all__ = ["DisturbedResponse", "LinearPlant", "Term", "zoh_term_coefficients"]
 
@@ -528,16 +528,14 @@ class LinearPlant:
 
     # ------------------------------------------------------------------ time-domain simulation
     def _check_u(self, u: ArrayLike, name: str = "u") -> NDArray[np.float64]:
-        u_arr = np.asarray(u, dtype=float)
+        u_arr = as_float_array(name, u, finite=False)
         if u_arr.ndim == 1 and self._m == 1:
             u_arr = u_arr[:, None]
         if u_arr.ndim != 2 or u_arr.shape[1] != self._m:
             raise InputError(f"{name} must have shape (N, m={self._m}), got {u_arr.shape}")
         if u_arr.shape[0] < 1:
             raise InputError(f"{name} must have at least one sample (N >= 1)")
-        if not np.all(np.isfinite(u_arr)):
-            raise InputError(f"{name} must contain only finite values")
-        return u_arr
+        return as_float_array(name, u_arr)  # finite
 
     def steady_state(self, u_const: ArrayLike, T: float) -> NDArray[np.float64]:
         """State of :meth:`discretize` at equilibrium under a constant input.
@@ -555,7 +553,7 @@ class LinearPlant:
             Term states equal ``K u_j``; delay-line states equal ``u_j``.
         """
         T = _check_positive(T, "T")
-        u_c = np.asarray(u_const, dtype=float).reshape(-1)
+        u_c = as_float_array("u_const", u_const, finite=False).reshape(-1)
         if u_c.shape != (self._m,) or not np.all(np.isfinite(u_c)):
             raise InputError(f"u_const must be a finite vector of length m={self._m}")
         lay = self._layout(T)
@@ -602,11 +600,10 @@ class LinearPlant:
         if x0 is None:
             x = np.zeros(n)
         else:
-            x = np.asarray(x0, dtype=float).reshape(-1)
+            x = as_float_array("x0", x0, finite=False).reshape(-1)
             if x.shape != (n,):
                 raise InputError(f"x0 must have shape (n={n},) for T={T}, got {np.shape(x0)}")
-            if not np.all(np.isfinite(x)):
-                raise InputError("x0 must contain only finite values")
+            as_float_array("x0", x)  # finite
         Lmax = max(lay["L"]) if lay["L"] else 0
         # extended inputs: ue[Lmax + k, j] = u_j[k] for k >= -Lmax (past inputs from the delay line)
         ue = np.zeros((Lmax + N, self._m))

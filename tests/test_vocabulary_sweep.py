@@ -10,7 +10,7 @@ from crident.formulations.controllers import pi_with_decoupler
 from crident.plants import ARXModel, DistillationColumn, model0
 
 from crident import formulations as F
-from crident.control import MPC, simulate_loop
+from crident.control import MPC, continuous_pi, simulate_loop
 from crident.errors import InputError
 from crident.reproduce import table1, table2
 
@@ -44,6 +44,12 @@ CASES = [
     ("lp-root", lambda: F.LpCrestFactor(root=1), r"^LpCrestFactor\.root must be True or False, got 1$"),
     ("weyl-amplitude-text", lambda: F.weyl_layout(2, 24, 1.0, 2, amplitude="big"),
      r"^amplitude must be a numeric array"),
+    ("pi-Kc-text", lambda: continuous_pi("big", 5.0, T=2.0), r"^Kc must be a numeric array"),
+    ("pi-tau-text", lambda: continuous_pi([1.0, 1.0], "slow", T=2.0), r"^tau must be a numeric array"),
+    ("plant-u-text", lambda: P0.simulate("steps", 15.0), r"^u must be a numeric array"),
+    ("plant-u-nan", lambda: P0.simulate([[0.0, np.nan]], 15.0), r"^u must contain only finite values .*u\[0, 1\]"),
+    ("column-x0-text", lambda: DistillationColumn().simulate(np.zeros((1, 2)), 2.0, x0="nominal"),
+     r"^x0 must be a numeric array"),
     ("pi-tuning", lambda: pi_with_decoupler(P0, tuning="fast"), r"^tuning must be one of \('thesis', 'pole'\)"),
 ]
 

@@ -97,7 +97,7 @@ def pi_controller(plant_or_gain: Any, lam: float = 25.0, tau: Any = 75.0, T: flo
     """
     lam = require_finite("lam", lam, positive=True)
     T = require_finite("T", T, positive=True)
-    tau_arr = np.atleast_1d(np.asarray(tau, dtype=float))
+    tau_arr = np.atleast_1d(as_float_array("tau", tau, finite=False))
     if tau_arr.ndim != 1 or not np.all(np.isfinite(tau_arr)) or not np.all(tau_arr > 0):
         raise InputError(f"tau must be finite and > 0 (a number or one per loop), got {tau!r}")
     K = _gain_matrix(plant_or_gain)
@@ -192,10 +192,10 @@ def continuous_pi(Kc: Any, tau: Any, T: float, method: str = "zoh", decoupler: A
         1-DOF, ``m`` integrator states.
     """
     T = require_finite("T", T, positive=True)
-    Kc_arr = np.atleast_1d(np.asarray(Kc, dtype=float))
+    Kc_arr = np.atleast_1d(as_float_array("Kc", Kc, finite=False))
     if Kc_arr.ndim != 1 or not np.all(np.isfinite(Kc_arr)):
         raise InputError(f"Kc must be a finite vector of gains, got {Kc!r}")
-    tau_arr = np.atleast_1d(np.asarray(tau, dtype=float))
+    tau_arr = np.atleast_1d(as_float_array("tau", tau, finite=False))
     if tau_arr.size == 1:
         tau_arr = np.full(Kc_arr.size, float(tau_arr[0]))
     if tau_arr.shape != Kc_arr.shape or not np.all(np.isfinite(tau_arr)) or not np.all(tau_arr > 0):
