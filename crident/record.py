@@ -208,22 +208,20 @@ class ExperimentRecord:
             if ue.shape[0] != ye.shape[0]:
                 raise InputError(f"u{tag} and y{tag} must have the same number of samples N, got {ue.shape[0]} and "
                                  f"{ye.shape[0]}")
-            if mk is None:  # the shared rule and message of crident.errors
+            if mk is None:  # the shared rule and message of crident.errors: every sample finite
                 as_signal(f"u{tag}", ue, axes=("sample", "channel"))
                 as_signal(f"y{tag}", ye, axes=("sample", "channel"))
-            both = np.hstack([ue, ye])
-            if mk is not None:
+            else:
+                both = np.hstack([ue, ye])
                 if mk.shape != both.shape:
                     raise InputError(f"mask{tag} must have shape (N, m + p) = {both.shape}, got {mk.shape}")
                 both = np.where(mk, np.nan, both)
                 bad = ~np.isfinite(both) & ~mk
-            else:
-                bad = ~np.isfinite(both)
-            if bad.any():
-                i, j = (int(v) for v in np.argwhere(bad)[0])
-                name, col = ("u", j) if j < m else ("y", j - m)
-                raise InputError(f"{name}{tag} must hold finite samples where not masked: sample {i} of channel "
-                                 f"{col + 1} is {float(both[i, j])!r} ({int(bad.sum())} in all)")
+                if bad.any():
+                    i, j = (int(v) for v in np.argwhere(bad)[0])
+                    name, col = ("u", j) if j < m else ("y", j - m)
+                    raise InputError(f"{name}{tag} must hold finite samples where not masked: sample {i} of channel "
+                                     f"{col + 1} is {float(both[i, j])!r} ({int(bad.sum())} in all)")
             # without a mask the given arrays themselves (copied in their memory order, so that a reduction
             # over a record's channel sums as it does over the array it was built from)
             u_list.append(_frozen(both[:, :m] if mk is not None else ue))

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -215,6 +216,41 @@ class Formulation:
             raise InputError(f"block names must be unique; repeated: {dup} (give the blocks distinct name=...)")
         self.blocks  # noqa: B018 - a cycle of reads is reported at construction
         self._memo: tuple[str, BuildSummary] | None = None
+        self._pinned: list[str | None] = []  # the fingerprint while pinned (see :meth:`pinned`)
+        self._pin_memo: dict[Any, Any] = {}
+
+    @contextlib.contextmanager
+    def pinned(self) -> Iterator[str]:
+        """Compute :meth:`fingerprint` once and return that value inside the ``with`` block.
+
+        A solve uses it: the model does not change while a backend solves it (backends never write to a
+        formulation), and the content digest of a large model costs milliseconds each of the dozen times a
+        solve asks.  Nested pins share the outermost value; a change made to the model inside the block is not
+        seen until it ends.
+        """
+        outer = not self._pinned
+        if outer:
+            self._pin_memo: dict[Any, Any] = {}
+        self._pinned.append(self._pinned[-1] if self._pinned else None)
+        try:
+            fp = self.fingerprint()
+            self._pinned[-1] = fp
+            yield fp
+        finally:
+            self._pinned.pop()
+            if outer:
+                self._pin_memo = {}
+
+    def pin_memo(self) -> dict[Any, Any] | None:
+        """A dict that lives as long as the outermost :meth:`pinned` block (``None`` outside one): what a solve
+        derives from the unchanging model once (for example a backend's ``accepts`` verdict) goes in it."""
+        return self._pin_memo if getattr(self, "_pinned", None) else None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_pinned"] = []  # a pin belongs to the process that holds it
+        state["_pin_memo"] = {}
+        return state
 
     def _parts(self) -> list[Block]:
         out: list[Block] = [] if self.signal is None else [self.signal]
@@ -225,8 +261,15 @@ class Formulation:
 
     @property
     def blocks(self) -> list[Block]:
-        """Every block, in dependency order of their ports (stable: the given order where free)."""
-        return order_blocks(self._parts())
+        """Every block, in dependency order of their ports (stable: the given order where free; computed once
+        per :meth:`pinned` block)."""
+        memo = self.pin_memo() if hasattr(self, "_pin_memo") else None
+        if memo is not None and "blocks" in memo:
+            return list(memo["blocks"])
+        out = order_blocks(self._parts())
+        if memo is not None:
+            memo["blocks"] = tuple(out)
+        return out
 
     @property
     def structure(self) -> frozenset[str]:
@@ -235,7 +278,13 @@ class Formulation:
         The union of every block's terms, with ``SMOOTH`` and ``LINEAR`` kept only when every block
         declares them, and the derived ``CONVEX`` when every block is ``LINEAR`` or a
         ``QUADRATIC_OBJECTIVE``."""
-        return combine_structure([b.structure for b in self.blocks])
+        memo = self.pin_memo() if hasattr(self, "_pin_memo") else None
+        if memo is not None and "structure" in memo:
+            return memo["structure"]
+        out = combine_structure([b.structure for b in self.blocks])
+        if memo is not None:
+            memo["structure"] = out
+        return out
 
     def publisher(self, signal: str) -> Block | None:
         """The block that publishes ``signal`` (``None`` when none does)."""
@@ -250,7 +299,11 @@ class Formulation:
 
         A block with a ``fingerprint_key()`` method gives that instead of its description and digest: a
         cheaper key that still changes whenever the block's model does (``LeastSquares`` gives a version
-        number of its read-only data, so no fingerprint hashes the regressor)."""
+        number of its read-only data, so no fingerprint hashes the regressor).  Inside :meth:`pinned` the
+        value computed on entry is returned."""
+        pinned = getattr(self, "_pinned", None)
+        if pinned and pinned[-1] is not None:
+            return pinned[-1]
         import hashlib
         import json
 
@@ -292,11 +345,28 @@ class Formulation:
         the variables, the lifted ones, the constraint families and the objective block."""
         fp = self.fingerprint()
         if self._memo is None or self._memo[0] != fp:
+            declared = self._declared_summary()
+            if declared is not None:
+                self._memo = (fp, declared)
+                return declared
             ctx = self.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
             fams = tuple((c.name, c.kind, int(c.size)) for c in ctx.constraints)
             obj = next((b for b in self.blocks if b.name == ctx.objective_block), None)
             self._memo = (fp, BuildSummary(ctx.variables, frozenset(ctx.lifted), fams, obj))
         return self._memo[1]
+
+    def _declared_summary(self) -> BuildSummary | None:
+        """The summary of a one-block model whose block states its variables without a build (a method
+        ``declared_variables() -> dict[str, VariableSpec]``, full names; it then declares no constraint and no
+        lifted variable and sets the objective, as :class:`~crident.formulations.LeastSquares` does), else
+        ``None``.  ``tests/test_lstsq_explicit.py`` checks it equals the build's."""
+        if len(self.blocks) != 1:
+            return None
+        block = self.blocks[0]
+        declared = getattr(block, "declared_variables", None)
+        if not callable(declared):
+            return None
+        return BuildSummary(dict(declared()), frozenset(), (), block)
 
     def _specs(self) -> tuple[dict[str, VariableSpec], frozenset[str]]:
         s = self.summary()
@@ -337,6 +407,9 @@ class Formulation:
 
     def _evaluate(self, values: dict[str, np.ndarray], lifted: frozenset[str]) -> Evaluation:
         vals = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in values.items()}
+        fast = None if lifted else self._explicit_evaluation(vals)
+        if fast is not None:
+            return fast
         if lifted - vals.keys():  # lifted samples not given: their definitions
             vals = self.complete(vals)
         ctx = self.build(NumpyOps(), values=dict(vals), rng=None)
@@ -368,6 +441,29 @@ class Formulation:
         recompute = getattr(obj_block, "objective_value", None)
         obj = float(recompute(sigs)) if callable(recompute) else model_obj
         return Evaluation(vals, sigs, names, obj, res, model_obj)
+
+    def _explicit_evaluation(self, vals: dict[str, np.ndarray]) -> Evaluation | None:
+        """The evaluation of a model that is one explicit linear residual naming its signal
+        (:func:`crident.formulations.residual.explicit_residual`), computed as ``A x - b`` without a numpy
+        build: the same signal, objective (its sum of squares) and bound residuals as the build gives (to
+        rounding: one product per part instead of one product of the shared matrix).  ``None`` when the
+        model is not one, or ``vals`` is not exactly its variable."""
+        from crident.formulations.residual import explicit_residual
+
+        data = explicit_residual(self)
+        if data is None or data.signal is None or list(vals) != [data.variable] \
+                or vals[data.variable].size != data.size:
+            return None
+        x = vals[data.variable]
+        spec = self.summary().variables[data.variable]
+        R = data.signal_value(x)
+        obj = float(np.sum(R * R))
+        if np.any(np.isnan(x)):
+            bounds = float("nan")
+        else:
+            bounds = _worst(float(np.max(spec.lb - x, initial=0.0)), float(np.max(x - spec.ub, initial=0.0)))
+        return Evaluation(dict(vals), {data.signal: R}, {data.signal: list(data.channels)}, obj,
+                          {f"{data.variable}.bounds": bounds}, obj)
 
     def recompute(self, values: dict[str, np.ndarray]) -> Evaluation:
         """Evaluate at the independent variables of ``values`` with every lifted variable recomputed.

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 from crident.formulations import structure as S
-from crident.formulations.algebra import Context, SignalInfo
+from crident.formulations.algebra import Context, SignalInfo, VariableSpec
 from crident.formulations.blocks import Block, check_name
 from crident.formulations.residual import LinearResidual, ResidualPart
 
@@ -199,7 +199,8 @@ class LeastSquares(Block):
                 targets = _frozen(W * Y)
             parts = [ResidualPart(A_of[i], targets[:, i], i * n, (i + 1) * n) for i in range(p)]
             # Phi, Y and the weights are checked finite on assignment; only weighted products could overflow
-            self._cache["residual"] = LinearResidual(self.variable, n * p, parts, check_finite=A_of[0] is not Phi)
+            self._cache["residual"] = LinearResidual(self.variable, n * p, parts, check_finite=A_of[0] is not Phi,
+                                                     signal=self.residual, channels=self._channels())
             self._cache["targets"] = targets
         return self._cache["residual"]
 
@@ -212,9 +213,19 @@ class LeastSquares(Block):
         else:
             res = ctx.ops.hstack([ctx.ops.matmul(part.A, theta[part.start:part.stop, :]) - ctx.const(part.b[:, None])
                                   for part in data.parts])
-        ctx.set_signal(self.residual, res, SignalInfo([f"{self.residual}{i + 1}" for i in range(self.n_outputs)]),
-                       liftable=False)
+        ctx.set_signal(self.residual, res, SignalInfo(list(self._channels())), liftable=False)
         ctx.minimize_squares(res)
+
+    def declared_variables(self) -> dict[str, VariableSpec]:
+        """The one variable :meth:`build` declares, ``<name>.theta`` (unbounded, started at 0), stated without a
+        build (:meth:`crident.formulations.Formulation.summary` of a one-block model reads it)."""
+        size = self.n_regressors * self.n_outputs
+        return {self.variable: VariableSpec(self.variable, size, np.full(size, -np.inf), np.full(size, np.inf), 0.0,
+                                            self.name)}
+
+    def _channels(self) -> tuple[str, ...]:
+        """Channel names of the residual signal, one per output (``<residual>1``, ...)."""
+        return tuple(f"{self.residual}{i + 1}" for i in range(self.n_outputs))
 
     def _targets(self) -> np.ndarray:
         """The weighted targets ``W Y`` (shape ``(N, p)``, read-only; ``Y`` itself when unweighted)."""

@@ -78,6 +78,12 @@ class LinearResidual:
     check_finite : bool
         Refuse non-finite matrices and targets (default True; a caller whose data are already checked finite
         may skip the scan).
+    signal : str, optional
+        The published signal whose columns the residual is, one part per channel (all parts of equal rows):
+        then :meth:`crident.formulations.Formulation.evaluate` computes that signal as ``A x - b`` directly,
+        without a numpy build of the model.
+    channels : sequence of str
+        The channel names of ``signal``, one per part.
 
     Raises
     ------
@@ -89,11 +95,20 @@ class LinearResidual:
     variable: str
     size: int
     parts: tuple[ResidualPart, ...]
+    signal: str | None
+    channels: tuple[str, ...]
 
-    def __init__(self, variable: str, size: int, parts: Sequence[ResidualPart], check_finite: bool = True) -> None:
+    def __init__(self, variable: str, size: int, parts: Sequence[ResidualPart], check_finite: bool = True,
+                 signal: str | None = None, channels: Sequence[str] = ()) -> None:
         object.__setattr__(self, "variable", str(variable))
         object.__setattr__(self, "size", int(size))
         object.__setattr__(self, "parts", tuple(parts))
+        object.__setattr__(self, "signal", None if signal is None else str(signal))
+        object.__setattr__(self, "channels", tuple(str(c) for c in channels))
+        if self.signal is not None and (len(self.channels) != len(self.parts)
+                                        or len({q.rows for q in self.parts}) > 1):
+            raise InputError(f"LinearResidual signal {self.signal!r}: one channel name per part and parts of equal "
+                             f"rows are needed, got {len(self.channels)} names for {len(self.parts)} parts")
         pos = 0
         for k, p in enumerate(self.parts):
             if p.start != pos or p.stop < p.start:
@@ -142,6 +157,18 @@ class LinearResidual:
         if not blocks:
             return sp.csr_matrix((0, self.size))
         return sp.block_diag(blocks, format="csr")
+
+    def signal_value(self, x: Any) -> np.ndarray:
+        """The residual as its signal, shape ``(rows per part, parts)``: column ``k`` is
+        ``A_k x[start_k:stop_k] - b_k`` (needs ``signal``)."""
+        if self.signal is None:
+            raise InputError("this LinearResidual names no signal")
+        x = np.asarray(x, dtype=float).reshape(-1)
+        rows = self.parts[0].rows if self.parts else 0
+        out = np.empty((rows, len(self.parts)))
+        for k, p in enumerate(self.parts):
+            out[:, k] = p.A @ x[p.start:p.stop] - p.b
+        return out
 
     def target(self) -> np.ndarray:
         """``b`` of all parts stacked, shape ``(rows,)``."""

@@ -133,7 +133,8 @@ class Result:
     channel_names : dict of str to list of str
         Channel names per signal (``u1``, ``u2``, ...).
     metrics : dict of str to dict
-        Per channel (``"u1"``, ``"y2"``...): CF, PIPS, max_dx (periodic), max, min.
+        Per channel (``"u1"``, ``"y2"``...): CF, PIPS, max_dx (periodic), max, min; computed from ``signals``
+        when first asked for.
     residuals : dict of str to float
         Largest violation of every constraint family and variable bound (0 when it holds), at the
         exported point: the independent variables as the solver returned them, every lifted variable
@@ -190,7 +191,6 @@ class Result:
     objective: float
     signals: dict[str, np.ndarray]
     channel_names: dict[str, list[str]]
-    metrics: dict[str, dict[str, float]]
     residuals: dict[str, float]
     feasible: bool
     tol: float
@@ -209,6 +209,16 @@ class Result:
     interrupted: str = ""
 
     solver_residuals: dict[str, float] = field(default_factory=dict)
+    metrics_: dict[str, dict[str, float]] | None = field(default=None, repr=False)
+    """The computed :attr:`metrics` (``None`` until first asked for)."""
+
+    @property
+    def metrics(self) -> dict[str, dict[str, float]]:
+        """Per-channel metrics of every signal (:func:`signal_metrics_table`: CF, PIPS, peak, moves, ...),
+        computed from :attr:`signals` when first asked for (a least-squares fit rarely asks) and kept."""
+        if self.metrics_ is None:
+            self.metrics_ = signal_metrics_table(self.signals, self.channel_names)
+        return self.metrics_
 
     @property
     def max_residual(self) -> float:
@@ -399,7 +409,13 @@ def resolve(formulation: Formulation, solver: str = "auto") -> tuple[str, Backen
     model (a :class:`SolverError` saying why not otherwise)."""
     name = choose(formulation) if solver == "auto" else solver
     be = backend(name)
-    ok, why = be.accepts(formulation)
+    memo = formulation.pin_memo() if hasattr(formulation, "pin_memo") else None
+    if memo is not None and ("accepts", name, id(be)) in memo:  # asked already in this solve
+        ok, why = memo[("accepts", name, id(be))]
+    else:
+        ok, why = be.accepts(formulation)
+        if memo is not None:
+            memo[("accepts", name, id(be))] = (ok, why)
     if not ok:
         raise SolverError(f"solver {name!r} does not accept this formulation: {why}. It accepts {be.accepts_text}")
     return name, be
@@ -472,7 +488,6 @@ def make_result(formulation: Formulation, name: str, raw: RawSolution, ev: Evalu
         objective=ex.objective,
         signals=ex.signals,
         channel_names=ex.channel_names,
-        metrics=signal_metrics_table(ex.signals, ex.channel_names),
         residuals=ex.residuals,
         feasible=ex.feasible(tol),
         tol=tol,
@@ -562,10 +577,11 @@ def solve(
 
     opts = check_solve_arguments(solver=solver, starts=starts, seed=seed, options=options, tol=tol,
                                  workers=workers, keep=keep, x0=x0)
-    _name, be = resolve(formulation, solver)
-    be.check_options(dict(opts))
-    result = multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
-                        progress=progress, workers=workers, keep=keep)
+    with formulation.pinned():  # one fingerprint for the whole solve (the model does not change during it)
+        _name, be = resolve(formulation, solver)
+        be.check_options(dict(opts))
+        result = multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
+                            progress=progress, workers=workers, keep=keep)
     warn_if_not_ok(result)
     return result
 

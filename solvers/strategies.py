@@ -149,6 +149,12 @@ def multistart(
         With ``workers > 1`` the workers ignore SIGINT and are terminated
         (:func:`crident.interrupt.process_pool`).
     """
+    with formulation.pinned():  # one fingerprint for the whole run (the model does not change during it)
+        return _multistart(formulation, solver, starts, seed, options, x0, tol, progress, workers, keep)
+
+
+def _multistart(formulation: Formulation, solver: str, starts: int, seed: int | None, options: dict[str, Any] | None,
+                x0: Values | Sequence[Values] | None, tol: float, progress: bool, workers: int, keep: int) -> Result:
     t_all = time.perf_counter()
     starts = _check_int("starts", starts, 1)
     workers = _check_int("workers", workers, 1)

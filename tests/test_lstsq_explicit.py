@@ -309,3 +309,37 @@ def test_numpy_build_gives_the_declared_residual() -> None:
     r = block.linear_residual().residual(x)
     np.testing.assert_allclose(ev.signals["residual"].reshape(-1, order="F"), r, atol=1e-13)
     np.testing.assert_allclose(r, (W * (Phi @ x.reshape(2, 3).T - Y)).reshape(-1, order="F"), atol=1e-13)
+
+
+def test_declared_summary_and_explicit_evaluation_equal_the_numpy_build() -> None:
+    """A one-block least-squares model states its summary without a build (``declared_variables``) and is
+    evaluated as ``A x - b`` without one (``Formulation._explicit_evaluation``): both equal what the numpy build
+    gives (names, sizes, bounds, initialiser, block; the residual signal, its channels, the objective and the
+    bound residuals), unweighted and weighted."""
+    from crident.formulations.algebra import NumpyOps
+
+    g = np.random.default_rng(3)
+    u, y = g.standard_normal((200, 2)), g.standard_normal((200, 2))
+    Phi, Y = arx_regressors(u, y, 2, 2, 1)
+    for W in (None, g.uniform(0.5, 2.0, Y.shape)):
+        block = LeastSquares(Phi, Y, W, name="fit")
+        f = Formulation(blocks=[block], lift=False)
+        declared = f._declared_summary()
+        ctx = f.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
+        assert list(declared.variables) == list(ctx.variables) and not ctx.constraints and not ctx.lifted
+        for name, spec in ctx.variables.items():
+            d = declared.variables[name]
+            assert (d.size, d.init, d.block) == (spec.size, spec.init, spec.block)
+            assert np.array_equal(d.lb, spec.lb) and np.array_equal(d.ub, spec.ub)
+        x = {block.variable: g.standard_normal(block.n_regressors * block.n_outputs)}
+        fast = f._explicit_evaluation(x)
+        assert fast is not None
+        built = f.build(NumpyOps(), values=dict(x), rng=None)
+        R = np.asarray(built.signals[block.residual], dtype=float)
+        assert list(fast.signals) == [block.residual]
+        assert fast.channel_names[block.residual] == built.signal_info[block.residual].channels
+        np.testing.assert_allclose(fast.signals[block.residual], R, rtol=0, atol=1e-13 * np.abs(R).max())
+        assert fast.objective == pytest.approx(float(np.asarray(built.objective)), rel=1e-13)
+        assert fast.residuals == {f"{block.variable}.bounds": 0.0}
+        # anything else than exactly the variable goes the general way
+        assert f._explicit_evaluation({**x, "other": np.zeros(1)}) is None
