@@ -20,8 +20,6 @@ against numpy's normal equations) is kept.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import re
 import statistics
 import time
@@ -29,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 from crident.plants.arx import arx_regressors
-from timing import wall_times
+from timing import shared_machine, wall_times
 
 from crident.estimation import ARX
 from crident.reproduce import fig35
@@ -51,11 +49,8 @@ def main() -> None:
         diff = float(np.max(np.abs(th - ref)) / np.max(np.abs(ref)))
         rows.append((solver, statistics.median(ts), min(ts), max(ts), diff))
     ev = wall_times(lambda: fig35.evaluate("case2", "noisy", u_cycle, 1), a.repeats)
-    load = os.getloadavg()
     lines = ["# ARX estimation and fig35 evaluation timings", "",
-             f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-             f"{platform.python_version()}, numpy {np.__version__}; load average {load[0]:.2f} / {load[1]:.2f} / "
-             f"{load[2]:.2f} (the 2 cores are shared with other engineers' runs: timings are of a loaded machine); "
+             shared_machine() + "; "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {a.repeats} repeats.", "",
              f"ARX [2, 2, 1] on {u.shape[0]} samples of Model0 (2 outputs, 16 parameters), SNR -10 dB:", "",
              "| solver | median s | min s | max s | max rel. diff. of Theta from numpy lstsq |",

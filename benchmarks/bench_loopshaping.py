@@ -25,11 +25,10 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import platform
-import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from timing import median_wall_cpu
 
 from crident.robust import loopshaping_bounds
 from plants.named import jacobsen_skogestad
@@ -43,17 +42,6 @@ def setup(seed: int = 0) -> dict[str, np.ndarray]:
     e = rng.standard_normal(G.shape) + 1j * rng.standard_normal(G.shape)
     return {"w": w, "G": G, "Gh": G * (1 + 0.02 * e), "Wp": (0.25 * s + 0.001) / (s + 1e-9),
             "Wu": 0.002 * (s + 0.01) / (0.1 * s + 0.01), "R": 0.0005 * (1 + rng.random(G.shape))}
-
-
-def timed(fn: Callable[[], object], repeats: int) -> tuple[float, float, object]:
-    out = fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return float(np.median(wall)), float(np.median(cpu)), out
 
 
 def main() -> None:
@@ -78,7 +66,7 @@ def main() -> None:
             "unbounded S/H | converged S/H | median c_S | median c_H |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, fn in cases.items():
-        wall, cpu, b = timed(fn, args.repeats)
+        wall, cpu, b = median_wall_cpu(fn, args.repeats)
         q = 10 if name.endswith("10") else 8
 
         def cnt(st: str, b: object = b) -> str:

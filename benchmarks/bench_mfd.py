@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import os
-import platform
 import pstats
 import statistics
 import time
@@ -34,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 from crident.plants import shell_ch3_modified
-from timing import wall_times
+from timing import shared_machine, wall_times
 
 from crident.control.mpc import MPC
 from crident.estimation import MFDFit, crpe_fit
@@ -120,11 +118,8 @@ def main() -> None:
         ts = wall_times(lambda s=solver: MFDFit(1, 1, 1, solver=s).fit(F, weights=W, excited=ex), a.repeats)
         th = MFDFit(1, 1, 1, solver=solver).fit(F, weights=W, excited=ex).theta_
         rows.append((solver, statistics.median(ts), min(ts), max(ts), float(np.max(np.abs(th - ref)))))
-    load = os.getloadavg()
     lines = ["# Weighted MFD fit (Shell (3.81), 2x2, order 1, 20 lines) timings", "",
-             f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-             f"{platform.python_version()}, numpy {np.__version__}; load average {load[0]:.2f} / {load[1]:.2f} / "
-             f"{load[2]:.2f} (the 2 cores are shared with other engineers' runs: timings are of a loaded machine); "
+             shared_machine() + "; "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {a.repeats} repeats.", "",
              "Equation-error step only (the first Sanathanan-Koerner step), 8 parameters, 40 real equations per "
              "output. The issue's target is one weighted fit under 1 s.", "",

@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from timing import median_wall_cpu
 
 from crident.robust import mu
 
@@ -69,17 +70,6 @@ def sp61(w: np.ndarray) -> np.ndarray:
     return N
 
 
-def timed(fn, repeats: int) -> tuple[float, float, object]:
-    out = fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        t0, c0 = time.perf_counter(), time.process_time()
-        out = fn()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return float(np.median(wall)), float(np.median(cpu)), out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -96,7 +86,7 @@ def main() -> None:
     cases.append(("sp61: S&P RP, 4x4, 3 blocks, 61 lines", N4, [[1, 1], [1, 1], [2, 2]], 0.5, {}))
     rows = []
     for name, N, blocks, target, kw in cases:
-        wall, cpu, r = timed(lambda N=N, blocks=blocks, kw=kw: mu(N, blocks, **kw), args.repeats)
+        wall, cpu, r = median_wall_cpu(lambda N=N, blocks=blocks, kw=kw: mu(N, blocks, **kw), args.repeats)
         verdict = "" if target is None else ("met" if cpu <= target else "missed") + f" (CPU <= {target} s)"
         rows.append(f"| {name} | {wall:.3f} | {cpu:.3f} | {np.max(r.upper):.5g} | {np.max(r.lower):.5g} | "
                     f"{np.max(r.gap):.1e} | {np.mean(r.converged):.2f} | {int(np.max(r.iterations))} | {verdict} |")

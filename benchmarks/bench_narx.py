@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 import warnings
@@ -40,6 +39,7 @@ import numpy as np
 from crident.formulations import AmplitudeLimit, CrestFactor, Formulation, Multisine, NARXPredictor
 from crident.plants import NARXModel, narx_regressors, narx_terms, table6_orders
 from crident.solvers import SolveWarning, solve
+from timing import shared_machine
 
 from crident.estimation import NARX
 from crident.signals.layouts import zippered
@@ -160,11 +160,8 @@ def main() -> None:
     ri, rp = res["periodic", "ipopt"], res["periodic", "pyomo"]
     d_obj = abs(ri.objective - rp.objective)
     d_ph = float(np.max(np.abs(ri.values["u.phase"] - rp.values["u.phase"])))
-    load = os.getloadavg()
     lines = ["# NARX fit (Table 6 orders) and a constrained design with the NARX predictor", "",
-             f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-             f"{platform.python_version()}, numpy {np.__version__}; load average {load[0]:.2f} / {load[1]:.2f} / "
-             f"{load[2]:.2f} (the 2 cores are shared with other engineers' runs: timings are of a loaded machine); "
+             shared_machine() + "; "
              f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Produced by `OPENBLAS_NUM_THREADS="
              f"{os.environ.get('OPENBLAS_NUM_THREADS', '(unset)')} python benchmarks/bench_narx.py`.",
              "", f"## Fit: 2 x 2 NARX, 55 parameters per output, {u.shape[0]} samples (Ns = 754 x 2 kept cycles), "

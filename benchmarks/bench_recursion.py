@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import sys
 from pathlib import Path
@@ -30,7 +29,7 @@ from crident.plants import ARXModel, NARXModel, table6_orders
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_narx import known_table6  # noqa: E402
-from timing import wall_times  # noqa: E402
+from timing import shared_machine, wall_times  # noqa: E402
 
 
 def former_arx_loop(model: ARXModel, u: np.ndarray, yp: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -129,11 +128,8 @@ def main() -> None:
         diffs.append(d)
     uc = 0.5 * rng.normal(size=(190, 2))
     t_po = statistics.median(wall_times(lambda: M.periodic_response(uc), a.repeats)) * 1e3
-    load = os.getloadavg()
     lines = ["# The one recursion of ARXModel and NARXModel: former loops against the shared one", "",
-             f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-             f"{platform.python_version()}, numpy {np.__version__}; load average {load[0]:.2f} / {load[1]:.2f} / "
-             f"{load[2]:.2f} (the 2 cores are shared with other engineers' runs: timings are of a loaded machine); "
+             shared_machine() + "; "
              f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; median of {a.repeats} "
              "runs after a warm-up. Command: `python benchmarks/bench_recursion.py`.", "",
              "| model | N | former loop (ms) | shared recursion (ms) | speed-up | largest difference (rel.) |",
