@@ -50,10 +50,10 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -136,11 +136,22 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     left as it was.
     """
     path = Path(path)
+    _atomic_write(path, lambda fh: fh.write(text), "w", encoding="utf-8", newline="\n")
+    return path
+
+
+def _atomic_write(path: Path, write: Callable[[IO[Any]], object], mode: str, **open_kw: Any) -> None:
+    """Call ``write`` on a temporary file beside ``path`` (opened with ``mode``), flush it to disk, then move it
+    onto ``path`` with :func:`os.replace`.
+
+    The parent folder is created if missing.  On any error the temporary file is removed and ``path`` is
+    left as it was.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
+        with os.fdopen(fd, mode, **open_kw) as fh:
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         _default_mode(tmp)
@@ -151,7 +162,6 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
         except FileNotFoundError:
             pass
         raise
-    return path
 
 
 def save_figure(fig: Any, path: str | Path, dpi: float | None = None) -> Path:
@@ -187,21 +197,8 @@ def save_figure(fig: Any, path: str | Path, dpi: float | None = None) -> Path:
                              f"{path.name!r}")
         if dpi is not None:
             dpi = require_finite("dpi", dpi, positive=True)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fig.savefig(fh, format=fmt, **({} if dpi is None else {"dpi": dpi}))
-                fh.flush()
-                os.fsync(fh.fileno())
-            _default_mode(tmp)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        kw = {} if dpi is None else {"dpi": dpi}
+        _atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, **kw), "wb")
     finally:
         _close_figure(fig)
     return path
