@@ -455,6 +455,27 @@ def _unit_q(a: np.ndarray, w: np.ndarray, S: BlockStructure) -> np.ndarray:
     return Q
 
 
+def _aligned(a: np.ndarray, w: np.ndarray, S: BlockStructure, rows: bool) -> np.ndarray:
+    """One half-step of the power iteration, block by block: with ``rows`` the vector ``z`` (rows of ``M``,
+    shape of ``a``) that aligns ``a`` with ``w`` (a full block: ``a_i`` scaled to ``|w_i|``; a repeated block:
+    ``w_i`` turned by the phase of ``a_i^H w_i``), else the vector ``b`` (columns, shape of ``w``) that aligns
+    ``w`` with ``a`` the same way.  Batched over the leading axes."""
+    tiny = np.finfo(float).tiny
+    out = np.zeros_like(a if rows else w)
+    for i, blk in enumerate(S.blocks):
+        ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
+        if blk.kind == "full":
+            na = np.linalg.norm(ai, axis=-1, keepdims=True)
+            nw = np.linalg.norm(wi, axis=-1, keepdims=True)
+            part = ai * (nw / np.maximum(na, tiny)) if rows else wi * (na / np.maximum(nw, tiny))
+        else:
+            c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
+            u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
+            part = np.conj(u) * wi if rows else u * ai
+        out[..., S.rows[i] if rows else S.cols[i]] = part
+    return out
+
+
 def _rho(M: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(rho(M Q), the eigenvalue of largest modulus)`` (batched over leading axes)."""
     ev = np.linalg.eigvals(M @ Q)
@@ -533,30 +554,10 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
     for it in range(1, max_iter + 1):
         a = np.einsum("lij,lsj->lsi", Ma, b)
         a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), tiny)
-        z = np.zeros_like(a)
-        for i, blk in enumerate(S.blocks):
-            ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
-            if blk.kind == "full":
-                na = np.linalg.norm(ai, axis=-1, keepdims=True)
-                nw = np.linalg.norm(wi, axis=-1, keepdims=True)
-                z[..., S.rows[i]] = ai * (nw / np.maximum(na, tiny))
-            else:
-                c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
-                u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
-                z[..., S.rows[i]] = np.conj(u) * wi
+        z = _aligned(a, w, S, rows=True)
         w = np.einsum("lij,lsj->lsi", Mha, z)
         w = w / np.maximum(np.linalg.norm(w, axis=-1, keepdims=True), tiny)
-        b = np.zeros_like(w)
-        for i, blk in enumerate(S.blocks):
-            ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
-            if blk.kind == "full":
-                na = np.linalg.norm(ai, axis=-1, keepdims=True)
-                nw = np.linalg.norm(wi, axis=-1, keepdims=True)
-                b[..., S.cols[i]] = wi * (na / np.maximum(nw, tiny))
-            else:
-                c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
-                u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
-                b[..., S.cols[i]] = u * ai
+        b = _aligned(a, w, S, rows=False)
         its[act] = it
         if it % check_every == 0 or it == max_iter or it == 1:
             Q = _unit_q(a, w, S)
