@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from crident import formulations as F
-from crident.errors import InputError, SolveFailed, require_finite
+from crident.errors import InputError, SolveFailed, require_finite, require_int
 from crident.formulations import structure as ST
 from crident.formulations.algebra import Context
 from crident.robust.ssv import _gen_lambda, _sqrtm, as_complex_lines, osborne
@@ -183,8 +183,7 @@ def mu_lmi(M: object, blocks: object, *, solver: str = "clarabel", start: object
     A, single = as_complex_lines("M", M)
     S.check_matrix(A)
     require_finite("rtol", rtol, positive=True)
-    if not isinstance(max_levels, int | np.integer) or max_levels < 1:
-        raise InputError(f"max_levels must be an integer >= 1, got {max_levels!r}")
+    require_int("max_levels", max_levels, 1)
     L = A.shape[0]
     smax = np.linalg.norm(A, 2, axis=(1, 2))
     if start is None:

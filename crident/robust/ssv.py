@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crident.errors import InputError, as_float_array, require_finite
+from crident.errors import InputError, as_float_array, require_finite, require_int
 from crident.robust.structure import BlockStructure, as_structure
 
 __all__ = ["MuResult", "mu", "mu_upper", "mu_lower", "as_complex_lines"]
@@ -352,8 +352,7 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     require_finite("tol", tol, positive=True)
     if not 0 < require_finite("theta", theta) < 1:
         raise InputError(f"theta must be in (0, 1), got {theta!r}")
-    if not isinstance(max_outer, int | np.integer) or max_outer < 1:
-        raise InputError(f"max_outer must be an integer >= 1, got {max_outer!r}")
+    require_int("max_outer", max_outer, 1)
     require_finite("center_tol", center_tol, positive=True)
     L = M.shape[0]
     EL, ER, owner = S.parameter_basis()
@@ -627,12 +626,9 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
     A, single = as_complex_lines("M", M)
     S.check_matrix(A)
     require_finite("tol", tol, positive=True)
-    if not isinstance(starts, int | np.integer) or starts < 0:
-        raise InputError(f"starts must be an integer >= 0, got {starts!r}")
-    if not isinstance(max_iter, int | np.integer) or max_iter < 1:
-        raise InputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
-    if not isinstance(max_outer, int | np.integer) or max_outer < 1:
-        raise InputError(f"max_outer must be an integer >= 1, got {max_outer!r}")
+    require_int("starts", starts, 0)
+    require_int("max_iter", max_iter, 1)
+    require_int("max_outer", max_outer, 1)
     L = A.shape[0]
     y0 = None
     if warm is not None:
