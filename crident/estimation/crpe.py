@@ -570,8 +570,25 @@ def spectral_radius(E: Any, model: MFD, controller: Any, w: Any, T: float) -> ND
 
 
 # ------------------------------------------------------------------------------------------------ iterations
+class _IterationRecord:
+    """What :class:`IterationResult` and :class:`CRPEResult` derive from their ``history`` and ``status``."""
+
+    history: list[dict[str, Any]]
+    status: str
+
+    @property
+    def iterations(self) -> int:
+        """Number of completed iterations (of both stages for a :class:`CRPEResult`)."""
+        return len(self.history)
+
+    @property
+    def ok(self) -> bool:
+        """False when the status is ``failed: ...``."""
+        return not self.status.startswith("failed")
+
+
 @dataclass
-class IterationResult:
+class IterationResult(_IterationRecord):
     """The outcome of :func:`sk_iterations` or :func:`gauss_newton`.
 
     Attributes
@@ -595,16 +612,6 @@ class IterationResult:
     status: str
     history: list[dict[str, Any]] = field(default_factory=list)
     stage: str = "sk"
-
-    @property
-    def iterations(self) -> int:
-        """Number of completed iterations."""
-        return len(self.history)
-
-    @property
-    def ok(self) -> bool:
-        """False when the status is ``failed: ...``."""
-        return not self.status.startswith("failed")
 
 
 def _errors(model: MFD, G0: np.ndarray, wv: np.ndarray, ex: np.ndarray, W2: np.ndarray,
@@ -944,7 +951,7 @@ def _memoised(controller: Any) -> Any:
 
 
 @dataclass
-class CRPEResult:
+class CRPEResult(_IterationRecord):
     """The outcome of :func:`crpe_fit`.
 
     Attributes
@@ -974,16 +981,6 @@ class CRPEResult:
     output_error: float
     stages: dict[str, str]
     spectral_radius: float | None = None
-
-    @property
-    def iterations(self) -> int:
-        """All iterations of both stages."""
-        return len(self.history)
-
-    @property
-    def ok(self) -> bool:
-        """False when the status is ``failed: ...``."""
-        return not self.status.startswith("failed")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able summary (model coefficients, status, stages, errors, history)."""
