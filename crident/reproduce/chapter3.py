@@ -70,7 +70,7 @@ from crident import interrupt
 from crident.errors import InputError, SolveFailed, require_int
 from crident.io import write_json
 from crident.plants import named
-from crident.reproduce.common import _plt, _save, atomic_write_text, markdown_table, progress_bar
+from crident.reproduce.common import _plt, _save, atomic_write_text, format_cell, markdown_table, progress_bar
 from crident.signals import flat, synthesize, zippered_design
 
 T = 4.0
@@ -454,11 +454,7 @@ def _strip(run: dict[str, Any]) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------------------------- claims
 def _fmt(x: Any) -> str:
-    if x is None:
-        return "n/a"
-    if isinstance(x, float):
-        return f"{x:.4g}"
-    return str(x)
+    return format_cell(x, digits=4, missing="n/a")
 
 
 def claims(nf: dict[str, Any], agg: dict[str, Any]) -> list[dict[str, Any]]:

@@ -27,9 +27,9 @@ from crident.io import (
     write_signals_csv,
 )
 
-__all__ = ["METRIC_COLUMNS", "SIGNAL_ORDER", "atomic_write_text", "markdown_table", "mark_partial", "ordered_signals",
-           "plot_case", "plot_state_space", "progress_bar", "read_signals_csv", "short", "write_json",
-           "write_signals_csv"]
+__all__ = ["METRIC_COLUMNS", "SIGNAL_ORDER", "atomic_write_text", "format_cell", "markdown_table", "mark_partial",
+           "ordered_signals", "plot_case", "plot_state_space", "progress_bar", "read_signals_csv", "short",
+           "write_json", "write_signals_csv"]
 
 METRIC_COLUMNS = ("CF", "PIPS", "max_dx", "max", "min")
 
@@ -45,17 +45,20 @@ def short(v: Any) -> str:
     return str(v)
 
 
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    """A GitHub Markdown table."""
-    def fmt(v: Any) -> str:
-        if v is None:
-            return ""
-        if isinstance(v, float):
-            return f"{v:.6g}"
-        return str(v)
+def format_cell(v: Any, digits: int = 6, missing: str = "") -> str:
+    """One value of a table or a claim: ``missing`` for None, a float to ``digits`` significant digits, else
+    ``str(v)``."""
+    if v is None:
+        return missing
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
 
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub Markdown table (cells by :func:`format_cell`)."""
     out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    out += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    out += ["| " + " | ".join(format_cell(v) for v in r) + " |" for r in rows]
     return "\n".join(out) + "\n"
 
 
