@@ -522,7 +522,31 @@ class Gain(Block):
 
 
 @dataclass
-class Recursion(Block):
+class _DifferenceEquation(Block):
+    """The fields and checks :class:`Recursion` and :class:`~crident.formulations.weyl.RecursionFromRest` share:
+    the model ``f(ops, y_past, u_past)`` of ``outputs`` outputs, fed ``na`` past outputs and ``nb`` input samples
+    of the signal ``input``, published as ``name`` (the subclasses document them)."""
+
+    f: Callable[..., Any]
+    outputs: int
+    na: int = 1
+    nb: int = 2
+    input: str = "u"
+    name: str = "y"
+
+    def _check_equation(self, kind: str) -> None:
+        """Check and normalize the shared fields; ``kind`` (the class name) prefixes the messages."""
+        if not callable(self.f):
+            raise InputError(f"{kind}.f must be callable f(ops, y_past, u_past), got {type(self.f).__name__}")
+        self.outputs = require_int(f"{kind}.outputs", self.outputs, 1, what="number of outputs p")
+        self.na = require_int(f"{kind}.na", self.na, 0, what="number of past outputs")
+        self.nb = require_int(f"{kind}.nb", self.nb, 0, what="number of input samples")
+        check_name(self.input, f"{kind}.input")
+        check_name(self.name, f"{kind}.name")
+
+
+@dataclass
+class Recursion(_DifferenceEquation):
     """Predictor block: a periodic difference-equation model solved as equality constraints.
 
     The output ``y`` (shape ``(Ns, p)``) is a decision variable tied to the input by
@@ -545,25 +569,13 @@ class Recursion(Block):
         Start value of ``y`` for the solvers (the verification uses the solved values).
     """
 
-    f: Callable[..., Any]
-    outputs: int
-    na: int = 1
-    nb: int = 2
-    input: str = "u"
-    name: str = "y"
     init: float = 0.0
 
     _reads, _publishes, _structure = "input", "name", frozenset({S.SMOOTH, S.PREDICTOR})
 
     def __post_init__(self) -> None:
-        if not callable(self.f):
-            raise InputError(f"Recursion.f must be callable f(ops, y_past, u_past), got {type(self.f).__name__}")
-        self.outputs = require_int("Recursion.outputs", self.outputs, 1, what="number of outputs p")
-        self.na = require_int("Recursion.na", self.na, 0, what="number of past outputs")
-        self.nb = require_int("Recursion.nb", self.nb, 0, what="number of input samples")
+        self._check_equation("Recursion")
         self.init = require_finite("Recursion.init", self.init)
-        check_name(self.input, "Recursion.input")
-        check_name(self.name, "Recursion.name")
 
     def build(self, ctx: Context) -> None:
         u = ctx.signal(self.input)

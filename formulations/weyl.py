@@ -60,7 +60,7 @@ as the thesis' ``alpha_ji``, ``phi_ji``).
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -74,6 +74,7 @@ from crident.formulations.blocks import (
     MoveLimit,
     Multisine,
     _check_names,
+    _DifferenceEquation,
     _finite_values,
     _names,
     check_name,
@@ -580,7 +581,7 @@ class LeadingCycleMoves(Block):
 
 
 @dataclass
-class RecursionFromRest(Block):
+class RecursionFromRest(_DifferenceEquation):
     """Predictor block: a difference equation from rest over ``cycles`` periods, the last one published.
 
     ``y(k) = f(ops, [y(k-1), .., y(k-na)], [u(k), .., u(k-nb+1)])`` for ``k = 0 .. cycles Ns - 1`` with every
@@ -602,12 +603,6 @@ class RecursionFromRest(Block):
         Start value of ``y``.
     """
 
-    f: Callable[..., Any]
-    outputs: int
-    na: int = 1
-    nb: int = 2
-    input: str = "u"
-    name: str = "y"
     moves: str | None = "dy"
     cycles: int = 2
     init: float = 0.0
@@ -615,16 +610,9 @@ class RecursionFromRest(Block):
     _reads, _structure = "input", frozenset({S.SMOOTH, S.PREDICTOR})
 
     def __post_init__(self) -> None:
-        if not callable(self.f):
-            raise InputError("RecursionFromRest.f must be callable f(ops, y_past, u_past), got "
-                             f"{type(self.f).__name__}")
-        self.outputs = require_int("RecursionFromRest.outputs", self.outputs, 1, what="number of outputs p")
-        self.na = require_int("RecursionFromRest.na", self.na, 0, what="number of past outputs")
-        self.nb = require_int("RecursionFromRest.nb", self.nb, 0, what="number of input samples")
+        self._check_equation("RecursionFromRest")
         self.cycles = require_int("RecursionFromRest.cycles", self.cycles, 1, what="periods simulated from rest")
         self.init = require_finite("RecursionFromRest.init", self.init)
-        check_name(self.input, "RecursionFromRest.input")
-        check_name(self.name, "RecursionFromRest.name")
         if self.moves is not None:
             check_name(self.moves, "RecursionFromRest.moves")
 
