@@ -1093,6 +1093,8 @@ class LpCrestFactor(Block):
 
 # ------------------------------------------------------------------------------------------ limits
 def _limit_array(value: float | Sequence[float], n: int, what: str) -> np.ndarray:
+    """``value`` (a scalar or one value per channel) as ``n`` per-channel values; ``what`` names it in the
+    message (the limits' bounds, :class:`~crident.formulations.weyl.WeylDiscrepancy`'s box)."""
     a = as_float_array(what, value, finite=False).reshape(-1)
     if a.size == 1:
         a = np.full(n, a[0])

@@ -76,6 +76,7 @@ from crident.formulations.blocks import (
     _check_names,
     _DifferenceEquation,
     _finite_values,
+    _limit_array,
     _names,
     check_name,
 )
@@ -639,15 +640,6 @@ class RecursionFromRest(_DifferenceEquation):
 
 
 # ---------------------------------------------------------------------------------------- objective
-def _per_channel(value: Any, n: int, what: str) -> np.ndarray:
-    a = as_float_array(what, value, finite=False).reshape(-1)
-    if a.size == 1:
-        a = np.full(n, a[0])
-    if a.shape != (n,):
-        raise InputError(f"{what} must be a scalar or one value per channel ({n}), got {a.size} values")
-    return a
-
-
 @dataclass
 class WeylDiscrepancy(Block):
     """Objective block (5.21): ``min t`` s.t. every Weyl cosine and sine sum of the signal is ``<= t``, ``t >= eps``.
@@ -709,7 +701,7 @@ class WeylDiscrepancy(Block):
         return weyl_set(self.L, p, self.half)
 
     def _angles_np(self, y: np.ndarray) -> np.ndarray:
-        C = _per_channel(self.box, y.shape[1], "WeylDiscrepancy.box")
+        C = _limit_array(self.box, y.shape[1], "WeylDiscrepancy.box")
         return 2.0 * np.pi * (((y + C) / (2.0 * C)) @ self.vectors(y.shape[1]).T)
 
     def sums(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -738,7 +730,7 @@ class WeylDiscrepancy(Block):
         ops = ctx.ops
         y = ctx.signal(self.signal)
         n, p = ops.nrows(y), ops.ncols(y)
-        C = _per_channel(self.box, p, f"WeylDiscrepancy.box (signal {self.signal!r} has {p} channels)")
+        C = _limit_array(self.box, p, f"WeylDiscrepancy.box (signal {self.signal!r} has {p} channels)")
         W = self.vectors(p).astype(float)
         nW = W.shape[0]
         # 2 pi l . (y + C)/(2C) = y @ (pi W^T / C) + pi sum_c l_c
