@@ -256,6 +256,13 @@ def own_order_case_d(d: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def section(title: str, columns: list[str], rows: list[str], intro: str = "") -> list[str]:
+    """The lines of one results section: a blank line, ``## title``, an optional paragraph ``intro``, then a
+    Markdown table of ``columns`` whose rows are the formatted lines ``rows``."""
+    return (["", f"## {title}", ""] + ([intro, ""] if intro else [])
+            + ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)] + rows)
+
+
 def machine() -> str:
     load = os.getloadavg()
     return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, load average "
@@ -297,61 +304,61 @@ def main() -> None:
     weyl_rows = weyl_runs((1, 2, 3), a.seeds) if "weyl" in parts else []
     lift = lift_rms_case_d(d, a.seeds) if "lift" in parts else []
     if layouts:
-        lines += ["## NLP layout: pyomo backend against the ipopt backend", "",
-                  "| problem | n | m | .nl order already the formulation's | same variable layout | same bounds | "
-                  "Jacobian nnz (ipopt, pyomo) | Hessian nnz | same sparsity | g rows differing (max rel) | "
-                  "Jacobian entries differing (max rel) | Hessian entries differing (max rel) |", "|" + "---|" * 12]
-        for name, r in layouts.items():
-            lines.append(f"| {name} | {r['n']} | {r['m']} | {r['nl_order_is_formulations']} | {r['same_layout']} | "
-                         f"{r['same_bounds']} | {r['jac_nnz']} | {r['hess_nnz']} | {r['same_sparsity']} | "
-                         f"{r['g_rows_differing']} ({r['g_rel']:.1e}) | {r.get('jac_differing')} "
-                         f"({r.get('jac_rel', 0):.1e}) | {r.get('hess_differing')} ({r.get('hess_rel', 0):.1e}) |")
+        lines += section("NLP layout: pyomo backend against the ipopt backend",
+                         ["problem", "n", "m", ".nl order already the formulation's", "same variable layout",
+                          "same bounds", "Jacobian nnz (ipopt, pyomo)", "Hessian nnz", "same sparsity",
+                          "g rows differing (max rel)", "Jacobian entries differing (max rel)",
+                          "Hessian entries differing (max rel)"],
+                         [f"| {name} | {r['n']} | {r['m']} | {r['nl_order_is_formulations']} | {r['same_layout']} | "
+                          f"{r['same_bounds']} | {r['jac_nnz']} | {r['hess_nnz']} | {r['same_sparsity']} | "
+                          f"{r['g_rows_differing']} ({r['g_rel']:.1e}) | {r.get('jac_differing')} "
+                          f"({r.get('jac_rel', 0):.1e}) | {r.get('hess_differing')} ({r.get('hess_rel', 0):.1e}) |"
+                          for name, r in layouts.items()])[1:]  # the first section follows the title's blank line
     if "cased" in parts:
-        lines += ["", f"## Case D at compare_Ns = 126 (`table8.compare_backends(Settings())`, {cmp_secs:.0f} s)", ""]
-        lines += ["| options | ipopt objective (iterations) | pyomo objective (iterations) | objective difference | "
-                  "largest phase difference (rad) | same optimum (1e-6) |", "|---|---|---|---|---|---|"]
-        for label, rr in cmp["runs"].items():
-            lines.append(f"| {label} | {rr['ipopt']['objective']:.10f} ({rr['ipopt']['iterations']}) | "
-                         f"{rr['pyomo']['objective']:.10f} ({rr['pyomo']['iterations']}) | "
-                         f"{rr['objective_difference']:.2e} | {rr['max_phase_difference']:.2e} | "
-                         f"{rr['same_optimum']} |")
+        rows = [f"| {label} | {rr['ipopt']['objective']:.10f} ({rr['ipopt']['iterations']}) | "
+                f"{rr['pyomo']['objective']:.10f} ({rr['pyomo']['iterations']}) | "
+                f"{rr['objective_difference']:.2e} | {rr['max_phase_difference']:.2e} | "
+                f"{rr['same_optimum']} |" for label, rr in cmp["runs"].items()]
         c = cmp["ipopt_mx_vs_sx"]
         mx = cmp["runs"]["default"]["ipopt"]
-        lines.append(f"| control: ipopt SX (expand) vs ipopt MX, default | {mx['objective']:.10f} ({mx['iterations']}) "
-                     f"| SX {c['objective']:.10f} ({c['iterations']}) | {c['objective_difference']:.2e} | "
-                     f"{c['max_phase_difference']:.2e} | |")
+        rows.append(f"| control: ipopt SX (expand) vs ipopt MX, default | {mx['objective']:.10f} ({mx['iterations']}) "
+                    f"| SX {c['objective']:.10f} ({c['iterations']}) | {c['objective_difference']:.2e} | "
+                    f"{c['max_phase_difference']:.2e} | |")
         for label, o in own.items():
             ref = cmp["runs"][label]["ipopt"]
-            lines.append(f"| {label}, pyomo on the .nl's own order (before) | {ref['objective']:.10f} "
-                         f"({ref['iterations']}) | {o['objective']:.10f} ({o['iterations']}) | "
-                         f"{abs(o['objective'] - ref['objective']):.2e} | | |")
+            rows.append(f"| {label}, pyomo on the .nl's own order (before) | {ref['objective']:.10f} "
+                        f"({ref['iterations']}) | {o['objective']:.10f} ({o['iterations']}) | "
+                        f"{abs(o['objective'] - ref['objective']):.2e} | | |")
+        lines += section(f"Case D at compare_Ns = 126 (`table8.compare_backends(Settings())`, {cmp_secs:.0f} s)",
+                         ["options", "ipopt objective (iterations)", "pyomo objective (iterations)",
+                          "objective difference", "largest phase difference (rad)", "same optimum (1e-6)"], rows)
     if weyl_rows:
-        lines += ["", "## Weyl Model0 designs (Ns = 24, 2 groups), seeded random starts", "",
-                  "Counts over the seeds: same optimum (objective and every variable within 1e-6, phases wrapped), "
-                  "same iteration count; `pyomo` is the backend now, `own order` the pyomo backend on the .nl file's "
-                  "own columns and rows (before); `ipopt SX` is ipopt with `expand=True` (the same graph as SX).", "",
-                  "| L | options | seeds | pyomo same optimum | pyomo same iterations | own order same optimum | "
-                  "own order same iterations | ipopt SX same optimum | seconds |", "|" + "---|" * 9]
-        for r in weyl_rows:
-            lines.append(f"| {r['L']} | {r['options']} | {r['seeds']} | {r['same_pyomo']} | {r['same_iter_pyomo']} | "
-                         f"{r['same_own']} | {r['same_iter_own']} | {r['same_sx']} | {r['seconds']:.0f} |")
+        lines += section("Weyl Model0 designs (Ns = 24, 2 groups), seeded random starts",
+                         ["L", "options", "seeds", "pyomo same optimum", "pyomo same iterations",
+                          "own order same optimum", "own order same iterations", "ipopt SX same optimum", "seconds"],
+                         [f"| {r['L']} | {r['options']} | {r['seeds']} | {r['same_pyomo']} | {r['same_iter_pyomo']} | "
+                          f"{r['same_own']} | {r['same_iter_own']} | {r['same_sx']} | {r['seconds']:.0f} |"
+                          for r in weyl_rows],
+                         intro="Counts over the seeds: same optimum (objective and every variable within 1e-6, phases "
+                               "wrapped), same iteration count; `pyomo` is the backend now, `own order` the pyomo "
+                               "backend on the .nl file's own columns and rows (before); `ipopt SX` is ipopt with "
+                               "`expand=True` (the same graph as SX).")
     if diffs:
-        lines += ["", "## First differing iterate (Weyl L = 1, default options, print_level 5)", "",
-                  "The first iteration whose printed objective or primal infeasibility differs from ipopt's.", "",
-                  "| seed | ipopt iterations | pyomo: first differing (iterations) | own order: first differing "
-                  "(iterations) |", "|---|---|---|---|"]
-        for seed, r in diffs.items():
-            lines.append(f"| {seed} | {r['ipopt_iterations']} | {r['pyomo']['first_differing_iteration']} "
-                         f"({r['pyomo']['iterations']}) | {r[OWN]['first_differing_iteration']} "
-                         f"({r[OWN]['iterations']}) |")
+        lines += section("First differing iterate (Weyl L = 1, default options, print_level 5)",
+                         ["seed", "ipopt iterations", "pyomo: first differing (iterations)",
+                          "own order: first differing (iterations)"],
+                         [f"| {seed} | {r['ipopt_iterations']} | {r['pyomo']['first_differing_iteration']} "
+                          f"({r['pyomo']['iterations']}) | {r[OWN]['first_differing_iteration']} "
+                          f"({r[OWN]['iterations']}) |" for seed, r in diffs.items()],
+                         intro="The first iteration whose printed objective or primal infeasibility differs from "
+                               "ipopt's.")
     if lift:
-        lines += ["", "## Optional: `CrestFactor((\"y\",), lift_rms=True)` on case D (Ns = 126, ipopt)", "",
-                  "| seed | barrier | objective (plain, lifted) | iterations | seconds (wall, incl. compile) | "
-                  "largest phase difference (rad) |", "|---|---|---|---|---|---|"]
-        for r in lift:
-            lines.append(f"| {r['seed']} | {r['mu']} | {r['objective'][0]:.6f}, {r['objective'][1]:.6f} | "
-                         f"{r['iterations'][0]}, {r['iterations'][1]} | {r['seconds'][0]:.1f}, {r['seconds'][1]:.1f} | "
-                         f"{r['phase_difference']:.2f} |")
+        lines += section("Optional: `CrestFactor((\"y\",), lift_rms=True)` on case D (Ns = 126, ipopt)",
+                         ["seed", "barrier", "objective (plain, lifted)", "iterations", "seconds (wall, incl. compile)",
+                          "largest phase difference (rad)"],
+                         [f"| {r['seed']} | {r['mu']} | {r['objective'][0]:.6f}, {r['objective'][1]:.6f} | "
+                          f"{r['iterations'][0]}, {r['iterations'][1]} | {r['seconds'][0]:.1f}, "
+                          f"{r['seconds'][1]:.1f} | {r['phase_difference']:.2f} |" for r in lift])
     lines += ["", f"Machine: {machine()}; wall {time.perf_counter() - t_all:.0f} s.", ""]
     Path(a.out).write_text("\n".join(lines))
     print("\n".join(lines))
