@@ -60,7 +60,7 @@ as the thesis' ``alpha_ji``, ``phi_ji``).
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -74,7 +74,9 @@ from crident.formulations.blocks import (
     MoveLimit,
     Multisine,
     _check_names,
+    _DifferenceEquation,
     _finite_values,
+    _limit_array,
     _names,
     check_name,
 )
@@ -580,7 +582,7 @@ class LeadingCycleMoves(Block):
 
 
 @dataclass
-class RecursionFromRest(Block):
+class RecursionFromRest(_DifferenceEquation):
     """Predictor block: a difference equation from rest over ``cycles`` periods, the last one published.
 
     ``y(k) = f(ops, [y(k-1), .., y(k-na)], [u(k), .., u(k-nb+1)])`` for ``k = 0 .. cycles Ns - 1`` with every
@@ -602,12 +604,6 @@ class RecursionFromRest(Block):
         Start value of ``y``.
     """
 
-    f: Callable[..., Any]
-    outputs: int
-    na: int = 1
-    nb: int = 2
-    input: str = "u"
-    name: str = "y"
     moves: str | None = "dy"
     cycles: int = 2
     init: float = 0.0
@@ -615,16 +611,9 @@ class RecursionFromRest(Block):
     _reads, _structure = "input", frozenset({S.SMOOTH, S.PREDICTOR})
 
     def __post_init__(self) -> None:
-        if not callable(self.f):
-            raise InputError("RecursionFromRest.f must be callable f(ops, y_past, u_past), got "
-                             f"{type(self.f).__name__}")
-        self.outputs = require_int("RecursionFromRest.outputs", self.outputs, 1, what="number of outputs p")
-        self.na = require_int("RecursionFromRest.na", self.na, 0, what="number of past outputs")
-        self.nb = require_int("RecursionFromRest.nb", self.nb, 0, what="number of input samples")
+        self._check_equation("RecursionFromRest")
         self.cycles = require_int("RecursionFromRest.cycles", self.cycles, 1, what="periods simulated from rest")
         self.init = require_finite("RecursionFromRest.init", self.init)
-        check_name(self.input, "RecursionFromRest.input")
-        check_name(self.name, "RecursionFromRest.name")
         if self.moves is not None:
             check_name(self.moves, "RecursionFromRest.moves")
 
@@ -651,15 +640,6 @@ class RecursionFromRest(Block):
 
 
 # ---------------------------------------------------------------------------------------- objective
-def _per_channel(value: Any, n: int, what: str) -> np.ndarray:
-    a = as_float_array(what, value, finite=False).reshape(-1)
-    if a.size == 1:
-        a = np.full(n, a[0])
-    if a.shape != (n,):
-        raise InputError(f"{what} must be a scalar or one value per channel ({n}), got {a.size} values")
-    return a
-
-
 @dataclass
 class WeylDiscrepancy(Block):
     """Objective block (5.21): ``min t`` s.t. every Weyl cosine and sine sum of the signal is ``<= t``, ``t >= eps``.
@@ -721,7 +701,7 @@ class WeylDiscrepancy(Block):
         return weyl_set(self.L, p, self.half)
 
     def _angles_np(self, y: np.ndarray) -> np.ndarray:
-        C = _per_channel(self.box, y.shape[1], "WeylDiscrepancy.box")
+        C = _limit_array(self.box, y.shape[1], "WeylDiscrepancy.box")
         return 2.0 * np.pi * (((y + C) / (2.0 * C)) @ self.vectors(y.shape[1]).T)
 
     def sums(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -750,7 +730,7 @@ class WeylDiscrepancy(Block):
         ops = ctx.ops
         y = ctx.signal(self.signal)
         n, p = ops.nrows(y), ops.ncols(y)
-        C = _per_channel(self.box, p, f"WeylDiscrepancy.box (signal {self.signal!r} has {p} channels)")
+        C = _limit_array(self.box, p, f"WeylDiscrepancy.box (signal {self.signal!r} has {p} channels)")
         W = self.vectors(p).astype(float)
         nW = W.shape[0]
         # 2 pi l . (y + C)/(2C) = y @ (pi W^T / C) + pi sum_c l_c

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crident.errors import InputError, as_float_array, require_finite
+from crident.errors import InputError, as_float_array, require_finite, require_int
 from crident.robust.structure import BlockStructure, as_structure
 
 __all__ = ["MuResult", "mu", "mu_upper", "mu_lower", "as_complex_lines"]
@@ -352,8 +352,7 @@ def mu_upper(M: np.ndarray, blocks: object, *, tol: float = 1e-11, theta: float 
     require_finite("tol", tol, positive=True)
     if not 0 < require_finite("theta", theta) < 1:
         raise InputError(f"theta must be in (0, 1), got {theta!r}")
-    if not isinstance(max_outer, int | np.integer) or max_outer < 1:
-        raise InputError(f"max_outer must be an integer >= 1, got {max_outer!r}")
+    require_int("max_outer", max_outer, 1)
     require_finite("center_tol", center_tol, positive=True)
     L = M.shape[0]
     EL, ER, owner = S.parameter_basis()
@@ -455,6 +454,27 @@ def _unit_q(a: np.ndarray, w: np.ndarray, S: BlockStructure) -> np.ndarray:
     return Q
 
 
+def _aligned(a: np.ndarray, w: np.ndarray, S: BlockStructure, rows: bool) -> np.ndarray:
+    """One half-step of the power iteration, block by block: with ``rows`` the vector ``z`` (rows of ``M``,
+    shape of ``a``) that aligns ``a`` with ``w`` (a full block: ``a_i`` scaled to ``|w_i|``; a repeated block:
+    ``w_i`` turned by the phase of ``a_i^H w_i``), else the vector ``b`` (columns, shape of ``w``) that aligns
+    ``w`` with ``a`` the same way.  Batched over the leading axes."""
+    tiny = np.finfo(float).tiny
+    out = np.zeros_like(a if rows else w)
+    for i, blk in enumerate(S.blocks):
+        ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
+        if blk.kind == "full":
+            na = np.linalg.norm(ai, axis=-1, keepdims=True)
+            nw = np.linalg.norm(wi, axis=-1, keepdims=True)
+            part = ai * (nw / np.maximum(na, tiny)) if rows else wi * (na / np.maximum(nw, tiny))
+        else:
+            c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
+            u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
+            part = np.conj(u) * wi if rows else u * ai
+        out[..., S.rows[i] if rows else S.cols[i]] = part
+    return out
+
+
 def _rho(M: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(rho(M Q), the eigenvalue of largest modulus)`` (batched over leading axes)."""
     ev = np.linalg.eigvals(M @ Q)
@@ -533,30 +553,10 @@ def mu_lower(M: np.ndarray, blocks: object, *, starts: int = 4, seed: int | None
     for it in range(1, max_iter + 1):
         a = np.einsum("lij,lsj->lsi", Ma, b)
         a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), tiny)
-        z = np.zeros_like(a)
-        for i, blk in enumerate(S.blocks):
-            ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
-            if blk.kind == "full":
-                na = np.linalg.norm(ai, axis=-1, keepdims=True)
-                nw = np.linalg.norm(wi, axis=-1, keepdims=True)
-                z[..., S.rows[i]] = ai * (nw / np.maximum(na, tiny))
-            else:
-                c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
-                u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
-                z[..., S.rows[i]] = np.conj(u) * wi
+        z = _aligned(a, w, S, rows=True)
         w = np.einsum("lij,lsj->lsi", Mha, z)
         w = w / np.maximum(np.linalg.norm(w, axis=-1, keepdims=True), tiny)
-        b = np.zeros_like(w)
-        for i, blk in enumerate(S.blocks):
-            ai, wi = a[..., S.rows[i]], w[..., S.cols[i]]
-            if blk.kind == "full":
-                na = np.linalg.norm(ai, axis=-1, keepdims=True)
-                nw = np.linalg.norm(wi, axis=-1, keepdims=True)
-                b[..., S.cols[i]] = wi * (na / np.maximum(nw, tiny))
-            else:
-                c = np.sum(np.conj(ai) * wi, axis=-1, keepdims=True)
-                u = np.where(np.abs(c) > tiny, c / np.maximum(np.abs(c), tiny), 1.0)
-                b[..., S.cols[i]] = u * ai
+        b = _aligned(a, w, S, rows=False)
         its[act] = it
         if it % check_every == 0 or it == max_iter or it == 1:
             Q = _unit_q(a, w, S)
@@ -626,12 +626,9 @@ def mu(M: object, blocks: object, *, tol: float = 1e-11, starts: int = 4, seed: 
     A, single = as_complex_lines("M", M)
     S.check_matrix(A)
     require_finite("tol", tol, positive=True)
-    if not isinstance(starts, int | np.integer) or starts < 0:
-        raise InputError(f"starts must be an integer >= 0, got {starts!r}")
-    if not isinstance(max_iter, int | np.integer) or max_iter < 1:
-        raise InputError(f"max_iter must be an integer >= 1, got {max_iter!r}")
-    if not isinstance(max_outer, int | np.integer) or max_outer < 1:
-        raise InputError(f"max_outer must be an integer >= 1, got {max_outer!r}")
+    require_int("starts", starts, 0)
+    require_int("max_iter", max_iter, 1)
+    require_int("max_outer", max_outer, 1)
     L = A.shape[0]
     y0 = None
     if warm is not None:
