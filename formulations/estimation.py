@@ -50,6 +50,21 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def _data_property(name: str, doc: str) -> property:
+    """A read-only data array of :class:`LeastSquares` (2-D, finite; a vector is one column), kept as ``_<name>``;
+    assigning it takes a read-only copy and drops what was derived from the old arrays."""
+
+    def get(self: LeastSquares) -> np.ndarray:
+        return getattr(self, f"_{name}")
+
+    def put(self: LeastSquares, value: Any) -> None:
+        setattr(self, f"_{name}", _frozen(as_float_array(name, value, ndim=2, column=True,
+                                                         layout="(rows = equations, columns)")))
+        self._changed()
+
+    return property(get, put, doc=doc)
+
+
 class LeastSquares(Block):
     """Objective block ``min ||W (Phi Theta - Y)||^2`` over ``Theta`` (see the module notes).
 
@@ -106,25 +121,8 @@ class LeastSquares(Block):
         self.residual = check_name(residual, "LeastSquares.residual")
 
     # the data: read-only copies; a new assignment drops what was derived from the old arrays
-    @property
-    def Phi(self) -> np.ndarray:
-        """Regressors, shape ``(N, n)`` (read-only)."""
-        return self._Phi
-
-    @Phi.setter
-    def Phi(self, value: Any) -> None:
-        self._Phi = _frozen(as_float_array("Phi", value, ndim=2, column=True, layout="(rows = equations, columns)"))
-        self._changed()
-
-    @property
-    def Y(self) -> np.ndarray:
-        """Targets, shape ``(N, p)`` (read-only)."""
-        return self._Y
-
-    @Y.setter
-    def Y(self, value: Any) -> None:
-        self._Y = _frozen(as_float_array("Y", value, ndim=2, column=True, layout="(rows = equations, columns)"))
-        self._changed()
+    Phi = _data_property("Phi", "Regressors, shape ``(N, n)`` (read-only).")
+    Y = _data_property("Y", "Targets, shape ``(N, p)`` (read-only).")
 
     @property
     def weights(self) -> np.ndarray:
