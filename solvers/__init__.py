@@ -24,6 +24,10 @@
     Unconstrained convex quadratic models (the :class:`~crident.formulations.LeastSquares` block of an
     estimation) in closed form by numpy's ``lstsq`` on the residual Jacobian; Clarabel and cvxpy are the
     cross-check.
+``reduced-al``
+    Min-max crest factors with move and amplitude limits in the reduced space of the phases
+    (:mod:`crident.solvers.reduced`: samples and gradients by FFT, nothing lifted or compiled): an lp
+    continuation under an augmented Lagrangian with SciPy's L-BFGS-B.
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.
@@ -87,6 +91,12 @@ try:
 except ModuleNotFoundError as exc:  # pragma: no cover
     register_unavailable("polya", f"cannot import: {exc}")
     register_unavailable("polya-ipopt", f"cannot import: {exc}")
+try:
+    from crident.solvers.reduced_al import ReducedALBackend
+
+    register("reduced-al", ReducedALBackend)
+except ModuleNotFoundError as exc:  # pragma: no cover
+    register_unavailable("reduced-al", f"cannot import: {exc}")
 from crident.solvers.lstsq_backend import LstsqBackend  # noqa: E402 - numpy and casadi, always present
 
 register("lstsq", LstsqBackend)
