@@ -8,11 +8,11 @@ by its smooth lp surrogate (:class:`~crident.solvers.reduced.LpSurrogate`, or th
 
 1. for each ``p`` of the continuation ``p_schedule`` (toward the min-max), outer iterations: minimise the
    augmented Lagrangian over ``theta`` with SciPy's L-BFGS-B (bounds on the scales), then update the
-   multipliers ``lam = max(0, lam + mu g)`` and raise ``mu`` tenfold when the largest violation did not
-   fall below a quarter of the previous one;
-2. a stage ends when the largest normalised violation is at most ``feasibility_tol`` and the multipliers
-   moved little (or after ``max_outer`` outer iterations); the next ``p`` starts from its point, its
-   multipliers and its ``mu``.
+   multipliers ``lam = max(0, lam + mu g)`` when the largest normalised violation is below a target
+   ``eta`` (then tightened tenfold, down to ``feasibility_tol``), else raise ``mu`` tenfold (up to ``mu_max``);
+2. a stage ends when the violation is at most ``feasibility_tol`` and complementarity holds
+   (``min(lam, |g|) <= complementarity_tol`` on every row), or after ``max_outer`` outer iterations; the
+   next ``p`` starts from its point, its multipliers and its ``mu``.
 
 The rows are tightened by ``margin`` (relative) so that the returned design lies inside the limits.  The
 status is ``"optimal"`` when the last stage ends feasible with its tolerances met, ``"acceptable"`` when it
@@ -21,8 +21,9 @@ meet the limits; the registry verifies the design like every backend's.
 
 Options (all optional): ``surrogate`` (``"lp"`` or ``"lse"``), ``p_schedule`` (even integers, or the
 ``beta`` of the LSE), ``max_outer`` (per stage), ``inner_maxiter`` (L-BFGS-B iterations per outer one),
-``mu`` (the starting penalty), ``feasibility_tol`` (largest violation relative to a row's bound),
-``margin``, ``gtol``, ``lbfgs_memory``.
+``mu`` (the starting penalty) and ``mu_max``, ``feasibility_tol`` (largest violation relative to a row's
+bound), ``complementarity_tol`` (``min(lam, |g|)`` on every row), ``margin``, and L-BFGS-B's ``gtol``, ``ftol``
+and ``lbfgs_memory``.
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ DEFAULTS: dict[str, Any] = {
     "max_outer": 12,
     "inner_maxiter": 400,
     "mu": 10.0,
+    "mu_max": 1e6,
+    "complementarity_tol": 1e-4,
+    "ftol": 1e-11,
     "feasibility_tol": 1e-7,
     "margin": 1e-7,
     "gtol": 1e-9,
@@ -72,7 +76,7 @@ def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
     o["max_outer"] = require_int("reduced-al option 'max_outer'", o["max_outer"], 1)
     o["inner_maxiter"] = require_int("reduced-al option 'inner_maxiter'", o["inner_maxiter"], 1)
     o["lbfgs_memory"] = require_int("reduced-al option 'lbfgs_memory'", o["lbfgs_memory"], 1)
-    for k in ("mu", "feasibility_tol", "gtol"):
+    for k in ("mu", "mu_max", "feasibility_tol", "complementarity_tol", "gtol", "ftol"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     o["margin"] = require_finite("reduced-al option 'margin'", o["margin"], nonnegative=True)
     return o
@@ -123,9 +127,9 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     history: list[dict[str, Any]] = []
     viol = np.inf
     status = "infeasible"
+    eta = 0.1
     for p in o["p_schedule"]:
         obj = LpSurrogate(space, p) if o["surrogate"] == "lp" else LseSurrogate(space, p)
-        prev = np.inf
         stage_ok = False
         k = 0
         for k in range(1, o["max_outer"] + 1):  # noqa: B007 - k is the stage's outer count
@@ -136,7 +140,7 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
                 return space.value_grad(th, al)
 
             res = minimize(fg, theta, jac=True, method="L-BFGS-B", bounds=bounds,
-                           options={"maxiter": o["inner_maxiter"], "gtol": o["gtol"], "ftol": 1e-15,
+                           options={"maxiter": o["inner_maxiter"], "gtol": o["gtol"], "ftol": o["ftol"],
                                     "maxcor": o["lbfgs_memory"]})
             theta = np.asarray(res.x, dtype=float)
             iters += int(res.nit)
@@ -144,17 +148,17 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             outer_total += 1
             rows = al.rows(space.samples(theta))
             viol = max((float(np.max(g - o["margin"], initial=0.0)) for g in rows), default=0.0)
-            new = [np.maximum(0.0, lam_i + mu * g) for lam_i, g in zip(lam, rows, strict=True)]
-            step = max((float(np.max(np.abs(a - b), initial=0.0)) for a, b in zip(new, lam, strict=True)),
-                       default=0.0)
-            lam = new
-            lam_size = max((float(np.max(a, initial=0.0)) for a in lam), default=0.0)
-            if viol <= o["feasibility_tol"] and step <= 1e-3 * max(1.0, lam_size):
-                stage_ok = True
-                break
-            if viol > 0.25 * prev:
-                mu *= 10.0
-            prev = viol
+            if viol <= max(eta, o["feasibility_tol"]):  # first-order multiplier update, tighter target
+                lam = [np.maximum(0.0, lam_i + mu * g) for lam_i, g in zip(lam, rows, strict=True)]
+                eta = max(0.1 * eta, o["feasibility_tol"])
+                # complementarity: every row inactive with no multiplier or active (g ~ 0)
+                comp = max((float(np.max(np.minimum(lam_i, np.abs(g)), initial=0.0))
+                            for lam_i, g in zip(lam, rows, strict=True)), default=0.0)
+                if viol <= o["feasibility_tol"] and comp <= o["complementarity_tol"]:
+                    stage_ok = True
+                    break
+            else:  # not feasible enough: a stiffer penalty
+                mu = min(10.0 * mu, o["mu_max"])
         history.append({"p": float(p), "outer": k, "violation": viol, "objective": space.objective(theta),
                         "mu": mu})
         status = "optimal" if stage_ok else ("acceptable" if viol <= o["feasibility_tol"] else "infeasible")
