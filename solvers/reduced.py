@@ -488,6 +488,27 @@ class ReducedSpace:
         vv = as_float_array("v", v, ndim=1, shape=(self.n,))
         return {s: x.d for s, x in self.samples(Dual(th, vv)).items()}
 
+    def sample_jacobian(self, theta: np.ndarray, signal: str, k: np.ndarray, c: np.ndarray,
+                        move: bool = False) -> np.ndarray:
+        """The rows ``d x_signal[k_i, c_i] / d theta`` (shape ``(len(k), n)``), or of the periodic moves
+        ``x[k] - x[k-1]`` with ``move=True``: ``-Im(C[l, c] z_l E_kl)`` for a phase and ``Re(C[l, c] e_l E_kl)``
+        for a free scale, ``E_kl = exp(j 2 pi i_l k / Ns)``.  ``O(len(k) n)``, for the few rows near a peak."""
+        th = self._check_theta(theta)
+        k = np.asarray(k, dtype=int).reshape(-1)
+        c = np.asarray(c, dtype=int).reshape(-1)
+        z, e, _a = self._z(th)
+        C = self._coef[:, self._slices[signal]]
+
+        def at(kk: np.ndarray) -> np.ndarray:
+            E = np.exp((2j * np.pi / self.Ns) * np.outer(kk, self.indices))
+            W = E * C[:, c].T
+            J = -np.imag(W * z[None, :])
+            if self.scale_name is not None:
+                J = np.hstack([J, np.real(W * e[None, :])[:, self.free_mask]])
+            return J
+
+        return at(k) - at((k - 1) % self.Ns) if move else at(k)
+
     # -------------------------------------------------------------------------------- quantities
     def rms(self, xs: dict[str, Any]) -> list[Any]:
         """Per target, its rms: the constant of the model or ``sqrt(mean(x^2))`` (array or dual)."""

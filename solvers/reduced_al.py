@@ -43,9 +43,9 @@ from crident.errors import InputError, require_choice, require_finite, require_i
 
 DEFAULTS: dict[str, Any] = {
     "surrogate": "lp",
-    "p_schedule": (8, 16, 32, 64, 128, 256),
+    "p_schedule": (8, 16, 32, 64),
     "max_outer": 12,
-    "inner_maxiter": 400,
+    "inner_maxiter": 300,
     "mu": 10.0,
     "mu_max": 1e6,
     "complementarity_tol": 1e-4,
@@ -54,6 +54,11 @@ DEFAULTS: dict[str, Any] = {
     "margin": 1e-7,
     "gtol": 1e-9,
     "lbfgs_memory": 20,
+    "polish": "slp",
+    "polish_maxiter": 60,
+    "polish_radius": 0.05,
+    "polish_select": 0.03,
+    "polish_penalty": 100.0,
 }
 """The options the backend starts from (a user's options override them)."""
 
@@ -79,6 +84,10 @@ def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("mu", "mu_max", "feasibility_tol", "complementarity_tol", "gtol", "ftol"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     o["margin"] = require_finite("reduced-al option 'margin'", o["margin"], nonnegative=True)
+    o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("slp", "none"))
+    o["polish_maxiter"] = require_int("reduced-al option 'polish_maxiter'", o["polish_maxiter"], 0)
+    for k in ("polish_radius", "polish_select", "polish_penalty"):
+        o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     return o
 
 
@@ -162,9 +171,121 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
         history.append({"p": float(p), "outer": k, "violation": viol, "objective": space.objective(theta),
                         "mu": mu})
         status = "optimal" if stage_ok else ("acceptable" if viol <= o["feasibility_tol"] else "infeasible")
-    stats = {"iterations": iters, "evaluations": evals, "outer": outer_total, "history": history, "mu": mu,
-             "violation": viol}
+    stats: dict[str, Any] = {"iterations": iters, "evaluations": evals, "outer": outer_total, "history": history,
+                             "mu": mu, "violation": viol}
+    if o["polish"] == "slp" and status != "infeasible" and space.aggregate == "max" and o["polish_maxiter"]:
+        theta, pst = slp_polish(space, theta, o)
+        stats["polish"] = pst
+        stats["iterations"] = iters + int(pst["lp_iterations"])
+        stats["violation"] = _state(space, theta, _row_scales(space))["viol"]
     return theta, status, stats
+
+
+def _state(space: ReducedSpace, theta: np.ndarray, scales: list[float]) -> dict[str, Any]:
+    """Samples, normalised targets, the objective and the normalised limit rows at ``theta``."""
+    xs = space.samples(theta)
+    rms = [float(r) for r in space.rms(xs)]
+    ys = [xs[t.signal][:, t.channel] / r for t, r in zip(space.targets, rms, strict=True)]
+    peaks = np.array([float(np.max(np.abs(y))) for y in ys])
+    F = float(peaks.max() if space.aggregate == "max" else peaks.sum())
+    rows = [np.asarray(r.rows(xs[r.signal])) / sc for r, sc in zip(space.limits, scales, strict=True)]
+    viol = max((float(np.max(g, initial=0.0)) for g in rows), default=0.0)
+    return {"xs": xs, "rms": rms, "ys": ys, "F": F, "rows": rows, "viol": viol}
+
+
+def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
+               ) -> tuple[np.ndarray, dict[str, Any]]:
+    """The exact min-max from a feasible point: sequential linear programs with a trust region.
+
+    Each step solves, with HiGHS (:func:`scipy.optimize.linprog`), ``min tau + rho s`` over ``(dtheta, tau,
+    s >= 0)`` with the linearised target rows ``sign y_t(k) + sign J_tk dtheta <= tau`` of every sample within
+    ``select`` (relative) of the largest, the linearised limit rows ``g + G dtheta <= s - margin`` of every row
+    within ``select`` of its bound, and ``|dtheta| <= radius``; a step is taken when the merit ``F + rho
+    max(0, g)`` falls by at least a tenth of the predicted fall, the radius doubled after a good step and
+    quartered after a rejected one.  Only ``aggregate="max"``.
+
+    Returns
+    -------
+    theta : numpy.ndarray
+        The best point met whose normalised violation is at most ``feasibility_tol``
+        (``theta0`` when none improves).
+    stats : dict
+        ``lp_iterations``, ``steps`` (accepted), ``rows`` (largest LP), ``radius``, ``objective`` history.
+    """
+    from scipy.optimize import linprog
+
+    o = check_reduced_al_options(dict(options or {}))
+    scales = _row_scales(space)
+    theta = np.asarray(theta0, dtype=float).copy()
+    st = _state(space, theta, scales)
+    rho, margin, sel = o["polish_penalty"], o["margin"], o["polish_select"]
+    radius = o["polish_radius"]
+    feas = o["feasibility_tol"]
+    best = (st["F"], theta.copy()) if st["viol"] <= feas else (np.inf, theta.copy())
+    steps = lps = maxrows = 0
+    hist = [st["F"]]
+    n = space.n
+    for _ in range(o["polish_maxiter"]):
+        interrupt.check("reduced-al polish")
+        F = st["F"]
+        blocks_a, blocks_b = [], []
+        for t, y, r in zip(space.targets, st["ys"], st["rms"], strict=True):
+            k = np.flatnonzero(np.abs(y) >= F * (1.0 - sel))
+            if not k.size:
+                continue
+            J = space.sample_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) / r
+            if t.rms is None:  # y = x / r, r = sqrt(mean x^2): the rms moves too
+                col = st["xs"][t.signal][:, t.channel]
+                G = np.zeros_like(st["xs"][t.signal])
+                G[:, t.channel] = col / (space.Ns * r)
+                J = J - np.outer(y[k] / r, space.vjp(theta, {t.signal: G}))
+            sg = np.sign(y[k])
+            blocks_a.append(np.hstack([sg[:, None] * J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
+            blocks_b.append(-sg * y[k])
+        for lim, g, sc in zip(space.limits, st["rows"], scales, strict=True):
+            kk, jj = np.nonzero(g >= -sel)
+            if not kk.size:
+                continue
+            ch = np.asarray(lim.channels)[jj]
+            J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
+            blocks_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
+            blocks_b.append(-g[kk, jj] - margin)
+        A = np.vstack(blocks_a)
+        b = np.concatenate(blocks_b)
+        maxrows = max(maxrows, A.shape[0])
+        lo = np.maximum(-radius, space.lb - theta)
+        hi = np.minimum(radius, space.ub - theta)
+        bounds = [*zip(lo, hi, strict=True), (None, None), (0.0, None)]
+        cost = np.zeros(n + 2)
+        cost[n], cost[n + 1] = 1.0, rho
+        lp = linprog(cost, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+        lps += 1
+        if lp.status != 0 or lp.x is None:
+            radius *= 0.25
+            if radius < 1e-10:
+                break
+            continue
+        d, tau, s_ = lp.x[:n], float(lp.x[n]), float(lp.x[n + 1])
+        merit = F + rho * st["viol"]
+        pred = merit - (tau + rho * s_)
+        if pred <= 1e-12 * max(1.0, F):
+            break
+        cand = theta + d
+        new = _state(space, cand, scales)
+        ratio = (merit - (new["F"] + rho * new["viol"])) / pred
+        if ratio > 0.1:
+            theta, st = cand, new
+            steps += 1
+            hist.append(st["F"])
+            if st["viol"] <= feas and st["F"] < best[0]:
+                best = (st["F"], theta.copy())
+            if ratio > 0.75 and float(np.max(np.abs(d))) >= 0.9 * radius:
+                radius *= 2.0
+        else:
+            radius *= 0.25
+            if radius < 1e-10:
+                break
+    return best[1], {"lp_iterations": lps, "steps": steps, "rows": maxrows, "radius": radius, "objective": hist}
 
 
 class ReducedALBackend(Backend):

@@ -278,3 +278,31 @@ def test_reduced_al_options_are_checked() -> None:
         solve(f, solver="reduced-al", options={"max_iters": 3})
     with pytest.raises(InputError, match="p_schedule"):
         solve(f, solver="reduced-al", options={"p_schedule": (8, 9)})
+
+
+def test_sample_jacobian_rows_are_the_jvp() -> None:
+    R = ReducedSpace(_three_inputs("phases+snow"))
+    rng = np.random.default_rng(4)
+    th = R.theta(R.formulation.initial_point(rng))
+    v = rng.standard_normal(R.n)
+    d = R.jvp(th, v)
+    k = rng.integers(0, R.Ns, 7)
+    c = rng.integers(0, 2, 7)
+    _close(R.sample_jacobian(th, "y", k, c) @ v, d["y"][k, c])
+    dm = d["y"] - np.roll(d["y"], 1, axis=0)
+    _close(R.sample_jacobian(th, "y", k, c, move=True) @ v, dm[k, c])
+
+
+def test_slp_polish_never_ends_above_the_augmented_lagrangian() -> None:
+    from crident.solvers.reduced_al import reduced_al
+
+    f = _tight()
+    R = ReducedSpace(f)
+    th0 = R.theta(f.initial_point(np.random.default_rng(1)))
+    opts = {"p_schedule": (8, 32), "inner_maxiter": 60}
+    th_al, st_al, _ = reduced_al(R, th0, {**opts, "polish": "none"})
+    th_slp, st_slp, stats = reduced_al(R, th0, {**opts, "polish_maxiter": 8})
+    assert st_al != "infeasible" and st_slp != "infeasible"
+    assert R.objective(th_slp) <= R.objective(th_al) + 1e-12
+    assert stats["polish"]["steps"] >= 1
+    assert max(R.limit_residuals(th_slp).values()) <= 1e-7 * 0.8  # the polish keeps every limit
