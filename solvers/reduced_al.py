@@ -14,16 +14,23 @@ by its smooth lp surrogate (:class:`~crident.solvers.reduced.LpSurrogate`, or th
    (``min(lam, |g|) <= complementarity_tol`` on every row), or after ``max_outer`` outer iterations; the
    next ``p`` starts from its point, its multipliers and its ``mu``.
 
-The rows are tightened by ``margin`` (relative) so that the returned design lies inside the limits.  The
-status is ``"optimal"`` when the last stage ends feasible with its tolerances met, ``"acceptable"`` when it
-ends feasible within ``feasibility_tol`` after ``max_outer`` iterations, ``"infeasible"`` when it does not
-meet the limits; the registry verifies the design like every backend's.
+3. a polish of the exact min-max (``polish="slp"``, default; :func:`slp_polish`): sequential linear
+   programs (HiGHS) on the samples within ``polish_select`` of the peak and the limit rows within
+   ``polish_select`` of their bounds, under a trust region and an exact-penalty merit.
 
-Options (all optional): ``surrogate`` (``"lp"`` or ``"lse"``), ``p_schedule`` (even integers, or the
-``beta`` of the LSE), ``max_outer`` (per stage), ``inner_maxiter`` (L-BFGS-B iterations per outer one),
-``mu`` (the starting penalty) and ``mu_max``, ``feasibility_tol`` (largest violation relative to a row's
-bound), ``complementarity_tol`` (``min(lam, |g|)`` on every row), ``margin``, and L-BFGS-B's ``gtol``, ``ftol``
-and ``lbfgs_memory``.
+The rows are tightened by ``margin`` (relative) so that the returned design lies inside the limits.  With
+the polish the augmented Lagrangian only has to reach ``al_tol``.  The status is ``"optimal"`` when the
+design ends within ``feasibility_tol`` of every limit and the last stage (the polish, when on) converged,
+``"acceptable"`` / ``"max_iter"`` when it ends feasible on an iteration limit, ``"infeasible"`` when it does
+not meet the limits; the registry verifies the design like every backend's.
+
+Options (all optional, :data:`DEFAULTS`): ``surrogate`` (``"lp"`` or ``"lse"``), ``p_schedule`` (even
+integers, or the ``beta`` of the LSE), ``max_outer`` (per stage), ``inner_maxiter`` (L-BFGS-B iterations per
+outer one), ``mu`` (the starting penalty) and ``mu_max``, ``feasibility_tol`` (largest final violation relative
+to a row's bound), ``al_tol`` (the augmented Lagrangian's own target before the polish),
+``complementarity_tol`` (``min(lam, |g|)`` on every row), ``margin``, L-BFGS-B's ``gtol``, ``ftol`` and
+``lbfgs_memory``, and ``polish`` (``"slp"`` or ``"none"``), ``polish_maxiter``, ``polish_radius`` (rad),
+``polish_select``, ``polish_penalty``.
 """
 
 from __future__ import annotations
@@ -50,8 +57,9 @@ DEFAULTS: dict[str, Any] = {
     "mu_max": 1e6,
     "complementarity_tol": 1e-4,
     "ftol": 1e-11,
-    "feasibility_tol": 1e-7,
-    "margin": 1e-7,
+    "feasibility_tol": 1e-6,
+    "al_tol": 1e-4,
+    "margin": 1e-5,
     "gtol": 1e-9,
     "lbfgs_memory": 20,
     "polish": "slp",
@@ -81,7 +89,7 @@ def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
     o["max_outer"] = require_int("reduced-al option 'max_outer'", o["max_outer"], 1)
     o["inner_maxiter"] = require_int("reduced-al option 'inner_maxiter'", o["inner_maxiter"], 1)
     o["lbfgs_memory"] = require_int("reduced-al option 'lbfgs_memory'", o["lbfgs_memory"], 1)
-    for k in ("mu", "mu_max", "feasibility_tol", "complementarity_tol", "gtol", "ftol"):
+    for k in ("mu", "mu_max", "feasibility_tol", "al_tol", "complementarity_tol", "gtol", "ftol"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     o["margin"] = require_finite("reduced-al option 'margin'", o["margin"], nonnegative=True)
     o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("slp", "none"))
@@ -136,6 +144,7 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     history: list[dict[str, Any]] = []
     viol = np.inf
     status = "infeasible"
+    polish_off = o["polish"] == "none" or space.aggregate != "max" or not o["polish_maxiter"]
     eta = 0.1
     for p in o["p_schedule"]:
         obj = LpSurrogate(space, p) if o["surrogate"] == "lp" else LseSurrogate(space, p)
@@ -157,27 +166,35 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             outer_total += 1
             rows = al.rows(space.samples(theta))
             viol = max((float(np.max(g - o["margin"], initial=0.0)) for g in rows), default=0.0)
-            if viol <= max(eta, o["feasibility_tol"]):  # first-order multiplier update, tighter target
+            tol = o["feasibility_tol"] if polish_off else o["al_tol"]
+            if viol <= max(eta, tol):  # first-order multiplier update, tighter target
                 lam = [np.maximum(0.0, lam_i + mu * g) for lam_i, g in zip(lam, rows, strict=True)]
-                eta = max(0.1 * eta, o["feasibility_tol"])
+                eta = max(0.1 * eta, tol)
                 # complementarity: every row inactive with no multiplier or active (g ~ 0)
                 comp = max((float(np.max(np.minimum(lam_i, np.abs(g)), initial=0.0))
                             for lam_i, g in zip(lam, rows, strict=True)), default=0.0)
-                if viol <= o["feasibility_tol"] and comp <= o["complementarity_tol"]:
+                if viol <= tol and comp <= o["complementarity_tol"]:
                     stage_ok = True
                     break
             else:  # not feasible enough: a stiffer penalty
                 mu = min(10.0 * mu, o["mu_max"])
         history.append({"p": float(p), "outer": k, "violation": viol, "objective": space.objective(theta),
                         "mu": mu})
-        status = "optimal" if stage_ok else ("acceptable" if viol <= o["feasibility_tol"] else "infeasible")
+        status = "optimal" if stage_ok else ("acceptable" if viol <= tol else "infeasible")
     stats: dict[str, Any] = {"iterations": iters, "evaluations": evals, "outer": outer_total, "history": history,
                              "mu": mu, "violation": viol}
-    if o["polish"] == "slp" and status != "infeasible" and space.aggregate == "max" and o["polish_maxiter"]:
+    if not polish_off and np.all(np.isfinite(theta)):
         theta, pst = slp_polish(space, theta, o)
         stats["polish"] = pst
         stats["iterations"] = iters + int(pst["lp_iterations"])
-        stats["violation"] = _state(space, theta, _row_scales(space))["viol"]
+        viol = _state(space, theta, _row_scales(space))["viol"]
+        stats["violation"] = viol
+        if viol > o["feasibility_tol"]:
+            status = "infeasible"
+        elif not pst["converged"]:
+            status = "acceptable" if status != "infeasible" else "max_iter"
+        else:
+            status = "optimal"
     return theta, status, stats
 
 
@@ -223,6 +240,7 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     feas = o["feasibility_tol"]
     best = (st["F"], theta.copy()) if st["viol"] <= feas else (np.inf, theta.copy())
     steps = lps = maxrows = 0
+    converged = False
     hist = [st["F"]]
     n = space.n
     for _ in range(o["polish_maxiter"]):
@@ -269,6 +287,7 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
         merit = F + rho * st["viol"]
         pred = merit - (tau + rho * s_)
         if pred <= 1e-12 * max(1.0, F):
+            converged = True
             break
         cand = theta + d
         new = _state(space, cand, scales)
@@ -285,7 +304,9 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             radius *= 0.25
             if radius < 1e-10:
                 break
-    return best[1], {"lp_iterations": lps, "steps": steps, "rows": maxrows, "radius": radius, "objective": hist}
+    out = best[1] if np.isfinite(best[0]) else theta
+    return out, {"lp_iterations": lps, "steps": steps, "rows": maxrows, "radius": radius, "objective": hist,
+                 "converged": converged}
 
 
 class ReducedALBackend(Backend):
