@@ -488,6 +488,23 @@ class ReducedSpace:
         vv = as_float_array("v", v, ndim=1, shape=(self.n,))
         return {s: x.d for s, x in self.samples(Dual(th, vv)).items()}
 
+    def sample_curvature(self, theta: np.ndarray, signal: str, k: np.ndarray, c: np.ndarray,
+                         move: bool = False) -> np.ndarray:
+        """The diagonal second derivatives ``d^2 x_signal[k_i, c_i] / d phi_l^2 = -Re(C[l, c] z_l E_kl)`` (shape
+        ``(len(k), n_lines)``; of the moves with ``move=True``).  A sample is a sum of functions of one phase
+        each, so its Hessian in the phases is this diagonal (the scales' terms are left out)."""
+        th = self._check_theta(theta)
+        k = np.asarray(k, dtype=int).reshape(-1)
+        c = np.asarray(c, dtype=int).reshape(-1)
+        z, _e, _a = self._z(th)
+        C = self._coef[:, self._slices[signal]]
+
+        def at(kk: np.ndarray) -> np.ndarray:
+            E = np.exp((2j * np.pi / self.Ns) * np.outer(kk, self.indices))
+            return -np.real(E * C[:, c].T * z[None, :])
+
+        return at(k) - at((k - 1) % self.Ns) if move else at(k)
+
     def sample_jacobian(self, theta: np.ndarray, signal: str, k: np.ndarray, c: np.ndarray,
                         move: bool = False) -> np.ndarray:
         """The rows ``d x_signal[k_i, c_i] / d theta`` (shape ``(len(k), n)``), or of the periodic moves

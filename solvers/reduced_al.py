@@ -50,7 +50,7 @@ from crident.errors import InputError, require_choice, require_finite, require_i
 
 DEFAULTS: dict[str, Any] = {
     "surrogate": "lp",
-    "p_schedule": (8, 16, 32, 64),
+    "p_schedule": (8, 16, 32),
     "max_outer": 12,
     "inner_maxiter": 300,
     "mu": 10.0,
@@ -62,8 +62,8 @@ DEFAULTS: dict[str, Any] = {
     "margin": 1e-5,
     "gtol": 1e-9,
     "lbfgs_memory": 20,
-    "polish": "slp",
-    "polish_maxiter": 60,
+    "polish": "sqp",
+    "polish_maxiter": 100,
     "polish_radius": 0.05,
     "polish_select": 0.03,
     "polish_penalty": 100.0,
@@ -92,7 +92,7 @@ def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("mu", "mu_max", "feasibility_tol", "al_tol", "complementarity_tol", "gtol", "ftol"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     o["margin"] = require_finite("reduced-al option 'margin'", o["margin"], nonnegative=True)
-    o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("slp", "none"))
+    o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("sqp", "slp", "none"))
     o["polish_maxiter"] = require_int("reduced-al option 'polish_maxiter'", o["polish_maxiter"], 0)
     for k in ("polish_radius", "polish_select", "polish_penalty"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
@@ -241,13 +241,16 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     best = (st["F"], theta.copy()) if st["viol"] <= feas else (np.inf, theta.copy())
     steps = lps = maxrows = 0
     converged = False
+    sqp = o["polish"] == "sqp"
+    duals: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]] = []
     hist = [st["F"]]
     n = space.n
     for _ in range(o["polish_maxiter"]):
         interrupt.check("reduced-al polish")
         F = st["F"]
         blocks_a, blocks_b = [], []
-        for t, y, r in zip(space.targets, st["ys"], st["rms"], strict=True):
+        row_ids: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]] = []
+        for ti, (t, y, r) in enumerate(zip(space.targets, st["ys"], st["rms"], strict=True)):
             k = np.flatnonzero(np.abs(y) >= F * (1.0 - sel))
             if not k.size:
                 continue
@@ -258,13 +261,15 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
                 G[:, t.channel] = col / (space.Ns * r)
                 J = J - np.outer(y[k] / r, space.vjp(theta, {t.signal: G}))
             sg = np.sign(y[k])
+            row_ids.append((("target", ti), k, np.full(k.size, t.channel), sg / r))
             blocks_a.append(np.hstack([sg[:, None] * J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
             blocks_b.append(-sg * y[k])
-        for lim, g, sc in zip(space.limits, st["rows"], scales, strict=True):
+        for li, (lim, g, sc) in enumerate(zip(space.limits, st["rows"], scales, strict=True)):
             kk, jj = np.nonzero(g >= -sel)
             if not kk.size:
                 continue
             ch = np.asarray(lim.channels)[jj]
+            row_ids.append((("limit", li), kk, ch, np.full(kk.size, lim.sign / sc)))
             J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
             blocks_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
             blocks_b.append(-g[kk, jj] - margin)
@@ -273,19 +278,30 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
         maxrows = max(maxrows, A.shape[0])
         lo = np.maximum(-radius, space.lb - theta)
         hi = np.minimum(radius, space.ub - theta)
-        bounds = [*zip(lo, hi, strict=True), (None, None), (0.0, None)]
         cost = np.zeros(n + 2)
         cost[n], cost[n + 1] = 1.0, rho
-        lp = linprog(cost, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+        h = _lagrangian_curvature(space, theta, duals) if sqp else None
+        if h is None:
+            bounds = [*zip(lo, hi, strict=True), (None, None), (0.0, None)]
+            lp = linprog(cost, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+            ok_step = lp.status == 0 and lp.x is not None
+            x = lp.x if ok_step else None
+            lam_rows = -np.asarray(lp.ineqlin.marginals) if ok_step else None
+        else:
+            x, lam_rows = _qp_step(A, b, cost, h, lo, hi)
+            ok_step = x is not None
         lps += 1
-        if lp.status != 0 or lp.x is None:
+        if not ok_step:
             radius *= 0.25
             if radius < 1e-10:
                 break
             continue
-        d, tau, s_ = lp.x[:n], float(lp.x[n]), float(lp.x[n + 1])
+        if sqp:
+            duals = _row_duals(row_ids, lam_rows)
+        d, tau, s_ = x[:n], float(x[n]), float(x[n + 1])
         merit = F + rho * st["viol"]
-        pred = merit - (tau + rho * s_)
+        model_curv = 0.0 if h is None else 0.5 * float(np.sum(h * d[: h.size] ** 2))
+        pred = merit - (tau + rho * s_ + model_curv)
         if pred <= 1e-12 * max(1.0, F):
             converged = True
             break
@@ -307,6 +323,62 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     out = best[1] if np.isfinite(best[0]) else theta
     return out, {"lp_iterations": lps, "steps": steps, "rows": maxrows, "radius": radius, "objective": hist,
                  "converged": converged}
+
+
+def _row_duals(row_ids: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]], lam: np.ndarray
+               ) -> list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]]:
+    """The rows of positive multiplier, as ``(which, k, channels, lam * factor)`` per block of rows."""
+    out, pos = [], 0
+    for which, k, c, fac in row_ids:
+        lam_b = np.asarray(lam[pos: pos + k.size])
+        pos += k.size
+        on = lam_b > 1e-12
+        if on.any():
+            out.append((which, k[on], c[on], lam_b[on] * fac[on]))
+    return out
+
+
+def _lagrangian_curvature(space: ReducedSpace, theta: np.ndarray,
+                          duals: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray | None:
+    """The diagonal of the Lagrangian's Hessian in the phases, ``sum_i lam_i d^2 row_i``, clipped at 0 (a
+    convex model), from the last step's multipliers at the current point; ``None`` without multipliers."""
+    if not duals:
+        return None
+    h = np.zeros(space.n_lines)
+    for (kind, i), k, c, w in duals:
+        if kind == "target":
+            sig, move = space.targets[i].signal, False
+        else:
+            sig, move = space.limits[i].signal, space.limits[i].move
+        h += w @ space.sample_curvature(theta, sig, k, c, move=move)
+    return np.maximum(h, 0.0)
+
+
+def _qp_step(A: np.ndarray, b: np.ndarray, cost: np.ndarray, h: np.ndarray, lo: np.ndarray, hi: np.ndarray
+             ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``min cost' x + sum_l h_l x_l^2 / 2`` subject to ``A x <= b``, ``lo <= x[:n] <= hi``, ``x[n+1] >= 0``
+    by Clarabel; ``(x, row multipliers)`` or ``(None, None)`` when it does not solve."""
+    import clarabel
+    import scipy.sparse as sp
+
+    n = lo.size
+    nv = cost.size
+    Pd = np.zeros(nv)
+    Pd[: h.size] = h
+    P = sp.diags(Pd).tocsc()
+    eye = sp.eye(nv, format="csr")
+    rows = [sp.csr_matrix(A), eye[:n], -eye[:n], -eye[n + 1: n + 2]]
+    Ac = sp.vstack(rows).tocsc()
+    bc = np.concatenate([b, hi, -lo, [0.0]])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
+    settings.tol_feas = 1e-10
+    sol = clarabel.DefaultSolver(P, cost, Ac, bc, [clarabel.NonnegativeConeT(Ac.shape[0])], settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        return None, None
+    z = np.asarray(sol.z)
+    return np.asarray(sol.x), z[: A.shape[0]]
 
 
 class ReducedALBackend(Backend):

@@ -261,7 +261,7 @@ def test_reduced_al_gives_a_verified_constrained_design() -> None:
     x0 = {R.phase_name: f.initial_point(np.random.default_rng(0))[R.phase_name]}
     th0 = R.theta(x0)
     assert R.max_violation(th0) > 1e-4  # the start violates the limits
-    r = solve(f, solver="reduced-al", x0=x0, options={"p_schedule": (8, 32), "inner_maxiter": 100})
+    r = solve(f, solver="reduced-al", x0=x0, options={"p_schedule": (8, 32), "inner_maxiter": 100, "polish_maxiter": 15})
     assert r.ok and r.solver == "reduced-al"
     assert r.max_residual <= 1e-6
     assert r.objective < R.objective(th0) - 0.3
@@ -293,7 +293,8 @@ def test_sample_jacobian_rows_are_the_jvp() -> None:
     _close(R.sample_jacobian(th, "y", k, c, move=True) @ v, dm[k, c])
 
 
-def test_slp_polish_never_ends_above_the_augmented_lagrangian() -> None:
+@pytest.mark.parametrize("polish", ["slp", "sqp"])
+def test_polish_never_ends_above_the_augmented_lagrangian(polish: str) -> None:
     from crident.solvers.reduced_al import reduced_al
 
     f = _tight()
@@ -301,8 +302,25 @@ def test_slp_polish_never_ends_above_the_augmented_lagrangian() -> None:
     th0 = R.theta(f.initial_point(np.random.default_rng(1)))
     opts = {"p_schedule": (8, 32), "inner_maxiter": 60}
     th_al, st_al, _ = reduced_al(R, th0, {**opts, "polish": "none"})
-    th_slp, st_slp, stats = reduced_al(R, th0, {**opts, "polish_maxiter": 8})
+    th_slp, st_slp, stats = reduced_al(R, th0, {**opts, "polish": polish, "polish_maxiter": 8})
     assert st_al != "infeasible" and st_slp != "infeasible"
     assert R.objective(th_slp) <= R.objective(th_al) + 1e-12
     assert stats["polish"]["steps"] >= 1
     assert max(R.limit_residuals(th_slp).values()) <= 1e-7 * 0.8  # the polish keeps every limit
+
+
+def test_sample_curvature_is_the_derivative_of_the_jacobian_diagonal() -> None:
+    R = ReducedSpace(_js_limits())
+    rng = np.random.default_rng(6)
+    th = R.theta(R.formulation.initial_point(rng))
+    k, c = rng.integers(0, R.Ns, 5), rng.integers(0, 2, 5)
+    for move in (False, True):
+        D = R.sample_curvature(th, "y", k, c, move=move)
+        h = 1e-6
+        for ln in (0, 7, R.n_lines - 1):  # d/dphi_l of row's column l, and no coupling to another phase
+            e = np.zeros(R.n)
+            e[ln] = h
+            dJ = (R.sample_jacobian(th + e, "y", k, c, move) - R.sample_jacobian(th - e, "y", k, c, move)) / (2 * h)
+            _close(dJ[:, ln], D[:, ln], rtol=1e-7)
+            other = np.delete(dJ, ln, axis=1)
+            assert float(np.max(np.abs(other))) <= 1e-7 * float(np.max(np.abs(D)))
