@@ -261,7 +261,8 @@ def test_reduced_al_gives_a_verified_constrained_design() -> None:
     x0 = {R.phase_name: f.initial_point(np.random.default_rng(0))[R.phase_name]}
     th0 = R.theta(x0)
     assert R.max_violation(th0) > 1e-4  # the start violates the limits
-    r = solve(f, solver="reduced-al", x0=x0, options={"p_schedule": (8, 32), "inner_maxiter": 100, "polish_maxiter": 15})
+    r = solve(f, solver="reduced-al", x0=x0,
+              options={"p_schedule": (8, 32), "inner_maxiter": 100, "polish_maxiter": 15})
     assert r.ok and r.solver == "reduced-al"
     assert r.max_residual <= 1e-6
     assert r.objective < R.objective(th0) - 0.3
