@@ -16,7 +16,10 @@ by its smooth lp surrogate (:class:`~crident.solvers.reduced.LpSurrogate`, or th
 
 3. a polish of the exact min-max (``polish="slp"``, default; :func:`slp_polish`): sequential linear
    programs (HiGHS) on the samples within ``polish_select`` of the peak and the limit rows within
-   ``polish_select`` of their bounds, under a trust region and an exact-penalty merit.
+   ``polish_select`` of their bounds, under a trust region and an exact-penalty merit; ``polish="sqp"`` adds
+   the Lagrangian's curvature in the phases (exactly diagonal: every sample is a sum of functions of one
+   phase each; clipped at 0) and solves each step's QP with Clarabel (fewer steps near a solution, but at
+   ``Ns = 916`` a QP costs about 0.45 s of CPU against 0.27 s for the LP).
 
 The rows are tightened by ``margin`` (relative) so that the returned design lies inside the limits.  With
 the polish the augmented Lagrangian only has to reach ``al_tol``.  The status is ``"optimal"`` when the
@@ -62,7 +65,7 @@ DEFAULTS: dict[str, Any] = {
     "margin": 1e-5,
     "gtol": 1e-9,
     "lbfgs_memory": 20,
-    "polish": "sqp",
+    "polish": "slp",
     "polish_maxiter": 100,
     "polish_radius": 0.05,
     "polish_select": 0.03,
@@ -372,8 +375,8 @@ def _qp_step(A: np.ndarray, b: np.ndarray, cost: np.ndarray, h: np.ndarray, lo: 
     bc = np.concatenate([b, hi, -lo, [0.0]])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
-    settings.tol_feas = 1e-10
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-9
+    settings.tol_feas = 1e-9
     sol = clarabel.DefaultSolver(P, cost, Ac, bc, [clarabel.NonnegativeConeT(Ac.shape[0])], settings).solve()
     if str(sol.status) not in ("Solved", "AlmostSolved"):
         return None, None
