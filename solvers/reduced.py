@@ -319,10 +319,10 @@ class ReducedSpace:
             if b is self.source:
                 continue
             if S.OBJECTIVE in st:
-                if S.MINMAX not in st:
+                if S.MINMAX not in st or not hasattr(b, "targets"):
                     raise InputError(f"the reduced space cannot take the objective block {b.name!r} "
                                      f"({type(b).__name__}, structure {_structure_text(b)}): it needs a "
-                                     f"'{S.MINMAX}' objective")
+                                     f"'{S.MINMAX}' objective with its targets")
                 continue
             if S.LIMITS in st:
                 if S.LINEAR not in st or not isinstance(getattr(b, "signal", None), str) or not (
