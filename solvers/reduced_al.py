@@ -1,0 +1,432 @@
+"""The ``reduced-al`` backend: min-max crest factors with limits in the reduced space, no lifted samples.
+
+The variables are the multisine's phases (and free snow scales) only, evaluated by
+:class:`crident.solvers.reduced.ReducedSpace` (FFTs, nothing compiled).  The min-max objective is replaced
+by its smooth lp surrogate (:class:`~crident.solvers.reduced.LpSurrogate`, or the log-sum-exp one with
+``surrogate="lse"``) and every move and amplitude limit of the model enters an augmented Lagrangian
+(:class:`~crident.solvers.reduced.AugmentedLagrangian`, rows normalised by their bounds):
+
+1. for each ``p`` of the continuation ``p_schedule`` (toward the min-max), outer iterations: minimise the
+   augmented Lagrangian over ``theta`` with SciPy's L-BFGS-B (bounds on the scales), then update the
+   multipliers ``lam = max(0, lam + mu g)`` when the largest normalised violation is below a target
+   ``eta`` (then tightened tenfold, down to ``feasibility_tol``), else raise ``mu`` tenfold (up to ``mu_max``);
+2. a stage ends when the violation is at most ``feasibility_tol`` and complementarity holds
+   (``min(lam, |g|) <= complementarity_tol`` on every row), or after ``max_outer`` outer iterations; the
+   next ``p`` starts from its point, its multipliers and its ``mu``.
+
+3. a polish of the exact min-max (``polish="slp"``, default; :func:`slp_polish`): sequential linear
+   programs (HiGHS) on the samples within ``polish_select`` of the peak and the limit rows within
+   ``polish_select`` of their bounds, under a trust region and an exact-penalty merit; ``polish="sqp"`` adds
+   the Lagrangian's curvature in the phases (exactly diagonal: every sample is a sum of functions of one
+   phase each; clipped at 0) and solves each step's QP with Clarabel (fewer steps near a solution, but at
+   ``Ns = 916`` a QP costs about 0.45 s of CPU against 0.27 s for the LP).
+
+The rows are tightened by ``margin`` (relative) so that the returned design lies inside the limits.  With
+the polish the augmented Lagrangian only has to reach ``al_tol``.  The status is ``"optimal"`` when the
+design ends within ``feasibility_tol`` of every limit and the last stage (the polish, when on) converged,
+``"acceptable"`` / ``"max_iter"`` when it ends feasible on an iteration limit, ``"infeasible"`` when it does
+not meet the limits; the registry verifies the design like every backend's.
+
+Options (all optional, :data:`DEFAULTS`): ``surrogate`` (``"lp"`` or ``"lse"``), ``p_schedule`` (even
+integers, or the ``beta`` of the LSE), ``max_outer`` (per stage), ``inner_maxiter`` (L-BFGS-B iterations per
+outer one), ``mu`` (the starting penalty) and ``mu_max``, ``feasibility_tol`` (largest final violation relative
+to a row's bound), ``al_tol`` (the augmented Lagrangian's own target before the polish),
+``complementarity_tol`` (``min(lam, |g|)`` on every row), ``margin``, L-BFGS-B's ``gtol``, ``ftol`` and
+``lbfgs_memory``, and ``polish`` (``"slp"`` or ``"none"``), ``polish_maxiter``, ``polish_radius`` (rad),
+``polish_select``, ``polish_penalty``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from crident.formulations import structure as S
+from crident.formulations.core import Formulation
+from crident.solvers.base import Backend, RawSolution
+from crident.solvers.reduced import AugmentedLagrangian, LpSurrogate, LseSurrogate, ReducedSpace
+
+from crident import interrupt
+from crident.errors import InputError, require_choice, require_finite, require_int
+
+DEFAULTS: dict[str, Any] = {
+    "surrogate": "lp",
+    "p_schedule": (8, 16, 32),
+    "max_outer": 12,
+    "inner_maxiter": 300,
+    "mu": 10.0,
+    "mu_max": 1e6,
+    "complementarity_tol": 1e-4,
+    "ftol": 1e-11,
+    "feasibility_tol": 1e-6,
+    "al_tol": 1e-4,
+    "margin": 1e-5,
+    "gtol": 1e-9,
+    "lbfgs_memory": 20,
+    "polish": "slp",
+    "polish_maxiter": 100,
+    "polish_radius": 0.05,
+    "polish_select": 0.03,
+    "polish_penalty": 100.0,
+}
+"""The options the backend starts from (a user's options override them)."""
+
+
+def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
+    """The backend's options merged over :data:`DEFAULTS`, each checked (an :class:`~crident.errors.InputError`
+    names an unknown option or a bad value)."""
+    unknown = sorted(set(options) - set(DEFAULTS))
+    if unknown:
+        raise InputError(f"reduced-al options {unknown} are unknown; known: {sorted(DEFAULTS)}")
+    o = {**DEFAULTS, **options}
+    o["surrogate"] = require_choice("reduced-al option 'surrogate'", o["surrogate"], ("lp", "lse"))
+    ps = o["p_schedule"]
+    if isinstance(ps, (str, bytes)) or not isinstance(ps, Sequence | np.ndarray) or len(ps) == 0:
+        raise InputError(f"reduced-al option 'p_schedule' must be a non-empty sequence of numbers, got {ps!r}")
+    vals = [require_finite(f"reduced-al option 'p_schedule'[{i}]", v, positive=True) for i, v in enumerate(ps)]
+    if o["surrogate"] == "lp" and not all(v >= 2 and int(v) == v and int(v) % 2 == 0 for v in vals):
+        raise InputError(f"reduced-al option 'p_schedule' must hold even integers >= 2 for surrogate 'lp', got {ps!r}")
+    o["p_schedule"] = tuple(vals)
+    o["max_outer"] = require_int("reduced-al option 'max_outer'", o["max_outer"], 1)
+    o["inner_maxiter"] = require_int("reduced-al option 'inner_maxiter'", o["inner_maxiter"], 1)
+    o["lbfgs_memory"] = require_int("reduced-al option 'lbfgs_memory'", o["lbfgs_memory"], 1)
+    for k in ("mu", "mu_max", "feasibility_tol", "al_tol", "complementarity_tol", "gtol", "ftol"):
+        o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
+    o["margin"] = require_finite("reduced-al option 'margin'", o["margin"], nonnegative=True)
+    o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("sqp", "slp", "none"))
+    o["polish_maxiter"] = require_int("reduced-al option 'polish_maxiter'", o["polish_maxiter"], 0)
+    for k in ("polish_radius", "polish_select", "polish_penalty"):
+        o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
+    return o
+
+
+def _row_scales(space: ReducedSpace) -> list[float]:
+    out = []
+    for r in space.limits:
+        m = float(np.max(np.abs(r.bound))) if r.bound.size else 0.0
+        out.append(m if m > 0 else 1.0)
+    return out
+
+
+def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
+               ) -> tuple[np.ndarray, str, dict[str, Any]]:
+    """The continuation in ``p`` of augmented-Lagrangian L-BFGS-B solves (module notes).
+
+    Parameters
+    ----------
+    space : ReducedSpace
+        The evaluator of the model.
+    theta0 : numpy.ndarray, shape (space.n,)
+        The start (phases in rad, then free scales).
+    options : dict, optional
+        See the module notes (:func:`check_reduced_al_options`).
+
+    Returns
+    -------
+    theta : numpy.ndarray
+        The last point.
+    status : str
+        ``"optimal"``, ``"acceptable"`` or ``"infeasible"``.
+    stats : dict
+        ``iterations`` (L-BFGS-B iterations in all), ``evaluations``, ``outer``, ``history`` (per stage: p, outer
+        iterations, violation, objective), ``mu``.
+    """
+    from scipy.optimize import minimize
+
+    o = check_reduced_al_options(dict(options or {}))
+    theta = np.asarray(theta0, dtype=float).copy()
+    scales = _row_scales(space)
+    lam = [np.zeros((space.Ns, len(r.channels))) for r in space.limits]
+    mu = float(o["mu"])
+    bounds = list(zip(space.lb, space.ub, strict=True)) if space.scale_name is not None else None
+    if bounds is not None:
+        theta = np.clip(theta, space.lb, space.ub)
+    iters = evals = outer_total = 0
+    history: list[dict[str, Any]] = []
+    viol = np.inf
+    status = "infeasible"
+    polish_off = o["polish"] == "none" or space.aggregate != "max" or not o["polish_maxiter"]
+    eta = 0.1
+    for p in o["p_schedule"]:
+        obj = LpSurrogate(space, p) if o["surrogate"] == "lp" else LseSurrogate(space, p)
+        stage_ok = False
+        k = 0
+        for k in range(1, o["max_outer"] + 1):  # noqa: B007 - k is the stage's outer count
+            al = AugmentedLagrangian(space, obj, lam, mu, scales, o["margin"])
+
+            def fg(th: np.ndarray, al: AugmentedLagrangian = al) -> tuple[float, np.ndarray]:
+                interrupt.check("reduced-al solve")
+                return space.value_grad(th, al)
+
+            res = minimize(fg, theta, jac=True, method="L-BFGS-B", bounds=bounds,
+                           options={"maxiter": o["inner_maxiter"], "gtol": o["gtol"], "ftol": o["ftol"],
+                                    "maxcor": o["lbfgs_memory"]})
+            theta = np.asarray(res.x, dtype=float)
+            iters += int(res.nit)
+            evals += int(res.nfev)
+            outer_total += 1
+            rows = al.rows(space.samples(theta))
+            viol = max((float(np.max(g - o["margin"], initial=0.0)) for g in rows), default=0.0)
+            tol = o["feasibility_tol"] if polish_off else o["al_tol"]
+            if viol <= max(eta, tol):  # first-order multiplier update, tighter target
+                lam = [np.maximum(0.0, lam_i + mu * g) for lam_i, g in zip(lam, rows, strict=True)]
+                eta = max(0.1 * eta, tol)
+                # complementarity: every row inactive with no multiplier or active (g ~ 0)
+                comp = max((float(np.max(np.minimum(lam_i, np.abs(g)), initial=0.0))
+                            for lam_i, g in zip(lam, rows, strict=True)), default=0.0)
+                if viol <= tol and comp <= o["complementarity_tol"]:
+                    stage_ok = True
+                    break
+            else:  # not feasible enough: a stiffer penalty
+                mu = min(10.0 * mu, o["mu_max"])
+        history.append({"p": float(p), "outer": k, "violation": viol, "objective": space.objective(theta),
+                        "mu": mu})
+        status = "optimal" if stage_ok else ("acceptable" if viol <= tol else "infeasible")
+    stats: dict[str, Any] = {"iterations": iters, "evaluations": evals, "outer": outer_total, "history": history,
+                             "mu": mu, "violation": viol}
+    if not polish_off and np.all(np.isfinite(theta)):
+        theta, pst = slp_polish(space, theta, o)
+        stats["polish"] = pst
+        stats["iterations"] = iters + int(pst["lp_iterations"])
+        viol = _state(space, theta, _row_scales(space))["viol"]
+        stats["violation"] = viol
+        if viol > o["feasibility_tol"]:
+            status = "infeasible"
+        elif not pst["converged"]:
+            status = "acceptable" if status != "infeasible" else "max_iter"
+        else:
+            status = "optimal"
+    return theta, status, stats
+
+
+def _state(space: ReducedSpace, theta: np.ndarray, scales: list[float]) -> dict[str, Any]:
+    """Samples, normalised targets, the objective and the normalised limit rows at ``theta``."""
+    xs = space.samples(theta)
+    rms = [float(r) for r in space.rms(xs)]
+    ys = [xs[t.signal][:, t.channel] / r for t, r in zip(space.targets, rms, strict=True)]
+    peaks = np.array([float(np.max(np.abs(y))) for y in ys])
+    F = float(peaks.max() if space.aggregate == "max" else peaks.sum())
+    rows = [np.asarray(r.rows(xs[r.signal])) / sc for r, sc in zip(space.limits, scales, strict=True)]
+    viol = max((float(np.max(g, initial=0.0)) for g in rows), default=0.0)
+    return {"xs": xs, "rms": rms, "ys": ys, "F": F, "rows": rows, "viol": viol}
+
+
+def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
+               ) -> tuple[np.ndarray, dict[str, Any]]:
+    """The exact min-max from a feasible point: sequential linear programs with a trust region.
+
+    Each step solves, with HiGHS (:func:`scipy.optimize.linprog`), ``min tau + rho s`` over ``(dtheta, tau,
+    s >= 0)`` with the linearised target rows ``sign y_t(k) + sign J_tk dtheta <= tau`` of every sample within
+    ``select`` (relative) of the largest, the linearised limit rows ``g + G dtheta <= s - margin`` of every row
+    within ``select`` of its bound, and ``|dtheta| <= radius``; a step is taken when the merit ``F + rho
+    max(0, g)`` falls by at least a tenth of the predicted fall, the radius doubled after a good step and
+    quartered after a rejected one.  Only ``aggregate="max"``.
+
+    Returns
+    -------
+    theta : numpy.ndarray
+        The best point met whose normalised violation is at most ``feasibility_tol``
+        (``theta0`` when none improves).
+    stats : dict
+        ``lp_iterations``, ``steps`` (accepted), ``rows`` (largest LP), ``radius``, ``objective`` history.
+    """
+    from scipy.optimize import linprog
+
+    o = check_reduced_al_options(dict(options or {}))
+    scales = _row_scales(space)
+    theta = np.asarray(theta0, dtype=float).copy()
+    st = _state(space, theta, scales)
+    rho, margin, sel = o["polish_penalty"], o["margin"], o["polish_select"]
+    radius = o["polish_radius"]
+    feas = o["feasibility_tol"]
+    best = (st["F"], theta.copy()) if st["viol"] <= feas else (np.inf, theta.copy())
+    steps = lps = maxrows = 0
+    converged = False
+    sqp = o["polish"] == "sqp"
+    duals: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]] = []
+    hist = [st["F"]]
+    n = space.n
+    for _ in range(o["polish_maxiter"]):
+        interrupt.check("reduced-al polish")
+        F = st["F"]
+        blocks_a, blocks_b = [], []
+        row_ids: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]] = []
+        for ti, (t, y, r) in enumerate(zip(space.targets, st["ys"], st["rms"], strict=True)):
+            k = np.flatnonzero(np.abs(y) >= F * (1.0 - sel))
+            if not k.size:
+                continue
+            J = space.sample_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) / r
+            if t.rms is None:  # y = x / r, r = sqrt(mean x^2): the rms moves too
+                col = st["xs"][t.signal][:, t.channel]
+                G = np.zeros_like(st["xs"][t.signal])
+                G[:, t.channel] = col / (space.Ns * r)
+                J = J - np.outer(y[k] / r, space.vjp(theta, {t.signal: G}))
+            sg = np.sign(y[k])
+            row_ids.append((("target", ti), k, np.full(k.size, t.channel), sg / r))
+            blocks_a.append(np.hstack([sg[:, None] * J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
+            blocks_b.append(-sg * y[k])
+        for li, (lim, g, sc) in enumerate(zip(space.limits, st["rows"], scales, strict=True)):
+            kk, jj = np.nonzero(g >= -sel)
+            if not kk.size:
+                continue
+            ch = np.asarray(lim.channels)[jj]
+            row_ids.append((("limit", li), kk, ch, np.full(kk.size, lim.sign / sc)))
+            J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
+            blocks_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
+            blocks_b.append(-g[kk, jj] - margin)
+        A = np.vstack(blocks_a)
+        b = np.concatenate(blocks_b)
+        maxrows = max(maxrows, A.shape[0])
+        lo = np.maximum(-radius, space.lb - theta)
+        hi = np.minimum(radius, space.ub - theta)
+        cost = np.zeros(n + 2)
+        cost[n], cost[n + 1] = 1.0, rho
+        h = _lagrangian_curvature(space, theta, duals) if sqp else None
+        if h is None:
+            bounds = [*zip(lo, hi, strict=True), (None, None), (0.0, None)]
+            lp = linprog(cost, A_ub=A, b_ub=b, bounds=bounds, method="highs")
+            ok_step = lp.status == 0 and lp.x is not None
+            x = lp.x if ok_step else None
+            lam_rows = -np.asarray(lp.ineqlin.marginals) if ok_step else None
+        else:
+            x, lam_rows = _qp_step(A, b, cost, h, lo, hi)
+            ok_step = x is not None
+        lps += 1
+        if not ok_step:
+            radius *= 0.25
+            if radius < 1e-10:
+                break
+            continue
+        if sqp:
+            duals = _row_duals(row_ids, lam_rows)
+        d, tau, s_ = x[:n], float(x[n]), float(x[n + 1])
+        merit = F + rho * st["viol"]
+        model_curv = 0.0 if h is None else 0.5 * float(np.sum(h * d[: h.size] ** 2))
+        pred = merit - (tau + rho * s_ + model_curv)
+        if pred <= 1e-12 * max(1.0, F):
+            converged = True
+            break
+        cand = theta + d
+        new = _state(space, cand, scales)
+        ratio = (merit - (new["F"] + rho * new["viol"])) / pred
+        if ratio > 0.1:
+            theta, st = cand, new
+            steps += 1
+            hist.append(st["F"])
+            if st["viol"] <= feas and st["F"] < best[0]:
+                best = (st["F"], theta.copy())
+            if ratio > 0.75 and float(np.max(np.abs(d))) >= 0.9 * radius:
+                radius *= 2.0
+        else:
+            radius *= 0.25
+            if radius < 1e-10:
+                break
+    out = best[1] if np.isfinite(best[0]) else theta
+    return out, {"lp_iterations": lps, "steps": steps, "rows": maxrows, "radius": radius, "objective": hist,
+                 "converged": converged}
+
+
+def _row_duals(row_ids: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]], lam: np.ndarray
+               ) -> list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]]:
+    """The rows of positive multiplier, as ``(which, k, channels, lam * factor)`` per block of rows."""
+    out, pos = [], 0
+    for which, k, c, fac in row_ids:
+        lam_b = np.asarray(lam[pos: pos + k.size])
+        pos += k.size
+        on = lam_b > 1e-12
+        if on.any():
+            out.append((which, k[on], c[on], lam_b[on] * fac[on]))
+    return out
+
+
+def _lagrangian_curvature(space: ReducedSpace, theta: np.ndarray,
+                          duals: list[tuple[Any, np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray | None:
+    """The diagonal of the Lagrangian's Hessian in the phases, ``sum_i lam_i d^2 row_i``, clipped at 0 (a
+    convex model), from the last step's multipliers at the current point; ``None`` without multipliers."""
+    if not duals:
+        return None
+    h = np.zeros(space.n_lines)
+    for (kind, i), k, c, w in duals:
+        if kind == "target":
+            sig, move = space.targets[i].signal, False
+        else:
+            sig, move = space.limits[i].signal, space.limits[i].move
+        h += w @ space.sample_curvature(theta, sig, k, c, move=move)
+    return np.maximum(h, 0.0)
+
+
+def _qp_step(A: np.ndarray, b: np.ndarray, cost: np.ndarray, h: np.ndarray, lo: np.ndarray, hi: np.ndarray
+             ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``min cost' x + sum_l h_l x_l^2 / 2`` subject to ``A x <= b``, ``lo <= x[:n] <= hi``, ``x[n+1] >= 0``
+    by Clarabel; ``(x, row multipliers)`` or ``(None, None)`` when it does not solve."""
+    import clarabel
+    import scipy.sparse as sp
+
+    n = lo.size
+    nv = cost.size
+    Pd = np.zeros(nv)
+    Pd[: h.size] = h
+    P = sp.diags(Pd).tocsc()
+    eye = sp.eye(nv, format="csr")
+    rows = [sp.csr_matrix(A), eye[:n], -eye[:n], -eye[n + 1: n + 2]]
+    Ac = sp.vstack(rows).tocsc()
+    bc = np.concatenate([b, hi, -lo, [0.0]])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-9
+    settings.tol_feas = 1e-9
+    sol = clarabel.DefaultSolver(P, cost, Ac, bc, [clarabel.NonnegativeConeT(Ac.shape[0])], settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        return None, None
+    z = np.asarray(sol.z)
+    return np.asarray(sol.x), z[: A.shape[0]]
+
+
+class ReducedALBackend(Backend):
+    """Min-max crest factors (or peaks) with move and amplitude limits, in the reduced space of the phases:
+    an lp (or log-sum-exp) continuation under an augmented Lagrangian, inner L-BFGS-B (see the module notes)."""
+
+    name = "reduced-al"
+    accepts_text = ("a min-max objective (crest factor or peak) of signals linear in one multisine's line "
+                    "coefficients (a Multisine with free phases through LinearSteadyState/Gain blocks), with "
+                    "move and amplitude limits")
+    requires = ("scipy",)
+
+    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        st = formulation.structure
+        if S.MINMAX not in st:
+            return False, f"the objective declares no '{S.MINMAX}'"
+        try:
+            ReducedSpace(formulation)
+        except InputError as exc:
+            return False, str(exc)
+        return True, ""
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        check_reduced_al_options(dict(options))
+
+    def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
+                   options: dict[str, Any]) -> RawSolution:
+        t0 = time.perf_counter()
+        space = ReducedSpace(formulation)
+        compile_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        theta, status, stats = reduced_al(space, space.theta(x0), options)
+        values = space.values(theta)
+        if not np.all(np.isfinite(theta)):
+            status = "failed"
+        else:  # the epigraph variable and the lifted samples from their initialisers at the design
+            formulation.build(_numpy_ops(), values=values, rng=np.random.default_rng(0))
+        secs = time.perf_counter() - t1
+        return RawSolution(values=values, status=status, iterations=int(stats["iterations"]), seconds=secs,
+                           message=f"reduced-al: {status}, largest relative violation {stats['violation']:.3g} "
+                                   f"after {stats['outer']} outer iterations",
+                           stats=stats, compile_seconds=compile_s)
+
+
+def _numpy_ops() -> Any:
+    from crident.formulations.algebra import NumpyOps
+
+    return NumpyOps()
