@@ -30,7 +30,7 @@ import numpy as np
 
 from crident.errors import InputError, as_float_array
 from crident.monitoring.analysis import CycleAnalysis, analyse, design_controller
-from crident.monitoring.decision import decide
+from crident.monitoring.decision import CRITERIA, decide
 from crident.monitoring.spec import SessionSpec, design_cycle, spec_differences
 
 __all__ = ["STATE_FILE", "Session"]
@@ -330,7 +330,7 @@ class Session:
 
     def _cycle(self, data: dict[str, Any]) -> dict[str, Any]:
         from crident import interrupt
-        from crident.io import write_json, write_signals_csv, write_state
+        from crident.io import write_json, write_signals_csv
         from crident.record import ExperimentRecord
 
         s = self.stage_index
@@ -396,8 +396,7 @@ class Session:
             raise
         self.last_analysis = analysis
         with interrupt.deferred("saving the session state"):
-            write_state(self.out / STATE_FILE, self.state)
-            self._write_summary()
+            self._save()
         return entry
 
     def run(self, cycles: int | None = None, on_cycle: Callable[[dict[str, Any]], None] | None = None
@@ -430,9 +429,11 @@ class Session:
         return self.summary()
 
     def _save(self) -> None:
-        from crident.io import write_state
+        """Write the state, then hold it as it reads back (keys sorted, arrays as lists), then the summary."""
+        from crident.io import to_jsonable, write_state
 
         write_state(self.out / STATE_FILE, self.state)
+        self.state = json.loads(json.dumps(to_jsonable(self.state), sort_keys=True, allow_nan=False))
         self._write_summary()
 
     # ------------------------------------------------------------------ summary
@@ -493,7 +494,8 @@ def summary_markdown(summ: dict[str, Any]) -> str:
             continue
         out += ["| cycle | decision | met | failed criteria (lines) | note |", "|---|---|---|---|---|"]
         for d in st["decisions"]:
-            failed = "; ".join(f"{k} ({len(v)})" if v else k for k, v in d["failed"].items()) or "-"
+            failed = "; ".join(f"{k} ({len(d['failed'][k])})" if d["failed"][k] else k
+                               for k in CRITERIA if k in d["failed"]) or "-"
             out.append(f"| {d['cycle']} | {d['action']} | {d['met']} | {failed} | {d['error'] or d['reason']} |")
         out.append("")
     out += ["## Numbers per cycle", "", "| folder | max rho(E_m H) | max RS mu | c_S available | max sigma(S) | "

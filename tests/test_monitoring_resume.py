@@ -1,0 +1,133 @@
+"""Kill and resume (issue 20): a session sent SIGKILL at a random moment and then resumed equals an uninterrupted
+one, cycle for cycle and number for number; Ctrl-C saves, exits 130 and says how to resume."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import pytest
+from conftest import spawn
+from monitoring_specs import JS, SISO
+
+from crident.io import read_state
+from crident.monitoring import STATE_FILE, Session, SessionSpec
+
+ROOT = Path(__file__).resolve().parents[1]
+CHILD = """
+import sys
+from pathlib import Path
+from crident.monitoring import Session, SessionSpec
+import crident.robust, crident.estimation, crident.control, crident.record  # the imports before the clock
+spec = SessionSpec.from_toml(sys.argv[1])
+out = Path(sys.argv[2])
+print("go", flush=True)
+s = Session.resume(out) if (out / "state.json").exists() else Session(spec, out)
+s.run()
+"""
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    return env
+
+
+def _fingerprint(out: Path) -> dict[str, object]:
+    """Everything a finished session wrote, but the manifest's times: the state, the summary, every cycle file's
+    bytes, and the stages in the manifest's order."""
+    files = {}
+    for p in sorted(out.rglob("*")):
+        rel = p.relative_to(out).as_posix()
+        if p.is_file() and rel not in ("manifest.json", STATE_FILE):
+            files[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    man = json.loads((out / "manifest.json").read_text())
+    return {"state": read_state(out / STATE_FILE), "files": files,
+            "stages": [r["stage"] for r in man["runs"]],
+            "manifest_files": sorted((f["name"], f["sha256"]) for f in man["files"])}
+
+
+def _run_whole(spec: SessionSpec, out: Path) -> tuple[dict[str, object], float]:
+    t = time.perf_counter()
+    Session(spec, out).run()
+    return _fingerprint(out), time.perf_counter() - t
+
+
+@pytest.mark.parametrize("name, text, trials", [("siso", SISO, 10), ("jacobsen-skogestad", JS, 10)])
+def test_sigkill_at_a_random_moment_then_resume_equals_an_uninterrupted_session(name: str, text: str, trials: int,
+                                                                                 tmp_path: Path) -> None:
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text(text)
+    spec = SessionSpec.from_toml(spec_path)
+    ref, seconds = _run_whole(spec, tmp_path / "ref")
+    cycles = [(e["stage"], e["cycle"]) for e in ref["state"]["entries"]]
+    assert len(cycles) == len(set(cycles)) and ref["state"]["status"] == "finished"
+    rng = random.Random(20)
+    killed_with_state = 0
+    for trial in range(trials):
+        out = tmp_path / f"trial{trial}"
+        child = spawn([sys.executable, "-c", CHILD, str(spec_path), str(out)], env=_env(), stdout=subprocess.PIPE,
+                      stderr=subprocess.PIPE, text=True)
+        assert child.stdout.readline().strip() == "go"
+        time.sleep(rng.uniform(0.0, 1.3 * seconds))
+        child.send_signal(signal.SIGKILL)
+        child.communicate()
+        if (out / STATE_FILE).exists():
+            killed_with_state += 1
+            before = len(read_state(out / STATE_FILE)["entries"])
+            s = Session.resume(out)
+            assert len(s.entries) == before
+        else:
+            s = Session(spec, out)
+        s.run()
+        got = _fingerprint(out)
+        assert got == ref, f"trial {trial}: the resumed session differs from the uninterrupted one"
+        assert not [p.name for p in out.iterdir() if p.name.startswith(".")], f"trial {trial}: leftovers"
+    assert killed_with_state >= trials // 2  # most kills land inside the session, not before its first save
+
+
+def test_ctrl_c_saves_exits_130_and_says_how_to_resume(tmp_path: Path) -> None:
+    spec_path = tmp_path / "spec.toml"
+    spec_path.write_text(JS)
+    out = tmp_path / "out"
+    ref, _ = _run_whole(SessionSpec.from_toml(spec_path), tmp_path / "ref")
+    child = spawn([sys.executable, "-m", "crident.cli", "monitor", str(spec_path), "--out", str(out)], env=_env(),
+                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while time.time() < deadline:  # wait for the first saved analysed cycle, then interrupt
+        if (out / STATE_FILE).exists() and len(read_state(out / STATE_FILE)["entries"]) >= 3:
+            break
+        time.sleep(0.02)
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 130, err
+    assert "resume with: crident monitor" in err and "--resume" in err
+    state = read_state(out / STATE_FILE)
+    assert state["status"] in ("interrupted", "finished")
+    n = len(state["entries"])
+    assert [(e["stage"], e["cycle"]) for e in state["entries"]] == \
+        [(e["stage"], e["cycle"]) for e in ref["state"]["entries"][:n]]
+    done = subprocess.run([sys.executable, "-m", "crident.cli", "monitor", str(spec_path), "--out", str(out),
+                           "--resume"], env=_env(), capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert _fingerprint(out) == ref
+
+
+def test_resume_in_process_equals_an_uninterrupted_session(tmp_path: Path) -> None:
+    spec = SessionSpec.from_dict(tomllib.loads(SISO))
+    ref, _ = _run_whole(spec, tmp_path / "ref")
+    out = tmp_path / "out"
+    Session(spec, out).run(cycles=3)
+    for _ in range(2):
+        Session.resume(out).run(cycles=1)
+    Session.resume(out, spec).run()
+    assert _fingerprint(out) == ref
