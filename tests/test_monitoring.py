@@ -1,0 +1,292 @@
+"""The monitoring session (issue 20): the spec, the halt rule, one cycle's analysis, user data, state and resume."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from monitoring_specs import JS, SISO
+
+from crident.errors import InputError
+from crident.io import read_state
+from crident.monitoring import STATE_FILE, Session, SessionSpec, decide
+from crident.record import ExperimentRecord
+
+
+def _spec(text: str = SISO, **session: object) -> SessionSpec:
+    doc = tomllib.loads(text)
+    doc["session"].update(session)
+    return SessionSpec.from_dict(doc)
+
+
+# ---------------------------------------------------------------------------------------------------- the spec
+def test_spec_round_trips_through_toml(tmp_path: Path) -> None:
+    for text in (SISO, JS):
+        spec = _spec(text)
+        path = spec.write_toml(tmp_path / "s.toml")
+        again = SessionSpec.from_toml(path)
+        assert again.to_dict() == spec.to_dict()
+        assert again.to_toml() == spec.to_toml()
+
+
+def test_an_array_design_is_written_as_its_cycle_exactly(tmp_path: Path) -> None:
+    spec = _spec()
+    x = np.random.default_rng(0).standard_normal((16, 1))
+    spec.stages[0].design = x
+    again = SessionSpec.from_toml(spec.write_toml(tmp_path / "s.toml"))
+    assert np.array_equal(np.asarray(again.stages[0].design["cycle"]), x)  # repr-exact floats
+
+
+def _edit(path: str, value: object, text: str = SISO) -> dict:
+    doc = tomllib.loads(text)
+    node: object = doc
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node[int(k)] if isinstance(node, list) else node[k]  # type: ignore[index]
+    if value is _DELETE:
+        del node[keys[-1]]  # type: ignore[union-attr]
+    else:
+        node[keys[-1]] = value  # type: ignore[index]
+    return doc
+
+
+_DELETE = object()
+BAD = [
+    ("session.T", -1.0, r"session\.T must be > 0"),
+    ("session.T", _DELETE, r"session\.T: the sampling time"),
+    ("session.seed", 1.5, r"session\.seed must be an integer"),
+    ("session.colour", 1, r"session\.colour: unknown key"),
+    ("plant.name", "nope", r"plant\.name must be one of"),
+    ("plant.noise_variance", -0.1, r"plant\.noise_variance must be >= 0"),
+    ("plant.source", "file", r"plant\.source must be one of"),
+    ("controller.MH", 30, r"controller\.MH must be an integer in 1\.\.20"),
+    ("controller.Uwt", [0.1, float("nan")], r"controller\.Uwt"),
+    ("weight.kind", "4.7", r"weight\.kind must be one of"),
+    ("weight.Mp", 0, r"weight\.Mp must be > 0"),
+    ("fit.order", [1, 1], r"fit\.order must be a list of 3 integers"),
+    ("fit.kind", "narx", r"fit\.kind must be one of"),
+    ("stages.0.max_cycles", 0, r"stages\[0\]\.max_cycles must be an integer >= 1"),
+    ("stages.0.skip_cycles", 4, r"stages\[0\]\.skip_cycles must be an integer in 0\.\.3"),
+    ("stages.1.kind", "half", r"stages\[1\]\.kind must be one of"),
+    ("stages.0.uwt_scale", 0.0, r"stages\[0\]\.uwt_scale must be > 0"),
+    ("stages.0.signal.Ns", 1.5, r"stages\[0\]\.signal\.Ns"),
+    ("stages.0.signal", _DELETE, r"stages\[0\]: give exactly one design"),
+    ("stages.0.cycle", [[1.0], [2.0]], r"stages\[0\]: give exactly one design"),
+    ("stages.0.name", "a/b", r"stages\[0\]\.name"),
+    ("stages.1.name", "s1", r"stages: stage names must differ"),
+]
+
+
+@pytest.mark.parametrize("path, value, pattern", BAD, ids=[f"{b[0]}={b[1]!r}" for b in BAD])
+def test_every_field_is_checked_and_named(path: str, value: object, pattern: str) -> None:
+    with pytest.raises(InputError, match=pattern):
+        SessionSpec.from_dict(_edit(path, value))
+
+
+def test_estimator_and_policy_fields_are_checked() -> None:
+    doc = tomllib.loads(SISO)
+    for table, key, value, pattern in (("estimator", "level", 1.5, r"estimator\.level must be in \(0, 1\)"),
+                                       ("estimator", "method", "spa", r"estimator\.method must be one of"),
+                                       ("policy", "share", 0.0, r"policy\.share must be in \(0, 1\]")):
+        d = dict(doc, **{table: {key: value}})
+        with pytest.raises(InputError, match=pattern):
+            SessionSpec.from_dict(d)
+
+
+def test_a_missing_or_broken_spec_file_names_its_path(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="does not exist"):
+        SessionSpec.from_toml(tmp_path / "none.toml")
+    (tmp_path / "bad.toml").write_text("[session\n")
+    with pytest.raises(InputError, match=r"bad\.toml: not valid TOML"):
+        SessionSpec.from_toml(tmp_path / "bad.toml")
+
+
+# ---------------------------------------------------------------------------------------------- the halt rule
+def _analysis(n: int = 4, **change: object) -> dict:
+    a = {"lines": np.arange(1, n + 1), "band": np.arange(1, n + 1), "rho": np.full(n, 0.5),
+         "rs_upper": np.full(n, 0.5), "c_S": np.full(n, 2.0), "status_S": np.array(["available"] * n),
+         "sigma_S": np.full(n, 1.0), "c_H": np.full(n, 2.0), "status_H": np.array(["available"] * n),
+         "sigma_H": np.full(n, 1.0)}
+    a.update(change)
+    return a
+
+
+def test_every_criterion_met_halts() -> None:
+    d = decide(_analysis(), cycle=2, max_cycles=5, next_kind="open")
+    assert (d.action, d.met, d.failed) == ("halt", True, {})
+
+
+@pytest.mark.parametrize("change, criterion, lines", [
+    ({"rho": np.array([0.5, 1.0, 0.5, 0.5])}, "small_gain", [2]),
+    ({"rs_upper": np.array([0.5, 0.5, 0.5, np.nan])}, "robust_stability", [4]),
+    ({"sigma_S": np.array([1.0, 2.5, 1.0, 3.0])}, "S_bound", [2, 4]),
+    ({"sigma_H": np.array([3.0, 1.0, 1.0, 1.0])}, "H_bound", [1]),
+    ({"status_S": np.array(["unavailable", "available", "available", "available"]),
+      "c_S": np.array([np.nan, 2, 2, 2])}, "c_S_available", [1]),
+    ({"band": np.arange(1, 6)}, "c_S_available", [5]),  # a band line that was not analysed
+])
+def test_a_failed_criterion_names_its_lines(change: dict, criterion: str, lines: list[int]) -> None:
+    d = decide(_analysis(**change), cycle=2, max_cycles=5, next_kind=None)
+    assert d.action == "continue" and not d.met
+    assert d.failed[criterion] == lines
+
+
+def test_the_share_of_lines_with_c_S_and_what_is_not_judged() -> None:
+    st = np.array(["unavailable", "available", "unbounded", "available"])
+    a = _analysis(status_S=st, c_S=np.array([np.nan, 2.0, np.inf, 2.0]), sigma_S=np.array([9.0, 1.0, 9.0, 1.0]))
+    assert decide(a, cycle=1, max_cycles=3, next_kind=None, share=0.75).met  # 3 of 4, sigma only where finite
+    assert decide(a, cycle=1, max_cycles=3, next_kind=None, share=0.8).failed == {"c_S_available": [1]}
+    # H is judged only where c_H is finite: an unavailable c_H with a large sigma(H) does not fail
+    b = _analysis(status_H=np.array(["unavailable"] * 4), c_H=np.full(4, np.nan), sigma_H=np.full(4, 9.0))
+    assert decide(b, cycle=1, max_cycles=3, next_kind=None).met
+
+
+def test_at_the_stage_end_the_session_moves_on() -> None:
+    bad = _analysis(rho=np.full(4, 2.0))
+    assert decide(bad, cycle=3, max_cycles=3, next_kind="open").action == "redesign"
+    assert decide(bad, cycle=3, max_cycles=3, next_kind="closed").action == "switch"
+    last = decide(bad, cycle=3, max_cycles=3, next_kind=None)
+    assert (last.action, last.met) == ("halt", False) and last.failed["small_gain"] == [1, 2, 3, 4]
+    assert decide(None, cycle=1, max_cycles=3, next_kind=None).failed == {"data": []}
+    with pytest.raises(InputError, match="cycle must be an integer in 1..3"):
+        decide(bad, cycle=4, max_cycles=3, next_kind=None)
+
+
+# ------------------------------------------------------------------------------------------- one cycle's analysis
+def test_the_analysis_agrees_with_independent_computations(tmp_path: Path) -> None:
+    from crident.robust import etfe_bounds
+    from crident.systems import sensitivities
+
+    s = Session(_spec(JS), tmp_path / "out")
+    s.run(cycles=3)
+    a = s.last_analysis
+    assert a is not None
+    cyc = _cycles(tmp_path / "out")  # the stage's three cycles as written
+    u, y = np.vstack([c[0] for c in cyc]), np.vstack([c[1] for c in cyc])
+    b = etfe_bounds(u, y, 40, 8.0, skip_cycles=1, layout=s._design_object(0).layout)
+    assert np.array_equal(b.radius, a.bound.radius, equal_nan=True)
+    # S^ and H^ of the model loop from the closed-loop state space (not the per-line inverse of the analysis)
+    sens = sensitivities(a.model, a.controller, lines=(a.lines, 40))
+    assert np.allclose(sens.S, a.S_model, atol=1e-10) and np.allclose(sens.H, a.H_model, atol=1e-10)
+    assert np.allclose(np.linalg.svd(sens.S, compute_uv=False)[:, 0], a.sigma_S, atol=1e-10)
+    # the small gain from the definition, rho((P~ - P^) P^-1 H^)
+    P = a.full_bound.estimate.response
+    Em = (P - a.P_model) @ np.linalg.inv(a.P_model)
+    rho = np.abs(np.linalg.eigvals(Em @ sens.H)).max(axis=1)
+    assert np.allclose(rho, a.rho, rtol=1e-9)
+    # every line's reported c_S is certified: mu at c is at most 1
+    lb = a.loopshaping
+    ok = lb.status["S"] == "available"
+    assert np.all(lb.mu_at_c["S"][ok] <= 1.0 + 1e-9)
+    saved = json.loads((tmp_path / "out" / "z1-c03" / "analysis.json").read_text())
+    assert saved["lines"] == a.lines.tolist() and np.allclose(saved["rho"], a.rho)
+
+
+def test_plots_are_written_per_analysed_cycle(tmp_path: Path) -> None:
+    s = Session(_spec(SISO, plots=True), tmp_path / "out")
+    s.run(cycles=3)
+    folder = tmp_path / "out" / "s1-c03"
+    for name in ("loopshaping.png", "etfe.png", "robustness.png"):
+        assert (folder / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (tmp_path / "out" / "s1-c02" / "etfe.png").exists()  # not analysed: one kept cycle
+
+
+# ------------------------------------------------------------------------------------------------- user data
+def _cycles(out: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    from crident.io import read_signals_csv
+
+    got = []
+    for e in read_state(out / STATE_FILE)["entries"]:
+        names, data = read_signals_csv(out / e["folder"] / "cycle.csv")
+        u = data[:, [i for i, n in enumerate(names) if n.startswith("u")]]
+        y = data[:, [i for i, n in enumerate(names) if n.startswith("y") and not n.startswith("y_")]]
+        got.append((u, y))
+    return got
+
+
+@pytest.mark.parametrize("text", [SISO, JS], ids=["siso", "jacobsen-skogestad"])
+def test_feeding_the_simulated_cycles_gives_the_same_analysis(text: str, tmp_path: Path) -> None:
+    sim = Session(_spec(text), tmp_path / "sim")
+    sim.run()
+    doc = tomllib.loads(text)
+    doc["plant"] = {"source": "user"}
+    user = Session(SessionSpec.from_dict(doc), tmp_path / "user")
+    for u, y in _cycles(tmp_path / "sim"):
+        user.feed(u, y, T=float(doc["session"]["T"]))
+    a, b = read_state(tmp_path / "sim" / STATE_FILE)["entries"], read_state(tmp_path / "user" / STATE_FILE)["entries"]
+    assert [e["decision"] for e in a] == [e["decision"] for e in b]
+    for ea, eb in zip(a, b, strict=True):
+        if not ea["analysed"]:
+            continue
+        ja = json.loads((tmp_path / "sim" / ea["folder"] / "analysis.json").read_text())
+        jb = json.loads((tmp_path / "user" / eb["folder"] / "analysis.json").read_text())
+        for key in ("rho", "rs_upper", "sigma_S", "sigma_H", "c_S", "c_H"):
+            x = np.array(ja[key], dtype=float)
+            z = np.array(jb[key], dtype=float)
+            assert np.allclose(x, z, rtol=1e-12, atol=1e-12, equal_nan=True), key
+        assert ja["status_S"] == jb["status_S"]
+    assert user.finished
+
+
+def test_a_bad_user_cycle_is_refused_naming_the_cycle(tmp_path: Path) -> None:
+    doc = tomllib.loads(SISO)
+    doc["plant"] = {"source": "user"}
+    s = Session(SessionSpec.from_dict(doc), tmp_path / "user")
+    u = np.asarray(s.state["design"])
+    y = 0.5 * u
+    s.feed(u, y)
+    with pytest.raises(InputError, match=r"s1 cycle 2: u_cycle has 31 samples; one cycle of the stage is Ns = 32"):
+        s.feed(u[:-1], y[:-1])
+    bad = y.copy()
+    bad[3, 0] = np.nan
+    with pytest.raises(InputError, match=r"s1 cycle 2: y_cycle.*(finite|NaN|nan)"):
+        s.feed(u, bad)
+    with pytest.raises(InputError, match=r"s1 cycle 2: the data's sampling time T = 2.0 min differs"):
+        s.feed(u, y, T=2.0)
+    with pytest.raises(InputError, match=r"s1 cycle 2: the record's period is 16 samples; the stage's period is 32"):
+        s.feed(ExperimentRecord(u, y, 1.0, period=16))
+    with pytest.raises(InputError, match=r"s1 cycle 2: y_cycle has 2 channel"):
+        s.feed(u, np.hstack([y, y]))
+    assert len(s.entries) == 1  # nothing refused was taken
+    s.feed(ExperimentRecord(u, y, 1.0, period=32))
+    assert [e["cycle"] for e in s.entries] == [1, 2]
+    with pytest.raises(InputError, match="Session.feed"):
+        s.step()
+
+
+# ---------------------------------------------------------------------------------------------- state and resume
+def test_a_truncated_or_corrupted_state_is_refused_with_its_path(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    Session(_spec(), out).run(cycles=3)
+    path = out / STATE_FILE
+    text = path.read_text()
+    path.write_text(text[: len(text) // 2])
+    with pytest.raises(InputError, match=rf"{path}: truncated or corrupted"):
+        Session.resume(out)
+    path.write_text(text.replace('"cycle":3', '"cycle":2').replace('"cycle": 3', '"cycle": 2'))
+    with pytest.raises(InputError, match=rf"{path}: corrupted"):
+        Session.resume(out)
+    path.write_text(text)
+    assert Session.resume(out).cycle_index == 3
+
+
+def test_a_changed_spec_is_refused_naming_what_changed_unless_forced(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    Session(_spec(), out).run(cycles=2)
+    doc = tomllib.loads(SISO)
+    doc["stages"][0]["max_cycles"] = 5
+    doc["weight"]["Mp"] = 3.0
+    changed = SessionSpec.from_dict(doc)
+    with pytest.raises(InputError, match=r"stages\[0\]\.max_cycles, weight\.Mp; pass force=True"):
+        Session.resume(out, changed)
+    s = Session.resume(out, changed, force=True)
+    s.run()
+    assert [e["cycle"] for e in s.entries if e["stage"] == 0] == [1, 2, 3, 4, 5]
+    assert read_state(out / STATE_FILE)["spec"]["weight"]["Mp"] == 3.0
+    with pytest.raises(InputError, match="holds a session already"):
+        Session(_spec(), out)
+    with pytest.raises(InputError, match="holds no session to resume"):
+        Session.resume(tmp_path / "empty")
