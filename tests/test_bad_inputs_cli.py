@@ -311,3 +311,48 @@ def test_design_accepts_scalar_and_array_options_and_a_finite_tol(tmp_path: Path
     _, data = io.read_signals_csv(out / "signals.csv")
     assert np.all(np.abs(data[:, 2]) <= 2.0 + 1e-4)
 
+
+
+# ----------------------------------------------------------------------------------------------- crident monitor
+MONITOR = [  # (id, how the spec text changes, extra arguments, a session saved first, pattern)
+    ("bad-T", ("T = 1.0", "T = -1.0"), [], False, r"session\.T must be > 0"),
+    ("unknown-plant", ('name = "siso_table10"', 'name = "nope"'), [], False, r"plant\.name must be one of"),
+    ("user-source", ('name = "siso_table10"', 'source = "user"'), [], False, r"plant\.source: 'user' sessions"),
+    ("force-alone", None, ["--force"], False, r"--force: only with --resume"),
+    ("cycles-zero", None, ["--cycles", "0"], False, r"--cycles must be an integer >= 1"),
+    ("resume-nothing", None, ["--resume"], False, r"holds no session to resume"),
+    ("exists", None, [], True, r"holds a session already .*--resume"),
+    ("changed-spec", ("ns = 5\n\n", "ns = 6\n\n"), ["--resume"], True,
+     r"differs from the session's saved spec in stages\[0\]\.signal\.ns"),
+]
+
+
+@pytest.mark.parametrize("change, extra, saved, pattern", [c[1:] for c in MONITOR], ids=[c[0] for c in MONITOR])
+def test_monitor(change: tuple[str, str] | None, extra: list[str], saved: bool, pattern: str, tmp_path: Path,
+                 capsys: pytest.CaptureFixture) -> None:
+    from monitoring_specs import SISO
+
+    spec, out = tmp_path / "m.toml", tmp_path / "out"
+    spec.write_text(SISO)
+    if saved:
+        assert main(["monitor", str(spec), "--out", str(out), "--cycles", "1"]) == 0
+        capsys.readouterr()
+    before = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    if change is not None:
+        assert change[0] in SISO
+        spec.write_text(SISO.replace(change[0], change[1], 1))
+    code, err = _run(["monitor", str(spec), "--out", str(out), *extra], capsys)
+    _refused(code, err, pattern)
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == before  # nothing written
+
+
+def test_monitor_refuses_a_corrupted_state_naming_its_path(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from monitoring_specs import SISO
+
+    spec, out = tmp_path / "m.toml", tmp_path / "out"
+    spec.write_text(SISO)
+    assert main(["monitor", str(spec), "--out", str(out), "--cycles", "1"]) == 0
+    state = out / "state.json"
+    state.write_text(state.read_text()[:-40])
+    code, err = _run(["monitor", str(spec), "--out", str(out), "--resume"], capsys)
+    _refused(code, err, re.escape(str(state)) + ": truncated or corrupted")

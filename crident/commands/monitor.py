@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     out = check_out_dir(args.out)
     if args.force and not args.resume:
         raise InputError("--force: only with --resume (it accepts a changed spec for a saved session)")
-    cycles = require_int("--cycles", args.cycles, 1, optional=True)
+    cycles = None if args.cycles is None else require_int("--cycles", args.cycles, 1)
     spec = SessionSpec.from_toml(args.spec)
     if spec.plant.source != "simulate":
         raise InputError("plant.source: 'user' sessions take their cycles from Python (Session.feed); the command "
