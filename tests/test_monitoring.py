@@ -290,3 +290,42 @@ def test_a_changed_spec_is_refused_naming_what_changed_unless_forced(tmp_path: P
         Session(_spec(), out)
     with pytest.raises(InputError, match="holds no session to resume"):
         Session.resume(tmp_path / "empty")
+
+
+# ------------------------------------------------------------------------------------------ the closed-loop stage
+class _Reference:
+    """A closed-loop stage's design object: the reference cycle and a fixed controller."""
+
+    kind = "closed"
+
+    def __init__(self, Ns: int, controller: object) -> None:
+        self.T = 1.0
+        self.controller = controller
+        self._r = 0.2 * np.sin(2 * np.pi * np.arange(Ns) / Ns)[:, None]
+
+    def cycle(self, stage_index: int) -> np.ndarray:
+        return self._r
+
+
+def test_the_switch_checks_the_next_loop_and_an_unstable_one_halts(tmp_path: Path) -> None:
+    from crident.plants.named import siso_table10
+
+    from crident.systems import interconnect, to_discrete
+
+    spec = _spec()
+    s = Session(spec, tmp_path / "a")
+    s.run()
+    sw = [e for e in s.entries if e["decision"]["action"] == "switch"]
+    assert len(sw) == 1 and sw[0]["next_loop"]["stable"] is True
+    cl = interconnect(to_discrete(siso_table10(), 1.0), s.controller)  # the loop the closed-loop stage ran
+    assert sw[0]["next_loop"]["spectral_radius"] == pytest.approx(cl.spectral_radius, rel=1e-12)
+    # positive feedback of gain 5 around 1/(10 s + 1): the loop is unstable, the session halts instead of switching
+    bad = _spec()
+    bad.stages[1].design = _Reference(32, np.array([[-5.0]]))
+    t = Session(bad, tmp_path / "b")
+    t.run()
+    last = t.entries[-1]
+    assert (last["stage"], last["decision"]["action"], last["decision"]["met"]) == (0, "halt", False)
+    assert "closed_loop" in last["decision"]["failed"] and last["next_loop"]["stable"] is False
+    d = decide(_analysis(rho=np.full(4, 2.0)), cycle=3, max_cycles=3, next_kind="closed", next_stable=False)
+    assert (d.action, d.met, d.failed["closed_loop"]) == ("halt", False, []) and "small_gain" in d.failed

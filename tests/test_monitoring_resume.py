@@ -35,10 +35,15 @@ s.run()
 """
 
 
-def _env() -> dict[str, str]:
+def _env(cache: Path | None = None) -> dict[str, str]:
+    """The children's environment; with ``cache`` their byte code is kept there (not in the source tree), so only
+    the first child compiles crident."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env["OPENBLAS_NUM_THREADS"] = "1"
+    if cache is not None:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(cache)
     return env
 
 
@@ -75,7 +80,8 @@ def test_sigkill_at_a_random_moment_then_resume_equals_an_uninterrupted_session(
     killed_with_state = 0
     for trial in range(trials):
         out = tmp_path / f"trial{trial}"
-        child = spawn([sys.executable, "-c", CHILD, str(spec_path), str(out)], env=_env(), stdout=subprocess.PIPE,
+        child = spawn([sys.executable, "-c", CHILD, str(spec_path), str(out)], env=_env(tmp_path / "pycache"),
+                      stdout=subprocess.PIPE,
                       stderr=subprocess.PIPE, text=True)
         assert child.stdout.readline().strip() == "go"
         time.sleep(rng.uniform(0.0, 1.3 * seconds))

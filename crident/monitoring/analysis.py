@@ -26,7 +26,7 @@ import numpy as np
 
 from crident.errors import InputError
 
-__all__ = ["CycleAnalysis", "analyse", "design_controller", "fit_model"]
+__all__ = ["CycleAnalysis", "analyse", "design_controller", "fit_model", "steady_state_gain"]
 
 _COND_MAX = 1e12
 
@@ -146,11 +146,13 @@ def design_controller(model: Any, spec: Any, T: float, uwt_scale: float = 1.0) -
     LinearController
         The unconstrained MPC (``Uwt * uwt_scale``) as a linear controller, or the (2.132) PI.
     """
+    from crident.systems import to_discrete
+
+    ss = to_discrete(model, T)
+    p, m = ss.outputs, ss.inputs
     if spec.kind == "mpc":
         from crident.control import MPC
 
-        p = np.asarray(model.gain()).shape[0] if hasattr(model, "gain") else len(spec.Ywt)
-        m = np.asarray(model.gain()).shape[1] if hasattr(model, "gain") else len(spec.Uwt)
         Ywt = np.broadcast_to(np.asarray(spec.Ywt, float), (p,)) if len(spec.Ywt) in (1, p) else None
         Uwt = np.broadcast_to(np.asarray(spec.Uwt, float), (m,)) if len(spec.Uwt) in (1, m) else None
         if Ywt is None or Uwt is None:
@@ -161,7 +163,14 @@ def design_controller(model: Any, spec: Any, T: float, uwt_scale: float = 1.0) -
     from crident.control import pi_controller
 
     tau = spec.tau[0] if len(spec.tau) == 1 else np.asarray(spec.tau)
-    return pi_controller(model, lam=spec.lam, tau=tau, T=T)
+    gain = model if hasattr(model, "gain") else steady_state_gain(ss)
+    return pi_controller(gain, lam=spec.lam, tau=tau, T=T)
+
+
+def steady_state_gain(ss: Any) -> np.ndarray:
+    """``C (I - A)^-1 B + D`` of a discrete state space, shape ``(p, m)``."""
+    n = ss.A.shape[0]
+    return ss.C @ np.linalg.solve(np.eye(n) - ss.A, ss.B) + ss.D if n else np.asarray(ss.D, dtype=float)
 
 
 def fit_model(record: Any, bound: Any, spec: Any, controller_of: Any) -> Any:

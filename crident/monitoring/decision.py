@@ -29,8 +29,9 @@ __all__ = ["ACTIONS", "CRITERIA", "Decision", "decide"]
 ACTIONS = ("continue", "redesign", "switch", "halt")
 """The decisions: run another cycle, design the next (open-loop) stage, switch to the closed-loop stage, stop."""
 
-CRITERIA = ("data", "small_gain", "robust_stability", "c_S_available", "S_bound", "H_bound")
-"""The criteria of the halt rule, in the order they are reported (``data``: enough kept cycles to analyse)."""
+CRITERIA = ("data", "small_gain", "robust_stability", "c_S_available", "S_bound", "H_bound", "closed_loop")
+"""The criteria of the halt rule, in the order they are reported (``data``: enough kept cycles to analyse;
+``closed_loop``: the next stage's closed loop is stable, judged only when the session would switch to it)."""
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,7 @@ def _lines(name: str, v: Any, n: int, dtype: Any = float) -> np.ndarray:
 
 
 def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next_kind: str | None,
-           share: float = 1.0) -> Decision:
+           share: float = 1.0, next_stable: bool | None = None) -> Decision:
     """The decision after cycle ``cycle`` (1-based within the stage) from the analysis' per-line numbers.
 
     Parameters
@@ -92,6 +93,9 @@ def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next
         The kind of the next stage, ``None`` for the last stage.
     share : float
         Share of the band's lines on which ``c_S`` must be available, in ``(0, 1]``.
+    next_stable : bool or None
+        Whether the loop of the next (closed-loop) stage is stable; ``False`` turns a ``switch`` into a ``halt``
+        with the criterion ``closed_loop`` (``None``: not judged).
 
     Returns
     -------
@@ -143,6 +147,10 @@ def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next
     if next_kind == "open":
         return Decision("redesign", False, failed, f"not met ({names}) after the stage's {max_cycles} cycles: "
                                                    "design the next stage")
+    if next_kind == "closed" and next_stable is False:
+        return Decision("halt", False, {**failed, "closed_loop": []},
+                        f"not met ({names}) after the stage's {max_cycles} cycles, and the closed loop of the next "
+                        "stage is not stable: the closed-loop test cannot run")
     if next_kind == "closed":
         return Decision("switch", False, failed, f"not met ({names}) after the stage's {max_cycles} cycles: "
                                                  "switch to the closed-loop test")

@@ -46,22 +46,23 @@ def _matrix(x: Any) -> list[list[float]]:
 
 
 def _ss_dict(K: Any) -> dict[str, Any]:
-    return {"A": _matrix(K.A), "B": _matrix(K.B), "C": _matrix(K.C), "D": _matrix(K.D), "T": float(K.T)}
+    """A discrete state space as plain data (repr-exact floats through the state file)."""
+    n, k, p = K.A.shape[0], K.B.shape[1], K.C.shape[0]
+    return {"A": _matrix(K.A), "B": _matrix(K.B), "C": _matrix(K.C), "D": _matrix(K.D), "T": float(K.T),
+            "shape": [n, k, p]}
 
 
 def _ss_from(d: dict[str, Any]) -> Any:
+    """The :class:`crident.systems.DiscreteSS` of :func:`_ss_dict`."""
     from crident.systems import DiscreteSS
 
-    def arr(k: str) -> np.ndarray:
-        return np.asarray(d[k], dtype=float).reshape(len(d[k]), -1) if len(d[k]) else np.zeros((0, 0))
+    n, k, p = (int(v) for v in d["shape"])
 
-    A, B, C, D = arr("A"), arr("B"), arr("C"), arr("D")
-    n = A.shape[0]
-    if B.shape[0] != n:
-        B = B.reshape(n, -1)
-    if C.size == 0:
-        C = np.zeros((D.shape[0], n))
-    return DiscreteSS(A, B, C, D, float(d["T"]), name="controller")
+    def arr(key: str, r: int, c: int) -> np.ndarray:
+        return np.asarray(d[key], dtype=float).reshape(r, c)
+
+    return DiscreteSS(arr("A", n, n), arr("B", n, k), arr("C", p, n), arr("D", p, k), float(d["T"]),
+                      name="controller")
 
 
 class Session:
@@ -105,7 +106,7 @@ class Session:
             self.state: dict[str, Any] = {"version": STATE_VERSION, "spec": spec.to_dict(), "status": "running",
                                           "stage": 0, "cycle": 0, "design": None, "u": [], "y": [],
                                           "plant_state": None, "loop_state": None, "controller": None,
-                                          "outputs": None, "entries": []}
+                                          "outputs": None, "last_model": None, "loop": None, "entries": []}
             self._start_stage(0, None)
             self._save()
         else:
@@ -155,7 +156,22 @@ class Session:
                     raise InputError(f"spec.stages: the session is at stage {state['stage'] + 1}; the new spec has "
                                      f"{len(spec.stages)} stage(s)")
                 state = dict(state, spec=spec.to_dict())
-        return cls(spec, out, command=command, _state=state)
+        session = cls(spec, out, command=command, _state=state)
+        session.clear_leftovers()
+        return session
+
+    def clear_leftovers(self) -> list[str]:
+        """Remove what a killed process left in the session folder: temporary files of the state, summary and
+        manifest writes, and the temporary folder of the cycle it was writing; returns their names."""
+        done = []
+        for name in (STATE_FILE, "summary.json", "summary.md", "manifest.json"):
+            for tmp in sorted(self.out.glob(f".{name}.*.tmp")):
+                tmp.unlink(missing_ok=True)
+                done.append(tmp.name)
+        if not self.finished:
+            st = self.spec.stages[self.stage_index]
+            done += self.dir.recover(f"{st.name}-c{self.cycle_index + 1:02d}")
+        return done
 
     # ------------------------------------------------------------------ properties
     @property
@@ -183,6 +199,13 @@ class Session:
         """The current stage's period, samples."""
         return len(self.state["design"])
 
+    @property
+    def controller(self) -> Any:
+        """The current closed-loop stage's controller as a :class:`crident.systems.DiscreteSS` (``None`` in open
+        loop or for user data)."""
+        c = self.state.get("controller")
+        return None if c is None else _ss_from(c)
+
     def expected_cycle(self) -> str:
         """``"<stage> cycle <n>"``: the next cycle, as messages name it."""
         return f"{self.spec.stages[self.stage_index].name} cycle {self.cycle_index + 1}"
@@ -193,7 +216,8 @@ class Session:
             self._designs[index] = self.spec.stage_design(index)
         return self._designs[index]
 
-    def _start_stage(self, index: int, analysis: CycleAnalysis | None) -> None:
+    def _start_stage(self, index: int, analysis: CycleAnalysis | None,
+                     loop: tuple[dict[str, Any] | None, dict[str, Any] | None] | None = None) -> None:
         """Fix the design (and, closed loop, the controller) of stage ``index`` into the state."""
         st = self.spec.stages[index]
         des = self._design_object(index)
@@ -207,18 +231,34 @@ class Session:
         kind = getattr(des, "kind", None)
         if kind is not None and kind != st.kind:
             raise InputError(f"stages[{index}]: the design is {kind!r} loop, the stage says {st.kind!r}")
-        ctrl = None
-        if st.kind == "closed" and (self.spec.plant.source == "simulate" or getattr(des, "controller", None)):
-            K = getattr(des, "controller", None)
-            if K is None:
-                if analysis is None:
-                    raise InputError(f"stages[{index}]: a closed-loop stage needs a controller: give the design a "
-                                     "controller or run an open-loop stage before it (its last fit designs one)")
-                K = design_controller(analysis.model, self.spec.controller, self.spec.T, st.uwt_scale)
-            from crident.systems import to_discrete
+        ctrl, info = (None, None) if st.kind == "open" else (loop or self._closed_loop(index, analysis))
+        if st.kind == "closed" and ctrl is None and self.spec.plant.source == "simulate":
+            raise InputError(f"stages[{index}]: a closed-loop stage needs a controller: give the design a controller "
+                             "or run an open-loop stage before it (its last fit designs one)")
+        self.state.update(stage=index, cycle=0, design=_matrix(x), u=[], y=[], controller=ctrl, loop=info,
+                          loop_state=None)
 
-            ctrl = _ss_dict(to_discrete(K, self.spec.T))
-        self.state.update(stage=index, cycle=0, design=_matrix(x), u=[], y=[], controller=ctrl, loop_state=None)
+    def _closed_loop(self, index: int, analysis: CycleAnalysis | None
+                     ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+        """The controller of closed-loop stage ``index`` (the design's, else the session's controller designed on
+        the last fitted model with the stage's ``uwt_scale``) as a state-space dict, and its loop's stability on
+        the simulated plant (``None`` for user data)."""
+        from crident.systems import interconnect, to_discrete
+
+        st = self.spec.stages[index]
+        K = getattr(self._design_object(index), "controller", None)
+        if K is None:
+            model = analysis.model if analysis is not None else (
+                None if self.state.get("last_model") is None else _ss_from(self.state["last_model"]))
+            if model is None:
+                return None, {"stable": False, "spectral_radius": None,
+                              "reason": "no fitted model to design the controller on"}
+            K = design_controller(model, self.spec.controller, self.spec.T, st.uwt_scale)
+        ctrl = _ss_dict(to_discrete(K, self.spec.T))
+        if self.spec.plant.source != "simulate":
+            return ctrl, None
+        cl = interconnect(self._plant(), _ss_from(ctrl))
+        return ctrl, {"stable": bool(cl.stable), "spectral_radius": float(cl.spectral_radius)}
 
     # ------------------------------------------------------------------ cycles
     def _plant(self) -> Any:
@@ -353,12 +393,26 @@ class Session:
         else:
             error = f"{c - st.skip_cycles} kept cycle(s): the ETFE bound needs 2"
         next_kind = self.spec.stages[s + 1].kind if s + 1 < len(self.spec.stages) else None
+        if analysis is not None:
+            from crident.systems import to_discrete
+
+            last_model: Any = _ss_dict(to_discrete(analysis.model, self.spec.T))
+        else:
+            last_model = self.state.get("last_model")
+        loop = None
+        if next_kind == "closed" and c == st.max_cycles:
+            saved, self.state = self.state, dict(self.state, last_model=last_model)
+            try:
+                loop = self._closed_loop(s + 1, analysis)
+            finally:
+                self.state = saved
         dec = decide(None if analysis is None else analysis.criteria(), cycle=c, max_cycles=st.max_cycles,
-                     next_kind=next_kind, share=self.spec.share)
+                     next_kind=next_kind, share=self.spec.share,
+                     next_stable=None if loop is None or loop[1] is None else loop[1]["stable"])
         folder = f"{st.name}-c{c:02d}"
         entry = {"stage": s, "stage_name": st.name, "kind": st.kind, "cycle": c, "folder": folder,
                  "analysed": analysis is not None, "error": error, "decision": dec.to_dict(),
-                 "numbers": _numbers(analysis)}
+                 "numbers": _numbers(analysis), "next_loop": None if loop is None else loop[1]}
         title = f"{st.name} cycle {c}"
         replace = folder in self.dir.stages() or (self.out / folder).exists()
         with self.dir.stage(folder, replace=replace) as sd:
@@ -377,6 +431,7 @@ class Session:
         new["u"], new["y"] = _matrix(u_all), _matrix(y_all)
         new["cycle"] = c
         new["outputs"] = int(data["y"].shape[1])
+        new["last_model"] = last_model
         if "x" in data:
             if st.kind == "open":
                 new["plant_state"] = np.asarray(data["x"], dtype=float).tolist()
@@ -390,7 +445,7 @@ class Session:
                 if st.kind == "closed" and self.state["loop_state"] is not None:
                     n_p = self._plant().A.shape[0] if self.spec.plant.source == "simulate" else 0
                     self.state["plant_state"] = list(self.state["loop_state"][:n_p])
-                self._start_stage(s + 1, analysis)
+                self._start_stage(s + 1, analysis, loop)
         except BaseException:
             self.state = old_state
             raise
