@@ -3,6 +3,7 @@ one, cycle for cycle and number for number; Ctrl-C saves, exits 130 and says how
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -22,28 +23,32 @@ from crident.io import read_state
 from crident.monitoring import STATE_FILE, Session, SessionSpec
 
 ROOT = Path(__file__).resolve().parents[1]
-CHILD = """
-import sys
+ZYGOTE = """
+import os, sys
 from pathlib import Path
 from crident.monitoring import Session, SessionSpec
-import crident.robust, crident.estimation, crident.control, crident.record  # the imports before the clock
-spec = SessionSpec.from_toml(sys.argv[1])
-out = Path(sys.argv[2])
-print("go", flush=True)
-s = Session.resume(out) if (out / "state.json").exists() else Session(spec, out)
-s.run()
+import crident.robust, crident.estimation, crident.control, crident.record  # imported once, before any fork
+for line in sys.stdin:
+    spec_path, out = line.split()
+    pid = os.fork()
+    if pid == 0:  # the session, sent SIGKILL at a random moment by the test
+        try:
+            out = Path(out)
+            s = Session.resume(out) if (out / "state.json").exists() else Session(SessionSpec.from_toml(spec_path), out)
+            s.run()
+        finally:
+            os._exit(0)
+    print("pid", pid, flush=True)
+    _, status = os.waitpid(pid, 0)
+    print("exit", status, flush=True)
 """
+"""A child that imports crident once and forks one session per trial (so a trial does not pay the imports)."""
 
 
-def _env(cache: Path | None = None) -> dict[str, str]:
-    """The children's environment; with ``cache`` their byte code is kept there (not in the source tree), so only
-    the first child compiles crident."""
+def _env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env["OPENBLAS_NUM_THREADS"] = "1"
-    if cache is not None:
-        env.pop("PYTHONDONTWRITEBYTECODE", None)
-        env["PYTHONPYCACHEPREFIX"] = str(cache)
     return env
 
 
@@ -67,7 +72,8 @@ def _run_whole(spec: SessionSpec, out: Path) -> tuple[dict[str, object], float]:
     return _fingerprint(out), time.perf_counter() - t
 
 
-@pytest.mark.parametrize("name, text, trials", [("siso", SISO, 10), ("jacobsen-skogestad", JS, 10)])
+@pytest.mark.parametrize("name, text, trials", [("siso", SISO, 10), ("jacobsen-skogestad", JS, 10)],
+                         ids=["siso", "jacobsen-skogestad"])
 def test_sigkill_at_a_random_moment_then_resume_equals_an_uninterrupted_session(name: str, text: str, trials: int,
                                                                                  tmp_path: Path) -> None:
     spec_path = tmp_path / "spec.toml"
@@ -78,15 +84,18 @@ def test_sigkill_at_a_random_moment_then_resume_equals_an_uninterrupted_session(
     assert len(cycles) == len(set(cycles)) and ref["state"]["status"] == "finished"
     rng = random.Random(20)
     killed_with_state = 0
+    zygote = spawn([sys.executable, "-c", ZYGOTE], env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                   text=True)
     for trial in range(trials):
         out = tmp_path / f"trial{trial}"
-        child = spawn([sys.executable, "-c", CHILD, str(spec_path), str(out)], env=_env(tmp_path / "pycache"),
-                      stdout=subprocess.PIPE,
-                      stderr=subprocess.PIPE, text=True)
-        assert child.stdout.readline().strip() == "go"
-        time.sleep(rng.uniform(0.0, 1.3 * seconds))
-        child.send_signal(signal.SIGKILL)
-        child.communicate()
+        zygote.stdin.write(f"{spec_path} {out}\n")
+        zygote.stdin.flush()
+        word, pid = zygote.stdout.readline().split()
+        assert word == "pid"
+        time.sleep(rng.uniform(0.0, 1.2 * seconds))
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(int(pid), signal.SIGKILL)
+        assert zygote.stdout.readline().startswith("exit")
         if (out / STATE_FILE).exists():
             killed_with_state += 1
             before = len(read_state(out / STATE_FILE)["entries"])
