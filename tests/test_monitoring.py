@@ -329,3 +329,18 @@ def test_the_switch_checks_the_next_loop_and_an_unstable_one_halts(tmp_path: Pat
     assert "closed_loop" in last["decision"]["failed"] and last["next_loop"]["stable"] is False
     d = decide(_analysis(rho=np.full(4, 2.0)), cycle=3, max_cycles=3, next_kind="closed", next_stable=False)
     assert (d.action, d.met, d.failed["closed_loop"]) == ("halt", False, []) and "small_gain" in d.failed
+
+
+def test_a_failed_fit_is_recorded_as_a_failed_analysis_never_as_a_result(tmp_path: Path) -> None:
+    doc = tomllib.loads(SISO)
+    doc["plant"]["noise_variance"] = 0.0  # noise-free data of a first-order plant: ARX [2 2 1] is rank deficient
+    doc["fit"]["order"] = [2, 2, 1]
+    s = Session(SessionSpec.from_dict(doc), tmp_path / "out")
+    s.run()
+    e3, e4 = s.entries[2], s.entries[3]
+    assert not e3["analysed"] and e3["error"].startswith("solve failed: ARX fit")
+    assert e3["decision"]["failed"] == {"analysis": []} and e3["decision"]["action"] == "continue"
+    assert not (tmp_path / "out" / "s1-c03" / "analysis.json").exists()
+    # no fitted model to design the closed-loop stage's controller on: the session halts there
+    assert (e4["decision"]["action"], e4["decision"]["met"]) == ("halt", False)
+    assert e4["next_loop"]["reason"] == "no fitted model to design the controller on"

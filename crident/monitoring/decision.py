@@ -29,9 +29,10 @@ __all__ = ["ACTIONS", "CRITERIA", "Decision", "decide"]
 ACTIONS = ("continue", "redesign", "switch", "halt")
 """The decisions: run another cycle, design the next (open-loop) stage, switch to the closed-loop stage, stop."""
 
-CRITERIA = ("data", "small_gain", "robust_stability", "c_S_available", "S_bound", "H_bound", "closed_loop")
-"""The criteria of the halt rule, in the order they are reported (``data``: enough kept cycles to analyse;
-``closed_loop``: the next stage's closed loop is stable, judged only when the session would switch to it)."""
+CRITERIA = ("data", "analysis", "small_gain", "robust_stability", "c_S_available", "S_bound", "H_bound", "closed_loop")
+"""The criteria of the halt rule, in the order they are reported: ``data`` (enough kept cycles to analyse),
+``analysis`` (the analysis ran without a refusal or a failed solve), the five conditions of the rule, and
+``closed_loop`` (the next stage's closed loop is stable, judged only when the session would switch to it)."""
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ def _lines(name: str, v: Any, n: int, dtype: Any = float) -> np.ndarray:
 
 
 def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next_kind: str | None,
-           share: float = 1.0, next_stable: bool | None = None) -> Decision:
+           share: float = 1.0, next_stable: bool | None = None, failure: str | None = None) -> Decision:
     """The decision after cycle ``cycle`` (1-based within the stage) from the analysis' per-line numbers.
 
     Parameters
@@ -93,6 +94,9 @@ def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next
         The kind of the next stage, ``None`` for the last stage.
     share : float
         Share of the band's lines on which ``c_S`` must be available, in ``(0, 1]``.
+    failure : str, optional
+        Why the analysis of this cycle failed (with ``analysis`` None): the criterion ``analysis`` fails instead of
+        ``data``.
     next_stable : bool or None
         Whether the loop of the next (closed-loop) stage is stable; ``False`` turns a ``switch`` into a ``halt``
         with the criterion ``closed_loop`` (``None``: not judged).
@@ -108,7 +112,7 @@ def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next
         raise InputError(f"next_kind must be None, 'open' or 'closed', got {next_kind!r}")
     failed: dict[str, list[int]] = {}
     if analysis is None:
-        failed["data"] = []
+        failed["analysis" if failure else "data"] = []
     else:
         lines = np.asarray(analysis["lines"], dtype=np.int64).reshape(-1)
         n = lines.size

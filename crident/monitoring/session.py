@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, as_float_array
+from crident.errors import InputError, SolveFailed, as_float_array
 from crident.monitoring.analysis import CycleAnalysis, analyse, design_controller
 from crident.monitoring.decision import CRITERIA, decide
 from crident.monitoring.spec import SessionSpec, design_cycle, spec_differences
@@ -389,9 +389,12 @@ class Session:
                                    fit=self.spec.fit, controller=self.spec.controller, T=self.spec.T,
                                    uwt_scale=st.uwt_scale, weight=self.spec.weight.weight(), seed=self.spec.seed)
             except InputError as exc:
-                error = " ".join(str(exc).split())
+                error = "analysis refused: " + " ".join(str(exc).split())
+            except SolveFailed as exc:
+                error = "solve failed: " + " ".join(str(exc).split())
         else:
             error = f"{c - st.skip_cycles} kept cycle(s): the ETFE bound needs 2"
+        failure = error if analysis is None and c - st.skip_cycles >= 2 else None
         next_kind = self.spec.stages[s + 1].kind if s + 1 < len(self.spec.stages) else None
         if analysis is not None:
             from crident.systems import to_discrete
@@ -408,7 +411,7 @@ class Session:
                 self.state = saved
         dec = decide(None if analysis is None else analysis.criteria(), cycle=c, max_cycles=st.max_cycles,
                      next_kind=next_kind, share=self.spec.share,
-                     next_stable=None if loop is None or loop[1] is None else loop[1]["stable"])
+                     next_stable=None if loop is None or loop[1] is None else loop[1]["stable"], failure=failure)
         folder = f"{st.name}-c{c:02d}"
         entry = {"stage": s, "stage_name": st.name, "kind": st.kind, "cycle": c, "folder": folder,
                  "analysed": analysis is not None, "error": error, "decision": dec.to_dict(),
