@@ -344,3 +344,51 @@ def test_a_failed_fit_is_recorded_as_a_failed_analysis_never_as_a_result(tmp_pat
     # no fitted model to design the closed-loop stage's controller on: the session halts there
     assert (e4["decision"]["action"], e4["decision"]["met"]) == ("halt", False)
     assert e4["next_loop"]["reason"] == "no fitted model to design the controller on"
+
+
+class _Recipe:
+    """A recipe's design: a flat multisine whose amplitude is set from the last fitted gain when the stage starts."""
+
+    def __init__(self, Ns: int, ns: int) -> None:
+        from crident.signals.layouts import flat
+
+        self.layout = flat(Ns, 1.0, ns)
+        self.T = 1.0
+        self.seen: list[dict] = []
+
+    def prepare(self, context: dict) -> None:
+        self.seen.append(context)
+
+    def cycle(self, stage_index: int) -> np.ndarray:
+        gain = self.seen[-1]["gain"] if self.seen and self.seen[-1]["gain"] is not None else np.ones((1, 1))
+        return self.layout.synthesize() / float(abs(gain[0, 0]))
+
+
+def test_a_registered_recipe_round_trips_and_is_prepared_with_the_fitted_gain(tmp_path: Path) -> None:
+    from crident.monitoring import DESIGN_RECIPES, register_design
+
+    made: list[_Recipe] = []
+
+    def factory(Ns: int, ns: int) -> _Recipe:
+        made.append(_Recipe(Ns, ns))
+        return made[-1]
+
+    register_design("test-flat", factory)
+    try:
+        doc = tomllib.loads(SISO)
+        doc["stages"][1] = {"name": "s2", "max_cycles": 3, "recipe": "test-flat", "params": {"Ns": 32, "ns": 4}}
+        spec = SessionSpec.from_dict(doc)
+        again = SessionSpec.from_toml(spec.write_toml(tmp_path / "s.toml"))
+        assert again.to_dict() == spec.to_dict() and again.stages[1].design["params"] == {"Ns": 32, "ns": 4}
+        s = Session(again, tmp_path / "out")
+        s.run(cycles=4)  # stage 1 ends: redesign; stage 2 is prepared with stage 1's last fit
+        assert s.stage_index == 1 and len(made) == 1
+        ctx = made[0].seen[-1]
+        assert ctx["stage"] == 1 and ctx["analysis"] is not None
+        g = ctx["gain"]
+        assert g.shape == (1, 1) and np.isclose(g[0, 0], ctx["model"].gain()[0, 0], rtol=1e-9)
+        assert np.array_equal(np.asarray(s.state["design"]), made[0].cycle(1))
+    finally:
+        DESIGN_RECIPES.pop("test-flat", None)
+    with pytest.raises(InputError, match=r"stages\[1\]\.recipe: unknown recipe 'test-flat'"):
+        SessionSpec.from_dict(doc).stage_design(1)

@@ -222,8 +222,12 @@ class Session:
         st = self.spec.stages[index]
         des = self._design_object(index)
         if hasattr(des, "prepare") and callable(des.prepare):
-            des.prepare({"stage": index, "analysis": analysis,
-                         "model": None if analysis is None else analysis.model})
+            from crident.monitoring.analysis import steady_state_gain
+            from crident.systems import to_discrete
+
+            model = None if analysis is None else analysis.model
+            des.prepare({"stage": index, "analysis": analysis, "model": model,
+                         "gain": None if model is None else steady_state_gain(to_discrete(model, self.spec.T))})
         x = design_cycle(des, index)
         T_des = getattr(des, "T", None)
         if T_des is not None and abs(float(T_des) - self.spec.T) > 1e-12 * self.spec.T:

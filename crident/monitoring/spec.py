@@ -318,8 +318,11 @@ class StageSpec:
     uwt_scale : float
         Factor on the controller's ``Uwt`` at this stage, ``> 0``.
     design : Any
-        One period: a ``[signal]`` table (dict with ``layout``), ``{"cycle": [[...]]}``, ``{"recipe": name,
-        "params": {...}}``, an array ``(Ns, m)``, or an object with ``cycle(stage_index)``.
+        One period: ``{"signal": {...}}`` (a ``[signal]`` table), ``{"cycle": [[...]]}``, ``{"recipe": name,
+        "params": {...}}``, an array ``(Ns, m)``, or an object with ``cycle(stage_index) -> (Ns, m)`` and
+        optionally ``layout`` (the ETFE's lines), ``T``, ``kind``, ``controller`` (closed loop) and
+        ``prepare(context)``, called when the stage starts with ``{"stage", "analysis", "model", "gain"}`` of the
+        last analysed cycle (``None`` before any): the hook of a redesign from the fitted gain.
     """
 
     name: str
