@@ -126,7 +126,8 @@ class Session:
             The spec to continue with; default the saved one.  A spec that differs from the saved one is
             refused, naming what changed, unless ``force``.
         force : bool
-            Continue with a changed ``spec``.
+            Continue with a changed ``spec`` (the current stage keeps the design and controller it started with;
+            the changed fields apply from the next cycle on, e.g. a larger ``max_cycles``, and to later stages).
 
         Raises
         ------

@@ -490,8 +490,6 @@ class SessionSpec:
         names = [s.name for s in self.stages]
         if len(set(names)) != len(names):
             raise InputError(f"stages: stage names must differ, got {names}")
-        if self.plant.source == "user" and any(s.kind == "closed" for s in self.stages):
-            pass  # the user runs the loop; the supplied u and y are analysed as they are
 
     # -------------------------------------------------------------------- dict / TOML
     @classmethod
