@@ -164,9 +164,10 @@ def test_the_analysis_agrees_with_independent_computations(tmp_path: Path) -> No
     s.run(cycles=3)
     a = s.last_analysis
     assert a is not None
-    cyc = _cycles(tmp_path / "out")  # the stage's three cycles as written
-    u, y = np.vstack([c[0] for c in cyc]), np.vstack([c[1] for c in cyc])
-    b = etfe_bounds(u, y, 40, 8.0, skip_cycles=1, layout=s._design_object(0).layout)
+    rec = s.stage_record(0)  # the stage's three cycles as written
+    assert rec.period == 40 and rec.u.shape == (120, 2) and set(rec.extras) >= {"y_clean", "noise"}
+    assert np.array_equal(rec.y, rec.extra("y_clean") + rec.extra("noise"))
+    b = etfe_bounds(rec.u, rec.y, 40, 8.0, skip_cycles=1, layout=s._design_object(0).layout)
     assert np.array_equal(b.radius, a.bound.radius, equal_nan=True)
     # S^ and H^ of the model loop from the closed-loop state space (not the per-line inverse of the analysis)
     sens = sensitivities(a.model, a.controller, lines=(a.lines, 40))
@@ -392,3 +393,34 @@ def test_a_registered_recipe_round_trips_and_is_prepared_with_the_fitted_gain(tm
         DESIGN_RECIPES.pop("test-flat", None)
     with pytest.raises(InputError, match=r"stages\[1\]\.recipe: unknown recipe 'test-flat'"):
         SessionSpec.from_dict(doc).stage_design(1)
+
+
+def test_object_designs_are_written_with_layout_and_controller_and_rerun_the_same(tmp_path: Path) -> None:
+    """A session whose stages are design objects writes a spec that reruns it as it is (the reproductions'
+    ``session.toml``): the cycle exactly, the layout the ETFE reads, the closed-loop stage's controller."""
+    spec = _spec()
+    first = _Recipe(32, 5)
+    first.prepare = lambda context: None  # type: ignore[method-assign]
+    spec.stages[0].design = first
+    spec.stages[1].design = _Reference(32, np.array([[0.5]]))  # an error feedback u = 0.5 (r - y)
+    a = Session(spec, tmp_path / "a")
+    a.run()
+    again = SessionSpec.from_toml(spec.write_toml(tmp_path / "s.toml"))
+    written = again.stages[0].design["layout"]
+    assert written["lines"] == first.layout.to_dict()["lines"]  # every line; meta entries without a value dropped
+    assert written["meta"] == {k: v for k, v in first.layout.to_dict()["meta"].items() if v is not None}
+    assert again.stages[1].design["controller"]["D"] == [[0.5]]
+    b = Session(again, tmp_path / "b")
+    b.run()
+    ea, eb = read_state(tmp_path / "a" / STATE_FILE)["entries"], read_state(tmp_path / "b" / STATE_FILE)["entries"]
+    assert ea == eb and any(e["kind"] == "closed" and e["analysed"] for e in ea)
+    for e in ea:
+        if e["analysed"]:
+            assert (tmp_path / "a" / e["folder"] / "analysis.json").read_bytes() == \
+                (tmp_path / "b" / e["folder"] / "analysis.json").read_bytes()
+    with pytest.raises(InputError, match=r"stages\[0\]\.layout: only a design given as cycle"):
+        SessionSpec.from_dict(_edit("stages.0.layout", {"Ns": 4}))
+    with pytest.raises(InputError, match=r"stages\[1\]\.controller\.D must be 1 x 1 finite numbers"):
+        doc = tomllib.loads(again.to_toml())
+        doc["stages"][1]["controller"]["D"] = [[float("nan")]]
+        SessionSpec.from_dict(doc)

@@ -31,7 +31,7 @@ import numpy as np
 from crident.errors import InputError, SolveFailed, as_float_array
 from crident.monitoring.analysis import CycleAnalysis, analyse, design_controller
 from crident.monitoring.decision import CRITERIA, decide
-from crident.monitoring.spec import SessionSpec, design_cycle, spec_differences
+from crident.monitoring.spec import SessionSpec, design_cycle, spec_differences, ss_from_dict, ss_to_dict
 
 __all__ = ["STATE_FILE", "Session"]
 
@@ -46,23 +46,11 @@ def _matrix(x: Any) -> list[list[float]]:
 
 
 def _ss_dict(K: Any) -> dict[str, Any]:
-    """A discrete state space as plain data (repr-exact floats through the state file)."""
-    n, k, p = K.A.shape[0], K.B.shape[1], K.C.shape[0]
-    return {"A": _matrix(K.A), "B": _matrix(K.B), "C": _matrix(K.C), "D": _matrix(K.D), "T": float(K.T),
-            "shape": [n, k, p]}
+    return ss_to_dict(K)
 
 
 def _ss_from(d: dict[str, Any]) -> Any:
-    """The :class:`crident.systems.DiscreteSS` of :func:`_ss_dict`."""
-    from crident.systems import DiscreteSS
-
-    n, k, p = (int(v) for v in d["shape"])
-
-    def arr(key: str, r: int, c: int) -> np.ndarray:
-        return np.asarray(d[key], dtype=float).reshape(r, c)
-
-    return DiscreteSS(arr("A", n, n), arr("B", n, k), arr("C", p, n), arr("D", p, k), float(d["T"]),
-                      name="controller")
+    return ss_from_dict(d)
 
 
 class Session:
@@ -498,6 +486,43 @@ class Session:
         write_state(self.out / STATE_FILE, self.state)
         self.state = json.loads(json.dumps(to_jsonable(self.state), sort_keys=True, allow_nan=False))
         self._write_summary()
+
+    def stage_record(self, index: int) -> Any:
+        """The cycles run in stage ``index`` so far as one :class:`crident.record.ExperimentRecord` (``period`` the
+        stage's ``Ns``), read back from the cycles' ``cycle.csv`` (repr-exact: the data the analysis saw), with the
+        extra signals ``y_clean``, ``noise`` (simulated) and ``r`` (closed loop).
+
+        Raises
+        ------
+        InputError
+            ``index`` is not a stage, or no cycle of it was run.
+        """
+        from crident.errors import require_int
+        from crident.io import read_signals_csv
+        from crident.record import ExperimentRecord
+
+        index = require_int("index", index, 0, len(self.spec.stages) - 1)
+        es = [e for e in self.state["entries"] if e["stage"] == index]
+        if not es:
+            raise InputError(f"index: stage {self.spec.stages[index].name!r} has no cycle yet")
+        parts = []
+        for e in es:
+            files = self.dir.read_stage(e["folder"])
+            parts.append(read_signals_csv(files["cycle.csv"]))
+        names = parts[0][0]
+        data = np.vstack([d for _, d in parts])
+
+        def cols(pred: Callable[[str], bool]) -> np.ndarray:
+            return data[:, [i for i, n in enumerate(names) if pred(n)]]
+
+        u = cols(lambda n: n[0] == "u" and n[1:].isdigit())
+        y = cols(lambda n: n[0] == "y" and n[1:].isdigit())
+        extra = {}
+        for key in ("y_clean", "noise", "r"):
+            c = cols(lambda n, key=key: n.startswith(key) and n[len(key):].isdigit())
+            if c.shape[1]:
+                extra[key] = c
+        return ExperimentRecord(u, y, self.spec.T, period=data.shape[0] // len(es), extra=extra or None)
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict[str, Any]:

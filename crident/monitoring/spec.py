@@ -341,10 +341,58 @@ class StageSpec:
             d.update(copy.deepcopy(des))
         else:
             d["cycle"] = np.asarray(design_cycle(des, index), dtype=float).tolist()
+            layout = getattr(des, "layout", None)
+            if layout is not None:
+                d["layout"] = layout.to_dict()
+            K = getattr(des, "controller", None)
+            if K is not None:
+                from crident.systems import to_discrete
+
+                d["controller"] = ss_to_dict(to_discrete(K, getattr(des, "T", None)))
         return d
 
 
-_DESIGN_KEYS = ("signal", "cycle", "recipe", "params")
+_DESIGN_KEYS = ("signal", "cycle", "layout", "controller", "recipe", "params")
+
+
+def ss_to_dict(K: Any) -> dict[str, Any]:
+    """A discrete state space (``A``, ``B``, ``C``, ``D``, ``T``) as plain data, floats repr-exact in JSON and TOML."""
+    n, k, p = K.A.shape[0], K.B.shape[1], K.C.shape[0]
+    return {"A": np.asarray(K.A, float).tolist(), "B": np.asarray(K.B, float).tolist(),
+            "C": np.asarray(K.C, float).tolist(), "D": np.asarray(K.D, float).tolist(), "T": float(K.T),
+            "shape": [n, k, p]}
+
+
+def ss_from_dict(d: Mapping[str, Any], where: str = "controller") -> Any:
+    """The :class:`crident.systems.DiscreteSS` of :func:`ss_to_dict` (checked: shapes, finite entries, ``T``)."""
+    from crident.systems import DiscreteSS
+
+    if not isinstance(d, Mapping) or any(k not in d for k in ("A", "B", "C", "D", "T", "shape")):
+        raise InputError(f"{where} must be a table with A, B, C, D, T and shape = [states, inputs, outputs]")
+    n, k, p = _ints(f"{where}.shape", list(d["shape"]), 3, 0)
+
+    def arr(key: str, r: int, c: int) -> np.ndarray:
+        a = np.asarray(d[key], dtype=float) if np.size(d[key]) else np.zeros((r, c))
+        if a.size != r * c or not np.all(np.isfinite(a)):
+            raise InputError(f"{where}.{key} must be {r} x {c} finite numbers")
+        return a.reshape(r, c)
+
+    return DiscreteSS(arr("A", n, n), arr("B", n, k), arr("C", p, n), arr("D", p, k),
+                      require_finite(f"{where}.T", d["T"], positive=True), name="controller")
+
+
+class _CycleDesign:
+    """A design given as one period, with its layout and controller when known."""
+
+    def __init__(self, x: np.ndarray, layout: Any = None, controller: Any = None) -> None:
+        self._x = x
+        self.layout = layout
+        self.controller = controller
+        if layout is not None:
+            self.T = float(layout.T)
+
+    def cycle(self, stage_index: int) -> np.ndarray:
+        return self._x
 
 
 def _stage(t: Any, i: int, base: Path | None) -> StageSpec:
@@ -370,6 +418,13 @@ def _stage(t: Any, i: int, base: Path | None) -> StageSpec:
     des: dict[str, Any] = {k: copy.deepcopy(t[k]) for k in _DESIGN_KEYS if k in t}
     if "params" in des and "recipe" not in des:
         raise InputError(f"{where}.params: only a recipe takes params")
+    for k in ("layout", "controller"):
+        if k in des and "cycle" not in des:
+            raise InputError(f"{where}.{k}: only a design given as cycle = [[...]] takes a {k} table")
+    if "layout" in des:
+        _layout_of(des["layout"], f"{where}.layout")
+    if "controller" in des:
+        ss_from_dict(des["controller"], f"{where}.controller")
     if "signal" in des:
         from crident.signals.spec import check_signal_table
 
@@ -414,12 +469,27 @@ class _SignalDesign:
         return self._x
 
 
+def _layout_of(d: Any, where: str) -> Any:
+    from crident.signals.layout import Layout
+
+    if not isinstance(d, Mapping):
+        raise InputError(f"{where} must be a table (Layout.to_dict)")
+    try:
+        return Layout.from_dict(dict(d))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{where}: not a layout ({exc!r})") from exc
+
+
 def build_design(des: Mapping[str, Any], where: str) -> Any:
     """The design object of a stage's design table (``signal``, ``cycle`` or ``recipe``)."""
     if "signal" in des:
         return _SignalDesign(dict(des["signal"]), f"{where}.signal")
     if "cycle" in des:
-        return as_float_array(f"{where}.cycle", des["cycle"], ndim=2, min_rows=2)
+        x = as_float_array(f"{where}.cycle", des["cycle"], ndim=2, min_rows=2)
+        if "layout" not in des and "controller" not in des:
+            return x
+        return _CycleDesign(x, _layout_of(des["layout"], f"{where}.layout") if "layout" in des else None,
+                            ss_from_dict(des["controller"], f"{where}.controller") if "controller" in des else None)
     name = des["recipe"]
     params = dict(des.get("params", {}))
     if name in DESIGN_RECIPES:
@@ -591,7 +661,7 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
     if isinstance(v, np.generic):
         return _toml_value(v.item())
     raise InputError(f"spec: a value of type {type(v).__name__} cannot be written to TOML")
