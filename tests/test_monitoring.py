@@ -424,3 +424,18 @@ def test_object_designs_are_written_with_layout_and_controller_and_rerun_the_sam
         doc = tomllib.loads(again.to_toml())
         doc["stages"][1]["controller"]["D"] = [[float("nan")]]
         SessionSpec.from_dict(doc)
+
+
+def test_the_summary_lists_every_stage_and_decision(tmp_path: Path) -> None:
+    s = Session(_spec(), tmp_path / "out")
+    summ = s.run()
+    doc = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert doc["status"] == "finished" and doc["cycles"] == len(s.entries) == sum(st["cycles"] for st in doc["stages"])
+    assert [st["final"] for st in doc["stages"]] == ["switch", "halt"] == [st["final"] for st in summ["stages"]]
+    md = (tmp_path / "out" / "summary.md").read_text()
+    assert "## s1 (open loop, 4 of at most 4 cycles)" in md and "## s2 (closed loop, 3 of at most 3 cycles)" in md
+    for e in s.entries:
+        assert f"| {e['folder']} |" in md
+        row = next(d for st in doc["stages"] for d in st["decisions"]
+                   if st["name"] == e["stage_name"] and d["cycle"] == e["cycle"])
+        assert row["action"] == e["decision"]["action"] and row["failed"] == e["decision"]["failed"]
