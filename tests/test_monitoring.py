@@ -439,3 +439,22 @@ def test_the_summary_lists_every_stage_and_decision(tmp_path: Path) -> None:
         row = next(d for st in doc["stages"] for d in st["decisions"]
                    if st["name"] == e["stage_name"] and d["cycle"] == e["cycle"])
         assert row["action"] == e["decision"]["action"] and row["failed"] == e["decision"]["failed"]
+
+
+def test_a_spec_built_in_python_is_checked_like_one_read_from_toml() -> None:
+    from crident.monitoring import ControllerSpec, PlantSpec, StageSpec
+
+    good = dict(name="py", T=1.0, plant=PlantSpec("simulate", "siso_table10", 0.01))
+    x = np.ones((8, 1))
+    spec = SessionSpec(stages=[StageSpec("a", design=x)], **good)
+    assert spec.stages[0].max_cycles == 3 and spec.stages[0].design is x
+    with pytest.raises(InputError, match=r"stages\[0\]\.max_cycles must be an integer >= 1"):
+        SessionSpec(stages=[StageSpec("a", max_cycles=0, design=x)], **good)
+    with pytest.raises(InputError, match=r"stages\[1\]\.design: a stage needs a design"):
+        SessionSpec(stages=[StageSpec("a", design=x), StageSpec("b")], **good)
+    with pytest.raises(InputError, match=r"stages\[0\]\.design must contain only finite values"):
+        SessionSpec(stages=[StageSpec("a", design=np.full((4, 1), np.nan))], **good)
+    with pytest.raises(InputError, match=r"controller\.MH must be an integer in 1\.\.5"):
+        SessionSpec(stages=[StageSpec("a", design=x)], controller=ControllerSpec(PH=5, MH=6), **good)
+    with pytest.raises(InputError, match=r"plant\.name must be one of"):
+        SessionSpec(stages=[StageSpec("a", design=x)], name="py", T=1.0, plant=PlantSpec("simulate", "x", 0.0))

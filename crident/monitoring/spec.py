@@ -441,6 +441,25 @@ def _stage(t: Any, i: int, base: Path | None) -> StageSpec:
     return StageSpec(name, kind, mc, sk, us, des)
 
 
+def _check_stage(st: Any, i: int) -> StageSpec:
+    """A stage given in Python (a :class:`StageSpec` or a table) checked like one read from TOML."""
+    if isinstance(st, Mapping):
+        return _stage(dict(st), i, None)
+    if not isinstance(st, StageSpec):
+        raise InputError(f"stages[{i}] must be a StageSpec or a table, got {type(st).__name__}")
+    if isinstance(st.design, Mapping):
+        return _stage({**st.design, "name": st.name, "kind": st.kind, "max_cycles": st.max_cycles,
+                       "skip_cycles": st.skip_cycles, "uwt_scale": st.uwt_scale}, i, None)
+    where = f"stages[{i}]"
+    chk = _stage({"name": st.name, "kind": st.kind, "max_cycles": st.max_cycles, "skip_cycles": st.skip_cycles,
+                  "uwt_scale": st.uwt_scale, "cycle": [[0.0], [0.0]]}, i, None)
+    if st.design is None:
+        raise InputError(f"{where}.design: a stage needs a design (an array (Ns, m) or an object with cycle())")
+    if not (hasattr(st.design, "cycle") and callable(st.design.cycle)):
+        as_float_array(f"{where}.design", st.design, ndim=2, min_rows=2)
+    return StageSpec(chk.name, chk.kind, chk.max_cycles, chk.skip_cycles, chk.uwt_scale, st.design)
+
+
 def design_cycle(design: Any, stage_index: int) -> np.ndarray:
     """One period ``(Ns, m)`` of a stage's design (see :class:`StageSpec`), checked finite."""
     if isinstance(design, dict):
@@ -555,8 +574,16 @@ class SessionSpec:
         self.level = require_fraction("estimator.level", self.level)
         self.share = require_fraction("policy.share", self.share, high_open=False)
         self.plots = require_bool("session.plots", self.plots)
+        if isinstance(self.stages, tuple):
+            self.stages = list(self.stages)
         if not isinstance(self.stages, list) or not self.stages:
             raise InputError("stages: the spec needs at least one [[stages]] table")
+        self.stages = [_check_stage(st, i) for i, st in enumerate(self.stages)]
+        for name, part, kind in (("plant", self.plant, PlantSpec), ("controller", self.controller, ControllerSpec),
+                                 ("weight", self.weight, WeightSpec), ("fit", self.fit, FitSpec)):
+            if not isinstance(part, kind):
+                raise InputError(f"{name} must be a {kind.__name__}, got {type(part).__name__}")
+            kind.from_dict(part.to_dict(), name)  # a part built directly is checked like one read from TOML
         names = [s.name for s in self.stages]
         if len(set(names)) != len(names):
             raise InputError(f"stages: stage names must differ, got {names}")
