@@ -147,6 +147,7 @@ class Session:
                 state = dict(state, spec=spec.to_dict())
         session = cls(spec, out, command=command, _state=state)
         session.clear_leftovers()
+        session._write_summary()  # a process killed between the state and the summary left an older summary
         return session
 
     def clear_leftovers(self) -> list[str]:
