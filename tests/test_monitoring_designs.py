@@ -73,7 +73,7 @@ def test_table11_peaks_after_scaling(t11, stage, peak):
 def test_table11_cycle_is_its_spectrum(t11, stage):
     """The period's DFT has the layout's lines at the layout's amplitudes times the scale, and nothing else."""
     d = t11[stage]
-    A = _line_amplitudes(np.asarray(d.cycle))
+    A = _line_amplitudes(np.asarray(d.period))
     want = np.zeros_like(A)
     for ln in d.layout.lines:
         for c, a in zip(ln.channels, ln.amplitude, strict=True):
@@ -96,7 +96,7 @@ def test_table11_modified_zippered_gamma_and_direction(t11):
 
 def test_table11_shifted_channel_is_delayed_copy(t11):
     d = t11["3b"]
-    x = np.asarray(d.cycle)
+    x = np.asarray(d.period)
     assert np.max(np.abs(x[:, 1] - np.roll(x[:, 0], d.guideline.D))) <= 1e-12
 
 
@@ -122,7 +122,7 @@ def test_table10_limits_and_crest_factor(t10, stage):
     cf = d.metrics()[0]["CF"]
     assert cf <= row["u"]["CF"] * 1.05
     # the crest factor is the recomputed one of the period
-    x = np.asarray(d.cycle)[:, 0]
+    x = np.asarray(d.period)[:, 0]
     assert cf == pytest.approx(np.max(np.abs(x)) / np.sqrt(np.mean(x * x)), rel=1e-12)
 
 
@@ -130,14 +130,14 @@ def test_table10_spectra(t10):
     """Stages 1-2: flat primary band, snow only above it; stage 3: the control-relevant shape on the band."""
     for stage in ("1", "2"):
         d = t10[stage]
-        A = _line_amplitudes(np.asarray(d.cycle))[:, 0]
+        A = _line_amplitudes(np.asarray(d.period))[:, 0]
         ns = d.guideline.ns
         prim = A[1:ns + 1]
         assert np.allclose(prim, prim[0], rtol=1e-9)
         assert np.all(A[ns + 1:] <= D.SNOW_BOUNDS[1] * prim[0] * (1 + 1e-9))
         assert np.max(A[ns + 1:]) > 1e-3 * prim[0]  # the snow is used
     d = t10["3"]
-    A = _line_amplitudes(np.asarray(d.cycle))[:, 0]
+    A = _line_amplitudes(np.asarray(d.period))[:, 0]
     ns = d.guideline.ns
     shape = D.control_relevant_amplitudes(np.arange(1, ns + 1), d.Ns, d.T)
     assert np.allclose(A[1:ns + 1] / A[1:ns + 1].max(), shape, rtol=1e-9)

@@ -44,7 +44,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from crident.solvers import strategies
 
 from crident import formulations as F
 from crident import solvers
@@ -52,8 +51,10 @@ from crident.errors import InputError, SolveFailed, as_float_array, require_choi
 from crident.signals import guidelines, layouts
 from crident.signals.layout import Layout
 from crident.signals.metrics import signal_metrics
+from crident.solvers import strategies
 
-__all__ = ["StageDesign", "TABLE10_STAGES", "TABLE10_T", "TABLE11_STAGES", "TABLE11_T", "control_relevant_amplitudes",
+__all__ = ["StageDesign", "TABLE10_QUICK_T", "TABLE10_STAGES", "TABLE10_T",
+           "TABLE11_QUICK_TAU_H", "TABLE11_STAGES", "TABLE11_T", "control_relevant_amplitudes",
            "guideline_stage", "limited_stage", "scale_channels", "table10_design", "table10_designs",
            "table11_design", "table11_designs"]
 
@@ -75,12 +76,12 @@ class StageDesign:
         Sampling time, minutes.
     Ns : int
         Samples per period.
-    cycle : numpy.ndarray, shape (Ns, m)
-        One period of ``u`` (open) or ``r`` (closed), read-only.
+    period : numpy.ndarray, shape (Ns, m)
+        One period of ``u`` (open) or ``r`` (closed), read-only (also :meth:`cycle`, the session's protocol).
     layout : Layout
         The spectrum the period was synthesised from (amplitudes before :attr:`scale`).
     scale : numpy.ndarray, shape (m,)
-        The factor applied to each channel after the design (``cycle = scale * synthesis``).
+        The factor applied to each channel after the design (``period = scale * synthesis``).
     guideline : crident.signals.guidelines.Design or None
         The guideline design behind the band (``None`` when the grid was given).
     result : crident.solvers.Result or None
@@ -94,17 +95,22 @@ class StageDesign:
     kind: str
     T: float
     Ns: int
-    cycle: np.ndarray
+    period: np.ndarray
     layout: Layout
     scale: np.ndarray
     guideline: guidelines.Design | None = None
     result: Any = None
     info: dict[str, Any] = field(default_factory=dict)
 
+    def cycle(self, stage_index: int = 0) -> np.ndarray:
+        """One period ``(Ns, m)`` (:attr:`period`; ``stage_index`` is accepted for the session's design protocol,
+        :func:`crident.monitoring.design_cycle`)."""
+        return self.period
+
     @property
     def m(self) -> int:
-        """Number of channels of :attr:`cycle`."""
-        return int(self.cycle.shape[1])
+        """Number of channels of :attr:`period`."""
+        return int(self.period.shape[1])
 
     @property
     def cycle_hours(self) -> float:
@@ -114,17 +120,17 @@ class StageDesign:
     @property
     def peak(self) -> np.ndarray:
         """``max_k |cycle[k, c]|`` per channel, shape ``(m,)``."""
-        return np.max(np.abs(self.cycle), axis=0)
+        return np.max(np.abs(self.period), axis=0)
 
     @property
     def max_move(self) -> np.ndarray:
         """Largest periodic move ``max_k |x(k) - x(k-1)|`` per channel (``x(-1) = x(Ns-1)``), shape ``(m,)``."""
-        return np.max(np.abs(self.cycle - np.roll(self.cycle, 1, axis=0)), axis=0)
+        return np.max(np.abs(self.period - np.roll(self.period, 1, axis=0)), axis=0)
 
     def metrics(self) -> list[dict[str, float]]:
         """Per-channel ``CF``, ``PIPS``, ``max_dx``, ``max``, ``min`` of one period
         (:func:`crident.signals.metrics.signal_metrics`)."""
-        return signal_metrics(self.cycle)
+        return signal_metrics(self.period)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the period itself is not included: write it with :mod:`crident.io`)."""
@@ -283,7 +289,7 @@ def guideline_stage(name: str, spectrum: str, tau_L: float, tau_H: float, alpha:
     if spectrum == "shifted":
         meta["D"] = g.D
     meta.update(dict(info or {}))
-    return StageDesign(name=str(name), kind=loop, T=float(g.T), Ns=int(g.Ns), cycle=cycle, layout=lay, scale=s,
+    return StageDesign(name=str(name), kind=loop, T=float(g.T), Ns=int(g.Ns), period=cycle, layout=lay, scale=s,
                        guideline=g, result=res, info=meta)
 
 
@@ -308,13 +314,21 @@ TABLE11_MPC = {"PH": 35, "MH": 5, "Ywt": (1.0, 1.0), "Uwt": (0.05, 0.03)}
 """The MPC of Section 7 (MATLAB MPC Toolbox convention); ``Uwt`` is multiplied by the stage's ``uwt_scale``."""
 
 
-def table11_design(stage: str, *, polya_starts: int = 8, seed: int = 0, polish: bool = False) -> StageDesign:
+TABLE11_QUICK_TAU_H = {"1": 24.0, "2": 20.0, "3a": 16.0, "3b": 16.0}
+"""The quick mode's ``tau_H`` per stage (min): the same kinds of design on short periods (``Ns`` 114, 96, 76 and
+38), for tests and a first look; not the thesis' designs."""
+
+
+def table11_design(stage: str, *, quick: bool = False, polya_starts: int = 8, seed: int = 0,
+                   polish: bool = False) -> StageDesign:
     """One Table 11 stage design on the Jacobsen-Skogestad column (T = 8 min, 2 inputs).
 
     Parameters
     ----------
     stage : {"1", "2", "3a", "3b"}
         The stage.
+    quick : bool
+        The short designs of :data:`TABLE11_QUICK_TAU_H` instead of the thesis' ``tau_H``.
     polya_starts, seed, polish
         See :func:`guideline_stage`.
 
@@ -324,17 +338,21 @@ def table11_design(stage: str, *, polya_starts: int = 8, seed: int = 0, polish: 
         ``info`` holds ``cycles``, ``uwt_scale`` and the ``mpc`` tuning (``Uwt`` already scaled).
     """
     require_choice("stage", stage, tuple(TABLE11_STAGES))
-    p = TABLE11_STAGES[stage]
+    p = dict(TABLE11_STAGES[stage])
+    if quick:
+        p["tau_H"] = TABLE11_QUICK_TAU_H[stage]
     mpc = dict(TABLE11_MPC, Uwt=tuple(p["uwt_scale"] * u for u in TABLE11_MPC["Uwt"]))
     return guideline_stage(stage, p["spectrum"], p["tau_L"], p["tau_H"], p["alpha"], p["beta"], 2, T=TABLE11_T,
                            peak=p["peak"], loop=p["loop"], gamma=p.get("gamma", 1.0), direction=p.get("direction"),
                            hf=0.1, polya_starts=polya_starts, seed=seed, polish=polish,
-                           info={"cycles": p["cycles"], "uwt_scale": p["uwt_scale"], "mpc": mpc})
+                           info={"cycles": p["cycles"], "uwt_scale": p["uwt_scale"], "mpc": mpc, "quick": bool(quick)})
 
 
-def table11_designs(*, polya_starts: int = 8, seed: int = 0, polish: bool = False) -> dict[str, StageDesign]:
+def table11_designs(*, quick: bool = False, polya_starts: int = 8, seed: int = 0,
+                    polish: bool = False) -> dict[str, StageDesign]:
     """Every Table 11 stage (:func:`table11_design`), keyed ``"1"``, ``"2"``, ``"3a"``, ``"3b"``."""
-    return {k: table11_design(k, polya_starts=polya_starts, seed=seed, polish=polish) for k in TABLE11_STAGES}
+    return {k: table11_design(k, quick=quick, polya_starts=polya_starts, seed=seed, polish=polish)
+            for k in TABLE11_STAGES}
 
 
 # --------------------------------------------------------------------------------------------- Table 10
@@ -381,6 +399,9 @@ def control_relevant_amplitudes(indices: Sequence[int], Ns: int, T: float, *, ga
 
 TABLE10_T = 2.0
 """Sampling time of the Table 10 designs, minutes (the thesis prints none; see the module docstring)."""
+
+TABLE10_QUICK_T = 3.0
+"""The quick mode's sampling time, minutes (periods of 126, 76 and 76 samples instead of 190, 114 and 114)."""
 
 TABLE10_STAGES: dict[str, dict[str, Any]] = {
     "1": {"spectrum": "flat-snow", "tau_L": 5.0, "tau_H": 20.0, "alpha": 2.0, "beta": 3.0, "max_du": 0.5,
@@ -488,12 +509,12 @@ def limited_stage(name: str, spectrum: str, tau_L: float, tau_H: float, alpha: f
     if spectrum == "flat-snow":
         meta.update(snow=list(snow), snow_lines=int(top - ns), primary_amplitude=float(lay.meta["amplitude"]))
     meta.update(dict(info or {}))
-    return StageDesign(name=str(name), kind="open", T=float(g.T), Ns=Ns, cycle=cycle, layout=lay,
+    return StageDesign(name=str(name), kind="open", T=float(g.T), Ns=Ns, period=cycle, layout=lay,
                        scale=np.array([factor]), guideline=g, result=res, info=meta)
 
 
 def table10_design(stage: str, *, T: float = TABLE10_T, solver: str = "ipopt", starts: int = 2,
-                   seed: int = 0) -> StageDesign:
+                   seed: int = 0, quick: bool = False) -> StageDesign:
     """One Table 10 stage design for ``p(s) = 1/(10 s + 1)`` (:func:`limited_stage` with :data:`TABLE10_STAGES`).
 
     Parameters
@@ -504,6 +525,9 @@ def table10_design(stage: str, *, T: float = TABLE10_T, solver: str = "ipopt", s
         Sampling time, minutes (default :data:`TABLE10_T`).
     solver, starts, seed
         See :func:`limited_stage`.
+    quick : bool
+        A coarser grid for tests and a first look: ``T`` = :data:`TABLE10_QUICK_T` (shorter periods), the same
+        spectra and limits.
 
     Returns
     -------
@@ -511,6 +535,8 @@ def table10_design(stage: str, *, T: float = TABLE10_T, solver: str = "ipopt", s
     """
     require_choice("stage", stage, tuple(TABLE10_STAGES))
     p = TABLE10_STAGES[stage]
+    if quick:
+        T = TABLE10_QUICK_T
     return limited_stage(stage, p["spectrum"], p["tau_L"], p["tau_H"], p["alpha"], p["beta"], T=T,
                          max_du=p["max_du"], max_abs_u=p["max_abs_u"], solver=solver, starts=starts, seed=seed,
                          info={"cycles": p["cycles"]})
