@@ -276,3 +276,20 @@ def test_shifted_design_needs_several_experiments():
     same = both.indices % 4 == 0
     assert same.any() and not both.defined[same].any() and both.defined[~same].all()
     assert both.relative_error(plant.line_response(both.indices, NS, T)) < 1e-10
+
+
+def test_layout_check_reads_a_wide_designed_power_range():
+    """A modified zippered design with gamma = 46.6 (Table 11 stage 2) has its correlated lines ~4300 times the
+    uncorrelated ones in power: the layout check must not read the uncorrelated lines as the noise floor, and it
+    still refuses an input with no power at all."""
+    lay = layouts.modified_zippered(2, 96, 8.0, 9, na=9, gamma=46.574, direction=[-0.7125, -0.7017], hf=0.1, lf=0.0,
+                                    coefficient="power")
+    u1 = lay.synthesize(np.random.default_rng(0).uniform(0, 2 * np.pi, lay.n_lines))
+    u = np.tile(u1, (3, 1))
+    y = u @ np.array([[0.878, -0.864], [1.082, -1.096]]).T
+    frf = etfe(u, y, 96, 8.0, layout=lay, skip_cycles=1)
+    unc = [ln.index for ln in lay.lines if ln.role == "primary" and ln.channels == (0,)]
+    assert np.all(frf.defined[np.isin(frf.indices, unc), :, 0])
+    u[:, 1] = 0.0
+    with pytest.raises(InputError, match="input u2 has no power on line"):
+        etfe(u, y, 96, 8.0, layout=lay, skip_cycles=1)

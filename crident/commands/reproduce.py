@@ -13,7 +13,10 @@ parameters from the guidelines, with the column model's time constants checked a
 comparison and a crest-factor Pareto sweep, with state-space plots like Figures 108-109), ``table8`` (cases A-F
 of Table 5 designed with their ARX / NARX / PI-ARX predictors and run on the Weischedel-McAvoy column, with the
 MPC setpoint test), ``table13`` (Chapter 5 Section 4: min CF(u), min CF(y) and Weyl designs with the NARX
-predictor on the column, MoD models validated on a second Weyl signal, MoD-MPC setpoint series on the column).
+predictor on the column, MoD models validated on a second Weyl signal, MoD-MPC setpoint series on the column),
+``table10`` (Chapter 4 Section 2.2: the SISO monitoring stages on 1/(10s+1), min CF(u) under move and amplitude
+limits, one monitoring session) and ``table11`` (Chapter 4 Section 7: the Jacobsen-Skogestad monitoring sessions
+over ``--seeds`` noise seeds, stages 1, 2, 3a and 3b, each session with its ``session.toml``).
 ``--quick`` runs a
 few starts (a first look, and the mode the tests use; for fig35: no signal design and 4 seeds; for chapter3: 3
 seeds); the default is
@@ -44,6 +47,8 @@ TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.tab
           "weyl-model0": "crident.reproduce.weyl_model0",
           "table8": "crident.reproduce.table8",
           "table13": "crident.reproduce.table13",
+          "table10": "crident.reproduce.table10",
+          "table11": "crident.reproduce.table11",
           }
 
 
@@ -59,7 +64,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--seeds", type=int, default=None,
                    help="fig35: noise seeds per case (default 100; quick 4); chapter3: noise seeds (default 20; "
-                        "quick 3)")
+                        "quick 3); table11: noise seeds from --seed (default 10; quick 2)")
     p.add_argument("--signals", type=Path, default=None,
                    help="fig35: the output folder of an earlier `reproduce table2` run to take the signals from")
     p.add_argument("--limits", default=None,
@@ -77,7 +82,7 @@ def handler(args: argparse.Namespace) -> int:
     rd = run_output(args.out, command_line(args))
     seed = check_count(args.seed, "--seed", 0)
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
-    for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3")), ("--signals", args.signals, ("fig35",))):
+    for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3", "table11")), ("--signals", args.signals, ("fig35",))):
         if value is not None and args.table not in takers:
             from crident.errors import InputError
 

@@ -189,8 +189,18 @@ def checked_excitation(U: NDArray[np.complex128], layout: Any = None, rtol: floa
     noise floor on a line the layout assigns to it: an :class:`InputError` naming the input and the line)."""
     E = excitation(U, layout, rtol, rule=rule, floor_factor=floor_factor, groups=groups, Ns=Ns)
     if layout is not None:
-        missing = E & ~excitation(U, None, rtol, rule=rule, floor_factor=floor_factor, groups=groups,
-                                  Ns=layout.Ns)
+        seen = excitation(U, None, rtol, rule=rule, floor_factor=floor_factor, groups=groups, Ns=layout.Ns)
+        if rule == "floor":
+            # an input whose designed line powers themselves span more than the floor factor (a modified zippered
+            # design with a large gamma: correlated lines ~gamma^2 above the uncorrelated ones) would have its
+            # weaker designed lines read as the floor: for it, a line counts when it has any power (rule "power")
+            A = np.abs(layout.amplitude_matrix()) ** 2
+            wide = [j for j in range(A.shape[1]) if np.any(A[:, j] > 0)
+                    and A[:, j].max() > floor_factor * A[A[:, j] > 0, j].min()]
+            if wide:
+                by_power = excitation(U, None, rtol, rule="power", groups=groups, Ns=layout.Ns)
+                seen[:, wide] = by_power[:, wide]
+        missing = E & ~seen
         if np.any(missing):
             k, j = np.argwhere(missing)[0]
             raise InputError(f"input u{j + 1} has no power on line {int(k)}, which the layout says it excites "

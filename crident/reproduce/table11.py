@@ -1,0 +1,409 @@
+"""Table 11 of the thesis: identification-test monitoring of the Jacobsen-Skogestad column (Chapter 4, Section 7).
+
+Each noise seed runs two monitoring sessions (:class:`crident.monitoring.Session`) on
+:func:`crident.plants.named.jacobsen_skogestad` with white output noise of variance 0.001 and ``T = 8`` min:
+
+* the open-loop path, stages 1, 2, 3a (at most 3, 3 and 14 cycles);
+* the closed-loop path, stages 1, 2, 3b (3b: the Stage-2 MPC, designed by the session on the stage-2 fit, with
+  the shifted reference).  The two paths share stages 1 and 2 (the noise is seeded by ``(seed, stage, cycle)``,
+  so those cycles are bitwise the same); a session halts when its rule is met, so 3a and 3b need their own.
+
+The designs are :func:`crident.monitoring.designs.table11_design` (the guideline bands, the printed gammas and
+directions, min-CF phases by Pólya, the printed peaks).  Each session writes the ``session.toml`` it ran (its
+folder is a session folder: ``crident monitor session.toml --out DIR`` reruns it as it is).  The analysis is the
+session's: the ETFE bound (the thesis uses SPA with 256/128/64 lags, which the session does not offer), the
+weighted (control-relevant) ``[1 1 1]`` MFD fit with the stage's MPC (PH 35, MH 5, Ywt [1 1], Uwt [0.05 0.03]
+times 0.5, 0.3, 0.13, 0.2), the small gain, structured RS and loopshaping on the model with ``W_p`` of (4.116).
+The unweighted fit of each stage's last analysed cycle is computed beside it (the same analysis, unweighted) for
+the ``sigma_min`` of its gain.  Every stage drops its first cycle (``skip_cycles = 1``: the plant carries its
+state from the stage before), so stage 3b runs 3 cycles to analyse the thesis' 2.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from crident import interrupt
+from crident.errors import InputError, require_int
+from crident.io import atomic_write_text, read_signals_csv, read_state, save_figure, write_json
+from crident.reproduce.common import markdown_table, progress_bar, short
+from crident.reproduce.paper import table
+
+T = 8.0
+NOISE_VARIANCE = 0.001
+ORDERS = (1, 1, 1)
+SCHEDULE = {"1": 3, "2": 3, "3a": 14, "3b": 3}
+"""Cycles run at most per stage (stage 3b: one transient cycle and the thesis' two)."""
+QUICK_SCHEDULE = {"1": 3, "2": 3, "3a": 4, "3b": 3}
+SKIP = 1
+PATHS = {"open": ("1", "2", "3a"), "closed": ("1", "2", "3b")}
+LOWEST = 5
+"""How many of the lowest band lines the stage-1 claim on ``c_S`` reads."""
+RECIPE = "crident.monitoring.designs:table11_design"
+
+
+@dataclass
+class Settings:
+    """How much to run.
+
+    Attributes
+    ----------
+    seeds : int
+        Noise seeds (``seed .. seed + seeds - 1``); the acceptance asks for 10.
+    seed : int
+        First noise seed.
+    reduced : bool
+        Short designs (:data:`crident.monitoring.designs.TABLE11_QUICK_TAU_H`) and at most 4 cycles at stage 3a.
+    polya_starts : int
+        Pólya's starts of each design (the design seed is 0 for every noise seed: one design per stage).
+    plots : bool
+        The sessions' per-cycle plots.
+    notes : list of str
+    """
+
+    seeds: int = 10
+    seed: int = 1
+    reduced: bool = False
+    polya_starts: int = 8
+    plots: bool = True
+    notes: list[str] = field(default_factory=list)
+
+    @classmethod
+    def quick(cls) -> Settings:
+        """Two seeds on the short designs, no per-cycle plots (the mode of the tests, ``--quick``)."""
+        return cls(seeds=2, reduced=True, polya_starts=1, plots=False)
+
+    def set_starts(self, n: int) -> None:
+        """Pólya's starts per design."""
+        self.polya_starts = require_int("--starts", n, 1)
+
+
+def session_doc(path: str, noise_seed: int, s: Settings) -> dict[str, Any]:
+    """The session spec (as a TOML document's dict) of one path and noise seed."""
+    from crident.monitoring.designs import TABLE11_STAGES
+
+    sched = QUICK_SCHEDULE if s.reduced else SCHEDULE
+    stages = []
+    for k in PATHS[path]:
+        p = TABLE11_STAGES[k]
+        stages.append({"name": f"stage{k}", "kind": p["loop"], "max_cycles": sched[k], "skip_cycles": SKIP,
+                       "uwt_scale": p["uwt_scale"], "recipe": RECIPE,
+                       "params": {"stage": k, "quick": s.reduced, "polya_starts": s.polya_starts}})
+    return {"session": {"name": f"table11-{path}-seed{noise_seed}", "T": T, "seed": int(noise_seed),
+                        "plots": s.plots},
+            "plant": {"source": "simulate", "name": "jacobsen_skogestad", "noise_variance": NOISE_VARIANCE},
+            "controller": {"kind": "mpc", "PH": 35, "MH": 5, "Ywt": [1.0, 1.0], "Uwt": [0.05, 0.03]},
+            "weight": {"kind": "4.116"}, "estimator": {"method": "etfe", "level": 0.95},
+            "fit": {"kind": "mfd", "orders": list(ORDERS), "weighted": True}, "policy": {"share": 1.0},
+            "stages": stages}
+
+
+def _stage_record(folder: Path, entries: list[dict[str, Any]], stage: int) -> Any:
+    """The record of one stage from its cycle folders (``cycle.csv``: the ``u``/``y`` columns)."""
+    from crident.record import ExperimentRecord
+
+    us, ys = [], []
+    for e in entries:
+        if e["stage"] != stage:
+            continue
+        header, data = read_signals_csv(folder / e["folder"] / "cycle.csv")
+        ui = [i for i, h in enumerate(header) if h[:1] == "u" and h[1:].isdigit()]
+        yi = [i for i, h in enumerate(header) if h[:1] == "y" and h[1:].isdigit()]
+        us.append(data[:, ui])
+        ys.append(data[:, yi])
+    return ExperimentRecord(np.vstack(us), np.vstack(ys), T, period=us[0].shape[0])
+
+
+def _unweighted(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int, design: Any) -> dict[str, Any]:
+    """The unweighted fit's analysis of the stage's cycles (the session's analysis with ``weighted = false``)."""
+    from crident.monitoring import FitSpec, analyse
+
+    rec = _stage_record(folder, entries, stage)
+    st = spec.stages[stage]
+    try:
+        a = analyse(rec, skip=st.skip_cycles, layout=getattr(design, "layout", None) if st.kind == "open" else None,
+                    level=spec.level, fit=FitSpec("mfd", orders=ORDERS, weighted=False), controller=spec.controller,
+                    T=spec.T, uwt_scale=st.uwt_scale, weight=spec.weight.weight(), seed=spec.seed)
+    except InputError as exc:
+        return {"error": " ".join(str(exc).split())}
+    d = a.to_dict()
+    return {"sigma_min_gain": d["sigma_min_gain"], "max_rho": float(np.nanmax(a.rho)) if a.rho.size else None}
+
+
+def _loop_stable(state: dict[str, Any]) -> dict[str, Any]:
+    """The true plant under the session's current (stage 3b) controller: closed-loop poles and stability."""
+    from crident.plants.named import jacobsen_skogestad
+    from crident.systems import DiscreteSS, interconnect, to_discrete
+
+    c = state.get("controller")
+    if c is None:
+        return {"stable": None, "error": "no controller in the state"}
+    A = np.asarray(c["A"], dtype=float)
+    B = np.asarray(c["B"], dtype=float).reshape(A.shape[0], -1)
+    D = np.asarray(c["D"], dtype=float)
+    C = np.asarray(c["C"], dtype=float).reshape(D.shape[0], A.shape[0])
+    K = DiscreteSS(A, B, C, D, float(c["T"]))
+    cl = interconnect(to_discrete(jacobsen_skogestad(), T), K)
+    return {"stable": bool(cl.stable), "max_pole": float(np.max(np.abs(cl.poles)))}
+
+
+def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -> dict[str, Any]:
+    """Both sessions of one noise seed; their per-stage numbers (``designs``: the stage designs by stage name, the
+    ones the sessions build from their recipes, for the unweighted refit's layout)."""
+    from crident.monitoring import Session, SessionSpec
+
+    row: dict[str, Any] = {"seed": noise_seed}
+    for path in PATHS:
+        folder = out / "table11" / f"seed{noise_seed:02d}-{path}"
+        spec = SessionSpec.from_dict(session_doc(path, noise_seed, s))
+        t0 = time.perf_counter()
+        sess = Session(spec, folder, command="crident reproduce table11")
+        spec.write_toml(folder / "session.toml")
+        with interrupt.activity(f"table11 seed {noise_seed} {path} path"):
+            summ = sess.run()
+        stages = []
+        for i, name in enumerate(PATHS[path]):
+            es = [e for e in summ["entries"] if e["stage"] == i]
+            analysed = [e for e in es if e["analysed"]]
+            last = analysed[-1] if analysed else None
+            st: dict[str, Any] = {"stage": name, "cycles": len(es), "actions": [e["decision"]["action"] for e in es],
+                                  "met": [bool(e["decision"]["met"]) for e in es],
+                                  "errors": [e["error"] for e in es if e["error"]],
+                                  "weighted_sigma_min_gain": None if last is None else
+                                  last["numbers"]["sigma_min_gain"], "unweighted": None}
+            if last is not None:
+                a = read_analysis(folder / last["folder"])
+                lines = np.asarray(a["lines"], dtype=int)
+                status = np.asarray(a["status_S"], dtype=object)
+                order = np.argsort(lines)[:LOWEST]
+                st["lowest_lines"] = lines[order].tolist()
+                st["lowest_status_S"] = status[order].tolist()
+                st["c_S_available_share"] = last["numbers"]["c_S_share"]
+                st["max_rho"] = last["numbers"]["max_rho"]
+                st["max_rs_upper"] = last["numbers"]["max_rs_upper"]
+                st["failed"] = sorted(last["decision"]["failed"])
+                if not (path == "closed" and name in ("1", "2")):  # the shared stages are refitted once
+                    st["unweighted"] = _unweighted(folder, spec, summ["entries"], i, designs[name])
+            halts = [e["cycle"] for e in es if e["decision"]["action"] == "halt" and e["decision"]["met"]]
+            st["halt_cycle"] = halts[0] if halts else None
+            stages.append(st)
+        res: dict[str, Any] = {"folder": str(folder.relative_to(out)), "status": summ["status"], "stages": stages,
+                               "seconds": time.perf_counter() - t0}
+        if path == "closed":
+            res["loop_3b"] = _loop_stable(read_state(folder / "state.json"))
+        row[path] = res
+    return row
+
+
+def read_analysis(folder: Path) -> dict[str, Any]:
+    """A cycle folder's ``analysis.json``."""
+    import json
+
+    return json.loads((folder / "analysis.json").read_text())
+
+
+def true_sigma_min() -> float:
+    """``sigma_min`` of the true plant's steady-state gain."""
+    from crident.plants.named import jacobsen_skogestad
+
+    return float(np.linalg.svd(np.asarray(jacobsen_skogestad().gain(), dtype=float), compute_uv=False)[-1])
+
+
+def design_rows(designs: dict[str, Any], quick: bool) -> list[dict[str, Any]]:
+    """The four designs against the printed table (the sessions rebuild the same designs from their recipes)."""
+    paper = {r["stage"]: r for r in table("table11_jacobsen_skogestad_monitoring")["rows"]}
+    rows = []
+    for k in ("1", "2", "3a", "3b"):
+        d = designs[k]
+        p = paper[k]
+        g = d.guideline
+        row = {"stage": k, "type": p["type"], "tau_H": g.inputs["tau_H"], "tau_L": g.inputs["tau_L"],
+               "alpha": g.inputs["alpha"], "beta": g.inputs["beta"], "w_high": g.w_high, "w_low": g.w_low,
+               "peak": d.peak.tolist(), "Ns": d.Ns, "ns": g.ns, "D": g.D, "cycle_hours": d.cycle_hours,
+               "CF": [m["CF"] for m in d.metrics()], "scale": d.scale.tolist(),
+               "effective_direction": d.info.get("effective_direction"), "paper": p}
+        if not quick:
+            dec = len(str(p["cycle_hours"]).split(".")[1])
+            row["matches"] = {"Ns": d.Ns == p["Ns"], "ns": g.ns == p["ns"],
+                              "w_low": abs(g.w_low - p["w_low"]) <= 5e-5, "w_high": abs(g.w_high - p["w_high"]) <= 5e-5,
+                              "cycle_hours": round(d.cycle_hours, dec) == p["cycle_hours"],
+                              "D": (g.D == p.get("D")) if k == "3b" else True}
+        rows.append(row)
+    # "uncorrelated harmonics at the Stage 1 magnitude" (Section 7.2): stage 2's uncorrelated line amplitude
+    # after scaling against stage 1's line amplitude
+    a1 = designs["1"].scale * designs["1"].layout.meta["amplitude"]
+    a2 = designs["2"].scale * designs["2"].layout.meta["amplitude"]
+    rows[1]["uncorrelated_over_stage1"] = (a2 / a1).tolist()
+    return rows
+
+
+def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each claim of the acceptance, stated as holding or not, from the numbers."""
+    runs = doc["runs"]
+    out: list[dict[str, Any]] = []
+
+    def add(cid: str, claim: str, test: str, measured: Any, holds: bool | None) -> None:
+        out.append({"id": cid, "claim": claim, "test": test, "measured": measured, "holds": holds})
+
+    if not doc["quick"]:
+        ok = all(all(r["matches"].values()) for r in doc["designs"])
+        add("D1", "Table 11's designs come out of the guidelines exactly (Ns, ns, D, band limits, hours).",
+            "every printed integer equal, band limits within the printed 4 digits, hours to the printed decimals",
+            {r["stage"]: [r["Ns"], r["ns"], r["D"], round(r["w_low"], 4), round(r["cycle_hours"], 2)]
+             for r in doc["designs"]}, ok)
+    want = {"1": 0.4, "2": 12.0, "3a": 14.0, "3b": 0.2}
+    pk = {r["stage"]: max(r["peak"]) for r in doc["designs"]}
+    add("D2", "The peak inputs after scaling are 0.4, 12, 14 and |r| = 0.2.", "largest channel peak within 1e-9",
+        pk, all(abs(pk[k] - v) <= 1e-9 for k, v in want.items()))
+    seeds = [r["seed"] for r in runs]
+
+    def stage(r: dict[str, Any], path: str, name: str) -> dict[str, Any]:
+        return next(st for st in r[path]["stages"] if st["stage"] == name)
+
+    cont = {r["seed"]: {k: stage(r, "open", k)["actions"] for k in ("1", "2")} for r in runs}
+    holds = all(all(a == "continue" for a in acts[:-1]) and acts[-1] == "redesign" and not any(
+        stage(r, "open", k)["met"]) for r, c in zip(runs, cont.values(), strict=True) for k, acts in c.items())
+    add("S1", "Stages 1 and 2 decide 'continue' for every seed (the rule is not met; each moves on to the next "
+        "stage after its cycles).", "every decision of stages 1 and 2 is 'continue', the last 'redesign', none "
+        "met", cont, holds)
+    low = {r["seed"]: stage(r, "open", "1").get("lowest_status_S") for r in runs}
+    add("S2", f"At stage 1 the c_S bound is unavailable on the lowest lines ({LOWEST} lowest analysed lines).",
+        "status of c_S^ on those lines is not 'available'/'unbounded', every seed", low,
+        all(v is not None and all(x not in ("available", "unbounded") for x in v) for v in low.values()))
+    h = {r["seed"]: stage(r, "open", "3a")["halt_cycle"] for r in runs}
+    lim = (QUICK_SCHEDULE if doc["quick"] else SCHEDULE)["3a"]
+    add("S3", "Stage 3a halts by cycle 14 (thesis); the cycle where it halts, per seed.",
+        f"the first cycle whose decision is a met halt, at most {lim} cycles run (None: not met)", h,
+        all(v is not None for v in h.values()))
+    sv = {r["seed"]: {k: {"weighted": stage(r, "open", k)["weighted_sigma_min_gain"],
+                          "unweighted": (stage(r, "open", k)["unweighted"] or {}).get("sigma_min_gain")}
+                      for k in ("1", "2", "3a")} for r in runs}
+    for r in runs:
+        st = stage(r, "closed", "3b")
+        sv[r["seed"]]["3b"] = {"weighted": st["weighted_sigma_min_gain"],
+                               "unweighted": (st["unweighted"] or {}).get("sigma_min_gain")}
+    add("S4", f"sigma_min of the weighted and unweighted fits' gain per stage, against the true plant's "
+        f"{doc['true_sigma_min']:.4g}.", "reported (no verdict)", sv, None)
+    stab = {r["seed"]: r["closed"]["loop_3b"] for r in runs}
+    add("S5", "The stage 3b loop (the stage-2 MPC on the true plant) is stable for every seed.",
+        "closed-loop poles of the true plant with the session's 3b controller inside the unit circle", stab,
+        all(v.get("stable") is True for v in stab.values()))
+    _ = seeds
+    return out
+
+
+def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
+    """Run the sessions of every seed; write ``table11.json``, ``table11.md``, ``table11/sigma_min.png`` and the
+    session folders ``table11/seedNN-open``, ``table11/seedNN-closed``.
+
+    Returns
+    -------
+    list of dict
+        One row per claim (``case`` = its id, ``holds``).
+    """
+    s = settings or Settings()
+    require_int("seeds", s.seeds, 1)
+    out = Path(out_dir)
+    t0 = time.perf_counter()
+    from crident.monitoring.designs import table11_design
+
+    objs = {k: table11_design(k, quick=s.reduced, polya_starts=s.polya_starts) for k in ("1", "2", "3a", "3b")}
+    designs = design_rows(objs, s.reduced)
+    runs = []
+    seeds = [s.seed + i for i in range(s.seeds)]
+    with progress_bar(progress, len(seeds), "table11", unit="seed") as bar, interrupt.activity("table11"):
+        for sd in seeds:
+            runs.append(run_seed(out, sd, s, objs))
+            if bar is not None:
+                bar.update(1)
+    doc: dict[str, Any] = {"quick": s.reduced, "seeds": seeds, "T": T, "noise_variance": NOISE_VARIANCE,
+                           "schedule": QUICK_SCHEDULE if s.reduced else SCHEDULE, "skip_cycles": SKIP,
+                           "fit": {"kind": "mfd", "orders": list(ORDERS), "weighted": True},
+                           "true_sigma_min": true_sigma_min(), "designs": designs, "runs": runs,
+                           "uwt_scale_stage2": {"used": 0.3, "text": 0.3, "captions_and_json":
+                                                table("table11_jacobsen_skogestad_monitoring")["mpc"]["Uwt_scale"]
+                                                ["2"]},
+                           "notes": list(s.notes)}
+    doc["claims"] = claims(doc)
+    doc["figures"] = [str(plot_sigma_min(out / "table11" / "sigma_min.png", doc).relative_to(out))]
+    doc["seconds"] = time.perf_counter() - t0
+    with interrupt.deferred("writing table11"):
+        write_json(out / "table11.json", doc)
+        atomic_write_text(out / "table11.md", report_markdown(doc))
+    return [{"case": c["id"], "feasible": True, "holds": c["holds"]} for c in doc["claims"]]
+
+
+def plot_sigma_min(path: Path, doc: dict[str, Any]) -> Path:
+    """``sigma_min`` of the weighted and unweighted fits' gains per stage and seed, against the true plant's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stages = ["1", "2", "3a", "3b"]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for j, key in enumerate(("weighted", "unweighted")):
+        for i, k in enumerate(stages):
+            vals = []
+            for r in doc["runs"]:
+                st = next(x for x in r["closed" if k == "3b" else "open"]["stages"] if x["stage"] == k)
+                v = st["weighted_sigma_min_gain"] if key == "weighted" else (st["unweighted"] or {}).get(
+                    "sigma_min_gain")
+                if v is not None:
+                    vals.append(v)
+            ax.scatter([i + (0.1 if j else -0.1)] * len(vals), vals, s=12, marker="o" if j == 0 else "x",
+                       color="C0" if j == 0 else "C1", label=key if i == 0 else None)
+    ax.axhline(doc["true_sigma_min"], color="k", lw=0.8, ls="--", label="true plant")
+    ax.set_xticks(range(len(stages)), [f"stage {k}" for k in stages])
+    ax.set_yscale("log")
+    ax.set_ylabel("sigma_min of the gain")
+    ax.legend(fontsize=7)
+    ax.set_title(f"Table 11: fitted low gain per stage ({len(doc['runs'])} seeds)", fontsize=9)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, path)
+
+
+def report_markdown(doc: dict[str, Any]) -> str:
+    """The designs beside the table, the claims with their verdicts, the per-seed numbers."""
+    verdict = {True: "holds", False: "does not hold", None: "reported"}
+    lines = ["# Table 11: identification-test monitoring of the Jacobsen-Skogestad column", "",
+             f"T = {doc['T']:g} min, output noise variance {doc['noise_variance']:g}, {len(doc['seeds'])} noise "
+             f"seed(s){' (quick mode: short designs, not the thesis grid)' if doc['quick'] else ''}; cycles at most "
+             f"{doc['schedule']}, the first of each stage skipped; fit: weighted [1 1 1] MFD (ETFE data).", "",
+             f"MPC Uwt scale of stage 2: the Section 7.2 text says {doc['uwt_scale_stage2']['text']}, the captions of "
+             f"Figures 82/84/86/87 (and the JSON transcription) {doc['uwt_scale_stage2']['captions_and_json']}; "
+             f"used: {doc['uwt_scale_stage2']['used']}.", "", "## Designs", ""]
+    body = []
+    for r in doc["designs"]:
+        p = r["paper"]
+        body.append([r["stage"], p["type"], r["tau_H"], r["beta"], f"{r['w_low']:.4f} ({p['w_low']})",
+                     f"{r['w_high']:.4f} ({p['w_high']})", f"{short(r['peak'])} ({p['amplitude']})",
+                     f"{r['Ns']} ({p['Ns']})", f"{r['ns']} ({p['ns']})", r["D"],
+                     f"{r['cycle_hours']:.2f} ({p['cycle_hours']})", short(r["CF"])])
+    lines += [markdown_table(["stage", "type", "tau_H", "beta", "w_low (thesis)", "w_high (thesis)",
+                              "peak (thesis)", "Ns (thesis)", "ns (thesis)", "D", "h/cycle (thesis)", "CF"], body), ""]
+    lines += ["## Claims", "", markdown_table(["id", "claim", "test", "measured", "verdict"],
+                                              [[c["id"], c["claim"], c["test"], short(c["measured"]),
+                                                verdict[c["holds"]]] for c in doc["claims"]]), ""]
+    body = []
+    for r in doc["runs"]:
+        for path in PATHS:
+            for st in r[path]["stages"]:
+                if path == "closed" and st["stage"] in ("1", "2"):
+                    continue
+                body.append([r["seed"], st["stage"], st["cycles"], " ".join(st["actions"]), st["halt_cycle"],
+                             st.get("c_S_available_share"), st.get("max_rho"), st.get("max_rs_upper"),
+                             st["weighted_sigma_min_gain"], (st["unweighted"] or {}).get("sigma_min_gain"),
+                             ", ".join(st.get("failed", []))])
+    lines += ["## Per seed", "", markdown_table(["seed", "stage", "cycles", "decisions", "halt cycle",
+                                                 "c_S share", "max rho", "max RS mu", "sigma_min weighted",
+                                                 "sigma_min unweighted", "failed (last analysed cycle)"], body),
+              "", f"True plant sigma_min of the gain: {doc['true_sigma_min']:.4g}.", "",
+              "Session folders (each with the `session.toml` it ran): " + ", ".join(
+                  f"`{r[p]['folder']}`" for r in doc["runs"] for p in PATHS), ""]
+    return "\n".join(lines) + "\n"
