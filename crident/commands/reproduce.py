@@ -82,7 +82,8 @@ def handler(args: argparse.Namespace) -> int:
     rd = run_output(args.out, command_line(args))
     seed = check_count(args.seed, "--seed", 0)
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
-    for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3", "table11")), ("--signals", args.signals, ("fig35",))):
+    for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3", "table11")),
+                               ("--signals", args.signals, ("fig35",))):
         if value is not None and args.table not in takers:
             from crident.errors import InputError
 

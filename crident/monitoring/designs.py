@@ -417,6 +417,10 @@ the limits of the table; stage 3's control-relevant spectrum on stage 2's band."
 SNOW_BOUNDS = (0.0, 2.0)
 """Bounds of a snow line's amplitude scale, relative to the primary amplitude (Table 10, stages 1-2)."""
 
+SNOW_OFF = 1e-4
+"""A snow line whose solved amplitude is below this fraction of the largest line's is left out of the design's
+layout (the solver switched it off; an estimator reading the layout would find no power on it)."""
+
 SNOW_PEAK_FRACTION = 0.6
 """Table 10 stages 1-2: the primary amplitude puts the rms of a period with every line at the primary amplitude
 at this fraction of the amplitude limit (the snow scales then shape the spectrum within the limits)."""
@@ -457,10 +461,12 @@ def limited_stage(name: str, spectrum: str, tau_L: float, tau_H: float, alpha: f
     Returns
     -------
     StageDesign
-        The verified design.  A flat-snow design is the solver's; a control-relevant one (fixed relative
-        amplitudes, so the crest factor does not depend on the scale) is scaled afterwards to the largest factor
-        that meets both limits.  Either is multiplied by ``min(1, limit / value)`` so that both limits hold to
-        rounding (the factor is reported; it is within the solver's tolerance of 1 for a solved design).
+        The verified design; its ``layout`` is the spectrum as solved (a flat-snow design: every line at its solved
+        amplitude, switched-off snow lines left out, see :data:`SNOW_OFF`).  A flat-snow design is the solver's; a
+        control-relevant one (fixed relative amplitudes, so the crest factor does not depend on the scale) is
+        scaled afterwards to the largest factor that meets both limits.  Either is multiplied by
+        ``min(1, limit / value)`` so that both limits hold to rounding (the factor is reported; it is within the
+        solver's tolerance of 1 for a solved design).
 
     Raises
     ------
@@ -503,11 +509,20 @@ def limited_stage(name: str, spectrum: str, tau_L: float, tau_H: float, alpha: f
         factor = min(1.0, factor)
     cycle = u * factor
     cycle.setflags(write=False)
+    if spectrum == "flat-snow":
+        # the spectrum as solved: every line at its solved amplitude, lines the solver switched off (snow scale
+        # below 1e-4 of the largest amplitude) left out, so that the layout names exactly the excited lines
+        amp = 2.0 * np.abs(np.fft.rfft(u[:, 0])) / Ns
+        idx = np.array([ln.index for ln in lay.lines])
+        keep = idx[amp[idx] > SNOW_OFF * amp[idx].max()]
+        design_layout = lay
+        lay = layouts.from_lines(Ns, g.T, keep.tolist(), amp[keep].tolist())
     meta = {"spectrum": spectrum, "prior": {"tau_L": tau_L, "tau_H": tau_H, "alpha": alpha, "beta": beta},
             "max_du": max_du, "max_abs_u": max_abs_u, "ns": ns, "lines": int(lay.n_lines), "solver": solver,
             "starts": starts, "seed": seed, "objective": float(res.objective), "post_factor": factor}
     if spectrum == "flat-snow":
-        meta.update(snow=list(snow), snow_lines=int(top - ns), primary_amplitude=float(lay.meta["amplitude"]))
+        meta.update(snow=list(snow), snow_lines=int(top - ns), primary_amplitude=float(design_layout.meta["amplitude"]),
+                    lines_off=int(len(design_layout.lines) - lay.n_lines))
     meta.update(dict(info or {}))
     return StageDesign(name=str(name), kind="open", T=float(g.T), Ns=Ns, period=cycle, layout=lay,
                        scale=np.array([factor]), guideline=g, result=res, info=meta)
