@@ -11,12 +11,17 @@ Each noise seed runs two monitoring sessions (:class:`crident.monitoring.Session
 The designs are :func:`crident.monitoring.designs.table11_design` (the guideline bands, the printed gammas and
 directions, min-CF phases by Pólya, the printed peaks).  Each session writes the ``session.toml`` it ran (its
 folder is a session folder: ``crident monitor session.toml --out DIR`` reruns it as it is).  The analysis is the
-session's: the ETFE bound (the thesis uses SPA with 256/128/64 lags, which the session does not offer), the
-weighted (control-relevant) ``[1 1 1]`` MFD fit with the stage's MPC (PH 35, MH 5, Ywt [1 1], Uwt [0.05 0.03]
-times 0.5, 0.3, 0.13, 0.2), the small gain, structured RS and loopshaping on the model with ``W_p`` of (4.116).
-The unweighted fit of each stage's last analysed cycle is computed beside it (the same analysis, unweighted) for
-the ``sigma_min`` of its gain.  Every stage drops its first cycle (``skip_cycles = 1``: the plant carries its
-state from the stage before), so stage 3b runs 3 cycles to analyse the thesis' 2.
+session's: the ETFE bound (the thesis uses SPA with 256/128/64 lags, which the session does not offer), an ARX
+``[2 2 1]`` model of the kept cycles with the stage's MPC (PH 35, MH 5, Ywt [1 1], Uwt [0.05 0.03] times 0.5, 0.3,
+0.13, 0.2), the small gain, structured RS and loopshaping on the model with ``W_p`` of (4.116).  The ARX, not the
+thesis' MFD curvefit, is the session's model: the ETFE estimates each column of a modified zippered design on its
+own uncorrelated lines only (the correlated lines need two independent directions per line), so an MFD curvefit
+of it misses the low-gain information the correlated lines carry (measured, seed 1: stage-2 ``sigma_min`` 0.0033
+weighted MFD against 0.0137 ARX and 0.0139 true, and the weighted MFD's MPC destabilises the true plant).  The
+weighted and unweighted ``[1 1 1]`` MFD curvefits of each stage's last analysed cycle are computed beside it
+(the session's analysis with that fit) for the ``sigma_min`` of their gains.  Every stage drops its first cycle
+(``skip_cycles = 1``: the plant carries its state from the stage before), so stage 3b runs 3 cycles to analyse
+the thesis' 2.
 """
 
 from __future__ import annotations
@@ -37,6 +42,9 @@ from crident.reproduce.paper import table
 T = 8.0
 NOISE_VARIANCE = 0.001
 ORDERS = (1, 1, 1)
+"""Orders ``[a b d]`` of the MFD curvefits reported beside the session's model."""
+ARX_ORDER = (2, 2, 1)
+"""The session's model: an ARX of the kept cycles (time-domain data: it sees the correlated lines)."""
 SCHEDULE = {"1": 3, "2": 3, "3a": 14, "3b": 3}
 """Cycles run at most per stage (stage 3b: one transient cycle and the thesis' two)."""
 QUICK_SCHEDULE = {"1": 3, "2": 3, "3a": 4, "3b": 3}
@@ -99,7 +107,7 @@ def session_doc(path: str, noise_seed: int, s: Settings) -> dict[str, Any]:
             "plant": {"source": "simulate", "name": "jacobsen_skogestad", "noise_variance": NOISE_VARIANCE},
             "controller": {"kind": "mpc", "PH": 35, "MH": 5, "Ywt": [1.0, 1.0], "Uwt": [0.05, 0.03]},
             "weight": {"kind": "4.116"}, "estimator": {"method": "etfe", "level": 0.95},
-            "fit": {"kind": "mfd", "orders": list(ORDERS), "weighted": True}, "policy": {"share": 1.0},
+            "fit": {"kind": "arx", "order": list(ARX_ORDER)}, "policy": {"share": 1.0},
             "stages": stages}
 
 
@@ -119,20 +127,26 @@ def _stage_record(folder: Path, entries: list[dict[str, Any]], stage: int) -> An
     return ExperimentRecord(np.vstack(us), np.vstack(ys), T, period=us[0].shape[0])
 
 
-def _unweighted(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int, design: Any) -> dict[str, Any]:
-    """The unweighted fit's analysis of the stage's cycles (the session's analysis with ``weighted = false``)."""
+def _mfd_fits(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int, design: Any) -> dict[str, Any]:
+    """The weighted and unweighted ``[1 1 1]`` MFD curvefits of the stage's cycles on their ETFE: the session's
+    analysis with each fit in place of its ARX (``sigma_min`` of the gain, the largest small-gain ``rho``)."""
     from crident.monitoring import FitSpec, analyse
 
     rec = _stage_record(folder, entries, stage)
     st = spec.stages[stage]
-    try:
-        a = analyse(rec, skip=st.skip_cycles, layout=getattr(design, "layout", None) if st.kind == "open" else None,
-                    level=spec.level, fit=FitSpec("mfd", orders=ORDERS, weighted=False), controller=spec.controller,
-                    T=spec.T, uwt_scale=st.uwt_scale, weight=spec.weight.weight(), seed=spec.seed)
-    except InputError as exc:
-        return {"error": " ".join(str(exc).split())}
-    d = a.to_dict()
-    return {"sigma_min_gain": d["sigma_min_gain"], "max_rho": float(np.nanmax(a.rho)) if a.rho.size else None}
+    out: dict[str, Any] = {}
+    for key, w in (("weighted", True), ("unweighted", False)):
+        try:
+            a = analyse(rec, skip=st.skip_cycles, layout=getattr(design, "layout", None) if st.kind == "open"
+                        else None, level=spec.level, fit=FitSpec("mfd", orders=ORDERS, weighted=w),
+                        controller=spec.controller, T=spec.T, uwt_scale=st.uwt_scale, weight=spec.weight.weight(),
+                        seed=spec.seed)
+        except InputError as exc:
+            out[key] = {"sigma_min_gain": None, "error": " ".join(str(exc).split())}
+            continue
+        out[key] = {"sigma_min_gain": a.to_dict()["sigma_min_gain"],
+                    "max_rho": float(np.nanmax(a.rho)) if np.any(np.isfinite(a.rho)) else None}
+    return out
 
 
 def _loop_stable(state: dict[str, Any]) -> dict[str, Any]:
@@ -174,8 +188,8 @@ def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -
             st: dict[str, Any] = {"stage": name, "cycles": len(es), "actions": [e["decision"]["action"] for e in es],
                                   "met": [bool(e["decision"]["met"]) for e in es],
                                   "errors": [e["error"] for e in es if e["error"]],
-                                  "weighted_sigma_min_gain": None if last is None else
-                                  last["numbers"]["sigma_min_gain"], "unweighted": None}
+                                  "session_sigma_min_gain": None if last is None else
+                                  last["numbers"]["sigma_min_gain"], "mfd": None}
             if last is not None:
                 a = read_analysis(folder / last["folder"])
                 lines = np.asarray(a["lines"], dtype=int)
@@ -188,7 +202,7 @@ def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -
                 st["max_rs_upper"] = last["numbers"]["max_rs_upper"]
                 st["failed"] = sorted(last["decision"]["failed"])
                 if not (path == "closed" and name in ("1", "2")):  # the shared stages are refitted once
-                    st["unweighted"] = _unweighted(folder, spec, summ["entries"], i, designs[name])
+                    st["mfd"] = _mfd_fits(folder, spec, summ["entries"], i, designs[name])
             halts = [e["cycle"] for e in es if e["decision"]["action"] == "halt" and e["decision"]["met"]]
             st["halt_cycle"] = halts[0] if halts else None
             stages.append(st)
@@ -242,6 +256,13 @@ def design_rows(designs: dict[str, Any], quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+def sigma_row(st: dict[str, Any]) -> dict[str, Any]:
+    """``sigma_min`` of the gain of one stage's fits: the session's ARX, the weighted and unweighted MFD."""
+    mfd = st.get("mfd") or {}
+    return {"arx": st["session_sigma_min_gain"], "weighted": (mfd.get("weighted") or {}).get("sigma_min_gain"),
+            "unweighted": (mfd.get("unweighted") or {}).get("sigma_min_gain")}
+
+
 def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
     """Each claim of the acceptance, stated as holding or not, from the numbers."""
     runs = doc["runs"]
@@ -280,15 +301,10 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
     add("S3", "Stage 3a halts by cycle 14 (thesis); the cycle where it halts, per seed.",
         f"the first cycle whose decision is a met halt, at most {lim} cycles run (None: not met)", h,
         all(v is not None for v in h.values()))
-    sv = {r["seed"]: {k: {"weighted": stage(r, "open", k)["weighted_sigma_min_gain"],
-                          "unweighted": (stage(r, "open", k)["unweighted"] or {}).get("sigma_min_gain")}
-                      for k in ("1", "2", "3a")} for r in runs}
-    for r in runs:
-        st = stage(r, "closed", "3b")
-        sv[r["seed"]]["3b"] = {"weighted": st["weighted_sigma_min_gain"],
-                               "unweighted": (st["unweighted"] or {}).get("sigma_min_gain")}
+    sv = {r["seed"]: {k: sigma_row(stage(r, "closed" if k == "3b" else "open", k)) for k in ("1", "2", "3a", "3b")}
+          for r in runs}
     add("S4", f"sigma_min of the weighted and unweighted fits' gain per stage, against the true plant's "
-        f"{doc['true_sigma_min']:.4g}.", "reported (no verdict)", sv, None)
+        f"{doc['true_sigma_min']:.4g} (and the session's ARX model).", "reported (no verdict)", sv, None)
     stab = {r["seed"]: r["closed"]["loop_3b"] for r in runs}
     add("S5", "The stage 3b loop (the stage-2 MPC on the true plant) is stable for every seed.",
         "closed-loop poles of the true plant with the session's 3b controller inside the unit circle", stab,
@@ -323,7 +339,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                 bar.update(1)
     doc: dict[str, Any] = {"quick": s.reduced, "seeds": seeds, "T": T, "noise_variance": NOISE_VARIANCE,
                            "schedule": QUICK_SCHEDULE if s.reduced else SCHEDULE, "skip_cycles": SKIP,
-                           "fit": {"kind": "mfd", "orders": list(ORDERS), "weighted": True},
+                           "fit": {"session": {"kind": "arx", "order": list(ARX_ORDER)},
+                                   "reported": {"kind": "mfd", "orders": list(ORDERS)}},
                            "true_sigma_min": true_sigma_min(), "designs": designs, "runs": runs,
                            "uwt_scale_stage2": {"used": 0.3, "text": 0.3, "captions_and_json":
                                                 table("table11_jacobsen_skogestad_monitoring")["mpc"]["Uwt_scale"]
@@ -347,17 +364,16 @@ def plot_sigma_min(path: Path, doc: dict[str, Any]) -> Path:
 
     stages = ["1", "2", "3a", "3b"]
     fig, ax = plt.subplots(figsize=(6, 3.5))
-    for j, key in enumerate(("weighted", "unweighted")):
+    for j, key in enumerate(("arx", "weighted", "unweighted")):
         for i, k in enumerate(stages):
             vals = []
             for r in doc["runs"]:
                 st = next(x for x in r["closed" if k == "3b" else "open"]["stages"] if x["stage"] == k)
-                v = st["weighted_sigma_min_gain"] if key == "weighted" else (st["unweighted"] or {}).get(
-                    "sigma_min_gain")
+                v = sigma_row(st)[key]
                 if v is not None:
                     vals.append(v)
-            ax.scatter([i + (0.1 if j else -0.1)] * len(vals), vals, s=12, marker="o" if j == 0 else "x",
-                       color="C0" if j == 0 else "C1", label=key if i == 0 else None)
+            ax.scatter([i + 0.12 * (j - 1)] * len(vals), vals, s=12, marker="osx"[j], color=f"C{j}",
+                       label=(key if key == "arx" else f"MFD {key}") if i == 0 else None)
     ax.axhline(doc["true_sigma_min"], color="k", lw=0.8, ls="--", label="true plant")
     ax.set_xticks(range(len(stages)), [f"stage {k}" for k in stages])
     ax.set_yscale("log")
@@ -374,7 +390,10 @@ def report_markdown(doc: dict[str, Any]) -> str:
     lines = ["# Table 11: identification-test monitoring of the Jacobsen-Skogestad column", "",
              f"T = {doc['T']:g} min, output noise variance {doc['noise_variance']:g}, {len(doc['seeds'])} noise "
              f"seed(s){' (quick mode: short designs, not the thesis grid)' if doc['quick'] else ''}; cycles at most "
-             f"{doc['schedule']}, the first of each stage skipped; fit: weighted [1 1 1] MFD (ETFE data).", "",
+             f"{doc['schedule']}, the first of each stage skipped; the session's model: ARX [2 2 1] of the kept cycles "
+             "(the ETFE leaves the modified zippered correlated lines undefined, so MFD curvefits of it miss the "
+             "low-gain information the thesis' SPA carries); the weighted and unweighted [1 1 1] MFD curvefits of "
+             "the ETFE are reported beside it.", "",
              f"MPC Uwt scale of stage 2: the Section 7.2 text says {doc['uwt_scale_stage2']['text']}, the captions of "
              f"Figures 82/84/86/87 (and the JSON transcription) {doc['uwt_scale_stage2']['captions_and_json']}; "
              f"used: {doc['uwt_scale_stage2']['used']}.", "", "## Designs", ""]
@@ -396,13 +415,14 @@ def report_markdown(doc: dict[str, Any]) -> str:
             for st in r[path]["stages"]:
                 if path == "closed" and st["stage"] in ("1", "2"):
                     continue
+                sv = sigma_row(st)
                 body.append([r["seed"], st["stage"], st["cycles"], " ".join(st["actions"]), st["halt_cycle"],
                              st.get("c_S_available_share"), st.get("max_rho"), st.get("max_rs_upper"),
-                             st["weighted_sigma_min_gain"], (st["unweighted"] or {}).get("sigma_min_gain"),
-                             ", ".join(st.get("failed", []))])
+                             sv["arx"], sv["weighted"], sv["unweighted"], ", ".join(st.get("failed", []))])
     lines += ["## Per seed", "", markdown_table(["seed", "stage", "cycles", "decisions", "halt cycle",
-                                                 "c_S share", "max rho", "max RS mu", "sigma_min weighted",
-                                                 "sigma_min unweighted", "failed (last analysed cycle)"], body),
+                                                 "c_S share", "max rho", "max RS mu", "sigma_min ARX (session)",
+                                                 "MFD weighted", "MFD unweighted", "failed (last analysed cycle)"],
+                                                body),
               "", f"True plant sigma_min of the gain: {doc['true_sigma_min']:.4g}.", "",
               "Session folders (each with the `session.toml` it ran): " + ", ".join(
                   f"`{r[p]['folder']}`" for r in doc["runs"] for p in PATHS), ""]
