@@ -6,11 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from crident.plants.named import jacobsen_skogestad
 
 from crident.cli import main
 from crident.io import read_state
 from crident.monitoring import Session, SessionSpec
-from crident.plants.named import jacobsen_skogestad
 from crident.reproduce import table11
 from crident.signals import guidelines
 from crident.systems import to_discrete
@@ -91,3 +91,17 @@ def test_session_toml_reruns_as_it_is(run, tmp_path):
     assert [e["decision"] for e in summ["entries"]] == [e["decision"] for e in want["entries"]]
     assert json.loads(json.dumps([e["numbers"] for e in summ["entries"]])) == [e["numbers"] for e in want["entries"]]
     assert (out / "table11" / "sigma_min.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("argv, pattern", [
+    (["table10", "--seeds", "3"], "--seeds: only fig35 takes it .*not table10"),
+    (["table11", "--seeds", "0"], "--seeds: must be an integer >= 1"),
+    (["table11", "--starts", "0"], "--starts"),
+])
+def test_refusals(argv, pattern, tmp_path, capsys):
+    import re
+
+    code = main(["reproduce", *argv, "--out", str(tmp_path / "out"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and re.search(pattern, err), err
+    assert not (tmp_path / "out").exists()
