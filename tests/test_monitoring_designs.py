@@ -168,3 +168,11 @@ def test_refusals():
         D.limited_stage("x", "flat-snow", 5, 20, 2, 3, T=7.0, max_du=0.5, max_abs_u=1.0, starts=1)
     with pytest.raises(InputError, match="spectrum"):
         D.guideline_stage("x", "prbs", 15, 67, 2, 3, 2, T=8.0, peak=1.0)
+
+
+def test_table11_stage2_uncorrelated_lines_at_stage1_magnitude(t11):
+    """Section 7.2: the uncorrelated harmonics of stage 2 at the stage-1 line magnitude give |u| = 12; with the
+    printed peaks the two amplitudes agree to a few per cent (1.04 with these phases)."""
+    a1 = t11["1"].scale * t11["1"].layout.meta["amplitude"]
+    a2 = t11["2"].scale * t11["2"].layout.meta["amplitude"]
+    assert np.all(np.abs(a2 / a1 - 1) < 0.06)
