@@ -64,21 +64,21 @@ def test_claims_follow_from_the_sessions(run):
 
 
 def test_stage3b_loop_stability_by_hand(run):
-    """The closed-loop poles of the true plant and the saved 3b controller, formed by hand (u = C xc + D_y y)."""
+    """The closed-loop poles of the true plant and the 3b controller, formed by hand (u = C xc + D_y y); the
+    session switched to 3b exactly when that loop is stable."""
     out, doc = run
     (r,) = doc["runs"]
-    c = read_state(out / r["closed"]["folder"] / "state.json")["controller"]
+    folder = out / r["closed"]["folder"]
+    state = read_state(folder / "state.json")
+    K = table11.stage3b_controller(state, SessionSpec.from_toml(folder / "session.toml"))
     P = to_discrete(jacobsen_skogestad(), table11.T)
-    Ac = np.asarray(c["A"], float)
-    Dc = np.asarray(c["D"], float)
-    Bc = np.asarray(c["B"], float).reshape(Ac.shape[0], -1)
-    Cc = np.asarray(c["C"], float).reshape(Dc.shape[0], Ac.shape[0])
     p = P.C.shape[0]
-    By, Dy = Bc[:, p:], Dc[:, p:]  # inputs [r; y]
-    A = np.block([[P.A + P.B @ Dy @ P.C, P.B @ Cc], [By @ P.C, Ac]])
+    By, Dy = K.B[:, p:], K.D[:, p:]  # inputs [r; y]
+    A = np.block([[P.A + P.B @ Dy @ P.C, P.B @ K.C], [By @ P.C, K.A]])
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
-    assert rho == pytest.approx(r["closed"]["loop_3b"]["max_pole"], rel=1e-9)
-    assert r["closed"]["loop_3b"]["stable"] == (rho < 1)
+    loop = r["closed"]["loop_3b"]
+    assert rho == pytest.approx(loop["max_pole"], rel=1e-9)
+    assert loop["stable"] == (rho < 1) == loop["ran"]
     assert _claims(doc)["S5"]["holds"] == (rho < 1)
 
 

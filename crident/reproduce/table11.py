@@ -149,21 +149,43 @@ def _mfd_fits(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int
     return out
 
 
-def _loop_stable(state: dict[str, Any]) -> dict[str, Any]:
-    """The true plant under the session's current (stage 3b) controller: closed-loop poles and stability."""
-    from crident.plants.named import jacobsen_skogestad
-    from crident.systems import DiscreteSS, interconnect, to_discrete
+def _ss(d: dict[str, Any]) -> Any:
+    """A :class:`crident.systems.DiscreteSS` from the state file's matrices."""
+    from crident.systems import DiscreteSS
 
-    c = state.get("controller")
-    if c is None:
-        return {"stable": None, "error": "no controller in the state"}
-    A = np.asarray(c["A"], dtype=float)
-    B = np.asarray(c["B"], dtype=float).reshape(A.shape[0], -1)
-    D = np.asarray(c["D"], dtype=float)
-    C = np.asarray(c["C"], dtype=float).reshape(D.shape[0], A.shape[0])
-    K = DiscreteSS(A, B, C, D, float(c["T"]))
+    A = np.asarray(d["A"], dtype=float)
+    D = np.asarray(d["D"], dtype=float)
+    B = np.asarray(d["B"], dtype=float).reshape(A.shape[0], -1)
+    C = np.asarray(d["C"], dtype=float).reshape(D.shape[0], A.shape[0])
+    return DiscreteSS(A, B, C, D, float(d["T"]))
+
+
+def stage3b_controller(state: dict[str, Any], spec: Any) -> Any:
+    """The stage 3b controller: the one the session ran, or (when the session refused the switch) the session's
+    MPC designed on the last (stage-2) fitted model with stage 3b's ``uwt_scale``."""
+    from crident.monitoring import design_controller
+    from crident.systems import to_discrete
+
+    if state.get("controller") is not None:
+        return _ss(state["controller"])
+    if state.get("last_model") is None:
+        return None
+    st = spec.stages[-1]
+    return to_discrete(design_controller(_ss(state["last_model"]), spec.controller, spec.T, st.uwt_scale), spec.T)
+
+
+def _loop_stable(state: dict[str, Any], spec: Any) -> dict[str, Any]:
+    """The true plant under the stage 3b controller: stability and the largest closed-loop pole; ``ran``: whether
+    the session switched to stage 3b (it refuses an unstable loop)."""
+    from crident.plants.named import jacobsen_skogestad
+    from crident.systems import interconnect, to_discrete
+
+    K = stage3b_controller(state, spec)
+    ran = state.get("controller") is not None
+    if K is None:
+        return {"stable": None, "ran": ran, "error": "no stage-2 model in the state"}
     cl = interconnect(to_discrete(jacobsen_skogestad(), T), K)
-    return {"stable": bool(cl.stable), "max_pole": float(np.max(np.abs(cl.poles)))}
+    return {"stable": bool(cl.stable), "max_pole": float(np.max(np.abs(cl.poles))), "ran": ran}
 
 
 def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -> dict[str, Any]:
@@ -209,7 +231,7 @@ def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -
         res: dict[str, Any] = {"folder": str(folder.relative_to(out)), "status": summ["status"], "stages": stages,
                                "seconds": time.perf_counter() - t0}
         if path == "closed":
-            res["loop_3b"] = _loop_stable(read_state(folder / "state.json"))
+            res["loop_3b"] = _loop_stable(read_state(folder / "state.json"), spec)
         row[path] = res
     return row
 
