@@ -164,9 +164,10 @@ def test_the_analysis_agrees_with_independent_computations(tmp_path: Path) -> No
     s.run(cycles=3)
     a = s.last_analysis
     assert a is not None
-    cyc = _cycles(tmp_path / "out")  # the stage's three cycles as written
-    u, y = np.vstack([c[0] for c in cyc]), np.vstack([c[1] for c in cyc])
-    b = etfe_bounds(u, y, 40, 8.0, skip_cycles=1, layout=s._design_object(0).layout)
+    rec = s.stage_record(0)  # the stage's three cycles as written
+    assert rec.period == 40 and rec.u.shape == (120, 2) and set(rec.extras) >= {"y_clean", "noise"}
+    assert np.array_equal(rec.y, rec.extra("y_clean") + rec.extra("noise"))
+    b = etfe_bounds(rec.u, rec.y, 40, 8.0, skip_cycles=1, layout=s._design_object(0).layout)
     assert np.array_equal(b.radius, a.bound.radius, equal_nan=True)
     # S^ and H^ of the model loop from the closed-loop state space (not the per-line inverse of the analysis)
     sens = sensitivities(a.model, a.controller, lines=(a.lines, 40))
@@ -329,3 +330,131 @@ def test_the_switch_checks_the_next_loop_and_an_unstable_one_halts(tmp_path: Pat
     assert "closed_loop" in last["decision"]["failed"] and last["next_loop"]["stable"] is False
     d = decide(_analysis(rho=np.full(4, 2.0)), cycle=3, max_cycles=3, next_kind="closed", next_stable=False)
     assert (d.action, d.met, d.failed["closed_loop"]) == ("halt", False, []) and "small_gain" in d.failed
+
+
+def test_a_failed_fit_is_recorded_as_a_failed_analysis_never_as_a_result(tmp_path: Path) -> None:
+    doc = tomllib.loads(SISO)
+    doc["plant"]["noise_variance"] = 0.0  # noise-free data of a first-order plant: ARX [2 2 1] is rank deficient
+    doc["fit"]["order"] = [2, 2, 1]
+    s = Session(SessionSpec.from_dict(doc), tmp_path / "out")
+    s.run()
+    e3, e4 = s.entries[2], s.entries[3]
+    assert not e3["analysed"] and e3["error"].startswith("solve failed: ARX fit")
+    assert e3["decision"]["failed"] == {"analysis": []} and e3["decision"]["action"] == "continue"
+    assert not (tmp_path / "out" / "s1-c03" / "analysis.json").exists()
+    # no fitted model to design the closed-loop stage's controller on: the session halts there
+    assert (e4["decision"]["action"], e4["decision"]["met"]) == ("halt", False)
+    assert e4["next_loop"]["reason"] == "no fitted model to design the controller on"
+
+
+class _Recipe:
+    """A recipe's design: a flat multisine whose amplitude is set from the last fitted gain when the stage starts."""
+
+    def __init__(self, Ns: int, ns: int) -> None:
+        from crident.signals.layouts import flat
+
+        self.layout = flat(Ns, 1.0, ns)
+        self.T = 1.0
+        self.seen: list[dict] = []
+
+    def prepare(self, context: dict) -> None:
+        self.seen.append(context)
+
+    def cycle(self, stage_index: int) -> np.ndarray:
+        gain = self.seen[-1]["gain"] if self.seen and self.seen[-1]["gain"] is not None else np.ones((1, 1))
+        return self.layout.synthesize() / float(abs(gain[0, 0]))
+
+
+def test_a_registered_recipe_round_trips_and_is_prepared_with_the_fitted_gain(tmp_path: Path) -> None:
+    from crident.monitoring import DESIGN_RECIPES, register_design
+
+    made: list[_Recipe] = []
+
+    def factory(Ns: int, ns: int) -> _Recipe:
+        made.append(_Recipe(Ns, ns))
+        return made[-1]
+
+    register_design("test-flat", factory)
+    try:
+        doc = tomllib.loads(SISO)
+        doc["stages"][1] = {"name": "s2", "max_cycles": 3, "recipe": "test-flat", "params": {"Ns": 32, "ns": 4}}
+        spec = SessionSpec.from_dict(doc)
+        again = SessionSpec.from_toml(spec.write_toml(tmp_path / "s.toml"))
+        assert again.to_dict() == spec.to_dict() and again.stages[1].design["params"] == {"Ns": 32, "ns": 4}
+        s = Session(again, tmp_path / "out")
+        s.run(cycles=4)  # stage 1 ends: redesign; stage 2 is prepared with stage 1's last fit
+        assert s.stage_index == 1 and len(made) == 1
+        ctx = made[0].seen[-1]
+        assert ctx["stage"] == 1 and ctx["analysis"] is not None
+        g = ctx["gain"]
+        assert g.shape == (1, 1) and np.isclose(g[0, 0], ctx["model"].gain()[0, 0], rtol=1e-9)
+        assert np.array_equal(np.asarray(s.state["design"]), made[0].cycle(1))
+    finally:
+        DESIGN_RECIPES.pop("test-flat", None)
+    with pytest.raises(InputError, match=r"stages\[1\]\.recipe: unknown recipe 'test-flat'"):
+        SessionSpec.from_dict(doc).stage_design(1)
+
+
+def test_object_designs_are_written_with_layout_and_controller_and_rerun_the_same(tmp_path: Path) -> None:
+    """A session whose stages are design objects writes a spec that reruns it as it is (the reproductions'
+    ``session.toml``): the cycle exactly, the layout the ETFE reads, the closed-loop stage's controller."""
+    spec = _spec()
+    first = _Recipe(32, 5)
+    first.prepare = lambda context: None  # type: ignore[method-assign]
+    spec.stages[0].design = first
+    spec.stages[1].design = _Reference(32, np.array([[0.5]]))  # an error feedback u = 0.5 (r - y)
+    a = Session(spec, tmp_path / "a")
+    a.run()
+    again = SessionSpec.from_toml(spec.write_toml(tmp_path / "s.toml"))
+    written = again.stages[0].design["layout"]
+    assert written["lines"] == first.layout.to_dict()["lines"]  # every line; meta entries without a value dropped
+    assert written["meta"] == {k: v for k, v in first.layout.to_dict()["meta"].items() if v is not None}
+    assert again.stages[1].design["controller"]["D"] == [[0.5]]
+    b = Session(again, tmp_path / "b")
+    b.run()
+    ea, eb = read_state(tmp_path / "a" / STATE_FILE)["entries"], read_state(tmp_path / "b" / STATE_FILE)["entries"]
+    assert ea == eb and any(e["kind"] == "closed" and e["analysed"] for e in ea)
+    for e in ea:
+        if e["analysed"]:
+            assert (tmp_path / "a" / e["folder"] / "analysis.json").read_bytes() == \
+                (tmp_path / "b" / e["folder"] / "analysis.json").read_bytes()
+    with pytest.raises(InputError, match=r"stages\[0\]\.layout: only a design given as cycle"):
+        SessionSpec.from_dict(_edit("stages.0.layout", {"Ns": 4}))
+    with pytest.raises(InputError, match=r"stages\[1\]\.controller\.D must be 1 x 1 finite numbers"):
+        doc = tomllib.loads(again.to_toml())
+        doc["stages"][1]["controller"]["D"] = [[float("nan")]]
+        SessionSpec.from_dict(doc)
+
+
+def test_the_summary_lists_every_stage_and_decision(tmp_path: Path) -> None:
+    s = Session(_spec(), tmp_path / "out")
+    summ = s.run()
+    doc = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert doc["status"] == "finished" and doc["cycles"] == len(s.entries) == sum(st["cycles"] for st in doc["stages"])
+    assert [st["final"] for st in doc["stages"]] == ["switch", "halt"] == [st["final"] for st in summ["stages"]]
+    md = (tmp_path / "out" / "summary.md").read_text()
+    assert "## s1 (open loop, 4 of at most 4 cycles)" in md and "## s2 (closed loop, 3 of at most 3 cycles)" in md
+    for e in s.entries:
+        assert f"| {e['folder']} |" in md
+        row = next(d for st in doc["stages"] for d in st["decisions"]
+                   if st["name"] == e["stage_name"] and d["cycle"] == e["cycle"])
+        assert row["action"] == e["decision"]["action"] and row["failed"] == e["decision"]["failed"]
+
+
+def test_a_spec_built_in_python_is_checked_like_one_read_from_toml() -> None:
+    from crident.monitoring import ControllerSpec, PlantSpec, StageSpec
+
+    good = dict(name="py", T=1.0, plant=PlantSpec("simulate", "siso_table10", 0.01))
+    x = np.ones((8, 1))
+    spec = SessionSpec(stages=[StageSpec("a", design=x)], **good)
+    assert spec.stages[0].max_cycles == 3 and spec.stages[0].design is x
+    with pytest.raises(InputError, match=r"stages\[0\]\.max_cycles must be an integer >= 1"):
+        SessionSpec(stages=[StageSpec("a", max_cycles=0, design=x)], **good)
+    with pytest.raises(InputError, match=r"stages\[1\]\.design: a stage needs a design"):
+        SessionSpec(stages=[StageSpec("a", design=x), StageSpec("b")], **good)
+    with pytest.raises(InputError, match=r"stages\[0\]\.design must contain only finite values"):
+        SessionSpec(stages=[StageSpec("a", design=np.full((4, 1), np.nan))], **good)
+    with pytest.raises(InputError, match=r"controller\.MH must be an integer in 1\.\.5"):
+        SessionSpec(stages=[StageSpec("a", design=x)], controller=ControllerSpec(PH=5, MH=6), **good)
+    with pytest.raises(InputError, match=r"plant\.name must be one of"):
+        SessionSpec(stages=[StageSpec("a", design=x)], name="py", T=1.0, plant=PlantSpec("simulate", "x", 0.0))

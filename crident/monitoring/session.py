@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from crident.errors import InputError, as_float_array
+from crident.errors import InputError, SolveFailed, as_float_array
 from crident.monitoring.analysis import CycleAnalysis, analyse, design_controller
 from crident.monitoring.decision import CRITERIA, decide
-from crident.monitoring.spec import SessionSpec, design_cycle, spec_differences
+from crident.monitoring.spec import SessionSpec, design_cycle, spec_differences, ss_from_dict, ss_to_dict
 
 __all__ = ["STATE_FILE", "Session"]
 
@@ -46,23 +46,11 @@ def _matrix(x: Any) -> list[list[float]]:
 
 
 def _ss_dict(K: Any) -> dict[str, Any]:
-    """A discrete state space as plain data (repr-exact floats through the state file)."""
-    n, k, p = K.A.shape[0], K.B.shape[1], K.C.shape[0]
-    return {"A": _matrix(K.A), "B": _matrix(K.B), "C": _matrix(K.C), "D": _matrix(K.D), "T": float(K.T),
-            "shape": [n, k, p]}
+    return ss_to_dict(K)
 
 
 def _ss_from(d: dict[str, Any]) -> Any:
-    """The :class:`crident.systems.DiscreteSS` of :func:`_ss_dict`."""
-    from crident.systems import DiscreteSS
-
-    n, k, p = (int(v) for v in d["shape"])
-
-    def arr(key: str, r: int, c: int) -> np.ndarray:
-        return np.asarray(d[key], dtype=float).reshape(r, c)
-
-    return DiscreteSS(arr("A", n, n), arr("B", n, k), arr("C", p, n), arr("D", p, k), float(d["T"]),
-                      name="controller")
+    return ss_from_dict(d)
 
 
 class Session:
@@ -126,7 +114,8 @@ class Session:
             The spec to continue with; default the saved one.  A spec that differs from the saved one is
             refused, naming what changed, unless ``force``.
         force : bool
-            Continue with a changed ``spec``.
+            Continue with a changed ``spec`` (the current stage keeps the design and controller it started with;
+            the changed fields apply from the next cycle on, e.g. a larger ``max_cycles``, and to later stages).
 
         Raises
         ------
@@ -158,6 +147,7 @@ class Session:
                 state = dict(state, spec=spec.to_dict())
         session = cls(spec, out, command=command, _state=state)
         session.clear_leftovers()
+        session._write_summary()  # a process killed between the state and the summary left an older summary
         return session
 
     def clear_leftovers(self) -> list[str]:
@@ -222,8 +212,12 @@ class Session:
         st = self.spec.stages[index]
         des = self._design_object(index)
         if hasattr(des, "prepare") and callable(des.prepare):
-            des.prepare({"stage": index, "analysis": analysis,
-                         "model": None if analysis is None else analysis.model})
+            from crident.monitoring.analysis import steady_state_gain
+            from crident.systems import to_discrete
+
+            model = None if analysis is None else analysis.model
+            des.prepare({"stage": index, "analysis": analysis, "model": model,
+                         "gain": None if model is None else steady_state_gain(to_discrete(model, self.spec.T))})
         x = design_cycle(des, index)
         T_des = getattr(des, "T", None)
         if T_des is not None and abs(float(T_des) - self.spec.T) > 1e-12 * self.spec.T:
@@ -389,9 +383,12 @@ class Session:
                                    fit=self.spec.fit, controller=self.spec.controller, T=self.spec.T,
                                    uwt_scale=st.uwt_scale, weight=self.spec.weight.weight(), seed=self.spec.seed)
             except InputError as exc:
-                error = " ".join(str(exc).split())
+                error = "analysis refused: " + " ".join(str(exc).split())
+            except SolveFailed as exc:
+                error = "solve failed: " + " ".join(str(exc).split())
         else:
             error = f"{c - st.skip_cycles} kept cycle(s): the ETFE bound needs 2"
+        failure = error if analysis is None and c - st.skip_cycles >= 2 else None
         next_kind = self.spec.stages[s + 1].kind if s + 1 < len(self.spec.stages) else None
         if analysis is not None:
             from crident.systems import to_discrete
@@ -408,7 +405,7 @@ class Session:
                 self.state = saved
         dec = decide(None if analysis is None else analysis.criteria(), cycle=c, max_cycles=st.max_cycles,
                      next_kind=next_kind, share=self.spec.share,
-                     next_stable=None if loop is None or loop[1] is None else loop[1]["stable"])
+                     next_stable=None if loop is None or loop[1] is None else loop[1]["stable"], failure=failure)
         folder = f"{st.name}-c{c:02d}"
         entry = {"stage": s, "stage_name": st.name, "kind": st.kind, "cycle": c, "folder": folder,
                  "analysed": analysis is not None, "error": error, "decision": dec.to_dict(),
@@ -490,6 +487,43 @@ class Session:
         write_state(self.out / STATE_FILE, self.state)
         self.state = json.loads(json.dumps(to_jsonable(self.state), sort_keys=True, allow_nan=False))
         self._write_summary()
+
+    def stage_record(self, index: int) -> Any:
+        """The cycles run in stage ``index`` so far as one :class:`crident.record.ExperimentRecord` (``period`` the
+        stage's ``Ns``), read back from the cycles' ``cycle.csv`` (repr-exact: the data the analysis saw), with the
+        extra signals ``y_clean``, ``noise`` (simulated) and ``r`` (closed loop).
+
+        Raises
+        ------
+        InputError
+            ``index`` is not a stage, or no cycle of it was run.
+        """
+        from crident.errors import require_int
+        from crident.io import read_signals_csv
+        from crident.record import ExperimentRecord
+
+        index = require_int("index", index, 0, len(self.spec.stages) - 1)
+        es = [e for e in self.state["entries"] if e["stage"] == index]
+        if not es:
+            raise InputError(f"index: stage {self.spec.stages[index].name!r} has no cycle yet")
+        parts = []
+        for e in es:
+            files = self.dir.read_stage(e["folder"])
+            parts.append(read_signals_csv(files["cycle.csv"]))
+        names = parts[0][0]
+        data = np.vstack([d for _, d in parts])
+
+        def cols(pred: Callable[[str], bool]) -> np.ndarray:
+            return data[:, [i for i, n in enumerate(names) if pred(n)]]
+
+        u = cols(lambda n: n[0] == "u" and n[1:].isdigit())
+        y = cols(lambda n: n[0] == "y" and n[1:].isdigit())
+        extra = {}
+        for key in ("y_clean", "noise", "r"):
+            c = cols(lambda n, key=key: n.startswith(key) and n[len(key):].isdigit())
+            if c.shape[1]:
+                extra[key] = c
+        return ExperimentRecord(u, y, self.spec.T, period=data.shape[0] // len(es), extra=extra or None)
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict[str, Any]:
