@@ -94,6 +94,8 @@ def require_int(name: str, value: Any, low: int | None = None, high: int | None 
     int or None
         The integer (``None`` only when ``optional``).
     """
+    if type(value) is int and (low is None or value >= low) and (high is None or value <= high):
+        return value  # the common case, without building the messages
     if optional and value is None:
         return None
     label = f"{name} ({what})" if what else name

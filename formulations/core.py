@@ -457,11 +457,12 @@ class Formulation:
         x = vals[data.variable]
         spec = self.summary().variables[data.variable]
         R = data.signal_value(x)
-        obj = float(np.sum(R * R))
-        if np.any(np.isnan(x)):
+        obj = float((R * R).sum())
+        if np.isnan(x).any():
             bounds = float("nan")
         else:
-            bounds = _worst(float(np.max(spec.lb - x, initial=0.0)), float(np.max(x - spec.ub, initial=0.0)))
+            bounds = _worst(max(0.0, float((spec.lb - x).max(initial=0.0))),
+                            max(0.0, float((x - spec.ub).max(initial=0.0))))
         return Evaluation(dict(vals), {data.signal: R}, {data.signal: list(data.channels)}, obj,
                           {f"{data.variable}.bounds": bounds}, obj)
 

@@ -184,6 +184,16 @@ def explicit_residual(formulation: Formulation) -> LinearResidual | None:
     the reader (the ``lstsq`` backend refuses them, the conic reduction adds their rows).  The test reads the
     memoised numpy build of the model (:meth:`Formulation.summary`): no symbolic graph is built.
     """
+    memo = formulation.pin_memo() if hasattr(formulation, "pin_memo") else None
+    if memo is not None and "explicit_residual" in memo:  # asked already in this solve (the model is pinned)
+        return memo["explicit_residual"]
+    out = _explicit_residual(formulation)
+    if memo is not None:
+        memo["explicit_residual"] = out
+    return out
+
+
+def _explicit_residual(formulation: Formulation) -> LinearResidual | None:
     obj = formulation.objective
     if obj is None or not {S.LEAST_SQUARES, S.LINEAR_RESIDUAL} <= obj.structure:
         return None

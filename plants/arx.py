@@ -43,8 +43,8 @@ def check_orders(na: Any, nb: Any, nk: Any) -> tuple[int, int, int]:
     return require_int("na", na, 0), require_int("nb", nb, 1), require_int("nk", nk, 0)
 
 
-def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tuple[NDArray[np.float64],
-                                                                                     NDArray[np.float64]]:
+def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int, *,
+                   checked: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The ARX least-squares data ``Phi`` and ``Y`` of a record (see the module notes).
 
     Parameters
@@ -55,6 +55,9 @@ def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tup
         Outputs (same ``N``).
     na, nb, nk : int
         Orders.
+    checked : bool, optional
+        ``u`` and ``y`` are already finite float64 arrays ``(N, m)`` and ``(N, p)`` (the experiments of an
+        :class:`~crident.record.ExperimentRecord`, which checked them): skip the record check.
 
     Returns
     -------
@@ -65,7 +68,8 @@ def arx_regressors(u: ArrayLike, y: ArrayLike, na: int, nb: int, nk: int) -> tup
         ``y(t)`` for the same ``t``.
     """
     na, nb, nk = check_orders(na, nb, nk)
-    u, y = as_record(u, y)
+    if not checked:
+        u, y = as_record(u, y)
     N = y.shape[0]
     n0 = max(na, nk + nb - 1)
     rows = max(N - n0, 0)

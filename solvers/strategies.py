@@ -28,6 +28,7 @@ Every strategy works with any registered backend (through :func:`crident.solvers
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing
 import pickle
@@ -168,8 +169,12 @@ def _multistart(formulation: Formulation, solver: str, starts: int, seed: int | 
     raws: list[RawSolution | None] = [None] * len(points)
     n = len(points)
     bar = _progress_bar(progress, n, f"{name} starts" + (f" ({workers} workers)" if workers > 1 and n > 1 else ""))
-    # the guard is a no-op under the CLI's guard; a library caller gets one too
-    with interrupt.guard(watchdog=getattr(be, "native_solves", True)), \
+    # the guard is a no-op under the CLI's guard; a library caller gets one too, except for one start of a
+    # backend that makes no native solve (a closed form of a few numpy calls: Ctrl-C raises KeyboardInterrupt
+    # there as anywhere in Python, and the signal handlers would cost more than the solve)
+    native = getattr(be, "native_solves", True)
+    guarded = native or n > 1 or workers > 1
+    with (interrupt.guard(watchdog=native) if guarded else contextlib.nullcontext()), \
             interrupt.activity(f"{name} multistart of {n} start(s)"):
         try:
             if workers == 1 or n == 1:

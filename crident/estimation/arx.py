@@ -90,17 +90,19 @@ class ARX:
     def __repr__(self) -> str:
         return f"ARX(na={self.na}, nb={self.nb}, nk={self.nk}, solver={self.solver!r})"
 
-    def formulation(self, u: Any, y: Any) -> tuple[Formulation, LeastSquares]:
+    def formulation(self, u: Any, y: Any, *, checked: bool = False) -> tuple[Formulation, LeastSquares]:
         """The least-squares formulation of a record and its block (refusing orders the data cannot support).
 
         ``u`` and ``y`` may be lists of arrays, one per experiment: the regressors are built per experiment
-        and stacked (no lag crosses an experiment boundary)."""
+        and stacked (no lag crosses an experiment boundary).  ``checked=True``: the arrays are an
+        :class:`~crident.record.ExperimentRecord`'s (finite float64, already checked)."""
         if isinstance(u, (list, tuple)):
-            parts = [arx_regressors(ue, ye, self.na, self.nb, self.nk) for ue, ye in zip(u, y, strict=True)]
+            parts = [arx_regressors(ue, ye, self.na, self.nb, self.nk, checked=checked)
+                     for ue, ye in zip(u, y, strict=True)]
             Phi, Y = np.vstack([q[0] for q in parts]), np.vstack([q[1] for q in parts])
             N = sum(np.asarray(ye).shape[0] for ye in y)
         else:
-            Phi, Y = arx_regressors(u, y, self.na, self.nb, self.nk)
+            Phi, Y = arx_regressors(u, y, self.na, self.nb, self.nk, checked=checked)
             N = np.asarray(y).shape[0]
         n0 = max(self.na, self.nk + self.nb - 1)
         n = Phi.shape[1]
@@ -151,7 +153,9 @@ class ARX:
             rec = rec.cycles(skip)
         T = require_finite("T", rec.T, positive=True)
         us, ys = [e[0] for e in rec.experiments], [e[1] for e in rec.experiments]
-        f, block = self.formulation(us, ys) if len(us) > 1 else self.formulation(us[0], ys[0])
+        checked = rec.mask is None  # the record checked its (unmasked) arrays: the regressors skip the check
+        f, block = self.formulation(us, ys, checked=checked) if len(us) > 1 else \
+            self.formulation(us[0], ys[0], checked=checked)
         if self.solver != "lstsq" and self.rank_deficient == "raise":  # lstsq reports the rank in its status
             rank, n = int(np.linalg.matrix_rank(block.Phi)), block.n_regressors
             if rank < n:
@@ -167,7 +171,8 @@ class ARX:
         Np, n = Phi.shape
         p = Y.shape[1]
         m = (n - self.na * p) // self.nb
-        E = Y - Phi @ theta
+        R = res.signals.get(block.residual)  # the verified residual Phi Theta - Y of the unweighted block: E = -R
+        E = -R if R is not None and R.shape == Y.shape else Y - Phi @ theta
         dof = Np - n
         lam = E.T @ E / dof if dof > 0 else np.full((p, p), np.nan)
         # the lstsq backend reports the rank of Phi (its factorisation's); other backends: compute it
