@@ -31,7 +31,7 @@ import numpy as np
 from timing import median_wall_cpu
 
 from crident.robust import loopshaping_bounds
-from plants.named import jacobsen_skogestad
+from crident.plants.named import jacobsen_skogestad
 
 
 def setup(seed: int = 0) -> dict[str, np.ndarray]:
