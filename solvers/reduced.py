@@ -630,6 +630,16 @@ def _target_grads(space: ReducedSpace, cols: list[Any], rms: list[Any], gy: list
     return out
 
 
+def _surrogate_terms(sp_: ReducedSpace, xs: dict[str, Any]) -> tuple[list[Any], list[Any], list[Any], list[list[int]]]:
+    """What the smooth surrogates share: the targets' columns and rms (:func:`_normalised`), the normalised
+    columns ``y = x / rms`` and the groups of columns that one term covers (all of them for ``aggregate="max"``,
+    one each for ``"sum"``)."""
+    cols, rms = _normalised(sp_, xs)
+    ys = [x / r for x, r in zip(cols, rms, strict=True)]
+    groups = [list(range(len(ys)))] if sp_.aggregate == "max" else [[i] for i in range(len(ys))]
+    return cols, rms, ys, groups
+
+
 @dataclass
 class LpSurrogate:
     """The smooth lp surrogate of the objective (Pólya's (2.113)-(2.114)).
@@ -658,12 +668,10 @@ class LpSurrogate:
     def __call__(self, xs: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
         sp_ = self.space
         p = self.p
-        cols, rms = _normalised(sp_, xs)
-        ys = [x / r for x, r in zip(cols, rms, strict=True)]
-        # a reference level s (the value is invariant in s): the largest |y|, a constant of the point
-        groups = [list(range(len(ys)))] if sp_.aggregate == "max" else [[i] for i in range(len(ys))]
+        cols, rms, ys, groups = _surrogate_terms(sp_, xs)
         total: Any = 0.0
         gy: list[Any] = [None] * len(ys)
+        # a reference level s per group (the value is invariant in s): the largest |y|, a constant of the point
         for grp in groups:
             s = max(float(np.max(np.abs(value(ys[i])))) for i in grp)
             s = s if s > 0 else 1.0
@@ -694,9 +702,7 @@ class LseSurrogate:
     def __call__(self, xs: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
         sp_ = self.space
         b = self.beta
-        cols, rms = _normalised(sp_, xs)
-        ys = [x / r for x, r in zip(cols, rms, strict=True)]
-        groups = [list(range(len(ys)))] if sp_.aggregate == "max" else [[i] for i in range(len(ys))]
+        cols, rms, ys, groups = _surrogate_terms(sp_, xs)
         total: Any = 0.0
         gy: list[Any] = [None] * len(ys)
         for grp in groups:
