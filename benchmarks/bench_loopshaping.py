@@ -28,10 +28,10 @@ import platform
 from pathlib import Path
 
 import numpy as np
+from crident.plants.named import jacobsen_skogestad
 from timing import median_wall_cpu
 
 from crident.robust import loopshaping_bounds
-from crident.plants.named import jacobsen_skogestad
 
 
 def setup(seed: int = 0) -> dict[str, np.ndarray]:
