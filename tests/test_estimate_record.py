@@ -12,6 +12,7 @@ import pytest
 from crident.plants import LinearPlant
 from crident.plants.arx import arx_regressors
 from crident.plants.named import shell_fractionator
+from specs import DESIGN_SPEC
 
 from crident.cli import main
 from crident.errors import InputError
@@ -226,30 +227,6 @@ def test_noise_floor_split_against_exponential_noise_and_flat_lines() -> None:
 
 
 # ------------------------------------------------------------------------------- crident estimate frf
-DESIGN_SPEC = """
-[plant]
-elements = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
-
-[signal]
-layout = "zippered"
-channels = 2
-Ns = 48
-T = 0.7
-ns = 6
-na = 4
-hf = 0.1
-free = "phases"
-
-[objective]
-kind = "crest-factor"
-signals = ["y"]
-aggregate = "max"
-
-[solver]
-name = "ipopt"
-starts = 1
-seed = 0
-"""
 DESIGN_PLANT = LinearPlant([[[(1.0, 10.0, 0.0)], [(0.5, 5.0, 2.0)]], [[(-0.4, 8.0, 1.0)], [(1.2, 20.0, 0.0)]]])
 
 

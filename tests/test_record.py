@@ -13,6 +13,7 @@ import scipy.signal
 from crident.plants import model0
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from specs import DESIGN_SPEC
 
 from crident.errors import InputError
 from crident.estimation import run_experiment
@@ -388,30 +389,6 @@ def test_signals_csv_round_trip(tmp_path: Path) -> None:
     refused(r"the sample column 'k' must count up by 1: row 3 \(line 4\)", read_record, tmp_path / "kbad.csv")
 
 
-DESIGN_SPEC = """
-[plant]
-elements = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
-
-[signal]
-layout = "zippered"
-channels = 2
-Ns = 48
-T = 0.7
-ns = 6
-na = 4
-hf = 0.1
-free = "phases"
-
-[objective]
-kind = "crest-factor"
-signals = ["y"]
-aggregate = "max"
-
-[solver]
-name = "ipopt"
-starts = 1
-seed = 0
-"""
 
 
 def test_design_signals_csv_round_trip(tmp_path: Path) -> None:
