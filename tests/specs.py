@@ -44,19 +44,7 @@ seed = 0
 """
 """min CF(y) with move and amplitude limits, ipopt, two starts."""
 
-DESIGN_SPEC = """
-[plant]
-elements = [[[[1.0, 10.0, 0.0]], [[0.5, 5.0, 2.0]]], [[[-0.4, 8.0, 1.0]], [[1.2, 20.0, 0.0]]]]
-
-[signal]
-layout = "zippered"
-channels = 2
-Ns = 48
-T = 0.7
-ns = 6
-na = 4
-hf = 0.1
-free = "phases"
+DESIGN_SPEC = PLANT_HEAD.replace("T = 2.0", "T = 0.7") + """free = "phases"
 
 [objective]
 kind = "crest-factor"
