@@ -73,6 +73,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--pareto", choices=("y", "u", "both", "none"), default=None,
                    help="weyl-model0: what the crest-factor bound of the Pareto sweep limits (default y; none: no "
                         "sweep)")
+    p.add_argument("--design", choices=("zippered", "full-column"), default=None,
+                   help="chapter3: the experiment of the claims and figures (default zippered, the thesis'; "
+                        "full-column is the departure; the other design is run beside it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
 
@@ -83,7 +86,8 @@ def handler(args: argparse.Namespace) -> int:
     seed = check_count(args.seed, "--seed", 0)
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
     for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3", "table11")),
-                               ("--signals", args.signals, ("fig35",))):
+                               ("--signals", args.signals, ("fig35",)),
+                               ("--design", getattr(args, "design", None), ("chapter3",))):
         if value is not None and args.table not in takers:
             from crident.errors import InputError
 
@@ -119,6 +123,8 @@ def handler(args: argparse.Namespace) -> int:
         settings.seeds = seeds
     if args.signals is not None:
         settings.signals_dir = args.signals
+    if getattr(args, "design", None) is not None:
+        settings.design = args.design
     if limits is not None:
         settings.max_abs_u, settings.max_du, settings.max_abs_y, settings.max_dy = limits
         settings.box = limits[2]

@@ -67,11 +67,11 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
-from crident.errors import InputError, SolveFailed, require_int
+from crident.errors import InputError, SolveFailed, require_choice, require_int
 from crident.io import write_json
 from crident.plants import named
 from crident.reproduce.common import _plt, _save, atomic_write_text, format_cell, markdown_table, progress_bar
-from crident.signals import flat, synthesize, zippered_design
+from crident.signals import flat, synthesize, zippered, zippered_design
 
 T = 4.0
 TAU_L, TAU_H, ALPHA, BETA = 48.0, 74.0, 2.0, 3.0
@@ -91,7 +91,11 @@ OFFSET_TOL = 0.02
 CONDITIONS = ("noise-free", "noisy")
 FITS = ("unweighted", "weighted")
 HADAMARD = np.array([[1.0, 1.0], [1.0, -1.0]])
-"""Row ``k``: the signs of the two inputs in record ``k`` (cycle A, cycle B)."""
+"""Full-column design: row ``k`` holds the signs of the two inputs in record ``k`` (cycle A, cycle B)."""
+DESIGNS = ("zippered", "full-column")
+"""The experiments: the thesis' zippered design (the default) and the full-column departure."""
+ZIPPERED_PERIODS = 3
+"""Zippered design: one record of three periods from rest, the first skipped ("the dataset of 2 cycles")."""
 
 
 @dataclass
@@ -106,6 +110,11 @@ class Settings:
         First noise seed (seeds ``seed .. seed + seeds - 1``).
     reduced : bool
         Quick mode (3 seeds): the mode of the tests.
+    design : str
+        The experiment of the claims and figures (:data:`DESIGNS`): ``"zippered"``, the thesis' (default), or
+        ``"full-column"``, the departure.
+    compare : bool
+        Also run the other design over the same seeds and state its numbers beside (default True).
     notes : list of str
         Notes carried into the summary.
     """
@@ -113,6 +122,8 @@ class Settings:
     seeds: int = 20
     seed: int = 0
     reduced: bool = False
+    design: str = "zippered"
+    compare: bool = True
     notes: list[str] = field(default_factory=list)
 
     @classmethod
@@ -132,50 +143,80 @@ class ExperimentDesign:
 
     Attributes
     ----------
+    name : str
+        ``"zippered"`` (the thesis' design, Section 7.1 and Figure 13: input 1 on the odd, input 2 on the even
+        harmonics 1..20) or ``"full-column"`` (a departure: both inputs on every harmonic, a +- pattern over two
+        records).
     Ns : int
         Period (samples).
     ns : int
         Lines per channel of the zippered design (the band's size).
     harmonics : ndarray of int, shape (m ns,)
-        The excited harmonics, the same on both inputs.
-    s : ndarray, shape (Ns,)
-        One period of the multisine (unit rms).
-    patterns : ndarray, shape (2, Ns, 2)
-        One period of the input of record A (``[s, s]``) and of record B (``[s, -s]``).
+        The harmonics of the ETFE lines, 1..20.
+    excited : ndarray of bool, shape (m ns, m)
+        ``excited[l, j]``: input ``j`` has power on line ``l``, the mask ``T_m`` of (3.21)-(3.22) (all True on
+        the full-column design).
+    patterns : ndarray, shape (records, Ns, m)
+        One period of the input of each record (unit rms per input).
+    periods : int
+        Periods per record (the first is the transient the ETFE skips).
+    layout : crident.signals.layout.Layout or None
+        The zippered layout (:func:`crident.signals.layouts.zippered`); None on the full-column design (the data
+        decide the lines there).
     w_band : tuple of float
         The band (2.7), rad/min.
     """
 
+    name: str
     Ns: int
     ns: int
     harmonics: np.ndarray
-    s: np.ndarray
+    excited: np.ndarray
     patterns: np.ndarray
+    periods: int
+    layout: Any
     w_band: tuple[float, float]
 
+    @property
+    def departure(self) -> bool:
+        """True for the full-column design (not the thesis' experiment)."""
+        return self.name != "zippered"
 
-def experiment_design() -> ExperimentDesign:
-    """The band from the guideline code, the lines and the orthogonal multisine pair (module notes)."""
+
+def experiment_design(design: str = "zippered") -> ExperimentDesign:
+    """The band from the guideline code and the inputs of ``design`` (one of :data:`DESIGNS`; module notes)."""
+    require_choice("design", design, DESIGNS)
     d = zippered_design(TAU_L, TAU_H, ALPHA, BETA, M_INPUTS, T=T)
     if (d.Ns, d.ns) != (NS_THESIS, NS_LINES_THESIS):  # the thesis' design; a change of the guideline code shows
         raise InputError(f"the guideline gives Ns = {d.Ns}, ns = {d.ns}; the thesis has Ns = {NS_THESIS}, "
                          f"ns = {NS_LINES_THESIS}")
-    n_lines = M_INPUTS * d.ns
-    layout = flat(d.Ns, T, n_lines)
-    s = synthesize(layout, "schroeder")[:, 0]
+    Ns, n_lines = int(d.Ns), M_INPUTS * int(d.ns)
+    band = (float(d.w_low), float(d.w_high))
+    if design == "zippered":
+        lay = zippered(M_INPUTS, Ns, T, int(d.ns), hf=0.0, lf=0.0)
+        u = synthesize(lay, "schroeder")
+        u = u / np.sqrt(np.mean(u ** 2, axis=0))
+        excited = lay.amplitude_matrix() > 0.0
+        if lay.indices.tolist() != list(range(1, n_lines + 1)) or not np.all(excited.sum(axis=1) == 1):
+            raise InputError(f"the zippered layout of {M_INPUTS} inputs x {d.ns} lines does not cover the harmonics "
+                             f"1..{n_lines} with one input per line")
+        return ExperimentDesign(design, Ns, int(d.ns), lay.indices.astype(int), excited, u[None], ZIPPERED_PERIODS,
+                                lay, band)
+    s = synthesize(flat(Ns, T, n_lines), "schroeder")[:, 0]
     s = s / np.sqrt(np.mean(s ** 2))
     patterns = np.stack([np.column_stack([h[0] * s, h[1] * s]) for h in HADAMARD])
-    return ExperimentDesign(int(d.Ns), int(d.ns), np.arange(1, n_lines + 1), s, patterns, (d.w_low, d.w_high))
+    return ExperimentDesign(design, Ns, int(d.ns), np.arange(1, n_lines + 1), np.ones((n_lines, M_INPUTS), bool),
+                            patterns, 2, None, band)
 
 
 def run_experiment(ex: ExperimentDesign, sigma_d2: float, seed: int | None
                    ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Records A and B, each two periods from rest: inputs ``(2 Ns, 2)`` and outputs ``(2 Ns, 2)`` (the first
-    period is the transient the ETFE skips)."""
+    """The records of ``ex``, each ``ex.periods`` periods from rest: inputs and outputs ``(periods Ns, 2)`` (the
+    first period is the transient the ETFE skips); record ``k`` of noise seed ``s`` draws with seed ``2 s + k``."""
     P = named.shell_ch3_modified()
     us, ys = [], []
-    for k in range(2):
-        u = np.tile(ex.patterns[k], (2, 1))
+    for k, pattern in enumerate(ex.patterns):
+        u = np.tile(pattern, (ex.periods, 1))
         sd = None if seed is None else 2 * int(seed) + k
         res = P.simulate_with_disturbance(u, T, sigma_d2, sd)
         us.append(u)
@@ -184,10 +225,17 @@ def run_experiment(ex: ExperimentDesign, sigma_d2: float, seed: int | None
 
 
 def estimate_frf(ex: ExperimentDesign, us: list[np.ndarray], ys: list[np.ndarray]) -> Any:
-    """The ETFE of the two records (one transient period skipped in each)."""
+    """The ETFE of the records (one transient period skipped in each), on the design's layout when it has one:
+    on the zippered design each element is defined on its input's lines only, and those columns are the mask
+    ``T_m`` the fits use (:func:`crident.estimation.mfd.frequency_data`)."""
     from crident.frequency import etfe
 
-    return etfe(us, ys, ex.Ns, T, skip=1)
+    F = etfe(us, ys, ex.Ns, T, skip=1, layout=ex.layout)
+    got = F.defined.all(axis=1)
+    if F.indices.tolist() != ex.harmonics.tolist() or not np.array_equal(got, ex.excited):
+        raise InputError(f"the ETFE of the {ex.name} design defines the columns {got.astype(int).tolist()} on the "
+                         f"lines {F.indices.tolist()}, not the design's mask T_m")
+    return F
 
 
 def step_spectra(indices: np.ndarray, Ns: int) -> np.ndarray:
@@ -299,6 +347,32 @@ def loop_quantities(model: Any, controller: Any, indices: np.ndarray, Ns: int,
     return {"Pm": Pm, "E": E, "pre": pre, "post": post, "ew": ew, "rho": rho}
 
 
+DC_FACTOR = 10 ** 6
+"""The DC limit of the weight is read at ``w_1 / DC_FACTOR`` (line 1 of a period ``DC_FACTOR Ns``); the step
+spectrum and the controller's integrator are infinite at DC itself, their product in (3.53) is not."""
+
+
+def weight_norms(pre: np.ndarray, post: np.ndarray) -> np.ndarray:
+    """Per line, the factor by which the model error enters (3.53): the induced 2-norm of ``E -> pre E post``,
+    ``sigma_max(pre) sigma_max(post)`` (``pre`` (lines, p, p), ``post`` (lines, m, k)); shape (lines,)."""
+    return np.linalg.norm(pre, 2, axis=(1, 2)) * np.linalg.norm(post, 2, axis=(1, 2))
+
+
+def dc_weight(model: Any, controller: Any, Ns: int) -> dict[str, float]:
+    """The weight of :func:`weight_norms` at DC (its limit: read at ``w_1 / DC_FACTOR`` and ``w_1 /
+    (DC_FACTOR / 10)``, both given so the convergence shows), with the pre- and post-weight norms there:
+    ``Wy S~ -> 0`` (the MPC integrates) while ``C S~ V`` grows as ``1 / (1 - z^-1)``."""
+    out: dict[str, float] = {}
+    for key, f in (("weight", DC_FACTOR), ("weight_coarse", DC_FACTOR // 10)):
+        pre, post = weights_of(controller, np.array([1]), Ns * f)(model)
+        out[key] = float(weight_norms(pre, post)[0])
+        if f == DC_FACTOR:
+            out["pre"] = float(np.linalg.norm(pre[0], 2))
+            out["post"] = float(np.linalg.norm(post[0], 2))
+            out["w_rad_per_min"] = float(2 * np.pi / (Ns * f * T))
+    return out
+
+
 def evaluate_fit(fo: FitOutcome, uwt: tuple[float, float], indices: np.ndarray, Ns: int,
                  P_true: np.ndarray, keep_traces: bool) -> dict[str, Any]:
     """Every number of one fit (module notes); traces (``step``, ``track``) when ``keep_traces``."""
@@ -324,8 +398,10 @@ def evaluate_fit(fo: FitOutcome, uwt: tuple[float, float], indices: np.ndarray, 
     off = res.offset_fraction
     long = simulate_loop(P, ctrl, np.asarray(R0, dtype=float), T=T, N=TRACK_LONG)
     off_long = long.offset_fraction
+    weight = weight_norms(q["pre"], q["post"])
     row.update({
         "ok": True,
+        "weight_per_line": weight.tolist(), "weight_dc": dc_weight(model, ctrl, Ns),
         "theta": np.asarray(model.theta).tolist(),
         "gain": G_mod.tolist(), "gain_relative_error": rel_gain,
         "output_error": float(np.sqrt(absE2.sum())),
@@ -439,10 +515,21 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
         out[k] = agg
     pairs = [(r["fits"]["unweighted"], r["fits"]["weighted"]) for r in runs
              if r["fits"]["unweighted"].get("ok") and r["fits"]["weighted"].get("ok")]
+    out["pairs"] = len(pairs)
     if pairs:
         out["weighted_lower_weighted_error_fraction"] = sum(w["weighted_error"] < u["weighted_error"]
                                                             for u, w in pairs) / len(pairs)
         out["weighted_lower_iae_fraction"] = sum(sum(w["iae"]) < sum(u["iae"]) for u, w in pairs) / len(pairs)
+    for key in ("gain_relative_error", "output_error_relative_low", "weighted_error"):
+        # seeds (of those where both fits exist) in which the weighted fit's number is below the unweighted one's
+        out[f"weighted_lower_{key}_count"] = int(sum(w[key] < u[key] for u, w in pairs))
+    for k in FITS:
+        rows = [r["fits"][k] for r in runs if r["fits"][k].get("ok")]
+        if rows:
+            wt = np.asarray([x["weight_per_line"] for x in rows])
+            out[k]["weight_per_line"] = {"median": np.median(wt, axis=0).tolist(), "min": wt.min(axis=0).tolist(),
+                                         "max": wt.max(axis=0).tolist()}
+            out[k]["weight_dc"] = _stats([x["weight_dc"]["weight"] for x in rows])
     return out
 
 
@@ -457,21 +544,67 @@ def _fmt(x: Any) -> str:
     return format_cell(x, digits=4, missing="n/a")
 
 
-def claims(nf: dict[str, Any], agg: dict[str, Any]) -> list[dict[str, Any]]:
+def _iae(row: dict[str, Any]) -> float:
+    return float(sum(row["iae"]))
+
+
+SEED_TESTS: dict[str, Any] = {
+    "NY1": lambda u, w: w["output_error_relative_high"] > w["output_error_relative_low"],
+    "NY2": lambda u, w: (u["gain_relative_error"] > 0.05 and w["gain_relative_error"] > 0.05
+                         and abs(u["gain_relative_error"] - w["gain_relative_error"]) <= 0.10),
+    "NY3": lambda u, w: bool(w["offset_free"]),
+    "NY4": lambda u, w: _iae(u) > _iae(w),
+    "NY5": lambda u, w: w["spectral_radius_high_mean"] <= 0.5 * u["spectral_radius_high_mean"],
+    "NY6": lambda u, w: w["sv_error_low_mean"] < u["sv_error_low_mean"],
+    "NY7": lambda u, w: w["weighted_error"] < u["weighted_error"],
+    "NY8": lambda u, w: bool(w["offset_free"] and (not u["offset_free"] or _iae(u) > _iae(w))),
+}
+"""The test of each noisy claim in one seed, on the seed's unweighted (``u``) and weighted (``w``) rows.  A noisy
+claim holds when its test holds in more than half of the seeds (a seed where a fit failed counts against it)."""
+
+
+def seed_counts(runs: list[dict[str, Any]]) -> dict[str, int]:
+    """For each noisy claim of :data:`SEED_TESTS`, the number of seeds in which its test holds."""
+    pairs = [(r["fits"]["unweighted"], r["fits"]["weighted"]) for r in runs
+             if r["fits"]["unweighted"].get("ok") and r["fits"]["weighted"].get("ok")]
+    return {cid: int(sum(bool(t(u, w)) for u, w in pairs)) for cid, t in SEED_TESTS.items()}
+
+
+def claims(nf: dict[str, Any], agg: dict[str, Any], runs: list[dict[str, Any]],
+           departure: bool = False) -> list[dict[str, Any]]:
     """Each claim of Sections 7.2.1-7.2.2 (and the issue's acceptance on Shell) with the number that tests it and
-    the verdict (``holds`` True/False, None when it cannot be judged)."""
+    the verdict (``holds`` True/False, None when it cannot be judged).
+
+    A noisy claim is judged over the seeds (:data:`SEED_TESTS`): ``seeds`` and ``holds_in`` give the count, and
+    it holds when ``holds_in > seeds / 2``.  ``reading`` says what a failure means: on the thesis' design
+    (``departure`` False) a claim that does not hold is a failure of the claim (the thesis' experiment and method
+    are reproduced); on the full-column departure it is not a test of the thesis' claim.  ``evidence`` holds the
+    numbers behind the verdict."""
     U, W = nf["fits"]["unweighted"], nf["fits"]["weighted"]
     nu, nw = agg["unweighted"], agg["weighted"]
-    seeds = len(agg["seeds"])
+    n = len(runs)
+    counts = seed_counts(runs)
     out: list[dict[str, Any]] = []
+    fail = ("not a test of the thesis' claim: the full-column design departs from its experiment" if departure
+            else "a failure of the claim: the thesis' zippered experiment, mask T_m and weights are reproduced")
 
-    def add(cid: str, section: str, text: str, test: str, measured: str, holds: bool | None) -> None:
+    def add(cid: str, section: str, text: str, test: str, measured: str, holds: bool | None,
+            evidence: str = "") -> None:
+        noisy = cid in SEED_TESTS
         out.append({"id": cid, "section": section, "claim": text, "test": test, "measured": measured,
-                    "holds": holds})
+                    "holds": holds, "seeds": n if noisy else None, "holds_in": counts[cid] if noisy else None,
+                    "reading": "holds" if holds else (fail if holds is False else "not judged"),
+                    "evidence": evidence or measured})
 
     def med(a: dict[str, Any], key: str, i: int | None = None) -> float | None:
         v = a[key] if i is None else a[key][i]
         return v["median"]
+
+    def over(cid: str) -> bool:
+        return bool(counts[cid] > n / 2)
+
+    def tally(cid: str) -> str:
+        return f"holds in {counts[cid]} of {n} seeds"
 
     ok = U.get("ok") and W.get("ok")
     if ok:
@@ -484,7 +617,9 @@ def claims(nf: dict[str, Any], agg: dict[str, Any]) -> list[dict[str, Any]]:
             bool(d_lo > d_hi))
         add("NF2", "7.2.1", "The weighted curves emphasise the low frequencies, so they have more accurate gains "
             "(Figure 48).", "relative steady-state gain error ||G~(1) - G(1)|| / ||G(1)||: weighted < unweighted",
-            f"unweighted {_fmt(U['gain_relative_error'])}, weighted {_fmt(W['gain_relative_error'])}",
+            f"unweighted {_fmt(U['gain_relative_error'])}, weighted {_fmt(W['gain_relative_error'])}; the weight "
+            f"at DC (the limit of sigma(Wy S~) sigma(C S~ V)) {_fmt(W['weight_dc']['weight'])} on the weighted "
+            f"model's loop, {_fmt(W['weight_per_line'][-1])} on the top line",
             bool(W["gain_relative_error"] < U["gain_relative_error"]))
         add("NF3", "7.2.1", "With PH=35, MH=5, Ywt=[1 1], Uwt=[45 90] both models track without offset in y1 and "
             "y2 (Figure 49).", f"true loop stable and offset <= {OFFSET_TOL:g} of the step on both outputs, both fits",
@@ -497,77 +632,87 @@ def claims(nf: dict[str, Any], agg: dict[str, Any]) -> list[dict[str, Any]]:
             f"unweighted {_fmt(U['spectral_radius_low_max'])}, weighted {_fmt(W['spectral_radius_low_max'])}",
             bool(U["spectral_radius_low_max"] < 1 and W["spectral_radius_low_max"] < 1))
         r_hi = W["spectral_radius_high_mean"] / max(U["spectral_radius_high_mean"], 1e-300)
+        low_ok = W["spectral_radius_low_mean"] < U["spectral_radius_low_mean"]
         add("NF5", "7.2.1", "The spectral radius of the weighted model is lower than the unweighted in the low "
             "frequencies and similar in the high frequencies (Figure 50b).",
             "mean rho on the low lines: weighted < unweighted; on the high lines the ratio weighted/unweighted "
             "within [0.67, 1.5]",
             f"low: unweighted {_fmt(U['spectral_radius_low_mean'])}, weighted {_fmt(W['spectral_radius_low_mean'])}; "
             f"high ratio {_fmt(r_hi)}",
-            bool(W["spectral_radius_low_mean"] < U["spectral_radius_low_mean"] and 2 / 3 <= r_hi <= 1.5))
+            bool(low_ok and 2 / 3 <= r_hi <= 1.5),
+            f"low half {'holds' if low_ok else 'fails'}; high lines (harmonics 16-20) mean rho unweighted "
+            f"{_fmt(U['spectral_radius_high_mean'])}, weighted {_fmt(W['spectral_radius_high_mean'])} (ratio "
+            f"{_fmt(r_hi)}, {'inside' if 2 / 3 <= r_hi <= 1.5 else 'outside'} [0.67, 1.5]); per line: unweighted "
+            f"{[_fmt(x) for x in U['spectral_radius'][-5:]]}, weighted {[_fmt(x) for x in W['spectral_radius'][-5:]]}")
         add("NF6", "issue 10 acceptance", "Noise-free: the weighted fit has the lower control-relevant weighted "
             "error.", "weighted_error (3.53): weighted < unweighted",
             f"unweighted {_fmt(U['weighted_error'])}, weighted {_fmt(W['weighted_error'])}",
             bool(W["weighted_error"] < U["weighted_error"]))
     else:
         out.append({"id": "NF", "section": "7.2.1", "claim": "noise-free claims", "test": "", "holds": None,
-                    "measured": f"a noise-free fit failed: unweighted {U['status']}, weighted {W['status']}"})
+                    "measured": f"a noise-free fit failed: unweighted {U['status']}, weighted {W['status']}",
+                    "seeds": None, "holds_in": None, "reading": "not judged", "evidence": ""})
     if nu["n_ok"] and nw["n_ok"]:
-        tag = f" (median over {seeds} seeds)"
+        tag = f"; judged per seed, holds when it holds in more than half of the {n} seeds"
         wl, wh = med(nw, "output_error_relative_low"), med(nw, "output_error_relative_high")
         add("NY1", "7.2.2", "Noisy: the weighted curvefits still emphasise the low frequency dynamics, with the most "
             "mismatch in the high frequencies (Figure 51).",
             "weighted fit: relative output error on the high lines > on the low lines" + tag,
-            f"weighted low {_fmt(wl)}, high {_fmt(wh)}", bool(wh > wl))
+            f"{tally('NY1')}; medians: weighted low {_fmt(wl)}, high {_fmt(wh)}", over("NY1"))
         gu, gw = med(nu, "gain_relative_error"), med(nw, "gain_relative_error")
         add("NY2", "7.2.2", "Noisy: no significant difference of the gains of the unweighted and weighted models; "
             "both have gain errors (Figure 52).",
-            "median relative gain errors both > 0.05 and within 0.10 of each other" + tag,
-            f"unweighted {_fmt(gu)}, weighted {_fmt(gw)}", bool(gu > 0.05 and gw > 0.05 and abs(gu - gw) <= 0.10))
+            "relative gain errors both > 0.05 and within 0.10 of each other" + tag,
+            f"{tally('NY2')}; medians: unweighted {_fmt(gu)}, weighted {_fmt(gw)}; the weighted gain error is below "
+            f"the unweighted one's in {agg['weighted_lower_gain_relative_error_count']} of {n} seeds", over("NY2"))
+        mo = [_fmt(med(nw, "offset", i)) for i in range(2)]
+        mu = [_fmt(med(nu, "offset", i)) for i in range(2)]
+        lw = [_fmt(med(nw, "offset_long", i)) for i in range(2)]
+        lu = [_fmt(med(nu, "offset_long", i)) for i in range(2)]
+        xo = [_fmt(nw["offset"][i]["max"]) for i in range(2)]
+        track = (f"offset-free loops (stable, offset <= {OFFSET_TOL:g} on both outputs after {TRACK_SAMPLES} "
+                 f"samples): weighted {_fmt(nw['offset_free_fraction'])}, unweighted "
+                 f"{_fmt(nu['offset_free_fraction'])} of the seeds; median offsets weighted {mo} (max {xo}), "
+                 f"unweighted {mu}; after {TRACK_LONG} samples weighted {lw}, unweighted {lu}; stable loops "
+                 f"weighted {_fmt(nw['stable_fraction'])}, unweighted {_fmt(nu['stable_fraction'])}")
         add("NY3", "7.2.2", "Noisy (Uwt=[24 48]): the MPC on the weighted model tracks without offset in y1 and y2 "
-            "(Figure 53).", f"fraction of seeds with a stable true loop and offset <= {OFFSET_TOL:g} on both outputs "
-            "> 0.5", f"weighted {_fmt(nw['offset_free_fraction'])}, unweighted {_fmt(nu['offset_free_fraction'])}; "
-            f"median offsets weighted {[_fmt(med(nw, 'offset', i)) for i in range(2)]}, unweighted "
-            f"{[_fmt(med(nu, 'offset', i)) for i in range(2)]} (after {TRACK_LONG} samples: weighted "
-            f"{[_fmt(med(nw, 'offset_long', i)) for i in range(2)]}, unweighted "
-            f"{[_fmt(med(nu, 'offset_long', i)) for i in range(2)]})",
-            bool((nw["offset_free_fraction"] or 0) > 0.5))
+            "(Figure 53).", f"stable true loop and offset <= {OFFSET_TOL:g} on both outputs" + tag,
+            f"{tally('NY3')}; {track}", over("NY3"))
         iu = [med(nu, "iae", i) for i in range(2)]
         iw = [med(nw, "iae", i) for i in range(2)]
         ou = [med(nu, "overshoot_pct", i) for i in range(2)]
         ow = [med(nw, "overshoot_pct", i) for i in range(2)]
-        worse = all(v is not None for v in (*iu, *iw)) and sum(iu) > sum(iw)  # type: ignore[arg-type]
         add("NY4", "7.2.2", "Noisy: the unweighted model suffers oscillation and slow responses in y1 and y2 "
             "(does worse than the weighted) (Figure 53).",
-            "median IAE summed over the outputs: unweighted > weighted; fraction of seeds where the weighted IAE is "
-            "lower" + tag,
-            f"IAE unweighted {[_fmt(x) for x in iu]}, weighted {[_fmt(x) for x in iw]}; overshoot % unweighted "
-            f"{[_fmt(x) for x in ou]}, weighted {[_fmt(x) for x in ow]}; weighted lower in "
-            f"{_fmt(agg.get('weighted_lower_iae_fraction'))} of the seeds", bool(worse))
+            "IAE summed over the outputs: unweighted > weighted" + tag,
+            f"{tally('NY4')}; median IAE (min) unweighted {[_fmt(x) for x in iu]}, weighted "
+            f"{[_fmt(x) for x in iw]}; median overshoot % unweighted {[_fmt(x) for x in ou]}, weighted "
+            f"{[_fmt(x) for x in ow]}", over("NY4"))
         hu, hw = med(nu, "spectral_radius_high_mean"), med(nw, "spectral_radius_high_mean")
+        ru, rw = nu.get("spectral_radius_per_line", {}), nw.get("spectral_radius_per_line", {})
         add("NY5", "7.2.2", "Noisy: the spectral radius of the weighted model is much lower than the unweighted in "
-            "the high frequencies (Figure 54b).", "median mean-rho on the high lines: weighted <= half of unweighted"
-            + tag, f"unweighted {_fmt(hu)}, weighted {_fmt(hw)}", bool(hw <= 0.5 * hu))
+            "the high frequencies (Figure 54b).", "mean rho on the high lines: weighted <= half of unweighted" + tag,
+            f"{tally('NY5')}; medians: unweighted {_fmt(hu)}, weighted {_fmt(hw)}", over("NY5"),
+            f"{tally('NY5')}; median mean-rho on the high lines unweighted {_fmt(hu)}, weighted {_fmt(hw)} "
+            f"(ratio {_fmt(hw / hu if hu else None)}); per-line medians on harmonics 16-20: unweighted "
+            f"{[_fmt(x) for x in ru.get('median', [])[-5:]]}, weighted {[_fmt(x) for x in rw.get('median', [])[-5:]]}")
         eu, ew = med(nu, "sv_error_low_mean"), med(nw, "sv_error_low_mean")
         xu, xw = med(nu, "sv_error_low_max"), med(nw, "sv_error_low_max")
         add("NY6", "7.2.2", "Noisy: the model error of the weighted model is lower in the low frequencies "
             "(Figure 54a, bottom).", "largest singular value of P - P~ averaged over the low lines: weighted < "
-            "unweighted" + tag, f"unweighted {_fmt(eu)}, weighted {_fmt(ew)} (its maximum over the low lines: "
-            f"unweighted {_fmt(xu)}, weighted {_fmt(xw)})", bool(ew < eu))
+            "unweighted" + tag, f"{tally('NY6')}; medians: unweighted {_fmt(eu)}, weighted {_fmt(ew)} (the maximum "
+            f"over the low lines: unweighted {_fmt(xu)}, weighted {_fmt(xw)})", over("NY6"))
         wu, ww = med(nu, "weighted_error"), med(nw, "weighted_error")
-        frac = agg.get("weighted_lower_weighted_error_fraction")
         add("NY7", "issue 10 acceptance", "Noisy: the weighted fit has the lower control-relevant weighted error.",
-            "median weighted_error (3.53): weighted < unweighted; paired fraction of seeds" + tag,
-            f"unweighted {_fmt(wu)}, weighted {_fmt(ww)}; weighted lower in {_fmt(frac)} of the seeds",
-            bool(ww < wu))
+            "weighted_error (3.53): weighted < unweighted" + tag,
+            f"{tally('NY7')}; medians: unweighted {_fmt(wu)}, weighted {_fmt(ww)}", over("NY7"))
         add("NY8", "issue 10 acceptance", "Noisy: the MPC on the weighted model tracks without offset while the "
-            "unweighted one does worse.", "offset-free fraction weighted > 0.5 and (offset-free fraction unweighted "
-            "< weighted or median IAE unweighted > weighted)" + tag,
-            f"offset-free weighted {_fmt(nw['offset_free_fraction'])}, unweighted {_fmt(nu['offset_free_fraction'])}",
-            bool((nw["offset_free_fraction"] or 0) > 0.5 and ((nu["offset_free_fraction"] or 0) <
-                                                              (nw["offset_free_fraction"] or 0) or worse)))
+            "unweighted one does worse.", "weighted loop offset-free and (the unweighted not offset-free or its IAE "
+            "higher)" + tag, f"{tally('NY8')}; {track}", over("NY8"))
     else:
         out.append({"id": "NY", "section": "7.2.2", "claim": "noisy claims", "test": "", "holds": None,
-                    "measured": "no noisy seed gave both fits"})
+                    "measured": "no noisy seed gave both fits", "seeds": n, "holds_in": 0,
+                    "reading": "not judged", "evidence": ""})
     return out
 
 
@@ -575,102 +720,235 @@ CLAIM_IDS = ("NF1", "NF2", "NF3", "NF4", "NF5", "NF6", "NY1", "NY2", "NY3", "NY4
 
 
 # ---------------------------------------------------------------------------------------------- run
+def run_design(ex: ExperimentDesign, seeds: list[int], bar: Any, keep_traces: bool
+               ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The noise-free run and the noisy seeds of one design (traces of the first 20 seeds when ``keep_traces``)."""
+    with interrupt.activity(f"chapter3 {ex.name} noise-free"):
+        nf = run_condition(ex, "noise-free", None, keep_traces=keep_traces)
+    if bar is not None:
+        bar.update(1)
+    noisy = []
+    for i, sd in enumerate(seeds):
+        with interrupt.activity(f"chapter3 {ex.name} noisy seed {sd}"):
+            noisy.append(run_condition(ex, "noisy", sd, keep_traces=keep_traces and i < 20))
+        if bar is not None:
+            bar.update(1)
+    return nf, noisy
+
+
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
-    """Run the noise-free case and the noisy seeds; write ``chapter3.json``, ``chapter3.md`` and the figures.
+    """Run the noise-free case and the noisy seeds of the design (and of the other design when ``compare``); write
+    ``chapter3.json``, ``chapter3.md`` and the figures (of the design).
 
     Returns
     -------
     list of dict
-        One row per condition and fit (the aggregated numbers).
+        One row per design, condition and fit (the aggregated numbers).
     """
     s = settings or Settings()
     require_int("seeds", s.seeds, 1)
+    require_choice("design", s.design, DESIGNS)
     out = Path(out_dir)
     t0 = time.perf_counter()
-    ex = experiment_design()
+    ex = experiment_design(s.design)
+    others = [experiment_design(d) for d in DESIGNS if d != s.design] if s.compare else []
     seeds = [s.seed + i for i in range(s.seeds)]
-    with progress_bar(progress, 1 + len(seeds), "chapter3", unit="run") as bar, interrupt.activity("chapter3"):
-        with interrupt.activity("chapter3 noise-free"):
-            nf = run_condition(ex, "noise-free", None, keep_traces=True)
-        if bar is not None:
-            bar.update(1)
-        noisy = []
-        for i, sd in enumerate(seeds):
-            with interrupt.activity(f"chapter3 noisy seed {sd}"):
-                noisy.append(run_condition(ex, "noisy", sd, keep_traces=i < 20))
-            if bar is not None:
-                bar.update(1)
+    total = (1 + len(seeds)) * (1 + len(others))
+    with progress_bar(progress, total, "chapter3", unit="run") as bar, interrupt.activity("chapter3"):
+        nf, noisy = run_design(ex, seeds, bar, keep_traces=True)
+        compared = [(o, *run_design(o, seeds, bar, keep_traces=False)) for o in others]
     with interrupt.deferred("writing chapter3"):
-        doc = write_outputs(out, ex, nf, noisy, s, time.perf_counter() - t0)
+        doc = write_outputs(out, ex, nf, noisy, s, time.perf_counter() - t0, compared)
     rows = []
-    for cond, block in (("noise-free", doc["noise_free"]), ("noisy", doc["noisy"]["aggregate"])):
-        for k in FITS:
-            v = block["fits"][k] if cond == "noise-free" else block[k]
-            rows.append({"case": f"{cond}/{k}", "feasible": True, "weighted_error": v.get("weighted_error")})
+    for name, blk in ((ex.name, doc), *((o.name, doc["comparison"][o.name]) for o, _, _ in compared)):
+        for cond, block in (("noise-free", blk["noise_free"]), ("noisy", blk["noisy"]["aggregate"])):
+            for k in FITS:
+                v = block["fits"][k] if cond == "noise-free" else block[k]
+                rows.append({"case": f"{name}/{cond}/{k}", "feasible": True,
+                             "weighted_error": v.get("weighted_error")})
     return rows
+
+
+def _mask_text(ex: ExperimentDesign) -> list[str]:
+    """Per line, the inputs ``T_m`` keeps (1-based)."""
+    return ["+".join(str(j + 1) for j in np.flatnonzero(e)) for e in ex.excited]
 
 
 def definitions(ex: ExperimentDesign) -> dict[str, Any]:
     """The settings of the reproduction, for the JSON."""
+    if ex.name == "zippered":
+        signal = ("standard zippered multisine (crident.signals.layouts.zippered, m = 2, ns = 10, hf = 0): input 1 "
+                  "on the odd harmonics 1..19, input 2 on the even harmonics 2..20, unit cosine amplitudes, "
+                  "Schroeder phases, each input scaled to unit rms")
+        experiment = ("one record of three periods from rest, the first discarded (skip_cycles = 1); the two kept "
+                      "cycles are the dataset; the ETFE defines each element on its input's lines only, and those "
+                      "columns are the mask T_m (3.21)-(3.22) of every fit")
+    else:
+        signal = ("DEPARTURE from the thesis: a flat multisine s on harmonics 1..20 on both inputs, unit cosine "
+                  "amplitudes, Schroeder phases, unit rms; record A u = [s, s], record B u = [s, -s] (2x2 Hadamard "
+                  "across the two records)")
+        experiment = ("each record two periods from rest, the first discarded (skip_cycles = 1); the two kept "
+                      "cycles (one per direction) are the dataset; every element is defined on every line, so T_m "
+                      "keeps every column (it never acts)")
     return {"plant": "shell_ch3_modified (3.81)", "T": T, "Ns": ex.Ns, "ns": ex.ns,
+            "design": ex.name, "departure": ex.departure,
             "guideline": {"tau_L": TAU_L, "tau_H": TAU_H, "alpha": ALPHA, "beta": BETA, "m": M_INPUTS,
                           "band_rad_per_min": list(ex.w_band)},
             "harmonics": ex.harmonics.tolist(), "frequencies_rad_per_min": (2 * np.pi * ex.harmonics /
                                                                             (ex.Ns * T)).tolist(),
-            "signal": "flat multisine on harmonics 1..20, unit cosine amplitudes, Schroeder phases, scaled to unit "
-                      "rms; record A u = [s, s], record B u = [s, -s] (2x2 Hadamard across the two cycles)",
-            "experiment": "each record two periods from rest, the first discarded (skip_cycles = 1); the two kept "
-                          "cycles (one per direction) are the dataset",
-            "sigma_d2": SIGMA_D2, "noise_seeds": "record A: 2 s, record B: 2 s + 1 (seed s)",
+            "mask": _mask_text(ex),
+            "signal": signal, "experiment": experiment,
+            "sigma_d2": SIGMA_D2, "noise_seeds": "record k of seed s: 2 s + k",
             "orders": dict(zip(("a", "b", "d"), ORDERS, strict=True)),
             "mpc": {"PH": PH, "MH": MH, "Ywt": list(YWT), "Uwt": {k: list(v) for k, v in UWT.items()},
                     "constrained": False},
             "setpoint_step": list(R0),
             "weight_spectrum": "r - d = e_k / (1 - z^-1), a unit step of each setpoint k (V = I / (1 - z^-1)), d = 0",
+            "weight_per_line": "sigma_max(Wy S~) sigma_max(C S~ V): the induced norm of E -> Wy S~ E C S~ V (3.53), "
+                               f"on the loop of each fit's model; at DC its limit, read at w_1 / {DC_FACTOR:g}",
             "track_samples": TRACK_SAMPLES, "track_minutes": TRACK_SAMPLES * T, "step_samples": STEP_SAMPLES,
             "track_long_samples": TRACK_LONG,
             "offset": "|mean(r - y)| over the last 10 % of the samples / |r|", "offset_tolerance": OFFSET_TOL,
             "low_lines": "first quarter of the lines", "high_lines": "last quarter of the lines",
             "weighted_error": "sqrt(sum_l ||Wy S~ (P - P~) C S~ V||_F^2), each model with its own loop",
-            "spectral_radius": "rho((P - P~) C S~) per line (3.54)"}
+            "spectral_radius": "rho((P - P~) C S~) per line (3.54)",
+            "noisy_claims": "judged per seed (SEED_TESTS); a claim holds when it holds in more than half of the seeds"}
+
+
+def true_loop_weight(indices: np.ndarray, Ns: int, uwt: tuple[float, float]) -> dict[str, Any]:
+    """The weight of :func:`weight_norms` on the loop of the TRUE plant (3.81) and the MPC designed on it: per line
+    and at DC (a reference: the fits' weights are those of their own models)."""
+    from crident.systems import loop_sensitivity
+
+    P = named.shell_ch3_modified()
+    ctrl = mpc_for(P, uwt).as_linear_controller()
+
+    def at(idx: np.ndarray, n: int) -> np.ndarray:
+        _, Ky = ctrl.loop_responses(idx, n, T)
+        # the sampled response at the bins' frequencies (LinearPlant.line_response tabulates all n bins)
+        S = loop_sensitivity(P.sampled_frequency_response(2 * np.pi * idx / (n * T), T), Ky)
+        return weight_norms(np.diag(YWT)[None] @ S, Ky @ S @ step_spectra(idx, n))
+
+    return {"per_line": at(np.asarray(indices), Ns).tolist(), "dc": float(at(np.array([1]), Ns * DC_FACTOR)[0])}
+
+
+def design_block(ex: ExperimentDesign, nf: dict[str, Any], noisy: list[dict[str, Any]]) -> dict[str, Any]:
+    """One design's results for the JSON: definitions, the noise-free run, the seeds, the claims."""
+    agg = aggregate(noisy)
+    return {"definitions": definitions(ex), "design": ex.name, "departure": ex.departure,
+            "noise_free": _strip(nf), "noisy": {"per_seed": [_strip(r) for r in noisy], "aggregate": agg},
+            "claims": claims(nf, agg, noisy, ex.departure)}
+
+
+def finding(blk: dict[str, Any]) -> dict[str, Any]:
+    """The gain and low-frequency numbers of one design (the departure's finding, and the thesis design's)."""
+    nf, agg = blk["noise_free"]["fits"], blk["noisy"]["aggregate"]
+    n = len(blk["noisy"]["per_seed"])
+
+    def g(f: dict[str, Any], key: str) -> float | None:
+        return f.get(key) if f.get("ok") else None
+
+    return {"design": blk["design"], "departure": blk["departure"], "seeds": n, "pairs": agg["pairs"],
+            "noise_free_gain_error": {k: g(nf[k], "gain_relative_error") for k in FITS},
+            "noise_free_low_error": {k: g(nf[k], "output_error_relative_low") for k in FITS},
+            "noisy_median_gain_error": {k: agg[k]["gain_relative_error"]["median"] for k in FITS},
+            "weighted_lower_gain_error_seeds": agg["weighted_lower_gain_relative_error_count"],
+            "weighted_lower_low_error_seeds": agg["weighted_lower_output_error_relative_low_count"],
+            "noise_free_gain": {k: (nf[k].get("gain") if nf[k].get("ok") else None) for k in FITS}}
 
 
 def write_outputs(out: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: list[dict[str, Any]], s: Settings,
-                  seconds: float) -> dict[str, Any]:
+                  seconds: float, compared: list[tuple[ExperimentDesign, dict[str, Any], list[dict[str, Any]]]]
+                  | None = None) -> dict[str, Any]:
     """The figures, ``chapter3.json`` and ``chapter3.md``; returns the JSON document."""
-    agg = aggregate(noisy)
+    blk = design_block(ex, nf, noisy)
     figures = plot_all(out, ex, nf, noisy)
-    doc = {"definitions": definitions(ex), "quick": s.reduced, "seeds": [r["seed"] for r in noisy],
-           "fit_method": FIT_METHOD,
-           "noise_free": _strip(nf), "noisy": {"per_seed": [_strip(r) for r in noisy], "aggregate": agg},
-           "claims": claims(nf, agg), "notes": list(s.notes), "seconds": seconds,
+    others = {o.name: design_block(o, onf, onoisy) for o, onf, onoisy in (compared or [])}
+    doc = {**blk, "quick": s.reduced, "seeds": [r["seed"] for r in noisy], "fit_method": FIT_METHOD,
+           "true_loop_weight": {c: true_loop_weight(ex.harmonics, ex.Ns, UWT[c]) for c in CONDITIONS},
+           "findings": [finding(blk), *(finding(b) for b in others.values())],
+           "comparison": others, "notes": list(s.notes), "seconds": seconds,
            "figures": [str(p.relative_to(out)) for p in figures]}
     write_json(out / "chapter3.json", doc)
     atomic_write_text(out / "chapter3.md", report_markdown(doc))
     return doc
 
 
+VERDICT = {True: "holds", False: "does not hold", None: "not judged"}
+
+
+def _claims_table(cl: list[dict[str, Any]]) -> str:
+    return markdown_table(["id", "section", "claim", "test", "measured", "seeds", "verdict"],
+                          [[c["id"], c["section"], c["claim"], c["test"], c["measured"],
+                            "-" if c["seeds"] is None else f"{c['holds_in']} of {c['seeds']}", VERDICT[c["holds"]]]
+                           for c in cl])
+
+
+def _finding_text(f: dict[str, Any]) -> str:
+    nfg, low, med = f["noise_free_gain_error"], f["noise_free_low_error"], f["noisy_median_gain_error"]
+    label = "full-column departure" if f["departure"] else "thesis' zippered design"
+    return (f"{label}: noise-free gain error unweighted {_fmt(nfg['unweighted'])}, weighted {_fmt(nfg['weighted'])} "
+            f"(low-line relative error {_fmt(low['unweighted'])} -> {_fmt(low['weighted'])}); noisy: the weighted "
+            f"gain error is below the unweighted one's in {f['weighted_lower_gain_error_seeds']} of {f['seeds']} "
+            f"seeds (median {_fmt(med['unweighted'])} -> {_fmt(med['weighted'])}), the low-line error in "
+            f"{f['weighted_lower_low_error_seeds']} of {f['seeds']}")
+
+
 def report_markdown(doc: dict[str, Any]) -> str:
-    """Each claim beside the number that tests it, then the main numbers."""
+    """Each claim beside the number that tests it (with the seed counts), the failures, the weight per line, the
+    other design's finding, then the main numbers."""
     d = doc["definitions"]
     nf = doc["noise_free"]["fits"]
     agg = doc["noisy"]["aggregate"]
-    verdict = {True: "holds", False: "does not hold", None: "not judged"}
+    n = len(doc["seeds"])
+    title = "thesis design (zippered)" if not doc["departure"] else "DEPARTURE: full-column design"
     lines = [
-        "# Chapter 3, Section 7: control-relevant MFD fits of the modified Shell fractionator (3.81)", "",
-        f"T = {d['T']:g} min, Ns = {d['Ns']}, harmonics 1..{len(d['harmonics'])} on both inputs "
-        f"(orthogonal multisines, {d['signal']}); {d['experiment']}. Noisy: sigma_d^2 = {d['sigma_d2']:g} on the "
-        f"disturbance channel over {len(doc['seeds'])} seeds{' (quick mode)' if doc['quick'] else ''}. "
-        f"Order [na nb nd] = [1 1 1]; MPC PH {PH}, MH {MH}, Ywt {list(YWT)}, Uwt {list(UWT['noise-free'])} "
-        f"noise-free and {list(UWT['noisy'])} noisy; tracking test: setpoint step r = {list(R0)}; weight spectrum "
-        f"{d['weight_spectrum']}; tracking on the true plant over {TRACK_SAMPLES} samples.", "",
+        f"# Chapter 3, Section 7: control-relevant MFD fits of the modified Shell fractionator (3.81), {title}", "",
+        f"T = {d['T']:g} min, Ns = {d['Ns']}, harmonics 1..{len(d['harmonics'])}: {d['signal']}; {d['experiment']}. "
+        f"Noisy: sigma_d^2 = {d['sigma_d2']:g} on the disturbance channel over {n} seeds"
+        f"{' (quick mode)' if doc['quick'] else ''}. Order [na nb nd] = [1 1 1]; MPC PH {PH}, MH {MH}, Ywt "
+        f"{list(YWT)}, Uwt {list(UWT['noise-free'])} noise-free and {list(UWT['noisy'])} noisy; tracking test: "
+        f"setpoint step r = {list(R0)}; weight spectrum {d['weight_spectrum']}; tracking on the true plant over "
+        f"{TRACK_SAMPLES} samples.", "",
         f"Fits: `{doc['fit_method']}`, unweighted (W2 = I, W1 = I) and weighted (the MPC redesigned on every "
-        "iterate).", "",
+        "iterate). " + ("The mask T_m (3.21)-(3.22) per line (the input whose column is fitted): "
+                        + ", ".join(f"{h}: u{m}" for h, m in zip(d["harmonics"], d["mask"], strict=True)) + "."
+                        if not doc["departure"] else "T_m keeps every column on every line (it never acts)."), "",
+        f"Noisy claims are judged per seed: each states in how many of the {n} seeds it holds, and it holds when it "
+        "holds in more than half of them.", "",
     ]
-    lines += ["## Claims", "",
-              markdown_table(["id", "section", "claim", "test", "measured", "verdict"],
-                             [[c["id"], c["section"], c["claim"], c["test"], c["measured"], verdict[c["holds"]]]
-                              for c in doc["claims"]]), ""]
+    lines += ["## Claims", "", _claims_table(doc["claims"]), ""]
+    failed = [c for c in doc["claims"] if c["holds"] is False]
+    if failed:
+        lines += ["## Claims that do not hold", "",
+                  *[f"- **{c['id']}** ({c['reading']}): {c['evidence']}" for c in failed], ""]
+    lines += _weight_section(doc)
+    if doc["comparison"]:
+        lines += ["## The other design", ""]
+        for f in doc["findings"]:
+            lines.append(f"- {_finding_text(f)}.")
+        lines.append("")
+        for name, blk in doc["comparison"].items():
+            held = [c["id"] for c in blk["claims"] if c["holds"]]
+            lost = [c["id"] for c in blk["claims"] if c["holds"] is False]
+            label = "a departure from the thesis' experiment" if blk["departure"] else "the thesis' design"
+            lines += [f"On the {name} design ({label}; {blk['definitions']['signal']}) the claims that hold are "
+                      f"{', '.join(held) or 'none'}; that do not: {', '.join(lost) or 'none'}.", ""]
+            if blk["departure"]:
+                f = next(x for x in doc["findings"] if x["design"] == name)
+                g = f["noise_free_gain_error"]
+                if g["weighted"] is not None and g["unweighted"] is not None:
+                    drift = ("drive the weighted fit to a larger" if g["weighted"] > g["unweighted"]
+                             else "give the weighted fit a smaller")
+                    lines += [f"Finding: on the full-column design the model-dependent weights {drift} "
+                              f"gain error than the unweighted fit's ({_fmt(g['weighted'])} against "
+                              f"{_fmt(g['unweighted'])} noise-free; weighted gain "
+                              f"{[[_fmt(x) for x in r] for r in f['noise_free_gain']['weighted']]}, unweighted "
+                              f"{[[_fmt(x) for x in r] for r in f['noise_free_gain']['unweighted']]}, true "
+                              f"{[[_fmt(x) for x in r] for r in named.shell_ch3_modified().gain().tolist()]}); "
+                              f"the weighted gain error is lower in {f['weighted_lower_gain_error_seeds']} of "
+                              f"{f['seeds']} noisy seeds.", ""]
+            lines += [_claims_table(blk["claims"]), ""]
     header = ["condition", "fit", "rel. output error", "low", "high", "weighted error", "gain error", "rho max",
               "rho low max", "offset y1", "offset y2", "IAE y1", "IAE y2", "offset-free"]
     body = []
@@ -691,13 +969,48 @@ def report_markdown(doc: dict[str, Any]) -> str:
                          a["offset"][0]["median"], a["offset"][1]["median"], a["iae"][0]["median"],
                          a["iae"][1]["median"], a["offset_free_fraction"]])
     lines += ["## Numbers", "", markdown_table(header, body), "",
-              f"ETFE relative error against the true plant: noise-free {doc['noise_free']['etfe_relative_error']:.3g}, "
-              f"noisy median {_fmt(agg['etfe_relative_error']['median'])}.", "",
-              "Figures: " + ", ".join(f"`{f}`" for f in doc["figures"]), "",
-              f"Compute time (experiments, fits, evaluation; without the figures) {doc['seconds']:.1f} s.", ""]
+              f"The weighted fit's steady-state gain error is below the unweighted one's in "
+              f"{agg['weighted_lower_gain_relative_error_count']} of {n} noisy seeds (both fits in {agg['pairs']}); "
+              f"its low-line output error in {agg['weighted_lower_output_error_relative_low_count']} of {n}.", "",
+              f"ETFE relative error against the true plant (on the defined elements): noise-free "
+              f"{doc['noise_free']['etfe_relative_error']:.3g}, noisy median "
+              f"{_fmt(agg['etfe_relative_error']['median'])}.",
+              "", "Figures: " + ", ".join(f"`{f}`" for f in doc["figures"]), "",
+              f"Compute time (experiments, fits, evaluation of every design; without the figures) "
+              f"{doc['seconds']:.1f} s.", ""]
     if doc["notes"]:
-        lines += ["Notes:", "", *[f"- {n}" for n in doc["notes"]], ""]
+        lines += ["Notes:", "", *[f"- {x}" for x in doc["notes"]], ""]
     return "\n".join(lines)
+
+
+def _weight_section(doc: dict[str, Any]) -> list[str]:
+    """The weight per line (noise-free fits, the noisy medians, the true plant's loop) and at DC."""
+    d, nf, agg = doc["definitions"], doc["noise_free"]["fits"], doc["noisy"]["aggregate"]
+    ok = [k for k in FITS if nf[k].get("ok")]
+    if not ok:
+        return []
+    tl = doc["true_loop_weight"]
+    header = ["harmonic", "w (rad/min)", "T_m: input", *[f"noise-free {k}" for k in ok],
+              *[f"noisy {k} (median)" for k in FITS if "weight_per_line" in agg[k]], "true plant's loop (noise-free)"]
+    body = [["DC (limit)", 0.0, "-", *[nf[k]["weight_dc"]["weight"] for k in ok],
+             *[agg[k]["weight_dc"]["median"] for k in FITS if "weight_per_line" in agg[k]], tl["noise-free"]["dc"]]]
+    for i, h in enumerate(d["harmonics"]):
+        body.append([h, d["frequencies_rad_per_min"][i], d["mask"][i], *[nf[k]["weight_per_line"][i] for k in ok],
+                     *[agg[k]["weight_per_line"]["median"][i] for k in FITS if "weight_per_line" in agg[k]],
+                     tl["noise-free"]["per_line"][i]])
+    W = nf[ok[-1]]
+    dc = W["weight_dc"]
+    top = W["weight_per_line"][-1]
+    return ["## The control-relevant weight per line", "",
+            f"{d['weight_per_line']}. The weight is largest at DC, not vanishing there: on the {ok[-1]} model's "
+            f"loop (noise-free) the pre-weight sigma(Wy S~) is {_fmt(dc['pre'])} at w = {dc['w_rad_per_min']:.3g} "
+            f"rad/min (the MPC integrates, so S~ -> 0), but the post-weight sigma(C S~ V) is {_fmt(dc['post'])} "
+            f"(V = I / (1 - z^-1) grows as S~ falls), and their product is {_fmt(dc['weight'])} at DC "
+            f"({_fmt(dc['weight_coarse'])} ten times closer to w_1), against {_fmt(W['weight_per_line'][0])} on "
+            f"harmonic 1 and {_fmt(top)} on harmonic {d['harmonics'][-1]}. On the true plant's loop it is "
+            f"{_fmt(tl['noise-free']['dc'])} at DC (noise-free tuning) and {_fmt(tl['noisy']['dc'])} (noisy tuning). "
+            "So the weighting emphasises the low frequencies and the gain; it does not de-emphasise DC.", "",
+            markdown_table(header, body), ""]
 
 
 # ---------------------------------------------------------------------------------------------- figures
@@ -723,13 +1036,14 @@ def plot_all(out: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: list[di
 
 
 def plot_experiment(path: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: dict[str, Any] | None) -> Path:
-    """Figure 46: the kept cycles of records A and B in sequence: inputs, noise-free and noisy outputs."""
+    """Figure 46: the kept cycles of the records in sequence (inputs, noise-free and noisy outputs), and the line
+    amplitudes of each input (the zippered spectrum of Figure 13 on the thesis' design)."""
     plt = _plt()
-    fig, axes = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
+    fig, axes = plt.subplots(5, 1, figsize=(10, 10))
     Ns = ex.Ns
-    t = np.arange(2 * Ns) * T
     u = np.vstack([x[Ns:] for x in nf["_traces"]["u"]])
     y = np.vstack([x[Ns:] for x in nf["_traces"]["y"]])
+    t = np.arange(u.shape[0]) * T
     yn = None if noisy is None else np.vstack([x[Ns:] for x in noisy["_traces"]["y"]])
     for i in range(2):
         axes[i].step(t, u[:, i], where="post", lw=0.8)
@@ -739,10 +1053,21 @@ def plot_experiment(path: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy:
         axes[2 + i].plot(t, y[:, i], color="k", lw=0.9, label="noise-free")
         axes[2 + i].set_ylabel(f"y{i + 1}")
         axes[2 + i].legend(fontsize=7, loc="upper right")
-    for ax in axes:
-        ax.axvline(Ns * T, color="0.5", ls=":", lw=0.8)
-    axes[-1].set_xlabel("time (min): cycle A [s, s] | cycle B [s, -s]")
-    fig.suptitle("Figure 46: open-loop experiment with orthogonal multisines, shell (3.81)", fontsize=9)
+    for ax in axes[:4]:
+        for c in range(1, u.shape[0] // Ns):
+            ax.axvline(c * Ns * T, color="0.5", ls=":", lw=0.8)
+    axes[3].set_xlabel("time (min): " + ("the two kept cycles" if not ex.departure
+                                         else "cycle A [s, s] | cycle B [s, -s]"))
+    Uk = np.abs(np.fft.rfft(ex.patterns[0], axis=0)) * 2 / Ns
+    k = np.arange(1, ex.harmonics.max() + 4)
+    for i, mk in ((0, "o"), (1, "s")):
+        axes[4].stem(k + (0.15 if i else -0.15), Uk[k, i], linefmt=f"C{i}-", markerfmt=f"C{i}{mk}", basefmt=" ",
+                     label=f"u{i + 1}")
+    axes[4].set_xlabel("harmonic i (w = 2 pi i / (Ns T))")
+    axes[4].set_ylabel("cosine amplitude")
+    axes[4].legend(fontsize=7)
+    kind = "zippered orthogonal multisines" if not ex.departure else "full-column multisines (departure)"
+    fig.suptitle(f"Figure 46: open-loop experiment with {kind}, shell (3.81)", fontsize=9)
     return _save(plt, fig, path)
 
 
