@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from crident.plants import MFD
 
 from crident.control.mpc import MPC
 from crident.errors import InputError
 from crident.estimation import crpe_fit
 from crident.frequency import etfe
-from crident.plants import MFD
 from crident.signals import layouts, synthesize
 
 T, NS, NS_LINES = 2.0, 64, 8

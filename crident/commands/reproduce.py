@@ -73,7 +73,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--pareto", choices=("y", "u", "both", "none"), default=None,
                    help="weyl-model0: what the crest-factor bound of the Pareto sweep limits (default y; none: no "
                         "sweep)")
-    p.add_argument("--design", choices=("zippered", "full-column"), default=None,
+    p.add_argument("--design", default=None,
                    help="chapter3: the experiment of the claims and figures (default zippered, the thesis'; "
                         "full-column is the departure; the other design is run beside it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -124,7 +124,9 @@ def handler(args: argparse.Namespace) -> int:
     if args.signals is not None:
         settings.signals_dir = args.signals
     if getattr(args, "design", None) is not None:
-        settings.design = args.design
+        from crident.errors import require_choice
+
+        settings.design = require_choice("--design", args.design, ("zippered", "full-column"), joined=True)
     if limits is not None:
         settings.max_abs_u, settings.max_du, settings.max_abs_y, settings.max_dy = limits
         settings.box = limits[2]

@@ -374,8 +374,9 @@ def dc_weight(model: Any, controller: Any, Ns: int) -> dict[str, float]:
 
 
 def evaluate_fit(fo: FitOutcome, uwt: tuple[float, float], indices: np.ndarray, Ns: int,
-                 P_true: np.ndarray, keep_traces: bool) -> dict[str, Any]:
-    """Every number of one fit (module notes); traces (``step``, ``track``) when ``keep_traces``."""
+                 P_true: np.ndarray, keep_traces: bool, excited: np.ndarray | None = None) -> dict[str, Any]:
+    """Every number of one fit (module notes); traces (``step``, ``track``) when ``keep_traces``; ``excited``
+    (lines, m) is the design's mask ``T_m`` (default every column), for ``weighted_error_masked``."""
     from crident.control import simulate_loop
 
     P = named.shell_ch3_modified()
@@ -399,6 +400,8 @@ def evaluate_fit(fo: FitOutcome, uwt: tuple[float, float], indices: np.ndarray, 
     long = simulate_loop(P, ctrl, np.asarray(R0, dtype=float), T=T, N=TRACK_LONG)
     off_long = long.offset_fraction
     weight = weight_norms(q["pre"], q["post"])
+    Tm = np.ones(E.shape[::2], dtype=bool) if excited is None else np.asarray(excited, dtype=bool)
+    ew_masked = q["pre"] @ (E * Tm[:, None, :]) @ q["post"]  # (3.58): T_m before the post-weight
     row.update({
         "ok": True,
         "weight_per_line": weight.tolist(), "weight_dc": dc_weight(model, ctrl, Ns),
@@ -410,6 +413,7 @@ def evaluate_fit(fo: FitOutcome, uwt: tuple[float, float], indices: np.ndarray, 
         "output_error_relative_high": float(np.sqrt(absE2[hi].sum() / (np.abs(P_true[hi]) ** 2).sum())),
         "output_error_relative_per_line": line_rel.tolist(),
         "weighted_error": float(np.sqrt(np.sum(np.abs(q["ew"]) ** 2))),
+        "weighted_error_masked": float(np.sqrt(np.sum(np.abs(ew_masked) ** 2))),
         "spectral_radius": rho.tolist(),
         "spectral_radius_max": float(rho.max()),
         "spectral_radius_low_max": float(rho[lo].max()), "spectral_radius_low_mean": float(rho[lo].mean()),
@@ -463,7 +467,8 @@ def run_condition(ex: ExperimentDesign, condition: str, seed: int | None, keep_t
         "condition": condition, "seed": -1 if seed is None else int(seed),
         "etfe_relative_error": float(np.sqrt(np.nansum(np.abs(G - P_true) ** 2) / np.sum(np.abs(P_true) ** 2))),
         "etfe_max_relative_error": float(np.nanmax(np.abs(G - P_true)) / np.abs(P_true).max()),
-        "fits": {k: evaluate_fit(fo, uwt, F.indices, ex.Ns, P_true, keep_traces) for k, fo in fits.items()},
+        "fits": {k: evaluate_fit(fo, uwt, F.indices, ex.Ns, P_true, keep_traces, ex.excited)
+                 for k, fo in fits.items()},
     }
     fu, fw = out["fits"]["unweighted"], out["fits"]["weighted"]
     if fu.get("ok") and fw.get("ok"):  # how far apart the two models are, per band (NF1)
@@ -479,9 +484,9 @@ def run_condition(ex: ExperimentDesign, condition: str, seed: int | None, keep_t
 
 # ---------------------------------------------------------------------------------------------- summary
 SCALARS = ("output_error", "output_error_relative", "output_error_relative_low", "output_error_relative_high",
-           "weighted_error", "gain_relative_error", "spectral_radius_max", "spectral_radius_low_max",
-           "spectral_radius_low_mean", "spectral_radius_high_max", "spectral_radius_high_mean",
-           "sv_error_low_max", "sv_error_low_mean", "sv_error_high_max")
+           "weighted_error", "weighted_error_masked", "gain_relative_error", "spectral_radius_max",
+           "spectral_radius_low_max", "spectral_radius_low_mean", "spectral_radius_high_max",
+           "spectral_radius_high_mean", "sv_error_low_max", "sv_error_low_mean", "sv_error_high_max")
 PER_OUTPUT = ("offset", "offset_long", "iae", "overshoot_pct")
 
 
@@ -520,7 +525,8 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
         out["weighted_lower_weighted_error_fraction"] = sum(w["weighted_error"] < u["weighted_error"]
                                                             for u, w in pairs) / len(pairs)
         out["weighted_lower_iae_fraction"] = sum(sum(w["iae"]) < sum(u["iae"]) for u, w in pairs) / len(pairs)
-    for key in ("gain_relative_error", "output_error_relative_low", "weighted_error"):
+    for key in ("gain_relative_error", "output_error_relative_low", "weighted_error",
+                "weighted_error_masked"):
         # seeds (of those where both fits exist) in which the weighted fit's number is below the unweighted one's
         out[f"weighted_lower_{key}_count"] = int(sum(w[key] < u[key] for u, w in pairs))
     for k in FITS:
@@ -556,7 +562,7 @@ SEED_TESTS: dict[str, Any] = {
     "NY4": lambda u, w: _iae(u) > _iae(w),
     "NY5": lambda u, w: w["spectral_radius_high_mean"] <= 0.5 * u["spectral_radius_high_mean"],
     "NY6": lambda u, w: w["sv_error_low_mean"] < u["sv_error_low_mean"],
-    "NY7": lambda u, w: w["weighted_error"] < u["weighted_error"],
+    "NY7": lambda u, w: w["weighted_error_masked"] < u["weighted_error_masked"],
     "NY8": lambda u, w: bool(w["offset_free"] and (not u["offset_free"] or _iae(u) > _iae(w))),
 }
 """The test of each noisy claim in one seed, on the seed's unweighted (``u``) and weighted (``w``) rows.  A noisy
@@ -645,9 +651,12 @@ def claims(nf: dict[str, Any], agg: dict[str, Any], runs: list[dict[str, Any]],
             f"{_fmt(r_hi)}, {'inside' if 2 / 3 <= r_hi <= 1.5 else 'outside'} [0.67, 1.5]); per line: unweighted "
             f"{[_fmt(x) for x in U['spectral_radius'][-5:]]}, weighted {[_fmt(x) for x in W['spectral_radius'][-5:]]}")
         add("NF6", "issue 10 acceptance", "Noise-free: the weighted fit has the lower control-relevant weighted "
-            "error.", "weighted_error (3.53): weighted < unweighted",
-            f"unweighted {_fmt(U['weighted_error'])}, weighted {_fmt(W['weighted_error'])}",
-            bool(W["weighted_error"] < U["weighted_error"]))
+            "error.", "the fit's criterion (3.58), sqrt(sum_l ||Wy S~ (P - P~) T_m C S~ V||_F^2) with the design's "
+            "mask T_m, each model with its own loop: weighted < unweighted",
+            f"unweighted {_fmt(U['weighted_error_masked'])}, weighted {_fmt(W['weighted_error_masked'])} (on the "
+            f"whole error, (3.53) without T_m: unweighted {_fmt(U['weighted_error'])}, weighted "
+            f"{_fmt(W['weighted_error'])})",
+            bool(W["weighted_error_masked"] < U["weighted_error_masked"]))
     else:
         out.append({"id": "NF", "section": "7.2.1", "claim": "noise-free claims", "test": "", "holds": None,
                     "measured": f"a noise-free fit failed: unweighted {U['status']}, weighted {W['status']}",
@@ -670,7 +679,11 @@ def claims(nf: dict[str, Any], agg: dict[str, Any], runs: list[dict[str, Any]],
         lw = [_fmt(med(nw, "offset_long", i)) for i in range(2)]
         lu = [_fmt(med(nu, "offset_long", i)) for i in range(2)]
         xo = [_fmt(nw["offset"][i]["max"]) for i in range(2)]
-        track = (f"offset-free loops (stable, offset <= {OFFSET_TOL:g} on both outputs after {TRACK_SAMPLES} "
+        settled = sum(1 for r in runs if r["fits"]["weighted"].get("ok") and r["fits"]["weighted"]["loop_stable"]
+                      and max(r["fits"]["weighted"]["offset_long"]) <= OFFSET_TOL)
+        track = (f"the weighted loop is within {OFFSET_TOL:g} after {TRACK_LONG} samples in {settled} of {n} seeds "
+                 f"(slow rather than offset where it fails at {TRACK_SAMPLES}); offset-free loops (stable, "
+                 f"offset <= {OFFSET_TOL:g} on both outputs after {TRACK_SAMPLES} "
                  f"samples): weighted {_fmt(nw['offset_free_fraction'])}, unweighted "
                  f"{_fmt(nu['offset_free_fraction'])} of the seeds; median offsets weighted {mo} (max {xo}), "
                  f"unweighted {mu}; after {TRACK_LONG} samples weighted {lw}, unweighted {lu}; stable loops "
@@ -702,10 +715,12 @@ def claims(nf: dict[str, Any], agg: dict[str, Any], runs: list[dict[str, Any]],
             "(Figure 54a, bottom).", "largest singular value of P - P~ averaged over the low lines: weighted < "
             "unweighted" + tag, f"{tally('NY6')}; medians: unweighted {_fmt(eu)}, weighted {_fmt(ew)} (the maximum "
             f"over the low lines: unweighted {_fmt(xu)}, weighted {_fmt(xw)})", over("NY6"))
-        wu, ww = med(nu, "weighted_error"), med(nw, "weighted_error")
+        wu, ww = med(nu, "weighted_error_masked"), med(nw, "weighted_error_masked")
         add("NY7", "issue 10 acceptance", "Noisy: the weighted fit has the lower control-relevant weighted error.",
-            "weighted_error (3.53): weighted < unweighted" + tag,
-            f"{tally('NY7')}; medians: unweighted {_fmt(wu)}, weighted {_fmt(ww)}", over("NY7"))
+            "the fit's criterion (3.58) with T_m against the true plant (as NF6): weighted < unweighted" + tag,
+            f"{tally('NY7')}; medians: unweighted {_fmt(wu)}, weighted {_fmt(ww)}; on the whole error (3.53) the "
+            f"weighted is lower in {agg['weighted_lower_weighted_error_count']} of {n} seeds (medians "
+            f"{_fmt(med(nu, 'weighted_error'))}, {_fmt(med(nw, 'weighted_error'))})", over("NY7"))
         add("NY8", "issue 10 acceptance", "Noisy: the MPC on the weighted model tracks without offset while the "
             "unweighted one does worse.", "weighted loop offset-free and (the unweighted not offset-free or its IAE "
             "higher)" + tag, f"{tally('NY8')}; {track}", over("NY8"))
