@@ -31,8 +31,9 @@ Zippered data and mixing post-weights
 read (they may be NaN).  With a zippered design (one input per line) and the control-relevant post-weight
 ``W1 = C S~ (r - d)`` (``m x 1``) this keeps the term of the excited input only,
 ``W~2 E[:, j] W1[j]``: the cross terms of the other inputs are not available on that line and are dropped
-(restricted, not refused).  Full-column data (orthogonal multisines over two cycles, every element on every
-line, the Shell case of Section 7) give the complete ``E W1``.
+(restricted, not refused); the Shell case of Section 7 is such a zippered design.  Full-column data (both
+inputs on every line over two +- records, every element on every line: the departure of ``reproduce chapter3
+--design full-column``) give the complete ``E W1``.
 
 Iterations
 ----------

@@ -11,19 +11,25 @@ Definitions (every one a choice, stated; the JSON repeats them under ``definitio
   ``beta = 3``, ``m = 2``, ``T = 4`` gives ``Ns = 698`` and ``ns = 10`` lines per channel (the thesis'
   numbers, checked on every run); the zippered grid of two channels covers the harmonics ``1 .. m ns = 20``
   (``w = 2 pi i / (Ns T)``, 0.00225 .. 0.0450 rad/min, which holds the band 0.0045 .. 0.0417).
-* **Signal** (Figure 46, "orthogonal multisines", hf = 0): one flat multisine ``s`` on the harmonics 1..20
-  (:func:`crident.signals.flat`, unit cosine amplitudes, Schroeder phases), scaled to unit rms (the thesis
-  gives no amplitude).  Both inputs carry the same lines with the 2x2 Hadamard pattern across two cycles:
-  cycle A is ``u = [s, s]``, cycle B is ``u = [s, -s]``, so every line carries two independent directions
-  and the ETFE resolves all four elements on every line (:func:`crident.frequency.etfe`).
-* **Experiment / transient**: each pattern is its own record of two periods from rest, the first period
-  discarded (``skip_cycles=1``) -- a leading transient cycle; the dataset used is the two kept cycles, one per
-  direction ("the dataset of 2 cycles").  A contiguous A-B record would not do: the switch from A to B leaves
-  a transient in the B cycle.  After one period (1400 min, 23 slowest time constants past the 60 min
-  delay) the transient is below 1e-9 of the response.
+* **Signal** (Figure 46, "orthogonal multisines", hf = 0), by ``design`` (:data:`DESIGNS`):
+
+  - ``"zippered"`` (the default, the thesis' design: Section 7.1's ns = 10 lines per input, the zippered
+    spectrum of Figure 13): :func:`crident.signals.layouts.zippered` with ``m = 2``, ``ns = 10``: input 1 on
+    the odd harmonics 1..19, input 2 on the even harmonics 2..20, unit cosine amplitudes, Schroeder phases,
+    each input scaled to unit rms (the thesis gives no amplitude).  One record of three periods from rest, the
+    first discarded (``skip_cycles=1``): "the dataset of 2 cycles".  The ETFE (:func:`crident.frequency.etfe`
+    on the layout) defines each element on its input's lines only; those columns are the mask ``T_m`` of
+    (3.21)-(3.22) that every fit applies (:func:`crident.estimation.mfd.frequency_data`).
+  - ``"full-column"`` (a DEPARTURE from the thesis, kept as an option and run beside it by default): one flat
+    multisine ``s`` on the harmonics 1..20 on both inputs with the 2x2 Hadamard pattern over two records
+    (``u = [s, s]``, ``u = [s, -s]``), each two periods from rest, the first discarded; every element is
+    resolved on every line, so ``T_m`` never acts.  Its finding (stated in the report): the model-dependent
+    weights drive the weighted fit to an inflated gain there.
+
+  After one period (1400 min, 23 slowest time constants past the 60 min delay) the transient is below 1e-9 of
+  the response.
 * **Noise**: ``sigma_d^2 = 2.0`` on the disturbance input (:meth:`LinearPlant.simulate_with_disturbance`),
-  white Gaussian per sample; noise seed ``s`` draws the disturbance of record A with seed ``2 s`` and of
-  record B with seed ``2 s + 1``.
+  white Gaussian per sample; noise seed ``s`` draws the disturbance of record ``k`` with seed ``2 s + k``.
 * **Fits** (:func:`fit_models`, the one switch; Figure 45): order ``(a, b, d) = (1, 1, 1)``, full ``A``,
   Clarabel, with :mod:`crident.estimation.crpe`: the SK iteration from the equation-error fit, then
   Gauss-Newton ((3.77)-(3.78) with ``eps1 = 1e-6``, ``eps2 = 1e-8``, at most 20 + 20 iterations).  Unweighted:
@@ -41,7 +47,11 @@ Definitions (every one a choice, stated; the JSON repeats them under ``definitio
 * **Evaluation** per fit, on the ETFE lines, with ``P`` the true sampled response, ``P~`` the model, and
   ``C``, ``S~ = (I + P~ C)^-1`` of the MPC designed on the model (the nominal loop):
   ``output_error`` = ``sqrt(sum |P - P~|^2)`` over lines and elements, and relative to ``sqrt(sum |P|^2)``;
-  ``weighted_error`` = ``sqrt(sum_l ||Wy S~ (P - P~) C S~ V||_F^2)`` ((3.53), each model with its own loop);
+  ``weighted_error`` = ``sqrt(sum_l ||Wy S~ (P - P~) C S~ V||_F^2)`` ((3.53), each model with its own loop) and
+  ``weighted_error_masked`` with ``T_m`` before the post-weight (3.58), the criterion the fit minimises;
+  the weight per line ``sigma_max(Wy S~) sigma_max(C S~ V)`` (the induced norm of ``E -> Wy S~ E C S~ V``) and its
+  DC limit (:func:`dc_weight`: ``Wy S~ -> 0`` there but ``C S~ V`` grows as ``1 / (1 - z^-1)``; the product is
+  largest at DC);
   ``spectral_radius`` = ``rho((P - P~) C S~)`` per line ((3.54), ``P~^-1 H~ = C S~``); singular values of the
   pre-weight ``Wy S~``, of the post-weight ``C S~ V`` and of the error ``P - P~``; the steady-state gain error
   ``||G(1) - G~(1)||_2 / ||G(1)||_2``; open-loop unit steps of each input over 150 samples (600 min); MPC
@@ -51,9 +61,15 @@ Definitions (every one a choice, stated; the JSON repeats them under ``definitio
 * **Low / high frequencies**: the first and the last quarter of the lines (harmonics 1-5 and 16-20,
   0.0022-0.0113 and 0.036-0.045 rad/min).
 
+* **Claims under noise** are judged per seed (:data:`SEED_TESTS`): each states in how many of the seeds it
+  holds, and holds when it holds in more than half.  On the thesis' design a claim that does not hold is read
+  as a failure of the claim (experiment, mask and weights reproduced), with its evidence.
+
 Outputs: ``chapter3.json`` (definitions, the noise-free run, the noisy runs per seed and aggregated
-mean/median/min/max, the claims with their numbers and verdicts), ``chapter3.md`` (each claim of Sections
-7.2.1-7.2.2 beside the number that tests it) and ``chapter3/fig46.png`` .. ``chapter3/fig54.png``.
+mean/median/min/max, the claims with their numbers, seed counts and verdicts, the weights, and under
+``comparison`` the same for the other design), ``chapter3.md`` (each claim of Sections 7.2.1-7.2.2 beside the
+number that tests it, the failures with their evidence, the weight per line, the other design's finding) and
+``chapter3/fig46.png`` .. ``chapter3/fig54.png`` (of the design).
 """
 
 from __future__ import annotations
@@ -1076,8 +1092,10 @@ def plot_experiment(path: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy:
     Uk = np.abs(np.fft.rfft(ex.patterns[0], axis=0)) * 2 / Ns
     k = np.arange(1, ex.harmonics.max() + 4)
     for i, mk in ((0, "o"), (1, "s")):
-        axes[4].stem(k + (0.15 if i else -0.15), Uk[k, i], linefmt=f"C{i}-", markerfmt=f"C{i}{mk}", basefmt=" ",
+        on = k[Uk[k, i] > 1e-9 * Uk.max()]
+        axes[4].stem(on + (0.15 if i else -0.15), Uk[on, i], linefmt=f"C{i}-", markerfmt=f"C{i}{mk}", basefmt=" ",
                      label=f"u{i + 1}")
+    axes[4].set_xlim(0, k[-1])
     axes[4].set_xlabel("harmonic i (w = 2 pi i / (Ns T))")
     axes[4].set_ylabel("cosine amplitude")
     axes[4].legend(fontsize=7)
