@@ -302,3 +302,9 @@ def test_design_option(tmp_path: Path) -> None:
         assert c["holds"] is not False or c["reading"].startswith("not a test of the thesis' claim"), c["id"]
     with pytest.raises(InputError, match="design must be one of"):
         c3.reproduce(tmp_path / "x", c3.Settings(design="both"))
+
+
+def test_design_is_a_chapter3_option(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["reproduce", "table2", "--design", "zippered", "--out", str(tmp_path / "o")]) == 2
+    assert "--design: only chapter3 takes it" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
