@@ -1117,8 +1117,9 @@ def plot_fit(path: Path, ex: ExperimentDesign, run: dict[str, Any], title: str) 
             am, ap = axes[2 * i, j], axes[2 * i + 1, j]
             am.loglog(wf, np.abs(Pf[:, i, j]), "k-", lw=1, label="true (3.81)")
             ap.semilogx(wf, np.unwrap(np.angle(Pf[:, i, j])), "k-", lw=1)
-            am.loglog(w, np.abs(F.response[:, i, j]), "kx", ms=4, label="ETFE")
-            ap.semilogx(w, np.unwrap(np.angle(F.response[:, i, j])), "kx", ms=4)
+            on = np.isfinite(F.response[:, i, j])  # zippered: the element is defined on its input's lines only
+            am.loglog(w[on], np.abs(F.response[on, i, j]), "kx", ms=4, label="ETFE")
+            ap.semilogx(w[on], np.unwrap(np.angle(F.response[on, i, j])), "kx", ms=4)
             for k in FITS:
                 fit = run["fits"][k]
                 if not fit.get("ok"):
