@@ -6,8 +6,9 @@ open-loop designs), ``table3`` (the Model0 closed-loop design), ``gamma-ranges``
 Table 2 / Table 3 signal, noise-free and at SNR -10 dB over ``--seeds`` noise seeds; ``--signals DIR`` reads
 the signals of an earlier ``reproduce table2 --out DIR`` run instead of designing them), ``chapter3`` (Chapter 3
 Section 7, Figures 46-54: unweighted and control-relevant [1 1 1] MFD fits of the modified Shell fractionator
-(3.81) from an orthogonal-multisine ETFE, noise-free and with sigma_d^2 = 2 over ``--seeds`` seeds, MPC tracking
-on the true plant, a claims page), ``table7`` (the Weischedel-McAvoy column's zippered and shifted multisine
+(3.81) from the ETFE of the thesis' zippered design with its mask T_m (``--design full-column``: the departure,
+run beside it), noise-free and with sigma_d^2 = 2 over ``--seeds`` seeds, MPC tracking on the true plant, a
+claims page), ``table7`` (the Weischedel-McAvoy column's zippered and shifted multisine
 parameters from the guidelines, with the column model's time constants checked against the prior), ``weyl-model0``
 (Chapter 5, Section 3.3: the Weyl-discrepancy designs of Experiments 1 and 2 on Model0, the min CF(y)
 comparison and a crest-factor Pareto sweep, with state-space plots like Figures 108-109), ``table8`` (cases A-F
