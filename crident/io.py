@@ -83,6 +83,7 @@ __all__ = [
     "to_json_text",
     "to_jsonable",
     "write_json",
+    "write_mat",
     "write_signals_csv",
     "write_state",
     "write_table_csv",
@@ -322,6 +323,17 @@ def table_csv_text(header: list[str] | tuple[str, ...], rows: Any) -> str:
 def write_table_csv(path: str | Path, header: list[str] | tuple[str, ...], rows: Any) -> Path:
     """Write a CSV table atomically (see :func:`table_csv_text`); returns the path."""
     return atomic_write_text(path, table_csv_text(header, rows))
+
+
+def write_mat(path: str | Path, variables: Mapping[str, Any]) -> Path:
+    """Write ``variables`` to the MATLAB file ``path`` atomically (:func:`scipy.io.savemat`, format 5, no
+    compression: :func:`scipy.io.loadmat` reads the very same numbers back); returns the path."""
+    from scipy.io import savemat
+
+    path = Path(path)
+    data = dict(variables)
+    _atomic_write(path, lambda fh: savemat(fh, data, format="5", oned_as="column"), "wb")
+    return path
 
 
 def _default(obj: Any) -> Any:
