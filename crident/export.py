@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from crident.errors import InputError, as_signal, require_finite, require_int
-from crident.io import table_csv_text, write_mat
 from crident.io import atomic_write_text as _write_text
+from crident.io import table_csv_text, write_mat
 from crident.signals.spec import OPTIONAL, Key, Schema
 
 __all__ = ["EXPORT_SCHEMA", "PARTS", "PlantExport", "export_options", "fade_envelope", "plant_export",

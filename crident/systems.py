@@ -165,6 +165,11 @@ class DiscreteSS:
         self.check_T(T)
         return self.A, self.B, self.C, self.D
 
+    def gain(self) -> np.ndarray:
+        """The steady-state gain ``C (I - A)^-1 B + D`` (the response at ``z = 1``), shape (p, m), real; an
+        :class:`InputError` when ``z = 1`` is a pole (an integrator has no steady-state gain)."""
+        return np.real(self(np.ones(1))[0])
+
     def poles(self) -> np.ndarray:
         """Eigenvalues of ``A``, shape (n,), complex."""
         return np.linalg.eigvals(self.A) if self.n else np.zeros(0, dtype=complex)

@@ -117,9 +117,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from crident.formulations.blocks import (
     AmplitudeLimit,
     Block,
+    ClosedLoop,
     CrestFactor,
     LinearSteadyState,
     MoveLimit,
@@ -128,7 +130,8 @@ from crident.formulations.blocks import (
 )
 from crident.formulations.core import Formulation
 
-from crident.errors import InputError
+from crident.errors import InputError, as_float_array
+from crident.export import EXPORT_SCHEMA, export_options
 from crident.signals.spec import (
     OPTIONAL,
     REQUIRED,
@@ -149,15 +152,20 @@ __all__ = [
     "SCHEMAS",
     "TABLES",
     "BlockKind",
+    "CONTROLLERS",
+    "LOOP_SCHEMA",
+    "LoopContext",
     "SpecContext",
+    "export_from_spec",
     "formulation_from_spec",
     "load_spec",
+    "register_controller",
     "register_limit",
     "register_objective",
     "schema_text",
 ]
 
-TABLES = ("plant", "signal", "objective", "limits", "solver")
+TABLES = ("plant", "signal", "objective", "limits", "solver", "loop", "export")
 """The top-level tables of a spec."""
 SIGNAL_NAMES = ("u", "y")
 """Signals an objective or a limit may name (``y`` needs a plant)."""
@@ -279,6 +287,83 @@ def register_limit(kind: str, schema: Mapping[str, Key] | Schema, factory: Facto
     _register(LIMITS, kind, schema, factory, refuse)
 
 
+@dataclass
+class LoopContext:
+    """What a controller factory of ``[loop.controller]`` may know (:func:`register_controller`).
+
+    Parameters
+    ----------
+    where : str
+        The table in the messages (``"loop.controller"``).
+    plant : object
+        The loop's plant (the spec's ``[plant]``: a :class:`crident.plants.LinearPlant` or a
+        :class:`crident.systems.DiscreteSS`), ``shape = (p, m)``.
+    T : float
+        The sampling time of the reference (``signal.T``, minutes); the controller is designed for it.
+    """
+
+    where: str
+    plant: Any
+    T: float
+
+    def per_channel(self, value: float | list[float], name: str, n: int) -> np.ndarray:
+        """A checked ``number-or-numbers`` value as ``n`` floats (a scalar repeated), else an InputError."""
+        if isinstance(value, list):
+            if len(value) != n:
+                raise InputError(f"{self.where}.{name}: must be a scalar or one value per channel ({n}), "
+                                 f"got {len(value)} values")
+            return np.array(value, dtype=float)
+        return np.full(n, float(value))
+
+
+CONTROLLERS: dict[str, BlockKind] = {}
+"""Controller kinds of ``[loop.controller]`` (``pi`` here; ``mpc`` registered by :mod:`crident.control`)."""
+
+
+def register_controller(kind: str, schema: Mapping[str, Key] | Schema, factory: Factory, *,
+                        refuse: Mapping[str, str] | None = None) -> None:
+    """Make ``[loop.controller] kind = <kind>`` available.
+
+    Parameters
+    ----------
+    kind : str
+        The name used in TOML.
+    schema : mapping of str to Key, or Schema
+        The keys besides ``kind``.
+    factory : callable
+        ``factory(table, ctx)`` -> a controller for :class:`crident.formulations.ClosedLoop` (``line_response``
+        or ``loop_responses``); ``ctx`` a :class:`LoopContext`.
+    refuse : mapping of str to str, optional
+        Keys refused with a specific reason.
+    """
+    _register(CONTROLLERS, kind, schema, factory, refuse)
+
+
+def _pi(table: dict[str, Any], ctx: LoopContext) -> Any:
+    from crident.formulations.controllers import DiscretePI, pi_with_decoupler
+
+    if ("Kc" in table) == ("lambda" in table):
+        raise InputError(f"{ctx.where}: give exactly one of Kc (the gains) and lambda (the (2.132) tuning "
+                         "Kc_i = (1 - exp(-T/lambda)) / k_ii)")
+    if "Kc" in table:
+        if "tuning" in table:
+            raise InputError(f"{ctx.where}.tuning: applies only with lambda (the gains Kc are given)")
+        m = ctx.plant.shape[1]
+        return DiscretePI(ctx.per_channel(table["Kc"], "Kc", m), table["tau"], ctx.T)
+    pi, _ = pi_with_decoupler(ctx.plant, lam=table["lambda"], tau=table["tau"], T=ctx.T,
+                              tuning=table.get("tuning", "thesis"))
+    return pi
+
+
+register_controller("pi", {
+    "Kc": Key("number-or-numbers", doc="proportional gains, a scalar or one per channel (or give lambda)"),
+    "lambda": Key("number", minimum=0.0, exclusive=True,
+                  doc="closed-loop time constant (min) of the (2.132) tuning Kc_i = (1 - exp(-T/lambda)) / k_ii"),
+    "tau": Key("number-or-numbers", REQUIRED, minimum=0.0, exclusive=True, doc="integral times (min)"),
+    "tuning": Key("string", choices=("thesis", "pole"), doc="with lambda: thesis (default) | pole"),
+}, _pi)
+
+
 _SIGNALS_KEY = Key("strings", ["u"], choices=SIGNAL_NAMES, doc="the signals of the objective (u, y)")
 
 
@@ -295,6 +380,8 @@ def _crest_factor(table: dict[str, Any], ctx: SpecContext) -> tuple[Block, str]:
     sigs, agg = _objective_signals(table, ctx), table["aggregate"]
     cfs = ", ".join(f"CF({s})" for s in sigs)
     label = f"min {cfs}" if len(sigs) == 1 and agg == "max" else f"min {agg}({cfs})"
+    if table.get("lift_rms"):
+        return CrestFactor(tuple(sigs), aggregate=agg, lift_rms=True), label
     return CrestFactor(tuple(sigs), aggregate=agg), label
 
 
@@ -328,9 +415,12 @@ def _amplitude(table: dict[str, Any], ctx: SpecContext) -> Block:
 register_objective("crest-factor", {
     "signals": _SIGNALS_KEY,
     "aggregate": Key("string", "max", choices=AGGREGATES, doc="max | sum of the crest factors"),
+    "lift_rms": Key("bool", False, doc="each channel's rms as a lifted variable (free snow amplitudes; "
+                    "CrestFactor(lift_rms=True))"),
 }, _crest_factor)
 register_objective("peak", {"signals": _SIGNALS_KEY}, _peak,
-                   refuse={"aggregate": "applies only to kind 'crest-factor'"})
+                   refuse={"aggregate": "applies only to kind 'crest-factor'",
+                           "lift_rms": "applies only to kind 'crest-factor'"})
 register_limit("move", {
     "signal": _LIMIT_SIGNAL,
     "max": Key("number-or-numbers", REQUIRED, minimum=0.0,
@@ -346,7 +436,11 @@ register_limit("amplitude", {
 PLANT_SCHEMA = Schema({
     "name": Key("string", doc="a registry name (crident.plants.PLANTS)"),
     "elements": Key("array", doc="elements[output][input] = [[K, tau, theta], ...]"),
-}, doc="the plant (optional; needed for y)")
+    "A": Key("array", doc="a discrete state space at the signal's T: A (n, n), with B, C and optional D"),
+    "B": Key("array", doc="B (n, m) of the state space"),
+    "C": Key("array", doc="C (p, n) of the state space"),
+    "D": Key("array", doc="D (p, m) of the state space (default zero)"),
+}, doc="the plant (optional; needed for y; the loop's plant with [loop])")
 SOLVER_SCHEMA = Schema({
     "name": Key("string", "auto", doc="auto or a registered backend (crident.solvers.available())"),
     "starts": Key("int", 1, minimum=1, doc="number of starts"),
@@ -355,8 +449,14 @@ SOLVER_SCHEMA = Schema({
     "options": Key("table", {}, doc="backend options, passed unchanged"),
 }, doc="the solver")
 SIGNAL_EXTRA = {"free": Key("string", "phases", choices=FREE, doc="decision variables: " + " | ".join(FREE))}
+LOOP_SCHEMA = Schema({
+    "controller": Key("table", REQUIRED, doc="{kind = \"pi\", ...} or {kind = \"mpc\", ...} (CONTROLLERS)"),
+    "decoupler": Key("any", "none", doc="none | steady-state (K^-1 diag(K), (2.132)) | a constant matrix [[..]]"),
+    "lift": Key("bool", True, doc="u and y lifted by the loop in an unlifted model (Table 3's model)"),
+}, doc="a closed-loop design: the multisine is the loop's reference r (optional)")
 SCHEMAS: dict[str, Any] = {"plant": PLANT_SCHEMA, "signal": Schema({**SIGNAL_KEYS, **SIGNAL_EXTRA}),
-                           "objective": OBJECTIVES, "limits": LIMITS, "solver": SOLVER_SCHEMA}
+                           "objective": OBJECTIVES, "limits": LIMITS, "solver": SOLVER_SCHEMA,
+                           "loop": LOOP_SCHEMA, "export": EXPORT_SCHEMA}
 """The schema of every table (``objective`` and ``limits``: the registries of kinds)."""
 
 
@@ -371,6 +471,13 @@ def schema_text() -> str:
             out.append(f"{indent}{k} ({key.type}, {d}{ch}){': ' + key.doc if key.doc else ''}")
         return out
 
+    def kinds(registry: Mapping[str, BlockKind], indent: str) -> list[str]:
+        out = []
+        for kind, bk in registry.items():
+            out.append(f"{indent}kind = {kind!r}")
+            out += keys(Schema({k: v for k, v in bk.schema.keys.items() if k != "kind"}), indent + "  ")
+        return out
+
     lines: list[str] = []
     for t in TABLES:
         s = SCHEMAS[t]
@@ -378,9 +485,10 @@ def schema_text() -> str:
         if isinstance(s, Schema):
             lines += keys(s, "  ")
         else:
-            for kind, bk in s.items():
-                lines.append(f"  kind = {kind!r}")
-                lines += keys(Schema({k: v for k, v in bk.schema.keys.items() if k != "kind"}), "    ")
+            lines += kinds(s, "  ")
+        if t == "loop":
+            lines.append("[loop.controller]")
+            lines += kinds(CONTROLLERS, "  ")
     return "\n".join(lines) + "\n"
 
 
@@ -421,14 +529,18 @@ def _signal_section(doc: dict[str, Any]) -> tuple[Any, str, dict[str, Any]]:
     return build_layout(sig, "signal"), free, sig
 
 
-def _plant_section(doc: dict[str, Any]) -> Any:
+def _plant_section(doc: dict[str, Any], T: float | None = None) -> Any:
     if "plant" not in doc:
         return None
     from crident.plants import LinearPlant, get_plant
 
     pl = PLANT_SCHEMA.check(doc["plant"], "plant")
-    if ("name" in pl) == ("elements" in pl):
-        raise InputError("plant: give exactly one of plant.name (a registry name) and plant.elements")
+    ss = [k for k in ("A", "B", "C", "D") if k in pl]
+    if sum((("name" in pl), ("elements" in pl), bool(ss))) != 1:
+        raise InputError("plant: give exactly one of plant.name (a registry name), plant.elements and a state "
+                         "space (plant.A, B, C, optional D)")
+    if ss:
+        return _state_space_plant(pl, T)
     if "name" in pl:
         try:
             return get_plant(pl["name"])
@@ -438,6 +550,26 @@ def _plant_section(doc: dict[str, Any]) -> Any:
         return LinearPlant(pl["elements"], name="spec")
     except (ValueError, TypeError) as exc:
         raise InputError(f"plant.elements: {exc}") from exc
+
+
+def _state_space_plant(pl: dict[str, Any], T: float | None) -> Any:
+    from crident.systems import DiscreteSS
+
+    for k in ("A", "B", "C"):
+        if k not in pl:
+            raise InputError(f"plant.{k}: missing (a state-space plant needs A, B and C; D is optional)")
+    mats = {}
+    for k in ("A", "B", "C", "D"):
+        if k in pl:
+            mats[k] = as_float_array(f"plant.{k}", pl[k], ndim=2)
+    if "D" not in mats:
+        mats["D"] = np.zeros((mats["C"].shape[0], mats["B"].shape[1]))
+    if T is None:
+        raise InputError("plant: a state-space plant needs the sampling time of [signal] (signal.T)")
+    try:
+        return DiscreteSS(mats["A"], mats["B"], mats["C"], mats["D"], T, name="spec")
+    except InputError as exc:
+        raise InputError(f"plant: {exc}") from exc
 
 
 def _call(bk: BlockKind, table: dict[str, Any], ctx: SpecContext) -> Any:
@@ -516,6 +648,68 @@ def _solver_section(doc: dict[str, Any]) -> dict[str, Any]:
             "tol": so["tol"]}
 
 
+def _decoupler(value: Any, plant: Any) -> Any:
+    from crident.formulations.controllers import StaticGain, steady_state_decoupler
+
+    if isinstance(value, str):
+        if value == "none":
+            return None
+        if value == "steady-state":
+            return steady_state_decoupler(plant)
+        raise InputError(f"loop.decoupler: unknown value {value!r}; allowed: none, steady-state, or a matrix")
+    K = as_float_array("loop.decoupler", value, ndim=2, layout="(m, m) (a constant matrix)")
+    return StaticGain(K, name="decoupler")
+
+
+def _loop_section(doc: dict[str, Any], plant: Any, T: float) -> ClosedLoop | None:
+    """The ``[loop]`` table as a :class:`ClosedLoop` on the reference ``r`` (``None`` without it)."""
+    if "loop" not in doc:
+        return None
+    lp = LOOP_SCHEMA.check(doc["loop"], "loop")
+    if plant is None:
+        raise InputError("loop: a closed-loop design needs the [plant] table (the plant of the loop)")
+    raw = lp["controller"]
+    allowed = ", ".join(CONTROLLERS)
+    if "kind" not in raw:
+        raise InputError(f"loop.controller.kind: missing; allowed: {allowed}")
+    kind = raw["kind"]
+    if not isinstance(kind, str) or kind not in CONTROLLERS:
+        hint = " (kind 'mpc' is registered by importing crident.control)" if kind == "mpc" else ""
+        raise InputError(f"loop.controller.kind: unknown kind {kind!r}; allowed: {allowed}{hint}")
+    bk = CONTROLLERS[kind]
+    table = bk.schema.check(raw, "loop.controller")
+    ctx = LoopContext("loop.controller", plant, float(T))
+    try:
+        controller = bk.factory(table, ctx)
+    except ValueError as exc:
+        if str(exc).startswith("loop"):
+            raise
+        raise InputError(f"loop.controller: {exc}") from exc
+    try:
+        decoupler = _decoupler(lp["decoupler"], plant)
+    except ValueError as exc:
+        if str(exc).startswith("loop"):
+            raise
+        raise InputError(f"loop.decoupler: {exc}") from exc
+    return ClosedLoop(plant, controller, decoupler, lift=True if lp["lift"] else None)
+
+
+def export_from_spec(spec: dict[str, Any]) -> dict[str, Any] | None:
+    """The checked ``[export]`` table of a spec as keyword arguments (``stem`` and those of
+    :func:`crident.export.plant_export`), or ``None`` when the spec has none.
+
+    ``signal`` defaults to ``u`` (``r``, the setpoints, with ``[loop]``) and must be a published signal
+    (``u``; ``y`` with a plant; ``r`` and ``e`` with a loop)."""
+    if not isinstance(spec, dict) or "export" not in spec:
+        return None
+    loop = "loop" in spec
+    opts = export_options(spec["export"], "export", default_signal="r" if loop else "u")
+    published = ["u"] + (["y"] if "plant" in spec else []) + (["r", "e"] if loop else [])
+    if opts["signal"] not in published:
+        raise InputError(f"export.signal: unknown value {opts['signal']!r}; allowed: {', '.join(published)}")
+    return opts
+
+
 # ------------------------------------------------------------------------------------------ building
 def formulation_from_spec(spec: dict[str, Any]) -> tuple[Formulation, dict[str, Any]]:
     """Validate a spec (see the module docstring) and build its :class:`Formulation`.
@@ -547,26 +741,37 @@ def formulation_from_spec(spec: dict[str, Any]) -> tuple[Formulation, dict[str, 
         if k not in TABLES:
             raise InputError(f"{k}: unknown table; allowed tables: {', '.join(TABLES)}")
     layout, free, sig = _signal_section(spec)
-    plant = _plant_section(spec)
+    plant = _plant_section(spec, float(layout.T))
     channels = {"u": layout.channels}
+    looped = "loop" in spec
     if plant is not None:
         p, m = plant.shape
-        if m != layout.channels:
+        if looped and p != layout.channels:
+            raise InputError(f"plant: the loop's plant has {p} output(s) but [signal] (the reference r) has "
+                             f"{layout.channels} channel(s) (signal.channels); they must be equal")
+        if not looped and m != layout.channels:
             raise InputError(f"plant: the plant has {m} input(s) but [signal] has {layout.channels} "
                              "channel(s) (signal.channels); they must be equal")
+        channels["u"] = m
         channels["y"] = p
+    loop = _loop_section(spec, plant, float(layout.T))
     objective, label = _objective_section(spec, channels)
     limits = _limits_section(spec, channels)
     kw = _solver_section(spec)
+    export_from_spec(spec)  # checked before any solve
 
     phases = None
     if free == "snow" or "phases" in sig:
         phases = phases_by_name(layout, sig.get("phases", DEFAULT_START_PHASES), sig.get("seed", 0))
     try:
-        signal = Multisine(layout, free=free, phases=phases if free == "snow" else None)
+        signal = Multisine(layout, free=free, phases=phases if free == "snow" else None,
+                           **({"name": "r"} if loop is not None else {}))
     except ValueError as exc:
         raise InputError(f"signal.free: {exc}") from exc
     if free != "snow" and phases is not None:
         kw["x0"] = {f"{signal.name}.phase": phases}
+    if loop is not None:  # Table 3's model: the loop lifts u and y, the formulation lifts nothing else
+        return Formulation(signal, [loop], objective, limits, name=label,
+                           lift=False if loop.lift else None), kw
     outputs = [LinearSteadyState(plant)] if plant is not None else []
     return Formulation(signal, outputs, objective, limits, name=label), kw

@@ -52,9 +52,11 @@ def register(subparsers: Any) -> None:
         help="optimise a multisine (phases, snow amplitudes) for minimum crest factor or peak under "
         "move-size and amplitude limits on u and y, from a TOML spec",
         description="Read SPEC.toml ([plant], [signal], [objective], [[limits]], [solver]; see "
-        "crident.formulations.spec), solve the design and write DIR/design.json and DIR/signals.csv "
-        "(one period, header k,t_min,u1..um,y1..yp).  Exit code 0: feasible optimal design; 1: solved "
-        "but infeasible or not converged (files written); 2: bad input.",
+        "crident.formulations.spec; optional [loop] for a closed-loop design, [export] for the control "
+        "system's files), solve the design and write DIR/design.json and DIR/signals.csv "
+        "(one period, header k,t_min,u1..um,y1..yp) and, with [export], DIR/export.csv and DIR/export.mat "
+        "(engineering units, offsets, scales, fade cycles; crident.export).  Exit code 0: feasible optimal "
+        "design; 1: solved but infeasible or not converged (files written); 2: bad input.",
         spec_help="TOML design spec", handler=handler)
     p.add_argument("--solver", default=None,
                    help="solver backend: auto or a registered name (crident.solvers.available()); "
@@ -94,12 +96,27 @@ def _write_design(rd: RunDir, spec: dict[str, Any], formulation: Any, kw: dict[s
     return csv, js
 
 
+def _write_export(rd: RunDir, spec: dict[str, Any], result: Any) -> list[Path]:
+    """Write the spec's ``[export]`` files (:mod:`crident.export`) into ``rd``; none when the spec has no
+    ``[export]`` table or the design is not ok (a failed design is never exported)."""
+    from crident.export import plant_export, write_export
+    from crident.formulations.spec import export_from_spec
+
+    opts = export_from_spec(spec)
+    if opts is None or not result.ok:
+        return []
+    stem = opts.pop("stem")
+    return list(write_export(plant_export(result, **opts), rd.path, stem))
+
+
 def handler(args: argparse.Namespace) -> int:
     """Run ``crident design``; returns the exit code."""
     from crident.solvers import solve
 
     rd = run_output(args.out, command_line(args))  # the output place is checked before the spec and the solve
     spec = load_spec(args.spec)
+    import crident.control  # noqa: F401  (registers the [loop.controller] kind "mpc")
+
     formulation, kw = formulation_from_spec(spec)
     if args.solver is not None:
         kw["solver"] = check_solver_name(args.solver, "--solver")
@@ -123,6 +140,7 @@ def handler(args: argparse.Namespace) -> int:
                 "marked partial)") from None
         with interrupt.deferred("writing the design"):  # every file and the manifest, or none
             csv, js = _write_design(rd, spec, formulation, kw, result)
+            exported = _write_export(rd, spec, result)
             rd.commit()
 
     ok = result.feasible and result.status in OK_STATUSES
@@ -132,5 +150,9 @@ def handler(args: argparse.Namespace) -> int:
           f"{result.seconds:.2f} s")
     print("  " + ", ".join(f"{ch}: CF={m['CF']:.4f}" for ch, m in result.metrics.items()))
     print(f"  wrote {rd.out / csv.name} and {rd.out / js.name}")
+    if exported:
+        print("  export for the control system: " + ", ".join(str(rd.out / p.name) for p in exported))
+    elif "export" in spec:
+        print("  export: not written (the design is not a verified optimal design)")
     report_replaced(rd)
     return 0 if ok else 1

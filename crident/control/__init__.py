@@ -15,6 +15,7 @@ Every linear controller is a :class:`~crident.formulations.controllers.LinearCon
 
 from crident.formulations.controllers import LinearController
 
+from . import loop_spec  # noqa: F401  (registers [loop.controller] kind = "mpc" of design specs)
 from .modmpc import LocalARX, MoDMPC, affine_state_space
 from .mpc import MPC, MPCWarning, prediction_matrices
 from .pi import THESIS_2_137, continuous_pi, imc_pi_gains, pi_controller
