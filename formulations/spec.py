@@ -537,8 +537,8 @@ def _plant_section(doc: dict[str, Any], T: float | None = None) -> Any:
     pl = PLANT_SCHEMA.check(doc["plant"], "plant")
     ss = [k for k in ("A", "B", "C", "D") if k in pl]
     if sum((("name" in pl), ("elements" in pl), bool(ss))) != 1:
-        raise InputError("plant: give exactly one of plant.name (a registry name), plant.elements and a state "
-                         "space (plant.A, B, C, optional D)")
+        raise InputError("plant: give exactly one of plant.name (a registry name) and plant.elements, or a "
+                         "state space (plant.A, B, C, optional D) instead of both")
     if ss:
         return _state_space_plant(pl, T)
     if "name" in pl:
@@ -691,7 +691,16 @@ def _loop_section(doc: dict[str, Any], plant: Any, T: float) -> ClosedLoop | Non
         if str(exc).startswith("loop"):
             raise
         raise InputError(f"loop.decoupler: {exc}") from exc
-    return ClosedLoop(plant, controller, decoupler, lift=True if lp["lift"] else None)
+    loop = ClosedLoop(plant, controller, decoupler, lift=True if lp["lift"] else None)
+    try:
+        poles = loop.poles(T)
+    except ValueError as exc:
+        raise InputError(f"loop: {exc}") from exc
+    if poles is not None and poles.size and np.max(np.abs(poles)) >= 1.0:
+        worst = poles[np.argsort(-np.abs(poles))][:3]
+        raise InputError(f"loop: the closed loop is not stable (largest pole moduli {np.abs(worst).round(6).tolist()} "
+                         ">= 1): it has no periodic steady state; retune loop.controller")
+    return loop
 
 
 def export_from_spec(spec: dict[str, Any]) -> dict[str, Any] | None:
