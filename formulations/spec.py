@@ -658,6 +658,9 @@ def _decoupler(value: Any, plant: Any) -> Any:
             return steady_state_decoupler(plant)
         raise InputError(f"loop.decoupler: unknown value {value!r}; allowed: none, steady-state, or a matrix")
     K = as_float_array("loop.decoupler", value, ndim=2, layout="(m, m) (a constant matrix)")
+    m = plant.shape[1]
+    if K.shape[0] != m:
+        raise InputError(f"loop.decoupler: must have one row per plant input ({m}), got shape {K.shape}")
     return StaticGain(K, name="decoupler")
 
 
