@@ -84,6 +84,26 @@ like the built-in ones.  :func:`schema_text` lists them all.
     (default 0, an integer >= 0), ``tol`` (default 1e-6, finite and > 0) and the table ``[solver.options]``
     (values: strings, numbers, booleans or arrays of them, passed to the backend unchanged).  Limit values
     must be finite, and ``lower <= upper``.
+``[loop]`` (optional; a closed-loop design, the Python :class:`~crident.formulations.ClosedLoop`)
+    The multisine of ``[signal]`` is then the reference ``r`` of the loop (``signal.channels`` = the plant's
+    outputs) and ``u``, ``y`` (and ``e = r - y``) are the loop's periodic steady state; the plant is the
+    spec's ``[plant]`` (required; ``name``, ``elements`` or a discrete state space ``A``, ``B``, ``C``,
+    ``D`` at ``signal.T``).  Keys: ``controller`` (a table, below), ``decoupler`` (``"none"``, default;
+    ``"steady-state"``, ``K^-1 diag(K)`` of (2.132); or a constant matrix, one row per plant input) and
+    ``lift`` (default true: ``ClosedLoop(lift=True)`` in an unlifted formulation, Table 3's model).
+    ``[loop.controller]`` is dispatched on ``kind`` (:data:`CONTROLLERS`, :func:`register_controller`):
+    ``kind = "pi"`` with ``tau`` and either ``lambda`` (the (2.132) gains ``(1 - exp(-T/lambda)) / k_ii``,
+    ``tuning = "thesis" | "pole"``) or ``Kc``; ``kind = "mpc"`` (registered by importing
+    :mod:`crident.control`, as ``crident design`` does) with ``PH``, ``MH``, ``Ywt``, ``Uwt``: the
+    unconstrained MPC of the plant as a linear controller.  A closed loop that is not stable is refused here.
+    The same model in Python is ``Formulation(Multisine(layout, free=free, name="r"), [ClosedLoop(P, C, D,
+    lift=True)], objective, limits, lift=False)`` with ``C, D = pi_with_decoupler(P, lam, tau, T)`` (or
+    ``C = MPC(P, T, PH=, MH=, Ywt=, Uwt=).as_linear_controller()``, ``D = None``); it solves to bitwise the
+    same design (``tests/test_loop_spec.py``).
+``[export]`` (optional; :data:`crident.export.EXPORT_SCHEMA`, :func:`export_from_spec`)
+    The files for a plant's control system that ``crident design`` writes beside the design
+    (``<stem>.csv``, ``<stem>.mat``; :mod:`crident.export`): ``signal`` (default ``u``, ``r`` with
+    ``[loop]``), ``names``, ``units``, ``offset``, ``scale``, ``fade`` (periods), ``cycles``, ``stem``.
 
 Any other table or key, a value of the wrong type, a ``y`` objective or limit without a plant, or a
 plant whose inputs differ from the signal's channels is a :class:`crident.errors.InputError` (a

@@ -18,6 +18,10 @@ Outputs
     ``max_residual``, ``residuals``, ``metrics`` per channel ``{CF, PIPS, max_dx, max, min, f}``,
     ``solver``, ``objective``, ``solve_seconds``, ``seconds``, ``starts``, ``values`` ...) and
     ``signals_file`` (``signals.csv``, relative to the directory of ``design.json``).
+``DIR/export.csv``, ``DIR/export.mat``
+    Only with an ``[export]`` table (``stem`` names them) and a verified design (:attr:`Result.ok`): the designed
+    signal (``u``; ``r``, the setpoints, with ``[loop]``) in engineering units with the fade periods
+    (:mod:`crident.export`).
 ``DIR/manifest.json``
     The run's files (name, bytes, sha256), the command, the time and ``complete`` (:func:`crident.io.run_output`:
     the files are written together; an earlier run's files this run does not write are removed).
