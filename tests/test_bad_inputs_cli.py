@@ -143,6 +143,13 @@ DESIGN_CASES = [
     ("prbs-refused", "[signal]\n" + PRBS, [], r"signal\.layout: 'prbs' has no phases to optimise"),
     ("table-unknown", DESIGN + "[plot]\nx = 1\n", [], r"plot: unknown table"),
     ("no-signal", "[solver]\nstarts = 1\n", [], r"signal: the spec needs a \[signal\] table"),
+    ("loop-without-plant", DESIGN + '[loop.controller]\nkind = "pi"\nlambda = 25.0\ntau = 75.0\n', [],
+     r"loop: a closed-loop design needs the \[plant\] table"),
+    ("loop-controller-unknown", '[plant]\nname = "model0"\n' + DESIGN.replace("layout = ", "channels = 2\nlayout = ")
+     .replace('"flat"', '"zippered"') + '[loop.controller]\nkind = "lqr"\n', [],
+     r"loop\.controller\.kind: unknown kind 'lqr'; allowed: pi, mpc"),
+    ("export-fade-neg", DESIGN + "[export]\nfade = -1\n", [], r"export\.fade: must be >= 0"),
+    ("export-key-unknown", DESIGN + '[export]\nunit = "kg/h"\n', [], r"export\.unit: unknown key"),
     ("cli-starts-0", DESIGN, ["--starts", "0"], r"--starts: must be an integer >= 1, got 0"),
     ("cli-seed-neg", DESIGN, ["--seed", "-1"], r"--seed: must be an integer >= 0, got -1"),
     ("cli-solver-unknown", DESIGN, ["--solver", "gurobi"], r"--solver: unknown value 'gurobi'"),
