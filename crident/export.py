@@ -27,7 +27,7 @@ In a design spec the ``[export]`` table (:data:`EXPORT_SCHEMA`, checked by :func
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,12 +38,14 @@ from crident.io import atomic_write_text as _write_text
 from crident.io import table_csv_text, write_mat
 from crident.signals.spec import OPTIONAL, Key, Schema
 
-__all__ = ["EXPORT_SCHEMA", "PARTS", "PlantExport", "export_options", "fade_envelope", "plant_export",
+__all__ = ["EXPORT_SCHEMA", "MAX_SAMPLES", "PARTS", "PlantExport", "export_options", "fade_envelope", "plant_export",
            "write_export"]
 
 PARTS = ("fade-in", "test", "fade-out")
 """The parts of an exported sequence (the ``part`` column; ``part`` codes 0, 1, 2 in the ``.mat`` file)."""
 _BAD_NAME_CHARS = ',"\n\r[]'
+MAX_SAMPLES = 10**7
+"""The most samples an export holds (``(2 fade + cycles) Ns``): about 80 MB per channel."""
 
 
 def fade_envelope(Ns: int, fade: int, cycles: int) -> tuple[np.ndarray, np.ndarray]:
@@ -66,9 +68,12 @@ def fade_envelope(Ns: int, fade: int, cycles: int) -> tuple[np.ndarray, np.ndarr
     part : numpy.ndarray of int8, same shape
         0 fade-in, 1 test, 2 fade-out.
     """
-    Ns = require_int("Ns", Ns, 1)
-    fade = require_int("fade", fade, 0)
-    cycles = require_int("cycles", cycles, 1)
+    Ns = require_int("Ns", Ns, 1, MAX_SAMPLES)
+    fade = require_int("fade", fade, 0, MAX_SAMPLES)
+    cycles = require_int("cycles", cycles, 1, MAX_SAMPLES)
+    if (2 * fade + cycles) * Ns > MAX_SAMPLES:
+        raise InputError(f"fade, cycles: (2 fade + cycles) Ns = {(2 * fade + cycles) * Ns} samples; an export holds "
+                         f"at most {MAX_SAMPLES}")
     F = fade * Ns
     ramp = np.sin(np.pi * np.arange(F) / (2 * F)) ** 2 if F else np.zeros(0)
     w = np.concatenate([ramp, np.ones(cycles * Ns), ramp[::-1]])
@@ -114,7 +119,6 @@ class PlantExport:
     fade: int
     cycles: int
     signal: str = "u"
-    meta: dict[str, Any] = field(default_factory=dict)
 
     @property
     def Ns(self) -> int:
@@ -301,7 +305,7 @@ def export_options(table: Any, where: str = "export", default_signal: str = "u")
     if "units" in t and len(t["units"]) == 1:
         t["units"] = t["units"][0]
     for k in ("fade", "cycles"):
-        t[k] = require_int(f"{where}.{k}", t[k], 0 if k == "fade" else 1, 10**6)
+        t[k] = require_int(f"{where}.{k}", t[k], 0 if k == "fade" else 1, MAX_SAMPLES)
     stem = t["stem"]
     if not stem or any(c in stem for c in '/\\\0') or stem.startswith("."):
         raise InputError(f"{where}.stem: must be a plain file name without folder or leading dot, got {stem!r}")

@@ -742,6 +742,23 @@ def export_from_spec(spec: dict[str, Any]) -> dict[str, Any] | None:
     return opts
 
 
+def _check_export(spec: dict[str, Any], channels: dict[str, int], layout: Any) -> None:
+    """Check ``[export]`` against the design's channels before any solve (the export of a zero design of the
+    same shape, so the messages are those of :func:`crident.export.plant_export`, at ``export.``)."""
+    from crident.export import plant_export
+
+    opts = export_from_spec(spec)
+    if opts is None:
+        return
+    opts.pop("stem")
+    sig = opts.pop("signal")
+    n = channels.get(sig, layout.channels)  # r and e have the reference's channels
+    try:
+        plant_export(np.zeros((layout.Ns, n)), float(layout.T), **opts)
+    except InputError as exc:
+        raise InputError(f"export.{exc}") from exc
+
+
 # ------------------------------------------------------------------------------------------ building
 def formulation_from_spec(spec: dict[str, Any]) -> tuple[Formulation, dict[str, Any]]:
     """Validate a spec (see the module docstring) and build its :class:`Formulation`.
@@ -790,7 +807,7 @@ def formulation_from_spec(spec: dict[str, Any]) -> tuple[Formulation, dict[str, 
     objective, label = _objective_section(spec, channels)
     limits = _limits_section(spec, channels)
     kw = _solver_section(spec)
-    export_from_spec(spec)  # checked before any solve
+    _check_export(spec, channels, layout)
 
     phases = None
     if free == "snow" or "phases" in sig:

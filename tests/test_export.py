@@ -130,6 +130,8 @@ def test_a_result_exports_with_its_T_and_channel_names_and_a_failed_one_is_refus
     ({"fade": -1}, r"^fade\b"),
     ({"fade": 1.5}, r"^fade\b"),
     ({"cycles": 0}, r"^cycles\b"),
+    ({"cycles": 10**30}, r"^cycles\b"),
+    ({"fade": 10**6}, r"^fade, cycles: .* at most 10000000"),
     ({"signal": ""}, r"^signal: must be a signal name"),
 ])
 def test_refusals_name_the_parameter(design: np.ndarray, kwargs: dict, pattern: str) -> None:
@@ -163,7 +165,10 @@ def test_spec_export_table_is_checked_before_the_solve() -> None:
                            ({"cycles": 0}, r"^export\.cycles: must be >= 1"),
                            ({"signal": "y"}, r"^export\.signal: unknown value 'y'; allowed: u"),
                            ({"stem": ".hidden"}, r"^export\.stem: must be a plain file name"),
-                           ({"offset": "ten"}, r"^export\.offset: must be a number")]:
+                           ({"offset": "ten"}, r"^export\.offset: must be a number"),
+                           ({"names": ["a", "b"]}, r"^export\.names: must be a list of 1 strings"),
+                           ({"scale": 0.0}, r"^export\.scale: must be nonzero"),
+                           ({"offset": [1.0, 2.0]}, r"^export\.offset: must be a scalar or one value per channel")]:
         with pytest.raises(InputError, match=pattern):
             formulation_from_spec({**base, "export": table})
 
