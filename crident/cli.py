@@ -23,7 +23,9 @@ import shlex
 import sys
 from collections.abc import Sequence
 
-from crident.errors import InputError
+# Only the standard library at the top: ``crident --help`` and every ``crident COMMAND --help`` build the
+# parsers without importing numpy's heavier neighbours (scipy.signal, CasADi, Pyomo); each command imports
+# what it needs in its handler (``tests/test_cli_startup.py`` checks the import set).
 
 COMMANDS = ("guideline", "signal", "design", "estimate", "reproduce", "monitor")
 EXIT_BROKEN_PIPE = 141
@@ -53,7 +55,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``crident`` command; returns the exit code."""
+    """Entry point of the ``crident`` command; returns the exit code.
+
+    A Ctrl-C at any moment, the start-up imports included, ends with one line on stderr and exit code 130
+    (never a traceback)."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # before the command's own handling (building the parsers, importing)
+        print("crident: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -62,7 +75,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     args.command_line = "crident " + shlex.join(argv)
     from crident import interrupt
+    from crident.errors import InputError
 
+    label = " ".join(str(w) for w in (args.command, getattr(args, "what", None)) if w)  # "estimate frf"
     try:
         with interrupt.guard():
             code = int(args.func(args) or 0)
@@ -70,14 +85,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     except InputError as exc:
         msg = " ".join(str(exc).split())  # one line
-        print(f"crident {args.command}: error: {msg}", file=sys.stderr)
+        print(f"crident {label}: error: {msg}", file=sys.stderr)
         return 2
     except BrokenPipeError:
         _silence_stdout()
         return EXIT_BROKEN_PIPE
     except KeyboardInterrupt as exc:  # crident.interrupt.Interrupted, or one raised before the guard
         what = str(exc) if isinstance(exc, interrupt.Interrupted) else "interrupted"
-        print(f"crident {args.command}: {what}", file=sys.stderr)
+        print(f"crident {label}: {what}", file=sys.stderr)
         return interrupt.EXIT_CODE
 
 

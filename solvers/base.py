@@ -573,11 +573,17 @@ def solve(
         When the returned Result is not :attr:`~Result.ok` (the message names the status and the
         largest residual).
     """
+    from crident.formulations.precheck import check_limits
     from crident.solvers.strategies import multistart
 
+    if not isinstance(formulation, Formulation):
+        raise InputError(f"formulation must be a crident.formulations.Formulation, got {type(formulation).__name__}")
     opts = check_solve_arguments(solver=solver, starts=starts, seed=seed, options=options, tol=tol,
                                  workers=workers, keep=keep, x0=x0)
     with formulation.pinned():  # one fingerprint for the whole solve (the model does not change during it)
+        check_x0_names(formulation, x0)
+        check_start_count(formulation, starts, x0)
+        check_limits(formulation, tol)  # limits no phase choice can meet are refused before any build
         _name, be = resolve(formulation, solver)
         be.check_options(dict(opts))
         result = multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
@@ -588,6 +594,61 @@ def solve(
 
 def _check_int(name: str, value: Any, low: int) -> int:
     return require_int(name, value, low)
+
+
+def check_x0_names(formulation: Formulation, x0: Any) -> None:
+    """Refuse an explicit start that names no variable of the model (a typo would otherwise be ignored).
+
+    Raises
+    ------
+    InputError
+        ``x0[i]: key 'u.phases' names no variable of the model; variables: u.phase, ...``.
+    """
+    if x0 is None:
+        return
+    starts = [x0] if isinstance(x0, dict) else list(x0)
+    known = formulation.variable_specs()
+    for i, start in enumerate(starts):
+        where = "x0" if isinstance(x0, dict) else f"x0[{i}]"
+        for k in start:
+            if k not in known:
+                shown = ", ".join(list(known)[:12]) + (", ..." if len(known) > 12 else "")
+                raise InputError(f"{where}: key {k!r} names no variable of the model; variables: {shown}")
+
+
+START_BYTES_BUDGET_SHARE = 0.25
+"""Share of the memory budget (:func:`crident.signals.limits.memory_budget`) the start points may take."""
+
+
+def check_start_count(formulation: Formulation, starts: int, x0: Any = None, budget: Any = None) -> int:
+    """Refuse a multistart whose start points alone would not fit in memory, before drawing any.
+
+    Every start is a full point of the model (all its variables, 8 bytes an entry), drawn before the first
+    solve; ``starts`` of them may take at most a quarter of the memory budget (2 GiB, or
+    ``$CRIDENT_MEMORY_BUDGET``).
+
+    Returns
+    -------
+    int
+        The estimated bytes of the start points.
+
+    Raises
+    ------
+    InputError
+        ``starts: 10**12 starts need an estimated ... GiB of start points ...``, with the estimate and the
+        largest count that fits.
+    """
+    from crident.signals.limits import memory_budget
+
+    n = max(int(starts), 0 if x0 is None else (1 if isinstance(x0, dict) else len(x0)))
+    per = 8 * max(1, sum(int(spec.size) for spec in formulation.variable_specs().values()))
+    limit = int(memory_budget(budget) * START_BYTES_BUDGET_SHARE)
+    if n * per > limit:
+        raise InputError(f"starts: {n} starts need an estimated {n * per / 1024**3:.3g} GiB of start points "
+                         f"({per} bytes each, drawn before the first solve), more than a quarter of the memory "
+                         f"budget ({limit / 1024**3:.3g} GiB); at most {limit // per} starts fit (raise "
+                         f"CRIDENT_MEMORY_BUDGET in bytes for more)")
+    return n * per
 
 
 def check_solve_arguments(solver: Any = "auto", starts: Any = 1, seed: Any = 0, options: Any = None,

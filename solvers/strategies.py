@@ -183,7 +183,7 @@ def _multistart(formulation: Formulation, solver: str, starts: int, seed: int | 
                         raw = be.solve_once(formulation, points[i], opts)
                         interrupt.after_solve(raw.message)  # CasADi returns an interrupted solve as a failure
                     raws[i] = raw  # only starts that ran undisturbed
-                    _advance(bar)
+                    _advance(bar, raw)
             else:
                 _run_pool(formulation, name, opts, points, raws, min(workers, n), bar)
         except interrupt.Interrupted as exc:
@@ -204,11 +204,16 @@ def _progress_bar(progress: bool, total: int, desc: str) -> Any:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="start")
+    bar = tqdm(total=total, desc=desc, unit="start")
+    bar.iterations = 0  # the backend's iterations so far, shown beside the starts (tqdm shows the time left)
+    return bar
 
 
-def _advance(bar: Any) -> None:
+def _advance(bar: Any, raw: RawSolution | None = None) -> None:
     if bar is not None:
+        if raw is not None and raw.iterations:
+            bar.iterations = getattr(bar, "iterations", 0) + int(raw.iterations)
+            bar.set_postfix_str(f"{bar.iterations} iterations", refresh=False)
         bar.update(1)
 
 
@@ -243,7 +248,7 @@ def _run_pool(formulation: Formulation, name: str, opts: dict[str, Any], points:
             with interrupt.activity(f"{name} start {i + 1} of {n}"):
                 interrupt.after_solve(raw.message)
             raws[i] = raw
-            _advance(bar)
+            _advance(bar, raw)
 
 
 def _multistart_result(formulation: Formulation, name: str, done: list[tuple[int, RawSolution | None]],

@@ -137,8 +137,9 @@ def test_constrained_min_cf_y_with_plant(tmp_path: Path) -> None:
 
 def test_infeasible_design_exits_1_and_writes_files(tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
-    # y has a fixed rms (fixed-power multisine, rms(y1) ~ 0.87): |y| <= 0.3 would need CF < 1, infeasible
-    body = PLANT_Y.replace("max_abs = [1.3, 0.75]", "max_abs = 0.3").replace("starts = 2", "starts = 1")
+    # y has a fixed rms (fixed-power multisine, rms(y1) ~ 0.867): |y1| <= 0.88 needs CF(y1) <= 1.015, which the
+    # pre-check cannot rule out (max >= rms holds) but no phase choice of these 2 x 10 lines reaches
+    body = PLANT_Y.replace("max_abs = [1.3, 0.75]", "max_abs = 0.88").replace("starts = 2", "starts = 1")
     code, out = run(tmp_path, body, "--starts", "1")
     assert code == 1
     info = json.loads((out / "design.json").read_text())
@@ -146,8 +147,13 @@ def test_infeasible_design_exits_1_and_writes_files(tmp_path: Path,
     header, data = read_csv(out)
     assert data.shape == (48, 6)
     y = data[:, 4:6]
-    assert info["residuals"]["limit_abs_y.upper"] == pytest.approx(max(np.max(y - 0.3), 0.0), abs=1e-9)
-    assert "INFEASIBLE" in capsys.readouterr().out
+    assert info["residuals"]["limit_abs_y.upper"] == pytest.approx(max(np.max(y - 0.88), 0.0), abs=1e-9)
+    cap = capsys.readouterr()
+    assert cap.out == ""  # one plain line on stderr: no summary, no Python warning
+    lines = cap.err.strip().splitlines()
+    worst = max(info["residuals"], key=info["residuals"].get)
+    assert len(lines) == 1 and lines[0].startswith("crident design: infeasible: status ")
+    assert f"largest residual {info['max_residual']:.3g} in {worst} (tol 1e-06)" in lines[0]
 
 
 def test_help_via_subprocess() -> None:

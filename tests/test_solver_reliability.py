@@ -236,7 +236,7 @@ INFEASIBLE = textwrap.dedent("""
     [[limits]]
     kind = "amplitude"
     signal = "y"
-    max_abs = 0.05
+    max_abs = 1.8
 
     [solver]
     name = "ipopt"
@@ -273,7 +273,8 @@ def test_infeasible_design_exports_the_plant_response_through_the_cli(tmp_path: 
     spec = tmp_path / "spec.toml"
     spec.write_text(INFEASIBLE)
     out = tmp_path / "out"
-    with pytest.warns(SolveWarning):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SolveWarning)  # the CLI says it in one line, not as a Python warning
         code = main(["design", str(spec), "--out", str(out)])
     assert code == 1
     data = np.loadtxt(out / "signals.csv", delimiter=",", skiprows=1, ndmin=2)

@@ -8,9 +8,10 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from crident.io import RunDir
+if TYPE_CHECKING:  # the parsers are built without crident.io (numpy, the signal layer): see crident.cli
+    from crident.io import RunDir
 
 
 def add_spec_command(subparsers: Any, name: str, help: str, description: str, spec_help: str,

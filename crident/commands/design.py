@@ -33,14 +33,14 @@ nothing is written.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from crident import interrupt
 from crident.commands import add_spec_command, check_count, command_line, report_replaced
-from crident.errors import InputError
-from crident.formulations.spec import formulation_from_spec, load_spec
-from crident.io import RunDir, run_output, write_json, write_signals_csv
+
+if TYPE_CHECKING:  # the handler imports these (the parser is built without them: crident.cli)
+    from crident.io import RunDir
 
 OK_STATUSES = ("optimal", "acceptable")
 
@@ -63,12 +63,16 @@ def register(subparsers: Any) -> None:
                    help="number of random starts (overrides [solver] starts)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the start points (overrides [solver] seed)")
-    p.add_argument("--progress", action="store_true", help="show a progress bar over the starts")
+    p.add_argument("--progress", action="store_true", default=None,
+                   help="show the progress bar over the starts (with the solver's iterations and the time left) "
+                   "even when stderr is not a terminal; the default shows it on a terminal only")
+    p.add_argument("--no-progress", action="store_false", dest="progress", help="no progress bar")
 
 
 def check_solver_name(name: str, key: str = "solver.name") -> str:
     """``name`` when it is ``"auto"`` or a backend of the solver registry (:func:`crident.solvers.available`,
     which includes backends a user registered); an :class:`InputError` at ``key`` otherwise."""
+    from crident.errors import InputError
     from crident.solvers import available
 
     allowed = ("auto", *available())
@@ -81,6 +85,8 @@ def _write_design(rd: RunDir, spec: dict[str, Any], formulation: Any, kw: dict[s
                   result: Any) -> tuple[Path, Path]:
     """Write ``signals.csv`` and ``design.json`` of ``result`` into the run folder ``rd``; a partial result
     (the completed starts of an interrupted solve) has ``"partial": true`` and ``"interrupted"`` in the JSON."""
+    from crident.io import write_json, write_signals_csv
+
     T = float(formulation.signal.layout.T)
     csv = write_signals_csv(rd / "signals.csv", T, result.signals)
     doc = {
@@ -94,9 +100,33 @@ def _write_design(rd: RunDir, spec: dict[str, Any], formulation: Any, kw: dict[s
     return csv, js
 
 
+def show_progress(flag: bool | None, stream: Any = None) -> bool:
+    """Whether to show the progress bar: ``--progress`` (True) or ``--no-progress`` (False) as given, else
+    (``None``) when ``stream`` (default stderr, where the bar is drawn) is a terminal."""
+    if flag is not None:
+        return bool(flag)
+    stream = sys.stderr if stream is None else stream
+    isatty = getattr(stream, "isatty", None)
+    return bool(isatty()) if callable(isatty) else False
+
+
+def infeasible_line(result: Any) -> str:
+    """The one line ``crident design`` prints for a design that is not ok: the status, the largest residual
+    and where it is, the tolerance."""
+    worst = max(result.residuals.items(), key=lambda kv: (kv[1] != kv[1], kv[1]), default=("none", 0.0))
+    what = "infeasible" if not result.feasible else "not converged"
+    return (f"{what}: status {result.status}, largest residual {worst[1]:.3g} in {worst[0]} (tol {result.tol:g}), "
+            f"best of {len(result.starts)} start(s), {result.seconds:.1f} s")
+
+
 def handler(args: argparse.Namespace) -> int:
     """Run ``crident design``; returns the exit code."""
-    from crident.solvers import solve
+    import warnings
+
+    from crident import interrupt
+    from crident.formulations.spec import formulation_from_spec, load_spec
+    from crident.io import run_output
+    from crident.solvers import SolveWarning, solve
 
     rd = run_output(args.out, command_line(args))  # the output place is checked before the spec and the solve
     spec = load_spec(args.spec)
@@ -111,7 +141,9 @@ def handler(args: argparse.Namespace) -> int:
         kw["seed"] = check_count(args.seed, "--seed", 0)
     with rd:
         try:
-            result = solve(formulation, progress=bool(args.progress), **kw)
+            with warnings.catch_warnings():  # a design that is not ok is said in one line below, not as a warning
+                warnings.simplefilter("ignore", SolveWarning)
+                result = solve(formulation, progress=show_progress(getattr(args, "progress", None)), **kw)
         except interrupt.Interrupted as exc:
             if exc.partial is None:  # no start completed: nothing is written (the run folder is discarded)
                 raise
@@ -126,11 +158,15 @@ def handler(args: argparse.Namespace) -> int:
             rd.commit()
 
     ok = result.feasible and result.status in OK_STATUSES
+    if not ok:
+        print(f"crident design: {infeasible_line(result)}; written to {rd.out / js.name}", file=sys.stderr)
+        report_replaced(rd)
+        return 1
     print(f"{formulation.name}: solver {result.solver}, status {result.status}, "
-          f"{'feasible' if result.feasible else 'INFEASIBLE'} (max residual {result.max_residual:.3g}, "
+          f"feasible (max residual {result.max_residual:.3g}, "
           f"tol {result.tol:g}), objective {result.objective:.6g}, {len(result.starts)} start(s), "
           f"{result.seconds:.2f} s")
     print("  " + ", ".join(f"{ch}: CF={m['CF']:.4f}" for ch, m in result.metrics.items()))
     print(f"  wrote {rd.out / csv.name} and {rd.out / js.name}")
     report_replaced(rd)
-    return 0 if ok else 1
+    return 0

@@ -48,7 +48,6 @@ import numpy as np
 
 from crident.commands import command_line, report_replaced
 from crident.errors import InputError, SolveFailed
-from crident.io import run_output, write_json
 
 METHODS = ("etfe", "spa", "arx", "mod")
 EXIT_SOLVE_FAILED = 1
@@ -196,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
     from crident.frequency import arx_response, etfe, mod_smooth, spa
     from crident.frequency.data import cycle_spectra
     from crident.frequency.etfe import checked_excitation, select_lines
+    from crident.io import run_output, write_json
 
     rd = run_output(args.out, command_line(args))
     if args.T is not None and not (np.isfinite(args.T) and args.T > 0):
@@ -233,7 +233,8 @@ def run(args: argparse.Namespace) -> int:
             else:
                 frf = arx_response(rec, na=args.na, nb=args.nb, nk=args.nk, lines=idx, skip=args.skip_cycles)
     except SolveFailed as exc:  # reported with its status; nothing is written
-        print(f"crident estimate: the {args.method} fit failed: {' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"crident estimate frf: error: the {args.method} fit failed: {' '.join(str(exc).split())}",
+              file=sys.stderr)
         return EXIT_SOLVE_FAILED
     except InputError as exc:
         msg = str(exc)
