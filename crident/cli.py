@@ -59,11 +59,45 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     A Ctrl-C at any moment, the start-up imports included, ends with one line on stderr and exit code 130
     (never a traceback)."""
+    startup = _StartupInterrupt()
     try:
         return _main(argv)
     except KeyboardInterrupt:  # before the command's own handling (building the parsers, importing)
-        print("crident: interrupted", file=sys.stderr)
+        print("crident: interrupted during start-up", file=sys.stderr)
         return 130
+    except Exception:
+        if startup.seen:  # a Ctrl-C inside an import can surface as another error (numpy: an ImportError)
+            print("crident: interrupted during start-up", file=sys.stderr)
+            return 130
+        raise
+    finally:
+        startup.restore()
+
+
+class _StartupInterrupt:
+    """Python's default SIGINT behaviour (raise KeyboardInterrupt) that also records the signal, until the
+    command's own handling (:func:`crident.interrupt.guard`) takes over; nothing is installed when SIGINT is
+    ignored or handled by someone else, or outside the main thread."""
+
+    def __init__(self) -> None:
+        import signal
+        import threading
+
+        self.seen = False
+        self.previous = None
+        if threading.current_thread() is threading.main_thread() \
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self.previous = signal.signal(signal.SIGINT, self._handler)
+
+    def _handler(self, signum: int, frame: object) -> None:
+        self.seen = True
+        raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        import signal
+
+        if self.previous is not None and signal.getsignal(signal.SIGINT) == self._handler:
+            signal.signal(signal.SIGINT, self.previous)
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -80,7 +114,12 @@ def _main(argv: Sequence[str] | None) -> int:
     label = " ".join(str(w) for w in (args.command, getattr(args, "what", None)) if w)  # "estimate frf"
     try:
         with interrupt.guard():
-            code = int(args.func(args) or 0)
+            try:
+                code = int(args.func(args) or 0)
+            except Exception:
+                if interrupt.interrupted():  # a Ctrl-C inside a lazy import can surface as an ImportError
+                    raise interrupt.Interrupted(interrupt.current_activity()) from None
+                raise
         sys.stdout.flush()
         return code
     except InputError as exc:

@@ -747,9 +747,13 @@ class SessionDir:
 
     Examples
     --------
-    >>> with SessionDir(out).stage("design") as st:        # doctest: +SKIP
-    ...     write_json(st / "result.json", result)
-    >>> SessionDir(out).read_stage("design")["result.json"]  # doctest: +SKIP
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> out = Path(tempfile.mkdtemp()) / "session"
+    >>> with SessionDir(out).stage("design") as st:
+    ...     _ = write_json(st / "result.json", {"CF": 1.4})
+    >>> json.loads(SessionDir(out).read_stage("design")["result.json"].read_text())
+    {'CF': 1.4}
     """
 
     def __init__(self, out: str | Path, command: str = "crident", what: str = "--out") -> None:

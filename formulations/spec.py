@@ -3,7 +3,9 @@
 A spec describes one optimisation-based input design (the thesis' problems (2.123)-(2.129)): the plant,
 the multisine whose phases (and snow amplitudes) are the decision variables, the objective, the limits
 and the solver.  Table 2, case 3 of the thesis (min CF(y) of Model0 with a modified zippered input and
-periodic move and amplitude limits) reads::
+periodic move and amplitude limits) reads as below (``tests/test_newcomer.py`` builds it as written; without
+``amplitude`` the lines keep amplitude 1, y swings by hundreds and the feasibility pre-check of
+:mod:`crident.formulations.precheck` refuses the limits before any solve)::
 
     # min max_z CF(y_z) subject to |du| <= 0.5, |y| <= 0.5, |dy| <= 0.5 (Table 2, case 3)
     [plant]
@@ -23,6 +25,7 @@ periodic move and amplitude limits) reads::
     direction = [1.0, 1.0]
     hf = 0.1
     coefficient = "power"
+    amplitude = 0.001655             # cosine amplitude of a primary line: u1's rms is Table 2's 0.3265
     free = "phases"                  # phases | phases+snow | snow
 
     [objective]

@@ -6,6 +6,7 @@ import contextlib
 import os
 import signal
 import subprocess
+import threading
 from collections.abc import Iterator
 from typing import Any
 
@@ -38,3 +39,18 @@ def _no_orphans() -> Iterator[None]:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(p.pid, signal.SIGKILL)
             p.communicate()
+
+
+@pytest.fixture(autouse=True)
+def _sigint_default_in_tests() -> Iterator[None]:
+    """Python's own SIGINT handler for every test, even when the run ignores SIGINT (``nohup ... &``: the process
+    starts with SIG_IGN, which Python then keeps): the tests that raise SIGINT in this process (``interrupt.guard``,
+    a backend interrupting its own solve) need it; the run's own setting is back when the test ends."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) != signal.SIG_IGN:
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)

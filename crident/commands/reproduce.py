@@ -52,12 +52,47 @@ TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.tab
           }
 
 
+TABLE_HELP = {
+    "table1": "Shell fractionator: shifted PRBS, shifted and zippered multisines",
+    "table2": "Model0 open-loop designs (four cases)",
+    "table3": "the Model0 closed-loop design",
+    "gamma-ranges": "the gamma intervals (2.78), (2.79), (2.134), (4.119), (4.122)",
+    "fig35": "Figures 34-36: PI controllers from ARX models of each Table 2 / Table 3 signal, noise-free and at "
+             "SNR -10 dB over --seeds noise seeds (--signals DIR: the signals of an earlier reproduce table2)",
+    "chapter3": "Chapter 3 Section 7, Figures 46-54: unweighted and control-relevant MFD fits of the Shell (3.81), "
+                "MPC tracking, a claims page",
+    "table7": "the Weischedel-McAvoy column's multisine parameters from the guidelines, with the column checked",
+    "weyl-model0": "Chapter 5 Section 3.3: the Weyl-discrepancy designs on Model0, the min CF(y) comparison and a "
+                   "crest-factor Pareto sweep (Figures 108-109)",
+    "table8": "cases A-F of Table 5 designed and run on the Weischedel-McAvoy column, with the MPC setpoint test",
+    "table13": "Chapter 5 Section 4: min CF(u), min CF(y) and Weyl designs on the column, MoD models, MoD-MPC",
+    "table10": "Chapter 4 Section 2.2: the SISO monitoring stages on 1/(10s+1), one monitoring session",
+    "table11": "Chapter 4 Section 7: the Jacobsen-Skogestad monitoring sessions over --seeds noise seeds",
+}
+"""One line per table for ``crident reproduce --help`` (plain text: the help prints no docstring markup)."""
+
+
+def help_text() -> str:
+    """The plain-text description of ``crident reproduce --help``: one line per table, then the outputs."""
+    import textwrap
+
+    width = max(len(t) for t in TABLES)
+    rows = [textwrap.fill(TABLE_HELP.get(t, ""), 100, initial_indent=f"  {t:<{width}}  ",
+                          subsequent_indent=" " * (width + 4)) for t in TABLES]
+    return ("Reproduce a table of the thesis into DIR.\n\ntables:\n" + "\n".join(rows) + "\n\n"
+            "--quick runs a few starts (a first look, and the mode the tests use); the default is the full search.\n"
+            "Writes DIR/TABLE.json, DIR/TABLE.md and, per case, DIR/TABLE/<case>/signals.csv and PNG figures, moved\n"
+            "into DIR together with DIR/manifest.json at the end.  --out, --seed and --starts are checked before any\n"
+            "work.  Ctrl-C stops the run at once (exit code 130): the cases completed before it are written, their\n"
+            "rows marked \"partial\": true and the manifest complete: false.")
+
+
 def register(subparsers: Any) -> None:
     """Add the ``reproduce`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
     p = subparsers.add_parser("reproduce",
                               help=f"reproduce a table of the thesis ({', '.join(TABLES)})",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("table", choices=sorted(TABLES), help="which table")
+                              description=help_text(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("table", choices=sorted(TABLES), help="which table (listed above)")
     p.add_argument("--out", required=True, type=Path, help="output folder")
     p.add_argument("--quick", action="store_true", help="a few starts only (fast)")
     p.add_argument("--starts", type=int, default=None, help="override the number of starts per case")

@@ -52,15 +52,38 @@ __all__ = ["ALLOWED_KEYS", "KEYS_BY_LAYOUT", "LAYOUT_NAMES", "PHASE_NAMES", "REQ
            "make_signal", "read_spec", "register", "validate_spec", "write_outputs"]
 
 
+def keys_text() -> str:
+    """The keys of a ``[signal]`` table for ``crident signal --help`` (plain text): each key with its type and
+    meaning, then the keys each layout takes and needs."""
+    import textwrap
+
+    from crident.signals.spec import SIGNAL_KEYS
+
+    width = max(len(k) for k in SIGNAL_KEYS)
+    rows = [textwrap.fill(f"{key.doc} ({key.type})" if key.doc else key.type, 100,
+                          initial_indent=f"  {k:<{width}}  ", subsequent_indent=" " * (width + 4))
+            for k, key in SIGNAL_KEYS.items()]
+    rows.append(textwrap.fill("accepted and ignored (the [signal] table of a `crident design` spec: the signal "
+                              "has the table's phases)", 100, initial_indent=f"  {'free':<{width}}  ",
+                              subsequent_indent=" " * (width + 4)))
+    per = [textwrap.fill(f"keys {', '.join(KEYS_BY_LAYOUT[name])}; needs {', '.join(REQUIRED[name])}", 100,
+                         initial_indent=f"  {name}: ", subsequent_indent="    ") for name in KEYS_BY_LAYOUT]
+    return ("Read the [signal] table of SPEC.toml, synthesise one period and write DIR/signals.csv (header "
+            "k,t_min,u1..um)\nand DIR/signal.json.  Example: the [signal] table of the Table 2 design example "
+            "(crident.formulations.spec).\n\nkeys of [signal]:\n" + "\n".join(rows)
+            + "\n\nper layout:\n" + "\n".join(per) + "\n\nDefaults: phases = \"schroeder\", seed = 0, "
+            "channels = 1; the others those of crident.signals.layouts.")
+
+
 def register(subparsers: Any) -> None:
     """Add the ``signal`` subcommand to ``subparsers`` (an ``argparse`` subparsers action)."""
-    add_spec_command(
+    p = add_spec_command(
         subparsers, "signal",
         help="synthesise one period of a multisine (flat, notch, zippered, modified zippered, shifted, custom) "
         "or PRBS input from a TOML spec",
-        description="Read the [signal] table of SPEC.toml, synthesise one period and write "
-        "DIR/signals.csv and DIR/signal.json.",
-        spec_help="TOML file with a [signal] table", handler=handler)
+        description=keys_text(),
+        spec_help="TOML file with a [signal] table (that of a design spec too)", handler=handler)
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
 
 
 def read_spec(path: Path) -> dict[str, Any]:
@@ -80,9 +103,22 @@ def read_spec(path: Path) -> dict[str, Any]:
     return validate_spec(doc["signal"])
 
 
+DESIGN_KEYS = ("free",)
+"""Keys of a design spec's ``[signal]`` table (:mod:`crident.formulations.spec`) that ``crident signal`` accepts
+and ignores: the signal it writes has the table's fixed phases (``phases``, default Schroeder)."""
+
+
 def validate_spec(spec: dict[str, Any]) -> dict[str, Any]:
-    """The checked ``[signal]`` table (:func:`crident.signals.spec.check_signal_table`)."""
-    return check_signal_table(spec, "signal")
+    """The checked ``[signal]`` table (:func:`crident.signals.spec.check_signal_table`); a design spec's ``free``
+    is checked as ``crident design`` checks it, then dropped (:data:`DESIGN_KEYS`)."""
+    from crident.formulations.spec import FREE
+    from crident.signals.spec import Key
+
+    extra = {"free": Key("string", choices=FREE, doc="a design spec's decision variables (ignored here)")}
+    out = check_signal_table(spec, "signal", extra=extra)
+    for k in DESIGN_KEYS:
+        out.pop(k, None)
+    return out
 
 
 def _prbs(spec: dict[str, Any]) -> np.ndarray:

@@ -89,6 +89,16 @@ class FrequencyResponse:
         scale = np.where(np.abs(truth) > 0, np.abs(truth), 1.0)
         return float(np.max((err / scale)[self.defined], initial=0.0))
 
+    def phase_degrees(self, unwrap: bool = True) -> NDArray[np.float64]:
+        """Phase of every element in degrees, shape ``(lines, p, m)``, ``nan`` where not defined.
+
+        With ``unwrap`` (default) each element's phase is continuous along frequency over its defined lines
+        (:func:`unwrapped_phase`: steps of more than 180 degrees between neighbouring lines are taken as
+        wraps), so a lag beyond -180 degrees reads as one curve; else the principal value in (-180, 180]."""
+        if not unwrap:
+            return np.where(self.defined, np.degrees(np.angle(self.response)), np.nan)
+        return unwrapped_phase(self.response, self.frequencies, self.defined)
+
     def singular_values(self) -> NDArray[np.float64]:
         """Singular values of ``G`` on every line, shape ``(lines, min(p, m))``; ``nan`` on lines where
         some element is undefined."""
@@ -155,6 +165,9 @@ class FrequencyResponse:
             ax.legend(fontsize=7)
             ax.set_title(f"{self.method}: singular values")
         else:
+            if kind == "phase":
+                phase = self.phase_degrees()
+                phase_truth = None if truth is None else unwrapped_phase(np.asarray(truth), w)
             fig, axes = plt.subplots(p, m, figsize=(3.2 * m, 2.6 * p), squeeze=False)
             for i in range(p):
                 for j in range(m):
@@ -166,11 +179,11 @@ class FrequencyResponse:
                         if truth is not None:
                             ax.loglog(w, np.abs(truth[:, i, j]), "-", lw=1, color="0.4")
                         ax.set_ylabel("|G|")
-                    else:
-                        ax.semilogx(w[ok], np.degrees(np.angle(g[ok])), "o", ms=3)
+                    else:  # unwrapped along frequency, so a lag past -180 degrees stays one curve
+                        ax.semilogx(w[ok], phase[ok, i, j], "o", ms=3)
                         if truth is not None:
-                            ax.semilogx(w, np.degrees(np.angle(truth[:, i, j])), "-", lw=1, color="0.4")
-                        ax.set_ylabel("phase (deg)")
+                            ax.semilogx(w, phase_truth[:, i, j], "-", lw=1, color="0.4")
+                        ax.set_ylabel("phase (deg, unwrapped)")
                     ax.set_title(f"G{i + 1}{j + 1}", fontsize=9)
                     ax.set_xlabel("rad/min", fontsize=8)
             fig.suptitle(f"{self.method}: {kind}")
@@ -192,3 +205,37 @@ class FrequencyResponse:
     def plot_singular_values(self, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
         """Singular values over frequency on the lines where the whole matrix is defined, PNG at ``path``."""
         return self._figure("singular", path, truth)
+
+
+def unwrapped_phase(response: NDArray[np.complex128], frequencies: NDArray[np.float64],
+                    defined: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+    """The phase of a response ``(lines, p, m)`` in degrees, unwrapped along frequency element by element.
+
+    Parameters
+    ----------
+    response : ndarray of complex, shape (lines, p, m)
+    frequencies : ndarray of float, shape (lines,)
+        rad/min; the lines are taken in increasing frequency whatever their order.
+    defined : ndarray of bool, shape (lines, p, m), optional
+        The elements to use (default: the finite ones); the others are ``nan``.
+
+    Returns
+    -------
+    ndarray of float, shape (lines, p, m)
+        Degrees; on each element's first defined line the principal value, then ``numpy.unwrap`` over its
+        defined lines in frequency order.
+    """
+    G = np.asarray(response, dtype=complex)
+    w = np.asarray(frequencies, dtype=float)
+    if G.ndim != 3 or w.shape != (G.shape[0],):
+        raise InputError(f"response must have shape (lines, p, m) and frequencies (lines,), got {G.shape} "
+                         f"and {w.shape}")
+    ok = np.isfinite(G) if defined is None else np.asarray(defined, dtype=bool) & np.isfinite(G)
+    out = np.full(G.shape, np.nan)
+    order = np.argsort(w, kind="stable")
+    for i in range(G.shape[1]):
+        for j in range(G.shape[2]):
+            rows = order[ok[order, i, j]]
+            if rows.size:
+                out[rows, i, j] = np.degrees(np.unwrap(np.angle(G[rows, i, j])))
+    return out
