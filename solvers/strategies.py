@@ -752,7 +752,8 @@ def monotone_sweep(
                 start = x0(f) if callable(x0) else x0
                 res = solve(f, solver, starts=starts, seed=seed, x0=start, options=options, tol=tol)
             else:
-                warm = {k: np.asarray(v, dtype=float) for k, v in prev.values.items()}
+                names = f.variable_specs()  # a looser model may lack a variable of the one before
+                warm = {k: np.asarray(v, dtype=float) for k, v in prev.values.items() if k in names}
                 res = solve(f, solver, seed=seed, x0=warm, options=options if warm_options is None else warm_options,
                             tol=tol)
             kept = False

@@ -376,3 +376,16 @@ def test_table2_case_figure_shows_both_channels_and_labels_every_panel() -> None
         import matplotlib.pyplot as plt
 
         plt.close(fig)
+
+
+def test_reproduction_bar_shows_what_runs_now() -> None:
+    from crident import interrupt
+    from crident.reproduce.common import progress_bar
+
+    with progress_bar(True, 2, "table2", every=0.05) as bar, interrupt.activity("table2 case3"):
+        with interrupt.activity("ipopt start 3 of 10"):
+            deadline = time.monotonic() + 10
+            while "ipopt start 3 of 10" not in str(bar.postfix) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert "ipopt start 3 of 10" in str(bar.postfix)  # the case is not over, its start is shown
+        bar.update(1)

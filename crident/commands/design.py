@@ -22,9 +22,14 @@ Outputs
     The run's files (name, bytes, sha256), the command, the time and ``complete`` (:func:`crident.io.run_output`:
     the files are written together; an earlier run's files this run does not write are removed).
 
+Progress: on a terminal (stderr a TTY) a bar counts the starts, with the backend's iterations so far and the
+time left; ``--no-progress`` turns it off and ``--progress`` forces it (e.g. into a log file).
+
 Exit codes: 0 for a feasible design with status ``optimal`` or ``acceptable``; 1 when the solve finished
-but the design is infeasible or the solver did not converge (both files are still written); 2 for a bad
-spec, command line or ``--out`` (checked before the solve; nothing is written); 130 when interrupted
+but the design is infeasible or the solver did not converge (both files are still written; one line on stderr
+gives the status and the largest residual); 2 for a bad spec, command line or ``--out``, and for limits that no
+phase choice can meet (:mod:`crident.formulations.precheck`; all checked before the solve, nothing is written;
+one line naming the key or the limit and its bound); 130 when interrupted
 (Ctrl-C): the starts completed before the interrupt are written, ``design.json`` saying ``"partial": true``
 and ``"interrupted"`` (what was stopped) and the manifest ``complete: false``; with no completed start
 nothing is written.

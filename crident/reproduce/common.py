@@ -63,21 +63,51 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
 
 
 @contextlib.contextmanager
-def progress_bar(enabled: bool, total: int, desc: str, unit: str = "case") -> Iterator[Any]:
+def progress_bar(enabled: bool, total: int, desc: str, unit: str = "case", every: float = 1.0) -> Iterator[Any]:
     """A tqdm bar on stderr (``None`` when not ``enabled``) that is closed on leaving the block, and erased
-    when the block ends with an exception (an interrupt: the one line saying what was stopped follows)."""
+    when the block ends with an exception (an interrupt: the one line saying what was stopped follows).
+
+    While the block runs, the bar shows what is running now (:func:`crident.interrupt.current_activity`, e.g.
+    ``table2 case3`` then ``ipopt start 3 of 10``), refreshed every ``every`` seconds, so a case that takes
+    minutes still shows which start it is at and the time that passed."""
     bar = None
+    stop = None
+    watcher = None
     if enabled:
+        import threading
+
         from tqdm import tqdm
 
+        from crident import interrupt
+
         bar = tqdm(total=total, desc=desc, unit=unit)
+        stop = threading.Event()
+
+        def show() -> None:
+            shown = ""
+            while not stop.wait(every):
+                now = interrupt.current_activity()
+                if now != shown:
+                    bar.set_postfix_str(now if now != "run" else "", refresh=True)
+                    shown = now
+
+        watcher = threading.Thread(target=show, name=f"{desc}-progress", daemon=True)
+        watcher.start()
+
+    def finish() -> None:
+        if stop is not None and watcher is not None:
+            stop.set()
+            watcher.join()
+
     try:
         yield bar
     except BaseException:
+        finish()
         if bar is not None:
             bar.leave = False
             bar.close()
         raise
+    finish()
     if bar is not None:
         bar.close()
 
