@@ -2,10 +2,10 @@
 
 A spec describes one optimisation-based input design (the thesis' problems (2.123)-(2.129)): the plant,
 the multisine whose phases (and snow amplitudes) are the decision variables, the objective, the limits
-and the solver.  Table 2, case 3 of the thesis (min CF(y) of Model0 with a modified zippered input and
-periodic move and amplitude limits) reads as below (``tests/test_newcomer.py`` builds it as written; without
-``amplitude`` the lines keep amplitude 1, y swings by hundreds and the feasibility pre-check of
-:mod:`crident.formulations.precheck` refuses the limits before any solve)::
+and the solver.  Without ``amplitude`` the example below would keep lines of amplitude 1, y would swing by
+hundreds and the feasibility pre-check of :mod:`crident.formulations.precheck` would refuse its limits before
+any solve (``tests/test_newcomer.py`` builds it as written).  Table 2, case 3 of the thesis (min CF(y) of Model0
+with a modified zippered input and periodic move and amplitude limits) reads::
 
     # min max_z CF(y_z) subject to |du| <= 0.5, |y| <= 0.5, |dy| <= 0.5 (Table 2, case 3)
     [plant]

@@ -583,9 +583,9 @@ def solve(
     with formulation.pinned():  # one fingerprint for the whole solve (the model does not change during it)
         check_x0_names(formulation, x0)
         check_start_count(formulation, starts, x0)
-        check_limits(formulation, tol)  # limits no phase choice can meet are refused before any build
         _name, be = resolve(formulation, solver)
         be.check_options(dict(opts))
+        check_limits(formulation, tol)  # limits no phase choice can meet are refused before any build
         result = multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
                             progress=progress, workers=workers, keep=keep)
     warn_if_not_ok(result)

@@ -201,7 +201,7 @@ def test_the_signal_example_of_the_design_spec_runs_as_crident_signal(tmp_path: 
     code, out = run(tmp_path, body)
     assert code == 0
     layout = modified_zippered(2, 210, 15.0, 26, na=26, gamma=64.5, direction=[1.0, 1.0], hf=0.1,
-                               coefficient="power")
+                               coefficient="power", amplitude=0.001655)
     header, data = read_csv(out)
     assert header == ["k", "t_min", "u1", "u2"] and data.shape == (210, 4)
     np.testing.assert_allclose(data[:, 2:], layout.synthesize(schroeder_phases(layout)), rtol=0, atol=1e-12)

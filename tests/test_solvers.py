@@ -243,11 +243,19 @@ def test_polya_within_one_percent_of_ipopt(f_cfu: Formulation) -> None:
 
 # --------------------------------------------------------------------------------- feasibility
 def test_infeasible_limits_return_status_not_traceback() -> None:
-    f = min_cf_y(layout(), model0(), max_abs_y=1e-9)
+    from crident.formulations.precheck import InfeasibleLimits, fixed_rms
+
+    with pytest.raises(InfeasibleLimits, match=r"limit_abs_y \(\|y1\| <= 1e-09\) cannot hold"):
+        solve(min_cf_y(layout(), model0(), max_abs_y=1e-9), "ipopt", seed=0)  # refused before any solve
+    # |y| just above its fixed rms: the pre-check cannot rule it out (max >= rms holds), but a CF of 1.02 is out
+    # of reach of these five lines per channel, and Ipopt says so
+    probe = min_cf_y(layout(), model0())
+    rms = fixed_rms(probe.build(NumpyOps(), values={}, rng=np.random.default_rng(0)).signal_info["y"].lines)
+    f = min_cf_y(layout(), model0(), max_abs_y=list(1.02 * rms))
     r = solve(f, "ipopt", seed=0)
     assert r.status == "infeasible"
     assert r.feasible is False
-    assert r.residuals["limit_abs_y.upper"] > 1.0 or r.residuals["limit_abs_y.lower"] > 1.0
+    assert r.residuals["limit_abs_y.upper"] > 0.1 * rms.min() or r.residuals["limit_abs_y.lower"] > 0.1 * rms.min()
     check_result(r, f)
     # the LP backend reports infeasibility the same way
     fl = Formulation(Multisine(snow_layout(), free="snow", phases=SNOW_PHASES),
