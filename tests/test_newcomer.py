@@ -274,7 +274,7 @@ max_abs = 1.3
 
 [solver]
 name = "ipopt"
-starts = 3
+starts = 2
 seed = 0
 """
 
@@ -304,7 +304,7 @@ def test_design_draws_progress_on_a_terminal_only(tmp_path: Path) -> None:
             while True:
                 drawn += os.read(master, 65536)
         text = drawn.decode(errors="replace")
-        assert "ipopt starts" in text and "3/3" in text and "iterations" in text and "<" in text  # tqdm: time left
+        assert "ipopt starts" in text and "2/2" in text and "iterations" in text and "<" in text  # tqdm: time left
         q = subprocess.run([*cmd, str(tmp_path / "b"), "--no-progress"], env=ENV, stdout=subprocess.PIPE,
                            stderr=slave, timeout=300)
         assert q.returncode == 0
