@@ -85,7 +85,7 @@ import numpy as np
 from crident import formulations as F
 from crident import interrupt, solvers
 from crident.control import MPC, THESIS_2_137, continuous_pi, imc_pi_gains, simulate_loop
-from crident.errors import InputError, SolveFailed
+from crident.errors import InputError, SolveFailed, require_int
 from crident.estimation import ARX, NARX, run_experiment
 from crident.io import write_json
 from crident.plants import DistillationColumn
@@ -96,6 +96,7 @@ from crident.reproduce.common import _plt, _save, markdown_table, progress_bar, 
 from crident.reproduce.paper import table
 from crident.signals.gamma import gamma_range
 from crident.signals.metrics import crest_factors, i_eval, snr_db
+from crident.signals.noise import measurement_noise
 
 T = 2.0
 CASES = ("A", "B", "C", "D", "E", "F")
@@ -106,6 +107,14 @@ MPC_SAMPLES = 100
 SNR_A_DB = (0.38, -0.53)
 """The thesis' SNR of case A's outputs under its fixed noise source (Figure 44)."""
 THESIS_SNR = {"A": (0.38, -0.53), "B": (-4.34, -3.55), "C": (-9.18, -8.00), "F": (-7.93, -6.48)}
+"""The SNRs printed in Figure 44's caption, dB per output."""
+THESIS_NOISY_TRACKS = {"A": False, "B": True, "C": True, "F": True}
+"""Figure 44b and Section 9.2: under noise the model of case A cannot track; those of B, C and F can (the
+thesis states nothing about D and E under noise)."""
+NOISE_SEEDS = 20
+"""Noise seeds over which the noisy MPC claims are judged (full run)."""
+TRACK_OFFSET = 0.05
+"""A setpoint test tracks when the offset of both outputs is at most this fraction of the step."""
 TITLES = {"A": "open-loop min CF(u), standard zippered",
           "B": "open-loop min CF(y), modified zippered, ARX prediction",
           "C": "open-loop min CF(y), modified zippered, even-harmonic suppression, ARX prediction",
@@ -145,7 +154,13 @@ class Settings:
     starts : int
         Seeded Ipopt starts of each constrained design.
     seed : int
-        Seed of every start and of the noise.
+        Seed of every start and of the noise (the noise of case ``c``, seed index ``i`` is drawn from
+        ``SeedSequence([seed, CASES.index(c), i])``, :func:`noise_seed`).
+    noise_seeds : int
+        Noise draws per case of the noisy MPC test (:data:`NOISE_SEEDS`; the claims are judged over them).
+    band_check : bool
+        Run case A's signal on the column with every time constant scaled to the prior's (the column's response
+        in the band, :func:`band_check`).
     cases : tuple of str
         Cases to run (A is always run: the models come from its data).
     compare_pyomo : bool
@@ -192,12 +207,14 @@ class Settings:
     y_cf_room: float = 1.6
     compare_Ns: int | None = 126
     narx_source: str = "auto"
+    noise_seeds: int = NOISE_SEEDS
+    band_check: bool = True
 
     @classmethod
     def quick_mode(cls) -> Settings:
-        """Short periods (Ns 60 / 120 / 40), few starts, a short setpoint test."""
+        """Short periods (Ns 60 / 120 / 40), few starts, a short setpoint test, 3 noise seeds."""
         return cls(Ns=60, ns=6, Ns_C=120, ns_C=12, Ns_F=40, ns_F=6, D_F=20, polya_starts=4, mpc_samples=40,
-                   reduced=True, y_cf_room=2.2, compare_Ns=None)
+                   reduced=True, y_cf_room=2.2, compare_Ns=None, noise_seeds=3)
 
     @classmethod
     def quick(cls) -> Settings:  # the command's --quick
@@ -422,6 +439,179 @@ def mpc_test(case: str, col: DistillationColumn, u: np.ndarray, y: np.ndarray, s
             "overshoot": (res.overshoot / 100.0).tolist(), "y": res.y, "u": res.u, "failed": None}
 
 
+def _rms_paper(case: str) -> np.ndarray:
+    """The rms of a case's outputs in Table 8, ``max(|max y|, |min y|) / CF(y)`` per output."""
+    row = paper_rows()[case]
+    return np.array([max(abs(row[f"y{j}"]["max"]), abs(row[f"y{j}"]["min"])) / row[f"y{j}"]["CF"] for j in (1, 2)])
+
+
+def thesis_noise_level() -> np.ndarray:
+    """The absolute noise level the thesis implies, per output (thesis output units): its fixed noise source has
+    the standard deviation that gives case A's outputs (rms from Table 8) the SNR of Figure 44,
+    ``rms_A 10^(-SNR_A / 20)``."""
+    return _rms_paper("A") * 10.0 ** (-np.asarray(SNR_A_DB) / 20.0)
+
+
+def thesis_snr(case: str) -> tuple[list[float], str]:
+    """The SNR (dB per output) a case's noisy data get, and where it comes from.
+
+    The printed SNR of Figure 44 (A, B, C, F); for D and E (not printed) the SNR the thesis' fixed noise source
+    implies: :func:`thesis_noise_level` against the rms of the case's outputs in Table 8.
+    """
+    if case in THESIS_SNR:
+        return [float(v) for v in THESIS_SNR[case]], "printed (Figure 44)"
+    if case not in CASES:
+        raise InputError(f"case must be one of {CASES}, got {case!r}")
+    snr = 20.0 * np.log10(_rms_paper(case) / thesis_noise_level())
+    return [float(v) for v in snr], "implied (Table 8's output rms against the noise level of case A's SNR)"
+
+
+def noise_seed(seed: int, case: str, index: int) -> np.random.SeedSequence:
+    """The seed of case ``case``'s noise draw ``index`` (reproducible per case and draw)."""
+    if case not in CASES:
+        raise InputError(f"case must be one of {CASES}, got {case!r}")
+    return np.random.SeedSequence([int(seed), CASES.index(case), int(index)])
+
+
+def noisy_data(case: str, col: DistillationColumn, run: ExperimentRecord, snr: Any, seed: Any,
+               Kc: Any = None) -> dict[str, Any]:
+    """One noisy record of a case: white Gaussian measurement noise at ``snr`` dB per output against the
+    case's noise-free outputs over the kept cycles (:func:`crident.signals.noise.measurement_noise`, exact
+    over the kept rows), for F against the noise-free closed loop; F's noise is fed back through the PI (the
+    loop rerun on the column with the noise in the measurement the PI sees).
+
+    Parameters
+    ----------
+    case : str
+        The case of ``run``.
+    col : DistillationColumn
+        The column.
+    run : ExperimentRecord
+        The case's noise-free run (:func:`run_on_column`, all :data:`CYCLES` cycles).
+    snr : array_like, shape (2,)
+        SNR per output, dB.
+    seed : int or SeedSequence
+        The draw's seed (:func:`noise_seed`).
+    Kc : array_like, optional
+        F's PI gains.
+
+    Returns
+    -------
+    dict
+        ``u``, ``y`` (the kept cycles, ``(2 Ns, 2)``, y measured with noise), ``noise`` (kept, ``(2 Ns, 2)``)
+        and ``snr_db``: the SNR measured against the noise-free output (:func:`snr_db`).
+
+    Raises
+    ------
+    SolveFailed
+        F's noisy loop stopped on the column.
+    """
+    Ns = run.period
+    keep = slice(SKIP * Ns, CYCLES * Ns)
+    y_clean = np.asarray(run.y, dtype=float)
+    v = measurement_noise(y_clean, snr, seed, reference=keep, exact=True)
+    if case == "F":
+        loop = closed_loop_on_column(col, pi_2_137(Kc), run.extra("r"), noise=v)
+        u, y = np.asarray(loop.u)[keep], np.asarray(loop.y)[keep] + v[keep]
+    else:
+        u, y = np.asarray(run.u)[keep], y_clean[keep] + v[keep]
+    return {"u": u, "y": y, "noise": v[keep], "snr_db": snr_db(y_clean[keep], v[keep]).tolist()}
+
+
+def tracks(result: dict[str, Any]) -> bool:
+    """A setpoint test's outcome: the offset of every output at most :data:`TRACK_OFFSET` of the step."""
+    off = np.asarray(result["offset"], dtype=float)
+    return bool(np.all(np.isfinite(off)) and off.max() <= TRACK_OFFSET)
+
+
+def noisy_mpc(case: str, col: DistillationColumn, run: ExperimentRecord, s: Settings, Kc: Any = None,
+              ) -> dict[str, Any]:
+    """The noisy MPC setpoint test of a case over ``s.noise_seeds`` noise draws (:func:`noisy_data` at
+    :func:`thesis_snr`, :func:`mpc_test` on each).
+
+    Returns
+    -------
+    dict
+        ``snr_target_db``, ``snr_source``, ``per_seed`` (index, measured SNR, offset, IAE, overshoot, tracks,
+        failed), ``seeds`` (count), ``tracking`` (the number of draws that track, counted from ``per_seed``),
+        ``failed`` (draws whose data or MPC loop stopped), ``thesis_tracks`` (the thesis' statement or None),
+        and ``first``: the first draw's full result (its ``y`` trace is Figure 44b's).
+    """
+    snr, source = thesis_snr(case)
+    per_seed, first = [], None
+    for i in range(s.noise_seeds):
+        try:
+            d = noisy_data(case, col, run, snr, noise_seed(s.seed, case, i), Kc)
+        except SolveFailed as exc:
+            inf = [float("inf")] * 2
+            res = {"offset": inf, "iae": inf, "overshoot": inf, "failed": f"SolveFailed: {exc}",
+                   "y": np.full((s.mpc_samples, 2), np.nan), "u": np.full((s.mpc_samples, 2), np.nan)}
+            snr_meas = None
+        else:
+            res = mpc_test(case, col, d["u"], d["y"], s.mpc_samples)
+            snr_meas = d["snr_db"]
+        if first is None:
+            first = {**res, "snr_db": snr_meas}
+        per_seed.append({"index": i, "snr_db": snr_meas, "offset": res["offset"], "iae": res["iae"],
+                         "overshoot": res["overshoot"], "tracks": tracks(res), "failed": res["failed"]})
+    return {"snr_target_db": snr, "snr_source": source, "seeds": len(per_seed),
+            "tracking": sum(r["tracks"] for r in per_seed), "failed": sum(r["failed"] is not None for r in per_seed),
+            "thesis_tracks": THESIS_NOISY_TRACKS.get(case), "per_seed": per_seed, "first": first}
+
+
+def band_check(col: DistillationColumn, u_cycle: np.ndarray, y_kept: np.ndarray,
+               runs: bool = True) -> dict[str, Any]:
+    """Why case A's column outputs are larger than the thesis' for the same input rms, measured.
+
+    The column's gain is scaled to the thesis' (2.133), so the difference is in the dynamics in the band.
+    Table 4 fixes the steady state only; the holdups are this model's choice.  Scaling every holdup by ``c``
+    (the weir's holdup and the drum's and reboiler's by ``c``, the weir constant by ``c^-1.5``) keeps Table 4's
+    steady state and the gain and scales every time constant by ``c``: the column with holdups ``c`` times
+    is the column sampled at ``T / c``.  Case A's signal is run on the column so scaled for ``c`` that puts
+    the dominant time constant at the prior's ``tau_dom^H`` (20 min) and for ``c`` that puts the second one
+    at the prior's ``tau_dom^L`` (5 min).
+
+    Parameters
+    ----------
+    col : DistillationColumn
+        The (scaled) column.
+    u_cycle : ndarray, shape (Ns, 2)
+        Case A's input cycle.
+    y_kept : ndarray, shape (N, 2)
+        Case A's kept noise-free column outputs.
+    runs : bool
+        Run the two time-scaled columns (else only the nominal numbers).
+
+    Returns
+    -------
+    dict
+        ``time_constants_min`` (the two slowest), the rms of A's outputs (ours, the thesis'), their ratio,
+        the attenuation in the band (output rms over the rms of the static response ``K u``, ours and the
+        thesis'), and per scaling ``c``: the time constants, the output rms and its ratio to the thesis'.
+    """
+    prior = table5()["prior"]
+    tau = [float(v) for v in col.time_constants()[:2]]
+    thesis_rms = _rms_paper("A")
+    u_rms = paper_rows()["A"]["u1"]["max"] / paper_rows()["A"]["u1"]["CF"]
+    K_th = np.asarray(table5()["gain_estimate_eq_2_133"], dtype=float)
+    static_th = np.sqrt((K_th ** 2).sum(axis=1)) * u_rms  # orthogonal (zippered) channels of equal rms
+    rms = np.sqrt(np.mean(y_kept ** 2, axis=0))
+    static = np.sqrt(np.mean((u_cycle @ np.asarray(col.gain()).T) ** 2, axis=0))
+    out: dict[str, Any] = {
+        "time_constants_min": tau, "prior_tau_dom_min": [prior["tau_dom_L"], prior["tau_dom_H"]],
+        "rms_y": rms.tolist(), "thesis_rms_y": thesis_rms.tolist(), "ratio_to_thesis": (rms / thesis_rms).tolist(),
+        "band_attenuation": (rms / static).tolist(), "thesis_band_attenuation": (thesis_rms / static_th).tolist(),
+        "scalings": []}
+    if runs:
+        for label, c in (("dominant time constant at the prior's tau_dom^H", prior["tau_dom_H"] / tau[0]),
+                         ("second time constant at the prior's tau_dom^L", prior["tau_dom_L"] / tau[1])):
+            rec = run_experiment(col, u_cycle, CYCLES, SKIP, T=T / c)
+            r = np.sqrt(np.mean(np.asarray(rec.y) ** 2, axis=0))
+            out["scalings"].append({"label": label, "c": float(c), "time_constants_min": [c * tau[0], c * tau[1]],
+                                    "rms_y": r.tolist(), "ratio_to_thesis": (r / thesis_rms).tolist()})
+    return out
+
+
 # ------------------------------------------------------------------------------------------------- driver
 def fit_models(u: np.ndarray, y: np.ndarray, narx_source: str = "A") -> dict[str, Any]:
     """The models of case A's kept column data: the ARX [4 4 1] (``"arx"``, also case F's ``"arx_F"``), the NARX
@@ -459,6 +649,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     s = settings or Settings()
     out = Path(out_dir)
     cases = ["A", *[c for c in s.cases if c != "A"]]
+    require_int("noise_seeds", s.noise_seeds, 1)
     for c in cases:
         if c not in CASES:
             raise InputError(f"cases: unknown case {c!r} (one of {CASES})")
@@ -470,6 +661,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     models: dict[str, Any] = {}
     gamma = 15.0
     gamma_info: dict[str, Any] = {}
+    band: dict[str, Any] | None = None
     steps = len(cases) + (1 if s.compare_pyomo and "D" in cases else 0) + (len(cases) if s.mpc else 0)
     with progress_bar(progress, steps, "table8", unit="step") as bar, interrupt.activity("table8"):
         for case in cases:
@@ -498,6 +690,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                               "rule": "gamma_range (2.76) of the 4th-order ARX gain along [1 1]; gamma = its upper "
                                       "end rounded (the thesis: [11.08, 15.03] -> 15)",
                               "thesis_gamma_range": table5()["gamma_range_eq_2_134"], "thesis_gamma": 15}
+                band = band_check(col, cycle["u"], kept.y, runs=s.band_check)
             if case == "B":
                 refit_for_loop(models, kept.u, kept.y, "B", s, gamma)
             ie = None
@@ -542,29 +735,19 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         mpc_rows: dict[str, Any] = {}
         traces: dict[str, Any] = {}
         if s.mpc:
-            # the fixed noise source: one seeded standard-normal sequence, scaled for case A's SNR, used for all
-            sigma = np.sqrt(runs["A"]["run"].cycles(SKIP).y.var(axis=0) / 10 ** (np.asarray(SNR_A_DB) / 10))
+            # noise per case at the thesis' SNR (printed or implied, thesis_snr) against the case's noise-free
+            # outputs, s.noise_seeds draws seeded by case and draw (noise_seed); the claims count the draws
             for case in cases:
                 run = runs[case]["run"]
-                Ns = run.period
-                kept = slice(SKIP * Ns, CYCLES * Ns)
-                u, y = run.u[kept], run.y[kept]
-                e = np.random.default_rng(s.seed).standard_normal((CYCLES * max(r["run"].period for r in runs.values()),
-                                                                   2))[:CYCLES * Ns] * sigma
-                ek = e[kept]
-                if case == "F":  # closed loop: the noise (this fixed sequence) enters the measurement the PI sees
-                    loop = closed_loop_on_column(col, pi_2_137(models["Kc"]), run.extra("r"), noise=e)
-                    u_noisy, y_noisy = loop.u[kept], loop.y[kept] + ek
-                else:
-                    u_noisy, y_noisy = u, y + ek
-                clean = mpc_test(case, col, u, y, s.mpc_samples)
-                noisy = mpc_test(case, col, u_noisy, y_noisy, s.mpc_samples)
-                snr = snr_db(y if case != "F" else y_noisy - ek, ek).tolist()
-                traces[case] = {"noise-free": clean.pop("y"), "noisy": noisy.pop("y")}
+                kept = run.cycles(SKIP)
+                clean = mpc_test(case, col, kept.u, kept.y, s.mpc_samples)
+                noisy = noisy_mpc(case, col, run, s, models.get("Kc"))
+                first = noisy.pop("first")
+                traces[case] = {"noise-free": clean.pop("y"), "noisy": first.pop("y")}
                 clean.pop("u")
-                noisy.pop("u")
-                mpc_rows[case] = {"noise-free": clean, "noisy": noisy, "snr_db": snr,
-                                  "thesis_snr_db": THESIS_SNR.get(case)}
+                first.pop("u")
+                mpc_rows[case] = {"noise-free": clean, "noisy": first, "noisy_seeds": noisy,
+                                  "snr_db": first["snr_db"], "thesis_snr_db": THESIS_SNR.get(case)}
                 if bar is not None:
                     bar.update(1)
             _plot_mpc(out / "table8" / "figure44.png", traces, s.mpc_samples)
@@ -583,8 +766,18 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
            "models": {"arx": {"orders": list(ARX_ORDERS), "data": "A"},
                       "narx_data": models.get("narx_source"),
                       "narx": {"n_parameters": models["narx"].n_parameters}},
-           "noise": {"rule": "one seeded standard-normal sequence for every case (fixed noise source), std per "
-                             "output from case A's kept outputs at the thesis' SNR of case A", "snr_A_db": SNR_A_DB},
+           "noise": {"rule": "per case, white Gaussian measurement noise at the thesis' SNR against the case's "
+                             "noise-free kept outputs (F: the noise-free closed loop; the noise fed back through "
+                             "the PI), scaled exactly over the kept rows; the printed SNR of Figure 44 for A, B, C, "
+                             "F, for D and E the SNR the thesis' fixed noise source implies (its level from case "
+                             "A's Table 8 rms and SNR, against D's and E's Table 8 rms); draw i of case c seeded by "
+                             "SeedSequence([seed, index of c, i])",
+                     "seeds": s.noise_seeds, "tracking_rule": f"offset of both outputs <= {TRACK_OFFSET} of the step",
+                     "thesis_noise_level": thesis_noise_level().tolist(),
+                     "snr_db": {c: dict(zip(("value", "source"), thesis_snr(c), strict=True)) for c in CASES},
+                     "implied_snr_db": {c: (20.0 * np.log10(_rms_paper(c) / thesis_noise_level())).tolist()
+                                        for c in CASES}},
+           "column_band": band,
            "backends": backends, "cases": rows}
     doc["claims"] = claims(doc)
     doc["wall_seconds"] = time.perf_counter() - t_start
@@ -704,11 +897,27 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
         good = {c: bool(max(m["noise-free"]["offset"]) <= 0.05) for c, m in mpc.items()}
         add("noise-free: all models give equivalent MPC control (offset <= 5 % of the step)", "Figure 44a",
             {c: m["noise-free"]["offset"] for c, m in mpc.items()}, all(good.values()))
-        if "A" in mpc:
-            a_bad = max(mpc["A"]["noisy"]["offset"]) > 0.05
-            others = [max(mpc[c]["noisy"]["offset"]) <= 0.05 for c in ("B", "C", "F") if c in mpc]
-            add("noisy: the zippered (A) model cannot track; the modified zippered and closed-loop models can",
-                "Figure 44b", {c: m["noisy"]["offset"] for c, m in mpc.items()}, bool(a_bad and all(others)))
+        # under noise: judged over the noise draws, the count per case (never one draw); the thesis' statement
+        # for a case holds when it holds in more than half of the draws
+        judged = {}
+        for c in ("A", "B", "C", "F"):
+            ns = mpc.get(c, {}).get("noisy_seeds")
+            if not ns:
+                continue
+            k, n, want = ns["tracking"], ns["seeds"], ns["thesis_tracks"]
+            agree = k if want else n - k
+            judged[c] = 2 * agree > n
+            snr = ", ".join(f"{v:.2f}" for v in ns["snr_target_db"])
+            add(f"noisy (SNR [{snr}] dB): the model of case {c} {'tracks' if want else 'cannot track'} "
+                f"(offset <= {TRACK_OFFSET:g} of the step), over {n} noise draws",
+                f"Figure 44b: case {c} {'tracks' if want else 'does not track'}",
+                f"tracks in {k} of {n} draws ({ns['failed']} failed runs)", judged[c])
+        if judged:
+            add("noisy: the zippered (A) model cannot track; the modified zippered and closed-loop models can "
+                "(each case's statement holding in most draws)", "Figure 44b",
+                {c: f"{mpc[c]['noisy_seeds']['tracking']}/{mpc[c]['noisy_seeds']['seeds']} track"
+                 for c in mpc if mpc[c].get("noisy_seeds")},
+                bool(all(judged.values())) if len(judged) == 4 else None)
     if doc.get("backends"):
         b = doc["backends"]
         m = b["runs"]["monotone"]
@@ -780,21 +989,61 @@ def report_markdown(doc: dict[str, Any]) -> str:
         lines += [f"- control, ipopt on the same graph as SX (`expand=True`, default options): {c['objective']:.8f} "
                   f"({c['iterations']} iterations), objective difference from the MX solve "
                   f"{c['objective_difference']:.2e}, phases {c['max_phase_difference']:.2e} rad.", ""]
-    mb = []
+    mb, nb = [], []
     for r in doc["cases"]:
         m = r.get("mpc")
         if not m:
             continue
         for cond in ("noise-free", "noisy"):
             x = m[cond]
-            mb.append([r["case"], cond, *x["offset"], *x["iae"], *x["overshoot"],
-                       ", ".join(f"{v:.2f}" for v in m["snr_db"]) if cond == "noisy" else "",
-                       ", ".join(f"{v:.2f}" for v in m["thesis_snr_db"]) if cond == "noisy" and m["thesis_snr_db"]
-                       else ""])
+            mb.append([r["case"], cond if cond == "noise-free" else "noisy, draw 0", *x["offset"], *x["iae"],
+                       *x["overshoot"]])
+        ns = m.get("noisy_seeds")
+        if ns:
+            ok = [q for q in ns["per_seed"] if q["snr_db"] is not None]
+            lo = np.min([q["snr_db"] for q in ok], axis=0) if ok else [np.nan] * 2
+            hi = np.max([q["snr_db"] for q in ok], axis=0) if ok else [np.nan] * 2
+            offs = np.array([q["offset"] for q in ns["per_seed"]], dtype=float)
+            want = ns["thesis_tracks"]
+            nb.append([r["case"], ", ".join(f"{v:.2f}" for v in ns["snr_target_db"]), ns["snr_source"].split(" (")[0],
+                       f"[{lo[0]:.2f}, {hi[0]:.2f}]", f"[{lo[1]:.2f}, {hi[1]:.2f}]",
+                       "-" if want is None else ("tracks" if want else "does not track"),
+                       f"{ns['tracking']} / {ns['seeds']}", ns["failed"], *np.median(offs, axis=0)])
     if mb:
         lines += ["## MPC setpoint test on the column (r = [0.05 -0.05], Table 9 tunings, 2nd-order ARX)", "",
                   markdown_table(["case", "data", "offset y1", "offset y2", "IAE y1", "IAE y2", "overshoot y1",
-                                  "overshoot y2", "SNR dB", "thesis SNR dB"], mb), ""]
+                                  "overshoot y2"], mb), ""]
+    if nb:
+        nz = doc.get("noise", {})
+        lines += [f"### Under noise, over {nz.get('seeds')} noise draws per case", "",
+                  "Noise: " + str(nz.get("rule", "")) + ". Implied noise level of the thesis (std per output, "
+                  f"thesis units): {short(nz.get('thesis_noise_level'))}; the SNR it implies per case: "
+                  f"{short(nz.get('implied_snr_db'))} (printed: B [-4.34, -3.55], C [-9.18, -8.00], "
+                  "F [-7.93, -6.48]). A draw tracks when " + str(nz.get("tracking_rule", "")) + ".", "",
+                  markdown_table(["case", "SNR target dB", "source", "measured SNR y1 (min, max)",
+                                  "measured SNR y2 (min, max)", "thesis", "draws tracking", "failed runs",
+                                  "median offset y1", "median offset y2"], nb), ""]
+    band = doc.get("column_band")
+    if band:
+        th, ours = band["thesis_rms_y"], band["rms_y"]
+        lines += ["## The column's response in the band (case A)", "",
+                  f"Case A's input has the thesis' rms, and the column's gain is scaled to the thesis' (2.133); its "
+                  f"outputs have rms {short(ours)} against the thesis' {short(th)} (Table 8: max|y| / CF): "
+                  f"{short(band['ratio_to_thesis'])} times.  The difference is in the dynamics: over the band the "
+                  f"outputs are {short(band['band_attenuation'])} of the static response K u here, "
+                  f"{short(band['thesis_band_attenuation'])} in the thesis (its K of (2.133) and input rms).  The "
+                  f"column calibrated to Table 4 (a steady state; the holdups are this model's choice) has time "
+                  f"constants {short(band['time_constants_min'])} min; the prior of Table 5 puts the dominant one "
+                  f"in [{band['prior_tau_dom_min'][0]}, {band['prior_tau_dom_min'][1]}] min.  Scaling every holdup by "
+                  "c keeps Table 4's steady state and the gain and scales every time constant by c (the column "
+                  "sampled at T / c):", ""]
+        for sc in band["scalings"]:
+            lines.append(f"- {sc['label']}: c = {sc['c']:.3g}, time constants {short(sc['time_constants_min'])} "
+                         f"min: A's output rms {short(sc['rms_y'])}, {short(sc['ratio_to_thesis'])} times the "
+                         "thesis'.")
+        lines += ["", "Within the prior (dominant time constant at most 20 min) the column can be only "
+                  "slightly slower; holding the prior's 5 min as the second time constant puts the dominant one "
+                  "outside the prior.  The default column is kept (module notes).", ""]
     lines += ["## Claims of Section 9.2", ""]
     for cl in doc["claims"]:
         lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {short(cl['ours'])} -> **{cl['verdict']}**.")
