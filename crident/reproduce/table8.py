@@ -911,7 +911,7 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
             add(f"noisy (SNR [{snr}] dB): the model of case {c} {'tracks' if want else 'cannot track'} "
                 f"(offset <= {TRACK_OFFSET:g} of the step), over {n} noise draws",
                 f"Figure 44b: case {c} {'tracks' if want else 'does not track'}",
-                f"tracks in {k} of {n} draws ({ns['failed']} failed runs)", judged[c])
+                f"tracks in {k} of {n} draws (failed runs: {ns['failed']})", judged[c])
         if judged:
             add("noisy: the zippered (A) model cannot track; the modified zippered and closed-loop models can "
                 "(each case's statement holding in most draws)", "Figure 44b",
