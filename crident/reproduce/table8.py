@@ -59,10 +59,21 @@ Choices (each stated in the JSON too):
 * **MPC setpoint test** (Figure 44, Table 9): per case a 2nd-order ARX ``[2, 2, 1]`` from the kept cycles,
   unconstrained MPC (PH 50, MH 25, Table 9's weights: open-loop cases ``Ywt = [1 1]``, ``Uwt = [0.3 0.3]``;
   F ``[1.2 1]``, ``[0.3 0.35]``), a step to ``r = [0.05, -0.05]`` at t = 0 on the nonlinear column,
-  :data:`MPC_SAMPLES` samples.  Noise-free and noisy: the noisy data carry the *same* noise sequence in
-  every case (the thesis' "fixed noise source"), white Gaussian with the standard deviation per output
-  that gives case A's kept outputs the thesis' SNR of case A, ``[0.38, -0.53]`` dB; each case's resulting
-  SNR is reported beside the thesis'.  Offset (|mean error| over the last 10 % / |r|), IAE (min) and
+  :data:`MPC_SAMPLES` samples.  Noise-free, and noisy over ``noise_seeds`` draws per case (:data:`NOISE_SEEDS`,
+  20 in the full run; draw ``i`` of case ``c`` seeded by ``SeedSequence([seed, CASES.index(c), i])``): white
+  Gaussian measurement noise at the thesis' SNR of the case against the case's own noise-free kept outputs
+  (:func:`crident.signals.noise.measurement_noise`, exact over the kept rows; for F against the noise-free
+  closed loop, the noise then fed back through the PI on the column).  The SNR of A, B, C and F is Figure 44's;
+  D and E have none printed and get the SNR the thesis' fixed noise source implies: one absolute level
+  (:func:`thesis_noise_level`, case A's Table 8 rms at A's SNR) against D's and E's Table 8 rms.  That level
+  reproduces the printed SNRs of B and C to 0.04 dB and of F to 0.2 dB, so the thesis' noise is one level for
+  all cases.  Here each case gets its SNR rather than that level, because this column's outputs differ from the
+  thesis' in the band (case A's are about 4 times larger, :func:`band_check`): a level set from this column's
+  case A at A's SNR (the rule before) put B-F some 11-16 dB below the thesis' SNRs, and the thesis' absolute
+  level gives each case the SNR its own output rms sets (reported beside, ``snr_at_thesis_level_db``).  A draw
+  tracks when both offsets are at most :data:`TRACK_OFFSET` of the step; each noisy claim is the count over the
+  draws beside the thesis' statement, holding when the statement holds in more than half of them.  Offset
+  (|mean error| over the last 10 % / |r|), IAE (min) and
   overshoot (fraction of the step) per output.
 
 Outputs: ``table8.json`` (Table 5's parameters, per case the design, its verification, metrics beside the
@@ -532,7 +543,8 @@ def noisy_mpc(case: str, col: DistillationColumn, run: ExperimentRecord, s: Sett
     Returns
     -------
     dict
-        ``snr_target_db``, ``snr_source``, ``per_seed`` (index, measured SNR, offset, IAE, overshoot, tracks,
+        ``snr_target_db``, ``snr_source``, ``snr_at_thesis_level_db`` (the SNR :func:`thesis_noise_level` itself
+        would give this case's outputs), ``per_seed`` (index, measured SNR, offset, IAE, overshoot, tracks,
         failed), ``seeds`` (count), ``tracking`` (the number of draws that track, counted from ``per_seed``),
         ``failed`` (draws whose data or MPC loop stopped), ``thesis_tracks`` (the thesis' statement or None),
         and ``first``: the first draw's full result (its ``y`` trace is Figure 44b's).
@@ -554,7 +566,9 @@ def noisy_mpc(case: str, col: DistillationColumn, run: ExperimentRecord, s: Sett
             first = {**res, "snr_db": snr_meas}
         per_seed.append({"index": i, "snr_db": snr_meas, "offset": res["offset"], "iae": res["iae"],
                          "overshoot": res["overshoot"], "tracks": tracks(res), "failed": res["failed"]})
+    sd = np.std(run.cycles(SKIP).y, axis=0)
     return {"snr_target_db": snr, "snr_source": source, "seeds": len(per_seed),
+            "snr_at_thesis_level_db": (20.0 * np.log10(sd / thesis_noise_level())).tolist(),
             "tracking": sum(r["tracks"] for r in per_seed), "failed": sum(r["failed"] is not None for r in per_seed),
             "thesis_tracks": THESIS_NOISY_TRACKS.get(case), "per_seed": per_seed, "first": first}
 
@@ -1006,6 +1020,7 @@ def report_markdown(doc: dict[str, Any]) -> str:
             offs = np.array([q["offset"] for q in ns["per_seed"]], dtype=float)
             want = ns["thesis_tracks"]
             nb.append([r["case"], ", ".join(f"{v:.2f}" for v in ns["snr_target_db"]), ns["snr_source"].split(" (")[0],
+                       ", ".join(f"{v:.2f}" for v in ns["snr_at_thesis_level_db"]),
                        f"[{lo[0]:.2f}, {hi[0]:.2f}]", f"[{lo[1]:.2f}, {hi[1]:.2f}]",
                        "-" if want is None else ("tracks" if want else "does not track"),
                        f"{ns['tracking']} / {ns['seeds']}", ns["failed"], *np.median(offs, axis=0)])
@@ -1020,7 +1035,8 @@ def report_markdown(doc: dict[str, Any]) -> str:
                   f"thesis units): {short(nz.get('thesis_noise_level'))}; the SNR it implies per case: "
                   f"{short(nz.get('implied_snr_db'))} (printed: B [-4.34, -3.55], C [-9.18, -8.00], "
                   "F [-7.93, -6.48]). A draw tracks when " + str(nz.get("tracking_rule", "")) + ".", "",
-                  markdown_table(["case", "SNR target dB", "source", "measured SNR y1 (min, max)",
+                  markdown_table(["case", "SNR target dB", "source", "SNR at the thesis' noise level",
+                                  "measured SNR y1 (min, max)",
                                   "measured SNR y2 (min, max)", "thesis", "draws tracking", "failed runs",
                                   "median offset y1", "median offset y2"], nb), ""]
     band = doc.get("column_band")
