@@ -93,11 +93,16 @@ def test_every_number_recomputable_from_the_csv(run: Path) -> None:
         case, cond = key.split("/")
         sel = [r for r in rows if r["case"] == case and r["condition"] == cond]
         assert v["success_fraction"] == sum(r["success"] for r in sel) / len(sel)
+        assert v["successes"] == sum(r["success"] for r in sel) and v["n"] == len(sel)
     # the claim's verdict follows from the fractions
     verdict = doc["claim"]
     std = doc["summary"]["case1/noisy"]["success_fraction"]
     mods = [doc["summary"][f"{c}/noisy"]["success_fraction"] for c in fig35.MODIFIED]
     assert verdict["holds"] == (std < 0.5 and all(m > 0.5 for m in mods))
+    # the claim states its count per case: k of n seeds
+    for c in (fig35.STANDARD, *fig35.MODIFIED):
+        k, n = doc["summary"][f"{c}/noisy"]["successes"], doc["summary"][f"{c}/noisy"]["n"]
+        assert verdict["counts"][c] == [k, n] and f"succeeds in {k} of {n} seeds" in verdict["text"]
     md = (run / "fig35.md").read_text()
     for v in doc["summary"].values():
         assert re.search(rf"\| {v['case']} \| {v['condition']} \| {v['n']} \| {v['success_fraction']:.6g} \|", md)

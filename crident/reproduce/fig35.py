@@ -271,7 +271,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             return float(np.median(vals)) if vals else None
 
         out[f"{case}/{cond}"] = {
-            "case": case, "condition": cond, "n": n,
+            "case": case, "condition": cond, "n": n, "successes": sum(bool(r["success"]) for r in rs),
             "success_fraction": sum(bool(r["success"]) for r in rs) / n,
             "stable_fraction": len(st) / n,
             "gain_singular_fraction": sum(bool(r["gain_singular"]) for r in rs) / n,
@@ -292,20 +292,23 @@ def claim(summary: dict[str, dict[str, Any]]) -> dict[str, Any]:
     std_fails = std["success_fraction"] < 0.5
     mods_track = {c: v["success_fraction"] > 0.5 for c, v in mods.items()}
     holds = bool(std_fails and all(mods_track.values()))
-    parts = [f"standard zippered (case1) succeeds in {std['success_fraction']:.0%} of {std['n']} seeds "
-             f"({'fails in most' if std_fails else 'does not fail in most'})"]
-    parts += [f"{c} succeeds in {mods[c]['success_fraction']:.0%} "
-              f"({'tracks in most' if ok else 'does not track in most'})" for c, ok in mods_track.items()]
+    parts = [f"standard zippered (case1) succeeds in {std['successes']} of {std['n']} seeds "
+             f"({std['success_fraction']:.0%}; {'fails in most' if std_fails else 'does not fail in most'})"]
+    parts += [f"{c} succeeds in {mods[c]['successes']} of {mods[c]['n']} seeds ({mods[c]['success_fraction']:.0%}; "
+              f"{'tracks in most' if ok else 'does not track in most'})" for c, ok in mods_track.items()]
     few = min(std["n"], *(v["n"] for v in mods.values())) < 50
     text = "; ".join(parts) + f". The claim {'holds' if holds else 'does not hold'}"
     text += " (fewer than 50 seeds: indicative only)." if few else "."
-    out: dict[str, Any] = {"holds": holds, "seeds": std["n"], "text": text}
+    out: dict[str, Any] = {"holds": holds, "seeds": std["n"], "text": text,
+                           "counts": {c: [summary[f"{c}/noisy"]["successes"], summary[f"{c}/noisy"]["n"]]
+                                      for c in (STANDARD, *MODIFIED)}}
     t3 = summary.get("table3/noisy")
     if t3 is not None:  # Figure 36: the closed-loop test's model performs well under noise
         ok = t3["success_fraction"] > 0.5
         out["figure36_holds"] = ok
-        out["figure36_text"] = (f"Figure 36 (closed-loop Table 3 signal): succeeds in {t3['success_fraction']:.0%} of "
-                                f"{t3['n']} noisy seeds; the thesis' 'good performance under noise' "
+        out["figure36_text"] = (f"Figure 36 (closed-loop Table 3 signal): succeeds in {t3['successes']} of "
+                                f"{t3['n']} noisy seeds ({t3['success_fraction']:.0%}); the thesis' 'good performance "
+                                "under noise' "
                                 f"{'holds' if ok else 'does not hold'}.")
     return out
 
