@@ -1057,9 +1057,12 @@ def report_markdown(doc: dict[str, Any]) -> str:
             lines.append(f"- {sc['label']}: c = {sc['c']:.3g}, time constants {short(sc['time_constants_min'])} "
                          f"min: A's output rms {short(sc['rms_y'])}, {short(sc['ratio_to_thesis'])} times the "
                          "thesis'.")
-        lines += ["", "Within the prior (dominant time constant at most 20 min) the column can be only "
-                  "slightly slower; holding the prior's 5 min as the second time constant puts the dominant one "
-                  "outside the prior.  The default column is kept (module notes).", ""]
+        lines += ["", "The thesis reads the range [5, 20] min for the dominant time constant from the step responses "
+                  "of Figure 37: within it the column can be only slightly slower (the first scaling).  Holding the "
+                  "prior's 5 min as the second time constant (the second scaling) brings case A's outputs to the "
+                  "thesis' level, but puts the dominant time constant far outside that range, so the thesis' data "
+                  "do not support it and the default column (calibrated to Table 4, dominant time constant inside "
+                  "the prior) is kept.", ""]
     lines += ["## Claims of Section 9.2", ""]
     for cl in doc["claims"]:
         lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {short(cl['ours'])} -> **{cl['verdict']}**.")
