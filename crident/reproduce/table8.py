@@ -1003,6 +1003,9 @@ def report_markdown(doc: dict[str, Any]) -> str:
         lines += [f"- control, ipopt on the same graph as SX (`expand=True`, default options): {c['objective']:.8f} "
                   f"({c['iterations']} iterations), objective difference from the MX solve "
                   f"{c['objective_difference']:.2e}, phases {c['max_phase_difference']:.2e} rad.", ""]
+    def _inf(v: Any) -> list[float]:  # a failed test's inf reads back from the JSON as null
+        return [float("inf") if x is None else x for x in v]
+
     mb, nb = [], []
     for r in doc["cases"]:
         m = r.get("mpc")
@@ -1010,14 +1013,14 @@ def report_markdown(doc: dict[str, Any]) -> str:
             continue
         for cond in ("noise-free", "noisy"):
             x = m[cond]
-            mb.append([r["case"], cond if cond == "noise-free" else "noisy, draw 0", *x["offset"], *x["iae"],
-                       *x["overshoot"]])
+            mb.append([r["case"], cond if cond == "noise-free" else "noisy, draw 0", *_inf(x["offset"]),
+                       *_inf(x["iae"]), *_inf(x["overshoot"])])
         ns = m.get("noisy_seeds")
         if ns:
             ok = [q for q in ns["per_seed"] if q["snr_db"] is not None]
             lo = np.min([q["snr_db"] for q in ok], axis=0) if ok else [np.nan] * 2
             hi = np.max([q["snr_db"] for q in ok], axis=0) if ok else [np.nan] * 2
-            offs = np.array([q["offset"] for q in ns["per_seed"]], dtype=float)
+            offs = np.array([_inf(q["offset"]) for q in ns["per_seed"]], dtype=float)
             want = ns["thesis_tracks"]
             nb.append([r["case"], ", ".join(f"{v:.2f}" for v in ns["snr_target_db"]), ns["snr_source"].split(" (")[0],
                        ", ".join(f"{v:.2f}" for v in ns["snr_at_thesis_level_db"]),
@@ -1057,12 +1060,16 @@ def report_markdown(doc: dict[str, Any]) -> str:
             lines.append(f"- {sc['label']}: c = {sc['c']:.3g}, time constants {short(sc['time_constants_min'])} "
                          f"min: A's output rms {short(sc['rms_y'])}, {short(sc['ratio_to_thesis'])} times the "
                          "thesis'.")
-        lines += ["", "The thesis reads the range [5, 20] min for the dominant time constant from the step responses "
-                  "of Figure 37: within it the column can be only slightly slower (the first scaling).  Holding the "
-                  "prior's 5 min as the second time constant (the second scaling) brings case A's outputs to the "
-                  "thesis' level, but puts the dominant time constant far outside that range, so the thesis' data "
-                  "do not support it and the default column (calibrated to Table 4, dominant time constant inside "
-                  "the prior) is kept.", ""]
+        if len(band["scalings"]) == 2:
+            inside, outside = band["scalings"]
+            lines += ["", "The thesis reads the range [5, 20] min for the dominant time constant from the step "
+                      "responses of Figure 37.  Within it the column can be only slightly slower: case A's outputs "
+                      f"go from {short(band['ratio_to_thesis'])} to {short(inside['ratio_to_thesis'])} times the "
+                      "thesis'.  Holding the prior's 5 min as the second time constant leaves them "
+                      f"{short(outside['ratio_to_thesis'])} times the thesis' and puts the dominant time constant at "
+                      f"{outside['time_constants_min'][0]:.3g} min, outside that range.  So no calibration within "
+                      "the thesis' data brings the column to the thesis' response in the band, and the default "
+                      "column (calibrated to Table 4, dominant time constant inside the prior) is kept.", ""]
     lines += ["## Claims of Section 9.2", ""]
     for cl in doc["claims"]:
         lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {short(cl['ours'])} -> **{cl['verdict']}**.")
