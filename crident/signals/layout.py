@@ -397,16 +397,16 @@ class Layout:
     def synthesize(self, phases: np.ndarray | None = None, scales: np.ndarray | None = None) -> np.ndarray:
         """One period of the time signals, exact, shape ``(Ns, m)``.
 
+        The samples, the half spectrum and the FFT work space (about ``40 Ns m`` bytes, see
+        :func:`crident.signals.limits.estimate_bytes`) are checked against the memory budget before
+        anything is allocated.
+
         Parameters
         ----------
         phases : array_like, shape (n_lines,), optional
             Phase of every line in rad (default zeros), finite.
         scales : array_like, shape (n_lines,), optional
             Amplitude scale of every line (default: 1, and the upper bound for snow lines), finite.
-
-        The samples, the half spectrum and the FFT work space (about ``40 Ns m`` bytes, see
-        :func:`crident.signals.limits.estimate_bytes`) are checked against the memory budget before
-        anything is allocated.
         """
         check_budget(f"synthesizing a layout of Ns = {self.Ns} samples x {self.channels} channels",
                      estimate_bytes(self.Ns, self.channels, work_rows=4 * self.channels))
