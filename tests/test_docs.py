@@ -66,7 +66,7 @@ def test_the_documentation_builds_without_a_warning(tmp_path: Path) -> None:
     # the API reference is built from the docstrings: public names of every module are there, with their text
     solvers = (out / "api" / "solvers.html").read_text(encoding="utf-8")
     assert 'id="crident.solvers.solve"' in solvers and "Result" in solvers
-    for page, name in (("signals", "crident.signals.layouts"), ("export", "crident.export.plant_export"),
+    for page, name in (("signals", "crident.signals.modified_zippered"), ("export", "crident.export.plant_export"),
                        ("monitoring", "crident.monitoring.Session"), ("plants", "crident.plants.LinearPlant")):
         assert f'id="{name}' in (out / "api" / f"{page}.html").read_text(encoding="utf-8"), (page, name)
     for name in TUTORIALS:
