@@ -30,8 +30,8 @@ napoleon_use_ivar = False
 napoleon_custom_sections = [("Attributes", "params_style")]
 
 autodoc_member_order = "bysource"
-autodoc_typehints = "description"
-autodoc_default_options = {"members": True, "show-inheritance": False}
+autodoc_typehints = "signature"
+autodoc_default_options = {"members": True}
 
 # Unresolved cross-references (types in signatures such as ``numpy.ndarray``) are not checked: the docstrings
 # name numpy, scipy and casadi types that this build has no inventory for (no network at build time).
