@@ -14,7 +14,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 project = "crident"
 author = "the crident authors"
-copyright = "2026, the crident authors"  # noqa: A001 (Sphinx's name)
+copyright = "2026, the crident authors"
 
 extensions = ["sphinx.ext.autodoc", "sphinx.ext.napoleon"]
 
