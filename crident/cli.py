@@ -25,7 +25,7 @@ from collections.abc import Sequence
 
 from crident.errors import InputError
 
-COMMANDS = ("guideline", "signal", "design", "estimate", "reproduce", "monitor")
+COMMANDS = ("guideline", "signal", "design", "estimate", "reproduce", "monitor", "bench")
 EXIT_BROKEN_PIPE = 141
 """Exit code when standard output is closed by the reader (128 + SIGPIPE)."""
 

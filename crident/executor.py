@@ -10,7 +10,8 @@ a result, is the same in every worker.
 * :class:`Serial` runs the tasks one after the other in this process;
 * :class:`LocalPool` runs them on a ``concurrent.futures.ProcessPoolExecutor`` (through
   :func:`crident.interrupt.process_pool`: workers ignore SIGINT, Ctrl-C terminates them), started with
-  ``spawn`` so that every worker reads :data:`THREAD_ENV` when its libraries load;
+  with ``spawn`` so that every worker reads :data:`THREAD_ENV` when its libraries load (``fork`` when this
+  process already runs with it);
 * :class:`DaskExecutor` runs them on a Dask ``distributed`` cluster: a ``LocalCluster`` of worker processes
   (one thread each) that it starts and stops, or an existing scheduler at ``address``.  Dask is imported
   only when a :class:`DaskExecutor` is used (the ``dask`` extra: ``pip install crident[dask]``).
@@ -169,12 +170,26 @@ class LocalPool:
     ----------
     workers : int
         Worker processes, at least 1.  A pool is started for each :meth:`map` call.
+    start_method : {"spawn", "fork"}, optional
+        How the workers start.  Default: ``fork`` (fast: the workers inherit the loaded modules) when this
+        platform has it and this process already runs with :data:`THREAD_ENV`, else ``spawn`` (each worker
+        loads its libraries under :data:`THREAD_ENV`).
     """
 
     kind = "pool"
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, start_method: str | None = None) -> None:
+        import multiprocessing
+
         self.workers = require_int("workers", workers, 1)
+        methods = multiprocessing.get_all_start_methods()
+        if start_method is None:
+            same = all(os.environ.get(k) == v for k, v in THREAD_ENV.items())
+            start_method = "fork" if same and "fork" in methods else "spawn"
+        if start_method not in ("spawn", "fork") or start_method not in methods:
+            raise InputError(f"start_method: must be 'spawn' or 'fork' (available here: {', '.join(methods)}), "
+                             f"got {start_method!r}")
+        self.start_method = start_method
 
     def __enter__(self) -> LocalPool:
         return self
@@ -195,7 +210,7 @@ class LocalPool:
         if not tasks:
             return []
         bar = _bar(progress, len(tasks), desc)
-        ctx = multiprocessing.get_context("spawn")
+        ctx = multiprocessing.get_context(self.start_method)
         try:
             with thread_env(), interrupt.activity(f"{desc} on {self.workers} worker processes"), \
                     interrupt.process_pool(min(self.workers, len(tasks)), mp_context=ctx) as pool:
@@ -209,7 +224,7 @@ class LocalPool:
         return out
 
     def __repr__(self) -> str:
-        return f"LocalPool({self.workers})"
+        return f"LocalPool({self.workers}, {self.start_method!r})"
 
 
 class DaskExecutor:

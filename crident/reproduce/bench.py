@@ -254,8 +254,9 @@ def run(executor: Executor, task_list: Sequence[tuple[str, str, int]], *, progre
 
 
 def deterministic(rows: Sequence[dict[str, Any]]) -> list[tuple[Any, ...]]:
-    """The rows' :data:`DETERMINISTIC` columns (what must agree, bit for bit, across executors)."""
-    return [tuple(r[c] for c in DETERMINISTIC) for r in rows]
+    """The rows' :data:`DETERMINISTIC` columns (what must agree, bit for bit, across executors), floats as
+    :meth:`float.hex` text so that ``==`` compares every bit (and a NaN equals a NaN)."""
+    return [tuple(float(r[c]).hex() if isinstance(r[c], float) else r[c] for c in DETERMINISTIC) for r in rows]
 
 
 # --------------------------------------------------------------------------------------------------- output
