@@ -81,19 +81,22 @@ def _sleep_then(seconds: float, value: str) -> str:
 
 def test_cli_quick_writes_the_table(tmp_path, capsys) -> None:
     out = tmp_path / "run"
-    code = main(["bench", "--serial", "--problems", "table2-case1", "--solvers", "polya", "--quick", "--out",
-                 str(out), "--no-progress"])
+    code = main(["bench", "--serial", "--problems", "table2-case1", "--quick", "--out", str(out), "--no-progress"])
     assert code == 0
     doc = json.loads((out / "bench.json").read_text())
     assert doc["deterministic"] == list(bench.DETERMINISTIC) and doc["timings"] == list(bench.TIMINGS)
-    (row,) = doc["rows"]
-    assert (row["problem"], row["solver"], row["seed"], row["ok"]) == ("table2-case1", "polya", 0, True)
+    assert [(r["problem"], r["solver"], r["seed"], r["ok"]) for r in doc["rows"]] == [
+        ("table2-case1", "polya", 0, True), ("table2-case1", "reduced-al", 0, True)]
     csv = (out / "bench.csv").read_text().splitlines()
-    assert csv[0].split(",") == list(bench.COLUMNS) and len(csv) == 2
-    assert float(csv[1].split(",")[bench.COLUMNS.index("objective")]) == row["objective"]  # repr-exact
-    assert "| table2-case1 | polya |" in (out / "bench.md").read_text()
+    assert csv[0].split(",") == list(bench.COLUMNS) and len(csv) == 3
+    for line, row in zip(csv[1:], doc["rows"], strict=True):  # repr-exact, every message one CSV cell
+        cells = line.split(",")
+        assert len(cells) == len(bench.COLUMNS) and cells[bench.COLUMNS.index("message")] == row["message"]
+        assert float(cells[bench.COLUMNS.index("objective")]) == row["objective"]
+    md = (out / "bench.md").read_text()
+    assert "| table2-case1 | polya |" in md and "| table2-case1 | reduced-al |" in md
     assert (out / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "1 tasks" in capsys.readouterr().out
+    assert "2 tasks" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv, words", [

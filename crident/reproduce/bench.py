@@ -209,6 +209,11 @@ def _n_variables(f: Any) -> int:
     return int(sum(np.size(v) for v in x0.values()))
 
 
+def one_line(text: Any) -> str:
+    """``text`` as one CSV-safe line: whitespace runs as one space, commas as ``;``, double quotes as ``'``."""
+    return " ".join(str(text).split()).replace(",", ";").replace('"', "'")
+
+
 def run_task(task: tuple[str, str, int]) -> dict[str, Any]:
     """One benchmark task in this process: the problem built, the solver's acceptance, one seeded start.
 
@@ -234,14 +239,14 @@ def run_task(task: tuple[str, str, int]) -> dict[str, Any]:
     ok, why = solvers.backend(solver).accepts(f)
     if not ok:
         row.update(accepted=False, status="not accepted", ok=False, objective=math.nan, max_residual=math.nan,
-                   iterations=0, message=" ".join(str(why).split()))
+                   iterations=0, message=one_line(why))
     else:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", solvers.SolveWarning)
             r = solvers.solve(f, solver, starts=1, seed=int(seed))
         row.update(accepted=True, status=str(r.status), ok=bool(r.ok), objective=float(r.objective),
                    max_residual=float(r.max_residual), iterations=int(r.iterations),
-                   message=" ".join(str(r.message).split()))
+                   message=one_line(r.message))
     row["cpu_seconds"] = time.process_time() - c0
     row["wall_seconds"] = time.perf_counter() - t0
     return row
@@ -343,4 +348,4 @@ def write(folder: str | Path, rows: Sequence[dict[str, Any]], executor_name: str
 
 
 __all__ = ["COLUMNS", "COLUMN_SIZES", "DETERMINISTIC", "PROBLEMS", "QUICK", "TIMINGS", "Problem", "column_lines",
-           "deterministic", "markdown", "plot", "registered_solvers", "run", "run_task", "tasks", "write"]
+           "deterministic", "markdown", "one_line", "plot", "registered_solvers", "run", "run_task", "tasks", "write"]
