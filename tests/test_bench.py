@@ -61,8 +61,13 @@ def test_dask_local_cluster_same_table_bitwise(serial_rows: list[dict]) -> None:
         rows = bench.run(ex, TASKS)
         # the tasks really ran on the cluster's worker processes, one BLAS thread each
         env = ex._client.run(lambda: __import__("os").environ.get("OPENBLAS_NUM_THREADS"))
+        # --scheduler ADDRESS: a second client connects to the running cluster's scheduler
+        with DaskExecutor(address=ex._cluster.scheduler_address) as remote:
+            assert remote._cluster is None and remote.workers == 2
+            again = bench.run(remote, TASKS[::-1])
     assert sorted(env.values()) == ["1", "1"]
     assert bench.deterministic(rows) == bench.deterministic(serial_rows)
+    assert bench.deterministic(again) == bench.deterministic(serial_rows)[::-1]
 
 
 def test_executor_keeps_task_order_not_completion_order() -> None:
