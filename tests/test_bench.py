@@ -120,6 +120,14 @@ def test_cli_bad_options_named(tmp_path, capsys, argv, words) -> None:
     assert not (tmp_path / "x").exists()
 
 
+def test_cli_list_and_missing_out(capsys) -> None:
+    assert main(["bench", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in bench.PROBLEMS) and "polya" in out
+    assert main(["bench", "--quick"]) == 2
+    assert "--out: required" in capsys.readouterr().err
+
+
 def test_executor_bad_arguments() -> None:
     with pytest.raises(InputError, match="workers"):
         LocalPool(0)

@@ -44,7 +44,8 @@ def register(subparsers: Any) -> None:
         "registered solvers, one seeded start per task, on a local process pool (default), one process "
         "(--serial), a Dask LocalCluster (--dask) or a Dask scheduler (--scheduler).  The table is "
         "the same for every executor and worker count, except its timing columns.")
-    p.add_argument("--out", type=Path, required=True, help="output directory (bench.csv, .json, .md, .png)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (bench.csv, .json, .md, .png); required unless --list")
     p.add_argument("--quick", action="store_true", help="a small subset that runs in seconds")
     p.add_argument("--problems", default=None, help="comma-separated problem names (default all)")
     p.add_argument("--solvers", default=None, help="comma-separated solver names (default every registered one)")
@@ -82,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:16s} {p.title}")
         print("solvers: " + ", ".join(bench.registered_solvers()))
         return 0
+    if args.out is None:
+        raise InputError("--out: required (the folder for bench.csv, .json, .md and .png)")
     if sum([bool(args.serial), bool(args.dask), args.scheduler is not None]) > 1:
         raise InputError("--serial, --dask and --scheduler: choose at most one")
     workers = _int(args.workers, "--workers", 1)
