@@ -34,7 +34,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, Protocol, TypeVar, runtime_checkable
 
-from crident.errors import InputError, require_int
+from crident.errors import InputError, require_finite, require_int
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -239,6 +239,8 @@ class DaskExecutor:
     workers : int, optional
         The ``LocalCluster``'s worker processes (default 2); ignored with ``address`` (then the scheduler's
         worker count at connection).
+    timeout : float, optional
+        Seconds to wait for the scheduler at ``address`` (default 30).
 
     Use it as a context manager (``with DaskExecutor() as ex: ...``) so that the cluster is closed; a
     :meth:`map` outside one opens and closes the cluster for that call.
@@ -252,11 +254,12 @@ class DaskExecutor:
 
     kind = "dask"
 
-    def __init__(self, address: str | None = None, workers: int = 2) -> None:
+    def __init__(self, address: str | None = None, workers: int = 2, timeout: float = 30.0) -> None:
         if address is not None and (not isinstance(address, str) or not address.strip()):
             raise InputError(f"scheduler: must be a scheduler address such as tcp://host:8786, got {address!r}")
         self.address = address
         self.workers = require_int("workers", workers, 1)
+        self.timeout = require_finite("timeout", timeout, positive=True)
         self._client: Any = None
         self._cluster: Any = None
 
@@ -278,7 +281,7 @@ class DaskExecutor:
             self._client = distributed.Client(self._cluster)
         else:
             try:
-                self._client = distributed.Client(self.address, timeout=30)
+                self._client = distributed.Client(self.address, timeout=self.timeout)
             except (OSError, TimeoutError) as exc:
                 raise InputError(f"scheduler: cannot connect to {self.address!r}: {exc}") from None
             self.workers = max(len(self._client.scheduler_info().get("workers", {})), 1)

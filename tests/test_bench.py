@@ -70,6 +70,13 @@ def test_dask_local_cluster_same_table_bitwise(serial_rows: list[dict]) -> None:
     assert bench.deterministic(again) == bench.deterministic(serial_rows)[::-1]
 
 
+def test_dask_unreachable_scheduler_named() -> None:
+    pytest.importorskip("distributed")
+    with pytest.raises(InputError, match="scheduler: cannot connect to 'tcp://127.0.0.1:9'"):
+        with DaskExecutor(address="tcp://127.0.0.1:9", timeout=2):
+            pass
+
+
 def test_executor_keeps_task_order_not_completion_order() -> None:
     # the first task is the slowest: completion order is reversed, the results are not
     tasks = [(0.6, "a"), (0.3, "b"), (0.0, "c")]
