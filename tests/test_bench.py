@@ -146,3 +146,11 @@ def test_executor_bad_arguments() -> None:
         executor("pool", address="tcp://x:1")
     with pytest.raises(InputError, match="scheduler"):
         DaskExecutor(address=" ")
+
+
+def test_column_cases_have_the_thesis_sizes() -> None:
+    # Table 11's stages: Ns = 916 with ns = na = 78 lines, Ns = 316 with 27 (benchmarks/bench_large.py)
+    assert (bench.column_lines(916), bench.column_lines(316)) == (78, 27)
+    assert [bench.PROBLEMS[f"column-{n}"].Ns for n in bench.COLUMN_SIZES] == [210, 316, 916, 2048, 8192]
+    lay = bench.PROBLEMS["column-316"].build().signal.layout
+    assert lay.Ns == 316 and lay.n_lines == 2 * 2 * 27
