@@ -27,7 +27,7 @@ from collections.abc import Sequence
 # parsers without importing numpy's heavier neighbours (scipy.signal, CasADi, Pyomo); each command imports
 # what it needs in its handler (``tests/test_cli_startup.py`` checks the import set).
 
-COMMANDS = ("guideline", "signal", "design", "estimate", "reproduce", "monitor")
+COMMANDS = ("guideline", "signal", "design", "estimate", "reproduce", "monitor", "bench")
 EXIT_BROKEN_PIPE = 141
 """Exit code when standard output is closed by the reader (128 + SIGPIPE)."""
 

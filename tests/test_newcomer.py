@@ -201,11 +201,14 @@ def test_huge_starts_in_a_spec_is_one_line(tmp_path: Path, capsys: pytest.Captur
 
 # ------------------------------------------------------------------------------------ the command line
 HELPS = [["--help"], ["design", "--help"], ["signal", "--help"], ["reproduce", "--help"], ["estimate", "--help"],
-         ["estimate", "frf", "--help"], ["guideline", "--help"], ["monitor", "--help"]]
+         ["estimate", "frf", "--help"], ["guideline", "--help"], ["monitor", "--help"], ["bench", "--help"]]
 HEAVY = ("scipy", "casadi", "pyomo", "matplotlib", "crident.formulations", "crident.solvers", "crident.plants")
 
 
 def test_help_imports_nothing_heavy() -> None:
+    from crident.cli import COMMANDS
+
+    assert set(COMMANDS) <= {a[0] for a in HELPS}, "every command's --help is checked"
     code = textwrap.dedent(f"""
         import contextlib, io, json, sys
         from crident.cli import main
