@@ -180,3 +180,22 @@ def test_closed_loop_experiment_path() -> None:
     np.testing.assert_array_equal(rec.extra("r"), rr[keep])
     np.testing.assert_array_equal(rec.extra("y_clean"), noisy.y[keep])
     np.testing.assert_array_equal(rec.extra("noise"), v[keep])
+
+
+def test_every_drawn_style_is_explained_by_a_legend(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The bold first-seed trace, the thin other seeds and the setpoint each have a legend entry on every panel."""
+    figs = []
+    monkeypatch.setattr(fig35, "_save", lambda plt, fig, path: figs.append(fig) or path)
+    rng = np.random.default_rng(0)
+    ys = [rng.normal(size=(fig35.HORIZON, 2)) for _ in range(3)]
+    fig35._plot_case(tmp_path / "c.png", "case1", {c: ys for c in fig35.CONDITIONS})
+    fig35._plot_overlay(tmp_path / "o.png", {"case1": ys, "case2": ys}, "overlay")
+    for fig in figs:
+        for ax in fig.axes:
+            legend = ax.get_legend()
+            assert legend is not None
+            texts = {t.get_text() for t in legend.get_texts()}
+            widths = {round(line.get_linewidth(), 2) for line in ax.get_lines()}
+            assert "setpoint" in texts
+            assert any("first seed (bold)" in t for t in texts) and any("other seeds" in t for t in texts)
+            assert widths == {0.8, 1.2, 0.4}

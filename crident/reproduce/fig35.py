@@ -455,11 +455,11 @@ def _plot_overlay(path: Path, per_case: dict[str, list[np.ndarray]], title: str)
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for i, ax in enumerate(axes):
-        ax.axhline(SETPOINT[i], color="0.5", ls="--", lw=0.8)
+        ax.axhline(SETPOINT[i], color="0.5", ls="--", lw=0.8, label="setpoint")
         for c, ys in per_case.items():
             for k, y in enumerate(ys[:20]):
                 ax.plot(_t(), y[:, i], color=COLORS[c], lw=1.2 if k == 0 else 0.4, alpha=1.0 if k == 0 else 0.4,
-                        label=c if k == 0 else None)
+                        label=(f"{c}: first seed (bold)" if k == 0 else f"{c}: other seeds") if k <= 1 else None)
         ax.set_ylabel(f"y{i + 1}")
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("time (min)")
@@ -473,10 +473,12 @@ def _plot_case(path: Path, case: str, tr: dict[str, list[np.ndarray]]) -> Path:
     for j, cond in enumerate(CONDITIONS):
         for i in range(2):
             ax = axes[i, j]
-            ax.axhline(SETPOINT[i], color="0.5", ls="--", lw=0.8)
+            ax.axhline(SETPOINT[i], color="0.5", ls="--", lw=0.8, label="setpoint")
             for k, y in enumerate(tr[cond][:20]):
-                ax.plot(_t(), y[:, i], color=COLORS[case], lw=1.2 if k == 0 else 0.4, alpha=1.0 if k == 0 else 0.4)
+                ax.plot(_t(), y[:, i], color=COLORS[case], lw=1.2 if k == 0 else 0.4, alpha=1.0 if k == 0 else 0.4,
+                        label=("first seed (bold)" if k == 0 else "other seeds") if k <= 1 else None)
             ax.set_ylabel(f"y{i + 1}")
+            ax.legend(fontsize=7, loc="upper right")
             if i == 0:
                 shown = f", first {min(20, len(tr[cond]))} shown" if len(tr[cond]) > 20 else ""
                 ax.set_title(f"{cond} ({len(tr[cond])} stable loops{shown})", fontsize=9)
