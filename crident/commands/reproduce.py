@@ -18,6 +18,9 @@ predictor on the column, MoD models validated on a second Weyl signal, MoD-MPC s
 ``table10`` (Chapter 4 Section 2.2: the SISO monitoring stages on 1/(10s+1), min CF(u) under move and amplitude
 limits, one monitoring session) and ``table11`` (Chapter 4 Section 7: the Jacobsen-Skogestad monitoring sessions
 over ``--seeds`` noise seeds, stages 1, 2, 3a and 3b, each session with its ``session.toml``).
+``all`` runs every table (``--only T1,T2``: those) into one ``DIR``, each exactly as ``crident reproduce TABLE
+--out DIR`` runs it, then writes ``DIR/index.html`` (the thesis' numbers beside ours with the deltas coloured, every
+claim, every figure, the solver statistics) and one page ``DIR/<table>.html`` per table (:mod:`crident.report`).
 ``--quick`` runs a
 few starts (a first look, and the mode the tests use; for fig35: no signal design and 4 seeds; for chapter3: 3
 seeds); the default is
@@ -80,7 +83,9 @@ def help_text() -> str:
     width = max(len(t) for t in TABLES)
     rows = [textwrap.fill(TABLE_HELP.get(t, ""), 100, initial_indent=f"  {t:<{width}}  ",
                           subsequent_indent=" " * (width + 4)) for t in TABLES]
-    return ("Reproduce a table of the thesis into DIR.\n\ntables:\n" + "\n".join(rows) + "\n\n"
+    return ("Reproduce a table of the thesis into DIR.\n\ntables:\n" + "\n".join(rows) + "\n"
+            f"  {'all':<{width}}  every table into DIR (--only T1,T2: those), with DIR/index.html and a page per "
+            "table\n\n"
             "--quick runs a few starts (a first look, and the mode the tests use); the default is the full search.\n"
             "Writes DIR/TABLE.json, DIR/TABLE.md and, per case, DIR/TABLE/<case>/signals.csv and PNG figures, moved\n"
             "into DIR together with DIR/manifest.json at the end.  --out, --seed and --starts are checked before any\n"
@@ -93,7 +98,8 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("reproduce",
                               help=f"reproduce a table of the thesis ({', '.join(TABLES)})",
                               description=help_text(), formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("table", choices=sorted(TABLES), help="which table (listed above)")
+    p.add_argument("table", choices=[*sorted(TABLES), "all"],
+                   help="which table (listed above), or all: every one into DIR with DIR/index.html")
     p.add_argument("--out", required=True, type=Path, help="output folder")
     p.add_argument("--quick", action="store_true", help="a few starts only (fast)")
     p.add_argument("--starts", type=int, default=None, help="override the number of starts per case")
@@ -112,12 +118,27 @@ def register(subparsers: Any) -> None:
     p.add_argument("--design", default=None,
                    help="chapter3: the experiment of the claims and figures (default zippered, the thesis'; "
                         "full-column is the departure; the other design is run beside it)")
+    p.add_argument("--only", default=None,
+                   help="all: the tables to run, separated by commas (default every table, in the listed order)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
 
 
 def handler(args: argparse.Namespace) -> int:
-    """Run ``crident reproduce``; returns 0, or 1 when a design of the table is infeasible."""
+    """Run ``crident reproduce``; returns 0, or 1 when a design of the table is infeasible (``all``: when any
+    table's run returned 1 or failed)."""
+    if args.table == "all":
+        return run_all(args)
+    if getattr(args, "only", None) is not None:
+        from crident.errors import InputError
+
+        raise InputError(f"--only: only all takes it, not {args.table}")
+    return run_table(args)
+
+
+def run_table(args: argparse.Namespace, echo: bool = True) -> int:
+    """``crident reproduce TABLE``: the one path every table takes, alone or under ``all`` (so the numbers of
+    ``all`` are those of the single reproduction by construction); ``echo`` prints the Markdown report."""
     rd = run_output(args.out, command_line(args))
     seed = check_count(args.seed, "--seed", 0)
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
@@ -147,9 +168,11 @@ def handler(args: argparse.Namespace) -> int:
     if args.table == "gamma-ranges":
         with rd:
             rows = mod.reproduce(rd.path)
-        for r in rows:
-            print(r)
+        if echo:
+            for r in rows:
+                print(r)
         report_replaced(rd)
+        args.written = [f["name"] for f in rd.files]
         return 0
     settings = mod.Settings.quick() if args.quick else mod.Settings()
     settings.seed = seed
@@ -181,13 +204,89 @@ def handler(args: argparse.Namespace) -> int:
             raise interrupt.Interrupted(
                 f"{exc.what} ({len(exc.partial)} completed case(s) written to {rd.out / (args.table + '.json')}, "
                 "marked partial)") from None
-    print(_read_report(rd, args.table))
+    if echo:
+        print(_read_report(rd, args.table))
     report_replaced(rd)
+    args.written = [f["name"] for f in rd.files]
     bad = [r["case"] for r in rows if not r.get("feasible", True)]
     if bad:
         print(f"infeasible designs: {bad}")
         return 1
     return 0
+
+
+ALL_REFUSED = ("starts", "seeds", "signals", "limits", "pareto", "design")
+"""The options ``reproduce all`` refuses (each belongs to one table or changes the tables' own settings)."""
+
+
+def all_tables(only: str | None) -> list[str]:
+    """The tables of ``reproduce all``: every key of :data:`TABLES` in order, or those ``--only`` names (checked:
+    each a table, none twice)."""
+    from crident.errors import InputError
+
+    if only is None:
+        return list(TABLES)
+    names = [t.strip() for t in str(only).split(",") if t.strip()]
+    bad = [t for t in names if t not in TABLES]
+    if not names or bad:
+        raise InputError(f"--only: {', '.join(bad) or 'nothing'} is not a table; allowed: {', '.join(TABLES)}")
+    if len(set(names)) != len(names):
+        raise InputError(f"--only: a table named twice in {only!r}")
+    return [t for t in TABLES if t in names]
+
+
+def run_all(args: argparse.Namespace) -> int:
+    """``crident reproduce all --out DIR [--quick] [--only T1,T2]``: every table into ``DIR`` through
+    :func:`run_table` (exactly as ``crident reproduce TABLE --out DIR`` runs it), then ``DIR/index.html`` and one
+    ``DIR/<table>.html`` per table (:mod:`crident.report`).  A table that fails is shown on the index with its
+    error and the others still run; returns 1 when any table failed or returned 1, else 0."""
+    import copy
+    import sys
+    import time
+
+    from crident.errors import InputError
+    from crident.io import check_out_dir
+
+    for opt in ALL_REFUSED:
+        if getattr(args, opt, None) is not None:
+            raise InputError(f"--{opt}: reproduce all runs every table with its own settings; run "
+                             f"`crident reproduce TABLE --{opt} ...` alone")
+    tables = all_tables(getattr(args, "only", None))
+    check_out_dir(args.out)
+    check_count(args.seed, "--seed", 0)
+    entries = []
+    t_all = time.perf_counter()
+    for k, table in enumerate(tables, 1):
+        one = copy.copy(args)
+        one.table, one.written = table, []
+        print(f"[{k}/{len(tables)}] crident reproduce {table}", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        error = None
+        try:
+            code = run_table(one, echo=False)
+        except (InputError, OSError, ValueError, RuntimeError, ArithmeticError) as exc:  # shown; the others run
+            code, error = 1, f"{type(exc).__name__}: {exc}"
+            print(f"  {table} failed: {error}", file=sys.stderr)
+        secs = time.perf_counter() - t0
+        entries.append({"name": table, "files": one.written, "seconds": secs, "exit": code, "error": error})
+        print(f"  {table}: exit {code}, {secs:.1f} s", file=sys.stderr, flush=True)
+    write_index(args.out, entries, command_line(args))
+    print(f"wrote {args.out / 'index.html'} ({len(tables)} tables, {time.perf_counter() - t_all:.1f} s)")
+    return 1 if any(e["exit"] != 0 for e in entries) else 0
+
+
+def write_index(out: Path, entries: list[dict[str, Any]], command: str = "crident reproduce all") -> list[str]:
+    """Write ``out/index.html`` and each table's own page ``out/<table>.html`` from the files the tables wrote
+    (``entries``: ``name``, ``files``, ``seconds``, ``exit``, ``error``), as one run of ``out`` (its manifest
+    lists the pages).  Returns the pages' names."""
+    from crident.report import index_page, reproduction_page
+
+    with run_output(out, command) as rd:
+        for e in entries:
+            if e["files"]:
+                e["page"] = reproduction_page(out, e["name"], e["files"], write_to=rd.path).name
+        index_page(out, entries, write_to=rd.path)
+    return [f["name"] for f in rd.files]
 
 
 def _limits(text: str) -> tuple[float, float, float, float]:
