@@ -22,6 +22,10 @@ Outputs
     Only with an ``[export]`` table (``stem`` names them) and a verified design (:attr:`Result.ok`): the designed
     signal (``u``; ``r``, the setpoints, with ``[loop]``) in engineering units with the fade periods
     (:mod:`crident.export`).
+``DIR/report.html``, ``DIR/signals.png``, ``DIR/state_space.png``
+    The page an operations engineer signs off before a test (:func:`crident.report.design_report`): the solver's
+    status and verdict, the files to load into the control system (the ``[export]`` files, linked), every limit
+    with its residual, the crest factors and PIPS, one cycle and the spectrum of each signal, the state-space plot.
 ``DIR/manifest.json``
     The run's files (name, bytes, sha256), the command, the time and ``complete`` (:func:`crident.io.run_output`:
     the files are written together; an earlier run's files this run does not write are removed).
@@ -124,6 +128,23 @@ def _write_export(rd: RunDir, spec: dict[str, Any], result: Any) -> list[Path]:
     return list(write_export(plant_export(result, **opts), rd.path, stem))
 
 
+def _write_report(rd: RunDir, spec: dict[str, Any], formulation: Any, result: Any, spec_file: Any,
+                  files: list[str], exported: list[Path]) -> Path:
+    """Write ``report.html`` with ``signals.png`` and ``state_space.png`` (:func:`crident.report.design_report`)
+    into ``rd``, linking ``files`` and the ``[export]`` files."""
+    from crident.report import design_report
+
+    if exported:
+        why = ""
+    elif "export" in spec:
+        why = "the design is not a verified optimal design, so nothing is exported"
+    else:
+        why = "the spec has no [export] table"
+    return design_report(rd.path, result, float(formulation.signal.layout.T), title=formulation.name,
+                         spec_file=str(spec_file), files=files, exported=[p.name for p in exported],
+                         not_exported=why)
+
+
 def show_progress(flag: bool | None, stream: Any = None) -> bool:
     """Whether to show the progress bar: ``--progress`` (True) or ``--no-progress`` (False) as given, else
     (``None``) when ``stream`` (default stderr, where the bar is drawn) is a terminal."""
@@ -182,6 +203,7 @@ def handler(args: argparse.Namespace) -> int:
         with interrupt.deferred("writing the design"):  # every file and the manifest, or none
             csv, js = _write_design(rd, spec, formulation, kw, result)
             exported = _write_export(rd, spec, result)
+            _write_report(rd, spec, formulation, result, args.spec, [csv.name, js.name], exported)
             rd.commit()
 
     ok = result.feasible and result.status in OK_STATUSES
@@ -194,7 +216,7 @@ def handler(args: argparse.Namespace) -> int:
           f"tol {result.tol:g}), objective {result.objective:.6g}, {len(result.starts)} start(s), "
           f"{result.seconds:.2f} s")
     print("  " + ", ".join(f"{ch}: CF={m['CF']:.4f}" for ch, m in result.metrics.items()))
-    print(f"  wrote {rd.out / csv.name} and {rd.out / js.name}")
+    print(f"  wrote {rd.out / csv.name}, {rd.out / js.name} and {rd.out / 'report.html'}")
     if exported:
         print("  export for the control system: " + ", ".join(str(rd.out / p.name) for p in exported))
     elif "export" in spec:
