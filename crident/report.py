@@ -430,7 +430,7 @@ def reproduction_page(folder: str | Path, name: str, files: Sequence[str], write
     js, md, figs = _main_files(files)
     stem = Path(js or md or name).stem
     doc = _load(folder, js)
-    body = [f'<p><a href="index.html">index</a> · files: ' + ", ".join(
+    body = ['<p><a href="index.html">index</a> · files: ' + ", ".join(
         f'<a href="{_e(_href(f))}">{_e(f)}</a>' for f in (js, md) if f) + "</p>"]
     if md:
         body.append(markdown_to_html((folder / md).read_text(encoding="utf-8"), shift=1))

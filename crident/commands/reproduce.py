@@ -241,6 +241,7 @@ def run_all(args: argparse.Namespace) -> int:
     ``DIR/<table>.html`` per table (:mod:`crident.report`).  A table that fails is shown on the index with its
     error and the others still run; returns 1 when any table failed or returned 1, else 0."""
     import copy
+    import shlex
     import sys
     import time
 
@@ -259,6 +260,9 @@ def run_all(args: argparse.Namespace) -> int:
     for k, table in enumerate(tables, 1):
         one = copy.copy(args)
         one.table, one.written = table, []
+        one.command_line = "crident " + shlex.join(  # the manifest records the single command this run is
+            ["reproduce", table, "--out", str(args.out), *(["--quick"] if args.quick else []),
+             *(["--seed", str(args.seed)] if args.seed else [])])
         print(f"[{k}/{len(tables)}] crident reproduce {table}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         error = None
