@@ -148,7 +148,8 @@ def test_design_after_signal_removes_the_stale_signal_json(tmp_path: Path, capsy
     capsys.readouterr()
     assert main(["design", str(des), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert sorted(_snapshot(out)) == ["design.json", "manifest.json", "signals.csv"]
+    assert sorted(_snapshot(out)) == ["design.json", "manifest.json", "report.html", "signals.csv", "signals.png",
+                                      "state_space.png"]
     assert text.strip().splitlines()[-1] == (f"replaced an earlier run in {out}: overwrote signals.csv; "
                                              "removed the earlier run's signal.json")
     assert json.loads((out / "design.json").read_text())["signals_file"] == "signals.csv"

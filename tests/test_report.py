@@ -177,3 +177,19 @@ def test_reproduce_all_refuses_unknown_tables_and_single_table_options(tmp_path:
         err = capsys.readouterr().err
         assert err.startswith(f"crident reproduce: error: {message}") and err.count("\n") == 1, err
     assert not (tmp_path / "a").exists()
+
+
+def test_a_failed_table_is_said_on_the_index(all_run: Path, tmp_path: Path) -> None:
+    from crident.report import index_page
+
+    files = [f["name"] for r in json.loads((all_run / "manifest.json").read_text())["runs"]
+             if "reproduce table7 " in r["command"] for f in r["files"]]
+    assert "table7.json" in files
+    page = index_page(all_run, [{"name": "table7", "files": files, "page": "table7.html", "seconds": 1.0, "exit": 0,
+                                 "error": None},
+                                {"name": "table8", "files": [], "seconds": 2.0, "exit": 1,
+                                 "error": "ValueError: <no column>"}], write_to=tmp_path)
+    text = page.read_text()
+    assert '<td class="bad">ValueError: &lt;no column&gt;</td>' in text
+    assert '<p class="bad">ValueError: &lt;no column&gt;</p>' in text
+    assert text.count('<td class="ok">done</td>') == 1

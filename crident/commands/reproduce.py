@@ -268,8 +268,13 @@ def run_all(args: argparse.Namespace) -> int:
         error = None
         try:
             code = run_table(one, echo=False)
-        except (InputError, OSError, ValueError, RuntimeError, ArithmeticError) as exc:  # shown; the others run
-            code, error = 1, f"{type(exc).__name__}: {exc}"
+        except Exception as exc:  # shown on the index with its traceback on stderr; the other tables still run
+            if interrupt.interrupted():
+                raise
+            import traceback
+
+            traceback.print_exc(file=sys.stderr)
+            code, error = 1, f"{type(exc).__name__}: {' '.join(str(exc).split())}"
             print(f"  {table} failed: {error}", file=sys.stderr)
         secs = time.perf_counter() - t0
         entries.append({"name": table, "files": one.written, "seconds": secs, "exit": code, "error": error})
