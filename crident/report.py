@@ -606,7 +606,9 @@ def design_report(folder: str | Path, result: Any, T: float, *, title: str = "de
             f'<a href="{_e(_href(f))}">{_e(f)}</a>' for f in files) + "</p>")
     body.append("<h2>Every limit with its residual</h2>")
     res = dict(result.residuals)
-    body.append(table_html(["constraint", "residual", "tol", "met"],
+    if not res:
+        body.append("<p>The design has no constraint.</p>")
+    body.append("" if not res else table_html(["constraint", "residual", "tol", "met"],
                            [[k, v, result.tol, bool(v <= result.tol)] for k, v in res.items()],
                            [["", "", "", "ok" if v <= result.tol else "bad"] for v in res.values()]))
     body.append("<h2>Crest factors and PIPS</h2>")
