@@ -272,7 +272,8 @@ def comparisons_of(doc: Any) -> list[dict[str, Any]]:
     """The thesis' numbers beside ours in a reproduction's JSON ``doc``.
 
     Every object with a ``paper`` entry gives one comparison per number in it, ours found at the same path in
-    the object's ``metrics``, ``design`` or the object itself; an object with ``thesis`` and ``ours`` compares
+    the object's ``metrics``, ``design`` or the object itself (a list ``paper.K = [a, b]`` per input: ours at
+    ``metrics.u1.K``, ``metrics.u2.K``); an object with ``thesis`` and ``ours`` compares
     them entry by entry.
 
     Returns
@@ -294,6 +295,10 @@ def comparisons_of(doc: Any) -> list[dict[str, Any]]:
                     ours = _number(_get(base, path))
                     if ours is not None:
                         break
+                if ours is None and len(path) >= 2 and path[-1].isdigit():  # a list per input: CF [u1, u2]
+                    ch = f"u{int(path[-1]) + 1}"
+                    ours = _number(_get(d.get("metrics"), (*path[:-2], ch, path[-2])))
+                    path = (*path[:-2], ch, path[-2]) if ours is not None else path
                 pairs.append((path, t, ours))
         elif "thesis" in d and "ours" in d:
             pairs = [(path, t, _number(_get(d["ours"], path))) for path, tv in _leaves(d["thesis"], ())

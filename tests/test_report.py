@@ -139,16 +139,17 @@ def test_comparisons_claims_and_solver_statistics_are_read_from_any_json() -> No
     doc = {"rows": [{"case": "A", "metrics": {"u1": {"CF": 1.1}}, "paper": {"u1": {"CF": 1.0, "PIPS": 70.0}},
                      "solver": "ipopt", "status": "optimal", "solve_seconds": 2.5,
                      "starts": [{"iterations": 10}, {"iterations": 5}]},
-                    {"equation": "(2.78)", "ours": [56.0, 90.0], "thesis": [56.68, 88.6]}],
+                    {"equation": "(2.78)", "ours": [56.0, 90.0], "thesis": [56.68, 88.6]},
+                    {"case": "B", "metrics": {"u1": {"CF": 1.5}, "u2": {"CF": 1.3}}, "paper": {"CF": [1.4, 1.3]}}],
            "claims": [{"id": "C1", "claim": "CF below 1.2", "test": "CF <= 1.2", "holds": True},
                       {"id": "C2", "claim": "beats the thesis", "holds": False, "measured": 1.1},
                       {"id": "C3", "claim": "reported", "holds": None}]}
     comp = comparisons_of(doc)
     assert [(c["row"], c["quantity"], c["thesis"], c["ours"]) for c in comp] == [
         ("A", "u1.CF", 1.0, 1.1), ("A", "u1.PIPS", 70.0, None), ("(2.78)", "0", 56.68, 56.0),
-        ("(2.78)", "1", 88.6, 90.0)]
+        ("(2.78)", "1", 88.6, 90.0), ("B", "u1.CF", 1.4, 1.5), ("B", "u2.CF", 1.3, 1.3)]
     assert comp[0]["delta"] == 1.1 - 1.0 and comp[0]["class"] == "warn"
-    assert [c["class"] for c in comp[1:]] == ["none", "ok", "ok"]
+    assert [c["class"] for c in comp[1:]] == ["none", "ok", "ok", "warn", "ok"]
     assert delta_class(1.0, 1.04) == "ok" and delta_class(1.0, 1.19) == "warn" and delta_class(1.0, 1.21) == "bad"
     cl = claims_of(doc)
     assert [(c["id"], c["holds"]) for c in cl] == [("C1", True), ("C2", False), ("C3", None)]
