@@ -106,3 +106,11 @@ amplitude = 4.0
 """
 """Jacobsen-Skogestad with T = 8 min, output noise variance 0.001, MPC PH 35, MH 5, W_p of (4.116): two zippered
 open-loop stages."""
+
+JS_SPA = JS.replace('uwt_scale = 0.5\n', 'uwt_scale = 0.5\nlags = 12\n', 1) + """
+[estimator]
+method = "spa"
+level = 0.95
+lags = 16
+"""
+"""The :data:`JS` session with the spectral-analysis estimator: 12 lags at stage z1, the session's 16 at z2."""

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from monitoring_specs import JS, SISO
+from monitoring_specs import JS, JS_SPA, SISO
 
 from crident.errors import InputError
 from crident.io import read_state
@@ -89,7 +89,10 @@ def test_every_field_is_checked_and_named(path: str, value: object, pattern: str
 def test_estimator_and_policy_fields_are_checked() -> None:
     doc = tomllib.loads(SISO)
     for table, key, value, pattern in (("estimator", "level", 1.5, r"estimator\.level must be in \(0, 1\)"),
-                                       ("estimator", "method", "spa", r"estimator\.method must be one of"),
+                                       ("estimator", "method", "arx", r"estimator\.method must be one of"),
+                                       ("estimator", "method", "spa", r"stages\[0\]\.lags: estimator\.method = "
+                                        "'spa' needs a lag window width"),
+                                       ("estimator", "lags", 0, r"estimator\.lags must be None or an integer >= 1"),
                                        ("policy", "share", 0.0, r"policy\.share must be in \(0, 1\]")):
         d = dict(doc, **{table: {key: value}})
         with pytest.raises(InputError, match=pattern):
@@ -208,7 +211,7 @@ def _cycles(out: Path) -> list[tuple[np.ndarray, np.ndarray]]:
     return got
 
 
-@pytest.mark.parametrize("text", [SISO, JS], ids=["siso", "jacobsen-skogestad"])
+@pytest.mark.parametrize("text", [SISO, JS, JS_SPA], ids=["siso", "jacobsen-skogestad", "jacobsen-skogestad-spa"])
 def test_feeding_the_simulated_cycles_gives_the_same_analysis(text: str, tmp_path: Path) -> None:
     sim = Session(_spec(text), tmp_path / "sim")
     sim.run()
@@ -458,3 +461,100 @@ def test_a_spec_built_in_python_is_checked_like_one_read_from_toml() -> None:
         SessionSpec(stages=[StageSpec("a", design=x)], controller=ControllerSpec(PH=5, MH=6), **good)
     with pytest.raises(InputError, match=r"plant\.name must be one of"):
         SessionSpec(stages=[StageSpec("a", design=x)], name="py", T=1.0, plant=PlantSpec("simulate", "x", 0.0))
+
+
+# ------------------------------------------------------------------------------------- the spectral-analysis bound
+def test_spa_sessions_bound_is_spa_bounds_on_the_design_lines_with_the_stage_lags(tmp_path: Path) -> None:
+    from crident.frequency import spa
+    from crident.robust import spa_bounds
+
+    spec = _spec(JS_SPA)
+    assert (spec.stage_lags(0), spec.stage_lags(1)) == (12, 16)  # the stage's own, then the session's default
+    s = Session(spec, tmp_path / "out")
+    s.run(cycles=3)
+    a = s.last_analysis
+    assert a is not None and a.bound.method == "spa"
+    rec = s.stage_record(0)
+    lay = s._design_object(0).layout
+    band = np.union1d(lay.excited_indices(0), lay.excited_indices(1))  # every line the zippered design excites
+    assert np.array_equal(a.band, band)
+    b = spa_bounds(rec.u, rec.y, 40, 12, 8.0, skip_cycles=1, lines=band)
+    assert np.allclose(b.radius, a.bound.radius, rtol=1e-12, atol=0) and np.all(np.isfinite(b.radius))
+    # the smoothing estimates every element on every line: no interpolation, the analysis on the whole band
+    assert np.array_equal(a.lines, band) and np.array_equal(a.full_bound.radius, a.bound.radius)
+    # (4.40) by hand: the mean of the per-cycle estimates of the kept cycles 2 and 3
+    per = [spa(rec.u[k * 40:(k + 1) * 40], rec.y[k * 40:(k + 1) * 40], 40, 12, 8.0, lines=band).response
+           for k in (1, 2)]
+    assert np.allclose(a.bound.estimate.response, (per[0] + per[1]) / 2, rtol=1e-12, atol=1e-15)
+    s.run()
+    z2 = [e for e in s.entries if e["stage"] == 1 and e["analysed"]]
+    assert z2 and json.loads((tmp_path / "out" / z2[-1]["folder"] / "analysis.json").read_text())["bound"][
+        "method"] == "spa"
+
+
+def test_a_lag_window_as_long_as_the_cycle_is_refused_naming_the_stage(tmp_path: Path) -> None:
+    doc = tomllib.loads(JS_SPA)
+    doc["stages"][0]["lags"] = 40
+    with pytest.raises(InputError, match=r"stages\[0\]\.lags: the lag window \(40\) must be shorter than one cycle"):
+        Session(SessionSpec.from_dict(doc), tmp_path / "out")
+    doc["stages"][0]["lags"] = 1.5
+    with pytest.raises(InputError, match=r"stages\[0\]\.lags must be None or an integer >= 1"):
+        SessionSpec.from_dict(doc)
+
+
+def test_a_changed_lag_window_is_a_changed_spec(tmp_path: Path) -> None:
+    Session(_spec(JS_SPA), tmp_path / "out").run(cycles=2)
+    doc = tomllib.loads(JS_SPA)
+    doc["stages"][0]["lags"] = 10
+    with pytest.raises(InputError, match=r"stages\[0\]\.lags"):
+        Session.resume(tmp_path / "out", SessionSpec.from_dict(doc))
+
+
+# ----------------------------------------------------------------------------------- the redesign from the fit
+def _gamma_by_hand(K: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The low-gain direction (numpy's last right singular vector, first entry negative) and the (2.76) range
+    along it: gamma_j = sqrt(|K_j1| |K_j2|) / |(K d~)_j|, d~ = sqrt(2) v."""
+    v = np.linalg.svd(K)[2][-1]
+    v = -v if v[0] > 0 else v
+    g = np.sqrt(np.abs(K[:, 0]) * np.abs(K[:, 1])) / np.abs(K @ (np.sqrt(2) * v))
+    return v, float(g.min()), float(g.max())
+
+
+def test_suggest_redesign_from_a_known_gain() -> None:
+    from crident.plants.named import jacobsen_skogestad
+
+    from crident.monitoring import suggest_redesign
+
+    # Model0 (2.46) and its printed range (2.78) [56.68, 88.60]
+    r = suggest_redesign([[87.8, -86.4], [108.2, -109.6]])
+    assert [round(x, 2) for x in r.gamma_range] == [56.68, 88.6] and r.gamma == pytest.approx((56.6777 + 88.6016) / 2,
+                                                                                             abs=1e-3)
+    plant = jacobsen_skogestad()
+    K = np.asarray(plant.gain(), dtype=float)
+    r = suggest_redesign(K, model=plant, T=8.0)
+    v, lo, hi = _gamma_by_hand(K)
+    assert np.allclose(r.direction, v, atol=1e-12) and r.gamma_range == pytest.approx((lo, hi), rel=1e-12)
+    assert r.gamma == pytest.approx((lo + hi) / 2, rel=1e-12)
+    assert np.allclose(r.singular_values, np.linalg.svd(K, compute_uv=False), rtol=1e-12)
+    assert r.condition == pytest.approx(r.singular_values[0] / r.singular_values[1], rel=1e-12)
+    assert r.tau_slowest == pytest.approx(194.0, rel=1e-9)  # the column's slow time constant, 194 min
+    with pytest.raises(InputError, match="gain"):
+        suggest_redesign([[1.0, np.nan], [0.0, 1.0]])
+
+
+def test_the_session_records_the_suggested_redesign_from_its_fitted_gain(tmp_path: Path) -> None:
+    from crident.monitoring.analysis import steady_state_gain
+    from crident.systems import to_discrete
+
+    s = Session(_spec(JS), tmp_path / "out")
+    s.run(cycles=3)  # stage z1 ends: redesign
+    e = s.entries[-1]
+    assert e["decision"]["action"] == "redesign"
+    K = steady_state_gain(to_discrete(s.last_analysis.model, 8.0))
+    r = e["redesign"]
+    assert np.allclose(r["gain"], K, rtol=1e-12)
+    v, lo, hi = _gamma_by_hand(K)
+    assert np.allclose(r["direction"], v, atol=1e-12) and r["gamma_range"] == pytest.approx([lo, hi], rel=1e-12)
+    assert r["gamma"] == pytest.approx((lo + hi) / 2, rel=1e-12)
+    assert "Redesign suggested by the fitted gain" in (tmp_path / "out" / "summary.md").read_text()
+    assert json.loads((tmp_path / "out" / e["folder"] / "decision.json").read_text())["redesign"] == r

@@ -2,10 +2,14 @@
 
 :func:`analyse` chains the library (no computation of its own beyond the per-line products):
 
-1. :func:`crident.robust.etfe_bounds` on the stage's record so far (``skip_cycles`` dropped); a bound that
-   estimates some element only on its own lines (a zippered design) is made full by
-   :func:`crident.robust.interpolate_bounds` (no extrapolation: lines outside an element's span are not
-   analysed and fail the rule);
+1. the response and its bound on the stage's record so far (``skip_cycles`` dropped):
+   :func:`crident.robust.etfe_bounds` (``method="etfe"``), or :func:`crident.robust.spa_bounds`
+   (``method="spa"``: a Hamming-window spectral analysis of each kept cycle with ``lags`` lags and the spread
+   bound of (4.39), corrected form, on the lines the design excites: the lag window smooths across the lines,
+   so every element is estimated on every line, also the correlated lines of a modified zippered design that
+   the ETFE cannot resolve).  An ETFE bound that estimates some element only on its own lines (a zippered
+   design) is made full by :func:`crident.robust.interpolate_bounds` (no extrapolation: lines outside an
+   element's span are not analysed and fail the rule);
 2. the model: :class:`crident.estimation.ARX` on the kept cycles, or :func:`crident.estimation.crpe_fit`
    (unweighted, or weighted with the session's controller redesigned on each iterate);
 3. the controller on the model: :class:`crident.control.MPC` (``Uwt`` times the stage's scale, unconstrained,
@@ -26,7 +30,7 @@ import numpy as np
 
 from crident.errors import InputError
 
-__all__ = ["CycleAnalysis", "analyse", "design_controller", "fit_model", "steady_state_gain"]
+__all__ = ["CycleAnalysis", "analyse", "design_controller", "design_lines", "fit_model", "steady_state_gain"]
 
 _COND_MAX = 1e12
 
@@ -44,7 +48,7 @@ class CycleAnalysis:
     frequencies : ndarray of float
         Frequencies of ``lines``, rad/min.
     bound : UncertaintyBound
-        The ETFE bound on ``band`` (as estimated, before interpolation).
+        The ETFE or SPA bound on ``band`` (as estimated, before interpolation).
     full_bound : UncertaintyBound
         The bound on ``lines`` (full matrices, interpolated where needed).
     model : Any
@@ -203,8 +207,35 @@ def _inv_lines(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return inv, ok
 
 
+def design_lines(record: Any, skip: int, layout: Any = None) -> np.ndarray:
+    """The DFT bins a stage's design excites: the layout's lines, checked against the data (an input without power
+    on a line its layout assigns to it is refused), or without a layout every line some input has power on.
+
+    Parameters
+    ----------
+    record : crident.record.ExperimentRecord
+        The stage's cycles so far (``period`` = the stage's ``Ns``).
+    skip : int
+        Leading cycles left out.
+    layout : crident.signals.layout.Layout or None
+        The stage's design layout.
+
+    Returns
+    -------
+    ndarray of int
+        Bins ``1 <= k < Ns/2``, ascending.
+    """
+    from crident.frequency.data import as_records, cycle_spectra
+    from crident.frequency.etfe import checked_excitation, select_lines
+
+    Ns = int(record.period)
+    U, _ = cycle_spectra(as_records(record.u, record.y), Ns, skip)
+    return select_lines(checked_excitation(U, layout), Ns)
+
+
 def analyse(record: Any, *, skip: int, layout: Any, level: float, fit: Any, controller: Any, T: float,
-            uwt_scale: float, weight: Any, seed: int = 0) -> CycleAnalysis:
+            uwt_scale: float, weight: Any, seed: int = 0, method: str = "etfe",
+            lags: int | None = None) -> CycleAnalysis:
     """Analyse the stage's record so far (see the module notes).
 
     Parameters
@@ -227,16 +258,35 @@ def analyse(record: Any, *, skip: int, layout: Any, level: float, fit: Any, cont
         The performance weight on ``S``.
     seed : int
         Seed of the ``mu`` lower bound's starts.
+    method : {"etfe", "spa"}
+        The response estimator (module notes).
+    lags : int, optional
+        The lag window width of ``"spa"``, ``1 <= lags < Ns`` (required with it).
 
     Raises
     ------
     InputError
-        Too few kept cycles, no line with a full matrix, a fit or controller design that fails.
+        Too few kept cycles, no line with a full matrix, a fit or controller design that fails, an unknown
+        ``method`` or a bad ``lags``.
     """
-    from crident.robust import etfe_bounds, interpolate_bounds, loop_lines, loopshaping_bounds, structured_rs
+    from crident.errors import require_choice, require_int
+    from crident.robust import (
+        etfe_bounds,
+        interpolate_bounds,
+        loop_lines,
+        loopshaping_bounds,
+        spa_bounds,
+        structured_rs,
+    )
 
     Ns = int(record.period)
-    bound = etfe_bounds(record.u, record.y, Ns, T, level=level, skip_cycles=skip, layout=layout)
+    method = require_choice("method", method, ("etfe", "spa"))
+    if method == "spa":
+        lags = require_int("lags", lags, 1, Ns - 1, what="a lag window width below one cycle (Ns samples)")
+        bound = spa_bounds(record.u, record.y, Ns, lags, T, level=level, skip_cycles=skip,
+                           lines=design_lines(record, skip, layout))
+    else:
+        bound = etfe_bounds(record.u, record.y, Ns, T, level=level, skip_cycles=skip, layout=layout)
     band = bound.estimate.indices.astype(np.int64)
     full = bound if bool(np.all(bound.full)) else interpolate_bounds(bound)
     full = full.subset(full.full)

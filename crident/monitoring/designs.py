@@ -30,7 +30,8 @@ Readings (each a choice where the thesis is silent; the reproductions report the
 * Gammas and directions are the printed ones (46.574, ``[-0.7125, -0.7017]``; 69.45, ``[-0.7070, -0.7072]``);
   the thesis' (4.119) range is not recomputable from its printed ``K1`` (see :mod:`crident.signals.gamma`).
 * The MPC ``Uwt`` scale of stage 2 is 0.3 in the Section 7.2 text and 0.2 in the captions of Figures 82, 84, 86
-  and 87 (and in the JSON transcription); :data:`TABLE11_STAGES` keeps the text's 0.3.
+  and 87 (and in the JSON transcription); :data:`TABLE11_STAGES` keeps the text's 0.3, also for stage 3b, which
+  runs "the MPC controller with tuning parameter used in Stage 2" (Section 7.4; its captions say 0.2).
 * Table 10 prints neither ``T`` nor ``Ns``: the guideline's own largest ``T`` (7 min at stage 1) leaves no grid
   line above the band for the snow, so ``T = 2`` min (:data:`TABLE10_T`) on the guideline's band; stage 3's
   control-relevant spectrum lies on stage 2's band and grid.
@@ -54,7 +55,7 @@ from crident.signals.metrics import signal_metrics
 from crident.solvers import strategies
 
 __all__ = ["StageDesign", "TABLE10_QUICK_T", "TABLE10_STAGES", "TABLE10_T",
-           "TABLE11_QUICK_TAU_H", "TABLE11_STAGES", "TABLE11_T", "control_relevant_amplitudes",
+           "TABLE11_QUICK_LAGS", "TABLE11_QUICK_TAU_H", "TABLE11_STAGES", "TABLE11_T", "control_relevant_amplitudes",
            "guideline_stage", "limited_stage", "scale_channels", "table10_design", "table10_designs",
            "table11_design", "table11_designs"]
 
@@ -299,16 +300,24 @@ TABLE11_T = 8.0
 
 TABLE11_STAGES: dict[str, dict[str, Any]] = {
     "1": {"spectrum": "zippered", "tau_H": 194.0, "tau_L": 15.0, "alpha": 2.0, "beta": 3.0, "peak": 0.4,
-          "loop": "open", "cycles": 3, "uwt_scale": 0.5},
+          "loop": "open", "cycles": 3, "uwt_scale": 0.5, "lags": 256},
     "2": {"spectrum": "modified-zippered", "tau_H": 106.0, "tau_L": 15.0, "alpha": 2.0, "beta": 3.0, "peak": 12.0,
-          "loop": "open", "cycles": 3, "uwt_scale": 0.3, "gamma": 46.574, "direction": (-0.7125, -0.7017)},
+          "loop": "open", "cycles": 3, "uwt_scale": 0.3, "gamma": 46.574, "direction": (-0.7125, -0.7017),
+          "lags": 256},
     "3a": {"spectrum": "modified-zippered", "tau_H": 67.0, "tau_L": 15.0, "alpha": 2.0, "beta": 3.0, "peak": 14.0,
-           "loop": "open", "cycles": 14, "uwt_scale": 0.13, "gamma": 69.45, "direction": (-0.7070, -0.7072)},
+           "loop": "open", "cycles": 14, "uwt_scale": 0.13, "gamma": 69.45, "direction": (-0.7070, -0.7072),
+           "lags": 128},
     "3b": {"spectrum": "shifted", "tau_H": 67.0, "tau_L": 15.0, "alpha": 2.0, "beta": 3.0, "peak": 0.2,
-           "loop": "closed", "cycles": 2, "uwt_scale": 0.2},
+           "loop": "closed", "cycles": 2, "uwt_scale": 0.3, "lags": 64},
 }
 """The Table 11 stages as stated in Section 7 and the table (stage 2's beta read as 3, its Uwt scale as the text's
-0.3; stage 1 is the table's standard zippered design; ``cycles`` is the count run, at most, per stage)."""
+0.3; stage 1 is the table's standard zippered design; ``cycles`` is the count run, at most, per stage; ``lags``
+the Hamming window of the stage's spectral analysis, 256/256/128/64 as the text says).  Stage 3b runs "the MPC
+controller with tuning parameter used in Stage 2" (Section 7.4), so its scale is stage 2's 0.3 of the text;
+the captions of Figures 103/104 and the JSON transcription say 0.2, as their stage-2 captions do."""
+
+TABLE11_QUICK_LAGS = {"1": 32, "2": 48, "3a": 32, "3b": 16}
+"""The quick mode's lag windows (its periods are 114, 96, 76 and 38 samples; about the thesis' lags/Ns ratios)."""
 
 TABLE11_MPC = {"PH": 35, "MH": 5, "Ywt": (1.0, 1.0), "Uwt": (0.05, 0.03)}
 """The MPC of Section 7 (MATLAB MPC Toolbox convention); ``Uwt`` is multiplied by the stage's ``uwt_scale``."""

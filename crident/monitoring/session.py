@@ -219,6 +219,10 @@ class Session:
             des.prepare({"stage": index, "analysis": analysis, "model": model,
                          "gain": None if model is None else steady_state_gain(to_discrete(model, self.spec.T))})
         x = design_cycle(des, index)
+        lags = self.spec.stage_lags(index)
+        if lags is not None and lags >= x.shape[0]:
+            raise InputError(f"stages[{index}].lags: the lag window ({lags}) must be shorter than one cycle of the "
+                             f"stage (Ns = {x.shape[0]} samples)")
         T_des = getattr(des, "T", None)
         if T_des is not None and abs(float(T_des) - self.spec.T) > 1e-12 * self.spec.T:
             raise InputError(f"stages[{index}]: the design's T = {T_des} differs from session.T = {self.spec.T}")
@@ -381,7 +385,8 @@ class Session:
             try:
                 analysis = analyse(record, skip=st.skip_cycles, layout=layout, level=self.spec.level,
                                    fit=self.spec.fit, controller=self.spec.controller, T=self.spec.T,
-                                   uwt_scale=st.uwt_scale, weight=self.spec.weight.weight(), seed=self.spec.seed)
+                                   uwt_scale=st.uwt_scale, weight=self.spec.weight.weight(), seed=self.spec.seed,
+                                   method=self.spec.method, lags=self.spec.stage_lags(s))
             except InputError as exc:
                 error = "analysis refused: " + " ".join(str(exc).split())
             except SolveFailed as exc:
@@ -410,6 +415,8 @@ class Session:
         entry = {"stage": s, "stage_name": st.name, "kind": st.kind, "cycle": c, "folder": folder,
                  "analysed": analysis is not None, "error": error, "decision": dec.to_dict(),
                  "numbers": _numbers(analysis), "next_loop": None if loop is None else loop[1]}
+        if dec.action == "redesign":
+            entry["redesign"] = self._suggestion(analysis, last_model)
         title = f"{st.name} cycle {c}"
         replace = folder in self.dir.stages() or (self.out / folder).exists()
         with self.dir.stage(folder, replace=replace) as sd:
@@ -450,6 +457,24 @@ class Session:
         with interrupt.deferred("saving the session state"):
             self._save()
         return entry
+
+    def _suggestion(self, analysis: CycleAnalysis | None, last_model: dict[str, Any] | None) -> dict[str, Any]:
+        """The gamma and direction the stage's last fitted model suggests for the next design
+        (:func:`crident.monitoring.redesign.suggest_redesign`), or why there is none."""
+        from crident.monitoring.analysis import steady_state_gain
+        from crident.monitoring.redesign import suggest_redesign
+
+        if last_model is None:
+            return {"error": "no fitted model in the stage"}
+        model = _ss_from(last_model) if analysis is None else analysis.model
+        try:
+            from crident.systems import to_discrete
+
+            ss = to_discrete(model, self.spec.T)
+            return {"from": "last analysed cycle" if analysis is not None else "last fitted model",
+                    **suggest_redesign(steady_state_gain(ss), model=ss, T=self.spec.T).to_dict()}
+        except (InputError, np.linalg.LinAlgError) as exc:
+            return {"error": " ".join(str(exc).split())}
 
     def run(self, cycles: int | None = None, on_cycle: Callable[[dict[str, Any]], None] | None = None
             ) -> dict[str, Any]:
@@ -586,6 +611,19 @@ def summary_markdown(summ: dict[str, Any]) -> str:
             failed = "; ".join(f"{k} ({len(d['failed'][k])})" if d["failed"][k] else k
                                for k in CRITERIA if k in d["failed"]) or "-"
             out.append(f"| {d['cycle']} | {d['action']} | {d['met']} | {failed} | {d['error'] or d['reason']} |")
+        out.append("")
+    sugg = [e for e in summ["entries"] if e.get("redesign")]
+    if sugg:
+        out += ["## Redesign suggested by the fitted gain", "", "| after | gamma range | gamma | direction | "
+                "sigma(gain) | slowest tau, min |", "|---|---|---|---|---|---|"]
+        for e in sugg:
+            r = e["redesign"]
+            if "error" in r:
+                out.append(f"| {e['folder']} | - | - | - | - | {r['error']} |")
+                continue
+            out.append(f"| {e['folder']} | {r['gamma_range'][0]:.4g} .. {r['gamma_range'][1]:.4g} | "
+                       f"{r['gamma']:.4g} | [{', '.join(f'{x:.4f}' for x in r['direction'])}] | "
+                       f"{', '.join(f'{x:.4g}' for x in r['singular_values'])} | {_cell(r['tau_slowest'])} |")
         out.append("")
     out += ["## Numbers per cycle", "", "| folder | max rho(E_m H) | max RS mu | c_S available | max sigma(S) | "
             "sigma_min(gain) |", "|---|---|---|---|---|---|"]

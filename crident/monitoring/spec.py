@@ -26,8 +26,9 @@ A spec file::
     A = 0.0
 
     [estimator]
-    method = "etfe"
+    method = "etfe"             # or "spa": Hamming-window spectral analysis with the bound (4.39)
     level = 0.95
+    # lags = 64                 # spa: the lag window width (a stage's own ``lags`` overrides it)
 
     [fit]
     kind = "arx"                # order = [na, nb, nk]; or kind = "mfd" with orders = [a, b, d]
@@ -43,6 +44,7 @@ A spec file::
     max_cycles = 4
     skip_cycles = 1
     uwt_scale = 1.0
+    # lags = 32                 # spa: this stage's lag window width
     [stages.signal]             # one of: a [signal] table (crident.signals.spec), cycle = [[...], ...]
     layout = "flat"             # (one period, (Ns, m)), or recipe = "module:function" with [stages.params]
     Ns = 64
@@ -77,6 +79,9 @@ from crident.errors import (
 
 __all__ = ["ControllerSpec", "DESIGN_RECIPES", "FitSpec", "PlantSpec", "SessionSpec", "StageSpec", "WeightSpec",
            "register_design", "spec_differences"]
+
+METHODS = ("etfe", "spa")
+"""The response estimators of a session (``estimator.method``)."""
 
 DESIGN_RECIPES: dict[str, Callable[..., Any]] = {}
 """Registered design recipes: name -> factory ``(**params) -> design`` (see :func:`register_design`)."""
@@ -317,6 +322,9 @@ class StageSpec:
         Leading cycles of the stage left out of its analysis (transient), ``>= 0``.
     uwt_scale : float
         Factor on the controller's ``Uwt`` at this stage, ``> 0``.
+    lags : int or None
+        The Hamming lag window width of the stage's spectral analysis (``estimator.method = "spa"``),
+        ``1 <= lags < Ns``; ``None``: the session's ``estimator.lags``.
     design : Any
         One period: ``{"signal": {...}}`` (a ``[signal]`` table), ``{"cycle": [[...]]}``, ``{"recipe": name,
         "params": {...}}``, an array ``(Ns, m)``, or an object with ``cycle(stage_index) -> (Ns, m)`` and
@@ -331,11 +339,14 @@ class StageSpec:
     skip_cycles: int = 1
     uwt_scale: float = 1.0
     design: Any = None
+    lags: int | None = None
 
     def to_dict(self, index: int = 0) -> dict[str, Any]:
         """The stage as plain data; a design given as an array or object is written as its ``cycle``."""
         d: dict[str, Any] = {"name": self.name, "kind": self.kind, "max_cycles": self.max_cycles,
                              "skip_cycles": self.skip_cycles, "uwt_scale": self.uwt_scale}
+        if self.lags is not None:
+            d["lags"] = self.lags
         des = self.design
         if isinstance(des, dict):
             d.update(copy.deepcopy(des))
@@ -399,7 +410,7 @@ def _stage(t: Any, i: int, base: Path | None) -> StageSpec:
     where = f"stages[{i}]"
     if not isinstance(t, dict):
         raise InputError(f"{where} must be a table, got {type(t).__name__}")
-    _unknown(t, ("name", "kind", "max_cycles", "skip_cycles", "uwt_scale", *_DESIGN_KEYS), where)
+    _unknown(t, ("name", "kind", "max_cycles", "skip_cycles", "uwt_scale", "lags", *_DESIGN_KEYS), where)
     from crident.io import check_stage_name
 
     name = _str(f"{where}.name", t.get("name", f"stage{i + 1}"))
@@ -411,6 +422,7 @@ def _stage(t: Any, i: int, base: Path | None) -> StageSpec:
     mc = require_int(f"{where}.max_cycles", t.get("max_cycles", 3), 1)
     sk = require_int(f"{where}.skip_cycles", t.get("skip_cycles", 1), 0, mc - 1)
     us = require_finite(f"{where}.uwt_scale", t.get("uwt_scale", 1.0), positive=True)
+    lags = require_int(f"{where}.lags", t.get("lags"), 1, optional=True)
     given = [k for k in ("signal", "cycle", "recipe") if k in t]
     if len(given) != 1:
         raise InputError(f"{where}: give exactly one design: a [{where}.signal] table, cycle = [[...]] or "
@@ -438,7 +450,7 @@ def _stage(t: Any, i: int, base: Path | None) -> StageSpec:
         _str(f"{where}.recipe", des["recipe"])
         if not isinstance(des.get("params", {}), dict):
             raise InputError(f"{where}.params must be a table")
-    return StageSpec(name, kind, mc, sk, us, des)
+    return StageSpec(name, kind, mc, sk, us, des, lags)
 
 
 def _check_stage(st: Any, i: int) -> StageSpec:
@@ -448,16 +460,18 @@ def _check_stage(st: Any, i: int) -> StageSpec:
     if not isinstance(st, StageSpec):
         raise InputError(f"stages[{i}] must be a StageSpec or a table, got {type(st).__name__}")
     if isinstance(st.design, Mapping):
+        extra = {} if st.lags is None else {"lags": st.lags}
         return _stage({**st.design, "name": st.name, "kind": st.kind, "max_cycles": st.max_cycles,
-                       "skip_cycles": st.skip_cycles, "uwt_scale": st.uwt_scale}, i, None)
+                       "skip_cycles": st.skip_cycles, "uwt_scale": st.uwt_scale, **extra}, i, None)
     where = f"stages[{i}]"
     chk = _stage({"name": st.name, "kind": st.kind, "max_cycles": st.max_cycles, "skip_cycles": st.skip_cycles,
-                  "uwt_scale": st.uwt_scale, "cycle": [[0.0], [0.0]]}, i, None)
+                  "uwt_scale": st.uwt_scale, "cycle": [[0.0], [0.0]],
+                  **({} if st.lags is None else {"lags": st.lags})}, i, None)
     if st.design is None:
         raise InputError(f"{where}.design: a stage needs a design (an array (Ns, m) or an object with cycle())")
     if not (hasattr(st.design, "cycle") and callable(st.design.cycle)):
         as_float_array(f"{where}.design", st.design, ndim=2, min_rows=2)
-    return StageSpec(chk.name, chk.kind, chk.max_cycles, chk.skip_cycles, chk.uwt_scale, st.design)
+    return StageSpec(chk.name, chk.kind, chk.max_cycles, chk.skip_cycles, chk.uwt_scale, st.design, chk.lags)
 
 
 def design_cycle(design: Any, stage_index: int) -> np.ndarray:
@@ -544,7 +558,11 @@ class SessionSpec:
     stages : list of StageSpec
     plant, controller, weight, fit : PlantSpec, ControllerSpec, WeightSpec, FitSpec
     method : str
-        The response estimator, ``"etfe"``.
+        The response estimator: ``"etfe"`` (:func:`crident.robust.etfe_bounds`, (4.23)-(4.35)) or ``"spa"``
+        (:func:`crident.robust.spa_bounds`: per-cycle Hamming-window spectral analysis and the spread bound of
+        (4.39), corrected form, on the design's lines).
+    lags : int or None
+        The default lag window width of ``"spa"`` (a stage's ``lags`` overrides it); every stage needs one.
     level : float
         Confidence level of the bounds, in ``(0, 1)``.
     share : float
@@ -563,6 +581,7 @@ class SessionSpec:
     seed: int = 0
     method: str = "etfe"
     level: float = 0.95
+    lags: int | None = None
     share: float = 1.0
     plots: bool = True
 
@@ -570,7 +589,8 @@ class SessionSpec:
         self.name = _str("session.name", self.name)
         self.T = require_finite("session.T", self.T, positive=True)
         self.seed = require_int("session.seed", self.seed, 0)
-        self.method = require_choice("estimator.method", self.method, ("etfe",))
+        self.method = require_choice("estimator.method", self.method, METHODS)
+        self.lags = require_int("estimator.lags", self.lags, 1, optional=True)
         self.level = require_fraction("estimator.level", self.level)
         self.share = require_fraction("policy.share", self.share, high_open=False)
         self.plots = require_bool("session.plots", self.plots)
@@ -587,6 +607,19 @@ class SessionSpec:
         names = [s.name for s in self.stages]
         if len(set(names)) != len(names):
             raise InputError(f"stages: stage names must differ, got {names}")
+        if self.method == "spa":
+            for i, st in enumerate(self.stages):
+                if st.lags is None and self.lags is None:
+                    raise InputError(f"stages[{i}].lags: estimator.method = 'spa' needs a lag window width: give "
+                                     "estimator.lags or the stage's lags")
+
+    def stage_lags(self, index: int) -> int | None:
+        """The lag window width of stage ``index`` (its own ``lags``, else ``estimator.lags``; ``None`` for
+        ``"etfe"``)."""
+        if self.method != "spa":
+            return None
+        own = self.stages[index].lags
+        return own if own is not None else self.lags
 
     # -------------------------------------------------------------------- dict / TOML
     @classmethod
@@ -601,7 +634,7 @@ class SessionSpec:
         if "T" not in s:
             raise InputError("session.T: the sampling time (min) is required")
         est = _table(doc, "estimator", "spec", required=False)
-        _unknown(est, ("method", "level"), "estimator")
+        _unknown(est, ("method", "level", "lags"), "estimator")
         pol = _table(doc, "policy", "spec", required=False)
         _unknown(pol, ("share",), "policy")
         raw = doc.get("stages")
@@ -614,15 +647,22 @@ class SessionSpec:
                    controller=ControllerSpec.from_dict(_table(doc, "controller", "spec", required=False)),
                    weight=WeightSpec.from_dict(_table(doc, "weight", "spec", required=False)),
                    fit=FitSpec.from_dict(_table(doc, "fit", "spec", required=False)),
-                   method=est.get("method", "etfe"), level=est.get("level", 0.95), share=pol.get("share", 1.0))
+                   method=est.get("method", "etfe"), level=est.get("level", 0.95), lags=est.get("lags"),
+                   share=pol.get("share", 1.0))
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as plain data (what :meth:`from_dict` reads; arrays as lists)."""
         return {"session": {"name": self.name, "T": self.T, "seed": self.seed, "plots": self.plots},
                 "plant": self.plant.to_dict(), "controller": self.controller.to_dict(),
-                "weight": self.weight.to_dict(), "estimator": {"method": self.method, "level": self.level},
+                "weight": self.weight.to_dict(), "estimator": self._estimator_dict(),
                 "fit": self.fit.to_dict(), "policy": {"share": self.share},
                 "stages": [st.to_dict(i) for i, st in enumerate(self.stages)]}
+
+    def _estimator_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"method": self.method, "level": self.level}
+        if self.lags is not None:
+            d["lags"] = self.lags
+        return d
 
     @classmethod
     def from_toml(cls, path: str | Path) -> SessionSpec:

@@ -53,6 +53,9 @@ PATHS = {"open": ("1", "2", "3a"), "closed": ("1", "2", "3b")}
 LOWEST = 5
 """How many of the lowest band lines the stage-1 claim on ``c_S`` reads."""
 RECIPE = "crident.monitoring.designs:table11_design"
+ESTIMATOR = "spa"
+"""The response estimator of every stage: spectral analysis with a Hamming window (256, 256, 128, 64 lags) and the
+bound of (4.39), as Section 7 says."""
 
 
 @dataclass
@@ -93,20 +96,21 @@ class Settings:
 
 def session_doc(path: str, noise_seed: int, s: Settings) -> dict[str, Any]:
     """The session spec (as a TOML document's dict) of one path and noise seed."""
-    from crident.monitoring.designs import TABLE11_STAGES
+    from crident.monitoring.designs import TABLE11_QUICK_LAGS, TABLE11_STAGES
 
     sched = QUICK_SCHEDULE if s.reduced else SCHEDULE
     stages = []
     for k in PATHS[path]:
         p = TABLE11_STAGES[k]
         stages.append({"name": f"stage{k}", "kind": p["loop"], "max_cycles": sched[k], "skip_cycles": SKIP,
-                       "uwt_scale": p["uwt_scale"], "recipe": RECIPE,
+                       "uwt_scale": p["uwt_scale"], "lags": TABLE11_QUICK_LAGS[k] if s.reduced else p["lags"],
+                       "recipe": RECIPE,
                        "params": {"stage": k, "quick": s.reduced, "polya_starts": s.polya_starts}})
     return {"session": {"name": f"table11-{path}-seed{noise_seed}", "T": T, "seed": int(noise_seed),
                         "plots": s.plots},
             "plant": {"source": "simulate", "name": "jacobsen_skogestad", "noise_variance": NOISE_VARIANCE},
             "controller": {"kind": "mpc", "PH": 35, "MH": 5, "Ywt": [1.0, 1.0], "Uwt": [0.05, 0.03]},
-            "weight": {"kind": "4.116"}, "estimator": {"method": "etfe", "level": 0.95},
+            "weight": {"kind": "4.116"}, "estimator": {"method": ESTIMATOR, "level": 0.95},
             "fit": {"kind": "arx", "order": list(ARX_ORDER)}, "policy": {"share": 1.0},
             "stages": stages}
 
@@ -140,7 +144,7 @@ def _mfd_fits(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int
             a = analyse(rec, skip=st.skip_cycles, layout=getattr(design, "layout", None) if st.kind == "open"
                         else None, level=spec.level, fit=FitSpec("mfd", orders=ORDERS, weighted=w),
                         controller=spec.controller, T=spec.T, uwt_scale=st.uwt_scale, weight=spec.weight.weight(),
-                        seed=spec.seed)
+                        seed=spec.seed, method=spec.method, lags=spec.stage_lags(stage))
         except InputError as exc:
             out[key] = {"sigma_min_gain": None, "error": " ".join(str(exc).split())}
             continue
