@@ -235,7 +235,7 @@ def design_lines(record: Any, skip: int, layout: Any = None) -> np.ndarray:
 
 def analyse(record: Any, *, skip: int, layout: Any, level: float, fit: Any, controller: Any, T: float,
             uwt_scale: float, weight: Any, seed: int = 0, method: str = "etfe",
-            lags: int | None = None) -> CycleAnalysis:
+            lags: int | None = None, form: str = "corrected") -> CycleAnalysis:
     """Analyse the stage's record so far (see the module notes).
 
     Parameters
@@ -262,6 +262,8 @@ def analyse(record: Any, *, skip: int, layout: Any, level: float, fit: Any, cont
         The response estimator (module notes).
     lags : int, optional
         The lag window width of ``"spa"``, ``1 <= lags < Ns`` (required with it).
+    form : {"corrected", "literal"}
+        The spread bound of ``"spa"`` (:func:`crident.robust.spa_bounds`).
 
     Raises
     ------
@@ -284,7 +286,7 @@ def analyse(record: Any, *, skip: int, layout: Any, level: float, fit: Any, cont
     if method == "spa":
         lags = require_int("lags", lags, 1, Ns - 1, what="a lag window width below one cycle (Ns samples)")
         bound = spa_bounds(record.u, record.y, Ns, lags, T, level=level, skip_cycles=skip,
-                           lines=design_lines(record, skip, layout))
+                           lines=design_lines(record, skip, layout), form=form)
     else:
         bound = etfe_bounds(record.u, record.y, Ns, T, level=level, skip_cycles=skip, layout=layout)
     band = bound.estimate.indices.astype(np.int64)

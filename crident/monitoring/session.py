@@ -386,7 +386,7 @@ class Session:
                 analysis = analyse(record, skip=st.skip_cycles, layout=layout, level=self.spec.level,
                                    fit=self.spec.fit, controller=self.spec.controller, T=self.spec.T,
                                    uwt_scale=st.uwt_scale, weight=self.spec.weight.weight(), seed=self.spec.seed,
-                                   method=self.spec.method, lags=self.spec.stage_lags(s))
+                                   method=self.spec.method, lags=self.spec.stage_lags(s), form=self.spec.form)
             except InputError as exc:
                 error = "analysis refused: " + " ".join(str(exc).split())
             except SolveFailed as exc:

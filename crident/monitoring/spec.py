@@ -29,6 +29,7 @@ A spec file::
     method = "etfe"             # or "spa": Hamming-window spectral analysis with the bound (4.39)
     level = 0.95
     # lags = 64                 # spa: the lag window width (a stage's own ``lags`` overrides it)
+    # form = "corrected"        # spa: or "literal", (4.39) as printed (an extra 1/Ns)
 
     [fit]
     kind = "arx"                # order = [na, nb, nk]; or kind = "mfd" with orders = [a, b, d]
@@ -563,6 +564,9 @@ class SessionSpec:
         (4.39), corrected form, on the design's lines).
     lags : int or None
         The default lag window width of ``"spa"`` (a stage's ``lags`` overrides it); every stage needs one.
+    form : {"corrected", "literal"}
+        The spread bound of ``"spa"``: ``sum_k |P^k - P|^2 / (K (K-1))`` (default), or (4.39) as printed, with
+        its extra ``1/Ns`` (a radius ``sqrt(K Ns / (K-1))`` times smaller; see :func:`crident.robust.spa_bounds`).
     level : float
         Confidence level of the bounds, in ``(0, 1)``.
     share : float
@@ -582,6 +586,7 @@ class SessionSpec:
     method: str = "etfe"
     level: float = 0.95
     lags: int | None = None
+    form: str = "corrected"
     share: float = 1.0
     plots: bool = True
 
@@ -591,6 +596,9 @@ class SessionSpec:
         self.seed = require_int("session.seed", self.seed, 0)
         self.method = require_choice("estimator.method", self.method, METHODS)
         self.lags = require_int("estimator.lags", self.lags, 1, optional=True)
+        self.form = require_choice("estimator.form", self.form, ("corrected", "literal"))
+        if self.form != "corrected" and self.method != "spa":
+            raise InputError(f"estimator.form: only method 'spa' has the form {self.form!r} (the ETFE bound is exact)")
         self.level = require_fraction("estimator.level", self.level)
         self.share = require_fraction("policy.share", self.share, high_open=False)
         self.plots = require_bool("session.plots", self.plots)
@@ -634,7 +642,7 @@ class SessionSpec:
         if "T" not in s:
             raise InputError("session.T: the sampling time (min) is required")
         est = _table(doc, "estimator", "spec", required=False)
-        _unknown(est, ("method", "level", "lags"), "estimator")
+        _unknown(est, ("method", "level", "lags", "form"), "estimator")
         pol = _table(doc, "policy", "spec", required=False)
         _unknown(pol, ("share",), "policy")
         raw = doc.get("stages")
@@ -648,7 +656,7 @@ class SessionSpec:
                    weight=WeightSpec.from_dict(_table(doc, "weight", "spec", required=False)),
                    fit=FitSpec.from_dict(_table(doc, "fit", "spec", required=False)),
                    method=est.get("method", "etfe"), level=est.get("level", 0.95), lags=est.get("lags"),
-                   share=pol.get("share", 1.0))
+                   form=est.get("form", "corrected"), share=pol.get("share", 1.0))
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as plain data (what :meth:`from_dict` reads; arrays as lists)."""
@@ -662,6 +670,8 @@ class SessionSpec:
         d: dict[str, Any] = {"method": self.method, "level": self.level}
         if self.lags is not None:
             d["lags"] = self.lags
+        if self.form != "corrected":
+            d["form"] = self.form
         return d
 
     @classmethod

@@ -50,6 +50,13 @@ SCHEDULE = {"1": 3, "2": 3, "3a": 14, "3b": 3}
 QUICK_SCHEDULE = {"1": 3, "2": 3, "3a": 4, "3b": 3}
 SKIP = 1
 PATHS = {"open": ("1", "2", "3a"), "closed": ("1", "2", "3b")}
+CAPTION_UWT_SCALE = 0.2
+"""The stage-2 (and 3b) ``Uwt`` scale of the captions of Figures 82-87, 103, 104 and the JSON transcription; the text
+says 0.3, which the sessions use.  The 3b loop with the captions' scale is reported beside."""
+LITERAL_CYCLES = (5, 10, 14)
+"""Stage 3a cycles (the thesis' intermediate analyses of Figures 96-100 and its halt) at which the halt rule is
+also evaluated with (4.39) as printed (``form = "literal"``: the radius ``sqrt(K Ns/(K-1))`` times smaller)."""
+QUICK_LITERAL_CYCLES = (4,)
 LOWEST = 5
 """How many of the lowest band lines the stage-1 claim on ``c_S`` reads."""
 RECIPE = "crident.monitoring.designs:table11_design"
@@ -153,6 +160,66 @@ def _mfd_fits(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int
     return out
 
 
+def _literal_checks(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int, design: Any,
+                    cycles: tuple[int, ...]) -> list[dict[str, Any]]:
+    """The halt rule on the stage's first ``c`` cycles with the bound of (4.39) as printed (the session's analysis
+    with ``form = "literal"``), at each ``c`` in ``cycles`` that the session ran."""
+    from crident.monitoring import analyse, decide
+
+    st = spec.stages[stage]
+    es = [e for e in entries if e["stage"] == stage]
+    out = []
+    for c in cycles:
+        if c > len(es) or c - st.skip_cycles < 2:
+            continue
+        rec = _stage_record(folder, es[:c], stage)
+        try:
+            a = analyse(rec, skip=st.skip_cycles, layout=getattr(design, "layout", None), level=spec.level,
+                        fit=spec.fit, controller=spec.controller, T=spec.T, uwt_scale=st.uwt_scale,
+                        weight=spec.weight.weight(), seed=spec.seed, method=spec.method, lags=spec.stage_lags(stage),
+                        form="literal")
+        except InputError as exc:
+            out.append({"cycle": c, "met": False, "error": " ".join(str(exc).split())})
+            continue
+        d = decide(a.criteria(), cycle=c, max_cycles=st.max_cycles, next_kind=None, share=spec.share)
+        avail = np.isin(a.loopshaping.status["S"], ("available", "unbounded"))
+        out.append({"cycle": c, "met": bool(d.met), "failed": sorted(d.failed), "max_rho": float(np.nanmax(a.rho)),
+                    "max_rs_upper": float(np.nanmax(a.rs_upper)), "c_S_available": int(avail.sum()),
+                    "band_lines": int(a.band.size)})
+    return out
+
+
+def _estimate_error(folder: Path, spec: Any, entries: list[dict[str, Any]], stage: int, design: Any) -> dict[str, Any]:
+    """Why the halt rule fails: the stage's response estimate against the true plant on its lines (the kept cycles of
+    every cycle run): the median element error ``|P~ - P|``, the median radius, the true ``sigma_min`` and the median
+    ``sigma_max((P~ - P) P^-1)``, the relative error of the estimate alone (a model fitted to ``P~`` inherits it)."""
+    from crident.monitoring.analysis import design_lines
+    from crident.plants.named import jacobsen_skogestad
+    from crident.robust import etfe_bounds, spa_bounds
+
+    st = spec.stages[stage]
+    es = [e for e in entries if e["stage"] == stage]
+    if len(es) - st.skip_cycles < 2:
+        return {}
+    rec = _stage_record(folder, es, stage)
+    Ns = int(rec.period)
+    layout = getattr(design, "layout", None) if st.kind == "open" else None
+    if spec.method == "spa":
+        b = spa_bounds(rec.u, rec.y, Ns, spec.stage_lags(stage), spec.T, level=spec.level, skip_cycles=st.skip_cycles,
+                       lines=design_lines(rec, st.skip_cycles, layout), form=spec.form)
+    else:
+        b = etfe_bounds(rec.u, rec.y, Ns, spec.T, level=spec.level, skip_cycles=st.skip_cycles, layout=layout)
+    est = b.estimate
+    Pt = jacobsen_skogestad().line_response(est.indices, Ns, spec.T)
+    err = np.abs(est.response - Pt)
+    sv = np.linalg.svd(Pt, compute_uv=False)[:, -1]
+    full = est.defined.all(axis=(1, 2))
+    rel = np.linalg.norm((est.response[full] - Pt[full]) @ np.linalg.inv(Pt[full]), 2, axis=(1, 2))
+    return {"cycles": len(es), "median_error": float(np.nanmedian(np.where(est.defined, err, np.nan))),
+            "median_radius": float(np.nanmedian(b.radius)), "median_true_sigma_min": float(np.median(sv)),
+            "median_relative_error": float(np.median(rel)) if rel.size else None}
+
+
 def _ss(d: dict[str, Any]) -> Any:
     """A :class:`crident.systems.DiscreteSS` from the state file's matrices."""
     from crident.systems import DiscreteSS
@@ -188,8 +255,18 @@ def _loop_stable(state: dict[str, Any], spec: Any) -> dict[str, Any]:
     ran = state.get("controller") is not None
     if K is None:
         return {"stable": None, "ran": ran, "error": "no stage-2 model in the state"}
-    cl = interconnect(to_discrete(jacobsen_skogestad(), T), K)
-    return {"stable": bool(cl.stable), "max_pole": float(np.max(np.abs(cl.poles))), "ran": ran}
+    P = to_discrete(jacobsen_skogestad(), T)
+    cl = interconnect(P, K)
+    out = {"stable": bool(cl.stable), "max_pole": float(np.max(np.abs(cl.poles))), "ran": ran,
+           "uwt_scale": spec.stages[-1].uwt_scale}
+    if state.get("last_model") is not None:
+        from crident.monitoring import design_controller
+
+        K2 = to_discrete(design_controller(_ss(state["last_model"]), spec.controller, spec.T, CAPTION_UWT_SCALE), T)
+        cl2 = interconnect(P, K2)
+        out["caption_scale"] = {"uwt_scale": CAPTION_UWT_SCALE, "stable": bool(cl2.stable),
+                                "max_pole": float(np.max(np.abs(cl2.poles)))}
+    return out
 
 
 def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -> dict[str, Any]:
@@ -229,6 +306,12 @@ def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -
                 st["failed"] = sorted(last["decision"]["failed"])
                 if not (path == "closed" and name in ("1", "2")):  # the shared stages are refitted once
                     st["mfd"] = _mfd_fits(folder, spec, summ["entries"], i, designs[name])
+                    st["estimate_error"] = _estimate_error(folder, spec, summ["entries"], i, designs[name])
+                if path == "open" and name == "3a":
+                    st["literal"] = _literal_checks(folder, spec, summ["entries"], i, designs[name],
+                                                    QUICK_LITERAL_CYCLES if s.reduced else LITERAL_CYCLES)
+            red = [e["redesign"] for e in es if e.get("redesign")]
+            st["redesign"] = red[-1] if red else None
             halts = [e["cycle"] for e in es if e["decision"]["action"] == "halt" and e["decision"]["met"]]
             st["halt_cycle"] = halts[0] if halts else None
             stages.append(st)
@@ -324,19 +407,43 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
         all(v is not None and all(x not in ("available", "unbounded") for x in v) for v in low.values()))
     h = {r["seed"]: stage(r, "open", "3a")["halt_cycle"] for r in runs}
     lim = (QUICK_SCHEDULE if doc["quick"] else SCHEDULE)["3a"]
+    s3 = {r["seed"]: {"halt_cycle": h[r["seed"]], **{k: stage(r, "open", "3a").get(k) for k in (
+        "max_rho", "max_rs_upper", "c_S_available_share", "failed")}, "estimate_error": stage(r, "open", "3a").get(
+        "estimate_error")} for r in runs}
     add("S3", "Stage 3a halts by cycle 14 (thesis); the cycle where it halts, per seed.",
-        f"the first cycle whose decision is a met halt, at most {lim} cycles run (None: not met)", h,
-        all(v is not None for v in h.values()))
+        f"the first cycle whose decision is a met halt, at most {lim} cycles run (None: not met); beside it the last "
+        "analysed cycle's largest rho(E_m H^) and RS mu, the share of lines with c_S^, the failed criteria, and the "
+        "SPA estimate against the true plant (median |P~ - P|, median radius, median true sigma_min, median "
+        "sigma_max((P~ - P) P^-1))", s3, all(v is not None for v in h.values()))
+    lit = {r["seed"]: stage(r, "open", "3a").get("literal") for r in runs}
+    add("S3-literal", "Stage 3a with the bound of (4.39) as printed (its extra 1/Ns): is the halt rule met at the "
+        "thesis' analysis points?", "the session's analysis with form 'literal' at stage 3a cycles "
+        f"{list(QUICK_LITERAL_CYCLES if doc['quick'] else LITERAL_CYCLES)} (reported, no verdict: the literal form "
+        "is a slip of the text)", lit, None)
     sv = {r["seed"]: {k: sigma_row(stage(r, "closed" if k == "3b" else "open", k)) for k in ("1", "2", "3a", "3b")}
           for r in runs}
     add("S4", f"sigma_min of the weighted and unweighted fits' gain per stage, against the true plant's "
         f"{doc['true_sigma_min']:.4g} (and the session's ARX model).", "reported (no verdict)", sv, None)
     stab = {r["seed"]: r["closed"]["loop_3b"] for r in runs}
     add("S5", "The stage 3b loop (the stage-2 MPC on the true plant) is stable for every seed.",
-        "closed-loop poles of the true plant with the session's 3b controller inside the unit circle", stab,
+        "closed-loop poles of the true plant with the session's 3b controller (the MPC on the stage-2 fit, Uwt scale "
+        "0.3 of the text) inside the unit circle; beside it the same MPC with the captions' scale 0.2", stab,
         all(v.get("stable") is True for v in stab.values()))
+    printed = {"1": {"gamma": 46.574, "gamma_range": [29.9906, 63.1574], "direction": [-0.7125, -0.7017]},
+               "2": {"gamma": 69.45, "gamma_range": [54.25, 84.65], "direction": [-0.7070, -0.7072]}}
+    red = {r["seed"]: {k: _short_redesign(stage(r, "open", k).get("redesign")) for k in ("1", "2")} for r in runs}
+    add("R1", "The redesign after stages 1 and 2 from the fitted gain (gamma range, midpoint gamma, low-gain "
+        f"direction), beside the printed values the next stage uses: {printed}.", "reported (no verdict): the "
+        "session's suggestion at each stage end; the designs run the printed gamma and direction", red, None)
     _ = seeds
     return out
+
+
+def _short_redesign(r: dict[str, Any] | None) -> dict[str, Any] | None:
+    if not r or "error" in r:
+        return r
+    return {"gamma_range": [round(x, 4) for x in r["gamma_range"]], "gamma": round(r["gamma"], 4),
+            "direction": [round(x, 4) for x in r["direction"]]}
 
 
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
