@@ -67,6 +67,7 @@ def test_table10_noise_gives_the_table_snr(run):
 def test_table10_session_toml_reruns_as_it_is(run, tmp_path):
     out, doc = run
     spec = SessionSpec.from_toml(out / doc["session"]["folder"] / "session.toml")
+    assert spec.method == "etfe"  # Section 2.1: the ETFE circles of (4.1), not the case study's spectral analysis
     summ = Session(spec, tmp_path / "again").run()
     want = json.loads((out / doc["session"]["folder"] / "summary.json").read_text())
     assert [e["decision"] for e in summ["entries"]] == [e["decision"] for e in want["entries"]]

@@ -105,3 +105,51 @@ def test_refusals(argv, pattern, tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and re.search(pattern, err), err
     assert not (tmp_path / "out").exists()
+
+
+def test_sessions_run_the_thesis_estimator_and_the_stage2_mpc_at_3b(run):
+    """Section 7: spectral analysis with a Hamming window at every stage (the quick mode's lags), the bound (4.39);
+    stage 3b runs the stage-2 MPC, Uwt scale 0.3 of the text."""
+    from crident.monitoring.designs import TABLE11_QUICK_LAGS, TABLE11_STAGES
+
+    out, doc = run
+    (r,) = doc["runs"]
+    for path, names in table11.PATHS.items():
+        spec = SessionSpec.from_toml(out / r[path]["folder"] / "session.toml")
+        assert spec.method == "spa" and spec.form == "corrected"
+        assert [spec.stage_lags(i) for i in range(len(names))] == [TABLE11_QUICK_LAGS[k] for k in names]
+    assert spec.stages[-1].uwt_scale == TABLE11_STAGES["2"]["uwt_scale"] == 0.3
+    assert r["closed"]["loop_3b"]["uwt_scale"] == 0.3 and r["closed"]["loop_3b"]["caption_scale"]["uwt_scale"] == 0.2
+    summ = json.loads((out / r["open"]["folder"] / "summary.json").read_text())
+    last = [e for e in summ["entries"] if e["analysed"]][-1]
+    assert table11.read_analysis(out / r["open"]["folder"] / last["folder"])["bound"]["method"] == "spa"
+
+
+def test_the_literal_bound_changes_the_radii_not_the_small_gain(run):
+    """(4.39) as printed only shrinks the radius: rho(E_m H^) at the same cycle is the session's, the RS mu smaller."""
+    out, doc = run
+    (r,) = doc["runs"]
+    st = next(s for s in r["open"]["stages"] if s["stage"] == "3a")
+    summ = json.loads((out / r["open"]["folder"] / "summary.json").read_text())
+    es = {e["cycle"]: e for e in summ["entries"] if e["stage"] == 2}
+    assert [c["cycle"] for c in st["literal"]] == [c for c in table11.QUICK_LITERAL_CYCLES if c in es]
+    for c in st["literal"]:
+        n = es[c["cycle"]]["numbers"]
+        assert c["max_rho"] == pytest.approx(n["max_rho"], rel=1e-12)
+        assert c["max_rs_upper"] < n["max_rs_upper"]
+
+
+def test_the_redesign_suggestions_are_the_sessions_and_come_from_the_fitted_gain(run):
+    from crident.monitoring import suggest_redesign
+
+    out, doc = run
+    (r,) = doc["runs"]
+    summ = json.loads((out / r["open"]["folder"] / "summary.json").read_text())
+    for i, k in enumerate(("1", "2")):
+        st = next(s for s in r["open"]["stages"] if s["stage"] == k)
+        entry = [e for e in summ["entries"] if e["stage"] == i][-1]
+        assert entry["decision"]["action"] == "redesign" and st["redesign"] == entry["redesign"]
+        again = suggest_redesign(np.asarray(entry["redesign"]["gain"]))
+        assert again.gamma == pytest.approx(entry["redesign"]["gamma"], rel=1e-12)
+        assert np.allclose(again.direction, entry["redesign"]["direction"], atol=1e-12)
+    assert set(_claims(doc)["R1"]["measured"][r["seed"]]) == {"1", "2"}

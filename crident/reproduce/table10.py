@@ -11,9 +11,10 @@ The statistics of ``u`` and of the noise-free ``y`` (the periodic steady state o
 thesis' values.  The stages then run as one monitoring session (:class:`crident.monitoring.Session`, its
 ``session.toml`` written beside it): white output noise whose variance gives stage 1's ``y`` the table's SNR of
 -10.8 dB, the PI of (2.132) with ``lambda = tau = 10`` min (the nominal ``eta = 1/(10 s + 1)`` of the text) on an
-ARX ``[1 1 1]`` fit, ``W_p`` of (4.6) with ``Mp = 2``, ``w_B = 0.1``, ``A = 0``; each stage drops its first cycle and
-analyses two (the thesis' "two cycles").  The decisions are reported, not asserted (the RP claim of Figure 64 is
-doubtful, see the Chapter 4 notes).
+ARX ``[1 1 1]`` fit, the ETFE circles of (4.1) (Section 2.1: Bayard's ETFE confidence circle; the spectral
+analysis of Section 3.2.2 is the case study's, Table 11), ``W_p`` of (4.6) with ``Mp = 2``, ``w_B = 0.1``,
+``A = 0``; each stage drops its first cycle and analyses two (the thesis' "two cycles").  The decisions are
+reported, not asserted (the RP claim of Figure 64 is doubtful, see the Chapter 4 notes).
 """
 
 from __future__ import annotations

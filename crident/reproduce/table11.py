@@ -4,24 +4,28 @@ Each noise seed runs two monitoring sessions (:class:`crident.monitoring.Session
 :func:`crident.plants.named.jacobsen_skogestad` with white output noise of variance 0.001 and ``T = 8`` min:
 
 * the open-loop path, stages 1, 2, 3a (at most 3, 3 and 14 cycles);
-* the closed-loop path, stages 1, 2, 3b (3b: the Stage-2 MPC, designed by the session on the stage-2 fit, with
-  the shifted reference).  The two paths share stages 1 and 2 (the noise is seeded by ``(seed, stage, cycle)``,
-  so those cycles are bitwise the same); a session halts when its rule is met, so 3a and 3b need their own.
+* the closed-loop path, stages 1, 2, 3b (3b: "the MPC controller with tuning parameter used in Stage 2", Section
+  7.4: the session's MPC designed on the stage-2 fit with the text's stage-2 scale 0.3; the captions of Figures
+  103/104 and the JSON transcription say 0.2, and the loop with 0.2 is reported beside), with the shifted
+  reference.  The two paths share stages 1 and 2 (the noise is seeded by ``(seed, stage, cycle)``, so those cycles
+  are bitwise the same); a session halts when its rule is met, so 3a and 3b need their own.
 
 The designs are :func:`crident.monitoring.designs.table11_design` (the guideline bands, the printed gammas and
-directions, min-CF phases by Pólya, the printed peaks).  Each session writes the ``session.toml`` it ran (its
-folder is a session folder: ``crident monitor session.toml --out DIR`` reruns it as it is).  The analysis is the
-session's: the ETFE bound (the thesis uses SPA with 256/128/64 lags, which the session does not offer), an ARX
-``[2 2 1]`` model of the kept cycles with the stage's MPC (PH 35, MH 5, Ywt [1 1], Uwt [0.05 0.03] times 0.5, 0.3,
-0.13, 0.2), the small gain, structured RS and loopshaping on the model with ``W_p`` of (4.116).  The ARX, not the
-thesis' MFD curvefit, is the session's model: the ETFE estimates each column of a modified zippered design on its
-own uncorrelated lines only (the correlated lines need two independent directions per line), so an MFD curvefit
-of it misses the low-gain information the correlated lines carry (measured, seed 1: stage-2 ``sigma_min`` 0.0033
-weighted MFD against 0.0137 ARX and 0.0139 true, and the weighted MFD's MPC destabilises the true plant).  The
-weighted and unweighted ``[1 1 1]`` MFD curvefits of each stage's last analysed cycle are computed beside it
-(the session's analysis with that fit) for the ``sigma_min`` of their gains.  Every stage drops its first cycle
-(``skip_cycles = 1``: the plant carries its state from the stage before), so stage 3b runs 3 cycles to analyse
-the thesis' 2.
+directions, min-CF phases by Polya, the printed peaks).  Each session writes the ``session.toml`` it ran (its
+folder is a session folder: ``crident monitor session.toml --out DIR`` reruns it as it is).  The estimator is the
+thesis': spectral analysis with a Hamming window, 256 lags at stages 1 and 2, 128 at 3a, 64 at 3b, with the spread
+bound of (4.39) in its corrected form (``estimator.method = "spa"``); the halt rule at stage 3a is also evaluated
+with (4.39) as printed (``form = "literal"``, the extra ``1/Ns``) at cycles 5, 10 and 14, the thesis' analysis
+points.  The session's model is an ARX ``[2 2 1]`` of the kept cycles with the stage's MPC (PH 35, MH 5, Ywt [1 1],
+Uwt [0.05 0.03] times 0.5, 0.3, 0.13, 0.3), the small gain, structured RS and loopshaping on the model with ``W_p``
+of (4.116).  The ARX, not the thesis' weighted MFD curvefit, is the session's model: measured on the spectral
+analysis (seed 0), the weighted ``[1 1 1]`` MFD's stage-2 ``sigma_min`` is 0.021 against the ARX's 0.0136 and the
+true 0.0139, and its MPC destabilises the true plant (largest pole 1.95).  The weighted and unweighted ``[1 1 1]``
+MFD curvefits of each stage's last analysed cycle are computed beside it (the session's analysis with that fit) for
+the ``sigma_min`` of their gains.  At each stage end the session records the gamma and direction its fitted gain
+suggests (:func:`crident.monitoring.suggest_redesign`), reported beside the printed ones the next design runs.
+Every stage drops its first cycle (``skip_cycles = 1``: the plant carries its state from the stage before), so
+stage 3b runs 3 cycles to analyse the thesis' 2.
 """
 
 from __future__ import annotations
@@ -524,12 +528,13 @@ def report_markdown(doc: dict[str, Any]) -> str:
              f"T = {doc['T']:g} min, output noise variance {doc['noise_variance']:g}, {len(doc['seeds'])} noise "
              f"seed(s){' (quick mode: short designs, not the thesis grid)' if doc['quick'] else ''}; cycles at most "
              f"{doc['schedule']}, the first of each stage skipped; the session's model: ARX [2 2 1] of the kept cycles "
-             "(the ETFE leaves the modified zippered correlated lines undefined, so MFD curvefits of it miss the "
-             "low-gain information the thesis' SPA carries); the weighted and unweighted [1 1 1] MFD curvefits of "
-             "the ETFE are reported beside it.", "",
+             "(its gain is closer to the true low gain than the MFD curvefits'); the estimator: spectral analysis "
+             "with a Hamming window (256/256/128/64 lags) and the bound (4.39), corrected form; the weighted and "
+             "unweighted [1 1 1] MFD curvefits of the spectral estimate are reported beside it.", "",
              f"MPC Uwt scale of stage 2: the Section 7.2 text says {doc['uwt_scale_stage2']['text']}, the captions of "
              f"Figures 82/84/86/87 (and the JSON transcription) {doc['uwt_scale_stage2']['captions_and_json']}; "
-             f"used: {doc['uwt_scale_stage2']['used']}.", "", "## Designs", ""]
+             f"used: {doc['uwt_scale_stage2']['used']}, also at stage 3b, which runs the stage-2 MPC (Section 7.4; "
+             "the captions of Figures 103/104 say 0.2: the loop with 0.2 is reported beside).", "", "## Designs", ""]
     body = []
     for r in doc["designs"]:
         p = r["paper"]
