@@ -14,6 +14,9 @@ Cases (targets of the issue: one cycle's analysis, response, bound, fit, mu, loo
   ``ns = 27``, ``T = 8`` min, output noise variance 0.001, ARX [2 2 1], MPC PH 35, MH 5, Ywt [1 1], Uwt
   [0.05 0.03] x 0.13, ``W_p`` of (4.116); the analysis after cycle 14 (13 kept), and the resume of that
   session (its state holds 14 cycles of 316 samples).
+* ``js-3a-spa``: Table 11 Stage 3a itself (:func:`crident.monitoring.designs.table11_design`, the modified zippered
+  design, one Polya start) with the thesis' estimator, spectral analysis with 128 lags and the bound (4.39), the
+  same model, MPC and weight, 14 cycles.
 
 Each analysed cycle is timed inside :meth:`crident.monitoring.Session.step` (wall and CPU, ``process_time``);
 the resume is ``Session.resume(out)`` (read and check the state, rebuild the spec) plus the first design
@@ -54,6 +57,17 @@ JS = {
                 "signal": {"layout": "zippered", "channels": 2, "Ns": 316, "T": 8.0, "ns": 27, "amplitude": 14.0}}],
 }
 
+JS_SPA = {
+    "session": {"name": "bench-js-3a-spa", "T": 8.0, "seed": 1, "plots": True},
+    "plant": {"name": "jacobsen_skogestad", "noise_variance": 0.001},
+    "controller": {"kind": "mpc", "PH": 35, "MH": 5, "Ywt": [1.0, 1.0], "Uwt": [0.05, 0.03]},
+    "weight": {"kind": "4.116"},
+    "estimator": {"method": "spa", "level": 0.95, "lags": 128},
+    "fit": {"kind": "arx", "order": [2, 2, 1]},
+    "stages": [{"name": "s3a", "max_cycles": 14, "skip_cycles": 1, "uwt_scale": 0.13,
+                "recipe": "crident.monitoring.designs:table11_design", "params": {"stage": "3a", "polya_starts": 1}}],
+}
+
 
 def run_case(doc: dict, root: Path) -> dict[str, object]:
     spec = SessionSpec.from_dict(doc)
@@ -81,14 +95,15 @@ def main() -> None:
     args = ap.parse_args()
     root = Path(tempfile.mkdtemp(prefix="bench-monitoring-"))
     try:
-        cases = [run_case(SISO, root), run_case(JS, root)]
+        cases = [run_case(SISO, root), run_case(JS, root), run_case(JS_SPA, root)]
     finally:
         shutil.rmtree(root, ignore_errors=True)
     lines = ["# Monitoring session: one cycle's analysis and the resume overhead", "",
              f"`benchmarks/bench_monitoring.py`, {platform.python_version()}, OPENBLAS_NUM_THREADS=1, on the shared "
-             "2-core machine (8 engineers); wall and CPU seconds of one `Session.step` (the cycle's simulation, "
-             "ETFE bound, interpolation, fit, controller, small gain, structured RS mu, loopshaping bounds c_S/c_H "
-             "on the model, three plots, the cycle's folder and the state file).", "",
+             "2-core machine (6 engineers, load average 8-13 while measured); wall and CPU seconds of one "
+             "`Session.step` (the cycle's simulation, ETFE bound and interpolation or the SPA bound, fit, controller, "
+             "small gain, structured RS mu, loopshaping bounds c_S/c_H on the model, three plots, the cycle's folder "
+             "and the state file).", "",
              "Targets (issue 20): one cycle's analysis at most 60 s; resume overhead at most 2 s.", "",
              "| case | analysed cycle | lines (analysed/band) | wall s | CPU s |", "|---|---|---|---|---|"]
     for c in cases:

@@ -101,9 +101,14 @@ def test_table11_shifted_channel_is_delayed_copy(t11):
 
 
 def test_table11_mpc_tuning():
-    want = {"1": 0.5, "2": 0.3, "3a": 0.13, "3b": 0.2}  # stage 2: the Section 7.2 text (captions say 0.2)
+    # stage 2: the Section 7.2 text (captions say 0.2); 3b runs "the MPC controller with tuning parameter used in
+    # Stage 2" (Section 7.4; its captions say 0.2)
+    want = {"1": 0.5, "2": 0.3, "3a": 0.13, "3b": 0.3}
     for k, s in want.items():
         assert D.TABLE11_STAGES[k]["uwt_scale"] == s
+    assert {k: D.TABLE11_STAGES[k]["lags"] for k in want} == {"1": 256, "2": 256, "3a": 128, "3b": 64}  # the text
+    quick = D.table11_designs(quick=True, polya_starts=1)
+    assert all(D.TABLE11_QUICK_LAGS[k] < quick[k].Ns for k in want)  # a lag window shorter than the quick cycle
     d = D.TABLE11_STAGES
     assert [d[k]["cycles"] for k in ("1", "2", "3a", "3b")] == [r["cycles"] for r in
                                                                   table("table11_jacobsen_skogestad_monitoring")["rows"]]
