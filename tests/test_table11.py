@@ -152,4 +152,4 @@ def test_the_redesign_suggestions_are_the_sessions_and_come_from_the_fitted_gain
         again = suggest_redesign(np.asarray(entry["redesign"]["gain"]))
         assert again.gamma == pytest.approx(entry["redesign"]["gamma"], rel=1e-12)
         assert np.allclose(again.direction, entry["redesign"]["direction"], atol=1e-12)
-    assert set(_claims(doc)["R1"]["measured"][r["seed"]]) == {"1", "2"}
+    assert set(_claims(doc)["R1"]["measured"][str(r["seed"])]) == {"1", "2"}  # JSON keys
