@@ -43,14 +43,18 @@ published ``du`` (:class:`LoopFromRest`); ``max_dy`` on the predictor's publishe
 periodic moves of ``y``.  A shifted or zippered layout (no free amplitude) gives a phases-only design
 (:func:`weyl_start_points` then draws phases only).
 
-The one-sided bound of the thesis and what it means.  ``S(-l)`` is the complex conjugate of ``S(l)``, so
-over the symmetric ``W`` the rows ``S_sin(l) <= t`` and ``S_sin(-l) = -S_sin(l) <= t`` bound ``|S_sin(l)|``;
-but ``S_cos(-l) = S_cos(l)``: the cosine sums are bounded from above only, a strongly negative cosine sum
-(points avoiding the crests of that wave) is not penalised.  ``two_sided=True`` bounds ``|S_cos|`` and
-``|S_sin|``.  ``half=True`` keeps one ``l`` of each ``+-l`` pair (``(2L+1)^p - 1`` halved) and writes the
-same feasible set with fewer rows: the sine rows become two-sided, the cosine rows stay one-sided (unless
-``two_sided``).  The default (``half=False``) is the thesis' set: ``L = 6``, ``p = 2`` gives 168 vectors and
-336 rows.
+Two-sided rows by default; the thesis' one-sided print is a slip.  (5.21) prints ``S_cos(l) <= t`` and
+``S_sin(l) <= t``.  The rows come from (5.7)-(5.8), whose limits are 0, and the text says the optimiser
+"minimizes the sum" and that finite data can only make "this sum small enough": a size, not a sign.  Weyl's
+criterion (5.6), Erdos-Turan-Koksma and Koksma-Hlawka read the data only through ``|S(l)|``.  ``S(-l)`` is the
+complex conjugate of ``S(l)``, so over the symmetric ``W`` the printed sine rows bound ``|S_sin(l)|`` in effect,
+but ``S_cos(-l) = S_cos(l)``: the cosine sums are bounded from above only, and a cosine sum near ``-N`` (points
+avoiding the crests of that wave) passes every row.  ``two_sided=True`` (the default) bounds ``|S_cos|`` and
+``|S_sin|`` (over the full ``W``, ``L = 6``, ``p = 2``: 168 vectors, 672 rows, each ``+-l`` pair's rows equal;
+``half=True`` writes each pair once, 336 rows, the same feasible set: from one quick Pareto start of five Ipopt
+then failed where the full set did not, so the full set stays the default).  ``two_sided=False`` is the print,
+kept for sensitivity runs (168 vectors, 336 rows; with ``half=True`` one ``l`` of each pair, whose sine rows are
+then written two-sided and cosine rows one-sided: the same feasible set as the print with fewer rows).
 
 The input is the multisine (5.16) on the modified zippered harmonics (5.17) with every amplitude and phase
 free (:func:`weyl_layout`: the correlated harmonics carry an independent amplitude and phase per channel,
@@ -656,7 +660,8 @@ class WeylDiscrepancy(Block):
     eps : float
         Lower bound ``epsilon > 0`` of ``t``.
     two_sided : bool
-        ``False`` (thesis): ``S_cos <= t`` and ``S_sin <= t``; ``True``: ``|S_cos| <= t`` and ``|S_sin| <= t``.
+        ``True`` (default): ``|S_cos| <= t`` and ``|S_sin| <= t``; ``False``: the
+        thesis' print ``S_cos <= t`` and ``S_sin <= t`` (a slip, see the module notes; a sensitivity run).
     half : bool
         One ``l`` of each ``+-l`` pair (same feasible set, see the module notes).
     mean : bool
@@ -670,7 +675,7 @@ class WeylDiscrepancy(Block):
     box: float | Sequence[float] = 1.0
     L: int = 2
     eps: float = 1e-3
-    two_sided: bool = False
+    two_sided: bool = True
     half: bool = False
     mean: bool = False
     name: str = "weyl"
@@ -865,7 +870,7 @@ def _predictor(plant: Any, predictor: Block | None, unlifted: str | None = None
 def weyl_design(layout: Layout, plant: Any | None = None, *, L: int = 6, eps: float = 1e-3,
                 box: float | Sequence[float] = 1.0, predictor: Block | None = None,
                 max_abs_u: Any = None, max_du: Any = None, max_abs_y: Any = None, max_dy: Any = None,
-                two_sided: bool = False, half: bool = False, mean: bool = False,
+                two_sided: bool = True, half: bool = False, mean: bool = False,
                 max_cf_u: float | None = None, max_cf_y: float | None = None,
                 signal: str = "u", lift: bool | None = None) -> Formulation:
     """The Weyl design (5.21) subject to (5.12)-(5.18).
@@ -878,7 +883,8 @@ def weyl_design(layout: Layout, plant: Any | None = None, *, L: int = 6, eps: fl
         A model with ``discretize(T)``; the predictor is then :class:`FromRest` (two cycles from rest, the
         second published as ``y`` with its moves ``dy``, and unlifted as ``y_points`` for the Weyl rows).
     L, eps, box, two_sided, half, mean
-        Of :class:`WeylDiscrepancy`.  ``box`` is ``C_y``; normally ``max_abs_y`` too.
+        Of :class:`WeylDiscrepancy` (``two_sided`` True by default; ``False`` is the thesis' one-sided print,
+        a sensitivity run).  ``box`` is ``C_y``; normally ``max_abs_y`` too.
     predictor : Block, optional
         Any block publishing ``y`` instead: :class:`RecursionFromRest`, a leading-cycle
         :class:`~crident.formulations.NARXPredictor` / :class:`~crident.formulations.ARXPredictor` (named

@@ -84,28 +84,38 @@ def test_weyl_sums_equal_uniformity_module() -> None:
     f = _small(L=3)
     ev = f.evaluate(_point(f))
     y = ev.signals["y"]
-    blk = next(b for b in f.blocks if isinstance(b, F.WeylDiscrepancy))
+    two = next(b for b in f.blocks if isinstance(b, F.WeylDiscrepancy))
+    assert two.two_sided  # the default
+    blk = F.WeylDiscrepancy(box=1.0, L=3, two_sided=False)  # the thesis' print
     c, s = blk.sums(y)
     W, S = weyl_sums(to_unit_box(y, 1.0), 3)
     np.testing.assert_array_equal(blk.vectors(2), W)
     np.testing.assert_allclose(c, len(y) * S.real, atol=1e-9)
     np.testing.assert_allclose(s, len(y) * S.imag, atol=1e-9)
     assert blk.largest(y) == pytest.approx(max(c.max(), np.abs(s).max()), abs=1e-12)
-    # the half set with two-sided sine rows is the same bound; the two-sided bound is never lower
-    half = F.WeylDiscrepancy(box=1.0, L=3, half=True)
-    two = F.WeylDiscrepancy(box=1.0, L=3, two_sided=True)
+    # the half set with two-sided sine rows is the same bound; the two-sided bound is never lower and is the
+    # largest of |S_cos|, |S_sin|
+    half = F.WeylDiscrepancy(box=1.0, L=3, half=True, two_sided=False)
     assert half.largest(y) == pytest.approx(blk.largest(y), abs=1e-12)
     assert two.largest(y) == pytest.approx(max(np.abs(c).max(), np.abs(s).max()), abs=1e-12)
-    assert len(half.vectors(2)) == 24 and len(blk.vectors(2)) == 48
+    big = len(y) * np.abs(S).max()  # max(|Re S|, |Im S|) <= |S| <= sqrt(2) max(|Re S|, |Im S|)
+    assert big / np.sqrt(2) - 1e-9 <= two.largest(y) <= big + 1e-9
+    assert len(half.vectors(2)) == 24 and len(blk.vectors(2)) == 48 == len(two.vectors(2))
 
 
 def test_row_counts_thesis_L6() -> None:
-    blk = F.WeylDiscrepancy(box=1.0, L=6)
+    blk = F.WeylDiscrepancy(box=1.0, L=6, two_sided=False)
     assert blk.vectors(2).shape == (168, 2)
-    f = F.weyl_design(F.weyl_layout(2, 40, T, 3), model0(), L=6, box=1.0)
+    f = F.weyl_design(F.weyl_layout(2, 40, T, 3), model0(), L=6, box=1.0, two_sided=False)
     ctx = f.build(NumpyOps(), values=_point(f), rng=None)
     rows = {c.name: c.size for c in ctx.constraints if c.name.startswith("weyl.")}
     assert rows == {"weyl.cos_upper": 168, "weyl.sin_upper": 168}
+    # the default two-sided rows: both signs over the full W (672 rows); the half set writes each pair once
+    for half, n in ((False, 168), (True, 84)):
+        f2 = F.weyl_design(F.weyl_layout(2, 40, T, 3), model0(), L=6, box=1.0, half=half)
+        ctx2 = f2.build(NumpyOps(), values=_point(f2), rng=None)
+        rows2 = {c.name: c.size for c in ctx2.constraints if c.name.startswith("weyl.")}
+        assert rows2 == {"weyl.cos_upper": n, "weyl.sin_upper": n, "weyl.cos_lower": n, "weyl.sin_lower": n}
 
 
 @pytest.fixture(scope="module")

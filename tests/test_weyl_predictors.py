@@ -129,8 +129,10 @@ def test_closed_loop_from_rest(grid: str) -> None:
     P, ctrl, loop = _pi_loop()
     lay = (F.weyl_layout(2, Ns, 15.0, 2, amplitude=1.0) if grid == "weyl"
            else layouts.shifted(2, Ns, 15.0, 5, D=Ns // 2, hf=0.0, lf=0.0, amplitude=0.45))
+    # the thesis' one-sided rows on the free grid: their optimum pushes the loop's du onto its limit, which shows
+    # the limit acts on the du of the loop from rest (the two-sided default's optimum leaves it slack)
     f = F.weyl_design(lay, predictor=LoopFromRest(loop, outputs=2, unlifted="y_points"), signal="r", L=2, box=1.0,
-                      **LIMITS)
+                      two_sided=grid != "weyl", **LIMITS)
     res = _solve(f, lay, signal="r")
     r = res.signals["r"]
     if grid == "shifted":  # the channels of the reference are one signal delayed by D = Ns/2 (2.92)-(2.93)

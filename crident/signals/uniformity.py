@@ -9,8 +9,12 @@ These score how evenly a set of points (the output samples of a design, mapped t
 * :func:`l2_star_discrepancy`: the L2-star discrepancy by Warnock's formula (the root of
   ``integral over [0,1]^p of (#{x_k in [0, a)} / N - vol [0, a))^2 da``).
 * :func:`cell_occupancy`: the share of the cells of a regular grid that hold at least one point.
+* :func:`box_filling`: the share of points within a band (10 % of the width) of each edge of the box; a
+  uniform set puts 10 % in each, a set that keeps away from the edges less.
 
-:func:`uniformity_metrics` gathers the three for one point set.
+:func:`uniformity_metrics` gathers them for one point set; :func:`box_uniformity` scores outputs in a fixed
+box ``[-C, C)``, :func:`own_box_uniformity` in the set's own bounding box (so that a design that underfills a
+fixed box is scored on how evenly it fills the region it reaches).
 """
 
 from __future__ import annotations
@@ -21,11 +25,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crident.errors import InputError
+from crident.errors import InputError, require_finite
 from crident.signals.limits import require_int
 
-__all__ = ["box_uniformity", "cell_occupancy", "l2_star_discrepancy", "largest_weyl_sum", "to_unit_box",
-           "uniformity_metrics", "weyl_set", "weyl_sums"]
+__all__ = ["box_filling", "box_uniformity", "cell_occupancy", "l2_star_discrepancy", "largest_weyl_sum",
+           "own_box_uniformity", "to_unit_box", "uniformity_metrics", "weyl_set", "weyl_sums"]
 
 
 def weyl_set(L: int, p: int, half: bool = False) -> NDArray[np.int64]:
@@ -195,6 +199,35 @@ def cell_occupancy(points: ArrayLike, cells: int | ArrayLike) -> dict[str, Any]:
             "max_count": int(counts.max()), "counts": counts}
 
 
+def box_filling(points: ArrayLike, band: float = 0.1) -> dict[str, Any]:
+    """How far a point set reaches into the edges of the unit box: the share of points within ``band`` of
+    each edge.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, p)
+        Points in ``[0, 1]^p``.
+    band : float
+        Width of the band along each edge, a fraction of the box's width in ``(0, 0.5]``.
+
+    Returns
+    -------
+    dict
+        ``edge_shares``: list of ``p`` pairs ``[lower, upper]``, the share of points with ``x_c <= band`` and
+        with ``x_c >= 1 - band`` (a uniform set: ``band`` each); ``min_edge_share``: the smallest of them;
+        ``band``; ``extent``: per axis ``[min, max]`` of the points.
+    """
+    x = _unit_points(points)
+    b = require_finite("band", band)
+    if not 0.0 < b <= 0.5:
+        raise InputError(f"band (the width of each edge band, a fraction of the box) must be in (0, 0.5], got {b}")
+    lower = np.mean(x <= b, axis=0)
+    upper = np.mean(x >= 1.0 - b, axis=0)
+    shares = [[float(a), float(c)] for a, c in zip(lower, upper, strict=True)]
+    return {"edge_shares": shares, "min_edge_share": float(min(min(v) for v in shares)), "band": b,
+            "extent": [[float(lo), float(hi)] for lo, hi in zip(x.min(axis=0), x.max(axis=0), strict=True)]}
+
+
 def uniformity_metrics(points: ArrayLike, L: int = 6, cells: int = 10) -> dict[str, Any]:
     """The three metrics of one point set in the unit box, JSON-ready.
 
@@ -211,13 +244,16 @@ def uniformity_metrics(points: ArrayLike, L: int = 6, cells: int = 10) -> dict[s
     -------
     dict
         ``largest_weyl_sum`` (``max |S(l)|`` over ``W(L)``), ``weyl_L``, ``l2_star`` (Warnock),
-        ``occupancy`` (share of occupied cells), ``cells_per_axis``, ``empty_cells``, ``max_count``, ``N``.
+        ``occupancy`` (share of occupied cells), ``cells_per_axis``, ``empty_cells``, ``max_count``, ``N``,
+        ``edge_shares`` and ``min_edge_share`` (:func:`box_filling`, band 10 %).
     """
     x = _unit_points(points)
     occ = cell_occupancy(x, cells)
+    fill = box_filling(x, 0.1)
     return {"largest_weyl_sum": largest_weyl_sum(x, L), "weyl_L": int(L), "l2_star": l2_star_discrepancy(x),
             "occupancy": occ["occupied"], "cells_per_axis": int(cells), "empty_cells": occ["empty_cells"],
-            "max_count": occ["max_count"], "N": int(x.shape[0])}
+            "max_count": occ["max_count"], "N": int(x.shape[0]), "edge_shares": fill["edge_shares"],
+            "min_edge_share": fill["min_edge_share"]}
 
 
 def box_uniformity(y: ArrayLike, C: float | ArrayLike, L: int = 6, cells: int = 10) -> dict[str, Any]:
@@ -244,3 +280,29 @@ def box_uniformity(y: ArrayLike, C: float | ArrayLike, L: int = 6, cells: int = 
     m = uniformity_metrics(np.clip(x, 0.0, 1.0), L=L, cells=cells)
     c = np.asarray(C, dtype=float)
     return {**m, "box": float(c) if c.ndim == 0 else c.tolist(), "outside": outside}
+
+
+def own_box_uniformity(y: ArrayLike, L: int = 6, cells: int = 10) -> dict[str, Any]:
+    """:func:`uniformity_metrics` of samples in their own bounding box: each column mapped to ``[0, 1]`` by
+    ``(y_c - min y_c) / (max y_c - min y_c)``.
+
+    Parameters
+    ----------
+    y : array_like, shape (N, p)
+        Samples (units of the output); every column must span a nonzero range.
+    L, cells : int
+        Of :func:`uniformity_metrics`.
+
+    Returns
+    -------
+    dict
+        :func:`uniformity_metrics` of the mapped points, with ``bounds`` (per column ``[min, max]``, units of
+        ``y``).
+    """
+    x = _points(y, "y")
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    if not np.all(hi > lo):
+        raise InputError(f"y: every column must span a nonzero range for its own bounding box, got ranges "
+                         f"{(hi - lo).tolist()}")
+    m = uniformity_metrics(np.clip((x - lo) / (hi - lo), 0.0, 1.0), L=L, cells=cells)
+    return {**m, "bounds": [[float(a), float(b)] for a, b in zip(lo, hi, strict=True)]}
