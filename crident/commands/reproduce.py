@@ -64,7 +64,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the random starts (default 0)")
     p.add_argument("--seeds", type=int, default=None,
                    help="fig35: noise seeds per case (default 100; quick 4); chapter3: noise seeds (default 20; "
-                        "quick 3); table11: noise seeds from --seed (default 10; quick 2)")
+                        "quick 3); table11: noise seeds from --seed (default 10; quick 2); weyl-model0: designs per "
+                        "case, seeds from --seed (default 5; quick 2)")
     p.add_argument("--signals", type=Path, default=None,
                    help="fig35: the output folder of an earlier `reproduce table2` run to take the signals from")
     p.add_argument("--limits", default=None,
@@ -82,7 +83,7 @@ def handler(args: argparse.Namespace) -> int:
     rd = run_output(args.out, command_line(args))
     seed = check_count(args.seed, "--seed", 0)
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
-    for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3", "table11")),
+    for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3", "table11", "weyl-model0")),
                                ("--signals", args.signals, ("fig35",))):
         if value is not None and args.table not in takers:
             from crident.errors import InputError

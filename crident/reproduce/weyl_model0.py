@@ -3,17 +3,30 @@
 Model0 (2.46) = (5.9), sampled at ``T`` (ZOH, exactly (5.10)-(5.11)), driven from rest by two cycles of the
 multisine (5.16) on the modified zippered harmonics (5.17) with every amplitude and phase free
 (:func:`crident.formulations.weyl_layout`); the second cycle's outputs are mapped to the unit box by (5.18) and
-the Weyl sums over ``W(L)`` bounded by ``t >= eps`` (5.21) (:func:`crident.formulations.weyl_design`, the
-thesis' one-sided form over the full symmetric ``W``).
+the Weyl sums over ``W(L)`` bounded by ``t >= eps`` (5.21) (:func:`crident.formulations.weyl_design`,
+two-sided rows ``|S_cos|, |S_sin| <= t`` over the full symmetric ``W``).
 
-* Experiment 1: ``eps = 1e-3``, ``L = 2 .. 6``.
+The rows are two-sided because the print's one-sided rows are a slip: they come from (5.7)-(5.8), whose limits
+are 0, and the text says the optimiser "minimizes the sum" and that finite data can only make "this sum small
+enough", a size, not a sign; Weyl's criterion (5.6), Erdos-Turan-Koksma and Koksma-Hlawka read the data only
+through ``|S(l)|``.  With ``W`` symmetric the printed sine rows are two-sided in effect, but the cosine rows bound
+only from above, so a cosine sum near ``-N`` passes every row.  The one-sided print is run as a labelled
+sensitivity case (``exp1os_*``).
+
+Every design is run from ``seeds`` seeded starts (one design per seed, seeds ``seed .. seed + seeds - 1``) and
+the report gives the medians over the seeds (:func:`summary`):
+
+* Experiment 1: ``eps = 1e-3``, ``L = 2 .. 6``; and two sensitivity runs at the first and last ``L``: the
+  one-sided print (``exp1os_*``), and Chapter 2's printed limits ``|du|, |y|, |dy| <= 0.5`` (no ``|u|`` limit,
+  box ``C_y = 0.5``; ``exp1ch2_*``).
 * Experiment 2: ``L = 3``, ``eps = 1e-2 .. 1e-6``.
 * Comparison: ``min max CF(y)`` on the same multisine, predictor and limits
   (:func:`crident.formulations.min_cf_y_from_rest`).
 * Pareto sweep (:func:`pareto_sweep`): the Weyl design at ``L = 3`` under a crest-factor bound
   ``CF(y_c) <= c`` (or on ``u``, or both; :class:`crident.formulations.CrestFactorBound`) for ``c`` from tight
   to unbounded, each solve warm-started from the design before it: the crest factor reached against the
-  discrepancy, written to ``weyl-model0/pareto.json``, ``pareto.csv`` and ``pareto.png``.
+  discrepancy, written to ``weyl-model0/pareto.json``, ``pareto.csv`` and ``pareto.png`` (the first seed) and
+  ``pareto_seeds.json`` (every seed's front).
 
 Table 12's bounds and move sizes (from Pendse, 2004) are an image in the thesis and are not transcribed.
 Our choice (every one a :class:`Settings` field, written to the JSON and the Markdown): the box
@@ -21,19 +34,20 @@ Our choice (every one a :class:`Settings` field, written to the JSON and the Mar
 for the moves), ``|u| <= 1`` and ``|du| <= 0.5``; ``T = 15`` min, ``Ns = 90`` and ``ns = 7`` groups (harmonics
 up to 21, 0.098 rad/min: the band of the Model0 grid of Tables 2-3, ``Ns = 210`` with lines up to 51, on a
 shorter cycle; a cycle of 1350 min = 18 tau, so the transient of the first cycle is ``e^-18`` of its size);
-each line's amplitude in ``[0, 1]``; one start per design.  ``Ns = 210`` is a field away: one L = 6 design then
+each line's amplitude in ``[0, 1]``; one start per design and seed.  ``Ns = 210`` is a field away: one L = 6 design then
 took more than 15 min on the loaded machine (``benchmarks/results_weyl.md``).
 
 Every design is scored by the same uniformity metrics (:func:`crident.signals.uniformity.uniformity_metrics`)
 of its second-cycle outputs in the box: the largest normalised Weyl sum ``max |S(l)|`` over ``W(6)`` (one ``L``
 for every design, so that designs of different ``L`` compare), the L2-star discrepancy (Warnock) and the
-share of occupied cells of a 10 x 10 grid.
+share of occupied cells of a 10 x 10 grid, and the box filling (share of points within 10 % of each edge,
+:func:`crident.signals.uniformity.box_filling`).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +76,9 @@ NAME = "weyl-model0"
 PARETO_SIGNALS = ("y", "u", "both")
 CYCLES = 2
 """Cycles of each design run on model0 from rest (:func:`crident.estimation.run_experiment`); the last is scored."""
-"""What a Pareto sweep's crest-factor bound limits."""
+CH2_LIMITS = {"max_abs_u": None, "max_du": 0.5, "max_abs_y": 0.5, "max_dy": 0.5}
+"""Chapter 2's printed limits on Model0 (Tables 2-3: ``|du|, |y|, |dy| <= 0.5``, no ``|u|`` limit), the
+sensitivity run ``exp1ch2_*`` (box ``C_y = 0.5``)."""
 
 
 @dataclass
@@ -81,9 +97,11 @@ class Settings:
         Limits (5.12)-(5.13) over the second cycle (our choice: Table 12 is not transcribed).
     exp1_L, exp1_eps : tuple of int, float
         Experiment 1.
-    exp1_two_sided : bool
-        Also run Experiment 1 with the two-sided bound ``|S_cos|, |S_sin| <= t`` (cases ``exp1ts_L<L>``): the
-        thesis' one-sided rows leave the cosine sums unbounded below.
+    exp1_one_sided : bool
+        Also run the first and last ``L`` of Experiment 1 with the thesis' one-sided rows ``S_cos, S_sin <= t``
+        (cases ``exp1os_L<L>_s<seed>``, a sensitivity run: the print is a slip, module notes).
+    exp1_ch2_limits : bool
+        Also run the first and last ``L`` of Experiment 1 under :data:`CH2_LIMITS` (cases ``exp1ch2_L<L>_s<seed>``).
     exp2_L, exp2_eps : int, tuple of float
         Experiment 2.
     pareto_cf : tuple of float or None
@@ -92,12 +110,15 @@ class Settings:
     pareto_signal : {"y", "u", "both"}
         What the sweep's bound limits: ``CF(y_c)``, ``CF(u_j)`` or both.
     pareto_two_sided : bool
-        The sweep with the two-sided rows (default the thesis' one-sided ones).
+        The sweep with the two-sided rows (default; ``False``: the thesis' one-sided print).
     metric_L, cells : int
         The ``L`` of the reported largest Weyl sum and the occupancy grid per axis.
     starts, seed, solver, workers : int, int, str, int
         Multistart of every design (seeded starts scaled into the limits,
         :func:`crident.formulations.weyl_start_points`), the best verified design kept.
+    seeds : int
+        Every design (and the Pareto sweep) is run once per seed ``seed .. seed + seeds - 1``; medians over them
+        are reported.
     options : dict
         Extra backend options.
     reduced : bool
@@ -115,17 +136,19 @@ class Settings:
     max_dy: float = 0.5
     exp1_L: tuple[int, ...] = (2, 3, 4, 5, 6)
     exp1_eps: float = 1e-3
-    exp1_two_sided: bool = True
+    exp1_one_sided: bool = True
+    exp1_ch2_limits: bool = True
     exp2_L: int = 3
     exp2_eps: tuple[float, ...] = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
     pareto_cf: tuple[float | None, ...] = (1.3, 1.4, 1.5, 1.6, 1.8, None)
     pareto_L: int = 3
     pareto_signal: str = "y"
-    pareto_two_sided: bool = False
+    pareto_two_sided: bool = True
     metric_L: int = 6
     cells: int = 10
     starts: int = 1
     seed: int = 0
+    seeds: int = 5
     solver: str = "ipopt"
     workers: int = 1
     options: dict[str, Any] = field(default_factory=dict)
@@ -133,9 +156,14 @@ class Settings:
 
     @classmethod
     def quick(cls) -> Settings:
-        """The quick mode (tests, a first look): ``Ns = 24``, ``ns = 2``, ``L`` 1-2, two eps, one start."""
+        """The quick mode (tests, a first look): ``Ns = 24``, ``ns = 2``, ``L`` 1-2, two eps, one start, two
+        seeds."""
         return cls(Ns=24, ns=2, exp1_L=(1, 2), exp2_L=1, exp2_eps=(1e-2, 1e-4), pareto_cf=(1.6, 2.0, None),
-                   pareto_L=2, starts=1, reduced=True)
+                   pareto_L=2, starts=1, seeds=2, reduced=True)
+
+    def seed_list(self) -> list[int]:
+        """The seeds of the designs, ``seed .. seed + seeds - 1``."""
+        return [int(self.seed) + i for i in range(int(self.seeds))]
 
     def set_starts(self, n: int) -> None:
         """Use ``n`` starts per design."""
@@ -154,6 +182,8 @@ class Settings:
         """Refuse settings no experiment can run."""
         if self.starts < 1:
             raise InputError(f"starts must be >= 1, got {self.starts}")
+        if not isinstance(self.seeds, int) or isinstance(self.seeds, bool) or self.seeds < 1:
+            raise InputError(f"seeds (designs per case, one per seed) must be an integer >= 1, got {self.seeds!r}")
         for L in (*self.exp1_L, self.exp2_L, self.pareto_L, self.metric_L):
             if int(L) < 1:
                 raise InputError(f"every L must be >= 1 (5.19), got {L}")
@@ -168,34 +198,56 @@ class Settings:
 
 def cases(s: Settings) -> list[dict[str, Any]]:
     """The designs to run, in order: ``case`` name, ``experiment``, ``kind`` (``weyl`` / ``min_cf_y``), ``L``,
-    ``eps``, ``max_cf_y``."""
-    out = [{"case": f"exp1_L{L}", "experiment": 1, "kind": "weyl", "L": int(L), "eps": s.exp1_eps, "max_cf_y": None}
-           for L in s.exp1_L]
-    if s.exp1_two_sided:
-        out += [{"case": f"exp1ts_L{L}", "experiment": "1-two-sided", "kind": "weyl", "L": int(L), "eps": s.exp1_eps,
-                 "max_cf_y": None, "two_sided": True} for L in s.exp1_L]
-    out.append({"case": "min_cf_y", "experiment": "comparison", "kind": "min_cf_y", "L": None, "eps": None,
-                "max_cf_y": None})
-    out += [{"case": f"exp2_eps{e:.0e}", "experiment": 2, "kind": "weyl", "L": s.exp2_L, "eps": e, "max_cf_y": None}
-            for e in s.exp2_eps]
+    ``eps``, ``max_cf_y``, ``two_sided``, ``seed``; a sensitivity case also ``limits`` and ``box``."""
+    out: list[dict[str, Any]] = []
+    ends = sorted({int(s.exp1_L[0]), int(s.exp1_L[-1])})
+    for seed in s.seed_list():
+        out += [{"case": f"exp1_L{L}_s{seed}", "experiment": 1, "kind": "weyl", "L": int(L), "eps": s.exp1_eps,
+                 "max_cf_y": None, "two_sided": True, "seed": seed} for L in s.exp1_L]
+        if s.exp1_one_sided:
+            out += [{"case": f"exp1os_L{L}_s{seed}", "experiment": "1-one-sided", "kind": "weyl", "L": L,
+                     "eps": s.exp1_eps, "max_cf_y": None, "two_sided": False, "seed": seed} for L in ends]
+        if s.exp1_ch2_limits:
+            out += [{"case": f"exp1ch2_L{L}_s{seed}", "experiment": "1-ch2-limits", "kind": "weyl", "L": L,
+                     "eps": s.exp1_eps, "max_cf_y": None, "two_sided": True, "seed": seed,
+                     "limits": dict(CH2_LIMITS), "box": float(CH2_LIMITS["max_abs_y"])} for L in ends]
+        out.append({"case": f"min_cf_y_s{seed}", "experiment": "comparison", "kind": "min_cf_y", "L": None,
+                    "eps": None, "max_cf_y": None, "two_sided": None, "seed": seed})
+        out += [{"case": f"exp2_eps{e:.0e}_s{seed}", "experiment": 2, "kind": "weyl", "L": s.exp2_L, "eps": e,
+                 "max_cf_y": None, "two_sided": True, "seed": seed} for e in s.exp2_eps]
     return out
 
 
+def case_limits(s: Settings, case: dict[str, Any]) -> dict[str, float | None]:
+    """The limits of a case: its own (a sensitivity run) or the settings'."""
+    return dict(case["limits"]) if case.get("limits") else s.limits()
+
+
+def case_box(s: Settings, case: dict[str, Any]) -> float:
+    """The box ``C_y`` of a case: its own (a sensitivity run) or the settings'."""
+    return float(case.get("box") or s.box)
+
+
 def formulation(s: Settings, case: dict[str, Any]) -> F.Formulation:
-    """The model of one case (``max_cf_u``, ``max_cf_y``, ``two_sided`` optional keys)."""
+    """The model of one case (``max_cf_u``, ``max_cf_y``, ``two_sided``, ``limits``, ``box`` optional keys)."""
     lay = s.layout()
+    lim = case_limits(s, case)
     if case["kind"] == "min_cf_y":
-        return F.min_cf_y_from_rest(lay, model0(), **s.limits())
-    return F.weyl_design(lay, model0(), L=case["L"], eps=case["eps"], box=s.box, max_cf_y=case.get("max_cf_y"),
-                         max_cf_u=case.get("max_cf_u"), two_sided=bool(case.get("two_sided", False)), **s.limits())
+        return F.min_cf_y_from_rest(lay, model0(), **lim)
+    two = case.get("two_sided")
+    return F.weyl_design(lay, model0(), L=case["L"], eps=case["eps"], box=case_box(s, case),
+                         max_cf_y=case.get("max_cf_y"), max_cf_u=case.get("max_cf_u"),
+                         two_sided=True if two is None else bool(two), **lim)
 
 
 def solve_case(s: Settings, case: dict[str, Any]) -> solvers.Result:
-    """The best verified design of a case from ``s.starts`` seeded starts scaled into the limits."""
+    """The best verified design of a case from ``s.starts`` seeded starts (seed ``case["seed"]``, else
+    ``s.seed``) scaled into the limits."""
     f = formulation(s, case)
+    seed = int(case.get("seed", s.seed))
     lay = next(b.layout for b in f.blocks if isinstance(b, F.Multisine))
-    x0 = F.weyl_start_points(lay, s.starts, seed=s.seed, formulation=f)
-    return solvers.solve(f, s.solver, starts=s.starts, seed=s.seed, x0=x0, options=s.options or None,
+    x0 = F.weyl_start_points(lay, s.starts, seed=seed, formulation=f)
+    return solvers.solve(f, s.solver, starts=s.starts, seed=seed, x0=x0, options=s.options or None,
                          workers=s.workers)
 
 
@@ -206,11 +258,23 @@ def second_cycle(res: solvers.Result, s: Settings) -> tuple[np.ndarray, np.ndarr
     return u, run_experiment(model0(), u, CYCLES, CYCLES - 1, T=s.T).y
 
 
-def metrics(y: np.ndarray, s: Settings) -> dict[str, Any]:
-    """The uniformity metrics of second-cycle outputs in the box ``C_y``
+def metrics(y: np.ndarray, s: Settings, box: float | None = None) -> dict[str, Any]:
+    """The uniformity metrics of second-cycle outputs in the box ``C_y`` (``box``, default ``s.box``)
     (:func:`crident.signals.uniformity.box_uniformity`: mapped by (5.18), clipped to the box, which the limits
-    hold to 1e-6; ``outside`` counts the clipped points)."""
-    return box_uniformity(y, s.box, L=s.metric_L, cells=s.cells)
+    hold to 1e-6; ``outside`` counts the clipped points; with the box filling, ``edge_shares``)."""
+    return box_uniformity(y, s.box if box is None else box, L=s.metric_L, cells=s.cells)
+
+
+def limit_margin(s: Settings, u: np.ndarray, lim: dict[str, float | None]) -> dict[str, float]:
+    """How far the simulated second cycle of ``u`` (two cycles of model0 from rest) exceeds each limit that is
+    set (negative: inside), ``u`` periodic, the moves of ``y`` from ``k = Ns-1`` on (5.13)."""
+    yfull = run_experiment(model0(), u, CYCLES, 0, T=s.T).y  # both cycles: dy wraps into the first
+    y = yfull[s.Ns :]
+    du = np.diff(np.vstack([u[-1:], u]), axis=0)
+    dy = np.diff(yfull[s.Ns - 1 :], axis=0)
+    got = {"max_abs_u": np.abs(u).max(), "max_du": np.abs(du).max(), "max_abs_y": np.abs(y).max(),
+           "max_dy": np.abs(dy).max()}
+    return {k: float(got[k] - v) for k, v in lim.items() if v is not None}
 
 
 def _cf(x: np.ndarray) -> list[float]:
@@ -219,18 +283,16 @@ def _cf(x: np.ndarray) -> list[float]:
 
 def _row(s: Settings, out: Path, case: dict[str, Any], res: solvers.Result, secs: float) -> dict[str, Any]:
     u, y = second_cycle(res, s)
-    du = np.diff(np.vstack([u[-1:], u]), axis=0)
-    yfull = run_experiment(model0(), u, CYCLES, 0, T=s.T).y  # both cycles: dy wraps into the first
-    dy = np.diff(yfull[s.Ns - 1 :], axis=0)
     csv = write_signals_csv(out / NAME / case["case"] / "signals.csv", s.T, {"u": u, "y": y})
-    m = metrics(y, s)
-    own = None if case["L"] is None else largest_weyl_sum(np.clip(to_unit_box(y, s.box), 0, 1), case["L"])
-    lim = s.limits()
-    viol = {"max_abs_u": float(np.abs(u).max() - lim["max_abs_u"]), "max_du": float(np.abs(du).max() - lim["max_du"]),
-            "max_abs_y": float(np.abs(y).max() - lim["max_abs_y"]), "max_dy": float(np.abs(dy).max() - lim["max_dy"])}
-    return {**case, "objective": float(res.objective), "status": res.status, "ok": bool(res.ok),
-            "feasible": bool(res.feasible), "max_residual": float(res.max_residual), "solver": res.solver,
-            "starts": s.starts, "seed": s.seed, "iterations": int(res.iterations), "design_seconds": secs,
+    box = case_box(s, case)
+    m = metrics(y, s, box)
+    own = None if case["L"] is None else largest_weyl_sum(np.clip(to_unit_box(y, box), 0, 1), case["L"])
+    lim = case_limits(s, case)
+    viol = limit_margin(s, u, lim)
+    return {**case, "limits": lim, "box": box, "objective": float(res.objective), "status": res.status,
+            "ok": bool(res.ok), "feasible": bool(res.feasible), "max_residual": float(res.max_residual),
+            "solver": res.solver, "starts": s.starts, "seed": int(case.get("seed", s.seed)),
+            "iterations": int(res.iterations), "design_seconds": secs,
             "solve_seconds": float(res.solve_seconds), "compile_seconds": float(res.compile_seconds),
             "model_equals_simulation": float(np.abs(np.asarray(res.signals["y"]) - y).max()),
             "limit_margin": viol, "limits_hold": bool(max(viol.values()) <= 1e-6),
@@ -244,21 +306,27 @@ def _design_info(s: Settings) -> dict[str, Any]:
             "harmonics": sorted({ln.index for ln in lay.lines}), "amplitude": s.amplitude, "box_C_y": s.box,
             "limits": s.limits(), "limits_source": "our choice: Table 12 (Pendse, 2004) is an image, not transcribed",
             "moves": "second cycle, y(k) - y(k-1) for k = Ns .. 2Ns-1 (5.13); u periodic", "cycles": 2,
-            "weyl_form": "one-sided cos and sin sums <= t over the full symmetric W, t >= eps (5.21), plain sums; "
-                         "the exp1ts_* cases two-sided (|sum| <= t)",
+            "weyl_form": "two-sided |cos sum|, |sin sum| <= t over the full symmetric W, t >= eps (5.21), plain "
+                         "sums; the exp1os_* cases the thesis' one-sided print (sum <= t, a slip: a sensitivity run)",
+            "seeds": s.seed_list(), "ch2_limits": dict(CH2_LIMITS),
             "metric_L": s.metric_L, "cells": s.cells, "quick": s.reduced}
 
 
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
-    """Run every case; write ``weyl-model0.json``, ``weyl-model0.md``, per case ``weyl-model0/<case>/signals.csv``
-    and the figures ``experiment1.png``, ``experiment2.png``, ``comparison.png``, ``pareto.png``."""
+    """Run every case; write ``weyl-model0.json`` (the rows), ``weyl-model0.md``, per case
+    ``weyl-model0/<case>/signals.csv``, ``weyl-model0/summary.json`` (:func:`summary`, :func:`acceptance`, the
+    Pareto medians) and the figures ``experiment1.png``, ``experiment1_one_sided.png``,
+    ``experiment1_ch2_limits.png``, ``experiment2.png``, ``comparison.png`` (the first seed's designs),
+    ``pareto.png``."""
     s = settings or Settings()
     s.check()
     out = Path(out_dir)
     todo = cases(s)
     rows: list[dict[str, Any]] = []
     info = _design_info(s)
-    with progress_bar(progress, len(todo), NAME, unit="design") as bar, interrupt.activity(NAME):
+    fronts: dict[int, list[dict[str, Any]]] = {}
+    n_sweeps = len(s.seed_list()) if s.pareto_cf else 0
+    with progress_bar(progress, len(todo) + n_sweeps, NAME, unit="design") as bar, interrupt.activity(NAME):
         try:
             for case in todo:
                 t0 = time.perf_counter()
@@ -274,14 +342,20 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             raise interrupted_table(exc, out, NAME, rows, report_markdown) from None
         if s.pareto_cf:
             try:
-                front = pareto_sweep(s, progress=progress)
+                for seed in s.seed_list():
+                    fronts[seed] = pareto_sweep(replace(s, seed=seed))
+                    if bar is not None:
+                        bar.update(1)
             except interrupt.Interrupted as exc:
                 raise interrupted_table(exc, out, NAME, rows, report_markdown) from None
-            write_pareto(out / NAME, front, s)
-        else:
-            front = []
+            first = fronts[s.seed_list()[0]]
+            write_pareto(out / NAME, first, s)
+            write_json(out / NAME / "pareto_seeds.json", {"design": info, "fronts": {str(k): v for k, v in
+                                                                                       fronts.items()}})
     _figures(out, s, rows)
-    write_table(out, NAME, rows, lambda r: report_markdown(r, front))
+    write_json(out / NAME / "summary.json", {"design": info, "summary": summary(rows),
+                                            "acceptance": acceptance(rows), "pareto": pareto_summary(fronts)})
+    write_table(out, NAME, rows, lambda r: report_markdown(r, fronts))
     return rows
 
 
@@ -293,17 +367,19 @@ def _points(out: Path, row: dict[str, Any]) -> np.ndarray:
 
 
 def _figures(out: Path, s: Settings, rows: list[dict[str, Any]]) -> None:
-    groups = {"experiment1": [r for r in rows if r["experiment"] == 1],
-              "experiment1_two_sided": [r for r in rows if r["experiment"] == "1-two-sided"],
-              "experiment2": [r for r in rows if r["experiment"] == 2],
-              "comparison": [r for r in rows if r["case"] == "min_cf_y"]
-              + [r for r in rows if r["experiment"] == 1][-1:]}
+    first = [r for r in rows if r["seed"] == rows[0]["seed"]] if rows else []
+    groups = {"experiment1": [r for r in first if r["experiment"] == 1],
+              "experiment1_one_sided": [r for r in first if r["experiment"] == "1-one-sided"],
+              "experiment1_ch2_limits": [r for r in first if r["experiment"] == "1-ch2-limits"],
+              "experiment2": [r for r in first if r["experiment"] == 2],
+              "comparison": [r for r in first if r["kind"] == "min_cf_y"]
+              + [r for r in first if r["experiment"] == 1][-1:]}
     for name, rs in groups.items():
         if rs:
-            _scatter(out / NAME / f"{name}.png", [(r, _points(out, r)) for r in rs], s.box, name)
+            _scatter(out / NAME / f"{name}.png", [(r, _points(out, r)) for r in rs], name)
 
 
-def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], box: float, title: str) -> None:
+def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], title: str) -> None:
     plt = _plt()
     n = len(items)
     cols = min(n, 3)
@@ -312,16 +388,17 @@ def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], box: fl
     for ax in axes.flat[n:]:
         ax.axis("off")
     for ax, (r, y) in zip(axes.flat, items, strict=False):
+        box = float(r["box"])
         ax.plot(y[:, 0], y[:, 1], ".", ms=4)
         ax.plot([-box, box, box, -box, -box], [-box, -box, box, box, -box], color="0.6", lw=0.8)
         ax.set_xlim(-1.05 * box, 1.05 * box)
         ax.set_ylim(-1.05 * box, 1.05 * box)
         ax.set_aspect("equal")
         label = "min CF(y)" if r["kind"] == "min_cf_y" else f"L={r['L']}, eps={r['eps']:.0e}"
-        if r.get("two_sided"):
-            label += ", two-sided"
+        if r["kind"] == "weyl":
+            label += ", two-sided" if r.get("two_sided") else ", one-sided (print)"
         u = r["uniformity"]
-        ax.set_title(f"{label}\nL2*={u['l2_star']:.4f}, max|S|={u['largest_weyl_sum']:.3f}, "
+        ax.set_title(f"{label}, seed {r['seed']}\nL2*={u['l2_star']:.4f}, max|S|={u['largest_weyl_sum']:.3f}, "
                      f"occ={u['occupancy']:.2f}", fontsize=8)
         ax.set_xlabel("y1")
         ax.set_ylabel("y2")
@@ -329,68 +406,187 @@ def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], box: fl
     _save(plt, fig, path)
 
 
-def acceptance(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The issue's claims, measured: Weyl (the largest L of Experiment 1, and of its two-sided variant) against
-    min CF(y) on every metric; Experiment 1's largest Weyl sum and L2-star falling from the smallest to the
-    largest L."""
-    cmp_ = next((r for r in rows if r["case"] == "min_cf_y"), None)
-    out: dict[str, Any] = {}
-    for key, exp in (("", 1), ("two_sided_", "1-two-sided")):
-        e1 = [r for r in rows if r["experiment"] == exp]
-        if e1 and cmp_ is not None:
-            w, c = e1[-1]["uniformity"], cmp_["uniformity"]
-            out[f"{key}weyl_case"] = e1[-1]["case"]
-            out[f"{key}weyl_beats_min_cf_y"] = {"largest_weyl_sum": w["largest_weyl_sum"] < c["largest_weyl_sum"],
-                                                "l2_star": w["l2_star"] < c["l2_star"],
-                                                "occupancy": w["occupancy"] > c["occupancy"]}
-        if len(e1) >= 2:
-            a, b = e1[0]["uniformity"], e1[-1]["uniformity"]
-            out[f"{key}exp1_falls"] = {"largest_weyl_sum": b["largest_weyl_sum"] < a["largest_weyl_sum"],
-                                       "l2_star": b["l2_star"] < a["l2_star"], "from": e1[0]["case"],
-                                       "to": e1[-1]["case"]}
+SUMMARY_KEYS = ("largest_weyl_sum", "l2_star", "occupancy", "min_edge_share")
+"""The uniformity metrics whose medians over the seeds :func:`summary` reports."""
+
+
+def _group_key(r: dict[str, Any]) -> tuple[str, str]:
+    exp = str(r["experiment"])
+    if r["kind"] == "min_cf_y":
+        return exp, "min CF(y)"
+    return exp, f"L={r['L']}" if exp.startswith("1") else f"eps={r['eps']:.0e}"
+
+
+def summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per experiment and ``L`` (or ``eps``): the number of seeds, the median, smallest and largest over the
+    seeds of the largest Weyl sum over ``W(metric_L)``, the L2-star, the occupancy and the smallest edge share
+    (:data:`SUMMARY_KEYS`), the median largest CF(y), whether every seed's limits hold to 1e-6 and its predicted
+    ``y`` equals the simulation from rest to 1e-9, and the median design seconds."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(_group_key(r), []).append(r)
+    out = []
+    for (exp, what), rs in groups.items():
+        e = {"experiment": exp, "case": what, "seeds": [r["seed"] for r in rs], "n": len(rs),
+             "two_sided": rs[0].get("two_sided"), "limits": rs[0]["limits"], "box": rs[0]["box"],
+             "all_ok": all(r["ok"] for r in rs), "limits_hold": all(r["limits_hold"] for r in rs),
+             "largest_limit_margin": max(max(r["limit_margin"].values()) for r in rs),
+             "model_equals_simulation": max(r["model_equals_simulation"] for r in rs),
+             "median_max_cf_y": float(np.median([max(r["cf_y"]) for r in rs])),
+             "median_seconds": float(np.median([r["design_seconds"] for r in rs]))}
+        for k in SUMMARY_KEYS:
+            v = [float(r["uniformity"][k]) for r in rs]
+            e[k] = {"median": float(np.median(v)), "min": min(v), "max": max(v)}
+        own = [r["largest_weyl_sum_own_L"] for r in rs if r["largest_weyl_sum_own_L"] is not None]
+        e["largest_weyl_sum_own_L"] = float(np.median(own)) if own else None
+        out.append(e)
     return out
 
 
-def report_markdown(rows: list[dict[str, Any]], front: list[dict[str, Any]] | None = None) -> str:
-    """The Markdown report: settings, one line per design with its metrics, the claims, and the Pareto sweep
-    (``front``, :func:`pareto_sweep`) when given."""
+def acceptance(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The claims, measured over the seeds: Experiment 1 (two-sided) medians of the largest Weyl sum and the
+    L2-star falling from the smallest to the largest ``L``; the same for the one-sided print and Chapter 2's
+    limits; every limit holding to 1e-6 and every predicted ``y`` equal to the simulation from rest to 1e-9;
+    the largest ``L`` against min CF(y) on every metric (medians)."""
+    summ = {(e["experiment"], e["case"]): e for e in summary(rows)}
+    out: dict[str, Any] = {"seeds": sorted({r["seed"] for r in rows}),
+                           "limits_hold": all(r["limits_hold"] for r in rows),
+                           "largest_limit_margin": max((max(r["limit_margin"].values()) for r in rows), default=None),
+                           "model_equals_simulation": max((r["model_equals_simulation"] for r in rows), default=None)}
+    out["model_equals_simulation_1e-9"] = bool(out["model_equals_simulation"] is not None
+                                               and out["model_equals_simulation"] <= 1e-9)
+    cmp_ = summ.get(("comparison", "min CF(y)"))
+    for key, exp in (("", "1"), ("one_sided_", "1-one-sided"), ("ch2_", "1-ch2-limits")):
+        e1 = sorted((e for (x, _), e in summ.items() if x == exp), key=lambda e: int(e["case"][2:]))
+        if len(e1) >= 2:
+            a, b = e1[0], e1[-1]
+            out[f"{key}exp1_falls"] = {k: {"from": a[k]["median"], "to": b[k]["median"],
+                                           "falls": b[k]["median"] < a[k]["median"]}
+                                       for k in ("largest_weyl_sum", "l2_star")}
+            out[f"{key}exp1_falls"].update({"from_case": a["case"], "to_case": b["case"], "seeds": b["n"]})
+        if e1 and cmp_ is not None and key != "ch2_":
+            w = e1[-1]
+            out[f"{key}weyl_case"] = w["case"]
+            out[f"{key}weyl_beats_min_cf_y"] = {
+                "largest_weyl_sum": w["largest_weyl_sum"]["median"] < cmp_["largest_weyl_sum"]["median"],
+                "l2_star": w["l2_star"]["median"] < cmp_["l2_star"]["median"],
+                "occupancy": w["occupancy"]["median"] > cmp_["occupancy"]["median"]}
+    return out
+
+
+def report_markdown(rows: list[dict[str, Any]], fronts: dict[int, list[dict[str, Any]]] | None = None) -> str:
+    """The Markdown report: settings, the slip, the medians over the seeds (:func:`summary`), the claims
+    (:func:`acceptance`), one line per design, and the Pareto sweeps (``fronts`` per seed,
+    :func:`pareto_sweep`) when given."""
     lines = ["# Weyl-discrepancy designs on Model0 (Chapter 5, Section 3.3)", ""]
     if rows:
         d = rows[0]["design"]
         lim = d["limits"]
         lines += [f"- Plant {d['plant']}, T = {d['T']} min, Ns = {d['Ns']}, ns = {d['ns']} groups ({d['n_lines']} "
                   f"lines, harmonics {d['harmonics'][0]}..{d['harmonics'][-1]}), each line's amplitude in "
-                  f"[0, {d['amplitude']:g}], two cycles from rest, second cycle scored.",
+                  f"[0, {d['amplitude']:g}], two cycles from rest, second cycle scored; one design per seed, seeds "
+                  f"{d.get('seeds')}.",
                   f"- Box C_y = {d['box_C_y']:g}; limits |u| <= {lim['max_abs_u']:g}, |du| <= {lim['max_du']:g}, "
-                  f"|y| <= {lim['max_abs_y']:g}, |dy| <= {lim['max_dy']:g} ({d['limits_source']}).",
+                  f"|y| <= {lim['max_abs_y']:g}, |dy| <= {lim['max_dy']:g} ({d['limits_source']}). Sensitivity "
+                  "`exp1ch2_*`: Chapter 2's printed limits |du|, |y|, |dy| <= 0.5, no |u| limit, box C_y = 0.5.",
                   f"- Weyl form: {d['weyl_form']}. Metrics: largest abs S(l) over W({d['metric_L']}) (normalised), "
-                  f"L2-star (Warnock), occupancy of a {d['cells']}x{d['cells']} grid.", ""]
-    metric_L = rows[0]["design"]["metric_L"] if rows else ""
-    header = ["case", "L", "eps", "two-sided", "CF(y) bound", "objective", "max abs S, own L",
-              f"max abs S, L={metric_L}", "L2-star", "occupancy", "max CF(y)", "max CF(u)", "limits hold", "status",
-              "iterations", "seconds"]
+                  f"L2-star (Warnock), occupancy of a {d['cells']}x{d['cells']} grid, smallest share of points "
+                  "within 10 % of an edge (a uniform set: 0.1).", "",
+                  "**The one-sided rows of (5.21) are a slip in the print.** They come from (5.7)-(5.8), whose "
+                  "limits are 0; the text says the optimiser \"minimizes the sum\" and that finite data can only "
+                  "make \"this sum small enough\": a size, not a sign. Weyl's criterion (5.6), Erdos-Turan-Koksma "
+                  "and Koksma-Hlawka read the data only through abs S(l). With W symmetric and S(-l) the conjugate "
+                  "of S(l), the printed sine rows are two-sided in effect, but the cosine rows bound only from "
+                  "above, so a cosine sum near -N passes every row. The designs below are two-sided; the print is "
+                  "the labelled sensitivity run `exp1os_*`.", ""]
+    summ = summary(rows)
+    if summ:
+        header = ["experiment", "case", "seeds", "two-sided", "median max abs S (min..max)",
+                  "median L2-star (min..max)", "median occupancy", "median min edge share", "median max CF(y)",
+                  "limits hold (1e-6)", "max abs(model - simulation)", "median seconds"]
+        body = [[e["experiment"], e["case"], e["n"], e["two_sided"],
+                 f"{e['largest_weyl_sum']['median']:.4f} ({e['largest_weyl_sum']['min']:.4f}.."
+                 f"{e['largest_weyl_sum']['max']:.4f})",
+                 f"{e['l2_star']['median']:.4f} ({e['l2_star']['min']:.4f}..{e['l2_star']['max']:.4f})",
+                 e["occupancy"]["median"], e["min_edge_share"]["median"], e["median_max_cf_y"], e["limits_hold"],
+                 e["model_equals_simulation"], e["median_seconds"]] for e in summ]
+        lines += ["## Medians over the seeds", "", markdown_table(header, body), ""]
+    acc = acceptance(rows) if rows else {}
+    if acc:
+        lines += ["## Claims", "",
+                  f"- Every limit holds to 1e-6 on the simulated second cycle: {acc['limits_hold']} (largest excess "
+                  f"{acc['largest_limit_margin']:.3g}); the predicted y equals the simulation from rest to 1e-9: "
+                  f"{acc['model_equals_simulation_1e-9']} (largest difference {acc['model_equals_simulation']:.3g})."]
+        for key, what in (("", "Experiment 1 (two-sided)"), ("one_sided_", "Experiment 1, one-sided print"),
+                          ("ch2_", "Experiment 1, Chapter 2's limits")):
+            e = acc.get(f"{key}exp1_falls")
+            if e:
+                lines.append(f"- {what}, {e['from_case']} -> {e['to_case']} ({e['seeds']} seeds, medians): largest "
+                             f"Weyl sum {e['largest_weyl_sum']['from']:.4f} -> {e['largest_weyl_sum']['to']:.4f} "
+                             f"(falls: {e['largest_weyl_sum']['falls']}), L2-star {e['l2_star']['from']:.4f} -> "
+                             f"{e['l2_star']['to']:.4f} (falls: {e['l2_star']['falls']}).")
+            w = acc.get(f"{key}weyl_beats_min_cf_y")
+            if w:
+                lines.append(f"- {what}, {acc[key + 'weyl_case']} against min CF(y) (medians): lower largest Weyl "
+                             f"sum {w['largest_weyl_sum']}, lower L2-star {w['l2_star']}, higher occupancy "
+                             f"{w['occupancy']}.")
+        lines.append("")
+    header = ["case", "seed", "L", "eps", "two-sided", "CF(y) bound", "objective", "max abs S, own L",
+              "max abs S, metric L", "L2-star", "occupancy", "min edge share", "max CF(y)", "max CF(u)",
+              "limits hold", "status", "iterations", "seconds"]
     body = []
     for r in rows:
         u = r["uniformity"]
-        body.append([r["case"], r["L"], r["eps"], bool(r.get("two_sided", False)) if r["kind"] == "weyl" else None,
-                     r["max_cf_y"], r["objective"], r["largest_weyl_sum_own_L"],
-                     u["largest_weyl_sum"], u["l2_star"], u["occupancy"], max(r["cf_y"]), max(r["cf_u"]),
-                     r["limits_hold"], r["status"], r["iterations"], r["design_seconds"]])
-    lines += [markdown_table(header, body), ""]
-    acc = acceptance(rows)
-    for key in ("", "two_sided_"):
-        if f"{key}weyl_beats_min_cf_y" in acc:
-            w = acc[f"{key}weyl_beats_min_cf_y"]
-            lines.append(f"- {acc[key + 'weyl_case']} against min CF(y): lower largest Weyl sum "
-                         f"{w['largest_weyl_sum']}, lower L2-star {w['l2_star']}, higher occupancy {w['occupancy']}.")
-        if f"{key}exp1_falls" in acc:
-            e = acc[f"{key}exp1_falls"]
-            lines.append(f"- Experiment 1{' (two-sided)' if key else ''}, {e['from']} -> {e['to']}: largest Weyl sum "
-                         f"falls {e['largest_weyl_sum']}, L2-star falls {e['l2_star']}.")
-    lines.append("")
-    if front:
-        lines += pareto_markdown(front)
+        body.append([r["case"], r["seed"], r["L"], r["eps"], r.get("two_sided"), r["max_cf_y"], r["objective"],
+                     r["largest_weyl_sum_own_L"], u["largest_weyl_sum"], u["l2_star"], u["occupancy"],
+                     u["min_edge_share"], max(r["cf_y"]), max(r["cf_u"]), r["limits_hold"], r["status"],
+                     r["iterations"], r["design_seconds"]])
+    lines += ["## Every design", "", markdown_table(header, body), ""]
+    if fronts:
+        lines += pareto_summary_markdown(pareto_summary(fronts))
+        first = next(iter(fronts.values()))
+        lines += pareto_markdown(first)
     return "\n".join(lines)
+
+
+def pareto_summary(fronts: dict[int, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Per bound of the Pareto sweeps over the seeds: the seeds, the median objective ``t``, largest Weyl sum
+    (own ``L`` and metric ``L``), L2-star, max CF(y) and CF(u), and whether every seed's point is ``ok``, holds
+    its bound and limits, and how many kept their start."""
+    if not fronts:
+        return []
+    by: dict[Any, list[dict[str, Any]]] = {}
+    for front in fronts.values():
+        for r in front:
+            by.setdefault(r["bound"], []).append(r)
+    out = []
+    for b, rs in by.items():
+        out.append({"bound": b, "seeds": len(rs), "median_objective": float(np.median([r["objective"] for r in rs])),
+                    "median_largest_weyl_sum_own_L": float(np.median([r["largest_weyl_sum_own_L"] for r in rs])),
+                    "median_largest_weyl_sum": float(np.median([r["uniformity"]["largest_weyl_sum"] for r in rs])),
+                    "median_l2_star": float(np.median([r["uniformity"]["l2_star"] for r in rs])),
+                    "median_max_cf_y": float(np.median([r["max_cf_y"] for r in rs])),
+                    "median_max_cf_u": float(np.median([r["max_cf_u"] for r in rs])),
+                    "all_ok": all(r["ok"] for r in rs), "cf_holds": all(r["cf_holds"] for r in rs),
+                    "limits_hold": all(r["limits_hold"] for r in rs),
+                    "kept_start": sum(bool(r["kept_start"]) for r in rs), "two_sided": rs[0].get("two_sided")})
+    return out
+
+
+def pareto_summary_markdown(ps: list[dict[str, Any]]) -> list[str]:
+    """The Markdown lines of :func:`pareto_summary`."""
+    if not ps:
+        return []
+    form = "two-sided" if ps[0].get("two_sided") else "one-sided"
+    header = ["CF bound", "seeds", "median t", "median max abs S, own L", "median max abs S, metric L",
+              "median L2-star", "median max CF(y)", "median max CF(u)", "all ok", "CF holds", "limits hold",
+              "kept start"]
+    body = [["none" if e["bound"] is None else e["bound"], e["seeds"], e["median_objective"],
+             e["median_largest_weyl_sum_own_L"], e["median_largest_weyl_sum"], e["median_l2_star"],
+             e["median_max_cf_y"], e["median_max_cf_u"], e["all_ok"], e["cf_holds"], e["limits_hold"],
+             e["kept_start"]] for e in ps]
+    return [f"## Pareto sweeps over the seeds ({form}), medians per bound", "", markdown_table(header, body), "",
+            "The table below is the first seed's sweep.", ""]
 
 
 # ------------------------------------------------------------------------------------------- Pareto sweep
@@ -439,8 +635,8 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
     L, eps : int, float, optional
         Of the Weyl design (default ``s.pareto_L``, ``s.exp1_eps``).
     two_sided : bool, optional
-        The two-sided rows ``|S_cos|, |S_sin| <= t`` (default ``s.pareto_two_sided``; the thesis' one-sided
-        rows reach ``t = eps`` on Model0 from ``CF(y) <= 1.6`` on, where the front goes flat).
+        The two-sided rows ``|S_cos|, |S_sin| <= t`` (default ``s.pareto_two_sided``, True; the thesis'
+        one-sided print reached ``t = eps`` on Model0 from ``CF(y) <= 1.6`` on, where its front went flat).
     tol : float
         Feasibility tolerance and the slack of the monotone front, ``> 0``.
     progress : bool
@@ -483,16 +679,11 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
 def _pareto_row(s: Settings, bound: float | None, sig: str, L: int, res: solvers.Result, kept: bool,
                 solver_status: str, warm: bool, secs: float) -> dict[str, Any]:
     u, y = second_cycle(res, s)
-    yfull = run_experiment(model0(), u, CYCLES, 0, T=s.T).y  # both cycles: dy wraps into the first
-    du = np.diff(np.vstack([u[-1:], u]), axis=0)
-    dy = np.diff(yfull[s.Ns - 1 :], axis=0)
-    lim = s.limits()
-    viol = {"max_abs_u": float(np.abs(u).max() - lim["max_abs_u"]), "max_du": float(np.abs(du).max() - lim["max_du"]),
-            "max_abs_y": float(np.abs(y).max() - lim["max_abs_y"]), "max_dy": float(np.abs(dy).max() - lim["max_dy"])}
+    viol = limit_margin(s, u, s.limits())
     cf_u, cf_y = _cf(u), _cf(y)
     bounded = ([*cf_u] if sig in ("u", "both") else []) + ([*cf_y] if sig in ("y", "both") else [])
     x = np.clip(to_unit_box(y, s.box), 0.0, 1.0)
-    return {"bound": bound, "signal": sig, "L": L, "cf_u": cf_u, "cf_y": cf_y, "max_cf_u": max(cf_u),
+    return {"bound": bound, "signal": sig, "L": L, "seed": s.seed, "cf_u": cf_u, "cf_y": cf_y, "max_cf_u": max(cf_u),
             "max_cf_y": max(cf_y), "objective": float(res.objective),
             "largest_weyl_sum_own_L": largest_weyl_sum(x, L), "uniformity": metrics(y, s),
             "cf_holds": bool(bound is None or max(bounded) <= bound + 1e-6),
