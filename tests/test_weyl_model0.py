@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from crident.plants import model0
+from scipy.stats import qmc
 
 from crident.cli import main
 from crident.errors import InputError
 from crident.io import read_signals_csv
 from crident.reproduce import weyl_model0 as W
-from crident.signals.uniformity import l2_star_discrepancy, to_unit_box
+from crident.signals.uniformity import to_unit_box
 
 
 @pytest.fixture(scope="module")
@@ -27,12 +28,22 @@ def test_files(run: Path) -> None:
     rows = json.loads((run / "weyl-model0.json").read_text())
     s = W.Settings.quick()
     assert [r["case"] for r in rows] == [c["case"] for c in W.cases(s)]
-    for name in ("experiment1", "experiment1_two_sided", "experiment2", "comparison", "pareto"):
+    for name in ("experiment1", "experiment1_one_sided", "experiment1_ch2_limits", "experiment2", "comparison",
+                 "pareto"):
         assert (run / "weyl-model0" / f"{name}.png").stat().st_size > 1000
     md = (run / "weyl-model0.md").read_text()
-    assert "Table 12" in md and "min_cf_y" in md
+    assert "Table 12" in md and "min_cf_y" in md and "slip" in md
     d = rows[0]["design"]
     assert d["limits"] == s.limits() and d["box_C_y"] == s.box  # the chosen limits are stated
+    assert sorted({r["seed"] for r in rows}) == s.seed_list() == [0, 1]
+    # two-sided by default; the one-sided print only in its labelled sensitivity cases
+    for r in rows:
+        if r["kind"] == "weyl":
+            assert r["two_sided"] == (r["experiment"] != "1-one-sided"), r["case"]
+    ch2 = [r for r in rows if r["experiment"] == "1-ch2-limits"]
+    assert ch2 and all(r["limits"] == W.CH2_LIMITS and r["box"] == 0.5 for r in ch2)
+    assert (run / "weyl-model0" / "summary.json").is_file()
+    assert set(json.loads((run / "weyl-model0" / "pareto_seeds.json").read_text())["fronts"]) == {"0", "1"}
 
 
 def test_every_design_holds_its_limits_and_equals_simulation(run: Path) -> None:
@@ -46,26 +57,39 @@ def test_every_design_holds_its_limits_and_equals_simulation(run: Path) -> None:
         y = ysim[s.Ns :]
         np.testing.assert_allclose(y_file, y, atol=1e-9)
         assert r["model_equals_simulation"] <= 1e-9
-        assert np.abs(u).max() <= s.max_abs_u + 1e-6
-        assert np.abs(np.diff(np.vstack([u[-1:], u]), axis=0)).max() <= s.max_du + 1e-6
-        assert np.abs(y).max() <= s.max_abs_y + 1e-6
-        assert np.abs(np.diff(ysim[s.Ns - 1 :], axis=0)).max() <= s.max_dy + 1e-6
+        lim = r["limits"]
+        if lim["max_abs_u"] is not None:
+            assert np.abs(u).max() <= lim["max_abs_u"] + 1e-6
+        assert np.abs(np.diff(np.vstack([u[-1:], u]), axis=0)).max() <= lim["max_du"] + 1e-6
+        assert np.abs(y).max() <= lim["max_abs_y"] + 1e-6
+        assert np.abs(np.diff(ysim[s.Ns - 1 :], axis=0)).max() <= lim["max_dy"] + 1e-6
         assert r["limits_hold"]
-        # metrics recomputed independently from the file
-        x = np.clip(to_unit_box(y, s.box), 0, 1)
-        assert r["uniformity"]["l2_star"] == pytest.approx(l2_star_discrepancy(x), rel=1e-9)
+        # metrics recomputed independently from the file, in the case's own box
+        x = np.clip(to_unit_box(y, r["box"]), 0, 1)
+        assert r["uniformity"]["l2_star"] == pytest.approx(qmc.discrepancy(x, method="L2-star"), rel=1e-9)
+        edge = min(min(np.mean(x[:, c] <= 0.1), np.mean(x[:, c] >= 0.9)) for c in range(2))
+        assert r["uniformity"]["min_edge_share"] == edge
         if r["max_cf_y"] is not None:
             cf = np.abs(y).max(axis=0) / np.sqrt(np.mean(y**2, axis=0))
             assert cf.max() <= r["max_cf_y"] + 1e-6
 
 
-def test_acceptance_is_reported(run: Path) -> None:
+def test_acceptance_and_medians(run: Path) -> None:
     rows = json.loads((run / "weyl-model0.json").read_text())
     acc = W.acceptance(rows)
     assert set(acc["weyl_beats_min_cf_y"]) == {"largest_weyl_sum", "l2_star", "occupancy"}
     assert set(acc["exp1_falls"]) >= {"largest_weyl_sum", "l2_star"}
-    assert set(acc["two_sided_weyl_beats_min_cf_y"]) == {"largest_weyl_sum", "l2_star", "occupancy"}
-    assert any(r["case"].startswith("exp1ts_") and r["two_sided"] for r in rows)
+    assert set(acc["one_sided_weyl_beats_min_cf_y"]) == {"largest_weyl_sum", "l2_star", "occupancy"}
+    assert acc["limits_hold"] and acc["model_equals_simulation_1e-9"]
+    # the medians recomputed from the rows
+    for e in W.summary(rows):
+        rs = [r for r in rows if W._group_key(r) == (e["experiment"], e["case"])]
+        assert e["n"] == len(rs) == 2
+        for k in W.SUMMARY_KEYS:
+            assert e[k]["median"] == pytest.approx(np.median([r["uniformity"][k] for r in rs]), rel=1e-12)
+    e1 = [e for e in W.summary(rows) if e["experiment"] == "1"]
+    assert acc["exp1_falls"]["l2_star"]["from"] == e1[0]["l2_star"]["median"]
+    assert acc["exp1_falls"]["l2_star"]["to"] == e1[-1]["l2_star"]["median"]
 
 
 def test_settings_refused() -> None:
@@ -75,6 +99,8 @@ def test_settings_refused() -> None:
         W.Settings(exp2_eps=(0.0,)).check()
     with pytest.raises(InputError, match="C_y"):
         W.Settings(box=0.0).check()
+    with pytest.raises(InputError, match="seeds"):
+        W.Settings(seeds=0).check()
 
 
 @pytest.mark.parametrize("value", ["1,0.5,1", "1,0.5,1,0", "a,b,c,d", "1,0.5,nan,0.5"])
