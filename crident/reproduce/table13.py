@@ -3,28 +3,41 @@ Model-on-Demand models and MoD-MPC on the column (Chapter 5, Section 4; Table 13
 
 Chain (no new layer; every step is an existing block, estimator or controller):
 
+Every row of Table 13 (min CF(u), min CF(y), the Weyl rows) has the same period ``Ns`` and so the same number
+of points and MoD regressor rows (``2 Ns``; ``k_max`` capped there, stated).  The thesis' ``Ns = 378`` needs
+faster Weyl solves than this run had (the reduced-space gradients of another branch); the default is
+``Ns = 126`` for every row, ``k_max`` capped at 252 against the thesis' 756.
+
 1. **The column** scaled to the thesis' gain (2.133) as in Table 8 (:func:`crident.reproduce.table8.column`).
-2. **Case A** (Table 8's, imported): min CF(u), standard zippered, no model; three cycles on the column; the
-   ARX [4 4 1] and the NARX of Table 6 are estimated from its kept cycles (``table8.fit_models``).
+2. **The models** (as before, Table 8's pipeline at Table 8's ``model_Ns``): case A (min CF(u), standard
+   zippered) run three cycles on the column; the ARX [4 4 1] and the NARX of Table 6 are estimated from its
+   kept cycles (``table8.fit_models``).
    The NARX's source follows Table 8's rule (``narx_source="auto"``): A's NARX unless it has no bounded
    periodic response to a modified zippered input, else the NARX of Table 8's case B data (B, min CF(y) with
    the ARX predictor, is designed and run for that only; it is not a row of Table 13).  In the full run A's
    NARX diverges on such inputs, as in Table 8, and B's is used: said in the JSON (``models.narx_source``).
-3. **min CF(y)** (Table 8's case D, imported): modified zippered, NARX predictor (periodic), ``|du| <= 0.01``,
+3. **min CF(u)** (Table 8's case A design at the rows' ``Ns``), each input scaled to Table 13's peak
+   ``|u| = 0.0020`` (``a_max_u``; Table 8's case A is larger and leaves the box).  **min CF(y)** (Table 8's
+   case D, imported, at the rows' ``Ns``): modified zippered, NARX predictor (periodic), ``|du| <= 0.01``,
    ``|dy| <= 0.008``, ``|y| <= 0.0085``.
 4. **Weyl** (:func:`crident.formulations.weyl_design`): the multisine of (5.16)-(5.17) with every amplitude and
    phase free (:func:`crident.formulations.weyl_layout`), the NARX predictor with a leading cycle
    (``NARXPredictor(transient="leading-cycle")``: two cycles from a zero past, the second published),
-   ``min t`` over the Weyl sums of ``W(L)`` of the outputs mapped by (5.18) to the unit box with ``C_y``,
+   ``min t`` over the two-sided Weyl sums ``|S_cos|, |S_sin| <= t`` of ``W(L)`` (the print's one-sided rows are
+   a slip, :mod:`crident.formulations.weyl`) of the outputs mapped by (5.18) to the unit box with ``C_y``,
    ``|du| <= 0.01``, ``|y| <= 0.0085`` and ``|dy| <= 0.08`` as printed in Table 13 **and** ``|dy| <= 0.008``
    (Table 8's value, probably the intended one): both are run (rows ``weyl_dy0.08``, ``weyl_dy0.008``).
-5. **Validation data** (Figure 112, "a different data-centric signal with lower magnitude bounds"): a Weyl
-   design with the box and ``|y|`` limit ``val_box`` (0.006 < 0.0085), its own seed and ``val_L``, run on
-   the column like the others.
+5. **Validation data** (Figure 112: the thesis used "a different data-centric signal with lower magnitude
+   bounds"), independent of every training design (:func:`validation_input`): a random-phase multisine on its
+   own period ``val_Ns`` and harmonics, every line in both output directions (the ARX gain's inverse maps
+   independent output-space multisines to the inputs), no optimisation, no NARX; scaled on the column until its
+   outputs peak at ``val_box`` (0.006 < 0.0085).
 6. **MoD models** (:class:`crident.estimation.mod.MoDModel`, local linear, ``k_min = 20``, ``k_max = 756``,
    NARX regressors (5.2) with ``na, nb, nk`` of :class:`Settings`) from each design's column data (the last
    ``2 Ns + n0`` samples: ``2 Ns`` regressor rows, the thesis' 756 at ``Ns = 378``); percent unexplained
-   variance on the validation data, one-step prediction and free-run simulation.
+   variance on the validation data, one-step prediction and free-run simulation; and a noisy sensitivity run
+   (the same white noise of standard deviation ``noise_std`` on every row's training outputs, the clean
+   validation data scored).
 7. **MoD-MPC** (:class:`crident.control.MoDMPC`, PH = 35, MH = 15, Ywt = I, Uwt = 7 I) on the nonlinear column
    through :func:`crident.control.simulate_loop` (the column is a ``NonlinearPlant``) for every MoD model (the
    thesis ran min CF(y) and Weyl; min CF(u) "could not be made stable": we run it and report what happens),
@@ -36,8 +49,11 @@ third cycle, beside the thesis' (``thesis_tables.json``, ``table13_weyl_weisched
 verified against its own predictor (the result's residuals) and its limits checked on the predictor and on
 the column (:func:`violations`, Table 8's with the row's own limits); uniformity metrics
 (:func:`crident.signals.uniformity.uniformity_metrics`: largest Weyl sum over ``W(metric_L)``, L2-star, share
-of occupied cells of a ``cells x cells`` grid) of the column's third-cycle outputs mapped to the box ``C_y``
-(points outside the box clipped onto it, their number reported: case A's outputs leave it).
+of occupied cells of a ``cells x cells`` grid, box filling: the share of points within 10 % of each edge) of
+the column's third-cycle outputs, in the fixed box ``C_y`` (points outside clipped onto it, their number
+reported) and in each design's own bounding box (:func:`crident.signals.uniformity.own_box_uniformity`).
+The claims page (:func:`claims`) states each claim in the thesis' words, how it was computed and whether it
+holds; a claim whose definition we changed is reported as a changed claim.
 
 Outputs: ``table13.json``, ``table13.md`` (the claims with verdicts computed from the numbers),
 ``table13/<row>/signals.csv`` and ``column.csv``, ``table13/validation.csv``, ``table13/mpc_<row>.csv`` and the
@@ -75,8 +91,9 @@ from crident.reproduce.common import (
 )
 from crident.reproduce.paper import table
 from crident.signals.gamma import gamma_range
+from crident.signals.layout import synthesize_lines
 from crident.signals.metrics import i_eval
-from crident.signals.uniformity import box_uniformity
+from crident.signals.uniformity import box_uniformity, own_box_uniformity
 
 NAME = "table13"
 T = table8.T
@@ -106,13 +123,17 @@ class Settings:
 
     Attributes
     ----------
-    Ns, ns, polya_starts : int
-        Period and zippered lines of cases A, B, D (Table 8's), Pólya starts of A.
-    weyl_Ns, weyl_ns : int
-        Period and groups of ``m + 1`` harmonics (5.16) of the Weyl designs (``3 weyl_ns`` harmonics).  Default
-        126 and 8 (harmonics up to 24, 0.60 rad/min: the band of the zippered cases' 75 harmonics at
-        ``Ns = 378``) on a third of the period: at ``Ns = 378``, ``L = 6`` one design did not finish in the
-        time this run had on the shared machine (``benchmarks/results_table13.md``).
+    Ns, ns : int
+        Period and groups of ``m + 1`` harmonics of **every row** (min CF(u), min CF(y), Weyl: ``3 ns``
+        harmonics each): the same number of points and of MoD regressor rows for every row.  Default 126 and 8
+        (harmonics up to 24, 0.60 rad/min: the band of Table 8's 75 harmonics at ``Ns = 378``) on a third of
+        the thesis' period: one two-sided ``L = 6`` Weyl design at ``Ns = 378`` did not fit the time this run
+        had on the shared machine (``benchmarks/results_table13.md``).
+    model_Ns, model_ns, polya_starts : int
+        Period and zippered lines of Table 8's cases A and B whose column data the ARX and NARX are fitted on
+        (Table 8's 378, 25, unchanged), Pólya starts of A.
+    a_max_u : float
+        Peak ``|u_j|`` of the min CF(u) row (Table 13: 0.0020): the min CF(u) design's inputs are scaled to it.
     weyl_L, weyl_eps : int, float
         ``L`` of (5.19) and ``epsilon`` of (5.21).
     box : float
@@ -126,8 +147,13 @@ class Settings:
     weyl_amplitude : float
         Largest amplitude of one Weyl line as a multiple of the correlated-line amplitude of the min CF(y)
         design's modified zippered layout (each line's scale free in ``[0, 1]``).
-    val_Ns, val_ns, val_L, val_box, val_seed : int, int, int, float, int
-        The validation design: a Weyl design with the box and ``|y|`` limit ``val_box``, seed ``val_seed``.
+    val_Ns, val_top, val_box, val_seed : int, int, float, int
+        The validation signal (:func:`validation_input`): period, highest harmonic (every harmonic
+        ``1 .. val_top`` in both output directions), the peak ``|y|`` it is scaled to on the column, seed of its
+        phases.
+    noise_std : float
+        Standard deviation of the white noise of the noisy sensitivity run (units of the scaled outputs), the
+        same on every row's training outputs; ``noise_seed`` its seed.
     na, nb, nk : int
         MoD NARX regressor orders (5.2).
     k_min, k_max, mod_order : int
@@ -151,22 +177,24 @@ class Settings:
         The quick mode (``--quick``): short periods, small ``L``; the numbers do not compare with the thesis.
     """
 
-    Ns: int = 378
-    ns: int = 25
+    Ns: int = 126
+    ns: int = 8
+    model_Ns: int = 378
+    model_ns: int = 25
     polya_starts: int = 50
-    weyl_Ns: int = 126
-    weyl_ns: int = 8
+    a_max_u: float = 0.0020
     weyl_L: int = 6
     weyl_eps: float = 1e-3
     box: float = 0.0085
     weyl_dy: tuple[float, ...] = (0.08, 0.008)
     weyl_amplitude: float = 4.0
     weyl_mean: bool = True
-    val_Ns: int = 126
-    val_ns: int = 8
-    val_L: int = 3
+    val_Ns: int = 150
+    val_top: int = 28
     val_box: float = 0.006
     val_seed: int = 1
+    noise_std: float = 0.0005
+    noise_seed: int = 7
     na: int = 2
     nb: int = 2
     nk: int = 1
@@ -189,8 +217,8 @@ class Settings:
 
     @classmethod
     def quick(cls) -> Settings:
-        """Short periods (Ns 60 / Weyl 36 / validation 30), L = 1, short setpoint steps (tests, a first look)."""
-        return cls(Ns=60, ns=6, polya_starts=4, weyl_Ns=36, weyl_ns=3, weyl_L=1, val_Ns=30, val_ns=2, val_L=1,
+        """Short periods (rows 36, models 60, validation 40), L = 1, short setpoint steps (tests, a first look)."""
+        return cls(Ns=36, ns=3, model_Ns=60, model_ns=6, polya_starts=4, weyl_L=1, val_Ns=40, val_top=8,
                    step_samples=10, PH=15, MH=5, reduced=True, ipopt_options={"ipopt.max_iter": 400})
 
     def set_starts(self, n: int) -> None:
@@ -199,11 +227,15 @@ class Settings:
 
     def check(self) -> None:
         """Refuse bad settings (``InputError`` naming the field)."""
-        for k in ("Ns", "ns", "weyl_Ns", "weyl_ns", "val_Ns", "val_ns", "weyl_L", "val_L", "step_samples", "PH",
+        for k in ("Ns", "ns", "model_Ns", "model_ns", "val_Ns", "val_top", "weyl_L", "step_samples", "PH",
                   "MH", "metric_L", "cells", "starts", "polya_starts", "k_min", "k_max", "nb", "nk", "mod_order"):
             require_int(k, getattr(self, k), 1)
         require_int("na", self.na, 0)
-        for k in ("weyl_eps", "box", "val_box", "weyl_amplitude", "band"):
+        require_int("noise_seed", self.noise_seed, 0)
+        if 2 * self.val_top >= self.val_Ns:
+            raise InputError(f"val_top must be below val_Ns / 2 (the Nyquist harmonic), got {self.val_top} for "
+                             f"val_Ns = {self.val_Ns}")
+        for k in ("weyl_eps", "box", "val_box", "weyl_amplitude", "band", "a_max_u", "noise_std"):
             v = getattr(self, k)
             if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
                 raise InputError(f"{k} must be a finite number > 0, got {v!r}")
@@ -221,22 +253,27 @@ class Settings:
             raise InputError(f"MH ({self.MH}) must not exceed PH ({self.PH})")
 
     def table8_settings(self) -> table8.Settings:
-        """Table 8's settings of cases A, B, D at this period."""
+        """Table 8's settings of cases A and B at ``model_Ns``: the column data the models are fitted on."""
+        return self._t8(self.model_Ns, self.model_ns)
+
+    def rows_table8_settings(self) -> table8.Settings:
+        """Table 8's settings at the rows' ``Ns``: the min CF(u) and min CF(y) rows of Table 13."""
+        return self._t8(self.Ns, self.ns)
+
+    def _t8(self, Ns: int, ns: int) -> table8.Settings:
         base = table8.Settings.quick_mode() if self.reduced else table8.Settings()
-        return table8.Settings(**{**base.__dict__, "Ns": self.Ns, "ns": self.ns, "polya_starts": self.polya_starts,
+        return table8.Settings(**{**base.__dict__, "Ns": Ns, "ns": ns, "polya_starts": self.polya_starts,
                                   "starts": self.starts, "seed": self.seed, "cases": ("A", "B", "D"),
                                   "compare_pyomo": False, "mpc": False, "narx_source": "auto"})
 
 
 # ------------------------------------------------------------------------------------------------ designs
 def limits_of(row: str, s: Settings, dy: float | None = None) -> dict[str, float]:
-    """The limits of a row (``A`` none, ``D`` Table 8's, Weyl with ``dy``, validation ``val_box``)."""
-    if row == "A":
+    """The limits of a row (``A`` and the validation none, ``D`` Table 8's, Weyl with ``dy``)."""
+    if row in ("A", "validation"):
         return {}
     if row == "D":
         return dict(table8.LIMITS)
-    if row == "validation":
-        return {"max_du": table8.LIMITS["max_du"], "max_dy": table8.LIMITS["max_dy"], "max_abs_y": s.val_box}
     return {"max_du": table8.LIMITS["max_du"], "max_dy": float(dy if dy is not None else table8.LIMITS["max_dy"]),
             "max_abs_y": table8.LIMITS["max_abs_y"]}
 
@@ -249,15 +286,15 @@ def violations(y: np.ndarray, u: np.ndarray, limits: dict[str, float]) -> dict[s
 
 def weyl_amplitude(s: Settings, models: dict[str, Any], gamma: float) -> float:
     """The largest amplitude of one Weyl line: ``s.weyl_amplitude`` times the correlated-line amplitude of the
-    min CF(y) design's scaled modified zippered layout (``table8.layout("D")``)."""
-    L = table8.layout("D", s.table8_settings(), gamma, models["arx"])
+    min CF(y) design's scaled modified zippered layout at the rows' ``Ns`` (``table8.layout("D")``)."""
+    L = table8.layout("D", s.rows_table8_settings(), gamma, models["arx"])
     return float(s.weyl_amplitude * max(max(line.amplitude) for line in L.lines))
 
 
 def weyl_formulation(s: Settings, narx: Any, amplitude: float, dy: float, *, Ns: int, ns: int, L: int,
                      box: float) -> F.Formulation:
-    """The Weyl design (5.21) with the NARX predictor (leading cycle), ``|du| <= 0.01``, ``|y| <= box``,
-    ``|dy| <= dy``; the box ``C_y = box``."""
+    """The Weyl design (5.21), two-sided rows, with the NARX predictor (leading cycle), ``|du| <= 0.01``,
+    ``|y| <= box``, ``|dy| <= dy``; the box ``C_y = box``."""
     lay = weyl_layout(2, Ns, T, ns, amplitude=amplitude)
     return weyl_design(lay, predictor=F.NARXPredictor(narx, transient="leading-cycle"), L=L, eps=s.weyl_eps,
                        box=box, max_abs_y=box, max_du=table8.LIMITS["max_du"], max_dy=dy, mean=s.weyl_mean)
@@ -280,6 +317,76 @@ def uniformity(y: np.ndarray, box: float, s: Settings) -> dict[str, Any]:
     outside are clipped onto the box (their number is ``outside``):
     :func:`crident.signals.uniformity.box_uniformity`."""
     return box_uniformity(y, box, L=s.metric_L, cells=s.cells)
+
+
+def uniformity_own_box(y: np.ndarray, s: Settings) -> dict[str, Any]:
+    """Uniformity metrics of outputs ``y`` (N, 2) in their own bounding box
+    (:func:`crident.signals.uniformity.own_box_uniformity`): how evenly a design fills the region it reaches,
+    whether or not that region fills the fixed box."""
+    return own_box_uniformity(y, L=s.metric_L, cells=s.cells)
+
+
+def scale_to_peak(u: np.ndarray, peak: float) -> np.ndarray:
+    """Each column of ``u`` scaled so that its largest ``|u_j|`` is ``peak`` (the crest factor is unchanged)."""
+    u = np.asarray(u, dtype=float)
+    top = np.abs(u).max(axis=0)
+    if not np.all(top > 0):
+        raise InputError("scale_to_peak: every input channel must be nonzero")
+    return u * (float(peak) / top)[None, :]
+
+
+def validation_input(s: Settings, gain: np.ndarray) -> np.ndarray:
+    """The validation input, one period ``(val_Ns, 2)`` at unit scale, independent of every training design:
+    two output-space multisines ``v_c`` with every harmonic ``1 .. val_top``, equal amplitudes and independent
+    phases uniform on ``[0, 2 pi)`` (seed ``val_seed``), mapped to the inputs by the inverse steady-state gain,
+    ``u = gain^-1 v``, so that both output directions (high and low gain) are excited.
+
+    Parameters
+    ----------
+    s : Settings
+        ``val_Ns``, ``val_top``, ``val_seed``.
+    gain : numpy.ndarray, shape (2, 2)
+        Steady-state gain (the ARX model's of the model data).
+
+    Returns
+    -------
+    numpy.ndarray, shape (val_Ns, 2)
+        Each output-space multisine has peak 1 before the gain's inverse.
+    """
+    K = np.asarray(gain, dtype=float)
+    if K.shape != (2, 2) or not np.all(np.isfinite(K)) or abs(np.linalg.det(K)) < 1e-12 * np.abs(K).max() ** 2:
+        raise InputError(f"gain must be a finite invertible 2 x 2 matrix, got {K.tolist()}")
+    rng = np.random.default_rng(s.val_seed)
+    idx = np.arange(1, s.val_top + 1)
+    coef = np.exp(1j * rng.uniform(0.0, 2.0 * np.pi, size=(idx.size, 2)))
+    v = synthesize_lines(idx, s.val_Ns, coef)
+    v = v / np.abs(v).max(axis=0)[None, :]
+    return np.linalg.solve(K, v.T).T
+
+
+def validation_run(col: Any, u_unit: np.ndarray, s: Settings, rounds: int = 4) -> tuple[ExperimentRecord, float]:
+    """The validation input scaled on the column until the last cycle's largest ``|y|`` is ``val_box``
+    (``rounds`` fixed-point steps ``c <- c val_box / max |y|``, the column being nonlinear; the scale returned)."""
+    c = s.val_box / 0.01
+    run = table8.run_on_column("validation", col, {"u": c * u_unit})
+    for _ in range(rounds):
+        top = float(np.abs(run.cycle(-1)[1]).max())
+        c *= s.val_box / top
+        run = table8.run_on_column("validation", col, {"u": c * u_unit})
+    return run, c
+
+
+def measurement(run: ExperimentRecord, s: Settings) -> dict[str, Any]:
+    """What a row's column data give the MoD estimator (the explanation of the variances by measurement): the
+    points per cycle, the training regressor rows, the input rms and peak, the output range and the box filling
+    in the fixed box."""
+    u, y = run.cycle(-1)
+    fill = box_uniformity(y, s.box, L=1, cells=1)
+    return {"points": int(y.shape[0]), "regressor_rows": 2 * int(run.period),
+            "u_rms": np.sqrt(np.mean(u**2, axis=0)).tolist(), "u_peak": np.abs(u).max(axis=0).tolist(),
+            "y_rms": np.sqrt(np.mean(y**2, axis=0)).tolist(), "y_min": y.min(axis=0).tolist(),
+            "y_max": y.max(axis=0).tolist(), "edge_shares": fill["edge_shares"],
+            "min_edge_share": fill["min_edge_share"], "outside": fill["outside"]}
 
 
 def setpoint_series(step_samples: int) -> np.ndarray:
@@ -333,6 +440,7 @@ def _design_row(name: str, title: str, res: solvers.Result, cycle: dict[str, np.
             "designed_metrics": table8.signal_metrics({k: v for k, v in cycle.items() if k in ("u", "y")}),
             "metrics": table8.signal_metrics(actual),
             "uniformity_column": uniformity(actual["y"], s.box, s),
+            "uniformity_own_box": uniformity_own_box(actual["y"], s),
             "uniformity_predictor": uniformity(cycle["y"], s.box, s) if "y" in cycle else None,
             **extra}
 
@@ -345,45 +453,50 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     s.check()
     out = Path(out_dir)
     t_start = time.perf_counter()
-    t8 = s.table8_settings()
+    t8, t8r = s.table8_settings(), s.rows_table8_settings()
     col = table8.column()
     thesis = paper_rows()
     rows: list[dict[str, Any]] = []
     runs: dict[str, ExperimentRecord] = {}
     cycles: dict[str, dict[str, np.ndarray]] = {}
     n_weyl = len(s.weyl_dy)
-    steps = 4 + n_weyl + 1 + 2 + n_weyl
+    steps = 3 + n_weyl + 1 + 1 + 2 + n_weyl
     with progress_bar(progress, steps, NAME, unit="step") as bar, interrupt.activity(NAME):
         def tick(what: str) -> None:
             if bar is not None:
                 bar.set_postfix_str(what)
                 bar.update(1)
 
-        # A: min CF(u), standard zippered; the models from its data
-        t0 = time.perf_counter()
-        resA = table8.design("A", t8, {}, 15.0)
-        secs = time.perf_counter() - t0
-        cycA = {k: np.asarray(v) for k, v in resA.signals.items()}
-        runA = table8.run_on_column("A", col, cycA)
-        kept = runA.cycles(table8.SKIP)
+        # the models: Table 8's cases A and B at model_Ns (Table 8's pipeline, unchanged)
+        resM = table8.design("A", t8, {}, 15.0)
+        runM = table8.run_on_column("A", col, {k: np.asarray(v) for k, v in resM.signals.items()})
+        kept = runM.cycles(table8.SKIP)
         models = table8.fit_models(kept.u, kept.y, "auto")
         K = np.asarray(models["arx"].gain())
         gamma = float(round(gamma_range(K, [1.0, 1.0])[1]))
-        rows.append(_design_row("A", "min CF(u), standard zippered (Table 8 case A)", resA, cycA, runA, {}, s.box, s,
-                                secs, {"paper": thesis["A"]}))
-        runs["A"], cycles["A"] = runA, cycA
-        tick("A")
-        # B (only for the NARX's data, Table 8's rule)
         resB = table8.design("B", t8, models, gamma)
         cycB = {k: np.asarray(v) for k, v in resB.signals.items()}
         runB = table8.run_on_column("B", col, cycB)
         keptB = runB.cycles(table8.SKIP)
         table8.refit_for_loop(models, keptB.u, keptB.y, "B", t8, gamma)
         narx = models["narx"]
-        tick("B (NARX data)")
+        tick("models (A, B at model_Ns)")
+        # A: min CF(u), standard zippered, at the rows' Ns, scaled to Table 13's peak |u|
+        t0 = time.perf_counter()
+        resA = table8.design("A", t8r, {}, 15.0)
+        secs = time.perf_counter() - t0
+        peak_before = np.abs(np.asarray(resA.signals["u"])).max(axis=0).tolist()
+        cycA = {"u": scale_to_peak(np.asarray(resA.signals["u"]), s.a_max_u)}  # no model: no predicted y
+        runA = table8.run_on_column("A", col, cycA)
+        rows.append(_design_row("A", f"min CF(u), standard zippered (Table 8 case A), |u| scaled to {s.a_max_u:g}",
+                                resA, cycA, runA, {}, s.box, s, secs,
+                                {"paper": thesis["A"], "scaled": {"peak_u_designed": peak_before,
+                                                                   "peak_u": s.a_max_u}}))
+        runs["A"], cycles["A"] = runA, cycA
+        tick("A")
         # D: min CF(y), modified zippered, NARX
         t0 = time.perf_counter()
-        resD = table8.design("D", t8, models, gamma)
+        resD = table8.design("D", t8r, models, gamma)
         secs = time.perf_counter() - t0
         cycD = {k: np.asarray(v) for k, v in resD.signals.items()}
         runD = table8.run_on_column("D", col, cycD)
@@ -396,7 +509,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         amp = weyl_amplitude(s, models, gamma)
         for dy in s.weyl_dy:
             name = f"weyl_dy{dy:g}"
-            f = weyl_formulation(s, narx, amp, dy, Ns=s.weyl_Ns, ns=s.weyl_ns, L=s.weyl_L, box=s.box)
+            f = weyl_formulation(s, narx, amp, dy, Ns=s.Ns, ns=s.ns, L=s.weyl_L, box=s.box)
             t0 = time.perf_counter()
             res = solve_weyl(f, s, s.seed)
             secs = time.perf_counter() - t0
@@ -408,30 +521,34 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             rows.append(_design_row(name, f"Weyl data-centric design, NARX prediction, |dy| <= {dy:g}", res, cyc, run,
                                     limits_of("weyl", s, dy), s.box, s, secs,
                                     {"paper": thesis["weyl"], "printed_dy": dy == 0.08,
-                                     "weyl": {"L": s.weyl_L, "eps": s.weyl_eps, "box": s.box, "Ns": s.weyl_Ns,
-                                              "ns": s.weyl_ns, "line_amplitude": amp,
+                                     "weyl": {"L": s.weyl_L, "eps": s.weyl_eps, "box": s.box, "Ns": s.Ns,
+                                              "ns": s.ns, "line_amplitude": amp, "two_sided": True,
                                               "n_lines": f.signal.layout.n_lines,
                                               "iterations": res.iterations}}))
             runs[name], cycles[name] = run, cyc
             tick(name)
-        # validation data
-        fv = weyl_formulation(s, narx, amp, table8.LIMITS["max_dy"], Ns=s.val_Ns, ns=s.val_ns, L=s.val_L,
-                              box=s.val_box)
+        # validation data: a random-phase multisine in both output directions, its own period, no design
         t0 = time.perf_counter()
-        resV = solve_weyl(fv, s, s.val_seed)
+        u_unit = validation_input(s, K)
+        runV, scaleV = validation_run(col, u_unit, s)
         secsV = time.perf_counter() - t0
-        cycV = {k: np.asarray(v) for k, v in resV.signals.items()}
-        runV = table8.run_on_column("validation", col, cycV)
+        cycV = {"u": scaleV * u_unit}
         keptV = runV.cycles(table8.SKIP)
         u_val, y_val = keptV.u, keptV.y
-        val_row = _design_row("validation", f"validation: Weyl design with lower bounds |y| <= {s.val_box:g} "
-                              f"(box {s.val_box:g}), L = {s.val_L}, seed {s.val_seed}", resV, cycV, runV,
-                              limits_of("validation", s), s.box, s, secsV, {})
-        val_row["uniformity_own_box"] = uniformity(runV.cycle(-1)[1], s.val_box, s)
+        val_row = {"row": "validation", "title": f"validation: random-phase multisine, harmonics 1..{s.val_top} of "
+                   f"Ns = {s.val_Ns} in both output directions (inverse ARX gain), seed {s.val_seed}, scaled to "
+                   f"peak |y| {s.val_box:g} on the column", "Ns": s.val_Ns, "scale": scaleV,
+                   "solve_seconds": secsV, "limits": {}, "violations_column": {},
+                   "metrics": table8.signal_metrics(dict(zip(("u", "y"), runV.cycle(-1), strict=True))),
+                   "uniformity_column": uniformity(runV.cycle(-1)[1], s.box, s),
+                   "uniformity_own_box": uniformity_own_box(runV.cycle(-1)[1], s),
+                   "uniformity_val_box": uniformity(runV.cycle(-1)[1], s.val_box, s),
+                   "measurement": measurement(runV, s)}
         tick("validation")
-        # MoD models and their validation
+        # MoD models and their validation; the noisy sensitivity run
         mods: dict[str, MoDModel] = {}
         preds: dict[str, dict[str, np.ndarray]] = {}
+        noise_rng = np.random.default_rng(s.noise_seed)
         for row in rows:
             name = row["row"]
             n0 = max(s.na, s.nk + s.nb - 1)
@@ -447,6 +564,16 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                           "unexplained_variance_simulate_pct": i_eval(y_val, ys).tolist(),
                           "seconds": time.perf_counter() - t0}
             mods[name], preds[name] = mod, {"predict": yp, "simulate": ys}
+            y_noisy = y_tr + noise_rng.normal(0.0, s.noise_std, size=y_tr.shape)
+            modn, _ = fit_mod(u_tr, y_noisy, s)
+            ypn = modn.predict(u_val, y_val)
+            ysn = modn.simulate(u_val, y_val[:modn.n0])
+            ysn[:modn.n0] = np.nan
+            row["mod_noisy"] = {"noise_std": s.noise_std, "noise_seed": s.noise_seed,
+                                "snr_db": (20 * np.log10(np.std(y_tr, axis=0) / s.noise_std)).tolist(),
+                                "unexplained_variance_predict_pct": i_eval(y_val, ypn).tolist(),
+                                "unexplained_variance_simulate_pct": i_eval(y_val, ysn).tolist()}
+            row["measurement"] = measurement(runs[name], s)
         tick("MoD")
         # MoD-MPC
         traces: dict[str, LoopResult] = {}
@@ -490,6 +617,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
            "thesis": {"mod_estimation": paper()["mod_estimation"], "mod_mpc_tuning": paper()["mod_mpc_tuning"]},
            "setpoints": [list(p) for p in SETPOINTS], "rows": rows, "validation": val_row}
     doc["claims"] = claims(doc)
+    doc["setup_checks"] = setup_checks(doc)
     doc["wall_seconds"] = time.perf_counter() - t_start
     write_json(out / f"{NAME}.json", doc)
     atomic_write_text(out / f"{NAME}.md", report_markdown(doc))
@@ -500,98 +628,211 @@ def choices(s: Settings) -> dict[str, str]:
     """Every choice the thesis leaves open, as stated in the JSON and the Markdown."""
     return {
         "column": "scaled to the thesis gain (2.133) as Table 8 (table8.column)",
-        "A_and_D": f"Table 8's cases A and D at Ns = {s.Ns}, ns = {s.ns} (imported, not re-implemented)",
+        "equal_Ns": f"every row (min CF(u), min CF(y), Weyl) at Ns = {s.Ns}, ns = {s.ns} ({3 * s.ns} harmonics): the "
+                    f"same {s.Ns} points per cycle and {2 * s.Ns} MoD regressor rows; the thesis' Ns = 378 waits for "
+                    "faster Weyl solves (reduced-space gradients, another branch)",
+        "models": f"the ARX and NARX from Table 8's cases A and B at Ns = {s.model_Ns}, ns = {s.model_ns} "
+                  "(Table 8's pipeline, unchanged)",
+        "A": f"Table 8's case A design (min CF(u), standard zippered) at Ns = {s.Ns}, each input scaled to peak "
+             f"|u| = {s.a_max_u:g} (Table 13's 0.0020; Table 8's case A is larger)",
+        "D": f"Table 8's case D design (min CF(y), modified zippered, NARX) at Ns = {s.Ns}",
         "weyl_dy": f"|dy| <= {', '.join(f'{v:g}' for v in s.weyl_dy)}: 0.08 is printed in Table 13, 0.008 (Table 8's "
                    "value) is probably intended; both run",
-        "weyl": f"L = {s.weyl_L}, eps = {s.weyl_eps:g} (the thesis' L_good and epsilon), one-sided rows (5.21) over "
-                f"the full W{' on the sums divided by N (mean=True)' if s.weyl_mean else ''}, box C_y = {s.box:g} = "
-                f"the |y| limit, Ns = {s.weyl_Ns}, {3 * s.weyl_ns} harmonics "
-                f"(ns = {s.weyl_ns}), every amplitude and phase free, line amplitude <= {s.weyl_amplitude:g} x the "
+        "weyl": f"L = {s.weyl_L}, eps = {s.weyl_eps:g} (the thesis' L_good and epsilon), two-sided rows "
+                "|S_cos|, |S_sin| <= t over the full W (the print's one-sided rows are a slip)"
+                f"{' on the sums divided by N (mean=True)' if s.weyl_mean else ''}, "
+                f"box C_y = {s.box:g} = the |y| limit, Ns = {s.Ns}, {3 * s.ns} harmonics "
+                f"(ns = {s.ns}), every amplitude and phase free, line amplitude <= {s.weyl_amplitude:g} x the "
                 "min CF(y) layout's correlated-line amplitude; NARX predictor with a leading cycle (two cycles from "
                 "a zero past, the second published and limited)",
-        "validation": f"a Weyl design with |y| <= {s.val_box:g} and box {s.val_box:g} (lower bounds), L = {s.val_L}, "
-                      f"Ns = {s.val_Ns}, seed {s.val_seed}; its column response, cycles 2-3",
+        "validation": f"independent of every training design: a random-phase multisine, harmonics 1..{s.val_top} of "
+                      f"its own period Ns = {s.val_Ns}, equal amplitudes, phases seeded ({s.val_seed}), in both "
+                      "output directions (inverse ARX gain), no optimisation and no NARX; scaled on the column to "
+                      f"peak |y| = {s.val_box:g} (the thesis: lower magnitude bounds); its column response, cycles 2-3",
         "mod": f"NARX regressors na = {s.na}, nb = {s.nb}, nk = {s.nk}; local order {s.mod_order}, k_min = {s.k_min}, "
-               f"k_max = {s.k_max} (capped at the record's regressor rows), tricube kernel, GCV; training record: "
-               "the last 2 Ns + n0 samples of the column run; unexplained variance on the validation record, one-step "
-               "prediction and free-run simulation",
+               f"k_max = {s.k_max} capped at the record's regressor rows ({2 * s.Ns} for every row at Ns = {s.Ns}; "
+               "the thesis' 756 = 2 x 378), tricube kernel, GCV; training record: the last 2 Ns + n0 samples of the "
+               "column run; unexplained variance on the validation record, one-step prediction and free-run "
+               "simulation",
+        "noisy": f"sensitivity: white noise of standard deviation {s.noise_std:g} (seed {s.noise_seed}) on every row's "
+                 "training outputs, the MoD refitted, scored on the clean validation data (Chapter 5 itself adds "
+                 "no noise)",
         "modmpc": f"PH = {s.PH}, MH = {s.MH}, Ywt = {list(s.Ywt)}, Uwt = {list(s.Uwt)}, no limits, state 'measured', "
                   f"a refused local model -> {s.on_refused!r}; "
                   f"setpoints {list(SETPOINTS)} each held {s.step_samples} samples ({s.step_samples * T:g} min); "
                   f"settling band {100 * s.band:g} % of the step; interaction = largest |y - r| of an output "
                   "without a step, % of the largest step",
         "uniformity": f"column outputs of the third cycle mapped to the box C_y = {s.box:g} (5.18), points outside "
-                      f"clipped onto it; largest |Weyl sum|/N over W({s.metric_L}), L2-star (Warnock), occupied share "
-                      f"of {s.cells} x {s.cells} cells",
+                      f"clipped onto it, and in each design's own bounding box; largest |Weyl sum|/N over "
+                      f"W({s.metric_L}), L2-star (Warnock), occupied share of {s.cells} x {s.cells} cells, box "
+                      "filling (share of points within 10 % of each edge; a uniform set: 0.1)",
     }
 
 
 # ------------------------------------------------------------------------------------------------- claims
+CLOSE_FACTOR = 2.0
+""""Close to" a printed value: within this factor of it (the magnitude claims of Section 4.2)."""
+
+
+def _uniform_better(w: dict[str, Any], d: dict[str, Any]) -> bool:
+    return bool(w["largest_weyl_sum"] < d["largest_weyl_sum"] and w["l2_star"] < d["l2_star"]
+                and w["occupancy"] > d["occupancy"])
+
+
 def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    """The claims of Section 4 with our numbers and a verdict each, computed from ``doc``'s numbers."""
+    """The claims of Section 4 in the thesis' words, each with how we computed it, our numbers and a verdict
+    computed from ``doc``'s numbers: ``holds``, ``does not hold``, ``not computed``, or ``holds only with a
+    change`` (the change stated).  A claim whose definition we changed is a separate entry with ``changed`` True.
+    Sensitivity checks that are not the thesis' claims carry ``kind = "sensitivity"``."""
     rows = {r["row"]: r for r in doc["rows"]}
     weyls = [k for k in rows if k.startswith("weyl")]
     out: list[dict[str, Any]] = []
 
-    def add(text: str, thesis: Any, ours: Any, holds: bool | None) -> None:
-        out.append({"claim": text, "thesis": thesis, "ours": ours,
-                    "verdict": "holds" if holds else ("does not hold" if holds is not None else "not computed")})
+    def add(w: str | None, words: str, where: str, computed: str, ours: Any, holds: bool | None, *,
+            changed: bool = False, kind: str = "thesis", change: str | None = None) -> None:
+        verdict = "holds" if holds else ("does not hold" if holds is not None else "not computed")
+        if holds and change:
+            verdict = f"holds only with a change: {change}"
+        out.append({"row": w, "claim": words, "where": where, "computed": computed, "ours": ours,
+                    "verdict": verdict, "changed": changed, "kind": kind})
 
-    d = rows["D"]["uniformity_column"]
+    d = rows["D"]
     for w in weyls:
-        u = rows[w]["uniformity_column"]
-        ours = {k: {"weyl": u[k], "min CF(y)": d[k]} for k in ("largest_weyl_sum", "l2_star", "occupancy")}
-        add(f"{w}: Weyl beats min CF(y) on every uniformity metric (column outputs)", "Figure 111", ours,
-            bool(u["largest_weyl_sum"] < d["largest_weyl_sum"] and u["l2_star"] < d["l2_star"]
-                 and u["occupancy"] > d["occupancy"]))
-    uv = {k: rows[k]["mod"]["unexplained_variance_predict_pct"] for k in rows}
-    uvs = {k: rows[k]["mod"]["unexplained_variance_simulate_pct"] for k in rows}
-    for w in weyls:
-        for mode, vals in (("one-step prediction", uv), ("free-run simulation", uvs)):
-            ok = all(vals[w][i] < vals["D"][i] < vals["A"][i] for i in range(2))
-            add(f"{w}: MoD unexplained variance on validation ({mode}) ordered Weyl < min CF(y) < min CF(u), both "
-                "outputs", "Weyl 0.09 %, min CF(y) 0.5 %, min CF(u) worst",
-                {"weyl": vals[w], "min CF(y)": vals["D"], "min CF(u)": vals["A"]}, ok)
+        for key, box in (("uniformity_column", f"the fixed box C_y = {doc['settings']['box']:g}"),
+                         ("uniformity_own_box", "each design's own bounding box")):
+            u, ud = rows[w][key], d[key]
+            add(w, "the use of the Weyl-based criterion results in a much more uniformly distributed coverage of "
+                "the state-space", "Section 4.1, Figures 111 a-b",
+                f"column outputs (third cycle) of the Weyl row against min CF(y) in {box}: lower largest |S|/N over "
+                f"W({doc['settings']['metric_L']}), lower L2-star and higher occupancy, all three",
+                {k: {"weyl": u[k], "min CF(y)": ud[k]} for k in ("largest_weyl_sum", "l2_star", "occupancy",
+                                                                 "min_edge_share")},
+                _uniform_better(u, ud))
     for w in weyls:
         cw = [rows[w]["metrics"][f"y{i}"]["CF"] for i in (1, 2)]
-        cd = [rows["D"]["metrics"][f"y{i}"]["CF"] for i in (1, 2)]
-        add(f"{w}: the Weyl design's output crest factors are higher than min CF(y)'s (column)",
-            "y CF 1.79 / 1.76 against 1.30 / 1.31", {"weyl": cw, "min CF(y)": cd}, all(a > b for a, b in zip(cw, cd,
-                                                                                                              strict=True)))
-    md = rows["D"].get("modmpc", {})
+        cd = [d["metrics"][f"y{i}"]["CF"] for i in (1, 2)]
+        add(w, "the improvement in output state space uniformity is obtained at the cost of higher crest factor",
+            "Section 4.1, Table 13 (y CF 1.79 / 1.76 against 1.30 / 1.31)",
+            "the column outputs' crest factors of the Weyl row above min CF(y)'s, both outputs",
+            {"weyl": cw, "min CF(y)": cd}, all(a > b for a, b in zip(cw, cd, strict=True)))
+    modes = (("one-step prediction", "unexplained_variance_predict_pct"),
+             ("free-run simulation", "unexplained_variance_simulate_pct"))
+    for mode, key in modes:
+        v = {k: rows[k]["mod"][key] for k in rows}
+        others = [k for k in rows if k != "A"]
+        add("A", "data resulting from the min CF(u) signal based on the standard zippered spectrum provides the "
+            "worst results of all three cases considered ... it results in the poorest prediction on the "
+            "validation data set", "Section 4.2, Figure 113",
+            f"MoD percent unexplained variance on the validation data ({mode}): min CF(u)'s the largest of every "
+            "row, both outputs", v, all(v["A"][i] > v[k][i] for k in others for i in range(2)))
+    for w in weyls:
+        for mode, key in modes:
+            v = {k: rows[k]["mod"][key] for k in ("A", "D", w)}
+            add(w, "the MoD model estimated from the Weyl-based approach results in the most accurate predictions "
+                "of all signals considered", "Section 4.2, Figure 115",
+                f"MoD percent unexplained variance on the validation data ({mode}): the Weyl row below min CF(y) "
+                "and min CF(u), both outputs", v,
+                all(v[w][i] < v["D"][i] and v[w][i] < v["A"][i] for i in range(2)))
+    for w in weyls:
+        vw, vd = rows[w]["mod"][modes[0][1]], d["mod"][modes[0][1]]
+        close = all(1 / CLOSE_FACTOR <= x / 0.09 <= CLOSE_FACTOR for x in vw) and \
+            all(1 / CLOSE_FACTOR <= x / 0.5 <= CLOSE_FACTOR for x in vd)
+        add(w, "a percent unexplained variance close to 0.09% (Weyl) ... of 0.5% (min CF(y))",
+            "Section 4.2, Figures 114-115",
+            f"one-step unexplained variance within a factor {CLOSE_FACTOR:g} of 0.09 % (Weyl) and of 0.5 % "
+            "(min CF(y)), both outputs (the measured causes of the gap: the section on the MoD variance gap)",
+            {"weyl": vw, "min CF(y)": vd}, close)
+    for w in weyls:
+        for mode, key in modes:
+            v = {k: rows[k]["mod_noisy"][key] for k in ("A", "D", w)}
+            add(w, "sensitivity, not a thesis claim: the ordering Weyl < min CF(y) < min CF(u) survives measurement "
+                "noise", "noisy sensitivity run",
+                f"MoD refitted on training outputs with white noise (std {rows[w]['mod_noisy']['noise_std']:g}), "
+                f"scored on the clean validation data ({mode}), both outputs", v,
+                all(v[w][i] < v["D"][i] < v["A"][i] for i in range(2)), kind="sensitivity")
+    ma = rows["A"].get("modmpc", {})
+    add("A", "the min CF(u) MoD model was not considered in the closed-loop evaluation because a stable controller "
+        "response could not be obtained", "Section 4.2",
+        "MoD-MPC of min CF(u)'s model on the column over the setpoint series: the claim holds when the loop could "
+        "not be run or was not stable (the column stopped, the response diverged)",
+        {"stable": ma.get("stable"), "failed": ma.get("failed"), "refused_steps": ma.get("refused_steps")},
+        not ma.get("stable"))
+    if ma.get("summary"):
+        add("A", "changed claim (not the thesis'): min CF(u)'s MoD-MPC leaves a setpoint step unsettled",
+            "Section 4.2, our widened reading",
+            f"a step counts as unsettled when an output with a step is not within {100 * doc['settings']['band']:g} "
+            "% of it by the end of the step",
+            {"unsettled": ma["summary"]["unsettled"], "stable": ma.get("stable")},
+            ma["summary"]["unsettled"] > 0, changed=True)
+    md = d.get("modmpc", {})
     for w in weyls:
         mw = rows[w].get("modmpc", {})
-        if not (md.get("stable") and mw.get("stable")):
-            # a controller that could not be built or stepped (no run: "summary" missing) leaves nothing to compare
-            ran = bool(md.get("summary")) and bool(mw.get("summary"))
-            add(f"{w}: MoD-MPC with Weyl data settles faster, overshoots less and interacts less than with min CF(y) "
-                "data (the thesis: both stable)", "Figure 116",
-                {"weyl_stable": mw.get("stable"), "min CF(y)_stable": md.get("stable"),
-                 "weyl_failed": mw.get("failed"), "min CF(y)_failed": md.get("failed")},
-                (bool(mw.get("stable")) and not md.get("stable")) if ran else None)
+        refused = {"min CF(y)": md.get("refused_steps"), "weyl": mw.get("refused_steps")}
+        need = [k for k, v in refused.items() if v]
+        kept = ", ".join(f"{refused[k]} step(s) of {k}" for k in need)
+        change = f"on_refused='previous' kept the previous local model at {kept}" if need else None
+        add(w, "While stable responses are obtained in both cases", "Section 4.2, Figure 116",
+            "MoD-MPC of the min CF(y) and the Weyl models on the column: both loops ran to the end and stayed "
+            "bounded (LoopResult.stable)",
+            {"min CF(y)": {"stable": md.get("stable"), "failed": md.get("failed"),
+                           "refused_steps": refused["min CF(y)"]},
+             "weyl": {"stable": mw.get("stable"), "failed": mw.get("failed"), "refused_steps": refused["weyl"]}},
+            bool(md.get("stable") and mw.get("stable")), change=change)
+        keys = ("mean_settling_time", "mean_overshoot_pct", "mean_interaction_pct")
+        computed = ("means over the setpoint steps of the settling time (an unsettled step counts as its whole "
+                    "length), overshoot and interaction, the Weyl model's all three below min CF(y)'s")
+        words = ("the MoD-MPC controller relying on the Weyl-based data shows faster settling time, less overshoot, "
+                 "and less interaction than the one resulting from the min CF(y) MoD model")
+        if not (md.get("summary") and mw.get("summary")):
+            add(w, words, "Section 4.2, Figure 116", computed, {"weyl_failed": mw.get("failed"),
+                                                                 "min CF(y)_failed": md.get("failed")}, None)
             continue
         sw, sd = mw["summary"], md["summary"]
-        keys = ("mean_settling_time", "mean_overshoot_pct", "mean_interaction_pct")
-        add(f"{w}: MoD-MPC with Weyl data settles faster, overshoots less and interacts less than with min CF(y) "
-            "data (means over the steps)", "Figure 116", {k: {"weyl": sw[k], "min CF(y)": sd[k]} for k in keys},
-            all(sw[k] < sd[k] for k in keys))
-    ma = rows["A"].get("modmpc", {})
-    add("min CF(u): no stable MoD-MPC response (the thesis could not obtain one; ours counts as holding when the "
-        "run fails, blows up or leaves a step unsettled)", "not stable",
-        {"stable": ma.get("stable"), "failed": ma.get("failed"),
-         "settled_all_steps": None if not ma.get("summary") else ma["summary"]["unsettled"] == 0},
-        not (ma.get("stable") and ma.get("summary", {}).get("unsettled", 1) == 0))
+        add(w, words, "Section 4.2, Figure 116", computed, {k: {"weyl": sw[k], "min CF(y)": sd[k]} for k in keys},
+            all(sw[k] < sd[k] for k in keys), change=change)
     return out
 
 
+def setup_checks(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """The equal-terms checks: every row the same number of points and MoD regressor rows, ``k_max`` as capped,
+    the validation signal's period and design apart from every row's."""
+    rows = doc["rows"]
+    pts = {r["row"]: r["measurement"]["points"] for r in rows}
+    kmax = {r["row"]: r["mod"]["k_max"] for r in rows}
+    val = doc["validation"]
+    return [{"check": "every row has the same number of points per cycle", "ours": pts,
+             "holds": len(set(pts.values())) == 1},
+            {"check": f"every row has the same k_max (capped at the regressor rows; thesis {doc['settings']['k_max']})",
+             "ours": kmax, "holds": len(set(kmax.values())) == 1},
+            {"check": "the validation signal's period differs from every row's (no shared grid or design)",
+             "ours": {"validation": val["Ns"], "rows": sorted(set(pts.values()))},
+             "holds": all(val["Ns"] != n for n in pts.values())}]
+
+
+def _thesis_rms(p: dict[str, Any], sig: str) -> float | None:
+    v = p.get(sig)
+    return None if not v else float(max(abs(v["max"]), abs(v["min"])) / v["CF"])
+
+
 def report_markdown(doc: dict[str, Any]) -> str:
-    """The claims page: Table 13 ours beside the thesis, verification and violations, uniformity, MoD, MoD-MPC."""
+    """The claims page: the setup, Table 13 ours beside the thesis, the Weyl rows beside the thesis, verification
+    and violations, uniformity (fixed and own box), MoD and its variance gap by measurement, the noisy run,
+    MoD-MPC, and the claims in the thesis' words with their verdicts."""
+    st = doc["settings"]
     lines = ["# Table 13: min CF(u), min CF(y) and Weyl designs on the Weischedel-McAvoy column; MoD and MoD-MPC",
              ""]
-    if doc["settings"].get("reduced"):
+    if st.get("reduced"):
         lines += ["**Quick mode**: shortened periods, small L; the numbers do not compare with the thesis.", ""]
+    lines += [f"Every row at Ns = {st['Ns']} (the same number of points; k_max capped at {2 * st['Ns']} for every "
+              f"row against the thesis' 756 = 2 x 378: the thesis' Ns = 378 waits for faster Weyl solves). The Weyl "
+              "rows are two-sided: the one-sided rows of (5.21) are a slip in the print (they come from (5.7)-(5.8), "
+              "whose limits are 0; the text minimises \"the sum\" and makes it \"small enough\", a size, not a "
+              "sign; Weyl's criterion reads only abs S(l); with W symmetric the printed sine rows are two-sided in "
+              "effect, the cosine rows bound only from above, so a cosine sum near -N passes every row).", ""]
     lines += ["## Choices", ""] + [f"- **{k}**: {v}" for k, v in doc["choices"].items()]
     lines += [f"- **NARX data**: {doc['models']['narx_source']} ({doc['models']['rule']})", ""]
+    lines += ["## Equal terms", ""] + [f"- {c['check']}: {short(c['ours'])} -> **{c['holds']}**"
+                                       for c in doc.get("setup_checks", [])] + [""]
     header = ["row", "signal", "CF", "paper", "PIPS", "paper", "max_dx", "paper", "max", "paper", "min", "paper"]
     body = []
     for r in [*doc["rows"], doc["validation"]]:
@@ -601,48 +842,94 @@ def report_markdown(doc: dict[str, Any]) -> str:
                          m["max_dx"], p.get("max_dx"), m["max"], p.get("max"), m["min"], p.get("min")])
     lines += ["## Table 13 on the column's response (third cycle), ours beside the thesis", "",
               markdown_table(header, body), ""]
+    wb = []
+    for r in doc["rows"]:
+        if not r["row"].startswith("weyl"):
+            continue
+        u, p = r["uniformity_column"], r.get("paper") or {}
+        wb.append([r["row"], u["largest_weyl_sum"], "not printed", u["min_edge_share"], short(u["edge_shares"]),
+                   f"{r['metrics']['y1']['min']:.4g}..{r['metrics']['y1']['max']:.4g}",
+                   f"{p['y1']['min']:g}..{p['y1']['max']:g}",
+                   f"{r['metrics']['y2']['min']:.4g}..{r['metrics']['y2']['max']:.4g}",
+                   f"{p['y2']['min']:g}..{p['y2']['max']:g}",
+                   f"{r['metrics']['y1']['CF']:.3g} / {r['metrics']['y2']['CF']:.3g}",
+                   f"{p['y1']['CF']:g} / {p['y2']['CF']:g}"])
+    lines += ["## The Weyl rows beside the thesis (column outputs, fixed box)", "",
+              "Box filling: the share of points within 10 % of each edge of the box ([lower, upper] per output; a "
+              "uniform set 0.1 each). The thesis prints no Weyl sum or filling share; its outputs reach 0.0082-0.0084 "
+              "of the 0.0085 box.", "",
+              markdown_table(["row", "largest abs S / N", "thesis", "min edge share", "edge shares", "y1 range",
+                              "thesis y1", "y2 range", "thesis y2", "CF(y1) / CF(y2)", "thesis"], wb), ""]
     vb = []
-    for r in [*doc["rows"], doc["validation"]]:
+    for r in doc["rows"]:
         vp, vc = r.get("violations_predictor") or {}, r.get("violations_column") or {}
         vb.append([r["row"], r["status"], r["feasible"], r["verification"]["max_residual"], r["objective"],
                    max(vp.values()) if vp else None, vc.get("du"), vc.get("dy"), vc.get("abs_y"), r["solve_seconds"]])
     lines += ["## Designs verified against their own predictors; limit excess on the predictor and the column", "",
               markdown_table(["row", "status", "feasible", "max residual", "objective", "predictor excess",
                               "column du excess", "column dy excess", "column |y| excess", "solve s"], vb), ""]
-    ub = [[r["row"], r["uniformity_column"]["largest_weyl_sum"], r["uniformity_column"]["l2_star"],
-           r["uniformity_column"]["occupancy"], r["uniformity_column"]["outside"]]
-          for r in [*doc["rows"], doc["validation"]]]
-    lines += [f"## Uniformity of the column's outputs in the box C_y = {doc['settings']['box']:g}", "",
-              markdown_table(["row", "largest Weyl sum", "L2-star", "occupancy", "points outside (clipped)"], ub), ""]
+    ub = []
+    for r in [*doc["rows"], doc["validation"]]:
+        f, o = r["uniformity_column"], r["uniformity_own_box"]
+        ub.append([r["row"], f["N"], f["largest_weyl_sum"], f["l2_star"], f["occupancy"], f["min_edge_share"],
+                   f["outside"], o["largest_weyl_sum"], o["l2_star"], o["occupancy"], o["min_edge_share"]])
+    lines += [f"## Uniformity of the column's outputs: the fixed box C_y = {st['box']:g} and each design's own "
+              "bounding box", "",
+              markdown_table(["row", "points", "max abs S / N (fixed)", "L2-star (fixed)", "occupancy (fixed)",
+                              "min edge share (fixed)", "outside (clipped)", "max abs S / N (own)", "L2-star (own)",
+                              "occupancy (own)", "min edge share (own)"], ub), ""]
     mb = [[r["row"], *r["mod"]["unexplained_variance_predict_pct"], *r["mod"]["unexplained_variance_simulate_pct"],
            r["mod"]["k_max"]] for r in doc["rows"]]
     lines += ["## MoD models: percent unexplained variance on the validation data (thesis: Weyl 0.09 %, "
               "min CF(y) 0.5 %)", "",
               markdown_table(["row", "predict y1", "predict y2", "simulate y1", "simulate y2", "k_max"], mb), ""]
+    gb = []
+    for r in doc["rows"]:
+        m, p = r["measurement"], r.get("paper") or {}
+        th = [_thesis_rms(p, f"u{j}") for j in (1, 2)]
+        gb.append([r["row"], m["points"], r["mod"]["k_max"], short(m["u_rms"]), short(th) if th[0] else "",
+                   short(m["y_rms"]), m["min_edge_share"], r["uniformity_column"]["occupancy"],
+                   short(r["mod"]["unexplained_variance_predict_pct"])])
+    lines += ["## The MoD variance gap, by measurement", "",
+              "Chapter 5 adds no noise, and neither does this run (the noisy run below is a sensitivity check), so "
+              "noise does not explain our variances' distance from the thesis'. What differs, measured: the inputs "
+              "(rms ours against the thesis' max / CF), how far the outputs fill the box (the smallest edge share, "
+              "the occupancy) and the record (points per cycle, k_max: 2 x 378 = 756 in the thesis).", "",
+              markdown_table(["row", "points", "k_max", "u rms", "thesis u rms (max / CF)", "y rms",
+                              "min edge share", "occupancy", "one-step % (y1, y2)"], gb), ""]
+    nb = [[r["row"], short(r["mod_noisy"]["snr_db"]), *r["mod_noisy"]["unexplained_variance_predict_pct"],
+           *r["mod_noisy"]["unexplained_variance_simulate_pct"]] for r in doc["rows"]]
+    lines += [f"## Noisy sensitivity run: white noise of std {st['noise_std']:g} on every row's training outputs, "
+              "clean validation", "",
+              markdown_table(["row", "SNR dB (y1, y2)", "predict y1", "predict y2", "simulate y1", "simulate y2"], nb),
+              ""]
     pb = []
     for r in doc["rows"]:
         m = r["modmpc"]
         if m.get("summary"):
             sm = m["summary"]
-            pb.append([r["row"], m["stable"], sm["mean_settling_time"], sm["unsettled"], sm["mean_overshoot_pct"],
-                       sm["mean_interaction_pct"], m.get("failed") or ""])
+            pb.append([r["row"], m["stable"], m.get("refused_steps"), sm["mean_settling_time"], sm["unsettled"],
+                       sm["mean_overshoot_pct"], sm["mean_interaction_pct"], m.get("failed") or ""])
         else:
-            pb.append([r["row"], m["stable"], None, None, None, None, m.get("failed") or ""])
+            pb.append([r["row"], m["stable"], m.get("refused_steps"), None, None, None, None, m.get("failed") or ""])
     lines += ["## MoD-MPC on the column (setpoint series)", "",
-              markdown_table(["row", "stable", "mean settling (min)", "unsettled steps", "mean overshoot %",
-                              "mean interaction %", "failure"], pb), ""]
+              markdown_table(["row", "stable", "refused local models", "mean settling (min)", "unsettled steps",
+                              "mean overshoot %", "mean interaction %", "failure"], pb), ""]
     for r in doc["rows"]:
-        st = r["modmpc"].get("steps")
-        if not st:
+        stp = r["modmpc"].get("steps")
+        if not stp:
             continue
         sb = [[x["step"], x["r"], x.get("settling_time"), x.get("overshoot_pct"), x.get("interaction_pct")]
-              for x in st]
+              for x in stp]
         lines += [f"### {r['row']}", "", markdown_table(["step", "r", "settling (min)", "overshoot %",
                                                           "interaction %"], sb), ""]
-    lines += ["## Claims of Section 4", ""]
+    lines += ["## Claims of Section 4, in the thesis' words", "",
+              "Each claim holds or fails as stated; a claim whose definition we changed is listed as a changed claim; "
+              "sensitivity checks are not the thesis' claims.", ""]
     for cl in doc["claims"]:
-        lines.append(f"- {cl['claim']}: thesis {cl['thesis']}; ours {short(cl['ours'])} -> "
-                     f"**{cl['verdict']}**.")
+        tag = " (changed claim)" if cl["changed"] else (" (sensitivity)" if cl["kind"] == "sensitivity" else "")
+        lines.append(f"- {cl['row'] or ''}{tag}: \"{cl['claim']}\" ({cl['where']}). Computed: {cl['computed']}. "
+                     f"Ours: {short(cl['ours'])} -> **{cl['verdict']}**.")
     if "wall_seconds" in doc:
         lines += ["", f"Wall time {doc['wall_seconds']:.0f} s."]
     return "\n".join(lines) + "\n"
@@ -718,6 +1005,7 @@ def _plot_mpc(path: Path, traces: dict[str, LoopResult]) -> Path:
     return _save(plt, fig, path)
 
 
-__all__ = ["SETPOINTS", "Settings", "choices", "claims", "fit_mod", "limits_of", "paper", "paper_rows",
-           "report_markdown", "reproduce", "run_modmpc", "setpoint_series", "training_record", "uniformity",
-           "violations", "weyl_formulation"]
+__all__ = ["CLOSE_FACTOR", "SETPOINTS", "Settings", "choices", "claims", "fit_mod", "limits_of", "measurement",
+           "paper", "paper_rows", "report_markdown", "reproduce", "run_modmpc", "scale_to_peak", "setpoint_series",
+           "setup_checks", "training_record", "uniformity", "uniformity_own_box", "validation_input",
+           "validation_run", "violations", "weyl_formulation"]
