@@ -119,6 +119,9 @@ class Settings:
     seeds : int
         Every design (and the Pareto sweep) is run once per seed ``seed .. seed + seeds - 1``; medians over them
         are reported.
+    sensitivity_seeds : int or None
+        The sensitivity cases (``exp1os_*``, ``exp1ch2_*``) on the first ``sensitivity_seeds`` seeds only
+        (``None``: every seed).
     options : dict
         Extra backend options.
     reduced : bool
@@ -149,6 +152,7 @@ class Settings:
     starts: int = 1
     seed: int = 0
     seeds: int = 5
+    sensitivity_seeds: int | None = None
     solver: str = "ipopt"
     workers: int = 1
     options: dict[str, Any] = field(default_factory=dict)
@@ -184,6 +188,10 @@ class Settings:
             raise InputError(f"starts must be >= 1, got {self.starts}")
         if not isinstance(self.seeds, int) or isinstance(self.seeds, bool) or self.seeds < 1:
             raise InputError(f"seeds (designs per case, one per seed) must be an integer >= 1, got {self.seeds!r}")
+        if self.sensitivity_seeds is not None and not (isinstance(self.sensitivity_seeds, int)
+                                                       and 1 <= self.sensitivity_seeds <= self.seeds):
+            raise InputError(f"sensitivity_seeds must be None or an integer in [1, seeds], got "
+                             f"{self.sensitivity_seeds!r}")
         for L in (*self.exp1_L, self.exp2_L, self.pareto_L, self.metric_L):
             if int(L) < 1:
                 raise InputError(f"every L must be >= 1 (5.19), got {L}")
@@ -201,13 +209,15 @@ def cases(s: Settings) -> list[dict[str, Any]]:
     ``eps``, ``max_cf_y``, ``two_sided``, ``seed``; a sensitivity case also ``limits`` and ``box``."""
     out: list[dict[str, Any]] = []
     ends = sorted({int(s.exp1_L[0]), int(s.exp1_L[-1])})
-    for seed in s.seed_list():
+    n_sens = len(s.seed_list()) if s.sensitivity_seeds is None else int(s.sensitivity_seeds)
+    for i, seed in enumerate(s.seed_list()):
+        sens = i < n_sens
         out += [{"case": f"exp1_L{L}_s{seed}", "experiment": 1, "kind": "weyl", "L": int(L), "eps": s.exp1_eps,
                  "max_cf_y": None, "two_sided": True, "seed": seed} for L in s.exp1_L]
-        if s.exp1_one_sided:
+        if s.exp1_one_sided and sens:
             out += [{"case": f"exp1os_L{L}_s{seed}", "experiment": "1-one-sided", "kind": "weyl", "L": L,
                      "eps": s.exp1_eps, "max_cf_y": None, "two_sided": False, "seed": seed} for L in ends]
-        if s.exp1_ch2_limits:
+        if s.exp1_ch2_limits and sens:
             out += [{"case": f"exp1ch2_L{L}_s{seed}", "experiment": "1-ch2-limits", "kind": "weyl", "L": L,
                      "eps": s.exp1_eps, "max_cf_y": None, "two_sided": True, "seed": seed,
                      "limits": dict(CH2_LIMITS), "box": float(CH2_LIMITS["max_abs_y"])} for L in ends]
