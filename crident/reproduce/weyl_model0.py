@@ -205,26 +205,27 @@ class Settings:
 
 
 def cases(s: Settings) -> list[dict[str, Any]]:
-    """The designs to run, in order: ``case`` name, ``experiment``, ``kind`` (``weyl`` / ``min_cf_y``), ``L``,
-    ``eps``, ``max_cf_y``, ``two_sided``, ``seed``; a sensitivity case also ``limits`` and ``box``."""
-    out: list[dict[str, Any]] = []
+    """The designs to run, in order (Experiment 1 over every seed first, then the comparison, Experiment 2 and
+    the sensitivity runs, so that an interrupted run keeps the main experiment whole): ``case`` name,
+    ``experiment``, ``kind`` (``weyl`` / ``min_cf_y``), ``L``, ``eps``, ``max_cf_y``, ``two_sided``, ``seed``; a
+    sensitivity case also ``limits`` and ``box``."""
+    seeds = s.seed_list()
+    sens = seeds if s.sensitivity_seeds is None else seeds[: int(s.sensitivity_seeds)]
     ends = sorted({int(s.exp1_L[0]), int(s.exp1_L[-1])})
-    n_sens = len(s.seed_list()) if s.sensitivity_seeds is None else int(s.sensitivity_seeds)
-    for i, seed in enumerate(s.seed_list()):
-        sens = i < n_sens
-        out += [{"case": f"exp1_L{L}_s{seed}", "experiment": 1, "kind": "weyl", "L": int(L), "eps": s.exp1_eps,
-                 "max_cf_y": None, "two_sided": True, "seed": seed} for L in s.exp1_L]
-        if s.exp1_one_sided and sens:
-            out += [{"case": f"exp1os_L{L}_s{seed}", "experiment": "1-one-sided", "kind": "weyl", "L": L,
-                     "eps": s.exp1_eps, "max_cf_y": None, "two_sided": False, "seed": seed} for L in ends]
-        if s.exp1_ch2_limits and sens:
-            out += [{"case": f"exp1ch2_L{L}_s{seed}", "experiment": "1-ch2-limits", "kind": "weyl", "L": L,
-                     "eps": s.exp1_eps, "max_cf_y": None, "two_sided": True, "seed": seed,
-                     "limits": dict(CH2_LIMITS), "box": float(CH2_LIMITS["max_abs_y"])} for L in ends]
-        out.append({"case": f"min_cf_y_s{seed}", "experiment": "comparison", "kind": "min_cf_y", "L": None,
-                    "eps": None, "max_cf_y": None, "two_sided": None, "seed": seed})
-        out += [{"case": f"exp2_eps{e:.0e}_s{seed}", "experiment": 2, "kind": "weyl", "L": s.exp2_L, "eps": e,
-                 "max_cf_y": None, "two_sided": True, "seed": seed} for e in s.exp2_eps]
+    out: list[dict[str, Any]] = []
+    out += [{"case": f"exp1_L{L}_s{seed}", "experiment": 1, "kind": "weyl", "L": int(L), "eps": s.exp1_eps,
+             "max_cf_y": None, "two_sided": True, "seed": seed} for seed in seeds for L in s.exp1_L]
+    out += [{"case": f"min_cf_y_s{seed}", "experiment": "comparison", "kind": "min_cf_y", "L": None, "eps": None,
+             "max_cf_y": None, "two_sided": None, "seed": seed} for seed in seeds]
+    out += [{"case": f"exp2_eps{e:.0e}_s{seed}", "experiment": 2, "kind": "weyl", "L": s.exp2_L, "eps": e,
+             "max_cf_y": None, "two_sided": True, "seed": seed} for seed in seeds for e in s.exp2_eps]
+    if s.exp1_one_sided:
+        out += [{"case": f"exp1os_L{L}_s{seed}", "experiment": "1-one-sided", "kind": "weyl", "L": L,
+                 "eps": s.exp1_eps, "max_cf_y": None, "two_sided": False, "seed": seed} for seed in sens for L in ends]
+    if s.exp1_ch2_limits:
+        out += [{"case": f"exp1ch2_L{L}_s{seed}", "experiment": "1-ch2-limits", "kind": "weyl", "L": L,
+                 "eps": s.exp1_eps, "max_cf_y": None, "two_sided": True, "seed": seed,
+                 "limits": dict(CH2_LIMITS), "box": float(CH2_LIMITS["max_abs_y"])} for seed in sens for L in ends]
     return out
 
 
@@ -336,36 +337,45 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     info = _design_info(s)
     fronts: dict[int, list[dict[str, Any]]] = {}
     n_sweeps = len(s.seed_list()) if s.pareto_cf else 0
+    main = [c for c in todo if c["experiment"] in (1, "comparison", 2)]
+    sens = [c for c in todo if c not in main]
+
+    def report(r: list[dict[str, Any]]) -> str:
+        return report_markdown(r, fronts)
+
+    def run_cases(batch: list[dict[str, Any]], bar: Any) -> None:
+        for case in batch:
+            t0 = time.perf_counter()
+            res = solve_case(s, case)
+            secs = time.perf_counter() - t0
+            with interrupt.deferred(f"writing {case['case']}"):
+                row = _row(s, out, case, res, secs)
+                row["design"] = info
+                rows.append(row)
+            if bar is not None:
+                bar.update(1)
+
+    # the main experiments, then the Pareto sweeps, then the sensitivity runs: an interrupted run keeps the
+    # completed stages (written marked partial)
     with progress_bar(progress, len(todo) + n_sweeps, NAME, unit="design") as bar, interrupt.activity(NAME):
         try:
-            for case in todo:
-                t0 = time.perf_counter()
-                res = solve_case(s, case)
-                secs = time.perf_counter() - t0
-                with interrupt.deferred(f"writing {case['case']}"):
-                    row = _row(s, out, case, res, secs)
-                    row["design"] = info
-                    rows.append(row)
-                if bar is not None:
-                    bar.update(1)
-        except interrupt.Interrupted as exc:
-            raise interrupted_table(exc, out, NAME, rows, report_markdown) from None
-        if s.pareto_cf:
-            try:
+            run_cases(main, bar)
+            if s.pareto_cf:
                 for seed in s.seed_list():
                     fronts[seed] = pareto_sweep(replace(s, seed=seed))
                     if bar is not None:
                         bar.update(1)
-            except interrupt.Interrupted as exc:
-                raise interrupted_table(exc, out, NAME, rows, report_markdown) from None
-            first = fronts[s.seed_list()[0]]
-            write_pareto(out / NAME, first, s)
-            write_json(out / NAME / "pareto_seeds.json", {"design": info, "fronts": {str(k): v for k, v in
-                                                                                       fronts.items()}})
+                with interrupt.deferred("writing the Pareto files"):
+                    write_pareto(out / NAME, fronts[s.seed_list()[0]], s)
+                    write_json(out / NAME / "pareto_seeds.json",
+                               {"design": info, "fronts": {str(k): v for k, v in fronts.items()}})
+            run_cases(sens, bar)
+        except interrupt.Interrupted as exc:
+            raise interrupted_table(exc, out, NAME, rows, report) from None
     _figures(out, s, rows)
     write_json(out / NAME / "summary.json", {"design": info, "summary": summary(rows),
                                             "acceptance": acceptance(rows), "pareto": pareto_summary(fronts)})
-    write_table(out, NAME, rows, lambda r: report_markdown(r, fronts))
+    write_table(out, NAME, rows, report)
     return rows
 
 
