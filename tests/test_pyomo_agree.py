@@ -39,9 +39,11 @@ LBFGS = {"ipopt.hessian_approximation": "limited-memory"}
 
 
 def weyl_l1() -> tuple[F.Formulation, object]:
-    """Weyl Model0 design (5.12)-(5.21), L = 1, on a short cycle (Ns = 24, 8 snow lines)."""
+    """Weyl Model0 design (5.12)-(5.21), L = 1, on a short cycle (Ns = 24, 8 snow lines), the thesis' one-sided
+    rows (the instance whose .nl order ends elsewhere from seed 5; the two-sided default ends at one optimum)."""
     lay = F.weyl_layout(2, 24, T, 2, amplitude=1.0)
-    f = F.weyl_design(lay, model0(), L=1, eps=1e-3, box=1.0, max_abs_u=1.0, max_du=0.5, max_abs_y=1.0, max_dy=0.5)
+    f = F.weyl_design(lay, model0(), L=1, eps=1e-3, box=1.0, max_abs_u=1.0, max_du=0.5, max_abs_y=1.0, max_dy=0.5,
+                      two_sided=False)
     return f, lay
 
 
