@@ -6,7 +6,9 @@ Chain (no new layer; every step is an existing block, estimator or controller):
 Every row of Table 13 (min CF(u), min CF(y), the Weyl rows) has the same period ``Ns`` and so the same number
 of points and MoD regressor rows (``2 Ns``; ``k_max`` capped there, stated).  The thesis' ``Ns = 378`` needs
 faster Weyl solves than this run had (the reduced-space gradients of another branch); the default is
-``Ns = 126`` for every row, ``k_max`` capped at 252 against the thesis' 756.
+``Ns = 63`` for every row (``ns = 4``, 12 harmonics: the band of the thesis' 75 harmonics at 378), the period
+one two-sided ``L = 6`` Weyl design reached in time on the shared machine (400 s at load 10-18), ``k_max``
+capped at 126 against the thesis' 756.
 
 1. **The column** scaled to the thesis' gain (2.133) as in Table 8 (:func:`crident.reproduce.table8.column`).
 2. **The models** (as before, Table 8's pipeline at Table 8's ``model_Ns``): case A (min CF(u), standard
@@ -125,10 +127,10 @@ class Settings:
     ----------
     Ns, ns : int
         Period and groups of ``m + 1`` harmonics of **every row** (min CF(u), min CF(y), Weyl: ``3 ns``
-        harmonics each): the same number of points and of MoD regressor rows for every row.  Default 126 and 8
-        (harmonics up to 24, 0.60 rad/min: the band of Table 8's 75 harmonics at ``Ns = 378``) on a third of
-        the thesis' period: one two-sided ``L = 6`` Weyl design at ``Ns = 378`` did not fit the time this run
-        had on the shared machine (``benchmarks/results_table13.md``).
+        harmonics each): the same number of points and of MoD regressor rows for every row.  Default 63 and 4
+        (harmonics up to 12, 0.60 rad/min: the band of Table 8's 75 harmonics at ``Ns = 378``) on a sixth of
+        the thesis' period: the two-sided ``L = 6`` Weyl designs at ``Ns = 126`` and 378 did not fit the time
+        this run had on the shared machine (``benchmarks/results_table13.md``).
     model_Ns, model_ns, polya_starts : int
         Period and zippered lines of Table 8's cases A and B whose column data the ARX and NARX are fitted on
         (Table 8's 378, 25, unchanged), Pólya starts of A.
@@ -177,8 +179,8 @@ class Settings:
         The quick mode (``--quick``): short periods, small ``L``; the numbers do not compare with the thesis.
     """
 
-    Ns: int = 126
-    ns: int = 8
+    Ns: int = 63
+    ns: int = 4
     model_Ns: int = 378
     model_ns: int = 25
     polya_starts: int = 50
