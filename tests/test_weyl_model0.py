@@ -122,3 +122,25 @@ def test_pareto_files_of_the_run(run: Path) -> None:
     assert all(p["ok"] and p["cf_holds"] and p["limits_hold"] for p in doc["points"])
     assert (run / "weyl-model0" / "pareto.csv").read_text().startswith("bound,")
     assert "Pareto sweep" in (run / "weyl-model0.md").read_text()
+
+
+def test_a_design_near_the_origin_gets_a_zoomed_inset_not_one_dot() -> None:
+    """Points spanning 1 % of the box are drawn again in an inset whose limits hold every point; points that fill
+    the box get none."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from crident.reproduce.weyl_model0 import _zoom_inset
+
+    rng = np.random.default_rng(1)
+    fig, (a, b) = plt.subplots(1, 2)
+    small = 0.005 * rng.uniform(-1, 1, size=(90, 2)) + 0.1
+    inset = _zoom_inset(a, small, 0.5)
+    assert inset is not None
+    (x0, x1), (y0, y1) = inset.get_xlim(), inset.get_ylim()
+    assert x0 <= small[:, 0].min() and small[:, 0].max() <= x1 and y0 <= small[:, 1].min() and small[:, 1].max() <= y1
+    assert x1 - x0 < 0.05  # zoomed: far narrower than the box (1.0 wide)
+    assert _zoom_inset(b, 0.5 * rng.uniform(-1, 1, size=(90, 2)), 0.5) is None
+    plt.close(fig)

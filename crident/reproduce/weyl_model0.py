@@ -399,6 +399,29 @@ def _figures(out: Path, s: Settings, rows: list[dict[str, Any]]) -> None:
             _scatter(out / NAME / f"{name}.png", [(r, _points(out, r)) for r in rs], name)
 
 
+ZOOM_BELOW = 0.2
+"""A panel whose points span less than this share of the box (in both outputs) gets a zoomed inset, so that a
+design whose outputs stay near the origin shows its points rather than one dot."""
+
+
+def _zoom_inset(ax: Any, y: np.ndarray, box: float) -> Any:
+    """An inset of ``ax`` on the points' own bounding box when they span less than :data:`ZOOM_BELOW` of the box
+    (``y`` of shape (N, 2), ``box`` the half-width); the inset's axes, or None when no inset is needed."""
+    lo, hi = y.min(axis=0), y.max(axis=0)
+    span = float(np.max(hi - lo))
+    if not np.all(np.isfinite(y)) or span >= ZOOM_BELOW * 2 * box:
+        return None
+    half = max(span, 1e-12 * max(box, 1.0)) * 0.55
+    mid = (lo + hi) / 2
+    inset = ax.inset_axes([0.58, 0.58, 0.4, 0.4])
+    inset.plot(y[:, 0], y[:, 1], ".", ms=2)
+    inset.set_xlim(mid[0] - half, mid[0] + half)
+    inset.set_ylim(mid[1] - half, mid[1] + half)
+    inset.set_title(f"zoom: span {span:.2g}", fontsize=6)
+    inset.tick_params(labelsize=5)
+    return inset
+
+
 def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], title: str) -> None:
     plt = _plt()
     n = len(items)
@@ -414,6 +437,7 @@ def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], title: 
         ax.set_xlim(-1.05 * box, 1.05 * box)
         ax.set_ylim(-1.05 * box, 1.05 * box)
         ax.set_aspect("equal")
+        _zoom_inset(ax, y, box)
         label = "min CF(y)" if r["kind"] == "min_cf_y" else f"L={r['L']}, eps={r['eps']:.0e}"
         if r["kind"] == "weyl":
             label += ", two-sided" if r.get("two_sided") else ", one-sided (print)"
