@@ -52,7 +52,9 @@ from typing import Any
 import numpy as np
 from crident.formulations import structure as S
 from crident.formulations.algebra import Context, LineForm, NumpyOps
+from crident.formulations.blocks import order_blocks
 from crident.formulations.core import Formulation
+from crident.formulations.weyl import WeylDiscrepancy
 
 from crident.errors import InputError, as_float_array, require_finite
 
@@ -271,7 +273,6 @@ class ReducedSpace:
                              f"'phases+snow'), got free={getattr(src, 'free', '?')!r}")
         self.source = src
         ctx = formulation.build(NumpyOps(), values={}, rng=np.random.default_rng(0))
-        self._check_blocks(blocks, ctx)
         layout = src.layout
         self.Ns = int(layout.Ns)
         self.n_lines = int(layout.n_lines)
@@ -305,24 +306,39 @@ class ReducedSpace:
         self._coef = np.hstack([forms[s].coef for s in names]).astype(complex)
         offs = np.cumsum([0] + [self.widths[s] for s in names])
         self._slices = {s: slice(int(offs[i]), int(offs[i + 1])) for i, s in enumerate(names)}
+        self.stages: tuple[Any, ...] = ()
+        self._check_blocks(order_blocks(list(blocks)), ctx)
+        self.stage_signals = tuple(s for st in self.stages for s in st.publishes)
+        self.exact_hvp = all(st.second_order for st in self.stages)
+        self._cache: tuple[bytes, dict[str, Any], list[Any]] | None = None
         self._read_objective(formulation, ctx)
         self._read_limits(blocks, ctx)
 
     # -------------------------------------------------------------------------------- block reading
     def _check_blocks(self, blocks: Sequence[Any], ctx: Context) -> None:
+        from crident.solvers.reduced_blocks import stage_for
+
         # lifted samples (a variable and its defining equalities) are the signal itself, not the block's own
         defs = {f"{v}_definition" for v in ctx.lifted}
         own_vars = {v.block for k, v in ctx.variables.items() if k not in ctx.lifted}
         own_rows = {c.block for c in ctx.constraints if c.name not in defs}
+        own_ineq = {c.block for c in ctx.constraints if c.name not in defs and c.kind != "eq"}
+        stages: list[Any] = []
+
+        def owns(b: Any, names: set[str]) -> bool:
+            return b.name in names or any(v.startswith(b.name + ".") for v in names)
+
         for b in blocks:
             st = b.structure
             if b is self.source:
                 continue
             if S.OBJECTIVE in st:
+                if isinstance(b, WeylDiscrepancy):
+                    continue
                 if S.MINMAX not in st or not hasattr(b, "targets"):
                     raise InputError(f"the reduced space cannot take the objective block {b.name!r} "
                                      f"({type(b).__name__}, structure {_structure_text(b)}): it needs a "
-                                     f"'{S.MINMAX}' objective with its targets")
+                                     f"'{S.MINMAX}' objective with its targets, or a WeylDiscrepancy")
                 continue
             if S.LIMITS in st:
                 if S.LINEAR not in st or not isinstance(getattr(b, "signal", None), str) or not (
@@ -331,22 +347,45 @@ class ReducedSpace:
                                      f"({type(b).__name__}, structure {_structure_text(b)}): it takes linear "
                                      "move limits (max_move) and amplitude limits (bounds) on one signal")
                 continue
-            ok = {S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS} <= st and S.CONIC_ZERO not in st
-            if not ok or b.name in own_vars or b.name in own_rows or any(
-                    v.startswith(b.name + ".") for v in own_vars | own_rows):
-                missing = sorted({S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS} - st)
-                why = (f"missing {missing}" if missing else
-                       "it declares variables or constraints of its own (lifted per-line amplitudes, equality rows)")
-                raise InputError(f"the reduced space does not cover block {b.name!r} ({type(b).__name__}, "
-                                 f"structure {_structure_text(b)}): {why}; it takes linear per-line predictors "
-                                 "(LinearSteadyState, Gain) of one Multisine")
-            for s in b.publishes:
-                if ctx.signal_info[s].lines is None:
-                    raise InputError(f"block {b.name!r} publishes {s!r} without a per-line coefficient form")
+            # a linear per-line predictor: no free variables and no inequality rows of its own; equality rows
+            # only where they define lifted variables whose solution is the published line form (ClosedLoop)
+            lines = {S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS} <= st and all(
+                ctx.signal_info[s].lines is not None for s in b.publishes)
+            if lines and not owns(b, own_vars) and not owns(b, own_ineq):
+                continue
+            stage = stage_for(b, self.Ns, float(self.source.layout.T), self.widths)
+            if stage is not None:
+                stages.append(stage)
+                for s, w in stage.publishes.items():
+                    self.widths[s] = w
+                continue
+            missing = sorted({S.LINEAR, S.PREDICTOR, S.LINE_COEFFICIENTS} - st)
+            why = (f"missing {missing}" if missing else
+                   "it declares free variables or inequality rows of its own" if owns(b, own_vars | own_ineq)
+                   else "a published signal has no per-line coefficient form" if owns(b, own_rows) or S.LINEAR in st
+                   else "no derivative rule for it")
+            raise InputError(f"the reduced space does not cover block {b.name!r} ({type(b).__name__}, "
+                             f"structure {_structure_text(b)}): {why}; it takes linear per-line predictors "
+                             "(LinearSteadyState, Gain, ClosedLoop) of one Multisine and the time-domain stages of "
+                             "crident.solvers.reduced_blocks (FromRest, LoopFromRest, leading-cycle NARX/ARX "
+                             "predictors with LeadingCycleMoves, periodic ARX predictors)")
+        self.stages = tuple(stages)
 
     def _read_objective(self, formulation: Formulation, ctx: Context) -> None:
         obj = next(b for b in formulation.blocks if b.name == ctx.objective_block)
         self.objective_block = obj
+        self.rows_objective: Any = None
+        if isinstance(obj, WeylDiscrepancy):
+            from crident.solvers.reduced_blocks import WeylRows
+
+            if obj.signal not in self.widths:
+                raise InputError(f"objective block {obj.name!r} reads signal {obj.signal!r}, which the reduced "
+                                 "space does not compute")
+            self.rows_objective = WeylRows(obj, self.Ns, self.widths[obj.signal])
+            self.crest_factor = False
+            self.aggregate = "max"
+            self.targets = ()
+            return
         self.crest_factor = S.CREST_FACTOR in obj.structure
         agg = getattr(obj, "aggregate", "max")
         if agg not in ("max", "sum"):
@@ -373,8 +412,9 @@ class ReducedSpace:
             if S.LIMITS not in b.structure:
                 continue
             s = b.signal
-            if s not in self._slices:
-                raise InputError(f"limit block {b.name!r} reads signal {s!r}, which has no line form")
+            if s not in self.widths:
+                raise InputError(f"limit block {b.name!r} reads signal {s!r}, which the reduced space does not "
+                                 "compute")
             m = self.widths[s]
             if hasattr(b, "max_move"):
                 d = np.broadcast_to(np.asarray(b.max_move, dtype=float).reshape(-1), (m,)).copy()
@@ -439,27 +479,48 @@ class ReducedSpace:
         return np.fft.irfft(X, n=self.Ns, axis=0)
 
     def _adjoint_lines(self, G: np.ndarray) -> np.ndarray:
-        F = np.fft.rfft(G, axis=0)
-        return np.sum(self._coef * np.conj(F[self.indices, :]), axis=1)
+        F = np.fft.rfft(G, axis=-2)
+        return np.sum(self._coef * np.conj(F[..., self.indices, :]), axis=-1)
 
     def _split(self, X: Any) -> dict[str, Any]:
         return {s: X[:, sl] for s, sl in self._slices.items()}
 
     def _stack(self, grads: dict[str, Any]) -> Any:
+        lead: tuple[int, ...] = ()
+        for g in grads.values():
+            lead = tuple(np.shape(value(g))[:-2])
+            break
         parts = []
         for s in self.signals:
             g = grads.get(s)
-            parts.append(np.zeros((self.Ns, self.widths[s])) if g is None else g)
+            parts.append(np.zeros((*lead, self.Ns, self.widths[s])) if g is None else g)
         if any(isinstance(p, Dual) for p in parts):
-            return Dual(np.hstack([value(p) for p in parts]),
-                        np.hstack([p.d if isinstance(p, Dual) else np.zeros_like(p) for p in parts]))
-        return np.hstack(parts)
+            return Dual(np.concatenate([value(p) for p in parts], axis=-1),
+                        np.concatenate([p.d if isinstance(p, Dual) else np.zeros_like(p) for p in parts], axis=-1))
+        return np.concatenate([np.broadcast_to(p, (*lead, *np.shape(p)[-2:])) for p in parts], axis=-1)
+
+    def _forward(self, theta: Any) -> tuple[dict[str, Any], list[Any]]:
+        """Every signal's samples (line form by one inverse FFT, then the stages in order) and the stages'
+        states; the last point's are kept (a gradient at the point just evaluated reuses its forward pass)."""
+        dual = isinstance(theta, Dual)
+        th = theta if dual else self._check_theta(theta)
+        if not dual and self._cache is not None and self._cache[0] == th.tobytes():
+            return self._cache[1], self._cache[2]
+        z, _e, _a = self._z(th)
+        xs = self._split(lin(self._synth, z))
+        states = []
+        for st in self.stages:
+            out, state = st.forward(xs)
+            xs.update(out)
+            states.append(state)
+        if not dual and self.stages:
+            self._cache = (th.tobytes(), xs, states)
+        return xs, states
 
     def samples(self, theta: Any) -> dict[str, Any]:
-        """One period of every signal in line form, ``(Ns, channels)`` arrays by name (one inverse FFT)."""
-        th = theta if isinstance(theta, Dual) else self._check_theta(theta)
-        z, _e, _a = self._z(th)
-        return self._split(lin(self._synth, z))
+        """One period of every signal, ``(Ns, channels)`` arrays by name: the line-form signals by one inverse
+        FFT, then the signals of the time-domain stages (:mod:`crident.solvers.reduced_blocks`)."""
+        return dict(self._forward(theta)[0])
 
     def moves(self, theta: Any) -> dict[str, np.ndarray]:
         """The periodic moves ``x(k) - x(k-1)`` (the first reaching back to the last sample) of every signal."""
@@ -467,20 +528,35 @@ class ReducedSpace:
 
     def vjp(self, theta: Any, grads: dict[str, Any]) -> Any:
         """The gradient w.r.t. ``theta`` of ``sum_s sum_kc G_s[k, c] x_s[k, c]`` for sample weights ``grads``
-        (``G_s`` of shape ``(Ns, channels)`` by signal name; missing signals weigh zero): one real FFT."""
+        (``G_s`` of shape ``(Ns, channels)`` by signal name, or ``(..., Ns, channels)`` for a batch of weights,
+        which gives ``(..., n)``; missing signals weigh zero): the stages' adjoints in reverse order, then one
+        real FFT."""
         th = theta if isinstance(theta, Dual) else self._check_theta(theta)
+        grads = {k: v for k, v in grads.items() if v is not None}
+        if self.stages:
+            xs, states = self._forward(th)
+            for st, state in zip(reversed(self.stages), reversed(states), strict=True):
+                pub = {s: grads.pop(s) for s in list(grads) if s in st.publishes}
+                if not pub:
+                    continue
+                for s, g in st.adjoint(xs, state, pub).items():
+                    old = grads.get(s)
+                    grads[s] = g if old is None else old + g
+        unknown = sorted(set(grads) - set(self._slices))
+        if unknown:
+            raise InputError(f"vjp: weights on signals {unknown} that the reduced space does not compute")
         G = self._stack(grads)
         z, e, _a = self._z(th)
         H = lin(self._adjoint_lines, G)
         gphi = lin(np.imag, z * H) * -1.0
         if self.scale_name is None:
             return gphi
-        ga = lin(lambda v: np.real(v)[self.free_mask], e * H)
+        ga = lin(lambda v: np.real(v)[..., self.free_mask], e * H)
         if isinstance(gphi, Dual) or isinstance(ga, Dual):
             gphi = gphi if isinstance(gphi, Dual) else Dual(gphi, np.zeros_like(gphi))
             ga = ga if isinstance(ga, Dual) else Dual(ga, np.zeros_like(ga))
-            return Dual(np.concatenate([gphi.v, ga.v]), np.concatenate([gphi.d, ga.d]))
-        return np.concatenate([gphi, ga])
+            return Dual(np.concatenate([gphi.v, ga.v], axis=-1), np.concatenate([gphi.d, ga.d], axis=-1))
+        return np.concatenate([gphi, ga], axis=-1)
 
     def jvp(self, theta: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
         """The directional derivative of every signal's samples along ``v`` (``theta``'s shape)."""
@@ -547,9 +623,53 @@ class ReducedSpace:
 
     def objective(self, theta: np.ndarray) -> float:
         """The model's objective recomputed from the samples: the largest target value (``"max"``) or their
-        sum (``"sum"``)."""
+        sum (``"sum"``); for a Weyl objective ``max(eps, largest row)`` in the block's units (its
+        ``objective_value``)."""
+        if self.rows_objective is not None:
+            R = self.rows_objective
+            return float(max(R.eps, float(np.max(self.objective_rows(theta)))) * R.scale)
         cf = self.crest_factors(theta)
         return float(cf.max() if self.aggregate == "max" else cf.sum())
+
+    def objective_rows(self, theta: np.ndarray) -> np.ndarray:
+        """The rows of a Weyl objective (:class:`~crident.solvers.reduced_blocks.WeylRows`: the mean sums,
+        ``(n_rows,)``); the objective is ``max(eps, max rows)``.  Only for a Weyl objective."""
+        if self.rows_objective is None:
+            raise InputError("objective_rows: the model's objective is a min-max of targets, not of rows")
+        return np.asarray(self.rows_objective.values(self.samples(theta)[self.rows_objective.signal]))
+
+    def objective_rows_jacobian(self, theta: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """``d row_j / d theta`` of the Weyl rows ``rows``: ``(len(rows), n)``, one batched adjoint pass."""
+        if self.rows_objective is None:
+            raise InputError("objective_rows_jacobian: the model's objective is a min-max of targets, not of rows")
+        th = self._check_theta(theta)
+        R = self.rows_objective
+        rows = np.asarray(rows, dtype=int).reshape(-1)
+        if not rows.size:
+            return np.zeros((0, self.n))
+        Gy = R.jacobian(self.samples(th)[R.signal], rows)
+        return np.asarray(self.vjp(th, {R.signal: Gy}))
+
+    def signal_jacobian(self, theta: np.ndarray, signal: str, k: np.ndarray, c: np.ndarray,
+                        move: bool = False) -> np.ndarray:
+        """The rows ``d x_signal[k_i, c_i] / d theta`` (``(len(k), n)``; of the periodic moves with ``move=True``)
+        of any signal: :meth:`sample_jacobian` for a line-form signal, else one batched adjoint pass through the
+        stages of one-hot weights."""
+        if signal in self._slices:
+            return self.sample_jacobian(theta, signal, k, c, move=move)
+        if signal not in self.widths:
+            raise InputError(f"signal_jacobian: signal {signal!r} is not computed by the reduced space")
+        th = self._check_theta(theta)
+        k = np.asarray(k, dtype=int).reshape(-1)
+        c = np.asarray(c, dtype=int).reshape(-1)
+        if not k.size:
+            return np.zeros((0, self.n))
+        G = np.zeros((k.size, self.Ns, self.widths[signal]))
+        r = np.arange(k.size)
+        G[r, k, c] = 1.0
+        if move:
+            G[r, (k - 1) % self.Ns, c] -= 1.0
+        return np.asarray(self.vjp(th, {signal: G}))
 
     def limit_rows(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         """Every limit family's rows ``g <= 0`` (signal units, ``(Ns, channels)``) by family name."""
@@ -575,9 +695,17 @@ class ReducedSpace:
     def hvp(self, theta: np.ndarray, v: np.ndarray,
             fun: Callable[[dict[str, Any]], tuple[Any, dict[str, Any]]]) -> np.ndarray:
         """The Hessian of ``fun`` (as in :meth:`value_grad`) w.r.t. ``theta`` times ``v``: the forward-mode
-        derivative of the gradient along ``v`` (exact to rounding; ``fun`` must take :class:`Dual` samples)."""
+        derivative of the gradient along ``v`` (exact to rounding; ``fun`` must take :class:`Dual` samples).
+        Through a NARX recursion (``exact_hvp`` False) it is the central difference of the exact gradient
+        (relative step ``1e-6``)."""
         th = self._check_theta(theta)
         vv = as_float_array("v", v, ndim=1, shape=(self.n,))
+        if not self.exact_hvp:  # a NARX recursion: central differences of the exact gradient
+            nv = float(np.linalg.norm(vv))
+            if nv == 0.0:
+                return np.zeros(self.n)
+            h = 1e-6 * max(1.0, float(np.linalg.norm(th))) / nv
+            return (self.value_grad(th + h * vv, fun)[1] - self.value_grad(th - h * vv, fun)[1]) / (2.0 * h)
         td = Dual(th, vv)
         _f, G = fun(self.samples(td))
         g = self.vjp(td, G)

@@ -215,15 +215,16 @@ def test_surrogates_bracket_the_maximum() -> None:
 
 
 # ------------------------------------------------------------------------------------------ refusals
-def test_refuses_a_closed_loop_naming_the_block() -> None:
-    P = model0()
-    C, D = pi_with_decoupler(P, T=15.0)
-    f = Formulation(blocks=[Multisine(zippered(2, 90, 15.0, 10), name="r"), ClosedLoop(P, C, D, name="loop"),
-                            CrestFactor(("u", "y"))], lift=False)
-    with pytest.raises(InputError, match="'loop'"):
+def test_refuses_a_periodic_recursion_naming_the_block() -> None:
+    from crident.formulations import Recursion
+
+    L = zippered(1, 90, 1.0, 10)
+    f = Formulation(blocks=[Multisine(L), Recursion(lambda ops, yp, up: 0.5 * yp[0] + up[0], outputs=1, na=1, nb=1,
+                                                    name="y"), CrestFactor(("u", "y"))], lift=False)
+    with pytest.raises(InputError, match="'y'"):
         ReducedSpace(f)
     ok, why = backend("reduced-al").accepts(f)
-    assert not ok and "'loop'" in why
+    assert not ok and "'y'" in why
 
 
 def test_refuses_an_objective_and_a_limit_it_does_not_cover() -> None:
