@@ -59,7 +59,7 @@ from crident.formulations.weyl import WeylDiscrepancy
 from crident.errors import InputError, as_float_array, require_finite
 
 __all__ = [
-    "AugmentedLagrangian", "Dual", "LimitRows", "LpSurrogate", "LseSurrogate", "ReducedSpace", "Target",
+    "AugmentedLagrangian", "Dual", "LimitRows", "LpSurrogate", "LseSurrogate", "ReducedSpace", "RowsLse", "Target",
 ]
 
 
@@ -394,14 +394,15 @@ class ReducedSpace:
         chans = getattr(obj, "channels", None)
         targets: list[Target] = []
         for s in obj.targets:
-            if s not in self._slices:
-                raise InputError(f"objective block {obj.name!r} targets signal {s!r}, which has no line form")
+            if s not in self.widths:
+                raise InputError(f"objective block {obj.name!r} targets signal {s!r}, which the reduced space "
+                                 "does not compute")
             m = self.widths[s]
             sel = list(range(m)) if chans is None or s not in chans else [int(c) for c in chans[s]]
             for c in sel:
                 if not 0 <= c < m:
                     raise InputError(f"objective block {obj.name!r}: channel {c} of {s!r} is outside 0..{m - 1}")
-                rms = self.fixed_rms[s]
+                rms = self.fixed_rms.get(s)  # a stage's signal has no constant rms
                 r = (None if rms is None else float(rms[c])) if self.crest_factor else 1.0
                 targets.append(Target(s, c, r))
         self.targets = tuple(targets)
@@ -843,6 +844,34 @@ class LseSurrogate:
             for i, a, c in zip(grp, ep, em, strict=True):
                 gy[i] = (a - c) / (Z * count)
         return total, _target_grads(sp_, cols, rms, gy)
+
+
+@dataclass
+class RowsLse:
+    """The smooth log-sum-exp surrogate of a Weyl objective ``max(eps, max_j h_j)`` over the rows ``h`` of
+    :meth:`ReducedSpace.objective_rows` (the mean sums): ``F = (1/beta) log(mean(exp(beta h_j), exp(beta eps)))``,
+    the floor ``eps`` as one more row.  ``F`` lies within ``log(n + 1) / beta`` below the maximum."""
+
+    space: ReducedSpace
+    beta: float = 100.0
+
+    def __post_init__(self) -> None:
+        self.beta = require_finite("RowsLse.beta", self.beta, positive=True)
+        if self.space.rows_objective is None:
+            raise InputError("RowsLse needs a model with a Weyl objective (objective rows)")
+
+    def __call__(self, xs: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+        R = self.space.rows_objective
+        b = self.beta
+        y = xs[R.signal]
+        h = R.values(y)
+        mx = max(float(np.max(value(h))), R.eps)
+        e = exp((h - mx) * b)
+        floor = float(np.exp(b * (R.eps - mx)))
+        Z = _sum(e) + floor
+        n = R.n_rows + 1
+        F = log(Z * (1.0 / n)) * (1.0 / b) + mx
+        return F, {R.signal: R.adjoint(y, e / Z)}
 
 
 @dataclass

@@ -46,14 +46,15 @@ import numpy as np
 from crident.formulations import structure as S
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
-from crident.solvers.reduced import AugmentedLagrangian, LpSurrogate, LseSurrogate, ReducedSpace
+from crident.solvers.reduced import AugmentedLagrangian, LpSurrogate, LseSurrogate, ReducedSpace, RowsLse
 
 from crident import interrupt
-from crident.errors import InputError, require_choice, require_finite, require_int
+from crident.errors import InputError, require_bool, require_choice, require_finite, require_int
 
 DEFAULTS: dict[str, Any] = {
     "surrogate": "lp",
     "p_schedule": (8, 16, 32),
+    "beta_schedule": (30.0, 100.0, 300.0, 1000.0),
     "max_outer": 12,
     "inner_maxiter": 300,
     "mu": 10.0,
@@ -65,10 +66,12 @@ DEFAULTS: dict[str, Any] = {
     "margin": 1e-5,
     "gtol": 1e-9,
     "lbfgs_memory": 20,
+    "scale_variables": True,
     "polish": "slp",
     "polish_maxiter": 100,
     "polish_radius": 0.05,
     "polish_select": 0.03,
+    "polish_rows_select": 0.02,
     "polish_penalty": 100.0,
 }
 """The options the backend starts from (a user's options override them)."""
@@ -89,17 +92,36 @@ def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
     if o["surrogate"] == "lp" and not all(v >= 2 and int(v) == v and int(v) % 2 == 0 for v in vals):
         raise InputError(f"reduced-al option 'p_schedule' must hold even integers >= 2 for surrogate 'lp', got {ps!r}")
     o["p_schedule"] = tuple(vals)
+    bs = o["beta_schedule"]
+    if isinstance(bs, (str, bytes)) or not isinstance(bs, Sequence | np.ndarray) or len(bs) == 0:
+        raise InputError(f"reduced-al option 'beta_schedule' must be a non-empty sequence of numbers, got {bs!r}")
+    o["beta_schedule"] = tuple(require_finite(f"reduced-al option 'beta_schedule'[{i}]", v, positive=True)
+                               for i, v in enumerate(bs))
     o["max_outer"] = require_int("reduced-al option 'max_outer'", o["max_outer"], 1)
     o["inner_maxiter"] = require_int("reduced-al option 'inner_maxiter'", o["inner_maxiter"], 1)
     o["lbfgs_memory"] = require_int("reduced-al option 'lbfgs_memory'", o["lbfgs_memory"], 1)
     for k in ("mu", "mu_max", "feasibility_tol", "al_tol", "complementarity_tol", "gtol", "ftol"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     o["margin"] = require_finite("reduced-al option 'margin'", o["margin"], nonnegative=True)
+    o["scale_variables"] = require_bool("reduced-al option 'scale_variables'", o["scale_variables"])
     o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("sqp", "slp", "none"))
     o["polish_maxiter"] = require_int("reduced-al option 'polish_maxiter'", o["polish_maxiter"], 0)
-    for k in ("polish_radius", "polish_select", "polish_penalty"):
+    for k in ("polish_radius", "polish_select", "polish_penalty", "polish_rows_select"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     return o
+
+
+def _variable_scaling(space: ReducedSpace, theta0: np.ndarray, on: bool) -> np.ndarray:
+    """The units of the inner solver's variables: 1 rad for a phase, the start's largest free scale for the
+    scales (a design whose amplitudes start at 1e-3 of their bounds, as a Weyl start scaled into its limits, is
+    otherwise too badly scaled for L-BFGS-B).  All ones when ``on`` is False."""
+    D = np.ones(space.n)
+    if on and space.scale_name is not None:
+        a = np.asarray(theta0[space.n_lines:], dtype=float)
+        top = float(np.max(a)) if a.size else 0.0
+        if np.isfinite(top) and top > 0:
+            D[space.n_lines:] = top
+    return D
 
 
 def _row_scales(space: ReducedSpace) -> list[float]:
@@ -140,30 +162,39 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     scales = _row_scales(space)
     lam = [np.zeros((space.Ns, len(r.channels))) for r in space.limits]
     mu = float(o["mu"])
-    bounds = list(zip(space.lb, space.ub, strict=True)) if space.scale_name is not None else None
-    if bounds is not None:
+    if space.scale_name is not None:
         theta = np.clip(theta, space.lb, space.ub)
+    D = _variable_scaling(space, theta, o["scale_variables"])
+    bounds = list(zip(space.lb / D, space.ub / D, strict=True)) if space.scale_name is not None else None
     iters = evals = outer_total = 0
     history: list[dict[str, Any]] = []
     viol = np.inf
     status = "infeasible"
     polish_off = o["polish"] == "none" or space.aggregate != "max" or not o["polish_maxiter"]
     eta = 0.1
-    for p in o["p_schedule"]:
-        obj = LpSurrogate(space, p) if o["surrogate"] == "lp" else LseSurrogate(space, p)
+    rows_obj = space.rows_objective is not None
+    for p in (o["beta_schedule"] if rows_obj else o["p_schedule"]):
+        if rows_obj:
+            obj: Any = RowsLse(space, p)
+        else:
+            obj = LpSurrogate(space, p) if o["surrogate"] == "lp" else LseSurrogate(space, p)
         stage_ok = False
         k = 0
         for k in range(1, o["max_outer"] + 1):  # noqa: B007 - k is the stage's outer count
             al = AugmentedLagrangian(space, obj, lam, mu, scales, o["margin"])
 
-            def fg(th: np.ndarray, al: AugmentedLagrangian = al) -> tuple[float, np.ndarray]:
+            def fg(sv: np.ndarray, al: AugmentedLagrangian = al) -> tuple[float, np.ndarray]:
                 interrupt.check("reduced-al solve")
-                return space.value_grad(th, al)
+                with np.errstate(all="ignore"):
+                    v, g = space.value_grad(sv * D, al)
+                if not (np.isfinite(v) and np.all(np.isfinite(g))):  # a diverging recursion: step back
+                    return 1e300, np.zeros_like(sv)
+                return v, g * D
 
-            res = minimize(fg, theta, jac=True, method="L-BFGS-B", bounds=bounds,
+            res = minimize(fg, theta / D, jac=True, method="L-BFGS-B", bounds=bounds,
                            options={"maxiter": o["inner_maxiter"], "gtol": o["gtol"], "ftol": o["ftol"],
                                     "maxcor": o["lbfgs_memory"]})
-            theta = np.asarray(res.x, dtype=float)
+            theta = np.asarray(res.x, dtype=float) * D
             iters += int(res.nit)
             evals += int(res.nfev)
             outer_total += 1
@@ -203,14 +234,24 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
 
 def _state(space: ReducedSpace, theta: np.ndarray, scales: list[float]) -> dict[str, Any]:
     """Samples, normalised targets, the objective and the normalised limit rows at ``theta``."""
-    xs = space.samples(theta)
+    with np.errstate(all="ignore"):
+        xs = space.samples(theta)
     rms = [float(r) for r in space.rms(xs)]
     ys = [xs[t.signal][:, t.channel] / r for t, r in zip(space.targets, rms, strict=True)]
-    peaks = np.array([float(np.max(np.abs(y))) for y in ys])
-    F = float(peaks.max() if space.aggregate == "max" else peaks.sum())
+    h = None
+    if space.rows_objective is not None:  # the Weyl rows (mean sums) and their floor eps
+        h = np.asarray(space.rows_objective.values(xs[space.rows_objective.signal]))
+        F = max(space.rows_objective.eps, float(np.max(h)))
+    else:
+        peaks = np.array([float(np.max(np.abs(y))) for y in ys])
+        F = float(peaks.max() if space.aggregate == "max" else peaks.sum())
+    if not np.isfinite(F):
+        F = np.inf
     rows = [np.asarray(r.rows(xs[r.signal])) / sc for r, sc in zip(space.limits, scales, strict=True)]
     viol = max((float(np.max(g, initial=0.0)) for g in rows), default=0.0)
-    return {"xs": xs, "rms": rms, "ys": ys, "F": F, "rows": rows, "viol": viol}
+    if any(not np.all(np.isfinite(g)) for g in rows):
+        viol = np.inf
+    return {"xs": xs, "rms": rms, "ys": ys, "F": F, "rows": rows, "viol": viol, "h": h}
 
 
 def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
@@ -237,6 +278,7 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     o = check_reduced_al_options(dict(options or {}))
     scales = _row_scales(space)
     theta = np.asarray(theta0, dtype=float).copy()
+    D = _variable_scaling(space, theta, o["scale_variables"])
     st = _state(space, theta, scales)
     rho, margin, sel = o["polish_penalty"], o["margin"], o["polish_select"]
     radius = o["polish_radius"]
@@ -257,7 +299,7 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             k = np.flatnonzero(np.abs(y) >= F * (1.0 - sel))
             if not k.size:
                 continue
-            J = space.sample_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) / r
+            J = space.signal_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) / r
             if t.rms is None:  # y = x / r, r = sqrt(mean x^2): the rms moves too
                 col = st["xs"][t.signal][:, t.channel]
                 G = np.zeros_like(st["xs"][t.signal])
@@ -267,20 +309,36 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             row_ids.append((("target", ti), k, np.full(k.size, t.channel), sg / r))
             blocks_a.append(np.hstack([sg[:, None] * J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
             blocks_b.append(-sg * y[k])
+        if st["h"] is not None:  # Weyl rows within the selection of the largest (mean sums, absolute)
+            hh = st["h"]
+            k = np.flatnonzero(hh >= F - max(sel * abs(F), o["polish_rows_select"]))
+            if k.size:
+                J = space.objective_rows_jacobian(theta, k)
+                blocks_a.append(np.hstack([J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
+                blocks_b.append(-hh[k])
+            kr = np.append(k, -1)  # the rows and the floor: no diagonal curvature form, skipped by the SQP
+            row_ids.append((("rows", 0), kr, np.zeros(kr.size, int), np.ones(kr.size)))
+            floor = np.zeros((1, n + 2))
+            floor[0, n] = -1.0  # tau >= eps
+            blocks_a.append(floor)
+            blocks_b.append(np.array([-space.rows_objective.eps]))
         for li, (lim, g, sc) in enumerate(zip(space.limits, st["rows"], scales, strict=True)):
             kk, jj = np.nonzero(g >= -sel)
             if not kk.size:
                 continue
             ch = np.asarray(lim.channels)[jj]
             row_ids.append((("limit", li), kk, ch, np.full(kk.size, lim.sign / sc)))
-            J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
+            J = space.signal_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
             blocks_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
             blocks_b.append(-g[kk, jj] - margin)
+        if not blocks_a:
+            converged = True
+            break
         A = np.vstack(blocks_a)
         b = np.concatenate(blocks_b)
         maxrows = max(maxrows, A.shape[0])
-        lo = np.maximum(-radius, space.lb - theta)
-        hi = np.minimum(radius, space.ub - theta)
+        lo = np.maximum(-radius * D, space.lb - theta)
+        hi = np.minimum(radius * D, space.ub - theta)
         cost = np.zeros(n + 2)
         cost[n], cost[n + 1] = 1.0, rho
         h = _lagrangian_curvature(space, theta, duals) if sqp else None
@@ -317,7 +375,7 @@ def slp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             hist.append(st["F"])
             if st["viol"] <= feas and st["F"] < best[0]:
                 best = (st["F"], theta.copy())
-            if ratio > 0.75 and float(np.max(np.abs(d))) >= 0.9 * radius:
+            if ratio > 0.75 and float(np.max(np.abs(d) / D)) >= 0.9 * radius:
                 radius *= 2.0
         else:
             radius *= 0.25
@@ -349,10 +407,14 @@ def _lagrangian_curvature(space: ReducedSpace, theta: np.ndarray,
         return None
     h = np.zeros(space.n_lines)
     for (kind, i), k, c, w in duals:
+        if kind == "rows":
+            continue
         if kind == "target":
             sig, move = space.targets[i].signal, False
         else:
             sig, move = space.limits[i].signal, space.limits[i].move
+        if sig not in space.signals:  # a time-domain stage's signal: no diagonal form, left out
+            continue
         h += w @ space.sample_curvature(theta, sig, k, c, move=move)
     return np.maximum(h, 0.0)
 
@@ -389,15 +451,13 @@ class ReducedALBackend(Backend):
     an lp (or log-sum-exp) continuation under an augmented Lagrangian, inner L-BFGS-B (see the module notes)."""
 
     name = "reduced-al"
-    accepts_text = ("a min-max objective (crest factor or peak) of signals linear in one multisine's line "
-                    "coefficients (a Multisine with free phases through LinearSteadyState/Gain blocks), with "
-                    "move and amplitude limits")
+    accepts_text = ("a min-max objective (crest factor or peak) or a Weyl discrepancy of one multisine with free "
+                    "phases through the blocks the reduced space covers (LinearSteadyState, Gain, ClosedLoop, "
+                    "FromRest, LoopFromRest, leading-cycle NARX/ARX and periodic ARX predictors), with move and "
+                    "amplitude limits")
     requires = ("scipy",)
 
     def accepts(self, formulation: Formulation) -> tuple[bool, str]:
-        st = formulation.structure
-        if S.MINMAX not in st:
-            return False, f"the objective declares no '{S.MINMAX}'"
         try:
             ReducedSpace(formulation)
         except InputError as exc:

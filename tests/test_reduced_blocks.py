@@ -1,0 +1,266 @@
+"""The reduced space's closed loops, time-domain stages and Weyl rows against the CasADi model.
+
+Each model is built with CasADi (the graph Ipopt differentiates).  Where the model has lifted variables (a
+closed loop's per-line amplitudes, a NARX predictor's outputs) the reference is the implicit function of the
+model's own equality rows: ``v(theta)`` is the numpy completion, and ``dv/dtheta = -C_v^-1 C_theta`` from
+CasADi's Jacobians of those rows; every signal's Jacobian is then ``S_theta + S_v dv/dtheta``.  The reduced
+space's samples, batched and single vector-Jacobian products, forward derivatives and Weyl rows must equal
+them to 1e-10 relative.  The refusals name the block; the ``reduced-al`` backend solves a small Weyl design
+that the registry verifies.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from crident.formulations.algebra import CasadiOps
+from crident.formulations.controllers import pi_with_decoupler
+from crident.formulations.weyl import LoopFromRest, RecursionFromRest
+from crident.plants import ARXModel, NARXModel, model0
+from crident.plants.narx import NARXOrders
+from crident.solvers import backend, solve
+from crident.solvers.reduced import ReducedSpace, RowsLse
+
+from crident import formulations as F
+from crident.errors import InputError
+from crident.signals import layouts
+from crident.systems import interconnect
+
+RTOL = 1e-10
+NS = 24
+LIMITS = {"max_abs_u": 1.0, "max_du": 0.5, "max_abs_y": 1.0, "max_dy": 0.3}
+
+
+def _close(a: np.ndarray, b: np.ndarray, rtol: float = RTOL) -> None:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.shape == b.shape, (a.shape, b.shape)
+    scale = max(float(np.max(np.abs(b))), 1e-300)
+    assert float(np.max(np.abs(a - b))) <= rtol * scale, float(np.max(np.abs(a - b))) / scale
+
+
+def _arx() -> ARXModel:
+    A = np.array([[[-0.7, 0.1], [0.05, -0.6]]])
+    B = np.array([[[0.5, 0.2], [0.3, -0.6]], [[0.1, 0.0], [0.0, 0.1]]])
+    return ARXModel(A, B, 1, 1.0, name="arx2x2")
+
+
+def _narx() -> NARXModel:
+    o = NARXOrders.create(2, 2, 1, 0, 1, 0, 1)  # linear and quadratic in y(k-1), u(k-1), u(k)
+    rng = np.random.default_rng(0)
+    th = [0.05 * rng.uniform(-1, 1, 15) for _ in range(2)]
+    th[0][1] += 0.5
+    th[1][2] += 0.4
+    th[0][3] += 0.6
+    th[1][4] -= 0.6
+    return NARXModel(th, o, 1.0, name="small narx")
+
+
+def _reference(f: F.Formulation, R: ReducedSpace, x: dict[str, np.ndarray]):
+    """CasADi values and Jacobians (w.r.t. theta) of every signal and constraint family at ``x``, through the
+    implicit function of the equality rows where there are lifted variables."""
+    g = F.Formulation(blocks=f.blocks, lift=False)
+    ctx = g.build(CasadiOps("MX"))
+    names = [R.phase_name] + ([R.scale_name] if R.scale_name else [])
+    theta = ca.vertcat(*[ctx.var_expr[k] for k in names])
+    full = g.complete(x)
+    full = {**full, **{k: v for k, v in g.evaluate(full).values.items() if k not in full}}
+    lifted = [k for k in ctx.variables if k in ctx.lifted]
+    others = [k for k in ctx.variables if k not in names and k not in ctx.lifted]
+    v = ca.vertcat(*[ctx.var_expr[k] for k in lifted]) if lifted else ca.MX(0, 1)
+    o = ca.vertcat(*[ctx.var_expr[k] for k in others]) if others else ca.MX(0, 1)
+    th = R.theta(full)
+    vv = np.concatenate([np.asarray(full[k], dtype=float).reshape(-1) for k in lifted]) if lifted else np.zeros(0)
+    ov = np.concatenate([np.asarray(full[k], dtype=float).reshape(-1) for k in others]) if others else np.zeros(0)
+    eq = ca.vertcat(*[c.lhs - ca.DM(c.bound) for c in ctx.constraints if c.kind == "eq"]) if lifted else None
+    if lifted:
+        fn = ca.Function("eq", [theta, v, o], [eq, ca.jacobian(eq, v), ca.jacobian(eq, theta)])
+        r0, Cv, Ct = (np.asarray(a) for a in fn(th, vv, ov))
+        assert np.max(np.abs(r0)) <= 1e-9 * max(1.0, float(np.max(np.abs(vv))))  # the completion solves them
+        dv = -np.linalg.solve(Cv, Ct)
+    else:
+        dv = np.zeros((0, R.n))
+
+    def value_jac(expr: ca.MX) -> tuple[np.ndarray, np.ndarray]:
+        e = ca.vec(expr)
+        fn = ca.Function("s", [theta, v, o], [e, ca.jacobian(e, theta), ca.jacobian(e, v)])
+        val, Jt, Jv = (np.asarray(a) for a in fn(th, vv, ov))
+        return val.reshape(-1), Jt + (Jv @ dv if lifted else 0.0)
+
+    sig = {s: value_jac(ctx.signals[s]) for s in ctx.signals}
+    rows = {c.name: value_jac(c.lhs - ca.DM(c.bound)) for c in ctx.constraints if c.kind == "le"}
+    return th, sig, rows, full
+
+
+def _check(f: F.Formulation, x: dict[str, np.ndarray], seed: int = 0) -> ReducedSpace:
+    R = ReducedSpace(f)
+    rng = np.random.default_rng(seed)
+    th, sig, rows, full = _reference(f, R, x)
+    xs = R.samples(th)
+    checked = 0
+    for s, (val, J) in sig.items():
+        if s not in xs:
+            continue
+        _close(xs[s].reshape(-1, order="F"), val)
+        G = rng.standard_normal(xs[s].shape)
+        _close(R.vjp(th, {s: G}), J.T @ G.reshape(-1, order="F"))
+        d = rng.standard_normal(R.n)
+        _close(R.jvp(th, d)[s].reshape(-1, order="F"), J @ d)
+        # batched: three weight arrays at once equal three single products
+        Gb = rng.standard_normal((3, *xs[s].shape))
+        _close(R.vjp(th, {s: Gb}), np.stack([R.vjp(th, {s: Gb[i]}) for i in range(3)]))
+        checked += 1
+    assert checked >= 2
+    mine = R.limit_rows(th)
+    for lim in R.limits:  # limit rows on any signal, and signal_jacobian of their samples
+        val, J = rows[lim.name]
+        _close(mine[lim.name].reshape(-1, order="F"), val)
+        k = np.arange(R.Ns)
+        c = np.full(R.Ns, lim.channels[0])
+        Js = R.signal_jacobian(th, lim.signal, k, c, move=lim.move) * lim.sign
+        _close(Js, J[: R.Ns])
+    if R.rows_objective is not None:  # the Weyl rows: the block's cos/sin rows at t = 0, in mean units
+        W = R.rows_objective
+        blk = R.objective_block
+        h = R.objective_rows(th) * W.scale
+        fams = [f"{blk.name}.cos_upper", f"{blk.name}.sin_upper"]
+        fams += [f"{blk.name}.cos_lower"] if W.cos_lower else []
+        fams += [f"{blk.name}.sin_lower"] if W.sin_lower else []
+        t = float(full[f"{blk.name}.t"][0])
+        ref = np.concatenate([rows[n][0] + t for n in fams])
+        Jref = np.vstack([rows[n][1] for n in fams])  # t is not a function of theta
+        _close(h, ref)
+        idx = np.sort(rng.choice(W.n_rows, size=min(25, W.n_rows), replace=False))
+        _close(R.objective_rows_jacobian(th, idx) * W.scale, Jref[idx])
+        assert R.objective(th) == pytest.approx(f.evaluate(full).objective, rel=1e-12)
+        fun = RowsLse(R, 50.0)  # the surrogate's gradient against the rows' Jacobian
+        val, grad = R.value_grad(th, fun)
+        hh = R.objective_rows(th)
+        mx = max(float(hh.max()), W.eps)
+        e = np.exp(50.0 * (hh - mx))
+        Z = e.sum() + np.exp(50.0 * (W.eps - mx))
+        assert val == pytest.approx(np.log(Z / (W.n_rows + 1)) / 50.0 + mx, rel=1e-12)
+        _close(grad, (e / Z) @ (Jref / W.scale))
+    return R
+
+
+def _start(f: F.Formulation, signal: str = "u", seed: int = 0) -> dict[str, np.ndarray]:
+    lay = next(b.layout for b in f.blocks if isinstance(b, F.Multisine))
+    x0 = F.weyl_start_points(lay, 1, seed=seed, signal=signal, formulation=f)
+    return x0[0] if isinstance(x0, list) else x0
+
+
+# ------------------------------------------------------------------------------------------ models
+def _closed_loop() -> tuple[F.Formulation, dict[str, np.ndarray]]:
+    P = model0()
+    C, D = pi_with_decoupler(P, lam=25.0, tau=75.0, T=15.0)
+    lay = layouts.zippered(2, 70, 15.0, 9, na=8, snow=(0.0, 3.0), amplitude=0.3)
+    lim = [F.MoveLimit("u", 0.5), F.AmplitudeLimit("u", max_abs=0.5), F.MoveLimit("y", 0.5),
+           F.AmplitudeLimit("y", max_abs=0.5)]
+    f = F.Formulation(blocks=[F.Multisine(lay, free="phases+snow", name="r"), F.ClosedLoop(P, C, D, lift=True),
+                              F.CrestFactor(("u", "y"), lift_rms=True), *lim], lift=False)
+    return f, f.initial_point(np.random.default_rng(2))
+
+
+def _weyl_from_rest(two_sided: bool) -> tuple[F.Formulation, dict[str, np.ndarray]]:
+    lay = F.weyl_layout(2, NS, 15.0, 2, amplitude=0.01)
+    f = F.weyl_design(lay, model0(), L=2, box=1.0, two_sided=two_sided, **LIMITS)
+    return f, _start(f)
+
+
+def _weyl_loop_from_rest() -> tuple[F.Formulation, dict[str, np.ndarray]]:
+    P = model0()
+    C, _D = pi_with_decoupler(P, lam=25.0, tau=75.0, T=15.0)
+    loop = interconnect(P, C.as_linear_controller(), T=15.0).channels("r")
+    lay = F.weyl_layout(2, NS, 15.0, 2, amplitude=0.5)
+    pred = LoopFromRest(loop, input="r", outputs=2, unlifted="y_points")
+    f = F.weyl_design(lay, predictor=pred, L=2, box=1.0, signal="r", mean=True, **LIMITS)
+    return f, _start(f, signal="r")
+
+
+def _weyl_narx(kind: str, two_sided: bool = True) -> tuple[F.Formulation, dict[str, np.ndarray]]:
+    model = _arx() if kind == "arx" else _narx()
+    pred = (F.ARXPredictor(model, transient="leading-cycle") if kind == "arx"
+            else F.NARXPredictor(model, transient="leading-cycle"))
+    lay = F.weyl_layout(2, NS, 1.0, 2, amplitude=1.0)
+    f = F.weyl_design(lay, predictor=pred, L=2, box=1.0, two_sided=two_sided, mean=True, **LIMITS)
+    return f, F.weyl_feasible_start(f, _start(f))
+
+
+def _arx_periodic() -> tuple[F.Formulation, dict[str, np.ndarray]]:
+    lay = layouts.zippered(2, NS, 1.0, 4, na=2)
+    f = F.Formulation(blocks=[F.Multisine(lay), F.ARXPredictor(_arx()), F.CrestFactor(("u", "y")),
+                              F.MoveLimit("y", 0.5), F.AmplitudeLimit("y", max_abs=2.0)], lift=False)
+    return f, f.initial_point(np.random.default_rng(4))
+
+
+MODELS = {
+    "closed_loop": _closed_loop,
+    "weyl_from_rest_one_sided": lambda: _weyl_from_rest(False),
+    "weyl_from_rest_two_sided": lambda: _weyl_from_rest(True),
+    "weyl_loop_from_rest": _weyl_loop_from_rest,
+    "weyl_arx_leading_cycle": lambda: _weyl_narx("arx"),
+    "weyl_narx_leading_cycle": lambda: _weyl_narx("narx"),
+    "weyl_narx_one_sided": lambda: _weyl_narx("narx", two_sided=False),
+    "arx_periodic": _arx_periodic,
+}
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_values_and_gradients_equal_casadi(name: str) -> None:
+    f, x = MODELS[name]()
+    R = _check(f, x)
+    assert R.n == R.n_lines + int(R.free_mask.sum())
+
+
+def test_narx_stage_equals_the_model_simulation() -> None:
+    f, x = _weyl_narx("narx")
+    R = ReducedSpace(f)
+    th = R.theta(x)
+    xs = R.samples(th)
+    model = _narx()
+    y = model.simulate(np.vstack([xs["u"], xs["u"]]))  # the plant layer's own recursion
+    _close(xs["y"], y[NS:])
+    _close(xs["dy"], y[NS:] - y[NS - 1: -1])
+    assert not R.exact_hvp  # the recursion's Hessian products are differences of the exact gradient
+
+
+def test_closed_loop_stage_free_hvp_is_exact() -> None:
+    f, x = _weyl_from_rest(True)
+    R = ReducedSpace(f)
+    assert R.exact_hvp
+    th = R.theta(x)
+    fun = RowsLse(R, 20.0)
+    v = np.random.default_rng(3).standard_normal(R.n)
+    h = 1e-6
+    fd = (R.value_grad(th + h * v, fun)[1] - R.value_grad(th - h * v, fun)[1]) / (2 * h)
+    _close(R.hvp(th, v, fun), fd, rtol=1e-5)
+
+
+# ------------------------------------------------------------------------------------------ refusals
+def test_refuses_what_it_does_not_cover_naming_the_block() -> None:
+    lay = F.weyl_layout(2, NS, 1.0, 2, amplitude=1.0)
+    f = F.weyl_design(lay, predictor=F.NARXPredictor(_narx(), name="y"), L=2, box=1.0)  # periodic NARX
+    with pytest.raises(InputError, match="'y'.*periodic"):
+        ReducedSpace(f)
+    rec = RecursionFromRest(lambda ops, yp, up: 0.5 * yp[0] + up[0], outputs=2, na=1, nb=1, name="y")
+    g = F.weyl_design(lay, predictor=rec, L=2, box=1.0)
+    ok, why = backend("reduced-al").accepts(g)
+    assert not ok and "'y'" in why and "RecursionFromRest" in why
+    h = F.weyl_design(lay, model0(), L=2, box=1.0, max_cf_y=1.8)  # a crest-factor bound: not a linear limit
+    with pytest.raises(InputError, match="'cf_bound_y'"):
+        ReducedSpace(h)
+
+
+# ------------------------------------------------------------------------------------------ the backend
+def test_reduced_al_solves_a_small_weyl_design() -> None:
+    f, x = _weyl_narx("narx")
+    start = R0 = ReducedSpace(f)
+    t0 = R0.objective(R0.theta(x))
+    res = solve(f, "reduced-al", x0=x)
+    assert res.feasible and res.ok, (res.status, res.max_residual)
+    assert res.max_residual <= 1e-6
+    assert res.objective < t0  # below its (feasible) start
+    R = ReducedSpace(f)
+    assert R.objective(R.theta(res.values)) == pytest.approx(res.objective, rel=1e-9)
+    assert start is R0
