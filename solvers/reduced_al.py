@@ -43,7 +43,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from crident.formulations import structure as S
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.reduced import AugmentedLagrangian, LpSurrogate, LseSurrogate, ReducedSpace, RowsLse
@@ -67,8 +66,12 @@ DEFAULTS: dict[str, Any] = {
     "gtol": 1e-9,
     "lbfgs_memory": 20,
     "scale_variables": True,
-    "polish": "slp",
+    "limits": "al",
+    "barrier_mu": 1e-3,
+    "barrier_shrink": 0.98,
+    "polish": "auto",
     "polish_maxiter": 100,
+    "slsqp_maxiter": 400,
     "polish_radius": 0.05,
     "polish_select": 0.03,
     "polish_rows_select": 0.02,
@@ -103,12 +106,54 @@ def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("mu", "mu_max", "feasibility_tol", "al_tol", "complementarity_tol", "gtol", "ftol"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     o["margin"] = require_finite("reduced-al option 'margin'", o["margin"], nonnegative=True)
+    o["limits"] = require_choice("reduced-al option 'limits'", o["limits"], ("auto", "al", "barrier"))
+    o["barrier_mu"] = require_finite("reduced-al option 'barrier_mu'", o["barrier_mu"], positive=True)
+    o["barrier_shrink"] = require_finite("reduced-al option 'barrier_shrink'", o["barrier_shrink"], positive=True)
     o["scale_variables"] = require_bool("reduced-al option 'scale_variables'", o["scale_variables"])
-    o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("sqp", "slp", "none"))
+    o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("auto", "sqp", "slp", "slsqp", "none"))
     o["polish_maxiter"] = require_int("reduced-al option 'polish_maxiter'", o["polish_maxiter"], 0)
+    o["slsqp_maxiter"] = require_int("reduced-al option 'slsqp_maxiter'", o["slsqp_maxiter"], 1)
     for k in ("polish_radius", "polish_select", "polish_penalty", "polish_rows_select"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     return o
+
+
+class LogBarrier:
+    """``f(x) - mu sum_rows log(-g / scale)`` over the normalised limit rows (``+inf`` outside): the interior
+    alternative to the augmented Lagrangian, for a strictly feasible start (``limits="barrier"``)."""
+
+    def __init__(self, space: ReducedSpace, objective: Any, mu: float, scales: list[float]) -> None:
+        self.space, self.objective, self.mu, self.scales = space, objective, float(mu), scales
+
+    def rows(self, xs: dict[str, Any]) -> list[Any]:
+        return [r.rows(xs[r.signal]) * (1.0 / sc) for r, sc in zip(self.space.limits, self.scales, strict=True)]
+
+    def __call__(self, xs: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+        from crident.solvers.reduced import _sum, log, value
+
+        f, grads = self.objective(xs)
+        grads = dict(grads)
+        total: Any = f
+        for r, sc, g in zip(self.space.limits, self.scales, self.rows(xs), strict=True):
+            if np.any(value(g) >= 0.0):
+                return total * np.inf, grads
+            total = total - _sum(log(g * -1.0)) * self.mu
+            G = r.adjoint((g * -1.0) ** -1 * (self.mu / sc), self.space.widths[r.signal])
+            old = grads.get(r.signal)
+            grads[r.signal] = G if old is None else old + G
+        return total, grads
+
+
+def _strictly_feasible(space: ReducedSpace, theta: np.ndarray, scales: list[float], shrink: float) -> np.ndarray:
+    """``theta`` with its free scales multiplied by ``shrink`` until every normalised limit row is below 0
+    (at most 60 times; ``theta`` itself when it has no free scales or is already inside)."""
+    th = np.asarray(theta, dtype=float).copy()
+    for _ in range(60):
+        st = _state(space, th, scales)
+        if all(np.all(g < 0.0) for g in st["rows"]) or space.scale_name is None:
+            return th
+        th[space.n_lines:] *= shrink
+    return th
 
 
 def _variable_scaling(space: ReducedSpace, theta0: np.ndarray, on: bool) -> np.ndarray:
@@ -173,34 +218,50 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     polish_off = o["polish"] == "none" or space.aggregate != "max" or not o["polish_maxiter"]
     eta = 0.1
     rows_obj = space.rows_objective is not None
-    for p in (o["beta_schedule"] if rows_obj else o["p_schedule"]):
+    barrier = o["limits"] == "barrier" or (o["limits"] == "auto" and rows_obj)
+    if barrier:  # a strictly feasible start: scaled toward zero amplitude until every row is inside its bound
+        theta = _strictly_feasible(space, theta, scales, o["barrier_shrink"])
+    schedule = o["beta_schedule"] if rows_obj else o["p_schedule"]
+    for si, p in enumerate(schedule):
         if rows_obj:
             obj: Any = RowsLse(space, p)
         else:
             obj = LpSurrogate(space, p) if o["surrogate"] == "lp" else LseSurrogate(space, p)
         stage_ok = False
         k = 0
-        for k in range(1, o["max_outer"] + 1):  # noqa: B007 - k is the stage's outer count
-            al = AugmentedLagrangian(space, obj, lam, mu, scales, o["margin"])
+        tol = o["feasibility_tol"] if polish_off else o["al_tol"]
+        for k in range(1, (1 if barrier else o["max_outer"]) + 1):  # noqa: B007 - k is the stage's outer count
+            if barrier:
+                al: Any = LogBarrier(space, obj, o["barrier_mu"] * 0.1 ** si, scales)
+            else:
+                al = AugmentedLagrangian(space, obj, lam, mu, scales, o["margin"])
 
-            def fg(sv: np.ndarray, al: AugmentedLagrangian = al) -> tuple[float, np.ndarray]:
+            def fg(sv: np.ndarray, al: Any = al) -> tuple[float, np.ndarray]:
                 interrupt.check("reduced-al solve")
                 with np.errstate(all="ignore"):
                     v, g = space.value_grad(sv * D, al)
-                if not (np.isfinite(v) and np.all(np.isfinite(g))):  # a diverging recursion: step back
+                if not (np.isfinite(v) and np.all(np.isfinite(g))):  # outside the barrier or a diverging recursion
                     return 1e300, np.zeros_like(sv)
                 return v, g * D
 
             res = minimize(fg, theta / D, jac=True, method="L-BFGS-B", bounds=bounds,
                            options={"maxiter": o["inner_maxiter"], "gtol": o["gtol"], "ftol": o["ftol"],
                                     "maxcor": o["lbfgs_memory"]})
-            theta = np.asarray(res.x, dtype=float) * D
+            cand = np.asarray(res.x, dtype=float) * D
             iters += int(res.nit)
             evals += int(res.nfev)
             outer_total += 1
+            if barrier:
+                rows = LogBarrier(space, obj, 1.0, scales).rows(space.samples(cand))
+                v_c = max((float(np.max(g, initial=0.0)) for g in rows), default=0.0)
+                if np.isfinite(fg(cand / D)[0]) and v_c <= 0.0 and fg(cand / D)[0] < 1e300:
+                    theta = cand
+                viol = 0.0
+                stage_ok = True
+                continue
+            theta = cand
             rows = al.rows(space.samples(theta))
             viol = max((float(np.max(g - o["margin"], initial=0.0)) for g in rows), default=0.0)
-            tol = o["feasibility_tol"] if polish_off else o["al_tol"]
             if viol <= max(eta, tol):  # first-order multiplier update, tighter target
                 lam = [np.maximum(0.0, lam_i + mu * g) for lam_i, g in zip(lam, rows, strict=True)]
                 eta = max(0.1 * eta, tol)
@@ -213,12 +274,14 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             else:  # not feasible enough: a stiffer penalty
                 mu = min(10.0 * mu, o["mu_max"])
         history.append({"p": float(p), "outer": k, "violation": viol, "objective": space.objective(theta),
-                        "mu": mu})
+                        "mu": o["barrier_mu"] * 0.1 ** si if barrier else mu})
         status = "optimal" if stage_ok else ("acceptable" if viol <= tol else "infeasible")
     stats: dict[str, Any] = {"iterations": iters, "evaluations": evals, "outer": outer_total, "history": history,
                              "mu": mu, "violation": viol}
     if not polish_off and np.all(np.isfinite(theta)):
-        theta, pst = slp_polish(space, theta, o)
+        kind = o["polish"] if o["polish"] != "auto" else ("slsqp" if space.rows_objective is not None else "slp")
+        theta, pst = (slsqp_polish if kind == "slsqp" else slp_polish)(space, theta, {**o, "polish": kind})
+        pst["kind"] = kind
         stats["polish"] = pst
         stats["iterations"] = iters + int(pst["lp_iterations"])
         viol = _state(space, theta, _row_scales(space))["viol"]
@@ -444,6 +507,104 @@ def _qp_step(A: np.ndarray, b: np.ndarray, cost: np.ndarray, h: np.ndarray, lo: 
         return None, None
     z = np.asarray(sol.z)
     return np.asarray(sol.x), z[: A.shape[0]]
+
+
+def slsqp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
+                 ) -> tuple[np.ndarray, dict[str, Any]]:
+    """The exact min-max from the augmented Lagrangian's point by SciPy's SLSQP on ``(theta, tau)``: ``min tau``
+    subject to every objective row (the Weyl rows, or every target sample ``|y_t(k)|``) ``<= tau``, every
+    normalised limit row ``<= -margin``, ``tau >= eps`` and the scales' bounds; the rows' Jacobians are the
+    reduced space's batched adjoints (BFGS curvature, superlinear where the SLP's linear steps crawl).
+
+    Returns ``(theta, stats)`` as :func:`slp_polish`; the point returned is the best feasible one met
+    (``theta0`` when none improves)."""
+    from scipy.optimize import minimize
+
+    o = check_reduced_al_options(dict(options or {}))
+    scales = _row_scales(space)
+    theta0 = np.asarray(theta0, dtype=float)
+    D = _variable_scaling(space, theta0, o["scale_variables"])
+    n = space.n
+    margin, feas = o["margin"], o["feasibility_tol"]
+    W = space.rows_objective
+    st0 = _state(space, theta0, scales)
+    counts = {"f": 0, "j": 0}
+
+    def obj_rows(th: np.ndarray, st: dict[str, Any]) -> np.ndarray:
+        if W is not None:
+            return st["h"]
+        return np.concatenate([np.abs(y) for y in st["ys"]])
+
+    def obj_jac(th: np.ndarray, st: dict[str, Any]) -> np.ndarray:
+        if W is not None:
+            return space.objective_rows_jacobian(th, np.arange(W.n_rows))
+        blocks = []
+        for t, y, r in zip(space.targets, st["ys"], st["rms"], strict=True):
+            k = np.arange(space.Ns)
+            J = space.signal_jacobian(th, t.signal, k, np.full(k.size, t.channel)) / r
+            if t.rms is None:
+                col = st["xs"][t.signal][:, t.channel]
+                G = np.zeros_like(st["xs"][t.signal])
+                G[:, t.channel] = col / (space.Ns * r)
+                J = J - np.outer(y / r, space.vjp(th, {t.signal: G}))
+            blocks.append(np.sign(y)[:, None] * J)
+        return np.vstack(blocks)
+
+    def lim_jac(th: np.ndarray) -> np.ndarray:
+        blocks = []
+        for lim, sc in zip(space.limits, scales, strict=True):
+            kk, jj = np.meshgrid(np.arange(space.Ns), np.arange(len(lim.channels)), indexing="ij")
+            kk, jj = kk.reshape(-1, order="F"), jj.reshape(-1, order="F")
+            ch = np.asarray(lim.channels)[jj]
+            blocks.append(space.signal_jacobian(th, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc))
+        return np.vstack(blocks) if blocks else np.zeros((0, n))
+
+    cache: dict[str, Any] = {}
+
+    best = [st0["F"] if st0["viol"] <= feas else np.inf, theta0]
+
+    def state(x: np.ndarray) -> dict[str, Any]:
+        key = x.tobytes()
+        if cache.get("key") != key:
+            th = x[:n] * D
+            st = _state(space, th, scales)
+            cache.update(key=key, th=th, st=st)
+            counts["f"] += 1
+            if st["viol"] <= feas and st["F"] < best[0]:  # the best feasible point met
+                best[0], best[1] = st["F"], th.copy()
+        return cache["st"]
+
+    def cons(x: np.ndarray) -> np.ndarray:
+        st = state(x)
+        tau = x[n]
+        lim = np.concatenate([g.reshape(-1, order="F") for g in st["rows"]]) if st["rows"] else np.zeros(0)
+        out = np.concatenate([tau - obj_rows(cache["th"], st), -lim - margin])
+        return np.where(np.isfinite(out), out, -1e6)
+
+    def cons_jac(x: np.ndarray) -> np.ndarray:
+        st = state(x)
+        th = cache["th"]
+        counts["j"] += 1
+        Jo = obj_jac(th, st) * D[None, :]
+        Jl = lim_jac(th) * D[None, :]
+        top = np.hstack([-Jo, np.ones((Jo.shape[0], 1))])
+        bot = np.hstack([-Jl, np.zeros((Jl.shape[0], 1))])
+        return np.vstack([top, bot])
+
+    tau0 = st0["F"] if np.isfinite(st0["F"]) else 1.0
+    x0 = np.concatenate([theta0 / D, [tau0]])
+    lo = np.concatenate([space.lb / D, [W.eps if W is not None else 0.0]])
+    hi = np.concatenate([space.ub / D, [np.inf]])
+    bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(lo, hi, strict=True)]
+    res = minimize(lambda x: x[n], x0, jac=lambda x: np.eye(n + 1)[n], method="SLSQP", bounds=bounds,
+                   constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                   options={"maxiter": o["slsqp_maxiter"], "ftol": 1e-10})
+    state(np.asarray(res.x, dtype=float))
+    out = best[1]
+    better = np.isfinite(best[0]) and (best[0] < st0["F"] or st0["viol"] > feas)
+    return out, {"lp_iterations": int(res.nit), "steps": int(res.nit), "rows": int(cons(res.x).size),
+                 "radius": 0.0, "objective": [st0["F"], best[0]], "converged": bool(res.success) and better,
+                 "message": str(res.message), "evaluations": counts["f"], "jacobians": counts["j"]}
 
 
 class ReducedALBackend(Backend):

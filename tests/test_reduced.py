@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from crident.formulations import (
     AmplitudeLimit,
-    ClosedLoop,
     CrestFactor,
     Formulation,
     Gain,
@@ -23,7 +22,6 @@ from crident.formulations import (
     Multisine,
 )
 from crident.formulations.algebra import CasadiOps
-from crident.formulations.controllers import pi_with_decoupler
 from crident.formulations.named import min_cf_u, min_max_cf
 from crident.plants import LinearPlant, jacobsen_skogestad, model0
 from crident.solvers import backend, solve
