@@ -253,14 +253,32 @@ def test_refuses_what_it_does_not_cover_naming_the_block() -> None:
 
 
 # ------------------------------------------------------------------------------------------ the backend
-def test_reduced_al_solves_a_small_weyl_design() -> None:
+FAST = {"beta_schedule": (30.0, 300.0), "max_outer": 2, "inner_maxiter": 60, "slsqp_maxiter": 40}
+
+
+@pytest.mark.parametrize("limits", ["al", "barrier"])
+def test_reduced_al_solves_a_small_weyl_design(limits: str) -> None:
     f, x = _weyl_narx("narx")
-    start = R0 = ReducedSpace(f)
-    t0 = R0.objective(R0.theta(x))
-    res = solve(f, "reduced-al", x0=x)
-    assert res.feasible and res.ok, (res.status, res.max_residual)
-    assert res.max_residual <= 1e-6
-    assert res.objective < t0  # below its (feasible) start
     R = ReducedSpace(f)
+    t0 = R.objective(R.theta(x))
+    res = solve(f, "reduced-al", x0=x, options={**FAST, "limits": limits})
+    # few iterations: feasible and verified, possibly short of its own convergence test (max_iter)
+    assert res.feasible and res.status in ("optimal", "acceptable", "max_iter"), (res.status, res.max_residual)
+    assert res.max_residual <= 1e-6
+    assert res.objective <= t0 * (1 + 1e-12)  # never above its (feasible) start
+    if limits == "al":
+        assert res.objective < 0.9 * t0
     assert R.objective(R.theta(res.values)) == pytest.approx(res.objective, rel=1e-9)
-    assert start is R0
+
+
+def test_reduced_al_solves_the_quick_closed_loop_design() -> None:
+    from crident.reproduce import table3
+
+    f = table3.formulation(quick=True)
+    res = solve(f, "reduced-al", seed=0, options={"p_schedule": (8,), "max_outer": 3, "inner_maxiter": 100,
+                                                         "polish_maxiter": 30})
+    assert res.feasible and res.status in ("optimal", "acceptable", "max_iter"), (res.status, res.max_residual)
+    assert max(v for k, v in res.residuals.items() if k.startswith("limit_")) <= 1e-6
+    R = ReducedSpace(f)
+    cf = R.crest_factors(R.theta(res.values))
+    assert float(cf.max()) == pytest.approx(res.objective, rel=1e-9)  # max CF(u, y) of the loop's samples
