@@ -26,9 +26,11 @@
     estimation) in closed form: QR and SVD of the block's explicit residual (no graph), else numpy's
     ``lstsq`` on the residual Jacobian of the graph; Clarabel and cvxpy are the cross-check.
 ``reduced-al``
-    Min-max crest factors with move and amplitude limits in the reduced space of the phases
-    (:mod:`crident.solvers.reduced`: samples and gradients by FFT, nothing lifted or compiled): an lp
-    continuation under an augmented Lagrangian with SciPy's L-BFGS-B.
+    Min-max crest factors (or a Weyl discrepancy) with move and amplitude limits in the reduced space of the
+    phases (:mod:`crident.solvers.reduced`: samples and gradients by FFT, closed loops and the time-domain
+    stages of :mod:`crident.solvers.reduced_blocks` by adjoint passes, nothing lifted or compiled): an lp
+    (log-sum-exp for Weyl rows) continuation under an augmented Lagrangian with SciPy's L-BFGS-B, then an SLP
+    (targets) or SLSQP (Weyl rows) polish.
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.

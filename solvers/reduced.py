@@ -27,16 +27,33 @@ naming the block:
 
 * the source: one block declaring ``line-coefficients`` that reads nothing and declares no ``predictor``,
   with a ``layout`` and ``free_phases``/``free_scales`` (a :class:`~crident.formulations.Multisine`);
-* predictors declaring ``linear``, ``predictor`` and ``line-coefficients``, with no variables and no
-  constraints of their own (their published signals' line forms are read off a numpy build);
+* predictors declaring ``linear``, ``predictor`` and ``line-coefficients`` whose published signals carry line
+  forms, with no free variables and no inequality rows of their own (their line forms are read off a numpy
+  build); equality rows are allowed where they define lifted variables whose solution is that line form, as
+  a :class:`~crident.formulations.ClosedLoop`'s per-line loop equations (2.130)-(2.131) in periodic steady
+  state;
+* the time-domain stages of :mod:`crident.solvers.reduced_blocks`, after the line-form signals: the response
+  from rest of :class:`~crident.formulations.FromRest` / :class:`~crident.formulations.LoopFromRest` (a
+  constant folded map), a leading-cycle NARX / ARX :class:`~crident.formulations.NARXPredictor` (a forward
+  recursion and an adjoint pass, ``O(N)`` per output) with its
+  :class:`~crident.formulations.LeadingCycleMoves`, and the periodic steady state of an ARX predictor (one
+  solve per DFT bin); their signals enter limits and targets like the line-form ones;
 * the objective: a ``min-max`` block (``targets``, ``channels``; ``aggregate`` ``"max"`` or ``"sum"``),
-  scaled by each target's rms when it also declares ``crest-factor`` (the crest factor), else the peak;
+  scaled by each target's rms when it also declares ``crest-factor`` (the crest factor), else the peak; or a
+  :class:`~crident.formulations.WeylDiscrepancy` (one- or two-sided, ``half``, ``mean``): its rows
+  (:meth:`ReducedSpace.objective_rows`, the mean sums) with their Jacobian and the :class:`RowsLse` surrogate;
 * limits: blocks declaring ``limits`` with a ``signal`` and either ``max_move`` (periodic move limits,
   :class:`~crident.formulations.MoveLimit`) or ``bounds(channels)`` (amplitude limits,
   :class:`~crident.formulations.AmplitudeLimit`).
 
-Closed loops (lifted per-line variables with equality rows), recursions and the Weyl rows are not
-covered yet.
+Not covered (refused naming the block): a periodic NARX (its orbit has no closed form), generic
+:class:`~crident.formulations.Recursion` / :class:`~crident.formulations.RecursionFromRest` (a user function
+without a derivative rule), :class:`~crident.formulations.CrestFactorBound` and other nonlinear limits.
+Gradients are exact everywhere; Hessian-vector products are exact (forward mode) except through a NARX
+recursion, where :meth:`ReducedSpace.hvp` takes the central difference of the exact gradient
+(``ReducedSpace.exact_hvp`` says which).  :meth:`ReducedSpace.vjp` takes batched weights ``(..., Ns,
+channels)``, so a block of rows' Jacobian (:meth:`ReducedSpace.signal_jacobian`,
+:meth:`ReducedSpace.objective_rows_jacobian`) is one pass.
 
 Smooth functions of the samples (:class:`LpSurrogate`, :class:`LseSurrogate`, :class:`AugmentedLagrangian`)
 are written once on plain arrays or :class:`Dual` numbers: ``fun(xs) -> (value, grads)`` with ``xs`` and
