@@ -72,6 +72,8 @@ DEFAULTS: dict[str, Any] = {
     "polish": "auto",
     "polish_maxiter": 100,
     "slsqp_maxiter": 400,
+    "slsqp_restarts": 5,
+    "slsqp_select": 2.5,
     "polish_radius": 0.05,
     "polish_select": 0.03,
     "polish_rows_select": 0.02,
@@ -113,6 +115,8 @@ def check_reduced_al_options(options: dict[str, Any]) -> dict[str, Any]:
     o["polish"] = require_choice("reduced-al option 'polish'", o["polish"], ("auto", "sqp", "slp", "slsqp", "none"))
     o["polish_maxiter"] = require_int("reduced-al option 'polish_maxiter'", o["polish_maxiter"], 0)
     o["slsqp_maxiter"] = require_int("reduced-al option 'slsqp_maxiter'", o["slsqp_maxiter"], 1)
+    o["slsqp_select"] = require_finite("reduced-al option 'slsqp_select'", o["slsqp_select"], positive=True)
+    o["slsqp_restarts"] = require_int("reduced-al option 'slsqp_restarts'", o["slsqp_restarts"], 0)
     for k in ("polish_radius", "polish_select", "polish_penalty", "polish_rows_select"):
         o[k] = require_finite(f"reduced-al option {k!r}", o[k], positive=True)
     return o
@@ -209,6 +213,7 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
     mu = float(o["mu"])
     if space.scale_name is not None:
         theta = np.clip(theta, space.lb, space.ub)
+    start = theta.copy()
     D = _variable_scaling(space, theta, o["scale_variables"])
     bounds = list(zip(space.lb / D, space.ub / D, strict=True)) if space.scale_name is not None else None
     iters = evals = outer_total = 0
@@ -292,6 +297,12 @@ def reduced_al(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] 
             status = "acceptable" if status != "infeasible" else "max_iter"
         else:
             status = "optimal"
+    if status == "infeasible" and np.all(np.isfinite(start)):  # never end worse than a feasible start
+        st0 = _state(space, start, _row_scales(space))
+        if st0["viol"] <= o["feasibility_tol"]:
+            theta, status = start, "max_iter"
+            stats["violation"] = st0["viol"]
+            stats["kept_start"] = True
     return theta, status, stats
 
 
@@ -530,14 +541,36 @@ def slsqp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any
     st0 = _state(space, theta0, scales)
     counts = {"f": 0, "j": 0}
 
+    # every limit row as (family, sample, channel), stacked family by family, column-major
+    lim_ids = []
+    for li, lim in enumerate(space.limits):
+        kk, jj = np.meshgrid(np.arange(space.Ns), np.arange(len(lim.channels)), indexing="ij")
+        lim_ids += [(li, kk.reshape(-1, order="F"), np.asarray(lim.channels)[jj.reshape(-1, order="F")])]
+    n_lim = sum(ids[1].size for ids in lim_ids)
+    sel: dict[str, np.ndarray] = {}
+
+    def select(st: dict[str, Any]) -> None:
+        """The rows SLSQP sees until its next restart: every row for a target objective; for Weyl rows those
+        in the top ``slsqp_select`` of their range and the limit rows within ``slsqp_select`` (relative) of
+        their bounds (the best-feasible test still checks every row)."""
+        w = o["slsqp_select"]
+        if W is None or not np.isfinite(st["F"]):
+            sel["obj"] = np.arange(W.n_rows if W is not None else space.Ns * len(space.targets))
+            sel["lim"] = np.arange(n_lim)
+            return
+        h = st["h"]
+        sel["obj"] = np.flatnonzero(h >= st["F"] - w * (st["F"] - float(np.min(h))))
+        g = np.concatenate([r.reshape(-1, order="F") for r in st["rows"]]) if st["rows"] else np.zeros(0)
+        sel["lim"] = np.flatnonzero(g >= -w)
+
     def obj_rows(th: np.ndarray, st: dict[str, Any]) -> np.ndarray:
         if W is not None:
-            return st["h"]
+            return st["h"][sel["obj"]]
         return np.concatenate([np.abs(y) for y in st["ys"]])
 
     def obj_jac(th: np.ndarray, st: dict[str, Any]) -> np.ndarray:
         if W is not None:
-            return space.objective_rows_jacobian(th, np.arange(W.n_rows))
+            return space.objective_rows_jacobian(th, sel["obj"])
         blocks = []
         for t, y, r in zip(space.targets, st["ys"], st["rms"], strict=True):
             k = np.arange(space.Ns)
@@ -551,16 +584,17 @@ def slsqp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any
         return np.vstack(blocks)
 
     def lim_jac(th: np.ndarray) -> np.ndarray:
-        blocks = []
-        for lim, sc in zip(space.limits, scales, strict=True):
-            kk, jj = np.meshgrid(np.arange(space.Ns), np.arange(len(lim.channels)), indexing="ij")
-            kk, jj = kk.reshape(-1, order="F"), jj.reshape(-1, order="F")
-            ch = np.asarray(lim.channels)[jj]
-            blocks.append(space.signal_jacobian(th, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc))
+        blocks, off = [], 0
+        chosen = sel["lim"]
+        for (li, kk, ch), sc in zip(lim_ids, scales, strict=True):
+            lim = space.limits[li]
+            on = chosen[(chosen >= off) & (chosen < off + kk.size)] - off
+            off += kk.size
+            if on.size:
+                blocks.append(space.signal_jacobian(th, lim.signal, kk[on], ch[on], move=lim.move) * (lim.sign / sc))
         return np.vstack(blocks) if blocks else np.zeros((0, n))
 
     cache: dict[str, Any] = {}
-
     best = [st0["F"] if st0["viol"] <= feas else np.inf, theta0]
 
     def state(x: np.ndarray) -> dict[str, Any]:
@@ -578,7 +612,7 @@ def slsqp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any
         st = state(x)
         tau = x[n]
         lim = np.concatenate([g.reshape(-1, order="F") for g in st["rows"]]) if st["rows"] else np.zeros(0)
-        out = np.concatenate([tau - obj_rows(cache["th"], st), -lim - margin])
+        out = np.concatenate([tau - obj_rows(cache["th"], st), -lim[sel["lim"]] - margin])
         return np.where(np.isfinite(out), out, -1e6)
 
     def cons_jac(x: np.ndarray) -> np.ndarray:
@@ -596,13 +630,23 @@ def slsqp_polish(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any
     lo = np.concatenate([space.lb / D, [W.eps if W is not None else 0.0]])
     hi = np.concatenate([space.ub / D, [np.inf]])
     bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(lo, hi, strict=True)]
-    res = minimize(lambda x: x[n], x0, jac=lambda x: np.eye(n + 1)[n], method="SLSQP", bounds=bounds,
-                   constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                   options={"maxiter": o["slsqp_maxiter"], "ftol": 1e-10})
-    state(np.asarray(res.x, dtype=float))
+    nit = 0
+    left = o["slsqp_maxiter"]
+    for _restart in range(o["slsqp_restarts"] + 1):  # a restart drops SLSQP's BFGS matrix (it stalls on a
+        before = best[0]                             # min-max whose active rows keep changing)
+        select(state(x0))
+        res = minimize(lambda x: x[n], x0, jac=lambda x: np.eye(n + 1)[n], method="SLSQP", bounds=bounds,
+                       constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                       options={"maxiter": left, "ftol": 1e-10})
+        state(np.asarray(res.x, dtype=float))
+        nit += int(res.nit)
+        left -= int(res.nit)
+        if res.success or left <= 0 or not np.isfinite(best[0]) or best[0] > before * (1 - 1e-3):
+            break
+        x0 = np.concatenate([best[1] / D, [best[0]]])
     out = best[1]
     better = np.isfinite(best[0]) and (best[0] < st0["F"] or st0["viol"] > feas)
-    return out, {"lp_iterations": int(res.nit), "steps": int(res.nit), "rows": int(cons(res.x).size),
+    return out, {"lp_iterations": nit, "steps": nit, "rows": int(cons(res.x).size),
                  "radius": 0.0, "objective": [st0["F"], best[0]], "converged": bool(res.success) and better,
                  "message": str(res.message), "evaluations": counts["f"], "jacobians": counts["j"]}
 
