@@ -124,11 +124,16 @@ class FromRestStage(Stage):
         if self.unlifted[0] is not None:
             pub[self.unlifted[0]] = len(self.unlifted[1])
         self.publishes = pub
-        # (Ns+1, Ns) maps stacked: yf[:, c] = sum_j M[c, j] @ u[:, j]
-        self._Mf = np.moveaxis(self.M, (0, 1), (2, 3)).reshape(Ns + 1, Ns, -1)  # [r, i, (c, j)]
+        # one matrix: yf[r, c] = sum_ij A[(r, c), (i, j)] u[i, j] (row-major flattening), a BLAS product
+        self._A = np.ascontiguousarray(self.M.transpose(2, 0, 3, 1).reshape((Ns + 1) * q, Ns * m))
 
     def _apply(self, u: np.ndarray) -> np.ndarray:
-        return np.einsum("cjri,...ij->...rc", self.M, u)
+        lead = u.shape[:-2]
+        return (u.reshape(*lead, -1) @ self._A.T).reshape(*lead, self.Ns + 1, self.q)
+
+    def _apply_t(self, g: np.ndarray) -> np.ndarray:
+        lead = g.shape[:-2]
+        return (g.reshape(*lead, -1) @ self._A).reshape(*lead, self.Ns, -1)
 
     def forward(self, xs: dict[str, Any]) -> tuple[dict[str, Any], Any]:
         u = xs[self.block.input]
@@ -168,7 +173,7 @@ class FromRestStage(Stage):
             add(grads[self.unlifted[0]], slice(1, None), self.unlifted[1])
         if Gf is None:
             return {}
-        return {self.block.input: _lin(lambda a: np.einsum("cjri,...rc->...ij", self.M, a), Gf)}
+        return {self.block.input: _lin(self._apply_t, Gf)}
 
 
 # ------------------------------------------------------------------------------------------ NARX
