@@ -162,9 +162,9 @@ def _closed_loop() -> tuple[F.Formulation, dict[str, np.ndarray]]:
     return f, f.initial_point(np.random.default_rng(2))
 
 
-def _weyl_from_rest(two_sided: bool) -> tuple[F.Formulation, dict[str, np.ndarray]]:
+def _weyl_from_rest(two_sided: bool, half: bool = False) -> tuple[F.Formulation, dict[str, np.ndarray]]:
     lay = F.weyl_layout(2, NS, 15.0, 2, amplitude=0.01)
-    f = F.weyl_design(lay, model0(), L=2, box=1.0, two_sided=two_sided, **LIMITS)
+    f = F.weyl_design(lay, model0(), L=2, box=1.0, two_sided=two_sided, half=half, **LIMITS)
     return f, _start(f)
 
 
@@ -198,6 +198,7 @@ MODELS = {
     "closed_loop": _closed_loop,
     "weyl_from_rest_one_sided": lambda: _weyl_from_rest(False),
     "weyl_from_rest_two_sided": lambda: _weyl_from_rest(True),
+    "weyl_from_rest_half": lambda: _weyl_from_rest(False, half=True),
     "weyl_loop_from_rest": _weyl_loop_from_rest,
     "weyl_arx_leading_cycle": lambda: _weyl_narx("arx"),
     "weyl_narx_leading_cycle": lambda: _weyl_narx("narx"),
