@@ -105,13 +105,34 @@ def run(case: str, solver: str, timeout: float) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def markdown(rows: list[dict]) -> str:
+    """The table of ``rows`` (one per case and solver)."""
+    head = ("| case | solver | CPU (s) | status | ok | objective | iterations | largest limit residual | "
+            "second-cycle excess (independent simulation) |\n|---|---|---|---|---|---|---|---|---|")
+    out = [head]
+    for r in rows:
+        if "cpu" not in r:
+            out.append(f"| {r['case']} | {r['solver']} | - | {r['status']} | - | - | - | - | - |")
+            continue
+        lim = max(r["limits"].values(), default=0.0)
+        sc = r.get("second_cycle_excess")
+        sct = "-" if sc is None else ", ".join(f"{k} {v:.1e}" for k, v in sc.items())
+        out.append(f"| {r['case']} | {r['solver']} | {r['cpu']:.1f} | {r['status']} | {r['ok']} | {r['objective']:.5g} "
+                   f"| {r['iterations']} | {lim:.1e} | {sct} |")
+    return "\n".join(out) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", default="table3,model0_90,model0_210,narx_378")
     ap.add_argument("--ipopt", default="table3,model0_90")
     ap.add_argument("--timeout", type=float, default=900.0)
     ap.add_argument("--out", default=str(Path(__file__).with_name("results_reduced_blocks.json")))
+    ap.add_argument("--render", default=None, help="print the Markdown table of a results JSON and stop")
     args = ap.parse_args()
+    if args.render:
+        print(markdown(json.loads(Path(args.render).read_text())))
+        return
     rows = []
     for case in args.cases.split(","):
         rows.append(run(case, "reduced-al", args.timeout))
