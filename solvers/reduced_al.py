@@ -161,14 +161,16 @@ def _strictly_feasible(space: ReducedSpace, theta: np.ndarray, scales: list[floa
 
 
 def _variable_scaling(space: ReducedSpace, theta0: np.ndarray, on: bool) -> np.ndarray:
-    """The units of the inner solver's variables: 1 rad for a phase, the start's largest free scale for the
-    scales (a design whose amplitudes start at 1e-3 of their bounds, as a Weyl start scaled into its limits, is
-    otherwise too badly scaled for L-BFGS-B).  All ones when ``on`` is False."""
+    """The units of the inner solver's variables: 1 rad for a phase; for the free scales, the start's largest
+    when it lies below a tenth of their smallest upper bound (a Weyl start scaled into its limits starts its
+    amplitudes at 1e-3 of their bounds, too badly scaled for L-BFGS-B), else 1.  All ones when ``on`` is False."""
     D = np.ones(space.n)
     if on and space.scale_name is not None:
         a = np.asarray(theta0[space.n_lines:], dtype=float)
+        ub = space.ub[space.n_lines:]
+        cap = float(np.min(ub[np.isfinite(ub)])) if np.any(np.isfinite(ub)) else np.inf
         top = float(np.max(a)) if a.size else 0.0
-        if np.isfinite(top) and top > 0:
+        if np.isfinite(top) and 0 < top < 0.1 * cap:
             D[space.n_lines:] = top
     return D
 
