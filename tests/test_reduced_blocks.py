@@ -272,12 +272,9 @@ def test_reduced_al_solves_a_small_weyl_design(limits: str) -> None:
     assert R.objective(R.theta(res.values)) == pytest.approx(res.objective, rel=1e-9)
 
 
-def test_reduced_al_solves_the_quick_closed_loop_design() -> None:
-    from crident.reproduce import table3
-
-    f = table3.formulation(quick=True)
-    res = solve(f, "reduced-al", seed=0, options={"p_schedule": (8,), "max_outer": 3, "inner_maxiter": 100,
-                                                         "polish_maxiter": 30})
+def test_reduced_al_solves_a_small_closed_loop_design() -> None:
+    f, _x = _closed_loop()
+    res = solve(f, "reduced-al", seed=0, options={"p_schedule": (8, 16), "inner_maxiter": 150, "polish_maxiter": 30})
     assert res.feasible and res.status in ("optimal", "acceptable", "max_iter"), (res.status, res.max_residual)
     assert max(v for k, v in res.residuals.items() if k.startswith("limit_")) <= 1e-6
     R = ReducedSpace(f)
