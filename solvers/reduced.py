@@ -586,7 +586,11 @@ class ReducedSpace:
                          move: bool = False) -> np.ndarray:
         """The diagonal second derivatives ``d^2 x_signal[k_i, c_i] / d phi_l^2 = -Re(C[l, c] z_l E_kl)`` (shape
         ``(len(k), n_lines)``; of the moves with ``move=True``).  A sample is a sum of functions of one phase
-        each, so its Hessian in the phases is this diagonal (the scales' terms are left out)."""
+        each, so its Hessian in the phases is this diagonal (the scales' terms are left out).  Only for a
+        line-form signal (an ``InputError`` names a time-domain stage's signal)."""
+        if signal not in self._slices:
+            raise InputError(f"sample_curvature: signal {signal!r} comes from a time-domain stage, not a line form; "
+                             "its samples are not sums of functions of one phase each")
         th = self._check_theta(theta)
         k = np.asarray(k, dtype=int).reshape(-1)
         c = np.asarray(c, dtype=int).reshape(-1)
@@ -603,7 +607,10 @@ class ReducedSpace:
                         move: bool = False) -> np.ndarray:
         """The rows ``d x_signal[k_i, c_i] / d theta`` (shape ``(len(k), n)``), or of the periodic moves
         ``x[k] - x[k-1]`` with ``move=True``: ``-Im(C[l, c] z_l E_kl)`` for a phase and ``Re(C[l, c] e_l E_kl)``
-        for a free scale, ``E_kl = exp(j 2 pi i_l k / Ns)``.  ``O(len(k) n)``, for the few rows near a peak."""
+        for a free scale, ``E_kl = exp(j 2 pi i_l k / Ns)``.  ``O(len(k) n)``, for the few rows near a peak.
+        A time-domain stage's signal goes through :meth:`signal_jacobian` (one batched adjoint pass)."""
+        if signal not in self._slices:
+            return self.signal_jacobian(theta, signal, k, c, move=move)
         th = self._check_theta(theta)
         k = np.asarray(k, dtype=int).reshape(-1)
         c = np.asarray(c, dtype=int).reshape(-1)

@@ -280,3 +280,15 @@ def test_reduced_al_solves_a_small_closed_loop_design() -> None:
     R = ReducedSpace(f)
     cf = R.crest_factors(R.theta(res.values))
     assert float(cf.max()) == pytest.approx(res.objective, rel=1e-9)  # max CF(u, y) of the loop's samples
+
+
+def test_line_form_helpers_route_or_refuse_stage_signals() -> None:
+    f, x = _weyl_from_rest(True)
+    R = ReducedSpace(f)
+    th = R.theta(x)
+    k, c = np.array([0, 5, 23]), np.array([0, 1, 1])
+    G = np.zeros((3, R.Ns, 2))
+    G[np.arange(3), k, c] = 1.0
+    _close(R.sample_jacobian(th, "y", k, c), R.vjp(th, {"y": G}))  # a stage's signal: the batched adjoint
+    with pytest.raises(InputError, match="'y'.*time-domain stage"):
+        R.sample_curvature(th, "y", k, c)
