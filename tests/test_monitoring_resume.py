@@ -72,38 +72,58 @@ def _run_whole(spec: SessionSpec, out: Path) -> tuple[dict[str, object], float]:
     return _fingerprint(out), time.perf_counter() - t
 
 
+class _Zygote:
+    """The zygote process: every session of a test (the reference, each killed one, each resumed one) runs in a
+    fork of it, so all of them compute in the same environment (one BLAS thread, the same imports)."""
+
+    def __init__(self) -> None:
+        self.proc = spawn([sys.executable, "-c", ZYGOTE], env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                          text=True)
+
+    def start(self, spec_path: Path, out: Path) -> int:
+        """Start (or, when ``out`` holds a state, resume) the session in a fork; its pid."""
+        self.proc.stdin.write(f"{spec_path} {out}\n")
+        self.proc.stdin.flush()
+        word, pid = self.proc.stdout.readline().split()
+        assert word == "pid"
+        return int(pid)
+
+    def wait(self) -> None:
+        assert self.proc.stdout.readline().startswith("exit")
+
+    def run(self, spec_path: Path, out: Path) -> float:
+        """Run (or resume) a session to its end; the wall seconds it took."""
+        t = time.perf_counter()
+        self.start(spec_path, out)
+        self.wait()
+        return time.perf_counter() - t
+
+
 @pytest.mark.parametrize("name, text, trials", [("siso", SISO, 10), ("jacobsen-skogestad", JS, 10)],
                          ids=["siso", "jacobsen-skogestad"])
 def test_sigkill_at_a_random_moment_then_resume_equals_an_uninterrupted_session(name: str, text: str, trials: int,
                                                                                  tmp_path: Path) -> None:
     spec_path = tmp_path / "spec.toml"
     spec_path.write_text(text)
-    spec = SessionSpec.from_toml(spec_path)
-    ref, seconds = _run_whole(spec, tmp_path / "ref")
+    zygote = _Zygote()
+    seconds = zygote.run(spec_path, tmp_path / "ref")
+    ref = _fingerprint(tmp_path / "ref")
     cycles = [(e["stage"], e["cycle"]) for e in ref["state"]["entries"]]
     assert len(cycles) == len(set(cycles)) and ref["state"]["status"] == "finished"
     rng = random.Random(20)
     killed_with_state = 0
-    zygote = spawn([sys.executable, "-c", ZYGOTE], env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                   text=True)
     for trial in range(trials):
         out = tmp_path / f"trial{trial}"
-        zygote.stdin.write(f"{spec_path} {out}\n")
-        zygote.stdin.flush()
-        word, pid = zygote.stdout.readline().split()
-        assert word == "pid"
+        pid = zygote.start(spec_path, out)
         time.sleep(rng.uniform(0.0, 1.2 * seconds))
         with contextlib.suppress(ProcessLookupError):
-            os.kill(int(pid), signal.SIGKILL)
-        assert zygote.stdout.readline().startswith("exit")
+            os.kill(pid, signal.SIGKILL)
+        zygote.wait()
         if (out / STATE_FILE).exists():
             killed_with_state += 1
-            before = len(read_state(out / STATE_FILE)["entries"])
-            s = Session.resume(out)
-            assert len(s.entries) == before
-        else:
-            s = Session(spec, out)
-        s.run()
+            before = read_state(out / STATE_FILE)["entries"]
+            assert before == ref["state"]["entries"][:len(before)], f"trial {trial}: the saved cycles differ"
+        zygote.run(spec_path, out)  # resumes from the state, or starts anew when the kill came before any save
         got = _fingerprint(out)
         assert got == ref, f"trial {trial}: the resumed session differs from the uninterrupted one"
         assert not [p.name for p in out.iterdir() if p.name.startswith(".")], f"trial {trial}: leftovers"
@@ -114,7 +134,8 @@ def test_ctrl_c_saves_exits_130_and_says_how_to_resume(tmp_path: Path) -> None:
     spec_path = tmp_path / "spec.toml"
     spec_path.write_text(JS)
     out = tmp_path / "out"
-    ref, _ = _run_whole(SessionSpec.from_toml(spec_path), tmp_path / "ref")
+    _Zygote().run(spec_path, tmp_path / "ref")  # the reference computes in the child's environment too
+    ref = _fingerprint(tmp_path / "ref")
     child = spawn([sys.executable, "-m", "crident.cli", "monitor", str(spec_path), "--out", str(out)], env=_env(),
                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
