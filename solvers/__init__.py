@@ -29,6 +29,10 @@
     Min-max crest factors with move and amplitude limits in the reduced space of the phases
     (:mod:`crident.solvers.reduced`: samples and gradients by FFT, nothing lifted or compiled): an lp
     continuation under an augmented Lagrangian with SciPy's L-BFGS-B.
+``reduced-sqp``
+    The exact min-max crest factor with move and amplitude limits by sequential QP on the phases (diagonal
+    Lagrangian curvature by FFT, dense interior-point QPs on the rows near the active peaks, a line search on
+    the exact merit); ``solver="auto"`` picks it for the constrained crest-factor designs it covers.
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.
@@ -98,6 +102,12 @@ try:
     register("reduced-al", ReducedALBackend)
 except ModuleNotFoundError as exc:  # pragma: no cover
     register_unavailable("reduced-al", f"cannot import: {exc}")
+try:
+    from crident.solvers.reduced_sqp import ReducedSQPBackend
+
+    register("reduced-sqp", ReducedSQPBackend)
+except ModuleNotFoundError as exc:  # pragma: no cover
+    register_unavailable("reduced-sqp", f"cannot import: {exc}")
 from crident.solvers.lstsq_backend import LstsqBackend  # noqa: E402 - numpy and casadi, always present
 
 register("lstsq", LstsqBackend)

@@ -381,15 +381,19 @@ def backend(name: str) -> Backend:
     return _INSTANCES[name]
 
 
-AUTO_ORDER = ("clarabel", "polya", "ipopt")
+AUTO_ORDER = ("clarabel", "polya", "reduced-sqp", "ipopt")
 
 
 def choose(formulation: Formulation) -> str:
     """The backend ``solver="auto"`` picks: Clarabel for convex models, Pólya for unconstrained
-    min CF(u), Ipopt otherwise."""
+    min CF(u), ``reduced-sqp`` for constrained min-max crest factors that the reduced space covers (free
+    phases through linear blocks, move and amplitude limits), Ipopt otherwise.  A backend may narrow what
+    auto hands it with an ``accepts_auto(formulation)`` method (same answer form as ``accepts``)."""
     for name in AUTO_ORDER:
-        if name in _REGISTRY and not _missing_reason(name) and backend(name).accepts(formulation)[0]:
-            return name
+        if name in _REGISTRY and not _missing_reason(name):
+            be = backend(name)
+            if getattr(be, "accepts_auto", be.accepts)(formulation)[0]:
+                return name
     raise SolverError("no registered backend accepts this formulation")
 
 

@@ -505,6 +505,16 @@ class ReducedSpace:
 
         return at(k) - at((k - 1) % self.Ns) if move else at(k)
 
+    def phase_hessian_diagonal(self, theta: np.ndarray, grads: dict[str, np.ndarray]) -> np.ndarray:
+        """The Hessian w.r.t. the phases of ``sum_s sum_kc G_s[k, c] x_s[k, c]`` for constant sample weights
+        ``grads`` (as in :meth:`vjp`): exactly diagonal, ``-Re(z_l H_l)`` (shape ``(n_lines,)``), one real FFT.
+        A sample is a sum of functions of one phase each, so any linear combination of samples (a
+        Lagrangian of sample rows) has this diagonal Hessian in the phases (the scales' terms left out)."""
+        th = self._check_theta(theta)
+        G = self._stack(grads)
+        z, _e, _a = self._z(th)
+        return -np.real(z * self._adjoint_lines(np.asarray(G, dtype=float)))
+
     def sample_jacobian(self, theta: np.ndarray, signal: str, k: np.ndarray, c: np.ndarray,
                         move: bool = False) -> np.ndarray:
         """The rows ``d x_signal[k_i, c_i] / d theta`` (shape ``(len(k), n)``), or of the periodic moves

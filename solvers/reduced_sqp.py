@@ -1,0 +1,584 @@
+"""The ``reduced-sqp`` backend: the exact min-max crest factor with limits by sequential QP on the phases.
+
+The variables are the multisine's phases ``phi`` and the epigraph level ``tau``: minimise ``tau`` subject to
+the crest-factor rows ``sign(y_t(k)) y_t(k) <= tau`` (``y_t = x_t / rms_t``, every target of the min-max)
+and the move and amplitude limit rows ``g(phi) <= 0`` of the model (:class:`~crident.solvers.reduced.LimitRows`,
+normalised by their bounds).  Everything is evaluated in the reduced space
+(:class:`~crident.solvers.reduced.ReducedSpace`: samples by one inverse FFT, nothing compiled or lifted).
+
+Each iteration:
+
+1. *rows*: only the samples near the active peaks enter the QP: the local maxima of ``|y_t(k)|`` within
+   ``select`` (relative) of the largest crest factor and the local maxima of each limit row within ``select``
+   of its bound, plus every sample within ``select_all`` of either, plus the rows whose multiplier was
+   positive in the last QP.  The rows are re-selected every iteration; the merit below reads every sample.
+2. *curvature*: with free phases and linear blocks every sample is a sum of terms of one phase each, so the
+   Hessian of the Lagrangian ``sum_i lam_i row_i`` (the last QP's multipliers) is diagonal and costs one FFT
+   (:meth:`ReducedSpace.phase_hessian_diagonal`); the QP takes ``|diag| + damping`` (convex).
+3. *QP*: ``min tau + rho s + d' H d / 2`` over ``(d, tau, s >= 0)`` with the linearised target rows, the
+   linearised limit rows ``g + G d <= s - margin`` (an elastic slack, so the QP is always feasible) and a box
+   trust region ``|d| <= radius``, solved densely by a primal-dual interior point (:func:`dense_qp`:
+   Mehrotra's predictor-corrector, each iteration one Cholesky factorisation of the ``n x n`` normal matrix
+   ``H + A' D A``; the row Jacobians are dense but small).
+4. *globalisation*: a backtracking line search on the exact merit ``F(phi) + rho max(0, max_i g_i)`` (every
+   sample, every row), Armijo on the QP's predicted decrease; the radius grows after full steps and shrinks
+   after short ones.
+
+It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.
+Optionally (``warm="al"``) a short lp continuation under the augmented Lagrangian
+(:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the start.
+
+The status is ``"optimal"`` when it converged and the design meets every limit to ``feasibility_tol``
+(relative to a row's bound), ``"acceptable"`` when it meets the limits on the iteration limit,
+``"infeasible"`` otherwise; the returned design is the best feasible iterate.  The registry verifies it as
+every backend's.
+
+Covered models: those of :class:`~crident.solvers.reduced.ReducedSpace` whose objective is one min-max
+(``aggregate="max"``) and whose multisine has free phases only (no free snow amplitudes); the rms of every
+target is then a constant of the model (Parseval).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from crident.formulations import structure as S
+from crident.formulations.core import Formulation
+from crident.solvers.base import Backend, RawSolution
+from crident.solvers.reduced import ReducedSpace
+
+from crident import interrupt
+from crident.errors import InputError, require_bool, require_choice, require_finite, require_int
+
+__all__ = ["DEFAULTS", "ReducedSQPBackend", "check_reduced_sqp_options", "dense_qp", "reduced_sqp",
+           "sqp_space"]
+
+DEFAULTS: dict[str, Any] = {
+    "max_iter": 300,
+    "tol": 1e-9,
+    "feasibility_tol": 1e-6,
+    "margin": 1e-7,
+    "select": 0.05,
+    "select_all": 0.002,
+    "neighbours": 1,
+    "penalty": 100.0,
+    "radius": 0.3,
+    "radius_max": 1.0,
+    "damping": 1e-3,
+    "qp_tol": 1e-8,
+    "qp_max_iter": 60,
+    "soc": True,
+    "warm": "none",
+    "warm_p": (8, 16),
+    "warm_iter": 100,
+}
+"""The options the backend starts from (a user's options override them)."""
+_DEBUG = False
+
+
+def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
+    """The backend's options merged over :data:`DEFAULTS`, each checked (an :class:`~crident.errors.InputError`
+    names an unknown option or a bad value).
+
+    ``max_iter`` (SQP iterations), ``tol`` (stop when the predicted decrease of the merit is below ``tol`` times
+    ``max(1, F)``), ``feasibility_tol`` (largest violation relative to a row's bound accepted as feasible),
+    ``margin`` (the QP's limit rows are tightened by it, relative), ``select`` / ``select_all`` (row
+    selection, relative), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region,
+    rad), ``damping`` (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter``
+    (the interior point), ``warm`` (``"none"`` or ``"al"``: a short augmented-Lagrangian lp continuation first),
+    ``warm_p`` (its even exponents) and ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
+    """
+    unknown = sorted(set(options) - set(DEFAULTS))
+    if unknown:
+        raise InputError(f"reduced-sqp options {unknown} are unknown; known: {sorted(DEFAULTS)}")
+    o = {**DEFAULTS, **options}
+    for k in ("max_iter", "qp_max_iter", "warm_iter"):
+        o[k] = require_int(f"reduced-sqp option {k!r}", o[k], 1)
+    for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol"):
+        o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], positive=True)
+    o["neighbours"] = require_int("reduced-sqp option 'neighbours'", o["neighbours"], 0)
+    for k in ("margin", "select_all"):
+        o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
+    o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
+    o["warm"] = require_choice("reduced-sqp option 'warm'", o["warm"], ("none", "al"))
+    ps = o["warm_p"]
+    if isinstance(ps, (str, bytes)) or not hasattr(ps, "__len__") or len(ps) == 0:
+        raise InputError(f"reduced-sqp option 'warm_p' must be a non-empty sequence of even integers, got {ps!r}")
+    o["warm_p"] = tuple(require_int(f"reduced-sqp option 'warm_p'[{i}]", v, 2) for i, v in enumerate(ps))
+    if any(p % 2 for p in o["warm_p"]):
+        raise InputError(f"reduced-sqp option 'warm_p' must hold even integers >= 2, got {ps!r}")
+    return o
+
+
+# ------------------------------------------------------------------------------------------ the dense QP
+def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+             tol: float = 1e-8, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, str, int]:
+    """``min c' x + x' diag(h) x / 2`` subject to ``A x <= b`` and ``lo <= x <= hi`` by a primal-dual
+    interior point (Mehrotra's predictor-corrector), dense.
+
+    Parameters
+    ----------
+    h : numpy.ndarray, shape (n,)
+        The diagonal of the (positive semidefinite) Hessian.
+    c : numpy.ndarray, shape (n,)
+        The linear cost.
+    A : numpy.ndarray, shape (m, n)
+        The dense inequality rows.
+    b : numpy.ndarray, shape (m,)
+        Their right-hand sides.
+    lo, hi : numpy.ndarray, shape (n,)
+        Bounds on ``x`` (``-inf`` / ``inf`` where there is none).
+    tol : float
+        Stop when the scaled primal and dual residuals and the complementarity gap are below it.
+    max_iter : int
+        Iteration limit.
+
+    Returns
+    -------
+    x : numpy.ndarray, shape (n,)
+    z : numpy.ndarray, shape (m,)
+        The rows' multipliers (``>= 0``): ``h x + c + A' z + (bound multipliers) = 0``.
+    status : str
+        ``"optimal"``, ``"max_iter"`` or ``"failed"`` (a factorisation broke down).
+    iterations : int
+    """
+    n = c.size
+    m = b.size
+    hu, hl = np.isfinite(hi), np.isfinite(lo)
+    hiv, lov = np.where(hu, hi, 0.0), np.where(hl, lo, 0.0)
+    x = np.where(hu & hl, 0.5 * (hiv + lov), np.where(hu, hiv - 1.0, np.where(hl, lov + 1.0, 0.0)))
+    scale_b = 1.0 + float(np.max(np.abs(b), initial=0.0))
+    w = np.maximum(b - A @ x, 1.0)
+    z = np.ones(m)
+    wu = np.where(hu, np.maximum(hiv - x, 1e-2), 1.0)
+    wl = np.where(hl, np.maximum(x - lov, 1e-2), 1.0)
+    zu = np.where(hu, 1.0, 0.0)
+    zl = np.where(hl, 1.0, 0.0)
+    nb = int(hu.sum() + hl.sum())
+    scale_c = 1.0 + float(np.max(np.abs(c)))
+    reg = 1e-12 * (1.0 + float(np.max(h, initial=0.0)))
+    status = "max_iter"
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
+        rd = h * x + c + A.T @ z + zu - zl
+        rp = A @ x + w - b
+        rpu = np.where(hu, x + wu - hiv, 0.0)
+        rpl = np.where(hl, -x + wl + lov, 0.0)
+        gap = (float(w @ z) + float(wu[hu] @ zu[hu]) + float(wl[hl] @ zl[hl])) / max(m + nb, 1)
+        if _DEBUG > 1:
+            print("qp", it, np.max(np.abs(rd)), np.max(np.abs(rp)), np.max(np.abs(rpu)), np.max(np.abs(rpl)), gap)
+        if (np.max(np.abs(rd), initial=0.0) <= tol * scale_c and np.max(np.abs(rp), initial=0.0) <= tol * scale_b
+                and max(np.max(np.abs(rpu), initial=0.0), np.max(np.abs(rpl), initial=0.0)) <= tol * scale_b
+                and gap <= tol):
+            status = "optimal"
+            break
+        D = z / w
+        du_ = np.where(hu, zu / wu, 0.0)
+        dl_ = np.where(hl, zl / wl, 0.0)
+        on = D > 1e-12 * float(np.max(D, initial=0.0))  # rows far from active weigh nothing in the normal matrix
+        Aon = A[on] * np.sqrt(D[on])[:, None]
+        M = _gram(Aon, n)
+        M[np.diag_indices(n)] += h + du_ + dl_ + reg
+        try:
+            L = np.linalg.cholesky(M)
+        except np.linalg.LinAlgError:
+            M[np.diag_indices(n)] += 1e-8 * (1.0 + np.max(np.abs(np.diag(M))))
+            try:
+                L = np.linalg.cholesky(M)
+            except np.linalg.LinAlgError:
+                status = "failed"
+                break
+
+        def step(rc: np.ndarray, rcu: np.ndarray, rcl: np.ndarray, L: np.ndarray = L, D: np.ndarray = D,
+                 rd: np.ndarray = rd, rp: np.ndarray = rp, rpu: np.ndarray = rpu, rpl: np.ndarray = rpl
+                 ) -> tuple[np.ndarray, ...]:
+            r = -rd - A.T @ ((rc + z * rp) / w)
+            r = r - np.where(hu, (rcu + zu * rpu) / wu, 0.0) + np.where(hl, (rcl + zl * rpl) / wl, 0.0)
+            dx = _chol_solve(L, r)
+            dw = -rp - A @ dx
+            dz = (rc - z * dw) / w
+            dwu = np.where(hu, -rpu - dx, 0.0)
+            dzu = np.where(hu, (rcu - zu * dwu) / wu, 0.0)
+            dwl = np.where(hl, -rpl + dx, 0.0)
+            dzl = np.where(hl, (rcl - zl * dwl) / wl, 0.0)
+            return dx, dw, dz, dwu, dzu, dwl, dzl
+
+        def max_step(v: np.ndarray, dv: np.ndarray, mask: np.ndarray | None = None) -> float:
+            neg = dv < 0
+            if mask is not None:
+                neg &= mask
+            return float(np.min(-v[neg] / dv[neg], initial=np.inf))
+
+        def alphas(dw: np.ndarray, dz: np.ndarray, dwu: np.ndarray, dzu: np.ndarray, dwl: np.ndarray,
+                   dzl: np.ndarray) -> tuple[float, float]:
+            ap = min(1.0, max_step(w, dw), max_step(wu, dwu, hu), max_step(wl, dwl, hl))
+            ad = min(1.0, max_step(z, dz), max_step(zu, dzu, hu), max_step(zl, dzl, hl))
+            return ap, ad
+
+        # predictor
+        aff = step(-w * z, np.where(hu, -wu * zu, 0.0), np.where(hl, -wl * zl, 0.0))
+        ap, ad = alphas(*aff[1:])
+        ap = ad = min(ap, ad)
+        mu = gap
+        w_a, z_a = w + ap * aff[1], z + ad * aff[2]
+        gap_a = (float(w_a @ z_a) + float((wu + ap * aff[3])[hu] @ (zu + ad * aff[4])[hu])
+                 + float((wl + ap * aff[5])[hl] @ (zl + ad * aff[6])[hl])) / max(m + nb, 1)
+        sigma = min(1.0, (gap_a / mu) ** 3) if mu > 0 else 0.0
+        # corrector
+        rc = -w * z - aff[1] * aff[2] + sigma * mu
+        rcu = np.where(hu, -wu * zu - aff[3] * aff[4] + sigma * mu, 0.0)
+        rcl = np.where(hl, -wl * zl - aff[5] * aff[6] + sigma * mu, 0.0)
+        dx, dw, dz, dwu, dzu, dwl, dzl = step(rc, rcu, rcl)
+        ap, ad = alphas(dw, dz, dwu, dzu, dwl, dzl)
+        ap = ad = min(1.0, 0.995 * min(ap, ad))  # one step length: the dual residual holds h x
+        x = x + ap * dx
+        w = w + ap * dw
+        wu = np.where(hu, wu + ap * dwu, 1.0)
+        wl = np.where(hl, wl + ap * dwl, 1.0)
+        z = z + ad * dz
+        zu = np.where(hu, zu + ad * dzu, 0.0)
+        zl = np.where(hl, zl + ad * dzl, 0.0)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
+            status = "failed"
+            break
+    return x, z, status, it
+
+
+def _gram(B: np.ndarray, n: int) -> np.ndarray:
+    """``B' B`` (symmetric, both triangles) by one BLAS ``syrk``."""
+    from scipy.linalg.blas import dsyrk
+
+    if not B.shape[0]:
+        return np.zeros((n, n))
+    U = dsyrk(1.0, np.asfortranarray(B), trans=1, lower=1)
+    return np.tril(U) + np.tril(U, -1).T
+
+
+def _chol_solve(L: np.ndarray, r: np.ndarray) -> np.ndarray:
+    from scipy.linalg import solve_triangular
+
+    y = solve_triangular(L, r, lower=True, check_finite=False)
+    return solve_triangular(L.T, y, lower=False, check_finite=False)
+
+
+# ------------------------------------------------------------------------------------------ the SQP
+def sqp_space(formulation: Formulation) -> ReducedSpace:
+    """The :class:`ReducedSpace` of ``formulation`` when ``reduced-sqp`` covers it: a min-max over every
+    target (``aggregate="max"``) of a multisine with free phases only; else an
+    :class:`~crident.errors.InputError` naming the block and the rule."""
+    space = ReducedSpace(formulation)
+    if space.aggregate != "max":
+        raise InputError(f"reduced-sqp takes one min-max (aggregate 'max'); objective block "
+                         f"{space.objective_block.name!r} has aggregate {space.aggregate!r}")
+    if space.scale_name is not None:
+        raise InputError(f"reduced-sqp takes free phases only; block {space.source.name!r} has free snow "
+                         f"amplitudes ({space.scale_name!r})")
+    return space
+
+
+class _Point:
+    """Everything the SQP reads at one ``theta``: the targets' normalised samples, the crest factor ``F`` and the
+    normalised limit rows."""
+
+    def __init__(self, space: ReducedSpace, theta: np.ndarray, rms: list[float], scales: list[float]) -> None:
+        self.theta = theta
+        xs = space.samples(theta)
+        self.ys = [xs[t.signal][:, t.channel] / r for t, r in zip(space.targets, rms, strict=True)]
+        self.F = max(float(np.max(np.abs(y))) for y in self.ys)
+        self.rows = [np.asarray(lim.rows(xs[lim.signal])) / sc for lim, sc in zip(space.limits, scales, strict=True)]
+        self.viol = max((float(np.max(g, initial=0.0)) for g in self.rows), default=0.0)
+
+    def merit(self, rho: float) -> float:
+        return self.F + rho * self.viol
+
+
+def _row_values(pt: _Point, ids: list[tuple[tuple[str, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                margin: float) -> np.ndarray:
+    """The QP rows' constant parts at ``pt`` (``sign y_t(k)`` of the target rows with the signs of the point
+    they were selected at, ``g + margin`` of the limit rows), in the QP's row order."""
+    out = []
+    for (kind, i), k, _c, _fac, sg in ids:
+        out.append(sg * pt.ys[i][k] if kind == "t" else pt.rows[i].reshape(-1)[k] + margin)
+    return np.concatenate(out)
+
+
+def _widen(mask: np.ndarray, v: np.ndarray, nb: int) -> np.ndarray:
+    """``mask`` (local maxima of ``v`` along axis 0) with neighbours: ``nb = 1`` adds the larger neighbour of each
+    (the side the continuous peak leans to, where the discrete maximum moves first), ``nb >= 2`` the ``nb - 1``
+    nearest samples on both sides and the larger neighbour."""
+    out = mask.copy()
+    if nb >= 1:
+        left, right = np.roll(v, 1, axis=0), np.roll(v, -1, axis=0)
+        out |= np.roll(mask & (left >= right), -1, axis=0) | np.roll(mask & (right > left), 1, axis=0)
+    for j in range(1, nb):
+        out |= np.roll(mask, j, axis=0) | np.roll(mask, -j, axis=0)
+    return out
+
+
+def _local_max(v: np.ndarray) -> np.ndarray:
+    """Periodic local maxima along axis 0 (``>=`` both neighbours)."""
+    return (v >= np.roll(v, 1, axis=0)) & (v >= np.roll(v, -1, axis=0))
+
+
+def _target_rms(space: ReducedSpace, theta: np.ndarray) -> list[float]:
+    # with free phases only every signal's rms is a constant of the model (Parseval); computed once
+    xs = space.samples(theta)
+    return [float(t.rms) if t.rms is not None else float(np.sqrt(np.mean(xs[t.signal][:, t.channel] ** 2)))
+            for t in space.targets]
+
+
+def _row_scales(space: ReducedSpace) -> list[float]:
+    out = []
+    for r in space.limits:
+        m = float(np.max(np.abs(r.bound))) if r.bound.size else 0.0
+        out.append(m if m > 0 else 1.0)
+    return out
+
+
+def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
+                ) -> tuple[np.ndarray, str, dict[str, Any]]:
+    """The sequential-QP solve of the exact min-max with limits (module notes).
+
+    Parameters
+    ----------
+    space : ReducedSpace
+        The evaluator (:func:`sqp_space`: one min-max, free phases only).
+    theta0 : numpy.ndarray, shape (space.n,)
+        The start (phases, rad).
+    options : dict, optional
+        See :func:`check_reduced_sqp_options`.
+
+    Returns
+    -------
+    theta : numpy.ndarray
+        The best feasible iterate (the last one when none is feasible).
+    status : str
+        ``"optimal"``, ``"acceptable"`` or ``"infeasible"``.
+    stats : dict
+        ``iterations`` (SQP), ``qp_iterations`` (interior-point iterations in all), ``rows`` (largest QP),
+        ``objective`` (history of ``F``), ``violation`` (final, relative), ``predicted`` (last predicted
+        decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any).
+    """
+    o = check_reduced_sqp_options(dict(options or {}))
+    if space.aggregate != "max" or space.scale_name is not None:
+        raise InputError("reduced_sqp needs one min-max over free phases only (see sqp_space)")
+    theta = np.asarray(theta0, dtype=float).reshape(-1).copy()
+    if theta.shape != (space.n,) or not np.all(np.isfinite(theta)):
+        raise InputError(f"theta0 must be {space.n} finite phases, got shape {theta.shape}")
+    stats: dict[str, Any] = {}
+    if o["warm"] == "al":
+        from crident.solvers.reduced_al import reduced_al
+
+        theta, _st, wst = reduced_al(space, theta, {"p_schedule": o["warm_p"], "inner_maxiter": o["warm_iter"],
+                                                    "max_outer": 3, "polish": "none", "feasibility_tol": 1e-3})
+        stats["warm"] = {k: wst[k] for k in ("iterations", "evaluations", "outer", "violation")}
+    n = space.n
+    rms = _target_rms(space, theta)
+    scales = _row_scales(space)
+    rho, margin, feas = o["penalty"], o["margin"], o["feasibility_tol"]
+    sel, sel_all, nb = o["select"], o["select_all"], o["neighbours"]
+    radius = o["radius"]
+    pt = _Point(space, theta, rms, scales)
+    best = (pt.F, theta.copy()) if pt.viol <= feas else (np.inf, theta.copy())
+    keep: dict[tuple[str, int], np.ndarray] = {}  # rows with a positive multiplier in the last QP: flat indices
+    lam_w: dict[str, np.ndarray] | None = None  # the last QP's multipliers as sample weights per signal
+    hist = [pt.F]
+    qp_its = maxrows = 0
+    converged = False
+    pred = np.inf
+    t_qp = 0.0
+    socs = socs_ok = 0
+    it = 0
+    for it in range(1, o["max_iter"] + 1):  # noqa: B007 - the count is reported
+        interrupt.check("reduced-sqp solve")
+        theta = pt.theta
+        # ---- rows near the active peaks
+        blocks_a: list[np.ndarray] = []
+        blocks_b: list[np.ndarray] = []
+        ids: list[tuple[tuple[str, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        for ti, (t, y, r) in enumerate(zip(space.targets, pt.ys, rms, strict=True)):
+            a = np.abs(y)
+            pick = _widen((a >= pt.F * (1.0 - sel)) & _local_max(a), a, nb) | (a >= pt.F * (1.0 - sel_all))
+            prev = keep.get(("t", ti))
+            if prev is not None:
+                pick[prev] = True
+            k = np.flatnonzero(pick)
+            if not k.size:
+                continue
+            sg = np.where(y[k] >= 0, 1.0, -1.0)
+            J = space.sample_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) * (sg / r)[:, None]
+            ids.append((("t", ti), k, np.full(k.size, t.channel), sg / r, sg))
+            blocks_a.append(np.hstack([J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
+            blocks_b.append(-sg * y[k])
+        for li, (lim, g, sc) in enumerate(zip(space.limits, pt.rows, scales, strict=True)):
+            pick = _widen((g >= -sel) & _local_max(g), g, nb) | (g >= -sel_all)
+            prev = keep.get(("l", li))
+            if prev is not None:
+                pick.reshape(-1)[prev] = True
+            kk, jj = np.nonzero(pick)
+            if not kk.size:
+                continue
+            ch = np.asarray(lim.channels)[jj]
+            J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
+            ids.append((("l", li), np.ravel_multi_index((kk, jj), g.shape), ch, np.full(kk.size, lim.sign / sc),
+                        np.ones(kk.size)))
+            blocks_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
+            blocks_b.append(-g[kk, jj] - margin)
+        A = np.vstack(blocks_a)
+        b = np.concatenate(blocks_b)
+        maxrows = max(maxrows, A.shape[0])
+        # ---- the convexified diagonal curvature of the Lagrangian
+        if lam_w:
+            hd = np.abs(space.phase_hessian_diagonal(theta, lam_w))
+            hd = hd + o["damping"] * max(float(np.mean(hd)), 1e-12)
+        else:
+            hd = np.full(n, o["damping"])
+        h = np.concatenate([hd, [0.0, 0.0]])
+        cost = np.zeros(n + 2)
+        cost[n], cost[n + 1] = 1.0, rho
+        lo = np.concatenate([np.full(n, -radius), [-np.inf, 0.0]])
+        hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
+        t1 = time.process_time()
+        x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
+        t_qp += time.process_time() - t1
+        qp_its += qn
+        if qst == "failed":
+            radius *= 0.25
+            if radius < 1e-9:
+                break
+            continue
+        d, tau, s_ = x[:n], float(x[n]), float(x[n + 1])
+        # ---- multipliers for the next curvature and the rows to keep
+        keep, lam_w = {}, {}
+        slack = b - A @ x
+        pos = 0
+        for (kind, i), k, c, fac, _sg in ids:
+            zb = z[pos: pos + k.size]
+            pos += k.size
+            on = zb > slack[pos - k.size: pos]  # active: the multiplier above the row's slack
+            if not on.any():
+                continue
+            keep[(kind, i)] = k[on]
+            if kind == "t":
+                sig = space.targets[i].signal
+                G = lam_w.setdefault(sig, np.zeros((space.Ns, space.widths[sig])))
+                np.add.at(G, (k[on], c[on]), zb[on] * fac[on])
+            else:
+                lim = space.limits[i]
+                W = np.zeros((space.Ns, len(lim.channels)))
+                W.reshape(-1)[k[on]] = zb[on] / scales[i]
+                Gl = np.asarray(lim.adjoint(W, space.widths[lim.signal]))
+                lam_w[lim.signal] = lam_w.get(lim.signal, 0.0) + Gl
+        # ---- predicted decrease of the merit and the line search
+        m0 = pt.merit(rho)
+        lin_pred = m0 - (tau + rho * s_)
+        pred = lin_pred - 0.5 * float(np.sum(hd * d * d))
+        if lin_pred <= o["tol"] * max(1.0, pt.F):
+            converged = True
+            break
+        alpha = 1.0
+        accepted = False
+        cand = _Point(space, theta + d, rms, scales)
+        if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
+            accepted = True
+        elif o["soc"]:  # a second-order correction: the same QP with the rows' values at the trial point
+            b2 = -_row_values(cand, ids, margin) + A[:, :n] @ d
+            t1 = time.process_time()
+            x2, _z2, qst2, qn2 = dense_qp(h, cost, A, b2, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
+            t_qp += time.process_time() - t1
+            qp_its += qn2
+            socs += 1
+            if qst2 != "failed":
+                cand2 = _Point(space, theta + x2[:n], rms, scales)
+                if cand2.merit(rho) <= m0 - 1e-4 * lin_pred:
+                    accepted, cand, d = True, cand2, x2[:n]
+                    socs_ok += 1
+        while not accepted and alpha >= 1e-4:
+            alpha *= 0.5
+            cand = _Point(space, theta + alpha * d, rms, scales)
+            if cand.merit(rho) <= m0 - 1e-4 * alpha * lin_pred:
+                accepted = True
+        if not accepted:
+            radius = max(0.25 * radius, 1e-9)
+            if radius <= 1e-9:
+                break
+            continue
+        pt = cand
+        if _DEBUG:
+            print(f"{it:4d} F {pt.F:.6f} viol {pt.viol:.2e} alpha {alpha:.3g} step {float(np.max(np.abs(alpha * d))):.3g} "
+                  f"radius {radius:.3g} rows {A.shape[0]} lin_pred {lin_pred:.2e} qp {qn} act {sum(v.size for v in keep.values())}"
+                  + (" " + str([(w, k.size) for w, k, *_ in ids]) if _DEBUG > 1 else ""))
+        hist.append(pt.F)
+        if pt.viol <= feas and pt.F < best[0]:
+            best = (pt.F, pt.theta.copy())
+        step = float(np.max(np.abs(alpha * d)))
+        if alpha == 1.0 and step >= 0.9 * radius:
+            radius = min(2.0 * radius, o["radius_max"])
+        elif alpha < 0.25:
+            radius = max(0.5 * radius, 1e-9)
+    out = best[1] if np.isfinite(best[0]) else pt.theta
+    fin = _Point(space, out, rms, scales)
+    if fin.viol > feas:
+        status = "infeasible"
+    else:
+        status = "optimal" if converged else "acceptable"
+    stats.update({"iterations": it, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
+                  "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp, "soc": socs, "soc_accepted": socs_ok,
+                  "radius": radius})
+    return out, status, stats
+
+
+class ReducedSQPBackend(Backend):
+    """The exact min-max crest factor (or peak) with move and amplitude limits by sequential QP in the phases
+    (see the module notes): the diagonal Lagrangian curvature by FFT, dense interior-point QPs on the rows near
+    the active peaks, a line search on the exact merit."""
+
+    name = "reduced-sqp"
+    accepts_text = ("one min-max objective (crest factor or peak) of signals linear in one multisine's line "
+                    "coefficients (a Multisine with free phases only, through LinearSteadyState/Gain blocks), "
+                    "with move and amplitude limits")
+    requires = ("scipy",)
+    native_solves = False
+
+    def accepts(self, formulation: Formulation) -> tuple[bool, str]:
+        if S.MINMAX not in formulation.structure:
+            return False, f"the objective declares no '{S.MINMAX}'"
+        try:
+            sqp_space(formulation)
+        except InputError as exc:
+            return False, str(exc)
+        return True, ""
+
+    def accepts_auto(self, formulation: Formulation) -> tuple[bool, str]:
+        """What ``solver="auto"`` hands this backend: a constrained min-max crest factor (a ``crest-factor``
+        objective with at least one limit block) that :meth:`accepts` takes."""
+        st = formulation.structure
+        if S.CREST_FACTOR not in st or S.LIMITS not in st:
+            return False, f"auto takes reduced-sqp for constrained crest factors ('{S.CREST_FACTOR}' and " \
+                          f"'{S.LIMITS}')"
+        return self.accepts(formulation)
+
+    def check_options(self, options: dict[str, Any]) -> None:
+        check_reduced_sqp_options(dict(options))
+
+    def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
+                   options: dict[str, Any]) -> RawSolution:
+        t0 = time.perf_counter()
+        space = sqp_space(formulation)
+        compile_s = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        theta, status, stats = reduced_sqp(space, space.theta(x0), options)
+        values = space.values(theta)
+        if not np.all(np.isfinite(theta)):
+            status = "failed"
+        else:  # the epigraph variable and any lifted samples from their initialisers at the design
+            from crident.formulations.algebra import NumpyOps
+
+            formulation.build(NumpyOps(), values=values, rng=np.random.default_rng(0))
+        secs = time.perf_counter() - t1
+        return RawSolution(values=values, status=status, iterations=int(stats["iterations"]), seconds=secs,
+                           message=f"reduced-sqp: {status} after {stats['iterations']} iterations, largest relative "
+                                   f"violation {stats['violation']:.3g}, predicted decrease {stats['predicted']:.3g}",
+                           stats=stats, compile_seconds=compile_s)
