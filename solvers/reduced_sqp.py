@@ -56,26 +56,26 @@ __all__ = ["DEFAULTS", "ReducedSQPBackend", "check_reduced_sqp_options", "dense_
            "sqp_space"]
 
 DEFAULTS: dict[str, Any] = {
-    "max_iter": 300,
+    "max_iter": 200,
     "tol": 1e-9,
     "feasibility_tol": 1e-6,
-    "margin": 1e-7,
-    "select": 0.05,
-    "select_all": 0.002,
+    "margin": 1e-5,
+    "select": 0.02,
+    "select_all": 0.0005,
     "neighbours": 1,
-    "penalty": 100.0,
-    "radius": 0.3,
+    "penalty": 10.0,
+    "radius": 0.1,
     "radius_max": 1.0,
     "damping": 1e-3,
-    "qp_tol": 1e-8,
+    "qp_tol": 1e-6,
     "qp_max_iter": 60,
-    "soc": True,
-    "warm": "none",
-    "warm_p": (8, 16),
+    "soc": False,
+    "restore_iter": 30,
+    "warm": "al",
+    "warm_p": (8, 16, 32),
     "warm_iter": 100,
 }
 """The options the backend starts from (a user's options override them)."""
-_DEBUG = False
 
 
 def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
@@ -94,6 +94,7 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     if unknown:
         raise InputError(f"reduced-sqp options {unknown} are unknown; known: {sorted(DEFAULTS)}")
     o = {**DEFAULTS, **options}
+    o["restore_iter"] = require_int("reduced-sqp option 'restore_iter'", o["restore_iter"], 0)
     for k in ("max_iter", "qp_max_iter", "warm_iter"):
         o[k] = require_int(f"reduced-sqp option {k!r}", o[k], 1)
     for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol"):
@@ -167,8 +168,6 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         rpu = np.where(hu, x + wu - hiv, 0.0)
         rpl = np.where(hl, -x + wl + lov, 0.0)
         gap = (float(w @ z) + float(wu[hu] @ zu[hu]) + float(wl[hl] @ zl[hl])) / max(m + nb, 1)
-        if _DEBUG > 1:
-            print("qp", it, np.max(np.abs(rd)), np.max(np.abs(rp)), np.max(np.abs(rpu)), np.max(np.abs(rpl)), gap)
         if (np.max(np.abs(rd), initial=0.0) <= tol * scale_c and np.max(np.abs(rp), initial=0.0) <= tol * scale_b
                 and max(np.max(np.abs(rpu), initial=0.0), np.max(np.abs(rpl), initial=0.0)) <= tol * scale_b
                 and gap <= tol):
@@ -191,35 +190,10 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
                 status = "failed"
                 break
 
-        def step(rc: np.ndarray, rcu: np.ndarray, rcl: np.ndarray, L: np.ndarray = L, D: np.ndarray = D,
-                 rd: np.ndarray = rd, rp: np.ndarray = rp, rpu: np.ndarray = rpu, rpl: np.ndarray = rpl
-                 ) -> tuple[np.ndarray, ...]:
-            r = -rd - A.T @ ((rc + z * rp) / w)
-            r = r - np.where(hu, (rcu + zu * rpu) / wu, 0.0) + np.where(hl, (rcl + zl * rpl) / wl, 0.0)
-            dx = _chol_solve(L, r)
-            dw = -rp - A @ dx
-            dz = (rc - z * dw) / w
-            dwu = np.where(hu, -rpu - dx, 0.0)
-            dzu = np.where(hu, (rcu - zu * dwu) / wu, 0.0)
-            dwl = np.where(hl, -rpl + dx, 0.0)
-            dzl = np.where(hl, (rcl - zl * dwl) / wl, 0.0)
-            return dx, dw, dz, dwu, dzu, dwl, dzl
-
-        def max_step(v: np.ndarray, dv: np.ndarray, mask: np.ndarray | None = None) -> float:
-            neg = dv < 0
-            if mask is not None:
-                neg &= mask
-            return float(np.min(-v[neg] / dv[neg], initial=np.inf))
-
-        def alphas(dw: np.ndarray, dz: np.ndarray, dwu: np.ndarray, dzu: np.ndarray, dwl: np.ndarray,
-                   dzl: np.ndarray) -> tuple[float, float]:
-            ap = min(1.0, max_step(w, dw), max_step(wu, dwu, hu), max_step(wl, dwl, hl))
-            ad = min(1.0, max_step(z, dz), max_step(zu, dzu, hu), max_step(zl, dzl, hl))
-            return ap, ad
-
         # predictor
-        aff = step(-w * z, np.where(hu, -wu * zu, 0.0), np.where(hl, -wl * zl, 0.0))
-        ap, ad = alphas(*aff[1:])
+        st = (A, L, rd, rp, rpu, rpl, w, z, wu, zu, wl, zl, hu, hl)
+        aff = _ipm_step(st, -w * z, np.where(hu, -wu * zu, 0.0), np.where(hl, -wl * zl, 0.0))
+        ap, ad = _ipm_alphas(st, *aff[1:])
         ap = ad = min(ap, ad)
         mu = gap
         w_a, z_a = w + ap * aff[1], z + ad * aff[2]
@@ -230,8 +204,8 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         rc = -w * z - aff[1] * aff[2] + sigma * mu
         rcu = np.where(hu, -wu * zu - aff[3] * aff[4] + sigma * mu, 0.0)
         rcl = np.where(hl, -wl * zl - aff[5] * aff[6] + sigma * mu, 0.0)
-        dx, dw, dz, dwu, dzu, dwl, dzl = step(rc, rcu, rcl)
-        ap, ad = alphas(dw, dz, dwu, dzu, dwl, dzl)
+        dx, dw, dz, dwu, dzu, dwl, dzl = _ipm_step(st, rc, rcu, rcl)
+        ap, ad = _ipm_alphas(st, dw, dz, dwu, dzu, dwl, dzl)
         ap = ad = min(1.0, 0.995 * min(ap, ad))  # one step length: the dual residual holds h x
         x = x + ap * dx
         w = w + ap * dw
@@ -244,6 +218,38 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
             status = "failed"
             break
     return x, z, status, it
+
+
+def _ipm_step(st: tuple[np.ndarray, ...], rc: np.ndarray, rcu: np.ndarray, rcl: np.ndarray
+              ) -> tuple[np.ndarray, ...]:
+    """One Newton direction of the interior point from the Cholesky factor ``L`` of the normal matrix."""
+    A, L, rd, rp, rpu, rpl, w, z, wu, zu, wl, zl, hu, hl = st
+    r = -rd - A.T @ ((rc + z * rp) / w)
+    r = r - np.where(hu, (rcu + zu * rpu) / wu, 0.0) + np.where(hl, (rcl + zl * rpl) / wl, 0.0)
+    dx = _chol_solve(L, r)
+    dw = -rp - A @ dx
+    dz = (rc - z * dw) / w
+    dwu = np.where(hu, -rpu - dx, 0.0)
+    dzu = np.where(hu, (rcu - zu * dwu) / wu, 0.0)
+    dwl = np.where(hl, -rpl + dx, 0.0)
+    dzl = np.where(hl, (rcl - zl * dwl) / wl, 0.0)
+    return dx, dw, dz, dwu, dzu, dwl, dzl
+
+
+def _max_step(v: np.ndarray, dv: np.ndarray, mask: np.ndarray | None = None) -> float:
+    neg = dv < 0
+    if mask is not None:
+        neg &= mask
+    return float(np.min(-v[neg] / dv[neg], initial=np.inf))
+
+
+def _ipm_alphas(st: tuple[np.ndarray, ...], dw: np.ndarray, dz: np.ndarray, dwu: np.ndarray, dzu: np.ndarray,
+                dwl: np.ndarray, dzl: np.ndarray) -> tuple[float, float]:
+    """The largest primal and dual steps (at most 1) that keep the slacks and multipliers positive."""
+    _A, _L, _rd, _rp, _rpu, _rpl, w, z, wu, zu, wl, zl, hu, hl = st
+    ap = min(1.0, _max_step(w, dw), _max_step(wu, dwu, hu), _max_step(wl, dwl, hl))
+    ad = min(1.0, _max_step(z, dz), _max_step(zu, dzu, hu), _max_step(zl, dzl, hl))
+    return ap, ad
 
 
 def _gram(B: np.ndarray, n: int) -> np.ndarray:
@@ -391,141 +397,146 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     t_qp = 0.0
     socs = socs_ok = 0
     it = 0
-    for it in range(1, o["max_iter"] + 1):  # noqa: B007 - the count is reported
-        interrupt.check("reduced-sqp solve")
-        theta = pt.theta
-        # ---- rows near the active peaks
-        blocks_a: list[np.ndarray] = []
-        blocks_b: list[np.ndarray] = []
-        ids: list[tuple[tuple[str, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-        for ti, (t, y, r) in enumerate(zip(space.targets, pt.ys, rms, strict=True)):
-            a = np.abs(y)
-            pick = _widen((a >= pt.F * (1.0 - sel)) & _local_max(a), a, nb) | (a >= pt.F * (1.0 - sel_all))
-            prev = keep.get(("t", ti))
-            if prev is not None:
-                pick[prev] = True
-            k = np.flatnonzero(pick)
-            if not k.size:
-                continue
-            sg = np.where(y[k] >= 0, 1.0, -1.0)
-            J = space.sample_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) * (sg / r)[:, None]
-            ids.append((("t", ti), k, np.full(k.size, t.channel), sg / r, sg))
-            blocks_a.append(np.hstack([J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
-            blocks_b.append(-sg * y[k])
-        for li, (lim, g, sc) in enumerate(zip(space.limits, pt.rows, scales, strict=True)):
-            pick = _widen((g >= -sel) & _local_max(g), g, nb) | (g >= -sel_all)
-            prev = keep.get(("l", li))
-            if prev is not None:
-                pick.reshape(-1)[prev] = True
-            kk, jj = np.nonzero(pick)
-            if not kk.size:
-                continue
-            ch = np.asarray(lim.channels)[jj]
-            J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
-            ids.append((("l", li), np.ravel_multi_index((kk, jj), g.shape), ch, np.full(kk.size, lim.sign / sc),
-                        np.ones(kk.size)))
-            blocks_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
-            blocks_b.append(-g[kk, jj] - margin)
-        A = np.vstack(blocks_a)
-        b = np.concatenate(blocks_b)
-        maxrows = max(maxrows, A.shape[0])
-        # ---- the convexified diagonal curvature of the Lagrangian
-        if lam_w:
-            hd = np.abs(space.phase_hessian_diagonal(theta, lam_w))
-            hd = hd + o["damping"] * max(float(np.mean(hd)), 1e-12)
-        else:
-            hd = np.full(n, o["damping"])
-        h = np.concatenate([hd, [0.0, 0.0]])
-        cost = np.zeros(n + 2)
-        cost[n], cost[n + 1] = 1.0, rho
-        lo = np.concatenate([np.full(n, -radius), [-np.inf, 0.0]])
-        hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
-        t1 = time.process_time()
-        x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
-        t_qp += time.process_time() - t1
-        qp_its += qn
-        if qst == "failed":
-            radius *= 0.25
-            if radius < 1e-9:
+    total = 0
+    for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
+        if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
+            if pt.viol <= feas or not pt.F < best[0] or not n_iter:
                 break
-            continue
-        d, tau, s_ = x[:n], float(x[n]), float(x[n + 1])
-        # ---- multipliers for the next curvature and the rows to keep
-        keep, lam_w = {}, {}
-        slack = b - A @ x
-        pos = 0
-        for (kind, i), k, c, fac, _sg in ids:
-            zb = z[pos: pos + k.size]
-            pos += k.size
-            on = zb > slack[pos - k.size: pos]  # active: the multiplier above the row's slack
-            if not on.any():
-                continue
-            keep[(kind, i)] = k[on]
-            if kind == "t":
-                sig = space.targets[i].signal
-                G = lam_w.setdefault(sig, np.zeros((space.Ns, space.widths[sig])))
-                np.add.at(G, (k[on], c[on]), zb[on] * fac[on])
+            rho *= 100.0
+            converged = False
+        for it in range(1, n_iter + 1):  # noqa: B007 - the count is reported
+            total += 1
+            interrupt.check("reduced-sqp solve")
+            theta = pt.theta
+            # ---- rows near the active peaks
+            blocks_a: list[np.ndarray] = []
+            blocks_b: list[np.ndarray] = []
+            ids: list[tuple[tuple[str, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+            for ti, (t, y, r) in enumerate(zip(space.targets, pt.ys, rms, strict=True)):
+                a = np.abs(y)
+                pick = _widen((a >= pt.F * (1.0 - sel)) & _local_max(a), a, nb) | (a >= pt.F * (1.0 - sel_all))
+                prev = keep.get(("t", ti))
+                if prev is not None:
+                    pick[prev] = True
+                k = np.flatnonzero(pick)
+                if not k.size:
+                    continue
+                sg = np.where(y[k] >= 0, 1.0, -1.0)
+                J = space.sample_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) * (sg / r)[:, None]
+                ids.append((("t", ti), k, np.full(k.size, t.channel), sg / r, sg))
+                blocks_a.append(np.hstack([J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
+                blocks_b.append(-sg * y[k])
+            for li, (lim, g, sc) in enumerate(zip(space.limits, pt.rows, scales, strict=True)):
+                pick = _widen((g >= -sel) & _local_max(g), g, nb) | (g >= -sel_all)
+                prev = keep.get(("l", li))
+                if prev is not None:
+                    pick.reshape(-1)[prev] = True
+                kk, jj = np.nonzero(pick)
+                if not kk.size:
+                    continue
+                ch = np.asarray(lim.channels)[jj]
+                J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
+                ids.append((("l", li), np.ravel_multi_index((kk, jj), g.shape), ch, np.full(kk.size, lim.sign / sc),
+                            np.ones(kk.size)))
+                blocks_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
+                blocks_b.append(-g[kk, jj] - margin)
+            A = np.vstack(blocks_a)
+            b = np.concatenate(blocks_b)
+            maxrows = max(maxrows, A.shape[0])
+            # ---- the convexified diagonal curvature of the Lagrangian
+            if lam_w:
+                hd = np.abs(space.phase_hessian_diagonal(theta, lam_w))
+                hd = hd + o["damping"] * max(float(np.mean(hd)), 1e-12)
             else:
-                lim = space.limits[i]
-                W = np.zeros((space.Ns, len(lim.channels)))
-                W.reshape(-1)[k[on]] = zb[on] / scales[i]
-                Gl = np.asarray(lim.adjoint(W, space.widths[lim.signal]))
-                lam_w[lim.signal] = lam_w.get(lim.signal, 0.0) + Gl
-        # ---- predicted decrease of the merit and the line search
-        m0 = pt.merit(rho)
-        lin_pred = m0 - (tau + rho * s_)
-        pred = lin_pred - 0.5 * float(np.sum(hd * d * d))
-        if lin_pred <= o["tol"] * max(1.0, pt.F):
-            converged = True
-            break
-        alpha = 1.0
-        accepted = False
-        cand = _Point(space, theta + d, rms, scales)
-        if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
-            accepted = True
-        elif o["soc"]:  # a second-order correction: the same QP with the rows' values at the trial point
-            b2 = -_row_values(cand, ids, margin) + A[:, :n] @ d
+                hd = np.full(n, o["damping"])
+            h = np.concatenate([hd, [0.0, 0.0]])
+            cost = np.zeros(n + 2)
+            cost[n], cost[n + 1] = 1.0, rho
+            lo = np.concatenate([np.full(n, -radius), [-np.inf, 0.0]])
+            hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
             t1 = time.process_time()
-            x2, _z2, qst2, qn2 = dense_qp(h, cost, A, b2, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
+            x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
             t_qp += time.process_time() - t1
-            qp_its += qn2
-            socs += 1
-            if qst2 != "failed":
-                cand2 = _Point(space, theta + x2[:n], rms, scales)
-                if cand2.merit(rho) <= m0 - 1e-4 * lin_pred:
-                    accepted, cand, d = True, cand2, x2[:n]
-                    socs_ok += 1
-        while not accepted and alpha >= 1e-4:
-            alpha *= 0.5
-            cand = _Point(space, theta + alpha * d, rms, scales)
-            if cand.merit(rho) <= m0 - 1e-4 * alpha * lin_pred:
-                accepted = True
-        if not accepted:
-            radius = max(0.25 * radius, 1e-9)
-            if radius <= 1e-9:
+            qp_its += qn
+            if qst == "failed":
+                radius *= 0.25
+                if radius < 1e-9:
+                    break
+                continue
+            d, tau, s_ = x[:n], float(x[n]), float(x[n + 1])
+            # ---- multipliers for the next curvature and the rows to keep
+            keep, lam_w = {}, {}
+            slack = b - A @ x
+            pos = 0
+            for (kind, i), k, c, fac, _sg in ids:
+                zb = z[pos: pos + k.size]
+                pos += k.size
+                on = zb > slack[pos - k.size: pos]  # active: the multiplier above the row's slack
+                if not on.any():
+                    continue
+                keep[(kind, i)] = k[on]
+                if kind == "t":
+                    sig = space.targets[i].signal
+                    G = lam_w.setdefault(sig, np.zeros((space.Ns, space.widths[sig])))
+                    np.add.at(G, (k[on], c[on]), zb[on] * fac[on])
+                else:
+                    lim = space.limits[i]
+                    W = np.zeros((space.Ns, len(lim.channels)))
+                    W.reshape(-1)[k[on]] = zb[on] / scales[i]
+                    Gl = np.asarray(lim.adjoint(W, space.widths[lim.signal]))
+                    lam_w[lim.signal] = lam_w.get(lim.signal, 0.0) + Gl
+            # ---- predicted decrease of the merit and the line search
+            m0 = pt.merit(rho)
+            lin_pred = m0 - (tau + rho * s_)
+            pred = lin_pred - 0.5 * float(np.sum(hd * d * d))
+            if lin_pred <= o["tol"] * max(1.0, pt.F):
+                converged = True
                 break
-            continue
-        pt = cand
-        if _DEBUG:
-            print(f"{it:4d} F {pt.F:.6f} viol {pt.viol:.2e} alpha {alpha:.3g} step {float(np.max(np.abs(alpha * d))):.3g} "
-                  f"radius {radius:.3g} rows {A.shape[0]} lin_pred {lin_pred:.2e} qp {qn} act {sum(v.size for v in keep.values())}"
-                  + (" " + str([(w, k.size) for w, k, *_ in ids]) if _DEBUG > 1 else ""))
-        hist.append(pt.F)
-        if pt.viol <= feas and pt.F < best[0]:
-            best = (pt.F, pt.theta.copy())
-        step = float(np.max(np.abs(alpha * d)))
-        if alpha == 1.0 and step >= 0.9 * radius:
-            radius = min(2.0 * radius, o["radius_max"])
-        elif alpha < 0.25:
-            radius = max(0.5 * radius, 1e-9)
+            alpha = 1.0
+            accepted = False
+            cand = _Point(space, theta + d, rms, scales)
+            if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
+                accepted = True
+            elif o["soc"]:  # a second-order correction: the same QP with the rows' values at the trial point
+                b2 = -_row_values(cand, ids, margin) + A[:, :n] @ d
+                t1 = time.process_time()
+                x2, _z2, qst2, qn2 = dense_qp(h, cost, A, b2, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
+                t_qp += time.process_time() - t1
+                qp_its += qn2
+                socs += 1
+                if qst2 != "failed":
+                    cand2 = _Point(space, theta + x2[:n], rms, scales)
+                    if cand2.merit(rho) <= m0 - 1e-4 * lin_pred:
+                        accepted, cand, d = True, cand2, x2[:n]
+                        socs_ok += 1
+            while not accepted and alpha >= 1e-4:
+                alpha *= 0.5
+                cand = _Point(space, theta + alpha * d, rms, scales)
+                if cand.merit(rho) <= m0 - 1e-4 * alpha * lin_pred:
+                    accepted = True
+            if not accepted:
+                radius = max(0.25 * radius, 1e-9)
+                if radius <= 1e-9:
+                    break
+                continue
+            pt = cand
+            hist.append(pt.F)
+            if pt.viol <= feas and pt.F < best[0]:
+                best = (pt.F, pt.theta.copy())
+            step = float(np.max(np.abs(alpha * d)))
+            if alpha == 1.0 and step >= 0.9 * radius:
+                radius = min(2.0 * radius, o["radius_max"])
+            elif alpha < 0.25:
+                radius = max(0.5 * radius, 1e-9)
     out = best[1] if np.isfinite(best[0]) else pt.theta
     fin = _Point(space, out, rms, scales)
     if fin.viol > feas:
         status = "infeasible"
     else:
         status = "optimal" if converged else "acceptable"
-    stats.update({"iterations": it, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
-                  "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp, "soc": socs, "soc_accepted": socs_ok,
+    stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
+                  "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
+                  "soc": socs, "soc_accepted": socs_ok,
                   "radius": radius})
     return out, status, stats
 

@@ -1,0 +1,184 @@
+"""The ``reduced-sqp`` backend (``crident.solvers.reduced_sqp``): its dense QP, the diagonal Lagrangian curvature,
+first-order optimality and limits of its designs, and its place in ``solver="auto"``.
+
+Small Jacobsen-Skogestad designs (Ns = 120, 20 lines) with limits that bind; each solve takes well under a
+second except the Ipopt comparison.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from crident.formulations import Formulation
+from crident.formulations.algebra import CasadiOps
+from crident.formulations.named import min_cf_u, min_max_cf
+from crident.plants import jacobsen_skogestad
+from crident.solvers import choose, solve
+from crident.solvers.reduced import ReducedSpace
+from crident.solvers.reduced_sqp import dense_qp, reduced_sqp, sqp_space
+
+from crident.errors import InputError
+from crident.signals.layouts import modified_zippered, zippered
+
+
+def _layout(Ns: int = 120):
+    return modified_zippered(2, Ns, 8.0, 10, na=10, gamma=70.0, hf=0.1, coefficient="power", amplitude=0.00118)
+
+
+def _tight(Ns: int = 120, lift: bool = True) -> Formulation:
+    """Limits that bind: |y| <= 1.6 rms(y), |dy| <= 0.9 rms(y), |du| <= 0.2 (random phases violate them)."""
+    L = _layout(Ns)
+    P = jacobsen_skogestad()
+    ry = float(np.max(ReducedSpace(min_max_cf(L, P)).fixed_rms["y"]))
+    return min_max_cf(L, P, max_du=0.2, max_abs_y=1.6 * ry, max_dy=0.9 * ry, lift=lift)
+
+
+def _start(f: Formulation, seed: int) -> dict[str, np.ndarray]:
+    R = ReducedSpace(f)
+    return {R.phase_name: f.initial_point(np.random.default_rng(seed))[R.phase_name]}
+
+
+# ------------------------------------------------------------------------------------------ the dense QP
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dense_qp_meets_its_kkt_conditions_and_clarabel(seed: int) -> None:
+    import cvxpy as cp
+
+    rng = np.random.default_rng(seed)
+    n, m = 30, 90
+    A = rng.standard_normal((m, n))
+    b = rng.random(m) + 0.05
+    h = np.r_[rng.random(n - 2), 0.0, 0.0]  # two variables without curvature (the epigraph level, the slack)
+    c = rng.standard_normal(n)
+    lo = np.r_[-np.ones(n - 1), 0.0]
+    hi = np.r_[np.ones(n - 2), np.inf, np.inf]
+    x, z, status, _it = dense_qp(h, c, A, b, lo, hi, tol=1e-10)
+    assert status == "optimal"
+    assert np.max(A @ x - b) <= 1e-9 and np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9)
+    assert np.min(z) >= 0
+    # stationarity: the remaining gradient is a bound multiplier of the right sign at an active bound
+    g = h * x + c + A.T @ z
+    free = (x > lo + 1e-7) & (x < hi - 1e-7)
+    assert np.max(np.abs(g[free]), initial=0.0) <= 1e-7
+    assert np.all(g[x <= lo + 1e-7] >= -1e-7) and np.all(g[x >= hi - 1e-7] <= 1e-7)
+    assert abs(float(z @ (A @ x - b))) <= 1e-8  # complementarity
+    X = cp.Variable(n)
+    prob = cp.Problem(cp.Minimize(c @ X + 0.5 * cp.sum(cp.multiply(h, cp.square(X)))),
+                      [A @ X <= b, X[: n - 1] >= lo[: n - 1], X[n - 1] >= 0, X[: n - 2] <= hi[: n - 2]])
+    prob.solve(solver=cp.CLARABEL)
+    assert float(c @ x + 0.5 * np.sum(h * x * x)) == pytest.approx(prob.value, abs=1e-7)
+
+
+# ------------------------------------------------------------------------------------------ the curvature
+def test_phase_hessian_is_diagonal_and_equals_casadi() -> None:
+    f = _tight(lift=False)
+    R = ReducedSpace(f)
+    rng = np.random.default_rng(3)
+    th = R.theta(f.initial_point(rng))
+    ctx = f.build(CasadiOps("MX"))
+    theta = ctx.var_expr[R.phase_name]
+    G = {s: rng.standard_normal((R.Ns, R.widths[s])) for s in R.signals}
+    expr = sum(ca.sum1(ca.sum2(ctx.signals[s] * ca.DM(G[s]))) for s in R.signals)
+    H = np.asarray(ca.Function("h", [theta], [ca.hessian(expr, theta)[0]])(th))
+    mine = R.phase_hessian_diagonal(th, G)
+    scale = float(np.max(np.abs(H)))
+    assert float(np.max(np.abs(H - np.diag(np.diag(H))))) <= 1e-12 * scale  # exactly diagonal
+    assert float(np.max(np.abs(mine - np.diag(H)))) <= 1e-10 * scale
+    # and the central difference of the gradient along a random direction
+    v = rng.standard_normal(R.n)
+    e = 1e-5
+    fd = (R.vjp(th + e * v, G) - R.vjp(th - e * v, G)) / (2 * e)
+    assert float(np.max(np.abs(fd - mine * v))) <= 1e-6 * float(np.max(np.abs(mine * v)))
+
+
+# ------------------------------------------------------------------------------------------ the backend
+def _first_order_gap(R: ReducedSpace, th: np.ndarray, radius: float = 1e-3) -> float:
+    """The decrease of the merit ``F + 10 max(0, g / bound)`` that its linearisation at ``th`` promises within a
+    box of ``radius`` (a HiGHS LP over every sample and limit row near the peaks, the limits elastic): zero at a
+    first-order (KKT) point, of order ``radius`` times the merit's slope elsewhere."""
+    from scipy.optimize import linprog
+
+    xs = R.samples(th)
+    rows_a, rows_b = [], []
+    F = R.objective(th)
+    for t in R.targets:
+        r = float(np.sqrt(np.mean(xs[t.signal][:, t.channel] ** 2))) if t.rms is None else t.rms
+        y = xs[t.signal][:, t.channel] / r
+        k = np.flatnonzero(np.abs(y) >= F * 0.9)
+        sg = np.sign(y[k])
+        J = R.sample_jacobian(th, t.signal, k, np.full(k.size, t.channel)) * (sg / r)[:, None]
+        rows_a.append(np.hstack([J, -np.ones((k.size, 1)), np.zeros((k.size, 1))]))
+        rows_b.append(-sg * y[k])
+    viol = 0.0
+    for lim in R.limits:
+        g = np.asarray(lim.rows(xs[lim.signal]))
+        kk, jj = np.nonzero(g >= -0.1 * np.max(np.abs(lim.bound)))
+        sc = float(np.max(np.abs(lim.bound)))
+        J = R.sample_jacobian(th, lim.signal, kk, np.asarray(lim.channels)[jj], move=lim.move) * (lim.sign / sc)
+        rows_a.append(np.hstack([J, np.zeros((kk.size, 1)), -np.ones((kk.size, 1))]))
+        rows_b.append(-g[kk, jj] / sc)
+        viol = max(viol, float(np.max(g, initial=0.0)) / sc)
+    cost = np.r_[np.zeros(R.n), 1.0, 10.0]
+    lp = linprog(cost, A_ub=np.vstack(rows_a), b_ub=np.concatenate(rows_b),
+                 bounds=[(-radius, radius)] * R.n + [(None, None), (0.0, None)], method="highs")
+    assert lp.status == 0
+    return F + 10.0 * viol - float(lp.fun)
+
+
+def test_reduced_sqp_design_is_verified_and_first_order_optimal() -> None:
+    f = _tight()
+    x0 = _start(f, 0)
+    R = sqp_space(f)
+    th0 = R.theta(x0)
+    assert R.max_violation(th0) > 1e-4  # the start violates the limits
+    r = solve(f, solver="reduced-sqp", x0=x0)
+    assert r.ok and r.solver == "reduced-sqp" and r.status == "optimal"
+    lim = {k: v for k, v in r.residuals.items() if k.startswith("limit_")}
+    assert lim and max(lim.values()) <= 1e-6  # every limit verified by the registry
+    th = R.theta(r.values)
+    assert r.objective == pytest.approx(R.objective(th), rel=1e-12)
+    # first order: within a box of 1e-3 rad the linearisation promises (almost) nothing, against a clear
+    # decrease at the start
+    assert _first_order_gap(R, th) <= 2e-5
+    assert _first_order_gap(R, th0) > 1e-3
+
+
+def test_reduced_sqp_at_or_below_reduced_al_and_near_ipopt() -> None:
+    f = _tight()
+    x0 = _start(f, 1)
+    sqp = solve(f, solver="reduced-sqp", x0=x0)
+    al = solve(f, solver="reduced-al", x0=x0, options={"p_schedule": (8, 32), "inner_maxiter": 100,
+                                                       "polish_maxiter": 30})
+    ipopt = solve(f, solver="ipopt", x0=x0)
+    assert sqp.ok and al.ok and ipopt.ok
+    assert sqp.objective <= al.objective + 1e-9
+    # the same local problem from the same start: within 0.5 % of Ipopt's crest factor (or below)
+    assert sqp.objective <= ipopt.objective * 1.005
+
+
+def test_reduced_sqp_refuses_what_it_does_not_cover() -> None:
+    snow = min_cf_u(zippered(2, 60, 1.0, 6, na=3), max_abs_u=3.0)  # free phases only: fine
+    assert sqp_space(snow).n == ReducedSpace(snow).n
+    from crident.formulations import CrestFactor, Multisine
+
+    L = zippered(2, 60, 1.0, 6, na=3, snow=(0.5, 2.0))
+    f = Formulation(Multisine(L, free="phases+snow"), objective=CrestFactor(("u",)))
+    assert ReducedSpace(f).scale_name is not None
+    with pytest.raises(InputError, match="free phases only"):
+        sqp_space(f)
+    with pytest.raises(InputError, match="unknown"):
+        solve(_tight(), solver="reduced-sqp", options={"max_iters": 3})
+    with pytest.raises(InputError, match="warm_p"):
+        solve(_tight(), solver="reduced-sqp", options={"warm_p": (8, 9)})
+    with pytest.raises(InputError, match="theta0"):
+        reduced_sqp(sqp_space(_tight()), np.zeros(3))
+
+
+def test_auto_takes_reduced_sqp_for_constrained_crest_factors_only() -> None:
+    assert choose(_tight()) == "reduced-sqp"
+    assert choose(min_cf_u(zippered(2, 60, 1.0, 6, na=3), max_abs_u=3.0)) == "reduced-sqp"
+    assert choose(min_cf_u(zippered(2, 60, 1.0, 6, na=3))) == "polya"  # unconstrained: Pólya as before
+    L = _layout()
+    assert choose(min_max_cf(L, jacobsen_skogestad())) != "reduced-sqp"  # no limits: not handed to it
+    r = solve(_tight(), x0=_start(_tight(), 2))
+    assert r.solver == "reduced-sqp" and r.ok
