@@ -24,6 +24,9 @@ Every strategy works with any registered backend (through :func:`crident.solvers
     A sequence of ever looser models (a bound relaxed step by step), each solve warm-started from the
     design before it; a point whose solve ends above its start keeps the verified start, so the objective
     never increases along the sweep (a Pareto front between the bound and the objective).
+:func:`screened_multistart`
+    Many seeded starts screened cheaply in the reduced space (a short lp continuation under the augmented
+    Lagrangian, no registry round trip), the best few polished with ``reduced-sqp`` (optionally Ipopt after).
 """
 
 from __future__ import annotations
@@ -767,7 +770,122 @@ def monotone_sweep(
     return out
 
 
+SCREEN_DEFAULTS: dict[str, Any] = {"p_schedule": (8, 16), "inner_maxiter": 40, "max_outer": 2, "polish": "none",
+                                   "feasibility_tol": 1e-3}
+"""The ``reduced-al`` options of a screening run (:func:`screened_multistart`)."""
+
+
+def screened_multistart(
+    formulation: Formulation,
+    starts: int = 100,
+    seed: int | None = 0,
+    polish: int = 5,
+    solver: str = "reduced-sqp",
+    options: dict[str, Any] | None = None,
+    screen_options: dict[str, Any] | None = None,
+    penalty: float = 10.0,
+    ipopt_polish: int = 0,
+    tol: float = 1e-6,
+    progress: bool = False,
+) -> Result:
+    """Screen many starts cheaply in the reduced space, polish the best few.
+
+    1. ``starts`` seeded starts (:func:`start_points`: start ``i`` from ``SeedSequence(seed).spawn(starts)[i]``);
+    2. each screened by :func:`crident.solvers.reduced_al.reduced_al` with ``screen_options`` over
+       :data:`SCREEN_DEFAULTS` (a short lp continuation under the augmented Lagrangian, no polish), scored by
+       ``F + penalty * v`` (``F`` the exact min-max objective, ``v`` the largest limit violation relative to its
+       bound) -- tens of milliseconds a start, nothing compiled;
+    3. the ``polish`` best screened points solved by ``solver`` (default ``reduced-sqp``, with ``options``)
+       through the registry, each verified; with ``ipopt_polish > 0`` the best that many of those polished once
+       more by Ipopt from their designs;
+    4. the feasible polished design of lowest objective wins (:func:`best_of`).
+
+    Parameters
+    ----------
+    formulation : Formulation
+        A model the reduced space covers (:class:`crident.solvers.reduced.ReducedSpace`; a min-max objective).
+    starts : int
+        Screened starts (>= 1).
+    seed : int or None
+        Seed of the starts.
+    polish : int
+        Screened points polished (>= 1, at most ``starts``).
+    solver : str
+        Backend of the polish.
+    options, screen_options : dict, optional
+        The polish backend's options; the screening's ``reduced-al`` options.
+    penalty : float
+        Weight of the relative violation in the screening score (> 0).
+    ipopt_polish : int
+        How many of the polished designs Ipopt polishes again (>= 0).
+    tol : float
+        Feasibility tolerance of the verification.
+    progress : bool
+        A tqdm bar over the screened starts.
+
+    Returns
+    -------
+    Result
+        The best polished design; ``history[0]`` is the screening stage (``scores`` and ``objectives`` of every
+        start in start order, ``violations``, ``seconds``, the indices ``polished``), then one stage per polish.
+
+    Raises
+    ------
+    InputError
+        For an argument out of range or a model the reduced space does not cover (naming the block).
+    """
+    from crident.solvers.reduced import ReducedSpace
+    from crident.solvers.reduced_al import check_reduced_al_options, reduced_al
+
+    starts = _check_int("starts", starts, 1)
+    polish = require_int("polish", polish, 1, starts)
+    ipopt_polish = require_int("ipopt_polish", ipopt_polish, 0, polish)
+    penalty = require_finite("penalty", penalty, positive=True)
+    sopts = check_reduced_al_options({**SCREEN_DEFAULTS, **dict(screen_options or {})})
+    t0 = time.perf_counter()
+    space = ReducedSpace(formulation)
+    points = start_points(formulation, starts, seed)
+    scales = [max(float(np.max(np.abs(r.bound))) if r.bound.size else 0.0, 1e-300) for r in space.limits]
+    thetas, objs, viols, scores = [], [], [], []
+    bar = _progress_bar(progress, starts, "screening")
+    try:
+        for pt in points:
+            interrupt.check("screened multistart")
+            th, _status, _st = reduced_al(space, space.theta(pt), sopts)
+            F = space.objective(th) if np.all(np.isfinite(th)) else np.inf
+            rows = space.limit_rows(th) if np.isfinite(F) else {}
+            v = max((float(np.max(g, initial=0.0)) / sc for g, sc in zip(rows.values(), scales, strict=True)),
+                    default=0.0) if np.isfinite(F) else np.inf
+            thetas.append(th)
+            objs.append(float(F))
+            viols.append(float(v))
+            scores.append(float(F + penalty * v))
+            _advance(bar)
+    finally:
+        _close_bar(bar)
+    t_screen = time.perf_counter() - t0
+    order = [int(i) for i in np.argsort(scores, kind="stable")[:polish]]
+    history: list[dict[str, Any]] = [{"stage": "screen", "starts": starts, "scores": scores, "objectives": objs,
+                                      "violations": viols, "seconds": t_screen, "polished": order}]
+    results: list[Result] = []
+    try:
+        for rank_, i in enumerate(order):
+            r = solve(formulation, solver=solver, x0=space.values(thetas[i]), starts=1, options=options, tol=tol)
+            results.append(r)
+            history.append(_stage("polish", r, index=i, rank=rank_, screened=scores[i]))
+        for r in sorted([r for r in results if r.feasible], key=lambda r: r.objective)[:ipopt_polish]:
+            src = r.values.get(space.phase_name)
+            ri = solve(formulation, solver="ipopt", x0={space.phase_name: src}, starts=1, tol=tol)
+            results.append(ri)
+            history.append(_stage("ipopt-polish", ri, from_objective=r.objective))
+    except interrupt.Interrupted as exc:
+        _interrupted_stages(exc, results, history, t0)
+        raise
+    return _finish(best_of(results), history, t0)
+
+
 __all__ = [
+    "SCREEN_DEFAULTS",
     "best_of",
     "best_polya_phases",
     "check_picklable",
@@ -779,6 +897,7 @@ __all__ = [
     "reweighted",
     "scale_limit",
     "scaled_limits",
+    "screened_multistart",
     "start_points",
     "SweepPoint",
     "verified_start",
