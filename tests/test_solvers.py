@@ -336,7 +336,7 @@ def test_backend_refusals_raise_solver_error(f_cfy: Formulation, f_cfu: Formulat
 def test_auto_chooses_backend(f_cfu: Formulation, f_cfy: Formulation, f_lp: Formulation) -> None:
     assert choose(f_lp) == "clarabel"
     assert choose(f_cfu) == "polya"
-    assert choose(f_cfy) == "ipopt"
+    assert choose(f_cfy) == "reduced-sqp"  # a constrained crest factor the reduced space covers
     assert choose(min_cf_u(layout(), max_abs_u=3.0)) == "reduced-sqp"  # constrained CF: the reduced-space SQP
     assert choose(min_cf_u(layout(), model0())) == "polya"  # linear predictor, objective on u only
     r = solve(f_cfu, seed=1)
