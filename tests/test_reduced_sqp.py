@@ -182,3 +182,25 @@ def test_auto_takes_reduced_sqp_for_constrained_crest_factors_only() -> None:
     assert choose(min_max_cf(L, jacobsen_skogestad())) != "reduced-sqp"  # no limits: not handed to it
     r = solve(_tight(), x0=_start(_tight(), 2))
     assert r.solver == "reduced-sqp" and r.ok
+
+
+def test_screened_multistart_polishes_the_best_screened_starts() -> None:
+    from crident.solvers import strategies
+
+    f = _tight()
+    kw = {"starts": 6, "seed": 4, "polish": 2}
+    r = strategies.screened_multistart(f, **kw)
+    screen, polished = r.history[0], r.history[1:]
+    assert screen["stage"] == "screen" and len(screen["scores"]) == 6
+    order = np.argsort(screen["scores"], kind="stable")[:2].tolist()
+    assert screen["polished"] == order and [h["index"] for h in polished] == order
+    assert r.ok and r.solver == "reduced-sqp" and r.max_residual <= 1e-6
+    assert r.objective == min(h["objective"] for h in polished if h["feasible"])
+    for h in polished:  # a polish from a screened point that meets the limits never ends above it
+        if screen["violations"][h["index"]] <= 1e-6:
+            assert h["objective"] <= screen["objectives"][h["index"]] + 1e-9
+    # seeded: the same starts give the same screening
+    again = strategies.screened_multistart(f, starts=6, seed=4, polish=1)
+    assert again.history[0]["scores"] == screen["scores"]
+    with pytest.raises(InputError, match="polish"):
+        strategies.screened_multistart(f, starts=3, polish=4)
