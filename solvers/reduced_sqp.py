@@ -24,9 +24,12 @@ Each iteration:
    sample, every row), Armijo on the QP's predicted decrease; the radius grows after full steps and shrinks
    after short ones.
 
-It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.
-Optionally (``warm="al"``) a short lp continuation under the augmented Lagrangian
-(:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the start.
+It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.  When the
+last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
+``restore_iter`` iterations with ``rho`` a hundred times larger follows.  By default (``warm="al"``) a short lp
+continuation under the augmented Lagrangian (:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the
+start; ``soc=True`` adds a second-order correction (one more QP) when a full step fails the line search (at
+``Ns = 916`` it cost more than it saved).
 
 The status is ``"optimal"`` when it converged and the design meets every limit to ``feasibility_tol``
 (relative to a row's bound), ``"acceptable"`` when it meets the limits on the iteration limit,
@@ -85,10 +88,13 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     ``max_iter`` (SQP iterations), ``tol`` (stop when the predicted decrease of the merit is below ``tol`` times
     ``max(1, F)``), ``feasibility_tol`` (largest violation relative to a row's bound accepted as feasible),
     ``margin`` (the QP's limit rows are tightened by it, relative), ``select`` / ``select_all`` (row
-    selection, relative), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region,
-    rad), ``damping`` (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter``
-    (the interior point), ``warm`` (``"none"`` or ``"al"``: a short augmented-Lagrangian lp continuation first),
-    ``warm_p`` (its even exponents) and ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
+    selection, relative: local maxima within ``select``, every sample within ``select_all``), ``neighbours``
+    (0: the local maxima alone; 1: and the larger neighbour of each; ``k >= 2``: and ``k - 1`` samples either
+    side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
+    (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
+    point), ``soc`` (second-order corrections), ``restore_iter`` (the restoration phase), ``warm`` (``"none"``
+    or ``"al"``: a short augmented-Lagrangian lp continuation first), ``warm_p`` (its even exponents) and
+    ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
     """
     unknown = sorted(set(options) - set(DEFAULTS))
     if unknown:
@@ -396,7 +402,6 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     pred = np.inf
     t_qp = 0.0
     socs = socs_ok = 0
-    it = 0
     total = 0
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
@@ -404,7 +409,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 break
             rho *= 100.0
             converged = False
-        for it in range(1, n_iter + 1):  # noqa: B007 - the count is reported
+        for _ in range(n_iter):
             total += 1
             interrupt.check("reduced-sqp solve")
             theta = pt.theta
@@ -532,8 +537,8 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     fin = _Point(space, out, rms, scales)
     if fin.viol > feas:
         status = "infeasible"
-    else:
-        status = "optimal" if converged else "acceptable"
+    else:  # optimal only when the design returned is the point the iteration converged at
+        status = "optimal" if converged and np.array_equal(out, pt.theta) else "acceptable"
     stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "soc": socs, "soc_accepted": socs_ok,
