@@ -63,7 +63,7 @@ DEFAULTS: dict[str, Any] = {
     "tol": 1e-9,
     "feasibility_tol": 1e-6,
     "margin": 1e-5,
-    "select": 0.02,
+    "select": 0.01,
     "select_all": 0.0005,
     "neighbours": 1,
     "penalty": 10.0,
