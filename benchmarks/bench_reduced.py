@@ -41,6 +41,8 @@ import numpy as np  # noqa: E402
 HERE = Path(__file__).resolve().parent
 SIZES = {316: 27, 916: 78, 2048: 174, 8192: 698}
 AMPLITUDE = 0.00118
+IPOPT_SIZES = (316, 916)
+"""Sizes at which Ipopt runs as the reference (above them it would take 10-50 minutes a start)."""
 
 
 def amplitude(Ns: int) -> float:
@@ -104,7 +106,7 @@ def main() -> None:
         f = problem(Ns)
         for seed in a.seeds:
             key = f"{Ns}/{seed}"
-            if not a.no_ipopt and key not in ref:
+            if not a.no_ipopt and key not in ref and Ns in IPOPT_SIZES:
                 print(f"ipopt Ns={Ns} seed={seed} ...", flush=True)
                 ref[key] = run(f, "ipopt", start(f, seed))
                 a.ipopt_json.write_text(json.dumps(ref, indent=1))
