@@ -292,3 +292,17 @@ def test_line_form_helpers_route_or_refuse_stage_signals() -> None:
     _close(R.sample_jacobian(th, "y", k, c), R.vjp(th, {"y": G}))  # a stage's signal: the batched adjoint
     with pytest.raises(InputError, match="'y'.*time-domain stage"):
         R.sample_curvature(th, "y", k, c)
+
+
+def test_reduced_sqp_refuses_a_model_with_a_time_domain_stage() -> None:
+    """The SQP's diagonal phase Hessian holds for line-form signals only: a periodic ARX stage (phases only, a
+    min-max of u and y with limits, which it would otherwise take) is refused naming the block, and auto does not
+    hand the model to it."""
+    from crident.solvers.base import choose
+    from crident.solvers.reduced_sqp import sqp_space
+
+    f, _ = _arx_periodic()
+    assert ReducedSpace(f).stages  # the evaluator covers it (through the stage) ...
+    with pytest.raises(InputError, match="time-domain stage"):
+        sqp_space(f)  # ... but reduced-sqp does not
+    assert choose(f) != "reduced-sqp"
