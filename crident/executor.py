@@ -102,6 +102,24 @@ class _Star:
         return self.fn(*task)
 
 
+def one_thread(fn: Callable[[Any], R]) -> Callable[[Any], R]:
+    """``fn`` run with the BLAS and OpenMP thread pools of its process held at one thread (``threadpoolctl``),
+    wherever it runs: in this process, a forked or spawned worker, or a Dask worker.  Threaded BLAS sums in
+    another order, so this is what makes a task's numbers equal to the last bit for every executor."""
+    return _OneThread(fn)
+
+
+class _OneThread:
+    def __init__(self, fn: Callable[[Any], Any]) -> None:
+        self.fn = fn
+
+    def __call__(self, task: Any) -> Any:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):
+            return self.fn(task)
+
+
 def _bar(progress: bool, total: int, desc: str) -> Any:
     if not progress:
         return None
@@ -131,7 +149,8 @@ def thread_env() -> Iterator[None]:
 
 
 class Serial:
-    """Run the tasks one after the other in this process (``workers = 1``)."""
+    """Run the tasks one after the other in this process (``workers = 1``), with its BLAS and OpenMP pools held at
+    one thread while they run (``threadpoolctl``), so that the numbers equal a pool worker's to the last bit."""
 
     kind = "serial"
 
@@ -150,9 +169,10 @@ class Serial:
         tasks = list(tasks)
         bar = _bar(progress, len(tasks), desc)
         out: list[R] = []
+        call = one_thread(fn)
         try:
             for t in tasks:
-                out.append(fn(t))
+                out.append(call(t))
                 if bar is not None:
                     bar.update(1)
         finally:
@@ -214,7 +234,7 @@ class LocalPool:
         try:
             with thread_env(), interrupt.activity(f"{desc} on {self.workers} worker processes"), \
                     interrupt.process_pool(min(self.workers, len(tasks)), mp_context=ctx) as pool:
-                futures = {pool.submit(fn, t): i for i, t in enumerate(tasks)}
+                futures = {pool.submit(one_thread(fn), t): i for i, t in enumerate(tasks)}
                 for fut in as_completed(futures):
                     out[futures[fut]] = fut.result()
                     if bar is not None:
@@ -306,7 +326,7 @@ class DaskExecutor:
             return []
         out: list[Any] = [None] * len(tasks)
         bar = _bar(progress, len(tasks), desc)
-        futures = self._client.map(fn, tasks, pure=False)
+        futures = self._client.map(one_thread(fn), tasks, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         try:
             for fut in distributed.as_completed(futures):

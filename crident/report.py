@@ -507,27 +507,10 @@ def _design_figures(folder: Path, T: float, signals: Mapping[str, np.ndarray]) -
     import matplotlib.pyplot as plt
 
     from crident.io import ordered_signals, save_figure
+    from crident.signals.plots import signals_figure
 
     names = ordered_signals(signals)
-    fig, axes = plt.subplots(len(names), 2, figsize=(11, 2.6 * len(names)), squeeze=False)
-    for row, s in enumerate(names):
-        x = np.asarray(signals[s], dtype=float).reshape(len(signals[s]), -1)
-        Ns = x.shape[0]
-        t = np.arange(Ns) * T
-        w = 2 * np.pi * np.arange(Ns // 2 + 1) / (Ns * T)
-        X = np.abs(np.fft.rfft(x, axis=0)) ** 2 / Ns
-        for j in range(x.shape[1]):
-            axes[row, 0].step(t, x[:, j], where="post", label=f"{s}{j + 1}", lw=0.9)
-            nz = X[:, j] > 1e-12 * max(X.max(), 1e-300)
-            axes[row, 1].semilogy(w[nz], X[nz, j], ".", ms=4, label=f"{s}{j + 1}")
-        axes[row, 0].set_ylabel(s)
-        axes[row, 1].set_ylabel(f"|{s}|^2/Ns")
-        axes[row, 0].legend(loc="upper right", fontsize=7)
-        axes[row, 1].legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel("time (min)")
-    axes[-1, 1].set_xlabel("frequency (rad/min)")
-    axes[0, 0].set_title("one cycle")
-    axes[0, 1].set_title("power spectrum")
+    fig = signals_figure(T, signals)
     fig.tight_layout()
     save_figure(fig, folder / "signals.png", dpi=80)
     # the state-space plot: y2 against y1 (u1 against y1 with one output, u2 against u1 without a plant)

@@ -676,21 +676,40 @@ class ReducedALBackend(Backend):
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
-        t0 = time.perf_counter()
-        space = ReducedSpace(formulation)
-        compile_s = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        theta, status, stats = reduced_al(space, space.theta(x0), options)
-        values = space.values(theta)
-        if not np.all(np.isfinite(theta)):
-            status = "failed"
-        else:  # the epigraph variable and the lifted samples from their initialisers at the design
-            formulation.build(_numpy_ops(), values=values, rng=np.random.default_rng(0))
-        secs = time.perf_counter() - t1
-        return RawSolution(values=values, status=status, iterations=int(stats["iterations"]), seconds=secs,
-                           message=f"reduced-al: {status}, largest relative violation {stats['violation']:.3g} "
-                                   f"after {stats['outer']} outer iterations",
-                           stats=stats, compile_seconds=compile_s)
+        return reduced_solution(
+            formulation, x0, options, ReducedSpace, reduced_al,
+            lambda status, stats: f"reduced-al: {status}, largest relative violation {stats['violation']:.3g} "
+                                  f"after {stats['outer']} outer iterations")
+
+
+def reduced_solution(formulation: Formulation, x0: dict[str, np.ndarray], options: dict[str, Any],
+                     space_of: Any, method: Any, message: Any) -> RawSolution:
+    """One start of a reduced-space backend as the registry's :class:`~crident.solvers.base.RawSolution`.
+
+    Parameters
+    ----------
+    formulation, x0, options
+        As :meth:`~crident.solvers.base.Backend.solve_once` receives them.
+    space_of : callable
+        ``space_of(formulation) -> ReducedSpace`` (its time is reported as the compile time).
+    method : callable
+        ``method(space, theta0, options) -> (theta, status, stats)``, ``stats`` holding ``"iterations"``.
+    message : callable
+        ``message(status, stats) -> str``, the solver's one-line account.
+    """
+    t0 = time.perf_counter()
+    space = space_of(formulation)
+    compile_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    theta, status, stats = method(space, space.theta(x0), options)
+    values = space.values(theta)
+    if not np.all(np.isfinite(theta)):
+        status = "failed"
+    else:  # the epigraph variable and any lifted samples from their initialisers at the design
+        formulation.build(_numpy_ops(), values=values, rng=np.random.default_rng(0))
+    secs = time.perf_counter() - t1
+    return RawSolution(values=values, status=status, iterations=int(stats["iterations"]), seconds=secs,
+                       message=message(status, stats), stats=stats, compile_seconds=compile_s)
 
 
 def _numpy_ops() -> Any:

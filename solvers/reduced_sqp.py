@@ -586,20 +586,9 @@ class ReducedSQPBackend(Backend):
 
     def solve_once(self, formulation: Formulation, x0: dict[str, np.ndarray],
                    options: dict[str, Any]) -> RawSolution:
-        t0 = time.perf_counter()
-        space = sqp_space(formulation)
-        compile_s = time.perf_counter() - t0
-        t1 = time.perf_counter()
-        theta, status, stats = reduced_sqp(space, space.theta(x0), options)
-        values = space.values(theta)
-        if not np.all(np.isfinite(theta)):
-            status = "failed"
-        else:  # the epigraph variable and any lifted samples from their initialisers at the design
-            from crident.formulations.algebra import NumpyOps
+        from crident.solvers.reduced_al import reduced_solution
 
-            formulation.build(NumpyOps(), values=values, rng=np.random.default_rng(0))
-        secs = time.perf_counter() - t1
-        return RawSolution(values=values, status=status, iterations=int(stats["iterations"]), seconds=secs,
-                           message=f"reduced-sqp: {status} after {stats['iterations']} iterations, largest relative "
-                                   f"violation {stats['violation']:.3g}, predicted decrease {stats['predicted']:.3g}",
-                           stats=stats, compile_seconds=compile_s)
+        return reduced_solution(
+            formulation, x0, options, sqp_space, reduced_sqp,
+            lambda status, stats: f"reduced-sqp: {status} after {stats['iterations']} iterations, largest relative "
+                                  f"violation {stats['violation']:.3g}, predicted decrease {stats['predicted']:.3g}")

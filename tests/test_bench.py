@@ -154,3 +154,20 @@ def test_column_cases_have_the_thesis_sizes() -> None:
     assert [bench.PROBLEMS[f"column-{n}"].Ns for n in bench.COLUMN_SIZES] == [210, 316, 916, 2048, 8192]
     lay = bench.PROBLEMS["column-316"].build().signal.layout
     assert lay.Ns == 316 and lay.n_lines == 2 * 2 * 27
+
+
+def _blas_threads(_task: object) -> int:
+    from threadpoolctl import threadpool_info
+
+    return max((int(i["num_threads"]) for i in threadpool_info()), default=1)
+
+
+def test_every_executor_runs_tasks_on_one_blas_thread() -> None:
+    """Threaded BLAS sums in another order: a task sees one thread in this process and in a forked worker,
+    whatever this process' own pools hold (the reason the tables agree to the last bit)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2):
+        assert Serial().map(_blas_threads, [0, 1]) == [1, 1]
+        with LocalPool(1, "fork") as pool:
+            assert pool.map(_blas_threads, [0]) == [1]

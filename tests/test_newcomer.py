@@ -392,3 +392,21 @@ def test_reproduction_bar_shows_what_runs_now() -> None:
                 time.sleep(0.02)
             assert "ipopt start 3 of 10" in str(bar.postfix)  # the case is not over, its start is shown
         bar.update(1)
+
+
+def test_signals_figure_draws_into_given_axes_and_returns_their_figure() -> None:
+    """Notebook use: the library's case figure takes a (rows, 2) axes grid and draws every channel there."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from crident.signals.plots import signals_figure
+
+    rng = np.random.default_rng(0)
+    sig = {"u": rng.normal(size=(40, 2)), "y": rng.normal(size=(40, 2))}
+    fig, axes = plt.subplots(2, 2)
+    assert signals_figure(1.0, sig, axes=axes) is fig
+    assert all(len(ax.get_lines()) == 2 for ax in axes.flat)  # two channels per panel, time and spectrum
+    np.testing.assert_array_equal(axes[0, 0].get_lines()[1].get_ydata()[:40], sig["u"][:, 1])
+    plt.close(fig)

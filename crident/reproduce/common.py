@@ -158,30 +158,12 @@ def _save(plt: Any, fig: Any, path: str | Path) -> Path:
 
 
 def plot_case(path: str | Path, T: float, signals: Mapping[str, np.ndarray], title: str = "") -> Path:
-    """One figure per case: one cycle in time (left) and the power spectra (right) of every signal."""
+    """One figure per case: one cycle in time (left) and the power spectra (right) of every signal
+    (:func:`crident.signals.plots.signals_figure`)."""
+    from crident.signals.plots import signals_figure
+
     plt = _plt()
-    names = ordered_signals(signals)
-    fig, axes = plt.subplots(len(names), 2, figsize=(11, 2.6 * len(names)), squeeze=False)
-    for row, s in enumerate(names):
-        x = np.asarray(signals[s], dtype=float)
-        Ns = x.shape[0]
-        t = np.arange(Ns) * T
-        w = 2 * np.pi * np.arange(Ns // 2 + 1) / (Ns * T)
-        X = np.abs(np.fft.rfft(x, axis=0)) ** 2 / Ns
-        for j in range(x.shape[1]):
-            axes[row, 0].step(t, x[:, j], where="post", label=f"{s}{j + 1}", lw=0.9)
-            nz = X[:, j] > 1e-12 * max(X.max(), 1e-300)
-            axes[row, 1].semilogy(w[nz], X[nz, j], ".", ms=4, label=f"{s}{j + 1}")
-        axes[row, 0].set_ylabel(s)
-        axes[row, 0].legend(loc="upper right", fontsize=7)
-        axes[row, 1].legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel("time (min)")
-    axes[-1, 1].set_xlabel("frequency (rad/min)")
-    axes[0, 0].set_title("one cycle")
-    axes[0, 1].set_title("power spectrum |X|^2/Ns")
-    if title:
-        fig.suptitle(title)
-    return _save(plt, fig, path)
+    return _save(plt, signals_figure(T, signals, title), path)
 
 
 def plot_state_space(path: str | Path, outputs: Mapping[str, np.ndarray], title: str = "") -> Path:

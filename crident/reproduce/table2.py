@@ -75,7 +75,6 @@ from crident.plants import model0
 from crident.reproduce.common import (
     interrupted_table,
     markdown_table,
-    ordered_signals,
     plot_state_space,
     progress_bar,
     write_signals_csv,
@@ -84,6 +83,7 @@ from crident.reproduce.common import (
 from crident.reproduce.paper import table
 from crident.signals import layouts
 from crident.signals.layout import Layout
+from crident.signals.plots import signals_figure
 from crident.solvers import strategies
 
 T = 15.0
@@ -319,12 +319,6 @@ def _case_row(case: str, s: Settings, out: Path, paper: dict[str, Any], ys: dict
     }
 
 
-CHANNEL_STYLES = ({"color": "tab:blue", "lw": 1.6, "ls": "-", "zorder": 3},
-                  {"color": "tab:orange", "lw": 1.0, "ls": "--", "zorder": 4})
-"""Line styles of channel 1 and 2 in the case figures: in the modified zippered cases u1 and u2 nearly coincide
-(the correlated lines dominate both), so channel 2 is dashed and thinner on top of a wider channel 1."""
-
-
 def plot_signals(path: str | Path, T: float, signals: dict[str, np.ndarray], title: str = "") -> Path:
     """The figure of one case (:func:`signals_figure`) as a PNG at ``path``."""
     from crident.io import save_figure
@@ -338,61 +332,6 @@ def plot_signals(path: str | Path, T: float, signals: dict[str, np.ndarray], tit
         plt.close(fig)
         raise
     return save_figure(fig, path, dpi=90)
-
-
-def signals_figure(T: float, signals: dict[str, np.ndarray], title: str = "") -> Any:
-    """The figure of one case: one cycle of every signal (left) and its power spectrum (right).
-
-    Channel 1 is a wide solid line and channel 2 a thinner dashed one drawn over it (:data:`CHANNEL_STYLES`), so
-    a channel that nearly equals the other stays visible (in the spectrum: circles and crosses of the same
-    colours); each row's legend sits outside the axes, right of the row; every panel has a y label (the signal,
-    in deviation units; the power ``|X_k|^2 / Ns``).
-
-    Parameters
-    ----------
-    T : float
-        Sampling time, minutes.
-    signals : dict of str to ndarray
-        One period of every signal, arrays ``(Ns, channels)``.
-    title : str
-        The figure's title.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = ordered_signals(signals)
-    fig, axes = plt.subplots(len(names), 2, figsize=(12, 2.6 * len(names)), squeeze=False)
-    for row, s in enumerate(names):
-        x = np.asarray(signals[s], dtype=float)
-        Ns = x.shape[0]
-        t = np.arange(Ns) * T
-        w = 2 * np.pi * np.arange(Ns // 2 + 1) / (Ns * T)
-        X = np.abs(np.fft.rfft(x, axis=0)) ** 2 / Ns
-        for j in range(x.shape[1]):
-            style = CHANNEL_STYLES[j] if j < len(CHANNEL_STYLES) else {"lw": 0.9}
-            axes[row, 0].step(t, x[:, j], where="post", label=f"{s}{j + 1}", **style)
-            nz = X[:, j] > 1e-12 * max(X.max(), 1e-300)
-            marker = ("o", "x")[j % 2]
-            axes[row, 1].semilogy(w[nz], X[nz, j], marker, ms=4 if marker == "o" else 5, mfc="none",
-                                  label=f"{s}{j + 1}", color=style.get("color"))
-        axes[row, 0].set_ylabel(f"{s} (deviation)")
-        axes[row, 1].set_ylabel(f"|{s}_k|^2 / Ns")
-        lines, labels = axes[row, 0].get_legend_handles_labels()  # one legend per row, beside it: no trace hidden
-        axes[row, 1].legend(lines, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8,
-                            borderaxespad=0.0)
-    axes[-1, 0].set_xlabel("time (min)")
-    axes[-1, 1].set_xlabel("frequency (rad/min)")
-    axes[0, 0].set_title("one cycle")
-    axes[0, 1].set_title("power spectrum")
-    if title:
-        fig.suptitle(title)
-    return fig
 
 
 def _paper_objective(row: dict[str, Any]) -> float:
