@@ -54,6 +54,7 @@ def test_table10_limits_and_claims_from_the_signals(run):
     assert claims["T1"]["holds"] is True
     assert claims["T2"]["holds"] == all(r["cf_met"] for r in doc["rows"])
     assert claims["T3"]["holds"] is None and claims["T4"]["holds"] is None
+    assert claims["T4"]["seeds"] == 1  # a claim under noise states its number of draws
     assert "holds" in (out / "table10.md").read_text()
 
 

@@ -185,7 +185,9 @@ def test_claims_computed_from_numbers(run) -> None:
             vn = {k: R[k]["mod_noisy"][key] for k in ("A", "D", w)}
             c = find(w, "sensitivity, not a thesis claim", mode)
             assert c["kind"] == "sensitivity"
-            assert c["verdict"] == verdict(all(vn[w][i] < vn["D"][i] < vn["A"][i] for i in range(2)))
+            held = all(vn[w][i] < vn["D"][i] < vn["A"][i] for i in range(2))
+            assert c["verdict"] == verdict(held)
+            assert c["seeds"] == 1 and c["holds_in"] == int(held) and f"holds in {int(held)} of 1" in c["computed"]
         vw, vd = R[w]["mod"]["unexplained_variance_predict_pct"], R["D"]["mod"]["unexplained_variance_predict_pct"]
         want = all(0.5 <= x / 0.09 <= 2 for x in vw) and all(0.5 <= x / 0.5 <= 2 for x in vd)
         assert find(w, "a percent unexplained variance close to")["verdict"] == verdict(want)

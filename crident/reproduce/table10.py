@@ -148,9 +148,9 @@ def claims(rows: list[dict[str, Any]], session: dict[str, Any]) -> list[dict[str
             "measured": {r["stage"]: {"PIPS_u": r["u"]["PIPS"], "max_u": r["u"]["max"], "min_u": r["u"]["min"],
                                       "CF_y": r["y"]["CF"]} for r in rows}, "holds": None},
            {"id": "T4", "claim": "Fig. 64: after two cycles of stage 1 the data suffice (robust performance): the "
-            "test can be halted.", "test": "the session's decision after stage 1's last cycle (reported: the "
-            "thesis' RP claim is doubtful under (4.3)/(4.6))",
-            "measured": session["stage_actions"].get("1"), "holds": None}]
+            "test can be halted.", "test": "the session's decision after stage 1's last cycle, ONE noise draw (the "
+            "session's seed; reported, not judged: the thesis' RP claim is doubtful under (4.3)/(4.6))",
+            "measured": session["stage_actions"].get("1"), "holds": None, "seeds": 1, "holds_in": None}]
     return out
 
 

@@ -747,11 +747,14 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
     for w in weyls:
         for mode, key in modes:
             v = {k: rows[k]["mod_noisy"][key] for k in ("A", "D", w)}
+            held = all(v[w][i] < v["D"][i] < v["A"][i] for i in range(2))
             add(w, "sensitivity, not a thesis claim: the ordering Weyl < min CF(y) < min CF(u) survives measurement "
                 "noise", "noisy sensitivity run",
                 f"MoD refitted on training outputs with white noise (std {rows[w]['mod_noisy']['noise_std']:g}), "
-                f"scored on the clean validation data ({mode}), both outputs", v,
-                all(v[w][i] < v["D"][i] < v["A"][i] for i in range(2)), kind="sensitivity")
+                f"scored on the clean validation data ({mode}), both outputs; ONE noise draw (seed "
+                f"{rows[w]['mod_noisy']['noise_seed']}): holds in {int(held)} of 1 draw, indicative only", v,
+                held, kind="sensitivity")
+            out[-1].update(seeds=1, holds_in=int(held))
     ma = rows["A"].get("modmpc", {})
     add("A", "the min CF(u) MoD model was not considered in the closed-loop evaluation because a stable controller "
         "response could not be obtained", "Section 4.2",
