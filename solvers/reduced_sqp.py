@@ -51,6 +51,7 @@ from crident.formulations import structure as S
 from crident.formulations.core import Formulation
 from crident.solvers.base import Backend, RawSolution
 from crident.solvers.reduced import ReducedSpace
+from crident.solvers.reduced_al import _row_scales
 
 from crident import interrupt
 from crident.errors import InputError, require_bool, require_choice, require_finite, require_int
@@ -344,14 +345,6 @@ def _target_rms(space: ReducedSpace, theta: np.ndarray) -> list[float]:
     xs = space.samples(theta)
     return [float(t.rms) if t.rms is not None else float(np.sqrt(np.mean(xs[t.signal][:, t.channel] ** 2)))
             for t in space.targets]
-
-
-def _row_scales(space: ReducedSpace) -> list[float]:
-    out = []
-    for r in space.limits:
-        m = float(np.max(np.abs(r.bound))) if r.bound.size else 0.0
-        out.append(m if m > 0 else 1.0)
-    return out
 
 
 def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
