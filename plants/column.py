@@ -675,16 +675,31 @@ class DistillationColumn:
         out["linear"] = linear
         return out
 
-    def plot_step_responses(self, path: str | Path, size: float = 0.01, T: float = 2.0, N: int = 60) -> Path:
+    def plot_step_responses(self, path: str | Path | None = None, size: float = 0.01, T: float = 2.0, N: int = 60,
+                            *, axes: Any = None) -> Any:
         """Figure 37 (the Sriniwas et al. 1995 step responses, for this model): ``y1, y2`` after steps of
-        ``+-size`` in ``u1`` and ``u2``, with the linearisation's response dashed; a PNG at ``path``."""
-        import matplotlib
+        ``+-size`` in ``u1`` and ``u2``, with the linearisation's response dashed.
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Write the figure there (PNG, 110 dpi; the suffix names the format); not with ``axes``.
+        size, T, N
+            As :meth:`step_responses` (step size, sampling time in min, samples).
+        axes : sequence of matplotlib Axes, length 4, optional
+            Draw into these (row-major: ``y_i`` after a step in ``u_j`` at ``[i, j]``): no figure is created and no
+            file written.  Default a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn on (that of ``axes`` when given).
+        """
+        from crident._figures import finish, panels
 
         r = self.step_responses(size, T, N)
-        fig, axes = plt.subplots(2, 2, figsize=(9, 6), sharex=True)
+        fig, axes, own = panels("axes", axes, 2, 2, figsize=(9, 6), path=path,
+                                what="y_i after a step in u_j at [i, j]", sharex=True)
         for i in range(2):
             for j in range(2):
                 ax = axes[i, j]
@@ -699,11 +714,9 @@ class DistillationColumn:
                 if j == 0:
                     ax.set_ylabel(f"y{i + 1} ({self.output_names[i].split('(')[1].rstrip(')')})")
         axes[0, 0].legend(fontsize=7)
-        fig.suptitle("Weischedel-McAvoy column (this model): step responses (Figure 37)")
-        fig.tight_layout()
-        from crident.io import save_figure
-
-        return save_figure(fig, path, dpi=110)
+        if own:
+            fig.suptitle("Weischedel-McAvoy column (this model): step responses (Figure 37)")
+        return finish(fig, own, path, dpi=110)
 
 
 @functools.lru_cache(maxsize=8)

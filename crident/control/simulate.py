@@ -375,17 +375,30 @@ class LoopResult:
                      y_meas=self.y_meas.tolist())
         return d
 
-    def plot(self, path: str | Path, title: str = "") -> Path:
-        """Write a PNG (matplotlib Agg): per output ``y``, ``y_meas`` and ``r`` against time, then the controls.
-        Returns the path."""
-        import matplotlib
+    def plot(self, path: str | Path | None = None, title: str = "", *, axes: Any = None) -> Any:
+        """Per output ``y``, ``y_meas`` and ``r`` against time, then the controls (one panel each).
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Write the figure there (PNG, 90 dpi; the suffix names the format); not with ``axes``.
+        title : str, optional
+            The figure's title (with ``axes`` given: the first panel's), followed by ``UNSTABLE`` and the reason
+            for an unstable loop.
+        axes : sequence of matplotlib Axes, length p + 1, optional
+            Draw into these (one per output, then the controls): no figure is created and no file written.
+            Default a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn on (that of ``axes`` when given).
+        """
+        from crident._figures import finish, panels
 
         p, m = self.r.shape[1], self.u.shape[1] if self.u.ndim == 2 else 0
-        fig, axes = plt.subplots(p + 1, 1, figsize=(9, 2.4 * (p + 1)), sharex=True, squeeze=False,
-                                 layout="constrained")
+        fig, axes, own = panels("axes", axes, p + 1, 1, figsize=(9, 2.4 * (p + 1)), path=path,
+                                what="one per output, then the controls", layout="constrained", sharex=True)
         tr = np.arange(self.r.shape[0]) * self.T
         for i in range(p):
             ax = axes[i, 0]
@@ -400,10 +413,11 @@ class LoopResult:
             axes[p, 0].legend(loc="best", fontsize=8)
         axes[p, 0].set_xlabel("time (min)")
         status = "" if self.stable else f" - UNSTABLE: {self.reason}"
-        fig.suptitle((title + status).strip() or "closed loop", fontsize=10)
-        from crident.io import save_figure
-
-        return save_figure(fig, path, dpi=90)
+        if own:
+            fig.suptitle((title + status).strip() or "closed loop", fontsize=10)
+        else:
+            axes[0, 0].set_title((title + status).strip() or "closed loop", fontsize=10)
+        return finish(fig, own, path, dpi=90, tight=False)
 
 
 def _summarize_steps(steps: list[dict[str, Any]], horizon: float) -> dict[str, float]:

@@ -143,16 +143,15 @@ class FrequencyResponse:
                    np.asarray(d["defined"], dtype=bool), nv, d.get("method", "etfe"))
 
     # ------------------------------------------------------------------ plots
-    def _figure(self, kind: str, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+    def _figure(self, kind: str, path: str | Path | None, truth: NDArray[np.complex128] | None,
+                given: Any) -> Any:
+        from crident._figures import finish, panels
 
         w = self.frequencies
         L, p, m = self.shape
         if kind == "singular":
-            fig, ax = plt.subplots(figsize=(6, 4))
+            fig, grid, own = panels("ax", given, 1, 1, figsize=(6, 4), path=path)
+            ax = grid[0, 0]
             sv = self.singular_values()
             for r in range(sv.shape[1]):
                 ax.loglog(w, sv[:, r], "o", ms=3, label=f"sigma_{r + 1}")
@@ -168,7 +167,8 @@ class FrequencyResponse:
             if kind == "phase":
                 phase = self.phase_degrees()
                 phase_truth = None if truth is None else unwrapped_phase(np.asarray(truth), w)
-            fig, axes = plt.subplots(p, m, figsize=(3.2 * m, 2.6 * p), squeeze=False)
+            fig, axes, own = panels("axes", given, p, m, figsize=(3.2 * m, 2.6 * p), path=path,
+                                    what="one per element G_ij, outputs x inputs")
             for i in range(p):
                 for j in range(m):
                     ax = axes[i, j]
@@ -186,25 +186,68 @@ class FrequencyResponse:
                         ax.set_ylabel("phase (deg, unwrapped)")
                     ax.set_title(f"G{i + 1}{j + 1}", fontsize=9)
                     ax.set_xlabel("rad/min", fontsize=8)
-            fig.suptitle(f"{self.method}: {kind}")
-        fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        return path
+            if own:
+                fig.suptitle(f"{self.method}: {kind}")
+        return finish(fig, own, path, dpi=90)
 
-    def plot_magnitude(self, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
-        """Magnitude of every element over frequency (log-log), PNG at ``path``; ``truth`` (lines, p, m)
-        is drawn as a line when given."""
-        return self._figure("magnitude", path, truth)
+    def plot_magnitude(self, path: str | Path | None = None, truth: NDArray[np.complex128] | None = None, *,
+                       axes: Any = None) -> Any:
+        """Magnitude of every element over frequency (log-log), one panel per element.
 
-    def plot_phase(self, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
-        """Phase (degrees) of every element over frequency, PNG at ``path``."""
-        return self._figure("phase", path, truth)
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Write the figure there (PNG, 90 dpi; the suffix names the format); not with ``axes``.
+        truth : ndarray of complex, shape (lines, p, m), optional
+            Drawn as a grey line.
+        axes : sequence of matplotlib Axes, length p * m, optional
+            Draw into these (row-major: ``G11, G12, ..., Gpm``; a ``(p, m)`` array works), e.g. a notebook's
+            figure: no figure is created and no file written.  Default a new figure.
 
-    def plot_singular_values(self, path: str | Path, truth: NDArray[np.complex128] | None = None) -> Path:
-        """Singular values over frequency on the lines where the whole matrix is defined, PNG at ``path``."""
-        return self._figure("singular", path, truth)
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn on (that of ``axes`` when given).
+        """
+        return self._figure("magnitude", path, truth, axes)
+
+    def plot_phase(self, path: str | Path | None = None, truth: NDArray[np.complex128] | None = None, *,
+                   axes: Any = None) -> Any:
+        """Phase (degrees, unwrapped along frequency) of every element over frequency, one panel per element.
+
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Write the figure there (PNG, 90 dpi); not with ``axes``.
+        truth : ndarray of complex, shape (lines, p, m), optional
+            Drawn as a grey line.
+        axes : sequence of matplotlib Axes, length p * m, optional
+            Draw into these (row-major, as :meth:`plot_magnitude`); default a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        return self._figure("phase", path, truth, axes)
+
+    def plot_singular_values(self, path: str | Path | None = None, truth: NDArray[np.complex128] | None = None, *,
+                             ax: Any = None) -> Any:
+        """Singular values over frequency on the lines where the whole matrix is defined.
+
+        Parameters
+        ----------
+        path : str or path-like, optional
+            Write the figure there (PNG, 90 dpi); not with ``ax``.
+        truth : ndarray of complex, shape (lines, p, m), optional
+            Its singular values drawn as grey lines.
+        ax : matplotlib Axes, optional
+            Draw into it; default a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        return self._figure("singular", path, truth, ax)
 
 
 def unwrapped_phase(response: NDArray[np.complex128], frequencies: NDArray[np.float64],

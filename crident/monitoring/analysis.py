@@ -135,10 +135,10 @@ class CycleAnalysis:
         from crident.monitoring.plots import plot_etfe, plot_robustness
 
         folder = Path(folder)
-        out = [self.loopshaping.plot(folder / "loopshaping.png", sigma={"S": self.sigma_S, "H": self.sigma_H},
-                                     title=title)]
-        out.append(plot_etfe(self, folder / "etfe.png", title=title))
-        out.append(plot_robustness(self, folder / "robustness.png", title=title))
+        out = [folder / "loopshaping.png", folder / "etfe.png", folder / "robustness.png"]
+        self.loopshaping.plot(out[0], sigma={"S": self.sigma_S, "H": self.sigma_H}, title=title)
+        plot_etfe(self, out[1], title=title)
+        plot_robustness(self, out[2], title=title)
         return out
 
 

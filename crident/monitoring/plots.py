@@ -1,4 +1,5 @@
-"""Figures of an analysed cycle (matplotlib, Agg; written through :func:`crident.io.save_figure`)."""
+"""Figures of an analysed cycle (matplotlib; written through :func:`crident.io.save_figure`, or drawn into a
+caller's axes: :mod:`crident._figures`)."""
 
 from __future__ import annotations
 
@@ -10,26 +11,32 @@ import numpy as np
 __all__ = ["plot_etfe", "plot_robustness"]
 
 
-def _figure(rows: int, cols: int, size: tuple[float, float]) -> tuple[Any, np.ndarray]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size)
-    axes = np.asarray(fig.subplots(rows, cols, squeeze=False))
-    return fig, axes
-
-
-def plot_etfe(analysis: Any, path: str | Path, title: str = "") -> Path:
+def plot_etfe(analysis: Any, path: str | Path | None = None, title: str = "", *, axes: Any = None) -> Any:
     """The ETFE per element in the complex plane with its confidence circles (the element's own lines), and
-    the fitted model's response on the analysed lines."""
-    from crident.io import save_figure
+    the fitted model's response on the analysed lines.
+
+    Parameters
+    ----------
+    analysis : crident.monitoring.analysis.CycleAnalysis
+    path : str or path-like, optional
+        Write the figure there (90 dpi; the suffix names the format); not with ``axes``.
+    title : str, optional
+        Leads the figure's title (of a new figure only).
+    axes : sequence of matplotlib Axes, length p * m, optional
+        Draw into these (row-major, one per element ``p_ij``): no figure is created and no file written.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
+    from crident._figures import finish, panels
 
     b = analysis.bound
     G = b.estimate.response
     p, m = G.shape[1:]
-    fig, axes = _figure(p, m, (4.0 * m, 3.6 * p))
+    fig, axes, own = panels("axes", axes, p, m, figsize=(4.0 * m, 3.6 * p), path=path,
+                            what="one per element p_ij, outputs x inputs")
     t = np.linspace(0.0, 2.0 * np.pi, 49)
     for i in range(p):
         for j in range(m):
@@ -46,17 +53,32 @@ def plot_etfe(analysis: Any, path: str | Path, title: str = "") -> Path:
             ax.set_ylabel("Im")
             ax.set_aspect("equal", adjustable="datalim")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{title} ETFE and {b.level:.0%} circles ({b.cycles} cycles)".strip())
-    fig.tight_layout()
-    return save_figure(fig, path, dpi=90)
+    if own:
+        fig.suptitle(f"{title} ETFE and {b.level:.0%} circles ({b.cycles} cycles)".strip())
+    return finish(fig, own, path, dpi=90)
 
 
-def plot_robustness(analysis: Any, path: str | Path, title: str = "") -> Path:
-    """``rho(E_m H^)`` (small gain) and the bounds of the structured RS ``mu`` per line, against 1."""
-    from crident.io import save_figure
+def plot_robustness(analysis: Any, path: str | Path | None = None, title: str = "", *, ax: Any = None) -> Any:
+    """``rho(E_m H^)`` (small gain) and the bounds of the structured RS ``mu`` per line, against 1.
 
-    fig, axes = _figure(1, 1, (6.0, 3.6))
-    ax = axes[0, 0]
+    Parameters
+    ----------
+    analysis : crident.monitoring.analysis.CycleAnalysis
+    path : str or path-like, optional
+        Write the figure there (90 dpi); not with ``ax``.
+    title : str, optional
+        Leads the panel's title.
+    ax : matplotlib Axes, optional
+        Draw into it: no figure is created and no file written.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from crident._figures import finish, panels
+
+    fig, grid, own = panels("ax", ax, 1, 1, figsize=(6.0, 3.6), path=path)
+    ax = grid[0, 0]
     w = analysis.frequencies
     ax.semilogx(w, analysis.rho, "o-", ms=3, label="rho(E_m H^) (small gain)")
     ax.semilogx(w, analysis.rs_upper, "s-", ms=3, label="RS mu upper")
@@ -66,5 +88,4 @@ def plot_robustness(analysis: Any, path: str | Path, title: str = "") -> Path:
     ax.set_ylabel("per line")
     ax.legend(fontsize=7)
     ax.set_title(f"{title} robust stability".strip())
-    fig.tight_layout()
-    return save_figure(fig, path, dpi=90)
+    return finish(fig, own, path, dpi=90)

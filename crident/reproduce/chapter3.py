@@ -83,10 +83,11 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
+from crident._figures import finish, panels
 from crident.errors import InputError, SolveFailed, require_choice, require_int
 from crident.io import write_json
 from crident.plants import named
-from crident.reproduce.common import _plt, _save, atomic_write_text, format_cell, markdown_table, progress_bar
+from crident.reproduce.common import atomic_write_text, format_cell, markdown_table, progress_bar
 from crident.signals import flat, synthesize, zippered, zippered_design
 
 T = 4.0
@@ -1051,26 +1052,53 @@ STYLE = {"unweighted": {"ls": "--", "color": "tab:red"}, "weighted": {"ls": "-."
 def plot_all(out: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: list[dict[str, Any]]) -> list[Path]:
     """Figures 46-54 (noise-free 47-50, noisy 51-54 from the first seed; Figure 53 overlays up to 20 seeds)."""
     d = out / "chapter3"
-    paths = [plot_experiment(d / "fig46.png", ex, nf, noisy[0] if noisy else None)]
+    plot_experiment(d / "fig46.png", ex, nf, noisy[0] if noisy else None)
+    paths = [d / "fig46.png"]
     for run, nums, title in ((nf, (47, 48, 49, 50), "noise-free"),
                              (noisy[0] if noisy else None, (51, 52, 53, 54), "noisy, sigma_d^2 = 2")):
         if run is None:
             continue
         many = noisy[:20] if run is not nf else [nf]
-        paths.append(plot_fit(d / f"fig{nums[0]}.png", ex, run, f"Figure {nums[0]}: MFD fits [1 1 1], {title}"))
-        paths.append(plot_steps(d / f"fig{nums[1]}.png", run, f"Figure {nums[1]}: open-loop unit steps, {title}"))
-        paths.append(plot_tracking(d / f"fig{nums[2]}.png", many, f"Figure {nums[2]}: MPC tracking of r = "
-                                   f"{list(R0)} on the true plant, {title}"))
-        paths.append(plot_weights(d / f"fig{nums[3]}.png", ex, run, f"Figure {nums[3]}: singular values and "
-                                  f"spectral radius, {title}"))
+        names = [d / f"fig{n}.png" for n in nums]
+        plot_fit(names[0], ex, run, f"Figure {nums[0]}: MFD fits [1 1 1], {title}")
+        plot_steps(names[1], run, f"Figure {nums[1]}: open-loop unit steps, {title}")
+        plot_tracking(names[2], many, f"Figure {nums[2]}: MPC tracking of r = {list(R0)} on the true plant, {title}")
+        plot_weights(names[3], ex, run, f"Figure {nums[3]}: singular values and spectral radius, {title}")
+        paths += names
     return paths
 
 
-def plot_experiment(path: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy: dict[str, Any] | None) -> Path:
+def _title(fig: Any, own: bool, ax: Any, title: str) -> None:
+    """A figure's title: the suptitle of its own figure; with a caller's axes, ``ax``'s title (when given)."""
+    if own:
+        fig.suptitle(title, fontsize=9)
+    elif ax is not None:
+        ax.set_title(title, fontsize=9)
+
+
+def plot_experiment(path: Path | None, ex: ExperimentDesign, nf: dict[str, Any], noisy: dict[str, Any] | None, *,
+                    axes: Any = None) -> Any:
     """Figure 46: the kept cycles of the records in sequence (inputs, noise-free and noisy outputs), and the line
-    amplitudes of each input (the zippered spectrum of Figure 13 on the thesis' design)."""
-    plt = _plt()
-    fig, axes = plt.subplots(5, 1, figsize=(10, 10))
+    amplitudes of each input (the zippered spectrum of Figure 13 on the thesis' design).
+
+    Parameters
+    ----------
+    path : Path or None
+    ex : ExperimentDesign
+    nf, noisy : dict
+        The noise-free run and a noisy one (or ``None``), with their ``_traces``.
+    axes : sequence of matplotlib Axes, length 5, optional
+        Draw into these (u1, u2, y1, y2, the line amplitudes): no figure is created and no file
+        written.  Default a new figure, written to ``path`` when given (PNG, 90 dpi; ``path`` must be ``None``
+        with ``axes``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
+    fig, grid, own = panels("axes", axes, 5, 1, figsize=(10, 10), path=path, what="u1, u2, y1, y2, amplitudes")
+    axes = grid[:, 0]
     Ns = ex.Ns
     u = np.vstack([x[Ns:] for x in nf["_traces"]["u"]])
     y = np.vstack([x[Ns:] for x in nf["_traces"]["y"]])
@@ -1100,18 +1128,36 @@ def plot_experiment(path: Path, ex: ExperimentDesign, nf: dict[str, Any], noisy:
     axes[4].set_ylabel("cosine amplitude")
     axes[4].legend(fontsize=7)
     kind = "zippered orthogonal multisines" if not ex.departure else "full-column multisines (departure)"
-    fig.suptitle(f"Figure 46: open-loop experiment with {kind}, shell (3.81)", fontsize=9)
-    return _save(plt, fig, path)
+    _title(fig, own, axes[0], f"Figure 46: open-loop experiment with {kind}, shell (3.81)")
+    return finish(fig, own, path, dpi=90)
 
 
-def plot_fit(path: Path, ex: ExperimentDesign, run: dict[str, Any], title: str) -> Path:
-    """Figures 47/51: magnitude and phase per element: true plant, ETFE points, both fits."""
-    plt = _plt()
+def plot_fit(path: Path | None, ex: ExperimentDesign, run: dict[str, Any], title: str, *, axes: Any = None) -> Any:
+    """Figures 47/51: magnitude and phase per element: true plant, ETFE points, both fits.
+
+    Parameters
+    ----------
+    path : Path or None
+    ex : ExperimentDesign
+    run : dict
+        A run with its ``_traces`` and ``fits``.
+    title : str
+    axes : sequence of matplotlib Axes, length 8, optional
+        Draw into these (4 x 2: magnitude then phase of g1j, then of g2j): no figure is created and no file
+        written.  Default a new figure, written to ``path`` when given (PNG, 90 dpi; ``path`` must be ``None``
+        with ``axes``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
     F = run["_traces"]["F"]
     w = F.frequencies
     wf = np.linspace(w[0], w[-1], 200)
     Pf = named.shell_ch3_modified().sampled_frequency_response(wf, T)
-    fig, axes = plt.subplots(4, 2, figsize=(10, 10), sharex=True)
+    fig, axes, own = panels("axes", axes, 4, 2, figsize=(10, 10), path=path, sharex=True,
+                            what="magnitude then phase of g1j, then of g2j")
     for i in range(2):
         for j in range(2):
             am, ap = axes[2 * i, j], axes[2 * i + 1, j]
@@ -1140,16 +1186,33 @@ def plot_fit(path: Path, ex: ExperimentDesign, run: dict[str, Any], title: str) 
 
     for ax in np.ravel(axes):  # minor tick labels of a short log axis overlap
         ax.xaxis.set_minor_formatter(NullFormatter())
-    fig.suptitle(title, fontsize=9)
-    return _save(plt, fig, path)
+    _title(fig, own, None, title)
+    return finish(fig, own, path, dpi=90)
 
 
-def plot_steps(path: Path, run: dict[str, Any], title: str) -> Path:
-    """Figures 48/52: open-loop unit steps of each input, plant and models."""
-    plt = _plt()
+def plot_steps(path: Path | None, run: dict[str, Any], title: str, *, axes: Any = None) -> Any:
+    """Figures 48/52: open-loop unit steps of each input, plant and models.
+
+    Parameters
+    ----------
+    path : Path or None
+    run : dict
+        A run with its ``fits``.
+    title : str
+    axes : sequence of matplotlib Axes, length 4, optional
+        Draw into these (y_i after a step of u_j at [i, j]): no figure is created and no file
+        written.  Default a new figure, written to ``path`` when given (PNG, 90 dpi; ``path`` must be ``None``
+        with ``axes``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
     t = np.arange(STEP_SAMPLES) * T
     tru = true_steps()
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    fig, axes, own = panels("axes", axes, 2, 2, figsize=(10, 6), path=path, sharex=True,
+                            what="y_i after a step of u_j at [i, j]")
     for j in range(2):
         for i in range(2):
             ax = axes[i, j]
@@ -1163,15 +1226,32 @@ def plot_steps(path: Path, run: dict[str, Any], title: str) -> Path:
                 ax.legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("time (min)")
-    fig.suptitle(title, fontsize=9)
-    return _save(plt, fig, path)
+    _title(fig, own, None, title)
+    return finish(fig, own, path, dpi=90)
 
 
-def plot_tracking(path: Path, runs: list[dict[str, Any]], title: str) -> Path:
-    """Figures 49/53: y1, y2 and u1, u2 of the MPC on each model applied to the true plant."""
-    plt = _plt()
+def plot_tracking(path: Path | None, runs: list[dict[str, Any]], title: str, *, axes: Any = None) -> Any:
+    """Figures 49/53: y1, y2 and u1, u2 of the MPC on each model applied to the true plant.
+
+    Parameters
+    ----------
+    path : Path or None
+    runs : list of dict
+        The runs (the first bold).
+    title : str
+    axes : sequence of matplotlib Axes, length 4, optional
+        Draw into these (y1, y2, u1, u2): no figure is created and no file
+        written.  Default a new figure, written to ``path`` when given (PNG, 90 dpi; ``path`` must be ``None``
+        with ``axes``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
     t = np.arange(TRACK_SAMPLES) * T
-    fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    fig, grid, own = panels("axes", axes, 4, 1, figsize=(9, 9), path=path, sharex=True, what="y1, y2, u1, u2")
+    axes = grid[:, 0]
     for n, run in enumerate(runs):
         for k in FITS:
             fit = run["fits"][k]
@@ -1191,16 +1271,36 @@ def plot_tracking(path: Path, runs: list[dict[str, Any]], title: str) -> Path:
         axes[2 + i].set_ylabel(f"u{i + 1}")
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("time (min)")
-    fig.suptitle(title + (f" ({len(runs)} seeds)" if len(runs) > 1 else ""), fontsize=9)
-    return _save(plt, fig, path)
+    _title(fig, own, axes[0], title + (f" ({len(runs)} seeds)" if len(runs) > 1 else ""))
+    return finish(fig, own, path, dpi=90)
 
 
-def plot_weights(path: Path, ex: ExperimentDesign, run: dict[str, Any], title: str) -> Path:
+def plot_weights(path: Path | None, ex: ExperimentDesign, run: dict[str, Any], title: str, *,
+                 axes: Any = None) -> Any:
     """Figures 50/54: (a) singular values of the weights (top) and of the model errors (bottom), (b) the spectral
-    radius per line."""
-    plt = _plt()
+    radius per line.
+
+    Parameters
+    ----------
+    path : Path or None
+    ex : ExperimentDesign
+    run : dict
+        A run with its ``fits``.
+    title : str
+    axes : sequence of matplotlib Axes, length 3, optional
+        Draw into these (weights, model errors, spectral radius): no figure is created and no file
+        written.  Default a new figure, written to ``path`` when given (PNG, 90 dpi; ``path`` must be ``None``
+        with ``axes``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
     w = 2 * np.pi * ex.harmonics / (ex.Ns * T)
-    fig, axes = plt.subplots(3, 1, figsize=(8, 10), sharex=True)
+    fig, grid, own = panels("axes", axes, 3, 1, figsize=(8, 10), path=path, sharex=True,
+                            what="weights, model errors, spectral radius")
+    axes = grid[:, 0]
     for k in FITS:
         fit = run["fits"][k]
         if not fit.get("ok"):
@@ -1223,5 +1323,5 @@ def plot_weights(path: Path, ex: ExperimentDesign, run: dict[str, Any], title: s
     axes[2].set_xlabel("w (rad/min)")
     for ax in axes:
         ax.legend(fontsize=6)
-    fig.suptitle(title, fontsize=9)
-    return _save(plt, fig, path)
+    _title(fig, own, axes[0], title)
+    return finish(fig, own, path, dpi=90)

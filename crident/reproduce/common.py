@@ -157,19 +157,61 @@ def _save(plt: Any, fig: Any, path: str | Path) -> Path:
     return save_figure(fig, path, dpi=90)
 
 
-def plot_case(path: str | Path, T: float, signals: Mapping[str, np.ndarray], title: str = "") -> Path:
+def plot_case(path: str | Path | None, T: float, signals: Mapping[str, np.ndarray], title: str = "", *,
+              axes: Any = None) -> Any:
     """One figure per case: one cycle in time (left) and the power spectra (right) of every signal
-    (:func:`crident.signals.plots.signals_figure`)."""
+    (:func:`crident.signals.plots.signals_figure`).
+
+    Parameters
+    ----------
+    path : str or path-like or None
+        Write the figure there (PNG, 90 dpi, laid out); ``None`` (or ``axes`` given, then ``path`` must be
+        ``None``) writes nothing.
+    T : float
+        Sampling time, minutes.
+    signals : dict of str to ndarray
+        One period of every signal, arrays ``(Ns, channels)``.
+    title : str, optional
+    axes : sequence of matplotlib Axes, length 2 len(signals), optional
+        Draw into these (as :func:`~crident.signals.plots.signals_figure`); default a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
+    from crident._figures import finish, panels
     from crident.signals.plots import signals_figure
 
-    plt = _plt()
-    return _save(plt, signals_figure(T, signals, title), path)
+    if axes is not None:
+        panels("axes", axes, len(signals), 2, figsize=(1, 1), path=path, what="per signal, one cycle and its spectrum")
+    fig = signals_figure(T, signals, title, axes=axes)
+    return finish(fig, axes is None, path, dpi=90)
 
 
-def plot_state_space(path: str | Path, outputs: Mapping[str, np.ndarray], title: str = "") -> Path:
-    """Output state-space plot (y2 against y1) of several cases in one figure (Figure 29)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+def plot_state_space(path: str | Path | None, outputs: Mapping[str, np.ndarray], title: str = "", *,
+                     ax: Any = None) -> Any:
+    """Output state-space plot (y2 against y1) of several cases in one figure (Figure 29).
+
+    Parameters
+    ----------
+    path : str or path-like or None
+        Write the figure there (PNG, 90 dpi); ``None`` writes nothing (and must be ``None`` with ``ax``).
+    outputs : dict of str to ndarray
+        Per case (the legend's label) its outputs, shape ``(Ns, 2)`` or more columns (the first two drawn).
+    title : str, optional
+        The panel's title.
+    ax : matplotlib Axes, optional
+        Draw into it: no figure is created and no file written.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from crident._figures import finish, panels
+
+    fig, grid, own = panels("ax", ax, 1, 1, figsize=(5.5, 5.5), path=path)
+    ax = grid[0, 0]
     markers = ("o", "+", "*", "x", "s", "^")
     for i, (label, y) in enumerate(outputs.items()):
         y = np.asarray(y)
@@ -181,4 +223,4 @@ def plot_state_space(path: str | Path, outputs: Mapping[str, np.ndarray], title:
     ax.legend(fontsize=7)
     if title:
         ax.set_title(title)
-    return _save(plt, fig, path)
+    return finish(fig, own, path, dpi=90)

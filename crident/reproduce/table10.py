@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
-from crident.io import atomic_write_text, save_figure, write_json, write_signals_csv
+from crident.io import atomic_write_text, write_json, write_signals_csv
 from crident.reproduce.common import markdown_table, progress_bar, short
 from crident.reproduce.paper import table
 
@@ -200,7 +200,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
            "controller": PI, "weight": {"Mp": 2.0, "wB": 0.1, "A": 0.0}, "design_seconds": design_seconds,
            "notes": list(s.notes)}
     doc["claims"] = claims(rows, session)
-    doc["figures"] = [str(plot_stages(out / "table10" / "stages.png", designs).relative_to(out))]
+    plot_stages(out / "table10" / "stages.png", designs)
+    doc["figures"] = [str(Path("table10") / "stages.png")]
     doc["seconds"] = time.perf_counter() - t0
     with interrupt.deferred("writing table10"):
         write_json(out / "table10.json", doc)
@@ -208,14 +209,27 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     return rows
 
 
-def plot_stages(path: Path, designs: dict[str, Any]) -> Path:
-    """Figure 63's kinds: one period of each stage's ``u`` and noise-free ``y``, and their line amplitudes."""
-    import matplotlib
+def plot_stages(path: Path | None, designs: dict[str, Any], *, axes: Any = None) -> Any:
+    """Figure 63's kinds: one period of each stage's ``u`` and noise-free ``y``, and their line amplitudes.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    path : Path or None
+        Write the figure there (PNG); ``None`` writes nothing (and must be ``None`` with ``axes``).
+    designs : dict of str to design
+        Per stage of :data:`STAGES` its design (``period``, ``T``, ``Ns``).
+    axes : sequence of matplotlib Axes, length 2, optional
+        Draw into these (the signals, then the line amplitudes): no figure is created and no file written.
 
-    fig, ax = plt.subplots(2, 1, figsize=(7, 5))
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
+    from crident._figures import finish, panels
+
+    fig, grid, own = panels("axes", axes, 2, 1, figsize=(7, 5), path=path, what="the signals, the line amplitudes")
+    ax = grid[:, 0]
     t_end = 0.0
     for k in STAGES:
         d = designs[k]
@@ -234,9 +248,9 @@ def plot_stages(path: Path, designs: dict[str, Any]) -> Path:
     ax[1].set_ylabel("|U| (dB)")
     ax[1].set_ylim(-80, None)
     ax[1].legend(fontsize=6)
-    fig.suptitle("Table 10: stage designs (one period each), noise-free output", fontsize=9)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return save_figure(fig, path)
+    if own:
+        fig.suptitle("Table 10: stage designs (one period each), noise-free output", fontsize=9)
+    return finish(fig, own, path, tight=False)
 
 
 def report_markdown(doc: dict[str, Any]) -> str:

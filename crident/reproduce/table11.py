@@ -39,7 +39,7 @@ import numpy as np
 
 from crident import interrupt
 from crident.errors import InputError, require_int
-from crident.io import atomic_write_text, read_signals_csv, read_state, save_figure, write_json
+from crident.io import atomic_write_text, read_signals_csv, read_state, write_json
 from crident.reproduce.common import markdown_table, progress_bar, short
 from crident.reproduce.paper import table
 
@@ -484,7 +484,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                                                 ["2"]},
                            "notes": list(s.notes)}
     doc["claims"] = claims(doc)
-    doc["figures"] = [str(plot_sigma_min(out / "table11" / "sigma_min.png", doc).relative_to(out))]
+    plot_sigma_min(out / "table11" / "sigma_min.png", doc)
+    doc["figures"] = [str(Path("table11") / "sigma_min.png")]
     doc["seconds"] = time.perf_counter() - t0
     with interrupt.deferred("writing table11"):
         write_json(out / "table11.json", doc)
@@ -492,15 +493,27 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     return [{"case": c["id"], "feasible": True, "holds": c["holds"]} for c in doc["claims"]]
 
 
-def plot_sigma_min(path: Path, doc: dict[str, Any]) -> Path:
-    """``sigma_min`` of the weighted and unweighted fits' gains per stage and seed, against the true plant's."""
-    import matplotlib
+def plot_sigma_min(path: Path | None, doc: dict[str, Any], *, ax: Any = None) -> Any:
+    """``sigma_min`` of the weighted and unweighted fits' gains per stage and seed, against the true plant's.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    path : Path or None
+        Write the figure there (PNG); ``None`` writes nothing (and must be ``None`` with ``ax``).
+    doc : dict
+        The reproduction's document (``runs``, ``true_sigma_min``).
+    ax : matplotlib Axes, optional
+        Draw into it: no figure is created and no file written.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from crident._figures import finish, panels
 
     stages = ["1", "2", "3a", "3b"]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, grid, own = panels("ax", ax, 1, 1, figsize=(6, 3.5), path=path)
+    ax = grid[0, 0]
     for j, key in enumerate(("arx", "weighted", "unweighted")):
         for i, k in enumerate(stages):
             vals = []
@@ -517,8 +530,7 @@ def plot_sigma_min(path: Path, doc: dict[str, Any]) -> Path:
     ax.set_ylabel("sigma_min of the gain")
     ax.legend(fontsize=7)
     ax.set_title(f"Table 11: fitted low gain per stage ({len(doc['runs'])} seeds)", fontsize=9)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return save_figure(fig, path)
+    return finish(fig, own, path, tight=False)
 
 
 def report_markdown(doc: dict[str, Any]) -> str:

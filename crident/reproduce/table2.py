@@ -319,19 +319,31 @@ def _case_row(case: str, s: Settings, out: Path, paper: dict[str, Any], ys: dict
     }
 
 
-def plot_signals(path: str | Path, T: float, signals: dict[str, np.ndarray], title: str = "") -> Path:
-    """The figure of one case (:func:`signals_figure`) as a PNG at ``path``."""
-    from crident.io import save_figure
+def plot_signals(path: str | Path | None, T: float, signals: dict[str, np.ndarray], title: str = "", *,
+                 axes: Any = None) -> Any:
+    """The figure of one case (:func:`signals_figure`), as a PNG at ``path`` when given.
 
-    fig = signals_figure(T, signals, title)
-    try:
-        fig.tight_layout()
-    except BaseException:
-        import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    path : str or path-like or None
+        Write the figure there (PNG, 90 dpi); ``None`` writes nothing (and must be ``None`` with ``axes``).
+    T : float
+        Sampling time, minutes.
+    signals : dict of str to ndarray
+        One period of every signal, arrays ``(Ns, channels)``.
+    title : str, optional
+    axes : sequence of matplotlib Axes, length 2 len(signals), optional
+        Draw into these: no figure is created and no file written.
 
-        plt.close(fig)
-        raise
-    return save_figure(fig, path, dpi=90)
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from crident._figures import finish, panels
+
+    if axes is not None:
+        panels("axes", axes, len(signals), 2, figsize=(1, 1), path=path, what="per signal, one cycle and its spectrum")
+    return finish(signals_figure(T, signals, title, axes=axes), axes is None, path, dpi=90)
 
 
 def _paper_objective(row: dict[str, Any]) -> float:

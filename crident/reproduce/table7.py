@@ -92,7 +92,8 @@ def model_check(out: Path | None = None) -> dict[str, Any]:
            "gain_degR_per_mol_min": lin.gain.tolist(), "singular_values": lin.singular_values.tolist(),
            "condition_number": lin.condition_number, "low_gain_direction": lin.low_gain_direction.tolist()}
     if out is not None:
-        png = col.plot_step_responses(out / "table7" / "figure37.png", size=0.01, T=T, N=60)
+        png = out / "table7" / "figure37.png"
+        col.plot_step_responses(png, size=0.01, T=T, N=60)
         row["figure37"] = str(png.relative_to(out))
     return row
 

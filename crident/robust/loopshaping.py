@@ -493,21 +493,29 @@ class LoopshapingBounds:
         p.write_text(json.dumps(self.to_dict(), indent=1))
         return p
 
-    def plot(self, path: str | Path, sigma: dict[str, Any] | None = None, title: str = "") -> Path:
+    def plot(self, path: str | Path | None = None, sigma: dict[str, Any] | None = None, title: str = "", *,
+             axes: Any = None) -> Any:
         """Plot the bounds: per ``T``, ``c_T`` over frequency (unbounded lines on the top edge, unavailable
-        and undefined lines shaded) with ``sigma_max(T)`` when given, and the bounds of ``mu(N11)``.
+        and undefined lines shaded) with ``sigma_max(T)`` when given, and the bounds of ``mu(N11)``
+        (:func:`crident.robust.plots.plot_loopshaping`).
 
         Parameters
         ----------
-        path : str or Path
-            Image file (any format matplotlib writes).
+        path : str or Path, optional
+            Image file (any format matplotlib writes); not with ``axes``.
         sigma : dict of str to array_like, optional
             ``sigma_max`` of the nominal ``S`` / ``H`` per line, ``(lines,)``, or the matrices ``(lines, n, n)``.
         title : str
+        axes : sequence of matplotlib Axes, length ``len(which) + 1``, optional
+            Draw into these; default a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
         """
         from crident.robust.plots import plot_loopshaping
 
-        return plot_loopshaping(self, path, sigma=sigma, title=title)
+        return plot_loopshaping(self, path, sigma=sigma, title=title, axes=axes)
 
 
 # ----------------------------------------------------------------------------------------------- bounds

@@ -26,22 +26,40 @@ def _sigma(name: str, value: Any, lines: int) -> np.ndarray:
     return v
 
 
-def plot_loopshaping(bounds: LoopshapingBounds, path: str | Path, sigma: dict[str, Any] | None = None,
-                     title: str = "") -> Path:
+def plot_loopshaping(bounds: LoopshapingBounds, path: str | Path | None = None, sigma: dict[str, Any] | None = None,
+                     title: str = "", *, axes: Any = None) -> Any:
     """One panel per bounded ``T``: ``c_T`` over frequency (``sigma_max(T)`` beside it when given), lines that
     are unavailable / undefined / unconverged shaded, unbounded lines marked on the top edge; a last panel with
-    the upper and lower bounds of ``mu(N11)`` and the unity line.  Returns the written path."""
-    import matplotlib
+    the upper and lower bounds of ``mu(N11)`` and the unity line.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Parameters
+    ----------
+    bounds : LoopshapingBounds
+    path : str or path-like, optional
+        Write the figure there (110 dpi; the suffix names the format); not with ``axes``.
+    sigma : dict of str to array_like, optional
+        ``sigma_max`` of the nominal ``S`` / ``H`` per line, ``(lines,)``, or the matrices ``(lines, n, n)``.
+    title : str, optional
+        The figure's title (of a new figure only).
+    axes : sequence of matplotlib Axes, length ``len(bounds.which) + 1``, optional
+        Draw into these (one per bounded ``T``, then the ``mu`` panel): no figure is created and no file written.
+        Default a new figure.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+    """
+    from crident._figures import finish, panels
 
     which = bounds.which
     lines = bounds.c[which[0]].shape[0]
     x = bounds.frequencies if bounds.frequencies is not None else np.arange(1, lines + 1, dtype=float)
     xlabel = "frequency (rad/min)" if bounds.frequencies is not None else "line"
     sig = {k: _sigma(k, v, lines) for k, v in (sigma or {}).items()}
-    fig, axes = plt.subplots(len(which) + 1, 1, figsize=(7, 2.6 * (len(which) + 1)), sharex=True)
+    fig, grid, own = panels("axes", axes, len(which) + 1, 1, figsize=(7, 2.6 * (len(which) + 1)), path=path,
+                            what=f"one per bounded T of {list(which)}, then mu", sharex=True)
+    axes = grid[:, 0]
     tilde = "~" if bounds.on == "data" else "^"
     for ax, k in zip(axes, which, strict=False):
         c, st = bounds.c[k], bounds.status[k]
@@ -73,10 +91,6 @@ def plot_loopshaping(bounds: LoopshapingBounds, path: str | Path, sigma: dict[st
     ax.set_xlabel(xlabel)
     ax.legend(fontsize=7, loc="best")
     ax.grid(True, which="both", alpha=0.3)
-    if title:
+    if title and own:
         fig.suptitle(title)
-    fig.tight_layout()
-    p = Path(path)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return finish(fig, own, path, dpi=110)

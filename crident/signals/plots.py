@@ -1,7 +1,8 @@
 """Figures of designed signals: one cycle of every signal in time beside its power spectrum.
 
-``signals_figure(T, signals, title="", axes=None)`` draws into a new figure, or into ``axes`` (a ``(rows, 2)``
-array of matplotlib axes, one row per signal) for a notebook's own figure; it returns the figure either way.
+``signals_figure(T, signals, title="", axes=None)`` draws into a new figure (a bare matplotlib ``Figure``, not
+through pyplot), or into ``axes`` (``2 len(signals)`` matplotlib axes, one row of two per signal) for a notebook's
+own figure; it returns the figure either way.
 """
 
 from __future__ import annotations
@@ -33,27 +34,26 @@ def signals_figure(T: float, signals: Mapping[str, np.ndarray], title: str = "",
         One period of every signal, arrays ``(Ns, channels)``.
     title : str
         The figure's title.
-    axes : ndarray of matplotlib Axes, shape (len(signals), 2), optional
-        Draw into these (a notebook's own figure); default a new figure.
+    axes : sequence of matplotlib Axes, length 2 len(signals), optional
+        Draw into these (a notebook's own figure; row-major, a ``(len(signals), 2)`` array works): the figure is
+        neither laid out nor written.  Default a new :class:`~matplotlib.figure.Figure` (not through pyplot).
 
     Returns
     -------
     matplotlib.figure.Figure
+        The figure drawn on (that of ``axes`` when given).
+
+    Raises
+    ------
+    InputError
+        ``axes`` that are not ``2 len(signals)`` matplotlib Axes of one figure.
     """
+    from crident._figures import panels
     from crident.io import ordered_signals
 
     names = ordered_signals(signals)
-    if axes is None:
-        import matplotlib
-
-        if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
-            matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(len(names), 2, figsize=(12, 2.6 * len(names)), squeeze=False)
-    else:
-        axes = np.asarray(axes, dtype=object).reshape(len(names), 2)
-        fig = axes[0, 0].figure
+    fig, axes, _own = panels("axes", axes, len(names), 2, figsize=(12, 2.6 * len(names)),
+                             what="per signal, one cycle and its spectrum")
     for row, s in enumerate(names):
         x = np.asarray(signals[s], dtype=float).reshape(len(signals[s]), -1)
         Ns = x.shape[0]
