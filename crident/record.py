@@ -38,7 +38,8 @@ pandas is optional: :meth:`ExperimentRecord.to_pandas` and :meth:`ExperimentReco
 it when called.
 
 This module is a base-layer module beside :mod:`crident.signals`: it imports only numpy, the standard
-library, :mod:`crident.errors`, :mod:`crident.io` and :mod:`crident.signals`.
+library, :mod:`crident.errors`, :mod:`crident.io`, :mod:`crident.signals` (and :mod:`crident._html` for its
+notebook view).
 """
 
 from __future__ import annotations
@@ -744,6 +745,31 @@ class ExperimentRecord:
                 f"inputs={list(self._inputs)}, outputs={list(self._outputs)}, T={self._T!r}{per}"
                 f"{', masked' if self._mask is not None else ''}"
                 f"{', extra=' + str(list(self._extra)) if self._extra else ''})")
+
+    def _repr_html_(self) -> str:
+        """The notebook view: what the record holds (experiments, samples, sampling time, period and cycles, start
+        time, masked samples, extra signals) and per channel its unit, operating point and mean / rms / min / max
+        of the deviations over every experiment (masked samples left out)."""
+        from crident import _html as h
+
+        masked = 0 if self._mask is None else int(sum(int(mk.sum()) for mk in self._mask))
+        cycles = None if self._period is None else list(self.n_cycles)
+        info = [("experiments", len(self._u)), ("samples per experiment", list(self.samples)),
+                ("T (min)", self._T), ("period (samples)", self._period), ("whole cycles", cycles),
+                ("t0 (min)", self._t0), ("masked samples", masked),
+                ("extra signals", ", ".join(f"{k} ({v[0].shape[1]})" for k, v in self._extra.items()) or None)]
+        rows = []
+        for kind, names, units, op, arrays in (("input", self._inputs, self._input_units, self._u_op, self._u),
+                                               ("output", self._outputs, self._output_units, self._y_op, self._y)):
+            for j, name in enumerate(names):
+                x = np.concatenate([a[:, j] for a in arrays])
+                x = x[np.isfinite(x)]
+                stats = ([float(x.mean()), float(np.sqrt(np.mean(x * x))), float(x.min()), float(x.max())] if x.size
+                         else [None] * 4)
+                rows.append([name, kind, units[j], float(op[j]), *stats])
+        table = h.table(["channel", "kind", "unit", "operating point", "mean", "rms", "min", "max"], rows)
+        return h.fragment("crident ExperimentRecord", h.fields(info),
+                          h.section("Channels (deviations from the operating point)", table))
 
     # --------------------------------------------------------------------------------- dict, CSV, pandas
     def _columns(self) -> list[str]:

@@ -236,6 +236,43 @@ class Result:
         design verifies (:attr:`feasible`: every residual at most ``tol``)."""
         return bool(self.status in OK_STATUSES and self.feasible)
 
+    def __repr__(self) -> str:
+        return (f"Result(status={self.status!r}, ok={self.ok}, solver={self.solver!r}, objective={self.objective!r}, "
+                f"max_residual={self.max_residual!r}, tol={self.tol!r}, iterations={self.iterations}, "
+                f"starts={len(self.starts)}, seconds={self.seconds:.3g}"
+                f"{', partial' if self.partial else ''})")
+
+    def _repr_html_(self) -> str:
+        """The notebook view: status and verdict, objective, every limit with its residual, the crest factors
+        and PIPS per channel, the solver statistics (starts, iterations, times) and the starts."""
+        from crident import _html as h
+
+        verdict = "verified: converged and feasible" if self.ok else "NOT ok: do not use this design"
+        head = h.fields([("status", h.flag(self.status in OK_STATUSES, self.status)), ("ok", h.flag(self.ok)),
+                         ("verdict", h.flag(self.ok, verdict)), ("solver", self.solver),
+                         ("objective", self.objective), ("feasible", h.flag(self.feasible)),
+                         ("max residual", float(self.max_residual)), ("tol", float(self.tol)),
+                         ("message", self.message)]
+                        + ([("interrupted", self.interrupted)] if self.interrupted else []))
+        parts = [head]
+        res = [(k, float(v), float(self.tol), h.flag(bool(v <= self.tol))) for k, v in self.residuals.items()]
+        parts.append(h.section("Limits and their residuals", h.table(["constraint", "residual", "tol", "met"], res)
+                               if res else "<p>no constraint</p>"))
+        if self.signals:
+            cols = ("CF", "PIPS", "max_dx", "max", "min")
+            parts.append(h.section("Crest factors and PIPS", h.table(
+                ["channel", *cols], [[ch, *(m.get(c) for c in cols)] for ch, m in self.metrics.items()])))
+        stats = [("starts", len(self.starts)), ("iterations (best start)", int(self.iterations)),
+                 ("iterations (all starts)", sum(int(st.get("iterations") or 0) for st in self.starts)),
+                 ("solve seconds (best start)", float(self.solve_seconds)),
+                 ("compile seconds", float(self.compile_seconds)), ("seconds (whole call)", float(self.seconds))]
+        parts.append(h.section("Solver statistics", h.fields(stats)))
+        if self.starts:
+            keys = ("start", "status", "objective", "feasible", "max_residual", "iterations", "seconds")
+            rows, more = h.limited([[st.get(k) for k in keys] for st in self.starts], 20)
+            parts.append(h.section("Starts", h.table(list(keys), rows) + more))
+        return h.fragment(f"crident Result: {self.solver} {self.status}", *parts)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (no arrays of samples: those go to ``signals.csv``)."""
         return {

@@ -263,7 +263,8 @@ def test_step_responses_signs_and_asymmetry(steps, lin):
 
 
 def test_plot_step_responses_writes_png(col, tmp_path):
-    p = col.plot_step_responses(tmp_path / "fig37.png", size=0.01, T=2.0, N=5)
+    p = tmp_path / "fig37.png"
+    assert len(col.plot_step_responses(p, size=0.01, T=2.0, N=5).axes) == 4
     assert p.exists() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -110,7 +110,8 @@ def test_to_dict_nulls_and_round_trip(tmp_path):
     assert np.array_equal(g.defined, f.defined)
     np.testing.assert_array_equal(g.response[g.defined], f.response[f.defined])
     for name, fn in (("mag", f.plot_magnitude), ("phase", f.plot_phase), ("sv", f.plot_singular_values)):
-        path = fn(tmp_path / f"{name}.png", truth=model0().line_response(f.indices, NS, T))
+        path = tmp_path / f"{name}.png"
+        assert fn(path, truth=model0().line_response(f.indices, NS, T)).axes
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -242,7 +242,8 @@ def test_export_plot_and_satisfied(tmp_path) -> None:
     assert sat.tolist() == np.isin(b.status["S"], ("available", "unbounded")).tolist()
     big = np.broadcast_to(np.eye(2) * 1e6, (6, 2, 2))
     assert not b.satisfied("S", big).any()
-    out = b.plot(tmp_path / "ls.png", sigma={"S": np.full(6, 0.01)})
+    out = tmp_path / "ls.png"
+    assert len(b.plot(out, sigma={"S": np.full(6, 0.01)}).axes) == 3
     assert out.exists() and out.stat().st_size > 1000
     b.to_json(tmp_path / "ls.json")
     assert json.loads((tmp_path / "ls.json").read_text())["which"] == ["S", "H"]

@@ -257,7 +257,8 @@ def test_plot_to_dict_progress(tmp_path, capsys) -> None:
     P = named.get_plant("model0")
     res = simulate_loop(P, pi_controller(P), [1.0, 0.0], T=T, N=50, noise=0.01, seed=1, progress=True)
     assert "50/50" in capsys.readouterr().err
-    path = res.plot(tmp_path / "fig" / "loop.png", title="model0")
+    path = tmp_path / "fig" / "loop.png"
+    assert res.plot(path, title="model0").axes  # the figure drawn, written to path
     assert path.stat().st_size > 1000 and path.read_bytes()[:4] == b"\x89PNG"
     doc = json.loads(to_json_text(res.to_dict()))
     assert doc["stable"] and len(doc["y"]) == 50 and doc["samples"] == 50

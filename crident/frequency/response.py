@@ -142,6 +142,44 @@ class FrequencyResponse:
         return cls(G, np.asarray(d["indices"], dtype=np.int64), int(d["Ns"]), float(d["T"]),
                    np.asarray(d["defined"], dtype=bool), nv, d.get("method", "etfe"))
 
+    # ------------------------------------------------------------------ display
+    def __repr__(self) -> str:
+        L, p, m = self.shape
+        w = self.frequencies
+        band = f"{w.min():.4g}..{w.max():.4g} rad/min" if L else "no line"
+        return (f"FrequencyResponse(method={self.method!r}, lines={L}, outputs={p}, inputs={m}, Ns={self.Ns}, "
+                f"T={self.T!r}, w={band}, defined={int(self.defined.sum())}/{self.defined.size}"
+                f"{', noise_variance' if self.noise_variance is not None else ''})")
+
+    def _repr_html_(self) -> str:
+        """The notebook view: the method, the channels, the lines and their frequency range, and a small table of
+        ``|G_ij|`` on up to 10 lines (the first and last five; at most 16 elements)."""
+        from crident import _html as h
+
+        L, p, m = self.shape
+        w = self.frequencies
+        info = [("method", self.method), ("outputs x inputs", f"{p} x {m}"), ("lines", L),
+                ("DFT bins", f"{int(self.indices.min())} .. {int(self.indices.max())}" if L else "-"),
+                ("frequencies (rad/min)", f"{h.fmt(float(w.min()), 4)} .. {h.fmt(float(w.max()), 4)}" if L else "-"),
+                ("Ns (samples per period)", int(self.Ns)), ("T (min)", float(self.T)),
+                ("defined elements", f"{int(self.defined.sum())} of {self.defined.size}"),
+                ("noise variance", "given" if self.noise_variance is not None else "none")]
+        elems = [(i, j) for i in range(p) for j in range(m)][:16]
+        order = np.argsort(w, kind="stable")
+        shown = list(order) if L <= 10 else [*order[:5], None, *order[-5:]]
+        rows = []
+        mag = np.abs(self.response)
+        for line in shown:
+            if line is None:
+                rows.append(["...", "", "", *([""] * len(elems))])
+                continue
+            rows.append([int(line), int(self.indices[line]), float(w[line]),
+                         *(float(mag[line, i, j]) if self.defined[line, i, j] else None for i, j in elems)])
+        head = ["line", "bin", "w (rad/min)", *(f"|G{i + 1}{j + 1}|" for i, j in elems)]
+        note = f"<p>the first 16 of {p * m} elements</p>" if p * m > 16 else ""
+        return h.fragment(f"crident FrequencyResponse ({self.method})", h.fields(info),
+                          h.section("Magnitude", h.table(head, rows) + note))
+
     # ------------------------------------------------------------------ plots
     def _figure(self, kind: str, path: str | Path | None, truth: NDArray[np.complex128] | None,
                 given: Any) -> Any:

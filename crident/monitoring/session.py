@@ -550,6 +550,40 @@ class Session:
                 extra[key] = c
         return ExperimentRecord(u, y, self.spec.T, period=data.shape[0] // len(es), extra=extra or None)
 
+    # ------------------------------------------------------------------ display
+    def __repr__(self) -> str:
+        n = len(self.spec.stages)
+        where = "finished" if self.finished else (f"stage {self.stage_index + 1} of {n} "
+                                                  f"({self.spec.stages[self.stage_index].name!r}), "
+                                                  f"{self.cycle_index} cycle(s) done in it")
+        return (f"Session({self.spec.name!r}, out={str(self.out)!r}, status={self.state['status']!r}, {where}, "
+                f"cycles={len(self.state['entries'])})")
+
+    def _repr_html_(self) -> str:
+        """The notebook view of :meth:`summary`: status, the stages (cycles run of their maximum, the last
+        decision) and every decision with its failed criteria (how many lines, the first of them)."""
+        from crident import _html as h
+
+        summ = self.summary()
+        info = [("status", summ["status"]), ("halt rule met", h.flag(summ["met"])), ("cycles run", summ["cycles"]),
+                ("folder", str(self.out))]
+        if not self.finished:
+            info.append(("next", self.expected_cycle()))
+        stages = h.table(["stage", "kind", "cycles", "of at most", "last decision"],
+                         [[st["name"], st["kind"], st["cycles"], st["max_cycles"], st["final"]]
+                          for st in summ["stages"]])
+        rows = []
+        for st in summ["stages"]:
+            for d in st["decisions"]:
+                failed = "; ".join(f"{k} ({len(v)} lines: {', '.join(map(str, v[:6]))}{', ...' if len(v) > 6 else ''})"
+                                   if v else k for k, v in d["failed"].items())
+                rows.append([st["name"], d["cycle"], d["action"], h.flag(d["met"]), failed or None,
+                             d["error"] or d["reason"]])
+        decisions = (h.table(["stage", "cycle", "decision", "met", "failed criteria", "note"], rows) if rows
+                     else "<p>no cycle run yet</p>")
+        return h.fragment(f"crident monitoring Session {summ['name']}", h.fields(info), h.section("Stages", stages),
+                          h.section("Decisions", decisions))
+
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict[str, Any]:
         """Every stage and decision so far: ``{name, status, stages: [{name, kind, cycles, decisions}], entries}``."""
