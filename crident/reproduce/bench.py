@@ -297,20 +297,16 @@ def plot(rows: Sequence[dict[str, Any]], ax: Any = None) -> Any:
     ----------
     rows : sequence of dict
     ax : matplotlib Axes, optional
+        Draw into it (no figure is created); default a new figure.
 
     Returns
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib
+    from crident._figures import panels
 
-    if ax is None:
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-    else:
-        fig = ax.figure
+    fig, grid, _own = panels("ax", ax, 1, 1, figsize=(7, 4.5))
+    ax = grid[0, 0]
     done = [r for r in rows if r["accepted"]]
     for solver in dict.fromkeys(r["solver"] for r in done):
         rs = [r for r in done if r["solver"] == solver]
