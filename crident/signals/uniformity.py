@@ -8,6 +8,14 @@ These score how evenly a set of points (the output samples of a design, mapped t
   ``max_l |S(l)|``.  By Weyl's criterion a sequence is equidistributed iff every ``S(l) -> 0``.
 * :func:`l2_star_discrepancy`: the L2-star discrepancy by Warnock's formula (the root of
   ``integral over [0,1]^p of (#{x_k in [0, a)} / N - vol [0, a))^2 da``).
+* :func:`wraparound_l2_discrepancy`: the wrap-around (periodic) L2 discrepancy; by its Fourier expansion it is
+  a weighted sum of the Weyl sums, ``WD^2 = sum_{l != 0} w(l) |S(l)|^2`` with ``w(l) = (4/3)^(p - #{l_c != 0})
+  prod_{l_c != 0} 1 / (2 pi^2 l_c^2)`` (:func:`wraparound_weights`), so :func:`wraparound_split` tells how much
+  of it a finite ``W(L)`` carries.  The weights fall as ``1 / l_c^2``: the lowest frequencies dominate.
+* :func:`weyl_shells`: the largest ``|S(l)|`` on each shell ``max_c |l_c| = 1 .. L`` (which frequencies a
+  design balances).
+* :func:`uniform_expectations`: the expected squared L2-star and wrap-around discrepancies of ``N`` independent
+  uniform points, ``(2^-p - 3^-p) / N`` and ``((3/2)^p - (4/3)^p) / N`` (a reference for a designed set).
 * :func:`cell_occupancy`: the share of the cells of a regular grid that hold at least one point.
 * :func:`box_filling`: the share of points within a band (10 % of the width) of each edge of the box; a
   uniform set puts 10 % in each, a set that keeps away from the edges less.
@@ -29,7 +37,8 @@ from crident.errors import InputError, require_finite
 from crident.signals.limits import require_int
 
 __all__ = ["box_filling", "box_uniformity", "cell_occupancy", "l2_star_discrepancy", "largest_weyl_sum",
-           "own_box_uniformity", "to_unit_box", "uniformity_metrics", "weyl_set", "weyl_sums"]
+           "own_box_uniformity", "to_unit_box", "uniform_expectations", "uniformity_metrics", "weyl_set",
+           "weyl_shells", "weyl_sums", "wraparound_l2_discrepancy", "wraparound_split", "wraparound_weights"]
 
 
 def weyl_set(L: int, p: int, half: bool = False) -> NDArray[np.int64]:
@@ -163,6 +172,135 @@ def l2_star_discrepancy(points: ArrayLike) -> float:
         t3 += float(np.sum(np.prod(1.0 - np.maximum(xi[:, None, :], x[None, :, :]), axis=2)))
     d2 = t1 - t2 + t3 / (n * n)
     return float(np.sqrt(max(d2, 0.0)))
+
+
+def weyl_shells(points: ArrayLike, L: int) -> list[float]:
+    """The largest ``|S(l)|`` (:func:`weyl_sums`) on each shell ``max_c |l_c| = k``, ``k = 1 .. L``.
+
+    The running maximum of the list up to ``k`` is :func:`largest_weyl_sum` over ``W(k)``.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, p)
+        The points (the sums are periodic with period 1 in each coordinate).
+    L : int
+        The outermost shell, ``>= 1``.
+
+    Returns
+    -------
+    list of float
+        ``L`` values in ``[0, 1]``, the shell ``k = 1`` first.
+    """
+    W, S = weyl_sums(points, L, half=True)
+    shell = np.abs(W).max(axis=1)
+    a = np.abs(S)
+    return [float(a[shell == k].max()) for k in range(1, int(L) + 1)]
+
+
+def wraparound_l2_discrepancy(points: ArrayLike) -> float:
+    """The wrap-around L2 discrepancy of points in ``[0, 1]^p`` (Hickernell's periodic L2 discrepancy).
+
+    ``WD^2 = -(4/3)^p + (1/N^2) sum_i sum_j prod_c (3/2 - |x_ic - x_jc| (1 - |x_ic - x_jc|))``, the same as
+    ``scipy.stats.qmc.discrepancy(x, method="WD")`` (which returns ``WD^2``).  Its Fourier expansion is
+    ``sum_{l != 0} w(l) |S(l)|^2`` over the Weyl sums (:func:`wraparound_weights`, :func:`wraparound_split`).
+
+    Parameters
+    ----------
+    points : array_like, shape (N, p)
+        Points in the closed unit box.
+
+    Returns
+    -------
+    float
+        ``WD`` (the root), in ``[0, sqrt((3/2)^p - (4/3)^p)]``.
+    """
+    x = _unit_points(points)
+    n, p = x.shape
+    t = 0.0
+    for i0 in range(0, n, 512):  # blocks of rows: memory O(512 N p)
+        a = np.abs(x[i0 : i0 + 512, None, :] - x[None, :, :])
+        t += float(np.sum(np.prod(1.5 - a * (1.0 - a), axis=2)))
+    return float(np.sqrt(max(t / (n * n) - (4.0 / 3.0) ** p, 0.0)))
+
+
+def wraparound_weights(W: ArrayLike) -> NDArray[np.float64]:
+    """The weights ``w(l) = (4/3)^(p - #{l_c != 0}) prod_{l_c != 0} 1 / (2 pi^2 l_c^2)`` of the Weyl sums in the
+    squared wrap-around L2 discrepancy, ``WD^2 = sum_{l != 0} w(l) |S(l)|^2`` (from ``3/2 - t (1 - t) = 4/3 +
+    B_2(t)`` and ``B_2(t) = sum_{h != 0} exp(j 2 pi h t) / (2 pi^2 h^2)`` for ``t`` in ``[0, 1]``).
+
+    Parameters
+    ----------
+    W : array_like of int, shape (n, p)
+        Frequency vectors (:func:`weyl_set`), none of them 0.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The weights; their sum over every ``l != 0`` is ``(3/2)^p - (4/3)^p``.
+    """
+    w = np.asarray(W)
+    if w.ndim != 2 or not np.issubdtype(w.dtype, np.integer) or np.any(~np.any(w != 0, axis=1)):
+        raise InputError("W must be an integer array of shape (n, p) without the zero vector")
+    nz = w != 0
+    f = np.where(nz, 1.0 / (2.0 * np.pi**2 * np.where(nz, w, 1).astype(float) ** 2), 4.0 / 3.0)
+    return np.prod(f, axis=1)
+
+
+def wraparound_split(points: ArrayLike, L: int) -> dict[str, Any]:
+    """How much of the squared wrap-around L2 discrepancy the Weyl sums over ``W(L)`` carry.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, p)
+        Points in the closed unit box.
+    L : int
+        Frequency bound of ``W(L)`` (:func:`weyl_set`), ``>= 1``.
+
+    Returns
+    -------
+    dict
+        ``wraparound_l2`` (``WD``, :func:`wraparound_l2_discrepancy`), ``total`` (``WD^2``), ``in_W``
+        (``sum over W(L) of w(l) |S(l)|^2``), ``beyond_W`` (``total - in_W``, the frequencies outside ``W(L)``),
+        ``beyond_W_bound`` (the sum of the weights outside ``W(L)``, ``(3/2)^p - (4/3 + b_L)^p`` with
+        ``b_L = sum_{0 < |h| <= L} 1 / (2 pi^2 h^2)``: ``beyond_W`` lies in ``[0, beyond_W_bound]`` since
+        ``|S| <= 1``), ``share_in_W`` (``in_W / total``, ``nan`` for ``total = 0``), ``L``.
+    """
+    x = _unit_points(points)
+    p = x.shape[1]
+    W, S = weyl_sums(x, L)
+    in_w = float(np.sum(wraparound_weights(W) * np.abs(S) ** 2))
+    d = wraparound_l2_discrepancy(x)
+    total = d * d
+    b = float(sum(1.0 / (np.pi**2 * h * h) for h in range(1, int(L) + 1)))
+    return {"wraparound_l2": d, "total": total, "in_W": in_w, "beyond_W": total - in_w,
+            "beyond_W_bound": 1.5**p - (4.0 / 3.0 + b) ** p, "share_in_W": in_w / total if total > 0 else float("nan"),
+            "L": int(L)}
+
+
+def uniform_expectations(N: int, p: int) -> dict[str, float]:
+    """The expected squared discrepancies of ``N`` independent points uniform on ``[0, 1]^p``.
+
+    ``E[L2-star^2] = (2^-p - 3^-p) / N`` (``E (F_N(a) - vol a)^2 = vol a (1 - vol a) / N`` integrated over the
+    anchored boxes) and ``E[WD^2] = ((3/2)^p - (4/3)^p) / N`` (the kernel's diagonal against its mean).
+
+    Parameters
+    ----------
+    N : int
+        Number of points, ``>= 1``.
+    p : int
+        Dimension, ``>= 1``.
+
+    Returns
+    -------
+    dict
+        ``l2_star_sq``, ``l2_star_rms`` (its root), ``wraparound_sq``, ``wraparound_rms``, ``N``, ``p``.
+    """
+    n = require_int("N", N, 1, what="number of points")
+    d = require_int("p", p, 1, what="dimension of the point set")
+    l2 = (2.0**-d - 3.0**-d) / n
+    wd = (1.5**d - (4.0 / 3.0) ** d) / n
+    return {"l2_star_sq": l2, "l2_star_rms": float(np.sqrt(l2)), "wraparound_sq": wd,
+            "wraparound_rms": float(np.sqrt(wd)), "N": n, "p": d}
 
 
 def cell_occupancy(points: ArrayLike, cells: int | ArrayLike) -> dict[str, Any]:
