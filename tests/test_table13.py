@@ -182,12 +182,17 @@ def test_claims_computed_from_numbers(run) -> None:
             v = {k: R[k]["mod"][key] for k in ("A", "D", w)}
             want = all(v[w][i] < v["D"][i] and v[w][i] < v["A"][i] for i in range(2))
             assert find(w, "the MoD model estimated from the Weyl", mode)["verdict"] == verdict(want)
-            vn = {k: R[k]["mod_noisy"][key] for k in ("A", "D", w)}
             c = find(w, "sensitivity, not a thesis claim", mode)
             assert c["kind"] == "sensitivity"
-            held = all(vn[w][i] < vn["D"][i] < vn["A"][i] for i in range(2))
-            assert c["verdict"] == verdict(held)
-            assert c["seeds"] == 1 and c["holds_in"] == int(held) and f"holds in {int(held)} of 1" in c["computed"]
+            draws = {k: R[k]["mod_noisy"]["draws"] for k in ("A", "D", w)}
+            assert [d["seed"] for d in draws[w]] == [s.noise_seed + j for j in range(s.noise_draws)]
+            held = [all(draws[w][j][key][i] < draws["D"][j][key][i] < draws["A"][j][key][i] for i in range(2))
+                    for j in range(s.noise_draws)]
+            assert c["verdict"] == verdict(all(held))
+            assert c["seeds"] == s.noise_draws and c["holds_in"] == sum(held)
+            assert f"holds in {sum(held)} of {s.noise_draws} draws" in c["computed"]
+            for k in ("A", "D", w):  # the reported value is the median over the draws
+                np.testing.assert_allclose(R[k]["mod_noisy"][key], np.median([d[key] for d in draws[k]], axis=0))
         vw, vd = R[w]["mod"]["unexplained_variance_predict_pct"], R["D"]["mod"]["unexplained_variance_predict_pct"]
         want = all(0.5 <= x / 0.09 <= 2 for x in vw) and all(0.5 <= x / 0.5 <= 2 for x in vd)
         assert find(w, "a percent unexplained variance close to")["verdict"] == verdict(want)
@@ -214,6 +219,7 @@ def test_claims_computed_from_numbers(run) -> None:
     ("k_min", 800, "k_min"), ("val_box", 0.0085, "val_box"), ("weyl_dy", (), "weyl_dy"), ("MH", 40, "MH"),
     ("weyl_L", 0, "weyl_L"), ("box", -1.0, "box"), ("na", -1, "na"), ("weyl_mean", 1, "weyl_mean"),
     ("val_top", 20, "val_top"), ("a_max_u", 0.0, "a_max_u"), ("noise_std", -1.0, "noise_std"),
+    ("noise_draws", 0, "noise_draws"),
 ])
 def test_bad_settings_refused(tmp_path, field, value, match) -> None:
     s = table13.Settings.quick()

@@ -38,8 +38,8 @@ capped at 126 against the thesis' 756.
    NARX regressors (5.2) with ``na, nb, nk`` of :class:`Settings`) from each design's column data (the last
    ``2 Ns + n0`` samples: ``2 Ns`` regressor rows, the thesis' 756 at ``Ns = 378``); percent unexplained
    variance on the validation data, one-step prediction and free-run simulation; and a noisy sensitivity run
-   (the same white noise of standard deviation ``noise_std`` on every row's training outputs, the clean
-   validation data scored).
+   (white noise of standard deviation ``noise_std`` on every row's training outputs, ``noise_draws`` seeded
+   draws, the clean validation data scored; the ordering counted over the draws).
 7. **MoD-MPC** (:class:`crident.control.MoDMPC`, PH = 35, MH = 15, Ywt = I, Uwt = 7 I) on the nonlinear column
    through :func:`crident.control.simulate_loop` (the column is a ``NonlinearPlant``) for every MoD model (the
    thesis ran min CF(y) and Weyl; min CF(u) "could not be made stable": we run it and report what happens),
@@ -155,7 +155,11 @@ class Settings:
         phases.
     noise_std : float
         Standard deviation of the white noise of the noisy sensitivity run (units of the scaled outputs), the
-        same on every row's training outputs; ``noise_seed`` its seed.
+        same on every row's training outputs.
+    noise_seed, noise_draws : int, int
+        The noisy run is repeated for ``noise_draws`` noise draws, seeds ``noise_seed .. noise_seed +
+        noise_draws - 1`` (draw ``j``: one generator of seed ``noise_seed + j`` drawn row after row); the
+        sensitivity claim counts the draws in which the ordering holds.
     na, nb, nk : int
         MoD NARX regressor orders (5.2).
     k_min, k_max, mod_order : int
@@ -197,6 +201,7 @@ class Settings:
     val_seed: int = 1
     noise_std: float = 0.0005
     noise_seed: int = 7
+    noise_draws: int = 5
     na: int = 2
     nb: int = 2
     nk: int = 1
@@ -219,9 +224,10 @@ class Settings:
 
     @classmethod
     def quick(cls) -> Settings:
-        """Short periods (rows 36, models 60, validation 40), L = 1, short setpoint steps (tests, a first look)."""
+        """Short periods (rows 36, models 60, validation 40), L = 1, short setpoint steps, two noise draws (tests, a
+        first look)."""
         return cls(Ns=36, ns=3, model_Ns=60, model_ns=6, polya_starts=4, weyl_L=1, val_Ns=40, val_top=8,
-                   step_samples=10, PH=15, MH=5, reduced=True, ipopt_options={"ipopt.max_iter": 400})
+                   step_samples=10, PH=15, MH=5, noise_draws=2, reduced=True, ipopt_options={"ipopt.max_iter": 400})
 
     def set_starts(self, n: int) -> None:
         """Use ``n`` starts (Pólya for A, Ipopt for the others)."""
@@ -234,6 +240,7 @@ class Settings:
             require_int(k, getattr(self, k), 1)
         require_int("na", self.na, 0)
         require_int("noise_seed", self.noise_seed, 0)
+        require_int("noise_draws", self.noise_draws, 1)
         if 2 * self.val_top >= self.val_Ns:
             raise InputError(f"val_top must be below val_Ns / 2 (the Nyquist harmonic), got {self.val_top} for "
                              f"val_Ns = {self.val_Ns}")
@@ -550,7 +557,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         # MoD models and their validation; the noisy sensitivity run
         mods: dict[str, MoDModel] = {}
         preds: dict[str, dict[str, np.ndarray]] = {}
-        noise_rng = np.random.default_rng(s.noise_seed)
+        noise_seeds = [s.noise_seed + j for j in range(s.noise_draws)]
+        noise_rngs = [np.random.default_rng(seed) for seed in noise_seeds]
         for row in rows:
             name = row["row"]
             n0 = max(s.na, s.nk + s.nb - 1)
@@ -566,15 +574,19 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                           "unexplained_variance_simulate_pct": i_eval(y_val, ys).tolist(),
                           "seconds": time.perf_counter() - t0}
             mods[name], preds[name] = mod, {"predict": yp, "simulate": ys}
-            y_noisy = y_tr + noise_rng.normal(0.0, s.noise_std, size=y_tr.shape)
-            modn, _ = fit_mod(u_tr, y_noisy, s)
-            ypn = modn.predict(u_val, y_val)
-            ysn = modn.simulate(u_val, y_val[:modn.n0])
-            ysn[:modn.n0] = np.nan
-            row["mod_noisy"] = {"noise_std": s.noise_std, "noise_seed": s.noise_seed,
+            draws = []
+            for seed, rng in zip(noise_seeds, noise_rngs, strict=True):
+                y_noisy = y_tr + rng.normal(0.0, s.noise_std, size=y_tr.shape)
+                modn, _ = fit_mod(u_tr, y_noisy, s)
+                ypn = modn.predict(u_val, y_val)
+                ysn = modn.simulate(u_val, y_val[:modn.n0])
+                ysn[:modn.n0] = np.nan
+                draws.append({"seed": seed, "unexplained_variance_predict_pct": i_eval(y_val, ypn).tolist(),
+                              "unexplained_variance_simulate_pct": i_eval(y_val, ysn).tolist()})
+            row["mod_noisy"] = {"noise_std": s.noise_std, "noise_seed": s.noise_seed, "noise_seeds": noise_seeds,
                                 "snr_db": (20 * np.log10(np.std(y_tr, axis=0) / s.noise_std)).tolist(),
-                                "unexplained_variance_predict_pct": i_eval(y_val, ypn).tolist(),
-                                "unexplained_variance_simulate_pct": i_eval(y_val, ysn).tolist()}
+                                **{k: np.median([d[k] for d in draws], axis=0).tolist() for k in NOISY_KEYS},
+                                "draws": draws}
             row["measurement"] = measurement(runs[name], s)
         tick("MoD")
         # MoD-MPC
@@ -626,6 +638,19 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     return rows
 
 
+NOISY_KEYS = ("unexplained_variance_predict_pct", "unexplained_variance_simulate_pct")
+"""The per-draw results of the noisy run (``mod_noisy["draws"]``); ``mod_noisy[key]`` is their median over the draws,
+per output."""
+
+
+def noisy_ordering_holds(rows: dict[str, dict[str, Any]], w: str, key: str) -> list[bool]:
+    """Per noise draw of the noisy run: whether Weyl row ``w`` < min CF(y) (``D``) < min CF(u) (``A``) on ``key``
+    (one of :data:`NOISY_KEYS`), both outputs."""
+    per = {k: rows[k]["mod_noisy"]["draws"] for k in ("A", "D", w)}
+    return [all(per[w][j][key][i] < per["D"][j][key][i] < per["A"][j][key][i] for i in range(2))
+            for j in range(len(per[w]))]
+
+
 def choices(s: Settings) -> dict[str, str]:
     """Every choice the thesis leaves open, as stated in the JSON and the Markdown."""
     return {
@@ -656,9 +681,9 @@ def choices(s: Settings) -> dict[str, str]:
                "the thesis' 756 = 2 x 378), tricube kernel, GCV; training record: the last 2 Ns + n0 samples of the "
                "column run; unexplained variance on the validation record, one-step prediction and free-run "
                "simulation",
-        "noisy": f"sensitivity: white noise of standard deviation {s.noise_std:g} (seed {s.noise_seed}) on every row's "
-                 "training outputs, the MoD refitted, scored on the clean validation data (Chapter 5 itself adds "
-                 "no noise)",
+        "noisy": f"sensitivity: white noise of standard deviation {s.noise_std:g} on every row's training outputs, "
+                 f"{s.noise_draws} draws (seeds {s.noise_seed}..{s.noise_seed + s.noise_draws - 1}), the MoD "
+                 "refitted per draw, scored on the clean validation data (Chapter 5 itself adds no noise)",
         "modmpc": f"PH = {s.PH}, MH = {s.MH}, Ywt = {list(s.Ywt)}, Uwt = {list(s.Uwt)}, no limits, state 'measured', "
                   f"a refused local model -> {s.on_refused!r}; "
                   f"setpoints {list(SETPOINTS)} each held {s.step_samples} samples ({s.step_samples * T:g} min); "
@@ -747,14 +772,15 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
     for w in weyls:
         for mode, key in modes:
             v = {k: rows[k]["mod_noisy"][key] for k in ("A", "D", w)}
-            held = all(v[w][i] < v["D"][i] < v["A"][i] for i in range(2))
+            per = noisy_ordering_holds(rows, w, key)
+            seeds = rows[w]["mod_noisy"]["noise_seeds"]
             add(w, "sensitivity, not a thesis claim: the ordering Weyl < min CF(y) < min CF(u) survives measurement "
                 "noise", "noisy sensitivity run",
                 f"MoD refitted on training outputs with white noise (std {rows[w]['mod_noisy']['noise_std']:g}), "
-                f"scored on the clean validation data ({mode}), both outputs; ONE noise draw (seed "
-                f"{rows[w]['mod_noisy']['noise_seed']}): holds in {int(held)} of 1 draw, indicative only", v,
-                held, kind="sensitivity")
-            out[-1].update(seeds=1, holds_in=int(held))
+                f"scored on the clean validation data ({mode}), both outputs, in each of {len(per)} noise draws "
+                f"(seeds {seeds[0]}..{seeds[-1]}): holds in {sum(per)} of {len(per)} draws (the verdict: every "
+                "draw; ours: the medians over the draws)", v, all(per), kind="sensitivity")
+            out[-1].update(seeds=len(per), holds_in=int(sum(per)))
     ma = rows["A"].get("modmpc", {})
     add("A", "the min CF(u) MoD model was not considered in the closed-loop evaluation because a stable controller "
         "response could not be obtained", "Section 4.2",
@@ -902,10 +928,19 @@ def report_markdown(doc: dict[str, Any]) -> str:
               "the occupancy) and the record (points per cycle, k_max: 2 x 378 = 756 in the thesis).", "",
               markdown_table(["row", "points", "k_max", "u rms", "thesis u rms (max / CF)", "y rms",
                               "min edge share", "occupancy", "one-step % (y1, y2)"], gb), ""]
-    nb = [[r["row"], short(r["mod_noisy"]["snr_db"]), *r["mod_noisy"]["unexplained_variance_predict_pct"],
-           *r["mod_noisy"]["unexplained_variance_simulate_pct"]] for r in doc["rows"]]
+    nb = []
+    for r in doc["rows"]:
+        mn = r["mod_noisy"]
+        rng_ = {k: np.asarray([d[k] for d in mn["draws"]]) for k in NOISY_KEYS}
+        nb.append([r["row"], short(mn["snr_db"]),
+                   *[f"{mn[k][i]:.4g} ({rng_[k][:, i].min():.4g}..{rng_[k][:, i].max():.4g})"
+                     for k in NOISY_KEYS for i in range(2)]])
+    held = [f"{cl['row']} ({'one-step' if 'one-step' in cl['computed'] else 'free-run'}): {cl['holds_in']} of "
+            f"{cl['seeds']}" for cl in doc["claims"] if cl["kind"] == "sensitivity"]
     lines += [f"## Noisy sensitivity run: white noise of std {st['noise_std']:g} on every row's training outputs, "
-              "clean validation", "",
+              f"clean validation, {len(doc['rows'][0]['mod_noisy']['draws'])} noise draws", "",
+              "Median over the draws (smallest..largest), percent unexplained variance. The ordering Weyl < min "
+              f"CF(y) < min CF(u) on both outputs holds in: {'; '.join(held)} draws.", "",
               markdown_table(["row", "SNR dB (y1, y2)", "predict y1", "predict y2", "simulate y1", "simulate y2"], nb),
               ""]
     pb = []
