@@ -14,7 +14,7 @@ from crident.cli import main
 from crident.errors import InputError
 from crident.io import read_signals_csv
 from crident.reproduce import weyl_model0 as W
-from crident.signals.uniformity import to_unit_box
+from crident.signals.uniformity import to_unit_box, weyl_sums
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +69,14 @@ def test_every_design_holds_its_limits_and_equals_simulation(run: Path) -> None:
         assert r["uniformity"]["l2_star"] == pytest.approx(qmc.discrepancy(x, method="L2-star"), rel=1e-9)
         edge = min(min(np.mean(x[:, c] <= 0.1), np.mean(x[:, c] >= 0.9)) for c in range(2))
         assert r["uniformity"]["min_edge_share"] == edge
+        # the extras: wrap-around L2 (scipy), the L2-star in the own bounding box (scipy), max |S| over W(2)
+        u_ = r["uniformity"]
+        assert u_["wraparound_l2"] ** 2 == pytest.approx(qmc.discrepancy(x, method="WD"), rel=1e-9)
+        own = (y - y.min(axis=0)) / (y.max(axis=0) - y.min(axis=0))
+        assert u_["own_box_l2_star"] == pytest.approx(qmc.discrepancy(own, method="L2-star"), rel=1e-9)
+        W_, S_ = weyl_sums(x, 2)
+        assert u_["largest_weyl_sum_W2"] == pytest.approx(np.abs(S_).max(), rel=1e-12)
+        assert u_["uniform_reference"]["l2_star_sq"] == pytest.approx((1 / 4 - 1 / 9) / s.Ns)
         if r["max_cf_y"] is not None:
             cf = np.abs(y).max(axis=0) / np.sqrt(np.mean(y**2, axis=0))
             assert cf.max() <= r["max_cf_y"] + 1e-6
@@ -85,11 +93,17 @@ def test_acceptance_and_medians(run: Path) -> None:
     for e in W.summary(rows):
         rs = [r for r in rows if W._group_key(r) == (e["experiment"], e["case"])]
         assert e["n"] == len(rs) == 2
-        for k in W.SUMMARY_KEYS:
+        for k in (*W.SUMMARY_KEYS, *W.EXTRA_KEYS):
             assert e[k]["median"] == pytest.approx(np.median([r["uniformity"][k] for r in rs]), rel=1e-12)
     e1 = [e for e in W.summary(rows) if e["experiment"] == "1"]
     assert acc["exp1_falls"]["l2_star"]["from"] == e1[0]["l2_star"]["median"]
     assert acc["exp1_falls"]["l2_star"]["to"] == e1[-1]["l2_star"]["median"]
+    assert acc["exp1_extra"]["wraparound_l2"]["to"] == e1[-1]["wraparound_l2"]["median"]
+    # rescoring from the written signals reproduces the stored metrics
+    again = W.rescore_rows(json.loads((run / "weyl-model0.json").read_text()), W.Settings.quick(), run)
+    for r, q in zip(rows, again, strict=True):
+        assert q["uniformity"]["l2_star"] == pytest.approx(r["uniformity"]["l2_star"], rel=1e-9)
+        assert q["uniformity"]["wraparound_l2"] == pytest.approx(r["uniformity"]["wraparound_l2"], rel=1e-9)
 
 
 def test_settings_refused() -> None:

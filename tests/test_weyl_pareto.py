@@ -138,3 +138,21 @@ def test_cli_pareto_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert main(["reproduce", "weyl-model0", "--out", str(out), "--quick", "--no-progress", "--pareto", "none"]) == 0
     assert not (out / "weyl-model0" / "pareto.json").exists()
     assert "Pareto sweep" not in (out / "weyl-model0.md").read_text()
+
+
+def test_pareto_fronts_same_on_any_worker_count() -> None:
+    """The seeds' sweeps on a pool of 2 processes equal those run in this process (task order, each sweep
+    carrying its seed), and each equals the single-seed sweep."""
+    s = W.Settings.quick()
+    s.pareto_cf = (2.0, None)
+    serial = W.pareto_fronts(s, workers=1)
+    pool = W.pareto_fronts(s, workers=2)
+    assert list(serial) == list(pool) == s.seed_list()
+    for seed in s.seed_list():
+        for a, b in zip(serial[seed], pool[seed], strict=True):
+            assert a["seed"] == seed and a["bound"] == b["bound"]
+            assert a["objective"] == b["objective"] and a["u"] == b["u"]
+    one = W.pareto_sweep(W.Settings(**{**s.__dict__, "seed": 1}))
+    assert [p["objective"] for p in one] == [p["objective"] for p in serial[1]]
+    with pytest.raises(InputError, match="workers"):
+        W.pareto_fronts(s, workers=0)

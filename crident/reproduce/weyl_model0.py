@@ -57,6 +57,7 @@ from crident import formulations as F
 from crident import interrupt, solvers
 from crident.errors import InputError, require_choice
 from crident.estimation import run_experiment
+from crident.executor import LocalPool, Serial
 from crident.io import write_json, write_table_csv
 from crident.plants import model0
 from crident.reproduce.common import (
@@ -69,7 +70,15 @@ from crident.reproduce.common import (
     write_table,
 )
 from crident.signals.metrics import crest_factors
-from crident.signals.uniformity import box_uniformity, largest_weyl_sum, to_unit_box
+from crident.signals.uniformity import (
+    box_uniformity,
+    largest_weyl_sum,
+    own_box_uniformity,
+    to_unit_box,
+    uniform_expectations,
+    weyl_shells,
+    wraparound_split,
+)
 from crident.solvers.strategies import monotone_sweep
 
 NAME = "weyl-model0"
@@ -119,6 +128,10 @@ class Settings:
     seeds : int
         Every design (and the Pareto sweep) is run once per seed ``seed .. seed + seeds - 1``; medians over them
         are reported.
+    sweep_workers : int
+        The Pareto sweeps of the seeds (independent of each other, each serial in its warm starts) run on
+        ``sweep_workers`` local processes (:class:`crident.executor.LocalPool`; 1: :class:`~crident.executor.Serial`),
+        the same numbers for any count (:func:`pareto_fronts`).
     sensitivity_seeds : int or None
         The sensitivity cases (``exp1os_*``, ``exp1ch2_*``) on the first ``sensitivity_seeds`` seeds only
         (``None``: every seed).
@@ -155,6 +168,7 @@ class Settings:
     sensitivity_seeds: int | None = None
     solver: str = "ipopt"
     workers: int = 1
+    sweep_workers: int = 1
     options: dict[str, Any] = field(default_factory=dict)
     reduced: bool = False
 
@@ -200,6 +214,9 @@ class Settings:
                 raise InputError(f"every eps must be > 0 (5.21), got {e}")
         if not self.box > 0:
             raise InputError(f"box (C_y of (5.18)) must be > 0, got {self.box}")
+        if not isinstance(self.sweep_workers, int) or isinstance(self.sweep_workers, bool) or self.sweep_workers < 1:
+            raise InputError(f"sweep_workers (processes for the Pareto sweeps) must be an integer >= 1, got "
+                             f"{self.sweep_workers!r}")
         _pareto_bounds(self.pareto_cf)
         require_choice("pareto_signal", self.pareto_signal, PARETO_SIGNALS)
 
@@ -272,8 +289,27 @@ def second_cycle(res: solvers.Result, s: Settings) -> tuple[np.ndarray, np.ndarr
 def metrics(y: np.ndarray, s: Settings, box: float | None = None) -> dict[str, Any]:
     """The uniformity metrics of second-cycle outputs in the box ``C_y`` (``box``, default ``s.box``)
     (:func:`crident.signals.uniformity.box_uniformity`: mapped by (5.18), clipped to the box, which the limits
-    hold to 1e-6; ``outside`` counts the clipped points; with the box filling, ``edge_shares``)."""
-    return box_uniformity(y, s.box if box is None else box, L=s.metric_L, cells=s.cells)
+    hold to 1e-6; ``outside`` counts the clipped points; with the box filling, ``edge_shares``), and the extras
+    that explain them (labelled extra in the report, not the acceptance's metrics):
+
+    * ``own_box_l2_star``, ``own_box_largest_weyl_sum``: the L2-star and largest Weyl sum in the points' own
+      bounding box (:func:`crident.signals.uniformity.own_box_uniformity`);
+    * ``weyl_shells``: the largest ``|S(l)|`` on each shell ``max |l_c| = 1 .. metric_L``, and
+      ``largest_weyl_sum_W2`` over ``W(2)`` (the lowest frequencies);
+    * ``wraparound_l2``: the wrap-around L2 discrepancy, ``WD^2 = sum w(l) |S(l)|^2`` with weights falling as
+      ``1 / l_c^2``, and ``wraparound_share_W2`` the share of ``WD^2`` carried by ``W(2)``
+      (:func:`crident.signals.uniformity.wraparound_split`);
+    * ``uniform_reference``: the expected squared L2-star and wrap-around discrepancies of as many independent
+      uniform points (:func:`crident.signals.uniformity.uniform_expectations`) and their roots."""
+    c = s.box if box is None else box
+    m = box_uniformity(y, c, L=s.metric_L, cells=s.cells)
+    x = np.clip(to_unit_box(y, c), 0.0, 1.0)
+    sh = weyl_shells(x, s.metric_L)
+    wd = wraparound_split(x, 2)
+    own = own_box_uniformity(y, L=s.metric_L, cells=s.cells)
+    return {**m, "own_box_l2_star": own["l2_star"], "own_box_largest_weyl_sum": own["largest_weyl_sum"],
+            "weyl_shells": sh, "largest_weyl_sum_W2": float(max(sh[:2])), "wraparound_l2": wd["wraparound_l2"],
+            "wraparound_share_W2": wd["share_in_W"], "uniform_reference": uniform_expectations(*x.shape)}
 
 
 def limit_margin(s: Settings, u: np.ndarray, lim: dict[str, float | None]) -> dict[str, float]:
@@ -292,7 +328,9 @@ def _cf(x: np.ndarray) -> list[float]:
     return [float(v) for v in crest_factors(x)]
 
 
-def _row(s: Settings, out: Path, case: dict[str, Any], res: solvers.Result, secs: float) -> dict[str, Any]:
+def case_row(s: Settings, out: Path, case: dict[str, Any], res: solvers.Result, secs: float) -> dict[str, Any]:
+    """The row of one solved case (the JSON's fields): its second cycle simulated from rest and written to
+    ``out/weyl-model0/<case>/signals.csv``, the limits' margins, crest factors and :func:`metrics`."""
     u, y = second_cycle(res, s)
     csv = write_signals_csv(out / NAME / case["case"] / "signals.csv", s.T, {"u": u, "y": y})
     box = case_box(s, case)
@@ -311,7 +349,8 @@ def _row(s: Settings, out: Path, case: dict[str, Any], res: solvers.Result, secs
             "uniformity": {k: v for k, v in m.items()}, "signals": str(csv.relative_to(out))}
 
 
-def _design_info(s: Settings) -> dict[str, Any]:
+def design_info(s: Settings) -> dict[str, Any]:
+    """The design's settings as written to the JSON (plant, layout, box, limits, Weyl form, seeds, metrics)."""
     lay = s.layout()
     return {"plant": "model0 (2.46) = (5.9)", "T": s.T, "Ns": s.Ns, "ns": s.ns, "n_lines": lay.n_lines,
             "harmonics": sorted({ln.index for ln in lay.lines}), "amplitude": s.amplitude, "box_C_y": s.box,
@@ -334,7 +373,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     out = Path(out_dir)
     todo = cases(s)
     rows: list[dict[str, Any]] = []
-    info = _design_info(s)
+    info = design_info(s)
     fronts: dict[int, list[dict[str, Any]]] = {}
     n_sweeps = len(s.seed_list()) if s.pareto_cf else 0
     main = [c for c in todo if c["experiment"] in (1, "comparison", 2)]
@@ -349,7 +388,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
             res = solve_case(s, case)
             secs = time.perf_counter() - t0
             with interrupt.deferred(f"writing {case['case']}"):
-                row = _row(s, out, case, res, secs)
+                row = case_row(s, out, case, res, secs)
                 row["design"] = info
                 rows.append(row)
             if bar is not None:
@@ -361,10 +400,9 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         try:
             run_cases(main, bar)
             if s.pareto_cf:
-                for seed in s.seed_list():
-                    fronts[seed] = pareto_sweep(replace(s, seed=seed))
-                    if bar is not None:
-                        bar.update(1)
+                fronts.update(pareto_fronts(s))
+                if bar is not None:
+                    bar.update(len(fronts))
                 with interrupt.deferred("writing the Pareto files"):
                     write_pareto(out / NAME, fronts[s.seed_list()[0]], s)
                     write_json(out / NAME / "pareto_seeds.json",
@@ -452,6 +490,17 @@ def _scatter(path: Path, items: list[tuple[dict[str, Any], np.ndarray]], title: 
 
 SUMMARY_KEYS = ("largest_weyl_sum", "l2_star", "occupancy", "min_edge_share")
 """The uniformity metrics whose medians over the seeds :func:`summary` reports."""
+EXTRA_KEYS = ("own_box_l2_star", "largest_weyl_sum_W2", "wraparound_l2", "wraparound_share_W2")
+"""The extras of :func:`metrics` whose medians :func:`summary` also reports (when every row has them): they explain
+the acceptance's metrics and are labelled extra."""
+
+
+def rescore_rows(rows: list[dict[str, Any]], s: Settings, out: str | Path) -> list[dict[str, Any]]:
+    """Recompute every row's ``uniformity`` (:func:`metrics`, in the row's box) from its written second cycle
+    (``out / row["signals"]``), in place (a run written before the metrics changed); returns ``rows``."""
+    for r in rows:
+        r["uniformity"] = metrics(_points(Path(out), r), s, float(r["box"]))
+    return rows
 
 
 def _group_key(r: dict[str, Any]) -> tuple[str, str]:
@@ -478,9 +527,11 @@ def summary(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
              "model_equals_simulation": max(r["model_equals_simulation"] for r in rs),
              "median_max_cf_y": float(np.median([max(r["cf_y"]) for r in rs])),
              "median_seconds": float(np.median([r["design_seconds"] for r in rs]))}
-        for k in SUMMARY_KEYS:
-            v = [float(r["uniformity"][k]) for r in rs]
-            e[k] = {"median": float(np.median(v)), "min": min(v), "max": max(v)}
+        for k in (*SUMMARY_KEYS, *EXTRA_KEYS):
+            if k in SUMMARY_KEYS or all(k in r["uniformity"] for r in rs):
+                v = [float(r["uniformity"][k]) for r in rs]
+                e[k] = {"median": float(np.median(v)), "min": min(v), "max": max(v)}
+        e["l2_star_uniform_rms"] = uniform_expectations(int(rs[0]["uniformity"]["N"]), 2)["l2_star_rms"]
         own = [r["largest_weyl_sum_own_L"] for r in rs if r["largest_weyl_sum_own_L"] is not None]
         e["largest_weyl_sum_own_L"] = float(np.median(own)) if own else None
         out.append(e)
@@ -507,7 +558,11 @@ def acceptance(rows: list[dict[str, Any]]) -> dict[str, Any]:
             out[f"{key}exp1_falls"] = {k: {"from": a[k]["median"], "to": b[k]["median"],
                                            "falls": b[k]["median"] < a[k]["median"]}
                                        for k in ("largest_weyl_sum", "l2_star")}
-            out[f"{key}exp1_falls"].update({"from_case": a["case"], "to_case": b["case"], "seeds": b["n"]})
+            out[f"{key}exp1_falls"].update({"from_case": a["case"], "to_case": b["case"], "seeds": b["n"],
+                                            "l2_star_uniform_rms": b["l2_star_uniform_rms"]})
+            out[f"{key}exp1_extra"] = {k: {"from": a[k]["median"], "to": b[k]["median"],
+                                           "falls": b[k]["median"] < a[k]["median"]}
+                                       for k in EXTRA_KEYS if k in a and k in b}
         if e1 and cmp_ is not None and key != "ch2_":
             w = e1[-1]
             out[f"{key}weyl_case"] = w["case"]
@@ -555,6 +610,18 @@ def report_markdown(rows: list[dict[str, Any]], fronts: dict[int, list[dict[str,
                  e["occupancy"]["median"], e["min_edge_share"]["median"], e["median_max_cf_y"], e["limits_hold"],
                  e["model_equals_simulation"], e["median_seconds"]] for e in summ]
         lines += ["## Medians over the seeds", "", markdown_table(header, body), ""]
+        if all(k in e for e in summ for k in EXTRA_KEYS):
+            header = ["experiment", "case", "seeds", "median L2-star, own box", "median max abs S on W(2)",
+                      "median wrap-around L2", "median share of WD^2 on W(2)", "L2-star of uniform random points (rms)"]
+            body = [[e["experiment"], e["case"], e["n"],
+                     *[f"{e[k]['median']:.4f} ({e[k]['min']:.4f}..{e[k]['max']:.4f})" for k in EXTRA_KEYS],
+                     e["l2_star_uniform_rms"]] for e in summ]
+            lines += ["### Extra metrics (not the acceptance's): what explains the L2-star", "",
+                      "The L2-star in each design's own bounding box; the largest abs S(l) over W(2), the lowest "
+                      "frequencies; the wrap-around L2 discrepancy WD, whose square is the sum of w(l) abs S(l)^2 "
+                      "with w(l) falling as 1 / l_c^2, and the share of WD^2 that W(2) carries; the root of the "
+                      "expected squared L2-star of as many independent uniform points, (2^-2 - 3^-2) / N.", "",
+                      markdown_table(header, body), ""]
     acc = acceptance(rows) if rows else {}
     if acc:
         lines += ["## Claims", "",
@@ -568,7 +635,12 @@ def report_markdown(rows: list[dict[str, Any]], fronts: dict[int, list[dict[str,
                 lines.append(f"- {what}, {e['from_case']} -> {e['to_case']} ({e['seeds']} seeds, medians): largest "
                              f"Weyl sum {e['largest_weyl_sum']['from']:.4f} -> {e['largest_weyl_sum']['to']:.4f} "
                              f"(falls: {e['largest_weyl_sum']['falls']}), L2-star {e['l2_star']['from']:.4f} -> "
-                             f"{e['l2_star']['to']:.4f} (falls: {e['l2_star']['falls']}).")
+                             f"{e['l2_star']['to']:.4f} (falls: {e['l2_star']['falls']}; uniform random points: "
+                             f"{e['l2_star_uniform_rms']:.4f} rms).")
+                x = acc.get(f"{key}exp1_extra") or {}
+                if x:
+                    lines.append("  - Extra (not the acceptance): " + "; ".join(
+                        f"{k} {v['from']:.4f} -> {v['to']:.4f} (falls: {v['falls']})" for k, v in x.items()) + ".")
             w = acc.get(f"{key}weyl_beats_min_cf_y")
             if w:
                 lines.append(f"- {what}, {acc[key + 'weyl_case']} against min CF(y) (medians): lower largest Weyl "
@@ -576,15 +648,17 @@ def report_markdown(rows: list[dict[str, Any]], fronts: dict[int, list[dict[str,
                              f"{w['occupancy']}.")
         lines.append("")
     header = ["case", "seed", "L", "eps", "two-sided", "CF(y) bound", "objective", "max abs S, own L",
-              "max abs S, metric L", "L2-star", "occupancy", "min edge share", "max CF(y)", "max CF(u)",
-              "limits hold", "status", "iterations", "seconds"]
+              "max abs S, metric L", "max abs S, W(2)", "L2-star", "L2-star, own box", "wrap-around L2",
+              "occupancy", "min edge share", "max CF(y)", "max CF(u)", "limits hold", "status", "iterations",
+              "seconds"]
     body = []
     for r in rows:
         u = r["uniformity"]
         body.append([r["case"], r["seed"], r["L"], r["eps"], r.get("two_sided"), r["max_cf_y"], r["objective"],
-                     r["largest_weyl_sum_own_L"], u["largest_weyl_sum"], u["l2_star"], u["occupancy"],
-                     u["min_edge_share"], max(r["cf_y"]), max(r["cf_u"]), r["limits_hold"], r["status"],
-                     r["iterations"], r["design_seconds"]])
+                     r["largest_weyl_sum_own_L"], u["largest_weyl_sum"], u.get("largest_weyl_sum_W2"), u["l2_star"],
+                     u.get("own_box_l2_star"), u.get("wraparound_l2"), u["occupancy"], u["min_edge_share"],
+                     max(r["cf_y"]), max(r["cf_u"]), r["limits_hold"], r["status"], r["iterations"],
+                     r["design_seconds"]])
     lines += ["## Every design", "", markdown_table(header, body), ""]
     if fronts:
         lines += pareto_summary_markdown(pareto_summary(fronts))
@@ -720,6 +794,31 @@ def pareto_sweep(s: Settings, bounds: Any = None, *, signal: str | None = None, 
              "two_sided": two} for b, p in zip(todo, points, strict=True)]
 
 
+def _pareto_seed(task: tuple[Settings, int]) -> list[dict[str, Any]]:
+    s, seed = task
+    return pareto_sweep(replace(s, seed=seed))
+
+
+def pareto_fronts(s: Settings, workers: int | None = None) -> dict[int, list[dict[str, Any]]]:
+    """The Pareto sweep (:func:`pareto_sweep`, ``s.pareto_cf``) of every seed of ``s.seed_list()``, the seeds mapped
+    over an executor (:mod:`crident.executor`: ``workers`` local processes, default ``s.sweep_workers``; 1 runs
+    them in this process), in seed order: the same numbers for any worker count (each sweep carries its seed).
+
+    Returns
+    -------
+    dict
+        ``{seed: front}``, each front as :func:`pareto_sweep` returns it.
+    """
+    n = s.sweep_workers if workers is None else workers
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise InputError(f"workers (processes for the Pareto sweeps) must be an integer >= 1, got {n!r}")
+    seeds = s.seed_list()
+    ex = Serial() if n == 1 else LocalPool(min(n, len(seeds)))
+    with ex:
+        got = ex.map(_pareto_seed, [(s, seed) for seed in seeds], desc="pareto sweeps")
+    return dict(zip(seeds, got, strict=True))
+
+
 def _pareto_row(s: Settings, bound: float | None, sig: str, L: int, res: solvers.Result, kept: bool,
                 solver_status: str, warm: bool, secs: float) -> dict[str, Any]:
     u, y = second_cycle(res, s)
@@ -756,7 +855,7 @@ def write_pareto(folder: Path, front: list[dict[str, Any]], s: Settings) -> dict
     """``pareto.json`` (every field of :func:`pareto_sweep`, with the settings), ``pareto.csv``
     (:data:`PARETO_COLUMNS`) and ``pareto.png`` (the front) in ``folder``, through :mod:`crident.io`."""
     folder = Path(folder)
-    paths = {"json": write_json(folder / "pareto.json", {"design": _design_info(s), "points": front}),
+    paths = {"json": write_json(folder / "pareto.json", {"design": design_info(s), "points": front}),
              "csv": write_table_csv(folder / "pareto.csv", list(PARETO_COLUMNS), [_pareto_cells(r) for r in front])}
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(9.5, 4.0))
