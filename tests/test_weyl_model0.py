@@ -99,6 +99,9 @@ def test_acceptance_and_medians(run: Path) -> None:
     assert acc["exp1_falls"]["l2_star"]["from"] == e1[0]["l2_star"]["median"]
     assert acc["exp1_falls"]["l2_star"]["to"] == e1[-1]["l2_star"]["median"]
     assert acc["exp1_extra"]["wraparound_l2"]["to"] == e1[-1]["wraparound_l2"]["median"]
+    f = acc["exp1_falls"]
+    want = "holds" if f["largest_weyl_sum"]["falls"] and f["l2_star"]["falls"] else "does not hold"
+    assert f"medians): **{want}**" in (run / "weyl-model0.md").read_text()
     # rescoring from the written signals reproduces the stored metrics
     again = W.rescore_rows(json.loads((run / "weyl-model0.json").read_text()), W.Settings.quick(), run)
     for r, q in zip(rows, again, strict=True):

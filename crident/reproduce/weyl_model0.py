@@ -637,6 +637,13 @@ def report_markdown(rows: list[dict[str, Any]], fronts: dict[int, list[dict[str,
                              f"(falls: {e['largest_weyl_sum']['falls']}), L2-star {e['l2_star']['from']:.4f} -> "
                              f"{e['l2_star']['to']:.4f} (falls: {e['l2_star']['falls']}; uniform random points: "
                              f"{e['l2_star_uniform_rms']:.4f} rms).")
+                if not key:
+                    both = e["largest_weyl_sum"]["falls"] and e["l2_star"]["falls"]
+                    fails = [k for k in ("largest_weyl_sum", "l2_star") if not e[k]["falls"]]
+                    lines.append(f"  - Acceptance (\"the largest Weyl sum and the L2-star discrepancy fall from "
+                                 f"{e['from_case']} to {e['to_case']}\", medians): "
+                                 f"**{'holds' if both else 'does not hold'}**"
+                                 + ("" if both else f" ({' and '.join(fails)} does not fall)") + ".")
                 x = acc.get(f"{key}exp1_extra") or {}
                 if x:
                     lines.append("  - Extra (not the acceptance): " + "; ".join(
