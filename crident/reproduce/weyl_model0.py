@@ -41,7 +41,12 @@ Every design is scored by the same uniformity metrics (:func:`crident.signals.un
 of its second-cycle outputs in the box: the largest normalised Weyl sum ``max |S(l)|`` over ``W(6)`` (one ``L``
 for every design, so that designs of different ``L`` compare), the L2-star discrepancy (Warnock) and the
 share of occupied cells of a 10 x 10 grid, and the box filling (share of points within 10 % of each edge,
-:func:`crident.signals.uniformity.box_filling`).
+:func:`crident.signals.uniformity.box_filling`); and, labelled extra (:func:`metrics`), what explains them: the
+L2-star in the points' own bounding box, the largest Weyl sum per shell and over ``W(2)``, the wrap-around L2
+discrepancy and the share of it on ``W(2)``, and the L2-star of as many uniform random points.  Over the seeds
+the largest Weyl sum falls from ``L = 2`` to ``L = 6`` but the L2-star does not: the min-max (5.21) spreads one
+level of imbalance over every frequency, the lowest ones included, which L2-type discrepancies weigh most
+(``benchmarks/results_weyl.md``).
 """
 
 from __future__ import annotations
