@@ -7,7 +7,8 @@ Usage::
 
 The trials are those of ``tests/test_monitoring_resume.py`` (the same code, ``tests/resume_trials.py``; the suite
 runs 3 per scenario), here ``--trials`` per scenario on the quick SISO and Jacobsen-Skogestad specs of
-``tests/monitoring_specs.py``, the kill moments uniform in ``[0, 1.2 t_ref]`` from ``random.Random(20)``. A trial that
+``tests/monitoring_specs.py``, the kill moments stratified over the reference's wall time ``t_ref`` (trial ``i``
+of ``n`` at a uniform moment in ``[i, i + 1] * 1.1 t_ref / n``, from ``random.Random(20)``). A trial that
 differs raises (``AssertionError``), so a result file is only written when all of them agree.
 """
 
@@ -57,10 +58,11 @@ def main() -> None:
              "session's (state, summary, every cycle file's bytes, the manifest's stages and files), and the cycles "
              "saved before each kill are the reference's first cycles.", "",
              f"**{n} of {n} trials equal the uninterrupted session** ({total:.0f} s in all).", "",
-             "| scenario | cycles | reference s | trials | kills after the first save |", "|---|---|---|---|---|"]
+             "| scenario | cycles | reference s | trials | kills after the first save | of which before the last |",
+             "|---|---|---|---|---|---|"]
     for name, r in results.items():
         lines.append(f"| {name} | {r['cycles']} | {r['reference_seconds']:.2f} | {len(r['trials'])} | "
-                     f"{r['killed_with_state']} |")
+                     f"{r['killed_with_state']} | {r['killed_midway']} |")
     lines += ["", "| scenario | trial | kill at, s | cycles saved at the kill | resume to the end, s |",
               "|---|---|---|---|---|"]
     for name, r in results.items():

@@ -30,6 +30,7 @@ import os, sys
 from pathlib import Path
 from crident.monitoring import Session, SessionSpec
 import crident.robust, crident.estimation, crident.control, crident.record  # imported once, before any fork
+print("ready", flush=True)
 for line in sys.stdin:
     spec_path, out = line.split()
     pid = os.fork()
@@ -83,6 +84,8 @@ class Zygote:
     def __init__(self, spawn: Callable[..., subprocess.Popen[Any]] = subprocess.Popen) -> None:
         self.proc = spawn([sys.executable, "-c", ZYGOTE], env=child_env(), stdin=subprocess.PIPE,
                           stdout=subprocess.PIPE, text=True)
+        # the imports done: a session's time (the reference's, from which the kill moments are drawn) is its own
+        assert self.proc.stdout.readline() == "ready\n"
 
     def start(self, spec_path: Path, out: Path) -> int:
         """Start (or, when ``out`` holds a state, resume) the session in a fork; its pid."""
@@ -112,9 +115,14 @@ class Zygote:
 
 def kill_and_resume_trials(zygote: Zygote, spec_text: str, folder: Path, trials: int,
                            seed: int = 20) -> dict[str, Any]:
-    """Run an uninterrupted reference session, then ``trials`` sessions each sent SIGKILL at a random moment (in
-    ``[0, 1.2 t_ref]``, ``t_ref`` the reference's wall seconds) and resumed; assert that every resumed session's
-    files equal the reference's and that the cycles saved before each kill are the reference's first cycles.
+    """Run an uninterrupted reference session, then ``trials`` sessions each sent SIGKILL at a random moment and
+    resumed; assert that every resumed session's files equal the reference's and that the cycles saved before each
+    kill are the reference's first cycles.
+
+    The kill moments are stratified over the reference's wall time ``t_ref``: trial ``i`` of ``n`` is killed at a
+    uniform random moment in ``[i, i + 1] * 1.1 t_ref / n`` after its start, so the trials cover the session from
+    its first cycle (a kill before the first save: the session starts anew) to its end (the last one may come
+    after it).
 
     Parameters
     ----------
@@ -132,9 +140,9 @@ def kill_and_resume_trials(zygote: Zygote, spec_text: str, folder: Path, trials:
     Returns
     -------
     dict
-        ``reference_seconds``, ``killed_with_state`` (kills that landed after the first save), and per trial
-        ``delay`` (s after the start), ``saved`` (cycles in the state at the kill, ``None`` when there was none),
-        ``resume_seconds``.
+        ``reference_seconds``, ``cycles`` (the reference's), ``killed_with_state`` (kills that came after the first
+        save), ``killed_midway`` (after the first save and before the last), and per trial ``delay`` (s after the
+        start), ``saved`` (cycles in the state at the kill, ``None`` when there was none), ``resume_seconds``.
     """
     spec_path = folder / "spec.toml"
     spec_path.write_text(spec_text)
@@ -146,7 +154,7 @@ def kill_and_resume_trials(zygote: Zygote, spec_text: str, folder: Path, trials:
     rows = []
     for trial in range(trials):
         out = folder / f"trial{trial}"
-        delay = rng.uniform(0.0, 1.2 * seconds)
+        delay = (trial + rng.random()) * 1.1 * seconds / trials
         pid = zygote.start(spec_path, out)
         time.sleep(delay)
         with contextlib.suppress(ProcessLookupError):
@@ -163,4 +171,5 @@ def kill_and_resume_trials(zygote: Zygote, spec_text: str, folder: Path, trials:
         assert not [p.name for p in out.iterdir() if p.name.startswith(".")], f"trial {trial}: leftovers"
         rows.append({"delay": delay, "saved": saved, "resume_seconds": resume})
     return {"reference_seconds": seconds, "cycles": len(cycles),
-            "killed_with_state": sum(r["saved"] is not None for r in rows), "trials": rows}
+            "killed_with_state": sum(r["saved"] is not None for r in rows),
+            "killed_midway": sum(r["saved"] is not None and r["saved"] < len(cycles) for r in rows), "trials": rows}

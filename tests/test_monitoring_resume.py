@@ -33,8 +33,8 @@ def _run_whole(spec: SessionSpec, out: Path) -> tuple[dict[str, object], float]:
 def test_sigkill_at_a_random_moment_then_resume_equals_an_uninterrupted_session(text: str, tmp_path: Path) -> None:
     got = kill_and_resume_trials(Zygote(spawn), text, tmp_path, TRIALS)
     assert len(got["trials"]) == TRIALS
-    # most kills land inside the session, not before its first save
-    assert got["killed_with_state"] >= TRIALS // 2, got
+    # most kills land after the first save, and at least one between the first save and the last
+    assert got["killed_with_state"] >= TRIALS // 2 and got["killed_midway"] >= 1, got
 
 
 def test_ctrl_c_saves_exits_130_and_says_how_to_resume(tmp_path: Path) -> None:
