@@ -135,6 +135,8 @@ def test_cli_pareto_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert "--pareto: only weyl-model0" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
     out = tmp_path / "none"
-    assert main(["reproduce", "weyl-model0", "--out", str(out), "--quick", "--no-progress", "--pareto", "none"]) == 0
+    # one seed (quick has two): what --pareto none leaves out does not depend on the number of seeds
+    assert main(["reproduce", "weyl-model0", "--out", str(out), "--quick", "--no-progress", "--pareto", "none",
+                 "--seeds", "1"]) == 0
     assert not (out / "weyl-model0" / "pareto.json").exists()
     assert "Pareto sweep" not in (out / "weyl-model0.md").read_text()
