@@ -80,7 +80,8 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("path, value, pattern", BAD, ids=[f"{b[0]}={b[1]!r}" for b in BAD])
+@pytest.mark.parametrize("path, value, pattern", BAD,
+                         ids=[f"{b[0]}={'<deleted>' if b[1] is _DELETE else repr(b[1])}" for b in BAD])
 def test_every_field_is_checked_and_named(path: str, value: object, pattern: str) -> None:
     with pytest.raises(InputError, match=pattern):
         SessionSpec.from_dict(_edit(path, value))
