@@ -17,6 +17,10 @@ a result, is the same in every worker.
   only when a :class:`DaskExecutor` is used (the ``dask`` extra: ``pip install crident[dask]``).
 
 :func:`executor` makes one from the command-line choices (``--workers``, ``--dask``, ``--scheduler``).
+:func:`sweep` is the reproductions' loop over seeds, cases and Pareto points: on the executor given, else the
+ambient one of a :func:`using` block (how ``crident reproduce TABLE --workers N`` reaches them), else
+:class:`Serial`.  The multistart strategies (:func:`crident.solvers.strategies.multistart`,
+``screened_multistart``) take an ``executor=`` too.
 
 Example::
 
@@ -62,7 +66,7 @@ class Executor(Protocol):
     kind: str
 
     def map(self, fn: Callable[[Any], R], tasks: Sequence[Any], *, progress: bool = False,
-            desc: str = "tasks") -> list[R]:
+            desc: str = "tasks", on_result: Callable[[int, Any], None] | None = None) -> list[R]:
         """``[fn(t) for t in tasks]``, computed by the executor's workers, in task order.
 
         Parameters
@@ -75,6 +79,10 @@ class Executor(Protocol):
             Show a progress bar (tqdm, on standard error) counting completed tasks.
         desc : str, optional
             The bar's label.
+        on_result : callable, optional
+            ``on_result(i, result)``, called in this process as each task completes (in completion order), before
+            the next result is collected: a caller's own progress bar, or the results completed so far when a
+            later task is interrupted.  What it raises stops the map like a task's exception.
 
         Returns
         -------
@@ -164,15 +172,17 @@ class Serial:
         return None
 
     def map(self, fn: Callable[[Any], R], tasks: Sequence[Any], *, progress: bool = False,
-            desc: str = "tasks") -> list[R]:
+            desc: str = "tasks", on_result: Callable[[int, Any], None] | None = None) -> list[R]:
         """See :meth:`Executor.map`."""
         tasks = list(tasks)
         bar = _bar(progress, len(tasks), desc)
         out: list[R] = []
         call = one_thread(fn)
         try:
-            for t in tasks:
+            for i, t in enumerate(tasks):
                 out.append(call(t))
+                if on_result is not None:
+                    on_result(i, out[-1])
                 if bar is not None:
                     bar.update(1)
         finally:
@@ -218,7 +228,7 @@ class LocalPool:
         return None
 
     def map(self, fn: Callable[[Any], R], tasks: Sequence[Any], *, progress: bool = False,
-            desc: str = "tasks") -> list[R]:
+            desc: str = "tasks", on_result: Callable[[int, Any], None] | None = None) -> list[R]:
         """See :meth:`Executor.map`."""
         import multiprocessing
         from concurrent.futures import as_completed
@@ -236,7 +246,10 @@ class LocalPool:
                     interrupt.process_pool(min(self.workers, len(tasks)), mp_context=ctx) as pool:
                 futures = {pool.submit(one_thread(fn), t): i for i, t in enumerate(tasks)}
                 for fut in as_completed(futures):
-                    out[futures[fut]] = fut.result()
+                    i = futures[fut]
+                    out[i] = fut.result()
+                    if on_result is not None:
+                        on_result(i, out[i])
                     if bar is not None:
                         bar.update(1)
         finally:
@@ -315,11 +328,11 @@ class DaskExecutor:
         self._client = self._cluster = None
 
     def map(self, fn: Callable[[Any], R], tasks: Sequence[Any], *, progress: bool = False,
-            desc: str = "tasks") -> list[R]:
+            desc: str = "tasks", on_result: Callable[[int, Any], None] | None = None) -> list[R]:
         """See :meth:`Executor.map` (results gathered by task index, not by completion)."""
         if self._client is None:
             with self:
-                return self.map(fn, tasks, progress=progress, desc=desc)
+                return self.map(fn, tasks, progress=progress, desc=desc, on_result=on_result)
         distributed = self._distributed()
         tasks = list(tasks)
         if not tasks:
@@ -330,7 +343,10 @@ class DaskExecutor:
         index = {f.key: i for i, f in enumerate(futures)}
         try:
             for fut in distributed.as_completed(futures):
-                out[index[fut.key]] = fut.result()
+                i = index[fut.key]
+                out[i] = fut.result()
+                if on_result is not None:
+                    on_result(i, out[i])
                 if bar is not None:
                     bar.update(1)
         except BaseException:
@@ -374,5 +390,88 @@ def executor(kind: str = "pool", workers: int | None = None, address: str | None
     return DaskExecutor(address, 2 if workers is None else workers)
 
 
-__all__ = ["KINDS", "THREAD_ENV", "DaskExecutor", "Executor", "LocalPool", "Serial", "executor", "star",
-           "thread_env"]
+def check_executor(value: Any, name: str = "executor") -> Executor:
+    """``value`` if it is an :class:`Executor` (:class:`Serial`, :class:`LocalPool`, :class:`DaskExecutor` or any
+    object with ``workers``, ``kind``, ``map`` and the context-manager methods), else an :class:`InputError`
+    naming ``name``."""
+    if isinstance(value, type) or not isinstance(value, Executor):
+        raise InputError(f"{name}: must be a crident.executor.Executor (Serial(), LocalPool(n), DaskExecutor(...)), "
+                         f"got {value!r}")
+    return value
+
+
+_AMBIENT: list[Executor] = []
+
+
+@contextlib.contextmanager
+def using(ex: Executor | None) -> Iterator[Executor | None]:
+    """Make ``ex`` the executor of :func:`sweep` (and of the strategies that ask :func:`current`) inside the block.
+
+    This is how ``crident reproduce TABLE --workers N`` reaches a reproduction's seed and Pareto sweeps without a
+    parameter on every function between them.  ``None`` clears it for the block.  A task run by :func:`sweep` sees
+    no ambient executor (it never starts a pool of its own inside a worker).
+    """
+    if ex is not None:
+        check_executor(ex)
+    _AMBIENT.append(ex)  # type: ignore[arg-type]
+    try:
+        yield ex
+    finally:
+        _AMBIENT.pop()
+
+
+def current() -> Executor | None:
+    """The executor of the innermost :func:`using` block, or ``None`` (outside one, or inside a sweep's task)."""
+    return _AMBIENT[-1] if _AMBIENT else None
+
+
+class _NoAmbient:
+    def __init__(self, fn: Callable[[Any], Any]) -> None:
+        self.fn = fn
+
+    def __call__(self, task: Any) -> Any:
+        with using(None):
+            return self.fn(task)
+
+
+def sweep(fn: Callable[[Any], R], tasks: Sequence[Any], *, executor: Executor | None = None, bar: Any = None,
+          desc: str = "tasks", on_result: Callable[[int, Any], None] | None = None) -> list[R]:
+    """``[fn(t) for t in tasks]`` on ``executor``, else on the ambient one (:func:`using`), else :class:`Serial`.
+
+    The one loop of the reproductions' seed sweeps, case lists and Pareto sweeps: every task carries its seed,
+    so the results (in task order) are the same to the last bit on any executor and worker count.
+
+    Parameters
+    ----------
+    fn : callable
+        A module-level function of one task (:func:`star` unpacks a tuple); it and the tasks must pickle for a
+        pool or a Dask cluster.
+    tasks : sequence
+        The tasks.
+    executor : Executor, optional
+        Where to run them (default: :func:`current`, else :class:`Serial`).
+    bar : tqdm bar, optional
+        The caller's progress bar, advanced by one as each task completes.
+    desc : str, optional
+        What the tasks are (the activity named when Ctrl-C stops a pool).
+    on_result : callable, optional
+        ``on_result(i, result)`` as each task completes (see :meth:`Executor.map`).
+
+    Returns
+    -------
+    list
+        ``result[i]`` of ``tasks[i]``.
+    """
+    ex = check_executor(executor) if executor is not None else (current() or Serial())
+
+    def done(i: int, r: Any) -> None:
+        if on_result is not None:
+            on_result(i, r)
+        if bar is not None:
+            bar.update(1)
+
+    return ex.map(_NoAmbient(fn), tasks, desc=desc, on_result=done)
+
+
+__all__ = ["KINDS", "THREAD_ENV", "DaskExecutor", "Executor", "LocalPool", "Serial", "check_executor", "current",
+           "executor", "one_thread", "star", "sweep", "thread_env", "using"]

@@ -250,6 +250,7 @@ class Formulation:
         state = dict(self.__dict__)
         state["_pinned"] = []  # a pin belongs to the process that holds it
         state["_pin_memo"] = {}
+        state["_memo"] = None  # a cached build summary holds the blocks' initialiser closures; rebuilt on demand
         return state
 
     def _parts(self) -> list[Block]:

@@ -521,6 +521,7 @@ def solve(
     progress: bool = False,
     workers: int = 1,
     keep: int = 0,
+    executor: Any = None,
 ) -> Result:
     """Solve a formulation with a registered backend, from several seeded starts.
 
@@ -551,6 +552,10 @@ def solve(
     workers : int
         Run the starts on a local process pool of this many processes (default 1: in this process).
         The Result (objective, values) is the same for every number of workers.
+    executor : crident.executor.Executor, optional
+        Run the starts as the tasks of this executor (:class:`~crident.executor.Serial`,
+        :class:`~crident.executor.LocalPool`, :class:`~crident.executor.DaskExecutor`) instead of ``workers``;
+        the Result is the same, to the last bit, for each of them and any worker count.
     keep : int
         Keep the values of the ``keep`` best starts in :attr:`Result.alternatives` (default 0).
 
@@ -566,7 +571,8 @@ def solve(
         says why).
     InputError
         For an argument out of range (:func:`check_solve_arguments`: ``tol``, ``starts``, ``seed``,
-        ``workers``, ``keep``, ``options``), a backend option the backend does not take (an unknown name
+        ``workers``, ``keep``, ``options``; ``executor`` not an Executor, or given with ``workers > 1``), a
+        backend option the backend does not take (an unknown name
         or a wrong type, :meth:`Backend.check_options`), or a model whose estimated build memory exceeds
         the budget (the ``ipopt``, ``pyomo`` and ``slsqp`` backends; option ``memory_budget`` or
         ``$CRIDENT_MEMORY_BUDGET``).
@@ -578,12 +584,13 @@ def solve(
         largest residual).
     """
     from crident.formulations.precheck import check_limits
-    from crident.solvers.strategies import multistart
+    from crident.solvers.strategies import multistart, run_executor
 
     if not isinstance(formulation, Formulation):
         raise InputError(f"formulation must be a crident.formulations.Formulation, got {type(formulation).__name__}")
     opts = check_solve_arguments(solver=solver, starts=starts, seed=seed, options=options, tol=tol,
                                  workers=workers, keep=keep, x0=x0)
+    run_executor(workers, executor)  # an executor that is none, or given with workers > 1, is refused here
     with formulation.pinned():  # one fingerprint for the whole solve (the model does not change during it)
         check_x0_names(formulation, x0)
         check_start_count(formulation, starts, x0)
@@ -591,7 +598,7 @@ def solve(
         be.check_options(dict(opts))
         check_limits(formulation, tol)  # limits no phase choice can meet are refused before any build
         result = multistart(formulation, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
-                            progress=progress, workers=workers, keep=keep)
+                            progress=progress, workers=workers, keep=keep, executor=executor)
     warn_if_not_ok(result)
     return result
 

@@ -42,10 +42,11 @@ from typing import Any
 import numpy as np
 from crident.formulations.blocks import AmplitudeLimit, Block, MoveLimit, Multisine
 from crident.formulations.core import Evaluation, Formulation
-from crident.solvers.base import RawSolution, Result, make_result, rank, resolve, solve, start_record
+from crident.solvers.base import RawSolution, Result, backend, make_result, rank, resolve, solve, start_record
 
 from crident import interrupt
 from crident.errors import InputError, require_finite, require_int
+from crident.executor import Executor, LocalPool, check_executor
 
 Values = dict[str, np.ndarray]
 
@@ -78,19 +79,32 @@ def start_points(formulation: Formulation, starts: int, seed: int | None,
     return out
 
 
-# ------------------------------------------------------------------------------ process pool
+# ------------------------------------------------------------------------------ executors
 _WORKER: dict[str, Any] = {}
+_LOADED: dict[str, Any] = {}  # a worker's unpickled model, by the digest of its payload (compiled once per worker)
 
 
-def _init_worker(payload: bytes) -> None:
-    _WORKER["formulation"], _WORKER["name"], _WORKER["options"] = pickle.loads(payload)
+def _model_of(source: Any) -> tuple[Formulation, str, dict[str, Any]]:
+    """The ``(formulation, backend name, options)`` of a start task: the objects themselves (in this process),
+    ``None`` (inherited by a forked worker, :data:`_WORKER`) or their pickle (unpickled once per worker)."""
+    if source is None:
+        return _WORKER["formulation"], _WORKER["name"], _WORKER["options"]
+    if isinstance(source, tuple):
+        return source
+    import hashlib
+
+    key = hashlib.sha1(source).hexdigest()
+    if key not in _LOADED:
+        _LOADED.clear()
+        _LOADED[key] = pickle.loads(source)
+    return _LOADED[key]
 
 
-def _run_start(job: tuple[int, Values]) -> tuple[int, RawSolution]:
-    from crident.solvers.base import backend
-
-    i, start = job
-    raw = backend(_WORKER["name"]).solve_once(_WORKER["formulation"], start, dict(_WORKER["options"]))
+def _run_start(job: tuple[Any, int, Values]) -> tuple[int, RawSolution]:
+    """One start of a multistart on an executor: ``(model source, start index, start point)`` -> ``(index, raw)``."""
+    source, i, start = job
+    formulation, name, options = _model_of(source)
+    raw = backend(name).solve_once(formulation, start, dict(options))
     raw.stats = {k: v for k, v in raw.stats.items() if k != "model"}  # a Pyomo model stays in its worker
     return i, raw
 
@@ -100,9 +114,9 @@ def _pool_context() -> Any:
     return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
 
 
-def check_picklable(formulation: Formulation) -> None:
+def check_picklable(formulation: Formulation, why: str = "workers > 1") -> None:
     """Raise an :class:`InputError` naming the block that does not pickle (a parallel multistart
-    sends the formulation to its worker processes)."""
+    sends the formulation to its worker processes; ``why`` says which run needs it)."""
     try:
         pickle.dumps(formulation)
     except Exception as exc:  # noqa: BLE001 - any pickling failure is reported the same way
@@ -110,9 +124,31 @@ def check_picklable(formulation: Formulation) -> None:
             try:
                 pickle.dumps(b)
             except Exception as exc_b:  # noqa: BLE001
-                raise InputError(f"workers > 1 needs a picklable formulation: block {b.name!r} "
+                raise InputError(f"{why} needs a picklable formulation: block {b.name!r} "
                                  f"({type(b).__name__}) does not pickle ({exc_b})") from exc_b
-        raise InputError(f"workers > 1 needs a picklable formulation ({exc})") from exc
+        raise InputError(f"{why} needs a picklable formulation ({exc})") from exc
+
+
+def run_executor(workers: int = 1, executor: Executor | None = None) -> Executor | None:
+    """The executor of a strategy's ``workers``/``executor`` arguments: ``executor`` itself, a
+    :class:`~crident.executor.LocalPool` of ``workers`` processes (``fork`` where the platform has it, so that
+    the workers inherit the model) for ``workers > 1``, else ``None`` (the starts run in this process).
+
+    Raises
+    ------
+    InputError
+        ``workers`` not an integer >= 1, ``executor`` not an Executor, or both given (``workers > 1``).
+    """
+    workers = _check_int("workers", workers, 1)
+    if executor is not None:
+        check_executor(executor)
+        if workers != 1:
+            raise InputError(f"workers: give either workers or executor, not both (workers={workers}, "
+                             f"executor={executor!r})")
+        return executor
+    if workers == 1:
+        return None
+    return LocalPool(workers, start_method=_pool_context().get_start_method())
 
 
 # ------------------------------------------------------------------------------ multistart
@@ -127,16 +163,19 @@ def multistart(
     progress: bool = False,
     workers: int = 1,
     keep: int = 0,
+    executor: Executor | None = None,
 ) -> Result:
     """Solve from several seeded starts and return the best verified design.
 
     Parameters are those of :func:`crident.solvers.solve` (which calls this).  The start points are
-    drawn in this process (:func:`start_points`); with ``workers > 1`` the single solves run on a
-    local process pool (each worker compiles the model once), and every solution is verified here
-    in start order, so the Result is the same whatever the number of workers.  Where processes
-    fork (Linux) the workers inherit the formulation; elsewhere it is pickled to them, so every block
-    must pickle (:func:`check_picklable`; a :class:`~crident.formulations.Recursion` whose ``f`` is a
-    closure or lambda does not).
+    drawn in this process (:func:`start_points`); with ``workers > 1`` (a local process pool) or an
+    ``executor`` (:class:`~crident.executor.Serial`, :class:`~crident.executor.LocalPool`,
+    :class:`~crident.executor.DaskExecutor`) the single solves run as the executor's tasks, one BLAS thread
+    each (each worker unpickles and compiles the model once), and every solution is verified here in start
+    order, so the Result is the same, to the last bit, for every executor and worker count.  Where the pool's
+    processes fork (Linux, ``workers > 1``) the workers inherit the formulation; elsewhere (a spawned pool,
+    Dask) it is pickled to them, so every block must pickle (:func:`check_picklable`; a
+    :class:`~crident.formulations.Recursion` whose ``f`` is a closure or lambda does not).
 
     Returns
     -------
@@ -150,18 +189,19 @@ def multistart(
         On Ctrl-C (SIGINT), at once (a start's solve is dropped, never returned: a backend may return an
         interrupted solve as an ordinary failure).  Its ``partial`` is the Result of the starts completed
         before it (``partial=True``, ``interrupted`` naming what was stopped), or ``None`` if none was.
-        With ``workers > 1`` the workers ignore SIGINT and are terminated
-        (:func:`crident.interrupt.process_pool`).
+        On a local pool the workers ignore SIGINT and are terminated
+        (:func:`crident.interrupt.process_pool`); on Dask the pending tasks are cancelled.
     """
     with formulation.pinned():  # one fingerprint for the whole run (the model does not change during it)
-        return _multistart(formulation, solver, starts, seed, options, x0, tol, progress, workers, keep)
+        return _multistart(formulation, solver, starts, seed, options, x0, tol, progress, workers, keep, executor)
 
 
 def _multistart(formulation: Formulation, solver: str, starts: int, seed: int | None, options: dict[str, Any] | None,
-                x0: Values | Sequence[Values] | None, tol: float, progress: bool, workers: int, keep: int) -> Result:
+                x0: Values | Sequence[Values] | None, tol: float, progress: bool, workers: int, keep: int,
+                executor: Executor | None = None) -> Result:
     t_all = time.perf_counter()
     starts = _check_int("starts", starts, 1)
-    workers = _check_int("workers", workers, 1)
+    ex = run_executor(workers, executor)
     keep = _check_int("keep", keep, 0)
     name, be = resolve(formulation, solver)
     opts = dict(options or {})
@@ -171,16 +211,21 @@ def _multistart(formulation: Formulation, solver: str, starts: int, seed: int | 
         points = [{} for _ in range(starts)]
     raws: list[RawSolution | None] = [None] * len(points)
     n = len(points)
-    bar = _progress_bar(progress, n, f"{name} starts" + (f" ({workers} workers)" if workers > 1 and n > 1 else ""))
+    if ex is not None and n > 1 and ex.kind != "serial":
+        check = ex.kind != "pool" or getattr(ex, "start_method", "spawn") != "fork"
+        if check:  # refused before any start runs, naming the block
+            check_picklable(formulation, "workers > 1" if executor is None else f"a multistart on {ex!r}")
+    many = ex is not None and ex.workers > 1 and n > 1
+    bar = _progress_bar(progress, n, f"{name} starts" + (f" ({ex.workers} workers)" if many else ""))
     # the guard is a no-op under the CLI's guard; a library caller gets one too, except for one start of a
     # backend that makes no native solve (a closed form of a few numpy calls: Ctrl-C raises KeyboardInterrupt
     # there as anywhere in Python, and the signal handlers would cost more than the solve)
     native = getattr(be, "native_solves", True)
-    guarded = native or n > 1 or workers > 1
+    guarded = native or n > 1 or ex is not None
     with (interrupt.guard(watchdog=native) if guarded else contextlib.nullcontext()), \
             interrupt.activity(f"{name} multistart of {n} start(s)"):
         try:
-            if workers == 1 or n == 1:
+            if ex is None or n == 1:
                 for i in range(n):
                     with interrupt.activity(f"{name} start {i + 1} of {n}"):
                         raw = be.solve_once(formulation, points[i], opts)
@@ -188,7 +233,7 @@ def _multistart(formulation: Formulation, solver: str, starts: int, seed: int | 
                     raws[i] = raw  # only starts that ran undisturbed
                     _advance(bar, raw)
             else:
-                _run_pool(formulation, name, opts, points, raws, min(workers, n), bar)
+                _run_on(ex, formulation, name, opts, points, raws, bar)
         except interrupt.Interrupted as exc:
             _close_bar(bar, interrupted=True)
             done = [i for i, r in enumerate(raws) if r is not None]
@@ -202,9 +247,38 @@ def _multistart(formulation: Formulation, solver: str, starts: int, seed: int | 
     return _multistart_result(formulation, name, list(enumerate(raws)), tol, t_all, keep)
 
 
-def _progress_bar(progress: bool, total: int, desc: str) -> Any:
-    if not progress:
+class _Borrowed:
+    """A caller's progress bar lent to a strategy: advanced per start, closed by its owner."""
+
+    def __init__(self, bar: Any) -> None:
+        self.bar = bar
+        self.leave = True
+
+    @property
+    def iterations(self) -> int:
+        return int(getattr(self.bar, "iterations", 0))
+
+    @iterations.setter
+    def iterations(self, value: int) -> None:
+        self.bar.iterations = value
+
+    def set_postfix_str(self, text: str, refresh: bool = True) -> None:
+        self.bar.set_postfix_str(text, refresh=refresh)
+
+    def update(self, n: int = 1) -> None:
+        self.bar.update(n)
+
+    def close(self) -> None:
         return None
+
+
+def _progress_bar(progress: Any, total: int, desc: str) -> Any:
+    """``None`` (no bar), a new tqdm bar over ``total`` starts (``progress=True``), or the caller's own bar
+    (``progress`` a tqdm-like object with ``update``), advanced per start but never closed here."""
+    if progress is None or progress is False:
+        return None
+    if progress is not True and hasattr(progress, "update"):
+        return _Borrowed(progress)
     from tqdm import tqdm
 
     bar = tqdm(total=total, desc=desc, unit="start")
@@ -228,30 +302,28 @@ def _close_bar(bar: Any, interrupted: bool = False) -> None:
         bar.close()
 
 
-def _run_pool(formulation: Formulation, name: str, opts: dict[str, Any], points: list[Values],
-              raws: list[RawSolution | None], workers: int, bar: Any) -> None:
-    """The starts on a process pool whose workers ignore SIGINT (:func:`crident.interrupt.process_pool`);
+def _run_on(ex: Executor, formulation: Formulation, name: str, opts: dict[str, Any], points: list[Values],
+            raws: list[RawSolution | None], bar: Any) -> None:
+    """The starts as tasks of ``ex`` (a local pool's workers ignore SIGINT, :func:`crident.interrupt.process_pool`);
     fills ``raws`` as starts complete, so that an interrupt leaves the completed ones in it."""
-    from concurrent.futures import as_completed
-
-    ctx = _pool_context()
-    if ctx.get_start_method() == "fork":  # the workers inherit the model: nothing to pickle
+    source: Any
+    if ex.kind == "serial":  # this process: the objects themselves
+        source = (formulation, name, opts)
+    elif ex.kind == "pool" and getattr(ex, "start_method", None) == "fork":  # the workers inherit the model
         _WORKER.update(formulation=formulation, name=name, options=opts)
-        init: Any = None
-        initargs: tuple[Any, ...] = ()
+        source = None
     else:
-        check_picklable(formulation)
-        init, initargs = _init_worker, (pickle.dumps((formulation, name, opts)),)
+        source = pickle.dumps((formulation, name, opts))
     n = len(points)
-    with interrupt.activity(f"{name} starts on {workers} worker processes"), \
-            interrupt.process_pool(workers, mp_context=ctx, initializer=init, initargs=initargs) as pool:
-        futures = [pool.submit(_run_start, (i, points[i])) for i in range(n)]
-        for fut in as_completed(futures):
-            i, raw = fut.result()
-            with interrupt.activity(f"{name} start {i + 1} of {n}"):
-                interrupt.after_solve(raw.message)
-            raws[i] = raw
-            _advance(bar, raw)
+
+    def collect(_k: int, result: tuple[int, RawSolution]) -> None:
+        i, raw = result
+        with interrupt.activity(f"{name} start {i + 1} of {n}"):
+            interrupt.after_solve(raw.message)
+        raws[i] = raw
+        _advance(bar, raw)
+
+    ex.map(_run_start, [(source, i, points[i]) for i in range(n)], desc=f"{name} starts", on_result=collect)
 
 
 def _multistart_result(formulation: Formulation, name: str, done: list[tuple[int, RawSolution | None]],
@@ -327,6 +399,8 @@ def relaxed_then_constrained(
     carry: Sequence[str] | None = None,
     tol: float = 1e-6,
     workers: int = 1,
+    executor: Executor | None = None,
+    progress: Any = False,
 ) -> Result:
     """Solve the limit-free model from many starts, then the full model from its best designs.
 
@@ -359,6 +433,10 @@ def relaxed_then_constrained(
         Feasibility tolerance.
     workers : int
         Process-pool size of every multistart.
+    executor : Executor, optional
+        Where every multistart runs its starts (instead of ``workers``; see :func:`multistart`).
+    progress : bool or tqdm bar
+        ``True``: a bar per multistart; a caller's bar: advanced by one per start of every stage.
 
     Returns
     -------
@@ -374,7 +452,8 @@ def relaxed_then_constrained(
     relaxed = without_limits(formulation)
     try:
         rr = multistart(relaxed, relaxed_solver, starts=relaxed_starts, seed=seed, options=relaxed_options,
-                        x0=relaxed_x0, tol=tol, workers=workers, keep=keep)
+                        x0=relaxed_x0, tol=tol, workers=workers, keep=keep, executor=executor,
+                        progress=progress)
     except interrupt.Interrupted as exc:
         exc.partial = None  # a design of the model without its limits is no design of this one
         raise
@@ -389,12 +468,12 @@ def relaxed_then_constrained(
             if n == 0 or not x0s:
                 continue
             r = multistart(formulation, name, starts=1, seed=seed, options=options, x0=x0s[:n], tol=tol,
-                           workers=workers)
+                           workers=workers, executor=executor, progress=progress)
             results.append(r)
             history.append(_stage("constrained", r, from_relaxed=min(n, len(x0s))))
         if random_starts:
             r = multistart(formulation, solvers[0][0], starts=random_starts, seed=seed, options=options, tol=tol,
-                           workers=workers)
+                           workers=workers, executor=executor, progress=progress)
             results.append(r)
             history.append(_stage("random", r))
     except interrupt.Interrupted as exc:
@@ -443,6 +522,7 @@ def continuation(
     x0: Values | Sequence[Values] | None = None,
     tol: float = 1e-6,
     workers: int = 1,
+    executor: Executor | None = None,
 ) -> Result:
     """A homotopy on the limits: solve with the limits scaled by ``s_1 > ... > s_k = 1``, each stage
     warm-started from the previous stage's design.
@@ -461,7 +541,8 @@ def continuation(
         Backend options of the first stage.
     warm_options : dict, optional
         Backend options of the later (warm-started) stages (default: ``options``).
-    tol, workers : see :func:`multistart`
+    tol, workers, executor : see :func:`multistart`
+        (the first stage's starts run on them).
 
     Returns
     -------
@@ -483,7 +564,7 @@ def continuation(
         try:
             if r is None:
                 r = multistart(fk, solver, starts=starts, seed=seed, options=options, x0=x0, tol=tol,
-                               workers=workers)
+                               workers=workers, executor=executor)
             else:
                 r = multistart(fk, solver, starts=1, seed=seed, x0=r.values, tol=tol,
                                options=options if warm_options is None else warm_options)
@@ -781,6 +862,56 @@ SCREEN_DEFAULTS: dict[str, Any] = {"p_schedule": (8, 16), "inner_maxiter": 40, "
 """The ``reduced-al`` options of a screening run (:func:`screened_multistart`)."""
 
 
+_SPACES: dict[int, Any] = {}  # a worker's reduced space of the model it screens (by the model object's id)
+
+
+def _screen_start(task: tuple[Any, int, np.ndarray, dict[str, Any]]) -> tuple[np.ndarray, float, float]:
+    """One screened start: ``(model source, index, start theta, reduced-al options)`` -> ``(theta, F, v)``, ``F``
+    the exact min-max objective and ``v`` the largest limit violation relative to its bound (``inf`` both for a
+    run that ended in non-finite values)."""
+    from crident.solvers.reduced import ReducedSpace
+    from crident.solvers.reduced_al import reduced_al
+
+    source, _i, theta0, sopts = task
+    formulation = _model_of(source)[0]
+    key = id(formulation)
+    if key not in _SPACES:
+        _SPACES.clear()
+        sp = ReducedSpace(formulation)
+        scales = [max(float(np.max(np.abs(r.bound))) if r.bound.size else 0.0, 1e-300) for r in sp.limits]
+        _SPACES[key] = (formulation, sp, scales)  # the model is held, so its id is not reused while cached
+    _f, space, scales = _SPACES[key]
+    th, _status, _st = reduced_al(space, theta0, sopts)
+    F = space.objective(th) if np.all(np.isfinite(th)) else np.inf
+    rows = space.limit_rows(th) if np.isfinite(F) else {}
+    v = max((float(np.max(g, initial=0.0)) / sc for g, sc in zip(rows.values(), scales, strict=True)),
+            default=0.0) if np.isfinite(F) else np.inf
+    return th, float(F), float(v)
+
+
+def _solve_job(job: tuple[Formulation, str, Values, dict[str, Any] | None, float]) -> Result:
+    formulation, solver, x0, options, tol = job
+    import warnings
+
+    with warnings.catch_warnings():  # a worker's warning would not reach the caller; its Result says the same
+        warnings.simplefilter("ignore")
+        r = solve(formulation, solver=solver, x0=x0, starts=1, options=options, tol=tol)
+    return dataclasses.replace(r, stats={k: v for k, v in r.stats.items() if k != "model"})
+
+
+def _solve_jobs(ex: Executor | None, jobs: list[Any], bar: Any, what: str) -> list[Result]:
+    """One-start solves (``(formulation, solver, x0, options, tol)``), in this process or as tasks of ``ex``."""
+    if ex is None:
+        out = []
+        for job in jobs:
+            formulation, solver, x0, options, tol = job
+            out.append(solve(formulation, solver=solver, x0=x0, starts=1, options=options, tol=tol))
+            _advance(bar)
+        return out
+    with interrupt.guard(), interrupt.activity(f"{what} of {len(jobs)} design(s)"):
+        return ex.map(_solve_job, jobs, desc=what, on_result=lambda _i, r: _advance(bar))
+
+
 def screened_multistart(
     formulation: Formulation,
     starts: int = 100,
@@ -792,7 +923,9 @@ def screened_multistart(
     penalty: float = 10.0,
     ipopt_polish: int = 0,
     tol: float = 1e-6,
-    progress: bool = False,
+    progress: Any = False,
+    workers: int = 1,
+    executor: Executor | None = None,
 ) -> Result:
     """Screen many starts cheaply in the reduced space, polish the best few.
 
@@ -826,8 +959,11 @@ def screened_multistart(
         How many of the polished designs Ipopt polishes again (>= 0).
     tol : float
         Feasibility tolerance of the verification.
-    progress : bool
-        A tqdm bar over the screened starts.
+    progress : bool or tqdm bar
+        A tqdm bar over the screened starts and the polishes (or the caller's bar, advanced by one for each).
+    workers, executor : see :func:`multistart`
+        Where the screened starts and the polishes run (default: this process).  The Result is the same, to the
+        last bit, for every executor and worker count.
 
     Returns
     -------
@@ -841,52 +977,65 @@ def screened_multistart(
         For an argument out of range or a model the reduced space does not cover (naming the block).
     """
     from crident.solvers.reduced import ReducedSpace
-    from crident.solvers.reduced_al import check_reduced_al_options, reduced_al
+    from crident.solvers.reduced_al import check_reduced_al_options
 
     starts = _check_int("starts", starts, 1)
     polish = require_int("polish", polish, 1, starts)
     ipopt_polish = require_int("ipopt_polish", ipopt_polish, 0, polish)
     penalty = require_finite("penalty", penalty, positive=True)
     sopts = check_reduced_al_options({**SCREEN_DEFAULTS, **dict(screen_options or {})})
+    ex = run_executor(workers, executor)
     t0 = time.perf_counter()
     space = ReducedSpace(formulation)
     points = start_points(formulation, starts, seed)
-    scales = [max(float(np.max(np.abs(r.bound))) if r.bound.size else 0.0, 1e-300) for r in space.limits]
-    thetas, objs, viols, scores = [], [], [], []
-    bar = _progress_bar(progress, starts, "screening")
+    if ex is not None and ex.kind != "serial":
+        check_picklable(formulation, f"a screened multistart on {ex!r}")
+    source: Any = (formulation, None, {}) if ex is None or ex.kind == "serial" else \
+        pickle.dumps((formulation, None, {}))
+    bar = _progress_bar(progress, starts + polish + ipopt_polish, "screening")
+    screened: list[Any] = [None] * starts
     try:
-        for pt in points:
-            interrupt.check("screened multistart")
-            th, _status, _st = reduced_al(space, space.theta(pt), sopts)
-            F = space.objective(th) if np.all(np.isfinite(th)) else np.inf
-            rows = space.limit_rows(th) if np.isfinite(F) else {}
-            v = max((float(np.max(g, initial=0.0)) / sc for g, sc in zip(rows.values(), scales, strict=True)),
-                    default=0.0) if np.isfinite(F) else np.inf
-            thetas.append(th)
-            objs.append(float(F))
-            viols.append(float(v))
-            scores.append(float(F + penalty * v))
-            _advance(bar)
-    finally:
-        _close_bar(bar)
+        tasks = [(source, i, space.theta(pt), sopts) for i, pt in enumerate(points)]
+        if ex is None:
+            for t in tasks:
+                interrupt.check("screened multistart")
+                screened[t[1]] = _screen_start(t)
+                _advance(bar)
+        else:
+            def collect(k: int, r: Any) -> None:
+                screened[k] = r
+                _advance(bar)
+
+            with interrupt.guard(), interrupt.activity(f"screened multistart of {starts} start(s)"):
+                ex.map(_screen_start, tasks, desc="screening", on_result=collect)
+    except BaseException:
+        _close_bar(bar, interrupted=True)
+        raise
+    thetas = [r[0] for r in screened]
+    objs = [r[1] for r in screened]
+    viols = [r[2] for r in screened]
+    scores = [float(F + penalty * v) for F, v in zip(objs, viols, strict=True)]
     t_screen = time.perf_counter() - t0
     order = [int(i) for i in np.argsort(scores, kind="stable")[:polish]]
     history: list[dict[str, Any]] = [{"stage": "screen", "starts": starts, "scores": scores, "objectives": objs,
                                       "violations": viols, "seconds": t_screen, "polished": order}]
     results: list[Result] = []
     try:
-        for rank_, i in enumerate(order):
-            r = solve(formulation, solver=solver, x0=space.values(thetas[i]), starts=1, options=options, tol=tol)
+        jobs = [(formulation, solver, space.values(thetas[i]), options, tol) for i in order]
+        polished = _solve_jobs(ex, jobs, bar, "polish")
+        for rank_, (i, r) in enumerate(zip(order, polished, strict=True)):
             results.append(r)
             history.append(_stage("polish", r, index=i, rank=rank_, screened=scores[i]))
-        for r in sorted([r for r in results if r.feasible], key=lambda r: r.objective)[:ipopt_polish]:
-            src = r.values.get(space.phase_name)
-            ri = solve(formulation, solver="ipopt", x0={space.phase_name: src}, starts=1, tol=tol)
+        best = sorted([r for r in results if r.feasible], key=lambda r: r.objective)[:ipopt_polish]
+        jobs = [(formulation, "ipopt", {space.phase_name: r.values.get(space.phase_name)}, None, tol) for r in best]
+        for r, ri in zip(best, _solve_jobs(ex, jobs, bar, "ipopt polish"), strict=True):
             results.append(ri)
             history.append(_stage("ipopt-polish", ri, from_objective=r.objective))
     except interrupt.Interrupted as exc:
+        _close_bar(bar, interrupted=True)
         _interrupted_stages(exc, results, history, t0)
         raise
+    _close_bar(bar)
     return _finish(best_of(results), history, t0)
 
 
