@@ -547,8 +547,8 @@ def solve(
         With a sequence of ``n`` dicts, ``starts`` is raised to at least ``n``.
     tol : float
         Feasibility tolerance of the verification (default 1e-6).
-    progress : bool
-        Show a tqdm progress bar over the starts.
+    progress : bool or tqdm bar
+        Show a tqdm progress bar over the starts (or advance a caller's bar by one per start).
     workers : int
         Run the starts on a local process pool of this many processes (default 1: in this process).
         The Result (objective, values) is the same for every number of workers.

@@ -263,7 +263,7 @@ class _Borrowed:
         self.bar.iterations = value
 
     def set_postfix_str(self, text: str, refresh: bool = True) -> None:
-        self.bar.set_postfix_str(text, refresh=refresh)
+        return None  # the owner's postfix (what runs now) stays
 
     def update(self, n: int = 1) -> None:
         self.bar.update(n)
@@ -645,7 +645,8 @@ def reweighted(
 
 
 # ------------------------------------------------------------------------------ Pólya, then an Ipopt polish
-def best_polya_phases(formulation: Formulation, starts: int = 50, seed: int | None = 0) -> Values:
+def best_polya_phases(formulation: Formulation, starts: int = 50, seed: int | None = 0, progress: Any = False
+                      ) -> Values:
     """The best phases of Pólya's min-CF continuation over seeded starts, per independent channel group.
 
     Start ``i`` is the model's initial point drawn from ``SeedSequence(seed).spawn(starts)[i]`` (its
@@ -674,20 +675,27 @@ def best_polya_phases(formulation: Formulation, starts: int = 50, seed: int | No
     best_cf = {c: np.inf for c in comps}
     phases = np.zeros(L.n_lines)
     A = L.amplitude_matrix()
-    for ss in np.random.SeedSequence(seed).spawn(starts):
-        x0 = formulation.initial_point(np.random.default_rng(ss))
-        r = polya_min_cf(L, phases0=x0[f"{sig.name}.phase"])
-        for comp in comps:
-            cf = float(np.max(r.cf[list(comp)]))
-            if cf < best_cf[comp]:
-                best_cf[comp] = cf
-                on = np.flatnonzero(np.any(A[:, list(comp)] != 0, axis=1))
-                phases[on] = r.phases[on]
+    bar = _progress_bar(progress, starts, "polya starts")
+    try:
+        for ss in np.random.SeedSequence(seed).spawn(starts):
+            x0 = formulation.initial_point(np.random.default_rng(ss))
+            r = polya_min_cf(L, phases0=x0[f"{sig.name}.phase"])
+            for comp in comps:
+                cf = float(np.max(r.cf[list(comp)]))
+                if cf < best_cf[comp]:
+                    best_cf[comp] = cf
+                    on = np.flatnonzero(np.any(A[:, list(comp)] != 0, axis=1))
+                    phases[on] = r.phases[on]
+            _advance(bar)
+    except BaseException:
+        _close_bar(bar, interrupted=True)
+        raise
+    _close_bar(bar)
     return {f"{sig.name}.phase": phases}
 
 
 def polya_then_polish(formulation: Formulation, starts: int = 50, seed: int | None = 0, polish: bool = True,
-                      polish_options: dict[str, Any] | None = None) -> Result:
+                      polish_options: dict[str, Any] | None = None, progress: Any = False) -> Result:
     """A min-CF design on a multisine: Pólya from seeded starts, then an Ipopt polish.
 
     The phases of :func:`best_polya_phases` are verified through the registry (one ``polya`` solve of a single
@@ -704,6 +712,9 @@ def polya_then_polish(formulation: Formulation, starts: int = 50, seed: int | No
         Polish with Ipopt (default).
     polish_options : dict, optional
         Ipopt's options (default :data:`crident.solvers.WARM_START_OPTIONS`).
+    progress : bool or tqdm bar
+        A caller's bar is advanced by one per Pólya start, for the verification and for the polish
+        (``starts + 1 + polish`` in all); ``True``: a bar over the Pólya starts.
 
     Returns
     -------
@@ -712,11 +723,14 @@ def polya_then_polish(formulation: Formulation, starts: int = 50, seed: int | No
     """
     from crident.solvers.ipopt import WARM_START_OPTIONS
 
-    x0 = best_polya_phases(formulation, starts, seed)
-    best = solve(formulation, "polya", starts=1, seed=seed, x0=x0, options={"schedule": (1024,), "max_iter": 1})
+    x0 = best_polya_phases(formulation, starts, seed, progress=progress)
+    lent = progress if progress is not True and hasattr(progress, "update") else None
+    best = solve(formulation, "polya", starts=1, seed=seed, x0=x0, options={"schedule": (1024,), "max_iter": 1},
+                 progress=lent if lent is not None else False)
     if polish:
         pol = solve(formulation, "ipopt", starts=1, seed=seed, x0=best.values,
-                    options=WARM_START_OPTIONS if polish_options is None else polish_options)
+                    options=WARM_START_OPTIONS if polish_options is None else polish_options,
+                    progress=lent if lent is not None else False)
         if pol.feasible and pol.objective < best.objective:
             return pol
     return best

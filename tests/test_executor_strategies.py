@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from crident.formulations import CrestFactor, Formulation, Multisine, Recursion, min_cf_y
 from crident.plants import model0
-from crident.signals import zippered
 from crident.solvers import solve, strategies
 
 from crident.errors import InputError
 from crident.executor import DaskExecutor, LocalPool, Serial, current, star, sweep, using
+from crident.signals import zippered
 
 
 def small_cfy() -> Formulation:
@@ -77,9 +77,11 @@ def test_unpicklable_model_named_before_any_start() -> None:
     assert r.ok
 
 
+@pytest.mark.filterwarnings("ignore::UserWarning")
 def test_screened_multistart_same_on_every_executor() -> None:
     f = small_cfy()
-    kw = {"starts": 4, "seed": 3, "polish": 2, "screen_options": {"p_schedule": (8,), "max_outer": 1, "inner_maxiter": 10}}
+    kw = {"starts": 4, "seed": 3, "polish": 2,
+          "screen_options": {"p_schedule": (8,), "max_outer": 1, "inner_maxiter": 10}}
     base = strategies.screened_multistart(f, **kw)
     pool = strategies.screened_multistart(f, executor=LocalPool(2, "fork"), **kw)  # the model pickled
     assert base.history[0]["scores"] == pool.history[0]["scores"] and len(base.history[0]["scores"]) == 4

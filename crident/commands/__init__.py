@@ -43,3 +43,63 @@ def check_count(value: Any, name: str, minimum: int) -> int:
     from crident.errors import require_int
 
     return require_int(f"{name}:", value, minimum)
+
+
+def add_executor_options(p: argparse.ArgumentParser, *, default: str = "pool") -> None:
+    """Add ``--workers N``, ``--dask`` and ``--scheduler ADDRESS`` (and ``--serial`` when the default is a local
+    pool) to ``p``: where the command's independent tasks run (:func:`executor_from_args`)."""
+    if default == "pool":
+        p.add_argument("--workers", default=None, help="worker processes (default: the cores; 2 for --dask)")
+        p.add_argument("--serial", action="store_true", help="run in this process (no workers)")
+    else:
+        p.add_argument("--workers", default=None,
+                       help="worker processes of a local pool for the starts and seed sweeps (default 1: this "
+                            "process; 2 for --dask); the numbers do not depend on it")
+    p.add_argument("--dask", action="store_true", help="run on a Dask LocalCluster started for the run")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS")
+
+
+def parse_workers(text: Any, name: str = "--workers") -> int | None:
+    """``--workers``: ``None`` when not given, else an integer in 1 .. 10000 (an :class:`InputError` naming it)."""
+    from crident.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        value = int(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be an integer >= 1, got {text!r}") from None
+    if value < 1 or value > 10_000:
+        raise InputError(f"{name}: must be an integer in 1 .. 10000, got {value}")
+    return value
+
+
+def executor_from_args(args: argparse.Namespace, default: str = "pool") -> Any:
+    """The :class:`crident.executor.Executor` of ``--serial``/``--workers``/``--dask``/``--scheduler``.
+
+    ``default`` is the kind without a choice: ``"pool"`` (``crident bench``: a local pool of the cores) or
+    ``"serial"`` (``crident reproduce``: this process, and a local pool when ``--workers`` is above 1).
+
+    Raises
+    ------
+    InputError
+        Two of ``--serial``, ``--dask``, ``--scheduler`` together, or a bad ``--workers``.
+    """
+    from crident.errors import InputError
+    from crident.executor import executor
+
+    serial = bool(getattr(args, "serial", False))
+    dask = bool(getattr(args, "dask", False))
+    scheduler = getattr(args, "scheduler", None)
+    if sum([serial, dask, scheduler is not None]) > 1:
+        raise InputError("--serial, --dask and --scheduler: choose at most one")
+    workers = parse_workers(getattr(args, "workers", None))
+    if dask or scheduler is not None:
+        return executor("dask", workers, scheduler)
+    if serial:
+        if workers not in (None, 1):
+            raise InputError(f"--workers: --serial runs in this process (one worker), got {workers}")
+        return executor("serial")
+    if default == "serial" and (workers is None or workers == 1):
+        return executor("serial")
+    return executor("pool", workers)

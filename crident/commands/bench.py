@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from crident.commands import add_executor_options
 from crident.errors import InputError
 
 
@@ -50,10 +51,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--problems", default=None, help="comma-separated problem names (default all)")
     p.add_argument("--solvers", default=None, help="comma-separated solver names (default every registered one)")
     p.add_argument("--seeds", default="1", help="seeded starts per (problem, solver), seeds 0..N-1 (default 1)")
-    p.add_argument("--workers", default=None, help="worker processes (default: the cores; 2 for --dask)")
-    p.add_argument("--serial", action="store_true", help="run in this process (no workers)")
-    p.add_argument("--dask", action="store_true", help="run on a Dask LocalCluster started for the run")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on the Dask scheduler at ADDRESS")
+    add_executor_options(p, default="pool")
     p.add_argument("--list", action="store_true", help="list the problems and solvers and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -73,8 +71,7 @@ def _int(text: str | None, name: str, low: int) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     """Handle ``crident bench``; returns the exit code."""
-    from crident.commands import command_line, report_replaced
-    from crident.executor import executor
+    from crident.commands import command_line, executor_from_args, report_replaced
     from crident.io import run_output
     from crident.reproduce import bench
 
@@ -85,12 +82,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise InputError("--out: required (the folder for bench.csv, .json, .md and .png)")
-    if sum([bool(args.serial), bool(args.dask), args.scheduler is not None]) > 1:
-        raise InputError("--serial, --dask and --scheduler: choose at most one")
-    workers = _int(args.workers, "--workers", 1)
+    ex = executor_from_args(args, default="pool")
     seeds = _int(args.seeds, "--seeds", 1)
-    kind = "serial" if args.serial else "dask" if (args.dask or args.scheduler is not None) else "pool"
-    ex = executor(kind, workers, args.scheduler)
     task_list = bench.tasks(_names(args.problems), _names(args.solvers), quick=args.quick, seeds=seeds or 1)
     rd = run_output(args.out, command_line(args))
     progress = not args.no_progress and sys.stderr.isatty()

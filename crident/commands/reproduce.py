@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from crident import interrupt
-from crident.commands import check_count, command_line, report_replaced
+from crident.commands import add_executor_options, check_count, command_line, executor_from_args, report_replaced
 from crident.io import RunDir, run_output
 
 TABLES = {"table1": "crident.reproduce.table1", "table2": "crident.reproduce.table2",
@@ -89,8 +89,10 @@ def help_text() -> str:
             "--quick runs a few starts (a first look, and the mode the tests use); the default is the full search.\n"
             "Writes DIR/TABLE.json, DIR/TABLE.md and, per case, DIR/TABLE/<case>/signals.csv and PNG figures, moved\n"
             "into DIR together with DIR/manifest.json at the end.  --out, --seed and --starts are checked before any\n"
-            "work.  Ctrl-C stops the run at once (exit code 130): the cases completed before it are written, their\n"
-            "rows marked \"partial\": true and the manifest complete: false.")
+            "work.  --workers N (a local pool), --dask (a Dask LocalCluster) or --scheduler ADDRESS run the starts\n"
+            "and seed sweeps in parallel, with the same numbers.  Ctrl-C stops the run at once (exit code 130): the\n"
+            "cases completed before it are written, their rows marked \"partial\": true and the manifest complete:\n"
+            "false.")
 
 
 def register(subparsers: Any) -> None:
@@ -121,6 +123,7 @@ def register(subparsers: Any) -> None:
                         "full-column is the departure; the other design is run beside it)")
     p.add_argument("--only", default=None,
                    help="all: the tables to run, separated by commas (default every table, in the listed order)")
+    add_executor_options(p, default="serial")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
 
@@ -165,6 +168,7 @@ def run_table(args: argparse.Namespace, echo: bool = True) -> int:
         from crident.errors import InputError
 
         raise InputError(f"--signals: {args.signals} has no table2/ folder (the --out of `crident reproduce table2`)")
+    ex = executor_from_args(args, default="serial")  # checked before any work
     mod = importlib.import_module(TABLES[args.table])
     if args.table == "gamma-ranges":
         with rd:
@@ -194,7 +198,10 @@ def run_table(args: argparse.Namespace, echo: bool = True) -> int:
         settings.pareto_cf = ()
     elif getattr(args, "pareto", None) is not None:
         settings.pareto_signal = args.pareto
-    with rd:
+    from crident.executor import using
+
+    # the table's multistarts and seed sweeps run on the executor (the default, one process, as the plain loops)
+    with rd, ex, using(None if ex.kind == "serial" else ex):
         try:
             rows = mod.reproduce(rd.path, settings, progress=not args.no_progress)
         except interrupt.Interrupted as exc:

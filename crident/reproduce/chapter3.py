@@ -84,6 +84,7 @@ import numpy as np
 
 from crident import interrupt
 from crident.errors import InputError, SolveFailed, require_choice, require_int
+from crident.executor import sweep
 from crident.io import write_json
 from crident.plants import named
 from crident.reproduce.common import _plt, _save, atomic_write_text, format_cell, markdown_table, progress_bar
@@ -758,13 +759,17 @@ def run_design(ex: ExperimentDesign, seeds: list[int], bar: Any, keep_traces: bo
         nf = run_condition(ex, "noise-free", None, keep_traces=keep_traces)
     if bar is not None:
         bar.update(1)
-    noisy = []
-    for i, sd in enumerate(seeds):
-        with interrupt.activity(f"chapter3 {ex.name} noisy seed {sd}"):
-            noisy.append(run_condition(ex, "noisy", sd, keep_traces=keep_traces and i < 20))
-        if bar is not None:
-            bar.update(1)
+    tasks = [(ex, "noisy", sd, keep_traces and i < 20) for i, sd in enumerate(seeds)]
+    with interrupt.activity(f"chapter3 {ex.name} noisy seeds"):
+        noisy = sweep(condition_task, tasks, bar=bar, desc=f"chapter3 {ex.name} noisy seeds")
     return nf, noisy
+
+
+def condition_task(task: tuple[ExperimentDesign, str, int | None, bool]) -> dict[str, Any]:
+    """:func:`run_condition` of one ``(design, condition, seed, keep_traces)`` task (:func:`crident.executor.sweep`)."""
+    ex, condition, seed, keep = task
+    with interrupt.activity(f"chapter3 {ex.name} {condition} seed {seed}"):
+        return run_condition(ex, condition, seed, keep_traces=keep)
 
 
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:

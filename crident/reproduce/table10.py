@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
+from crident.executor import sweep
 from crident.io import atomic_write_text, save_figure, write_json, write_signals_csv
 from crident.reproduce.common import markdown_table, progress_bar, short
 from crident.reproduce.paper import table
@@ -154,6 +155,15 @@ def claims(rows: list[dict[str, Any]], session: dict[str, Any]) -> list[dict[str
     return out
 
 
+def stage_design(task: tuple[str, bool, int, int]) -> Any:
+    """One stage's design, ``(stage, quick, starts, seed)`` -> :func:`crident.monitoring.designs.table10_design`
+    (a task of :func:`crident.executor.sweep`)."""
+    from crident.monitoring.designs import table10_design
+
+    k, quick, starts, seed = task
+    return table10_design(k, quick=quick, starts=starts, seed=seed)
+
+
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """Design the three stages, run the session; write ``table10.json``, ``table10.md``, ``table10/<stage>/
     signals.csv``, ``table10/stages.png`` and the session folder ``table10/session`` (with ``session.toml``).
@@ -164,17 +174,13 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         One row per stage.
     """
     from crident.monitoring import Session, SessionSpec
-    from crident.monitoring.designs import table10_design
 
     s = settings or Settings()
     out = Path(out_dir)
     t0 = time.perf_counter()
     with progress_bar(progress, len(STAGES) + 1, "table10", unit="step") as bar, interrupt.activity("table10"):
-        designs = {}
-        for k in STAGES:
-            designs[k] = table10_design(k, quick=s.reduced, starts=s.starts, seed=s.seed)
-            if bar is not None:
-                bar.update(1)
+        designs = dict(zip(STAGES, sweep(stage_design, [(k, s.reduced, s.starts, s.seed) for k in STAGES], bar=bar,
+                                         desc="table10 stage designs"), strict=True))
         rows = stage_rows(designs)
         design_seconds = time.perf_counter() - t0
         var_v = rows[0]["var_y"] / 10 ** (SNR_STAGE1_DB / 10)

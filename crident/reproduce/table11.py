@@ -39,6 +39,7 @@ import numpy as np
 
 from crident import interrupt
 from crident.errors import InputError, require_int
+from crident.executor import star, sweep
 from crident.io import atomic_write_text, read_signals_csv, read_state, save_figure, write_json
 from crident.reproduce.common import markdown_table, progress_bar, short
 from crident.reproduce.paper import table
@@ -470,10 +471,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     runs = []
     seeds = [s.seed + i for i in range(s.seeds)]
     with progress_bar(progress, len(seeds), "table11", unit="seed") as bar, interrupt.activity("table11"):
-        for sd in seeds:
-            runs.append(run_seed(out, sd, s, objs))
-            if bar is not None:
-                bar.update(1)
+        runs = sweep(star(run_seed), [(out, sd, s, objs) for sd in seeds], bar=bar, desc="table11 seeds")
     doc: dict[str, Any] = {"quick": s.reduced, "seeds": seeds, "T": T, "noise_variance": NOISE_VARIANCE,
                            "schedule": QUICK_SCHEDULE if s.reduced else SCHEDULE, "skip_cycles": SKIP,
                            "fit": {"session": {"kind": "arx", "order": list(ARX_ORDER)},

@@ -78,6 +78,7 @@ from crident import interrupt, solvers
 from crident.control import LoopResult, MoDMPC, simulate_loop
 from crident.errors import InputError, SolveFailed, require_bool, require_int
 from crident.estimation.mod import MoDModel
+from crident.executor import sweep
 from crident.formulations.weyl import weyl_design, weyl_feasible_starts, weyl_layout
 from crident.io import write_json
 from crident.record import ExperimentRecord
@@ -447,6 +448,15 @@ def _design_row(name: str, title: str, res: solvers.Result, cycle: dict[str, np.
             **extra}
 
 
+def weyl_task(task: tuple[F.Formulation, Settings]) -> tuple[solvers.Result, float]:
+    """One Weyl row's design, ``(formulation, settings)`` -> ``(result, wall seconds)`` (:func:`solve_weyl` at the
+    settings' seed; a task of :func:`crident.executor.sweep`)."""
+    f, s = task
+    t0 = time.perf_counter()
+    res = solve_weyl(f, s, s.seed)
+    return res, time.perf_counter() - t0
+
+
 def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: bool = False) -> list[dict[str, Any]]:
     """Run the chain (module notes); write ``table13.json``, ``table13.md``, the CSVs and the PNGs.
 
@@ -509,12 +519,10 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         tick("D")
         # Weyl rows
         amp = weyl_amplitude(s, models, gamma)
-        for dy in s.weyl_dy:
+        fs = [weyl_formulation(s, narx, amp, dy, Ns=s.Ns, ns=s.ns, L=s.weyl_L, box=s.box) for dy in s.weyl_dy]
+        solved = sweep(weyl_task, [(f, s) for f in fs], desc="table13 Weyl designs")
+        for dy, f, (res, secs) in zip(s.weyl_dy, fs, solved, strict=True):
             name = f"weyl_dy{dy:g}"
-            f = weyl_formulation(s, narx, amp, dy, Ns=s.Ns, ns=s.ns, L=s.weyl_L, box=s.box)
-            t0 = time.perf_counter()
-            res = solve_weyl(f, s, s.seed)
-            secs = time.perf_counter() - t0
             if not res.feasible:
                 warnings.warn(f"table13 {name}: the design is not feasible ({res.status}); it is run anyway",
                               stacklevel=2)

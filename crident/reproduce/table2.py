@@ -71,6 +71,7 @@ import numpy as np
 from crident import formulations as F
 from crident import interrupt, solvers
 from crident.errors import require_choice
+from crident.executor import current
 from crident.plants import model0
 from crident.reproduce.common import (
     interrupted_table,
@@ -164,7 +165,9 @@ class Settings:
     polish : bool
         Cases 1 and 2: polish the best Pólya design with Ipopt.
     workers : int
-        Process-pool size of the multistarts (1: in this process; the result does not depend on it).
+        Process-pool size of the multistarts (1: in this process, or on the executor of a
+        :func:`crident.executor.using` block, which ``crident reproduce table2 --workers N`` opens; the result does
+        not depend on it).
     """
 
     polya_starts: int = 300
@@ -193,12 +196,29 @@ def solve_case(case: str, settings: Settings | None = None) -> solvers.Result:
     return _solve_case(case, settings or Settings())[0]
 
 
-def _solve_case(case: str, s: Settings) -> tuple[solvers.Result, float | None]:
-    """The case's result and, for the constrained cases, the lowest objective found without limits."""
+def case_starts(case: str, s: Settings) -> int:
+    """The starts (and single solves) of one case: what the ``reproduce table2`` bar counts.  Cases 1 and 2: the
+    Pólya starts, the verification and the polish; cases 3 and 4: the relaxed starts, the constrained starts from
+    the best relaxed designs (Ipopt and ``polya-ipopt``) and the random Ipopt starts."""
+    if case in ("case1", "case2"):
+        return s.polya_starts + 1 + int(s.polish)
+    keep = max(s.relaxed_keep, s.polya_ipopt_keep, 1)
+    return (s.relaxed_starts + min(s.relaxed_keep, keep, s.relaxed_starts)
+            + min(s.polya_ipopt_keep, keep, s.relaxed_starts) + s.ipopt_starts)
+
+
+def _executor(s: Settings) -> Any:
+    """The multistarts' executor: the ambient one (:func:`crident.executor.current`) unless ``s.workers > 1``."""
+    return current() if s.workers == 1 else None
+
+
+def _solve_case(case: str, s: Settings, bar: Any = None) -> tuple[solvers.Result, float | None]:
+    """The case's result and, for the constrained cases, the lowest objective found without limits (``bar``: a
+    progress bar advanced by one per start, :func:`case_starts` in all)."""
     f = formulation(case)
     if case in ("case1", "case2"):
-        return polya_then_polish(f, s), None
-    res = relaxed_then_constrained(f, s)
+        return polya_then_polish(f, s, bar), None
+    res = relaxed_then_constrained(f, s, bar)
     relaxed = res.history[0] if res.history and res.history[0].get("stage") == "relaxed" else None
     return res, (float(relaxed["objective"]) if relaxed is not None else None)
 
@@ -222,11 +242,11 @@ def relaxed_candidates(f: F.Formulation, s: Settings) -> list[tuple[float, np.nd
     optimum)."""
     starts = relaxed_starts(f, s)
     r = strategies.multistart(strategies.without_limits(f), "polya", starts=len(starts), seed=s.seed, x0=starts,
-                              keep=len(starts), workers=s.workers)
+                              keep=len(starts), workers=s.workers, executor=_executor(s))
     return [(obj, vals[f"{f.signal.name}.phase"]) for obj, vals in r.alternatives]
 
 
-def relaxed_then_constrained(f: F.Formulation, s: Settings) -> solvers.Result:
+def relaxed_then_constrained(f: F.Formulation, s: Settings, bar: Any = None) -> solvers.Result:
     """Constrained cases, through :func:`crident.solvers.strategies.relaxed_then_constrained`: Pólya on
     the model without its limits from the points of :func:`relaxed_starts`; Ipopt on the full model from
     the ``relaxed_keep`` best relaxed designs and ``polya-ipopt`` from the ``polya_ipopt_keep`` best, and
@@ -237,14 +257,15 @@ def relaxed_then_constrained(f: F.Formulation, s: Settings) -> solvers.Result:
         f, relaxed_solver="polya", relaxed_starts=s.relaxed_starts, keep=keep,
         solvers=(("ipopt", s.relaxed_keep), ("polya-ipopt", s.polya_ipopt_keep)),
         random_starts=s.ipopt_starts, seed=s.seed, options=s.ipopt_options, relaxed_x0=relaxed_starts(f, s),
-        workers=s.workers)
+        workers=s.workers, executor=_executor(s), progress=bar if bar is not None else False)
 
 
-def polya_then_polish(f: F.Formulation, s: Settings) -> solvers.Result:
+def polya_then_polish(f: F.Formulation, s: Settings, bar: Any = None) -> solvers.Result:
     """Best Pólya phases over the ``s.polya_starts`` seeded starts (per independent channel group), verified
     through the registry; then, with ``s.polish``, an Ipopt solve of the exact epigraph model from there, kept
     only if it is feasible and better (:func:`crident.solvers.strategies.polya_then_polish`)."""
-    return strategies.polya_then_polish(f, starts=s.polya_starts, seed=s.seed, polish=s.polish)
+    return strategies.polya_then_polish(f, starts=s.polya_starts, seed=s.seed, polish=s.polish,
+                                        progress=bar if bar is not None else False)
 
 
 def paper_rows() -> dict[str, dict[str, dict[str, float]]]:
@@ -269,17 +290,16 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     paper = paper_rows()
     rows: list[dict[str, Any]] = []
     ys: dict[str, np.ndarray] = {}
-    with progress_bar(progress, len(s.cases), "table2") as bar, interrupt.activity("table2"):
+    total = sum(case_starts(c, s) for c in s.cases)  # the bar counts starts (tqdm: the time left), not cases
+    with progress_bar(progress, total, "table2", unit="start") as bar, interrupt.activity("table2"):
         try:
             for case in s.cases:
                 with interrupt.activity(f"table2 {case}"):
                     t0 = time.perf_counter()
-                    res, unconstrained = _solve_case(case, s)
+                    res, unconstrained = _solve_case(case, s, bar)
                     secs = time.perf_counter() - t0
                     with interrupt.deferred(f"writing table2 {case}"):  # the case's files and its row, or none
                         rows.append(_case_row(case, s, out, paper, ys, res, unconstrained, secs))
-                if bar is not None:
-                    bar.update(1)
         except interrupt.Interrupted as exc:
             raise interrupted_table(exc, out, "table2", rows, report_markdown) from None
     plot_state_space(out / "table2" / "state_space.png", ys, title="Output state space (Figure 29)")

@@ -98,6 +98,7 @@ from crident import interrupt, solvers
 from crident.control import MPC, THESIS_2_137, continuous_pi, imc_pi_gains, simulate_loop
 from crident.errors import InputError, SolveFailed, require_int
 from crident.estimation import ARX, NARX, run_experiment
+from crident.executor import sweep
 from crident.io import write_json
 from crident.plants import DistillationColumn
 from crident.plants.narx import NARXModel
@@ -535,6 +536,21 @@ def tracks(result: dict[str, Any]) -> bool:
     return bool(np.all(np.isfinite(off)) and off.max() <= TRACK_OFFSET)
 
 
+def noisy_draw(task: tuple[str, DistillationColumn, ExperimentRecord, Any, Any, Any, int]
+               ) -> tuple[dict[str, Any], float | None]:
+    """One noise draw of :func:`noisy_mpc` (a task of :func:`crident.executor.sweep`): ``(case, column, run, SNR,
+    noise seed, Kc, MPC samples)`` -> the MPC setpoint test of the noisy data and its measured SNR (``None`` when the
+    data's loop failed; the test's numbers are then ``inf`` and ``failed`` says why)."""
+    case, col, run, snr, seed, Kc, samples = task
+    try:
+        d = noisy_data(case, col, run, snr, seed, Kc)
+    except SolveFailed as exc:
+        inf = [float("inf")] * 2
+        return {"offset": inf, "iae": inf, "overshoot": inf, "failed": f"SolveFailed: {exc}",
+                "y": np.full((samples, 2), np.nan), "u": np.full((samples, 2), np.nan)}, None
+    return mpc_test(case, col, d["u"], d["y"], samples), d["snr_db"]
+
+
 def noisy_mpc(case: str, col: DistillationColumn, run: ExperimentRecord, s: Settings, Kc: Any = None,
               ) -> dict[str, Any]:
     """The noisy MPC setpoint test of a case over ``s.noise_seeds`` noise draws (:func:`noisy_data` at
@@ -551,17 +567,8 @@ def noisy_mpc(case: str, col: DistillationColumn, run: ExperimentRecord, s: Sett
     """
     snr, source = thesis_snr(case)
     per_seed, first = [], None
-    for i in range(s.noise_seeds):
-        try:
-            d = noisy_data(case, col, run, snr, noise_seed(s.seed, case, i), Kc)
-        except SolveFailed as exc:
-            inf = [float("inf")] * 2
-            res = {"offset": inf, "iae": inf, "overshoot": inf, "failed": f"SolveFailed: {exc}",
-                   "y": np.full((s.mpc_samples, 2), np.nan), "u": np.full((s.mpc_samples, 2), np.nan)}
-            snr_meas = None
-        else:
-            res = mpc_test(case, col, d["u"], d["y"], s.mpc_samples)
-            snr_meas = d["snr_db"]
+    tasks = [(case, col, run, snr, noise_seed(s.seed, case, i), Kc, s.mpc_samples) for i in range(s.noise_seeds)]
+    for i, (res, snr_meas) in enumerate(sweep(noisy_draw, tasks, desc=f"table8 case {case} noise draws")):
         if first is None:
             first = {**res, "snr_db": snr_meas}
         per_seed.append({"index": i, "snr_db": snr_meas, "offset": res["offset"], "iae": res["iae"],
