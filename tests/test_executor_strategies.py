@@ -110,3 +110,66 @@ def test_sweep_uses_the_ambient_executor_and_tasks_see_none() -> None:
     assert sweep(star(pow), [(2, 3), (3, 2)], executor=Serial()) == [8, 9]
     with pytest.raises(InputError, match="^executor: must be"):
         sweep(abs, [1], executor=2)  # type: ignore[arg-type]
+
+
+# ------------------------------------------------------------------------- reproductions and the command line
+def _numbers(doc: Any) -> Any:
+    """A reproduction's JSON without its timings (wall and CPU seconds differ from run to run)."""
+    if isinstance(doc, dict):
+        return {k: _numbers(v) for k, v in doc.items() if "second" not in k}
+    if isinstance(doc, list):
+        return [_numbers(v) for v in doc]
+    return doc
+
+
+class _Count:
+    def __init__(self) -> None:
+        self.n = 0
+
+    def update(self, k: int = 1) -> None:
+        self.n += k
+
+
+@pytest.mark.parametrize("case", ["case1", "case3"])
+def test_table2_bar_counts_every_start(case: str) -> None:
+    from crident.reproduce import table2
+
+    s = table2.Settings(polya_starts=3, ipopt_starts=1, relaxed_starts=3, relaxed_keep=1, polya_ipopt_keep=0,
+                        polish=True)
+    bar = _Count()
+    res, _ = table2._solve_case(case, s, bar)
+    assert res.feasible
+    assert bar.n == table2.case_starts(case, s) == (3 + 1 + 1 if case == "case1" else 3 + 1 + 0 + 1)
+
+
+@pytest.mark.parametrize(("argv", "words"), [
+    (["--workers", "0"], "--workers: must be an integer in 1 .. 10000, got 0"),
+    (["--workers", "two"], "--workers: must be an integer >= 1, got 'two'"),
+    (["--dask", "--scheduler", "tcp://127.0.0.1:9"], "--serial, --dask and --scheduler: choose at most one"),
+])
+def test_reproduce_executor_options_checked_before_any_work(tmp_path: Any, capsys: Any, argv: list[str],
+                                                            words: str) -> None:
+    from crident.cli import main
+
+    code = main(["reproduce", "table2", "--quick", "--out", str(tmp_path / "o"), *argv])
+    assert code == 2 and words in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_reproduce_on_workers_from_the_command_line(tmp_path: Any, monkeypatch: Any) -> None:
+    """``crident reproduce chapter3 --workers 2``: its noise-seed sweeps on a local pool, the same JSON as the
+    default run in this process (bar the timings)."""
+    import json
+
+    from crident.cli import main
+    from crident.executor import THREAD_ENV
+
+    for k, v in THREAD_ENV.items():  # as a test run's shell would set them: the pool forks instead of spawning
+        monkeypatch.setenv(k, v)
+    common = ["reproduce", "chapter3", "--quick", "--seeds", "2", "--no-progress"]
+    assert main([*common, "--out", str(tmp_path / "a")]) == 0
+    assert main([*common, "--out", str(tmp_path / "b"), "--workers", "2"]) == 0
+    a, b = (json.loads((tmp_path / d / "chapter3.json").read_text()) for d in "ab")
+    assert [r["seed"] for r in a["noisy"]["per_seed"]] == [0, 1]
+    assert a["noisy"]["per_seed"][0] != a["noisy"]["per_seed"][1]  # the seeds differ, so the order is checked too
+    assert json.dumps(_numbers(a), sort_keys=True) == json.dumps(_numbers(b), sort_keys=True)

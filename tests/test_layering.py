@@ -22,7 +22,7 @@ FOLDERS = {"crident": "crident", "formulations": "crident.formulations", "solver
 """Source folder -> the package it is (``[tool.setuptools.package-dir]``)."""
 
 BASE = ("crident.signals", "crident.plants", "crident.record", "crident.systems", "crident.errors", "crident.io",
-        "crident.interrupt")
+        "crident.interrupt", "crident.executor")
 ABOVE_SOLVERS = ("crident.estimation", "crident.frequency", "crident.control", "crident.robust",
                  "crident.monitoring")
 TOP = ("crident.reproduce", "crident.commands", "crident.cli")
@@ -37,8 +37,8 @@ class Rule:
 
 
 RULES = (
-    Rule("the base layer (signals, plants, record, systems, errors, io, interrupt) imports neither formulations "
-         "nor solvers nor anything above", BASE, ("crident.formulations", "crident.solvers", *ABOVE_SOLVERS, *TOP)),
+    Rule("the base layer (signals, plants, record, systems, errors, io, interrupt, executor) imports neither "
+         "formulations nor solvers nor anything above", BASE, ("crident.formulations", "crident.solvers", *ABOVE_SOLVERS, *TOP)),
     Rule("crident.formulations never imports crident.solvers nor anything above", ("crident.formulations",),
          ("crident.solvers", *ABOVE_SOLVERS, *TOP)),
     Rule("crident.solvers never imports estimation, frequency, control, robust, monitoring, commands, cli, "
