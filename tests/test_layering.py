@@ -38,7 +38,8 @@ class Rule:
 
 RULES = (
     Rule("the base layer (signals, plants, record, systems, errors, io, interrupt, executor) imports neither "
-         "formulations nor solvers nor anything above", BASE, ("crident.formulations", "crident.solvers", *ABOVE_SOLVERS, *TOP)),
+         "formulations nor solvers nor anything above", BASE,
+         ("crident.formulations", "crident.solvers", *ABOVE_SOLVERS, *TOP)),
     Rule("crident.formulations never imports crident.solvers nor anything above", ("crident.formulations",),
          ("crident.solvers", *ABOVE_SOLVERS, *TOP)),
     Rule("crident.solvers never imports estimation, frequency, control, robust, monitoring, commands, cli, "
