@@ -645,14 +645,25 @@ def reweighted(
 
 
 # ------------------------------------------------------------------------------ Pólya, then an Ipopt polish
-def best_polya_phases(formulation: Formulation, starts: int = 50, seed: int | None = 0, progress: Any = False
-                      ) -> Values:
+def _polya_start(task: tuple[Any, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """One Pólya start of :func:`best_polya_phases`: ``(layout, start phases)`` -> ``(crest factors, phases)``."""
+    from crident.solvers.polya import polya_min_cf
+
+    layout, phases0 = task
+    r = polya_min_cf(layout, phases0=phases0)
+    return np.asarray(r.cf), np.asarray(r.phases)
+
+
+def best_polya_phases(formulation: Formulation, starts: int = 50, seed: int | None = 0, progress: Any = False,
+                      executor: Executor | None = None) -> Values:
     """The best phases of Pólya's min-CF continuation over seeded starts, per independent channel group.
 
     Start ``i`` is the model's initial point drawn from ``SeedSequence(seed).spawn(starts)[i]`` (its
     ``<signal>.phase``); each start runs :func:`crident.solvers.polya.polya_min_cf` on the multisine's layout.
     Channels that share no line (:func:`crident.solvers.polya.channel_components`) are independent: each group
-    keeps the phases of its lines from the start where the group's largest crest factor was lowest.
+    keeps the phases of its lines from the start where the group's largest crest factor was lowest.  The starts
+    run in this process or as the tasks of ``executor`` (the same phases on every executor); ``progress`` is
+    ``True`` for a bar over them, or a caller's bar advanced by one per start.
 
     Returns
     -------
@@ -676,26 +687,36 @@ def best_polya_phases(formulation: Formulation, starts: int = 50, seed: int | No
     phases = np.zeros(L.n_lines)
     A = L.amplitude_matrix()
     bar = _progress_bar(progress, starts, "polya starts")
+    p0 = [formulation.initial_point(np.random.default_rng(ss))[f"{sig.name}.phase"]
+          for ss in np.random.SeedSequence(seed).spawn(starts)]
     try:
-        for ss in np.random.SeedSequence(seed).spawn(starts):
-            x0 = formulation.initial_point(np.random.default_rng(ss))
-            r = polya_min_cf(L, phases0=x0[f"{sig.name}.phase"])
-            for comp in comps:
-                cf = float(np.max(r.cf[list(comp)]))
-                if cf < best_cf[comp]:
-                    best_cf[comp] = cf
-                    on = np.flatnonzero(np.any(A[:, list(comp)] != 0, axis=1))
-                    phases[on] = r.phases[on]
-            _advance(bar)
+        if executor is None:
+            runs = []
+            for x in p0:
+                r = polya_min_cf(L, phases0=x)
+                runs.append((np.asarray(r.cf), np.asarray(r.phases)))
+                _advance(bar)
+        else:
+            with interrupt.guard(), interrupt.activity(f"polya starts ({starts})"):
+                runs = check_executor(executor).map(_polya_start, [(L, x) for x in p0], desc="polya starts",
+                                                    on_result=lambda _i, _r: _advance(bar))
     except BaseException:
         _close_bar(bar, interrupted=True)
         raise
     _close_bar(bar)
+    for cfs, ph in runs:  # in start order: the first start of lowest crest factor wins each group
+        for comp in comps:
+            cf = float(np.max(cfs[list(comp)]))
+            if cf < best_cf[comp]:
+                best_cf[comp] = cf
+                on = np.flatnonzero(np.any(A[:, list(comp)] != 0, axis=1))
+                phases[on] = ph[on]
     return {f"{sig.name}.phase": phases}
 
 
 def polya_then_polish(formulation: Formulation, starts: int = 50, seed: int | None = 0, polish: bool = True,
-                      polish_options: dict[str, Any] | None = None, progress: Any = False) -> Result:
+                      polish_options: dict[str, Any] | None = None, progress: Any = False,
+                      executor: Executor | None = None) -> Result:
     """A min-CF design on a multisine: Pólya from seeded starts, then an Ipopt polish.
 
     The phases of :func:`best_polya_phases` are verified through the registry (one ``polya`` solve of a single
@@ -715,6 +736,8 @@ def polya_then_polish(formulation: Formulation, starts: int = 50, seed: int | No
     progress : bool or tqdm bar
         A caller's bar is advanced by one per Pólya start, for the verification and for the polish
         (``starts + 1 + polish`` in all); ``True``: a bar over the Pólya starts.
+    executor : Executor, optional
+        Where the Pólya starts run (default: this process); the design is the same on every executor.
 
     Returns
     -------
@@ -723,7 +746,7 @@ def polya_then_polish(formulation: Formulation, starts: int = 50, seed: int | No
     """
     from crident.solvers.ipopt import WARM_START_OPTIONS
 
-    x0 = best_polya_phases(formulation, starts, seed, progress=progress)
+    x0 = best_polya_phases(formulation, starts, seed, progress=progress, executor=executor)
     lent = progress if progress is not True and hasattr(progress, "update") else None
     best = solve(formulation, "polya", starts=1, seed=seed, x0=x0, options={"schedule": (1024,), "max_iter": 1},
                  progress=lent if lent is not None else False)

@@ -50,10 +50,13 @@ limit-free ones):
   each on a loaded 2-core machine), none below the reproduction's 1.4784.
 
 The constrained cases run through :func:`crident.solvers.strategies.relaxed_then_constrained`
-(relaxed Pólya starts, then Ipopt and ``polya-ipopt`` from the best relaxed designs, then random
-Ipopt starts); since ``polya-ipopt`` takes its lp reference level from each start (not from the first
-start it saw on the formulation), case 3 still gives 1.3457 (from ``polya-ipopt``; Ipopt alone 1.3465)
-and case 4 1.4784 (from ``polya-ipopt``; Ipopt from the relaxed designs 1.5025, random Ipopt starts 1.4996).
+(relaxed Pólya starts, then ``polya-ipopt`` from the 10 best relaxed designs); since ``polya-ipopt`` takes its
+lp reference level from each start (not from the first start it saw on the formulation), case 3 gives 1.3457
+and case 4 1.4784, both from ``polya-ipopt``.  Ipopt from the same relaxed designs (1.3465 and 1.5025) and 10
+random Ipopt starts (case 4: 1.4996) never won and took most of the run's time, so they are off by default
+(``relaxed_keep = ipopt_starts = 0``; ``--starts N`` turns the random starts back on).  The starts of a case
+run on the executor of ``crident reproduce table2 --workers N`` (:func:`crident.executor.using`), with the
+same numbers, and the progress bar counts them (:func:`case_starts`).
 
 The reproduction reports the lowest limit-free objective of its relaxed starts beside each
 constrained case, so the gap is measured on every run.
@@ -143,10 +146,12 @@ class Settings:
         then polished by Ipopt).  A start costs about 30 ms; 300 starts beat the table's CFs in
         both cases, 30 did not.
     ipopt_starts : int
-        Seeded random Ipopt starts for the constrained cases 3 and 4 (besides the relaxed ones).
+        Seeded random Ipopt starts for the constrained cases 3 and 4 (besides the relaxed ones; default 0:
+        they never won).
     relaxed_starts, relaxed_keep : int
         Cases 3 and 4: Pólya starts on the model without its limits (min CF(y) or min max CF of the
-        stacked outputs, cheap), of which the ``relaxed_keep`` best start Ipopt on the full model.
+        stacked outputs, cheap), of which the ``relaxed_keep`` best start Ipopt on the full model (default 0:
+        Ipopt from them never beat ``polya-ipopt`` from the same designs).
         The lowest relaxed objective is reported too: no design with the limits can go below it
         (up to the search being heuristic).
     polya_ipopt_keep : int
@@ -171,9 +176,9 @@ class Settings:
     """
 
     polya_starts: int = 300
-    ipopt_starts: int = 10
+    ipopt_starts: int = 0
     relaxed_starts: int = 200
-    relaxed_keep: int = 10
+    relaxed_keep: int = 0
     polya_ipopt_keep: int = 10
     seed: int = 0
     cases: tuple[str, ...] = CASES
@@ -265,7 +270,7 @@ def polya_then_polish(f: F.Formulation, s: Settings, bar: Any = None) -> solvers
     through the registry; then, with ``s.polish``, an Ipopt solve of the exact epigraph model from there, kept
     only if it is feasible and better (:func:`crident.solvers.strategies.polya_then_polish`)."""
     return strategies.polya_then_polish(f, starts=s.polya_starts, seed=s.seed, polish=s.polish,
-                                        progress=bar if bar is not None else False)
+                                        progress=bar if bar is not None else False, executor=_executor(s))
 
 
 def paper_rows() -> dict[str, dict[str, dict[str, float]]]:
