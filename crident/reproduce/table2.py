@@ -214,7 +214,7 @@ def case_starts(case: str, s: Settings) -> int:
 
 def _executor(s: Settings) -> Any:
     """The multistarts' executor: the ambient one (:func:`crident.executor.current`) unless ``s.workers > 1``."""
-    return current() if s.workers == 1 else None
+    return current() if getattr(s, "workers", 1) == 1 else None  # table1 passes its own settings
 
 
 def _solve_case(case: str, s: Settings, bar: Any = None) -> tuple[solvers.Result, float | None]:
