@@ -36,6 +36,7 @@ import numpy as np
 from crident.formulations.core import Evaluation, Formulation, _nan_max  # the NaN-safe max of Evaluation
 
 from crident.errors import InputError, require_finite, require_int
+from crident.executor import Executor
 
 
 class SolverError(InputError):
@@ -521,7 +522,7 @@ def solve(
     progress: bool = False,
     workers: int = 1,
     keep: int = 0,
-    executor: Any = None,
+    executor: Executor | None = None,
 ) -> Result:
     """Solve a formulation with a registered backend, from several seeded starts.
 
