@@ -57,7 +57,6 @@ from crident import formulations as F
 from crident import interrupt, solvers
 from crident.errors import InputError, require_choice
 from crident.estimation import run_experiment
-from crident.executor import sweep
 from crident.io import write_json, write_table_csv
 from crident.plants import model0
 from crident.reproduce.common import (
@@ -362,8 +361,10 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
         try:
             run_cases(main, bar)
             if s.pareto_cf:
-                fronts.update(zip(s.seed_list(), sweep(pareto_sweep, [replace(s, seed=sd) for sd in s.seed_list()],
-                                                       bar=bar, desc="weyl-model0 Pareto sweeps"), strict=True))
+                for seed in s.seed_list():
+                    fronts[seed] = pareto_sweep(replace(s, seed=seed))
+                    if bar is not None:
+                        bar.update(1)
                 with interrupt.deferred("writing the Pareto files"):
                     write_pareto(out / NAME, fronts[s.seed_list()[0]], s)
                     write_json(out / NAME / "pareto_seeds.json",
