@@ -28,7 +28,6 @@ from typing import Any
 import numpy as np
 
 from crident import interrupt
-from crident.executor import sweep
 from crident.io import atomic_write_text, save_figure, write_json, write_signals_csv
 from crident.reproduce.common import markdown_table, progress_bar, short
 from crident.reproduce.paper import table
@@ -173,6 +172,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     list of dict
         One row per stage.
     """
+    from crident.executor import sweep
     from crident.monitoring import Session, SessionSpec
 
     s = settings or Settings()

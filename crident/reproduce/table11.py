@@ -39,7 +39,6 @@ import numpy as np
 
 from crident import interrupt
 from crident.errors import InputError, require_int
-from crident.executor import star, sweep
 from crident.io import atomic_write_text, read_signals_csv, read_state, save_figure, write_json
 from crident.reproduce.common import markdown_table, progress_bar, short
 from crident.reproduce.paper import table
@@ -464,6 +463,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     require_int("seeds", s.seeds, 1)
     out = Path(out_dir)
     t0 = time.perf_counter()
+    from crident.executor import star, sweep
     from crident.monitoring.designs import table11_design
 
     objs = {k: table11_design(k, quick=s.reduced, polya_starts=s.polya_starts) for k in ("1", "2", "3a", "3b")}
