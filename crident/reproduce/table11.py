@@ -463,6 +463,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     require_int("seeds", s.seeds, 1)
     out = Path(out_dir)
     t0 = time.perf_counter()
+    from crident.executor import star, sweep
     from crident.monitoring.designs import table11_design
 
     objs = {k: table11_design(k, quick=s.reduced, polya_starts=s.polya_starts) for k in ("1", "2", "3a", "3b")}
@@ -470,10 +471,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     runs = []
     seeds = [s.seed + i for i in range(s.seeds)]
     with progress_bar(progress, len(seeds), "table11", unit="seed") as bar, interrupt.activity("table11"):
-        for sd in seeds:
-            runs.append(run_seed(out, sd, s, objs))
-            if bar is not None:
-                bar.update(1)
+        runs = sweep(star(run_seed), [(out, sd, s, objs) for sd in seeds], bar=bar, desc="table11 seeds")
     doc: dict[str, Any] = {"quick": s.reduced, "seeds": seeds, "T": T, "noise_variance": NOISE_VARIANCE,
                            "schedule": QUICK_SCHEDULE if s.reduced else SCHEDULE, "skip_cycles": SKIP,
                            "fit": {"session": {"kind": "arx", "order": list(ARX_ORDER)},
