@@ -323,10 +323,21 @@ def test_the_switch_checks_the_next_loop_and_an_unstable_one_halts(tmp_path: Pat
     assert len(sw) == 1 and sw[0]["next_loop"]["stable"] is True
     cl = interconnect(to_discrete(siso_table10(), 1.0), s.controller)  # the loop the closed-loop stage ran
     assert sw[0]["next_loop"]["spectral_radius"] == pytest.approx(cl.spectral_radius, rel=1e-12)
-    # positive feedback of gain 5 around 1/(10 s + 1): the loop is unstable, the session halts instead of switching
+    assert sw[0]["next_loop"]["gate"]["action"] == "pass"  # the printed tuning passes the safety gate
+    # positive feedback of gain 5 around 1/(10 s + 1): the loop is unstable.  The safety gate refuses it from the
+    # data (the fitted model's loop is unstable: nominal), before the simulated plant is asked
     bad = _spec()
     bad.stages[1].design = _Reference(32, np.array([[-5.0]]))
     t = Session(bad, tmp_path / "b")
+    t.run()
+    last = t.entries[-1]
+    assert (last["stage"], last["decision"]["action"], last["decision"]["met"]) == (0, "halt", False)
+    gate = last["next_loop"]["gate"]
+    assert "closed_loop_gate" in last["decision"]["failed"] and gate["action"] == "refused"
+    assert gate["checks"][0]["nominal_stable"] is False and len(gate["checks"]) == 1  # a fixed controller: no detuning
+    # with the gate off, the simulated plant's loop is judged: unstable, the session halts instead of switching
+    bad.gate = "off"
+    t = Session(bad, tmp_path / "c")
     t.run()
     last = t.entries[-1]
     assert (last["stage"], last["decision"]["action"], last["decision"]["met"]) == (0, "halt", False)

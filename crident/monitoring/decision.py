@@ -29,10 +29,13 @@ __all__ = ["ACTIONS", "CRITERIA", "Decision", "decide"]
 ACTIONS = ("continue", "redesign", "switch", "halt")
 """The decisions: run another cycle, design the next (open-loop) stage, switch to the closed-loop stage, stop."""
 
-CRITERIA = ("data", "analysis", "small_gain", "robust_stability", "c_S_available", "S_bound", "H_bound", "closed_loop")
+CRITERIA = ("data", "analysis", "small_gain", "robust_stability", "c_S_available", "S_bound", "H_bound",
+            "closed_loop_gate", "closed_loop")
 """The criteria of the halt rule, in the order they are reported: ``data`` (enough kept cycles to analyse),
-``analysis`` (the analysis ran without a refusal or a failed solve), the five conditions of the rule, and
-``closed_loop`` (the next stage's closed loop is stable, judged only when the session would switch to it)."""
+``analysis`` (the analysis ran without a refusal or a failed solve), the five conditions of the rule,
+``closed_loop_gate`` (the next stage's controller passes the safety gate of :mod:`crident.monitoring.gate`, judged
+from the data only) and ``closed_loop`` (the simulated plant's loop with it is stable); the last two are judged
+only when the session would switch to the closed-loop stage."""
 
 
 @dataclass(frozen=True)
@@ -76,7 +79,8 @@ def _lines(name: str, v: Any, n: int, dtype: Any = float) -> np.ndarray:
 
 
 def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next_kind: str | None,
-           share: float = 1.0, next_stable: bool | None = None, failure: str | None = None) -> Decision:
+           share: float = 1.0, next_stable: bool | None = None, failure: str | None = None,
+           next_gate: bool | None = None) -> Decision:
     """The decision after cycle ``cycle`` (1-based within the stage) from the analysis' per-line numbers.
 
     Parameters
@@ -100,6 +104,9 @@ def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next
     next_stable : bool or None
         Whether the loop of the next (closed-loop) stage is stable; ``False`` turns a ``switch`` into a ``halt``
         with the criterion ``closed_loop`` (``None``: not judged).
+    next_gate : bool or None
+        Whether the next (closed-loop) stage's controller passed the safety gate; ``False`` turns a ``switch`` into
+        a ``halt`` with the criterion ``closed_loop_gate`` (``None``: not judged).
 
     Returns
     -------
@@ -151,6 +158,10 @@ def decide(analysis: dict[str, Any] | None, *, cycle: int, max_cycles: int, next
     if next_kind == "open":
         return Decision("redesign", False, failed, f"not met ({names}) after the stage's {max_cycles} cycles: "
                                                    "design the next stage")
+    if next_kind == "closed" and next_gate is False:
+        return Decision("halt", False, {**failed, "closed_loop_gate": []},
+                        f"not met ({names}) after the stage's {max_cycles} cycles, and the next stage's controller "
+                        "fails the closed-loop safety gate: the closed-loop test is refused")
     if next_kind == "closed" and next_stable is False:
         return Decision("halt", False, {**failed, "closed_loop": []},
                         f"not met ({names}) after the stage's {max_cycles} cycles, and the closed loop of the next "

@@ -229,6 +229,11 @@ class Session:
         kind = getattr(des, "kind", None)
         if kind is not None and kind != st.kind:
             raise InputError(f"stages[{index}]: the design is {kind!r} loop, the stage says {st.kind!r}")
+        if st.kind == "closed" and loop is None and analysis is None and not self.state["entries"] \
+                and self.spec.gate != "off":
+            raise InputError(f"policy.gate: stage {index + 1} ({st.name!r}) is a closed-loop stage with no analysed "
+                             "cycle before it, so the closed-loop safety gate has no data to check its controller "
+                             "against; run an open-loop stage first or set policy.gate = 'off'")
         ctrl, info = (None, None) if st.kind == "open" else (loop or self._closed_loop(index, analysis))
         if st.kind == "closed" and ctrl is None and self.spec.plant.source == "simulate":
             raise InputError(f"stages[{index}]: a closed-loop stage needs a controller: give the design a controller "
@@ -245,18 +250,44 @@ class Session:
 
         st = self.spec.stages[index]
         K = getattr(self._design_object(index), "controller", None)
+        model = analysis.model if analysis is not None else (
+            None if self.state.get("last_model") is None else _ss_from(self.state["last_model"]))
         if K is None:
-            model = analysis.model if analysis is not None else (
-                None if self.state.get("last_model") is None else _ss_from(self.state["last_model"]))
             if model is None:
                 return None, {"stable": False, "spectral_radius": None,
                               "reason": "no fitted model to design the controller on"}
             K = design_controller(model, self.spec.controller, self.spec.T, st.uwt_scale)
+        gate = None
+        if self.spec.gate != "off":
+            gate, K = self._gate(index, analysis, K)
+            if K is None:
+                return None, {"stable": None, "spectral_radius": None, "gate": gate,
+                              "reason": "refused by the closed-loop safety gate"}
         ctrl = _ss_dict(to_discrete(K, self.spec.T))
+        info: dict[str, Any] | None = None if gate is None else {"gate": gate}
         if self.spec.plant.source != "simulate":
-            return ctrl, None
+            return ctrl, info
         cl = interconnect(self._plant(), _ss_from(ctrl))
-        return ctrl, {"stable": bool(cl.stable), "spectral_radius": float(cl.spectral_radius)}
+        return ctrl, {"stable": bool(cl.stable), "spectral_radius": float(cl.spectral_radius), **(info or {})}
+
+    def _gate(self, index: int, analysis: CycleAnalysis | None, K: Any) -> tuple[dict[str, Any], Any]:
+        """The closed-loop safety gate (:func:`crident.monitoring.gate.gate_controller`) on the controller ``K`` of
+        closed-loop stage ``index``, from the last analysed cycle (the fitted model and ``P~`` on the band): the
+        gate's record and the controller the stage runs (``None``: refused)."""
+        from crident.monitoring.gate import GateResult, gate_controller
+
+        st = self.spec.stages[index]
+        own = getattr(self._design_object(index), "controller", None) is not None
+        if analysis is None:
+            res = GateResult(mode=self.spec.gate, action="refused", printed_uwt_scale=None if own else st.uwt_scale,
+                             uwt_scale=None, reason="no analysed cycle to check the controller against (the last "
+                             "cycle was not analysed)", factor=self.spec.gate_factor, steps=self.spec.gate_steps)
+            return res.to_dict(), None
+        res, K2 = gate_controller(analysis.model, analysis.full_bound.estimate, T=self.spec.T, mode=self.spec.gate,
+                                  controller=K if own else None, controller_spec=self.spec.controller,
+                                  uwt_scale=st.uwt_scale, factor=self.spec.gate_factor, steps=self.spec.gate_steps,
+                                  band=analysis.band)
+        return res.to_dict(), K2
 
     # ------------------------------------------------------------------ cycles
     def _plant(self) -> Any:
@@ -408,9 +439,12 @@ class Session:
                 loop = self._closed_loop(s + 1, analysis)
             finally:
                 self.state = saved
+        info = None if loop is None else loop[1]
+        gate = None if info is None else info.get("gate")
         dec = decide(None if analysis is None else analysis.criteria(), cycle=c, max_cycles=st.max_cycles,
                      next_kind=next_kind, share=self.spec.share,
-                     next_stable=None if loop is None or loop[1] is None else loop[1]["stable"], failure=failure)
+                     next_stable=None if info is None else info.get("stable"), failure=failure,
+                     next_gate=None if gate is None else bool(gate["passed"]))
         folder = f"{st.name}-c{c:02d}"
         entry = {"stage": s, "stage_name": st.name, "kind": st.kind, "cycle": c, "folder": folder,
                  "analysed": analysis is not None, "error": error, "decision": dec.to_dict(),
@@ -611,6 +645,17 @@ def summary_markdown(summ: dict[str, Any]) -> str:
             failed = "; ".join(f"{k} ({len(d['failed'][k])})" if d["failed"][k] else k
                                for k in CRITERIA if k in d["failed"]) or "-"
             out.append(f"| {d['cycle']} | {d['action']} | {d['met']} | {failed} | {d['error'] or d['reason']} |")
+        out.append("")
+    gated = [e for e in summ["entries"] if (e.get("next_loop") or {}).get("gate")]
+    if gated:
+        out += ["## Closed-loop safety gate", "", "| after | mode | action | printed Uwt scale | Uwt scale run | "
+                "checks (scale: nominal radius, max rho) | reason |", "|---|---|---|---|---|---|---|"]
+        for e in gated:
+            g = e["next_loop"]["gate"]
+            ch = "; ".join(f"{_cell(c['uwt_scale'])}: {_cell(c['nominal_radius'])}, {_cell(c['max_rho'])}"
+                           for c in g["checks"]) or "-"
+            out.append(f"| {e['folder']} | {g['mode']} | {g['action']} | {_cell(g['printed_uwt_scale'])} | "
+                       f"{_cell(g['uwt_scale'])} | {ch} | {g['reason']} |")
         out.append("")
     sugg = [e for e in summ["entries"] if e.get("redesign")]
     if sugg:

@@ -38,6 +38,9 @@ A spec file::
 
     [policy]
     share = 1.0                 # share of the band's lines on which c_S must be available
+    gate = "refuse"             # closed-loop safety gate (crident.monitoring.gate): "off", "refuse" or "detune"
+    gate_factor = 2.0           # detune: the MPC's Uwt scale times this per step
+    gate_steps = 6              # detune: at most this many steps
 
     [[stages]]
     name = "stage1"
@@ -573,6 +576,14 @@ class SessionSpec:
         Share of the band's lines on which ``c_S`` must be available for a halt, in ``(0, 1]``.
     plots : bool
         Write the per-cycle plots.
+    gate : {"refuse", "detune", "off"}
+        The closed-loop safety gate before a closed-loop stage (:mod:`crident.monitoring.gate`): refuse the stage
+        (halt) when its controller fails the check, detune the MPC (``Uwt`` scale times ``gate_factor``, at most
+        ``gate_steps`` times) until it passes, or no check.
+    gate_factor : float
+        The detuning step, ``> 1``.
+    gate_steps : int
+        At most this many detuning steps, ``>= 0``.
     """
 
     name: str
@@ -589,6 +600,9 @@ class SessionSpec:
     form: str = "corrected"
     share: float = 1.0
     plots: bool = True
+    gate: str = "refuse"
+    gate_factor: float = 2.0
+    gate_steps: int = 6
 
     def __post_init__(self) -> None:
         self.name = _str("session.name", self.name)
@@ -602,6 +616,14 @@ class SessionSpec:
         self.level = require_fraction("estimator.level", self.level)
         self.share = require_fraction("policy.share", self.share, high_open=False)
         self.plots = require_bool("session.plots", self.plots)
+        from crident.monitoring.gate import GATE_MODES
+
+        self.gate = require_choice("policy.gate", self.gate, GATE_MODES)
+        self.gate_factor = require_finite("policy.gate_factor", self.gate_factor, positive=True)
+        if self.gate_factor <= 1.0:
+            raise InputError(f"policy.gate_factor must be > 1 (the Uwt scale grows by it per step), got "
+                             f"{self.gate_factor}")
+        self.gate_steps = require_int("policy.gate_steps", self.gate_steps, 0)
         if isinstance(self.stages, tuple):
             self.stages = list(self.stages)
         if not isinstance(self.stages, list) or not self.stages:
@@ -644,7 +666,7 @@ class SessionSpec:
         est = _table(doc, "estimator", "spec", required=False)
         _unknown(est, ("method", "level", "lags", "form"), "estimator")
         pol = _table(doc, "policy", "spec", required=False)
-        _unknown(pol, ("share",), "policy")
+        _unknown(pol, ("share", "gate", "gate_factor", "gate_steps"), "policy")
         raw = doc.get("stages")
         if not isinstance(raw, list) or not raw:
             raise InputError("stages: the spec needs at least one [[stages]] table")
@@ -656,15 +678,26 @@ class SessionSpec:
                    weight=WeightSpec.from_dict(_table(doc, "weight", "spec", required=False)),
                    fit=FitSpec.from_dict(_table(doc, "fit", "spec", required=False)),
                    method=est.get("method", "etfe"), level=est.get("level", 0.95), lags=est.get("lags"),
-                   form=est.get("form", "corrected"), share=pol.get("share", 1.0))
+                   form=est.get("form", "corrected"), share=pol.get("share", 1.0), gate=pol.get("gate", "refuse"),
+                   gate_factor=pol.get("gate_factor", 2.0), gate_steps=pol.get("gate_steps", 6))
 
     def to_dict(self) -> dict[str, Any]:
         """The spec as plain data (what :meth:`from_dict` reads; arrays as lists)."""
         return {"session": {"name": self.name, "T": self.T, "seed": self.seed, "plots": self.plots},
                 "plant": self.plant.to_dict(), "controller": self.controller.to_dict(),
                 "weight": self.weight.to_dict(), "estimator": self._estimator_dict(),
-                "fit": self.fit.to_dict(), "policy": {"share": self.share},
+                "fit": self.fit.to_dict(), "policy": self._policy_dict(),
                 "stages": [st.to_dict(i) for i, st in enumerate(self.stages)]}
+
+    def _policy_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"share": self.share}
+        if self.gate != "refuse":
+            d["gate"] = self.gate
+        if self.gate_factor != 2.0:
+            d["gate_factor"] = self.gate_factor
+        if self.gate_steps != 6:
+            d["gate_steps"] = self.gate_steps
+        return d
 
     def _estimator_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"method": self.method, "level": self.level}
