@@ -8,12 +8,14 @@ closed-loop test, or halt.
 * :mod:`crident.monitoring.spec`: :class:`SessionSpec` (TOML in and out), its parts, design recipes;
 * :mod:`crident.monitoring.analysis`: :func:`analyse`, one cycle's analysis (:class:`CycleAnalysis`);
 * :mod:`crident.monitoring.decision`: :func:`decide`, the halt rule as a pure function (:class:`Decision`);
+* :mod:`crident.monitoring.gate`: :func:`gate_controller`, the closed-loop safety gate before a closed-loop stage;
 * :mod:`crident.monitoring.redesign`: :func:`suggest_redesign`, the gamma and direction a fitted gain suggests;
 * :mod:`crident.monitoring.session`: :class:`Session`, cycle by cycle, saved after every cycle.
 """
 
 from crident.monitoring.analysis import CycleAnalysis, analyse, design_controller, fit_model
 from crident.monitoring.decision import ACTIONS, CRITERIA, Decision, decide
+from crident.monitoring.gate import GATE_MODES, GateCheck, GateResult, check_loop, gate_controller
 from crident.monitoring.redesign import RedesignSuggestion, slowest_time_constant, suggest_redesign
 from crident.monitoring.session import STATE_FILE, Session, load_summary, summary_markdown
 from crident.monitoring.spec import (
@@ -30,7 +32,8 @@ from crident.monitoring.spec import (
     spec_differences,
 )
 
-__all__ = ["ACTIONS", "CRITERIA", "DESIGN_RECIPES", "STATE_FILE", "ControllerSpec", "CycleAnalysis", "Decision",
-           "FitSpec", "PlantSpec", "RedesignSuggestion", "Session", "SessionSpec", "StageSpec", "WeightSpec",
-           "analyse", "build_design", "decide", "design_controller", "design_cycle", "fit_model", "load_summary",
-           "register_design", "slowest_time_constant", "spec_differences", "suggest_redesign", "summary_markdown"]
+__all__ = ["ACTIONS", "CRITERIA", "DESIGN_RECIPES", "GATE_MODES", "STATE_FILE", "ControllerSpec", "CycleAnalysis",
+           "Decision", "FitSpec", "GateCheck", "GateResult", "PlantSpec", "RedesignSuggestion", "Session",
+           "SessionSpec", "StageSpec", "WeightSpec", "analyse", "build_design", "check_loop", "decide",
+           "design_controller", "design_cycle", "fit_model", "gate_controller", "load_summary", "register_design",
+           "slowest_time_constant", "spec_differences", "suggest_redesign", "summary_markdown"]
