@@ -78,8 +78,18 @@ def test_stage3b_loop_stability_by_hand(run):
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     loop = r["closed"]["loop_3b"]
     assert rho == pytest.approx(loop["max_pole"], rel=1e-9)
-    assert loop["stable"] == (rho < 1) == loop["ran"]
-    assert _claims(doc)["S5"]["holds"] == (rho < 1)
+    # the session switches to 3b only through the gate (from the data) and with a stable simulated loop
+    assert loop["ran"] == (loop["gate"]["action"] in ("pass", "detuned") and rho < 1)
+    assert _claims(doc)["S5"]["holds"] == (loop["ran"] and rho < 1)
+    if loop["ran"]:
+        assert state["controller"] is not None and loop["uwt_scale_run"] == loop["gate"]["uwt_scale"]
+        scales = [c["uwt_scale"] for c in loop["gate"]["checks"]]
+        assert scales == [0.3 * table11.GATE_FACTOR ** i for i in range(len(scales))]
+    # the printed tuning (no gate): the MPC on the stage-2 fit at Uwt scale 0.3, its loop formed by hand as above
+    Kp = table11.printed_3b_controller(state, SessionSpec.from_toml(folder / "session.toml"))
+    By, Dy = Kp.B[:, p:], Kp.D[:, p:]
+    A = np.block([[P.A + P.B @ Dy @ P.C, P.B @ Kp.C], [By @ P.C, Kp.A]])
+    assert float(np.max(np.abs(np.linalg.eigvals(A)))) == pytest.approx(loop["printed"]["max_pole"], rel=1e-9)
 
 
 def test_session_toml_reruns_as_it_is(run, tmp_path):

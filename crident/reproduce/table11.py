@@ -26,6 +26,19 @@ the ``sigma_min`` of their gains.  At each stage end the session records the gam
 suggests (:func:`crident.monitoring.suggest_redesign`), reported beside the printed ones the next design runs.
 Every stage drops its first cycle (``skip_cycles = 1``: the plant carries its state from the stage before), so
 stage 3b runs 3 cycles to analyse the thesis' 2.
+
+Before stage 3b the session runs the library's closed-loop safety gate (:mod:`crident.monitoring.gate`, policy
+``gate = "detune"``): from the data only (no true plant), the stage-2 MPC must be nominally stable on the stage-2 fit
+and keep ``rho(E_m H^) < 1`` on every line of the stage-2 band against the spectral estimate; otherwise its ``Uwt``
+scale is doubled, at most 6 times.  A detuned 3b controller is a departure from the printed tuning, and the output
+says so per seed (``S5``: the loop that ran; ``S5-printed``: the printed tuning's loop, no gate; ``S5-gate``: which
+unstable printed loops the gate caught, and its false alarms).  Why a printed loop can be unstable (seed 0): its
+closed-loop pole is at ``z = -1.037``, the Nyquist frequency (0.39 rad/min), above the stage-2 band (up to 0.27
+rad/min).  The MPC at ``Uwt`` scale 0.3 has a loop bandwidth up to the Nyquist frequency (``sigma(H^)`` about 0.93 at
+the band's top), and that seed's ARX has 3.7 times too little gain there in the high-gain direction (0.011 against
+0.041).  That is an error of the fit outside the excited band, not of its low gain.  The thesis' weighted ``[1 1 1]``
+MFD curvefit is no remedy: the MPC on it destabilises the true plant for 6 of seeds 0-9
+(``benchmarks/results_monitoring_tables.md``).
 """
 
 from __future__ import annotations
@@ -64,6 +77,11 @@ QUICK_LITERAL_CYCLES = (4,)
 LOWEST = 5
 """How many of the lowest band lines the stage-1 claim on ``c_S`` reads."""
 RECIPE = "crident.monitoring.designs:table11_design"
+GATE, GATE_FACTOR, GATE_STEPS = "detune", 2.0, 6
+"""The closed-loop safety gate before stage 3b (:mod:`crident.monitoring.gate`): the stage-2 MPC must be nominally
+stable on the stage-2 fit with ``rho(E_m H^) < 1`` on every line of the stage-2 band against the spectral estimate;
+else its ``Uwt`` scale is doubled, at most 6 times (0.3 up to 19.2), a departure from the printed tuning that the
+output states; with no step passing, stage 3b is refused."""
 ESTIMATOR = "spa"
 """The response estimator of every stage: spectral analysis with a Hamming window (256, 256, 128, 64 lags) and the
 bound of (4.39), as Section 7 says."""
@@ -122,7 +140,8 @@ def session_doc(path: str, noise_seed: int, s: Settings) -> dict[str, Any]:
             "plant": {"source": "simulate", "name": "jacobsen_skogestad", "noise_variance": NOISE_VARIANCE},
             "controller": {"kind": "mpc", "PH": 35, "MH": 5, "Ywt": [1.0, 1.0], "Uwt": [0.05, 0.03]},
             "weight": {"kind": "4.116"}, "estimator": {"method": ESTIMATOR, "level": 0.95},
-            "fit": {"kind": "arx", "order": list(ARX_ORDER)}, "policy": {"share": 1.0},
+            "fit": {"kind": "arx", "order": list(ARX_ORDER)},
+            "policy": {"share": 1.0, "gate": GATE, "gate_factor": GATE_FACTOR, "gate_steps": GATE_STEPS},
             "stages": stages}
 
 
@@ -236,40 +255,55 @@ def _ss(d: dict[str, Any]) -> Any:
 
 
 def stage3b_controller(state: dict[str, Any], spec: Any) -> Any:
-    """The stage 3b controller: the one the session ran, or (when the session refused the switch) the session's
-    MPC designed on the last (stage-2) fitted model with stage 3b's ``uwt_scale``."""
+    """The stage 3b controller: the one the session ran (the gate's, possibly detuned), or (when the session did not
+    switch) the printed one, :func:`printed_3b_controller`."""
+    if state.get("controller") is not None:
+        return _ss(state["controller"])
+    return printed_3b_controller(state, spec)
+
+
+def printed_3b_controller(state: dict[str, Any], spec: Any, uwt_scale: float | None = None) -> Any:
+    """The session's MPC designed on the last (stage-2) fitted model with stage 3b's ``uwt_scale`` (the printed
+    tuning, before the gate), or with ``uwt_scale``; ``None`` without a fitted model."""
     from crident.monitoring import design_controller
     from crident.systems import to_discrete
 
-    if state.get("controller") is not None:
-        return _ss(state["controller"])
     if state.get("last_model") is None:
         return None
-    st = spec.stages[-1]
-    return to_discrete(design_controller(_ss(state["last_model"]), spec.controller, spec.T, st.uwt_scale), spec.T)
+    sc = spec.stages[-1].uwt_scale if uwt_scale is None else uwt_scale
+    return to_discrete(design_controller(_ss(state["last_model"]), spec.controller, spec.T, sc), spec.T)
 
 
-def _loop_stable(state: dict[str, Any], spec: Any) -> dict[str, Any]:
-    """The true plant under the stage 3b controller: stability and the largest closed-loop pole; ``ran``: whether
-    the session switched to stage 3b (it refuses an unstable loop)."""
+def _true_loop(K: Any) -> dict[str, Any]:
     from crident.plants.named import jacobsen_skogestad
     from crident.systems import interconnect, to_discrete
 
+    cl = interconnect(to_discrete(jacobsen_skogestad(), T), K)
+    return {"stable": bool(cl.stable), "max_pole": float(np.max(np.abs(cl.poles)))}
+
+
+def _loop_stable(state: dict[str, Any], spec: Any) -> dict[str, Any]:
+    """The true plant under the stage 3b controller.
+
+    ``stable``, ``max_pole``: the loop of the controller the session ran at 3b (else of the printed one); ``ran``:
+    whether the session switched to stage 3b; ``uwt_scale``: the printed scale; ``uwt_scale_run``: the scale it ran;
+    ``printed``: the printed tuning's loop on the true plant (no gate); ``caption_scale``: the same with the
+    captions' 0.2; ``gate``: the safety gate's decision (from the data only) with its checks."""
     K = stage3b_controller(state, spec)
     ran = state.get("controller") is not None
     if K is None:
         return {"stable": None, "ran": ran, "error": "no stage-2 model in the state"}
-    P = to_discrete(jacobsen_skogestad(), T)
-    cl = interconnect(P, K)
-    out = {"stable": bool(cl.stable), "max_pole": float(np.max(np.abs(cl.poles))), "ran": ran,
-           "uwt_scale": spec.stages[-1].uwt_scale}
-    if state.get("last_model") is not None:
-        from crident.monitoring import design_controller
-
-        K2 = to_discrete(design_controller(_ss(state["last_model"]), spec.controller, spec.T, CAPTION_UWT_SCALE), T)
-        cl2 = interconnect(P, K2)
-        out["caption_scale"] = {"uwt_scale": CAPTION_UWT_SCALE, "stable": bool(cl2.stable),
-                                "max_pole": float(np.max(np.abs(cl2.poles)))}
+    out: dict[str, Any] = {**_true_loop(K), "ran": ran, "uwt_scale": spec.stages[-1].uwt_scale}
+    out["printed"] = {"uwt_scale": spec.stages[-1].uwt_scale, **_true_loop(printed_3b_controller(state, spec))}
+    out["caption_scale"] = {"uwt_scale": CAPTION_UWT_SCALE,
+                            **_true_loop(printed_3b_controller(state, spec, CAPTION_UWT_SCALE))}
+    gates = [e["next_loop"]["gate"] for e in state["entries"] if (e.get("next_loop") or {}).get("gate")]
+    g = gates[-1] if gates else None
+    out["uwt_scale_run"] = None if not ran else (spec.stages[-1].uwt_scale if g is None else g["uwt_scale"])
+    out["gate"] = None if g is None else {
+        "action": g["action"], "uwt_scale": g["uwt_scale"], "reason": g["reason"],
+        "checks": [{"uwt_scale": c["uwt_scale"], "nominal_radius": c["nominal_radius"], "max_rho": c["max_rho"],
+                    "failed_lines": len(c["failed_lines"]), "band_lines": c["band_lines"]} for c in g["checks"]]}
     return out
 
 
@@ -428,11 +462,32 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
           for r in runs}
     add("S4", f"sigma_min of the weighted and unweighted fits' gain per stage, against the true plant's "
         f"{doc['true_sigma_min']:.4g} (and the session's ARX model).", "reported (no verdict)", sv, None)
-    stab = {r["seed"]: r["closed"]["loop_3b"] for r in runs}
+    loops = {r["seed"]: r["closed"]["loop_3b"] for r in runs}
+    stab = {sd: {"ran": v.get("ran"), "stable": v.get("stable"), "max_pole": v.get("max_pole"),
+                 "uwt_scale_run": v.get("uwt_scale_run"), "gate": (v.get("gate") or {}).get("action")}
+            for sd, v in loops.items()}
     add("S5", "The stage 3b loop (the stage-2 MPC on the true plant) is stable for every seed.",
-        "closed-loop poles of the true plant with the session's 3b controller (the MPC on the stage-2 fit, Uwt scale "
-        "0.3 of the text) inside the unit circle; beside it the same MPC with the captions' scale 0.2", stab,
-        all(v.get("stable") is True for v in stab.values()))
+        "every seed runs stage 3b and the closed-loop poles of the true plant with the controller it ran are inside "
+        "the unit circle: the stage-2 MPC at the text's Uwt scale 0.3, or the one the closed-loop safety gate "
+        f"detuned (x{GATE_FACTOR:g} per step, at most {GATE_STEPS}: a departure from the printed tuning, "
+        "uwt_scale_run)", stab, all(v.get("ran") is True and v.get("stable") is True for v in loops.values()))
+    printed_ = {sd: {"uwt_scale": v["printed"]["uwt_scale"], "stable": v["printed"]["stable"],
+                     "max_pole": v["printed"]["max_pole"], "caption_scale_0.2": v["caption_scale"]}
+                for sd, v in loops.items() if "printed" in v}
+    add("S5-printed", "The stage 3b loop with the printed tuning (the stage-2 MPC, Uwt scale 0.3, no gate) is stable "
+        "for every seed.", "closed-loop poles of the true plant with the MPC on the stage-2 fit at scale 0.3 (beside "
+        "it the captions' 0.2)", printed_, bool(printed_) and len(printed_) == len(loops) and all(
+            v["stable"] for v in printed_.values()))
+    bad = [sd for sd, v in printed_.items() if not v["stable"]]
+    caught = [sd for sd in bad if loops[sd].get("gate") and loops[sd]["gate"]["action"] in ("detuned", "refused")]
+    alarms = [sd for sd, v in printed_.items() if v["stable"] and loops[sd].get("gate")
+              and loops[sd]["gate"]["action"] in ("detuned", "refused")]
+    add("S5-gate", "The closed-loop safety gate (from the data only: nominal stability on the stage-2 fit and "
+        "rho(E_m H^) < 1 on the stage-2 band) catches every printed 3b loop that is unstable on the true plant.",
+        "seeds whose printed loop is unstable that the gate detuned or refused; beside it the false alarms (stable "
+        "printed loops it detuned or refused)", {"unstable_printed": bad, "caught": caught, "false_alarms": alarms,
+                                                 "gate": {sd: v.get("gate") for sd, v in loops.items()}},
+        caught == bad)
     printed = {"1": {"gamma": 46.574, "gamma_range": [29.9906, 63.1574], "direction": [-0.7125, -0.7017]},
                "2": {"gamma": 69.45, "gamma_range": [54.25, 84.65], "direction": [-0.7070, -0.7072]}}
     red = {r["seed"]: {k: _short_redesign(stage(r, "open", k).get("redesign")) for k in ("1", "2")} for r in runs}
@@ -521,6 +576,10 @@ def plot_sigma_min(path: Path, doc: dict[str, Any]) -> Path:
     return save_figure(fig, path)
 
 
+def _num(x: Any) -> str:
+    return "-" if x is None else f"{x:.4g}"
+
+
 def report_markdown(doc: dict[str, Any]) -> str:
     """The designs beside the table, the claims with their verdicts, the per-seed numbers."""
     verdict = {True: "holds", False: "does not hold", None: "reported"}
@@ -561,7 +620,24 @@ def report_markdown(doc: dict[str, Any]) -> str:
                                                  "c_S share", "max rho", "max RS mu", "sigma_min ARX (session)",
                                                  "MFD weighted", "MFD unweighted", "failed (last analysed cycle)"],
                                                 body),
-              "", f"True plant sigma_min of the gain: {doc['true_sigma_min']:.4g}.", "",
+              "", f"True plant sigma_min of the gain: {doc['true_sigma_min']:.4g}.", ""]
+    body = []
+    for r in doc["runs"]:
+        v = r["closed"].get("loop_3b") or {}
+        g = v.get("gate") or {}
+        pr, cap = v.get("printed") or {}, v.get("caption_scale") or {}
+        body.append([r["seed"], f"{pr.get('stable')} ({_num(pr.get('max_pole'))})",
+                     f"{cap.get('stable')} ({_num(cap.get('max_pole'))})", g.get("action"),
+                     "; ".join(f"{c['uwt_scale']:g}: {_num(c['max_rho'])}, {c['failed_lines']}/{c['band_lines']}"
+                               for c in g.get("checks", [])), v.get("uwt_scale_run"), v.get("ran"),
+                     f"{v.get('stable')} ({_num(v.get('max_pole'))})"])
+    lines += ["## Stage 3b loop per seed (S5)", "",
+              "The printed tuning's loop on the true plant (Uwt scale 0.3; the captions' 0.2 beside), the closed-loop "
+              "safety gate's decision from the data (each check: Uwt scale: max rho(E_m H^), failed lines of the "
+              "band), the scale stage 3b ran with, and that loop on the true plant.", "",
+              markdown_table(["seed", "printed 0.3: stable (largest pole)", "captions 0.2", "gate",
+                              "gate checks", "scale run", "3b ran", "run loop: stable (largest pole)"], body),
+              "",
               "Session folders (each with the `session.toml` it ran): " + ", ".join(
                   f"`{r[p]['folder']}`" for r in doc["runs"] for p in PATHS), ""]
     return "\n".join(lines) + "\n"
