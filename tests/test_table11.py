@@ -85,7 +85,14 @@ def test_stage3b_loop_stability_by_hand(run):
         assert state["controller"] is not None and loop["uwt_scale_run"] == loop["gate"]["uwt_scale"]
         scales = [c["uwt_scale"] for c in loop["gate"]["checks"]]
         assert scales == [0.3 * table11.GATE_FACTOR ** i for i in range(len(scales))]
-    # the printed tuning (no gate): the MPC on the stage-2 fit at Uwt scale 0.3, its loop formed by hand as above
+    # the printed tuning (no gate): the MPC on the stage-2 fit at Uwt scale 0.3, its loop formed by hand as above.
+    # The model is stage 2's (its last analysed cycle's P^ on its lines), not the 3b cycles' later fits
+    e2 = [e for e in state["entries"] if e["stage"] == 1 and e["analysed"]][-1]
+    a2 = table11.read_analysis(folder / e2["folder"])
+    P2 = np.asarray(a2["P_model"]["real"]) + 1j * np.asarray(a2["P_model"]["imag"])
+    lines = np.asarray(a2["lines"])
+    z = np.exp(1j * np.asarray(a2["frequencies"]) * table11.T)
+    assert np.allclose(table11.stage2_model(state)(z), P2, rtol=1e-9, atol=1e-12) and lines.size
     Kp = table11.printed_3b_controller(state, SessionSpec.from_toml(folder / "session.toml"))
     By, Dy = Kp.B[:, p:], Kp.D[:, p:]
     A = np.block([[P.A + P.B @ Dy @ P.C, P.B @ Kp.C], [By @ P.C, Kp.A]])

@@ -257,18 +257,25 @@ class Session:
                 return None, {"stable": False, "spectral_radius": None,
                               "reason": "no fitted model to design the controller on"}
             K = design_controller(model, self.spec.controller, self.spec.T, st.uwt_scale)
+            designed_on: dict[str, Any] | None = _ss_dict(to_discrete(model, self.spec.T))
+        else:
+            designed_on = None
         gate = None
         if self.spec.gate != "off":
             gate, K = self._gate(index, analysis, K)
             if K is None:
-                return None, {"stable": None, "spectral_radius": None, "gate": gate,
+                return None, {"stable": None, "spectral_radius": None, "gate": gate, "model": designed_on,
                               "reason": "refused by the closed-loop safety gate"}
         ctrl = _ss_dict(to_discrete(K, self.spec.T))
-        info: dict[str, Any] | None = None if gate is None else {"gate": gate}
+        info: dict[str, Any] = {}
+        if gate is not None:
+            info["gate"] = gate
+        if designed_on is not None:
+            info["model"] = designed_on  # the fitted model the controller was designed on
         if self.spec.plant.source != "simulate":
-            return ctrl, info
+            return ctrl, info or None
         cl = interconnect(self._plant(), _ss_from(ctrl))
-        return ctrl, {"stable": bool(cl.stable), "spectral_radius": float(cl.spectral_radius), **(info or {})}
+        return ctrl, {"stable": bool(cl.stable), "spectral_radius": float(cl.spectral_radius), **info}
 
     def _gate(self, index: int, analysis: CycleAnalysis | None, K: Any) -> tuple[dict[str, Any], Any]:
         """The closed-loop safety gate (:func:`crident.monitoring.gate.gate_controller`) on the controller ``K`` of

@@ -262,16 +262,29 @@ def stage3b_controller(state: dict[str, Any], spec: Any) -> Any:
     return printed_3b_controller(state, spec)
 
 
+def stage2_model(state: dict[str, Any]) -> Any:
+    """The stage-2 fitted model the 3b controller is designed on: the one the switching entry records
+    (``next_loop["model"]``), else (no switch judged) the state's last fitted model; ``None`` without one."""
+    from crident.monitoring.spec import ss_from_dict
+
+    for e in reversed(state["entries"]):
+        m = (e.get("next_loop") or {}).get("model")
+        if m is not None:
+            return ss_from_dict(m)
+    return None if state.get("last_model") is None else _ss(state["last_model"])
+
+
 def printed_3b_controller(state: dict[str, Any], spec: Any, uwt_scale: float | None = None) -> Any:
-    """The session's MPC designed on the last (stage-2) fitted model with stage 3b's ``uwt_scale`` (the printed
-    tuning, before the gate), or with ``uwt_scale``; ``None`` without a fitted model."""
+    """The session's MPC designed on the stage-2 fitted model (:func:`stage2_model`) with stage 3b's ``uwt_scale``
+    (the printed tuning, before the gate), or with ``uwt_scale``; ``None`` without a fitted model."""
     from crident.monitoring import design_controller
     from crident.systems import to_discrete
 
-    if state.get("last_model") is None:
+    model = stage2_model(state)
+    if model is None:
         return None
     sc = spec.stages[-1].uwt_scale if uwt_scale is None else uwt_scale
-    return to_discrete(design_controller(_ss(state["last_model"]), spec.controller, spec.T, sc), spec.T)
+    return to_discrete(design_controller(model, spec.controller, spec.T, sc), spec.T)
 
 
 def _true_loop(K: Any) -> dict[str, Any]:
