@@ -108,6 +108,9 @@ def register(subparsers: Any) -> None:
                    help="fig35: noise seeds per case (default 100; quick 4); chapter3: noise seeds (default 20; "
                         "quick 3); table11: noise seeds from --seed (default 10; quick 2); weyl-model0: designs per "
                         "case, seeds from --seed (default 5; quick 2)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="table11: noise seeds run at once on local worker processes (default 1; the numbers are the "
+                        "same for any count)")
     p.add_argument("--signals", type=Path, default=None,
                    help="fig35: the output folder of an earlier `reproduce table2` run to take the signals from")
     p.add_argument("--limits", default=None,
@@ -145,6 +148,7 @@ def run_table(args: argparse.Namespace, echo: bool = True) -> int:
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1)
     for opt, value, takers in (("--seeds", args.seeds, ("fig35", "chapter3", "table11", "weyl-model0")),
                                ("--signals", args.signals, ("fig35",)),
+                               ("--workers", getattr(args, "workers", None), ("table11",)),
                                ("--design", getattr(args, "design", None), ("chapter3",))):
         if value is not None and args.table not in takers:
             from crident.errors import InputError
@@ -181,6 +185,8 @@ def run_table(args: argparse.Namespace, echo: bool = True) -> int:
         settings.set_starts(starts)
     if seeds is not None:
         settings.seeds = seeds
+    if getattr(args, "workers", None) is not None:
+        settings.workers = check_count(args.workers, "--workers", 1)
     if args.signals is not None:
         settings.signals_dir = args.signals
     if getattr(args, "design", None) is not None:
@@ -216,7 +222,7 @@ def run_table(args: argparse.Namespace, echo: bool = True) -> int:
     return 0
 
 
-ALL_REFUSED = ("starts", "seeds", "signals", "limits", "pareto", "design")
+ALL_REFUSED = ("starts", "seeds", "signals", "limits", "pareto", "design", "workers")
 """The options ``reproduce all`` refuses (each belongs to one table or changes the tables' own settings)."""
 
 

@@ -103,6 +103,10 @@ class Settings:
         Pólya's starts of each design (the design seed is 0 for every noise seed: one design per stage).
     plots : bool
         The sessions' per-cycle plots.
+    workers : int
+        Seeds run at once (:class:`crident.executor.LocalPool`; 1: in this process).  The seeds are independent
+        (their own folders, noise seeded by seed, stage and cycle) and collected in seed order, so the numbers are
+        the same for any worker count.
     notes : list of str
     """
 
@@ -111,6 +115,7 @@ class Settings:
     reduced: bool = False
     polya_starts: int = 8
     plots: bool = True
+    workers: int = 1
     notes: list[str] = field(default_factory=list)
 
     @classmethod
@@ -374,6 +379,22 @@ def run_seed(out: Path, noise_seed: int, s: Settings, designs: dict[str, Any]) -
     return row
 
 
+def _run_seed_task(out: Path, noise_seed: int, s: Settings) -> dict[str, Any]:
+    """:func:`run_seed` in a worker process: the stage designs rebuilt there (they do not pickle; the design seed
+    is 0, so they are the same designs, bit for bit)."""
+    from crident.monitoring.designs import table11_design
+
+    key = (s.reduced, s.polya_starts)
+    if key not in _WORKER_DESIGNS:
+        _WORKER_DESIGNS[key] = {k: table11_design(k, quick=s.reduced, polya_starts=s.polya_starts)
+                                for k in ("1", "2", "3a", "3b")}
+    return run_seed(out, noise_seed, s, _WORKER_DESIGNS[key])
+
+
+_WORKER_DESIGNS: dict[tuple[bool, int], dict[str, Any]] = {}
+"""The designs a worker process built, by ``(reduced, polya_starts)`` (one build per worker)."""
+
+
 def read_analysis(folder: Path) -> dict[str, Any]:
     """A cycle folder's ``analysis.json``."""
     import json
@@ -537,11 +558,18 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
     designs = design_rows(objs, s.reduced)
     runs = []
     seeds = [s.seed + i for i in range(s.seeds)]
-    with progress_bar(progress, len(seeds), "table11", unit="seed") as bar, interrupt.activity("table11"):
-        for sd in seeds:
-            runs.append(run_seed(out, sd, s, objs))
-            if bar is not None:
-                bar.update(1)
+    workers = require_int("workers", s.workers, 1)
+    if workers > 1 and len(seeds) > 1:
+        from crident.executor import LocalPool, star
+
+        runs = LocalPool(min(workers, len(seeds))).map(star(_run_seed_task), [(out, sd, s) for sd in seeds],
+                                                        progress=progress, desc="table11 seeds")
+    else:
+        with progress_bar(progress, len(seeds), "table11", unit="seed") as bar, interrupt.activity("table11"):
+            for sd in seeds:
+                runs.append(run_seed(out, sd, s, objs))
+                if bar is not None:
+                    bar.update(1)
     doc: dict[str, Any] = {"quick": s.reduced, "seeds": seeds, "T": T, "noise_variance": NOISE_VARIANCE,
                            "schedule": QUICK_SCHEDULE if s.reduced else SCHEDULE, "skip_cycles": SKIP,
                            "fit": {"session": {"kind": "arx", "order": list(ARX_ORDER)},
@@ -550,7 +578,7 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                            "uwt_scale_stage2": {"used": 0.3, "text": 0.3, "captions_and_json":
                                                 table("table11_jacobsen_skogestad_monitoring")["mpc"]["Uwt_scale"]
                                                 ["2"]},
-                           "notes": list(s.notes)}
+                           "workers": workers, "notes": list(s.notes)}
     doc["claims"] = claims(doc)
     doc["figures"] = [str(plot_sigma_min(out / "table11" / "sigma_min.png", doc).relative_to(out))]
     doc["seconds"] = time.perf_counter() - t0
