@@ -7,17 +7,20 @@ the true plant (which a real test does not have), on the last analysed cycle of 
   interconnection, :func:`crident.systems.interconnect`);
 * ``small_gain``: ``rho(E_m H^) < 1`` on every line of the band, with ``E_m = (P~ - P^) P^-1`` the relative
   error of the model against the nonparametric estimate ``P~`` and ``H^ = P^ C (I + P^ C)^-1`` the model loop's
-  complementary sensitivity (``C`` the controller's feedback part).  With ``P^`` and the loop stable, a plant whose
-  response is ``P~`` keeps the loop stable along the path ``P^ + t (P~ - P^)``, ``0 <= t <= 1``, on those lines
-  (``det(I + P C) = det(I + P^ C) det(I + t E_m H^)``): the generalized Nyquist criterion on the data.  It is the
+  complementary sensitivity (``C`` the controller's feedback part).  Since ``det(I + P C) = det(I + P^ C)
+  det(I + t E_m H^)`` on the path ``P = P^ + t (P~ - P^)``, ``0 <= t <= 1``, the condition keeps the return
+  difference away from zero on that path: the generalized Nyquist criterion on the data (with the same unstable
+  poles in ``P^`` and the plant, and the condition at every frequency, it proves the loop stable).  It is the
   thesis' own reading of Stage 2 (Section 7.2: the small-gain condition of the weighted model "possibly producing
   a much more nominally stable model").  A band line that was not analysed fails.
 
-The check is on the band's lines only: outside the band the data say nothing, and a controller whose loop is fast
-there is judged by its band lines.  If the check fails, :func:`gate_controller` either refuses (``mode =
-"refuse"``) or detunes by the stated rule (``mode = "detune"``): the MPC's ``Uwt`` scale times ``factor``, at
-most ``steps`` times, until the check passes (a departure from the printed tuning, recorded with every step); a
-controller the session cannot retune (a design's own controller, a PI) is refused.
+The check is on the band's lines only, where the data are: outside the band the data say nothing, so a loop fast
+enough to reach beyond the band is judged only by the band's lines (a necessary, not a sufficient, check there).
+
+If the check fails, :func:`gate_controller` either refuses (``mode = "refuse"``) or detunes by the stated rule
+(``mode = "detune"``): the MPC's ``Uwt`` scale times ``factor``, at most ``steps`` times, until the check passes (a
+departure from the printed tuning, recorded with every step); a controller the session cannot retune (a design's
+own controller, a PI) is refused.
 """
 
 from __future__ import annotations
