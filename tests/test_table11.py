@@ -78,8 +78,25 @@ def test_stage3b_loop_stability_by_hand(run):
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     loop = r["closed"]["loop_3b"]
     assert rho == pytest.approx(loop["max_pole"], rel=1e-9)
-    assert loop["stable"] == (rho < 1) == loop["ran"]
-    assert _claims(doc)["S5"]["holds"] == (rho < 1)
+    # the session switches to 3b only through the gate (from the data) and with a stable simulated loop
+    assert loop["ran"] == (loop["gate"]["action"] in ("pass", "detuned") and rho < 1)
+    assert _claims(doc)["S5"]["holds"] == (loop["ran"] and rho < 1)
+    if loop["ran"]:
+        assert state["controller"] is not None and loop["uwt_scale_run"] == loop["gate"]["uwt_scale"]
+        scales = [c["uwt_scale"] for c in loop["gate"]["checks"]]
+        assert scales == [0.3 * table11.GATE_FACTOR ** i for i in range(len(scales))]
+    # the printed tuning (no gate): the MPC on the stage-2 fit at Uwt scale 0.3, its loop formed by hand as above.
+    # The model is stage 2's (its last analysed cycle's P^ on its lines), not the 3b cycles' later fits
+    e2 = [e for e in state["entries"] if e["stage"] == 1 and e["analysed"]][-1]
+    a2 = table11.read_analysis(folder / e2["folder"])
+    P2 = np.asarray(a2["P_model"]["real"]) + 1j * np.asarray(a2["P_model"]["imag"])
+    lines = np.asarray(a2["lines"])
+    z = np.exp(1j * np.asarray(a2["frequencies"]) * table11.T)
+    assert np.allclose(table11.stage2_model(state)(z), P2, rtol=1e-9, atol=1e-12) and lines.size
+    Kp = table11.printed_3b_controller(state, SessionSpec.from_toml(folder / "session.toml"))
+    By, Dy = Kp.B[:, p:], Kp.D[:, p:]
+    A = np.block([[P.A + P.B @ Dy @ P.C, P.B @ Kp.C], [By @ P.C, Kp.A]])
+    assert float(np.max(np.abs(np.linalg.eigvals(A)))) == pytest.approx(loop["printed"]["max_pole"], rel=1e-9)
 
 
 def test_session_toml_reruns_as_it_is(run, tmp_path):
@@ -97,6 +114,8 @@ def test_session_toml_reruns_as_it_is(run, tmp_path):
     (["table10", "--seeds", "3"], "--seeds: only fig35 takes it .*not table10"),
     (["table11", "--seeds", "0"], "--seeds: must be an integer >= 1"),
     (["table11", "--starts", "0"], "--starts"),
+    (["table10", "--workers", "2"], "--workers: only table11 takes it"),
+    (["table11", "--workers", "0"], "--workers: must be an integer >= 1"),
 ])
 def test_refusals(argv, pattern, tmp_path, capsys):
     import re
