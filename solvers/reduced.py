@@ -582,6 +582,14 @@ class ReducedSpace:
         vv = as_float_array("v", v, ndim=1, shape=(self.n,))
         return {s: x.d for s, x in self.samples(Dual(th, vv)).items()}
 
+    def _phasors(self, k: np.ndarray) -> np.ndarray:
+        """``E[i, l] = exp(j 2 pi i_l k_i / Ns)`` (``(len(k), n_lines)``) from a table of the ``Ns`` roots of unity
+        (a gather instead of ``len(k) n_lines`` complex exponentials)."""
+        roots = getattr(self, "_roots", None)
+        if roots is None:
+            roots = self._roots = np.exp((2j * np.pi / self.Ns) * np.arange(self.Ns))
+        return roots[np.outer(np.asarray(k) % self.Ns, self.indices) % self.Ns]
+
     def sample_curvature(self, theta: np.ndarray, signal: str, k: np.ndarray, c: np.ndarray,
                          move: bool = False) -> np.ndarray:
         """The diagonal second derivatives ``d^2 x_signal[k_i, c_i] / d phi_l^2 = -Re(C[l, c] z_l E_kl)`` (shape
@@ -598,7 +606,7 @@ class ReducedSpace:
         C = self._coef[:, self._slices[signal]]
 
         def at(kk: np.ndarray) -> np.ndarray:
-            E = np.exp((2j * np.pi / self.Ns) * np.outer(kk, self.indices))
+            E = self._phasors(kk)
             return -np.real(E * C[:, c].T * z[None, :])
 
         return at(k) - at((k - 1) % self.Ns) if move else at(k)
@@ -628,7 +636,7 @@ class ReducedSpace:
         C = self._coef[:, self._slices[signal]]
 
         def at(kk: np.ndarray) -> np.ndarray:
-            E = np.exp((2j * np.pi / self.Ns) * np.outer(kk, self.indices))
+            E = self._phasors(kk)
             W = E * C[:, c].T
             J = -np.imag(W * z[None, :])
             if self.scale_name is not None:

@@ -74,6 +74,7 @@ DEFAULTS: dict[str, Any] = {
     "qp_tol": 1e-6,
     "qp_max_iter": 60,
     "soc": False,
+    "correction": "projection",
     "restore_iter": 30,
     "warm": "al",
     "warm_p": (8, 16, 32),
@@ -110,6 +111,7 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
     o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
+    o["correction"] = require_choice("reduced-sqp option 'correction'", o["correction"], ("projection", "none"))
     o["warm"] = require_choice("reduced-sqp option 'warm'", o["warm"], ("none", "al"))
     ps = o["warm_p"]
     if isinstance(ps, (str, bytes)) or not hasattr(ps, "__len__") or len(ps) == 0:
@@ -184,16 +186,13 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         du_ = np.where(hu, zu / wu, 0.0)
         dl_ = np.where(hl, zl / wl, 0.0)
         on = D > 1e-12 * float(np.max(D, initial=0.0))  # rows far from active weigh nothing in the normal matrix
-        Aon = A[on] * np.sqrt(D[on])[:, None]
-        M = _gram(Aon, n)
-        M[np.diag_indices(n)] += h + du_ + dl_ + reg
-        try:
-            L = np.linalg.cholesky(M)
-        except np.linalg.LinAlgError:
-            M[np.diag_indices(n)] += 1e-8 * (1.0 + np.max(np.abs(np.diag(M))))
-            try:
-                L = np.linalg.cholesky(M)
-            except np.linalg.LinAlgError:
+        sD = np.sqrt(D)
+        B = A * sD[:, None] if on.all() else A[on] * sD[on][:, None]
+        diag = h + du_ + dl_ + reg
+        L = _normal_factor(B, diag, n)
+        if L is None:
+            L = _normal_factor(B, diag + 1e-8 * (1.0 + float(np.max(np.abs(diag)))), n)
+            if L is None:
                 status = "failed"
                 break
 
@@ -259,21 +258,24 @@ def _ipm_alphas(st: tuple[np.ndarray, ...], dw: np.ndarray, dz: np.ndarray, dwu:
     return ap, ad
 
 
-def _gram(B: np.ndarray, n: int) -> np.ndarray:
-    """``B' B`` (symmetric, both triangles) by one BLAS ``syrk``."""
+def _normal_factor(B: np.ndarray, diag: np.ndarray, n: int) -> np.ndarray | None:
+    """The lower Cholesky factor of ``B' B + diag(diag)`` (one BLAS ``syrk`` on ``B'``, F-ordered without a copy,
+    and LAPACK's ``potrf``; only the lower triangle is formed and read), or None when it is not positive
+    definite."""
     from scipy.linalg.blas import dsyrk
+    from scipy.linalg.lapack import dpotrf
 
-    if not B.shape[0]:
-        return np.zeros((n, n))
-    U = dsyrk(1.0, np.asfortranarray(B), trans=1, lower=1)
-    return np.tril(U) + np.tril(U, -1).T
+    M = dsyrk(1.0, B.T, trans=0, lower=1) if B.shape[0] else np.zeros((n, n), order="F")
+    M[np.diag_indices(n)] += diag
+    L, info = dpotrf(M, lower=1, clean=0, overwrite_a=1)
+    return L if info == 0 else None
 
 
 def _chol_solve(L: np.ndarray, r: np.ndarray) -> np.ndarray:
-    from scipy.linalg import solve_triangular
+    """``(L L') x = r`` from the lower factor of :func:`_normal_factor` (its upper triangle is not read)."""
+    from scipy.linalg.lapack import dpotrs
 
-    y = solve_triangular(L, r, lower=True, check_finite=False)
-    return solve_triangular(L.T, y, lower=False, check_finite=False)
+    return dpotrs(L, r, lower=1)[0]
 
 
 # ------------------------------------------------------------------------------------------ the SQP
@@ -320,6 +322,25 @@ def _row_values(pt: _Point, ids: list[tuple[tuple[str, int], np.ndarray, np.ndar
     for (kind, i), k, _c, _fac, sg in ids:
         out.append(sg * pt.ys[i][k] if kind == "t" else pt.rows[i].reshape(-1)[k] + margin)
     return np.concatenate(out)
+
+
+def _projection_correction(J: np.ndarray, e: np.ndarray, hd: np.ndarray, d: np.ndarray, radius: float
+                            ) -> np.ndarray | None:
+    """A second-order correction without a second QP: the step ``d + delta`` with ``delta`` the least change in
+    the QP's metric ``diag(hd)`` that cancels the linearisation errors ``e`` of the active rows ``J``
+    (``J delta = -e``: ``delta = -H^-1 J' (J H^-1 J')^-1 e``), clipped to the box ``radius``; None when the
+    rows' Gram matrix cannot be factored."""
+    from scipy.linalg.lapack import dpotrf, dpotrs
+
+    s = 1.0 / np.sqrt(hd)
+    Js = J * s[None, :]
+    G = Js @ Js.T
+    G[np.diag_indices_from(G)] += 1e-10 * (1.0 + float(np.max(np.diag(G), initial=0.0)))
+    L, info = dpotrf(G, lower=1, clean=0, overwrite_a=1)
+    if info != 0:
+        return None
+    y = dpotrs(L, e, lower=1)[0]
+    return np.clip(d - s * (Js.T @ y), -radius, radius)
 
 
 def _widen(mask: np.ndarray, v: np.ndarray, nb: int) -> np.ndarray:
@@ -399,7 +420,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     converged = False
     pred = np.inf
     t_qp = 0.0
-    socs = socs_ok = 0
+    socs = socs_ok = corr = corr_ok = 0
     total = 0
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
@@ -457,6 +478,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             cost[n], cost[n + 1] = 1.0, rho
             lo = np.concatenate([np.full(n, -radius), [-np.inf, 0.0]])
             hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
+            m0 = pt.merit(rho)
             t1 = time.process_time()
             x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
             t_qp += time.process_time() - t1
@@ -470,11 +492,12 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             # ---- multipliers for the next curvature and the rows to keep
             keep, lam_w = {}, {}
             slack = b - A @ x
+            act = z > slack  # active: the multiplier above the row's slack
             pos = 0
             for (kind, i), k, c, fac, _sg in ids:
                 zb = z[pos: pos + k.size]
+                on = act[pos: pos + k.size]
                 pos += k.size
-                on = zb > slack[pos - k.size: pos]  # active: the multiplier above the row's slack
                 if not on.any():
                     continue
                 keep[(kind, i)] = k[on]
@@ -489,7 +512,6 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                     Gl = np.asarray(lim.adjoint(W, space.widths[lim.signal]))
                     lam_w[lim.signal] = lam_w.get(lim.signal, 0.0) + Gl
             # ---- predicted decrease of the merit and the line search
-            m0 = pt.merit(rho)
             lin_pred = m0 - (tau + rho * s_)
             pred = lin_pred - 0.5 * float(np.sum(hd * d * d))
             if lin_pred <= o["tol"] * max(1.0, pt.F):
@@ -500,7 +522,16 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             cand = _Point(space, theta + d, rms, scales)
             if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
                 accepted = True
-            elif o["soc"]:  # a second-order correction: the same QP with the rows' values at the trial point
+            elif o["correction"] == "projection" and act.any():
+                dc = _projection_correction(A[act, :n], _row_values(cand, ids, margin)[act] + b[act] - A[act, :n] @ d,
+                                            hd, d, radius)
+                if dc is not None:
+                    cand2 = _Point(space, theta + dc, rms, scales)
+                    corr += 1
+                    if cand2.merit(rho) <= m0 - 1e-4 * lin_pred:
+                        accepted, cand, d = True, cand2, dc
+                        corr_ok += 1
+            if not accepted and o["soc"]:  # a second-order correction: the same QP, the rows at the trial point
                 b2 = -_row_values(cand, ids, margin) + A[:, :n] @ d
                 t1 = time.process_time()
                 x2, _z2, qst2, qn2 = dense_qp(h, cost, A, b2, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
@@ -540,6 +571,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "soc": socs, "soc_accepted": socs_ok,
+                  "corrections": corr, "corrections_accepted": corr_ok,
                   "radius": radius})
     return out, status, stats
 
