@@ -67,7 +67,7 @@ DEFAULTS: dict[str, Any] = {
     "select": 0.01,
     "select_all": 0.0005,
     "neighbours": 1,
-    "penalty": 10.0,
+    "penalty": 2.0,
     "radius": 0.1,
     "radius_max": 1.0,
     "damping": 1e-3,
@@ -124,14 +124,15 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------------------ the dense QP
 def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-             tol: float = 1e-8, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, str, int]:
+             tol: float = 1e-8, max_iter: int = 60, x0: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, str, int]:
     """``min c' x + x' diag(h) x / 2`` subject to ``A x <= b`` and ``lo <= x <= hi`` by a primal-dual
     interior point (Mehrotra's predictor-corrector), dense.
 
     Parameters
     ----------
-    h : numpy.ndarray, shape (n,)
-        The diagonal of the (positive semidefinite) Hessian.
+    h : numpy.ndarray, shape (n,) or (n, n)
+        The (positive semidefinite) Hessian: its diagonal, or the dense symmetric matrix.
     c : numpy.ndarray, shape (n,)
         The linear cost.
     A : numpy.ndarray, shape (m, n)
@@ -144,6 +145,11 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         Stop when the scaled primal and dual residuals and the complementarity gap are below it.
     max_iter : int
         Iteration limit.
+    x0 : numpy.ndarray, shape (n,), optional
+        A starting point (best one that meets the rows, as the SQP's zero step with the epigraph level and the
+        slack above every row): the row slacks start at ``max(b - A x0, 0.01)`` and their multipliers at
+        ``0.01 / slack`` (centred).  By default the box's midpoint (0 where unbounded) with unit slacks and
+        multipliers.
 
     Returns
     -------
@@ -160,19 +166,28 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
     hiv, lov = np.where(hu, hi, 0.0), np.where(hl, lo, 0.0)
     x = np.where(hu & hl, 0.5 * (hiv + lov), np.where(hu, hiv - 1.0, np.where(hl, lov + 1.0, 0.0)))
     scale_b = 1.0 + float(np.max(np.abs(b), initial=0.0))
-    w = np.maximum(b - A @ x, 1.0)
-    z = np.ones(m)
+    if x0 is None:
+        w = np.maximum(b - A @ x, 1.0)
+        z = np.ones(m)
+    else:
+        x = np.asarray(x0, dtype=float).reshape(-1).copy()
+        if x.shape != (n,) or not np.all(np.isfinite(x)):
+            raise InputError(f"dense_qp: x0 must be {n} finite numbers, got shape {x.shape}")
+        w = np.maximum(b - A @ x, 1e-2)
+        z = 1e-2 / w
     wu = np.where(hu, np.maximum(hiv - x, 1e-2), 1.0)
     wl = np.where(hl, np.maximum(x - lov, 1e-2), 1.0)
     zu = np.where(hu, 1.0, 0.0)
     zl = np.where(hl, 1.0, 0.0)
     nb = int(hu.sum() + hl.sum())
     scale_c = 1.0 + float(np.max(np.abs(c)))
-    reg = 1e-12 * (1.0 + float(np.max(h, initial=0.0)))
+    dense_h = np.ndim(h) == 2
+    hdiag = np.diag(h) if dense_h else h
+    reg = 1e-12 * (1.0 + float(np.max(hdiag, initial=0.0)))
     status = "max_iter"
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
-        rd = h * x + c + A.T @ z + zu - zl
+        rd = (h @ x if dense_h else h * x) + c + A.T @ z + zu - zl
         rp = A @ x + w - b
         rpu = np.where(hu, x + wu - hiv, 0.0)
         rpl = np.where(hl, -x + wl + lov, 0.0)
@@ -188,10 +203,11 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         on = D > 1e-12 * float(np.max(D, initial=0.0))  # rows far from active weigh nothing in the normal matrix
         sD = np.sqrt(D)
         B = A * sD[:, None] if on.all() else A[on] * sD[on][:, None]
-        diag = h + du_ + dl_ + reg
-        L = _normal_factor(B, diag, n)
+        diag = (du_ + dl_ + reg) if dense_h else (h + du_ + dl_ + reg)
+        L = _normal_factor(B, diag, n, h if dense_h else None)
         if L is None:
-            L = _normal_factor(B, diag + 1e-8 * (1.0 + float(np.max(np.abs(diag)))), n)
+            L = _normal_factor(B, diag + 1e-8 * (1.0 + float(np.max(np.abs(hdiag + diag)))), n,
+                               h if dense_h else None)
             if L is None:
                 status = "failed"
                 break
@@ -258,14 +274,16 @@ def _ipm_alphas(st: tuple[np.ndarray, ...], dw: np.ndarray, dz: np.ndarray, dwu:
     return ap, ad
 
 
-def _normal_factor(B: np.ndarray, diag: np.ndarray, n: int) -> np.ndarray | None:
-    """The lower Cholesky factor of ``B' B + diag(diag)`` (one BLAS ``syrk`` on ``B'``, F-ordered without a copy,
-    and LAPACK's ``potrf``; only the lower triangle is formed and read), or None when it is not positive
+def _normal_factor(B: np.ndarray, diag: np.ndarray, n: int, H: np.ndarray | None = None) -> np.ndarray | None:
+    """The lower Cholesky factor of ``B' B + diag(diag) (+ H)`` (one BLAS ``syrk`` on ``B'``, F-ordered without a
+    copy, and LAPACK's ``potrf``; only the lower triangle is formed and read), or None when it is not positive
     definite."""
     from scipy.linalg.blas import dsyrk
     from scipy.linalg.lapack import dpotrf
 
     M = dsyrk(1.0, B.T, trans=0, lower=1) if B.shape[0] else np.zeros((n, n), order="F")
+    if H is not None:
+        M += H
     M[np.diag_indices(n)] += diag
     L, info = dpotrf(M, lower=1, clean=0, overwrite_a=1)
     return L if info == 0 else None
@@ -416,6 +434,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     keep: dict[tuple[str, int], np.ndarray] = {}  # rows with a positive multiplier in the last QP: flat indices
     lam_w: dict[str, np.ndarray] | None = None  # the last QP's multipliers as sample weights per signal
     hist = [pt.F]
+    steps: list[tuple[float, float, float, bool]] = []
     qp_its = maxrows = 0
     converged = False
     pred = np.inf
@@ -480,7 +499,12 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
             m0 = pt.merit(rho)
             t1 = time.process_time()
-            x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
+            # the IP starts from the zero step with the level and the slack just above every row
+            nt = sum(k.size for (kind, _i), k, *_ in ids if kind == "t")
+            xs0 = np.zeros(n + 2)
+            xs0[n] = float(np.max(-b[:nt], initial=0.0)) + 1e-3
+            xs0[n + 1] = max(0.0, float(np.max(-b[nt:], initial=0.0))) + 1e-3
+            x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
             t_qp += time.process_time() - t1
             qp_its += qn
             if qst == "failed":
@@ -518,7 +542,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 converged = True
                 break
             alpha = 1.0
-            accepted = False
+            accepted = corrected = False
             cand = _Point(space, theta + d, rms, scales)
             if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
                 accepted = True
@@ -529,7 +553,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                     cand2 = _Point(space, theta + dc, rms, scales)
                     corr += 1
                     if cand2.merit(rho) <= m0 - 1e-4 * lin_pred:
-                        accepted, cand, d = True, cand2, dc
+                        accepted, cand, d, corrected = True, cand2, dc, True
                         corr_ok += 1
             if not accepted and o["soc"]:  # a second-order correction: the same QP, the rows at the trial point
                 b2 = -_row_values(cand, ids, margin) + A[:, :n] @ d
@@ -555,6 +579,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 continue
             pt = cand
             hist.append(pt.F)
+            steps.append((alpha, radius, float(lin_pred), corrected))
             if pt.viol <= feas and pt.F < best[0]:
                 best = (pt.F, pt.theta.copy())
             step = float(np.max(np.abs(alpha * d)))
@@ -568,7 +593,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
         status = "infeasible"
     else:  # optimal only when the design returned is the point the iteration converged at
         status = "optimal" if converged and np.array_equal(out, pt.theta) else "acceptable"
-    stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
+    stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist, "steps": steps,
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "soc": socs, "soc_accepted": socs_ok,
                   "corrections": corr, "corrections_accepted": corr_ok,
