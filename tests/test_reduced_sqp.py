@@ -69,6 +69,73 @@ def test_dense_qp_meets_its_kkt_conditions_and_clarabel(seed: int) -> None:
     assert float(c @ x + 0.5 * np.sum(h * x * x)) == pytest.approx(prob.value, abs=1e-7)
 
 
+def _random_qp(seed: int, n: int = 30, m: int = 90):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((m, n))
+    b = rng.random(m) + 0.05
+    c = rng.standard_normal(n)
+    lo = np.r_[-np.ones(n - 1), 0.0]
+    hi = np.r_[np.ones(n - 2), np.inf, np.inf]
+    return rng, A, b, c, lo, hi
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_dense_qp_from_a_start_and_with_a_dense_hessian_meets_clarabel(seed: int) -> None:
+    import cvxpy as cp
+
+    rng, A, b, c, lo, hi = _random_qp(seed)
+    n = c.size
+    U = rng.standard_normal((8, n - 2))
+    H = np.zeros((n, n))
+    H[: n - 2, : n - 2] = U.T @ U + np.diag(0.1 * rng.random(n - 2))  # dense, the last two variables linear
+    X = cp.Variable(n)
+    cons = [A @ X <= b, X[: n - 1] >= lo[: n - 1], X[n - 1] >= 0, X[: n - 2] <= hi[: n - 2]]
+    ref = cp.Problem(cp.Minimize(c @ X + 0.5 * cp.quad_form(X, cp.psd_wrap(H))), cons)
+    ref.solve(solver=cp.CLARABEL)
+    x, z, status, _it = dense_qp(H, c, A, b, lo, hi, tol=1e-10)
+    assert status == "optimal" and np.min(z) >= 0 and np.max(A @ x - b) <= 1e-9
+    assert float(c @ x + 0.5 * x @ H @ x) == pytest.approx(ref.value, abs=1e-7)
+    g = H @ x + c + A.T @ z  # stationarity off the active bounds
+    free = (x > lo + 1e-7) & (x < hi - 1e-7)
+    assert np.max(np.abs(g[free]), initial=0.0) <= 1e-7
+    # the SQP's form (a level column -1 with cost 1, an elastic slack with cost 2): from a start that meets every
+    # row (the zero step with the level and the slack above the rows) it reaches the cold start's optimum
+    h = np.r_[rng.random(n - 2), 0.0, 0.0]
+    A2 = A.copy()
+    A2[:, n - 2] = -1.0
+    A2[:, n - 1] = -np.abs(A[:, n - 1])
+    c2 = np.r_[c[: n - 2], 1.0, 2.0]
+    cold, _z, st1, _ = dense_qp(h, c2, A2, b, lo, hi, tol=1e-10)
+    x0 = np.r_[np.zeros(n - 2), 1e-3 - float(np.min(b)), 1e-3]
+    warm, _z2, st2, _ = dense_qp(h, c2, A2, b, lo, hi, tol=1e-10, x0=x0)
+    assert st1 == st2 == "optimal"
+    obj = lambda v: float(c2 @ v + 0.5 * np.sum(h * v * v))  # noqa: E731
+    assert obj(warm) == pytest.approx(obj(cold), abs=1e-8)
+    assert np.max(A2 @ warm - b) <= 1e-9 and np.max(np.abs(warm - cold)) <= 1e-5
+    with pytest.raises(InputError, match="x0"):
+        dense_qp(h, c, A, b, lo, hi, x0=np.zeros(3))
+
+
+def test_projection_correction_cancels_the_active_rows_linearisation_error() -> None:
+    from crident.solvers.reduced_sqp import _projection_correction
+
+    rng = np.random.default_rng(5)
+    n, k = 40, 15
+    J = rng.standard_normal((k, n))
+    e = 1e-3 * rng.standard_normal(k)
+    hd = 0.5 + rng.random(n)
+    d = 0.01 * rng.standard_normal(n)
+    dc = _projection_correction(J, e, hd, d, radius=1.0)
+    delta = dc - d
+    assert np.max(np.abs(J @ delta + e)) <= 1e-10 * np.max(np.abs(e))  # J delta = -e
+    # the least change in the metric diag(hd): delta = H^-1 J' y, so any other solution is no shorter
+    y = np.linalg.lstsq((J / hd) @ J.T, -e, rcond=None)[0]
+    assert np.allclose(delta, (J.T @ y) / hd, rtol=1e-8, atol=1e-14)
+    other = delta + np.linalg.svd(J)[2][-1] * 1e-3  # add a null-space direction of J
+    assert float(other @ (hd * other)) > float(delta @ (hd * delta))
+    assert np.max(np.abs(_projection_correction(J, 1e3 * e, hd, d, radius=0.05))) <= 0.05  # clipped to the box
+
+
 # ------------------------------------------------------------------------------------------ the curvature
 def test_phase_hessian_is_diagonal_and_equals_casadi() -> None:
     f = _tight(lift=False)
@@ -170,6 +237,8 @@ def test_reduced_sqp_refuses_what_it_does_not_cover() -> None:
         solve(_tight(), solver="reduced-sqp", options={"max_iters": 3})
     with pytest.raises(InputError, match="warm_p"):
         solve(_tight(), solver="reduced-sqp", options={"warm_p": (8, 9)})
+    with pytest.raises(InputError, match="correction"):
+        solve(_tight(), solver="reduced-sqp", options={"correction": "qp"})
     with pytest.raises(InputError, match="theta0"):
         reduced_sqp(sqp_space(_tight()), np.zeros(3))
 
