@@ -18,18 +18,23 @@ Each iteration:
 3. *QP*: ``min tau + rho s + d' H d / 2`` over ``(d, tau, s >= 0)`` with the linearised target rows, the
    linearised limit rows ``g + G d <= s - margin`` (an elastic slack, so the QP is always feasible) and a box
    trust region ``|d| <= radius``, solved densely by a primal-dual interior point (:func:`dense_qp`:
-   Mehrotra's predictor-corrector, each iteration one Cholesky factorisation of the ``n x n`` normal matrix
+   Mehrotra's predictor-corrector from the zero step with the level and the slack just above every row, each
+   iteration one BLAS ``syrk`` and one LAPACK Cholesky factorisation of the ``n x n`` normal matrix
    ``H + A' D A``; the row Jacobians are dense but small).
 4. *globalisation*: a backtracking line search on the exact merit ``F(phi) + rho max(0, max_i g_i)`` (every
-   sample, every row), Armijo on the QP's predicted decrease; the radius grows after full steps and shrinks
-   after short ones.
+   sample, every row), Armijo on the QP's linear predicted decrease.  When the full step fails, its projection
+   correction is tried first (``correction="projection"``): the least change ``delta`` in the metric
+   ``diag(H)`` with ``J delta = -e`` for the rows active in the QP (``J``) and their linearisation errors ``e``
+   at the trial point (a second-order correction from one small Cholesky factorisation, no second QP; at
+   ``Ns = 916`` it halved the SQP iterations, most rejected full steps being limit rows that the
+   linearisation under-predicts).  The radius grows after full steps and shrinks after short ones.
 
 It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.  When the
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
 ``restore_iter`` iterations with ``rho`` a hundred times larger follows.  By default (``warm="al"``) a short lp
 continuation under the augmented Lagrangian (:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the
-start; ``soc=True`` adds a second-order correction (one more QP) when a full step fails the line search (at
-``Ns = 916`` it cost more than it saved).
+start; ``soc=True`` adds a second-order correction by one more QP when the full step and its projection correction
+fail the line search (at ``Ns = 916`` it cost more than it saved).
 
 The status is ``"optimal"`` when it converged and the design meets every limit to ``feasibility_tol``
 (relative to a row's bound), ``"acceptable"`` when it meets the limits on the iteration limit,
@@ -94,7 +99,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     (0: the local maxima alone; 1: and the larger neighbour of each; ``k >= 2``: and ``k - 1`` samples either
     side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
     (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
-    point), ``soc`` (second-order corrections), ``restore_iter`` (the restoration phase), ``warm`` (``"none"``
+    point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or ``"none"``),
+    ``soc`` (second-order corrections by a second QP), ``restore_iter`` (the restoration phase), ``warm`` (``"none"``
     or ``"al"``: a short augmented-Lagrangian lp continuation first), ``warm_p`` (its even exponents) and
     ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
     """
@@ -408,7 +414,9 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     stats : dict
         ``iterations`` (SQP), ``qp_iterations`` (interior-point iterations in all), ``rows`` (largest QP),
         ``objective`` (history of ``F``), ``violation`` (final, relative), ``predicted`` (last predicted
-        decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any).
+        decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any), ``steps`` (per
+        accepted iteration: step length, radius, linear predicted decrease, whether the projection correction was
+        taken), ``corrections`` / ``corrections_accepted``, ``soc`` / ``soc_accepted``.
     """
     o = check_reduced_sqp_options(dict(options or {}))
     if space.aggregate != "max" or space.scale_name is not None:
