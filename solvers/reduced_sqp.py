@@ -31,10 +31,11 @@ Each iteration:
 
 It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.  When the
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
-``restore_iter`` iterations with ``rho`` a hundred times larger follows.  By default (``warm="al"``) a short lp
-continuation under the augmented Lagrangian (:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the
-start; ``soc=True`` adds a second-order correction by one more QP when the full step and its projection correction
-fail the line search (at ``Ns = 916`` it cost more than it saved).
+``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows.  By default
+(``warm="al"``) a short lp continuation under the augmented Lagrangian
+(:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the start; ``soc=True`` adds a second-order
+correction by one more QP when the full step and its projection correction fail the line search (at
+``Ns = 916`` it cost more than it saved).
 
 The status is ``"optimal"`` when it converged and the design meets every limit to ``feasibility_tol``
 (relative to a row's bound), ``"acceptable"`` when it meets the limits on the iteration limit,
@@ -81,6 +82,7 @@ DEFAULTS: dict[str, Any] = {
     "soc": False,
     "correction": "projection",
     "restore_iter": 30,
+    "restore_penalty": 100.0,
     "warm": "al",
     "warm_p": (8, 16, 32),
     "warm_iter": 100,
@@ -100,7 +102,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
     (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
     point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or ``"none"``),
-    ``soc`` (second-order corrections by a second QP), ``restore_iter`` (the restoration phase), ``warm`` (``"none"``
+    ``soc`` (second-order corrections by a second QP), ``restore_iter`` / ``restore_penalty`` (the restoration
+    phase's iterations and the factor on ``rho``), ``warm`` (``"none"``
     or ``"al"``: a short augmented-Lagrangian lp continuation first), ``warm_p`` (its even exponents) and
     ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
     """
@@ -111,7 +114,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     o["restore_iter"] = require_int("reduced-sqp option 'restore_iter'", o["restore_iter"], 0)
     for k in ("max_iter", "qp_max_iter", "warm_iter"):
         o[k] = require_int(f"reduced-sqp option {k!r}", o[k], 1)
-    for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol"):
+    for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol",
+              "restore_penalty"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], positive=True)
     o["neighbours"] = require_int("reduced-sqp option 'neighbours'", o["neighbours"], 0)
     for k in ("margin", "select_all"):
@@ -453,7 +457,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
             if pt.viol <= feas or not pt.F < best[0] or not n_iter:
                 break
-            rho *= 100.0
+            rho *= o["restore_penalty"]
             converged = False
         for _ in range(n_iter):
             total += 1
@@ -604,7 +608,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist, "steps": steps,
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "soc": socs, "soc_accepted": socs_ok,
-                  "corrections": corr, "corrections_accepted": corr_ok,
+                  "corrections": corr, "corrections_accepted": corr_ok, "penalty": rho,
                   "radius": radius})
     return out, status, stats
 
