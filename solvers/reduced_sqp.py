@@ -18,17 +18,23 @@ Each iteration:
 3. *QP*: ``min tau + rho s + d' H d / 2`` over ``(d, tau, s >= 0)`` with the linearised target rows, the
    linearised limit rows ``g + G d <= s - margin`` (an elastic slack, so the QP is always feasible) and a box
    trust region ``|d| <= radius``, solved densely by a primal-dual interior point (:func:`dense_qp`:
-   Mehrotra's predictor-corrector, each iteration one Cholesky factorisation of the ``n x n`` normal matrix
+   Mehrotra's predictor-corrector from the zero step with the level and the slack just above every row, each
+   iteration one BLAS ``syrk`` and one LAPACK Cholesky factorisation of the ``n x n`` normal matrix
    ``H + A' D A``; the row Jacobians are dense but small).
 4. *globalisation*: a backtracking line search on the exact merit ``F(phi) + rho max(0, max_i g_i)`` (every
-   sample, every row), Armijo on the QP's predicted decrease; the radius grows after full steps and shrinks
-   after short ones.
+   sample, every row), Armijo on the QP's linear predicted decrease.  When the full step fails, its projection
+   correction is tried first (``correction="projection"``): the least change ``delta`` in the metric
+   ``diag(H)`` with ``J delta = -e`` for the rows active in the QP (``J``) and their linearisation errors ``e``
+   at the trial point (a second-order correction from one small Cholesky factorisation, no second QP; at
+   ``Ns = 916`` it halved the SQP iterations, most rejected full steps being limit rows that the
+   linearisation under-predicts).  The radius grows after full steps and shrinks after short ones.
 
 It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.  When the
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
-``restore_iter`` iterations with ``rho`` a hundred times larger follows.  By default (``warm="al"``) a short lp
-continuation under the augmented Lagrangian (:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the
-start; ``soc=True`` adds a second-order correction (one more QP) when a full step fails the line search (at
+``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows.  By default
+(``warm="al"``) a short lp continuation under the augmented Lagrangian
+(:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the start; ``soc=True`` adds a second-order
+correction by one more QP when the full step and its projection correction fail the line search (at
 ``Ns = 916`` it cost more than it saved).
 
 The status is ``"optimal"`` when it converged and the design meets every limit to ``feasibility_tol``
@@ -67,14 +73,16 @@ DEFAULTS: dict[str, Any] = {
     "select": 0.01,
     "select_all": 0.0005,
     "neighbours": 1,
-    "penalty": 10.0,
+    "penalty": 2.0,
     "radius": 0.1,
     "radius_max": 1.0,
     "damping": 1e-3,
     "qp_tol": 1e-6,
     "qp_max_iter": 60,
     "soc": False,
+    "correction": "projection",
     "restore_iter": 30,
+    "restore_penalty": 100.0,
     "warm": "al",
     "warm_p": (8, 16, 32),
     "warm_iter": 100,
@@ -93,7 +101,9 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     (0: the local maxima alone; 1: and the larger neighbour of each; ``k >= 2``: and ``k - 1`` samples either
     side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
     (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
-    point), ``soc`` (second-order corrections), ``restore_iter`` (the restoration phase), ``warm`` (``"none"``
+    point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or ``"none"``),
+    ``soc`` (second-order corrections by a second QP), ``restore_iter`` / ``restore_penalty`` (the restoration
+    phase's iterations and the factor on ``rho``), ``warm`` (``"none"``
     or ``"al"``: a short augmented-Lagrangian lp continuation first), ``warm_p`` (its even exponents) and
     ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
     """
@@ -104,12 +114,14 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     o["restore_iter"] = require_int("reduced-sqp option 'restore_iter'", o["restore_iter"], 0)
     for k in ("max_iter", "qp_max_iter", "warm_iter"):
         o[k] = require_int(f"reduced-sqp option {k!r}", o[k], 1)
-    for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol"):
+    for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol",
+              "restore_penalty"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], positive=True)
     o["neighbours"] = require_int("reduced-sqp option 'neighbours'", o["neighbours"], 0)
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
     o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
+    o["correction"] = require_choice("reduced-sqp option 'correction'", o["correction"], ("projection", "none"))
     o["warm"] = require_choice("reduced-sqp option 'warm'", o["warm"], ("none", "al"))
     ps = o["warm_p"]
     if isinstance(ps, (str, bytes)) or not hasattr(ps, "__len__") or len(ps) == 0:
@@ -122,14 +134,15 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------------------ the dense QP
 def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-             tol: float = 1e-8, max_iter: int = 60) -> tuple[np.ndarray, np.ndarray, str, int]:
+             tol: float = 1e-8, max_iter: int = 60, x0: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, str, int]:
     """``min c' x + x' diag(h) x / 2`` subject to ``A x <= b`` and ``lo <= x <= hi`` by a primal-dual
     interior point (Mehrotra's predictor-corrector), dense.
 
     Parameters
     ----------
-    h : numpy.ndarray, shape (n,)
-        The diagonal of the (positive semidefinite) Hessian.
+    h : numpy.ndarray, shape (n,) or (n, n)
+        The (positive semidefinite) Hessian: its diagonal, or the dense symmetric matrix.
     c : numpy.ndarray, shape (n,)
         The linear cost.
     A : numpy.ndarray, shape (m, n)
@@ -142,6 +155,11 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         Stop when the scaled primal and dual residuals and the complementarity gap are below it.
     max_iter : int
         Iteration limit.
+    x0 : numpy.ndarray, shape (n,), optional
+        A starting point (best one that meets the rows, as the SQP's zero step with the epigraph level and the
+        slack above every row): the row slacks start at ``max(b - A x0, 0.01)`` and their multipliers at
+        ``0.01 / slack`` (centred).  By default the box's midpoint (0 where unbounded) with unit slacks and
+        multipliers.
 
     Returns
     -------
@@ -158,19 +176,28 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
     hiv, lov = np.where(hu, hi, 0.0), np.where(hl, lo, 0.0)
     x = np.where(hu & hl, 0.5 * (hiv + lov), np.where(hu, hiv - 1.0, np.where(hl, lov + 1.0, 0.0)))
     scale_b = 1.0 + float(np.max(np.abs(b), initial=0.0))
-    w = np.maximum(b - A @ x, 1.0)
-    z = np.ones(m)
+    if x0 is None:
+        w = np.maximum(b - A @ x, 1.0)
+        z = np.ones(m)
+    else:
+        x = np.asarray(x0, dtype=float).reshape(-1).copy()
+        if x.shape != (n,) or not np.all(np.isfinite(x)):
+            raise InputError(f"dense_qp: x0 must be {n} finite numbers, got shape {x.shape}")
+        w = np.maximum(b - A @ x, 1e-2)
+        z = 1e-2 / w
     wu = np.where(hu, np.maximum(hiv - x, 1e-2), 1.0)
     wl = np.where(hl, np.maximum(x - lov, 1e-2), 1.0)
     zu = np.where(hu, 1.0, 0.0)
     zl = np.where(hl, 1.0, 0.0)
     nb = int(hu.sum() + hl.sum())
     scale_c = 1.0 + float(np.max(np.abs(c)))
-    reg = 1e-12 * (1.0 + float(np.max(h, initial=0.0)))
+    dense_h = np.ndim(h) == 2
+    hdiag = np.diag(h) if dense_h else h
+    reg = 1e-12 * (1.0 + float(np.max(hdiag, initial=0.0)))
     status = "max_iter"
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
-        rd = h * x + c + A.T @ z + zu - zl
+        rd = (h @ x if dense_h else h * x) + c + A.T @ z + zu - zl
         rp = A @ x + w - b
         rpu = np.where(hu, x + wu - hiv, 0.0)
         rpl = np.where(hl, -x + wl + lov, 0.0)
@@ -184,16 +211,14 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         du_ = np.where(hu, zu / wu, 0.0)
         dl_ = np.where(hl, zl / wl, 0.0)
         on = D > 1e-12 * float(np.max(D, initial=0.0))  # rows far from active weigh nothing in the normal matrix
-        Aon = A[on] * np.sqrt(D[on])[:, None]
-        M = _gram(Aon, n)
-        M[np.diag_indices(n)] += h + du_ + dl_ + reg
-        try:
-            L = np.linalg.cholesky(M)
-        except np.linalg.LinAlgError:
-            M[np.diag_indices(n)] += 1e-8 * (1.0 + np.max(np.abs(np.diag(M))))
-            try:
-                L = np.linalg.cholesky(M)
-            except np.linalg.LinAlgError:
+        sD = np.sqrt(D)
+        B = A * sD[:, None] if on.all() else A[on] * sD[on][:, None]
+        diag = (du_ + dl_ + reg) if dense_h else (h + du_ + dl_ + reg)
+        L = _normal_factor(B, diag, n, h if dense_h else None)
+        if L is None:
+            L = _normal_factor(B, diag + 1e-8 * (1.0 + float(np.max(np.abs(hdiag + diag)))), n,
+                               h if dense_h else None)
+            if L is None:
                 status = "failed"
                 break
 
@@ -259,21 +284,26 @@ def _ipm_alphas(st: tuple[np.ndarray, ...], dw: np.ndarray, dz: np.ndarray, dwu:
     return ap, ad
 
 
-def _gram(B: np.ndarray, n: int) -> np.ndarray:
-    """``B' B`` (symmetric, both triangles) by one BLAS ``syrk``."""
+def _normal_factor(B: np.ndarray, diag: np.ndarray, n: int, H: np.ndarray | None = None) -> np.ndarray | None:
+    """The lower Cholesky factor of ``B' B + diag(diag) (+ H)`` (one BLAS ``syrk`` on ``B'``, F-ordered without a
+    copy, and LAPACK's ``potrf``; only the lower triangle is formed and read), or None when it is not positive
+    definite."""
     from scipy.linalg.blas import dsyrk
+    from scipy.linalg.lapack import dpotrf
 
-    if not B.shape[0]:
-        return np.zeros((n, n))
-    U = dsyrk(1.0, np.asfortranarray(B), trans=1, lower=1)
-    return np.tril(U) + np.tril(U, -1).T
+    M = dsyrk(1.0, B.T, trans=0, lower=1) if B.shape[0] else np.zeros((n, n), order="F")
+    if H is not None:
+        M += H
+    M[np.diag_indices(n)] += diag
+    L, info = dpotrf(M, lower=1, clean=0, overwrite_a=1)
+    return L if info == 0 else None
 
 
 def _chol_solve(L: np.ndarray, r: np.ndarray) -> np.ndarray:
-    from scipy.linalg import solve_triangular
+    """``(L L') x = r`` from the lower factor of :func:`_normal_factor` (its upper triangle is not read)."""
+    from scipy.linalg.lapack import dpotrs
 
-    y = solve_triangular(L, r, lower=True, check_finite=False)
-    return solve_triangular(L.T, y, lower=False, check_finite=False)
+    return dpotrs(L, r, lower=1)[0]
 
 
 # ------------------------------------------------------------------------------------------ the SQP
@@ -320,6 +350,25 @@ def _row_values(pt: _Point, ids: list[tuple[tuple[str, int], np.ndarray, np.ndar
     for (kind, i), k, _c, _fac, sg in ids:
         out.append(sg * pt.ys[i][k] if kind == "t" else pt.rows[i].reshape(-1)[k] + margin)
     return np.concatenate(out)
+
+
+def _projection_correction(J: np.ndarray, e: np.ndarray, hd: np.ndarray, d: np.ndarray, radius: float
+                            ) -> np.ndarray | None:
+    """A second-order correction without a second QP: the step ``d + delta`` with ``delta`` the least change in
+    the QP's metric ``diag(hd)`` that cancels the linearisation errors ``e`` of the active rows ``J``
+    (``J delta = -e``: ``delta = -H^-1 J' (J H^-1 J')^-1 e``), clipped to the box ``radius``; None when the
+    rows' Gram matrix cannot be factored."""
+    from scipy.linalg.lapack import dpotrf, dpotrs
+
+    s = 1.0 / np.sqrt(hd)
+    Js = J * s[None, :]
+    G = Js @ Js.T
+    G[np.diag_indices_from(G)] += 1e-10 * (1.0 + float(np.max(np.diag(G), initial=0.0)))
+    L, info = dpotrf(G, lower=1, clean=0, overwrite_a=1)
+    if info != 0:
+        return None
+    y = dpotrs(L, e, lower=1)[0]
+    return np.clip(d - s * (Js.T @ y), -radius, radius)
 
 
 def _widen(mask: np.ndarray, v: np.ndarray, nb: int) -> np.ndarray:
@@ -369,7 +418,9 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     stats : dict
         ``iterations`` (SQP), ``qp_iterations`` (interior-point iterations in all), ``rows`` (largest QP),
         ``objective`` (history of ``F``), ``violation`` (final, relative), ``predicted`` (last predicted
-        decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any).
+        decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any), ``steps`` (per
+        accepted iteration: step length, radius, linear predicted decrease, whether the projection correction was
+        taken), ``corrections`` / ``corrections_accepted``, ``soc`` / ``soc_accepted``.
     """
     o = check_reduced_sqp_options(dict(options or {}))
     if space.aggregate != "max" or space.scale_name is not None:
@@ -395,17 +446,18 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     keep: dict[tuple[str, int], np.ndarray] = {}  # rows with a positive multiplier in the last QP: flat indices
     lam_w: dict[str, np.ndarray] | None = None  # the last QP's multipliers as sample weights per signal
     hist = [pt.F]
+    steps: list[tuple[float, float, float, bool]] = []
     qp_its = maxrows = 0
     converged = False
     pred = np.inf
     t_qp = 0.0
-    socs = socs_ok = 0
+    socs = socs_ok = corr = corr_ok = 0
     total = 0
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
             if pt.viol <= feas or not pt.F < best[0] or not n_iter:
                 break
-            rho *= 100.0
+            rho *= o["restore_penalty"]
             converged = False
         for _ in range(n_iter):
             total += 1
@@ -457,8 +509,14 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             cost[n], cost[n + 1] = 1.0, rho
             lo = np.concatenate([np.full(n, -radius), [-np.inf, 0.0]])
             hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
+            m0 = pt.merit(rho)
             t1 = time.process_time()
-            x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
+            # the IP starts from the zero step with the level and the slack just above every row
+            nt = sum(k.size for (kind, _i), k, *_ in ids if kind == "t")
+            xs0 = np.zeros(n + 2)
+            xs0[n] = float(np.max(-b[:nt], initial=0.0)) + 1e-3
+            xs0[n + 1] = max(0.0, float(np.max(-b[nt:], initial=0.0))) + 1e-3
+            x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
             t_qp += time.process_time() - t1
             qp_its += qn
             if qst == "failed":
@@ -470,11 +528,12 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             # ---- multipliers for the next curvature and the rows to keep
             keep, lam_w = {}, {}
             slack = b - A @ x
+            act = z > slack  # active: the multiplier above the row's slack
             pos = 0
             for (kind, i), k, c, fac, _sg in ids:
                 zb = z[pos: pos + k.size]
+                on = act[pos: pos + k.size]
                 pos += k.size
-                on = zb > slack[pos - k.size: pos]  # active: the multiplier above the row's slack
                 if not on.any():
                     continue
                 keep[(kind, i)] = k[on]
@@ -489,18 +548,26 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                     Gl = np.asarray(lim.adjoint(W, space.widths[lim.signal]))
                     lam_w[lim.signal] = lam_w.get(lim.signal, 0.0) + Gl
             # ---- predicted decrease of the merit and the line search
-            m0 = pt.merit(rho)
             lin_pred = m0 - (tau + rho * s_)
             pred = lin_pred - 0.5 * float(np.sum(hd * d * d))
             if lin_pred <= o["tol"] * max(1.0, pt.F):
                 converged = True
                 break
             alpha = 1.0
-            accepted = False
+            accepted = corrected = False
             cand = _Point(space, theta + d, rms, scales)
             if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
                 accepted = True
-            elif o["soc"]:  # a second-order correction: the same QP with the rows' values at the trial point
+            elif o["correction"] == "projection" and act.any():
+                dc = _projection_correction(A[act, :n], _row_values(cand, ids, margin)[act] + b[act] - A[act, :n] @ d,
+                                            hd, d, radius)
+                if dc is not None:
+                    cand2 = _Point(space, theta + dc, rms, scales)
+                    corr += 1
+                    if cand2.merit(rho) <= m0 - 1e-4 * lin_pred:
+                        accepted, cand, d, corrected = True, cand2, dc, True
+                        corr_ok += 1
+            if not accepted and o["soc"]:  # a second-order correction: the same QP, the rows at the trial point
                 b2 = -_row_values(cand, ids, margin) + A[:, :n] @ d
                 t1 = time.process_time()
                 x2, _z2, qst2, qn2 = dense_qp(h, cost, A, b2, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
@@ -524,6 +591,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 continue
             pt = cand
             hist.append(pt.F)
+            steps.append((alpha, radius, float(lin_pred), corrected))
             if pt.viol <= feas and pt.F < best[0]:
                 best = (pt.F, pt.theta.copy())
             step = float(np.max(np.abs(alpha * d)))
@@ -537,9 +605,10 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
         status = "infeasible"
     else:  # optimal only when the design returned is the point the iteration converged at
         status = "optimal" if converged and np.array_equal(out, pt.theta) else "acceptable"
-    stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
+    stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist, "steps": steps,
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "soc": socs, "soc_accepted": socs_ok,
+                  "corrections": corr, "corrections_accepted": corr_ok, "penalty": rho,
                   "radius": radius})
     return out, status, stats
 
