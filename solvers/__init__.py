@@ -35,6 +35,10 @@
     The exact min-max crest factor with move and amplitude limits by sequential QP on the phases (diagonal
     Lagrangian curvature by FFT, dense interior-point QPs on the rows near the active peaks, a line search on
     the exact merit); ``solver="auto"`` picks it for the constrained crest-factor designs it covers.
+``reduced-newton``
+    Min-max crest factors with variable power (free snow amplitudes) and Weyl designs through the reduced
+    space's time-domain stages, by sequential QP with the Lagrangian's full second-order model (exact for
+    line forms and linear stages, Gauss-Newton through a NARX recursion), trust region in its metric.
 ``slsqp``
     SciPy's SLSQP on the same CasADi model (exact first derivatives): the baseline a user might try
     first, kept for benchmarks.
@@ -110,6 +114,12 @@ try:
     register("reduced-sqp", ReducedSQPBackend)
 except ModuleNotFoundError as exc:  # pragma: no cover
     register_unavailable("reduced-sqp", f"cannot import: {exc}")
+try:
+    from crident.solvers.reduced_newton import ReducedNewtonBackend
+
+    register("reduced-newton", ReducedNewtonBackend)
+except ModuleNotFoundError as exc:  # pragma: no cover
+    register_unavailable("reduced-newton", f"cannot import: {exc}")
 from crident.solvers.lstsq_backend import LstsqBackend  # noqa: E402 - numpy and casadi, always present
 
 register("lstsq", LstsqBackend)

@@ -613,6 +613,41 @@ class ReducedSpace:
         z, _e, _a = self._z(th)
         return -np.real(z * self._adjoint_lines(np.asarray(G, dtype=float)))
 
+    def line_hessian(self, theta: np.ndarray, grads: dict[str, np.ndarray]) -> np.ndarray:
+        """The Hessian w.r.t. ``theta`` of ``sum_s sum_kc G_s[k, c] x_s[k, c]`` for constant sample weights
+        ``grads`` on any signals (as in :meth:`vjp`, one set of weights), ``(n, n)``: the weights are pulled back
+        through the stages' adjoints onto the line-form signals, whose samples are linear in the line vector
+        ``z``, so the Hessian is block diagonal over the lines: ``-Re(z_l H_l)`` in a phase, ``-Im(e_l H_l)``
+        between a line's phase and its free scale, 0 between scales (``H_l`` as in :meth:`vjp`).  Exact when
+        every stage is linear (``exact_hvp``); through a NARX recursion it leaves the recursion's own curvature
+        out (the Gauss-Newton part of a second-order model)."""
+        th = self._check_theta(theta)
+        grads = {k: np.asarray(v, dtype=float) for k, v in grads.items() if v is not None}
+        if self.stages:
+            xs, states = self._forward(th)
+            for st, state in zip(reversed(self.stages), reversed(states), strict=True):
+                pub = {s: grads.pop(s) for s in list(grads) if s in st.publishes}
+                if pub:
+                    for s, g in st.adjoint(xs, state, pub).items():
+                        grads[s] = g if s not in grads else grads[s] + g
+        unknown = sorted(set(grads) - set(self._slices))
+        if unknown:
+            raise InputError(f"line_hessian: weights on signals {unknown} that the reduced space does not compute")
+        H = np.zeros((self.n, self.n))
+        if not grads:
+            return H
+        z, e, _a = self._z(th)
+        Hl = self._adjoint_lines(np.asarray(self._stack(grads), dtype=float))
+        nl = self.n_lines
+        H[np.arange(nl), np.arange(nl)] = -np.real(z * Hl)
+        if self.scale_name is not None:
+            free = np.flatnonzero(self.free_mask)
+            q = nl + np.arange(free.size)
+            off = -np.imag(e * Hl)[free]
+            H[free, q] = off
+            H[q, free] = off
+        return H
+
     def sample_jacobian(self, theta: np.ndarray, signal: str, k: np.ndarray, c: np.ndarray,
                         move: bool = False) -> np.ndarray:
         """The rows ``d x_signal[k_i, c_i] / d theta`` (shape ``(len(k), n)``), or of the periodic moves

@@ -175,6 +175,11 @@ class Settings:
         Ipopt starts of each constrained design (seeded), seed of every start.
     ipopt_options : dict
         Extra Ipopt options of the Weyl designs (``ipopt.max_iter`` ...).
+    weyl_solver : str
+        The backend of the Weyl designs (:func:`crident.solvers.solve`): ``"ipopt"`` (default) or a reduced-space
+        one (``"reduced-al"``, ``"reduced-newton"``: no lifted NARX outputs; ``benchmarks/results_reduced_blocks.md``).
+    weyl_options : dict
+        Options of ``weyl_solver`` when it is not Ipopt (Ipopt takes ``ipopt_options``).
     reduced : bool
         The quick mode (``--quick``): short periods, small ``L``; the numbers do not compare with the thesis.
     """
@@ -215,6 +220,8 @@ class Settings:
     starts: int = 1
     seed: int = 0
     ipopt_options: dict[str, Any] = field(default_factory=lambda: {"ipopt.max_iter": 1500})
+    weyl_solver: str = "ipopt"
+    weyl_options: dict[str, Any] = field(default_factory=dict)
     reduced: bool = False
 
     @classmethod
@@ -246,6 +253,11 @@ class Settings:
         if self.on_refused not in ("previous", "raise"):
             raise InputError(f"on_refused must be 'previous' or 'raise', got {self.on_refused!r}")
         require_bool("weyl_mean", self.weyl_mean)
+        if not isinstance(self.weyl_solver, str) or self.weyl_solver not in solvers.available():
+            raise InputError(f"weyl_solver must name a usable solver backend ({solvers.available()}), "
+                             f"got {self.weyl_solver!r}")
+        if not isinstance(self.weyl_options, dict):
+            raise InputError(f"weyl_options must be a dict of backend options, got {type(self.weyl_options).__name__}")
         if self.val_box >= self.box:
             raise InputError(f"val_box must be below box ({self.box}): the validation signal has lower bounds, got "
                              f"{self.val_box}")
@@ -305,12 +317,14 @@ def weyl_formulation(s: Settings, narx: Any, amplitude: float, dy: float, *, Ns:
 def solve_weyl(f: F.Formulation, s: Settings, seed: int) -> solvers.Result:
     """Seeded Weyl starts scaled into the limits and made feasible (:func:`crident.formulations.weyl_feasible_starts`:
     the predictor's lifted outputs and ``t`` at the start's own largest Weyl sum, so that Ipopt starts feasible),
-    Ipopt, the best verified kept."""
+    solved by ``s.weyl_solver`` (Ipopt by default, with ``s.ipopt_options``; another backend with
+    ``s.weyl_options``), the best verified kept."""
     x0 = weyl_feasible_starts(f, s.starts, seed=seed)
+    opts = s.ipopt_options if s.weyl_solver == "ipopt" else s.weyl_options
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", solvers.SolveWarning)
-        return solvers.solve(f, "ipopt", starts=s.starts, seed=seed, x0=x0 if s.starts > 1 else x0[0],
-                             options=dict(s.ipopt_options) or None)
+        return solvers.solve(f, s.weyl_solver, starts=s.starts, seed=seed, x0=x0 if s.starts > 1 else x0[0],
+                             options=dict(opts) or None)
 
 
 # ------------------------------------------------------------------------------------------------ metrics
