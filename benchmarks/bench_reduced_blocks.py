@@ -2,11 +2,11 @@
 
 Usage::
 
-    python benchmarks/bench_reduced_blocks.py [--cases table3,model0_90,model0_210,narx_378] [--ipopt table3,model0_90]
-        [--out benchmarks/results_reduced_blocks.json]
+    python benchmarks/bench_reduced_blocks.py [--cases table3,model0_90,model0_210,t13_378_dy0.08,...]
+        [--solvers reduced-al,reduced-newton] [--ipopt table3,model0_90] [--out benchmarks/results_reduced_blocks.json]
 
-Each case is one seeded start, solved by ``reduced-al`` (and by Ipopt from the same start where ``--ipopt`` names
-it) in a fresh subprocess; CPU seconds are the child's own (``resource.getrusage``).  Reported: the objective
+Each case is one seeded start, solved by each of ``--solvers`` (and by Ipopt from the same start where ``--ipopt``
+names it) in a fresh subprocess; CPU seconds are the child's own (``resource.getrusage``).  Reported: the objective
 (max CF(u, y), or the Weyl ``t`` in the block's units), every limit family's residual as the registry verifies it,
 and the limits recomputed on the second cycle of an independent simulation from rest (``DiscreteSS.simulate`` of
 Model0, ``NARXModel.simulate``) for the Weyl designs.
@@ -17,6 +17,12 @@ Cases:
   104 reference lines with free snow, ``min max CF(u, y)``, four limits 0.5), seed 0.
 * ``model0_90`` / ``model0_210``: :mod:`crident.reproduce.weyl_model0`'s Experiment 1 at L = 6 (one-sided rows),
   Ns = 90 (ns = 7) and the thesis' Ns = 210 (ns = 17), its seeded start scaled into the limits.
+* ``t13_378_dy0.08`` / ``t13_378_dy0.008``: Table 13's Weyl designs at the thesis' Ns = 378 (ns = 25, 75
+  harmonics, L = 6, two-sided mean rows, box 0.0085, ``|du| <= 0.01``, ``|y| <= 0.0085``, ``|dy|`` 0.08 as printed
+  or 0.008): :func:`crident.reproduce.table13.weyl_formulation` with the chain's own NARX (Table 8's cases A and B
+  at Ns = 378 on the column, :func:`table13_models`, cached), its feasible seeded start
+  (:func:`crident.formulations.weyl_feasible_starts`, seed 0); every limit recomputed on the second cycle of
+  ``NARXModel.simulate`` from rest.
 * ``narx_378``: a Table 13-sized Weyl design, Ns = 378, 75 harmonics (ns = 25), L = 6, mean sums, leading-cycle
   :class:`~crident.formulations.NARXPredictor` -- of the known stable Table 6 NARX of ``bench_narx.py`` (55
   parameters per output), not Table 13's column-fitted model (its fit needs the column runs of Table 8) -- with
@@ -29,6 +35,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 CHILD = r"""
@@ -51,6 +58,18 @@ elif case.startswith("model0"):
     lay = next(b.layout for b in f.blocks if isinstance(b, F.Multisine))
     x0 = F.weyl_start_points(lay, 1, seed=0, formulation=f)
     kw = {"x0": x0[0] if isinstance(x0, list) else x0}
+elif case.startswith("t13_378"):
+    import pickle
+    from crident.reproduce import table13
+    d = pickle.load(open(sys.argv[4], "rb"))
+    model = d["narx"]
+    s13 = table13.Settings(Ns=378, ns=25)
+    dy = 0.08 if case.endswith("0.08") else 0.008
+    f = table13.weyl_formulation(s13, model, d["amp"], dy, Ns=378, ns=25, L=s13.weyl_L, box=s13.box)
+    x0 = F.weyl_feasible_starts(f, 1, seed=0)[0]
+    kw = {"x0": x0}
+    if solver == "ipopt":
+        kw["options"] = dict(s13.ipopt_options)
 else:
     from bench_narx import known_table6
     model = known_table6()
@@ -76,6 +95,10 @@ if case != "table3":  # the limits on the second cycle of an independent simulat
         from crident.systems import to_discrete
         y, _x = to_discrete(model0(), 15.0).simulate(np.vstack([u, u]))
         lim = {"abs_u": 1.0, "du": 0.5, "abs_y": 1.0, "dy": 0.5}
+    elif case.startswith("t13_378"):
+        from crident.reproduce import table8
+        y = model.simulate(np.vstack([u, u]))
+        lim = {"du": table8.LIMITS["max_du"], "abs_y": s13.box, "dy": dy}
     else:
         y = model.simulate(np.vstack([u, u]))
         lim = {"du": 0.5, "abs_y": 1.0, "dy": 0.3}
@@ -93,10 +116,37 @@ print(json.dumps(out))
 """
 
 
-def run(case: str, solver: str, timeout: float) -> dict:
+def table13_models(path: str) -> str:
+    """Table 13's chain models at the thesis' Ns = 378 (Table 8's cases A and B on the column, the NARX and the
+    Weyl line amplitude of :func:`crident.reproduce.table13.reproduce`), pickled to ``path`` once."""
+    import pickle
+
+    import numpy as np
+
+    from crident.reproduce import table8, table13
+    from crident.signals.gamma import gamma_range
+
+    if Path(path).exists():
+        return path
+    s = table13.Settings(Ns=378, ns=25)
+    t8 = s.table8_settings()
+    col = table8.column()
+    resM = table8.design("A", t8, {}, 15.0)
+    kept = table8.run_on_column("A", col, {k: np.asarray(v) for k, v in resM.signals.items()}).cycles(table8.SKIP)
+    models = table8.fit_models(kept.u, kept.y, "auto")
+    gamma = float(round(gamma_range(np.asarray(models["arx"].gain()), [1.0, 1.0])[1]))
+    resB = table8.design("B", t8, models, gamma)
+    keptB = table8.run_on_column("B", col, {k: np.asarray(v) for k, v in resB.signals.items()}).cycles(table8.SKIP)
+    table8.refit_for_loop(models, keptB.u, keptB.y, "B", t8, gamma)
+    Path(path).write_bytes(pickle.dumps({"narx": models["narx"], "amp": table13.weyl_amplitude(s, models, gamma),
+                                         "gamma": gamma}))
+    return path
+
+
+def run(case: str, solver: str, timeout: float, models: str = "") -> dict:
     here = str(Path(__file__).resolve().parent)
     try:
-        p = subprocess.run([sys.executable, "-c", CHILD, case, solver, here], capture_output=True, text=True,
+        p = subprocess.run([sys.executable, "-c", CHILD, case, solver, here, models], capture_output=True, text=True,
                            timeout=timeout)
     except subprocess.TimeoutExpired:
         return {"case": case, "solver": solver, "status": f"stopped after {timeout:.0f} s wall"}
@@ -124,8 +174,11 @@ def markdown(rows: list[dict]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--cases", default="table3,model0_90,model0_210,narx_378")
+    ap.add_argument("--cases", default="table3,model0_90,model0_210,t13_378_dy0.08,t13_378_dy0.008")
+    ap.add_argument("--solvers", default="reduced-al,reduced-newton")
     ap.add_argument("--ipopt", default="table3,model0_90")
+    ap.add_argument("--models", default=str(Path(tempfile.gettempdir()) / "crident_table13_models_378.pkl"),
+                    help="cache of Table 13's chain models (computed when missing)")
     ap.add_argument("--timeout", type=float, default=900.0)
     ap.add_argument("--out", default=str(Path(__file__).with_name("results_reduced_blocks.json")))
     ap.add_argument("--render", default=None, help="print the Markdown table of a results JSON and stop")
@@ -134,11 +187,11 @@ def main() -> None:
         print(markdown(json.loads(Path(args.render).read_text())))
         return
     rows = []
-    for case in args.cases.split(","):
-        rows.append(run(case, "reduced-al", args.timeout))
-        print(json.dumps(rows[-1]), flush=True)
-        if case in args.ipopt.split(","):
-            rows.append(run(case, "ipopt", args.timeout))
+    cases = args.cases.split(",")
+    models = table13_models(args.models) if any(c.startswith("t13_378") for c in cases) else ""
+    for case in cases:
+        for solver in args.solvers.split(",") + (["ipopt"] if case in args.ipopt.split(",") else []):
+            rows.append(run(case, solver, args.timeout, models))
             print(json.dumps(rows[-1]), flush=True)
     Path(args.out).write_text(json.dumps(rows, indent=1) + "\n")
 

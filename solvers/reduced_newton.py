@@ -32,8 +32,11 @@ the scales' bounds.  Each iteration:
    every row; the radius doubles after a full step at the boundary and shrinks after short or failed ones.
 
 It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations; the design
-returned is the best feasible iterate.  ``warm="al"`` first runs a short augmented-Lagrangian continuation of
-:func:`crident.solvers.reduced_al.reduced_al` (no polish).  The status is ``"optimal"`` when it converged at the
+returned is the best feasible iterate.  ``warm="al"`` (the default for Weyl rows, whose seeded starts put every
+point near the box's centre) first runs a short augmented-Lagrangian continuation of
+:func:`crident.solvers.reduced_al.reduced_al` (no polish).  A failed full step gets one second-order correction
+(the rows' values at the trial point, the same model) before the backtracking; the penalty ``rho`` rises above
+the limits' multipliers.  The status is ``"optimal"`` when it converged at the
 design returned within ``feasibility_tol`` of every limit, ``"acceptable"`` when the design meets the limits on
 the iteration limit, ``"infeasible"`` otherwise; the registry verifies the design as every backend's.
 
@@ -63,22 +66,24 @@ DEFAULTS: dict[str, Any] = {
     "tol": 1e-9,
     "feasibility_tol": 1e-6,
     "margin": 1e-6,
-    "select": 0.02,
-    "select_all": 0.001,
+    "select": 0.05,
+    "select_all": 0.01,
     "rows_select": 1.0,
     "penalty": 10.0,
     "adapt_penalty": True,
+    "penalty_max": 1e4,
     "soc": True,
     "radius": 1.0,
     "radius_max": 1e4,
     "floor": 1e-4,
-    "convexify": "abs",
+    "convexify": "auto",
     "qp_tol": 1e-9,
     "qp_max_iter": 80,
     "restore_iter": 30,
     "stall": 30,
-    "warm": "none",
+    "warm": "auto",
     "warm_schedule": (8, 16),
+    "warm_beta": (30.0, 100.0, 300.0),
     "warm_iter": 100,
 }
 """The options the backend starts from (a user's options override them)."""
@@ -94,11 +99,16 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     maxima within ``select`` of the peak or a bound, every row within ``select_all``), ``rows_select`` (Weyl rows
     above ``(1 - rows_select)`` times the largest), ``penalty`` (the merit's ``rho``), ``radius`` /
     ``radius_max`` (the trust region in the Hessian's metric), ``floor`` (smallest eigenvalue kept, relative to
-    the largest), ``qp_tol`` / ``qp_max_iter`` (the interior point), ``restore_iter`` (iterations of a
-    restoration with ``rho`` a hundred times larger when the last iterate lies below the best feasible one
-    outside a limit), ``stall`` (stop after that many iterations without a better feasible point),
-    ``warm`` (``"none"`` or ``"al"``), ``warm_schedule`` (the warm start's lp exponents, or log-sum-exp
-    ``beta`` for a Weyl objective) and ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
+    the largest), ``convexify`` (``"abs"``: eigenvalues reflected, ``"clip"``: negative ones raised to the floor,
+    ``"shift"``: ``H + sigma I``; ``"auto"``: clip for Weyl rows, abs for crest factors), ``qp_tol`` /
+    ``qp_max_iter`` (the interior point), ``restore_iter`` (iterations of a restoration with ``rho`` a hundred
+    times larger when the last iterate lies below the best feasible one outside a limit), ``stall`` (stop after
+    that many iterations without a better feasible point), ``soc`` (a second-order correction when a full step
+    fails the line search), ``adapt_penalty`` (raise ``rho`` above 1.5 times the limits' multipliers, or tenfold while the QP keeps a
+    violation inside its trust region, up to ``penalty_max``),
+    ``warm`` (``"none"``, ``"al"``; ``"auto"``: ``"al"`` for a Weyl objective), ``warm_schedule`` (the warm
+    start's lp exponents), ``warm_beta`` (its log-sum-exp ``beta`` for Weyl rows) and ``warm_iter`` (its
+    L-BFGS-B iterations per outer iteration).
     """
     unknown = sorted(set(options) - set(DEFAULTS))
     if unknown:
@@ -107,15 +117,21 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("max_iter", "qp_max_iter", "warm_iter", "stall"):
         o[k] = require_int(f"reduced-newton option {k!r}", o[k], 1)
     o["restore_iter"] = require_int("reduced-newton option 'restore_iter'", o["restore_iter"], 0)
-    for k in ("tol", "feasibility_tol", "select", "rows_select", "penalty", "radius", "radius_max", "floor",
+    for k in ("tol", "feasibility_tol", "select", "rows_select", "penalty", "penalty_max", "radius", "radius_max", "floor",
               "qp_tol"):
         o[k] = require_finite(f"reduced-newton option {k!r}", o[k], positive=True)
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-newton option {k!r}", o[k], nonnegative=True)
     for k in ("soc", "adapt_penalty"):
         o[k] = require_bool(f"reduced-newton option {k!r}", o[k])
-    o["convexify"] = require_choice("reduced-newton option 'convexify'", o["convexify"], ("abs", "clip", "shift"))
-    o["warm"] = require_choice("reduced-newton option 'warm'", o["warm"], ("none", "al"))
+    o["convexify"] = require_choice("reduced-newton option 'convexify'", o["convexify"],
+                                    ("auto", "abs", "clip", "shift"))
+    o["warm"] = require_choice("reduced-newton option 'warm'", o["warm"], ("auto", "none", "al"))
+    bs = o["warm_beta"]
+    if isinstance(bs, (str, bytes)) or not hasattr(bs, "__len__") or len(bs) == 0:
+        raise InputError(f"reduced-newton option 'warm_beta' must be a non-empty sequence of numbers, got {bs!r}")
+    o["warm_beta"] = tuple(require_finite(f"reduced-newton option 'warm_beta'[{i}]", v, positive=True)
+                           for i, v in enumerate(bs))
     ws = o["warm_schedule"]
     if isinstance(ws, (str, bytes)) or not hasattr(ws, "__len__") or len(ws) == 0:
         raise InputError(f"reduced-newton option 'warm_schedule' must be a non-empty sequence of numbers, got {ws!r}")
@@ -339,11 +355,15 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
     theta = np.clip(theta, space.lb, space.ub)
     stats: dict[str, Any] = {}
     W = space.rows_objective
+    if o["warm"] == "auto":  # a Weyl start has every point near the centre: the log-sum-exp continuation first
+        o["warm"] = "al" if W is not None else "none"
+    if o["convexify"] == "auto":
+        o["convexify"] = "clip" if W is not None else "abs"
     if o["warm"] == "al":
         from crident.solvers.reduced_al import reduced_al
 
         key = "beta_schedule" if W is not None else "p_schedule"
-        sched = o["warm_schedule"] if W is not None else tuple(int(v) for v in o["warm_schedule"])
+        sched = o["warm_beta"] if W is not None else tuple(int(v) for v in o["warm_schedule"])
         theta, _st, wst = reduced_al(space, theta, {key: sched, "inner_maxiter": o["warm_iter"], "max_outer": 3,
                                                     "polish": "none", "feasibility_tol": 1e-3})
         stats["warm"] = {k: wst[k] for k in ("iterations", "evaluations", "outer", "violation")}
@@ -369,6 +389,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
     since_best = 0
     socs = socs_ok = 0
     trace: list[tuple[float, ...]] = []
+    fails = {"qp": 0, "model": 0}
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:
             if pt.viol <= feas or not pt.F < best[0] or not n_iter:
@@ -457,7 +478,8 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
             x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
             t_qp += time.process_time() - t1
             qp_its += qn
-            if qst == "failed" or not np.all(np.isfinite(x)):
+            if qst != "optimal" or not np.all(np.isfinite(x)):  # (an unfinished interior point is no model step)
+                fails["qp"] += 1
                 radius *= 0.25
                 if radius < 1e-12:
                     break
@@ -482,15 +504,20 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
                 keep_lim[li][kk[on], jj[on]] = True
             # ---- the exact penalty above the limits' multipliers (l1 norm), never lowered
             if o["adapt_penalty"] and s_ <= 1e-9:  # (with the elastic slack on, the multipliers sum to rho)
-                rho = max(rho, 1.5 * float(np.sum(z[io.size: pos])))
+                rho = min(max(rho, 1.5 * float(np.sum(z[io.size: pos]))), max(o["penalty_max"], rho))
+            elif (o["adapt_penalty"] and pt.viol > feas and 10.0 * rho <= o["penalty_max"]
+                  and float(np.max(np.abs(x[:n]))) < 0.9 * radius):  # the QP keeps a violation it could remove
+                rho *= 10.0
+                continue
             # ---- predicted decrease and the line search on the merit
             m0 = pt.merit(rho)
             lin_pred = m0 - (tau + rho * s_)
             pred = lin_pred
-            if 0.0 <= lin_pred <= o["tol"] * max(1.0, pt.F):
+            if -1e-6 * max(1.0, pt.F) <= lin_pred <= o["tol"] * max(1.0, pt.F):  # (to the QP's accuracy)
                 converged = True
                 break
             if not lin_pred > 0:  # a QP that did not solve to a descent model
+                fails["model"] += 1
                 radius = max(0.25 * radius, 1e-12)
                 continue
             alpha, accepted = 1.0, False
@@ -550,7 +577,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
     stats.update({"iterations": total, "qp_iterations": qp_its, "rows": maxrows, "objective": hist,
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "seconds_hessian": t_h, "radius": radius, "soc": socs, "soc_accepted": socs_ok, "penalty": rho,
-                  "objective_rows": n_obj, "trace": trace})
+                  "objective_rows": n_obj, "trace": trace, "failures": fails})
     return out, status, stats
 
 

@@ -306,3 +306,116 @@ def test_reduced_sqp_refuses_a_model_with_a_time_domain_stage() -> None:
     with pytest.raises(InputError, match="time-domain stage"):
         sqp_space(f)  # ... but reduced-sqp does not
     assert choose(f) != "reduced-sqp"
+
+
+# ------------------------------------------------------------------------------------------ second order
+def _casadi_lagrangian_hessian(f: F.Formulation, R: ReducedSpace, th: np.ndarray, obj_w: np.ndarray,
+                               lim_w: list[np.ndarray]) -> np.ndarray:
+    """The CasADi Hessian in theta of ``sum_i w_i c_i + sum_j v_j g_j / scale_j``: ``c`` the Weyl rows (mean
+    sums) or every target sample ``|x|/rms`` (the signs at ``th``, the rms from the graph), ``g`` the model's
+    limit rows (the CasADi graph of the unlifted model: no lifted variables)."""
+    from crident.solvers.reduced_al import _row_scales
+
+    g = F.Formulation(blocks=f.blocks, lift=False)
+    ctx = g.build(CasadiOps("MX"))
+    assert not ctx.lifted
+    names = [R.phase_name] + ([R.scale_name] if R.scale_name else [])
+    theta = ca.vertcat(*[ctx.var_expr[k] for k in names])
+    others = [k for k in ctx.variables if k not in names]  # t: enters every row linearly, no curvature in theta
+    zero = {k: ca.DM.zeros(*ctx.var_expr[k].shape) for k in others}
+    lag = 0
+    W = R.rows_objective
+    if W is not None:
+        blk = R.objective_block
+        fams = [f"{blk.name}.cos_upper", f"{blk.name}.sin_upper"]
+        fams += [f"{blk.name}.cos_lower"] if W.cos_lower else []
+        fams += [f"{blk.name}.sin_lower"] if W.sin_lower else []
+        byname = {c.name: c for c in ctx.constraints}
+        rows = ca.vertcat(*[ca.vec(byname[n].lhs - ca.DM(byname[n].bound)) for n in fams]) / W.scale
+        lag += ca.dot(ca.DM(obj_w), rows)
+    else:
+        xs = R.samples(th)
+        for i, t in enumerate(R.targets):
+            x = ctx.signals[t.signal][:, t.channel]
+            rms = ca.sqrt(ca.sumsqr(x) / R.Ns)
+            sg = np.where(xs[t.signal][:, t.channel] >= 0, 1.0, -1.0)
+            lag += ca.dot(ca.DM(obj_w[i * R.Ns:(i + 1) * R.Ns] * sg), x) / rms
+    byname = {c.name: c for c in ctx.constraints}
+    for lim, v, sc in zip(R.limits, lim_w, _row_scales(R), strict=True):
+        c = byname[lim.name]
+        lag += ca.dot(ca.DM(v.reshape(-1, order="F")), ca.vec(c.lhs - ca.DM(c.bound))) / sc
+    lag = ca.substitute(lag, ca.vertcat(*[ctx.var_expr[k] for k in others]),
+                        ca.vertcat(*[zero[k] for k in others])) if others else lag
+    fn = ca.Function("h", [theta], [ca.hessian(lag, theta)[0]])
+    return np.asarray(fn(th))
+
+
+def _snow_cf() -> tuple[F.Formulation, dict[str, np.ndarray]]:
+    lay = layouts.zippered(2, 40, 15.0, 4, na=3, snow=(0.0, 3.0), amplitude=0.3)
+    f = F.Formulation(blocks=[F.Multisine(lay, free="phases+snow", name="r"),
+                              F.LinearSteadyState(model0(), input="r", name="y"), F.CrestFactor(("r", "y")),
+                              F.MoveLimit("y", 40.0), F.AmplitudeLimit("r", max_abs=1.4)], lift=False)
+    return f, f.initial_point(np.random.default_rng(5))
+
+
+@pytest.mark.parametrize("name", ["weyl_from_rest_two_sided", "weyl_from_rest_one_sided", "snow_cf"])
+def test_lagrangian_hessian_equals_casadi(name: str) -> None:
+    """The second-order model of reduced-newton (line Hessian through the FromRest stage, the Weyl rows'
+    per-sample curvature, a crest factor's variable rms) is the exact Hessian of the Lagrangian."""
+    from crident.solvers.reduced_al import _row_scales
+    from crident.solvers.reduced_newton import lagrangian_hessian
+
+    f, x = _snow_cf() if name == "snow_cf" else MODELS[name]()
+    R = ReducedSpace(f)
+    assert R.exact_hvp
+    th = R.theta(x)
+    rng = np.random.default_rng(11)
+    n_obj = R.rows_objective.n_rows if R.rows_objective is not None else R.Ns * len(R.targets)
+    w = rng.uniform(0.0, 1.0, n_obj)
+    v = [rng.uniform(0.0, 1.0, (R.Ns, len(lim.channels))) for lim in R.limits]
+    H = lagrangian_hessian(R, th, w, v, _row_scales(R))
+    _close(H, _casadi_lagrangian_hessian(f, R, th, w, v))
+    # the line Hessian alone: the Hessian of a weighted sum of samples of every signal
+    G = {s: rng.standard_normal((R.Ns, R.widths[s])) for s in ("u", "y") if s in R.widths}
+    Hl = R.line_hessian(th, G)
+    assert np.allclose(Hl, Hl.T, rtol=0, atol=1e-14 * max(1.0, float(np.max(np.abs(Hl)))))
+    d = rng.standard_normal(R.n)
+    e = 1e-5
+    lin = lambda t: R.vjp(t, G)  # noqa: E731 - the gradient of sum G x
+    _close(Hl @ d, (lin(th + e * d) - lin(th - e * d)) / (2 * e), rtol=1e-6)
+
+
+def test_reduced_newton_refuses_a_crest_factor_through_a_recursion_naming_the_block() -> None:
+    from crident.solvers.reduced_newton import newton_space
+
+    lay = layouts.zippered(2, NS, 1.0, 4, na=2)
+    f = F.Formulation(blocks=[F.Multisine(lay), F.NARXPredictor(_narx(), transient="leading-cycle", name="y"),
+                              F.CrestFactor(("u", "y")), F.AmplitudeLimit("y", max_abs=2.0)], lift=False)
+    ReducedSpace(f)  # the evaluator covers it
+    with pytest.raises(InputError, match="'y'.*NARXPredictor.*recursion"):
+        newton_space(f)
+    ok, why = backend("reduced-newton").accepts(f)
+    assert not ok and "'y'" in why
+
+
+def test_reduced_newton_solves_small_designs_verified() -> None:
+    from crident.solvers.reduced_al import reduced_al
+    from crident.solvers.reduced_newton import DEFAULTS
+
+    f, x = _weyl_from_rest(True)
+    R = ReducedSpace(f)
+    res = solve(f, "reduced-newton", x0=x, options={"max_iter": 40})
+    assert res.feasible and res.max_residual <= 1e-6, (res.status, res.max_residual)
+    assert res.status == "optimal"  # the QP's predicted decrease vanished at the design returned
+    warm, _st, _s = reduced_al(R, R.theta(x), {"beta_schedule": DEFAULTS["warm_beta"], "max_outer": 3,
+                                              "inner_maxiter": DEFAULTS["warm_iter"], "polish": "none",
+                                              "feasibility_tol": 1e-3})
+    assert res.objective <= R.objective(warm) * (1 + 1e-9)  # at or below its warm start
+    assert R.objective(R.theta(res.values)) == pytest.approx(res.objective, rel=1e-9)
+    g, _ = _snow_cf()
+    S = ReducedSpace(g)
+    x0 = __import__("crident.solvers.strategies", fromlist=["start_points"]).start_points(g, 1, 0)[0]
+    r2 = solve(g, "reduced-newton", x0=x0, options={"max_iter": 60})
+    assert r2.objective < 0.8 * S.objective(S.theta(x0))
+    assert r2.feasible and max(v for k, v in r2.residuals.items() if k.startswith("limit_")) <= 1e-6
+    assert float(S.crest_factors(S.theta(r2.values)).max()) == pytest.approx(r2.objective, rel=1e-9)
