@@ -104,8 +104,8 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     ``qp_max_iter`` (the interior point), ``restore_iter`` (iterations of a restoration with ``rho`` a hundred
     times larger when the last iterate lies below the best feasible one outside a limit), ``stall`` (stop after
     that many iterations without a better feasible point), ``soc`` (a second-order correction when a full step
-    fails the line search), ``adapt_penalty`` (raise ``rho`` above 1.5 times the limits' multipliers, or tenfold while the QP keeps a
-    violation inside its trust region, up to ``penalty_max``),
+    fails the line search), ``adapt_penalty`` (raise ``rho`` above 1.5 times the limits' multipliers, or
+    tenfold while the QP keeps a violation inside its trust region, up to ``penalty_max``),
     ``warm`` (``"none"``, ``"al"``; ``"auto"``: ``"al"`` for a Weyl objective), ``warm_schedule`` (the warm
     start's lp exponents), ``warm_beta`` (its log-sum-exp ``beta`` for Weyl rows) and ``warm_iter`` (its
     L-BFGS-B iterations per outer iteration).
@@ -117,8 +117,8 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("max_iter", "qp_max_iter", "warm_iter", "stall"):
         o[k] = require_int(f"reduced-newton option {k!r}", o[k], 1)
     o["restore_iter"] = require_int("reduced-newton option 'restore_iter'", o["restore_iter"], 0)
-    for k in ("tol", "feasibility_tol", "select", "rows_select", "penalty", "penalty_max", "radius", "radius_max", "floor",
-              "qp_tol"):
+    for k in ("tol", "feasibility_tol", "select", "rows_select", "penalty", "penalty_max", "radius", "radius_max",
+              "floor", "qp_tol"):
         o[k] = require_finite(f"reduced-newton option {k!r}", o[k], positive=True)
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-newton option {k!r}", o[k], nonnegative=True)
