@@ -71,14 +71,14 @@ DEFAULTS: dict[str, Any] = {
     "rows_select": 1.0,
     "penalty": 10.0,
     "adapt_penalty": True,
-    "penalty_max": 1e4,
+    "penalty_max": 1e3,
     "soc": True,
     "radius": 1.0,
     "radius_max": 1e4,
     "floor": 1e-4,
     "convexify": "auto",
     "qp_tol": 1e-9,
-    "qp_max_iter": 80,
+    "qp_max_iter": 100,
     "restore_iter": 30,
     "stall": 30,
     "warm": "auto",
@@ -478,7 +478,10 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
             x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
             t_qp += time.process_time() - t1
             qp_its += qn
-            if qst != "optimal" or not np.all(np.isfinite(x)):  # (an unfinished interior point is no model step)
+            bad = qst == "failed" or not np.all(np.isfinite(x))
+            if not bad and qst != "optimal":  # an unfinished interior point: its point if it meets the QP's rows
+                bad = float(np.max(A @ x - b, initial=0.0)) > 1e-6 * (1.0 + float(np.max(np.abs(b), initial=0.0)))
+            if bad:
                 fails["qp"] += 1
                 radius *= 0.25
                 if radius < 1e-12:
