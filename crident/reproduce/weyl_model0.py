@@ -180,9 +180,9 @@ class Settings:
     @classmethod
     def quick(cls) -> Settings:
         """The quick mode (tests, a first look): ``Ns = 24``, ``ns = 2``, ``L`` 1-2, two eps, one start, two
-        seeds."""
+        seeds (the sensitivity cases on the first seed only)."""
         return cls(Ns=24, ns=2, exp1_L=(1, 2), exp2_L=1, exp2_eps=(1e-2, 1e-4), pareto_cf=(1.6, 2.0, None),
-                   pareto_L=2, starts=1, seeds=2, reduced=True)
+                   pareto_L=2, starts=1, seeds=2, sensitivity_seeds=1, reduced=True)
 
     def seed_list(self) -> list[int]:
         """The seeds of the designs, ``seed .. seed + seeds - 1``."""
