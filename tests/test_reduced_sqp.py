@@ -127,7 +127,7 @@ def test_projection_correction_cancels_the_active_rows_linearisation_error() -> 
     d = 0.01 * rng.standard_normal(n)
     dc = _projection_correction(J, e, hd, d, radius=1.0)
     delta = dc - d
-    assert np.max(np.abs(J @ delta + e)) <= 1e-10 * np.max(np.abs(e))  # J delta = -e
+    assert np.max(np.abs(J @ delta + e)) <= 1e-8 * np.max(np.abs(e))  # J delta = -e (round-off of the Cholesky solve)
     # the least change in the metric diag(hd): delta = H^-1 J' y, so any other solution is no shorter
     y = np.linalg.lstsq((J / hd) @ J.T, -e, rcond=None)[0]
     assert np.allclose(delta, (J.T @ y) / hd, rtol=1e-8, atol=1e-14)

@@ -114,8 +114,8 @@ def test_session_toml_reruns_as_it_is(run, tmp_path):
     (["table10", "--seeds", "3"], "--seeds: only fig35 takes it .*not table10"),
     (["table11", "--seeds", "0"], "--seeds: must be an integer >= 1"),
     (["table11", "--starts", "0"], "--starts"),
-    (["table10", "--workers", "2"], "--workers: only table11 takes it"),
-    (["table11", "--workers", "0"], "--workers: must be an integer >= 1"),
+    (["table10", "--workers", "two"], "--workers: must be an integer >= 1, got 'two'"),
+    (["table11", "--workers", "0"], "--workers: must be an integer in 1 .. 10000, got 0"),
 ])
 def test_refusals(argv, pattern, tmp_path, capsys):
     import re

@@ -92,7 +92,8 @@ def test_acceptance_and_medians(run: Path) -> None:
     # the medians recomputed from the rows
     for e in W.summary(rows):
         rs = [r for r in rows if W._group_key(r) == (e["experiment"], e["case"])]
-        assert e["n"] == len(rs) == 2
+        # quick mode: two seeds, the sensitivity cases on the first seed only
+        assert e["n"] == len(rs) == (1 if e["experiment"] in ("1-one-sided", "1-ch2-limits") else 2)
         for k in (*W.SUMMARY_KEYS, *W.EXTRA_KEYS):
             assert e[k]["median"] == pytest.approx(np.median([r["uniformity"][k] for r in rs]), rel=1e-12)
     e1 = [e for e in W.summary(rows) if e["experiment"] == "1"]
