@@ -20,7 +20,11 @@ Each iteration:
    trust region ``|d| <= radius``, solved densely by a primal-dual interior point (:func:`dense_qp`:
    Mehrotra's predictor-corrector from the zero step with the level and the slack just above every row, each
    iteration one BLAS ``syrk`` and one LAPACK Cholesky factorisation of the ``n x n`` normal matrix
-   ``H + A' D A``; the row Jacobians are dense but small).
+   ``H + A' D A``; the row Jacobians are dense but small).  ``working_set=band`` solves it instead on a
+   working set of its rows (:func:`working_set_qp`: the last QP's active rows and the rows within ``band`` of
+   the top, then every row the solution violates, until none is; the same QP solution).  It is off by
+   default: at ``Ns = 916`` and ``2048`` it halves the rows of a solve but needs about two solves per QP, so
+   it was no faster (``benchmarks/results_reduced.md``).
 4. *globalisation*: a backtracking line search on the exact merit ``F(phi) + rho max(0, max_i g_i)`` (every
    sample, every row), Armijo on the QP's linear predicted decrease.  When the full step fails, its projection
    correction is tried first (``correction="projection"``): the least change ``delta`` in the metric
@@ -63,7 +67,7 @@ from crident import interrupt
 from crident.errors import InputError, require_bool, require_choice, require_finite, require_int
 
 __all__ = ["DEFAULTS", "ReducedSQPBackend", "check_reduced_sqp_options", "dense_qp", "reduced_sqp",
-           "sqp_space"]
+           "sqp_space", "working_set_qp"]
 
 DEFAULTS: dict[str, Any] = {
     "max_iter": 200,
@@ -81,6 +85,7 @@ DEFAULTS: dict[str, Any] = {
     "qp_max_iter": 60,
     "soc": False,
     "correction": "projection",
+    "working_set": None,
     "restore_iter": 30,
     "restore_penalty": 100.0,
     "warm": "al",
@@ -102,7 +107,10 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
     (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
     point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or ``"none"``),
-    ``soc`` (second-order corrections by a second QP), ``restore_iter`` / ``restore_penalty`` (the restoration
+    ``working_set`` (the QP solved on a working set of its rows, :func:`working_set_qp`, first the last QP's
+    active rows and the rows within ``working_set`` (relative) of the top or of a bound; ``None``: every
+    selected row in one solve; the same QP solution either way), ``soc`` (second-order corrections by a second
+    QP), ``restore_iter`` / ``restore_penalty`` (the restoration
     phase's iterations and the factor on ``rho``), ``warm`` (``"none"``
     or ``"al"``: a short augmented-Lagrangian lp continuation first), ``warm_p`` (its even exponents) and
     ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
@@ -121,6 +129,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
     o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
+    if o["working_set"] is not None:
+        o["working_set"] = require_finite("reduced-sqp option 'working_set'", o["working_set"], nonnegative=True)
     o["correction"] = require_choice("reduced-sqp option 'correction'", o["correction"], ("projection", "none"))
     o["warm"] = require_choice("reduced-sqp option 'warm'", o["warm"], ("none", "al"))
     ps = o["warm_p"]
@@ -250,6 +260,65 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
             status = "failed"
             break
     return x, z, status, it
+
+
+def working_set_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                   work: np.ndarray, tol: float = 1e-8, max_iter: int = 60, x0: np.ndarray | None = None,
+                   max_rounds: int = 6) -> tuple[np.ndarray, np.ndarray, str, int, dict[str, int]]:
+    """The QP of :func:`dense_qp` solved on a working set of its rows: :func:`dense_qp` on the rows ``work``,
+    then every row the solution violates joins the set and the QP is solved again, until no row outside the
+    set is violated (beyond ``tol`` relative to the right-hand sides, the interior point's own feasibility
+    test).
+
+    The answer is then the whole QP's: the rows left out meet the solution and carry zero multipliers, so the
+    whole QP's KKT conditions hold to the interior point's tolerance.  It pays when few rows are active and the
+    active ones are known in advance (the SQP's last active rows and the rows at the top): the normal matrix of
+    each interior-point iteration costs ``O(rows n^2)``.
+
+    Parameters
+    ----------
+    h, c, A, b, lo, hi, tol, max_iter :
+        As in :func:`dense_qp`.
+    work : numpy.ndarray of bool, shape (m,)
+        The first working set.
+    x0 : numpy.ndarray, shape (n,), optional
+        A start of :func:`dense_qp` (each round starts from it; it should meet every row of ``A``, as the SQP's
+        zero step with the level and the slack above every row does).
+    max_rounds : int
+        After this many rounds the last one holds every row.
+
+    Returns
+    -------
+    x, z, status, iterations :
+        As in :func:`dense_qp`; ``z`` holds a multiplier for every row of ``A`` (zero outside the last set),
+        ``iterations`` counts the interior-point iterations of every round.
+    info : dict
+        ``rounds`` (QP solves) and ``rows`` (the last working set's size).
+    """
+    m = b.size
+    W = np.asarray(work, dtype=bool).reshape(-1).copy()
+    if W.shape != (m,):
+        raise InputError(f"working_set_qp: work must be {m} booleans, got shape {W.shape}")
+    require_int("working_set_qp: max_rounds", max_rounds, 1)
+    scale_b = 1.0 + float(np.max(np.abs(b), initial=0.0))
+    its = 0
+    rounds = 0
+    while True:
+        rounds += 1
+        if rounds >= max_rounds:
+            W[:] = True
+        idx = np.flatnonzero(W)
+        x, zw, status, it = dense_qp(h, c, A[idx], b[idx], lo, hi, tol=tol, max_iter=max_iter, x0=x0)
+        its += it
+        z = np.zeros(m)
+        z[idx] = zw
+        if status == "failed" or W.all():
+            break
+        viol = (A @ x - b > tol * scale_b) & ~W
+        if not viol.any():
+            break
+        W |= viol
+    return x, z, status, its, {"rounds": rounds, "rows": int(W.sum())}
 
 
 def _ipm_step(st: tuple[np.ndarray, ...], rc: np.ndarray, rcu: np.ndarray, rcl: np.ndarray
@@ -452,6 +521,9 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     pred = np.inf
     t_qp = 0.0
     socs = socs_ok = corr = corr_ok = 0
+    band = o["working_set"]
+    bw = 0.0 if band is None else band
+    qrounds = qrows = qsolves = 0
     total = 0
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
@@ -467,15 +539,19 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             blocks_a: list[np.ndarray] = []
             blocks_b: list[np.ndarray] = []
             ids: list[tuple[tuple[str, int], np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+            works: list[np.ndarray] = []  # the first working set of the QP: the last active rows and the top
             for ti, (t, y, r) in enumerate(zip(space.targets, pt.ys, rms, strict=True)):
                 a = np.abs(y)
                 pick = _widen((a >= pt.F * (1.0 - sel)) & _local_max(a), a, nb) | (a >= pt.F * (1.0 - sel_all))
                 prev = keep.get(("t", ti))
+                top = a >= pt.F * (1.0 - bw)
                 if prev is not None:
                     pick[prev] = True
+                    top[prev] = True
                 k = np.flatnonzero(pick)
                 if not k.size:
                     continue
+                works.append(top[k])
                 sg = np.where(y[k] >= 0, 1.0, -1.0)
                 J = space.sample_jacobian(theta, t.signal, k, np.full(k.size, t.channel)) * (sg / r)[:, None]
                 ids.append((("t", ti), k, np.full(k.size, t.channel), sg / r, sg))
@@ -484,11 +560,14 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             for li, (lim, g, sc) in enumerate(zip(space.limits, pt.rows, scales, strict=True)):
                 pick = _widen((g >= -sel) & _local_max(g), g, nb) | (g >= -sel_all)
                 prev = keep.get(("l", li))
+                top = g >= -bw
                 if prev is not None:
                     pick.reshape(-1)[prev] = True
+                    top.reshape(-1)[prev] = True
                 kk, jj = np.nonzero(pick)
                 if not kk.size:
                     continue
+                works.append(top[kk, jj])
                 ch = np.asarray(lim.channels)[jj]
                 J = space.sample_jacobian(theta, lim.signal, kk, ch, move=lim.move) * (lim.sign / sc)
                 ids.append((("l", li), np.ravel_multi_index((kk, jj), g.shape), ch, np.full(kk.size, lim.sign / sc),
@@ -516,9 +595,18 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             xs0 = np.zeros(n + 2)
             xs0[n] = float(np.max(-b[:nt], initial=0.0)) + 1e-3
             xs0[n + 1] = max(0.0, float(np.max(-b[nt:], initial=0.0))) + 1e-3
-            x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
+            if band is None:
+                x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
+                qrounds += 1
+                qrows += b.size
+            else:
+                x, z, qst, qn, qinfo = working_set_qp(h, cost, A, b, lo, hi, np.concatenate(works),
+                                                      tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
+                qrounds += qinfo["rounds"]
+                qrows += qinfo["rows"]
             t_qp += time.process_time() - t1
             qp_its += qn
+            qsolves += 1
             if qst == "failed":
                 radius *= 0.25
                 if radius < 1e-9:
@@ -609,6 +697,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "soc": socs, "soc_accepted": socs_ok,
                   "corrections": corr, "corrections_accepted": corr_ok, "penalty": rho,
+                  "qp_rounds": qrounds, "qp_rows_mean": qrows / max(qsolves, 1),
                   "radius": radius})
     return out, status, stats
 

@@ -116,6 +116,82 @@ def test_dense_qp_from_a_start_and_with_a_dense_hessian_meets_clarabel(seed: int
         dense_qp(h, c, A, b, lo, hi, x0=np.zeros(3))
 
 
+def _sqp_like_qp(seed: int, n: int = 40, mt: int = 300, ml: int = 200):
+    """The SQP's QP on random data: ``min tau + 2 s + d' diag(h) d / 2`` with target rows ``J d - tau <= -y``,
+    elastic limit rows ``G d - s <= -g`` and a box ``|d| <= 0.3``; few of the many rows are active."""
+    rng = np.random.default_rng(seed)
+    J = rng.standard_normal((mt, n))
+    G = rng.standard_normal((ml, n))
+    y = 1.0 + 0.2 * rng.random(mt)  # the rows' values at the zero step: a few near the top
+    g = -0.3 * rng.random(ml)  # limit rows below their bounds, a few near them
+    A = np.vstack([np.hstack([J, -np.ones((mt, 1)), np.zeros((mt, 1))]),
+                   np.hstack([G, np.zeros((ml, 1)), -np.ones((ml, 1))])])
+    b = np.r_[-y, -g]
+    h = np.r_[1.0 + rng.random(n), 0.0, 0.0]
+    c = np.r_[np.zeros(n), 1.0, 2.0]
+    lo = np.r_[np.full(n, -0.3), -np.inf, 0.0]
+    hi = np.r_[np.full(n, 0.3), np.inf, np.inf]
+    x0 = np.r_[np.zeros(n), float(np.max(y)) + 1e-3, 1e-3]
+    return h, c, A, b, lo, hi, x0, y, g
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_working_set_qp_is_the_whole_qp_and_meets_clarabel(seed: int) -> None:
+    import cvxpy as cp
+    from crident.solvers.reduced_sqp import working_set_qp
+
+    h, c, A, b, lo, hi, x0, y, g = _sqp_like_qp(seed)
+    n = c.size
+    m = b.size
+    work = np.r_[y >= np.max(y) - 0.01, g >= -0.01]  # the top rows only: too few, rows must join
+    x, z, status, _it, info = working_set_qp(h, c, A, b, lo, hi, work, tol=1e-10, x0=x0)
+    assert status == "optimal" and info["rounds"] >= 2 and info["rows"] < m
+    full, zf, st_full, _ = dense_qp(h, c, A, b, lo, hi, tol=1e-10, x0=x0)
+    assert st_full == "optimal"
+    obj = lambda v: float(c @ v + 0.5 * np.sum(h * v * v))  # noqa: E731
+    assert obj(x) == pytest.approx(obj(full), abs=1e-8)
+    assert np.max(np.abs(x - full)) <= 1e-5
+    # the KKT conditions of the whole QP, with a multiplier for every row
+    assert z.shape == (m,) and np.min(z) >= 0
+    assert np.max(A @ x - b) <= 1e-9  # every row met, also those never in the working set
+    grad = h * x + c + A.T @ z
+    free = (x > lo + 1e-7) & (x < hi - 1e-7)
+    assert np.max(np.abs(grad[free]), initial=0.0) <= 1e-7
+    assert np.all(grad[x <= lo + 1e-7] >= -1e-7) and np.all(grad[x >= hi - 1e-7] <= 1e-7)
+    assert abs(float(z @ (A @ x - b))) <= 1e-8
+    assert np.max(np.abs(z - zf)) <= 1e-5 * (1.0 + np.max(zf))  # the same multipliers as the whole QP's
+    X = cp.Variable(n)
+    ref = cp.Problem(cp.Minimize(c @ X + 0.5 * cp.sum(cp.multiply(h, cp.square(X)))),
+                     [A @ X <= b, X[: n - 2] >= lo[: n - 2], X[: n - 2] <= hi[: n - 2], X[n - 1] >= 0])
+    ref.solve(solver=cp.CLARABEL)
+    assert obj(x) == pytest.approx(ref.value, abs=1e-7)
+    # a working set that holds the active rows needs one round; max_rounds=1 is the whole QP at once
+    act = zf > 1e-8
+    x1, _z1, st1, _i1, info1 = working_set_qp(h, c, A, b, lo, hi, act | work, tol=1e-10, x0=x0)
+    assert st1 == "optimal" and info1["rounds"] == 1 and obj(x1) == pytest.approx(obj(full), abs=1e-8)
+    _x2, _z2, _s2, _i2, info2 = working_set_qp(h, c, A, b, lo, hi, work, tol=1e-10, x0=x0, max_rounds=1)
+    assert info2 == {"rounds": 1, "rows": m}
+    with pytest.raises(InputError, match="work"):
+        working_set_qp(h, c, A, b, lo, hi, work[:5])
+
+
+def test_reduced_sqp_working_set_gives_the_whole_qps_iterates() -> None:
+    """The SQP with the working-set QP and with every selected row in one QP take the same steps (the same QP
+    solutions to the interior point's tolerance, differences that grow slowly over the iterations)."""
+    f = _tight()
+    R = sqp_space(f)
+    th0 = R.theta(_start(f, 0))
+    opts = {"warm": "none", "max_iter": 12, "restore_iter": 0, "qp_tol": 1e-10}
+    a, _sa, st_a = reduced_sqp(R, th0, {**opts, "working_set": 0.002})
+    b, _sb, st_b = reduced_sqp(R, th0, {**opts, "working_set": None})
+    assert st_a["iterations"] == st_b["iterations"] == 12
+    assert st_a["qp_rows_mean"] < st_b["qp_rows_mean"]  # fewer rows per QP
+    diff = np.abs(np.asarray(st_a["objective"]) - np.asarray(st_b["objective"]))
+    # the QPs agree to the interior point's tolerance; the iterates' small differences then grow slowly
+    assert np.max(diff[:4]) <= 1e-6 and np.max(diff) <= 1e-4
+    assert abs(R.objective(a) - R.objective(b)) <= 1e-4
+
+
 def test_projection_correction_cancels_the_active_rows_linearisation_error() -> None:
     from crident.solvers.reduced_sqp import _projection_correction
 
