@@ -37,7 +37,11 @@ It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
 ``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows.  By default
 (``warm="al"``) a short lp continuation under the augmented Lagrangian
-(:func:`crident.solvers.reduced_al.reduced_al`, no polish) gives the start; ``soc=True`` adds a second-order
+(:func:`crident.solvers.reduced_al.reduced_al`, no polish; ``p = 8, 16, 32``, at most ``warm_iter = 300``
+L-BFGS-B iterations per outer iteration) gives the start.  How far the warm start gets decides much of the
+rest: at ``Ns = 916`` (three seeds) 300 iterations instead of 100 end 0.6-2 % lower and within 0.5 % of
+Ipopt's crest factor from the same start, and at ``Ns = 2048`` it took the SQP from 154 iterations to 86
+(``benchmarks/results_reduced.md``); ``soc=True`` adds a second-order
 correction by one more QP when the full step and its projection correction fail the line search (at
 ``Ns = 916`` it cost more than it saved).
 
@@ -90,7 +94,7 @@ DEFAULTS: dict[str, Any] = {
     "restore_penalty": 100.0,
     "warm": "al",
     "warm_p": (8, 16, 32),
-    "warm_iter": 100,
+    "warm_iter": 300,
 }
 """The options the backend starts from (a user's options override them)."""
 
@@ -485,7 +489,9 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     status : str
         ``"optimal"``, ``"acceptable"`` or ``"infeasible"``.
     stats : dict
-        ``iterations`` (SQP), ``qp_iterations`` (interior-point iterations in all), ``rows`` (largest QP),
+        ``iterations`` (SQP, the restoration phase's included), ``restoration_iterations``, ``qp_iterations``
+        (interior-point iterations in all), ``rows`` (largest QP), ``qp_rounds`` / ``qp_rows_mean`` (QP solves
+        and rows per QP, of the working set when ``working_set`` is on), ``penalty`` (the last ``rho``),
         ``objective`` (history of ``F``), ``violation`` (final, relative), ``predicted`` (last predicted
         decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any), ``steps`` (per
         accepted iteration: step length, radius, linear predicted decrease, whether the projection correction was
@@ -523,7 +529,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     socs = socs_ok = corr = corr_ok = 0
     band = o["working_set"]
     bw = 0.0 if band is None else band
-    qrounds = qrows = qsolves = 0
+    qrounds = qrows = qsolves = restoring = 0
     total = 0
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
@@ -533,6 +539,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             converged = False
         for _ in range(n_iter):
             total += 1
+            restoring += phase
             interrupt.check("reduced-sqp solve")
             theta = pt.theta
             # ---- rows near the active peaks
@@ -697,7 +704,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                   "violation": fin.viol, "predicted": float(pred), "converged": converged, "seconds_qp": t_qp,
                   "soc": socs, "soc_accepted": socs_ok,
                   "corrections": corr, "corrections_accepted": corr_ok, "penalty": rho,
-                  "qp_rounds": qrounds, "qp_rows_mean": qrows / max(qsolves, 1),
+                  "restoration_iterations": restoring, "qp_rounds": qrounds, "qp_rows_mean": qrows / max(qsolves, 1),
                   "radius": radius})
     return out, status, stats
 

@@ -188,6 +188,29 @@ def test_hessian_vector_products_match_differences(name: str) -> None:
     _hvp_fd(R, al)
 
 
+@pytest.mark.parametrize("name", ["min_max_cf_limits", "decoupler", "three_inputs", "three_inputs_snow"])
+def test_augmented_lagrangian_on_arrays_is_its_generic_path(name: str) -> None:
+    """The augmented Lagrangian's numpy path (plain arrays) gives the value and gradients of its generic path
+    (the one dual numbers take, which the Hessian-vector test above checks against differences)."""
+    from crident.solvers.reduced import Dual
+
+    R = ReducedSpace(MODELS[name]())
+    rng = np.random.default_rng(7)
+    th = R.theta(R.formulation.initial_point(rng))
+    lam = [rng.uniform(0, 1, (R.Ns, len(r.channels))) * (rng.random((R.Ns, 1)) < 0.5) for r in R.limits]
+    al = AugmentedLagrangian(R, LpSurrogate(R, 6), lam, 3.0, [float(np.max(np.abs(r.bound))) for r in R.limits],
+                             margin=1e-3)
+    v, g = al(R.samples(th))
+    vd, gd = al(R.samples(Dual(th, np.zeros(R.n))))
+    assert isinstance(v, float) and v == pytest.approx(float(vd.v), rel=1e-13)
+    assert sorted(g) == sorted(gd)
+    for s in g:
+        _close(np.asarray(g[s]), np.asarray(gd[s].v), rtol=1e-12)
+    assert np.any(np.abs(np.concatenate([np.asarray(g[s]).ravel() for s in g])) > 0)
+    f0, _g0 = LpSurrogate(R, 6)(R.samples(th))
+    assert abs(v - float(f0)) > 1e-6 * abs(float(f0))  # the limits' part is there (random multipliers)
+
+
 def test_gauss_newton_jacobian_is_the_jvp() -> None:
     R = ReducedSpace(_three_inputs("phases+snow"))
     th = R.theta(R.formulation.initial_point(np.random.default_rng(0)))
