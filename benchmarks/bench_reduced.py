@@ -11,6 +11,7 @@ Usage::
 
     python benchmarks/bench_reduced.py [--Ns 316 916 2048] [--seeds 0 1 2] [--methods auto reduced-al]
                                        [--ipopt-json FILE] [--no-ipopt] [--out benchmarks/results_reduced.md]
+                                       [--options '{"warm_iter": 100}']
 
 Sizes: ``Ns = 916`` is the issue's case (78 lines per channel); ``316`` keeps 27 lines at the same amplitude
 (the earlier benchmark's definition); ``2048`` and ``8192`` keep the band (``ns = 78 Ns / 916`` lines) and scale
@@ -96,6 +97,8 @@ def main() -> None:
     ap.add_argument("--no-ipopt", action="store_true", help="skip the Ipopt reference (not even from the file)")
     ap.add_argument("--ipopt-only", action="store_true")
     ap.add_argument("--out", type=Path, default=HERE / "results_reduced.md")
+    ap.add_argument("--options", type=json.loads, default=None,
+                    help="JSON options for the methods other than Ipopt, e.g. '{\"warm_iter\": 100}'")
     a = ap.parse_args()
 
     ref: dict[str, dict] = {}
@@ -115,7 +118,7 @@ def main() -> None:
                 continue
             res = []
             for m in a.methods:
-                r = run(f, m, start(f, seed))
+                r = run(f, m, start(f, seed), a.options)
                 r["method"] = m
                 print(Ns, seed, r, flush=True)
                 res.append(r)
@@ -130,7 +133,8 @@ def write(a: argparse.Namespace, rows: list) -> None:
         "# Reduced-space backends (`reduced-sqp` through `auto`, `reduced-al`) against Ipopt",
         "",
         f"`python benchmarks/bench_reduced.py --Ns {' '.join(map(str, a.Ns))} --seeds {' '.join(map(str, a.seeds))} "
-        f"--methods {' '.join(a.methods)}`, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+        f"--methods {' '.join(a.methods)}{' --options ' + repr(json.dumps(a.options)) if a.options else ''}`, "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores shared, load {' '.join(load)}, "
         "OPENBLAS_NUM_THREADS=1.",
         "",
