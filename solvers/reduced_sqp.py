@@ -39,9 +39,9 @@ last iterate then lies below the best feasible one but outside a limit, a restor
 (``warm="al"``) a short lp continuation under the augmented Lagrangian
 (:func:`crident.solvers.reduced_al.reduced_al`, no polish; ``p = 8, 16, 32``, at most ``warm_iter = 300``
 L-BFGS-B iterations per outer iteration) gives the start.  How far the warm start gets decides much of the
-rest: at ``Ns = 916`` (three seeds) 300 iterations instead of 100 end 0.6-2 % lower and within 0.5 % of
-Ipopt's crest factor from the same start, and at ``Ns = 2048`` it took the SQP from 154 iterations to 86
-(``benchmarks/results_reduced.md``); ``soc=True`` adds a second-order
+rest: at ``Ns = 916`` (seeds 0-2) 300 iterations instead of 100 end 0.7-1.2 % lower (0.99-1.006 times Ipopt's
+crest factor from the same start instead of 0.999-1.018) in 5.1-7.5 s instead of 5.2-6.0 s, and at
+``Ns = 2048`` they end about 3-4 % lower (``benchmarks/results_reduced.md``); ``soc=True`` adds a second-order
 correction by one more QP when the full step and its projection correction fail the line search (at
 ``Ns = 916`` it cost more than it saved).
 
