@@ -41,7 +41,8 @@ last iterate then lies below the best feasible one but outside a limit, a restor
 L-BFGS-B iterations per outer iteration) gives the start.  How far the warm start gets decides much of the
 rest: at ``Ns = 916`` (seeds 0-2) 300 iterations instead of 100 end 0.7-1.2 % lower (0.99-1.006 times Ipopt's
 crest factor from the same start instead of 0.999-1.018) in 5.1-7.5 s instead of 5.2-6.0 s, and at
-``Ns = 2048`` they end about 3-4 % lower (``benchmarks/results_reduced.md``); ``soc=True`` adds a second-order
+``Ns = 2048`` at or below the old ones on seeds 0-2 (by 0.03-4 %; the run not uniformly shorter,
+``benchmarks/results_reduced.md``); ``soc=True`` adds a second-order
 correction by one more QP when the full step and its projection correction fail the line search (at
 ``Ns = 916`` it cost more than it saved).
 
