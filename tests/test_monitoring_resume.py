@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 from conftest import spawn
-from monitoring_specs import JS, SISO
+from monitoring_specs import JS, JS_SPA, SISO
 from resume_trials import Zygote, child_env, fingerprint, kill_and_resume_trials
 
 from crident.io import read_state
@@ -73,4 +73,22 @@ def test_resume_in_process_equals_an_uninterrupted_session(tmp_path: Path) -> No
     for _ in range(2):
         Session.resume(out).run(cycles=1)
     Session.resume(out, spec).run()
+    assert fingerprint(out) == ref
+
+
+def test_a_resumed_session_does_not_rebuild_the_current_stage_design(tmp_path: Path, monkeypatch) -> None:
+    """The resume overhead (issue 20: at most 2 s): a resumed session's cycles read the layout its state saved at the
+    stage start instead of rebuilding the current stage's design (a Table 11 recipe runs Polya's search, about
+    2 CPU s at ``Ns = 916``); it finishes equal to an uninterrupted session, and only the next stage is designed."""
+    spec = SessionSpec.from_dict(tomllib.loads(JS_SPA))
+    ref, _ = _run_whole(spec, tmp_path / "ref")
+    out = tmp_path / "out"
+    Session(spec, out).run(cycles=2)  # mid stage z1 (3 cycles)
+    saved = read_state(out / STATE_FILE)
+    assert saved["stage"] == 0 and saved["layout"]["Ns"] == 40 and len(saved["layout"]["lines"]) == 10
+    built: list[int] = []
+    design = SessionSpec.stage_design
+    monkeypatch.setattr(SessionSpec, "stage_design", lambda self, i: built.append(i) or design(self, i))
+    Session.resume(out).run()
+    assert built == [1]
     assert fingerprint(out) == ref

@@ -3,8 +3,9 @@
 A :class:`Session` works in a session folder ``out``:
 
 * ``out/state.json``: the whole state (:func:`crident.io.write_state`: temporary file, fsync, rename, checksum),
-  rewritten after every cycle: the spec, the position (stage, cycles done), the current stage's design and
-  record so far, the plant's (or the loop's) state, and one entry per cycle with its decision;
+  rewritten after every cycle: the spec, the position (stage, cycles done), the current stage's design (its
+  period and, open loop, its layout) and record so far, the plant's (or the loop's) state, and one entry per
+  cycle with its decision;
 * ``out/<stage>-c<cycle>/`` (:class:`crident.io.SessionDir` stages, one per cycle): ``cycle.csv`` (the cycle's
   ``u``, ``y`` and, simulated, ``y_clean`` and ``noise``), ``analysis.json`` (every number of the analysis),
   ``decision.json`` and the plots;
@@ -17,6 +18,10 @@ killed before the state is written leaves the previous state; the resumed sessio
 Determinism: the noise of simulated cycle ``c`` (1-based) of stage ``s`` (0-based) is drawn from
 ``numpy.random.default_rng(numpy.random.SeedSequence([seed, s, c]))``; the plant state is carried in the state
 file (repr-exact floats), so a resumed session equals an uninterrupted one to the last bit.
+
+Resume cost: a resumed session does not rebuild the current stage's design (a recipe such as a Table 11 stage runs
+Polya's search, about 2 CPU s at ``Ns = 916``): its cycles read the period and the layout that the state saved at
+the stage start (``Layout.to_dict``, repr-exact).  A state without the layout (a design without one) rebuilds it.
 """
 
 from __future__ import annotations
@@ -87,12 +92,13 @@ class Session:
         self.last_analysis: CycleAnalysis | None = None
         self._plant_ss: Any = None
         self._designs: dict[int, Any] = {}
+        self._layouts: dict[int, Any] = {}
         if _state is None:
             if (self.out / STATE_FILE).exists():
                 raise InputError(f"--out: {self.out} holds a session already ({self.out / STATE_FILE}); resume it "
                                  "(Session.resume, --resume) or choose another folder")
             self.state: dict[str, Any] = {"version": STATE_VERSION, "spec": spec.to_dict(), "status": "running",
-                                          "stage": 0, "cycle": 0, "design": None, "u": [], "y": [],
+                                          "stage": 0, "cycle": 0, "design": None, "layout": None, "u": [], "y": [],
                                           "plant_state": None, "loop_state": None, "controller": None,
                                           "outputs": None, "last_model": None, "loop": None, "entries": []}
             self._start_stage(0, None)
@@ -206,6 +212,19 @@ class Session:
             self._designs[index] = self.spec.stage_design(index)
         return self._designs[index]
 
+    def _stage_layout(self, index: int) -> Any:
+        """The layout of stage ``index``'s design: the design object's when this process built it, else (a resumed
+        session, at the current stage) the one the state saved at the stage start, else the rebuilt design's."""
+        if index in self._designs:
+            return getattr(self._designs[index], "layout", None)
+        if index == self.stage_index and self.state.get("layout") is not None:
+            if index not in self._layouts:
+                from crident.signals.layout import Layout
+
+                self._layouts[index] = Layout.from_dict(self.state["layout"])
+            return self._layouts[index]
+        return getattr(self._design_object(index), "layout", None)
+
     def _start_stage(self, index: int, analysis: CycleAnalysis | None,
                      loop: tuple[dict[str, Any] | None, dict[str, Any] | None] | None = None) -> None:
         """Fix the design (and, closed loop, the controller) of stage ``index`` into the state."""
@@ -235,11 +254,13 @@ class Session:
                              "cycle before it, so the closed-loop safety gate has no data to check its controller "
                              "against; run an open-loop stage first or set policy.gate = 'off'")
         ctrl, info = (None, None) if st.kind == "open" else (loop or self._closed_loop(index, analysis))
+        lay = getattr(des, "layout", None) if st.kind == "open" else None
+        lay_doc = lay.to_dict() if callable(getattr(lay, "to_dict", None)) else None
         if st.kind == "closed" and ctrl is None and self.spec.plant.source == "simulate":
             raise InputError(f"stages[{index}]: a closed-loop stage needs a controller: give the design a controller "
                              "or run an open-loop stage before it (its last fit designs one)")
-        self.state.update(stage=index, cycle=0, design=_matrix(x), u=[], y=[], controller=ctrl, loop=info,
-                          loop_state=None)
+        self.state.update(stage=index, cycle=0, design=_matrix(x), layout=lay_doc, u=[], y=[], controller=ctrl,
+                          loop=info, loop_state=None)
 
     def _closed_loop(self, index: int, analysis: CycleAnalysis | None
                      ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
@@ -415,8 +436,7 @@ class Session:
         u_all = np.vstack([np.asarray(self.state["u"], dtype=float).reshape(-1, data["u"].shape[1]), data["u"]])
         y_all = np.vstack([np.asarray(self.state["y"], dtype=float).reshape(-1, data["y"].shape[1]), data["y"]])
         record = ExperimentRecord(u_all, y_all, self.spec.T, period=self.Ns)
-        des = self._design_object(s)
-        layout = getattr(des, "layout", None) if st.kind == "open" else None
+        layout = self._stage_layout(s) if st.kind == "open" else None
         analysis: CycleAnalysis | None = None
         error = None
         if c - st.skip_cycles >= 2:
