@@ -148,22 +148,32 @@ def _resume_trials(doc_folder: Path, path: str, stage: int, done: int, root: Pat
         s.step()
     snap = root / f"{path}-s{stage}-c{done}-snap"
     shutil.copytree(live, snap)
+    w0, c0 = time.perf_counter(), time.process_time()
     ref = s.step()  # the uninterrupted session's next cycle
+    ref_cpu = time.process_time() - c0
     walls, cpus, walls_state, cpus_state = [], [], [], []
-    got = None
+    got, step_cpu, rebuild_cpu = None, None, None
     for i in range(5):
         d = root / f"{path}-s{stage}-c{done}-r{i}"
         shutil.copytree(snap, d)
         w0, c0 = time.perf_counter(), time.process_time()
         r = Session.resume(d)
         w1, c1 = time.perf_counter(), time.process_time()
-        r._design_object(r.stage_index)
+        if hasattr(r, "_stage_layout"):  # what the next cycle reads of the design: the layout the state saved
+            r._stage_layout(r.stage_index)
+        else:  # before the state held the layout: the design rebuilt
+            r._design_object(r.stage_index)
         walls.append(time.perf_counter() - w0)
         cpus.append(time.process_time() - c0)
         walls_state.append(w1 - w0)
         cpus_state.append(c1 - c0)
         if i == 0:
+            c0 = time.process_time()
             got = r.step()
+            step_cpu = time.process_time() - c0
+            c0 = time.process_time()
+            r._design_object(stage)  # the rebuild of the stage's design that the resume no longer needs
+            rebuild_cpu = time.process_time() - c0
     same = got is not None and json.dumps(got["numbers"], sort_keys=True) == json.dumps(ref["numbers"],
                                                                                           sort_keys=True) \
         and got["decision"] == ref["decision"]
@@ -171,7 +181,8 @@ def _resume_trials(doc_folder: Path, path: str, stage: int, done: int, root: Pat
             "state_bytes": (snap / "state.json").stat().st_size, "wall": statistics.median(walls),
             "cpu": statistics.median(cpus), "wall_max": max(walls), "cpu_max": max(cpus),
             "state_wall": statistics.median(walls_state), "state_cpu": statistics.median(cpus_state),
-            "next_cycle_equal": bool(same)}
+            "next_cycle_equal": bool(same), "ref_step_cpu": ref_cpu, "resumed_step_cpu": step_cpu,
+            "rebuild_cpu": rebuild_cpu}
 
 
 def _verdict(x: float, target: float) -> str:
@@ -250,16 +261,21 @@ def report(cmds: list[dict[str, Any]], resumes: list[dict[str, Any]], started: s
                   f"{c['timers'].get('cpu', 0) - tot_steps - first - re_an:.1f} s."]
     lines += ["", "## Resume overhead", "",
               "A copy of the session folder stopped mid-stage, resumed: `Session.resume` (state read and checked, "
-              "spec rebuilt) plus the current stage's design object (median and largest of 5); the state part "
-              "alone beside it; then the next cycle, checked equal (numbers and decision) to the uninterrupted "
-              "session's.", "",
-              "| session | stage, cycles done | state file bytes | resume + design CPU s (median, max) | wall s "
-              "(median, max) | state part CPU s | next cycle equal | verdict (CPU) |",
-              "|---|---|---|---|---|---|---|---|"]
+              "spec rebuilt) plus what the next cycle needs of the current stage's design (the layout the state "
+              "saved; before it did, the design rebuilt), median and largest of 5; the state part alone beside it. "
+              "Then the next cycle, checked equal (numbers and decision) to the uninterrupted session's, its CPU "
+              "beside the uninterrupted one's, and the CPU of rebuilding the stage's design, which the resume does "
+              "not need.", "",
+              "| session | stage, cycles done | state file bytes | resume overhead CPU s (median, max) | wall s "
+              "(median, max) | state part CPU s | next cycle equal | next cycle CPU s: resumed, uninterrupted | "
+              "design rebuild CPU s (not needed) | verdict (CPU) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in resumes:
+        nxt = "-" if r.get("resumed_step_cpu") is None else f"{r['resumed_step_cpu']:.2f}, {r['ref_step_cpu']:.2f}"
+        reb = "-" if r.get("rebuild_cpu") is None else f"{r['rebuild_cpu']:.2f}"
         lines.append(f"| {r['session']} | {r['stage']}, {r['done']} | {r['state_bytes']} | {r['cpu']:.3f}, "
                      f"{r['cpu_max']:.3f} | {r['wall']:.3f}, {r['wall_max']:.3f} | {r['state_cpu']:.3f} | "
-                     f"{r['next_cycle_equal']} | {_verdict(r['cpu'], TARGETS['resume'])} |")
+                     f"{r['next_cycle_equal']} | {nxt} | {reb} | {_verdict(r['cpu'], TARGETS['resume'])} |")
     lines += ["", "## Verdicts", ""]
     for c in cmds:
         lines.append(f"- `{c['name']}`: {c['cpu']:.1f} CPU s ({c['wall']:.1f} s wall at load "
@@ -283,23 +299,30 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("results_monitoring_speed.md"))
     ap.add_argument("--keep", type=Path, default=None, help="keep the runs' folders and timers there")
     ap.add_argument("--only", default=None, help="comma-separated items of the commands (default all)")
+    ap.add_argument("--reuse", type=Path, default=None,
+                    help="take the commands' results from DIR/bench.json (an earlier --keep DIR, waited for) and "
+                    "their table11 seed-0 sessions; run only the resume part")
     args = ap.parse_args()
     root = args.keep or Path(tempfile.mkdtemp(prefix="bench-monitoring-tables-"))
     root.mkdir(parents=True, exist_ok=True)
     started = time.strftime("%Y-%m-%d %H:%M", time.gmtime())
     want = None if args.only is None else set(args.only.split(","))
     cmds = []
-    for name, argv in COMMANDS:
+    for name, argv in COMMANDS if args.reuse is None else []:
         if want is None or name in want:
             cmds.append(_run_command(name, argv, root))
             c = cmds[-1]
             print(f"{name}: rc {c['rc']}, {c['cpu']:.1f} CPU s, {c['wall']:.1f} s wall, load {c['load']}", flush=True)
     resumes = []
-    seed_dir = root / "table11_seed" / "table11"
+    seed_dir = (args.reuse or root) / "table11_seed" / "table11"
     if seed_dir.exists():
         for path, stage, done in RESUME_POINTS:
             resumes.append(_resume_trials(seed_dir / f"seed00-{path}", path, stage, done, root / "resume"))
             print(resumes[-1], flush=True)
+    if args.reuse is not None:
+        while not (args.reuse / "bench.json").exists():
+            time.sleep(10)
+        cmds = json.loads((args.reuse / "bench.json").read_text())["commands"]
     ended = time.strftime("%H:%M", time.gmtime())
     (root / "bench.json").write_text(json.dumps({"commands": cmds, "resumes": resumes}, indent=1))
     text = report(cmds, resumes, started, ended)
