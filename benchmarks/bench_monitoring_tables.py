@@ -26,8 +26,11 @@ What runs:
 * The resume overhead, in this process: the Table 11 seed-0 sessions (the ``session.toml`` the reproduction wrote)
   are rerun to a cycle in the middle of stage 1 (cycle 2 of 3, the ``Ns = 916`` design), of stage 3a (cycle 13 of
   14) and of stage 3b (cycle 2 of 3), and a copy of the folder is resumed 5 times: ``Session.resume`` (read and check
-  the state, rebuild the spec) plus the current stage's design object, which the next cycle needs and an
-  uninterrupted session holds already.  The next cycle after the resume is checked equal to the uninterrupted one's.
+  the state, rebuild the spec) plus what the next cycle needs of the current stage's design (the layout the state
+  saved, ``Session._stage_layout``; on code before it, the design object rebuilt).  A closed-loop stage reads no
+  layout, so asking for it rebuilds the design and its row is an upper bound.  The next cycle after the resume is
+  checked equal to the uninterrupted one's, its CPU given beside the uninterrupted one's, with the CPU of the design
+  rebuild that the resume avoids.
 """
 
 from __future__ import annotations
