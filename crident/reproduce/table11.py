@@ -532,6 +532,14 @@ def claims(doc: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _workers_used(ex: Any, workers: int, n: int) -> int:
+    """The worker processes the seeds ran on: the executor's (a pool of the settings' ``workers``, or the ambient
+    one of ``crident reproduce --workers/--dask``), else 1 (this process)."""
+    if ex is None:
+        return 1
+    return int(min(getattr(ex, "workers", workers) or 1, n))
+
+
 def _short_redesign(r: dict[str, Any] | None) -> dict[str, Any] | None:
     if not r or "error" in r:
         return r
@@ -575,7 +583,8 @@ def reproduce(out_dir: str | Path, settings: Settings | None = None, progress: b
                            "uwt_scale_stage2": {"used": 0.3, "text": 0.3, "captions_and_json":
                                                 table("table11_jacobsen_skogestad_monitoring")["mpc"]["Uwt_scale"]
                                                 ["2"]},
-                           "workers": workers, "notes": list(s.notes)}
+                           "workers": _workers_used(ex or current(), workers, len(seeds)),
+                           "notes": list(s.notes)}
     doc["claims"] = claims(doc)
     plot_sigma_min(out / "table11" / "sigma_min.png", doc)
     doc["figures"] = [str(Path("table11") / "sigma_min.png")]
