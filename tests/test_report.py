@@ -4,6 +4,8 @@ into the run folder), and the generic reading of a reproduction's JSON (:mod:`cr
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 from pathlib import Path
@@ -24,6 +26,7 @@ from crident.report import (
 )
 
 TWO = "gamma-ranges,table7"  # two cheap reproductions (table7 writes a figure; gamma-ranges has no solve)
+SOLVED = "table10"  # a cheap reproduction with Ipopt solves and a monitoring session (its numbers' last bits)
 
 
 def _without_times(v: Any) -> Any:
@@ -38,7 +41,11 @@ def _without_times(v: Any) -> Any:
 @pytest.fixture(scope="module")
 def all_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("all") / "D"
-    assert main(["reproduce", "all", "--quick", "--only", TWO, "--out", str(out), "--no-progress"]) == 0
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said):  # the default: two tables at once, each in a worker process
+        assert main(["reproduce", "all", "--quick", "--only", f"{TWO},{SOLVED}", "--out", str(out),
+                     "--no-progress"]) == 0
+    assert "(3 tables," in said.getvalue() and "2 at once)" in said.getvalue(), said.getvalue()
     return out
 
 
@@ -61,7 +68,7 @@ def test_all_writes_the_index_and_each_tables_page_that_render_in_chromium(all_r
     seen = _check_page(all_run / "index.html", all_run / "index.screenshot.png")
     # the summary has one row per table; the comparison tables one row per number of the thesis in the JSON
     summary = seen["tables"][0]
-    assert summary["rows"] == 1 + 2
+    assert summary["rows"] == 1 + 3
     n_comp = [len(comparisons_of(json.loads((all_run / f).read_text()))) for f in ("gamma_ranges.json",
                                                                                     "table7.json")]
     assert all(n > 0 for n in n_comp)
@@ -76,13 +83,26 @@ def test_all_writes_the_index_and_each_tables_page_that_render_in_chromium(all_r
 
 
 def test_all_gives_the_numbers_of_the_single_reproductions(all_run: Path, tmp_path: Path) -> None:
-    for table, stem in (("gamma-ranges", "gamma_ranges"), ("table7", "table7")):
+    """``all`` ran the tables in two worker processes; each single reproduction runs here, in this process: every
+    file is the same, the JSON but its wall times, the rest (Markdown, CSV, TOML, PNG) byte for byte."""
+    runs = json.loads((all_run / "manifest.json").read_text())["runs"]
+    for table, stem in (("gamma-ranges", "gamma_ranges"), ("table7", "table7"), (SOLVED, SOLVED)):
         one = tmp_path / table
         assert main(["reproduce", table, "--quick", "--out", str(one), "--no-progress"]) == 0
         ours = json.loads((all_run / f"{stem}.json").read_text())
         alone = json.loads((one / f"{stem}.json").read_text())
         assert _without_times(ours) == _without_times(alone)
         assert (all_run / f"{stem}.md").read_text() == (one / f"{stem}.md").read_text()
+        files = [f["name"] for f in json.loads((one / "manifest.json").read_text())["files"]]
+        (run,) = [r for r in runs if r["command"] == f"crident reproduce {table} --out {all_run} --quick"]
+        assert sorted(f["name"] for f in run["files"]) == sorted(files)
+        for name in files:
+            if name.endswith(".json"):
+                assert _without_times(json.loads((all_run / name).read_text())) == _without_times(
+                    json.loads((one / name).read_text())), name
+            else:
+                assert (all_run / name).read_bytes() == (one / name).read_bytes(), name
+    assert len([f for f in files if f.endswith(".csv")]) >= 3  # table10: the stages' signals and data
 
 
 LOOP_SPEC = """
@@ -173,7 +193,10 @@ def test_reproduce_all_refuses_unknown_tables_and_single_table_options(tmp_path:
     for argv, message in ((["all", "--only", "table7,nope"], "--only: nope is not a table; allowed: table1,"),
                           (["all", "--only", "table7,table7"], "--only: a table named twice"),
                           (["all", "--starts", "3"], "--starts: reproduce all runs every table with its own settings"),
-                          (["table7", "--only", "table7"], "--only: only all takes it, not table7")):
+                          (["table7", "--only", "table7"], "--only: only all takes it, not table7"),
+                          (["table7", "--jobs", "2"], "--jobs: only all takes it, not table7"),
+                          (["all", "--jobs", "0"], "--jobs: must be an integer in 1 .. 10000, got 0"),
+                          (["all", "--jobs", "2", "--workers", "2"], "--jobs 2: the tables run in worker processes")):
         assert main(["reproduce", *argv, "--out", out]) == 2
         err = capsys.readouterr().err
         assert err.startswith(f"crident reproduce: error: {message}") and err.count("\n") == 1, err

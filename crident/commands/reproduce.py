@@ -19,8 +19,9 @@ predictor on the column, MoD models validated on a second Weyl signal, MoD-MPC s
 limits, one monitoring session) and ``table11`` (Chapter 4 Section 7: the Jacobsen-Skogestad monitoring sessions
 over ``--seeds`` noise seeds, stages 1, 2, 3a and 3b, each session with its ``session.toml``).
 ``all`` runs every table (``--only T1,T2``: those) into one ``DIR``, each exactly as ``crident reproduce TABLE
---out DIR`` runs it, then writes ``DIR/index.html`` (the thesis' numbers beside ours with the deltas coloured, every
-claim, every figure, the solver statistics) and one page ``DIR/<table>.html`` per table (:mod:`crident.report`).
+--out DIR`` runs it (``--jobs N`` of them at once in worker processes, default 2, the same files), then writes
+``DIR/index.html`` (the thesis' numbers beside ours with the deltas coloured, every claim, every figure, the solver
+statistics) and one page ``DIR/<table>.html`` per table (:mod:`crident.report`).
 ``--quick`` runs a
 few starts (a first look, and the mode the tests use; for fig35: no signal design and 4 seeds; for chapter3: 3
 seeds); the default is
@@ -84,8 +85,8 @@ def help_text() -> str:
     rows = [textwrap.fill(TABLE_HELP.get(t, ""), 100, initial_indent=f"  {t:<{width}}  ",
                           subsequent_indent=" " * (width + 4)) for t in TABLES]
     return ("Reproduce a table of the thesis into DIR.\n\ntables:\n" + "\n".join(rows) + "\n"
-            f"  {'all':<{width}}  every table into DIR (--only T1,T2: those), with DIR/index.html and a page per "
-            "table\n\n"
+            f"  {'all':<{width}}  every table into DIR (--only T1,T2: those; --jobs N at once, default 2), with "
+            "DIR/index.html and a page\n" + " " * (width + 4) + "per table\n\n"
             "--quick runs a few starts (a first look, and the mode the tests use); the default is the full search.\n"
             "Writes DIR/TABLE.json, DIR/TABLE.md and, per case, DIR/TABLE/<case>/signals.csv and PNG figures, moved\n"
             "into DIR together with DIR/manifest.json at the end.  --out, --seed and --starts are checked before any\n"
@@ -124,6 +125,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--only", default=None,
                    help="all: the tables to run, separated by commas (default every table, in the listed order)")
     add_executor_options(p, default="serial")
+    p.add_argument("--jobs", default=None,
+                   help="all: how many tables run at once, each in a worker process (default 2, or 1 with --workers, "
+                        "--dask or --scheduler; 1: one after another in this process); the numbers do not depend "
+                        "on it")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=handler)
 
@@ -133,10 +138,11 @@ def handler(args: argparse.Namespace) -> int:
     table's run returned 1 or failed)."""
     if args.table == "all":
         return run_all(args)
-    if getattr(args, "only", None) is not None:
-        from crident.errors import InputError
+    for opt in ("only", "jobs"):
+        if getattr(args, opt, None) is not None:
+            from crident.errors import InputError
 
-        raise InputError(f"--only: only all takes it, not {args.table}")
+            raise InputError(f"--{opt}: only all takes it, not {args.table}")
     return run_table(args)
 
 
@@ -198,10 +204,13 @@ def run_table(args: argparse.Namespace, echo: bool = True) -> int:
         settings.pareto_cf = ()
     elif getattr(args, "pareto", None) is not None:
         settings.pareto_signal = args.pareto
+    from threadpoolctl import threadpool_limits
+
     from crident.executor import using
 
-    # the table's multistarts and seed sweeps run on the executor (the default, one process, as the plain loops)
-    with rd, ex, using(None if ex.kind == "serial" else ex):
+    # the table's multistarts and seed sweeps run on the executor (the default, one process, as the plain loops);
+    # BLAS and OpenMP on one thread, as in every executor's workers: the same numbers alone, under `all` and in a pool
+    with rd, ex, using(None if ex.kind == "serial" else ex), threadpool_limits(limits=1):
         try:
             rows = mod.reproduce(rd.path, settings, progress=not args.no_progress)
         except interrupt.Interrupted as exc:
@@ -243,14 +252,117 @@ def all_tables(only: str | None) -> list[str]:
     return [t for t in TABLES if t in names]
 
 
-def run_all(args: argparse.Namespace) -> int:
-    """``crident reproduce all --out DIR [--quick] [--only T1,T2]``: every table into ``DIR`` through
-    :func:`run_table` (exactly as ``crident reproduce TABLE --out DIR`` runs it), then ``DIR/index.html`` and one
-    ``DIR/<table>.html`` per table (:mod:`crident.report`).  A table that fails is shown on the index with its
-    error and the others still run; returns 1 when any table failed or returned 1, else 0."""
+COST = {"quick": {"table1": 6, "table2": 29, "table3": 7, "gamma-ranges": 0, "fig35": 9, "chapter3": 16,
+                  "table7": 4, "weyl-model0": 16, "table8": 48, "table13": 24, "table10": 7, "table11": 16},
+        "full": {"table1": 60, "table2": 1100, "table3": 75, "gamma-ranges": 0, "fig35": 1300, "chapter3": 150,
+                 "table7": 4, "weyl-model0": 900, "table8": 830, "table13": 700, "table10": 35, "table11": 960}}
+"""CPU seconds of each table, quick and full (``benchmarks/results_reproduce_all.md``): the order in which
+``reproduce all --jobs N`` hands the tables to its workers, longest first, so that the longest table does not start
+last.  Only the order depends on them, never a number."""
+
+
+def all_jobs(args: argparse.Namespace) -> int:
+    """``reproduce all``'s ``--jobs``: the tables run at once (default 2, at most the cores; 1 when the tables' own
+    sweeps go to ``--workers``, ``--dask`` or ``--scheduler``, which ``--jobs`` above 1 refuses beside it)."""
+    import os
+
+    from crident.commands import parse_workers
+    from crident.errors import InputError
+
+    jobs = parse_workers(getattr(args, "jobs", None), "--jobs")
+    sweeps = (getattr(args, "dask", False) or getattr(args, "scheduler", None) is not None
+              or parse_workers(getattr(args, "workers", None)) not in (None, 1))
+    if jobs is None:
+        return 1 if sweeps else max(1, min(2, os.cpu_count() or 1))
+    if jobs > 1 and sweeps:
+        raise InputError(f"--jobs {jobs}: the tables run in worker processes of their own; with --workers, --dask or "
+                         "--scheduler (the tables' sweeps on that executor) use --jobs 1")
+    return jobs
+
+
+def _one_table(args: argparse.Namespace, table: str) -> argparse.Namespace:
+    """The arguments of ``crident reproduce TABLE`` inside ``reproduce all``."""
     import copy
     import shlex
+
+    one = copy.copy(args)
+    one.table, one.written = table, []
+    one.command_line = "crident " + shlex.join(  # the manifest records the single command this run is
+        ["reproduce", table, "--out", str(args.out), *(["--quick"] if args.quick else []),
+         *(["--seed", str(args.seed)] if args.seed else [])])
+    return one
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and its waited-for children so far (user + system)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _run_one(one: argparse.Namespace, label: str) -> dict[str, Any]:
+    """Run one table of ``reproduce all`` through :func:`run_table`: its entry (``name``, ``files``, ``seconds``
+    (wall), ``cpu_seconds``, ``exit``, ``error``).  A table that fails is an entry with its error (the traceback on
+    standard error); Ctrl-C propagates."""
     import sys
+    import time
+
+    print(f"{label} crident reproduce {one.table}", file=sys.stderr, flush=True)
+    t0, c0 = time.perf_counter(), _cpu()
+    error = None
+    try:
+        code = run_table(one, echo=False)
+    except Exception as exc:  # shown on the index with its traceback on stderr; the other tables still run
+        if interrupt.interrupted():
+            raise
+        import traceback
+
+        traceback.print_exc(file=sys.stderr)
+        code, error = 1, f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        print(f"  {one.table} failed: {error}", file=sys.stderr)
+    secs, cpu = time.perf_counter() - t0, _cpu() - c0
+    print(f"  {one.table}: exit {code}, {secs:.1f} s wall, {cpu:.1f} s CPU", file=sys.stderr, flush=True)
+    return {"name": one.table, "files": list(one.written), "seconds": secs, "cpu_seconds": cpu, "exit": code,
+            "error": error}
+
+
+def _pooled_table(task: tuple[argparse.Namespace, str]) -> dict[str, Any]:
+    """A worker's table of ``reproduce all --jobs N``: the table run by :func:`run_table` into the folder
+    ``one.out`` of its own (moved into the run's ``--out`` by the parent, :func:`_move_in`)."""
+    one, label = task
+    return _run_one(one, label)
+
+
+def _move_in(out: Path, one: argparse.Namespace, private: Path) -> None:
+    """Move the files a worker wrote into ``private`` (all but its manifest) into ``out`` as the run of ``one``'s
+    command (:func:`crident.io.run_output`: the manifest records it as ``crident reproduce TABLE --out DIR`` would)."""
+    import os
+
+    from crident.io import MANIFEST
+
+    with run_output(out, one.command_line) as rd:
+        for name in one.written:
+            if name == MANIFEST:
+                continue
+            dest = rd.path / name
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(private / name, dest)
+    report_replaced(rd)
+
+
+def run_all(args: argparse.Namespace) -> int:
+    """``crident reproduce all --out DIR [--quick] [--only T1,T2] [--jobs N]``: every table into ``DIR`` through
+    :func:`run_table` (exactly as ``crident reproduce TABLE --out DIR`` runs it), then ``DIR/index.html`` and one
+    ``DIR/<table>.html`` per table (:mod:`crident.report`).  With ``--jobs N`` above 1 (the default is 2) the tables
+    run on a local pool of ``N`` worker processes (:class:`crident.executor.LocalPool`, one BLAS thread each, as
+    :func:`run_table` holds it alone), longest first (:data:`COST`), each into a folder of its own that is moved
+    into ``DIR`` as it completes; the files are those of the single reproductions, byte for byte.  The tables' own
+    progress bars are off in a pool (two would overwrite each other); each table's start and end are printed.  A
+    table that fails is shown on the index with its error and the others still run; returns 1 when any table
+    failed or returned 1, else 0."""
+    import shutil
+    import tempfile
     import time
 
     from crident.errors import InputError
@@ -261,34 +373,51 @@ def run_all(args: argparse.Namespace) -> int:
             raise InputError(f"--{opt}: reproduce all runs every table with its own settings; run "
                              f"`crident reproduce TABLE --{opt} ...` alone")
     tables = all_tables(getattr(args, "only", None))
-    check_out_dir(args.out)
+    out = check_out_dir(args.out)
     check_count(args.seed, "--seed", 0)
-    entries = []
+    jobs = all_jobs(args)
+    executor_from_args(args, default="serial")  # the tables' sweep options, checked before any work
     t_all = time.perf_counter()
-    for k, table in enumerate(tables, 1):
-        one = copy.copy(args)
-        one.table, one.written = table, []
-        one.command_line = "crident " + shlex.join(  # the manifest records the single command this run is
-            ["reproduce", table, "--out", str(args.out), *(["--quick"] if args.quick else []),
-             *(["--seed", str(args.seed)] if args.seed else [])])
-        print(f"[{k}/{len(tables)}] crident reproduce {table}", file=sys.stderr, flush=True)
-        t0 = time.perf_counter()
-        error = None
-        try:
-            code = run_table(one, echo=False)
-        except Exception as exc:  # shown on the index with its traceback on stderr; the other tables still run
-            if interrupt.interrupted():
-                raise
-            import traceback
+    labels = {t: f"[{k}/{len(tables)}]" for k, t in enumerate(tables, 1)}
+    if jobs == 1 or len(tables) == 1:
+        entries = [_run_one(_one_table(args, t), labels[t]) for t in tables]
+    else:
+        import os
 
-            traceback.print_exc(file=sys.stderr)
-            code, error = 1, f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-            print(f"  {table} failed: {error}", file=sys.stderr)
-        secs = time.perf_counter() - t0
-        entries.append({"name": table, "files": one.written, "seconds": secs, "exit": code, "error": error})
-        print(f"  {table}: exit {code}, {secs:.1f} s", file=sys.stderr, flush=True)
+        from crident.executor import LocalPool
+
+        full = Path(os.path.abspath(out))
+        parent = full.parent
+        while not parent.is_dir():
+            parent = parent.parent
+        scratch = Path(tempfile.mkdtemp(dir=parent, prefix=f".{full.name or 'out'}.crident-all-"))
+        try:
+            mine = {}
+            for t in tables:
+                one = _one_table(args, t)
+                one.no_progress = True
+                one.out = scratch / t
+                mine[t] = one
+            order = sorted(tables, key=lambda t: -COST["quick" if args.quick else "full"].get(t, 0))
+            done: dict[str, dict[str, Any]] = {}
+
+            def moved(i: int, entry: dict[str, Any]) -> None:
+                t = order[i]
+                done[t] = entry
+                if entry["files"]:
+                    real = _one_table(args, t)
+                    real.written = entry["files"]
+                    _move_in(args.out, real, scratch / t)
+
+            LocalPool(min(jobs, len(tables))).map(_pooled_table, [(mine[t], labels[t]) for t in order],
+                                                  desc="tables", on_result=moved)
+            entries = [done[t] for t in tables]
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
     write_index(args.out, entries, command_line(args))
-    print(f"wrote {args.out / 'index.html'} ({len(tables)} tables, {time.perf_counter() - t_all:.1f} s)")
+    cpu = sum(e["cpu_seconds"] for e in entries)
+    print(f"wrote {args.out / 'index.html'} ({len(tables)} tables, {time.perf_counter() - t_all:.1f} s wall, "
+          f"{cpu:.1f} s CPU in the tables, {jobs} at once)")
     return 1 if any(e["exit"] != 0 for e in entries) else 0
 
 
