@@ -204,8 +204,8 @@ def test_design_interrupt_stops_a_clarabel_solve_within_an_iteration(tmp_path: P
 def test_reproduce_table2_interrupt_writes_completed_cases_marked_partial(tmp_path: Path) -> None:
     out = tmp_path / "res"
     p = _start("reproduce", "table2", "--quick", "--out", str(out))
-    # the bar counts starts (quick: 5 + 5 + 10 + 10); past case1's 5 the first case is written
-    buf = _read_until(p, "stderr", rb"\| *([6-9]|[12][0-9])/30 \[", timeout=120)
+    # the bar counts starts (quick: 5 + 5 + 9 + 9); past case1's 5 the first case is written
+    buf = _read_until(p, "stderr", rb"\| *([6-9]|1[0-9]|2[0-7])/28 \[", timeout=120)
     secs, _, err = _interrupt(p)
     assert secs < 5.0 and p.returncode == interrupt.EXIT_CODE
     line = _terminal_line(buf + err)

@@ -188,8 +188,10 @@ class Settings:
 
     @classmethod
     def quick(cls) -> Settings:
-        """A mode for tests and a first look: a few starts, no Ipopt polish of the Pólya designs."""
-        return cls(polya_starts=4, ipopt_starts=0, relaxed_starts=8, relaxed_keep=1, polya_ipopt_keep=1, polish=False)
+        """A mode for tests and a first look: a few starts, no Ipopt polish of the Pólya designs, and the full mode's
+        constrained stage (``polya-ipopt`` from the best relaxed design; no plain Ipopt start from it, which the full
+        mode does not run either and which lost to ``polya-ipopt`` in cases 3 and 4)."""
+        return cls(polya_starts=4, ipopt_starts=0, relaxed_starts=8, relaxed_keep=0, polya_ipopt_keep=1, polish=False)
 
     def set_starts(self, n: int) -> None:
         """Use ``n`` starts for every case (Pólya, relaxed Pólya and random Ipopt starts alike)."""
