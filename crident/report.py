@@ -456,7 +456,8 @@ def index_page(folder: str | Path, entries: Sequence[Mapping[str, Any]], title: 
         The run folder (where the reproductions' files are).
     entries : sequence of dict
         One per reproduction: ``name``, ``files`` (its files relative to ``folder``), ``page`` (its own page,
-        relative), ``seconds`` (wall time), ``exit`` (its exit code) and ``error`` (a message, or ``None``).
+        relative), ``seconds`` (wall time), ``cpu_seconds`` (optional: CPU time, its processes and their
+        children), ``exit`` (its exit code) and ``error`` (a message, or ``None``).
     title : str, optional
         The page's title.
     write_to : str or Path, optional
@@ -477,9 +478,9 @@ def index_page(folder: str | Path, entries: Sequence[Mapping[str, Any]], title: 
         ok = e.get("error") is None and e.get("exit", 0) == 0
         link = Html(f'<a href="{_e(_href(e["page"]))}">{_e(e["name"])}</a>') if e.get("page") else e["name"]
         rows.append([link, "done" if ok else (e.get("error") or f"exit {e.get('exit')}"), e.get("seconds"),
-                     len(comp), sum(c["class"] == "ok" for c in comp), sum(c["holds"] is True for c in cl),
-                     sum(c["holds"] is False for c in cl), len(figs)])
-        classes.append(["", "ok" if ok else "bad", "", worst, "", "", "bad" if any(
+                     e.get("cpu_seconds"), len(comp), sum(c["class"] == "ok" for c in comp),
+                     sum(c["holds"] is True for c in cl), sum(c["holds"] is False for c in cl), len(figs)])
+        classes.append(["", "ok" if ok else "bad", "", "", worst, "", "", "bad" if any(
             c["holds"] is False for c in cl) else "", ""])
         sections.append(f'<h2 id="{_e(e["name"])}">{_e(e["name"])}</h2>')
         if e.get("page"):
@@ -491,8 +492,8 @@ def index_page(folder: str | Path, entries: Sequence[Mapping[str, Any]], title: 
     legend = (f"<p>Deltas: <span class=\"ok\">within {REL_OK:.0%}</span> of the thesis, "
               f"<span class=\"warn\">within {REL_WARN:.0%}</span>, <span class=\"bad\">further</span>, "
               "<span class=\"none\">ours not recorded</span>.</p>")
-    summary = table_html(["reproduction", "run", "seconds", "thesis numbers", f"within {REL_OK:.0%}", "claims hold",
-                          "claims do not", "figures"], rows, classes)
+    summary = table_html(["reproduction", "run", "seconds", "CPU seconds", "thesis numbers", f"within {REL_OK:.0%}",
+                          "claims hold", "claims do not", "figures"], rows, classes)
     dest = Path(write_to or folder) / "index.html"
     atomic_write_text(dest, page(title, legend + summary + "\n" + "\n".join(sections)))
     return dest

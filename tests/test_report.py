@@ -77,6 +77,7 @@ def test_all_writes_the_index_and_each_tables_page_that_render_in_chromium(all_r
     assert sorted(i["src"] for i in seen["images"]) == pngs  # every figure of the run, each once
     index = (all_run / "index.html").read_text()
     assert 'href="table7.html"' in index and 'href="gamma_ranges.html"' in index
+    assert "<th>seconds</th><th>CPU seconds</th>" in index  # each table's wall and CPU time
     for name, figures in (("table7", True), ("gamma_ranges", False)):
         page = _check_page(all_run / f"{name}.html", all_run / f"{name}.screenshot.png", figures)
         assert any(link.endswith(f"/{name}.json") for link in page["links"])
