@@ -1,4 +1,4 @@
-"""Ctrl-C through the command line: ``crident design`` per backend family and ``crident reproduce table2``.
+"""Ctrl-C through the command line: ``crident design`` per backend family, ``crident reproduce table2`` and ``all``.
 
 Each test starts a real ``python -m crident.cli`` in its own session, waits until it reports progress (the
 tqdm bar on stderr, or Clarabel's own iteration log on stdout), sends SIGINT to the process group (what a
@@ -199,6 +199,35 @@ def test_design_interrupt_stops_a_clarabel_solve_within_an_iteration(tmp_path: P
     assert _terminal_line(err) == "crident design: interrupted during clarabel solve"
     assert not out.exists()  # no start completed: nothing is written, no manifest
     assert not list(tmp_path.glob(".out.crident-tmp-*"))  # and the run's temporary folder is gone
+
+
+def test_reproduce_all_on_two_workers_interrupt_keeps_the_completed_tables_whole(tmp_path: Path) -> None:
+    """Ctrl-C while ``reproduce all`` runs its tables on two worker processes: exit 130 at once, the tables completed
+    before it in ``DIR`` (each a whole run of the manifest), nothing of the others, no index, no scratch folder."""
+    out = tmp_path / "D"
+    p = _start("reproduce", "all", "--quick", "--only", "table3,table7,table10,gamma-ranges", "--out", str(out))
+    buf = _read_until(p, "stderr", rb"^  table(3|10): exit 0", timeout=240)  # the two longest run first
+    end = time.monotonic() + 60
+    while not (out / "manifest.json").is_file() and time.monotonic() < end:  # the parent has moved it into DIR
+        time.sleep(0.1)
+    secs, _, err = _interrupt(p)
+    assert secs < 5.0 and p.returncode == interrupt.EXIT_CODE
+    text = (buf + err).decode()
+    assert "Traceback" not in text, text
+    manifest = json.loads((out / "manifest.json").read_text())
+    kept = [r["command"].split()[2] for r in manifest["runs"]]
+    assert kept and all(r["complete"] for r in manifest["runs"])
+    assert [r["command"] for r in manifest["runs"]] == [f"crident reproduce {t} --out {out} --quick" for t in kept]
+    order = [t for t in ("table3", "table7", "table10", "gamma-ranges") if t in kept]
+    assert text.rstrip("\n").splitlines()[-1] == (
+        f"crident reproduce: interrupted during tables on 2 worker processes ({len(kept)} completed table(s) written "
+        f"to {out}: {', '.join(order)}; no index.html)")
+    for t in kept:
+        assert re.search(rf"^  {t}: exit 0", text, re.M) and (out / f"{t.replace('-', '_')}.json").is_file()
+    names = {f["name"] for r in manifest["runs"] for f in r["files"]}
+    assert names == {n.relative_to(out).as_posix() for n in out.rglob("*") if n.is_file()} - {"manifest.json"}
+    assert not (out / "index.html").exists() and len(kept) < 4
+    assert not [n.name for n in tmp_path.iterdir() if n.name != "D"]  # no scratch or temporary folder is left
 
 
 def test_reproduce_table2_interrupt_writes_completed_cases_marked_partial(tmp_path: Path) -> None:

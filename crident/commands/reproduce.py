@@ -409,8 +409,14 @@ def run_all(args: argparse.Namespace) -> int:
                     real.written = entry["files"]
                     _move_in(args.out, real, scratch / t)
 
-            LocalPool(min(jobs, len(tables))).map(_pooled_table, [(mine[t], labels[t]) for t in order],
-                                                  desc="tables", on_result=moved)
+            try:
+                LocalPool(min(jobs, len(tables))).map(_pooled_table, [(mine[t], labels[t]) for t in order],
+                                                      desc="tables", on_result=moved)
+            except interrupt.Interrupted as exc:  # the tables completed before it are in DIR, each a whole run
+                kept = [t for t in tables if t in done and done[t]["files"]]
+                raise interrupt.Interrupted(
+                    f"{exc.what} ({len(kept)} completed table(s) written to {args.out}"
+                    f"{': ' + ', '.join(kept) if kept else ''}; no index.html)", partial=kept or None) from None
             entries = [done[t] for t in tables]
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
