@@ -42,8 +42,8 @@ def _without_times(v: Any) -> Any:
 def all_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("all") / "D"
     said = io.StringIO()
-    with contextlib.redirect_stdout(said):  # the default: two tables at once, each in a worker process
-        assert main(["reproduce", "all", "--quick", "--only", f"{TWO},{SOLVED}", "--out", str(out),
+    with contextlib.redirect_stdout(said):  # two tables at once, each in a worker process (the default on 2 cores)
+        assert main(["reproduce", "all", "--quick", "--only", f"{TWO},{SOLVED}", "--jobs", "2", "--out", str(out),
                      "--no-progress"]) == 0
     assert "(3 tables," in said.getvalue() and "2 at once)" in said.getvalue(), said.getvalue()
     return out
@@ -202,6 +202,21 @@ def test_reproduce_all_refuses_unknown_tables_and_single_table_options(tmp_path:
         err = capsys.readouterr().err
         assert err.startswith(f"crident reproduce: error: {message}") and err.count("\n") == 1, err
     assert not (tmp_path / "a").exists()
+
+
+def test_reproduce_all_runs_two_tables_at_once_by_default_and_one_beside_a_sweep_executor() -> None:
+    import argparse
+    import os
+
+    from crident.commands.reproduce import all_jobs
+
+    def args(**kw: Any) -> argparse.Namespace:
+        return argparse.Namespace(**{"jobs": None, "workers": None, "dask": False, "scheduler": None, **kw})
+
+    assert all_jobs(args()) == min(2, os.cpu_count() or 1)
+    assert all_jobs(args(jobs="3")) == 3 and all_jobs(args(workers="1")) == min(2, os.cpu_count() or 1)
+    assert all_jobs(args(workers="2")) == 1 and all_jobs(args(dask=True)) == 1
+    assert all_jobs(args(scheduler="tcp://h:1", jobs="1")) == 1
 
 
 def test_a_failed_table_is_said_on_the_index(all_run: Path, tmp_path: Path) -> None:
