@@ -255,7 +255,7 @@ def all_tables(only: str | None) -> list[str]:
 COST = {"quick": {"table1": 3, "table2": 23, "table3": 5, "gamma-ranges": 0, "fig35": 7, "chapter3": 11,
                   "table7": 1, "weyl-model0": 12, "table8": 46, "table13": 21, "table10": 4, "table11": 14},
         "full": {"table1": 7, "table2": 206, "table3": 70, "gamma-ranges": 0, "fig35": 285, "chapter3": 35,
-                 "table7": 4, "weyl-model0": 2850, "table8": 823, "table13": 156, "table10": 33, "table11": 962}}
+                 "table7": 4, "weyl-model0": 2430, "table8": 823, "table13": 156, "table10": 33, "table11": 962}}
 """CPU seconds of each table, quick and full (``benchmarks/results_reproduce_all.md``): the order in which
 ``reproduce all --jobs N`` hands the tables to its workers, longest first, so that the longest table does not start
 last.  Only the order depends on them, never a number."""
