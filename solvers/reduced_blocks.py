@@ -268,13 +268,6 @@ class NARXStage(Stage):
             U[..., lag:, g] = ue[..., : n - lag, c]
         return U
 
-    def _fold_ufactors(self, Ub: np.ndarray) -> np.ndarray:
-        n, Ns = self.n, self.Ns
-        ue = np.zeros((*Ub.shape[:-2], n, self.m))
-        for g, (c, lag) in enumerate(self.ufac):
-            ue[..., : n - lag, c] += Ub[..., lag:, g]
-        return ue[..., :Ns, :] + ue[..., Ns:, :]
-
     def _coefficients(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``r`` ``(n, p)`` and ``B`` ``(n, p, d)`` from the input factors ``U`` ``(n, nu)``."""
         n, p = self.n, self.p
@@ -353,20 +346,29 @@ class NARXStage(Stage):
                              "exact Hessian products through a NARX recursion")
         ref = G2 if G2 is not None else Gf
         lead = ref.shape[:-2]
-        n, L, p = self.n, self.Lmax, self.p
-        lam = np.zeros((*lead, L + n, p))
+        nb = int(np.prod(lead, dtype=int))
+        n, L, p, Ns = self.n, self.Lmax, self.p, self.Ns
+
+        def steps_first(G: np.ndarray) -> np.ndarray:  # (*lead, k, p) -> (k, p, batch)
+            return np.asarray(G, dtype=float).reshape(nb, G.shape[-2], p).transpose(1, 2, 0)
+
+        # the batch on the last axis: every step's slice is contiguous, the loop's work one small matrix product
+        lam = np.zeros((L + n, p, nb))
         if Gf is not None:
-            lam[..., L:, :] += Gf
+            lam[L:] += steps_first(Gf)
         if G2 is not None:
-            lam[..., L + self.Ns:, :] += G2
+            lam[L + Ns:] += steps_first(G2)
         rows, chs = self._rows, self._chs
         if self.d:
+            JT = np.ascontiguousarray(J.transpose(0, 2, 1))  # (n, d, p)
             for k in range(n - 1, -1, -1):
-                contrib = lam[..., L + k, :] @ J[k]  # (..., d)
-                lam[..., k + rows, chs] += contrib
-        Lam = lam[..., L:, :]
-        Ub = np.einsum("...ki,kig->...kg", Lam, Ju)
-        return {self.block.input: self._fold_ufactors(Ub)}
+                lam[k + rows, chs] += JT[k] @ lam[L + k]  # (d, batch)
+        Ub = np.matmul(Ju.transpose(0, 2, 1), lam[L:])  # (n, nu, batch)
+        ue = np.zeros((n, self.m, nb))
+        for g, (c, lag) in enumerate(self.ufac):
+            ue[: n - lag, c] += Ub[lag:, g]
+        out = (ue[:Ns] + ue[Ns:]).transpose(2, 0, 1).reshape(*lead, Ns, self.m)
+        return {self.block.input: np.ascontiguousarray(out)}
 
 
 class LeadingMovesStage(Stage):
