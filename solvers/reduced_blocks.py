@@ -512,14 +512,30 @@ class WeylRows:
     def _angles(self, y: Any) -> Any:
         return _lin(lambda a: a @ self.K, y) + self.offset
 
-    def values(self, y: Any) -> Any:
-        """The rows (mean sums), ``(n_rows,)`` (array or dual)."""
+    def _trig(self, y: Any) -> tuple[Any, Any]:
+        """``cos`` and ``sin`` of the angles at the points ``y``; for plain arrays those of the last points are
+        kept (the rows and their adjoint at one point share them: half the trigonometric work)."""
         from crident.solvers.reduced import _cos, _sin
 
+        if _is_dual(y):
+            th = self._angles(y)
+            return _cos(th), _sin(th)
+        y = np.asarray(y, dtype=float)
+        key = (y.shape, y.tobytes())
+        memo = getattr(self, "_trig_cache", None)
+        if memo is not None and memo[0] == key:
+            return memo[1], memo[2]
         th = self._angles(y)
+        c, s = np.cos(th), np.sin(th)
+        self._trig_cache = (key, c, s)
+        return c, s
+
+    def values(self, y: Any) -> Any:
+        """The rows (mean sums), ``(n_rows,)`` (array or dual)."""
+        cos_, sin_ = self._trig(y)
         k = 1.0 / self.N
-        c = _lin(lambda a: a.sum(axis=-2), _cos(th)) * k
-        s = _lin(lambda a: a.sum(axis=-2), _sin(th)) * k
+        c = _lin(lambda a: a.sum(axis=-2), cos_) * k
+        s = _lin(lambda a: a.sum(axis=-2), sin_) * k
         parts = [c, s] + ([c * -1.0] if self.cos_lower else []) + ([s * -1.0] if self.sin_lower else [])
         if any(_is_dual(q) for q in parts):
             from crident.solvers.reduced import Dual
@@ -549,17 +565,15 @@ class WeylRows:
 
     def adjoint(self, y: Any, w: Any) -> Any:
         """``sum_j w_j d row_j / dy``: an ``(N, p)`` weight on the points (array or dual)."""
-        from crident.solvers.reduced import _cos, _sin
-
-        th = self._angles(y)
+        cos_, sin_ = self._trig(y)
         wc, ws = self._split(w)
         k = 1.0 / self.N
-        inner = (_sin(th) * (wc * -1.0) + _cos(th) * ws) * k
+        inner = (sin_ * (wc * -1.0) + cos_ * ws) * k
         return _lin(lambda a: a @ self.K.T, inner)
 
     def jacobian(self, y: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """``d row_j / dy`` for the rows ``rows``: shape ``(len(rows), N, p)``."""
-        th = np.asarray(y) @ self.K + self.offset
+        cos_, sin_ = self._trig(np.asarray(y, dtype=float))
         rows = np.asarray(rows, dtype=int)
         blk, j = rows // self.nW, rows % self.nW
         kinds = []
@@ -571,6 +585,6 @@ class WeylRows:
             kinds.append({0: (0, 1.0), 1: (1, 1.0), lower_c: (0, -1.0), lower_s: (1, -1.0)}[int(b)])
         kind = np.array([q[0] for q in kinds], dtype=int)
         sign = np.array([q[1] for q in kinds])
-        S, C = np.sin(th[:, j]), np.cos(th[:, j])  # (N, R)
+        S, C = sin_[:, j], cos_[:, j]  # (N, R)
         D = np.where(kind[None, :] == 0, -S, C) * (sign / self.N)[None, :]
         return np.einsum("nr,cr->rnc", D, self.K[:, j])
