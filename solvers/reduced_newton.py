@@ -24,10 +24,15 @@ the scales' bounds.  Each iteration:
    Exact for line-form signals and linear stages; through a NARX recursion the recursion's curvature is left out
    (Gauss-Newton).  It is made positive definite by its eigenvalues (``|lambda|``, floored at ``floor`` times
    the largest);
-3. *QP*: in the variables ``w = Lambda^(1/2) V' d`` of that eigen-decomposition the model is ``|w|^2 / 2`` and
-   the box ``|w| <= radius`` a trust region in the Hessian's metric; the linearised rows, an elastic slack on the
-   limits (``rho s``) and the scales' bounds as rows, solved by the dense interior point
-   :func:`crident.solvers.reduced_sqp.dense_qp`;
+3. *QP*: in the step ``d`` itself (``region="box"``, the default) the convexified Hessian as the QP's dense
+   Hessian and the trust region ``|d_i| <= radius D_i`` (``D_i`` 1 rad for a phase, the start's largest scale
+   for Weyl-start scales, :func:`crident.solvers.reduced_al._variable_scaling`) together with the variables'
+   bounds as bounds on ``d``; or (``region="metric"``) in the variables ``w = Lambda^(1/2) V' d`` of the
+   eigen-decomposition, the model ``|w|^2 / 2`` and the box ``|w| <= radius`` a trust region in the Hessian's
+   metric, the scales' bounds as rows.  A metric box lets the step run far along flat directions, where
+   limit rows the model does not see curve: measured on Table 3 and the Weyl designs, the trial points then
+   broke the limits at every radius and the steps shrank to nothing.  The linearised rows and an elastic slack
+   on the limits (``rho s``), solved by the dense interior point :func:`crident.solvers.reduced_sqp.dense_qp`;
 4. *globalisation*: an Armijo backtracking line search on the exact merit ``F + rho max(0, max_j g_j)`` over
    every row; the radius doubles after a full step at the boundary and shrinks after short or failed ones.
 
@@ -71,16 +76,17 @@ DEFAULTS: dict[str, Any] = {
     "rows_select": 1.0,
     "penalty": 10.0,
     "adapt_penalty": True,
-    "penalty_max": 1e3,
+    "penalty_max": 20.0,
     "soc": True,
     "radius": 1.0,
     "radius_max": 1e4,
     "floor": 1e-4,
     "convexify": "auto",
+    "region": "box",
     "qp_tol": 1e-9,
     "qp_max_iter": 100,
     "restore_iter": 30,
-    "stall": 30,
+    "stall": 60,
     "warm": "auto",
     "warm_schedule": (8, 16),
     "warm_beta": (30.0, 100.0, 300.0),
@@ -98,14 +104,17 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     feasible), ``margin`` (the QP's limit rows tightened by it, relative), ``select`` / ``select_all`` (local
     maxima within ``select`` of the peak or a bound, every row within ``select_all``), ``rows_select`` (Weyl rows
     above ``(1 - rows_select)`` times the largest), ``penalty`` (the merit's ``rho``), ``radius`` /
-    ``radius_max`` (the trust region in the Hessian's metric), ``floor`` (smallest eigenvalue kept, relative to
+    ``radius_max`` (the trust region's half-width), ``region`` (``"box"``: a box on the step in the variables'
+    units; ``"metric"``: a box in the Hessian's eigen-coordinates), ``floor`` (smallest eigenvalue kept, relative to
     the largest), ``convexify`` (``"abs"``: eigenvalues reflected, ``"clip"``: negative ones raised to the floor,
     ``"shift"``: ``H + sigma I``; ``"auto"``: clip for Weyl rows, abs for crest factors), ``qp_tol`` /
     ``qp_max_iter`` (the interior point), ``restore_iter`` (iterations of a restoration with ``rho`` a hundred
     times larger when the last iterate lies below the best feasible one outside a limit), ``stall`` (stop after
     that many iterations without a better feasible point), ``soc`` (a second-order correction when a full step
     fails the line search), ``adapt_penalty`` (raise ``rho`` above 1.5 times the limits' multipliers, or
-    tenfold while the QP keeps a violation inside its trust region, up to ``penalty_max``),
+    tenfold while the QP keeps a violation inside its trust region, up to ``penalty_max``; 20: a larger cap
+    made the merit a feasibility measure whose steps shrank to nothing near curved limits, Table 3 from seed 0
+    ended at 1.413 with 1e3 and 1.349 with 20),
     ``warm`` (``"none"``, ``"al"``; ``"auto"``: ``"al"`` for a Weyl objective), ``warm_schedule`` (the warm
     start's lp exponents), ``warm_beta`` (its log-sum-exp ``beta`` for Weyl rows) and ``warm_iter`` (its
     L-BFGS-B iterations per outer iteration).
@@ -126,6 +135,7 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
         o[k] = require_bool(f"reduced-newton option {k!r}", o[k])
     o["convexify"] = require_choice("reduced-newton option 'convexify'", o["convexify"],
                                     ("auto", "abs", "clip", "shift"))
+    o["region"] = require_choice("reduced-newton option 'region'", o["region"], ("metric", "box"))
     o["warm"] = require_choice("reduced-newton option 'warm'", o["warm"], ("auto", "none", "al"))
     bs = o["warm_beta"]
     if isinstance(bs, (str, bytes)) or not hasattr(bs, "__len__") or len(bs) == 0:
@@ -345,7 +355,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
         final ``rho``), ``trace`` (per iteration: ``F``, violation, predicted decrease, step length (0: rejected),
         radius, objective rows and all rows of the QP), ``warm`` (the warm start's statistics when any).
     """
-    from crident.solvers.reduced_al import _row_scales
+    from crident.solvers.reduced_al import _row_scales, _variable_scaling
     from crident.solvers.reduced_sqp import dense_qp
 
     o = check_reduced_newton_options(dict(options or {}))
@@ -369,6 +379,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
         stats["warm"] = {k: wst[k] for k in ("iterations", "evaluations", "outer", "violation")}
     n = space.n
     scales = _row_scales(space)
+    unit = _variable_scaling(space, theta, True)  # the box trust region's unit per variable (1 rad; a scale's size)
     rows_kept = _distinct_rows(space, theta) if W is not None else None
     n_obj = (W.n_rows if rows_kept is None else rows_kept.size) if W is not None else space.Ns * len(space.targets)
     rho, margin, feas = o["penalty"], o["margin"], o["feasibility_tol"]
@@ -449,9 +460,10 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
                 lam_ = ev + max(0.0, -float(ev[0])) + o["floor"] * top
             else:
                 lam_ = np.maximum(np.abs(ev) if o["convexify"] == "abs" else ev, o["floor"] * top)
-            T = V / np.sqrt(lam_)[None, :]
+            box = o["region"] == "box"
+            T = np.eye(n) if box else V / np.sqrt(lam_)[None, :]
             t_h += time.process_time() - t1
-            # ---- the QP in w = Lambda^(1/2) V' d
+            # ---- the QP in w = Lambda^(1/2) V' d (or in d itself, in a box of half-width radius)
             Ao = np.hstack([Jo @ T, -np.ones((io.size, 1)), np.zeros((io.size, 1))])
             bo = -pt.c[io]
             parts_a, parts_b = [Ao], [bo]
@@ -459,7 +471,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
                 Al = np.vstack(lim_blocks) @ T
                 parts_a.append(np.hstack([Al, np.zeros((Al.shape[0], 1)), -np.ones((Al.shape[0], 1))]))
                 parts_b.append(np.concatenate(lim_b))
-            if bounded.size:
+            if bounded.size and not box:
                 Tb = T[bounded]
                 zb = np.zeros((bounded.size, 2))
                 ub_r, lb_r = space.ub[bounded] - theta[bounded], theta[bounded] - space.lb[bounded]
@@ -469,11 +481,17 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
             A = np.vstack(parts_a)
             b = np.concatenate(parts_b)
             maxrows = max(maxrows, A.shape[0])
-            h = np.concatenate([np.ones(n), [0.0, 0.0]])
             cost = np.zeros(n + 2)
             cost[n], cost[n + 1] = 1.0, rho
-            lo = np.concatenate([np.full(n, -radius), [tau_lo, 0.0]])
-            hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
+            if box:  # the convexified Hessian itself, the trust region and the variables' bounds as bounds on d
+                h = np.zeros((n + 2, n + 2))
+                h[:n, :n] = (V * lam_[None, :]) @ V.T
+                lo = np.concatenate([np.maximum(-radius * unit, space.lb - theta), [tau_lo, 0.0]])
+                hi = np.concatenate([np.minimum(radius * unit, space.ub - theta), [np.inf, np.inf]])
+            else:
+                h = np.concatenate([np.ones(n), [0.0, 0.0]])
+                lo = np.concatenate([np.full(n, -radius), [tau_lo, 0.0]])
+                hi = np.concatenate([np.full(n, radius), [np.inf, np.inf]])
             t1 = time.process_time()
             x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"])
             t_qp += time.process_time() - t1
@@ -509,7 +527,8 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
             if o["adapt_penalty"] and s_ <= 1e-9:  # (with the elastic slack on, the multipliers sum to rho)
                 rho = min(max(rho, 1.5 * float(np.sum(z[io.size: pos]))), max(o["penalty_max"], rho))
             elif (o["adapt_penalty"] and pt.viol > feas and 10.0 * rho <= o["penalty_max"]
-                  and float(np.max(np.abs(x[:n]))) < 0.9 * radius):  # the QP keeps a violation it could remove
+                  and float(np.max(np.abs(x[:n] / (unit if box else 1.0)))) < 0.9 * radius):
+                # the QP keeps a violation it could remove
                 rho *= 10.0
                 continue
             # ---- predicted decrease and the line search on the merit
@@ -550,7 +569,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
                 cand = _Rows(space, np.clip(theta + alpha * d, space.lb, space.ub), scales, rows_kept)
                 if cand.merit(rho) <= m0 - 1e-4 * alpha * lin_pred:
                     accepted = True
-            wmax = float(np.max(np.abs(x[:n])))
+            wmax = float(np.max(np.abs(x[:n] / unit))) if box else float(np.max(np.abs(x[:n])))
             trace.append((pt.F, pt.viol, float(lin_pred), alpha if accepted else 0.0, radius, int(io.size),
                           int(A.shape[0])))
             if not accepted:
