@@ -353,7 +353,8 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
         (final, relative), ``predicted`` (last predicted decrease), ``converged``, ``seconds_qp``,
         ``seconds_hessian``, ``soc`` / ``soc_accepted`` (second-order corrections tried / taken), ``penalty`` (the
         final ``rho``), ``trace`` (per iteration: ``F``, violation, predicted decrease, step length (0: rejected),
-        radius, objective rows and all rows of the QP), ``warm`` (the warm start's statistics when any).
+        radius, objective rows and all rows of the QP, the step's largest component in the trust region's units),
+        ``warm`` (the warm start's statistics when any).
     """
     from crident.solvers.reduced_al import _row_scales, _variable_scaling
     from crident.solvers.reduced_sqp import dense_qp
@@ -571,7 +572,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
                     accepted = True
             wmax = float(np.max(np.abs(x[:n] / unit))) if box else float(np.max(np.abs(x[:n])))
             trace.append((pt.F, pt.viol, float(lin_pred), alpha if accepted else 0.0, radius, int(io.size),
-                          int(A.shape[0])))
+                          int(A.shape[0]), wmax))
             if not accepted:
                 radius = max(0.25 * min(radius, wmax), 1e-12)
                 if radius <= 1e-12:

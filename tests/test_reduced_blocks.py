@@ -418,3 +418,46 @@ def test_reduced_newton_solves_small_designs_verified() -> None:
     assert r2.objective < 0.8 * S.objective(S.theta(x0))
     assert r2.feasible and max(v for k, v in r2.residuals.items() if k.startswith("limit_")) <= 1e-6
     assert float(S.crest_factors(S.theta(r2.values)).max()) == pytest.approx(r2.objective, rel=1e-9)
+
+
+def test_weyl_rows_reuse_their_trigonometry_only_at_the_same_points() -> None:
+    """The rows, their adjoint and Jacobian at points ``y1``, ``y2``, then ``y1`` again equal those of a fresh
+    :class:`WeylRows` each time (the kept cos/sin never go stale)."""
+    from crident.solvers.reduced_blocks import WeylRows
+
+    f, x = _weyl_from_rest(True)
+    blk = next(b for b in f.blocks if isinstance(b, F.WeylDiscrepancy))
+    kept = WeylRows(blk, NS, 2)
+    rng = np.random.default_rng(3)
+    y1, y2 = rng.uniform(-1, 1, (NS, 2)), rng.uniform(-1, 1, (NS, 2))
+    w = rng.uniform(0, 1, kept.n_rows)
+    rows = np.arange(0, kept.n_rows, 3)
+    for y in (y1, y2, y1, y1 + 1e-12):
+        fresh = WeylRows(blk, NS, 2)
+        assert np.array_equal(kept.values(y), fresh.values(y))
+        assert np.array_equal(kept.adjoint(y, w), WeylRows(blk, NS, 2).adjoint(y, w))
+        assert np.array_equal(kept.jacobian(y, rows), WeylRows(blk, NS, 2).jacobian(y, rows))
+    # and the values are the mean sums of the block's definition: cos/sin of pi w'(y / box + 1)
+    W = blk.vectors(2).astype(float)
+    ang = np.pi * (y1 / 1.0 + 1.0) @ W.T
+    assert np.allclose(kept.values(y1)[: 2 * W.shape[0]], np.concatenate([np.cos(ang).mean(0), np.sin(ang).mean(0)]),
+                       rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("region", ["box", "metric"])
+def test_reduced_newton_regions_keep_their_trust_region_and_verify(region: str) -> None:
+    """Both trust regions: every QP step within its radius (the box in the variables' units, or the metric box),
+    the design verified by the registry and below its start (snow crest factor; Weyl rows from rest)."""
+    from crident.solvers.reduced_newton import newton_space, reduced_newton
+
+    g, _ = _snow_cf()
+    x0 = __import__("crident.solvers.strategies", fromlist=["start_points"]).start_points(g, 1, 0)[0]
+    S = newton_space(g)
+    th, status, st = reduced_newton(S, S.theta(x0), {"max_iter": 60, "region": region})
+    assert status in ("optimal", "acceptable")
+    assert all(t[7] <= t[4] * (1 + 1e-6) + 1e-9 for t in st["trace"])
+    assert S.max_violation(th) <= 1e-6 * 40.0
+    assert S.objective(th) < 0.8 * S.objective(S.theta(x0))
+    res = solve(g, "reduced-newton", x0=x0, options={"max_iter": 60, "region": region})
+    assert res.feasible and max(v for k, v in res.residuals.items() if k.startswith("limit_")) <= 1e-6
+    assert res.objective == pytest.approx(S.objective(th), rel=1e-9)
