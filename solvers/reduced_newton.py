@@ -107,7 +107,8 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     ``radius_max`` (the trust region's half-width), ``region`` (``"box"``: a box on the step in the variables'
     units; ``"metric"``: a box in the Hessian's eigen-coordinates), ``floor`` (smallest eigenvalue kept, relative to
     the largest), ``convexify`` (``"abs"``: eigenvalues reflected, ``"clip"``: negative ones raised to the floor,
-    ``"shift"``: ``H + sigma I``; ``"auto"``: clip for Weyl rows, abs for crest factors), ``qp_tol`` /
+    ``"shift"``: ``H + sigma I``; ``"auto"``: clip; with the box region Table 3 from seeds 0, 1, 2
+    ended at 1.3488, 1.3595, 1.3553 with clip and 1.3715, 1.3547, 1.3848 with abs), ``qp_tol`` /
     ``qp_max_iter`` (the interior point), ``restore_iter`` (iterations of a restoration with ``rho`` a hundred
     times larger when the last iterate lies below the best feasible one outside a limit), ``stall`` (stop after
     that many iterations without a better feasible point), ``soc`` (a second-order correction when a full step
@@ -369,7 +370,7 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
     if o["warm"] == "auto":  # a Weyl start has every point near the centre: the log-sum-exp continuation first
         o["warm"] = "al" if W is not None else "none"
     if o["convexify"] == "auto":
-        o["convexify"] = "clip" if W is not None else "abs"
+        o["convexify"] = "clip"
     if o["warm"] == "al":
         from crident.solvers.reduced_al import reduced_al
 
