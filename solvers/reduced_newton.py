@@ -111,7 +111,8 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     ended at 1.3488, 1.3595, 1.3553 with clip and 1.3715, 1.3547, 1.3848 with abs), ``qp_tol`` /
     ``qp_max_iter`` (the interior point), ``restore_iter`` (iterations of a restoration with ``rho`` a hundred
     times larger when the last iterate lies below the best feasible one outside a limit), ``stall`` (stop after
-    that many iterations without a better feasible point), ``soc`` (a second-order correction when a full step
+    that many accepted steps without a better feasible point, counting an infeasible iterate only when its
+    objective rose), ``soc`` (a second-order correction when a full step
     fails the line search), ``adapt_penalty`` (raise ``rho`` above 1.5 times the limits' multipliers, or
     tenfold while the QP keeps a violation inside its trust region, up to ``penalty_max``; 20: a larger cap
     made the merit a feasibility measure whose steps shrank to nothing near curved limits, Table 3 from seed 0
@@ -580,8 +581,11 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
                     break
                 continue
             pt = cand
+            # a stall: a feasible iterate no better than the best, or an infeasible one whose objective rose
+            # (an infeasible iterate still lowering the objective on its way back to the limits is progress)
+            if pt.viol <= feas or pt.F >= hist[-1]:
+                since_best += 1
             hist.append(pt.F)
-            since_best += 1
             if pt.viol <= feas and pt.F < best[0]:
                 if pt.F < best[0] * (1.0 - 1e-6):
                     since_best = 0
