@@ -37,8 +37,8 @@ the scales' bounds.  Each iteration:
    every row; the radius doubles after a full step at the boundary and shrinks after short or failed ones.
 
 It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations; the design
-returned is the best feasible iterate.  ``warm="al"`` (the default for Weyl rows, whose seeded starts put every
-point near the box's centre) first runs a short augmented-Lagrangian continuation of
+returned is the best feasible iterate.  ``warm="al"`` (the default for Weyl rows through a NARX recursion, whose
+seeded starts put every point near the box's centre) first runs a short augmented-Lagrangian continuation of
 :func:`crident.solvers.reduced_al.reduced_al` (no polish).  A failed full step gets one second-order correction
 (the rows' values at the trial point, the same model) before the backtracking; the penalty ``rho`` rises above
 the limits' multipliers.  The status is ``"optimal"`` when it converged at the
@@ -117,7 +117,10 @@ def check_reduced_newton_options(options: dict[str, Any]) -> dict[str, Any]:
     tenfold while the QP keeps a violation inside its trust region, up to ``penalty_max``; 20: a larger cap
     made the merit a feasibility measure whose steps shrank to nothing near curved limits, Table 3 from seed 0
     ended at 1.413 with 1e3 and 1.349 with 20),
-    ``warm`` (``"none"``, ``"al"``; ``"auto"``: ``"al"`` for a Weyl objective), ``warm_schedule`` (the warm
+    ``warm`` (``"none"``, ``"al"``; ``"auto"``: ``"al"`` for a Weyl objective through a NARX recursion, whose
+    second-order model leaves the recursion's curvature out; with an exact model the warm start cost more than
+    it gave: Model0's Weyl design at Ns = 210 reached t/N 0.043 in 20 s without it, 0.165 in 26 s with it, while
+    Table 13's NARX designs reached 0.034 / 0.044 with it and 0.051 / 0.050 without), ``warm_schedule`` (the warm
     start's lp exponents), ``warm_beta`` (its log-sum-exp ``beta`` for Weyl rows) and ``warm_iter`` (its
     L-BFGS-B iterations per outer iteration).
     """
@@ -368,8 +371,8 @@ def reduced_newton(space: ReducedSpace, theta0: np.ndarray, options: dict[str, A
     theta = np.clip(theta, space.lb, space.ub)
     stats: dict[str, Any] = {}
     W = space.rows_objective
-    if o["warm"] == "auto":  # a Weyl start has every point near the centre: the log-sum-exp continuation first
-        o["warm"] = "al" if W is not None else "none"
+    if o["warm"] == "auto":  # a Weyl start through a NARX recursion (a Gauss-Newton model): the log-sum-exp
+        o["warm"] = "al" if W is not None and not space.exact_hvp else "none"  # continuation first
     if o["convexify"] == "auto":
         o["convexify"] = "clip"
     if o["warm"] == "al":
