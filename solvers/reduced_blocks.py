@@ -268,13 +268,6 @@ class NARXStage(Stage):
             U[..., lag:, g] = ue[..., : n - lag, c]
         return U
 
-    def _fold_ufactors(self, Ub: np.ndarray) -> np.ndarray:
-        n, Ns = self.n, self.Ns
-        ue = np.zeros((*Ub.shape[:-2], n, self.m))
-        for g, (c, lag) in enumerate(self.ufac):
-            ue[..., : n - lag, c] += Ub[..., lag:, g]
-        return ue[..., :Ns, :] + ue[..., Ns:, :]
-
     def _coefficients(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``r`` ``(n, p)`` and ``B`` ``(n, p, d)`` from the input factors ``U`` ``(n, nu)``."""
         n, p = self.n, self.p
@@ -353,20 +346,29 @@ class NARXStage(Stage):
                              "exact Hessian products through a NARX recursion")
         ref = G2 if G2 is not None else Gf
         lead = ref.shape[:-2]
-        n, L, p = self.n, self.Lmax, self.p
-        lam = np.zeros((*lead, L + n, p))
+        nb = int(np.prod(lead, dtype=int))
+        n, L, p, Ns = self.n, self.Lmax, self.p, self.Ns
+
+        def steps_first(G: np.ndarray) -> np.ndarray:  # (*lead, k, p) -> (k, p, batch)
+            return np.asarray(G, dtype=float).reshape(nb, G.shape[-2], p).transpose(1, 2, 0)
+
+        # the batch on the last axis: every step's slice is contiguous, the loop's work one small matrix product
+        lam = np.zeros((L + n, p, nb))
         if Gf is not None:
-            lam[..., L:, :] += Gf
+            lam[L:] += steps_first(Gf)
         if G2 is not None:
-            lam[..., L + self.Ns:, :] += G2
+            lam[L + Ns:] += steps_first(G2)
         rows, chs = self._rows, self._chs
         if self.d:
+            JT = np.ascontiguousarray(J.transpose(0, 2, 1))  # (n, d, p)
             for k in range(n - 1, -1, -1):
-                contrib = lam[..., L + k, :] @ J[k]  # (..., d)
-                lam[..., k + rows, chs] += contrib
-        Lam = lam[..., L:, :]
-        Ub = np.einsum("...ki,kig->...kg", Lam, Ju)
-        return {self.block.input: self._fold_ufactors(Ub)}
+                lam[k + rows, chs] += JT[k] @ lam[L + k]  # (d, batch)
+        Ub = np.matmul(Ju.transpose(0, 2, 1), lam[L:])  # (n, nu, batch)
+        ue = np.zeros((n, self.m, nb))
+        for g, (c, lag) in enumerate(self.ufac):
+            ue[: n - lag, c] += Ub[lag:, g]
+        out = (ue[:Ns] + ue[Ns:]).transpose(2, 0, 1).reshape(*lead, Ns, self.m)
+        return {self.block.input: np.ascontiguousarray(out)}
 
 
 class LeadingMovesStage(Stage):
@@ -510,14 +512,30 @@ class WeylRows:
     def _angles(self, y: Any) -> Any:
         return _lin(lambda a: a @ self.K, y) + self.offset
 
-    def values(self, y: Any) -> Any:
-        """The rows (mean sums), ``(n_rows,)`` (array or dual)."""
+    def _trig(self, y: Any) -> tuple[Any, Any]:
+        """``cos`` and ``sin`` of the angles at the points ``y``; for plain arrays those of the last points are
+        kept (the rows and their adjoint at one point share them: half the trigonometric work)."""
         from crident.solvers.reduced import _cos, _sin
 
+        if _is_dual(y):
+            th = self._angles(y)
+            return _cos(th), _sin(th)
+        y = np.asarray(y, dtype=float)
+        key = (y.shape, y.tobytes())
+        memo = getattr(self, "_trig_cache", None)
+        if memo is not None and memo[0] == key:
+            return memo[1], memo[2]
         th = self._angles(y)
+        c, s = np.cos(th), np.sin(th)
+        self._trig_cache = (key, c, s)
+        return c, s
+
+    def values(self, y: Any) -> Any:
+        """The rows (mean sums), ``(n_rows,)`` (array or dual)."""
+        cos_, sin_ = self._trig(y)
         k = 1.0 / self.N
-        c = _lin(lambda a: a.sum(axis=-2), _cos(th)) * k
-        s = _lin(lambda a: a.sum(axis=-2), _sin(th)) * k
+        c = _lin(lambda a: a.sum(axis=-2), cos_) * k
+        s = _lin(lambda a: a.sum(axis=-2), sin_) * k
         parts = [c, s] + ([c * -1.0] if self.cos_lower else []) + ([s * -1.0] if self.sin_lower else [])
         if any(_is_dual(q) for q in parts):
             from crident.solvers.reduced import Dual
@@ -547,17 +565,15 @@ class WeylRows:
 
     def adjoint(self, y: Any, w: Any) -> Any:
         """``sum_j w_j d row_j / dy``: an ``(N, p)`` weight on the points (array or dual)."""
-        from crident.solvers.reduced import _cos, _sin
-
-        th = self._angles(y)
+        cos_, sin_ = self._trig(y)
         wc, ws = self._split(w)
         k = 1.0 / self.N
-        inner = (_sin(th) * (wc * -1.0) + _cos(th) * ws) * k
+        inner = (sin_ * (wc * -1.0) + cos_ * ws) * k
         return _lin(lambda a: a @ self.K.T, inner)
 
     def jacobian(self, y: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """``d row_j / dy`` for the rows ``rows``: shape ``(len(rows), N, p)``."""
-        th = np.asarray(y) @ self.K + self.offset
+        cos_, sin_ = self._trig(np.asarray(y, dtype=float))
         rows = np.asarray(rows, dtype=int)
         blk, j = rows // self.nW, rows % self.nW
         kinds = []
@@ -569,6 +585,6 @@ class WeylRows:
             kinds.append({0: (0, 1.0), 1: (1, 1.0), lower_c: (0, -1.0), lower_s: (1, -1.0)}[int(b)])
         kind = np.array([q[0] for q in kinds], dtype=int)
         sign = np.array([q[1] for q in kinds])
-        S, C = np.sin(th[:, j]), np.cos(th[:, j])  # (N, R)
+        S, C = sin_[:, j], cos_[:, j]  # (N, R)
         D = np.where(kind[None, :] == 0, -S, C) * (sign / self.N)[None, :]
         return np.einsum("nr,cr->rnc", D, self.K[:, j])
