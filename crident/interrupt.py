@@ -446,8 +446,31 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return Path(path)
 
 
-def _ignore_sigint(initializer: Callable[..., Any] | None, initargs: tuple[Any, ...]) -> None:
+PARENT_POLL_S = 0.5
+"""How often (s) a pool worker checks that the process that started it is alive (:func:`_watch_parent`)."""
+
+
+def _watch_parent(parent: int, poll: float = PARENT_POLL_S) -> None:
+    """End this worker process at once (``os._exit``) when ``parent`` is gone: a parent killed by SIGKILL or
+    SIGTERM cannot terminate its pool, and the workers would otherwise compute on, orphaned, to the end of their
+    task.  A daemon thread polls ``os.getppid()`` (re-parenting changes it); it costs nothing measurable."""
+
+    def run() -> None:
+        import time
+
+        while True:
+            if os.getppid() != parent:
+                os._exit(1)
+            time.sleep(poll)
+
+    threading.Thread(target=run, name="crident-parent-watch", daemon=True).start()
+
+
+def _ignore_sigint(initializer: Callable[..., Any] | None, initargs: tuple[Any, ...],
+                   watch_parent: bool = False) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if watch_parent:  # the process that started this one (the pool's owner; a fork server under "forkserver")
+        _watch_parent(os.getppid())
     if initializer is not None:
         initializer(*initargs)
 
@@ -459,12 +482,14 @@ def process_pool(max_workers: int, *, mp_context: Any = None, initializer: Calla
     block ends with an exception (:class:`Interrupted` included), cancels the pending futures and
     terminates its workers instead of waiting for them.  The parent's wait (``as_completed``,
     ``Future.result``) is interrupted by the guard's handler; results already collected stay the caller's.
+    A worker whose parent dies (SIGKILL, SIGTERM: no exception reaches this block) exits within
+    :data:`PARENT_POLL_S` instead of computing on orphaned.
     """
     from concurrent.futures import ProcessPoolExecutor
 
     require_int("max_workers", max_workers, 1)
     ex = ProcessPoolExecutor(max_workers=max_workers, mp_context=mp_context, initializer=_ignore_sigint,
-                             initargs=(initializer, tuple(initargs)))
+                             initargs=(initializer, tuple(initargs), True))
     try:
         yield ex
     except BaseException:

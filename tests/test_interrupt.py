@@ -278,6 +278,25 @@ def test_process_pool_interrupt_from_the_terminal_group(tmp_path: Path) -> None:
     assert not any(_alive(q) for q in pids)  # the workers were terminated, not orphaned
 
 
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_process_pool_workers_end_when_their_parent_is_killed(tmp_path: Path, sig: int) -> None:
+    # SIGKILL/SIGTERM of the parent alone: no exception reaches process_pool, so only the workers' own watch of
+    # their parent ends them (without it they compute on, orphaned, to the end of their 30 s tasks)
+    p = _start(PROCESS_POOL, str(tmp_path / "done.json"))
+    lines = _wait_started(p)
+    pids = json.loads(next(ln for ln in lines if ln.startswith("pids")).split(" ", 1)[1])
+    assert len(pids) == 2 and all(_alive(q) for q in pids)
+    os.kill(p.pid, sig)
+    p.communicate(timeout=10)
+    deadline = time.monotonic() + 5.0
+    while any(_alive(q) for q in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = [q for q in pids if _alive(q)]
+    for q in left:
+        os.kill(q, signal.SIGKILL)
+    assert not left, f"workers {left} outlived their killed parent"
+
+
 # ------------------------------------------------------------------ in-process: the flag and statuses
 def test_after_solve_and_check_without_an_interrupt_return_normally() -> None:
     with interrupt.guard():
