@@ -4,9 +4,11 @@ Model-on-Demand models and MoD-MPC on the column (Chapter 5, Section 4; Table 13
 Chain (no new layer; every step is an existing block, estimator or controller):
 
 Every row of Table 13 (min CF(u), min CF(y), the Weyl rows) has the same period ``Ns`` and so the same number
-of points and MoD regressor rows (``2 Ns``; ``k_max`` capped there, stated).  The thesis' ``Ns = 378`` needs
-faster Weyl solves than this run had (the reduced-space gradients of another branch); the default is
-``Ns = 63`` for every row (``ns = 4``, 12 harmonics: the band of the thesis' 75 harmonics at 378), the period
+of points and MoD regressor rows (``2 Ns``; ``k_max`` capped there, stated).  The thesis' ``Ns = 378`` is
+reached by ``Settings(Ns=378, ns=25, weyl_solver="reduced-newton")`` (each Weyl row 71-83 s of CPU, verified on
+the second cycle: ``benchmarks/results_reduced_blocks.md``); it is not the default yet (its numbers have not been
+compared with these), which stays ``Ns = 63`` for every row (``ns = 4``, 12 harmonics: the band of the
+thesis' 75 harmonics at 378), the period
 one two-sided ``L = 6`` Weyl design reached in time on the shared machine (400 s at load 10-18), ``k_max``
 capped at 126 against the thesis' 756.
 
@@ -130,8 +132,9 @@ class Settings:
         Period and groups of ``m + 1`` harmonics of **every row** (min CF(u), min CF(y), Weyl: ``3 ns``
         harmonics each): the same number of points and of MoD regressor rows for every row.  Default 63 and 4
         (harmonics up to 12, 0.60 rad/min: the band of Table 8's 75 harmonics at ``Ns = 378``) on a sixth of
-        the thesis' period: the two-sided ``L = 6`` Weyl designs at ``Ns = 126`` and 378 did not fit the time
-        this run had on the shared machine (``benchmarks/results_table13.md``).
+        the thesis' period: the two-sided ``L = 6`` Weyl designs through Ipopt at ``Ns = 126`` and 378 did not fit
+        the time this run had on the shared machine (``benchmarks/results_table13.md``); ``Ns=378, ns=25,
+        weyl_solver="reduced-newton"`` reaches the thesis' period.
     model_Ns, model_ns, polya_starts : int
         Period and zippered lines of Table 8's cases A and B whose column data the ARX and NARX are fitted on
         (Table 8's 378, 25, unchanged), Pólya starts of A.
@@ -678,8 +681,8 @@ def choices(s: Settings) -> dict[str, str]:
     return {
         "column": "scaled to the thesis gain (2.133) as Table 8 (table8.column)",
         "equal_Ns": f"every row (min CF(u), min CF(y), Weyl) at Ns = {s.Ns}, ns = {s.ns} ({3 * s.ns} harmonics): the "
-                    f"same {s.Ns} points per cycle and {2 * s.Ns} MoD regressor rows; the thesis' Ns = 378 waits for "
-                    "faster Weyl solves (reduced-space gradients, another branch)",
+                    f"same {s.Ns} points per cycle and {2 * s.Ns} MoD regressor rows; the thesis' Ns = 378 is reached "
+                    "with weyl_solver = reduced-newton (not the default yet)",
         "models": f"the ARX and NARX from Table 8's cases A and B at Ns = {s.model_Ns}, ns = {s.model_ns} "
                   "(Table 8's pipeline, unchanged)",
         "A": f"Table 8's case A design (min CF(u), standard zippered) at Ns = {s.Ns}, each input scaled to peak "
@@ -877,7 +880,8 @@ def report_markdown(doc: dict[str, Any]) -> str:
     if st.get("reduced"):
         lines += ["**Quick mode**: shortened periods, small L; the numbers do not compare with the thesis.", ""]
     lines += [f"Every row at Ns = {st['Ns']} (the same number of points; k_max capped at {2 * st['Ns']} for every "
-              f"row against the thesis' 756 = 2 x 378: the thesis' Ns = 378 waits for faster Weyl solves). The Weyl "
+              f"row against the thesis' 756 = 2 x 378: the thesis' Ns = 378 is reached with weyl_solver = "
+              "reduced-newton, not the default yet). The Weyl "
               "rows are two-sided: the one-sided rows of (5.21) are a slip in the print (they come from (5.7)-(5.8), "
               "whose limits are 0; the text minimises \"the sum\" and makes it \"small enough\", a size, not a "
               "sign; Weyl's criterion reads only abs S(l); with W symmetric the printed sine rows are two-sided in "
