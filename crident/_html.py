@@ -75,6 +75,12 @@ def section(title: str, body: str) -> str:
     return f"<div><strong>{esc(title)}</strong>{body}</div>"
 
 
+def head_tail(n: int, k: int = 5) -> list[int | None]:
+    """The rows a long per-line table shows: all of ``0 .. n-1`` when ``n <= 2 k``, else the first ``k``, ``None``
+    (a "..." row) and the last ``k``."""
+    return list(range(n)) if n <= 2 * k else [*range(k), None, *range(n - k, n)]
+
+
 def fragment(title: str, *parts: str) -> str:
     """The one root element: a bold ``title`` (escaped) over the ``parts`` (markup)."""
     return f'<div class="crident"><p><strong>{esc(title)}</strong></p>{"".join(parts)}</div>'

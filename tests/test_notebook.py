@@ -1,5 +1,6 @@
 """Notebook use (issue 22): every public plot function draws into given axes and returns their figure; the HTML
-views of a solver Result, a FrequencyResponse, an ExperimentRecord and a monitoring Session.
+views of a solver Result, a FrequencyResponse, an ExperimentRecord, a monitoring Session, LoopshapingBounds and a
+CycleAnalysis.
 
 The plot functions are found by introspection (every public function or method named ``plot``, ``plot_*`` or
 ``*_figure`` in the library's modules, and every public function that builds subplots): each must take ``ax`` or
@@ -428,3 +429,37 @@ def test_session_html_escapes_its_name(tmp_path: Path) -> None:
     s = Session(SessionSpec.from_dict(doc), tmp_path / "session")
     text = _check_fragment(s._repr_html_(), HOSTILE)
     assert "no cycle run yet" in text and "s1 cycle 1" in text
+
+
+def test_loopshaping_bounds_html_and_repr(bounds: Any) -> None:
+    from crident.robust.loopshaping import STATUSES
+
+    frag = bounds._repr_html_()
+    text = _check_fragment(frag)
+    L = bounds.c["S"].shape[0]
+    for k in bounds.which:
+        st = bounds.status[k]
+        counts = "".join(f"<td>{int((st == s).sum())}</td>" for s in STATUSES)
+        assert f"<tr><td>{k}</td>{counts}" in frag  # the status counts, by hand
+        av = st == "available"
+        assert av.any()
+        assert _g(float(bounds.c[k][av].min())) in text  # the smallest available c_T
+        assert _g(float(bounds.c[k][L - 1])) in text and _g(float(bounds.c[k][0])) in text  # first and last lines
+    assert frag.count("<tr>") == 5 + (1 + len(bounds.which)) + (1 + 11)  # fields, per-T table, 5 + ... + 5 lines
+    rep = repr(bounds)
+    assert rep.startswith("LoopshapingBounds(on='data'") and f"lines={L}" in rep and "array" not in rep
+
+
+def test_cycle_analysis_html_and_repr(session: Any) -> None:
+    a = session.last_analysis
+    frag = a._repr_html_()
+    text = _check_fragment(frag)
+    rho = a.rho[np.isfinite(a.rho)]
+    assert _g(float(rho.max())) in text
+    assert f"<th>lines with rho &gt;= 1</th><td>{int((rho >= 1).sum())} of {a.rho.size}</td>" in frag
+    assert f"<th>lines analysed</th><td>{a.lines.size}</td>" in frag and type(a.model).__name__ in text
+    shown = a.lines.size if a.lines.size <= 10 else 11
+    assert frag.count("<tr>") == 9 + len(a.loopshaping.which) + 1 + shown
+    assert f"<td>{int(a.lines[-1])}</td>" in frag and _g(float(a.sigma_S[-1])) in text
+    rep = repr(a)
+    assert rep.startswith(f"CycleAnalysis(cycles={a.cycles}") and "array" not in rep

@@ -128,6 +128,45 @@ class CycleAnalysis:
                            "joint": self.full_bound.joint},
         }
 
+    def __repr__(self) -> str:
+        rho = self.rho[np.isfinite(self.rho)]
+        top = f"{rho.max():.4g}" if rho.size else "nan"
+        return (f"CycleAnalysis(cycles={self.cycles}, band={self.band.size} bins, lines={self.lines.size}, "
+                f"model={type(self.model).__name__}, max rho={top})")
+
+    def _repr_html_(self) -> str:
+        """The notebook view: the cycles, the band and the analysed lines, the model and the controller, the
+        largest ``rho(E_m H^)`` and RS ``mu`` with how many lines reach 1, the loopshaping bounds' availability;
+        then the per-line numbers on up to ten lines (the first and last five)."""
+        from crident import _html as h
+
+        def top(v: np.ndarray) -> float | None:
+            f = v[np.isfinite(v)]
+            return float(f.max()) if f.size else None
+
+        def reach(v: np.ndarray) -> str:
+            with np.errstate(invalid="ignore"):
+                return f"{int((v >= 1.0).sum())} of {v.size}"
+
+        lb = self.loopshaping
+        info = [("cycles kept", self.cycles), ("band (DFT bins)", self.band.size), ("lines analysed", self.lines.size),
+                ("model", type(self.model).__name__), ("controller", type(self.controller).__name__),
+                ("largest rho(E_m H^)", top(self.rho)), ("lines with rho >= 1", reach(self.rho)),
+                ("largest RS mu (upper)", top(self.rs_upper)), ("lines with RS mu >= 1", reach(self.rs_upper))]
+        for k in lb.which:
+            info.append((f"c_{k} available", f"{int(lb.mask(k).sum())} of {lb.status[k].size}"))
+        cols = ["bin", "w (rad/min)", "rho", "RS mu", "sigma_S", "c_S", "status_S", "sigma_H", "c_H", "status_H"]
+        rows = []
+        for i in h.head_tail(self.lines.size):
+            if i is None:
+                rows.append(["...", *([""] * (len(cols) - 1))])
+                continue
+            rows.append([int(self.lines[i]), float(self.frequencies[i]), float(self.rho[i]), float(self.rs_upper[i]),
+                         float(self.sigma_S[i]), float(lb.c["S"][i]), str(lb.status["S"][i]),
+                         float(self.sigma_H[i]), float(lb.c["H"][i]), str(lb.status["H"][i])])
+        return h.fragment(f"crident CycleAnalysis ({self.cycles} cycles)", h.fields(info),
+                          h.section("Lines", h.table(cols, rows)))
+
     def plot(self, folder: str | Path, title: str = "") -> list[Path]:
         """Write the cycle's figures into ``folder``: ``loopshaping.png`` (``sigma_max`` of ``S^``/``H^`` against
         ``c_S``/``c_H`` with the availability of each line), ``etfe.png`` (the ETFE with its circles and the

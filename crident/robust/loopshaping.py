@@ -493,6 +493,44 @@ class LoopshapingBounds:
         p.write_text(json.dumps(self.to_dict(), indent=1))
         return p
 
+    # ------------------------------------------------------------------ display
+    def __repr__(self) -> str:
+        lines = next(iter(self.c.values())).shape[0] if self.c else 0
+        avail = ", ".join(f"{k}: {int(self.mask(k).sum())}/{lines} available" for k in self.which)
+        return f"LoopshapingBounds(on={self.on!r}, which={self.which}, lines={lines}, {avail}, rtol={self.rtol:g})"
+
+    def _repr_html_(self) -> str:
+        """The notebook view: per bounded ``T`` the lines of each status, the smallest available ``c_T`` and
+        where it lies, the converged lines and the ``det`` flags; then ``c_T`` and the status on up to ten lines
+        (the first and last five)."""
+        from crident import _html as h
+
+        lines = next(iter(self.c.values())).shape[0] if self.c else 0
+        w = self.frequencies
+        info = [("bounds on", self.on), ("T bounded", ", ".join(self.which)), ("lines", lines),
+                ("rtol", self.rtol), ("c_max", self.c_max)]
+        summary = []
+        for k in self.which:
+            c, st = self.c[k], self.status[k]
+            av = st == "available"
+            at = int(np.argmin(np.where(av, c, np.inf))) if av.any() else None
+            where = "-" if at is None else (f"line {at}" + ("" if w is None else f" (w = {h.fmt(float(w[at]), 4)})"))
+            summary.append([k, *(int((st == s).sum()) for s in STATUSES),
+                            None if at is None else float(c[at]), where,
+                            h.flag(bool(self.converged[k].all()), f"{int(self.converged[k].sum())} of {lines}"),
+                            int(self.det_flag[k].sum()), int(self.evaluations[k])])
+        head = ["T", *STATUSES, "smallest c_T", "at", "converged", "det flags", "mu evaluations"]
+        rows = []
+        for i in h.head_tail(lines):
+            if i is None:
+                rows.append(["...", "", *([""] * (2 * len(self.which)))])
+                continue
+            rows.append([i, None if w is None else float(w[i]),
+                         *(v for k in self.which for v in (float(self.c[k][i]), str(self.status[k][i])))])
+        per_line = h.table(["line", "w (rad/min)", *(f"{x}_{k}" for k in self.which for x in ("c", "status"))], rows)
+        return h.fragment(f"crident LoopshapingBounds (on the {self.on})", h.fields(info),
+                          h.section("Per T", h.table(head, summary)), h.section("Lines", per_line))
+
     def plot(self, path: str | Path | None = None, sigma: dict[str, Any] | None = None, title: str = "", *,
              axes: Any = None) -> Any:
         """Plot the bounds: per ``T``, ``c_T`` over frequency (unbounded lines on the top edge, unavailable
