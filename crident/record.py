@@ -142,6 +142,37 @@ def _experiments(name: str, value: Any) -> list[Any]:
     return [value]
 
 
+def _plain(where: str, v: Any) -> Any:
+    """``v`` as a fresh copy of plain JSON data (an :class:`InputError` names ``where`` and what breaks it)."""
+    if v is None or isinstance(v, (bool, str)):
+        return v
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if isinstance(v, numbers.Real):
+        if not math.isfinite(float(v)):
+            raise InputError(f"provenance: {where} must be a finite number, got {v!r}")
+        return float(v)
+    if isinstance(v, Mapping):
+        out = {}
+        for k, x in v.items():
+            if not isinstance(k, str):
+                raise InputError(f"provenance: {where} must have string keys, got {k!r}")
+            out[k] = _plain(f"{where}[{k!r}]", x)
+        return out
+    if isinstance(v, (list, tuple)):
+        return [_plain(f"{where}[{i}]", x) for i, x in enumerate(v)]
+    raise InputError(f"provenance: {where} must be plain JSON data (str, number, bool, None, list, mapping), got "
+                     f"{type(v).__name__}")
+
+
+def _provenance(value: Any) -> dict[str, Any] | None:
+    if value is None:
+        return None
+    if not isinstance(value, Mapping):
+        raise InputError(f"provenance must be a mapping of plain JSON data, got {type(value).__name__}")
+    return _plain("provenance", value) or None
+
+
 def _same_T(a: float, b: float) -> bool:
     return math.isclose(a, b, rel_tol=1e-9, abs_tol=0.0)
 
@@ -177,6 +208,13 @@ class ExperimentRecord:
         Extra signals that travel with the data, per name an array ``(N, k)`` (or a list of arrays, one per
         experiment): the reference ``r`` of a closed-loop test, ``y_clean`` and ``noise`` of a simulated one.
         They are cut and appended with the data but never detrended.
+    provenance : mapping, optional
+        Where the data come from, as plain JSON data (string keys; strings, finite numbers, booleans, ``None``,
+        lists and mappings of them): e.g. ``{"source": "simulation", "plant": "model0", "seed": 3}`` of
+        :func:`crident.estimation.run_experiment`, or a plant test's site, tags and date.  It travels with
+        every copy (cuts, selections, appends), is written and read back by :meth:`to_dict`, :meth:`to_csv` and
+        :meth:`to_pandas`, and counts in ``==``.  :meth:`merge` of records of different provenance keeps
+        both, as ``{"merged": [first, second]}``.
 
     Raises
     ------
@@ -189,8 +227,10 @@ class ExperimentRecord:
     def __init__(self, u: Any, y: Any, T: float, *, period: int | None = None, inputs: Sequence[str] | None = None,
                  outputs: Sequence[str] | None = None, input_units: Sequence[str | None] | None = None,
                  output_units: Sequence[str | None] | None = None, u_op: Any = None, y_op: Any = None,
-                 t0: float = 0.0, mask: Any = None, extra: Mapping[str, Any] | None = None) -> None:
+                 t0: float = 0.0, mask: Any = None, extra: Mapping[str, Any] | None = None,
+                 provenance: Mapping[str, Any] | None = None) -> None:
         self._T = require_finite("T", T, positive=True)
+        self._provenance = _provenance(provenance)
         self._period = None if period is None else _int("period", period, 1)
         self._t0 = require_finite("t0", t0)
         us, ys = _experiments("u", u), _experiments("y", y)
@@ -297,6 +337,11 @@ class ExperimentRecord:
         return out
 
     # ------------------------------------------------------------------------------------- properties
+    @property
+    def provenance(self) -> dict[str, Any] | None:
+        """Where the data come from (a copy of the plain JSON mapping given), or ``None``."""
+        return None if self._provenance is None else _plain("provenance", self._provenance)
+
     @property
     def T(self) -> float:
         """Sampling time (min)."""
@@ -437,7 +482,7 @@ class ExperimentRecord:
     def _meta(self) -> dict[str, Any]:
         return {"T": self._T, "period": self._period, "inputs": self._inputs, "outputs": self._outputs,
                 "input_units": self._input_units, "output_units": self._output_units, "u_op": self._u_op,
-                "y_op": self._y_op, "t0": self._t0}
+                "y_op": self._y_op, "t0": self._t0, "provenance": self._provenance}
 
     def _replace(self, us: Sequence[NDArray[np.float64]], ys: Sequence[NDArray[np.float64]],
                  masks: Sequence[NDArray[np.bool_] | None] | None, extra: Mapping[str, Sequence[Any]],
@@ -551,7 +596,11 @@ class ExperimentRecord:
         masks = None if self._mask is None and other._mask is None else \
             self._masks_or_false() + other._masks_or_false()
         ex = {k: list(v) + list(other._extra[k]) for k, v in self._extra.items()}
-        return self._replace(list(self._u) + list(other._u), list(self._y) + list(other._y), masks, ex)
+        prov = self._provenance
+        if other._provenance != prov:
+            prov = {"merged": [self._provenance or {}, other._provenance or {}]}
+        return self._replace(list(self._u) + list(other._u), list(self._y) + list(other._y), masks, ex,
+                             provenance=prov)
 
     def append(self, u: Any, y: Any = None, experiment: int = -1, *, mask: Any = None,
                extra: Mapping[str, Any] | None = None) -> ExperimentRecord:
@@ -678,6 +727,13 @@ class ExperimentRecord:
                              output_units=[self._output_units[j] for j in oo],
                              u_op=self._u_op[ii], y_op=self._y_op[oo])
 
+    def with_provenance(self, provenance: Mapping[str, Any] | None, *, update: bool = False) -> ExperimentRecord:
+        """The same record with another provenance (``None``: none); with ``update`` the given keys are added to
+        (or replace those of) the record's own."""
+        if update and provenance is not None:
+            provenance = {**(self._provenance or {}), **_plain("provenance", dict(provenance))}
+        return self._replace(self._u, self._y, self._mask, self._extra, provenance=provenance)
+
     def with_period(self, period: int | None) -> ExperimentRecord:
         """The same record with another period (``None``: not periodic)."""
         return self._replace(self._u, self._y, self._mask, self._extra, period=period)
@@ -735,7 +791,7 @@ class ExperimentRecord:
         if self._mask is not None and other._mask is not None and not all(
                 same(a, b) for a, b in zip(self._mask, other._mask, strict=True)):
             return False
-        if set(self._extra) != set(other._extra):
+        if set(self._extra) != set(other._extra) or self._provenance != other._provenance:
             return False
         return all(same(a, b) for k in self._extra for a, b in zip(self._extra[k], other._extra[k], strict=True))
 
@@ -757,7 +813,8 @@ class ExperimentRecord:
         info = [("experiments", len(self._u)), ("samples per experiment", list(self.samples)),
                 ("T (min)", self._T), ("period (samples)", self._period), ("whole cycles", cycles),
                 ("t0 (min)", self._t0), ("masked samples", masked),
-                ("extra signals", ", ".join(f"{k} ({v[0].shape[1]})" for k, v in self._extra.items()) or None)]
+                ("extra signals", ", ".join(f"{k} ({v[0].shape[1]})" for k, v in self._extra.items()) or None),
+                ("provenance", None if self._provenance is None else json.dumps(self._provenance, sort_keys=True))]
         rows = []
         for kind, names, units, op, arrays in (("input", self._inputs, self._input_units, self._u_op, self._u),
                                                ("output", self._outputs, self._output_units, self._y_op, self._y)):
@@ -780,7 +837,8 @@ class ExperimentRecord:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON data: the attributes and, per experiment, ``u``, ``y`` (nested lists, masked samples
-        ``None``), ``mask`` (or ``None``) and ``extra``; :meth:`from_dict` reads it back exactly."""
+        ``None``), ``mask`` (or ``None``) and ``extra``, and ``provenance`` when the record has one; :meth:`from_dict`
+        reads it back exactly."""
         exps = []
         for e in range(len(self._u)):
             exps.append({"u": to_jsonable(self._u[e]), "y": to_jsonable(self._y[e]),
@@ -788,6 +846,8 @@ class ExperimentRecord:
                          "extra": {k: to_jsonable(v[e]) for k, v in self._extra.items()}})
         meta = to_jsonable({**self._meta(), "inputs": list(self._inputs), "outputs": list(self._outputs),
                             "input_units": list(self._input_units), "output_units": list(self._output_units)})
+        if meta["provenance"] is None:  # no key: the files of a record without provenance stay as they were
+            del meta["provenance"]
         return {**meta, "experiments": exps}
 
     @classmethod
@@ -823,7 +883,7 @@ class ExperimentRecord:
         return cls(us, ys, d["T"], period=d.get("period"), inputs=d["inputs"], outputs=d["outputs"],
                    input_units=d.get("input_units"), output_units=d.get("output_units"), u_op=d.get("u_op"),
                    y_op=d.get("y_op"), t0=d.get("t0", 0.0), mask=masks if any(mk is not None for mk in masks) else None,
-                   extra=extra or None)
+                   extra=extra or None, provenance=d.get("provenance"))
 
     def _csv_meta(self) -> dict[str, Any]:
         meta = self.to_dict()
@@ -1249,9 +1309,10 @@ def _build(table: _Table, *, inputs: Any, outputs: Any, T: float | None, period:
     if y_op is not None:
         yo = as_float_array("y_op", y_op, shape=(len(outs),))
         X[:, m:] -= yo
+    prov = meta.get("provenance") if meta is not None else None
     return ExperimentRecord(X[:, :m], X[:, m:], T, period=period, inputs=ins, outputs=outs, input_units=iu,
                             output_units=ou, u_op=uo, y_op=yo, t0=t0, mask=[mask] if mask.any() else None,
-                            extra=extra)
+                            extra=extra, provenance=prov)
 
 
 def _column_values(table: _Table, j: int) -> NDArray[np.float64]:

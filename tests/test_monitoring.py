@@ -171,6 +171,8 @@ def test_the_analysis_agrees_with_independent_computations(tmp_path: Path) -> No
     rec = s.stage_record(0)  # the stage's three cycles as written
     assert rec.period == 40 and rec.u.shape == (120, 2) and set(rec.extras) >= {"y_clean", "noise"}
     assert np.array_equal(rec.y, rec.extra("y_clean") + rec.extra("noise"))
+    assert rec.provenance == {"source": "monitoring session", "session": s.spec.name, "stage": s.spec.stages[0].name,
+                              "kind": s.spec.stages[0].kind, "cycles": [1, 2, 3]}
     b = etfe_bounds(rec.u, rec.y, 40, 8.0, skip_cycles=1, layout=s._design_object(0).layout)
     assert np.array_equal(b.radius, a.bound.radius, equal_nan=True)
     # S^ and H^ of the model loop from the closed-loop state space (not the per-line inverse of the analysis)

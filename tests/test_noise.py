@@ -74,7 +74,8 @@ def test_experiment_skips_the_first_cycle() -> None:
     np.testing.assert_array_equal(y_clean, y_sim[60:])
     whole = run_experiment(P, u, cycles=3, skip=0, T=15.0)  # the transient kept: the whole run
     np.testing.assert_array_equal(whole.extra("y_clean"), y_sim)
-    assert whole.cycles(skip=1) == ex.cycles(skip=0)
+    assert whole.cycles(skip=1).with_provenance(None) == ex.cycles(skip=0).with_provenance(None)  # the same data
+    assert (whole.provenance["skip"], ex.provenance["skip"]) == (0, 1)  # made by different runs
     noisy = run_experiment(P, u, cycles=3, skip=1, snr_db=-10.0, seed=4, T=15.0)
     np.testing.assert_array_equal(noisy.extra("y_clean"), y_clean)
     np.testing.assert_array_equal(noisy.y, noisy.extra("y_clean") + noisy.extra("noise"))

@@ -598,3 +598,41 @@ def test_run_experiment_returns_the_record() -> None:
     refused(r"^u_cycle must have shape \(Ns, p=2\)", run_experiment, P, np.ones((5, 3)), T=15.0, controller=C)
     refused(r"^u_cycle must hold finite samples: sample 1 of channel 1 is nan", run_experiment, P,
             np.array([[0.0, 0.0], [np.nan, 0.0]]), T=15.0)
+
+
+def test_provenance_travels_with_the_record_and_its_files(tmp_path: Path) -> None:
+    prov = {"source": "plant test", "site": "unit 3", "tags": ["FIC1", "TI1"], "shift": {"day": 2, "ok": True},
+            "gain": 0.5, "note": None}
+    rec = rich().with_provenance(prov)
+    assert rec.provenance == prov and rec.provenance is not rec.provenance  # a copy each time
+    assert rec != rich() and rec.with_provenance(None) == rich()  # provenance counts in ==
+    assert rec.cycles(1).provenance == prov and rec.experiment(0).provenance == prov
+    assert rec.select(inputs=[0]).provenance == prov and rec.detrend().provenance == prov
+    assert ExperimentRecord.from_dict(json.loads(json.dumps(rec.to_dict()))) == rec
+    assert read_record(rec.to_csv(tmp_path / "p.csv")) == rec
+    assert ExperimentRecord.from_pandas(rec.to_pandas()) == rec
+    assert "provenance" not in rich().to_dict()  # no key for a record without one: its files are as before
+    assert rec.with_provenance({"site": "unit 4", "run": 2}, update=True).provenance == {**prov, "site": "unit 4",
+                                                                                         "run": 2}
+    # merging records of two provenances keeps both; of one, keeps it
+    a, b = rec.experiment(0), rec.experiment(1).with_provenance({"source": "other"})
+    assert a.merge(b).provenance == {"merged": [prov, {"source": "other"}]}
+    assert a.merge(rec.experiment(1)).provenance == prov
+    assert a.merge(b.with_provenance(None)).provenance == {"merged": [prov, {}]}
+    refused(r"^provenance: provenance\['gain'\] must be a finite number, got nan", rich().with_provenance,
+            {"gain": float("nan")})
+    refused(r"^provenance: provenance\['a'\]\[1\] must be plain JSON data .* got ndarray", rich().with_provenance,
+            {"a": [1, np.zeros(2)]})
+    refused(r"^provenance must be a mapping of plain JSON data, got list", rich().with_provenance, [1])
+
+
+def test_run_experiment_records_how_the_data_were_made() -> None:
+    P = model0()
+    u = np.random.default_rng(1).choice([-1.0, 1.0], size=(20, 2))
+    prov = run_experiment(P, u, 4, skip=1, snr_db=[10.0, 20.0], seed=2, T=15.0).provenance
+    assert prov is not None and prov["source"] == "simulation" and prov["plant"] == P.name
+    assert (prov["loop"], prov["cycles"], prov["skip"], prov["snr_db"], prov["seed"]) == ("open", 4, 1, [10.0, 20.0],
+                                                                                         2)
+    C = __import__("crident.control", fromlist=["pi_controller"]).pi_controller(P, lam=25.0, tau=75.0, T=15.0)
+    cl = run_experiment(P, u * 0.1, 3, 1, T=15.0, controller=C).provenance
+    assert cl is not None and cl["loop"].startswith("closed (") and cl["snr_db"] is None and cl["seed"] is None

@@ -102,8 +102,25 @@ def run_experiment(plant: Any, u_cycle: Any, cycles: int = 3, skip: int = 1, snr
     keep = slice(skip * Ns, cycles * Ns)
     whole = np.tile(cyc, (cycles, 1))
     if controller is None:
-        return _open_loop(plant, whole, keep, Ns, p, snr_db, seed, T)
-    return _closed_loop(plant, controller, whole, keep, Ns, snr_db, seed, T)
+        rec = _open_loop(plant, whole, keep, Ns, p, snr_db, seed, T)
+    else:
+        rec = _closed_loop(plant, controller, whole, keep, Ns, snr_db, seed, T)
+    return rec.with_provenance(_provenance(plant, controller, cycles, skip, snr_db, seed))
+
+
+def _provenance(plant: Any, controller: Any, cycles: int, skip: int, snr_db: Any, seed: Any) -> dict[str, Any]:
+    """What :func:`run_experiment` records of how the data were made (plain JSON data)."""
+    from crident import __version__
+
+    name = getattr(plant, "name", None)
+    snr = None if snr_db is None else np.asarray(snr_db, dtype=float).ravel().tolist()
+    if seed is None or (isinstance(seed, numbers.Integral) and not isinstance(seed, bool)):
+        seed_v: Any = None if seed is None else int(seed)
+    else:
+        seed_v = f"<{type(seed).__name__}>"  # a generator or seed sequence: not plain data
+    return {"source": "simulation", "plant": name if isinstance(name, str) else type(plant).__name__,
+            "loop": "open" if controller is None else f"closed ({type(controller).__name__})", "cycles": cycles,
+            "skip": skip, "snr_db": snr, "seed": seed_v, "crident": __version__}
 
 
 def _record(u: np.ndarray, y: np.ndarray, keep: slice, Ns: int, T: float, **extra: np.ndarray) -> ExperimentRecord:

@@ -577,7 +577,8 @@ class Session:
     def stage_record(self, index: int) -> Any:
         """The cycles run in stage ``index`` so far as one :class:`crident.record.ExperimentRecord` (``period`` the
         stage's ``Ns``), read back from the cycles' ``cycle.csv`` (repr-exact: the data the analysis saw), with the
-        extra signals ``y_clean``, ``noise`` (simulated) and ``r`` (closed loop).
+        extra signals ``y_clean``, ``noise`` (simulated) and ``r`` (closed loop), and its provenance: the session's
+        name, the stage (name, kind) and the cycles.
 
         Raises
         ------
@@ -609,7 +610,11 @@ class Session:
             c = cols(lambda n, key=key: n.startswith(key) and n[len(key):].isdigit())
             if c.shape[1]:
                 extra[key] = c
-        return ExperimentRecord(u, y, self.spec.T, period=data.shape[0] // len(es), extra=extra or None)
+        st = self.spec.stages[index]
+        prov = {"source": "monitoring session", "session": self.spec.name, "stage": st.name, "kind": st.kind,
+                "cycles": [int(e["cycle"]) for e in es]}
+        return ExperimentRecord(u, y, self.spec.T, period=data.shape[0] // len(es), extra=extra or None,
+                                provenance=prov)
 
     # ------------------------------------------------------------------ display
     def __repr__(self) -> str:
