@@ -162,3 +162,21 @@ def test_continuation_strategy_gives_a_verified_design() -> None:
         x = d[s]
         assert np.max(np.abs(x)) <= table3.LIMIT + 1e-6
         assert np.max(np.abs(x - np.roll(x, 1, axis=0))) <= table3.LIMIT + 1e-6
+
+
+def test_start_draws_snow_scales_uniformly_in_their_bounds() -> None:
+    """The module notes' start: every snow scale drawn inside ``SNOW`` (spread over it, none at the upper
+    bound the layout's own initial scale takes), phases in ``[0, 2 pi)``, a different draw per seed."""
+    from crident.solvers import strategies
+
+    f = table3.formulation(quick=True)
+    L = table3.layout(quick=True)
+    assert np.all(np.asarray(L.initial_scales())[np.asarray(L.free_mask)] == table3.SNOW[1])
+    a0, a1 = (strategies.start_points(f, 1, s)[0]["r.scale"] for s in (0, 1))
+    assert a0.size == int(np.sum(L.free_mask)) == 2 * table3.QUICK["na"]
+    for a in (a0, a1):
+        assert np.all((a >= table3.SNOW[0]) & (a < table3.SNOW[1]))
+        assert np.min(a) < 0.25 * table3.SNOW[1] and np.max(a) > 0.75 * table3.SNOW[1]
+    assert not np.allclose(a0, a1)
+    ph = strategies.start_points(f, 1, 0)[0]["r.phase"]
+    assert np.all((ph >= 0) & (ph < 2 * np.pi)) and np.ptp(ph) > np.pi

@@ -16,10 +16,13 @@ Design choices, each a reading of the thesis text:
   the even bins, 0.106 to 0.207 rad/min), are snow lines whose amplitudes are decision variables, each
   in ``[0, SNOW_HIGH] x`` the primary amplitude (:data:`SNOW`, the zippered layout's ``snow`` bounds).
   Their phases are free too.  ``SNOW = (0, 3)``: a snow line may be up to three times as strong as a
-  primary line; Ipopt starts every snow line at the upper bound.  At the optimum no snow amplitude sits
-  at that bound (from seed 0 the largest is 0.67 and two are 0; see ``snow_scales`` in the JSON), so
-  the bound is not what limits the design.  It matters through the start: on the fully lifted model
-  (before ``ClosedLoop(lift=True)``) seed 0 ended at 1.410 with ``(0, 1)`` and at 1.361 with ``(0, 3)``.
+  primary line.  The start draws every snow scale uniformly in these bounds (the ``Multisine``'s
+  initialiser of its free scales, through :func:`crident.solvers.strategies.start_points`; seed 0: 0.11 to
+  2.88, mean 1.44), like the phases; the layout's own initial scale 3 (the upper bound) is used only when
+  the snow is not free.  At the optimum no snow amplitude sits at the bound (from seed 0 the largest is
+  0.67 and two are 0; see ``snow_scales`` in the JSON), so the bound is not what limits the design.  It
+  matters through the start: on the fully lifted model (before ``ClosedLoop(lift=True)``) seed 0 ended at
+  1.410 with ``(0, 1)`` and at 1.361 with ``(0, 3)``.
 * Scale: the primary amplitude is chosen so that the closed-loop ``y`` of the primary lines alone has the
   table's rms of ``y1`` (``max|y1| / CF(y1) = 0.499997 / 1.2878``, read from
   ``crident/data/thesis_tables.json``), the one design input read off the table, as Table 2 reads its
@@ -131,7 +134,8 @@ class Settings:
     Attributes
     ----------
     starts : int
-        Seeded random starts (phases uniform, snow scales at their start value) of the strategy.
+        Seeded random starts (phases uniform in ``[0, 2 pi)``, snow scales uniform in :data:`SNOW`) of the
+        strategy.
     strategy : {"multistart", "continuation"}
         ``multistart``: Ipopt from each start, the best verified design wins; ``continuation``: from each
         start a homotopy on the limits (:func:`crident.solvers.strategies.continuation`, factors
