@@ -180,3 +180,27 @@ def test_start_draws_snow_scales_uniformly_in_their_bounds() -> None:
     assert not np.allclose(a0, a1)
     ph = strategies.start_points(f, 1, 0)[0]["r.phase"]
     assert np.all((ph >= 0) & (ph < 2 * np.pi)) and np.ptp(ph) > np.pi
+
+
+def test_reduced_newton_confirms_ipopts_quick_design_and_polishes_near_it(quick) -> None:
+    """The reduced space is the same problem as Ipopt's lifted model: started at Ipopt's design (quick grid,
+    seed 0) reduced-newton keeps a verified design with the same max CF(u, y) (measured: equal to 6e-10
+    relative; the start is feasible, so this checks the two evaluations agree and the best feasible iterate is
+    kept); started 0.05 rad of phase noise away (a max CF at least 1 % higher) it comes back,
+    by its own steps, to a verified design no worse than Ipopt's (measured: 1.5367 against 1.5433)."""
+    from crident import solvers
+
+    d = quick
+    assert d["ok"] and d["status"] == "optimal"
+    f = table3.formulation(quick=True)
+    x = {k: np.asarray(d["result"].values[k]) for k in ("r.phase", "r.scale")}
+    r = solvers.solve(f, "reduced-newton", x0=x)
+    assert r.ok and max(r.residuals.values()) <= 1e-6
+    assert r.objective == pytest.approx(d["objective"], rel=1e-8)
+    noisy = {"r.phase": x["r.phase"] + 0.05 * np.random.default_rng(1).standard_normal(x["r.phase"].size),
+             "r.scale": x["r.scale"]}
+    f0 = f.evaluate(f.complete({**f.initial_point(np.random.default_rng(0)), **noisy})).objective
+    assert f0 > d["objective"] * 1.01  # the noise is a real move away
+    r2 = solvers.solve(f, "reduced-newton", x0=noisy)
+    assert r2.ok and max(r2.residuals.values()) <= 1e-6
+    assert r2.objective <= d["objective"] * (1 + 1e-6)

@@ -142,8 +142,11 @@ class Settings:
         ``continuation_factors``), the best wins.
     continuation_factors : tuple of float
         Limit scale factors of the homotopy, ending at 1.
-    solver : {"ipopt", "pyomo"}
-        The backend.
+    solver : str
+        The backend (``"ipopt"``, ``"pyomo"``; the reduced-space ``"reduced-newton"`` and ``"reduced-al"`` take the
+        model too: from seed 0 reduced-newton ends at 1.3488 in about 21 s of CPU against Ipopt's 1.3048 in
+        65-76 s, and on the quick grid it ends infeasible (``benchmarks/results_reduced_blocks.md``), so Ipopt
+        stays the default).
     seed : int
         Seed of the starts.
     reduced : bool
