@@ -162,3 +162,45 @@ def test_continuation_strategy_gives_a_verified_design() -> None:
         x = d[s]
         assert np.max(np.abs(x)) <= table3.LIMIT + 1e-6
         assert np.max(np.abs(x - np.roll(x, 1, axis=0))) <= table3.LIMIT + 1e-6
+
+
+def test_start_draws_snow_scales_uniformly_in_their_bounds() -> None:
+    """The module notes' start: every snow scale drawn inside ``SNOW`` (spread over it, none at the upper
+    bound the layout's own initial scale takes), phases in ``[0, 2 pi)``, a different draw per seed."""
+    from crident.solvers import strategies
+
+    f = table3.formulation(quick=True)
+    L = table3.layout(quick=True)
+    assert np.all(np.asarray(L.initial_scales())[np.asarray(L.free_mask)] == table3.SNOW[1])
+    a0, a1 = (strategies.start_points(f, 1, s)[0]["r.scale"] for s in (0, 1))
+    assert a0.size == int(np.sum(L.free_mask)) == 2 * table3.QUICK["na"]
+    for a in (a0, a1):
+        assert np.all((a >= table3.SNOW[0]) & (a < table3.SNOW[1]))
+        assert np.min(a) < 0.25 * table3.SNOW[1] and np.max(a) > 0.75 * table3.SNOW[1]
+    assert not np.allclose(a0, a1)
+    ph = strategies.start_points(f, 1, 0)[0]["r.phase"]
+    assert np.all((ph >= 0) & (ph < 2 * np.pi)) and np.ptp(ph) > np.pi
+
+
+def test_reduced_newton_confirms_ipopts_quick_design_and_polishes_near_it(quick) -> None:
+    """The reduced space is the same problem as Ipopt's lifted model: started at Ipopt's design (quick grid,
+    seed 0) reduced-newton keeps a verified design with the same max CF(u, y) (measured: equal to 6e-10
+    relative; the start is feasible, so this checks the two evaluations agree and the best feasible iterate is
+    kept); started 0.05 rad of phase noise away (a max CF at least 1 % higher) it comes back,
+    by its own steps, to a verified design no worse than Ipopt's (measured: 1.5367 against 1.5433)."""
+    from crident import solvers
+
+    d = quick
+    assert d["ok"] and d["status"] == "optimal"
+    f = table3.formulation(quick=True)
+    x = {k: np.asarray(d["result"].values[k]) for k in ("r.phase", "r.scale")}
+    r = solvers.solve(f, "reduced-newton", x0=x)
+    assert r.ok and max(r.residuals.values()) <= 1e-6
+    assert r.objective == pytest.approx(d["objective"], rel=1e-8)
+    noisy = {"r.phase": x["r.phase"] + 0.05 * np.random.default_rng(1).standard_normal(x["r.phase"].size),
+             "r.scale": x["r.scale"]}
+    f0 = f.evaluate(f.complete({**f.initial_point(np.random.default_rng(0)), **noisy})).objective
+    assert f0 > d["objective"] * 1.01  # the noise is a real move away
+    r2 = solvers.solve(f, "reduced-newton", x0=noisy)
+    assert r2.ok and max(r2.residuals.values()) <= 1e-6
+    assert r2.objective <= d["objective"] * (1 + 1e-6)
