@@ -12,6 +12,7 @@ Usage::
     python benchmarks/bench_reduced.py [--Ns 316 916 2048 8192] [--seeds 0 1 2] [--methods auto reduced-al]
                                        [--ipopt-json FILE] [--no-ipopt] [--out benchmarks/results_reduced.md]
                                        [--append] [--options '{"warm_iter": 100}'] [--eval]
+                                       [--options-for reduced-al '{"polish": "none"}']
                                        [--max-sqp-cpu 1200]
 
 Sizes: ``Ns = 916`` is the issue's case (78 lines per channel); ``316`` keeps 27 lines at the same amplitude
@@ -101,7 +102,9 @@ def run(f, solver: str, x0: dict[str, np.ndarray], options: dict | None = None) 
             "max_residual": float(r.max_residual), "max_limit_residual": max(lim.values(), default=0.0),
             "cpu_s": cpu, "wall_s": wall, "solve_s": float(r.solve_seconds), "compile_s": float(r.compile_seconds),
             "iterations": int(r.iterations),
-            "stats": {k: v for k, v in r.stats.items() if isinstance(v, (int, float, str))}}
+            "stats": {k: (v if not isinstance(v, dict) else
+                          {kk: vv for kk, vv in v.items() if isinstance(vv, (int, float, str))})
+                      for k, v in r.stats.items() if isinstance(v, (int, float, str, dict))}}
 
 
 def peak_rss_mb() -> float:
@@ -187,12 +190,15 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=HERE / "results_reduced.md")
     ap.add_argument("--options", type=json.loads, default=None,
                     help="JSON options for the methods other than Ipopt, e.g. '{\"warm_iter\": 100}'")
+    ap.add_argument("--options-for", nargs=2, action="append", default=[], metavar=("METHOD", "JSON"),
+                    help="JSON options for one method (over --options), e.g. reduced-al '{\"polish\": \"none\"}'")
     ap.add_argument("--append", action="store_true", help="add a dated section to --out instead of replacing it")
     ap.add_argument("--eval", action="store_true", help="also time the evaluator's value and gradient")
     ap.add_argument("--max-sqp-cpu", type=float, default=1200.0,
                     help="skip auto (when it picks reduced-sqp) and reduced-sqp when their estimated CPU exceeds "
                          "this many seconds (default 1200)")
     a = ap.parse_args()
+    a.method_options = {m: {**(a.options or {}), **json.loads(j)} for m, j in a.options_for}
 
     ref: dict[str, dict] = {}
     if not a.no_ipopt and a.ipopt_json.exists() and not a.rerun_ipopt:
@@ -246,7 +252,7 @@ def guarded_run(f, m: str, x0: dict[str, np.ndarray], a: argparse.Namespace) -> 
             return {"solver": "reduced-sqp", "status": f"skipped: {why}", "ok": False, "cf": float("nan"),
                     "max_residual": float("nan"), "max_limit_residual": float("nan"), "cpu_s": 0.0, "wall_s": 0.0,
                     "solve_s": 0.0, "compile_s": 0.0, "iterations": 0, "stats": {}, "estimate": est}
-    r = run(f, m, x0, a.options)
+    r = run(f, m, x0, a.method_options.get(m, a.options))
     if est is not None:
         r["estimate"] = est
     return r
@@ -256,7 +262,8 @@ def write(a: argparse.Namespace, rows: list, evals: list | None = None) -> None:
     load = Path("/proc/loadavg").read_text().split()[:3]
     cmd = (f"`python benchmarks/bench_reduced.py --Ns {' '.join(map(str, a.Ns))} --seeds {' '.join(map(str, a.seeds))} "
            f"--methods {' '.join(a.methods)}{' --options ' + repr(json.dumps(a.options)) if a.options else ''}"
-           f"{' --no-ipopt' if a.no_ipopt else ''}{' --eval' if a.eval else ''}"
+           + "".join(f" --options-for {m} '{j}'" for m, j in a.options_for)
+           + f"{' --no-ipopt' if a.no_ipopt else ''}{' --eval' if a.eval else ''}"
            + (f" --max-sqp-cpu {a.max_sqp_cpu:g}" if a.max_sqp_cpu != 1200.0 else "") + "`")
     lines = [
         ("## " + time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime()) + ": " + cmd[1:-1]) if a.append else
