@@ -3,7 +3,8 @@ numbers stay at or below today's crest factors").
 
 Usage::
 
-    python benchmarks/compare_runs.py BASE NEW [--out FILE.md] [--rtol 0] [--show-times]
+    python benchmarks/compare_runs.py BASE NEW [--out FILE.md] [--json FILE] [--rtol 0] [--show-times]
+                                               [--sub PATTERN REPL ...]
 
 ``BASE`` and ``NEW`` are output folders of ``crident reproduce ... --out DIR``: either one folder of a
 ``reproduce all`` run (``DIR/table2.json``, ``DIR/table2/case1/...``) or a folder of per-table runs, each in its
@@ -93,8 +94,11 @@ def kind(path: str) -> str:
     return "other"
 
 
-def compare(base: Path, new: Path, rtol: float = 0.0, show_times: bool = False) -> dict[str, Any]:
-    """Every differing numeric field of the JSON files both runs have (module notes)."""
+def compare(base: Path, new: Path, rtol: float = 0.0, show_times: bool = False,
+            subs: list[tuple[str, str]] | None = None) -> dict[str, Any]:
+    """Every differing numeric field of the JSON files both runs have (module notes); ``subs`` are
+    ``(pattern, replacement)`` regular-expression substitutions applied to NEW's field paths first (a case
+    renamed, e.g. ``("_s0]", "]")``)."""
     fb, fn = json_files(base), json_files(new)
     files = sorted(set(fb) & set(fn))
     report: dict[str, Any] = {"only_base": sorted(set(fb) - set(fn)), "only_new": sorted(set(fn) - set(fb)),
@@ -102,6 +106,8 @@ def compare(base: Path, new: Path, rtol: float = 0.0, show_times: bool = False) 
     for name in files:
         a = flatten(json.loads(fb[name].read_text()))
         b = flatten(json.loads(fn[name].read_text()))
+        for pat, rep in subs or []:
+            b = {re.sub(pat, rep, k): v for k, v in b.items()}
         diffs, equal, compared = [], 0, 0
         for p in sorted(set(a) & set(b)):
             va, vb = a[p], b[p]
@@ -191,12 +197,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rtol", type=float, default=0.0, help="relative differences up to this are equal")
     ap.add_argument("--show-times", action="store_true", help="compare time fields too")
     ap.add_argument("--max-rows", type=int, default=200, help="differing fields listed per file at most")
+    ap.add_argument("--sub", nargs=2, action="append", default=[], metavar=("PATTERN", "REPL"),
+                    help="a regular-expression substitution on NEW's field paths, applied in order (repeatable), "
+                         "e.g. --sub '_s0\\]' ']'")
     a = ap.parse_args(argv)
     for d in (a.base, a.new):
         if not d.is_dir():
             print(f"not a folder: {d}", file=sys.stderr)
             return 2
-    rep = compare(a.base, a.new, a.rtol, a.show_times)
+    rep = compare(a.base, a.new, a.rtol, a.show_times, [tuple(x) for x in a.sub])
     text = markdown(rep, a.base, a.new, a.max_rows)
     if a.out:
         a.out.write_text(text)
