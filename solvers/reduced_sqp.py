@@ -35,16 +35,27 @@ Each iteration:
 
 It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.  When the
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
-``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows.  By default
-(``warm="al"``) a short lp continuation under the augmented Lagrangian
-(:func:`crident.solvers.reduced_al.reduced_al`, no polish; ``p = 8, 16, 32``, at most ``warm_iter = 300``
-L-BFGS-B iterations per outer iteration) gives the start.  How far the warm start gets decides much of the
-rest: at ``Ns = 916`` (seeds 0-2) 300 iterations instead of 100 end 0.7-1.2 % lower (0.99-1.006 times Ipopt's
-crest factor from the same start instead of 0.999-1.018) in 5.1-7.5 s instead of 5.2-6.0 s, and at
-``Ns = 2048`` at or below the old ones on seeds 0-2 (by 0.03-4 %; the run not uniformly shorter,
-``benchmarks/results_reduced.md``); ``soc=True`` adds a second-order
-correction by one more QP when the full step and its projection correction fail the line search (at
-``Ns = 916`` it cost more than it saved).
+``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows; ``soc=True`` adds a
+second-order correction by one more QP when the full step and its projection correction fail the line search
+(at ``Ns = 916`` it cost more than it saved).
+
+The start (``warm="al"``, default) is an lp continuation under the augmented Lagrangian of the limit rows
+(:func:`_warm_start`): for each ``p`` of ``warm_p`` (8, 16, 32), ``warm_outer`` (1) L-BFGS-B run of at most
+``warm_iter`` (900) iterations on the lp surrogate plus the augmented Lagrangian, the first-order multiplier
+update after a run whose largest violation is below a target (then tightened tenfold, down to 1e-3), else the
+penalty ``mu`` raised tenfold.  It is evaluated by :class:`_FusedAL`, every signal at once in one inverse FFT and
+one FFT (the value and gradient of :class:`~crident.solvers.reduced.AugmentedLagrangian` over
+:class:`~crident.solvers.reduced.LpSurrogate`, tested equal; about half its cost).  The penalty starts low
+(``warm_mu``): the warm start then trades a violation of about 1e-3 for a lower crest factor and the SQP restores
+the limits.  ``warm_mu`` holds one or more starting penalties, the *variants* (default ``(0.3, 1.0)``): from the
+same ``theta0``, one warm start per value, each followed by ``screen_iter`` (10) SQP iterations; the path of least
+exact merit ``F + rho max(0, g)`` then continues (resumed with its trust region, multipliers and rows, exactly as
+if it had run alone) and the others are dropped.  Everything is deterministic: one start in, one design out.
+Measured at ``Ns = 916`` (seeds 0-11): a single warm start of three stages of three outer runs of 300
+iterations from ``mu = 10`` (the earlier default) ended at a mean crest factor of 1.444; one run of 900 per stage
+from ``mu = 1`` at 1.432 and from ``0.3`` at 1.432 (different basins seed by seed); the better of the two at
+1.423.  The screened iterate of least merit after 10 SQP iterations was the variant that converged lowest on 11
+of 12 seeds (the twelfth within 0.15 %).  ``benchmarks/results_reduced.md`` has the numbers.
 
 The status is ``"optimal"`` when it converged and the design meets every limit to ``feasibility_tol``
 (relative to a row's bound), ``"acceptable"`` when it meets the limits on the iteration limit,
@@ -95,7 +106,10 @@ DEFAULTS: dict[str, Any] = {
     "restore_penalty": 100.0,
     "warm": "al",
     "warm_p": (8, 16, 32),
-    "warm_iter": 300,
+    "warm_iter": 900,
+    "warm_outer": 1,
+    "warm_mu": (0.3, 1.0),
+    "screen_iter": 10,
 }
 """The options the backend starts from (a user's options override them)."""
 
@@ -125,7 +139,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
         raise InputError(f"reduced-sqp options {unknown} are unknown; known: {sorted(DEFAULTS)}")
     o = {**DEFAULTS, **options}
     o["restore_iter"] = require_int("reduced-sqp option 'restore_iter'", o["restore_iter"], 0)
-    for k in ("max_iter", "qp_max_iter", "warm_iter"):
+    o["screen_iter"] = require_int("reduced-sqp option 'screen_iter'", o["screen_iter"], 0)
+    for k in ("max_iter", "qp_max_iter", "warm_iter", "warm_outer"):
         o[k] = require_int(f"reduced-sqp option {k!r}", o[k], 1)
     for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol",
               "restore_penalty"):
@@ -142,6 +157,14 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     if isinstance(ps, (str, bytes)) or not hasattr(ps, "__len__") or len(ps) == 0:
         raise InputError(f"reduced-sqp option 'warm_p' must be a non-empty sequence of even integers, got {ps!r}")
     o["warm_p"] = tuple(require_int(f"reduced-sqp option 'warm_p'[{i}]", v, 2) for i, v in enumerate(ps))
+    ms = o["warm_mu"]
+    if isinstance(ms, (int, float)) and not isinstance(ms, bool):
+        ms = (ms,)
+    if isinstance(ms, (str, bytes)) or not hasattr(ms, "__len__") or len(ms) == 0:
+        raise InputError(f"reduced-sqp option 'warm_mu' must be a positive number or a non-empty sequence of them, "
+                         f"got {o['warm_mu']!r}")
+    o["warm_mu"] = tuple(require_finite(f"reduced-sqp option 'warm_mu'[{i}]", v, positive=True)
+                         for i, v in enumerate(ms))
     if any(p % 2 for p in o["warm_p"]):
         raise InputError(f"reduced-sqp option 'warm_p' must hold even integers >= 2, got {ps!r}")
     return o
@@ -470,6 +493,121 @@ def _target_rms(space: ReducedSpace, theta: np.ndarray) -> list[float]:
             for t in space.targets]
 
 
+# ------------------------------------------------------------------------------------------ the warm start
+class _FusedAL:
+    """The lp surrogate of the min-max and the augmented Lagrangian of every limit row, on every signal at once
+    (plain numpy, one inverse FFT and one FFT per value and gradient): the value and gradient of
+    ``space.value_grad(theta, AugmentedLagrangian(space, LpSurrogate(space, p), lam, mu, scales, margin))``
+    (to rounding) at about a third of its cost, for the models :func:`sqp_space` covers (line-form signals,
+    free phases, every target's rms a constant).  ``lam`` is one ``(Ns, R)`` array over the ``R`` limit
+    columns (family by family, each family's channels in order)."""
+
+    def __init__(self, space: ReducedSpace, rms: list[float], scales: list[float], margin: float) -> None:
+        self.space = space
+        self.Ns = space.Ns
+        self.coef = np.asarray(space._coef)
+        self.W = W = self.coef.shape[1]
+        self.idx = np.asarray(space.indices)
+        self.unique = np.unique(self.idx).size == self.idx.size
+        off = {s: space._slices[s].start for s in space.signals}
+        self.tcol = np.array([off[t.signal] + t.channel for t in space.targets])
+        self.trms = np.asarray(rms, dtype=float)
+        vcol, fac, bnd, fam = [], [], [], []
+        for i, (lim, sc) in enumerate(zip(space.limits, scales, strict=True)):
+            for j, c in enumerate(lim.channels):
+                vcol.append(off[lim.signal] + c + (W if lim.move else 0))
+                fac.append(lim.sign / sc)
+                bnd.append(float(lim.bound[j]) / sc)
+                fam.append(i)
+        self.vcol, self.fac, self.bnd = np.array(vcol, dtype=int), np.array(fac), np.array(bnd) - margin
+        self.R = len(vcol)
+        self.P = np.zeros((self.R, 2 * W))  # the rows' columns of [x, dx] as a selection matrix
+        self.P[np.arange(self.R), self.vcol] = self.fac
+        self.family = np.array(fam, dtype=int)
+
+    def samples(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = np.exp(1j * theta)
+        X = np.zeros((self.Ns // 2 + 1, self.W), dtype=complex)
+        if self.unique:
+            X[self.idx] = (0.5 * self.Ns) * (self.coef * z[:, None])
+        else:
+            np.add.at(X, self.idx, (0.5 * self.Ns) * (self.coef * z[:, None]))
+        return np.fft.irfft(X, n=self.Ns, axis=0), z
+
+    def rows(self, S: np.ndarray) -> np.ndarray:
+        """The normalised, tightened rows ``g / scale + margin`` (``(Ns, R)``) from the samples ``S``."""
+        V = np.empty((self.Ns, 2 * self.W))
+        V[:, : self.W] = S
+        V[1:, self.W:] = S[1:] - S[:-1]
+        V[0, self.W:] = S[0] - S[-1]
+        return V[:, self.vcol] * self.fac - self.bnd
+
+    def __call__(self, theta: np.ndarray, p: float, lam: np.ndarray, mu: float) -> tuple[float, np.ndarray]:
+        S, z = self.samples(theta)
+        Y = S[:, self.tcol] / self.trms
+        s = float(np.max(np.abs(Y)))
+        s = s if s > 0 else 1.0
+        U = Y * (1.0 / s)
+        Up1 = U ** (p - 1.0)
+        count = U.size
+        Sm = float(np.vdot(Up1, U)) / count
+        F = Sm ** (1.0 / p) * s
+        G = np.zeros((self.Ns, 2 * self.W))
+        G[:, self.tcol] = Up1 * (F / (Sm * count * s) / self.trms)
+        g = self.rows(S)
+        q = np.maximum(g * mu + lam, 0.0)
+        total = F + (float(np.vdot(q, q)) - float(np.vdot(lam, lam))) * (0.5 / mu)
+        G += q @ self.P
+        D = G[:, self.W:]
+        GS = G[:, : self.W] + D
+        GS[:-1] -= D[1:]
+        GS[-1] -= D[0]
+        H = np.sum(self.coef * np.conj(np.fft.rfft(GS, axis=0)[self.idx]), axis=1)
+        return total, -np.imag(z * H)
+
+
+def _warm_start(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[str, Any]
+                ) -> tuple[np.ndarray, dict[str, Any]]:
+    """The lp continuation under the augmented Lagrangian that starts the SQP (module notes): for each ``p`` of
+    ``warm_p``, ``warm_outer`` L-BFGS-B runs of at most ``warm_iter`` iterations on :class:`_FusedAL`, the
+    first-order multiplier update after each run whose largest violation is below a target ``eta`` (then
+    tightened tenfold, down to 1e-3), else ``mu`` raised tenfold (from ``warm_mu``, up to 1e6)."""
+    from scipy.optimize import minimize
+
+    t0 = time.process_time()
+    scales = _row_scales(space)
+    fal = _FusedAL(space, rms, scales, o["margin"])
+    lam = np.zeros((space.Ns, fal.R))
+    mu, eta, tol = float(o["warm_mu"]), 0.1, 1e-3
+    its = evals = runs = 0
+    viol = np.inf
+    th = np.asarray(theta, dtype=float).copy()
+    for p in o["warm_p"]:
+        for _ in range(o["warm_outer"]):
+            def fg(x: np.ndarray, p: float = float(p), lam: np.ndarray = lam, mu: float = mu
+                   ) -> tuple[float, np.ndarray]:
+                interrupt.check("reduced-sqp warm start")
+                return fal(x, p, lam, mu)
+
+            res = minimize(fg, th, jac=True, method="L-BFGS-B",
+                           options={"maxiter": o["warm_iter"], "gtol": 1e-9, "ftol": 1e-11, "maxcor": 20})
+            th = np.asarray(res.x, dtype=float)
+            its += int(res.nit)
+            evals += int(res.nfev)
+            runs += 1
+            g = fal.rows(fal.samples(th)[0])
+            viol = float(np.max(g - o["margin"], initial=0.0))
+            if viol <= max(eta, tol):
+                lam = np.maximum(0.0, lam + mu * g)
+                eta = max(0.1 * eta, tol)
+                if viol <= tol and float(np.max(np.minimum(lam, np.abs(g)), initial=0.0)) <= 1e-4:
+                    break
+            else:
+                mu = min(10.0 * mu, 1e6)
+    return th, {"iterations": its, "evaluations": evals, "outer": runs, "violation": viol, "mu": mu,
+                "objective": space.objective(th), "seconds": time.process_time() - t0}
+
+
 def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any] | None = None
                 ) -> tuple[np.ndarray, str, dict[str, Any]]:
     """The sequential-QP solve of the exact min-max with limits (module notes).
@@ -504,15 +642,55 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     theta = np.asarray(theta0, dtype=float).reshape(-1).copy()
     if theta.shape != (space.n,) or not np.all(np.isfinite(theta)):
         raise InputError(f"theta0 must be {space.n} finite phases, got shape {theta.shape}")
-    stats: dict[str, Any] = {}
-    if o["warm"] == "al":
-        from crident.solvers.reduced_al import reduced_al
-
-        theta, _st, wst = reduced_al(space, theta, {"p_schedule": o["warm_p"], "inner_maxiter": o["warm_iter"],
-                                                    "max_outer": 3, "polish": "none", "feasibility_tol": 1e-3})
-        stats["warm"] = {k: wst[k] for k in ("iterations", "evaluations", "outer", "violation")}
-    n = space.n
     rms = _target_rms(space, theta)
+    if o["warm"] == "none":
+        return _drive(_sqp_path(space, theta, rms, o, {}))
+    paths = []
+    for mu in o["warm_mu"]:  # the warm-start variants, each with its own SQP path
+        th, wst = _warm_start(space, theta, rms, {**o, "warm_mu": mu})
+        paths.append(_sqp_path(space, th, rms, o, {"warm": wst}))
+    if len(paths) == 1:
+        return _drive(paths[0])
+    # screening: every path takes screen_iter SQP iterations; the one of least exact merit continues
+    merits, done = [], []
+    for g in paths:
+        m, res = np.inf, None
+        try:
+            for _ in range(o["screen_iter"] + 1):
+                m = next(g)
+        except StopIteration as stop:  # converged (or stalled) within the screening
+            res = stop.value
+            m = space.objective(res[0]) + o["penalty"] * res[2]["violation"]
+        merits.append(m)
+        done.append(res)
+    k = int(np.argmin(merits))
+    out, status, stats = done[k] if done[k] is not None else _drive(paths[k])
+    for i, g in enumerate(paths):
+        if i != k and done[i] is None:
+            g.close()
+    others = sum(o["screen_iter"] if r is None else int(r[2]["iterations"])
+                 for i, r in enumerate(done) if i != k)
+    stats["screen"] = {"warm_mu": list(o["warm_mu"]), "merit": [float(m) for m in merits], "chosen": k,
+                       "iterations": others}
+    stats["iterations"] += stats["screen"]["iterations"]
+    return out, status, stats
+
+
+def _drive(path: Any) -> tuple[np.ndarray, str, dict[str, Any]]:
+    """Run an SQP path (:func:`_sqp_path`) to its end; its ``(theta, status, stats)``."""
+    while True:
+        try:
+            next(path)
+        except StopIteration as stop:
+            return stop.value
+
+
+def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[str, Any], stats: dict[str, Any]
+              ) -> Any:
+    """The SQP iterations from ``theta`` (module notes) as a generator: it yields the exact merit of the current
+    iterate before each iteration of the main phase and returns ``(theta, status, stats)`` (``stats`` updated
+    in place)."""
+    n = space.n
     scales = _row_scales(space)
     rho, margin, feas = o["penalty"], o["margin"], o["feasibility_tol"]
     sel, sel_all, nb = o["select"], o["select_all"], o["neighbours"]
@@ -539,6 +717,8 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             rho *= o["restore_penalty"]
             converged = False
         for _ in range(n_iter):
+            if phase == 0:
+                yield pt.merit(rho)
             total += 1
             restoring += phase
             interrupt.check("reduced-sqp solve")
