@@ -41,7 +41,7 @@ second-order correction by one more QP when the full step and its projection cor
 
 The start (``warm="al"``, default) is an lp continuation under the augmented Lagrangian of the limit rows
 (:func:`_warm_start`): for each ``p`` of ``warm_p`` (8, 16, 32), ``warm_outer`` (1) L-BFGS-B run of at most
-``warm_iter`` (900) iterations on the lp surrogate plus the augmented Lagrangian, the first-order multiplier
+``warm_iter`` (600) iterations on the lp surrogate plus the augmented Lagrangian, the first-order multiplier
 update after a run whose largest violation is below a target (then tightened tenfold, down to 1e-3), else the
 penalty ``mu`` raised tenfold.  It is evaluated by :class:`_FusedAL`, every signal at once in one inverse FFT and
 one FFT (the value and gradient of :class:`~crident.solvers.reduced.AugmentedLagrangian` over
@@ -51,11 +51,12 @@ the limits.  ``warm_mu`` holds one or more starting penalties, the *variants* (d
 same ``theta0``, one warm start per value, each followed by ``screen_iter`` (10) SQP iterations; the path of least
 exact merit ``F + rho max(0, g)`` then continues (resumed with its trust region, multipliers and rows, exactly as
 if it had run alone) and the others are dropped.  Everything is deterministic: one start in, one design out.
-Measured at ``Ns = 916`` (seeds 0-11): a single warm start of three stages of three outer runs of 300
-iterations from ``mu = 10`` (the earlier default) ended at a mean crest factor of 1.444; one run of 900 per stage
-from ``mu = 1`` at 1.432 and from ``0.3`` at 1.432 (different basins seed by seed); the better of the two at
-1.423.  The screened iterate of least merit after 10 SQP iterations was the variant that converged lowest on 11
-of 12 seeds (the twelfth within 0.15 %).  ``benchmarks/results_reduced.md`` has the numbers.
+Measured at ``Ns = 916`` on seeds 0-11 (direct calls, 2026-12-22): the earlier warm start (three outer runs
+of 300 iterations per ``p`` from ``mu = 10``) and its SQP ended at a mean crest factor of 1.444; one run of 900
+iterations per ``p`` from ``mu = 1`` at 1.429 and from ``0.3`` at 1.428, in different basins seed by seed; the
+screened pair at 1.423 (the screening chose the variant that converged lower on 12 of 12 seeds), and with 600
+iterations per ``p`` (the default) at 1.425 in about 1 s of CPU less (4.2-6.3 s a start).
+``benchmarks/results_reduced.md`` has the numbers.
 
 The status is ``"optimal"`` when it converged and the design meets every limit to ``feasibility_tol``
 (relative to a row's bound), ``"acceptable"`` when it meets the limits on the iteration limit,
@@ -106,7 +107,7 @@ DEFAULTS: dict[str, Any] = {
     "restore_penalty": 100.0,
     "warm": "al",
     "warm_p": (8, 16, 32),
-    "warm_iter": 900,
+    "warm_iter": 600,
     "warm_outer": 1,
     "warm_mu": (0.3, 1.0),
     "screen_iter": 10,
@@ -131,8 +132,10 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     selected row in one solve; the same QP solution either way), ``soc`` (second-order corrections by a second
     QP), ``restore_iter`` / ``restore_penalty`` (the restoration
     phase's iterations and the factor on ``rho``), ``warm`` (``"none"``
-    or ``"al"``: a short augmented-Lagrangian lp continuation first), ``warm_p`` (its even exponents) and
-    ``warm_iter`` (its L-BFGS-B iterations per outer iteration).
+    or ``"al"``: the augmented-Lagrangian lp continuation first, :func:`_warm_start`), ``warm_p`` (its even
+    exponents), ``warm_iter`` (its L-BFGS-B iterations per run), ``warm_outer`` (runs per exponent),
+    ``warm_mu`` (the starting penalty, or several: one warm-start variant each) and ``screen_iter`` (SQP
+    iterations of every variant's path before the one of least merit continues alone).
     """
     unknown = sorted(set(options) - set(DEFAULTS))
     if unknown:
@@ -632,7 +635,9 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
         (interior-point iterations in all), ``rows`` (largest QP), ``qp_rounds`` / ``qp_rows_mean`` (QP solves
         and rows per QP, of the working set when ``working_set`` is on), ``penalty`` (the last ``rho``),
         ``objective`` (history of ``F``), ``violation`` (final, relative), ``predicted`` (last predicted
-        decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any), ``steps`` (per
+        decrease), ``converged``, ``seconds_qp``, ``warm`` (the chosen variant's warm-start statistics when
+        any), ``screen`` (with several variants: their ``warm_mu``, their merits after the screening, the
+        ``chosen`` index and the other variants' SQP ``iterations``, included in ``iterations``), ``steps`` (per
         accepted iteration: step length, radius, linear predicted decrease, whether the projection correction was
         taken), ``corrections`` / ``corrections_accepted``, ``soc`` / ``soc_accepted``.
     """
