@@ -46,7 +46,7 @@ update after a run whose largest violation is below a target (then tightened ten
 penalty ``mu`` raised tenfold.  It is evaluated by :class:`_FusedAL`, every signal at once in one inverse FFT and
 one FFT (the value and gradient of :class:`~crident.solvers.reduced.AugmentedLagrangian` over
 :class:`~crident.solvers.reduced.LpSurrogate`, tested equal; about half its cost).  The penalty starts low
-(``warm_mu``): the warm start then trades a violation of about 1e-3 for a lower crest factor and the SQP restores
+(``warm_mu``): the warm start then trades a violation of 1e-3 to 1e-2 for a lower crest factor and the SQP restores
 the limits.  ``warm_mu`` holds one or more starting penalties, the *variants* (default ``(0.3, 1.0)``): from the
 same ``theta0``, one warm start per value, each followed by ``screen_iter`` (10) SQP iterations; the path of least
 exact merit ``F + rho max(0, g)`` then continues (resumed with its trust region, multipliers and rows, exactly as
