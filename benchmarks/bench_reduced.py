@@ -50,14 +50,16 @@ import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from crident.solvers.reduced_sqp import QP_ROWS_PER_SAMPLE  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SIZES = {316: 27, 916: 78, 2048: 174, 8192: 698}
 AMPLITUDE = 0.00118
 IPOPT_SIZES = (316, 916)
 """Sizes at which Ipopt runs as the reference (above them it would take 10-50 minutes a start)."""
-ROWS_PER_SAMPLE = 0.75
-"""QP rows per sample of ``Ns`` the SQP selects (measured: about 650-720 at 916, about 1500 at 2048)."""
+ROWS_PER_SAMPLE = QP_ROWS_PER_SAMPLE
+"""QP rows per sample of ``Ns`` the SQP selects (the library's estimate: about 650-720 measured at 916, about 1500
+at 2048)."""
 QP_ITERATIONS = (50, 100, 200)
 """SQP iterations (low, central, high) the estimate assumes: 26-112 measured at 916, 56-177 at 2048."""
 IP_PER_QP = 11
@@ -133,14 +135,14 @@ def sqp_estimate(f) -> dict[str, float]:
     Memory: the dense rows, their scaled copy and the Jacobian blocks (``3 m (n + 2)`` doubles) and the normal
     matrix and its factor (``2 (n + 2)^2``).
     """
-    from crident.solvers.reduced_sqp import sqp_space
+    from crident.solvers.reduced_sqp import qp_memory_estimate, sqp_space
     from scipy.linalg.blas import dsyrk
     from scipy.linalg.lapack import dpotrf
 
     space = sqp_space(f)
     n = space.n + 2
     m = int(ROWS_PER_SAMPLE * space.Ns)
-    nbytes = 8.0 * (3.0 * m * n + 2.0 * n * n)
+    nbytes = float(qp_memory_estimate(space))  # the library's own estimate (its refusal above the memory budget)
     out = {"n": float(space.n), "rows": float(m), "bytes": nbytes, "ip_s": float("nan")}
     if nbytes > 0.5 * available_bytes():
         return out

@@ -83,7 +83,8 @@ from crident.solvers.reduced_al import _row_scales
 from crident import interrupt
 from crident.errors import InputError, require_bool, require_choice, require_finite, require_int
 
-__all__ = ["DEFAULTS", "ReducedSQPBackend", "check_reduced_sqp_options", "dense_qp", "reduced_sqp",
+__all__ = ["DEFAULTS", "QP_ROWS_PER_SAMPLE", "ReducedSQPBackend", "check_qp_memory", "check_reduced_sqp_options",
+           "dense_qp", "qp_memory_estimate", "reduced_sqp",
            "sqp_space", "working_set_qp"]
 
 DEFAULTS: dict[str, Any] = {
@@ -111,6 +112,7 @@ DEFAULTS: dict[str, Any] = {
     "warm_outer": 1,
     "warm_mu": (0.3, 1.0),
     "screen_iter": 10,
+    "memory_budget": None,
 }
 """The options the backend starts from (a user's options override them)."""
 
@@ -135,7 +137,9 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     or ``"al"``: the augmented-Lagrangian lp continuation first, :func:`_warm_start`), ``warm_p`` (its even
     exponents), ``warm_iter`` (its L-BFGS-B iterations per run), ``warm_outer`` (runs per exponent),
     ``warm_mu`` (the starting penalty, or several: one warm-start variant each) and ``screen_iter`` (SQP
-    iterations of every variant's path before the one of least merit continues alone).
+    iterations of every variant's path before the one of least merit continues alone); ``memory_budget``
+    (bytes; default ``$CRIDENT_MEMORY_BUDGET`` or 2 GiB, :func:`crident.signals.limits.memory_budget`): a model
+    whose dense QPs :func:`qp_memory_estimate` puts above it is refused before any work.
     """
     unknown = sorted(set(options) - set(DEFAULTS))
     if unknown:
@@ -170,7 +174,42 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
                          for i, v in enumerate(ms))
     if any(p % 2 for p in o["warm_p"]):
         raise InputError(f"reduced-sqp option 'warm_p' must hold even integers >= 2, got {ps!r}")
+    if o["memory_budget"] is not None:
+        o["memory_budget"] = require_finite("reduced-sqp option 'memory_budget'", o["memory_budget"], positive=True)
     return o
+
+
+QP_ROWS_PER_SAMPLE = 0.75
+"""QP rows per sample of ``Ns`` the SQP's row selection keeps (measured on the Jacobsen-Skogestad design: about
+650-720 at ``Ns = 916``, about 1500 at 2048, about 2870 at 8192)."""
+
+
+def qp_memory_estimate(space: ReducedSpace) -> int:
+    """Estimated peak bytes of the dense QPs of :func:`reduced_sqp` on ``space``, before any work.
+
+    ``m = QP_ROWS_PER_SAMPLE Ns`` rows over ``n + 2`` columns (the phases, the level and the slack): the dense
+    rows, their scaled copy and the row Jacobians (``3 m (n + 2)`` doubles) and the normal matrix and its
+    Cholesky factor (``2 (n + 2)^2``).  Measured at ``Ns = 8192`` (``n = 2790``): a peak RSS of 972 MB against an
+    estimate of 0.54 GB for the QPs alone (``benchmarks/results_reduced.md``).
+    """
+    n = space.n + 2
+    m = int(QP_ROWS_PER_SAMPLE * space.Ns)
+    return int(8 * (3 * m * n + 2 * n * n))
+
+
+def check_qp_memory(space: ReducedSpace, budget: Any = None) -> int:
+    """:func:`qp_memory_estimate` of ``space`` when within the memory budget (bytes; default
+    :func:`crident.signals.limits.memory_budget`); else an :class:`~crident.errors.InputError` that gives the
+    estimate, the budget and the way out."""
+    from crident.signals.limits import format_bytes, memory_budget
+
+    need, have = qp_memory_estimate(space), memory_budget(budget)
+    if need > have:
+        raise InputError(f"reduced-sqp: the dense QPs of this model (n = {space.n} phases, Ns = {space.Ns}) need about "
+                         f"{format_bytes(need)}, above the memory budget of {format_bytes(have)}; raise it with "
+                         f"options={{'memory_budget': bytes}} (or $CRIDENT_MEMORY_BUDGET), or use solver='reduced-al', "
+                         f"whose memory is O(Ns) (no dense QP)")
+    return need
 
 
 # ------------------------------------------------------------------------------------------ the dense QP
@@ -647,6 +686,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     theta = np.asarray(theta0, dtype=float).reshape(-1).copy()
     if theta.shape != (space.n,) or not np.all(np.isfinite(theta)):
         raise InputError(f"theta0 must be {space.n} finite phases, got shape {theta.shape}")
+    check_qp_memory(space, o["memory_budget"])
     rms = _target_rms(space, theta)
     if o["warm"] == "none":
         return _drive(_sqp_path(space, theta, rms, o, {}))

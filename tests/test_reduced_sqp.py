@@ -399,3 +399,27 @@ def test_screened_multistart_polishes_the_best_screened_starts() -> None:
     assert again.history[0]["scores"] == screen["scores"]
     with pytest.raises(InputError, match="polish"):
         strategies.screened_multistart(f, starts=3, polish=4)
+
+
+def test_reduced_sqp_refuses_a_model_whose_qps_exceed_the_memory_budget(monkeypatch: pytest.MonkeyPatch) -> None:
+    import re
+
+    from crident.solvers.reduced_sqp import QP_ROWS_PER_SAMPLE, check_qp_memory, qp_memory_estimate
+
+    from crident.signals.limits import format_bytes
+
+    f = _tight()
+    sp = sqp_space(f)
+    n, m = sp.n + 2, int(QP_ROWS_PER_SAMPLE * sp.Ns)
+    need = qp_memory_estimate(sp)
+    assert need == 8 * (3 * m * n + 2 * n * n)  # the formula, by hand
+    assert check_qp_memory(sp, need) == need  # at the budget: taken
+    with pytest.raises(InputError, match=rf"^reduced-sqp: the dense QPs of this model \(n = {sp.n} phases, Ns = 120\) "
+                                         rf"need about {re.escape(format_bytes(need))}, above the memory budget of "
+                                         rf"{re.escape(format_bytes(need - 1))}; .*solver='reduced-al'"):
+        solve(f, solver="reduced-sqp", options={"memory_budget": need - 1})
+    monkeypatch.setenv("CRIDENT_MEMORY_BUDGET", str(need // 2))  # the environment's budget when no option
+    with pytest.raises(InputError, match="above the memory budget"):
+        reduced_sqp(sp, np.zeros(sp.n))
+    with pytest.raises(InputError, match="memory_budget"):
+        solve(f, solver="reduced-sqp", options={"memory_budget": -1.0})
