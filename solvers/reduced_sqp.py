@@ -21,10 +21,16 @@ Each iteration:
    Mehrotra's predictor-corrector from the zero step with the level and the slack just above every row, each
    iteration one BLAS ``syrk`` and one LAPACK Cholesky factorisation of the ``n x n`` normal matrix
    ``H + A' D A``; the row Jacobians are dense but small).  ``working_set=band`` solves it instead on a
-   working set of its rows (:func:`working_set_qp`: the last QP's active rows and the rows within ``band`` of
-   the top, then every row the solution violates, until none is; the same QP solution).  It is off by
-   default: at ``Ns = 916`` and ``2048`` it halves the rows of a solve but needs about two solves per QP, so
-   it was no faster (``benchmarks/results_reduced.md``).
+   growing working set of its rows (``working_set_grow``, on): the interior point starts on the last QP's
+   active rows and the rows within ``band`` of the top or of a bound, and every row an iterate violates joins
+   the set at once, without a restart (:func:`dense_qp`'s ``work``); it stops only when no row outside the
+   set is violated, so the solution is the whole QP's, while the normal matrix holds about 40 % of the rows
+   (``band = 0.002`` at ``Ns = 2048``: about 650 of 1600, 0.20-0.24 s per QP instead of 0.28, 12-14
+   interior-point iterations instead of 10-11).  ``working_set_grow=False`` restarts the interior point on
+   the larger set instead (:func:`working_set_qp`, about two solves per QP: no faster than every row).  It is
+   off by default: the cheaper QPs change the SQP's path, and on seeds 0-3 at ``Ns = 2048`` they ended lower
+   (by 0.06-1.2 %) but not faster, and on seed 2 at ``Ns = 916`` took 126 SQP iterations and 9.5-10.8 s
+   instead of 91 and 7.5 s (``benchmarks/results_reduced.md``).
 4. *globalisation*: a backtracking line search on the exact merit ``F(phi) + rho max(0, max_i g_i)`` (every
    sample, every row), Armijo on the QP's linear predicted decrease.  When the full step fails, its projection
    correction is tried first (``correction="projection"``): the least change ``delta`` in the metric
@@ -33,7 +39,12 @@ Each iteration:
    ``Ns = 916`` it halved the SQP iterations, most rejected full steps being limit rows that the
    linearisation under-predicts).  The radius grows after full steps and shrinks after short ones.
 
-It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.  When the
+It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations, or (the
+stagnation stop, ``stall_iter`` 10, ``stall_tol`` 1e-5) when the current iterate is feasible and the best
+feasible crest factor has improved by less than ``stall_tol`` (relative) over the last ``stall_iter``
+accepted steps; the status is then ``"acceptable"`` and ``stats["stalled"]`` True.  It ends tails of steps
+that each gain below about 1e-6; it does not cut a slow but steady descent (at ``Ns = 2048`` the crest factor
+still falls by about 0.1 % every 10 iterations at iteration 150 on some starts).  When the
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
 ``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows.  By default
 (``warm="al"``) a short lp continuation under the augmented Lagrangian
@@ -91,6 +102,9 @@ DEFAULTS: dict[str, Any] = {
     "soc": False,
     "correction": "projection",
     "working_set": None,
+    "working_set_grow": True,
+    "stall_iter": 10,
+    "stall_tol": 1e-5,
     "restore_iter": 30,
     "restore_penalty": 100.0,
     "warm": "al",
@@ -112,9 +126,13 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
     (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
     point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or ``"none"``),
-    ``working_set`` (the QP solved on a working set of its rows, :func:`working_set_qp`, first the last QP's
-    active rows and the rows within ``working_set`` (relative) of the top or of a bound; ``None``: every
-    selected row in one solve; the same QP solution either way), ``soc`` (second-order corrections by a second
+    ``working_set`` (the QP solved on a working set of its rows, first the last QP's active rows and the rows
+    within ``working_set`` (relative) of the top or of a bound; ``None``: every selected row in one solve; the
+    same QP solution either way), ``working_set_grow`` (True: the rows an iterate violates join the running
+    interior point, :func:`dense_qp`'s ``work``; False: it restarts on the larger set,
+    :func:`working_set_qp`), ``stall_iter`` / ``stall_tol`` (the stagnation stop: with a feasible iterate,
+    the best feasible ``F`` improved by less than ``stall_tol`` relative over the last ``stall_iter`` accepted
+    steps; 0 turns it off), ``soc`` (second-order corrections by a second
     QP), ``restore_iter`` / ``restore_penalty`` (the restoration
     phase's iterations and the factor on ``rho``), ``warm`` (``"none"``
     or ``"al"``: a short augmented-Lagrangian lp continuation first), ``warm_p`` (its even exponents) and
@@ -125,6 +143,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
         raise InputError(f"reduced-sqp options {unknown} are unknown; known: {sorted(DEFAULTS)}")
     o = {**DEFAULTS, **options}
     o["restore_iter"] = require_int("reduced-sqp option 'restore_iter'", o["restore_iter"], 0)
+    o["stall_iter"] = require_int("reduced-sqp option 'stall_iter'", o["stall_iter"], 0)
+    o["stall_tol"] = require_finite("reduced-sqp option 'stall_tol'", o["stall_tol"], nonnegative=True)
     for k in ("max_iter", "qp_max_iter", "warm_iter"):
         o[k] = require_int(f"reduced-sqp option {k!r}", o[k], 1)
     for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol",
@@ -134,6 +154,7 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
     o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
+    o["working_set_grow"] = require_bool("reduced-sqp option 'working_set_grow'", o["working_set_grow"])
     if o["working_set"] is not None:
         o["working_set"] = require_finite("reduced-sqp option 'working_set'", o["working_set"], nonnegative=True)
     o["correction"] = require_choice("reduced-sqp option 'correction'", o["correction"], ("projection", "none"))
@@ -149,10 +170,20 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------------------ the dense QP
 def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-             tol: float = 1e-8, max_iter: int = 60, x0: np.ndarray | None = None
+             tol: float = 1e-8, max_iter: int = 60, x0: np.ndarray | None = None,
+             work: np.ndarray | None = None, info: dict[str, int] | None = None
              ) -> tuple[np.ndarray, np.ndarray, str, int]:
     """``min c' x + x' diag(h) x / 2`` subject to ``A x <= b`` and ``lo <= x <= hi`` by a primal-dual
     interior point (Mehrotra's predictor-corrector), dense.
+
+    With ``work`` the interior point runs on a growing working set of the rows: it starts on the rows
+    ``work``, and after every iteration each row outside the set that the iterate violates (beyond ``tol``
+    relative to ``max |b|``) joins it, with its slack at ``max(b_i - a_i' x, sqrt(mu))`` and its multiplier
+    ``mu`` over that (``mu`` the average complementarity; the infeasible-start interior point drives the row's
+    residual to zero from there).  It stops only when the set's KKT conditions hold and no row outside it is
+    violated, so the answer is the whole QP's (the rows left out meet the solution with zero multipliers),
+    while each iteration's normal matrix holds the set's rows only: ``O(rows n^2)``.  Unlike
+    :func:`working_set_qp` nothing restarts when rows join.
 
     Parameters
     ----------
@@ -176,21 +207,34 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         ``0.01 / slack`` (centred).  By default the box's midpoint (0 where unbounded) with unit slacks and
         multipliers.
 
+    work : numpy.ndarray of bool, shape (m,), optional
+        The first working set (by default every row, from the start).
+    info : dict, optional
+        Filled with ``rows`` (the rows in the last normal matrix) and ``joined`` (rows that joined the set).
+
     Returns
     -------
     x : numpy.ndarray, shape (n,)
     z : numpy.ndarray, shape (m,)
-        The rows' multipliers (``>= 0``): ``h x + c + A' z + (bound multipliers) = 0``.
+        The rows' multipliers (``>= 0``, zero outside the working set): ``h x + c + A' z + (bound multipliers)
+        = 0``.
     status : str
         ``"optimal"``, ``"max_iter"`` or ``"failed"`` (a factorisation broke down).
     iterations : int
     """
     n = c.size
+    m_all = b.size
+    A_all, b_all = A, b
+    if work is not None:
+        inset = np.asarray(work, dtype=bool).reshape(-1).copy()
+        if inset.shape != (m_all,):
+            raise InputError(f"dense_qp: work must be {m_all} booleans, got shape {inset.shape}")
+        A, b = A_all[inset], b_all[inset]
     m = b.size
+    joined = 0
     hu, hl = np.isfinite(hi), np.isfinite(lo)
     hiv, lov = np.where(hu, hi, 0.0), np.where(hl, lo, 0.0)
     x = np.where(hu & hl, 0.5 * (hiv + lov), np.where(hu, hiv - 1.0, np.where(hl, lov + 1.0, 0.0)))
-    scale_b = 1.0 + float(np.max(np.abs(b), initial=0.0))
     if x0 is None:
         w = np.maximum(b - A @ x, 1.0)
         z = np.ones(m)
@@ -200,6 +244,7 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
             raise InputError(f"dense_qp: x0 must be {n} finite numbers, got shape {x.shape}")
         w = np.maximum(b - A @ x, 1e-2)
         z = 1e-2 / w
+    scale_b = 1.0 + float(np.max(np.abs(b_all), initial=0.0))
     wu = np.where(hu, np.maximum(hiv - x, 1e-2), 1.0)
     wl = np.where(hl, np.maximum(x - lov, 1e-2), 1.0)
     zu = np.where(hu, 1.0, 0.0)
@@ -212,6 +257,19 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
     status = "max_iter"
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
+        if work is not None and not inset.all():  # the rows outside the set that the iterate violates join
+            new = np.flatnonzero(~inset & (A_all @ x - b_all > tol * scale_b))  # one matrix-vector product, no copy
+            if new.size:
+                mu = max((float(w @ z) + float(wu[hu] @ zu[hu]) + float(wl[hl] @ zl[hl])) / max(m + nb, 1), 1e-12)
+                wn = np.maximum(b_all[new] - A_all[new] @ x, np.sqrt(mu))
+                inset[new] = True
+                idx = np.flatnonzero(inset)
+                A, b = A_all[idx], b_all[idx]
+                pos = np.searchsorted(idx, new)  # where the new rows sit in the set's order
+                w = np.insert(w, pos - np.arange(new.size), wn)
+                z = np.insert(z, pos - np.arange(new.size), mu / wn)
+                m = b.size
+                joined += new.size
         rd = (h @ x if dense_h else h * x) + c + A.T @ z + zu - zl
         rp = A @ x + w - b
         rpu = np.where(hu, x + wu - hiv, 0.0)
@@ -264,6 +322,13 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
             status = "failed"
             break
+    if info is not None:
+        info["rows"] = m
+        info["joined"] = joined
+    if work is not None:
+        zf = np.zeros(m_all)
+        zf[inset] = z
+        z = zf
     return x, z, status, it
 
 
@@ -496,7 +561,8 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
         ``objective`` (history of ``F``), ``violation`` (final, relative), ``predicted`` (last predicted
         decrease), ``converged``, ``seconds_qp``, ``warm`` (the warm start's statistics when any), ``steps`` (per
         accepted iteration: step length, radius, linear predicted decrease, whether the projection correction was
-        taken), ``corrections`` / ``corrections_accepted``, ``soc`` / ``soc_accepted``.
+        taken), ``corrections`` / ``corrections_accepted``, ``soc`` / ``soc_accepted``, ``stalled`` (the stagnation
+        stop ended it).
     """
     o = check_reduced_sqp_options(dict(options or {}))
     if space.aggregate != "max" or space.scale_name is not None:
@@ -532,6 +598,8 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     bw = 0.0 if band is None else band
     qrounds = qrows = qsolves = restoring = 0
     total = 0
+    best_hist: list[float] = []  # the best feasible F after each accepted step
+    stalled = False
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
             if pt.viol <= feas or not pt.F < best[0] or not n_iter:
@@ -569,9 +637,10 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 pick = _widen((g >= -sel) & _local_max(g), g, nb) | (g >= -sel_all)
                 prev = keep.get(("l", li))
                 top = g >= -bw
-                if prev is not None:
-                    pick.reshape(-1)[prev] = True
-                    top.reshape(-1)[prev] = True
+                if prev is not None:  # flat C-order indices (the rows may be F-ordered: no reshape views)
+                    at = np.unravel_index(prev, g.shape)
+                    pick[at] = True
+                    top[at] = True
                 kk, jj = np.nonzero(pick)
                 if not kk.size:
                     continue
@@ -607,6 +676,12 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
                 qrounds += 1
                 qrows += b.size
+            elif o["working_set_grow"]:
+                qinfo = {}
+                x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0,
+                                         work=np.concatenate(works), info=qinfo)
+                qrounds += 1
+                qrows += qinfo["rows"]
             else:
                 x, z, qst, qn, qinfo = working_set_qp(h, cost, A, b, lo, hi, np.concatenate(works),
                                                       tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
@@ -695,6 +770,14 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 radius = min(2.0 * radius, o["radius_max"])
             elif alpha < 0.25:
                 radius = max(0.5 * radius, 1e-9)
+            best_hist.append(best[0])
+            K = o["stall_iter"]
+            if (K and len(best_hist) > K and pt.viol <= feas and np.isfinite(best_hist[-1 - K])
+                    and best_hist[-1 - K] - best[0] <= o["stall_tol"] * best[0]):
+                stalled = True  # the stagnation stop: feasible, and the best design no longer improving
+                break
+        if stalled:
+            break
     out = best[1] if np.isfinite(best[0]) else pt.theta
     fin = _Point(space, out, rms, scales)
     if fin.viol > feas:
@@ -706,7 +789,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                   "soc": socs, "soc_accepted": socs_ok,
                   "corrections": corr, "corrections_accepted": corr_ok, "penalty": rho,
                   "restoration_iterations": restoring, "qp_rounds": qrounds, "qp_rows_mean": qrows / max(qsolves, 1),
-                  "radius": radius})
+                  "radius": radius, "stalled": stalled})
     return out, status, stats
 
 
@@ -750,4 +833,5 @@ class ReducedSQPBackend(Backend):
         return reduced_solution(
             formulation, x0, options, sqp_space, reduced_sqp,
             lambda status, stats: f"reduced-sqp: {status} after {stats['iterations']} iterations, largest relative "
-                                  f"violation {stats['violation']:.3g}, predicted decrease {stats['predicted']:.3g}")
+                                  f"violation {stats['violation']:.3g}, predicted decrease {stats['predicted']:.3g}"
+                                  f"{' (stagnation stop)' if stats.get('stalled') else ''}")

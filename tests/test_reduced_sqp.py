@@ -349,3 +349,65 @@ def test_screened_multistart_polishes_the_best_screened_starts() -> None:
     assert again.history[0]["scores"] == screen["scores"]
     with pytest.raises(InputError, match="polish"):
         strategies.screened_multistart(f, starts=3, polish=4)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dense_qp_on_a_growing_working_set_is_the_whole_qp(seed: int) -> None:
+    """``dense_qp(work=...)``: from too few rows (the top ones, a few of the active ones missing) the rows the
+    iterate violates join without a restart; the answer meets the whole QP's KKT conditions and equals the
+    whole QP's solution, with fewer rows in the normal matrix."""
+    h, c, A, b, lo, hi, x0, y, g = _sqp_like_qp(seed)
+    m = b.size
+    full, zf, st_full, it_full = dense_qp(h, c, A, b, lo, hi, tol=1e-10, x0=x0)
+    assert st_full == "optimal"
+    work = np.r_[y >= np.max(y) - 0.01, g >= -0.01]
+    assert np.sum(zf[~work] > 1e-6) >= 3  # active rows left out: they must join
+    info: dict[str, int] = {}
+    x, z, status, _it = dense_qp(h, c, A, b, lo, hi, tol=1e-10, x0=x0, work=work, info=info)
+    assert status == "optimal" and info["joined"] >= 3 and info["rows"] < m
+    assert info["rows"] == int(work.sum()) + info["joined"]
+    assert z.shape == (m,) and np.min(z) >= 0
+    assert np.max(A @ x - b) <= 1e-9  # every row met, also those never in the set
+    grad = h * x + c + A.T @ z
+    free = (x > lo + 1e-7) & (x < hi - 1e-7)
+    assert np.max(np.abs(grad[free]), initial=0.0) <= 1e-7
+    assert np.all(grad[x <= lo + 1e-7] >= -1e-7) and np.all(grad[x >= hi - 1e-7] <= 1e-7)
+    assert abs(float(z @ (A @ x - b))) <= 1e-10 * (info["rows"] + 2 * c.size)  # the stopping rule's gap
+    obj = lambda v: float(c @ v + 0.5 * np.sum(h * v * v))  # noqa: E731
+    assert obj(x) == pytest.approx(obj(full), abs=1e-8)
+    assert np.max(np.abs(x - full)) <= 1e-5 and np.max(np.abs(z - zf)) <= 1e-5 * (1.0 + np.max(zf))
+    # every row in the set from the start: the plain interior point, step for step
+    x1, z1, st1, it1 = dense_qp(h, c, A, b, lo, hi, tol=1e-10, x0=x0, work=np.ones(m, dtype=bool))
+    assert st1 == "optimal" and it1 == it_full and np.array_equal(x1, full) and np.array_equal(z1, zf)
+    with pytest.raises(InputError, match="work"):
+        dense_qp(h, c, A, b, lo, hi, work=work[:5])
+
+
+def test_reduced_sqp_growing_working_set_gives_the_whole_qps_iterates() -> None:
+    """The SQP with the growing working set (``working_set_grow``) and with every selected row in one QP take the
+    same steps (the same QP solutions to the interior point's tolerance), on fewer rows."""
+    f = _tight()
+    R = sqp_space(f)
+    th0 = R.theta(_start(f, 0))
+    opts = {"warm": "none", "max_iter": 12, "restore_iter": 0, "qp_tol": 1e-10, "stall_iter": 0}
+    a, _sa, st_a = reduced_sqp(R, th0, {**opts, "working_set": 0.002, "working_set_grow": True})
+    b, _sb, st_b = reduced_sqp(R, th0, {**opts, "working_set": None})
+    assert st_a["iterations"] == st_b["iterations"] == 12
+    assert st_a["qp_rows_mean"] < 0.8 * st_b["qp_rows_mean"] and st_a["qp_rounds"] == 12
+    diff = np.abs(np.asarray(st_a["objective"]) - np.asarray(st_b["objective"]))
+    assert np.max(diff[:4]) <= 1e-6 and np.max(diff) <= 1e-4
+    assert abs(R.objective(a) - R.objective(b)) <= 1e-4
+
+
+def test_reduced_sqp_stagnation_stop_says_so() -> None:
+    """With a loose stagnation test the SQP stops early, feasible, as 'acceptable' with ``stalled`` set; without
+    it it runs on."""
+    f = _tight()
+    R = sqp_space(f)
+    th0 = R.theta(_start(f, 0))
+    opts = {"warm": "none", "max_iter": 60, "restore_iter": 0}
+    a, sa, st_a = reduced_sqp(R, th0, {**opts, "stall_iter": 3, "stall_tol": 0.05})
+    b, _sb, st_b = reduced_sqp(R, th0, {**opts, "stall_iter": 0})
+    assert st_a["stalled"] and sa == "acceptable" and not st_a["converged"]
+    assert not st_b["stalled"] and st_b["iterations"] > st_a["iterations"]
+    assert R.max_violation(a) <= 1e-6 and R.max_violation(b) <= 1e-6
