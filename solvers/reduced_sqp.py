@@ -25,12 +25,13 @@ Each iteration:
    active rows and the rows within ``band`` of the top or of a bound, and every row an iterate violates joins
    the set at once, without a restart (:func:`dense_qp`'s ``work``); it stops only when no row outside the
    set is violated, so the solution is the whole QP's, while the normal matrix holds about 40 % of the rows
-   (``band = 0.002`` at ``Ns = 2048``: about 650 of 1600, 0.20-0.24 s per QP instead of 0.28, 12-14
-   interior-point iterations instead of 10-11).  ``working_set_grow=False`` restarts the interior point on
+   (``band = 0.002`` at ``Ns = 2048``: about 650 of 1500, 10-30 % less time per QP, 12-15 interior-point
+   iterations instead of 10-12).  ``working_set_grow=False`` restarts the interior point on
    the larger set instead (:func:`working_set_qp`, about two solves per QP: no faster than every row).  It is
-   off by default: the cheaper QPs change the SQP's path, and on seeds 0-3 at ``Ns = 2048`` they ended lower
-   (by 0.06-1.2 %) but not faster, and on seed 2 at ``Ns = 916`` took 126 SQP iterations and 9.5-10.8 s
-   instead of 91 and 7.5 s (``benchmarks/results_reduced.md``).
+   off by default: the cheaper QPs change the SQP's path, and on seeds 0-4 at ``Ns = 2048`` they ended lower
+   (by 0.06-1.2 %) but took more SQP iterations on every one (30 s of CPU on seed 1 only), and on seed 2 at
+   ``Ns = 916`` 126 SQP iterations and 9.5-10.8 s instead of 91 and 7.5-9.3 s
+   (``benchmarks/results_reduced.md``).
 4. *globalisation*: a backtracking line search on the exact merit ``F(phi) + rho max(0, max_i g_i)`` (every
    sample, every row), Armijo on the QP's linear predicted decrease.  When the full step fails, its projection
    correction is tried first (``correction="projection"``): the least change ``delta`` in the metric
