@@ -11,10 +11,19 @@ Each iteration:
 1. *rows*: only the samples near the active peaks enter the QP: the local maxima of ``|y_t(k)|`` within
    ``select`` (relative) of the largest crest factor and the local maxima of each limit row within ``select``
    of its bound, plus every sample within ``select_all`` of either, plus the rows whose multiplier was
-   positive in the last QP.  The rows are re-selected every iteration; the merit below reads every sample.
+   positive in the last QP, plus (``trial_rows``) the samples that the last iteration's full trial step
+   raised above the QP's level or past a bound (their local maxima, widened as the others).  The rows are
+   re-selected every iteration; the merit below reads every sample.
 2. *curvature*: with free phases and linear blocks every sample is a sum of terms of one phase each, so the
    Hessian of the Lagrangian ``sum_i lam_i row_i`` (the last QP's multipliers) is diagonal and costs one FFT
-   (:meth:`ReducedSpace.phase_hessian_diagonal`); the QP takes ``|diag| + damping`` (convex).
+   (:meth:`ReducedSpace.phase_hessian_diagonal`); the QP takes ``|diag| + damping`` (convex: the negative
+   curvature flipped, ``curvature="abs"``).  Most of that curvature is negative (at ``Ns = 916``, seed 0:
+   about half the entries, 94-97 % of ``sum |diag|`` from the seventh iteration on).  The other models
+   (``curvature="clip"``: ``max(diag, 0) + damping``, the negative part dropped; ``"zero"``: the damping
+   alone, the trust region bounding the step; ``curvature_negative``: the factor on the flipped negative
+   part) took fewer SQP iterations on one start at ``Ns = 2048`` and more on another: with less curvature
+   the box binds, and the longer steps raise samples outside the QP's rows, so the line search cuts them
+   (``benchmarks/results_reduced.md``).
 3. *QP*: ``min tau + rho s + d' H d / 2`` over ``(d, tau, s >= 0)`` with the linearised target rows, the
    linearised limit rows ``g + G d <= s - margin`` (an elastic slack, so the QP is always feasible) and a box
    trust region ``|d| <= radius``, solved densely by a primal-dual interior point (:func:`dense_qp`:
@@ -38,7 +47,8 @@ Each iteration:
    ``diag(H)`` with ``J delta = -e`` for the rows active in the QP (``J``) and their linearisation errors ``e``
    at the trial point (a second-order correction from one small Cholesky factorisation, no second QP; at
    ``Ns = 916`` it halved the SQP iterations, most rejected full steps being limit rows that the
-   linearisation under-predicts).  The radius grows after full steps and shrinks after short ones.
+   linearisation under-predicts).  The radius grows after full steps and halves after steps cut below a
+   quarter (``radius_rule="halve"``; ``"step"``: after any cut step the radius becomes the step taken).
 
 It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations, or (the
 stagnation stop, ``stall_iter`` 10, ``stall_tol`` 1e-5) when the current iterate is feasible and the best
@@ -98,6 +108,10 @@ DEFAULTS: dict[str, Any] = {
     "radius": 0.1,
     "radius_max": 1.0,
     "damping": 1e-3,
+    "curvature": "abs",
+    "curvature_negative": 1.0,
+    "trial_rows": False,
+    "radius_rule": "halve",
     "qp_tol": 1e-6,
     "qp_max_iter": 60,
     "soc": False,
@@ -125,8 +139,14 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     selection, relative: local maxima within ``select``, every sample within ``select_all``), ``neighbours``
     (0: the local maxima alone; 1: and the larger neighbour of each; ``k >= 2``: and ``k - 1`` samples either
     side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
-    (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
-    point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or ``"none"``),
+    (added to the convexified diagonal, relative to the mean of ``|diag|``), ``curvature`` (``"abs"``,
+    ``"clip"`` or ``"zero"``: the QP's curvature from the exact diagonal, see :func:`_curvature`),
+    ``curvature_negative`` (with ``"abs"``: the factor on the flipped negative curvature, 1 is ``|diag|``),
+    ``trial_rows`` (the samples the last full trial step raised above the QP's level or past a bound join the
+    next QP's rows), ``radius_rule`` (``"halve"``: halve the radius after a step cut below a quarter;
+    ``"step"``: after any cut step the radius becomes the step taken), ``qp_tol`` / ``qp_max_iter`` (the
+    interior point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or
+    ``"none"``),
     ``working_set`` (the QP solved on a working set of its rows, first the last QP's active rows and the rows
     within ``working_set`` (relative) of the top or of a bound; ``None``: every selected row in one solve; the
     same QP solution either way), ``working_set_grow`` (True: the rows an iterate violates join the running
@@ -155,10 +175,15 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
     o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
+    o["trial_rows"] = require_bool("reduced-sqp option 'trial_rows'", o["trial_rows"])
     o["working_set_grow"] = require_bool("reduced-sqp option 'working_set_grow'", o["working_set_grow"])
     if o["working_set"] is not None:
         o["working_set"] = require_finite("reduced-sqp option 'working_set'", o["working_set"], nonnegative=True)
     o["correction"] = require_choice("reduced-sqp option 'correction'", o["correction"], ("projection", "none"))
+    o["curvature"] = require_choice("reduced-sqp option 'curvature'", o["curvature"], CURVATURES)
+    o["curvature_negative"] = require_finite("reduced-sqp option 'curvature_negative'", o["curvature_negative"],
+                                             nonnegative=True)
+    o["radius_rule"] = require_choice("reduced-sqp option 'radius_rule'", o["radius_rule"], ("halve", "step"))
     o["warm"] = require_choice("reduced-sqp option 'warm'", o["warm"], ("none", "al"))
     ps = o["warm_p"]
     if isinstance(ps, (str, bytes)) or not hasattr(ps, "__len__") or len(ps) == 0:
@@ -447,6 +472,25 @@ def _chol_solve(L: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------ the SQP
+CURVATURES = ("abs", "clip", "zero")
+"""The choices of the ``curvature`` option (see :func:`_curvature`)."""
+
+
+def _curvature(diag: np.ndarray, kind: str, damping: float, negative: float = 1.0) -> np.ndarray:
+    """The QP's (positive) diagonal curvature from the exact diagonal ``diag`` of the Lagrangian's phase Hessian:
+    ``"abs"`` ``max(diag, 0) + negative max(-diag, 0) + damping mean |diag|`` (negative curvature flipped,
+    and scaled by ``negative``: 1 gives ``|diag|``), ``"clip"``
+    ``max(diag, 0) + damping mean |diag|`` (negative curvature dropped), ``"zero"`` ``damping mean |diag|``
+    (no curvature: the trust region alone bounds the step)."""
+    a = np.abs(diag)
+    floor = damping * max(float(np.mean(a)), 1e-12)
+    if kind == "abs":
+        return np.maximum(diag, 0.0) + negative * np.maximum(-diag, 0.0) + floor
+    if kind == "clip":
+        return np.maximum(diag, 0.0) + floor
+    return np.full(diag.shape, floor)
+
+
 def sqp_space(formulation: Formulation) -> ReducedSpace:
     """The :class:`ReducedSpace` of ``formulation`` when ``reduced-sqp`` covers it: a min-max over every
     target (``aggregate="max"``) of a multisine with free phases only; else an
@@ -524,6 +568,24 @@ def _widen(mask: np.ndarray, v: np.ndarray, nb: int) -> np.ndarray:
     return out
 
 
+def _trial_rows(cand: _Point, tau: float, nb: int) -> dict[tuple[str, int], np.ndarray]:
+    """The rows the full trial step ``cand`` raised past the QP's model (``trial_rows``), as masks by row block:
+    the local maxima (widened by ``nb`` as in the selection) of each target's ``|y|`` above the QP's level
+    ``tau`` and of each limit row above its bound.  Most rejected full steps at ``Ns = 2048`` fail on such
+    samples, which the selection around the current peaks left out."""
+    out: dict[tuple[str, int], np.ndarray] = {}
+    for ti, y in enumerate(cand.ys):
+        a = np.abs(y)
+        m = (a > tau) & _local_max(a)
+        if m.any():
+            out[("t", ti)] = _widen(m, a, nb)
+    for li, g in enumerate(cand.rows):
+        m = (g > 0.0) & _local_max(g)
+        if m.any():
+            out[("l", li)] = _widen(m, g, nb)
+    return out
+
+
 def _local_max(v: np.ndarray) -> np.ndarray:
     """Periodic local maxima along axis 0 (``>=`` both neighbours)."""
     return (v >= np.roll(v, 1, axis=0)) & (v >= np.roll(v, -1, axis=0))
@@ -587,6 +649,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
     pt = _Point(space, theta, rms, scales)
     best = (pt.F, theta.copy()) if pt.viol <= feas else (np.inf, theta.copy())
     keep: dict[tuple[str, int], np.ndarray] = {}  # rows with a positive multiplier in the last QP: flat indices
+    extra: dict[tuple[str, int], np.ndarray] = {}  # trial_rows: masks of the samples the last full step raised
     lam_w: dict[str, np.ndarray] | None = None  # the last QP's multipliers as sample weights per signal
     hist = [pt.F]
     steps: list[tuple[float, float, float, bool]] = []
@@ -622,6 +685,9 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 pick = _widen((a >= pt.F * (1.0 - sel)) & _local_max(a), a, nb) | (a >= pt.F * (1.0 - sel_all))
                 prev = keep.get(("t", ti))
                 top = a >= pt.F * (1.0 - bw)
+                if ("t", ti) in extra:  # the samples the last full trial step raised above the QP's level
+                    pick |= extra[("t", ti)]
+                    top |= extra[("t", ti)]
                 if prev is not None:
                     pick[prev] = True
                     top[prev] = True
@@ -638,6 +704,9 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
                 pick = _widen((g >= -sel) & _local_max(g), g, nb) | (g >= -sel_all)
                 prev = keep.get(("l", li))
                 top = g >= -bw
+                if ("l", li) in extra:  # the limit samples the last full trial step violated
+                    pick |= extra[("l", li)]
+                    top |= extra[("l", li)]
                 if prev is not None:  # flat C-order indices (the rows may be F-ordered: no reshape views)
                     at = np.unravel_index(prev, g.shape)
                     pick[at] = True
@@ -657,8 +726,8 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             maxrows = max(maxrows, A.shape[0])
             # ---- the convexified diagonal curvature of the Lagrangian
             if lam_w:
-                hd = np.abs(space.phase_hessian_diagonal(theta, lam_w))
-                hd = hd + o["damping"] * max(float(np.mean(hd)), 1e-12)
+                hd = _curvature(space.phase_hessian_diagonal(theta, lam_w), o["curvature"], o["damping"],
+                                o["curvature_negative"])
             else:
                 hd = np.full(n, o["damping"])
             h = np.concatenate([hd, [0.0, 0.0]])
@@ -728,6 +797,7 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             alpha = 1.0
             accepted = corrected = False
             cand = _Point(space, theta + d, rms, scales)
+            extra = _trial_rows(cand, tau, nb) if o["trial_rows"] else {}
             if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
                 accepted = True
             elif o["correction"] == "projection" and act.any():
@@ -769,6 +839,8 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             step = float(np.max(np.abs(alpha * d)))
             if alpha == 1.0 and step >= 0.9 * radius:
                 radius = min(2.0 * radius, o["radius_max"])
+            elif o["radius_rule"] == "step" and alpha < 1.0:  # the next box: the step the line search accepted
+                radius = max(step, 1e-9)
             elif alpha < 0.25:
                 radius = max(0.5 * radius, 1e-9)
             best_hist.append(best[0])
