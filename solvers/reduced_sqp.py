@@ -11,8 +11,14 @@ Each iteration:
 1. *rows*: only the samples near the active peaks enter the QP: the local maxima of ``|y_t(k)|`` within
    ``select`` (relative) of the largest crest factor and the local maxima of each limit row within ``select``
    of its bound, plus every sample within ``select_all`` of either, plus the rows whose multiplier was
-   positive in the last QP, plus (``trial_rows``) the samples that the last iteration's full trial step
-   raised above the QP's level or past a bound (their local maxima, widened as the others).  The rows are
+   positive in the last QP, plus (``trial_rows="rejected"``, the default) the samples that the last
+   iteration's full trial step raised above the QP's level or past a bound when the line search rejected it
+   (their local maxima, widened as the others).  At ``Ns = 2048`` many rejected full steps fail on samples
+   that the selection around the current peaks left out (seed 0, ``curvature="clip"``, iterations 27-55:
+   the trial point's largest limit violation 3-25 times that of the QP's own rows on most of them); with
+   those samples in the next QP the SQP took 96 / 60 / 55 / 45 / 57 iterations on seeds 0-4 instead of
+   177 / 56 / 79 / 67 / 80 (crest factors 0.2 % below to 0.8 % above), and at ``Ns = 916`` 37 / 42 / 99
+   instead of 51 / 37 / 91 (crest factors within 0.02 %, ``benchmarks/results_reduced.md``).  The rows are
    re-selected every iteration; the merit below reads every sample.
 2. *curvature*: with free phases and linear blocks every sample is a sum of terms of one phase each, so the
    Hessian of the Lagrangian ``sum_i lam_i row_i`` (the last QP's multipliers) is diagonal and costs one FFT
@@ -110,7 +116,7 @@ DEFAULTS: dict[str, Any] = {
     "damping": 1e-3,
     "curvature": "abs",
     "curvature_negative": 1.0,
-    "trial_rows": False,
+    "trial_rows": "rejected",
     "radius_rule": "halve",
     "qp_tol": 1e-6,
     "qp_max_iter": 60,
@@ -142,8 +148,9 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     (added to the convexified diagonal, relative to the mean of ``|diag|``), ``curvature`` (``"abs"``,
     ``"clip"`` or ``"zero"``: the QP's curvature from the exact diagonal, see :func:`_curvature`),
     ``curvature_negative`` (with ``"abs"``: the factor on the flipped negative curvature, 1 is ``|diag|``),
-    ``trial_rows`` (the samples the last full trial step raised above the QP's level or past a bound join the
-    next QP's rows), ``radius_rule`` (``"halve"``: halve the radius after a step cut below a quarter;
+    ``trial_rows`` (``"full"``: the samples the last full trial step raised above the QP's level or past a
+    bound join the next QP's rows; ``"rejected"``: only when the line search rejected that step; ``"none"``),
+    ``radius_rule`` (``"halve"``: halve the radius after a step cut below a quarter;
     ``"step"``: after any cut step the radius becomes the step taken), ``qp_tol`` / ``qp_max_iter`` (the
     interior point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or
     ``"none"``),
@@ -175,7 +182,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
     o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
-    o["trial_rows"] = require_bool("reduced-sqp option 'trial_rows'", o["trial_rows"])
+    o["trial_rows"] = require_choice("reduced-sqp option 'trial_rows'", o["trial_rows"],
+                                     ("none", "full", "rejected"))
     o["working_set_grow"] = require_bool("reduced-sqp option 'working_set_grow'", o["working_set_grow"])
     if o["working_set"] is not None:
         o["working_set"] = require_finite("reduced-sqp option 'working_set'", o["working_set"], nonnegative=True)
@@ -571,7 +579,7 @@ def _widen(mask: np.ndarray, v: np.ndarray, nb: int) -> np.ndarray:
 def _trial_rows(cand: _Point, tau: float, nb: int) -> dict[tuple[str, int], np.ndarray]:
     """The rows the full trial step ``cand`` raised past the QP's model (``trial_rows``), as masks by row block:
     the local maxima (widened by ``nb`` as in the selection) of each target's ``|y|`` above the QP's level
-    ``tau`` and of each limit row above its bound.  Most rejected full steps at ``Ns = 2048`` fail on such
+    ``tau`` and of each limit row above its bound.  Many rejected full steps at ``Ns = 2048`` fail on such
     samples, which the selection around the current peaks left out."""
     out: dict[tuple[str, int], np.ndarray] = {}
     for ti, y in enumerate(cand.ys):
@@ -797,8 +805,10 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
             alpha = 1.0
             accepted = corrected = False
             cand = _Point(space, theta + d, rms, scales)
-            extra = _trial_rows(cand, tau, nb) if o["trial_rows"] else {}
-            if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
+            full_ok = cand.merit(rho) <= m0 - 1e-4 * lin_pred
+            extra = _trial_rows(cand, tau, nb) if o["trial_rows"] == "full" or (
+                o["trial_rows"] == "rejected" and not full_ok) else {}
+            if full_ok:
                 accepted = True
             elif o["correction"] == "projection" and act.any():
                 dc = _projection_correction(A[act, :n], _row_values(cand, ids, margin)[act] + b[act] - A[act, :n] @ d,

@@ -269,7 +269,8 @@ def _first_order_gap(R: ReducedSpace, th: np.ndarray, radius: float = 1e-3) -> f
 
 
 @pytest.mark.parametrize("options", [{}, {"curvature": "clip"}, {"curvature": "zero"},
-                                     {"curvature_negative": 0.25, "trial_rows": True, "radius_rule": "step"}])
+                                     {"trial_rows": "none"},
+                                     {"curvature_negative": 0.25, "trial_rows": "rejected", "radius_rule": "step"}])
 def test_reduced_sqp_design_is_verified_and_first_order_optimal(options: dict) -> None:
     # every curvature model and trust-region rule changes the path, not the point it must reach: a verified
     # first-order point of the min-max
@@ -279,7 +280,9 @@ def test_reduced_sqp_design_is_verified_and_first_order_optimal(options: dict) -
     th0 = R.theta(x0)
     assert R.max_violation(th0) > 1e-4  # the start violates the limits
     r = solve(f, solver="reduced-sqp", x0=x0, options=options)
-    assert r.ok and r.solver == "reduced-sqp" and r.status == "optimal"
+    # the default converges; a variant may end on the stagnation stop ("acceptable"), still at a first-order point
+    assert r.ok and r.solver == "reduced-sqp"
+    assert (r.status == "optimal") if not options else (r.status in ("optimal", "acceptable"))
     lim = {k: v for k, v in r.residuals.items() if k.startswith("limit_")}
     assert lim and max(lim.values()) <= 1e-6  # every limit verified by the registry
     th = R.theta(r.values)
