@@ -60,8 +60,9 @@ It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max
 stagnation stop, ``stall_iter`` 10, ``stall_tol`` 1e-5) when the current iterate is feasible and the best
 feasible crest factor has improved by less than ``stall_tol`` (relative) over the last ``stall_iter``
 accepted steps; the status is then ``"acceptable"`` and ``stats["stalled"]`` True.  It ends tails of steps
-that each gain below about 1e-6; it does not cut a slow but steady descent (at ``Ns = 2048`` the crest factor
-still falls by about 0.1 % every 10 iterations at iteration 150 on some starts).  When the
+that each gain below about 1e-6; it does not cut a slow but steady descent (at ``Ns = 2048`` with
+``trial_rows="none"`` the crest factor still falls by about 0.1 % every 10 iterations at iteration 150 on some
+starts).  When the
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
 ``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows.  By default
 (``warm="al"``) a short lp continuation under the augmented Lagrangian
