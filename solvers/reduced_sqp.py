@@ -11,29 +11,61 @@ Each iteration:
 1. *rows*: only the samples near the active peaks enter the QP: the local maxima of ``|y_t(k)|`` within
    ``select`` (relative) of the largest crest factor and the local maxima of each limit row within ``select``
    of its bound, plus every sample within ``select_all`` of either, plus the rows whose multiplier was
-   positive in the last QP.  The rows are re-selected every iteration; the merit below reads every sample.
+   positive in the last QP, plus (``trial_rows="rejected"``, an option) the samples that the last
+   iteration's full trial step raised above the QP's level or past a bound when the line search rejected it
+   (their local maxima, widened as the others).  At ``Ns = 2048`` many rejected full steps fail on samples
+   that the selection around the current peaks left out (seed 0, ``curvature="clip"``, iterations 27-55:
+   the trial point's largest limit violation 3-25 times that of the QP's own rows on most of them); with
+   those samples in the next QP the SQP took 96 / 60 / 55 / 45 / 57 iterations on seeds 0-4 instead of
+   177 / 56 / 79 / 67 / 80 (crest factors 0.2 % below to 0.8 % above), and at ``Ns = 916`` 37 / 42 / 99
+   instead of 51 / 37 / 91 (crest factors within 0.02 %, ``benchmarks/results_reduced.md``) -- measured with
+   the earlier warm start.  With the warm start below the two are level (``Ns = 2048``, seeds 0-7: 12.9-20.2 s
+   without, 14.0-20.8 s with; ``Ns = 916``: 3.4-5.2 s and 3.7-5.0 s; crest factors within 0.1 %), and on a small
+   model (``Ns = 120``) the option's path ended on the restoration limit short of a first-order point, so the
+   default is ``"none"``.  The rows are re-selected every iteration; the merit below reads every sample.
 2. *curvature*: with free phases and linear blocks every sample is a sum of terms of one phase each, so the
    Hessian of the Lagrangian ``sum_i lam_i row_i`` (the last QP's multipliers) is diagonal and costs one FFT
-   (:meth:`ReducedSpace.phase_hessian_diagonal`); the QP takes ``|diag| + damping`` (convex).
+   (:meth:`ReducedSpace.phase_hessian_diagonal`); the QP takes ``|diag| + damping`` (convex: the negative
+   curvature flipped, ``curvature="abs"``).  Most of that curvature is negative (at ``Ns = 916``, seed 0:
+   about half the entries, 94-97 % of ``sum |diag|`` from the seventh iteration on).  The other models
+   (``curvature="clip"``: ``max(diag, 0) + damping``, the negative part dropped; ``"zero"``: the damping
+   alone, the trust region bounding the step; ``curvature_negative``: the factor on the flipped negative
+   part) took fewer SQP iterations on one start at ``Ns = 2048`` and more on another: with less curvature
+   the box binds, and the longer steps raise samples outside the QP's rows, so the line search cuts them
+   (``benchmarks/results_reduced.md``).
 3. *QP*: ``min tau + rho s + d' H d / 2`` over ``(d, tau, s >= 0)`` with the linearised target rows, the
    linearised limit rows ``g + G d <= s - margin`` (an elastic slack, so the QP is always feasible) and a box
    trust region ``|d| <= radius``, solved densely by a primal-dual interior point (:func:`dense_qp`:
    Mehrotra's predictor-corrector from the zero step with the level and the slack just above every row, each
    iteration one BLAS ``syrk`` and one LAPACK Cholesky factorisation of the ``n x n`` normal matrix
    ``H + A' D A``; the row Jacobians are dense but small).  ``working_set=band`` solves it instead on a
-   working set of its rows (:func:`working_set_qp`: the last QP's active rows and the rows within ``band`` of
-   the top, then every row the solution violates, until none is; the same QP solution).  It is off by
-   default: at ``Ns = 916`` and ``2048`` it halves the rows of a solve but needs about two solves per QP, so
-   it was no faster (``benchmarks/results_reduced.md``).
+   growing working set of its rows (``working_set_grow``, on): the interior point starts on the last QP's
+   active rows and the rows within ``band`` of the top or of a bound, and every row an iterate violates joins
+   the set at once, without a restart (:func:`dense_qp`'s ``work``); it stops only when no row outside the
+   set is violated, so the solution is the whole QP's, while the normal matrix holds about 40 % of the rows
+   (``band = 0.002`` at ``Ns = 2048``: about 650 of 1500, 10-30 % less time per QP, 12-15 interior-point
+   iterations instead of 10-12).  ``working_set_grow=False`` restarts the interior point on
+   the larger set instead (:func:`working_set_qp`, about two solves per QP: no faster than every row).  It is
+   off by default: the cheaper QPs change the SQP's path, and on seeds 0-4 at ``Ns = 2048`` they ended lower
+   (by 0.06-1.2 %) but took more SQP iterations on every one (30 s of CPU on seed 1 only), and on seed 2 at
+   ``Ns = 916`` 126 SQP iterations and 9.5-10.8 s instead of 91 and 7.5-9.3 s
+   (``benchmarks/results_reduced.md``).
 4. *globalisation*: a backtracking line search on the exact merit ``F(phi) + rho max(0, max_i g_i)`` (every
    sample, every row), Armijo on the QP's linear predicted decrease.  When the full step fails, its projection
    correction is tried first (``correction="projection"``): the least change ``delta`` in the metric
    ``diag(H)`` with ``J delta = -e`` for the rows active in the QP (``J``) and their linearisation errors ``e``
    at the trial point (a second-order correction from one small Cholesky factorisation, no second QP; at
    ``Ns = 916`` it halved the SQP iterations, most rejected full steps being limit rows that the
-   linearisation under-predicts).  The radius grows after full steps and shrinks after short ones.
+   linearisation under-predicts).  The radius grows after full steps and halves after steps cut below a
+   quarter (``radius_rule="halve"``; ``"step"``: after any cut step the radius becomes the step taken).
 
-It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations.  When the
+It stops when the QP predicts a decrease below ``tol`` (relative) or after ``max_iter`` iterations, or (the
+stagnation stop, ``stall_iter`` 10, ``stall_tol`` 1e-5) when the current iterate is feasible and the best
+feasible crest factor has improved by less than ``stall_tol`` (relative) over the last ``stall_iter``
+accepted steps; the status is then ``"acceptable"`` and ``stats["stalled"]`` True.  It ends tails of steps
+that each gain below about 1e-6; it does not cut a slow but steady descent (at ``Ns = 2048`` with
+``trial_rows="none"`` the crest factor still falls by about 0.1 % every 10 iterations at iteration 150 on some
+starts).  When the
 last iterate then lies below the best feasible one but outside a limit, a restoration phase of at most
 ``restore_iter`` iterations with ``rho`` ``restore_penalty`` (100) times larger follows; ``soc=True`` adds a
 second-order correction by one more QP when the full step and its projection correction fail the line search
@@ -99,11 +131,18 @@ DEFAULTS: dict[str, Any] = {
     "radius": 0.1,
     "radius_max": 1.0,
     "damping": 1e-3,
+    "curvature": "abs",
+    "curvature_negative": 1.0,
+    "trial_rows": "none",
+    "radius_rule": "halve",
     "qp_tol": 1e-6,
     "qp_max_iter": 60,
     "soc": False,
     "correction": "projection",
     "working_set": None,
+    "working_set_grow": True,
+    "stall_iter": 10,
+    "stall_tol": 1e-5,
     "restore_iter": 30,
     "restore_penalty": 100.0,
     "warm": "al",
@@ -127,11 +166,22 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     selection, relative: local maxima within ``select``, every sample within ``select_all``), ``neighbours``
     (0: the local maxima alone; 1: and the larger neighbour of each; ``k >= 2``: and ``k - 1`` samples either
     side), ``penalty`` (the merit's ``rho``), ``radius`` / ``radius_max`` (box trust region, rad), ``damping``
-    (added to the convexified diagonal, relative to its mean), ``qp_tol`` / ``qp_max_iter`` (the interior
-    point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or ``"none"``),
-    ``working_set`` (the QP solved on a working set of its rows, :func:`working_set_qp`, first the last QP's
-    active rows and the rows within ``working_set`` (relative) of the top or of a bound; ``None``: every
-    selected row in one solve; the same QP solution either way), ``soc`` (second-order corrections by a second
+    (added to the convexified diagonal, relative to the mean of ``|diag|``), ``curvature`` (``"abs"``,
+    ``"clip"`` or ``"zero"``: the QP's curvature from the exact diagonal, see :func:`_curvature`),
+    ``curvature_negative`` (with ``"abs"``: the factor on the flipped negative curvature, 1 is ``|diag|``),
+    ``trial_rows`` (``"full"``: the samples the last full trial step raised above the QP's level or past a
+    bound join the next QP's rows; ``"rejected"``: only when the line search rejected that step; ``"none"``),
+    ``radius_rule`` (``"halve"``: halve the radius after a step cut below a quarter;
+    ``"step"``: after any cut step the radius becomes the step taken), ``qp_tol`` / ``qp_max_iter`` (the
+    interior point), ``correction`` (``"projection"``: the projection correction of a rejected full step, or
+    ``"none"``),
+    ``working_set`` (the QP solved on a working set of its rows, first the last QP's active rows and the rows
+    within ``working_set`` (relative) of the top or of a bound; ``None``: every selected row in one solve; the
+    same QP solution either way), ``working_set_grow`` (True: the rows an iterate violates join the running
+    interior point, :func:`dense_qp`'s ``work``; False: it restarts on the larger set,
+    :func:`working_set_qp`), ``stall_iter`` / ``stall_tol`` (the stagnation stop: with a feasible iterate,
+    the best feasible ``F`` improved by less than ``stall_tol`` relative over the last ``stall_iter`` accepted
+    steps; 0 turns it off), ``soc`` (second-order corrections by a second
     QP), ``restore_iter`` / ``restore_penalty`` (the restoration
     phase's iterations and the factor on ``rho``), ``warm`` (``"none"``
     or ``"al"``: the augmented-Lagrangian lp continuation first, :func:`_warm_start`), ``warm_p`` (its even
@@ -147,6 +197,8 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     o = {**DEFAULTS, **options}
     o["restore_iter"] = require_int("reduced-sqp option 'restore_iter'", o["restore_iter"], 0)
     o["screen_iter"] = require_int("reduced-sqp option 'screen_iter'", o["screen_iter"], 0)
+    o["stall_iter"] = require_int("reduced-sqp option 'stall_iter'", o["stall_iter"], 0)
+    o["stall_tol"] = require_finite("reduced-sqp option 'stall_tol'", o["stall_tol"], nonnegative=True)
     for k in ("max_iter", "qp_max_iter", "warm_iter", "warm_outer"):
         o[k] = require_int(f"reduced-sqp option {k!r}", o[k], 1)
     for k in ("tol", "feasibility_tol", "select", "penalty", "radius", "radius_max", "damping", "qp_tol",
@@ -156,9 +208,16 @@ def check_reduced_sqp_options(options: dict[str, Any]) -> dict[str, Any]:
     for k in ("margin", "select_all"):
         o[k] = require_finite(f"reduced-sqp option {k!r}", o[k], nonnegative=True)
     o["soc"] = require_bool("reduced-sqp option 'soc'", o["soc"])
+    o["trial_rows"] = require_choice("reduced-sqp option 'trial_rows'", o["trial_rows"],
+                                     ("none", "full", "rejected"))
+    o["working_set_grow"] = require_bool("reduced-sqp option 'working_set_grow'", o["working_set_grow"])
     if o["working_set"] is not None:
         o["working_set"] = require_finite("reduced-sqp option 'working_set'", o["working_set"], nonnegative=True)
     o["correction"] = require_choice("reduced-sqp option 'correction'", o["correction"], ("projection", "none"))
+    o["curvature"] = require_choice("reduced-sqp option 'curvature'", o["curvature"], CURVATURES)
+    o["curvature_negative"] = require_finite("reduced-sqp option 'curvature_negative'", o["curvature_negative"],
+                                             nonnegative=True)
+    o["radius_rule"] = require_choice("reduced-sqp option 'radius_rule'", o["radius_rule"], ("halve", "step"))
     o["warm"] = require_choice("reduced-sqp option 'warm'", o["warm"], ("none", "al"))
     ps = o["warm_p"]
     if isinstance(ps, (str, bytes)) or not hasattr(ps, "__len__") or len(ps) == 0:
@@ -214,10 +273,20 @@ def check_qp_memory(space: ReducedSpace, budget: Any = None) -> int:
 
 # ------------------------------------------------------------------------------------------ the dense QP
 def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-             tol: float = 1e-8, max_iter: int = 60, x0: np.ndarray | None = None
+             tol: float = 1e-8, max_iter: int = 60, x0: np.ndarray | None = None,
+             work: np.ndarray | None = None, info: dict[str, int] | None = None
              ) -> tuple[np.ndarray, np.ndarray, str, int]:
     """``min c' x + x' diag(h) x / 2`` subject to ``A x <= b`` and ``lo <= x <= hi`` by a primal-dual
     interior point (Mehrotra's predictor-corrector), dense.
+
+    With ``work`` the interior point runs on a growing working set of the rows: it starts on the rows
+    ``work``, and after every iteration each row outside the set that the iterate violates (beyond ``tol``
+    relative to ``max |b|``) joins it, with its slack at ``max(b_i - a_i' x, sqrt(mu))`` and its multiplier
+    ``mu`` over that (``mu`` the average complementarity; the infeasible-start interior point drives the row's
+    residual to zero from there).  It stops only when the set's KKT conditions hold and no row outside it is
+    violated, so the answer is the whole QP's (the rows left out meet the solution with zero multipliers),
+    while each iteration's normal matrix holds the set's rows only: ``O(rows n^2)``.  Unlike
+    :func:`working_set_qp` nothing restarts when rows join.
 
     Parameters
     ----------
@@ -241,21 +310,34 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         ``0.01 / slack`` (centred).  By default the box's midpoint (0 where unbounded) with unit slacks and
         multipliers.
 
+    work : numpy.ndarray of bool, shape (m,), optional
+        The first working set (by default every row, from the start).
+    info : dict, optional
+        Filled with ``rows`` (the rows in the last normal matrix) and ``joined`` (rows that joined the set).
+
     Returns
     -------
     x : numpy.ndarray, shape (n,)
     z : numpy.ndarray, shape (m,)
-        The rows' multipliers (``>= 0``): ``h x + c + A' z + (bound multipliers) = 0``.
+        The rows' multipliers (``>= 0``, zero outside the working set): ``h x + c + A' z + (bound multipliers)
+        = 0``.
     status : str
         ``"optimal"``, ``"max_iter"`` or ``"failed"`` (a factorisation broke down).
     iterations : int
     """
     n = c.size
+    m_all = b.size
+    A_all, b_all = A, b
+    if work is not None:
+        inset = np.asarray(work, dtype=bool).reshape(-1).copy()
+        if inset.shape != (m_all,):
+            raise InputError(f"dense_qp: work must be {m_all} booleans, got shape {inset.shape}")
+        A, b = A_all[inset], b_all[inset]
     m = b.size
+    joined = 0
     hu, hl = np.isfinite(hi), np.isfinite(lo)
     hiv, lov = np.where(hu, hi, 0.0), np.where(hl, lo, 0.0)
     x = np.where(hu & hl, 0.5 * (hiv + lov), np.where(hu, hiv - 1.0, np.where(hl, lov + 1.0, 0.0)))
-    scale_b = 1.0 + float(np.max(np.abs(b), initial=0.0))
     if x0 is None:
         w = np.maximum(b - A @ x, 1.0)
         z = np.ones(m)
@@ -265,6 +347,7 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
             raise InputError(f"dense_qp: x0 must be {n} finite numbers, got shape {x.shape}")
         w = np.maximum(b - A @ x, 1e-2)
         z = 1e-2 / w
+    scale_b = 1.0 + float(np.max(np.abs(b_all), initial=0.0))
     wu = np.where(hu, np.maximum(hiv - x, 1e-2), 1.0)
     wl = np.where(hl, np.maximum(x - lov, 1e-2), 1.0)
     zu = np.where(hu, 1.0, 0.0)
@@ -277,6 +360,19 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
     status = "max_iter"
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
+        if work is not None and not inset.all():  # the rows outside the set that the iterate violates join
+            new = np.flatnonzero(~inset & (A_all @ x - b_all > tol * scale_b))  # one matrix-vector product, no copy
+            if new.size:
+                mu = max((float(w @ z) + float(wu[hu] @ zu[hu]) + float(wl[hl] @ zl[hl])) / max(m + nb, 1), 1e-12)
+                wn = np.maximum(b_all[new] - A_all[new] @ x, np.sqrt(mu))
+                inset[new] = True
+                idx = np.flatnonzero(inset)
+                A, b = A_all[idx], b_all[idx]
+                pos = np.searchsorted(idx, new)  # where the new rows sit in the set's order
+                w = np.insert(w, pos - np.arange(new.size), wn)
+                z = np.insert(z, pos - np.arange(new.size), mu / wn)
+                m = b.size
+                joined += new.size
         rd = (h @ x if dense_h else h * x) + c + A.T @ z + zu - zl
         rp = A @ x + w - b
         rpu = np.where(hu, x + wu - hiv, 0.0)
@@ -329,6 +425,13 @@ def dense_qp(h: np.ndarray, c: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
             status = "failed"
             break
+    if info is not None:
+        info["rows"] = m
+        info["joined"] = joined
+    if work is not None:
+        zf = np.zeros(m_all)
+        zf[inset] = z
+        z = zf
     return x, z, status, it
 
 
@@ -446,6 +549,25 @@ def _chol_solve(L: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------------ the SQP
+CURVATURES = ("abs", "clip", "zero")
+"""The choices of the ``curvature`` option (see :func:`_curvature`)."""
+
+
+def _curvature(diag: np.ndarray, kind: str, damping: float, negative: float = 1.0) -> np.ndarray:
+    """The QP's (positive) diagonal curvature from the exact diagonal ``diag`` of the Lagrangian's phase Hessian:
+    ``"abs"`` ``max(diag, 0) + negative max(-diag, 0) + damping mean |diag|`` (negative curvature flipped,
+    and scaled by ``negative``: 1 gives ``|diag|``), ``"clip"``
+    ``max(diag, 0) + damping mean |diag|`` (negative curvature dropped), ``"zero"`` ``damping mean |diag|``
+    (no curvature: the trust region alone bounds the step)."""
+    a = np.abs(diag)
+    floor = damping * max(float(np.mean(a)), 1e-12)
+    if kind == "abs":
+        return np.maximum(diag, 0.0) + negative * np.maximum(-diag, 0.0) + floor
+    if kind == "clip":
+        return np.maximum(diag, 0.0) + floor
+    return np.full(diag.shape, floor)
+
+
 def sqp_space(formulation: Formulation) -> ReducedSpace:
     """The :class:`ReducedSpace` of ``formulation`` when ``reduced-sqp`` covers it: a min-max over every
     target (``aggregate="max"``) of a multisine with free phases only; else an
@@ -520,6 +642,24 @@ def _widen(mask: np.ndarray, v: np.ndarray, nb: int) -> np.ndarray:
         out |= np.roll(mask & (left >= right), -1, axis=0) | np.roll(mask & (right > left), 1, axis=0)
     for j in range(1, nb):
         out |= np.roll(mask, j, axis=0) | np.roll(mask, -j, axis=0)
+    return out
+
+
+def _trial_rows(cand: _Point, tau: float, nb: int) -> dict[tuple[str, int], np.ndarray]:
+    """The rows the full trial step ``cand`` raised past the QP's model (``trial_rows``), as masks by row block:
+    the local maxima (widened by ``nb`` as in the selection) of each target's ``|y|`` above the QP's level
+    ``tau`` and of each limit row above its bound.  Many rejected full steps at ``Ns = 2048`` fail on such
+    samples, which the selection around the current peaks left out."""
+    out: dict[tuple[str, int], np.ndarray] = {}
+    for ti, y in enumerate(cand.ys):
+        a = np.abs(y)
+        m = (a > tau) & _local_max(a)
+        if m.any():
+            out[("t", ti)] = _widen(m, a, nb)
+    for li, g in enumerate(cand.rows):
+        m = (g > 0.0) & _local_max(g)
+        if m.any():
+            out[("l", li)] = _widen(m, g, nb)
     return out
 
 
@@ -678,7 +818,8 @@ def reduced_sqp(space: ReducedSpace, theta0: np.ndarray, options: dict[str, Any]
         any), ``screen`` (with several variants: their ``warm_mu``, their merits after the screening, the
         ``chosen`` index and the other variants' SQP ``iterations``, included in ``iterations``), ``steps`` (per
         accepted iteration: step length, radius, linear predicted decrease, whether the projection correction was
-        taken), ``corrections`` / ``corrections_accepted``, ``soc`` / ``soc_accepted``.
+        taken), ``corrections`` / ``corrections_accepted``, ``soc`` / ``soc_accepted``, ``stalled`` (the stagnation
+        stop ended it).
     """
     o = check_reduced_sqp_options(dict(options or {}))
     if space.aggregate != "max" or space.scale_name is not None:
@@ -743,6 +884,7 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
     pt = _Point(space, theta, rms, scales)
     best = (pt.F, theta.copy()) if pt.viol <= feas else (np.inf, theta.copy())
     keep: dict[tuple[str, int], np.ndarray] = {}  # rows with a positive multiplier in the last QP: flat indices
+    extra: dict[tuple[str, int], np.ndarray] = {}  # trial_rows: masks of the samples the last full step raised
     lam_w: dict[str, np.ndarray] | None = None  # the last QP's multipliers as sample weights per signal
     hist = [pt.F]
     steps: list[tuple[float, float, float, bool]] = []
@@ -755,6 +897,8 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
     bw = 0.0 if band is None else band
     qrounds = qrows = qsolves = restoring = 0
     total = 0
+    best_hist: list[float] = []  # the best feasible F after each accepted step
+    stalled = False
     for phase, n_iter in ((0, o["max_iter"]), (1, o["restore_iter"])):
         if phase == 1:  # restoration: the last iterate lies below the best feasible one but outside a limit
             if pt.viol <= feas or not pt.F < best[0] or not n_iter:
@@ -778,6 +922,9 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
                 pick = _widen((a >= pt.F * (1.0 - sel)) & _local_max(a), a, nb) | (a >= pt.F * (1.0 - sel_all))
                 prev = keep.get(("t", ti))
                 top = a >= pt.F * (1.0 - bw)
+                if ("t", ti) in extra:  # the samples the last full trial step raised above the QP's level
+                    pick |= extra[("t", ti)]
+                    top |= extra[("t", ti)]
                 if prev is not None:
                     pick[prev] = True
                     top[prev] = True
@@ -794,9 +941,13 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
                 pick = _widen((g >= -sel) & _local_max(g), g, nb) | (g >= -sel_all)
                 prev = keep.get(("l", li))
                 top = g >= -bw
-                if prev is not None:
-                    pick.reshape(-1)[prev] = True
-                    top.reshape(-1)[prev] = True
+                if ("l", li) in extra:  # the limit samples the last full trial step violated
+                    pick |= extra[("l", li)]
+                    top |= extra[("l", li)]
+                if prev is not None:  # flat C-order indices (the rows may be F-ordered: no reshape views)
+                    at = np.unravel_index(prev, g.shape)
+                    pick[at] = True
+                    top[at] = True
                 kk, jj = np.nonzero(pick)
                 if not kk.size:
                     continue
@@ -812,8 +963,8 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
             maxrows = max(maxrows, A.shape[0])
             # ---- the convexified diagonal curvature of the Lagrangian
             if lam_w:
-                hd = np.abs(space.phase_hessian_diagonal(theta, lam_w))
-                hd = hd + o["damping"] * max(float(np.mean(hd)), 1e-12)
+                hd = _curvature(space.phase_hessian_diagonal(theta, lam_w), o["curvature"], o["damping"],
+                                o["curvature_negative"])
             else:
                 hd = np.full(n, o["damping"])
             h = np.concatenate([hd, [0.0, 0.0]])
@@ -832,6 +983,12 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
                 x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
                 qrounds += 1
                 qrows += b.size
+            elif o["working_set_grow"]:
+                qinfo = {}
+                x, z, qst, qn = dense_qp(h, cost, A, b, lo, hi, tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0,
+                                         work=np.concatenate(works), info=qinfo)
+                qrounds += 1
+                qrows += qinfo["rows"]
             else:
                 x, z, qst, qn, qinfo = working_set_qp(h, cost, A, b, lo, hi, np.concatenate(works),
                                                       tol=o["qp_tol"], max_iter=o["qp_max_iter"], x0=xs0)
@@ -877,7 +1034,10 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
             alpha = 1.0
             accepted = corrected = False
             cand = _Point(space, theta + d, rms, scales)
-            if cand.merit(rho) <= m0 - 1e-4 * lin_pred:
+            full_ok = cand.merit(rho) <= m0 - 1e-4 * lin_pred
+            extra = _trial_rows(cand, tau, nb) if o["trial_rows"] == "full" or (
+                o["trial_rows"] == "rejected" and not full_ok) else {}
+            if full_ok:
                 accepted = True
             elif o["correction"] == "projection" and act.any():
                 dc = _projection_correction(A[act, :n], _row_values(cand, ids, margin)[act] + b[act] - A[act, :n] @ d,
@@ -918,8 +1078,18 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
             step = float(np.max(np.abs(alpha * d)))
             if alpha == 1.0 and step >= 0.9 * radius:
                 radius = min(2.0 * radius, o["radius_max"])
+            elif o["radius_rule"] == "step" and alpha < 1.0:  # the next box: the step the line search accepted
+                radius = max(step, 1e-9)
             elif alpha < 0.25:
                 radius = max(0.5 * radius, 1e-9)
+            best_hist.append(best[0])
+            K = o["stall_iter"]
+            if (K and len(best_hist) > K and pt.viol <= feas and np.isfinite(best_hist[-1 - K])
+                    and best_hist[-1 - K] - best[0] <= o["stall_tol"] * best[0]):
+                stalled = True  # the stagnation stop: feasible, and the best design no longer improving
+                break
+        if stalled:
+            break
     out = best[1] if np.isfinite(best[0]) else pt.theta
     fin = _Point(space, out, rms, scales)
     if fin.viol > feas:
@@ -931,7 +1101,7 @@ def _sqp_path(space: ReducedSpace, theta: np.ndarray, rms: list[float], o: dict[
                   "soc": socs, "soc_accepted": socs_ok,
                   "corrections": corr, "corrections_accepted": corr_ok, "penalty": rho,
                   "restoration_iterations": restoring, "qp_rounds": qrounds, "qp_rows_mean": qrows / max(qsolves, 1),
-                  "radius": radius})
+                  "radius": radius, "stalled": stalled})
     return out, status, stats
 
 
@@ -975,4 +1145,5 @@ class ReducedSQPBackend(Backend):
         return reduced_solution(
             formulation, x0, options, sqp_space, reduced_sqp,
             lambda status, stats: f"reduced-sqp: {status} after {stats['iterations']} iterations, largest relative "
-                                  f"violation {stats['violation']:.3g}, predicted decrease {stats['predicted']:.3g}")
+                                  f"violation {stats['violation']:.3g}, predicted decrease {stats['predicted']:.3g}"
+                                  f"{' (stagnation stop)' if stats.get('stalled') else ''}")
