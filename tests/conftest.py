@@ -6,11 +6,20 @@ import contextlib
 import os
 import signal
 import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 from typing import Any
 
-import pytest
+# One BLAS/OpenMP thread per test process, set before numpy loads (here, in every xdist worker, and inherited by
+# the CLI children the tests start): the suite runs two workers on two cores, and OpenBLAS' own threads on top of
+# them oversubscribe the cores (a test file took 13.5 s with them against 8.0 s without, alone on an idle machine).
+# A variable the caller set is kept.
+if "numpy" not in sys.modules:
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
 
 CHILDREN: list[subprocess.Popen[Any]] = []
 

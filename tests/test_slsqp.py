@@ -8,6 +8,8 @@ numpy, periodic moves with ``np.roll``, amplitudes).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from crident.formulations import Block, Context, CrestFactor, Formulation, Multisine, min_cf_u, min_cf_y
@@ -41,6 +43,12 @@ def f_cfy() -> Formulation:
     return min_cf_y(layout(), model0(), max_du=MAX_DU, max_abs_u=MAX_ABS_U, max_abs_y=MAX_ABS_Y)
 
 
+@pytest.fixture(scope="module")
+def slsqp_best3(f_cfy: Formulation) -> Any:
+    """SLSQP's best of three seeded starts (solved once for the tests that read it)."""
+    return solve(f_cfy, "slsqp", starts=3, seed=0)
+
+
 def start(f: Formulation, i: int, n: int = 3, seed: int = 0) -> dict[str, np.ndarray]:
     """Start ``i`` of ``solve(..., starts=n, seed=seed)``."""
     return f.initial_point(np.random.default_rng(np.random.SeedSequence(seed).spawn(n)[i]))
@@ -71,7 +79,7 @@ def test_min_cf_u_verified_and_close_to_ipopt(f_cfu: Formulation) -> None:
     assert r.objective < crest(f_cfu.evaluate(x0).signals["u"]).max()  # it improved on the start
 
 
-def test_min_cf_y_constrained_verified_and_close_to_ipopt(f_cfy: Formulation) -> None:
+def test_min_cf_y_constrained_verified_and_close_to_ipopt(f_cfy: Formulation, slsqp_best3: Any) -> None:
     x0 = start(f_cfy, 2)
     r = solve(f_cfy, "slsqp", x0=x0)
     assert r.status == "optimal" and r.feasible and r.max_residual <= TOL
@@ -84,14 +92,14 @@ def test_min_cf_y_constrained_verified_and_close_to_ipopt(f_cfy: Formulation) ->
     # SLSQP is a local method whose stopping point depends on SciPy's version: SciPy 1.17's SLSQP stops
     # at 1.344 from start 2 (reported optimal), a point from which Ipopt still descends to 1.281.  The
     # comparison is therefore best of three starts against best of three starts.
-    best = solve(f_cfy, "slsqp", starts=3, seed=0)
+    best = slsqp_best3
     ri = solve(f_cfy, "ipopt", starts=3, seed=0)
     assert ri.feasible and best.feasible and best.objective <= r.objective
     assert best.objective == pytest.approx(ri.objective, rel=0.03)
 
 
-def test_multistart_returns_best_feasible(f_cfy: Formulation) -> None:
-    r = solve(f_cfy, "slsqp", starts=3, seed=0)
+def test_multistart_returns_best_feasible(slsqp_best3: Any) -> None:
+    r = slsqp_best3
     assert len(r.starts) == 3 and all(s["status"] in STATUSES for s in r.starts)
     ok = [s["objective"] for s in r.starts if s["feasible"] and s["status"] in ("optimal", "max_iter")]
     assert ok and r.feasible and r.objective == pytest.approx(min(ok))
